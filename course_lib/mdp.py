@@ -329,7 +329,7 @@ def policy_return(P, R, gamma: float, pi: np.ndarray, rho0: np.ndarray) -> float
 
 def expected_value_difference(P, R_true, gamma: float, rho0: np.ndarray, pi: np.ndarray,
                               pi_expert: np.ndarray | None = None) -> float:
-    """Expected Value Difference ``EVD = J*(pi_E) - J*(pi)`` under the true reward (M1 sec. 4).
+    """Expected Value Difference ``EVD = J*(pi_E) - J*(pi)`` under the true reward (eq. 5.1).
 
     ``J*`` is the discounted return under ``R_true``. With ``pi_expert=None`` the
     expert is taken to be optimal for ``R_true`` (value iteration). EVD >= 0 when
