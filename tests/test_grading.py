@@ -1,0 +1,154 @@
+"""The grading helpers: partial credit, the reference guard, stderr capture, messages."""
+
+import os
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+from course_lib import grading, mdp
+from course_lib.mdp import value_iteration as aliased_value_iteration
+
+
+def good_vi(P, R, gamma, tol=1e-8):
+    V = np.zeros(P.shape[0])
+    for _ in range(5000):
+        V = (R + gamma * P @ V).max(axis=1)
+    return V, mdp.greedy_policy(R + gamma * P @ V)
+
+
+def run_vi_report(fn, n_cases=4):
+    report = grading.Report("value_iteration", points=6,
+                            disable=[mdp.value_iteration, mdp.policy_iteration])
+    for seed, gamma in grading.cases("value_iteration", per_gamma=1)[:n_cases]:
+        M = grading.random_mdp(seed, gamma=gamma)
+        V_ref, _ = mdp.value_iteration(M.P, M.R, M.gamma)
+        with report.case(f"seed={seed}, gamma={gamma}"):
+            V, _ = report.call(fn, M.P, M.R, M.gamma)
+            report.require(grading.compare(V, V_ref, "V"))
+    return report
+
+
+def test_correct_function_gets_full_points(capsys):
+    assert run_vi_report(good_vi).score() == 6
+    assert "4 of 4 cases passed" in capsys.readouterr().out
+
+
+def test_partial_credit_is_the_fraction_of_cases_passed(capsys):
+    def no_gamma(P, R, gamma, tol=1e-8):
+        return R.max(axis=1), None  # right only when gamma == 0
+
+    assert run_vi_report(no_gamma).score() == pytest.approx(6 * 1 / 4)
+    out = capsys.readouterr().out
+    assert "FAILED" in out and "V differs from the reference" in out
+
+
+def test_nothing_passed_raises_with_the_summary():
+    def broken(P, R, gamma, tol=1e-8):
+        raise ValueError("shapes do not match")
+
+    with pytest.raises(grading.GradingFailure, match="raised ValueError: shapes do not match"):
+        run_vi_report(broken).score()
+
+
+@pytest.mark.parametrize("cheat", [
+    lambda P, R, gamma, tol=1e-8: mdp.value_iteration(P, R, gamma),
+    lambda P, R, gamma, tol=1e-8: aliased_value_iteration(P, R, gamma),
+    lambda P, R, gamma, tol=1e-8: mdp.policy_iteration(P, R, gamma),
+    mdp.value_iteration,
+], ids=["module-call", "alias-import", "equivalent-reference", "the-function-itself"])
+def test_delegating_to_the_reference_gets_zero(cheat):
+    with pytest.raises(grading.GradingFailure, match="switched off while it is graded"):
+        run_vi_report(cheat).score()
+    # and the reference works again afterwards
+    M = grading.random_mdp(0)
+    assert mdp.value_iteration(M.P, M.R, 0.5)[0].shape == (6,)
+
+
+def test_a_copied_code_object_is_detected():
+    import types
+    copy = types.FunctionType(mdp.value_iteration.__code__, mdp.value_iteration.__globals__)
+    with pytest.raises(grading.GradingFailure, match="switched off"):
+        run_vi_report(copy).score()
+
+
+def test_warnings_and_stderr_never_cost_points(capfd):
+    def noisy(P, R, gamma, tol=1e-8):
+        warnings.warn("harmless", RuntimeWarning)
+        print("python-level stderr", file=sys.stderr)
+        os.write(2, b"fd-level stderr\n")
+        np.log(np.zeros(1))  # a numpy RuntimeWarning
+        return good_vi(P, R, gamma)
+
+    report = run_vi_report(noisy)
+    assert report.score() == 6
+    captured = capfd.readouterr()
+    assert captured.err == ""
+    assert "no points lost" in captured.out
+
+
+def test_substitute_swaps_dependencies_and_restores_them():
+    namespace = {"helper": lambda: "student"}
+    exec("def outer():\n    return helper()", namespace)
+    report = grading.Report("outer", 1)
+    with report.case("x"):
+        assert report.call(namespace["outer"], substitute={"helper": lambda: "reference"}) \
+            == "reference"
+    assert namespace["outer"]() == "student"
+
+
+def test_student_cannot_mutate_the_graders_arrays():
+    M = grading.random_mdp(0)
+    P = np.array(M.P)
+    before = P.copy()
+
+    def vandal(P, R, gamma):
+        P[:] = 0.0
+        return np.zeros(P.shape[0]), None
+
+    report = grading.Report("value_iteration", 1)
+    with report.case("x"):
+        report.call(vandal, P, M.R, 0.9)
+    np.testing.assert_array_equal(P, before)
+
+
+def test_compare_messages_name_shape_location_and_values():
+    expected = np.array([1.0, 2.0, 3.0])
+    assert grading.compare(expected + 1e-9, expected, "V") is None
+    assert "shape (2,); expected (3,)" in grading.compare(expected[:2], expected, "V")
+    msg = grading.compare([1.0, 2.5, 3.0], expected, "V")
+    assert "largest error 0.5 at index (1,)" in msg and "yours 2.5, expected 2" in msg
+    assert "NaN" in grading.compare([1.0, np.nan, 3.0], expected, "V")
+    assert "numpy array" in grading.compare(object(), expected, "V")
+
+
+def test_property_messages_catch_wrong_answers():
+    M = grading.random_mdp(3, gamma=0.9)
+    V, pi = mdp.value_iteration(M.P, M.R, M.gamma)
+    assert grading.bellman_optimality_message(M.P, M.R, M.gamma, V) is None
+    msg = grading.bellman_optimality_message(M.P, M.R, M.gamma, V + np.eye(6)[4])
+    assert "largest residual" in msg and "at state 4" in msg
+    assert grading.policy_evaluation_message(M.P, M.R, M.gamma, pi, V) is None
+    assert grading.policy_evaluation_message(M.P, M.R, M.gamma, pi, 0.9 * V) is not None
+    x = mdp.occupancy_measure(M.P, pi, M.rho0, M.gamma)
+    assert grading.flow_conservation_message(M.P, x, M.rho0, M.gamma) is None
+    assert grading.flow_conservation_message(M.P, (1 - M.gamma) * x, M.rho0, M.gamma)
+    assert grading.distribution_message(pi, "pi") is None
+    assert "sum to 2" in grading.distribution_message(2 * pi, "pi")
+
+
+def test_seeds_are_stable_and_distinct_per_exercise():
+    assert grading.seeds("value_iteration", 3) == grading.seeds("value_iteration", 3)
+    assert grading.seeds("value_iteration", 3) != grading.seeds("policy_evaluation", 3)
+    assert grading.seeds("value_iteration", 3) == [grading.seeds("value_iteration", 1)[0]
+                                                  + 7919 * i for i in range(3)]
+
+
+def test_random_mdp_is_seeded_and_valid():
+    a, b = grading.random_mdp(7, n_terminal=2), grading.random_mdp(7, n_terminal=2)
+    np.testing.assert_array_equal(a.P, b.P)
+    assert not np.array_equal(a.P, grading.random_mdp(8).P)
+    assert a.terminal[-2:].all() and (a.rho0[a.terminal] == 0).all()
+    sparse = grading.random_mdp(7, sparse=True)
+    np.testing.assert_array_equal(sparse.dense_P(), grading.random_mdp(7).P)
