@@ -186,5 +186,7 @@ def check_trajectories(states, actions, S: int, A: int) -> tuple[np.ndarray, np.
         if not np.issubdtype(arr.dtype, np.integer):
             raise ValueError(f"{name} must be an integer array; got dtype {arr.dtype}")
         if arr.size and (arr.min() < 0 or arr.max() >= n):
-            raise ValueError(f"{name} must lie in [0, {n}); got values in [{arr.min()}, {arr.max()}]")
+            raise ValueError(
+                f"{name} must lie in [0, {n}); got values in [{arr.min()}, {arr.max()}]"
+            )
     return states.astype(np.int64), actions.astype(np.int64)

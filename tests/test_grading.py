@@ -75,7 +75,7 @@ def test_a_copied_code_object_is_detected():
 
 def test_warnings_and_stderr_never_cost_points(capfd):
     def noisy(P, R, gamma, tol=1e-8):
-        warnings.warn("harmless", RuntimeWarning)
+        warnings.warn("harmless", RuntimeWarning, stacklevel=1)
         print("python-level stderr", file=sys.stderr)
         os.write(2, b"fd-level stderr\n")
         np.log(np.zeros(1))  # a numpy RuntimeWarning
