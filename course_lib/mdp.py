@@ -155,8 +155,12 @@ def policy_transitions(P, pi: np.ndarray):
 
 
 def bellman_backup(P, R, gamma: float, V: np.ndarray) -> np.ndarray:
-    """One Bellman backup ``Q[s, a] = R[s, a] + gamma * sum_s' P[s, a, s'] V[s']`` (eq. 1.2)."""
-    return R + gamma * expected_next(P, V)
+    """One Bellman backup ``Q[s, a] = R[s, a] + gamma * sum_s' P[s, a, s'] V[s']`` (eq. 1.2).
+
+    ``R`` may be ``(S, A)`` or a state reward ``(S,)``; ``V`` is ``(S,)``; returns ``(S, A)``.
+    """
+    R = np.asarray(R)
+    return (R[:, None] if R.ndim == 1 else R) + gamma * expected_next(P, V)
 
 
 def greedy_policy(Q: np.ndarray) -> np.ndarray:

@@ -68,13 +68,18 @@ def _grid_frame(ax, shape) -> None:
     ax.set_ylabel("row")
 
 
-def _annotate(ax, grid, wall, norm, fmt: str, *, corner: bool) -> None:
-    """Write each non-wall value in its cell, white on dark colours, black on light ones."""
+def _annotate(ax, grid, wall, norm, fmt: str, *, corner: bool, cmap) -> None:
+    """Write each non-wall value in its cell, white on dark colours, black on light ones.
+
+    "Light" is judged by the luminance of the cell's colour, so it also works for
+    diverging colour maps whose middle is pale.
+    """
     dx, ha, va, size = (-0.45, "left", "top", 6.5) if corner else (0.0, "center", "center", 8)
     for (r, c), v in np.ndenumerate(grid):
         if wall[r, c]:
             continue
-        light = np.isfinite(norm(v)) and norm(v) >= 0.5
+        red, green, blue, _ = cmap(norm(v)) if np.isfinite(norm(v)) else (1, 1, 1, 1)
+        light = 0.299 * red + 0.587 * green + 0.114 * blue >= 0.5
         colour = "black" if light else "white"
         ax.text(c + dx, r + dx, format(v, fmt), ha=ha, va=va, fontsize=size, color=colour)
 
@@ -121,7 +126,7 @@ def plot_grid_values(
     im = ax.imshow(data, cmap=colours, vmin=vmin, vmax=vmax, interpolation="nearest")
     _grid_frame(ax, grid.shape)
     if annotate:
-        _annotate(ax, grid, wall, im.norm, fmt, corner=annotate == "corner")
+        _annotate(ax, grid, wall, im.norm, fmt, corner=annotate == "corner", cmap=im.cmap)
     if colorbar:
         ax.figure.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
     if title is not None:
@@ -135,6 +140,7 @@ def plot_policy(
     ax=None,
     *,
     color: str = "white",
+    edgecolor: str | None = "black",
     min_prob: float = 0.05,
     walls=None,
     terminal=None,
@@ -148,6 +154,7 @@ def plot_policy(
         shape: ``(H, W)``.
         ax: Axes to draw on (``None``: a new figure).
         color: arrow colour.
+        edgecolor: outline colour (keeps white arrows visible on light cells); ``None``: none.
         min_prob: actions with ``pi[s, a] < min_prob`` get no arrow.
         walls, terminal: optional boolean masks ``(S,)``; no arrows there.
 
@@ -172,6 +179,8 @@ def plot_policy(
         ARROWS[a, 0] * length,
         ARROWS[a, 1] * length,
         color=color,
+        edgecolor=edgecolor,
+        linewidth=0.6 if edgecolor is not None else 0.0,
         angles="xy",
         scale_units="xy",
         scale=1,

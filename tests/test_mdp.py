@@ -204,3 +204,11 @@ def test_tabular_mdp_validates_and_is_read_only():
         mdp.TabularMDP(P, M.R, 0.9, M.rho0, M.terminal)
     state_reward = mdp.TabularMDP(M.P, np.arange(6.0), 0.9, M.rho0)
     np.testing.assert_array_equal(state_reward.R[:, 1], np.arange(6.0))
+
+
+def test_bellman_backup_broadcasts_a_state_reward():
+    M = grading.random_mdp(2)
+    V = np.arange(6.0)
+    r = np.arange(6.0) - 2
+    np.testing.assert_allclose(mdp.bellman_backup(M.P, r, 0.9, V),
+                               mdp.bellman_backup(M.P, np.repeat(r[:, None], 3, 1), 0.9, V))

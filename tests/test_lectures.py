@@ -1,0 +1,124 @@
+"""Lecture notebooks: each source executes in a fresh kernel within the runtime budget.
+
+The hand-edited source of every lecture is a jupytext percent script
+``lectures/<name>.py``; the ``.ipynb`` next to it (if committed) is generated
+from it and must not carry outputs. The checks:
+
+* every ``lectures/*.py`` executes top to bottom in a fresh kernel (jupytext ->
+  nbclient) in at most ``RUNTIME_BUDGET_S`` seconds (SYLLABUS.md: 60 s on a
+  2-core laptop) and displays at least one ipywidgets widget (slow);
+* every source is a jupytext percent script with a kernelspec header, imports
+  ipywidgets, and has markdown as well as code cells (fast);
+* every committed ``lectures/*.ipynb`` has a ``.py`` source and no outputs or
+  execution counts (fast).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import jupytext
+import nbformat
+import pytest
+from nbclient import NotebookClient
+from nbclient.exceptions import CellExecutionError
+
+LECTURES = Path(__file__).resolve().parents[1] / "lectures"
+SOURCES = sorted(LECTURES.glob("*.py"))
+NOTEBOOKS = sorted(LECTURES.glob("*.ipynb"))
+RUNTIME_BUDGET_S = 60.0
+CELL_TIMEOUT_S = 300  # generous, so that a slow lecture fails on the budget message below
+WIDGET_MIME = "application/vnd.jupyter.widget-view+json"
+
+
+def _ids(paths):
+    return [p.name for p in paths]
+
+
+def _widget_outputs(nb) -> int:
+    """Number of outputs that display an ipywidgets widget."""
+    return sum(
+        WIDGET_MIME in out.get("data", {})
+        for cell in nb.cells
+        if cell.cell_type == "code"
+        for out in cell.get("outputs", [])
+    )
+
+
+def test_there_are_lectures():
+    """The lectures folder holds at least one jupytext source."""
+    assert SOURCES, f"no lecture sources (*.py) found in {LECTURES}"
+
+
+@pytest.mark.parametrize("source", SOURCES, ids=_ids(SOURCES))
+def test_lecture_source_is_a_percent_script(source):
+    """The source is a jupytext percent script with a kernelspec, markdown, code and a widget."""
+    text = source.read_text(encoding="utf-8")
+    assert text.startswith("# ---\n# jupyter:"), (
+        f"{source.name} must start with the jupytext header '# ---' / '# jupyter:' "
+        "(kernelspec and formats: py:percent)"
+    )
+    nb = jupytext.reads(text, fmt="py:percent")
+    kernel = nb.metadata.get("kernelspec", {}).get("name")
+    assert kernel == "python3", f"{source.name}: kernelspec name is {kernel!r}, expected 'python3'"
+    kinds = {cell.cell_type for cell in nb.cells}
+    assert {"markdown", "code"} <= kinds, (
+        f"{source.name} has cell types {sorted(kinds)}; a lecture needs both markdown and code "
+        "cells (mark them with '# %% [markdown]' and '# %%')"
+    )
+    assert "ipywidgets" in text, (
+        f"{source.name} does not import ipywidgets; every lecture has at least one widget"
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("source", SOURCES, ids=_ids(SOURCES))
+def test_lecture_executes_within_budget(source, tmp_path):
+    """The lecture runs top to bottom in a fresh kernel, in time, and shows a widget."""
+    nb = jupytext.read(source)
+    kernel = nb.metadata.get("kernelspec", {}).get("name", "python3")
+    client = NotebookClient(
+        nb,
+        timeout=CELL_TIMEOUT_S,
+        kernel_name=kernel,
+        resources={"metadata": {"path": str(tmp_path)}},  # the kernel's working directory
+    )
+    start = time.perf_counter()
+    try:
+        client.execute()
+    except CellExecutionError as error:
+        pytest.fail(f"{source.name} raised an error while executing:\n{error}", pytrace=False)
+    elapsed = time.perf_counter() - start
+    assert elapsed <= RUNTIME_BUDGET_S, (
+        f"{source.name} took {elapsed:.1f} s to execute in a fresh kernel; the budget is "
+        f"{RUNTIME_BUDGET_S:.0f} s per lecture (SYLLABUS.md, runtime budget). Profile the slow "
+        "cells (nbclient records per-cell timing in cell.metadata.execution)."
+    )
+    assert _widget_outputs(nb) >= 1, (
+        f"{source.name} executed but displayed no ipywidgets widget; every lecture needs at "
+        "least one (e.g. ipywidgets.interactive as the last expression of a cell)"
+    )
+
+
+@pytest.mark.parametrize("notebook", NOTEBOOKS, ids=_ids(NOTEBOOKS))
+def test_committed_notebook_has_source_and_no_outputs(notebook):
+    """A committed lecture .ipynb is generated from its .py source and carries no outputs."""
+    source = notebook.with_suffix(".py")
+    assert source.exists(), (
+        f"{notebook.name} has no jupytext source {source.name}; the .py is the hand-edited "
+        "copy and the .ipynb is generated from it"
+    )
+    nb = nbformat.read(notebook, as_version=4)
+    dirty = [
+        i
+        for i, cell in enumerate(nb.cells)
+        if cell.cell_type == "code" and (cell.get("outputs") or cell.get("execution_count"))
+    ]
+    assert not dirty, (
+        f"{notebook.name} has outputs or execution counts in cells {dirty}; commit notebooks "
+        f"without outputs (regenerate with: jupytext --to ipynb {source.name})"
+    )
+    assert "widgets" not in nb.metadata, (
+        f"{notebook.name} stores ipywidgets state in its metadata; commit it without outputs"
+    )
