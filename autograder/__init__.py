@@ -1,0 +1,19 @@
+"""autograder: release, grading and feedback pipeline of the course kit.
+
+Modules, one concept each:
+
+* :mod:`autograder.paths` -- the repository layout (every function takes a root);
+* :mod:`autograder.notebooks` -- jupytext sources <-> deterministic ``.ipynb``;
+* :mod:`autograder.nbgrader_config` -- the nbgrader configuration (timeouts, limits);
+* :mod:`autograder.feedback` -- hide hidden-test code in feedback, keep its output;
+* :mod:`autograder.submissions` -- ingest and pre-validate student submissions;
+* :mod:`autograder.release` -- build the student release and lectures, sync checks;
+* :mod:`autograder.grading` -- autograde with nbgrader, collect scores;
+* :mod:`autograder.execution` -- run notebooks with nbclient; the fast grading path;
+* :mod:`autograder.report` -- grade rows, CSV, text table, timing report;
+* :mod:`autograder.mutants` -- the mutant catalogue and sample submissions;
+* :mod:`autograder.pipeline` -- the public entry points gathered in one place;
+* :mod:`autograder.env` / :mod:`autograder.cli` -- ``course-kit`` command line.
+
+Importing the package has no side effects.
+"""

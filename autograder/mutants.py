@@ -1,0 +1,410 @@
+"""Mutant catalogue and sample submissions.
+
+A *mutant* is a plausible student mistake: the full replacement source of one
+solution cell. ``solutions/<a>/mutants.py`` defines::
+
+    MUTANTS = [Mutant(name="value_iteration/no_gamma", cell="value_iteration__solution",
+                      description="forgets the discount in the backup", code="def ...")]
+    SAMPLES = {"reference": [], "blank": None, "no_gamma": ["value_iteration/no_gamma"]}
+
+``SAMPLES`` maps a sample student id to mutant names (``[]``: the reference
+solution, ``None``: the blank release). The tests check, through the fast
+path, that every mutant loses points in the exercises listed in ``loses``
+and keeps full marks in all others (exercises are isolated); the main job
+grades the samples through nbgrader.
+
+Submissions are built from the committed release ``assignments/<a>/<a>.ipynb``,
+i.e. exactly what students receive.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib.util
+import json
+import re
+import time
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from nbformat import NotebookNode
+
+from autograder import notebooks as nbs
+from autograder.execution import FAST_CELL_TIMEOUT, grade_in_folder, grading_form
+from autograder.paths import REPO_ROOT, Layout
+from autograder.report import by_exercise
+from autograder.submissions import prepare
+
+_MARKER = re.compile(r"^[ \t]*#+[ \t]*(BEGIN|END) SOLUTION[ \t]*\n?", re.MULTILINE)
+
+
+@dataclass(frozen=True)
+class Mutant:
+    """A plausible student mistake in one solution cell.
+
+    Attributes:
+        name: ``"<exercise>/<mistake>"``, e.g. ``"value_iteration/no_gamma"``.
+        cell: grade id of the solution cell it replaces.
+        description: the mistake in words.
+        code: full replacement source of that cell.
+        loses: exercises where it must lose points (default: the cell's exercise).
+    """
+
+    name: str
+    cell: str
+    description: str
+    code: str
+    loses: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if "/" not in self.name:
+            raise ValueError(f"mutant name {self.name!r} must look like '<exercise>/<mistake>'")
+        if "__" not in self.cell:
+            raise ValueError(
+                f"mutant {self.name}: cell {self.cell!r} is not a '<exercise>__<kind>' grade id"
+            )
+        if not self.code.strip():
+            raise ValueError(f"mutant {self.name}: empty code")
+        if isinstance(self.loses, str):
+            raise TypeError(f"mutant {self.name}: loses must be a tuple of exercise names")
+        if not self.loses:
+            object.__setattr__(self, "loses", (nbs.exercise_of(self.cell),))
+
+
+@dataclass(frozen=True)
+class Sample:
+    """A sample submission written by :func:`write_samples` and what should happen to it.
+
+    ``expect`` is ``"full"`` (all points), ``"zero"``, ``"mutant"`` (loses
+    points in ``loses``, full elsewhere) or ``"failed"`` (failed to grade,
+    reason containing ``reason``).
+    """
+
+    student_id: str
+    path: Path
+    expect: str
+    loses: tuple[str, ...] = ()
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class MutantResult:
+    """Fast-path outcome of one mutant."""
+
+    mutant: Mutant
+    exercises: dict[str, float]
+    max_exercises: dict[str, float]
+    problems: tuple[str, ...] = field(default=())
+    seconds: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+# --------------------------------------------------------------------------- #
+# catalogue
+# --------------------------------------------------------------------------- #
+def load_catalogue(
+    assignment: str, root: str | Path = REPO_ROOT
+) -> tuple[list[Mutant], dict[str, list[str] | None]]:
+    """Load ``MUTANTS`` and ``SAMPLES`` from ``solutions/<a>/mutants.py`` (by path).
+
+    A missing file gives no mutants and the two default samples
+    ``{"reference": [], "blank": None}``.
+
+    Raises:
+        ValueError: duplicate mutant names, or a sample naming an unknown mutant.
+    """
+    path = Layout(root).mutants(assignment)
+    if not path.is_file():
+        return [], {"reference": [], "blank": None}
+    spec = importlib.util.spec_from_file_location(f"_course_kit_mutants_{assignment}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    mutants = list(getattr(module, "MUTANTS", []))
+    samples = dict(getattr(module, "SAMPLES", {"reference": [], "blank": None}))
+    names = [m.name for m in mutants]
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise ValueError(f"{path}: duplicate mutant names {dupes}")
+    for sid, chosen in samples.items():
+        unknown = sorted(set(chosen or []) - set(names))
+        if unknown:
+            raise ValueError(f"{path}: sample {sid!r} names unknown mutants {unknown}")
+    return mutants, samples
+
+
+# --------------------------------------------------------------------------- #
+# submissions
+# --------------------------------------------------------------------------- #
+def solution_code(source: str) -> str:
+    """A master solution cell's source without its ``### BEGIN/END SOLUTION`` lines."""
+    return _MARKER.sub("", source)
+
+
+def _release(assignment: str, root: str | Path) -> NotebookNode:
+    path = Layout(root).release(assignment)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} not found: run `course-kit build` first")
+    return nbs.read_notebook(path)
+
+
+def blank_submission(assignment: str, root: str | Path = REPO_ROOT) -> NotebookNode:
+    """The release as a student receives it (nothing answered)."""
+    return _release(assignment, root)
+
+
+def reference_submission(assignment: str, root: str | Path = REPO_ROOT) -> NotebookNode:
+    """The release with every solution cell filled by the master's solution (markers removed)."""
+    nb = _release(assignment, root)
+    master = {nbs.grade_id(c): c for c in nbs.read_source(Layout(root).master(assignment)).cells}
+    for cell in nb.cells:
+        meta = nbs.nbgrader_meta(cell)
+        if meta.get("solution") and nbs.grade_id(cell) in master:
+            cell.source = solution_code(master[nbs.grade_id(cell)].source)
+    return nb
+
+
+def mutant_submission(
+    assignment: str, mutant_names: list[str], root: str | Path = REPO_ROOT
+) -> NotebookNode:
+    """The reference submission with the named mutants' cells swapped in."""
+    mutants, _ = load_catalogue(assignment, root)
+    by_name = {m.name: m for m in mutants}
+    unknown = [n for n in mutant_names if n not in by_name]
+    if unknown:
+        raise KeyError(f"unknown mutant(s) {unknown} for '{assignment}'")
+    chosen = [by_name[n] for n in mutant_names]
+    cells = [m.cell for m in chosen]
+    if len(set(cells)) != len(cells):
+        raise ValueError(f"mutants {mutant_names} replace the same cell twice")
+    nb = reference_submission(assignment, root)
+    index = {nbs.grade_id(c): c for c in nb.cells if nbs.grade_id(c)}
+    for m in chosen:
+        if m.cell not in index:
+            raise KeyError(f"mutant {m.name}: no cell '{m.cell}' in the release of '{assignment}'")
+        index[m.cell].source = m.code
+    return nb
+
+
+def sample_submission(
+    assignment: str, spec: list[str] | None, root: str | Path = REPO_ROOT
+) -> NotebookNode:
+    """The notebook of one ``SAMPLES`` entry (``None``: blank, ``[]``: reference)."""
+    if spec is None:
+        return blank_submission(assignment, root)
+    return mutant_submission(assignment, list(spec), root)
+
+
+# --------------------------------------------------------------------------- #
+# fast mutant checks
+# --------------------------------------------------------------------------- #
+def fast_grade(
+    assignment: str,
+    nb: NotebookNode,
+    root: str | Path = REPO_ROOT,
+    timeout: float = FAST_CELL_TIMEOUT,
+) -> dict[str, tuple[float | None, float]]:
+    """Score a submission with the fast path (needs ``build/course`` from a build).
+
+    The submission is prepared as for nbgrader (restored locked cells) and put
+    in grading form with the master's hidden tests, then run next to the
+    release's files.
+    """
+    layout = Layout(root)
+    release_dir = layout.course_release(assignment)
+    release = nbs.read_notebook(release_dir / f"{assignment}.ipynb")
+    master = nbs.read_notebook(layout.course_source(assignment) / f"{assignment}.ipynb")
+    ready = grading_form(prepare(nb, release).nb, release, master)
+    return grade_in_folder(ready, release_dir, timeout=timeout)
+
+
+def check_mutant(
+    assignment: str,
+    mutant: Mutant,
+    root: str | Path = REPO_ROOT,
+    timeout: float = FAST_CELL_TIMEOUT,
+) -> MutantResult:
+    """Grade one mutant with the fast path; it must lose points exactly in ``loses``."""
+    start = time.perf_counter()
+    nb = mutant_submission(assignment, [mutant.name], root)
+    scores = fast_grade(assignment, nb, root, timeout)
+    seconds = time.perf_counter() - start
+    got, top = by_exercise(scores, autograded_only=True)  # written answers wait for a human
+    problems = []
+    for ex in top:
+        if ex in mutant.loses and got[ex] >= top[ex]:
+            problems.append(f"{mutant.name} ({mutant.description}) keeps full marks in '{ex}'")
+        if ex not in mutant.loses and got[ex] < top[ex]:
+            problems.append(
+                f"{mutant.name} also loses points in '{ex}' ({got[ex]:g}/{top[ex]:g}): "
+                "exercises should be isolated"
+            )
+    for ex in mutant.loses:
+        if ex not in top:
+            problems.append(f"{mutant.name}: unknown exercise '{ex}' in loses")
+    return MutantResult(mutant, got, top, tuple(problems), seconds)
+
+
+def check_mutants(
+    assignment: str,
+    root: str | Path = REPO_ROOT,
+    timeout: float = FAST_CELL_TIMEOUT,
+    workers: int = 2,
+) -> list[MutantResult]:
+    """:func:`check_mutant` for the whole catalogue, ``workers`` kernels at a time."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    mutants, _ = load_catalogue(assignment, root)
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        return list(pool.map(lambda m: check_mutant(assignment, m, root, timeout), mutants))
+
+
+# --------------------------------------------------------------------------- #
+# sample submissions on disk
+# --------------------------------------------------------------------------- #
+#: Student ids of the malformed samples and of the LMS zip (see :func:`write_samples`).
+MALFORMED_IDS = (
+    "bad_json",
+    "empty_file",
+    "wrong_name",
+    "deleted_solution",
+    "duplicate_grade_id",
+    "deleted_test",
+    "duplicate_cell_id",
+)
+LMS_IDS = (
+    "lovelaceada_1001",
+    "turingalan_1002",
+    "hoppergrace_1003",
+    "lms_student_7",
+    "noetheremmy_1004",
+)
+
+
+def sample_student_ids(assignment: str, root: str | Path = REPO_ROOT) -> list[str]:
+    """Every student id :func:`write_samples` may use for ``assignment``."""
+    _, samples = load_catalogue(assignment, root)
+    return [*samples, *MALFORMED_IDS, *LMS_IDS]
+
+
+def write_samples(
+    assignment: str, out_dir: str | Path, root: str | Path = REPO_ROOT
+) -> list[Sample]:
+    """Write the ``SAMPLES`` notebooks, malformed submissions and an LMS-style zip.
+
+    Layout written::
+
+        <out>/folder/<student>/<a>.ipynb   SAMPLES + malformed ones (layout (b))
+        <out>/lms.zip                      Canvas-style names, __MACOSX junk, a _LATE_ tag
+
+    Malformed samples: invalid JSON, an empty file, a wrong file name, a
+    deleted solution cell, a duplicated grade id (all "failed to grade"), a
+    deleted test cell (restored, full marks) and a duplicated cell id
+    (deduplicated, full marks).
+
+    Returns:
+        One :class:`Sample` per written submission with its expected outcome.
+    """
+    out = Path(out_dir)
+    folder = out / "folder"
+    mutants, samples = load_catalogue(assignment, root)
+    by_name = {m.name: m for m in mutants}
+    name = f"{assignment}.ipynb"
+    written: list[Sample] = []
+
+    def put(sid: str, text: str, expect: str, *, filename: str = name, loses=(), reason="") -> None:
+        path = folder / sid / filename
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text, encoding="utf-8")
+        written.append(Sample(sid, path, expect, tuple(loses), reason))
+
+    for sid, spec in samples.items():
+        nb = sample_submission(assignment, spec, root)
+        if spec is None:
+            put(sid, nbs.dumps(nb), "zero")
+        elif not spec:
+            put(sid, nbs.dumps(nb), "full")
+        else:
+            loses = sorted({ex for n in spec for ex in by_name[n].loses})
+            put(sid, nbs.dumps(nb), "mutant", loses=loses)
+
+    ref = reference_submission(assignment, root)
+    ref_text = nbs.dumps(ref)
+    solutions = [c.grade_id for c in nbs.solution_cells(ref)]
+    tests = [c.grade_id for c in nbs.grade_cells(ref) if c.kind == "test"]
+    put("bad_json", ref_text[: len(ref_text) // 2], "failed", reason="not valid JSON")
+    put("empty_file", "", "failed", reason="empty file")
+    put(
+        "wrong_name",
+        ref_text,
+        "failed",
+        filename=f"{assignment}_final.ipynb",
+        reason="wrong file name",
+    )
+    if solutions:
+        nb = copy.deepcopy(ref)
+        nb.cells = [c for c in nb.cells if nbs.grade_id(c) != solutions[0]]
+        put("deleted_solution", nbs.dumps(nb), "failed", reason=f"'{solutions[0]}'")
+        nb = copy.deepcopy(ref)
+        dup = next(i for i, c in enumerate(nb.cells) if nbs.grade_id(c) == solutions[0])
+        extra = copy.deepcopy(nb.cells[dup])
+        extra["id"] = "copied-cell"
+        nb.cells.insert(dup + 1, extra)
+        put("duplicate_grade_id", nbs.dumps(nb), "failed", reason="duplicate grade_id")
+    if tests:
+        nb = copy.deepcopy(ref)
+        nb.cells = [c for c in nb.cells if nbs.grade_id(c) != tests[-1]]
+        put("deleted_test", nbs.dumps(nb), "full", reason=f"restored deleted cell(s) {tests[-1]}")
+    raw = json.loads(ref_text)  # edited as JSON: nbformat would repair duplicate ids on writing
+    if len(raw["cells"]) >= 2:
+        raw["cells"][1]["id"] = raw["cells"][0]["id"]
+        text = json.dumps(raw, indent=1, sort_keys=True, ensure_ascii=False) + "\n"
+        put("duplicate_cell_id", text, "full", reason="duplicate cell id")
+
+    written += _write_lms_zip(assignment, out / "lms.zip", samples, by_name, root)
+    return written
+
+
+def _write_lms_zip(
+    assignment: str, path: Path, samples: dict, by_name: dict[str, Mutant], root: str | Path
+) -> list[Sample]:
+    """A Canvas-style download: ``lastfirst[_LATE]_<userid>_<subid>_<file>`` entries."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    name = f"{assignment}.ipynb"
+    ref = nbs.dumps(reference_submission(assignment, root))
+    blank = nbs.dumps(blank_submission(assignment, root))
+    mutant_specs = [s for s in samples.values() if s]
+    entries = [
+        ("lovelaceada_1001_5001_" + name, ref, Sample("lovelaceada_1001", path, "full")),
+        (
+            "turingalan_LATE_1002_5002_" + name.replace(".ipynb", "-1.ipynb"),
+            blank,
+            Sample("turingalan_1002", path, "zero", reason="marked late"),
+        ),
+        (
+            f"hoppergrace_1003_5003_{assignment}_copy.ipynb",
+            ref,
+            Sample("hoppergrace_1003", path, "failed", reason="wrong file name"),
+        ),
+        ("lms_student_7/" + name, ref, Sample("lms_student_7", path, "full")),
+    ]
+    if mutant_specs:
+        spec = list(mutant_specs[0])
+        mnb = nbs.dumps(mutant_submission(assignment, spec, root))
+        loses = tuple(sorted({ex for n in spec for ex in by_name[n].loses}))
+        entries.append(
+            (
+                "noetheremmy_1004_5004_" + name,
+                mnb,
+                Sample("noetheremmy_1004", path, "mutant", loses=loses),
+            )
+        )
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for arcname, text, _ in entries:
+            zf.writestr(arcname, text)
+        zf.writestr("__MACOSX/._lovelaceada_1001_5001_" + name, b"\x00\x05\x16\x07junk")
+        zf.writestr(".DS_Store", b"junk")
+    return [s for _, _, s in entries]

@@ -1,0 +1,272 @@
+"""Notebooks as reviewable text: jupytext percent sources <-> ``.ipynb``.
+
+A master copy or lecture is a jupytext *percent* script; nbgrader metadata sits
+on the cell marker line as JSON::
+
+    # %% nbgrader={"grade": false, "grade_id": "double__solution", "locked": false,
+    #              "schema_version": 3, "solution": true, "task": false}
+    # %% [markdown] nbgrader={"grade": false, "grade_id": "double__intro", ...}
+
+(one line each in the file). :func:`read_source` turns such a script into a
+notebook that is *deterministic*: cell ids come from the ``grade_id`` (or are
+``cell-<index>``), jupytext-only cell metadata is dropped, notebook metadata is
+fixed to the ``python3`` kernelspec, and there are no outputs. Writing the same
+source twice therefore gives byte-identical ``.ipynb`` files, which is what the
+sync checks of ``assignments/`` and ``lectures/`` compare.
+
+Grade ids follow ``<exercise>__<kind>`` (double underscore); the exercise of a
+grade cell is the part before ``__`` (:func:`exercise_of`).
+"""
+
+from __future__ import annotations
+
+import copy
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import jupytext
+import nbformat
+from nbformat import NotebookNode
+
+#: Notebook metadata of every generated notebook (nothing else is kept).
+NOTEBOOK_METADATA = {
+    "kernelspec": {"display_name": "Python 3 (ipykernel)", "language": "python", "name": "python3"},
+    "language_info": {"name": "python"},
+}
+
+#: Cell metadata that only jupytext uses to lay out the text file.
+JUPYTEXT_CELL_KEYS = frozenset(
+    {"lines_to_next_cell", "lines_to_end_of_cell_marker", "cell_marker", "skipline", "noskipline"}
+)
+
+#: Cell metadata that Jupyter front ends add while editing (noise in a diff).
+VOLATILE_CELL_KEYS = frozenset({"collapsed", "scrolled", "trusted", "execution", "ExecuteTime"})
+
+_VALID_ID = re.compile(r"^[a-zA-Z0-9_-]{1,64}$")
+_SEPARATOR = "__"
+
+
+# --------------------------------------------------------------------------- #
+# conversion
+# --------------------------------------------------------------------------- #
+def source_to_notebook(text: str) -> NotebookNode:
+    """Parse a jupytext percent script into a clean, deterministic notebook.
+
+    Args:
+        text: the content of a ``# %%`` percent-format Python script.
+
+    Returns:
+        An nbformat 4.5 notebook without outputs, with deterministic cell ids,
+        nbgrader cell metadata preserved and notebook metadata fixed to
+        :data:`NOTEBOOK_METADATA`.
+    """
+    nb = jupytext.reads(text, fmt="py:percent")
+    return normalize(nb)
+
+
+def read_source(path: str | Path) -> NotebookNode:
+    """Read a jupytext percent script from ``path`` (see :func:`source_to_notebook`)."""
+    path = Path(path)
+    try:
+        return source_to_notebook(path.read_text(encoding="utf-8"))
+    except Exception as exc:  # jupytext errors rarely name the file
+        raise ValueError(f"cannot convert {path} from jupytext percent format: {exc}") from exc
+
+
+def notebook_to_source(nb: NotebookNode) -> str:
+    """Write a notebook as a jupytext percent script (no YAML header).
+
+    Round trip: ``normalize(source_to_notebook(notebook_to_source(nb)))`` equals
+    ``normalize(nb)``; nbgrader metadata stays on the ``# %%`` lines.
+    """
+    nb = normalize(nb)
+    nb.metadata["jupytext"] = {"notebook_metadata_filter": "-all"}
+    return jupytext.writes(nb, fmt="py:percent")
+
+
+def normalize(nb: NotebookNode) -> NotebookNode:
+    """Return a copy of ``nb`` in the canonical committed form.
+
+    Fixed notebook metadata, no outputs or execution counts, no jupytext or
+    front-end cell metadata, nbformat 4.5 and deterministic cell ids.
+    """
+    nb = copy.deepcopy(nb)
+    nb.nbformat, nb.nbformat_minor = 4, 5
+    nb.metadata = nbformat.from_dict(copy.deepcopy(NOTEBOOK_METADATA))
+    for cell in nb.cells:
+        for key in JUPYTEXT_CELL_KEYS | VOLATILE_CELL_KEYS:
+            cell.metadata.pop(key, None)
+        if cell.cell_type == "code":
+            cell.outputs = []
+            cell.execution_count = None
+        else:
+            cell.pop("outputs", None)
+            cell.pop("execution_count", None)
+    assign_ids(nb)
+    return nb
+
+
+def assign_ids(nb: NotebookNode) -> NotebookNode:
+    """Give every cell a deterministic, unique id (in place; also returned).
+
+    The id of an nbgrader cell is its ``grade_id`` (when that is a valid cell
+    id), of any other cell ``cell-<index>``; clashes get a ``-<k>`` suffix.
+    """
+    used: set[str] = set()
+    for index, cell in enumerate(nb.cells):
+        gid = grade_id(cell)
+        base = gid if gid and _VALID_ID.match(gid) else f"cell-{index}"
+        new, k = base, 1
+        while new in used:
+            k += 1
+            new = f"{base[:60]}-{k}"
+        used.add(new)
+        cell["id"] = new
+    return nb
+
+
+def dumps(nb: NotebookNode) -> str:
+    """Serialise a notebook exactly as it is committed (nbformat JSON + newline)."""
+    text = nbformat.writes(nb, version=4)
+    return text if text.endswith("\n") else text + "\n"
+
+
+def write_notebook(nb: NotebookNode, path: str | Path) -> Path:
+    """Write ``nb`` to ``path`` with :func:`dumps` (creating parent folders)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(dumps(nb), encoding="utf-8")
+    return path
+
+
+def read_notebook(path: str | Path) -> NotebookNode:
+    """Read an ``.ipynb`` file as nbformat v4."""
+    return nbformat.read(str(path), as_version=4)
+
+
+def strip_outputs(nb: NotebookNode) -> NotebookNode:
+    """Return a copy of ``nb`` without outputs and execution counts."""
+    nb = copy.deepcopy(nb)
+    for cell in nb.cells:
+        if cell.cell_type == "code":
+            cell.outputs = []
+            cell.execution_count = None
+    return nb
+
+
+def first_difference(expected: NotebookNode, actual: NotebookNode) -> str:
+    """Describe where two notebooks first differ (for sync-check messages)."""
+    if len(expected.cells) != len(actual.cells):
+        head = f"{len(expected.cells)} cells expected, {len(actual.cells)} found; "
+    else:
+        head = ""
+    for index, (a, b) in enumerate(zip(expected.cells, actual.cells, strict=False)):
+        if a != b:
+            name = grade_id(a) or a.get("id", "?")
+            fields = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+            return f"{head}first difference in cell {index} ({name}): field(s) {', '.join(fields)}"
+    if head:
+        return head.rstrip("; ")
+    if expected.metadata != actual.metadata:
+        return "notebook metadata differs"
+    return "notebooks differ only in formatting (nbformat version or JSON layout)"
+
+
+# --------------------------------------------------------------------------- #
+# nbgrader cells
+# --------------------------------------------------------------------------- #
+@dataclass(frozen=True)
+class GradeCell:
+    """An nbgrader cell that carries a grade or an answer.
+
+    ``kind`` is ``"test"`` (autograded test cell), ``"answer"`` (autograded
+    solution cell, scored through its tests), ``"manual"`` (manually graded
+    answer, a grade *and* solution cell) or ``"task"``.
+    """
+
+    grade_id: str
+    index: int
+    kind: str
+    points: float
+    locked: bool
+
+    @property
+    def exercise(self) -> str:
+        return exercise_of(self.grade_id)
+
+    @property
+    def graded(self) -> bool:
+        """Whether the cell carries points in the gradebook."""
+        return self.kind in {"test", "manual", "task"}
+
+
+def nbgrader_meta(cell: NotebookNode) -> dict:
+    """The ``nbgrader`` metadata of a cell (empty dict if none)."""
+    return cell.get("metadata", {}).get("nbgrader", {}) or {}
+
+
+def grade_id(cell: NotebookNode) -> str | None:
+    """The ``grade_id`` of an nbgrader cell, else ``None``."""
+    return nbgrader_meta(cell).get("grade_id")
+
+
+def exercise_of(gid: str) -> str:
+    """Exercise name of a grade id: ``"value_iteration__hidden" -> "value_iteration"``."""
+    return gid.split(_SEPARATOR, 1)[0]
+
+
+def cell_kind(cell: NotebookNode) -> str | None:
+    """``"test"``, ``"answer"``, ``"manual"``, ``"task"``, ``"locked"`` or ``None``."""
+    meta = nbgrader_meta(cell)
+    if not meta.get("grade_id"):
+        return None
+    if meta.get("task"):
+        return "task"
+    if meta.get("grade") and meta.get("solution"):
+        return "manual"
+    if meta.get("grade"):
+        return "test"
+    if meta.get("solution"):
+        return "answer"
+    if meta.get("locked"):
+        return "locked"
+    return None
+
+
+def nbgrader_cells(nb: NotebookNode) -> list[GradeCell]:
+    """All nbgrader cells that are graded or answered, in notebook order."""
+    out = []
+    for index, cell in enumerate(nb.cells):
+        kind = cell_kind(cell)
+        if kind in {"test", "answer", "manual", "task"}:
+            meta = nbgrader_meta(cell)
+            points = float(meta.get("points", 0) or 0) if kind != "answer" else 0.0
+            out.append(GradeCell(meta["grade_id"], index, kind, points, bool(meta.get("locked"))))
+    return out
+
+
+def grade_cells(nb: NotebookNode) -> list[GradeCell]:
+    """The cells that carry points (tests, manual answers, tasks), in order."""
+    return [c for c in nbgrader_cells(nb) if c.graded]
+
+
+def solution_cells(nb: NotebookNode) -> list[GradeCell]:
+    """The cells a student must fill in (autograded or manual answers)."""
+    return [c for c in nbgrader_cells(nb) if c.kind in {"answer", "manual"}]
+
+
+def exercises(nb: NotebookNode) -> list[str]:
+    """Exercise names in notebook order (from the grade cells' ids)."""
+    seen: dict[str, None] = {}
+    for c in nbgrader_cells(nb):
+        seen.setdefault(c.exercise, None)
+    return list(seen)
+
+
+def max_points(nb: NotebookNode) -> dict[str, float]:
+    """Maximum points per exercise (sum over its grade cells)."""
+    out: dict[str, float] = {e: 0.0 for e in exercises(nb)}
+    for c in grade_cells(nb):
+        out[c.exercise] += c.points
+    return out

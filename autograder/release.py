@@ -1,0 +1,291 @@
+"""Build the student release and the lecture notebooks; check them in sync.
+
+``build_release(a)``::
+
+    solutions/<a>/<a>.py  --jupytext-->  build/course/source/<a>/<a>.ipynb (+ files/)
+                          --nbgrader generate_assignment --force-->  build/course/release/<a>/
+                          --compare or copy-->  assignments/<a>/
+
+Only the generated notebook and the contents of ``solutions/<a>/files/`` go
+into nbgrader's ``source/<a>/`` folder (nbgrader ships every other file found
+there, solutions and all). The files are placed next to the notebook, so a
+notebook opens ``numbers.txt``, not ``files/numbers.txt``.
+
+``build_lectures()`` writes ``lectures/<name>.ipynb`` (no outputs) from
+``lectures/<name>.py``. With ``check=True`` both only compare and raise
+:class:`SyncError` naming the file and the first differing cell.
+"""
+
+from __future__ import annotations
+
+import filecmp
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from nbformat import NotebookNode
+
+from autograder import notebooks as nbs
+from autograder.feedback import BEGIN_HIDDEN
+from autograder.nbgrader_config import nbgrader_api
+from autograder.paths import REPO_ROOT, Layout, discover_lectures
+
+
+class SyncError(RuntimeError):
+    """A generated, committed file differs from what its source gives."""
+
+
+class ReleaseError(RuntimeError):
+    """The master copy is malformed or nbgrader could not generate the release."""
+
+
+# --------------------------------------------------------------------------- #
+# master copy -> nbgrader source
+# --------------------------------------------------------------------------- #
+def check_master(nb: NotebookNode, name: str = "master copy") -> None:
+    """Check the conventions the pipeline relies on; raise :class:`ReleaseError`.
+
+    * every grade id is unique;
+    * every graded or answer cell's grade id is ``<exercise>__<kind>``;
+    * every grade cell has ``points``;
+    * hidden-test markers only appear in grade cells;
+    * a solution cell of the master copy is not locked.
+    """
+    problems = []
+    seen: dict[str, int] = {}
+    for index, cell in enumerate(nb.cells):
+        meta = nbs.nbgrader_meta(cell)
+        gid = meta.get("grade_id")
+        if gid is None:
+            if meta:
+                problems.append(f"cell {index}: nbgrader metadata without grade_id")
+            if BEGIN_HIDDEN in cell.source:
+                problems.append(f"cell {index}: hidden tests in a cell that is not a grade cell")
+            continue
+        if gid in seen:
+            problems.append(f"cell {index}: grade_id '{gid}' already used by cell {seen[gid]}")
+        seen[gid] = index
+        kind = nbs.cell_kind(cell)
+        if kind in {"test", "answer", "manual", "task"} and "__" not in gid:
+            problems.append(f"cell {index}: grade_id '{gid}' is not '<exercise>__<kind>'")
+        if meta.get("grade") and "points" not in meta:
+            problems.append(f"cell {index} ({gid}): grade cell without 'points'")
+        if BEGIN_HIDDEN in cell.source and not meta.get("grade"):
+            problems.append(
+                f"cell {index} ({gid}): hidden tests in a cell that is not a grade cell"
+            )
+        if meta.get("solution") and meta.get("locked"):
+            problems.append(f"cell {index} ({gid}): a solution cell must not be locked")
+    if problems:
+        raise ReleaseError(f"{name}: " + "; ".join(problems))
+
+
+def build_source(assignment: str, root: str | Path = REPO_ROOT) -> Path:
+    """Write ``build/course/source/<a>/`` from the master copy; return the notebook path."""
+    layout = Layout(root)
+    master = layout.master(assignment)
+    if not master.is_file():
+        raise ReleaseError(f"no master copy {master}")
+    nb = nbs.read_source(master)
+    check_master(nb, str(master.relative_to(layout.root)))
+    source_dir = layout.course_source(assignment)
+    if source_dir.exists():
+        shutil.rmtree(source_dir)
+    source_dir.mkdir(parents=True)
+    if layout.files(assignment).is_dir():
+        shutil.copytree(layout.files(assignment), source_dir, dirs_exist_ok=True)
+    return nbs.write_notebook(nb, source_dir / f"{assignment}.ipynb")
+
+
+def generate_release(assignment: str, root: str | Path = REPO_ROOT) -> Path:
+    """Run ``nbgrader generate_assignment --force`` on the built source.
+
+    Returns:
+        The release folder ``build/course/release/<a>/``.
+    """
+    layout = Layout(root)
+    with nbgrader_api(layout.course) as api:
+        result = api.generate_assignment(assignment, force=True, create=True)
+    if not result["success"]:
+        log = result.get("log", "") + result.get("error", "")
+        hint = ""
+        if "there are submissions associated" in log:
+            hint = (
+                " (the gradebook holds submissions of this assignment and the master copy's "
+                "nbgrader cells changed: remove them first, e.g. delete build/course/gradebook.db "
+                "if it only holds test or sample grades)"
+            )
+        raise ReleaseError(
+            f"nbgrader generate_assignment failed for '{assignment}'{hint}:\n{_tail(log)}"
+        )
+    return layout.course_release(assignment)
+
+
+def _tail(log: str, lines: int = 12) -> str:
+    return "\n".join(log.strip().splitlines()[-lines:])
+
+
+# --------------------------------------------------------------------------- #
+# release -> assignments/ (write or check)
+# --------------------------------------------------------------------------- #
+def _release_files(folder: Path) -> dict[str, Path]:
+    return {
+        p.relative_to(folder).as_posix(): p
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and ".ipynb_checkpoints" not in p.parts
+    }
+
+
+def build_release(assignment: str, check: bool = False, root: str | Path = REPO_ROOT) -> Path:
+    """Generate the student release of ``assignment`` and write or check ``assignments/<a>/``.
+
+    Args:
+        assignment: name of ``solutions/<a>/``.
+        check: only compare with the committed ``assignments/<a>/``.
+        root: repository root (a temporary copy in tests).
+
+    Returns:
+        The committed release notebook path ``assignments/<a>/<a>.ipynb``.
+
+    Raises:
+        ReleaseError: malformed master copy or nbgrader failure.
+        SyncError: (``check=True``) the committed release is missing or differs;
+            the message names the file and the first differing cell.
+    """
+    layout = Layout(root)
+    build_source(assignment, root)
+    release_dir = generate_release(assignment, root)
+    notebook = f"{assignment}.ipynb"
+    fresh = {notebook: nbs.dumps(nbs.read_notebook(release_dir / notebook))}
+    extra = {k: p for k, p in _release_files(release_dir).items() if k != notebook}
+    target = layout.assignments / assignment
+    if check:
+        _check_release(target, fresh[notebook], extra, layout)
+        return layout.release(assignment)
+    if target.exists():
+        shutil.rmtree(target)
+    target.mkdir(parents=True)
+    (target / notebook).write_text(fresh[notebook], encoding="utf-8")
+    for rel, src in extra.items():
+        (target / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(src, target / rel)
+    return layout.release(assignment)
+
+
+def _check_release(target: Path, text: str, extra: dict[str, Path], layout: Layout) -> None:
+    name = target.name
+    nb_path = target / f"{name}.ipynb"
+    shown = nb_path.relative_to(layout.root)
+    fix = "run `course-kit build` and commit the result; never edit it by hand"
+    if not nb_path.is_file():
+        raise SyncError(f"{shown} is missing ({fix})")
+    committed = nb_path.read_text(encoding="utf-8")
+    if committed != text:
+        where = _describe(committed, text)
+        raise SyncError(f"{shown} is out of sync with solutions/{name}/{name}.py: {where} ({fix})")
+    committed_files = {k for k in _release_files(target) if k != f"{name}.ipynb"}
+    missing = sorted(set(extra) - committed_files)
+    stale = sorted(committed_files - set(extra))
+    differ = sorted(
+        k
+        for k in set(extra) & committed_files
+        if not filecmp.cmp(extra[k], target / k, shallow=False)
+    )
+    if missing or stale or differ:
+        parts = [
+            f"{label}: {', '.join(items)}"
+            for label, items in (
+                ("missing", missing),
+                ("not in solutions/files", stale),
+                ("differ", differ),
+            )
+            if items
+        ]
+        raise SyncError(
+            f"{target.relative_to(layout.root)}/ files out of sync ({'; '.join(parts)}; {fix})"
+        )
+
+
+def _describe(committed: str, expected: str) -> str:
+    import nbformat
+
+    try:
+        actual = nbformat.reads(committed, as_version=4)
+    except Exception as exc:  # noqa: BLE001  (any unreadable file is simply "differs")
+        return f"the committed file is not a readable notebook ({exc})"
+    return nbs.first_difference(nbformat.reads(expected, as_version=4), actual)
+
+
+# --------------------------------------------------------------------------- #
+# lectures
+# --------------------------------------------------------------------------- #
+def build_lectures(check: bool = False, root: str | Path = REPO_ROOT) -> list[Path]:
+    """Write (or, with ``check``, compare) ``lectures/<name>.ipynb`` from ``lectures/<name>.py``.
+
+    Raises:
+        SyncError: (``check=True``) a generated lecture is missing or differs,
+            or a committed ``.ipynb`` has no ``.py`` source.
+    """
+    layout = Layout(root)
+    written = []
+    problems = []
+    sources = discover_lectures(root)
+    for src in sources:
+        target = src.with_suffix(".ipynb")
+        text = nbs.dumps(nbs.read_source(src))
+        shown = target.relative_to(layout.root)
+        if check:
+            if not target.is_file():
+                problems.append(f"{shown} is missing")
+            elif target.read_text(encoding="utf-8") != text:
+                problems.append(
+                    f"{shown} is out of sync with {src.name}: "
+                    f"{_describe(target.read_text(encoding='utf-8'), text)}"
+                )
+        else:
+            target.write_text(text, encoding="utf-8")
+        written.append(target)
+    orphans = (
+        sorted(set(layout.lectures.glob("*.ipynb")) - {s.with_suffix(".ipynb") for s in sources})
+        if layout.lectures.is_dir()
+        else []
+    )
+    problems += [
+        f"{p.relative_to(layout.root)} has no jupytext source {p.with_suffix('.py').name}"
+        for p in orphans
+    ]
+    if problems:
+        raise SyncError("; ".join(problems) + " (run `course-kit build` and commit the result)")
+    return written
+
+
+# --------------------------------------------------------------------------- #
+# nbgrader validate
+# --------------------------------------------------------------------------- #
+def nbgrader_validate(notebook: str | Path, invert: bool = False) -> tuple[bool, str]:
+    """Run ``nbgrader validate [--invert]`` on a notebook, in its folder.
+
+    Returns:
+        ``(ok, output)``: for the master copy ``ok`` means every test passes;
+        with ``invert`` (the release) it means no test passes.
+    """
+    notebook = Path(notebook).resolve()
+    cmd = [
+        sys.executable,
+        "-m",
+        "nbgrader",
+        "validate",
+        notebook.name,
+        "--KernelManager.transport_encryption=auto",
+    ]
+    if invert:
+        cmd.append("--invert")
+    proc = subprocess.run(cmd, cwd=notebook.parent, capture_output=True, text=True, check=False)
+    out = proc.stdout + proc.stderr
+    good = (
+        "Success! The notebook does not pass any tests."
+        if invert
+        else "Success! Your notebook passes all the tests."
+    )
+    return proc.returncode == 0 and good in out, out
