@@ -34,10 +34,12 @@ import contextlib
 import hashlib
 import io
 import os
+import signal
 import sys
 import tempfile
+import threading
+import time
 import traceback
-import types
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -51,6 +53,7 @@ __all__ = [
     "GradingFailure",
     "ReferenceDisabled",
     "Report",
+    "array_message",
     "bellman_optimality_message",
     "cases",
     "compare",
@@ -61,7 +64,10 @@ __all__ = [
     "random_policy",
     "reference_disabled",
     "require",
+    "require_attempted",
     "seeds",
+    "time_limit",
+    "unpack",
 ]
 
 
@@ -77,6 +83,21 @@ def require(message: str | None) -> None:
     """Raise :class:`GradingFailure` with ``message`` unless it is ``None``."""
     if message is not None:
         raise GradingFailure(message)
+
+
+def require_attempted(answer) -> None:
+    """Fail if ``answer`` is still the release's stub (a body that only raises NotImplementedError).
+
+    Hidden-test cells call this in a visible line, so that the student copy,
+    unanswered, fails every test cell (``nbgrader validate --invert``) and the
+    student sees a plain "not implemented yet" instead of a list of failures.
+    An undefined answer fails here with ``NameError`` before this is called.
+    """
+    code = getattr(answer, "__code__", None)
+    if code is not None and set(code.co_names) <= {"NotImplementedError"} \
+            and "NotImplementedError" in code.co_names:
+        raise GradingFailure(f"{answer.__name__} is not implemented yet "
+                             "(it still raises NotImplementedError)")
 
 
 # --------------------------------------------------------------------------- #
@@ -175,6 +196,40 @@ def compare(actual, expected, name: str, *, atol: float = 1e-6, rtol: float = 1e
            f"(yours {arr[idx]:.6g}, expected {expected[idx]:.6g}); {int(bad.sum())} of "
            f"{bad.size} entries are off")
     return f"{msg}. {hint}" if hint else msg
+
+
+def unpack(out, exercise: str, names: Sequence[str]) -> tuple:
+    """Return ``out`` if it is a tuple of ``len(names)`` values, else fail saying what came back.
+
+    ``V, pi = unpack(report.call(value_iteration, P, R, gamma), "value_iteration", ("V", "pi"))``
+    turns "cannot unpack" errors into "value_iteration should return a tuple (V, pi);
+    it returned a ndarray".
+    """
+    if isinstance(out, tuple) and len(out) == len(names):
+        return out
+    want = "(" + ", ".join(names) + ")"
+    got = f"a tuple of {len(out)} values" if isinstance(out, tuple) else f"a {type(out).__name__}"
+    raise GradingFailure(f"{exercise} should return a tuple {want}; it returned {got}")
+
+
+def array_message(value, name: str, shape: Sequence[int]) -> str | None:
+    """``None`` if ``value`` is a finite numeric array of ``shape``, else what is wrong.
+
+    Checking this first keeps later property checks (residuals, sums) from
+    tripping over inf/NaN.
+    """
+    if not isinstance(value, np.ndarray):
+        return f"{name} should be a numpy array of shape {tuple(shape)}; got {type(value).__name__}"
+    if value.shape != tuple(shape):
+        return f"{name} has shape {value.shape}; expected {tuple(shape)}"
+    if not (np.issubdtype(value.dtype, np.number) or value.dtype == bool):
+        return f"{name} should hold numbers; got dtype {value.dtype}"
+    finite = np.isfinite(value)
+    if not finite.all():
+        where = tuple(int(i) for i in np.argwhere(~finite)[0])
+        return (f"{name} contains inf or NaN (first at index {where}): look for an overflow "
+                "(exp of a large number) or a division by zero")
+    return None
 
 
 def distribution_message(p, name: str, axis: int = -1, atol: float = 1e-6) -> str | None:
@@ -296,6 +351,38 @@ def captured_stderr() -> Iterator[io.StringIO]:
 
 
 # --------------------------------------------------------------------------- #
+# Time limits                                                                 #
+# --------------------------------------------------------------------------- #
+class _TimeUp(BaseException):
+    """Raised by the alarm; a BaseException so a student's ``except Exception`` can't eat it."""
+
+
+@contextlib.contextmanager
+def time_limit(seconds: float | None) -> Iterator[None]:
+    """Raise :class:`_TimeUp` in the block after ``seconds`` (Unix main thread; else no limit).
+
+    Uses ``SIGALRM``: pure-Python loops are interrupted at once, a single long
+    numpy call when it returns. nbgrader's cell timeout stays the last resort.
+    """
+    usable = (seconds is not None and hasattr(signal, "setitimer")
+              and threading.current_thread() is threading.main_thread())
+    if not usable:
+        yield
+        return
+
+    def _expired(signum, frame):
+        raise _TimeUp
+
+    previous = signal.signal(signal.SIGALRM, _expired)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+# --------------------------------------------------------------------------- #
 # The report: cases, partial credit, messages                                 #
 # --------------------------------------------------------------------------- #
 @dataclass
@@ -308,36 +395,56 @@ class Report:
         disable: course_lib functions that compute this exercise's answer;
             they are switched off while the student's code runs.
         title: what the cell checks, printed first.
+        call_timeout: seconds one call of the student's function may take.
+        budget: seconds all calls of this cell may take together; later cases
+            fail with a message once it is used up (grading stays within the
+            kit's 90 s per submission).
     """
 
     exercise: str
     points: float
     disable: Sequence[Callable] = ()
     title: str = ""
+    call_timeout: float = 10.0
+    budget: float = 40.0
     passed: list[str] = field(default_factory=list)
     failed: list[tuple[str, str]] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     delegated: str | None = None
+    elapsed: float = 0.0
 
     @contextlib.contextmanager
     def case(self, label: str) -> Iterator[None]:
-        """One graded case; a :class:`GradingFailure` inside it fails only this case."""
+        """One graded case; any failure inside it fails only this case.
+
+        A :class:`GradingFailure` carries the message. Any other exception was
+        raised by the test code on a result it could not handle (say, an index
+        into an array of the wrong shape) and is reported as such.
+        """
         try:
             yield
         except GradingFailure as failure:
             self.failed.append((label, str(failure)))
+        except Exception as exc:
+            self.failed.append((label, f"your result could not be checked: "
+                                       f"{type(exc).__name__}: {exc}"))
         else:
             self.passed.append(label)
 
     def call(self, fn: Callable, *args, substitute: dict[str, Callable] | None = None,
-             **kwargs):
+             check_inputs: bool = False, **kwargs):
         """Call the student's ``fn`` safely and return its result.
 
         ``substitute`` maps names in the student's notebook (``fn.__globals__``)
         to reference implementations used during the call, so that this
         exercise is graded with correct versions of the earlier ones.
-        Exceptions become a :class:`GradingFailure` that names them.
+        ``fn`` gets copies of the array arguments; with ``check_inputs=True`` the
+        case fails if ``fn`` changed them. Exceptions, and calls longer than
+        ``call_timeout``, become a :class:`GradingFailure` that says so.
         """
+        if self.elapsed > self.budget:
+            raise GradingFailure(f"not run: the {self.budget:g} s time budget of this test cell "
+                                 "is used up (is your function very slow?)")
         if not callable(fn):
             raise GradingFailure(f"{self.exercise} is not a function (got {type(fn).__name__})")
         copied = _is_copy_of(fn, self.disable)
@@ -346,12 +453,16 @@ class Report:
             raise GradingFailure(f"{self.exercise} is the reference solution itself")
         namespace = getattr(fn, "__globals__", {})
         originals = {name: namespace.get(name, _MISSING) for name in (substitute or {})}
-        args = _copy_arrays(args)
-        kwargs = _copy_arrays(kwargs)
+        call_args, call_kwargs = _copy_arrays(args), _copy_arrays(kwargs)
+        start = time.perf_counter()
         try:
             namespace.update(substitute or {})
-            with captured_stderr() as err, reference_disabled(self.disable):
-                result = fn(*args, **kwargs)
+            with captured_stderr() as err, reference_disabled(self.disable), \
+                    time_limit(self.call_timeout):
+                result = fn(*call_args, **call_kwargs)
+        except _TimeUp:
+            raise GradingFailure(f"{self.exercise} took longer than {self.call_timeout:g} s "
+                                 "on this case and was stopped: an endless loop?") from None
         except ReferenceDisabled as exc:
             self.delegated = str(exc)
             raise GradingFailure(f"{self.exercise} calls {exc}") from None
@@ -360,11 +471,14 @@ class Report:
         except Exception as exc:  # the student's bug, reported, never fatal
             raise GradingFailure(f"{self.exercise} raised {_describe(exc)}") from None
         finally:
+            self.elapsed += time.perf_counter() - start
             for name, value in originals.items():
                 if value is _MISSING:
                     namespace.pop(name, None)
                 else:
                     namespace[name] = value
+        if check_inputs:
+            _require_unchanged(self.exercise, (args, kwargs), (call_args, call_kwargs))
         text = err.getvalue().strip()
         if text:
             first = text.splitlines()[0][:200]
@@ -426,6 +540,20 @@ def _copy_arrays(obj):
     return obj
 
 
+def _require_unchanged(exercise: str, before, after) -> None:
+    """Fail if an array argument differs after the call (the student mutated it)."""
+    if isinstance(before, np.ndarray | list | tuple) and not isinstance(before, np.ndarray):
+        for b, a in zip(before, after, strict=True):
+            _require_unchanged(exercise, b, a)
+    elif isinstance(before, dict):
+        for key in before:
+            _require_unchanged(exercise, before[key], after[key])
+    elif isinstance(before, np.ndarray) and not np.array_equal(before, after, equal_nan=True):
+        raise GradingFailure(f"{exercise} changed one of its input arrays (shape "
+                             f"{before.shape}); functions must not modify their arguments: "
+                             "work on a copy")
+
+
 def _describe(exc: BaseException) -> str:
     """``ValueError: message (line 12 in value_iteration)`` for the student's frame."""
     frames = traceback.extract_tb(exc.__traceback__)
@@ -435,10 +563,3 @@ def _describe(exc: BaseException) -> str:
             where = f" (line {frame.lineno} in {frame.name}: `{(frame.line or '').strip()}`)"
             break
     return f"{type(exc).__name__}: {exc}{where}"
-
-
-def make_function(code: str, name: str, namespace: dict | None = None) -> types.FunctionType:
-    """Define function ``name`` from source ``code`` in a fresh namespace (tests use this)."""
-    ns: dict = {"__name__": "__student__", **(namespace or {})}
-    exec(compile(code, f"<{name}>", "exec"), ns)
-    return ns[name]

@@ -152,3 +152,67 @@ def test_random_mdp_is_seeded_and_valid():
     assert a.terminal[-2:].all() and (a.rho0[a.terminal] == 0).all()
     sparse = grading.random_mdp(7, sparse=True)
     np.testing.assert_array_equal(sparse.dense_P(), grading.random_mdp(7).P)
+
+
+def test_require_attempted_recognises_the_release_stub_only():
+    def stub(P, R, gamma):
+        """Docstring kept by the release."""
+        # YOUR CODE HERE
+        raise NotImplementedError()
+
+    def answered(P, R, gamma):
+        return P
+
+    def answered_with_leftover_raise(P, R, gamma):
+        return np.zeros(3)
+        raise NotImplementedError()
+
+    with pytest.raises(grading.GradingFailure, match="stub is not implemented yet"):
+        grading.require_attempted(stub)
+    for fn in (answered, answered_with_leftover_raise, "b", 3):
+        grading.require_attempted(fn)
+
+
+def test_checking_inputs_catches_a_function_that_mutates_them():
+    M = grading.random_mdp(0)
+
+    def mutating(P, R, gamma):
+        R += 1.0
+        return R.max(axis=1), None
+
+    report = grading.Report("value_iteration", 1)
+    with report.case("mutation"):
+        report.call(mutating, np.array(M.P), np.array(M.R), 0.9, check_inputs=True)
+    assert "changed one of its input arrays" in report.failed[0][1]
+    with report.case("no check"):
+        report.call(mutating, np.array(M.P), np.array(M.R), 0.9)
+    assert report.passed == ["no check"]
+
+
+def test_endless_loops_are_stopped_and_budget_is_enforced():
+    def endless(*args):
+        while True:
+            try:
+                pass
+            except Exception:  # a student's blanket except cannot swallow the alarm
+                pass
+
+    report = grading.Report("value_iteration", 1, call_timeout=0.2, budget=0.3)
+    with report.case("first"):
+        report.call(endless)
+    assert "longer than 0.2 s" in report.failed[0][1]
+    with report.case("second"):
+        report.call(endless)
+    with report.case("third"):
+        report.call(lambda: 1)
+    assert "time budget" in report.failed[2][1]
+
+
+def test_errors_in_checking_code_fail_only_the_case():
+    report = grading.Report("f", 2)
+    with report.case("bad shape"):
+        np.zeros(2)[5]
+    with report.case("fine"):
+        pass
+    assert report.score() == 1.0
+    assert "could not be checked: IndexError" in report.failed[0][1]

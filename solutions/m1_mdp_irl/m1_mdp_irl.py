@@ -1,0 +1,1432 @@
+# ---
+# jupyter:
+#   kernelspec: {display_name: Python 3, language: python, name: python3}
+#   jupytext: {formats: "py:percent"}
+# ---
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "assignment__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# # Assignment M1 — MDPs, Max-Margin IRL and Maximum-Entropy IRL
+#
+# *Reward and Constraint Learning: Foundations for Human-AI Alignment*, session 1.
+#
+# You will build the pieces of the M1 lecture one function at a time: turn
+# gymnasium's FrozenLake into arrays, plan in it (value iteration, policy
+# evaluation, occupancy measures), and then go the other way — from
+# demonstrations back to a reward, first with Max-Margin IRL and then with
+# Maximum-Entropy IRL.
+#
+# **How this notebook works**
+#
+# * Fill in every cell that says `YOUR CODE HERE` (delete the `raise NotImplementedError()` line).
+#   Keep the function names and signatures exactly as given.
+# * Run the **visible test** cell under each exercise. It checks the contract
+#   (shapes, types) and a few properties on a small instance and tells you
+#   *what* is wrong. More (hidden) tests with the remaining points run when
+#   your work is graded: random seeded MDPs, edge cases and a comparison with
+#   the course reference.
+# * **Exercises are graded independently.** When exercise 6 or 9 is graded,
+#   your functions from the exercises it builds on (2 and 4, or 7 and 8) are
+#   replaced by the course's reference versions, so a mistake costs points only once.
+# * **Don't import the answer.** While an exercise is graded, the `course_lib`
+#   function that computes the same thing is switched off; a function that
+#   merely calls it gets 0 points for that exercise. Each exercise says which
+#   helpers you may use.
+# * Warnings or messages your code prints never cost points.
+# * Array conventions (the same in the lecture and in `course_lib`):
+#   `P[s, a, s']` of shape `(S, A, S)`, `R[s, a]` `(S, A)`, `pi[s, a]` `(S, A)`
+#   with rows summing to one, time-varying `pi[t, s, a]` `(T, S, A)`,
+#   `phi[s, a, k]` `(S, A, K)`, `rho0[s]` `(S,)`, all `float64`;
+#   trajectories are integer arrays `states[n, t]`, `actions[n, t]` of shape `(N, T)`.
+#   Terminal states are absorbing (`P[s, a, s] = 1`) with zero reward.
+# * Equation numbers such as (1.2) refer to the M1 lecture notebook.
+#
+# | # | function | lecture | difficulty | time | points |
+# |---|---|---|---|---|---|
+# | 1 | `frozen_lake_mdp` | conventions | ★ | 20 min | 10 |
+# | 2 | `value_iteration` | (1.2) | ★ | 15 min | 10 |
+# | 3 | `policy_evaluation` | (1.3) | ★ | 15 min | 10 |
+# | 4 | `occupancy_measure` | (1.5) | ★★ | 20 min | 10 |
+# | 5 | `feature_expectations` | (3.2) | ★ | 10 min | 6 |
+# | 6 | `max_margin_irl` | (3.3), (3.4) | ★★★ | 40 min | 12 |
+# | 7 | `soft_value_iteration` | (4.3), (4.4) | ★★ | 30 min | 12 |
+# | 8 | `state_action_visitation` | (4.5), (1.6) | ★★ | 25 min | 12 |
+# | 9 | `maxent_irl` | (4.2), (5.1) | ★★★ | 35 min | 14 |
+# | Q1 | potential-based shaping | (2.2) | ★ | 5 min | 2 |
+# | Q2 | occupancy measures | (1.5) | ★ | 5 min | 2 |
+#
+# The whole notebook runs in well under a minute; if one of your functions
+# takes longer than a few seconds on these tiny problems, something loops
+# too often.
+
+# %% nbgrader={"grade": false, "grade_id": "assignment__setup", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# Setup: libraries and the course library (run this cell first).
+import cvxpy as cp
+import gymnasium as gym
+import numpy as np
+from scipy.special import logsumexp
+
+from course_lib import feature_matching, frozen_lake, grading, max_margin, maxent, mdp
+
+LEFT, DOWN, RIGHT, UP = 0, 1, 2, 3  # FrozenLake's action indices
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "frozen_lake_mdp__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 1 — FrozenLake as arrays: `frozen_lake_mdp` ★ (about 20 min, 10 points)
+#
+# Gymnasium's `FrozenLake-v1` keeps its dynamics in a dictionary,
+# `env.unwrapped.P[s][a]`, a list of tuples `(prob, next_state, reward, terminated)`.
+# Turn that table into the kit's arrays:
+#
+# * `P` of shape `(S, A, S)` with `P[s, a, s'] = Pr(s' | s, a)`;
+# * `R` of shape `(S, A)`, the **expected immediate reward**
+#   `R[s, a] = sum of prob * reward over the listed moves` (FrozenLake pays +1
+#   on the move *into* the goal, so `R` lives on the state you move from);
+# * `rho0` of shape `(S,)`, gymnasium's `env.unwrapped.initial_state_distrib`.
+#
+# Two things to watch out for:
+#
+# 1. On a slippery lake each action lists three moves (intended direction and the
+#    two perpendicular ones). A move into the border keeps you where you are,
+#    so **the same next state can be listed two or three times**: add the
+#    probabilities up, don't overwrite them.
+# 2. Holes `H` and the goal `G` end an episode. In the kit, terminal states are
+#    **absorbing with zero reward** (`P[s, a, s] = 1`, `R[s, a] = 0` for every `a`),
+#    whatever the table says; `env.unwrapped.desc` holds the map (bytes such as `b"H"`).
+#
+# States are numbered row by row, `s = row * ncol + col`; actions are
+# `LEFT = 0, DOWN = 1, RIGHT = 2, UP = 3`. Create the environment with
+# `gym.make("FrozenLake-v1", map_name=map_name, is_slippery=is_slippery)`.
+#
+# *Allowed:* numpy, gymnasium. *Switched off while graded:* `course_lib.frozen_lake`.
+# *Graded on:* the 4x4 and 8x8 maps, slippery or not, including a comparison
+# with transitions **sampled from gymnasium's own `step`**.
+
+
+# %% nbgrader={"grade": false, "grade_id": "frozen_lake_mdp__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def frozen_lake_mdp(map_name="4x4", is_slippery=True):
+    """Gymnasium's FrozenLake as ``(P, R, rho0)``: shapes ``(S, A, S)``, ``(S, A)``, ``(S,)``."""
+    ### BEGIN SOLUTION
+    env = gym.make("FrozenLake-v1", map_name=map_name, is_slippery=is_slippery).unwrapped
+    S, A = env.observation_space.n, env.action_space.n
+    P = np.zeros((S, A, S))
+    R = np.zeros((S, A))
+    for s in range(S):
+        for a in range(A):
+            for prob, s_next, reward, _terminated in env.P[s][a]:
+                P[s, a, s_next] += prob  # accumulate: walls list the same s' twice
+                R[s, a] += prob * reward
+    terminal = np.isin(np.asarray(env.desc).ravel(), [b"H", b"G"])  # (S,)
+    for s in np.flatnonzero(terminal):
+        P[s] = 0.0
+        P[s, :, s] = 1.0  # absorbing ...
+        R[s] = 0.0  # ... with zero reward
+    rho0 = np.array(env.initial_state_distrib, dtype=np.float64)
+    return P, R, rho0
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "frozen_lake_mdp__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: shapes, probability rows, a wall duplicate, the goal reward, a hole, rho0 (4x4).
+report = grading.Report(
+    "frozen_lake_mdp",
+    points=2,
+    disable=[frozen_lake.frozen_lake_mdp, frozen_lake.frozen_lake, frozen_lake._convert],
+)
+
+
+def _lake_4x4():
+    """Your 4x4 slippery lake, after checking the shapes."""
+    out = report.call(frozen_lake_mdp, "4x4", True)
+    P, R, rho0 = grading.unpack(out, "frozen_lake_mdp", ("P", "R", "rho0"))
+    report.require(grading.array_message(P, "P", (16, 4, 16)))
+    report.require(grading.array_message(R, "R", (16, 4)))
+    report.require(grading.array_message(rho0, "rho0", (16,)))
+    return P, R, rho0
+
+
+with report.case("4x4 slippery: shapes and probability rows"):
+    P, R, rho0 = _lake_4x4()
+    report.require(grading.distribution_message(P, "P[s, a, :]"))
+with report.case("4x4 slippery: LEFT from the start corner"):
+    P, R, rho0 = _lake_4x4()
+    if abs(P[0, LEFT, 0] - 2 / 3) > 1e-9:
+        raise grading.GradingFailure(
+            f"P[0, LEFT, 0] = {P[0, LEFT, 0]:.4g}; expected 2/3: gymnasium lists 'stay in 0' "
+            "twice (slipping left and slipping up both hit the wall), add them up"
+        )
+with report.case("4x4 slippery: reward for RIGHT next to the goal"):
+    P, R, rho0 = _lake_4x4()
+    if abs(R[14, RIGHT] - 1 / 3) > 1e-9:
+        raise grading.GradingFailure(
+            f"R[14, RIGHT] = {R[14, RIGHT]:.4g}; expected 1/3 (the move into the goal happens "
+            "with probability 1/3 and pays 1)"
+        )
+with report.case("4x4 slippery: the hole at state 5 is absorbing with zero reward"):
+    P, R, rho0 = _lake_4x4()
+    if not (np.allclose(P[5, :, 5], 1) and np.allclose(R[5], 0)):
+        raise grading.GradingFailure(
+            "state 5 is a hole: expected P[5, a, 5] = 1 and R[5, a] = 0 for all a; got "
+            f"P[5, :, 5] = {np.round(P[5, :, 5], 3)}, R[5] = {np.round(R[5], 3)}"
+        )
+with report.case("4x4 slippery: rho0"):
+    P, R, rho0 = _lake_4x4()
+    report.require(grading.compare(rho0, np.eye(16)[0], "rho0", hint="episodes start in state 0"))
+report.score()
+
+# %% nbgrader={"grade": true, "grade_id": "frozen_lake_mdp__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: 4x4/8x8, slippery or not: reference arrays, terminal rows, gymnasium's own step.
+grading.require_attempted(frozen_lake_mdp)  # fails until frozen_lake_mdp is written
+### BEGIN HIDDEN TESTS
+report = grading.Report(
+    "frozen_lake_mdp",
+    points=8,
+    disable=[frozen_lake.frozen_lake_mdp, frozen_lake.frozen_lake, frozen_lake._convert],
+)
+
+
+def _sample_gymnasium(map_name, is_slippery, pairs, n, seed):
+    """Empirical next-state frequencies and mean rewards of ``(s, a)`` pairs from ``env.step``."""
+    env = gym.make("FrozenLake-v1", map_name=map_name, is_slippery=is_slippery).unwrapped
+    env.reset(seed=seed)
+    freq, reward = np.zeros((len(pairs), env.observation_space.n)), np.zeros(len(pairs))
+    for i, (s, a) in enumerate(pairs):
+        for _ in range(n):
+            env.s = s
+            s_next, r, *_ = env.step(a)
+            freq[i, s_next] += 1 / n
+            reward[i] += r / n
+    return freq, reward
+
+
+def _lake(map_name, slippery):
+    out = report.call(frozen_lake_mdp, map_name, slippery)
+    P, R, rho0 = grading.unpack(out, "frozen_lake_mdp", ("P", "R", "rho0"))
+    S = 16 if map_name == "4x4" else 64
+    report.require(grading.array_message(P, "P", (S, 4, S)))
+    report.require(grading.array_message(R, "R", (S, 4)))
+    report.require(grading.array_message(rho0, "rho0", (S,)))
+    return P, R, rho0
+
+
+maps = [("4x4", True), ("4x4", False), ("8x8", True), ("8x8", False)]
+for seed, (map_name, slippery) in zip(grading.seeds("frozen_lake_mdp", 4), maps, strict=True):
+    label = f"{map_name}, is_slippery={slippery}"
+    P_ref, R_ref, rho0_ref = frozen_lake.frozen_lake_mdp(map_name, slippery)
+    desc = np.asarray(gym.make("FrozenLake-v1", map_name=map_name).unwrapped.desc).ravel()
+    ends = np.isin(desc, [b"H", b"G"])
+    terminal, live = np.flatnonzero(ends), np.flatnonzero(~ends)
+    rng = np.random.default_rng(seed)
+    random_pairs = zip(rng.choice(live, 30), rng.integers(0, 4, 30), strict=True)
+    pairs = [(0, LEFT), (0, UP), *((int(s), int(a)) for s, a in random_pairs)]
+    pairs.append((int(terminal[0]), RIGHT))
+    n = 400
+    freq, mean_reward = _sample_gymnasium(map_name, slippery, pairs, n, seed)
+    with report.case(f"{label}: shapes, and every P[s, a, :] is a distribution"):
+        P, R, rho0 = _lake(map_name, slippery)
+        report.require(grading.distribution_message(P, "P[s, a, :]"))
+    with report.case(f"{label}: P equals the reference"):
+        P, R, rho0 = _lake(map_name, slippery)
+        hint = "Repeated next states must be added up; holes and the goal are absorbing."
+        report.require(grading.compare(P, P_ref, "P", hint=hint))
+    with report.case(f"{label}: R equals the reference"):
+        P, R, rho0 = _lake(map_name, slippery)
+        hint = "R[s, a] = sum of prob * reward over the listed moves; 0 in holes and at the goal."
+        report.require(grading.compare(R, R_ref, "R", hint=hint))
+    with report.case(f"{label}: rho0 equals gymnasium's initial distribution"):
+        P, R, rho0 = _lake(map_name, slippery)
+        report.require(grading.compare(rho0, rho0_ref, "rho0"))
+    with report.case(f"{label}: holes and the goal are absorbing with zero reward"):
+        P, R, rho0 = _lake(map_name, slippery)
+        for s in terminal:
+            if not (np.allclose(P[s, :, s], 1) and np.allclose(R[s], 0)):
+                raise grading.GradingFailure(
+                    f"state {s} ({desc[s].decode()}) must be absorbing with zero reward; got "
+                    f"P[{s}, :, {s}] = {np.round(P[s, :, s], 3)}, R[{s}] = {np.round(R[s], 3)}"
+                )
+    with report.case(f"{label}: {len(pairs)} (s, a) pairs, each sampled {n} times from env.step"):
+        P, R, rho0 = _lake(map_name, slippery)
+        for (s, a), f, r in zip(pairs, freq, mean_reward, strict=True):
+            gap = np.abs(P[s, a] - f)
+            if gap.max() > 0.1:
+                t = int(gap.argmax())
+                raise grading.GradingFailure(
+                    f"P[{s}, {a}, :] disagrees with gymnasium: next state {t} has probability "
+                    f"{P[s, a, t]:.3f} in your P but was reached in {f[t]:.1%} of {n} sampled steps"
+                )
+            if abs(R[s, a] - r) > 0.1:
+                raise grading.GradingFailure(
+                    f"R[{s}, {a}] = {R[s, a]:.3f}, but gymnasium paid {r:.3f} on average over "
+                    f"{n} sampled steps"
+                )
+report.score()
+### END HIDDEN TESTS
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "value_iteration__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 2 — value iteration: `value_iteration` ★ (about 15 min, 10 points)
+#
+# Implement the Bellman optimality backup (1.2), `Q = R + gamma P V` and
+# `V = max_a Q`, iterated from `V = 0`:
+#
+# * `P @ V` multiplies the last axis of `P` `(S, A, S)` with `V` `(S,)` and gives `(S, A)`;
+# * stop when the largest change `delta = max_s |V_new(s) - V(s)|` satisfies
+#   `delta <= tol * (1 - gamma) / gamma`; this guarantees `max_s |V(s) - V*(s)| <= tol`
+#   (with `gamma = 0` one backup is exact);
+# * return `V` of shape `(S,)` and the **greedy** policy as a one-hot array
+#   `pi` of shape `(S, A)` (`pi[s, a] = 1` for one maximising action of `Q`
+#   computed from the final `V`, zeros elsewhere; any maximiser is fine on ties).
+#
+# `gamma` lies in `[0, 1)`. Don't change the arrays you are given.
+#
+# *Allowed:* numpy. *Switched off while graded:* `mdp.value_iteration`, `mdp.policy_iteration`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "value_iteration__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def value_iteration(P, R, gamma, tol=1e-8):
+    """Optimal values ``V`` (S,) and a greedy one-hot ``pi`` (S, A) by value iteration (1.2)."""
+    ### BEGIN SOLUTION
+    S, A, _ = P.shape
+    threshold = tol * (1 - gamma) / gamma if gamma > 0 else np.inf
+    V = np.zeros(S)
+    for _ in range(100_000):  # a safety cap: convergence takes far fewer sweeps
+        V_new = (R + gamma * P @ V).max(axis=1)  # (S, A) -> (S,)
+        delta = np.abs(V_new - V).max()
+        V = V_new
+        if delta <= threshold:
+            break
+    Q = R + gamma * P @ V  # (S, A)
+    pi = np.zeros((S, A))
+    pi[np.arange(S), Q.argmax(axis=1)] = 1.0
+    return V, pi
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "value_iteration__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: a one-state MDP with a known answer, and the Bellman residual on a random MDP.
+report = grading.Report(
+    "value_iteration", points=2, disable=[mdp.value_iteration, mdp.policy_iteration]
+)
+with report.case("one state, rewards (1, 2), gamma = 0.5: V = 2 / (1 - 0.5) = 4, pi = (0, 1)"):
+    out = report.call(value_iteration, np.ones((1, 2, 1)), np.array([[1.0, 2.0]]), 0.5)
+    V, pi = grading.unpack(out, "value_iteration", ("V", "pi"))
+    report.require(grading.array_message(V, "V", (1,)) or grading.array_message(pi, "pi", (1, 2)))
+    report.require(grading.compare(V, [4.0], "V"))
+    report.require(grading.compare(pi, [[0.0, 1.0]], "pi"))
+M = grading.random_mdp(0, n_states=5, n_actions=3, gamma=0.9)
+with report.case(f"{M.name}, gamma = 0.9: V is a fixed point of (1.2), pi is one-hot"):
+    V, pi = grading.unpack(report.call(value_iteration, M.P, M.R, 0.9), "value_iteration", ("V", "pi"))
+    report.require(grading.array_message(V, "V", (5,)) or grading.array_message(pi, "pi", (5, 3)))
+    report.require(grading.bellman_optimality_message(M.P, M.R, 0.9, V))
+    if not set(np.unique(pi)) <= {0.0, 1.0}:
+        raise grading.GradingFailure("pi should be one-hot (entries 0 or 1)")
+    report.require(grading.distribution_message(pi, "pi"))
+report.score()
+
+# %% nbgrader={"grade": true, "grade_id": "value_iteration__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: random MDPs (gamma 0 to 0.99, with/without terminal states): V, residual, greedy pi.
+grading.require_attempted(value_iteration)  # fails until value_iteration is written
+### BEGIN HIDDEN TESTS
+report = grading.Report(
+    "value_iteration", points=8, disable=[mdp.value_iteration, mdp.policy_iteration]
+)
+for i, (seed, gamma) in enumerate(grading.cases("value_iteration")):
+    n_terminal = 2 * (i % 2)
+    M = grading.random_mdp(seed, n_states=7, n_actions=3, gamma=gamma, n_terminal=n_terminal)
+    V_ref, _ = mdp.value_iteration(M.P, M.R, gamma, tol=1e-10)
+    Q_ref = mdp.bellman_backup(M.P, M.R, gamma, V_ref)  # (S, A)
+    with report.case(f"{M.name}, gamma={gamma}, {n_terminal} terminal states"):
+        out = report.call(value_iteration, M.P, M.R, gamma)
+        V, pi = grading.unpack(out, "value_iteration", ("V", "pi"))
+        report.require(grading.array_message(V, "V", (7,)) or grading.array_message(pi, "pi", (7, 3)))
+        report.require(grading.compare(V, V_ref, "V", atol=1e-6, rtol=0))
+        report.require(grading.bellman_optimality_message(M.P, M.R, gamma, V, atol=1e-6))
+        if not set(np.unique(pi)) <= {0.0, 1.0}:
+            raise grading.GradingFailure("pi should be a one-hot policy (entries 0 or 1)")
+        report.require(grading.distribution_message(pi, "pi"))
+        loss = Q_ref.max(axis=1) - (pi * Q_ref).sum(axis=1)  # (S,), 0 for a greedy policy
+        if loss.max() > 1e-6:
+            s = int(loss.argmax())
+            raise grading.GradingFailure(
+                f"pi is not greedy: in state {s} it picks an action with Q = "
+                f"{Q_ref[s].max() - loss[s]:.4f}, but the best action has Q = {Q_ref[s].max():.4f}"
+            )
+M = grading.random_mdp(grading.seeds("value_iteration", 9)[-1], n_states=7, n_terminal=1)
+with report.case(f"{M.name}: the input arrays are left unchanged"):
+    report.call(value_iteration, M.P, M.R, 0.9, check_inputs=True)
+report.score()
+### END HIDDEN TESTS
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "policy_evaluation__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 3 — policy evaluation: `policy_evaluation` ★ (about 15 min, 10 points)
+#
+# Compute `V^pi` **exactly** by solving the linear system (1.3)
+#
+# `(I - gamma P_pi) V = r_pi`, with `P_pi[s, s'] = sum_a pi[s, a] P[s, a, s']` `(S, S)`
+# and `r_pi[s] = sum_a pi[s, a] R[s, a]` `(S,)`.
+#
+# `pi` is any stochastic policy `(S, A)` (rows sum to one), `gamma` in `[0, 1)`.
+# Return `V` of shape `(S,)`. `np.einsum` writes `P_pi` in one line;
+# `np.linalg.solve` solves the system (iterating the backup also works if you
+# iterate until the error is below `1e-8`, but the solve is simpler).
+#
+# *Allowed:* numpy. *Switched off while graded:* `mdp.policy_evaluation`, `mdp.policy_return`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "policy_evaluation__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def policy_evaluation(P, R, gamma, pi):
+    """``V^pi`` (S,) from the linear system ``(I - gamma P_pi) V = r_pi`` (1.3)."""
+    ### BEGIN SOLUTION
+    S = P.shape[0]
+    P_pi = np.einsum("sa,sat->st", pi, P)  # (S, S)
+    r_pi = (pi * R).sum(axis=1)  # (S,)
+    return np.linalg.solve(np.eye(S) - gamma * P_pi, r_pi)
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "policy_evaluation__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: a two-state chain with a known answer, and the residual of (1.3) on a random MDP.
+report = grading.Report(
+    "policy_evaluation", points=2, disable=[mdp.policy_evaluation, mdp.policy_return]
+)
+P2 = np.array([[[0.0, 1.0]], [[0.0, 1.0]]])  # state 0 -> state 1 -> state 1 (one action)
+with report.case("chain 0 -> 1 -> 1, rewards (1, 2), gamma = 0.5: V = (1 + 0.5 * 4, 4) = (3, 4)"):
+    V = report.call(policy_evaluation, P2, np.array([[1.0], [2.0]]), 0.5, np.ones((2, 1)))
+    report.require(grading.array_message(V, "V", (2,)) or grading.compare(V, [3.0, 4.0], "V"))
+M = grading.random_mdp(1, n_states=5, n_actions=3, gamma=0.9)
+pi = grading.random_policy(1, 5, 3)
+with report.case(f"{M.name}, a random stochastic pi, gamma = 0.9: V satisfies (1.3)"):
+    V = report.call(policy_evaluation, M.P, M.R, 0.9, pi)
+    report.require(grading.array_message(V, "V", (5,)))
+    report.require(grading.policy_evaluation_message(M.P, M.R, 0.9, pi, V))
+report.score()
+
+# %% nbgrader={"grade": true, "grade_id": "policy_evaluation__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: random MDPs and policies (gamma 0 to 0.99, with/without terminal states).
+grading.require_attempted(policy_evaluation)  # fails until policy_evaluation is written
+### BEGIN HIDDEN TESTS
+report = grading.Report(
+    "policy_evaluation", points=8, disable=[mdp.policy_evaluation, mdp.policy_return]
+)
+for i, (seed, gamma) in enumerate(grading.cases("policy_evaluation")):
+    n_terminal = 2 * (i % 2)
+    M = grading.random_mdp(seed, n_states=7, n_actions=3, gamma=gamma, n_terminal=n_terminal)
+    pi = grading.random_policy(seed + 1, 7, 3)
+    V_ref = mdp.policy_evaluation(M.P, M.R, gamma, pi)
+    with report.case(
+        f"{M.name}, random pi (seed={seed + 1}), gamma={gamma}, {n_terminal} terminal"
+    ):
+        V = report.call(policy_evaluation, M.P, M.R, gamma, pi)
+        report.require(grading.array_message(V, "V", (7,)))
+        report.require(grading.policy_evaluation_message(M.P, M.R, gamma, pi, V, atol=1e-6))
+        report.require(grading.compare(V, V_ref, "V", atol=1e-6, rtol=0))
+seed = grading.seeds("policy_evaluation", 9)[-1]
+M = grading.random_mdp(seed, n_states=7, n_actions=3, gamma=0.95)
+V_star, pi_star = mdp.value_iteration(M.P, M.R, 0.95, tol=1e-10)
+with report.case(f"{M.name}, gamma=0.95, the deterministic optimal policy: V^pi = V*"):
+    V = report.call(policy_evaluation, M.P, M.R, 0.95, pi_star)
+    report.require(grading.array_message(V, "V", (7,)) or grading.compare(V, V_star, "V", atol=1e-6))
+pi = grading.random_policy(seed, 7, 3)
+with report.case(f"{M.name}: the input arrays are left unchanged"):
+    report.call(policy_evaluation, M.P, M.R, 0.95, pi, check_inputs=True)
+report.score()
+### END HIDDEN TESTS
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "occupancy_measure__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 4 — discounted occupancy measure: `occupancy_measure` ★★ (about 20 min, 10 points)
+#
+# The discounted state-action occupancy of a policy is
+# `x[s, a] = sum_t gamma^t Pr(s_t = s, a_t = a)` (1.5). Compute it from the
+# **flow-conservation** equations for the state occupancy `d[s] = sum_a x[s, a]`:
+#
+# `d = rho0 + gamma P_pi^T d`, i.e. solve `(I - gamma P_pi^T) d = rho0`,
+# then `x[s, a] = d[s] pi[s, a]`.
+#
+# Mind the transpose: mass flows *from* `s` *to* `s'`. The result is **not**
+# normalised: `x.sum() == 1 / (1 - gamma)`, and the return is linear in it,
+# `(x * R).sum() == rho0 @ V^pi`. Return `x` of shape `(S, A)`.
+#
+# *Allowed:* numpy. *Switched off while graded:* `mdp.occupancy_measure`,
+# `mdp.finite_horizon_occupancy`, `maxent.state_action_visitation`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "occupancy_measure__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def occupancy_measure(P, pi, rho0, gamma):
+    """Discounted occupancy ``x`` (S, A), ``x[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)`` (1.5)."""
+    ### BEGIN SOLUTION
+    S = P.shape[0]
+    P_pi = np.einsum("sa,sat->st", pi, P)  # (S, S)
+    d = np.linalg.solve(np.eye(S) - gamma * P_pi.T, rho0)  # (S,) state occupancy
+    return d[:, None] * pi  # (S, A)
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "occupancy_measure__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: a two-state chain with a known answer; mass, flow and linearity on a random MDP.
+report = grading.Report(
+    "occupancy_measure",
+    points=2,
+    disable=[mdp.occupancy_measure, mdp.finite_horizon_occupancy, maxent.state_action_visitation],
+)
+P2 = np.array([[[0.0, 1.0]], [[0.0, 1.0]]])  # state 0 -> state 1 -> state 1 (one action)
+with report.case("chain 0 -> 1 -> 1 from state 0, gamma = 0.5: x = (1, 0.5 + 0.25 + ...) = (1, 1)"):
+    x = report.call(occupancy_measure, P2, np.ones((2, 1)), np.array([1.0, 0.0]), 0.5)
+    report.require(grading.array_message(x, "x", (2, 1)) or grading.compare(x, [[1.0], [1.0]], "x"))
+M = grading.random_mdp(2, n_states=5, n_actions=3, gamma=0.9)
+pi = grading.random_policy(2, 5, 3)
+with report.case(f"{M.name}, random pi, gamma = 0.9: mass 10, flow conservation, linearity"):
+    x = report.call(occupancy_measure, M.P, pi, M.rho0, 0.9)
+    report.require(grading.array_message(x, "x", (5, 3)))
+    if abs(x.sum() - 10) > 1e-6:
+        raise grading.GradingFailure(
+            f"x sums to {x.sum():.6g}; it should sum to 1 / (1 - 0.9) = 10"
+        )
+    report.require(grading.flow_conservation_message(M.P, x, M.rho0, 0.9))
+    J = M.rho0 @ mdp.policy_evaluation(M.P, M.R, 0.9, pi)
+    if abs((x * M.R).sum() - J) > 1e-6:
+        raise grading.GradingFailure(f"sum x * R = {(x * M.R).sum():.6g} but rho0 . V^pi = {J:.6g}")
+report.score()
+
+# %% nbgrader={"grade": true, "grade_id": "occupancy_measure__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: random MDPs and policies (gamma 0 to 0.99, terminal states): mass, flow, linearity.
+grading.require_attempted(occupancy_measure)  # fails until occupancy_measure is written
+### BEGIN HIDDEN TESTS
+report = grading.Report(
+    "occupancy_measure",
+    points=8,
+    disable=[mdp.occupancy_measure, mdp.finite_horizon_occupancy, maxent.state_action_visitation],
+)
+for i, (seed, gamma) in enumerate(grading.cases("occupancy_measure")):
+    n_terminal = 2 * (i % 2)
+    M = grading.random_mdp(seed, n_states=7, n_actions=3, gamma=gamma, n_terminal=n_terminal)
+    pi = grading.random_policy(seed + 1, 7, 3)
+    x_ref = mdp.occupancy_measure(M.P, pi, M.rho0, gamma)
+    J = M.rho0 @ mdp.policy_evaluation(M.P, M.R, gamma, pi)  # the return, rho0 . V^pi
+    mass = 1 / (1 - gamma)
+    with report.case(
+        f"{M.name}, random pi (seed={seed + 1}), gamma={gamma}, {n_terminal} terminal"
+    ):
+        x = report.call(occupancy_measure, M.P, pi, M.rho0, gamma)
+        report.require(grading.array_message(x, "x", (7, 3)))
+        if abs(x.sum() - mass) > 1e-6 * (1 + mass):
+            raise grading.GradingFailure(
+                f"x sums to {x.sum():.6g}; the total mass of a discounted occupancy is "
+                f"1 / (1 - gamma) = {mass:.6g} (do not normalise it)"
+            )
+        report.require(grading.flow_conservation_message(M.P, x, M.rho0, gamma, atol=1e-6))
+        if abs((x * M.R).sum() - J) > 1e-6 * (1 + abs(J)):
+            raise grading.GradingFailure(
+                f"sum x * R = {(x * M.R).sum():.6g}, but the return rho0 . V^pi is {J:.6g}"
+            )
+        report.require(grading.compare(x, x_ref, "x", atol=1e-6))
+seed = grading.seeds("occupancy_measure", 9)[-1]
+M = grading.random_mdp(seed, n_states=7, n_actions=3, gamma=0.9)
+pi = grading.random_policy(seed, 7, 3)
+rho0 = np.eye(7)[3]
+with report.case(f"{M.name}, gamma=0.9, all initial mass on state 3"):
+    x = report.call(occupancy_measure, M.P, pi, rho0, 0.9)
+    x_ref = mdp.occupancy_measure(M.P, pi, rho0, 0.9)
+    report.require(grading.array_message(x, "x", (7, 3)))
+    report.require(grading.compare(x, x_ref, "x", atol=1e-6, hint="Does your x depend on rho0?"))
+with report.case(f"{M.name}: the input arrays are left unchanged"):
+    report.call(occupancy_measure, M.P, pi, rho0, 0.9, check_inputs=True)
+report.score()
+### END HIDDEN TESTS
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "feature_expectations__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 5 — empirical feature expectations: `feature_expectations` ★ (about 10 min, 6 points)
+#
+# With a linear reward `R = phi @ theta`, a policy's return is `theta . mu(pi)`
+# with feature expectations `mu(pi) = sum_{s,a} x[s, a] phi[s, a, :]` (3.1). From
+# `N` demonstrations of `T` steps we estimate the expert's `mu_E` by (3.2):
+#
+# `mu_E[k] = (1 / N) sum_n sum_{t < T} gamma^t phi[s^n_t, a^n_t, k]`.
+#
+# `states` and `actions` are integer arrays of shape `(N, T)` (`actions[n, t]`
+# is taken in `states[n, t]`), `phi` has shape `(S, A, K)`, `gamma` lies in
+# `[0, 1]` (1 gives plain feature counts; `gamma^0 = 1` also for `gamma = 0`).
+# Return `mu_E` of shape `(K,)`. Fancy indexing `phi[states, actions]` gives an
+# `(N, T, K)` array.
+#
+# *Allowed:* numpy. *Switched off while graded:* `feature_matching.feature_expectations`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "feature_expectations__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def feature_expectations(states, actions, phi, gamma):
+    """Empirical discounted feature expectations ``mu_E`` (K,) of ``N`` demonstrations (3.2)."""
+    ### BEGIN SOLUTION
+    states, actions = np.asarray(states), np.asarray(actions)
+    N, T = states.shape
+    discounts = gamma ** np.arange(T)  # (T,)
+    return np.einsum("t,ntk->k", discounts, phi[states, actions]) / N  # (N, T, K) -> (K,)
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "feature_expectations__visible", "locked": true, "points": 1, "schema_version": 3, "solution": false, "task": false}
+# Visible test: two hand-made trajectories with one-hot state-action features.
+report = grading.Report(
+    "feature_expectations", points=1, disable=[feature_matching.feature_expectations]
+)
+phi = np.eye(6).reshape(3, 2, 6)  # feature k = 2 s + a: the one-hot of the pair (s, a)
+states, actions = np.array([[0, 1, 2], [2, 2, 2]]), np.array([[1, 0, 0], [1, 1, 1]])
+first = np.array([0, 1, 0.5, 0, 0.25, 0])  # (0, 1), (1, 0), (2, 0) with weights 1, 0.5, 0.25
+second = np.array([0, 0, 0, 0, 0, 1.75])  # (2, 1) three times
+with report.case("N = 2 trajectories of T = 3 steps, gamma = 0.5, one-hot (s, a) features"):
+    mu = report.call(feature_expectations, states, actions, phi, 0.5)
+    report.require(grading.array_message(mu, "mu_E", (6,)))
+    hint = "weights gamma^t = 1, 0.5, 0.25, and the mean over the N = 2 demonstrations"
+    report.require(grading.compare(mu, (first + second) / 2, "mu_E", hint=hint))
+report.score()
+
+# %% nbgrader={"grade": true, "grade_id": "feature_expectations__hidden", "locked": true, "points": 5, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: random demonstrations, action-dependent features, gamma 0 to 1, N != T.
+grading.require_attempted(feature_expectations)  # fails until feature_expectations is written
+### BEGIN HIDDEN TESTS
+report = grading.Report(
+    "feature_expectations", points=5, disable=[feature_matching.feature_expectations]
+)
+hint = "weights gamma^t over time (axis 1), the mean over demonstrations (axis 0), phi[s_t, a_t]"
+for seed, gamma in grading.cases("feature_expectations", gammas=(0.0, 0.5, 0.9, 1.0)):
+    rng = np.random.default_rng(seed)
+    N, T = int(rng.integers(2, 6)), int(rng.integers(6, 11))
+    phi = rng.normal(size=(6, 3, 4))
+    states, actions = rng.integers(0, 6, size=(N, T)), rng.integers(0, 3, size=(N, T))
+    mu_ref = feature_matching.feature_expectations(states, actions, phi, gamma)
+    with report.case(f"random demonstrations (seed={seed}), N={N}, T={T}, gamma={gamma}"):
+        mu = report.call(feature_expectations, states, actions, phi, gamma)
+        report.require(grading.array_message(mu, "mu_E", (4,)))
+        report.require(grading.compare(mu, mu_ref, "mu_E", hint=hint))
+seed = grading.seeds("feature_expectations", 9)[-1]
+rng = np.random.default_rng(seed)
+phi = rng.normal(size=(6, 3, 4))
+states, actions = rng.integers(0, 6, size=(1, 12)), rng.integers(0, 3, size=(1, 12))
+mu_ref = feature_matching.feature_expectations(states, actions, phi, 0.9)
+with report.case(f"a single demonstration (N=1, T=12, seed={seed}), gamma=0.9"):
+    mu = report.call(feature_expectations, states, actions, phi, 0.9)
+    report.require(grading.array_message(mu, "mu_E", (4,)) or grading.compare(mu, mu_ref, "mu_E"))
+report.score()
+### END HIDDEN TESTS
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "max_margin_irl__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 6 — Max-Margin IRL with cutting planes: `max_margin_irl` ★★★ (about 40 min, 12 points)
+#
+# Find reward weights under which the expert beats every policy by the largest margin (3.3):
+#
+# `maximise_{theta, t} t`  subject to  `theta . (mu_E - mu(pi)) >= t` for all policies `pi`,
+# and `||theta||_2 <= 1`.
+#
+# There are too many policies to list, so add them one at a time (3.4):
+#
+# 1. start with the uniformly random policy, `mus = [mu(pi_uniform)]`;
+# 2. solve the problem above over the policies in `mus` only — a small
+#    second-order cone program: with `G = mu_E - np.array(mus)` `(n, K)`,
+#    `theta, t = cp.Variable(K), cp.Variable()`, maximise `t` subject to
+#    `G @ theta >= t` and `cp.norm(theta, 2) <= 1`;
+# 3. find the most violated constraint: the optimal policy for the reward
+#    `R = phi @ theta` (your `value_iteration`), and its feature expectations
+#    `mu_new = sum_{s,a} x[s, a] phi[s, a, :]` (3.1) from your `occupancy_measure`;
+# 4. the **true** margin of `theta` is `theta . (mu_E - mu_new)` (no policy does
+#    better against `theta`). Stop when it is at least `t - eps`; otherwise add
+#    `mu_new` to `mus` and go back to 2 (at most `max_iter` times).
+#
+# **Return** `(theta, margin)`: the `theta` (shape `(K,)`) with the largest true
+# margin you found, and that margin (a float). Solvers may overshoot the ball by
+# about `1e-9`; rescale with `theta / max(1, ||theta||)`.
+#
+# By duality the optimal margin is the distance from `mu_E` to the set of
+# feature expectations that policies can achieve: it is `0` when some (possibly
+# stochastic) policy achieves `mu_E` (the optimal `theta` is then not unique),
+# and positive when `mu_E` lies outside that set (e.g. estimated from a few
+# demonstrations); then `theta` points from the closest achievable `mu` to `mu_E`.
+# The tests check that your `theta` really separates the expert by the margin
+# you report, that `||theta|| <= 1` and that the margin is the optimal one.
+#
+# *Allowed:* numpy, cvxpy, your `value_iteration` and `occupancy_measure` (they
+# are replaced by the reference versions while this exercise is graded).
+# *Switched off while graded:* `max_margin.max_margin_irl`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "max_margin_irl__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def max_margin_irl(P, phi, gamma, rho0, mu_E, eps=1e-6, max_iter=50):
+    """Max-Margin IRL (3.3) by cutting planes (3.4); returns ``(theta, margin)``."""
+    ### BEGIN SOLUTION
+    S, A, K = phi.shape
+
+    def mu_of(pi):
+        x = occupancy_measure(P, pi, rho0, gamma)  # (S, A)
+        return np.einsum("sa,sak->k", x, phi)  # (K,), eq. (3.1)
+
+    mus = [mu_of(np.full((S, A), 1.0 / A))]
+    best_theta, best_margin = np.zeros(K), -np.inf
+    for _ in range(max_iter):
+        G = mu_E - np.array(mus)  # (n, K): one cutting plane per row
+        theta, t = cp.Variable(K), cp.Variable()
+        cp.Problem(cp.Maximize(t), [G @ theta >= t, cp.norm(theta, 2) <= 1]).solve()
+        theta_k = theta.value / max(1.0, np.linalg.norm(theta.value))
+        _, pi = value_iteration(P, phi @ theta_k, gamma)  # most violating policy
+        mu_new = mu_of(pi)
+        margin = float(theta_k @ (mu_E - mu_new))  # true margin of theta_k
+        if margin > best_margin:
+            best_theta, best_margin = theta_k, margin
+        if margin >= t.value - eps:
+            break
+        mus.append(mu_new)
+    return best_theta, best_margin
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "max_margin_irl__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible test: an expert a little better than the optimal policy of a known reward.
+report = grading.Report("max_margin_irl", points=2, disable=[max_margin.max_margin_irl])
+_stages = {  # while graded, your planner and occupancy measure are replaced by the references
+    "value_iteration": lambda P, R, gamma, tol=1e-8: mdp.value_iteration(P, R, gamma, tol=tol),
+    "occupancy_measure": lambda P, pi, rho0, gamma: mdp.occupancy_measure(P, pi, rho0, gamma),
+}
+M = grading.random_mdp(3, n_states=5, n_actions=2, gamma=0.9)
+phi = np.random.default_rng(3).normal(size=(5, 2, 3))
+theta_true = np.array([0.6, -0.8, 0.0])
+pi_star = mdp.value_iteration(M.P, phi @ theta_true, 0.9)[1]
+x_star = mdp.occupancy_measure(M.P, pi_star, M.rho0, 0.9)
+mu_E = feature_matching.policy_feature_expectations(x_star, phi) + 0.5 * theta_true
+with report.case("mu_E 0.5 beyond the best policy for theta_true = (0.6, -0.8, 0)"):
+    out = report.call(max_margin_irl, M.P, phi, 0.9, M.rho0, mu_E, substitute=_stages)
+    theta, margin = grading.unpack(out, "max_margin_irl", ("theta", "margin"))
+    report.require(grading.array_message(theta, "theta", (3,)))
+    if np.linalg.norm(theta) > 1 + 1e-6:
+        raise grading.GradingFailure(f"||theta|| = {np.linalg.norm(theta):.4g} > 1")
+    if np.ndim(margin) != 0 or abs(float(margin) - 0.5) > 1e-4:
+        raise grading.GradingFailure(
+            f"margin = {margin}; expected 0.5, the distance from mu_E to the best achievable mu"
+        )
+    report.require(grading.compare(theta, theta_true, "theta", atol=1e-3))
+report.score()
+
+# %% nbgrader={"grade": true, "grade_id": "max_margin_irl__hidden", "locked": true, "points": 10, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: known-answer, sampled and non-separable experts; separation, norm, optimal margin.
+grading.require_attempted(max_margin_irl)  # fails until max_margin_irl is written
+### BEGIN HIDDEN TESTS
+report = grading.Report(
+    "max_margin_irl", points=10, disable=[max_margin.max_margin_irl, max_margin._master]
+)
+_stages = {  # the exercises this one builds on, as references
+    "value_iteration": lambda P, R, gamma, tol=1e-8: mdp.value_iteration(P, R, gamma, tol=tol),
+    "occupancy_measure": lambda P, pi, rho0, gamma: mdp.occupancy_measure(P, pi, rho0, gamma),
+    "policy_evaluation": lambda P, R, gamma, pi: mdp.policy_evaluation(P, R, gamma, pi),
+    "feature_expectations": lambda s, a, phi, gamma: feature_matching.feature_expectations(
+        s, a, phi, gamma
+    ),
+}
+
+
+def _mu(P, pi, rho0, gamma, phi):
+    x = mdp.occupancy_measure(P, pi, rho0, gamma)
+    return feature_matching.policy_feature_expectations(x, phi)
+
+
+def _check_max_margin(label, P, phi, gamma, rho0, mu_E, theta_expected=None):
+    """One case: separation by the reported margin, ||theta|| <= 1, the optimal margin."""
+    K = phi.shape[2]
+    best = max_margin.max_margin_irl(P, phi, gamma, rho0, mu_E).margin
+    with report.case(label):
+        out = report.call(max_margin_irl, P, phi, gamma, rho0, mu_E, substitute=_stages)
+        theta, margin = grading.unpack(out, "max_margin_irl", ("theta", "margin"))
+        report.require(grading.array_message(theta, "theta", (K,)))
+        if np.ndim(margin) != 0 or not np.isfinite(margin):
+            raise grading.GradingFailure(f"margin should be a finite number; got {margin!r}")
+        margin = float(margin)
+        if np.linalg.norm(theta) > 1 + 1e-6:
+            raise grading.GradingFailure(
+                f"||theta||_2 = {np.linalg.norm(theta):.6g} > 1: the program (3.3) keeps theta "
+                "in the unit ball"
+            )
+        pi_hat = mdp.value_iteration(P, phi @ theta, gamma)[1]  # the most violating policy
+        achieved = float(theta @ (mu_E - _mu(P, pi_hat, rho0, gamma, phi)))
+        if achieved < margin - 1e-5 * (1 + abs(margin)):
+            raise grading.GradingFailure(
+                f"you report margin {margin:.6g}, but the optimal policy for R = phi @ theta has "
+                f"theta . (mu_E - mu) = {achieved:.6g}: theta does not separate the expert by "
+                "that margin (did you stop before the most violated constraint was satisfied?)"
+            )
+        if abs(margin - best) > 1e-4 * (1 + abs(best)):
+            raise grading.GradingFailure(
+                f"margin {margin:.6g} is not the optimum {best:.6g} of (3.3)"
+            )
+        if theta_expected is not None:
+            hint = "here the optimal theta is unique"
+            report.require(grading.compare(theta, theta_expected, "theta", atol=2e-3, hint=hint))
+
+
+for i, seed in enumerate(grading.seeds("max_margin_irl", 3)):
+    rng = np.random.default_rng(seed)
+    gamma, delta = [(0.5, 0.3), (0.9, 1.0), (0.9, 0.05)][i]
+    M = grading.random_mdp(seed, n_states=8, n_actions=3, gamma=gamma, n_terminal=i % 2)
+    phi = rng.normal(size=(8, 3, 4))
+    theta_true = rng.normal(size=4)
+    theta_true /= np.linalg.norm(theta_true)
+    pi_star = mdp.value_iteration(M.P, phi @ theta_true, gamma)[1]
+    mu_E = _mu(M.P, pi_star, M.rho0, gamma, phi) + delta * theta_true
+    label = f"{M.name}, gamma={gamma}: expert {delta} beyond the optimal policy of a known theta"
+    _check_max_margin(label, M.P, phi, gamma, M.rho0, mu_E, theta_expected=theta_true)
+    if i == 1:  # a finite sample of the expert: mu_E lies outside the achievable set
+        demos = mdp.sample_trajectories(M.P, pi_star, M.rho0, 30, 80, np.random.default_rng(seed))
+        mu_E = feature_matching.feature_expectations(*demos, phi, gamma)
+        label = f"{M.name}, gamma={gamma}: mu_E from 30 sampled demonstrations (seed={seed})"
+        _check_max_margin(label, M.P, phi, gamma, M.rho0, mu_E)
+    if i == 2:  # a stochastic expert inside the achievable set: the optimal margin is 0
+        pi_mix = 0.5 * pi_star + 0.5 * grading.random_policy(seed, 8, 3)
+        mu_E = _mu(M.P, pi_mix, M.rho0, gamma, phi)
+        label = f"{M.name}, gamma={gamma}: a stochastic expert, not separable (margin 0)"
+        _check_max_margin(label, M.P, phi, gamma, M.rho0, mu_E)
+lake = frozen_lake.frozen_lake("4x4", is_slippery=True, gamma=0.9)
+tiles = lake.desc.ravel()
+state_phi = np.stack([tiles == "G", tiles == "H", np.isin(tiles, ["F", "S"])], axis=-1)
+phi = np.repeat(state_phi[:, None, :].astype(float), 4, axis=1)  # (S, A, 3): goal, hole, frozen
+pi_lake = mdp.value_iteration(lake.mdp.P, phi @ np.array([1.0, -1.0, 0.0]), 0.9)[1]
+demos = mdp.sample_trajectories(
+    lake.mdp.P, pi_lake, lake.mdp.rho0, 40, 60, np.random.default_rng(7)
+)
+mu_E = feature_matching.feature_expectations(*demos, phi, 0.9)
+label = "FrozenLake 4x4 slippery, gamma=0.9, goal/hole/frozen features, 40 sampled demonstrations"
+_check_max_margin(label, lake.mdp.P, phi, 0.9, lake.mdp.rho0, mu_E)
+report.score()
+### END HIDDEN TESTS
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "soft_value_iteration__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 7 — soft value iteration: `soft_value_iteration` ★★ (about 30 min, 12 points)
+#
+# The backward pass of MaxEnt IRL replaces the `max` of value iteration by a
+# soft maximum with temperature `tau` (4.3), and acts with the Boltzmann policy (4.4):
+#
+# * `Q = R + gamma P V`,
+# * `V(s) = tau log sum_a exp(Q(s, a) / tau)`,
+# * `pi(a | s) = exp((Q(s, a) - V(s)) / tau)`.
+#
+# Two modes:
+#
+# * `horizon=None` (discounted, `gamma < 1`): iterate from `V = 0` until the
+#   largest change is at most `1e-8 * (1 - gamma) / gamma` (as in exercise 2);
+#   return `V` `(S,)`, `Q` `(S, A)`, `pi` `(S, A)`.
+# * `horizon=T` (finite, `gamma` may be 1): `V[T] = 0`, then for `t = T-1, ..., 0`:
+#   `Q[t] = R + gamma P V[t+1]`, `V[t] = tau logsumexp(Q[t] / tau)`,
+#   `pi[t] = exp((Q[t] - V[t]) / tau)`;
+#   return `V` `(T+1, S)` (its last row is zero), `Q` `(T, S, A)`, `pi` `(T, S, A)`.
+#
+# Use a **numerically stable** log-sum-exp (`scipy.special.logsumexp`, or
+# subtract the maximum before `np.exp`): at low temperature `Q / tau` is large.
+# As `tau -> 0` you should recover value iteration. Every row of `pi` must sum to one.
+#
+# *Allowed:* numpy, `scipy.special.logsumexp`, `mdp.bellman_backup`.
+# *Switched off while graded:* `maxent.soft_value_iteration`, `maxent.boltzmann_policy`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "soft_value_iteration__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def soft_value_iteration(P, R, gamma, temperature=1.0, horizon=None):
+    """Soft value iteration (4.3) and the Boltzmann policy (4.4); returns ``(V, Q, pi)``."""
+    ### BEGIN SOLUTION
+    S, A, _ = P.shape
+    tau = temperature
+    if horizon is None:
+        if gamma >= 1:
+            raise ValueError("the discounted fixed point needs gamma < 1; pass a horizon")
+        threshold = 1e-8 * (1 - gamma) / gamma if gamma > 0 else np.inf
+        V = np.zeros(S)
+        for _ in range(100_000):  # a safety cap: convergence takes far fewer sweeps
+            V_new = tau * logsumexp((R + gamma * P @ V) / tau, axis=1)  # (S,)
+            delta = np.abs(V_new - V).max()
+            V = V_new
+            if delta <= threshold:
+                break
+        Q = R + gamma * P @ V  # (S, A)
+        V = tau * logsumexp(Q / tau, axis=1)
+        return V, Q, np.exp((Q - V[:, None]) / tau)
+    T = horizon
+    V, Q, pi = np.zeros((T + 1, S)), np.zeros((T, S, A)), np.zeros((T, S, A))
+    for t in reversed(range(T)):
+        Q[t] = R + gamma * P @ V[t + 1]  # (S, A)
+        V[t] = tau * logsumexp(Q[t] / tau, axis=1)  # (S,)
+        pi[t] = np.exp((Q[t] - V[t][:, None]) / tau)  # (S, A)
+    return V, Q, pi
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "soft_value_iteration__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: a one-state MDP with a closed form, and finite-horizon shapes with V[T] = 0.
+report = grading.Report(
+    "soft_value_iteration", points=2, disable=[maxent.soft_value_iteration, maxent.boltzmann_policy]
+)
+with report.case("one state, rewards (0, log 3), gamma = 0.5: V = 2 log 4, pi = (1/4, 3/4)"):
+    out = report.call(soft_value_iteration, np.ones((1, 2, 1)), np.array([[0.0, np.log(3)]]), 0.5)
+    V, Q, pi = grading.unpack(out, "soft_value_iteration", ("V", "Q", "pi"))
+    report.require(grading.array_message(V, "V", (1,)) or grading.array_message(pi, "pi", (1, 2)))
+    report.require(grading.compare(V, [2 * np.log(4)], "V", hint="V = log(1 + 3) / (1 - 0.5)"))
+    report.require(grading.compare(pi, [[0.25, 0.75]], "pi"))
+M = grading.random_mdp(4, n_states=5, n_actions=3)
+with report.case(f"{M.name}, horizon = 4, gamma = 1: shapes, V[4] = 0, pi rows sum to one"):
+    out = report.call(soft_value_iteration, M.P, M.R, 1.0, horizon=4)
+    V, Q, pi = grading.unpack(out, "soft_value_iteration", ("V", "Q", "pi"))
+    report.require(grading.array_message(V, "V", (5, 5)))
+    report.require(grading.array_message(Q, "Q", (4, 5, 3)))
+    report.require(grading.array_message(pi, "pi", (4, 5, 3)))
+    if np.any(V[4] != 0):
+        raise grading.GradingFailure("V[T] (the last row of V) must be zero")
+    report.require(grading.distribution_message(pi, "pi[t, s, :]"))
+report.score()
+
+# %% nbgrader={"grade": true, "grade_id": "soft_value_iteration__hidden", "locked": true, "points": 10, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: soft fixed points, temperatures, the low-temperature limit, large rewards, horizons.
+grading.require_attempted(soft_value_iteration)  # fails until soft_value_iteration is written
+### BEGIN HIDDEN TESTS
+report = grading.Report(
+    "soft_value_iteration",
+    points=10,
+    disable=[
+        maxent.soft_value_iteration,
+        maxent.boltzmann_policy,
+        maxent._soft_backward,
+        maxent._soft_fixed_point,
+    ],
+)
+S, A = 7, 3
+
+
+def _soft(*args, shapes, **kwargs):
+    """Your (V, Q, pi), after checking the shapes and that pi holds distributions."""
+    out = report.call(soft_value_iteration, *args, **kwargs)
+    V, Q, pi = grading.unpack(out, "soft_value_iteration", ("V", "Q", "pi"))
+    for value, name, shape in zip((V, Q, pi), ("V", "Q", "pi"), shapes, strict=True):
+        report.require(grading.array_message(value, name, shape))
+    report.require(grading.distribution_message(pi, "pi(. | s)"))
+    return V, Q, pi
+
+
+discounted = [(s, g, 1.0) for s, g in grading.cases("soft_value_iteration", per_gamma=1)]
+discounted += [
+    (s, 0.9, tau) for s, tau in zip(grading.seeds("soft_tau", 2), (0.3, 3.0), strict=True)
+]
+for i, (seed, gamma, tau) in enumerate(discounted):
+    M = grading.random_mdp(seed, n_states=S, n_actions=A, gamma=gamma, n_terminal=i % 2)
+    V_ref, Q_ref, pi_ref = maxent.soft_value_iteration(M.P, M.R, gamma, temperature=tau, tol=1e-10)
+    with report.case(f"{M.name}, gamma={gamma}, temperature={tau}, discounted"):
+        V, Q, pi = _soft(M.P, M.R, gamma, temperature=tau, shapes=[(S,), (S, A), (S, A)])
+        residual = np.abs(V - tau * logsumexp(Q / tau, axis=1))
+        if residual.max() > 1e-6:
+            raise grading.GradingFailure(
+                f"V is not the soft maximum of Q (4.3): |V - tau logsumexp(Q / tau)| = "
+                f"{residual.max():.3g} at state {int(residual.argmax())}"
+            )
+        backup = np.abs(Q - mdp.bellman_backup(M.P, M.R, gamma, V))
+        if backup.max() > 1e-6:
+            raise grading.GradingFailure(
+                f"Q is not R + gamma P V (4.3): residual {backup.max():.3g}"
+            )
+        report.require(grading.compare(V, V_ref, "V", atol=1e-6, rtol=0))
+        report.require(grading.compare(pi, pi_ref, "pi", hint="pi = exp((Q - V) / tau) (4.4)"))
+seed = grading.seeds("soft_value_iteration_cold", 1)[0]
+M = grading.random_mdp(seed, n_states=S, n_actions=A, gamma=0.9)
+V_star, pi_star = mdp.value_iteration(M.P, M.R, 0.9, tol=1e-10)
+tau, bound = 0.01, 0.01 * np.log(A) / (1 - 0.9)
+with report.case(f"{M.name}, gamma=0.9, temperature={tau}: the low-temperature limit"):
+    V, Q, pi = _soft(M.P, M.R, 0.9, temperature=tau, shapes=[(S,), (S, A), (S, A)])
+    excess = np.maximum(V_star - V, V - V_star - bound)  # > 0 outside [V*, V* + bound]
+    if excess.max() > 1e-6:
+        raise grading.GradingFailure(
+            f"at temperature {tau} the soft values must satisfy V* <= V <= V* + tau log(A) / "
+            f"(1 - gamma) = V* + {bound:.3g}; violated at state {int(excess.argmax())}"
+        )
+    if np.abs(pi - pi_star).max() > 0.05:
+        raise grading.GradingFailure("at low temperature pi should be (almost) greedy")
+R_big = 800 * M.R  # exp(Q / tau) overflows here unless the log-sum-exp is stable
+V_ref, Q_ref, pi_ref = maxent.soft_value_iteration(M.P, R_big, 0.5)
+with report.case(f"{M.name}, gamma=0.5, rewards scaled by 800 (numerical stability)"):
+    V, Q, pi = _soft(M.P, R_big, 0.5, shapes=[(S,), (S, A), (S, A)])
+    hint = "use a stable log-sum-exp: subtract the maximum before exp"
+    report.require(grading.compare(V, V_ref, "V", hint=hint))
+    report.require(grading.compare(pi, pi_ref, "pi"))
+finite = [(1, 1.0, 1.0), (6, 1.0, 0.5), (8, 0.9, 2.0)]
+for seed, (T, gamma, tau) in zip(grading.seeds("soft_horizon", 3), finite, strict=True):
+    M = grading.random_mdp(seed, n_states=S, n_actions=A, n_terminal=1)
+    V_ref, _, pi_ref = maxent.soft_value_iteration(M.P, M.R, gamma, temperature=tau, horizon=T)
+    with report.case(f"{M.name}, horizon={T}, gamma={gamma}, temperature={tau}"):
+        shapes = [(T + 1, S), (T, S, A), (T, S, A)]
+        V, Q, pi = _soft(M.P, M.R, gamma, temperature=tau, horizon=T, shapes=shapes)
+        if np.any(V[T] != 0):
+            raise grading.GradingFailure("V[T] (the last row of V) must be zero")
+        for t in range(T):
+            backup = np.abs(Q[t] - mdp.bellman_backup(M.P, M.R, gamma, V[t + 1]))
+            if backup.max() > 1e-8:
+                raise grading.GradingFailure(
+                    f"Q[{t}] is not R + gamma P V[{t + 1}]: largest residual {backup.max():.3g}"
+                )
+        report.require(grading.compare(V, V_ref, "V", hint="V[t] = tau logsumexp(Q[t] / tau)"))
+        report.require(grading.compare(pi, pi_ref, "pi", hint="pi[t] = exp((Q[t] - V[t]) / tau)"))
+report.score()
+### END HIDDEN TESTS
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "state_action_visitation__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 8 — forward pass: `state_action_visitation` ★★ (about 25 min, 12 points)
+#
+# The forward pass of MaxEnt IRL computes how often the soft-optimal policy
+# visits each state-action pair (4.5):
+#
+# * `d_0 = rho0`,
+# * `x_t[s, a] = d_t[s] pi_t[s, a]`,
+# * `d_{t+1}[s'] = gamma sum_{s,a} x_t[s, a] P[s, a, s']`,
+# * `D = sum_t x_t`.
+#
+# So `D[s, a] = sum_t gamma^t Pr(s_t = s, a_t = a)` (1.6), shape `(S, A)`:
+#
+# * `horizon=T`: sum over `t = 0, ..., T-1` (exactly `T` terms); `pi` is either
+#   stationary `(S, A)` or time-varying `(T, S, A)` (use `pi[t]` at step `t`);
+#   `gamma` may be 1. The total mass is `sum_{t<T} gamma^t`.
+# * `horizon=None`: the infinite discounted sum (`gamma < 1`, stationary `pi`);
+#   keep adding terms until the mass left, `gamma^t / (1 - gamma)`, is below
+#   `1e-10` (for `gamma = 0` one term is exact). The result equals the occupancy
+#   measure of exercise 4.
+#
+# *Allowed:* numpy, `mdp.push_forward`. *Switched off while graded:*
+# `maxent.state_action_visitation`, `mdp.finite_horizon_occupancy`, `mdp.occupancy_measure`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "state_action_visitation__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def state_action_visitation(P, pi, rho0, gamma=1.0, horizon=None):
+    """Forward pass (4.5): ``D[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)``, shape ``(S, A)``."""
+    ### BEGIN SOLUTION
+    S, A, _ = P.shape
+    if horizon is not None:
+        n_steps = horizon
+    elif gamma >= 1:
+        raise ValueError("the infinite discounted sum needs gamma < 1; pass a horizon")
+    elif gamma == 0:
+        n_steps = 1
+    else:  # smallest n with gamma^n / (1 - gamma) <= 1e-10
+        n_steps = max(1, int(np.ceil(np.log(1e-10 * (1 - gamma)) / np.log(gamma))))
+    D = np.zeros((S, A))
+    d = np.asarray(rho0, dtype=np.float64)  # (S,) discounted state mass at time t
+    for t in range(n_steps):
+        x_t = d[:, None] * (pi[t] if pi.ndim == 3 else pi)  # (S, A)
+        D += x_t
+        d = gamma * np.einsum("sa,sat->t", x_t, P)  # (S,)
+    return D
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "state_action_visitation__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: a deterministic chain with a known answer; total mass, finite and infinite horizon.
+report = grading.Report(
+    "state_action_visitation",
+    points=2,
+    disable=[maxent.state_action_visitation, mdp.finite_horizon_occupancy, mdp.occupancy_measure],
+)
+P3 = np.array([[[0.0, 1.0, 0.0]], [[0.0, 0.0, 1.0]], [[0.0, 0.0, 1.0]]])  # 0 -> 1 -> 2 -> 2
+with report.case("chain 0 -> 1 -> 2 -> 2, horizon = 4, gamma = 0.5: D = (1, 0.5, 0.25 + 0.125)"):
+    D = report.call(state_action_visitation, P3, np.ones((3, 1)), np.eye(3)[0], 0.5, 4)
+    report.require(grading.array_message(D, "D", (3, 1)))
+    report.require(grading.compare(D, [[1.0], [0.5], [0.375]], "D"))
+M = grading.random_mdp(5, n_states=5, n_actions=3)
+pi = grading.random_policy(5, 5, 3)
+with report.case(f"{M.name}, random pi, horizon = 6, gamma = 1: total mass 6"):
+    D = report.call(state_action_visitation, M.P, pi, M.rho0, gamma=1.0, horizon=6)
+    report.require(grading.array_message(D, "D", (5, 3)))
+    if abs(D.sum() - 6) > 1e-8:
+        raise grading.GradingFailure(f"D sums to {D.sum():.6g}; with T = 6, gamma = 1 it sums to 6")
+with report.case(f"{M.name}, random pi, horizon = None, gamma = 0.8: total mass 1 / (1 - 0.8) = 5"):
+    D = report.call(state_action_visitation, M.P, pi, M.rho0, gamma=0.8)
+    report.require(grading.array_message(D, "D", (5, 3)))
+    if abs(D.sum() - 5) > 1e-8:
+        raise grading.GradingFailure(f"D sums to {D.sum():.6g}; with horizon=None it sums to 5")
+report.score()
+
+# %% nbgrader={"grade": true, "grade_id": "state_action_visitation__hidden", "locked": true, "points": 10, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: finite horizons (stationary and time-varying pi) and the discounted sum.
+grading.require_attempted(state_action_visitation)  # fails until state_action_visitation is written
+### BEGIN HIDDEN TESTS
+report = grading.Report(
+    "state_action_visitation",
+    points=10,
+    disable=[
+        maxent.state_action_visitation,
+        mdp.finite_horizon_occupancy,
+        mdp.occupancy_measure,
+        maxent._forward,
+    ],
+)
+S, A = 7, 3
+finite = [
+    (1, 1.0, False),
+    (7, 1.0, False),
+    (7, 0.9, False),
+    (5, 1.0, True),
+    (6, 0.8, True),
+    (1, 0.9, True),
+]  # (horizon, gamma, time-varying pi)
+hint = "use pi[t] at time t; mass flows from s to s' as sum_(s,a) x_t[s, a] P[s, a, s']"
+for seed, (T, gamma, timed) in zip(
+    grading.seeds("state_action_visitation", 6), finite, strict=True
+):
+    M = grading.random_mdp(seed, n_states=S, n_actions=A, n_terminal=1)
+    rng = np.random.default_rng(seed)
+    pi = rng.dirichlet(np.ones(A), size=(T, S)) if timed else grading.random_policy(seed, S, A)
+    D_ref = maxent.state_action_visitation(M.P, pi, M.rho0, gamma=gamma, horizon=T)
+    mass = sum(gamma**t for t in range(T))
+    kind = "time-varying pi (T, S, A)" if timed else "stationary pi (S, A)"
+    with report.case(f"{M.name}, horizon={T}, gamma={gamma}, {kind}"):
+        D = report.call(state_action_visitation, M.P, pi, M.rho0, gamma=gamma, horizon=T)
+        report.require(grading.array_message(D, "D", (S, A)))
+        if abs(D.sum() - mass) > 1e-8:
+            raise grading.GradingFailure(
+                f"D sums to {D.sum():.6g}; with horizon {T} and gamma {gamma} the mass is "
+                f"sum_(t<T) gamma^t = {mass:.6g} (exactly T terms, each discounted)"
+            )
+        report.require(grading.compare(D, D_ref, "D", atol=1e-8, hint=hint))
+for i, (seed, gamma) in enumerate(grading.cases("visitation_discounted", per_gamma=1)):
+    M = grading.random_mdp(seed, n_states=S, n_actions=A, n_terminal=i % 2)
+    pi = grading.random_policy(seed, S, A)
+    x_ref = mdp.occupancy_measure(M.P, pi, M.rho0, gamma)
+    mass = 1 / (1 - gamma)
+    with report.case(f"{M.name}, horizon=None, gamma={gamma}: mass, flow conservation"):
+        D = report.call(state_action_visitation, M.P, pi, M.rho0, gamma=gamma)
+        report.require(grading.array_message(D, "D", (S, A)))
+        if abs(D.sum() - mass) > 1e-8 * (1 + mass):
+            raise grading.GradingFailure(
+                f"D sums to {D.sum():.6g}; with horizon=None it sums to 1 / (1 - gamma) = "
+                f"{mass:.6g}"
+            )
+        report.require(grading.flow_conservation_message(M.P, D, M.rho0, gamma, atol=1e-8))
+        report.require(grading.compare(D, x_ref, "D", atol=1e-8))
+report.score()
+### END HIDDEN TESTS
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "maxent_irl__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 9 — Maximum-Entropy IRL: `maxent_irl` ★★★ (about 35 min, 14 points)
+#
+# MaxEnt IRL fits `theta` of a linear reward `R = phi @ theta` by maximising the
+# likelihood of the demonstrations under the Boltzmann trajectory model (4.1).
+# Its gradient is the feature-matching gap (4.2): `grad = mu_E - mu(pi_theta)`,
+# where `pi_theta` is the soft-optimal policy of `R` (temperature 1) and
+# `mu(pi_theta) = sum_{s,a} D[s, a] phi[s, a, :]` uses its visitation `D`.
+#
+# Starting from `theta = 0`, make **exactly `n_iter` gradient-ascent steps**:
+#
+# 1. `R = phi @ theta` `(S, A)`;
+# 2. `pi = soft_value_iteration(P, R, gamma, horizon=horizon)[2]` (your exercise 7);
+# 3. `D = state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)` (your exercise 8);
+# 4. `theta = theta + lr * (mu_E - sum_{s,a} D[s, a] phi[s, a, :])`.
+#
+# **Return** the final `theta` `(K,)`. Pass `gamma` and `horizon` on to both
+# stages: `mu_E` was computed with the same convention (exercise 5 with this
+# `gamma`, demonstrations of `T = horizon` steps).
+#
+# The hidden tests run your function on FrozenLake with demonstrations sampled
+# from a soft-optimal expert of a known reward, finite-horizon and discounted.
+# They require that the soft-optimal policy of your learned reward has an
+# **expected value difference** (5.1) `EVD = J(pi_E) - J(pi_theta)`, measured with
+# the true reward, of at most 10% of `J(pi_E) - J(uniform policy)`; that the
+# feature-matching gap `||mu_E - mu(pi_theta)||` shrinks to at most a quarter of
+# its value at `theta = 0`; and that your first iterates match the reference.
+# While graded, your `soft_value_iteration` and `state_action_visitation` are
+# replaced by the reference versions; if your own versions change the result,
+# you get a note naming the first stage that differs (it costs nothing here).
+#
+# *Allowed:* numpy, your functions from exercises 5, 7 and 8.
+# *Switched off while graded:* `maxent.maxent_irl`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "maxent_irl__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def maxent_irl(P, phi, rho0, mu_E, gamma=1.0, horizon=None, lr=0.1, n_iter=200):
+    """MaxEnt IRL (4.2): ``n_iter`` steps ``theta += lr * (mu_E - mu(pi_theta))``; returns theta."""
+    ### BEGIN SOLUTION
+    theta = np.zeros(phi.shape[2])
+    for _ in range(n_iter):
+        R = phi @ theta  # (S, A)
+        _, _, pi = soft_value_iteration(P, R, gamma, horizon=horizon)  # backward pass
+        D = state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)  # forward pass
+        mu = np.einsum("sa,sak->k", D, phi)  # (K,)
+        theta = theta + lr * (mu_E - mu)
+    return theta
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "maxent_irl__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: a small random MDP, horizon 5: one step from theta = 0, and the gap shrinks.
+report = grading.Report("maxent_irl", points=2, disable=[maxent.maxent_irl])
+_stages = {  # while graded, your stages are replaced by these reference versions
+    "soft_value_iteration": lambda P, R, gamma, temperature=1.0, horizon=None: (
+        maxent.soft_value_iteration(P, R, gamma, temperature=temperature, horizon=horizon)
+    ),
+    "state_action_visitation": lambda P, pi, rho0, gamma=1.0, horizon=None: (
+        maxent.state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)
+    ),
+}
+M = grading.random_mdp(6, n_states=5, n_actions=2)
+phi = np.random.default_rng(6).normal(size=(5, 2, 3))
+x_E = mdp.finite_horizon_occupancy(M.P, grading.random_policy(6, 5, 2), M.rho0, 5)
+mu_E = feature_matching.policy_feature_expectations(x_E, phi)
+
+
+def _mu(theta):
+    """mu(pi_theta) with the reference stages (horizon 5, gamma 1)."""
+    pi = maxent.soft_value_iteration(M.P, phi @ theta, 1.0, horizon=5)[2]
+    x = maxent.state_action_visitation(M.P, pi, M.rho0, horizon=5)
+    return feature_matching.policy_feature_expectations(x, phi)
+
+
+with report.case(f"{M.name}, horizon=5, gamma=1, n_iter=1: one step from theta = 0"):
+    theta = report.call(
+        maxent_irl,
+        M.P,
+        phi,
+        M.rho0,
+        mu_E,
+        gamma=1.0,
+        horizon=5,
+        lr=0.05,
+        n_iter=1,
+        substitute=_stages,
+    )
+    report.require(grading.array_message(theta, "theta", (3,)))
+    hint = "at theta = 0 the soft-optimal policy is uniform: theta = lr * (mu_E - mu(uniform))"
+    report.require(grading.compare(theta, 0.05 * (mu_E - _mu(np.zeros(3))), "theta", hint=hint))
+with report.case(f"{M.name}, horizon=5, gamma=1, lr=0.05, n_iter=100: the gap shrinks"):
+    theta = report.call(
+        maxent_irl,
+        M.P,
+        phi,
+        M.rho0,
+        mu_E,
+        gamma=1.0,
+        horizon=5,
+        lr=0.05,
+        n_iter=100,
+        substitute=_stages,
+    )
+    report.require(grading.array_message(theta, "theta", (3,)))
+    gap, gap0 = np.linalg.norm(mu_E - _mu(theta)), np.linalg.norm(mu_E - _mu(np.zeros(3)))
+    if gap > 0.5 * gap0:
+        raise grading.GradingFailure(
+            f"||mu_E - mu(pi_theta)|| = {gap:.4g} after 100 steps, but {gap0:.4g} at theta = 0: "
+            "the gradient steps should reduce the feature-matching gap"
+        )
+report.score()
+
+# %% nbgrader={"grade": true, "grade_id": "maxent_irl__hidden", "locked": true, "points": 12, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: FrozenLake, sampled soft-optimal demonstrations: EVD, gap, iterates; stage blame.
+grading.require_attempted(maxent_irl)  # fails until maxent_irl is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("maxent_irl", points=12, disable=[maxent.maxent_irl, maxent._maxent_loop])
+_stages = {  # the exercises this one builds on, as references
+    "soft_value_iteration": lambda P, R, gamma, temperature=1.0, horizon=None: (
+        maxent.soft_value_iteration(P, R, gamma, temperature=temperature, horizon=horizon)
+    ),
+    "state_action_visitation": lambda P, pi, rho0, gamma=1.0, horizon=None: (
+        maxent.state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)
+    ),
+    "feature_expectations": lambda s, a, phi, gamma: feature_matching.feature_expectations(
+        s, a, phi, gamma
+    ),
+    "value_iteration": lambda P, R, gamma, tol=1e-8: mdp.value_iteration(P, R, gamma, tol=tol),
+    "occupancy_measure": lambda P, pi, rho0, gamma: mdp.occupancy_measure(P, pi, rho0, gamma),
+}
+lake = frozen_lake.frozen_lake("4x4", is_slippery=True)
+P, rho0, phi = lake.mdp.P, lake.mdp.rho0, np.array(lake.phi)  # phi: one-hot state, K = 16
+tiles = lake.desc.ravel()
+theta_true = np.where(tiles == "G", 2.0, np.where(tiles == "H", -2.0, -0.1))  # goal, holes, steps
+
+
+def _soft_policy(theta, gamma, T):
+    return maxent.soft_value_iteration(P, phi @ theta, gamma, horizon=T)[2]
+
+
+def _visits(pi, gamma, T):
+    return maxent.state_action_visitation(P, pi, rho0, gamma=gamma, horizon=T)
+
+
+def _return(pi, gamma, T):
+    """J(pi) under the true reward, as sum x R (1.5)."""
+    return float((_visits(pi, gamma, T) * (phi @ theta_true)).sum())
+
+
+def _gap(theta, mu_E, gamma, T):
+    """The feature-matching gap ||mu_E - mu(pi_theta)||."""
+    x = _visits(_soft_policy(theta, gamma, T), gamma, T)
+    return float(np.linalg.norm(mu_E - feature_matching.policy_feature_expectations(x, phi)))
+
+
+def _first_wrong_stage(theta, gamma, T):
+    """Which of the student's own stages first disagrees with the reference at ``theta``."""
+    V_ref, Q_ref, pi_ref = maxent.soft_value_iteration(P, phi @ theta, gamma, horizon=T)
+    try:
+        out = report.call(soft_value_iteration, P, phi @ theta, gamma, horizon=T)
+        V, Q, pi = grading.unpack(out, "soft_value_iteration", ("V", "Q", "pi"))
+        if grading.compare(V, V_ref, "V", atol=1e-5) or grading.compare(Q, Q_ref, "Q", atol=1e-5):
+            return "the soft backup (V or Q of your soft_value_iteration)"
+        if grading.compare(pi, pi_ref, "pi", atol=1e-5):
+            return "the policy (pi of your soft_value_iteration)"
+        D = report.call(state_action_visitation, P, pi_ref, rho0, gamma=gamma, horizon=T)
+        if grading.compare(D, _visits(pi_ref, gamma, T), "D", atol=1e-5):
+            return "the forward visitation (your state_action_visitation)"
+    except grading.GradingFailure as failure:
+        return f"a stage that raised an error ({str(failure)[:150]})"
+    return "the gradient (how maxent_irl combines the stages)"
+
+
+lr, n_iter, blame = 0.2, 100, None
+settings = [(1.0, 15), (0.9, None), (0.95, 12)]  # (gamma, horizon): finite, discounted, both
+for seed, (gamma, T) in zip(grading.seeds("maxent_irl", 3), settings, strict=True):
+    pi_E = _soft_policy(theta_true, gamma, T)  # the expert: soft-optimal for theta_true
+    demos = mdp.sample_trajectories(P, pi_E, rho0, 300, T or 120, np.random.default_rng(seed))
+    mu_E = feature_matching.feature_expectations(*demos, phi, gamma)
+    args, kwargs = (P, phi, rho0, mu_E), dict(gamma=gamma, horizon=T, lr=lr)
+    theta_3 = maxent.maxent_irl(*args, **kwargs, n_iter=4, tol=0.0).theta  # after 3 steps
+    J_E, J_U = _return(pi_E, gamma, T), _return(np.full((16, 4), 0.25), gamma, T)
+    label = f"FrozenLake 4x4, {f'horizon {T}' if T else 'discounted'}, gamma={gamma}, 300 demos"
+    with report.case(f"{label} (seed={seed}): the first 3 iterates"):
+        theta = report.call(maxent_irl, *args, **kwargs, n_iter=3, substitute=_stages)
+        report.require(grading.array_message(theta, "theta", (16,)))
+        hint = (
+            "start from theta = 0 and make exactly n_iter steps theta += lr * (mu_E - mu), "
+            "passing gamma and horizon to both stages"
+        )
+        report.require(grading.compare(theta, theta_3, "theta after 3 steps", atol=1e-5, hint=hint))
+    with report.case(f"{label} (seed={seed}): {n_iter} steps of size {lr}: EVD and feature gap"):
+        theta = report.call(maxent_irl, *args, **kwargs, n_iter=n_iter, substitute=_stages)
+        report.require(grading.array_message(theta, "theta", (16,)))
+        evd = J_E - _return(_soft_policy(theta, gamma, T), gamma, T)
+        if evd > 0.1 * (J_E - J_U):
+            raise grading.GradingFailure(
+                f"EVD = J(pi_E) - J(pi_theta) = {evd:.4g} under the true reward, more than 10% "
+                f"of J(pi_E) - J(uniform) = {J_E - J_U:.4g}"
+            )
+        gap, gap0 = _gap(theta, mu_E, gamma, T), _gap(np.zeros(16), mu_E, gamma, T)
+        if gap > 0.25 * gap0:
+            raise grading.GradingFailure(
+                f"the feature-matching gap ||mu_E - mu(pi_theta)|| is {gap:.4g}, but {gap0:.4g} "
+                "at theta = 0: it should shrink to a quarter or less"
+            )
+    if blame is None:  # stage-wise blame: the same run with the student's own stages (free)
+        try:
+            theta_own = report.call(maxent_irl, *args, **kwargs, n_iter=3)
+            same = grading.compare(theta_own, theta_3, "theta", atol=1e-5) is None
+        except grading.GradingFailure:
+            same = False
+        if not same:
+            blame = _first_wrong_stage(theta_3, gamma, T)
+            report.notes.append(
+                f"with your own soft_value_iteration and state_action_visitation ({label}) the "
+                f"result changes; the first stage that differs from the reference is {blame}. "
+                "It is graded in its own exercise: no points lost here."
+            )
+with report.case("the same inputs give the same theta (deterministic)"):
+    first = report.call(maxent_irl, *args, **kwargs, n_iter=5, substitute=_stages)
+    second = report.call(maxent_irl, *args, **kwargs, n_iter=5, substitute=_stages)
+    report.require(grading.array_message(first, "theta", (16,)))
+    if not np.array_equal(first, second):
+        raise grading.GradingFailure("two calls with the same inputs returned different theta")
+report.score()
+### END HIDDEN TESTS
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "q_shaping__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Question 1 — potential-based shaping ★ (about 5 min, 2 points)
+#
+# Take an MDP with reward `R(s, a, s')` and any function `Phi` of the state, and define the
+# shaped reward (2.2) `R'(s, a, s') = R(s, a, s') + gamma Phi(s') - Phi(s)`.
+# Which statement is true?
+#
+# * **a)** `R` and `R'` have the same optimal value function `V*`.
+# * **b)** `R` and `R'` have the same optimal policies, so demonstrations of an optimal expert
+#   cannot tell them apart.
+# * **c)** `R` and `R'` have the same optimal policies only if `Phi` is constant.
+# * **d)** With enough demonstrations, MaxEnt IRL recovers `R` itself and never a shaped
+#   version of it.
+#
+# Set `answer_shaping` to the letter of your choice, e.g. `answer_shaping = "a"`.
+
+# %% nbgrader={"grade": false, "grade_id": "q_shaping__answer", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# Replace the next line by answer_shaping = "<letter>", one of "a", "b", "c", "d".
+### BEGIN SOLUTION
+answer_shaping = "b"
+### END SOLUTION
+
+# %% nbgrader={"grade": true, "grade_id": "q_shaping__hidden", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Hidden test: the answer to question 1; every wrong option explains why it is wrong.
+grading.require_attempted(answer_shaping)  # fails until answer_shaping is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("q_shaping", points=2, disable=[], title="Question 1 (shaping)")
+_why_not = {
+    "a": (
+        "a) is wrong: shaping changes the values. Along a trajectory the Phi terms telescope, so "
+        "every return changes by -Phi(s_0) and V'*(s) = V*(s) - Phi(s). Only the ranking of the "
+        "actions, Q'*(s, .) = Q*(s, .) - Phi(s), is kept, which is why the optimal policies agree."
+    ),
+    "c": (
+        "c) is wrong: every potential Phi keeps the optimal policies, since Q'*(s, a) = Q*(s, a) - "
+        "Phi(s) shifts all actions of a state by the same amount. A constant Phi is only the "
+        "special case in which the reward changes by the constant (gamma - 1) Phi."
+    ),
+    "d": (
+        "d) is wrong: R and R' have the same optimal policies (and, discounted, the same "
+        "soft-optimal policy), so no number of demonstrations can tell them apart: this is the "
+        "unidentifiability of IRL (Ng & Russell's set of consistent rewards, 2.1). MaxEnt IRL "
+        "settles which of the rewards that match the features to pick, not this ambiguity."
+    ),
+}
+with report.case("your answer"):
+    given = globals().get("answer_shaping")
+    choice = str(given).strip().lower().strip("()")
+    if choice not in {"a", "b", "c", "d"}:
+        raise grading.GradingFailure(f"set answer_shaping to 'a', 'b', 'c' or 'd'; got {given!r}")
+    report.require(_why_not.get(choice))
+report.score()
+### END HIDDEN TESTS
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "q_occupancy__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Question 2 — occupancy measures ★ (about 5 min, 2 points)
+#
+# For every policy `pi` of a discounted MDP, the occupancy measure of exercise 4 satisfies
+# `sum_{s,a} x[s, a] = 1 / (1 - gamma)` and `J(pi) = sum_{s,a} x[s, a] R[s, a]`. Why?
+#
+# * **a)** Because the flow-conservation constraints normalise `x` so that it sums to
+#   1 / (1 - gamma) and hence makes the return linear in `x`; without them the return would
+#   be quadratic in `x`.
+# * **b)** Because the policy is deterministic: for a stochastic policy both identities fail.
+# * **c)** Because at each time `t` the probabilities `Pr(s_t = s, a_t = a)` sum to one and are
+#   weighted by `gamma^t`, giving total mass `sum_t gamma^t = 1 / (1 - gamma)`; and the expected return is
+#   `sum_t gamma^t E[R(s_t, a_t)] = sum_{s,a} R[s, a] sum_t gamma^t Pr(s_t = s, a_t = a)`.
+# * **d)** Because the MDP has no terminal states; with absorbing terminal states the mass
+#   would be smaller.
+#
+# Set `answer_occupancy` to the letter of your choice.
+
+# %% nbgrader={"grade": false, "grade_id": "q_occupancy__answer", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# Replace the next line by answer_occupancy = "<letter>", one of "a", "b", "c", "d".
+### BEGIN SOLUTION
+answer_occupancy = "c"
+### END SOLUTION
+
+# %% nbgrader={"grade": true, "grade_id": "q_occupancy__hidden", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Hidden test: the answer to question 2; every wrong option explains why it is wrong.
+grading.require_attempted(answer_occupancy)  # fails until answer_occupancy is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("q_occupancy", points=2, disable=[], title="Question 2 (occupancy)")
+_why_not = {
+    "a": (
+        "a) is wrong: flow conservation does not normalise anything; it follows from the "
+        "definition x[s, a] = sum_t gamma^t Pr(s_t = s, a_t = a). The return is linear in x "
+        "because the expectation can be exchanged with the two sums (and the mass follows from "
+        "R = 1)."
+    ),
+    "b": (
+        "b) is wrong: nothing in the argument uses determinism. At each time t the probabilities "
+        "Pr(s_t, a_t) of any (stochastic) policy sum to one, and expectation is linear."
+    ),
+    "d": (
+        "d) is wrong: an absorbing terminal state keeps its probability mass (the agent stays "
+        "there and collects zero reward), so Pr(s_t, a_t) still sums to one at every t and the "
+        "mass is still 1 / (1 - gamma)."
+    ),
+}
+with report.case("your answer"):
+    given = globals().get("answer_occupancy")
+    choice = str(given).strip().lower().strip("()")
+    if choice not in {"a", "b", "c", "d"}:
+        raise grading.GradingFailure(f"set answer_occupancy to 'a', 'b', 'c' or 'd'; got {given!r}")
+    report.require(_why_not.get(choice))
+report.score()
+### END HIDDEN TESTS
