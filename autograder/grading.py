@@ -83,7 +83,7 @@ def grade(
             row = _with_time(row, time.perf_counter() - start)
             rows.append(row)
             if progress:
-                score = f"{row.score:g}/{row.max_score:g}" if row.graded else row.reason
+                score = f"{round(row.score, 2):g}/{row.max_score:g}" if row.graded else row.reason
                 line = f"{row.student_id:<24} {row.status:<16} {score} ({row.seconds:.1f} s)"
                 progress(f"  {assignment}: {line}")
     return rows

@@ -26,6 +26,9 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
+import shutil
+import sys
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -107,6 +110,18 @@ def write_course_config(course_dir: str | Path) -> Path:
     return path
 
 
+def _put_interpreter_tools_on_path() -> None:
+    """Make the console scripts next to this interpreter (``alembic``, ``jupyter``) findable.
+
+    nbgrader's gradebook runs the ``alembic`` command by name, so grading fails
+    with "No such file or directory: 'alembic'" when the virtual environment
+    is used without being activated (``.venv/bin/course-kit ...``).
+    """
+    bin_dir = os.path.dirname(sys.executable)
+    if shutil.which("alembic") is None and os.path.exists(os.path.join(bin_dir, "alembic")):
+        os.environ["PATH"] = bin_dir + os.pathsep + os.environ.get("PATH", "")
+
+
 @contextlib.contextmanager
 def nbgrader_api(course_dir: str | Path, cell_timeout: int = CELL_TIMEOUT) -> Iterator[NbGraderAPI]:
     """An ``NbGraderAPI`` on ``course_dir`` with :func:`course_config`, logging kept quiet.
@@ -118,6 +133,7 @@ def nbgrader_api(course_dir: str | Path, cell_timeout: int = CELL_TIMEOUT) -> It
     from nbgrader.apps import NbGraderAPI
     from nbgrader.coursedir import CourseDirectory
 
+    _put_interpreter_tools_on_path()
     cfg = course_config(course_dir, cell_timeout=cell_timeout)
     write_course_config(course_dir)
     logger = logging.getLogger("traitlets")

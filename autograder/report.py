@@ -76,10 +76,11 @@ def by_exercise(
     return points, maxima
 
 
-def _fmt(value: float | None) -> str:
+def _fmt(value: float | None, digits: int | None = None) -> str:
+    """``""`` for None; ``digits`` rounds for display (the CSV keeps 6 significant digits)."""
     if value is None:
         return ""
-    return f"{value:g}"
+    return f"{value if digits is None else round(value, digits):g}"
 
 
 def export_csv(rows: list[GradeRow], path: str | Path) -> Path:
@@ -113,9 +114,9 @@ def format_table(rows: list[GradeRow], reason_width: int = 60) -> str:
     head = ["student", "status", "score", *exercises, "reason"]
     body = []
     for row in rows:
-        score = f"{_fmt(row.score)}/{_fmt(row.max_score)}" if row.graded else "-"
+        score = f"{_fmt(row.score, 2)}/{_fmt(row.max_score)}" if row.graded else "-"
         per = [
-            f"{_fmt(row.exercises.get(e)) or '?'}/{_fmt(row.max_exercises.get(e))}"
+            f"{_fmt(row.exercises.get(e), 2) or '?'}/{_fmt(row.max_exercises.get(e))}"
             if row.graded
             else "-"
             for e in exercises

@@ -38,6 +38,10 @@ setup() {
   .venv/bin/course-kit check-env
 }
 
+# Use the kit's environment for everything below (nbgrader runs tools such as
+# `alembic` by name, so they must be on PATH).
+export PATH="$PWD/.venv/bin:$PATH"
+
 case "${1:-}" in
   main)
     setup

@@ -132,3 +132,15 @@ def test_check_env_passes_here_and_reports_what_is_missing(tmp_path, capsys):
     assert not environment_ok(list(checks.values()))
     assert cli.main(["check-env"]) == 0
     assert "environment ok" in capsys.readouterr().out
+
+
+def test_nbgrader_tools_are_found_without_an_activated_venv(monkeypatch):
+    """nbgrader runs `alembic` by name; CI calls .venv/bin/... without activating the venv."""
+    import shutil
+
+    from autograder import nbgrader_config
+
+    monkeypatch.setenv("PATH", "/usr/bin:/bin")
+    assert shutil.which("alembic") is None  # as on a fresh CI machine
+    nbgrader_config._put_interpreter_tools_on_path()
+    assert shutil.which("alembic") is not None
