@@ -1,10 +1,11 @@
-"""``course-kit main``: the whole kit end to end, as CI and a release manager run it.
+"""``course-kit main``: the whole kit end to end (the README's first command).
 
 1. check the environment against ``pyproject.toml``;
 2. build every assignment's release and every lecture, checking that the
    committed ``assignments/`` and ``lectures/*.ipynb`` are in sync;
 3. execute every lecture and every solved assignment (the master copy, hidden
-   tests included) in a fresh kernel, timed against the 60 s budget;
+   tests included) in a fresh kernel, timed against the 60 s budget; the
+   executed lectures become the static site ``build/site/`` (HTML + index);
 4. write sample submissions (reference, blank, mutants, malformed ones, an LMS
    zip), autograde them with nbgrader, print the grade table, write the CSV
    and feedback HTML, and compare each outcome with what it should be;
@@ -28,14 +29,16 @@ from pathlib import Path
 
 from autograder import mutants as mut
 from autograder import notebooks as nbs
+from autograder import site
 from autograder.env import check_environment, environment_ok, format_checks
-from autograder.execution import NotebookExecutionError, execute_notebook, run_notebook
+from autograder.execution import NotebookExecutionError, run_notebook
 from autograder.grading import forget_students, grade
 from autograder.paths import REPO_ROOT, Layout, discover_assignments, discover_lectures
 from autograder.release import ReleaseError, SyncError, build_lectures, build_release
 from autograder.report import GradeRow, Timing, export_csv, format_table, write_timing_report
 
 NOTEBOOK_BUDGET = 60.0
+COURSE_TITLE = "Reward and Constraint Learning: Foundations for Human-AI Alignment"
 GRADING_BUDGET = 90.0
 
 
@@ -121,10 +124,14 @@ def run(
         say(f"  lectures OUT OF SYNC: {exc}")
 
     say(f"== execute (budget {NOTEBOOK_BUDGET:g} s each, fresh kernel)")
+    site_dir = layout.build / "site"
     for src in discover_lectures(root):
         timings.append(
-            _timed(src.stem, "lecture", lambda s=src: execute_notebook(s, NOTEBOOK_BUDGET), say)
+            _timed(src.stem, "lecture", lambda s=src: _run_lecture(s, site_dir), say)
         )
+    if any(site_dir.glob("*.html")):
+        index = site.write_index(site_dir, COURSE_TITLE)
+        say(f"  static site: {index.relative_to(layout.root)}")
     for a in built:
         master = layout.course_source(a) / f"{a}.ipynb"
         timings.append(_timed(a, "solution", lambda m=master: _run_solved(m), say))
@@ -207,6 +214,14 @@ def _speed(rows: list[GradeRow], results: list[mut.MutantResult]) -> dict[str, f
         "submissions": len(graded),
         "mutants": len(fast),
     }
+
+
+def _run_lecture(source: Path, site_dir: Path) -> float:
+    """Execute a lecture in a fresh kernel (in its folder) and keep it as a site page."""
+    executed, seconds = run_notebook(nbs.read_source(source), timeout=NOTEBOOK_BUDGET,
+                                     cwd=source.parent)
+    site.write_page(executed, source.stem, site_dir)
+    return seconds
 
 
 def _run_solved(master_notebook: Path) -> float:

@@ -138,6 +138,15 @@ def test_main_job_succeeds(main_run):
     assert lines[-1] == "OK"
 
 
+def test_main_job_writes_the_static_site(root, main_run):
+    site = Layout(root).build / "site"
+    index = (site / "index.html").read_text()
+    for src in (root / "lectures").glob("*.py"):
+        assert f'href="{src.stem}.html"' in index
+        page = (site / f"{src.stem}.html").read_text()
+        assert "jp-OutputArea" in page  # executed: outputs are in the page
+
+
 def test_reference_gets_full_marks_and_blank_gets_zero(root, main_run):
     ref, blank = _row(root, "reference"), _row(root, "blank")
     assert (ref["status"], ref["score"], ref["max_score"]) == ("graded", "10", "12")
