@@ -56,6 +56,7 @@ __all__ = [
     "array_message",
     "bellman_optimality_message",
     "cases",
+    "choice_message",
     "compare",
     "distribution_message",
     "flow_conservation_message",
@@ -230,6 +231,20 @@ def array_message(value, name: str, shape: Sequence[int]) -> str | None:
         return (f"{name} contains inf or NaN (first at index {where}): look for an overflow "
                 "(exp of a large number) or a division by zero")
     return None
+
+
+def choice_message(name: str, given, why_not: dict[str, str],
+                   options: str = "abcd") -> str | None:
+    """Grade a multiple-choice answer: ``None`` if right, else the chosen option's explanation.
+
+    ``why_not`` maps every wrong option to its own explanation; the right one is
+    the option it leaves out. ``"B"``, ``"(b)"`` and ``" b "`` all mean ``b``.
+    """
+    choice = str(given).strip().lower().strip("()")
+    if choice not in set(options):
+        listed = ", ".join(repr(o) for o in options)
+        return f"set {name} to one of {listed}; got {given!r}"
+    return why_not.get(choice)
 
 
 def distribution_message(p, name: str, axis: int = -1, atol: float = 1e-6) -> str | None:

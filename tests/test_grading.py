@@ -216,3 +216,12 @@ def test_errors_in_checking_code_fail_only_the_case():
         pass
     assert report.score() == 1.0
     assert "could not be checked: IndexError" in report.failed[0][1]
+
+
+def test_choice_message_explains_each_wrong_option():
+    why_not = {"a": "a) is wrong: ...", "c": "c) is wrong: ...", "d": "d) is wrong: ..."}
+    assert grading.choice_message("answer", "b", why_not) is None
+    assert grading.choice_message("answer", " (B) ", why_not) is None
+    assert grading.choice_message("answer", "c", why_not) == "c) is wrong: ..."
+    assert "one of 'a', 'b', 'c', 'd'" in grading.choice_message("answer", "e", why_not)
+    assert "got None" in grading.choice_message("answer", None, why_not)

@@ -1368,11 +1368,7 @@ _why_not = {
     ),
 }
 with report.case("your answer"):
-    given = globals().get("answer_shaping")
-    choice = str(given).strip().lower().strip("()")
-    if choice not in {"a", "b", "c", "d"}:
-        raise grading.GradingFailure(f"set answer_shaping to 'a', 'b', 'c' or 'd'; got {given!r}")
-    report.require(_why_not.get(choice))
+    report.require(grading.choice_message("answer_shaping", answer_shaping, _why_not))
 report.score()
 ### END HIDDEN TESTS
 
@@ -1423,10 +1419,6 @@ _why_not = {
     ),
 }
 with report.case("your answer"):
-    given = globals().get("answer_occupancy")
-    choice = str(given).strip().lower().strip("()")
-    if choice not in {"a", "b", "c", "d"}:
-        raise grading.GradingFailure(f"set answer_occupancy to 'a', 'b', 'c' or 'd'; got {given!r}")
-    report.require(_why_not.get(choice))
+    report.require(grading.choice_message("answer_occupancy", answer_occupancy, _why_not))
 report.score()
 ### END HIDDEN TESTS
