@@ -483,6 +483,9 @@ class Report:
             raise GradingFailure(f"{self.exercise} calls {exc}") from None
         except GradingFailure:
             raise
+        except NotImplementedError:
+            raise GradingFailure(f"{self.exercise} is not implemented yet (it raises "
+                                 "NotImplementedError)") from None
         except Exception as exc:  # the student's bug, reported, never fatal
             raise GradingFailure(f"{self.exercise} raised {_describe(exc)}") from None
         finally:

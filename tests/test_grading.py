@@ -225,3 +225,11 @@ def test_choice_message_explains_each_wrong_option():
     assert grading.choice_message("answer", "c", why_not) == "c) is wrong: ..."
     assert "one of 'a', 'b', 'c', 'd'" in grading.choice_message("answer", "e", why_not)
     assert "got None" in grading.choice_message("answer", None, why_not)
+
+
+def test_an_unanswered_exercise_says_so():
+    def stub(P, R, gamma):
+        raise NotImplementedError()
+
+    with pytest.raises(grading.GradingFailure, match="is not implemented yet"):
+        run_vi_report(stub).score()
