@@ -7,12 +7,14 @@ Two layers:
   of every test cell, ``report.score()`` as the last expression, ``disable=``
   in every report, signatures outside the solution regions), and the mutant
   catalogue has at least three plausible mistakes per graded function, each a
-  real change of the reference that keeps the signature;
+  real change of the reference that keeps the signature, and at least two
+  correct variants (``VARIANTS``) per graded function that differ from it;
 * **grading** (``slow``, one notebook execution each, through the autograder's
   fast path on a release built in a temporary copy of the course): the
   reference scores 100/100, the blank release 0/100, the same submission the
   same score twice, every mutant loses points in its own exercise and nowhere
-  else, a function that delegates to its ``course_lib`` reference gets 0 with
+  else, every correct variant gets full marks on every exercise (fairness),
+  a function that delegates to its ``course_lib`` reference gets 0 with
   the "switched off" message, and warnings or stderr output cost nothing.
 
 Run in parallel with ``pytest -n 2 tests/test_m1_assignment.py``; each xdist
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import ast
 import collections
+import importlib.util
 import re
 import shutil
 import time
@@ -59,6 +62,18 @@ GRADED_FUNCTIONS = (
 )
 QUESTIONS = ("q_shaping", "q_occupancy")
 MUTANTS, SAMPLES = load_catalogue(ASSIGNMENT)
+
+
+def _load_variants():
+    """``VARIANTS`` of the catalogue: correct solutions written differently from the reference."""
+    path = Layout(REPO_ROOT).mutants(ASSIGNMENT)
+    spec = importlib.util.spec_from_file_location(f"_m1_variants_{ASSIGNMENT}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return list(module.VARIANTS)
+
+
+VARIANTS = _load_variants()
 
 #: Budgets of the syllabus (2-core laptop): solved notebook <= 60 s, grading <= 90 s.
 SOLVED_NOTEBOOK_BUDGET = 60.0
@@ -199,6 +214,34 @@ def test_mutant_is_a_real_change_with_the_same_signature(mutant):
     assert mutant.name.startswith(exercise + "/") and mutant.description
     if exercise in GRADED_FUNCTIONS:
         assert _signature(mutant.code, exercise) == _signature(reference, exercise)
+
+
+def test_catalogue_has_two_correct_variants_per_graded_function():
+    names = [v.name for v in VARIANTS]
+    assert len(set(names)) == len(names), "duplicate variant names"
+    assert not set(names) & {m.name for m in MUTANTS}, "a variant shares a name with a mutant"
+    counts = collections.Counter(nbs.exercise_of(v.cell) for v in VARIANTS)
+    for ex in GRADED_FUNCTIONS:
+        assert counts[ex] >= 2, f"only {counts[ex]} correct variants of {ex}"
+    assert set(counts) <= set(GRADED_FUNCTIONS) | set(QUESTIONS)
+
+
+@pytest.mark.parametrize("variant", VARIANTS, ids=[v.name for v in VARIANTS])
+def test_variant_differs_from_the_reference_with_the_same_signature(variant):
+    cells = _cells_by_id(_master_nb())
+    assert variant.cell in cells, variant.cell
+    reference = solution_code(cells[variant.cell].source)
+    compile(variant.code, variant.name, "exec")
+    assert _normalised(variant.code) != _normalised(reference), (
+        f"{variant.name} is the reference solution"
+    )
+    exercise = nbs.exercise_of(variant.cell)
+    assert variant.name.startswith(exercise + "/variant_") and variant.description
+    assert "BEGIN SOLUTION" not in variant.code
+    if exercise in GRADED_FUNCTIONS:
+        assert _signature(variant.code, exercise) == _signature(reference, exercise)
+        fn = next(n for n in ast.parse(variant.code).body if isinstance(n, ast.FunctionDef))
+        assert ast.get_docstring(fn), f"{variant.name}: keep the docstring"
 
 
 def test_samples():
@@ -396,3 +439,20 @@ def test_release_hides_solutions_and_hidden_tests(course):
             lines = cell.source.strip().splitlines()
             assert len(lines) == 2 and lines[0].startswith("# "), gid
             assert lines[1].startswith("grading.require_attempted("), gid
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", VARIANTS, ids=[v.name for v in VARIANTS])
+def test_correct_variant_gets_full_marks(course, variant):
+    """A correct solution written differently from the reference loses nothing, anywhere."""
+    executed, scores, _ = _execute(course, _with_cells(course, {variant.cell: variant.code}))
+    cells = _cells_by_id(executed)
+    short = {gid: s for gid, s in scores.items() if s[0] != s[1]}
+    assert sum(top for _, top in scores.values()) == 100
+    report = "\n\n".join(
+        f"--- {gid}: {got} / {top} ---\n{_output_text(cells[gid])[:3000]}"
+        for gid, (got, top) in short.items()
+    )
+    assert not short, (
+        f"the correct variant {variant.name} ({variant.description}) loses points:\n{report}"
+    )
