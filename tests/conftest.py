@@ -8,37 +8,18 @@ os.environ.setdefault("MPLBACKEND", "Agg")  # tests never open a window
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
 
 from course_lib import grading, mdp
 
 
-def make_random_mdp(
-    S: int = 6,
-    A: int = 3,
-    *,
-    gamma: float = 0.9,
-    seed: int = 0,
-    sparse: bool = False,
-    zero_fraction: float = 0.5,
-) -> mdp.TabularMDP:
-    """A random ``TabularMDP`` with some zero transition probabilities.
+def make_random_mdp(S: int = 6, A: int = 3, *, gamma: float = 0.9, seed: int = 0,
+                    sparse: bool = False, zero_fraction: float = 0.5) -> mdp.TabularMDP:
+    """``grading.random_mdp`` with the argument order of the library tests.
 
-    About ``zero_fraction`` of the entries of ``P`` are zero (every row keeps at
-    least one non-zero); ``R`` is standard normal, ``rho0`` is random.
-    ``sparse=True`` stores the same ``P`` as a CSR ``(S*A, S)`` matrix.
+    About ``zero_fraction`` of the transition entries are zero (each row keeps at
+    least one); ``sparse=True`` stores ``P`` as a CSR ``(S*A, S)`` matrix.
     """
-    rng = np.random.default_rng(seed)
-    P = rng.random((S, A, S))
-    P[P < zero_fraction] = 0.0
-    P[np.arange(S)[:, None], np.arange(A)[None, :], rng.integers(S, size=(S, A))] += 0.1
-    P /= P.sum(axis=2, keepdims=True)
-    R = rng.normal(size=(S, A))
-    rho0 = rng.random(S)
-    rho0 /= rho0.sum()
-    if sparse:
-        P = sp.csr_matrix(P.reshape(S * A, S))
-    return mdp.TabularMDP(P, R, gamma, rho0)
+    return grading.random_mdp(seed, S, A, gamma, density=1.0 - zero_fraction, sparse=sparse)
 
 
 @pytest.fixture
