@@ -12,7 +12,8 @@ Modules, one concept each:
 * :mod:`autograder.execution` -- run notebooks with nbclient; the fast grading path;
 * :mod:`autograder.report` -- grade rows, CSV, text table, timing report;
 * :mod:`autograder.mutants` -- the mutant catalogue and sample submissions;
-* :mod:`autograder.pipeline` -- the public entry points gathered in one place;
+* :mod:`autograder.mainjob` -- ``course-kit main``, the whole job end to end;
+* :mod:`autograder.site` -- executed lectures as a static HTML site;
 * :mod:`autograder.env` / :mod:`autograder.cli` -- ``course-kit`` command line.
 
 Importing the package has no side effects.

@@ -559,13 +559,16 @@ def _copy_arrays(obj):
 
 
 def _require_unchanged(exercise: str, before, after) -> None:
-    """Fail if an array argument differs after the call (the student mutated it)."""
-    if isinstance(before, np.ndarray | list | tuple) and not isinstance(before, np.ndarray):
+    """Fail if an array argument differs after the call (the student mutated it).
+
+    ``before``/``after`` are the original and the copied arguments, nested in
+    the same tuples, lists and dicts.
+    """
+    if isinstance(before, dict):
+        before, after = list(before.values()), list(after.values())
+    if isinstance(before, list | tuple):
         for b, a in zip(before, after, strict=True):
             _require_unchanged(exercise, b, a)
-    elif isinstance(before, dict):
-        for key in before:
-            _require_unchanged(exercise, before[key], after[key])
     elif isinstance(before, np.ndarray) and not np.array_equal(before, after, equal_nan=True):
         raise GradingFailure(f"{exercise} changed one of its input arrays (shape "
                              f"{before.shape}); functions must not modify their arguments: "

@@ -718,30 +718,13 @@ print(
 
 # %%
 fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), layout="constrained")
-show_values(
-    axes[0],
-    R.mean(axis=1),
-    world,
-    pi_star,
-    cmap="RdYlGn",
-    title=r"true $R$ (mean over actions), optimal policy",
-)
-show_values(
-    axes[1],
-    R_shaped.mean(axis=1),
-    world,
-    pi_shaped,
-    cmap="RdYlGn",
-    title=r"shaped $R'$ (2.2): the same policy",
-)
-show_values(
-    axes[2],
-    R_naive.mean(axis=1),
-    world,
-    pi_naive,
-    cmap="RdYlGn",
-    title="naive closeness bonus: the policy changes",
-)
+panels = [
+    (R, pi_star, r"true $R$ (mean over actions), optimal policy"),
+    (R_shaped, pi_shaped, r"shaped $R'$ (2.2): the same policy"),
+    (R_naive, pi_naive, "naive closeness bonus: the policy changes"),
+]
+for ax, (reward, policy, title) in zip(axes, panels, strict=True):
+    show_values(ax, reward.mean(axis=1), world, policy, cmap="RdYlGn", title=title)
 for s in np.flatnonzero(changed):
     r, c = world.coords(s)
     axes[2].add_patch(plt.Rectangle((c - 0.5, r - 0.5), 1, 1, fill=False, ec="magenta", lw=2.5))

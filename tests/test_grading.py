@@ -61,9 +61,10 @@ def test_nothing_passed_raises_with_the_summary():
 def test_delegating_to_the_reference_gets_zero(cheat):
     with pytest.raises(grading.GradingFailure, match="switched off while it is graded"):
         run_vi_report(cheat).score()
-    # and the reference works again afterwards
+    # and the reference works again afterwards, with its own answers
     M = grading.random_mdp(0)
-    assert mdp.value_iteration(M.P, M.R, 0.5)[0].shape == (6,)
+    np.testing.assert_allclose(mdp.value_iteration(M.P, M.R, 0.5)[0],
+                               good_vi(M.P, M.R, 0.5)[0], atol=1e-6)
 
 
 def test_a_copied_code_object_is_detected():
@@ -130,7 +131,7 @@ def test_property_messages_catch_wrong_answers():
     msg = grading.bellman_optimality_message(M.P, M.R, M.gamma, V + np.eye(6)[4])
     assert "largest residual" in msg and "at state 4" in msg
     assert grading.policy_evaluation_message(M.P, M.R, M.gamma, pi, V) is None
-    assert grading.policy_evaluation_message(M.P, M.R, M.gamma, pi, 0.9 * V) is not None
+    assert "largest residual" in grading.policy_evaluation_message(M.P, M.R, M.gamma, pi, 0.9 * V)
     x = mdp.occupancy_measure(M.P, pi, M.rho0, M.gamma)
     assert grading.flow_conservation_message(M.P, x, M.rho0, M.gamma) is None
     assert grading.flow_conservation_message(M.P, (1 - M.gamma) * x, M.rho0, M.gamma)
@@ -233,3 +234,17 @@ def test_an_unanswered_exercise_says_so():
 
     with pytest.raises(grading.GradingFailure, match="is not implemented yet"):
         run_vi_report(stub).score()
+
+
+def test_mutated_inputs_are_found_inside_nested_arguments():
+    M = grading.random_mdp(1)
+
+    def mutates_kwarg(P, R, gamma, *, extras):
+        extras["pi"][0] = 0.0
+        return None
+
+    report = grading.Report("f", 1)
+    with report.case("kwarg dict"):
+        report.call(mutates_kwarg, np.array(M.P), np.array(M.R), 0.9,
+                    extras={"pi": mdp.uniform_policy(6, 3)}, check_inputs=True)
+    assert "changed one of its input arrays (shape (6, 3))" in report.failed[0][1]

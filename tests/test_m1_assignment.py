@@ -200,20 +200,28 @@ def test_catalogue_has_three_mutants_per_graded_function():
     assert set(counts) == set(GRADED_FUNCTIONS) | set(QUESTIONS)
 
 
+def _check_replacement(entry) -> str:
+    """Shared checks of a mutant or variant: it replaces a real solution cell with code that
+    compiles, differs from the reference and keeps the signature. Returns its exercise."""
+    cells = _cells_by_id(_master_nb())
+    assert entry.cell in cells, entry.cell
+    reference = solution_code(cells[entry.cell].source)
+    compile(entry.code, entry.name, "exec")
+    assert _normalised(entry.code) != _normalised(reference), f"{entry.name} is the reference"
+    assert "BEGIN SOLUTION" not in entry.code and entry.description
+    exercise = nbs.exercise_of(entry.cell)
+    if exercise in GRADED_FUNCTIONS:
+        assert _signature(entry.code, exercise) == _signature(reference, exercise)
+        fn = next(n for n in ast.parse(entry.code).body if isinstance(n, ast.FunctionDef))
+        assert ast.get_docstring(fn), f"{entry.name}: keep the docstring"
+    return exercise
+
+
 @pytest.mark.parametrize("mutant", MUTANTS, ids=[m.name for m in MUTANTS])
 def test_mutant_is_a_real_change_with_the_same_signature(mutant):
-    cells = _cells_by_id(_master_nb())
-    assert mutant.cell in cells, mutant.cell
-    reference = solution_code(cells[mutant.cell].source)
-    compile(mutant.code, mutant.name, "exec")
-    assert _normalised(mutant.code) != _normalised(reference), (
-        f"{mutant.name} is the reference solution"
-    )
-    exercise = nbs.exercise_of(mutant.cell)
+    exercise = _check_replacement(mutant)
     assert mutant.loses == (exercise,)
-    assert mutant.name.startswith(exercise + "/") and mutant.description
-    if exercise in GRADED_FUNCTIONS:
-        assert _signature(mutant.code, exercise) == _signature(reference, exercise)
+    assert mutant.name.startswith(exercise + "/")
 
 
 def test_catalogue_has_two_correct_variants_per_graded_function():
@@ -228,20 +236,8 @@ def test_catalogue_has_two_correct_variants_per_graded_function():
 
 @pytest.mark.parametrize("variant", VARIANTS, ids=[v.name for v in VARIANTS])
 def test_variant_differs_from_the_reference_with_the_same_signature(variant):
-    cells = _cells_by_id(_master_nb())
-    assert variant.cell in cells, variant.cell
-    reference = solution_code(cells[variant.cell].source)
-    compile(variant.code, variant.name, "exec")
-    assert _normalised(variant.code) != _normalised(reference), (
-        f"{variant.name} is the reference solution"
-    )
-    exercise = nbs.exercise_of(variant.cell)
-    assert variant.name.startswith(exercise + "/variant_") and variant.description
-    assert "BEGIN SOLUTION" not in variant.code
-    if exercise in GRADED_FUNCTIONS:
-        assert _signature(variant.code, exercise) == _signature(reference, exercise)
-        fn = next(n for n in ast.parse(variant.code).body if isinstance(n, ast.FunctionDef))
-        assert ast.get_docstring(fn), f"{variant.name}: keep the docstring"
+    exercise = _check_replacement(variant)
+    assert variant.name.startswith(exercise + "/variant_")
 
 
 def test_samples():
