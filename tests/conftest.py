@@ -1,14 +1,18 @@
-"""Shared pytest fixtures: a seeded ``rng`` and a factory of small random MDPs."""
+"""Shared pytest fixtures: a seeded ``rng``, small random MDPs, and temporary courses."""
 
 from __future__ import annotations
 
 import os
+import shutil
+from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")  # tests never open a window
 
 import numpy as np
 import pytest
 
+from autograder import release
+from autograder.paths import REPO_ROOT, Layout
 from course_lib import grading, mdp
 
 
@@ -41,3 +45,21 @@ def small_mdp(request) -> mdp.TabularMDP:
     """A seeded random 6-state MDP (one absorbing terminal state) per discount."""
     seed, gamma = request.param
     return grading.random_mdp(seed, gamma=gamma, n_terminal=1)
+
+
+@pytest.fixture(scope="session")
+def course(tmp_path_factory):
+    """``course(a)``: a temporary course holding only assignment ``a``, its release built."""
+    built: dict[str, Path] = {}
+
+    def get(assignment: str) -> Path:
+        if assignment not in built:
+            root = tmp_path_factory.mktemp(f"course_{assignment}")
+            shutil.copytree(Layout(REPO_ROOT).master(assignment).parent,
+                            root / "solutions" / assignment,
+                            ignore=shutil.ignore_patterns("__pycache__", "_parts", "_*.py"))
+            release.build_release(assignment, root=root)
+            built[assignment] = root
+        return built[assignment]
+
+    return get

@@ -75,7 +75,7 @@ LEFT, DOWN, RIGHT, UP = 0, 1, 2, 3  # FrozenLake's action indices
 #
 # Gymnasium's `FrozenLake-v1` keeps its dynamics in a dictionary,
 # `env.unwrapped.P[s][a]`, a list of tuples `(prob, next_state, reward, terminated)`.
-# Turn that table into the kit's arrays:
+# Turn that table into the kit's arrays (the array conventions of the lecture):
 #
 # * `P` of shape `(S, A, S)` with `P[s, a, s'] = Pr(s' | s, a)`;
 # * `R` of shape `(S, A)`, the **expected immediate reward**

@@ -1,0 +1,90 @@
+"""Helpers shared by the assignment tests (``test_assignments.py``, ``test_m1_assignment.py``)."""
+
+from __future__ import annotations
+
+import collections
+import functools
+import importlib.util
+from pathlib import Path
+
+from autograder import notebooks as nbs
+from autograder.execution import FAST_CELL_TIMEOUT, grading_form, run_notebook, score_cells
+from autograder.mutants import load_catalogue, reference_submission
+from autograder.paths import REPO_ROOT, Layout
+from autograder.submissions import prepare
+
+
+@functools.cache
+def master_nb(assignment: str):
+    return nbs.read_source(Layout(REPO_ROOT).master(assignment))
+
+
+def cells_by_id(nb):
+    return {nbs.grade_id(c): c for c in nb.cells if nbs.grade_id(c)}
+
+
+@functools.cache
+def graded_functions(assignment: str) -> tuple[str, ...]:
+    """Exercises with a ``__solution`` cell (a function to write), in notebook order."""
+    ids = [nbs.grade_id(c) or "" for c in master_nb(assignment).cells]
+    return tuple(i.removesuffix("__solution") for i in ids if i.endswith("__solution"))
+
+
+@functools.cache
+def questions(assignment: str) -> tuple[str, ...]:
+    ids = [nbs.grade_id(c) or "" for c in master_nb(assignment).cells]
+    return tuple(i.removesuffix("__answer") for i in ids if i.endswith("__answer"))
+
+
+@functools.cache
+def catalogue(assignment: str):
+    """``(MUTANTS, SAMPLES, VARIANTS)`` of the assignment's ``mutants.py``."""
+    mutants, samples = load_catalogue(assignment)
+    path = Layout(REPO_ROOT).mutants(assignment)
+    variants = []
+    if path.is_file():
+        spec = importlib.util.spec_from_file_location(f"_variants_{assignment}", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        variants = list(getattr(module, "VARIANTS", []))
+    return mutants, samples, variants
+
+
+def per_exercise(scores):
+    """``{exercise: (points, max_points)}`` from ``{grade_id: (score, max)}``."""
+    out = collections.defaultdict(lambda: [0.0, 0.0])
+    for gid, (score, top) in scores.items():
+        out[nbs.exercise_of(gid)][0] += score or 0.0
+        out[nbs.exercise_of(gid)][1] += top
+    return {ex: tuple(v) for ex, v in out.items()}
+
+
+def execute(root: Path, assignment: str, nb):
+    """Grade ``nb`` as the fast path does, keeping the executed notebook (for its messages)."""
+    layout = Layout(root)
+    rel = nbs.read_notebook(layout.release(assignment))
+    master = nbs.read_notebook(layout.course_source(assignment) / f"{assignment}.ipynb")
+    ready = grading_form(prepare(nb, rel).nb, rel, master)
+    executed, seconds = run_notebook(ready, timeout=FAST_CELL_TIMEOUT, allow_errors=True)
+    return executed, score_cells(executed), seconds
+
+
+def output_text(cell) -> str:
+    parts = []
+    for out in cell.get("outputs", []):
+        if out.output_type == "stream":
+            parts.append(out.text)
+        elif out.output_type == "error":
+            parts.append(f"{out.ename}: {out.evalue}")
+        elif "data" in out:
+            parts.append(out.data.get("text/plain", ""))
+    return "\n".join(parts)
+
+
+def with_cells(root: Path, assignment: str, replacements: dict[str, str]):
+    """The reference submission with some solution cells replaced by ``replacements[grade_id]``."""
+    nb = reference_submission(assignment, root)
+    cells = cells_by_id(nb)
+    for gid, code in replacements.items():
+        cells[gid].source = code
+    return nb
