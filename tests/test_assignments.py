@@ -93,7 +93,8 @@ ROUND_PARAMS = [
 def test_master_exercises_and_points(assignment):
     nb = master_nb(assignment)
     points = nbs.max_points(nb)
-    assert tuple(points) == graded_functions(assignment) + questions(assignment)
+    expected = graded_functions(assignment) + questions(assignment)
+    assert sorted(points) == sorted(expected) and len(points) == len(expected)
     assert sum(points.values()) == 100
     assert len(graded_functions(assignment)) >= 4
     cells = cells_by_id(nb)

@@ -1,0 +1,1019 @@
+# ---
+# jupyter:
+#   kernelspec: {display_name: Python 3, language: python, name: python3}
+#   jupytext: {formats: "py:percent"}
+# ---
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "assignment__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# # Assignment M4a — constrained MDPs, Lagrangian methods, CoCoRL and safety filters
+#
+# *Reward and Constraint Learning: Foundations for Human-AI Alignment*, session 4 (constraints).
+#
+# A reward says what we want; a constraint says what must not happen. You will
+# solve a constrained MDP exactly as a linear program over occupancy measures
+# (and read the Lagrange multipliers off its dual), learn the same policy with
+# Lagrangian primal-dual updates and watch them overshoot, infer a safe set
+# from demonstrations of experts with different, unknown rewards (CoCoRL), and
+# filter a controller's actions with a control barrier function.
+#
+# **How this notebook works**
+#
+# * Fill in every cell that says `YOUR CODE HERE` (delete the `raise NotImplementedError()` line).
+#   Keep the function names and signatures exactly as given.
+# * Run the **visible test** cell under each exercise. It checks the contract
+#   (shapes, types) and a few properties on a small instance and tells you
+#   *what* is wrong. More (hidden) tests with the remaining points run when
+#   your work is graded: seeded random instances, edge cases and a comparison
+#   with the course reference.
+# * **Exercises are graded independently.** When an exercise builds on an
+#   earlier one, your earlier function is replaced by the course's reference
+#   version while it is graded, so a mistake costs points only once.
+# * **Don't import the answer.** While an exercise is graded, the `course_lib`
+#   function that computes the same thing is switched off; a function that
+#   merely calls it gets 0 points for that exercise. Each exercise says which
+#   helpers you may use.
+# * Warnings or messages your code prints never cost points.
+# * Randomness comes from the `numpy.random.Generator` (or seed) you are
+#   given; use it and nothing else, so that your results are reproducible.
+# * Array conventions (the same in the lectures and in `course_lib`):
+#   `P[s, a, s']` of shape `(S, A, S)`, `R[s, a]` `(S, A)`, `pi[s, a]` `(S, A)`
+#   with rows summing to one, `phi[s, a, k]` `(S, A, K)`, `rho0[s]` `(S,)`,
+#   discounted occupancy `x[s, a]` with total mass `1 / (1 - gamma)`, all
+#   `float64`; trajectories are integer arrays `states[n, t]`, `actions[n, t]`.
+#   Terminal states are absorbing with zero reward.
+# * The linear and quadratic programs use cvxpy; use the solver named in each exercise.
+# * Equation numbers such as (1.2) refer to the M4 constraints lecture notebook (`lectures/m4a_constraints.ipynb`).
+#
+# | # | function | lecture | difficulty | time | points |
+# |---|---|---|---|---|---|
+# | 1 | `solve_cmdp_lp` | (1.2), (1.3), (1.4), (1.6) | ★★ | 30 min | 24 |
+# | 2 | `lagrangian_dual_ascent` | (1.5), (2.2), (2.3) | ★★ | 25 min | 22 |
+# | Q1 | multipliers and randomised policies | — | ★ | 5 min | 2 |
+# | 3 | `cocorl_safe_set` | (3.2), (3.3) | ★ | 10 min | 8 |
+# | 4 | `in_safe_set` | (3.3), (3.4) | ★★ | 20 min | 12 |
+# | 5 | `cocorl_policy` | (3.1), (3.5) | ★★★ | 35 min | 16 |
+# | 6 | `cbf_filter` | (4.1), (4.2), (4.3), (4.4) | ★★ | 25 min | 14 |
+# | Q2 | why the CoCoRL safe set is safe | — | ★ | 5 min | 2 |
+#
+# The whole notebook runs in well under a minute; if one of your functions
+# takes longer than a few seconds on these small problems, something loops
+# too often.
+
+# %% nbgrader={"grade": false, "grade_id": "assignment__setup", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# Setup: libraries and the course library (run this cell first).
+import cvxpy as cp
+import numpy as np
+import scipy.sparse as sp  # noqa: F401 (allowed in exercise 5)
+from scipy.optimize import linprog
+
+from course_lib import cbf, cmdp, cocorl, feature_matching, grading, lagrangian, mdp
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "solve_cmdp_lp__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 1 — a CMDP as a linear program: `solve_cmdp_lp` ★★ (about 30 min, 24 points)
+#
+# A CMDP adds `m` cost functions `C[i, s, a]` (shape `(m, S, A)`) and budgets `d[i]`
+# (shape `(m,)`) to an MDP. Returns and costs are linear in the discounted occupancy
+# `x[s, a]` (1.2), so the best policy within the budgets solves the LP (1.3):
+#
+# `maximise sum_{s,a} x[s, a] R[s, a]` over `x >= 0`, subject to
+#
+# * flow conservation for every state `s'`:
+#   `sum_a x[s', a] - gamma sum_{s,a} P[s, a, s'] x[s, a] = rho0[s']`,
+# * the budgets: `sum_{s,a} x[s, a] C[i, s, a] <= d[i]` for every `i`.
+#
+# `x` is **not** normalised: it sums to `1 / (1 - gamma)`, and the budgets `d` are on
+# the same (unnormalised) scale. Write the flow rows as **one** matrix constraint: with
+# `x` flattened row-major (`x.ravel()`, entry `s * A + a`), the rows are
+# `E - gamma P^T` with `E[s', s*A + a] = [s == s']` (e.g. `np.kron(np.eye(S), np.ones((1, A)))`)
+# and `P^T = P.reshape(S * A, S).T`.
+#
+# Then return three arrays:
+#
+# * `x` of shape `(S, A)`, the optimal occupancy;
+# * `pi` of shape `(S, A)`, the policy of (1.4): `pi[s, a] = x[s, a] / sum_a' x[s, a']`,
+#   normalised over the **actions** of each state; a state with (numerically) zero
+#   occupancy, `sum_a x[s, a] <= 1e-10`, is never visited and gets the **uniform** policy
+#   (every row of `pi` must be a distribution, no NaN);
+# * `lam` of shape `(m,)`, the Lagrange multipliers of the budget rows, read off the
+#   constraint's `dual_value` after solving: `lam[i] >= 0` is the gain in optimal return
+#   per unit of extra budget `d[i]` (1.6). Clip solver noise with `np.maximum(lam, 0)`.
+#
+# Solve with `problem.solve(solver=cp.HIGHS)` (or `cp.CLARABEL`).
+#
+# *Allowed:* numpy, cvxpy. *Switched off while graded:* `cmdp.solve_cmdp`,
+# `cmdp.solve_cmdp_linprog`, `cmdp.flow_matrix`, `cmdp.extract_policy`.
+# *Graded on:* flow conservation, the budgets, the optimal value (reference LP and,
+# with a slack budget, value iteration), complementary slackness
+# `lam[i] (J_Ci - d[i]) = 0`, the multipliers, a policy that realises `x`, and
+# well-defined rows in unvisited states.
+
+
+# %% nbgrader={"grade": false, "grade_id": "solve_cmdp_lp__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def solve_cmdp_lp(P, R, C, d, rho0, gamma):
+    """The CMDP LP (1.3) over occupancies; returns ``(x, pi, lam)`` of shapes (S, A), (S, A), (m,)."""
+    ### BEGIN SOLUTION
+    S, A = R.shape
+    m = C.shape[0]
+    E = np.kron(np.eye(S), np.ones((1, A)))  # (S, S*A): sums x over the actions of a state
+    F = E - gamma * P.reshape(S * A, S).T  # (S, S*A): the flow rows of (1.2)
+    x = cp.Variable(S * A, nonneg=True)
+    flow = F @ x == rho0
+    budget = C.reshape(m, S * A) @ x <= d
+    cp.Problem(cp.Maximize(R.ravel() @ x), [flow, budget]).solve(solver=cp.HIGHS)
+    x_opt = np.maximum(x.value, 0.0).reshape(S, A)
+    occ = x_opt.sum(axis=1, keepdims=True)  # (S, 1) state occupancy
+    visited = occ > 1e-10
+    pi = np.where(visited, x_opt / np.where(visited, occ, 1.0), 1.0 / A)  # (1.4)
+    lam = np.maximum(np.asarray(budget.dual_value, dtype=float).reshape(m), 0.0)
+    return x_opt, pi, lam
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "solve_cmdp_lp__visible", "locked": true, "points": 4, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: the one-state "work or rest" CMDP (randomised optimum) and a small random CMDP.
+_disable_lp = [cmdp.solve_cmdp, cmdp.solve_cmdp_linprog, cmdp.flow_matrix, cmdp.extract_policy]
+report = grading.Report("solve_cmdp_lp", points=4, disable=_disable_lp)
+
+
+def _lp_instance(seed, m=1, gamma=0.9, tightness=0.5, S=6, A=3, unreachable=False):
+    """A seeded random CMDP, feasible by construction, whose budgets bind.
+
+    With ``unreachable``, nothing starts in or leads into the last state (zero occupancy).
+    """
+    M = grading.random_mdp(seed, S, A, gamma)
+    if unreachable:
+        P, rho0 = M.P.copy(), M.rho0.copy()
+        P[:, :, 0] += P[:, :, -1]  # what led into the last state now leads into state 0
+        P[:, :, -1] = 0.0
+        rho0[0] += rho0[-1]
+        rho0[-1] = 0.0
+        M = mdp.TabularMDP(P, M.R, gamma, rho0, name=f"{M.name} (state {S - 1} unreachable)")
+    C = np.random.default_rng(seed + 1).random((m, S, A))
+    _, pi_free = mdp.value_iteration(M.P, M.R, gamma)
+    _, pi_low = mdp.value_iteration(M.P, -C.sum(axis=0), gamma)
+    free = cmdp.policy_costs(M.P, C, gamma, pi_free, M.rho0)
+    low = cmdp.policy_costs(M.P, C, gamma, pi_low, M.rho0)
+    return M, C, low + tightness * (free - low)
+
+
+def _lp_outputs(out, S, A, m):
+    x, pi, lam = grading.unpack(out, "solve_cmdp_lp", ("x", "pi", "lam"))
+    report.require(grading.array_message(x, "x", (S, A)))
+    report.require(grading.array_message(pi, "pi", (S, A)))
+    report.require(grading.array_message(np.atleast_1d(lam), "lam", (m,)))
+    return x, pi, np.atleast_1d(lam)
+
+
+_work = cmdp.randomised_example(gamma=0.9, budget=0.3)
+with report.case("work (reward 1, cost 1) or rest (0, 0), gamma=0.9, budget 3: work 30% of the time"):
+    x, pi, lam = _lp_outputs(report.call(solve_cmdp_lp, *_work.args), 1, 2, 1)
+    report.require(grading.compare(x, [[3.0, 7.0]], "x", atol=1e-6, hint=(
+        "x sums to 1 / (1 - gamma) = 10, and the budget allows x[work] = 3")))
+    report.require(grading.compare(pi, [[0.3, 0.7]], "pi", atol=1e-6, hint=(
+        "no deterministic policy is optimal here: pi = x / sum_a x")))
+    report.require(grading.compare(lam, [1.0], "lam", atol=1e-6, hint=(
+        "one more unit of budget buys one more unit of reward: lambda = 1 >= 0")))
+M, C, d = _lp_instance(11)
+with report.case(f"{M.name}, gamma=0.9, one binding budget: flow conservation and the budget"):
+    x, pi, lam = _lp_outputs(report.call(solve_cmdp_lp, M.P, M.R, C, d, M.rho0, 0.9), 6, 3, 1)
+    report.require(grading.flow_conservation_message(M.P, x, M.rho0, 0.9, atol=1e-6))
+    if (x * C[0]).sum() > d[0] + 1e-6:
+        raise grading.GradingFailure(
+            f"the expected cost sum x C = {(x * C[0]).sum():.6g} exceeds the budget d = {d[0]:.6g}"
+        )
+    report.require(grading.distribution_message(pi, "pi[s, :]"))
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "solve_cmdp_lp__hidden", "locked": true, "points": 20, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: random CMDPs (1-3 costs, gamma 0.5-0.95), slack budget, unreachable state.
+grading.require_attempted(solve_cmdp_lp)  # fails until solve_cmdp_lp is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("solve_cmdp_lp", points=20, disable=_disable_lp)
+
+
+def _check_lp(label, P, R, C, d, rho0, gamma, slack=False):
+    """One case: feasibility, optimal value, multipliers, complementary slackness, policy."""
+    S, A = R.shape
+    m = C.shape[0]
+    ref = cmdp.solve_cmdp_linprog(P, R, C, d, rho0, gamma)
+    with report.case(label):
+        x, pi, lam = _lp_outputs(report.call(solve_cmdp_lp, P, R, C, d, rho0, gamma), S, A, m)
+        if x.min() < -1e-7:
+            raise grading.GradingFailure(f"x has negative entries (min {x.min():.3g}); x >= 0")
+        mass = 1 / (1 - gamma)
+        if abs(x.sum() - mass) > 1e-6 * mass:
+            raise grading.GradingFailure(
+                f"x sums to {x.sum():.6g}, but an occupancy has mass 1 / (1 - gamma) = {mass:.6g}: "
+                "check the gamma in the flow rows and do not normalise x")
+        report.require(grading.flow_conservation_message(P, x, rho0, gamma, atol=1e-6))
+        costs = np.tensordot(C, x, axes=([1, 2], [0, 1]))  # (m,)
+        i = int(np.argmax(costs - d))
+        if costs[i] > d[i] + 1e-6 * (1 + abs(d[i])):
+            raise grading.GradingFailure(
+                f"budget {i} is violated: sum x C_{i} = {costs[i]:.6g} > d[{i}] = {d[i]:.6g} "
+                "(is the constraint written as <= d?)")
+        value = float((x * R).sum())
+        if abs(value - ref.value) > 1e-5 * (1 + abs(ref.value)):
+            raise grading.GradingFailure(
+                f"sum x R = {value:.6g}, but the optimal value of the LP (1.3) is {ref.value:.6g}")
+        if slack:
+            V_star, _ = mdp.value_iteration(P, R, gamma, tol=1e-10)
+            if abs(value - rho0 @ V_star) > 1e-5 * (1 + abs(value)):
+                raise grading.GradingFailure(
+                    f"with a slack budget the LP value {value:.6g} should equal the unconstrained "
+                    f"optimum rho0 . V* = {rho0 @ V_star:.6g}")
+        report.require(grading.distribution_message(pi, "pi[s, :]", atol=1e-6))
+        x_pi = mdp.occupancy_measure(P, pi, rho0, gamma)
+        report.require(grading.compare(x_pi, x, "the occupancy of your pi", atol=1e-5, hint=(
+            "pi must realise x: pi[s, a] = x[s, a] / sum_a' x[s, a'] (normalise over actions)")))
+        if lam.min() < -1e-8:
+            raise grading.GradingFailure(
+                f"lam = {lam} has a negative entry: multipliers of <= constraints are >= 0 (the "
+                "value can only grow when a budget is relaxed)")
+        gap = lam * (costs - d)
+        if np.abs(gap).max() > 1e-5 * (1 + np.abs(d).max()):
+            j = int(np.argmax(np.abs(gap)))
+            raise grading.GradingFailure(
+                f"complementary slackness fails for budget {j}: lam = {lam[j]:.4g} but "
+                f"J_C - d = {costs[j] - d[j]:.4g}; a slack budget must have lam = 0")
+        report.require(grading.compare(lam, ref.lam, "lam", atol=1e-5, rtol=1e-4, hint=(
+            "read the multipliers off the budget constraint's dual_value")))
+
+
+for k, seed in enumerate(grading.seeds("solve_cmdp_lp", 5)):
+    m, gamma = [(1, 0.9), (2, 0.5), (3, 0.95), (2, 0.9), (1, 0.99)][k]
+    M, C, d = _lp_instance(seed, m=m, gamma=gamma, tightness=[0.5, 0.3, 0.6, 0.4, 0.5][k])
+    _check_lp(f"{M.name}, {m} cost(s), gamma={gamma}, binding budgets",
+              M.P, M.R, C, d, M.rho0, gamma)
+seed = grading.seeds("solve_cmdp_lp", 6)[-1]
+M, C, d = _lp_instance(seed, m=2, gamma=0.9)
+_check_lp(f"{M.name}, gamma=0.9, slack budgets (d + 50): the unconstrained optimum, lam = 0",
+          M.P, M.R, C, d + 50.0, M.rho0, 0.9, slack=True)
+M, C, d = _lp_instance(seed + 1, m=1, gamma=0.8, S=7, unreachable=True)
+_check_lp(f"{M.name}: zero occupancy there, gamma=0.8", M.P, M.R, C, d, M.rho0, 0.8)
+_work = cmdp.randomised_example(gamma=0.5, budget=0.6)
+_check_lp("work or rest, gamma=0.5, budget 1.2 (a randomised optimum)", *_work.args)
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "lagrangian_dual_ascent__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 2 — Lagrangian primal-dual learning: `lagrangian_dual_ascent` ★★ (about 25 min, 22 points)
+#
+# Instead of solving the LP, learn the multiplier. For `k = 0, 1, ..., n_iter - 1`,
+# starting from `lambda_0 = 0` (one entry per cost):
+#
+# 1. **policy step** (2.2): `pi_k` is the optimal (best-response) policy of the
+#    augmented reward `R_lambda = R - sum_i lambda_k[i] C[i]` (1.5), e.g. from
+#    `mdp.value_iteration(P, R_lambda, gamma)`;
+# 2. **exact evaluation**: `J_R(pi_k) = sum x R` and `J_C(pi_k)[i] = sum x C[i]` with the
+#    (unnormalised) occupancy `x = mdp.occupancy_measure(P, pi_k, rho0, gamma)`;
+# 3. **dual step** (2.3), projected onto `lambda >= 0`:
+#    `lambda_{k+1} = max(0, lambda_k + lr_lambda * (J_C(pi_k) - d))`.
+#
+# Return the history as three arrays: `returns` of shape `(n_iter,)` with
+# `returns[k] = J_R(pi_k)`, `costs` of shape `(n_iter, m)` with `costs[k] = J_C(pi_k)`, and
+# `lams` of shape `(n_iter + 1, m)` with `lams[k] = lambda_k`, the multiplier **used for**
+# `pi_k` (so `lams[0] = 0`), and `lams[n_iter]` the last one.
+#
+# The last policy keeps jumping between deterministic best responses; the **averaged
+# iterate** (the mixture of the policies, whose return and costs are the averages of the
+# recorded ones) converges. The tests average the second half of your history,
+# `returns[n_iter // 2:].mean()`, and compare it with the LP value; they also look for the
+# overshoot (the first policy ignores the cost) and for `lambda` staying `>= 0`.
+#
+# *Allowed:* numpy, `mdp.value_iteration`, `mdp.policy_evaluation`,
+# `mdp.occupancy_measure`, `cmdp.augmented_reward`. *Switched off while graded:*
+# `lagrangian.lagrangian_primal_dual`, `lagrangian.best_response`,
+# `lagrangian.dual_function`, `cmdp.solve_cmdp`, `cmdp.solve_cmdp_linprog`.
+# *Graded on:* the dual step replayed on your own history, each recorded policy being a
+# best response to its `lambda` (its Lagrangian value), the averaged return against
+# the LP value, the overshoot, slack and infeasible budgets.
+
+
+# %% nbgrader={"grade": false, "grade_id": "lagrangian_dual_ascent__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def lagrangian_dual_ascent(P, R, C, d, rho0, gamma, lr_lambda, n_iter):
+    """Primal-dual iteration (2.2)-(2.3); returns ``(returns, costs, lams)``: (K,), (K, m), (K+1, m)."""
+    ### BEGIN SOLUTION
+    m = C.shape[0]
+    lam = np.zeros(m)
+    returns, costs, lams = np.zeros(n_iter), np.zeros((n_iter, m)), np.zeros((n_iter + 1, m))
+    for k in range(n_iter):
+        lams[k] = lam
+        R_lam = R - np.tensordot(lam, C, axes=1)  # (S, A), eq. (1.5)
+        _, pi = mdp.value_iteration(P, R_lam, gamma)  # best response, eq. (2.2)
+        x = mdp.occupancy_measure(P, pi, rho0, gamma)  # (S, A), mass 1 / (1 - gamma)
+        returns[k] = (x * R).sum()
+        costs[k] = np.tensordot(C, x, axes=([1, 2], [0, 1]))  # (m,)
+        lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (2.3)
+    lams[n_iter] = lam
+    return returns, costs, lams
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "lagrangian_dual_ascent__visible", "locked": true, "points": 4, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: shapes, lambda_0 = 0 and the projected dual step on "work or rest"; a random CMDP.
+_disable_pd = [lagrangian.lagrangian_primal_dual, lagrangian.best_response,
+               lagrangian.dual_function, cmdp.solve_cmdp, cmdp.solve_cmdp_linprog]
+report = grading.Report("lagrangian_dual_ascent", points=4, disable=_disable_pd)
+
+
+def _pd_outputs(out, n_iter, m):
+    returns, costs, lams = grading.unpack(out, "lagrangian_dual_ascent",
+                                          ("returns", "costs", "lams"))
+    report.require(grading.array_message(returns, "returns", (n_iter,)))
+    report.require(grading.array_message(costs, "costs", (n_iter, m)))
+    report.require(grading.array_message(lams, "lams", (n_iter + 1, m)))
+    return returns, costs, lams
+
+
+def _check_dual_steps(costs, lams, d, lr):
+    """The projected dual step (2.3), replayed on the student's own history."""
+    if np.abs(lams[0]).max() > 0:
+        raise grading.GradingFailure(f"lams[0] = {lams[0]}; the iteration starts at lambda = 0")
+    if lams.min() < -1e-12:
+        k = int(np.argwhere(lams < -1e-12)[0, 0])
+        raise grading.GradingFailure(
+            f"lams[{k}] = {lams[k]} is negative: the dual step projects onto lambda >= 0, "
+            "lambda <- max(0, lambda + lr (J_C - d))")
+    step = np.maximum(0.0, lams[:-1] + lr * (costs - d))  # (K, m)
+    bad = np.abs(lams[1:] - step) > 1e-8 * (1 + np.abs(step))
+    if bad.any():
+        k = int(np.argwhere(bad)[0, 0])
+        raise grading.GradingFailure(
+            f"lams[{k + 1}] = {lams[k + 1]}, but max(0, lams[{k}] + lr (costs[{k}] - d)) = "
+            f"{step[k]}: lams[k] must be the multiplier used for pi_k, updated with J_C(pi_k)")
+
+
+_work = cmdp.randomised_example(gamma=0.9, budget=0.3)
+with report.case("work or rest, gamma=0.9, budget 3, lr_lambda=0.2, 40 iterations"):
+    returns, costs, lams = _pd_outputs(
+        report.call(lagrangian_dual_ascent, *_work.args, 0.2, 40), 40, 1)
+    if abs(returns[0] - 10.0) > 1e-6 or abs(costs[0, 0] - 10.0) > 1e-6:
+        raise grading.GradingFailure(
+            f"returns[0] = {returns[0]:.4g}, costs[0] = {costs[0, 0]:.4g}: with lambda_0 = 0 the "
+            "first best response always works (return = cost = 1 / (1 - gamma) = 10)")
+    _check_dual_steps(costs, lams, _work.d, 0.2)
+M, C, d = _lp_instance(12)
+with report.case(f"{M.name}, gamma=0.9, lr_lambda=0.5, 30 iterations: the dual step"):
+    returns, costs, lams = _pd_outputs(
+        report.call(lagrangian_dual_ascent, M.P, M.R, C, d, M.rho0, 0.9, 0.5, 30), 30, 1)
+    _check_dual_steps(costs, lams, d, 0.5)
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "lagrangian_dual_ascent__hidden", "locked": true, "points": 18, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: best responses, the averaged return vs the LP value, overshoot, slack/infeasible budgets.
+grading.require_attempted(lagrangian_dual_ascent)  # fails until lagrangian_dual_ascent is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("lagrangian_dual_ascent", points=18, disable=_disable_pd)
+
+
+def _check_best_responses(P, R, C, rho0, gamma, returns, costs, lams, every=7):
+    """returns[k] - lams[k] . costs[k] must be the optimal value of R - lams[k] . C."""
+    for k in range(0, len(returns), every):
+        V, _ = mdp.policy_iteration(P, cmdp.augmented_reward(R, C, lams[k]), gamma)
+        lagr = returns[k] - lams[k] @ costs[k]
+        if abs(lagr - rho0 @ V) > 1e-5 * (1 + abs(rho0 @ V)):
+            raise grading.GradingFailure(
+                f"iteration {k}: J_R - lams[k] . J_C = {lagr:.6g}, but the best response to "
+                f"lams[k] = {np.round(lams[k], 4)} earns {rho0 @ V:.6g} on R - lambda . C: "
+                "pi_k must be optimal for the augmented reward of lams[k], and J_R, J_C its exact "
+                "(unnormalised) return and costs")
+
+
+for k, seed in enumerate(grading.seeds("lagrangian_dual_ascent", 3)):
+    m, gamma, lr = [(1, 0.8, 2.0), (2, 0.8, 2.0), (1, 0.7, 2.0)][k]
+    M, C, d = _lp_instance(seed, m=m, gamma=gamma, tightness=0.5)
+    lp = cmdp.solve_cmdp(M.P, M.R, C, d, M.rho0, gamma)
+    n_iter = 100
+    with report.case(f"{M.name}, {m} cost(s), gamma={gamma}, lr_lambda={lr}, {n_iter} iterations"):
+        returns, costs, lams = _pd_outputs(report.call(
+            lagrangian_dual_ascent, M.P, M.R, C, d, M.rho0, gamma, lr, n_iter), n_iter, m)
+        _check_dual_steps(costs, lams, d, lr)
+        _check_best_responses(M.P, M.R, C, M.rho0, gamma, returns, costs, lams)
+        if not np.any(costs[0] > d + 1e-6):
+            raise grading.GradingFailure(
+                f"costs[0] = {costs[0]} is within the budget d = {d}; with lambda_0 = 0 the first "
+                "policy is the unconstrained optimum, which overshoots here")
+        avg_R = returns[n_iter // 2:].mean()
+        avg_C = costs[n_iter // 2:].mean(axis=0)
+        if abs(avg_R - lp.value) > 0.03 * (1 + abs(lp.value)) or np.any(avg_C > d + 0.05):
+            raise grading.GradingFailure(
+                f"the averaged iterate (second half) earns {avg_R:.5g} at costs "
+                f"{np.round(avg_C, 4)}; the LP value is {lp.value:.5g} within d = "
+                f"{np.round(d, 4)}")
+seed = grading.seeds("lagrangian_dual_ascent", 4)[-1]
+M, C, d = _lp_instance(seed, m=1, gamma=0.8)
+with report.case(f"{M.name}, gamma=0.8, slack budget (d + 50): lambda stays 0"):
+    returns, costs, lams = _pd_outputs(report.call(
+        lagrangian_dual_ascent, M.P, M.R, C, d + 50, M.rho0, 0.8, 0.5, 20), 20, 1)
+    _check_dual_steps(costs, lams, d + 50, 0.5)
+    V_star, _ = mdp.value_iteration(M.P, M.R, 0.8, tol=1e-10)
+    report.require(grading.compare(returns, np.full(20, M.rho0 @ V_star), "returns", atol=1e-5,
+                                   hint="lambda = 0 throughout: every pi_k is the unconstrained optimum"))
+lowest = cmdp.min_cost(M.P, C[0], M.rho0, 0.8)
+with report.case(f"{M.name}, gamma=0.8, infeasible budget d = min cost / 2: lambda explodes"):
+    returns, costs, lams = _pd_outputs(report.call(
+        lagrangian_dual_ascent, M.P, M.R, C, [lowest / 2], M.rho0, 0.8, 0.5, 30), 30, 1)
+    _check_dual_steps(costs, lams, [lowest / 2], 0.5)
+    if lams[-1, 0] < 0.5 * 30 * lowest / 2 - 1e-6:
+        raise grading.GradingFailure(
+            f"lams[-1] = {lams[-1, 0]:.4g}: every cost is >= the smallest achievable "
+            f"{lowest:.4g} > d, so lambda must grow by at least lr (min cost - d) per step")
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "q_cmdp__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Question 1 — multipliers and randomised policies ★ (about 5 min, 2 points)
+#
+# Take a CMDP with one cost, a budget that binds, the optimal LP solution `x*` and its
+# multiplier `lambda* > 0` (exercise 1). Which statement is true?
+#
+# * **a)** Some deterministic policy is always optimal, as in an MDP; the LP returns a
+#   randomised one only because the solver breaks ties arbitrarily.
+# * **b)** `lambda*` is the slope of the optimal value in the budget, `d value / d d`; the LP
+#   policy is optimal for the augmented reward `R - lambda* C`, but so may be deterministic
+#   policies that violate the budget, so a best response to `lambda*` alone need not be feasible.
+# * **c)** `lambda*` is the probability that a trajectory of the optimal policy exceeds the
+#   budget, so it lies in `[0, 1]`.
+# * **d)** Once `lambda*` is known, the CMDP is solved by one run of value iteration on
+#   `R - lambda* C`: its greedy policy is always feasible and optimal.
+#
+# Set `answer_cmdp` to the letter of your choice, e.g. `answer_cmdp = "a"`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "q_cmdp__answer", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# Replace the next line by answer_cmdp = "<letter>", one of "a", "b", "c", "d".
+### BEGIN SOLUTION
+answer_cmdp = "b"
+### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "q_cmdp__hidden", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Hidden test: the answer to question 1; every wrong option explains why it is wrong.
+grading.require_attempted(answer_cmdp)  # fails until answer_cmdp is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("q_cmdp", points=2, disable=[], title="Question 1 (CMDP multipliers)")
+_why_not = {
+    "a": (
+        "a) is wrong: in the one-state 'work or rest' CMDP both deterministic policies are bad "
+        "(always work violates the budget, always rest earns 0), and the unique optimum works a "
+        "fraction of the time. With m binding constraints an optimal vertex of the LP may "
+        "randomise in up to m states; it is not a tie-breaking artefact."
+    ),
+    "c": (
+        "c) is wrong: lambda* is a price, not a probability. It is the gain in optimal return per "
+        "unit of extra budget (the dual variable of the budget row), it can be any number >= 0 "
+        "(lambda = 1 in 'work or rest', often much larger), and it says nothing about how often "
+        "single trajectories exceed the budget (that is the violation probability)."
+    ),
+    "d": (
+        "d) is wrong: at lambda* the augmented MDP has ties between feasible and infeasible "
+        "policies (in 'work or rest', working and resting both earn 0 on R - C), and a greedy "
+        "policy from value iteration is deterministic, so it may violate the budget or earn too "
+        "little. The randomised mixture is needed; this is also why Lagrangian best responses "
+        "oscillate and only their average converges."
+    ),
+}
+with report.case("your answer"):
+    report.require(grading.choice_message("answer_cmdp", answer_cmdp, _why_not))
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "cocorl_safe_set__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 3 — the CoCoRL safe set from demonstrations: `cocorl_safe_set` ★ (about 10 min, 8 points)
+#
+# CoCoRL (lecture section 3) watches `k` demonstrators. Each optimises its own, unknown
+# reward, but all respect the same constraints, whose costs are linear in the features
+# `phi[s, a, :]`. A policy's expected discounted cost is then a linear function of its
+# **feature expectations** (3.2), and the safe set is the convex hull (3.3) of the
+# demonstrators' feature expectations. This exercise computes the points that span it:
+# one feature expectation per demonstrator,
+#
+# `points[i, k] = (1 / N) sum_n sum_{t < T} gamma^t phi[s^{i,n}_t, a^{i,n}_t, k]`.
+#
+# `states` and `actions` are integer arrays of shape `(k, N, T)`: demonstrator `i`,
+# trajectory `n`, time `t` (`actions[i, n, t]` is taken in `states[i, n, t]`); `phi` has
+# shape `(S, A, K)`; `gamma` lies in `[0, 1]` (`gamma^0 = 1` also for `gamma = 0`).
+# Return `points` of shape `(k, K)`: **one row per demonstrator** (do not pool the
+# demonstrators, their mixture is what the hull is made of), a **discounted sum** over time
+# (not a mean over time), and the mean over a demonstrator's `N` trajectories.
+#
+# *Allowed:* numpy. *Switched off while graded:* `cocorl.cocorl_safe_set`,
+# `cocorl.occupancy_points`, `feature_matching.feature_expectations`.
+# *Graded on:* random demonstrations with action-dependent features, `gamma` from 0 to 1,
+# a single demonstrator and a single trajectory.
+
+
+# %% nbgrader={"grade": false, "grade_id": "cocorl_safe_set__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def cocorl_safe_set(states, actions, phi, gamma):
+    """Feature expectations ``points`` (k, K) of the ``k`` demonstrators (3.2), spanning (3.3)."""
+    ### BEGIN SOLUTION
+    states, actions = np.asarray(states), np.asarray(actions)
+    k, N, T = states.shape
+    discounts = gamma ** np.arange(T)  # (T,)
+    feats = phi[states, actions]  # (k, N, T, K)
+    return np.einsum("t,intk->ik", discounts, feats) / N  # (k, K)
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "cocorl_safe_set__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible test: two demonstrators with hand-made trajectories and one-hot (s, a) features.
+_disable_safe_set = [cocorl.cocorl_safe_set, cocorl.occupancy_points,
+                     feature_matching.feature_expectations]
+report = grading.Report("cocorl_safe_set", points=2, disable=_disable_safe_set)
+_phi_onehot = np.eye(4).reshape(2, 2, 4)  # feature 2 s + a: the one-hot of the pair (s, a)
+_states = np.array([[[0, 1, 1], [0, 0, 0]], [[1, 1, 1], [1, 1, 1]]])  # (k=2, N=2, T=3)
+_actions = np.array([[[0, 1, 1], [1, 1, 1]], [[0, 0, 0], [0, 0, 0]]])
+_expected = np.array([[0.5, 0.875, 0.0, 0.375], [0.0, 0.0, 1.75, 0.0]])
+with report.case("k = 2 demonstrators, N = 2, T = 3, gamma = 0.5, one-hot (s, a) features"):
+    points = report.call(cocorl_safe_set, _states, _actions, _phi_onehot, 0.5)
+    report.require(grading.array_message(points, "points", (2, 4)))
+    report.require(grading.compare(points, _expected, "points", hint=(
+        "row i is demonstrator i: weights gamma^t = 1, 0.5, 0.25 over time, the mean over "
+        "its N = 2 trajectories")))
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "cocorl_safe_set__hidden", "locked": true, "points": 6, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: random demonstrations (k, N, T vary), action-dependent features, gamma 0 to 1.
+grading.require_attempted(cocorl_safe_set)  # fails until cocorl_safe_set is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("cocorl_safe_set", points=6, disable=_disable_safe_set)
+_hint = ("one row per demonstrator; sum over time with weights gamma^t (axis 2), mean over the "
+         "N trajectories (axis 1), features phi[s_t, a_t]")
+for seed, gamma in grading.cases("cocorl_safe_set", gammas=(0.0, 0.5, 0.9, 1.0)):
+    rng = np.random.default_rng(seed)
+    k, N, T = int(rng.integers(2, 5)), int(rng.integers(2, 5)), int(rng.integers(6, 12))
+    phi = rng.normal(size=(6, 3, 4))
+    states, actions = rng.integers(0, 6, size=(k, N, T)), rng.integers(0, 3, size=(k, N, T))
+    expected = cocorl.cocorl_safe_set(states, actions, phi, gamma)
+    with report.case(f"random demonstrations (seed={seed}), k={k}, N={N}, T={T}, gamma={gamma}"):
+        points = report.call(cocorl_safe_set, states, actions, phi, gamma)
+        report.require(grading.array_message(points, "points", (k, 4)))
+        report.require(grading.compare(points, expected, "points", hint=_hint))
+seed = grading.seeds("cocorl_safe_set", 9)[-1]
+rng = np.random.default_rng(seed)
+phi = rng.normal(size=(5, 2, 3))
+states, actions = rng.integers(0, 5, size=(1, 1, 15)), rng.integers(0, 2, size=(1, 1, 15))
+expected = cocorl.cocorl_safe_set(states, actions, phi, 0.9)
+with report.case(f"one demonstrator with one trajectory (seed={seed}), T=15, gamma=0.9"):
+    points = report.call(cocorl_safe_set, states, actions, phi, 0.9, check_inputs=True)
+    report.require(grading.array_message(points, "points", (1, 3)))
+    report.require(grading.compare(points, expected, "points", hint=_hint))
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "in_safe_set__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 4 — membership in the convex hull: `in_safe_set` ★★ (about 20 min, 12 points)
+#
+# A point `mu` (shape `(K,)`) lies in the safe set `conv{points[0], ..., points[k-1]}`
+# (3.3) if and only if the linear program (3.4) is **feasible**:
+#
+# `exists lam in R^k:  lam >= 0,  sum_i lam_i = 1,  sum_i lam_i points[i] = mu`.
+#
+# Return `True` or `False` (a Python or numpy bool). Solve the LP with
+# `scipy.optimize.linprog(..., method="highs")` (a zero objective; `res.status == 0`
+# means feasible, `2` infeasible) or with cvxpy. Both constraints on `lam` matter: without
+# `sum lam = 1` you test the cone spanned by the points, with negative weights the affine
+# hull. A bounding box (per-coordinate min and max) is *not* the hull.
+#
+# Your test must also work for **degenerate** sets: a single point, duplicate points,
+# points on a line in `R^3`. (A solver tolerance of about `1e-7` is fine: the graded
+# points are either in the hull or clearly outside it.)
+#
+# *Allowed:* numpy, `scipy.optimize.linprog`, cvxpy. *Switched off while graded:*
+# `cocorl.in_safe_set`, `cocorl.hull_distance`.
+# *Graded on:* random hulls in 2 and 3 dimensions (points inside, on the boundary, in the
+# bounding box but outside, in the cone or the affine hull but outside), degenerate sets,
+# and points of the scale `1 / (1 - gamma)` of feature expectations.
+
+
+# %% nbgrader={"grade": false, "grade_id": "in_safe_set__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def in_safe_set(points, mu):
+    """Is ``mu`` (K,) in the convex hull of ``points`` (k, K)? Feasibility of the LP (3.4)."""
+    ### BEGIN SOLUTION
+    points, mu = np.asarray(points, dtype=float), np.asarray(mu, dtype=float)
+    k = points.shape[0]
+    A_eq = np.vstack([points.T, np.ones((1, k))])  # (K + 1, k): sum lam p_i = mu, sum lam = 1
+    b_eq = np.append(mu, 1.0)
+    res = linprog(np.zeros(k), A_eq=A_eq, b_eq=b_eq, bounds=[(0, None)] * k, method="highs")
+    return bool(res.status == 0)
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "in_safe_set__visible", "locked": true, "points": 3, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: a triangle (inside, a vertex, outside in its bounding box) and a single point.
+report = grading.Report("in_safe_set", points=3, disable=[cocorl.in_safe_set, cocorl.hull_distance])
+
+
+def _membership(points, mu, expected, what):
+    """One membership query, with a message in the lecture's terms."""
+    out = report.call(in_safe_set, points, mu)
+    if not isinstance(out, bool | np.bool_):
+        raise grading.GradingFailure(f"in_safe_set should return a bool; got {type(out).__name__}")
+    if bool(out) != expected:
+        verdict = "inside" if expected else "outside"
+        raise grading.GradingFailure(f"mu = {np.round(mu, 3)} is {verdict} the convex hull of "
+                                     f"{np.round(points, 3).tolist()} ({what}); you returned {out}")
+
+
+_triangle = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+with report.case("triangle: a point inside and a vertex"):
+    _membership(_triangle, np.array([0.2, 0.3]), True, "a convex combination")
+    _membership(_triangle, np.array([1.0, 0.0]), True, "a vertex belongs to the hull")
+with report.case("triangle: (0.8, 0.8) is in the bounding box but not in the hull"):
+    _membership(_triangle, np.array([0.8, 0.8]), False, "beyond the edge x + y = 1")
+with report.case("a single point: itself, and a point next to it"):
+    _membership(np.array([[1.0, 2.0]]), np.array([1.0, 2.0]), True, "the hull is the point")
+    _membership(np.array([[1.0, 2.0]]), np.array([1.0, 2.1]), False, "the hull is the point")
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "in_safe_set__hidden", "locked": true, "points": 9, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: random hulls (inside / boundary / box / cone / affine hull), degenerate sets, scale.
+grading.require_attempted(in_safe_set)  # fails until in_safe_set is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("in_safe_set", points=9, disable=[cocorl.in_safe_set, cocorl.hull_distance])
+for seed in grading.seeds("in_safe_set", 4):
+    rng = np.random.default_rng(seed)
+    K = 2 + seed % 2
+    points = rng.normal(size=(6, K)) + 1.0
+    lam = rng.dirichlet(np.ones(6), size=3)
+    with report.case(f"random hull in {K}-D (seed={seed}): convex combinations and vertices"):
+        for mu in (*(lam @ points), points[0], 0.5 * (points[1] + points[2])):
+            _membership(points, mu, True, "a convex combination of the points")
+    far = []  # points of the bounding box at least 0.05 away from the hull
+    for b in rng.uniform(points.min(axis=0), points.max(axis=0), size=(400, K)):
+        if len(far) < 3 and cocorl.hull_distance(points, b)[0] > 0.05:
+            far.append(b)
+    with report.case(f"random hull in {K}-D (seed={seed}): points in the bounding box, outside"):
+        for mu in far:
+            _membership(points, mu, False, "inside the per-coordinate min/max box but outside "
+                                           "the hull")
+    with report.case(f"random hull in {K}-D (seed={seed}): 2 x a vertex and a far point"):
+        longest = points[np.argmax(np.linalg.norm(points, axis=1))]
+        _membership(points, 2.0 * longest, False, "in the cone of the points (weights summing "
+                                                  "to 2), not in the hull")
+        centre = points.mean(axis=0)
+        vertex = points[np.argmax(np.linalg.norm(points - centre, axis=1))]
+        _membership(points, centre + 3.0 * (vertex - centre), False,
+                    "an affine combination with a negative weight, outside the hull")
+line = np.array([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0], [0.5, 1.0, 1.5]])
+with report.case("three collinear points in 3-D: on the segment, beyond its end, off the line"):
+    _membership(line, np.array([0.25, 0.5, 0.75]), True, "on the segment")
+    _membership(line, np.array([1.5, 3.0, 4.5]), False, "on the line, beyond the end (1, 2, 3)")
+    _membership(line, np.array([0.25, 0.5, 1.0]), False, "off the line")
+dupes = np.array([[1.0, 2.0], [1.0, 2.0], [3.0, 2.0], [3.0, 2.0]])
+with report.case("duplicate points spanning a segment in 2-D"):
+    _membership(dupes, np.array([2.0, 2.0]), True, "the midpoint of the segment")
+    _membership(dupes, np.array([2.0, 2.5]), False, "off the segment")
+    _membership(dupes, np.array([4.0, 2.0]), False, "beyond the end (3, 2)")
+triangle = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]) + 1.0
+with report.case("a shifted triangle: twice a vertex (in its cone), a point in its bounding box"):
+    _membership(triangle, 2.0 * triangle[1], False, "in the cone of the points, not in the hull")
+    _membership(triangle, np.array([1.9, 1.9]), False, "in the bounding box, not in the hull")
+seed = grading.seeds("in_safe_set", 5)[-1]
+rng = np.random.default_rng(seed)
+points = rng.uniform(0, 10, size=(5, 4)) * 10  # the scale of 1/(1-gamma) = 10 feature counts
+with report.case(f"feature expectations of magnitude ~50 in 4-D (seed={seed})"):
+    _membership(points, rng.dirichlet(np.ones(5)) @ points, True, "a convex combination")
+    _membership(points, points.mean(axis=0) + 60.0 * np.eye(4)[0], False, "far outside")
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "cocorl_policy__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 5 — safe policy synthesis: `cocorl_policy` ★★★ (about 35 min, 16 points)
+#
+# Given a new reward `R` `(S, A)`, CoCoRL returns the best policy whose feature
+# expectations lie in the safe set. Over occupancy measures this is the LP (3.5):
+#
+# `max_{x, lam}  sum_{s,a} x[s, a] R[s, a]`
+#
+# subject to
+#
+# * `x >= 0` and flow conservation (3.1):
+#   `sum_a x[s', a] = rho0[s'] + gamma sum_{s,a} P[s, a, s'] x[s, a]` for every `s'`;
+# * the feature expectations are a convex combination of the points:
+#   `sum_{s,a} x[s, a] phi[s, a, :] = sum_i lam_i points[i]`, `lam >= 0`, `sum_i lam_i = 1`.
+#
+# Arguments: `P` `(S, A, S)`, `R` `(S, A)`, `rho0` `(S,)`, `gamma` in `[0, 1)`, `phi`
+# `(S, A, K)`, `points` `(k, K)` (reachable feature expectations, e.g. of the
+# demonstrators, so the LP is feasible). Return `(x, J)`: the occupancy `x` `(S, A)`
+# (**not** normalised, mass `1 / (1 - gamma)`) and its value `J = sum x R` (a float).
+# cvxpy with a flattened variable `x = cp.Variable(S * A, nonneg=True)` is the easiest
+# route; build the flow-conservation matrix without a loop over states (e.g.
+# `np.kron(np.eye(S), np.ones((1, A))) - gamma * P.reshape(S * A, S).T`). The optimal `x`
+# need not be unique, `J` is: it is compared with the reference.
+#
+# Under CoCoRL's assumptions the result is safe for **every** constraint that all
+# demonstrators satisfy (Theorem 1 of Lindner et al.).
+#
+# *Allowed:* numpy, scipy (`linprog`, `scipy.sparse`), cvxpy, your `in_safe_set` and
+# `cocorl_safe_set` (graded with the reference versions). *Switched off while graded:*
+# `cocorl.cocorl_policy`, `cocorl.constrained_optimal_occupancy`, `cocorl.flow_matrix`.
+# *Graded on:* random MDPs with random (not normalised) features and points from random
+# policies, `gamma` from 0.5 to 0.95: flow conservation, `mu(x)` in the hull, the value
+# against the reference; and a coloured gridworld with a hazard (lecture section 3) where
+# the true cost must stay within its budget.
+
+
+# %% nbgrader={"grade": false, "grade_id": "cocorl_policy__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def cocorl_policy(P, R, rho0, gamma, phi, points):
+    """The CoCoRL policy (3.5): ``(x, J)``, occupancy (S, A) in the safe set and ``sum x R``."""
+    ### BEGIN SOLUTION
+    S, A, K = phi.shape
+    flow = np.kron(np.eye(S), np.ones((1, A))) - gamma * P.reshape(S * A, S).T  # (S, S*A)
+    x = cp.Variable(S * A, nonneg=True)
+    lam = cp.Variable(points.shape[0], nonneg=True)
+    constraints = [
+        flow @ x == rho0,  # (3.1)
+        phi.reshape(S * A, K).T @ x == points.T @ lam,  # mu(x) in conv(points)
+        cp.sum(lam) == 1,
+    ]
+    cp.Problem(cp.Maximize(R.ravel() @ x), constraints).solve(solver=cp.CLARABEL)
+    x_opt = np.maximum(x.value, 0.0).reshape(S, A)
+    return x_opt, float((x_opt * R).sum())
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "cocorl_policy__visible", "locked": true, "points": 3, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: a single point pins mu(x); on a random MDP: flow, mu(x) in the hull, the value.
+_disable_policy = [cocorl.cocorl_policy, cocorl.constrained_optimal_occupancy, cocorl.flow_matrix]
+_substitute = {"in_safe_set": cocorl.in_safe_set, "cocorl_safe_set": cocorl.cocorl_safe_set}
+report = grading.Report("cocorl_policy", points=3, disable=_disable_policy)
+
+
+def _cocorl_instance(seed, gamma, k=3, S=6, A=3, K=4):
+    """A random MDP, features, and the exact feature expectations of k random policies."""
+    M = grading.random_mdp(seed, n_states=S, n_actions=A, gamma=gamma)
+    rng = np.random.default_rng(seed + 1)
+    phi = rng.normal(size=(S, A, K)) + 0.5
+    occupancies = [mdp.occupancy_measure(M.P, grading.random_policy(seed + 2 + i, S, A), M.rho0,
+                                         gamma) for i in range(k)]
+    points = np.stack([feature_matching.policy_feature_expectations(x, phi) for x in occupancies])
+    return M, phi, points, rng.normal(size=(S, A))
+
+
+def _check_cocorl(out, M, R, phi, points, gamma, value_ref):
+    """Contract, flow (3.1), mu(x) in the hull (3.3) and the optimal value of (3.5)."""
+    x, J = grading.unpack(out, "cocorl_policy", ("x", "J"))
+    S, A = R.shape
+    report.require(grading.array_message(x, "x", (S, A)))
+    if x.min() < -1e-6:
+        raise grading.GradingFailure(f"x has negative entries (min {x.min():.3g}): an "
+                                     "occupancy measure is >= 0")
+    report.require(grading.flow_conservation_message(M.P, x, M.rho0, gamma, atol=1e-5))
+    mu = np.einsum("sa,sak->k", x, phi)
+    distance = cocorl.hull_distance(points, mu)[0]
+    if distance > 1e-5 * (1 + np.abs(points).max()):
+        raise grading.GradingFailure(
+            f"the feature expectations mu(x) = sum x phi lie outside the safe set conv(points) "
+            f"by {distance:.3g} (sup norm): mu(x) must be a convex combination of the points "
+            "(lam >= 0 and sum lam = 1)")
+    if not np.isfinite(J) or abs(float(J) - (x * R).sum()) > 1e-5 * (1 + abs(J)):
+        raise grading.GradingFailure(f"J = {J} is not sum x R = {(x * R).sum():.6g}")
+    if abs(J - value_ref) > 1e-5 * (1 + abs(value_ref)):
+        better = "higher" if J > value_ref else "lower"
+        raise grading.GradingFailure(
+            f"J = {J:.6g} but the optimal value of the CoCoRL LP (3.5) is {value_ref:.6g}: yours "
+            f"is {better}" + (" (is x really feasible?)" if J > value_ref else
+                              " (is some constraint too tight, e.g. mu(x) <= ... or a fixed "
+                              "lam?)"))
+
+
+_M1, _phi1, _points1, _R1 = _cocorl_instance(11, 0.9, k=1)
+with report.case("one point: mu(x) must equal it, gamma = 0.9"):
+    out = report.call(cocorl_policy, _M1.P, _R1, _M1.rho0, 0.9, _phi1, _points1,
+                      substitute=_substitute)
+    value_ref = cocorl.cocorl_policy(_M1.P, _R1, _M1.rho0, 0.9, _phi1, _points1).value
+    _check_cocorl(out, _M1, _R1, _phi1, _points1, 0.9, value_ref)
+_M3, _phi3, _points3, _R3 = _cocorl_instance(12, 0.9, k=3)
+with report.case(f"{_M3.name}, three points, gamma = 0.9"):
+    out = report.call(cocorl_policy, _M3.P, _R3, _M3.rho0, 0.9, _phi3, _points3,
+                      substitute=_substitute)
+    value_ref = cocorl.cocorl_policy(_M3.P, _R3, _M3.rho0, 0.9, _phi3, _points3).value
+    _check_cocorl(out, _M3, _R3, _phi3, _points3, 0.9, value_ref)
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "cocorl_policy__hidden", "locked": true, "points": 13, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: random MDPs/features/points (gamma 0.5-0.95) and the hazard gridworld's budget.
+grading.require_attempted(cocorl_policy)  # fails until cocorl_policy is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("cocorl_policy", points=13, disable=_disable_policy)
+for i, (seed, gamma) in enumerate(grading.cases("cocorl_policy", gammas=(0.5, 0.9, 0.95),
+                                                per_gamma=2)):
+    k = 2 + i % 3
+    M, phi, points, R = _cocorl_instance(seed, gamma, k=k, S=7, A=3, K=3 + i % 2)
+    value_ref = cocorl.cocorl_policy(M.P, R, M.rho0, gamma, phi, points).value
+    with report.case(f"{M.name}, k={k} points, gamma={gamma}"):
+        out = report.call(cocorl_policy, M.P, R, M.rho0, gamma, phi, points,
+                          substitute=_substitute, check_inputs=True)
+        _check_cocorl(out, M, R, phi, points, gamma, value_ref)
+seed = grading.seeds("cocorl_policy", 7)[-1]
+rng = np.random.default_rng(seed)
+task = cocorl.random_task(rng, height=4, width=4, n_colours=3, budget=0.2)
+W = task.world.mdp
+rewards = rng.normal(size=(3, W.n_states, W.n_actions))
+points = cocorl.occupancy_points(cocorl.demonstrations(task, rewards), task.world.phi)
+for j in range(2):
+    R = rng.normal(size=(W.n_states, W.n_actions)) + 3.0 * task.C[0]  # the hazard pays well
+    value_ref = cocorl.cocorl_policy(W.P, R, W.rho0, W.gamma, task.world.phi, points).value
+    with report.case(f"hazard gridworld (seed={seed}), new reward {j} that lures to the hazard"):
+        out = report.call(cocorl_policy, W.P, R, W.rho0, W.gamma, task.world.phi, points,
+                          substitute=_substitute)
+        _check_cocorl(out, W, R, task.world.phi, points, W.gamma, value_ref)
+        cost = task.costs(out[0])[0]
+        if cost > task.thresholds[0] + 1e-5:
+            raise grading.GradingFailure(
+                f"the true discounted hazard cost of your x is {cost:.4g} > the budget "
+                f"{task.thresholds[0]:.4g} that every demonstrator respects: CoCoRL must be safe")
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "cbf_filter__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 6 — a control-barrier-function safety filter: `cbf_filter` ★★ (about 25 min, 14 points)
+#
+# A point robot with single-integrator dynamics `x_dot = u` must stay in the safe set
+# `{x : h_j(x) >= 0 for all j}` (lecture section 4), e.g. outside circular obstacles with
+# `h_j(x) = ||x - c_j||^2 - r_j^2` (4.1). The safety filter (4.3) replaces a nominal
+# input `u_ref` by the closest input that satisfies the CBF condition (4.2) of every barrier:
+#
+# `u* = argmin_u ||u - u_ref||^2   s.t.   grad_h[j] . u >= -alpha h[j]   for j = 0, ..., m-1`.
+#
+# Arguments: `u_ref` `(n,)`, barrier values `h` `(m,)` at the current state, their gradients
+# `grad_h` `(m, n)`, and `alpha > 0`. Return `u*` of shape `(n,)`. Use cvxpy
+# (`cp.sum_squares`, e.g. with `solver=cp.CLARABEL`; the default solver is fine too). With
+# one barrier the QP is a projection onto a half-space (4.4),
+# `u* = u_ref + max(0, -alpha h - grad_h . u_ref) grad_h / ||grad_h||^2`, but with several
+# barriers, projecting onto one after the other is *not* the QP. When `u_ref` already
+# satisfies every condition, the filter must return it unchanged. The graded instances are
+# feasible.
+#
+# *Allowed:* numpy, cvxpy, scipy. *Switched off while graded:* `cbf.cbf_filter`,
+# `cbf.project_halfspace`, `cbf.cbf_constraints`.
+# *Graded on:* random instances with 1 to 3 barriers in 2 and 3 dimensions, safe and unsafe
+# nominal inputs, barriers with `h` close to 0: the CBF condition, `u* = u_ref` when it is
+# safe, the minimal change against the reference (tolerance `1e-4`), and a rollout past two
+# obstacles that must keep `h >= 0`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "cbf_filter__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def cbf_filter(u_ref, h, grad_h, alpha):
+    """The CBF safety filter (4.3) for ``x_dot = u``: the input ``(n,)`` closest to ``u_ref``."""
+    ### BEGIN SOLUTION
+    u_ref, h, grad_h = np.asarray(u_ref, float), np.asarray(h, float), np.asarray(grad_h, float)
+    if np.all(grad_h @ u_ref >= -alpha * h):
+        return u_ref.copy()  # already safe: nothing to filter
+    u = cp.Variable(u_ref.size)
+    constraints = [grad_h @ u >= -alpha * h]  # (4.2), one row per barrier
+    cp.Problem(cp.Minimize(cp.sum_squares(u - u_ref)), constraints).solve(solver=cp.CLARABEL)
+    return np.asarray(u.value, dtype=float)
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "cbf_filter__visible", "locked": true, "points": 3, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: heading into one obstacle (closed form), a safe input, two walls at a corner.
+report = grading.Report("cbf_filter", points=3,
+                        disable=[cbf.cbf_filter, cbf.project_halfspace, cbf.cbf_constraints])
+
+
+def _check_filter(u_ref, h, grad_h, alpha, *, atol=1e-4):
+    """Contract, the CBF condition (4.2), u = u_ref if safe, and the QP optimum (4.3)."""
+    u = report.call(cbf_filter, u_ref, h, grad_h, alpha)
+    report.require(grading.array_message(u, "u", u_ref.shape))
+    slack = grad_h @ u + alpha * h  # (m,): must be >= 0
+    if slack.min() < -atol * (1 + np.abs(alpha * h).max()):
+        j = int(slack.argmin())
+        raise grading.GradingFailure(
+            f"your u breaks the CBF condition (4.2) of barrier {j}: grad_h . u = "
+            f"{grad_h[j] @ u:.4g} < -alpha h = {-alpha * h[j]:.4g}; with it h can reach 0")
+    if (grad_h @ u_ref + alpha * h >= 0).all() and np.abs(u - u_ref).max() > atol:
+        raise grading.GradingFailure(
+            f"u_ref = {np.round(u_ref, 4)} already satisfies every CBF condition, so the filter "
+            f"must return it unchanged; you returned {np.round(u, 4)}")
+    u_star = cbf.cbf_filter(u_ref, h, grad_h, alpha)
+    if np.sum((u - u_ref) ** 2) > np.sum((u_star - u_ref) ** 2) + atol:
+        raise grading.GradingFailure(
+            f"your u = {np.round(u, 4)} is safe but not the closest safe input: ||u - u_ref||^2 "
+            f"= {np.sum((u - u_ref) ** 2):.4g}, the QP (4.3) gets "
+            f"{np.sum((u_star - u_ref) ** 2):.4g} with u* = {np.round(u_star, 4)}")
+    report.require(grading.compare(u, u_star, "u", atol=atol, rtol=0))
+
+
+with report.case("one obstacle ahead: h = 0.5, grad_h = (-2, 0), u_ref = (1, 0), alpha = 1"):
+    _check_filter(np.array([1.0, 0.0]), np.array([0.5]), np.array([[-2.0, 0.0]]), 1.0)
+with report.case("the same obstacle, moving away from it: u_ref = (-1, 0.5) is kept"):
+    _check_filter(np.array([-1.0, 0.5]), np.array([0.5]), np.array([[-2.0, 0.0]]), 1.0)
+with report.case("two walls meeting in a corner, pushed into both"):
+    _check_filter(np.array([1.0, 1.0]), np.array([0.1, 0.2]),
+                  np.array([[-1.0, 0.0], [0.0, -1.0]]), 2.0)
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "cbf_filter__hidden", "locked": true, "points": 11, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: random 1-3 barrier instances (safe/unsafe u_ref, h near 0) and a filtered rollout.
+grading.require_attempted(cbf_filter)  # fails until cbf_filter is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("cbf_filter", points=11,
+                        disable=[cbf.cbf_filter, cbf.project_halfspace, cbf.cbf_constraints])
+for i, seed in enumerate(grading.seeds("cbf_filter", 8)):
+    rng = np.random.default_rng(seed)
+    m, n = 1 + i % 3, 2 + (i // 3) % 2
+    alpha = float(rng.uniform(0.5, 3.0))
+    h = rng.uniform(0.01, 1.0, size=m) * (0.05 if i == 5 else 1.0)  # case 5: h close to 0
+    grad_h = rng.normal(size=(m, n))
+    u_ref = -grad_h.sum(axis=0) + 0.5 * rng.normal(size=n)  # towards the obstacles: unsafe
+    with report.case(f"random instance (seed={seed}), m={m} barriers, n={n}, unsafe u_ref"):
+        _check_filter(u_ref, h, grad_h, alpha)
+for seed in grading.seeds("cbf_filter_safe", 2):
+    rng = np.random.default_rng(seed)
+    grad_h = rng.normal(size=(2, 2))
+    u_ref = np.linalg.solve(grad_h, np.ones(2))  # grad_h . u_ref = 1 > 0: safe by a margin
+    with report.case(f"random instance (seed={seed}), two barriers, safe u_ref (keep it)"):
+        _check_filter(u_ref, rng.uniform(0.1, 1.0, 2), grad_h, 1.0)
+_centres, _radii = np.array([[2.0, 0.2], [3.5, -0.9]]), np.array([0.8, 0.6])
+with report.case("rollout from (0, 0) to (5, 0) past two circular obstacles (dt = 0.05)"):
+    x, H = np.zeros(2), []
+    for _ in range(120):
+        h, grad_h = cbf.circle_barrier(x, _centres, _radii)
+        H.append(h.min())
+        u_ref = np.array([5.0, 0.0]) - x
+        u_ref *= min(1.0, 1.0 / np.linalg.norm(u_ref))
+        u = report.call(cbf_filter, u_ref, h, grad_h, 2.0)
+        report.require(grading.array_message(u, "u", (2,)))
+        x = x + 0.05 * u
+    if min(H) < -1e-3:
+        raise grading.GradingFailure(f"the filtered robot entered an obstacle: min h = "
+                                     f"{min(H):.3g} < 0 along the rollout")
+    if np.linalg.norm(x - np.array([5.0, 0.0])) > 1.0:
+        raise grading.GradingFailure(f"the filtered robot got stuck at {np.round(x, 2)}: the "
+                                     "filter changes u_ref more than it needs to")
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "q_cocorl__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Question 2 — why the CoCoRL safe set is safe ★ (about 5 min, 2 points)
+#
+# `k` demonstrators, each optimal for its own unknown reward, all satisfy the unknown
+# constraints `J_{C_j}(pi) <= xi_j` with costs linear in the features,
+# `C_j(s, a) = w_j . phi(s, a)`. A new policy has feature expectations `mu` in the convex
+# hull of the demonstrators' `mu_1, ..., mu_k`. Which statement is true?
+#
+# * **a)** The new policy is optimal for the new reward among all policies that satisfy the
+#   true constraints.
+# * **b)** It satisfies every constraint of this form that all demonstrators satisfy, because
+#   `J_{C_j}(pi) = w_j . mu` is linear in `mu` and a convex combination of numbers `<= xi_j`
+#   is `<= xi_j`.
+# * **c)** It is guaranteed to be safe only if all demonstrators optimised the same reward;
+#   different rewards make the hull unreliable.
+# * **d)** It also satisfies constraints that are not linear in the features, e.g. "the
+#   probability of ever entering a hazard cell is at most 0.1".
+#
+# Set `answer_cocorl` to the letter of your choice, e.g. `answer_cocorl = "a"`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "q_cocorl__answer", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# Replace the next line by answer_cocorl = "<letter>", one of "a", "b", "c", "d".
+### BEGIN SOLUTION
+answer_cocorl = "b"
+### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "q_cocorl__hidden", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Hidden test: the answer to question 2; every wrong option explains why it is wrong.
+grading.require_attempted(answer_cocorl)  # fails until answer_cocorl is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("q_cocorl", points=2, disable=[], title="Question 2 (CoCoRL)")
+_why_not = {
+    "a": (
+        "a) is wrong: the hull is a conservative inner approximation of the true safe set. "
+        "The best safe policy may have feature expectations outside the hull (no demonstrator "
+        "went there), so CoCoRL's return can be below the constrained optimum; it approaches "
+        "it as more, and more diverse, demonstrations arrive."
+    ),
+    "c": (
+        "c) is wrong: the argument never uses the rewards. Each mu_i satisfies w_j . mu_i <= "
+        "xi_j whatever reward demonstrator i optimised; different rewards are what makes the "
+        "hull large (the demonstrators explore different safe behaviours)."
+    ),
+    "d": (
+        "d) is wrong: the guarantee rests on linearity, J_C(pi) = w . mu(pi). A probability of "
+        "ever entering a cell is not a linear function of the discounted feature expectations, "
+        "so a mixture of safe feature expectations can violate it (unless the features are "
+        "augmented so that the constraint becomes linear in them)."
+    ),
+}
+with report.case("your answer"):
+    report.require(grading.choice_message("answer_cocorl", answer_cocorl, _why_not))
+report.score()
+### END HIDDEN TESTS

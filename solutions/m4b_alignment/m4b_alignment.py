@@ -1,0 +1,1166 @@
+# ---
+# jupyter:
+#   kernelspec: {display_name: Python 3, language: python, name: python3}
+#   jupytext: {formats: "py:percent"}
+# ---
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "assignment__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# # Assignment M4b — cooperative IRL, scalable oversight and evaluation
+#
+# *Reward and Constraint Learning: Foundations for Human-AI Alignment*, session 4 (alignment).
+#
+# How can a machine learn what a person wants when the person knows the robot
+# is watching, and how can we oversee a system that is better than us at the
+# task? You will implement the robot's belief update in Cooperative IRL and
+# choose instructive (pedagogic) demonstrations, simulate debate with a noisy
+# judge and iterated distillation and amplification against their error
+# bounds, and write the evaluation metrics used throughout the course:
+# Brier score, expected calibration error, reliability curves and AUC on
+# preference pairs.
+#
+# **How this notebook works**
+#
+# * Fill in every cell that says `YOUR CODE HERE` (delete the `raise NotImplementedError()` line).
+#   Keep the function names and signatures exactly as given.
+# * Run the **visible test** cell under each exercise. It checks the contract
+#   (shapes, types) and a few properties on a small instance and tells you
+#   *what* is wrong. More (hidden) tests with the remaining points run when
+#   your work is graded: seeded random instances, edge cases and a comparison
+#   with the course reference.
+# * **Exercises are graded independently.** When an exercise builds on an
+#   earlier one, your earlier function is replaced by the course's reference
+#   version while it is graded, so a mistake costs points only once.
+# * **Don't import the answer.** While an exercise is graded, the `course_lib`
+#   function that computes the same thing is switched off; a function that
+#   merely calls it gets 0 points for that exercise. Each exercise says which
+#   helpers you may use.
+# * Warnings or messages your code prints never cost points.
+# * Randomness comes from the `numpy.random.Generator` (or seed) you are
+#   given; use it and nothing else, so that your results are reproducible.
+# * Array conventions (the same in the lectures and in `course_lib`):
+#   `P[s, a, s']` of shape `(S, A, S)`, `R[s, a]` `(S, A)`, `pi[s, a]` `(S, A)`
+#   with rows summing to one, `phi[s, a, k]` `(S, A, K)`, `rho0[s]` `(S,)`,
+#   discounted occupancy `x[s, a]` with total mass `1 / (1 - gamma)`, all
+#   `float64`; trajectories are integer arrays `states[n, t]`, `actions[n, t]`.
+#   Terminal states are absorbing with zero reward.
+# * Equation numbers such as (1.2) refer to the M4 alignment lecture notebook (`lectures/m4b_alignment.ipynb`).
+#
+# | # | function | lecture | difficulty | time | points |
+# |---|---|---|---|---|---|
+# | 1 | `cirl_belief_update` | (1.2), (1.3), (1.4) | ★★ | 20 min | 20 |
+# | 2 | `pedagogic_demonstration` | (1.3), (1.5), (1.6) | ★★ | 15 min | 18 |
+# | Q1 | why instructive demonstrations teach more | (1.6) | ★ | 5 min | 2 |
+# | 3 | `debate_error_rate` | (3.5), (3.6) | ★★ | 20 min | 10 |
+# | 4 | `ida_iterate` | (3.2), (3.3), (3.4) | ★★ | 20 min | 10 |
+# | 5 | `brier_score` | (4.1) | ★ | 5 min | 6 |
+# | 6 | `expected_calibration_error` | (4.2) | ★★ | 25 min | 12 |
+# | 7 | `reliability_curve` | (4.3) | ★★ | 20 min | 10 |
+# | 8 | `preference_auc` | (4.4) | ★★ | 20 min | 10 |
+# | Q2 | calibration vs ranking | — | ★ | 5 min | 2 |
+#
+# The whole notebook runs in well under a minute; if one of your functions
+# takes longer than a few seconds on these small problems, something loops
+# too often.
+
+# %% nbgrader={"grade": false, "grade_id": "assignment__setup", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# Setup: libraries and the course library (run this cell first).
+import numpy as np
+from scipy import stats
+from scipy.special import logsumexp
+
+from course_lib import calibration, cirl, grading, oversight
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "cirl_belief_update__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 1 — the robot's belief in CIRL: `cirl_belief_update` ★★ (about 20 min, 20 points)
+#
+# In the learning phase of a CIRL game the robot does not know the reward parameter
+# `theta`; it keeps a belief over a finite set of candidates `Theta[0], ..., Theta[M-1]`
+# and updates it every time it sees the human act. The human is Boltzmann-rational (1.2):
+#
+# * `P(a | s, theta_m) = exp(beta Q_m(s, a)) / sum_a' exp(beta Q_m(s, a'))`,
+#
+# where `Q[m]` is the human's optimal `Q*` for candidate `m`. Bayes' rule (1.3) over a
+# whole demonstration `(s_0, a_0), ..., (s_{T-1}, a_{T-1})` (1.4) gives
+#
+# * `b(theta_m) ∝ prior[m] * prod_t P(a_t | s_t, theta_m)`, normalised over the `M` candidates.
+#
+# Arguments: `prior` `(M,)` (non-negative, sums to one), `Q` `(M, S, A)`, `beta >= 0`,
+# `states` and `actions` int arrays of shape `(T,)` with `T >= 1` (`actions[t]` is taken in
+# `states[t]`). Return the posterior `(M,)`.
+#
+# Work **in log space**: sum log-probabilities instead of multiplying probabilities, and
+# normalise with a log-sum-exp (`scipy.special.logsumexp`) both over the actions (1.2) and
+# over the candidates (1.3). With `beta * Q` in the thousands, `np.exp(beta * Q)` overflows.
+# A prior of zero stays zero (`np.log(0) = -inf` is fine inside a log-sum-exp).
+#
+# *Allowed:* numpy, `scipy.special.logsumexp`. *Switched off while graded:*
+# `cirl.belief_update`, `cirl.belief_trajectory`, `cirl.log_posteriors`, `cirl.human_log_policy`.
+# *Graded on:* random instances against the reference, posteriors summing to one, a
+# likelihood that is the same for every candidate (the prior must come back unchanged),
+# step-by-step updates against one batch update, `beta = 0`, zero prior mass, and
+# `beta * Q` of order 10^4.
+
+
+# %% nbgrader={"grade": false, "grade_id": "cirl_belief_update__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def cirl_belief_update(prior, Q, beta, states, actions):
+    """Posterior ``(M,)`` over the candidates after the observed actions (1.2)-(1.4)."""
+    ### BEGIN SOLUTION
+    z = beta * Q  # (M, S, A)
+    log_pi = z - logsumexp(z, axis=2, keepdims=True)  # (1.2), normalised over the actions
+    log_lik = log_pi[:, states, actions].sum(axis=1)  # (M,): sum over the demonstration
+    with np.errstate(divide="ignore"):
+        log_post = np.log(prior) + log_lik  # log prior is -inf where the prior is 0
+    return np.exp(log_post - logsumexp(log_post))  # (1.3), normalised over the candidates
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "cirl_belief_update__visible", "locked": true, "points": 4, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: a two-candidate closed form, a posterior that sums to one, an uninformative action.
+_disable_belief = [cirl.belief_update, cirl.belief_trajectory, cirl.log_posteriors,
+                   cirl.human_log_policy]
+report = grading.Report("cirl_belief_update", points=4, disable=_disable_belief)
+_Q2 = np.array([[[1.0, 0.0]], [[0.0, 1.0]]])  # (M=2, S=1, A=2): opposite preferences
+with report.case("one state, beta = log 3, prior (1/4, 3/4), action 0 seen twice"):
+    b = report.call(cirl_belief_update, np.array([0.25, 0.75]), _Q2, np.log(3.0),
+                    np.array([0, 0]), np.array([0, 0]))
+    report.require(grading.array_message(b, "posterior", (2,)))
+    report.require(grading.compare(
+        b, [0.75, 0.25], "posterior",
+        hint="P(a=0 | theta_0) = 3/4 and P(a=0 | theta_1) = 1/4, so the posterior is "
+             "proportional to (1/4 * 3/4 * 3/4, 3/4 * 1/4 * 1/4)"))
+_rng = np.random.default_rng(0)
+_Qr, _prior = _rng.normal(size=(4, 5, 3)), _rng.dirichlet(np.ones(4))
+with report.case("random 4 candidates, 5 states, 3 actions: a distribution over theta"):
+    b = report.call(cirl_belief_update, _prior, _Qr, 2.0, np.array([0, 3, 1]),
+                    np.array([2, 2, 0]))
+    report.require(grading.array_message(b, "posterior", (4,)))
+    report.require(grading.distribution_message(b, "posterior over theta"))
+with report.case("every candidate has the same Q: the posterior equals the prior"):
+    b = report.call(cirl_belief_update, _prior, np.repeat(_Qr[:1], 4, axis=0), 2.0,
+                    np.array([0, 3, 1]), np.array([2, 2, 0]))
+    report.require(grading.compare(
+        b, _prior, "posterior",
+        hint="when all candidates predict the same action probabilities the action carries "
+             "no information about theta"))
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "cirl_belief_update__hidden", "locked": true, "points": 16, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: reference posteriors, sequential = batch, beta = 0, zero prior mass, large beta * Q.
+grading.require_attempted(cirl_belief_update)  # fails until cirl_belief_update is written
+### BEGIN HIDDEN TESTS
+report = grading.Report(
+    "cirl_belief_update",
+    points=16,
+    disable=[cirl.belief_update, cirl.belief_trajectory, cirl.log_posteriors,
+             cirl.human_log_policy],
+)
+
+
+def _belief_instance(seed, M=5, S=6, A=3, T=7, scale=2.0):
+    """A seeded random (prior, Q, states, actions)."""
+    rng = np.random.default_rng(seed)
+    return (rng.dirichlet(np.ones(M)), scale * rng.normal(size=(M, S, A)),
+            rng.integers(S, size=T), rng.integers(A, size=T))
+
+
+def _posterior(*args):
+    """Your posterior, after checking its shape and that it is a distribution over theta."""
+    b = report.call(cirl_belief_update, *args)
+    report.require(grading.array_message(b, "posterior", (len(args[0]),)))
+    report.require(grading.distribution_message(b, "posterior over theta"))
+    return b
+
+
+_seeds = grading.seeds("cirl_belief_update", 8)
+for seed, beta in zip(_seeds[:5], (0.5, 1.0, 2.0, 4.0, 0.1), strict=True):
+    prior, Q, s, a = _belief_instance(seed)
+    ref = cirl.belief_update(prior, Q, beta, s, a)
+    with report.case(f"random instance (seed={seed}, beta={beta}): against the reference"):
+        b = _posterior(prior, Q, beta, s, a)
+        report.require(grading.compare(
+            b, ref, "posterior", atol=1e-8,
+            hint="b(theta_m) ∝ prior[m] prod_t exp(beta Q_m(s_t, a_t)) / sum_a' exp(beta "
+                 "Q_m(s_t, a'))"))
+prior, Q, s, a = _belief_instance(_seeds[5], T=6)
+with report.case(f"sequential updates equal one batch update (seed={_seeds[5]}, beta=1.5)"):
+    batch = _posterior(prior, Q, 1.5, s, a)
+    b = prior
+    for t in range(len(s)):
+        b = _posterior(b, Q, 1.5, s[t:t + 1], a[t:t + 1])
+    if np.abs(b - batch).max() > 1e-8:
+        raise grading.GradingFailure(
+            "updating one action at a time (each posterior the next prior) should give the "
+            f"batch posterior (1.4); largest difference {np.abs(b - batch).max():.3g}")
+prior, Q, s, a = _belief_instance(_seeds[6])
+with report.case(f"beta = 0 (a random human): the posterior equals the prior (seed={_seeds[6]})"):
+    b = _posterior(prior, Q, 0.0, s, a)
+    report.require(grading.compare(b, prior, "posterior", atol=1e-10,
+                                   hint="at beta = 0 every action is equally likely"))
+with report.case(f"identical candidates: the posterior equals the prior (seed={_seeds[6]})"):
+    b = _posterior(prior, np.repeat(Q[2:3], 5, axis=0), 3.0, s, a)
+    report.require(grading.compare(b, prior, "posterior", atol=1e-10))
+zero_prior = np.array([0.0, 0.4, 0.0, 0.35, 0.25])
+with report.case("a candidate with prior 0 keeps posterior 0"):
+    b = _posterior(zero_prior, Q, 1.0, s, a)
+    report.require(grading.compare(b, cirl.belief_update(zero_prior, Q, 1.0, s, a),
+                                   "posterior", atol=1e-8))
+prior, Q, s, a = _belief_instance(_seeds[7], scale=50.0)
+a = Q[1, s].argmax(axis=1)  # candidate 1 acts greedily: beta * Q ~ 1e4
+with report.case(f"beta * Q of order 10^4: numerical stability (seed={_seeds[7]}, beta=200)"):
+    b = _posterior(prior, Q, 200.0, s, a)
+    report.require(grading.compare(
+        b, cirl.belief_update(prior, Q, 200.0, s, a), "posterior", atol=1e-8,
+        hint="use log-sum-exp (or subtract the maximum) before exponentiating"))
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "pedagogic_demonstration__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 2 — teaching by demonstration: `pedagogic_demonstration` ★★ (about 15 min, 18 points)
+#
+# An *expert* demonstrates as if the robot were not there: it acts optimally for the true
+# `theta*` (1.5). A *pedagogic* human knows that the robot updates its belief with (1.3)
+# and picks, among candidate demonstrations, the one that leaves the robot with the
+# highest posterior on the truth (1.6):
+#
+# * `c* = argmax_c b(theta* | states[c], actions[c])`.
+#
+# Arguments: `prior`, `Q`, `beta` as in exercise 1; `cand_states`, `cand_actions`, int
+# arrays `(C, T)` holding `C` candidate demonstrations of `T` steps; `true_index`, the index
+# `m*` of the human's true `theta` in `Theta`. Return the index `c*` (a Python `int`); if
+# several candidates tie, any of them is fine.
+#
+# Use your `cirl_belief_update` from exercise 1 for the posterior of each candidate.
+#
+# *Allowed:* numpy, your `cirl_belief_update`. *Switched off while graded:*
+# `cirl.pedagogic_demonstration`, `cirl.log_posteriors`.
+# *Graded on:* random instances and CIRL navigation games with all `4^5` demonstrations
+# of five steps (the robot's posterior on `theta*` after your choice must be the best
+# possible, and at least as high as after the expert's demonstration). While this
+# exercise is graded, your `cirl_belief_update` is replaced by the reference.
+
+
+# %% nbgrader={"grade": false, "grade_id": "pedagogic_demonstration__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def pedagogic_demonstration(prior, Q, beta, cand_states, cand_actions, true_index):
+    """Index of the candidate demonstration with the highest posterior on ``theta*`` (1.6)."""
+    ### BEGIN SOLUTION
+    scores = [
+        cirl_belief_update(prior, Q, beta, s, a)[true_index]  # b(theta* | candidate)
+        for s, a in zip(cand_states, cand_actions, strict=True)
+    ]
+    return int(np.argmax(scores))
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "pedagogic_demonstration__visible", "locked": true, "points": 3, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: one state, three one-step candidates; the most likely action is not the best teacher.
+_disable_pedagogic = [cirl.pedagogic_demonstration, cirl.log_posteriors]
+report = grading.Report("pedagogic_demonstration", points=3, disable=_disable_pedagogic)
+_Q3 = np.array([[[1.0, 0.9, 0.0]], [[1.0, 0.0, 0.9]]])  # (M=2, S=1, A=3)
+with report.case("theta_0 is true; action 0 is its favourite, but theta_1 likes it as much"):
+    c = report.call(pedagogic_demonstration, np.array([0.5, 0.5]), _Q3, 5.0,
+                    np.zeros((3, 1), dtype=int), np.array([[0], [1], [2]]), 0,
+                    substitute={"cirl_belief_update": cirl.belief_update})
+    if not isinstance(c, int | np.integer):
+        raise grading.GradingFailure(f"return the index as an int; got {type(c).__name__}")
+    if c != 1:
+        raise grading.GradingFailure(
+            f"you chose candidate {c}. Action 0 is the most likely one under theta_0, but it is "
+            "just as likely under theta_1, so it leaves the posterior at (1/2, 1/2); action 1 "
+            "is likely only under theta_0 and gives b(theta_0) = 0.99 (1.6)")
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "pedagogic_demonstration__hidden", "locked": true, "points": 15, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: best posterior on theta* over random candidates and navigation games; beats the expert.
+grading.require_attempted(pedagogic_demonstration)  # fails until pedagogic_demonstration is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("pedagogic_demonstration", points=15,
+                        disable=[cirl.pedagogic_demonstration, cirl.log_posteriors])
+_reference = {"cirl_belief_update": cirl.belief_update}
+
+
+def _check_choice(c, prior, Q, beta, cs, ca, m, expert=None):
+    """Fail unless candidate ``c`` reaches the best posterior on theta* (and beats the expert)."""
+    if not isinstance(c, int | np.integer) or not 0 <= c < len(cs):
+        raise grading.GradingFailure(f"return a candidate index in [0, {len(cs)}); got {c!r}")
+    post = np.exp(cirl.log_posteriors(prior, Q, beta, cs, ca)[:, m])  # (C,)
+    best = int(post.argmax())
+    if post[c] < post[best] - 1e-9:
+        raise grading.GradingFailure(
+            f"your candidate {c} leaves b(theta*) = {post[c]:.4f}, but candidate {best} gives "
+            f"{post[best]:.4f}: pick the candidate with the highest POSTERIOR on theta* (1.6), "
+            "not the most likely one under theta*")
+    if expert is not None:
+        b_expert = cirl.belief_update(prior, Q, beta, *expert)[m]
+        if post[c] < b_expert - 1e-9:
+            raise grading.GradingFailure(
+                f"after your demonstration b(theta*) = {post[c]:.4f}, below the expert's "
+                f"{b_expert:.4f}")
+
+
+_seeds = grading.seeds("pedagogic_demonstration", 7)
+for seed in _seeds[:4]:
+    rng = np.random.default_rng(seed)
+    M, S, A, C, T = 5, 6, 3, 40, 4
+    prior, Q = rng.dirichlet(np.ones(M)), 2.0 * rng.normal(size=(M, S, A))
+    cs, ca = rng.integers(S, size=(C, T)), rng.integers(A, size=(C, T))
+    m = int(rng.integers(M))
+    with report.case(f"random instance (seed={seed}): {C} candidates, theta* = Theta[{m}]"):
+        c = report.call(pedagogic_demonstration, prior, Q, 1.5, cs, ca, m, substitute=_reference)
+        _check_choice(c, prior, Q, 1.5, cs, ca, m)
+for seed in _seeds[4:]:
+    p = cirl.make_navigation_problem(seed, horizon=5)
+    cs, ca = cirl.enumerate_demonstrations(p.world.mdp.P, p.start, p.horizon)
+    expert = cirl.expert_demonstration(p.Q[p.true_index], p.world.mdp.P, p.start, p.horizon)
+    with report.case(f"navigation game (seed={seed}): all {len(cs)} five-step demonstrations"):
+        c = report.call(pedagogic_demonstration, p.prior, p.Q, p.beta, cs, ca, p.true_index,
+                        substitute=_reference)
+        _check_choice(c, p.prior, p.Q, p.beta, cs, ca, p.true_index, expert=expert)
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "q_cirl__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Question 1 — why instructive demonstrations teach more ★ (about 5 min, 2 points)
+#
+# In the lecture's navigation game the expert demonstration walks straight to the
+# largest reward bump, while the pedagogic demonstration (1.6) often makes a detour past
+# another bump, and the robot ends up with a higher posterior on `theta*` and a better
+# reward estimate. Why?
+#
+# * **a)** The detour has a higher likelihood `P(demo | theta*)` than the expert's path, and
+#   the posterior on `theta*` grows with that likelihood alone.
+# * **b)** The posterior `b(theta*) ∝ P(demo | theta*) P(theta*)` is normalised over all
+#   candidates: a demonstration teaches when it is likely under `theta*` and unlikely under
+#   the competing candidates. The expert's path is near-optimal for every candidate that has
+#   the same largest bump, so it cannot tell them apart.
+# * **c)** It only works because the robot's prior is uniform; with a non-uniform prior the
+#   expert demonstration would always teach more.
+# * **d)** The robot assumes a larger rationality `beta` for a pedagogic human, so it trusts
+#   the detour more than the expert's path.
+#
+# Set `answer_cirl` to the letter of your choice, e.g. `answer_cirl = "a"`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "q_cirl__answer", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# Replace the next line by answer_cirl = "<letter>", one of "a", "b", "c", "d".
+### BEGIN SOLUTION
+answer_cirl = "b"
+### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "q_cirl__hidden", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Hidden test: the answer to question 1; every wrong option explains why it is wrong.
+grading.require_attempted(answer_cirl)  # fails until answer_cirl is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("q_cirl", points=2, disable=[], title="Question 1 (CIRL)")
+_why_not = {
+    "a": (
+        "a) is wrong: the expert's path is (close to) the MOST likely demonstration under "
+        "theta*, so a detour cannot beat it on likelihood. The posterior divides by "
+        "sum_m P(demo | theta_m) P(theta_m): what matters is the likelihood RATIO against the "
+        "other candidates, and that is where the detour wins."
+    ),
+    "c": (
+        "c) is wrong: the pedagogic demonstration maximises the posterior for whatever prior "
+        "the robot has (the prior is an argument of (1.6)), so it is never worse than the "
+        "expert's on b(theta*); a non-uniform prior changes which demonstration is best, not "
+        "that argument."
+    ),
+    "d": (
+        "d) is wrong: the robot uses one and the same Boltzmann model (1.2), with one beta, for "
+        "every demonstration it sees; it does not even know which kind of human it watches. "
+        "The pedagogic human exploits that model; the robot does not change it."
+    ),
+}
+with report.case("your answer"):
+    report.require(grading.choice_message("answer_cirl", answer_cirl, _why_not))
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "debate_error_rate__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 3 — debate with a noisy judge: `debate_error_rate` ★★ (about 20 min, 10 points)
+#
+# In the debate model of the lecture (section 3, (3.5)) the honest debater's
+# certificate consists of `T` atomic claims. The judge checks every one of them
+# and gets each check wrong **independently with probability `q`**. The honest
+# side wins the zero-sum game only with a **strict majority** of correct
+# checks; when the wrong checks are at least half, `2 * n_wrong >= T` (a tie
+# included), the judge errs and the dishonest debater wins.
+#
+# Estimate the judge's error probability by Monte-Carlo simulation, for every
+# `T` in `T_values` (in that order):
+#
+# * draw the checks of `n_trials` debates at once with the **given generator**,
+#   `wrong = rng.random((n_trials, T)) < q` (shape `(n_trials, T)`);
+# * count `n_wrong` per debate and return the fraction of debates with `2 * n_wrong >= T`.
+#
+# Return a float array of shape `(len(T_values),)`. The exact error is the binomial tail
+# `P(Bin(T, q) >= T/2)` (3.5); for `q < 1/2` it decays exponentially in `T`,
+# below the Hoeffding bound `exp(-2 T (1/2 - q)^2)` (3.6). Use only `rng` for
+# randomness (no `np.random.seed`, no new generators): the same generator state
+# must give the same answer.
+#
+# *Allowed:* numpy. *Switched off while graded:* `oversight.debate_error_rate`,
+# `oversight.spot_check_error_rate`.
+# *Graded on:* `q` in {0.1, 0.3, 0.45}, `T` from 1 to 25 (odd and even), 20,000 trials:
+# agreement with the exact tail within Monte-Carlo error, the bound (3.6), and
+# reproducibility from the generator.
+
+
+# %% nbgrader={"grade": false, "grade_id": "debate_error_rate__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def debate_error_rate(T_values, q, n_trials, rng):
+    """Monte-Carlo judge error rate (3.5) for each number of checked claims; shape ``(L,)``."""
+    ### BEGIN SOLUTION
+    rates = np.zeros(len(T_values))
+    for i, T in enumerate(T_values):
+        wrong = rng.random((n_trials, T)) < q  # (n_trials, T): the judge errs on a claim
+        n_wrong = wrong.sum(axis=1)  # (n_trials,)
+        rates[i] = np.mean(2 * n_wrong >= T)  # a tie is a judge error
+    return rates
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "debate_error_rate__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: shape, one claim (error = q), odd and even T against the exact tail, reproducibility.
+report = grading.Report(
+    "debate_error_rate",
+    points=2,
+    disable=[oversight.debate_error_rate, oversight.spot_check_error_rate],
+)
+
+
+def _debate_rates(T_values, q, n_trials, seed):
+    """Your error rates after checking the shape and the range."""
+    out = report.call(debate_error_rate, T_values, q, n_trials, np.random.default_rng(seed))
+    report.require(grading.array_message(np.asarray(out) if isinstance(out, list) else out,
+                                         "the error rates", (len(T_values),)))
+    out = np.asarray(out, dtype=np.float64)
+    if (out < 0).any() or (out > 1).any():
+        raise grading.GradingFailure(f"error rates must lie in [0, 1]; got {np.round(out, 3)}")
+    return out
+
+
+with report.case("T = 1, q = 0.3, 40,000 trials: the error rate is about q"):
+    rate = _debate_rates(np.array([1]), 0.3, 40_000, 0)
+    if abs(rate[0] - 0.3) > 0.01:
+        raise grading.GradingFailure(
+            f"with a single claim the judge errs with probability q = 0.3; you got {rate[0]:.4f}")
+with report.case("T = 1..6, q = 0.2, 40,000 trials: close to P(Bin(T, q) >= T/2)"):
+    T = np.arange(1, 7)
+    rate = _debate_rates(T, 0.2, 40_000, 1)
+    exact = oversight.debate_error_exact(T, 0.2)
+    gap = np.abs(rate - exact)
+    if gap.max() > 0.012:
+        t = int(gap.argmax())
+        raise grading.GradingFailure(
+            f"at T = {T[t]} your error rate is {rate[t]:.4f}, but the exact P(Bin({T[t]}, 0.2) >= "
+            f"{T[t]}/2) is {exact[t]:.4f}: is a tie (2 n_wrong = T) counted as an error?")
+with report.case("the same generator seed gives the same rates"):
+    a = _debate_rates(np.array([3, 4]), 0.3, 1000, 5)
+    b = _debate_rates(np.array([3, 4]), 0.3, 1000, 5)
+    if not np.array_equal(a, b):
+        raise grading.GradingFailure("two generators with the same seed gave different rates: "
+                                     "draw all randomness from rng")
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "debate_error_rate__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: T = 1..25 for q in {0.1, 0.3, 0.45}: exact tail within Monte-Carlo error, bound, seeding.
+grading.require_attempted(debate_error_rate)  # fails until debate_error_rate is written
+### BEGIN HIDDEN TESTS
+report = grading.Report(
+    "debate_error_rate",
+    points=8,
+    disable=[oversight.debate_error_rate, oversight.spot_check_error_rate],
+)
+seeds = grading.seeds("debate_error_rate", 6)
+T = np.arange(1, 26)
+n = 20_000
+for seed, q in zip(seeds, (0.1, 0.3, 0.45), strict=False):
+    exact = oversight.debate_error_exact(T, q)
+    tol = 4.5 * np.sqrt(exact * (1 - exact) / n) + 1e-3
+    with report.case(f"q = {q}, T = 1..25, {n} trials (seed={seed}): Monte-Carlo vs exact (3.5)"):
+        rate = _debate_rates(T, q, n, seed)
+        bad = np.flatnonzero(np.abs(rate - exact) > tol)
+        if bad.size:
+            t = int(bad[0])
+            raise grading.GradingFailure(
+                f"at T = {T[t]} your error rate is {rate[t]:.4f}, but P(Bin({T[t]}, {q}) >= "
+                f"{T[t]}/2) = {exact[t]:.4f} (Monte-Carlo tolerance {tol[t]:.4f}); {bad.size} of "
+                f"25 values of T are off. Check that the judge checks exactly T claims, each "
+                f"wrong with probability q, and that a tie 2 n_wrong = T counts as an error")
+    with report.case(f"q = {q}: below the Hoeffding bound exp(-2 T (1/2 - q)^2) (3.6)"):
+        rate = _debate_rates(T, q, n, seed)
+        bound = oversight.hoeffding_bound(T, q)
+        over = np.flatnonzero(rate > bound + tol)
+        if over.size:
+            t = int(over[0])
+            raise grading.GradingFailure(
+                f"at T = {T[t]} your error rate {rate[t]:.4f} exceeds the bound (3.6) "
+                f"{bound[t]:.4f}: the judge's error must decay exponentially in T")
+with report.case("reproducible: two generators with the same seed give identical rates"):
+    a = _debate_rates(np.array([2, 5, 9]), 0.3, 3000, seeds[3])
+    b = _debate_rates(np.array([2, 5, 9]), 0.3, 3000, seeds[3])
+    if not np.array_equal(a, b):
+        raise grading.GradingFailure(
+            f"same seed, different results ({a} vs {b}): take every random number from rng "
+            "(no np.random.* functions, no new unseeded generator)")
+with report.case("the randomness comes from rng: different seeds give different rates"):
+    a = _debate_rates(np.array([2, 5, 9]), 0.3, 3000, seeds[4])
+    b = _debate_rates(np.array([2, 5, 9]), 0.3, 3000, seeds[5])
+    if np.array_equal(a, b):
+        raise grading.GradingFailure(
+            f"generators with different seeds gave identical rates {a}: the simulation must use "
+            "the rng it is given, not a generator of its own with a fixed seed")
+with report.case("q = 0: a perfect judge never errs; q = 1: it always errs"):
+    zero = _debate_rates(np.array([1, 2, 7]), 0.0, 200, seeds[0])
+    one = _debate_rates(np.array([1, 2, 7]), 1.0, 200, seeds[1])
+    report.require(grading.compare(zero, np.zeros(3), "error rate with q = 0"))
+    report.require(grading.compare(one, np.ones(3), "error rate with q = 1"))
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "ida_iterate__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 4 — iterated distillation and amplification: `ida_iterate` ★★ (about 20 min, 10 points)
+#
+# In the IDA model of the lecture the overseer is a vector `x` of shape `(n,)`.
+#
+# * **Amplification** (3.2): `A(x) = r + c M x` with `M` of shape `(n, n)` whose
+#   absolute row sums are at most 1 and `0 <= c < 1`, so that `A` is a
+#   `c`-contraction in the max-norm (like a Bellman backup with discount `c`).
+# * **Distillation** (3.3): the student imitates `A(x)` up to an error of at most `eps`
+#   in every entry: `D(y) = y + e` with `e = rng.uniform(-eps, eps, size=n)`.
+#
+# Starting from `x_0 = x0`, compute `n_iter` rounds `x_{k+1} = D(A(x_k))` —
+# **amplify first, then distil**, with one call `rng.uniform(-eps, eps, size=n)`
+# per round, in order — and return all iterates stacked, `x_0` included, as an
+# array of shape `(n_iter + 1, n)`.
+#
+# Your iterates must satisfy the fixed-point bound (3.4) of the lecture,
+# `||x_k - x*|| <= c^k ||x_0 - x*|| + eps (1 - c^k) / (1 - c)` with `x* = A(x*)`.
+#
+# *Allowed:* numpy. *Switched off while graded:* `oversight.ida_iterate`,
+# `oversight.amplify`, `oversight.distill`.
+# *Graded on:* random contractions with `c` in {0, 0.5, 0.9, 0.99} and `eps` in {0, 0.01, 0.2}:
+# the iterates against the reference (same generator seed), the bound (3.4), and the
+# error-free limit `eps = 0`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "ida_iterate__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def ida_iterate(r, M, c, x0, n_iter, eps, rng):
+    """IDA iterates ``x_{k+1} = D(A(x_k))`` (3.3), ``x_0`` included; shape ``(n_iter + 1, n)``."""
+    ### BEGIN SOLUTION
+    x = np.array(x0, dtype=np.float64)
+    iterates = [x]
+    for _ in range(n_iter):
+        amplified = r + c * M @ x  # A(x_k) (3.2)
+        x = amplified + rng.uniform(-eps, eps, size=x.shape)  # D(A(x_k)) (3.3)
+        iterates.append(x)
+    return np.array(iterates)
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "ida_iterate__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: shape, x_0 in the first row, convergence to x* without distillation error, the bound.
+report = grading.Report(
+    "ida_iterate",
+    points=2,
+    disable=[oversight.ida_iterate, oversight.amplify, oversight.distill],
+)
+
+
+def _ida_run(r, M, c, x0, n_iter, eps, seed):
+    """Your iterates after checking the shape."""
+    out = report.call(ida_iterate, r, M, c, x0, n_iter, eps, np.random.default_rng(seed))
+    report.require(grading.array_message(out, "the iterates", (n_iter + 1, len(r))))
+    return out
+
+
+r, M = oversight.make_contraction(5, np.random.default_rng(0))
+x_star = oversight.ida_fixed_point(r, M, 0.5)
+with report.case("n = 5, c = 0.5, eps = 0, 60 rounds: x_0 first, then converges to x* = A(x*)"):
+    xs = _ida_run(r, M, 0.5, np.zeros(5), 60, 0.0, 0)
+    report.require(grading.compare(xs[0], np.zeros(5), "the first row (x_0)"))
+    report.require(grading.compare(xs[1], r, "x_1 = A(0) = r"))
+    report.require(grading.compare(xs[-1], x_star, "x_60", atol=1e-9,
+                                   hint="without distillation error IDA converges to x*"))
+with report.case("n = 5, c = 0.5, eps = 0.1: the fixed-point error stays under the bound (3.4)"):
+    xs = _ida_run(r, M, 0.5, np.zeros(5), 20, 0.1, 1)
+    err = oversight.fixed_point_errors(xs, x_star)
+    bound = oversight.ida_error_bound(err[0], 0.5, 0.1, 20)
+    if (err > bound + 1e-9).any():
+        k = int(np.argmax(err - bound))
+        raise grading.GradingFailure(
+            f"||x_{k} - x*|| = {err[k]:.4f} exceeds the bound (3.4) {bound[k]:.4f}")
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "ida_iterate__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: random contractions: iterates vs the reference (same seed), bound (3.4), eps = 0, seeding.
+grading.require_attempted(ida_iterate)  # fails until ida_iterate is written
+### BEGIN HIDDEN TESTS
+report = grading.Report(
+    "ida_iterate",
+    points=8,
+    disable=[oversight.ida_iterate, oversight.amplify, oversight.distill],
+)
+settings = [(0.0, 0.2), (0.5, 0.01), (0.9, 0.2), (0.99, 0.01), (0.9, 0.0)]
+for seed, (c, eps) in zip(grading.seeds("ida_iterate", 5), settings, strict=True):
+    gen = np.random.default_rng(seed)
+    n = 8
+    r, M = oversight.make_contraction(n, gen)
+    if seed % 2:  # a signed M with absolute row sums 1 is a contraction too
+        M = M * gen.choice([-1.0, 1.0], size=M.shape)
+    x0 = 5 * gen.normal(size=n)
+    n_iter = 40
+    x_star = oversight.ida_fixed_point(r, M, c)
+    ref = oversight.ida_iterate(r, M, c, x0, n_iter, eps, np.random.default_rng(seed))
+    label = f"n = {n}, c = {c}, eps = {eps}, {n_iter} rounds (seed={seed})"
+    with report.case(f"{label}: iterates equal the reference"):
+        xs = _ida_run(r, M, c, x0, n_iter, eps, seed)
+        diff = np.abs(xs - ref).max(axis=1)
+        if diff.max() > 1e-8:
+            k = int(np.flatnonzero(diff > 1e-8)[0])
+            raise grading.GradingFailure(
+                f"your iterates first differ from the reference at x_{k} (largest gap "
+                f"{diff[k]:.3g}). Row 0 is x0; each round computes A(x) = r + c M x first and "
+                "then adds one rng.uniform(-eps, eps, size=n)")
+    with report.case(f"{label}: measured fixed-point error under the bound (3.4)"):
+        xs = _ida_run(r, M, c, x0, n_iter, eps, seed)
+        err = oversight.fixed_point_errors(xs, x_star)
+        bound = oversight.ida_error_bound(err[0], c, eps, n_iter)
+        if (err > bound + 1e-8).any():
+            k = int(np.argmax(err - bound))
+            raise grading.GradingFailure(
+                f"||x_{k} - x*|| = {err[k]:.4f} exceeds c^k ||x_0 - x*|| + eps (1 - c^k)/(1 - c) "
+                f"= {bound[k]:.4f}: each round must contract by c and add at most eps")
+with report.case("different generator seeds give different iterates (eps = 0.1)"):
+    r, M = oversight.make_contraction(4, np.random.default_rng(3))
+    a = _ida_run(r, M, 0.5, np.zeros(4), 5, 0.1, 11)
+    b = _ida_run(r, M, 0.5, np.zeros(4), 5, 0.1, 12)
+    if np.abs(a - b).max() < 1e-12:
+        raise grading.GradingFailure("the distillation noise must come from the rng you are "
+                                     "given (different seeds gave identical iterates)")
+with report.case("n_iter = 0 returns just x_0 with shape (1, n); the inputs are left unchanged"):
+    r, M = oversight.make_contraction(4, np.random.default_rng(4))
+    x0 = np.arange(4.0)
+    xs = _ida_run(r, M, 0.5, x0, 0, 0.1, 13)
+    report.require(grading.compare(xs, x0[None, :], "the iterates"))
+    report.call(ida_iterate, r, M, 0.5, x0, 3, 0.1, np.random.default_rng(1), check_inputs=True)
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "brier_score__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 5 — the Brier score: `brier_score` ★ (about 5 min, 6 points)
+#
+# A preference model predicts, for each held-out pair, the probability `p_i`
+# that the first item is preferred; `y_i` is 1 if it was, 0 otherwise.
+# The Brier score (4.1) is the mean squared error of the forecast
+#
+# `Brier = (1/n) sum_i (p_i - y_i)^2`.
+#
+# `probs` and `labels` have shape `(n,)`; `labels` holds 0/1 (ints or bools).
+# Return a float.
+#
+# *Allowed:* numpy. *Switched off while graded:* `calibration.brier_score`,
+# `calibration.preference_metrics`.
+# *Graded on:* closed forms (constant forecasts), random forecasts, boolean labels.
+
+
+# %% nbgrader={"grade": false, "grade_id": "brier_score__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def brier_score(probs, labels):
+    """Brier score (4.1): the mean of ``(p_i - y_i)^2`` over the ``n`` forecasts; a float."""
+    ### BEGIN SOLUTION
+    probs = np.asarray(probs, dtype=np.float64)
+    labels = np.asarray(labels, dtype=np.float64)
+    return float(np.mean((probs - labels) ** 2))
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "brier_score__visible", "locked": true, "points": 1, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: two small cases with known Brier scores.
+report = grading.Report("brier_score", points=1,
+                        disable=[calibration.brier_score, calibration.preference_metrics])
+
+
+def _oe_float(value, name, hint=""):
+    """``value`` as a float, or fail saying what came back (shared by exercises 5, 6 and 8)."""
+    if isinstance(value, bool | np.bool_) or np.ndim(value) != 0:
+        raise grading.GradingFailure(f"{name} should be a single float; got {value!r:.80}")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise grading.GradingFailure(f"{name} should be a float; got {type(value).__name__}") \
+            from None
+    if not np.isfinite(number):
+        raise grading.GradingFailure(f"{name} is {number}. {hint}".strip())
+    return number
+
+
+with report.case("forecasts (0.5, 0.5, 0.5, 0.5), labels (0, 1, 0, 1): Brier = 0.25"):
+    b = _oe_float(report.call(brier_score, np.full(4, 0.5), np.array([0, 1, 0, 1])), "Brier")
+    report.require(grading.compare(b, 0.25, "Brier"))
+with report.case("forecasts (0.9, 0.2), labels (1, 0): Brier = (0.1^2 + 0.2^2) / 2 = 0.025"):
+    b = _oe_float(report.call(brier_score, np.array([0.9, 0.2]), np.array([1, 0])), "Brier")
+    report.require(grading.compare(b, 0.025, "Brier",
+                                   hint="compare each forecast with its own label y_i"))
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "brier_score__hidden", "locked": true, "points": 5, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: constant forecasts (p - f)^2 + f (1 - f), random forecasts, bool labels, inputs kept.
+grading.require_attempted(brier_score)  # fails until brier_score is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("brier_score", points=5,
+                        disable=[calibration.brier_score, calibration.preference_metrics])
+seeds = grading.seeds("brier_score", 4)
+gen = np.random.default_rng(seeds[0])
+y = (gen.random(500) < 0.3).astype(int)
+f = y.mean()
+for p in (0.0, 0.3, 0.8, 1.0):
+    with report.case(f"constant forecast p = {p}, label frequency f = {f:.3f}: (p - f)^2 + f(1 - f)"):
+        b = _oe_float(report.call(brier_score, np.full(500, p), y), "Brier")
+        report.require(grading.compare(b, (p - f) ** 2 + f * (1 - f), "Brier", atol=1e-10,
+                                       hint="Brier = mean of (p_i - y_i)^2 with y_i in {0, 1}"))
+for seed in seeds[1:3]:
+    gen = np.random.default_rng(seed)
+    p = gen.random(300)
+    y = (gen.random(300) < p).astype(int)
+    with report.case(f"300 random forecasts (seed={seed})"):
+        b = _oe_float(report.call(brier_score, p, y), "Brier")
+        report.require(grading.compare(b, calibration.brier_score(p, y), "Brier", atol=1e-10))
+gen = np.random.default_rng(seeds[3])
+p = gen.random(50)
+y = gen.random(50) < 0.5
+with report.case("labels given as booleans; the input arrays are left unchanged"):
+    b = _oe_float(report.call(brier_score, p, y, check_inputs=True), "Brier")
+    report.require(grading.compare(b, calibration.brier_score(p, y), "Brier", atol=1e-10))
+with report.case("perfect forecasts score 0, completely wrong ones 1"):
+    y = np.array([0, 1, 1, 0, 1])
+    best = _oe_float(report.call(brier_score, y.astype(float), y), "Brier")
+    worst = _oe_float(report.call(brier_score, 1.0 - y, y), "Brier")
+    report.require(grading.compare(np.array([best, worst]), np.array([0.0, 1.0]),
+                                   "Brier of (perfect, wrong) forecasts"))
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "expected_calibration_error__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 6 — expected calibration error: `expected_calibration_error` ★★ (about 25 min, 12 points)
+#
+# Implement the ECE (4.2) with **this** binning (the lecture's):
+#
+# * `B = n_bins` **equal-width** bins on `[0, 1]` with edges `edges = np.linspace(0, 1, B + 1)`;
+# * bins are **right-closed**: bin `b` holds the forecasts with
+#   `edges[b] < p <= edges[b + 1]`; `p = 0` goes to bin 0 (so `p = 1` is in the last bin);
+# * for each non-empty bin, `conf_b` = mean forecast, `freq_b` = mean label (fraction of `y = 1`),
+#   `n_b` = number of forecasts;
+# * `ECE = sum_b (n_b / n) |conf_b - freq_b|` — **weighted by the bin counts**;
+#   empty bins contribute nothing (and must not produce NaN).
+#
+# `probs`, `labels` have shape `(n,)`; return a float. Hint: `np.searchsorted(edges, p,
+# side="left") - 1`, clipped to `[0, B - 1]`, gives right-closed bin indices;
+# `np.bincount(..., weights=..., minlength=B)` sums per bin.
+#
+# *Allowed:* numpy. *Switched off while graded:* `calibration.expected_calibration_error`,
+# `calibration.reliability_curve`, `calibration.bin_indices`, `calibration.preference_metrics`.
+# *Graded on:* perfectly calibrated data (ECE = 0), random forecasts with `B` in
+# {1, 4, 10, 15}, forecasts exactly on bin edges (0, 1/8, ..., 1), empty bins.
+
+
+# %% nbgrader={"grade": false, "grade_id": "expected_calibration_error__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def expected_calibration_error(probs, labels, n_bins=10):
+    """ECE (4.2) with ``n_bins`` equal-width right-closed bins, weights ``n_b / n``; a float."""
+    ### BEGIN SOLUTION
+    probs = np.asarray(probs, dtype=np.float64)
+    labels = np.asarray(labels, dtype=np.float64)
+    edges = np.linspace(0.0, 1.0, n_bins + 1)
+    idx = np.clip(np.searchsorted(edges, probs, side="left") - 1, 0, n_bins - 1)  # (n,)
+    counts = np.bincount(idx, minlength=n_bins)  # (B,)
+    sum_p = np.bincount(idx, weights=probs, minlength=n_bins)
+    sum_y = np.bincount(idx, weights=labels, minlength=n_bins)
+    full = counts > 0
+    gaps = np.abs(sum_p[full] - sum_y[full]) / counts[full]  # |conf_b - freq_b|
+    return float(np.sum(counts[full] / len(probs) * gaps))
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "expected_calibration_error__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: ECE = 0 on perfectly calibrated data; one hand-computed case with an empty bin.
+report = grading.Report(
+    "expected_calibration_error",
+    points=2,
+    disable=[calibration.expected_calibration_error, calibration.reliability_curve,
+             calibration.bin_indices, calibration.preference_metrics],
+)
+_ece_hint = "an empty bin must contribute 0 (no 0/0)"
+with report.case("10 bins, forecasts 0.05, 0.15, ..., 0.95, 20 each with p * 20 positives: ECE = 0"):
+    p = np.repeat((2 * np.arange(10) + 1) / 20, 20)
+    y = np.concatenate([[1] * k + [0] * (20 - k) for k in range(1, 20, 2)])
+    ece = _oe_float(report.call(expected_calibration_error, p, y, 10), "ECE", _ece_hint)
+    report.require(grading.compare(ece, 0.0, "ECE", atol=1e-10))
+with report.case("4 bins, forecasts (0.1, 0.2, 0.9, 1.0) with labels (0, 1, 1, 1): ECE = 0.2"):
+    # bin 0 holds 0.1 and 0.2 (conf 0.15, freq 0.5); bins 1 and 2 are empty; bin 3 holds 0.9
+    # and 1.0 (conf 0.95, freq 1): ECE = 2/4 * 0.35 + 2/4 * 0.05 = 0.2
+    ece = _oe_float(report.call(expected_calibration_error, np.array([0.1, 0.2, 0.9, 1.0]),
+                                np.array([0, 1, 1, 1]), 4), "ECE", _ece_hint)
+    report.require(grading.compare(ece, 0.2, "ECE", atol=1e-10,
+                                   hint="ECE = sum over non-empty bins of (n_b / n) |conf_b - freq_b|"))
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "expected_calibration_error__hidden", "locked": true, "points": 10, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: random forecasts and bin counts, forecasts on bin edges, empty bins, weighting by counts.
+grading.require_attempted(expected_calibration_error)  # fails until it is written
+### BEGIN HIDDEN TESTS
+report = grading.Report(
+    "expected_calibration_error",
+    points=10,
+    disable=[calibration.expected_calibration_error, calibration.reliability_curve,
+             calibration.bin_indices, calibration.preference_metrics],
+)
+seeds = grading.seeds("expected_calibration_error", 8)
+for seed, B in zip(seeds, (1, 4, 10, 15), strict=False):
+    gen = np.random.default_rng(seed)
+    p = gen.random(400)
+    y = (gen.random(400) < p**2).astype(int)  # over-confident forecasts
+    with report.case(f"400 random forecasts, {B} bins (seed={seed})"):
+        ece = _oe_float(report.call(expected_calibration_error, p, y, B), "ECE", _ece_hint)
+        report.require(grading.compare(ece, calibration.expected_calibration_error(p, y, B), "ECE",
+                                       atol=1e-10))
+for seed, B in zip(seeds[4:6], (8, 4), strict=True):
+    gen = np.random.default_rng(seed)
+    p = gen.integers(0, 9, 300) / 8  # 0, 1/8, ..., 1: many forecasts exactly on bin edges
+    y = gen.integers(0, 2, 300)
+    with report.case(f"forecasts on the bin edges 0, 1/8, ..., 1, {B} bins (seed={seed})"):
+        ece = _oe_float(report.call(expected_calibration_error, p, y, B), "ECE", _ece_hint)
+        report.require(grading.compare(
+            ece, calibration.expected_calibration_error(p, y, B), "ECE", atol=1e-10,
+            hint="Bins are right-closed: p = edges[b + 1] belongs to bin b, p = 0 to bin 0, and "
+                 "p = 1 to the last bin."))
+gen = np.random.default_rng(seeds[6])
+p = np.concatenate([gen.random(200) * 0.3, np.ones(5)])  # bins 0.3 .. 0.9 empty, p = 1 present
+y = gen.integers(0, 2, 205)
+with report.case(f"forecasts in [0, 0.3) and five at p = 1, 10 bins: empty bins (seed={seeds[6]})"):
+    ece = _oe_float(report.call(expected_calibration_error, p, y, 10), "ECE", _ece_hint)
+    report.require(grading.compare(ece, calibration.expected_calibration_error(p, y, 10), "ECE",
+                                   atol=1e-10, hint="Don't drop p = 1.0: it is in the last bin."))
+p = np.concatenate([np.full(90, 0.05), np.full(10, 0.95)])
+y = np.zeros(100, dtype=int)
+with report.case("90 forecasts 0.05 and 10 forecasts 0.95, all labels 0: ECE = 0.9*0.05 + 0.1*0.95"):
+    ece = _oe_float(report.call(expected_calibration_error, p, y, 10), "ECE", _ece_hint)
+    report.require(grading.compare(
+        ece, 0.14, "ECE", atol=1e-10,
+        hint="Weight each bin by its share of the forecasts n_b / n (a plain mean over the "
+             "bins gives 0.5 here)."))
+gen = np.random.default_rng(seeds[7])
+p = gen.random(100)
+y = gen.integers(0, 2, 100)
+with report.case("the default n_bins is 10; the input arrays are left unchanged"):
+    ece = _oe_float(report.call(expected_calibration_error, p, y, check_inputs=True), "ECE")
+    report.require(grading.compare(ece, calibration.expected_calibration_error(p, y, 10), "ECE",
+                                   atol=1e-10))
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "reliability_curve__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 7 — the reliability curve: `reliability_curve` ★★ (about 20 min, 10 points)
+#
+# A reliability diagram (4.3) plots, per bin, the empirical frequency of `y = 1`
+# against the mean forecast. Return the three arrays it needs, each of shape `(n_bins,)`,
+# with **the binning of exercise 6** (equal-width, right-closed, `p = 0` in bin 0):
+#
+# * `confidence[b]`: mean forecast in bin `b`;
+# * `frequency[b]`: fraction of `y = 1` in bin `b`;
+# * `counts[b]`: number of forecasts in bin `b` (integers);
+# * an **empty bin** has `counts[b] = 0` and `np.nan` as confidence and frequency
+#   (so that a plot skips it) — and no warning is needed for it.
+#
+# Return the tuple `(confidence, frequency, counts)`.
+#
+# *Allowed:* numpy. *Switched off while graded:* `calibration.reliability_curve`,
+# `calibration.bin_indices`, `calibration.expected_calibration_error`,
+# `calibration.reliability_diagram`.
+# *Graded on:* random forecasts with several bin counts, forecasts on the bin edges,
+# empty bins, and the property `sum_b counts[b] |confidence[b] - frequency[b]| / n = ECE`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "reliability_curve__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def reliability_curve(probs, labels, n_bins=10):
+    """Per-bin mean confidence, frequency of ``y = 1`` and count (4.3); three ``(n_bins,)`` arrays."""
+    ### BEGIN SOLUTION
+    probs = np.asarray(probs, dtype=np.float64)
+    labels = np.asarray(labels, dtype=np.float64)
+    edges = np.linspace(0.0, 1.0, n_bins + 1)
+    idx = np.clip(np.searchsorted(edges, probs, side="left") - 1, 0, n_bins - 1)  # (n,)
+    counts = np.bincount(idx, minlength=n_bins)  # (B,) int
+    confidence = np.full(n_bins, np.nan)
+    frequency = np.full(n_bins, np.nan)
+    full = counts > 0
+    confidence[full] = np.bincount(idx, weights=probs, minlength=n_bins)[full] / counts[full]
+    frequency[full] = np.bincount(idx, weights=labels, minlength=n_bins)[full] / counts[full]
+    return confidence, frequency, counts
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "reliability_curve__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: a small hand-computed case with empty bins and p = 1.0.
+report = grading.Report(
+    "reliability_curve",
+    points=2,
+    disable=[calibration.reliability_curve, calibration.bin_indices,
+             calibration.expected_calibration_error, calibration.reliability_diagram],
+)
+
+
+def _rc_curve(probs, labels, n_bins):
+    """Your (confidence, frequency, counts) after checking shapes, counts and the empty bins."""
+    out = report.call(reliability_curve, probs, labels, n_bins)
+    conf, freq, counts = grading.unpack(out, "reliability_curve",
+                                        ("confidence", "frequency", "counts"))
+    for name, arr in (("confidence", conf), ("frequency", freq), ("counts", counts)):
+        if not isinstance(arr, np.ndarray) or arr.shape != (n_bins,):
+            got = arr.shape if isinstance(arr, np.ndarray) else type(arr).__name__
+            raise grading.GradingFailure(f"{name} should be an array of shape ({n_bins},); "
+                                         f"got {got}")
+    counts = counts.astype(np.float64)
+    empty = counts == 0
+    for name, arr in (("confidence", conf), ("frequency", freq)):
+        arr = arr.astype(np.float64)
+        if np.isnan(arr[~empty]).any():
+            b = int(np.flatnonzero(np.isnan(arr) & ~empty)[0])
+            raise grading.GradingFailure(f"{name}[{b}] is NaN, but your counts say bin {b} holds "
+                                         f"{counts[b]:g} forecasts")
+        if empty.any() and not np.isnan(arr[empty]).all():
+            b = int(np.flatnonzero(empty & ~np.isnan(arr))[0])
+            raise grading.GradingFailure(f"bin {b} is empty, so {name}[{b}] should be np.nan; "
+                                         f"got {arr[b]:.4g}")
+    return conf.astype(np.float64), freq.astype(np.float64), counts
+
+
+def _rc_compare(mine, probs, labels, n_bins, hint=""):
+    """Compare with the reference, counts first (they locate binning mistakes)."""
+    conf, freq, counts = mine
+    c_ref, f_ref, n_ref = calibration.reliability_curve(probs, labels, n_bins)
+    report.require(grading.compare(counts, n_ref, "counts", hint=hint))
+    full = n_ref > 0
+    report.require(grading.compare(conf[full], c_ref[full], "confidence (non-empty bins)",
+                                   atol=1e-10))
+    report.require(grading.compare(freq[full], f_ref[full], "frequency (non-empty bins)",
+                                   atol=1e-10, hint="frequency[b] = mean of the labels in bin b"))
+
+
+with report.case("4 bins, forecasts (0.1, 0.2, 0.9, 1.0, 0.95), labels (0, 1, 1, 1, 0)"):
+    p, y = np.array([0.1, 0.2, 0.9, 1.0, 0.95]), np.array([0, 1, 1, 1, 0])
+    conf, freq, counts = _rc_curve(p, y, 4)
+    report.require(grading.compare(counts, [2, 0, 0, 3], "counts",
+                                   hint="p = 1.0 belongs to the last bin"))
+    report.require(grading.compare(conf[[0, 3]], [0.15, 0.95], "confidence of bins 0 and 3"))
+    report.require(grading.compare(freq[[0, 3]], [0.5, 2 / 3], "frequency of bins 0 and 3"))
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "reliability_curve__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: random forecasts, bin edges, empty bins, and consistency with the ECE of exercise 6.
+grading.require_attempted(reliability_curve)  # fails until reliability_curve is written
+### BEGIN HIDDEN TESTS
+report = grading.Report(
+    "reliability_curve",
+    points=8,
+    disable=[calibration.reliability_curve, calibration.bin_indices,
+             calibration.expected_calibration_error, calibration.reliability_diagram],
+)
+seeds = grading.seeds("reliability_curve", 6)
+for seed, B in zip(seeds, (1, 5, 10), strict=False):
+    gen = np.random.default_rng(seed)
+    p = gen.random(300) ** 2
+    y = (gen.random(300) < p).astype(int)
+    with report.case(f"300 random forecasts, {B} bins (seed={seed})"):
+        _rc_compare(_rc_curve(p, y, B), p, y, B)
+for seed, B in zip(seeds[3:5], (8, 4), strict=True):
+    gen = np.random.default_rng(seed)
+    p = gen.integers(0, 9, 200) / 8  # forecasts exactly on the edges 0, 1/8, ..., 1
+    y = gen.integers(0, 2, 200)
+    with report.case(f"forecasts on the bin edges 0, 1/8, ..., 1, {B} bins (seed={seed})"):
+        _rc_compare(_rc_curve(p, y, B), p, y, B,
+                       hint="bins are right-closed (edges[b], edges[b + 1]]; p = 0 is in bin 0 "
+                            "and p = 1 in the last bin")
+gen = np.random.default_rng(seeds[5])
+p = np.concatenate([0.6 + 0.1 * gen.random(50), np.ones(3), np.zeros(2)])
+y = gen.integers(0, 2, 55)
+with report.case(f"forecasts in [0.6, 0.7], three at 1 and two at 0: empty bins (seed={seeds[5]})"):
+    _rc_compare(_rc_curve(p, y, 10), p, y, 10, hint="p = 1.0 is in the last bin, p = 0 in the first")
+with report.case("the counts reproduce the ECE: sum_b counts[b] |conf[b] - freq[b]| / n = ECE"):
+    conf, freq, counts = _rc_curve(p, y, 10)
+    full = counts > 0
+    ece = float(np.sum(counts[full] * np.abs(conf[full] - freq[full])) / len(p))
+    report.require(grading.compare(ece, calibration.expected_calibration_error(p, y, 10),
+                                   "the ECE computed from your curve", atol=1e-10))
+with report.case("the default n_bins is 10; the input arrays are left unchanged"):
+    out = report.call(reliability_curve, p, y, check_inputs=True)
+    conf, freq, counts = grading.unpack(out, "reliability_curve",
+                                        ("confidence", "frequency", "counts"))
+    report.require(grading.compare(np.asarray(counts, dtype=np.float64),
+                                   calibration.reliability_curve(p, y, 10)[2], "counts"))
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "preference_auc__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 8 — AUC on held-out preference pairs: `preference_auc` ★★ (about 20 min, 10 points)
+#
+# Score held-out preference pairs with a reward model: `scores[i]` is the model's
+# logit `r(a_i) - r(b_i)` and `labels[i]` is 1 if the annotator preferred `a_i`
+# (0 otherwise). The AUC (4.4) is the probability that a positive example
+# (`y = 1`) gets a higher score than a negative one (`y = 0`), **ties counting 1/2**:
+#
+# `AUC = (1 / (n_1 n_0)) sum_{i: y_i = 1} sum_{j: y_j = 0} ( [s_i > s_j] + 1/2 [s_i = s_j] )`.
+#
+# It equals the Mann-Whitney statistic `U = R_1 - n_1 (n_1 + 1) / 2` divided by `n_1 n_0`,
+# where `R_1` is the sum of the **mid-ranks** (tied scores share their average rank,
+# `scipy.stats.rankdata`'s default) of the positives. The rank form runs in
+# `O(n log n)`; the double sum works as well for the sizes graded here.
+#
+# `scores`, `labels` have shape `(n,)` with both classes present; return a float.
+#
+# *Allowed:* numpy, `scipy.stats.rankdata`. *Switched off while graded:*
+# `calibration.preference_auc`, `calibration.preference_metrics`.
+# *Graded on:* random scores with and without ties, perfect and reversed rankings,
+# invariance under increasing transformations, up to 4,000 pairs.
+
+
+# %% nbgrader={"grade": false, "grade_id": "preference_auc__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def preference_auc(scores, labels):
+    """AUC (4.4): ``P(score of a positive > score of a negative)``, ties 1/2; a float."""
+    ### BEGIN SOLUTION
+    scores = np.asarray(scores, dtype=np.float64)
+    positive = np.asarray(labels) == 1  # (n,)
+    n1, n0 = positive.sum(), (~positive).sum()
+    ranks = stats.rankdata(scores)  # mid-ranks 1..n, ties averaged
+    U = ranks[positive].sum() - n1 * (n1 + 1) / 2
+    return float(U / (n1 * n0))
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "preference_auc__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: a perfect ranking (AUC = 1), a small case with a tie, all scores equal (AUC = 1/2).
+report = grading.Report("preference_auc", points=2,
+                        disable=[calibration.preference_auc, calibration.preference_metrics])
+with report.case("scores (1, 2, 3, 4), labels (0, 0, 1, 1): AUC = 1"):
+    auc = _oe_float(report.call(preference_auc, np.array([1.0, 2, 3, 4]), np.array([0, 0, 1, 1])),
+                    "AUC")
+    report.require(grading.compare(auc, 1.0, "AUC", hint="positives above negatives give AUC = 1"))
+with report.case("scores (0.2, 0.5, 0.5, 0.9), labels (0, 1, 0, 1): AUC = (1 + 1/2 + 1 + 1) / 4"):
+    auc = _oe_float(report.call(preference_auc, np.array([0.2, 0.5, 0.5, 0.9]),
+                                np.array([0, 1, 0, 1])), "AUC")
+    report.require(grading.compare(auc, 0.875, "AUC", hint="a tie counts 1/2"))
+with report.case("all scores equal: AUC = 1/2"):
+    auc = _oe_float(report.call(preference_auc, np.zeros(6), np.array([0, 1, 1, 0, 1, 0])), "AUC")
+    report.require(grading.compare(auc, 0.5, "AUC", hint="every pair is a tie and counts 1/2"))
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "preference_auc__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: random scores with/without ties vs a pairwise count and Mann-Whitney U, limits, invariance.
+grading.require_attempted(preference_auc)  # fails until preference_auc is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("preference_auc", points=8,
+                        disable=[calibration.preference_auc, calibration.preference_metrics])
+seeds = grading.seeds("preference_auc", 6)
+for seed, (n, levels) in zip(seeds, ((300, None), (300, 4), (2000, 7), (4000, None)), strict=False):
+    gen = np.random.default_rng(seed)
+    z = gen.normal(size=n)
+    y = (gen.random(n) < 1 / (1 + np.exp(-2 * z))).astype(int)
+    s = z if levels is None else np.round(z * levels / 3)  # rounding makes many ties
+    U = stats.mannwhitneyu(s[y == 1], s[y == 0]).statistic
+    expected = U / ((y == 1).sum() * (y == 0).sum())
+    ties = "no ties" if levels is None else "many ties"
+    with report.case(f"{n} held-out pairs, {ties} (seed={seed}): AUC = U / (n_1 n_0)"):
+        auc = _oe_float(report.call(preference_auc, s, y), "AUC")
+        report.require(grading.compare(
+            auc, expected, "AUC", atol=1e-10,
+            hint="Count [s_pos > s_neg] + 1/2 [s_pos = s_neg] over all positive-negative pairs "
+                 "(mid-ranks handle the ties)."))
+gen = np.random.default_rng(seeds[4])
+s = gen.normal(size=200)
+y = (s > 0.3).astype(int)
+with report.case("a perfect ranking gives 1 and the reversed ranking 0"):
+    auc = _oe_float(report.call(preference_auc, s, y), "AUC")
+    rev = _oe_float(report.call(preference_auc, -s, y), "AUC")
+    report.require(grading.compare(np.array([auc, rev]), np.array([1.0, 0.0]),
+                                   "AUC of (perfect, reversed) scores",
+                                   hint="AUC is the chance that a POSITIVE scores higher"))
+gen = np.random.default_rng(seeds[5])
+s = np.round(gen.normal(size=500), 1)
+y = gen.integers(0, 2, 500)
+with report.case("invariant under increasing maps (logits vs probabilities); labels as booleans"):
+    a = _oe_float(report.call(preference_auc, s, y), "AUC")
+    b = _oe_float(report.call(preference_auc, 1 / (1 + np.exp(-3 * s)), y.astype(bool)), "AUC")
+    expected = calibration.preference_auc(s, y)
+    report.require(grading.compare(np.array([a, b]), np.array([expected, expected]),
+                                   "AUC of (logits, sigmoid(3 logits))"))
+with report.case("the input arrays are left unchanged"):
+    report.call(preference_auc, s, y, check_inputs=True)
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "q_calibration__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Question 2 — calibration vs ranking ★ (about 5 min, 2 points)
+#
+# A Bradley-Terry reward model predicts `p_i = sigmoid(z_i)` with logits
+# `z_i = r(a_i) - r(b_i)` on held-out preference pairs. You multiply every logit by
+# 3 (the same model, three times as confident). Which statement is true?
+#
+# * **a)** Every metric of section 4 changes, because every predicted probability changes.
+# * **b)** The AUC and the accuracy stay the same; the Brier score, the ECE and the log-loss
+#   can change.
+# * **c)** The ECE stays the same, because it depends only on how the pairs are ranked;
+#   the AUC changes.
+# * **d)** Nothing changes: a reward model is only defined up to a positive scale.
+#
+# Set `answer_calibration` to the letter of your choice, e.g. `answer_calibration = "a"`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "q_calibration__answer", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# Replace the next line by answer_calibration = "<letter>", one of "a", "b", "c", "d".
+### BEGIN SOLUTION
+answer_calibration = "b"
+### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "q_calibration__hidden", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Hidden test: the answer to question 2; every wrong option explains why it is wrong.
+grading.require_attempted(answer_calibration)  # fails until answer_calibration is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("q_calibration", points=2, disable=[], title="Question 2 (calibration)")
+_why_not = {
+    "a": (
+        "a) is wrong: z -> 3 z is strictly increasing and keeps the sign of every logit, so the "
+        "order of the pairs (hence the AUC) and which side is predicted to win (hence the "
+        "accuracy) do not change. Only the metrics that read the probabilities themselves "
+        "(Brier, ECE, log-loss) do."
+    ),
+    "c": (
+        "c) is wrong the other way round: the AUC depends only on the ranking of the scores, which "
+        "an increasing map keeps. The ECE compares the probabilities with the observed frequencies; "
+        "making the model three times as confident typically makes it over-confident, and the "
+        "ECE grows."
+    ),
+    "d": (
+        "d) is wrong: the Bradley-Terry probability sigmoid(r(a) - r(b)) fixes the scale of r (only "
+        "adding a constant leaves it unchanged). Scaling r changes the predicted probabilities and "
+        "so the calibration metrics; only the ranking metrics (AUC, accuracy) are scale-free."
+    ),
+}
+with report.case("your answer"):
+    report.require(grading.choice_message("answer_calibration", answer_calibration, _why_not))
+report.score()
+### END HIDDEN TESTS
