@@ -1,0 +1,1344 @@
+# ---
+# jupyter:
+#   kernelspec: {display_name: Python 3, language: python, name: python3}
+#   jupytext: {formats: "py:percent"}
+# ---
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "assignment__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# # Assignment M2 — preference models, reward learning from preferences, Deep MaxEnt IRL and GAIL
+#
+# *Reward and Constraint Learning: Foundations for Human-AI Alignment*, session 2.
+#
+# Rewards that people cannot write down can still be learned from what people
+# *say* about behaviour. You will implement the preference models of the M2
+# lecture (Bradley-Terry, Davidson's ties, Plackett-Luce rankings, Thurstone),
+# fit a reward from preferences between trajectory segments, choose the next
+# queries by ensemble disagreement, and then move from linear to learned,
+# non-linear rewards: one step of Deep MaxEnt IRL and the discriminator and
+# reward of GAIL.
+#
+# **How this notebook works**
+#
+# * Fill in every cell that says `YOUR CODE HERE` (delete the `raise NotImplementedError()` line).
+#   Keep the function names and signatures exactly as given.
+# * Run the **visible test** cell under each exercise. It checks the contract
+#   (shapes, types) and a few properties on a small instance and tells you
+#   *what* is wrong. More (hidden) tests with the remaining points run when
+#   your work is graded: seeded random instances, edge cases and a comparison
+#   with the course reference.
+# * **Exercises are graded independently.** When an exercise builds on an
+#   earlier one, your earlier function is replaced by the course's reference
+#   version while it is graded, so a mistake costs points only once.
+# * **Don't import the answer.** While an exercise is graded, the `course_lib`
+#   function that computes the same thing is switched off; a function that
+#   merely calls it gets 0 points for that exercise. Each exercise says which
+#   helpers you may use.
+# * Warnings or messages your code prints never cost points.
+# * Randomness comes from the `numpy.random.Generator` (or seed) you are
+#   given; use it and nothing else, so that your results are reproducible.
+# * Array conventions (the same in the lectures and in `course_lib`):
+#   `P[s, a, s']` of shape `(S, A, S)`, `R[s, a]` `(S, A)`, `pi[s, a]` `(S, A)`
+#   with rows summing to one, `phi[s, a, k]` `(S, A, K)`, `rho0[s]` `(S,)`,
+#   discounted occupancy `x[s, a]` with total mass `1 / (1 - gamma)`, all
+#   `float64`; trajectories are integer arrays `states[n, t]`, `actions[n, t]`.
+#   Terminal states are absorbing with zero reward.
+# * torch exercises run on the CPU in float64 and are seeded: the same submission always gets the same grade.
+# * Equation numbers such as (1.2) refer to the M2 lecture notebook (`lectures/m2_reward_learning.ipynb`).
+#
+# | # | function | lecture | difficulty | time | points |
+# |---|---|---|---|---|---|
+# | 1 | `bt_probability` | (3.1) | ★ | 10 min | 6 |
+# | 2 | `bt_nll` | (3.2), (4.4) | ★ | 15 min | 7 |
+# | 3 | `davidson_probabilities` | (3.3) | ★★ | 20 min | 8 |
+# | 4 | `plackett_luce_log_likelihood` | (3.4) | ★★ | 20 min | 9 |
+# | 5 | `thurstone_probability` | (3.6) | ★ | 10 min | 5 |
+# | 6 | `fit_reward_from_preferences` | (4.1), (4.2), (4.4) | ★★★ | 35 min | 13 |
+# | 7 | `select_queries_by_disagreement` | (4.5) | ★★ | 20 min | 10 |
+# | Q1 | which model when? | (3.3), (3.4) | ★ | 5 min | 2 |
+# | 8 | `deep_maxent_irl_step` | (1.2), (1.4), (1.5) | ★★★ | 30 min | 16 |
+# | 9 | `gail_discriminator_step` | (2.2), (2.3), (2.4) | ★★ | 20 min | 12 |
+# | 10 | `gail_reward` | (2.5) | ★ | 10 min | 10 |
+# | Q2 | GAIL as occupancy matching | (2.4), (2.5) | ★ | 5 min | 2 |
+#
+# The whole notebook runs in well under a minute; if one of your functions
+# takes longer than a few seconds on these small problems, something loops
+# too often.
+
+# %% nbgrader={"grade": false, "grade_id": "assignment__setup", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# Setup: libraries and the course library (run this cell first).
+import itertools
+import time
+
+import numpy as np
+import scipy.special
+import torch
+import torch._dynamo  # noqa: F401  (torch.optim imports it on first use: seconds, done here once)
+from scipy.special import expit
+
+from course_lib import (
+    deep_maxent,
+    gail,
+    grading,
+    gridworld,
+    maxent,
+    mdp,
+    objectworld,
+    preferences,
+    reward_learning,
+)
+
+torch.set_num_threads(1)  # the models here are tiny: one thread is much faster than two
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "bt_probability__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 1 — Bradley-Terry preference probability: `bt_probability` ★ (about 10 min, 6 points)
+#
+# An annotator compares two trajectory segments with (true or predicted) returns
+# `R1 = R(sigma^1)` and `R2 = R(sigma^2)`. Under the Bradley-Terry model (3.1) with
+# rationality `beta` (an inverse temperature) the first segment is preferred with
+# probability
+#
+# `P(sigma^1 > sigma^2) = exp(beta R1) / (exp(beta R1) + exp(beta R2)) = sigmoid(beta (R1 - R2))`.
+#
+# Return this probability for arrays `returns_1`, `returns_2` of the same shape `(n,)`
+# (the result has that shape too). **It must stay exact for return differences of
+# 1e3**: the fraction with two exponentials overflows (`inf / inf = nan`); the form
+# `sigmoid(d) = exp(-log(1 + exp(-d)))` with `np.logaddexp(0, -d)` never does.
+#
+# *Allowed:* numpy. *Switched off while graded:* `preferences.bt_probability`,
+# `preferences.bt_log_probability`.
+# *Graded on:* random returns and several `beta`, symmetry `P(1 > 2) + P(2 > 1) = 1`,
+# invariance to adding a constant to both returns, differences of `±1e3`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "bt_probability__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def bt_probability(returns_1, returns_2, beta=1.0):
+    """Bradley-Terry ``P(first preferred) = sigmoid(beta (R1 - R2))`` (3.1), shape ``(n,)``."""
+    ### BEGIN SOLUTION
+    d = beta * (np.asarray(returns_1, dtype=np.float64) - np.asarray(returns_2, dtype=np.float64))
+    return np.exp(-np.logaddexp(0.0, -d))  # exp(log sigmoid(d)): no overflow for any d
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "bt_probability__visible", "locked": true, "points": 1, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: shape, equal returns give 1/2, one value, symmetry.
+report = grading.Report("bt_probability", points=1,
+                        disable=[preferences.bt_probability, preferences.bt_log_probability])
+with report.case("returns [1, 0, 2] vs [0, 0, 3]"):
+    p = report.call(bt_probability, np.array([1.0, 0.0, 2.0]), np.array([0.0, 0.0, 3.0]))
+    report.require(grading.array_message(p, "P", (3,)))
+    report.require(grading.compare(p, [1 / (1 + np.exp(-1)), 0.5, 1 / (1 + np.e)], "P"))
+with report.case("symmetry: P(1 > 2) + P(2 > 1) = 1"):
+    p12 = report.call(bt_probability, np.array([0.3, -2.0]), np.array([1.0, 0.5]), 2.0)
+    p21 = report.call(bt_probability, np.array([1.0, 0.5]), np.array([0.3, -2.0]), 2.0)
+    report.require(grading.array_message(p12, "P", (2,)))
+    report.require(grading.compare(p12 + p21, [1.0, 1.0], "P(1 > 2) + P(2 > 1)"))
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "bt_probability__hidden", "locked": true, "points": 5, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: reference values for several beta, shift invariance, symmetry, differences of 1e3.
+grading.require_attempted(bt_probability)  # fails until bt_probability is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("bt_probability", points=5,
+                        disable=[preferences.bt_probability, preferences.bt_log_probability])
+for _seed, _beta in zip(grading.seeds("bt_probability", 3), (1.0, 0.3, 4.0), strict=True):
+    _rng = np.random.default_rng(_seed)
+    _r1, _r2 = 3 * _rng.normal(size=40), 3 * _rng.normal(size=40)
+    _ref = preferences.bt_probability(_r1, _r2, _beta)
+    with report.case(f"40 random pairs (seed={_seed}), beta={_beta}: the reference values"):
+        p = report.call(bt_probability, _r1, _r2, _beta)
+        report.require(grading.array_message(p, "P", (40,)))
+        report.require(grading.compare(p, _ref, "P", atol=1e-10, rtol=1e-8,
+                                       hint="P = sigmoid(beta (R1 - R2)), larger R1 wins more"))
+    with report.case(f"seed={_seed}, beta={_beta}: adding 5 to both returns changes nothing"):
+        p = report.call(bt_probability, _r1 + 5.0, _r2 + 5.0, _beta)
+        report.require(grading.array_message(p, "P", (40,)))
+        report.require(grading.compare(p, _ref, "P for shifted returns", atol=1e-10, hint=(
+            "Bradley-Terry depends only on the difference R1 - R2 (shift invariance)")))
+with report.case("symmetry P(1 > 2) + P(2 > 1) = 1 on random pairs, beta = 2"):
+    _rng = np.random.default_rng(grading.seeds("bt_probability", 4)[-1])
+    _r1, _r2 = _rng.normal(size=30), _rng.normal(size=30)
+    p12 = report.call(bt_probability, _r1, _r2, 2.0)
+    p21 = report.call(bt_probability, _r2, _r1, 2.0)
+    report.require(grading.array_message(p12, "P(1 > 2)", (30,)))
+    report.require(grading.array_message(p21, "P(2 > 1)", (30,)))
+    report.require(grading.compare(p12 + p21, np.ones(30), "P(1 > 2) + P(2 > 1)", atol=1e-12))
+with report.case("stability: return differences of +-1e3 give exactly 1 and 0"):
+    p = report.call(bt_probability, np.array([1e3, -1e3, 0.0, 500.0]),
+                    np.array([0.0, 0.0, 1e3, -500.0]))
+    report.require(grading.array_message(p, "P", (4,)))
+    report.require(grading.compare(p, [1.0, 0.0, 0.0, 1.0], "P at differences of 1e3",
+                                   atol=1e-12, hint="exp(1e3) overflows: use np.logaddexp"))
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "bt_nll__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 2 — the preference loss: `bt_nll` ★ (about 15 min, 7 points)
+#
+# Given labels `y[n]` (1: the first segment was preferred, 0: the second, 0.5: a tie,
+# read as half a vote for each), the **mean** negative log-likelihood of the labels
+# under Bradley-Terry (3.2), the binary cross-entropy of (4.4), is
+#
+# `NLL = -(1/n) sum_n [ y_n log sigmoid(z_n) + (1 - y_n) log sigmoid(-z_n) ]`,
+# with `z_n = beta (R1_n - R2_n)`.
+#
+# Return it as a float. Use `log sigmoid(z) = -np.logaddexp(0, -z)` directly: taking
+# `np.log` of a probability that has rounded to 0 gives `-inf` (a confidently wrong
+# label at a difference of 1e3 costs exactly 1e3, not infinity).
+#
+# *Allowed:* numpy. *Switched off while graded:* `preferences.bt_log_probability`,
+# `preferences.bt_log_likelihood`, `reward_learning.preference_loss`.
+# *Graded on:* random returns and labels (0, 1 and 0.5), several `beta`, a case with
+# differences of 1e3, and that it is a *mean* (not a sum) over the pairs.
+
+
+# %% nbgrader={"grade": false, "grade_id": "bt_nll__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def bt_nll(returns_1, returns_2, y, beta=1.0):
+    """Mean Bradley-Terry negative log-likelihood of the labels ``y`` (3.2), a float."""
+    ### BEGIN SOLUTION
+    z = beta * (np.asarray(returns_1, dtype=np.float64) - np.asarray(returns_2, dtype=np.float64))
+    y = np.asarray(y, dtype=np.float64)
+    # -log sigmoid(z) = logaddexp(0, -z) and -log sigmoid(-z) = logaddexp(0, z)
+    return float(np.mean(y * np.logaddexp(0.0, -z) + (1.0 - y) * np.logaddexp(0.0, z)))
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "bt_nll__visible", "locked": true, "points": 1, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: a float, log 2 for equal returns, one hand-computed value.
+report = grading.Report("bt_nll", points=1, disable=[
+    preferences.bt_log_probability, preferences.bt_log_likelihood,
+    reward_learning.preference_loss])
+_bt = {"bt_probability": preferences.bt_probability}  # your exercise 1 is replaced by this
+with report.case("equal returns: NLL = log 2 whatever the labels"):
+    nll = report.call(bt_nll, np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.5]),
+                      substitute=_bt)
+    report.require(grading.compare(nll, np.log(2), "NLL"))
+with report.case("returns [2, 0] vs [0, 1], labels [1, 0]"):
+    nll = report.call(bt_nll, np.array([2.0, 0.0]), np.array([0.0, 1.0]), np.array([1.0, 0.0]),
+                      substitute=_bt)
+    report.require(grading.compare(nll, np.log1p(np.exp(-2)) / 2 + np.log1p(np.exp(-1)) / 2,
+                                   "NLL", hint="the mean over the two pairs"))
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "bt_nll__hidden", "locked": true, "points": 6, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: reference values with ties and several beta; a mean, not a sum; 1e3 differences.
+grading.require_attempted(bt_nll)  # fails until bt_nll is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("bt_nll", points=6, disable=[
+    preferences.bt_log_probability, preferences.bt_log_likelihood,
+    reward_learning.preference_loss])
+_bt = {"bt_probability": preferences.bt_probability}
+
+
+def _nll_ref(r1, r2, y, beta):
+    return -preferences.bt_log_likelihood(np.append(r1, r2), np.stack(
+        [np.arange(len(r1)), len(r1) + np.arange(len(r1))], 1), y, beta) / len(r1)
+
+
+for _seed, _beta in zip(grading.seeds("bt_nll", 3), (1.0, 0.5, 3.0), strict=True):
+    _rng = np.random.default_rng(_seed)
+    _n = 25 + 10 * (_seed % 3)
+    _r1, _r2 = 2 * _rng.normal(size=_n), 2 * _rng.normal(size=_n)
+    _y = _rng.choice([0.0, 0.5, 1.0], size=_n, p=[0.4, 0.2, 0.4])
+    with report.case(f"{_n} random pairs with ties (seed={_seed}), beta={_beta}"):
+        nll = report.call(bt_nll, _r1, _r2, _y, _beta, substitute=_bt)
+        report.require(grading.compare(nll, _nll_ref(_r1, _r2, _y, _beta), "NLL", atol=1e-10,
+                                       hint="-(1/n) sum [y log sigmoid(z) + (1-y) log sigmoid(-z)]"))
+with report.case("a mean over pairs: duplicating the data set leaves the NLL unchanged"):
+    _rng = np.random.default_rng(grading.seeds("bt_nll", 4)[-1])
+    _r1, _r2, _y = _rng.normal(size=10), _rng.normal(size=10), _rng.integers(0, 2, 10) * 1.0
+    one = report.call(bt_nll, _r1, _r2, _y, substitute=_bt)
+    two = report.call(bt_nll, np.tile(_r1, 2), np.tile(_r2, 2), np.tile(_y, 2), substitute=_bt)
+    report.require(grading.compare(two, one, "NLL of the doubled data set", hint=(
+        "the loss is the mean (not the sum) over the labelled pairs")))
+    report.require(grading.compare(one, _nll_ref(_r1, _r2, _y, 1.0), "NLL"))
+with report.case("stability: confidently wrong labels at differences of 1e3 cost 1e3 each"):
+    nll = report.call(bt_nll, np.array([1e3, 0.0, 1e3]), np.array([0.0, 1e3, 0.0]),
+                      np.array([0.0, 1.0, 1.0]), substitute=_bt)
+    report.require(grading.compare(nll, 2e3 / 3, "NLL", atol=1e-9, hint=(
+        "log(sigmoid(-1e3)) rounds to log(0) = -inf: use -np.logaddexp(0, 1e3) instead")))
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "davidson_probabilities__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 3 — ties: `davidson_probabilities` ★★ (about 20 min, 8 points)
+#
+# Davidson's model (3.3) adds a third answer, "about the same", with a tie parameter
+# `nu >= 0`. With strengths `s = exp(beta R)`:
+#
+# `P(1 > 2) = s1 / Z`, `P(tie) = nu sqrt(s1 s2) / Z`, `P(2 > 1) = s2 / Z`, where
+# `Z = s1 + s2 + nu sqrt(s1 s2)`.
+#
+# (We write `nu sqrt(s1 s2)` as Davidson (1970) did; the slides write
+# `2 nu sqrt(s1 s2)`, so their `nu` is half of ours. Use the form above.)
+#
+# Return an array of shape `(n, 3)` whose columns are **(first preferred, tie, second
+# preferred)**. The three outcomes sum to one, `nu = 0` is Bradley-Terry (and no ties),
+# and only the difference `R1 - R2` matters. Hint for stability: divide numerator and
+# denominator by `sqrt(s1 s2) = exp(beta (R1 + R2) / 2)`.
+#
+# *Allowed:* numpy, `scipy.special.logsumexp`. *Switched off while graded:*
+# `preferences.davidson_probabilities`, `preferences.davidson_log_probabilities`.
+# *Graded on:* random returns, `nu` in {0, 0.5, 2} and several `beta`, the sum-to-one and
+# `nu = 0` properties, shift invariance, differences of `1e3`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "davidson_probabilities__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
+    """Davidson (3.3): columns (first preferred, tie, second preferred), shape ``(n, 3)``."""
+    ### BEGIN SOLUTION
+    half = 0.5 * beta * (np.asarray(returns_1, dtype=np.float64)
+                         - np.asarray(returns_2, dtype=np.float64))  # (n,)
+    with np.errstate(divide="ignore"):
+        log_nu = np.full_like(half, np.log(nu))  # -inf for nu = 0
+    logits = np.stack([half, log_nu, -half], axis=1)  # (n, 3): divided by sqrt(s1 s2)
+    return np.exp(logits - scipy.special.logsumexp(logits, axis=1, keepdims=True))
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "davidson_probabilities__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: shape, equal returns, rows sum to one, nu = 0 is Bradley-Terry.
+report = grading.Report("davidson_probabilities", points=2, disable=[
+    preferences.davidson_probabilities, preferences.davidson_log_probabilities])
+_bt = {"bt_probability": preferences.bt_probability}
+with report.case("equal returns, nu = 1: (1/3, 1/3, 1/3)"):
+    p = report.call(davidson_probabilities, np.zeros(2), np.zeros(2), 1.0, substitute=_bt)
+    report.require(grading.array_message(p, "P", (2, 3)))
+    report.require(grading.compare(p, np.full((2, 3), 1 / 3), "P"))
+with report.case("nu = 0 is Bradley-Terry, rows sum to one"):
+    _r1, _r2 = np.array([1.0, -0.5, 2.0]), np.array([0.0, 0.5, 2.5])
+    p = report.call(davidson_probabilities, _r1, _r2, 0.0, substitute=_bt)
+    report.require(grading.array_message(p, "P", (3, 3)))
+    report.require(grading.distribution_message(p, "P (rows: first, tie, second)"))
+    report.require(grading.compare(p[:, 0], 1 / (1 + np.exp(-(_r1 - _r2))), "P(first) at nu = 0"))
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "davidson_probabilities__hidden", "locked": true, "points": 6, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: reference values for several nu and beta, sum to one, nu = 0, shift, 1e3 differences.
+grading.require_attempted(davidson_probabilities)  # fails until davidson_probabilities is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("davidson_probabilities", points=6, disable=[
+    preferences.davidson_probabilities, preferences.davidson_log_probabilities])
+_bt = {"bt_probability": preferences.bt_probability}
+_settings = [(0.5, 1.0), (2.0, 1.0), (0.5, 2.5), (0.0, 0.7)]
+for _seed, (_nu, _beta) in zip(grading.seeds("davidson_probabilities", 4), _settings, strict=True):
+    _rng = np.random.default_rng(_seed)
+    _r1, _r2 = 2 * _rng.normal(size=30), 2 * _rng.normal(size=30)
+    _ref = preferences.davidson_probabilities(_r1, _r2, _nu, _beta)
+    with report.case(f"30 random pairs (seed={_seed}), nu={_nu}, beta={_beta}"):
+        p = report.call(davidson_probabilities, _r1, _r2, _nu, _beta, substitute=_bt)
+        report.require(grading.array_message(p, "P", (30, 3)))
+        report.require(grading.distribution_message(p, "P (first, tie, second)", atol=1e-10))
+        if _nu == 0:
+            report.require(grading.compare(p[:, 0], preferences.bt_probability(_r1, _r2, _beta),
+                                           "P(first) at nu = 0", atol=1e-10,
+                                           hint="with nu = 0 Davidson is Bradley-Terry"))
+        report.require(grading.compare(p, _ref, "P", atol=1e-10, rtol=1e-8, hint=(
+            "columns (first, tie, second); tie term nu sqrt(s1 s2) with s = exp(beta R)")))
+    with report.case(f"seed={_seed}, nu={_nu}: adding 40 to both returns changes nothing"):
+        p = report.call(davidson_probabilities, _r1 + 40.0, _r2 + 40.0, _nu, _beta,
+                        substitute=_bt)
+        report.require(grading.array_message(p, "P", (30, 3)))
+        report.require(grading.compare(p, _ref, "P for shifted returns", atol=1e-10, hint=(
+            "the model depends only on R1 - R2: the tie term must be sqrt(s1 s2)")))
+with report.case("stability: differences of +-1e3 with nu = 0.7"):
+    p = report.call(davidson_probabilities, np.array([1e3, -1e3, 0.0]), np.array([0.0, 0.0, 0.0]),
+                    0.7, substitute=_bt)
+    report.require(grading.array_message(p, "P", (3, 3)))
+    _expected = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1 / 2.7, 0.7 / 2.7, 1 / 2.7]])
+    report.require(grading.compare(p, _expected, "P", atol=1e-12, hint=(
+        "exp(1e3) overflows: divide by sqrt(s1 s2) or work with log-sum-exp")))
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "plackett_luce_log_likelihood__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 4 — rankings: `plackett_luce_log_likelihood` ★★ (about 20 min, 9 points)
+#
+# An annotator ranks `K` segments at once. Plackett-Luce (3.4) builds the ranking
+# `pi = (pi_1, ..., pi_K)` (best first) by choosing the best among all, then the best
+# among the rest, and so on, each time with probability proportional to `exp(theta)`:
+#
+# `log P(pi) = sum_{m=1}^{K} [ theta_{pi_m} - log sum_{l=m}^{K} exp(theta_{pi_l}) ]`.
+#
+# Inputs: `log_scores` `(n_items,)` (the `theta` of every item) and `rankings` `(n, K)`,
+# integer item indices, each row best first. Return the `(n,)` log-likelihoods, one per
+# ranking. The denominator of step `m` runs over the items **not yet placed**, and
+# must be a stable log-sum-exp (log-scores of 1e3 occur). For `K = 2` this is
+# Bradley-Terry; adding a constant to all log-scores changes nothing.
+#
+# *Allowed:* numpy, `scipy.special.logsumexp`. *Switched off while graded:*
+# `preferences.plackett_luce_log_likelihood`.
+# *Graded on:* random rankings with `K` from 2 to 5, the `K = 2` and shift properties,
+# that the probabilities of all `K!` rankings sum to one, log-scores of 1e3.
+
+
+# %% nbgrader={"grade": false, "grade_id": "plackett_luce_log_likelihood__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def plackett_luce_log_likelihood(log_scores, rankings):
+    """Plackett-Luce log-likelihood (3.4) of each ranking (rows best first), shape ``(n,)``."""
+    ### BEGIN SOLUTION
+    x = np.asarray(log_scores, dtype=np.float64)[np.asarray(rankings)]  # (n, K), ranked order
+    # suffix log-sum-exp: lse[:, m] = log sum_{l >= m} exp(x[:, l])
+    lse = np.flip(np.logaddexp.accumulate(np.flip(x, axis=1), axis=1), axis=1)
+    return (x - lse).sum(axis=1)
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "plackett_luce_log_likelihood__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: shape, a 3-item ranking by hand, K = 2 is Bradley-Terry.
+report = grading.Report("plackett_luce_log_likelihood", points=2,
+                        disable=[preferences.plackett_luce_log_likelihood])
+_theta = np.array([1.0, 0.0, -1.0])
+with report.case("theta = (1, 0, -1), ranking (0, 1, 2)"):
+    ll = report.call(plackett_luce_log_likelihood, _theta, np.array([[0, 1, 2]]))
+    report.require(grading.array_message(ll, "log P", (1,)))
+    _by_hand = np.log(np.e / (np.e + 1 + 1 / np.e)) + np.log(1 / (1 + 1 / np.e))
+    report.require(grading.compare(ll, [_by_hand], "log P"))
+with report.case("K = 2 is Bradley-Terry"):
+    ll = report.call(plackett_luce_log_likelihood, _theta, np.array([[0, 2], [2, 1]]))
+    report.require(grading.array_message(ll, "log P", (2,)))
+    report.require(grading.compare(ll, [-np.log1p(np.exp(-2)), -np.log1p(np.e)], "log P"))
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "plackett_luce_log_likelihood__hidden", "locked": true, "points": 7, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: reference values for K = 2..5, K = 2 is BT, shift invariance, sum over K!, 1e3.
+grading.require_attempted(plackett_luce_log_likelihood)  # fails until it is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("plackett_luce_log_likelihood", points=7,
+                        disable=[preferences.plackett_luce_log_likelihood])
+for _seed, _K in zip(grading.seeds("plackett_luce_log_likelihood", 4), (2, 3, 4, 5), strict=True):
+    _rng = np.random.default_rng(_seed)
+    _theta = 2 * _rng.normal(size=8)
+    _rk = preferences.sample_rankings(_theta, preferences.random_subsets(8, 20, _K, _rng), _rng)
+    _ref = preferences.plackett_luce_log_likelihood(_theta, _rk)
+    with report.case(f"20 rankings of K={_K} of 8 items (seed={_seed}): the reference"):
+        ll = report.call(plackett_luce_log_likelihood, _theta, _rk)
+        report.require(grading.array_message(ll, "log P", (20,)))
+        if _K == 2:
+            _bt_ll = np.log(preferences.bt_probability(_theta[_rk[:, 0]], _theta[_rk[:, 1]]))
+            report.require(grading.compare(ll, _bt_ll, "log P for K = 2", atol=1e-10,
+                                           hint="with two items Plackett-Luce is Bradley-Terry"))
+        report.require(grading.compare(ll, _ref, "log P", atol=1e-10, hint=(
+            "step m normalises over the items not yet placed, pi_m, ..., pi_K")))
+    with report.case(f"K={_K} (seed={_seed}): subtracting 7 from all log-scores changes nothing"):
+        ll = report.call(plackett_luce_log_likelihood, _theta - 7.0, _rk)
+        report.require(grading.array_message(ll, "log P", (20,)))
+        report.require(grading.compare(ll, _ref, "log P for shifted log-scores", atol=1e-10))
+with report.case("the probabilities of all 24 rankings of 4 items sum to one"):
+    _theta = np.random.default_rng(grading.seeds("plackett_luce_log_likelihood", 5)[-1]).normal(
+        size=4)
+    _perms = np.array(list(itertools.permutations(range(4))))
+    ll = report.call(plackett_luce_log_likelihood, _theta, _perms)
+    report.require(grading.array_message(ll, "log P", (24,)))
+    report.require(grading.compare(np.exp(ll).sum(), 1.0, "sum of P over all rankings", hint=(
+        "the factors must be choice probabilities among the remaining items")))
+with report.case("stability: log-scores (1e3, 0, -1e3)"):
+    ll = report.call(plackett_luce_log_likelihood, np.array([1e3, 0.0, -1e3]),
+                     np.array([[0, 1, 2], [2, 1, 0], [1, 0, 2]]))
+    report.require(grading.array_message(ll, "log P", (3,)))
+    report.require(grading.compare(ll, [0.0, -3e3, -1e3], "log P", atol=1e-8, hint=(
+        "exp(1e3) overflows: use a log-sum-exp that subtracts the maximum")))
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "thurstone_probability__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 5 — Thurstone case V: `thurstone_probability` ★ (about 10 min, 5 points)
+#
+# Thurstone's annotator perceives each segment's utility with independent Gaussian
+# noise, `u = R + sigma eps`, `eps ~ N(0, 1)`, and prefers the larger. The difference of
+# two such noises has standard deviation `sqrt(2) sigma`, so (3.6)
+#
+# `P(1 > 2) = Phi( (R1 - R2) / (sqrt(2) sigma) )`, with `Phi` the standard normal CDF.
+#
+# Return it for arrays of shape `(n,)`.
+#
+# *Allowed:* numpy, `scipy.special` (`ndtr`, `erf`, `log_ndtr`), `scipy.stats.norm`.
+# *Switched off while graded:* `preferences.thurstone_probability`,
+# `preferences.thurstone_log_probability`.
+# *Graded on:* random returns and `sigma`, monotonicity in `R1 - R2`, symmetry, `1e3`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "thurstone_probability__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def thurstone_probability(returns_1, returns_2, sigma=1.0):
+    """Thurstone case V ``Phi((R1 - R2) / (sqrt(2) sigma))`` (3.6), shape ``(n,)``."""
+    ### BEGIN SOLUTION
+    d = np.asarray(returns_1, dtype=np.float64) - np.asarray(returns_2, dtype=np.float64)
+    return scipy.special.ndtr(d / (np.sqrt(2.0) * sigma))
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "thurstone_probability__visible", "locked": true, "points": 1, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: shape, equal returns give 1/2, one value.
+report = grading.Report("thurstone_probability", points=1, disable=[
+    preferences.thurstone_probability, preferences.thurstone_log_probability])
+with report.case("returns [0, sqrt(2)] vs [0, 0], sigma = 1"):
+    p = report.call(thurstone_probability, np.array([0.0, np.sqrt(2)]), np.zeros(2))
+    report.require(grading.array_message(p, "P", (2,)))
+    report.require(grading.compare(p, [0.5, scipy.special.ndtr(1.0)], "P",
+                                   hint="the noise of a difference has std sqrt(2) sigma"))
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "thurstone_probability__hidden", "locked": true, "points": 4, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: reference values for several sigma, monotone in R1 - R2, symmetry, 1e3.
+grading.require_attempted(thurstone_probability)  # fails until thurstone_probability is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("thurstone_probability", points=4, disable=[
+    preferences.thurstone_probability, preferences.thurstone_log_probability])
+for _seed, _sigma in zip(grading.seeds("thurstone_probability", 3), (1.0, 0.4, 2.5), strict=True):
+    _rng = np.random.default_rng(_seed)
+    _r1, _r2 = 2 * _rng.normal(size=30), 2 * _rng.normal(size=30)
+    with report.case(f"30 random pairs (seed={_seed}), sigma={_sigma}"):
+        p = report.call(thurstone_probability, _r1, _r2, _sigma)
+        report.require(grading.array_message(p, "P", (30,)))
+        report.require(grading.compare(p, preferences.thurstone_probability(_r1, _r2, _sigma),
+                                       "P", atol=1e-10, hint="Phi((R1 - R2) / (sqrt(2) sigma))"))
+with report.case("monotone and symmetric in R1 - R2 (sigma = 0.8)"):
+    _d = np.linspace(-4, 4, 41)
+    p = report.call(thurstone_probability, _d, np.zeros(41), 0.8)
+    q = report.call(thurstone_probability, np.zeros(41), _d, 0.8)
+    report.require(grading.array_message(p, "P", (41,)))
+    report.require(grading.array_message(q, "P", (41,)))
+    if not (np.diff(p) > 0).all():
+        _i = int(np.argmax(np.diff(p) <= 0))
+        raise grading.GradingFailure(
+            f"P should increase with R1 - R2, but P({_d[_i]:.1f}) = {p[_i]:.4g} >= "
+            f"P({_d[_i + 1]:.1f}) = {p[_i + 1]:.4g}")
+    report.require(grading.compare(p + q, np.ones(41), "P(1 > 2) + P(2 > 1)", atol=1e-12))
+with report.case("stability: differences of +-1e3"):
+    p = report.call(thurstone_probability, np.array([1e3, -1e3]), np.zeros(2))
+    report.require(grading.array_message(p, "P", (2,)))
+    report.require(grading.compare(p, [1.0, 0.0], "P", atol=1e-12))
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "fit_reward_from_preferences__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 6 — learning a reward from segment preferences: `fit_reward_from_preferences` ★★★ (about 35 min, 13 points)
+#
+# The reward model is linear, `r_theta(s, a) = theta . phi[s, a]` (4.1). A segment's
+# return is the **sum** of its per-step rewards (4.2), so for a pair of segments with
+# per-step features `features_1[n]`, `features_2[n]` (each `(L, K)`)
+#
+# `z_n = beta (R_theta(sigma^1_n) - R_theta(sigma^2_n)) = beta theta . (sum_t features_1[n, t] - sum_t features_2[n, t])`.
+#
+# Fit `theta` by minimising the mean BT loss (4.4) plus a small ridge term,
+#
+# `L(theta) = -(1/n) sum_n [ y_n log sigmoid(z_n) + (1 - y_n) log sigmoid(-z_n) ] + (l2 / 2) ||theta||^2`,
+#
+# **in torch** (float64), starting from `theta = 0`. `L` is strictly convex, so it has
+# one minimiser, and the tests compare with it: run the optimiser to convergence, e.g.
+# `torch.optim.LBFGS([theta], lr=1, max_iter=200, tolerance_grad=1e-10,
+# tolerance_change=1e-14, line_search_fn="strong_wolfe")` with one `step(closure)`, and
+# `torch.nn.functional.logsigmoid` for the stable log-sigmoid.
+#
+# Inputs: `features_1`, `features_2` numpy arrays `(n, L, K)`, labels `y` `(n,)` (0, 1 or
+# 0.5). Return `theta` as a numpy array `(K,)`.
+#
+# *Allowed:* numpy, torch. *Switched off while graded:*
+# `reward_learning.fit_reward_from_preferences`, `reward_learning.fit_reward`,
+# `reward_learning.fit_ensemble`.
+# *Graded on:* labels from a seeded synthetic oracle (BT on the true segment returns)
+# with segment lengths 3 and 6: `theta` equals the minimiser of `L`, points in the
+# direction of the true reward (cosine > 0.9), the result is deterministic, and a call
+# takes less than 3 s.
+
+
+# %% nbgrader={"grade": false, "grade_id": "fit_reward_from_preferences__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
+    """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (4.4) + ridge."""
+    ### BEGIN SOLUTION
+    X = torch.as_tensor(features_1.sum(axis=1) - features_2.sum(axis=1))  # (n, K): sums (4.2)
+    y_t = torch.as_tensor(y, dtype=torch.float64)
+    theta = torch.zeros(X.shape[1], dtype=torch.float64, requires_grad=True)
+    opt = torch.optim.LBFGS([theta], lr=1.0, max_iter=200, tolerance_grad=1e-10,
+                            tolerance_change=1e-14, line_search_fn="strong_wolfe")
+    logsig = torch.nn.functional.logsigmoid
+
+    def closure():
+        opt.zero_grad()
+        z = beta * (X @ theta)
+        loss = -(y_t * logsig(z) + (1 - y_t) * logsig(-z)).mean() + 0.5 * l2 * (theta @ theta)
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    return theta.detach().numpy().copy()
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "fit_reward_from_preferences__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: shape and the direction of the true reward on a small oracle-labelled set.
+report = grading.Report("fit_reward_from_preferences", points=2, call_timeout=20, disable=[
+    reward_learning.fit_reward_from_preferences, reward_learning.fit_reward,
+    reward_learning.fit_ensemble])
+_rng = np.random.default_rng(0)
+_theta_true = np.array([1.0, -0.5, 0.0])
+_F1, _F2 = _rng.normal(size=(150, 4, 3)), _rng.normal(size=(150, 4, 3))
+_y = preferences.sample_preferences(np.concatenate([_F1.sum(1), _F2.sum(1)]) @ _theta_true,
+                                    np.stack([np.arange(150), 150 + np.arange(150)], 1), _rng)
+with report.case("150 oracle-labelled pairs, L = 4, K = 3: shape and cosine > 0.9"):
+    th = report.call(fit_reward_from_preferences, _F1, _F2, _y)
+    report.require(grading.array_message(th, "theta", (3,)))
+    _cos = th @ _theta_true / (np.linalg.norm(th) * np.linalg.norm(_theta_true) + 1e-300)
+    if _cos < 0.9:
+        raise grading.GradingFailure(f"cosine(theta, theta_true) = {_cos:.3f} < 0.9: the "
+                                     "learned reward does not point towards the true one")
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "fit_reward_from_preferences__hidden", "locked": true, "points": 11, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: seeded oracle data, L = 3 and 6: the minimiser, cosine > 0.9, determinism, time.
+grading.require_attempted(fit_reward_from_preferences)  # fails until it is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("fit_reward_from_preferences", points=11, call_timeout=20, disable=[
+    reward_learning.fit_reward_from_preferences, reward_learning.fit_reward,
+    reward_learning.fit_ensemble, reward_learning._train, reward_learning._newton_logistic])
+
+
+def _oracle_data(seed, n, L, K, beta):
+    """Gaussian per-step features; labels from BT on the true (summed) segment returns."""
+    rng = np.random.default_rng(seed)
+    theta_true = rng.normal(size=K)
+    theta_true /= np.linalg.norm(theta_true)
+    F1, F2 = rng.normal(size=(n, L, K)), rng.normal(size=(n, L, K))
+    returns = np.concatenate([F1.sum(1), F2.sum(1)]) @ theta_true  # (4.2): sums over steps
+    y = preferences.sample_preferences(returns, np.stack([np.arange(n), n + np.arange(n)], 1),
+                                       rng, beta=beta)
+    return F1, F2, y, theta_true
+
+
+def _objective_gradient(th, F1, F2, y, l2, beta):
+    """Gradient of L at th: zero at the minimiser."""
+    X = F1.sum(1) - F2.sum(1)
+    p = preferences.bt_probability(beta * (X @ th), 0.0)
+    return beta * X.T @ (p - y) / len(y) + l2 * th
+
+
+_cases = [(3, 4, 1e-2, 1.0, 200), (6, 5, 1e-2, 1.0, 250), (3, 6, 0.1, 2.0, 200)]
+for _seed, (_L, _K, _l2, _beta, _n) in zip(grading.seeds("fit_reward_from_preferences", 3),
+                                          _cases, strict=True):
+    _F1, _F2, _y, _theta_true = _oracle_data(_seed, _n, _L, _K, _beta)
+    _ref = reward_learning.fit_reward_from_preferences(_F1, _F2, _y, l2=_l2, beta=_beta)
+    _label = f"{_n} pairs, L={_L}, K={_K}, l2={_l2}, beta={_beta} (seed={_seed})"
+    with report.case(f"{_label}: theta is the minimiser of L"):
+        th = report.call(fit_reward_from_preferences, _F1, _F2, _y, _l2, _beta)
+        report.require(grading.array_message(th, "theta", (_K,)))
+        _g = np.abs(_objective_gradient(th, _F1, _F2, _y, _l2, _beta)).max()
+        report.require(grading.compare(th, _ref, "theta", atol=1e-5, rtol=1e-4, hint=(
+            f"the gradient of L at your theta is {_g:.2g} (0 at the minimiser). Segment "
+            "returns are sums over the L steps; the ridge term is (l2/2)||theta||^2")))
+    with report.case(f"{_label}: cosine with the true reward > 0.9"):
+        th = report.call(fit_reward_from_preferences, _F1, _F2, _y, _l2, _beta)
+        report.require(grading.array_message(th, "theta", (_K,)))
+        _cos = th @ _theta_true / (np.linalg.norm(th) + 1e-300)
+        if _cos < 0.9:
+            raise grading.GradingFailure(f"cosine(theta, theta_true) = {_cos:.3f} < 0.9")
+with report.case("deterministic and fast: two calls agree, each under 3 s"):
+    _F1, _F2, _y, _ = _oracle_data(grading.seeds("fit_reward_from_preferences", 4)[-1],
+                                   300, 5, 6, 1.0)
+    _t0 = time.perf_counter()
+    first = report.call(fit_reward_from_preferences, _F1, _F2, _y)
+    _seconds = time.perf_counter() - _t0
+    second = report.call(fit_reward_from_preferences, _F1, _F2, _y)
+    report.require(grading.array_message(first, "theta", (6,)))
+    if not np.array_equal(first, second):
+        raise grading.GradingFailure("two calls with the same inputs returned different theta")
+    if _seconds > 3.0:
+        raise grading.GradingFailure(f"one call took {_seconds:.1f} s (limit 3 s)")
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "select_queries_by_disagreement__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 7 — active queries: `select_queries_by_disagreement` ★★ (about 20 min, 10 points)
+#
+# Christiano et al. (2017) train a bootstrapped ensemble of `M` reward models and ask
+# the annotator about the candidate pairs on which the members disagree most (4.5).
+# Here the members are linear, `thetas[m]` of shape `(K,)`. For candidate pair `n`
+# (per-step features `features_1[n]`, `features_2[n]`, each `(L, K)`), member `m`
+# predicts
+#
+# `p[m, n] = sigmoid(beta (thetas[m] . sum_t features_1[n, t] - thetas[m] . sum_t features_2[n, t]))`,
+#
+# and the disagreement on pair `n` is the **variance over members** of `p[m, n]`.
+# Return the indices of the `k` candidates with the largest disagreement, **most
+# disputed first**, as an int array `(k,)`.
+#
+# Why the variance of the probabilities and not, say, of the return differences?
+# Members that all agree a segment is much better (differences of 10 or 20) disagree
+# a lot about the return but not at all about the answer; a query there teaches
+# nothing.
+#
+# *Allowed:* numpy, your `bt_probability` (exercise 1; while graded it is replaced by
+# the reference). *Switched off while graded:*
+# `reward_learning.select_queries_by_disagreement`, `reward_learning.select_queries`,
+# `reward_learning.disagreement`, `reward_learning.linear_preference_probabilities`.
+# *Graded on:* random ensembles and candidate pools (some pairs clear-cut, some
+# close), `k` from 1 to 10, compared with the reference.
+
+
+# %% nbgrader={"grade": false, "grade_id": "select_queries_by_disagreement__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def select_queries_by_disagreement(thetas, features_1, features_2, k, beta=1.0):
+    """Indices ``(k,)`` of the candidates with the largest variance over members of (4.3)."""
+    ### BEGIN SOLUTION
+    diff = features_1.sum(axis=1) - features_2.sum(axis=1)  # (n, K) summed features (4.2)
+    gap = thetas @ diff.T  # (M, n) return differences of every member
+    p = bt_probability(gap, np.zeros_like(gap), beta)  # (M, n) predicted preferences
+    variance = p.var(axis=0)  # (n,) disagreement
+    return np.argsort(-variance, kind="stable")[:k]
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "select_queries_by_disagreement__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: three candidates, two members: the disputed pair comes first.
+report = grading.Report("select_queries_by_disagreement", points=2, disable=[
+    reward_learning.select_queries_by_disagreement, reward_learning.select_queries,
+    reward_learning.disagreement, reward_learning.linear_preference_probabilities])
+_bt = {"bt_probability": preferences.bt_probability}
+_thetas = np.array([[1.0, 0.0], [0.0, 1.0]])  # member 0 likes feature 0, member 1 feature 1
+_F1 = np.array([[[1.0, 1.0]], [[2.0, 0.0]], [[0.5, 0.0]]])  # (3 pairs, L = 1, K = 2)
+_F2 = np.array([[[0.0, 0.0]], [[0.0, 2.0]], [[0.0, 0.0]]])
+with report.case("pair 1 splits the members, pair 0 does not"):
+    idx = report.call(select_queries_by_disagreement, _thetas, _F1, _F2, 2, substitute=_bt)
+    report.require(grading.compare(np.asarray(idx), [1, 2], "indices", hint=(
+        "both members prefer the first segment of pair 0; they disagree most on pair 1")))
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "select_queries_by_disagreement__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: random ensembles and candidate pools, k from 1 to 10, against the reference.
+grading.require_attempted(select_queries_by_disagreement)  # fails until it is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("select_queries_by_disagreement", points=8, disable=[
+    reward_learning.select_queries_by_disagreement, reward_learning.select_queries,
+    reward_learning.disagreement, reward_learning.linear_preference_probabilities])
+_bt = {"bt_probability": preferences.bt_probability}
+_cases = [(5, 4, 3, 40, 5), (8, 3, 2, 60, 10), (3, 6, 4, 30, 1), (6, 5, 1, 50, 7)]
+for _seed, (_M, _K, _L, _n, _k) in zip(grading.seeds("select_queries_by_disagreement", 4),
+                                      _cases, strict=True):
+    _rng = np.random.default_rng(_seed)
+    _thetas = _rng.normal(size=_K) + 0.6 * _rng.normal(size=(_M, _K))  # a common direction
+    _scale = np.where(_rng.random(_n) < 0.4, 4.0, 0.4)[:, None, None]  # clear-cut and close
+    _F1 = _scale * _rng.normal(size=(_n, _L, _K))
+    _F2 = _scale * _rng.normal(size=(_n, _L, _K))
+    _ref = reward_learning.select_queries_by_disagreement(_thetas, _F1, _F2, _k)
+    _label = f"M={_M} members, {_n} candidates, L={_L}, K={_K}, k={_k} (seed={_seed})"
+    with report.case(_label):
+        idx = report.call(select_queries_by_disagreement, _thetas, _F1, _F2, _k, substitute=_bt)
+        report.require(grading.array_message(np.asarray(idx), "indices", (_k,)))
+        _p = reward_learning.linear_preference_probabilities(_thetas, _F1, _F2)
+        _var = _p.var(axis=0)
+        if set(np.asarray(idx).tolist()) != set(_ref.tolist()):
+            _missing = sorted(set(_ref.tolist()) - set(np.asarray(idx).tolist()))[:3]
+            raise grading.GradingFailure(
+                f"you did not pick the {_k} most disputed pairs: e.g. candidate {_missing[0]} "
+                f"has variance {_var[_missing[0]]:.3g} of the predicted P across members, "
+                f"more than your pick's smallest, {_var[np.asarray(idx)].min():.3g}")
+        report.require(grading.compare(np.asarray(idx), _ref, "indices", hint=(
+            "order them from the most to the least disputed")))
+with report.case("beta = 3 changes which pairs are disputed"):
+    _rng = np.random.default_rng(grading.seeds("select_queries_by_disagreement", 5)[-1])
+    _thetas = _rng.normal(size=(4, 3))
+    _F1, _F2 = _rng.normal(size=(40, 2, 3)), _rng.normal(size=(40, 2, 3))
+    idx = report.call(select_queries_by_disagreement, _thetas, _F1, _F2, 6, 3.0, substitute=_bt)
+    report.require(grading.array_message(np.asarray(idx), "indices", (6,)))
+    report.require(grading.compare(
+        np.asarray(idx), reward_learning.select_queries_by_disagreement(_thetas, _F1, _F2, 6, 3.0),
+        "indices", hint="pass beta on to the predicted probabilities"))
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "q_iia__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Question 1 — which model when? ★ (about 5 min, 2 points)
+#
+# Plackett-Luce (3.4) satisfies Luce's choice axiom: the odds of choosing item `i` over
+# item `j` are `exp(theta_i) / exp(theta_j)` in *every* set of shown items that contains
+# both (independence of irrelevant alternatives, IIA). Which statement is true?
+#
+# * **a)** Under Plackett-Luce, showing a third segment can reverse which of two
+#   segments an annotator is more likely to pick first.
+# * **b)** IIA fails when alternatives are near-duplicates: adding a copy of segment `j`
+#   should split `j`'s share, but Plackett-Luce takes the same share from every item in
+#   proportion. Annotators who often answer "about the same" are better described by
+#   Davidson's model (3.3) than by Bradley-Terry with the ties dropped.
+# * **c)** Davidson's tie parameter `nu` breaks the dependence on `R1 - R2` alone, so a
+#   Davidson model can only be fitted if the scores are known up to their scale and shift.
+# * **d)** Thurstone case V and Bradley-Terry make opposite predictions: whenever one
+#   says `P(1 > 2) > 1/2`, the other says `P(1 > 2) < 1/2`.
+#
+# Set `answer_iia` to the letter of your choice, e.g. `answer_iia = "a"`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "q_iia__answer", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# Replace the next line by answer_iia = "<letter>", one of "a", "b", "c", "d".
+### BEGIN SOLUTION
+answer_iia = "b"
+### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "q_iia__hidden", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Hidden test: the answer to question 1; every wrong option explains why it is wrong.
+grading.require_attempted(answer_iia)  # fails until answer_iia is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("q_iia", points=2, disable=[], title="Question 1 (IIA and ties)")
+_why_not = {
+    "a": (
+        "a) is wrong: that is exactly what IIA rules out. Under Plackett-Luce the first choice "
+        "from any shown set S is softmax(theta) over S, so P(i first) / P(j first) = "
+        "exp(theta_i - theta_j) whatever else is in S; a third segment can lower both "
+        "probabilities but never reverse their order."
+    ),
+    "c": (
+        "c) is wrong: Davidson's probabilities, divided by sqrt(s1 s2), depend only on "
+        "R1 - R2 and nu, e.g. P(tie) = nu / (e^{d/2} + e^{-d/2} + nu). Like Bradley-Terry, the "
+        "scores are identifiable only up to a shift (we fix the mean to zero) and nu is "
+        "fitted together with them by maximum likelihood."
+    ),
+    "d": (
+        "d) is wrong: both are increasing functions of R1 - R2 that equal 1/2 at R1 = R2 "
+        "(sigmoid vs. the normal CDF Phi), so they always agree on which segment is more "
+        "likely preferred; they differ only in the shape of the curve, mostly in the tails."
+    ),
+}
+with report.case("your answer"):
+    report.require(grading.choice_message("answer_iia", answer_iia, _why_not))
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "deep_maxent_irl_step__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 8 — one step of Deep MaxEnt IRL: `deep_maxent_irl_step` ★★★ (about 30 min, 16 points)
+#
+# Deep MaxEnt IRL (Wulfmeier et al. 2015) keeps the MaxEnt model of M1 but computes the
+# state reward with a network, `r = net(features)` (1.2). The log-likelihood depends on the
+# network's parameters `theta` only through the reward vector `r`, and its gradient with
+# respect to that vector is the **visitation difference** (1.4)
+#
+# * `grad_r[s] = mu_E[s] - D[s]`,
+#
+# the expert's state visitation counts minus those of the soft-optimal policy of `r`. The
+# chain rule (1.5) turns it into the gradient for `theta`: one backward pass through the
+# network with `grad_r` as the *upstream gradient*. Torch optimisers **minimise**, so you
+# minimise `-L` and the upstream gradient is `-grad_r`.
+#
+# Write one update:
+#
+# 1. `r = net(torch.as_tensor(features))`, shape `(S,)` (keep it: it is part of the autograd graph);
+# 2. `R = r.detach().numpy()`; the backward pass `pi = maxent.soft_value_iteration(P, R, gamma, horizon=horizon)[2]`
+#    and the forward pass `maxent.state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)`,
+#    an `(S, A)` array: sum it over the actions to get `D` `(S,)`;
+# 3. `grad_r = mu_E - D`;
+# 4. clear old gradients, back-propagate `-grad_r` through the network from `r`, take one optimiser step.
+#
+# Arguments: `net` a float64 `torch.nn.Module` mapping `(S, K)` features to `(S,)` rewards,
+# `optimizer` a torch optimiser over `net.parameters()`, `features` `(S, K)` (numpy),
+# `P` `(S, A, S)` (or sparse), `rho0` `(S,)`, `mu_E` `(S,)` (computed with the same `gamma`
+# and horizon), `gamma`, `horizon` (`None`: discounted; an int `T`: finite horizon).
+#
+# **Return** plain numpy data: `(grad_r, theta)` with `grad_r` `(S,)` computed *before* the
+# update and `theta` all parameters of the network *after* the update as one vector,
+# `torch.nn.utils.parameters_to_vector(net.parameters()).detach().numpy()`.
+#
+# *Allowed:* numpy, torch, `maxent.soft_value_iteration`, `maxent.state_action_visitation`.
+# *Switched off while graded:* `deep_maxent.deep_maxent_step`, `deep_maxent.deep_maxent_irl`.
+# *Graded on:* seeded ObjectWorlds (dense and sparse `P`), discounted and finite horizon,
+# SGD and Adam (also an Adam optimiser that has already taken a step); `grad_r` and
+# `theta` are compared with the reference.
+
+
+# %% nbgrader={"grade": false, "grade_id": "deep_maxent_irl_step__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def deep_maxent_irl_step(net, optimizer, features, P, rho0, mu_E, gamma, horizon=None):
+    """One Deep MaxEnt IRL update (1.4)-(1.5); returns ``(grad_r, theta)`` as numpy arrays."""
+    ### BEGIN SOLUTION
+    r = net(torch.as_tensor(features, dtype=torch.float64))  # (S,), in the autograd graph
+    R = r.detach().numpy()
+    _, _, pi = maxent.soft_value_iteration(P, R, gamma, horizon=horizon)  # backward pass
+    D_sa = maxent.state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)
+    grad_r = mu_E - D_sa.sum(axis=1)  # (1.4)
+    optimizer.zero_grad()
+    r.backward(gradient=torch.as_tensor(-grad_r))  # minimise -L: chain rule (1.5)
+    optimizer.step()
+    theta = torch.nn.utils.parameters_to_vector(net.parameters()).detach().numpy().copy()
+    return grad_r, theta
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "deep_maxent_irl_step__visible", "locked": true, "points": 3, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: a 4x4 ObjectWorld, horizon 6: shapes, grad_r = mu_E - D, one SGD step of the network.
+report = grading.Report("deep_maxent_irl_step", points=3,
+                        disable=[deep_maxent.deep_maxent_step, deep_maxent.deep_maxent_irl])
+_world = objectworld.make_objectworld(4, 3, 2, np.random.default_rng(0))
+_f = _world.features / 4
+_demo = mdp.sample_trajectories(_world.P, mdp.value_iteration(_world.P, _world.R, 0.9)[1],
+                                _world.rho0, 20, 6, np.random.default_rng(1))
+_mu = deep_maxent.empirical_visitation(*_demo, 16, 5, 1.0)
+
+
+def _fresh():
+    """A seeded reward network and its SGD optimiser."""
+    net = deep_maxent.make_reward_net(4, (8,), seed=2)
+    return net, torch.optim.SGD(net.parameters(), lr=0.1)
+
+
+_net, _opt = _fresh()
+_ref = deep_maxent.deep_maxent_step(_net, _opt, _f, _world.P, _world.rho0, _mu, gamma=1.0,
+                                    horizon=6)
+_theta_ref = deep_maxent.parameter_vector(_net)
+with report.case("4x4 ObjectWorld, horizon 6, gamma 1, SGD(lr=0.1): grad_r and theta"):
+    _net, _opt = _fresh()
+    out = report.call(deep_maxent_irl_step, _net, _opt, _f, _world.P, _world.rho0, _mu, 1.0,
+                      horizon=6)
+    grad_r, theta = grading.unpack(out, "deep_maxent_irl_step", ("grad_r", "theta"))
+    report.require(grading.array_message(grad_r, "grad_r", (16,)))
+    report.require(grading.compare(grad_r, _ref.grad_r, "grad_r",
+                                   hint="grad_r = mu_E - D, D summed over the actions (1.4)"))
+    report.require(grading.array_message(theta, "theta", _theta_ref.shape))
+    report.require(grading.compare(theta, _theta_ref, "theta after the step",
+                                   hint="back-propagate -grad_r from r, then optimizer.step()"))
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "deep_maxent_irl_step__hidden", "locked": true, "points": 13, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: ObjectWorlds, discounted/finite horizon, dense/sparse, SGD/Adam, a warm Adam state.
+grading.require_attempted(deep_maxent_irl_step)  # fails until deep_maxent_irl_step is written
+### BEGIN HIDDEN TESTS
+import copy
+
+report = grading.Report("deep_maxent_irl_step", points=13,
+                        disable=[deep_maxent.deep_maxent_step, deep_maxent.deep_maxent_irl,
+                                 deep_maxent._step])
+
+
+def _instance(seed, size, gamma, horizon, sparse=False):
+    """A seeded ObjectWorld, scaled continuous features and expert visitation counts."""
+    w = objectworld.make_objectworld(size, 4, 2, np.random.default_rng(seed), sparse=sparse)
+    _, pi_E = mdp.value_iteration(w.P, w.R, 0.9)
+    demo = mdp.sample_trajectories(w.P, pi_E, w.rho0, 30, horizon or 80,
+                                   np.random.default_rng(seed + 1))
+    mu = deep_maxent.empirical_visitation(*demo, size * size, 5, gamma)
+    return w, w.features / size, mu
+
+
+def _net_and_optimizer(seed, kind, K=4):
+    net = deep_maxent.make_reward_net(K, (8, 8), seed=seed)
+    if kind == "adam":
+        return net, torch.optim.Adam(net.parameters(), lr=0.05)
+    return net, torch.optim.SGD(net.parameters(), lr=0.05)
+
+
+def _check(out, ref_grad, theta0, theta_ref):
+    """Diagnose the student's (grad_r, theta) against the reference, in the lecture's terms."""
+    grad_r, theta = grading.unpack(out, "deep_maxent_irl_step", ("grad_r", "theta"))
+    report.require(grading.array_message(grad_r, "grad_r", ref_grad.shape))
+    if grading.compare(grad_r, ref_grad, "grad_r", atol=1e-7) is not None:
+        if grading.compare(grad_r, -ref_grad, "grad_r", atol=1e-7) is None:
+            raise grading.GradingFailure(
+                "grad_r has the wrong sign: it is D - mu_E, but the log-likelihood gradient (1.4) "
+                "is the expert's visitation minus the policy's, mu_E - D")
+        report.require(grading.compare(
+            grad_r, ref_grad, "grad_r", atol=1e-7,
+            hint="grad_r = mu_E - D with D the visitation of the soft-optimal policy of r, summed "
+                 "over the actions, with the same gamma and horizon in both passes"))
+    report.require(grading.array_message(theta, "theta", theta_ref.shape))
+    if np.allclose(theta, theta0, atol=1e-12):
+        raise grading.GradingFailure(
+            "the network's parameters did not change: the visitation difference must be "
+            "back-propagated through the network (1.5) -- r.backward(gradient=...) on the "
+            "network's output r, then optimizer.step() -- not applied to the reward vector")
+    if np.allclose(theta - theta0, -(theta_ref - theta0), atol=1e-9):
+        raise grading.GradingFailure(
+            "theta moved in the wrong direction: torch optimisers minimise, so to increase the "
+            "log-likelihood back-propagate -grad_r = D - mu_E")
+    report.require(grading.compare(theta, theta_ref, "theta after the step", atol=1e-8,
+                                   hint="one optimizer.zero_grad(), one backward, one step"))
+
+
+settings = [  # (size, gamma, horizon, sparse, optimiser)
+    (5, 0.9, None, False, "sgd"),
+    (5, 1.0, 8, False, "sgd"),
+    (6, 0.9, 10, False, "adam"),
+    (6, 0.8, None, True, "sgd"),
+    (5, 0.95, 12, True, "adam"),
+]
+for seed, (size, gamma, T, sparse, kind) in zip(grading.seeds("deep_maxent_irl_step", 5),
+                                                  settings, strict=True):
+    w, f, mu = _instance(seed, size, gamma, T, sparse)
+    net, opt = _net_and_optimizer(seed, kind)
+    theta0 = deep_maxent.parameter_vector(net)
+    ref = deep_maxent.deep_maxent_step(net, opt, f, w.P, w.rho0, mu, gamma=gamma, horizon=T)
+    theta_ref = deep_maxent.parameter_vector(net)
+    label = (f"{size}x{size} ObjectWorld ({'sparse' if sparse else 'dense'} P), "
+             f"{f'horizon {T}' if T else 'discounted'}, gamma={gamma}, {kind} (seed={seed})")
+    with report.case(label):
+        net, opt = _net_and_optimizer(seed, kind)
+        out = report.call(deep_maxent_irl_step, net, opt, f, w.P, w.rho0, mu, gamma, horizon=T)
+        _check(out, ref.grad_r, theta0, theta_ref)
+
+seed = grading.seeds("deep_maxent_irl_step_twice", 1)[0]
+w, f, mu = _instance(seed, 5, 0.9, 10)
+net, opt = _net_and_optimizer(seed, "adam")
+deep_maxent.deep_maxent_step(net, opt, f, w.P, w.rho0, mu, gamma=0.9, horizon=10)  # step 1
+opt.zero_grad(set_to_none=True)
+theta1 = deep_maxent.parameter_vector(net)
+net_ref, opt_ref = copy.deepcopy((net, opt))  # the same network and Adam state
+ref = deep_maxent.deep_maxent_step(net_ref, opt_ref, f, w.P, w.rho0, mu, gamma=0.9, horizon=10)
+theta_ref = deep_maxent.parameter_vector(net_ref)
+with report.case(f"5x5 ObjectWorld, horizon 10: a second Adam step, after a first one "
+                 f"(seed={seed})"):
+    out = report.call(deep_maxent_irl_step, net, opt, f, w.P, w.rho0, mu, 0.9, horizon=10)
+    _check(out, ref.grad_r, theta1, theta_ref)
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "gail_discriminator_step__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 9 — the GAIL discriminator: `gail_discriminator_step` ★★ (about 20 min, 12 points)
+#
+# GAIL's discriminator `D(s, a) = sigmoid(w[s, a])` is the probability that the pair `(s, a)`
+# came from the **expert** (label 1; the policy's pairs have label 0). On a tabular MDP it is
+# a table of logits `w` `(S, A)`, trained by logistic regression on the two occupancy
+# measures (2.2). First normalise both to probability distributions over `(s, a)`,
+#
+# * `p_E = x_E / x_E.sum()`, `p_pi = x_pi / x_pi.sum()`
+#
+# (the inputs may be exact occupancies with mass `1 / (1 - gamma)`, or visit counts of any
+# number of trajectories), then take one gradient-**descent** step on the loss
+# `-sum_{s,a} [p_E log D + p_pi log(1 - D)]`, whose gradient is (2.3)
+#
+# * `grad[s, a] = (p_E[s, a] + p_pi[s, a]) * D[s, a] - p_E[s, a]`,
+#
+# and **return** the new logits `w - lr * grad` `(S, A)`. Do not modify `logits`.
+# (Check: the loss is smallest at `D* = p_E / (p_E + p_pi)` (2.4), where the gradient vanishes.)
+#
+# *Allowed:* numpy, `scipy.special.expit` (a stable sigmoid).
+# *Switched off while graded:* `gail.discriminator_step`, `gail.fit_discriminator`.
+# *Graded on:* seeded random occupancies of different masses, large logits, many steps
+# (they must approach `D*`), and a **short GAIL run** on a gridworld with your
+# discriminator step and the course's reward and policy step: afterwards the policy's
+# occupancy must be close to the expert's.
+
+
+# %% nbgrader={"grade": false, "grade_id": "gail_discriminator_step__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def gail_discriminator_step(logits, x_E, x_pi, lr):
+    """One logistic-regression step (2.2)-(2.3) on the discriminator's logits ``(S, A)``."""
+    ### BEGIN SOLUTION
+    p_E = x_E / x_E.sum()  # normalised occupancies, each sums to 1
+    p_pi = x_pi / x_pi.sum()
+    D = expit(logits)  # Pr(expert | s, a)
+    grad = (p_E + p_pi) * D - p_E  # (2.3)
+    return logits - lr * grad
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "gail_discriminator_step__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: a 2x2 example by hand, and the direction of the step (D grows where the expert is).
+report = grading.Report("gail_discriminator_step", points=2,
+                        disable=[gail.discriminator_step, gail.fit_discriminator])
+with report.case("2x2: logits 0, expert only in (0, 0), policy only in (1, 1), lr = 1"):
+    x_E, x_pi = np.array([[2.0, 0.0], [0.0, 0.0]]), np.array([[0.0, 0.0], [0.0, 5.0]])
+    w = report.call(gail_discriminator_step, np.zeros((2, 2)), x_E, x_pi, 1.0)
+    report.require(grading.array_message(w, "new logits", (2, 2)))
+    # D = 1/2 everywhere; grad = (p_E + p_pi) / 2 - p_E = [[-1/2, 0], [0, 1/2]]
+    report.require(grading.compare(w, [[0.5, 0.0], [0.0, -0.5]], "new logits",
+                                   hint="normalise x_E and x_pi to sum to 1 first"))
+with report.case("random 4x2 occupancies: D moves towards p_E / (p_E + p_pi)"):
+    rng = np.random.default_rng(0)
+    x_E, x_pi = rng.random((4, 2)), 10 * rng.random((4, 2))
+    w = report.call(gail_discriminator_step, np.zeros((4, 2)), x_E, x_pi, 2.0)
+    report.require(grading.array_message(w, "new logits", (4, 2)))
+    p, q = x_E / x_E.sum(), x_pi / x_pi.sum()
+    if not np.array_equal(np.sign(w), np.sign(p - q)):
+        raise grading.GradingFailure(
+            "from D = 1/2 the logits should grow where the expert is more frequent (p_E > p_pi) "
+            "and shrink where the policy is: the expert has label 1")
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "gail_discriminator_step__hidden", "locked": true, "points": 10, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: random occupancies vs the reference, large logits, convergence to D*, a short GAIL run.
+grading.require_attempted(gail_discriminator_step)  # fails until gail_discriminator_step is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("gail_discriminator_step", points=10,
+                        disable=[gail.discriminator_step, gail.fit_discriminator])
+
+
+def _step_message(w, w_ref, logits, p, q, lr):
+    """None, or what is wrong with the new logits ``w`` in the lecture's terms."""
+    problem = grading.array_message(w, "new logits", w_ref.shape)
+    if problem:
+        return problem
+    if grading.compare(w, w_ref, "new logits", atol=1e-8) is None:
+        return None
+    D = expit(logits)
+    swapped = logits - lr * ((p + q) * D - q)
+    if np.allclose(w, swapped, atol=1e-8):
+        return ("your step trains D to recognise the policy: the expert's pairs have label 1, "
+                "grad = (p_E + p_pi) D - p_E")
+    if np.allclose(w, 2 * logits - w_ref, atol=1e-8):
+        return "your step goes uphill: gradient descent on the loss is w - lr * grad"
+    return grading.compare(w, w_ref, "new logits", atol=1e-8,
+                           hint="normalise x_E and x_pi to sum to 1 (their masses differ here)")
+
+
+for seed in grading.seeds("gail_discriminator_step", 4):
+    rng = np.random.default_rng(seed)
+    S, A = rng.integers(3, 8), rng.integers(2, 5)
+    x_E = rng.random((S, A)) * rng.choice([1.0, 10.0]) * (rng.random((S, A)) < 0.7)
+    x_E[0, 0] += 0.1
+    x_pi = rng.random((S, A)) * 3.0
+    logits = rng.normal(size=(S, A)) * 2
+    lr = float(rng.choice([0.5, 5.0, 40.0]))
+    w_ref = gail.discriminator_step(logits, x_E, x_pi, lr)
+    p, q = x_E / x_E.sum(), x_pi / x_pi.sum()
+    with report.case(f"random occupancies {S}x{A}, masses {x_E.sum():.3g} and {x_pi.sum():.3g}, "
+                     f"lr={lr:g} (seed={seed})"):
+        w = report.call(gail_discriminator_step, logits, x_E, x_pi, lr, check_inputs=True)
+        report.require(_step_message(w, w_ref, logits, p, q, lr))
+
+with report.case("large logits (|w| up to 800): no overflow, no NaN"):
+    logits = np.array([[800.0, -800.0], [40.0, -40.0]])
+    x_E, x_pi = np.array([[1.0, 2.0], [3.0, 4.0]]), np.array([[4.0, 3.0], [2.0, 1.0]])
+    w = report.call(gail_discriminator_step, logits, x_E, x_pi, 3.0)
+    p, q = x_E / x_E.sum(), x_pi / x_pi.sum()
+    report.require(_step_message(w, gail.discriminator_step(logits, x_E, x_pi, 3.0), logits, p,
+                                 q, 3.0))
+
+with report.case("150 steps from w = 0 approach the optimal discriminator D* (2.4)"):
+    rng = np.random.default_rng(grading.seeds("gail_discriminator_step_fit", 1)[0])
+    x_E, x_pi = rng.random((5, 3)) + 0.5, 4 * (rng.random((5, 3)) + 0.5)
+    w = np.zeros((5, 3))
+    for _ in range(150):
+        w = report.call(gail_discriminator_step, w, x_E, x_pi, 40.0)
+        report.require(grading.array_message(w, "new logits", (5, 3)))
+    report.require(grading.compare(expit(w), gail.optimal_discriminator(x_E, x_pi), "D", atol=1e-3,
+                                   hint="at the optimum D* = p_E / (p_E + p_pi)"))
+
+# A short GAIL run: your discriminator step, the course's reward and policy step.
+rewards = np.zeros((5, 5))
+rewards[4, 4], rewards[2, 2] = 1.0, -1.0
+M = gridworld.make_gridworld(5, 5, rewards=rewards, slip=0.1, start=(0, 0)).mdp
+x_E = mdp.occupancy_measure(M.P, mdp.value_iteration(M.P, M.R, 0.9)[1], M.rho0, 0.9)
+with report.case("GAIL on a 5x5 gridworld, 20 iterations: the policy's occupancy matches the "
+                 "expert's"):
+    pi, w = mdp.uniform_policy(25, 4), np.zeros((25, 4))
+    tv0 = gail.occupancy_divergence(x_E, mdp.occupancy_measure(M.P, pi, M.rho0, 0.9)).tv
+    for _ in range(20):
+        x = mdp.occupancy_measure(M.P, pi, M.rho0, 0.9)
+        for _ in range(10):
+            w = report.call(gail_discriminator_step, w, x_E, x, 100.0)
+            report.require(grading.array_message(w, "new logits", (25, 4)))
+        pi = gail.policy_step(M.P, gail.gail_reward(w), 0.9, pi, entropy=0.5, step_size=0.2)
+    tv = gail.occupancy_divergence(x_E, mdp.occupancy_measure(M.P, pi, M.rho0, 0.9)).tv
+    if tv > 0.08:
+        raise grading.GradingFailure(
+            f"after 20 GAIL iterations the total variation between the expert's and the policy's "
+            f"normalised occupancies is {tv:.3f} (it was {tv0:.3f} for the uniform policy); with "
+            "a correct discriminator it falls below 0.08")
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "gail_reward__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Exercise 10 — the GAIL reward: `gail_reward` ★ (about 10 min, 10 points)
+#
+# The policy is trained on the reward proxy (2.5)
+#
+# * `r(s, a) = -log(1 - D(s, a))` with `D = sigmoid(w)`,
+#
+# large where the discriminator believes `(s, a)` is the expert's. Implement it from the
+# **logits** `w` `(S, A)` and return `r` `(S, A)`. Computed naively, `1 - sigmoid(w)` rounds to 0
+# for `w > 37` and the reward becomes `inf`; use instead the identity
+# `-log(1 - sigmoid(w)) = log(1 + exp(w))` (the *softplus*) in a stable form, e.g.
+# `np.logaddexp(0, w)`, which is exact for any `w`.
+#
+# *Allowed:* numpy. *Switched off while graded:* `gail.gail_reward`.
+# *Graded on:* random and extreme logits (up to `|w| = 1000`), and a GAIL run with your
+# reward and the course's discriminator and policy step. The hidden test also runs GAIL
+# with **your** discriminator step and reward together; if that run fails, a note names
+# the first stage (discriminator -> reward -> policy step) that differs from the reference
+# (no points lost here for the other exercise).
+
+
+# %% nbgrader={"grade": false, "grade_id": "gail_reward__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+def gail_reward(logits):
+    """GAIL's reward proxy ``-log(1 - sigmoid(w))`` (2.5), stable, shape ``(S, A)``."""
+    ### BEGIN SOLUTION
+    return np.logaddexp(0.0, logits)  # log(1 + e^w) = -log(1 - D)
+    ### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "gail_reward__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Visible tests: r(0) = log 2, moderate logits against the formula, and w = 50 (finite).
+report = grading.Report("gail_reward", points=2, disable=[gail.gail_reward])
+with report.case("logits in [-5, 5]"):
+    w = np.linspace(-5, 5, 12).reshape(6, 2)
+    r = report.call(gail_reward, w)
+    report.require(grading.array_message(r, "r", (6, 2)))
+    report.require(grading.compare(r, -np.log(1 - 1 / (1 + np.exp(-w))), "r",
+                                   hint="r = -log(1 - D), D = sigmoid(w)"))
+with report.case("w = 0 and w = 50"):
+    r = report.call(gail_reward, np.array([[0.0, 50.0]]))
+    report.require(grading.array_message(r, "r", (1, 2)))
+    report.require(grading.compare(r, [[np.log(2), 50.0]], "r",
+                                   hint="-log(1 - sigmoid(50)) = log(1 + e^50) = 50 + 2e-22"))
+report.score()
+
+
+# %% nbgrader={"grade": true, "grade_id": "gail_reward__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# Hidden tests: random and extreme logits, a GAIL run with your reward; stage-wise blame (free).
+grading.require_attempted(gail_reward)  # fails until gail_reward is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("gail_reward", points=8, disable=[gail.gail_reward])
+
+
+def _reward_message(r, w):
+    problem = grading.array_message(r, "r", w.shape)
+    if problem:
+        return problem + " (use the stable softplus log(1 + e^w), e.g. np.logaddexp(0, w))"
+    ref = gail.gail_reward(w)
+    if grading.compare(r, ref, "r", atol=1e-6) is None:
+        return None
+    if np.allclose(r, -np.logaddexp(0.0, -w), atol=1e-6):
+        return ("you returned log D, the non-saturating alternative; the GAIL reward of (2.5) is "
+                "-log(1 - D)")
+    if np.allclose(r, np.logaddexp(0.0, -w), atol=1e-6):
+        return ("you returned -log D, a cost that is low where the discriminator believes the "
+                "pair is the expert's; the reward is -log(1 - D) with D = Pr(expert)")
+    return grading.compare(r, ref, "r", atol=1e-6, hint="r = -log(1 - sigmoid(w)) = log(1 + e^w)")
+
+
+for seed in grading.seeds("gail_reward", 3):
+    w = np.random.default_rng(seed).normal(size=(7, 4)) * 6
+    with report.case(f"random logits 7x4 (seed={seed})"):
+        report.require(_reward_message(report.call(gail_reward, w, check_inputs=True), w))
+with report.case("extreme logits: +-1000, +-40, +-1e-12"):
+    w = np.array([[1000.0, -1000.0], [40.0, -40.0], [1e-12, -1e-12]])
+    report.require(_reward_message(report.call(gail_reward, w), w))
+
+rewards = np.zeros((5, 5))
+rewards[4, 4], rewards[2, 2] = 1.0, -1.0
+M = gridworld.make_gridworld(5, 5, rewards=rewards, slip=0.1, start=(0, 0)).mdp
+x_E = mdp.occupancy_measure(M.P, mdp.value_iteration(M.P, M.R, 0.9)[1], M.rho0, 0.9)
+
+
+def _run_gail(disc_step, reward, n_iter=20):
+    """GAIL with the given stages and the course's policy step; returns the final TV gap."""
+    pi, w = mdp.uniform_policy(25, 4), np.zeros((25, 4))
+    for _ in range(n_iter):
+        x = mdp.occupancy_measure(M.P, pi, M.rho0, 0.9)
+        for _ in range(10):
+            w = disc_step(w, x_E, x, 100.0)
+        pi = gail.policy_step(M.P, reward(w), 0.9, pi, entropy=0.5, step_size=0.2)
+    return gail.occupancy_divergence(x_E, mdp.occupancy_measure(M.P, pi, M.rho0, 0.9)).tv
+
+
+def _student_reward(w):
+    r = report.call(gail_reward, w)
+    report.require(grading.array_message(r, "r", w.shape))
+    return r
+
+
+with report.case("GAIL on a 5x5 gridworld with your reward, 20 iterations: occupancy matched"):
+    tv = _run_gail(gail.discriminator_step, _student_reward)
+    if tv > 0.08:
+        raise grading.GradingFailure(
+            f"with your reward, 20 GAIL iterations leave a total variation of {tv:.3f} between "
+            "the expert's and the policy's normalised occupancies (the reference reaches < 0.08)")
+
+# Stage-wise blame (no points): your discriminator step and your reward together.
+def _student_step(w, x_E, x, lr):
+    out = report.call(gail_discriminator_step, w, x_E, x, lr)
+    report.require(grading.array_message(out, "new logits", w.shape))
+    return out
+
+
+tv_ref = _run_gail(gail.discriminator_step, gail.gail_reward, n_iter=10)
+try:
+    tv_own = _run_gail(_student_step, _student_reward, n_iter=10)
+    outcome = f"a total variation of {tv_own:.3f} instead of {tv_ref:.3f}"
+    own_ok = abs(tv_own - tv_ref) < 1e-6
+except grading.GradingFailure as failure:
+    own_ok, outcome = False, f"an error ({str(failure)[:120]})"
+if not own_ok:
+    rng = np.random.default_rng(0)
+    w0, xa, xb = rng.normal(size=(25, 4)), rng.random((25, 4)), rng.random((25, 4))
+    try:
+        same_step = grading.compare(report.call(gail_discriminator_step, w0, xa, xb, 5.0),
+                                    gail.discriminator_step(w0, xa, xb, 5.0), "w") is None
+    except grading.GradingFailure:
+        same_step = False
+    stage = "the discriminator step (exercise 9)" if not same_step else "the reward (this exercise)"
+    report.notes.append(
+        f"10 GAIL iterations with your own discriminator step and reward end with {outcome}; "
+        f"the first stage that differs from the reference is {stage} (the policy step is the "
+        "course's). Each stage is graded in its own exercise: no points lost here for the other.")
+report.score()
+### END HIDDEN TESTS
+
+
+# %% [markdown] nbgrader={"grade": false, "grade_id": "q_gail__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# ## Question 2 — GAIL as occupancy matching ★ (about 5 min, 2 points)
+#
+# Let `D(s, a)` be the probability that `(s, a)` is the expert's, trained to optimality for a
+# fixed policy: `D* = p_E / (p_E + p_pi)` (2.4), with `p_E`, `p_pi` the normalised occupancy
+# measures. The policy is then improved on the reward `-log(1 - D*)` (2.5). Which statement is true?
+#
+# * **a)** The reward is large where `p_E` is much larger than `p_pi`, so the policy moves
+#   towards state-actions the expert visits more often than it does. At the discriminator's
+#   optimum its loss is `log 4 - 2 JS(p_E || p_pi)`, so GAIL minimises the Jensen-Shannon
+#   divergence between the occupancies; when they agree, `D* = 1/2` everywhere.
+# * **b)** After training, `-log(1 - D)` is the expert's true reward up to a constant, so GAIL
+#   solves the IRL problem as a by-product.
+# * **c)** `-log(1 - D)` and `log D` are the same function of `D`, so the choice between them
+#   is cosmetic.
+# * **d)** With the optimal discriminator, the policy step minimises `KL(p_pi || p_E)`, so the
+#   policy never visits a state-action the expert never visits.
+#
+# Set `answer_gail` to the letter of your choice, e.g. `answer_gail = "a"`.
+
+
+# %% nbgrader={"grade": false, "grade_id": "q_gail__answer", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# Replace the next line by answer_gail = "<letter>", one of "a", "b", "c", "d".
+### BEGIN SOLUTION
+answer_gail = "a"
+### END SOLUTION
+
+
+# %% nbgrader={"grade": true, "grade_id": "q_gail__hidden", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# Hidden test: the answer to question 2; every wrong option explains why it is wrong.
+grading.require_attempted(answer_gail)  # fails until answer_gail is written
+### BEGIN HIDDEN TESTS
+report = grading.Report("q_gail", points=2, disable=[], title="Question 2 (GAIL)")
+_why_not = {
+    "b": (
+        "b) is wrong: GAIL recovers a policy, not a reward. At the end of training the "
+        "occupancies agree, D* = 1/2 everywhere and -log(1 - D*) = log 2 is a constant, which "
+        "says nothing about the expert's reward; the discriminator only measures where the two "
+        "occupancies differ."
+    ),
+    "c": (
+        "c) is wrong: both increase with D, but they are different functions: -log(1 - D) >= 0 "
+        "grows without bound as D -> 1, while log D <= 0 saturates there and diverges as D -> 0. "
+        "They push the policy towards the same occupancy but with different gradients, and a "
+        "positive or negative per-step reward also matters when episodes can end."
+    ),
+    "d": (
+        "d) is wrong: with the optimal discriminator the discriminator's loss is "
+        "log 4 - 2 JS(p_E || p_pi), so the policy minimises the Jensen-Shannon divergence (2.1), "
+        "which is symmetric and bounded; it is not KL(p_pi || p_E), and nothing forbids "
+        "visiting pairs the expert never visits (the entropy bonus even encourages some spread)."
+    ),
+}
+with report.case("your answer"):
+    report.require(grading.choice_message("answer_gail", answer_gail, _why_not))
+report.score()
+### END HIDDEN TESTS
