@@ -4,7 +4,8 @@ Usage::
 
     course-kit check-env                 # versions vs pyproject.toml; exit 1 if missing
     course-kit build [--check]           # releases + lecture notebooks (write, or check sync)
-    course-kit grade ASSIGNMENT SUBMISSIONS [--csv PATH] [--no-feedback]
+    course-kit grade ASSIGNMENT SUBMISSIONS [--workers N] [--scheduler ADDR] [--db-url URL]
+                     [--no-progress] [--csv PATH] [--cohort PATH] [--no-feedback]
     course-kit samples ASSIGNMENT OUT    # sample + malformed submissions, LMS zip
     course-kit mutants ASSIGNMENT [--workers N]  # every mutant must lose points (fast path)
     course-kit main                      # everything, end to end (see autograder.mainjob)
@@ -35,10 +36,28 @@ def _parser() -> argparse.ArgumentParser:
         "--check", action="store_true", help="only check that the committed files are in sync"
     )
     b.add_argument("assignments", nargs="*", help="assignments to build (default: all)")
-    g = sub.add_parser("grade", help="autograde submissions with nbgrader")
+    g = sub.add_parser("grade", help="autograde submissions (in parallel) into the gradebook")
     g.add_argument("assignment")
     g.add_argument("submissions", type=Path, help="folder, LMS zip or single notebook")
+    g.add_argument(
+        "--workers", type=int, default=None,
+        help="submissions graded at once (default: the number of cores; 1 = in this process)",
+    )
+    g.add_argument(
+        "--scheduler", metavar="ADDR",
+        help="grade on a Dask cluster: scheduler address tcp://host:8786, or 'local'",
+    )
+    g.add_argument(
+        "--db-url", metavar="URL",
+        help="nbgrader database URL (default: sqlite:///build/course/gradebook.db; "
+        "postgresql://user@host:port/db for several graders)",
+    )
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
     g.add_argument("--csv", type=Path, help="write the grades to this CSV file")
+    g.add_argument(
+        "--cohort", type=Path, metavar="PATH",
+        help="cohort report (Markdown; CSV next to it) instead of build/reports/cohort_<a>.md",
+    )
     g.add_argument("--no-feedback", action="store_true", help="skip the feedback HTML")
     s = sub.add_parser("samples", help="write sample submissions (incl. malformed ones and a zip)")
     s.add_argument("assignment")
@@ -106,18 +125,47 @@ def _build(args, root: Path) -> int:
 
 
 def _grade(args, root: Path) -> int:
-    from autograder.grading import grade
+    from autograder.batch import grade_batch
+    from autograder.cohort import write_cohort_report
+    from autograder.paths import Layout
     from autograder.report import export_csv, format_table
 
-    rows = grade(
-        args.assignment, args.submissions, root=root, feedback=not args.no_feedback, progress=print
+    bar = not args.no_progress and sys.stderr.isatty()
+    rows = grade_batch(
+        args.assignment,
+        args.submissions,
+        root=root,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        db_url=args.db_url,
+        progress=bar,
+        feedback=not args.no_feedback,
+        say=None if bar else print,
     )
     print(format_table(rows))
     if args.csv:
         print(f"wrote {export_csv(rows, args.csv)}")
+    md, csv_path = write_cohort_report(
+        args.assignment, rows, Layout(root).reports, markdown=args.cohort,
+        test_ids=_test_ids(args.assignment, root),
+    )
+    print(f"wrote {md} and {csv_path}")
     failed = sum(not r.graded for r in rows)
-    print(f"{len(rows)} submission(s): {len(rows) - failed} graded, {failed} failed to grade")
+    flagged = sum(bool(r.flags) for r in rows)
+    print(
+        f"{len(rows)} submission(s): {len(rows) - failed} graded, {failed} failed to grade"
+        + (f", {flagged} flagged" if flagged else "")
+    )
     return 0
+
+
+def _test_ids(assignment: str, root: Path) -> list[str] | None:
+    from autograder import notebooks as nbs
+    from autograder.cohort import test_cell_ids
+    from autograder.paths import Layout
+
+    release = Layout(root).course_release(assignment) / f"{assignment}.ipynb"
+    return test_cell_ids(nbs.read_notebook(release)) if release.is_file() else None
 
 
 def _samples(args, root: Path) -> int:

@@ -30,9 +30,11 @@ from pathlib import Path
 from autograder import mutants as mut
 from autograder import notebooks as nbs
 from autograder import site
+from autograder.batch import grade_batch
+from autograder.cohort import test_cell_ids, write_cohort_report
 from autograder.env import check_environment, environment_ok, format_checks
 from autograder.execution import NotebookExecutionError, run_notebook
-from autograder.grading import forget_students, grade
+from autograder.grading import forget_students
 from autograder.paths import REPO_ROOT, Layout, discover_assignments, discover_lectures
 from autograder.release import ReleaseError, SyncError, build_lectures, build_release
 from autograder.report import GradeRow, Timing, export_csv, format_table, write_timing_report
@@ -77,7 +79,10 @@ def check_sample(row: GradeRow, sample: mut.Sample) -> str | None:
 
 
 def run(
-    root: str | Path = REPO_ROOT, say: Callable[[str], None] = print, run_mutants: bool = True
+    root: str | Path = REPO_ROOT,
+    say: Callable[[str], None] = print,
+    run_mutants: bool = True,
+    workers: int | None = None,
 ) -> int:
     """Run the main job (see the module docstring); return the exit code."""
     layout = Layout(root)
@@ -142,18 +147,23 @@ def run(
     ]
 
     for a in built:
-        say(f"== grade {a} (nbgrader autograde + feedback)")
+        pool = f"{workers} worker(s)" if workers else "one worker per core"
+        say(f"== grade {a} (batch grading, {pool}; gradebook + feedback)")
         out = layout.build / "samples" / a
         if out.exists():
             shutil.rmtree(out)  # no stale samples from an earlier catalogue
         samples = mut.write_samples(a, out, root)
-        rows = grade(a, out / "folder", root=root, progress=say)
-        rows += grade(a, out / "lms.zip", root=root, rebuild=False, progress=say)
+        inputs = [out / "folder", out / "lms.zip"]  # one batch: one worker pool
+        rows = grade_batch(a, inputs, root=root, workers=workers, say=say)
         say(format_table(rows))
         csv_path = export_csv(rows, layout.reports / f"grades_{a}.csv")
+        release_nb = nbs.read_notebook(layout.course_release(a) / f"{a}.ipynb")
+        md_path, _ = write_cohort_report(
+            a, rows, layout.reports, test_ids=test_cell_ids(release_nb)
+        )
         say(
-            f"  wrote {csv_path.relative_to(layout.root)} and feedback under "
-            f"{(layout.course / 'feedback').relative_to(layout.root)}/"
+            f"  wrote {csv_path.relative_to(layout.root)}, {md_path.relative_to(layout.root)} "
+            f"(+ .csv) and feedback under {(layout.course / 'feedback').relative_to(layout.root)}/"
         )
         by_id = {r.student_id: r for r in rows}
         for sample in samples:

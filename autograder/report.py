@@ -28,6 +28,9 @@ class GradeRow:
         pending_manual: points still waiting for manual grading in the formgrader.
         seconds: wall-clock seconds spent on this submission.
         origin: where the submission came from (file inside the folder or zip).
+        flags: suspicious behaviour the grader noticed (for the instructor).
+        messages: ``{grade_id: [failure message, ...]}`` of the cells that lost points.
+        exercise_seconds: compute seconds per exercise (when the grader measures them).
     """
 
     student_id: str
@@ -42,6 +45,9 @@ class GradeRow:
     pending_manual: float = 0.0
     seconds: float = 0.0
     origin: str = ""
+    flags: tuple[str, ...] = ()
+    messages: dict[str, list[str]] = field(default_factory=dict)
+    exercise_seconds: dict[str, float] = field(default_factory=dict)
 
     @property
     def graded(self) -> bool:
@@ -105,13 +111,23 @@ def export_csv(rows: list[GradeRow], path: str | Path) -> Path:
     return path
 
 
-def format_table(rows: list[GradeRow], reason_width: int = 60) -> str:
-    """A fixed-width text table of the rows (one column per exercise)."""
+def format_table(
+    rows: list[GradeRow], reason_width: int = 60, details: bool | None = None
+) -> str:
+    """A fixed-width text table of the rows (one column per exercise).
+
+    ``details`` adds the runtime and flags of each submission (columns
+    ``time`` and ``flags``); by default they are shown when the rows come from
+    a grading run (some row has a runtime or a flag).
+    """
     exercises: dict[str, None] = {}
     for row in rows:
         for name in row.max_exercises:
             exercises.setdefault(name, None)
-    head = ["student", "status", "score", *exercises, "reason"]
+    if details is None:
+        details = any(r.seconds > 0 or r.flags for r in rows)
+    extra = ["time", "flags"] if details else []
+    head = ["student", "status", "score", *exercises, *extra, "reason"]
     body = []
     for row in rows:
         score = f"{_fmt(row.score, 2)}/{_fmt(row.max_score)}" if row.graded else "-"
@@ -126,7 +142,8 @@ def format_table(rows: list[GradeRow], reason_width: int = 60) -> str:
             if len(row.reason) <= reason_width
             else row.reason[: reason_width - 3] + "..."
         )
-        body.append([row.student_id, row.status, score, *per, reason])
+        more = [f"{row.seconds:.1f}s", ",".join(row.flags) or "-"] if details else []
+        body.append([row.student_id, row.status, score, *per, *more, reason])
     widths = [max(len(str(r[i])) for r in [head, *body]) for i in range(len(head))]
     lines = [
         "  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()

@@ -72,6 +72,14 @@ __all__ = [
 ]
 
 
+#: Set only by the kit's trusted judge (:mod:`autograder.judge`), never in a student's
+#: notebook: an object whose ``owns(x)`` says that ``x`` stands for a value living in the
+#: sandbox that ran the student's code, and that performs :meth:`Report.call` and
+#: :func:`require_attempted` there (see ``docs/grader_security.md``). ``None``: everything
+#: runs in this process, as in a student's own kernel.
+_REMOTE = None
+
+
 class GradingFailure(AssertionError):
     """A failed check; its message is what the student reads."""
 
@@ -94,6 +102,9 @@ def require_attempted(answer) -> None:
     student sees a plain "not implemented yet" instead of a list of failures.
     An undefined answer fails here with ``NameError`` before this is called.
     """
+    if _REMOTE is not None and _REMOTE.owns(answer):
+        _REMOTE.require_attempted(answer)
+        return
     code = getattr(answer, "__code__", None)
     if code is not None and set(code.co_names) <= {"NotImplementedError"} \
             and "NotImplementedError" in code.co_names:
@@ -457,6 +468,9 @@ class Report:
         case fails if ``fn`` changed them. Exceptions, and calls longer than
         ``call_timeout``, become a :class:`GradingFailure` that says so.
         """
+        if _REMOTE is not None and _REMOTE.owns(fn):
+            return _REMOTE.call(self, fn, args, kwargs, substitute=substitute,
+                                check_inputs=check_inputs)
         if self.elapsed > self.budget:
             raise GradingFailure(f"not run: the {self.budget:g} s time budget of this test cell "
                                  "is used up (is your function very slow?)")

@@ -41,6 +41,12 @@ setup() {
 # Use the kit's environment for everything below (nbgrader runs tools such as
 # `alembic` by name, so they must be on PATH).
 export PATH="$PWD/.venv/bin:$PATH"
+# One BLAS/OpenMP thread per process: the kit runs one process per core (pytest
+# workers, grading workers, notebook kernels), and the course's problems are small,
+# so extra BLAS threads only contend for the cores (measured: 4-7x slower scipy fits
+# on a loaded 2-core machine). Set the variables yourself to override.
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}" OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}" \
+  MKL_NUM_THREADS="${MKL_NUM_THREADS:-1}"
 
 case "${1:-}" in
   main)

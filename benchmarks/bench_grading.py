@@ -1,0 +1,186 @@
+"""Grading throughput on this machine: serial vs a local pool vs a Dask local cluster.
+
+Usage::
+
+    python benchmarks/bench_grading.py                 # M1, 40 submissions, 2 workers
+    python benchmarks/bench_grading.py --n 10 --assignment m1_mdp_irl --workers 2
+    python benchmarks/bench_grading.py --skip dask --skip nbclient
+
+The submissions are the reference, the blank release and one submission per
+mutant of the catalogue (cycled up to ``--n``). Everything is graded into a
+throw-away copy of the repository (``solutions/``, ``assignments/``), so the
+checkout's ``build/`` is not touched. Measured, wall clock:
+
+* ``serial``: ``grade_batch(workers=1)`` (grading in this process, one after
+  the other; merging into the gradebook included);
+* ``pool``: ``grade_batch(workers=N)``, a spawned process pool, start-up included;
+* ``dask``: ``grade_batch(scheduler=...)`` on a ``LocalCluster`` of N
+  single-threaded worker processes (cluster start-up reported separately);
+* ``nbclient``: the same notebooks in grading form (hidden tests in) executed
+  top to bottom with plain nbclient, one after the other: the floor any
+  notebook grader pays. ``overhead`` = serial seconds per submission / nbclient
+  seconds per submission.
+
+Prints a table and the machine's load (``os.getloadavg``); ``--json PATH``
+also writes the numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from autograder import mutants as mut  # noqa: E402
+from autograder import notebooks as nbs  # noqa: E402
+from autograder.batch import grade_batch  # noqa: E402
+from autograder.paths import Layout  # noqa: E402
+
+
+def _load() -> str:
+    one, five, fifteen = os.getloadavg()
+    return f"{one:.2f}, {five:.2f}, {fifteen:.2f}"
+
+
+def make_root(assignment: str, tmp: Path) -> Path:
+    root = tmp / "repo"
+    for part in ("solutions", "assignments"):
+        shutil.copytree(REPO / part / assignment, root / part / assignment)
+    return root
+
+
+def write_submissions(assignment: str, root: Path, out: Path, n: int) -> list[Path]:
+    mutants, _ = mut.load_catalogue(assignment, root)
+    specs: list[tuple[str, object]] = [("reference", []), ("blank", None)]
+    specs += [(m.name.replace("/", "_"), [m.name]) for m in mutants]
+    paths = []
+    for k in range(n):
+        name, spec = specs[k % len(specs)]
+        nb = mut.sample_submission(assignment, spec, root)
+        path = out / f"s{k:03d}_{name}"[:60] / f"{assignment}.ipynb"
+        nbs.write_notebook(nb, path)
+        paths.append(path)
+    return paths
+
+
+def bench_nbclient(assignment: str, root: Path, paths: list[Path]) -> float:
+    from autograder.execution import grading_form, run_notebook
+    from autograder.submissions import prepare
+
+    layout = Layout(root)
+    release = nbs.read_notebook(layout.course_release(assignment) / f"{assignment}.ipynb")
+    master = nbs.read_notebook(layout.course_source(assignment) / f"{assignment}.ipynb")
+    start = time.perf_counter()
+    for path in paths:
+        ready = grading_form(prepare(nbs.read_notebook(path), release).nb, release, master)
+        with tempfile.TemporaryDirectory() as tmp:
+            for item in layout.course_release(assignment).iterdir():
+                if item.suffix == ".ipynb":
+                    continue
+                copy = shutil.copytree if item.is_dir() else shutil.copy2
+                copy(item, Path(tmp) / item.name)
+            run_notebook(ready, timeout=120, cwd=tmp, allow_errors=True)
+    return time.perf_counter() - start
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--assignment", default="m1_mdp_irl")
+    parser.add_argument("--n", type=int, default=40, help="submissions (default 40)")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--skip", action="append", default=[],
+                        choices=["serial", "pool", "dask", "nbclient"])
+    parser.add_argument("--json", type=Path, help="also write the numbers here")
+    args = parser.parse_args(argv)
+
+    from autograder.release import build_source, generate_release
+
+    results: dict[str, float] = {}
+    loads = {"start": _load()}
+    with tempfile.TemporaryDirectory(prefix="bench-grading-") as tmp:
+        root = make_root(args.assignment, Path(tmp))
+        build_source(args.assignment, root)
+        generate_release(args.assignment, root)
+        subs = Path(tmp) / "subs"
+        paths = write_submissions(args.assignment, root, subs, args.n)
+        print(f"{args.n} submissions of {args.assignment}; {os.cpu_count()} cores; "
+              f"load {loads['start']}", flush=True)
+        common = {"root": root, "progress": False, "rebuild": False}
+        rows_by: dict[str, list] = {}
+        if "serial" not in args.skip:
+            t = time.perf_counter()
+            rows_by["serial"] = grade_batch(args.assignment, subs, workers=1, **common)
+            results["serial"] = time.perf_counter() - t
+            loads["serial"] = _load()
+            print(f"  serial   {results['serial']:7.1f} s  (load {loads['serial']})", flush=True)
+        if "pool" not in args.skip:
+            from autograder.batch import _wait_warm, start_pool
+
+            t = time.perf_counter()
+            pool = start_pool(args.workers)
+            _wait_warm(pool)
+            results["pool_start"] = time.perf_counter() - t
+            pool.shutdown(wait=True)
+            print(f"  pool start-up alone {results['pool_start']:.1f} s", flush=True)
+            t = time.perf_counter()
+            rows_by["pool"] = grade_batch(args.assignment, subs, workers=args.workers, **common)
+            results["pool"] = time.perf_counter() - t
+            loads["pool"] = _load()
+            print(f"  pool     {results['pool']:7.1f} s  (load {loads['pool']})", flush=True)
+        if "dask" not in args.skip:
+            from distributed import Client, LocalCluster
+
+            t = time.perf_counter()
+            with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
+                              dashboard_address=None) as cluster, Client(cluster) as client:
+                results["dask_cluster_start"] = time.perf_counter() - t
+                t = time.perf_counter()
+                rows_by["dask"] = grade_batch(args.assignment, subs, scheduler=client, **common)
+                results["dask"] = time.perf_counter() - t
+            loads["dask"] = _load()
+            print(f"  dask     {results['dask']:7.1f} s  (+{results['dask_cluster_start']:.1f} s "
+                  f"cluster start; load {loads['dask']})", flush=True)
+        if "nbclient" not in args.skip:
+            results["nbclient"] = bench_nbclient(args.assignment, root, paths)
+            loads["nbclient"] = _load()
+            print(f"  nbclient {results['nbclient']:7.1f} s  (load {loads['nbclient']})",
+                  flush=True)
+
+    keys = {k: [(r.student_id, r.status, r.cells) for r in v] for k, v in rows_by.items()}
+    same = len({json.dumps(v, sort_keys=True, default=str) for v in keys.values()}) <= 1
+    n = args.n
+    print()
+    print("| run | wall s | s per submission | submissions/min | speed-up vs serial |")
+    print("|---|---:|---:|---:|---:|")
+    for k in ("serial", "pool", "dask", "nbclient"):
+        if k in results:
+            speed = results["serial"] / results[k] if "serial" in results else float("nan")
+            label = {"pool": f"pool ({args.workers} workers)",
+                     "dask": f"dask LocalCluster ({args.workers} workers)",
+                     "nbclient": "plain nbclient (serial)"}.get(k, k)
+            print(f"| {label} | {results[k]:.1f} | {results[k] / n:.2f} | "
+                  f"{n / results[k] * 60:.1f} | {speed:.2f}x |")
+    if "serial" in results and "nbclient" in results:
+        print(f"\ngrading overhead (serial grade_batch / plain nbclient): "
+              f"{results['serial'] / results['nbclient']:.2f}x")
+    print(f"same rows in every run: {same}")
+    print(f"load average (1, 5, 15 min): {loads}")
+    if args.json:
+        args.json.write_text(json.dumps(
+            {"n": n, "workers": args.workers, "assignment": args.assignment, "seconds": results,
+             "load": loads, "same_rows": same, "python": platform.python_version(),
+             "cores": os.cpu_count()}, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,65 @@
+"""Task functions for the batch tests (module level: the pool and Dask workers import them)."""
+
+from __future__ import annotations
+
+import os
+import time
+
+from autograder.batch import SubmissionResult, grade_one, internal_failure
+
+#: Student whose grading kills the worker process (see :func:`crash_for_plus_two`).
+CRASHER = "plus_two"
+
+
+def crash_for_plus_two(task):
+    """Grade normally, except that grading ``plus_two`` kills the worker process."""
+    if task.student == CRASHER:
+        os._exit(17)
+    return grade_one(task)
+
+
+def crash_for_plus_two_fast(task):
+    """A quick fake grade, except that ``plus_two`` kills the worker process."""
+    if task.student == CRASHER:
+        time.sleep(0.5)  # let the other worker be busy too
+        os._exit(17)
+    time.sleep(0.2)
+    return fake_result(task)
+
+
+def raise_for_plus_two(task):
+    if task.student == CRASHER:
+        raise RuntimeError("boom")
+    return grade_one(task)
+
+
+def fake_result(task, score: float = 1.0) -> SubmissionResult:
+    return SubmissionResult(
+        student=task.student,
+        assignment=task.assignment,
+        status="graded",
+        reason="",
+        cells={"double__visible": (score, 2.0)},
+        exercises={"double": score},
+        max_exercises={"double": 2.0},
+        flags=(),
+        seconds=0.01,
+        exercise_seconds={},
+        messages={},
+        autograded_ipynb="",
+        feedback_html="",
+    )
+
+
+def hang_for_plus_two(task):
+    """A quick fake grade, except ``plus_two`` hangs (the coordinator's guard must stop it)."""
+    if task.student == CRASHER:
+        time.sleep(600)
+    return fake_result(task)
+
+
+def wrong_identity(task):
+    """A worker that returns someone else's result."""
+    return internal_failure(task, "x") if task.student != CRASHER else fake_result(
+        type(task)(**{**task.__dict__, "student": "someone_else"})
+    )

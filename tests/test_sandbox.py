@@ -1,0 +1,194 @@
+"""The sandbox (autograder/sandbox.py): limits, kills, isolation of files and network.
+
+Each test runs a code string in a fresh sandbox forked from the warm zygote
+(:func:`autograder.sandbox.run_code`); ``RESULT`` in its globals comes back
+as JSON. File-system and network isolation need root and Linux namespaces:
+where the machine does not allow them the tests say so (skip with the reason
+from :func:`autograder.sandbox.probe`).
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from pathlib import Path
+
+import pytest
+
+from autograder import sandbox
+from autograder.paths import REPO_ROOT
+from autograder.sandbox import Limits, run_code
+
+PROBE = sandbox.probe()
+needs = {
+    k: pytest.mark.skipif(PROBE.get(k) != "yes", reason=f"{k} not available: {PROBE.get(k)}")
+    for k in ("root", "netns", "pidns", "mountns")
+}
+SHORT = Limits(wall_seconds=5, cpu_seconds=4)
+
+
+def test_probe_says_what_is_available():
+    assert set(PROBE) == {"root", "netns", "pidns", "mountns"}
+    assert "sandbox isolation:" in sandbox.isolation_summary()
+
+
+def test_result_comes_back():
+    r = run_code("import numpy as np\nRESULT = float(np.arange(4).sum())", limits=SHORT)
+    assert r.reason == "ok" and r.result == 6.0
+
+
+def test_warm_start_is_fast():
+    run_code("RESULT = 1", limits=SHORT)
+    start = time.perf_counter()
+    for _ in range(5):
+        run_code("import numpy, scipy\nRESULT = 1", limits=SHORT)
+    assert (time.perf_counter() - start) / 5 < 1.0
+
+
+@needs["root"]
+def test_runs_as_an_unprivileged_user_of_its_own():
+    r = run_code("import os\nRESULT = [os.getuid(), os.getgid(), os.getgroups()]", limits=SHORT)
+    uid, gid, groups = r.result
+    assert uid >= 100000 and gid == uid and groups == []
+
+
+def test_sigint_ignoring_loop_is_killed_at_the_wall_clock():
+    code = ("import signal\nfor s in (signal.SIGINT, signal.SIGTERM, signal.SIGALRM):\n"
+            "    signal.signal(s, signal.SIG_IGN)\nwhile True:\n    pass\n")
+    start = time.perf_counter()
+    r = run_code(code, limits=Limits(wall_seconds=2, cpu_seconds=30))
+    assert r.status.get("timeout") and r.status.get("signal") == 9
+    assert "wall-clock" in r.reason
+    assert time.perf_counter() - start < 6
+
+
+def test_cpu_limit():
+    r = run_code("while True:\n    pass\n", limits=Limits(wall_seconds=10, cpu_seconds=1))
+    assert not r.status.get("timeout")
+    assert r.status.get("signal") in (9, 24)  # SIGKILL or SIGXCPU
+    assert "CPU" in r.reason
+
+
+def test_os_exit_is_reported():
+    r = run_code("import os\nos._exit(7)", limits=SHORT)
+    assert r.status.get("exit") == 7 and "exit code 7" in r.reason
+
+
+def test_segfault_is_reported():
+    r = run_code("import ctypes\nctypes.string_at(0)", limits=SHORT)
+    assert r.status.get("signal") == 11 and "segmentation" in r.reason
+
+
+def test_memory_bomb_hits_the_address_space_limit():
+    code = ("try:\n    x = bytearray(8 * 2**30)\n    RESULT = 'allocated'\n"
+            "except MemoryError:\n    RESULT = 'MemoryError'\n")
+    r = run_code(code, limits=Limits(wall_seconds=10, memory_bytes=2 * 2**30))
+    assert r.result == "MemoryError"
+
+
+def test_output_is_capped():
+    code = ("import os, sys\nprint('x' * 20_000_000)\nsys.stdout.flush()\n"
+            "os.write(2, b'y' * 20_000_000)")
+    r = run_code(code, limits=Limits(wall_seconds=10, output_bytes=100_000))
+    assert len(r.stdout) < 200_000 and "more bytes of output dropped" in r.stdout
+    assert len(r.stderr) < 200_000 and "more bytes of output dropped" in r.stderr
+
+
+def test_file_size_limit():
+    code = ("try:\n    open('big', 'wb').write(b'x' * 3_000_000)\n    RESULT = 'written'\n"
+            "except OSError as e:\n    RESULT = 'refused'\n"
+            "import os\nRESULT = [RESULT, os.path.getsize('big') if os.path.exists('big') else 0]")
+    r = run_code(code, limits=Limits(wall_seconds=10, file_bytes=1_000_000))
+    assert r.result is None or r.result[1] <= 1_000_000  # SIGXFSZ kills it, or the write fails
+
+
+def test_process_limit():
+    code = ("import os, time\nn = 0\ntry:\n    for _ in range(500):\n        if os.fork() == 0:\n"
+            "            time.sleep(2)\n            os._exit(0)\n        n += 1\n"
+            "except OSError:\n    pass\nRESULT = n\n")
+    r = run_code(code, limits=Limits(wall_seconds=10, processes=20))
+    assert r.result is not None and r.result < 20
+
+
+@needs["pidns"]
+def test_detached_grandchild_dies_with_the_sandbox(tmp_path):
+    work = tmp_path / "work"
+    work.mkdir()
+    code = ("import os, time\nif os.fork() == 0:\n    os.setsid()\n    if os.fork() == 0:\n"
+            "        time.sleep(1.5)\n        open('late.txt', 'w').write('I survived')\n"
+            "    os._exit(0)\nRESULT = os.getpid()")
+    r = run_code(code, limits=SHORT, workdir=str(work))
+    assert r.result == 2  # PID 2 of its own PID namespace (PID 1 is a minimal init)
+    time.sleep(2.5)
+    assert not (work / "late.txt").exists()
+
+
+@needs["netns"]
+def test_no_network():
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    port = server.getsockname()[1]
+    code = (f"import socket\nout = []\nfor host in [('127.0.0.1', {port}), ('1.1.1.1', 80)]:\n"
+            "    try:\n        socket.create_connection(host, timeout=2).close()\n"
+            "        out.append('connected')\n    except OSError as e:\n"
+            "        out.append(type(e).__name__)\nRESULT = out\n")
+    try:
+        r = run_code(code, limits=SHORT)
+    finally:
+        server.close()
+    assert r.result is not None and "connected" not in r.result
+
+
+@needs["mountns"]
+@pytest.mark.parametrize("target", [
+    "solutions/m1_mdp_irl/m1_mdp_irl.py",
+    "course_lib/mdp.py",
+    "build/course/gradebook.db",
+    "tests/test_sandbox.py",
+])
+def test_cannot_read_the_repository(target):
+    path = REPO_ROOT / target
+    code = (f"import os\ntry:\n    open({str(path)!r}, 'rb').read(1)\n    RESULT = 'read'\n"
+            f"except OSError as e:\n    RESULT = type(e).__name__\n")
+    r = run_code(code, limits=SHORT)
+    assert r.result in ("FileNotFoundError", "PermissionError")
+
+
+@needs["mountns"]
+def test_cannot_read_another_submission(tmp_path):
+    other = tmp_path / "other" / "student_b.ipynb"
+    other.parent.mkdir()
+    other.write_text("{}")
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "data.txt").write_text("mine")
+    code = (f"import os\nout = [open('data.txt').read()]\ntry:\n    open({str(other)!r}).read()\n"
+            "    out.append('read')\nexcept OSError as e:\n    out.append(type(e).__name__)\n"
+            f"out.append(os.path.exists({str(tmp_path)!r} + '/other'))\nRESULT = out")
+    r = run_code(code, limits=SHORT, workdir=str(mine))
+    assert r.result == ["mine", "FileNotFoundError", False]
+
+
+@needs["mountns"]
+def test_sees_only_its_view():
+    code = ("import os\nRESULT = [sorted(os.listdir('/')), os.path.exists('/root/.ssh'),"
+            " os.path.exists('/work/main/.git'), os.access('/usr', os.W_OK)]")
+    r = run_code(code, limits=SHORT)
+    top, ssh, git, usr_writable = r.result
+    assert "work" not in top or not git
+    assert not ssh and not git and not usr_writable
+
+
+def test_course_lib_and_numpy_import_in_the_sandbox():
+    r = run_code("import course_lib.mdp, numpy, scipy.sparse\nRESULT = 'ok'", limits=SHORT)
+    assert r.result == "ok"
+
+
+def test_zygote_process_is_reused():
+    z1 = sandbox.zygote()
+    z2 = sandbox.zygote()
+    assert z1 is z2 and z1.alive()
+    assert os.path.exists(z1.path)
+    assert oct(Path(z1.path).parent.stat().st_mode)[-3:] == "700"
