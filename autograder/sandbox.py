@@ -268,6 +268,12 @@ def build_view(workdir: str, readable: list[str], limits: Limits) -> None:
     root = ROOT_MOUNTPOINT
     os.makedirs(root, exist_ok=True)
     _mount("tmpfs", root, "tmpfs", MS_NOSUID | MS_NODEV, "size=16m,mode=755")
+    # The private /tmp first: the interpreter, its virtual environment, the generated
+    # course_lib and the work directory may all live under /tmp (a clean clone in CI
+    # does), and a tmpfs mounted after their binds would hide them.
+    os.makedirs(root + "/tmp", exist_ok=True)
+    size = max(1, limits.file_bytes // 2**20)
+    _mount("tmpfs", root + "/tmp", "tmpfs", MS_NOSUID | MS_NODEV, f"size={size}m,mode=1777")
     for d in _SYSTEM_DIRS:
         _bind(d, root)
     for d in _python_dirs():
@@ -279,9 +285,6 @@ def build_view(workdir: str, readable: list[str], limits: Limits) -> None:
         _bind(f"/dev/{dev}", root, readonly=False)
     os.makedirs(root + "/dev/shm", exist_ok=True)
     _mount("tmpfs", root + "/dev/shm", "tmpfs", MS_NOSUID | MS_NODEV, "size=64m,mode=1777")
-    os.makedirs(root + "/tmp", exist_ok=True)
-    size = max(1, limits.file_bytes // 2**20)
-    _mount("tmpfs", root + "/tmp", "tmpfs", MS_NOSUID | MS_NODEV, f"size={size}m,mode=1777")
     os.makedirs(root + "/proc", exist_ok=True)
     try:
         _mount("proc", root + "/proc", "proc", MS_NOSUID | MS_NODEV)
