@@ -136,6 +136,45 @@ def load_catalogue(
     return mutants, samples
 
 
+class CatalogueBuilder:
+    """Writes the mutants and variants of one master copy (used by ``solutions/<a>/mutants.py``).
+
+    ``edit`` applies small text edits to a reference solution and fails loudly
+    if the master no longer contains the text it edits, so a catalogue cannot
+    silently drift from its master; ``full`` takes a solution cell written out
+    in full. Names are ``"<exercise>/<mistake>"``; questions (``q_*``) replace
+    the ``__answer`` cell, functions the ``__solution`` cell.
+    """
+
+    def __init__(self, master: str | Path):
+        self.master = Path(master)
+        self.solutions = {
+            nbs.grade_id(cell): solution_code(cell.source)
+            for cell in nbs.read_source(self.master).cells
+            if nbs.nbgrader_meta(cell).get("solution")
+        }
+
+    @staticmethod
+    def cell(exercise: str) -> str:
+        return f"{exercise}__answer" if exercise.startswith("q_") else f"{exercise}__solution"
+
+    def edit(self, name: str, description: str, *edits: tuple[str, str]) -> Mutant:
+        """The reference solution of ``name``'s exercise with each ``(old, new)`` replaced once."""
+        cell = self.cell(name.split("/", 1)[0])
+        code = self.solutions[cell]
+        for old, new in edits:
+            if code.count(old) != 1:
+                raise ValueError(
+                    f"mutant {name}: {old!r} occurs {code.count(old)} times in {cell}")
+            code = code.replace(old, new)
+        return Mutant(name=name, cell=cell, description=description, code=code)
+
+    def full(self, name: str, description: str, code: str) -> Mutant:
+        """A mutant (or variant) written out in full."""
+        return Mutant(name=name, cell=self.cell(name.split("/", 1)[0]),
+                      description=description, code=code.strip() + "\n")
+
+
 # --------------------------------------------------------------------------- #
 # submissions
 # --------------------------------------------------------------------------- #

@@ -10,8 +10,8 @@ import pytest
 
 from autograder import cli
 from autograder.env import check_environment, environment_ok
-from autograder.mutants import Mutant, load_catalogue, solution_code
-from autograder.paths import discover_assignments
+from autograder.mutants import CatalogueBuilder, Mutant, load_catalogue, solution_code
+from autograder.paths import REPO_ROOT, Layout, discover_assignments
 from autograder.report import FAILED, GRADED, GradeRow, by_exercise, export_csv, format_table
 
 FIXTURE = Path(__file__).parent / "fixtures" / "toy_course"
@@ -144,3 +144,18 @@ def test_nbgrader_tools_are_found_without_an_activated_venv(monkeypatch):
     assert shutil.which("alembic") is None  # as on a fresh CI machine
     nbgrader_config._put_interpreter_tools_on_path()
     assert shutil.which("alembic") is not None
+
+
+def test_catalogue_builder_edits_the_master_and_fails_on_drift():
+    build = CatalogueBuilder(Layout(REPO_ROOT).master("m1_mdp_irl"))
+    reference = build.solutions["value_iteration__solution"]
+    edit = ("Q.argmax(axis=1)", "Q.argmin(axis=1)")
+    mutant = build.edit("value_iteration/argmin", "argmin", edit)
+    assert mutant.cell == "value_iteration__solution" and mutant.loses == ("value_iteration",)
+    assert mutant.code == reference.replace(*edit) != reference
+    assert "BEGIN SOLUTION" not in mutant.code
+    with pytest.raises(ValueError, match="occurs 0 times"):
+        build.edit("value_iteration/x", "text the master does not contain", ("no such text", ""))
+    answer = build.full("q_shaping/a", "answers a", 'answer_shaping = "a"')
+    assert answer.cell == "q_shaping__answer" and answer.code == 'answer_shaping = "a"\n'
+

@@ -11,39 +11,10 @@ must lose points in its own exercise and keep full marks everywhere else.
 
 from pathlib import Path
 
-from autograder import notebooks as nbs
-from autograder.mutants import Mutant, solution_code
+from autograder.mutants import CatalogueBuilder
 
-_MASTER = {
-    nbs.grade_id(cell): solution_code(cell.source)
-    for cell in nbs.read_source(Path(__file__).with_name("m4b_alignment.py")).cells
-    if nbs.nbgrader_meta(cell).get("solution")
-}
-
-
-def _cell(exercise: str) -> str:
-    return f"{exercise}__answer" if exercise.startswith("q_") else f"{exercise}__solution"
-
-
-def _edit(name: str, description: str, *edits: tuple[str, str]) -> Mutant:
-    """The reference solution of ``name``'s exercise with each ``(old, new)`` text replaced once."""
-    cell = _cell(name.split("/", 1)[0])
-    code = _MASTER[cell]
-    for old, new in edits:
-        if code.count(old) != 1:
-            raise ValueError(f"mutant {name}: {old!r} occurs {code.count(old)} times in {cell}")
-        code = code.replace(old, new)
-    return Mutant(name=name, cell=cell, description=description, code=code)
-
-
-def _full(name: str, description: str, code: str) -> Mutant:
-    """A mutant (or variant) written out in full."""
-    return Mutant(
-        name=name,
-        cell=_cell(name.split("/", 1)[0]),
-        description=description,
-        code=code.strip() + "\n",
-    )
+_build = CatalogueBuilder(Path(__file__).with_name("m4b_alignment.py"))
+_edit, _full = _build.edit, _build.full
 
 
 # ---- 10_cirl.py --------------------------------------------------
