@@ -18,7 +18,6 @@ One broken submission never stops the batch.
 
 from __future__ import annotations
 
-import shutil
 import tempfile
 import time
 from collections.abc import Callable
@@ -26,9 +25,9 @@ from dataclasses import replace
 from pathlib import Path
 
 from nbformat import NotebookNode
-from nbgrader.api import MissingEntry
 
 from autograder import notebooks as nbs
+from autograder.gradebook import clear_student
 from autograder.nbgrader_config import CELL_TIMEOUT, nbgrader_api
 from autograder.paths import REPO_ROOT, Layout
 from autograder.release import build_source, generate_release
@@ -110,18 +109,8 @@ def _failed(assignment: str, sub: Submission, reason: str, release: NotebookNode
 
 def clean_student(api, layout: Layout, assignment: str, student: str) -> None:
     """Remove every trace of an earlier grading of ``student`` for ``assignment``."""
-    for folder in (
-        layout.submitted(student, assignment),
-        layout.autograded(student, assignment),
-        layout.feedback(student, assignment),
-    ):
-        if folder.exists():
-            shutil.rmtree(folder)
     with api.gradebook as gb:
-        try:
-            gb.remove_submission(assignment, student)
-        except MissingEntry:
-            pass
+        clear_student(gb, layout, assignment, student)
 
 
 def forget_students(assignment: str, students: list[str], root: str | Path = REPO_ROOT) -> None:

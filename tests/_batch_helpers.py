@@ -3,9 +3,28 @@
 from __future__ import annotations
 
 import os
+import shutil
 import time
+from pathlib import Path
 
 from autograder.batch import SubmissionResult, grade_one, internal_failure
+from autograder.release import build_release
+
+#: The small course the batch, Dask and PostgreSQL tests grade.
+TOY_COURSE = Path(__file__).parent / "fixtures" / "toy_course"
+
+
+def row_key(rows):
+    """What must not depend on how (or where) the batch ran."""
+    return [(r.student_id, r.status, r.cells, r.exercises, r.score, r.reason) for r in rows]
+
+
+def toy_course(folder: Path) -> Path:
+    """A copy of the toy course in ``folder/repo`` with its release built."""
+    path = folder / "repo"
+    shutil.copytree(TOY_COURSE, path)
+    build_release("toy", root=path)
+    return path
 
 #: Student whose grading kills the worker process (see :func:`crash_for_plus_two`).
 CRASHER = "plus_two"

@@ -6,7 +6,6 @@ real worker (``grade_one``) and the real nbgrader gradebook.
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import _batch_helpers as helpers
@@ -16,23 +15,15 @@ from autograder import batch, gradebook
 from autograder import mutants as mut
 from autograder import notebooks as nbs
 from autograder.paths import Layout
-from autograder.release import build_release
 
 pytestmark = pytest.mark.slow
 
-FIXTURE = Path(__file__).parent / "fixtures" / "toy_course"
 
-
-def _key(rows):
-    """What must not depend on how the batch ran."""
-    return [(r.student_id, r.status, r.cells, r.exercises, r.score, r.reason) for r in rows]
 
 
 @pytest.fixture(scope="module")
 def root(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("batch") / "repo"
-    shutil.copytree(FIXTURE, path)
-    build_release("toy", root=path)
+    path = helpers.toy_course(tmp_path_factory.mktemp("batch"))
     return path
 
 
@@ -86,7 +77,7 @@ def test_formgrader_sees_written_answers_as_needing_manual_grading(root, serial_
 def test_pool_of_two_gives_the_same_rows_as_serial(root, samples, serial_rows):
     pooled = batch.grade_batch("toy", samples, root=root, workers=2, progress=False,
                                rebuild=False)
-    assert _key(pooled) == _key(serial_rows)
+    assert helpers.row_key(pooled) == helpers.row_key(serial_rows)
 
 
 def test_a_crashing_worker_fails_only_its_submission(root, samples, serial_rows):

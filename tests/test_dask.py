@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import _batch_helpers as helpers
@@ -11,22 +10,15 @@ import pytest
 from autograder import batch, gradebook
 from autograder import mutants as mut
 from autograder.paths import Layout
-from autograder.release import build_release
 
 pytestmark = pytest.mark.slow
 
-FIXTURE = Path(__file__).parent / "fixtures" / "toy_course"
 
-
-def _key(rows):
-    return [(r.student_id, r.status, r.cells, r.exercises, r.score, r.reason) for r in rows]
 
 
 @pytest.fixture(scope="module")
 def root(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("dask") / "repo"
-    shutil.copytree(FIXTURE, path)
-    build_release("toy", root=path)
+    path = helpers.toy_course(tmp_path_factory.mktemp("dask"))
     mut.write_samples("toy", path / "build" / "samples", path)
     return path
 
@@ -51,7 +43,7 @@ def test_dask_cluster_gives_the_same_rows_as_serial(root, cluster):
     serial = batch.grade_batch("toy", samples, root=root, workers=1, progress=False)
     on_dask = batch.grade_batch("toy", samples, root=root, scheduler=cluster.scheduler_address,
                                 progress=False, rebuild=False)
-    assert _key(on_dask) == _key(serial)
+    assert helpers.row_key(on_dask) == helpers.row_key(serial)
     # merged by this process into the main gradebook, files included
     scores = gradebook.read_scores(Layout(root).gradebook_url, "toy")
     assert scores["reference"]["double__hidden"] == 3

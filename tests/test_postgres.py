@@ -22,15 +22,14 @@ import time
 from pathlib import Path
 
 import pytest
+from _batch_helpers import toy_course
 
 from autograder import batch, gradebook
 from autograder import mutants as mut
 from autograder import notebooks as nbs
-from autograder.release import build_release
 
 pytestmark = pytest.mark.slow
 
-FIXTURE = Path(__file__).parent / "fixtures" / "toy_course"
 IN_CI = bool(os.environ.get("CI"))
 
 
@@ -117,9 +116,7 @@ def pg_url():
 
 @pytest.fixture(scope="module")
 def root(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("pg") / "repo"
-    shutil.copytree(FIXTURE, path)
-    build_release("toy", root=path)
+    path = toy_course(tmp_path_factory.mktemp("pg"))
     mut.write_samples("toy", path / "build" / "samples", path)
     return path
 

@@ -1,12 +1,7 @@
-"""Mutant catalogue of assignment m4a_constraints: plausible student mistakes, one solution cell each.
+"""Mutant catalogue of assignment M4 (constraints): plausible mistakes, correct variants, sample students.
 
-A mutant is the full replacement source of one solution cell. Most are small
-edits of the reference solution in the master copy (``_edit`` applies them and
-fails loudly if the master no longer contains the text it edits); the others
-are written out in full (``_full``). ``VARIANTS`` are correct solutions written
-differently from the reference: they must get full marks everywhere.
-``tests/test_assignments.py`` grades every entry with the fast path: a mutant
-must lose points in its own exercise and keep full marks everywhere else.
+Built with :class:`autograder.mutants.CatalogueBuilder` like M1's (see its docstring);
+``tests/test_assignments.py`` grades every entry.
 """
 
 from pathlib import Path
