@@ -7,7 +7,15 @@ on the cell marker line as JSON::
     #              "schema_version": 3, "solution": true, "task": false}
     # %% [markdown] nbgrader={"grade": false, "grade_id": "double__intro", ...}
 
-(one line each in the file). :func:`read_source` turns such a script into a
+(one line each in the file), or in the shorter form that the masters use,
+where the flags follow from the grade id's kind and the cell type::
+
+    # %% [markdown] value_iteration__intro
+    # %% value_iteration__solution allow=[mdp.bellman_backup, grading.random_mdp]
+    # %% value_iteration__visible points=2
+    # %% [markdown] explain_plot__written points=5
+
+(:func:`expand_marker` gives the table of kinds). :func:`read_source` turns such a script into a
 notebook that is *deterministic*: cell ids come from the ``grade_id`` (or are
 ``cell-<index>``), jupytext-only cell metadata is dropped, notebook metadata is
 fixed to the ``python3`` kernelspec, and there are no outputs. Writing the same
@@ -62,7 +70,118 @@ def source_to_notebook(text: str) -> NotebookNode:
         :data:`NOTEBOOK_METADATA`.
     """
     nb = jupytext.reads(text, fmt="py:percent")
+    for index, cell in enumerate(nb.cells):
+        try:
+            expand_marker(cell)
+        except ValueError as exc:
+            raise ValueError(f"cell {index + 1}: {exc}") from None
     return normalize(nb)
+
+
+# --------------------------------------------------------------------------- #
+# the short cell markers of master copies
+# --------------------------------------------------------------------------- #
+#: nbgrader flags of each grade-id kind (``<exercise>__<kind>``); any other kind
+#: (``intro``, ``setup``, ...) is a locked cell that is not graded.
+KIND_FLAGS = {
+    "solution": {"grade": False, "locked": False, "solution": True},
+    "answer": {"grade": False, "locked": False, "solution": True},
+    "visible": {"grade": True, "locked": True, "solution": False},
+    "hidden": {"grade": True, "locked": True, "solution": False},
+    "written": {"grade": True, "locked": False, "solution": True},
+}
+_LOCKED = {"grade": False, "locked": True, "solution": False}
+_SHORT_ID = re.compile(r"^[a-z][a-z0-9_]*__[a-z][a-z0-9_]*$")
+_OPTION = re.compile(r"\s*([a-z_]+)=(\[[^\]]*\]|\S+)")
+#: Cell metadata a short marker may sit beside (everything else on the line is an option).
+_KEPT_KEYS = JUPYTEXT_CELL_KEYS | VOLATILE_CELL_KEYS | {"tags", "title", "incorrectly_encoded_metadata"}
+#: Where the allow-list of an exercise is kept in the expanded cell metadata.
+KIT_KEY = "course_kit"
+
+
+def _parse_options(text: str) -> dict[str, str]:
+    """``points=2 allow=[a, b]`` -> ``{"points": "2", "allow": "[a, b]"}`` (exact syntax)."""
+    options, pos = {}, 0
+    text = text.strip()
+    while pos < len(text):
+        match = _OPTION.match(text, pos)
+        if not match:
+            raise ValueError(f"cannot read the cell marker options {text!r} from {text[pos:]!r} on "
+                             "(expected key=value pairs such as points=2 allow=[mdp.value_iteration])")
+        key, value = match.groups()
+        if key in options:
+            raise ValueError(f"option {key!r} given twice in {text!r}")
+        options[key] = value
+        pos = match.end()
+    return options
+
+
+def qualify(name: str) -> str:
+    """``mdp.bellman_backup`` -> ``course_lib.mdp.bellman_backup`` (already qualified: unchanged)."""
+    name = name.strip()
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*(\.\*)?", name):
+        raise ValueError(f"{name!r} in allow=[...] is not a dotted name such as mdp.bellman_backup")
+    return name if name.startswith("course_lib.") else f"course_lib.{name}"
+
+
+def expand_marker(cell: NotebookNode) -> NotebookNode:
+    """Turn a short marker (``# %% <exercise>__<kind> [points=N] [allow=[...]]``) into metadata.
+
+    jupytext leaves the grade id of a short marker in ``metadata["title"]`` and the
+    options in ``metadata`` (or, for ``allow=[...]``, in
+    ``incorrectly_encoded_metadata``). This sets nbgrader's metadata from the kind
+    (:data:`KIND_FLAGS`; ``points`` is required exactly for graded kinds) and keeps
+    the allow-list, fully qualified, in ``metadata["course_kit"]["allow"]``. Cells
+    with JSON ``nbgrader=`` metadata, and cells without a title of the form
+    ``<exercise>__<kind>`` (lecture cells), are left as they are. In place; returned.
+    """
+    meta = cell.metadata
+    title = meta.get("title")
+    if not isinstance(title, str) or not _SHORT_ID.match(title):
+        return cell
+    if "nbgrader" in meta:
+        raise ValueError(f"cell {title!r} has both a short marker and nbgrader={{...}} metadata")
+    options = _parse_options(meta.pop("incorrectly_encoded_metadata", ""))
+    for key in [k for k in meta if k not in _KEPT_KEYS]:
+        if key in options:
+            raise ValueError(f"option {key!r} given twice on the marker of {title!r}")
+        options[key] = str(meta.pop(key))
+    meta.pop("title")
+    unknown = set(options) - {"points", "allow"}
+    if unknown:
+        raise ValueError(f"cell {title!r}: unknown marker option(s) {sorted(unknown)} "
+                         "(only points= and allow= exist)")
+    kind = title.split(_SEPARATOR, 1)[1]
+    flags = dict(KIND_FLAGS.get(kind, _LOCKED))
+    if kind == "written" and cell.cell_type != "markdown":
+        raise ValueError(f"cell {title!r}: a written answer is a markdown cell ('# %% [markdown] ...')")
+    if flags["grade"]:
+        if "points" not in options:
+            raise ValueError(f"cell {title!r} is graded: give its points, e.g. '# %% {title} points=2'")
+        try:
+            points = float(options["points"])
+        except ValueError:
+            raise ValueError(f"cell {title!r}: points={options['points']!r} is not a number") from None
+        if points < 0:
+            raise ValueError(f"cell {title!r}: points must be >= 0, got {points:g}")
+        flags["points"] = int(points) if points == int(points) else points
+    elif "points" in options:
+        raise ValueError(f"cell {title!r} is not graded (kind {kind!r}): it takes no points=")
+    if "allow" in options:
+        if kind != "solution":
+            raise ValueError(f"cell {title!r}: allow=[...] belongs on the exercise's solution cell")
+        body = options["allow"].strip()
+        if not (body.startswith("[") and body.endswith("]")):
+            raise ValueError(f"cell {title!r}: write allow=[name, name, ...], got {body!r}")
+        names = [n for n in body[1:-1].split(",") if n.strip()]
+        meta[KIT_KEY] = {"allow": sorted({qualify(n) for n in names})}
+    meta["nbgrader"] = {"grade_id": title, "schema_version": 3, "task": False, **flags}
+    return cell
+
+
+def allowed(cell: NotebookNode) -> list[str]:
+    """The allow-list of a solution cell (fully qualified names; empty when none declared)."""
+    return list(cell.get("metadata", {}).get(KIT_KEY, {}).get("allow", []))
 
 
 def read_source(path: str | Path) -> NotebookNode:

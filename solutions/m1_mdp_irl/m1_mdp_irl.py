@@ -4,7 +4,7 @@
 #   jupytext: {formats: "py:percent"}
 # ---
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "assignment__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] assignment__intro
 # # Assignment M1 — MDPs, Max-Margin IRL and Maximum-Entropy IRL
 #
 # *Reward and Constraint Learning: Foundations for Human-AI Alignment*, session 1.
@@ -58,7 +58,7 @@
 # takes longer than a few seconds on these tiny problems, something loops
 # too often.
 
-# %% nbgrader={"grade": false, "grade_id": "assignment__setup", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% assignment__setup
 # Setup: libraries and the course library (run this cell first).
 import cvxpy as cp
 import gymnasium as gym
@@ -70,7 +70,7 @@ from course_lib import feature_matching, frozen_lake, grading, max_margin, maxen
 LEFT, DOWN, RIGHT, UP = 0, 1, 2, 3  # FrozenLake's action indices
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "frozen_lake_mdp__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] frozen_lake_mdp__intro
 # ## Exercise 1 — FrozenLake as arrays: `frozen_lake_mdp` ★ (about 20 min, 10 points)
 #
 # Gymnasium's `FrozenLake-v1` keeps its dynamics in a dictionary,
@@ -102,7 +102,7 @@ LEFT, DOWN, RIGHT, UP = 0, 1, 2, 3  # FrozenLake's action indices
 # with transitions **sampled from gymnasium's own `step`**.
 
 
-# %% nbgrader={"grade": false, "grade_id": "frozen_lake_mdp__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% frozen_lake_mdp__solution
 def frozen_lake_mdp(map_name="4x4", is_slippery=True):
     """Gymnasium's FrozenLake as ``(P, R, rho0)``: shapes ``(S, A, S)``, ``(S, A)``, ``(S,)``."""
     ### BEGIN SOLUTION
@@ -125,7 +125,7 @@ def frozen_lake_mdp(map_name="4x4", is_slippery=True):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "frozen_lake_mdp__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% frozen_lake_mdp__visible points=2
 # Visible tests: shapes, probability rows, a wall duplicate, the goal reward, a hole, rho0 (4x4).
 report = grading.Report(
     "frozen_lake_mdp",
@@ -173,7 +173,7 @@ with report.case("4x4 slippery: rho0"):
     report.require(grading.compare(rho0, np.eye(16)[0], "rho0", hint="episodes start in state 0"))
 report.score()
 
-# %% nbgrader={"grade": true, "grade_id": "frozen_lake_mdp__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# %% frozen_lake_mdp__hidden points=8
 # Hidden tests: 4x4/8x8, slippery or not: reference arrays, terminal rows, gymnasium's own step.
 grading.require_attempted(frozen_lake_mdp)  # fails until frozen_lake_mdp is written
 ### BEGIN HIDDEN TESTS
@@ -261,7 +261,7 @@ for seed, (map_name, slippery) in zip(grading.seeds("frozen_lake_mdp", 4), maps,
 report.score()
 ### END HIDDEN TESTS
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "value_iteration__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] value_iteration__intro
 # ## Exercise 2 — value iteration: `value_iteration` ★ (about 15 min, 10 points)
 #
 # Implement the Bellman optimality backup (1.2), `Q = R + gamma P V` and
@@ -280,7 +280,7 @@ report.score()
 # *Allowed:* numpy. *Switched off while graded:* `mdp.value_iteration`, `mdp.policy_iteration`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "value_iteration__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% value_iteration__solution
 def value_iteration(P, R, gamma, tol=1e-8):
     """Optimal values ``V`` (S,) and a greedy one-hot ``pi`` (S, A) by value iteration (1.2)."""
     ### BEGIN SOLUTION
@@ -300,7 +300,7 @@ def value_iteration(P, R, gamma, tol=1e-8):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "value_iteration__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% value_iteration__visible points=2
 # Visible tests: a one-state MDP with a known answer, and the Bellman residual on a random MDP.
 report = grading.Report(
     "value_iteration", points=2, disable=[mdp.value_iteration, mdp.policy_iteration]
@@ -321,7 +321,7 @@ with report.case(f"{M.name}, gamma = 0.9: V is a fixed point of (1.2), pi is one
     report.require(grading.distribution_message(pi, "pi"))
 report.score()
 
-# %% nbgrader={"grade": true, "grade_id": "value_iteration__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# %% value_iteration__hidden points=8
 # Hidden tests: random MDPs (gamma 0 to 0.99, with/without terminal states): V, residual, greedy pi.
 grading.require_attempted(value_iteration)  # fails until value_iteration is written
 ### BEGIN HIDDEN TESTS
@@ -355,7 +355,7 @@ with report.case(f"{M.name}: the input arrays are left unchanged"):
 report.score()
 ### END HIDDEN TESTS
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "policy_evaluation__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] policy_evaluation__intro
 # ## Exercise 3 — policy evaluation: `policy_evaluation` ★ (about 15 min, 10 points)
 #
 # Compute `V^pi` **exactly** by solving the linear system (1.3)
@@ -371,7 +371,7 @@ report.score()
 # *Allowed:* numpy. *Switched off while graded:* `mdp.policy_evaluation`, `mdp.policy_return`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "policy_evaluation__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% policy_evaluation__solution
 def policy_evaluation(P, R, gamma, pi):
     """``V^pi`` (S,) from the linear system ``(I - gamma P_pi) V = r_pi`` (1.3)."""
     ### BEGIN SOLUTION
@@ -382,7 +382,7 @@ def policy_evaluation(P, R, gamma, pi):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "policy_evaluation__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% policy_evaluation__visible points=2
 # Visible tests: a two-state chain with a known answer, and the residual of (1.3) on a random MDP.
 report = grading.Report(
     "policy_evaluation", points=2, disable=[mdp.policy_evaluation, mdp.policy_return]
@@ -399,7 +399,7 @@ with report.case(f"{M.name}, a random stochastic pi, gamma = 0.9: V satisfies (1
     report.require(grading.policy_evaluation_message(M.P, M.R, 0.9, pi, V))
 report.score()
 
-# %% nbgrader={"grade": true, "grade_id": "policy_evaluation__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# %% policy_evaluation__hidden points=8
 # Hidden tests: random MDPs and policies (gamma 0 to 0.99, with/without terminal states).
 grading.require_attempted(policy_evaluation)  # fails until policy_evaluation is written
 ### BEGIN HIDDEN TESTS
@@ -430,7 +430,7 @@ with report.case(f"{M.name}: the input arrays are left unchanged"):
 report.score()
 ### END HIDDEN TESTS
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "occupancy_measure__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] occupancy_measure__intro
 # ## Exercise 4 — discounted occupancy measure: `occupancy_measure` ★★ (about 20 min, 10 points)
 #
 # The discounted state-action occupancy of a policy is
@@ -448,7 +448,7 @@ report.score()
 # `mdp.finite_horizon_occupancy`, `maxent.state_action_visitation`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "occupancy_measure__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% occupancy_measure__solution
 def occupancy_measure(P, pi, rho0, gamma):
     """Discounted occupancy ``x`` (S, A), ``x[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)`` (1.5)."""
     ### BEGIN SOLUTION
@@ -459,7 +459,7 @@ def occupancy_measure(P, pi, rho0, gamma):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "occupancy_measure__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% occupancy_measure__visible points=2
 # Visible tests: a two-state chain with a known answer; mass, flow and linearity on a random MDP.
 report = grading.Report(
     "occupancy_measure",
@@ -485,7 +485,7 @@ with report.case(f"{M.name}, random pi, gamma = 0.9: mass 10, flow conservation,
         raise grading.GradingFailure(f"sum x * R = {(x * M.R).sum():.6g} but rho0 . V^pi = {J:.6g}")
 report.score()
 
-# %% nbgrader={"grade": true, "grade_id": "occupancy_measure__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# %% occupancy_measure__hidden points=8
 # Hidden tests: random MDPs and policies (gamma 0 to 0.99, terminal states): mass, flow, linearity.
 grading.require_attempted(occupancy_measure)  # fails until occupancy_measure is written
 ### BEGIN HIDDEN TESTS
@@ -531,7 +531,7 @@ with report.case(f"{M.name}: the input arrays are left unchanged"):
 report.score()
 ### END HIDDEN TESTS
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "feature_expectations__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] feature_expectations__intro
 # ## Exercise 5 — empirical feature expectations: `feature_expectations` ★ (about 10 min, 6 points)
 #
 # With a linear reward `R = phi @ theta`, a policy's return is `theta . mu(pi)`
@@ -549,7 +549,7 @@ report.score()
 # *Allowed:* numpy. *Switched off while graded:* `feature_matching.feature_expectations`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "feature_expectations__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% feature_expectations__solution
 def feature_expectations(states, actions, phi, gamma):
     """Empirical discounted feature expectations ``mu_E`` (K,) of ``N`` demonstrations (3.2)."""
     ### BEGIN SOLUTION
@@ -560,7 +560,7 @@ def feature_expectations(states, actions, phi, gamma):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "feature_expectations__visible", "locked": true, "points": 1, "schema_version": 3, "solution": false, "task": false}
+# %% feature_expectations__visible points=1
 # Visible test: two hand-made trajectories with one-hot state-action features.
 report = grading.Report(
     "feature_expectations", points=1, disable=[feature_matching.feature_expectations]
@@ -576,7 +576,7 @@ with report.case("N = 2 trajectories of T = 3 steps, gamma = 0.5, one-hot (s, a)
     report.require(grading.compare(mu, (first + second) / 2, "mu_E", hint=hint))
 report.score()
 
-# %% nbgrader={"grade": true, "grade_id": "feature_expectations__hidden", "locked": true, "points": 5, "schema_version": 3, "solution": false, "task": false}
+# %% feature_expectations__hidden points=5
 # Hidden tests: random demonstrations, action-dependent features, gamma 0 to 1, N != T.
 grading.require_attempted(feature_expectations)  # fails until feature_expectations is written
 ### BEGIN HIDDEN TESTS
@@ -605,7 +605,7 @@ with report.case(f"a single demonstration (N=1, T=12, seed={seed}), gamma=0.9"):
 report.score()
 ### END HIDDEN TESTS
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "max_margin_irl__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] max_margin_irl__intro
 # ## Exercise 6 — Max-Margin IRL with cutting planes: `max_margin_irl` ★★★ (about 40 min, 12 points)
 #
 # Find reward weights under which the expert beats every policy by the largest margin (3.3):
@@ -644,7 +644,7 @@ report.score()
 # *Switched off while graded:* `max_margin.max_margin_irl`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "max_margin_irl__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% max_margin_irl__solution
 def max_margin_irl(P, phi, gamma, rho0, mu_E, eps=1e-6, max_iter=50):
     """Max-Margin IRL (3.3) by cutting planes (3.4); returns ``(theta, margin)``."""
     ### BEGIN SOLUTION
@@ -673,7 +673,7 @@ def max_margin_irl(P, phi, gamma, rho0, mu_E, eps=1e-6, max_iter=50):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "max_margin_irl__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% max_margin_irl__visible points=2
 # Visible test: an expert a little better than the optimal policy of a known reward.
 report = grading.Report("max_margin_irl", points=2, disable=[max_margin.max_margin_irl])
 _stages = {  # while graded, your planner and occupancy measure are replaced by the references
@@ -699,7 +699,7 @@ with report.case("mu_E 0.5 beyond the best policy for theta_true = (0.6, -0.8, 0
     report.require(grading.compare(theta, theta_true, "theta", atol=1e-3))
 report.score()
 
-# %% nbgrader={"grade": true, "grade_id": "max_margin_irl__hidden", "locked": true, "points": 10, "schema_version": 3, "solution": false, "task": false}
+# %% max_margin_irl__hidden points=10
 # Hidden tests: known-answer, sampled and non-separable experts; separation, norm, optimal margin.
 grading.require_attempted(max_margin_irl)  # fails until max_margin_irl is written
 ### BEGIN HIDDEN TESTS
@@ -789,7 +789,7 @@ _check_max_margin(label, lake.mdp.P, phi, 0.9, lake.mdp.rho0, mu_E)
 report.score()
 ### END HIDDEN TESTS
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "soft_value_iteration__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] soft_value_iteration__intro
 # ## Exercise 7 — soft value iteration: `soft_value_iteration` ★★ (about 30 min, 12 points)
 #
 # The backward pass of MaxEnt IRL replaces the `max` of value iteration by a
@@ -817,7 +817,7 @@ report.score()
 # *Switched off while graded:* `maxent.soft_value_iteration`, `maxent.boltzmann_policy`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "soft_value_iteration__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% soft_value_iteration__solution
 def soft_value_iteration(P, R, gamma, temperature=1.0, horizon=None):
     """Soft value iteration (4.3) and the Boltzmann policy (4.4); returns ``(V, Q, pi)``."""
     ### BEGIN SOLUTION
@@ -847,7 +847,7 @@ def soft_value_iteration(P, R, gamma, temperature=1.0, horizon=None):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "soft_value_iteration__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% soft_value_iteration__visible points=2
 # Visible tests: a one-state MDP with a closed form, and finite-horizon shapes with V[T] = 0.
 report = grading.Report(
     "soft_value_iteration", points=2, disable=[maxent.soft_value_iteration, maxent.boltzmann_policy]
@@ -870,7 +870,7 @@ with report.case(f"{M.name}, horizon = 4, gamma = 1: shapes, V[4] = 0, pi rows s
     report.require(grading.distribution_message(pi, "pi[t, s, :]"))
 report.score()
 
-# %% nbgrader={"grade": true, "grade_id": "soft_value_iteration__hidden", "locked": true, "points": 10, "schema_version": 3, "solution": false, "task": false}
+# %% soft_value_iteration__hidden points=10
 # Hidden tests: soft fixed points, temperatures, the low-temperature limit, large rewards, horizons.
 grading.require_attempted(soft_value_iteration)  # fails until soft_value_iteration is written
 ### BEGIN HIDDEN TESTS
@@ -960,7 +960,7 @@ for seed, (T, gamma, tau) in zip(grading.seeds("soft_horizon", 3), finite, stric
 report.score()
 ### END HIDDEN TESTS
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "state_action_visitation__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] state_action_visitation__intro
 # ## Exercise 8 — forward pass: `state_action_visitation` ★★ (about 25 min, 12 points)
 #
 # The forward pass of MaxEnt IRL computes how often the soft-optimal policy
@@ -985,7 +985,7 @@ report.score()
 # `maxent.state_action_visitation`, `mdp.finite_horizon_occupancy`, `mdp.occupancy_measure`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "state_action_visitation__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% state_action_visitation__solution
 def state_action_visitation(P, pi, rho0, gamma=1.0, horizon=None):
     """Forward pass (4.5): ``D[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)``, shape ``(S, A)``."""
     ### BEGIN SOLUTION
@@ -1008,7 +1008,7 @@ def state_action_visitation(P, pi, rho0, gamma=1.0, horizon=None):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "state_action_visitation__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% state_action_visitation__visible points=2
 # Visible tests: a deterministic chain with a known answer; total mass, finite and infinite horizon.
 report = grading.Report(
     "state_action_visitation",
@@ -1034,7 +1034,7 @@ with report.case(f"{M.name}, random pi, horizon = None, gamma = 0.8: total mass 
         raise grading.GradingFailure(f"D sums to {D.sum():.6g}; with horizon=None it sums to 5")
 report.score()
 
-# %% nbgrader={"grade": true, "grade_id": "state_action_visitation__hidden", "locked": true, "points": 10, "schema_version": 3, "solution": false, "task": false}
+# %% state_action_visitation__hidden points=10
 # Hidden tests: finite horizons (stationary and time-varying pi) and the discounted sum.
 grading.require_attempted(state_action_visitation)  # fails until state_action_visitation is written
 ### BEGIN HIDDEN TESTS
@@ -1094,7 +1094,7 @@ for i, (seed, gamma) in enumerate(grading.cases("visitation_discounted", per_gam
 report.score()
 ### END HIDDEN TESTS
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "maxent_irl__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] maxent_irl__intro
 # ## Exercise 9 — Maximum-Entropy IRL: `maxent_irl` ★★★ (about 35 min, 14 points)
 #
 # MaxEnt IRL fits `theta` of a linear reward `R = phi @ theta` by maximising the
@@ -1129,7 +1129,7 @@ report.score()
 # *Switched off while graded:* `maxent.maxent_irl`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "maxent_irl__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% maxent_irl__solution
 def maxent_irl(P, phi, rho0, mu_E, gamma=1.0, horizon=None, lr=0.1, n_iter=200):
     """MaxEnt IRL (4.2): ``n_iter`` steps ``theta += lr * (mu_E - mu(pi_theta))``; returns theta."""
     ### BEGIN SOLUTION
@@ -1144,7 +1144,7 @@ def maxent_irl(P, phi, rho0, mu_E, gamma=1.0, horizon=None, lr=0.1, n_iter=200):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "maxent_irl__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% maxent_irl__visible points=2
 # Visible tests: a small random MDP, horizon 5: one step from theta = 0, and the gap shrinks.
 report = grading.Report("maxent_irl", points=2, disable=[maxent.maxent_irl])
 _stages = {  # while graded, your stages are replaced by these reference versions
@@ -1206,7 +1206,7 @@ with report.case(f"{M.name}, horizon=5, gamma=1, lr=0.05, n_iter=100: the gap sh
         )
 report.score()
 
-# %% nbgrader={"grade": true, "grade_id": "maxent_irl__hidden", "locked": true, "points": 12, "schema_version": 3, "solution": false, "task": false}
+# %% maxent_irl__hidden points=12
 # Hidden tests: FrozenLake, sampled soft-optimal demonstrations: EVD, gap, iterates; stage blame.
 grading.require_attempted(maxent_irl)  # fails until maxent_irl is written
 ### BEGIN HIDDEN TESTS
@@ -1322,7 +1322,7 @@ with report.case("the same inputs give the same theta (deterministic)"):
 report.score()
 ### END HIDDEN TESTS
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "q_shaping__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] q_shaping__intro
 # ## Question 1 — potential-based shaping ★ (about 5 min, 2 points)
 #
 # Take an MDP with reward `R(s, a, s')` and any function `Phi` of the state, and define the
@@ -1338,13 +1338,13 @@ report.score()
 #
 # Set `answer_shaping` to the letter of your choice, e.g. `answer_shaping = "a"`.
 
-# %% nbgrader={"grade": false, "grade_id": "q_shaping__answer", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% q_shaping__answer
 # Replace the next line by answer_shaping = "<letter>", one of "a", "b", "c", "d".
 ### BEGIN SOLUTION
 answer_shaping = "b"
 ### END SOLUTION
 
-# %% nbgrader={"grade": true, "grade_id": "q_shaping__hidden", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% q_shaping__hidden points=2
 # Hidden test: the answer to question 1; every wrong option explains why it is wrong.
 grading.require_attempted(answer_shaping)  # fails until answer_shaping is written
 ### BEGIN HIDDEN TESTS
@@ -1372,7 +1372,7 @@ with report.case("your answer"):
 report.score()
 ### END HIDDEN TESTS
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "q_occupancy__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] q_occupancy__intro
 # ## Question 2 — occupancy measures ★ (about 5 min, 2 points)
 #
 # For every policy `pi` of a discounted MDP, the occupancy measure of exercise 4 satisfies
@@ -1390,13 +1390,13 @@ report.score()
 #
 # Set `answer_occupancy` to the letter of your choice.
 
-# %% nbgrader={"grade": false, "grade_id": "q_occupancy__answer", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% q_occupancy__answer
 # Replace the next line by answer_occupancy = "<letter>", one of "a", "b", "c", "d".
 ### BEGIN SOLUTION
 answer_occupancy = "c"
 ### END SOLUTION
 
-# %% nbgrader={"grade": true, "grade_id": "q_occupancy__hidden", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% q_occupancy__hidden points=2
 # Hidden test: the answer to question 2; every wrong option explains why it is wrong.
 grading.require_attempted(answer_occupancy)  # fails until answer_occupancy is written
 ### BEGIN HIDDEN TESTS

@@ -4,7 +4,7 @@
 #   jupytext: {formats: "py:percent"}
 # ---
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "assignment__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] assignment__intro
 # # Assignment M2 — preference models, reward learning from preferences, Deep MaxEnt IRL and GAIL
 #
 # *Reward and Constraint Learning: Foundations for Human-AI Alignment*, session 2.
@@ -64,7 +64,7 @@
 # takes longer than a few seconds on these small problems, something loops
 # too often.
 
-# %% nbgrader={"grade": false, "grade_id": "assignment__setup", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% assignment__setup
 # Setup: libraries and the course library (run this cell first).
 import itertools
 import time
@@ -90,7 +90,7 @@ from course_lib import (
 torch.set_num_threads(1)  # the models here are tiny: one thread is much faster than two
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "bt_probability__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] bt_probability__intro
 # ## Exercise 1 — Bradley-Terry preference probability: `bt_probability` ★ (about 10 min, 6 points)
 #
 # An annotator compares two trajectory segments with (true or predicted) returns
@@ -111,7 +111,7 @@ torch.set_num_threads(1)  # the models here are tiny: one thread is much faster 
 # invariance to adding a constant to both returns, differences of `±1e3`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "bt_probability__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% bt_probability__solution
 def bt_probability(returns_1, returns_2, beta=1.0):
     """Bradley-Terry ``P(first preferred) = sigmoid(beta (R1 - R2))`` (3.1), shape ``(n,)``."""
     ### BEGIN SOLUTION
@@ -120,7 +120,7 @@ def bt_probability(returns_1, returns_2, beta=1.0):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "bt_probability__visible", "locked": true, "points": 1, "schema_version": 3, "solution": false, "task": false}
+# %% bt_probability__visible points=1
 # Visible tests: shape, equal returns give 1/2, one value, symmetry.
 report = grading.Report("bt_probability", points=1,
                         disable=[preferences.bt_probability, preferences.bt_log_probability])
@@ -136,7 +136,7 @@ with report.case("symmetry: P(1 > 2) + P(2 > 1) = 1"):
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "bt_probability__hidden", "locked": true, "points": 5, "schema_version": 3, "solution": false, "task": false}
+# %% bt_probability__hidden points=5
 # Hidden tests: reference values for several beta, shift invariance, symmetry, differences of 1e3.
 grading.require_attempted(bt_probability)  # fails until bt_probability is written
 ### BEGIN HIDDEN TESTS
@@ -174,7 +174,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "bt_nll__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] bt_nll__intro
 # ## Exercise 2 — the preference loss: `bt_nll` ★ (about 15 min, 7 points)
 #
 # Given labels `y[n]` (1: the first segment was preferred, 0: the second, 0.5: a tie,
@@ -194,7 +194,7 @@ report.score()
 # differences of 1e3, and that it is a *mean* (not a sum) over the pairs.
 
 
-# %% nbgrader={"grade": false, "grade_id": "bt_nll__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% bt_nll__solution
 def bt_nll(returns_1, returns_2, y, beta=1.0):
     """Mean Bradley-Terry negative log-likelihood of the labels ``y`` (3.2), a float."""
     ### BEGIN SOLUTION
@@ -205,7 +205,7 @@ def bt_nll(returns_1, returns_2, y, beta=1.0):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "bt_nll__visible", "locked": true, "points": 1, "schema_version": 3, "solution": false, "task": false}
+# %% bt_nll__visible points=1
 # Visible tests: a float, log 2 for equal returns, one hand-computed value.
 report = grading.Report("bt_nll", points=1, disable=[
     preferences.bt_log_probability, preferences.bt_log_likelihood,
@@ -223,7 +223,7 @@ with report.case("returns [2, 0] vs [0, 1], labels [1, 0]"):
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "bt_nll__hidden", "locked": true, "points": 6, "schema_version": 3, "solution": false, "task": false}
+# %% bt_nll__hidden points=6
 # Hidden tests: reference values with ties and several beta; a mean, not a sum; 1e3 differences.
 grading.require_attempted(bt_nll)  # fails until bt_nll is written
 ### BEGIN HIDDEN TESTS
@@ -264,7 +264,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "davidson_probabilities__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] davidson_probabilities__intro
 # ## Exercise 3 — ties: `davidson_probabilities` ★★ (about 20 min, 8 points)
 #
 # Davidson's model (3.3) adds a third answer, "about the same", with a tie parameter
@@ -287,7 +287,7 @@ report.score()
 # `nu = 0` properties, shift invariance, differences of `1e3`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "davidson_probabilities__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% davidson_probabilities__solution
 def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
     """Davidson (3.3): columns (first preferred, tie, second preferred), shape ``(n, 3)``."""
     ### BEGIN SOLUTION
@@ -300,7 +300,7 @@ def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "davidson_probabilities__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% davidson_probabilities__visible points=2
 # Visible tests: shape, equal returns, rows sum to one, nu = 0 is Bradley-Terry.
 report = grading.Report("davidson_probabilities", points=2, disable=[
     preferences.davidson_probabilities, preferences.davidson_log_probabilities])
@@ -318,7 +318,7 @@ with report.case("nu = 0 is Bradley-Terry, rows sum to one"):
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "davidson_probabilities__hidden", "locked": true, "points": 6, "schema_version": 3, "solution": false, "task": false}
+# %% davidson_probabilities__hidden points=6
 # Hidden tests: reference values for several nu and beta, sum to one, nu = 0, shift, 1e3 differences.
 grading.require_attempted(davidson_probabilities)  # fails until davidson_probabilities is written
 ### BEGIN HIDDEN TESTS
@@ -357,7 +357,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "plackett_luce_log_likelihood__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] plackett_luce_log_likelihood__intro
 # ## Exercise 4 — rankings: `plackett_luce_log_likelihood` ★★ (about 20 min, 9 points)
 #
 # An annotator ranks `K` segments at once. Plackett-Luce (3.4) builds the ranking
@@ -378,7 +378,7 @@ report.score()
 # that the probabilities of all `K!` rankings sum to one, log-scores of 1e3.
 
 
-# %% nbgrader={"grade": false, "grade_id": "plackett_luce_log_likelihood__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% plackett_luce_log_likelihood__solution
 def plackett_luce_log_likelihood(log_scores, rankings):
     """Plackett-Luce log-likelihood (3.4) of each ranking (rows best first), shape ``(n,)``."""
     ### BEGIN SOLUTION
@@ -389,7 +389,7 @@ def plackett_luce_log_likelihood(log_scores, rankings):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "plackett_luce_log_likelihood__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% plackett_luce_log_likelihood__visible points=2
 # Visible tests: shape, a 3-item ranking by hand, K = 2 is Bradley-Terry.
 report = grading.Report("plackett_luce_log_likelihood", points=2,
                         disable=[preferences.plackett_luce_log_likelihood])
@@ -406,7 +406,7 @@ with report.case("K = 2 is Bradley-Terry"):
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "plackett_luce_log_likelihood__hidden", "locked": true, "points": 7, "schema_version": 3, "solution": false, "task": false}
+# %% plackett_luce_log_likelihood__hidden points=7
 # Hidden tests: reference values for K = 2..5, K = 2 is BT, shift invariance, sum over K!, 1e3.
 grading.require_attempted(plackett_luce_log_likelihood)  # fails until it is written
 ### BEGIN HIDDEN TESTS
@@ -448,7 +448,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "thurstone_probability__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] thurstone_probability__intro
 # ## Exercise 5 — Thurstone case V: `thurstone_probability` ★ (about 10 min, 5 points)
 #
 # Thurstone's annotator perceives each segment's utility with independent Gaussian
@@ -465,7 +465,7 @@ report.score()
 # *Graded on:* random returns and `sigma`, monotonicity in `R1 - R2`, symmetry, `1e3`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "thurstone_probability__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% thurstone_probability__solution
 def thurstone_probability(returns_1, returns_2, sigma=1.0):
     """Thurstone case V ``Phi((R1 - R2) / (sqrt(2) sigma))`` (3.6), shape ``(n,)``."""
     ### BEGIN SOLUTION
@@ -474,7 +474,7 @@ def thurstone_probability(returns_1, returns_2, sigma=1.0):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "thurstone_probability__visible", "locked": true, "points": 1, "schema_version": 3, "solution": false, "task": false}
+# %% thurstone_probability__visible points=1
 # Visible tests: shape, equal returns give 1/2, one value.
 report = grading.Report("thurstone_probability", points=1, disable=[
     preferences.thurstone_probability, preferences.thurstone_log_probability])
@@ -486,7 +486,7 @@ with report.case("returns [0, sqrt(2)] vs [0, 0], sigma = 1"):
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "thurstone_probability__hidden", "locked": true, "points": 4, "schema_version": 3, "solution": false, "task": false}
+# %% thurstone_probability__hidden points=4
 # Hidden tests: reference values for several sigma, monotone in R1 - R2, symmetry, 1e3.
 grading.require_attempted(thurstone_probability)  # fails until thurstone_probability is written
 ### BEGIN HIDDEN TESTS
@@ -520,7 +520,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "fit_reward_from_preferences__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] fit_reward_from_preferences__intro
 # ## Exercise 6 — learning a reward from segment preferences: `fit_reward_from_preferences` ★★★ (about 35 min, 13 points)
 #
 # The reward model is linear, `r_theta(s, a) = theta . phi[s, a]` (4.1). A segment's
@@ -551,7 +551,7 @@ report.score()
 # takes less than 3 s.
 
 
-# %% nbgrader={"grade": false, "grade_id": "fit_reward_from_preferences__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% fit_reward_from_preferences__solution
 def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
     """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (4.4) + ridge."""
     ### BEGIN SOLUTION
@@ -574,7 +574,7 @@ def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "fit_reward_from_preferences__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% fit_reward_from_preferences__visible points=2
 # Visible tests: shape and the direction of the true reward on a small oracle-labelled set.
 report = grading.Report("fit_reward_from_preferences", points=2, call_timeout=20, disable=[
     reward_learning.fit_reward_from_preferences, reward_learning.fit_reward,
@@ -594,7 +594,7 @@ with report.case("150 oracle-labelled pairs, L = 4, K = 3: shape and cosine > 0.
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "fit_reward_from_preferences__hidden", "locked": true, "points": 11, "schema_version": 3, "solution": false, "task": false}
+# %% fit_reward_from_preferences__hidden points=11
 # Hidden tests: seeded oracle data, L = 3 and 6: the minimiser, cosine > 0.9, determinism, time.
 grading.require_attempted(fit_reward_from_preferences)  # fails until it is written
 ### BEGIN HIDDEN TESTS
@@ -657,7 +657,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "select_queries_by_disagreement__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] select_queries_by_disagreement__intro
 # ## Exercise 7 — active queries: `select_queries_by_disagreement` ★★ (about 20 min, 10 points)
 #
 # Christiano et al. (2017) train a bootstrapped ensemble of `M` reward models and ask
@@ -685,7 +685,7 @@ report.score()
 # close), `k` from 1 to 10, compared with the reference.
 
 
-# %% nbgrader={"grade": false, "grade_id": "select_queries_by_disagreement__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% select_queries_by_disagreement__solution
 def select_queries_by_disagreement(thetas, features_1, features_2, k, beta=1.0):
     """Indices ``(k,)`` of the candidates with the largest variance over members of (4.3)."""
     ### BEGIN SOLUTION
@@ -697,7 +697,7 @@ def select_queries_by_disagreement(thetas, features_1, features_2, k, beta=1.0):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "select_queries_by_disagreement__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% select_queries_by_disagreement__visible points=2
 # Visible tests: three candidates, two members: the disputed pair comes first.
 report = grading.Report("select_queries_by_disagreement", points=2, disable=[
     reward_learning.select_queries_by_disagreement, reward_learning.select_queries,
@@ -713,7 +713,7 @@ with report.case("pair 1 splits the members, pair 0 does not"):
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "select_queries_by_disagreement__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# %% select_queries_by_disagreement__hidden points=8
 # Hidden tests: random ensembles and candidate pools, k from 1 to 10, against the reference.
 grading.require_attempted(select_queries_by_disagreement)  # fails until it is written
 ### BEGIN HIDDEN TESTS
@@ -757,7 +757,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "q_iia__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] q_iia__intro
 # ## Question 1 — which model when? ★ (about 5 min, 2 points)
 #
 # Plackett-Luce (3.4) satisfies Luce's choice axiom: the odds of choosing item `i` over
@@ -778,14 +778,14 @@ report.score()
 # Set `answer_iia` to the letter of your choice, e.g. `answer_iia = "a"`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "q_iia__answer", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% q_iia__answer
 # Replace the next line by answer_iia = "<letter>", one of "a", "b", "c", "d".
 ### BEGIN SOLUTION
 answer_iia = "b"
 ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "q_iia__hidden", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% q_iia__hidden points=2
 # Hidden test: the answer to question 1; every wrong option explains why it is wrong.
 grading.require_attempted(answer_iia)  # fails until answer_iia is written
 ### BEGIN HIDDEN TESTS
@@ -815,7 +815,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "deep_maxent_irl_step__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] deep_maxent_irl_step__intro
 # ## Exercise 8 — one step of Deep MaxEnt IRL: `deep_maxent_irl_step` ★★★ (about 30 min, 16 points)
 #
 # Deep MaxEnt IRL (Wulfmeier et al. 2015) keeps the MaxEnt model of M1 but computes the
@@ -855,7 +855,7 @@ report.score()
 # `theta` are compared with the reference.
 
 
-# %% nbgrader={"grade": false, "grade_id": "deep_maxent_irl_step__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% deep_maxent_irl_step__solution
 def deep_maxent_irl_step(net, optimizer, features, P, rho0, mu_E, gamma, horizon=None):
     """One Deep MaxEnt IRL update (1.4)-(1.5); returns ``(grad_r, theta)`` as numpy arrays."""
     ### BEGIN SOLUTION
@@ -872,7 +872,7 @@ def deep_maxent_irl_step(net, optimizer, features, P, rho0, mu_E, gamma, horizon
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "deep_maxent_irl_step__visible", "locked": true, "points": 3, "schema_version": 3, "solution": false, "task": false}
+# %% deep_maxent_irl_step__visible points=3
 # Visible tests: a 4x4 ObjectWorld, horizon 6: shapes, grad_r = mu_E - D, one SGD step of the network.
 report = grading.Report("deep_maxent_irl_step", points=3,
                         disable=[deep_maxent.deep_maxent_step, deep_maxent.deep_maxent_irl])
@@ -907,7 +907,7 @@ with report.case("4x4 ObjectWorld, horizon 6, gamma 1, SGD(lr=0.1): grad_r and t
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "deep_maxent_irl_step__hidden", "locked": true, "points": 13, "schema_version": 3, "solution": false, "task": false}
+# %% deep_maxent_irl_step__hidden points=13
 # Hidden tests: ObjectWorlds, discounted/finite horizon, dense/sparse, SGD/Adam, a warm Adam state.
 grading.require_attempted(deep_maxent_irl_step)  # fails until deep_maxent_irl_step is written
 ### BEGIN HIDDEN TESTS
@@ -1000,7 +1000,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "gail_discriminator_step__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] gail_discriminator_step__intro
 # ## Exercise 9 — the GAIL discriminator: `gail_discriminator_step` ★★ (about 20 min, 12 points)
 #
 # GAIL's discriminator `D(s, a) = sigmoid(w[s, a])` is the probability that the pair `(s, a)`
@@ -1027,7 +1027,7 @@ report.score()
 # occupancy must be close to the expert's.
 
 
-# %% nbgrader={"grade": false, "grade_id": "gail_discriminator_step__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% gail_discriminator_step__solution
 def gail_discriminator_step(logits, x_E, x_pi, lr):
     """One logistic-regression step (2.2)-(2.3) on the discriminator's logits ``(S, A)``."""
     ### BEGIN SOLUTION
@@ -1039,7 +1039,7 @@ def gail_discriminator_step(logits, x_E, x_pi, lr):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "gail_discriminator_step__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% gail_discriminator_step__visible points=2
 # Visible tests: a 2x2 example by hand, and the direction of the step (D grows where the expert is).
 report = grading.Report("gail_discriminator_step", points=2,
                         disable=[gail.discriminator_step, gail.fit_discriminator])
@@ -1063,7 +1063,7 @@ with report.case("random 4x2 occupancies: D moves towards p_E / (p_E + p_pi)"):
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "gail_discriminator_step__hidden", "locked": true, "points": 10, "schema_version": 3, "solution": false, "task": false}
+# %% gail_discriminator_step__hidden points=10
 # Hidden tests: random occupancies vs the reference, large logits, convergence to D*, a short GAIL run.
 grading.require_attempted(gail_discriminator_step)  # fails until gail_discriminator_step is written
 ### BEGIN HIDDEN TESTS
@@ -1147,7 +1147,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "gail_reward__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] gail_reward__intro
 # ## Exercise 10 — the GAIL reward: `gail_reward` ★ (about 10 min, 10 points)
 #
 # The policy is trained on the reward proxy (2.5)
@@ -1168,7 +1168,7 @@ report.score()
 # (no points lost here for the other exercise).
 
 
-# %% nbgrader={"grade": false, "grade_id": "gail_reward__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% gail_reward__solution
 def gail_reward(logits):
     """GAIL's reward proxy ``-log(1 - sigmoid(w))`` (2.5), stable, shape ``(S, A)``."""
     ### BEGIN SOLUTION
@@ -1176,7 +1176,7 @@ def gail_reward(logits):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "gail_reward__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% gail_reward__visible points=2
 # Visible tests: r(0) = log 2, moderate logits against the formula, and w = 50 (finite).
 report = grading.Report("gail_reward", points=2, disable=[gail.gail_reward])
 with report.case("logits in [-5, 5]"):
@@ -1193,7 +1193,7 @@ with report.case("w = 0 and w = 50"):
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "gail_reward__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# %% gail_reward__hidden points=8
 # Hidden tests: random and extreme logits, a GAIL run with your reward; stage-wise blame (free).
 grading.require_attempted(gail_reward)  # fails until gail_reward is written
 ### BEGIN HIDDEN TESTS
@@ -1285,7 +1285,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "q_gail__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] q_gail__intro
 # ## Question 2 — GAIL as occupancy matching ★ (about 5 min, 2 points)
 #
 # Let `D(s, a)` be the probability that `(s, a)` is the expert's, trained to optimality for a
@@ -1306,14 +1306,14 @@ report.score()
 # Set `answer_gail` to the letter of your choice, e.g. `answer_gail = "a"`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "q_gail__answer", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% q_gail__answer
 # Replace the next line by answer_gail = "<letter>", one of "a", "b", "c", "d".
 ### BEGIN SOLUTION
 answer_gail = "a"
 ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "q_gail__hidden", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% q_gail__hidden points=2
 # Hidden test: the answer to question 2; every wrong option explains why it is wrong.
 grading.require_attempted(answer_gail)  # fails until answer_gail is written
 ### BEGIN HIDDEN TESTS

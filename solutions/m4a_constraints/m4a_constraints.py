@@ -4,7 +4,7 @@
 #   jupytext: {formats: "py:percent"}
 # ---
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "assignment__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] assignment__intro
 # # Assignment M4a — constrained MDPs, Lagrangian methods, CoCoRL and safety filters
 #
 # *Reward and Constraint Learning: Foundations for Human-AI Alignment*, session 4 (constraints).
@@ -59,7 +59,7 @@
 # takes longer than a few seconds on these small problems, something loops
 # too often.
 
-# %% nbgrader={"grade": false, "grade_id": "assignment__setup", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% assignment__setup
 # Setup: libraries and the course library (run this cell first).
 import cvxpy as cp
 import numpy as np
@@ -68,7 +68,7 @@ from scipy.optimize import linprog
 
 from course_lib import cbf, cmdp, cocorl, feature_matching, grading, lagrangian, mdp
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "solve_cmdp_lp__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] solve_cmdp_lp__intro
 # ## Exercise 1 — a CMDP as a linear program: `solve_cmdp_lp` ★★ (about 30 min, 24 points)
 #
 # A CMDP adds `m` cost functions `C[i, s, a]` (shape `(m, S, A)`) and budgets `d[i]`
@@ -108,7 +108,7 @@ from course_lib import cbf, cmdp, cocorl, feature_matching, grading, lagrangian,
 # well-defined rows in unvisited states.
 
 
-# %% nbgrader={"grade": false, "grade_id": "solve_cmdp_lp__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% solve_cmdp_lp__solution
 def solve_cmdp_lp(P, R, C, d, rho0, gamma):
     """The CMDP LP (1.3) over occupancies; returns ``(x, pi, lam)`` of shapes (S, A), (S, A), (m,)."""
     ### BEGIN SOLUTION
@@ -129,7 +129,7 @@ def solve_cmdp_lp(P, R, C, d, rho0, gamma):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "solve_cmdp_lp__visible", "locked": true, "points": 4, "schema_version": 3, "solution": false, "task": false}
+# %% solve_cmdp_lp__visible points=4
 # Visible tests: the one-state "work or rest" CMDP (randomised optimum) and a small random CMDP.
 _disable_lp = [cmdp.solve_cmdp, cmdp.solve_cmdp_linprog, cmdp.flow_matrix, cmdp.extract_policy]
 report = grading.Report("solve_cmdp_lp", points=4, disable=_disable_lp)
@@ -185,7 +185,7 @@ with report.case(f"{M.name}, gamma=0.9, one binding budget: flow conservation an
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "solve_cmdp_lp__hidden", "locked": true, "points": 20, "schema_version": 3, "solution": false, "task": false}
+# %% solve_cmdp_lp__hidden points=20
 # Hidden tests: random CMDPs (1-3 costs, gamma 0.5-0.95), slack budget, unreachable state.
 grading.require_attempted(solve_cmdp_lp)  # fails until solve_cmdp_lp is written
 ### BEGIN HIDDEN TESTS
@@ -258,7 +258,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "lagrangian_dual_ascent__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] lagrangian_dual_ascent__intro
 # ## Exercise 2 — Lagrangian primal-dual learning: `lagrangian_dual_ascent` ★★ (about 25 min, 22 points)
 #
 # Instead of solving the LP, learn the multiplier. For `k = 0, 1, ..., n_iter - 1`,
@@ -292,7 +292,7 @@ report.score()
 # the LP value, the overshoot, slack and infeasible budgets.
 
 
-# %% nbgrader={"grade": false, "grade_id": "lagrangian_dual_ascent__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% lagrangian_dual_ascent__solution
 def lagrangian_dual_ascent(P, R, C, d, rho0, gamma, lr_lambda, n_iter):
     """Primal-dual iteration (2.2)-(2.3); returns ``(returns, costs, lams)``: (K,), (K, m), (K+1, m)."""
     ### BEGIN SOLUTION
@@ -312,7 +312,7 @@ def lagrangian_dual_ascent(P, R, C, d, rho0, gamma, lr_lambda, n_iter):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "lagrangian_dual_ascent__visible", "locked": true, "points": 4, "schema_version": 3, "solution": false, "task": false}
+# %% lagrangian_dual_ascent__visible points=4
 # Visible tests: shapes, lambda_0 = 0 and the projected dual step on "work or rest"; a random CMDP.
 _disable_pd = [lagrangian.lagrangian_primal_dual, lagrangian.best_response,
                lagrangian.dual_function, cmdp.solve_cmdp, cmdp.solve_cmdp_linprog]
@@ -363,7 +363,7 @@ with report.case(f"{M.name}, gamma=0.9, lr_lambda=0.5, 30 iterations: the dual s
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "lagrangian_dual_ascent__hidden", "locked": true, "points": 18, "schema_version": 3, "solution": false, "task": false}
+# %% lagrangian_dual_ascent__hidden points=18
 # Hidden tests: best responses, the averaged return vs the LP value, overshoot, slack/infeasible budgets.
 grading.require_attempted(lagrangian_dual_ascent)  # fails until lagrangian_dual_ascent is written
 ### BEGIN HIDDEN TESTS
@@ -426,7 +426,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "q_cmdp__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] q_cmdp__intro
 # ## Question 1 — multipliers and randomised policies ★ (about 5 min, 2 points)
 #
 # Take a CMDP with one cost, a budget that binds, the optimal LP solution `x*` and its
@@ -445,14 +445,14 @@ report.score()
 # Set `answer_cmdp` to the letter of your choice, e.g. `answer_cmdp = "a"`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "q_cmdp__answer", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% q_cmdp__answer
 # Replace the next line by answer_cmdp = "<letter>", one of "a", "b", "c", "d".
 ### BEGIN SOLUTION
 answer_cmdp = "b"
 ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "q_cmdp__hidden", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% q_cmdp__hidden points=2
 # Hidden test: the answer to question 1; every wrong option explains why it is wrong.
 grading.require_attempted(answer_cmdp)  # fails until answer_cmdp is written
 ### BEGIN HIDDEN TESTS
@@ -484,7 +484,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "cocorl_safe_set__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] cocorl_safe_set__intro
 # ## Exercise 3 — the CoCoRL safe set from demonstrations: `cocorl_safe_set` ★ (about 10 min, 8 points)
 #
 # CoCoRL (lecture section 3) watches `k` demonstrators. Each optimises its own, unknown
@@ -509,7 +509,7 @@ report.score()
 # a single demonstrator and a single trajectory.
 
 
-# %% nbgrader={"grade": false, "grade_id": "cocorl_safe_set__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% cocorl_safe_set__solution
 def cocorl_safe_set(states, actions, phi, gamma):
     """Feature expectations ``points`` (k, K) of the ``k`` demonstrators (3.2), spanning (3.3)."""
     ### BEGIN SOLUTION
@@ -521,7 +521,7 @@ def cocorl_safe_set(states, actions, phi, gamma):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "cocorl_safe_set__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% cocorl_safe_set__visible points=2
 # Visible test: two demonstrators with hand-made trajectories and one-hot (s, a) features.
 _disable_safe_set = [cocorl.cocorl_safe_set, cocorl.occupancy_points,
                      feature_matching.feature_expectations]
@@ -539,7 +539,7 @@ with report.case("k = 2 demonstrators, N = 2, T = 3, gamma = 0.5, one-hot (s, a)
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "cocorl_safe_set__hidden", "locked": true, "points": 6, "schema_version": 3, "solution": false, "task": false}
+# %% cocorl_safe_set__hidden points=6
 # Hidden tests: random demonstrations (k, N, T vary), action-dependent features, gamma 0 to 1.
 grading.require_attempted(cocorl_safe_set)  # fails until cocorl_safe_set is written
 ### BEGIN HIDDEN TESTS
@@ -569,7 +569,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "in_safe_set__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] in_safe_set__intro
 # ## Exercise 4 — membership in the convex hull: `in_safe_set` ★★ (about 20 min, 12 points)
 #
 # A point `mu` (shape `(K,)`) lies in the safe set `conv{points[0], ..., points[k-1]}`
@@ -594,7 +594,7 @@ report.score()
 # and points of the scale `1 / (1 - gamma)` of feature expectations.
 
 
-# %% nbgrader={"grade": false, "grade_id": "in_safe_set__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% in_safe_set__solution
 def in_safe_set(points, mu):
     """Is ``mu`` (K,) in the convex hull of ``points`` (k, K)? Feasibility of the LP (3.4)."""
     ### BEGIN SOLUTION
@@ -607,7 +607,7 @@ def in_safe_set(points, mu):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "in_safe_set__visible", "locked": true, "points": 3, "schema_version": 3, "solution": false, "task": false}
+# %% in_safe_set__visible points=3
 # Visible tests: a triangle (inside, a vertex, outside in its bounding box) and a single point.
 report = grading.Report("in_safe_set", points=3, disable=[cocorl.in_safe_set, cocorl.hull_distance])
 
@@ -635,7 +635,7 @@ with report.case("a single point: itself, and a point next to it"):
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "in_safe_set__hidden", "locked": true, "points": 9, "schema_version": 3, "solution": false, "task": false}
+# %% in_safe_set__hidden points=9
 # Hidden tests: random hulls (inside / boundary / box / cone / affine hull), degenerate sets, scale.
 grading.require_attempted(in_safe_set)  # fails until in_safe_set is written
 ### BEGIN HIDDEN TESTS
@@ -688,7 +688,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "cocorl_policy__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] cocorl_policy__intro
 # ## Exercise 5 — safe policy synthesis: `cocorl_policy` ★★★ (about 35 min, 16 points)
 #
 # Given a new reward `R` `(S, A)`, CoCoRL returns the best policy whose feature
@@ -724,7 +724,7 @@ report.score()
 # the true cost must stay within its budget.
 
 
-# %% nbgrader={"grade": false, "grade_id": "cocorl_policy__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% cocorl_policy__solution
 def cocorl_policy(P, R, rho0, gamma, phi, points):
     """The CoCoRL policy (3.5): ``(x, J)``, occupancy (S, A) in the safe set and ``sum x R``."""
     ### BEGIN SOLUTION
@@ -743,7 +743,7 @@ def cocorl_policy(P, R, rho0, gamma, phi, points):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "cocorl_policy__visible", "locked": true, "points": 3, "schema_version": 3, "solution": false, "task": false}
+# %% cocorl_policy__visible points=3
 # Visible tests: a single point pins mu(x); on a random MDP: flow, mu(x) in the hull, the value.
 _disable_policy = [cocorl.cocorl_policy, cocorl.constrained_optimal_occupancy, cocorl.flow_matrix]
 _substitute = {"in_safe_set": cocorl.in_safe_set, "cocorl_safe_set": cocorl.cocorl_safe_set}
@@ -803,7 +803,7 @@ with report.case(f"{_M3.name}, three points, gamma = 0.9"):
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "cocorl_policy__hidden", "locked": true, "points": 13, "schema_version": 3, "solution": false, "task": false}
+# %% cocorl_policy__hidden points=13
 # Hidden tests: random MDPs/features/points (gamma 0.5-0.95) and the hazard gridworld's budget.
 grading.require_attempted(cocorl_policy)  # fails until cocorl_policy is written
 ### BEGIN HIDDEN TESTS
@@ -839,7 +839,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "cbf_filter__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] cbf_filter__intro
 # ## Exercise 6 — a control-barrier-function safety filter: `cbf_filter` ★★ (about 25 min, 14 points)
 #
 # A point robot with single-integrator dynamics `x_dot = u` must stay in the safe set
@@ -866,7 +866,7 @@ report.score()
 # obstacles that must keep `h >= 0`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "cbf_filter__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% cbf_filter__solution
 def cbf_filter(u_ref, h, grad_h, alpha):
     """The CBF safety filter (4.3) for ``x_dot = u``: the input ``(n,)`` closest to ``u_ref``."""
     ### BEGIN SOLUTION
@@ -880,7 +880,7 @@ def cbf_filter(u_ref, h, grad_h, alpha):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "cbf_filter__visible", "locked": true, "points": 3, "schema_version": 3, "solution": false, "task": false}
+# %% cbf_filter__visible points=3
 # Visible tests: heading into one obstacle (closed form), a safe input, two walls at a corner.
 report = grading.Report("cbf_filter", points=3,
                         disable=[cbf.cbf_filter, cbf.project_halfspace, cbf.cbf_constraints])
@@ -919,7 +919,7 @@ with report.case("two walls meeting in a corner, pushed into both"):
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "cbf_filter__hidden", "locked": true, "points": 11, "schema_version": 3, "solution": false, "task": false}
+# %% cbf_filter__hidden points=11
 # Hidden tests: random 1-3 barrier instances (safe/unsafe u_ref, h near 0) and a filtered rollout.
 grading.require_attempted(cbf_filter)  # fails until cbf_filter is written
 ### BEGIN HIDDEN TESTS
@@ -961,7 +961,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "q_cocorl__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] q_cocorl__intro
 # ## Question 2 — why the CoCoRL safe set is safe ★ (about 5 min, 2 points)
 #
 # `k` demonstrators, each optimal for its own unknown reward, all satisfy the unknown
@@ -982,14 +982,14 @@ report.score()
 # Set `answer_cocorl` to the letter of your choice, e.g. `answer_cocorl = "a"`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "q_cocorl__answer", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% q_cocorl__answer
 # Replace the next line by answer_cocorl = "<letter>", one of "a", "b", "c", "d".
 ### BEGIN SOLUTION
 answer_cocorl = "b"
 ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "q_cocorl__hidden", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% q_cocorl__hidden points=2
 # Hidden test: the answer to question 2; every wrong option explains why it is wrong.
 grading.require_attempted(answer_cocorl)  # fails until answer_cocorl is written
 ### BEGIN HIDDEN TESTS

@@ -4,7 +4,7 @@
 #   jupytext: {formats: "py:percent"}
 # ---
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "assignment__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] assignment__intro
 # # Assignment M4b — cooperative IRL, scalable oversight and evaluation
 #
 # *Reward and Constraint Learning: Foundations for Human-AI Alignment*, session 4 (alignment).
@@ -62,7 +62,7 @@
 # takes longer than a few seconds on these small problems, something loops
 # too often.
 
-# %% nbgrader={"grade": false, "grade_id": "assignment__setup", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% assignment__setup
 # Setup: libraries and the course library (run this cell first).
 import numpy as np
 from scipy import stats
@@ -70,7 +70,7 @@ from scipy.special import logsumexp
 
 from course_lib import calibration, cirl, grading, oversight
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "cirl_belief_update__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] cirl_belief_update__intro
 # ## Exercise 1 — the robot's belief in CIRL: `cirl_belief_update` ★★ (about 20 min, 20 points)
 #
 # In the learning phase of a CIRL game the robot does not know the reward parameter
@@ -101,7 +101,7 @@ from course_lib import calibration, cirl, grading, oversight
 # `beta * Q` of order 10^4.
 
 
-# %% nbgrader={"grade": false, "grade_id": "cirl_belief_update__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% cirl_belief_update__solution
 def cirl_belief_update(prior, Q, beta, states, actions):
     """Posterior ``(M,)`` over the candidates after the observed actions (1.2)-(1.4)."""
     ### BEGIN SOLUTION
@@ -114,7 +114,7 @@ def cirl_belief_update(prior, Q, beta, states, actions):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "cirl_belief_update__visible", "locked": true, "points": 4, "schema_version": 3, "solution": false, "task": false}
+# %% cirl_belief_update__visible points=4
 # Visible tests: a two-candidate closed form, a posterior that sums to one, an uninformative action.
 _disable_belief = [cirl.belief_update, cirl.belief_trajectory, cirl.log_posteriors,
                    cirl.human_log_policy]
@@ -145,7 +145,7 @@ with report.case("every candidate has the same Q: the posterior equals the prior
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "cirl_belief_update__hidden", "locked": true, "points": 16, "schema_version": 3, "solution": false, "task": false}
+# %% cirl_belief_update__hidden points=16
 # Hidden tests: reference posteriors, sequential = batch, beta = 0, zero prior mass, large beta * Q.
 grading.require_attempted(cirl_belief_update)  # fails until cirl_belief_update is written
 ### BEGIN HIDDEN TESTS
@@ -216,7 +216,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "pedagogic_demonstration__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] pedagogic_demonstration__intro
 # ## Exercise 2 — teaching by demonstration: `pedagogic_demonstration` ★★ (about 15 min, 18 points)
 #
 # An *expert* demonstrates as if the robot were not there: it acts optimally for the true
@@ -241,7 +241,7 @@ report.score()
 # exercise is graded, your `cirl_belief_update` is replaced by the reference.
 
 
-# %% nbgrader={"grade": false, "grade_id": "pedagogic_demonstration__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% pedagogic_demonstration__solution
 def pedagogic_demonstration(prior, Q, beta, cand_states, cand_actions, true_index):
     """Index of the candidate demonstration with the highest posterior on ``theta*`` (1.6)."""
     ### BEGIN SOLUTION
@@ -253,7 +253,7 @@ def pedagogic_demonstration(prior, Q, beta, cand_states, cand_actions, true_inde
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "pedagogic_demonstration__visible", "locked": true, "points": 3, "schema_version": 3, "solution": false, "task": false}
+# %% pedagogic_demonstration__visible points=3
 # Visible tests: one state, three one-step candidates; the most likely action is not the best teacher.
 _disable_pedagogic = [cirl.pedagogic_demonstration, cirl.log_posteriors]
 report = grading.Report("pedagogic_demonstration", points=3, disable=_disable_pedagogic)
@@ -272,7 +272,7 @@ with report.case("theta_0 is true; action 0 is its favourite, but theta_1 likes 
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "pedagogic_demonstration__hidden", "locked": true, "points": 15, "schema_version": 3, "solution": false, "task": false}
+# %% pedagogic_demonstration__hidden points=15
 # Hidden tests: best posterior on theta* over random candidates and navigation games; beats the expert.
 grading.require_attempted(pedagogic_demonstration)  # fails until pedagogic_demonstration is written
 ### BEGIN HIDDEN TESTS
@@ -322,7 +322,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "q_cirl__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] q_cirl__intro
 # ## Question 1 — why instructive demonstrations teach more ★ (about 5 min, 2 points)
 #
 # In the lecture's navigation game the expert demonstration walks straight to the
@@ -344,14 +344,14 @@ report.score()
 # Set `answer_cirl` to the letter of your choice, e.g. `answer_cirl = "a"`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "q_cirl__answer", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% q_cirl__answer
 # Replace the next line by answer_cirl = "<letter>", one of "a", "b", "c", "d".
 ### BEGIN SOLUTION
 answer_cirl = "b"
 ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "q_cirl__hidden", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% q_cirl__hidden points=2
 # Hidden test: the answer to question 1; every wrong option explains why it is wrong.
 grading.require_attempted(answer_cirl)  # fails until answer_cirl is written
 ### BEGIN HIDDEN TESTS
@@ -381,7 +381,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "debate_error_rate__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] debate_error_rate__intro
 # ## Exercise 3 — debate with a noisy judge: `debate_error_rate` ★★ (about 20 min, 10 points)
 #
 # In the debate model of the lecture (section 3, (3.5)) the honest debater's
@@ -411,7 +411,7 @@ report.score()
 # reproducibility from the generator.
 
 
-# %% nbgrader={"grade": false, "grade_id": "debate_error_rate__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% debate_error_rate__solution
 def debate_error_rate(T_values, q, n_trials, rng):
     """Monte-Carlo judge error rate (3.5) for each number of checked claims; shape ``(L,)``."""
     ### BEGIN SOLUTION
@@ -424,7 +424,7 @@ def debate_error_rate(T_values, q, n_trials, rng):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "debate_error_rate__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% debate_error_rate__visible points=2
 # Visible tests: shape, one claim (error = q), odd and even T against the exact tail, reproducibility.
 report = grading.Report(
     "debate_error_rate",
@@ -468,7 +468,7 @@ with report.case("the same generator seed gives the same rates"):
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "debate_error_rate__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# %% debate_error_rate__hidden points=8
 # Hidden tests: T = 1..25 for q in {0.1, 0.3, 0.45}: exact tail within Monte-Carlo error, bound, seeding.
 grading.require_attempted(debate_error_rate)  # fails until debate_error_rate is written
 ### BEGIN HIDDEN TESTS
@@ -525,7 +525,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "ida_iterate__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] ida_iterate__intro
 # ## Exercise 4 — iterated distillation and amplification: `ida_iterate` ★★ (about 20 min, 10 points)
 #
 # In the IDA model of the lecture the overseer is a vector `x` of shape `(n,)`.
@@ -551,7 +551,7 @@ report.score()
 # error-free limit `eps = 0`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "ida_iterate__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% ida_iterate__solution
 def ida_iterate(r, M, c, x0, n_iter, eps, rng):
     """IDA iterates ``x_{k+1} = D(A(x_k))`` (3.3), ``x_0`` included; shape ``(n_iter + 1, n)``."""
     ### BEGIN SOLUTION
@@ -565,7 +565,7 @@ def ida_iterate(r, M, c, x0, n_iter, eps, rng):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "ida_iterate__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% ida_iterate__visible points=2
 # Visible tests: shape, x_0 in the first row, convergence to x* without distillation error, the bound.
 report = grading.Report(
     "ida_iterate",
@@ -600,7 +600,7 @@ with report.case("n = 5, c = 0.5, eps = 0.1: the fixed-point error stays under t
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "ida_iterate__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# %% ida_iterate__hidden points=8
 # Hidden tests: random contractions: iterates vs the reference (same seed), bound (3.4), eps = 0, seeding.
 grading.require_attempted(ida_iterate)  # fails until ida_iterate is written
 ### BEGIN HIDDEN TESTS
@@ -656,7 +656,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "brier_score__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] brier_score__intro
 # ## Exercise 5 — the Brier score: `brier_score` ★ (about 5 min, 6 points)
 #
 # A preference model predicts, for each held-out pair, the probability `p_i`
@@ -673,7 +673,7 @@ report.score()
 # *Graded on:* closed forms (constant forecasts), random forecasts, boolean labels.
 
 
-# %% nbgrader={"grade": false, "grade_id": "brier_score__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% brier_score__solution
 def brier_score(probs, labels):
     """Brier score (4.1): the mean of ``(p_i - y_i)^2`` over the ``n`` forecasts; a float."""
     ### BEGIN SOLUTION
@@ -683,7 +683,7 @@ def brier_score(probs, labels):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "brier_score__visible", "locked": true, "points": 1, "schema_version": 3, "solution": false, "task": false}
+# %% brier_score__visible points=1
 # Visible tests: two small cases with known Brier scores.
 report = grading.Report("brier_score", points=1,
                         disable=[calibration.brier_score, calibration.preference_metrics])
@@ -713,7 +713,7 @@ with report.case("forecasts (0.9, 0.2), labels (1, 0): Brier = (0.1^2 + 0.2^2) /
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "brier_score__hidden", "locked": true, "points": 5, "schema_version": 3, "solution": false, "task": false}
+# %% brier_score__hidden points=5
 # Hidden tests: constant forecasts (p - f)^2 + f (1 - f), random forecasts, bool labels, inputs kept.
 grading.require_attempted(brier_score)  # fails until brier_score is written
 ### BEGIN HIDDEN TESTS
@@ -751,7 +751,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "expected_calibration_error__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] expected_calibration_error__intro
 # ## Exercise 6 — expected calibration error: `expected_calibration_error` ★★ (about 25 min, 12 points)
 #
 # Implement the ECE (4.2) with **this** binning (the lecture's):
@@ -774,7 +774,7 @@ report.score()
 # {1, 4, 10, 15}, forecasts exactly on bin edges (0, 1/8, ..., 1), empty bins.
 
 
-# %% nbgrader={"grade": false, "grade_id": "expected_calibration_error__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% expected_calibration_error__solution
 def expected_calibration_error(probs, labels, n_bins=10):
     """ECE (4.2) with ``n_bins`` equal-width right-closed bins, weights ``n_b / n``; a float."""
     ### BEGIN SOLUTION
@@ -791,7 +791,7 @@ def expected_calibration_error(probs, labels, n_bins=10):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "expected_calibration_error__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% expected_calibration_error__visible points=2
 # Visible tests: ECE = 0 on perfectly calibrated data; one hand-computed case with an empty bin.
 report = grading.Report(
     "expected_calibration_error",
@@ -815,7 +815,7 @@ with report.case("4 bins, forecasts (0.1, 0.2, 0.9, 1.0) with labels (0, 1, 1, 1
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "expected_calibration_error__hidden", "locked": true, "points": 10, "schema_version": 3, "solution": false, "task": false}
+# %% expected_calibration_error__hidden points=10
 # Hidden tests: random forecasts and bin counts, forecasts on bin edges, empty bins, weighting by counts.
 grading.require_attempted(expected_calibration_error)  # fails until it is written
 ### BEGIN HIDDEN TESTS
@@ -870,7 +870,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "reliability_curve__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] reliability_curve__intro
 # ## Exercise 7 — the reliability curve: `reliability_curve` ★★ (about 20 min, 10 points)
 #
 # A reliability diagram (4.3) plots, per bin, the empirical frequency of `y = 1`
@@ -892,7 +892,7 @@ report.score()
 # empty bins, and the property `sum_b counts[b] |confidence[b] - frequency[b]| / n = ECE`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "reliability_curve__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% reliability_curve__solution
 def reliability_curve(probs, labels, n_bins=10):
     """Per-bin mean confidence, frequency of ``y = 1`` and count (4.3); three ``(n_bins,)`` arrays."""
     ### BEGIN SOLUTION
@@ -910,7 +910,7 @@ def reliability_curve(probs, labels, n_bins=10):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "reliability_curve__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% reliability_curve__visible points=2
 # Visible tests: a small hand-computed case with empty bins and p = 1.0.
 report = grading.Report(
     "reliability_curve",
@@ -967,7 +967,7 @@ with report.case("4 bins, forecasts (0.1, 0.2, 0.9, 1.0, 0.95), labels (0, 1, 1,
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "reliability_curve__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# %% reliability_curve__hidden points=8
 # Hidden tests: random forecasts, bin edges, empty bins, and consistency with the ECE of exercise 6.
 grading.require_attempted(reliability_curve)  # fails until reliability_curve is written
 ### BEGIN HIDDEN TESTS
@@ -1013,7 +1013,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "preference_auc__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] preference_auc__intro
 # ## Exercise 8 — AUC on held-out preference pairs: `preference_auc` ★★ (about 20 min, 10 points)
 #
 # Score held-out preference pairs with a reward model: `scores[i]` is the model's
@@ -1036,7 +1036,7 @@ report.score()
 # invariance under increasing transformations, up to 4,000 pairs.
 
 
-# %% nbgrader={"grade": false, "grade_id": "preference_auc__solution", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% preference_auc__solution
 def preference_auc(scores, labels):
     """AUC (4.4): ``P(score of a positive > score of a negative)``, ties 1/2; a float."""
     ### BEGIN SOLUTION
@@ -1049,7 +1049,7 @@ def preference_auc(scores, labels):
     ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "preference_auc__visible", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% preference_auc__visible points=2
 # Visible tests: a perfect ranking (AUC = 1), a small case with a tie, all scores equal (AUC = 1/2).
 report = grading.Report("preference_auc", points=2,
                         disable=[calibration.preference_auc, calibration.preference_metrics])
@@ -1067,7 +1067,7 @@ with report.case("all scores equal: AUC = 1/2"):
 report.score()
 
 
-# %% nbgrader={"grade": true, "grade_id": "preference_auc__hidden", "locked": true, "points": 8, "schema_version": 3, "solution": false, "task": false}
+# %% preference_auc__hidden points=8
 # Hidden tests: random scores with/without ties vs a pairwise count and Mann-Whitney U, limits, invariance.
 grading.require_attempted(preference_auc)  # fails until preference_auc is written
 ### BEGIN HIDDEN TESTS
@@ -1112,7 +1112,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] nbgrader={"grade": false, "grade_id": "q_calibration__intro", "locked": true, "schema_version": 3, "solution": false, "task": false}
+# %% [markdown] q_calibration__intro
 # ## Question 2 — calibration vs ranking ★ (about 5 min, 2 points)
 #
 # A Bradley-Terry reward model predicts `p_i = sigmoid(z_i)` with logits
@@ -1129,14 +1129,14 @@ report.score()
 # Set `answer_calibration` to the letter of your choice, e.g. `answer_calibration = "a"`.
 
 
-# %% nbgrader={"grade": false, "grade_id": "q_calibration__answer", "locked": false, "schema_version": 3, "solution": true, "task": false}
+# %% q_calibration__answer
 # Replace the next line by answer_calibration = "<letter>", one of "a", "b", "c", "d".
 ### BEGIN SOLUTION
 answer_calibration = "b"
 ### END SOLUTION
 
 
-# %% nbgrader={"grade": true, "grade_id": "q_calibration__hidden", "locked": true, "points": 2, "schema_version": 3, "solution": false, "task": false}
+# %% q_calibration__hidden points=2
 # Hidden test: the answer to question 2; every wrong option explains why it is wrong.
 grading.require_attempted(answer_calibration)  # fails until answer_calibration is written
 ### BEGIN HIDDEN TESTS
