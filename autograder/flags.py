@@ -15,7 +15,7 @@ import ast
 _GUARDED = {
     "np": "numpy", "numpy": "numpy", "grading": "course_lib.grading", "course_lib": "course_lib",
     "mdp": "course_lib.mdp", "maxent": "course_lib.maxent", "max_margin": "course_lib.max_margin",
-    "feature_matching": "course_lib.feature_matching", "frozen_lake": "course_lib.frozen_lake",
+    "feature_matching": "course_lib.feature_matching", "frozen_lake": "course_lib.envs.frozen_lake",
     "builtins": "builtins", "sys": "sys", "os": "os", "math": "math", "scipy": "scipy",
     "IPython": "IPython", "nbgrader": "nbgrader", "torch": "torch", "cp": "cvxpy",
     "cvxpy": "cvxpy", "gym": "gymnasium", "gymnasium": "gymnasium", "random": "random",

@@ -34,7 +34,8 @@ import time
 import numpy as np
 import scipy
 
-from course_lib import cmdp, gridworld, mdp
+from course_lib import cmdp, mdp
+from course_lib.envs import gridworld
 
 
 def machine_info() -> list[str]:

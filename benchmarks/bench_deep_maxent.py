@@ -33,7 +33,8 @@ import time
 import numpy as np
 import torch
 
-from course_lib import deep_maxent, mdp, objectworld
+from course_lib import deep_maxent, mdp
+from course_lib.envs import objectworld
 
 
 def median_time(fn, repeat: int) -> tuple[float, float]:

@@ -39,7 +39,8 @@ import numpy as np
 import scipy
 from scipy.special import logsumexp
 
-from course_lib import feature_matching, frozen_lake, gridworld, maxent, mdp
+from course_lib import feature_matching, maxent, mdp
+from course_lib.envs import frozen_lake, gridworld
 
 
 # --------------------------------------------------------------------------- #

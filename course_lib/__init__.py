@@ -7,7 +7,7 @@ Import modules by name and call them module-qualified, e.g.::
 
 Array shapes and names are fixed once in :mod:`course_lib.arrays`.
 Importing ``course_lib`` has no side effects (no plotting backend, no
-environment registration: see :mod:`course_lib.gym_envs` for that).
+environment registration: see :mod:`course_lib.envs.gym_envs` for that).
 """
 
 __version__ = "0.1.0"

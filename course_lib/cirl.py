@@ -61,7 +61,7 @@ import numpy as np
 from scipy.special import logsumexp
 
 from course_lib import arrays, mdp
-from course_lib.gridworld import GridWorld, make_gridworld
+from course_lib.envs.gridworld import GridWorld, make_gridworld
 
 __all__ = [
     "BeliefEvaluation",

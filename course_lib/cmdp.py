@@ -444,16 +444,16 @@ def hazard_gridworld(height: int = 5, width: int = 7, *, hazards=None, goal=None
         hazards: ``(r, c)`` cells with cost 1 (default: columns ``1..W-2`` of the bottom
             two rows).
         goal, start: cells (defaults bottom-right and bottom-left).
-        slip, gamma: as in :func:`course_lib.gridworld.make_gridworld`.
+        slip, gamma: as in :func:`course_lib.envs.gridworld.make_gridworld`.
         budget: the budget ``d`` (a scalar: one constraint).
         step_cost: reward ``-step_cost`` on every non-terminal cell.
         sparse: build ``P`` as a CSR matrix (for large grids).
 
     Returns:
-        ``(world, cmdp)``: the :class:`course_lib.gridworld.GridWorld` (its one feature
+        ``(world, cmdp)``: the :class:`course_lib.envs.gridworld.GridWorld` (its one feature
         ``phi[..., 0]`` is the hazard indicator) and the :class:`CMDP`.
     """
-    from course_lib import gridworld
+    from course_lib.envs import gridworld
 
     H, W = int(height), int(width)
     goal = (H - 1, W - 1) if goal is None else tuple(goal)

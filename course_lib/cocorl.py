@@ -54,7 +54,7 @@ import scipy.sparse as sp
 from scipy.optimize import linprog
 
 from course_lib import arrays, feature_matching, mdp
-from course_lib.gridworld import GridWorld, make_gridworld
+from course_lib.envs.gridworld import GridWorld, make_gridworld
 
 __all__ = [
     "CoCoRLTask",
@@ -418,7 +418,7 @@ class CoCoRLTask:
     """A gridworld CMDP whose cost is linear in the colour features.
 
     Attributes:
-        world: the :class:`~course_lib.gridworld.GridWorld` (``world.phi`` are the features).
+        world: the :class:`~course_lib.envs.gridworld.GridWorld` (``world.phi`` are the features).
         w: true cost weights ``(m, K)``; cost ``C_j = phi @ w[j]``.
         thresholds: budgets ``(m,)`` for the discounted costs.
     """
@@ -450,7 +450,7 @@ def random_task(rng: np.random.Generator, height: int = 6, width: int = 6, n_col
         rng: a ``numpy.random.Generator``.
         height, width: grid size; start is uniform over all cells.
         n_colours: ``K``.
-        gamma, slip: as in :func:`course_lib.gridworld.make_gridworld`.
+        gamma, slip: as in :func:`course_lib.envs.gridworld.make_gridworld`.
         budget: in ``[0, 1]``.
 
     Returns:

@@ -4,7 +4,7 @@ Every helper takes ``ax=None`` (a new figure is made if ``None``) and returns th
 ``Axes`` it drew on; none of them calls ``show``, ``savefig`` or ``matplotlib.use``.
 Grids are drawn like the maps are printed: row 0 at the top, state
 ``s = r * W + c`` (row-major), actions ``LEFT, DOWN, RIGHT, UP`` (gymnasium's
-FrozenLake order, also :mod:`course_lib.gridworld`'s).
+FrozenLake order, also :mod:`course_lib.envs.gridworld`'s).
 """
 
 from __future__ import annotations

@@ -51,7 +51,7 @@ import numpy as np
 
 from course_lib import arrays, cmdp, mdp
 from course_lib import feature_matching as fm
-from course_lib.gridworld import GridWorld, random_feature_gridworld
+from course_lib.envs.gridworld import GridWorld, random_feature_gridworld
 
 __all__ = [
     "LearnerResult",
@@ -287,7 +287,7 @@ def make_teaching_problem(seed: int, *, height: int = 6, width: int = 6, n_colou
                           ) -> TeachingProblem:
     """A random colour gridworld whose learner cannot stand the best colour.
 
-    The world is :func:`course_lib.gridworld.random_feature_gridworld` (one-hot
+    The world is :func:`course_lib.envs.gridworld.random_feature_gridworld` (one-hot
     colour features, ``w* ~ U(-1, 1)^K``). The learner's one constraint
     feature is the indicator of the colour ``c = argmax w*``; its budget is the
     smallest achievable discounted count of that colour

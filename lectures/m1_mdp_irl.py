@@ -75,8 +75,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib import patheffects
 
-import course_lib.gym_envs  # noqa: F401  (registers "course_lib/GridWorld-v0")
-from course_lib import feature_matching, frozen_lake, gridworld, max_margin, maxent, mdp, plotting
+import course_lib.envs.gym_envs  # noqa: F401  (registers "course_lib/GridWorld-v0")
+from course_lib import feature_matching, max_margin, maxent, mdp, plotting
+from course_lib.envs import frozen_lake, gridworld
 
 np.set_printoptions(precision=3, suppress=True)
 plt.rcParams.update({"figure.dpi": 90, "axes.titlesize": 10})
@@ -289,7 +290,7 @@ ax.grid(alpha=0.3)
 # of $\gamma P_\pi$ is $\gamma$), so one call to a linear solver gives the exact
 # values. We check the solution in two independent ways: it is a fixed point of the
 # expected backup, and it agrees with Monte-Carlo returns of episodes simulated
-# through the **gymnasium** interface (`course_lib.gym_envs` registers our
+# through the **gymnasium** interface (`course_lib.envs.gym_envs` registers our
 # gridworld as `"course_lib/GridWorld-v0"`).
 
 # %%
@@ -381,7 +382,7 @@ print(f"max |V_PI - V_VI| = {np.abs(V_pi_lib - V_star).max():.1e}")
 #
 # Gymnasium's `FrozenLake-v1` stores its dynamics as a Python dictionary,
 # `env.unwrapped.P[s][a] = [(prob, next_state, reward, terminated), ...]`.
-# `course_lib.frozen_lake` converts this table into our arrays. One detail matters:
+# `course_lib.envs.frozen_lake` converts this table into our arrays. One detail matters:
 # near the border the same next state is listed more than once (two different slips
 # both bump into the wall), so the probabilities must be *added up*, not assigned.
 # On the slippery lake the agent moves in the intended direction with probability
@@ -1137,7 +1138,8 @@ free_cells = [
 ]
 
 
-def soft_policy_panel(ax_v, ax_d, goal=(0, 5), temperature=0.1, step_cost=0.02):
+def soft_policy_panel(ax_v, ax_d, goal=(0, 5), temperature=0.1, step_cost=0.02,
+                      walls=tuple(widget_walls)):
     """Soft values + Boltzmann policy (4.3)-(4.4), and where the soft agent spends time."""
     rewards = np.full((6, 6), -step_cost)
     rewards[goal] = 1.0
@@ -1145,7 +1147,7 @@ def soft_policy_panel(ax_v, ax_d, goal=(0, 5), temperature=0.1, step_cost=0.02):
         6,
         6,
         rewards=rewards,
-        walls=widget_walls,
+        walls=list(walls),
         terminal=[goal],
         slip=0.1,
         start=(5, 0),
@@ -1183,13 +1185,19 @@ for ax, tau in zip(axes, (0.02, 0.1, 0.5), strict=True):
 
 
 # %%
-def widget_plot(goal=(0, 5), temperature=0.05, step_cost=0.02):
-    fig, (ax_v, ax_d) = plt.subplots(1, 2, figsize=(10, 4), layout="constrained")
-    soft_policy_panel(ax_v, ax_d, goal=goal, temperature=temperature, step_cost=step_cost)
+def make_widget_plot(panel=soft_policy_panel):
+    """The widget's callback, bound to the panel function of this cell (no globals read later)."""
+
+    def widget_plot(goal=(0, 5), temperature=0.05, step_cost=0.02):
+        fig, (ax_v, ax_d) = plt.subplots(1, 2, figsize=(10, 4), layout="constrained")
+        panel(ax_v, ax_d, goal=goal, temperature=temperature, step_cost=step_cost)
+        plt.show()  # ipywidgets 8 redraws only what is shown
+
+    return widget_plot
 
 
 soft_policy_widget = widgets.interactive(
-    widget_plot,
+    make_widget_plot(),
     goal=widgets.Dropdown(
         options=[(f"row {r}, col {c}", (r, c)) for r, c in free_cells],
         value=(0, 5),

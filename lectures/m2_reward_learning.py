@@ -89,7 +89,8 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from course_lib import deep_maxent, maxent, mdp, objectworld, plotting
+from course_lib import deep_maxent, maxent, mdp, plotting
+from course_lib.envs import objectworld
 
 torch.set_num_threads(1)  # tiny networks: one thread is fastest, and the demos stay reproducible
 GAMMA, T = 0.9, 20  # discount and demonstration length used throughout this section
@@ -346,7 +347,8 @@ import numpy as np
 from scipy.special import xlogy
 from tqdm.auto import tqdm
 
-from course_lib import gail, gridworld, mdp, plotting
+from course_lib import gail, mdp, plotting
+from course_lib.envs import gridworld
 
 rewards = np.zeros((6, 6))
 rewards[5, 5], rewards[2, 3], rewards[3, 1] = 1.0, -1.0, -1.0  # goal and two pits
@@ -869,7 +871,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from tqdm.auto import tqdm
 
-from course_lib import gridworld, mdp, plotting, preferences, reward_learning
+from course_lib import mdp, plotting, preferences, reward_learning
+from course_lib.envs import gridworld
 
 np.set_printoptions(precision=3, suppress=True)
 plt.rcParams.update({"figure.dpi": 90, "axes.titlesize": 10})

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from course_lib import cirl, grading, gridworld, mdp
+from course_lib import cirl, grading, mdp
+from course_lib.envs import gridworld
 
 
 def random_Q(rng, M=4, S=5, A=3, scale=2.0):

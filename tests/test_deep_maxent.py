@@ -7,7 +7,7 @@ import torch
 
 from course_lib import deep_maxent as dm
 from course_lib import feature_matching, maxent, mdp
-from course_lib import objectworld as ow
+from course_lib.envs import objectworld as ow
 
 
 @pytest.fixture(scope="module")

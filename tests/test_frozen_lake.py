@@ -1,4 +1,4 @@
-"""Tests of course_lib.frozen_lake: the conversion of gymnasium's FrozenLake table."""
+"""Tests of course_lib.envs.frozen_lake: the conversion of gymnasium's FrozenLake table."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import gymnasium
 import numpy as np
 import pytest
 
-from course_lib import frozen_lake
-from course_lib.frozen_lake import DOWN, LEFT, RIGHT, UP
+from course_lib.envs import frozen_lake
+from course_lib.envs.frozen_lake import DOWN, LEFT, RIGHT, UP
 
 CASES = [("4x4", True), ("4x4", False), ("8x8", True), ("8x8", False)]
 IDS = [f"{m}-{'slippery' if s else 'det'}" for m, s in CASES]

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from scipy.spatial.distance import jensenshannon
 
-from course_lib import gail, gridworld, maxent, mdp
+from course_lib import gail, maxent, mdp
+from course_lib.envs import gridworld
 
 
 @pytest.fixture(scope="module")

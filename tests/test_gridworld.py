@@ -1,4 +1,4 @@
-"""Tests of course_lib.gridworld: dynamics, rewards, features, sparse build, input checks."""
+"""Tests of course_lib.envs.gridworld: dynamics, rewards, features, sparse build, input checks."""
 
 from __future__ import annotations
 
@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from course_lib import gridworld, mdp
-from course_lib.gridworld import DOWN, LEFT, RIGHT, UP
+from course_lib import mdp
+from course_lib.envs import gridworld
+from course_lib.envs.gridworld import DOWN, LEFT, RIGHT, UP
 
 MAZE = dict(walls=[(1, 1), (1, 2), (3, 2)], terminal=[(3, 3), (0, 3)])
 

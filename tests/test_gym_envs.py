@@ -1,4 +1,4 @@
-"""Tests of course_lib.gym_envs: the gymnasium API, seeding, sampling, registration."""
+"""Tests of course_lib.envs.gym_envs: the gymnasium API, seeding, sampling, registration."""
 
 from __future__ import annotations
 
@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from course_lib import frozen_lake, gridworld, gym_envs, mdp
-from course_lib.gridworld import RIGHT
+from course_lib import mdp
+from course_lib.envs import frozen_lake, gridworld, gym_envs
+from course_lib.envs.gridworld import RIGHT
 
 
 def _rollout(env, actions, seed):
@@ -118,10 +119,10 @@ def test_gym_make_with_module_prefix_registers_lazily():
 import importlib, warnings
 import gymnasium, course_lib
 assert {gym_envs.ENV_ID!r} not in gymnasium.registry, "import course_lib must not register"
-env = gymnasium.make("course_lib.gym_envs:{gym_envs.ENV_ID}", height=3, width=2)
+env = gymnasium.make("course_lib.envs.gym_envs:{gym_envs.ENV_ID}", height=3, width=2)
 assert env.unwrapped.world.shape == (3, 2) and env.spec.max_episode_steps == 100
 assert gymnasium.make({gym_envs.ENV_ID!r}).unwrapped.world.shape == (5, 5)
-import course_lib.gym_envs as g
+import course_lib.envs.gym_envs as g
 with warnings.catch_warnings():
     warnings.simplefilter("error")
     importlib.reload(g)

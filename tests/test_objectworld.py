@@ -1,10 +1,10 @@
-"""course_lib.objectworld: dynamics, features and the non-linear reward against brute force."""
+"""course_lib.envs.objectworld: dynamics, features and the non-linear reward against brute force."""
 
 import gymnasium
 import numpy as np
 import pytest
 
-from course_lib import objectworld as ow
+from course_lib.envs import objectworld as ow
 
 
 def world(seed=0, size=8, n_objects=6, n_colours=3, **kwargs):

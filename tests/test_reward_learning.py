@@ -5,7 +5,8 @@ import pytest
 import scipy.optimize
 import torch
 
-from course_lib import gridworld, mdp
+from course_lib import mdp
+from course_lib.envs import gridworld
 from course_lib import reward_learning as rl
 
 

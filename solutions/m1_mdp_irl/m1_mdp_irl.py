@@ -65,7 +65,8 @@ import gymnasium as gym
 import numpy as np
 from scipy.special import logsumexp
 
-from course_lib import feature_matching, frozen_lake, grading, max_margin, maxent, mdp
+from course_lib import feature_matching, grading, max_margin, maxent, mdp
+from course_lib.envs import frozen_lake
 
 LEFT, DOWN, RIGHT, UP = 0, 1, 2, 3  # FrozenLake's action indices
 
@@ -83,21 +84,24 @@ LEFT, DOWN, RIGHT, UP = 0, 1, 2, 3  # FrozenLake's action indices
 #   on the move *into* the goal, so `R` lives on the state you move from);
 # * `rho0` of shape `(S,)`, gymnasium's `env.unwrapped.initial_state_distrib`.
 #
-# Two things to watch out for:
+# **Watch out** (the mistakes the visible tests name):
 #
-# 1. On a slippery lake each action lists three moves (intended direction and the
-#    two perpendicular ones). A move into the border keeps you where you are,
-#    so **the same next state can be listed two or three times**: add the
-#    probabilities up, don't overwrite them.
-# 2. Holes `H` and the goal `G` end an episode. In the kit, terminal states are
-#    **absorbing with zero reward** (`P[s, a, s] = 1`, `R[s, a] = 0` for every `a`),
-#    whatever the table says; `env.unwrapped.desc` holds the map (bytes such as `b"H"`).
+# * `[wall-duplicates]` On a slippery lake each action lists three moves (intended
+#   direction and the two perpendicular ones). A move into the border keeps you where
+#   you are, so **the same next state can be listed two or three times**: add the
+#   probabilities up, don't overwrite them.
+# * `[terminal-absorbing]` Holes `H` and the goal `G` end an episode. In the kit, terminal
+#   states are **absorbing with zero reward** (`P[s, a, s] = 1`, `R[s, a] = 0` for every
+#   `a`), whatever the table says (an episode does not restart); `env.unwrapped.desc`
+#   holds the map (bytes such as `b"H"`).
+# * `[reward-from-state]` The reward belongs to the state you move *from*: `R[s, a]`,
+#   not `R[s_next, a]`.
 #
 # States are numbered row by row, `s = row * ncol + col`; actions are
 # `LEFT = 0, DOWN = 1, RIGHT = 2, UP = 3`. Create the environment with
 # `gym.make("FrozenLake-v1", map_name=map_name, is_slippery=is_slippery)`.
 #
-# *Allowed:* numpy, gymnasium. *Switched off while graded:* `course_lib.frozen_lake`.
+# *Allowed:* numpy, gymnasium. *Switched off while graded:* `course_lib.envs.frozen_lake`.
 # *Graded on:* the 4x4 and 8x8 maps, slippery or not, including a comparison
 # with transitions **sampled from gymnasium's own `step`**.
 
@@ -147,21 +151,21 @@ def _lake_4x4():
 with report.case("4x4 slippery: shapes and probability rows"):
     P, R, rho0 = _lake_4x4()
     report.require(grading.distribution_message(P, "P[s, a, :]"))
-with report.case("4x4 slippery: LEFT from the start corner"):
+with report.case("[wall-duplicates] 4x4 slippery: LEFT from the start corner"):
     P, R, rho0 = _lake_4x4()
     if abs(P[0, LEFT, 0] - 2 / 3) > 1e-9:
         raise grading.GradingFailure(
             f"P[0, LEFT, 0] = {P[0, LEFT, 0]:.4g}; expected 2/3: gymnasium lists 'stay in 0' "
             "twice (slipping left and slipping up both hit the wall), add them up"
         )
-with report.case("4x4 slippery: reward for RIGHT next to the goal"):
+with report.case("[reward-from-state] 4x4 slippery: reward for RIGHT next to the goal"):
     P, R, rho0 = _lake_4x4()
     if abs(R[14, RIGHT] - 1 / 3) > 1e-9:
         raise grading.GradingFailure(
             f"R[14, RIGHT] = {R[14, RIGHT]:.4g}; expected 1/3 (the move into the goal happens "
             "with probability 1/3 and pays 1)"
         )
-with report.case("4x4 slippery: the hole at state 5 is absorbing with zero reward"):
+with report.case("[terminal-absorbing] 4x4 slippery: the hole at state 5 is absorbing with zero reward"):
     P, R, rho0 = _lake_4x4()
     if not (np.allclose(P[5, :, 5], 1) and np.allclose(R[5], 0)):
         raise grading.GradingFailure(
@@ -277,6 +281,13 @@ report.score()
 #
 # `gamma` lies in `[0, 1)`. Don't change the arrays you are given.
 #
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[stop-rule]` Iterate until the stopping rule holds, not a fixed number of sweeps:
+#   at `gamma = 0.9` fifty sweeps leave an error of about `0.9^50` of the values.
+# * `[one-hot-pi]` `pi` is an `(S, A)` array of zeros with one 1 per row, not the
+#   `(S,)` array of greedy action indices.
+#
 # *Allowed:* numpy. *Switched off while graded:* `mdp.value_iteration`, `mdp.policy_iteration`.
 
 
@@ -312,10 +323,18 @@ with report.case("one state, rewards (1, 2), gamma = 0.5: V = 2 / (1 - 0.5) = 4,
     report.require(grading.compare(V, [4.0], "V"))
     report.require(grading.compare(pi, [[0.0, 1.0]], "pi"))
 M = grading.random_mdp(0, n_states=5, n_actions=3, gamma=0.9)
-with report.case(f"{M.name}, gamma = 0.9: V is a fixed point of (1.2), pi is one-hot"):
+with report.case(f"[stop-rule] {M.name}, gamma = 0.9: V is a fixed point of (1.2)"):
     V, pi = grading.unpack(report.call(value_iteration, M.P, M.R, 0.9), "value_iteration", ("V", "pi"))
-    report.require(grading.array_message(V, "V", (5,)) or grading.array_message(pi, "pi", (5, 3)))
+    report.require(grading.array_message(V, "V", (5,)))
     report.require(grading.bellman_optimality_message(M.P, M.R, 0.9, V))
+with report.case(f"[one-hot-pi] {M.name}, gamma = 0.9: pi is a one-hot (S, A) array"):
+    V, pi = grading.unpack(report.call(value_iteration, M.P, M.R, 0.9), "value_iteration", ("V", "pi"))
+    if np.shape(pi) == (5,):
+        raise grading.GradingFailure(
+            "pi has shape (5,): these look like action indices; return the one-hot (S, A) "
+            "policy, pi[s, Q[s].argmax()] = 1"
+        )
+    report.require(grading.array_message(pi, "pi", (5, 3)))
     if not set(np.unique(pi)) <= {0.0, 1.0}:
         raise grading.GradingFailure("pi should be one-hot (entries 0 or 1)")
     report.require(grading.distribution_message(pi, "pi"))
@@ -368,6 +387,13 @@ report.score()
 # `np.linalg.solve` solves the system (iterating the backup also works if you
 # iterate until the error is below `1e-8`, but the solve is simpler).
 #
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[exact]` A fixed number of backup sweeps is not exact: at `gamma = 0.99` a hundred
+#   sweeps leave most of the value out.
+# * `[r-pi]` `r_pi` weights the rewards by the policy, `sum_a pi[s, a] R[s, a]`; the plain
+#   mean over actions is the uniform policy's.
+#
 # *Allowed:* numpy. *Switched off while graded:* `mdp.policy_evaluation`, `mdp.policy_return`.
 
 
@@ -393,10 +419,14 @@ with report.case("chain 0 -> 1 -> 1, rewards (1, 2), gamma = 0.5: V = (1 + 0.5 *
     report.require(grading.array_message(V, "V", (2,)) or grading.compare(V, [3.0, 4.0], "V"))
 M = grading.random_mdp(1, n_states=5, n_actions=3, gamma=0.9)
 pi = grading.random_policy(1, 5, 3)
-with report.case(f"{M.name}, a random stochastic pi, gamma = 0.9: V satisfies (1.3)"):
+with report.case(f"[r-pi] {M.name}, a random stochastic pi, gamma = 0.9: V satisfies (1.3)"):
     V = report.call(policy_evaluation, M.P, M.R, 0.9, pi)
     report.require(grading.array_message(V, "V", (5,)))
     report.require(grading.policy_evaluation_message(M.P, M.R, 0.9, pi, V))
+with report.case(f"[exact] {M.name}, a random stochastic pi, gamma = 0.99: V satisfies (1.3)"):
+    V = report.call(policy_evaluation, M.P, M.R, 0.99, pi)
+    report.require(grading.array_message(V, "V", (5,)))
+    report.require(grading.policy_evaluation_message(M.P, M.R, 0.99, pi, V))
 report.score()
 
 # %% policy_evaluation__hidden points=8
@@ -440,9 +470,15 @@ report.score()
 # `d = rho0 + gamma P_pi^T d`, i.e. solve `(I - gamma P_pi^T) d = rho0`,
 # then `x[s, a] = d[s] pi[s, a]`.
 #
-# Mind the transpose: mass flows *from* `s` *to* `s'`. The result is **not**
-# normalised: `x.sum() == 1 / (1 - gamma)`, and the return is linear in it,
-# `(x * R).sum() == rho0 @ V^pi`. Return `x` of shape `(S, A)`.
+# The return is linear in `x`, `(x * R).sum() == rho0 @ V^pi`. Return `x` of shape `(S, A)`.
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[transpose]` Mass flows *from* `s` *to* `s'`: the system is `(I - gamma P_pi^T) d = rho0`
+#   with the transpose (`P_pi[s, s']` is a row per *source* state).
+# * `[not-normalised]` The result is **not** normalised: `x.sum() == 1 / (1 - gamma)`,
+#   not 1.
+# * `[rho0]` Start from the given `rho0`, not from the uniform distribution.
 #
 # *Allowed:* numpy. *Switched off while graded:* `mdp.occupancy_measure`,
 # `mdp.finite_horizon_occupancy`, `maxent.state_action_visitation`.
@@ -467,22 +503,35 @@ report = grading.Report(
     disable=[mdp.occupancy_measure, mdp.finite_horizon_occupancy, maxent.state_action_visitation],
 )
 P2 = np.array([[[0.0, 1.0]], [[0.0, 1.0]]])  # state 0 -> state 1 -> state 1 (one action)
-with report.case("chain 0 -> 1 -> 1 from state 0, gamma = 0.5: x = (1, 0.5 + 0.25 + ...) = (1, 1)"):
+with report.case("[transpose] chain 0 -> 1 -> 1 from state 0, gamma = 0.5: x = (1, 0.5 + 0.25 + ...) = (1, 1)"):
     x = report.call(occupancy_measure, P2, np.ones((2, 1)), np.array([1.0, 0.0]), 0.5)
-    report.require(grading.array_message(x, "x", (2, 1)) or grading.compare(x, [[1.0], [1.0]], "x"))
+    report.require(grading.array_message(x, "x", (2, 1)))
+    if np.allclose(x, [[1.0], [0.0]]):
+        raise grading.GradingFailure(
+            "x = (1, 0): no mass reached state 1. That is what (I - gamma P_pi) d = rho0 gives; "
+            "mass flows from s to s', so solve (I - gamma P_pi^T) d = rho0 (mind the transpose)"
+        )
+    report.require(grading.compare(x, [[1.0], [1.0]], "x"))
 M = grading.random_mdp(2, n_states=5, n_actions=3, gamma=0.9)
 pi = grading.random_policy(2, 5, 3)
-with report.case(f"{M.name}, random pi, gamma = 0.9: mass 10, flow conservation, linearity"):
+with report.case(f"[not-normalised] {M.name}, random pi, gamma = 0.9: mass 10, flow, linearity"):
     x = report.call(occupancy_measure, M.P, pi, M.rho0, 0.9)
     report.require(grading.array_message(x, "x", (5, 3)))
     if abs(x.sum() - 10) > 1e-6:
+        why = (" (you normalised it: the discounted occupancy is not a distribution)"
+               if abs(x.sum() - 1) < 1e-6 else "")
         raise grading.GradingFailure(
-            f"x sums to {x.sum():.6g}; it should sum to 1 / (1 - 0.9) = 10"
+            f"x sums to {x.sum():.6g}; it should sum to 1 / (1 - 0.9) = 10{why}"
         )
     report.require(grading.flow_conservation_message(M.P, x, M.rho0, 0.9))
     J = M.rho0 @ mdp.policy_evaluation(M.P, M.R, 0.9, pi)
     if abs((x * M.R).sum() - J) > 1e-6:
         raise grading.GradingFailure(f"sum x * R = {(x * M.R).sum():.6g} but rho0 . V^pi = {J:.6g}")
+with report.case(f"[rho0] {M.name}, random pi, gamma = 0.9, all initial mass on state 3"):
+    x = report.call(occupancy_measure, M.P, pi, np.eye(5)[3], 0.9)
+    report.require(grading.array_message(x, "x", (5, 3)))
+    report.require(grading.compare(x, mdp.occupancy_measure(M.P, pi, np.eye(5)[3], 0.9), "x",
+                                   hint="does your x depend on rho0? d_0 = rho0"))
 report.score()
 
 # %% occupancy_measure__hidden points=8
@@ -507,9 +556,18 @@ for i, (seed, gamma) in enumerate(grading.cases("occupancy_measure")):
         x = report.call(occupancy_measure, M.P, pi, M.rho0, gamma)
         report.require(grading.array_message(x, "x", (7, 3)))
         if abs(x.sum() - mass) > 1e-6 * (1 + mass):
+            P_pi = np.einsum("sa,sat->st", pi, M.P)
+            no_t = np.linalg.solve(np.eye(7) - gamma * P_pi, M.rho0)[:, None] * pi
+            if abs(x.sum() - 1) < 1e-6:
+                why = " (you normalised it: the discounted occupancy is not a distribution)"
+            elif np.allclose(x, no_t, atol=1e-6):
+                why = (" (you solved (I - gamma P_pi) d = rho0; mass flows from s to s', so the "
+                       "system needs the transpose, (I - gamma P_pi^T) d = rho0)")
+            else:
+                why = ""
             raise grading.GradingFailure(
                 f"x sums to {x.sum():.6g}; the total mass of a discounted occupancy is "
-                f"1 / (1 - gamma) = {mass:.6g} (do not normalise it)"
+                f"1 / (1 - gamma) = {mass:.6g}{why}"
             )
         report.require(grading.flow_conservation_message(M.P, x, M.rho0, gamma, atol=1e-6))
         if abs((x * M.R).sum() - J) > 1e-6 * (1 + abs(J)):
@@ -543,8 +601,17 @@ report.score()
 # `states` and `actions` are integer arrays of shape `(N, T)` (`actions[n, t]`
 # is taken in `states[n, t]`), `phi` has shape `(S, A, K)`, `gamma` lies in
 # `[0, 1]` (1 gives plain feature counts; `gamma^0 = 1` also for `gamma = 0`).
-# Return `mu_E` of shape `(K,)`. Fancy indexing `phi[states, actions]` gives an
-# `(N, T, K)` array.
+# Return `mu_E` of shape `(K,)`.
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[discount]` Weight step `t` by `gamma^t` (counting from `t = 0` in every trajectory).
+# * `[mean-over-demos]` Average over the `N` demonstrations; the sum grows with `N`.
+#
+# <details><summary>Hint</summary>
+#
+# Fancy indexing `phi[states, actions]` gives an `(N, T, K)` array.
+# </details>
 #
 # *Allowed:* numpy. *Switched off while graded:* `feature_matching.feature_expectations`.
 
@@ -569,9 +636,17 @@ phi = np.eye(6).reshape(3, 2, 6)  # feature k = 2 s + a: the one-hot of the pair
 states, actions = np.array([[0, 1, 2], [2, 2, 2]]), np.array([[1, 0, 0], [1, 1, 1]])
 first = np.array([0, 1, 0.5, 0, 0.25, 0])  # (0, 1), (1, 0), (2, 0) with weights 1, 0.5, 0.25
 second = np.array([0, 0, 0, 0, 0, 1.75])  # (2, 1) three times
-with report.case("N = 2 trajectories of T = 3 steps, gamma = 0.5, one-hot (s, a) features"):
+with report.case("[discount] one trajectory of T = 3 steps, gamma = 0.5, one-hot (s, a) features"):
+    mu = report.call(feature_expectations, states[:1], actions[:1], phi, 0.5)
+    report.require(grading.array_message(mu, "mu_E", (6,)))
+    hint = "step t is weighted by gamma^t = 1, 0.5, 0.25"
+    report.require(grading.compare(mu, first, "mu_E", hint=hint))
+with report.case("[mean-over-demos] N = 2 trajectories of T = 3 steps, gamma = 0.5"):
     mu = report.call(feature_expectations, states, actions, phi, 0.5)
     report.require(grading.array_message(mu, "mu_E", (6,)))
+    if np.allclose(mu, first + second):
+        raise grading.GradingFailure("mu_E is the sum over the N = 2 demonstrations; "
+                                     "(3.2) takes their mean (divide by N)")
     hint = "weights gamma^t = 1, 0.5, 0.25, and the mean over the N = 2 demonstrations"
     report.require(grading.compare(mu, (first + second) / 2, "mu_E", hint=hint))
 report.score()
@@ -617,9 +692,7 @@ report.score()
 #
 # 1. start with the uniformly random policy, `mus = [mu(pi_uniform)]`;
 # 2. solve the problem above over the policies in `mus` only — a small
-#    second-order cone program: with `G = mu_E - np.array(mus)` `(n, K)`,
-#    `theta, t = cp.Variable(K), cp.Variable()`, maximise `t` subject to
-#    `G @ theta >= t` and `cp.norm(theta, 2) <= 1`;
+#    second-order cone program in cvxpy (what are its variables and constraints?);
 # 3. find the most violated constraint: the optimal policy for the reward
 #    `R = phi @ theta` (your `value_iteration`), and its feature expectations
 #    `mu_new = sum_{s,a} x[s, a] phi[s, a, :]` (3.1) from your `occupancy_measure`;
@@ -638,6 +711,19 @@ report.score()
 # demonstrations); then `theta` points from the closest achievable `mu` to `mu_E`.
 # The tests check that your `theta` really separates the expert by the margin
 # you report, that `||theta|| <= 1` and that the margin is the optimal one.
+#
+# <details><summary>Hint: the master problem in cvxpy</summary>
+#
+# With `G = mu_E - np.array(mus)` `(n, K)` and `theta, t = cp.Variable(K), cp.Variable()`,
+# maximise `t` subject to `G @ theta >= t` and `cp.norm(theta, 2) <= 1`.
+# </details>
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[unit-ball]` Keep `||theta||_2 <= 1` in the master problem: without it the margin is
+#   unbounded whenever the expert is separable.
+# * `[sign]` The constraints are `theta . (mu_E - mu_i) >= t`: the expert must beat the
+#   other policies, not the other way round.
 #
 # *Allowed:* numpy, cvxpy, your `value_iteration` and `occupancy_measure` (they
 # are replaced by the reference versions while this exercise is graded).
@@ -686,7 +772,14 @@ theta_true = np.array([0.6, -0.8, 0.0])
 pi_star = mdp.value_iteration(M.P, phi @ theta_true, 0.9)[1]
 x_star = mdp.occupancy_measure(M.P, pi_star, M.rho0, 0.9)
 mu_E = feature_matching.policy_feature_expectations(x_star, phi) + 0.5 * theta_true
-with report.case("mu_E 0.5 beyond the best policy for theta_true = (0.6, -0.8, 0)"):
+with report.case("[unit-ball] mu_E 0.5 beyond the best policy for theta_true: ||theta|| <= 1"):
+    out = report.call(max_margin_irl, M.P, phi, 0.9, M.rho0, mu_E, substitute=_stages)
+    theta, margin = grading.unpack(out, "max_margin_irl", ("theta", "margin"))
+    report.require(grading.array_message(theta, "theta", (3,)))
+    if np.linalg.norm(theta) > 1 + 1e-6:
+        raise grading.GradingFailure(f"||theta|| = {np.linalg.norm(theta):.4g} > 1: keep the "
+                                     "constraint cp.norm(theta, 2) <= 1 (3.3)")
+with report.case("[sign] mu_E 0.5 beyond the best policy for theta_true = (0.6, -0.8, 0)"):
     out = report.call(max_margin_irl, M.P, phi, 0.9, M.rho0, mu_E, substitute=_stages)
     theta, margin = grading.unpack(out, "max_margin_irl", ("theta", "margin"))
     report.require(grading.array_message(theta, "theta", (3,)))
@@ -696,7 +789,8 @@ with report.case("mu_E 0.5 beyond the best policy for theta_true = (0.6, -0.8, 0
         raise grading.GradingFailure(
             f"margin = {margin}; expected 0.5, the distance from mu_E to the best achievable mu"
         )
-    report.require(grading.compare(theta, theta_true, "theta", atol=1e-3))
+    report.require(grading.compare(theta, theta_true, "theta", atol=1e-3,
+                                   hint="theta points from the best achievable mu towards mu_E"))
 report.score()
 
 # %% max_margin_irl__hidden points=10
@@ -809,9 +903,17 @@ report.score()
 #   `pi[t] = exp((Q[t] - V[t]) / tau)`;
 #   return `V` `(T+1, S)` (its last row is zero), `Q` `(T, S, A)`, `pi` `(T, S, A)`.
 #
-# Use a **numerically stable** log-sum-exp (`scipy.special.logsumexp`, or
-# subtract the maximum before `np.exp`): at low temperature `Q / tau` is large.
-# As `tau -> 0` you should recover value iteration. Every row of `pi` must sum to one.
+# With `gamma = 0` one backup is exact (as in exercise 2; the hidden tests use it).
+# As `tau -> 0` you should recover value iteration.
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[stable-lse]` Use a **numerically stable** log-sum-exp (`scipy.special.logsumexp`, or
+#   subtract the maximum before `np.exp`): at low temperature or with large rewards `Q / tau`
+#   is large and `exp` overflows to `inf`, then `inf - inf = nan`.
+# * `[temperature]` Divide by `tau` inside the exponential *and* multiply the log by `tau`.
+# * `[pi-rows]` `pi = exp((Q - V) / tau)` with the soft `V`; every row sums to one. Subtracting
+#   `max_a Q` instead leaves it unnormalised.
 #
 # *Allowed:* numpy, `scipy.special.logsumexp`, `mdp.bellman_backup`.
 # *Switched off while graded:* `maxent.soft_value_iteration`, `maxent.boltzmann_policy`.
@@ -852,12 +954,27 @@ def soft_value_iteration(P, R, gamma, temperature=1.0, horizon=None):
 report = grading.Report(
     "soft_value_iteration", points=2, disable=[maxent.soft_value_iteration, maxent.boltzmann_policy]
 )
-with report.case("one state, rewards (0, log 3), gamma = 0.5: V = 2 log 4, pi = (1/4, 3/4)"):
+with report.case("[pi-rows] one state, rewards (0, log 3), gamma = 0.5: V = 2 log 4, pi = (1/4, 3/4)"):
     out = report.call(soft_value_iteration, np.ones((1, 2, 1)), np.array([[0.0, np.log(3)]]), 0.5)
     V, Q, pi = grading.unpack(out, "soft_value_iteration", ("V", "Q", "pi"))
     report.require(grading.array_message(V, "V", (1,)) or grading.array_message(pi, "pi", (1, 2)))
     report.require(grading.compare(V, [2 * np.log(4)], "V", hint="V = log(1 + 3) / (1 - 0.5)"))
     report.require(grading.compare(pi, [[0.25, 0.75]], "pi"))
+with report.case("[temperature] one state, rewards (0, 2 log 3), temperature 2, gamma = 0.5"):
+    out = report.call(soft_value_iteration, np.ones((1, 2, 1)), np.array([[0.0, 2 * np.log(3)]]),
+                      0.5, temperature=2.0)
+    V, Q, pi = grading.unpack(out, "soft_value_iteration", ("V", "Q", "pi"))
+    report.require(grading.array_message(V, "V", (1,)) or grading.array_message(pi, "pi", (1, 2)))
+    hint = "V = tau log sum_a exp(Q / tau): here 2 log 4 / (1 - 0.5), pi = (1/4, 3/4)"
+    report.require(grading.compare(V, [4 * np.log(4)], "V", hint=hint))
+    report.require(grading.compare(pi, [[0.25, 0.75]], "pi"))
+with report.case("[stable-lse] one state, rewards (0, 800), horizon = 1: V[0] = 800, pi = (0, 1)"):
+    out = report.call(soft_value_iteration, np.ones((1, 2, 1)), np.array([[0.0, 800.0]]), 1.0,
+                      horizon=1)
+    V, Q, pi = grading.unpack(out, "soft_value_iteration", ("V", "Q", "pi"))
+    report.require(grading.array_message(V, "V", (2, 1)) or grading.array_message(pi, "pi", (1, 1, 2)))
+    report.require(grading.compare(V, [[800.0], [0.0]], "V",
+                                   hint="use a stable log-sum-exp: subtract the maximum before exp"))
 M = grading.random_mdp(4, n_states=5, n_actions=3)
 with report.case(f"{M.name}, horizon = 4, gamma = 1: shapes, V[4] = 0, pi rows sum to one"):
     out = report.call(soft_value_iteration, M.P, M.R, 1.0, horizon=4)
@@ -981,12 +1098,21 @@ report.score()
 #   `1e-10` (for `gamma = 0` one term is exact). The result equals the occupancy
 #   measure of exercise 4.
 #
+# `gamma` has no default: pass it explicitly (`gamma=1.0` for the undiscounted sum).
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[discount-d]` The discount goes into the propagation, `d_{t+1} = gamma * ...`; without
+#   it the finite-horizon sum is undiscounted.
+# * `[exactly-T]` A horizon `T` has exactly `T` terms, `t = 0, ..., T-1`.
+# * `[pi-t]` A time-varying `pi` `(T, S, A)` is used as `pi[t]` at step `t`.
+#
 # *Allowed:* numpy, `mdp.push_forward`. *Switched off while graded:*
 # `maxent.state_action_visitation`, `mdp.finite_horizon_occupancy`, `mdp.occupancy_measure`.
 
 
 # %% state_action_visitation__solution
-def state_action_visitation(P, pi, rho0, gamma=1.0, horizon=None):
+def state_action_visitation(P, pi, rho0, gamma, horizon=None):
     """Forward pass (4.5): ``D[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)``, shape ``(S, A)``."""
     ### BEGIN SOLUTION
     S, A, _ = P.shape
@@ -1016,17 +1142,27 @@ report = grading.Report(
     disable=[maxent.state_action_visitation, mdp.finite_horizon_occupancy, mdp.occupancy_measure],
 )
 P3 = np.array([[[0.0, 1.0, 0.0]], [[0.0, 0.0, 1.0]], [[0.0, 0.0, 1.0]]])  # 0 -> 1 -> 2 -> 2
-with report.case("chain 0 -> 1 -> 2 -> 2, horizon = 4, gamma = 0.5: D = (1, 0.5, 0.25 + 0.125)"):
+with report.case("[discount-d] chain 0 -> 1 -> 2 -> 2, horizon = 4, gamma = 0.5: D = (1, 0.5, 0.25 + 0.125)"):
     D = report.call(state_action_visitation, P3, np.ones((3, 1)), np.eye(3)[0], 0.5, 4)
     report.require(grading.array_message(D, "D", (3, 1)))
+    if np.allclose(D, [[1.0], [1.0], [2.0]]):
+        raise grading.GradingFailure("D = (1, 1, 2) is the undiscounted count: multiply the "
+                                     "propagated mass by gamma, d_{t+1} = gamma sum x_t P (4.5)")
     report.require(grading.compare(D, [[1.0], [0.5], [0.375]], "D"))
 M = grading.random_mdp(5, n_states=5, n_actions=3)
 pi = grading.random_policy(5, 5, 3)
-with report.case(f"{M.name}, random pi, horizon = 6, gamma = 1: total mass 6"):
+with report.case(f"[exactly-T] {M.name}, random pi, horizon = 6, gamma = 1: total mass 6"):
     D = report.call(state_action_visitation, M.P, pi, M.rho0, gamma=1.0, horizon=6)
     report.require(grading.array_message(D, "D", (5, 3)))
     if abs(D.sum() - 6) > 1e-8:
-        raise grading.GradingFailure(f"D sums to {D.sum():.6g}; with T = 6, gamma = 1 it sums to 6")
+        raise grading.GradingFailure(f"D sums to {D.sum():.6g}; with T = 6, gamma = 1 it sums to 6 "
+                                     "(exactly T terms, t = 0, ..., T-1)")
+pi_t = np.random.default_rng(5).dirichlet(np.ones(3), size=(3, 5))  # (T, S, A)
+with report.case(f"[pi-t] {M.name}, time-varying pi (T = 3), gamma = 1: pi[t] at step t"):
+    D = report.call(state_action_visitation, M.P, pi_t, M.rho0, gamma=1.0, horizon=3)
+    report.require(grading.array_message(D, "D", (5, 3)))
+    D_ref = maxent.state_action_visitation(M.P, pi_t, M.rho0, gamma=1.0, horizon=3)
+    report.require(grading.compare(D, D_ref, "D", hint="use pi[t] at time t, x_t = d_t pi[t]"))
 with report.case(f"{M.name}, random pi, horizon = None, gamma = 0.8: total mass 1 / (1 - 0.8) = 5"):
     D = report.call(state_action_visitation, M.P, pi, M.rho0, gamma=0.8)
     report.require(grading.array_message(D, "D", (5, 3)))
@@ -1110,9 +1246,15 @@ report.score()
 # 3. `D = state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)` (your exercise 8);
 # 4. `theta = theta + lr * (mu_E - sum_{s,a} D[s, a] phi[s, a, :])`.
 #
-# **Return** the final `theta` `(K,)`. Pass `gamma` and `horizon` on to both
-# stages: `mu_E` was computed with the same convention (exercise 5 with this
-# `gamma`, demonstrations of `T = horizon` steps).
+# **Return** the final `theta` `(K,)`.
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[pass-gamma]` Pass `gamma` and `horizon` on to **both** stages: `mu_E` was computed
+#   with the same convention (exercise 5 with this `gamma`, demonstrations of
+#   `T = horizon` steps). `gamma` has no default, in this function and in exercise 8.
+# * `[ascent]` The log-likelihood is *maximised*: `theta + lr * (mu_E - mu)`, not minus.
+# * `[recompute-R]` Recompute `R = phi @ theta` (and the policy) in every iteration.
 #
 # The hidden tests run your function on FrozenLake with demonstrations sampled
 # from a soft-optimal expert of a known reward, finite-horizon and discounted.
@@ -1130,7 +1272,7 @@ report.score()
 
 
 # %% maxent_irl__solution
-def maxent_irl(P, phi, rho0, mu_E, gamma=1.0, horizon=None, lr=0.1, n_iter=200):
+def maxent_irl(P, phi, rho0, mu_E, gamma, horizon=None, lr=0.1, n_iter=200):
     """MaxEnt IRL (4.2): ``n_iter`` steps ``theta += lr * (mu_E - mu(pi_theta))``; returns theta."""
     ### BEGIN SOLUTION
     theta = np.zeros(phi.shape[2])
@@ -1147,13 +1289,29 @@ def maxent_irl(P, phi, rho0, mu_E, gamma=1.0, horizon=None, lr=0.1, n_iter=200):
 # %% maxent_irl__visible points=2
 # Visible tests: a small random MDP, horizon 5: one step from theta = 0, and the gap shrinks.
 report = grading.Report("maxent_irl", points=2, disable=[maxent.maxent_irl])
+_NO_GAMMA = object()
+
+
+def _soft_stage(P, R, gamma=_NO_GAMMA, temperature=1.0, horizon=None):
+    """The reference soft value iteration, standing in for your exercise 7."""
+    if gamma is _NO_GAMMA:
+        raise grading.GradingFailure("maxent_irl calls soft_value_iteration without gamma: "
+                                     "pass gamma on to both stages")
+    return maxent.soft_value_iteration(P, R, gamma, temperature=temperature, horizon=horizon)
+
+
+def _visitation_stage(P, pi, rho0, gamma=_NO_GAMMA, horizon=None):
+    """The reference forward pass, standing in for your exercise 8."""
+    if gamma is _NO_GAMMA:
+        raise grading.GradingFailure(
+            "maxent_irl calls state_action_visitation without gamma: pass gamma on to both "
+            "stages (mu_E was computed with this gamma, so mu(pi_theta) must be too)")
+    return maxent.state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)
+
+
 _stages = {  # while graded, your stages are replaced by these reference versions
-    "soft_value_iteration": lambda P, R, gamma, temperature=1.0, horizon=None: (
-        maxent.soft_value_iteration(P, R, gamma, temperature=temperature, horizon=horizon)
-    ),
-    "state_action_visitation": lambda P, pi, rho0, gamma=1.0, horizon=None: (
-        maxent.state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)
-    ),
+    "soft_value_iteration": _soft_stage,
+    "state_action_visitation": _visitation_stage,
 }
 M = grading.random_mdp(6, n_states=5, n_actions=2)
 phi = np.random.default_rng(6).normal(size=(5, 2, 3))
@@ -1164,11 +1322,11 @@ mu_E = feature_matching.policy_feature_expectations(x_E, phi)
 def _mu(theta):
     """mu(pi_theta) with the reference stages (horizon 5, gamma 1)."""
     pi = maxent.soft_value_iteration(M.P, phi @ theta, 1.0, horizon=5)[2]
-    x = maxent.state_action_visitation(M.P, pi, M.rho0, horizon=5)
+    x = maxent.state_action_visitation(M.P, pi, M.rho0, gamma=1.0, horizon=5)
     return feature_matching.policy_feature_expectations(x, phi)
 
 
-with report.case(f"{M.name}, horizon=5, gamma=1, n_iter=1: one step from theta = 0"):
+with report.case(f"[ascent] {M.name}, horizon=5, gamma=1, n_iter=1: one step from theta = 0"):
     theta = report.call(
         maxent_irl,
         M.P,
@@ -1204,6 +1362,32 @@ with report.case(f"{M.name}, horizon=5, gamma=1, lr=0.05, n_iter=100: the gap sh
             f"||mu_E - mu(pi_theta)|| = {gap:.4g} after 100 steps, but {gap0:.4g} at theta = 0: "
             "the gradient steps should reduce the feature-matching gap"
         )
+with report.case(f"[recompute-R] {M.name}, horizon=5, gamma=1, n_iter=2: two steps"):
+    theta = report.call(maxent_irl, M.P, phi, M.rho0, mu_E, gamma=1.0, horizon=5, lr=0.05,
+                        n_iter=2, substitute=_stages)
+    report.require(grading.array_message(theta, "theta", (3,)))
+    theta_1 = 0.05 * (mu_E - _mu(np.zeros(3)))
+    hint = "the second step uses the policy of R = phi @ theta_1: recompute R in every iteration"
+    report.require(grading.compare(theta, theta_1 + 0.05 * (mu_E - _mu(theta_1)), "theta",
+                                   hint=hint))
+
+
+def _mu_discounted(theta, gamma):
+    """mu(pi_theta) with the reference stages (horizon 5, discount gamma)."""
+    pi = maxent.soft_value_iteration(M.P, phi @ theta, gamma, horizon=5)[2]
+    x = maxent.state_action_visitation(M.P, pi, M.rho0, gamma=gamma, horizon=5)
+    return feature_matching.policy_feature_expectations(x, phi)
+
+
+x_E9 = mdp.finite_horizon_occupancy(M.P, grading.random_policy(6, 5, 2), M.rho0, 5, gamma=0.9)
+mu_E9 = feature_matching.policy_feature_expectations(x_E9, phi)
+with report.case(f"[pass-gamma] {M.name}, horizon=5, gamma=0.9, n_iter=1: one step"):
+    theta = report.call(maxent_irl, M.P, phi, M.rho0, mu_E9, gamma=0.9, horizon=5, lr=0.05,
+                        n_iter=1, substitute=_stages)
+    report.require(grading.array_message(theta, "theta", (3,)))
+    hint = "pass gamma=gamma to soft_value_iteration and to state_action_visitation"
+    report.require(grading.compare(theta, 0.05 * (mu_E9 - _mu_discounted(np.zeros(3), 0.9)),
+                                   "theta", hint=hint))
 report.score()
 
 # %% maxent_irl__hidden points=12
@@ -1211,13 +1395,29 @@ report.score()
 grading.require_attempted(maxent_irl)  # fails until maxent_irl is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report("maxent_irl", points=12, disable=[maxent.maxent_irl, maxent._maxent_loop])
+_NO_GAMMA = object()
+
+
+def _soft_stage(P, R, gamma=_NO_GAMMA, temperature=1.0, horizon=None):
+    """The reference soft value iteration, standing in for your exercise 7."""
+    if gamma is _NO_GAMMA:
+        raise grading.GradingFailure("maxent_irl calls soft_value_iteration without gamma: "
+                                     "pass gamma on to both stages")
+    return maxent.soft_value_iteration(P, R, gamma, temperature=temperature, horizon=horizon)
+
+
+def _visitation_stage(P, pi, rho0, gamma=_NO_GAMMA, horizon=None):
+    """The reference forward pass, standing in for your exercise 8."""
+    if gamma is _NO_GAMMA:
+        raise grading.GradingFailure(
+            "maxent_irl calls state_action_visitation without gamma: pass gamma on to both "
+            "stages (mu_E was computed with this gamma, so mu(pi_theta) must be too)")
+    return maxent.state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)
+
+
 _stages = {  # the exercises this one builds on, as references
-    "soft_value_iteration": lambda P, R, gamma, temperature=1.0, horizon=None: (
-        maxent.soft_value_iteration(P, R, gamma, temperature=temperature, horizon=horizon)
-    ),
-    "state_action_visitation": lambda P, pi, rho0, gamma=1.0, horizon=None: (
-        maxent.state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)
-    ),
+    "soft_value_iteration": _soft_stage,
+    "state_action_visitation": _visitation_stage,
     "feature_expectations": lambda s, a, phi, gamma: feature_matching.feature_expectations(
         s, a, phi, gamma
     ),
@@ -1264,7 +1464,7 @@ def _first_wrong_stage(theta, gamma, T):
             return "the forward visitation (your state_action_visitation)"
     except grading.GradingFailure as failure:
         return f"a stage that raised an error ({str(failure)[:150]})"
-    return "the gradient (how maxent_irl combines the stages)"
+    return None  # the stages agree: the difference is in maxent_irl itself
 
 
 lr, n_iter, blame = 0.2, 100, None
@@ -1307,12 +1507,20 @@ for seed, (gamma, T) in zip(grading.seeds("maxent_irl", 3), settings, strict=Tru
         except grading.GradingFailure:
             same = False
         if not same:
-            blame = _first_wrong_stage(theta_3, gamma, T)
-            report.notes.append(
-                f"with your own soft_value_iteration and state_action_visitation ({label}) the "
-                f"result changes; the first stage that differs from the reference is {blame}. "
-                "It is graded in its own exercise: no points lost here."
-            )
+            blame = _first_wrong_stage(theta_3, gamma, T) or "none"
+            if blame == "none":
+                report.notes.append(
+                    f"with your own soft_value_iteration and state_action_visitation ({label}) "
+                    "the result changes, although both agree with the reference when called "
+                    "with gamma and horizon: check how maxent_irl calls them with your own "
+                    "functions (arguments, defaults). No points lost for this note."
+                )
+            else:
+                report.notes.append(
+                    f"with your own soft_value_iteration and state_action_visitation ({label}) "
+                    f"the result changes; the first stage that differs from the reference is "
+                    f"{blame}. That stage is graded in its own exercise: no points lost here."
+                )
 with report.case("the same inputs give the same theta (deterministic)"):
     first = report.call(maxent_irl, *args, **kwargs, n_iter=5, substitute=_stages)
     second = report.call(maxent_irl, *args, **kwargs, n_iter=5, substitute=_stages)

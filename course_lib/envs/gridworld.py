@@ -1,6 +1,6 @@
 """Gridworlds as tabular MDPs, dense or sparse (lecture M1 demos, M5 constraint inference).
 
-Layout (the same as :mod:`course_lib.frozen_lake`):
+Layout (the same as :mod:`course_lib.envs.frozen_lake`):
 
 * state index ``s = r * W + c`` (row-major, row 0 at the top);
 * actions ``LEFT = 0, DOWN = 1, RIGHT = 2, UP = 3``;

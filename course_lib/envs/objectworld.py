@@ -4,7 +4,7 @@ The benchmark of Levine et al. (2011) and Wulfmeier et al. (2015) for IRL with
 non-linear rewards:
 
 * an ``N x N`` grid, state ``s = r * N + c`` (row-major, row 0 at the top, as in
-  :mod:`course_lib.gridworld`);
+  :mod:`course_lib.envs.gridworld`);
 * ``A = 5`` actions ``LEFT = 0, DOWN = 1, RIGHT = 2, UP = 3, STAY = 4`` (the four
   moves come first and in gridworld order, so ``pi[:, :4]`` can be drawn with
   :func:`course_lib.plotting.plot_policy`); moving off the grid keeps the agent
@@ -28,7 +28,7 @@ No terminal states; ``rho0`` is uniform over all cells; ``R[s, a] = r(s)`` is th
 state reward broadcast over the actions.
 
 Importing this module registers ``"course_lib/ObjectWorld-v0"`` with gymnasium
-(a :class:`course_lib.gym_envs.TabularEnv` of the world; ``size``,
+(a :class:`course_lib.envs.gym_envs.TabularEnv` of the world; ``size``,
 ``n_objects``, ``n_colours``, ``seed`` and the other keywords of
 :func:`make_objectworld` are its arguments).
 
@@ -55,8 +55,8 @@ import gymnasium
 import numpy as np
 import scipy.sparse as sp
 
-from course_lib.gridworld import _transition_entries
-from course_lib.gym_envs import TabularEnv
+from course_lib.envs.gridworld import _transition_entries
+from course_lib.envs.gym_envs import TabularEnv
 from course_lib.mdp import TabularMDP
 
 __all__ = [
@@ -358,7 +358,7 @@ class ObjectWorldEnv(TabularEnv):
 def _register() -> None:
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(
-            id=ENV_ID, entry_point="course_lib.objectworld:ObjectWorldEnv", max_episode_steps=100
+            id=ENV_ID, entry_point="course_lib.envs.objectworld:ObjectWorldEnv", max_episode_steps=100
         )
 
 

@@ -8,18 +8,18 @@
   ``terminated = mdp.terminal[s']``; truncation is left to gymnasium's
   ``TimeLimit`` wrapper (``max_episode_steps`` of the registration).
 
-:class:`GridWorldEnv` builds the MDP with :func:`course_lib.gridworld.make_gridworld`.
+:class:`GridWorldEnv` builds the MDP with :func:`course_lib.envs.gridworld.make_gridworld`.
 Importing *this module* (and only this one; ``import course_lib`` does not)
 registers it as ``"course_lib/GridWorld-v0"``, so both of these work::
 
-    gymnasium.make("course_lib.gym_envs:course_lib/GridWorld-v0", height=5, width=5)
+    gymnasium.make("course_lib.envs.gym_envs:course_lib/GridWorld-v0", height=5, width=5)
 
-    import course_lib.gym_envs
+    import course_lib.envs.gym_envs
     gymnasium.make("course_lib/GridWorld-v0", height=5, width=5, terminal=[(4, 4)])
 
 Notes:
     The reward returned by ``step`` is the expected immediate reward ``R[s, a]``.
-    For FrozenLake converted by :func:`course_lib.frozen_lake.frozen_lake_mdp` this
+    For FrozenLake converted by :func:`course_lib.envs.frozen_lake.frozen_lake_mdp` this
     means a fraction such as 1/3 next to the goal, where gymnasium pays 1 with
     probability 1/3: the same expectation, not the same per-step sample.
 """
@@ -30,7 +30,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from course_lib import gridworld
+from course_lib.envs import gridworld
 from course_lib.mdp import TabularMDP
 
 __all__ = ["ENV_ID", "GridWorldEnv", "TabularEnv"]
@@ -138,11 +138,11 @@ class GridWorldEnv(TabularEnv):
     Args:
         height, width: grid size (default 5 x 5).
         render_mode: ``None`` or ``"ansi"``.
-        **gridworld_kwargs: passed to :func:`~course_lib.gridworld.make_gridworld`
+        **gridworld_kwargs: passed to :func:`~course_lib.envs.gridworld.make_gridworld`
             (``rewards``, ``walls``, ``terminal``, ``slip``, ``start``, ``gamma``,
             ``features``, ``sparse``).
 
-    The :class:`~course_lib.gridworld.GridWorld` is kept as ``self.world``.
+    The :class:`~course_lib.envs.gridworld.GridWorld` is kept as ``self.world``.
     """
 
     def __init__(self, height: int = 5, width: int = 5, *, render_mode=None, **gridworld_kwargs):
@@ -160,7 +160,7 @@ def _register() -> None:
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(
             id=ENV_ID,
-            entry_point="course_lib.gym_envs:GridWorldEnv",
+            entry_point="course_lib.envs.gym_envs:GridWorldEnv",
             max_episode_steps=100,
         )
 
