@@ -5,8 +5,10 @@ The hand-edited source of every lecture is a jupytext percent script
 from it and must not carry outputs. The checks:
 
 * every ``lectures/*.py`` executes top to bottom in a fresh kernel (jupytext ->
-  nbclient) in at most ``RUNTIME_BUDGET_S`` seconds (SYLLABUS.md: 60 s on a
-  2-core laptop) and displays at least one ipywidgets widget (slow);
+  nbclient, through ``tests/_lecture_kernel.py``, shared with ``test_widgets.py``)
+  within ``CPU_BUDGET_S`` seconds of kernel CPU time (30 s; the wall time is
+  not asserted: it depends on the machine's load) and displays at least one
+  ipywidgets widget (slow);
 * every source is a jupytext percent script with a kernelspec header, imports
   ipywidgets, and has markdown as well as code cells (fast);
 * every committed ``lectures/*.ipynb`` has a ``.py`` source and no outputs or
@@ -15,20 +17,19 @@ from it and must not carry outputs. The checks:
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import jupytext
 import nbformat
 import pytest
-from nbclient import NotebookClient
-from nbclient.exceptions import CellExecutionError
+from _lecture_kernel import run_lecture
 
 LECTURES = Path(__file__).resolve().parents[1] / "lectures"
 SOURCES = sorted(LECTURES.glob("*.py"))
 NOTEBOOKS = sorted(LECTURES.glob("*.ipynb"))
-RUNTIME_BUDGET_S = 60.0
-CELL_TIMEOUT_S = 300  # generous, so that a slow lecture fails on the budget message below
+#: CPU seconds of the kernel per lecture (its wall time on an idle 2-core machine is about
+#: the same: the lectures run single-threaded)
+CPU_BUDGET_S = 30.0
 WIDGET_MIME = "application/vnd.jupyter.widget-view+json"
 
 
@@ -74,40 +75,22 @@ def test_lecture_source_is_a_percent_script(source):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("source", SOURCES, ids=_ids(SOURCES))
-def test_lecture_executes_within_budget(source, tmp_path):
-    """The lecture runs top to bottom in a fresh kernel, in time, and shows a widget."""
-    nb = jupytext.read(source)
-    kernel = nb.metadata.get("kernelspec", {}).get("name", "python3")
-    client = NotebookClient(
-        nb,
-        timeout=CELL_TIMEOUT_S,
-        kernel_name=kernel,
-        resources={"metadata": {"path": str(tmp_path)}},  # the kernel's working directory
-    )
-    def run_once():
-        start = time.perf_counter()
-        try:
-            client.execute()
-        except CellExecutionError as error:
-            pytest.fail(f"{source.name} raised an error while executing:\n{error}",
-                        pytrace=False)
-        return time.perf_counter() - start
+def test_lecture_executes_within_budget(source):
+    """The lecture runs top to bottom in a fresh kernel within its CPU budget and shows a widget.
 
-    elapsed = run_once()
-    if elapsed > RUNTIME_BUDGET_S:
-        # Wall time on the shared 2-core CI machine is noisy: a neighbouring test (the
-        # sandbox's fork bomb, the PostgreSQL install) can stall the kernel for minutes.
-        # One fresh re-run decides; a lecture that is really too slow fails both.
-        nb = jupytext.read(source)
-        client = NotebookClient(nb, timeout=CELL_TIMEOUT_S, kernel_name=kernel,
-                                resources={"metadata": {"path": str(tmp_path)}})
-        elapsed = min(elapsed, run_once())
-    assert elapsed <= RUNTIME_BUDGET_S, (
-        f"{source.name} took {elapsed:.1f} s to execute in a fresh kernel; the budget is "
-        f"{RUNTIME_BUDGET_S:.0f} s per lecture (SYLLABUS.md, runtime budget). Profile the slow "
-        "cells (nbclient records per-cell timing in cell.metadata.execution)."
+    The budget is on the kernel's CPU time (user + system, children included),
+    which a loaded machine does not inflate the way it inflates wall time; the
+    wall time is reported in the message only.
+    """
+    run = run_lecture(source)
+    assert run.error is None, f"{source.name} raised an error while executing:\n{run.error}"
+    assert run.cpu_s <= CPU_BUDGET_S, (
+        f"{source.name} used {run.cpu_s:.1f} s of CPU time in a fresh kernel "
+        f"(wall {run.wall_s:.1f} s); the budget is {CPU_BUDGET_S:.0f} s per lecture "
+        "(30 s on an idle 2-core machine). Profile the slow cells (nbclient records "
+        "per-cell timing in cell.metadata.execution)."
     )
-    assert _widget_outputs(nb) >= 1, (
+    assert _widget_outputs(run.notebook) >= 1, (
         f"{source.name} executed but displayed no ipywidgets widget; every lecture needs at "
         "least one (e.g. ipywidgets.interactive as the last expression of a cell)"
     )
