@@ -442,21 +442,32 @@ frontier_d = np.linspace(lowest + 0.02, 2.9, 15)
 frontier = [cmdp.solve_cmdp_linprog(*grid_cmdp.with_budget([b]).args).value for b in frontier_d]
 
 
-def penalty_plot(lam=0.1):
-    br = lagrangian.best_response(*args, lam)
-    fig, ax = plt.subplots(figsize=(6, 3.6), layout="constrained")
-    ax.plot(frontier_d, frontier, "-", color="grey", label="LP frontier (best return per cost)")
-    ax.plot(br.costs[0], br.value, "o", color="red", ms=9,
-            label=rf"best response to $R - {lam:.3f}\,C$")
-    ax.axvline(d[0], color="k", ls="--", lw=1, label="budget d = 1")
-    ax.set(xlabel="hazard cost J_C", ylabel="return J_R", xlim=(0, 3), ylim=(0.2, 0.6),
-           title=f"lambda = {lam:.3f}: return {br.value:.3f}, cost {br.costs[0]:.3f}")
-    ax.legend(fontsize=8, loc="lower right")
-    plt.show()
+def make_penalty_plot(args, frontier_d, frontier):
+    """The widget's callback, bound to this cell's CMDP ``args`` and frontier.
+
+    A factory, so that the callback keeps these values when later cells reassign
+    ``args``, ``d`` or the frontier (after Restart & Run All the slider still works).
+    """
+    budget = float(np.asarray(args[3])[0])
+
+    def penalty_plot(lam=0.1):
+        br = lagrangian.best_response(*args, lam)
+        fig, ax = plt.subplots(figsize=(6, 3.6), layout="constrained")
+        ax.plot(frontier_d, frontier, "-", color="grey",
+                label="LP frontier (best return per cost)")
+        ax.plot(br.costs[0], br.value, "o", color="red", ms=9,
+                label=rf"best response to $R - {lam:.3f}\,C$")
+        ax.axvline(budget, color="k", ls="--", lw=1, label=f"budget d = {budget:g}")
+        ax.set(xlabel="hazard cost J_C", ylabel="return J_R", xlim=(0, 3), ylim=(0.2, 0.6),
+               title=f"lambda = {lam:.3f}: return {br.value:.3f}, cost {br.costs[0]:.3f}")
+        ax.legend(fontsize=8, loc="lower right")
+        plt.show()
+
+    return penalty_plot
 
 
 penalty_widget = widgets.interactive(
-    penalty_plot,
+    make_penalty_plot(args, frontier_d, frontier),
     lam=widgets.FloatLogSlider(value=0.1, base=10, min=-3, max=0.5, step=0.05,
                                description="lambda"),
 )

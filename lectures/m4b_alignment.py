@@ -242,23 +242,34 @@ trajectories = {
 }
 
 
-def belief_panel(human="pedagogic", t=game.horizon):
-    states, beliefs = trajectories[human]
-    fig, (ax_g, ax_b) = plt.subplots(1, 2, figsize=(9, 3.4), layout="constrained")
-    plotting.plot_grid_values(world.phi[:, 0] @ Theta[m_true], world.shape, ax_g,
-                              colorbar=False, title=f"{human} human, first {t} actions")
-    r, c = np.divmod(states[: t + 1], W)
-    ax_g.plot(c, r, "-o", color="tab:red", lw=2.5, ms=5)
-    colours = ["tab:orange" if m == m_true else "tab:blue" for m in range(len(Theta))]
-    ax_b.bar(np.arange(len(Theta)), beliefs[t], color=colours)
-    ax_b.set(ylim=(0, 1), xlabel="candidate m", ylabel="b_t(θ_m)",
-             title=f"robot's belief after t = {t} actions (orange: θ*)")
-    ax_b.set_xticks(np.arange(len(Theta)))
-    plt.show()
+def make_belief_panel(game, trajectories):
+    """The widget's callback, bound to this game and its belief trajectories.
+
+    A factory: later cells reassign ``world`` (another problem), so the callback must not
+    read it, or ``Theta``/``W``, from the notebook's globals.
+    """
+    world, Theta, m_true = game.world, game.Theta, game.true_index
+    W = world.shape[1]
+
+    def belief_panel(human="pedagogic", t=game.horizon):
+        states, beliefs = trajectories[human]
+        fig, (ax_g, ax_b) = plt.subplots(1, 2, figsize=(9, 3.4), layout="constrained")
+        plotting.plot_grid_values(world.phi[:, 0] @ Theta[m_true], world.shape, ax_g,
+                                  colorbar=False, title=f"{human} human, first {t} actions")
+        r, c = np.divmod(states[: t + 1], W)
+        ax_g.plot(c, r, "-o", color="tab:red", lw=2.5, ms=5)
+        colours = ["tab:orange" if m == m_true else "tab:blue" for m in range(len(Theta))]
+        ax_b.bar(np.arange(len(Theta)), beliefs[t], color=colours)
+        ax_b.set(ylim=(0, 1), xlabel="candidate m", ylabel="b_t(θ_m)",
+                 title=f"robot's belief after t = {t} actions (orange: θ*)")
+        ax_b.set_xticks(np.arange(len(Theta)))
+        plt.show()
+
+    return belief_panel
 
 
 belief_widget = widgets.interactive(
-    belief_panel,
+    make_belief_panel(game, trajectories),
     human=widgets.ToggleButtons(options=["expert", "pedagogic"], value="pedagogic"),
     t=widgets.IntSlider(value=game.horizon, min=0, max=game.horizon, description="time step t"),
 )
