@@ -267,6 +267,10 @@ def _validate(P, R, C, d, rho0, gamma):
     P = arrays.as_transitions(P)
     S, A = arrays.n_states_actions(P)
     R = arrays.check_reward(R, S, A)
+    if C is None and d is None:  # an unconstrained MDP: m = 0 costs
+        C, d = np.zeros((0, S, A)), np.zeros(0)
+    elif C is None or d is None:
+        raise ValueError("give both the costs C and the budgets d, or neither (C=None, d=None)")
     C, d = check_costs(C, d, S, A)
     rho0 = arrays.check_distribution(rho0, S)
     gamma = arrays.check_gamma(gamma)
@@ -327,7 +331,8 @@ def solve_cmdp(P, R, C, d, rho0, gamma: float, *, solver: str = "HIGHS",
     Args:
         P: transitions ``(S, A, S)`` or sparse ``(S*A, S)``.
         R: rewards ``(S, A)`` or ``(S,)``.
-        C: costs ``(m, S, A)`` (or ``(S, A)`` for a single cost).
+        C: costs ``(m, S, A)`` (or ``(S, A)`` for a single cost); ``None`` (with
+            ``d=None``) for an unconstrained MDP, whose LP optimum is value iteration's.
         d: budgets ``(m,)`` (or a scalar).
         rho0: initial distribution ``(S,)``.
         gamma: discount in ``[0, 1)``.
@@ -351,8 +356,9 @@ def solve_cmdp(P, R, C, d, rho0, gamma: float, *, solver: str = "HIGHS",
         _silence_highs_banner()
     x = cp.Variable(S * A, nonneg=True)
     flow = flow_matrix(P, gamma) @ x == rho0  # (S,) rows of (1.2)
-    budget = C.reshape(C.shape[0], S * A) @ x <= d  # (m,) rows
-    problem = cp.Problem(cp.Maximize(R.ravel() @ x), [flow, budget])
+    budget = C.reshape(C.shape[0], S * A) @ x <= d if C.shape[0] else None  # (m,) rows
+    rows = [flow] if budget is None else [flow, budget]
+    problem = cp.Problem(cp.Maximize(R.ravel() @ x), rows)
     problem.solve(solver=solver, **(solver_options or {}))
     if problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
         _raise_infeasible(P, C, d, rho0, gamma)
@@ -360,8 +366,8 @@ def solve_cmdp(P, R, C, d, rho0, gamma: float, *, solver: str = "HIGHS",
         raise RuntimeError(f"the CMDP LP ended with status {problem.status!r} ({solver})")
     # cvxpy's duals of a Maximize problem: flow.dual_value = V (value of one more unit of
     # initial mass), budget.dual_value = lambda >= 0 (value of one more unit of budget).
-    return _solution(x.value, flow.dual_value, budget.dual_value, R, C, S, A,
-                     problem.status, f"cvxpy/{solver}")
+    lam = budget.dual_value if budget is not None else np.zeros(0)
+    return _solution(x.value, flow.dual_value, lam, R, C, S, A, problem.status, f"cvxpy/{solver}")
 
 
 def solve_cmdp_linprog(P, R, C, d, rho0, gamma: float, *, method: str = "highs"
@@ -379,13 +385,16 @@ def solve_cmdp_linprog(P, R, C, d, rho0, gamma: float, *, method: str = "highs"
     from scipy.optimize import linprog
 
     P, R, C, d, rho0, gamma, S, A = _validate(P, R, C, d, rho0, gamma)
-    res = linprog(-R.ravel(), A_ub=sp.csr_matrix(C.reshape(C.shape[0], S * A)), b_ub=d,
-                  A_eq=flow_matrix(P, gamma), b_eq=rho0, bounds=(0, None), method=method)
+    m = C.shape[0]
+    res = linprog(-R.ravel(), A_ub=sp.csr_matrix(C.reshape(m, S * A)) if m else None,
+                  b_ub=d if m else None, A_eq=flow_matrix(P, gamma), b_eq=rho0, bounds=(0, None),
+                  method=method)
     if res.status == 2:
         _raise_infeasible(P, C, d, rho0, gamma)
     if res.status != 0:
         raise RuntimeError(f"linprog ended with status {res.status}: {res.message}")
-    return _solution(res.x, -res.eqlin.marginals, -res.ineqlin.marginals, R, C, S, A,
+    lam = -res.ineqlin.marginals if m else np.zeros(0)
+    return _solution(res.x, -res.eqlin.marginals, lam, R, C, S, A,
                      "optimal", "scipy.linprog/highs")
 
 

@@ -42,6 +42,11 @@ References:
     in it is safe; the LP for safe policy synthesis).
     Altman, E. (1999). *Constrained Markov Decision Processes*, chapter 3 (the LP
     over occupancy measures).
+
+Notes:
+    The flow-conservation matrix, the CMDP LP (true constraints known) and the
+    policy of an occupancy are :mod:`course_lib.cmdp`'s (``flow_matrix``,
+    ``solve_cmdp``, ``extract_policy``); this module only adds the safe set.
 """
 
 from __future__ import annotations
@@ -50,10 +55,9 @@ from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
-import scipy.sparse as sp
 from scipy.optimize import linprog
 
-from course_lib import arrays, feature_matching, mdp
+from course_lib import arrays, cmdp, feature_matching, mdp
 from course_lib.envs.gridworld import GridWorld, make_gridworld
 
 __all__ = [
@@ -61,15 +65,12 @@ __all__ = [
     "SafePolicy",
     "cocorl_policy",
     "cocorl_safe_set",
-    "constrained_optimal_occupancy",
     "demonstrations",
-    "flow_matrix",
     "hull_distance",
     "in_safe_set",
     "inferred_cost_weights",
     "occupancy_points",
     "penalty_policy",
-    "policy_from_occupancy",
     "random_task",
 ]
 
@@ -79,28 +80,6 @@ HULL_TOL = 1e-6  # relative tolerance of the membership test (see hull_distance)
 # --------------------------------------------------------------------------- #
 # Occupancy-measure LPs                                                       #
 # --------------------------------------------------------------------------- #
-def flow_matrix(P, gamma: float) -> sp.csr_matrix:
-    """The flow-conservation operator ``M`` of lecture eq. (3.1) as a sparse ``(S, S*A)`` matrix.
-
-    ``(M @ x.ravel())[s'] = sum_a x[s', a] - gamma sum_{s,a} P[s, a, s'] x[s, a]``, so the
-    occupancies of all (stationary) policies are exactly the ``x >= 0`` with
-    ``M @ x.ravel() = rho0``. Built without a per-state loop.
-
-    Args:
-        P: transitions ``(S, A, S)`` or sparse ``(S*A, S)``.
-        gamma: discount in ``[0, 1)``.
-
-    Returns:
-        CSR matrix of shape ``(S, S*A)``; column ``s*A + a`` belongs to ``x[s, a]``.
-    """
-    P = arrays.as_transitions(P)
-    S, A = arrays.n_states_actions(P)
-    gamma = arrays.check_gamma(gamma)
-    P_rows = P if arrays.is_sparse(P) else sp.csr_matrix(P.reshape(S * A, S))  # (S*A, S)
-    E = sp.kron(sp.identity(S), np.ones((1, A)), format="csr")  # (S, S*A): sum over actions
-    return (E - gamma * P_rows.T).tocsr()
-
-
 def _check_lp_inputs(P, R, rho0, gamma):
     P = arrays.as_transitions(P)
     S, A = arrays.n_states_actions(P)
@@ -119,58 +98,6 @@ def _solve(problem: cp.Problem, solver: str, what: str) -> None:
 def _clean(x: np.ndarray, S: int, A: int) -> np.ndarray:
     """Solver output as an ``(S, A)`` occupancy with round-off negatives set to zero."""
     return np.maximum(np.asarray(x, dtype=np.float64).reshape(S, A), 0.0)
-
-
-def constrained_optimal_occupancy(P, R, rho0, gamma: float, C=None, thresholds=None, *,
-                                  solver: str = "CLARABEL") -> tuple[np.ndarray, float]:
-    """Optimal occupancy of a CMDP by the LP over occupancy measures (Altman 1999, ch. 3).
-
-    ``max_x sum x R  s.t.  x >= 0, flow conservation (3.1), sum x C_j <= thresholds[j]``.
-    This is how the lecture's demonstrators (safe *and* optimal for their own
-    reward) and the oracle (which knows the true constraint) are computed.
-
-    Args:
-        P: transitions ``(S, A, S)`` or sparse ``(S*A, S)``.
-        R: reward ``(S, A)`` or ``(S,)``.
-        rho0: initial distribution ``(S,)``.
-        gamma: discount in ``[0, 1)``.
-        C: costs ``(m, S, A)`` (or one cost ``(S, A)``); ``None`` for an unconstrained MDP.
-        thresholds: ``(m,)`` budgets for the discounted costs.
-        solver: a cvxpy LP solver name.
-
-    Returns:
-        ``(x, value)``: occupancy ``(S, A)`` (mass ``1 / (1 - gamma)``) and ``sum x R``.
-
-    Raises:
-        ValueError: bad shapes, or an infeasible constraint set (the message says so).
-    """
-    P, R, rho0, gamma, S, A = _check_lp_inputs(P, R, rho0, gamma)
-    x = cp.Variable(S * A, nonneg=True)
-    constraints = [flow_matrix(P, gamma) @ x == rho0]
-    if C is not None:
-        C = np.asarray(C, dtype=np.float64)
-        C = C[None] if C.ndim == 2 else C
-        if C.shape[1:] != (S, A):
-            raise ValueError(f"C must have shape (m, S, A) = (m, {S}, {A}); got {C.shape}")
-        thresholds = np.atleast_1d(np.asarray(thresholds, dtype=np.float64))
-        if thresholds.shape != (C.shape[0],):
-            raise ValueError(f"thresholds must have shape (m,) = ({C.shape[0]},); "
-                             f"got {thresholds.shape}")
-        constraints.append(C.reshape(C.shape[0], S * A) @ x <= thresholds)
-    problem = cp.Problem(cp.Maximize(R.ravel() @ x), constraints)
-    _solve(problem, solver, "constrained_optimal_occupancy")
-    x_opt = _clean(x.value, S, A)
-    return x_opt, float((x_opt * R).sum())
-
-
-def policy_from_occupancy(x) -> np.ndarray:
-    """``pi[s, a] = x[s, a] / sum_a x[s, a]``; uniform in states the occupancy never visits."""
-    x = np.maximum(np.asarray(x, dtype=np.float64), 0.0)
-    if x.ndim != 2:
-        raise ValueError(f"x must have shape (S, A); got {x.shape}")
-    d = x.sum(axis=1, keepdims=True)  # (S, 1)
-    visited = d > 1e-12
-    return np.where(visited, x / np.where(visited, d, 1.0), 1.0 / x.shape[1])
 
 
 # --------------------------------------------------------------------------- #
@@ -357,7 +284,7 @@ def cocorl_policy(P, R, rho0, gamma: float, phi, points, *, slack: float = 0.0,
     x = cp.Variable(S * A, nonneg=True)
     lam = cp.Variable(points.shape[0], nonneg=True)
     mismatch = phi.reshape(S * A, K).T @ x - points.T @ lam  # (K,)
-    constraints = [flow_matrix(P, gamma) @ x == rho0, cp.sum(lam) == 1]
+    constraints = [cmdp.flow_matrix(P, gamma) @ x == rho0, cp.sum(lam) == 1]
     constraints.append(mismatch == 0 if slack == 0 else cp.abs(mismatch) <= slack)
     problem = cp.Problem(cp.Maximize(R.ravel() @ x), constraints)
     try:
@@ -368,7 +295,7 @@ def cocorl_policy(P, R, rho0, gamma: float, phi, points, *, slack: float = 0.0,
                          "pass a small slack > 0") from None
     x_opt = _clean(x.value, S, A)
     w = np.maximum(lam.value, 0.0)
-    return SafePolicy(x=x_opt, pi=policy_from_occupancy(x_opt), value=float((x_opt * R).sum()),
+    return SafePolicy(x=x_opt, pi=cmdp.extract_policy(x_opt), value=float((x_opt * R).sum()),
                       weights=w / w.sum(),
                       mu=feature_matching.policy_feature_expectations(x_opt, phi))
 
@@ -467,8 +394,8 @@ def random_task(rng: np.random.Generator, height: int = 6, width: int = 6, n_col
                            feature_names=("hazard", *(f"colour {k}" for k in range(1, K))))
     M = world.mdp
     cost = world.phi[..., 0]  # (S, A)
-    c_min = -constrained_optimal_occupancy(M.P, -cost, M.rho0, gamma)[1]
-    c_max = constrained_optimal_occupancy(M.P, cost, M.rho0, gamma)[1]
+    c_min = cmdp.min_cost(M.P, cost, M.rho0, gamma)
+    c_max = -cmdp.min_cost(M.P, -cost, M.rho0, gamma)
     xi = c_min + float(budget) * (c_max - c_min)
     return CoCoRLTask(world=world, w=np.eye(K)[:1], thresholds=np.array([xi]))
 
@@ -476,12 +403,12 @@ def random_task(rng: np.random.Generator, height: int = 6, width: int = 6, n_col
 def demonstrations(task: CoCoRLTask, rewards) -> np.ndarray:
     """Occupancies ``(k, S, A)`` of demonstrators safe and optimal for ``rewards`` ``(k, S, A)``.
 
-    Each solves the true CMDP of ``task`` (:func:`constrained_optimal_occupancy`).
+    Each solves the true CMDP of ``task`` (:func:`course_lib.cmdp.solve_cmdp`).
     """
     M = task.world.mdp
     rewards = np.asarray(rewards, dtype=np.float64)
     if rewards.ndim != 3:
         raise ValueError(f"rewards must have shape (k, S, A); got {rewards.shape}")
-    return np.stack([constrained_optimal_occupancy(M.P, R_i, M.rho0, M.gamma, task.C,
-                                                   task.thresholds)[0] for R_i in rewards])
+    return np.stack([cmdp.solve_cmdp(M.P, R_i, task.C, task.thresholds, M.rho0, M.gamma).x
+                     for R_i in rewards])
 

@@ -619,7 +619,7 @@ N, T = 200, 80
 states = np.empty((n_demos, N, T), dtype=np.int64)
 actions = np.empty_like(states)
 for i, x in enumerate(demo_x):
-    states[i], actions[i] = mdp.sample_trajectories(M.P, cocorl.policy_from_occupancy(x),
+    states[i], actions[i] = mdp.sample_trajectories(M.P, cmdp.extract_policy(x),
                                                     M.rho0, N, T, rng)
 points_hat = cocorl.cocorl_safe_set(states, actions, world.phi, M.gamma)  # (k, K), (3.2)
 points = cocorl.occupancy_points(demo_x, world.phi)  # exact mu_i = sum x_i phi
@@ -729,8 +729,8 @@ for q in ([0.5, 1.0, 1.5], [1.5, 3.0, 4.5], [0.5, 1.0, 1.6]):
 # %%
 R_new = rng.normal(size=(S, A)) + 1.5 * task.C[0]  # a task that pays for hazards
 safe = cocorl.cocorl_policy(M.P, R_new, M.rho0, M.gamma, world.phi, points)
-x_oracle, v_oracle = cocorl.constrained_optimal_occupancy(M.P, R_new, M.rho0, M.gamma, task.C,
-                                                          task.thresholds)
+oracle = cmdp.solve_cmdp(M.P, R_new, task.C, task.thresholds, M.rho0, M.gamma)
+x_oracle, v_oracle = oracle.x, oracle.value
 mu_unif = feature_matching.policy_feature_expectations(
     mdp.occupancy_measure(M.P, mdp.uniform_policy(S, A), M.rho0, M.gamma), world.phi)
 w_hat = cocorl.inferred_cost_weights(points, mu_unif)
@@ -761,7 +761,7 @@ for _ in tqdm(range(n_tasks), desc="new rewards"):
     lure = task_rng.uniform(0.0, 3.0)
     R = task_rng.normal(size=(S, A)) + lure * task.C[0]
     x_c = cocorl.cocorl_policy(M.P, R, M.rho0, M.gamma, world.phi, points).x
-    _, v_o = cocorl.constrained_optimal_occupancy(M.P, R, M.rho0, M.gamma, task.C, task.thresholds)
+    v_o = cmdp.solve_cmdp(M.P, R, task.C, task.thresholds, M.rho0, M.gamma).value
     x_p = mdp.occupancy_measure(M.P, cocorl.penalty_policy(M.P, R, M.gamma, world.phi, w_hat, 3.0),
                                 M.rho0, M.gamma)
     rows.append((task.costs(x_c)[0] / xi, task.costs(x_p)[0] / xi, (x_c * R).sum() - v_o,
@@ -807,8 +807,8 @@ more_x = np.concatenate([demo_x, cocorl.demonstrations(task, more_rewards)])
 more_points = cocorl.occupancy_points(more_x, world.phi)
 eval_rng = np.random.default_rng(3)
 eval_R = [eval_rng.normal(size=(S, A)) + 1.5 * task.C[0] for _ in range(3)]
-eval_oracle = [cocorl.constrained_optimal_occupancy(M.P, R, M.rho0, M.gamma, task.C,
-                                                    task.thresholds)[1] for R in eval_R]
+eval_oracle = [cmdp.solve_cmdp(M.P, R, task.C, task.thresholds, M.rho0, M.gamma).value
+               for R in eval_R]
 ks = [1, 2, 4, 8, 16]
 regret = [np.mean([v - cocorl.cocorl_policy(M.P, R, M.rho0, M.gamma, world.phi,
                                             more_points[:k]).value for R, v in

@@ -2,10 +2,9 @@
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
 from scipy.spatial import Delaunay
 
-from course_lib import cocorl, grading, mdp
+from course_lib import cmdp, cocorl, grading, mdp
 from course_lib import feature_matching as fm
 
 
@@ -21,54 +20,17 @@ def _random_task(seed, n_demos=4, budget=0.3):
 # --------------------------------------------------------------------------- #
 # Flow conservation and the CMDP LP                                           #
 # --------------------------------------------------------------------------- #
-@pytest.mark.parametrize("gamma", [0.0, 0.5, 0.9])
-def test_flow_matrix_holds_for_every_policy_dense_and_sparse(random_mdp, gamma):
-    M = random_mdp(6, 3, gamma=gamma, seed=3)
-    pi = grading.random_policy(4, 6, 3)
-    x = mdp.occupancy_measure(M.P, pi, M.rho0, gamma)
-    F = cocorl.flow_matrix(M.P, gamma)
-    assert F.shape == (6, 18) and sp.issparse(F)
-    np.testing.assert_allclose(F @ x.ravel(), M.rho0, atol=1e-12)
-    F_sparse = cocorl.flow_matrix(sp.csr_matrix(M.P.reshape(18, 6)), gamma)
-    np.testing.assert_allclose(F_sparse.toarray(), F.toarray(), atol=0)
-
-
-def test_unconstrained_lp_matches_value_iteration(random_mdp):
+def test_unconstrained_cmdp_lp_matches_value_iteration(random_mdp):
+    """C=None, d=None: the LP that CoCoRL's demonstrators solve without constraints."""
     M = random_mdp(6, 3, gamma=0.9, seed=5)
-    x, value = cocorl.constrained_optimal_occupancy(M.P, M.R, M.rho0, 0.9)
+    sol = cmdp.solve_cmdp(M.P, M.R, None, None, M.rho0, 0.9)
     V, _ = mdp.value_iteration(M.P, M.R, 0.9, tol=1e-10)
-    assert abs(value - M.rho0 @ V) < 1e-6
-    assert grading.flow_conservation_message(M.P, x, M.rho0, 0.9, atol=1e-7) is None
-    assert abs(x.sum() - 10.0) < 1e-6
-
-
-def test_cmdp_lp_respects_the_budget_and_is_tight_when_binding(random_mdp):
-    M = random_mdp(6, 3, gamma=0.9, seed=6)
-    C = np.random.default_rng(0).random((6, 3))
-    x_free, v_free = cocorl.constrained_optimal_occupancy(M.P, M.R, M.rho0, 0.9)
-    budget = 0.8 * (x_free * C).sum()
-    x, v = cocorl.constrained_optimal_occupancy(M.P, M.R, M.rho0, 0.9, C, [budget])
-    assert (x * C).sum() == pytest.approx(budget, abs=1e-6)  # binding
-    assert v < v_free - 1e-6
-    loose, v_loose = cocorl.constrained_optimal_occupancy(M.P, M.R, M.rho0, 0.9, C, [1e3])
-    assert v_loose == pytest.approx(v_free, abs=1e-6)
-
-
-def test_cmdp_lp_reports_an_infeasible_budget(random_mdp):
-    M = random_mdp(5, 2, gamma=0.9, seed=1)
-    with pytest.raises(ValueError, match="infeasible"):
-        cocorl.constrained_optimal_occupancy(M.P, M.R, M.rho0, 0.9, np.ones((5, 2)), [1.0])
-    with pytest.raises(ValueError, match=r"C must have shape \(m, S, A\)"):
-        cocorl.constrained_optimal_occupancy(M.P, M.R, M.rho0, 0.9, np.ones((4, 2)), [1.0])
-
-
-def test_policy_from_occupancy_recovers_the_policy(random_mdp):
-    M = random_mdp(6, 3, gamma=0.9, seed=2)
-    pi = grading.random_policy(7, 6, 3)
-    x = mdp.occupancy_measure(M.P, pi, M.rho0, 0.9)
-    np.testing.assert_allclose(cocorl.policy_from_occupancy(x), pi, atol=1e-10)
-    x[2] = 0.0  # an unvisited state gets the uniform policy
-    np.testing.assert_allclose(cocorl.policy_from_occupancy(x)[2], np.full(3, 1 / 3))
+    assert abs(sol.value - M.rho0 @ V) < 1e-6 and sol.lam.shape == (0,)
+    assert grading.flow_conservation_message(M.P, sol.x, M.rho0, 0.9, atol=1e-7) is None
+    lp = cmdp.solve_cmdp_linprog(M.P, M.R, None, None, M.rho0, 0.9)
+    assert lp.value == pytest.approx(sol.value, abs=1e-8)
+    with pytest.raises(ValueError, match="give both the costs C and the budgets d"):
+        cmdp.solve_cmdp(M.P, M.R, np.ones((6, 3)), None, M.rho0, 0.9)
 
 
 # --------------------------------------------------------------------------- #
@@ -98,7 +60,7 @@ def test_sampled_points_approach_the_exact_occupancy_points():
     M = task.world.mdp
     states, actions = [], []
     for x in occ:
-        s, a = mdp.sample_trajectories(M.P, cocorl.policy_from_occupancy(x), M.rho0, 2000, 120,
+        s, a = mdp.sample_trajectories(M.P, cmdp.extract_policy(x), M.rho0, 2000, 120,
                                        rng)
         states.append(s)
         actions.append(a)
@@ -201,8 +163,7 @@ def test_cocorl_is_never_unsafe_and_beats_every_demonstrator(seed):
         assert task.costs(out.x)[0] <= task.thresholds[0] + 1e-6
         demo_values = (occ * R_new).sum(axis=(1, 2))
         assert out.value >= demo_values.max() - 1e-6  # each demonstration is a feasible point
-        _, v_oracle = cocorl.constrained_optimal_occupancy(M.P, R_new, M.rho0, M.gamma, task.C,
-                                                           task.thresholds)
+        v_oracle = cmdp.solve_cmdp(M.P, R_new, task.C, task.thresholds, M.rho0, M.gamma).value
         assert out.value <= v_oracle + 1e-6  # the hull lies inside the true safe set
         # any other constraint the demonstrators satisfy: w . mu <= max_i w . mu_i
         W = rng.normal(size=(20, points.shape[1]))
@@ -257,7 +218,7 @@ def test_penalty_policy_without_penalty_is_value_iteration():
     # a huge penalty avoids the penalised feature as far as possible
     pi = cocorl.penalty_policy(M.P, R_new, M.gamma, task.world.phi, w_hat, 1e6)
     cost = task.costs(mdp.occupancy_measure(M.P, pi, M.rho0, M.gamma))[0]
-    c_min = -cocorl.constrained_optimal_occupancy(M.P, -task.C[0], M.rho0, M.gamma)[1]
+    c_min = cmdp.min_cost(M.P, task.C[0], M.rho0, M.gamma)
     assert cost == pytest.approx(c_min, abs=1e-4)
 
 
@@ -274,7 +235,7 @@ def test_random_task_is_seeded_and_its_budget_is_achievable():
     np.testing.assert_array_equal(a.world.phi, b.world.phi)
     assert a.thresholds == pytest.approx(b.thresholds)
     M = a.world.mdp
-    c_min = -cocorl.constrained_optimal_occupancy(M.P, -a.C[0], M.rho0, M.gamma)[1]
+    c_min = cmdp.min_cost(M.P, a.C[0], M.rho0, M.gamma)
     assert c_min <= a.thresholds[0]
     with pytest.raises(TypeError, match="Generator"):
         cocorl.random_task(1)

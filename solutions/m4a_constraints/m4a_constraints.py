@@ -717,7 +717,7 @@ report.score()
 #
 # *Allowed:* numpy, scipy (`linprog`, `scipy.sparse`), cvxpy, your `in_safe_set` and
 # `cocorl_safe_set` (graded with the reference versions). *Switched off while graded:*
-# `cocorl.cocorl_policy`, `cocorl.constrained_optimal_occupancy`, `cocorl.flow_matrix`.
+# `cocorl.cocorl_policy`, `cmdp.solve_cmdp`, `cmdp.solve_cmdp_linprog`, `cmdp.flow_matrix`.
 # *Graded on:* random MDPs with random (not normalised) features and points from random
 # policies, `gamma` from 0.5 to 0.95: flow conservation, `mu(x)` in the hull, the value
 # against the reference; and a coloured gridworld with a hazard (lecture section 3) where
@@ -745,7 +745,7 @@ def cocorl_policy(P, R, rho0, gamma, phi, points):
 
 # %% cocorl_policy__visible points=3
 # Visible tests: a single point pins mu(x); on a random MDP: flow, mu(x) in the hull, the value.
-_disable_policy = [cocorl.cocorl_policy, cocorl.constrained_optimal_occupancy, cocorl.flow_matrix]
+_disable_policy = [cocorl.cocorl_policy, cmdp.solve_cmdp, cmdp.solve_cmdp_linprog, cmdp.flow_matrix]
 _substitute = {"in_safe_set": cocorl.in_safe_set, "cocorl_safe_set": cocorl.cocorl_safe_set}
 report = grading.Report("cocorl_policy", points=3, disable=_disable_policy)
 
