@@ -245,6 +245,12 @@ def _newton_logistic(X, y, beta, l2, theta, max_iter):
             break
         H = beta**2 * (X.T * (p * (1 - p))) @ X / n + (l2 + 1e-12) * eye
         step = torch.linalg.solve(H, g)
+        if float(g @ step) < 1e-12 * (1.0 + abs(float(value))):
+            # Newton decrement at rounding level: the loss cannot drop measurably any more,
+            # so a line search would only halve t ~33 times; take the full (quadratically
+            # convergent) step and stop
+            theta = theta - step
+            break
         t = 1.0
         while t > 1e-10:  # backtracking (Armijo) keeps every step a descent step
             candidate = theta - t * step
