@@ -225,6 +225,40 @@ def _check_step_inputs(P, features, rho0, mu_E):
     return P, f, rho0, mu_E
 
 
+class _Adam:
+    """Adam (Kingma & Ba 2015, default betas), step for step what ``torch.optim.Adam`` does.
+
+    Written out because the first ``torch.optim`` optimiser imports ``torch._dynamo``,
+    which costs about 2 s of CPU in a fresh kernel (a lecture, each graded
+    submission). Same update as torch's single-tensor Adam, so results are
+    bit-identical.
+    """
+
+    def __init__(self, params, lr: float, betas=(0.9, 0.999), eps: float = 1e-8):
+        self.params = [p for p in params]
+        self.lr, (self.beta1, self.beta2), self.eps = float(lr), betas, float(eps)
+        self.n = 0
+        self.m = [torch.zeros_like(p) for p in self.params]
+        self.v = [torch.zeros_like(p) for p in self.params]
+
+    def zero_grad(self) -> None:
+        for p in self.params:
+            p.grad = None
+
+    @torch.no_grad()
+    def step(self) -> None:
+        self.n += 1
+        bias1 = 1 - self.beta1**self.n
+        bias2_sqrt = (1 - self.beta2**self.n) ** 0.5
+        for p, m, v in zip(self.params, self.m, self.v, strict=True):
+            if p.grad is None:
+                continue
+            m.lerp_(p.grad, 1 - self.beta1)
+            v.mul_(self.beta2).addcmul_(p.grad, p.grad, value=1 - self.beta2)
+            denom = (v.sqrt() / bias2_sqrt).add_(self.eps)
+            p.addcdiv_(m, denom, value=-self.lr / bias1)
+
+
 def _step(net, optimizer, f, P, rho0, mu_E, gamma, horizon, temperature, weight_decay):
     """Unvalidated body of :func:`deep_maxent_step`."""
     r = net(f)  # (S,) or (S, A), part of the autograd graph
@@ -359,7 +393,7 @@ def deep_maxent_irl(
         raise ValueError(f"need lr > 0 and an integer n_iter >= 1; got lr={lr}, n_iter={n_iter}")
     if net is None:
         net = make_reward_net(f.shape[-1], hidden, seed=seed)
-    optimizer = torch.optim.Adam(net.parameters(), lr=lr)
+    optimizer = _Adam(net.parameters(), lr=lr)
     gaps, norms = np.empty(int(n_iter)), np.empty(int(n_iter))
     steps = range(int(n_iter))
     if progress:
