@@ -49,7 +49,7 @@
 #
 # | name | shape | meaning |
 # |---|---|---|
-# | `P` | `(S, A, S)` | `P[s, a, s'] = Pr(s' \| s, a)` |
+# | `P` | `(S, A, S)` | `P[s, a, s']` $= \Pr(s' \mid s, a)$ |
 # | `R` | `(S, A)` | reward `R[s, a]`; a state reward `(S,)` is broadcast over actions |
 # | `pi` | `(S, A)` or `(T, S, A)` | stochastic policy, rows sum to 1; time axis first |
 # | `V`, `Q` | `(S,)`, `(S, A)` | state and action values |

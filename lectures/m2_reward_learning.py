@@ -1143,7 +1143,8 @@ ax.legend(fontsize=8)
 ax.grid(alpha=0.3)
 plt.show()
 for name, res in results.items():
-    print(f"{name:42s}", dict(zip(lengths.tolist(), res.mean(axis=1).round(3), strict=True)))
+    print(f"{name:42s}", ", ".join(f"L={L}: {v:.3f}"
+                                   for L, v in zip(lengths, res.mean(axis=1), strict=True)))
 
 # %% [markdown]
 # With the number of labels fixed, single steps are clearly worse than segments of a
