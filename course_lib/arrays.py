@@ -43,6 +43,7 @@ __all__ = [
     "check_policy",
     "check_reward",
     "check_trajectories",
+    "freeze",
     "is_sparse",
     "n_states_actions",
 ]
@@ -190,3 +191,27 @@ def check_trajectories(states, actions, S: int, A: int) -> tuple[np.ndarray, np.
                 f"{name} must lie in [0, {n}); got values in [{arr.min()}, {arr.max()}]"
             )
     return states.astype(np.int64), actions.astype(np.int64)
+
+
+def freeze(instance, **fields) -> None:
+    """Set ``fields`` on a frozen dataclass ``instance``, numpy arrays as read-only views.
+
+    The one place where the library's frozen dataclasses store their validated
+    fields (in ``__post_init__``): every ``numpy.ndarray`` value, also inside a
+    tuple, is stored as a read-only *view*, so the instance cannot be changed
+    through its attributes and the caller's own array keeps its flags; other
+    values are stored as given.
+    """
+
+    def readonly(value):
+        if isinstance(value, np.ndarray):
+            view = value.view()
+            view.flags.writeable = False
+            return view
+        if isinstance(value, tuple):
+            return tuple(readonly(v) for v in value)
+        return value
+
+    for key, value in fields.items():
+        object.__setattr__(instance, key, readonly(value))
+

@@ -451,12 +451,8 @@ class CIRLProblem:
             raise ValueError(f"true_index must lie in [0, {M}); got {self.true_index}")
         if not 0 <= int(self.start) < S:
             raise ValueError(f"start must be a state in [0, {S}); got {self.start}")
-        for key, value in dict(Theta=Theta, Q=Q, prior=prior).items():
-            value.flags.writeable = False
-            object.__setattr__(self, key, value)
-        object.__setattr__(self, "beta", _check_beta(self.beta))
-        for key in ("true_index", "start", "horizon"):
-            object.__setattr__(self, key, int(getattr(self, key)))
+        ints = {key: int(getattr(self, key)) for key in ("true_index", "start", "horizon")}
+        arrays.freeze(self, Theta=Theta, Q=Q, prior=prior, beta=_check_beta(self.beta), **ints)
 
 
 def make_navigation_problem(seed: int, *, height: int = 5, width: int = 5, n_features: int = 3,

@@ -121,11 +121,7 @@ class CMDP:
 
     def __post_init__(self):
         C, d = check_costs(self.C, self.d, self.mdp.n_states, self.mdp.n_actions)
-        C, d = C.copy(), d.copy()
-        C.flags.writeable = False
-        d.flags.writeable = False
-        object.__setattr__(self, "C", C)
-        object.__setattr__(self, "d", d)
+        arrays.freeze(self, C=C.copy(), d=d.copy())
 
     @property
     def args(self) -> tuple:

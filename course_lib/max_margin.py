@@ -83,9 +83,8 @@ class MaxMarginResult:
         policies = tuple(np.array(p, dtype=np.float64) for p in self.policies)
         margins = np.array(self.margins, dtype=np.float64)
         oracle = np.array(self.oracle_margins, dtype=np.float64)
-        for arr in (theta, mus, margins, oracle, *policies):
-            arr.flags.writeable = False
-        for key, value in dict(
+        arrays.freeze(
+            self,
             theta=theta,
             margin=float(self.margin),
             mus=mus,
@@ -94,8 +93,7 @@ class MaxMarginResult:
             oracle_margins=oracle,
             converged=bool(self.converged),
             separable=bool(self.separable),
-        ).items():
-            object.__setattr__(self, key, value)
+        )
 
 
 def _master(G: np.ndarray, solver=None) -> np.ndarray:

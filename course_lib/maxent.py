@@ -15,7 +15,9 @@ maximum likelihood needs three stages, one function each:
    ``mu(pi_theta) = sum_{s,a} D[s, a] phi[s, a, :]`` (the deck's ``train_irl``).
 
 Shapes follow :mod:`course_lib.arrays`; finite horizons put time first:
-``V[t, s]`` (``T + 1`` rows, ``V[T] = 0``), ``Q[t, s, a]``, ``pi[t, s, a]``.
+``V[t, s]`` has ``T + 1`` rows (``V[T] = 0`` is the boundary condition after the
+last decision), while ``Q[t, s, a]`` and ``pi[t, s, a]`` have ``T`` rows, one per
+decision ``t = 0, ..., T - 1``; the visitation ``D[t, s, a]`` has ``T`` rows too.
 
 Implementation note (speed): the public functions validate their inputs once
 and then call private kernels (``_soft_backward``, ``_soft_fixed_point``,
@@ -344,8 +346,8 @@ class MaxEntResult:
     """Output of :func:`maxent_irl`.
 
     Attributes:
-        theta: learned reward weights ``(K,)`` (the last iterate evaluated, so
-            ``history.feature_gap[-1]`` is its feature gap).
+        theta: learned reward weights ``(K,)`` after ``n_iter`` updates (or fewer on
+            convergence); ``history.feature_gap[-1]`` is its feature gap.
         R: learned reward ``phi @ theta``, shape ``(S, A)``.
         pi: its soft-optimal policy, ``(S, A)`` (discounted) or ``(T, S, A)``.
         history: per-iteration record, see :class:`MaxEntHistory`.
@@ -393,7 +395,9 @@ def maxent_irl(
     Each iteration runs the deck's ``train_irl`` body: ``R = phi @ theta``; soft
     value iteration (backward pass); the forward visitation ``D``;
     ``mu = sum D phi``; ``grad = mu_E - mu``; ``theta += lr * grad``. It stops
-    early when ``||mu_E - mu||_2 < tol``.
+    early when ``||mu_E - mu||_2 < tol``. ``n_iter`` counts the *updates*: the
+    gradient is evaluated at ``theta_0, ..., theta_n_iter`` and the last one,
+    ``theta_n_iter``, is returned with its feature gap in ``history``.
 
     Args:
         P: transitions ``(S, A, S)`` or sparse ``(S*A, S)``.
@@ -410,7 +414,8 @@ def maxent_irl(
         temperature: Boltzmann temperature of the expert model.
         lr: gradient step size. ``mu`` scales with the horizon (or
             ``1 / (1 - gamma)``), so large horizons want smaller steps.
-        n_iter: maximal number of gradient evaluations.
+        n_iter: number of gradient steps (fewer if the gap falls below ``tol``);
+            ``history`` has ``n_iter + 1`` rows, one per evaluated ``theta``.
         theta0: initial weights ``(K,)``; zeros by default.
         tol: stop when the feature gap falls below it.
 
@@ -458,9 +463,10 @@ def _maxent_loop(P, phi, rho0, mu_E, theta, gamma, T, temperature, lr, n_iter, t
         threshold = 1e-8 * (1 - gamma) / (gamma * temperature) if gamma > 0 else np.inf
     else:  # (v, q scratch, pi), allocated once for all iterations
         buffers = np.empty((T + 1, S)), np.empty((A, S)), np.empty((T, A, S))
-    gaps, grads, thetas = np.empty(n_iter), np.empty((n_iter, K)), np.empty((n_iter, K))
+    n_eval = n_iter + 1  # theta_0 ... theta_n_iter
+    gaps, grads, thetas = np.empty(n_eval), np.empty((n_eval, K)), np.empty((n_eval, K))
     converged = False
-    for i in range(n_iter):
+    for i in range(n_eval):
         r = (phi_am @ theta).reshape(A, S) / temperature  # (A, S)
         if T is None:
             v, _, pi = _soft_fixed_point(gP, r, threshold, 100_000, v0=v)
@@ -473,7 +479,7 @@ def _maxent_loop(P, phi, rho0, mu_E, theta, gamma, T, temperature, lr, n_iter, t
         if gaps[i] < tol:
             converged = True
             break
-        if i < n_iter - 1:
+        if i < n_iter:
             theta = theta + lr * grad
     n = i + 1
     history = MaxEntHistory(gaps[:n], grads[:n], thetas[:n], converged)

@@ -93,13 +93,8 @@ class TabularMDP:
                 raise ValueError(f"terminal state {s} is not absorbing: P[{s}, a, {s}] != 1")
         if P is self.P:
             P = P.copy()
-        if isinstance(P, np.ndarray):
-            P.flags.writeable = False
-        for arr in (R, rho0, terminal):
-            arr.flags.writeable = False
-        for key, value in dict(P=P, R=R, rho0=rho0, gamma=gamma, terminal=terminal,
-                               n_states=S, n_actions=A).items():
-            object.__setattr__(self, key, value)
+        arrays.freeze(self, P=P, R=R, rho0=rho0, gamma=gamma, terminal=terminal,
+                      n_states=S, n_actions=A)
 
     @property
     def is_sparse(self) -> bool:

@@ -64,6 +64,8 @@ import numpy as np
 import scipy.optimize
 from scipy.special import log_ndtr
 
+from course_lib import arrays
+
 __all__ = [
     "PreferenceFit",
     "bt_log_likelihood",
@@ -407,9 +409,7 @@ class PreferenceFit:
     n_iter: int
 
     def __post_init__(self):
-        scores = np.array(self.scores, dtype=np.float64)
-        scores.flags.writeable = False
-        object.__setattr__(self, "scores", scores)
+        arrays.freeze(self, scores=np.array(self.scores, dtype=np.float64))
 
 
 def _minimise(value_grad, x0, l2, n_scores, bounds=None, tol=1e-10, max_iter=2000):

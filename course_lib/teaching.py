@@ -98,9 +98,7 @@ class TeachingProblem:
         if budget.shape != (phi_c.shape[2],):
             raise ValueError(f"budget must have shape (J,) = ({phi_c.shape[2]},), one per "
                              f"constraint feature; got {budget.shape}")
-        for key, value in dict(w_true=w, phi_c=phi_c, budget=budget).items():
-            value.flags.writeable = False
-            object.__setattr__(self, key, value)
+        arrays.freeze(self, w_true=w, phi_c=phi_c, budget=budget)
 
     @property
     def costs(self) -> np.ndarray:

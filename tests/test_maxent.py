@@ -283,7 +283,7 @@ def test_maxent_result_is_consistent_and_deterministic(random_mdp, rng):
         M.P, phi, M.rho0, mu_E, gamma=0.95, horizon=7, lr=0.05, n_iter=12, theta0=theta0
     )
     h = res.history
-    assert len(h) == 12 and not res.converged and h.converged is res.converged
+    assert len(h) == 13 and not res.converged and h.converged is res.converged  # 12 updates
     np.testing.assert_array_equal(h.theta[0], theta0)
     np.testing.assert_array_equal(h.theta[-1], res.theta)
     np.testing.assert_allclose(h.theta[1:] - h.theta[:-1], 0.05 * h.grad[:-1], atol=1e-14)

@@ -153,11 +153,7 @@ class FrozenLake:
         phi = arrays.check_features(self.phi, self.mdp.n_states, self.mdp.n_actions)
         if len(self.feature_names) != phi.shape[2]:
             raise ValueError(f"{len(self.feature_names)} feature_names for K={phi.shape[2]}")
-        for arr in (desc, phi):
-            arr.flags.writeable = False
-        object.__setattr__(self, "desc", desc)
-        object.__setattr__(self, "phi", phi)
-        object.__setattr__(self, "feature_names", tuple(self.feature_names))
+        arrays.freeze(self, desc=desc, phi=phi, feature_names=tuple(self.feature_names))
         object.__setattr__(self, "shape", desc.shape)
 
     def index(self, r: int, c: int) -> int:

@@ -55,6 +55,7 @@ import gymnasium
 import numpy as np
 import scipy.sparse as sp
 
+from course_lib import arrays
 from course_lib.envs.gridworld import _transition_entries
 from course_lib.envs.gym_envs import TabularEnv
 from course_lib.mdp import TabularMDP
@@ -116,8 +117,7 @@ class ObjectWorld:
             arr = np.array(arr)
             if arr.ndim != ndim or (name != "objects" and arr.shape[0] != S):
                 raise ValueError(f"{name} must have {ndim} axes and S={S} rows; got {arr.shape}")
-            arr.flags.writeable = False
-            object.__setattr__(self, name, arr)
+            arrays.freeze(self, **{name: arr})
 
     # Short-cuts to the MDP's arrays (the array convention of course_lib.arrays).
     @property
