@@ -1,4 +1,4 @@
-"""Benchmark: one Deep MaxEnt IRL step on a 32x32 ObjectWorld (docs/_parts/bench_deep_maxent.md).
+"""Benchmark: one Deep MaxEnt IRL step on a 32x32 ObjectWorld (numbers: docs/benchmarks.md).
 
 Run from the repository root (a plain script, not a test):
 

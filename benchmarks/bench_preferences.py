@@ -1,4 +1,4 @@
-"""Benchmark of the fits in ``course_lib.preferences`` (numbers: docs/_parts/bench_preferences.md).
+"""Benchmark of the fits in ``course_lib.preferences`` (numbers: docs/benchmarks.md).
 
 Run from the repository root (a plain script, not a test):
 

@@ -57,7 +57,7 @@ def course(tmp_path_factory):
             root = tmp_path_factory.mktemp(f"course_{assignment}")
             shutil.copytree(Layout(REPO_ROOT).master(assignment).parent,
                             root / "solutions" / assignment,
-                            ignore=shutil.ignore_patterns("__pycache__", "_parts", "_*.py"))
+                            ignore=shutil.ignore_patterns("__pycache__", "_*.py"))
             release.build_release(assignment, root=root)
             built[assignment] = root
         return built[assignment]
