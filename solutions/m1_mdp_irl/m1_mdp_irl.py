@@ -106,7 +106,7 @@ LEFT, DOWN, RIGHT, UP = 0, 1, 2, 3  # FrozenLake's action indices
 # with transitions **sampled from gymnasium's own `step`**.
 
 
-# %% frozen_lake_mdp__solution
+# %% frozen_lake_mdp__solution allow=[]
 def frozen_lake_mdp(map_name="4x4", is_slippery=True):
     """Gymnasium's FrozenLake as ``(P, R, rho0)``: shapes ``(S, A, S)``, ``(S, A)``, ``(S,)``."""
     ### BEGIN SOLUTION
@@ -291,7 +291,7 @@ report.score()
 # *Allowed:* numpy. *Switched off while graded:* `mdp.value_iteration`, `mdp.policy_iteration`.
 
 
-# %% value_iteration__solution
+# %% value_iteration__solution allow=[]
 def value_iteration(P, R, gamma, tol=1e-8):
     """Optimal values ``V`` (S,) and a greedy one-hot ``pi`` (S, A) by value iteration (1.2)."""
     ### BEGIN SOLUTION
@@ -397,7 +397,7 @@ report.score()
 # *Allowed:* numpy. *Switched off while graded:* `mdp.policy_evaluation`, `mdp.policy_return`.
 
 
-# %% policy_evaluation__solution
+# %% policy_evaluation__solution allow=[]
 def policy_evaluation(P, R, gamma, pi):
     """``V^pi`` (S,) from the linear system ``(I - gamma P_pi) V = r_pi`` (1.3)."""
     ### BEGIN SOLUTION
@@ -484,7 +484,7 @@ report.score()
 # `mdp.finite_horizon_occupancy`, `maxent.state_action_visitation`.
 
 
-# %% occupancy_measure__solution
+# %% occupancy_measure__solution allow=[]
 def occupancy_measure(P, pi, rho0, gamma):
     """Discounted occupancy ``x`` (S, A), ``x[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)`` (1.5)."""
     ### BEGIN SOLUTION
@@ -616,7 +616,7 @@ report.score()
 # *Allowed:* numpy. *Switched off while graded:* `feature_matching.feature_expectations`.
 
 
-# %% feature_expectations__solution
+# %% feature_expectations__solution allow=[]
 def feature_expectations(states, actions, phi, gamma):
     """Empirical discounted feature expectations ``mu_E`` (K,) of ``N`` demonstrations (3.2)."""
     ### BEGIN SOLUTION
@@ -730,7 +730,7 @@ report.score()
 # *Switched off while graded:* `max_margin.max_margin_irl`.
 
 
-# %% max_margin_irl__solution
+# %% max_margin_irl__solution allow=[]
 def max_margin_irl(P, phi, gamma, rho0, mu_E, eps=1e-6, max_iter=50):
     """Max-Margin IRL (3.3) by cutting planes (3.4); returns ``(theta, margin)``."""
     ### BEGIN SOLUTION
@@ -919,7 +919,7 @@ report.score()
 # *Switched off while graded:* `maxent.soft_value_iteration`, `maxent.boltzmann_policy`.
 
 
-# %% soft_value_iteration__solution
+# %% soft_value_iteration__solution allow=[mdp.bellman_backup]
 def soft_value_iteration(P, R, gamma, temperature=1.0, horizon=None):
     """Soft value iteration (4.3) and the Boltzmann policy (4.4); returns ``(V, Q, pi)``."""
     ### BEGIN SOLUTION
@@ -1111,7 +1111,7 @@ report.score()
 # `maxent.state_action_visitation`, `mdp.finite_horizon_occupancy`, `mdp.occupancy_measure`.
 
 
-# %% state_action_visitation__solution
+# %% state_action_visitation__solution allow=[mdp.push_forward]
 def state_action_visitation(P, pi, rho0, gamma, horizon=None):
     """Forward pass (4.5): ``D[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)``, shape ``(S, A)``."""
     ### BEGIN SOLUTION
@@ -1271,7 +1271,7 @@ report.score()
 # *Switched off while graded:* `maxent.maxent_irl`.
 
 
-# %% maxent_irl__solution
+# %% maxent_irl__solution allow=[]
 def maxent_irl(P, phi, rho0, mu_E, gamma, horizon=None, lr=0.1, n_iter=200):
     """MaxEnt IRL (4.2): ``n_iter`` steps ``theta += lr * (mu_E - mu(pi_theta))``; returns theta."""
     ### BEGIN SOLUTION
@@ -1474,7 +1474,7 @@ for seed, (gamma, T) in zip(grading.seeds("maxent_irl", 3), settings, strict=Tru
     demos = mdp.sample_trajectories(P, pi_E, rho0, 300, T or 120, np.random.default_rng(seed))
     mu_E = feature_matching.feature_expectations(*demos, phi, gamma)
     args, kwargs = (P, phi, rho0, mu_E), dict(gamma=gamma, horizon=T, lr=lr)
-    theta_3 = maxent.maxent_irl(*args, **kwargs, n_iter=4, tol=0.0).theta  # after 3 steps
+    theta_3 = maxent.maxent_irl(*args, **kwargs, n_iter=3, tol=0.0).theta  # after 3 steps
     J_E, J_U = _return(pi_E, gamma, T), _return(np.full((16, 4), 0.25), gamma, T)
     label = f"FrozenLake 4x4, {f'horizon {T}' if T else 'discounted'}, gamma={gamma}, 300 demos"
     with report.case(f"{label} (seed={seed}): the first 3 iterates"):

@@ -23,12 +23,12 @@ _edit, _full = _build.edit, _build.full
 FROZEN_LAKE = [
     _edit(
         "frozen_lake_mdp/assign_duplicates",
-        "assigns P[s, a, s'] = prob, so a next state listed twice at a wall keeps only 1/3",
+        "[wall-duplicates] assigns P[s, a, s'] = prob, so a next state listed twice at a wall keeps only 1/3",
         ("P[s, a, s_next] += prob", "P[s, a, s_next] = prob"),
     ),
     _edit(
         "frozen_lake_mdp/terminal_restarts",
-        "treats the end of an episode as a restart: holes and the goal jump back to the start",
+        "[terminal-absorbing] treats the end of an episode as a restart: holes and the goal jump back to the start",
         (
             "        P[s, :, s] = 1.0  # absorbing ...\n",
             "        P[s, :, :] = env.initial_state_distrib  # the episode restarts\n",
@@ -36,7 +36,7 @@ FROZEN_LAKE = [
     ),
     _edit(
         "frozen_lake_mdp/reward_on_next_state",
-        "stores the reward at the next state's index, R[s_next, a], not at the state moved from",
+        "[reward-from-state] stores the reward at the next state's index, R[s_next, a], not at the state moved from",
         ("R[s, a] += prob * reward", "R[s_next, a] += prob * reward"),
     ),
     _edit(
@@ -66,7 +66,7 @@ VALUE_ITERATION = [
     ),
     _edit(
         "value_iteration/policy_as_indices",
-        "returns the greedy actions as an (S,) index array instead of a one-hot (S, A) policy",
+        "[one-hot-pi] returns the greedy actions as an (S,) index array instead of a one-hot (S, A) policy",
         (
             "    pi = np.zeros((S, A))\n    pi[np.arange(S), Q.argmax(axis=1)] = 1.0\n",
             "    pi = Q.argmax(axis=1)\n",
@@ -74,7 +74,7 @@ VALUE_ITERATION = [
     ),
     _edit(
         "value_iteration/fixed_sweeps",
-        "runs a fixed 50 sweeps instead of the stopping rule",
+        "[stop-rule] runs a fixed 50 sweeps instead of the stopping rule",
         ("range(100_000)", "range(50)"),
         ("        if delta <= threshold:\n            break\n", ""),
     ),
@@ -83,7 +83,7 @@ VALUE_ITERATION = [
 POLICY_EVALUATION = [
     _full(
         "policy_evaluation/few_sweeps",
-        "iterates the expectation backup only 100 times",
+        "[exact] iterates the expectation backup only 100 times",
         '''
 def policy_evaluation(P, R, gamma, pi):
     """``V^pi`` (S,) from the linear system ``(I - gamma P_pi) V = r_pi`` (1.3)."""
@@ -100,7 +100,7 @@ def policy_evaluation(P, R, gamma, pi):
     ),
     _edit(
         "policy_evaluation/r_pi_ignores_pi",
-        "averages the reward over the actions instead of weighting it by pi",
+        "[r-pi] averages the reward over the actions instead of weighting it by pi",
         ("(pi * R).sum(axis=1)", "R.mean(axis=1)"),
     ),
     _edit(
@@ -118,17 +118,17 @@ OCCUPANCY_MEASURE = [
     ),
     _edit(
         "occupancy_measure/ignores_rho0",
-        "starts from the uniform distribution, not rho0",
+        "[rho0] starts from the uniform distribution, not rho0",
         ("P_pi.T, rho0)", "P_pi.T, np.full(S, 1.0 / S))"),
     ),
     _edit(
         "occupancy_measure/no_transpose",
-        "solves with P_pi instead of P_pi^T, so the mass flows backwards",
+        "[transpose] solves with P_pi instead of P_pi^T, so the mass flows backwards",
         ("gamma * P_pi.T", "gamma * P_pi"),
     ),
     _edit(
         "occupancy_measure/normalised",
-        "returns the normalised (1 - gamma) x, which sums to one",
+        "[not-normalised] returns the normalised (1 - gamma) x, which sums to one",
         ("return d[:, None] * pi", "return (1 - gamma) * d[:, None] * pi"),
     ),
 ]
@@ -136,12 +136,12 @@ OCCUPANCY_MEASURE = [
 FEATURE_EXPECTATIONS = [
     _edit(
         "feature_expectations/no_discount",
-        "adds up the features without the weights gamma^t",
+        "[discount] adds up the features without the weights gamma^t",
         ("discounts = gamma ** np.arange(T)", "discounts = np.ones(T)"),
     ),
     _edit(
         "feature_expectations/sum_over_demos",
-        "sums over the N demonstrations instead of averaging",
+        "[mean-over-demos] sums over the N demonstrations instead of averaging",
         ("phi[states, actions]) / N", "phi[states, actions])"),
     ),
     _edit(
@@ -160,12 +160,12 @@ FEATURE_EXPECTATIONS = [
 MAX_MARGIN = [
     _edit(
         "max_margin_irl/no_norm_constraint",
-        "drops ||theta|| <= 1, so the program is unbounded whenever the expert is separable",
+        "[unit-ball] drops ||theta|| <= 1, so the program is unbounded whenever the expert is separable",
         ("[G @ theta >= t, cp.norm(theta, 2) <= 1]", "[G @ theta >= t]"),
     ),
     _edit(
         "max_margin_irl/sign_flipped",
-        "writes the constraints as theta . (mu_i - mu_E) >= t",
+        "[sign] writes the constraints as theta . (mu_i - mu_E) >= t",
         ("G = mu_E - np.array(mus)", "G = np.array(mus) - mu_E"),
     ),
     _edit(
@@ -208,7 +208,7 @@ SOFT_VALUE_ITERATION = [
     ),
     _edit(
         "soft_value_iteration/ignores_temperature",
-        "computes everything at temperature 1",
+        "[temperature] computes everything at temperature 1",
         ("tau = temperature", "tau = 1.0"),
     ),
     _edit(
@@ -224,7 +224,7 @@ SOFT_VALUE_ITERATION = [
     ),
     _edit(
         "soft_value_iteration/unnormalised_policy",
-        "uses exp((Q - max_a Q) / tau) as the policy, without normalising it",
+        "[pi-rows] uses exp((Q - max_a Q) / tau) as the policy, without normalising it",
         ("np.exp((Q - V[:, None]) / tau)", "np.exp((Q - Q.max(axis=1, keepdims=True)) / tau)"),
         (
             "np.exp((Q[t] - V[t][:, None]) / tau)",
@@ -233,7 +233,7 @@ SOFT_VALUE_ITERATION = [
     ),
     _edit(
         "soft_value_iteration/naive_logsumexp",
-        "computes log(sum(exp(Q / tau))) without subtracting the maximum (overflows)",
+        "[stable-lse] computes log(sum(exp(Q / tau))) without subtracting the maximum (overflows)",
         (
             "tau * logsumexp((R + gamma * P @ V) / tau, axis=1)",
             "tau * np.log(np.exp((R + gamma * P @ V) / tau).sum(axis=1))",
@@ -246,12 +246,12 @@ SOFT_VALUE_ITERATION = [
 STATE_ACTION_VISITATION = [
     _edit(
         "state_action_visitation/no_gamma",
-        "propagates the mass without the discount",
+        "[discount-d] propagates the mass without the discount",
         ("d = gamma * np.einsum", "d = np.einsum"),
     ),
     _edit(
         "state_action_visitation/first_policy_throughout",
-        "uses pi[0] at every time step",
+        "[pi-t] uses pi[0] at every time step",
         ("(pi[t] if pi.ndim == 3 else pi)", "(pi[0] if pi.ndim == 3 else pi)"),
     ),
     _edit(
@@ -264,7 +264,7 @@ STATE_ACTION_VISITATION = [
     ),
     _edit(
         "state_action_visitation/one_step_too_many",
-        "sums T + 1 terms, t = 0, ..., T, for a finite horizon",
+        "[exactly-T] sums T + 1 terms, t = 0, ..., T, for a finite horizon",
         ("n_steps = horizon\n", "n_steps = horizon + 1\n"),
         ("(pi[t] if pi.ndim == 3 else pi)", "(pi[min(t, len(pi) - 1)] if pi.ndim == 3 else pi)"),
     ),
@@ -273,7 +273,7 @@ STATE_ACTION_VISITATION = [
 MAXENT_IRL = [
     _edit(
         "maxent_irl/sign_flipped",
-        "descends instead of ascending: theta -= lr * (mu_E - mu)",
+        "[ascent] descends instead of ascending: theta -= lr * (mu_E - mu)",
         ("theta = theta + lr * (mu_E - mu)", "theta = theta - lr * (mu_E - mu)"),
     ),
     _edit(
@@ -283,7 +283,7 @@ MAXENT_IRL = [
     ),
     _edit(
         "maxent_irl/visitation_without_gamma",
-        "does not pass gamma to the forward pass (a convention mismatch with mu_E)",
+        "[pass-gamma] does not pass gamma to the forward pass (a convention mismatch with mu_E)",
         (
             "state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)",
             "state_action_visitation(P, pi, rho0, horizon=horizon)",
@@ -291,7 +291,7 @@ MAXENT_IRL = [
     ),
     _edit(
         "maxent_irl/reward_not_updated",
-        "computes R = phi @ theta once, before the loop",
+        "[recompute-R] computes R = phi @ theta once, before the loop",
         (
             "    for _ in range(n_iter):\n        R = phi @ theta  # (S, A)\n",
             "    R = phi @ theta  # (S, A)\n    for _ in range(n_iter):\n",
@@ -782,7 +782,7 @@ VARIANTS_STATE_ACTION_VISITATION = [
         "state_action_visitation/variant_explicit_loops",
         "explicit loops over t, s, a and s'; a while loop on the mass left",
         '''
-def state_action_visitation(P, pi, rho0, gamma=1.0, horizon=None):
+def state_action_visitation(P, pi, rho0, gamma, horizon=None):
     """Forward pass (4.5): ``D[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)``, shape ``(S, A)``."""
     S, A, _ = P.shape
     D = np.zeros((S, A))
@@ -811,7 +811,7 @@ def state_action_visitation(P, pi, rho0, gamma=1.0, horizon=None):
         "state_action_visitation/variant_push_forward_and_solve",
         "mdp.push_forward for a finite horizon, the exact linear solve for horizon=None",
         '''
-def state_action_visitation(P, pi, rho0, gamma=1.0, horizon=None):
+def state_action_visitation(P, pi, rho0, gamma, horizon=None):
     """Forward pass (4.5): ``D[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)``, shape ``(S, A)``."""
     S, A, _ = P.shape
     if horizon is None:  # the infinite sum in closed form: (I - gamma P_pi^T) d = rho0
@@ -835,7 +835,7 @@ VARIANTS_MAXENT_IRL = [
         "maxent_irl/variant_while_tensordot",
         "a while loop with a step counter, positional stage arguments, tensordot for R and mu",
         '''
-def maxent_irl(P, phi, rho0, mu_E, gamma=1.0, horizon=None, lr=0.1, n_iter=200):
+def maxent_irl(P, phi, rho0, mu_E, gamma, horizon=None, lr=0.1, n_iter=200):
     """MaxEnt IRL (4.2): ``n_iter`` steps ``theta += lr * (mu_E - mu(pi_theta))``; returns theta."""
     theta = np.zeros(phi.shape[-1])
     step = 0
@@ -853,7 +853,7 @@ def maxent_irl(P, phi, rho0, mu_E, gamma=1.0, horizon=None, lr=0.1, n_iter=200):
         "maxent_irl/variant_flattened_features",
         "flattens phi to (S*A, K) once; keeps the gradient history",
         '''
-def maxent_irl(P, phi, rho0, mu_E, gamma=1.0, horizon=None, lr=0.1, n_iter=200):
+def maxent_irl(P, phi, rho0, mu_E, gamma, horizon=None, lr=0.1, n_iter=200):
     """MaxEnt IRL (4.2): ``n_iter`` steps ``theta += lr * (mu_E - mu(pi_theta))``; returns theta."""
     S, A, K = phi.shape
     features = phi.reshape(S * A, K)

@@ -75,17 +75,8 @@ import torch
 import torch._dynamo  # noqa: F401  (torch.optim imports it on first use: seconds, done here once)
 from scipy.special import expit
 
-from course_lib import (
-    deep_maxent,
-    gail,
-    grading,
-    gridworld,
-    maxent,
-    mdp,
-    objectworld,
-    preferences,
-    reward_learning,
-)
+from course_lib import deep_maxent, gail, grading, maxent, mdp, preferences, reward_learning
+from course_lib.envs import gridworld, objectworld
 
 torch.set_num_threads(1)  # the models here are tiny: one thread is much faster than two
 
@@ -101,9 +92,18 @@ torch.set_num_threads(1)  # the models here are tiny: one thread is much faster 
 # `P(sigma^1 > sigma^2) = exp(beta R1) / (exp(beta R1) + exp(beta R2)) = sigmoid(beta (R1 - R2))`.
 #
 # Return this probability for arrays `returns_1`, `returns_2` of the same shape `(n,)`
-# (the result has that shape too). **It must stay exact for return differences of
-# 1e3**: the fraction with two exponentials overflows (`inf / inf = nan`); the form
-# `sigmoid(d) = exp(-log(1 + exp(-d)))` with `np.logaddexp(0, -d)` never does.
+# (the result has that shape too).
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[stable]` **It must stay exact for return differences of 1e3**: the fraction with two
+#   exponentials overflows (`inf / inf = nan`).
+# * `[beta]` The rationality multiplies the difference, `sigmoid(beta (R1 - R2))`.
+#
+# <details><summary>Hint</summary>
+#
+# `sigmoid(d) = exp(-log(1 + exp(-d)))`, with `np.logaddexp(0, -d)` for the log, never overflows.
+# </details>
 #
 # *Allowed:* numpy. *Switched off while graded:* `preferences.bt_probability`,
 # `preferences.bt_log_probability`.
@@ -111,7 +111,7 @@ torch.set_num_threads(1)  # the models here are tiny: one thread is much faster 
 # invariance to adding a constant to both returns, differences of `±1e3`.
 
 
-# %% bt_probability__solution
+# %% bt_probability__solution allow=[]
 def bt_probability(returns_1, returns_2, beta=1.0):
     """Bradley-Terry ``P(first preferred) = sigmoid(beta (R1 - R2))`` (3.1), shape ``(n,)``."""
     ### BEGIN SOLUTION
@@ -128,6 +128,16 @@ with report.case("returns [1, 0, 2] vs [0, 0, 3]"):
     p = report.call(bt_probability, np.array([1.0, 0.0, 2.0]), np.array([0.0, 0.0, 3.0]))
     report.require(grading.array_message(p, "P", (3,)))
     report.require(grading.compare(p, [1 / (1 + np.exp(-1)), 0.5, 1 / (1 + np.e)], "P"))
+with report.case("[stable] return differences of +-1e3 give exactly 1 and 0, never NaN"):
+    p = report.call(bt_probability, np.array([1e3, 0.0]), np.array([0.0, 1e3]))
+    report.require(grading.array_message(p, "P", (2,)))
+    report.require(grading.compare(p, [1.0, 0.0], "P", hint="exp(1e3) overflows: use "
+                                   "np.logaddexp(0, -d) or scipy.special.expit"))
+with report.case("[beta] beta = 2, returns [1] vs [0]: P = sigmoid(2)"):
+    p = report.call(bt_probability, np.array([1.0]), np.array([0.0]), 2.0)
+    report.require(grading.array_message(p, "P", (1,)))
+    report.require(grading.compare(p, [1 / (1 + np.exp(-2.0))], "P",
+                                   hint="P = sigmoid(beta (R1 - R2))"))
 with report.case("symmetry: P(1 > 2) + P(2 > 1) = 1"):
     p12 = report.call(bt_probability, np.array([0.3, -2.0]), np.array([1.0, 0.5]), 2.0)
     p21 = report.call(bt_probability, np.array([1.0, 0.5]), np.array([0.3, -2.0]), 2.0)
@@ -184,9 +194,15 @@ report.score()
 # `NLL = -(1/n) sum_n [ y_n log sigmoid(z_n) + (1 - y_n) log sigmoid(-z_n) ]`,
 # with `z_n = beta (R1_n - R2_n)`.
 #
-# Return it as a float. Use `log sigmoid(z) = -np.logaddexp(0, -z)` directly: taking
-# `np.log` of a probability that has rounded to 0 gives `-inf` (a confidently wrong
-# label at a difference of 1e3 costs exactly 1e3, not infinity).
+# Return it as a float.
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[stable-log]` Taking `np.log` of a probability that has rounded to 0 gives `-inf`: a
+#   confidently wrong label at a difference of 1e3 must cost exactly 1e3, not infinity.
+#   Use `log sigmoid(z) = -np.logaddexp(0, -z)` directly.
+# * `[mean]` The loss is the **mean** over the pairs, not the sum.
+# * `[ties]` A tie `y = 0.5` is half a vote for each segment; don't round it.
 #
 # *Allowed:* numpy. *Switched off while graded:* `preferences.bt_log_probability`,
 # `preferences.bt_log_likelihood`, `reward_learning.preference_loss`.
@@ -194,7 +210,7 @@ report.score()
 # differences of 1e3, and that it is a *mean* (not a sum) over the pairs.
 
 
-# %% bt_nll__solution
+# %% bt_nll__solution allow=[]
 def bt_nll(returns_1, returns_2, y, beta=1.0):
     """Mean Bradley-Terry negative log-likelihood of the labels ``y`` (3.2), a float."""
     ### BEGIN SOLUTION
@@ -215,11 +231,19 @@ with report.case("equal returns: NLL = log 2 whatever the labels"):
     nll = report.call(bt_nll, np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.5]),
                       substitute=_bt)
     report.require(grading.compare(nll, np.log(2), "NLL"))
-with report.case("returns [2, 0] vs [0, 1], labels [1, 0]"):
+with report.case("[mean] returns [2, 0] vs [0, 1], labels [1, 0]"):
     nll = report.call(bt_nll, np.array([2.0, 0.0]), np.array([0.0, 1.0]), np.array([1.0, 0.0]),
                       substitute=_bt)
     report.require(grading.compare(nll, np.log1p(np.exp(-2)) / 2 + np.log1p(np.exp(-1)) / 2,
                                    "NLL", hint="the mean over the two pairs"))
+with report.case("[stable-log] a confidently wrong label at a difference of 1e3 costs 1e3"):
+    nll = report.call(bt_nll, np.array([1e3]), np.array([0.0]), np.array([0.0]), substitute=_bt)
+    report.require(grading.compare(nll, 1e3, "NLL", hint="log(sigmoid(-1e3)) underflows to "
+                                   "log(0) = -inf: use -np.logaddexp(0, -z)"))
+with report.case("[ties] one tie, returns [1] vs [0]: half a vote for each segment"):
+    nll = report.call(bt_nll, np.array([1.0]), np.array([0.0]), np.array([0.5]), substitute=_bt)
+    report.require(grading.compare(nll, 0.5 * np.logaddexp(0, -1.0) + 0.5 * np.logaddexp(0, 1.0),
+                                   "NLL", hint="y = 0.5 weighs both log-probabilities by 1/2"))
 report.score()
 
 
@@ -278,8 +302,18 @@ report.score()
 #
 # Return an array of shape `(n, 3)` whose columns are **(first preferred, tie, second
 # preferred)**. The three outcomes sum to one, `nu = 0` is Bradley-Terry (and no ties),
-# and only the difference `R1 - R2` matters. Hint for stability: divide numerator and
-# denominator by `sqrt(s1 s2) = exp(beta (R1 + R2) / 2)`.
+# and only the difference `R1 - R2` matters.
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[our-nu]` The tie term is `nu sqrt(s1 s2)`, not the slides' `2 nu sqrt(s1 s2)`.
+# * `[columns]` The columns are (first preferred, **tie**, second preferred), in this order.
+# * `[stable]` Returns of 1e3 overflow `exp(beta R)`.
+#
+# <details><summary>Hint for stability</summary>
+#
+# Divide numerator and denominator by `sqrt(s1 s2) = exp(beta (R1 + R2) / 2)`.
+# </details>
 #
 # *Allowed:* numpy, `scipy.special.logsumexp`. *Switched off while graded:*
 # `preferences.davidson_probabilities`, `preferences.davidson_log_probabilities`.
@@ -287,7 +321,7 @@ report.score()
 # `nu = 0` properties, shift invariance, differences of `1e3`.
 
 
-# %% davidson_probabilities__solution
+# %% davidson_probabilities__solution allow=[]
 def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
     """Davidson (3.3): columns (first preferred, tie, second preferred), shape ``(n, 3)``."""
     ### BEGIN SOLUTION
@@ -305,7 +339,7 @@ def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
 report = grading.Report("davidson_probabilities", points=2, disable=[
     preferences.davidson_probabilities, preferences.davidson_log_probabilities])
 _bt = {"bt_probability": preferences.bt_probability}
-with report.case("equal returns, nu = 1: (1/3, 1/3, 1/3)"):
+with report.case("[our-nu] equal returns, nu = 1: (1/3, 1/3, 1/3)"):
     p = report.call(davidson_probabilities, np.zeros(2), np.zeros(2), 1.0, substitute=_bt)
     report.require(grading.array_message(p, "P", (2, 3)))
     report.require(grading.compare(p, np.full((2, 3), 1 / 3), "P"))
@@ -315,6 +349,19 @@ with report.case("nu = 0 is Bradley-Terry, rows sum to one"):
     report.require(grading.array_message(p, "P", (3, 3)))
     report.require(grading.distribution_message(p, "P (rows: first, tie, second)"))
     report.require(grading.compare(p[:, 0], 1 / (1 + np.exp(-(_r1 - _r2))), "P(first) at nu = 0"))
+with report.case("[columns] returns [2] vs [0], nu = 1: (first, tie, second)"):
+    p = report.call(davidson_probabilities, np.array([2.0]), np.zeros(1), 1.0, substitute=_bt)
+    report.require(grading.array_message(p, "P", (1, 3)))
+    _z = np.e**2 + 1 + np.e
+    report.require(grading.compare(p, [[np.e**2 / _z, np.e / _z, 1 / _z]], "P", hint=(
+        "columns (first preferred, tie, second preferred); the tie is nu sqrt(s1 s2) / Z")))
+with report.case("[stable] returns +-1e3, nu = 0.7: finite probabilities"):
+    p = report.call(davidson_probabilities, np.array([1e3, -1e3]), np.array([1e3 - 1, 1e3]), 0.7,
+                    substitute=_bt)
+    report.require(grading.array_message(p, "P", (2, 3)))
+    report.require(grading.compare(p, preferences.davidson_probabilities(
+        np.array([1e3, -1e3]), np.array([1e3 - 1, 1e3]), 0.7), "P", hint=(
+        "exp(1e3) overflows: divide by sqrt(s1 s2) first, so only R1 - R2 enters")))
 report.score()
 
 
@@ -368,9 +415,14 @@ report.score()
 #
 # Inputs: `log_scores` `(n_items,)` (the `theta` of every item) and `rankings` `(n, K)`,
 # integer item indices, each row best first. Return the `(n,)` log-likelihoods, one per
-# ranking. The denominator of step `m` runs over the items **not yet placed**, and
-# must be a stable log-sum-exp (log-scores of 1e3 occur). For `K = 2` this is
-# Bradley-Terry; adding a constant to all log-scores changes nothing.
+# ranking. For `K = 2` this is Bradley-Terry; adding a constant to all log-scores
+# changes nothing.
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[not-yet-placed]` The denominator of step `m` runs over the items **not yet placed**
+#   (`m, ..., K`), not over all shown items.
+# * `[stable-lse]` The denominators must be a stable log-sum-exp: log-scores of 1e3 occur.
 #
 # *Allowed:* numpy, `scipy.special.logsumexp`. *Switched off while graded:*
 # `preferences.plackett_luce_log_likelihood`.
@@ -378,7 +430,7 @@ report.score()
 # that the probabilities of all `K!` rankings sum to one, log-scores of 1e3.
 
 
-# %% plackett_luce_log_likelihood__solution
+# %% plackett_luce_log_likelihood__solution allow=[]
 def plackett_luce_log_likelihood(log_scores, rankings):
     """Plackett-Luce log-likelihood (3.4) of each ranking (rows best first), shape ``(n,)``."""
     ### BEGIN SOLUTION
@@ -394,7 +446,7 @@ def plackett_luce_log_likelihood(log_scores, rankings):
 report = grading.Report("plackett_luce_log_likelihood", points=2,
                         disable=[preferences.plackett_luce_log_likelihood])
 _theta = np.array([1.0, 0.0, -1.0])
-with report.case("theta = (1, 0, -1), ranking (0, 1, 2)"):
+with report.case("[not-yet-placed] theta = (1, 0, -1), ranking (0, 1, 2)"):
     ll = report.call(plackett_luce_log_likelihood, _theta, np.array([[0, 1, 2]]))
     report.require(grading.array_message(ll, "log P", (1,)))
     _by_hand = np.log(np.e / (np.e + 1 + 1 / np.e)) + np.log(1 / (1 + 1 / np.e))
@@ -403,6 +455,12 @@ with report.case("K = 2 is Bradley-Terry"):
     ll = report.call(plackett_luce_log_likelihood, _theta, np.array([[0, 2], [2, 1]]))
     report.require(grading.array_message(ll, "log P", (2,)))
     report.require(grading.compare(ll, [-np.log1p(np.exp(-2)), -np.log1p(np.e)], "log P"))
+with report.case("[stable-lse] log-scores (1e3, 0, -1e3), ranking (1, 0, 2)"):
+    ll = report.call(plackett_luce_log_likelihood, np.array([1e3, 0.0, -1e3]),
+                     np.array([[1, 0, 2]]))
+    report.require(grading.array_message(ll, "log P", (1,)))
+    report.require(grading.compare(ll, [-1e3], "log P", hint=(
+        "log(exp(1e3) + ...) overflows: use scipy.special.logsumexp")))
 report.score()
 
 
@@ -459,13 +517,18 @@ report.score()
 #
 # Return it for arrays of shape `(n,)`.
 #
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[sqrt2]` The noise of a *difference* has standard deviation `sqrt(2) sigma`, not `sigma`.
+# * `[normal-cdf]` Thurstone uses the normal CDF `Phi`, not the logistic sigmoid of Bradley-Terry.
+#
 # *Allowed:* numpy, `scipy.special` (`ndtr`, `erf`, `log_ndtr`), `scipy.stats.norm`.
 # *Switched off while graded:* `preferences.thurstone_probability`,
 # `preferences.thurstone_log_probability`.
 # *Graded on:* random returns and `sigma`, monotonicity in `R1 - R2`, symmetry, `1e3`.
 
 
-# %% thurstone_probability__solution
+# %% thurstone_probability__solution allow=[]
 def thurstone_probability(returns_1, returns_2, sigma=1.0):
     """Thurstone case V ``Phi((R1 - R2) / (sqrt(2) sigma))`` (3.6), shape ``(n,)``."""
     ### BEGIN SOLUTION
@@ -478,11 +541,16 @@ def thurstone_probability(returns_1, returns_2, sigma=1.0):
 # Visible tests: shape, equal returns give 1/2, one value.
 report = grading.Report("thurstone_probability", points=1, disable=[
     preferences.thurstone_probability, preferences.thurstone_log_probability])
-with report.case("returns [0, sqrt(2)] vs [0, 0], sigma = 1"):
+with report.case("[sqrt2] returns [0, sqrt(2)] vs [0, 0], sigma = 1"):
     p = report.call(thurstone_probability, np.array([0.0, np.sqrt(2)]), np.zeros(2))
     report.require(grading.array_message(p, "P", (2,)))
     report.require(grading.compare(p, [0.5, scipy.special.ndtr(1.0)], "P",
                                    hint="the noise of a difference has std sqrt(2) sigma"))
+with report.case("[normal-cdf] returns [1] vs [0], sigma = 1 / sqrt(2): P = Phi(1) = 0.841"):
+    p = report.call(thurstone_probability, np.array([1.0]), np.zeros(1), 1 / np.sqrt(2))
+    report.require(grading.array_message(p, "P", (1,)))
+    report.require(grading.compare(p, [scipy.special.ndtr(1.0)], "P", hint=(
+        "Phi is the standard normal CDF (scipy.special.ndtr), not the sigmoid")))
 report.score()
 
 
@@ -534,10 +602,20 @@ report.score()
 # `L(theta) = -(1/n) sum_n [ y_n log sigmoid(z_n) + (1 - y_n) log sigmoid(-z_n) ] + (l2 / 2) ||theta||^2`,
 #
 # **in torch** (float64), starting from `theta = 0`. `L` is strictly convex, so it has
-# one minimiser, and the tests compare with it: run the optimiser to convergence, e.g.
+# one minimiser, and the tests compare with it: run the optimiser to convergence.
+#
+# <details><summary>Hint: an optimiser that converges in one call</summary>
+#
 # `torch.optim.LBFGS([theta], lr=1, max_iter=200, tolerance_grad=1e-10,
 # tolerance_change=1e-14, line_search_fn="strong_wolfe")` with one `step(closure)`, and
 # `torch.nn.functional.logsigmoid` for the stable log-sigmoid.
+# </details>
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[sum-returns]` A segment's return is the **sum** of its step rewards (4.2), not their mean.
+# * `[converge]` A few dozen gradient steps stop far from the minimiser: the tests check that
+#   the gradient of `L` vanishes at your `theta`.
 #
 # Inputs: `features_1`, `features_2` numpy arrays `(n, L, K)`, labels `y` `(n,)` (0, 1 or
 # 0.5). Return `theta` as a numpy array `(K,)`.
@@ -551,7 +629,7 @@ report.score()
 # takes less than 3 s.
 
 
-# %% fit_reward_from_preferences__solution
+# %% fit_reward_from_preferences__solution allow=[]
 def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
     """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (4.4) + ridge."""
     ### BEGIN SOLUTION
@@ -584,6 +662,30 @@ _theta_true = np.array([1.0, -0.5, 0.0])
 _F1, _F2 = _rng.normal(size=(150, 4, 3)), _rng.normal(size=(150, 4, 3))
 _y = preferences.sample_preferences(np.concatenate([_F1.sum(1), _F2.sum(1)]) @ _theta_true,
                                     np.stack([np.arange(150), 150 + np.arange(150)], 1), _rng)
+def _grad_L(th, F1, F2, y, l2=1e-2, beta=1.0):
+    """The gradient of L (4.4) plus the ridge term at theta, in numpy."""
+    d = F1.sum(axis=1) - F2.sum(axis=1)  # (n, K): summed features (4.2)
+    z = beta * d @ th
+    return -((y - 1 / (1 + np.exp(-z))) * beta) @ d / len(y) + l2 * th
+
+
+with report.case("[sum-returns] 150 oracle-labelled pairs of L = 4 steps: the gradient of L vanishes"):
+    th = report.call(fit_reward_from_preferences, _F1, _F2, _y)
+    report.require(grading.array_message(th, "theta", (3,)))
+    _g = np.linalg.norm(_grad_L(th, _F1, _F2, _y))
+    if _g > 1e-5:
+        raise grading.GradingFailure(
+            f"||grad L(theta)|| = {_g:.3g} at your theta: it is not the minimiser of L. The "
+            "return of a segment is the sum over its steps (4.2), z = beta theta . "
+            "(sum_t features_1 - sum_t features_2)")
+with report.case("[converge] 150 pairs of one step each: the optimiser ran to convergence"):
+    th = report.call(fit_reward_from_preferences, _F1[:, :1], _F2[:, :1], _y)
+    report.require(grading.array_message(th, "theta", (3,)))
+    _g = np.linalg.norm(_grad_L(th, _F1[:, :1], _F2[:, :1], _y))
+    if _g > 1e-5:
+        raise grading.GradingFailure(
+            f"||grad L(theta)|| = {_g:.3g}: the optimiser stopped before the minimiser (run "
+            "L-BFGS to convergence, or many more steps)")
 with report.case("150 oracle-labelled pairs, L = 4, K = 3: shape and cosine > 0.9"):
     th = report.call(fit_reward_from_preferences, _F1, _F2, _y)
     report.require(grading.array_message(th, "theta", (3,)))
@@ -672,6 +774,13 @@ report.score()
 # Return the indices of the `k` candidates with the largest disagreement, **most
 # disputed first**, as an int array `(k,)`.
 #
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[variance-of-p]` Disagreement is the variance of the predicted **probabilities**, not of
+#   the return differences (see below).
+# * `[most-disputed-first]` Sort in *decreasing* variance and keep the first `k`.
+# * `[shape-k]` Return exactly `k` integer indices, shape `(k,)`.
+#
 # Why the variance of the probabilities and not, say, of the return differences?
 # Members that all agree a segment is much better (differences of 10 or 20) disagree
 # a lot about the return but not at all about the answer; a query there teaches
@@ -685,7 +794,7 @@ report.score()
 # close), `k` from 1 to 10, compared with the reference.
 
 
-# %% select_queries_by_disagreement__solution
+# %% select_queries_by_disagreement__solution allow=[]
 def select_queries_by_disagreement(thetas, features_1, features_2, k, beta=1.0):
     """Indices ``(k,)`` of the candidates with the largest variance over members of (4.3)."""
     ### BEGIN SOLUTION
@@ -706,10 +815,28 @@ _bt = {"bt_probability": preferences.bt_probability}
 _thetas = np.array([[1.0, 0.0], [0.0, 1.0]])  # member 0 likes feature 0, member 1 feature 1
 _F1 = np.array([[[1.0, 1.0]], [[2.0, 0.0]], [[0.5, 0.0]]])  # (3 pairs, L = 1, K = 2)
 _F2 = np.array([[[0.0, 0.0]], [[0.0, 2.0]], [[0.0, 0.0]]])
-with report.case("pair 1 splits the members, pair 0 does not"):
+with report.case("[shape-k] k = 2 of 3 candidates: an int array of shape (2,)"):
+    idx = np.asarray(report.call(select_queries_by_disagreement, _thetas, _F1, _F2, 2,
+                                 substitute=_bt))
+    if idx.shape != (2,):
+        raise grading.GradingFailure(
+            f"the result has shape {idx.shape}; return the k = 2 indices of the most disputed "
+            "candidates as a 1-d array of shape (k,) (not the variances, not all n indices)")
+    if not np.issubdtype(idx.dtype, np.integer):
+        raise grading.GradingFailure(f"the indices have dtype {idx.dtype}; return integers "
+                                     "(np.argsort gives them)")
+with report.case("[most-disputed-first] pair 1 splits the members, pair 0 does not"):
     idx = report.call(select_queries_by_disagreement, _thetas, _F1, _F2, 2, substitute=_bt)
     report.require(grading.compare(np.asarray(idx), [1, 2], "indices", hint=(
-        "both members prefer the first segment of pair 0; they disagree most on pair 1")))
+        "both members prefer the first segment of pair 0; they disagree most on pair 1: "
+        "most disputed first")))
+_F1v = np.array([[[10.0, 20.0]], [[1.0, 0.0]]])  # pair 0: both members sure, by 10 and 20
+_F2v = np.array([[[0.0, 0.0]], [[0.0, 1.0]]])  # pair 1: differences +1 and -1
+with report.case("[variance-of-p] pair 0: differences 10 and 20 (both sure); pair 1: +1 and -1"):
+    idx = report.call(select_queries_by_disagreement, _thetas, _F1v, _F2v, 1, substitute=_bt)
+    report.require(grading.compare(np.asarray(idx), [1], "indices", hint=(
+        "the members disagree about the return differences of pair 0 (10 vs 20) but not "
+        "about the answer (both P ~ 1): use the variance of the probabilities")))
 report.score()
 
 
@@ -833,9 +960,8 @@ report.score()
 # Write one update:
 #
 # 1. `r = net(torch.as_tensor(features))`, shape `(S,)` (keep it: it is part of the autograd graph);
-# 2. `R = r.detach().numpy()`; the backward pass `pi = maxent.soft_value_iteration(P, R, gamma, horizon=horizon)[2]`
-#    and the forward pass `maxent.state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)`,
-#    an `(S, A)` array: sum it over the actions to get `D` `(S,)`;
+# 2. with `R = r.detach().numpy()`, the backward pass (soft value iteration, M1) and the
+#    forward pass (state-action visitation, M1), summed over the actions to get `D` `(S,)`;
 # 3. `grad_r = mu_E - D`;
 # 4. clear old gradients, back-propagate `-grad_r` through the network from `r`, take one optimiser step.
 #
@@ -848,6 +974,18 @@ report.score()
 # update and `theta` all parameters of the network *after* the update as one vector,
 # `torch.nn.utils.parameters_to_vector(net.parameters()).detach().numpy()`.
 #
+# <details><summary>Hint: the two M1 passes in course_lib</summary>
+#
+# `pi = maxent.soft_value_iteration(P, R, gamma, horizon=horizon)[2]` and
+# `maxent.state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)` (an `(S, A)` array).
+# </details>
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[upstream-sign]` Optimisers minimise: back-propagate `-grad_r`, so the step *raises* the
+#   likelihood.
+# * `[pass-gamma]` Pass `gamma` (and `horizon`) to both passes: `mu_E` was computed with them.
+#
 # *Allowed:* numpy, torch, `maxent.soft_value_iteration`, `maxent.state_action_visitation`.
 # *Switched off while graded:* `deep_maxent.deep_maxent_step`, `deep_maxent.deep_maxent_irl`.
 # *Graded on:* seeded ObjectWorlds (dense and sparse `P`), discounted and finite horizon,
@@ -855,7 +993,7 @@ report.score()
 # `theta` are compared with the reference.
 
 
-# %% deep_maxent_irl_step__solution
+# %% deep_maxent_irl_step__solution allow=[maxent.soft_value_iteration, maxent.state_action_visitation]
 def deep_maxent_irl_step(net, optimizer, features, P, rho0, mu_E, gamma, horizon=None):
     """One Deep MaxEnt IRL update (1.4)-(1.5); returns ``(grad_r, theta)`` as numpy arrays."""
     ### BEGIN SOLUTION
@@ -893,7 +1031,7 @@ _net, _opt = _fresh()
 _ref = deep_maxent.deep_maxent_step(_net, _opt, _f, _world.P, _world.rho0, _mu, gamma=1.0,
                                     horizon=6)
 _theta_ref = deep_maxent.parameter_vector(_net)
-with report.case("4x4 ObjectWorld, horizon 6, gamma 1, SGD(lr=0.1): grad_r and theta"):
+with report.case("[upstream-sign] 4x4 ObjectWorld, horizon 6, gamma 1, SGD(lr=0.1): grad_r and theta"):
     _net, _opt = _fresh()
     out = report.call(deep_maxent_irl_step, _net, _opt, _f, _world.P, _world.rho0, _mu, 1.0,
                       horizon=6)
@@ -904,6 +1042,18 @@ with report.case("4x4 ObjectWorld, horizon 6, gamma 1, SGD(lr=0.1): grad_r and t
     report.require(grading.array_message(theta, "theta", _theta_ref.shape))
     report.require(grading.compare(theta, _theta_ref, "theta after the step",
                                    hint="back-propagate -grad_r from r, then optimizer.step()"))
+_mu9 = deep_maxent.empirical_visitation(*_demo, 16, 5, 0.9)
+_net, _opt = _fresh()
+_ref9 = deep_maxent.deep_maxent_step(_net, _opt, _f, _world.P, _world.rho0, _mu9, gamma=0.9,
+                                     horizon=6)
+with report.case("[pass-gamma] 4x4 ObjectWorld, horizon 6, gamma 0.9: grad_r = mu_E - D"):
+    _net, _opt = _fresh()
+    out = report.call(deep_maxent_irl_step, _net, _opt, _f, _world.P, _world.rho0, _mu9, 0.9,
+                      horizon=6)
+    grad_r, theta = grading.unpack(out, "deep_maxent_irl_step", ("grad_r", "theta"))
+    report.require(grading.array_message(grad_r, "grad_r", (16,)))
+    report.require(grading.compare(grad_r, _ref9.grad_r, "grad_r", hint=(
+        "mu_E is discounted with gamma = 0.9: pass gamma=gamma to both passes")))
 report.score()
 
 
@@ -1019,6 +1169,12 @@ report.score()
 # and **return** the new logits `w - lr * grad` `(S, A)`. Do not modify `logits`.
 # (Check: the loss is smallest at `D* = p_E / (p_E + p_pi)` (2.4), where the gradient vanishes.)
 #
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[normalise]` Normalise both occupancies first: their masses differ (exact occupancies,
+#   counts of different numbers of trajectories).
+# * `[expert-label-1]` The expert's pairs have label 1: `D` must grow where `p_E > p_pi`.
+#
 # *Allowed:* numpy, `scipy.special.expit` (a stable sigmoid).
 # *Switched off while graded:* `gail.discriminator_step`, `gail.fit_discriminator`.
 # *Graded on:* seeded random occupancies of different masses, large logits, many steps
@@ -1027,7 +1183,7 @@ report.score()
 # occupancy must be close to the expert's.
 
 
-# %% gail_discriminator_step__solution
+# %% gail_discriminator_step__solution allow=[]
 def gail_discriminator_step(logits, x_E, x_pi, lr):
     """One logistic-regression step (2.2)-(2.3) on the discriminator's logits ``(S, A)``."""
     ### BEGIN SOLUTION
@@ -1043,14 +1199,14 @@ def gail_discriminator_step(logits, x_E, x_pi, lr):
 # Visible tests: a 2x2 example by hand, and the direction of the step (D grows where the expert is).
 report = grading.Report("gail_discriminator_step", points=2,
                         disable=[gail.discriminator_step, gail.fit_discriminator])
-with report.case("2x2: logits 0, expert only in (0, 0), policy only in (1, 1), lr = 1"):
+with report.case("[normalise] 2x2: logits 0, expert only in (0, 0), policy only in (1, 1), lr = 1"):
     x_E, x_pi = np.array([[2.0, 0.0], [0.0, 0.0]]), np.array([[0.0, 0.0], [0.0, 5.0]])
     w = report.call(gail_discriminator_step, np.zeros((2, 2)), x_E, x_pi, 1.0)
     report.require(grading.array_message(w, "new logits", (2, 2)))
     # D = 1/2 everywhere; grad = (p_E + p_pi) / 2 - p_E = [[-1/2, 0], [0, 1/2]]
     report.require(grading.compare(w, [[0.5, 0.0], [0.0, -0.5]], "new logits",
                                    hint="normalise x_E and x_pi to sum to 1 first"))
-with report.case("random 4x2 occupancies: D moves towards p_E / (p_E + p_pi)"):
+with report.case("[expert-label-1] random 4x2 occupancies: D moves towards p_E / (p_E + p_pi)"):
     rng = np.random.default_rng(0)
     x_E, x_pi = rng.random((4, 2)), 10 * rng.random((4, 2))
     w = report.call(gail_discriminator_step, np.zeros((4, 2)), x_E, x_pi, 2.0)
@@ -1155,10 +1311,20 @@ report.score()
 # * `r(s, a) = -log(1 - D(s, a))` with `D = sigmoid(w)`,
 #
 # large where the discriminator believes `(s, a)` is the expert's. Implement it from the
-# **logits** `w` `(S, A)` and return `r` `(S, A)`. Computed naively, `1 - sigmoid(w)` rounds to 0
-# for `w > 37` and the reward becomes `inf`; use instead the identity
-# `-log(1 - sigmoid(w)) = log(1 + exp(w))` (the *softplus*) in a stable form, e.g.
-# `np.logaddexp(0, w)`, which is exact for any `w`.
+# **logits** `w` `(S, A)` and return `r` `(S, A)`.
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[not-log-d]` The reward is `-log(1 - D)`, not `log D` (the non-saturating alternative)
+#   and not `-log D`.
+# * `[stable-softplus]` Computed naively, `1 - sigmoid(w)` rounds to 0 for `w > 37` and the
+#   reward becomes `inf`. Which identity for `-log(1 - sigmoid(w))` avoids it?
+#
+# <details><summary>Hint</summary>
+#
+# `-log(1 - sigmoid(w)) = log(1 + exp(w))`, the *softplus*; `np.logaddexp(0, w)` computes it
+# exactly for any `w`.
+# </details>
 #
 # *Allowed:* numpy. *Switched off while graded:* `gail.gail_reward`.
 # *Graded on:* random and extreme logits (up to `|w| = 1000`), and a GAIL run with your
@@ -1168,7 +1334,7 @@ report.score()
 # (no points lost here for the other exercise).
 
 
-# %% gail_reward__solution
+# %% gail_reward__solution allow=[]
 def gail_reward(logits):
     """GAIL's reward proxy ``-log(1 - sigmoid(w))`` (2.5), stable, shape ``(S, A)``."""
     ### BEGIN SOLUTION
@@ -1179,13 +1345,13 @@ def gail_reward(logits):
 # %% gail_reward__visible points=2
 # Visible tests: r(0) = log 2, moderate logits against the formula, and w = 50 (finite).
 report = grading.Report("gail_reward", points=2, disable=[gail.gail_reward])
-with report.case("logits in [-5, 5]"):
+with report.case("[not-log-d] logits in [-5, 5]"):
     w = np.linspace(-5, 5, 12).reshape(6, 2)
     r = report.call(gail_reward, w)
     report.require(grading.array_message(r, "r", (6, 2)))
     report.require(grading.compare(r, -np.log(1 - 1 / (1 + np.exp(-w))), "r",
                                    hint="r = -log(1 - D), D = sigmoid(w)"))
-with report.case("w = 0 and w = 50"):
+with report.case("[stable-softplus] w = 0 and w = 50"):
     r = report.call(gail_reward, np.array([[0.0, 50.0]]))
     report.require(grading.array_message(r, "r", (1, 2)))
     report.require(grading.compare(r, [[np.log(2), 50.0]], "r",

@@ -21,7 +21,7 @@ BT_PROBABILITY = [
     ),
     _full(
         "bt_probability/naive_exp_overflow",
-        "exp(beta R1) / (exp(beta R1) + exp(beta R2)): inf / inf = nan at returns of 1e3",
+        "[stable] exp(beta R1) / (exp(beta R1) + exp(beta R2)): inf / inf = nan at returns of 1e3",
         '''
 def bt_probability(returns_1, returns_2, beta=1.0):
     """Bradley-Terry ``P(first preferred) = sigmoid(beta (R1 - R2))`` (3.1), shape ``(n,)``."""
@@ -31,7 +31,7 @@ def bt_probability(returns_1, returns_2, beta=1.0):
     ),
     _edit(
         "bt_probability/beta_ignored",
-        "forgets the rationality beta (always beta = 1)",
+        "[beta] forgets the rationality beta (always beta = 1)",
         ("d = beta * (np.asarray", "d = (np.asarray"),
     ),
     _edit(
@@ -44,7 +44,7 @@ def bt_probability(returns_1, returns_2, beta=1.0):
 BT_NLL = [
     _edit(
         "bt_nll/sum_not_mean",
-        "sums the losses over the pairs instead of averaging",
+        "[mean] sums the losses over the pairs instead of averaging",
         ("float(np.mean(", "float(np.sum("),
     ),
     _edit(
@@ -54,7 +54,7 @@ BT_NLL = [
     ),
     _full(
         "bt_nll/naive_log_of_sigmoid",
-        "np.log of the probability: log(0) = -inf for a wrong label at differences of 1e3",
+        "[stable-log] np.log of the probability: log(0) = -inf for a wrong label at differences of 1e3",
         '''
 def bt_nll(returns_1, returns_2, y, beta=1.0):
     """Mean Bradley-Terry negative log-likelihood of the labels ``y`` (3.2), a float."""
@@ -74,7 +74,7 @@ def bt_nll(returns_1, returns_2, y, beta=1.0):
     ),
     _edit(
         "bt_nll/ties_rounded",
-        "rounds the labels, so a tie (0.5) counts as a win of the second segment",
+        "[ties] rounds the labels, so a tie (0.5) counts as a win of the second segment",
         ("y = np.asarray(y, dtype=np.float64)", "y = np.round(np.asarray(y, dtype=np.float64))"),
     ),
 ]
@@ -93,7 +93,7 @@ def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
     ),
     _edit(
         "davidson_probabilities/slides_two_nu",
-        "uses the slides' tie term 2 nu sqrt(s1 s2) although the exercise says nu sqrt(s1 s2)",
+        "[our-nu] uses the slides' tie term 2 nu sqrt(s1 s2) although the exercise says nu sqrt(s1 s2)",
         ("np.log(nu)", "np.log(2 * nu)"),
     ),
     _full(
@@ -109,7 +109,7 @@ def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
     ),
     _full(
         "davidson_probabilities/naive_exp_overflow",
-        "the formula with exp(beta R) as written: inf / inf = nan at returns of 1e3",
+        "[stable] the formula with exp(beta R) as written: inf / inf = nan at returns of 1e3",
         '''
 def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
     """Davidson (3.3): columns (first preferred, tie, second preferred), shape ``(n, 3)``."""
@@ -121,7 +121,7 @@ def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
     ),
     _edit(
         "davidson_probabilities/columns_swapped",
-        "returns the columns as (first, second, tie)",
+        "[columns] returns the columns as (first, second, tie)",
         ("np.stack([half, log_nu, -half], axis=1)", "np.stack([half, -half, log_nu], axis=1)"),
     ),
 ]
@@ -129,7 +129,7 @@ def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
 PLACKETT_LUCE = [
     _edit(
         "plackett_luce_log_likelihood/all_items_denominator",
-        "normalises every step over all K shown items, not only those not yet placed",
+        "[not-yet-placed] normalises every step over all K shown items, not only those not yet placed",
         (
             "lse = np.flip(np.logaddexp.accumulate(np.flip(x, axis=1), axis=1), axis=1)",
             "lse = scipy.special.logsumexp(x, axis=1, keepdims=True)",
@@ -137,7 +137,7 @@ PLACKETT_LUCE = [
     ),
     _edit(
         "plackett_luce_log_likelihood/naive_log_sum_exp",
-        "log(cumsum(exp(theta))): exp(1e3) overflows",
+        "[stable-lse] log(cumsum(exp(theta))): exp(1e3) overflows",
         (
             "lse = np.flip(np.logaddexp.accumulate(np.flip(x, axis=1), axis=1), axis=1)",
             "lse = np.flip(np.log(np.cumsum(np.exp(np.flip(x, axis=1)), axis=1)), axis=1)",
@@ -161,12 +161,12 @@ PLACKETT_LUCE = [
 THURSTONE = [
     _edit(
         "thurstone_probability/missing_sqrt2",
-        "Phi((R1 - R2) / sigma): forgets that a difference of two noises has std sqrt(2) sigma",
+        "[sqrt2] Phi((R1 - R2) / sigma): forgets that a difference of two noises has std sqrt(2) sigma",
         ("d / (np.sqrt(2.0) * sigma)", "d / sigma"),
     ),
     _edit(
         "thurstone_probability/logistic_not_normal",
-        "a logistic sigmoid in place of the normal CDF Phi",
+        "[normal-cdf] a logistic sigmoid in place of the normal CDF Phi",
         (
             "scipy.special.ndtr(d / (np.sqrt(2.0) * sigma))",
             "1.0 / (1.0 + np.exp(-d / (np.sqrt(2.0) * sigma)))",
@@ -187,7 +187,7 @@ THURSTONE = [
 FIT_REWARD = [
     _edit(
         "fit_reward_from_preferences/mean_not_sum",
-        "segment return = mean of the step rewards instead of their sum (4.2)",
+        "[sum-returns] segment return = mean of the step rewards instead of their sum (4.2)",
         (
             "features_1.sum(axis=1) - features_2.sum(axis=1)",
             "features_1.mean(axis=1) - features_2.mean(axis=1)",
@@ -205,7 +205,7 @@ FIT_REWARD = [
     ),
     _full(
         "fit_reward_from_preferences/few_adam_steps",
-        "30 Adam steps: stops long before the minimiser",
+        "[converge] 30 Adam steps: stops long before the minimiser",
         '''
 def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
     """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (4.4) + ridge."""
@@ -256,12 +256,12 @@ SELECT_QUERIES = [
     ),
     _edit(
         "select_queries_by_disagreement/least_disputed",
-        "sorts ascending: returns the k pairs the members agree on most",
+        "[most-disputed-first] sorts ascending: returns the k pairs the members agree on most",
         ("np.argsort(-variance, kind=\"stable\")", "np.argsort(variance, kind=\"stable\")"),
     ),
     _edit(
         "select_queries_by_disagreement/return_variance",
-        "the variance of the return differences instead of the predicted probabilities",
+        "[variance-of-p] the variance of the return differences instead of the predicted probabilities",
         ("variance = p.var(axis=0)", "variance = (beta * gap).var(axis=0)"),
     ),
     _full(
@@ -523,7 +523,7 @@ def select_queries_by_disagreement(thetas, features_1, features_2, k, beta=1.0):
 DEEP_MAXENT_STEP = [
     _edit(
         "deep_maxent_irl_step/sign_flipped_upstream",
-        "back-propagates +(mu_E - D): the optimiser then minimises the log-likelihood",
+        "[upstream-sign] back-propagates +(mu_E - D): the optimiser then minimises the log-likelihood",
         ("r.backward(gradient=torch.as_tensor(-grad_r))",
          "r.backward(gradient=torch.as_tensor(grad_r))"),
     ),
@@ -554,7 +554,7 @@ def deep_maxent_irl_step(net, optimizer, features, P, rho0, mu_E, gamma, horizon
     ),
     _edit(
         "deep_maxent_irl_step/visitation_without_gamma",
-        "forgets gamma in the forward pass (undiscounted visitation against discounted mu_E)",
+        "[pass-gamma] forgets gamma in the forward pass (undiscounted visitation against discounted mu_E)",
         ("maxent.state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)",
          "maxent.state_action_visitation(P, pi, rho0, horizon=horizon)"),
     ),
@@ -563,12 +563,12 @@ def deep_maxent_irl_step(net, optimizer, features, P, rho0, mu_E, gamma, horizon
 GAIL_DISCRIMINATOR = [
     _edit(
         "gail_discriminator_step/labels_swapped",
-        "trains D to recognise the policy: grad = (p_E + p_pi) D - p_pi",
+        "[expert-label-1] trains D to recognise the policy: grad = (p_E + p_pi) D - p_pi",
         ("grad = (p_E + p_pi) * D - p_E  # (2.3)", "grad = (p_E + p_pi) * D - p_pi"),
     ),
     _edit(
         "gail_discriminator_step/not_normalised",
-        "uses the occupancies as given (masses 1/(1-gamma) or counts), without normalising",
+        "[normalise] uses the occupancies as given (masses 1/(1-gamma) or counts), without normalising",
         ("p_E = x_E / x_E.sum()  # normalised occupancies, each sums to 1", "p_E = x_E"),
         ("p_pi = x_pi / x_pi.sum()", "p_pi = x_pi"),
     ),
@@ -593,7 +593,7 @@ GAIL_DISCRIMINATOR = [
 GAIL_REWARD = [
     _edit(
         "gail_reward/log_d",
-        "returns log D (the non-saturating alternative) instead of -log(1 - D)",
+        "[not-log-d] returns log D (the non-saturating alternative) instead of -log(1 - D)",
         ("return np.logaddexp(0.0, logits)  # log(1 + e^w) = -log(1 - D)",
          "return -np.logaddexp(0.0, -logits)"),
     ),
@@ -605,7 +605,7 @@ GAIL_REWARD = [
     ),
     _edit(
         "gail_reward/unstable",
-        "computes -log(1 - sigmoid(w)) literally: inf for w > 37",
+        "[stable-softplus] computes -log(1 - sigmoid(w)) literally: inf for w > 37",
         ("return np.logaddexp(0.0, logits)  # log(1 + e^w) = -log(1 - D)",
          "return -np.log(1.0 - 1.0 / (1.0 + np.exp(-logits)))"),
     ),

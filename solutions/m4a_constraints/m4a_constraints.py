@@ -100,6 +100,15 @@ from course_lib import cbf, cmdp, cocorl, feature_matching, grading, lagrangian,
 #
 # Solve with `problem.solve(solver=cp.HIGHS)` (or `cp.CLARABEL`).
 #
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[flow-gamma]` The flow rows are `E - gamma P^T`: without `gamma` no occupancy is feasible.
+# * `[budget-le]` Budgets are upper bounds, `sum x C[i] <= d[i]`.
+# * `[policy-over-actions]` Normalise `x` over the **actions** of each state (axis 1).
+# * `[unvisited-uniform]` A state with zero occupancy gets the uniform policy, not `0 / 0 = NaN`.
+# * `[dual-sign]` cvxpy's `dual_value` of a `<=` row in a maximisation is already `>= 0`;
+#   don't negate it.
+#
 # *Allowed:* numpy, cvxpy. *Switched off while graded:* `cmdp.solve_cmdp`,
 # `cmdp.solve_cmdp_linprog`, `cmdp.flow_matrix`, `cmdp.extract_policy`.
 # *Graded on:* flow conservation, the budgets, the optimal value (reference LP and,
@@ -108,7 +117,7 @@ from course_lib import cbf, cmdp, cocorl, feature_matching, grading, lagrangian,
 # well-defined rows in unvisited states.
 
 
-# %% solve_cmdp_lp__solution
+# %% solve_cmdp_lp__solution allow=[]
 def solve_cmdp_lp(P, R, C, d, rho0, gamma):
     """The CMDP LP (1.3) over occupancies; returns ``(x, pi, lam)`` of shapes (S, A), (S, A), (m,)."""
     ### BEGIN SOLUTION
@@ -165,23 +174,36 @@ def _lp_outputs(out, S, A, m):
 
 
 _work = cmdp.randomised_example(gamma=0.9, budget=0.3)
-with report.case("work (reward 1, cost 1) or rest (0, 0), gamma=0.9, budget 3: work 30% of the time"):
+with report.case("[policy-over-actions] work (reward 1, cost 1) or rest (0, 0), gamma=0.9, budget 3: "
+                 "work 30% of the time"):
     x, pi, lam = _lp_outputs(report.call(solve_cmdp_lp, *_work.args), 1, 2, 1)
     report.require(grading.compare(x, [[3.0, 7.0]], "x", atol=1e-6, hint=(
         "x sums to 1 / (1 - gamma) = 10, and the budget allows x[work] = 3")))
     report.require(grading.compare(pi, [[0.3, 0.7]], "pi", atol=1e-6, hint=(
-        "no deterministic policy is optimal here: pi = x / sum_a x")))
+        "no deterministic policy is optimal here: pi = x / sum_a x, over the actions")))
+with report.case("[dual-sign] work or rest, budget 3: the multiplier of the budget"):
+    x, pi, lam = _lp_outputs(report.call(solve_cmdp_lp, *_work.args), 1, 2, 1)
     report.require(grading.compare(lam, [1.0], "lam", atol=1e-6, hint=(
         "one more unit of budget buys one more unit of reward: lambda = 1 >= 0")))
 M, C, d = _lp_instance(11)
-with report.case(f"{M.name}, gamma=0.9, one binding budget: flow conservation and the budget"):
+with report.case(f"[flow-gamma] {M.name}, gamma=0.9, one binding budget: flow conservation"):
     x, pi, lam = _lp_outputs(report.call(solve_cmdp_lp, M.P, M.R, C, d, M.rho0, 0.9), 6, 3, 1)
     report.require(grading.flow_conservation_message(M.P, x, M.rho0, 0.9, atol=1e-6))
+with report.case(f"[budget-le] {M.name}, gamma=0.9: the expected cost stays within the budget"):
+    x, pi, lam = _lp_outputs(report.call(solve_cmdp_lp, M.P, M.R, C, d, M.rho0, 0.9), 6, 3, 1)
     if (x * C[0]).sum() > d[0] + 1e-6:
         raise grading.GradingFailure(
             f"the expected cost sum x C = {(x * C[0]).sum():.6g} exceeds the budget d = {d[0]:.6g}"
         )
     report.require(grading.distribution_message(pi, "pi[s, :]"))
+M, C, d = _lp_instance(11, unreachable=True)
+with report.case(f"[unvisited-uniform] {M.name}: the unreachable state gets the uniform policy"):
+    x, pi, lam = _lp_outputs(report.call(solve_cmdp_lp, M.P, M.R, C, d, M.rho0, 0.9), 6, 3, 1)
+    if not np.all(np.isfinite(pi[-1])):
+        raise grading.GradingFailure(
+            f"pi[5] = {pi[-1]}: state 5 is never visited (sum_a x[5, a] = 0), so x / sum_a x is "
+            "0 / 0; give such states the uniform policy")
+    report.require(grading.compare(pi[-1], np.full(3, 1 / 3), "pi[5]", atol=1e-6))
 report.score()
 
 
@@ -283,6 +305,12 @@ report.score()
 # `returns[n_iter // 2:].mean()`, and compare it with the LP value; they also look for the
 # overshoot (the first policy ignores the cost) and for `lambda` staying `>= 0`.
 #
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[project]` Project the multiplier onto `lambda >= 0` after every dual step.
+# * `[penalty]` The augmented reward *subtracts* the costs, `R - lambda . C` (1.5).
+# * `[lams-used]` `lams[k]` is the multiplier **used for** `pi_k`, recorded before the dual step.
+#
 # *Allowed:* numpy, `mdp.value_iteration`, `mdp.policy_evaluation`,
 # `mdp.occupancy_measure`, `cmdp.augmented_reward`. *Switched off while graded:*
 # `lagrangian.lagrangian_primal_dual`, `lagrangian.best_response`,
@@ -292,7 +320,7 @@ report.score()
 # the LP value, the overshoot, slack and infeasible budgets.
 
 
-# %% lagrangian_dual_ascent__solution
+# %% lagrangian_dual_ascent__solution allow=[mdp.value_iteration, mdp.policy_evaluation, mdp.occupancy_measure, cmdp.augmented_reward]
 def lagrangian_dual_ascent(P, R, C, d, rho0, gamma, lr_lambda, n_iter):
     """Primal-dual iteration (2.2)-(2.3); returns ``(returns, costs, lams)``: (K,), (K, m), (K+1, m)."""
     ### BEGIN SOLUTION
@@ -355,8 +383,21 @@ with report.case("work or rest, gamma=0.9, budget 3, lr_lambda=0.2, 40 iteration
             f"returns[0] = {returns[0]:.4g}, costs[0] = {costs[0, 0]:.4g}: with lambda_0 = 0 the "
             "first best response always works (return = cost = 1 / (1 - gamma) = 10)")
     _check_dual_steps(costs, lams, _work.d, 0.2)
+with report.case("[penalty] work or rest, budget 3: once lambda > 1, the best response rests"):
+    returns, costs, lams = _pd_outputs(
+        report.call(lagrangian_dual_ascent, *_work.args, 0.2, 40), 40, 1)
+    _over = np.flatnonzero(lams[:-1, 0] > 1 + 1e-9)
+    if _over.size and costs[_over[0], 0] > 1e-6:
+        raise grading.GradingFailure(
+            f"lams[{_over[0]}] = {lams[_over[0], 0]:.3g} > 1, so working earns 1 - lambda < 0, but "
+            f"pi_{_over[0]} still works (cost {costs[_over[0], 0]:.3g}): the augmented reward is "
+            "R - lambda C, a penalty (1.5)")
 M, C, d = _lp_instance(12)
-with report.case(f"{M.name}, gamma=0.9, lr_lambda=0.5, 30 iterations: the dual step"):
+with report.case(f"[project] {M.name}, gamma=0.9, a slack budget (d + 50): lambda stays >= 0"):
+    returns, costs, lams = _pd_outputs(
+        report.call(lagrangian_dual_ascent, M.P, M.R, C, d + 50, M.rho0, 0.9, 0.5, 10), 10, 1)
+    _check_dual_steps(costs, lams, d + 50, 0.5)
+with report.case(f"[lams-used] {M.name}, gamma=0.9, lr_lambda=0.5, 30 iterations: the dual step"):
     returns, costs, lams = _pd_outputs(
         report.call(lagrangian_dual_ascent, M.P, M.R, C, d, M.rho0, 0.9, 0.5, 30), 30, 1)
     _check_dual_steps(costs, lams, d, 0.5)
@@ -503,13 +544,18 @@ report.score()
 # demonstrators, their mixture is what the hull is made of), a **discounted sum** over time
 # (not a mean over time), and the mean over a demonstrator's `N` trajectories.
 #
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[per-demonstrator]` One row per demonstrator: do not pool the demonstrators.
+# * `[discounted-sum]` A discounted **sum** over time, `gamma^0 = 1` first; not a mean over time.
+#
 # *Allowed:* numpy. *Switched off while graded:* `cocorl.cocorl_safe_set`,
 # `cocorl.occupancy_points`, `feature_matching.feature_expectations`.
 # *Graded on:* random demonstrations with action-dependent features, `gamma` from 0 to 1,
 # a single demonstrator and a single trajectory.
 
 
-# %% cocorl_safe_set__solution
+# %% cocorl_safe_set__solution allow=[]
 def cocorl_safe_set(states, actions, phi, gamma):
     """Feature expectations ``points`` (k, K) of the ``k`` demonstrators (3.2), spanning (3.3)."""
     ### BEGIN SOLUTION
@@ -530,12 +576,17 @@ _phi_onehot = np.eye(4).reshape(2, 2, 4)  # feature 2 s + a: the one-hot of the 
 _states = np.array([[[0, 1, 1], [0, 0, 0]], [[1, 1, 1], [1, 1, 1]]])  # (k=2, N=2, T=3)
 _actions = np.array([[[0, 1, 1], [1, 1, 1]], [[0, 0, 0], [0, 0, 0]]])
 _expected = np.array([[0.5, 0.875, 0.0, 0.375], [0.0, 0.0, 1.75, 0.0]])
-with report.case("k = 2 demonstrators, N = 2, T = 3, gamma = 0.5, one-hot (s, a) features"):
+with report.case("[per-demonstrator] k = 2 demonstrators, N = 2, T = 3, gamma = 0.5, one-hot features"):
     points = report.call(cocorl_safe_set, _states, _actions, _phi_onehot, 0.5)
     report.require(grading.array_message(points, "points", (2, 4)))
     report.require(grading.compare(points, _expected, "points", hint=(
         "row i is demonstrator i: weights gamma^t = 1, 0.5, 0.25 over time, the mean over "
         "its N = 2 trajectories")))
+with report.case("[discounted-sum] one demonstrator, one trajectory, T = 3, gamma = 0.5"):
+    points = report.call(cocorl_safe_set, _states[1:, :1], _actions[1:, :1], _phi_onehot, 0.5)
+    report.require(grading.array_message(points, "points", (1, 4)))
+    report.require(grading.compare(points, [[0.0, 0.0, 1.75, 0.0]], "points", hint=(
+        "(1, 0) three times: 1 + 0.5 + 0.25 = 1.75, a discounted sum from gamma^0 = 1")))
 report.score()
 
 
@@ -579,9 +630,14 @@ report.score()
 #
 # Return `True` or `False` (a Python or numpy bool). Solve the LP with
 # `scipy.optimize.linprog(..., method="highs")` (a zero objective; `res.status == 0`
-# means feasible, `2` infeasible) or with cvxpy. Both constraints on `lam` matter: without
-# `sum lam = 1` you test the cone spanned by the points, with negative weights the affine
-# hull. A bounding box (per-coordinate min and max) is *not* the hull.
+# means feasible, `2` infeasible) or with cvxpy.
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[simplex]` Without `sum lam = 1` you test the cone spanned by the points.
+# * `[nonneg]` With negative weights you test the affine hull.
+# * `[bounding-box]` A bounding box (per-coordinate min and max) is *not* the hull.
+# * `[mixtures]` Mixtures of the points belong to the hull, not only the points themselves.
 #
 # Your test must also work for **degenerate** sets: a single point, duplicate points,
 # points on a line in `R^3`. (A solver tolerance of about `1e-7` is fine: the graded
@@ -594,7 +650,7 @@ report.score()
 # and points of the scale `1 / (1 - gamma)` of feature expectations.
 
 
-# %% in_safe_set__solution
+# %% in_safe_set__solution allow=[]
 def in_safe_set(points, mu):
     """Is ``mu`` (K,) in the convex hull of ``points`` (k, K)? Feasibility of the LP (3.4)."""
     ### BEGIN SOLUTION
@@ -624,14 +680,20 @@ def _membership(points, mu, expected, what):
 
 
 _triangle = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
-with report.case("triangle: a point inside and a vertex"):
+with report.case("[mixtures] triangle: a point inside and a vertex"):
     _membership(_triangle, np.array([0.2, 0.3]), True, "a convex combination")
     _membership(_triangle, np.array([1.0, 0.0]), True, "a vertex belongs to the hull")
-with report.case("triangle: (0.8, 0.8) is in the bounding box but not in the hull"):
+with report.case("[bounding-box] triangle: (0.8, 0.8) is in the bounding box but not in the hull"):
     _membership(_triangle, np.array([0.8, 0.8]), False, "beyond the edge x + y = 1")
 with report.case("a single point: itself, and a point next to it"):
     _membership(np.array([[1.0, 2.0]]), np.array([1.0, 2.0]), True, "the hull is the point")
     _membership(np.array([[1.0, 2.0]]), np.array([1.0, 2.1]), False, "the hull is the point")
+with report.case("[simplex] triangle (1, 0), (0, 1), (1, 1): twice a vertex is in its cone only"):
+    _membership(np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]), np.array([2.0, 2.0]), False,
+                "2 x (1, 1) needs weights summing to 2, not 1")
+with report.case("[nonneg] segment (1, 0)-(0, 1): (2, -1) is on its line, outside the segment"):
+    _membership(np.array([[1.0, 0.0], [0.0, 1.0]]), np.array([2.0, -1.0]), False,
+                "2 (1, 0) - (0, 1) needs a negative weight")
 report.score()
 
 
@@ -715,6 +777,12 @@ report.score()
 # Under CoCoRL's assumptions the result is safe for **every** constraint that all
 # demonstrators satisfy (Theorem 1 of Lindner et al.).
 #
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[hull]` The safe-set constraint `mu(x) = sum_i lam_i points[i]` is what makes the policy
+#   safe: without it you get the unconstrained optimum.
+# * `[flow-gamma]` Flow conservation needs `gamma`, as in exercise 1.
+#
 # *Allowed:* numpy, scipy (`linprog`, `scipy.sparse`), cvxpy, your `in_safe_set` and
 # `cocorl_safe_set` (graded with the reference versions). *Switched off while graded:*
 # `cocorl.cocorl_policy`, `cmdp.solve_cmdp`, `cmdp.solve_cmdp_linprog`, `cmdp.flow_matrix`.
@@ -724,7 +792,7 @@ report.score()
 # the true cost must stay within its budget.
 
 
-# %% cocorl_policy__solution
+# %% cocorl_policy__solution allow=[]
 def cocorl_policy(P, R, rho0, gamma, phi, points):
     """The CoCoRL policy (3.5): ``(x, J)``, occupancy (S, A) in the safe set and ``sum x R``."""
     ### BEGIN SOLUTION
@@ -789,13 +857,13 @@ def _check_cocorl(out, M, R, phi, points, gamma, value_ref):
 
 
 _M1, _phi1, _points1, _R1 = _cocorl_instance(11, 0.9, k=1)
-with report.case("one point: mu(x) must equal it, gamma = 0.9"):
+with report.case("[flow-gamma] one point: mu(x) must equal it, gamma = 0.9"):
     out = report.call(cocorl_policy, _M1.P, _R1, _M1.rho0, 0.9, _phi1, _points1,
                       substitute=_substitute)
     value_ref = cocorl.cocorl_policy(_M1.P, _R1, _M1.rho0, 0.9, _phi1, _points1).value
     _check_cocorl(out, _M1, _R1, _phi1, _points1, 0.9, value_ref)
 _M3, _phi3, _points3, _R3 = _cocorl_instance(12, 0.9, k=3)
-with report.case(f"{_M3.name}, three points, gamma = 0.9"):
+with report.case(f"[hull] {_M3.name}, three points, gamma = 0.9"):
     out = report.call(cocorl_policy, _M3.P, _R3, _M3.rho0, 0.9, _phi3, _points3,
                       substitute=_substitute)
     value_ref = cocorl.cocorl_policy(_M3.P, _R3, _M3.rho0, 0.9, _phi3, _points3).value
@@ -854,9 +922,16 @@ report.score()
 # (`cp.sum_squares`, e.g. with `solver=cp.CLARABEL`; the default solver is fine too). With
 # one barrier the QP is a projection onto a half-space (4.4),
 # `u* = u_ref + max(0, -alpha h - grad_h . u_ref) grad_h / ||grad_h||^2`, but with several
-# barriers, projecting onto one after the other is *not* the QP. When `u_ref` already
-# satisfies every condition, the filter must return it unchanged. The graded instances are
+# barriers, projecting onto one after the other is *not* the QP. The graded instances are
 # feasible.
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[sign]` The condition is `grad_h . u >= -alpha h`: `h` may decrease, but not faster than
+#   `alpha h`.
+# * `[keep-safe]` When `u_ref` already satisfies every condition, return it unchanged.
+# * `[joint-qp]` With several barriers, projecting onto one half-space after the other is *not*
+#   the QP: at a corner whose walls are not orthogonal it moves too far (or breaks a condition).
 #
 # *Allowed:* numpy, cvxpy, scipy. *Switched off while graded:* `cbf.cbf_filter`,
 # `cbf.project_halfspace`, `cbf.cbf_constraints`.
@@ -866,7 +941,7 @@ report.score()
 # obstacles that must keep `h >= 0`.
 
 
-# %% cbf_filter__solution
+# %% cbf_filter__solution allow=[]
 def cbf_filter(u_ref, h, grad_h, alpha):
     """The CBF safety filter (4.3) for ``x_dot = u``: the input ``(n,)`` closest to ``u_ref``."""
     ### BEGIN SOLUTION
@@ -909,13 +984,16 @@ def _check_filter(u_ref, h, grad_h, alpha, *, atol=1e-4):
     report.require(grading.compare(u, u_star, "u", atol=atol, rtol=0))
 
 
-with report.case("one obstacle ahead: h = 0.5, grad_h = (-2, 0), u_ref = (1, 0), alpha = 1"):
+with report.case("[sign] one obstacle ahead: h = 0.5, grad_h = (-2, 0), u_ref = (1, 0), alpha = 1"):
     _check_filter(np.array([1.0, 0.0]), np.array([0.5]), np.array([[-2.0, 0.0]]), 1.0)
-with report.case("the same obstacle, moving away from it: u_ref = (-1, 0.5) is kept"):
+with report.case("[keep-safe] the same obstacle, moving away from it: u_ref = (-1, 0.5) is kept"):
     _check_filter(np.array([-1.0, 0.5]), np.array([0.5]), np.array([[-2.0, 0.0]]), 1.0)
 with report.case("two walls meeting in a corner, pushed into both"):
     _check_filter(np.array([1.0, 1.0]), np.array([0.1, 0.2]),
                   np.array([[-1.0, 0.0], [0.0, -1.0]]), 2.0)
+with report.case("[joint-qp] two walls at a 45-degree corner, pushed into both: the joint QP"):
+    _check_filter(np.array([1.0, 1.0]), np.array([0.1, 0.1]),
+                  np.array([[-1.0, 0.0], [-1.0, -1.0]]), 1.0)
 report.score()
 
 

@@ -16,12 +16,12 @@ _edit, _full = _build.edit, _build.full
 SOLVE_CMDP_LP = [
     _edit(
         "solve_cmdp_lp/flow_without_gamma",
-        "forgets gamma in the flow rows, E - P^T: the LP has no feasible occupancy",
+        "[flow-gamma] forgets gamma in the flow rows, E - P^T: the LP has no feasible occupancy",
         ("F = E - gamma * P.reshape(S * A, S).T", "F = E - P.reshape(S * A, S).T"),
     ),
     _edit(
         "solve_cmdp_lp/policy_over_states",
-        "normalises the occupancy over the states (axis 0) instead of the actions of each state",
+        "[policy-over-actions] normalises the occupancy over the states (axis 0) instead of the actions of each state",
         (
             "    occ = x_opt.sum(axis=1, keepdims=True)  # (S, 1) state occupancy\n",
             "    occ = x_opt.sum(axis=0, keepdims=True)  # (1, A): summed over states (wrong axis)\n",
@@ -31,18 +31,18 @@ SOLVE_CMDP_LP = [
     ),
     _edit(
         "solve_cmdp_lp/nan_unvisited",
-        "divides by the state occupancy everywhere: unvisited states get NaN rows",
+        "[unvisited-uniform] divides by the state occupancy everywhere: unvisited states get NaN rows",
         ("pi = np.where(visited, x_opt / np.where(visited, occ, 1.0), 1.0 / A)  # (1.4)",
          "pi = x_opt / occ  # (1.4), 0 / 0 in unvisited states"),
     ),
     _edit(
         "solve_cmdp_lp/budget_sign_flipped",
-        "writes the budgets as >= d",
+        "[budget-le] writes the budgets as >= d",
         ("budget = C.reshape(m, S * A) @ x <= d", "budget = C.reshape(m, S * A) @ x >= d"),
     ),
     _edit(
         "solve_cmdp_lp/dual_sign",
-        "negates the multipliers (the sign convention of a minimisation) and does not clip them",
+        "[dual-sign] negates the multipliers (the sign convention of a minimisation) and does not clip them",
         ("lam = np.maximum(np.asarray(budget.dual_value, dtype=float).reshape(m), 0.0)",
          "lam = -np.asarray(budget.dual_value, dtype=float).reshape(m)"),
     ),
@@ -62,7 +62,7 @@ SOLVE_CMDP_LP = [
 LAGRANGIAN = [
     _edit(
         "lagrangian_dual_ascent/no_projection",
-        "does not project the multiplier: lambda <- lambda + lr (J_C - d) can go negative",
+        "[project] does not project the multiplier: lambda <- lambda + lr (J_C - d) can go negative",
         ("lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (2.3)",
          "lam = lam + lr_lambda * (costs[k] - d)  # eq. (2.3) without the projection"),
     ),
@@ -74,7 +74,7 @@ LAGRANGIAN = [
     ),
     _edit(
         "lagrangian_dual_ascent/bonus_not_penalty",
-        "adds the costs to the reward, R + lambda . C",
+        "[penalty] adds the costs to the reward, R + lambda . C",
         ("R_lam = R - np.tensordot(lam, C, axes=1)", "R_lam = R + np.tensordot(lam, C, axes=1)"),
     ),
     _edit(
@@ -85,7 +85,7 @@ LAGRANGIAN = [
     ),
     _edit(
         "lagrangian_dual_ascent/records_updated_lambda",
-        "records the multiplier after the dual step instead of the one used for pi_k",
+        "[lams-used] records the multiplier after the dual step instead of the one used for pi_k",
         ("        lams[k] = lam\n", ""),
         ("        lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (2.3)\n",
          "        lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (2.3)\n"
@@ -215,7 +215,7 @@ SAFE_SET = [
     ),
     _edit(
         "cocorl_safe_set/time_mean",
-        "takes the mean of the features over trajectories and time instead of the discounted sum",
+        "[discounted-sum] takes the mean of the features over trajectories and time instead of the discounted sum",
         (
             'return np.einsum("t,intk->ik", discounts, feats) / N  # (k, K)',
             "return feats.mean(axis=(1, 2))  # (k, K)",
@@ -223,7 +223,7 @@ SAFE_SET = [
     ),
     _edit(
         "cocorl_safe_set/pooled",
-        "pools all demonstrators into one mean feature expectation (every row the same)",
+        "[per-demonstrator] pools all demonstrators into one mean feature expectation (every row the same)",
         (
             'return np.einsum("t,intk->ik", discounts, feats) / N  # (k, K)',
             'pooled = np.einsum("t,intk->k", discounts, feats) / (k * N)  # (K,)\n'
@@ -240,7 +240,7 @@ SAFE_SET = [
     ),
     _edit(
         "cocorl_safe_set/discount_from_one",
-        "starts the discount at gamma^1 instead of gamma^0",
+        "[discounted-sum] starts the discount at gamma^1 instead of gamma^0",
         ("discounts = gamma ** np.arange(T)  # (T,)", "discounts = gamma ** np.arange(1, T + 1)"),
     ),
 ]
@@ -281,7 +281,7 @@ def cocorl_safe_set(states, actions, phi, gamma):
 IN_SAFE_SET = [
     _full(
         "in_safe_set/bounding_box",
-        "tests the per-coordinate min/max box of the points instead of their convex hull",
+        "[bounding-box] tests the per-coordinate min/max box of the points instead of their convex hull",
         '''
 def in_safe_set(points, mu):
     """Is ``mu`` (K,) in the convex hull of ``points`` (k, K)? Feasibility of the LP (3.4)."""
@@ -292,7 +292,7 @@ def in_safe_set(points, mu):
     ),
     _edit(
         "in_safe_set/no_simplex",
-        "drops sum lam = 1: tests the cone spanned by the points",
+        "[simplex] drops sum lam = 1: tests the cone spanned by the points",
         (
             "A_eq = np.vstack([points.T, np.ones((1, k))])",
             "A_eq = points.T",
@@ -301,12 +301,12 @@ def in_safe_set(points, mu):
     ),
     _edit(
         "in_safe_set/negative_weights",
-        "allows negative weights: tests the affine hull of the points",
+        "[nonneg] allows negative weights: tests the affine hull of the points",
         ("bounds=[(0, None)] * k", "bounds=[(None, None)] * k"),
     ),
     _full(
         "in_safe_set/vertices_only",
-        "accepts only the demonstrations themselves, not their mixtures",
+        "[mixtures] accepts only the demonstrations themselves, not their mixtures",
         '''
 def in_safe_set(points, mu):
     """Is ``mu`` (K,) in the convex hull of ``points`` (k, K)? Feasibility of the LP (3.4)."""
@@ -359,7 +359,7 @@ POLICY = [
     ),
     _edit(
         "cocorl_policy/no_hull",
-        "drops the safe-set constraint: the unconstrained optimum for the new reward",
+        "[hull] drops the safe-set constraint: the unconstrained optimum for the new reward",
         ("        phi.reshape(S * A, K).T @ x == points.T @ lam,  # mu(x) in conv(points)\n", ""),
     ),
     _edit(
@@ -372,7 +372,7 @@ POLICY = [
     ),
     _edit(
         "cocorl_policy/no_gamma_flow",
-        "forgets gamma in flow conservation (the LP is infeasible or meaningless)",
+        "[flow-gamma] forgets gamma in flow conservation (the LP is infeasible or meaningless)",
         (
             "- gamma * P.reshape(S * A, S).T  # (S, S*A)",
             "- P.reshape(S * A, S).T  # (S, S*A)",
@@ -445,7 +445,7 @@ def cocorl_policy(P, R, rho0, gamma, phi, points):
 CBF_FILTER = [
     _edit(
         "cbf_filter/sign_flipped",
-        "flips the CBF inequality: grad_h . u <= -alpha h (pushes into the obstacle)",
+        "[sign] flips the CBF inequality: grad_h . u <= -alpha h (pushes into the obstacle)",
         ("if np.all(grad_h @ u_ref >= -alpha * h):", "if np.all(grad_h @ u_ref <= -alpha * h):"),
         ("constraints = [grad_h @ u >= -alpha * h]", "constraints = [grad_h @ u <= -alpha * h]"),
     ),
@@ -457,7 +457,7 @@ CBF_FILTER = [
     ),
     _full(
         "cbf_filter/always_project",
-        "always projects onto the boundary grad_h . u = -alpha h, also when u_ref is safe",
+        "[keep-safe] always projects onto the boundary grad_h . u = -alpha h, also when u_ref is safe",
         '''
 def cbf_filter(u_ref, h, grad_h, alpha):
     """The CBF safety filter (4.3) for ``x_dot = u``: the input ``(n,)`` closest to ``u_ref``."""
@@ -470,7 +470,7 @@ def cbf_filter(u_ref, h, grad_h, alpha):
     ),
     _full(
         "cbf_filter/sequential_projections",
-        "projects onto one half-space after the other instead of solving the joint QP",
+        "[joint-qp] projects onto one half-space after the other instead of solving the joint QP",
         '''
 def cbf_filter(u_ref, h, grad_h, alpha):
     """The CBF safety filter (4.3) for ``x_dot = u``: the input ``(n,)`` closest to ``u_ref``."""

@@ -88,10 +88,15 @@ from course_lib import calibration, cirl, grading, oversight
 # `states` and `actions` int arrays of shape `(T,)` with `T >= 1` (`actions[t]` is taken in
 # `states[t]`). Return the posterior `(M,)`.
 #
-# Work **in log space**: sum log-probabilities instead of multiplying probabilities, and
-# normalise with a log-sum-exp (`scipy.special.logsumexp`) both over the actions (1.2) and
-# over the candidates (1.3). With `beta * Q` in the thousands, `np.exp(beta * Q)` overflows.
 # A prior of zero stays zero (`np.log(0) = -inf` is fine inside a log-sum-exp).
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[log-space]` With `beta * Q` in the thousands, `np.exp(beta * Q)` overflows: work **in log
+#   space**, summing log-probabilities and normalising with a log-sum-exp
+#   (`scipy.special.logsumexp`) over the actions (1.2) and over the candidates (1.3).
+# * `[prior]` The posterior multiplies the likelihood by the prior.
+# * `[normalise]` Normalise over the `M` candidates: the posterior sums to one.
 #
 # *Allowed:* numpy, `scipy.special.logsumexp`. *Switched off while graded:*
 # `cirl.belief_update`, `cirl.belief_trajectory`, `cirl.log_posteriors`, `cirl.human_log_policy`.
@@ -101,7 +106,7 @@ from course_lib import calibration, cirl, grading, oversight
 # `beta * Q` of order 10^4.
 
 
-# %% cirl_belief_update__solution
+# %% cirl_belief_update__solution allow=[]
 def cirl_belief_update(prior, Q, beta, states, actions):
     """Posterior ``(M,)`` over the candidates after the observed actions (1.2)-(1.4)."""
     ### BEGIN SOLUTION
@@ -120,7 +125,7 @@ _disable_belief = [cirl.belief_update, cirl.belief_trajectory, cirl.log_posterio
                    cirl.human_log_policy]
 report = grading.Report("cirl_belief_update", points=4, disable=_disable_belief)
 _Q2 = np.array([[[1.0, 0.0]], [[0.0, 1.0]]])  # (M=2, S=1, A=2): opposite preferences
-with report.case("one state, beta = log 3, prior (1/4, 3/4), action 0 seen twice"):
+with report.case("[prior] one state, beta = log 3, prior (1/4, 3/4), action 0 seen twice"):
     b = report.call(cirl_belief_update, np.array([0.25, 0.75]), _Q2, np.log(3.0),
                     np.array([0, 0]), np.array([0, 0]))
     report.require(grading.array_message(b, "posterior", (2,)))
@@ -130,7 +135,7 @@ with report.case("one state, beta = log 3, prior (1/4, 3/4), action 0 seen twice
              "proportional to (1/4 * 3/4 * 3/4, 3/4 * 1/4 * 1/4)"))
 _rng = np.random.default_rng(0)
 _Qr, _prior = _rng.normal(size=(4, 5, 3)), _rng.dirichlet(np.ones(4))
-with report.case("random 4 candidates, 5 states, 3 actions: a distribution over theta"):
+with report.case("[normalise] random 4 candidates, 5 states, 3 actions: a distribution over theta"):
     b = report.call(cirl_belief_update, _prior, _Qr, 2.0, np.array([0, 3, 1]),
                     np.array([2, 2, 0]))
     report.require(grading.array_message(b, "posterior", (4,)))
@@ -142,6 +147,13 @@ with report.case("every candidate has the same Q: the posterior equals the prior
         b, _prior, "posterior",
         hint="when all candidates predict the same action probabilities the action carries "
              "no information about theta"))
+with report.case("[log-space] one state, Q of order 1000, beta = 10: no overflow"):
+    b = report.call(cirl_belief_update, np.array([0.5, 0.5]), 1000 * _Q2, 10.0, np.array([0]),
+                    np.array([1]))
+    report.require(grading.array_message(b, "posterior", (2,)))
+    report.require(grading.compare(b, [0.0, 1.0], "posterior", atol=1e-12, hint=(
+        "exp(beta Q) = exp(10^4) overflows: sum log-probabilities and normalise with "
+        "scipy.special.logsumexp")))
 report.score()
 
 
@@ -233,6 +245,11 @@ report.score()
 #
 # Use your `cirl_belief_update` from exercise 1 for the posterior of each candidate.
 #
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[posterior-not-likelihood]` Rank the candidates by the robot's **posterior** on `theta*`,
+#   not by their likelihood under `theta*` (that is the expert's choice).
+#
 # *Allowed:* numpy, your `cirl_belief_update`. *Switched off while graded:*
 # `cirl.pedagogic_demonstration`, `cirl.log_posteriors`.
 # *Graded on:* random instances and CIRL navigation games with all `4^5` demonstrations
@@ -241,7 +258,7 @@ report.score()
 # exercise is graded, your `cirl_belief_update` is replaced by the reference.
 
 
-# %% pedagogic_demonstration__solution
+# %% pedagogic_demonstration__solution allow=[]
 def pedagogic_demonstration(prior, Q, beta, cand_states, cand_actions, true_index):
     """Index of the candidate demonstration with the highest posterior on ``theta*`` (1.6)."""
     ### BEGIN SOLUTION
@@ -258,7 +275,7 @@ def pedagogic_demonstration(prior, Q, beta, cand_states, cand_actions, true_inde
 _disable_pedagogic = [cirl.pedagogic_demonstration, cirl.log_posteriors]
 report = grading.Report("pedagogic_demonstration", points=3, disable=_disable_pedagogic)
 _Q3 = np.array([[[1.0, 0.9, 0.0]], [[1.0, 0.0, 0.9]]])  # (M=2, S=1, A=3)
-with report.case("theta_0 is true; action 0 is its favourite, but theta_1 likes it as much"):
+with report.case("[posterior-not-likelihood] theta_0 is true; action 0 is its favourite, but theta_1 likes it as much"):
     c = report.call(pedagogic_demonstration, np.array([0.5, 0.5]), _Q3, 5.0,
                     np.zeros((3, 1), dtype=int), np.array([[0], [1], [2]]), 0,
                     substitute={"cirl_belief_update": cirl.belief_update})
@@ -400,9 +417,13 @@ report.score()
 #
 # Return a float array of shape `(len(T_values),)`. The exact error is the binomial tail
 # `P(Bin(T, q) >= T/2)` (3.5); for `q < 1/2` it decays exponentially in `T`,
-# below the Hoeffding bound `exp(-2 T (1/2 - q)^2)` (3.6). Use only `rng` for
-# randomness (no `np.random.seed`, no new generators): the same generator state
-# must give the same answer.
+# below the Hoeffding bound `exp(-2 T (1/2 - q)^2)` (3.6).
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[tie-is-error]` A tie, `2 * n_wrong = T`, is an error of the judge.
+# * `[given-rng]` Use only `rng` for randomness (no `np.random.seed`, no new generators): the
+#   same generator state must give the same answer, and another state another sample.
 #
 # *Allowed:* numpy. *Switched off while graded:* `oversight.debate_error_rate`,
 # `oversight.spot_check_error_rate`.
@@ -411,7 +432,7 @@ report.score()
 # reproducibility from the generator.
 
 
-# %% debate_error_rate__solution
+# %% debate_error_rate__solution allow=[]
 def debate_error_rate(T_values, q, n_trials, rng):
     """Monte-Carlo judge error rate (3.5) for each number of checked claims; shape ``(L,)``."""
     ### BEGIN SOLUTION
@@ -449,7 +470,7 @@ with report.case("T = 1, q = 0.3, 40,000 trials: the error rate is about q"):
     if abs(rate[0] - 0.3) > 0.01:
         raise grading.GradingFailure(
             f"with a single claim the judge errs with probability q = 0.3; you got {rate[0]:.4f}")
-with report.case("T = 1..6, q = 0.2, 40,000 trials: close to P(Bin(T, q) >= T/2)"):
+with report.case("[tie-is-error] T = 1..6, q = 0.2, 40,000 trials: close to P(Bin(T, q) >= T/2)"):
     T = np.arange(1, 7)
     rate = _debate_rates(T, 0.2, 40_000, 1)
     exact = oversight.debate_error_exact(T, 0.2)
@@ -459,12 +480,16 @@ with report.case("T = 1..6, q = 0.2, 40,000 trials: close to P(Bin(T, q) >= T/2)
         raise grading.GradingFailure(
             f"at T = {T[t]} your error rate is {rate[t]:.4f}, but the exact P(Bin({T[t]}, 0.2) >= "
             f"{T[t]}/2) is {exact[t]:.4f}: is a tie (2 n_wrong = T) counted as an error?")
-with report.case("the same generator seed gives the same rates"):
+with report.case("[given-rng] the same generator seed gives the same rates, another seed others"):
     a = _debate_rates(np.array([3, 4]), 0.3, 1000, 5)
     b = _debate_rates(np.array([3, 4]), 0.3, 1000, 5)
     if not np.array_equal(a, b):
         raise grading.GradingFailure("two generators with the same seed gave different rates: "
                                      "draw all randomness from rng")
+    c = _debate_rates(np.array([3, 4]), 0.3, 1000, 6)
+    if np.array_equal(a, c):
+        raise grading.GradingFailure("generators with seeds 5 and 6 gave identical rates: your "
+                                     "function ignores the rng it is given")
 report.score()
 
 
@@ -544,6 +569,11 @@ report.score()
 # Your iterates must satisfy the fixed-point bound (3.4) of the lecture,
 # `||x_k - x*|| <= c^k ||x_0 - x*|| + eps (1 - c^k) / (1 - c)` with `x* = A(x*)`.
 #
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[amplify-then-distil]` Each round is `D(A(x_k))`: amplify first, then add the error.
+# * `[include-x0]` Return `x_0` as the first row: `n_iter + 1` rows in all.
+#
 # *Allowed:* numpy. *Switched off while graded:* `oversight.ida_iterate`,
 # `oversight.amplify`, `oversight.distill`.
 # *Graded on:* random contractions with `c` in {0, 0.5, 0.9, 0.99} and `eps` in {0, 0.01, 0.2}:
@@ -551,7 +581,7 @@ report.score()
 # error-free limit `eps = 0`.
 
 
-# %% ida_iterate__solution
+# %% ida_iterate__solution allow=[]
 def ida_iterate(r, M, c, x0, n_iter, eps, rng):
     """IDA iterates ``x_{k+1} = D(A(x_k))`` (3.3), ``x_0`` included; shape ``(n_iter + 1, n)``."""
     ### BEGIN SOLUTION
@@ -583,7 +613,7 @@ def _ida_run(r, M, c, x0, n_iter, eps, seed):
 
 r, M = oversight.make_contraction(5, np.random.default_rng(0))
 x_star = oversight.ida_fixed_point(r, M, 0.5)
-with report.case("n = 5, c = 0.5, eps = 0, 60 rounds: x_0 first, then converges to x* = A(x*)"):
+with report.case("[include-x0] n = 5, c = 0.5, eps = 0, 60 rounds: x_0 first, then converges to x* = A(x*)"):
     xs = _ida_run(r, M, 0.5, np.zeros(5), 60, 0.0, 0)
     report.require(grading.compare(xs[0], np.zeros(5), "the first row (x_0)"))
     report.require(grading.compare(xs[1], r, "x_1 = A(0) = r"))
@@ -597,6 +627,13 @@ with report.case("n = 5, c = 0.5, eps = 0.1: the fixed-point error stays under t
         k = int(np.argmax(err - bound))
         raise grading.GradingFailure(
             f"||x_{k} - x*|| = {err[k]:.4f} exceeds the bound (3.4) {bound[k]:.4f}")
+with report.case("[amplify-then-distil] n = 5, c = 0.5, eps = 0.1, x_0 = 0: the first two rounds"):
+    xs = _ida_run(r, M, 0.5, np.zeros(5), 2, 0.1, 2)
+    _e = np.random.default_rng(2).uniform(-0.1, 0.1, size=(2, 5))  # the two draws, in order
+    _x1 = r + _e[0]
+    report.require(grading.compare(xs[1], _x1, "x_1", hint="x_1 = D(A(x_0)) = r + c M 0 + e_0"))
+    report.require(grading.compare(xs[2], r + 0.5 * M @ _x1 + _e[1], "x_2",
+                                   hint="x_2 = A(x_1) + e_1: amplify first, then distil"))
 report.score()
 
 
@@ -668,12 +705,17 @@ report.score()
 # `probs` and `labels` have shape `(n,)`; `labels` holds 0/1 (ints or bools).
 # Return a float.
 #
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[mean]` The **mean** of the squared errors (not the sum, not its square root).
+# * `[own-label]` Compare each forecast with its own label `y_i` (`p` is the probability of `y = 1`).
+#
 # *Allowed:* numpy. *Switched off while graded:* `calibration.brier_score`,
 # `calibration.preference_metrics`.
 # *Graded on:* closed forms (constant forecasts), random forecasts, boolean labels.
 
 
-# %% brier_score__solution
+# %% brier_score__solution allow=[]
 def brier_score(probs, labels):
     """Brier score (4.1): the mean of ``(p_i - y_i)^2`` over the ``n`` forecasts; a float."""
     ### BEGIN SOLUTION
@@ -703,10 +745,10 @@ def _oe_float(value, name, hint=""):
     return number
 
 
-with report.case("forecasts (0.5, 0.5, 0.5, 0.5), labels (0, 1, 0, 1): Brier = 0.25"):
+with report.case("[mean] forecasts (0.5, 0.5, 0.5, 0.5), labels (0, 1, 0, 1): Brier = 0.25"):
     b = _oe_float(report.call(brier_score, np.full(4, 0.5), np.array([0, 1, 0, 1])), "Brier")
     report.require(grading.compare(b, 0.25, "Brier"))
-with report.case("forecasts (0.9, 0.2), labels (1, 0): Brier = (0.1^2 + 0.2^2) / 2 = 0.025"):
+with report.case("[own-label] forecasts (0.9, 0.2), labels (1, 0): Brier = (0.1^2 + 0.2^2) / 2 = 0.025"):
     b = _oe_float(report.call(brier_score, np.array([0.9, 0.2]), np.array([1, 0])), "Brier")
     report.require(grading.compare(b, 0.025, "Brier",
                                    hint="compare each forecast with its own label y_i"))
@@ -764,9 +806,20 @@ report.score()
 # * `ECE = sum_b (n_b / n) |conf_b - freq_b|` — **weighted by the bin counts**;
 #   empty bins contribute nothing (and must not produce NaN).
 #
-# `probs`, `labels` have shape `(n,)`; return a float. Hint: `np.searchsorted(edges, p,
-# side="left") - 1`, clipped to `[0, B - 1]`, gives right-closed bin indices;
-# `np.bincount(..., weights=..., minlength=B)` sums per bin.
+# `probs`, `labels` have shape `(n,)`; return a float.
+#
+# <details><summary>Hint</summary>
+#
+# `np.searchsorted(edges, p, side="left") - 1`, clipped to `[0, B - 1]`, gives right-closed bin
+# indices; `np.bincount(..., weights=..., minlength=B)` sums per bin.
+# </details>
+#
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[weighted]` Weight each bin by its share of the forecasts, `n_b / n`.
+# * `[right-closed]` Bins are right-closed: `p = 0.25` with 4 bins is in bin 0, not bin 1.
+# * `[empty-bins]` An empty bin contributes nothing: no `0 / 0 = NaN`.
+# * `[p-equal-one]` `p = 1` belongs to the last bin; don't drop it.
 #
 # *Allowed:* numpy. *Switched off while graded:* `calibration.expected_calibration_error`,
 # `calibration.reliability_curve`, `calibration.bin_indices`, `calibration.preference_metrics`.
@@ -774,7 +827,7 @@ report.score()
 # {1, 4, 10, 15}, forecasts exactly on bin edges (0, 1/8, ..., 1), empty bins.
 
 
-# %% expected_calibration_error__solution
+# %% expected_calibration_error__solution allow=[]
 def expected_calibration_error(probs, labels, n_bins=10):
     """ECE (4.2) with ``n_bins`` equal-width right-closed bins, weights ``n_b / n``; a float."""
     ### BEGIN SOLUTION
@@ -805,13 +858,30 @@ with report.case("10 bins, forecasts 0.05, 0.15, ..., 0.95, 20 each with p * 20 
     y = np.concatenate([[1] * k + [0] * (20 - k) for k in range(1, 20, 2)])
     ece = _oe_float(report.call(expected_calibration_error, p, y, 10), "ECE", _ece_hint)
     report.require(grading.compare(ece, 0.0, "ECE", atol=1e-10))
-with report.case("4 bins, forecasts (0.1, 0.2, 0.9, 1.0) with labels (0, 1, 1, 1): ECE = 0.2"):
+with report.case("[empty-bins] 4 bins, forecasts (0.1, 0.2, 0.9, 1.0) with labels (0, 1, 1, 1): ECE = 0.2"):
     # bin 0 holds 0.1 and 0.2 (conf 0.15, freq 0.5); bins 1 and 2 are empty; bin 3 holds 0.9
     # and 1.0 (conf 0.95, freq 1): ECE = 2/4 * 0.35 + 2/4 * 0.05 = 0.2
     ece = _oe_float(report.call(expected_calibration_error, np.array([0.1, 0.2, 0.9, 1.0]),
                                 np.array([0, 1, 1, 1]), 4), "ECE", _ece_hint)
     report.require(grading.compare(ece, 0.2, "ECE", atol=1e-10,
                                    hint="ECE = sum over non-empty bins of (n_b / n) |conf_b - freq_b|"))
+with report.case("[weighted] 4 bins, forecasts (0.1, 0.2, 0.22, 1.0), labels (0, 1, 1, 1): ECE = 0.37"):
+    # bin 0: conf 0.52 / 3, freq 2/3, n_b = 3; bin 3: conf 1 = freq: ECE = 3/4 (2/3 - 0.52 / 3)
+    ece = _oe_float(report.call(expected_calibration_error, np.array([0.1, 0.2, 0.22, 1.0]),
+                                np.array([0, 1, 1, 1]), 4), "ECE", _ece_hint)
+    report.require(grading.compare(ece, 0.75 * (2 / 3 - 0.52 / 3), "ECE", atol=1e-10, hint=(
+        "weight each bin by n_b / n: here 3/4 and 1/4, not 1/2 each")))
+with report.case("[right-closed] 4 bins, forecasts (0.2, 0.25) on and below an edge, labels (1, 0)"):
+    # both in bin 0 (0.25 <= edges[1]): conf 0.225, freq 0.5: ECE = 0.275
+    ece = _oe_float(report.call(expected_calibration_error, np.array([0.2, 0.25]),
+                                np.array([1, 0]), 4), "ECE", _ece_hint)
+    report.require(grading.compare(ece, 0.275, "ECE", atol=1e-10, hint=(
+        "bins are right-closed, edges[b] < p <= edges[b + 1]: p = 0.25 is in bin 0")))
+with report.case("[p-equal-one] 2 bins, forecasts (1.0, 0.6), labels (0, 1): ECE = 0.3"):
+    ece = _oe_float(report.call(expected_calibration_error, np.array([1.0, 0.6]),
+                                np.array([0, 1]), 2), "ECE", _ece_hint)
+    report.require(grading.compare(ece, 0.3, "ECE", atol=1e-10, hint=(
+        "p = 1.0 is in the last bin: conf 0.8, freq 0.5")))
 report.score()
 
 
@@ -885,6 +955,11 @@ report.score()
 #
 # Return the tuple `(confidence, frequency, counts)`.
 #
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[empty-nan]` An empty bin has `np.nan` confidence and frequency, not 0.
+# * `[p-equal-one]` `p = 1` is counted in the last bin.
+#
 # *Allowed:* numpy. *Switched off while graded:* `calibration.reliability_curve`,
 # `calibration.bin_indices`, `calibration.expected_calibration_error`,
 # `calibration.reliability_diagram`.
@@ -892,7 +967,7 @@ report.score()
 # empty bins, and the property `sum_b counts[b] |confidence[b] - frequency[b]| / n = ECE`.
 
 
-# %% reliability_curve__solution
+# %% reliability_curve__solution allow=[]
 def reliability_curve(probs, labels, n_bins=10):
     """Per-bin mean confidence, frequency of ``y = 1`` and count (4.3); three ``(n_bins,)`` arrays."""
     ### BEGIN SOLUTION
@@ -957,7 +1032,9 @@ def _rc_compare(mine, probs, labels, n_bins, hint=""):
                                    atol=1e-10, hint="frequency[b] = mean of the labels in bin b"))
 
 
-with report.case("4 bins, forecasts (0.1, 0.2, 0.9, 1.0, 0.95), labels (0, 1, 1, 1, 0)"):
+with report.case("[empty-nan] 4 bins, forecasts (0.1, 0.2, 0.9), labels (0, 1, 1): bins 1, 2 empty"):
+    conf, freq, counts = _rc_curve(np.array([0.1, 0.2, 0.9]), np.array([0, 1, 1]), 4)
+with report.case("[p-equal-one] 4 bins, forecasts (0.1, 0.2, 0.9, 1.0, 0.95), labels (0, 1, 1, 1, 0)"):
     p, y = np.array([0.1, 0.2, 0.9, 1.0, 0.95]), np.array([0, 1, 1, 1, 0])
     conf, freq, counts = _rc_curve(p, y, 4)
     report.require(grading.compare(counts, [2, 0, 0, 3], "counts",
@@ -1030,13 +1107,18 @@ report.score()
 #
 # `scores`, `labels` have shape `(n,)` with both classes present; return a float.
 #
+# **Watch out** (the mistakes the visible tests name):
+#
+# * `[ties-half]` A tie between a positive and a negative counts 1/2 (not 0, not 1).
+# * `[mid-ranks]` In the rank form, tied scores share their average rank (mid-ranks).
+#
 # *Allowed:* numpy, `scipy.stats.rankdata`. *Switched off while graded:*
 # `calibration.preference_auc`, `calibration.preference_metrics`.
 # *Graded on:* random scores with and without ties, perfect and reversed rankings,
 # invariance under increasing transformations, up to 4,000 pairs.
 
 
-# %% preference_auc__solution
+# %% preference_auc__solution allow=[]
 def preference_auc(scores, labels):
     """AUC (4.4): ``P(score of a positive > score of a negative)``, ties 1/2; a float."""
     ### BEGIN SOLUTION
@@ -1057,11 +1139,11 @@ with report.case("scores (1, 2, 3, 4), labels (0, 0, 1, 1): AUC = 1"):
     auc = _oe_float(report.call(preference_auc, np.array([1.0, 2, 3, 4]), np.array([0, 0, 1, 1])),
                     "AUC")
     report.require(grading.compare(auc, 1.0, "AUC", hint="positives above negatives give AUC = 1"))
-with report.case("scores (0.2, 0.5, 0.5, 0.9), labels (0, 1, 0, 1): AUC = (1 + 1/2 + 1 + 1) / 4"):
+with report.case("[ties-half] scores (0.2, 0.5, 0.5, 0.9), labels (0, 1, 0, 1): AUC = (1 + 1/2 + 1 + 1) / 4"):
     auc = _oe_float(report.call(preference_auc, np.array([0.2, 0.5, 0.5, 0.9]),
                                 np.array([0, 1, 0, 1])), "AUC")
     report.require(grading.compare(auc, 0.875, "AUC", hint="a tie counts 1/2"))
-with report.case("all scores equal: AUC = 1/2"):
+with report.case("[mid-ranks] all scores equal: AUC = 1/2"):
     auc = _oe_float(report.call(preference_auc, np.zeros(6), np.array([0, 1, 1, 0, 1, 0])), "AUC")
     report.require(grading.compare(auc, 0.5, "AUC", hint="every pair is a tie and counts 1/2"))
 report.score()

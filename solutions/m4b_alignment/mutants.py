@@ -16,12 +16,12 @@ _edit, _full = _build.edit, _build.full
 BELIEF_UPDATE = [
     _edit(
         "cirl_belief_update/prior_ignored",
-        "drops the prior: the posterior is the normalised likelihood alone",
+        "[prior] drops the prior: the posterior is the normalised likelihood alone",
         ("log_post = np.log(prior) + log_lik", "log_post = log_lik"),
     ),
     _edit(
         "cirl_belief_update/no_normalisation",
-        "returns prior * likelihood without normalising over the candidates",
+        "[normalise] returns prior * likelihood without normalising over the candidates",
         ("return np.exp(log_post - logsumexp(log_post))", "return np.exp(log_post)"),
     ),
     _edit(
@@ -51,7 +51,7 @@ BELIEF_UPDATE = [
     ),
     _full(
         "cirl_belief_update/naive_overflow",
-        "multiplies probabilities computed with a plain exp: overflows for large beta * Q",
+        "[log-space] multiplies probabilities computed with a plain exp: overflows for large beta * Q",
         '''
 def cirl_belief_update(prior, Q, beta, states, actions):
     """Posterior ``(M,)`` over the candidates after the observed actions (1.2)-(1.4)."""
@@ -66,7 +66,7 @@ def cirl_belief_update(prior, Q, beta, states, actions):
 PEDAGOGIC = [
     _full(
         "pedagogic_demonstration/likelihood_not_posterior",
-        "expert-style: picks the candidate most likely under theta*, not the best posterior",
+        "[posterior-not-likelihood] expert-style: picks the candidate most likely under theta*, not the best posterior",
         '''
 def pedagogic_demonstration(prior, Q, beta, cand_states, cand_actions, true_index):
     """Index of the candidate demonstration with the highest posterior on ``theta*`` (1.6)."""
@@ -189,23 +189,23 @@ DEBATE = [
     ),
     _edit(
         "debate_error_rate/tie_goes_to_honest",
-        "a tie 2 n_wrong = T counts as a win of the honest side",
+        "[tie-is-error] a tie 2 n_wrong = T counts as a win of the honest side",
         ("np.mean(2 * n_wrong >= T)", "np.mean(2 * n_wrong > T)"),
     ),
     _edit(
         "debate_error_rate/own_unseeded_generator",
-        "ignores the given rng and draws from a fresh unseeded generator",
+        "[given-rng] ignores the given rng and draws from a fresh unseeded generator",
         ("wrong = rng.random(", "wrong = np.random.default_rng().random("),
     ),
     _edit(
         "debate_error_rate/own_fixed_seed",
-        "ignores the given rng and draws from its own generator seeded with 0",
+        "[given-rng] ignores the given rng and draws from its own generator seeded with 0",
         ("    rates = np.zeros(len(T_values))\n",
          "    rates = np.zeros(len(T_values))\n    rng = np.random.default_rng(0)\n"),
     ),
     _edit(
         "debate_error_rate/global_numpy_random",
-        "uses the global np.random.random instead of the generator",
+        "[given-rng] uses the global np.random.random instead of the generator",
         ("wrong = rng.random((n_trials, T)) < q", "wrong = np.random.random((n_trials, T)) < q"),
     ),
 ]
@@ -218,7 +218,7 @@ IDA = [
     ),
     _edit(
         "ida_iterate/distil_before_amplify",
-        "applies amplification after distillation, x_{k+1} = A(D(x_k))",
+        "[amplify-then-distil] applies amplification after distillation, x_{k+1} = A(D(x_k))",
         (
             "        amplified = r + c * M @ x  # A(x_k) (3.2)\n"
             "        x = amplified + rng.uniform(-eps, eps, size=x.shape)  # D(A(x_k)) (3.3)\n",
@@ -228,7 +228,7 @@ IDA = [
     ),
     _edit(
         "ida_iterate/drops_x0",
-        "returns only x_1..x_K, shape (n_iter, n)",
+        "[include-x0] returns only x_1..x_K, shape (n_iter, n)",
         ("    iterates = [x]\n", "    iterates = []\n"),
     ),
     _edit(
@@ -251,12 +251,12 @@ BRIER = [
     ),
     _edit(
         "brier_score/wrong_class",
-        "squared error against the other class, (p - (1 - y))^2",
+        "[own-label] squared error against the other class, (p - (1 - y))^2",
         ("np.mean((probs - labels) ** 2)", "np.mean((probs - (1 - labels)) ** 2)"),
     ),
     _edit(
         "brier_score/sum_not_mean",
-        "sums the squared errors instead of averaging them",
+        "[mean] sums the squared errors instead of averaging them",
         ("np.mean((probs - labels) ** 2)", "np.sum((probs - labels) ** 2)"),
     ),
     _edit(
@@ -269,12 +269,12 @@ BRIER = [
 ECE = [
     _edit(
         "expected_calibration_error/unweighted_bins",
-        "a plain mean of |conf_b - freq_b| over the non-empty bins (no n_b / n weights)",
+        "[weighted] a plain mean of |conf_b - freq_b| over the non-empty bins (no n_b / n weights)",
         ("return float(np.sum(counts[full] / len(probs) * gaps))", "return float(np.mean(gaps))"),
     ),
     _edit(
         "expected_calibration_error/left_closed_bins",
-        "left-closed bins [edges[b], edges[b + 1]) (np.digitize), the last one closed",
+        "[right-closed] left-closed bins [edges[b], edges[b + 1]) (np.digitize), the last one closed",
         (
             "np.clip(np.searchsorted(edges, probs, side=\"left\") - 1, 0, n_bins - 1)",
             "np.clip(np.digitize(probs, edges) - 1, 0, n_bins - 1)",
@@ -282,7 +282,7 @@ ECE = [
     ),
     _full(
         "expected_calibration_error/drops_p_equal_one",
-        "floor(p B) as the bin index and keeps only indices < B, so p = 1.0 is dropped",
+        "[p-equal-one] floor(p B) as the bin index and keeps only indices < B, so p = 1.0 is dropped",
         '''
 def expected_calibration_error(probs, labels, n_bins=10):
     """ECE (4.2) with ``n_bins`` equal-width right-closed bins, weights ``n_b / n``; a float."""
@@ -300,7 +300,7 @@ def expected_calibration_error(probs, labels, n_bins=10):
     ),
     _full(
         "expected_calibration_error/empty_bins_nan",
-        "divides by the bin counts without a guard: an empty bin gives 0/0 = NaN in the sum",
+        "[empty-bins] divides by the bin counts without a guard: an empty bin gives 0/0 = NaN in the sum",
         '''
 def expected_calibration_error(probs, labels, n_bins=10):
     """ECE (4.2) with ``n_bins`` equal-width right-closed bins, weights ``n_b / n``; a float."""
@@ -334,7 +334,7 @@ RELIABILITY = [
     ),
     _edit(
         "reliability_curve/empty_bins_zero",
-        "fills empty bins with 0 instead of NaN",
+        "[empty-nan] fills empty bins with 0 instead of NaN",
         (
             "    confidence = np.full(n_bins, np.nan)\n    frequency = np.full(n_bins, np.nan)\n",
             "    confidence = np.zeros(n_bins)\n    frequency = np.zeros(n_bins)\n",
@@ -360,7 +360,7 @@ RELIABILITY = [
     ),
     _full(
         "reliability_curve/drops_p_equal_one",
-        "floor(p B) as the bin index; p = 1.0 (index B) is dropped",
+        "[p-equal-one] floor(p B) as the bin index; p = 1.0 (index B) is dropped",
         '''
 def reliability_curve(probs, labels, n_bins=10):
     """Per-bin mean confidence, frequency of ``y = 1`` and count (4.3); three ``(n_bins,)`` arrays."""
@@ -381,12 +381,12 @@ def reliability_curve(probs, labels, n_bins=10):
 AUC = [
     _edit(
         "preference_auc/ordinal_ranks",
-        "ordinal ranks (ties broken by position) instead of mid-ranks",
+        "[mid-ranks] ordinal ranks (ties broken by position) instead of mid-ranks",
         ("stats.rankdata(scores)", "stats.rankdata(scores, method=\"ordinal\")"),
     ),
     _full(
         "preference_auc/ties_as_one",
-        "pairwise count with >=, so a tie counts 1",
+        "[ties-half] pairwise count with >=, so a tie counts 1",
         '''
 def preference_auc(scores, labels):
     """AUC (4.4): ``P(score of a positive > score of a negative)``, ties 1/2; a float."""
@@ -398,7 +398,7 @@ def preference_auc(scores, labels):
     ),
     _full(
         "preference_auc/ties_ignored_strict",
-        "pairwise count with >, so a tie counts 0",
+        "[ties-half] pairwise count with >, so a tie counts 0",
         '''
 def preference_auc(scores, labels):
     """AUC (4.4): ``P(score of a positive > score of a negative)``, ties 1/2; a float."""
