@@ -1,0 +1,103 @@
+"""course_lib.pgrd: the depth-D planner, its gradient (vs finite differences and torch), PGRD."""
+
+import time
+
+import numpy as np
+import pytest
+
+from course_lib import grading, pgrd
+from course_lib.envs import fish_bait as fb
+
+
+def fd_jacobian(f, theta, h=1e-6):
+    cols = []
+    for k in range(theta.size):
+        e = np.zeros_like(theta)
+        e[k] = h
+        cols.append((f(theta + e) - f(theta - e)) / (2 * h))
+    return np.stack(cols, axis=-1)
+
+
+@pytest.mark.parametrize("depth", [1, 2, 3, 4])
+def test_policy_gradient_matches_finite_differences_on_fish_or_bait(depth):
+    env = fb.fish_or_bait(5)
+    phi = env.features("hunger+carry")
+    theta = np.random.default_rng(depth).normal(size=phi.shape[2])
+    mu, grad = pgrd.pgrd_gradient(env.P, phi, theta, 0.9, depth, 0.5)
+    fd = fd_jacobian(lambda th: pgrd.pgrd_gradient(env.P, phi, th, 0.9, depth, 0.5)[0], theta)
+    np.testing.assert_allclose(grad, fd, atol=1e-7)
+    np.testing.assert_allclose(mu.sum(axis=1), 1.0)
+
+
+@pytest.mark.slow  # importing torch takes seconds
+def test_gradient_agrees_with_torch_autograd_on_a_random_mdp():
+    M = grading.random_mdp(4, 7, 3, 0.8)
+    phi = np.random.default_rng(1).normal(size=(7, 3, 4))
+    theta = np.random.default_rng(2).normal(size=4)
+    mu, grad = pgrd.pgrd_gradient(M.P, phi, theta, 0.8, 3, 0.3)
+    mu_t, grad_t = pgrd.pgrd_gradient_torch(M.P, phi, theta, 0.8, 3, 0.3)
+    np.testing.assert_allclose(mu, mu_t, atol=1e-12)
+    np.testing.assert_allclose(grad, grad_t, atol=1e-10)
+
+
+def test_log_gradient_and_gradient_are_consistent_and_centred():
+    env = fb.fish_or_bait(4)
+    theta = np.array([1.0, 0.3, -0.2])
+    mu, g = pgrd.pgrd_gradient(env.P, env.phi, theta, 0.9, 3, 0.2)
+    _, glog = pgrd.pgrd_gradient(env.P, env.phi, theta, 0.9, 3, 0.2, log=True)
+    np.testing.assert_allclose(g, mu[:, :, None] * glog, atol=1e-12)
+    np.testing.assert_allclose(g.sum(axis=1), 0.0, atol=1e-12)  # probabilities keep summing to 1
+
+
+def test_planner_depth_one_is_the_reward_and_deep_planner_is_value_iteration():
+    M = grading.random_mdp(5, 5, 2, 0.6)
+    phi = np.eye(10).reshape(5, 2, 10)  # one feature per (s, a): R = theta reshaped
+    theta = M.R.ravel()
+    np.testing.assert_allclose(pgrd.planner(M.P, phi, theta, 0.6, 1), M.R)
+    from course_lib import mdp
+    V, _ = mdp.value_iteration(M.P, M.R, 0.6, tol=1e-12)
+    Q = pgrd.planner(M.P, phi, theta, 0.6, 80)
+    np.testing.assert_allclose(Q.max(axis=1), V, atol=1e-9)
+
+
+def test_gradient_is_fast_at_depth_three_on_fish_or_bait():
+    """CPU time, not wall time: calibrated against a plain matrix product in the same run."""
+    env = fb.fish_or_bait(5)
+    phi = env.features("hunger+carry")
+    theta = np.ones(phi.shape[2])
+    pgrd.pgrd_gradient(env.P, phi, theta, 0.9, 3, 0.5)
+    start = time.process_time()
+    for _ in range(50):
+        pgrd.pgrd_gradient(env.P, phi, theta, 0.9, 3, 0.5)
+    per_call = (time.process_time() - start) / 50
+    assert per_call < 5e-3, f"{per_call * 1e3:.2f} ms of CPU per gradient"
+
+
+def test_pgrd_improves_the_objective_reward_of_a_noisy_planner():
+    env = fb.fish_or_bait(5)
+    r_O = env.reward(fb.OBJECTIVE_WEIGHTS)
+    run = pgrd.pgrd(env.P, env.phi, r_O, fb.OBJECTIVE_WEIGHTS, 0.9, 3, 0.3, 1500,
+                    np.random.default_rng(0), n_agents=6, lr=0.3, s0=env.start, n_records=10)
+    assert run.reward.shape == (10, 6) and run.theta.shape == (10, 6, 3)
+    fixed = pgrd.pgrd(env.P, env.phi, r_O, fb.OBJECTIVE_WEIGHTS, 0.9, 3, 0.3, 1500,
+                      np.random.default_rng(0), n_agents=6, lr=0.0, s0=env.start, n_records=10)
+    assert run.reward[-3:].mean() > 2 * fixed.reward[-3:].mean()  # the objective reward itself
+    np.testing.assert_array_equal(fixed.theta[-1], np.tile(fb.OBJECTIVE_WEIGHTS, (6, 1)))
+    same = pgrd.pgrd(env.P, env.phi, r_O, fb.OBJECTIVE_WEIGHTS, 0.9, 3, 0.3, 200,
+                     np.random.default_rng(0), n_agents=2, n_records=4)
+    again = pgrd.pgrd(env.P, env.phi, r_O, fb.OBJECTIVE_WEIGHTS, 0.9, 3, 0.3, 200,
+                      np.random.default_rng(0), n_agents=2, n_records=4)
+    other = pgrd.pgrd(env.P, env.phi, r_O, fb.OBJECTIVE_WEIGHTS, 0.9, 3, 0.3, 200,
+                      np.random.default_rng(1), n_agents=2, n_records=4)
+    np.testing.assert_array_equal(same.theta, again.theta)
+    assert not np.array_equal(same.theta, other.theta)
+
+
+def test_bad_input():
+    env = fb.fish_or_bait(3)
+    with pytest.raises(ValueError, match="one weight per feature"):
+        pgrd.pgrd_gradient(env.P, env.phi, np.zeros(4), 0.9, 3, 1.0)
+    with pytest.raises(ValueError, match="depth"):
+        pgrd.planner(env.P, env.phi, np.zeros(3), 0.9, 0)
+    with pytest.raises(ValueError, match="tau"):
+        pgrd.pgrd_gradient(env.P, env.phi, np.zeros(3), 0.9, 2, 0.0)
