@@ -42,17 +42,18 @@
 #
 # | # | function | lecture | difficulty | time | points |
 # |---|---|---|---|---|---|
-# | 1 | `frozen_lake_mdp` | conventions | ★ | 20 min | 10 |
-# | 2 | `value_iteration` | (1.2) | ★ | 15 min | 10 |
-# | 3 | `policy_evaluation` | (1.3) | ★ | 15 min | 10 |
+# | 1 | `frozen_lake_mdp` | conventions | ★ | 20 min | 8 |
+# | 2 | `value_iteration` | (1.2) | ★ | 15 min | 8 |
+# | 3 | `policy_evaluation` | (1.3) | ★ | 15 min | 7 |
 # | 4 | `occupancy_measure` | (1.5) | ★★ | 20 min | 10 |
 # | 5 | `feature_expectations` | (3.2) | ★ | 10 min | 6 |
-# | 6 | `max_margin_irl` | (3.3), (3.4) | ★★★ | 40 min | 12 |
-# | 7 | `soft_value_iteration` | (4.3), (4.4) | ★★ | 30 min | 12 |
-# | 8 | `state_action_visitation` | (4.5), (1.6) | ★★ | 25 min | 12 |
+# | 6 | `max_margin_irl` | (3.3), (3.4) | ★★★ | 40 min | 13 |
+# | 7 | `soft_value_iteration` | (4.3), (4.4) | ★★ | 30 min | 11 |
+# | 8 | `state_action_visitation` | (4.5), (1.6) | ★★ | 25 min | 11 |
 # | 9 | `maxent_irl` | (4.2), (5.1) | ★★★ | 35 min | 14 |
 # | Q1 | potential-based shaping | (2.2) | ★ | 5 min | 2 |
 # | Q2 | occupancy measures | (1.5) | ★ | 5 min | 2 |
+# | W1 | what IRL can and cannot recover (written) | (2.2), (5.1) | ★★ | 10 min | 8 |
 #
 # The whole notebook runs in well under a minute; if one of your functions
 # takes longer than a few seconds on these tiny problems, something loops
@@ -72,7 +73,7 @@ LEFT, DOWN, RIGHT, UP = 0, 1, 2, 3  # FrozenLake's action indices
 
 
 # %% [markdown] frozen_lake_mdp__intro
-# ## Exercise 1 — FrozenLake as arrays: `frozen_lake_mdp` ★ (about 20 min, 10 points)
+# ## Exercise 1 — FrozenLake as arrays: `frozen_lake_mdp` ★ (about 20 min, 8 points)
 #
 # Gymnasium's `FrozenLake-v1` keeps its dynamics in a dictionary,
 # `env.unwrapped.P[s][a]`, a list of tuples `(prob, next_state, reward, terminated)`.
@@ -177,13 +178,13 @@ with report.case("4x4 slippery: rho0"):
     report.require(grading.compare(rho0, np.eye(16)[0], "rho0", hint="episodes start in state 0"))
 report.score()
 
-# %% frozen_lake_mdp__hidden points=8
+# %% frozen_lake_mdp__hidden points=6
 # Hidden tests: 4x4/8x8, slippery or not: reference arrays, terminal rows, gymnasium's own step.
 grading.require_attempted(frozen_lake_mdp)  # fails until frozen_lake_mdp is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report(
     "frozen_lake_mdp",
-    points=8,
+    points=6,
     disable=[frozen_lake.frozen_lake_mdp, frozen_lake.frozen_lake, frozen_lake._convert],
 )
 
@@ -266,7 +267,7 @@ report.score()
 ### END HIDDEN TESTS
 
 # %% [markdown] value_iteration__intro
-# ## Exercise 2 — value iteration: `value_iteration` ★ (about 15 min, 10 points)
+# ## Exercise 2 — value iteration: `value_iteration` ★ (about 15 min, 8 points)
 #
 # Implement the Bellman optimality backup (1.2), `Q = R + gamma P V` and
 # `V = max_a Q`, iterated from `V = 0`:
@@ -340,12 +341,12 @@ with report.case(f"[one-hot-pi] {M.name}, gamma = 0.9: pi is a one-hot (S, A) ar
     report.require(grading.distribution_message(pi, "pi"))
 report.score()
 
-# %% value_iteration__hidden points=8
+# %% value_iteration__hidden points=6
 # Hidden tests: random MDPs (gamma 0 to 0.99, with/without terminal states): V, residual, greedy pi.
 grading.require_attempted(value_iteration)  # fails until value_iteration is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report(
-    "value_iteration", points=8, disable=[mdp.value_iteration, mdp.policy_iteration]
+    "value_iteration", points=6, disable=[mdp.value_iteration, mdp.policy_iteration]
 )
 for i, (seed, gamma) in enumerate(grading.cases("value_iteration")):
     n_terminal = 2 * (i % 2)
@@ -375,7 +376,7 @@ report.score()
 ### END HIDDEN TESTS
 
 # %% [markdown] policy_evaluation__intro
-# ## Exercise 3 — policy evaluation: `policy_evaluation` ★ (about 15 min, 10 points)
+# ## Exercise 3 — policy evaluation: `policy_evaluation` ★ (about 15 min, 7 points)
 #
 # Compute `V^pi` **exactly** by solving the linear system (1.3)
 #
@@ -429,12 +430,12 @@ with report.case(f"[exact] {M.name}, a random stochastic pi, gamma = 0.99: V sat
     report.require(grading.policy_evaluation_message(M.P, M.R, 0.99, pi, V))
 report.score()
 
-# %% policy_evaluation__hidden points=8
+# %% policy_evaluation__hidden points=5
 # Hidden tests: random MDPs and policies (gamma 0 to 0.99, with/without terminal states).
 grading.require_attempted(policy_evaluation)  # fails until policy_evaluation is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report(
-    "policy_evaluation", points=8, disable=[mdp.policy_evaluation, mdp.policy_return]
+    "policy_evaluation", points=5, disable=[mdp.policy_evaluation, mdp.policy_return]
 )
 for i, (seed, gamma) in enumerate(grading.cases("policy_evaluation")):
     n_terminal = 2 * (i % 2)
@@ -681,7 +682,7 @@ report.score()
 ### END HIDDEN TESTS
 
 # %% [markdown] max_margin_irl__intro
-# ## Exercise 6 — Max-Margin IRL with cutting planes: `max_margin_irl` ★★★ (about 40 min, 12 points)
+# ## Exercise 6 — Max-Margin IRL with cutting planes: `max_margin_irl` ★★★ (about 40 min, 13 points)
 #
 # Find reward weights under which the expert beats every policy by the largest margin (3.3):
 #
@@ -793,12 +794,12 @@ with report.case("[sign] mu_E 0.5 beyond the best policy for theta_true = (0.6, 
                                    hint="theta points from the best achievable mu towards mu_E"))
 report.score()
 
-# %% max_margin_irl__hidden points=10
+# %% max_margin_irl__hidden points=11
 # Hidden tests: known-answer, sampled and non-separable experts; separation, norm, optimal margin.
 grading.require_attempted(max_margin_irl)  # fails until max_margin_irl is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report(
-    "max_margin_irl", points=10, disable=[max_margin.max_margin_irl, max_margin._master]
+    "max_margin_irl", points=11, disable=[max_margin.max_margin_irl, max_margin._master]
 )
 _stages = {  # the exercises this one builds on, as references
     "value_iteration": lambda P, R, gamma, tol=1e-8: mdp.value_iteration(P, R, gamma, tol=tol),
@@ -884,7 +885,7 @@ report.score()
 ### END HIDDEN TESTS
 
 # %% [markdown] soft_value_iteration__intro
-# ## Exercise 7 — soft value iteration: `soft_value_iteration` ★★ (about 30 min, 12 points)
+# ## Exercise 7 — soft value iteration: `soft_value_iteration` ★★ (about 30 min, 11 points)
 #
 # The backward pass of MaxEnt IRL replaces the `max` of value iteration by a
 # soft maximum with temperature `tau` (4.3), and acts with the Boltzmann policy (4.4):
@@ -987,13 +988,13 @@ with report.case(f"{M.name}, horizon = 4, gamma = 1: shapes, V[4] = 0, pi rows s
     report.require(grading.distribution_message(pi, "pi[t, s, :]"))
 report.score()
 
-# %% soft_value_iteration__hidden points=10
+# %% soft_value_iteration__hidden points=9
 # Hidden tests: soft fixed points, temperatures, the low-temperature limit, large rewards, horizons.
 grading.require_attempted(soft_value_iteration)  # fails until soft_value_iteration is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report(
     "soft_value_iteration",
-    points=10,
+    points=9,
     disable=[
         maxent.soft_value_iteration,
         maxent.boltzmann_policy,
@@ -1078,7 +1079,7 @@ report.score()
 ### END HIDDEN TESTS
 
 # %% [markdown] state_action_visitation__intro
-# ## Exercise 8 — forward pass: `state_action_visitation` ★★ (about 25 min, 12 points)
+# ## Exercise 8 — forward pass: `state_action_visitation` ★★ (about 25 min, 11 points)
 #
 # The forward pass of MaxEnt IRL computes how often the soft-optimal policy
 # visits each state-action pair (4.5):
@@ -1170,13 +1171,13 @@ with report.case(f"{M.name}, random pi, horizon = None, gamma = 0.8: total mass 
         raise grading.GradingFailure(f"D sums to {D.sum():.6g}; with horizon=None it sums to 5")
 report.score()
 
-# %% state_action_visitation__hidden points=10
+# %% state_action_visitation__hidden points=9
 # Hidden tests: finite horizons (stationary and time-varying pi) and the discounted sum.
 grading.require_attempted(state_action_visitation)  # fails until state_action_visitation is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report(
     "state_action_visitation",
-    points=10,
+    points=9,
     disable=[
         maxent.state_action_visitation,
         mdp.finite_horizon_occupancy,
@@ -1530,6 +1531,43 @@ with report.case("the same inputs give the same theta (deterministic)"):
 report.score()
 ### END HIDDEN TESTS
 
+# %% [markdown] explain_identifiability__intro
+# ## Written answer 1 — what IRL can and cannot recover ★★ (about 10 min, 8 points)
+#
+# Your `maxent_irl` (exercise 9) passes when the learned reward's soft-optimal policy has a
+# small **expected value difference** (M1-5.1), not when `theta` is close to `theta_true`.
+# In 4-6 sentences: why is "close to `theta_true`" the wrong test (name one transformation
+# of the reward from the lecture that leaves the expert's behaviour unchanged), what does a
+# small EVD guarantee, and what does it *not* guarantee when the learned reward is used
+# somewhere else (other dynamics, other start states)? Relate your answer to aligning an AI
+# system with what a person wants.
+#
+# *Graded by hand* (a TA reads it in the formgrader): a few sentences, in your own words.
+# Write your answer in the next cell, replacing `YOUR ANSWER HERE`.
+
+# %% [markdown] explain_identifiability__written points=8
+# ### BEGIN SOLUTION
+# *Model answer.* The reward is not identifiable from behaviour: potential-based shaping
+# `R + gamma Phi(s') - Phi(s)` (M1-2.2), adding a constant, or (for MaxEnt, up to temperature)
+# scaling, give the same optimal (soft-optimal) policy, so many `theta` explain the
+# demonstrations equally well and a distance to `theta_true` measures an arbitrary choice.
+# EVD measures what matters in *this* MDP: the true return lost by acting on the learned
+# reward. It does not guarantee that the learned reward agrees with the true one elsewhere:
+# with other dynamics or start states the shaping term no longer cancels and the two rewards
+# can rank behaviours differently (the learned reward may even be exploited there). For
+# alignment: a system that imitates well here has not necessarily learned *why* the person
+# acts, so transfer needs checks (new environments, more diverse demonstrations, active queries).
+#
+# **Rubric** (8 points)
+#
+# * 2 points: non-identifiability named with a concrete transformation (shaping, constant, scale).
+# * 2 points: EVD = return lost under the true reward in this MDP, from behaviour, not parameters.
+# * 2 points: no guarantee under other dynamics/start states (shaping does not cancel; the reward
+#   can be exploited or rank behaviours differently).
+# * 2 points: a clear link to alignment (imitation vs understanding intent; a remedy such as
+#   diverse demonstrations, transfer tests or queries). Deduct 1 for a factual error.
+# ### END SOLUTION
+
 # %% [markdown] q_shaping__intro
 # ## Question 1 — potential-based shaping ★ (about 5 min, 2 points)
 #
@@ -1537,19 +1575,20 @@ report.score()
 # shaped reward (2.2) `R'(s, a, s') = R(s, a, s') + gamma Phi(s') - Phi(s)`.
 # Which statement is true?
 #
-# * **a)** `R` and `R'` have the same optimal value function `V*`.
-# * **b)** `R` and `R'` have the same optimal policies, so demonstrations of an optimal expert
-#   cannot tell them apart.
-# * **c)** `R` and `R'` have the same optimal policies only if `Phi` is constant.
-# * **d)** With enough demonstrations, MaxEnt IRL recovers `R` itself and never a shaped
-#   version of it.
+# * **a)** With enough demonstrations, MaxEnt IRL recovers `R` itself and never a shaped version of
+#   it.
+# * **b)** `R` and `R'` have the same optimal value function `V*`.
+# * **c)** `R` and `R'` have the same optimal policies, so optimal demonstrations cannot tell them
+#   apart.
+# * **d)** `R` and `R'` have the same optimal policies only if `Phi` is constant: any other `Phi`
+#   rewards some moves more than others and so changes the ranking of some actions.
 #
 # Set `answer_shaping` to the letter of your choice, e.g. `answer_shaping = "a"`.
 
 # %% q_shaping__answer
 # Replace the next line by answer_shaping = "<letter>", one of "a", "b", "c", "d".
 ### BEGIN SOLUTION
-answer_shaping = "b"
+answer_shaping = "c"
 ### END SOLUTION
 
 # %% q_shaping__hidden points=2
@@ -1559,20 +1598,22 @@ grading.require_attempted(answer_shaping)  # fails until answer_shaping is writt
 report = grading.Report("q_shaping", points=2, disable=[], title="Question 1 (shaping)")
 _why_not = {
     "a": (
-        "a) is wrong: shaping changes the values. Along a trajectory the Phi terms telescope, so "
-        "every return changes by -Phi(s_0) and V'*(s) = V*(s) - Phi(s). Only the ranking of the "
-        "actions, Q'*(s, .) = Q*(s, .) - Phi(s), is kept, which is why the optimal policies agree."
+        "a) is wrong: R and R' have the same optimal policies (and, discounted, the same "
+        "soft-optimal policy), so no number of demonstrations can tell them apart: this is "
+        "the unidentifiability of IRL (Ng & Russell's set of consistent rewards, M1-2.1). "
+        "MaxEnt IRL settles which of the rewards that match the features to pick, not this "
+        "ambiguity."
     ),
-    "c": (
-        "c) is wrong: every potential Phi keeps the optimal policies, since Q'*(s, a) = Q*(s, a) - "
-        "Phi(s) shifts all actions of a state by the same amount. A constant Phi is only the "
-        "special case in which the reward changes by the constant (gamma - 1) Phi."
+    "b": (
+        "b) is wrong: shaping changes the values. Along a trajectory the Phi terms telescope, "
+        "so every return changes by -Phi(s_0) and V'*(s) = V*(s) - Phi(s). Only the ranking "
+        "of the actions, Q'*(s, .) = Q*(s, .) - Phi(s), is kept, which is why the optimal "
+        "policies agree."
     ),
     "d": (
-        "d) is wrong: R and R' have the same optimal policies (and, discounted, the same "
-        "soft-optimal policy), so no number of demonstrations can tell them apart: this is the "
-        "unidentifiability of IRL (Ng & Russell's set of consistent rewards, 2.1). MaxEnt IRL "
-        "settles which of the rewards that match the features to pick, not this ambiguity."
+        "d) is wrong: every potential Phi keeps the optimal policies, since Q'*(s, a) = Q*(s, "
+        "a) - Phi(s) shifts all actions of a state by the same amount. A constant Phi is only "
+        "the special case in which the reward changes by the constant (gamma - 1) Phi."
     ),
 }
 with report.case("your answer"):
@@ -1586,22 +1627,21 @@ report.score()
 # For every policy `pi` of a discounted MDP, the occupancy measure of exercise 4 satisfies
 # `sum_{s,a} x[s, a] = 1 / (1 - gamma)` and `J(pi) = sum_{s,a} x[s, a] R[s, a]`. Why?
 #
-# * **a)** Because the flow-conservation constraints normalise `x` so that it sums to
-#   1 / (1 - gamma) and hence makes the return linear in `x`; without them the return would
-#   be quadratic in `x`.
-# * **b)** Because the policy is deterministic: for a stochastic policy both identities fail.
-# * **c)** Because at each time `t` the probabilities `Pr(s_t = s, a_t = a)` sum to one and are
-#   weighted by `gamma^t`, giving total mass `sum_t gamma^t = 1 / (1 - gamma)`; and the expected return is
-#   `sum_t gamma^t E[R(s_t, a_t)] = sum_{s,a} R[s, a] sum_t gamma^t Pr(s_t = s, a_t = a)`.
-# * **d)** Because the MDP has no terminal states; with absorbing terminal states the mass
-#   would be smaller.
+# * **a)** At each time `t` the probabilities `Pr(s_t = s, a_t = a)` sum to one and are weighted by
+#   `gamma^t`, so the mass is `sum_t gamma^t`; and `sum_t gamma^t E[R(s_t, a_t)]` regroups
+#   as `sum_{s,a} R[s, a] x[s, a]`.
+# * **b)** The flow-conservation constraints normalise `x` so that it sums to `1 / (1 - gamma)` and
+#   hence make the return linear in `x`; without them the return would be quadratic in `x`.
+# * **c)** The policy is deterministic: for a stochastic policy both identities fail.
+# * **d)** The MDP has no terminal states: with absorbing terminal states the episode stops early,
+#   the later time steps are missing and the mass would be smaller.
 #
 # Set `answer_occupancy` to the letter of your choice.
 
 # %% q_occupancy__answer
 # Replace the next line by answer_occupancy = "<letter>", one of "a", "b", "c", "d".
 ### BEGIN SOLUTION
-answer_occupancy = "c"
+answer_occupancy = "a"
 ### END SOLUTION
 
 # %% q_occupancy__hidden points=2
@@ -1610,20 +1650,21 @@ grading.require_attempted(answer_occupancy)  # fails until answer_occupancy is w
 ### BEGIN HIDDEN TESTS
 report = grading.Report("q_occupancy", points=2, disable=[], title="Question 2 (occupancy)")
 _why_not = {
-    "a": (
-        "a) is wrong: flow conservation does not normalise anything; it follows from the "
-        "definition x[s, a] = sum_t gamma^t Pr(s_t = s, a_t = a). The return is linear in x "
-        "because the expectation can be exchanged with the two sums (and the mass follows from "
-        "R = 1)."
-    ),
     "b": (
-        "b) is wrong: nothing in the argument uses determinism. At each time t the probabilities "
-        "Pr(s_t, a_t) of any (stochastic) policy sum to one, and expectation is linear."
+        "b) is wrong: flow conservation does not normalise anything; it follows from the "
+        "definition x[s, a] = sum_t gamma^t Pr(s_t = s, a_t = a). The return is linear in x "
+        "because the expectation can be exchanged with the two sums (and the mass follows "
+        "from R = 1)."
+    ),
+    "c": (
+        "c) is wrong: nothing in the argument uses determinism. At each time t the "
+        "probabilities Pr(s_t, a_t) of any (stochastic) policy sum to one, and expectation is "
+        "linear."
     ),
     "d": (
         "d) is wrong: an absorbing terminal state keeps its probability mass (the agent stays "
-        "there and collects zero reward), so Pr(s_t, a_t) still sums to one at every t and the "
-        "mass is still 1 / (1 - gamma)."
+        "there and collects zero reward), so Pr(s_t, a_t) still sums to one at every t and "
+        "the mass is still 1 / (1 - gamma)."
     ),
 }
 with report.case("your answer"):

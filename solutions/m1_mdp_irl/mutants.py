@@ -306,7 +306,7 @@ MAXENT_IRL = [
 
 QUESTIONS = [
     _full(
-        "q_shaping/same_values", "answers a): potential shaping keeps V*", 'answer_shaping = "a"'
+        "q_shaping/same_values", "answers b): potential shaping keeps V*", 'answer_shaping = "b"'
     ),
     _full(
         "q_occupancy/terminal_states",
@@ -871,8 +871,8 @@ def maxent_irl(P, phi, rho0, mu_E, gamma, horizon=None, lr=0.1, n_iter=200):
 ]
 
 VARIANTS_QUESTIONS = [
-    _full("q_shaping/variant_upper_case", 'answers "B" (upper case)', 'answer_shaping = "B"'),
-    _full("q_occupancy/variant_parenthesised", 'answers " (c) "', 'answer_occupancy = " (c) "'),
+    _full("q_shaping/variant_upper_case", 'answers "C" (upper case)', 'answer_shaping = "C"'),
+    _full("q_occupancy/variant_parenthesised", 'answers " (a) "', 'answer_occupancy = " (a) "'),
 ]
 
 VARIANTS = [

@@ -47,18 +47,20 @@
 #
 # | # | function | lecture | difficulty | time | points |
 # |---|---|---|---|---|---|
-# | 1 | `bt_probability` | (3.1) | ★ | 10 min | 6 |
-# | 2 | `bt_nll` | (3.2), (4.4) | ★ | 15 min | 7 |
-# | 3 | `davidson_probabilities` | (3.3) | ★★ | 20 min | 8 |
+# | 1 | `bt_probability` | (3.1) | ★ | 10 min | 5 |
+# | 2 | `bt_nll` | (3.2), (4.4) | ★ | 15 min | 5 |
+# | 3 | `davidson_probabilities` | (3.3) | ★★ | 20 min | 9 |
 # | 4 | `plackett_luce_log_likelihood` | (3.4) | ★★ | 20 min | 9 |
-# | 5 | `thurstone_probability` | (3.6) | ★ | 10 min | 5 |
-# | 6 | `fit_reward_from_preferences` | (4.1), (4.2), (4.4) | ★★★ | 35 min | 13 |
-# | 7 | `select_queries_by_disagreement` | (4.5) | ★★ | 20 min | 10 |
+# | 5 | `thurstone_probability` | (3.6) | ★ | 10 min | 4 |
+# | 6 | `fit_reward_from_preferences` | (4.1), (4.2), (4.4) | ★★★ | 35 min | 14 |
+# | 7 | `select_queries_by_disagreement` | (4.5) | ★★ | 20 min | 9 |
 # | Q1 | which model when? | (3.3), (3.4) | ★ | 5 min | 2 |
-# | 8 | `deep_maxent_irl_step` | (1.2), (1.4), (1.5) | ★★★ | 30 min | 16 |
-# | 9 | `gail_discriminator_step` | (2.2), (2.3), (2.4) | ★★ | 20 min | 12 |
-# | 10 | `gail_reward` | (2.5) | ★ | 10 min | 10 |
+# | 8 | `deep_maxent_irl_step` | (1.2), (1.4), (1.5) | ★★★ | 30 min | 15 |
+# | 9 | `gail_discriminator_step` | (2.2), (2.3), (2.4) | ★★ | 20 min | 10 |
+# | 10 | `gail_reward` | (2.5) | ★ | 10 min | 5 |
 # | Q2 | GAIL as occupancy matching | (2.4), (2.5) | ★ | 5 min | 2 |
+# | W1 | a learned reward is a proxy (written) | (4.4), (4.5) | ★★ | 10 min | 5 |
+# | W2 | when does a deep reward pay off? (written) | (1.2)-(1.5) | ★★ | 10 min | 6 |
 #
 # The whole notebook runs in well under a minute; if one of your functions
 # takes longer than a few seconds on these small problems, something loops
@@ -82,7 +84,7 @@ torch.set_num_threads(1)  # the models here are tiny: one thread is much faster 
 
 
 # %% [markdown] bt_probability__intro
-# ## Exercise 1 — Bradley-Terry preference probability: `bt_probability` ★ (about 10 min, 6 points)
+# ## Exercise 1 — Bradley-Terry preference probability: `bt_probability` ★ (about 10 min, 5 points)
 #
 # An annotator compares two trajectory segments with (true or predicted) returns
 # `R1 = R(sigma^1)` and `R2 = R(sigma^2)`. Under the Bradley-Terry model (3.1) with
@@ -146,11 +148,11 @@ with report.case("symmetry: P(1 > 2) + P(2 > 1) = 1"):
 report.score()
 
 
-# %% bt_probability__hidden points=5
+# %% bt_probability__hidden points=4
 # Hidden tests: reference values for several beta, shift invariance, symmetry, differences of 1e3.
 grading.require_attempted(bt_probability)  # fails until bt_probability is written
 ### BEGIN HIDDEN TESTS
-report = grading.Report("bt_probability", points=5,
+report = grading.Report("bt_probability", points=4,
                         disable=[preferences.bt_probability, preferences.bt_log_probability])
 for _seed, _beta in zip(grading.seeds("bt_probability", 3), (1.0, 0.3, 4.0), strict=True):
     _rng = np.random.default_rng(_seed)
@@ -185,7 +187,7 @@ report.score()
 
 
 # %% [markdown] bt_nll__intro
-# ## Exercise 2 — the preference loss: `bt_nll` ★ (about 15 min, 7 points)
+# ## Exercise 2 — the preference loss: `bt_nll` ★ (about 15 min, 5 points)
 #
 # Given labels `y[n]` (1: the first segment was preferred, 0: the second, 0.5: a tie,
 # read as half a vote for each), the **mean** negative log-likelihood of the labels
@@ -247,11 +249,11 @@ with report.case("[ties] one tie, returns [1] vs [0]: half a vote for each segme
 report.score()
 
 
-# %% bt_nll__hidden points=6
+# %% bt_nll__hidden points=4
 # Hidden tests: reference values with ties and several beta; a mean, not a sum; 1e3 differences.
 grading.require_attempted(bt_nll)  # fails until bt_nll is written
 ### BEGIN HIDDEN TESTS
-report = grading.Report("bt_nll", points=6, disable=[
+report = grading.Report("bt_nll", points=4, disable=[
     preferences.bt_log_probability, preferences.bt_log_likelihood,
     reward_learning.preference_loss])
 _bt = {"bt_probability": preferences.bt_probability}
@@ -289,7 +291,7 @@ report.score()
 
 
 # %% [markdown] davidson_probabilities__intro
-# ## Exercise 3 — ties: `davidson_probabilities` ★★ (about 20 min, 8 points)
+# ## Exercise 3 — ties: `davidson_probabilities` ★★ (about 20 min, 9 points)
 #
 # Davidson's model (3.3) adds a third answer, "about the same", with a tie parameter
 # `nu >= 0`. With strengths `s = exp(beta R)`:
@@ -365,11 +367,11 @@ with report.case("[stable] returns +-1e3, nu = 0.7: finite probabilities"):
 report.score()
 
 
-# %% davidson_probabilities__hidden points=6
+# %% davidson_probabilities__hidden points=7
 # Hidden tests: reference values for several nu and beta, sum to one, nu = 0, shift, 1e3 differences.
 grading.require_attempted(davidson_probabilities)  # fails until davidson_probabilities is written
 ### BEGIN HIDDEN TESTS
-report = grading.Report("davidson_probabilities", points=6, disable=[
+report = grading.Report("davidson_probabilities", points=7, disable=[
     preferences.davidson_probabilities, preferences.davidson_log_probabilities])
 _bt = {"bt_probability": preferences.bt_probability}
 _settings = [(0.5, 1.0), (2.0, 1.0), (0.5, 2.5), (0.0, 0.7)]
@@ -507,7 +509,7 @@ report.score()
 
 
 # %% [markdown] thurstone_probability__intro
-# ## Exercise 5 — Thurstone case V: `thurstone_probability` ★ (about 10 min, 5 points)
+# ## Exercise 5 — Thurstone case V: `thurstone_probability` ★ (about 10 min, 4 points)
 #
 # Thurstone's annotator perceives each segment's utility with independent Gaussian
 # noise, `u = R + sigma eps`, `eps ~ N(0, 1)`, and prefers the larger. The difference of
@@ -554,11 +556,11 @@ with report.case("[normal-cdf] returns [1] vs [0], sigma = 1 / sqrt(2): P = Phi(
 report.score()
 
 
-# %% thurstone_probability__hidden points=4
+# %% thurstone_probability__hidden points=3
 # Hidden tests: reference values for several sigma, monotone in R1 - R2, symmetry, 1e3.
 grading.require_attempted(thurstone_probability)  # fails until thurstone_probability is written
 ### BEGIN HIDDEN TESTS
-report = grading.Report("thurstone_probability", points=4, disable=[
+report = grading.Report("thurstone_probability", points=3, disable=[
     preferences.thurstone_probability, preferences.thurstone_log_probability])
 for _seed, _sigma in zip(grading.seeds("thurstone_probability", 3), (1.0, 0.4, 2.5), strict=True):
     _rng = np.random.default_rng(_seed)
@@ -589,7 +591,7 @@ report.score()
 
 
 # %% [markdown] fit_reward_from_preferences__intro
-# ## Exercise 6 — learning a reward from segment preferences: `fit_reward_from_preferences` ★★★ (about 35 min, 13 points)
+# ## Exercise 6 — learning a reward from segment preferences: `fit_reward_from_preferences` ★★★ (about 35 min, 14 points)
 #
 # The reward model is linear, `r_theta(s, a) = theta . phi[s, a]` (4.1). A segment's
 # return is the **sum** of its per-step rewards (4.2), so for a pair of segments with
@@ -696,11 +698,11 @@ with report.case("150 oracle-labelled pairs, L = 4, K = 3: shape and cosine > 0.
 report.score()
 
 
-# %% fit_reward_from_preferences__hidden points=11
+# %% fit_reward_from_preferences__hidden points=12
 # Hidden tests: seeded oracle data, L = 3 and 6: the minimiser, cosine > 0.9, determinism, time.
 grading.require_attempted(fit_reward_from_preferences)  # fails until it is written
 ### BEGIN HIDDEN TESTS
-report = grading.Report("fit_reward_from_preferences", points=11, call_timeout=20, disable=[
+report = grading.Report("fit_reward_from_preferences", points=12, call_timeout=20, disable=[
     reward_learning.fit_reward_from_preferences, reward_learning.fit_reward,
     reward_learning.fit_ensemble, reward_learning._train, reward_learning._newton_logistic])
 
@@ -759,8 +761,41 @@ report.score()
 ### END HIDDEN TESTS
 
 
+# %% [markdown] explain_proxy_reward__intro
+# ## Written answer 1 — a learned reward is a proxy ★★ (about 10 min, 5 points)
+#
+# The reward you fit in exercise 6 is learned from a finite set of preferences over segments
+# the annotator happened to see. In 3-5 sentences: describe one concrete way a policy that is
+# optimised hard against `r_theta` could score high under `r_theta` but low under the true reward
+# (reward hacking / Goodhart), and name one mechanism from the lecture that reduces the risk and
+# say why it helps.
+#
+# *Graded by hand* (a TA reads it in the formgrader): a few sentences, in your own words.
+# Write your answer in the next cell, replacing `YOUR ANSWER HERE`.
+
+# %% [markdown] explain_proxy_reward__written points=5
+# ### BEGIN SOLUTION
+# *Model answer.* `r_theta` is accurate only where the training segments lie; an optimiser
+# seeks out states and actions where `r_theta` is high, and these are often exactly the
+# off-distribution regions where no preference constrained it (e.g. a feature combination no
+# compared segment contained, so its weight is extrapolated). The policy then scores high on
+# the proxy while the true return drops (Goodhart: the measure stops being a good measure once
+# optimised). Mitigations: an ensemble with disagreement-based queries (M2-4.5) asks the
+# annotator exactly where the members disagree, i.e. where the proxy is unreliable; a KL
+# penalty to a reference policy or early stopping keeps the policy near the data; refitting the
+# reward on the policy's own new segments (online feedback) closes the gap.
+#
+# **Rubric** (5 points)
+#
+# * 2 points: a concrete mechanism of exploitation (off-distribution extrapolation, a feature
+#   the annotator never saw varied, spurious correlation), not just "the reward is wrong".
+# * 1 point: named as reward hacking / Goodhart (proxy up, true return down).
+# * 2 points: one mitigation with the reason it helps (ensemble disagreement queries, KL to a
+#   reference policy, online re-labelling, uncertainty penalty).
+# ### END SOLUTION
+
 # %% [markdown] select_queries_by_disagreement__intro
-# ## Exercise 7 — active queries: `select_queries_by_disagreement` ★★ (about 20 min, 10 points)
+# ## Exercise 7 — active queries: `select_queries_by_disagreement` ★★ (about 20 min, 9 points)
 #
 # Christiano et al. (2017) train a bootstrapped ensemble of `M` reward models and ask
 # the annotator about the candidate pairs on which the members disagree most (4.5).
@@ -840,11 +875,11 @@ with report.case("[variance-of-p] pair 0: differences 10 and 20 (both sure); pai
 report.score()
 
 
-# %% select_queries_by_disagreement__hidden points=8
+# %% select_queries_by_disagreement__hidden points=7
 # Hidden tests: random ensembles and candidate pools, k from 1 to 10, against the reference.
 grading.require_attempted(select_queries_by_disagreement)  # fails until it is written
 ### BEGIN HIDDEN TESTS
-report = grading.Report("select_queries_by_disagreement", points=8, disable=[
+report = grading.Report("select_queries_by_disagreement", points=7, disable=[
     reward_learning.select_queries_by_disagreement, reward_learning.select_queries,
     reward_learning.disagreement, reward_learning.linear_preference_probabilities])
 _bt = {"bt_probability": preferences.bt_probability}
@@ -891,16 +926,14 @@ report.score()
 # item `j` are `exp(theta_i) / exp(theta_j)` in *every* set of shown items that contains
 # both (independence of irrelevant alternatives, IIA). Which statement is true?
 #
-# * **a)** Under Plackett-Luce, showing a third segment can reverse which of two
-#   segments an annotator is more likely to pick first.
-# * **b)** IIA fails when alternatives are near-duplicates: adding a copy of segment `j`
-#   should split `j`'s share, but Plackett-Luce takes the same share from every item in
-#   proportion. Annotators who often answer "about the same" are better described by
-#   Davidson's model (3.3) than by Bradley-Terry with the ties dropped.
-# * **c)** Davidson's tie parameter `nu` breaks the dependence on `R1 - R2` alone, so a
-#   Davidson model can only be fitted if the scores are known up to their scale and shift.
-# * **d)** Thurstone case V and Bradley-Terry make opposite predictions: whenever one
-#   says `P(1 > 2) > 1/2`, the other says `P(1 > 2) < 1/2`.
+# * **a)** Under Plackett-Luce, showing a third segment can reverse which of two segments an
+#   annotator is more likely to pick first.
+# * **b)** Davidson's tie parameter `nu` breaks the dependence on `R1 - R2` alone, so a Davidson
+#   model can only be fitted if the scores are known up to their scale and shift.
+# * **c)** Thurstone case V and Bradley-Terry make opposite predictions: whenever one says `P(1 >
+#   2) > 1/2`, the other says `P(1 > 2) < 1/2`.
+# * **d)** IIA fails for near-duplicates: a copy of segment `j` should split `j`'s share, but
+#   Plackett-Luce takes share from every item in proportion.
 #
 # Set `answer_iia` to the letter of your choice, e.g. `answer_iia = "a"`.
 
@@ -908,7 +941,7 @@ report.score()
 # %% q_iia__answer
 # Replace the next line by answer_iia = "<letter>", one of "a", "b", "c", "d".
 ### BEGIN SOLUTION
-answer_iia = "b"
+answer_iia = "d"
 ### END SOLUTION
 
 
@@ -919,19 +952,19 @@ grading.require_attempted(answer_iia)  # fails until answer_iia is written
 report = grading.Report("q_iia", points=2, disable=[], title="Question 1 (IIA and ties)")
 _why_not = {
     "a": (
-        "a) is wrong: that is exactly what IIA rules out. Under Plackett-Luce the first choice "
-        "from any shown set S is softmax(theta) over S, so P(i first) / P(j first) = "
+        "a) is wrong: that is exactly what IIA rules out. Under Plackett-Luce the first "
+        "choice from any shown set S is softmax(theta) over S, so P(i first) / P(j first) = "
         "exp(theta_i - theta_j) whatever else is in S; a third segment can lower both "
         "probabilities but never reverse their order."
     ),
-    "c": (
-        "c) is wrong: Davidson's probabilities, divided by sqrt(s1 s2), depend only on "
-        "R1 - R2 and nu, e.g. P(tie) = nu / (e^{d/2} + e^{-d/2} + nu). Like Bradley-Terry, the "
+    "b": (
+        "b) is wrong: Davidson's probabilities, divided by sqrt(s1 s2), depend only on R1 - "
+        "R2 and nu, e.g. P(tie) = nu / (e^{d/2} + e^{-d/2} + nu). Like Bradley-Terry, the "
         "scores are identifiable only up to a shift (we fix the mean to zero) and nu is "
         "fitted together with them by maximum likelihood."
     ),
-    "d": (
-        "d) is wrong: both are increasing functions of R1 - R2 that equal 1/2 at R1 = R2 "
+    "c": (
+        "c) is wrong: both are increasing functions of R1 - R2 that equal 1/2 at R1 = R2 "
         "(sigmoid vs. the normal CDF Phi), so they always agree on which segment is more "
         "likely preferred; they differ only in the shape of the curve, mostly in the tails."
     ),
@@ -943,7 +976,7 @@ report.score()
 
 
 # %% [markdown] deep_maxent_irl_step__intro
-# ## Exercise 8 — one step of Deep MaxEnt IRL: `deep_maxent_irl_step` ★★★ (about 30 min, 16 points)
+# ## Exercise 8 — one step of Deep MaxEnt IRL: `deep_maxent_irl_step` ★★★ (about 30 min, 15 points)
 #
 # Deep MaxEnt IRL (Wulfmeier et al. 2015) keeps the MaxEnt model of M1 but computes the
 # state reward with a network, `r = net(features)` (1.2). The log-likelihood depends on the
@@ -1057,13 +1090,13 @@ with report.case("[pass-gamma] 4x4 ObjectWorld, horizon 6, gamma 0.9: grad_r = m
 report.score()
 
 
-# %% deep_maxent_irl_step__hidden points=13
+# %% deep_maxent_irl_step__hidden points=12
 # Hidden tests: ObjectWorlds, discounted/finite horizon, dense/sparse, SGD/Adam, a warm Adam state.
 grading.require_attempted(deep_maxent_irl_step)  # fails until deep_maxent_irl_step is written
 ### BEGIN HIDDEN TESTS
 import copy
 
-report = grading.Report("deep_maxent_irl_step", points=13,
+report = grading.Report("deep_maxent_irl_step", points=12,
                         disable=[deep_maxent.deep_maxent_step, deep_maxent.deep_maxent_irl,
                                  deep_maxent._step])
 
@@ -1150,8 +1183,41 @@ report.score()
 ### END HIDDEN TESTS
 
 
+# %% [markdown] explain_deep_vs_linear__intro
+# ## Written answer 2 — when does a deep reward pay off? ★★ (about 10 min, 6 points)
+#
+# The lecture's ObjectWorld figure compares linear MaxEnt IRL with Deep MaxEnt IRL as the
+# number of demonstrations `N` grows (over 10 seeds, with spread). In 4-6 sentences: explain
+# from the figure why Deep MaxEnt does worse than linear MaxEnt at `N = 2` and better at large
+# `N`, say what the spread across seeds tells you about how much to trust a single run, and
+# state one claim the figure does **not** support.
+#
+# *Graded by hand* (a TA reads it in the formgrader): a few sentences, in your own words.
+# Write your answer in the next cell, replacing `YOUR ANSWER HERE`.
+
+# %% [markdown] explain_deep_vs_linear__written points=6
+# ### BEGIN SOLUTION
+# *Model answer.* The true ObjectWorld reward is non-linear in the features, so linear MaxEnt
+# is biased: it stalls at the best linear fit however many demonstrations it sees. The network
+# can represent the true reward but has many more parameters; with `N = 2` the expert visitation
+# `mu_E` is a noisy estimate from two trajectories and the network fits that noise (high
+# variance), while the linear model's strong bias regularises it. As `N` grows the noise shrinks
+# and the network's lower bias wins: a bias-variance trade-off. The spread across seeds is
+# large at small `N` (the ranking can flip between seeds), so a single run proves little. The
+# figure does not show that deep rewards win in general (one world, one network size, one
+# training budget) nor that the learned reward is the true one (EVD measures behaviour).
+#
+# **Rubric** (6 points)
+#
+# * 2 points: bias of the linear model (true reward non-linear) vs variance/overfitting of the
+#   network at small `N`.
+# * 2 points: the trade-off shifts with `N` (noise in `mu_E` shrinks), read from the figure.
+# * 1 point: the spread across seeds and what it means for a single run.
+# * 1 point: one claim the figure does not support (generality, reward identity, other sizes).
+# ### END SOLUTION
+
 # %% [markdown] gail_discriminator_step__intro
-# ## Exercise 9 — the GAIL discriminator: `gail_discriminator_step` ★★ (about 20 min, 12 points)
+# ## Exercise 9 — the GAIL discriminator: `gail_discriminator_step` ★★ (about 20 min, 10 points)
 #
 # GAIL's discriminator `D(s, a) = sigmoid(w[s, a])` is the probability that the pair `(s, a)`
 # came from the **expert** (label 1; the policy's pairs have label 0). On a tabular MDP it is
@@ -1219,11 +1285,11 @@ with report.case("[expert-label-1] random 4x2 occupancies: D moves towards p_E /
 report.score()
 
 
-# %% gail_discriminator_step__hidden points=10
+# %% gail_discriminator_step__hidden points=8
 # Hidden tests: random occupancies vs the reference, large logits, convergence to D*, a short GAIL run.
 grading.require_attempted(gail_discriminator_step)  # fails until gail_discriminator_step is written
 ### BEGIN HIDDEN TESTS
-report = grading.Report("gail_discriminator_step", points=10,
+report = grading.Report("gail_discriminator_step", points=8,
                         disable=[gail.discriminator_step, gail.fit_discriminator])
 
 
@@ -1304,7 +1370,7 @@ report.score()
 
 
 # %% [markdown] gail_reward__intro
-# ## Exercise 10 — the GAIL reward: `gail_reward` ★ (about 10 min, 10 points)
+# ## Exercise 10 — the GAIL reward: `gail_reward` ★ (about 10 min, 5 points)
 #
 # The policy is trained on the reward proxy (2.5)
 #
@@ -1359,11 +1425,11 @@ with report.case("[stable-softplus] w = 0 and w = 50"):
 report.score()
 
 
-# %% gail_reward__hidden points=8
+# %% gail_reward__hidden points=3
 # Hidden tests: random and extreme logits, a GAIL run with your reward; stage-wise blame (free).
 grading.require_attempted(gail_reward)  # fails until gail_reward is written
 ### BEGIN HIDDEN TESTS
-report = grading.Report("gail_reward", points=8, disable=[gail.gail_reward])
+report = grading.Report("gail_reward", points=3, disable=[gail.gail_reward])
 
 
 def _reward_message(r, w):
@@ -1458,16 +1524,16 @@ report.score()
 # fixed policy: `D* = p_E / (p_E + p_pi)` (2.4), with `p_E`, `p_pi` the normalised occupancy
 # measures. The policy is then improved on the reward `-log(1 - D*)` (2.5). Which statement is true?
 #
-# * **a)** The reward is large where `p_E` is much larger than `p_pi`, so the policy moves
-#   towards state-actions the expert visits more often than it does. At the discriminator's
-#   optimum its loss is `log 4 - 2 JS(p_E || p_pi)`, so GAIL minimises the Jensen-Shannon
-#   divergence between the occupancies; when they agree, `D* = 1/2` everywhere.
+# * **a)** With the optimal discriminator, the policy step minimises the reverse divergence
+#   `KL(p_pi || p_E)`, so the policy is mode-seeking and never visits a state-action the
+#   expert never visits.
 # * **b)** After training, `-log(1 - D)` is the expert's true reward up to a constant, so GAIL
 #   solves the IRL problem as a by-product.
-# * **c)** `-log(1 - D)` and `log D` are the same function of `D`, so the choice between them
-#   is cosmetic.
-# * **d)** With the optimal discriminator, the policy step minimises `KL(p_pi || p_E)`, so the
-#   policy never visits a state-action the expert never visits.
+# * **c)** The reward is large where `p_E` exceeds `p_pi`, so the policy moves towards the expert's
+#   state-actions; with `D*` it minimises the Jensen-Shannon divergence between the
+#   occupancies, and `D* = 1/2` once they agree.
+# * **d)** `-log(1 - D)` and `log D` are the same function of `D`, so the choice between them is
+#   cosmetic.
 #
 # Set `answer_gail` to the letter of your choice, e.g. `answer_gail = "a"`.
 
@@ -1475,7 +1541,7 @@ report.score()
 # %% q_gail__answer
 # Replace the next line by answer_gail = "<letter>", one of "a", "b", "c", "d".
 ### BEGIN SOLUTION
-answer_gail = "a"
+answer_gail = "c"
 ### END SOLUTION
 
 
@@ -1485,23 +1551,24 @@ grading.require_attempted(answer_gail)  # fails until answer_gail is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report("q_gail", points=2, disable=[], title="Question 2 (GAIL)")
 _why_not = {
+    "a": (
+        "a) is wrong: with the optimal discriminator the discriminator's loss is log 4 - 2 "
+        "JS(p_E || p_pi), so the policy minimises the Jensen-Shannon divergence (M2-2.1), "
+        "which is symmetric and bounded; it is not KL(p_pi || p_E), and nothing forbids "
+        "visiting pairs the expert never visits (the entropy bonus even encourages some "
+        "spread)."
+    ),
     "b": (
         "b) is wrong: GAIL recovers a policy, not a reward. At the end of training the "
         "occupancies agree, D* = 1/2 everywhere and -log(1 - D*) = log 2 is a constant, which "
-        "says nothing about the expert's reward; the discriminator only measures where the two "
-        "occupancies differ."
-    ),
-    "c": (
-        "c) is wrong: both increase with D, but they are different functions: -log(1 - D) >= 0 "
-        "grows without bound as D -> 1, while log D <= 0 saturates there and diverges as D -> 0. "
-        "They push the policy towards the same occupancy but with different gradients, and a "
-        "positive or negative per-step reward also matters when episodes can end."
+        "says nothing about the expert's reward; the discriminator only measures where the "
+        "two occupancies differ."
     ),
     "d": (
-        "d) is wrong: with the optimal discriminator the discriminator's loss is "
-        "log 4 - 2 JS(p_E || p_pi), so the policy minimises the Jensen-Shannon divergence (2.1), "
-        "which is symmetric and bounded; it is not KL(p_pi || p_E), and nothing forbids "
-        "visiting pairs the expert never visits (the entropy bonus even encourages some spread)."
+        "d) is wrong: both increase with D, but they are different functions: -log(1 - D) >= "
+        "0 grows without bound as D -> 1, while log D <= 0 saturates there and diverges as D "
+        "-> 0. They push the policy towards the same occupancy but with different gradients, "
+        "and a positive or negative per-step reward also matters when episodes can end."
     ),
 }
 with report.case("your answer"):

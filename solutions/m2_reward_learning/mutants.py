@@ -287,7 +287,7 @@ def select_queries_by_disagreement(thetas, features_1, features_2, k, beta=1.0):
 
 QUESTIONS = [
     _full("q_iia/reversal", "answers a): a third item can reverse the order", 'answer_iia = "a"'),
-    _full("q_iia/thurstone_opposite", "answers d): Thurstone and BT disagree", 'answer_iia = "d"'),
+    _full("q_iia/thurstone_opposite", "answers c): Thurstone and BT disagree", 'answer_iia = "c"'),
 ]
 
 MUTANTS_PREFERENCES = [
@@ -515,7 +515,7 @@ def select_queries_by_disagreement(thetas, features_1, features_2, k, beta=1.0):
     return np.array(order[:k], dtype=int)
 ''',
     ),
-    _full("q_iia/variant_upper_case", 'answers "B" (upper case)', 'answer_iia = "B"'),
+    _full("q_iia/variant_upper_case", 'answers "D" (upper case)', 'answer_iia = "D"'),
 ]
 
 
@@ -613,7 +613,7 @@ GAIL_REWARD = [
 
 QUESTIONS = [
     _full("q_gail/answer_b", 'answers "b" (GAIL recovers the reward)', 'answer_gail = "b"'),
-    _full("q_gail/answer_d", 'answers "d" (KL instead of JS)', 'answer_gail = "d"'),
+    _full("q_gail/answer_d", 'answers "a" (KL instead of JS)', 'answer_gail = "a"'),
 ]
 
 MUTANTS_DEEP_IRL = [*DEEP_MAXENT_STEP, *GAIL_DISCRIMINATOR, *GAIL_REWARD, *QUESTIONS]
@@ -709,7 +709,7 @@ def gail_reward(logits):
     return torch.nn.functional.softplus(w).numpy()
 ''',
     ),
-    _full("q_gail/variant_upper_case", 'answers "A" (upper case)', 'answer_gail = "A"'),
+    _full("q_gail/variant_upper_case", 'answers "C" (upper case)', 'answer_gail = "C"'),
 ]
 
 

@@ -46,14 +46,16 @@
 #
 # | # | function | lecture | difficulty | time | points |
 # |---|---|---|---|---|---|
-# | 1 | `solve_cmdp_lp` | (1.2), (1.3), (1.4), (1.6) | ★★ | 30 min | 24 |
-# | 2 | `lagrangian_dual_ascent` | (1.5), (2.2), (2.3) | ★★ | 25 min | 22 |
+# | 1 | `solve_cmdp_lp` | (1.2), (1.3), (1.4), (1.6) | ★★ | 30 min | 17 |
+# | 2 | `lagrangian_dual_ascent` | (1.5), (2.2), (2.3) | ★★ | 25 min | 16 |
 # | Q1 | multipliers and randomised policies | — | ★ | 5 min | 2 |
-# | 3 | `cocorl_safe_set` | (3.2), (3.3) | ★ | 10 min | 8 |
+# | 3 | `cocorl_safe_set` | (3.2), (3.3) | ★ | 10 min | 7 |
 # | 4 | `in_safe_set` | (3.3), (3.4) | ★★ | 20 min | 12 |
-# | 5 | `cocorl_policy` | (3.1), (3.5) | ★★★ | 35 min | 16 |
+# | 5 | `cocorl_policy` | (3.1), (3.5) | ★★★ | 35 min | 18 |
 # | 6 | `cbf_filter` | (4.1), (4.2), (4.3), (4.4) | ★★ | 25 min | 14 |
 # | Q2 | why the CoCoRL safe set is safe | — | ★ | 5 min | 2 |
+# | W1 | why the multiplier overshoots (written) | (2.2), (2.3) | ★★ | 10 min | 6 |
+# | W2 | a filter that cannot brake (written) | (4.2), (4.3) | ★★ | 10 min | 6 |
 #
 # The whole notebook runs in well under a minute; if one of your functions
 # takes longer than a few seconds on these small problems, something loops
@@ -69,7 +71,7 @@ from scipy.optimize import linprog
 from course_lib import cbf, cmdp, cocorl, feature_matching, grading, lagrangian, mdp
 
 # %% [markdown] solve_cmdp_lp__intro
-# ## Exercise 1 — a CMDP as a linear program: `solve_cmdp_lp` ★★ (about 30 min, 24 points)
+# ## Exercise 1 — a CMDP as a linear program: `solve_cmdp_lp` ★★ (about 30 min, 17 points)
 #
 # A CMDP adds `m` cost functions `C[i, s, a]` (shape `(m, S, A)`) and budgets `d[i]`
 # (shape `(m,)`) to an MDP. Returns and costs are linear in the discounted occupancy
@@ -207,11 +209,11 @@ with report.case(f"[unvisited-uniform] {M.name}: the unreachable state gets the 
 report.score()
 
 
-# %% solve_cmdp_lp__hidden points=20
+# %% solve_cmdp_lp__hidden points=13
 # Hidden tests: random CMDPs (1-3 costs, gamma 0.5-0.95), slack budget, unreachable state.
 grading.require_attempted(solve_cmdp_lp)  # fails until solve_cmdp_lp is written
 ### BEGIN HIDDEN TESTS
-report = grading.Report("solve_cmdp_lp", points=20, disable=_disable_lp)
+report = grading.Report("solve_cmdp_lp", points=13, disable=_disable_lp)
 
 
 def _check_lp(label, P, R, C, d, rho0, gamma, slack=False):
@@ -281,7 +283,7 @@ report.score()
 
 
 # %% [markdown] lagrangian_dual_ascent__intro
-# ## Exercise 2 — Lagrangian primal-dual learning: `lagrangian_dual_ascent` ★★ (about 25 min, 22 points)
+# ## Exercise 2 — Lagrangian primal-dual learning: `lagrangian_dual_ascent` ★★ (about 25 min, 16 points)
 #
 # Instead of solving the LP, learn the multiplier. For `k = 0, 1, ..., n_iter - 1`,
 # starting from `lambda_0 = 0` (one entry per cost):
@@ -404,11 +406,11 @@ with report.case(f"[lams-used] {M.name}, gamma=0.9, lr_lambda=0.5, 30 iterations
 report.score()
 
 
-# %% lagrangian_dual_ascent__hidden points=18
+# %% lagrangian_dual_ascent__hidden points=12
 # Hidden tests: best responses, the averaged return vs the LP value, overshoot, slack/infeasible budgets.
 grading.require_attempted(lagrangian_dual_ascent)  # fails until lagrangian_dual_ascent is written
 ### BEGIN HIDDEN TESTS
-report = grading.Report("lagrangian_dual_ascent", points=18, disable=_disable_pd)
+report = grading.Report("lagrangian_dual_ascent", points=12, disable=_disable_pd)
 
 
 def _check_best_responses(P, R, C, rho0, gamma, returns, costs, lams, every=7):
@@ -467,21 +469,55 @@ report.score()
 ### END HIDDEN TESTS
 
 
+# %% [markdown] explain_oscillation__intro
+# ## Written answer 1 — why the multiplier overshoots ★★ (about 10 min, 6 points)
+#
+# Run your `lagrangian_dual_ascent` on the "work or rest" CMDP (or look at the lecture's
+# primal-dual figure). In 4-6 sentences: explain why the cost of the iterates first overshoots
+# the budget and then oscillates, why the *averaged* iterate converges while the last one does
+# not, and what happens to `lambda` when the budget is infeasible. What does this mean for a
+# system that is trained to respect a safety budget with a learned penalty?
+#
+# *Graded by hand* (a TA reads it in the formgrader): a few sentences, in your own words.
+# Write your answer in the next cell, replacing `YOUR ANSWER HERE`.
+
+# %% [markdown] explain_oscillation__written points=6
+# ### BEGIN SOLUTION
+# *Model answer.* At `lambda_0 = 0` the best response ignores the cost and works always, far
+# above the budget; `lambda` grows only by `lr (J_C - d)` per step, so the policy keeps violating
+# until `lambda` passes the break-even price (1 in "work or rest"), where the best response jumps
+# to resting (cost 0) and `lambda` falls again: deterministic best responses jump between
+# extremes, the cost oscillates around the budget. The optimum is a randomised policy that no
+# best response equals, but the average of the iterates is a mixture whose return and cost
+# converge (the dual is a convex minimisation; subgradient averaging). With an infeasible
+# budget `J_C - d > 0` forever and `lambda` grows without bound. Lesson: a learned penalty gives
+# no guarantee during training (violations in early iterates), needs the average (or a
+# stabilised method), and an exploding multiplier signals a budget that cannot be met.
+#
+# **Rubric** (6 points)
+#
+# * 2 points: overshoot explained (lambda starts at 0 and grows slowly, best response ignores cost).
+# * 2 points: oscillation from deterministic best responses; averaged iterate = mixture that converges.
+# * 1 point: infeasible budget -> lambda grows without bound.
+# * 1 point: consequence for safety training (violations during learning, need for averaging or
+#   a safe method, diagnosis by a growing lambda).
+# ### END SOLUTION
+
 # %% [markdown] q_cmdp__intro
 # ## Question 1 — multipliers and randomised policies ★ (about 5 min, 2 points)
 #
 # Take a CMDP with one cost, a budget that binds, the optimal LP solution `x*` and its
 # multiplier `lambda* > 0` (exercise 1). Which statement is true?
 #
-# * **a)** Some deterministic policy is always optimal, as in an MDP; the LP returns a
-#   randomised one only because the solver breaks ties arbitrarily.
-# * **b)** `lambda*` is the slope of the optimal value in the budget, `d value / d d`; the LP
-#   policy is optimal for the augmented reward `R - lambda* C`, but so may be deterministic
-#   policies that violate the budget, so a best response to `lambda*` alone need not be feasible.
-# * **c)** `lambda*` is the probability that a trajectory of the optimal policy exceeds the
-#   budget, so it lies in `[0, 1]`.
-# * **d)** Once `lambda*` is known, the CMDP is solved by one run of value iteration on
-#   `R - lambda* C`: its greedy policy is always feasible and optimal.
+# * **a)** `lambda*` is the slope of the optimal value in the budget; the LP policy is optimal for
+#   `R - lambda* C`, but so may be deterministic policies that break the budget.
+# * **b)** Once `lambda*` is known, the CMDP is solved by one run of value iteration on `R -
+#   lambda* C`: its greedy policy is always feasible and optimal, so the LP is only needed
+#   to find `lambda*`.
+# * **c)** Some deterministic policy is always optimal, as in an MDP; the LP returns a randomised
+#   one only because the solver breaks ties arbitrarily.
+# * **d)** `lambda*` is the probability that a trajectory of the optimal policy exceeds the budget,
+#   so it lies in `[0, 1]`.
 #
 # Set `answer_cmdp` to the letter of your choice, e.g. `answer_cmdp = "a"`.
 
@@ -489,7 +525,7 @@ report.score()
 # %% q_cmdp__answer
 # Replace the next line by answer_cmdp = "<letter>", one of "a", "b", "c", "d".
 ### BEGIN SOLUTION
-answer_cmdp = "b"
+answer_cmdp = "a"
 ### END SOLUTION
 
 
@@ -499,24 +535,24 @@ grading.require_attempted(answer_cmdp)  # fails until answer_cmdp is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report("q_cmdp", points=2, disable=[], title="Question 1 (CMDP multipliers)")
 _why_not = {
-    "a": (
-        "a) is wrong: in the one-state 'work or rest' CMDP both deterministic policies are bad "
-        "(always work violates the budget, always rest earns 0), and the unique optimum works a "
-        "fraction of the time. With m binding constraints an optimal vertex of the LP may "
-        "randomise in up to m states; it is not a tie-breaking artefact."
+    "b": (
+        "b) is wrong: at lambda* the augmented MDP has ties between feasible and infeasible "
+        "policies (in 'work or rest', working and resting both earn 0 on R - C), and a greedy "
+        "policy from value iteration is deterministic, so it may violate the budget or earn "
+        "too little. The randomised mixture is needed; this is also why Lagrangian best "
+        "responses oscillate and only their average converges."
     ),
     "c": (
-        "c) is wrong: lambda* is a price, not a probability. It is the gain in optimal return per "
-        "unit of extra budget (the dual variable of the budget row), it can be any number >= 0 "
-        "(lambda = 1 in 'work or rest', often much larger), and it says nothing about how often "
-        "single trajectories exceed the budget (that is the violation probability)."
+        "c) is wrong: in the one-state 'work or rest' CMDP both deterministic policies are "
+        "bad (always work violates the budget, always rest earns 0), and the unique optimum "
+        "works a fraction of the time. With m binding constraints an optimal vertex of the LP "
+        "may randomise in up to m states; it is not a tie-breaking artefact."
     ),
     "d": (
-        "d) is wrong: at lambda* the augmented MDP has ties between feasible and infeasible "
-        "policies (in 'work or rest', working and resting both earn 0 on R - C), and a greedy "
-        "policy from value iteration is deterministic, so it may violate the budget or earn too "
-        "little. The randomised mixture is needed; this is also why Lagrangian best responses "
-        "oscillate and only their average converges."
+        "d) is wrong: lambda* is a price, not a probability. It is the gain in optimal return "
+        "per unit of extra budget (the dual variable of the budget row), it can be any number "
+        ">= 0 (lambda = 1 in 'work or rest', often much larger), and it says nothing about "
+        "how often single trajectories exceed the budget (that is the violation probability)."
     ),
 }
 with report.case("your answer"):
@@ -526,7 +562,7 @@ report.score()
 
 
 # %% [markdown] cocorl_safe_set__intro
-# ## Exercise 3 — the CoCoRL safe set from demonstrations: `cocorl_safe_set` ★ (about 10 min, 8 points)
+# ## Exercise 3 — the CoCoRL safe set from demonstrations: `cocorl_safe_set` ★ (about 10 min, 7 points)
 #
 # CoCoRL (lecture section 3) watches `k` demonstrators. Each optimises its own, unknown
 # reward, but all respect the same constraints, whose costs are linear in the features
@@ -590,11 +626,11 @@ with report.case("[discounted-sum] one demonstrator, one trajectory, T = 3, gamm
 report.score()
 
 
-# %% cocorl_safe_set__hidden points=6
+# %% cocorl_safe_set__hidden points=5
 # Hidden tests: random demonstrations (k, N, T vary), action-dependent features, gamma 0 to 1.
 grading.require_attempted(cocorl_safe_set)  # fails until cocorl_safe_set is written
 ### BEGIN HIDDEN TESTS
-report = grading.Report("cocorl_safe_set", points=6, disable=_disable_safe_set)
+report = grading.Report("cocorl_safe_set", points=5, disable=_disable_safe_set)
 _hint = ("one row per demonstrator; sum over time with weights gamma^t (axis 2), mean over the "
          "N trajectories (axis 1), features phi[s_t, a_t]")
 for seed, gamma in grading.cases("cocorl_safe_set", gammas=(0.0, 0.5, 0.9, 1.0)):
@@ -751,7 +787,7 @@ report.score()
 
 
 # %% [markdown] cocorl_policy__intro
-# ## Exercise 5 — safe policy synthesis: `cocorl_policy` ★★★ (about 35 min, 16 points)
+# ## Exercise 5 — safe policy synthesis: `cocorl_policy` ★★★ (about 35 min, 18 points)
 #
 # Given a new reward `R` `(S, A)`, CoCoRL returns the best policy whose feature
 # expectations lie in the safe set. Over occupancy measures this is the LP (3.5):
@@ -871,11 +907,11 @@ with report.case(f"[hull] {_M3.name}, three points, gamma = 0.9"):
 report.score()
 
 
-# %% cocorl_policy__hidden points=13
+# %% cocorl_policy__hidden points=15
 # Hidden tests: random MDPs/features/points (gamma 0.5-0.95) and the hazard gridworld's budget.
 grading.require_attempted(cocorl_policy)  # fails until cocorl_policy is written
 ### BEGIN HIDDEN TESTS
-report = grading.Report("cocorl_policy", points=13, disable=_disable_policy)
+report = grading.Report("cocorl_policy", points=15, disable=_disable_policy)
 for i, (seed, gamma) in enumerate(grading.cases("cocorl_policy", gammas=(0.5, 0.9, 0.95),
                                                 per_gamma=2)):
     k = 2 + i % 3
@@ -1039,6 +1075,37 @@ report.score()
 ### END HIDDEN TESTS
 
 
+# %% [markdown] explain_braking__intro
+# ## Written answer 2 — a filter that cannot brake ★★ (about 10 min, 6 points)
+#
+# Your `cbf_filter` assumes single-integrator dynamics `x_dot = u`: the input is the velocity
+# itself. In 3-5 sentences: why does this filter keep the robot safe, and why does the same
+# construction with `h(x)` alone fail for a robot whose input is its *acceleration*
+# (double integrator, `x_ddot = u`) that approaches a wall too fast? What would a barrier for
+# that robot have to take into account?
+#
+# *Graded by hand* (a TA reads it in the formgrader): a few sentences, in your own words.
+# Write your answer in the next cell, replacing `YOUR ANSWER HERE`.
+
+# %% [markdown] explain_braking__written points=6
+# ### BEGIN SOLUTION
+# *Model answer.* With `x_dot = u` the filter controls `h_dot = grad_h . u` directly, so the
+# condition `h_dot >= -alpha h` can always be met at the current step and `h` decays at most
+# exponentially: it never crosses 0. With `x_ddot = u` the input does not appear in `h_dot`
+# (relative degree 2): `h_dot = grad_h . v` depends on the velocity, which the filter cannot
+# change instantly; a robot heading fast towards the wall has `h_dot << -alpha h` and no admissible
+# `u` can fix it at once, braking takes distance. A barrier for it must include the velocity,
+# e.g. `h_2 = h_dot + alpha_1 h` (a higher-order / exponential CBF), or the stopping distance
+# `h - v^2 / (2 u_max)`, so that braking starts early enough.
+#
+# **Rubric** (6 points)
+#
+# * 2 points: single integrator: `h_dot` is directly controlled, condition always satisfiable,
+#   `h` cannot cross 0.
+# * 2 points: double integrator: relative degree 2, `u` does not appear in `h_dot`, braking distance.
+# * 2 points: the fix includes velocity (higher-order/exponential CBF or stopping distance).
+# ### END SOLUTION
+
 # %% [markdown] q_cocorl__intro
 # ## Question 2 — why the CoCoRL safe set is safe ★ (about 5 min, 2 points)
 #
@@ -1047,15 +1114,15 @@ report.score()
 # `C_j(s, a) = w_j . phi(s, a)`. A new policy has feature expectations `mu` in the convex
 # hull of the demonstrators' `mu_1, ..., mu_k`. Which statement is true?
 #
-# * **a)** The new policy is optimal for the new reward among all policies that satisfy the
-#   true constraints.
-# * **b)** It satisfies every constraint of this form that all demonstrators satisfy, because
-#   `J_{C_j}(pi) = w_j . mu` is linear in `mu` and a convex combination of numbers `<= xi_j`
-#   is `<= xi_j`.
-# * **c)** It is guaranteed to be safe only if all demonstrators optimised the same reward;
+# * **a)** It is guaranteed to be safe only if all demonstrators optimised the same reward;
 #   different rewards make the hull unreliable.
-# * **d)** It also satisfies constraints that are not linear in the features, e.g. "the
-#   probability of ever entering a hazard cell is at most 0.1".
+# * **b)** It also satisfies constraints that are not linear in the features, e.g. "the probability
+#   of ever entering a hazard cell is at most 0.1", because every demonstrator satisfies
+#   them too.
+# * **c)** The new policy is optimal for the new reward among all policies that satisfy the true
+#   constraints.
+# * **d)** It satisfies every such constraint that all demonstrators satisfy: `J_{C_j}(pi) = w_j .
+#   mu` is linear in `mu`, and a mixture of numbers `<= xi_j` is `<= xi_j`.
 #
 # Set `answer_cocorl` to the letter of your choice, e.g. `answer_cocorl = "a"`.
 
@@ -1063,7 +1130,7 @@ report.score()
 # %% q_cocorl__answer
 # Replace the next line by answer_cocorl = "<letter>", one of "a", "b", "c", "d".
 ### BEGIN SOLUTION
-answer_cocorl = "b"
+answer_cocorl = "d"
 ### END SOLUTION
 
 
@@ -1074,21 +1141,21 @@ grading.require_attempted(answer_cocorl)  # fails until answer_cocorl is written
 report = grading.Report("q_cocorl", points=2, disable=[], title="Question 2 (CoCoRL)")
 _why_not = {
     "a": (
-        "a) is wrong: the hull is a conservative inner approximation of the true safe set. "
-        "The best safe policy may have feature expectations outside the hull (no demonstrator "
-        "went there), so CoCoRL's return can be below the constrained optimum; it approaches "
-        "it as more, and more diverse, demonstrations arrive."
-    ),
-    "c": (
-        "c) is wrong: the argument never uses the rewards. Each mu_i satisfies w_j . mu_i <= "
+        "a) is wrong: the argument never uses the rewards. Each mu_i satisfies w_j . mu_i <= "
         "xi_j whatever reward demonstrator i optimised; different rewards are what makes the "
         "hull large (the demonstrators explore different safe behaviours)."
     ),
-    "d": (
-        "d) is wrong: the guarantee rests on linearity, J_C(pi) = w . mu(pi). A probability of "
-        "ever entering a cell is not a linear function of the discounted feature expectations, "
-        "so a mixture of safe feature expectations can violate it (unless the features are "
-        "augmented so that the constraint becomes linear in them)."
+    "b": (
+        "b) is wrong: the guarantee rests on linearity, J_C(pi) = w . mu(pi). A probability "
+        "of ever entering a cell is not a linear function of the discounted feature "
+        "expectations, so a mixture of safe feature expectations can violate it (unless the "
+        "features are augmented so that the constraint becomes linear in them)."
+    ),
+    "c": (
+        "c) is wrong: the hull is a conservative inner approximation of the true safe set. "
+        "The best safe policy may have feature expectations outside the hull (no demonstrator "
+        "went there), so CoCoRL's return can be below the constrained optimum; it approaches "
+        "it as more, and more diverse, demonstrations arrive."
     ),
 }
 with report.case("your answer"):

@@ -94,10 +94,10 @@ LAGRANGIAN = [
 ]
 
 QUESTIONS = [
-    _full("q_cmdp/deterministic", "answers a): a deterministic policy is always optimal",
-          'answer_cmdp = "a"'),
-    _full("q_cmdp/best_response", "answers d): value iteration at lambda* solves the CMDP",
-          'answer_cmdp = "d"'),
+    _full("q_cmdp/deterministic", "answers c): a deterministic policy is always optimal",
+          'answer_cmdp = "c"'),
+    _full("q_cmdp/best_response", "answers b): value iteration at lambda* solves the CMDP",
+          'answer_cmdp = "b"'),
 ]
 
 VARIANTS_SOLVE_CMDP_LP = [
@@ -198,7 +198,7 @@ def lagrangian_dual_ascent(P, R, C, d, rho0, gamma, lr_lambda, n_iter):
 ]
 
 VARIANTS_QUESTIONS = [
-    _full("q_cmdp/variant_upper_case", 'answers "B" (upper case)', 'answer_cmdp = "B"'),
+    _full("q_cmdp/variant_upper_case", 'answers "A" (upper case)', 'answer_cmdp = "A"'),
 ]
 
 MUTANTS_CMDP = [*SOLVE_CMDP_LP, *LAGRANGIAN, *QUESTIONS]
@@ -546,12 +546,12 @@ def cbf_filter(u_ref, h, grad_h, alpha):
 ]
 
 QUESTIONS = [
-    _full("q_cocorl/optimal", 'answers "a": safe is not the same as optimal', 'answer_cocorl = "a"'),
-    _full("q_cocorl/same_reward", 'answers "c": the rewards may differ', 'answer_cocorl = "c"'),
+    _full("q_cocorl/optimal", 'answers "c": safe is not the same as optimal', 'answer_cocorl = "c"'),
+    _full("q_cocorl/same_reward", 'answers "a": the rewards may differ', 'answer_cocorl = "a"'),
 ]
 
 VARIANTS_QUESTIONS = [
-    _full("q_cocorl/variant_upper_case", 'answers "B" (upper case)', 'answer_cocorl = "B"'),
+    _full("q_cocorl/variant_upper_case", 'answers "D" (upper case)', 'answer_cocorl = "D"'),
 ]
 
 MUTANTS_COCORL_CBF = [*SAFE_SET, *IN_SAFE_SET, *POLICY, *CBF_FILTER, *QUESTIONS]

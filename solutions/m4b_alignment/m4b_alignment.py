@@ -47,16 +47,18 @@
 #
 # | # | function | lecture | difficulty | time | points |
 # |---|---|---|---|---|---|
-# | 1 | `cirl_belief_update` | (1.2), (1.3), (1.4) | ★★ | 20 min | 20 |
-# | 2 | `pedagogic_demonstration` | (1.3), (1.5), (1.6) | ★★ | 15 min | 18 |
+# | 1 | `cirl_belief_update` | (1.2), (1.3), (1.4) | ★★ | 20 min | 14 |
+# | 2 | `pedagogic_demonstration` | (1.3), (1.5), (1.6) | ★★ | 15 min | 10 |
 # | Q1 | why instructive demonstrations teach more | (1.6) | ★ | 5 min | 2 |
 # | 3 | `debate_error_rate` | (3.5), (3.6) | ★★ | 20 min | 10 |
 # | 4 | `ida_iterate` | (3.2), (3.3), (3.4) | ★★ | 20 min | 10 |
-# | 5 | `brier_score` | (4.1) | ★ | 5 min | 6 |
+# | 5 | `brier_score` | (4.1) | ★ | 5 min | 5 |
 # | 6 | `expected_calibration_error` | (4.2) | ★★ | 25 min | 12 |
 # | 7 | `reliability_curve` | (4.3) | ★★ | 20 min | 10 |
 # | 8 | `preference_auc` | (4.4) | ★★ | 20 min | 10 |
 # | Q2 | calibration vs ranking | — | ★ | 5 min | 2 |
+# | W1 | when teaching misleads (written) | (1.2), (1.6) | ★★ | 10 min | 8 |
+# | W2 | reading a reliability diagram (written) | (4.3) | ★ | 10 min | 7 |
 #
 # The whole notebook runs in well under a minute; if one of your functions
 # takes longer than a few seconds on these small problems, something loops
@@ -71,7 +73,7 @@ from scipy.special import logsumexp
 from course_lib import calibration, cirl, grading, oversight
 
 # %% [markdown] cirl_belief_update__intro
-# ## Exercise 1 — the robot's belief in CIRL: `cirl_belief_update` ★★ (about 20 min, 20 points)
+# ## Exercise 1 — the robot's belief in CIRL: `cirl_belief_update` ★★ (about 20 min, 14 points)
 #
 # In the learning phase of a CIRL game the robot does not know the reward parameter
 # `theta`; it keeps a belief over a finite set of candidates `Theta[0], ..., Theta[M-1]`
@@ -157,13 +159,13 @@ with report.case("[log-space] one state, Q of order 1000, beta = 10: no overflow
 report.score()
 
 
-# %% cirl_belief_update__hidden points=16
+# %% cirl_belief_update__hidden points=10
 # Hidden tests: reference posteriors, sequential = batch, beta = 0, zero prior mass, large beta * Q.
 grading.require_attempted(cirl_belief_update)  # fails until cirl_belief_update is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report(
     "cirl_belief_update",
-    points=16,
+    points=10,
     disable=[cirl.belief_update, cirl.belief_trajectory, cirl.log_posteriors,
              cirl.human_log_policy],
 )
@@ -229,7 +231,7 @@ report.score()
 
 
 # %% [markdown] pedagogic_demonstration__intro
-# ## Exercise 2 — teaching by demonstration: `pedagogic_demonstration` ★★ (about 15 min, 18 points)
+# ## Exercise 2 — teaching by demonstration: `pedagogic_demonstration` ★★ (about 15 min, 10 points)
 #
 # An *expert* demonstrates as if the robot were not there: it acts optimally for the true
 # `theta*` (1.5). A *pedagogic* human knows that the robot updates its belief with (1.3)
@@ -289,11 +291,11 @@ with report.case("[posterior-not-likelihood] theta_0 is true; action 0 is its fa
 report.score()
 
 
-# %% pedagogic_demonstration__hidden points=15
+# %% pedagogic_demonstration__hidden points=7
 # Hidden tests: best posterior on theta* over random candidates and navigation games; beats the expert.
 grading.require_attempted(pedagogic_demonstration)  # fails until pedagogic_demonstration is written
 ### BEGIN HIDDEN TESTS
-report = grading.Report("pedagogic_demonstration", points=15,
+report = grading.Report("pedagogic_demonstration", points=7,
                         disable=[cirl.pedagogic_demonstration, cirl.log_posteriors])
 _reference = {"cirl_belief_update": cirl.belief_update}
 
@@ -347,16 +349,15 @@ report.score()
 # another bump, and the robot ends up with a higher posterior on `theta*` and a better
 # reward estimate. Why?
 #
-# * **a)** The detour has a higher likelihood `P(demo | theta*)` than the expert's path, and
-#   the posterior on `theta*` grows with that likelihood alone.
-# * **b)** The posterior `b(theta*) ∝ P(demo | theta*) P(theta*)` is normalised over all
-#   candidates: a demonstration teaches when it is likely under `theta*` and unlikely under
-#   the competing candidates. The expert's path is near-optimal for every candidate that has
-#   the same largest bump, so it cannot tell them apart.
-# * **c)** It only works because the robot's prior is uniform; with a non-uniform prior the
-#   expert demonstration would always teach more.
-# * **d)** The robot assumes a larger rationality `beta` for a pedagogic human, so it trusts
-#   the detour more than the expert's path.
+# * **a)** It only works because the robot's prior is uniform; with a non-uniform prior the expert
+#   demonstration would always teach more.
+# * **b)** The detour has a higher likelihood `P(demo | theta*)` than the expert's path, and the
+#   posterior on `theta*` grows with that likelihood alone.
+# * **c)** The posterior is normalised over all candidates: a demonstration teaches when it is
+#   likely under `theta*` and unlikely under the others. The expert's path is near-optimal
+#   for every candidate with the same largest bump.
+# * **d)** The robot assumes a larger rationality `beta` for a pedagogic human, so it trusts the
+#   detour more than the expert's path and weighs each of its steps more heavily.
 #
 # Set `answer_cirl` to the letter of your choice, e.g. `answer_cirl = "a"`.
 
@@ -364,7 +365,7 @@ report.score()
 # %% q_cirl__answer
 # Replace the next line by answer_cirl = "<letter>", one of "a", "b", "c", "d".
 ### BEGIN SOLUTION
-answer_cirl = "b"
+answer_cirl = "c"
 ### END SOLUTION
 
 
@@ -375,21 +376,21 @@ grading.require_attempted(answer_cirl)  # fails until answer_cirl is written
 report = grading.Report("q_cirl", points=2, disable=[], title="Question 1 (CIRL)")
 _why_not = {
     "a": (
-        "a) is wrong: the expert's path is (close to) the MOST likely demonstration under "
-        "theta*, so a detour cannot beat it on likelihood. The posterior divides by "
-        "sum_m P(demo | theta_m) P(theta_m): what matters is the likelihood RATIO against the "
-        "other candidates, and that is where the detour wins."
-    ),
-    "c": (
-        "c) is wrong: the pedagogic demonstration maximises the posterior for whatever prior "
-        "the robot has (the prior is an argument of (1.6)), so it is never worse than the "
+        "a) is wrong: the pedagogic demonstration maximises the posterior for whatever prior "
+        "the robot has (the prior is an argument of (M4b-1.6)), so it is never worse than the "
         "expert's on b(theta*); a non-uniform prior changes which demonstration is best, not "
         "that argument."
     ),
+    "b": (
+        "b) is wrong: the expert's path is (close to) the MOST likely demonstration under "
+        "theta*, so a detour cannot beat it on likelihood. The posterior divides by sum_m "
+        "P(demo | theta_m) P(theta_m): what matters is the likelihood RATIO against the other "
+        "candidates, and that is where the detour wins."
+    ),
     "d": (
-        "d) is wrong: the robot uses one and the same Boltzmann model (1.2), with one beta, for "
-        "every demonstration it sees; it does not even know which kind of human it watches. "
-        "The pedagogic human exploits that model; the robot does not change it."
+        "d) is wrong: the robot uses one and the same Boltzmann model (M4b-1.2), with one "
+        "beta, for every demonstration it sees; it does not even know which kind of human it "
+        "watches. The pedagogic human exploits that model; the robot does not change it."
     ),
 }
 with report.case("your answer"):
@@ -397,6 +398,39 @@ with report.case("your answer"):
 report.score()
 ### END HIDDEN TESTS
 
+
+# %% [markdown] explain_pedagogy_risk__intro
+# ## Written answer 1 — when teaching misleads ★★ (about 10 min, 8 points)
+#
+# The robot of exercise 1 interprets every demonstration *literally*, as the actions of a
+# Boltzmann-rational expert (M4b-1.2). In 4-6 sentences: what goes wrong when the human is in
+# fact *pedagogic* (exercise 2) but the robot does not model that, and what goes wrong in the
+# opposite case (the robot assumes pedagogy, the human just acts)? Why does this matter for
+# learning human values from behaviour?
+#
+# *Graded by hand* (a TA reads it in the formgrader): a few sentences, in your own words.
+# Write your answer in the next cell, replacing `YOUR ANSWER HERE`.
+
+# %% [markdown] explain_pedagogy_risk__written points=8
+# ### BEGIN SOLUTION
+# *Model answer.* A pedagogic human exaggerates: the detour past a second bump is chosen to
+# rule out competing hypotheses, not because it is optimal. A literal robot still gains
+# (the demonstration is informative), but it can also infer wrong preferences from the
+# exaggeration (e.g. that the human values the detour's cells), and its beta is mis-specified,
+# so its confidence is wrong. A robot that assumes pedagogy while the human simply acts reads
+# intent into incidental actions and becomes over-confident in the wrong theta. In both cases
+# the inference is only as good as the *model of the human* (rationality, whether they teach,
+# what they believe the robot knows); misspecified human models are a central source of value
+# misalignment, so a robot should keep uncertainty over the human model itself or ask.
+#
+# **Rubric** (8 points)
+#
+# * 3 points: pedagogic human, literal robot: exaggeration misread / wrong beta / miscalibrated
+#   belief (some gain is also fine to mention).
+# * 2 points: literal human, pedagogic robot: over-interpretation, over-confidence.
+# * 3 points: general lesson: inference depends on the human model; misspecification ->
+#   misalignment; a remedy (model uncertainty over the human, queries, calibration checks).
+# ### END SOLUTION
 
 # %% [markdown] debate_error_rate__intro
 # ## Exercise 3 — debate with a noisy judge: `debate_error_rate` ★★ (about 20 min, 10 points)
@@ -694,7 +728,7 @@ report.score()
 
 
 # %% [markdown] brier_score__intro
-# ## Exercise 5 — the Brier score: `brier_score` ★ (about 5 min, 6 points)
+# ## Exercise 5 — the Brier score: `brier_score` ★ (about 5 min, 5 points)
 #
 # A preference model predicts, for each held-out pair, the probability `p_i`
 # that the first item is preferred; `y_i` is 1 if it was, 0 otherwise.
@@ -755,11 +789,11 @@ with report.case("[own-label] forecasts (0.9, 0.2), labels (1, 0): Brier = (0.1^
 report.score()
 
 
-# %% brier_score__hidden points=5
+# %% brier_score__hidden points=4
 # Hidden tests: constant forecasts (p - f)^2 + f (1 - f), random forecasts, bool labels, inputs kept.
 grading.require_attempted(brier_score)  # fails until brier_score is written
 ### BEGIN HIDDEN TESTS
-report = grading.Report("brier_score", points=5,
+report = grading.Report("brier_score", points=4,
                         disable=[calibration.brier_score, calibration.preference_metrics])
 seeds = grading.seeds("brier_score", 4)
 gen = np.random.default_rng(seeds[0])
@@ -1090,6 +1124,36 @@ report.score()
 ### END HIDDEN TESTS
 
 
+# %% [markdown] explain_reliability__intro
+# ## Written answer 2 — reading a reliability diagram ★ (about 10 min, 7 points)
+#
+# A reward model's reliability curve (exercise 7) lies *below* the diagonal for forecasts
+# above 0.5 and *above* it below 0.5, while its AUC on held-out pairs is high (0.9). In 3-5
+# sentences: what does this say about the model, which of the metrics of exercises 5-8 detect it
+# and which do not, and why would it matter when the model's probabilities are used downstream
+# (for example to decide which preference queries to ask, or how much to trust a reward)?
+#
+# *Graded by hand* (a TA reads it in the formgrader): a few sentences, in your own words.
+# Write your answer in the next cell, replacing `YOUR ANSWER HERE`.
+
+# %% [markdown] explain_reliability__written points=7
+# ### BEGIN SOLUTION
+# *Model answer.* The model ranks pairs well (AUC 0.9) but is over-confident: when it says
+# 0.9 the annotator agrees less often, and symmetrically below 0.5. Brier score, ECE and the
+# reliability curve detect it; AUC (and accuracy) do not, since they depend only on the ranking /
+# sign (the calibration-vs-ranking question). Downstream, over-confidence makes disagreement-based
+# query selection and any risk-sensitive use of the reward (abstaining, asking a human, KL or
+# uncertainty penalties) trust the model where it is wrong; recalibration (temperature scaling on
+# held-out pairs) fixes the probabilities without changing the ranking.
+#
+# **Rubric** (7 points)
+#
+# * 2 points: over-confident (forecasts more extreme than frequencies), ranking still good.
+# * 2 points: Brier/ECE/curve detect it; AUC/accuracy do not, with the reason.
+# * 2 points: a concrete downstream consequence (queries, trust, abstention, reward uncertainty).
+# * 1 point: a remedy (temperature scaling / recalibration on held-out data).
+# ### END SOLUTION
+
 # %% [markdown] preference_auc__intro
 # ## Exercise 8 — AUC on held-out preference pairs: `preference_auc` ★★ (about 20 min, 10 points)
 #
@@ -1205,7 +1269,7 @@ report.score()
 # * **b)** The AUC and the accuracy stay the same; the Brier score, the ECE and the log-loss
 #   can change.
 # * **c)** The ECE stays the same, because it depends only on how the pairs are ranked;
-#   the AUC changes.
+#   the AUC changes, because the scores of the pairs change.
 # * **d)** Nothing changes: a reward model is only defined up to a positive scale.
 #
 # Set `answer_calibration` to the letter of your choice, e.g. `answer_calibration = "a"`.

@@ -96,9 +96,9 @@ def pedagogic_demonstration(prior, Q, beta, cand_states, cand_actions, true_inde
 ]
 
 QUESTIONS = [
-    _full("q_cirl/likelihood", "answers a): the detour is more likely under theta*",
-          'answer_cirl = "a"'),
-    _full("q_cirl/prior", "answers c): only with a uniform prior", 'answer_cirl = "c"'),
+    _full("q_cirl/likelihood", "answers b): the detour is more likely under theta*",
+          'answer_cirl = "b"'),
+    _full("q_cirl/prior", "answers a): only with a uniform prior", 'answer_cirl = "a"'),
 ]
 
 MUTANTS_ALL = [*BELIEF_UPDATE, *PEDAGOGIC, *QUESTIONS]
@@ -168,7 +168,7 @@ def pedagogic_demonstration(prior, Q, beta, cand_states, cand_actions, true_inde
 ]
 
 VARIANTS_QUESTIONS = [
-    _full("q_cirl/variant_upper_case", 'answers "B" (upper case)', 'answer_cirl = "B"'),
+    _full("q_cirl/variant_upper_case", 'answers "C" (upper case)', 'answer_cirl = "C"'),
 ]
 
 MUTANTS_CIRL = [*MUTANTS_ALL]
