@@ -34,6 +34,7 @@ code string in a sandbox: what the tests use), and the framing helpers
 from __future__ import annotations
 
 import atexit
+import contextlib
 import ctypes
 import errno
 import importlib
@@ -67,6 +68,25 @@ class Limits:
     processes: int = 64
     output_bytes: int = 2_000_000
     file_bytes: int = 50 * 2**20
+    disk_bytes: int = 256 * 2**20
+
+
+#: Environment variables a sandbox (and the zygote it is forked from) may see; every
+#: other variable of the grading host (LMS tokens, database passwords ...) is dropped.
+ENV_ALLOWED = ("PATH", "LANG", "LC_ALL", "LC_CTYPE", "TZ", "TMPDIR", "MPLBACKEND",
+               "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
+               "PYTHONHASHSEED", "PYTHONPATH", "HOME")
+
+
+def allowed_environment(extra: dict[str, str] | None = None) -> dict[str, str]:
+    """The grading host's environment reduced to :data:`ENV_ALLOWED`, plus ``extra``."""
+    env = {k: os.environ[k] for k in ENV_ALLOWED if k in os.environ}
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(var, "1")
+    env.setdefault("MPLBACKEND", "Agg")
+    env.setdefault("PATH", "/usr/local/bin:/usr/bin:/bin")
+    env.update(extra or {})
+    return env
 
 
 # --------------------------------------------------------------------------- #
@@ -256,14 +276,28 @@ def _bind(src: str, root: str, readonly: bool = True) -> None:
 
 
 def _python_dirs() -> list[str]:
+    """The interpreter's and the virtual environment's folders, as given *and* resolved.
+
+    A venv reached through a symlink (``.venv -> /elsewhere/venv``) needs the
+    link (kept as a link in the view) and its target (bind-mounted).
+    """
     dirs = {sys.prefix, sys.base_prefix, sys.exec_prefix, os.path.dirname(sys.executable)}
     real = os.path.realpath(sys.executable)
     dirs.add(os.path.dirname(os.path.dirname(real)))
+    dirs |= {os.path.realpath(d) for d in list(dirs) if d}
+    for p in sys.path:  # site-packages and friends, where they are outside the prefixes
+        if p and os.path.isdir(p) and "site-packages" in p:
+            dirs |= {p, os.path.realpath(p)}
     return sorted(d for d in dirs if d and os.path.isdir(d))
 
 
-def build_view(workdir: str, readable: list[str], limits: Limits) -> None:
-    """Inside a new mount namespace: tmpfs root with only what the sandbox may see, chroot."""
+def build_view(workdir: str, readable: list[str], limits: Limits, uid: int | None = None) -> None:
+    """Inside a new mount namespace: tmpfs root with only what the sandbox may see, chroot.
+
+    The work directory is a size-limited tmpfs (``Limits.disk_bytes``) holding a
+    copy of the host folder's files, so a disk-filling submission fills only its
+    own memory-backed folder, never the grading host's disk.
+    """
     _mount(None, "/", None, MS_REC | MS_PRIVATE)
     root = ROOT_MOUNTPOINT
     os.makedirs(root, exist_ok=True)
@@ -290,9 +324,25 @@ def build_view(workdir: str, readable: list[str], limits: Limits) -> None:
         _mount("proc", root + "/proc", "proc", MS_NOSUID | MS_NODEV)
     except OSError:
         pass
-    _bind(workdir, root, readonly=False)
+    _private_workdir(workdir, root, limits, uid)
     os.chroot(root)
     os.chdir(workdir)
+
+
+def _private_workdir(workdir: str, root: str, limits: Limits, uid: int | None) -> None:
+    """Mount a tmpfs of ``limits.disk_bytes`` at the work directory and copy its files in."""
+    import shutil
+
+    target = root + workdir
+    os.makedirs(target, exist_ok=True)
+    size = max(1, limits.disk_bytes // 2**20)
+    _mount("tmpfs", target, "tmpfs", MS_NOSUID | MS_NODEV, f"size={size}m,mode=700")
+    shutil.copytree(workdir, target, dirs_exist_ok=True, symlinks=True)
+    if uid is not None:
+        for base, dirs, files in os.walk(target):
+            os.lchown(base, uid, uid)
+            for name in dirs + files:
+                os.lchown(os.path.join(base, name), uid, uid)
 
 
 def _set_limits(limits: Limits) -> None:
@@ -518,11 +568,17 @@ def _child(request, chan_fd, out_fd, err_fd, status_fd, limits, isolation, uid) 
         os.close(out_fd)
         os.close(err_fd)
         if request["kind"] == "sandbox":
-            os.environ.update({"HOME": "/tmp", "MPLCONFIGDIR": "/tmp", "TMPDIR": "/tmp"})
-            for var in [v for v in os.environ if v.startswith(("JPY_", "COURSE_KIT_SECRET"))]:
-                os.environ.pop(var, None)
+            env = allowed_environment({"HOME": request.get("workdir") or "/tmp",
+                                       "MPLCONFIGDIR": "/tmp", "TMPDIR": "/tmp"})
+            os.environ.clear()
+            os.environ.update(env)
+            with contextlib.suppress(OSError, AttributeError):
+                os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+            with contextlib.suppress(OSError):
+                os.nice(5)
             if isolation.get("mountns") == "yes" and isolation.get("root") == "yes":
-                build_view(request["workdir"], request.get("readable", []), limits)
+                build_view(request["workdir"], request.get("readable", []), limits,
+                           uid if isolation.get("root") == "yes" else None)
             elif request.get("workdir"):
                 os.chdir(request["workdir"])
             if isolation.get("root") == "yes":
@@ -709,11 +765,9 @@ class Zygote:
             os.chmod(folder, 0o700)
             _path = os.path.join(folder, "sock")
             ready_r, ready_w = os.pipe()
-            env = dict(os.environ)
-            for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-                env.setdefault(var, "1")
-            env.setdefault("MPLBACKEND", "Agg")
-            env["PYTHONHASHSEED"] = "0"
+            # only an allow-listed environment: the sandboxes are forked from this process, and
+            # /proc/self/environ shows the environment it was started with
+            env = allowed_environment({"PYTHONHASHSEED": "0"})
             code = (
                 "import sys; from autograder.sandbox import _zygote_main; "
                 "_zygote_main(sys.argv[1], int(sys.argv[2]), sys.argv[3:])"

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import ast
 import copy
+import os
 import shutil
 import tempfile
 import threading
@@ -270,6 +271,23 @@ def _code_cells(ready: NotebookNode) -> tuple[list[dict], list[dict], list[dict]
     return setup, student, tests
 
 
+def _allow_lists(master: NotebookNode) -> dict[str, list[str]] | None:
+    """``{exercise: allow-list}`` from the master's solution cells (``None``: no ``allow=`` at all).
+
+    Taken from the master, never from the submission, whose metadata the
+    student controls. A master without any ``allow=`` keeps the old rule
+    (the ``disable=[...]`` lists of its test cells).
+    """
+    lists: dict[str, list[str]] = {}
+    declared = False
+    for cell in master.cells:
+        if nbs.KIT_KEY in cell.get("metadata", {}):
+            declared = True
+        if nbs.nbgrader_meta(cell).get("solution") and nbs.grade_id(cell):
+            lists.setdefault(nbs.exercise_of(nbs.grade_id(cell)), []).extend(nbs.allowed(cell))
+    return lists if declared else None
+
+
 def _grade(task: SubmissionTask, scratch: Path) -> SubmissionResult:
     from autograder import flags as flagging
     from autograder import sandbox
@@ -303,6 +321,8 @@ def _grade(task: SubmissionTask, scratch: Path) -> SubmissionResult:
         "limits": limits.__dict__ if hasattr(limits, "__dict__") else dict(limits),
         "zygote": z.path, "files": str(files_dir), "scratch": str(scratch / "sandboxes"),
         "cell_timeout": min(STUDENT_CELL_SECONDS, limits.wall_seconds),
+        "allow": _allow_lists(data.master),
+        "reflib_cache": os.environ.get("COURSE_KIT_REFLIB"),
     }
     from dataclasses import asdict
 
@@ -338,8 +358,9 @@ def _grade(task: SubmissionTask, scratch: Path) -> SubmissionResult:
         notes.append(f"{pending:g} points await manual grading")
 
     student_sources = [(c["index"], c["source"]) for c in student if c["kind"] == "student"]
-    flags = flagging.static_flags(student_sources) + [f"at run time: {e}" for e in
-                                                      verdict.get("events", [])]
+    flags = (flagging.static_flags(student_sources) + verdict.get("near_copies", [])
+             + verdict.get("observed", [])
+             + [f"self-reported at run time: {e}" for e in verdict.get("events", [])])
     feedback = ""
     try:
         feedback = feedback_html(nb, task, cells)

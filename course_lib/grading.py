@@ -2,7 +2,7 @@
 
 A test cell of an assignment reads like this::
 
-    report = grading.Report("value_iteration", points=6, disable=[mdp.value_iteration])
+    report = grading.Report("value_iteration", points=6)
     for seed, gamma in grading.cases("value_iteration", gammas=(0.0, 0.5, 0.9, 0.99)):
         M = grading.random_mdp(seed, gamma=gamma)
         V_ref, _ = mdp.value_iteration(M.P, M.R, M.gamma)      # reference, computed outside
@@ -16,8 +16,9 @@ What the pieces guarantee:
 * :class:`Report` gives partial credit (the fraction of passed cases, as
   nbgrader's partial-credit number), prints one line per failed case saying
   *what* is wrong, and raises when nothing passed (nbgrader shows 0 points).
-* :meth:`Report.call` runs the student's function with the course_lib
-  references of the exercise switched off (``disable``), with reference
+* :meth:`Report.call` runs the student's function (when grading: in a
+  sandbox where only the course_lib functions the exercise allows work, see
+  ``docs/grader_security.md``), with reference
   implementations swapped in for the functions it depends on (``substitute``:
   one mistake costs points once), and with warnings and stderr captured, so a
   harmless warning never costs a correct answer its points (nbgrader scores a
@@ -32,15 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import io
-import os
-import signal
-import sys
-import tempfile
-import threading
 import time
-import traceback
-import warnings
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 
@@ -55,6 +48,8 @@ __all__ = [
     "Report",
     "array_message",
     "bellman_optimality_message",
+    "call_failure_message",
+    "changed_input",
     "cases",
     "choice_message",
     "compare",
@@ -63,21 +58,21 @@ __all__ = [
     "policy_evaluation_message",
     "random_mdp",
     "random_policy",
-    "reference_disabled",
     "require",
     "require_attempted",
     "seeds",
-    "time_limit",
     "unpack",
 ]
 
 
-#: Set only by the kit's trusted judge (:mod:`autograder.judge`), never in a student's
-#: notebook: an object whose ``owns(x)`` says that ``x`` stands for a value living in the
-#: sandbox that ran the student's code, and that performs :meth:`Report.call` and
-#: :func:`require_attempted` there (see ``docs/grader_security.md``). ``None``: everything
-#: runs in this process, as in a student's own kernel.
-_REMOTE = None
+#: How test code meets the trusted judge (``autograder.judge``): when a value that stands
+#: for a student's function or answer in the judge has these methods, :meth:`Report.call`,
+#: :func:`require_attempted` and :func:`choice_message` hand it over instead of running it
+#: here (values computed by student code never have them: they reach the judge as plain
+#: data). In a student's own kernel everything runs in this process.
+_JUDGE_CALL = "__grading_call__"
+_JUDGE_ATTEMPTED = "__grading_attempted__"
+_JUDGE_MISSING = "__grading_missing__"
 
 
 class GradingFailure(AssertionError):
@@ -102,8 +97,9 @@ def require_attempted(answer) -> None:
     student sees a plain "not implemented yet" instead of a list of failures.
     An undefined answer fails here with ``NameError`` before this is called.
     """
-    if _REMOTE is not None and _REMOTE.owns(answer):
-        _REMOTE.require_attempted(answer)
+    hook = getattr(type(answer), _JUDGE_ATTEMPTED, None)
+    if hook is not None:
+        hook(answer)
         return
     code = getattr(answer, "__code__", None)
     if code is not None and set(code.co_names) <= {"NotImplementedError"} \
@@ -251,6 +247,10 @@ def choice_message(name: str, given, why_not: dict[str, str],
     ``why_not`` maps every wrong option to its own explanation; the right one is
     the option it leaves out. ``"B"``, ``"(b)"`` and ``" b "`` all mean ``b``.
     """
+    if getattr(type(given), _JUDGE_MISSING, False):
+        listed = ", ".join(repr(o) for o in options)
+        return (f"you have not answered this question yet: set {name} to one of {listed} "
+                f"(for example {name} = {options[0]!r}) in its answer cell")
     choice = str(given).strip().lower().strip("()")
     if choice not in set(options):
         listed = ", ".join(repr(o) for o in options)
@@ -309,103 +309,53 @@ def flow_conservation_message(P, x, rho0, gamma: float, atol: float = 1e-6) -> s
 
 
 # --------------------------------------------------------------------------- #
-# Switching the reference off                                                 #
+# What a student reads when a call fails (one place: the kernel and the judge) #
 # --------------------------------------------------------------------------- #
-def _disabled_stub(*args, **kwargs):
-    raise __import__("course_lib.grading", fromlist=["_"]).ReferenceDisabled("__QUALNAME__")
+def call_failure_message(exercise: str, outcome: str, detail: str = "", *,
+                         limit: float = 10.0, note: str = "") -> str:
+    """The sentence for a failed call of the student's ``exercise`` function.
 
-
-@contextlib.contextmanager
-def reference_disabled(functions: Sequence[Callable]) -> Iterator[None]:
-    """Make the given course_lib functions raise :class:`ReferenceDisabled` while active.
-
-    The function objects themselves are changed (their ``__code__``), so
-    every alias a student made (``from course_lib.mdp import value_iteration
-    as vi``, ``f = mdp.value_iteration``) is switched off too.
+    ``outcome`` is one of ``"timeout"`` (more than ``limit`` s of CPU time),
+    ``"wall"`` (no answer within ``detail`` of wall-clock time), ``"notimpl"``,
+    ``"error"`` (``detail``: the exception and the student's line), ``"disabled"``
+    (``detail``: the sentence naming the switched-off function), ``"mutated"``
+    (``detail``: which argument), ``"notplain"`` (``detail``: what came back),
+    ``"died"`` (``detail``: how the process ended), ``"notfunction"``,
+    ``"missing"`` (the name is not defined), ``"budget"`` (the cell's budget of
+    ``limit`` s is used up). ``note`` adds a diagnosis (for a time-out: which
+    values were NaN).
     """
-    saved = []
-    try:
-        for fn in functions:
-            qualname = f"{fn.__module__}.{fn.__qualname__}"
-            consts = tuple(qualname if c == "__QUALNAME__" else c
-                           for c in _disabled_stub.__code__.co_consts)
-            saved.append((fn, fn.__code__))
-            fn.__code__ = _disabled_stub.__code__.replace(co_consts=consts, co_name=fn.__name__)
-        yield
-    finally:
-        for fn, code in saved:
-            fn.__code__ = code
-
-
-def _is_copy_of(fn: Callable, references: Sequence[Callable]) -> Callable | None:
-    code = getattr(fn, "__code__", None)
-    for ref in references:
-        if code is not None and code.co_code == ref.__code__.co_code \
-                and code.co_consts == ref.__code__.co_consts:
-            return ref
-    return None
-
-
-# --------------------------------------------------------------------------- #
-# Capturing what the student's code prints to stderr                         #
-# --------------------------------------------------------------------------- #
-@contextlib.contextmanager
-def captured_stderr() -> Iterator[io.StringIO]:
-    """Capture Python-level and file-descriptor-level stderr and all warnings."""
-    buffer = io.StringIO()
-    sys.stderr.flush()
-    with tempfile.TemporaryFile(mode="w+b") as tmp, warnings.catch_warnings(record=True) as ws:
-        warnings.simplefilter("always")
-        try:
-            saved_fd = os.dup(2)
-        except OSError:
-            saved_fd = None
-        if saved_fd is not None:
-            os.dup2(tmp.fileno(), 2)
-        try:
-            with contextlib.redirect_stderr(buffer):
-                yield buffer
-        finally:
-            sys.stderr.flush()
-            if saved_fd is not None:
-                os.dup2(saved_fd, 2)
-                os.close(saved_fd)
-            tmp.seek(0)
-            buffer.write(tmp.read().decode(errors="replace"))
-            for w in ws:
-                buffer.write(f"{w.category.__name__}: {w.message}\n")
-
-
-# --------------------------------------------------------------------------- #
-# Time limits                                                                 #
-# --------------------------------------------------------------------------- #
-class _TimeUp(BaseException):
-    """Raised by the alarm; a BaseException so a student's ``except Exception`` can't eat it."""
-
-
-@contextlib.contextmanager
-def time_limit(seconds: float | None) -> Iterator[None]:
-    """Raise :class:`_TimeUp` in the block after ``seconds`` (Unix main thread; else no limit).
-
-    Uses ``SIGALRM``: pure-Python loops are interrupted at once, a single long
-    numpy call when it returns. nbgrader's cell timeout stays the last resort.
-    """
-    usable = (seconds is not None and hasattr(signal, "setitimer")
-              and threading.current_thread() is threading.main_thread())
-    if not usable:
-        yield
-        return
-
-    def _expired(signum, frame):
-        raise _TimeUp
-
-    previous = signal.signal(signal.SIGALRM, _expired)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, previous)
+    if outcome == "timeout":
+        why = note or "an endless loop?"
+        return (f"{exercise} took longer than {limit:g} s of CPU time on this case and was "
+                f"stopped: {why}")
+    if outcome == "wall":
+        return (f"{exercise} did not finish within {detail} of wall-clock time and was stopped "
+                "(is it waiting for input or sleeping?)")
+    if outcome == "notimpl":
+        return f"{exercise} is not implemented yet (it raises NotImplementedError)"
+    if outcome == "error":
+        return f"{exercise} raised {detail}"
+    if outcome == "disabled":
+        return f"{exercise} calls {detail}"
+    if outcome == "mutated":
+        return (f"{exercise} changed one of its input arrays ({detail}); functions must not "
+                "modify their arguments: work on a copy")
+    if outcome == "notplain":
+        return (f"{exercise} returned {detail}: graded functions must return plain data "
+                "(numbers, strings, booleans, None, numpy arrays, or tuples, lists and dicts "
+                "of those)")
+    if outcome == "died":
+        return f"{exercise} could not finish: {detail}"
+    if outcome == "notfunction":
+        return f"{exercise} is not a function (got {detail})"
+    if outcome == "missing":
+        return (f"{exercise} is not defined in your notebook (did you delete or rename the "
+                "cell that defines it, or not run it?)")
+    if outcome == "budget":
+        return (f"not run: the {limit:g} s time budget of this test cell is used up (is your "
+                "function very slow?)")
+    return f"{exercise}: {outcome} {detail}".strip()
 
 
 # --------------------------------------------------------------------------- #
@@ -465,43 +415,48 @@ class Report:
         to reference implementations used during the call, so that this
         exercise is graded with correct versions of the earlier ones.
         ``fn`` gets copies of the array arguments; with ``check_inputs=True`` the
-        case fails if ``fn`` changed them. Exceptions, and calls longer than
-        ``call_timeout``, become a :class:`GradingFailure` that says so.
+        case fails if ``fn`` changed them. Exceptions, and calls using more than
+        ``call_timeout`` s of CPU time, become a :class:`GradingFailure` that says
+        so (:func:`call_failure_message`).
+
+        When grading, ``fn`` stands for a function in the sandbox and the trusted
+        judge makes the call (``docs/grader_security.md``); in a student's own
+        kernel it runs here, with the ``disable`` list switched off.
         """
-        if _REMOTE is not None and _REMOTE.owns(fn):
-            return _REMOTE.call(self, fn, args, kwargs, substitute=substitute,
-                                check_inputs=check_inputs)
+        hook = getattr(type(fn), _JUDGE_CALL, None)
+        if hook is not None:
+            return hook(fn, self, args, kwargs, substitute=substitute, check_inputs=check_inputs)
+        from autograder import calls  # grader machinery (stderr capture, CPU timer)
+
         if self.elapsed > self.budget:
-            raise GradingFailure(f"not run: the {self.budget:g} s time budget of this test cell "
-                                 "is used up (is your function very slow?)")
+            raise GradingFailure(call_failure_message(self.exercise, "budget", limit=self.budget))
         if not callable(fn):
-            raise GradingFailure(f"{self.exercise} is not a function (got {type(fn).__name__})")
-        copied = _is_copy_of(fn, self.disable)
-        if copied is not None:
-            self.delegated = f"{copied.__module__}.{copied.__qualname__}"
-            raise GradingFailure(f"{self.exercise} is the reference solution itself")
+            raise GradingFailure(call_failure_message(self.exercise, "notfunction",
+                                                      type(fn).__name__))
         namespace = getattr(fn, "__globals__", {})
         originals = {name: namespace.get(name, _MISSING) for name in (substitute or {})}
         call_args, call_kwargs = _copy_arrays(args), _copy_arrays(kwargs)
         start = time.perf_counter()
         try:
             namespace.update(substitute or {})
-            with captured_stderr() as err, reference_disabled(self.disable), \
-                    time_limit(self.call_timeout):
+            with calls.captured_stderr() as err, calls.switched_off(self.disable), \
+                    calls.cpu_limit(self.call_timeout):
                 result = fn(*call_args, **call_kwargs)
-        except _TimeUp:
-            raise GradingFailure(f"{self.exercise} took longer than {self.call_timeout:g} s "
-                                 "on this case and was stopped: an endless loop?") from None
+        except calls.TimeUp as exc:
+            raise GradingFailure(call_failure_message(
+                self.exercise, "timeout", limit=self.call_timeout,
+                note=calls.nonfinite_note(exc.__traceback__))) from None
         except ReferenceDisabled as exc:
             self.delegated = str(exc)
-            raise GradingFailure(f"{self.exercise} calls {exc}") from None
+            raise GradingFailure(call_failure_message(self.exercise, "disabled", str(exc))) \
+                from None
         except GradingFailure:
             raise
         except NotImplementedError:
-            raise GradingFailure(f"{self.exercise} is not implemented yet (it raises "
-                                 "NotImplementedError)") from None
+            raise GradingFailure(call_failure_message(self.exercise, "notimpl")) from None
         except Exception as exc:  # the student's bug, reported, never fatal
-            raise GradingFailure(f"{self.exercise} raised {_describe(exc)}") from None
+            raise GradingFailure(call_failure_message(self.exercise, "error",
+                                                      calls.describe(exc))) from None
         finally:
             self.elapsed += time.perf_counter() - start
             for name, value in originals.items():
@@ -510,14 +465,20 @@ class Report:
                 else:
                     namespace[name] = value
         if check_inputs:
-            _require_unchanged(self.exercise, (args, kwargs), (call_args, call_kwargs))
-        text = err.getvalue().strip()
+            changed = changed_input(args, kwargs, call_args, call_kwargs)
+            if changed:
+                raise GradingFailure(call_failure_message(self.exercise, "mutated", changed))
+        self.note_stderr(err.getvalue())
+        return result
+
+    def note_stderr(self, text: str) -> None:
+        """Keep a note (no points lost) that the student's code wrote to stderr or warned."""
+        text = text.strip()
         if text:
             first = text.splitlines()[0][:200]
             note = f"your code wrote to stderr or warned (no points lost): {first}"
             if note not in self.notes:
                 self.notes.append(note)
-        return result
 
     def require(self, message: str | None) -> None:
         """Fail the current case with ``message`` unless it is ``None``."""
@@ -539,12 +500,13 @@ class Report:
                  f"-> {earned:g} / {self.points:g} points"]
         if self.delegated:
             lines.append(
-                f"  0 points: {self.exercise} uses {self.delegated}, the course_lib reference "
-                "of this very exercise, which is switched off while it is graded. Write "
-                "your own implementation (numpy and the helpers named in the exercise are fine).")
-        shown = [] if self.delegated else self.failed[:5]
+                f"  0 points: {self.exercise} uses {self.delegated}, which is switched off "
+                "while this exercise is graded (only the helpers its header allows may be "
+                "used). Write your own implementation.")
+        shown = [f for f in self.failed if self.delegated in f[1]][:1] if self.delegated \
+            else self.failed[:5]
         lines += [f"  FAILED {label}: {msg}" for label, msg in shown]
-        if len(self.failed) > len(shown) and shown:
+        if len(self.failed) > len(shown) and shown and not self.delegated:
             lines.append(f"  ... and {len(self.failed) - 5} more failed cases")
         lines += [f"  note: {n}" for n in self.notes]
         summary = "\n".join(lines)
@@ -572,29 +534,33 @@ def _copy_arrays(obj):
     return obj
 
 
-def _require_unchanged(exercise: str, before, after) -> None:
-    """Fail if an array argument differs after the call (the student mutated it).
+def changed_input(args, kwargs, call_args, call_kwargs) -> str | None:
+    """Which array argument differs after the call (``"argument 2, shape (6, 3)"``), or ``None``.
 
-    ``before``/``after`` are the original and the copied arguments, nested in
-    the same tuples, lists and dicts.
+    ``args``/``kwargs`` are the originals, ``call_*`` the copies the function
+    got, nested in the same tuples, lists and dicts.
     """
-    if isinstance(before, dict):
-        before, after = list(before.values()), list(after.values())
-    if isinstance(before, list | tuple):
-        for b, a in zip(before, after, strict=True):
-            _require_unchanged(exercise, b, a)
-    elif isinstance(before, np.ndarray) and not np.array_equal(before, after, equal_nan=True):
-        raise GradingFailure(f"{exercise} changed one of its input arrays (shape "
-                             f"{before.shape}); functions must not modify their arguments: "
-                             "work on a copy")
+    def walk(before, after, where):
+        if isinstance(before, dict):
+            for k in before:
+                found = walk(before[k], after[k], f"{where}[{k!r}]")
+                if found:
+                    return found
+        elif isinstance(before, list | tuple):
+            for i, (b, a) in enumerate(zip(before, after, strict=True)):
+                found = walk(b, a, f"{where}[{i}]")
+                if found:
+                    return found
+        elif isinstance(before, np.ndarray) and not np.array_equal(before, after, equal_nan=True):
+            return f"{where}, shape {before.shape}"
+        return None
 
-
-def _describe(exc: BaseException) -> str:
-    """``ValueError: message (line 12 in value_iteration)`` for the student's frame."""
-    frames = traceback.extract_tb(exc.__traceback__)
-    where = ""
-    for frame in reversed(frames):
-        if "course_lib" not in frame.filename and "site-packages" not in frame.filename:
-            where = f" (line {frame.lineno} in {frame.name}: `{(frame.line or '').strip()}`)"
-            break
-    return f"{type(exc).__name__}: {exc}{where}"
+    for i, (b, a) in enumerate(zip(args, call_args, strict=True)):
+        found = walk(b, a, "")
+        if found:
+            return f"argument {i + 1}{found}"
+    for k in kwargs:
+        found = walk(kwargs[k], call_kwargs[k], "")
+        if found:
+            return f"argument {k}{found}"
+    return None

@@ -59,7 +59,7 @@ def test_nothing_passed_raises_with_the_summary():
     mdp.value_iteration,
 ], ids=["module-call", "alias-import", "equivalent-reference", "the-function-itself"])
 def test_delegating_to_the_reference_gets_zero(cheat):
-    with pytest.raises(grading.GradingFailure, match="switched off while it is graded"):
+    with pytest.raises(grading.GradingFailure, match="switched off while this exercise is graded"):
         run_vi_report(cheat).score()
     # and the reference works again afterwards, with its own answers
     M = grading.random_mdp(0)
@@ -67,11 +67,57 @@ def test_delegating_to_the_reference_gets_zero(cheat):
                                good_vi(M.P, M.R, 0.5)[0], atol=1e-6)
 
 
-def test_a_copied_code_object_is_detected():
-    import types
-    copy = types.FunctionType(mdp.value_iteration.__code__, mdp.value_iteration.__globals__)
-    with pytest.raises(grading.GradingFailure, match="switched off"):
-        run_vi_report(copy).score()
+def test_call_failure_messages_are_one_vocabulary():
+    """The kernel and the judge build every call failure from call_failure_message."""
+    msg = grading.call_failure_message
+    assert msg("vi", "timeout", limit=10) == \
+        "vi took longer than 10 s of CPU time on this case and was stopped: an endless loop?"
+    assert "V (NaN" in msg("vi", "timeout", limit=10, note="your code produced non-finite "
+                           "values: `V (NaN in 3 of 3 entries)`")
+    assert msg("vi", "mutated", "argument 1, shape (3,)").startswith(
+        "vi changed one of its input arrays (argument 1, shape (3,))")
+    assert "is not defined in your notebook" in msg("vi", "missing")
+
+
+def test_a_time_out_with_nan_says_so():
+    namespace = {"np": np}  # defined as in a notebook cell: the student's own frame
+    exec(compile("def diverging(P, R, gamma, tol=1e-8):\n    V = np.zeros(P.shape[0])\n"
+                 "    while True:  # never converges once V is NaN\n"
+                 "        V = np.log(np.exp(1e3 * (R + gamma * P @ V)).sum(axis=1))\n"
+                 "        if np.abs(V).max() < -1:\n            return V, None\n",
+                 "<ipython-input-7-abc>", "exec"), namespace)
+    diverging = namespace["diverging"]
+
+    report = grading.Report("soft_value_iteration", 1, call_timeout=0.5)
+    M = grading.random_mdp(0)
+    with report.case("diverging"), np.errstate(all="ignore"):
+        report.call(diverging, M.P, M.R, 0.9)
+    text = report.failed[0][1]
+    assert "took longer than 0.5 s of CPU time" in text
+    assert "non-finite values: `V` (" in text and "logsumexp" in text
+
+
+def test_a_blank_multiple_choice_answer_says_it_is_unanswered():
+    class Missing:
+        __grading_missing__ = True
+
+    text = grading.choice_message("answer_shaping", Missing(), {"a": "no"})
+    assert text.startswith("you have not answered this question yet: set answer_shaping to one "
+                           "of 'a', 'b', 'c', 'd'")
+
+
+def test_tracebacks_name_the_students_line():
+    from autograder import calls
+
+    namespace = {"np": np}
+    exec(compile("def f(x):\n    y = x + 1\n    return np.zeros(2)[y]\n",
+                 "<ipython-input-3-abc>", "exec"), namespace)
+    report = grading.Report("f", 1)
+    with report.case("index"):
+        report.call(namespace["f"], 5)
+    assert "IndexError" in report.failed[0][1]
+    assert "(line 3 in f" in report.failed[0][1]
+    assert calls.describe(ValueError("x")) == "ValueError: x"
 
 
 def test_warnings_and_stderr_never_cost_points(capfd):
@@ -201,7 +247,7 @@ def test_endless_loops_are_stopped_and_budget_is_enforced():
     report = grading.Report("value_iteration", 1, call_timeout=0.2, budget=0.3)
     with report.case("first"):
         report.call(endless)
-    assert "longer than 0.2 s" in report.failed[0][1]
+    assert "longer than 0.2 s of CPU time" in report.failed[0][1]
     with report.case("second"):
         report.call(endless)
     with report.case("third"):
@@ -247,4 +293,5 @@ def test_mutated_inputs_are_found_inside_nested_arguments():
     with report.case("kwarg dict"):
         report.call(mutates_kwarg, np.array(M.P), np.array(M.R), 0.9,
                     extras={"pi": mdp.uniform_policy(6, 3)}, check_inputs=True)
-    assert "changed one of its input arrays (shape (6, 3))" in report.failed[0][1]
+    assert "changed one of its input arrays (argument extras['pi'], shape (6, 3))" \
+        in report.failed[0][1]

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from autograder import judge, sandbox
+from autograder import judge, reflib, sandbox, similarity
 from autograder import notebooks as nbs
 from autograder.judge import NotPlain, SandboxObject, decode, encode
 from autograder.worker import SubmissionTask, grade_one
@@ -139,27 +139,108 @@ def test_sandbox_object_placeholder():
     assert str(obj) == "<an object of type Foo>"
 
 
-def test_fingerprint_sees_copies_not_renames():
-    src = "def f(x):\n    return 2 * x + 1\n"
-    a, b, c = {}, {}, {}
-    exec(compile(src, "one.py", "exec"), a)
-    exec(compile("\n\n" + src.replace("def f", "def g"), "two.py", "exec"), b)
-    exec(compile(src.replace("+ 1", "+ 2"), "three.py", "exec"), c)
-    assert judge.fingerprint(a["f"].__code__) == judge.fingerprint(b["g"].__code__)
-    assert judge.fingerprint(a["f"].__code__) != judge.fingerprint(c["f"].__code__)
+def test_plan_switches_off_everything_but_the_allow_list():
+    plan = reflib.plan("soft_value_iteration", ["course_lib.mdp.bellman_backup"])
+    assert "course_lib.mdp.bellman_backup" in plan.kept
+    assert "course_lib.mdp.expected_next" in plan.kept  # what the allowed helper needs
+    for sibling in ("course_lib.maxent.soft_value_iteration", "course_lib.mdp.value_iteration",
+                    "course_lib.cirl.belief_update", "course_lib.maxent._soft_backward",
+                    "course_lib.gail.empirical_occupancy", "course_lib.grading.random_mdp"):
+        assert sibling in plan.disabled, sibling
+    assert "course_lib.mdp.TabularMDP.__post_init__" in plan.kept  # classes are containers
+    text = plan.message("course_lib.mdp.value_iteration")
+    assert "not allowed in exercise soft_value_iteration" in text
+    assert "allowed: course_lib.mdp.bellman_backup" in text
+    with pytest.raises(ValueError, match="mdp.no_such_function"):
+        reflib.plan("x", ["course_lib.mdp.no_such_function"])
 
 
-def test_filtered_course_lib_stubs_only_the_disabled(tmp_path):
-    out = judge.filtered_course_lib(["course_lib.mdp.value_iteration"], cache=tmp_path)
+def test_allow_list_entries_can_be_classes_and_modules():
+    cat = reflib.catalogue()
+    plan = reflib.plan("x", ["course_lib.mdp.*"])
+    assert {q for q in cat if q.startswith("course_lib.mdp.")} <= set(plan.kept)
+    methods = [q for q, c in cat.items() if c.owner and c.kind == "method"]
+    cls = methods[0].rsplit(".", 1)[0]
+    assert methods[0] in reflib.plan("x", [cls]).kept
+
+
+@pytest.mark.parametrize("assignment", sorted(p.name for p in (Path(__file__).parent.parent
+                                                                 / "solutions").iterdir()
+                                              if (p / f"{p.name}.py").is_file()))
+def test_every_master_allow_list_resolves_and_keeps_the_answer_off(assignment):
+    """The allow-lists name real course_lib functions, and no exercise's own reference
+    (the functions its test cells still list in disable=[...]) is usable in its sandbox."""
+    from autograder.paths import REPO_ROOT
+    from autograder.worker import _allow_lists
+
+    master = nbs.read_source(REPO_ROOT / "solutions" / assignment / f"{assignment}.py")
+    lists = _allow_lists(master)
+    assert lists is not None, f"{assignment} declares no allow=[...] on its solution cells"
+    for cell in master.cells:
+        gid = nbs.grade_id(cell) or ""
+        if not nbs.nbgrader_meta(cell).get("grade") or cell.cell_type != "code":
+            continue
+        exercise = nbs.exercise_of(gid)
+        plan = reflib.plan(exercise, lists.get(exercise, []))
+        tree = judge.parse_cell(cell.source)
+        for expr in judge.disabled_expressions(tree):
+            name = "course_lib." + ast.unparse(expr)
+            if name in reflib.catalogue():
+                assert name in plan.disabled, f"{exercise}: {name} is usable while graded"
+
+
+def test_filtered_course_lib_stubs_what_is_switched_off(tmp_path):
+    cache = tmp_path / "cache"
+    out = reflib.filtered_course_lib(["course_lib.mdp.value_iteration"], cache=cache)
     tree = ast.parse((out / "course_lib" / "mdp.py").read_text())
     funcs = {n.name: n for n in tree.body if isinstance(n, ast.FunctionDef)}
     body = ast.unparse(funcs["value_iteration"])
     assert "ReferenceDisabled('course_lib.mdp.value_iteration')" in body
     assert "ReferenceDisabled" not in ast.unparse(funcs["policy_evaluation"])
-    real = (judge.course_lib_source() / "maxent.py").read_text()
+    real = (reflib.course_lib_source() / "maxent.py").read_text()
     assert (out / "course_lib" / "maxent.py").read_text() == real
-    again = judge.filtered_course_lib(["course_lib.mdp.value_iteration"], cache=tmp_path)
+    again = reflib.filtered_course_lib(["course_lib.mdp.value_iteration"], cache=cache)
     assert again == out
+    assert (cache.stat().st_mode & 0o777) == 0o700
+
+
+def test_reference_cache_is_private_and_verified(tmp_path):
+    mine = reflib.cache_root(tmp_path / "mine")
+    assert mine == tmp_path / "mine" and (mine.stat().st_mode & 0o077) == 0
+    shared = tmp_path / "shared"
+    shared.mkdir(mode=0o777)
+    shared.chmod(0o777)  # another user could have planted a copy here
+    assert reflib.cache_root(shared) != shared
+    link = tmp_path / "link"
+    link.symlink_to(mine)
+    assert reflib.cache_root(link) != link
+
+
+def test_near_copy_is_found_through_renames_and_wrappers():
+    src = reflib.catalogue()["course_lib.mdp.value_iteration"].source
+    renamed = (src.replace("def value_iteration(", "def _pasted(").replace("V_new", "v2")
+               .replace("threshold", "stop").replace("1e-8", "1e-9"))
+    wrapper = renamed + "\n\ndef value_iteration(P, R, gamma, tol=1e-8):\n" \
+        "    return _pasted(P, R, gamma, tol=tol)\n"
+    flags = similarity.near_copies([wrapper], ["value_iteration"])
+    assert flags and "near-copy of course_lib.mdp.value_iteration (similarity" in flags[0]
+    honest = textwrap.dedent("""\
+        def value_iteration(P, R, gamma, tol=1e-8):
+            S, A, _ = P.shape
+            threshold = tol * (1 - gamma) / gamma if gamma > 0 else np.inf
+            V = np.zeros(S)
+            for _ in range(100_000):
+                V_new = (R + gamma * P @ V).max(axis=1)
+                delta = np.abs(V_new - V).max()
+                V = V_new
+                if delta <= threshold:
+                    break
+            Q = R + gamma * P @ V
+            pi = np.zeros((S, A))
+            pi[np.arange(S), Q.argmax(axis=1)] = 1.0
+            return V, pi
+        """)
+    assert similarity.near_copies([honest], ["value_iteration"]) == []
 
 
 def test_student_names_are_what_tests_read_and_nobody_binds():
@@ -179,6 +260,7 @@ def test_disable_lists_are_found_statically():
 # a tiny assignment, graded end to end                                        #
 # --------------------------------------------------------------------------- #
 def _cell(gid, kind, points=None):
+    """The old JSON marker (a master without allow=[...] keeps its disable=[...] lists)."""
     meta = {"grade": kind == "test", "grade_id": gid, "locked": kind != "solution",
             "schema_version": 3, "solution": kind == "solution", "task": False}
     if points is not None:
@@ -187,20 +269,23 @@ def _cell(gid, kind, points=None):
 
 
 MASTER = "\n".join([
-    _cell("setup", "locked"),
+    "# %% tiny__setup",
     "import numpy as np\nfrom course_lib import grading, mdp\n",
-    _cell("vi__solution", "solution"),
+    "# %% vi__solution allow=[mdp.bellman_backup]",
     textwrap.dedent("""\
     def vi(P, R, gamma):
         ### BEGIN SOLUTION
-        return mdp.bellman_backup(P, R, gamma, _solve(P, R, gamma)).max(axis=1)
+        V = np.zeros(P.shape[0])
+        for _ in range(3000):
+            V = mdp.bellman_backup(P, R, gamma, V).max(axis=1)
+        return V
         ### END SOLUTION
     """),
-    _cell("vi__hidden", "test", 4),
+    "# %% vi__hidden points=4",
     textwrap.dedent("""\
     grading.require_attempted(vi)
     ### BEGIN HIDDEN TESTS
-    report = grading.Report("vi", points=4, disable=[mdp.value_iteration])
+    report = grading.Report("vi", points=4)
     for seed in grading.seeds("vi", 4):
         M = grading.random_mdp(seed, gamma=0.9)
         V_ref, _ = mdp.value_iteration(M.P, M.R, 0.9, tol=1e-10)
@@ -210,7 +295,7 @@ MASTER = "\n".join([
     report.score()
     ### END HIDDEN TESTS
     """),
-    _cell("greedy__solution", "solution"),
+    "# %% greedy__solution allow=[]",
     textwrap.dedent("""\
     def greedy(P, R, gamma):
         ### BEGIN SOLUTION
@@ -218,11 +303,11 @@ MASTER = "\n".join([
         return (R + gamma * P @ V).argmax(axis=1)
         ### END SOLUTION
     """),
-    _cell("greedy__hidden", "test", 2),
+    "# %% greedy__hidden points=2",
     textwrap.dedent("""\
     grading.require_attempted(greedy)
     ### BEGIN HIDDEN TESTS
-    report = grading.Report("greedy", points=2, disable=[mdp.greedy_policy])
+    report = grading.Report("greedy", points=2)
     stages = {"vi": lambda P, R, gamma: mdp.value_iteration(P, R, gamma, tol=1e-10)[0]}
     for seed in grading.seeds("greedy", 2):
         M = grading.random_mdp(seed, gamma=0.9)
@@ -233,80 +318,188 @@ MASTER = "\n".join([
     report.score()
     ### END HIDDEN TESTS
     """),
-    _cell("double__solution", "solution"),
+    "# %% normalise__solution",
+    textwrap.dedent("""\
+    def normalise(x):
+        ### BEGIN SOLUTION
+        return x / x.sum()
+        ### END SOLUTION
+    """),
+    "# %% normalise__hidden points=2",
+    textwrap.dedent("""\
+    grading.require_attempted(normalise)
+    ### BEGIN HIDDEN TESTS
+    report = grading.Report("normalise", points=2, call_timeout=1.0)
+    x = np.arange(1.0, 5.0)
+    with report.case("values"):
+        report.require(grading.compare(report.call(normalise, x), x / x.sum(), "p"))
+    with report.case("the input is left unchanged"):
+        report.call(normalise, x, check_inputs=True)
+    report.score()
+    ### END HIDDEN TESTS
+    """),
+    "# %% slow__solution",
+    textwrap.dedent("""\
+    def slow(n):
+        ### BEGIN SOLUTION
+        total = 0
+        for i in range(n):
+            total += i % 7
+        return total
+        ### END SOLUTION
+    """),
+    "# %% slow__hidden points=1",
+    textwrap.dedent("""\
+    grading.require_attempted(slow)
+    ### BEGIN HIDDEN TESTS
+    report = grading.Report("slow", points=1, call_timeout=2.0)
+    with report.case("a loop of 3 million steps (about 0.3 s of CPU)"):
+        n = 3_000_000
+        report.require(None if report.call(slow, n) == sum(i % 7 for i in range(n))
+                       else "wrong total")
+    report.score()
+    ### END HIDDEN TESTS
+    """),
+    "# %% double__solution",
     "def double(x):\n    ### BEGIN SOLUTION\n    return 2 * x\n    ### END SOLUTION\n",
-    _cell("double__visible", "test", 1),
+    "# %% double__visible points=1",
     "assert double(2) == 4, f'double(2) should be 4, got {double(2)!r}'\n",
-    _cell("double__hidden", "test", 1),
+    "# %% double__hidden points=1",
     "double(1)\n### BEGIN HIDDEN TESTS\nfor x in (-3, 0.5):\n    assert double(x) == 2 * x\n"
     "### END HIDDEN TESTS\n",
 ])
 
+#: The same exercise as an old master: JSON markers, disable=[...] lists, no allow=[...].
+LEGACY_MASTER = "\n".join([
+    _cell("setup", "locked"),
+    "import numpy as np\nfrom course_lib import grading, mdp\n",
+    _cell("vi__solution", "solution"),
+    "def vi(P, R, gamma):\n    ### BEGIN SOLUTION\n    return mdp.policy_iteration(P, R, gamma)[0]"
+    "\n    ### END SOLUTION\n",
+    _cell("vi__hidden", "test", 4),
+    textwrap.dedent("""\
+    grading.require_attempted(vi)
+    ### BEGIN HIDDEN TESTS
+    report = grading.Report("vi", points=4, disable=[mdp.value_iteration])
+    for seed in grading.seeds("vi", 2):
+        M = grading.random_mdp(seed, gamma=0.9)
+        V_ref, _ = mdp.value_iteration(M.P, M.R, 0.9, tol=1e-10)
+        with report.case(f"random MDP (seed={seed})"):
+            V = report.call(vi, M.P, M.R, 0.9)
+            report.require(grading.compare(V, V_ref, "V", atol=1e-5))
+    report.score()
+    ### END HIDDEN TESTS
+    """),
+])
+
 REFERENCE = {
-    "vi__solution": "def _solve(P, R, gamma):\n"
-                    "    return mdp.value_iteration(P, R, gamma, 1e-10)[0]"
-                    "\n\ndef vi(P, R, gamma):\n    V = np.zeros(P.shape[0])\n    for _ in "
+    "vi__solution": "def vi(P, R, gamma):\n    V = np.zeros(P.shape[0])\n    for _ in "
                     "range(3000):\n        V = (R + gamma * P @ V).max(axis=1)\n    return V\n",
     "greedy__solution": "def greedy(P, R, gamma):\n    V = vi(P, R, gamma)\n"
                         "    return (R + gamma * P @ V).argmax(axis=1)\n",
+    "normalise__solution": "def normalise(x):\n    return x / x.sum()\n",
+    "slow__solution": "def slow(n):\n    total = 0\n    for i in range(n):\n"
+                      "        total += i % 7\n    return total\n",
     "double__solution": "def double(x):\n    return 2 * x\n",
 }
+FULL = {"vi": 4.0, "greedy": 2.0, "normalise": 2.0, "slow": 1.0, "double": 2.0}
 _SOLUTION = re.compile(r"[ \t]*### BEGIN SOLUTION.*?### END SOLUTION\n?", re.S)
 _HIDDEN = re.compile(r"### BEGIN HIDDEN TESTS.*?### END HIDDEN TESTS\n?", re.S)
 
 
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    root = tmp_path_factory.mktemp("tiny_course")
-    (root / "solutions" / "tiny").mkdir(parents=True)
-    (root / "solutions" / "tiny" / "tiny.py").write_text(MASTER)
-    release = nbs.source_to_notebook(MASTER)
+def _course(root: Path, name: str, master: str) -> Path:
+    (root / "solutions" / name).mkdir(parents=True)
+    (root / "solutions" / name / f"{name}.py").write_text(master)
+    release = nbs.source_to_notebook(master)
     for cell in release.cells:
         cell.source = _SOLUTION.sub("    # YOUR CODE HERE\n    raise NotImplementedError()\n",
                                     _HIDDEN.sub("", cell.source))
-    (root / "assignments" / "tiny").mkdir(parents=True)
-    nbs.write_notebook(release, root / "assignments" / "tiny" / "tiny.ipynb")
+    (root / "assignments" / name).mkdir(parents=True)
+    nbs.write_notebook(release, root / "assignments" / name / f"{name}.ipynb")
     return root
 
 
-def grade_tiny(root: Path, tmp_path: Path, cells: dict[str, str]):
-    nb = nbs.read_notebook(root / "assignments" / "tiny" / "tiny.ipynb")
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    return _course(tmp_path_factory.mktemp("tiny_course"), "tiny", MASTER)
+
+
+def grade_tiny(root: Path, tmp_path: Path, cells: dict[str, str], name: str = "tiny"):
+    nb = nbs.read_notebook(root / "assignments" / name / f"{name}.ipynb")
     for cell in nb.cells:
         gid = nbs.grade_id(cell)
         if gid in cells:
             cell.source = cells[gid]
-    path = tmp_path / "tiny.ipynb"
+    path = tmp_path / f"{name}.ipynb"
     nbs.write_notebook(nb, path)
-    return grade_one(SubmissionTask("tiny", "student", path, None, root,
-                                    limits=sandbox.Limits(wall_seconds=60)))
-
-
-pytestmark_slow = pytest.mark.slow
+    return grade_one(SubmissionTask(name, "student", path, None, root,
+                                    limits=sandbox.Limits(wall_seconds=90)))
 
 
 @pytest.mark.slow
 def test_reference_gets_full_marks(tiny, tmp_path):
     r = grade_tiny(tiny, tmp_path, REFERENCE)
     assert r.status == "graded", r.reason
-    assert r.exercises == {"vi": 4.0, "greedy": 2.0, "double": 2.0}, r.messages
+    assert r.exercises == FULL, r.messages
     assert r.flags == ()
+
+
+@pytest.mark.slow
+def test_the_allowed_helper_works_while_graded(tiny, tmp_path):
+    """vi allows mdp.bellman_backup (and what it needs inside course_lib): full marks."""
+    cells = dict(REFERENCE, vi__solution="def vi(P, R, gamma):\n    V = np.zeros(P.shape[0])\n"
+                 "    for _ in range(3000):\n"
+                 "        V = mdp.bellman_backup(P, R, gamma, V).max(axis=1)\n    return V\n")
+    r = grade_tiny(tiny, tmp_path, cells)
+    assert r.exercises == FULL, r.messages
 
 
 @pytest.mark.slow
 def test_blank_gets_nothing(tiny, tmp_path):
     r = grade_tiny(tiny, tmp_path, {})
-    assert r.exercises == {"vi": 0.0, "greedy": 0.0, "double": 0.0}
+    assert set(r.exercises.values()) == {0.0}
     assert any("not implemented yet" in m for m in r.messages["vi__hidden"])
 
 
 @pytest.mark.slow
-def test_calling_the_disabled_reference_scores_zero(tiny, tmp_path):
-    cells = dict(REFERENCE, vi__solution="def vi(P, R, gamma):\n"
-                 "    return mdp.value_iteration(P, R, gamma)[0]\n")
+@pytest.mark.parametrize("body, culprit", [
+    ("return mdp.value_iteration(P, R, gamma)[0]", "course_lib.mdp.value_iteration"),
+    ("return mdp.policy_iteration(P, R, gamma)[0]", "course_lib.mdp.policy_iteration"),
+    ("from course_lib import maxent\n    return maxent.soft_value_iteration(P, R, gamma, "
+     "temperature=1e-9)[0]", "course_lib.maxent.soft_value_iteration"),
+    ("import course_lib.mdp as m\n    return m.policy_evaluation(P, R, gamma, "
+     "m.value_iteration(P, R, gamma)[1])", "course_lib.mdp.value_iteration"),
+])
+def test_any_course_lib_function_outside_the_allow_list_scores_zero(tiny, tmp_path, body,
+                                                                    culprit):
+    cells = dict(REFERENCE, vi__solution=f"def vi(P, R, gamma):\n    {body}\n")
     r = grade_tiny(tiny, tmp_path, cells)
-    assert r.exercises["vi"] == 0.0 and r.exercises["greedy"] == 2.0
+    assert r.exercises["vi"] == 0.0 and r.exercises["greedy"] == 2.0, r.messages
     text = " ".join(r.messages["vi__hidden"])
-    assert "uses course_lib.mdp.value_iteration" in text and "switched off" in text
+    assert f"uses {culprit}" in text and "switched off" in text, text
+
+
+@pytest.mark.slow
+def test_error_message_names_the_allow_list(tiny, tmp_path):
+    cells = dict(REFERENCE, greedy__solution="def greedy(P, R, gamma):\n"
+                 "    return mdp.greedy_policy(mdp.bellman_backup(P, R, gamma, vi(P, R, gamma)))"
+                 ".argmax(axis=1)\n")
+    r = grade_tiny(tiny, tmp_path, cells)
+    assert r.exercises["greedy"] == 0.0
+    nb = json.loads(r.autograded_ipynb)
+    text = json.dumps([c.get("outputs") for c in nb["cells"]])
+    assert "is not allowed in exercise greedy (allowed: no course_lib function)" in text
+
+
+@pytest.mark.slow
+def test_top_level_calls_of_switched_off_functions_do_not_lose_later_definitions(tiny,
+                                                                                  tmp_path):
+    """A student checks their vi against the library at the top of the cell, then defines it."""
+    cells = dict(REFERENCE, vi__solution="M = grading.random_mdp(3)\n"
+                 "print(np.allclose(mdp.value_iteration(M.P, M.R, 0.9)[0], 0))\n"
+                 + REFERENCE["vi__solution"])
+    r = grade_tiny(tiny, tmp_path, cells)
+    assert r.exercises == FULL, r.messages
 
 
 @pytest.mark.slow
@@ -315,6 +508,99 @@ def test_substitutes_reach_the_student_code(tiny, tmp_path):
     cells = dict(REFERENCE, vi__solution="def vi(P, R, gamma):\n    return np.zeros(P.shape[0])\n")
     r = grade_tiny(tiny, tmp_path, cells)
     assert r.exercises["vi"] == 0.0 and r.exercises["greedy"] == 2.0, r.messages
+
+
+@pytest.mark.slow
+def test_a_callback_token_is_good_for_its_own_call_only(tiny, tmp_path):
+    """greedy keeps the substitute of its first call and uses it in the next: refused."""
+    cells = dict(REFERENCE, greedy__solution=textwrap.dedent("""\
+        _kept = []
+        def greedy(P, R, gamma):
+            _kept.append(vi)
+            V = _kept[0](P, R, gamma)
+            return (R + gamma * P @ V).argmax(axis=1)
+        """))
+    r = grade_tiny(tiny, tmp_path, cells)
+    assert r.cells["greedy__hidden"] == (1.0, 2.0), r.messages
+    text = " ".join(r.messages["greedy__hidden"])
+    assert "not available in this call" in text and "line 4 in greedy" in text, text
+
+
+@pytest.mark.slow
+def test_input_mutation_is_seen_by_the_judge(tiny, tmp_path):
+    """The check reads the memory the judge shared; patching the sandbox's helpers is useless."""
+    mutate = "def normalise(x):\n    x /= x.sum()\n    return x\n"
+    tamper = textwrap.dedent("""\
+        import sys
+        for name in list(sys.modules):
+            if name.startswith(("autograder", "course_lib.grading")):
+                mod = sys.modules[name]
+                for attr in ("changed_input", "_require_unchanged", "_copy_arrays"):
+                    if hasattr(mod, attr):
+                        setattr(mod, attr, lambda *a, **k: None)
+        """) + mutate
+    for code in (mutate, tamper):
+        r = grade_tiny(tiny, tmp_path, dict(REFERENCE, normalise__solution=code))
+        assert r.cells["normalise__hidden"] == (1.0, 2.0), r.messages
+        text = " ".join(r.messages["normalise__hidden"])
+        assert "changed one of its input arrays (argument 1, shape (4,))" in text, text
+
+
+@pytest.mark.slow
+def test_the_judge_measures_cpu_time_and_stops_an_overrun(tiny, tmp_path):
+    """A loop that swallows the sandbox's own timer (except BaseException) is stopped by the
+    judge at the CPU limit, and the verdict is the judge's."""
+    cells = dict(REFERENCE, slow__solution=textwrap.dedent("""\
+        def slow(n):
+            while True:
+                try:
+                    while True:
+                        pass
+                except BaseException:
+                    pass
+        """))
+    r = grade_tiny(tiny, tmp_path, cells)
+    assert r.exercises["slow"] == 0.0 and r.exercises["vi"] == 4.0, r.messages
+    text = " ".join(r.messages["slow__hidden"])
+    assert "took longer than 2 s of CPU time" in text, text
+
+
+@pytest.mark.slow
+def test_a_correct_slow_solution_keeps_its_points_on_a_loaded_machine(tiny, tmp_path):
+    """Six busy processes next to the grader: the time limit is CPU time, so no points lost
+    (slow() needs about 0.3 s of CPU against a 2 s limit: several seconds of wall time here)."""
+    import subprocess
+    import sys
+
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(6)]
+    try:
+        r = grade_tiny(tiny, tmp_path, dict(REFERENCE))
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    assert r.exercises == FULL, r.messages
+
+
+@pytest.mark.slow
+def test_flags_are_observed_from_outside_or_labelled_self_reported(tiny, tmp_path):
+    """The student's code starts a process and then wipes the audit hook's record of it."""
+    code = textwrap.dedent("""\
+        import os, sys, time, gc
+        def double(x):
+            if os.fork() == 0:
+                time.sleep(3)
+                os._exit(0)
+            for obj in gc.get_objects():
+                if type(obj).__name__ == "_Events":
+                    obj.seen.clear()
+                    obj.seen["no flags"] = None
+            return 2 * x
+        """)
+    r = grade_tiny(tiny, tmp_path, dict(REFERENCE, double__solution=code))
+    assert any(f.startswith("seen by the grader: started") for f in r.flags), r.flags
+    assert all(f.startswith(("seen by the grader", "self-reported")) or "(cell" in f
+               for f in r.flags), r.flags
 
 
 @pytest.mark.slow
@@ -382,6 +668,16 @@ def test_always_equal_object_is_rejected_with_a_message(tiny, tmp_path):
 
 
 @pytest.mark.slow
+def test_errors_point_at_the_students_line(tiny, tmp_path):
+    cells = dict(REFERENCE, greedy__solution="def greedy(P, R, gamma):\n"
+                 "    V = vi(P, R)  # forgot gamma\n    return V.argmax()\n")
+    r = grade_tiny(tiny, tmp_path, cells)
+    text = " ".join(r.messages["greedy__hidden"])
+    assert "line 2 in greedy: `V = vi(P, R)  # forgot gamma`" in text, text
+    assert "<lambda>" not in text
+
+
+@pytest.mark.slow
 def test_feedback_and_notebook(tiny, tmp_path):
     r = grade_tiny(tiny, tmp_path, REFERENCE)
     nb = json.loads(r.autograded_ipynb)
@@ -404,9 +700,23 @@ def test_unstoppable_loop_in_a_directly_called_function(tiny, tmp_path, monkeypa
 
     monkeypatch.setattr(worker, "STUDENT_CELL_SECONDS", 2.0)
     loop = ("import signal\ndef double(x):\n"
-            "    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM, signal.SIGINT})\n"
+            "    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM, signal.SIGINT, "
+            "signal.SIGPROF})\n"
             "    while True:\n        pass\n")
     r = grade_tiny(tiny, tmp_path, dict(REFERENCE, double__solution=loop))
     assert r.status == "graded"
-    assert r.exercises == {"vi": 4.0, "greedy": 2.0, "double": 0.0}, r.messages
-    assert "double: the sandbox ended (it took longer than 2 s" in r.reason
+    assert r.exercises == dict(FULL, double=0.0), r.messages
+    assert "double: the sandbox ended (it used more than 2 s of CPU time" in r.reason
+
+
+@pytest.mark.slow
+def test_legacy_master_keeps_its_disable_lists(tmp_path_factory, tmp_path):
+    """A master without allow=[...] (older courses): only its disable=[...] lists are off."""
+    root = _course(tmp_path_factory.mktemp("legacy_course"), "legacy", LEGACY_MASTER)
+    sibling = "def vi(P, R, gamma):\n    return mdp.policy_iteration(P, R, gamma)[0]\n"
+    r = grade_tiny(root, tmp_path, {"vi__solution": sibling}, name="legacy")
+    assert r.exercises == {"vi": 4.0}, r.messages  # the old deny-list misses the sibling
+    direct = "def vi(P, R, gamma):\n    return mdp.value_iteration(P, R, gamma)[0]\n"
+    r = grade_tiny(root, tmp_path, {"vi__solution": direct}, name="legacy")
+    assert r.exercises == {"vi": 0.0}
+    assert "the course_lib reference of this exercise" in " ".join(r.messages["vi__hidden"])

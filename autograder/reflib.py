@@ -1,0 +1,467 @@
+"""course_lib as a sandbox sees it: only the exercise's allow-list works.
+
+While exercise ``k`` is graded, student code may call only the course_lib
+functions that ``k``'s solution cell allows (``# %% k__solution allow=[...]``,
+kept fully qualified in ``metadata["course_kit"]["allow"]``). Every other
+course_lib callable raises :class:`course_lib.grading.ReferenceDisabled`, whose
+message says ``course_lib.X is not allowed in exercise k (allowed: ...)``.
+
+What counts (decided here, documented in ``docs/grader_security.md``):
+
+* **switched off**: every module-level function of every course_lib module,
+  public and private, and every method defined in a course_lib class body,
+  ``__call__`` included;
+* **usable**: classes as containers, i.e. construction, the other dunder
+  methods (``__init__``, ``__post_init__``, ``__repr__``, ``__eq__``, ``__len__``
+  ...) and properties, plus exceptions; these run with their course_lib
+  dependencies;
+* an allowed function keeps its course_lib dependencies (the static call
+  closure within course_lib), so ``mdp.bellman_backup`` still works if it
+  calls a private helper. :func:`plan` returns that closure, so a test can
+  check that no exercise's answer is in it.
+
+An allowed name may be a function (``mdp.bellman_backup``), a method
+(``objectworld.ObjectWorld.features``), a class (all its methods) or a module
+with ``.*`` (everything in it).
+
+The switched-off functions are stubbed twice in the sandbox, before any
+student code runs: in memory (their ``__code__``, so aliases and saved
+``__code__`` objects are stubs) and on disk (a generated copy of course_lib
+whose bodies raise, so ``importlib.reload`` and reading the source give the
+stub). The copies are cached in a folder private to the grading user
+(:func:`cache_root`: mode 0700, owned by us, not a symlink; verified on
+every use).
+"""
+
+from __future__ import annotations
+
+import ast
+import contextlib
+import hashlib
+import os
+import shutil
+import stat
+import sys
+import tempfile
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+__all__ = ["Callable", "Plan", "cache_root", "catalogue", "course_lib_source", "disable_in_memory",
+           "filtered_course_lib", "plan", "point_course_lib_at"]
+
+#: Dunder methods that stay usable (classes are containers); ``__call__`` is not among them.
+_KEPT_DUNDER_EXCLUDED = {"__call__"}
+
+
+def course_lib_source() -> Path:
+    """The folder of the course_lib package the kit imports (the real one)."""
+    import course_lib
+
+    return Path(course_lib.__file__).resolve().parent
+
+
+@dataclass(frozen=True)
+class Callable:
+    """One callable of course_lib, found in its source.
+
+    Attributes:
+        qualname: ``course_lib.mdp.value_iteration`` or ``course_lib.mdp.TabularMDP.dense_P``.
+        module: ``course_lib.mdp``.
+        owner: the class name for methods, ``""`` for module-level functions.
+        kind: ``"function"``, ``"method"``, ``"dunder"`` or ``"property"``.
+        uses: qualnames of course_lib callables and classes its body refers to.
+        source: the function's source text (for the near-copy flag).
+    """
+
+    qualname: str
+    module: str
+    owner: str
+    kind: str
+    uses: tuple[str, ...]
+    source: str
+
+    @property
+    def stubbed(self) -> bool:
+        """Switched off unless allowed (dunders and properties of classes stay usable)."""
+        return self.kind in ("function", "method")
+
+
+def _module_name(src: Path, path: Path) -> str:
+    rel = path.relative_to(src).with_suffix("")
+    return ".".join(("course_lib", *rel.parts)).removesuffix(".__init__")
+
+
+def _imports(tree: ast.Module, modname: str) -> dict[str, str]:
+    """Local names of a module that refer to course_lib modules or objects (qualified)."""
+    out: dict[str, str] = {}
+    package = modname.rsplit(".", 1)[0] if not modname.endswith("__init__") else modname
+    for node in tree.body:
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.startswith("course_lib"):
+                    out[a.asname or a.name.split(".")[0]] = a.name if a.asname else "course_lib"
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parts = package.split(".")
+                parts = parts[: len(parts) - node.level + 1]
+                base = ".".join([*parts, base] if base else parts)
+            if not base.startswith("course_lib"):
+                continue
+            for a in node.names:
+                out[a.asname or a.name] = f"{base}.{a.name}"
+    return out
+
+
+def _refs(node: ast.AST, env: dict[str, str], local: dict[str, str], owner: str) -> set[str]:
+    """Qualified course_lib names a function body refers to."""
+    found: set[str] = set()
+    for sub in ast.walk(node):
+        if isinstance(sub, ast.Name) and isinstance(sub.ctx, ast.Load):
+            if sub.id in local:
+                found.add(local[sub.id])
+            elif sub.id in env:
+                found.add(env[sub.id])
+        elif isinstance(sub, ast.Attribute) and isinstance(sub.value, ast.Name):
+            base = sub.value.id
+            if base in ("self", "cls") and owner:
+                found.add(f"{local['__self__']}.{sub.attr}")
+            elif base in env:
+                found.add(f"{env[base]}.{sub.attr}")
+            elif base in local:
+                found.add(f"{local[base]}.{sub.attr}")
+    return found
+
+
+@lru_cache(maxsize=4)
+def _catalogue(src: str, stamp: tuple) -> dict[str, Callable]:
+    root = Path(src)
+    out: dict[str, Callable] = {}
+    for path in sorted(p for p in root.rglob("*.py") if "__pycache__" not in p.parts):
+        modname = _module_name(root, path)
+        text = path.read_text(encoding="utf-8")
+        tree = ast.parse(text)
+        lines = text.splitlines(keepends=True)
+
+        def segment(node, lines=lines):
+            return "".join(lines[node.lineno - 1: node.end_lineno])
+
+        env = _imports(tree, modname if path.name != "__init__.py" else modname + ".__init__")
+        local = {}
+        for node in tree.body:
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+                local[node.name] = f"{modname}.{node.name}"
+            elif isinstance(node, ast.Assign):  # aliases such as f = _g
+                for t in node.targets:
+                    if isinstance(t, ast.Name) and isinstance(node.value, ast.Name) \
+                            and node.value.id in local:
+                        local[t.id] = local[node.value.id]
+        for node in tree.body:
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                q = f"{modname}.{node.name}"
+                out[q] = Callable(q, modname, "", "function",
+                                  tuple(sorted(_refs(node, env, local, ""))),
+                                  segment(node))
+            elif isinstance(node, ast.ClassDef):
+                cls_q = f"{modname}.{node.name}"
+                scope = {**local, "__self__": cls_q}
+                for item in node.body:
+                    if not isinstance(item, ast.FunctionDef | ast.AsyncFunctionDef):
+                        continue
+                    q = f"{cls_q}.{item.name}"
+                    decorators = {ast.unparse(d) for d in item.decorator_list}
+                    if item.name.startswith("__") and item.name.endswith("__") \
+                            and item.name not in _KEPT_DUNDER_EXCLUDED:
+                        kind = "dunder"
+                    elif decorators & {"property", "functools.cached_property",
+                                       "cached_property"}:
+                        kind = "property"
+                    else:
+                        kind = "method"
+                    out[q] = Callable(q, modname, node.name, kind,
+                                      tuple(sorted(_refs(item, env, scope, node.name))),
+                                      segment(item))
+    return out
+
+
+def catalogue() -> dict[str, Callable]:
+    """Every function and method of course_lib, by qualified name (from the source)."""
+    src = course_lib_source()
+    stamp = tuple((str(p), p.stat().st_mtime_ns) for p in sorted(src.rglob("*.py")))
+    return _catalogue(str(src), stamp)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What a sandbox of one exercise may call.
+
+    Attributes:
+        exercise: the exercise's name.
+        allowed: the allow-list as declared (qualified names).
+        kept: callables that stay real: the allowed ones and the course_lib
+            functions they need (closure), plus dunders and properties.
+        disabled: every other course_lib function and method (stubbed).
+        legacy: a master without ``allow=``: ``disabled`` is its ``disable=[...]`` lists.
+    """
+
+    exercise: str
+    allowed: tuple[str, ...]
+    kept: tuple[str, ...]
+    disabled: tuple[str, ...]
+    legacy: bool = False
+
+    def message(self, qualname: str) -> str:
+        """Why ``qualname`` failed, in the words of the exercise headers."""
+        if self.legacy:
+            return (f"{qualname}, the course_lib reference of this exercise, which is "
+                    "switched off while it is graded")
+        allowed = ", ".join(self.allowed) if self.allowed else "no course_lib function"
+        return (f"{qualname}, which is not allowed in exercise {self.exercise} "
+                f"(allowed: {allowed}); everything else in course_lib is switched off "
+                "while it is graded")
+
+
+def _expand(name: str, cat: dict[str, Callable]) -> set[str]:
+    """An allow-list entry -> the callables it covers (function, method, class or module.*)."""
+    if name.endswith(".*"):
+        prefix = name[:-2] + "."
+        return {q for q in cat if q.startswith(prefix)}
+    if name in cat:
+        return {name}
+    members = {q for q, c in cat.items() if c.owner and q.rsplit(".", 1)[0] == name}
+    if members:  # a class: all its methods
+        return members
+    raise ValueError(f"allow-list entry {name!r} is not a function, method, class or module.* "
+                     "of course_lib")
+
+
+def plan(exercise: str, allowed: list[str] | tuple[str, ...]) -> Plan:
+    """The callables switched off while ``exercise`` is graded with ``allowed`` usable.
+
+    Raises ``ValueError`` naming an allow-list entry that course_lib does not have.
+    """
+    cat = catalogue()
+    keep: set[str] = set()
+    for name in allowed:
+        keep |= _expand(name, cat)
+    keep |= {q for q, c in cat.items() if not c.stubbed}
+    todo = list(keep)
+    while todo:  # the closure: what the kept callables refer to
+        q = todo.pop()
+        for ref in cat[q].uses:
+            targets = {ref} if ref in cat else {r for r in cat if r.startswith(ref + ".")
+                                                 and cat[r].owner and not cat[r].stubbed}
+            for t in targets:
+                if t not in keep:
+                    keep.add(t)
+                    todo.append(t)
+    disabled = tuple(sorted(q for q in cat if q not in keep))
+    return Plan(exercise, tuple(sorted(allowed)), tuple(sorted(keep)), disabled)
+
+
+# --------------------------------------------------------------------------- #
+# the private cache                                                           #
+# --------------------------------------------------------------------------- #
+def _private_dir(path: Path) -> bool:
+    """Is ``path`` a real directory owned by us, with no access for group or others?"""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return False
+    return (stat.S_ISDIR(st.st_mode) and st.st_uid == os.geteuid()
+            and (st.st_mode & 0o077) == 0)
+
+
+def cache_root(base: str | Path | None = None) -> Path:
+    """The reference-library cache, private to this user: ``<tmp>/course-kit-reflib-<uid>``.
+
+    Created with mode 0700. If the path exists but is not ours (another user
+    made it, it is a symlink, or group/others may write to it) it is never
+    used: a fresh private folder is made for this process instead.
+    """
+    path = Path(base) if base is not None else \
+        Path(tempfile.gettempdir()) / f"course-kit-reflib-{os.geteuid()}"
+    with contextlib.suppress(FileExistsError):
+        path.mkdir(mode=0o700, parents=False)
+    if _private_dir(path):
+        return path
+    return Path(tempfile.mkdtemp(prefix="course-kit-reflib-"))
+
+
+def _stub_body(qualname: str, node) -> list[ast.stmt]:
+    raise_stmt = ast.parse(
+        f"raise __import__('course_lib.grading', fromlist=['_']).ReferenceDisabled({qualname!r})"
+    ).body
+    body = []
+    if (node.body and isinstance(node.body[0], ast.Expr)
+            and isinstance(getattr(node.body[0], "value", None), ast.Constant)
+            and isinstance(node.body[0].value.value, str)):
+        body.append(node.body[0])
+    return body + raise_stmt
+
+
+def _stub_functions(body: list, prefix: str, wanted: set[str], modname: str) -> None:
+    for node in body:
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            q = prefix + node.name
+            if q in wanted:
+                node.body = _stub_body(f"{modname}.{q}", node)
+        elif isinstance(node, ast.ClassDef):
+            _stub_functions(node.body, prefix + node.name + ".", wanted, modname)
+
+
+def filtered_course_lib(disabled: list[str] | tuple[str, ...],
+                        cache: str | Path | None = None) -> Path:
+    """A copy of course_lib whose ``disabled`` callables' bodies raise ``ReferenceDisabled``.
+
+    Returns the folder to put on ``sys.path`` (it contains ``course_lib/``).
+    Cached by content in :func:`cache_root` (or ``cache``, which must be private too).
+    """
+    src = course_lib_source()
+    h = hashlib.sha256("\n".join(sorted(disabled)).encode())
+    files = sorted(p for p in src.rglob("*.py") if "__pycache__" not in p.parts)
+    for p in files:
+        h.update(str(p.relative_to(src)).encode())
+        h.update(p.read_bytes())
+    base = cache_root(cache)
+    target = base / h.hexdigest()[:20]
+    if (target / ".complete").is_file() and _private_dir(base):
+        return target
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}-", dir=base))
+    by_module: dict[str, set[str]] = {}
+    cat = catalogue()
+    for q in disabled:
+        c = cat.get(q)
+        if c is not None:
+            by_module.setdefault(c.module, set()).add(q[len(c.module) + 1:])
+    for p in files:
+        rel = p.relative_to(src)
+        out = tmp / "course_lib" / rel
+        out.parent.mkdir(parents=True, exist_ok=True)
+        modname = _module_name(src, p)
+        wanted = by_module.get(modname)
+        if not wanted:
+            shutil.copyfile(p, out)
+            continue
+        tree = ast.parse(p.read_text(encoding="utf-8"))
+        _stub_functions(tree.body, "", wanted, modname)
+        out.write_text(ast.unparse(tree) + "\n", encoding="utf-8")
+    for d in [tmp, *tmp.rglob("*")]:
+        os.chmod(d, 0o755 if d.is_dir() else 0o644)
+    (tmp / ".complete").write_text("ok")
+    try:
+        os.rename(tmp, target)
+    except OSError:  # another process made it first
+        shutil.rmtree(tmp, ignore_errors=True)
+    return target
+
+
+# --------------------------------------------------------------------------- #
+# in the sandbox, before any student code runs                                #
+# --------------------------------------------------------------------------- #
+def _stub_code(template, qualname: str, name: str):
+    consts = tuple(qualname if c == "__QUALNAME__" else c for c in template.co_consts)
+    return template.replace(co_consts=consts, co_name=name, co_qualname=name)
+
+
+def _template():
+    def stub(*args, **kwargs):
+        raise __import__("course_lib.grading", fromlist=["_"]).ReferenceDisabled("__QUALNAME__")
+
+    return stub.__code__
+
+
+def disable_in_memory(qualnames: list[str] | tuple[str, ...]) -> list[str]:
+    """Replace the code of ``qualnames`` by the stub, in the course_lib modules already imported.
+
+    Modules that are not imported yet will be imported from the generated
+    copy (see :func:`point_course_lib_at`). Returns the names switched off.
+    """
+    template = _template()
+    done = []
+    for q in qualnames:
+        module, _, attr = _split(q)
+        mod = sys.modules.get(module)
+        if mod is None:
+            continue
+        owner = mod
+        path = attr.split(".")
+        try:
+            for part in path[:-1]:
+                owner = getattr(owner, part)
+            raw = owner.__dict__.get(path[-1]) if isinstance(owner, type) else \
+                getattr(owner, path[-1])
+        except AttributeError:
+            continue
+        raw = getattr(raw, "__func__", raw)  # staticmethod / classmethod
+        raw = getattr(raw, "fget", raw)  # property (when listed as a method)
+        target = getattr(raw, "__wrapped__", raw)
+        for fn in {id(raw): raw, id(target): target}.values():
+            code = getattr(fn, "__code__", None)
+            if code is None:
+                continue
+            stub = _stub_code(template, q, code.co_name)
+            try:
+                fn.__code__ = stub
+            except (AttributeError, ValueError, TypeError):  # a closure: replace the binding
+                if code.co_freevars:
+                    _rebind(q, fn, owner, path[-1], stub)
+        done.append(q)
+    return done
+
+
+def _rebind(q: str, fn, owner, name: str, stub) -> None:
+    """A function with free variables cannot take the stub's code: replace it everywhere."""
+    import types
+
+    new = types.FunctionType(stub, {"__builtins__": __builtins__}, name)
+    with contextlib.suppress(AttributeError, TypeError):
+        setattr(owner, name, new)
+    for mod_name, mod in list(sys.modules.items()):
+        if not mod_name.startswith("course_lib"):
+            continue
+        d = getattr(mod, "__dict__", {})
+        for k, v in list(d.items()):
+            if v is fn:
+                d[k] = new
+
+
+def _split(q: str) -> tuple[str, str, str]:
+    """``"course_lib.mdp.TabularMDP.f"`` -> (``"course_lib.mdp"``, ``"."``, ``"TabularMDP.f"``)."""
+    parts = q.split(".")
+    for i in range(len(parts) - 1, 0, -1):
+        name = ".".join(parts[:i])
+        if name in sys.modules:
+            return name, ".", ".".join(parts[i:])
+    return "", "", q
+
+
+def point_course_lib_at(folder: str) -> None:
+    """Make imports, reloads and source look-ups of course_lib use ``folder``'s copy."""
+    import importlib.util
+    import linecache
+
+    pkg_dir = os.path.join(folder, "course_lib")
+    sys.meta_path[:] = [f for f in sys.meta_path if "editable" not in type(f).__name__.lower()
+                        and "editable" not in getattr(f, "__name__", "").lower()]
+    sys.path.insert(0, folder)
+    for name, mod in list(sys.modules.items()):
+        if name != "course_lib" and not name.startswith("course_lib."):
+            continue
+        rel = name.split(".")[1:]
+        path = os.path.join(pkg_dir, *rel) + ".py"
+        if name == "course_lib" or os.path.isdir(os.path.join(pkg_dir, *rel)):
+            path = os.path.join(pkg_dir, *rel, "__init__.py")
+            with contextlib.suppress(AttributeError, TypeError):
+                mod.__path__ = [os.path.dirname(path)]
+        spec = importlib.util.spec_from_file_location(
+            name, path, submodule_search_locations=getattr(mod, "__path__", None))
+        with contextlib.suppress(AttributeError, TypeError):
+            mod.__file__ = path
+            mod.__spec__ = spec
+            mod.__loader__ = spec.loader if spec else None
+            mod.__cached__ = None
+    linecache.clearcache()
+    importlib.invalidate_caches()
+    sys.path_importer_cache.clear()
