@@ -23,6 +23,7 @@ Results are cached per process: ``tests/test_lectures.py`` (budget) and
 
 from __future__ import annotations
 
+import copy
 import functools
 import json
 import os
@@ -200,6 +201,10 @@ def run_lecture(source: Path) -> LectureRun:
         except CellExecutionError as error:
             run.error = str(error)
         run.wall_s = time.perf_counter() - start
+        # the widget state as after Run All (the site renders it), before the probe moves it
+        client.set_widgets_metadata()
+        if "widgets" in nb.metadata:
+            nb.metadata["widgets"] = copy.deepcopy(dict(nb.metadata["widgets"]))
         run.cpu_s = float(_probe(client, nb, _CPU_PROBE))
         if run.error is None:
             found = _probe(client, nb, _WIDGET_PROBE)

@@ -1,0 +1,289 @@
+"""The self-study site, loaded in headless Chromium with every outside request blocked.
+
+The site is built from the lectures executed in fresh kernels (shared with
+``test_lectures.py``/``test_widgets.py`` through ``_lecture_kernel``). Every
+page is then opened from the disk (``file://``) inside a harness page that
+waits for MathJax and reports what a reader sees:
+
+* no raw TeX in the visible text of the prose (``$...$``, ``$$``, ``\\(``,
+  ``\\[``, ``\\begin``) and at least one typeset formula where the source has maths;
+* every image loaded (``naturalWidth > 0``);
+* no resource fetched from anywhere but the disk (resource timing entries,
+  and no ``src``/``href`` of a loaded resource pointing at a host);
+* no live widget left and no empty output where a widget was: the default
+  figure with the caption instead;
+* navigation: a real ``<title>``, the viewport tag, a table of contents,
+  previous/next links, a download link that exists, slides that step.
+
+Screenshots of a lecture (desktop and 400 px wide), its slides and the index
+are written to ``build/screenshots/site/`` for a person to look at.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import nbformat
+import pytest
+
+import browser
+from _lecture_kernel import run_lecture
+from autograder import release, site
+from autograder.paths import REPO_ROOT, discover_assignments, discover_lectures
+
+pytestmark = pytest.mark.slow
+SHOTS = REPO_ROOT / "build" / "screenshots" / "site"
+
+_HARNESS = """<!DOCTYPE html><html><head><meta charset="utf-8"></head><body>
+<pre id="result">pending</pre>
+<iframe id="page" src="PAGE" style="width:1200px;height:900px"></iframe>
+<script>
+var KEY = KEYPRESS;
+function report() {
+  var frame = document.getElementById("page");
+  var doc = frame.contentDocument, win = frame.contentWindow;
+  var prose = Array.prototype.map.call(
+      doc.querySelectorAll(".jp-RenderedMarkdown, .kit-index, .kit-static-widget"),
+      function (e) { return e.innerText; }).join("\\n");
+  var images = Array.prototype.map.call(doc.images, function (img) {
+      return {src: img.src.slice(0, 80), ok: img.complete && img.naturalWidth > 0}; });
+  var resources = win.performance.getEntriesByType("resource").map(function (e) { return e.name; });
+  var out = {
+    title: doc.title,
+    math_done: doc.documentElement.getAttribute("data-math") === "done",
+    formulas: doc.querySelectorAll("mjx-container").length,
+    math_errors: doc.querySelectorAll("mjx-merror, [data-mjx-error]").length,
+    prose: prose,
+    images: images,
+    resources: resources,
+    live_widgets: doc.querySelectorAll(".jupyter-widgets, script[type*=widget]").length,
+    captions: doc.querySelectorAll(".kit-caption").length,
+    toc: doc.querySelectorAll(".kit-toc li").length,
+    prev: !!doc.querySelector(".kit-pager .kit-prev"),
+    next: !!doc.querySelector(".kit-pager .kit-next"),
+    viewport: !!doc.querySelector("meta[name=viewport]"),
+    download: Array.prototype.map.call(doc.querySelectorAll("a[download]"),
+                                       function (a) { return a.href; }),
+    slides: doc.body.getAttribute("data-slides"),
+    slide: doc.body.getAttribute("data-slide"),
+    visible_slides: Array.prototype.filter.call(doc.querySelectorAll(".kit-slide"),
+        function (s) { return s.offsetParent !== null; }).length,
+    empty_outputs: Array.prototype.filter.call(doc.querySelectorAll(".jp-OutputArea-output"),
+        function (o) { return !o.innerText.trim() && !o.querySelector("img, svg, table, progress"); }).length
+  };
+  if (KEY && doc.body.getAttribute("data-slides")) {
+    doc.dispatchEvent(new KeyboardEvent("keydown", {key: "ArrowRight", bubbles: true}));
+    out.slide_after_key = doc.body.getAttribute("data-slide");
+  }
+  document.getElementById("result").textContent = JSON.stringify(out);
+}
+function wait(tries) {
+  var doc = document.getElementById("page").contentDocument;
+  var ready = doc && doc.readyState === "complete" &&
+      (doc.documentElement.getAttribute("data-math") === "done" || tries > 200);
+  if (ready) { setTimeout(report, 200); } else { setTimeout(function () { wait(tries + 1); }, 100); }
+}
+window.onload = function () { wait(0); };
+</script></body></html>"""
+
+RAW_TEX = re.compile(r"\$\$|\$[^$\n]{1,200}\$|\\\(|\\\[|\\begin\{")
+
+
+def _look(page: Path, tmp: Path, *, key: bool = False) -> dict:
+    harness = tmp / f"harness-{page.stem}-{page.parent.name}.html"
+    text = _HARNESS.replace("PAGE", page.resolve().as_uri()).replace(
+        "KEYPRESS", "true" if key else "false")
+    harness.write_text(text, encoding="utf-8")
+    dom = browser.run_page(harness, budget_ms=60000, timeout=240, file_access=True)
+    found = re.search(r'<pre id="result">(.*?)</pre>', dom, re.S)
+    assert found and found.group(1) != "pending", f"the harness got no report for {page}"
+    import html as _html
+
+    return json.loads(_html.unescape(found.group(1)))
+
+
+def _static_urls(body: str) -> list[str]:
+    """``src``/``href`` of resources a page loads (scripts, styles, images, frames) on a host."""
+    tags = re.findall(r"<(script|link|img|iframe)\b[^>]*>", body, re.I)
+    urls = re.findall(r"<(?:script|img|iframe)\b[^>]*\bsrc=[\"']([^\"']+)", body, re.I)
+    urls += re.findall(r"<link\b[^>]*\bhref=[\"']([^\"']+)", body, re.I)
+    assert tags is not None
+    return [u for u in urls if re.match(r"(https?:)?//", u)]
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    executed = {}
+    for source in discover_lectures(REPO_ROOT):
+        run = run_lecture(source)
+        assert run.error is None, f"{source.name} failed:\n{run.error}"
+        executed[source.stem] = run.notebook
+    out = tmp_path_factory.mktemp("site")
+    report = site.build_site(REPO_ROOT, out, executed)
+    return report
+
+
+def _pages(report, section):
+    return [p for p in report.pages if p.section == section]
+
+
+def test_site_has_every_lecture_assignment_and_instructor_page(built):
+    """The outline links each lecture, its slides, each assignment and each instructor page."""
+    index = built.index.read_text(encoding="utf-8")
+    for source in discover_lectures(REPO_ROOT):
+        assert f"lectures/{source.stem}.html" in index and f"slides/{source.stem}.html" in index
+        assert (built.root / "lectures" / f"{source.stem}.ipynb").is_file()
+    for a in discover_assignments(REPO_ROOT):
+        assert f"assignments/{a}.html" in index, f"assignment {a} missing from the index"
+    for md in sorted((REPO_ROOT / "docs" / "instructor").glob("*.md")):
+        assert f"instructor/{md.stem}.html" in index
+    assert "solutions/" not in index and not (built.root / "solutions").exists(), (
+        "solutions must appear only when asked for (build_site(solutions=True))"
+    )
+    for page in built.pages:
+        body = (built.root / page.href).read_text(encoding="utf-8")
+        assert not _static_urls(body), f"{page.href} loads {_static_urls(body)[:3]} from a host"
+        assert "<title>" + page.title.replace("&", "&amp;") in body or page.title in body
+        assert page.title not in {Path(page.href).stem, ""}, f"{page.href} has no real title"
+
+
+@pytest.mark.parametrize("section", ["Lecture", "Assignment", "Instructor"])
+def test_pages_render_offline_in_chromium(built, section, tmp_path):
+    """Maths typeset, images loaded, nothing fetched from outside, navigation present."""
+    pages = _pages(built, section)
+    if section == "Instructor" and not pages:
+        pytest.skip("no docs/instructor/*.md pages exist yet")  # rendered once they exist
+    assert pages, f"the site has no {section} pages"
+    problems = []
+    for page in pages:
+        path = built.root / page.href
+        seen = _look(path, tmp_path)
+        name = page.href
+        if not seen["math_done"]:
+            problems.append(f"{name}: MathJax did not finish (is assets/mathjax present?)")
+        raw = RAW_TEX.findall(seen["prose"])
+        if raw:
+            problems.append(f"{name}: raw TeX visible: {raw[:5]}")
+        if seen["math_errors"]:
+            problems.append(f"{name}: {seen['math_errors']} TeX errors")
+        text = re.sub(r"<(script|style)\b.*?</\1>", "", path.read_text(encoding="utf-8"),
+                      flags=re.S | re.I)
+        source_has_math = bool(RAW_TEX.search(text))
+        if source_has_math and seen["formulas"] == 0:
+            problems.append(f"{name}: maths in the source but no typeset formula")
+        broken = [i["src"] for i in seen["images"] if not i["ok"]]
+        if broken:
+            problems.append(f"{name}: images that did not load: {broken[:3]}")
+        outside = [u for u in seen["resources"] if not u.startswith("file://")]
+        if outside:
+            problems.append(f"{name}: requests that leave the disk: {outside[:3]}")
+        if seen["live_widgets"]:
+            problems.append(f"{name}: {seen['live_widgets']} live widget placeholders")
+        if seen["empty_outputs"]:
+            problems.append(f"{name}: {seen['empty_outputs']} empty outputs")
+        if not seen["viewport"]:
+            problems.append(f"{name}: no viewport tag")
+        if section != "Instructor" and not seen["download"]:
+            problems.append(f"{name}: no download link")
+        for href in seen["download"]:
+            target = Path(href.removeprefix("file://"))
+            if not target.is_file():
+                problems.append(f"{name}: download link {href} points at nothing")
+        if not (seen["prev"] or seen["next"]):
+            problems.append(f"{name}: no previous/next links")
+        if section == "Lecture":
+            if seen["toc"] < 3:
+                problems.append(f"{name}: table of contents has {seen['toc']} entries")
+            if seen["captions"] < 1:
+                problems.append(f"{name}: no widget shown with its default setting")
+            if not seen["images"]:
+                problems.append(f"{name}: an executed lecture without figures")
+    assert not problems, "\n".join(problems)
+
+
+def test_slides_step_offline(built, tmp_path):
+    """Each lecture's slide deck shows one slide at a time and steps with the arrow key."""
+    problems = []
+    for page in _pages(built, "Slides"):
+        seen = _look(built.root / page.href, tmp_path, key=True)
+        if not seen["math_done"] or RAW_TEX.findall(seen["prose"]):
+            problems.append(f"{page.href}: maths not typeset")
+        if not seen["slides"] or int(seen["slides"]) < 5:
+            problems.append(f"{page.href}: {seen['slides']} slides")
+        if seen["visible_slides"] != 1:
+            problems.append(f"{page.href}: {seen['visible_slides']} slides visible at once")
+        if seen.get("slide_after_key") != "2":
+            problems.append(f"{page.href}: the arrow key went to slide {seen.get('slide_after_key')}")
+        if [u for u in seen["resources"] if not u.startswith("file://")]:
+            problems.append(f"{page.href}: outside requests")
+    assert not problems, "\n".join(problems)
+
+
+def test_screenshots_for_a_person(built):
+    """PNGs of the index, a lecture (desktop and 400 px) and its slides, for review."""
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    lecture = _pages(built, "Lecture")[0]
+    slides = _pages(built, "Slides")[0]
+    shots = [
+        (built.index, "index.png", 1200, 1400),
+        (built.root / lecture.href, "lecture.png", 1280, 2400),
+        (built.root / lecture.href, "lecture-400px.png", 400, 1600),
+        (built.root / slides.href, "slides.png", 1280, 800),
+    ]
+    for page, name, width, height in shots:
+        png = SHOTS / name
+        png.unlink(missing_ok=True)
+        with tempfile.TemporaryDirectory(prefix="course-kit-chromium-") as profile:
+            subprocess.run(
+                [browser.chromium(), *browser.FLAGS, f"--user-data-dir={profile}",
+                 f"--window-size={width},{height}", "--hide-scrollbars",
+                 "--virtual-time-budget=30000", f"--screenshot={png}", page.resolve().as_uri()],
+                capture_output=True, text=True, timeout=240,
+            )
+        assert png.is_file() and png.stat().st_size > 10_000, f"no screenshot {png}"
+
+
+def test_solutions_only_when_asked(tmp_path):
+    """``solutions=True`` adds a rendered solution page per assignment, without hidden tests."""
+    a = discover_assignments(REPO_ROOT)[0]
+    root = tmp_path / "kit"
+    for part in (f"solutions/{a}", f"assignments/{a}"):
+        shutil.copytree(REPO_ROOT / part, root / part)
+    report = site.build_site(root, root / "build" / "site", {}, solutions=True)
+    pages = {p.section: p for p in report.pages}
+    assert "Solution" in pages and "Assignment" in pages
+    body = (report.root / pages["Solution"].href).read_text(encoding="utf-8")
+    assert "HIDDEN TESTS" not in body and "BEGIN SOLUTION" not in body
+    assert pages["Solution"].href in report.index.read_text(encoding="utf-8")
+    nb = nbformat.read(root / "build" / "solutions" / a / f"{a}.ipynb", as_version=4)
+    assert all("nbgrader" not in c.metadata for c in nb.cells)
+    report = site.build_site(root, root / "build" / "site", {})
+    assert not (report.root / "solutions").exists()
+
+
+def test_solution_notebook_strips_hidden_tests_and_markers():
+    """Unit: hidden regions and hidden-only cells go, solution code stays, metadata dropped."""
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [
+        nbformat.v4.new_code_cell("def f(x):\n    ### BEGIN SOLUTION\n    return 2 * x\n"
+                                  "    ### END SOLUTION", metadata={"nbgrader": {"solution": True}}),
+        nbformat.v4.new_code_cell("assert f(1) == 2\n### BEGIN HIDDEN TESTS\nassert f(5) == 10\n"
+                                  "### END HIDDEN TESTS", metadata={"nbgrader": {"grade": True}}),
+        nbformat.v4.new_code_cell("# hidden only\n### BEGIN HIDDEN TESTS\nassert f(3) == 6\n"
+                                  "### END HIDDEN TESTS", metadata={"nbgrader": {"grade": True}}),
+    ]
+    out = release.solution_notebook(nb, "toy")
+    sources = [c.source for c in out.cells]
+    assert "return 2 * x" in sources[1] and "BEGIN SOLUTION" not in sources[1]
+    assert sources[2] == "assert f(1) == 2"
+    assert len(out.cells) == 3  # the note, the solution, the visible test
+    assert all("nbgrader" not in c.metadata for c in out.cells)
+    bad = nbformat.v4.new_notebook()
+    bad.cells = [nbformat.v4.new_code_cell("### BEGIN HIDDEN TESTS\nassert True")]
+    with pytest.raises(release.ReleaseError, match="never closed"):
+        release.solution_notebook(bad)
