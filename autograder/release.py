@@ -24,6 +24,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import nbformat
 from nbformat import NotebookNode
 
 from autograder import notebooks as nbs
@@ -292,3 +293,71 @@ def nbgrader_validate(notebook: str | Path, invert: bool = False) -> tuple[bool,
         else "Success! Your notebook passes all the tests."
     )
     return proc.returncode == 0 and good in out, out
+
+
+# --------------------------------------------------------------------------- #
+# readable solution notebooks (course-kit build --solutions)
+# --------------------------------------------------------------------------- #
+SOLUTION_NOTE = (
+    "**Solution notebook** of *{name}*, generated from the master copy for self-study: "
+    "the reference solutions and the visible tests, **without the hidden tests**. Try the "
+    "exercises in the student copy first."
+)
+
+
+def solution_notebook(nb: NotebookNode, name: str = "assignment") -> NotebookNode:
+    """A readable solution notebook from the master copy ``nb`` (not modified).
+
+    Solution regions keep their code with the ``### BEGIN/END SOLUTION`` marker
+    lines removed; every hidden-test region is cut out (a test cell left with
+    nothing but comments and blank lines goes); nbgrader and course-kit
+    metadata are dropped so that nbgrader does not take it for a master copy.
+
+    Raises:
+        ReleaseError: a hidden-test region is not closed (the master copy is malformed).
+    """
+    from autograder.feedback import END_HIDDEN
+
+    out = nbs.strip_outputs(nb)
+    cells = []
+    for index, cell in enumerate(out.cells):
+        lines, hidden = [], False
+        for line in cell.source.splitlines():
+            marker = line.strip().lstrip("#").strip()
+            if marker == BEGIN_HIDDEN:
+                hidden = True
+            elif marker == END_HIDDEN:
+                if not hidden:
+                    raise ReleaseError(f"cell {index}: '{END_HIDDEN}' without '{BEGIN_HIDDEN}'")
+                hidden = False
+            elif marker in {"BEGIN SOLUTION", "END SOLUTION"}:
+                continue
+            elif not hidden:
+                lines.append(line)
+        if hidden:
+            raise ReleaseError(f"cell {index}: '{BEGIN_HIDDEN}' is never closed")
+        had_hidden = BEGIN_HIDDEN in cell.source
+        source = "\n".join(lines).rstrip()
+        meaningful = [ln for ln in lines if ln.strip() and not ln.lstrip().startswith("#")]
+        if had_hidden and not meaningful:
+            continue  # a hidden-only test cell
+        cell.source = source
+        cell.metadata.pop("nbgrader", None)
+        cell.metadata.pop("course_kit", None)
+        cells.append(cell)
+    out.cells = [nbformat.v4.new_markdown_cell(SOLUTION_NOTE.format(name=name)), *cells]
+    return nbs.assign_ids(out)
+
+
+def write_solution_notebook(assignment: str, root: str | Path = REPO_ROOT) -> Path:
+    """Write ``build/solutions/<a>/<a>.ipynb`` (and the assignment's files); return its path."""
+    layout = Layout(root)
+    master = layout.master(assignment)
+    if not master.is_file():
+        raise ReleaseError(f"no master copy {master}")
+    nb = solution_notebook(nbs.read_source(master), assignment)
+    folder = layout.build / "solutions" / assignment
+    folder.mkdir(parents=True, exist_ok=True)
+    if layout.files(assignment).is_dir():
+        shutil.copytree(layout.files(assignment), folder, dirs_exist_ok=True)
+    return nbs.write_notebook(nb, folder / f"{assignment}.ipynb")
