@@ -102,7 +102,7 @@ class MAGailResult:
 
 def ma_gail(P, rho0, gamma: float, x_E, n_actions, *, centralised: bool = True,
             n_iter: int = 60, disc_steps: int = 10, disc_lr: float | None = None,
-            entropy: float = 0.2, step_size: float = 0.5, pi0=None) -> MAGailResult:
+            entropy: float = 0.1, step_size: float = 0.2, pi0=None) -> MAGailResult:
     """Tabular MA-GAIL (Song et al. 2018) with a centralised or decentralised discriminator.
 
     Each iteration: exact joint occupancy of ``pi``; ``disc_steps`` steps of the

@@ -13,7 +13,7 @@ def game():
 
 
 def test_door_game_is_an_mdp_over_joint_actions(game):
-    assert game.P.shape == (9, 4, 9)
+    assert game.P.shape == (8, 4, 8)
     np.testing.assert_allclose(game.P.sum(axis=2), 1.0)
     np.testing.assert_allclose(game.expert_pi.sum(axis=1), 1.0)
     assert door_game.collision_rate(game, game.expert_pi) == 0.0
@@ -44,9 +44,9 @@ def test_product_of_marginals_fools_decentralised_discriminators(game):
     indep = (p1[:, :, None] * p2[:, None, :]).reshape(-1, 4)
     x_E = mdp.occupancy_measure(game.P, pi, game.rho0, game.gamma)
     x = mdp.occupancy_measure(game.P, indep, game.rho0, game.gamma)
-    w = ma_gail.decentralised_step([np.zeros((9, 2)), np.zeros((9, 2))], x_E, x, (2, 2), 10.0)
+    w = ma_gail.decentralised_step([np.zeros((8, 2)), np.zeros((8, 2))], x_E, x, (2, 2), 10.0)
     assert max(np.abs(wi).max() for wi in w) < 1e-12
-    wc = ma_gail.centralised_step(np.zeros((9, 4)), x_E, x, 10.0)
+    wc = ma_gail.centralised_step(np.zeros((8, 4)), x_E, x, 10.0)
     assert np.abs(wc).max() > 0.05  # the centralised one sees the collisions
     assert door_game.collision_rate(game, indep) > 0.15
 
@@ -70,4 +70,4 @@ def test_centralised_recovers_coordination_decentralised_does_not(game):
 
 def test_ma_gail_rejects_mismatched_shapes(game):
     with pytest.raises(ValueError, match="joint occupancy"):
-        ma_gail.ma_gail(game.P, game.rho0, game.gamma, np.ones((9, 3)), (2, 2))
+        ma_gail.ma_gail(game.P, game.rho0, game.gamma, np.ones((8, 3)), (2, 2))

@@ -2,9 +2,10 @@
 
 A Markov game whose coordination lives in the joint action.
 
-The corridor has ``K`` doors. Before door ``k`` the team is in the *approach*
+The corridor is a loop with ``K`` doors (a patrol round, so that no absorbing
+state dilutes the occupancies). Before door ``k`` the team is in the *approach*
 state ``2k``; at the door it is in the *door* state ``2k + 1``; after the last
-door the absorbing state ``2K``. Each agent picks ``GO = 0`` or ``WAIT = 1``;
+door it is back in approach state ``0``. Each agent picks ``GO = 0`` or ``WAIT = 1``;
 the joint action is ``a = a1 * 2 + a2`` (joint policies ``pi[s, a]`` of shape
 ``(S, 4)``).
 
@@ -61,7 +62,7 @@ class DoorGame:
 
 
 def make_door_game(first=(0.8, 0.5, 0.3, 0.65), *, gamma: float = 0.9) -> DoorGame:
-    """Build the corridor with ``K = len(first)`` doors (``S = 2K + 1``).
+    """Build the loop corridor with ``K = len(first)`` doors (``S = 2K``).
 
     Args:
         first: ``first[k]`` = probability that agent 1 goes first at door ``k``, in ``(0, 1)``.
@@ -74,7 +75,7 @@ def make_door_game(first=(0.8, 0.5, 0.3, 0.65), *, gamma: float = 0.9) -> DoorGa
     if not 0 <= gamma < 1:
         raise ValueError(f"gamma must lie in [0, 1); got {gamma}")
     K = first.size
-    S, A = 2 * K + 1, 4
+    S, A = 2 * K, 4
     P = np.zeros((S, A, S))
     both_wait = joint_action(WAIT, WAIT)
     pi = np.zeros((S, A))
@@ -83,22 +84,20 @@ def make_door_game(first=(0.8, 0.5, 0.3, 0.65), *, gamma: float = 0.9) -> DoorGa
         P[approach, :, door] = 1.0
         P[approach, both_wait] = 0.0
         P[approach, both_wait, approach] = 1.0
-        P[door, :, door + 1] = 1.0
+        P[door, :, (door + 1) % S] = 1.0
         pi[approach, joint_action(GO, GO)] = 1.0
         pi[door, joint_action(GO, WAIT)] = first[k]
         pi[door, joint_action(WAIT, GO)] = 1.0 - first[k]
-    P[S - 1, :, S - 1] = 1.0
-    pi[S - 1] = 0.25
     rho0 = np.zeros(S)
     rho0[0] = 1.0
     return DoorGame(P=P, rho0=rho0, gamma=float(gamma), expert_pi=pi,
-                    door_states=np.arange(1, S - 1, 2))
+                    door_states=np.arange(1, S, 2))
 
 
 def collision_rate(game: DoorGame, pi) -> float:
     """Expected number of collisions ``(GO, GO)`` per door under the joint policy ``pi`` ``(S, 4)``.
 
-    Every door is reached exactly once, so this is the mean over doors of ``pi[door, (GO, GO)]``.
+    Every round reaches each door once, so this is the mean over doors of ``pi[door, (GO, GO)]``.
     """
     pi = np.asarray(pi, dtype=np.float64)
     if pi.shape != (game.n_states, 4):
