@@ -18,7 +18,7 @@ log-ratio ``h(x, y) = log pi_theta(y|x) - log pi_ref(y|x)``:
   mismatched pairs (a response to another prompt), ``max(0, mean h(x', y))``, and
   no gradient flows through it.
 * (M3-4.5) the DPO optimum: for a tabular policy DPO is logistic regression in
-  the logits, and its minimiser is the closed form (M3-2.3) with ``r`` the
+  the logits, and its minimiser is the closed form (M3-3.1) with ``r`` the
   Bradley-Terry maximum-likelihood reward of the same data and the same ``beta``:
   ``pi_DPO = pi_ref exp(r_BT / beta) / Z``.
 

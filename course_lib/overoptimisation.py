@@ -14,7 +14,7 @@ the gold reward rises, peaks, and falls (Goodhart's law). On the toy LM of
   for continuous distributions (Stiennon et al. 2020; Beirami et al. 2024 prove
   the bound); on a finite response set the exact KL falls below it for large ``n``.
 * (M3-5.3) KL-penalised RL: at convergence the policy is the closed form
-  ``pi_ref exp(r_proxy / beta) / Z`` (M3-2.3); lowering ``beta`` moves it further.
+  ``pi_ref exp(r_proxy / beta) / Z`` (M3-3.1); lowering ``beta`` moves it further.
 * (M3-5.4) with ``d = sqrt(KL(pi || pi_ref))`` and ``R`` the gold-reward gain over
   ``pi_ref``, the paper's functional forms are
   ``R_bon(d) = d (alpha - beta d)`` and ``R_RL(d) = d (alpha - beta log d)``;

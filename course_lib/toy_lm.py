@@ -17,22 +17,22 @@ name                shape           meaning
 policy ``pi``       ``(X, Y)``      any policy over responses, rows sum to one
 ==================  ==============  ===============================================
 
-Lecture equations (M3 notebook, section 2):
+Lecture equations (M3 notebook, sections 2 and 3):
 
 * (M3-2.1) reward model: ``r_w(x, y) = w . phi(x, y)`` fitted to Bradley-Terry
   comparisons ``P(y1 > y2 | x) = sigmoid(r(x, y1) - r(x, y2))`` (M2, eqs. 4.3-4.4)
 * (M3-2.2) KL-regularised objective
   ``J_beta(pi) = E_{x ~ rho} [ E_{y ~ pi(.|x)} r(x, y) - beta KL(pi(.|x) || pi_ref(.|x)) ]``
-* (M3-2.3) its maximiser ``pi*(y|x) = pi_ref(y|x) exp(r(x, y) / beta) / Z_beta(x)``
-* (M3-2.4) the KL-shaped reward ``r(x, y) - beta log(pi(y|x) / pi_ref(y|x))``;
+* (M3-2.3) the KL-shaped reward ``r(x, y) - beta log(pi(y|x) / pi_ref(y|x))``;
   ``J_beta(pi) = E_rho E_pi[shaped reward]``
-* (M3-2.5) exact policy gradient: ``grad J = E_rho sum_y pi(y|x) grad log pi(y|x) A(x, y)``,
+* (M3-2.4) exact policy gradient: ``grad J = E_rho sum_y pi(y|x) grad log pi(y|x) A(x, y)``,
   the gradient of the surrogate ``-sum_x rho(x) sum_y pi(y|x) stopgrad(shaped(x, y))``
   taken as a loss; the sampled version (REINFORCE) replaces the inner sum by
   sampled responses and subtracts a baseline
-* (M3-2.6) the feature policy ``pi_theta(y|x) ∝ pi_ref(y|x) exp(theta . phi(x, y))``:
-  one weight vector ``theta (K,)`` shared by all prompts. For a linear reward
-  ``r = w . phi`` the optimum (M3-2.3) lies in this family, at ``theta = w / beta``.
+* (M3-2.5) the feature policy ``pi_theta(y|x) ∝ pi_ref(y|x) exp(theta . phi(x, y))``:
+  one weight vector ``theta (K,)`` shared by all prompts
+* (M3-3.1) the maximiser of (M3-2.2), ``pi*(y|x) = pi_ref(y|x) exp(r(x, y) / beta) / Z_beta(x)``;
+  for a linear reward ``r = w . phi`` it is the feature policy with ``theta = w / beta``
 
 Policies are torch modules with ``log_probs() -> (X, Y)``; everything is float64,
 torch runs on one thread inside the fits, and nothing changes torch's global state.
@@ -45,7 +45,7 @@ References:
     Ouyang, L. et al. (2022). Training language models to follow instructions
     with human feedback. *NeurIPS* (the RLHF pipeline).
     Rafailov, R. et al. (2023). Direct preference optimization. *NeurIPS*,
-    appendix A.1 (derivation of the closed form M3-2.3).
+    appendix A.1 (derivation of the closed form M3-3.1).
 """
 
 from __future__ import annotations
@@ -286,7 +286,7 @@ def fit_tabular_reward(data: PreferenceData, shape, *, l2: float = 0.0) -> np.nd
     :func:`course_lib.preferences.fit_bradley_terry` on the items ``x * Y + y``.
     Rewards of different prompts are never compared, so each row is defined only
     up to a constant; rows are returned centred (mean zero), which changes no
-    policy of (M3-2.3).
+    policy of (M3-3.1).
     """
     X, Y = shape
     pairs = np.stack([data.x * Y + data.y1, data.x * Y + data.y2], axis=1)
@@ -295,7 +295,7 @@ def fit_tabular_reward(data: PreferenceData, shape, *, l2: float = 0.0) -> np.nd
 
 
 # --------------------------------------------------------------------------- #
-# The KL-regularised objective and its closed form (M3-2.2, 2.3, 2.4)          #
+# The KL-regularised objective and its closed form (M3-2.2, 2.3, 3.1)          #
 # --------------------------------------------------------------------------- #
 def kl_divergence(p, q) -> np.ndarray:
     """Row-wise reverse KL ``KL(p(.|x) || q(.|x)) = sum_y p log(p / q)``, shape ``(X,)``.
@@ -323,7 +323,7 @@ def kl_regularized_objective(pi, pi_ref, r, beta: float, rho=None) -> float:
 
 
 def kl_regularized_optimum(pi_ref, r, beta: float) -> np.ndarray:
-    """The maximiser of (M3-2.2): ``pi*(y|x) ∝ pi_ref(y|x) exp(r(x, y) / beta)`` (M3-2.3), ``(X,
+    """The maximiser of (M3-2.2): ``pi*(y|x) ∝ pi_ref(y|x) exp(r(x, y) / beta)`` (M3-3.1), ``(X,
     Y)``.
 
     Computed as a softmax of ``log pi_ref + r / beta`` (stable for tiny ``beta``:
@@ -341,7 +341,7 @@ def kl_regularized_optimum(pi_ref, r, beta: float) -> np.ndarray:
 
 
 def kl_shaped_reward(r, log_pi, log_pi_ref, beta: float):
-    """The KL-shaped reward ``r - beta (log pi - log pi_ref)`` (M3-2.4), same shape as ``r``.
+    """The KL-shaped reward ``r - beta (log pi - log pi_ref)`` (M3-2.3), same shape as ``r``.
 
     Works on numpy arrays and torch tensors alike. Its expectation under ``pi``
     is the objective (M3-2.2) of each prompt.
@@ -352,7 +352,7 @@ def kl_shaped_reward(r, log_pi, log_pi_ref, beta: float):
 
 def policy_loss(log_pi: torch.Tensor, shaped: torch.Tensor, rho) -> torch.Tensor:
     """The exact policy-gradient surrogate loss ``-sum_x rho(x) sum_y pi(y|x) stopgrad(A(x,
-    y))`` (M3-2.5).
+    y))`` (M3-2.4).
 
     Its gradient is ``-grad J_beta``: ``grad sum_y pi A = sum_y pi grad log pi A``
     with ``A`` held fixed, and ``E_pi[grad log pi] = 0`` makes the score of the
@@ -360,7 +360,7 @@ def policy_loss(log_pi: torch.Tensor, shaped: torch.Tensor, rho) -> torch.Tensor
 
     Args:
         log_pi: ``(X, Y)`` tensor of log-probabilities (requires grad).
-        shaped: ``(X, Y)`` KL-shaped reward (M3-2.4); detached here.
+        shaped: ``(X, Y)`` KL-shaped reward (M3-2.3); detached here.
         rho: ``(X,)`` prompt distribution.
     """
     rho = _tensor(rho)
@@ -383,7 +383,7 @@ class TabularPolicy(nn.Module):
 
 
 class FeaturePolicy(nn.Module):
-    """``pi_theta(y|x) ∝ pi_ref(y|x) exp(theta . phi(x, y))`` (M3-2.6); ``theta (K,)`` starts at
+    """``pi_theta(y|x) ∝ pi_ref(y|x) exp(theta . phi(x, y))`` (M3-2.5); ``theta (K,)`` starts at
     0."""
 
     def __init__(self, phi, pi_ref, theta=None):
@@ -428,7 +428,7 @@ def _policy_array(policy) -> np.ndarray:
 
 def rlhf_exact(policy: nn.Module, r, pi_ref, beta: float, rho=None, *, n_steps: int = 500,
                lr: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
-    """Policy-gradient RLHF with exact expectations over the responses (M3-2.4, 2.5).
+    """Policy-gradient RLHF with exact expectations over the responses (M3-2.3, 2.4).
 
     Each step computes the shaped reward of the current policy, the surrogate
     :func:`policy_loss`, and an Adam step. The policy is changed in place.
@@ -458,7 +458,7 @@ def rlhf_exact(policy: nn.Module, r, pi_ref, beta: float, rho=None, *, n_steps: 
 def rlhf_sampled(policy: nn.Module, r, pi_ref, beta: float, rng: np.random.Generator, rho=None,
                  *, n_steps: int = 500, batch_size: int = 64, lr: float = 0.05
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """REINFORCE with the KL penalty on sampled responses (M3-2.5, sampled version).
+    """REINFORCE with the KL penalty on sampled responses (M3-2.4, sampled version).
 
     Per step: ``batch_size`` prompts from ``rho``, one response each from the
     current policy, the per-sample shaped reward
@@ -497,11 +497,11 @@ def rlhf_sampled(policy: nn.Module, r, pi_ref, beta: float, rng: np.random.Gener
 
 def rlhf_policy_step(theta, phi, pi_ref, rho, data: PreferenceData, beta: float, lr: float,
                      *, l2: float = 1e-3) -> tuple[np.ndarray, dict]:
-    """One RLHF step of the feature policy (M3-2.6), the three stages written out.
+    """One RLHF step of the feature policy (M3-2.5), the three stages written out.
 
     1. reward model: ``w = fit_reward_model(phi, data)``, ``r = phi @ w`` (M3-2.1);
-    2. KL-shaped objective: ``shaped = r - beta log(pi_theta / pi_ref)`` (M3-2.4);
-    3. policy loss: :func:`policy_loss` and its gradient in ``theta`` (M3-2.5);
+    2. KL-shaped objective: ``shaped = r - beta log(pi_theta / pi_ref)`` (M3-2.3);
+    3. policy loss: :func:`policy_loss` and its gradient in ``theta`` (M3-2.4);
 
     then ``theta_new = theta - lr * grad``. (A real pipeline fits the reward
     model once; the step refits it so that each stage can be checked alone.)

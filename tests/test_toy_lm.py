@@ -35,7 +35,7 @@ def test_toy_lm_rejects_bad_input(lm):
 
 
 def test_closed_form_maximises_the_kl_objective(lm):
-    """(M3-2.3) beats every perturbed policy, and matches a numerical optimiser of (M3-2.2)."""
+    """(M3-3.1) beats every perturbed policy, and matches a numerical optimiser of (M3-2.2)."""
     beta = 0.7
     pi_star = toy_lm.kl_regularized_optimum(lm.pi_ref, lm.r_gold, beta)
     J_star = toy_lm.kl_regularized_objective(pi_star, lm.pi_ref, lm.r_gold, beta)
@@ -86,7 +86,7 @@ def test_shaped_reward_expectation_is_the_objective(lm):
 
 
 def test_policy_loss_gradient_is_minus_the_objective_gradient(lm):
-    """Finite differences of J_beta (M3-2.2) in theta against autograd of the surrogate (M3-2.5)."""
+    """Finite differences of J_beta (M3-2.2) in theta against autograd of the surrogate (M3-2.4)."""
     beta = 0.4
     theta = np.array([0.3, -0.2, 0.1, 0.5])
     _, stages = toy_lm.rlhf_policy_step(theta, lm.phi, lm.pi_ref, lm.rho,
