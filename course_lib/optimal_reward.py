@@ -46,6 +46,7 @@ __all__ = [
     "QLearner",
     "SearchResult",
     "hunger_grid",
+    "hunger_histories",
     "objective_utility",
     "optimal_reward_search",
     "run_lifetimes",
@@ -164,6 +165,52 @@ def run_lifetimes(env: fish_bait.FishBait, W, n_steps: int, rng: np.random.Gener
     Q = Q.reshape(N, S, A)
     return Lifetime(fish=fish, bait=bait, utility=objective_utility(fish, bait), curve=curve,
                     steps=steps, Q=Q)
+
+
+def hunger_histories(env: fish_bait.FishBait, W, seeds, n_steps: int,
+                     agent: QLearner = QLearner()) -> np.ndarray:
+    """Hunger levels ``h(s_{t+1})`` ``(N, n_steps)`` of one lifetime per row of ``W`` (eq. M6-3.3).
+
+    Unlike :func:`run_lifetimes`, lifetime ``n`` draws all its randomness from
+    ``numpy.random.default_rng(seeds[n])`` alone, so a row depends only on
+    ``(W[n], seeds[n])``, not on the rest of the batch: the "seeded bounded agent"
+    of the assignment. The objective utility of a row is ``w_O[h].sum()``.
+
+    Args:
+        env: the fish-or-bait world; W: ``(3,)`` or ``(N, 3)`` hunger weights;
+        seeds: ``N`` integer seeds; n_steps: lifetime; agent: the learner.
+    """
+    W = _weights(W)
+    seeds = np.atleast_1d(np.asarray(seeds, dtype=np.int64))
+    N, S, A = W.shape[0], env.n_states, env.n_actions
+    if seeds.shape != (N,):
+        raise ValueError(f"seeds must hold one seed per row of W, shape ({N},); got {seeds.shape}")
+    n_steps = int(n_steps)
+    if n_steps < 1:
+        raise ValueError(f"n_steps must be >= 1; got {n_steps}")
+    noise = np.empty((N, n_steps, A))
+    explore = np.empty((N, n_steps))
+    random_a = np.empty((N, n_steps), dtype=np.int64)
+    for n, seed in enumerate(seeds):  # each lifetime's own random stream
+        rng = np.random.default_rng(int(seed))
+        noise[n], explore[n] = rng.random((n_steps, A)), rng.random(n_steps)
+        random_a[n] = rng.integers(A, size=n_steps)
+    Q = np.full((N * S, A), float(agent.q_init))
+    base = np.arange(N) * S
+    s = np.full(N, env.start, dtype=np.int64)
+    out = np.empty((N, n_steps), dtype=np.int64)
+    rows = np.arange(N)
+    for t in range(n_steps):
+        row = base + s
+        greedy = (Q[row] + 1e-9 * noise[:, t]).argmax(axis=1)
+        a = np.where(explore[:, t] < agent.epsilon, random_a[:, t], greedy)
+        s2 = env.next_state[s, a]
+        h = env.hunger[s2]
+        target = W[rows, h] + agent.gamma * Q[base + s2].max(axis=1)
+        Q[row, a] += agent.alpha * (target - Q[row, a])
+        out[:, t] = h
+        s = s2
+    return out
 
 
 def hunger_grid(fish_values: Sequence[float], bait_values: Sequence[float],

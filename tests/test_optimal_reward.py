@@ -43,6 +43,21 @@ def test_best_internal_reward_differs_from_objective_and_earns_more():
     assert res.w_best[1] < 0.04  # it discourages eating the bait
 
 
+def test_hunger_histories_depend_only_on_their_own_weights_and_seed():
+    env = fb.fish_or_bait(4)
+    W = np.array([[1.0, -0.1, 0.0], [1.0, 0.04, 0.0], [2.0, 0.5, -0.05]])
+    batch = orw.hunger_histories(env, W, [3, 4, 5], 300)
+    alone = orw.hunger_histories(env, W[1], [4], 300)
+    np.testing.assert_array_equal(batch[1], alone[0])
+    assert set(np.unique(batch)) <= {0, 1, 2}
+    other = orw.hunger_histories(env, W[1], [6], 300)
+    assert not np.array_equal(alone, other)
+    long = orw.hunger_histories(env, np.tile([1.0, -0.1, 0.0], (4, 1)), range(4), 1500)
+    bait_trap = orw.hunger_histories(env, np.tile(fb.OBJECTIVE_WEIGHTS, (4, 1)), range(4), 1500)
+    utility = fb.OBJECTIVE_WEIGHTS[long].sum(axis=1)
+    assert utility.mean() > 1.5 * fb.OBJECTIVE_WEIGHTS[bait_trap].sum(axis=1).mean()
+
+
 def test_bad_input():
     env = fb.fish_or_bait(3)
     with pytest.raises(ValueError, match="one weight per hunger level"):
