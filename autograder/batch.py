@@ -48,7 +48,7 @@ from pathlib import Path
 
 from autograder import notebooks as nbs
 from autograder.paths import REPO_ROOT, Layout
-from autograder.report import FAILED, GRADED, GradeRow
+from autograder.report import GradeRow, failed_row, table_row
 from autograder.worker import Limits, SubmissionResult, SubmissionTask, grade_one
 
 __all__ = ["grade_batch", "run_tasks", "to_row", "Limits", "SubmissionTask", "SubmissionResult"]
@@ -62,21 +62,8 @@ GUARD_SECONDS = 120.0
 # --------------------------------------------------------------------------- #
 def internal_failure(task: SubmissionTask, message: str, seconds: float = 0.0) -> SubmissionResult:
     """A ``failed to grade: internal error ...`` result for ``task``."""
-    return SubmissionResult(
-        student=task.student,
-        assignment=task.assignment,
-        status=FAILED,
-        reason=f"internal error: {message}",
-        cells={},
-        exercises={},
-        max_exercises={},
-        flags=(),
-        seconds=seconds,
-        exercise_seconds={},
-        messages={},
-        autograded_ipynb="",
-        feedback_html="",
-    )
+    return failed_row(task.student, task.assignment, f"internal error: {message}",
+                      seconds=seconds, origin=task.origin, late=task.late)
 
 
 def grade_task(task: SubmissionTask, task_fn: Callable | None = None) -> SubmissionResult:
@@ -334,46 +321,12 @@ def run_tasks(
 # rows
 # --------------------------------------------------------------------------- #
 def to_row(task: SubmissionTask, result: SubmissionResult, maxima: dict[str, float]) -> GradeRow:
-    """The grade row of one result (``maxima``: the release's points per exercise)."""
-    max_exercises = dict(result.max_exercises or maxima)
-    reason = result.reason or ""
-    if task.late and "late" not in reason:
-        reason = "; ".join(filter(None, [reason, "marked late by the LMS"]))
-    if result.status != GRADED:
-        return GradeRow(
-            student_id=task.student,
-            assignment=task.assignment,
-            status=FAILED,
-            score=None,
-            max_score=sum(max_exercises.values()),
-            exercises={e: None for e in max_exercises},
-            max_exercises=max_exercises,
-            reason=reason or "failed to grade",
-            seconds=result.seconds,
-            origin=task.origin,
-            flags=tuple(result.flags),
-        )
-    cells = dict(result.cells)
-    pending = sum(top for score, top in cells.values() if score is None)
-    if pending and "await manual grading" not in reason:
-        reason = "; ".join(filter(None, [reason, f"{pending:g} points await manual grading"]))
-    return GradeRow(
-        student_id=task.student,
-        assignment=task.assignment,
-        status=GRADED,
-        score=sum(s for s, _ in cells.values() if s is not None),
-        max_score=sum(max_exercises.values()),
-        exercises=dict(result.exercises),
-        max_exercises=max_exercises,
-        cells=cells,
-        reason=reason,
-        pending_manual=pending,
-        seconds=result.seconds,
-        origin=task.origin,
-        flags=tuple(result.flags),
-        messages={k: list(v) for k, v in (result.messages or {}).items()},
-        exercise_seconds=dict(result.exercise_seconds or {}),
-    )
+    """The table row of one result (``maxima``: the release's points per exercise).
+
+    See :func:`autograder.report.table_row`: the late mark and pending manual
+    points go into the reason, the artefacts (notebook, feedback) are dropped.
+    """
+    return table_row(result, maxima, late=task.late, origin=task.origin)
 
 
 def _progress_bar(total: int, progress, label: str):

@@ -13,6 +13,11 @@ placeholders), so "largest residual 0.31 at state 5" and "largest residual
 sorted by failure share, the top messages of each test, compute time per
 exercise when the grader measured it) and ``cohort_<a>.csv`` (one line per
 test cell).
+
+Messages and grade ids are student-influenced text: the Markdown shows them
+through :func:`autograder.sanitise.md_code` / :func:`~autograder.sanitise.md_text`
+(no control characters, no HTML, nothing that can end a table cell or a code
+span) and the CSV through :func:`~autograder.sanitise.csv_cell` (no formulas).
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from autograder.report import GradeRow
+from autograder.sanitise import clean_text, csv_cell, md_code, md_text
 
 _ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
 _ADDRESS = re.compile(r"\b0x[0-9a-fA-F]+\b")
@@ -43,7 +49,7 @@ def normalise_message(message: str, *, keep_quotes: bool = True, width: int = 20
     Also strips ANSI colours and memory addresses and collapses white space;
     with ``keep_quotes=False`` quoted values become ``'<s>'`` too.
     """
-    text = _ANSI.sub("", message)
+    text = clean_text(_SPACE.sub(" ", _ANSI.sub("", message)), None)
     text = _ADDRESS.sub("<addr>", text)
     if not keep_quotes:
         text = _QUOTED.sub("'<s>'", text)
@@ -135,10 +141,6 @@ def exercise_times(rows: list[GradeRow]) -> dict[str, tuple[float, float, int]]:
     return {ex: (statistics.median(v), max(v), len(v)) for ex, v in per.items()}
 
 
-def _md_cell(text: str) -> str:
-    return text.replace("|", "\\|").replace("\n", " ")
-
-
 def format_markdown(
     assignment: str, rows: list[GradeRow], stats: list[CellStats], budgets: dict | None = None
 ) -> str:
@@ -146,7 +148,7 @@ def format_markdown(
     failed = len(rows) - len(graded)
     flagged = [r for r in rows if r.flags]
     lines = [
-        f"# Cohort report: {assignment}",
+        f"# Cohort report: {md_text(assignment, 80)}",
         "",
         f"{len(rows)} submission(s): {len(graded)} graded, {failed} failed to grade"
         + (f", {len(flagged)} flagged" if flagged else "")
@@ -169,21 +171,21 @@ def format_markdown(
         "|---|---:|---:|---:|---:|---:|---:|---|",
     ]
     for s in sorted(stats, key=lambda s: (-s.failed_share, s.grade_id)):
-        msg = f"{_md_cell(s.messages[0][0])} ({s.messages[0][1]}×)" if s.messages else ""
+        msg = f"{md_text(s.messages[0][0], 200)} ({s.messages[0][1]}×)" if s.messages else ""
         lines.append(
-            f"| `{s.grade_id}` | {s.max_points:g} | {s.graded} | {s.failed_share:.0%} | "
+            f"| {md_code(s.grade_id, 80)} | {s.max_points:g} | {s.graded} | {s.failed_share:.0%} | "
             f"{s.failed_fully} | {s.failed_partly} | {s.mean_score:.2f} | {msg} |"
         )
     noisy = [s for s in stats if s.messages]
     if noisy:
         lines += ["", "## Failure messages (normalised: numbers -> `<n>`)", ""]
         for s in sorted(noisy, key=lambda s: (-s.failed_share, s.grade_id)):
-            lines.append(f"### `{s.grade_id}`: {s.failed}/{s.graded} failing")
+            lines.append(f"### {md_code(s.grade_id, 80)}: {s.failed}/{s.graded} failing")
             lines.append("")
             for norm, n, example in s.messages:
-                lines.append(f"* {n}× `{_md_cell(norm)}`")
+                lines.append(f"* {n}× {md_code(norm, 300)}")
                 if example != norm:
-                    lines.append(f"  (e.g. `{_md_cell(example[:200])}`)")
+                    lines.append(f"  (e.g. {md_code(example, 200)})")
             lines.append("")
     times = exercise_times(rows)
     if times:
@@ -195,11 +197,13 @@ def format_markdown(
         for ex, (med, mx, n) in times.items():
             budget = (budgets or {}).get(ex)
             lines.append(
-                f"| {ex} | {med:.2f} | {mx:.2f} | {n} | {'' if budget is None else f'{budget:g}'} |"
+                f"| {md_text(ex, 80)} | {med:.2f} | {mx:.2f} | {n} | "
+                f"{'' if budget is None else f'{budget:g}'} |"
             )
     if flagged:
         lines += ["", "## Flagged submissions", ""]
-        lines += [f"* {r.student_id}: {', '.join(r.flags)}" for r in flagged]
+        lines += [f"* {md_text(r.student_id, 64)}: {md_text(', '.join(r.flags), 600)}"
+                  for r in flagged]
     return "\n".join(lines).rstrip() + "\n"
 
 
@@ -240,10 +244,11 @@ def write_cohort_report(
             header += [f"message_{k}", f"message_{k}_count"]
         writer.writerow(header)
         for s in stats:
-            line = [s.grade_id, s.exercise, f"{s.max_points:g}", s.graded,
+            line = [csv_cell(s.grade_id), csv_cell(s.exercise), f"{s.max_points:g}", s.graded,
                     f"{s.failed_share:.4f}", s.failed_fully, s.failed_partly, f"{s.mean_score:.4g}"]
             for k in range(TOP_MESSAGES):
-                line += list(s.messages[k][:2]) if k < len(s.messages) else ["", ""]
+                line += ([csv_cell(s.messages[k][0], 500), s.messages[k][1]]
+                         if k < len(s.messages) else ["", ""])
             writer.writerow(line)
     return md_path, csv_path
 

@@ -1,7 +1,7 @@
 """Merge graded submissions into the course's nbgrader gradebook (trusted side only).
 
 Workers grade each submission in a throw-away directory with a one-assignment
-gradebook copy and return a :class:`~autograder.worker.SubmissionResult`
+gradebook copy and return a :class:`~autograder.report.GradeRow`
 (scores, the autograded notebook, the feedback HTML). Only the coordinator
 (the process that called :func:`autograder.batch.grade_batch`) writes the
 course's gradebook and folders, through nbgrader's own ``Gradebook`` API, so
@@ -186,7 +186,7 @@ def merge_result(
     feedback: bool = True,
     attempts: int = 4,
 ) -> None:
-    """Write one :class:`SubmissionResult` into the gradebook and course folders.
+    """Write one worker result (a :class:`~autograder.report.GradeRow`) into the gradebook.
 
     Args:
         gb: an open nbgrader ``Gradebook`` (see :func:`open_gradebook`).
@@ -199,11 +199,11 @@ def merge_result(
     from nbgrader.api import InvalidEntry
     from sqlalchemy.exc import DBAPIError, IntegrityError, OperationalError
 
-    a, student = result.assignment, result.student
+    a, student = result.assignment, result.student_id
     for attempt in range(attempts):
         try:
             clear_student(gb, layout, a, student)
-            if result.status != "graded":
+            if not result.graded:
                 return
             _store_grades(gb, result)
             break
@@ -227,7 +227,7 @@ def merge_result(
 
 
 def _store_grades(gb, result) -> None:
-    a, student = result.assignment, result.student
+    a, student = result.assignment, result.student_id
     gb.update_or_create_student(student)
     submission = gb.add_submission(a, student)
     unchanged = _unchanged_answers(result.autograded_ipynb)

@@ -321,8 +321,9 @@ class GradeCell:
 
 
 def nbgrader_meta(cell: NotebookNode) -> dict:
-    """The ``nbgrader`` metadata of a cell (empty dict if none)."""
-    return cell.get("metadata", {}).get("nbgrader", {}) or {}
+    """The ``nbgrader`` metadata of a cell (empty dict if none or not a mapping)."""
+    meta = cell.get("metadata", {}).get("nbgrader", {})
+    return meta if isinstance(meta, dict) else {}
 
 
 def grade_id(cell: NotebookNode) -> str | None:

@@ -1,14 +1,32 @@
-"""Grade rows and what is made of them: CSV export, a text table, timing reports."""
+"""Grade rows and what is made of them: CSV export, a text table, timing reports.
+
+One row type, :class:`GradeRow`, serves the whole path: the worker returns
+one (with the autograded notebook and the feedback page as artefacts), the
+coordinator merges it into the gradebook, and the table, the CSV and the
+cohort report read it. :func:`failed_row` is the one way to say "this
+submission could not be graded". Every text field of a row is cleaned when
+the row is made (:func:`autograder.sanitise.clean_text`: no control
+characters, capped), so nothing a student wrote can forge a line in a
+terminal, the CSV or a report.
+"""
 
 from __future__ import annotations
 
 import csv
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+
+from autograder.sanitise import clean_text, csv_cell
 
 GRADED = "graded"
 FAILED = "failed to grade"
+STATUSES = (GRADED, FAILED)
+
+#: Caps on a row's student-influenced text (characters).
+REASON_CHARS = 4000
+MESSAGE_CHARS = 500
+MESSAGES_PER_CELL = 20
 
 
 @dataclass(frozen=True)
@@ -18,12 +36,13 @@ class GradeRow:
     Attributes:
         student_id: sanitised student id.
         assignment: assignment name.
-        status: ``"graded"`` or ``"failed to grade"`` (never a silent 0).
-        score: total points (``None`` when not graded).
-        max_score: total available points.
+        status: :data:`GRADED` or :data:`FAILED` (``"failed to grade"``; never a silent 0).
+        score: total points; computed from ``cells`` when not given; ``None`` when not graded.
+        max_score: total available points; default: the sum of ``max_exercises``.
         exercises: points per exercise (sum over its grade cells; ``None`` if not graded).
         max_exercises: available points per exercise.
-        cells: ``{grade_id: (score, max_points)}`` per grade cell.
+        cells: ``{grade_id: (score, max_points)}`` per grade cell (``score`` ``None``:
+            awaiting manual grading, or not graded).
         reason: why grading failed, or notes on what was repaired (restored cells, ...).
         pending_manual: points still waiting for manual grading in the formgrader.
         seconds: wall-clock seconds spent on this submission.
@@ -31,13 +50,21 @@ class GradeRow:
         flags: suspicious behaviour the grader noticed (for the instructor).
         messages: ``{grade_id: [failure message, ...]}`` of the cells that lost points.
         exercise_seconds: compute seconds per exercise (when the grader measures them).
+        late: the LMS marked the submission late.
+        notes: repairs and faults (also folded into ``reason``).
+        isolation: what the sandbox could use on the grading machine.
+        autograded_ipynb: the scored notebook (JSON), as the worker returns it.
+        feedback_html: the feedback page, as the worker returns it.
+
+    The last two are the worker's artefacts; rows in tables are made without
+    them (:meth:`without_artefacts`).
     """
 
     student_id: str
     assignment: str
     status: str
-    score: float | None
-    max_score: float
+    score: float | None = None
+    max_score: float | None = None
     exercises: dict[str, float | None] = field(default_factory=dict)
     max_exercises: dict[str, float] = field(default_factory=dict)
     cells: dict[str, tuple[float | None, float]] = field(default_factory=dict)
@@ -48,10 +75,110 @@ class GradeRow:
     flags: tuple[str, ...] = ()
     messages: dict[str, list[str]] = field(default_factory=dict)
     exercise_seconds: dict[str, float] = field(default_factory=dict)
+    late: bool = False
+    notes: tuple[str, ...] = ()
+    isolation: str = ""
+    autograded_ipynb: str = ""
+    feedback_html: str = ""
+
+    def __post_init__(self) -> None:
+        if self.status not in STATUSES:
+            raise ValueError(f"status must be one of {STATUSES}, not {self.status!r}")
+        put = object.__setattr__  # frozen: the cleaned values replace the given ones
+        put(self, "student_id", clean_text(self.student_id, 200))
+        put(self, "assignment", clean_text(self.assignment, 200))
+        put(self, "reason", clean_text(self.reason, REASON_CHARS))
+        put(self, "origin", clean_text(self.origin, 500))
+        put(self, "flags", tuple(clean_text(f, 300) for f in self.flags))
+        put(self, "notes", tuple(clean_text(n, REASON_CHARS) for n in self.notes))
+        put(self, "cells", {clean_text(g, 200): c for g, c in self.cells.items()})
+        put(self, "messages", {
+            clean_text(g, 200): [clean_text(m, MESSAGE_CHARS) for m in list(ms)[:MESSAGES_PER_CELL]]
+            for g, ms in self.messages.items()
+        })
+        if self.status != GRADED:
+            put(self, "score", None)
+        elif self.score is None and self.cells:
+            put(self, "score", sum(s for s, _ in self.cells.values() if s is not None))
+        if self.max_score is None:
+            maxima = self.max_exercises or {g: m for g, (_, m) in self.cells.items()}
+            put(self, "max_score", float(sum(maxima.values())))
 
     @property
     def graded(self) -> bool:
         return self.status == GRADED
+
+    @property
+    def student(self) -> str:
+        """The student id (the name the worker and the gradebook merge use)."""
+        return self.student_id
+
+    def without_artefacts(self) -> GradeRow:
+        """The row without the autograded notebook and the feedback page (for tables)."""
+        return replace(self, autograded_ipynb="", feedback_html="")
+
+
+def failed_row(
+    student_id: str,
+    assignment: str,
+    reason: str,
+    *,
+    cells: dict[str, float] | None = None,
+    max_exercises: dict[str, float] | None = None,
+    origin: str = "",
+    late: bool = False,
+    seconds: float = 0.0,
+    flags: tuple[str, ...] = (),
+) -> GradeRow:
+    """The row of a submission that could not be graded (the only builder of one).
+
+    Args:
+        student_id, assignment: whose submission of what.
+        reason: why (shown in the table, the CSV and the report).
+        cells: ``{grade_id: max_points}`` of the assignment, when known; each
+            gets the score ``None``, so no earlier grade survives a re-run.
+        max_exercises: points per exercise (default: summed from ``cells``).
+        origin, late, seconds, flags: as in :class:`GradeRow`.
+    """
+    cells = dict(cells or {})
+    if max_exercises is None:
+        max_exercises = {}
+        for gid, top in cells.items():
+            ex = gid.split("__", 1)[0]
+            max_exercises[ex] = max_exercises.get(ex, 0.0) + float(top)
+    return GradeRow(
+        student_id=student_id, assignment=assignment, status=FAILED, score=None,
+        exercises={e: None for e in max_exercises}, max_exercises=dict(max_exercises),
+        cells={g: (None, float(top)) for g, top in cells.items()},
+        reason=reason or FAILED, origin=origin, late=late, seconds=seconds, flags=tuple(flags),
+    )
+
+
+def table_row(result: GradeRow, maxima: dict[str, float], *, late: bool = False,
+              origin: str = "") -> GradeRow:
+    """The row the tables keep of a worker's result.
+
+    The release's points per exercise fill in what a failed result lacks, the
+    LMS's late mark and points awaiting manual grading are stated in the
+    reason, and the artefacts are dropped.
+    """
+    max_exercises = dict(result.max_exercises or maxima)
+    reason = result.reason
+    if late and "late" not in reason:
+        reason = "; ".join(filter(None, [reason, "marked late by the LMS"]))
+    if not result.graded:
+        return failed_row(result.student_id, result.assignment, reason,
+                          cells={g: m for g, (_, m) in result.cells.items()},
+                          max_exercises=max_exercises, origin=origin or result.origin,
+                          late=late or result.late, seconds=result.seconds, flags=result.flags)
+    pending = sum(top for score, top in result.cells.values() if score is None)
+    if pending and "await manual grading" not in reason:
+        reason = "; ".join(filter(None, [reason, f"{pending:g} points await manual grading"]))
+    return replace(
+        result.without_artefacts(), reason=reason, max_exercises=max_exercises,
+        max_score=float(sum(max_exercises.values())), pending_manual=pending,
+        origin=origin or result.origin, late=late or result.late,
+    )
 
 
 def by_exercise(
@@ -91,7 +218,12 @@ def _fmt(value: float | None, digits: int | None = None) -> str:
 
 def export_csv(rows: list[GradeRow], path: str | Path) -> Path:
     """Write one line per row: student_id, assignment, status, score, max_score,
-    one column per exercise (in first-seen order), reason."""
+    one column per exercise (in first-seen order), reason.
+
+    Text cells go through :func:`autograder.sanitise.csv_cell`: no control
+    characters, and a cell that a spreadsheet would read as a formula
+    (``=``, ``+``, ``-``, ``@``) starts with ``'``.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     exercises: dict[str, None] = {}
@@ -101,12 +233,13 @@ def export_csv(rows: list[GradeRow], path: str | Path) -> Path:
     header = ["student_id", "assignment", "status", "score", "max_score", *exercises, "reason"]
     with path.open("w", newline="", encoding="utf-8") as fh:
         writer = csv.writer(fh)
-        writer.writerow(header)
+        writer.writerow([csv_cell(h) for h in header])
         for row in rows:
             writer.writerow(
-                [row.student_id, row.assignment, row.status, _fmt(row.score), _fmt(row.max_score)]
+                [csv_cell(row.student_id), csv_cell(row.assignment), row.status,
+                 _fmt(row.score), _fmt(row.max_score)]
                 + [_fmt(row.exercises.get(name)) for name in exercises]
-                + [row.reason]
+                + [csv_cell(row.reason)]
             )
     return path
 
@@ -127,7 +260,7 @@ def format_table(
     if details is None:
         details = any(r.seconds > 0 or r.flags for r in rows)
     extra = ["time", "flags"] if details else []
-    head = ["student", "status", "score", *exercises, *extra, "reason"]
+    head = ["student", "status", "score", *(clean_text(e, 40) for e in exercises), *extra, "reason"]
     body = []
     for row in rows:
         score = f"{_fmt(row.score, 2)}/{_fmt(row.max_score)}" if row.graded else "-"
@@ -137,13 +270,10 @@ def format_table(
             else "-"
             for e in exercises
         ]
-        reason = (
-            row.reason
-            if len(row.reason) <= reason_width
-            else row.reason[: reason_width - 3] + "..."
-        )
-        more = [f"{row.seconds:.1f}s", ",".join(row.flags) or "-"] if details else []
-        body.append([row.student_id, row.status, score, *per, *more, reason])
+        reason = clean_text(row.reason, reason_width)
+        flags = clean_text(",".join(row.flags), 200) or "-"
+        more = [f"{row.seconds:.1f}s", flags] if details else []
+        body.append([clean_text(row.student_id, 64), row.status, score, *per, *more, reason])
     widths = [max(len(str(r[i])) for r in [head, *body]) for i in range(len(head))]
     lines = [
         "  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()

@@ -9,24 +9,33 @@ Accepted inputs (:func:`collect`):
     (a)/(b) inside, possibly under one wrapping folder. ``__MACOSX``, ``._*``
     and other hidden files are ignored.
 
-Student ids are sanitised to ``[A-Za-z0-9_-]`` (:func:`safe_student_id`).
-Canvas submissions get the id ``<lastfirst>_<userid>``.
+Student ids are sanitised to ``[A-Za-z0-9_-]`` and at most 64 characters
+(:func:`safe_student_id`). Canvas submissions get the id ``<lastfirst>_<userid>``.
+
+Zips are extracted entry by entry with limits for the whole archive
+(:class:`ZipLimits`: bytes per file, bytes in total, number of files; sizes
+are counted while copying, not read from the headers). An entry that cannot
+be extracted (too large, a 300-character name, any ``OSError``) becomes a
+"failed to grade" row for its student with the reason; the batch goes on.
 
 Every problem becomes a precise *reason* string (:class:`SubmissionError`):
-empty file, not UTF-8, not valid JSON (with line and column), not a notebook,
-nbformat validation error, wrong file name, a missing or renamed solution cell,
-duplicate grade ids. :func:`prepare` also *repairs* what can be repaired
-without guessing: duplicate cell ids are made unique and deleted locked cells
-(tests, locked setup/markdown cells) are put back from the release, where
-nbgrader then restores their hidden tests.
+empty file, too large, not UTF-8, not valid JSON (with line and column), not
+a notebook, nbformat validation error, wrong file name, a missing or renamed
+solution cell, duplicate grade ids. :func:`prepare` also *repairs* what can be
+repaired without guessing: duplicate cell ids are made unique, broken nbgrader
+metadata (no ``grade_id``, not a mapping) is dropped with a note, and deleted
+locked cells (tests, locked setup/markdown cells) are put back from the
+release, where the grader then restores their hidden tests. Names from the
+input (file names in reasons) are shown through
+:func:`autograder.sanitise.clean_text`.
 """
 
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import re
-import shutil
 import warnings
 import zipfile
 from dataclasses import dataclass, field
@@ -36,12 +45,34 @@ import nbformat
 from nbformat import NotebookNode
 
 from autograder import notebooks as nbs
+from autograder.nbview import malformed_nbgrader
+from autograder.sanitise import clean_text
 
 _CANVAS = re.compile(
     r"^(?P<name>[A-Za-z0-9-]+?)(?P<late>_LATE)?_(?P<userid>\d+)_(?P<subid>\d+)_(?P<file>.+)$"
 )
 _RESUBMISSION = re.compile(r"^(?P<stem>.+?)-\d+$")
 _UNSAFE = re.compile(r"[^A-Za-z0-9_-]+")
+
+#: Longest student id (longer ones are cut and get a hash of the full id).
+MAX_ID_CHARS = 64
+#: Largest notebook file that is read for grading.
+MAX_NOTEBOOK_BYTES = 50 * 2**20
+
+
+@dataclass(frozen=True)
+class ZipLimits:
+    """Limits for extracting one LMS zip (uncompressed sizes, counted while copying).
+
+    Attributes:
+        entry_bytes: largest file.
+        total_bytes: all files together.
+        entries: files (folders and ignored entries not counted); more is refused.
+    """
+
+    entry_bytes: int = MAX_NOTEBOOK_BYTES
+    total_bytes: int = 4 * 2**30
+    entries: int = 20_000
 
 
 class SubmissionError(ValueError):
@@ -79,9 +110,21 @@ class Prepared:
 # ingestion
 # --------------------------------------------------------------------------- #
 def safe_student_id(raw: str) -> str:
-    """Sanitise a student id to ``[A-Za-z0-9_-]`` (runs of others become ``_``)."""
-    text = _UNSAFE.sub("_", raw.strip()).strip("_-")
-    return text or "student"
+    """Sanitise a student id to ``[A-Za-z0-9_-]`` (runs of others become ``_``).
+
+    Ids longer than :data:`MAX_ID_CHARS` are cut and end in 8 hex digits of a
+    hash of the whole id, so that two long ids stay different.
+    """
+    text = _UNSAFE.sub("_", raw.strip()).strip("_-") or "student"
+    if len(text) > MAX_ID_CHARS:
+        digest = hashlib.sha256(text.encode()).hexdigest()[:8]
+        text = f"{text[: MAX_ID_CHARS - 9].rstrip('_-')}_{digest}"
+    return text
+
+
+def _shown(name: str, limit: int = 120) -> str:
+    """A name from the input as it may appear in a reason (no control characters, capped)."""
+    return clean_text(name, limit)
 
 
 def _ignored(rel: PurePosixPath) -> bool:
@@ -98,7 +141,9 @@ def _canonical_name(filename: str) -> str:
     return f"{match['stem']}.{ext}" if match else filename
 
 
-def collect(path: str | Path, assignment: str, workdir: str | Path) -> list[Submission]:
+def collect(
+    path: str | Path, assignment: str, workdir: str | Path, limits: ZipLimits | None = None
+) -> list[Submission]:
     """Find the submissions of ``assignment`` in a folder, a zip or one notebook.
 
     Args:
@@ -107,11 +152,18 @@ def collect(path: str | Path, assignment: str, workdir: str | Path) -> list[Subm
             ``<assignment>.ipynb`` (the folder name is the student id).
         assignment: the assignment name; the expected file name is ``<assignment>.ipynb``.
         workdir: an empty scratch folder (zips are extracted there).
+        limits: limits for extracting a zip (default :class:`ZipLimits`).
 
     Returns:
         One :class:`Submission` per student, sorted by student id. Problems
         found here (wrong file name, no notebook, two submissions for one
-        student) are recorded in ``problem``; nothing is raised per student.
+        student, a zip entry that could not be extracted) are recorded in
+        ``problem``; nothing is raised per student.
+
+    Raises:
+        FileNotFoundError: ``path`` does not exist.
+        ValueError: ``path`` is not a folder, zip or notebook; the zip cannot be
+            read or holds more files than ``limits.entries``.
     """
     path = Path(path)
     if not path.exists():
@@ -122,15 +174,19 @@ def collect(path: str | Path, assignment: str, workdir: str | Path) -> list[Subm
     if path.is_dir() and (path / f"{assignment}.ipynb").is_file():
         # one student's folder (layout (b) for a single student)
         return [_from_student_dir(path, PurePosixPath(path.name), assignment)]
+    failures: list[tuple[PurePosixPath, str]] = []
     if path.is_file() and zipfile.is_zipfile(path):
-        root = _extract(path, Path(workdir) / "unzipped")
+        top = Path(workdir) / "unzipped"
+        failures = _extract(path, top, limits or ZipLimits())
     elif path.is_dir():
-        root = path
+        top = path
     else:
         raise ValueError(f"{path} is neither a folder, a zip file nor a notebook")
-    root = _unwrap(root, assignment)
+    root = _unwrap(top, assignment)
 
-    found: list[Submission] = []
+    found: list[Submission] = [_from_failure(rel, why, PurePosixPath(root.relative_to(top)
+                                                                      .as_posix()), assignment)
+                               for rel, why in failures]
     for entry in sorted(root.iterdir()):
         rel = PurePosixPath(entry.relative_to(root).as_posix())
         if _ignored(rel):
@@ -142,19 +198,119 @@ def collect(path: str | Path, assignment: str, workdir: str | Path) -> list[Subm
     return _merge_duplicates(found)
 
 
-def _extract(zip_path: Path, dest: Path) -> Path:
-    """Extract a zip safely (no absolute paths or ``..``), skipping ignored entries."""
+def _size(n: int) -> str:
+    return f"{n / 2**20:g} MiB" if n >= 2**20 else f"{n:,} bytes"
+
+
+def _extract(zip_path: Path, dest: Path, limits: ZipLimits) -> list[tuple[PurePosixPath, str]]:
+    """Extract a zip safely, entry by entry; return the entries that were not extracted.
+
+    No absolute paths or ``..``; ignored entries (``__MACOSX``, hidden files)
+    are skipped. Sizes are counted while copying (headers can lie). An entry
+    over ``limits.entry_bytes``, one that would pass ``limits.total_bytes``,
+    or one whose extraction fails (a name too long for the file system, a
+    corrupt or encrypted entry, any ``OSError``) is returned as
+    ``(path inside the zip, reason)``; a partial file is removed.
+
+    Raises:
+        ValueError: the zip cannot be read, or holds more than ``limits.entries`` files.
+    """
     dest.mkdir(parents=True, exist_ok=True)
-    with zipfile.ZipFile(zip_path) as zf:
+    failures: list[tuple[PurePosixPath, str]] = []
+    try:
+        zf = zipfile.ZipFile(zip_path)
+    except (zipfile.BadZipFile, OSError, ValueError) as exc:
+        raise ValueError(f"cannot read the zip {zip_path}: {exc}") from None
+    with zf:
+        infos = []
         for info in zf.infolist():
             rel = PurePosixPath(info.filename)
             if info.is_dir() or _ignored(rel) or rel.is_absolute() or ".." in rel.parts:
                 continue
+            infos.append((rel, info))
+        if len(infos) > limits.entries:
+            raise ValueError(
+                f"the zip {zip_path} holds {len(infos):,} files, more than the "
+                f"{limits.entries:,} allowed: not extracted (is it an LMS download?)"
+            )
+        total = 0
+        for rel, info in infos:
+            over = (f"not extracted: the zip's files exceed {_size(limits.total_bytes)} "
+                    "uncompressed in total")
+            if total >= limits.total_bytes:
+                failures.append((rel, over))
+                continue
             target = dest.joinpath(*rel.parts)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            with zf.open(info) as src, open(target, "wb") as out:
-                shutil.copyfileobj(src, out)
-    return dest
+            try:
+                written, why = _copy_entry(zf, info, target, limits.entry_bytes,
+                                           limits.total_bytes - total)
+            except Exception as exc:  # noqa: BLE001  (one bad entry never stops the batch)
+                written, why = 0, _extract_error(exc)
+                if _is_file(target):
+                    target.unlink()
+            total += written
+            if why:
+                failures.append((rel, over if why == _OVER_TOTAL else why))
+    return failures
+
+
+def _is_file(path: Path) -> bool:
+    try:
+        return path.is_file()
+    except OSError:
+        return False
+
+
+def _extract_error(exc: BaseException) -> str:
+    import errno
+
+    if isinstance(exc, OSError) and exc.errno == errno.ENAMETOOLONG:
+        return "could not be extracted from the zip: its file name is too long for the file system"
+    if isinstance(exc, RuntimeError) and "password" in str(exc).lower():
+        return "could not be extracted from the zip: the file is encrypted"
+    return f"could not be extracted from the zip ({type(exc).__name__}: {_shown(str(exc), 200)})"
+
+
+_OVER_TOTAL = "over the total"
+
+
+def _copy_entry(zf: zipfile.ZipFile, info: zipfile.ZipInfo, target: Path, cap: int,
+                room: int) -> tuple[int, str | None]:
+    """Copy one entry to ``target`` counting bytes; ``(bytes kept, reason if not kept)``."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    written = 0
+    with zf.open(info) as src, open(target, "wb") as out:
+        while chunk := src.read(1 << 20):
+            written += len(chunk)
+            if written > cap or written > room:
+                break
+            out.write(chunk)
+    if written > cap:
+        target.unlink()
+        return 0, f"not extracted: the file is larger than {_size(cap)} uncompressed"
+    if written > room:
+        target.unlink()
+        return 0, _OVER_TOTAL
+    return written, None
+
+
+def _from_failure(rel: PurePosixPath, why: str, wrapper: PurePosixPath,
+                  assignment: str) -> Submission:
+    """The submission row of a zip entry that was not extracted (its student, the reason)."""
+    parts = rel.parts
+    if wrapper.parts and parts[: len(wrapper.parts)] == wrapper.parts:
+        parts = parts[len(wrapper.parts):]
+    name = parts[-1] if parts else rel.name
+    match = _CANVAS.match(name)
+    if len(parts) > 1:
+        sid = safe_student_id(parts[0])
+    elif match:
+        sid = safe_student_id(f"{match['name']}_{match['userid']}")
+    else:
+        sid = safe_student_id(PurePosixPath(name).stem)
+    origin = _shown(str(rel), 200)
+    return Submission(sid, origin, None, problem=f"'{_shown(name, 80)}' {why}",
+                      late=bool(match and match["late"]))
 
 
 def _unwrap(root: Path, assignment: str) -> Path:
@@ -185,7 +341,7 @@ def _from_top_file(entry: Path, rel: PurePosixPath, assignment: str) -> Submissi
         late = bool(match["late"])
         name = _canonical_name(match["file"])
         if name != expected:
-            reason = f"wrong file name '{match['file']}' (expected '{expected}')"
+            reason = f"wrong file name '{_shown(match['file'])}' (expected '{expected}')"
             return Submission(sid, str(rel), entry, problem=reason, late=late)
         return Submission(sid, str(rel), entry, late=late)
     # (a) <student_id>.ipynb
@@ -209,7 +365,8 @@ def _from_student_dir(entry: Path, rel: PurePosixPath, assignment: str) -> Submi
     if loose:
         return Submission(sid, str(rel / loose[-1].relative_to(entry).as_posix()), loose[-1])
     if notebooks:
-        names = ", ".join(f"'{p.name}'" for p in notebooks)
+        names = ", ".join(f"'{_shown(p.name)}'" for p in notebooks[:5])
+        names += f" and {len(notebooks) - 5} more" if len(notebooks) > 5 else ""
         reason = f"wrong file name {names} (expected '{expected}')"
         return Submission(sid, str(rel), notebooks[0], problem=reason)
     return Submission(
@@ -228,7 +385,7 @@ def _merge_duplicates(found: list[Submission]) -> list[Submission]:
         if len(usable) == 1:
             merged.append(usable[0])
         elif len(usable) > 1:
-            origins = ", ".join(s.origin for s in usable)
+            origins = ", ".join(_shown(s.origin) for s in usable)
             merged.append(
                 Submission(
                     sid, origins, None, problem=f"several submissions for one student: {origins}"
@@ -249,9 +406,16 @@ def load_submission(path: str | Path) -> Prepared:
     ids get deterministic ones; nothing else is changed.
 
     Raises:
-        SubmissionError: empty file, not UTF-8, invalid JSON (line/column), not
-            a notebook, or an nbformat validation error.
+        SubmissionError: empty or too large (:data:`MAX_NOTEBOOK_BYTES`) file,
+            not UTF-8, invalid JSON (line/column), not a notebook, or an
+            nbformat validation error.
     """
+    size = Path(path).stat().st_size
+    if size > MAX_NOTEBOOK_BYTES:
+        raise SubmissionError(
+            f"file too large ({size / 2**20:.1f} MiB; at most {MAX_NOTEBOOK_BYTES // 2**20} MiB "
+            "are graded: clear the outputs before submitting)"
+        )
     raw = Path(path).read_bytes()
     if not raw.strip():
         raise SubmissionError("empty file (0 bytes)" if not raw else "empty file (only whitespace)")
@@ -332,6 +496,9 @@ def prepare(nb: NotebookNode, release: NotebookNode) -> Prepared:
     """
     nb = copy.deepcopy(nb)
     notes: list[str] = []
+    broken = _drop_malformed_metadata(nb)
+    if broken:
+        notes.append("ignored broken nbgrader metadata: " + "; ".join(broken))
 
     positions: dict[str, list[int]] = {}
     for index, cell in enumerate(nb.cells):
@@ -355,16 +522,37 @@ def prepare(nb: NotebookNode, release: NotebookNode) -> Prepared:
         reason = "missing solution cell(s) " + ", ".join(f"'{g}'" for g in missing_solutions)
         reason += " (deleted, or their nbgrader metadata was changed)"
         if unknown:
-            reason += "; unknown grade_id(s) found: " + ", ".join(f"'{g}'" for g in unknown)
+            reason += "; unknown grade_id(s) found: " + ", ".join(
+                f"'{_shown(g, 60)}'" for g in unknown[:10])
+        if broken:
+            reason += "; " + notes[0]
         raise SubmissionError(reason)
     if unknown:
-        notes.append("ignored cell(s) with unknown grade_id " + ", ".join(unknown))
+        notes.append("ignored cell(s) with unknown grade_id " + ", ".join(
+            _shown(g, 60) for g in unknown[:10]) + (" ..." if len(unknown) > 10 else ""))
 
     restored = _restore_locked(nb, release)
     if restored:
         notes.append("restored deleted cell(s) " + ", ".join(restored))
     _fix_cell_ids(nb)  # a restored cell may reuse an id the student gave another cell
     return Prepared(nb, notes)
+
+
+def _drop_malformed_metadata(nb: NotebookNode) -> list[str]:
+    """Remove nbgrader metadata that cannot be read (in place); say which and why.
+
+    A cell whose metadata has no ``grade_id``, a grade id that is not a
+    string, or points that are not a number is then an ordinary cell of the
+    student's: a test cell is restored from the release, a solution cell
+    counts as missing (with this note in the reason).
+    """
+    notes = []
+    for index, cell in enumerate(nb.cells):
+        problem = malformed_nbgrader(cell)
+        if problem:
+            del cell.metadata["nbgrader"]
+            notes.append(f"cell {index}: {problem}")
+    return notes
 
 
 def _restore_locked(nb: NotebookNode, release: NotebookNode) -> list[str]:

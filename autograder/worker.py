@@ -1,16 +1,26 @@
 """Grade one submission, sandboxed and tamper-proof: the per-submission task.
 
-:func:`grade_one` is a pure function of (submission bytes, master copy): it
-reads the submission, pre-validates and repairs it
-(:mod:`autograder.submissions`), puts it in grading form (locked cells from
-the master, hence the hidden tests), and has it judged
-(:mod:`autograder.judge`): a trusted judge process runs the master's setup and
-test cells; the student's code runs only in sandboxes
-(:mod:`autograder.sandbox`), one per exercise, each in a throw-away folder
-with only the assignment's ``files/``. The judge's outputs become the test
-cells' outputs, scored with nbgrader's ``determine_grade``; the autograded
-notebook and the feedback HTML (nbgrader's feedback template, hidden-test
-code stripped) are returned as strings. Nothing is written to the course
+:func:`grade_one` is a pure function of (submission bytes, master copy). It
+reads straight, one step per line of :func:`_grade`:
+
+1. **load**: read and validate the file (:func:`autograder.submissions.load_submission`);
+2. **prepare**: check it against the release, repair what is safe
+   (:func:`autograder.submissions.prepare`);
+3. **grading form**: locked cells from the master, hence the hidden tests
+   (:func:`autograder.execution.grading_form`), read once into an
+   :class:`autograder.nbview.NotebookView`;
+4. **run** (:func:`_run`): a trusted judge process (:mod:`autograder.judge`)
+   runs the master's setup and test cells; the student's code runs only in
+   sandboxes (:mod:`autograder.sandbox`), one per exercise, each in a
+   throw-away folder with only the assignment's ``files/``;
+5. **score** (:func:`_scored_notebook`): the judge's outputs become the test
+   cells' outputs, scored with nbgrader's ``determine_grade``; all outputs of
+   the submission together are capped at :data:`OUTPUT_CHARS` characters;
+6. **feedback**: the page, hidden-test code stripped and student content
+   made inert (:func:`autograder.feedback.render_feedback`).
+
+The autograded notebook and the feedback page come back as strings in the
+row (:class:`autograder.report.GradeRow`). Nothing is written to the course
 directory or the gradebook: the trusted coordinator merges the returned row.
 
 It never raises for anything a submission can do; a row always comes back,
@@ -28,25 +38,33 @@ import copy
 import os
 import shutil
 import tempfile
-import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import nbformat
 from nbformat import NotebookNode
 
 from autograder import notebooks as nbs
+from autograder.nbview import NotebookView, view
+from autograder.report import FAILED, GRADED, GradeRow, by_exercise, failed_row
 from autograder.sandbox import ChannelClosed, Limits, describe_exit, recv_msg, send_msg
 
 __all__ = ["GRADED", "FAILED", "Limits", "SubmissionResult", "SubmissionTask", "grade_one",
            "warm_up"]
 
-GRADED = "graded"
-FAILED = "failed to grade"
-
 #: Seconds one student cell (top-level code) may run before it is interrupted.
 STUDENT_CELL_SECONDS = 60.0
+
+#: Characters of output (all cells of one submission together) kept in the
+#: autograded notebook and the feedback; the rest is replaced by a note.
+OUTPUT_CHARS = 2_000_000
+#: Characters of one test cell's printed output kept (the judge's messages).
+TEST_OUTPUT_CHARS = 50_000
+
+#: The worker's result is the row itself, carrying the autograded notebook
+#: and the feedback page (:class:`autograder.report.GradeRow`).
+SubmissionResult = GradeRow
 
 
 @dataclass(frozen=True)
@@ -61,60 +79,6 @@ class SubmissionTask:
     limits: Limits = Limits()
     late: bool = False
     origin: str = ""
-
-
-@dataclass(frozen=True)
-class SubmissionResult:
-    """The graded row of one submission.
-
-    Attributes:
-        cells: ``{grade_id: (score, max)}``; ``score`` is ``None`` for a
-            cell awaiting manual grading (and for every cell when not graded).
-        exercises / max_exercises: per-exercise sums.
-        flags: suspicious-code flags (static and dynamic), for the instructor.
-        seconds: wall-clock time of :func:`grade_one`.
-        exercise_seconds: compute time of the student's code per exercise
-            (time spent in ``report.call`` round trips).
-        messages: per grade cell that lost points, the failure lines the student reads.
-        autograded_ipynb: the scored notebook (JSON).
-        feedback_html: the feedback page (hidden-test code stripped).
-        pending_manual: points waiting for a TA (written answers).
-        notes: repairs and faults, also folded into ``reason``.
-        isolation: what the sandbox could use on this machine.
-    """
-
-    student: str
-    assignment: str
-    status: str
-    reason: str
-    cells: dict[str, tuple[float | None, float]]
-    exercises: dict[str, float | None]
-    max_exercises: dict[str, float]
-    flags: tuple[str, ...] = ()
-    seconds: float = 0.0
-    exercise_seconds: dict[str, float] = field(default_factory=dict)
-    messages: dict[str, list[str]] = field(default_factory=dict)
-    autograded_ipynb: str = ""
-    feedback_html: str = ""
-    pending_manual: float = 0.0
-    notes: tuple[str, ...] = ()
-    isolation: str = ""
-    origin: str = ""
-    late: bool = False
-
-    @property
-    def graded(self) -> bool:
-        return self.status == GRADED
-
-    @property
-    def score(self) -> float | None:
-        if not self.graded:
-            return None
-        return sum(s for s, _ in self.cells.values() if s is not None)
-
-    @property
-    def max_score(self) -> float:
-        return sum(self.max_exercises.values())
 
 
 # --------------------------------------------------------------------------- #
@@ -202,7 +166,7 @@ def warm_up(root: Path | None = None) -> None:
 # --------------------------------------------------------------------------- #
 # grading                                                                     #
 # --------------------------------------------------------------------------- #
-def grade_one(task: SubmissionTask, *, workdir: Path | None = None) -> SubmissionResult:
+def grade_one(task: SubmissionTask, *, workdir: Path | None = None) -> GradeRow:
     """Grade one submission in throw-away sandboxes; never raises for the submission's sake.
 
     Args:
@@ -210,7 +174,8 @@ def grade_one(task: SubmissionTask, *, workdir: Path | None = None) -> Submissio
         workdir: a scratch folder to use (and leave behind); default: a temporary one.
 
     Returns:
-        A :class:`SubmissionResult` (``status`` ``"graded"`` or ``"failed to grade"``).
+        A :class:`~autograder.report.GradeRow` (``status`` ``"graded"`` or
+        ``"failed to grade"``) with the autograded notebook and the feedback page.
     """
     start = time.perf_counter()
     own = workdir is None
@@ -225,49 +190,47 @@ def grade_one(task: SubmissionTask, *, workdir: Path | None = None) -> Submissio
     return _with(result, seconds=round(time.perf_counter() - start, 3))
 
 
-def _with(result: SubmissionResult, **changes) -> SubmissionResult:
+def _with(result: GradeRow, **changes) -> GradeRow:
     from dataclasses import replace
 
     return replace(result, **changes)
 
 
-def _failed(task: SubmissionTask, reason: str, data: _Assignment | None) -> SubmissionResult:
-    maxima: dict[str, float] = {}
-    cells: dict[str, tuple[float | None, float]] = {}
+def _failed(task: SubmissionTask, reason: str, data: _Assignment | None) -> GradeRow:
+    """The failed row of ``task``: every grade cell of the release with score ``None``."""
+    cells: dict[str, float] = {}
+    maxima = None
     if data is None:
         try:
             data = _load_assignment(Path(task.root), task.assignment)
         except Exception:  # noqa: BLE001
             data = None
     if data is not None:
-        maxima = nbs.max_points(data.release)
-        cells = {c.grade_id: (None, c.points) for c in nbs.grade_cells(data.release)}
-    return SubmissionResult(
-        student=task.student, assignment=task.assignment, status=FAILED, reason=reason,
-        cells=cells, exercises={e: None for e in maxima}, max_exercises=maxima,
-        origin=task.origin, late=task.late,
-    )
+        release = view(data.release)
+        cells = {c.grade_id: c.points for c in release.grade_cells()}
+        maxima = release.max_points()
+    return failed_row(task.student, task.assignment, reason, cells=cells, max_exercises=maxima,
+                      origin=task.origin, late=task.late)
 
 
-def _code_cells(ready: NotebookNode) -> tuple[list[dict], list[dict], list[dict]]:
-    """(setup, student, test) cells of a notebook in grading form."""
+def _job_cells(cells: NotebookView) -> tuple[list[dict], list[dict], list[dict]]:
+    """(setup, student, test) cells of a notebook in grading form, as the judge takes them.
+
+    ``count`` is the cell's execution count in the autograded notebook, so
+    that a traceback names the cell as the student sees it (``Cell In[29]``).
+    """
     setup, student, tests = [], [], []
-    for cell in ready.cells:
-        if isinstance(cell.get("source"), list):
-            cell.source = "".join(cell.source)
-    for index, cell in enumerate(ready.cells):
-        if cell.cell_type != "code":
-            continue
-        kind = nbs.cell_kind(cell)
-        gid = nbs.grade_id(cell)
-        if kind == "test":
-            tests.append({"index": index, "source": cell.source, "grade_id": gid,
-                          "exercise": nbs.exercise_of(gid)})
-        elif kind == "locked":
-            setup.append({"index": index, "source": cell.source})
-            student.append({"index": index, "source": cell.source, "kind": "setup"})
+    for c in cells.code():
+        if c.kind == "test":
+            tests.append({"index": c.index, "source": c.source, "grade_id": c.grade_id,
+                          "exercise": c.exercise})
+        elif c.kind == "locked":
+            setup.append({"index": c.index, "source": c.source})
+            student.append({"index": c.index, "source": c.source, "kind": "setup",
+                            "count": c.count})
         else:
-            student.append({"index": index, "source": cell.source, "kind": "student"})
+            student.append({"index": c.index, "source": c.source, "kind": "student",
+                            "count": c.count})
     return setup, student, tests
 
 
@@ -288,7 +251,7 @@ def _allow_lists(master: NotebookNode) -> dict[str, list[str]] | None:
     return lists if declared else None
 
 
-def _grade(task: SubmissionTask, scratch: Path) -> SubmissionResult:
+def _grade(task: SubmissionTask, scratch: Path) -> GradeRow:
     from autograder import flags as flagging
     from autograder import sandbox
     from autograder.execution import grading_form
@@ -298,13 +261,56 @@ def _grade(task: SubmissionTask, scratch: Path) -> SubmissionResult:
     if task.problem is not None or task.notebook is None:
         return _failed(task, task.problem or "no notebook", data)
     try:
-        loaded = load_submission(task.notebook)
-        prepared = prepare(loaded.nb, data.release)
+        loaded = load_submission(task.notebook)  # 1. load
+        prepared = prepare(loaded.nb, data.release)  # 2. prepare
     except SubmissionError as exc:
         return _failed(task, str(exc), data)
     notes = loaded.notes + prepared.notes + (["marked late by the LMS"] if task.late else [])
-    ready = grading_form(prepared.nb, data.release, data.master)
-    setup, student, tests = _code_cells(ready)
+    ready = grading_form(prepared.nb, data.release, data.master)  # 3. grading form
+    cells = view(ready)
+    setup, student, tests = _job_cells(cells)
+    verdict = _run(task, data, setup, student, tests, scratch)  # 4. run
+    if isinstance(verdict, str):
+        return _failed(task, verdict, data)
+    nb, scores, messages, pending, cut = _scored_notebook(  # 5. score
+        ready, cells, data.release, verdict)
+    exercises, maxima = by_exercise(scores)
+    for e, m in view(data.release).max_points().items():
+        maxima.setdefault(e, m)
+        exercises.setdefault(e, 0.0)
+
+    for ex, deaths in verdict.get("deaths", {}).items():
+        notes.append(f"{ex}: the sandbox ended ({deaths[0]})")
+    for index, why in verdict.get("bad_cells", {}).items():
+        notes.append(f"cell {index} skipped in later runs ({why})")
+    if cut:
+        notes.append(f"outputs cut after {OUTPUT_CHARS:,} characters in total")
+    if pending:
+        notes.append(f"{pending:g} points await manual grading")
+
+    student_sources = [(c["index"], c["source"]) for c in student if c["kind"] == "student"]
+    flags = (flagging.static_flags(student_sources) + verdict.get("near_copies", [])
+             + verdict.get("observed", [])
+             + [f"self-reported at run time: {e}" for e in verdict.get("events", [])])
+    feedback = ""
+    try:
+        feedback = feedback_html(nb, task, scores)  # 6. feedback
+    except Exception as exc:  # noqa: BLE001
+        notes.append(f"feedback not generated: {type(exc).__name__}: {exc}")
+    return GradeRow(
+        student_id=task.student, assignment=task.assignment, status=GRADED,
+        reason="; ".join(notes), cells=scores, exercises=exercises, max_exercises=maxima,
+        flags=tuple(dict.fromkeys(flags)), exercise_seconds=verdict.get("exercise_seconds", {}),
+        messages=messages, autograded_ipynb=nbformat.writes(nb), feedback_html=feedback,
+        pending_manual=pending, notes=tuple(notes), isolation=sandbox.isolation_summary(),
+        origin=task.origin, late=task.late,
+    )
+
+
+def _run(task: SubmissionTask, data: _Assignment, setup: list[dict], student: list[dict],
+         tests: list[dict], scratch: Path) -> dict | str:
+    """Have the submission judged: the judge's verdict, or why it could not be had."""
+    from autograder import sandbox
 
     limits = task.limits
     trusted_dir, files_dir = scratch / "trusted", scratch / "files"
@@ -338,107 +344,120 @@ def _grade(task: SubmissionTask, scratch: Path) -> SubmissionResult:
         judge.kill("no answer")
         status = judge.wait(10)
         detail = judge.stderr.strip().splitlines()[-3:]
-        return _failed(task, f"internal error: the judge failed ({describe_exit(status)}; "
-                             f"{type(exc).__name__}: {exc}) {' '.join(detail)}", data)
+        return (f"internal error: the judge failed ({describe_exit(status)}; "
+                f"{type(exc).__name__}: {exc}) {' '.join(detail)}")
     judge.wait(10)
-
-    nb, cells, messages, pending = _scored_notebook(ready, data.release, verdict)
-    from autograder.report import by_exercise
-
-    exercises, maxima = by_exercise(cells)
-    for e, m in nbs.max_points(data.release).items():
-        maxima.setdefault(e, m)
-        exercises.setdefault(e, 0.0)
-
-    for ex, deaths in verdict.get("deaths", {}).items():
-        notes.append(f"{ex}: the sandbox ended ({deaths[0]})")
-    for index, why in verdict.get("bad_cells", {}).items():
-        notes.append(f"cell {index} skipped in later runs ({why})")
-    if pending:
-        notes.append(f"{pending:g} points await manual grading")
-
-    student_sources = [(c["index"], c["source"]) for c in student if c["kind"] == "student"]
-    flags = (flagging.static_flags(student_sources) + verdict.get("near_copies", [])
-             + verdict.get("observed", [])
-             + [f"self-reported at run time: {e}" for e in verdict.get("events", [])])
-    feedback = ""
-    try:
-        feedback = feedback_html(nb, task, cells)
-    except Exception as exc:  # noqa: BLE001
-        notes.append(f"feedback not generated: {type(exc).__name__}: {exc}")
-    return SubmissionResult(
-        student=task.student, assignment=task.assignment, status=GRADED,
-        reason="; ".join(notes), cells=cells, exercises=exercises, max_exercises=maxima,
-        flags=tuple(dict.fromkeys(flags)), exercise_seconds=verdict.get("exercise_seconds", {}),
-        messages=messages, autograded_ipynb=nbformat.writes(nb), feedback_html=feedback,
-        pending_manual=pending, notes=tuple(notes), isolation=sandbox.isolation_summary(),
-        origin=task.origin, late=task.late,
-    )
+    return verdict
 
 
 def _stream(text: str) -> NotebookNode:
     return nbformat.v4.new_output("stream", name="stdout", text=text)
 
 
-def _scored_notebook(ready: NotebookNode, release: NotebookNode, verdict: dict):
-    """The autograded notebook (judge outputs in the test cells) and its scores."""
+class _OutputBudget:
+    """What is left of a submission's :data:`OUTPUT_CHARS` (student outputs count first).
+
+    The judge's outputs of test cells are the evidence of a score and are
+    always kept (their text capped at :data:`TEST_OUTPUT_CHARS` per cell);
+    a student cell's printed text and error are cut once the budget is spent.
+    """
+
+    def __init__(self, total: int) -> None:
+        self.left = total
+        self.cut = False
+
+    def take(self, text: str) -> str:
+        if len(text) <= self.left:
+            self.left -= len(text)
+            return text
+        kept, self.left = text[: max(self.left, 0)], 0
+        self.cut = True
+        return kept + (f"\n[output cut: this submission's outputs exceed {OUTPUT_CHARS:,} "
+                       "characters in total]\n")
+
+
+def _capped(text: str, limit: int) -> str:
+    if len(text) <= limit:
+        return text
+    return text[:limit] + f"\n[... {len(text) - limit:,} more characters not shown]\n"
+
+
+def _test_outputs(raw: list[dict], count: int) -> list[NotebookNode]:
+    """The judge's outputs of one test cell, text capped (types and scores unchanged)."""
+    outputs = [nbformat.from_dict(o) for o in raw]
+    for o in outputs:
+        if o.output_type == "execute_result":
+            o.execution_count = count
+        elif o.output_type == "stream":
+            o.text = _capped("".join(o.text) if isinstance(o.text, list) else o.text,
+                             TEST_OUTPUT_CHARS)
+        elif o.output_type == "error":
+            o.evalue = _capped(str(o.get("evalue", "")), TEST_OUTPUT_CHARS)
+            o.traceback = [_capped(str(t), TEST_OUTPUT_CHARS) for t in o.get("traceback", [])]
+    return outputs
+
+
+def _student_outputs(rec: dict, budget: _OutputBudget) -> list[NotebookNode]:
+    """A student cell's outputs from the sandbox's record, within the submission's budget."""
+    outputs = []
+    if rec.get("skipped"):
+        outputs.append(_stream("[not run again: this cell hung or ended the "
+                               "process in an earlier run]\n"))
+    if rec.get("stdout"):
+        outputs.append(_stream(budget.take(str(rec["stdout"]))))
+    if rec.get("error"):
+        err = rec["error"]
+        ename = str(err.get("ename", "Error"))[:200]
+        evalue = budget.take(str(err.get("evalue", "")))
+        outputs.append(nbformat.v4.new_output(
+            "error", ename=ename, evalue=evalue, traceback=[f"{ename}: {evalue}"]))
+    return outputs
+
+
+def _scored_notebook(ready: NotebookNode, cells: NotebookView, release: NotebookNode,
+                     verdict: dict):
+    """The autograded notebook (judge outputs in the test cells) and its scores.
+
+    Returns:
+        ``(notebook, {grade_id: (score, max)}, messages, pending manual points,
+        whether outputs were cut)``.
+    """
     from nbgrader.utils import determine_grade
 
     nb = copy.deepcopy(ready)
     tests = verdict["test_outputs"]
     students = verdict["student_outputs"]
     secs = verdict.get("cell_seconds", {})
-    release_src = {nbs.grade_id(c): c.source for c in release.cells if nbs.grade_id(c)}
-    count = 0
-    cells: dict[str, tuple[float | None, float]] = {}
+    release_src = {c.grade_id: c.source for c in view(release).cells if c.grade_id}
+    budget = _OutputBudget(OUTPUT_CHARS)
+    scores: dict[str, tuple[float | None, float]] = {}
     messages: dict[str, list[str]] = {}
     pending = 0.0
-    for index, cell in enumerate(nb.cells):
-        key = str(index)
-        if cell.cell_type == "code":
-            count += 1
-            cell.execution_count = count
+    for c, cell in zip(cells.cells, nb.cells, strict=True):
+        key = str(c.index)
+        if c.cell_type == "code":
+            cell.execution_count = c.count
             outputs = []
             if key in tests:
-                outputs = [nbformat.from_dict(o) for o in tests[key]]
-                for o in outputs:
-                    if o.output_type == "execute_result":
-                        o.execution_count = count
+                outputs = _test_outputs(tests[key], c.count)
                 if key in secs and secs[key][0] > 0:
-                    spent, budget = secs[key]
-                    budget_text = f" of this cell's {budget:g} s budget" if budget else ""
+                    spent, allowed = secs[key]
+                    budget_text = f" of this cell's {allowed:g} s budget" if allowed else ""
                     outputs.append(_stream(f"[compute time of your code: {spent:.2f} s"
                                            f"{budget_text}]\n"))
             elif key in students:
-                rec = students[key]
-                if rec.get("skipped"):
-                    outputs.append(_stream("[not run again: this cell hung or ended the "
-                                           "process in an earlier run]\n"))
-                if rec.get("stdout"):
-                    outputs.append(_stream(rec["stdout"]))
-                if rec.get("error"):
-                    err = rec["error"]
-                    outputs.append(nbformat.v4.new_output(
-                        "error", ename=err["ename"], evalue=err["evalue"],
-                        traceback=[f"{err['ename']}: {err['evalue']}"]))
+                outputs = _student_outputs(students[key], budget)
             cell.outputs = outputs
-        meta = nbs.nbgrader_meta(cell)
-        if not meta.get("grade"):
-            continue
-        gid = meta["grade_id"]
-        if meta.get("solution"):  # a written answer: 0 if unchanged, else a TA grades it
-            top = float(meta.get("points", 0) or 0)
-            unchanged = cell.source.strip() == release_src.get(gid, "").strip()
-            score = 0.0 if unchanged else None
-            if score is None:
-                pending += top
-            cells[gid] = (score, top)
-            continue
-        score, top = determine_grade(cell)
-        cells[gid] = (None if score is None else float(score), float(top))
-        if score is not None and score < top:
-            messages[gid] = _failure_lines(cell)
-    return nb, cells, messages, pending
+        if c.kind == "manual":  # a written answer: 0 if unchanged, else a TA grades it
+            unchanged = c.source.strip() == release_src.get(c.grade_id, "").strip()
+            scores[c.grade_id] = (0.0 if unchanged else None, c.points)
+            pending += 0.0 if unchanged else c.points
+        elif c.kind == "test":
+            score, top = determine_grade(cell)
+            scores[c.grade_id] = (None if score is None else float(score), float(top))
+            if score is not None and score < top:
+                messages[c.grade_id] = _failure_lines(cell)
+    return nb, scores, messages, pending, budget.cut
 
 
 def _failure_lines(cell: NotebookNode) -> list[str]:
@@ -460,47 +479,9 @@ def _failure_lines(cell: NotebookNode) -> list[str]:
     return lines or ["no failure message (partial credit)"]
 
 
-_EXPORTER = None
-_EXPORTER_LOCK = threading.Lock()
-
-
 def feedback_html(nb: NotebookNode, task: SubmissionTask,
                   cells: dict[str, tuple[float | None, float]]) -> str:
-    """nbgrader's feedback page for the scored notebook, hidden-test code stripped."""
-    global _EXPORTER
-    import os
+    """The feedback page of the scored notebook (:func:`autograder.feedback.render_feedback`)."""
+    from autograder.feedback import render_feedback
 
-    import nbgrader
-    from nbconvert.exporters import HTMLExporter
-    from traitlets.config import Config
-
-    from autograder.feedback import StripHiddenTests
-
-    nb = copy.deepcopy(nb)
-    for cell in nb.cells:
-        meta = nbs.nbgrader_meta(cell)
-        if meta.get("grade_id") in cells and meta.get("grade"):
-            score, top = cells[meta["grade_id"]]
-            cell.metadata.nbgrader["score"] = score
-            cell.metadata.nbgrader["points"] = top
-        if meta.get("solution") or meta.get("task"):
-            cell.metadata.nbgrader["comment"] = None
-    nb, _ = StripHiddenTests().preprocess(nb, {})
-    if _EXPORTER is None:  # built once per process (nbconvert's templates load slowly)
-        base = os.path.dirname(nbgrader.__file__)
-        c = Config()
-        c.HTMLExporter.template_name = "feedback"
-        c.HTMLExporter.extra_template_basedirs = [
-            os.path.join(base, "server_extensions", "formgrader", "templates")]
-        c.HTMLExporter.extra_template_paths = [os.path.join(
-            base, "server_extensions", "formgrader", "static", "node_modules", "bootstrap",
-            "dist", "css")]
-        _EXPORTER = HTMLExporter(config=c)
-    score = sum(s for s, _ in cells.values() if s is not None)
-    top = sum(m for _, m in cells.values())
-    resources = {"nbgrader": {"notebook": task.assignment, "assignment": task.assignment,
-                              "student": task.student, "score": score, "max_score": top,
-                              "late_penalty": 0}}
-    with _EXPORTER_LOCK:
-        html, _ = _EXPORTER.from_notebook_node(nb, resources=resources)
-    return html
+    return render_feedback(nb, task.assignment, task.student, cells)

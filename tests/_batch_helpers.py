@@ -54,7 +54,7 @@ def raise_for_plus_two(task):
 
 def fake_result(task, score: float = 1.0) -> SubmissionResult:
     return SubmissionResult(
-        student=task.student,
+        student_id=task.student,
         assignment=task.assignment,
         status="graded",
         reason="",

@@ -244,3 +244,156 @@ def test_collect_single_notebook_and_missing_path(tmp_path):
     assert [s.student_id for s in collect(path, "toy", tmp_path)] == ["alice"]
     with pytest.raises(FileNotFoundError):
         collect(tmp_path / "nope", "toy", tmp_path)
+
+
+# --------------------------------------------------------------------------- #
+# broken nbgrader metadata: repaired or reported, never a KeyError
+# --------------------------------------------------------------------------- #
+def _test_cell_index(nb) -> int:
+    return next(i for i, c in enumerate(nb.cells) if nbs.cell_kind(c) == "test")
+
+
+@pytest.mark.parametrize(
+    ("change", "note"),
+    [
+        (lambda m: m.pop("grade_id"), "no grade_id"),  # the issue's case
+        (lambda m: m.update(grade_id=17), "grade_id is not a name"),
+        (lambda m: m.update(grade_id=["a", "b"]), "grade_id is not a name"),
+        (lambda m: m.update(grade_id="   "), "grade_id is not a name"),
+        (lambda m: m.update(points="lots"), "points are not a number"),
+    ],
+)
+def test_broken_test_cell_metadata_is_ignored_and_the_cell_restored(release, change, note):
+    nb = copy.deepcopy(release)
+    i = _test_cell_index(nb)
+    gid = nbs.grade_id(nb.cells[i])
+    change(nb.cells[i].metadata["nbgrader"])
+    prepared = prepare(nb, release)
+    text = "; ".join(prepared.notes)
+    assert "ignored broken nbgrader metadata" in text and note in text, text
+    assert f"restored deleted cell(s) {gid}" in text
+    assert [nbs.grade_id(c) for c in prepared.nb.cells].count(gid) == 1
+
+
+def test_nbgrader_metadata_that_is_not_a_mapping(release):
+    nb = copy.deepcopy(release)
+    nb.cells[_test_cell_index(nb)].metadata["nbgrader"] = "grade me"
+    assert nbs.nbgrader_meta(nb.cells[_test_cell_index(release)]) == {}
+    prepared = prepare(nb, release)
+    assert "not a mapping" in "; ".join(prepared.notes)
+
+
+def test_solution_cell_without_grade_id_is_a_clear_failure(release):
+    nb = copy.deepcopy(release)
+    i = next(i for i, c in enumerate(nb.cells) if nbs.cell_kind(c) == "answer")
+    gid = nbs.grade_id(nb.cells[i])
+    del nb.cells[i].metadata.nbgrader["grade_id"]
+    with pytest.raises(SubmissionError) as info:
+        prepare(nb, release)
+    reason = str(info.value)
+    assert f"missing solution cell(s) '{gid}'" in reason
+    assert f"cell {i}: it has nbgrader metadata but no grade_id" in reason
+
+
+def test_too_large_file_is_refused_before_reading(tmp_path, monkeypatch):
+    from autograder import submissions
+
+    monkeypatch.setattr(submissions, "MAX_NOTEBOOK_BYTES", 1000)
+    path = _write(tmp_path / "big.ipynb", "{" + " " * 2000 + "}")
+    with pytest.raises(SubmissionError, match="file too large"):
+        load_submission(path)
+
+
+def test_long_student_ids_are_cut_but_stay_distinct():
+    a, b = safe_student_id("a" * 300 + "x"), safe_student_id("a" * 300 + "y")
+    assert len(a) <= 64 and len(b) <= 64 and a != b
+    assert safe_student_id("short_id") == "short_id"
+
+
+# --------------------------------------------------------------------------- #
+# zips: one bad entry never stops the batch; limits for the whole archive
+# --------------------------------------------------------------------------- #
+def _zip(path: Path, entries: dict[str, bytes | str]) -> Path:
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name, data in entries.items():
+            zf.writestr(name, data)
+    return path
+
+
+def test_zip_entry_with_a_300_character_name_gets_its_own_failed_row(tmp_path):
+    """The issue's case: Canvas's prefix makes a 300-character name reachable."""
+    long_file = "m" * 300 + ".ipynb"
+    path = _zip(tmp_path / "lms.zip", {
+        f"lovelaceada_1001_5001_{long_file}": "{}",
+        "turingalan_1002_5002_toy.ipynb": "{}",
+        "hopper/" + "g" * 260 + "/toy.ipynb": "{}",  # a folder name too long
+        "noether/toy.ipynb": "{}",
+    })
+    subs = {s.student_id: s for s in collect(path, "toy", tmp_path / "work")}
+    assert subs["turingalan_1002"].problem is None and subs["noether"].problem is None
+    assert "file name is too long" in subs["lovelaceada_1001"].problem
+    assert subs["lovelaceada_1001"].path is None
+    assert "file name is too long" in subs["hopper"].problem
+    assert len(subs["lovelaceada_1001"].problem) < 400
+
+
+def test_zip_entry_over_the_size_limit_is_refused_by_counting(tmp_path):
+    from autograder.submissions import ZipLimits
+
+    path = _zip(tmp_path / "bomb.zip", {
+        "alice_1_1_toy.ipynb": b"{" + b" " * 5_000_000 + b"}",  # compresses to a few KB
+        "bob_2_2_toy.ipynb": "{}",
+    })
+    subs = {s.student_id: s for s in collect(path, "toy", tmp_path / "w",
+                                             ZipLimits(entry_bytes=1_000_000))}
+    assert "larger than" in subs["alice_1"].problem and subs["bob_2"].problem is None
+    assert not (tmp_path / "w" / "unzipped" / "alice_1_1_toy.ipynb").exists()
+
+
+def test_zip_total_size_cap_stops_extraction_per_entry(tmp_path):
+    from autograder.submissions import ZipLimits
+
+    entries = {f"s{k}_{k}_{k}_toy.ipynb": b"{" + b" " * 400_000 + b"}" for k in range(6)}
+    path = _zip(tmp_path / "many.zip", entries)
+    subs = collect(path, "toy", tmp_path / "w", ZipLimits(total_bytes=1_000_000))
+    ok = [s for s in subs if s.problem is None]
+    refused = [s for s in subs if s.problem and "in total" in s.problem]
+    assert len(ok) == 2 and len(refused) == 4, [(s.student_id, s.problem) for s in subs]
+    on_disk = sum(p.stat().st_size for p in (tmp_path / "w").rglob("*") if p.is_file())
+    assert on_disk <= 1_000_000
+
+
+def test_zip_with_too_many_entries_is_refused_with_a_clear_message(tmp_path):
+    from autograder.submissions import ZipLimits
+
+    path = _zip(tmp_path / "flood.zip", {f"s{k}/toy.ipynb": "{}" for k in range(30)})
+    with pytest.raises(ValueError, match="holds 30 files, more than the 20 allowed"):
+        collect(path, "toy", tmp_path / "w", ZipLimits(entries=20))
+
+
+def test_corrupt_and_clashing_zip_entries_fail_alone(tmp_path):
+    path = tmp_path / "odd.zip"
+    with zipfile.ZipFile(path, "w") as zf:
+        zf.writestr("alice/toy.ipynb", "{}")
+        zf.writestr("carol", "a file ...")
+        zf.writestr("carol/toy.ipynb", "{}")  # ... and a folder of the same name
+        zf.writestr("dave/toy.ipynb", "{}")
+    data = bytearray(path.read_bytes())
+    at = data.find(b"dave/toy.ipynb") + len(b"dave/toy.ipynb")
+    data[at:at + 2] = b"XX"  # corrupt dave's stored bytes (the CRC no longer matches)
+    path.write_bytes(bytes(data))
+    subs = {s.student_id: s for s in collect(path, "toy", tmp_path / "w")}
+    assert subs["alice"].problem is None
+    assert "could not be extracted" in subs["carol"].problem
+    assert "could not be extracted" in subs["dave"].problem
+
+
+def test_control_characters_in_names_do_not_reach_reasons(tmp_path):
+    path = _zip(tmp_path / "names.zip", {
+        "mallory_1_1_home\x1b[2Jwork\u202e.ipynb": "{}",
+        "eve\x1b[31m\nx.ipynb": "{}",
+    })
+    subs = {s.student_id: s for s in collect(path, "toy", tmp_path / "w")}
+    assert set(subs) == {"mallory_1", "eve_31m_x"}
+    problem = subs["mallory_1"].problem
+    assert "wrong file name" in problem and "\x1b" not in problem and "\u202e" not in problem

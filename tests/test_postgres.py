@@ -183,7 +183,7 @@ def _merge_many(args) -> int:
         for r in range(rounds):
             for sid in students:
                 result = batch.SubmissionResult(
-                    student=sid, assignment="toy", status="graded", reason="",
+                    student_id=sid, assignment="toy", status="graded", reason="",
                     cells={"double__visible": (float(r % 3), 2.0), "double__hidden": (3.0, 3.0)},
                     exercises={"double": float(r % 3) + 3}, max_exercises={"double": 5.0},
                 )
