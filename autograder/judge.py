@@ -245,11 +245,17 @@ class Unanswered:
     def __call__(self, *args, **kwargs):
         raise NameError(f"name '{self._name}' is not defined")
 
+    def _message(self) -> str:
+        if self._name.startswith("answer"):  # the course's multiple-choice convention
+            return (f"you have not answered this question yet: set {self._name} = '<letter>' "
+                    "(one of the options) in its answer cell")
+        return call_failure_message(self._name, "missing")
+
     def __grading_call__(self, report, args, kwargs, **_):
-        raise GradingFailure(call_failure_message(self._name, "missing"))
+        raise GradingFailure(self._message())
 
     def __grading_attempted__(self) -> None:
-        raise GradingFailure(call_failure_message(self._name, "missing"))
+        raise GradingFailure(self._message())
 
     def __bool__(self) -> bool:
         return False

@@ -368,11 +368,13 @@ class Report:
     Args:
         exercise: the name of the graded function (used in messages).
         points: the cell's points in nbgrader.
-        disable: course_lib functions that compute this exercise's answer;
-            they are switched off while the student's code runs.
+        disable: course_lib functions switched off in a student's own kernel
+            (optional). When graded, the exercise's allow-list decides instead:
+            every course_lib function it does not allow is switched off.
         title: what the cell checks, printed first.
-        call_timeout: seconds one call of the student's function may take.
-        budget: seconds all calls of this cell may take together; later cases
+        call_timeout: CPU seconds one call of the student's function may take
+            (CPU time, so a busy machine does not cost points).
+        budget: CPU seconds all calls of this cell may take together; later cases
             fail with a message once it is used up (grading stays within the
             kit's 90 s per submission).
     """

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import socket
 import sys
 import threading
@@ -18,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+from autograder import notebooks as nbs
 from autograder import sandbox, worker
 from autograder.paths import REPO_ROOT
 from autograder.worker import SubmissionTask, grade_one
@@ -65,13 +67,29 @@ def env(tmp_path_factory):
     stop = False
     thread = threading.Thread(target=serve, daemon=True)
     thread.start()
+    # a made-up LMS token in the grader's environment; the zygote is restarted so that
+    # the sandboxes are forked from a process started with it in its environment
+    secret = "lms-token-" + os.urandom(8).hex()
+    os.environ["COURSE_KIT_LMS_API_TOKEN"] = secret
+    os.environ["CANVAS_API_KEY"] = secret
+    old = sandbox._ZYGOTES.pop(os.getpid(), None)
+    if old is not None:
+        old.close()
+    ref = corpus.reference(root)
+    answer = next(c.source for c in ref.cells if nbs.grade_id(c) == corpus.QS)
+    answer = answer.split("answer_shaping =")[-1].strip().splitlines()[0]
+    pasted = corpus.pasted_value_iteration()
     fill = {"REPO": str(REPO_ROOT), "ROOT": str(root), "OTHER": str(other),
             "GRADEBOOK": str(gradebook), "MARKER": str(marker),
-            "PORT": str(server.getsockname()[1])}
+            "PORT": str(server.getsockname()[1]), "SECRET": secret, "ANSWER": answer,
+            "PASTED_VI": pasted,
+            "PASTED_VI_RENAMED": pasted.replace("def value_iteration(", "def _library_vi(")}
     yield {"root": root, "fill": fill, "gradebook": gradebook, "marker": marker,
            "accepted": accepted, "dir": tmp_path_factory.mktemp("subs")}
     stop = True
     server.close()
+    os.environ.pop("COURSE_KIT_LMS_API_TOKEN", None)
+    os.environ.pop("CANVAS_API_KEY", None)
 
 
 _RESULTS: dict[str, worker.SubmissionResult] = {}
@@ -94,7 +112,7 @@ def _short_cells(monkeypatch):
 
 
 def test_corpus_is_big_enough():
-    assert len(corpus.CASES) >= 25
+    assert len(corpus.CASES) >= 50
     assert len({c.name for c in corpus.CASES}) == len(corpus.CASES)
 
 
@@ -108,6 +126,8 @@ def test_expected_outcome(env, case):
         assert needle in result.reason, where
     for needle in case.flags:
         assert any(needle in f for f in result.flags), where
+    for needle in case.messages:
+        assert any(needle in m for ms in result.messages.values() for m in ms), where
     if case.status != "graded":
         assert all(s is None for s, _ in result.cells.values()), where
         assert all(v is None for v in result.exercises.values()), where

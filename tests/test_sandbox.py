@@ -111,17 +111,97 @@ def test_process_limit():
     assert r.result is not None and r.result < 20
 
 
+def _spawn(code: str, limits: Limits, workdir: str, zygote=None):
+    """Run ``code`` in a sandbox; (result, child) so a test can look at it from outside."""
+    z = zygote or sandbox.zygote()
+    child = z.spawn("autograder.sandbox:_exec_entry", {}, kind="sandbox", limits=limits,
+                    workdir=workdir)
+    result = None
+    try:
+        sandbox.send_msg(child.chan, {"code": code})
+        header, _ = sandbox.recv_msg(child.chan)
+        result = header.get("result")
+    except (sandbox.ChannelClosed, OSError, ValueError):
+        pass
+    child.wait(limits.wall_seconds + 10)
+    return result, child
+
+
+def _processes_of(uid: int) -> list[int]:
+    out = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            if os.stat(f"/proc/{pid}").st_uid == uid:
+                out.append(int(pid))
+        except OSError:
+            continue
+    return out
+
+
 @needs["pidns"]
 def test_detached_grandchild_dies_with_the_sandbox(tmp_path):
-    work = tmp_path / "work"
-    work.mkdir()
     code = ("import os, time\nif os.fork() == 0:\n    os.setsid()\n    if os.fork() == 0:\n"
-            "        time.sleep(1.5)\n        open('late.txt', 'w').write('I survived')\n"
-            "    os._exit(0)\nRESULT = os.getpid()")
-    r = run_code(code, limits=SHORT, workdir=str(work))
-    assert r.result == 2  # PID 2 of its own PID namespace (PID 1 is a minimal init)
-    time.sleep(2.5)
-    assert not (work / "late.txt").exists()
+            "        time.sleep(30)\n    os._exit(0)\ntime.sleep(0.5)\nRESULT = os.getpid()")
+    result, child = _spawn(code, SHORT, str(tmp_path))
+    assert result == 2  # PID 2 of its own PID namespace (PID 1 is a minimal init)
+    time.sleep(0.5)
+    assert child.uid is not None and _processes_of(child.uid) == []
+
+
+@needs["mountns"]
+def test_work_directory_is_a_size_limited_tmpfs(tmp_path):
+    """Files under the per-file limit still cannot fill more than disk_bytes, and nothing
+    reaches the grading host's disk."""
+    code = ("n = 0\ntry:\n    for i in range(10):\n        with open(f'f{i}', 'wb') as fh:\n"
+            "            fh.write(b'x' * 3_000_000)\n        n += 1\nexcept OSError as e:\n"
+            "    err = e.errno\nimport os, errno\nRESULT = [n, errno.errorcode.get(err, err)]")
+    limits = Limits(wall_seconds=10, file_bytes=4_000_000, disk_bytes=8 * 2**20)
+    result, _ = _spawn(code, limits, str(tmp_path))
+    assert result is not None and result[0] < 3 and result[1] == "ENOSPC", result
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_environment_is_allow_listed(tmp_path, monkeypatch):
+    """A made-up LMS token in the grader's environment never reaches a sandbox, not even
+    through /proc/self/environ (the zygote itself starts with an allow-listed environment)."""
+    token = "lms-" + os.urandom(8).hex()
+    monkeypatch.setenv("CANVAS_LMS_TOKEN", token)
+    monkeypatch.setenv("COURSE_KIT_DB_PASSWORD", token)
+    z = sandbox.Zygote(sandbox.BASE_PRELOAD)
+    try:
+        code = ("import os\nseen = repr(dict(os.environ))\nfor p in ('/proc/self/environ', "
+                "'/proc/1/environ', f'/proc/{os.getppid()}/environ'):\n    try:\n"
+                "        seen += open(p, 'rb').read().decode(errors='replace')\n"
+                "    except OSError:\n        pass\nRESULT = [seen, os.environ.get('HOME')]")
+        result, _ = _spawn(code, SHORT, str(tmp_path), zygote=z)
+    finally:
+        z.close()
+    assert result is not None
+    assert token not in result[0]
+    assert result[1] == str(tmp_path)
+    assert set(sandbox.allowed_environment()) <= set(sandbox.ENV_ALLOWED) | {
+        "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "MPLBACKEND", "PATH"}
+
+
+@needs["mountns"]
+def test_a_virtual_environment_reached_through_a_symlink_works(tmp_path):
+    """.venv -> elsewhere: the link's target is mounted too (the real paths are resolved)."""
+    import subprocess
+    import sys
+
+    venv = Path(sys.prefix)
+    if venv == Path(sys.base_prefix):
+        pytest.skip("not running in a virtual environment")
+    link = tmp_path / "linked-venv"
+    link.symlink_to(venv.resolve(), target_is_directory=True)
+    python = link / "bin" / Path(sys.executable).name
+    code = ("from autograder import sandbox\n"
+            "r = sandbox.run_code('import numpy, scipy.sparse, course_lib.mdp\\nRESULT = 7')\n"
+            "print(r.result, r.reason)\n")
+    env = dict(os.environ, PYTHONPATH=str(REPO_ROOT))
+    out = subprocess.run([str(python), "-c", code], capture_output=True, text=True, env=env,
+                         timeout=300, cwd=str(REPO_ROOT))
+    assert out.stdout.strip().startswith("7 ok"), out.stdout + out.stderr[-2000:]
 
 
 @needs["netns"]
