@@ -61,6 +61,7 @@ __all__ = [
     "grid_hypothesis_space",
     "greedy_constraint_inference",
     "hypothesis_space",
+    "mask_accrual",
     "maxent_policy",
     "monte_carlo_mass",
     "trajectory_kl",
@@ -375,6 +376,19 @@ def feature_accrual(P, pi, rho0, space: HypothesisSpace, which=None, *, extra_ma
             raise ValueError(f"extra_masks must have shape (m, S, A); got {extra.shape}")
         hit = np.concatenate([hit, _accrue_masks(push, pi, rho0, extra)], axis=1)
     return np.minimum(np.cumsum(hit, axis=0), 1.0)
+
+
+def mask_accrual(P, pi, rho0, masks) -> np.ndarray:
+    """Accrual history ``(T, n)`` of ``n`` arbitrary (compound) constraints ``masks`` ``(n, S, A)``.
+
+    :func:`feature_accrual` without a hypothesis space (M5-2.5): column ``j`` is
+    ``Pr(exists t' <= t : (s_t', a_t') in masks[j])``.
+    """
+    S, A = arrays.n_states_actions(P)
+    masks = np.asarray(masks)
+    if masks.ndim != 3 or masks.shape[1:] != (S, A):
+        raise ValueError(f"masks must have shape (n, S, A) = (n, {S}, {A}); got {masks.shape}")
+    return feature_accrual(P, pi, rho0, hypothesis_space(S, A), which=[], extra_masks=masks)
 
 
 def violation_mass(P, pi, rho0, mask) -> float:
