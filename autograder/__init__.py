@@ -8,10 +8,11 @@ Modules, one concept each:
 * :mod:`autograder.feedback` -- hide hidden-test code in feedback, keep its output;
 * :mod:`autograder.submissions` -- ingest and pre-validate student submissions;
 * :mod:`autograder.release` -- build the student release and lectures, sync checks;
-* :mod:`autograder.grading` -- autograde with nbgrader, collect scores;
-* :mod:`autograder.execution` -- run notebooks with nbclient; the fast grading path;
+* :mod:`autograder.execution` -- run notebooks with nbclient (wall and CPU time); grading form;
+* :mod:`autograder.worker` / :mod:`autograder.batch` -- grade submissions (sandboxed), batches;
 * :mod:`autograder.report` -- grade rows, CSV, text table, timing report;
 * :mod:`autograder.mutants` -- the mutant catalogue and sample submissions;
+* :mod:`autograder.qa` -- ``course-kit qa``: the catalogues graded in rounds;
 * :mod:`autograder.mainjob` -- ``course-kit main``, the whole job end to end;
 * :mod:`autograder.site` -- executed lectures as a static HTML site;
 * :mod:`autograder.env` / :mod:`autograder.cli` -- ``course-kit`` command line.

@@ -103,9 +103,7 @@ def warm_up() -> None:
     nbgrader_config._put_interpreter_tools_on_path()
     from autograder import worker
 
-    warm = getattr(worker, "warm", None) or getattr(worker, "warm_up", None)
-    if callable(warm):
-        warm()
+    worker.warm_up()
 
 
 # --------------------------------------------------------------------------- #
@@ -161,8 +159,13 @@ def _run_pool(
     task_fn,
     max_tasks_per_child: int | None = None,
     pool: ProcessPoolExecutor | None = None,
+    keep: bool = False,
 ) -> Iterator[tuple[int, SubmissionResult]]:
-    """A process pool with at most ``workers`` tasks in flight and crash attribution."""
+    """A process pool with at most ``workers`` tasks in flight and crash attribution.
+
+    ``keep``: leave the given ``pool`` running at the end (the caller shuts it
+    down); a pool rebuilt after a crash is always shut down here.
+    """
 
     def new_pool() -> ProcessPoolExecutor:
         return start_pool(workers, max_tasks_per_child)
@@ -196,7 +199,7 @@ def _run_pool(
                     ok = submit(pending)
             if not ok and not inflight:  # broke while idle: nobody to blame
                 pool.shutdown(wait=False, cancel_futures=True)
-                pool = None
+                pool, keep = None, False
                 continue
             now = time.monotonic()
             deadline = min(t0 + _guard(tasks[i]) for i, t0 in inflight.values())
@@ -227,7 +230,7 @@ def _run_pool(
                         broken.append((i, t0))
                 inflight.clear()
                 pool.shutdown(wait=True, cancel_futures=True)
-                pool = None
+                pool, keep = None, False
                 for i, t0 in broken:
                     if solo:  # it was alone: it is the one that killed its worker
                         what = (
@@ -239,7 +242,7 @@ def _run_pool(
                     else:
                         suspects.append(i)
     finally:
-        if pool is not None:  # every result is in: do not wait for the processes to exit
+        if pool is not None and not keep:  # every result is in: do not wait for the exit
             pool.shutdown(wait=False, cancel_futures=True)
 
 
@@ -299,20 +302,24 @@ def run_tasks(
     task_fn: Callable | None = None,
     max_tasks_per_child: int | None = None,
     pool: ProcessPoolExecutor | None = None,
+    keep_pool: bool = False,
 ) -> Iterator[tuple[int, SubmissionResult]]:
     """Run ``grade_one`` (or ``task_fn``) over ``tasks``; yield ``(index, result)`` as they finish.
 
     ``task_fn`` must be importable by the workers (a module-level function);
-    ``pool`` is an already started :func:`start_pool` (it is shut down at the end).
+    ``pool`` is an already started :func:`start_pool`: every task goes to it,
+    and it is shut down at the end unless ``keep_pool`` (then the caller does).
     """
     workers = max(1, workers or os.cpu_count() or 1)
     if scheduler is not None:
         runner = _run_dask(tasks, scheduler, workers, task_fn) if tasks else iter(())
+    elif pool is not None and tasks:
+        return _run_pool(tasks, workers, task_fn, max_tasks_per_child, pool, keep=keep_pool)
     elif workers == 1 or len(tasks) <= 1:
         runner = _run_serial(tasks, task_fn)
     else:
         return _run_pool(tasks, workers, task_fn, max_tasks_per_child, pool)
-    if pool is not None:
+    if pool is not None and not keep_pool:
         pool.shutdown(wait=False, cancel_futures=True)
     return runner
 
@@ -359,6 +366,7 @@ def grade_batch(
     task_fn: Callable | None = None,
     max_tasks_per_child: int | None = None,
     say: Callable[[str], None] | None = None,
+    pool: ProcessPoolExecutor | None = None,
 ) -> list[GradeRow]:
     """Autograde every submission of ``assignment`` at ``submissions_path``.
 
@@ -382,6 +390,8 @@ def grade_batch(
         task_fn: replaces ``grade_one`` (tests; must be importable by workers).
         max_tasks_per_child: recycle pool workers after that many submissions.
         say: called with one line per graded submission (e.g. ``print``).
+        pool: a running :func:`start_pool` to grade on (left running: the
+            main job grades every assignment's sample class on one pool).
 
     Returns:
         One :class:`GradeRow` per student, sorted by student id.
@@ -391,7 +401,9 @@ def grade_batch(
 
     layout = Layout(root)
     workers = max(1, workers or os.cpu_count() or 1)
-    pool = start_pool(workers, max_tasks_per_child) if workers > 1 and scheduler is None else None
+    shared = pool
+    if pool is None and workers > 1 and scheduler is None:
+        pool = start_pool(workers, max_tasks_per_child)
     try:
         if rebuild or not (layout.course_release(assignment) / f"{assignment}.ipynb").is_file():
             build_source(assignment, root)
@@ -401,15 +413,17 @@ def grade_batch(
         db_url = gradebook.normalise_url(db_url or layout.gradebook_url)
         gradebook.sync_assignment(assignment, root, db_url)
         rows = _grade_all(assignment, submissions_path, layout, pool, workers, scheduler, db_url,
-                          progress, feedback, limits, task_fn, max_tasks_per_child, say, maxima)
+                          progress, feedback, limits, task_fn, max_tasks_per_child, say, maxima,
+                          keep_pool=shared is not None)
     finally:
-        if pool is not None:
+        if pool is not None and shared is None:
             pool.shutdown(wait=False, cancel_futures=True)
     return sorted(rows, key=lambda r: r.student_id)
 
 
 def _grade_all(assignment, submissions_path, layout, pool, workers, scheduler, db_url, progress,
-               feedback, limits, task_fn, max_tasks_per_child, say, maxima) -> list[GradeRow]:
+               feedback, limits, task_fn, max_tasks_per_child, say, maxima,
+               keep_pool=False) -> list[GradeRow]:
     from autograder import gradebook
     from autograder.submissions import collect
 
@@ -447,7 +461,7 @@ def _grade_all(assignment, submissions_path, layout, pool, workers, scheduler, d
             with gradebook.open_gradebook(db_url) as gb:
                 for i, result in run_tasks(
                     tasks, workers=workers, scheduler=scheduler, task_fn=task_fn,
-                    max_tasks_per_child=max_tasks_per_child, pool=pool,
+                    max_tasks_per_child=max_tasks_per_child, pool=pool, keep_pool=keep_pool,
                 ):
                     task = tasks[i]
                     result = _checked(task, result)

@@ -1,10 +1,11 @@
 """``course-kit check-env``: is this Python environment the one the kit needs?
 
-Reads ``[project].requires-python``, ``dependencies`` and the ``dev`` extra
-from ``pyproject.toml`` and compares them with what is installed. A missing
-or incompatible required package is an error (exit 1); a missing dev tool is
-a warning. It also checks that a ``python3`` Jupyter kernel exists (the
-autograder executes notebooks in it).
+Reads ``[project].requires-python``, ``dependencies`` and the ``grader`` and
+``dev`` extras from ``pyproject.toml`` and compares them with what is
+installed. A missing or incompatible required package is an error (exit 1);
+a missing extra (Dask and PostgreSQL support for grading at scale, the test
+tools) is a warning: students need neither. It also checks that a ``python3``
+Jupyter kernel exists (the autograder executes notebooks in it).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ class Check:
     found: str
     ok: bool
     required: bool = True
+    extra: str = ""
 
     @property
     def status(self) -> str:
@@ -46,18 +48,20 @@ def check_environment(pyproject: str | Path = REPO_ROOT / "pyproject.toml") -> l
     py = Version(platform.python_version())
     spec = SpecifierSet(project.get("requires-python", ""))
     checks = [Check("python", str(spec) or "any", str(py), py in spec)]
-    dev = project.get("optional-dependencies", {}).get("dev", [])
-    for text, required in [(t, True) for t in project.get("dependencies", [])] + [
-        (t, False) for t in dev
-    ]:
+    extras = project.get("optional-dependencies", {})
+    wanted = [(t, "") for t in project.get("dependencies", [])]
+    wanted += [(t, group) for group in ("grader", "dev") for t in extras.get(group, [])]
+    for text, extra in wanted:
         req = Requirement(text)
+        required = not extra
         try:
             found = metadata.version(req.name)
         except metadata.PackageNotFoundError:
-            checks.append(Check(req.name, str(req.specifier) or "any", "-", False, required))
+            checks.append(Check(req.name, str(req.specifier) or "any", "-", False, required,
+                                extra))
             continue
         ok = req.specifier.contains(found, prereleases=True)
-        checks.append(Check(req.name, str(req.specifier) or "any", found, ok, required))
+        checks.append(Check(req.name, str(req.specifier) or "any", found, ok, required, extra))
     checks.append(_kernel_check())
     return checks
 
@@ -79,7 +83,7 @@ def format_checks(checks: list[Check]) -> str:
     """A fixed-width table of the checks."""
     rows = [("package", "wanted", "installed", "status")]
     rows += [
-        (c.name, c.wanted, c.found, c.status + ("" if c.required else " (dev, optional)"))
+        (c.name, c.wanted, c.found, c.status + (f" ({c.extra}, optional)" if c.extra else ""))
         for c in checks
     ]
     widths = [max(len(r[i]) for r in rows) for i in range(4)]

@@ -1,44 +1,77 @@
-"""Run notebooks in a fresh kernel (nbclient): timing, and the fast grading path.
+"""Run notebooks in a fresh kernel (nbclient), with wall and CPU time; the grading form.
 
-* :func:`execute_notebook` runs a lecture or solved assignment top to bottom
-  and returns the wall-clock seconds (it raises on the first error).
-* :func:`grade_notebook` is the *fast path*: it executes a notebook that is
-  already in grading form (hidden tests present) and scores every grade cell
-  with nbgrader's own :func:`nbgrader.utils.determine_grade`, i.e. with the
-  same rules as ``nbgrader autograde``: an error output or *any* stderr
-  stream gives 0, an ``execute_result`` that parses as a number is partial
-  credit, anything else full points. No gradebook, no HTML, one kernel.
-* :func:`grading_form` turns a prepared submission into that form, doing what
-  nbgrader's ``OverwriteCells`` does: locked cells get the master's source
-  (hence the hidden tests) and all nbgrader cells the release's metadata.
+* :func:`run_notebook` executes a notebook top to bottom and returns the
+  executed copy with a :class:`RunTime`: wall-clock seconds *and* the CPU
+  seconds the kernel spent on the notebook (user + system, waited-for child
+  processes included), measured inside the kernel with
+  ``resource.getrusage`` before the first and after the last cell. CPU time
+  hardly depends on how loaded the machine is, so budgets are checked on it
+  (the lectures' 30 s, the solved assignments'); wall time is what a reader
+  waits and is reported next to it.
+* :func:`execute_notebook` does the same for a file (``.ipynb`` or jupytext ``.py``).
+* :func:`grading_form` turns a prepared submission into what nbgrader's
+  sanitising step makes of it: locked cells get the master's source (hence
+  the hidden tests) and all nbgrader cells the release's metadata. The
+  sandboxed worker (:mod:`autograder.worker`) grades that form; this module
+  does not grade anything itself.
 """
 
 from __future__ import annotations
 
 import copy
-import shutil
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import nbclient
 from nbclient.exceptions import CellExecutionError
 from nbformat import NotebookNode
-from nbgrader.utils import determine_grade
 from traitlets.config import Config
 
 from autograder import notebooks as nbs
-
-#: Default per-cell timeout of the fast path (same as autograding).
-FAST_CELL_TIMEOUT = 120
 
 #: CurveZMQ between client and kernel when the kernelspec supports it (as in
 #: :func:`autograder.nbgrader_config.course_config`).
 _KERNEL_CONFIG = Config({"KernelManager": {"transport_encryption": "auto"}})
 
+#: Evaluated in the kernel (a user expression): CPU seconds of the kernel and its children.
+_CPU_EXPRESSION = (
+    "(lambda r: (lambda s, c: s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime)"
+    "(r.getrusage(r.RUSAGE_SELF), r.getrusage(r.RUSAGE_CHILDREN)))(__import__('resource'))"
+)
+
 
 class NotebookExecutionError(RuntimeError):
     """A notebook raised while executing; the message names the cell."""
+
+
+@dataclass(frozen=True)
+class RunTime:
+    """How long a notebook took.
+
+    Attributes:
+        wall_seconds: wall-clock time from the first to the last cell.
+        cpu_seconds: CPU time of the kernel process over the same cells (user +
+            system, waited-for children included; kernel start-up excluded).
+    """
+
+    wall_seconds: float
+    cpu_seconds: float
+
+    def __str__(self) -> str:
+        return f"{self.cpu_seconds:.1f} s CPU, {self.wall_seconds:.1f} s wall"
+
+
+def _kernel_cpu(client: nbclient.NotebookClient) -> float:
+    """CPU seconds the running kernel has used so far (see :data:`_CPU_EXPRESSION`)."""
+    msg_id = client.kc.execute("pass", silent=False, store_history=False,
+                               user_expressions={"cpu": _CPU_EXPRESSION})
+    reply = client.wait_for_reply(msg_id)
+    try:
+        return float(reply["content"]["user_expressions"]["cpu"]["data"]["text/plain"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise NotebookExecutionError(f"could not read the kernel's CPU time: {reply}") from exc
 
 
 def run_notebook(
@@ -47,20 +80,21 @@ def run_notebook(
     timeout: float = 60,
     cwd: str | Path | None = None,
     allow_errors: bool = False,
-) -> tuple[NotebookNode, float]:
+) -> tuple[NotebookNode, RunTime]:
     """Execute a copy of ``nb`` in a fresh ``python3`` kernel.
 
     Args:
         nb: the notebook (not modified).
-        timeout: per-cell timeout in seconds.
+        timeout: per-cell timeout in seconds (wall clock).
         cwd: working directory of the kernel (default: a temporary folder).
-        allow_errors: keep going after a failing cell (as autograding does).
+        allow_errors: keep going after a failing cell.
 
     Returns:
-        ``(executed_notebook, seconds)``.
+        ``(executed_notebook, RunTime)``.
 
     Raises:
-        NotebookExecutionError: a cell failed (only when ``allow_errors`` is false).
+        NotebookExecutionError: a cell failed (only when ``allow_errors`` is false)
+            or timed out.
     """
     nb = nbs.strip_outputs(nb)
     with tempfile.TemporaryDirectory(prefix="course-kit-run-") as tmp:
@@ -74,17 +108,26 @@ def run_notebook(
             resources={"metadata": {"path": workdir}},
             config=_KERNEL_CONFIG,
         )
-        start = time.perf_counter()
+        client.reset_execution_trackers()
         try:
-            client.execute()
+            with client.setup_kernel():
+                info = client.wait_for_reply(client.kc.kernel_info())
+                if info is not None and "language_info" in info["content"]:
+                    nb.metadata["language_info"] = info["content"]["language_info"]
+                cpu0, start = _kernel_cpu(client), time.perf_counter()
+                for index, cell in enumerate(nb.cells):
+                    client.execute_cell(cell, index,
+                                        execution_count=client.code_cells_executed + 1)
+                wall = time.perf_counter() - start
+                cpu = _kernel_cpu(client) - cpu0
+                client.set_widgets_metadata()
         except CellExecutionError as exc:
-            failed = _failed_cell(nb)
-            raise NotebookExecutionError(f"{failed}: {_first_line(str(exc))}") from exc
+            raise NotebookExecutionError(f"{_failed_cell(nb)}: {_first_line(str(exc))}") from exc
         except TimeoutError as exc:  # nbclient raises CellTimeoutError (a TimeoutError)
             raise NotebookExecutionError(
                 f"{_failed_cell(nb)}: timed out after {timeout} s"
             ) from exc
-        return nb, time.perf_counter() - start
+        return nb, RunTime(round(wall, 3), round(cpu, 3))
 
 
 def _failed_cell(nb: NotebookNode) -> str:
@@ -101,19 +144,24 @@ def _first_line(text: str) -> str:
     return lines[-1] if lines else text
 
 
-def execute_notebook(path: str | Path, timeout: float = 60, cwd: str | Path | None = None) -> float:
-    """Run an ``.ipynb`` or jupytext ``.py`` top to bottom; return the seconds taken.
+def execute_notebook(
+    path: str | Path, timeout: float = 60, cwd: str | Path | None = None
+) -> RunTime:
+    """Run an ``.ipynb`` or jupytext ``.py`` top to bottom in a fresh kernel.
 
     The kernel's working directory is ``cwd`` or the file's folder, so that
     relative data paths work as they do for a reader.
+
+    Returns:
+        The :class:`RunTime` (``.cpu_seconds`` for budgets, ``.wall_seconds``).
 
     Raises:
         NotebookExecutionError: a cell raised or exceeded ``timeout`` seconds.
     """
     path = Path(path)
     nb = nbs.read_source(path) if path.suffix == ".py" else nbs.read_notebook(path)
-    _, seconds = run_notebook(nb, timeout=timeout, cwd=cwd or path.parent)
-    return seconds
+    _, took = run_notebook(nb, timeout=timeout, cwd=cwd or path.parent)
+    return took
 
 
 def grading_form(nb: NotebookNode, release: NotebookNode, master: NotebookNode) -> NotebookNode:
@@ -148,51 +196,3 @@ def grading_form(nb: NotebookNode, release: NotebookNode, master: NotebookNode) 
                     cell.pop("outputs", None)
                     cell.pop("execution_count", None)
     return nb
-
-
-def score_cells(executed: NotebookNode) -> dict[str, tuple[float | None, float]]:
-    """``{grade_id: (score, max_points)}`` of an executed notebook (nbgrader's rules)."""
-    scores = {}
-    for cell in executed.cells:
-        meta = nbs.nbgrader_meta(cell)
-        if meta.get("grade"):
-            score, max_points = determine_grade(cell)
-            scores[meta["grade_id"]] = (score, max_points)
-    return scores
-
-
-def grade_notebook(
-    nb: NotebookNode, timeout: float = FAST_CELL_TIMEOUT, cwd: str | Path | None = None
-) -> dict[str, tuple[float | None, float]]:
-    """Fast path: execute ``nb`` (already in grading form) and score its grade cells.
-
-    Args:
-        nb: a notebook with hidden tests in place (see :func:`grading_form`).
-        timeout: per-cell timeout in seconds; a timeout is an error output (0 points).
-        cwd: working directory of the kernel (files the notebook reads).
-
-    Returns:
-        ``{grade_id: (score, max_points)}``; ``score`` is ``None`` for cells
-        that need manual grading, exactly as in nbgrader.
-    """
-    executed, _ = run_notebook(nb, timeout=timeout, cwd=cwd, allow_errors=True)
-    return score_cells(executed)
-
-
-def grade_in_folder(
-    nb: NotebookNode, files_from: Path, timeout: float = FAST_CELL_TIMEOUT
-) -> dict[str, tuple[float | None, float]]:
-    """:func:`grade_notebook` in a scratch copy of the assignment's other files.
-
-    ``files_from`` is a release folder; every file but notebooks is copied,
-    so student code cannot alter the originals.
-    """
-    with tempfile.TemporaryDirectory(prefix="course-kit-fast-") as tmp:
-        for item in Path(files_from).iterdir():
-            if item.suffix == ".ipynb":
-                continue
-            if item.is_dir():
-                shutil.copytree(item, Path(tmp) / item.name)
-            else:
-                shutil.copy2(item, tmp)
-        return grade_notebook(nb, timeout=timeout, cwd=tmp)

@@ -1,50 +1,60 @@
-"""``course-kit main``: the whole kit end to end (the README's first command).
+"""``course-kit main``: the kit end to end, lean (the README's first command).
 
-1. check the environment against ``pyproject.toml``;
-2. build every assignment's release and every lecture, checking that the
-   committed ``assignments/`` and ``lectures/*.ipynb`` are in sync;
-3. execute every lecture and every solved assignment (the master copy, hidden
-   tests included) in a fresh kernel, timed against the 60 s budget; the
-   executed lectures become the static site ``build/site/`` (HTML + index);
-4. write sample submissions (reference, blank, mutants, malformed ones, an LMS
-   zip), autograde them with nbgrader, print the grade table, write the CSV
-   and feedback HTML, and compare each outcome with what it should be;
-5. check every mutant of the catalogue with the fast path;
-6. write ``build/reports/timings.{json,md}``.
+What a user who runs it wants to see: the kit work. It
+
+1. checks the environment against ``pyproject.toml``;
+2. checks that every committed release (``assignments/``) and lecture
+   notebook is in sync with its source;
+3. executes every lecture and every solved assignment (the master copy, hidden
+   tests included) in a fresh kernel; budgets are **CPU** seconds of the
+   kernel (:data:`LECTURE_BUDGET`, :data:`SOLVED_BUDGET`; wall seconds are
+   reported next to them), so a loaded machine does not fail the job; the
+   executed lectures become the static site ``build/site/``;
+4. grades a small **sample class** per assignment (:func:`autograder.mutants.write_samples`
+   with ``lean=True``: the reference, the blank release, two students with
+   mistakes, the malformed submissions and an LMS zip) on the sandboxed path,
+   all assignments on one worker pool; prints each grade table, writes the
+   CSV, the cohort report and the feedback, and compares every row with what
+   it should be;
+5. writes ``build/reports/timings.{json,md}``.
+
+The catalogue QA (every mutant and variant) is not part of it: that is
+``course-kit qa`` (:mod:`autograder.qa`), which the test suite runs.
 
 It returns a non-zero exit code if anything essential failed: an out-of-sync
-or unbuildable release, a notebook that raises or exceeds its budget, a
-reference that does not get full marks, a blank release that gets points,
-a malformed submission graded the wrong way, a mutant that is not caught.
+or unbuildable release, a notebook that raises or exceeds its CPU budget, a
+reference that does not get full marks, a blank release that gets points, a
+sample graded the wrong way.
 """
 
 from __future__ import annotations
 
-import json
 import shutil
-import statistics
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 from autograder import mutants as mut
 from autograder import notebooks as nbs
-from autograder import site
-from autograder.batch import grade_batch
-from autograder.cohort import test_cell_ids, write_cohort_report
 from autograder.env import check_environment, environment_ok, format_checks
-from autograder.execution import NotebookExecutionError, run_notebook
-from autograder.grading import forget_students
+from autograder.execution import NotebookExecutionError, RunTime, run_notebook
 from autograder.paths import REPO_ROOT, Layout, discover_assignments, discover_lectures
 from autograder.release import ReleaseError, SyncError, build_lectures, build_release
-from autograder.report import GradeRow, Timing, export_csv, format_table, write_timing_report
+from autograder.report import Timing, export_csv, format_table, write_timing_report
 
-NOTEBOOK_BUDGET = 60.0
+#: CPU seconds of the kernel per lecture (issue 9: at most 30 s on an idle machine).
+LECTURE_BUDGET = 30.0
+#: CPU seconds of the kernel per solved assignment (SYLLABUS.md: at most 60 s).
+SOLVED_BUDGET = 60.0
+#: Wall-clock seconds a cell may run before the job calls it hung.
+CELL_TIMEOUT = 300.0
+#: A submission's wall-clock limit (reported next to each sample's grading time).
+GRADING_WALL = 150.0
 COURSE_TITLE = "Reward and Constraint Learning: Foundations for Human-AI Alignment"
-GRADING_BUDGET = 90.0
 
 
-def check_sample(row: GradeRow, sample: mut.Sample) -> str | None:
+def check_sample(row, sample: mut.Sample) -> str | None:
     """What is wrong with a sample's grade row, or ``None`` if it is as expected."""
     who = f"sample '{sample.student_id}'"
     if sample.expect == "failed":
@@ -78,21 +88,39 @@ def check_sample(row: GradeRow, sample: mut.Sample) -> str | None:
     return None
 
 
+def forget_students(assignment: str, students: list[str], root: str | Path = REPO_ROOT) -> None:
+    """Remove the given students' grading of ``assignment`` (folders and gradebook rows).
+
+    The sample students are graded again by every run; dropping them before
+    the release is rebuilt lets nbgrader regenerate it even when the master
+    copy's cells changed.
+    """
+    from autograder import gradebook
+
+    layout = Layout(root)
+    if not (layout.course / "gradebook.db").is_file():
+        return
+    with gradebook.open_gradebook(layout.gradebook_url) as gb:
+        for student in students:
+            gradebook.clear_student(gb, layout, assignment, student)
+
+
 def run(
     root: str | Path = REPO_ROOT,
     say: Callable[[str], None] = print,
-    run_mutants: bool = True,
     workers: int | None = None,
 ) -> int:
     """Run the main job (see the module docstring); return the exit code."""
+    from autograder.batch import start_pool
+
     layout = Layout(root)
     failures: list[str] = []
     timings: list[Timing] = []
-    speed: dict[str, dict[str, float]] = {}
     t_start = time.perf_counter()
+    stages: dict[str, float] = {}
 
     say("== environment")
-    checks = check_environment()
+    checks = check_environment()  # the environment of this code (its pyproject.toml)
     for c in checks:
         if not c.ok:
             say(f"  {c.name}: wanted {c.wanted}, found {c.found} ({c.status})")
@@ -102,15 +130,69 @@ def run(
         return 1
     say(f"  {len(checks)} checks ok")
 
-    assignments = discover_assignments(root)
+    import os
+
+    workers = max(1, workers or os.cpu_count() or 1)
+    pool = start_pool(workers) if workers > 1 else None  # warms up while we build
+    try:
+        t0 = time.perf_counter()
+        built = _build(layout, failures, say)
+        stages["build"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        say(f"== execute (fresh kernel; budgets in CPU s: lectures {LECTURE_BUDGET:g}, "
+            f"solved assignments {SOLVED_BUDGET:g})")
+        executed = {}
+        for src in discover_lectures(layout.root):
+            timing, nb = _timed(src.stem, "lecture", LECTURE_BUDGET,
+                                lambda s=src: _run_lecture(s), say)
+            timings.append(timing)
+            if nb is not None:
+                executed[src.stem] = nb
+        for a in built:
+            master = layout.course_source(a) / f"{a}.ipynb"
+            timing, _ = _timed(a, "solution", SOLVED_BUDGET, lambda m=master: _run_solved(m), say)
+            timings.append(timing)
+        failures += [
+            f"{t.kind} {t.name}: {t.error or f'{t.seconds:.1f} CPU s > {t.budget:g} s'}"
+            for t in timings if not t.ok
+        ]
+        stages["execute"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        _site(layout, executed, failures, say)
+        stages["site"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        for a in built:
+            timings += _grade_samples(a, layout, pool, workers, failures, say)
+        stages["grade"] = time.perf_counter() - t0
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=False, cancel_futures=True)
+
+    json_path, md_path = write_timing_report(timings, layout.reports)
+    say(f"== wrote {json_path.relative_to(layout.root)}, {md_path.relative_to(layout.root)}")
+    split = ", ".join(f"{k} {v:.0f} s" for k, v in stages.items())
+    say(f"== done in {time.perf_counter() - t_start:.0f} s ({split})")
+    if failures:
+        say(f"FAILED ({len(failures)}):")
+        for f in failures:
+            say(f"  - {f}")
+        return 1
+    say("OK")
+    return 0
+
+
+def _build(layout: Layout, failures: list[str], say) -> list[str]:
+    """Check every release and the lectures; returns the assignments that can be graded."""
+    assignments = discover_assignments(layout.root)
     say(f"== build ({len(assignments)} assignment(s): {', '.join(assignments) or 'none'})")
     built = []
     for a in assignments:
-        # sample students are regraded below; dropping them first lets nbgrader
-        # regenerate the release even if the master copy's cells changed
-        forget_students(a, mut.sample_student_ids(a, root), root)
+        forget_students(a, mut.sample_student_ids(a, layout.root), layout.root)
         try:
-            build_release(a, check=True, root=root)
+            build_release(a, check=True, root=layout.root)
             say(f"  {a}: release in sync")
             built.append(a)
         except SyncError as exc:
@@ -122,136 +204,85 @@ def run(
             failures.append(str(exc))
             say(f"  {a}: RELEASE FAILED: {exc}")
     try:
-        lectures = build_lectures(check=True, root=root)
+        lectures = build_lectures(check=True, root=layout.root)
         say(f"  {len(lectures)} lecture notebook(s) in sync")
     except SyncError as exc:
         failures.append(str(exc))
         say(f"  lectures OUT OF SYNC: {exc}")
-
-    say(f"== execute (budget {NOTEBOOK_BUDGET:g} s each, fresh kernel)")
-    site_dir = layout.build / "site"
-    for src in discover_lectures(root):
-        timings.append(
-            _timed(src.stem, "lecture", lambda s=src: _run_lecture(s, site_dir), say)
-        )
-    if any(site_dir.glob("*.html")):
-        index = site.write_index(site_dir, COURSE_TITLE)
-        say(f"  static site: {index.relative_to(layout.root)}")
-    for a in built:
-        master = layout.course_source(a) / f"{a}.ipynb"
-        timings.append(_timed(a, "solution", lambda m=master: _run_solved(m), say))
-    failures += [
-        f"{t.kind} {t.name}: {t.error or f'{t.seconds:.1f} s > {t.budget:g} s'}"
-        for t in timings
-        if not t.ok
-    ]
-
-    for a in built:
-        pool = f"{workers} worker(s)" if workers else "one worker per core"
-        say(f"== grade {a} (batch grading, {pool}; gradebook + feedback)")
-        out = layout.build / "samples" / a
-        if out.exists():
-            shutil.rmtree(out)  # no stale samples from an earlier catalogue
-        samples = mut.write_samples(a, out, root)
-        inputs = [out / "folder", out / "lms.zip"]  # one batch: one worker pool
-        rows = grade_batch(a, inputs, root=root, workers=workers, say=say)
-        say(format_table(rows))
-        csv_path = export_csv(rows, layout.reports / f"grades_{a}.csv")
-        release_nb = nbs.read_notebook(layout.course_release(a) / f"{a}.ipynb")
-        md_path, _ = write_cohort_report(
-            a, rows, layout.reports, test_ids=test_cell_ids(release_nb)
-        )
-        say(
-            f"  wrote {csv_path.relative_to(layout.root)}, {md_path.relative_to(layout.root)} "
-            f"(+ .csv) and feedback under {(layout.course / 'feedback').relative_to(layout.root)}/"
-        )
-        by_id = {r.student_id: r for r in rows}
-        for sample in samples:
-            row = by_id.get(sample.student_id)
-            problem = (
-                f"sample '{sample.student_id}' has no grade row"
-                if row is None
-                else check_sample(row, sample)
-            )
-            if problem:
-                failures.append(problem)
-                say(f"  UNEXPECTED: {problem}")
-        for r in rows:
-            timings.append(Timing(f"{a}/{r.student_id}", "grading", r.seconds, GRADING_BUDGET))
-            if r.seconds > GRADING_BUDGET:
-                failures.append(
-                    f"grading {a}/{r.student_id} took {r.seconds:.0f} s > {GRADING_BUDGET:g} s"
-                )
-
-        if run_mutants:
-            n = len(mut.load_catalogue(a, root)[0])
-            say(f"== mutants of {a} ({n}, fast path, 2 kernels at a time)")
-            t0 = time.perf_counter()
-            results = mut.check_mutants(a, root, workers=2)
-            for result in results:
-                flag = "caught" if result.ok else "NOT OK"
-                say(f"  {result.mutant.name:<44} {flag} ({result.seconds:.1f} s)")
-                failures += list(result.problems)
-            wall = time.perf_counter() - t0
-            say(f"  {n} mutants in {wall:.0f} s")
-            speed[a] = _speed(rows, results) | {"mutants_wall_s": wall}
-
-    if speed:
-        (layout.reports / "grading_speed.json").write_text(json.dumps(speed, indent=2) + "\n")
-        for a, numbers in speed.items():
-            slow, fast = numbers["nbgrader_per_submission_s"], numbers["fast_path_per_mutant_s"]
-            say(f"== {a}: median {slow:.2f} s per submission (nbgrader), {fast:.2f} s per mutant")
-    json_path, md_path = write_timing_report(timings, layout.reports)
-    say(f"== wrote {json_path.relative_to(layout.root)}, {md_path.relative_to(layout.root)}")
-    say(f"== done in {time.perf_counter() - t_start:.0f} s")
-    if failures:
-        say(f"FAILED ({len(failures)}):")
-        for f in failures:
-            say(f"  - {f}")
-        return 1
-    say("OK")
-    return 0
+    return built
 
 
-def _speed(rows: list[GradeRow], results: list[mut.MutantResult]) -> dict[str, float]:
-    """Median seconds per graded submission (nbgrader, one at a time) and per mutant
-    (fast path, two kernels at a time, so each takes longer than alone)."""
-    graded = [r.seconds for r in rows if r.graded]
-    fast = [r.seconds for r in results]
-    return {
-        "nbgrader_per_submission_s": statistics.median(graded) if graded else 0.0,
-        "fast_path_per_mutant_s": statistics.median(fast) if fast else 0.0,
-        "submissions": len(graded),
-        "mutants": len(fast),
-    }
+def _site(layout: Layout, executed: dict, failures: list[str], say) -> None:
+    """The static site from the executed lectures (:func:`autograder.site.build_site`)."""
+    from autograder import site
+
+    if not executed:
+        return
+    try:
+        report = site.build_site(layout.root, layout.build / "site", executed,
+                                 title=COURSE_TITLE)
+    except Exception as exc:  # noqa: BLE001  (the job goes on; the failure is reported)
+        failures.append(f"static site: {type(exc).__name__}: {exc}")
+        say(f"  static site FAILED: {exc}")
+        return
+    for note in getattr(report, "notes", ()):
+        say(f"  site note: {note}")
+    say(f"  static site: {report.index.relative_to(layout.root)}")
 
 
-def _run_lecture(source: Path, site_dir: Path) -> float:
-    """Execute a lecture in a fresh kernel (in its folder) and keep it as a site page."""
-    executed, seconds = run_notebook(nbs.read_source(source), timeout=NOTEBOOK_BUDGET,
-                                     cwd=source.parent)
-    site.write_page(executed, source.stem, site_dir)
-    return seconds
+def _grade_samples(a: str, layout: Layout, pool, workers: int, failures: list[str],
+                   say) -> list[Timing]:
+    from autograder.batch import grade_batch
+    from autograder.cohort import test_cell_ids, write_cohort_report
+
+    say(f"== grade the sample class of {a} (sandboxed, {workers} worker(s); "
+        "gradebook, cohort report, feedback)")
+    out = layout.build / "samples" / a
+    if out.exists():
+        shutil.rmtree(out)  # no stale samples from an earlier catalogue
+    samples = mut.write_samples(a, out, layout.root, lean=True)
+    inputs = [out / "folder", out / "lms.zip"]  # one batch
+    rows = grade_batch(a, inputs, root=layout.root, workers=workers, say=say, pool=pool,
+                       rebuild=False)
+    say(format_table(rows))
+    csv_path = export_csv(rows, layout.reports / f"grades_{a}.csv")
+    release_nb = nbs.read_notebook(layout.course_release(a) / f"{a}.ipynb")
+    md_path, _ = write_cohort_report(a, rows, layout.reports, test_ids=test_cell_ids(release_nb))
+    say(f"  wrote {csv_path.relative_to(layout.root)}, {md_path.relative_to(layout.root)} "
+        f"(+ .csv) and feedback under {(layout.course / 'feedback').relative_to(layout.root)}/")
+    by_id = {r.student_id: r for r in rows}
+    for sample in samples:
+        row = by_id.get(sample.student_id)
+        problem = (f"sample '{sample.student_id}' has no grade row" if row is None
+                   else check_sample(row, sample))
+        if problem:
+            failures.append(problem)
+            say(f"  UNEXPECTED: {problem}")
+    return [Timing(f"{a}/{r.student_id}", "grading", r.seconds, GRADING_WALL) for r in rows]
 
 
-def _run_solved(master_notebook: Path) -> float:
+def _run_lecture(source: Path) -> tuple[RunTime, object]:
+    """Execute a lecture in a fresh kernel (in its folder); returns the time and the notebook."""
+    executed, took = run_notebook(nbs.read_source(source), timeout=CELL_TIMEOUT,
+                                  cwd=source.parent)
+    return took, executed
+
+
+def _run_solved(master_notebook: Path) -> tuple[RunTime, object]:
     """Execute the solved assignment (master with hidden tests) next to its files."""
-    import tempfile
-
     with tempfile.TemporaryDirectory(prefix="course-kit-solved-") as tmp:
         shutil.copytree(master_notebook.parent, tmp, dirs_exist_ok=True)
-        _, seconds = run_notebook(
-            nbs.read_notebook(master_notebook), timeout=NOTEBOOK_BUDGET, cwd=tmp
-        )
-    return seconds
+        _, took = run_notebook(nbs.read_notebook(master_notebook), timeout=CELL_TIMEOUT, cwd=tmp)
+    return took, None
 
 
-def _timed(name: str, kind: str, fn: Callable[[], float], say: Callable[[str], None]) -> Timing:
+def _timed(name: str, kind: str, budget: float, fn, say) -> tuple[Timing, object]:
     try:
-        seconds = fn()
+        took, nb = fn()
     except NotebookExecutionError as exc:
         say(f"  {kind:<8} {name:<32} ERROR {exc}")
-        return Timing(name, kind, None, NOTEBOOK_BUDGET, error=str(exc))
-    flag = "ok" if seconds <= NOTEBOOK_BUDGET else "OVER BUDGET"
-    say(f"  {kind:<8} {name:<32} {seconds:6.1f} s  {flag}")
-    return Timing(name, kind, seconds, NOTEBOOK_BUDGET)
+        return Timing(name, kind, None, budget, error=str(exc)), None
+    flag = "ok" if took.cpu_seconds <= budget else "OVER BUDGET"
+    say(f"  {kind:<8} {name:<32} {took.cpu_seconds:6.1f} CPU s ({took.wall_seconds:5.1f} s wall)"
+        f"  {flag}")
+    return Timing(name, kind, took.cpu_seconds, budget), nb

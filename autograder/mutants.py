@@ -1,17 +1,20 @@
-"""Mutant catalogue and sample submissions.
+"""Mutant catalogue, correct variants and sample submissions.
 
 A *mutant* is a plausible student mistake: the full replacement source of one
-solution cell. ``solutions/<a>/mutants.py`` defines::
+solution cell. A *variant* is the opposite: a correct solution written
+differently from the reference, which must get full marks. ``solutions/<a>/mutants.py``
+defines::
 
     MUTANTS = [Mutant(name="value_iteration/no_gamma", cell="value_iteration__solution",
                       description="forgets the discount in the backup", code="def ...")]
+    VARIANTS = [Mutant(name="value_iteration/variant_einsum", ...)]
     SAMPLES = {"reference": [], "blank": None, "no_gamma": ["value_iteration/no_gamma"]}
 
 ``SAMPLES`` maps a sample student id to mutant names (``[]``: the reference
-solution, ``None``: the blank release). The tests check, through the fast
-path, that every mutant loses points in the exercises listed in ``loses``
-and keeps full marks in all others (exercises are isolated); the main job
-grades the samples through nbgrader.
+solution, ``None``: the blank release). :mod:`autograder.qa` checks, on the
+sandboxed grading path, that every mutant loses points in the exercises listed
+in ``loses`` and keeps full marks in all others, and that every variant gets
+full marks; the main job grades the samples.
 
 Submissions are built from the committed release ``assignments/<a>/<a>.ipynb``,
 i.e. exactly what students receive.
@@ -23,18 +26,14 @@ import copy
 import importlib.util
 import json
 import re
-import time
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from nbformat import NotebookNode
 
 from autograder import notebooks as nbs
-from autograder.execution import FAST_CELL_TIMEOUT, grade_in_folder, grading_form
 from autograder.paths import REPO_ROOT, Layout
-from autograder.report import by_exercise
-from autograder.submissions import prepare
 
 _MARKER = re.compile(r"^[ \t]*#+[ \t]*(BEGIN|END) SOLUTION[ \t]*\n?", re.MULTILINE)
 
@@ -88,52 +87,55 @@ class Sample:
     reason: str = ""
 
 
-@dataclass(frozen=True)
-class MutantResult:
-    """Fast-path outcome of one mutant."""
-
-    mutant: Mutant
-    exercises: dict[str, float]
-    max_exercises: dict[str, float]
-    problems: tuple[str, ...] = field(default=())
-    seconds: float = 0.0
-
-    @property
-    def ok(self) -> bool:
-        return not self.problems
-
-
 # --------------------------------------------------------------------------- #
 # catalogue
 # --------------------------------------------------------------------------- #
-def load_catalogue(
-    assignment: str, root: str | Path = REPO_ROOT
-) -> tuple[list[Mutant], dict[str, list[str] | None]]:
-    """Load ``MUTANTS`` and ``SAMPLES`` from ``solutions/<a>/mutants.py`` (by path).
+@dataclass(frozen=True)
+class Catalogue:
+    """The contents of ``solutions/<a>/mutants.py``: ``MUTANTS``, ``VARIANTS`` and ``SAMPLES``."""
 
-    A missing file gives no mutants and the two default samples
+    mutants: tuple[Mutant, ...]
+    variants: tuple[Mutant, ...]
+    samples: dict[str, list[str] | None]
+
+
+def read_catalogue(assignment: str, root: str | Path = REPO_ROOT) -> Catalogue:
+    """Load ``solutions/<a>/mutants.py`` (by path).
+
+    A missing file gives no mutants, no variants and the two default samples
     ``{"reference": [], "blank": None}``.
 
     Raises:
-        ValueError: duplicate mutant names, or a sample naming an unknown mutant.
+        ValueError: duplicate names (among mutants and variants), or a sample
+            naming an unknown mutant.
     """
     path = Layout(root).mutants(assignment)
     if not path.is_file():
-        return [], {"reference": [], "blank": None}
+        return Catalogue((), (), {"reference": [], "blank": None})
     spec = importlib.util.spec_from_file_location(f"_course_kit_mutants_{assignment}", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    mutants = list(getattr(module, "MUTANTS", []))
+    mutants = tuple(getattr(module, "MUTANTS", []))
+    variants = tuple(getattr(module, "VARIANTS", []))
     samples = dict(getattr(module, "SAMPLES", {"reference": [], "blank": None}))
-    names = [m.name for m in mutants]
+    names = [m.name for m in (*mutants, *variants)]
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
-        raise ValueError(f"{path}: duplicate mutant names {dupes}")
+        raise ValueError(f"{path}: duplicate mutant or variant names {dupes}")
+    known = {m.name for m in mutants}
     for sid, chosen in samples.items():
-        unknown = sorted(set(chosen or []) - set(names))
+        unknown = sorted(set(chosen or []) - known)
         if unknown:
             raise ValueError(f"{path}: sample {sid!r} names unknown mutants {unknown}")
-    return mutants, samples
+    return Catalogue(mutants, variants, samples)
+
+
+def load_catalogue(
+    assignment: str, root: str | Path = REPO_ROOT
+) -> tuple[list[Mutant], dict[str, list[str] | None]]:
+    """``(MUTANTS, SAMPLES)`` of :func:`read_catalogue` (which also has the variants)."""
+    cat = read_catalogue(assignment, root)
+    return list(cat.mutants), cat.samples
 
 
 class CatalogueBuilder:
@@ -209,19 +211,30 @@ def reference_submission(assignment: str, root: str | Path = REPO_ROOT) -> Noteb
 def mutant_submission(
     assignment: str, mutant_names: list[str], root: str | Path = REPO_ROOT
 ) -> NotebookNode:
-    """The reference submission with the named mutants' cells swapped in."""
-    mutants, _ = load_catalogue(assignment, root)
-    by_name = {m.name: m for m in mutants}
+    """The reference submission with the named mutants' (or variants') cells swapped in."""
+    cat = read_catalogue(assignment, root)
+    by_name = {m.name: m for m in (*cat.mutants, *cat.variants)}
     unknown = [n for n in mutant_names if n not in by_name]
     if unknown:
         raise KeyError(f"unknown mutant(s) {unknown} for '{assignment}'")
-    chosen = [by_name[n] for n in mutant_names]
-    cells = [m.cell for m in chosen]
+    return submission_with(assignment, [by_name[n] for n in mutant_names], root)
+
+
+def submission_with(
+    assignment: str, entries: list[Mutant], root: str | Path = REPO_ROOT
+) -> NotebookNode:
+    """The reference submission with each entry's cell replaced by its code.
+
+    Raises:
+        ValueError: two entries replace the same cell.
+        KeyError: an entry's cell is not in the release.
+    """
+    cells = [m.cell for m in entries]
     if len(set(cells)) != len(cells):
-        raise ValueError(f"mutants {mutant_names} replace the same cell twice")
+        raise ValueError(f"{[m.name for m in entries]} replace the same cell twice")
     nb = reference_submission(assignment, root)
     index = {nbs.grade_id(c): c for c in nb.cells if nbs.grade_id(c)}
-    for m in chosen:
+    for m in entries:
         if m.cell not in index:
             raise KeyError(f"mutant {m.name}: no cell '{m.cell}' in the release of '{assignment}'")
         index[m.cell].source = m.code
@@ -235,70 +248,6 @@ def sample_submission(
     if spec is None:
         return blank_submission(assignment, root)
     return mutant_submission(assignment, list(spec), root)
-
-
-# --------------------------------------------------------------------------- #
-# fast mutant checks
-# --------------------------------------------------------------------------- #
-def fast_grade(
-    assignment: str,
-    nb: NotebookNode,
-    root: str | Path = REPO_ROOT,
-    timeout: float = FAST_CELL_TIMEOUT,
-) -> dict[str, tuple[float | None, float]]:
-    """Score a submission with the fast path (needs ``build/course`` from a build).
-
-    The submission is prepared as for nbgrader (restored locked cells) and put
-    in grading form with the master's hidden tests, then run next to the
-    release's files.
-    """
-    layout = Layout(root)
-    release_dir = layout.course_release(assignment)
-    release = nbs.read_notebook(release_dir / f"{assignment}.ipynb")
-    master = nbs.read_notebook(layout.course_source(assignment) / f"{assignment}.ipynb")
-    ready = grading_form(prepare(nb, release).nb, release, master)
-    return grade_in_folder(ready, release_dir, timeout=timeout)
-
-
-def check_mutant(
-    assignment: str,
-    mutant: Mutant,
-    root: str | Path = REPO_ROOT,
-    timeout: float = FAST_CELL_TIMEOUT,
-) -> MutantResult:
-    """Grade one mutant with the fast path; it must lose points exactly in ``loses``."""
-    start = time.perf_counter()
-    nb = mutant_submission(assignment, [mutant.name], root)
-    scores = fast_grade(assignment, nb, root, timeout)
-    seconds = time.perf_counter() - start
-    got, top = by_exercise(scores, autograded_only=True)  # written answers wait for a human
-    problems = []
-    for ex in top:
-        if ex in mutant.loses and got[ex] >= top[ex]:
-            problems.append(f"{mutant.name} ({mutant.description}) keeps full marks in '{ex}'")
-        if ex not in mutant.loses and got[ex] < top[ex]:
-            problems.append(
-                f"{mutant.name} also loses points in '{ex}' ({got[ex]:g}/{top[ex]:g}): "
-                "exercises should be isolated"
-            )
-    for ex in mutant.loses:
-        if ex not in top:
-            problems.append(f"{mutant.name}: unknown exercise '{ex}' in loses")
-    return MutantResult(mutant, got, top, tuple(problems), seconds)
-
-
-def check_mutants(
-    assignment: str,
-    root: str | Path = REPO_ROOT,
-    timeout: float = FAST_CELL_TIMEOUT,
-    workers: int = 2,
-) -> list[MutantResult]:
-    """:func:`check_mutant` for the whole catalogue, ``workers`` kernels at a time."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    mutants, _ = load_catalogue(assignment, root)
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-        return list(pool.map(lambda m: check_mutant(assignment, m, root, timeout), mutants))
 
 
 # --------------------------------------------------------------------------- #
@@ -329,8 +278,12 @@ def sample_student_ids(assignment: str, root: str | Path = REPO_ROOT) -> list[st
     return [*samples, *MALFORMED_IDS, *LMS_IDS]
 
 
+#: Students with mistakes in the lean sample class of the main job.
+LEAN_MUTANT_STUDENTS = 2
+
+
 def write_samples(
-    assignment: str, out_dir: str | Path, root: str | Path = REPO_ROOT
+    assignment: str, out_dir: str | Path, root: str | Path = REPO_ROOT, *, lean: bool = False
 ) -> list[Sample]:
     """Write the ``SAMPLES`` notebooks, malformed submissions and an LMS-style zip.
 
@@ -341,8 +294,14 @@ def write_samples(
 
     Malformed samples: invalid JSON, an empty file, a wrong file name, a
     deleted solution cell, a duplicated grade id (all "failed to grade"), a
-    deleted test cell (restored, full marks) and a duplicated cell id
-    (deduplicated, full marks).
+    deleted test cell (restored) and a duplicated cell id (deduplicated).
+
+    ``lean=True`` (the main job) writes a class that is cheap to grade and
+    still shows every path: the reference, the blank release and the first
+    :data:`LEAN_MUTANT_STUDENTS` students with mistakes; the two repairable
+    samples start from the blank release (0 points, with the repair noted);
+    the zip holds one student with mistakes, two blank ones (one marked late)
+    and one with a wrong file name.
 
     Returns:
         One :class:`Sample` per written submission with its expected outcome.
@@ -350,6 +309,9 @@ def write_samples(
     out = Path(out_dir)
     folder = out / "folder"
     mutants, samples = load_catalogue(assignment, root)
+    if lean:
+        wrong = [sid for sid, spec in samples.items() if spec][:LEAN_MUTANT_STUDENTS]
+        samples = {sid: spec for sid, spec in samples.items() if not spec or sid in wrong}
     by_name = {m.name: m for m in mutants}
     name = f"{assignment}.ipynb"
     written: list[Sample] = []
@@ -372,6 +334,7 @@ def write_samples(
 
     ref = reference_submission(assignment, root)
     ref_text = nbs.dumps(ref)
+    base, base_expect = (blank_submission(assignment, root), "zero") if lean else (ref, "full")
     solutions = [c.grade_id for c in nbs.solution_cells(ref)]
     tests = [c.grade_id for c in nbs.grade_cells(ref) if c.kind == "test"]
     put("bad_json", ref_text[: len(ref_text) // 2], "failed", reason="not valid JSON")
@@ -394,21 +357,23 @@ def write_samples(
         nb.cells.insert(dup + 1, extra)
         put("duplicate_grade_id", nbs.dumps(nb), "failed", reason="duplicate grade_id")
     if tests:
-        nb = copy.deepcopy(ref)
+        nb = copy.deepcopy(base)
         nb.cells = [c for c in nb.cells if nbs.grade_id(c) != tests[-1]]
-        put("deleted_test", nbs.dumps(nb), "full", reason=f"restored deleted cell(s) {tests[-1]}")
-    raw = json.loads(ref_text)  # edited as JSON: nbformat would repair duplicate ids on writing
+        put("deleted_test", nbs.dumps(nb), base_expect,
+            reason=f"restored deleted cell(s) {tests[-1]}")
+    raw = json.loads(nbs.dumps(base))  # edited as JSON: nbformat would repair duplicate ids
     if len(raw["cells"]) >= 2:
         raw["cells"][1]["id"] = raw["cells"][0]["id"]
         text = json.dumps(raw, indent=1, sort_keys=True, ensure_ascii=False) + "\n"
-        put("duplicate_cell_id", text, "full", reason="duplicate cell id")
+        put("duplicate_cell_id", text, base_expect, reason="duplicate cell id")
 
-    written += _write_lms_zip(assignment, out / "lms.zip", samples, by_name, root)
+    written += _write_lms_zip(assignment, out / "lms.zip", samples, by_name, root, lean=lean)
     return written
 
 
 def _write_lms_zip(
-    assignment: str, path: Path, samples: dict, by_name: dict[str, Mutant], root: str | Path
+    assignment: str, path: Path, samples: dict, by_name: dict[str, Mutant], root: str | Path,
+    *, lean: bool = False,
 ) -> list[Sample]:
     """A Canvas-style download: ``lastfirst[_LATE]_<userid>_<subid>_<file>`` entries."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -416,8 +381,15 @@ def _write_lms_zip(
     ref = nbs.dumps(reference_submission(assignment, root))
     blank = nbs.dumps(blank_submission(assignment, root))
     mutant_specs = [s for s in samples.values() if s]
+    first = Sample("lovelaceada_1001", path, "full")
+    first_text = ref
+    if lean and mutant_specs:
+        spec = list(mutant_specs[0])
+        first_text = nbs.dumps(mutant_submission(assignment, spec, root))
+        loses = tuple(sorted({ex for n in spec for ex in by_name[n].loses}))
+        first = Sample("lovelaceada_1001", path, "mutant", loses=loses)
     entries = [
-        ("lovelaceada_1001_5001_" + name, ref, Sample("lovelaceada_1001", path, "full")),
+        ("lovelaceada_1001_5001_" + name, first_text, first),
         (
             "turingalan_LATE_1002_5002_" + name.replace(".ipynb", "-1.ipynb"),
             blank,
@@ -428,9 +400,10 @@ def _write_lms_zip(
             ref,
             Sample("hoppergrace_1003", path, "failed", reason="wrong file name"),
         ),
-        ("lms_student_7/" + name, ref, Sample("lms_student_7", path, "full")),
+        ("lms_student_7/" + name, blank if lean else ref,
+         Sample("lms_student_7", path, "zero" if lean else "full")),
     ]
-    if mutant_specs:
+    if mutant_specs and not lean:
         spec = list(mutant_specs[0])
         mnb = nbs.dumps(mutant_submission(assignment, spec, root))
         loses = tuple(sorted({ex for n in spec for ex in by_name[n].loses}))

@@ -5,6 +5,7 @@ Usage::
     python benchmarks/bench_grading.py                 # M1, 40 submissions, 2 workers
     python benchmarks/bench_grading.py --n 10 --assignment m1_mdp_irl --workers 2
     python benchmarks/bench_grading.py --skip dask --skip nbclient
+    python benchmarks/bench_grading.py --stages --n 12 --replicate 200 [--pg-url URL]
 
 The submissions are the reference, the blank release and one submission per
 mutant of the catalogue (cycled up to ``--n``). Everything is graded into a
@@ -23,6 +24,14 @@ checkout's ``build/`` is not touched. Measured, wall clock:
 
 Prints a table and the machine's load (``os.getloadavg``); ``--json PATH``
 also writes the numbers.
+
+``--stages`` measures the other side instead: it grades the submissions on a
+local Dask cluster with the coordinator's stages timed (gradebook merge:
+clearing the old submission, storing the grades, writing the autograded
+notebook, feedback and submitted copy), then merges ``--replicate`` copies of
+the results under new student ids into a fresh SQLite gradebook (and into
+PostgreSQL with ``--pg-url``), times the grade table, CSV and cohort report
+for that many rows, and estimates 1,000 submissions on 32 workers.
 """
 
 from __future__ import annotations
@@ -32,6 +41,7 @@ import json
 import os
 import platform
 import shutil
+import statistics
 import sys
 import tempfile
 import time
@@ -100,6 +110,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--skip", action="append", default=[],
                         choices=["serial", "pool", "dask", "nbclient"])
     parser.add_argument("--json", type=Path, help="also write the numbers here")
+    parser.add_argument(
+        "--stages", action="store_true",
+        help="instead: grade on a local Dask cluster with the coordinator's stages timed, then "
+        "merge --replicate copies of the results (SQLite, and PostgreSQL with --pg-url)")
+    parser.add_argument("--replicate", type=int, default=200,
+                        help="--stages: results merged to measure the coordinator (default 200)")
+    parser.add_argument("--pg-url", help="--stages: also merge into this PostgreSQL database")
     args = parser.parse_args(argv)
 
     from autograder.release import build_source, generate_release
@@ -114,6 +131,14 @@ def main(argv: list[str] | None = None) -> int:
         paths = write_submissions(args.assignment, root, subs, args.n)
         print(f"{args.n} submissions of {args.assignment}; {os.cpu_count()} cores; "
               f"load {loads['start']}", flush=True)
+        if args.stages:
+            out = bench_stages(args, root, subs)
+            out["load"] = {"start": loads["start"], "end": _load()}
+            print_stages(out, args.replicate)
+            print(f"load average (1, 5, 15 min): {out['load']}")
+            if args.json:
+                args.json.write_text(json.dumps(out, indent=2) + "\n")
+            return 0
         common = {"root": root, "progress": False, "rebuild": False}
         rows_by: dict[str, list] = {}
         if "serial" not in args.skip:
@@ -180,6 +205,145 @@ def main(argv: list[str] | None = None) -> int:
              "load": loads, "same_rows": same, "python": platform.python_version(),
              "cores": os.cpu_count()}, indent=2) + "\n")
     return 0
+
+
+# --------------------------------------------------------------------------- #
+# --stages: the coordinator's serial costs per submission, and 1,000 on 32 workers
+# --------------------------------------------------------------------------- #
+class _Clock:
+    """Wall seconds and calls of wrapped functions (the coordinator's stages)."""
+
+    def __init__(self):
+        self.seconds: dict[str, float] = {}
+        self.calls: dict[str, int] = {}
+
+    def wrap(self, module, name: str, label: str):
+        original = getattr(module, name)
+
+        def timed(*args, **kwargs):
+            t = time.perf_counter()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                self.seconds[label] = self.seconds.get(label, 0.0) + time.perf_counter() - t
+                self.calls[label] = self.calls.get(label, 0) + 1
+
+        setattr(module, name, timed)
+        return original
+
+
+def _renamed(result, student: str):
+    import dataclasses
+
+    names = {f.name for f in dataclasses.fields(result)}
+    key = "student_id" if "student_id" in names else "student"
+    return dataclasses.replace(result, **{key: student})
+
+
+def _merge_many(results, layout, db_url: str, clock: _Clock) -> float:
+    """Merge every result (the coordinator's loop of grade_batch); returns wall seconds."""
+    from autograder import gradebook
+
+    gradebook.sync_assignment(results[0].assignment, layout.root, db_url)
+    t = time.perf_counter()
+    with gradebook.open_gradebook(db_url) as gb:
+        for result in results:
+            gradebook.merge_result(gb, layout, result)
+    return time.perf_counter() - t
+
+
+def bench_stages(args, root: Path, subs: Path) -> dict:
+    """Grade on a local Dask cluster with the coordinator's stages timed, then replicate."""
+    from distributed import Client, LocalCluster
+
+    from autograder import cohort, gradebook, report
+
+    clock = _Clock()
+    captured = []
+    merge = gradebook.merge_result
+
+    def capture(gb, layout, result, **kwargs):
+        captured.append(result)
+        return merge(gb, layout, result, **kwargs)
+
+    gradebook.merge_result = capture
+    clock.wrap(gradebook, "merge_result", "merge (all)")
+    clock.wrap(gradebook, "clear_student", "merge: clear the old submission")
+    clock.wrap(gradebook, "_store_grades", "merge: store the grades")
+    out: dict = {}
+    try:
+        t = time.perf_counter()
+        with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
+                          dashboard_address=None) as cluster, Client(cluster) as client:
+            out["cluster_start_s"] = time.perf_counter() - t
+            t = time.perf_counter()
+            rows = grade_batch(args.assignment, subs, root=root, scheduler=client,
+                               progress=False, rebuild=False)
+            out["grading_wall_s"] = time.perf_counter() - t
+    finally:
+        gradebook.merge_result = merge
+    graded = [r for r in rows if r.graded]
+    out["n"] = len(rows)
+    out["worker_s_per_submission"] = statistics.median(r.seconds for r in graded)
+    out["batch_stages_s"] = dict(clock.seconds)
+    # the coordinator's serial costs at scale: the same results under new student ids
+    results = [r for r in captured if r.graded]
+    many = [_renamed(results[i % len(results)], f"syn{i:05d}") for i in range(args.replicate)]
+    layout = Layout(root)
+    for label, url in [("sqlite", layout.gradebook_url), ("postgresql", args.pg_url)]:
+        if not url:
+            continue
+        clock2 = _Clock()
+        originals = [clock2.wrap(gradebook, "clear_student", "clear"),
+                     clock2.wrap(gradebook, "_store_grades", "store grades")]
+        try:
+            wall = _merge_many(many, layout, url, clock2)
+        finally:
+            gradebook.clear_student, gradebook._store_grades = originals
+        db = clock2.seconds.get("clear", 0) + clock2.seconds.get("store grades", 0)
+        out[f"merge_{label}"] = {"per_submission_s": wall / len(many),
+                                 "database_s": db / len(many),
+                                 "files_s": (wall - db) / len(many)}
+    rows_many = [report.table_row(r, {}) if hasattr(report, "table_row") else r for r in many]
+    t = time.perf_counter()
+    report.format_table(rows_many)
+    report.export_csv(rows_many, Path(root) / "build" / "reports" / "bench.csv")
+    out["table_and_csv_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    cohort.write_cohort_report(args.assignment, rows_many, Path(root) / "build" / "reports")
+    out["cohort_report_s"] = time.perf_counter() - t
+    return out
+
+
+def print_stages(out: dict, replicate: int, target_n: int = 1000, target_workers: int = 32):
+    print(f"\n{out['n']} submissions graded on a local Dask cluster in "
+          f"{out['grading_wall_s']:.1f} s (+{out['cluster_start_s']:.1f} s cluster start); "
+          f"median worker time {out['worker_s_per_submission']:.2f} s per submission")
+    print("\n| coordinator stage (during that batch) | seconds |")
+    print("|---|---:|")
+    for k, v in sorted(out["batch_stages_s"].items()):
+        print(f"| {k} | {v:.2f} |")
+    print(f"\n| coordinator, serial, per submission ({replicate} replicated results) "
+          "| total s | database s | files s |")
+    print("|---|---:|---:|---:|")
+    for label in ("sqlite", "postgresql"):
+        m = out.get(f"merge_{label}")
+        if m:
+            print(f"| merge into {label} | {m['per_submission_s']:.4f} | {m['database_s']:.4f} "
+                  f"| {m['files_s']:.4f} |")
+    print(f"| grade table + CSV, {replicate} rows (once per batch) | "
+          f"{out['table_and_csv_s']:.3f} | | |")
+    print(f"| cohort report, {replicate} rows (once per batch) | "
+          f"{out['cohort_report_s']:.3f} | | |")
+    worker = out["worker_s_per_submission"]
+    merge = max(m["per_submission_s"] for k, m in out.items() if k.startswith("merge_"))
+    grading = target_n * worker / target_workers
+    serial = target_n * merge
+    print(f"\nestimate for {target_n} submissions on {target_workers} workers: grading "
+          f"{grading:.0f} s ({target_n} x {worker:.2f} s / {target_workers}), coordinator "
+          f"merge {serial:.0f} s ({target_n} x {merge:.4f} s, overlapping the grading); "
+          f"wall about {max(grading, serial):.0f} s plus start-up; bottleneck: "
+          f"{'the workers' if grading >= serial else 'the coordinator merge'}")
 
 
 if __name__ == "__main__":

@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # The kit's two entry points (see README.md):
-#   bash scripts/kit.sh main   set up, then run the main job (release, execute, autograde, feedback)
-#   bash scripts/kit.sh test   set up, then run lint and the whole test suite
-# Set-up is idempotent: a virtual environment in .venv, installed from
+#   bash scripts/kit.sh main   set up, then run the main job (build, lectures, sample classes, site)
+#   bash scripts/kit.sh qa     set up, then grade the mutant/variant catalogues (course-kit qa)
+#   bash scripts/kit.sh test   set up, then run lint and the whole test suite (two phases)
+# Set-up is idempotent: a virtual environment in .venv (Python 3.11, 3.12 or
+# 3.13; 3.11 preferred), the kit installed with its grader and dev extras from
 # pyproject.toml with the pinned versions of constraints.txt; it is redone
 # only when one of those two files changes.
 set -euo pipefail
@@ -10,12 +12,16 @@ cd "$(dirname "$0")/.."
 
 python_bin=${PYTHON:-}
 if [ -z "$python_bin" ]; then
-  for candidate in python3.11 python3; do
-    if command -v "$candidate" >/dev/null 2>&1; then python_bin=$candidate; break; fi
+  for candidate in python3.11 python3.12 python3.13 python3; do
+    if command -v "$candidate" >/dev/null 2>&1 && "$candidate" -c \
+        'import sys; sys.exit(not (3, 11) <= sys.version_info[:2] <= (3, 13))' 2>/dev/null; then
+      python_bin=$candidate; break
+    fi
   done
 fi
-if ! "$python_bin" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' 2>/dev/null; then
-  echo "kit: Python 3.11 is required (found: $("$python_bin" --version 2>&1 || echo none))." >&2
+if ! "${python_bin:-python3}" -c \
+    'import sys; sys.exit(not (3, 11) <= sys.version_info[:2] <= (3, 13))' 2>/dev/null; then
+  echo "kit: Python 3.11, 3.12 or 3.13 is required (found: $("${python_bin:-python3}" --version 2>&1 || echo none))." >&2
   echo "kit: set PYTHON=/path/to/python3.11 and try again." >&2
   exit 2
 fi
@@ -32,7 +38,7 @@ setup() {
     echo "kit: installing the kit and its pinned dependencies into .venv (a few minutes the first time)"
     .venv/bin/python -m pip install --quiet --disable-pip-version-check --upgrade pip
     .venv/bin/python -m pip install --quiet --disable-pip-version-check \
-      -c constraints.txt -e ".[dev]"
+      -c constraints.txt -e ".[dev,grader]"
     echo "$want" > .venv/.kit-installed
   fi
   .venv/bin/course-kit check-env
@@ -48,21 +54,38 @@ export PATH="$PWD/.venv/bin:$PATH"
 export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}" OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}" \
   MKL_NUM_THREADS="${MKL_NUM_THREADS:-1}"
 
+# pytest's exit code 5 means "no tests collected" (e.g. a -k that selects none of a phase).
+pytest_phase() {
+  local code=0
+  .venv/bin/python -m pytest "$@" || code=$?
+  if [ "$code" -eq 5 ]; then code=0; fi
+  return "$code"
+}
+
 case "${1:-}" in
   main)
     setup
     exec .venv/bin/course-kit main
     ;;
+  qa)
+    setup
+    exec .venv/bin/course-kit qa "${@:2}"
+    ;;
   test)
     setup
     .venv/bin/ruff check .
-    exec .venv/bin/python -m pytest -n "${KIT_WORKERS:-2}" "${@:2}"
+    # phase 1: everything that shares the cores politely, on KIT_WORKERS processes;
+    # phase 2: the tests that exhaust resources (fork/memory bombs, PostgreSQL, Dask), alone
+    status=0
+    pytest_phase -n "${KIT_WORKERS:-2}" -m "not exhaust" "${@:2}" || status=$?
+    pytest_phase -n 0 -m exhaust "${@:2}" || status=$?
+    exit "$status"
     ;;
   setup)
     setup
     ;;
   *)
-    echo "usage: bash scripts/kit.sh {main|test|setup} [pytest args]" >&2
+    echo "usage: bash scripts/kit.sh {main|qa|test|setup} [args]" >&2
     exit 2
     ;;
 esac

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import collections
 import functools
-import importlib.util
+import tempfile
 from pathlib import Path
 
+import nbformat
+
 from autograder import notebooks as nbs
-from autograder.execution import FAST_CELL_TIMEOUT, grading_form, run_notebook, score_cells
-from autograder.mutants import load_catalogue, reference_submission
+from autograder.mutants import read_catalogue, reference_submission
 from autograder.paths import REPO_ROOT, Layout
-from autograder.submissions import prepare
 
 
 @functools.cache
@@ -39,15 +39,8 @@ def questions(assignment: str) -> tuple[str, ...]:
 @functools.cache
 def catalogue(assignment: str):
     """``(MUTANTS, SAMPLES, VARIANTS)`` of the assignment's ``mutants.py``."""
-    mutants, samples = load_catalogue(assignment)
-    path = Layout(REPO_ROOT).mutants(assignment)
-    variants = []
-    if path.is_file():
-        spec = importlib.util.spec_from_file_location(f"_variants_{assignment}", path)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        variants = list(getattr(module, "VARIANTS", []))
-    return mutants, samples, variants
+    cat = read_catalogue(assignment)
+    return list(cat.mutants), cat.samples, list(cat.variants)
 
 
 def per_exercise(scores):
@@ -60,13 +53,19 @@ def per_exercise(scores):
 
 
 def execute(root: Path, assignment: str, nb):
-    """Grade ``nb`` as the fast path does, keeping the executed notebook (for its messages)."""
-    layout = Layout(root)
-    rel = nbs.read_notebook(layout.release(assignment))
-    master = nbs.read_notebook(layout.course_source(assignment) / f"{assignment}.ipynb")
-    ready = grading_form(prepare(nb, rel).nb, rel, master)
-    executed, seconds = run_notebook(ready, timeout=FAST_CELL_TIMEOUT, allow_errors=True)
-    return executed, score_cells(executed), seconds
+    """Grade ``nb`` on the sandboxed path (``worker.grade_one``), as a student is graded.
+
+    Returns:
+        ``(autograded notebook, {grade_id: (score, max)}, seconds)``.
+    """
+    from autograder.worker import SubmissionTask, grade_one
+
+    with tempfile.TemporaryDirectory(prefix="course-kit-test-") as tmp:
+        path = Path(tmp) / f"{assignment}.ipynb"
+        nbs.write_notebook(nb, path)
+        result = grade_one(SubmissionTask(assignment, "test", path, None, Path(root)))
+    assert result.graded, result.reason
+    return nbformat.reads(result.autograded_ipynb, as_version=4), result.cells, result.seconds
 
 
 def output_text(cell) -> str:

@@ -1,9 +1,16 @@
-"""Shared pytest fixtures: a seeded ``rng``, small random MDPs, and temporary courses."""
+"""Shared pytest fixtures (a seeded ``rng``, small random MDPs) and the ``exhaust`` marker.
+
+Tests that exhaust the machine's resources (fork and memory bombs, CPU
+hogs, installing and running PostgreSQL, a Dask cluster) must not share the
+cores with other tests. They are marked ``exhaust``, here by module
+(:data:`EXHAUSTING_MODULES`) or with ``@pytest.mark.exhaust``, and
+``scripts/kit.sh test`` runs them in a second, serial phase:
+``pytest -n 2 -m "not exhaust"``, then ``pytest -n 0 -m exhaust``.
+"""
 
 from __future__ import annotations
 
 import os
-import shutil
 from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")  # tests never open a window
@@ -11,9 +18,22 @@ os.environ.setdefault("MPLBACKEND", "Agg")  # tests never open a window
 import numpy as np
 import pytest
 
-from autograder import release
-from autograder.paths import REPO_ROOT, Layout
 from course_lib import grading, mdp
+
+#: Test modules whose every test exhausts resources or runs its own cluster or server.
+EXHAUSTING_MODULES = frozenset({
+    "test_sandbox.py",      # fork bomb, memory bomb, CPU and wall-clock limits
+    "test_adversarial.py",  # the attack corpus: fork/memory bombs, output floods, hangs
+    "test_postgres.py",     # installs and runs a PostgreSQL server
+    "test_dask.py",         # a local Dask cluster of worker processes
+})
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark the tests of :data:`EXHAUSTING_MODULES` ``exhaust``."""
+    for item in items:
+        if Path(str(item.fspath)).name in EXHAUSTING_MODULES:
+            item.add_marker(pytest.mark.exhaust)
 
 
 def make_random_mdp(S: int = 6, A: int = 3, *, gamma: float = 0.9, seed: int = 0,
@@ -45,21 +65,3 @@ def small_mdp(request) -> mdp.TabularMDP:
     """A seeded random 6-state MDP (one absorbing terminal state) per discount."""
     seed, gamma = request.param
     return grading.random_mdp(seed, gamma=gamma, n_terminal=1)
-
-
-@pytest.fixture(scope="session")
-def course(tmp_path_factory):
-    """``course(a)``: a temporary course holding only assignment ``a``, its release built."""
-    built: dict[str, Path] = {}
-
-    def get(assignment: str) -> Path:
-        if assignment not in built:
-            root = tmp_path_factory.mktemp(f"course_{assignment}")
-            shutil.copytree(Layout(REPO_ROOT).master(assignment).parent,
-                            root / "solutions" / assignment,
-                            ignore=shutil.ignore_patterns("__pycache__", "_*.py"))
-            release.build_release(assignment, root=root)
-            built[assignment] = root
-        return built[assignment]
-
-    return get

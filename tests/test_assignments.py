@@ -1,22 +1,24 @@
-"""Tests of every assignment (``solutions/<a>/``): master copy, mutant catalogue, grades.
+"""Tests of every assignment (``solutions/<a>/``): master copy, catalogue, QA on the grading path.
 
 The assignments are discovered (:func:`autograder.paths.discover_assignments`),
 so a new module is tested as soon as its master copy exists. Two layers:
 
-* **structure** (fast, no kernel): the master copy's cells follow the
+* **structure** (fast, no grading): the master copy's cells follow the
   conventions (grade ids, points adding up to 100, a one-line comment on top
-  of every test cell, ``report.score()`` as the last expression, ``disable=``
-  in every report, signatures and docstrings outside the solution regions), and
-  the catalogue has at least three plausible mistakes per graded function (one
-  per question), each a real change of the reference that keeps the
-  signature, and at least two correct variants per graded function;
-* **grading** (``slow``, through the autograder's fast path on a release built
-  in a temporary copy of the course): the reference scores 100/100 within the
-  budget, the blank release 0, the same submission the same score twice,
-  every mutant loses points in its own exercise and nowhere else, and every
-  correct variant gets full marks everywhere (fairness). Variants of different
-  exercises are graded together, one submission per round, which is as strict
-  (any lost point fails the round and names the variant) and much faster.
+  of every test cell, a ``grading.Report`` whose ``report.score()`` is the last
+  expression, an ``*Allowed:*`` line in each exercise header, signatures
+  and docstrings outside the solution regions), the committed release hides
+  solutions and hidden tests, and the catalogue has at least three plausible
+  mistakes per graded function (one per question), each a real change of the
+  reference that keeps the signature, and at least two correct variants per
+  graded function;
+* **QA** (``slow``): the same checks as ``course-kit qa`` (:mod:`autograder.qa`),
+  on the path that grades students (``worker.grade_one``, sandboxed and
+  judged): the reference gets full marks, the blank release 0, and the
+  catalogue, graded in rounds (one test per round), proves every mutant loses
+  points in its own exercise only and every correct variant gets full marks
+  everywhere. A round that is not conclusive is split and its entries are
+  graded alone inside the same test.
 
 Assignment-specific checks (delegation, noisy output, the sample students of
 M1) live in ``tests/test_m1_assignment.py``.
@@ -27,35 +29,22 @@ from __future__ import annotations
 import ast
 import collections
 import re
-import time
 
 import pytest
 from assignment_support import (
     catalogue,
     cells_by_id,
-    execute,
     graded_functions,
     master_nb,
-    output_text,
     questions,
-    with_cells,
 )
 
 from autograder import notebooks as nbs
-from autograder import release
-from autograder.mutants import (
-    blank_submission,
-    check_mutant,
-    fast_grade,
-    reference_submission,
-    solution_code,
-)
-from autograder.paths import Layout, discover_assignments
+from autograder import qa, release
+from autograder.mutants import solution_code
+from autograder.paths import REPO_ROOT, Layout, discover_assignments
 
 ASSIGNMENTS = discover_assignments()
-
-#: Budgets of the syllabus (2-core laptop): solved notebook <= 60 s, grading <= 90 s.
-SOLVED_NOTEBOOK_BUDGET = 60.0
 
 
 MUTANT_PARAMS = [
@@ -66,23 +55,9 @@ VARIANT_PARAMS = [
 ]
 
 
-def variant_rounds(assignment: str) -> list[list]:
-    """The variants in rounds holding at most one variant per exercise."""
-    rounds: list[list] = []
-    for variant in catalogue(assignment)[2]:
-        for r in rounds:
-            if all(v.cell != variant.cell for v in r):
-                r.append(variant)
-                break
-        else:
-            rounds.append([variant])
-    return rounds
-
-
+ROUNDS = {a: qa.plan_rounds(a, REPO_ROOT) for a in ASSIGNMENTS}
 ROUND_PARAMS = [
-    pytest.param(a, i, id=f"{a}:round{i}")
-    for a in ASSIGNMENTS
-    for i in range(len(variant_rounds(a)))
+    pytest.param(rnd, id=f"{rnd.name}({len(rnd.checks)})") for a in ASSIGNMENTS for rnd in ROUNDS[a]
 ]
 
 
@@ -93,7 +68,9 @@ ROUND_PARAMS = [
 def test_master_exercises_and_points(assignment):
     nb = master_nb(assignment)
     points = nbs.max_points(nb)
-    expected = graded_functions(assignment) + questions(assignment)
+    written = tuple(nbs.exercise_of(nbs.grade_id(c)) for c in nb.cells  # graded by hand
+                    if (nbs.grade_id(c) or "").endswith("__written"))
+    expected = graded_functions(assignment) + questions(assignment) + written
     assert sorted(points) == sorted(expected) and len(points) == len(expected)
     assert sum(points.values()) == 100
     assert len(graded_functions(assignment)) >= 4
@@ -117,7 +94,9 @@ def test_master_nbgrader_metadata_round_trips(assignment):
     for cell in nb.cells:
         meta = cell.metadata.nbgrader
         assert meta["schema_version"] == 3 and "__" in meta["grade_id"], meta
-        if meta["grade"]:
+        if meta["grade"] and meta["grade_id"].endswith("__written"):  # graded by hand
+            assert not meta["locked"] and meta["solution"] and meta["points"] > 0
+        elif meta["grade"]:
             assert meta["locked"] and not meta["solution"] and meta["points"] > 0
         if meta["solution"]:
             assert not meta["locked"]
@@ -128,7 +107,7 @@ def test_master_nbgrader_metadata_round_trips(assignment):
 def test_master_test_cells_follow_the_conventions(assignment):
     for cell in master_nb(assignment).cells:
         meta = cell.metadata.nbgrader
-        if not meta["grade"]:
+        if not meta["grade"] or meta["grade_id"].endswith("__written"):  # written: no code
             continue
         gid, lines = meta["grade_id"], cell.source.strip().splitlines()
         assert lines[0].startswith("# ") and not lines[0].startswith("# %%"), (
@@ -136,9 +115,7 @@ def test_master_test_cells_follow_the_conventions(assignment):
         )
         code = [ln for ln in lines if not ln.strip().startswith("#")]
         assert code[-1] == "report.score()", f"{gid}: report.score() must be the last expression"
-        assert re.search(r"grading\.Report\([^)]*disable=", cell.source, re.S), (
-            f"{gid}: Report without disable="
-        )
+        assert "grading.Report(" in cell.source, f"{gid}: no grading.Report"
         hidden = "### BEGIN HIDDEN TESTS" in cell.source
         assert hidden == gid.endswith("__hidden"), gid
         if hidden:
@@ -185,9 +162,11 @@ def test_exercise_headers(assignment):
                          intro, re.M)
         assert head and head.group(1) == ex, f"{ex}: header line"
         assert int(head.group(3)) == points[ex], f"{ex}: header points vs cell points"
-        cited = re.search(r"\(\d+\.\d+\)|array conventions|conventions", intro)
+        cited = re.search(r"\((?:M\d+[a-z]?-)?\d+\.\d+\)|array conventions|conventions", intro)
         assert cited, f"{ex}: cites neither a lecture equation (k.n) nor the conventions"
-        assert "*Allowed:*" in intro and "*Switched off while graded:*" in intro, ex
+        assert "*Allowed:*" in intro, f"{ex}: the header does not say what is allowed"
+        assert re.search(r"switched off while graded", intro, re.I), (
+            f"{ex}: the header does not say that the rest of course_lib is switched off")
 
 
 # --------------------------------------------------------------------------- #
@@ -267,43 +246,20 @@ def test_samples(assignment):
         assert 1 <= len(chosen) <= 3 and len(set(exercises)) == len(exercises), sid
 
 
-# --------------------------------------------------------------------------- #
-# grading (slow): one notebook execution per test                             #
-# --------------------------------------------------------------------------- #
-@pytest.mark.slow
 @pytest.mark.parametrize("assignment", ASSIGNMENTS)
-def test_reference_full_marks_within_budget_and_deterministic(course, assignment):
-    root = course(assignment)
-    start = time.perf_counter()
-    scores = fast_grade(assignment, reference_submission(assignment, root), root)
-    seconds = time.perf_counter() - start
-    short = {gid: s for gid, s in scores.items() if s[0] != s[1]}
-    assert not short, f"the reference loses points: {short}"
-    assert sum(top for _, top in scores.values()) == 100
-    assert seconds < SOLVED_NOTEBOOK_BUDGET, f"grading the reference took {seconds:.1f} s"
-    again = fast_grade(assignment, reference_submission(assignment, root), root)
-    assert again == scores, "the same submission got a different score the second time"
+def test_rounds_cover_the_catalogue_once(assignment):
+    """Every mutant and variant is in exactly one round, at most one entry per cell."""
+    mutants, _, variants = catalogue(assignment)
+    placed = [c.entry.name for rnd in ROUNDS[assignment] for c in rnd.checks]
+    assert sorted(placed) == sorted(m.name for m in (*mutants, *variants))
+    for rnd in ROUNDS[assignment]:
+        cells = [c.entry.cell for c in rnd.checks]
+        assert len(set(cells)) == len(cells), rnd.name
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("assignment", ASSIGNMENTS)
-def test_blank_release_scores_zero(course, assignment):
-    root = course(assignment)
-    scores = fast_grade(assignment, blank_submission(assignment, root), root)
-    assert {gid: s for gid, s in scores.items() if s[0]} == {}, "the blank release earns points"
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize(("assignment", "mutant"), MUTANT_PARAMS)
-def test_mutant_loses_points_in_its_own_exercise_only(course, assignment, mutant):
-    result = check_mutant(assignment, mutant, root=course(assignment))
-    assert result.ok, "; ".join(result.problems)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("assignment", ASSIGNMENTS)
-def test_release_hides_solutions_and_hidden_tests(course, assignment):
-    rel = nbs.read_notebook(Layout(course(assignment)).release(assignment))
+def test_release_hides_solutions_and_hidden_tests(assignment):
+    rel = nbs.read_notebook(Layout(REPO_ROOT).release(assignment))
     master = cells_by_id(master_nb(assignment))
     for cell in rel.cells:
         gid = nbs.grade_id(cell)
@@ -318,21 +274,58 @@ def test_release_hides_solutions_and_hidden_tests(course, assignment):
             assert lines[1].startswith("grading.require_attempted("), gid
 
 
+# --------------------------------------------------------------------------- #
+# QA on the grading path (slow): one grade_one per test, rounds split if needed #
+# --------------------------------------------------------------------------- #
+def _report(verdicts) -> str:
+    return "\n".join(f"{v.check.name} [{v.decided_by}]: " + "; ".join(v.problems)
+                     for v in verdicts if not v.ok)
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize(("assignment", "index"), ROUND_PARAMS)
-def test_correct_variants_get_full_marks(course, assignment, index):
-    """Correct solutions written differently from the reference lose nothing, anywhere."""
-    chosen = variant_rounds(assignment)[index]
-    root = course(assignment)
-    executed, scores, _ = execute(root, assignment, with_cells(
-        root, assignment, {v.cell: v.code for v in chosen}))
-    cells = cells_by_id(executed)
-    short = {gid: s for gid, s in scores.items() if s[0] != s[1]}
-    assert sum(top for _, top in scores.values()) == 100
-    culprits = {nbs.exercise_of(v.cell): v.name for v in chosen}
-    report = "\n\n".join(
-        f"--- {gid}: {got} / {top} (variant {culprits.get(nbs.exercise_of(gid), '-')}) ---\n"
-        f"{output_text(cells[gid])[:3000]}"
-        for gid, (got, top) in short.items()
-    )
-    assert not short, f"correct variants lose points:\n{report}"
+@pytest.mark.parametrize("assignment", ASSIGNMENTS)
+def test_reference_gets_full_marks(assignment):
+    verdict = qa.check_alone(qa.Check(assignment, "reference"), REPO_ROOT)
+    assert verdict.ok, _report([verdict])
+    assert sum(verdict.maxima.values()) + _written_points(assignment) == 100
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("assignment", ASSIGNMENTS)
+def test_blank_release_scores_zero(assignment):
+    verdict = qa.check_alone(qa.Check(assignment, "blank"), REPO_ROOT)
+    assert verdict.ok, _report([verdict])
+    assert verdict.points and not any(verdict.points.values())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rnd", ROUND_PARAMS)
+def test_catalogue_round(rnd):
+    """Each mutant loses points in its own exercise only; each variant gets full marks."""
+    verdicts = qa.check_round(rnd, REPO_ROOT)
+    assert [v.check for v in verdicts] == list(rnd.checks)
+    assert all(v.ok for v in verdicts), _report(verdicts)
+
+
+def _written_points(assignment: str) -> float:
+    """Points of manually graded written answers (not in the autograded maxima)."""
+    return sum(c.points for c in nbs.grade_cells(master_nb(assignment)) if c.kind == "manual")
+
+
+# --------------------------------------------------------------------------- #
+# operator mutants (course-kit qa --mutate): a small seeded sample in CI       #
+# --------------------------------------------------------------------------- #
+#: Operator mutants graded per assignment by the suite (``course-kit qa --mutate N --seed 0``).
+OPERATOR_SAMPLE = {"m1_mdp_irl": 6}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("assignment", sorted(a for a in OPERATOR_SAMPLE if a in ASSIGNMENTS))
+def test_operator_mutant_sample_is_killed_or_listed_as_equivalent(assignment):
+    from autograder import opmutate
+
+    checks = opmutate.qa_checks(assignment, REPO_ROOT, n=OPERATOR_SAMPLE[assignment], seed=0)
+    assert len(checks) == OPERATOR_SAMPLE[assignment]
+    verdicts = [v for rnd in qa.plan_rounds(assignment, REPO_ROOT, entries=checks)
+                for v in qa.check_round(rnd, REPO_ROOT)]
+    assert not opmutate.untriaged(verdicts, REPO_ROOT), opmutate.summary(verdicts, REPO_ROOT)

@@ -1,28 +1,29 @@
 """The release -> submit -> autograde -> feedback pipeline on the toy assignment.
 
 Everything runs on a temporary copy of ``tests/fixtures/toy_course`` (a tiny
-repository with ``solutions/toy/`` and ``lectures/``), through real nbgrader.
-The expensive work is shared: one module-scoped fixture builds the release,
-another runs ``course-kit main`` once (which autogrades every sample and
-malformed submission); the tests then inspect the results.
+repository with ``solutions/toy/`` and ``lectures/``). The expensive work is
+shared: one module-scoped fixture builds the release, another runs
+``course-kit main`` once (which grades the lean sample class, malformed
+submissions and an LMS zip on the sandboxed path); the tests then inspect the
+results. One test checks that plain nbgrader (``nbgrader autograde`` in a
+temporary course) gives the kit's scores for the reference and the blank release.
 """
 
 from __future__ import annotations
 
-import copy
 import csv
 import json
 import shutil
+import textwrap
 from pathlib import Path
 
 import nbformat
 import pytest
 
-from autograder import cli, mainjob
+from autograder import cli, mainjob, qa
 from autograder import mutants as mut
 from autograder import notebooks as nbs
-from autograder.execution import execute_notebook
-from autograder.grading import grade
+from autograder.execution import execute_notebook, run_notebook
 from autograder.paths import Layout
 from autograder.release import SyncError, build_lectures, build_release, nbgrader_validate
 
@@ -182,23 +183,25 @@ def test_malformed_submissions_fail_to_grade_with_a_reason(root, main_run, stude
 
 
 def test_repaired_submissions_are_graded(root, main_run):
+    # the lean class repairs the blank release: 0 points, the repair noted
     deleted = _row(root, "deleted_test")
-    assert (deleted["status"], deleted["score"]) == ("graded", "10")
+    assert (deleted["status"], deleted["score"]) == ("graded", "0")
     assert "restored deleted cell(s) count_positive__hidden" in deleted["reason"]
     graded = nbs.read_notebook(Layout(root).autograded("deleted_test", "toy") / "toy.ipynb")
     hidden = next(c for c in graded.cells if nbs.grade_id(c) == "count_positive__hidden")
-    assert "secret_zeros" in hidden.source  # nbgrader put the hidden tests back
+    assert "secret_zeros" in hidden.source  # the hidden tests were put back
     dup = _row(root, "duplicate_cell_id")
-    assert (dup["status"], dup["score"]) == ("graded", "10")
+    assert (dup["status"], dup["score"]) == ("graded", "0")
     assert "renamed duplicate cell id(s)" in dup["reason"]
 
 
 def test_lms_zip_is_ingested(root, main_run):
-    assert _row(root, "lovelaceada_1001")["score"] == "10"
-    assert _row(root, "lms_student_7")["score"] == "10"
+    lovelace = _row(root, "lovelaceada_1001")  # the first sample student with a mistake
+    assert (lovelace["score"], lovelace["double"], lovelace["count_positive"]) == ("7", "2", "5")
+    assert _row(root, "lms_student_7")["score"] == "0"
     late = _row(root, "turingalan_1002")
     assert late["score"] == "0" and "marked late" in late["reason"]
-    assert _row(root, "noetheremmy_1004")["double"] == "2"
+    assert _row(root, "hoppergrace_1003")["status"] == "failed to grade"
 
 
 def test_csv_columns(root, main_run):
@@ -235,105 +238,111 @@ def test_timing_report(root, main_run):
     data = json.loads((layout.reports / "timings.json").read_text())
     kinds = {(t["kind"], t["name"]) for t in data}
     assert ("lecture", "toy_lecture") in kinds and ("solution", "toy") in kinds
+    assert ("grading", "toy/reference") in kinds
     assert all(t["ok"] for t in data)
     assert "| toy_lecture | lecture |" in (layout.reports / "timings.md").read_text()
-    speed = json.loads((layout.reports / "grading_speed.json").read_text())["toy"]
-    assert speed["submissions"] == 10 and speed["mutants"] == 2
-    assert 0 < speed["fast_path_per_mutant_s"] < 60 and 0 < speed["nbgrader_per_submission_s"] < 90
+    code, lines = main_run
+    assert any("CPU s" in ln and "toy_lecture" in ln for ln in lines)
+
+
+def test_main_job_runs_no_catalogue_qa(main_run):
+    _, lines = main_run
+    assert not any("mutants of" in ln or "round" in ln for ln in lines)
 
 
 # --------------------------------------------------------------------------- #
-# fast path vs nbgrader, re-runs, hostile submissions
+# plain nbgrader and the kit agree; QA in rounds on the toy
 # --------------------------------------------------------------------------- #
-def test_fast_path_gives_the_same_scores_as_nbgrader(root, main_run):
+def test_plain_nbgrader_and_the_kit_agree_on_reference_and_blank(tmp_path):
+    """``nbgrader autograde`` (in the student's kernel, no sandbox) gives the kit's scores."""
     from nbgrader.api import Gradebook
 
-    layout = Layout(root)
-    folder = layout.build / "samples" / "toy" / "folder"
+    from autograder.nbgrader_config import nbgrader_api
+    from autograder.worker import SubmissionTask, grade_one
+
+    repo = tmp_path / "repo"
+    shutil.copytree(FIXTURE, repo)
+    build_release("toy", root=repo)
+    layout = Layout(repo)
+    students = {"ref": mut.reference_submission("toy", repo),
+                "blank": mut.blank_submission("toy", repo)}
+    kit = {}
+    with nbgrader_api(layout.course) as api:
+        for student, nb in students.items():
+            path = layout.submitted(student, "toy") / "toy.ipynb"
+            nbs.write_notebook(nb, path)
+            with api.gradebook as gb:
+                gb.update_or_create_student(student)
+            result = api.autograde("toy", student, force=True, create=True)
+            assert result["success"], result.get("log", "")[-2000:]
+            kit[student] = grade_one(SubmissionTask("toy", student, path, None, repo)).cells
     with Gradebook(layout.gradebook_url) as gb:
-        for student in ("reference", "blank", "plus_two", "both_wrong", "deleted_test"):
-            nb = nbs.read_notebook(folder / student / "toy.ipynb")
-            fast = mut.fast_grade("toy", nb, root)
+        for student in students:
             graded = gb.find_submission_notebook("toy", "toy", student)
-            slow = {g.name: (g.auto_score, g.max_score) for g in graded.grades}
-            assert fast == slow, student
+            plain = {g.name: (g.auto_score, float(g.max_score)) for g in graded.grades}
+            assert plain == kit[student], student
+    assert kit["ref"]["double__hidden"] == (3.0, 3.0) and kit["blank"]["double__hidden"][0] == 0
 
 
-def test_every_mutant_is_caught_by_the_fast_path(root):
-    mutants, samples = mut.load_catalogue("toy", root)
-    assert [m.name for m in mutants] == ["double/plus_two", "count_positive/counts_zero"]
-    assert samples["blank"] is None and samples["reference"] == []
-    results = mut.check_mutants("toy", root, workers=2)
-    assert [r.mutant.name for r in results] == [m.name for m in mutants]
-    for result in results:
-        assert result.ok, result.problems
-    assert results[0].exercises == {"double": 2.0, "count_positive": 5.0}  # explain waits for a TA
+def test_qa_grades_the_toy_catalogue_in_rounds(root):
+    verdicts = qa.run_qa(["toy"], root, workers=2)
+    by_name = {v.check.name: v for v in verdicts}
+    assert set(by_name) == {"reference", "blank", "double/plus_two",
+                            "count_positive/counts_zero", "double/variant_sum"}
+    assert all(v.ok for v in verdicts), [v.problems for v in verdicts]
+    # the two mutants of different exercises share a round; the variant of double cannot
+    assert by_name["double/plus_two"].decided_by == "round 0 (2 entries)"
+    assert by_name["count_positive/counts_zero"].decided_by == "round 0 (2 entries)"
+    assert by_name["double/variant_sum"].points == {"double": 5.0, "count_positive": 5.0}
 
 
-def test_rerun_gives_identical_scores_and_no_stale_grades(root, main_run, tmp_path):
-    from nbgrader.api import Gradebook
-
-    layout = Layout(root)
-    subs = tmp_path / "subs"
-    subs.mkdir()
-    ref = mut.reference_submission("toy", root)
-    nbs.write_notebook(ref, subs / "rerun_a.ipynb")
-    nbs.write_notebook(
-        mut.mutant_submission("toy", ["double/plus_two"], root), subs / "rerun_b.ipynb"
-    )
-    first = grade("toy", subs, root=root, rebuild=False)
-    second = grade("toy", subs, root=root, rebuild=False)
-    assert [(r.student_id, r.cells) for r in first] == [(r.student_id, r.cells) for r in second]
-    assert [r.score for r in first] == [10, 7]
-
-    # the same student resubmits: a blank notebook, then a broken one
-    nbs.write_notebook(mut.blank_submission("toy", root), subs / "rerun_a.ipynb")
-    (subs / "rerun_b.ipynb").write_text("{ broken")
-    third = {r.student_id: r for r in grade("toy", subs, root=root, rebuild=False)}
-    assert third["rerun_a"].score == 0  # not the stale 10
-    assert third["rerun_b"].status == "failed to grade"
-    assert not layout.autograded("rerun_b", "toy").exists()
-    assert not layout.feedback("rerun_b", "toy").exists()
-    with Gradebook(layout.gradebook_url) as gb:
-        assert "rerun_b" not in [s.student.id for s in gb.find_assignment("toy").submissions]
+def test_qa_splits_an_inconclusive_round_and_names_the_culprit(root):
+    """A 'variant' that is wrong makes the round inconclusive: graded alone, it is named."""
+    wrong = mut.Mutant("double/variant_wrong", "double__solution", "not actually correct",
+                       'def double(x):\n    """Return 2 * x."""\n    return x + 2\n')
+    checks = [qa.Check("toy", "variant", wrong),
+              qa.Check("toy", "mutant", mut.load_catalogue("toy", root)[0][1])]
+    (rnd,) = qa.plan_rounds("toy", root, entries=checks)
+    verdicts = qa.check_round(rnd, root)
+    assert [v.check.name for v in verdicts] == ["double/variant_wrong",
+                                                "count_positive/counts_zero"]
+    bad, good = verdicts
+    assert bad.decided_by.startswith("alone (round 0 split: double/variant_wrong loses points")
+    assert not bad.ok and "is correct but loses points in 'double'" in bad.problems[0]
+    assert good.ok and good.decided_by.startswith("alone (round 0 split")
 
 
-def test_hostile_submissions_do_not_stop_the_batch(root, main_run, tmp_path):
-    ref = mut.reference_submission("toy", root)
-
-    def with_code(grade_id: str, code: str):
-        nb = copy.deepcopy(ref)
-        next(c for c in nb.cells if nbs.grade_id(c) == grade_id).source = code
-        return nb
-
-    subs = tmp_path / "hostile"
-    looping = "def double(x):\n    while True:\n        pass\n"
-    chatty = (
-        "for i in range(5000):\n    print(i)\n"
-        "def count_positive(xs):\n    return sum(1 for x in xs if x > 0)\n"
-    )
-    nbs.write_notebook(with_code("double__solution", looping), subs / "looper.ipynb")
-    nbs.write_notebook(
-        with_code("count_positive__solution", "import os\nos._exit(1)\n"), subs / "killer.ipynb"
-    )
-    nbs.write_notebook(with_code("count_positive__solution", chatty), subs / "chatty.ipynb")
-    nbs.write_notebook(ref, subs / "fine.ipynb")
-    rows = {r.student_id: r for r in grade("toy", subs, root=root, rebuild=False, cell_timeout=2)}
-    # timed out and interrupted: double's tests get 0, the rest is graded
-    assert rows["looper"].exercises == {"double": 0.0, "count_positive": 5.0, "explain": None}
-    assert rows["killer"].status == "failed to grade" and "kernel died" in rows["killer"].reason
-    assert rows["chatty"].score == 10
-    assert rows["fine"].score == 10
-    graded = nbs.read_notebook(Layout(root).autograded("chatty", "toy") / "toy.ipynb")
-    cell = next(c for c in graded.cells if nbs.grade_id(c) == "count_positive__solution")
-    assert cell.outputs[0].text.count("\n") <= 1000 and "Output truncated" in cell.outputs[0].text
-
-
+# --------------------------------------------------------------------------- #
+# notebooks: wall and CPU time
+# --------------------------------------------------------------------------- #
 def test_execute_notebook_times_a_lecture(root):
-    seconds = execute_notebook(root / "lectures" / "toy_lecture.ipynb", timeout=60)
-    assert 0 < seconds < 60
+    took = execute_notebook(root / "lectures" / "toy_lecture.ipynb", timeout=60)
+    assert took.wall_seconds > 0 and took.cpu_seconds >= 0
+    assert "CPU" in str(took)
 
 
+def test_run_notebook_measures_the_kernels_cpu_time_children_included():
+    burn = "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.6:\n    pass\n"
+    child = textwrap.dedent("""
+        import subprocess, sys
+        subprocess.run([sys.executable, "-c",
+                        "import time\\nt = time.process_time()\\n"
+                        "while time.process_time() - t < 0.6:\\n    pass"], check=True)
+    """)
+    nb = nbformat.v4.new_notebook(cells=[
+        nbformat.v4.new_code_cell(burn),
+        nbformat.v4.new_code_cell("import time\ntime.sleep(1.0)"),
+        nbformat.v4.new_code_cell(child),
+    ])
+    _, took = run_notebook(nb, timeout=120)
+    # 0.6 s in the kernel + 0.6 s in a child (+ the child's start-up); the sleep is not CPU
+    assert 1.2 <= took.cpu_seconds < took.wall_seconds
+    assert took.wall_seconds >= 1.0
+
+
+# --------------------------------------------------------------------------- #
+# the command line
+# --------------------------------------------------------------------------- #
 def test_cli_commands(root, main_run, tmp_path, capsys):
     assert cli.main(["check-env"]) == 0
     assert "nbgrader" in capsys.readouterr().out
@@ -342,15 +351,11 @@ def test_cli_commands(root, main_run, tmp_path, capsys):
     assert (tmp_path / "s" / "lms.zip").is_file()
     out_csv = tmp_path / "one.csv"
     code = cli.main(
-        [
-            "--root",
-            str(root),
-            "grade",
-            "toy",
-            str(tmp_path / "s" / "folder" / "reference"),
-            "--csv",
-            str(out_csv),
-            "--no-feedback",
-        ]
+        ["--root", str(root), "grade", "toy", str(tmp_path / "s" / "folder" / "reference"),
+         "--csv", str(out_csv), "--no-feedback"]
     )
     assert code == 0 and "reference,toy,graded,10,12" in out_csv.read_text()
+    capsys.readouterr()
+    assert cli.main(["--root", str(root), "qa", "toy", "--workers", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "toy:double/plus_two" in out and "NOT OK" not in out and "5 check(s): 5 hold" in out

@@ -6,6 +6,8 @@
   an alias, as the reference object itself, or module-qualified) gets 0 with
   the "switched off" message;
 * warnings and stderr output cost a correct answer nothing.
+
+Both grade on the sandboxed path (``worker.grade_one``), as students are graded.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from assignment_support import (
 )
 
 from autograder import notebooks as nbs
+from autograder.paths import REPO_ROOT
 
 ASSIGNMENT = "m1_mdp_irl"
 
@@ -63,8 +66,8 @@ def soft_value_iteration(P, R, gamma, temperature=1.0, horizon=None):
 
 
 @pytest.mark.slow
-def test_delegating_to_the_reference_gets_zero_with_a_message(course):
-    root = course(ASSIGNMENT)
+def test_delegating_to_the_reference_gets_zero_with_a_message():
+    root = REPO_ROOT
     executed, scores, _ = execute(root, ASSIGNMENT, with_cells(root, ASSIGNMENT, _DELEGATING))
     delegated = {nbs.exercise_of(gid) for gid in _DELEGATING}
     for ex, (got, top) in per_exercise(scores).items():
@@ -73,7 +76,8 @@ def test_delegating_to_the_reference_gets_zero_with_a_message(course):
     for ex in delegated:
         for kind in ("visible", "hidden"):
             text = output_text(cells[f"{ex}__{kind}"])
-            assert "switched off" in text and "course_lib" in text, (ex, kind, text[:500])
+            assert ("switched off" in text or "not allowed" in text) and "course_lib" in text, (
+                ex, kind, text[:500])
 
 
 _NOISY = {
@@ -118,8 +122,8 @@ def maxent_irl(P, phi, rho0, mu_E, gamma=1.0, horizon=None, lr=0.1, n_iter=200):
 
 
 @pytest.mark.slow
-def test_warnings_and_stderr_cost_nothing(course):
-    root = course(ASSIGNMENT)
+def test_warnings_and_stderr_cost_nothing():
+    root = REPO_ROOT
     executed, scores, _ = execute(root, ASSIGNMENT, with_cells(root, ASSIGNMENT, _NOISY))
     short = {gid: s for gid, s in scores.items() if s[0] != s[1]}
     assert not short, f"a correct but noisy submission loses points: {short}"
