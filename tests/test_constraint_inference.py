@@ -118,6 +118,14 @@ def test_accrual_dense_sparse_and_subsets_agree(grid, space):
         full[-1, space.index("state", 40)], abs=1e-12)
 
 
+def test_mask_accrual_matches_feature_accrual(grid, space):
+    pi = ci.maxent_policy(grid.P, grid.R, grid.horizon)
+    np.testing.assert_allclose(ci.mask_accrual(grid.P, pi, grid.rho0, space.masks()),
+                               ci.feature_accrual(grid.P, pi, grid.rho0, space), atol=1e-14)
+    with pytest.raises(ValueError, match="masks must have shape"):
+        ci.mask_accrual(grid.P, pi, grid.rho0, np.zeros((2, 81, 8), bool))
+
+
 def test_union_mass_is_not_the_sum(grid, space):
     pi = ci.maxent_policy(grid.P, grid.R, grid.horizon)
     a, b = space.index("state", 40), space.index("state", 39)
