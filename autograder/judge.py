@@ -64,10 +64,9 @@ from pathlib import Path
 
 import numpy as np
 
-from autograder import calls, reflib, similarity
+from autograder import calls, reflib, similarity, student_side
 from autograder.plain import NotPlain, SandboxObject, decode, encode  # noqa: F401  (re-exported)
 from autograder.sandbox import ChannelClosed, Limits, describe_exit, recv_msg, send_msg
-from autograder import student_side
 from autograder.student_side import sandbox_entry  # noqa: F401  (the sandboxes' entry point)
 from course_lib.grading import GradingFailure, call_failure_message
 

@@ -35,16 +35,13 @@ from __future__ import annotations
 
 import atexit
 import contextlib
-import ctypes
 import errno
 import importlib
 import json
 import os
-import resource
 import select
 import signal
 import socket
-import struct
 import subprocess
 import sys
 import tempfile
@@ -53,311 +50,25 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-# --------------------------------------------------------------------------- #
-# limits                                                                      #
-# --------------------------------------------------------------------------- #
-
-
-@dataclass(frozen=True)
-class Limits:
-    """Resource limits of one submission (defaults sized for the syllabus: <= 90 s)."""
-
-    wall_seconds: float = 150
-    cpu_seconds: float = 120
-    memory_bytes: int = 3 * 2**30
-    processes: int = 64
-    output_bytes: int = 2_000_000
-    file_bytes: int = 50 * 2**20
-    disk_bytes: int = 256 * 2**20
-
-
-#: Environment variables a sandbox (and the zygote it is forked from) may see; every
-#: other variable of the grading host (LMS tokens, database passwords ...) is dropped.
-ENV_ALLOWED = ("PATH", "LANG", "LC_ALL", "LC_CTYPE", "TZ", "TMPDIR", "MPLBACKEND",
-               "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
-               "PYTHONHASHSEED", "PYTHONPATH", "HOME")
-
-
-def allowed_environment(extra: dict[str, str] | None = None) -> dict[str, str]:
-    """The grading host's environment reduced to :data:`ENV_ALLOWED`, plus ``extra``."""
-    env = {k: os.environ[k] for k in ENV_ALLOWED if k in os.environ}
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        env.setdefault(var, "1")
-    env.setdefault("MPLBACKEND", "Agg")
-    env.setdefault("PATH", "/usr/local/bin:/usr/bin:/bin")
-    env.update(extra or {})
-    return env
-
-
-# --------------------------------------------------------------------------- #
-# framing: [u32 header length][header JSON][u32 n blobs]([u64 length][bytes])*  #
-# --------------------------------------------------------------------------- #
-MAX_MESSAGE = 512 * 2**20
-
-
-class ChannelClosed(EOFError):
-    """The other end went away (the process died or closed the socket)."""
-
-
-def _recv_exact(sock: socket.socket, n: int) -> bytes:
-    chunks, got = [], 0
-    while got < n:
-        chunk = sock.recv(min(n - got, 1 << 20))
-        if not chunk:
-            raise ChannelClosed("connection closed")
-        chunks.append(chunk)
-        got += len(chunk)
-    return b"".join(chunks)
-
-
-def send_msg(sock: socket.socket, header: dict, blobs: list[bytes] = ()) -> None:
-    """Send one framed message (a JSON header and binary blobs)."""
-    head = json.dumps(header, separators=(",", ":")).encode()
-    parts = [struct.pack("<I", len(head)), head, struct.pack("<I", len(blobs))]
-    for blob in blobs:
-        parts += [struct.pack("<Q", len(blob)), blob]
-    sock.sendall(b"".join(parts))
-
-
-def recv_msg(sock: socket.socket, max_bytes: int = MAX_MESSAGE) -> tuple[dict, list[bytes]]:
-    """Receive one framed message; refuses headers or blobs over ``max_bytes`` in total."""
-    (n,) = struct.unpack("<I", _recv_exact(sock, 4))
-    if n > max_bytes:
-        raise ValueError(f"message header of {n} bytes refused")
-    header = json.loads(_recv_exact(sock, n))
-    if not isinstance(header, dict):
-        raise ValueError("message header is not an object")
-    (k,) = struct.unpack("<I", _recv_exact(sock, 4))
-    if k > 100_000:
-        raise ValueError(f"{k} blobs refused")
-    blobs, total = [], n
-    for _ in range(k):
-        (size,) = struct.unpack("<Q", _recv_exact(sock, 8))
-        total += size
-        if total > max_bytes:
-            raise ValueError(f"message over {max_bytes} bytes refused")
-        blobs.append(_recv_exact(sock, size))
-    return header, blobs
-
-
-# --------------------------------------------------------------------------- #
-# Linux primitives (ctypes: Python 3.11 has no os.unshare / mount)            #
-# --------------------------------------------------------------------------- #
-CLONE_NEWNS = 0x00020000
-CLONE_NEWUTS = 0x04000000
-CLONE_NEWIPC = 0x08000000
-CLONE_NEWPID = 0x20000000
-CLONE_NEWNET = 0x40000000
-MS_RDONLY, MS_NOSUID, MS_NODEV = 1, 2, 4
-MS_REMOUNT, MS_BIND, MS_REC, MS_PRIVATE = 32, 4096, 16384, 1 << 18
-PR_SET_PDEATHSIG, PR_SET_NO_NEW_PRIVS = 1, 38
-
-_libc = ctypes.CDLL(None, use_errno=True)
-
-
-def _check(ret: int, what: str) -> None:
-    if ret != 0:
-        err = ctypes.get_errno()
-        raise OSError(err, f"{what}: {os.strerror(err)}")
-
-
-def _unshare(flags: int) -> None:
-    _check(_libc.unshare(ctypes.c_int(flags)), "unshare")
-
-
-def _mount(src: str | None, target: str, fstype: str | None, flags: int, data: str | None = None):
-    enc = (lambda s: s.encode() if s is not None else None)
-    _check(
-        _libc.mount(enc(src), enc(target), enc(fstype), ctypes.c_ulong(flags), enc(data)),
-        f"mount {target}",
-    )
-
-
-def _prctl(option: int, arg: int) -> None:
-    _check(_libc.prctl(option, ctypes.c_ulong(arg), 0, 0, 0), "prctl")
-
-
-# --------------------------------------------------------------------------- #
-# what this machine allows                                                    #
-# --------------------------------------------------------------------------- #
-_PROBE: dict[str, str] | None = None
-
-
-def _probe_in_child(fn) -> str:
-    """Run ``fn`` in a forked child; ``"yes"`` or the error it raised."""
-    r, w = os.pipe()
-    pid = os.fork()
-    if pid == 0:
-        os.close(r)
-        try:
-            fn()
-            msg = "yes"
-        except BaseException as exc:  # noqa: BLE001
-            msg = f"{type(exc).__name__}: {exc}"
-        os.write(w, msg.encode()[:500])
-        os._exit(0)
-    os.close(w)
-    with os.fdopen(r, "rb") as fh:
-        out = fh.read().decode(errors="replace")
-    os.waitpid(pid, 0)
-    return out or "no answer"
-
-
-def probe() -> dict[str, str]:
-    """What isolation this machine allows: ``{feature: "yes" | reason it is not available}``.
-
-    Features: ``root`` (needed for setuid, chroot and mounts), ``netns``,
-    ``pidns``, ``mountns`` (a private mount namespace with a tmpfs root).
-    """
-    global _PROBE
-    if _PROBE is not None:
-        return _PROBE
-    out = {"root": "yes" if os.geteuid() == 0 else f"running as uid {os.geteuid()}, not root"}
-
-    def mounts():
-        _unshare(CLONE_NEWNS)
-        _mount(None, "/", None, MS_REC | MS_PRIVATE)
-        os.makedirs(ROOT_MOUNTPOINT, exist_ok=True)
-        _mount("tmpfs", ROOT_MOUNTPOINT, "tmpfs", 0, "size=1m")
-        os.chroot(ROOT_MOUNTPOINT)
-
-    def pidns():
-        _unshare(CLONE_NEWPID)
-        pid = os.fork()
-        if pid == 0:
-            os._exit(0 if os.getpid() == 1 else 3)
-        _, status = os.waitpid(pid, 0)
-        if os.waitstatus_to_exitcode(status) != 0:
-            raise OSError("not PID 1 in the new PID namespace")
-
-    out["netns"] = _probe_in_child(lambda: _unshare(CLONE_NEWNET))
-    out["pidns"] = _probe_in_child(pidns)
-    out["mountns"] = _probe_in_child(mounts)
-    _PROBE = out
-    return out
-
-
-def isolation_summary() -> str:
-    """One line: what the sandbox uses here and what it cannot."""
-    p = probe()
-    used = [k for k, v in p.items() if v == "yes"]
-    missing = [f"{k} ({v})" for k, v in p.items() if v != "yes"]
-    text = "sandbox isolation: " + (", ".join(used) or "none")
-    return text + ("; NOT available: " + "; ".join(missing) if missing else "")
-
-
-# --------------------------------------------------------------------------- #
-# the sandbox's file system                                                   #
-# --------------------------------------------------------------------------- #
-_SYSTEM_DIRS = ("/usr", "/lib", "/lib64", "/lib32", "/bin", "/sbin", "/etc")
-_DEVICES = ("null", "zero", "random", "urandom", "full")
-ROOT_MOUNTPOINT = "/tmp/course-kit-sandbox-root"
-
-
-def _bind(src: str, root: str, readonly: bool = True) -> None:
-    if not os.path.lexists(src):
-        return
-    target = root + src
-    if os.path.islink(src) and not os.path.isdir(os.path.realpath(src)):
-        return
-    if os.path.islink(src):  # /bin -> usr/bin on Debian: keep the link
-        os.makedirs(os.path.dirname(target), exist_ok=True)
-        if not os.path.lexists(target):
-            os.symlink(os.readlink(src), target)
-        return
-    if os.path.isdir(src):
-        os.makedirs(target, exist_ok=True)
-    else:
-        os.makedirs(os.path.dirname(target), exist_ok=True)
-        open(target, "a").close()
-    _mount(src, target, None, MS_BIND | MS_REC)
-    if readonly:
-        _mount(None, target, None, MS_REMOUNT | MS_BIND | MS_RDONLY | MS_NOSUID)
-
-
-def _python_dirs() -> list[str]:
-    """The interpreter's and the virtual environment's folders, as given *and* resolved.
-
-    A venv reached through a symlink (``.venv -> /elsewhere/venv``) needs the
-    link (kept as a link in the view) and its target (bind-mounted).
-    """
-    dirs = {sys.prefix, sys.base_prefix, sys.exec_prefix, os.path.dirname(sys.executable)}
-    real = os.path.realpath(sys.executable)
-    dirs.add(os.path.dirname(os.path.dirname(real)))
-    dirs |= {os.path.realpath(d) for d in list(dirs) if d}
-    for p in sys.path:  # site-packages and friends, where they are outside the prefixes
-        if p and os.path.isdir(p) and "site-packages" in p:
-            dirs |= {p, os.path.realpath(p)}
-    return sorted(d for d in dirs if d and os.path.isdir(d))
-
-
-def build_view(workdir: str, readable: list[str], limits: Limits, uid: int | None = None) -> None:
-    """Inside a new mount namespace: tmpfs root with only what the sandbox may see, chroot.
-
-    The work directory is a size-limited tmpfs (``Limits.disk_bytes``) holding a
-    copy of the host folder's files, so a disk-filling submission fills only its
-    own memory-backed folder, never the grading host's disk.
-    """
-    _mount(None, "/", None, MS_REC | MS_PRIVATE)
-    root = ROOT_MOUNTPOINT
-    os.makedirs(root, exist_ok=True)
-    _mount("tmpfs", root, "tmpfs", MS_NOSUID | MS_NODEV, "size=16m,mode=755")
-    # The private /tmp first: the interpreter, its virtual environment, the generated
-    # course_lib and the work directory may all live under /tmp (a clean clone in CI
-    # does), and a tmpfs mounted after their binds would hide them.
-    os.makedirs(root + "/tmp", exist_ok=True)
-    size = max(1, limits.file_bytes // 2**20)
-    _mount("tmpfs", root + "/tmp", "tmpfs", MS_NOSUID | MS_NODEV, f"size={size}m,mode=1777")
-    for d in _SYSTEM_DIRS:
-        _bind(d, root)
-    for d in _python_dirs():
-        _bind(d, root)
-    for d in readable:
-        _bind(d, root)
-    os.makedirs(root + "/dev", exist_ok=True)
-    for dev in _DEVICES:
-        _bind(f"/dev/{dev}", root, readonly=False)
-    os.makedirs(root + "/dev/shm", exist_ok=True)
-    _mount("tmpfs", root + "/dev/shm", "tmpfs", MS_NOSUID | MS_NODEV, "size=64m,mode=1777")
-    os.makedirs(root + "/proc", exist_ok=True)
-    try:
-        _mount("proc", root + "/proc", "proc", MS_NOSUID | MS_NODEV)
-    except OSError:
-        pass
-    _private_workdir(workdir, root, limits, uid)
-    os.chroot(root)
-    os.chdir(workdir)
-
-
-def _private_workdir(workdir: str, root: str, limits: Limits, uid: int | None) -> None:
-    """Mount a tmpfs of ``limits.disk_bytes`` at the work directory and copy its files in."""
-    import shutil
-
-    target = root + workdir
-    os.makedirs(target, exist_ok=True)
-    size = max(1, limits.disk_bytes // 2**20)
-    _mount("tmpfs", target, "tmpfs", MS_NOSUID | MS_NODEV, f"size={size}m,mode=700")
-    shutil.copytree(workdir, target, dirs_exist_ok=True, symlinks=True)
-    if uid is not None:
-        for base, dirs, files in os.walk(target):
-            os.lchown(base, uid, uid)
-            for name in dirs + files:
-                os.lchown(os.path.join(base, name), uid, uid)
-
-
-def _set_limits(limits: Limits) -> None:
-    def lim(kind, soft, hard=None):
-        try:
-            resource.setrlimit(kind, (int(soft), int(hard if hard is not None else soft)))
-        except (ValueError, OSError):
-            pass
-
-    lim(resource.RLIMIT_AS, limits.memory_bytes)
-    lim(resource.RLIMIT_CPU, max(1, limits.cpu_seconds), max(1, limits.cpu_seconds) + 2)
-    lim(resource.RLIMIT_NPROC, limits.processes)
-    lim(resource.RLIMIT_FSIZE, limits.file_bytes)
-    lim(resource.RLIMIT_CORE, 0)
-    lim(resource.RLIMIT_NOFILE, 512)
+from autograder.isolation import (  # noqa: E402  (re-exported: the keeper's tools)
+    CLONE_NEWIPC,
+    CLONE_NEWNET,
+    CLONE_NEWNS,
+    CLONE_NEWPID,
+    CLONE_NEWUTS,
+    PR_SET_NO_NEW_PRIVS,
+    PR_SET_PDEATHSIG,
+    ROOT_MOUNTPOINT,  # noqa: F401
+    _prctl,
+    _python_dirs,  # noqa: F401
+    _set_limits,
+    _unshare,
+    build_view,
+    isolation_summary,
+    probe,
+)
+from autograder.limits import ENV_ALLOWED, Limits, allowed_environment  # noqa: E402, F401
+from autograder.wire import MAX_MESSAGE, ChannelClosed, recv_msg, send_msg  # noqa: E402, F401
 
 
 # --------------------------------------------------------------------------- #
@@ -816,7 +527,7 @@ class Zygote:
         payload: dict,
         *,
         kind: str = "sandbox",
-        limits: Limits = Limits(),
+        limits: Limits = Limits(),  # noqa: B008  (frozen)
         workdir: str | None = None,
         readable: list[str] = (),
         wall: float | None = None,
@@ -954,7 +665,8 @@ class RunResult:
     reason: str
 
 
-def run_code(code: str, *, limits: Limits = Limits(), workdir: str | None = None,
+def run_code(code: str, *, limits: Limits = Limits(),  # noqa: B008  (frozen)
+             workdir: str | None = None,
              readable: list[str] = (), kind: str = "sandbox") -> RunResult:
     """Run ``code`` in a fresh sandbox; ``RESULT`` (JSON-able) in its globals is returned."""
     z = zygote()
