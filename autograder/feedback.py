@@ -45,9 +45,10 @@ import threading
 import time
 from pathlib import Path
 
+from nbconvert.exporters import HTMLExporter
 from nbconvert.preprocessors import Preprocessor
 from nbformat import NotebookNode
-from traitlets import Bool, Float, Int, Unicode
+from traitlets import Bool, Float, Int, Unicode, default
 
 from autograder import sanitise
 
@@ -539,17 +540,33 @@ def _css_dir() -> str:
 FILTERS = {"markdown2html": markdown2html_safe, "strip_files_prefix": strip_files_prefix_linear}
 
 
+class FeedbackExporter(HTMLExporter):
+    """nbconvert's HTML exporter with the kit's feedback template (:func:`configure_nbgrader`)."""
+
+    @default("template_name")
+    def _template_name_default(self):
+        return TEMPLATE_NAME
+
+
 def configure_nbgrader(c) -> None:
-    """Give nbgrader's ``GenerateFeedback`` (formgrader) the kit's feedback pipeline."""
+    """Give nbgrader's ``GenerateFeedback`` (formgrader's feedback) the kit's pipeline.
+
+    Its exporter becomes :class:`FeedbackExporter` with the kit's template and
+    preprocessors; and every ``HTMLExporter`` of the course (formgrader's
+    grading view too) renders markdown through :func:`markdown2html_safe`
+    and sanitises ``text/html`` outputs.
+    """
     from nbconvert.preprocessors import CSSHTMLHeaderPreprocessor
     from nbgrader.preprocessors import GetGrades
 
     c.GenerateFeedback.preprocessors = [GetGrades, StripHiddenTests, SanitiseFeedback,
                                         PresentFeedback, CSSHTMLHeaderPreprocessor]
-    c.HTMLExporter.template_name = TEMPLATE_NAME
-    c.HTMLExporter.extra_template_basedirs = _template_dirs()
-    c.HTMLExporter.extra_template_paths = [_css_dir()]
+    c.GenerateFeedback.exporter_class = FeedbackExporter
+    c.FeedbackExporter.template_name = TEMPLATE_NAME
+    c.FeedbackExporter.extra_template_basedirs = _template_dirs()
+    c.FeedbackExporter.extra_template_paths = [_css_dir()]
     c.HTMLExporter.filters = dict(FILTERS)
+    c.HTMLExporter.sanitize_html = True
 
 
 _EXPORTER = None
@@ -559,15 +576,13 @@ _EXPORTER_LOCK = threading.Lock()
 def _exporter():
     global _EXPORTER
     if _EXPORTER is None:  # built once per process (nbconvert's templates load slowly)
-        from nbconvert.exporters import HTMLExporter
         from traitlets.config import Config
 
         c = Config()
-        c.HTMLExporter.template_name = TEMPLATE_NAME
         c.HTMLExporter.extra_template_basedirs = _template_dirs()
         c.HTMLExporter.extra_template_paths = [_css_dir()]
         c.HTMLExporter.filters = dict(FILTERS)
-        _EXPORTER = HTMLExporter(config=c)
+        _EXPORTER = FeedbackExporter(config=c)
     return _EXPORTER
 
 

@@ -14,7 +14,9 @@ What is configured, and why:
   per cell, so a print in a loop cannot blow up the feedback.
 * ``GenerateFeedback.preprocessors`` gains
   :class:`autograder.feedback.StripHiddenTests`: the feedback shows the
-  messages of hidden tests but not their code.
+  messages of hidden tests but not their code; and
+  :func:`autograder.feedback.configure_nbgrader` gives it the kit's feedback
+  template and sanitising (formgrader's views render markdown sanitised too).
 * ``OverwriteCells.add_missing_cells`` stays ``False``: nbgrader 0.9.6's own
   restoration inserts a deleted cell after the *previous* source cell and
   crashes (``KeyError``) when that one is a locked markdown cell, as in our
@@ -81,6 +83,7 @@ def course_config(course_dir: str | Path, cell_timeout: int = CELL_TIMEOUT) -> C
     from nbconvert.preprocessors import CSSHTMLHeaderPreprocessor
     from nbgrader.preprocessors import GetGrades
 
+    from autograder import feedback
     from autograder.feedback import StripHiddenTests
 
     course_dir = Path(course_dir).resolve()
@@ -104,6 +107,7 @@ def course_config(course_dir: str | Path, cell_timeout: int = CELL_TIMEOUT) -> C
     c.ClearSolutions.code_stub = {"python": "# YOUR CODE HERE\nraise NotImplementedError()"}
 
     c.GenerateFeedback.preprocessors = [GetGrades, StripHiddenTests, CSSHTMLHeaderPreprocessor]
+    feedback.configure_nbgrader(c)  # the kit's sanitised, bounded feedback (formgrader too)
     c.NbGraderAPI.log_level = "WARN"
     return c
 

@@ -340,6 +340,8 @@ class _Runner:
         try:
             with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out), \
                     calls.cpu_limit(self.cell_timeout, _CellTimeUp):
+                # tracebacks name the cell as the autograded notebook numbers it (In[29])
+                self.shell.execution_count = int(self.cells[index].get("count") or 1)
                 result = self.shell.run_cell(source, store_history=False, silent=False)
             exc = result.error_in_exec or result.error_before_exec
             if exc is not None:

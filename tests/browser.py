@@ -112,3 +112,55 @@ def screenshot(page: str | Path, png: str | Path, *, width: int = 1200, height: 
     if not png.is_file():
         raise RuntimeError(f"chromium wrote no screenshot of {url}:\n{run.stderr[-2000:]}")
     return png
+
+
+#: A page that frames another, pokes every element of it (mouse and focus events,
+#: clicks on links that are not http(s) or #fragments: what a reader could do) and
+#: reports on ``<body>``: the framed page's title, how many output ``<pre>`` are wider
+#: than their box, and ``data-done``.
+HARNESS = """<!DOCTYPE html><html><head><title>harness</title></head><body>
+<iframe id="f" src="{page}" width="1200" height="4000"></iframe>
+<script>
+const f = document.getElementById('f');
+f.addEventListener('load', () => {{
+  const d = f.contentDocument;
+  for (const el of d.querySelectorAll('*')) {{
+    for (const ev of ['mouseover', 'mouseenter', 'focus', 'toggle', 'load', 'error']) {{
+      try {{ el.dispatchEvent(new Event(ev)); }} catch (e) {{}}
+    }}
+  }}
+  for (const a of d.querySelectorAll('a[href], button')) {{
+    const href = (a.getAttribute('href') || '').trim().toLowerCase();
+    if (href.startsWith('http') || href.startsWith('#')) continue;
+    try {{ a.click(); }} catch (e) {{}}
+  }}
+  let wide = 0;
+  for (const pre of d.querySelectorAll('div.output_area pre')) {{
+    if (pre.scrollWidth > pre.clientWidth + 1) wide += 1;
+  }}
+  setTimeout(() => {{
+    let title = '';
+    try {{ title = f.contentDocument.title; }} catch (e) {{ title = 'navigated away'; }}
+    document.body.setAttribute('data-frame-title', title);
+    document.body.setAttribute('data-wide-pre', String(wide));
+    document.body.setAttribute('data-done', '1');
+  }}, 1500);
+}});
+</script></body></html>
+"""
+
+
+
+def exercise_page(page: str | Path, budget_ms: int = 6000) -> str:
+    """Load ``page`` in a frame, act as a reader on it (:data:`HARNESS`); return the DOM.
+
+    Payloads that run set markers a test can look for: the framed page's
+    title (``data-frame-title``), an attribute of the harness's ``<body>``.
+    """
+    page = Path(page).resolve()
+    harness = page.with_name(page.stem + "-harness.html")
+    harness.write_text(HARNESS.format(page=page.name), encoding="utf-8")
+    dom = run_page(harness, budget_ms=budget_ms, file_access=True)
+    if 'data-done="1"' not in dom:
+        raise RuntimeError("the harness did not finish: " + dom[-500:])
+    return dom

@@ -141,3 +141,52 @@ def test_strip_hidden_tests_keeps_outputs_and_hides_traceback_frames():
     assert "secret_value" not in text
     assert "hidden message" in text and "value is 2, expected 3" in text
     assert out.cells[0].outputs[1].traceback[0] == "-----"
+
+
+# --------------------------------------------------------------------------- #
+# the notebook view (autograder.nbview)
+# --------------------------------------------------------------------------- #
+def test_view_reads_every_cell_once(master):
+    from autograder.nbview import view
+
+    cells = view(master)
+    assert len(cells.cells) == len(master.cells)
+    by_id = cells.by_grade_id()
+    for cell in nbs.nbgrader_cells(master):
+        seen = by_id[cell.grade_id]
+        assert (seen.index, seen.kind, seen.points) == (cell.index, cell.kind, cell.points)
+        assert seen.exercise == cell.exercise
+    assert cells.max_points() == nbs.max_points(master)
+    counts = [c.count for c in cells.code()]
+    assert counts == list(range(1, len(counts) + 1))  # execution counts as in the notebook
+    assert all(c.count == 0 for c in cells.cells if c.cell_type != "code")
+    assert not any(c.runs_in_sandbox for c in cells.of_kind("test"))
+    assert {c.kind for c in cells.grade_cells()} <= {"test", "manual", "task"}
+
+
+@pytest.mark.parametrize(
+    ("meta", "problem"),
+    [
+        ({"grade": True, "points": 2}, "no grade_id"),
+        ("a string", "not a mapping"),
+        ({"grade": True, "grade_id": 3}, "not a name"),
+        ({"solution": True, "grade_id": ""}, "not a name"),
+        ({"grade": True, "grade_id": "x__hidden", "points": "ten"}, "not a number"),
+        ({"grade": True, "grade_id": "x__hidden", "points": float("nan")}, "not a number"),
+    ],
+)
+def test_malformed_nbgrader_metadata_is_named(meta, problem):
+    from autograder.nbview import malformed_nbgrader, view
+
+    cell = nbformat.v4.new_code_cell("x = 1")
+    cell.metadata["nbgrader"] = meta
+    assert problem in malformed_nbgrader(cell)
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [cell]
+    assert view(nb).cells[0].points == 0.0  # the view never raises on it
+
+
+def test_good_metadata_is_not_malformed(master):
+    from autograder.nbview import malformed_nbgrader
+
+    assert all(malformed_nbgrader(c) is None for c in master.cells)

@@ -12,6 +12,7 @@ fail.
 
 from __future__ import annotations
 
+import copy
 import http.server
 import re
 import resource
@@ -120,38 +121,6 @@ def _render_unsanitised(nb) -> str:
     return page
 
 
-HARNESS = """<!DOCTYPE html><html><head><title>harness</title></head><body>
-<iframe id="f" src="{page}" width="1200" height="4000"></iframe>
-<script>
-const f = document.getElementById('f');
-f.addEventListener('load', () => {{
-  const d = f.contentDocument;
-  for (const el of d.querySelectorAll('*')) {{
-    for (const ev of ['mouseover', 'mouseenter', 'focus', 'toggle', 'load', 'error']) {{
-      try {{ el.dispatchEvent(new Event(ev)); }} catch (e) {{}}
-    }}
-  }}
-  for (const a of d.querySelectorAll('a[href], button')) {{
-    const href = (a.getAttribute('href') || '').trim().toLowerCase();
-    if (href.startsWith('http') || href.startsWith('#')) continue;
-    try {{ a.click(); }} catch (e) {{}}
-  }}
-  let wide = 0;
-  for (const pre of d.querySelectorAll('div.output_area pre')) {{
-    if (pre.scrollWidth > pre.clientWidth + 1) wide += 1;
-  }}
-  setTimeout(() => {{
-    let title = '';
-    try {{ title = f.contentDocument.title; }} catch (e) {{ title = 'navigated away'; }}
-    document.body.setAttribute('data-frame-title', title);
-    document.body.setAttribute('data-wide-pre', String(wide));
-    document.body.setAttribute('data-done', '1');
-  }}, 1500);
-}});
-</script></body></html>
-"""
-
-
 class _Beacon(http.server.BaseHTTPRequestHandler):
     hits: list[str] = []
 
@@ -176,11 +145,7 @@ def beacon():
 def _in_browser(page_html: str, tmp_path: Path) -> str:
     page = tmp_path / "feedback.html"
     page.write_text(page_html, encoding="utf-8")
-    harness = tmp_path / "harness.html"
-    harness.write_text(HARNESS.format(page=page.name), encoding="utf-8")
-    dom = browser.run_page(harness, budget_ms=6000, file_access=True)
-    assert 'data-done="1"' in dom, "the harness did not finish: " + dom[-500:]
-    return dom
+    return browser.exercise_page(page)
 
 
 def test_payloads_do_not_run_in_chromium(beacon, tmp_path):
@@ -353,3 +318,60 @@ def test_sources_and_outputs_are_capped_in_feedback():
     page = feedback.render_feedback(nb, "toy", "alice", {})
     assert len(page) < 3_000_000
     assert re.search(r"more characters not shown", page)
+
+
+def test_nbgrader_feedback_and_formgrader_views_use_the_safe_pipeline(beacon):
+    """formgrader's "generate feedback" and its grading view render the same payloads inert."""
+    from nbconvert.exporters import HTMLExporter
+    from nbgrader.converters import GenerateFeedback
+
+    from autograder.nbgrader_config import course_config
+
+    c = course_config(Path("/tmp/course-kit-no-course"))
+    assert GenerateFeedback(config=c).exporter_class is feedback.FeedbackExporter
+    steps = c.GenerateFeedback.preprocessors
+    assert feedback.SanitiseFeedback in steps and feedback.StripHiddenTests in steps
+
+    exporter = feedback.FeedbackExporter(config=c)
+    for step in steps[1:]:  # GetGrades needs a gradebook; the scores are set by hand here
+        exporter.register_preprocessor(step, enabled=True)
+    nb = payload_notebook(beacon)
+    resources = {"nbgrader": {"notebook": "toy", "assignment": "toy", "student": "alice",
+                              "score": 0, "max_score": 3, "late_penalty": 0}}
+    page, _ = exporter.from_notebook_node(nb, resources=resources)
+    assert "XSS" in page and "<script>document.title" not in page
+    assert not re.search(r"<img[^>]*onerror", page)
+
+    # formgrader's grading view is an HTMLExporter made from the same configuration
+    env = HTMLExporter(config=c).environment
+    assert env.filters["markdown2html"] is feedback.markdown2html_safe
+    assert env.filters["strip_files_prefix"] is feedback.strip_files_prefix_linear
+    assert HTMLExporter(config=c).sanitize_html
+
+
+def test_worker_caps_outputs_per_submission_not_per_cell():
+    """60 student cells x 250k characters: at most OUTPUT_CHARS kept, test outputs intact."""
+    from autograder import worker
+    from autograder.nbview import view
+
+    nb = new_notebook()
+    nb.cells = [new_code_cell(f"print('x' * 250_000)  # {k}") for k in range(60)]
+    test = new_code_cell("report.score()")
+    test.metadata["nbgrader"] = {"grade": True, "solution": False, "locked": True,
+                                 "grade_id": "double__hidden", "points": 3}
+    nb.cells.append(test)
+    verdict = {
+        "student_outputs": {str(k): {"stdout": "x" * 250_000, "error": None}
+                            for k in range(60)},
+        "test_outputs": {"60": [
+            {"output_type": "stream", "name": "stdout", "text": "double: 1 of 2 cases\n"},
+            {"output_type": "execute_result", "data": {"text/plain": "1.5"}, "metadata": {},
+             "execution_count": None}]},
+    }
+    release = copy.deepcopy(nb)
+    scored, scores, _, _, cut = worker._scored_notebook(nb, view(nb), release, verdict)
+    assert cut and scores == {"double__hidden": (1.5, 3.0)}
+    text = nbformat.writes(scored)
+    assert len(text) < worker.OUTPUT_CHARS + 200_000
+    assert "outputs exceed 2,000,000 characters in total" in text
+    assert scored.cells[60].execution_count == 61  # counts as the student sees them
