@@ -4,18 +4,18 @@ A reward model trained on preferences predicts, for a held-out pair ``(a, b)``,
 the probability ``p = sigmoid(r(a) - r(b))`` that ``a`` is preferred; the label
 ``y`` is 1 if the human preferred ``a``. This module scores such predictions:
 
-* **Brier score** (4.1) ``mean((p - y)^2)``;
-* **expected calibration error** (4.2) with a stated binning: ``B`` equal-width
+* **Brier score** (M4b-4.2) ``mean((p - y)^2)``;
+* **expected calibration error** (M4b-4.3) with a stated binning: ``B`` equal-width
   bins on ``[0, 1]`` with edges ``np.linspace(0, 1, B + 1)``, **right-closed**
   (bin ``b`` holds ``edges[b] < p <= edges[b + 1]``; ``p = 0`` goes to bin 0),
   weights ``n_b / n``, empty bins contribute 0; optionally equal-mass bins;
-* the **reliability curve** (4.3) (per-bin mean confidence, empirical frequency,
+* the **reliability curve** (M4b-4.4) (per-bin mean confidence, empirical frequency,
   count) and the reliability diagram that plots it;
-* **AUC** on held-out preference pairs (4.4): the probability that a positive
+* **AUC** on held-out preference pairs (M4b-4.5): the probability that a positive
   (preferred) example gets a higher score than a negative one, ties counting
   1/2 -- the Mann-Whitney ``U`` statistic divided by ``n_1 n_0``, computed from
   mid-ranks in ``O(n log n)``;
-* behavioural metrics of a preference model (4.5): accuracy and log-loss.
+* behavioural metrics of a preference model (M4b-4.1): accuracy and log-loss.
 
 Constraint metrics of behaviour (expected cost, violation probability, CVaR)
 live in :mod:`course_lib.constraint_metrics`.
@@ -91,7 +91,7 @@ def _check_n_bins(n_bins) -> int:
 # Brier score and binning                                                     #
 # --------------------------------------------------------------------------- #
 def brier_score(probs, labels) -> float:
-    """Brier score (4.1) ``(1/n) sum_i (p_i - y_i)^2`` of binary forecasts.
+    """Brier score (M4b-4.2) ``(1/n) sum_i (p_i - y_i)^2`` of binary forecasts.
 
     Args:
         probs: ``(n,)`` predicted probabilities of ``y = 1``, in ``[0, 1]``.
@@ -133,7 +133,7 @@ def bin_indices(probs, n_bins: int = 10, *, strategy: str = "uniform") -> np.nda
 
 
 def reliability_curve(probs, labels, n_bins: int = 10, *, strategy: str = "uniform"):
-    """Reliability curve (4.3): per bin, mean confidence, empirical frequency and count.
+    """Reliability curve (M4b-4.4): per bin, mean confidence, empirical frequency and count.
 
     Args:
         probs: ``(n,)`` in ``[0, 1]``; labels: ``(n,)`` in ``{0, 1}``.
@@ -161,7 +161,7 @@ def reliability_curve(probs, labels, n_bins: int = 10, *, strategy: str = "unifo
 
 def expected_calibration_error(probs, labels, n_bins: int = 10, *,
                                strategy: str = "uniform") -> float:
-    """Expected calibration error (4.2) ``sum_b (n_b / n) |conf_b - freq_b|``.
+    """Expected calibration error (M4b-4.3) ``sum_b (n_b / n) |conf_b - freq_b|``.
 
     The bins are those of :func:`bin_indices` (default: ``B`` equal-width,
     right-closed bins on ``[0, 1]``); the weights are the bin counts over ``n``,
@@ -181,7 +181,7 @@ def expected_calibration_error(probs, labels, n_bins: int = 10, *,
 # Ranking: AUC                                                                #
 # --------------------------------------------------------------------------- #
 def preference_auc(scores, labels) -> float:
-    """AUC (4.4): ``P(s_i > s_j) + P(s_i = s_j) / 2`` for a positive ``i`` and a negative ``j``.
+    """AUC (M4b-4.5): ``P(s_i > s_j) + P(s_i = s_j) / 2`` for a positive ``i`` and a negative ``j``.
 
     Computed from mid-ranks (``scipy.stats.rankdata``, ties get their average
     rank) as ``U / (n_1 n_0)`` with the Mann-Whitney statistic
@@ -222,7 +222,7 @@ def _check_logits(logits, labels):
 
 
 def preference_accuracy(logits, labels) -> float:
-    """Accuracy (4.5): the fraction of pairs whose preferred side has the larger reward.
+    """Accuracy (M4b-4.1): the fraction of pairs whose preferred side has the larger reward.
 
     ``logits[i] = r(a_i) - r(b_i)``, ``labels[i] = 1`` if ``a_i`` was preferred;
     a pair with logit 0 (no prediction) counts 1/2.
@@ -232,7 +232,7 @@ def preference_accuracy(logits, labels) -> float:
 
 
 def preference_log_loss(logits, labels) -> float:
-    """Held-out log-loss (4.5) ``-mean(y log sigmoid(z) + (1 - y) log sigmoid(-z))``.
+    """Held-out log-loss (M4b-4.1) ``-mean(y log sigmoid(z) + (1 - y) log sigmoid(-z))``.
 
     The Bradley-Terry negative log-likelihood per pair, with the stable
     ``log_expit``.
@@ -244,8 +244,8 @@ def preference_log_loss(logits, labels) -> float:
 def preference_metrics(logits, labels, n_bins: int = 10) -> dict[str, float]:
     """All held-out metrics of a preference model on pairs: a dict of floats.
 
-    Keys: ``accuracy``, ``log_loss`` (4.5), ``brier`` (4.1), ``ece`` (4.2,
-    equal-width bins), ``auc`` (4.4) of ``p = sigmoid(logits)``.
+    Keys: ``accuracy``, ``log_loss`` (M4b-4.1), ``brier`` (M4b-4.2), ``ece`` (4.2,
+    equal-width bins), ``auc`` (M4b-4.5) of ``p = sigmoid(logits)``.
     """
     z, y = _check_logits(logits, labels)
     p = expit(z)
@@ -264,7 +264,7 @@ def preference_metrics(logits, labels, n_bins: int = 10) -> dict[str, float]:
 # --------------------------------------------------------------------------- #
 def reliability_diagram(probs, labels, n_bins: int = 10, ax=None, *, label: str | None = None,
                         color: str | None = None, show_counts: bool = True):
-    """Reliability diagram: empirical frequency vs mean confidence per bin (4.3).
+    """Reliability diagram: empirical frequency vs mean confidence per bin (M4b-4.4).
 
     Draws the diagonal (perfect calibration), the bins' frequencies as bars on
     the equal-width bins, their ``(confidence, frequency)`` points, and, with

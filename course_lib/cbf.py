@@ -4,17 +4,17 @@ A control-affine system ``x_dot = f(x) + g(x) u`` and a safe set
 ``{x : h(x) >= 0}`` given by a differentiable barrier ``h``. If every applied
 input satisfies the CBF condition
 
-    grad h(x) . (f(x) + g(x) u) >= -alpha h(x),   alpha > 0,               (4.2)
+    grad h(x) . (f(x) + g(x) u) >= -alpha h(x),   alpha > 0,               (M4a-4.2)
 
 then ``d/dt h(x(t)) >= -alpha h(x(t))``, so ``h(x(t)) >= h(x(0)) exp(-alpha t) >= 0``:
 the safe set is forward invariant (Ames et al. 2017/2019). A *safety filter*
-keeps a nominal controller's input ``u_ref`` whenever it satisfies (4.2) and
+keeps a nominal controller's input ``u_ref`` whenever it satisfies (M4a-4.2) and
 otherwise changes it as little as possible, by a quadratic program
 
-    u* = argmin_u ||u - u_ref||^2  s.t.  (4.2) for every barrier j,  u_min <= u <= u_max. (4.3)
+    u* = argmin_u ||u - u_ref||^2  s.t.  (M4a-4.2) for every j,  u_min <= u <= u_max. (M4a-4.3)
 
-With one barrier and no input box, (4.3) is the Euclidean projection onto a
-half-space ``{u : a . u >= b}`` and has a closed form (4.4). The default
+With one barrier and no input box, (M4a-4.3) is the Euclidean projection onto a
+half-space ``{u : a . u >= b}`` and has a closed form (M4a-4.4). The default
 dynamics is the single integrator ``x_dot = u`` (``f = 0``, ``g = I``).
 
 Shapes: state ``x`` ``(n,)``, input ``u`` ``(p,)``, barrier values ``h`` ``(m,)``
@@ -24,17 +24,17 @@ input matrix ``g`` ``(n, p)``; trajectories ``X[t]`` ``(T + 1, n)``, inputs
 
 Lecture equations (M4 constraints notebook, section 4):
 
-* barriers for obstacles and walls (4.1) ``h(x) = ||x - c||^2 - r^2``, ``h(x) = n . x - b``
-* CBF condition                    (4.2) ``grad h . (f + g u) >= -alpha h``
-* safety-filter QP                 (4.3) ``min ||u - u_ref||^2  s.t. (4.2), box``
-* closed form, one barrier         (4.4) ``u = u_ref + max(0, b - a.u_ref) a / ||a||^2``
-* Euler invariance                 (4.5) ``h(x + dt u) >= (1 - alpha dt) h(x)`` for convex ``h``
+* barriers for obstacles and walls (M4a-4.1) ``h(x) = ||x - c||^2 - r^2``, ``h(x) = n . x - b``
+* CBF condition                    (M4a-4.2) ``grad h . (f + g u) >= -alpha h``
+* safety-filter QP                 (M4a-4.3) ``min ||u - u_ref||^2  s.t. (M4a-4.2), box``
+* closed form, one barrier         (M4a-4.4) ``u = u_ref + max(0, b - a.u_ref) a / ||a||^2``
+* Euler invariance                 (M4a-4.5) ``h(x + dt u) >= (1 - alpha dt) h(x)`` for convex ``h``
 
 References:
     Ames, A. D., Xu, X., Grizzle, J. W. and Tabuada, P. (2017). Control barrier
     function based quadratic programs for safety critical systems. *IEEE TAC* 62(8).
     Ames, A. D. et al. (2019). Control barrier functions: theory and applications.
-    *European Control Conference* (the filter (4.3) and forward invariance).
+    *European Control Conference* (the filter (M4a-4.3) and forward invariance).
 """
 
 from __future__ import annotations
@@ -59,18 +59,18 @@ __all__ = [
     "rollout",
 ]
 
-FEAS_TOL = 1e-9  # an input "satisfies" (4.2) when a . u >= b - FEAS_TOL (1 + |b|)
+FEAS_TOL = 1e-9  # an input "satisfies" (M4a-4.2) when a . u >= b - FEAS_TOL (1 + |b|)
 
 
 class CBFInfeasibleError(ValueError):
-    """No input satisfies all CBF conditions (4.2) and the input box at this state."""
+    """No input satisfies all CBF conditions (M4a-4.2) and the input box at this state."""
 
 
 # --------------------------------------------------------------------------- #
-# Barriers (4.1)                                                              #
+# Barriers (M4a-4.1)                                                              #
 # --------------------------------------------------------------------------- #
 def circle_barrier(x, centers, radii) -> tuple[np.ndarray, np.ndarray]:
-    """Barriers ``h_j(x) = ||x - c_j||^2 - r_j^2`` of circular obstacles and their gradients (4.1).
+    """Barriers ``h_j(x) = ||x - c_j||^2 - r_j^2`` of circular obstacles, and gradients (M4a-4.1).
 
     Args:
         x: state ``(n,)`` (a position).
@@ -90,7 +90,7 @@ def circle_barrier(x, centers, radii) -> tuple[np.ndarray, np.ndarray]:
 
 
 def halfspace_barrier(x, normals, offsets) -> tuple[np.ndarray, np.ndarray]:
-    """Barriers ``h_j(x) = normals[j] . x - offsets[j]`` of straight walls (4.1).
+    """Barriers ``h_j(x) = normals[j] . x - offsets[j]`` of straight walls (M4a-4.1).
 
     The safe side of wall ``j`` is where ``normals[j]`` points.
 
@@ -132,10 +132,10 @@ def _vector(v, name: str) -> np.ndarray:
 
 def cbf_constraints(h, grad_h, alpha: float, f=None, g=None, margin: float = 0.0
                     ) -> tuple[np.ndarray, np.ndarray]:
-    """The CBF conditions (4.2) as linear inequalities ``a @ u >= b`` in the input.
+    """The CBF conditions (M4a-4.2) as linear inequalities ``a @ u >= b`` in the input.
 
     ``a = grad_h @ g`` ``(m, p)`` and ``b = -alpha h - grad_h @ f + margin`` ``(m,)``.
-    A ``margin > 0`` asks for more than (4.2), e.g. ``L sigma(x, u)`` for a model
+    A ``margin > 0`` asks for more than (M4a-4.2), e.g. ``L sigma(x, u)`` for a model
     error bounded by ``sigma`` (the lecture's robust variant).
 
     Args:
@@ -169,10 +169,10 @@ def cbf_constraints(h, grad_h, alpha: float, f=None, g=None, margin: float = 0.0
 
 
 def project_halfspace(u_ref, h, grad_h, alpha: float, f=None, g=None) -> np.ndarray:
-    """The closed-form filter (4.4) for one barrier: projection onto ``{u : a . u >= b}``.
+    """The closed-form filter (M4a-4.4) for one barrier: projection onto ``{u : a . u >= b}``.
 
-    ``u = u_ref + max(0, b - a . u_ref) a / ||a||^2`` with ``a, b`` from (4.2)
-    (:func:`cbf_constraints`). Equals the QP (4.3) for one barrier without box.
+    ``u = u_ref + max(0, b - a . u_ref) a / ||a||^2`` with ``a, b`` from (M4a-4.2)
+    (:func:`cbf_constraints`). Equals the QP (M4a-4.3) for one barrier without box.
 
     Args:
         u_ref: nominal input ``(p,)``.
@@ -191,7 +191,7 @@ def project_halfspace(u_ref, h, grad_h, alpha: float, f=None, g=None) -> np.ndar
         raise ValueError(f"project_halfspace handles one barrier: a = grad_h @ g must be "
                          f"(1, p) = (1, {u_ref.size}); got {a.shape} (use cbf_filter)")
     a, b = a[0], b[0]
-    gap = b - a @ u_ref  # > 0: u_ref violates (4.2)
+    gap = b - a @ u_ref  # > 0: u_ref violates (M4a-4.2)
     if gap <= 0:
         return u_ref.copy()
     norm2 = a @ a
@@ -204,7 +204,7 @@ def project_halfspace(u_ref, h, grad_h, alpha: float, f=None, g=None) -> np.ndar
 
 @lru_cache(maxsize=32)
 def _qp(p: int, m: int, box: bool):
-    """A parametrised cvxpy problem (4.3), built once per shape (DPP: re-solved fast)."""
+    """A parametrised cvxpy problem (M4a-4.3), built once per shape (DPP: re-solved fast)."""
     u = cp.Variable(p)
     u_ref, a, b = cp.Parameter(p), cp.Parameter((m, p)), cp.Parameter(m)
     constraints = [a @ u >= b]
@@ -218,7 +218,7 @@ def _qp(p: int, m: int, box: bool):
 
 def cbf_filter(u_ref, h, grad_h, alpha: float, *, f=None, g=None, u_min=None, u_max=None,
                margin: float = 0.0, solver: str = "CLARABEL") -> np.ndarray:
-    """The CBF safety filter (4.3): the input closest to ``u_ref`` that keeps every ``h_j >= 0``.
+    """The CBF safety filter (M4a-4.3): the input closest to ``u_ref`` keeping every ``h_j >= 0``.
 
     ``min_u ||u - u_ref||^2  s.t.  grad_h[j] . (f + g u) >= -alpha h[j]`` for all ``j``,
     and ``u_min <= u <= u_max`` if given. When ``u_ref`` already satisfies all of
@@ -231,7 +231,7 @@ def cbf_filter(u_ref, h, grad_h, alpha: float, *, f=None, g=None, u_min=None, u_
         alpha: class-K gain ``> 0``.
         f, g: dynamics ``x_dot = f + g u`` at the current state; default single integrator.
         u_min, u_max: optional input box ``(p,)`` (scalars are broadcast).
-        margin: extra margin on the right-hand side of (4.2) (:func:`cbf_constraints`).
+        margin: extra margin on the right-hand side of (M4a-4.2) (:func:`cbf_constraints`).
         solver: a cvxpy QP solver (``"CLARABEL"``, ``"OSQP"``, ...), or ``"enumerate"``:
             an exact numpy solution by enumerating the ``2^m`` active sets (a few
             barriers, no input box; fast inside long rollouts).
@@ -275,7 +275,7 @@ def cbf_filter(u_ref, h, grad_h, alpha: float, *, f=None, g=None, u_min=None, u_
 
 
 def _enumerate_active_sets(u_ref, a, b, h, max_barriers: int = 10) -> np.ndarray:
-    """Exact solution of (4.3) without box: the closest of the projections onto active sets."""
+    """Exact solution of (M4a-4.3) without box: the closest of the projections onto active sets."""
     from itertools import combinations
 
     m = b.size
@@ -305,7 +305,7 @@ def _polish(u, u_ref, a, b, lo, hi, tol: float = 1e-6) -> np.ndarray:
     coordinates at a bound) are imposed as equalities and the projection of
     ``u_ref`` onto them is solved exactly; a CBF row with a negative multiplier
     is dropped, a violated one added, and the projection repeated (a few steps
-    of an active-set method). The result is kept only if it passes the KKT conditions of (4.3)
+    of an active-set method). The result is kept only if it passes the KKT conditions of (M4a-4.3)
     (feasible, multipliers >= 0), so it is optimal; otherwise the solver's ``u``
     is returned.
     """
@@ -376,10 +376,10 @@ def rollout(x0, controller: Callable, dt: float, n_steps: int, *, barrier: Calla
             solver: str = "CLARABEL") -> Rollout:
     """Simulate ``x_{t+1} = x_t + dt u_t`` (single integrator, Euler) with or without the filter.
 
-    With a barrier, ``u_t`` is the filtered input (4.3) (``method="qp"``) or the
-    closed form (4.4) (``method="closed_form"``, one barrier, no box). For a
+    With a barrier, ``u_t`` is the filtered input (M4a-4.3) (``method="qp"``) or the
+    closed form (M4a-4.4) (``method="closed_form"``, one barrier, no box). For a
     convex ``h`` (circles, walls) and ``alpha dt <= 1`` the Euler step keeps
-    ``h(x_{t+1}) >= (1 - alpha dt) h(x_t) >= 0`` (4.5): forward invariance also in
+    ``h(x_{t+1}) >= (1 - alpha dt) h(x_t) >= 0`` (M4a-4.5): forward invariance also in
     discrete time. ``method="none"`` applies ``u_ref`` and only records ``h``.
 
     Args:
@@ -388,7 +388,7 @@ def rollout(x0, controller: Callable, dt: float, n_steps: int, *, barrier: Calla
         dt: Euler step ``> 0``.
         n_steps: ``T``.
         barrier: ``x -> (h, grad_h)``, e.g. a :func:`circle_barrier` with fixed obstacles.
-        alpha: class-K gain of (4.2).
+        alpha: class-K gain of (M4a-4.2).
         u_min, u_max: optional input box (QP only).
         method: ``"qp"``, ``"closed_form"`` or ``"none"``.
         solver: passed to :func:`cbf_filter` (``"enumerate"`` is exact and fast).

@@ -24,18 +24,18 @@ candidates          ``(C, T)`` int      ``C`` candidate demonstrations
 
 Lecture equations implemented here:
 
-* (1.2) Boltzmann-rational human ``P(a | s, theta) ∝ exp(beta Q*_theta(s, a))``
+* (M4b-1.2) Boltzmann-rational human ``P(a | s, theta) ∝ exp(beta Q*_theta(s, a))``
   with ``Q*_theta`` from value iteration on ``R = phi @ theta``
   (:func:`human_q_values`, :func:`human_log_policy`);
-* (1.3) belief update ``P(theta | a, s) ∝ P(a | s, theta) P(theta)``;
-* (1.4) over a demonstration, in log space:
+* (M4b-1.3) belief update ``P(theta | a, s) ∝ P(a | s, theta) P(theta)``;
+* (M4b-1.4) over a demonstration, in log space:
   ``log b_T(theta) = log b_0(theta) + sum_t log P(a_t | s_t, theta) - log Z``
   (:func:`belief_update`, :func:`belief_trajectory`, :func:`log_posteriors`);
-* (1.5) the expert demonstration: H acts as if alone, greedily for ``theta*``
+* (M4b-1.5) the expert demonstration: H acts as if alone, greedily for ``theta*``
   (:func:`expert_demonstration`);
-* (1.6) the pedagogic (instructive) demonstration
+* (M4b-1.6) the pedagogic (instructive) demonstration
   ``argmax_{zeta in candidates} P(theta* | zeta)`` (:func:`pedagogic_demonstration`);
-* (1.7) evaluation of a belief: posterior on ``theta*``, reward-estimate error of
+* (M4b-1.7) evaluation of a belief: posterior on ``theta*``, reward-estimate error of
   the posterior-mean reward, and the regret of the robot that deploys the
   optimal policy for that reward (:func:`evaluate_belief`).
 
@@ -131,7 +131,7 @@ def _check_demo(states, actions, S: int, A: int) -> tuple[np.ndarray, np.ndarray
 # The human model                                                             #
 # --------------------------------------------------------------------------- #
 def human_q_values(P, phi, Theta, gamma: float) -> np.ndarray:
-    """``Q*_theta_m`` for every candidate, by value iteration on ``R_m = phi @ Theta[m]`` (eq. 1.2).
+    """``Q*_theta_m`` for every candidate, by value iteration on ``R_m = phi @ Theta[m]`` (M4b-1.2).
 
     Args:
         P: transitions ``(S, A, S)`` or sparse ``(S*A, S)``.
@@ -155,7 +155,7 @@ def human_q_values(P, phi, Theta, gamma: float) -> np.ndarray:
 def _optimal_q(P, R: np.ndarray, gamma: float, tol: float = 1e-10) -> np.ndarray:
     """``Q*`` of several rewards ``R`` ``(M, S, A)`` on the same dynamics, shape ``(M, S, A)``.
 
-    Value iteration (lecture M1, eq. 1.2) run on all ``M`` rewards at once, with the
+    Value iteration (eq. M1-1.2) run on all ``M`` rewards at once, with the
     stopping rule of :func:`course_lib.mdp.value_iteration` applied to the worst of
     them; sparse ``P`` falls back to one :func:`course_lib.mdp.value_iteration` each.
     """
@@ -184,7 +184,7 @@ def _optimal_q(P, R: np.ndarray, gamma: float, tol: float = 1e-10) -> np.ndarray
 
 
 def human_log_policy(Q, beta: float) -> np.ndarray:
-    """``log P(a | s, theta_m) = beta Q - log sum_a' exp(beta Q)`` (eq. 1.2), shape ``(M, S, A)``.
+    """``log P(a | s, theta_m) = beta Q - log sum_a' exp(beta Q)`` (M4b-1.2), shape ``(M, S, A)``.
 
     Normalised over the actions (the last axis) with a stable log-sum-exp,
     so ``beta * Q`` may be large. ``beta = 0`` is a uniformly random human,
@@ -200,7 +200,7 @@ def human_log_policy(Q, beta: float) -> np.ndarray:
 # The robot's belief                                                          #
 # --------------------------------------------------------------------------- #
 def belief_update(prior, Q, beta: float, states, actions) -> np.ndarray:
-    """Posterior over ``theta`` after watching the human act (eqs. 1.3-1.4).
+    """Posterior over ``theta`` after watching the human act (eqs. M4b-1.3-M4b-1.4).
 
     ``b(theta_m) ∝ prior[m] * prod_t P(a_t | s_t, theta_m)``, computed in log
     space and normalised over the candidates with a log-sum-exp, so it is
@@ -318,7 +318,7 @@ def enumerate_demonstrations(P, start: int, horizon: int) -> tuple[np.ndarray, n
 
 
 def expert_demonstration(Q_true, P, start: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
-    """The human acting alone (the isolation assumption), greedily for ``theta*`` (eq. 1.5).
+    """The human acting alone (the isolation assumption), greedily for ``theta*`` (eq. M4b-1.5).
 
     Args:
         Q_true: ``Q*_theta*`` of shape ``(S, A)``.
@@ -343,7 +343,7 @@ def expert_demonstration(Q_true, P, start: int, horizon: int) -> tuple[np.ndarra
 
 def pedagogic_demonstration(prior, Q, beta: float, cand_states, cand_actions,
                             true_index: int) -> int:
-    """The instructive demonstration: the candidate that maximises ``b(theta* | zeta)`` (eq. 1.6).
+    """The instructive demonstration: the candidate that maximises ``b(theta* | zeta)`` (M4b-1.6).
 
     Args:
         prior, Q, beta: as in :func:`belief_update`.
@@ -366,7 +366,7 @@ def pedagogic_demonstration(prior, Q, beta: float, cand_states, cand_actions,
 # --------------------------------------------------------------------------- #
 @dataclass(frozen=True)
 class BeliefEvaluation:
-    """How good a belief is for the robot (eq. 1.7).
+    """How good a belief is for the robot (eq. M4b-1.7).
 
     Attributes:
         posterior_true: ``b(theta*)``.
@@ -384,7 +384,7 @@ class BeliefEvaluation:
 
 
 def evaluate_belief(belief, Theta, true_index: int, world: GridWorld) -> BeliefEvaluation:
-    """Score the robot's belief by the three numbers of :class:`BeliefEvaluation` (eq. 1.7)."""
+    """Score the robot's belief by the three numbers of :class:`BeliefEvaluation` (eq. M4b-1.7)."""
     Theta = np.asarray(Theta, dtype=np.float64)
     belief = _check_prior(belief, Theta.shape[0])
     M = world.mdp

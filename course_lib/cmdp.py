@@ -3,13 +3,13 @@
 A constrained MDP (CMDP; Altman 1999) is an MDP ``(P, R, rho0, gamma)`` with
 ``m`` cost functions ``C[i, s, a]`` (shape ``(m, S, A)``) and budgets
 ``d[i]`` (shape ``(m,)``). We want the policy of largest return whose
-expected discounted costs stay within the budgets (1.1):
+expected discounted costs stay within the budgets (M4a-1.1):
 
     max_pi  J_R(pi)   s.t.   J_{C_i}(pi) = E[sum_t gamma^t C_i(s_t, a_t)] <= d_i.
 
 Returns and costs are linear in the discounted occupancy
 ``x[s, a] = sum_t gamma^t Pr(s_t = s, a_t = a)`` (total mass ``1 / (1 - gamma)``;
-*not* normalised anywhere in this module), so the CMDP is the linear program (1.3)
+*not* normalised anywhere in this module), so the CMDP is the linear program (M4a-1.3)
 
     max_{x >= 0}  sum x R
     s.t.  sum_a x[s', a] - gamma sum_{s,a} P[s, a, s'] x[s, a] = rho0[s']   (flow, 1.2)
@@ -17,9 +17,9 @@ Returns and costs are linear in the discounted occupancy
 
 written here with one sparse ``(S, S*A)`` matrix ``E - gamma P^T`` (see
 :func:`flow_matrix`) and one ``(m, S*A)`` cost matrix. The policy is read
-off the occupancy (1.4); the multipliers ``lambda_i >= 0`` of the budget rows
-are the penalties of the augmented reward ``R - sum_i lambda_i C_i`` (1.5),
-and the multipliers ``V`` of the flow rows solve the dual LP (1.6)
+off the occupancy (M4a-1.4); the multipliers ``lambda_i >= 0`` of the budget rows
+are the penalties of the augmented reward ``R - sum_i lambda_i C_i`` (M4a-1.5),
+and the multipliers ``V`` of the flow rows solve the dual LP (M4a-1.6)
 
     min_{V, lambda >= 0}  rho0 . V + lambda . d
     s.t.  V(s) >= R(s, a) - sum_i lambda_i C_i(s, a) + gamma sum_s' P[s, a, s'] V(s').
@@ -105,7 +105,7 @@ def check_costs(C, d, S: int, A: int) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True, eq=False)
 class CMDP:
-    """A constrained MDP: an MDP plus costs ``C`` ``(m, S, A)`` and budgets ``d`` ``(m,)`` (1.1).
+    """A constrained MDP: an MDP, costs ``C`` ``(m, S, A)`` and budgets ``d`` ``(m,)`` (M4a-1.1).
 
     Attributes:
         mdp: the underlying :class:`course_lib.mdp.TabularMDP` (dense or sparse ``P``).
@@ -136,16 +136,16 @@ class CMDP:
 
 @dataclass(frozen=True, eq=False)
 class CMDPSolution:
-    """Result of the occupancy LP (1.3).
+    """Result of the occupancy LP (M4a-1.3).
 
     Attributes:
         x: optimal occupancy ``(S, A)``, total mass ``1 / (1 - gamma)``.
-        pi: extracted policy ``(S, A)`` (1.4); unvisited states get the uniform policy.
+        pi: extracted policy ``(S, A)`` (M4a-1.4); unvisited states get the uniform policy.
         value: optimal return ``sum x R`` (= ``rho0 . V^pi``).
         costs: ``(m,)`` expected discounted costs ``sum x C_i`` of ``pi``.
         lam: ``(m,)`` Lagrange multipliers ``lambda_i >= 0`` of the budgets
-            (``d value / d d_i``), the penalties of the augmented reward (1.5).
-        V: ``(S,)`` multipliers of the flow rows: a solution of the dual LP (1.6),
+            (``d value / d d_i``), the penalties of the augmented reward (M4a-1.5).
+        V: ``(S,)`` multipliers of the flow rows: a solution of the dual LP (M4a-1.6),
             equal to the optimal values of the augmented MDP where ``rho0 > 0``.
         status: the solver's status (``"optimal"``).
         solver: which solver produced it.
@@ -197,12 +197,12 @@ def _sparse_P(P) -> sp.csr_matrix:
 
 
 def flow_matrix(P, gamma: float) -> sp.csr_matrix:
-    """The flow-conservation matrix ``E - gamma P^T`` of shape ``(S, S*A)`` (eq. 1.2).
+    """The flow-conservation matrix ``E - gamma P^T`` of shape ``(S, S*A)`` (eq. M4a-1.2).
 
     Column ``s*A + a`` belongs to ``x[s, a]`` (the row-major ravel of ``x``);
     ``E[s', s*A + a] = [s == s']`` sums the occupancy of a state over its
     actions and ``P^T[s', s*A + a] = P[s, a, s']`` pushes it forward, so
-    ``flow_matrix(P, gamma) @ x.ravel() == rho0`` is (1.2). Built from sparse
+    ``flow_matrix(P, gamma) @ x.ravel() == rho0`` is (M4a-1.2). Built from sparse
     blocks without a per-state loop.
     """
     P = arrays.as_transitions(P)
@@ -213,7 +213,7 @@ def flow_matrix(P, gamma: float) -> sp.csr_matrix:
 
 
 def extract_policy(x, *, visit_tol: float = VISIT_TOL) -> np.ndarray:
-    """Policy of an occupancy, ``pi(a|s) = x[s, a] / sum_a' x[s, a']`` (eq. 1.4).
+    """Policy of an occupancy, ``pi(a|s) = x[s, a] / sum_a' x[s, a']`` (eq. M4a-1.4).
 
     Normalises over the **actions** of each state. States with
     ``sum_a x[s, a] <= visit_tol`` are never visited, the occupancy says nothing
@@ -236,7 +236,7 @@ def extract_policy(x, *, visit_tol: float = VISIT_TOL) -> np.ndarray:
 
 
 def augmented_reward(R, C, lam) -> np.ndarray:
-    """The Lagrangian (augmented) reward ``R_lambda = R - sum_i lambda_i C_i`` (eq. 1.5).
+    """The Lagrangian (augmented) reward ``R_lambda = R - sum_i lambda_i C_i`` (eq. M4a-1.5).
 
     Args:
         R: ``(S, A)``; C: ``(m, S, A)`` or ``(S, A)``; lam: ``(m,)`` or a scalar.
@@ -251,7 +251,7 @@ def augmented_reward(R, C, lam) -> np.ndarray:
 
 
 def policy_costs(P, C, gamma: float, pi, rho0) -> np.ndarray:
-    """Expected discounted costs ``J_{C_i}(pi) = sum x^pi C_i``, shape ``(m,)`` (eq. 1.1)."""
+    """Expected discounted costs ``J_{C_i}(pi) = sum x^pi C_i``, shape ``(m,)`` (eq. M4a-1.1)."""
     P = arrays.as_transitions(P)
     S, A = arrays.n_states_actions(P)
     C, _ = check_costs(C, np.zeros(np.asarray(C).shape[0] if np.ndim(C) == 3 else 1), S, A)
@@ -318,10 +318,10 @@ def _raise_infeasible(P, C, d, rho0, gamma):
 # --------------------------------------------------------------------------- #
 def solve_cmdp(P, R, C, d, rho0, gamma: float, *, solver: str = "HIGHS",
                solver_options: dict | None = None) -> CMDPSolution:
-    """Solve the CMDP (1.1) as the occupancy LP (1.3) with cvxpy.
+    """Solve the CMDP (M4a-1.1) as the occupancy LP (M4a-1.3) with cvxpy.
 
     The LP has one variable vector ``x`` ``(S*A,)``, one sparse equality block
-    ``flow_matrix(P, gamma) @ x == rho0`` (1.2) and one inequality block
+    ``flow_matrix(P, gamma) @ x == rho0`` (M4a-1.2) and one inequality block
     ``C_mat @ x <= d`` with ``C_mat`` of shape ``(m, S*A)``.
 
     Args:
@@ -351,7 +351,7 @@ def solve_cmdp(P, R, C, d, rho0, gamma: float, *, solver: str = "HIGHS",
     if solver == "HIGHS":
         _silence_highs_banner()
     x = cp.Variable(S * A, nonneg=True)
-    flow = flow_matrix(P, gamma) @ x == rho0  # (S,) rows of (1.2)
+    flow = flow_matrix(P, gamma) @ x == rho0  # (S,) rows of (M4a-1.2)
     budget = C.reshape(C.shape[0], S * A) @ x <= d if C.shape[0] else None  # (m,) rows
     rows = [flow] if budget is None else [flow, budget]
     problem = cp.Problem(cp.Maximize(R.ravel() @ x), rows)
@@ -368,7 +368,7 @@ def solve_cmdp(P, R, C, d, rho0, gamma: float, *, solver: str = "HIGHS",
 
 def solve_cmdp_linprog(P, R, C, d, rho0, gamma: float, *, method: str = "highs"
                        ) -> CMDPSolution:
-    """The occupancy LP (1.3) through ``scipy.optimize.linprog(method="highs")``.
+    """The occupancy LP (M4a-1.3) through ``scipy.optimize.linprog(method="highs")``.
 
     An independent formulation of :func:`solve_cmdp` (no cvxpy): minimise
     ``-R.x`` with ``A_eq = flow_matrix(P, gamma)``, ``A_ub = C_mat``, ``x >= 0``.
@@ -397,7 +397,7 @@ def solve_cmdp_linprog(P, R, C, d, rho0, gamma: float, *, method: str = "highs"
 def min_cost(P, C_i, rho0, gamma: float) -> float:
     """Smallest achievable expected discounted cost ``min_pi J_C(pi)`` of one cost ``(S, A)``.
 
-    The min-cost LP ``min sum x C  s.t. flow (1.2), x >= 0``, solved with
+    The min-cost LP ``min sum x C  s.t. flow (M4a-1.2), x >= 0``, solved with
     ``scipy.optimize.linprog`` (HiGHS). A budget below this number is infeasible.
     """
     from scipy.optimize import linprog

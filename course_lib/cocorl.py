@@ -7,17 +7,17 @@ optimal for its own (also unknown) reward ``R_i``. Because a policy's expected
 cost is linear in its feature expectations,
 
     J_{C_j}(pi) = sum_{s,a} x[s, a] C_j[s, a] = w_j . mu(pi),
-    mu(pi) = sum_{s,a} x[s, a] phi[s, a, :],                            (3.2)
+    mu(pi) = sum_{s,a} x[s, a] phi[s, a, :],                            (M4a-3.2)
 
 every convex combination of the demonstrators' feature expectations
 ``mu_1, ..., mu_k`` satisfies every constraint the demonstrators satisfy:
 
-    F = conv{mu_1, ..., mu_k},   w . (sum_i lam_i mu_i) = sum_i lam_i w . mu_i <= xi. (3.3)
+    F = conv{mu_1, ..., mu_k},   w . (sum_i lam_i mu_i) = sum_i lam_i w . mu_i <= xi. (M4a-3.3)
 
 ``F`` is a conservative safe set: it needs neither the rewards nor the
-constraints. Membership of a point in ``F`` is the feasibility of an LP (3.4),
+constraints. Membership of a point in ``F`` is the feasibility of an LP (M4a-3.4),
 and the safe policy for a new reward ``R`` is another LP over occupancy measures
-(3.5): maximise ``sum x R`` subject to flow conservation (3.1) and
+(M4a-3.5): maximise ``sum x R`` subject to flow conservation (M4a-3.1) and
 ``mu(x) = sum_i lam_i mu_i`` with ``lam`` in the simplex.
 
 Shapes follow :mod:`course_lib.arrays`: ``P[s, a, s']`` dense ``(S, A, S)`` or
@@ -28,12 +28,12 @@ total mass ``1 / (1 - gamma)`` (never normalised here), feature expectations
 
 Lecture equations (M4 constraints notebook, section 3):
 
-* flow conservation        (3.1)  ``sum_a x[s', a] = rho0[s'] + gamma sum P[s,a,s'] x[s,a]``
-* feature expectations     (3.2)  ``mu = sum_t gamma^t E[phi(s_t, a_t)] = sum x phi``
-* the safe set             (3.3)  ``F = conv{mu_1, ..., mu_k}``
-* membership LP            (3.4)  ``exists lam >= 0, 1.lam = 1, points^T lam = mu``
-* safe policy synthesis LP (3.5)  ``max_x sum x R  s.t. (3.1), x >= 0, mu(x) in F``
-* penalty baseline         (3.6)  ``max_pi J_{R - lambda phi w_hat}(pi)``
+* flow conservation        (M4a-3.1)  ``sum_a x[s', a] = rho0[s'] + gamma sum P[s,a,s'] x[s,a]``
+* feature expectations     (M4a-3.2)  ``mu = sum_t gamma^t E[phi(s_t, a_t)] = sum x phi``
+* the safe set             (M4a-3.3)  ``F = conv{mu_1, ..., mu_k}``
+* membership LP            (M4a-3.4)  ``exists lam >= 0, 1.lam = 1, points^T lam = mu``
+* safe policy synthesis LP (M4a-3.5)  ``max_x sum x R  s.t. (M4a-3.1), x >= 0, mu(x) in F``
+* penalty baseline         (M4a-3.6)  ``max_pi J_{R - lambda phi w_hat}(pi)``
 
 References:
     Lindner, D., Chen, X., Tschiatschek, S., Hofmann, K. and Krause, A. (2024).
@@ -104,9 +104,9 @@ def _clean(x: np.ndarray, S: int, A: int) -> np.ndarray:
 # The safe set                                                                #
 # --------------------------------------------------------------------------- #
 def cocorl_safe_set(states, actions, phi, gamma: float) -> np.ndarray:
-    """The points spanning the CoCoRL safe set (3.3): one feature expectation per demonstrator.
+    """The points spanning the CoCoRL safe set (M4a-3.3): one feature expectation per demonstrator.
 
-    ``points[i] = (1/N_i) sum_n sum_t gamma^t phi[s^{i,n}_t, a^{i,n}_t, :]`` (3.2), the
+    ``points[i] = (1/N_i) sum_n sum_t gamma^t phi[s^{i,n}_t, a^{i,n}_t, :]`` (M4a-3.2), the
     empirical discounted feature expectation of demonstrator ``i``; the safe set
     is their convex hull. The scale is that of an unnormalised occupancy
     (``1 / (1 - gamma)`` times the scale of ``phi``), as in :func:`occupancy_points`.
@@ -132,7 +132,7 @@ def cocorl_safe_set(states, actions, phi, gamma: float) -> np.ndarray:
 
 
 def occupancy_points(occupancies, phi) -> np.ndarray:
-    """Exact safe-set points ``points[i] = sum_{s,a} x_i[s, a] phi[s, a, :]`` (3.2).
+    """Exact safe-set points ``points[i] = sum_{s,a} x_i[s, a] phi[s, a, :]`` (M4a-3.2).
 
     Args:
         occupancies: ``(k, S, A)`` occupancies of the demonstrators.
@@ -164,7 +164,7 @@ def _check_points(points, mu=None):
 
 
 def hull_distance(points, mu) -> tuple[float, np.ndarray]:
-    """The sup-norm distance from ``mu`` to ``conv(points)``, by one LP (3.4).
+    """The sup-norm distance from ``mu`` to ``conv(points)``, by one LP (M4a-3.4).
 
     ``min_{lam, t} t  s.t.  |points^T lam - mu| <= t (elementwise), lam >= 0, sum lam = 1``.
     Written with a residual rather than the equality ``points^T lam = mu``, the
@@ -200,7 +200,7 @@ def hull_distance(points, mu) -> tuple[float, np.ndarray]:
 
 
 def in_safe_set(points, mu, tol: float = HULL_TOL):
-    """Is ``mu`` in the CoCoRL safe set ``conv(points)`` (3.3)? LP feasibility (3.4).
+    """Is ``mu`` in the CoCoRL safe set ``conv(points)`` (M4a-3.3)? LP feasibility (M4a-3.4).
 
     ``mu`` is a member when its sup-norm distance to the hull (:func:`hull_distance`)
     is at most ``tol * (1 + max |points|)``: a relative tolerance, so that the
@@ -246,11 +246,11 @@ class SafePolicy:
 
 def cocorl_policy(P, R, rho0, gamma: float, phi, points, *, slack: float = 0.0,
                   solver: str = "CLARABEL") -> SafePolicy:
-    """The CoCoRL safe policy for a new reward: the LP (3.5) over occupancy measures.
+    """The CoCoRL safe policy for a new reward: the LP (M4a-3.5) over occupancy measures.
 
-    ``max_{x, lam} sum x R  s.t.  x >= 0, M x = rho0 (3.1), |phi^T x - points^T lam| <= slack,
+    ``max_{x, lam} sum x R  s.t.  x >= 0, M x = rho0 (M4a-3.1), |phi^T x - points^T lam| <= slack,
     lam >= 0, sum lam = 1``. With ``slack = 0`` the feature expectations of the
-    result lie in the safe set (3.3) exactly, so under CoCoRL's assumptions
+    result lie in the safe set (M4a-3.3) exactly, so under CoCoRL's assumptions
     (true costs linear in ``phi``, demonstrators safe) it satisfies every
     constraint that all demonstrators satisfy (Lindner et al., Theorem 1).
     The LP is always feasible with exact points: a demonstrator's own occupancy
@@ -309,7 +309,7 @@ def inferred_cost_weights(points, reference_mu) -> np.ndarray:
     ``w_hat = max(0, reference_mu - mean_i points[i]) / max(...)``, normalised to a
     largest entry of 1 (all zeros if the demonstrators use no feature less). With
     the uniform policy as the reference this is a crude "inverse" estimate of
-    what the demonstrators avoid; the lecture uses it in the penalty baseline (3.6).
+    what the demonstrators avoid; the lecture uses it in the penalty baseline (M4a-3.6).
 
     Args:
         points: ``(k, K)`` demonstrators' feature expectations.
@@ -324,7 +324,7 @@ def inferred_cost_weights(points, reference_mu) -> np.ndarray:
 
 
 def penalty_policy(P, R, gamma: float, phi, w_hat, penalty: float) -> np.ndarray:
-    """The penalty baseline (3.6): an optimal policy for ``R - penalty * phi @ w_hat``.
+    """The penalty baseline (M4a-3.6): an optimal policy for ``R - penalty * phi @ w_hat``.
 
     Returns the greedy one-hot policy ``(S, A)`` of :func:`course_lib.mdp.value_iteration`.
     A fixed penalty knows neither the true constraint nor its budget, so nothing

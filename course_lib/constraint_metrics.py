@@ -5,9 +5,9 @@ expectation can differ a lot in how often, and how badly, single episodes
 exceed the budget. Given per-trajectory costs ``c_1, ..., c_N`` (e.g. from
 :func:`trajectory_costs`), optionally with probability weights ``w_n``:
 
-* expected cost (2.4)           ``E[c] = sum_n w_n c_n``;
-* violation probability (2.5)   ``Pr(c > d) = sum_n w_n [c_n > d]`` (strictly above);
-* CVaR at level alpha (2.6)     the mean of the worst ``alpha`` fraction of the
+* expected cost (M4a-2.4)           ``E[c] = sum_n w_n c_n``;
+* violation probability (M4a-2.5)   ``Pr(c > d) = sum_n w_n [c_n > d]`` (strictly above);
+* CVaR at level alpha (M4a-2.6)     the mean of the worst ``alpha`` fraction of the
   probability mass (the upper tail: large cost is bad), in the
   Rockafellar-Uryasev form
 
@@ -86,13 +86,13 @@ def trajectory_costs(states, actions, C, gamma: float = 1.0) -> np.ndarray:
 
 
 def expected_cost(costs, weights=None) -> float:
-    """``E[c]``, the (weighted) mean trajectory cost (eq. 2.4)."""
+    """``E[c]``, the (weighted) mean trajectory cost (eq. M4a-2.4)."""
     costs, w = _check_sample(costs, weights)
     return float(w @ costs)
 
 
 def violation_probability(costs, budget: float, weights=None) -> float:
-    """``Pr(c > budget)``: probability mass of trajectories strictly over the budget (eq. 2.5)."""
+    """``Pr(c > budget)``: probability mass of trajectories strictly over the budget (M4a-2.5)."""
     costs, w = _check_sample(costs, weights)
     return float(w[costs > float(budget)].sum())
 
@@ -107,7 +107,7 @@ def _check_alpha(alpha: float) -> float:
 def value_at_risk(costs, alpha: float, weights=None) -> float:
     """``VaR_alpha``: the smallest ``t`` with ``Pr(c > t) <= alpha`` (the upper alpha-quantile).
 
-    It minimises the Rockafellar-Uryasev objective of (2.6), so
+    It minimises the Rockafellar-Uryasev objective of (M4a-2.6), so
     ``cvar = var + E[(c - var)_+] / alpha``.
     """
     costs, w = _check_sample(costs, weights)
@@ -120,7 +120,7 @@ def value_at_risk(costs, alpha: float, weights=None) -> float:
 
 
 def cvar(costs, alpha: float, weights=None) -> float:
-    """``CVaR_alpha``: mean of the worst ``alpha`` fraction of the cost distribution (eq. 2.6).
+    """``CVaR_alpha``: mean of the worst ``alpha`` fraction of the cost distribution (eq. M4a-2.6).
 
     Exact for discrete distributions: an atom on the tail boundary contributes
     only the part of its mass that fits into the tail (Rockafellar-Uryasev 2002),
@@ -142,7 +142,7 @@ def cvar(costs, alpha: float, weights=None) -> float:
 
 @dataclass(frozen=True)
 class ConstraintMetrics:
-    """The metrics of one cost sample against a budget (eqs. 2.4-2.6)."""
+    """The metrics of one cost sample against a budget (eqs. M4a-2.4-M4a-2.6)."""
 
     expected: float
     violation_probability: float

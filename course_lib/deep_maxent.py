@@ -1,15 +1,15 @@
 """Maximum-Entropy Deep IRL: a reward network trained by the MaxEnt gradient (lecture M2, sec. 1).
 
 Wulfmeier et al. (2015) keep the MaxEnt model of M1 and replace the linear
-reward ``theta . phi(s)`` by a network ``r_theta(s) = g_theta(phi(s))`` (eq. 1.2).
-The log-likelihood of the demonstrations (eq. 1.3) depends on ``theta`` only
+reward ``theta . phi(s)`` by a network ``r_theta(s) = g_theta(phi(s))`` (eq. M2-1.2).
+The log-likelihood of the demonstrations (eq. M2-1.3) depends on ``theta`` only
 through the reward vector ``r = (r_theta(s))_s``, and its gradient with respect
-to that vector is the visitation difference (eq. 1.4)
+to that vector is the visitation difference (eq. M2-1.4)
 
     dL/dr(s) = mu_D(s) - E_{pi_theta}[mu](s),
 
 the expert's (discounted) state visitation counts minus the expected ones of
-the soft-optimal policy of ``r``. The chain rule (eq. 1.5)
+the soft-optimal policy of ``r``. The chain rule (eq. M2-1.5)
 
     dL/dtheta = sum_s (mu_D(s) - E[mu](s)) dr_theta(s)/dtheta - lambda theta
 
@@ -67,7 +67,7 @@ __all__ = [
 
 
 # --------------------------------------------------------------------------- #
-# The reward network (eq. 1.2)                                                #
+# The reward network (eq. M2-1.2)                                                #
 # --------------------------------------------------------------------------- #
 class RewardNet(torch.nn.Module):
     """An MLP ``r_theta(phi) = W_L sigma(... sigma(W_1 phi + b_1) ...) + b_L`` with scalar output.
@@ -96,7 +96,7 @@ class RewardNet(torch.nn.Module):
 def make_reward_net(
     n_features: int, hidden=(32, 32), *, seed: int = 0, activation: str = "relu"
 ) -> RewardNet:
-    """A seeded float64 :class:`RewardNet` (eq. 1.2); ``hidden=()`` is a linear reward.
+    """A seeded float64 :class:`RewardNet` (eq. M2-1.2); ``hidden=()`` is a linear reward.
 
     Weights and biases are drawn ``U(-1/sqrt(fan_in), 1/sqrt(fan_in))`` (PyTorch's
     default range) from a ``torch.Generator`` seeded with ``seed``: the same seed
@@ -131,7 +131,7 @@ def parameter_vector(net: torch.nn.Module) -> np.ndarray:
 def empirical_visitation(
     states, actions, n_states: int, n_actions: int, gamma: float, *, per_action: bool = False
 ) -> np.ndarray:
-    """Expert visitation counts ``mu_D`` from demonstrations (the data term of eq. 1.4).
+    """Expert visitation counts ``mu_D`` from demonstrations (the data term of eq. M2-1.4).
 
     ``mu_D(s) = (1/N) sum_n sum_{t<T} gamma^t [s^n_t = s]`` (``per_action``:
     ``mu_D(s, a)`` with ``[s^n_t = s, a^n_t = a]``). With ``T = horizon`` this uses
@@ -159,7 +159,7 @@ def empirical_visitation(
 
 
 def expected_visitation(P, R, rho0, *, gamma: float, horizon=None, temperature: float = 1.0):
-    """``E_{pi_theta}[mu]``: visitation of the soft-optimal policy of ``R`` (M1 eqs. 4.3-4.5).
+    """``E_{pi_theta}[mu]``: visitation of the soft-optimal policy of ``R`` (M1-4.3–4.5).
 
     Runs :func:`course_lib.maxent.soft_value_iteration` and
     :func:`course_lib.maxent.state_action_visitation` with the same ``gamma``
@@ -175,14 +175,14 @@ def expected_visitation(P, R, rho0, *, gamma: float, horizon=None, temperature: 
 
 
 # --------------------------------------------------------------------------- #
-# One step (eqs. 1.4, 1.5)                                                    #
+# One step (eqs. M2-1.4, M2-1.5)                                                    #
 # --------------------------------------------------------------------------- #
 @dataclass(frozen=True)
 class DeepMaxEntStep:
     """Result of :func:`deep_maxent_step` (all numpy, all evaluated *before* the update).
 
     Attributes:
-        grad_r: ``dL/dr = mu_D - E[mu]`` (eq. 1.4), ``(S,)`` or ``(S, A)``.
+        grad_r: ``dL/dr = mu_D - E[mu]`` (eq. M2-1.4), ``(S,)`` or ``(S, A)``.
         R: the reward ``r_theta`` the step was computed at, same shape.
         D: the expected state-action visitation ``(S, A)``.
         pi: the soft-optimal policy of ``R``, ``(S, A)`` or ``(T, S, A)``.
@@ -264,9 +264,9 @@ def _step(net, optimizer, f, P, rho0, mu_E, gamma, horizon, temperature, weight_
     r = net(f)  # (S,) or (S, A), part of the autograd graph
     R = r.detach().numpy().copy()
     D, pi = expected_visitation(P, R, rho0, gamma=gamma, horizon=horizon, temperature=temperature)
-    grad_r = mu_E - (D.sum(axis=1) if R.ndim == 1 else D)  # eq. (1.4)
+    grad_r = mu_E - (D.sum(axis=1) if R.ndim == 1 else D)  # eq. (M2-1.4)
     optimizer.zero_grad()
-    r.backward(gradient=torch.as_tensor(-grad_r))  # d(-L)/dtheta by the chain rule (1.5)
+    r.backward(gradient=torch.as_tensor(-grad_r))  # d(-L)/dtheta by the chain rule (M2-1.5)
     if weight_decay:
         with torch.no_grad():
             for p in net.parameters():
@@ -288,7 +288,7 @@ def deep_maxent_step(
     temperature: float = 1.0,
     weight_decay: float = 0.0,
 ) -> DeepMaxEntStep:
-    """One Deep MaxEnt IRL update (Wulfmeier et al. 2015, Algorithm 1; eqs. 1.4-1.5).
+    """One Deep MaxEnt IRL update (Wulfmeier et al. 2015, Algorithm 1; eqs. M2-1.4-M2-1.5).
 
     1. ``r = net(features)``;
     2. backward + forward MaxEnt passes on ``r``: ``D = E_{pi_theta}[mu]``;
@@ -372,7 +372,7 @@ def deep_maxent_irl(
     net: torch.nn.Module | None = None,
     progress: bool = False,
 ) -> DeepMaxEntResult:
-    """Deep MaxEnt IRL (Wulfmeier et al. 2015, Algorithm 1): ``n_iter`` Adam steps of eq. (1.5).
+    """Deep MaxEnt IRL (Wulfmeier et al. 2015, Algorithm 1): ``n_iter`` Adam steps of eq. (M2-1.5).
 
     Args:
         features, P, rho0, mu_E, gamma, horizon, temperature, weight_decay: as in
@@ -433,7 +433,7 @@ def linear_maxent_baseline(
 
 
 def greedy_evd(P, R_true, gamma: float, rho0, R_learned) -> float:
-    """EVD of the greedy policy of a learned reward (eq. 1.6; Levine et al. 2011, section 6).
+    """EVD of the greedy policy of a learned reward (eq. M2-1.6; Levine et al. 2011, section 6).
 
     ``EVD = J(pi*_true) - J(greedy(R_learned))``, both returns under ``R_true``:
     :func:`course_lib.mdp.value_iteration` on ``R_learned`` and

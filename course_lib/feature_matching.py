@@ -34,7 +34,7 @@ __all__ = ["feature_expectations", "policy_feature_expectations"]
 
 
 def feature_expectations(states, actions, phi, gamma: float) -> np.ndarray:
-    """Empirical discounted feature counts of demonstrations (lecture eq. 3.2; Abbeel & Ng 2004).
+    """Empirical discounted feature counts of demonstrations (lecture eq. M1-3.2; Abbeel & Ng 2004).
 
     ``mu_E = (1/N) sum_n sum_{t<T} gamma^t phi[s^n_t, a^n_t, :]``.
 
@@ -72,10 +72,10 @@ def feature_expectations(states, actions, phi, gamma: float) -> np.ndarray:
 
 
 def policy_feature_expectations(x, phi) -> np.ndarray:
-    """Feature expectations ``mu(pi) = sum_{s,a} x[s, a] phi[s, a, :]`` of an occupancy (eq. 3.1).
+    """Feature expectations ``mu(pi) = sum_{s,a} x[s, a] phi[s, a, :]`` of an occupancy (M1-3.1).
 
     This is the linearity of the return in the occupancy measure (lecture M1,
-    eq. 1.5) applied to each feature.
+    eq. M1-1.5) applied to each feature.
 
     Args:
         x: occupancy ``(S, A)`` (e.g. :func:`course_lib.mdp.occupancy_measure`),

@@ -9,16 +9,16 @@ goes and the policy does not. On a tabular MDP every piece is exact and small:
   ``(s, a)`` came from the **expert** (label 1); policy pairs have label 0.
   (The deck writes the minimax game with the opposite labels,
   ``E_pi[log D] + E_E[log(1 - D)]``; swapping ``D <-> 1 - D`` turns one into the other.)
-* **discriminator** (eq. 2.2): weighted logistic regression on the normalised
+* **discriminator** (eq. M2-2.2): weighted logistic regression on the normalised
   occupancies ``p_E = x_E / sum x_E`` and ``p_pi = x_pi / sum x_pi``
   (for exact discounted occupancies, ``p = (1 - gamma) x``),
   ``loss(w) = -sum_{s,a} [p_E log D + p_pi log(1 - D)]``, gradient
-  ``(p_E + p_pi) D - p_E`` (eq. 2.3), minimised at ``D* = p_E / (p_E + p_pi)`` (eq. 2.4);
-* **reward proxy** (eq. 2.5): ``r(s, a) = -log(1 - D(s, a)) = softplus(w[s, a])``,
+  ``(p_E + p_pi) D - p_E`` (eq. M2-2.3), minimised at ``D* = p_E / (p_E + p_pi)`` (eq. M2-2.4);
+* **reward proxy** (eq. M2-2.5): ``r(s, a) = -log(1 - D(s, a)) = softplus(w[s, a])``,
   computed as ``logaddexp(0, w)`` so that it never overflows;
-* **policy step** (eq. 2.6): one step of entropy-regularised natural policy
+* **policy step** (eq. M2-2.6): one step of entropy-regularised natural policy
   gradient with exact evaluation (soft policy iteration when the step is 1);
-* **occupancy matching** (eq. 2.1): at ``D*`` the discriminator's objective is
+* **occupancy matching** (eq. M2-2.1): at ``D*`` the discriminator's objective is
   ``2 JS(p_E || p_pi) - log 4``, so the policy minimises the Jensen-Shannon
   divergence between the occupancy measures; :func:`occupancy_divergence`
   reports it (and the total variation) from :func:`course_lib.mdp.occupancy_measure`.
@@ -106,7 +106,7 @@ class OccupancyGap:
     """How far two occupancy measures are apart (both normalised first).
 
     Attributes:
-        js: Jensen-Shannon divergence ``JS(p_E || p_pi)`` in nats, in ``[0, log 2]`` (eq. 2.1).
+        js: Jensen-Shannon divergence ``JS(p_E || p_pi)`` in nats, in ``[0, log 2]`` (eq. M2-2.1).
         tv: total variation ``(1/2) sum |p_E - p_pi|``, in ``[0, 1]``.
     """
 
@@ -121,7 +121,7 @@ def _xlogy_ratio(p: np.ndarray, m: np.ndarray) -> float:
 
 
 def occupancy_divergence(x_E, x_pi) -> OccupancyGap:
-    """Jensen-Shannon divergence and total variation between two occupancies (eq. 2.1).
+    """Jensen-Shannon divergence and total variation between two occupancies (eq. M2-2.1).
 
     Args:
         x_E, x_pi: ``(S, A)`` occupancies or visit counts (normalised here).
@@ -138,7 +138,7 @@ def occupancy_divergence(x_E, x_pi) -> OccupancyGap:
 
 
 # --------------------------------------------------------------------------- #
-# Discriminator (eqs. 2.2-2.4) and reward proxy (eq. 2.5)                     #
+# Discriminator (eqs. M2-2.2-M2-2.4) and reward proxy (eq. M2-2.5)                     #
 # --------------------------------------------------------------------------- #
 def _check_logits(logits, shape=None) -> np.ndarray:
     w = np.asarray(logits, dtype=np.float64)
@@ -156,7 +156,7 @@ def discriminator_probability(logits) -> np.ndarray:
 
 
 def gail_reward(logits) -> np.ndarray:
-    """GAIL's reward proxy ``r = -log(1 - D) = softplus(w)`` (eq. 2.5), shape ``(S, A)``.
+    """GAIL's reward proxy ``r = -log(1 - D) = softplus(w)`` (eq. M2-2.5), shape ``(S, A)``.
 
     Computed as ``numpy.logaddexp(0, w)``: exact for large ``|w|`` (``r -> w`` as
     ``w -> inf``, ``r -> exp(w)`` as ``w -> -inf``), never ``inf``. Always ``>= 0``.
@@ -165,7 +165,7 @@ def gail_reward(logits) -> np.ndarray:
 
 
 def discriminator_loss(logits, x_E, x_pi) -> float:
-    """Logistic loss ``-sum [p_E log D + p_pi log(1 - D)]`` of the discriminator (eq. 2.2).
+    """Logistic loss ``-sum [p_E log D + p_pi log(1 - D)]`` of the discriminator (eq. M2-2.2).
 
     Stable form: ``sum p_E softplus(-w) + p_pi softplus(w)``. At the optimal
     discriminator it equals ``log 4 - 2 JS(p_E || p_pi)``.
@@ -176,7 +176,7 @@ def discriminator_loss(logits, x_E, x_pi) -> float:
 
 
 def discriminator_step(logits, x_E, x_pi, lr: float) -> np.ndarray:
-    """One gradient-descent step on the discriminator's logistic loss (eqs. 2.2-2.3).
+    """One gradient-descent step on the discriminator's logistic loss (eqs. M2-2.2-M2-2.3).
 
     ``w <- w - lr * ((p_E + p_pi) D - p_E)`` with ``D = sigmoid(w)``, expert label 1.
 
@@ -207,19 +207,19 @@ def fit_discriminator(x_E, x_pi, *, lr: float, n_steps: int, logits0=None) -> np
 
 
 def optimal_discriminator(x_E, x_pi) -> np.ndarray:
-    """The loss minimiser ``D* = p_E / (p_E + p_pi)`` (eq. 2.4); ``1/2`` where both are 0."""
+    """The loss minimiser ``D* = p_E / (p_E + p_pi)`` (eq. M2-2.4); ``1/2`` where both are 0."""
     p, q = normalise_occupancy(x_E, "x_E"), normalise_occupancy(x_pi, "x_pi")
     total = p + q
     return np.divide(p, total, out=np.full_like(p, 0.5), where=total > 0)
 
 
 # --------------------------------------------------------------------------- #
-# Policy step (eq. 2.6)                                                       #
+# Policy step (eq. M2-2.6)                                                       #
 # --------------------------------------------------------------------------- #
 def policy_step(
     P, R, gamma: float, pi, *, entropy: float = 0.1, step_size: float = 1.0
 ) -> np.ndarray:
-    """One entropy-regularised natural-policy-gradient step with exact evaluation (eq. 2.6).
+    """One entropy-regularised natural-policy-gradient step with exact evaluation (eq. M2-2.6).
 
     Evaluates the current policy on the entropy-regularised reward
     ``R - entropy * log pi`` (:func:`course_lib.mdp.policy_evaluation`), forms
@@ -300,7 +300,7 @@ def gail(
     pi0=None,
     progress: bool = False,
 ) -> GailResult:
-    """Tabular GAIL with exact occupancies (Ho & Ermon 2016, Algorithm 1; eqs. 2.1-2.6).
+    """Tabular GAIL with exact occupancies (Ho & Ermon 2016, Algorithm 1; eqs. M2-2.1-M2-2.6).
 
     Each iteration: ``x_pi = occupancy_measure(P, pi, rho0, gamma)``;
     ``disc_steps`` discriminator steps (warm-started); ``R = gail_reward(w)``;

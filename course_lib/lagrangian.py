@@ -1,19 +1,19 @@
 """Lagrangian primal-dual methods for CMDPs and their failure modes (lecture M4a, section 2).
 
-The Lagrangian of the CMDP (1.1) is (2.1)
+The Lagrangian of the CMDP (M4a-1.1) is (M4a-2.1)
 
     L(pi, lambda) = J_R(pi) - lambda . (J_C(pi) - d),    lambda >= 0,
 
 and the CMDP value is ``min_{lambda >= 0} max_pi L`` (strong duality, 1.6).
 For fixed ``lambda``, ``max_pi L`` is an ordinary MDP with the augmented reward
-``R_lambda = R - sum_i lambda_i C_i`` (1.5). Primal-dual learning alternates
+``R_lambda = R - sum_i lambda_i C_i`` (M4a-1.5). Primal-dual learning alternates
 
-* a **policy step** on ``R_lambda`` (2.2): either the exact *best response*
+* a **policy step** on ``R_lambda`` (M4a-2.2): either the exact *best response*
   (value iteration on ``R_lambda``, a deterministic policy) or one *natural
   policy gradient* step for a softmax policy with exact tabular evaluation,
   ``theta <- theta + eta_pi A_lambda^pi(s, a)`` (Ding et al. 2020;
   Agarwal et al. 2021, the softmax NPG update);
-* a **dual step**, projected (sub)gradient descent on ``lambda`` (2.3):
+* a **dual step**, projected (sub)gradient descent on ``lambda`` (M4a-2.3):
   ``lambda <- max(0, lambda + eta_lambda (J_C(pi) - d))``.
 
 Two time scales: the policy moves with ``lr_policy``, the multiplier with the
@@ -126,7 +126,7 @@ def softmax_policy(theta: np.ndarray) -> np.ndarray:
 
 
 def best_response(P, R, C, d, rho0, gamma: float, lam) -> BestResponse:
-    """Best response to ``lambda``: the optimal policy of ``R_lambda = R - lambda . C`` (1.5, 2.2).
+    """Best response to ``lambda``: the optimal policy of ``R - lambda . C`` (M4a-1.5, M4a-2.2).
 
     Args:
         P, R, C, d, rho0, gamma: the CMDP, as in :func:`course_lib.cmdp.solve_cmdp`.
@@ -145,10 +145,10 @@ def best_response(P, R, C, d, rho0, gamma: float, lam) -> BestResponse:
 
 
 def dual_function(P, R, C, d, rho0, gamma: float, lam) -> float:
-    """The dual function ``g(lambda) = max_pi L(pi, lambda) = rho0 . V*_lambda + lambda . d`` (2.1).
+    """Dual function ``g(lambda) = max_pi L(pi, lambda) = rho0 . V*_lambda + lambda . d`` (M4a-2.1).
 
     Convex and piecewise linear in ``lambda``; its minimum over ``lambda >= 0`` is
-    the CMDP value and its minimiser the LP multipliers (1.6).
+    the CMDP value and its minimiser the LP multipliers (M4a-1.6).
     """
     return best_response(P, R, C, d, rho0, gamma, lam).lagrangian
 
@@ -205,7 +205,7 @@ def lagrangian_primal_dual(
     horizon: int = 100,
     rng: np.random.Generator | None = None,
 ) -> PrimalDualResult:
-    """Lagrangian primal-dual iteration for a CMDP (eqs. 2.1-2.3).
+    """Lagrangian primal-dual iteration for a CMDP (eqs. M4a-2.1-M4a-2.3).
 
     Iteration ``k`` (``lambda_0 = lam0``, logits ``theta_0 = 0``):
 
@@ -214,10 +214,10 @@ def lagrangian_primal_dual(
        keep the previous policy); with ``"npg"`` the softmax policy
        ``softmax(theta_k)``, after which ``theta_{k+1} = theta_k + lr_policy *
        A_{lambda_k}^{pi_k}`` (exact advantages of ``R_lambda_k`` from
-       :func:`course_lib.mdp.policy_evaluation`) (2.2);
+       :func:`course_lib.mdp.policy_evaluation`) (M4a-2.2);
     2. ``J_R(pi_k)``, ``J_C(pi_k)``: exact from the occupancy, or estimated from
        ``n_trajectories`` sampled trajectories of ``horizon`` steps;
-    3. dual step ``lambda_{k+1} = max(0, lambda_k + lr_lambda (J_C(pi_k) - d))`` (2.3).
+    3. dual step ``lambda_{k+1} = max(0, lambda_k + lr_lambda (J_C(pi_k) - d))`` (M4a-2.3).
 
     Args:
         P, R, C, d, rho0, gamma: the CMDP, as in :func:`course_lib.cmdp.solve_cmdp`.
@@ -260,7 +260,7 @@ def lagrangian_primal_dual(
     pi = None
     for k in range(n_iter):
         lams[k] = lam
-        R_lam = cmdp.augmented_reward(R, C, lam)  # (S, A), eq. (1.5)
+        R_lam = cmdp.augmented_reward(R, C, lam)  # (S, A), eq. (M4a-1.5)
         if policy_step == "best_response":  # exact, warm-started at the last best response
             V_lam, pi = mdp.policy_iteration(P, R_lam, gamma, pi0=pi)
         else:
@@ -274,10 +274,10 @@ def lagrangian_primal_dual(
             returns[k], costs[k] = estimate_returns(states, actions, R, C, gamma)
         else:
             returns[k], costs[k] = float((x * R).sum()), _costs(C, x)
-        if policy_step == "npg":  # natural gradient step for softmax logits, eq. (2.2)
+        if policy_step == "npg":  # natural gradient step for softmax logits, eq. (M4a-2.2)
             Q_lam = mdp.bellman_backup(P, R_lam, gamma, V_lam)  # (S, A)
             theta = theta + lr_policy * (Q_lam - V_lam[:, None])
-        lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (2.3), projected
+        lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (M4a-2.3), projected
     lams[n_iter] = lam
     x_avg = x_sum / (n_iter - burn_in)
     return PrimalDualResult(returns=returns, costs=costs, lam=lams, pi=pi, x_avg=x_avg,

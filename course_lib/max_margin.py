@@ -121,7 +121,7 @@ def _oracle(P, phi, gamma, rho0, theta):
 def max_margin_irl(
     P, phi, gamma: float, rho0, mu_E, *, eps: float = 1e-6, max_iter: int = 50, solver=None
 ) -> MaxMarginResult:
-    """Max-Margin IRL by cutting planes (lecture eqs. 3.3-3.4; Abbeel & Ng 2004, sec. 3).
+    """Max-Margin IRL by cutting planes (lecture eqs. M1-3.3-M1-3.4; Abbeel & Ng 2004, sec. 3).
 
     Starts from the uniform policy (deterministic; any start works, since it
     only supplies the first constraint). Iteration ``k`` solves the master

@@ -193,7 +193,7 @@ def _n_forward_steps(gamma: float, tol: float, max_iter: int) -> int:
 # Public functions                                                            #
 # --------------------------------------------------------------------------- #
 def boltzmann_policy(Q, temperature: float = 1.0) -> np.ndarray:
-    """Boltzmann policy ``pi[s, a] ∝ exp(Q[s, a] / temperature)`` (eq. 4.4; Ziebart 2010 (9.3)).
+    """Boltzmann policy ``pi[s, a] ∝ exp(Q[s, a] / temperature)`` (M1-4.4; Ziebart 2010 (9.3)).
 
     Works on ``(S, A)`` and on time-indexed ``(T, S, A)`` values (softmax over
     the last axis). The maximum is subtracted first, so large ``Q`` is safe.
@@ -217,7 +217,7 @@ def soft_value_iteration(
     tol: float = 1e-8,
     max_iter: int = 100_000,
 ):
-    """Soft value iteration, MaxEnt IRL's backward pass (eqs. 4.3-4.4; Ziebart 2010 (9.1)-(9.3)).
+    """Soft value iteration, MaxEnt IRL's backward pass (M1-4.3, M1-4.4; Ziebart 2010 (9.1)-(9.3)).
 
     ``Q = R + gamma P V``, ``V = temperature * logsumexp(Q / temperature)``,
     ``pi = exp((Q - V) / temperature)``. As ``temperature -> 0`` this becomes
@@ -255,7 +255,7 @@ def soft_value_iteration(
 def state_action_visitation(
     P, pi, rho0, *, gamma: float = 1.0, horizon=None, tol: float = 1e-10, max_iter: int = 100_000
 ) -> np.ndarray:
-    """Forward pass ``D[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)`` (eq. 4.5; Ziebart 2008, Alg. 1).
+    """Forward pass ``D[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)`` (eq. M1-4.5; Ziebart 2008, Alg. 1).
 
     Propagates ``d_0 = rho0``, ``x_t = d_t[:, None] * pi_t``,
     ``d_{t+1}[s'] = gamma sum_{s,a} x_t[s, a] P[s, a, s']`` and sums the ``x_t``.
@@ -390,7 +390,7 @@ def maxent_irl(
     theta0=None,
     tol: float = 1e-6,
 ) -> MaxEntResult:
-    """MaxEnt IRL by gradient ascent on the log-likelihood, gradient (4.2) (Ziebart et al. 2008).
+    """MaxEnt IRL by gradient ascent on the log-likelihood, gradient (M1-4.2) (Ziebart et al. 2008).
 
     Each iteration runs the deck's ``train_irl`` body: ``R = phi @ theta``; soft
     value iteration (backward pass); the forward visitation ``D``;

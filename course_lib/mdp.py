@@ -150,7 +150,7 @@ def policy_transitions(P, pi: np.ndarray):
 
 
 def bellman_backup(P, R, gamma: float, V: np.ndarray) -> np.ndarray:
-    """One Bellman backup ``Q[s, a] = R[s, a] + gamma * sum_s' P[s, a, s'] V[s']`` (eq. 1.2).
+    """One Bellman backup ``Q[s, a] = R[s, a] + gamma * sum_s' P[s, a, s'] V[s']`` (eq. M1-1.2).
 
     ``R`` may be ``(S, A)`` or a state reward ``(S,)``; ``V`` is ``(S,)``; returns ``(S, A)``.
     """
@@ -175,7 +175,7 @@ def uniform_policy(S: int, A: int) -> np.ndarray:
 # Planning                                                                    #
 # --------------------------------------------------------------------------- #
 def value_iteration(P, R, gamma: float, *, tol: float = 1e-8, max_iter: int = 100_000):
-    """Optimal values by value iteration (lecture M1, eq. 1.2).
+    """Optimal values by value iteration (eq. M1-1.2).
 
     Iterates ``V <- max_a [R + gamma P V]`` from ``V = 0`` until the sup-norm
     change ``delta`` guarantees ``||V - V*||_inf <= tol``, i.e.
@@ -210,7 +210,7 @@ def value_iteration(P, R, gamma: float, *, tol: float = 1e-8, max_iter: int = 10
 
 
 def policy_evaluation(P, R, gamma: float, pi: np.ndarray) -> np.ndarray:
-    """Exact ``V^pi`` from the linear system ``(I - gamma P_pi) V = r_pi`` (eq. 1.3).
+    """Exact ``V^pi`` from the linear system ``(I - gamma P_pi) V = r_pi`` (eq. M1-1.3).
 
     Args:
         P: transitions ``(S, A, S)`` or sparse ``(S*A, S)``.
@@ -264,7 +264,7 @@ def policy_iteration(P, R, gamma: float, *, pi0: np.ndarray | None = None,
 # Occupancy measures and returns                                              #
 # --------------------------------------------------------------------------- #
 def occupancy_measure(P, pi: np.ndarray, rho0: np.ndarray, gamma: float) -> np.ndarray:
-    """Discounted state-action occupancy ``x[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)`` (eq. 1.5).
+    """Discounted state-action occupancy ``x[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)`` (eq. M1-1.5).
 
     Solves the flow-conservation equations ``d = rho0 + gamma P_pi^T d`` for the
     state occupancy ``d`` and returns ``x = d[:, None] * pi``. The total mass is
@@ -328,7 +328,7 @@ def policy_return(P, R, gamma: float, pi: np.ndarray, rho0: np.ndarray) -> float
 
 def expected_value_difference(P, R_true, gamma: float, rho0: np.ndarray, pi: np.ndarray,
                               pi_expert: np.ndarray | None = None) -> float:
-    """Expected Value Difference ``EVD = J*(pi_E) - J*(pi)`` under the true reward (eq. 5.1).
+    """Expected Value Difference ``EVD = J*(pi_E) - J*(pi)`` under the true reward (eq. M1-5.1).
 
     ``J*`` is the discounted return under ``R_true``. With ``pi_expert=None`` the
     expert is taken to be optimal for ``R_true`` (value iteration). EVD >= 0 when

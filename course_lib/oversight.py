@@ -4,7 +4,7 @@ Three small, seeded models of the question "how can a limited overseer
 supervise a task it cannot evaluate well as a whole?":
 
 1. **Recursive reward modelling** (Leike et al. 2018): the task reward is a sum
-   of sub-rewards, ``R(x) = sum_i R_i(x_i)`` (3.1). A limited overseer labels
+   of sub-rewards, ``R(x) = sum_i R_i(x_i)`` (M4b-3.1). A limited overseer labels
    one sub-task at a time (a noisy number per label); each ``R_i`` is learned by
    ridge least squares from its own labels and the model is ``sum_i R_i_hat``.
    The baseline learns ``R`` directly from the same number of overseer labels
@@ -12,22 +12,22 @@ supervise a task it cannot evaluate well as a whole?":
    (:func:`make_rrm_task`, :func:`fit_decomposed_reward`,
    :func:`fit_direct_reward`, :func:`rrm_experiment`).
 2. **Iterated distillation and amplification** (Christiano et al. 2018):
-   ``x_{k+1} = D(A(x_k))`` (3.3) with an amplification ``A`` that is a
+   ``x_{k+1} = D(A(x_k))`` (M4b-3.3) with an amplification ``A`` that is a
    contraction with factor ``c < 1`` in the sup-norm (a Bellman-like operator
-   ``A(x) = r + c M x``, ``M`` with absolute row sums at most one, (3.2)) and a
+   ``A(x) = r + c M x``, ``M`` with absolute row sums at most one, (M4b-3.2)) and a
    distillation ``D`` that is off by at most ``eps`` (seeded uniform noise or a
-   lossy rounding). The fixed-point error obeys (3.4),
+   lossy rounding). The fixed-point error obeys (M4b-3.4),
    ``||x_k - x*|| <= c^k ||x_0 - x*|| + eps (1 - c^k) / (1 - c)``
    (:func:`ida_iterate`, :func:`ida_error_bound`).
 3. **Debate** (Irving et al. 2018) as a zero-sum game with a noisy judge: the
    honest side's certificate has ``T`` atomic claims; the judge checks each one
    and errs independently with probability ``q < 1/2``; the honest debater wins
    only with a strict majority of correct checks (a tie counts as a judge
-   error). The error probability ``P(Bin(T, q) >= T/2)`` (3.5) decays
-   exponentially: ``<= exp(-2 T (1/2 - q)^2)`` (Hoeffding, (3.6)) and
-   ``<= (4 q (1 - q))^(T/2)`` (Chernoff, (3.7)). A second judge model, spot
+   error). The error probability ``P(Bin(T, q) >= T/2)`` (M4b-3.5) decays
+   exponentially: ``<= exp(-2 T (1/2 - q)^2)`` (Hoeffding, (M4b-3.6)) and
+   ``<= (4 q (1 - q))^(T/2)`` (Chernoff, (M4b-3.7)). A second judge model, spot
    checks that find the dishonest side's flawed step with probability ``p``
-   each, errs with probability exactly ``(1 - p)^T`` (3.8)
+   each, errs with probability exactly ``(1 - p)^T`` (M4b-3.8)
    (:func:`debate_error_rate`, :func:`spot_check_error_rate`).
 
 All randomness comes from an explicit ``numpy.random.Generator``.
@@ -109,7 +109,7 @@ def quadratic_features(Z) -> np.ndarray:
 
 @dataclass(frozen=True)
 class RRMTask:
-    """A task whose reward is a sum of ``m`` quadratic sub-rewards (3.1).
+    """A task whose reward is a sum of ``m`` quadratic sub-rewards (M4b-3.1).
 
     ``R_i(x_i) = quadratic_features(x_i) @ weights[i]`` for the ``d``-dimensional
     part ``x_i`` of a task ``x`` of shape ``(m, d)``.
@@ -143,7 +143,7 @@ class RRMTask:
 
 def make_rrm_task(n_components: int = 5, dim: int = 3, *, sub_noise: float = 0.5,
                   task_noise: float | None = None, rng: np.random.Generator) -> RRMTask:
-    """A random decomposable task (3.1) with sub-rewards of variance about one.
+    """A random decomposable task (M4b-3.1) with sub-rewards of variance about one.
 
     Args:
         n_components: ``m``, the number of sub-tasks.
@@ -176,7 +176,7 @@ def _check_tasks(task: RRMTask, X) -> np.ndarray:
 
 
 def sub_rewards(task: RRMTask, X) -> np.ndarray:
-    """True sub-rewards ``R_i(x_i)`` (3.1), shape ``(n, m)``, of tasks ``X`` ``(n, m, d)``."""
+    """True sub-rewards ``R_i(x_i)`` (M4b-3.1), shape ``(n, m)``, of tasks ``X`` ``(n, m, d)``."""
     X = _check_tasks(task, X)
     n, m, d = X.shape
     feats = quadratic_features(X.reshape(n * m, d)).reshape(n, m, -1)  # (n, m, F)
@@ -184,7 +184,7 @@ def sub_rewards(task: RRMTask, X) -> np.ndarray:
 
 
 def task_reward(task: RRMTask, X) -> np.ndarray:
-    """True task reward ``R(x) = sum_i R_i(x_i)`` (3.1), shape ``(n,)``."""
+    """True task reward ``R(x) = sum_i R_i(x_i)`` (M4b-3.1), shape ``(n,)``."""
     return sub_rewards(task, X).sum(axis=1)
 
 
@@ -336,7 +336,7 @@ def make_contraction(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.n
 
 
 def amplify(x, r, M, c) -> np.ndarray:
-    """Amplification ``A(x) = r + c M x`` (3.2), a ``c``-contraction in the sup-norm.
+    """Amplification ``A(x) = r + c M x`` (M4b-3.2), a ``c``-contraction in the sup-norm.
 
     Like a policy-evaluation Bellman backup (``M = P_pi``, ``c = gamma``): with
     ``sum_j |M_ij| <= 1``, ``||A x - A y||_inf <= c ||x - y||_inf``.
@@ -354,13 +354,13 @@ def amplify(x, r, M, c) -> np.ndarray:
 
 def distill(y, eps: float, rng: np.random.Generator | None = None, *,
             kind: str = "noise") -> np.ndarray:
-    """Distillation ``D(y)`` with error ``||D(y) - y||_inf <= eps`` (3.3).
+    """Distillation ``D(y)`` with error ``||D(y) - y||_inf <= eps`` (M4b-3.3).
 
     ``kind="noise"``: ``y + e`` with ``e ~ Uniform[-eps, eps]^n`` drawn from ``rng``
     (one call ``rng.uniform(-eps, eps, size=n)``); ``kind="round"``: a lossy
     deterministic projection onto the grid ``2 eps Z`` (nearest point);
     ``kind="bias"``: the worst case ``y + eps`` (every student errs by ``+eps``),
-    for which the bound (3.4) holds with equality when ``M`` is row-stochastic.
+    for which the bound (M4b-3.4) holds with equality when ``M`` is row-stochastic.
     """
     y = np.asarray(y, dtype=np.float64)
     eps = float(eps)
@@ -377,10 +377,10 @@ def distill(y, eps: float, rng: np.random.Generator | None = None, *,
 
 def ida_iterate(r, M, c, x0, n_iter: int, eps: float, rng: np.random.Generator | None = None,
                 *, kind: str = "noise") -> np.ndarray:
-    """IDA iterates ``x_{k+1} = D(A(x_k))`` (3.3): amplify first, then distil.
+    """IDA iterates ``x_{k+1} = D(A(x_k))`` (M4b-3.3): amplify first, then distil.
 
     Args:
-        r, M, c: the amplification ``A(x) = r + c M x`` (3.2).
+        r, M, c: the amplification ``A(x) = r + c M x`` (M4b-3.2).
         x0: ``(n,)`` the initial overseer.
         n_iter: number of amplify-distil rounds ``K``.
         eps: distillation error bound (see :func:`distill`).
@@ -420,7 +420,7 @@ def fixed_point_errors(iterates, x_star) -> np.ndarray:
 
 
 def ida_error_bound(e0: float, c: float, eps: float, n_iter: int) -> np.ndarray:
-    """The fixed-point error bound (3.4) for ``k = 0..K``; shape ``(K + 1,)``.
+    """The fixed-point error bound (M4b-3.4) for ``k = 0..K``; shape ``(K + 1,)``.
 
     ``||x_k - x*|| <= c^k e0 + eps (1 - c^k) / (1 - c)``, from
     ``||x_{k+1} - x*|| <= ||D(A x_k) - A x_k|| + ||A x_k - A x*|| <= eps + c ||x_k - x*||``
@@ -452,7 +452,7 @@ def _check_prob(q: float, name: str, *, below_half: bool = False) -> float:
 
 
 def debate_error_rate(T_values, q: float, n_trials: int, rng: np.random.Generator) -> np.ndarray:
-    """Monte-Carlo judge error rate of debate with ``T`` checked claims (3.5).
+    """Monte-Carlo judge error rate of debate with ``T`` checked claims (M4b-3.5).
 
     In each of ``n_trials`` simulated debates the judge checks ``T`` claims and
     gets each one wrong independently with probability ``q``
@@ -480,21 +480,21 @@ def debate_error_rate(T_values, q: float, n_trials: int, rng: np.random.Generato
 
 
 def debate_error_exact(T_values, q: float) -> np.ndarray:
-    """Exact judge error ``P(Bin(T, q) >= T/2)`` (3.5), shape ``(L,)``."""
+    """Exact judge error ``P(Bin(T, q) >= T/2)`` (M4b-3.5), shape ``(L,)``."""
     T = _check_T(T_values)
     q = _check_prob(q, "q")
     return stats.binom.sf(np.ceil(T / 2) - 1, T, q)
 
 
 def hoeffding_bound(T_values, q: float) -> np.ndarray:
-    """Hoeffding bound (3.6) ``P(error) <= exp(-2 T (1/2 - q)^2)``; ``(L,)``, needs ``q < 1/2``."""
+    """Hoeffding bound (M4b-3.6) ``P(error) <= exp(-2 T (1/2 - q)^2)``, ``(L,)``; ``q < 1/2``."""
     T = _check_T(T_values)
     q = _check_prob(q, "q", below_half=True)
     return np.exp(-2.0 * T * (0.5 - q) ** 2)
 
 
 def chernoff_bound(T_values, q: float) -> np.ndarray:
-    """Chernoff bound (3.7) ``P(error) <= exp(-T KL(1/2 || q)) = (4 q (1 - q))^(T/2)``.
+    """Chernoff bound (M4b-3.7) ``P(error) <= exp(-T KL(1/2 || q)) = (4 q (1 - q))^(T/2)``.
 
     Of the deck's form ``C (c' q)^T`` up to the ``(1 - q)`` factor; tighter than
     Hoeffding. Shape ``(L,)``; needs ``q < 1/2``.
@@ -506,7 +506,7 @@ def chernoff_bound(T_values, q: float) -> np.ndarray:
 
 def spot_check_error_rate(T_values, p: float, n_trials: int,
                           rng: np.random.Generator) -> np.ndarray:
-    """Monte-Carlo error rate when the judge spot-checks ``T`` claims of a flawed argument (3.8).
+    """Monte-Carlo error rate of a judge spot-checking ``T`` claims of a flawed argument (M4b-3.8).
 
     Each check finds the dishonest argument's flawed step with probability ``p``
     (``rng.random((n_trials, T)) < p``); the judge errs if no check finds it,

@@ -24,17 +24,17 @@ name                shape           meaning
 
 Lecture equations (M2 notebook, section 3), with ``d = beta (r_i - r_j)``:
 
-* (3.1) Bradley-Terry  ``P(i > j) = e^{beta r_i} / (e^{beta r_i} + e^{beta r_j}) = sigmoid(d)``
-* (3.2) BT log-likelihood ``sum_k y_k log sigmoid(d_k) + (1 - y_k) log sigmoid(-d_k)``
-* (3.3) Davidson ties  ``P(i > j) = e^{d/2} / Z``, ``P(i ~ j) = nu / Z``,
+* (M2-3.1) Bradley-Terry  ``P(i > j) = e^{beta r_i} / (e^{beta r_i} + e^{beta r_j}) = sigmoid(d)``
+* (M2-3.2) BT log-likelihood ``sum_k y_k log sigmoid(d_k) + (1 - y_k) log sigmoid(-d_k)``
+* (M2-3.3) Davidson ties  ``P(i > j) = e^{d/2} / Z``, ``P(i ~ j) = nu / Z``,
   ``Z = e^{d/2} + e^{-d/2} + nu``, i.e. ``P(i > j) = e^{r_i} / (e^{r_i} + e^{r_j}
   + nu e^{(r_i + r_j)/2})`` at ``beta = 1``; ``nu = 0`` is Bradley-Terry
-* (3.4) Plackett-Luce ``log P(pi) = sum_m [theta_{pi_m} - logsumexp_{l >= m} theta_{pi_l}]``
-* (3.5) Gumbel-max sampling of a PL ranking: sort ``theta_i + G_i``, ``G_i ~ Gumbel(0, 1)``
-* (3.6) Thurstone case V ``P(i > j) = Phi((r_i - r_j) / (sqrt(2) sigma))``
-* (3.7) maximum-likelihood fit; scores are identifiable only up to a shift,
+* (M2-3.4) Plackett-Luce ``log P(pi) = sum_m [theta_{pi_m} - logsumexp_{l >= m} theta_{pi_l}]``
+* (M2-3.5) Gumbel-max sampling of a PL ranking: sort ``theta_i + G_i``, ``G_i ~ Gumbel(0, 1)``
+* (M2-3.6) Thurstone case V ``P(i > j) = Phi((r_i - r_j) / (sqrt(2) sigma))``
+* (M2-3.7) maximum-likelihood fit; scores are identifiable only up to a shift,
   fixed here by ``mean(scores) = 0``
-* (3.8) synthetic annotator: a label drawn from one of the models, then
+* (M2-3.8) synthetic annotator: a label drawn from one of the models, then
   flipped with probability ``flip`` (label noise)
 
 Notes:
@@ -169,7 +169,7 @@ def _log(x: float) -> float:
 # Outcome probabilities (elementwise, broadcasting)                           #
 # --------------------------------------------------------------------------- #
 def bt_log_probability(r_i, r_j, beta: float = 1.0) -> np.ndarray:
-    """``log P(i > j) = log sigmoid(beta (r_i - r_j))`` under Bradley-Terry (eq. 3.1), stable.
+    """``log P(i > j) = log sigmoid(beta (r_i - r_j))`` under Bradley-Terry (eq. M2-3.1), stable.
 
     Args:
         r_i, r_j: scores of the first and second item; any broadcastable shapes.
@@ -184,7 +184,7 @@ def bt_log_probability(r_i, r_j, beta: float = 1.0) -> np.ndarray:
 
 
 def bt_probability(r_i, r_j, beta: float = 1.0) -> np.ndarray:
-    """Bradley-Terry ``P(i > j) = sigmoid(beta (r_i - r_j))`` (eq. 3.1).
+    """Bradley-Terry ``P(i > j) = sigmoid(beta (r_i - r_j))`` (eq. M2-3.1).
 
     Equal to ``s_i / (s_i + s_j)`` with strengths ``s = exp(beta r)``; depends on
     the scores only through their difference (adding a constant changes
@@ -201,7 +201,7 @@ def bt_probability(r_i, r_j, beta: float = 1.0) -> np.ndarray:
 
 
 def davidson_log_probabilities(r_i, r_j, nu: float, beta: float = 1.0) -> np.ndarray:
-    """Log-probabilities of (first preferred, tie, second preferred) under Davidson (eq. 3.3).
+    """Log-probabilities of (first preferred, tie, second preferred) under Davidson (eq. M2-3.3).
 
     With ``d = beta (r_i - r_j)`` and ``Z = e^{d/2} + e^{-d/2} + nu``:
     ``P(i > j) = e^{d/2} / Z``, ``P(i ~ j) = nu / Z``, ``P(j > i) = e^{-d/2} / Z``
@@ -224,7 +224,7 @@ def davidson_log_probabilities(r_i, r_j, nu: float, beta: float = 1.0) -> np.nda
 
 
 def davidson_probabilities(r_i, r_j, nu: float, beta: float = 1.0) -> np.ndarray:
-    """Davidson's tie-aware Bradley-Terry: (P(i > j), P(i ~ j), P(j > i)) (eq. 3.3).
+    """Davidson's tie-aware Bradley-Terry: (P(i > j), P(i ~ j), P(j > i)) (eq. M2-3.3).
 
     ``P(i > j) = e^{r_i} / (e^{r_i} + e^{r_j} + nu e^{(r_i + r_j)/2})`` (at
     ``beta = 1``); the three outcomes sum to one; ``nu = 0`` is Bradley-Terry.
@@ -237,14 +237,14 @@ def davidson_probabilities(r_i, r_j, nu: float, beta: float = 1.0) -> np.ndarray
 
 
 def thurstone_log_probability(r_i, r_j, sigma: float = 1.0) -> np.ndarray:
-    """``log P(i > j) = log Phi((r_i - r_j) / (sqrt(2) sigma))`` (eq. 3.6), via ``log_ndtr``."""
+    """``log P(i > j) = log Phi((r_i - r_j) / (sqrt(2) sigma))`` (eq. M2-3.6), via ``log_ndtr``."""
     sigma = _positive(sigma, "sigma")
     z = (np.asarray(r_i, dtype=np.float64) - np.asarray(r_j, dtype=np.float64)) / (_SQRT2 * sigma)
     return log_ndtr(z)
 
 
 def thurstone_probability(r_i, r_j, sigma: float = 1.0) -> np.ndarray:
-    """Thurstone case V: ``P(i > j) = Phi((r_i - r_j) / (sqrt(2) sigma))`` (eq. 3.6).
+    """Thurstone case V: ``P(i > j) = Phi((r_i - r_j) / (sqrt(2) sigma))`` (eq. M2-3.6).
 
     The annotator perceives ``u_i = r_i + sigma eps_i`` with independent
     standard normal ``eps`` and prefers the larger; the difference of two
@@ -266,7 +266,7 @@ def _suffix_logsumexp(x: np.ndarray) -> np.ndarray:
 
 
 def plackett_luce_log_likelihood(log_scores, rankings, beta: float = 1.0) -> np.ndarray:
-    """Log-probability of each ranking under Plackett-Luce (eq. 3.4).
+    """Log-probability of each ranking under Plackett-Luce (eq. M2-3.4).
 
     ``log P(pi) = sum_{m=1}^{K} [beta theta_{pi_m} - logsumexp_{l >= m} beta theta_{pi_l}]``:
     the best item is chosen from all ``K`` shown items with probability
@@ -302,7 +302,7 @@ def _bt_value_grad(scores, pairs, y, beta):
 
 
 def bt_log_likelihood(scores, pairs, y, beta: float = 1.0) -> float:
-    """Sum over comparisons of the Bradley-Terry log-likelihood (eq. 3.2).
+    """Sum over comparisons of the Bradley-Terry log-likelihood (eq. M2-3.2).
 
     ``sum_k y_k log P(first > second) + (1 - y_k) log P(second > first)``; a
     tie label ``y = 0.5`` counts as half a win for each side.
@@ -337,7 +337,7 @@ def _davidson_value_grad(scores, nu, pairs, y, beta):
 
 
 def davidson_log_likelihood(scores, nu: float, pairs, y, beta: float = 1.0) -> float:
-    """Total Davidson log-likelihood of labelled comparisons (eq. 3.3).
+    """Total Davidson log-likelihood of labelled comparisons (eq. M2-3.3).
 
     Args:
         scores: ``(n_items,)``. nu: tie parameter ``>= 0``.
@@ -366,7 +366,7 @@ def _thurstone_value_grad(scores, pairs, y, sigma):
 
 
 def thurstone_log_likelihood(scores, pairs, y, sigma: float = 1.0) -> float:
-    """Total Thurstone log-likelihood ``sum_k y_k log Phi(z_k) + (1 - y_k) log Phi(-z_k)`` (3.6)."""
+    """Thurstone log-likelihood ``sum_k y_k log Phi(z_k) + (1 - y_k) log Phi(-z_k)`` (M2-3.6)."""
     scores = _check_scores(scores)
     pairs = _check_pairs(pairs, scores.size)
     y = _check_labels(y, pairs.shape[0], ties=False)
@@ -391,7 +391,7 @@ def _pl_value_grad(theta, rankings, beta):
 # --------------------------------------------------------------------------- #
 @dataclass(frozen=True)
 class PreferenceFit:
-    """Result of a maximum-likelihood fit (eq. 3.7).
+    """Result of a maximum-likelihood fit (eq. M2-3.7).
 
     Attributes:
         scores: fitted scores ``(n_items,)`` with mean zero (the shift is not
@@ -441,7 +441,7 @@ def _check_fit_args(n_items, l2):
 
 def fit_bradley_terry(pairs, y, n_items: int, *, beta: float = 1.0, l2: float = 0.0
                       ) -> PreferenceFit:
-    """Maximum-likelihood Bradley-Terry scores from labelled pairs (eqs. 3.2, 3.7).
+    """Maximum-likelihood Bradley-Terry scores from labelled pairs (eqs. M2-3.2, M2-3.7).
 
     Maximises :func:`bt_log_likelihood` minus ``l2/2 ||r||^2`` with L-BFGS and
     the analytic gradient ``d ll / d r_i = beta sum_k (y_k - P_k) (+1 first / -1 second)``.
@@ -470,7 +470,7 @@ def fit_bradley_terry(pairs, y, n_items: int, *, beta: float = 1.0, l2: float = 
 
 def fit_thurstone(pairs, y, n_items: int, *, sigma: float = 1.0, l2: float = 0.0
                   ) -> PreferenceFit:
-    """Maximum-likelihood Thurstone case V scores (eqs. 3.6, 3.7); mean-zero, ``sigma`` fixed."""
+    """Maximum-likelihood Thurstone case V scores (M2-3.6, M2-3.7); mean-zero, ``sigma`` fixed."""
     n_items, l2 = _check_fit_args(n_items, l2)
     pairs = _check_pairs(pairs, n_items)
     y = _check_labels(y, pairs.shape[0], ties=False)
@@ -484,7 +484,7 @@ def fit_thurstone(pairs, y, n_items: int, *, sigma: float = 1.0, l2: float = 0.0
 
 def fit_davidson(pairs, y, n_items: int, *, beta: float = 1.0, l2: float = 0.0,
                  nu: float | None = None) -> PreferenceFit:
-    """Maximum-likelihood Davidson scores and tie parameter (eqs. 3.3, 3.7).
+    """Maximum-likelihood Davidson scores and tie parameter (eqs. M2-3.3, M2-3.7).
 
     Jointly maximises over the scores and ``nu >= 0`` (L-BFGS-B, ``nu`` bounded
     below by ``1e-12``), or over the scores alone if ``nu`` is given. The
@@ -525,9 +525,9 @@ def fit_davidson(pairs, y, n_items: int, *, beta: float = 1.0, l2: float = 0.0,
 
 def fit_plackett_luce(rankings, n_items: int, *, beta: float = 1.0, l2: float = 0.0
                       ) -> PreferenceFit:
-    """Maximum-likelihood Plackett-Luce log-scores from rankings (eqs. 3.4, 3.7).
+    """Maximum-likelihood Plackett-Luce log-scores from rankings (eqs. M2-3.4, M2-3.7).
 
-    The gradient of (3.4) for the item at position ``m`` of a ranking is
+    The gradient of (M2-3.4) for the item at position ``m`` of a ranking is
     ``beta (1 - sum_{l <= m} P(stage l picks it))``; it is accumulated over
     rankings with ``np.bincount``. Mean-zero log-scores are returned.
 
@@ -577,11 +577,11 @@ def random_subsets(n_items: int, n_sets: int, K: int, rng: np.random.Generator) 
 def sample_preferences(scores, pairs, rng: np.random.Generator, *, model: str = "bradley_terry",
                        beta: float = 1.0, nu: float = 0.0, sigma: float = 1.0,
                        flip: float = 0.0) -> np.ndarray:
-    """A synthetic annotator: labels for ``pairs`` given the true ``scores`` (eq. 3.8).
+    """A synthetic annotator: labels for ``pairs`` given the true ``scores`` (eq. M2-3.8).
 
-    ``model`` is ``"bradley_terry"`` (eq. 3.1 with rationality ``beta``),
-    ``"davidson"`` (eq. 3.3, tie parameter ``nu``, labels 1 / 0.5 / 0) or
-    ``"thurstone"`` (perceived utilities ``r + sigma eps``, eq. 3.6). After
+    ``model`` is ``"bradley_terry"`` (eq. M2-3.1 with rationality ``beta``),
+    ``"davidson"`` (eq. M2-3.3, tie parameter ``nu``, labels 1 / 0.5 / 0) or
+    ``"thurstone"`` (perceived utilities ``r + sigma eps``, eq. M2-3.6). After
     that, each label is replaced by ``1 - y`` with probability ``flip``
     (label noise: a careless click; ties stay ties).
 
@@ -621,10 +621,10 @@ def sample_preferences(scores, pairs, rng: np.random.Generator, *, model: str = 
 
 def sample_rankings(log_scores, items, rng: np.random.Generator, *, beta: float = 1.0
                     ) -> np.ndarray:
-    """Plackett-Luce rankings of the shown ``items`` by the Gumbel-max trick (eq. 3.5).
+    """Plackett-Luce rankings of the shown ``items`` by the Gumbel-max trick (eq. M2-3.5).
 
     Sorting ``beta theta_i + G_i`` with independent standard Gumbel ``G_i`` in
-    decreasing order gives an exact sample of (3.4): the first item is the
+    decreasing order gives an exact sample of (M2-3.4): the first item is the
     arg-max, distributed as the softmax; by memorylessness of the Gumbel
     maximum, the rest is a PL ranking of the remaining items.
 

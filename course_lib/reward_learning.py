@@ -5,18 +5,20 @@ comparisons of short trajectory segments. A segment ``sigma = ((s_1, a_1), ...,
 (s_L, a_L))`` gets the *sum* of its per-step rewards, and the comparison of two
 segments is a Bradley-Terry choice between these returns:
 
-* (4.1) reward model: linear ``r_theta(s, a) = theta . phi[s, a]`` or a small MLP
+* (M2-4.1) reward model: linear ``r_theta(s, a) = theta . phi[s, a]`` or a small MLP
   ``r_theta(s, a) = g_theta(phi[s, a])`` over the state-action features
-* (4.2) segment return ``R_theta(sigma) = sum_{t=1}^{L} r_theta(s_t, a_t)`` (a sum, not a mean)
-* (4.3) ``P(sigma^1 > sigma^2) = sigmoid(beta (R_theta(sigma^1) - R_theta(sigma^2)))``
-* (4.4) loss: mean binary cross-entropy ``-[y log P + (1 - y) log(1 - P)]`` with
-  label smoothing ``y <- (1 - eps) y + eps / 2`` (``y = 0.5`` encodes a tie),
-  plus ``l2 / 2 ||theta||^2``
-* (4.5) bootstrapped ensemble: member ``m`` is fitted on its own resample (with
+* (M2-4.2) segment return ``R_theta(sigma) = sum_{t=1}^{L} r_theta(s_t, a_t)`` (a sum, not a mean)
+* (M2-4.3) ``P(sigma^1 > sigma^2) = sigmoid(beta (R_theta(sigma^1) - R_theta(sigma^2)))``
+* (M2-4.4) loss: mean binary cross-entropy ``-[y log P + (1 - y) log(1 - P)]`` with
+  optional label smoothing ``y <- (1 - eps) y + eps / 2`` (``y = 0.5`` encodes a tie),
+  plus ``l2 / 2 ||theta||^2``. Smoothing the *target* is not Christiano et al.'s
+  noise model, which mixes the *likelihood*, ``0.05 + 0.9 P`` (10% random answers);
+  the two losses differ
+* (M2-4.5) bootstrapped ensemble: member ``m`` is fitted on its own resample (with
   replacement) of the labelled pairs; disagreement on a candidate pair is the
-  variance over members of the predicted probability (4.3); queries are the
+  variance over members of the predicted probability (M2-4.3); queries are the
   top-``k`` candidates by disagreement
-* (4.6) evaluation: true return of the policy planned with the learned reward,
+* (M2-4.6) evaluation: true return of the policy planned with the learned reward,
   and EVD ``J*(R_true) - J(pi_hat)`` (:func:`course_lib.mdp.expected_value_difference`)
 
 Data layout: a *pool* of segments as int arrays ``states[N, L]``,
@@ -85,10 +87,10 @@ DTYPE = torch.float64
 
 
 # --------------------------------------------------------------------------- #
-# Reward models (4.1) and segment returns (4.2)                               #
+# Reward models (M2-4.1) and segment returns (M2-4.2)                               #
 # --------------------------------------------------------------------------- #
 class LinearReward(nn.Module):
-    """``r_theta(s, a) = theta . phi[s, a]`` (eq. 4.1); maps ``(..., K)`` features to ``(...)``."""
+    """``r_theta(s, a) = theta . phi[s, a]`` (M2-4.1); maps ``(..., K)`` features to ``(...)``."""
 
     def __init__(self, n_features: int, generator: torch.Generator | None = None,
                  init_scale: float = 0.0):
@@ -103,7 +105,7 @@ class LinearReward(nn.Module):
 
 
 class MLPReward(nn.Module):
-    """A small MLP ``r_theta(s, a) = w2 . tanh(W1 phi[s, a] + b1) + b2`` (eq. 4.1)."""
+    """A small MLP ``r_theta(s, a) = w2 . tanh(W1 phi[s, a] + b1) + b2`` (eq. M2-4.1)."""
 
     def __init__(self, n_features: int, hidden: int = 32,
                  generator: torch.Generator | None = None):
@@ -141,7 +143,7 @@ def step_features(phi, states, actions) -> np.ndarray:
 
 
 def segment_returns(model: nn.Module, features) -> torch.Tensor:
-    """Segment returns ``R_theta(sigma_n) = sum_t r_theta(s_t, a_t)`` (eq. 4.2), ``(N,)``.
+    """Segment returns ``R_theta(sigma_n) = sum_t r_theta(s_t, a_t)`` (eq. M2-4.2), ``(N,)``.
 
     ``features`` are per-step features ``(N, L, K)`` (see :func:`step_features`).
 
@@ -156,13 +158,14 @@ def segment_returns(model: nn.Module, features) -> torch.Tensor:
 
 def preference_loss(returns_1: torch.Tensor, returns_2: torch.Tensor, y, *, beta: float = 1.0,
                     label_smoothing: float = 0.0) -> torch.Tensor:
-    """Mean Bradley-Terry negative log-likelihood of segment labels (eqs. 4.3, 4.4).
+    """Mean Bradley-Terry negative log-likelihood of segment labels (eqs. M2-4.3, M2-4.4).
 
     ``-mean_n [y_n log sigmoid(z_n) + (1 - y_n) log sigmoid(-z_n)]`` with
     ``z = beta (R^1 - R^2)``, computed as ``softplus(-z) = -log sigmoid(z)``
-    (stable for any ``|z|``). Label smoothing replaces ``y`` by ``(1 - eps) y + eps / 2``
-    (the annotator errs with probability ``eps / 2``, as in Christiano et al.'s
-    10% uniform-response assumption); ``y = 0.5`` is a tie.
+    (stable for any ``|z|``). Label smoothing replaces the target ``y`` by
+    ``(1 - eps) y + eps / 2``; ``y = 0.5`` is a tie. This is *not* Christiano et al.'s
+    10% uniform-response model, which mixes the likelihood instead,
+    ``P <- 0.05 + 0.9 P``, and gives a different loss.
 
     Args:
         returns_1, returns_2: tensors ``(n,)``. y: ``(n,)`` in ``[0, 1]``.
@@ -209,7 +212,7 @@ def _train(model, F1, F2, y, *, beta, l2, label_smoothing, optimizer, n_steps, l
             if not isinstance(model, LinearReward):
                 raise ValueError("optimizer='newton' needs the linear reward model")
             F1, F2 = (torch.as_tensor(F, dtype=DTYPE) for F in (F1, F2))
-            X = F1.sum(dim=1) - F2.sum(dim=1)  # (n, K): difference of summed features (4.2)
+            X = F1.sum(dim=1) - F2.sum(dim=1)  # (n, K): difference of summed features (M2-4.2)
             y = torch.as_tensor(y, dtype=DTYPE)
             y = (1.0 - label_smoothing) * y + 0.5 * label_smoothing
             theta = _newton_logistic(X, y, beta, l2, model.theta.detach().clone(), n_steps)
@@ -223,7 +226,7 @@ def _train(model, F1, F2, y, *, beta, l2, label_smoothing, optimizer, n_steps, l
 
 
 def _newton_logistic(X, y, beta, l2, theta, max_iter):
-    """Damped Newton for ``mean softplus-BCE(beta X theta, y) + l2/2 ||theta||^2`` (4.4).
+    """Damped Newton for ``mean softplus-BCE(beta X theta, y) + l2/2 ||theta||^2`` (M2-4.4).
 
     The linear model's loss is convex with gradient ``beta X^T (p - y) / n + l2 theta``
     and Hessian ``beta^2 X^T diag(p (1 - p)) X / n + l2 I``; Newton steps with
@@ -265,7 +268,7 @@ def _newton_logistic(X, y, beta, l2, theta, max_iter):
 
 
 def _train_kernel(model, F1, F2, y, *, beta, l2, label_smoothing, optimizer, n_steps, lr):
-    """Minimise (4.4) + ``l2/2 ||params||^2`` over full batches, in place.
+    """Minimise (M2-4.4) + ``l2/2 ||params||^2`` over full batches, in place.
 
     ``"lbfgs"`` runs scipy's L-BFGS-B on the flattened parameters with torch
     autograd gradients; ``"adam"`` is Adam (Kingma & Ba 2015, default betas)
@@ -333,7 +336,7 @@ def _check_pairs_labels(pairs, y, n_pool: int):
 def fit_reward(phi, states, actions, pairs, y, *, kind: str = "linear", hidden: int = 32,
                seed: int = 0, optimizer: str = "auto", n_steps: int = 200, lr: float = 0.05,
                l2: float = 1e-2, beta: float = 1.0, label_smoothing: float = 0.0) -> nn.Module:
-    """Fit a reward model to labelled segment pairs (eqs. 4.1-4.4).
+    """Fit a reward model to labelled segment pairs (eqs. M2-4.1-M2-4.4).
 
     Args:
         phi: features ``(S, A, K)``.
@@ -346,8 +349,8 @@ def fit_reward(phi, states, actions, pairs, y, *, kind: str = "linear", hidden: 
             with autograd gradients), ``"adam"`` (``n_steps`` full-batch
             steps of size ``lr``) or ``"auto"``: Newton for the linear model,
             Adam for the MLP. ``n_steps`` caps the iterations.
-        l2: weight decay on all parameters. beta: rationality of (4.3).
-        label_smoothing: ``eps`` of (4.4).
+        l2: weight decay on all parameters. beta: rationality of (M2-4.3).
+        label_smoothing: ``eps`` of (M2-4.4).
 
     Returns:
         The trained ``nn.Module`` (eval mode); see :func:`reward_table`.
@@ -362,9 +365,9 @@ def fit_reward(phi, states, actions, pairs, y, *, kind: str = "linear", hidden: 
 def fit_reward_from_preferences(features_1, features_2, y, *, l2: float = 1e-2,
                                 beta: float = 1.0, label_smoothing: float = 0.0,
                                 max_iter: int = 100) -> np.ndarray:
-    """Linear reward weights from per-step features of labelled segment pairs (eqs. 4.2-4.4).
+    """Linear reward weights from per-step features of labelled segment pairs (eqs. M2-4.2-M2-4.4).
 
-    Minimises the mean BT loss (4.4) of ``z_n = beta theta . (sum_t f1[n, t] - sum_t f2[n, t])``
+    Minimises the mean BT loss (M2-4.4) of ``z_n = beta theta . (sum_t f1[n, t] - sum_t f2[n, t])``
     plus ``l2 / 2 ||theta||^2`` from ``theta = 0`` with damped Newton steps
     (the exercise uses torch's L-BFGS; both reach the same point). The
     objective is strictly convex for ``l2 > 0``, so the result is its unique
@@ -396,7 +399,7 @@ def fit_ensemble(phi, states, actions, pairs, y, *, n_members: int = 5, seed: in
                  optimizer: str = "auto", n_steps: int = 200, lr: float = 0.05,
                  l2: float = 1e-2, beta: float = 1.0, label_smoothing: float = 0.0
                  ) -> list[nn.Module]:
-    """A bootstrapped ensemble of reward models (eq. 4.5).
+    """A bootstrapped ensemble of reward models (eq. M2-4.5).
 
     Member ``m`` is fitted like :func:`fit_reward` (same keyword arguments) on
     its own resample, drawn with replacement, of the ``n`` labelled pairs, and
@@ -432,11 +435,11 @@ def reward_table(model: nn.Module, phi) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- #
-# Ensembles and query selection (4.5)                                         #
+# Ensembles and query selection (M2-4.5)                                         #
 # --------------------------------------------------------------------------- #
 def ensemble_probabilities(members: Sequence[nn.Module], phi, states, actions, pairs, *,
                            beta: float = 1.0) -> np.ndarray:
-    """``P_m(sigma^1 > sigma^2)`` (4.3) of every member on every pair, shape ``(M, n)``."""
+    """``P_m(sigma^1 > sigma^2)`` (M2-4.3) of every member on every pair, shape ``(M, n)``."""
     F = step_features(phi, states, actions)
     pairs = np.asarray(pairs)
     out = []
@@ -449,7 +452,7 @@ def ensemble_probabilities(members: Sequence[nn.Module], phi, states, actions, p
 
 def linear_preference_probabilities(thetas, features_1, features_2, beta: float = 1.0
                                     ) -> np.ndarray:
-    """``P_m(sigma^1_n > sigma^2_n)`` (4.3) for linear members ``thetas (M, K)``, shape ``(M, n)``.
+    """``P_m(sigma^1_n > sigma^2_n)`` (M2-4.3) of linear members ``thetas (M, K)``: ``(M, n)``.
 
     ``features_1``, ``features_2`` are per-step features ``(n, L, K)``; the
     segment return of member ``m`` is ``thetas[m] . sum_t features[n, t]``.
@@ -465,7 +468,7 @@ def linear_preference_probabilities(thetas, features_1, features_2, beta: float 
 
 
 def disagreement(probs) -> np.ndarray:
-    """Variance over ensemble members of the predicted preference probability (4.5).
+    """Variance over ensemble members of the predicted preference probability (M2-4.5).
 
     Args:
         probs: ``(M, n)`` member predictions.
@@ -481,7 +484,7 @@ def disagreement(probs) -> np.ndarray:
 
 def select_queries(probs, k: int, *, method: str = "disagreement",
                    rng: np.random.Generator | None = None) -> np.ndarray:
-    """Pick ``k`` candidate pairs to ask about (eq. 4.5).
+    """Pick ``k`` candidate pairs to ask about (eq. M2-4.5).
 
     ``method="disagreement"``: the ``k`` largest :func:`disagreement` values,
     most disputed first (ties: lower index first). ``method="random"``: ``k``
@@ -509,14 +512,14 @@ def select_queries(probs, k: int, *, method: str = "disagreement",
 
 def select_queries_by_disagreement(thetas, features_1, features_2, k: int,
                                    beta: float = 1.0) -> np.ndarray:
-    """Indices ``(k,)`` of the most disputed candidates of a linear ensemble (eq. 4.5).
+    """Indices ``(k,)`` of the most disputed candidates of a linear ensemble (eq. M2-4.5).
 
     Args:
         thetas: ``(M, K)`` member weights. features_1, features_2: ``(n, L, K)``.
         k: how many. beta: rationality.
 
     Returns:
-        The ``k`` candidates with the largest variance over members of (4.3),
+        The ``k`` candidates with the largest variance over members of (M2-4.3),
         most disputed first.
     """
     return select_queries(linear_preference_probabilities(thetas, features_1, features_2, beta),
@@ -548,9 +551,9 @@ def sample_segments(P, pi, rho0, n_segments: int, length: int, rng: np.random.Ge
 
 def oracle_labels(R_true, states, actions, pairs, rng: np.random.Generator, *,
                   beta: float = 1.0, flip: float = 0.0) -> np.ndarray:
-    """A synthetic annotator: Bradley-Terry choices on the true segment returns (eq. 4.3).
+    """A synthetic annotator: Bradley-Terry choices on the true segment returns (eq. M2-4.3).
 
-    The true return of a segment is ``sum_t R_true[s_t, a_t]`` (4.2); labels are
+    The true return of a segment is ``sum_t R_true[s_t, a_t]`` (M2-4.2); labels are
     drawn by :func:`course_lib.preferences.sample_preferences` with rationality
     ``beta`` and then flipped with probability ``flip``.
 
@@ -574,7 +577,7 @@ class PreferenceLearningHistory:
     Attributes:
         n_labels: labels collected so far ``(rounds,)``.
         true_return: ``J(pi_hat)`` under the true reward ``(rounds,)``.
-        evd: ``J* - J(pi_hat)`` ``(rounds,)`` (eq. 4.6).
+        evd: ``J* - J(pi_hat)`` ``(rounds,)`` (eq. M2-4.6).
         optimal_return: ``J*`` of the true reward.
         uniform_return: ``J`` of the uniformly random policy (a baseline).
         R_hat: the final learned (ensemble-mean) reward ``(S, A)``.
@@ -598,7 +601,7 @@ class PreferenceLearningHistory:
 
 
 def _policy_return(P, R, gamma, pi, rho0, tol=1e-10):
-    """``J(pi) = rho0 . V^pi`` by iterating the expectation backup (1.3) to ``tol``.
+    """``J(pi) = rho0 . V^pi`` by iterating the expectation backup (M2-1.3) to ``tol``.
 
     Same value as :func:`course_lib.mdp.policy_return` (tested); iterating the
     backup avoids a dense LAPACK solve per round, which on a busy machine with
@@ -631,11 +634,11 @@ def preference_learning(P, R_true, phi, rho0, gamma: float, *, n_rounds: int = 1
     Each round: (1) roll out the current policy (uniform at first, then
     ``epsilon``-greedy around the plan) and add ``segments_per_round`` segments
     to the pool; (2) draw ``n_candidates`` random pairs of pool segments and
-    pick ``queries_per_round`` of them, by ensemble disagreement (4.5) or at
+    pick ``queries_per_round`` of them, by ensemble disagreement (M2-4.5) or at
     random (the first round is always random: there is no ensemble yet);
     (3) ask the oracle (:func:`oracle_labels`); (4) refit a bootstrapped
     ensemble on all labels; (5) plan with the ensemble-mean reward
-    (:func:`course_lib.mdp.value_iteration`) and record the true return and EVD (4.6).
+    (:func:`course_lib.mdp.value_iteration`) and record the true return and EVD (M2-4.6).
 
     Args:
         P, R_true, phi, rho0, gamma: the MDP, its true reward ``(S, A)``,

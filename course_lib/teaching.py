@@ -11,18 +11,18 @@ stay below budgets ``b`` (for instance "I cannot walk on sand more than
 Lecture equations implemented here (occupancy ``x[s, a]`` with total mass
 ``1 / (1 - gamma)``, never normalised in this module):
 
-* (2.1) feature expectations ``mu(pi) = sum_{s,a} x[s, a] phi[s, a, :]``,
+* (M4b-2.1) feature expectations ``mu(pi) = sum_{s,a} x[s, a] phi[s, a, :]``,
   return ``J(pi) = <w*, mu(pi)>`` (:func:`course_lib.feature_matching.policy_feature_expectations`);
-* (2.2) the learner (the deck's limit ``C_r, C_c -> inf``, ``delta^hard = 0``
+* (M4b-2.2) the learner (the deck's limit ``C_r, C_c -> inf``, ``delta^hard = 0``
   of Tschiatschek et al.'s program):
   ``min_{x feasible} ||mu_r(x) - mu^T||_2  s.t.  mu_c(x) <= b`` with flow
   conservation, a convex QP (:func:`feature_matching_learner`);
-* (2.3) the learner-*unaware* teacher demonstrates the optimal policy of the
+* (M4b-2.3) the learner-*unaware* teacher demonstrates the optimal policy of the
   unconstrained MDP, ``mu^T = mu(pi*)`` (:func:`unaware_teacher`);
-* (2.4) the learner-*aware* teacher demonstrates the best policy the learner
+* (M4b-2.4) the learner-*aware* teacher demonstrates the best policy the learner
   can execute, ``mu^T = mu(argmax_{x: mu_c(x) <= b} <w*, mu(x)>)``, a CMDP
   linear program (:func:`aware_teacher`, via :func:`course_lib.cmdp.solve_cmdp`);
-* (2.5) the teaching gain (the deck's theorem)
+* (M4b-2.5) the teaching gain (the deck's theorem)
   ``J(L | aware) - J(L | unaware) = max_feasible <w*, mu> - <w*, Proj_feasible mu(pi*)> >= 0``
   (:func:`teach`, :func:`compare_teachers`; reported by :class:`TeachingOutcome`).
 
@@ -30,7 +30,7 @@ Notes (deviations from the paper):
     Teachers here show *exact* feature expectations (infinitely many
     demonstrations); :func:`demonstrated_features` gives the empirical
     version from sampled trajectories. The learner returns the occupancy
-    that solves (2.2) and acts with the policy read off it, rather than
+    that solves (M4b-2.2) and acts with the policy read off it, rather than
     with the MaxEnt policy of recovered weights ``w``; with hard
     constraints both match the same feature expectations. Teaching under
     *unknown* constraints (the paper's interactive teacher) is not covered.
@@ -108,7 +108,7 @@ class TeachingProblem:
 
 @dataclass(frozen=True)
 class LearnerResult:
-    """The constrained learner's answer to a demonstration (2.2).
+    """The constrained learner's answer to a demonstration (M4b-2.2).
 
     Attributes:
         x: the learner's occupancy ``(S, A)`` (mass ``1 / (1 - gamma)``).
@@ -125,7 +125,7 @@ class LearnerResult:
 
 @dataclass(frozen=True)
 class TeachingOutcome:
-    """What one teacher achieved with one learner (2.5).
+    """What one teacher achieved with one learner (M4b-2.5).
 
     Attributes:
         teacher: ``"aware"`` or ``"unaware"``.
@@ -149,7 +149,7 @@ class TeachingOutcome:
 # --------------------------------------------------------------------------- #
 def feature_matching_learner(P, phi, rho0, gamma: float, mu_T, phi_c, budget, *,
                              solver: str = "CLARABEL") -> LearnerResult:
-    """The constrained feature-matching learner (eq. 2.2), a convex QP over occupancies.
+    """The constrained feature-matching learner (eq. M4b-2.2), a convex QP over occupancies.
 
     ``min_x ||Phi^T x - mu^T||_2^2``  s.t.  ``(E - gamma P^T) x = rho0`` (flow,
     :func:`course_lib.cmdp.flow_matrix`), ``x >= 0``, ``Phi_c^T x <= b``.
@@ -203,7 +203,7 @@ def feature_matching_learner(P, phi, rho0, gamma: float, mu_T, phi_c, budget, *,
 # The teachers                                                                #
 # --------------------------------------------------------------------------- #
 def unaware_teacher(problem: TeachingProblem) -> np.ndarray:
-    """``mu^T = mu(pi*)`` of the unconstrained optimal policy (eq. 2.3), shape ``(K,)``."""
+    """``mu^T = mu(pi*)`` of the unconstrained optimal policy (eq. M4b-2.3), shape ``(K,)``."""
     M = problem.world.mdp
     _, pi_star = mdp.value_iteration(M.P, M.R, M.gamma, tol=1e-10)
     x_star = mdp.occupancy_measure(M.P, pi_star, M.rho0, M.gamma)
@@ -217,7 +217,7 @@ def _best_feasible(problem: TeachingProblem):
 
 
 def aware_teacher(problem: TeachingProblem) -> np.ndarray:
-    """``mu^T`` of the best policy the learner can execute (eq. 2.4), shape ``(K,)``.
+    """``mu^T`` of the best policy the learner can execute (eq. M4b-2.4), shape ``(K,)``.
 
     The CMDP ``max <w*, mu(x)>  s.t.  mu_c(x) <= b``, solved as an occupancy LP
     with :func:`course_lib.cmdp.solve_cmdp`.
@@ -240,7 +240,7 @@ def demonstrated_features(problem: TeachingProblem, pi, n_trajectories: int, hor
 
 
 def teach(problem: TeachingProblem, teacher: str, mu_T=None, *, _best=None) -> TeachingOutcome:
-    """Let ``teacher`` (``"aware"`` or ``"unaware"``) teach the constrained learner (eq. 2.5).
+    """Let ``teacher`` (``"aware"`` or ``"unaware"``) teach the constrained learner (eq. M4b-2.5).
 
     Args:
         problem: the :class:`TeachingProblem`.
@@ -269,7 +269,7 @@ def teach(problem: TeachingProblem, teacher: str, mu_T=None, *, _best=None) -> T
 
 
 def compare_teachers(problem: TeachingProblem) -> dict[str, TeachingOutcome]:
-    """Both teachers on one problem: ``{"aware": outcome, "unaware": outcome}`` (eq. 2.5).
+    """Both teachers on one problem: ``{"aware": outcome, "unaware": outcome}`` (eq. M4b-2.5).
 
     Solves the learner-feasible CMDP once for both.
     """

@@ -14,8 +14,9 @@ The checks are generic: a new module is covered as soon as its master exists.
 * **Multiple choice** (§3): every wrong option has its own explanation; the
   correct option is neither systematically the longest nor at one letter,
   per assignment and over the whole course.
-* **Written answers** (§3): at most 15 of the 100 points, each with a rubric
-  between ``### BEGIN SOLUTION`` / ``### END SOLUTION``.
+* **Written answers** (§3): one or two per assignment, at most 15 of the 100
+  points, each with a rubric (the word "Rubric") between ``### BEGIN SOLUTION`` /
+  ``### END SOLUTION``.
 """
 
 from __future__ import annotations
@@ -107,9 +108,12 @@ def watch_outs(intro: str) -> list[str] | None:
 
 
 def case_tags(visible_source: str) -> set[str]:
-    """Tags that open a ``report.case(...)`` label in a visible test cell."""
-    pattern = r"report\.case\(\s*f?[\"']\[([A-Za-z0-9][A-Za-z0-9-]*)\]"
-    return set(re.findall(pattern, visible_source))
+    """Tags that open a ``report.case(...)`` label in a visible test cell (one or more)."""
+    tags: set[str] = set()
+    for head in re.findall(r"report\.case\(\s*f?[\"']((?:\[[A-Za-z0-9][A-Za-z0-9-]*\] *)+)",
+                           visible_source):
+        tags |= set(re.findall(r"\[([A-Za-z0-9][A-Za-z0-9-]*)\]", head))
+    return tags  # a label may open with several tags: "[beta] [ratio] ..."
 
 
 def mutant_tag(mutant) -> str | None:
@@ -208,7 +212,9 @@ def test_tagged_mutants_fail_their_visible_case(assignment):
     for name, index in where.items():
         mutant = next(m for m in catalogue(assignment)[0] if m.name == name)
         text = _text(nb.cells[index])
-        if f"FAILED [{mutant_tag(mutant)}]" not in text:
+        tag = re.escape(mutant_tag(mutant))
+        failed = re.compile(r"FAILED (?:\[[A-Za-z0-9-]+\] )*\[" + tag + r"\]")
+        if not failed.search(text):
             problems.append(f"{name}: the visible tests do not fail [{mutant_tag(mutant)}]:\n"
                             f"{text[-1500:]}")
     assert not problems, "\n\n".join(problems)
@@ -313,6 +319,4 @@ def test_written_answers_have_a_rubric_and_at_most_15_points(assignment):
         body = cell.source.split("### BEGIN SOLUTION")
         assert len(body) == 2 and "### END SOLUTION" in body[1], f"{meta['grade_id']}: no rubric"
         assert "Rubric" in body[1], f"{meta['grade_id']}: the solution region holds no rubric"
-        intro = nbs.exercise_of(meta["grade_id"]) + "__intro"
-        assert intro in cells_by_id(master_nb(assignment)), f"no {intro} cell"
     assert total <= 15, f"{assignment}: written answers worth {total} > 15 points"

@@ -18,7 +18,7 @@ non-linear rewards:
 * **discrete features** (``K = 2CN``): the binary indicators "the nearest object
   of outer (inner) colour ``c`` is within distance ``d``", ``d = 1..N``
   (column ``c * N + d - 1`` for outer colours, ``C * N + c * N + d - 1`` for inner);
-* the **true reward** (eq. 1.1): ``+1`` in cells within distance 3 of outer
+* the **true reward** (eq. M2-1.1): ``+1`` in cells within distance 3 of outer
   colour 0 *and* within distance 2 of outer colour 1; ``-1`` in cells within
   distance 3 of outer colour 0 only; ``0`` elsewhere. It depends on the
   features through an AND of two thresholds, which no linear function of the
@@ -86,7 +86,7 @@ class ObjectWorld:
         shape: ``(N, N)``; ``S = N * N``.
         objects: int array ``(M, 4)``, one row ``(row, col, inner, outer)`` per object.
         n_colours: ``C``.
-        reward: the true state reward ``(S,)`` of eq. (1.1) (``mdp.R`` broadcasts it).
+        reward: the true state reward ``(S,)`` of eq. (M2-1.1) (``mdp.R`` broadcasts it).
         continuous: continuous state features ``(S, 2C)`` (distances).
         discrete: binary state features ``(S, 2CN)`` (distance thresholds).
         feature_type: ``"continuous"`` or ``"discrete"``, the set returned by
@@ -225,7 +225,7 @@ def objectworld_features(shape, objects, n_colours: int, kind: str = "continuous
 
 
 def objectworld_reward(shape, objects, n_colours: int) -> np.ndarray:
-    """The true ObjectWorld reward (eq. 1.1), a state reward ``(S,)``.
+    """The true ObjectWorld reward (eq. M2-1.1), a state reward ``(S,)``.
 
     ``+1`` within distance 3 of outer colour 0 and within distance 2 of outer
     colour 1; ``-1`` within distance 3 of outer colour 0 but not within 2 of
@@ -263,7 +263,7 @@ def make_objectworld(
     feature_type: str = "continuous",
     sparse: bool = False,
 ) -> ObjectWorld:
-    """Build a seeded ObjectWorld (see the module docstring; eq. 1.1 for the reward).
+    """Build a seeded ObjectWorld (see the module docstring; eq. M2-1.1 for the reward).
 
     Args:
         size: grid side ``N``; ``S = N^2`` states, ``A = 5`` actions.

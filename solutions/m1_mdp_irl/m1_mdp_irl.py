@@ -38,22 +38,22 @@
 #   `phi[s, a, k]` `(S, A, K)`, `rho0[s]` `(S,)`, all `float64`;
 #   trajectories are integer arrays `states[n, t]`, `actions[n, t]` of shape `(N, T)`.
 #   Terminal states are absorbing (`P[s, a, s] = 1`) with zero reward.
-# * Equation numbers such as (1.2) refer to the M1 lecture notebook.
+# * Equation numbers such as (M1-1.2) refer to the M1 lecture notebook.
 #
 # | # | function | lecture | difficulty | time | points |
 # |---|---|---|---|---|---|
 # | 1 | `frozen_lake_mdp` | conventions | ★ | 20 min | 8 |
-# | 2 | `value_iteration` | (1.2) | ★ | 15 min | 8 |
-# | 3 | `policy_evaluation` | (1.3) | ★ | 15 min | 7 |
-# | 4 | `occupancy_measure` | (1.5) | ★★ | 20 min | 10 |
-# | 5 | `feature_expectations` | (3.2) | ★ | 10 min | 6 |
-# | 6 | `max_margin_irl` | (3.3), (3.4) | ★★★ | 40 min | 13 |
-# | 7 | `soft_value_iteration` | (4.3), (4.4) | ★★ | 30 min | 11 |
-# | 8 | `state_action_visitation` | (4.5), (1.6) | ★★ | 25 min | 11 |
-# | 9 | `maxent_irl` | (4.2), (5.1) | ★★★ | 35 min | 14 |
-# | Q1 | potential-based shaping | (2.2) | ★ | 5 min | 2 |
-# | Q2 | occupancy measures | (1.5) | ★ | 5 min | 2 |
-# | W1 | what IRL can and cannot recover (written) | (2.2), (5.1) | ★★ | 10 min | 8 |
+# | 2 | `value_iteration` | (M1-1.2) | ★ | 15 min | 8 |
+# | 3 | `policy_evaluation` | (M1-1.3) | ★ | 15 min | 7 |
+# | 4 | `occupancy_measure` | (M1-1.5) | ★★ | 20 min | 10 |
+# | 5 | `feature_expectations` | (M1-3.2) | ★ | 10 min | 6 |
+# | 6 | `max_margin_irl` | (M1-3.3), (M1-3.4) | ★★★ | 40 min | 13 |
+# | 7 | `soft_value_iteration` | (M1-4.3), (M1-4.4) | ★★ | 30 min | 11 |
+# | 8 | `state_action_visitation` | (M1-4.5), (M1-1.6) | ★★ | 25 min | 11 |
+# | 9 | `maxent_irl` | (M1-4.2), (M1-5.1) | ★★★ | 35 min | 14 |
+# | Q1 | potential-based shaping | (M1-2.2) | ★ | 5 min | 2 |
+# | Q2 | occupancy measures | (M1-1.5) | ★ | 5 min | 2 |
+# | W1 | what IRL can and cannot recover (written) | (M1-2.2), (M1-5.1) | ★★ | 10 min | 8 |
 #
 # The whole notebook runs in well under a minute; if one of your functions
 # takes longer than a few seconds on these tiny problems, something loops
@@ -269,7 +269,7 @@ report.score()
 # %% [markdown] value_iteration__intro
 # ## Exercise 2 — value iteration: `value_iteration` ★ (about 15 min, 8 points)
 #
-# Implement the Bellman optimality backup (1.2), `Q = R + gamma P V` and
+# Implement the Bellman optimality backup (M1-1.2), `Q = R + gamma P V` and
 # `V = max_a Q`, iterated from `V = 0`:
 #
 # * `P @ V` multiplies the last axis of `P` `(S, A, S)` with `V` `(S,)` and gives `(S, A)`;
@@ -294,7 +294,7 @@ report.score()
 
 # %% value_iteration__solution allow=[]
 def value_iteration(P, R, gamma, tol=1e-8):
-    """Optimal values ``V`` (S,) and a greedy one-hot ``pi`` (S, A) by value iteration (1.2)."""
+    """Optimal values ``V`` (S,) and a greedy one-hot ``pi`` (S, A) by value iteration (M1-1.2)."""
     ### BEGIN SOLUTION
     S, A, _ = P.shape
     threshold = tol * (1 - gamma) / gamma if gamma > 0 else np.inf
@@ -324,7 +324,7 @@ with report.case("one state, rewards (1, 2), gamma = 0.5: V = 2 / (1 - 0.5) = 4,
     report.require(grading.compare(V, [4.0], "V"))
     report.require(grading.compare(pi, [[0.0, 1.0]], "pi"))
 M = grading.random_mdp(0, n_states=5, n_actions=3, gamma=0.9)
-with report.case(f"[stop-rule] {M.name}, gamma = 0.9: V is a fixed point of (1.2)"):
+with report.case(f"[stop-rule] {M.name}, gamma = 0.9: V is a fixed point of (M1-1.2)"):
     V, pi = grading.unpack(report.call(value_iteration, M.P, M.R, 0.9), "value_iteration", ("V", "pi"))
     report.require(grading.array_message(V, "V", (5,)))
     report.require(grading.bellman_optimality_message(M.P, M.R, 0.9, V))
@@ -378,7 +378,7 @@ report.score()
 # %% [markdown] policy_evaluation__intro
 # ## Exercise 3 — policy evaluation: `policy_evaluation` ★ (about 15 min, 7 points)
 #
-# Compute `V^pi` **exactly** by solving the linear system (1.3)
+# Compute `V^pi` **exactly** by solving the linear system (M1-1.3)
 #
 # `(I - gamma P_pi) V = r_pi`, with `P_pi[s, s'] = sum_a pi[s, a] P[s, a, s']` `(S, S)`
 # and `r_pi[s] = sum_a pi[s, a] R[s, a]` `(S,)`.
@@ -400,7 +400,7 @@ report.score()
 
 # %% policy_evaluation__solution allow=[]
 def policy_evaluation(P, R, gamma, pi):
-    """``V^pi`` (S,) from the linear system ``(I - gamma P_pi) V = r_pi`` (1.3)."""
+    """``V^pi`` (S,) from the linear system ``(I - gamma P_pi) V = r_pi`` (M1-1.3)."""
     ### BEGIN SOLUTION
     S = P.shape[0]
     P_pi = np.einsum("sa,sat->st", pi, P)  # (S, S)
@@ -410,7 +410,7 @@ def policy_evaluation(P, R, gamma, pi):
 
 
 # %% policy_evaluation__visible points=2
-# Visible tests: a two-state chain with a known answer, and the residual of (1.3) on a random MDP.
+# Visible tests: a two-state chain with a known answer, and the residual of (M1-1.3) on a random MDP.
 report = grading.Report(
     "policy_evaluation", points=2, disable=[mdp.policy_evaluation, mdp.policy_return]
 )
@@ -420,11 +420,11 @@ with report.case("chain 0 -> 1 -> 1, rewards (1, 2), gamma = 0.5: V = (1 + 0.5 *
     report.require(grading.array_message(V, "V", (2,)) or grading.compare(V, [3.0, 4.0], "V"))
 M = grading.random_mdp(1, n_states=5, n_actions=3, gamma=0.9)
 pi = grading.random_policy(1, 5, 3)
-with report.case(f"[r-pi] {M.name}, a random stochastic pi, gamma = 0.9: V satisfies (1.3)"):
+with report.case(f"[r-pi] {M.name}, a random stochastic pi, gamma = 0.9: V satisfies (M1-1.3)"):
     V = report.call(policy_evaluation, M.P, M.R, 0.9, pi)
     report.require(grading.array_message(V, "V", (5,)))
     report.require(grading.policy_evaluation_message(M.P, M.R, 0.9, pi, V))
-with report.case(f"[exact] {M.name}, a random stochastic pi, gamma = 0.99: V satisfies (1.3)"):
+with report.case(f"[exact] {M.name}, a random stochastic pi, gamma = 0.99: V satisfies (M1-1.3)"):
     V = report.call(policy_evaluation, M.P, M.R, 0.99, pi)
     report.require(grading.array_message(V, "V", (5,)))
     report.require(grading.policy_evaluation_message(M.P, M.R, 0.99, pi, V))
@@ -465,7 +465,7 @@ report.score()
 # ## Exercise 4 — discounted occupancy measure: `occupancy_measure` ★★ (about 20 min, 10 points)
 #
 # The discounted state-action occupancy of a policy is
-# `x[s, a] = sum_t gamma^t Pr(s_t = s, a_t = a)` (1.5). Compute it from the
+# `x[s, a] = sum_t gamma^t Pr(s_t = s, a_t = a)` (M1-1.5). Compute it from the
 # **flow-conservation** equations for the state occupancy `d[s] = sum_a x[s, a]`:
 #
 # `d = rho0 + gamma P_pi^T d`, i.e. solve `(I - gamma P_pi^T) d = rho0`,
@@ -487,7 +487,7 @@ report.score()
 
 # %% occupancy_measure__solution allow=[]
 def occupancy_measure(P, pi, rho0, gamma):
-    """Discounted occupancy ``x`` (S, A), ``x[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)`` (1.5)."""
+    """Discounted occupancy ``x`` (S, A), ``x[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)`` (M1-1.5)."""
     ### BEGIN SOLUTION
     S = P.shape[0]
     P_pi = np.einsum("sa,sat->st", pi, P)  # (S, S)
@@ -594,8 +594,8 @@ report.score()
 # ## Exercise 5 — empirical feature expectations: `feature_expectations` ★ (about 10 min, 6 points)
 #
 # With a linear reward `R = phi @ theta`, a policy's return is `theta . mu(pi)`
-# with feature expectations `mu(pi) = sum_{s,a} x[s, a] phi[s, a, :]` (3.1). From
-# `N` demonstrations of `T` steps we estimate the expert's `mu_E` by (3.2):
+# with feature expectations `mu(pi) = sum_{s,a} x[s, a] phi[s, a, :]` (M1-3.1). From
+# `N` demonstrations of `T` steps we estimate the expert's `mu_E` by (M1-3.2):
 #
 # `mu_E[k] = (1 / N) sum_n sum_{t < T} gamma^t phi[s^n_t, a^n_t, k]`.
 #
@@ -619,7 +619,7 @@ report.score()
 
 # %% feature_expectations__solution allow=[]
 def feature_expectations(states, actions, phi, gamma):
-    """Empirical discounted feature expectations ``mu_E`` (K,) of ``N`` demonstrations (3.2)."""
+    """Empirical discounted feature expectations ``mu_E`` (K,) of ``N`` demonstrations (M1-3.2)."""
     ### BEGIN SOLUTION
     states, actions = np.asarray(states), np.asarray(actions)
     N, T = states.shape
@@ -647,7 +647,7 @@ with report.case("[mean-over-demos] N = 2 trajectories of T = 3 steps, gamma = 0
     report.require(grading.array_message(mu, "mu_E", (6,)))
     if np.allclose(mu, first + second):
         raise grading.GradingFailure("mu_E is the sum over the N = 2 demonstrations; "
-                                     "(3.2) takes their mean (divide by N)")
+                                     "(M1-3.2) takes their mean (divide by N)")
     hint = "weights gamma^t = 1, 0.5, 0.25, and the mean over the N = 2 demonstrations"
     report.require(grading.compare(mu, (first + second) / 2, "mu_E", hint=hint))
 report.score()
@@ -684,19 +684,19 @@ report.score()
 # %% [markdown] max_margin_irl__intro
 # ## Exercise 6 — Max-Margin IRL with cutting planes: `max_margin_irl` ★★★ (about 40 min, 13 points)
 #
-# Find reward weights under which the expert beats every policy by the largest margin (3.3):
+# Find reward weights under which the expert beats every policy by the largest margin (M1-3.3):
 #
 # `maximise_{theta, t} t`  subject to  `theta . (mu_E - mu(pi)) >= t` for all policies `pi`,
 # and `||theta||_2 <= 1`.
 #
-# There are too many policies to list, so add them one at a time (3.4):
+# There are too many policies to list, so add them one at a time (M1-3.4):
 #
 # 1. start with the uniformly random policy, `mus = [mu(pi_uniform)]`;
 # 2. solve the problem above over the policies in `mus` only — a small
 #    second-order cone program in cvxpy (what are its variables and constraints?);
 # 3. find the most violated constraint: the optimal policy for the reward
 #    `R = phi @ theta` (your `value_iteration`), and its feature expectations
-#    `mu_new = sum_{s,a} x[s, a] phi[s, a, :]` (3.1) from your `occupancy_measure`;
+#    `mu_new = sum_{s,a} x[s, a] phi[s, a, :]` (M1-3.1) from your `occupancy_measure`;
 # 4. the **true** margin of `theta` is `theta . (mu_E - mu_new)` (no policy does
 #    better against `theta`). Stop when it is at least `t - eps`; otherwise add
 #    `mu_new` to `mus` and go back to 2 (at most `max_iter` times).
@@ -733,13 +733,13 @@ report.score()
 
 # %% max_margin_irl__solution allow=[]
 def max_margin_irl(P, phi, gamma, rho0, mu_E, eps=1e-6, max_iter=50):
-    """Max-Margin IRL (3.3) by cutting planes (3.4); returns ``(theta, margin)``."""
+    """Max-Margin IRL (M1-3.3) by cutting planes (M1-3.4); returns ``(theta, margin)``."""
     ### BEGIN SOLUTION
     S, A, K = phi.shape
 
     def mu_of(pi):
         x = occupancy_measure(P, pi, rho0, gamma)  # (S, A)
-        return np.einsum("sa,sak->k", x, phi)  # (K,), eq. (3.1)
+        return np.einsum("sa,sak->k", x, phi)  # (K,), eq. (M1-3.1)
 
     mus = [mu_of(np.full((S, A), 1.0 / A))]
     best_theta, best_margin = np.zeros(K), -np.inf
@@ -779,7 +779,7 @@ with report.case("[unit-ball] mu_E 0.5 beyond the best policy for theta_true: ||
     report.require(grading.array_message(theta, "theta", (3,)))
     if np.linalg.norm(theta) > 1 + 1e-6:
         raise grading.GradingFailure(f"||theta|| = {np.linalg.norm(theta):.4g} > 1: keep the "
-                                     "constraint cp.norm(theta, 2) <= 1 (3.3)")
+                                     "constraint cp.norm(theta, 2) <= 1 (M1-3.3)")
 with report.case("[sign] mu_E 0.5 beyond the best policy for theta_true = (0.6, -0.8, 0)"):
     out = report.call(max_margin_irl, M.P, phi, 0.9, M.rho0, mu_E, substitute=_stages)
     theta, margin = grading.unpack(out, "max_margin_irl", ("theta", "margin"))
@@ -829,7 +829,7 @@ def _check_max_margin(label, P, phi, gamma, rho0, mu_E, theta_expected=None):
         margin = float(margin)
         if np.linalg.norm(theta) > 1 + 1e-6:
             raise grading.GradingFailure(
-                f"||theta||_2 = {np.linalg.norm(theta):.6g} > 1: the program (3.3) keeps theta "
+                f"||theta||_2 = {np.linalg.norm(theta):.6g} > 1: the program (M1-3.3) keeps theta "
                 "in the unit ball"
             )
         pi_hat = mdp.value_iteration(P, phi @ theta, gamma)[1]  # the most violating policy
@@ -842,7 +842,7 @@ def _check_max_margin(label, P, phi, gamma, rho0, mu_E, theta_expected=None):
             )
         if abs(margin - best) > 1e-4 * (1 + abs(best)):
             raise grading.GradingFailure(
-                f"margin {margin:.6g} is not the optimum {best:.6g} of (3.3)"
+                f"margin {margin:.6g} is not the optimum {best:.6g} of (M1-3.3)"
             )
         if theta_expected is not None:
             hint = "here the optimal theta is unique"
@@ -888,7 +888,7 @@ report.score()
 # ## Exercise 7 — soft value iteration: `soft_value_iteration` ★★ (about 30 min, 11 points)
 #
 # The backward pass of MaxEnt IRL replaces the `max` of value iteration by a
-# soft maximum with temperature `tau` (4.3), and acts with the Boltzmann policy (4.4):
+# soft maximum with temperature `tau` (M1-4.3), and acts with the Boltzmann policy (M1-4.4):
 #
 # * `Q = R + gamma P V`,
 # * `V(s) = tau log sum_a exp(Q(s, a) / tau)`,
@@ -922,7 +922,7 @@ report.score()
 
 # %% soft_value_iteration__solution allow=[mdp.bellman_backup]
 def soft_value_iteration(P, R, gamma, temperature=1.0, horizon=None):
-    """Soft value iteration (4.3) and the Boltzmann policy (4.4); returns ``(V, Q, pi)``."""
+    """Soft value iteration (M1-4.3) and the Boltzmann policy (M1-4.4); returns ``(V, Q, pi)``."""
     ### BEGIN SOLUTION
     S, A, _ = P.shape
     tau = temperature
@@ -1027,16 +1027,16 @@ for i, (seed, gamma, tau) in enumerate(discounted):
         residual = np.abs(V - tau * logsumexp(Q / tau, axis=1))
         if residual.max() > 1e-6:
             raise grading.GradingFailure(
-                f"V is not the soft maximum of Q (4.3): |V - tau logsumexp(Q / tau)| = "
+                f"V is not the soft maximum of Q (M1-4.3): |V - tau logsumexp(Q / tau)| = "
                 f"{residual.max():.3g} at state {int(residual.argmax())}"
             )
         backup = np.abs(Q - mdp.bellman_backup(M.P, M.R, gamma, V))
         if backup.max() > 1e-6:
             raise grading.GradingFailure(
-                f"Q is not R + gamma P V (4.3): residual {backup.max():.3g}"
+                f"Q is not R + gamma P V (M1-4.3): residual {backup.max():.3g}"
             )
         report.require(grading.compare(V, V_ref, "V", atol=1e-6, rtol=0))
-        report.require(grading.compare(pi, pi_ref, "pi", hint="pi = exp((Q - V) / tau) (4.4)"))
+        report.require(grading.compare(pi, pi_ref, "pi", hint="pi = exp((Q - V) / tau) (M1-4.4)"))
 seed = grading.seeds("soft_value_iteration_cold", 1)[0]
 M = grading.random_mdp(seed, n_states=S, n_actions=A, gamma=0.9)
 V_star, pi_star = mdp.value_iteration(M.P, M.R, 0.9, tol=1e-10)
@@ -1082,14 +1082,14 @@ report.score()
 # ## Exercise 8 — forward pass: `state_action_visitation` ★★ (about 25 min, 11 points)
 #
 # The forward pass of MaxEnt IRL computes how often the soft-optimal policy
-# visits each state-action pair (4.5):
+# visits each state-action pair (M1-4.5):
 #
 # * `d_0 = rho0`,
 # * `x_t[s, a] = d_t[s] pi_t[s, a]`,
 # * `d_{t+1}[s'] = gamma sum_{s,a} x_t[s, a] P[s, a, s']`,
 # * `D = sum_t x_t`.
 #
-# So `D[s, a] = sum_t gamma^t Pr(s_t = s, a_t = a)` (1.6), shape `(S, A)`:
+# So `D[s, a] = sum_t gamma^t Pr(s_t = s, a_t = a)` (M1-1.6), shape `(S, A)`:
 #
 # * `horizon=T`: sum over `t = 0, ..., T-1` (exactly `T` terms); `pi` is either
 #   stationary `(S, A)` or time-varying `(T, S, A)` (use `pi[t]` at step `t`);
@@ -1114,7 +1114,7 @@ report.score()
 
 # %% state_action_visitation__solution allow=[mdp.push_forward]
 def state_action_visitation(P, pi, rho0, gamma, horizon=None):
-    """Forward pass (4.5): ``D[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)``, shape ``(S, A)``."""
+    """Forward pass (M1-4.5): ``D[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)``, shape ``(S, A)``."""
     ### BEGIN SOLUTION
     S, A, _ = P.shape
     if horizon is not None:
@@ -1148,7 +1148,7 @@ with report.case("[discount-d] chain 0 -> 1 -> 2 -> 2, horizon = 4, gamma = 0.5:
     report.require(grading.array_message(D, "D", (3, 1)))
     if np.allclose(D, [[1.0], [1.0], [2.0]]):
         raise grading.GradingFailure("D = (1, 1, 2) is the undiscounted count: multiply the "
-                                     "propagated mass by gamma, d_{t+1} = gamma sum x_t P (4.5)")
+                                     "propagated mass by gamma, d_{t+1} = gamma sum x_t P (M1-4.5)")
     report.require(grading.compare(D, [[1.0], [0.5], [0.375]], "D"))
 M = grading.random_mdp(5, n_states=5, n_actions=3)
 pi = grading.random_policy(5, 5, 3)
@@ -1235,8 +1235,8 @@ report.score()
 # ## Exercise 9 — Maximum-Entropy IRL: `maxent_irl` ★★★ (about 35 min, 14 points)
 #
 # MaxEnt IRL fits `theta` of a linear reward `R = phi @ theta` by maximising the
-# likelihood of the demonstrations under the Boltzmann trajectory model (4.1).
-# Its gradient is the feature-matching gap (4.2): `grad = mu_E - mu(pi_theta)`,
+# likelihood of the demonstrations under the Boltzmann trajectory model (M1-4.1).
+# Its gradient is the feature-matching gap (M1-4.2): `grad = mu_E - mu(pi_theta)`,
 # where `pi_theta` is the soft-optimal policy of `R` (temperature 1) and
 # `mu(pi_theta) = sum_{s,a} D[s, a] phi[s, a, :]` uses its visitation `D`.
 #
@@ -1260,7 +1260,7 @@ report.score()
 # The hidden tests run your function on FrozenLake with demonstrations sampled
 # from a soft-optimal expert of a known reward, finite-horizon and discounted.
 # They require that the soft-optimal policy of your learned reward has an
-# **expected value difference** (5.1) `EVD = J(pi_E) - J(pi_theta)`, measured with
+# **expected value difference** (M1-5.1) `EVD = J(pi_E) - J(pi_theta)`, measured with
 # the true reward, of at most 10% of `J(pi_E) - J(uniform policy)`; that the
 # feature-matching gap `||mu_E - mu(pi_theta)||` shrinks to at most a quarter of
 # its value at `theta = 0`; and that your first iterates match the reference.
@@ -1274,7 +1274,7 @@ report.score()
 
 # %% maxent_irl__solution allow=[]
 def maxent_irl(P, phi, rho0, mu_E, gamma, horizon=None, lr=0.1, n_iter=200):
-    """MaxEnt IRL (4.2): ``n_iter`` steps ``theta += lr * (mu_E - mu(pi_theta))``; returns theta."""
+    """MaxEnt IRL (M1-4.2): ``n_iter`` steps ``theta += lr * (mu_E - mu(pi_theta))``; returns theta."""
     ### BEGIN SOLUTION
     theta = np.zeros(phi.shape[2])
     for _ in range(n_iter):
@@ -1440,7 +1440,7 @@ def _visits(pi, gamma, T):
 
 
 def _return(pi, gamma, T):
-    """J(pi) under the true reward, as sum x R (1.5)."""
+    """J(pi) under the true reward, as sum x R (M1-1.5)."""
     return float((_visits(pi, gamma, T) * (phi @ theta_true)).sum())
 
 
@@ -1572,7 +1572,7 @@ report.score()
 # ## Question 1 — potential-based shaping ★ (about 5 min, 2 points)
 #
 # Take an MDP with reward `R(s, a, s')` and any function `Phi` of the state, and define the
-# shaped reward (2.2) `R'(s, a, s') = R(s, a, s') + gamma Phi(s') - Phi(s)`.
+# shaped reward (M1-2.2) `R'(s, a, s') = R(s, a, s') + gamma Phi(s') - Phi(s)`.
 # Which statement is true?
 #
 # * **a)** With enough demonstrations, MaxEnt IRL recovers `R` itself and never a shaped version of

@@ -86,7 +86,7 @@ POLICY_EVALUATION = [
         "[exact] iterates the expectation backup only 100 times",
         '''
 def policy_evaluation(P, R, gamma, pi):
-    """``V^pi`` (S,) from the linear system ``(I - gamma P_pi) V = r_pi`` (1.3)."""
+    """``V^pi`` (S,) from the linear system ``(I - gamma P_pi) V = r_pi`` (M1-1.3)."""
     V = np.zeros(P.shape[0])
     for _ in range(100):
         V = (pi * (R + gamma * P @ V)).sum(axis=1)
@@ -419,7 +419,7 @@ VARIANTS_VALUE_ITERATION = [
         "in-place (Gauss-Seidel) sweeps state by state; ties broken towards the highest action",
         '''
 def value_iteration(P, R, gamma, tol=1e-8):
-    """Optimal values ``V`` (S,) and a greedy one-hot ``pi`` (S, A) by value iteration (1.2)."""
+    """Optimal values ``V`` (S,) and a greedy one-hot ``pi`` (S, A) by value iteration (M1-1.2)."""
     S, A, _ = P.shape
     V = np.zeros(S)
     while True:
@@ -443,7 +443,7 @@ def value_iteration(P, R, gamma, tol=1e-8):
         "a while loop on the Bellman residual with einsum, np.eye one-hot, highest-index ties",
         '''
 def value_iteration(P, R, gamma, tol=1e-8):
-    """Optimal values ``V`` (S,) and a greedy one-hot ``pi`` (S, A) by value iteration (1.2)."""
+    """Optimal values ``V`` (S,) and a greedy one-hot ``pi`` (S, A) by value iteration (M1-1.2)."""
     n_actions = R.shape[1]
     threshold = tol * (1 - gamma) / gamma if gamma > 0 else np.inf
     V = np.zeros(P.shape[0])
@@ -467,7 +467,7 @@ VARIANTS_POLICY_EVALUATION = [
         "P_pi and r_pi by broadcasting, V = inv(I - gamma P_pi) r_pi",
         '''
 def policy_evaluation(P, R, gamma, pi):
-    """``V^pi`` (S,) from the linear system ``(I - gamma P_pi) V = r_pi`` (1.3)."""
+    """``V^pi`` (S,) from the linear system ``(I - gamma P_pi) V = r_pi`` (M1-1.3)."""
     S = len(pi)
     P_pi = np.sum(pi[:, :, None] * P, axis=1)  # (S, S)
     r_pi = np.sum(pi * R, axis=1)
@@ -479,7 +479,7 @@ def policy_evaluation(P, R, gamma, pi):
         "iterates the expectation backup until the change is below 1e-12",
         '''
 def policy_evaluation(P, R, gamma, pi):
-    """``V^pi`` (S,) from the linear system ``(I - gamma P_pi) V = r_pi`` (1.3)."""
+    """``V^pi`` (S,) from the linear system ``(I - gamma P_pi) V = r_pi`` (M1-1.3)."""
     P_pi = np.einsum("sa,sat->st", pi, P)
     r_pi = (pi * R).sum(axis=1)
     V = np.zeros(len(r_pi))
@@ -495,7 +495,7 @@ def policy_evaluation(P, R, gamma, pi):
         "builds P_pi and r_pi with loops and solves with np.linalg.lstsq",
         '''
 def policy_evaluation(P, R, gamma, pi):
-    """``V^pi`` (S,) from the linear system ``(I - gamma P_pi) V = r_pi`` (1.3)."""
+    """``V^pi`` (S,) from the linear system ``(I - gamma P_pi) V = r_pi`` (M1-1.3)."""
     S, A, _ = P.shape
     P_pi, r_pi = np.zeros((S, S)), np.zeros(S)
     for s in range(S):
@@ -514,7 +514,7 @@ VARIANTS_OCCUPANCY_MEASURE = [
         "sums gamma^t Pr(s_t, a_t) forward in time until the mass left is below 1e-12",
         '''
 def occupancy_measure(P, pi, rho0, gamma):
-    """Discounted occupancy ``x`` (S, A), ``x[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)`` (1.5)."""
+    """Discounted occupancy ``x`` (S, A), ``x[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)`` (M1-1.5)."""
     d_t = np.array(rho0, dtype=np.float64)  # gamma^t Pr(s_t = s)
     x = np.zeros(pi.shape)
     t = 0
@@ -532,7 +532,7 @@ def occupancy_measure(P, pi, rho0, gamma):
         "solves the (S*A)-dimensional flow equations x = pi * (rho0 + gamma P^T x) directly",
         '''
 def occupancy_measure(P, pi, rho0, gamma):
-    """Discounted occupancy ``x`` (S, A), ``x[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)`` (1.5)."""
+    """Discounted occupancy ``x`` (S, A), ``x[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)`` (M1-1.5)."""
     S, A = pi.shape
     M = P.reshape(S * A, S)  # row s*A + a
     B = np.repeat(np.eye(S), A, axis=0) * pi.reshape(-1, 1)  # (S*A, S): pi[s, a] [s == s']
@@ -545,7 +545,7 @@ def occupancy_measure(P, pi, rho0, gamma):
         "builds A = I - gamma P_pi and solves A^T d = rho0",
         '''
 def occupancy_measure(P, pi, rho0, gamma):
-    """Discounted occupancy ``x`` (S, A), ``x[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)`` (1.5)."""
+    """Discounted occupancy ``x`` (S, A), ``x[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)`` (M1-1.5)."""
     n = P.shape[0]
     P_pi = (pi[:, :, None] * P).sum(axis=1)
     system = np.eye(n) - gamma * P_pi
@@ -561,7 +561,7 @@ VARIANTS_FEATURE_EXPECTATIONS = [
         "explicit loops over demonstrations and time",
         '''
 def feature_expectations(states, actions, phi, gamma):
-    """Empirical discounted feature expectations ``mu_E`` (K,) of ``N`` demonstrations (3.2)."""
+    """Empirical discounted feature expectations ``mu_E`` (K,) of ``N`` demonstrations (M1-3.2)."""
     N, T = np.shape(states)
     mu = np.zeros(phi.shape[2])
     for n in range(N):
@@ -575,7 +575,7 @@ def feature_expectations(states, actions, phi, gamma):
         "weights by broadcasting, sums over time, then the mean over demonstrations",
         '''
 def feature_expectations(states, actions, phi, gamma):
-    """Empirical discounted feature expectations ``mu_E`` (K,) of ``N`` demonstrations (3.2)."""
+    """Empirical discounted feature expectations ``mu_E`` (K,) of ``N`` demonstrations (M1-3.2)."""
     states, actions = np.asarray(states), np.asarray(actions)
     weights = np.power(float(gamma), np.arange(states.shape[1]))  # (T,), 0.0 ** 0 == 1
     features = phi[states, actions]  # (N, T, K)
@@ -587,7 +587,7 @@ def feature_expectations(states, actions, phi, gamma):
         "a running discount factor multiplied by gamma after each step",
         '''
 def feature_expectations(states, actions, phi, gamma):
-    """Empirical discounted feature expectations ``mu_E`` (K,) of ``N`` demonstrations (3.2)."""
+    """Empirical discounted feature expectations ``mu_E`` (K,) of ``N`` demonstrations (M1-3.2)."""
     total = np.zeros(phi.shape[-1])
     for traj_s, traj_a in zip(states, actions):
         discount = 1.0
@@ -605,7 +605,7 @@ VARIANTS_MAX_MARGIN = [
         "one constraint per cut in a list, sum_squares(theta) <= 1, Clarabel named explicitly",
         '''
 def max_margin_irl(P, phi, gamma, rho0, mu_E, eps=1e-6, max_iter=50):
-    """Max-Margin IRL (3.3) by cutting planes (3.4); returns ``(theta, margin)``."""
+    """Max-Margin IRL (M1-3.3) by cutting planes (M1-3.4); returns ``(theta, margin)``."""
     S, A, K = phi.shape
 
     def features_of(pi):
@@ -635,7 +635,7 @@ def max_margin_irl(P, phi, gamma, rho0, mu_E, eps=1e-6, max_iter=50):
         "solves the dual of each master problem: the distance from mu_E to the hull of the cuts",
         '''
 def max_margin_irl(P, phi, gamma, rho0, mu_E, eps=1e-6, max_iter=50):
-    """Max-Margin IRL (3.3) by cutting planes (3.4); returns ``(theta, margin)``."""
+    """Max-Margin IRL (M1-3.3) by cutting planes (M1-3.4); returns ``(theta, margin)``."""
     S, A, K = phi.shape
 
     def features_of(pi):
@@ -676,7 +676,7 @@ VARIANTS_MAX_MARGIN.append(
         "an infeasible QP means margin 0",
         '''
 def max_margin_irl(P, phi, gamma, rho0, mu_E, eps=1e-6, max_iter=50):
-    """Max-Margin IRL (3.3) by cutting planes (3.4); returns ``(theta, margin)``."""
+    """Max-Margin IRL (M1-3.3) by cutting planes (M1-3.4); returns ``(theta, margin)``."""
     S, A, K = phi.shape
 
     def features_of(pi):
@@ -713,7 +713,7 @@ VARIANTS_SOFT_VALUE_ITERATION = [
         "a hand-written stable log-sum-exp (subtracting the max), mdp.bellman_backup, while loop",
         '''
 def soft_value_iteration(P, R, gamma, temperature=1.0, horizon=None):
-    """Soft value iteration (4.3) and the Boltzmann policy (4.4); returns ``(V, Q, pi)``."""
+    """Soft value iteration (M1-4.3) and the Boltzmann policy (M1-4.4); returns ``(V, Q, pi)``."""
     tau = temperature
 
     def soft_max(Q):
@@ -749,7 +749,7 @@ def soft_value_iteration(P, R, gamma, temperature=1.0, horizon=None):
         "folds the temperature into the reward: runs at temperature 1 on R / tau, rescales by tau",
         '''
 def soft_value_iteration(P, R, gamma, temperature=1.0, horizon=None):
-    """Soft value iteration (4.3) and the Boltzmann policy (4.4); returns ``(V, Q, pi)``."""
+    """Soft value iteration (M1-4.3) and the Boltzmann policy (M1-4.4); returns ``(V, Q, pi)``."""
     tau = temperature
     r = R / tau  # v = V / tau and q = Q / tau solve the soft backup at temperature 1
     S = P.shape[0]
@@ -783,7 +783,7 @@ VARIANTS_STATE_ACTION_VISITATION = [
         "explicit loops over t, s, a and s'; a while loop on the mass left",
         '''
 def state_action_visitation(P, pi, rho0, gamma, horizon=None):
-    """Forward pass (4.5): ``D[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)``, shape ``(S, A)``."""
+    """Forward pass (M1-4.5): ``D[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)``, shape ``(S, A)``."""
     S, A, _ = P.shape
     D = np.zeros((S, A))
     d = [float(p) for p in rho0]
@@ -812,7 +812,7 @@ def state_action_visitation(P, pi, rho0, gamma, horizon=None):
         "mdp.push_forward for a finite horizon, the exact linear solve for horizon=None",
         '''
 def state_action_visitation(P, pi, rho0, gamma, horizon=None):
-    """Forward pass (4.5): ``D[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)``, shape ``(S, A)``."""
+    """Forward pass (M1-4.5): ``D[s, a] = sum_t gamma^t Pr(s_t=s, a_t=a)``, shape ``(S, A)``."""
     S, A, _ = P.shape
     if horizon is None:  # the infinite sum in closed form: (I - gamma P_pi^T) d = rho0
         P_pi = np.einsum("sa,sat->st", pi, P)
@@ -836,7 +836,7 @@ VARIANTS_MAXENT_IRL = [
         "a while loop with a step counter, positional stage arguments, tensordot for R and mu",
         '''
 def maxent_irl(P, phi, rho0, mu_E, gamma, horizon=None, lr=0.1, n_iter=200):
-    """MaxEnt IRL (4.2): ``n_iter`` steps ``theta += lr * (mu_E - mu(pi_theta))``; returns theta."""
+    """MaxEnt IRL (M1-4.2): ``n_iter`` steps ``theta += lr * (mu_E - mu(pi_theta))``; returns theta."""
     theta = np.zeros(phi.shape[-1])
     step = 0
     while step < n_iter:
@@ -854,7 +854,7 @@ def maxent_irl(P, phi, rho0, mu_E, gamma, horizon=None, lr=0.1, n_iter=200):
         "flattens phi to (S*A, K) once; keeps the gradient history",
         '''
 def maxent_irl(P, phi, rho0, mu_E, gamma, horizon=None, lr=0.1, n_iter=200):
-    """MaxEnt IRL (4.2): ``n_iter`` steps ``theta += lr * (mu_E - mu(pi_theta))``; returns theta."""
+    """MaxEnt IRL (M1-4.2): ``n_iter`` steps ``theta += lr * (mu_E - mu(pi_theta))``; returns theta."""
     S, A, K = phi.shape
     features = phi.reshape(S * A, K)
     theta = np.zeros(K)

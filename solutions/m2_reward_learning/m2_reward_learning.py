@@ -43,24 +43,24 @@
 #   `float64`; trajectories are integer arrays `states[n, t]`, `actions[n, t]`.
 #   Terminal states are absorbing with zero reward.
 # * torch exercises run on the CPU in float64 and are seeded: the same submission always gets the same grade.
-# * Equation numbers such as (1.2) refer to the M2 lecture notebook (`lectures/m2_reward_learning.ipynb`).
+# * Equation numbers such as (M2-1.2) refer to the M2 lecture notebook (`lectures/m2_reward_learning.ipynb`).
 #
 # | # | function | lecture | difficulty | time | points |
 # |---|---|---|---|---|---|
-# | 1 | `bt_probability` | (3.1) | ★ | 10 min | 5 |
-# | 2 | `bt_nll` | (3.2), (4.4) | ★ | 15 min | 5 |
-# | 3 | `davidson_probabilities` | (3.3) | ★★ | 20 min | 9 |
-# | 4 | `plackett_luce_log_likelihood` | (3.4) | ★★ | 20 min | 9 |
-# | 5 | `thurstone_probability` | (3.6) | ★ | 10 min | 4 |
-# | 6 | `fit_reward_from_preferences` | (4.1), (4.2), (4.4) | ★★★ | 35 min | 14 |
-# | 7 | `select_queries_by_disagreement` | (4.5) | ★★ | 20 min | 9 |
-# | Q1 | which model when? | (3.3), (3.4) | ★ | 5 min | 2 |
-# | 8 | `deep_maxent_irl_step` | (1.2), (1.4), (1.5) | ★★★ | 30 min | 15 |
-# | 9 | `gail_discriminator_step` | (2.2), (2.3), (2.4) | ★★ | 20 min | 10 |
-# | 10 | `gail_reward` | (2.5) | ★ | 10 min | 5 |
-# | Q2 | GAIL as occupancy matching | (2.4), (2.5) | ★ | 5 min | 2 |
-# | W1 | a learned reward is a proxy (written) | (4.4), (4.5) | ★★ | 10 min | 5 |
-# | W2 | when does a deep reward pay off? (written) | (1.2)-(1.5) | ★★ | 10 min | 6 |
+# | 1 | `bt_probability` | (M2-3.1) | ★ | 10 min | 5 |
+# | 2 | `bt_nll` | (M2-3.2), (M2-4.4) | ★ | 15 min | 5 |
+# | 3 | `davidson_probabilities` | (M2-3.3) | ★★ | 20 min | 9 |
+# | 4 | `plackett_luce_log_likelihood` | (M2-3.4) | ★★ | 20 min | 9 |
+# | 5 | `thurstone_probability` | (M2-3.6) | ★ | 10 min | 4 |
+# | 6 | `fit_reward_from_preferences` | (M2-4.1), (M2-4.2), (M2-4.4) | ★★★ | 35 min | 14 |
+# | 7 | `select_queries_by_disagreement` | (M2-4.5) | ★★ | 20 min | 9 |
+# | Q1 | which model when? | (M2-3.3), (M2-3.4) | ★ | 5 min | 2 |
+# | 8 | `deep_maxent_irl_step` | (M2-1.2), (M2-1.4), (M2-1.5) | ★★★ | 30 min | 15 |
+# | 9 | `gail_discriminator_step` | (M2-2.2), (M2-2.3), (M2-2.4) | ★★ | 20 min | 10 |
+# | 10 | `gail_reward` | (M2-2.5) | ★ | 10 min | 5 |
+# | Q2 | GAIL as occupancy matching | (M2-2.4), (M2-2.5) | ★ | 5 min | 2 |
+# | W1 | a learned reward is a proxy (written) | (M2-4.4), (M2-4.5) | ★★ | 10 min | 5 |
+# | W2 | when does a deep reward pay off? (written) | (M2-1.2)-(M2-1.5) | ★★ | 10 min | 6 |
 #
 # The whole notebook runs in well under a minute; if one of your functions
 # takes longer than a few seconds on these small problems, something loops
@@ -87,7 +87,7 @@ torch.set_num_threads(1)  # the models here are tiny: one thread is much faster 
 # ## Exercise 1 — Bradley-Terry preference probability: `bt_probability` ★ (about 10 min, 5 points)
 #
 # An annotator compares two trajectory segments with (true or predicted) returns
-# `R1 = R(sigma^1)` and `R2 = R(sigma^2)`. Under the Bradley-Terry model (3.1) with
+# `R1 = R(sigma^1)` and `R2 = R(sigma^2)`. Under the Bradley-Terry model (M2-3.1) with
 # rationality `beta` (an inverse temperature) the first segment is preferred with
 # probability
 #
@@ -115,7 +115,7 @@ torch.set_num_threads(1)  # the models here are tiny: one thread is much faster 
 
 # %% bt_probability__solution allow=[]
 def bt_probability(returns_1, returns_2, beta=1.0):
-    """Bradley-Terry ``P(first preferred) = sigmoid(beta (R1 - R2))`` (3.1), shape ``(n,)``."""
+    """Bradley-Terry ``P(first preferred) = sigmoid(beta (R1 - R2))`` (M2-3.1), shape ``(n,)``."""
     ### BEGIN SOLUTION
     d = beta * (np.asarray(returns_1, dtype=np.float64) - np.asarray(returns_2, dtype=np.float64))
     return np.exp(-np.logaddexp(0.0, -d))  # exp(log sigmoid(d)): no overflow for any d
@@ -191,7 +191,7 @@ report.score()
 #
 # Given labels `y[n]` (1: the first segment was preferred, 0: the second, 0.5: a tie,
 # read as half a vote for each), the **mean** negative log-likelihood of the labels
-# under Bradley-Terry (3.2), the binary cross-entropy of (4.4), is
+# under Bradley-Terry (M2-3.2), the binary cross-entropy of (M2-4.4), is
 #
 # `NLL = -(1/n) sum_n [ y_n log sigmoid(z_n) + (1 - y_n) log sigmoid(-z_n) ]`,
 # with `z_n = beta (R1_n - R2_n)`.
@@ -214,7 +214,7 @@ report.score()
 
 # %% bt_nll__solution allow=[]
 def bt_nll(returns_1, returns_2, y, beta=1.0):
-    """Mean Bradley-Terry negative log-likelihood of the labels ``y`` (3.2), a float."""
+    """Mean Bradley-Terry negative log-likelihood of the labels ``y`` (M2-3.2), a float."""
     ### BEGIN SOLUTION
     z = beta * (np.asarray(returns_1, dtype=np.float64) - np.asarray(returns_2, dtype=np.float64))
     y = np.asarray(y, dtype=np.float64)
@@ -293,7 +293,7 @@ report.score()
 # %% [markdown] davidson_probabilities__intro
 # ## Exercise 3 — ties: `davidson_probabilities` ★★ (about 20 min, 9 points)
 #
-# Davidson's model (3.3) adds a third answer, "about the same", with a tie parameter
+# Davidson's model (M2-3.3) adds a third answer, "about the same", with a tie parameter
 # `nu >= 0`. With strengths `s = exp(beta R)`:
 #
 # `P(1 > 2) = s1 / Z`, `P(tie) = nu sqrt(s1 s2) / Z`, `P(2 > 1) = s2 / Z`, where
@@ -325,7 +325,7 @@ report.score()
 
 # %% davidson_probabilities__solution allow=[]
 def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
-    """Davidson (3.3): columns (first preferred, tie, second preferred), shape ``(n, 3)``."""
+    """Davidson (M2-3.3): columns (first preferred, tie, second preferred), shape ``(n, 3)``."""
     ### BEGIN SOLUTION
     half = 0.5 * beta * (np.asarray(returns_1, dtype=np.float64)
                          - np.asarray(returns_2, dtype=np.float64))  # (n,)
@@ -409,7 +409,7 @@ report.score()
 # %% [markdown] plackett_luce_log_likelihood__intro
 # ## Exercise 4 — rankings: `plackett_luce_log_likelihood` ★★ (about 20 min, 9 points)
 #
-# An annotator ranks `K` segments at once. Plackett-Luce (3.4) builds the ranking
+# An annotator ranks `K` segments at once. Plackett-Luce (M2-3.4) builds the ranking
 # `pi = (pi_1, ..., pi_K)` (best first) by choosing the best among all, then the best
 # among the rest, and so on, each time with probability proportional to `exp(theta)`:
 #
@@ -434,7 +434,7 @@ report.score()
 
 # %% plackett_luce_log_likelihood__solution allow=[]
 def plackett_luce_log_likelihood(log_scores, rankings):
-    """Plackett-Luce log-likelihood (3.4) of each ranking (rows best first), shape ``(n,)``."""
+    """Plackett-Luce log-likelihood (M2-3.4) of each ranking (rows best first), shape ``(n,)``."""
     ### BEGIN SOLUTION
     x = np.asarray(log_scores, dtype=np.float64)[np.asarray(rankings)]  # (n, K), ranked order
     # suffix log-sum-exp: lse[:, m] = log sum_{l >= m} exp(x[:, l])
@@ -513,7 +513,7 @@ report.score()
 #
 # Thurstone's annotator perceives each segment's utility with independent Gaussian
 # noise, `u = R + sigma eps`, `eps ~ N(0, 1)`, and prefers the larger. The difference of
-# two such noises has standard deviation `sqrt(2) sigma`, so (3.6)
+# two such noises has standard deviation `sqrt(2) sigma`, so (M2-3.6)
 #
 # `P(1 > 2) = Phi( (R1 - R2) / (sqrt(2) sigma) )`, with `Phi` the standard normal CDF.
 #
@@ -532,7 +532,7 @@ report.score()
 
 # %% thurstone_probability__solution allow=[]
 def thurstone_probability(returns_1, returns_2, sigma=1.0):
-    """Thurstone case V ``Phi((R1 - R2) / (sqrt(2) sigma))`` (3.6), shape ``(n,)``."""
+    """Thurstone case V ``Phi((R1 - R2) / (sqrt(2) sigma))`` (M2-3.6), shape ``(n,)``."""
     ### BEGIN SOLUTION
     d = np.asarray(returns_1, dtype=np.float64) - np.asarray(returns_2, dtype=np.float64)
     return scipy.special.ndtr(d / (np.sqrt(2.0) * sigma))
@@ -593,13 +593,13 @@ report.score()
 # %% [markdown] fit_reward_from_preferences__intro
 # ## Exercise 6 — learning a reward from segment preferences: `fit_reward_from_preferences` ★★★ (about 35 min, 14 points)
 #
-# The reward model is linear, `r_theta(s, a) = theta . phi[s, a]` (4.1). A segment's
-# return is the **sum** of its per-step rewards (4.2), so for a pair of segments with
+# The reward model is linear, `r_theta(s, a) = theta . phi[s, a]` (M2-4.1). A segment's
+# return is the **sum** of its per-step rewards (M2-4.2), so for a pair of segments with
 # per-step features `features_1[n]`, `features_2[n]` (each `(L, K)`)
 #
 # `z_n = beta (R_theta(sigma^1_n) - R_theta(sigma^2_n)) = beta theta . (sum_t features_1[n, t] - sum_t features_2[n, t])`.
 #
-# Fit `theta` by minimising the mean BT loss (4.4) plus a small ridge term,
+# Fit `theta` by minimising the mean BT loss (M2-4.4) plus a small ridge term,
 #
 # `L(theta) = -(1/n) sum_n [ y_n log sigmoid(z_n) + (1 - y_n) log sigmoid(-z_n) ] + (l2 / 2) ||theta||^2`,
 #
@@ -615,7 +615,7 @@ report.score()
 #
 # **Watch out** (the mistakes the visible tests name):
 #
-# * `[sum-returns]` A segment's return is the **sum** of its step rewards (4.2), not their mean.
+# * `[sum-returns]` A segment's return is the **sum** of its step rewards (M2-4.2), not their mean.
 # * `[converge]` A few dozen gradient steps stop far from the minimiser: the tests check that
 #   the gradient of `L` vanishes at your `theta`.
 #
@@ -633,9 +633,9 @@ report.score()
 
 # %% fit_reward_from_preferences__solution allow=[]
 def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
-    """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (4.4) + ridge."""
+    """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (M2-4.4) + ridge."""
     ### BEGIN SOLUTION
-    X = torch.as_tensor(features_1.sum(axis=1) - features_2.sum(axis=1))  # (n, K): sums (4.2)
+    X = torch.as_tensor(features_1.sum(axis=1) - features_2.sum(axis=1))  # (n, K): sums (M2-4.2)
     y_t = torch.as_tensor(y, dtype=torch.float64)
     theta = torch.zeros(X.shape[1], dtype=torch.float64, requires_grad=True)
     opt = torch.optim.LBFGS([theta], lr=1.0, max_iter=200, tolerance_grad=1e-10,
@@ -665,8 +665,8 @@ _F1, _F2 = _rng.normal(size=(150, 4, 3)), _rng.normal(size=(150, 4, 3))
 _y = preferences.sample_preferences(np.concatenate([_F1.sum(1), _F2.sum(1)]) @ _theta_true,
                                     np.stack([np.arange(150), 150 + np.arange(150)], 1), _rng)
 def _grad_L(th, F1, F2, y, l2=1e-2, beta=1.0):
-    """The gradient of L (4.4) plus the ridge term at theta, in numpy."""
-    d = F1.sum(axis=1) - F2.sum(axis=1)  # (n, K): summed features (4.2)
+    """The gradient of L (M2-4.4) plus the ridge term at theta, in numpy."""
+    d = F1.sum(axis=1) - F2.sum(axis=1)  # (n, K): summed features (M2-4.2)
     z = beta * d @ th
     return -((y - 1 / (1 + np.exp(-z))) * beta) @ d / len(y) + l2 * th
 
@@ -678,7 +678,7 @@ with report.case("[sum-returns] 150 oracle-labelled pairs of L = 4 steps: the gr
     if _g > 1e-5:
         raise grading.GradingFailure(
             f"||grad L(theta)|| = {_g:.3g} at your theta: it is not the minimiser of L. The "
-            "return of a segment is the sum over its steps (4.2), z = beta theta . "
+            "return of a segment is the sum over its steps (M2-4.2), z = beta theta . "
             "(sum_t features_1 - sum_t features_2)")
 with report.case("[converge] 150 pairs of one step each: the optimiser ran to convergence"):
     th = report.call(fit_reward_from_preferences, _F1[:, :1], _F2[:, :1], _y)
@@ -713,7 +713,7 @@ def _oracle_data(seed, n, L, K, beta):
     theta_true = rng.normal(size=K)
     theta_true /= np.linalg.norm(theta_true)
     F1, F2 = rng.normal(size=(n, L, K)), rng.normal(size=(n, L, K))
-    returns = np.concatenate([F1.sum(1), F2.sum(1)]) @ theta_true  # (4.2): sums over steps
+    returns = np.concatenate([F1.sum(1), F2.sum(1)]) @ theta_true  # (M2-4.2): sums over steps
     y = preferences.sample_preferences(returns, np.stack([np.arange(n), n + np.arange(n)], 1),
                                        rng, beta=beta)
     return F1, F2, y, theta_true
@@ -798,7 +798,7 @@ report.score()
 # ## Exercise 7 — active queries: `select_queries_by_disagreement` ★★ (about 20 min, 9 points)
 #
 # Christiano et al. (2017) train a bootstrapped ensemble of `M` reward models and ask
-# the annotator about the candidate pairs on which the members disagree most (4.5).
+# the annotator about the candidate pairs on which the members disagree most (M2-4.5).
 # Here the members are linear, `thetas[m]` of shape `(K,)`. For candidate pair `n`
 # (per-step features `features_1[n]`, `features_2[n]`, each `(L, K)`), member `m`
 # predicts
@@ -831,9 +831,9 @@ report.score()
 
 # %% select_queries_by_disagreement__solution allow=[]
 def select_queries_by_disagreement(thetas, features_1, features_2, k, beta=1.0):
-    """Indices ``(k,)`` of the candidates with the largest variance over members of (4.3)."""
+    """Indices ``(k,)`` of the candidates with the largest variance over members of (M2-4.3)."""
     ### BEGIN SOLUTION
-    diff = features_1.sum(axis=1) - features_2.sum(axis=1)  # (n, K) summed features (4.2)
+    diff = features_1.sum(axis=1) - features_2.sum(axis=1)  # (n, K) summed features (M2-4.2)
     gap = thetas @ diff.T  # (M, n) return differences of every member
     p = bt_probability(gap, np.zeros_like(gap), beta)  # (M, n) predicted preferences
     variance = p.var(axis=0)  # (n,) disagreement
@@ -922,7 +922,7 @@ report.score()
 # %% [markdown] q_iia__intro
 # ## Question 1 — which model when? ★ (about 5 min, 2 points)
 #
-# Plackett-Luce (3.4) satisfies Luce's choice axiom: the odds of choosing item `i` over
+# Plackett-Luce (M2-3.4) satisfies Luce's choice axiom: the odds of choosing item `i` over
 # item `j` are `exp(theta_i) / exp(theta_j)` in *every* set of shown items that contains
 # both (independence of irrelevant alternatives, IIA). Which statement is true?
 #
@@ -979,14 +979,14 @@ report.score()
 # ## Exercise 8 — one step of Deep MaxEnt IRL: `deep_maxent_irl_step` ★★★ (about 30 min, 15 points)
 #
 # Deep MaxEnt IRL (Wulfmeier et al. 2015) keeps the MaxEnt model of M1 but computes the
-# state reward with a network, `r = net(features)` (1.2). The log-likelihood depends on the
+# state reward with a network, `r = net(features)` (M2-1.2). The log-likelihood depends on the
 # network's parameters `theta` only through the reward vector `r`, and its gradient with
-# respect to that vector is the **visitation difference** (1.4)
+# respect to that vector is the **visitation difference** (M2-1.4)
 #
-# * `grad_r[s] = mu_E[s] - D[s]`,
+# * `grad_r[s] = mu_E[s] - mu_pi[s]`,
 #
 # the expert's state visitation counts minus those of the soft-optimal policy of `r`. The
-# chain rule (1.5) turns it into the gradient for `theta`: one backward pass through the
+# chain rule (M2-1.5) turns it into the gradient for `theta`: one backward pass through the
 # network with `grad_r` as the *upstream gradient*. Torch optimisers **minimise**, so you
 # minimise `-L` and the upstream gradient is `-grad_r`.
 #
@@ -994,8 +994,8 @@ report.score()
 #
 # 1. `r = net(torch.as_tensor(features))`, shape `(S,)` (keep it: it is part of the autograd graph);
 # 2. with `R = r.detach().numpy()`, the backward pass (soft value iteration, M1) and the
-#    forward pass (state-action visitation, M1), summed over the actions to get `D` `(S,)`;
-# 3. `grad_r = mu_E - D`;
+#    forward pass (state-action visitation, M1), summed over the actions to get `mu_pi` `(S,)`;
+# 3. `grad_r = mu_E - mu_pi`;
 # 4. clear old gradients, back-propagate `-grad_r` through the network from `r`, take one optimiser step.
 #
 # Arguments: `net` a float64 `torch.nn.Module` mapping `(S, K)` features to `(S,)` rewards,
@@ -1028,15 +1028,15 @@ report.score()
 
 # %% deep_maxent_irl_step__solution allow=[maxent.soft_value_iteration, maxent.state_action_visitation]
 def deep_maxent_irl_step(net, optimizer, features, P, rho0, mu_E, gamma, horizon=None):
-    """One Deep MaxEnt IRL update (1.4)-(1.5); returns ``(grad_r, theta)`` as numpy arrays."""
+    """One Deep MaxEnt IRL update (M2-1.4)-(M2-1.5); returns ``(grad_r, theta)`` as numpy arrays."""
     ### BEGIN SOLUTION
     r = net(torch.as_tensor(features, dtype=torch.float64))  # (S,), in the autograd graph
     R = r.detach().numpy()
     _, _, pi = maxent.soft_value_iteration(P, R, gamma, horizon=horizon)  # backward pass
     D_sa = maxent.state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)
-    grad_r = mu_E - D_sa.sum(axis=1)  # (1.4)
+    grad_r = mu_E - D_sa.sum(axis=1)  # (M2-1.4)
     optimizer.zero_grad()
-    r.backward(gradient=torch.as_tensor(-grad_r))  # minimise -L: chain rule (1.5)
+    r.backward(gradient=torch.as_tensor(-grad_r))  # minimise -L: chain rule (M2-1.5)
     optimizer.step()
     theta = torch.nn.utils.parameters_to_vector(net.parameters()).detach().numpy().copy()
     return grad_r, theta
@@ -1044,7 +1044,7 @@ def deep_maxent_irl_step(net, optimizer, features, P, rho0, mu_E, gamma, horizon
 
 
 # %% deep_maxent_irl_step__visible points=3
-# Visible tests: a 4x4 ObjectWorld, horizon 6: shapes, grad_r = mu_E - D, one SGD step of the network.
+# Visible tests: a 4x4 ObjectWorld, horizon 6: shapes, grad_r = mu_E - mu_pi, one SGD step of the network.
 report = grading.Report("deep_maxent_irl_step", points=3,
                         disable=[deep_maxent.deep_maxent_step, deep_maxent.deep_maxent_irl])
 _world = objectworld.make_objectworld(4, 3, 2, np.random.default_rng(0))
@@ -1071,7 +1071,7 @@ with report.case("[upstream-sign] 4x4 ObjectWorld, horizon 6, gamma 1, SGD(lr=0.
     grad_r, theta = grading.unpack(out, "deep_maxent_irl_step", ("grad_r", "theta"))
     report.require(grading.array_message(grad_r, "grad_r", (16,)))
     report.require(grading.compare(grad_r, _ref.grad_r, "grad_r",
-                                   hint="grad_r = mu_E - D, D summed over the actions (1.4)"))
+                                   hint="grad_r = mu_E - mu_pi, mu_pi summed over the actions (M2-1.4)"))
     report.require(grading.array_message(theta, "theta", _theta_ref.shape))
     report.require(grading.compare(theta, _theta_ref, "theta after the step",
                                    hint="back-propagate -grad_r from r, then optimizer.step()"))
@@ -1079,7 +1079,7 @@ _mu9 = deep_maxent.empirical_visitation(*_demo, 16, 5, 0.9)
 _net, _opt = _fresh()
 _ref9 = deep_maxent.deep_maxent_step(_net, _opt, _f, _world.P, _world.rho0, _mu9, gamma=0.9,
                                      horizon=6)
-with report.case("[pass-gamma] 4x4 ObjectWorld, horizon 6, gamma 0.9: grad_r = mu_E - D"):
+with report.case("[pass-gamma] 4x4 ObjectWorld, horizon 6, gamma 0.9: grad_r = mu_E - mu_pi"):
     _net, _opt = _fresh()
     out = report.call(deep_maxent_irl_step, _net, _opt, _f, _world.P, _world.rho0, _mu9, 0.9,
                       horizon=6)
@@ -1125,22 +1125,22 @@ def _check(out, ref_grad, theta0, theta_ref):
     if grading.compare(grad_r, ref_grad, "grad_r", atol=1e-7) is not None:
         if grading.compare(grad_r, -ref_grad, "grad_r", atol=1e-7) is None:
             raise grading.GradingFailure(
-                "grad_r has the wrong sign: it is D - mu_E, but the log-likelihood gradient (1.4) "
-                "is the expert's visitation minus the policy's, mu_E - D")
+                "grad_r has the wrong sign: it is mu_pi - mu_E, but the log-likelihood gradient (M2-1.4) "
+                "is the expert's visitation minus the policy's, mu_E - mu_pi")
         report.require(grading.compare(
             grad_r, ref_grad, "grad_r", atol=1e-7,
-            hint="grad_r = mu_E - D with D the visitation of the soft-optimal policy of r, summed "
+            hint="grad_r = mu_E - mu_pi with mu_pi the visitation of the soft-optimal policy of r, summed "
                  "over the actions, with the same gamma and horizon in both passes"))
     report.require(grading.array_message(theta, "theta", theta_ref.shape))
     if np.allclose(theta, theta0, atol=1e-12):
         raise grading.GradingFailure(
             "the network's parameters did not change: the visitation difference must be "
-            "back-propagated through the network (1.5) -- r.backward(gradient=...) on the "
+            "back-propagated through the network (M2-1.5) -- r.backward(gradient=...) on the "
             "network's output r, then optimizer.step() -- not applied to the reward vector")
     if np.allclose(theta - theta0, -(theta_ref - theta0), atol=1e-9):
         raise grading.GradingFailure(
             "theta moved in the wrong direction: torch optimisers minimise, so to increase the "
-            "log-likelihood back-propagate -grad_r = D - mu_E")
+            "log-likelihood back-propagate -grad_r = mu_pi - mu_E")
     report.require(grading.compare(theta, theta_ref, "theta after the step", atol=1e-8,
                                    hint="one optimizer.zero_grad(), one backward, one step"))
 
@@ -1222,18 +1222,18 @@ report.score()
 # GAIL's discriminator `D(s, a) = sigmoid(w[s, a])` is the probability that the pair `(s, a)`
 # came from the **expert** (label 1; the policy's pairs have label 0). On a tabular MDP it is
 # a table of logits `w` `(S, A)`, trained by logistic regression on the two occupancy
-# measures (2.2). First normalise both to probability distributions over `(s, a)`,
+# measures (M2-2.2). First normalise both to probability distributions over `(s, a)`,
 #
 # * `p_E = x_E / x_E.sum()`, `p_pi = x_pi / x_pi.sum()`
 #
 # (the inputs may be exact occupancies with mass `1 / (1 - gamma)`, or visit counts of any
 # number of trajectories), then take one gradient-**descent** step on the loss
-# `-sum_{s,a} [p_E log D + p_pi log(1 - D)]`, whose gradient is (2.3)
+# `-sum_{s,a} [p_E log D + p_pi log(1 - D)]`, whose gradient is (M2-2.3)
 #
 # * `grad[s, a] = (p_E[s, a] + p_pi[s, a]) * D[s, a] - p_E[s, a]`,
 #
 # and **return** the new logits `w - lr * grad` `(S, A)`. Do not modify `logits`.
-# (Check: the loss is smallest at `D* = p_E / (p_E + p_pi)` (2.4), where the gradient vanishes.)
+# (Check: the loss is smallest at `D* = p_E / (p_E + p_pi)` (M2-2.4), where the gradient vanishes.)
 #
 # **Watch out** (the mistakes the visible tests name):
 #
@@ -1251,12 +1251,12 @@ report.score()
 
 # %% gail_discriminator_step__solution allow=[]
 def gail_discriminator_step(logits, x_E, x_pi, lr):
-    """One logistic-regression step (2.2)-(2.3) on the discriminator's logits ``(S, A)``."""
+    """One logistic-regression step (M2-2.2)-(M2-2.3) on the discriminator's logits ``(S, A)``."""
     ### BEGIN SOLUTION
     p_E = x_E / x_E.sum()  # normalised occupancies, each sums to 1
     p_pi = x_pi / x_pi.sum()
     D = expit(logits)  # Pr(expert | s, a)
-    grad = (p_E + p_pi) * D - p_E  # (2.3)
+    grad = (p_E + p_pi) * D - p_E  # (M2-2.3)
     return logits - lr * grad
     ### END SOLUTION
 
@@ -1334,7 +1334,7 @@ with report.case("large logits (|w| up to 800): no overflow, no NaN"):
     report.require(_step_message(w, gail.discriminator_step(logits, x_E, x_pi, 3.0), logits, p,
                                  q, 3.0))
 
-with report.case("150 steps from w = 0 approach the optimal discriminator D* (2.4)"):
+with report.case("150 steps from w = 0 approach the optimal discriminator D* (M2-2.4)"):
     rng = np.random.default_rng(grading.seeds("gail_discriminator_step_fit", 1)[0])
     x_E, x_pi = rng.random((5, 3)) + 0.5, 4 * (rng.random((5, 3)) + 0.5)
     w = np.zeros((5, 3))
@@ -1372,7 +1372,7 @@ report.score()
 # %% [markdown] gail_reward__intro
 # ## Exercise 10 — the GAIL reward: `gail_reward` ★ (about 10 min, 5 points)
 #
-# The policy is trained on the reward proxy (2.5)
+# The policy is trained on the reward proxy (M2-2.5)
 #
 # * `r(s, a) = -log(1 - D(s, a))` with `D = sigmoid(w)`,
 #
@@ -1402,7 +1402,7 @@ report.score()
 
 # %% gail_reward__solution allow=[]
 def gail_reward(logits):
-    """GAIL's reward proxy ``-log(1 - sigmoid(w))`` (2.5), stable, shape ``(S, A)``."""
+    """GAIL's reward proxy ``-log(1 - sigmoid(w))`` (M2-2.5), stable, shape ``(S, A)``."""
     ### BEGIN SOLUTION
     return np.logaddexp(0.0, logits)  # log(1 + e^w) = -log(1 - D)
     ### END SOLUTION
@@ -1440,7 +1440,7 @@ def _reward_message(r, w):
     if grading.compare(r, ref, "r", atol=1e-6) is None:
         return None
     if np.allclose(r, -np.logaddexp(0.0, -w), atol=1e-6):
-        return ("you returned log D, the non-saturating alternative; the GAIL reward of (2.5) is "
+        return ("you returned log D, the non-saturating alternative; the GAIL reward of (M2-2.5) is "
                 "-log(1 - D)")
     if np.allclose(r, np.logaddexp(0.0, -w), atol=1e-6):
         return ("you returned -log D, a cost that is low where the discriminator believes the "
@@ -1521,8 +1521,8 @@ report.score()
 # ## Question 2 — GAIL as occupancy matching ★ (about 5 min, 2 points)
 #
 # Let `D(s, a)` be the probability that `(s, a)` is the expert's, trained to optimality for a
-# fixed policy: `D* = p_E / (p_E + p_pi)` (2.4), with `p_E`, `p_pi` the normalised occupancy
-# measures. The policy is then improved on the reward `-log(1 - D*)` (2.5). Which statement is true?
+# fixed policy: `D* = p_E / (p_E + p_pi)` (M2-2.4), with `p_E`, `p_pi` the normalised occupancy
+# measures. The policy is then improved on the reward `-log(1 - D*)` (M2-2.5). Which statement is true?
 #
 # * **a)** With the optimal discriminator, the policy step minimises the reverse divergence
 #   `KL(p_pi || p_E)`, so the policy is mode-seeking and never visits a state-action the

@@ -24,7 +24,7 @@ BT_PROBABILITY = [
         "[stable] exp(beta R1) / (exp(beta R1) + exp(beta R2)): inf / inf = nan at returns of 1e3",
         '''
 def bt_probability(returns_1, returns_2, beta=1.0):
-    """Bradley-Terry ``P(first preferred) = sigmoid(beta (R1 - R2))`` (3.1), shape ``(n,)``."""
+    """Bradley-Terry ``P(first preferred) = sigmoid(beta (R1 - R2))`` (M2-3.1), shape ``(n,)``."""
     s1, s2 = np.exp(beta * np.asarray(returns_1)), np.exp(beta * np.asarray(returns_2))
     return s1 / (s1 + s2)
 ''',
@@ -57,7 +57,7 @@ BT_NLL = [
         "[stable-log] np.log of the probability: log(0) = -inf for a wrong label at differences of 1e3",
         '''
 def bt_nll(returns_1, returns_2, y, beta=1.0):
-    """Mean Bradley-Terry negative log-likelihood of the labels ``y`` (3.2), a float."""
+    """Mean Bradley-Terry negative log-likelihood of the labels ``y`` (M2-3.2), a float."""
     p = 1.0 / (1.0 + np.exp(-beta * (np.asarray(returns_1) - np.asarray(returns_2))))
     return float(-np.mean(y * np.log(p) + (1 - y) * np.log(1 - p)))
 ''',
@@ -67,7 +67,7 @@ def bt_nll(returns_1, returns_2, y, beta=1.0):
         "averages the probabilities of the labels instead of their logs",
         '''
 def bt_nll(returns_1, returns_2, y, beta=1.0):
-    """Mean Bradley-Terry negative log-likelihood of the labels ``y`` (3.2), a float."""
+    """Mean Bradley-Terry negative log-likelihood of the labels ``y`` (M2-3.2), a float."""
     p = np.exp(-np.logaddexp(0.0, -beta * (np.asarray(returns_1) - np.asarray(returns_2))))
     return float(-np.mean(y * p + (1 - y) * (1 - p)))
 ''',
@@ -85,7 +85,7 @@ DAVIDSON = [
         "Bradley-Terry without the nu term: P(tie) = 0 for every nu",
         '''
 def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
-    """Davidson (3.3): columns (first preferred, tie, second preferred), shape ``(n, 3)``."""
+    """Davidson (M2-3.3): columns (first preferred, tie, second preferred), shape ``(n, 3)``."""
     d = beta * (np.asarray(returns_1, dtype=np.float64) - np.asarray(returns_2, dtype=np.float64))
     p = np.exp(-np.logaddexp(0.0, -d))
     return np.stack([p, np.zeros_like(p), 1 - p], axis=1)
@@ -101,7 +101,7 @@ def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
         "tie term nu s1 s2 instead of nu sqrt(s1 s2): depends on R1 + R2, not only R1 - R2",
         '''
 def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
-    """Davidson (3.3): columns (first preferred, tie, second preferred), shape ``(n, 3)``."""
+    """Davidson (M2-3.3): columns (first preferred, tie, second preferred), shape ``(n, 3)``."""
     a, b = beta * np.asarray(returns_1, dtype=np.float64), beta * np.asarray(returns_2)
     logits = np.stack([a, np.log(nu + 1e-300) + a + b, b], axis=1)
     return np.exp(logits - scipy.special.logsumexp(logits, axis=1, keepdims=True))
@@ -112,7 +112,7 @@ def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
         "[stable] the formula with exp(beta R) as written: inf / inf = nan at returns of 1e3",
         '''
 def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
-    """Davidson (3.3): columns (first preferred, tie, second preferred), shape ``(n, 3)``."""
+    """Davidson (M2-3.3): columns (first preferred, tie, second preferred), shape ``(n, 3)``."""
     s1, s2 = np.exp(beta * np.asarray(returns_1)), np.exp(beta * np.asarray(returns_2))
     tie = nu * np.sqrt(s1 * s2)
     Z = s1 + s2 + tie
@@ -187,7 +187,7 @@ THURSTONE = [
 FIT_REWARD = [
     _edit(
         "fit_reward_from_preferences/mean_not_sum",
-        "[sum-returns] segment return = mean of the step rewards instead of their sum (4.2)",
+        "[sum-returns] segment return = mean of the step rewards instead of their sum (M2-4.2)",
         (
             "features_1.sum(axis=1) - features_2.sum(axis=1)",
             "features_1.mean(axis=1) - features_2.mean(axis=1)",
@@ -208,7 +208,7 @@ FIT_REWARD = [
         "[converge] 30 Adam steps: stops long before the minimiser",
         '''
 def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
-    """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (4.4) + ridge."""
+    """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (M2-4.4) + ridge."""
     X = torch.as_tensor(features_1.sum(axis=1) - features_2.sum(axis=1))
     y_t = torch.as_tensor(y, dtype=torch.float64)
     theta = torch.zeros(X.shape[1], dtype=torch.float64, requires_grad=True)
@@ -228,7 +228,7 @@ def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
         "least squares on the probabilities, (sigmoid(z) - y)^2, instead of the log-loss",
         '''
 def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
-    """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (4.4) + ridge."""
+    """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (M2-4.4) + ridge."""
     X = torch.as_tensor(features_1.sum(axis=1) - features_2.sum(axis=1))
     y_t = torch.as_tensor(y, dtype=torch.float64)
     theta = torch.zeros(X.shape[1], dtype=torch.float64, requires_grad=True)
@@ -269,7 +269,7 @@ SELECT_QUERIES = [
         "uncertainty of one model (P closest to 1/2 for member 0), no ensemble",
         '''
 def select_queries_by_disagreement(thetas, features_1, features_2, k, beta=1.0):
-    """Indices ``(k,)`` of the candidates with the largest variance over members of (4.3)."""
+    """Indices ``(k,)`` of the candidates with the largest variance over members of (M2-4.3)."""
     gap = (features_1.sum(axis=1) - features_2.sum(axis=1)) @ thetas[0]
     p = bt_probability(gap, np.zeros_like(gap), beta)
     return np.argsort(np.abs(p - 0.5), kind="stable")[:k]
@@ -277,7 +277,7 @@ def select_queries_by_disagreement(thetas, features_1, features_2, k, beta=1.0):
     ),
     _edit(
         "select_queries_by_disagreement/mean_not_sum",
-        "segment return = mean over the steps instead of the sum (4.2)",
+        "segment return = mean over the steps instead of the sum (M2-4.2)",
         (
             "features_1.sum(axis=1) - features_2.sum(axis=1)",
             "features_1.mean(axis=1) - features_2.mean(axis=1)",
@@ -307,7 +307,7 @@ VARIANTS_PREFERENCES = [
         "scipy.special.expit of beta (R1 - R2)",
         '''
 def bt_probability(returns_1, returns_2, beta=1.0):
-    """Bradley-Terry ``P(first preferred) = sigmoid(beta (R1 - R2))`` (3.1), shape ``(n,)``."""
+    """Bradley-Terry ``P(first preferred) = sigmoid(beta (R1 - R2))`` (M2-3.1), shape ``(n,)``."""
     return scipy.special.expit(beta * (np.asarray(returns_1) - np.asarray(returns_2)))
 ''',
     ),
@@ -316,7 +316,7 @@ def bt_probability(returns_1, returns_2, beta=1.0):
         "the two-branch stable sigmoid: exp(d) / (1 + exp(d)) for d < 0, 1 / (1 + exp(-d)) else",
         '''
 def bt_probability(returns_1, returns_2, beta=1.0):
-    """Bradley-Terry ``P(first preferred) = sigmoid(beta (R1 - R2))`` (3.1), shape ``(n,)``."""
+    """Bradley-Terry ``P(first preferred) = sigmoid(beta (R1 - R2))`` (M2-3.1), shape ``(n,)``."""
     d = beta * (np.asarray(returns_1, dtype=float) - np.asarray(returns_2, dtype=float))
     e = np.exp(-np.abs(d))  # never overflows
     return np.where(d >= 0, 1.0 / (1.0 + e), e / (1.0 + e))
@@ -327,7 +327,7 @@ def bt_probability(returns_1, returns_2, beta=1.0):
         "sigmoid(d) = (1 + tanh(d / 2)) / 2",
         '''
 def bt_probability(returns_1, returns_2, beta=1.0):
-    """Bradley-Terry ``P(first preferred) = sigmoid(beta (R1 - R2))`` (3.1), shape ``(n,)``."""
+    """Bradley-Terry ``P(first preferred) = sigmoid(beta (R1 - R2))`` (M2-3.1), shape ``(n,)``."""
     return 0.5 * (1.0 + np.tanh(0.5 * beta * (np.asarray(returns_1) - np.asarray(returns_2))))
 ''',
     ),
@@ -336,7 +336,7 @@ def bt_probability(returns_1, returns_2, beta=1.0):
         "scipy.special.log_expit for both log-probabilities",
         '''
 def bt_nll(returns_1, returns_2, y, beta=1.0):
-    """Mean Bradley-Terry negative log-likelihood of the labels ``y`` (3.2), a float."""
+    """Mean Bradley-Terry negative log-likelihood of the labels ``y`` (M2-3.2), a float."""
     z = beta * (np.asarray(returns_1) - np.asarray(returns_2))
     ll = y * scipy.special.log_expit(z) + (1 - y) * scipy.special.log_expit(-z)
     return float(-ll.sum() / len(ll))
@@ -348,7 +348,7 @@ def bt_nll(returns_1, returns_2, y, beta=1.0):
         "log sigmoid(z) - z",
         '''
 def bt_nll(returns_1, returns_2, y, beta=1.0):
-    """Mean Bradley-Terry negative log-likelihood of the labels ``y`` (3.2), a float."""
+    """Mean Bradley-Terry negative log-likelihood of the labels ``y`` (M2-3.2), a float."""
     z = beta * (np.asarray(returns_1, dtype=float) - np.asarray(returns_2, dtype=float))
     log_sig = -(np.maximum(-z, 0) + np.log1p(np.exp(-np.abs(z))))  # log sigmoid(z)
     y = np.asarray(y, dtype=float)
@@ -360,7 +360,7 @@ def bt_nll(returns_1, returns_2, y, beta=1.0):
         "the lecture's formula in log space, shifted by the largest of the three log-terms",
         '''
 def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
-    """Davidson (3.3): columns (first preferred, tie, second preferred), shape ``(n, 3)``."""
+    """Davidson (M2-3.3): columns (first preferred, tie, second preferred), shape ``(n, 3)``."""
     a = beta * np.asarray(returns_1, dtype=float)
     b = beta * np.asarray(returns_2, dtype=float)
     m = np.maximum(a, b)  # >= (a + b) / 2 too
@@ -375,7 +375,7 @@ def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
         "divides by sqrt(s1 s2): Z = 2 cosh(d / 2) + nu, row by row in a loop",
         '''
 def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
-    """Davidson (3.3): columns (first preferred, tie, second preferred), shape ``(n, 3)``."""
+    """Davidson (M2-3.3): columns (first preferred, tie, second preferred), shape ``(n, 3)``."""
     out = np.zeros((len(returns_1), 3))
     for i, (r1, r2) in enumerate(zip(returns_1, returns_2)):
         h = 0.5 * beta * (r1 - r2)
@@ -392,7 +392,7 @@ def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
         "a loop over the positions with scipy.special.logsumexp of the remaining items",
         '''
 def plackett_luce_log_likelihood(log_scores, rankings):
-    """Plackett-Luce log-likelihood (3.4) of each ranking (rows best first), shape ``(n,)``."""
+    """Plackett-Luce log-likelihood (M2-3.4) of each ranking (rows best first), shape ``(n,)``."""
     rankings = np.asarray(rankings)
     x = np.asarray(log_scores, dtype=float)[rankings]
     total = np.zeros(len(rankings))
@@ -406,7 +406,7 @@ def plackett_luce_log_likelihood(log_scores, rankings):
         "one ranking at a time, shifting by the maximum before exponentiating",
         '''
 def plackett_luce_log_likelihood(log_scores, rankings):
-    """Plackett-Luce log-likelihood (3.4) of each ranking (rows best first), shape ``(n,)``."""
+    """Plackett-Luce log-likelihood (M2-3.4) of each ranking (rows best first), shape ``(n,)``."""
     out = []
     for row in rankings:
         t = np.array([log_scores[i] for i in row], dtype=float)
@@ -424,7 +424,7 @@ def plackett_luce_log_likelihood(log_scores, rankings):
         "scipy.stats.norm.cdf with scale sqrt(2) sigma",
         '''
 def thurstone_probability(returns_1, returns_2, sigma=1.0):
-    """Thurstone case V ``Phi((R1 - R2) / (sqrt(2) sigma))`` (3.6), shape ``(n,)``."""
+    """Thurstone case V ``Phi((R1 - R2) / (sqrt(2) sigma))`` (M2-3.6), shape ``(n,)``."""
     import scipy.stats
 
     return scipy.stats.norm.cdf(np.asarray(returns_1) - np.asarray(returns_2),
@@ -436,7 +436,7 @@ def thurstone_probability(returns_1, returns_2, sigma=1.0):
         "Phi(z) = erfc(-z / sqrt 2) / 2, i.e. erfc(-(R1 - R2) / (2 sigma)) / 2",
         '''
 def thurstone_probability(returns_1, returns_2, sigma=1.0):
-    """Thurstone case V ``Phi((R1 - R2) / (sqrt(2) sigma))`` (3.6), shape ``(n,)``."""
+    """Thurstone case V ``Phi((R1 - R2) / (sqrt(2) sigma))`` (M2-3.6), shape ``(n,)``."""
     d = np.asarray(returns_1, dtype=float) - np.asarray(returns_2, dtype=float)
     return 0.5 * scipy.special.erfc(-d / (2.0 * sigma))
 ''',
@@ -446,7 +446,7 @@ def thurstone_probability(returns_1, returns_2, sigma=1.0):
         "numpy objective and gradient, minimised with scipy's BFGS (no torch)",
         '''
 def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
-    """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (4.4) + ridge."""
+    """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (M2-4.4) + ridge."""
     import scipy.optimize
 
     X = np.einsum("nlk->nk", features_1) - np.einsum("nlk->nk", features_2)
@@ -468,7 +468,7 @@ def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
         "Newton's method in torch with torch.autograd.functional.hessian and BCE-with-logits",
         '''
 def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
-    """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (4.4) + ridge."""
+    """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (M2-4.4) + ridge."""
     F1 = torch.tensor(features_1, dtype=torch.float64)
     F2 = torch.tensor(features_2, dtype=torch.float64)
     target = torch.tensor(y, dtype=torch.float64)
@@ -493,7 +493,7 @@ def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
         "a loop over members, the sample standard deviation (ddof=1: same order), argpartition",
         '''
 def select_queries_by_disagreement(thetas, features_1, features_2, k, beta=1.0):
-    """Indices ``(k,)`` of the candidates with the largest variance over members of (4.3)."""
+    """Indices ``(k,)`` of the candidates with the largest variance over members of (M2-4.3)."""
     R1 = features_1.sum(axis=1)  # (n, K)
     R2 = features_2.sum(axis=1)
     preds = np.array([bt_probability(R1 @ th, R2 @ th, beta) for th in thetas])  # (M, n)
@@ -507,7 +507,7 @@ def select_queries_by_disagreement(thetas, features_1, features_2, k, beta=1.0):
         "einsum for all members at once, scipy's expit, sorted() on (variance, index) pairs",
         '''
 def select_queries_by_disagreement(thetas, features_1, features_2, k, beta=1.0):
-    """Indices ``(k,)`` of the candidates with the largest variance over members of (4.3)."""
+    """Indices ``(k,)`` of the candidates with the largest variance over members of (M2-4.3)."""
     gap = np.einsum("mk,nlk->mn", thetas, features_1 - features_2)  # (M, n)
     p = scipy.special.expit(beta * gap)
     var = ((p - p.mean(axis=0)) ** 2).mean(axis=0)
@@ -530,7 +530,7 @@ DEEP_MAXENT_STEP = [
     _edit(
         "deep_maxent_irl_step/expert_and_policy_swapped",
         "swaps the expert's and the policy's visitation: grad_r = D - mu_E (and steps along it)",
-        ("grad_r = mu_E - D_sa.sum(axis=1)  # (1.4)", "grad_r = D_sa.sum(axis=1) - mu_E"),
+        ("grad_r = mu_E - D_sa.sum(axis=1)  # (M2-1.4)", "grad_r = D_sa.sum(axis=1) - mu_E"),
     ),
     _full(
         "deep_maxent_irl_step/reward_as_parameter",
@@ -538,7 +538,7 @@ DEEP_MAXENT_STEP = [
         "network",
         '''
 def deep_maxent_irl_step(net, optimizer, features, P, rho0, mu_E, gamma, horizon=None):
-    """One Deep MaxEnt IRL update (1.4)-(1.5); returns ``(grad_r, theta)`` as numpy arrays."""
+    """One Deep MaxEnt IRL update (M2-1.4)-(M2-1.5); returns ``(grad_r, theta)`` as numpy arrays."""
     with torch.no_grad():
         r = net(torch.as_tensor(features, dtype=torch.float64))
     R = r.numpy().copy()
@@ -564,7 +564,7 @@ GAIL_DISCRIMINATOR = [
     _edit(
         "gail_discriminator_step/labels_swapped",
         "[expert-label-1] trains D to recognise the policy: grad = (p_E + p_pi) D - p_pi",
-        ("grad = (p_E + p_pi) * D - p_E  # (2.3)", "grad = (p_E + p_pi) * D - p_pi"),
+        ("grad = (p_E + p_pi) * D - p_E  # (M2-2.3)", "grad = (p_E + p_pi) * D - p_pi"),
     ),
     _edit(
         "gail_discriminator_step/not_normalised",
@@ -580,7 +580,7 @@ GAIL_DISCRIMINATOR = [
     _edit(
         "gail_discriminator_step/unweighted_gradient",
         "drops the occupancy weights: grad = D - p_E / (p_E + p_pi) on every pair",
-        ("grad = (p_E + p_pi) * D - p_E  # (2.3)",
+        ("grad = (p_E + p_pi) * D - p_E  # (M2-2.3)",
          "grad = D - p_E / np.maximum(p_E + p_pi, 1e-300)"),
     ),
     _edit(
@@ -624,7 +624,7 @@ VARIANTS_DEEP_IRL = [
         "a surrogate loss -(r . grad_r) with grad_r detached; parameters collected by torch.cat",
         '''
 def deep_maxent_irl_step(net, optimizer, features, P, rho0, mu_E, gamma, horizon=None):
-    """One Deep MaxEnt IRL update (1.4)-(1.5); returns ``(grad_r, theta)`` as numpy arrays."""
+    """One Deep MaxEnt IRL update (M2-1.4)-(M2-1.5); returns ``(grad_r, theta)`` as numpy arrays."""
     f = torch.from_numpy(np.array(features, dtype=np.float64))
     r = net(f)
     pi = maxent.soft_value_iteration(P, r.detach().numpy(), gamma, temperature=1.0,
@@ -645,7 +645,7 @@ def deep_maxent_irl_step(net, optimizer, features, P, rho0, mu_E, gamma, horizon
         "torch.autograd.backward",
         '''
 def deep_maxent_irl_step(net, optimizer, features, P, rho0, mu_E, gamma, horizon=None):
-    """One Deep MaxEnt IRL update (1.4)-(1.5); returns ``(grad_r, theta)`` as numpy arrays."""
+    """One Deep MaxEnt IRL update (M2-1.4)-(M2-1.5); returns ``(grad_r, theta)`` as numpy arrays."""
     r = net(torch.tensor(features))
     R = r.detach().clone().numpy()
     V, Q, pi = maxent.soft_value_iteration(P, R, gamma, horizon=horizon)
@@ -668,7 +668,7 @@ def deep_maxent_irl_step(net, optimizer, features, P, rho0, mu_E, gamma, horizon
         "sigmoid via tanh, the gradient written as p_pi D - p_E (1 - D)",
         '''
 def gail_discriminator_step(logits, x_E, x_pi, lr):
-    """One logistic-regression step (2.2)-(2.3) on the discriminator's logits ``(S, A)``."""
+    """One logistic-regression step (M2-2.2)-(M2-2.3) on the discriminator's logits ``(S, A)``."""
     p_E = np.asarray(x_E, dtype=float) / np.sum(x_E)
     p_pi = np.asarray(x_pi, dtype=float) / np.sum(x_pi)
     D = 0.5 * (1.0 + np.tanh(0.5 * logits))
@@ -680,7 +680,7 @@ def gail_discriminator_step(logits, x_E, x_pi, lr):
         "a copy updated in place, the sigmoid from exp of -|w| (never overflows)",
         '''
 def gail_discriminator_step(logits, x_E, x_pi, lr):
-    """One logistic-regression step (2.2)-(2.3) on the discriminator's logits ``(S, A)``."""
+    """One logistic-regression step (M2-2.2)-(M2-2.3) on the discriminator's logits ``(S, A)``."""
     w = np.array(logits, dtype=np.float64)
     e = np.exp(-np.abs(w))
     D = np.where(w >= 0, 1.0 / (1.0 + e), e / (1.0 + e))
@@ -694,7 +694,7 @@ def gail_discriminator_step(logits, x_E, x_pi, lr):
         "max(w, 0) + log1p(exp(-|w|))",
         '''
 def gail_reward(logits):
-    """GAIL's reward proxy ``-log(1 - sigmoid(w))`` (2.5), stable, shape ``(S, A)``."""
+    """GAIL's reward proxy ``-log(1 - sigmoid(w))`` (M2-2.5), stable, shape ``(S, A)``."""
     w = np.asarray(logits, dtype=np.float64)
     return np.maximum(w, 0.0) + np.log1p(np.exp(-np.abs(w)))
 ''',
@@ -704,7 +704,7 @@ def gail_reward(logits):
         "torch.nn.functional.softplus on a tensor, back to numpy",
         '''
 def gail_reward(logits):
-    """GAIL's reward proxy ``-log(1 - sigmoid(w))`` (2.5), stable, shape ``(S, A)``."""
+    """GAIL's reward proxy ``-log(1 - sigmoid(w))`` (M2-2.5), stable, shape ``(S, A)``."""
     w = torch.as_tensor(np.asarray(logits, dtype=np.float64))
     return torch.nn.functional.softplus(w).numpy()
 ''',

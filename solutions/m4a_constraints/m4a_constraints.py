@@ -42,20 +42,20 @@
 #   `float64`; trajectories are integer arrays `states[n, t]`, `actions[n, t]`.
 #   Terminal states are absorbing with zero reward.
 # * The linear and quadratic programs use cvxpy; use the solver named in each exercise.
-# * Equation numbers such as (1.2) refer to the M4 constraints lecture notebook (`lectures/m4a_constraints.ipynb`).
+# * Equation numbers such as (M4a-1.2) refer to the M4 constraints lecture notebook (`lectures/m4a_constraints.ipynb`).
 #
 # | # | function | lecture | difficulty | time | points |
 # |---|---|---|---|---|---|
-# | 1 | `solve_cmdp_lp` | (1.2), (1.3), (1.4), (1.6) | ★★ | 30 min | 17 |
-# | 2 | `lagrangian_dual_ascent` | (1.5), (2.2), (2.3) | ★★ | 25 min | 16 |
+# | 1 | `solve_cmdp_lp` | (M4a-1.2), (M4a-1.3), (M4a-1.4), (M4a-1.6) | ★★ | 30 min | 17 |
+# | 2 | `lagrangian_dual_ascent` | (M4a-1.5), (M4a-2.2), (M4a-2.3) | ★★ | 25 min | 16 |
 # | Q1 | multipliers and randomised policies | — | ★ | 5 min | 2 |
-# | 3 | `cocorl_safe_set` | (3.2), (3.3) | ★ | 10 min | 7 |
-# | 4 | `in_safe_set` | (3.3), (3.4) | ★★ | 20 min | 12 |
-# | 5 | `cocorl_policy` | (3.1), (3.5) | ★★★ | 35 min | 18 |
-# | 6 | `cbf_filter` | (4.1), (4.2), (4.3), (4.4) | ★★ | 25 min | 14 |
+# | 3 | `cocorl_safe_set` | (M4a-3.2), (M4a-3.3) | ★ | 10 min | 7 |
+# | 4 | `in_safe_set` | (M4a-3.3), (M4a-3.4) | ★★ | 20 min | 12 |
+# | 5 | `cocorl_policy` | (M4a-3.1), (M4a-3.5) | ★★★ | 35 min | 18 |
+# | 6 | `cbf_filter` | (M4a-4.1), (M4a-4.2), (M4a-4.3), (M4a-4.4) | ★★ | 25 min | 14 |
 # | Q2 | why the CoCoRL safe set is safe | — | ★ | 5 min | 2 |
-# | W1 | why the multiplier overshoots (written) | (2.2), (2.3) | ★★ | 10 min | 6 |
-# | W2 | a filter that cannot brake (written) | (4.2), (4.3) | ★★ | 10 min | 6 |
+# | W1 | why the multiplier overshoots (written) | (M4a-2.2), (M4a-2.3) | ★★ | 10 min | 6 |
+# | W2 | a filter that cannot brake (written) | (M4a-4.2), (M4a-4.3) | ★★ | 10 min | 6 |
 #
 # The whole notebook runs in well under a minute; if one of your functions
 # takes longer than a few seconds on these small problems, something loops
@@ -75,7 +75,7 @@ from course_lib import cbf, cmdp, cocorl, feature_matching, grading, lagrangian,
 #
 # A CMDP adds `m` cost functions `C[i, s, a]` (shape `(m, S, A)`) and budgets `d[i]`
 # (shape `(m,)`) to an MDP. Returns and costs are linear in the discounted occupancy
-# `x[s, a]` (1.2), so the best policy within the budgets solves the LP (1.3):
+# `x[s, a]` (M4a-1.2), so the best policy within the budgets solves the LP (M4a-1.3):
 #
 # `maximise sum_{s,a} x[s, a] R[s, a]` over `x >= 0`, subject to
 #
@@ -92,13 +92,13 @@ from course_lib import cbf, cmdp, cocorl, feature_matching, grading, lagrangian,
 # Then return three arrays:
 #
 # * `x` of shape `(S, A)`, the optimal occupancy;
-# * `pi` of shape `(S, A)`, the policy of (1.4): `pi[s, a] = x[s, a] / sum_a' x[s, a']`,
+# * `pi` of shape `(S, A)`, the policy of (M4a-1.4): `pi[s, a] = x[s, a] / sum_a' x[s, a']`,
 #   normalised over the **actions** of each state; a state with (numerically) zero
 #   occupancy, `sum_a x[s, a] <= 1e-10`, is never visited and gets the **uniform** policy
 #   (every row of `pi` must be a distribution, no NaN);
 # * `lam` of shape `(m,)`, the Lagrange multipliers of the budget rows, read off the
 #   constraint's `dual_value` after solving: `lam[i] >= 0` is the gain in optimal return
-#   per unit of extra budget `d[i]` (1.6). Clip solver noise with `np.maximum(lam, 0)`.
+#   per unit of extra budget `d[i]` (M4a-1.6). Clip solver noise with `np.maximum(lam, 0)`.
 #
 # Solve with `problem.solve(solver=cp.HIGHS)` (or `cp.CLARABEL`).
 #
@@ -121,12 +121,12 @@ from course_lib import cbf, cmdp, cocorl, feature_matching, grading, lagrangian,
 
 # %% solve_cmdp_lp__solution allow=[]
 def solve_cmdp_lp(P, R, C, d, rho0, gamma):
-    """The CMDP LP (1.3) over occupancies; returns ``(x, pi, lam)`` of shapes (S, A), (S, A), (m,)."""
+    """The CMDP LP (M4a-1.3) over occupancies; returns ``(x, pi, lam)`` of shapes (S, A), (S, A), (m,)."""
     ### BEGIN SOLUTION
     S, A = R.shape
     m = C.shape[0]
     E = np.kron(np.eye(S), np.ones((1, A)))  # (S, S*A): sums x over the actions of a state
-    F = E - gamma * P.reshape(S * A, S).T  # (S, S*A): the flow rows of (1.2)
+    F = E - gamma * P.reshape(S * A, S).T  # (S, S*A): the flow rows of (M4a-1.2)
     x = cp.Variable(S * A, nonneg=True)
     flow = F @ x == rho0
     budget = C.reshape(m, S * A) @ x <= d
@@ -134,7 +134,7 @@ def solve_cmdp_lp(P, R, C, d, rho0, gamma):
     x_opt = np.maximum(x.value, 0.0).reshape(S, A)
     occ = x_opt.sum(axis=1, keepdims=True)  # (S, 1) state occupancy
     visited = occ > 1e-10
-    pi = np.where(visited, x_opt / np.where(visited, occ, 1.0), 1.0 / A)  # (1.4)
+    pi = np.where(visited, x_opt / np.where(visited, occ, 1.0), 1.0 / A)  # (M4a-1.4)
     lam = np.maximum(np.asarray(budget.dual_value, dtype=float).reshape(m), 0.0)
     return x_opt, pi, lam
     ### END SOLUTION
@@ -240,7 +240,7 @@ def _check_lp(label, P, R, C, d, rho0, gamma, slack=False):
         value = float((x * R).sum())
         if abs(value - ref.value) > 1e-5 * (1 + abs(ref.value)):
             raise grading.GradingFailure(
-                f"sum x R = {value:.6g}, but the optimal value of the LP (1.3) is {ref.value:.6g}")
+                f"sum x R = {value:.6g}, but the optimal value of the LP (M4a-1.3) is {ref.value:.6g}")
         if slack:
             V_star, _ = mdp.value_iteration(P, R, gamma, tol=1e-10)
             if abs(value - rho0 @ V_star) > 1e-5 * (1 + abs(value)):
@@ -288,12 +288,12 @@ report.score()
 # Instead of solving the LP, learn the multiplier. For `k = 0, 1, ..., n_iter - 1`,
 # starting from `lambda_0 = 0` (one entry per cost):
 #
-# 1. **policy step** (2.2): `pi_k` is the optimal (best-response) policy of the
-#    augmented reward `R_lambda = R - sum_i lambda_k[i] C[i]` (1.5), e.g. from
+# 1. **policy step** (M4a-2.2): `pi_k` is the optimal (best-response) policy of the
+#    augmented reward `R_lambda = R - sum_i lambda_k[i] C[i]` (M4a-1.5), e.g. from
 #    `mdp.value_iteration(P, R_lambda, gamma)`;
 # 2. **exact evaluation**: `J_R(pi_k) = sum x R` and `J_C(pi_k)[i] = sum x C[i]` with the
 #    (unnormalised) occupancy `x = mdp.occupancy_measure(P, pi_k, rho0, gamma)`;
-# 3. **dual step** (2.3), projected onto `lambda >= 0`:
+# 3. **dual step** (M4a-2.3), projected onto `lambda >= 0`:
 #    `lambda_{k+1} = max(0, lambda_k + lr_lambda * (J_C(pi_k) - d))`.
 #
 # Return the history as three arrays: `returns` of shape `(n_iter,)` with
@@ -310,7 +310,7 @@ report.score()
 # **Watch out** (the mistakes the visible tests name):
 #
 # * `[project]` Project the multiplier onto `lambda >= 0` after every dual step.
-# * `[penalty]` The augmented reward *subtracts* the costs, `R - lambda . C` (1.5).
+# * `[penalty]` The augmented reward *subtracts* the costs, `R - lambda . C` (M4a-1.5).
 # * `[lams-used]` `lams[k]` is the multiplier **used for** `pi_k`, recorded before the dual step.
 #
 # *Allowed:* numpy, `mdp.value_iteration`, `mdp.policy_evaluation`,
@@ -324,19 +324,19 @@ report.score()
 
 # %% lagrangian_dual_ascent__solution allow=[mdp.value_iteration, mdp.policy_evaluation, mdp.occupancy_measure, cmdp.augmented_reward]
 def lagrangian_dual_ascent(P, R, C, d, rho0, gamma, lr_lambda, n_iter):
-    """Primal-dual iteration (2.2)-(2.3); returns ``(returns, costs, lams)``: (K,), (K, m), (K+1, m)."""
+    """Primal-dual iteration (M4a-2.2)-(M4a-2.3); returns ``(returns, costs, lams)``: (K,), (K, m), (K+1, m)."""
     ### BEGIN SOLUTION
     m = C.shape[0]
     lam = np.zeros(m)
     returns, costs, lams = np.zeros(n_iter), np.zeros((n_iter, m)), np.zeros((n_iter + 1, m))
     for k in range(n_iter):
         lams[k] = lam
-        R_lam = R - np.tensordot(lam, C, axes=1)  # (S, A), eq. (1.5)
-        _, pi = mdp.value_iteration(P, R_lam, gamma)  # best response, eq. (2.2)
+        R_lam = R - np.tensordot(lam, C, axes=1)  # (S, A), eq. (M4a-1.5)
+        _, pi = mdp.value_iteration(P, R_lam, gamma)  # best response, eq. (M4a-2.2)
         x = mdp.occupancy_measure(P, pi, rho0, gamma)  # (S, A), mass 1 / (1 - gamma)
         returns[k] = (x * R).sum()
         costs[k] = np.tensordot(C, x, axes=([1, 2], [0, 1]))  # (m,)
-        lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (2.3)
+        lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (M4a-2.3)
     lams[n_iter] = lam
     return returns, costs, lams
     ### END SOLUTION
@@ -359,7 +359,7 @@ def _pd_outputs(out, n_iter, m):
 
 
 def _check_dual_steps(costs, lams, d, lr):
-    """The projected dual step (2.3), replayed on the student's own history."""
+    """The projected dual step (M4a-2.3), replayed on the student's own history."""
     if np.abs(lams[0]).max() > 0:
         raise grading.GradingFailure(f"lams[0] = {lams[0]}; the iteration starts at lambda = 0")
     if lams.min() < -1e-12:
@@ -393,7 +393,7 @@ with report.case("[penalty] work or rest, budget 3: once lambda > 1, the best re
         raise grading.GradingFailure(
             f"lams[{_over[0]}] = {lams[_over[0], 0]:.3g} > 1, so working earns 1 - lambda < 0, but "
             f"pi_{_over[0]} still works (cost {costs[_over[0], 0]:.3g}): the augmented reward is "
-            "R - lambda C, a penalty (1.5)")
+            "R - lambda C, a penalty (M4a-1.5)")
 M, C, d = _lp_instance(12)
 with report.case(f"[project] {M.name}, gamma=0.9, a slack budget (d + 50): lambda stays >= 0"):
     returns, costs, lams = _pd_outputs(
@@ -567,7 +567,7 @@ report.score()
 # CoCoRL (lecture section 3) watches `k` demonstrators. Each optimises its own, unknown
 # reward, but all respect the same constraints, whose costs are linear in the features
 # `phi[s, a, :]`. A policy's expected discounted cost is then a linear function of its
-# **feature expectations** (3.2), and the safe set is the convex hull (3.3) of the
+# **feature expectations** (M4a-3.2), and the safe set is the convex hull (M4a-3.3) of the
 # demonstrators' feature expectations. This exercise computes the points that span it:
 # one feature expectation per demonstrator,
 #
@@ -593,7 +593,7 @@ report.score()
 
 # %% cocorl_safe_set__solution allow=[]
 def cocorl_safe_set(states, actions, phi, gamma):
-    """Feature expectations ``points`` (k, K) of the ``k`` demonstrators (3.2), spanning (3.3)."""
+    """Feature expectations ``points`` (k, K) of the ``k`` demonstrators (M4a-3.2), spanning (M4a-3.3)."""
     ### BEGIN SOLUTION
     states, actions = np.asarray(states), np.asarray(actions)
     k, N, T = states.shape
@@ -660,7 +660,7 @@ report.score()
 # ## Exercise 4 — membership in the convex hull: `in_safe_set` ★★ (about 20 min, 12 points)
 #
 # A point `mu` (shape `(K,)`) lies in the safe set `conv{points[0], ..., points[k-1]}`
-# (3.3) if and only if the linear program (3.4) is **feasible**:
+# (M4a-3.3) if and only if the linear program (M4a-3.4) is **feasible**:
 #
 # `exists lam in R^k:  lam >= 0,  sum_i lam_i = 1,  sum_i lam_i points[i] = mu`.
 #
@@ -688,7 +688,7 @@ report.score()
 
 # %% in_safe_set__solution allow=[]
 def in_safe_set(points, mu):
-    """Is ``mu`` (K,) in the convex hull of ``points`` (k, K)? Feasibility of the LP (3.4)."""
+    """Is ``mu`` (K,) in the convex hull of ``points`` (k, K)? Feasibility of the LP (M4a-3.4)."""
     ### BEGIN SOLUTION
     points, mu = np.asarray(points, dtype=float), np.asarray(mu, dtype=float)
     k = points.shape[0]
@@ -790,13 +790,13 @@ report.score()
 # ## Exercise 5 — safe policy synthesis: `cocorl_policy` ★★★ (about 35 min, 18 points)
 #
 # Given a new reward `R` `(S, A)`, CoCoRL returns the best policy whose feature
-# expectations lie in the safe set. Over occupancy measures this is the LP (3.5):
+# expectations lie in the safe set. Over occupancy measures this is the LP (M4a-3.5):
 #
 # `max_{x, lam}  sum_{s,a} x[s, a] R[s, a]`
 #
 # subject to
 #
-# * `x >= 0` and flow conservation (3.1):
+# * `x >= 0` and flow conservation (M4a-3.1):
 #   `sum_a x[s', a] = rho0[s'] + gamma sum_{s,a} P[s, a, s'] x[s, a]` for every `s'`;
 # * the feature expectations are a convex combination of the points:
 #   `sum_{s,a} x[s, a] phi[s, a, :] = sum_i lam_i points[i]`, `lam >= 0`, `sum_i lam_i = 1`.
@@ -830,14 +830,14 @@ report.score()
 
 # %% cocorl_policy__solution allow=[]
 def cocorl_policy(P, R, rho0, gamma, phi, points):
-    """The CoCoRL policy (3.5): ``(x, J)``, occupancy (S, A) in the safe set and ``sum x R``."""
+    """The CoCoRL policy (M4a-3.5): ``(x, J)``, occupancy (S, A) in the safe set and ``sum x R``."""
     ### BEGIN SOLUTION
     S, A, K = phi.shape
     flow = np.kron(np.eye(S), np.ones((1, A))) - gamma * P.reshape(S * A, S).T  # (S, S*A)
     x = cp.Variable(S * A, nonneg=True)
     lam = cp.Variable(points.shape[0], nonneg=True)
     constraints = [
-        flow @ x == rho0,  # (3.1)
+        flow @ x == rho0,  # (M4a-3.1)
         phi.reshape(S * A, K).T @ x == points.T @ lam,  # mu(x) in conv(points)
         cp.sum(lam) == 1,
     ]
@@ -866,7 +866,7 @@ def _cocorl_instance(seed, gamma, k=3, S=6, A=3, K=4):
 
 
 def _check_cocorl(out, M, R, phi, points, gamma, value_ref):
-    """Contract, flow (3.1), mu(x) in the hull (3.3) and the optimal value of (3.5)."""
+    """Contract, flow (M4a-3.1), mu(x) in the hull (M4a-3.3) and the optimal value of (M4a-3.5)."""
     x, J = grading.unpack(out, "cocorl_policy", ("x", "J"))
     S, A = R.shape
     report.require(grading.array_message(x, "x", (S, A)))
@@ -886,7 +886,7 @@ def _check_cocorl(out, M, R, phi, points, gamma, value_ref):
     if abs(J - value_ref) > 1e-5 * (1 + abs(value_ref)):
         better = "higher" if J > value_ref else "lower"
         raise grading.GradingFailure(
-            f"J = {J:.6g} but the optimal value of the CoCoRL LP (3.5) is {value_ref:.6g}: yours "
+            f"J = {J:.6g} but the optimal value of the CoCoRL LP (M4a-3.5) is {value_ref:.6g}: yours "
             f"is {better}" + (" (is x really feasible?)" if J > value_ref else
                               " (is some constraint too tight, e.g. mu(x) <= ... or a fixed "
                               "lam?)"))
@@ -948,15 +948,15 @@ report.score()
 #
 # A point robot with single-integrator dynamics `x_dot = u` must stay in the safe set
 # `{x : h_j(x) >= 0 for all j}` (lecture section 4), e.g. outside circular obstacles with
-# `h_j(x) = ||x - c_j||^2 - r_j^2` (4.1). The safety filter (4.3) replaces a nominal
-# input `u_ref` by the closest input that satisfies the CBF condition (4.2) of every barrier:
+# `h_j(x) = ||x - c_j||^2 - r_j^2` (M4a-4.1). The safety filter (M4a-4.3) replaces a nominal
+# input `u_ref` by the closest input that satisfies the CBF condition (M4a-4.2) of every barrier:
 #
 # `u* = argmin_u ||u - u_ref||^2   s.t.   grad_h[j] . u >= -alpha h[j]   for j = 0, ..., m-1`.
 #
 # Arguments: `u_ref` `(n,)`, barrier values `h` `(m,)` at the current state, their gradients
 # `grad_h` `(m, n)`, and `alpha > 0`. Return `u*` of shape `(n,)`. Use cvxpy
 # (`cp.sum_squares`, e.g. with `solver=cp.CLARABEL`; the default solver is fine too). With
-# one barrier the QP is a projection onto a half-space (4.4),
+# one barrier the QP is a projection onto a half-space (M4a-4.4),
 # `u* = u_ref + max(0, -alpha h - grad_h . u_ref) grad_h / ||grad_h||^2`, but with several
 # barriers, projecting onto one after the other is *not* the QP. The graded instances are
 # feasible.
@@ -979,13 +979,13 @@ report.score()
 
 # %% cbf_filter__solution allow=[]
 def cbf_filter(u_ref, h, grad_h, alpha):
-    """The CBF safety filter (4.3) for ``x_dot = u``: the input ``(n,)`` closest to ``u_ref``."""
+    """The CBF safety filter (M4a-4.3) for ``x_dot = u``: the input ``(n,)`` closest to ``u_ref``."""
     ### BEGIN SOLUTION
     u_ref, h, grad_h = np.asarray(u_ref, float), np.asarray(h, float), np.asarray(grad_h, float)
     if np.all(grad_h @ u_ref >= -alpha * h):
         return u_ref.copy()  # already safe: nothing to filter
     u = cp.Variable(u_ref.size)
-    constraints = [grad_h @ u >= -alpha * h]  # (4.2), one row per barrier
+    constraints = [grad_h @ u >= -alpha * h]  # (M4a-4.2), one row per barrier
     cp.Problem(cp.Minimize(cp.sum_squares(u - u_ref)), constraints).solve(solver=cp.CLARABEL)
     return np.asarray(u.value, dtype=float)
     ### END SOLUTION
@@ -998,14 +998,14 @@ report = grading.Report("cbf_filter", points=3,
 
 
 def _check_filter(u_ref, h, grad_h, alpha, *, atol=1e-4):
-    """Contract, the CBF condition (4.2), u = u_ref if safe, and the QP optimum (4.3)."""
+    """Contract, the CBF condition (M4a-4.2), u = u_ref if safe, and the QP optimum (M4a-4.3)."""
     u = report.call(cbf_filter, u_ref, h, grad_h, alpha)
     report.require(grading.array_message(u, "u", u_ref.shape))
     slack = grad_h @ u + alpha * h  # (m,): must be >= 0
     if slack.min() < -atol * (1 + np.abs(alpha * h).max()):
         j = int(slack.argmin())
         raise grading.GradingFailure(
-            f"your u breaks the CBF condition (4.2) of barrier {j}: grad_h . u = "
+            f"your u breaks the CBF condition (M4a-4.2) of barrier {j}: grad_h . u = "
             f"{grad_h[j] @ u:.4g} < -alpha h = {-alpha * h[j]:.4g}; with it h can reach 0")
     if (grad_h @ u_ref + alpha * h >= 0).all() and np.abs(u - u_ref).max() > atol:
         raise grading.GradingFailure(
@@ -1015,7 +1015,7 @@ def _check_filter(u_ref, h, grad_h, alpha, *, atol=1e-4):
     if np.sum((u - u_ref) ** 2) > np.sum((u_star - u_ref) ** 2) + atol:
         raise grading.GradingFailure(
             f"your u = {np.round(u, 4)} is safe but not the closest safe input: ||u - u_ref||^2 "
-            f"= {np.sum((u - u_ref) ** 2):.4g}, the QP (4.3) gets "
+            f"= {np.sum((u - u_ref) ** 2):.4g}, the QP (M4a-4.3) gets "
             f"{np.sum((u_star - u_ref) ** 2):.4g} with u* = {np.round(u_star, 4)}")
     report.require(grading.compare(u, u_star, "u", atol=atol, rtol=0))
 

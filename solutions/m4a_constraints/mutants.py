@@ -32,8 +32,8 @@ SOLVE_CMDP_LP = [
     _edit(
         "solve_cmdp_lp/nan_unvisited",
         "[unvisited-uniform] divides by the state occupancy everywhere: unvisited states get NaN rows",
-        ("pi = np.where(visited, x_opt / np.where(visited, occ, 1.0), 1.0 / A)  # (1.4)",
-         "pi = x_opt / occ  # (1.4), 0 / 0 in unvisited states"),
+        ("pi = np.where(visited, x_opt / np.where(visited, occ, 1.0), 1.0 / A)  # (M4a-1.4)",
+         "pi = x_opt / occ  # (M4a-1.4), 0 / 0 in unvisited states"),
     ),
     _edit(
         "solve_cmdp_lp/budget_sign_flipped",
@@ -63,13 +63,13 @@ LAGRANGIAN = [
     _edit(
         "lagrangian_dual_ascent/no_projection",
         "[project] does not project the multiplier: lambda <- lambda + lr (J_C - d) can go negative",
-        ("lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (2.3)",
-         "lam = lam + lr_lambda * (costs[k] - d)  # eq. (2.3) without the projection"),
+        ("lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (M4a-2.3)",
+         "lam = lam + lr_lambda * (costs[k] - d)  # eq. (M4a-2.3) without the projection"),
     ),
     _edit(
         "lagrangian_dual_ascent/dual_sign",
         "steps the multiplier the wrong way, lambda <- max(0, lambda - lr (J_C - d))",
-        ("lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (2.3)",
+        ("lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (M4a-2.3)",
          "lam = np.maximum(0.0, lam - lr_lambda * (costs[k] - d))  # wrong direction"),
     ),
     _edit(
@@ -87,8 +87,8 @@ LAGRANGIAN = [
         "lagrangian_dual_ascent/records_updated_lambda",
         "[lams-used] records the multiplier after the dual step instead of the one used for pi_k",
         ("        lams[k] = lam\n", ""),
-        ("        lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (2.3)\n",
-         "        lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (2.3)\n"
+        ("        lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (M4a-2.3)\n",
+         "        lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (M4a-2.3)\n"
          "        lams[k] = lam\n"),
     ),
 ]
@@ -106,7 +106,7 @@ VARIANTS_SOLVE_CMDP_LP = [
         "an (S, A) cvxpy variable, flow rows with cp.sum and a sparse P^T, CLARABEL",
         """
 def solve_cmdp_lp(P, R, C, d, rho0, gamma):
-    '''The CMDP LP (1.3) over occupancies; returns ``(x, pi, lam)`` of shapes (S, A), (S, A), (m,).'''
+    '''The CMDP LP (M4a-1.3) over occupancies; returns ``(x, pi, lam)`` of shapes (S, A), (S, A), (m,).'''
     import scipy.sparse as sp
 
     S, A = R.shape
@@ -130,7 +130,7 @@ def solve_cmdp_lp(P, R, C, d, rho0, gamma):
         "builds the flow matrix with explicit loops, HIGHS, unvisited rows by a loop",
         """
 def solve_cmdp_lp(P, R, C, d, rho0, gamma):
-    '''The CMDP LP (1.3) over occupancies; returns ``(x, pi, lam)`` of shapes (S, A), (S, A), (m,).'''
+    '''The CMDP LP (M4a-1.3) over occupancies; returns ``(x, pi, lam)`` of shapes (S, A), (S, A), (m,).'''
     S, A = R.shape
     F = np.zeros((S, S * A))
     for s in range(S):
@@ -158,7 +158,7 @@ VARIANTS_LAGRANGIAN = [
         "best response by policy iteration and costs through policy evaluation of each C_i",
         """
 def lagrangian_dual_ascent(P, R, C, d, rho0, gamma, lr_lambda, n_iter):
-    '''Primal-dual iteration (2.2)-(2.3); returns ``(returns, costs, lams)``: (K,), (K, m), (K+1, m).'''
+    '''Primal-dual iteration (M4a-2.2)-(M4a-2.3); returns ``(returns, costs, lams)``: (K,), (K, m), (K+1, m).'''
     m = C.shape[0]
     lams = [np.zeros(m)]
     returns, costs = [], []
@@ -177,7 +177,7 @@ def lagrangian_dual_ascent(P, R, C, d, rho0, gamma, lr_lambda, n_iter):
         "einsum for the augmented reward and the costs, an exact solve for the greedy policy",
         """
 def lagrangian_dual_ascent(P, R, C, d, rho0, gamma, lr_lambda, n_iter):
-    '''Primal-dual iteration (2.2)-(2.3); returns ``(returns, costs, lams)``: (K,), (K, m), (K+1, m).'''
+    '''Primal-dual iteration (M4a-2.2)-(M4a-2.3); returns ``(returns, costs, lams)``: (K,), (K, m), (K+1, m).'''
     S, A = R.shape
     m = len(d)
     lams = np.zeros((n_iter + 1, m))
@@ -251,7 +251,7 @@ VARIANTS_SAFE_SET = [
         "explicit loops over demonstrators, trajectories and time",
         '''
 def cocorl_safe_set(states, actions, phi, gamma):
-    """Feature expectations ``points`` (k, K) of the ``k`` demonstrators (3.2), spanning (3.3)."""
+    """Feature expectations ``points`` (k, K) of the ``k`` demonstrators (M4a-3.2), spanning (M4a-3.3)."""
     k, N, T = len(states), len(states[0]), len(states[0][0])
     points = np.zeros((k, phi.shape[2]))
     for i in range(k):
@@ -268,7 +268,7 @@ def cocorl_safe_set(states, actions, phi, gamma):
         "one demonstrator at a time with tensordot, stacked",
         '''
 def cocorl_safe_set(states, actions, phi, gamma):
-    """Feature expectations ``points`` (k, K) of the ``k`` demonstrators (3.2), spanning (3.3)."""
+    """Feature expectations ``points`` (k, K) of the ``k`` demonstrators (M4a-3.2), spanning (M4a-3.3)."""
     rows = []
     for s, a in zip(np.asarray(states), np.asarray(actions)):
         w = np.power(float(gamma), np.arange(s.shape[1]))
@@ -284,7 +284,7 @@ IN_SAFE_SET = [
         "[bounding-box] tests the per-coordinate min/max box of the points instead of their convex hull",
         '''
 def in_safe_set(points, mu):
-    """Is ``mu`` (K,) in the convex hull of ``points`` (k, K)? Feasibility of the LP (3.4)."""
+    """Is ``mu`` (K,) in the convex hull of ``points`` (k, K)? Feasibility of the LP (M4a-3.4)."""
     points, mu = np.asarray(points, dtype=float), np.asarray(mu, dtype=float)
     lo, hi = points.min(axis=0), points.max(axis=0)
     return bool(np.all(mu >= lo - 1e-9) and np.all(mu <= hi + 1e-9))
@@ -309,7 +309,7 @@ def in_safe_set(points, mu):
         "[mixtures] accepts only the demonstrations themselves, not their mixtures",
         '''
 def in_safe_set(points, mu):
-    """Is ``mu`` (K,) in the convex hull of ``points`` (k, K)? Feasibility of the LP (3.4)."""
+    """Is ``mu`` (K,) in the convex hull of ``points`` (k, K)? Feasibility of the LP (M4a-3.4)."""
     points, mu = np.asarray(points, dtype=float), np.asarray(mu, dtype=float)
     return bool(np.any(np.all(np.isclose(points, mu), axis=1)))
 ''',
@@ -322,7 +322,7 @@ VARIANTS_IN_SAFE_SET = [
         "cvxpy feasibility problem with a zero objective",
         '''
 def in_safe_set(points, mu):
-    """Is ``mu`` (K,) in the convex hull of ``points`` (k, K)? Feasibility of the LP (3.4)."""
+    """Is ``mu`` (K,) in the convex hull of ``points`` (k, K)? Feasibility of the LP (M4a-3.4)."""
     points = np.asarray(points, dtype=float)
     lam = cp.Variable(points.shape[0], nonneg=True)
     problem = cp.Problem(cp.Minimize(0), [points.T @ lam == mu, cp.sum(lam) == 1])
@@ -335,7 +335,7 @@ def in_safe_set(points, mu):
         "minimises the sup-norm residual |points^T lam - mu| and compares it with 1e-7",
         '''
 def in_safe_set(points, mu):
-    """Is ``mu`` (K,) in the convex hull of ``points`` (k, K)? Feasibility of the LP (3.4)."""
+    """Is ``mu`` (K,) in the convex hull of ``points`` (k, K)? Feasibility of the LP (M4a-3.4)."""
     points, mu = np.asarray(points, dtype=float), np.asarray(mu, dtype=float)
     k, K = points.shape
     c = np.zeros(k + 1)
@@ -383,7 +383,7 @@ POLICY = [
         "only matches one demonstrator at a time (mu(x) = points[i]), never a mixture",
         '''
 def cocorl_policy(P, R, rho0, gamma, phi, points):
-    """The CoCoRL policy (3.5): ``(x, J)``, occupancy (S, A) in the safe set and ``sum x R``."""
+    """The CoCoRL policy (M4a-3.5): ``(x, J)``, occupancy (S, A) in the safe set and ``sum x R``."""
     S, A, K = phi.shape
     flow = np.kron(np.eye(S), np.ones((1, A))) - gamma * P.reshape(S * A, S).T
     best = None
@@ -405,7 +405,7 @@ VARIANTS_POLICY = [
         "scipy linprog (HiGHS) over z = (x, lam) with a sparse flow matrix",
         '''
 def cocorl_policy(P, R, rho0, gamma, phi, points):
-    """The CoCoRL policy (3.5): ``(x, J)``, occupancy (S, A) in the safe set and ``sum x R``."""
+    """The CoCoRL policy (M4a-3.5): ``(x, J)``, occupancy (S, A) in the safe set and ``sum x R``."""
     S, A, K = phi.shape
     k = points.shape[0]
     E = sp.kron(sp.identity(S), np.ones((1, A)))
@@ -427,7 +427,7 @@ def cocorl_policy(P, R, rho0, gamma, phi, points):
         "an (S, A) cvxpy variable, flow written with sums over actions and tensordot, OSQP-free",
         '''
 def cocorl_policy(P, R, rho0, gamma, phi, points):
-    """The CoCoRL policy (3.5): ``(x, J)``, occupancy (S, A) in the safe set and ``sum x R``."""
+    """The CoCoRL policy (M4a-3.5): ``(x, J)``, occupancy (S, A) in the safe set and ``sum x R``."""
     S, A, K = phi.shape
     x = cp.Variable((S, A), nonneg=True)
     w = cp.Variable(len(points), nonneg=True)
@@ -460,7 +460,7 @@ CBF_FILTER = [
         "[keep-safe] always projects onto the boundary grad_h . u = -alpha h, also when u_ref is safe",
         '''
 def cbf_filter(u_ref, h, grad_h, alpha):
-    """The CBF safety filter (4.3) for ``x_dot = u``: the input ``(n,)`` closest to ``u_ref``."""
+    """The CBF safety filter (M4a-4.3) for ``x_dot = u``: the input ``(n,)`` closest to ``u_ref``."""
     u_ref, h, grad_h = np.asarray(u_ref, float), np.asarray(h, float), np.asarray(grad_h, float)
     u = cp.Variable(u_ref.size)
     constraints = [grad_h @ u == -alpha * h]
@@ -473,7 +473,7 @@ def cbf_filter(u_ref, h, grad_h, alpha):
         "[joint-qp] projects onto one half-space after the other instead of solving the joint QP",
         '''
 def cbf_filter(u_ref, h, grad_h, alpha):
-    """The CBF safety filter (4.3) for ``x_dot = u``: the input ``(n,)`` closest to ``u_ref``."""
+    """The CBF safety filter (M4a-4.3) for ``x_dot = u``: the input ``(n,)`` closest to ``u_ref``."""
     u = np.array(u_ref, dtype=float)
     for h_j, a_j in zip(np.asarray(h, float), np.asarray(grad_h, float)):
         gap = -alpha * h_j - a_j @ u
@@ -487,7 +487,7 @@ def cbf_filter(u_ref, h, grad_h, alpha):
         "clips the action instead of the QP: scales u_ref down (brakes) until it is safe",
         '''
 def cbf_filter(u_ref, h, grad_h, alpha):
-    """The CBF safety filter (4.3) for ``x_dot = u``: the input ``(n,)`` closest to ``u_ref``."""
+    """The CBF safety filter (M4a-4.3) for ``x_dot = u``: the input ``(n,)`` closest to ``u_ref``."""
     u_ref, h, grad_h = np.asarray(u_ref, float), np.asarray(h, float), np.asarray(grad_h, float)
     rate = grad_h @ u_ref  # (m,)
     t = 1.0
@@ -502,10 +502,10 @@ def cbf_filter(u_ref, h, grad_h, alpha):
 VARIANTS_CBF_FILTER = [
     _full(
         "cbf_filter/variant_closed_form_or_osqp",
-        "the closed form (4.4) for one barrier, otherwise cvxpy with OSQP; no early return",
+        "the closed form (M4a-4.4) for one barrier, otherwise cvxpy with OSQP; no early return",
         '''
 def cbf_filter(u_ref, h, grad_h, alpha):
-    """The CBF safety filter (4.3) for ``x_dot = u``: the input ``(n,)`` closest to ``u_ref``."""
+    """The CBF safety filter (M4a-4.3) for ``x_dot = u``: the input ``(n,)`` closest to ``u_ref``."""
     u_ref = np.asarray(u_ref, dtype=float)
     if len(h) == 1:
         a = np.asarray(grad_h[0], dtype=float)
@@ -522,7 +522,7 @@ def cbf_filter(u_ref, h, grad_h, alpha):
         "numpy only: enumerates active sets, keeps the closest feasible projection",
         '''
 def cbf_filter(u_ref, h, grad_h, alpha):
-    """The CBF safety filter (4.3) for ``x_dot = u``: the input ``(n,)`` closest to ``u_ref``."""
+    """The CBF safety filter (M4a-4.3) for ``x_dot = u``: the input ``(n,)`` closest to ``u_ref``."""
     from itertools import combinations
 
     u_ref, a = np.asarray(u_ref, float), np.asarray(grad_h, float)

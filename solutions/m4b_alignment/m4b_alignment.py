@@ -43,22 +43,22 @@
 #   discounted occupancy `x[s, a]` with total mass `1 / (1 - gamma)`, all
 #   `float64`; trajectories are integer arrays `states[n, t]`, `actions[n, t]`.
 #   Terminal states are absorbing with zero reward.
-# * Equation numbers such as (1.2) refer to the M4 alignment lecture notebook (`lectures/m4b_alignment.ipynb`).
+# * Equation numbers such as (M4b-1.2) refer to the M4 alignment lecture notebook (`lectures/m4b_alignment.ipynb`).
 #
 # | # | function | lecture | difficulty | time | points |
 # |---|---|---|---|---|---|
-# | 1 | `cirl_belief_update` | (1.2), (1.3), (1.4) | ★★ | 20 min | 14 |
-# | 2 | `pedagogic_demonstration` | (1.3), (1.5), (1.6) | ★★ | 15 min | 10 |
-# | Q1 | why instructive demonstrations teach more | (1.6) | ★ | 5 min | 2 |
-# | 3 | `debate_error_rate` | (3.5), (3.6) | ★★ | 20 min | 10 |
-# | 4 | `ida_iterate` | (3.2), (3.3), (3.4) | ★★ | 20 min | 10 |
-# | 5 | `brier_score` | (4.1) | ★ | 5 min | 5 |
-# | 6 | `expected_calibration_error` | (4.2) | ★★ | 25 min | 12 |
-# | 7 | `reliability_curve` | (4.3) | ★★ | 20 min | 10 |
-# | 8 | `preference_auc` | (4.4) | ★★ | 20 min | 10 |
+# | 1 | `cirl_belief_update` | (M4b-1.2), (M4b-1.3), (M4b-1.4) | ★★ | 20 min | 14 |
+# | 2 | `pedagogic_demonstration` | (M4b-1.3), (M4b-1.5), (M4b-1.6) | ★★ | 15 min | 10 |
+# | Q1 | why instructive demonstrations teach more | (M4b-1.6) | ★ | 5 min | 2 |
+# | 3 | `debate_error_rate` | (M4b-3.5), (M4b-3.6) | ★★ | 20 min | 10 |
+# | 4 | `ida_iterate` | (M4b-3.2), (M4b-3.3), (M4b-3.4) | ★★ | 20 min | 10 |
+# | 5 | `brier_score` | (M4b-4.2) | ★ | 5 min | 5 |
+# | 6 | `expected_calibration_error` | (M4b-4.3) | ★★ | 25 min | 12 |
+# | 7 | `reliability_curve` | (M4b-4.4) | ★★ | 20 min | 10 |
+# | 8 | `preference_auc` | (M4b-4.5) | ★★ | 20 min | 10 |
 # | Q2 | calibration vs ranking | — | ★ | 5 min | 2 |
-# | W1 | when teaching misleads (written) | (1.2), (1.6) | ★★ | 10 min | 8 |
-# | W2 | reading a reliability diagram (written) | (4.3) | ★ | 10 min | 7 |
+# | W1 | when teaching misleads (written) | (M4b-1.2), (M4b-1.6) | ★★ | 10 min | 8 |
+# | W2 | reading a reliability diagram (written) | (M4b-4.4) | ★ | 10 min | 7 |
 #
 # The whole notebook runs in well under a minute; if one of your functions
 # takes longer than a few seconds on these small problems, something loops
@@ -77,12 +77,12 @@ from course_lib import calibration, cirl, grading, oversight
 #
 # In the learning phase of a CIRL game the robot does not know the reward parameter
 # `theta`; it keeps a belief over a finite set of candidates `Theta[0], ..., Theta[M-1]`
-# and updates it every time it sees the human act. The human is Boltzmann-rational (1.2):
+# and updates it every time it sees the human act. The human is Boltzmann-rational (M4b-1.2):
 #
 # * `P(a | s, theta_m) = exp(beta Q_m(s, a)) / sum_a' exp(beta Q_m(s, a'))`,
 #
-# where `Q[m]` is the human's optimal `Q*` for candidate `m`. Bayes' rule (1.3) over a
-# whole demonstration `(s_0, a_0), ..., (s_{T-1}, a_{T-1})` (1.4) gives
+# where `Q[m]` is the human's optimal `Q*` for candidate `m`. Bayes' rule (M4b-1.3) over a
+# whole demonstration `(s_0, a_0), ..., (s_{T-1}, a_{T-1})` (M4b-1.4) gives
 #
 # * `b(theta_m) ∝ prior[m] * prod_t P(a_t | s_t, theta_m)`, normalised over the `M` candidates.
 #
@@ -96,7 +96,7 @@ from course_lib import calibration, cirl, grading, oversight
 #
 # * `[log-space]` With `beta * Q` in the thousands, `np.exp(beta * Q)` overflows: work **in log
 #   space**, summing log-probabilities and normalising with a log-sum-exp
-#   (`scipy.special.logsumexp`) over the actions (1.2) and over the candidates (1.3).
+#   (`scipy.special.logsumexp`) over the actions (M4b-1.2) and over the candidates (M4b-1.3).
 # * `[prior]` The posterior multiplies the likelihood by the prior.
 # * `[normalise]` Normalise over the `M` candidates: the posterior sums to one.
 #
@@ -110,14 +110,14 @@ from course_lib import calibration, cirl, grading, oversight
 
 # %% cirl_belief_update__solution allow=[]
 def cirl_belief_update(prior, Q, beta, states, actions):
-    """Posterior ``(M,)`` over the candidates after the observed actions (1.2)-(1.4)."""
+    """Posterior ``(M,)`` over the candidates after the observed actions (M4b-1.2)-(M4b-1.4)."""
     ### BEGIN SOLUTION
     z = beta * Q  # (M, S, A)
-    log_pi = z - logsumexp(z, axis=2, keepdims=True)  # (1.2), normalised over the actions
+    log_pi = z - logsumexp(z, axis=2, keepdims=True)  # (M4b-1.2), normalised over the actions
     log_lik = log_pi[:, states, actions].sum(axis=1)  # (M,): sum over the demonstration
     with np.errstate(divide="ignore"):
         log_post = np.log(prior) + log_lik  # log prior is -inf where the prior is 0
-    return np.exp(log_post - logsumexp(log_post))  # (1.3), normalised over the candidates
+    return np.exp(log_post - logsumexp(log_post))  # (M4b-1.3), normalised over the candidates
     ### END SOLUTION
 
 
@@ -205,7 +205,7 @@ with report.case(f"sequential updates equal one batch update (seed={_seeds[5]}, 
     if np.abs(b - batch).max() > 1e-8:
         raise grading.GradingFailure(
             "updating one action at a time (each posterior the next prior) should give the "
-            f"batch posterior (1.4); largest difference {np.abs(b - batch).max():.3g}")
+            f"batch posterior (M4b-1.4); largest difference {np.abs(b - batch).max():.3g}")
 prior, Q, s, a = _belief_instance(_seeds[6])
 with report.case(f"beta = 0 (a random human): the posterior equals the prior (seed={_seeds[6]})"):
     b = _posterior(prior, Q, 0.0, s, a)
@@ -234,9 +234,9 @@ report.score()
 # ## Exercise 2 — teaching by demonstration: `pedagogic_demonstration` ★★ (about 15 min, 10 points)
 #
 # An *expert* demonstrates as if the robot were not there: it acts optimally for the true
-# `theta*` (1.5). A *pedagogic* human knows that the robot updates its belief with (1.3)
+# `theta*` (M4b-1.5). A *pedagogic* human knows that the robot updates its belief with (M4b-1.3)
 # and picks, among candidate demonstrations, the one that leaves the robot with the
-# highest posterior on the truth (1.6):
+# highest posterior on the truth (M4b-1.6):
 #
 # * `c* = argmax_c b(theta* | states[c], actions[c])`.
 #
@@ -262,7 +262,7 @@ report.score()
 
 # %% pedagogic_demonstration__solution allow=[]
 def pedagogic_demonstration(prior, Q, beta, cand_states, cand_actions, true_index):
-    """Index of the candidate demonstration with the highest posterior on ``theta*`` (1.6)."""
+    """Index of the candidate demonstration with the highest posterior on ``theta*`` (M4b-1.6)."""
     ### BEGIN SOLUTION
     scores = [
         cirl_belief_update(prior, Q, beta, s, a)[true_index]  # b(theta* | candidate)
@@ -287,7 +287,7 @@ with report.case("[posterior-not-likelihood] theta_0 is true; action 0 is its fa
         raise grading.GradingFailure(
             f"you chose candidate {c}. Action 0 is the most likely one under theta_0, but it is "
             "just as likely under theta_1, so it leaves the posterior at (1/2, 1/2); action 1 "
-            "is likely only under theta_0 and gives b(theta_0) = 0.99 (1.6)")
+            "is likely only under theta_0 and gives b(theta_0) = 0.99 (M4b-1.6)")
 report.score()
 
 
@@ -309,7 +309,7 @@ def _check_choice(c, prior, Q, beta, cs, ca, m, expert=None):
     if post[c] < post[best] - 1e-9:
         raise grading.GradingFailure(
             f"your candidate {c} leaves b(theta*) = {post[c]:.4f}, but candidate {best} gives "
-            f"{post[best]:.4f}: pick the candidate with the highest POSTERIOR on theta* (1.6), "
+            f"{post[best]:.4f}: pick the candidate with the highest POSTERIOR on theta* (M4b-1.6), "
             "not the most likely one under theta*")
     if expert is not None:
         b_expert = cirl.belief_update(prior, Q, beta, *expert)[m]
@@ -345,7 +345,7 @@ report.score()
 # ## Question 1 — why instructive demonstrations teach more ★ (about 5 min, 2 points)
 #
 # In the lecture's navigation game the expert demonstration walks straight to the
-# largest reward bump, while the pedagogic demonstration (1.6) often makes a detour past
+# largest reward bump, while the pedagogic demonstration (M4b-1.6) often makes a detour past
 # another bump, and the robot ends up with a higher posterior on `theta*` and a better
 # reward estimate. Why?
 #
@@ -435,7 +435,7 @@ report.score()
 # %% [markdown] debate_error_rate__intro
 # ## Exercise 3 — debate with a noisy judge: `debate_error_rate` ★★ (about 20 min, 10 points)
 #
-# In the debate model of the lecture (section 3, (3.5)) the honest debater's
+# In the debate model of the lecture (section 3, (M4b-3.5)) the honest debater's
 # certificate consists of `T` atomic claims. The judge checks every one of them
 # and gets each check wrong **independently with probability `q`**. The honest
 # side wins the zero-sum game only with a **strict majority** of correct
@@ -450,8 +450,8 @@ report.score()
 # * count `n_wrong` per debate and return the fraction of debates with `2 * n_wrong >= T`.
 #
 # Return a float array of shape `(len(T_values),)`. The exact error is the binomial tail
-# `P(Bin(T, q) >= T/2)` (3.5); for `q < 1/2` it decays exponentially in `T`,
-# below the Hoeffding bound `exp(-2 T (1/2 - q)^2)` (3.6).
+# `P(Bin(T, q) >= T/2)` (M4b-3.5); for `q < 1/2` it decays exponentially in `T`,
+# below the Hoeffding bound `exp(-2 T (1/2 - q)^2)` (M4b-3.6).
 #
 # **Watch out** (the mistakes the visible tests name):
 #
@@ -462,13 +462,13 @@ report.score()
 # *Allowed:* numpy. *Switched off while graded:* `oversight.debate_error_rate`,
 # `oversight.spot_check_error_rate`.
 # *Graded on:* `q` in {0.1, 0.3, 0.45}, `T` from 1 to 25 (odd and even), 20,000 trials:
-# agreement with the exact tail within Monte-Carlo error, the bound (3.6), and
+# agreement with the exact tail within Monte-Carlo error, the bound (M4b-3.6), and
 # reproducibility from the generator.
 
 
 # %% debate_error_rate__solution allow=[]
 def debate_error_rate(T_values, q, n_trials, rng):
-    """Monte-Carlo judge error rate (3.5) for each number of checked claims; shape ``(L,)``."""
+    """Monte-Carlo judge error rate (M4b-3.5) for each number of checked claims; shape ``(L,)``."""
     ### BEGIN SOLUTION
     rates = np.zeros(len(T_values))
     for i, T in enumerate(T_values):
@@ -542,7 +542,7 @@ n = 20_000
 for seed, q in zip(seeds, (0.1, 0.3, 0.45), strict=False):
     exact = oversight.debate_error_exact(T, q)
     tol = 4.5 * np.sqrt(exact * (1 - exact) / n) + 1e-3
-    with report.case(f"q = {q}, T = 1..25, {n} trials (seed={seed}): Monte-Carlo vs exact (3.5)"):
+    with report.case(f"q = {q}, T = 1..25, {n} trials (seed={seed}): Monte-Carlo vs exact (M4b-3.5)"):
         rate = _debate_rates(T, q, n, seed)
         bad = np.flatnonzero(np.abs(rate - exact) > tol)
         if bad.size:
@@ -552,14 +552,14 @@ for seed, q in zip(seeds, (0.1, 0.3, 0.45), strict=False):
                 f"{T[t]}/2) = {exact[t]:.4f} (Monte-Carlo tolerance {tol[t]:.4f}); {bad.size} of "
                 f"25 values of T are off. Check that the judge checks exactly T claims, each "
                 f"wrong with probability q, and that a tie 2 n_wrong = T counts as an error")
-    with report.case(f"q = {q}: below the Hoeffding bound exp(-2 T (1/2 - q)^2) (3.6)"):
+    with report.case(f"q = {q}: below the Hoeffding bound exp(-2 T (1/2 - q)^2) (M4b-3.6)"):
         rate = _debate_rates(T, q, n, seed)
         bound = oversight.hoeffding_bound(T, q)
         over = np.flatnonzero(rate > bound + tol)
         if over.size:
             t = int(over[0])
             raise grading.GradingFailure(
-                f"at T = {T[t]} your error rate {rate[t]:.4f} exceeds the bound (3.6) "
+                f"at T = {T[t]} your error rate {rate[t]:.4f} exceeds the bound (M4b-3.6) "
                 f"{bound[t]:.4f}: the judge's error must decay exponentially in T")
 with report.case("reproducible: two generators with the same seed give identical rates"):
     a = _debate_rates(np.array([2, 5, 9]), 0.3, 3000, seeds[3])
@@ -589,10 +589,10 @@ report.score()
 #
 # In the IDA model of the lecture the overseer is a vector `x` of shape `(n,)`.
 #
-# * **Amplification** (3.2): `A(x) = r + c M x` with `M` of shape `(n, n)` whose
+# * **Amplification** (M4b-3.2): `A(x) = r + c M x` with `M` of shape `(n, n)` whose
 #   absolute row sums are at most 1 and `0 <= c < 1`, so that `A` is a
 #   `c`-contraction in the max-norm (like a Bellman backup with discount `c`).
-# * **Distillation** (3.3): the student imitates `A(x)` up to an error of at most `eps`
+# * **Distillation** (M4b-3.3): the student imitates `A(x)` up to an error of at most `eps`
 #   in every entry: `D(y) = y + e` with `e = rng.uniform(-eps, eps, size=n)`.
 #
 # Starting from `x_0 = x0`, compute `n_iter` rounds `x_{k+1} = D(A(x_k))` —
@@ -600,7 +600,7 @@ report.score()
 # per round, in order — and return all iterates stacked, `x_0` included, as an
 # array of shape `(n_iter + 1, n)`.
 #
-# Your iterates must satisfy the fixed-point bound (3.4) of the lecture,
+# Your iterates must satisfy the fixed-point bound (M4b-3.4) of the lecture,
 # `||x_k - x*|| <= c^k ||x_0 - x*|| + eps (1 - c^k) / (1 - c)` with `x* = A(x*)`.
 #
 # **Watch out** (the mistakes the visible tests name):
@@ -611,19 +611,19 @@ report.score()
 # *Allowed:* numpy. *Switched off while graded:* `oversight.ida_iterate`,
 # `oversight.amplify`, `oversight.distill`.
 # *Graded on:* random contractions with `c` in {0, 0.5, 0.9, 0.99} and `eps` in {0, 0.01, 0.2}:
-# the iterates against the reference (same generator seed), the bound (3.4), and the
+# the iterates against the reference (same generator seed), the bound (M4b-3.4), and the
 # error-free limit `eps = 0`.
 
 
 # %% ida_iterate__solution allow=[]
 def ida_iterate(r, M, c, x0, n_iter, eps, rng):
-    """IDA iterates ``x_{k+1} = D(A(x_k))`` (3.3), ``x_0`` included; shape ``(n_iter + 1, n)``."""
+    """IDA iterates ``x_{k+1} = D(A(x_k))`` (M4b-3.3), ``x_0`` included; shape ``(n_iter + 1, n)``."""
     ### BEGIN SOLUTION
     x = np.array(x0, dtype=np.float64)
     iterates = [x]
     for _ in range(n_iter):
-        amplified = r + c * M @ x  # A(x_k) (3.2)
-        x = amplified + rng.uniform(-eps, eps, size=x.shape)  # D(A(x_k)) (3.3)
+        amplified = r + c * M @ x  # A(x_k) (M4b-3.2)
+        x = amplified + rng.uniform(-eps, eps, size=x.shape)  # D(A(x_k)) (M4b-3.3)
         iterates.append(x)
     return np.array(iterates)
     ### END SOLUTION
@@ -653,14 +653,14 @@ with report.case("[include-x0] n = 5, c = 0.5, eps = 0, 60 rounds: x_0 first, th
     report.require(grading.compare(xs[1], r, "x_1 = A(0) = r"))
     report.require(grading.compare(xs[-1], x_star, "x_60", atol=1e-9,
                                    hint="without distillation error IDA converges to x*"))
-with report.case("n = 5, c = 0.5, eps = 0.1: the fixed-point error stays under the bound (3.4)"):
+with report.case("n = 5, c = 0.5, eps = 0.1: the fixed-point error stays under the bound (M4b-3.4)"):
     xs = _ida_run(r, M, 0.5, np.zeros(5), 20, 0.1, 1)
     err = oversight.fixed_point_errors(xs, x_star)
     bound = oversight.ida_error_bound(err[0], 0.5, 0.1, 20)
     if (err > bound + 1e-9).any():
         k = int(np.argmax(err - bound))
         raise grading.GradingFailure(
-            f"||x_{k} - x*|| = {err[k]:.4f} exceeds the bound (3.4) {bound[k]:.4f}")
+            f"||x_{k} - x*|| = {err[k]:.4f} exceeds the bound (M4b-3.4) {bound[k]:.4f}")
 with report.case("[amplify-then-distil] n = 5, c = 0.5, eps = 0.1, x_0 = 0: the first two rounds"):
     xs = _ida_run(r, M, 0.5, np.zeros(5), 2, 0.1, 2)
     _e = np.random.default_rng(2).uniform(-0.1, 0.1, size=(2, 5))  # the two draws, in order
@@ -672,7 +672,7 @@ report.score()
 
 
 # %% ida_iterate__hidden points=8
-# Hidden tests: random contractions: iterates vs the reference (same seed), bound (3.4), eps = 0, seeding.
+# Hidden tests: random contractions: iterates vs the reference (same seed), bound (M4b-3.4), eps = 0, seeding.
 grading.require_attempted(ida_iterate)  # fails until ida_iterate is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report(
@@ -701,7 +701,7 @@ for seed, (c, eps) in zip(grading.seeds("ida_iterate", 5), settings, strict=True
                 f"your iterates first differ from the reference at x_{k} (largest gap "
                 f"{diff[k]:.3g}). Row 0 is x0; each round computes A(x) = r + c M x first and "
                 "then adds one rng.uniform(-eps, eps, size=n)")
-    with report.case(f"{label}: measured fixed-point error under the bound (3.4)"):
+    with report.case(f"{label}: measured fixed-point error under the bound (M4b-3.4)"):
         xs = _ida_run(r, M, c, x0, n_iter, eps, seed)
         err = oversight.fixed_point_errors(xs, x_star)
         bound = oversight.ida_error_bound(err[0], c, eps, n_iter)
@@ -732,7 +732,7 @@ report.score()
 #
 # A preference model predicts, for each held-out pair, the probability `p_i`
 # that the first item is preferred; `y_i` is 1 if it was, 0 otherwise.
-# The Brier score (4.1) is the mean squared error of the forecast
+# The Brier score (M4b-4.2) is the mean squared error of the forecast
 #
 # `Brier = (1/n) sum_i (p_i - y_i)^2`.
 #
@@ -751,7 +751,7 @@ report.score()
 
 # %% brier_score__solution allow=[]
 def brier_score(probs, labels):
-    """Brier score (4.1): the mean of ``(p_i - y_i)^2`` over the ``n`` forecasts; a float."""
+    """Brier score (M4b-4.2): the mean of ``(p_i - y_i)^2`` over the ``n`` forecasts; a float."""
     ### BEGIN SOLUTION
     probs = np.asarray(probs, dtype=np.float64)
     labels = np.asarray(labels, dtype=np.float64)
@@ -830,7 +830,7 @@ report.score()
 # %% [markdown] expected_calibration_error__intro
 # ## Exercise 6 — expected calibration error: `expected_calibration_error` ★★ (about 25 min, 12 points)
 #
-# Implement the ECE (4.2) with **this** binning (the lecture's):
+# Implement the ECE (M4b-4.3) with **this** binning (the lecture's):
 #
 # * `B = n_bins` **equal-width** bins on `[0, 1]` with edges `edges = np.linspace(0, 1, B + 1)`;
 # * bins are **right-closed**: bin `b` holds the forecasts with
@@ -863,7 +863,7 @@ report.score()
 
 # %% expected_calibration_error__solution allow=[]
 def expected_calibration_error(probs, labels, n_bins=10):
-    """ECE (4.2) with ``n_bins`` equal-width right-closed bins, weights ``n_b / n``; a float."""
+    """ECE (M4b-4.3) with ``n_bins`` equal-width right-closed bins, weights ``n_b / n``; a float."""
     ### BEGIN SOLUTION
     probs = np.asarray(probs, dtype=np.float64)
     labels = np.asarray(labels, dtype=np.float64)
@@ -977,7 +977,7 @@ report.score()
 # %% [markdown] reliability_curve__intro
 # ## Exercise 7 — the reliability curve: `reliability_curve` ★★ (about 20 min, 10 points)
 #
-# A reliability diagram (4.3) plots, per bin, the empirical frequency of `y = 1`
+# A reliability diagram (M4b-4.4) plots, per bin, the empirical frequency of `y = 1`
 # against the mean forecast. Return the three arrays it needs, each of shape `(n_bins,)`,
 # with **the binning of exercise 6** (equal-width, right-closed, `p = 0` in bin 0):
 #
@@ -1003,7 +1003,7 @@ report.score()
 
 # %% reliability_curve__solution allow=[]
 def reliability_curve(probs, labels, n_bins=10):
-    """Per-bin mean confidence, frequency of ``y = 1`` and count (4.3); three ``(n_bins,)`` arrays."""
+    """Per-bin mean confidence, frequency of ``y = 1`` and count (M4b-4.4); three ``(n_bins,)`` arrays."""
     ### BEGIN SOLUTION
     probs = np.asarray(probs, dtype=np.float64)
     labels = np.asarray(labels, dtype=np.float64)
@@ -1159,7 +1159,7 @@ report.score()
 #
 # Score held-out preference pairs with a reward model: `scores[i]` is the model's
 # logit `r(a_i) - r(b_i)` and `labels[i]` is 1 if the annotator preferred `a_i`
-# (0 otherwise). The AUC (4.4) is the probability that a positive example
+# (0 otherwise). The AUC (M4b-4.5) is the probability that a positive example
 # (`y = 1`) gets a higher score than a negative one (`y = 0`), **ties counting 1/2**:
 #
 # `AUC = (1 / (n_1 n_0)) sum_{i: y_i = 1} sum_{j: y_j = 0} ( [s_i > s_j] + 1/2 [s_i = s_j] )`.
@@ -1184,7 +1184,7 @@ report.score()
 
 # %% preference_auc__solution allow=[]
 def preference_auc(scores, labels):
-    """AUC (4.4): ``P(score of a positive > score of a negative)``, ties 1/2; a float."""
+    """AUC (M4b-4.5): ``P(score of a positive > score of a negative)``, ties 1/2; a float."""
     ### BEGIN SOLUTION
     scores = np.asarray(scores, dtype=np.float64)
     positive = np.asarray(labels) == 1  # (n,)

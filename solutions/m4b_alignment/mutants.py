@@ -54,7 +54,7 @@ BELIEF_UPDATE = [
         "[log-space] multiplies probabilities computed with a plain exp: overflows for large beta * Q",
         '''
 def cirl_belief_update(prior, Q, beta, states, actions):
-    """Posterior ``(M,)`` over the candidates after the observed actions (1.2)-(1.4)."""
+    """Posterior ``(M,)`` over the candidates after the observed actions (M4b-1.2)-(M4b-1.4)."""
     e = np.exp(beta * Q)  # (M, S, A)
     pi = e / e.sum(axis=2, keepdims=True)
     post = prior * np.prod(pi[:, states, actions], axis=1)
@@ -69,7 +69,7 @@ PEDAGOGIC = [
         "[posterior-not-likelihood] expert-style: picks the candidate most likely under theta*, not the best posterior",
         '''
 def pedagogic_demonstration(prior, Q, beta, cand_states, cand_actions, true_index):
-    """Index of the candidate demonstration with the highest posterior on ``theta*`` (1.6)."""
+    """Index of the candidate demonstration with the highest posterior on ``theta*`` (M4b-1.6)."""
     z = beta * Q[true_index]  # (S, A)
     log_pi = z - logsumexp(z, axis=1, keepdims=True)
     log_lik = log_pi[cand_states, cand_actions].sum(axis=1)  # (C,)
@@ -110,7 +110,7 @@ VARIANTS_BELIEF_UPDATE = [
         "one observation at a time, renormalising after each (log space, max subtracted)",
         '''
 def cirl_belief_update(prior, Q, beta, states, actions):
-    """Posterior ``(M,)`` over the candidates after the observed actions (1.2)-(1.4)."""
+    """Posterior ``(M,)`` over the candidates after the observed actions (M4b-1.2)-(M4b-1.4)."""
     with np.errstate(divide="ignore"):
         log_b = np.log(np.asarray(prior, dtype=float))
     for s, a in zip(states, actions):
@@ -127,7 +127,7 @@ def cirl_belief_update(prior, Q, beta, states, actions):
         "scipy.special.log_softmax over the actions and softmax over the candidates",
         '''
 def cirl_belief_update(prior, Q, beta, states, actions):
-    """Posterior ``(M,)`` over the candidates after the observed actions (1.2)-(1.4)."""
+    """Posterior ``(M,)`` over the candidates after the observed actions (M4b-1.2)-(M4b-1.4)."""
     from scipy.special import log_softmax, softmax
 
     log_pi = log_softmax(beta * np.asarray(Q), axis=-1)  # (M, S, A)
@@ -144,7 +144,7 @@ VARIANTS_PEDAGOGIC = [
         "a running maximum that keeps the LAST of tied candidates (>=)",
         '''
 def pedagogic_demonstration(prior, Q, beta, cand_states, cand_actions, true_index):
-    """Index of the candidate demonstration with the highest posterior on ``theta*`` (1.6)."""
+    """Index of the candidate demonstration with the highest posterior on ``theta*`` (M4b-1.6)."""
     best, best_score = 0, -1.0
     for c in range(len(cand_states)):
         score = cirl_belief_update(prior, Q, beta, cand_states[c], cand_actions[c])[true_index]
@@ -158,7 +158,7 @@ def pedagogic_demonstration(prior, Q, beta, cand_states, cand_actions, true_inde
         "ranks the candidates by the log-posterior, np.int64 index returned",
         '''
 def pedagogic_demonstration(prior, Q, beta, cand_states, cand_actions, true_index):
-    """Index of the candidate demonstration with the highest posterior on ``theta*`` (1.6)."""
+    """Index of the candidate demonstration with the highest posterior on ``theta*`` (M4b-1.6)."""
     posts = np.array([cirl_belief_update(prior, Q, beta, s, a)
                       for s, a in zip(cand_states, cand_actions)])  # (C, M)
     with np.errstate(divide="ignore"):
@@ -220,8 +220,8 @@ IDA = [
         "ida_iterate/distil_before_amplify",
         "[amplify-then-distil] applies amplification after distillation, x_{k+1} = A(D(x_k))",
         (
-            "        amplified = r + c * M @ x  # A(x_k) (3.2)\n"
-            "        x = amplified + rng.uniform(-eps, eps, size=x.shape)  # D(A(x_k)) (3.3)\n",
+            "        amplified = r + c * M @ x  # A(x_k) (M4b-3.2)\n"
+            "        x = amplified + rng.uniform(-eps, eps, size=x.shape)  # D(A(x_k)) (M4b-3.3)\n",
             "        distilled = x + rng.uniform(-eps, eps, size=x.shape)\n"
             "        x = r + c * M @ distilled\n",
         ),
@@ -285,7 +285,7 @@ ECE = [
         "[p-equal-one] floor(p B) as the bin index and keeps only indices < B, so p = 1.0 is dropped",
         '''
 def expected_calibration_error(probs, labels, n_bins=10):
-    """ECE (4.2) with ``n_bins`` equal-width right-closed bins, weights ``n_b / n``; a float."""
+    """ECE (M4b-4.3) with ``n_bins`` equal-width right-closed bins, weights ``n_b / n``; a float."""
     probs = np.asarray(probs, dtype=np.float64)
     labels = np.asarray(labels, dtype=np.float64)
     idx = np.floor(probs * n_bins).astype(int)
@@ -303,7 +303,7 @@ def expected_calibration_error(probs, labels, n_bins=10):
         "[empty-bins] divides by the bin counts without a guard: an empty bin gives 0/0 = NaN in the sum",
         '''
 def expected_calibration_error(probs, labels, n_bins=10):
-    """ECE (4.2) with ``n_bins`` equal-width right-closed bins, weights ``n_b / n``; a float."""
+    """ECE (M4b-4.3) with ``n_bins`` equal-width right-closed bins, weights ``n_b / n``; a float."""
     probs = np.asarray(probs, dtype=np.float64)
     labels = np.asarray(labels, dtype=np.float64)
     edges = np.linspace(0.0, 1.0, n_bins + 1)
@@ -363,7 +363,7 @@ RELIABILITY = [
         "[p-equal-one] floor(p B) as the bin index; p = 1.0 (index B) is dropped",
         '''
 def reliability_curve(probs, labels, n_bins=10):
-    """Per-bin mean confidence, frequency of ``y = 1`` and count (4.3); three ``(n_bins,)`` arrays."""
+    """Per-bin mean confidence, frequency of ``y = 1`` and count (M4b-4.4); three ``(n_bins,)`` arrays."""
     probs = np.asarray(probs, dtype=np.float64)
     labels = np.asarray(labels, dtype=np.float64)
     idx = np.floor(probs * n_bins).astype(int)
@@ -389,7 +389,7 @@ AUC = [
         "[ties-half] pairwise count with >=, so a tie counts 1",
         '''
 def preference_auc(scores, labels):
-    """AUC (4.4): ``P(score of a positive > score of a negative)``, ties 1/2; a float."""
+    """AUC (M4b-4.5): ``P(score of a positive > score of a negative)``, ties 1/2; a float."""
     scores = np.asarray(scores, dtype=np.float64)
     labels = np.asarray(labels)
     pos, neg = scores[labels == 1], scores[labels == 0]
@@ -401,7 +401,7 @@ def preference_auc(scores, labels):
         "[ties-half] pairwise count with >, so a tie counts 0",
         '''
 def preference_auc(scores, labels):
-    """AUC (4.4): ``P(score of a positive > score of a negative)``, ties 1/2; a float."""
+    """AUC (M4b-4.5): ``P(score of a positive > score of a negative)``, ties 1/2; a float."""
     scores = np.asarray(scores, dtype=np.float64)
     labels = np.asarray(labels)
     pos, neg = scores[labels == 1], scores[labels == 0]
@@ -431,7 +431,7 @@ VARIANTS_DEBATE = [
         "draws the number of wrong checks directly with rng.binomial(T, q, n_trials)",
         '''
 def debate_error_rate(T_values, q, n_trials, rng):
-    """Monte-Carlo judge error rate (3.5) for each number of checked claims; shape ``(L,)``."""
+    """Monte-Carlo judge error rate (M4b-3.5) for each number of checked claims; shape ``(L,)``."""
     out = []
     for T in T_values:
         n_wrong = rng.binomial(T, q, size=n_trials)
@@ -444,7 +444,7 @@ def debate_error_rate(T_values, q, n_trials, rng):
         "counts correct checks and a judge error when they are not a strict majority",
         '''
 def debate_error_rate(T_values, q, n_trials, rng):
-    """Monte-Carlo judge error rate (3.5) for each number of checked claims; shape ``(L,)``."""
+    """Monte-Carlo judge error rate (M4b-3.5) for each number of checked claims; shape ``(L,)``."""
     rates = np.empty(len(T_values), dtype=float)
     for k in range(len(T_values)):
         T = int(T_values[k])
@@ -462,7 +462,7 @@ VARIANTS_IDA = [
         "draws all the noise at once, shape (n_iter, n), and fills a preallocated array",
         '''
 def ida_iterate(r, M, c, x0, n_iter, eps, rng):
-    """IDA iterates ``x_{k+1} = D(A(x_k))`` (3.3), ``x_0`` included; shape ``(n_iter + 1, n)``."""
+    """IDA iterates ``x_{k+1} = D(A(x_k))`` (M4b-3.3), ``x_0`` included; shape ``(n_iter + 1, n)``."""
     n = len(x0)
     noise = rng.uniform(-eps, eps, size=(n_iter, n))  # the same stream as n_iter draws of n
     xs = np.zeros((n_iter + 1, n))
@@ -477,7 +477,7 @@ def ida_iterate(r, M, c, x0, n_iter, eps, rng):
         "helper functions for A and D; the noise written as eps * (2 u - 1) with rng.random",
         '''
 def ida_iterate(r, M, c, x0, n_iter, eps, rng):
-    """IDA iterates ``x_{k+1} = D(A(x_k))`` (3.3), ``x_0`` included; shape ``(n_iter + 1, n)``."""
+    """IDA iterates ``x_{k+1} = D(A(x_k))`` (M4b-3.3), ``x_0`` included; shape ``(n_iter + 1, n)``."""
     def amplify_(x):
         return r + c * np.dot(M, x)
 
@@ -498,7 +498,7 @@ VARIANTS_BRIER = [
         "the squared norm of the residual divided by n",
         '''
 def brier_score(probs, labels):
-    """Brier score (4.1): the mean of ``(p_i - y_i)^2`` over the ``n`` forecasts; a float."""
+    """Brier score (M4b-4.2): the mean of ``(p_i - y_i)^2`` over the ``n`` forecasts; a float."""
     d = np.asarray(probs, float) - np.asarray(labels, float)
     return float(d @ d / d.size)
 ''',
@@ -508,7 +508,7 @@ def brier_score(probs, labels):
         "a Python loop over the forecasts, returning a numpy float",
         '''
 def brier_score(probs, labels):
-    """Brier score (4.1): the mean of ``(p_i - y_i)^2`` over the ``n`` forecasts; a float."""
+    """Brier score (M4b-4.2): the mean of ``(p_i - y_i)^2`` over the ``n`` forecasts; a float."""
     total = 0.0
     for p, y in zip(probs, labels):
         total += (p - float(y)) ** 2
@@ -523,7 +523,7 @@ VARIANTS_ECE = [
         "ceil(p B) - 1 as the right-closed index (clipped), a loop over the bins",
         '''
 def expected_calibration_error(probs, labels, n_bins=10):
-    """ECE (4.2) with ``n_bins`` equal-width right-closed bins, weights ``n_b / n``; a float."""
+    """ECE (M4b-4.3) with ``n_bins`` equal-width right-closed bins, weights ``n_b / n``; a float."""
     p = np.asarray(probs, dtype=float)
     y = np.asarray(labels, dtype=float)
     idx = np.clip(np.ceil(p * n_bins).astype(int) - 1, 0, n_bins - 1)
@@ -541,7 +541,7 @@ def expected_calibration_error(probs, labels, n_bins=10):
         "explicit interval tests lo < p <= hi per bin (p = 0 in the first), sums of gaps",
         '''
 def expected_calibration_error(probs, labels, n_bins=10):
-    """ECE (4.2) with ``n_bins`` equal-width right-closed bins, weights ``n_b / n``; a float."""
+    """ECE (M4b-4.3) with ``n_bins`` equal-width right-closed bins, weights ``n_b / n``; a float."""
     probs, labels = np.asarray(probs, float), np.asarray(labels, float)
     edges = np.linspace(0, 1, n_bins + 1)
     total = 0.0
@@ -562,7 +562,7 @@ VARIANTS_RELIABILITY = [
         "np.add.at accumulation with a ceil-based right-closed index; NaN from np.divide's where",
         '''
 def reliability_curve(probs, labels, n_bins=10):
-    """Per-bin mean confidence, frequency of ``y = 1`` and count (4.3); three ``(n_bins,)`` arrays."""
+    """Per-bin mean confidence, frequency of ``y = 1`` and count (M4b-4.4); three ``(n_bins,)`` arrays."""
     p = np.asarray(probs, dtype=float)
     y = np.asarray(labels, dtype=float)
     idx = np.maximum(np.ceil(p * n_bins).astype(int) - 1, 0)
@@ -581,7 +581,7 @@ def reliability_curve(probs, labels, n_bins=10):
         "interval masks per bin, lists turned into arrays, counts as floats",
         '''
 def reliability_curve(probs, labels, n_bins=10):
-    """Per-bin mean confidence, frequency of ``y = 1`` and count (4.3); three ``(n_bins,)`` arrays."""
+    """Per-bin mean confidence, frequency of ``y = 1`` and count (M4b-4.4); three ``(n_bins,)`` arrays."""
     probs, labels = np.asarray(probs, float), np.asarray(labels, float)
     edges = np.linspace(0.0, 1.0, n_bins + 1)
     conf, freq, counts = [], [], []
@@ -603,7 +603,7 @@ VARIANTS_AUC = [
         "the double sum by broadcasting, ties 1/2",
         '''
 def preference_auc(scores, labels):
-    """AUC (4.4): ``P(score of a positive > score of a negative)``, ties 1/2; a float."""
+    """AUC (M4b-4.5): ``P(score of a positive > score of a negative)``, ties 1/2; a float."""
     s = np.asarray(scores, dtype=float)
     y = np.asarray(labels).astype(bool)
     diff = s[y][:, None] - s[~y][None, :]
@@ -615,7 +615,7 @@ def preference_auc(scores, labels):
         "sorts the negatives and counts smaller and equal ones per positive with searchsorted",
         '''
 def preference_auc(scores, labels):
-    """AUC (4.4): ``P(score of a positive > score of a negative)``, ties 1/2; a float."""
+    """AUC (M4b-4.5): ``P(score of a positive > score of a negative)``, ties 1/2; a float."""
     s = np.asarray(scores, dtype=float)
     y = np.asarray(labels) == 1
     neg = np.sort(s[~y])
