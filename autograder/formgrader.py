@@ -27,6 +27,7 @@ grades ASSIGNMENT [--csv PATH]`` prints that table.
 
 from __future__ import annotations
 
+import copy
 import os
 import shutil
 import subprocess
@@ -62,8 +63,48 @@ def lock_formgrader() -> bool:
     if not ServerApp.initialized():
         return False
     _patch_autograde_handler()
+    _patch_grading_page_mathjax()
     _LOCKED = True
     return True
+
+
+#: Templates that give formgrader's grading page the server's own MathJax
+FORMGRADER_TEMPLATES = Path(__file__).resolve().parent / "site_assets" / "formgrader_templates"
+
+
+def _patch_grading_page_mathjax() -> None:
+    """Formgrader's grading page loads MathJax from a CDN; offline its script then stops.
+
+    ``formgrade.js`` calls ``MathJax.Hub`` when the page starts, so without the
+    CDN the scores and comments never load. The page's exporter gets the
+    template folder :data:`FORMGRADER_TEMPLATES` first, whose ``mathjax.html.j2``
+    loads the copy the server serves (the ``jupyter-server-mathjax`` extension):
+    on first use the handlers' exporter is replaced by one with that folder
+    (an exporter loads its templates once). Only formgrader's grading page
+    changes (not the feedback's exporter).
+    """
+    from nbgrader.server_extensions.formgrader import base, handlers
+
+    if getattr(getattr(base.BaseHandler.exporter, "fget", None), "_course_kit", False):
+        return
+    dirs = [str(FORMGRADER_TEMPLATES), handlers.template_path]
+
+    def exporter(self):
+        found = self.settings["nbgrader_exporter"]
+        if not getattr(found, "_course_kit", False):  # a new one: templates load only once
+            from nbconvert.exporters import HTMLExporter
+
+            config = copy.deepcopy(found.config)
+            config.HTMLExporter.extra_template_basedirs = dirs + [
+                d for d in found.extra_template_basedirs if d not in dirs]
+            fresh = HTMLExporter(config=config)
+            fresh._course_kit = True
+            self.settings["nbgrader_exporter"] = found = fresh
+        return found
+
+    prop = property(exporter)
+    prop.fget._course_kit = True
+    base.BaseHandler.exporter = prop
 
 
 def _patch_autograde_handler() -> None:
@@ -105,6 +146,7 @@ c.ServerApp.open_browser = {open_browser!r}
 c.ServerApp.jpserver_extensions = {{
     "nbgrader.server_extensions.formgrader": True,
     "nbgrader.server_extensions.validate_assignment": True,
+    "jupyter_server_mathjax": True,  # formgrader's grading page needs MathJax, offline too
     # no exchange is used: submissions come from files (course-kit grade)
     "nbgrader.server_extensions.assignment_list": False,
     "nbgrader.server_extensions.course_list": False,
@@ -134,6 +176,8 @@ def formgrader_command(root: str | Path = REPO_ROOT, *, port: int | None = None,
     config.write_text(_SERVER_CONFIG.format(open_browser=bool(open_browser)), encoding="utf-8")
     jupyter = Path(sys.executable).with_name("jupyter")
     cmd = [str(jupyter) if jupyter.exists() else "jupyter", "lab", f"--config={config}"]
+    if hasattr(os, "geteuid") and os.geteuid() == 0:
+        cmd.append("--allow-root")  # containers and CI run as root; Jupyter refuses otherwise
     if port is not None:
         if not 0 < int(port) < 65536:
             raise ValueError(f"--port must be between 1 and 65535, not {port}")
