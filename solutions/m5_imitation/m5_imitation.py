@@ -386,9 +386,15 @@ def _blame_greedy(P, R, rho0, masks, states, actions, thr, chosen, masses, kl):
         pi_next = constraint_inference.maxent_policy(P, R, T, forbidden | masks[best])
         gain = kl_ref[-1] - constraint_inference.trajectory_kl(P, pi_next, rho0, states, actions)
         if gain >= thr:
+            untaken = ~np.isin(np.arange(len(masks)), list(taken))
+            top = int(np.flatnonzero(untaken)[np.argmax(m[untaken])])
+            hint = (f"; note that candidate {top} has more mass but a demonstration violates "
+                    "it: if you tried it, the KL jumped up; exclude such candidates instead"
+                    if violated[top] and m[top] > m[best] else "")
             raise grading.GradingFailure(
-                f"[stage: stopping] you stop after {len(chosen)} constraint(s), but the next "
-                f"candidate {best} would lower the KL by {gain:.4f} >= kl_threshold = {thr}")
+                f"[stage: stopping] you stop after {len(chosen)} constraint(s), but candidate "
+                f"{best}, which no demonstration violates, would lower the KL by {gain:.4f} >= "
+                f"kl_threshold = {thr} (the gain is kl_before - kl_after){hint}")
 
 
 _space9, _true9, _s9, _a9 = _demos(_grid, 100, 1)
@@ -404,6 +410,14 @@ with report.case("[exclude-violated] 9x9 grid, 100 demonstrations: no chosen can
         raise grading.GradingFailure(
             f"you chose {_space9.candidates[bad[0]]} (index {bad[0]}), which a demonstration "
             "violates: exclude such candidates before taking the largest mass")
+    _first = _space9.index("action", mlci_grid.ACTIONS.index("NE"))
+    if not chosen or chosen[0] != _first:
+        raise grading.GradingFailure(
+            f"your first constraint is {[str(_space9.candidates[j]) for j in chosen[:1]]}; "
+            "expected action NE, the largest mass among the candidates no demonstration violates. "
+            "(The start cell and the moves N and E carry more mass, but every demonstration "
+            "uses them: adding one makes the demonstrations impossible, the KL jumps up, and "
+            "the loop stops at once.)")
 with report.case("[recompute] 9x9 grid: each reported mass is the mass under the model with "
                  "the earlier constraints removed"):
     chosen, masses, kl = _greedy_out(report.call(greedy_constraint_inference, *_args9,
