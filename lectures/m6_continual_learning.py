@@ -76,7 +76,7 @@ _cpu0 = time.process_time()
 # o = \langle \mathcal{I}, \pi, \beta \rangle, \qquad
 # s_0 \in \mathcal{I},\; a_t \sim \pi(\cdot \mid s_t),\; s_{t+1} \sim P(\cdot \mid s_t, a_t),\;
 # \text{stop in } s_{t+1} \text{ w.p. } \beta(s_{t+1}).
-# \tag{1.1}
+# \tag{M6-1.1}
 # $$
 #
 # A primitive action $a$ is the option with $\mathcal{I} = \mathcal{S}$, $\pi = a$ and
@@ -90,12 +90,12 @@ _cpu0 = time.process_time()
 #
 # $$
 # R_o(s) = \mathbb{E}\big[r_1 + \gamma r_2 + \dots + \gamma^{k-1} r_k \mid o \text{ started in } s\big],
-# \tag{1.2}
+# \tag{M6-1.2}
 # $$
 #
 # $$
 # P_o(s, s') = \sum_{k \ge 1} \gamma^k \Pr(o \text{ stops after } k \text{ steps in } s' \mid s).
-# \tag{1.3}
+# \tag{M6-1.3}
 # $$
 #
 # Both obey one-step Bellman equations: after one step in $s'$ the option either stops
@@ -106,7 +106,7 @@ _cpu0 = time.process_time()
 # R_o = r_\pi + M R_o, \quad P_o = \gamma P_\pi \operatorname{diag}(\beta) + M P_o
 # \;\;\Longrightarrow\;\;
 # R_o = (I - M)^{-1} r_\pi, \quad P_o = (I - M)^{-1} \gamma P_\pi \operatorname{diag}(\beta).
-# \tag{1.4}
+# \tag{M6-1.4}
 # $$
 #
 # `options.option_model` solves both with one linear solve, no sampling. Rows of $P_o$ sum
@@ -135,7 +135,7 @@ residual = np.abs(R_o - (r_pi + gamma * P_pi @ ((1 - o.beta) * R_o))).max()
 print(f"{o.name}: from the corner (0, 0), P_o[s, hallway] = {P_o[s, h]:.3f} "
       f"(7 steps without slipping would give gamma^7 = {gamma**7:.3f}); "
       f"row mass {P_o[s].sum():.3f} <= gamma")
-print(f"Bellman residual of R_o (1.4): {residual:.1e}")
+print(f"Bellman residual of R_o (M6-1.4): {residual:.1e}")
 
 # %% [markdown]
 # ### 1.3 SMDP value iteration
@@ -144,12 +144,12 @@ print(f"Bellman residual of R_o (1.4): {residual:.1e}")
 #
 # $$
 # V(s) = \max_{o \in \mathcal{O} : s \in \mathcal{I}_o} \Big[ R_o(s) + \sum_{s'} P_o(s, s') V(s') \Big].
-# \tag{1.5}
+# \tag{M6-1.5}
 # $$
 #
 # There is no separate $\gamma$: each option brings its own discounting in $P_o$. With one
 # one-step option per primitive action, $R_o = R(\cdot, a)$ and $P_o = \gamma P(\cdot | \cdot, a)$,
-# and (1.5) *is* value iteration. Adding options to the primitives never changes $V^*$ (an
+# and (M6-1.5) *is* value iteration. Adding options to the primitives never changes $V^*$ (an
 # option's value is the value of some policy, hence at most $V^*$, and the primitives are
 # still there), but a single backup can now carry value across a whole room. Below: the
 # value after 4 backups with primitives only and with primitives + hallway options.
@@ -228,7 +228,7 @@ print(f"backups, median over 10 goals: primitives {np.median(speed[:, 0]):.0f} "
 # R_o(s) &\leftarrow R_o(s) + \alpha\big[r + \gamma (1 - \beta(s')) R_o(s') - R_o(s)\big],\\
 # P_o(s, x) &\leftarrow P_o(s, x) + \alpha\big[\gamma \beta(s') [s' = x] + \gamma (1 - \beta(s')) P_o(s', x) - P_o(s, x)\big].
 # \end{aligned}
-# \tag{1.6}
+# \tag{M6-1.6}
 # $$
 #
 # All eight hallway models learn in parallel from one random walk, without ever executing
@@ -247,7 +247,7 @@ ax.set(xlabel="steps of a uniformly random walk", ylabel="mean L1 error of P_o r
 plt.show()
 
 # %% [markdown]
-# <details><summary>Check your understanding: why is there no γ in (1.5)?</summary>
+# <details><summary>Check your understanding: why is there no γ in (M6-1.5)?</summary>
 #
 # Because an option takes a random number of steps $k$, and the discount $\gamma^k$ of the
 # value at its end depends on $k$. The model $P_o$ carries exactly that: it weights each
@@ -289,16 +289,16 @@ plt.show()
 #    happens, which also terminates it):
 #    $$
 #    Q_e(s, a) \leftarrow Q_e(s, a) + \alpha\big[\mathbb{1}_e + \gamma (1 - \mathbb{1}_e) \max_b Q_e(s', b) - Q_e(s, a)\big];
-#    \tag{2.2}
+#    \tag{M6-2.2}
 #    $$
 #    with it comes the option's **model** of its event, $p_e(s)$, the discounted
-#    probability that the option started in $s$ makes $e$ happen: the reward part (1.2) of
+#    probability that the option started in $s$ makes $e$ happen: the reward part (M6-1.2) of
 #    the option's model for the pseudo-reward $\mathbb{1}_e$, learned by the same TD rule;
 # 2. receives an **intrinsic reward** proportional to the model's prediction error when an
 #    event happens on the step from $s$ ("surprise"):
 #    $$
 #    r^i = \tau \big(1 - p_e(s)\big);
-#    \tag{2.1}
+#    \tag{M6-2.1}
 #    $$
 # 3. learns its behaviour over primitive actions *and* the options it has so far
 #    (SMDP Q-learning), for the reward $r^e + r^i$.
@@ -373,7 +373,7 @@ print(f"monkey found: intrinsic + extrinsic reward {np.sum(created[:, -1] >= 0)}
 # R_I^* = \arg\max_{R_I \in \mathcal{R}_I}\;
 # \mathbb{E}_{\text{Env}}\Big[\mathbb{E}_{h \sim \langle \text{Env}, G(R_I) \rangle}\big[U_O(h)\big]\Big],
 # \qquad U_O(h) = \sum_t R_O(h_t),
-# \tag{3.1}
+# \tag{M6-3.1}
 # $$
 #
 # a nested optimisation: the outer loop (the designer) searches rewards, the inner loop
@@ -394,7 +394,7 @@ print(f"monkey found: intrinsic + extrinsic reward {np.sum(created[:, -1] >= 0)}
 #
 # $$
 # R_I(s') = w_{\text{not hungry}}\,[h(s') = 0] + w_{\text{medium}}\,[h(s') = 1] + w_{\text{hungry}}\,[h(s') = 2],
-# \tag{3.2}
+# \tag{M6-3.2}
 # $$
 #
 # so generalisation across locations is built in; the objective reward is
@@ -402,7 +402,7 @@ print(f"monkey found: intrinsic + extrinsic reward {np.sum(created[:, -1] >= 0)}
 #
 # $$
 # Q(s_t, a_t) \leftarrow Q(s_t, a_t) + \alpha\big[R_I(s_{t+1}) + \gamma \max_b Q(s_{t+1}, b) - Q(s_t, a_t)\big].
-# \tag{3.3}
+# \tag{M6-3.3}
 # $$
 #
 # **Reproduction: the designer's search.** A grid of 30 internal rewards (the deck also
@@ -528,14 +528,14 @@ hunger_widget
 # $$
 # Q^0 = 0, \qquad
 # Q^d(s, a) = R_\theta(s, a) + \gamma \sum_{s'} P(s' \mid s, a) \max_b Q^{d-1}(s', b),
-# \tag{4.1}
+# \tag{M6-4.1}
 # $$
 #
 # and acts with the Boltzmann policy
 #
 # $$
 # \mu_\theta(a \mid s) = \frac{\exp(Q^D(s, a)/\tau)}{\sum_b \exp(Q^D(s, b)/\tau)} .
-# \tag{4.2}
+# \tag{M6-4.2}
 # $$
 #
 # PGRD (Sorg, Singh and Lewis 2010) splits the gradient of the designer's objective into
@@ -545,16 +545,16 @@ hunger_widget
 #
 # $$
 # \nabla_\theta Q^d(s, a) = \nabla_\theta R_\theta(s, a) + \gamma \sum_{s'} P(s' \mid s, a)\, \nabla_\theta Q^{d-1}(s', b^*(s')),
-# \tag{4.3}
+# \tag{M6-4.3}
 # $$
 #
 # $$
 # \nabla_\theta \mu(a \mid s) = \frac{\mu(a \mid s)}{\tau}\Big(\nabla_\theta Q^D(s, a) - \sum_b \mu(b \mid s) \nabla_\theta Q^D(s, b)\Big).
-# \tag{4.4}
+# \tag{M6-4.4}
 # $$
 #
-# (The deck writes the sum in (4.3) with the planner's own action distribution; with the
-# max in (4.1) that distribution is the greedy one.) `pgrd.pgrd_gradient` computes (4.3)-(4.4)
+# (The deck writes the sum in (M6-4.3) with the planner's own action distribution; with the
+# max in (M6-4.1) that distribution is the greedy one.) `pgrd.pgrd_gradient` computes (M6-4.3)-(M6-4.4)
 # for all states at once; the tests also check it against torch autograd through the planner.
 # Here we check it against finite differences and time it on fish-or-bait at depth 3.
 
@@ -583,7 +583,7 @@ print(f"max |analytic - finite differences| = {np.abs(grad - fd).max():.1e}; "
 # $$
 # z_{t+1} = \beta z_t + \nabla_\theta \log \mu_\theta(a_t \mid s_t), \qquad
 # \theta \leftarrow \theta + \eta\,\big(R_O(s_t, a_t) - \bar r\big)\, z_{t+1}.
-# \tag{4.5}
+# \tag{M6-4.5}
 # $$
 #
 # **Reproduction: a PGRD learning curve, 10 seeds.** A depth-3 planner with a noisy
@@ -630,7 +630,7 @@ print(f"last 500 steps: PGRD {run.reward[-5:].mean():.4f}, fixed objective rewar
 #
 # $$
 # \big(P^{\pi^*} - P^{a}\big)\big(I - \gamma P^{\pi^*}\big)^{-1} R \ge 0 \quad \forall a,
-# \tag{5.1}
+# \tag{M6-5.1}
 # $$
 #
 # a cone that contains $R = 0$ and every constant. Potential-based shaping
@@ -638,7 +638,7 @@ print(f"last 500 steps: PGRD {run.reward[-5:].mean():.4f}, fixed objective rewar
 #
 # $$
 # R' = R + \gamma P \Phi - \Phi \;\Longrightarrow\; V'^* = V^* - \Phi,\; \pi'^* = \pi^* .
-# \tag{5.2}
+# \tag{M6-5.2}
 # $$
 
 # %%
@@ -648,7 +648,7 @@ Mr = grading.random_mdp(2, 6, 3, 0.9)
 R_true = np.random.default_rng(3).normal(size=6)
 _, pi_star = mdp.value_iteration(Mr.P, R_true, 0.9, tol=1e-12)
 for name, Rc in [("R", R_true), ("0", np.zeros(6)), ("2R + 5", 2 * R_true + 5), ("-R", -R_true)]:
-    print(f"{name:7s} in the consistent set (5.1): "
+    print(f"{name:7s} in the consistent set (M6-5.1): "
           f"{repeated_irl.in_consistent_reward_set(Mr.P, pi_star, Rc, 0.9)}")
 R_shaped = repeated_irl.shaped_reward(Mr.P, R_true, np.random.default_rng(4).normal(size=6) * 3, 0.9)
 _, pi_shaped = mdp.value_iteration(Mr.P, R_shaped, 0.9, tol=1e-12)
@@ -661,7 +661,7 @@ print("shaped reward keeps the optimal policy:", np.array_equal(pi_shaped, pi_st
 #
 # $$
 # R \sim R' \iff \forall E:\; \Pi^*(E, R) = \Pi^*(E, R') \iff R' = aR + c,\; a > 0 \text{ (state rewards)},
-# \tag{5.3}
+# \tag{M6-5.3}
 # $$
 #
 # and this one should simply be ignored: fix a canonical element (`repeated_irl.canonical`:
@@ -678,12 +678,12 @@ print("shaped reward keeps the optimal policy:", np.array_equal(pi_shaped, pi_st
 #
 # $$
 # (1 - \gamma)\,\mathbb{E}\Big[\sum_\tau \gamma^{\tau-1} (R_t + \theta_*)(s_\tau)\Big] = \langle R_t + \theta_*, \eta^\pi_{\mu, P} \rangle,
-# \tag{5.4}
+# \tag{M6-5.4}
 # $$
 #
 # $$
 # \eta^\pi_{\mu, P} = (1 - \gamma)\big(\mu^\top (I - \gamma P^\pi)^{-1}\big)^\top, \qquad \|\eta\|_1 = 1,
-# \tag{5.5}
+# \tag{M6-5.5}
 # $$
 #
 # so each task is a set of "arms" $x \in \mathbb{R}^d$, and the protocol is a **linear
@@ -700,7 +700,7 @@ print("shaped reward keeps the optimal policy:", np.array_equal(pi_shaped, pi_st
 #
 # $$
 # \langle \theta_* - c,\; x^* - x \rangle > \epsilon > 0 .
-# \tag{5.6}
+# \tag{M6-5.6}
 # $$
 #
 # With $g = x^* - x$, the smallest ellipsoid containing the kept half is
@@ -708,17 +708,17 @@ print("shaped reward keeps the optimal policy:", np.array_equal(pi_shaped, pi_st
 # $$
 # b = \frac{A g}{\sqrt{g^\top A g}}, \qquad c \leftarrow c + \frac{b}{d + 1}, \qquad
 # A \leftarrow \frac{d^2}{d^2 - 1}\Big(A - \frac{2}{d + 1}\, b b^\top\Big).
-# \tag{5.7}
+# \tag{M6-5.7}
 # $$
 #
 # Each cut shrinks the volume by at least $e^{-1/(2(d+1))}$, while the cube of half-width
-# $\epsilon/2$ around $\theta_*$ is never cut (for it, (5.6) still holds since
+# $\epsilon/2$ around $\theta_*$ is never cut (for it, (M6-5.6) still holds since
 # $\|g\|_1 \le 2$). Starting from a ball of radius $r_0 = \sqrt d (1 + \epsilon/2)$, the
 # number of mistakes is at most
 #
 # $$
 # n \le 2(d + 1)\big[\ln \operatorname{vol} B_d(r_0) - d \ln \epsilon\big] = O\big(d^2 \log(d/\epsilon)\big).
-# \tag{5.8}
+# \tag{M6-5.8}
 # $$
 #
 # **Reproduction: mistakes under the bound as $d$ grows, 10 seeds.** Nature draws 400
@@ -740,7 +740,7 @@ fig, ax = plt.subplots(figsize=(5.5, 3.4), layout="constrained")
 ax.errorbar(dims, mistakes.mean(axis=1), yerr=[mistakes.mean(1) - mistakes.min(1),
                                                mistakes.max(1) - mistakes.mean(1)],
             marker="o", capsize=3, label="mistakes in 400 tasks (mean, min-max)")
-ax.plot(dims, bound, "k--", label="bound (5.8)")
+ax.plot(dims, bound, "k--", label="bound (M6-5.8)")
 ax.set(xscale="log", yscale="log", xlabel="d (number of states)", ylabel="mistakes",
        title="ellipsoid algorithm, eps = 0.05, 10 seeds")
 ax.set_xticks(dims, [str(d) for d in dims])
@@ -766,7 +766,7 @@ print("mean mistakes:",
 # $$
 # m_i^{(t)} = \tfrac12\big(\ell_i^{(t)} + u_i^{(t)}\big), \qquad
 # u^{(t)} - \ell^{(t)} = 4 \cdot 2^{-t} \;\Rightarrow\; \lceil \log_2(4/\epsilon) \rceil \text{ tasks}.
-# \tag{5.9}
+# \tag{M6-5.9}
 # $$
 
 # %%
@@ -785,7 +785,7 @@ for eps in (0.1, 0.01, 0.001):
 #
 # <details><summary>Check your understanding: why can the agent stop worrying about R = 0?</summary>
 #
-# $R = 0$ is consistent with every demonstration in *one* environment (5.1), but it is not
+# $R = 0$ is consistent with every demonstration in *one* environment (M6-5.1), but it is not
 # behaviourally equivalent to $\theta_*$: some other environment separates them. Across
 # tasks, every mistake cuts away the rewards that would have acted differently, so the
 # degenerate answers are removed by experiment, while the directions that no experiment can
@@ -794,7 +794,7 @@ for eps in (0.1, 0.01, 0.001):
 #
 # <details><summary>Check your understanding: what if the human is not optimal?</summary>
 #
-# Then (5.6) can be false, a cut can remove $\theta_*$, and the mistake bound no longer
+# Then (M6-5.6) can be false, a cut can remove $\theta_*$, and the mistake bound no longer
 # holds. The paper discusses noisy and approximately optimal demonstrators; in practice one
 # uses shallower cuts, or a Bayesian posterior (M4's Boltzmann-rational human) instead of an
 # ellipsoid.

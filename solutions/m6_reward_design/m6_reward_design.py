@@ -36,20 +36,20 @@
 #   `P[s, a, s']` of shape `(S, A, S)`, `R[s, a]` `(S, A)` (or a state reward `(S,)`),
 #   `pi[s, a]` `(S, A)` with rows summing to one, `phi[s, a, k]` `(S, A, K)`, all `float64`.
 #   Options: `beta[s]` `(S,)` is the probability of stopping in the state `s` just reached.
-# * Equation numbers such as (1.4) refer to the M6 lecture notebook
+# * Equation numbers such as (M6-1.4) refer to the M6 lecture notebook
 #   (`lectures/m6_continual_learning.ipynb`, listed in `docs/m6_continual_learning_equations.md`).
 #
 # | # | function | lecture | difficulty | time | points |
 # |---|---|---|---|---|---|
-# | 1 | `option_model` | (1.2), (1.3), (1.4) | ★★ | 25 min | 14 |
-# | 2 | `smdp_value_iteration` | (1.5) | ★★ | 20 min | 12 |
+# | 1 | `option_model` | (M6-1.2), (M6-1.3), (M6-1.4) | ★★ | 25 min | 14 |
+# | 2 | `smdp_value_iteration` | (M6-1.5) | ★★ | 20 min | 12 |
 # | Q1 | what options change | — | ★ | 5 min | 3 |
-# | 3 | `optimal_internal_reward` | (3.1), (3.2) | ★ | 15 min | 8 |
-# | W1 | reward design from the designer's side (written) | (3.1) | ★★ | 10 min | 10 |
+# | 3 | `optimal_internal_reward` | (M6-3.1), (M6-3.2) | ★ | 15 min | 8 |
+# | W1 | reward design from the designer's side (written) | (M6-3.1) | ★★ | 10 min | 10 |
 # | Q2 | why punish the bait | — | ★ | 5 min | 3 |
-# | 4 | `pgrd_gradient` | (4.1)-(4.4) | ★★★ | 40 min | 20 |
-# | 5 | `ellipsoid_repeated_irl` | (5.4)-(5.8) | ★★★ | 35 min | 18 |
-# | 6 | `in_consistent_reward_set` | (5.1), (5.2) | ★★ | 20 min | 12 |
+# | 4 | `pgrd_gradient` | (M6-4.1)-(M6-4.4) | ★★★ | 40 min | 20 |
+# | 5 | `ellipsoid_repeated_irl` | (M6-5.4)-(M6-5.8) | ★★★ | 35 min | 18 |
+# | 6 | `in_consistent_reward_set` | (M6-5.1), (M6-5.2) | ★★ | 20 min | 12 |
 #
 # The whole notebook runs in well under a minute; if one of your functions takes longer
 # than a few seconds on these small problems, something loops too often.
@@ -65,7 +65,7 @@ from course_lib.envs import fish_bait, four_rooms
 # ## Exercise 1 — the multi-time model of an option: `option_model` ★★ (about 25 min, 14 points)
 #
 # An option `(I, pi, beta)` started in `s` follows `pi`; after every step it stops in the
-# state `s'` it has just reached with probability `beta[s']` (1.1). Its model (1.2), (1.3) is
+# state `s'` it has just reached with probability `beta[s']` (M6-1.1). Its model (M6-1.2), (M6-1.3) is
 #
 # * `R_o[s]` = expected discounted reward until it stops, `r_1 + gamma r_2 + ... + gamma^(k-1) r_k`;
 # * `P_o[s, s']` = `sum_k gamma^k Pr(the option stops after k steps in s')`.
@@ -73,7 +73,7 @@ from course_lib.envs import fish_bait, four_rooms
 # After one step to `s'`, the option stops (weight `beta[s']`) or carries on from `s'`
 # (weight `1 - beta[s']`). With `P_pi[s, s'] = sum_a pi[s, a] P[s, a, s']`,
 # `r_pi[s] = sum_a pi[s, a] R[s, a]` and `M = gamma P_pi diag(1 - beta)`, the model solves
-# the linear equations (1.4)
+# the linear equations (M6-1.4)
 #
 # `R_o = r_pi + M R_o`,   `P_o = gamma P_pi diag(beta) + M P_o`.
 #
@@ -96,7 +96,7 @@ from course_lib.envs import fish_bait, four_rooms
 
 # %% option_model__solution allow=[mdp.policy_transitions]
 def option_model(P, R, gamma, pi, beta):
-    """Multi-time model (1.2)-(1.4) of the option ``(pi, beta)``: ``R_o`` (S,) and ``P_o`` (S, S)."""
+    """Multi-time model (M6-1.2)-(M6-1.4) of the option ``(pi, beta)``: ``R_o`` (S,) and ``P_o`` (S, S)."""
     ### BEGIN SOLUTION
     S = P.shape[0]
     P_pi = np.einsum("sa,sat->st", pi, P)  # (S, S)
@@ -153,7 +153,7 @@ with report.case("[r-pi] two actions with rewards 0 and 5 in state 0; the option
 _M = grading.random_mdp(3, 5, 2, 0.8)
 _pi_r = grading.random_policy(4, 5, 2)
 _beta_r = np.array([0.2, 0.9, 0.5, 0.0, 1.0])
-with report.case(f"{_M.name}, gamma=0.8, a random option: both Bellman equations (1.4)"):
+with report.case(f"{_M.name}, gamma=0.8, a random option: both Bellman equations (M6-1.4)"):
     R_o, P_o = _om_outputs(report.call(option_model, _M.P, _M.R, 0.8, _pi_r, _beta_r), 5)
     _Ppi = mdp.policy_transitions(_M.P, _pi_r)
     _M_cont = 0.8 * _Ppi * (1 - _beta_r)[None, :]
@@ -217,7 +217,7 @@ report.score()
 #
 # Given `O` options as arrays `pis` `(O, S, A)`, `betas` `(O, S)` and initiation sets
 # `I_O` `(O, S)` (bool), compute each option's model with **your** `option_model` and run
-# SMDP value iteration (1.5) from `V = 0`:
+# SMDP value iteration (M6-1.5) from `V = 0`:
 #
 # `V(s) <- max over options o with I_O[o, s] of  R_o[s] + sum_s' P_o[s, s'] V(s')`.
 #
@@ -243,7 +243,7 @@ report.score()
 
 # %% smdp_value_iteration__solution allow=[mdp.policy_transitions]
 def smdp_value_iteration(P, R, gamma, pis, betas, I_O, tol=1e-8):
-    """SMDP value iteration (1.5) over options; returns ``V`` (S,) and ``choice`` (S,) int."""
+    """SMDP value iteration (M6-1.5) over options; returns ``V`` (S,) and ``choice`` (S,) int."""
     ### BEGIN SOLUTION
     O, S = I_O.shape
     models = [option_model(P, R, gamma, pis[o], betas[o]) for o in range(O)]
@@ -356,7 +356,7 @@ def _check_smdp(label, P, R, gamma, pis, betas, I_O, V_target=None):
         residual = np.abs(Q.max(axis=1) - V).max()
         if residual > 1e-6:
             raise grading.GradingFailure(
-                f"your V is not a fixed point of the SMDP backup (1.5): largest residual {residual:.3g}")
+                f"your V is not a fixed point of the SMDP backup (M6-1.5): largest residual {residual:.3g}")
         taken = Q[np.arange(S), choice]
         if np.any(taken < Q.max(axis=1) - 1e-6):
             s = int(np.argmax(Q.max(axis=1) - taken))
@@ -459,11 +459,11 @@ report.score()
 # %% [markdown] optimal_internal_reward__intro
 # ## Exercise 3 — the designer's search: `optimal_internal_reward` ★ (about 15 min, 8 points)
 #
-# The optimal reward problem (3.1): the designer scores an internal reward by the
+# The optimal reward problem (M6-3.1): the designer scores an internal reward by the
 # **objective utility** `U_O` of the behaviour it produces in the bounded agent, not by the
 # agent's own reward. You are given the agent as a function: `agent(w, seed)` runs one
 # seeded lifetime of the Q-learner of the fish-or-bait world with the hunger-feature reward
-# `w` (3,) (3.2) and returns the hunger level after every step, an int array `h` of shape
+# `w` (3,) (M6-3.2) and returns the hunger level after every step, an int array `h` of shape
 # `(n_steps,)` with values 0 (just ate a fish), 1 (just ate a bait), 2 (hungry). The
 # objective utility of that lifetime is `U_O = sum_t w_objective[h[t]]` (1 per fish, 0.04
 # per bait for `w_objective = (1, 0.04, 0)`).
@@ -489,7 +489,7 @@ report.score()
 
 # %% optimal_internal_reward__solution allow=[]
 def optimal_internal_reward(agent, grid, w_objective, seeds):
-    """Grid search (3.1) by mean objective utility; returns ``(best, mean_utility, objective_utility)``."""
+    """Grid search (M6-3.1) by mean objective utility; returns ``(best, mean_utility, objective_utility)``."""
     ### BEGIN SOLUTION
     w_objective = np.asarray(w_objective, dtype=float)
 
@@ -704,18 +704,18 @@ report.score()
 # ## Exercise 4 — the gradient through the planner: `pgrd_gradient` ★★★ (about 40 min, 20 points)
 #
 # A planning agent with reward `R_theta = phi @ theta` (shape `(S, A)`, `phi` `(S, A, K)`)
-# plans `depth` levels ahead (4.1),
+# plans `depth` levels ahead (M6-4.1),
 #
 # `Q^0 = 0`,  `Q^d[s, a] = R_theta[s, a] + gamma sum_s' P[s, a, s'] max_b Q^{d-1}[s', b]`,
 #
 # (so `Q^1 = R_theta`) and acts with the Boltzmann policy `mu = softmax(Q^depth / tau)` over
-# the actions of each state (4.2). Return `mu` `(S, A)` and its Jacobian `dmu` `(S, A, K)`,
-# `dmu[s, a, k] = d mu(a|s) / d theta[k]`, computed through the recursion (4.3): with
+# the actions of each state (M6-4.2). Return `mu` `(S, A)` and its Jacobian `dmu` `(S, A, K)`,
+# `dmu[s, a, k] = d mu(a|s) / d theta[k]`, computed through the recursion (M6-4.3): with
 # `b*(s')` the argmax of `Q^{d-1}[s', :]` (lowest index on ties),
 #
 # `dQ^d[s, a, :] = phi[s, a, :] + gamma sum_s' P[s, a, s'] dQ^{d-1}[s', b*(s'), :]`,  `dQ^1 = phi`,
 #
-# and then the softmax (4.4):
+# and then the softmax (M6-4.4):
 # `dmu[s, a] = mu[s, a] / tau * (dQ[s, a] - sum_b mu[s, b] dQ[s, b])` with `dQ = dQ^depth`.
 # Vectorise over states (matrix products or `np.einsum`); `depth <= 6` here.
 #
@@ -735,7 +735,7 @@ report.score()
 
 # %% pgrd_gradient__solution allow=[]
 def pgrd_gradient(P, phi, theta, gamma, depth, tau):
-    """Boltzmann policy of the depth-D planner (4.1)-(4.2) and its Jacobian (4.3)-(4.4): (S, A), (S, A, K)."""
+    """Boltzmann policy of the depth-D planner (M6-4.1)-(M6-4.2) and its Jacobian (M6-4.3)-(M6-4.4): (S, A), (S, A, K)."""
     ### BEGIN SOLUTION
     S, A, K = phi.shape
     R = phi @ theta  # (S, A)
@@ -846,16 +846,16 @@ report.score()
 # ## Exercise 5 — learning a person's reward across tasks: `ellipsoid_repeated_irl` ★★★ (about 35 min, 18 points)
 #
 # A human with a hidden state reward `theta_star` `(d,)` solves task after task. Task `t` has
-# arms `arms[t]` `(K, d)` (occupancy vectors (5.5), rows summing to 1) and a task reward
-# `task_rewards[t]` `(d,)`; the value of arm `x` is `<task_rewards[t] + theta, x>` (5.4).
+# arms `arms[t]` `(K, d)` (occupancy vectors (M6-5.5), rows summing to 1) and a task reward
+# `task_rewards[t]` `(d,)`; the value of arm `x` is `<task_rewards[t] + theta, x>` (M6-5.4).
 # The agent keeps an ellipsoid `{theta : (theta - c)^T A^{-1} (theta - c) <= 1}`, starting
 # from the ball `c = 0`, `A = r0^2 I` with `r0 = sqrt(d) (1 + eps / 2)`. For each task:
 #
 # 1. the agent proposes the arm `x` that is best for `task_rewards[t] + c`; the human's arm
 #    `x*` is best for `task_rewards[t] + theta_star` (use `np.argmax`: lowest index on ties);
 # 2. if the loss `<task_rewards[t] + theta_star, x* - x>` is **greater than `eps`**, it is a
-#    **mistake**: count it and cut the ellipsoid through its centre with `g = x* - x` (5.6),
-#    keeping the half `<theta - c, g> >= 0` (5.7):
+#    **mistake**: count it and cut the ellipsoid through its centre with `g = x* - x` (M6-5.6),
+#    keeping the half `<theta - c, g> >= 0` (M6-5.7):
 #    `b = A g / sqrt(g^T A g)`,  `c <- c + b / (d + 1)`,
 #    `A <- d^2 / (d^2 - 1) * (A - 2 / (d + 1) * outer(b, b))`.
 #
@@ -871,12 +871,12 @@ report.score()
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded. *Graded on:*
 # the mistakes on seeded task sequences (d = 2 to 12) against the reference, the final
-# ellipsoid containing `theta_star`, the mistake bound (5.8), and one cut against (5.7).
+# ellipsoid containing `theta_star`, the mistake bound (M6-5.8), and one cut against (M6-5.7).
 
 
 # %% ellipsoid_repeated_irl__solution allow=[]
 def ellipsoid_repeated_irl(arms, task_rewards, theta_star, eps):
-    """Ellipsoid algorithm (5.6)-(5.7) over a task sequence; returns ``(mistakes, c, A)``."""
+    """Ellipsoid algorithm (M6-5.6)-(M6-5.7) over a task sequence; returns ``(mistakes, c, A)``."""
     ### BEGIN SOLUTION
     d = theta_star.size
     c = np.zeros(d)
@@ -935,7 +935,7 @@ with report.case("[cut-sign] one task in d = 2, eps = 0.1: the human prefers arm
         raise grading.GradingFailure(f"mistakes = {mistakes}; the loss is 1 > eps: one mistake")
     report.require(grading.compare(c, _b / 3, "c", hint=(
         "c <- c + b / (d + 1) with b = A g / sqrt(g^T A g) and g = x* - x = (-1, 1)")))
-with report.case("[scale] the same task: the new shape matrix is the minimal ellipsoid (5.7)"):
+with report.case("[scale] the same task: the new shape matrix is the minimal ellipsoid (M6-5.7)"):
     mistakes, c, A = _ell_outputs(report.call(ellipsoid_repeated_irl, _X1, _R1, _th1, 0.1), 2)
     report.require(grading.compare(A, 4 / 3 * (_r0sq * np.eye(2) - 2 / 3 * np.outer(_b, _b)), "A",
                                    hint="A <- d^2 / (d^2 - 1) * (A - 2 / (d + 1) b b^T)"))
@@ -960,7 +960,7 @@ report.score()
 
 
 # %% ellipsoid_repeated_irl__hidden points=14
-# Hidden tests: seeded sequences (d = 2 to 12): mistakes, final ellipsoid, the bound (5.8).
+# Hidden tests: seeded sequences (d = 2 to 12): mistakes, final ellipsoid, the bound (M6-5.8).
 grading.require_attempted(ellipsoid_repeated_irl)  # fails until ellipsoid_repeated_irl is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report("ellipsoid_repeated_irl", points=14, disable=_disable_ell)
@@ -975,7 +975,7 @@ for k, seed in enumerate(grading.seeds("ellipsoid_repeated_irl", 5)):
         if mistakes != ref.mistakes:
             raise grading.GradingFailure(f"{mistakes} mistakes; the reference makes {ref.mistakes}")
         if mistakes > repeated_irl.mistake_bound(d, eps):
-            raise grading.GradingFailure(f"{mistakes} mistakes exceed the bound (5.8), "
+            raise grading.GradingFailure(f"{mistakes} mistakes exceed the bound (M6-5.8), "
                                          f"{repeated_irl.mistake_bound(d, eps):.0f}")
         if not _contains(c, A, th):
             raise grading.GradingFailure("theta_star is outside your final ellipsoid")
@@ -995,7 +995,7 @@ report.score()
 # %% [markdown] in_consistent_reward_set__intro
 # ## Exercise 6 — which rewards explain a policy: `in_consistent_reward_set` ★★ (about 20 min, 12 points)
 #
-# Ng and Russell (5.1): a deterministic policy `pi_star` (an int array `(S,)` of actions) is
+# Ng and Russell (M6-5.1): a deterministic policy `pi_star` (an int array `(S,)` of actions) is
 # optimal for the state reward `R` `(S,)` iff for every action `a`
 #
 # `(P_pi* - P_a) (I - gamma P_pi*)^{-1} R >= 0`  (elementwise, `(S,)`),
@@ -1005,10 +1005,10 @@ report.score()
 # margins down to `-1e-9`.
 #
 # Your function must also accept a state-action reward `R` `(S, A)`, e.g. a potential-shaped
-# reward `R'[s, a] = R[s, a] + gamma sum_s' P[s, a, s'] Phi[s'] - Phi[s]` (5.2). Then use
+# reward `R'[s, a] = R[s, a] + gamma sum_s' P[s, a, s'] Phi[s'] - Phi[s]` (M6-5.2). Then use
 # the equivalent form: `V = (I - gamma P_pi*)^{-1} r_pi*` with `r_pi*[s] = R[s, pi_star[s]]`,
 # `Q = R + gamma P V`, and `pi_star` is optimal iff `Q[s, pi_star[s]] >= Q[s, a] - 1e-9` for
-# all `s, a`. (For a state reward the two forms agree: the margin of (5.1) is `(Q[s, pi*] -
+# all `s, a`. (For a state reward the two forms agree: the margin of (M6-5.1) is `(Q[s, pi*] -
 # Q[s, a]) / gamma`.)
 #
 # **Watch out** (the mistakes the visible tests name):
@@ -1026,7 +1026,7 @@ report.score()
 
 # %% in_consistent_reward_set__solution allow=[]
 def in_consistent_reward_set(P, pi_star, R, gamma):
-    """Ng and Russell's condition (5.1); also for (S, A) rewards such as shaped ones (5.2). Returns a bool."""
+    """Ng and Russell's condition (M6-5.1); also for (S, A) rewards such as shaped ones (M6-5.2). Returns a bool."""
     ### BEGIN SOLUTION
     S = P.shape[0]
     P_pi = P[np.arange(S), pi_star]  # (S, S)
@@ -1076,7 +1076,7 @@ _shaped = _M.R * 0 + _R[:, None] + 0.9 * _M.P @ (3 * np.arange(6.0)) - 3 * np.ar
 with report.case(f"[shaping] {_M.name}: the shaped (S, A) reward R + gamma P Phi - Phi keeps pi*"):
     if not _ng_call(_M.P, _pi_star, _shaped, 0.9):
         raise grading.GradingFailure("potential-based shaping never changes the optimal policy "
-                                     "(5.2): pi* must be consistent with the shaped reward")
+                                     "(M6-5.2): pi* must be consistent with the shaped reward")
     if _ng_call(_M.P, _pi_star, -_shaped, 0.9):
         raise grading.GradingFailure("-(shaped reward) should not be consistent with pi*")
 report.score()

@@ -48,7 +48,7 @@ VARIANTS_OPTION_MODEL = [
         "iterates both Bellman equations to a fixed point (1e-14) instead of solving them",
         """
 def option_model(P, R, gamma, pi, beta):
-    '''Multi-time model (1.2)-(1.4) of the option ``(pi, beta)``: ``R_o`` (S,) and ``P_o`` (S, S).'''
+    '''Multi-time model (M6-1.2)-(M6-1.4) of the option ``(pi, beta)``: ``R_o`` (S,) and ``P_o`` (S, S).'''
     P_pi = mdp.policy_transitions(P, pi)
     r_pi = np.sum(pi * R, axis=1)
     cont = gamma * P_pi * (1 - beta)
@@ -68,7 +68,7 @@ def option_model(P, R, gamma, pi, beta):
         "builds P_pi and r_pi with loops over actions and uses one explicit inverse",
         """
 def option_model(P, R, gamma, pi, beta):
-    '''Multi-time model (1.2)-(1.4) of the option ``(pi, beta)``: ``R_o`` (S,) and ``P_o`` (S, S).'''
+    '''Multi-time model (M6-1.2)-(M6-1.4) of the option ``(pi, beta)``: ``R_o`` (S,) and ``P_o`` (S, S).'''
     S, A, _ = P.shape
     P_pi = np.zeros((S, S))
     r_pi = np.zeros(S)
@@ -119,7 +119,7 @@ VARIANTS_SMDP = [
         "calls the student's own option_model per option and takes the max state by state",
         """
 def smdp_value_iteration(P, R, gamma, pis, betas, I_O, tol=1e-8):
-    '''SMDP value iteration (1.5) over options; returns ``V`` (S,) and ``choice`` (S,) int.'''
+    '''SMDP value iteration (M6-1.5) over options; returns ``V`` (S,) and ``choice`` (S,) int.'''
     O, S = I_O.shape
     R_O, P_O = [], []
     for o in range(O):
@@ -149,7 +149,7 @@ def smdp_value_iteration(P, R, gamma, pis, betas, I_O, tol=1e-8):
         "einsum backups, a large negative number for unavailable options, a tighter stopping rule",
         """
 def smdp_value_iteration(P, R, gamma, pis, betas, I_O, tol=1e-8):
-    '''SMDP value iteration (1.5) over options; returns ``V`` (S,) and ``choice`` (S,) int.'''
+    '''SMDP value iteration (M6-1.5) over options; returns ``V`` (S,) and ``choice`` (S,) int.'''
     models = [option_model(P, R, gamma, pi, beta) for pi, beta in zip(pis, betas)]
     R_O = np.array([r for r, _ in models])
     P_O = np.array([p for _, p in models])
@@ -199,7 +199,7 @@ VARIANTS_ORI = [
         "counts fish, bait and hungry steps with np.bincount; explicit loops",
         """
 def optimal_internal_reward(agent, grid, w_objective, seeds):
-    '''Grid search (3.1) by mean objective utility; returns ``(best, mean_utility, objective_utility)``.'''
+    '''Grid search (M6-3.1) by mean objective utility; returns ``(best, mean_utility, objective_utility)``.'''
     def utility(w):
         total = 0.0
         for seed in seeds:
@@ -222,7 +222,7 @@ def optimal_internal_reward(agent, grid, w_objective, seeds):
         "collects all histories into one (G, n_seeds, T) array and scores them with np.take",
         """
 def optimal_internal_reward(agent, grid, w_objective, seeds):
-    '''Grid search (3.1) by mean objective utility; returns ``(best, mean_utility, objective_utility)``.'''
+    '''Grid search (M6-3.1) by mean objective utility; returns ``(best, mean_utility, objective_utility)``.'''
     w_O = np.array(w_objective, dtype=float)
     H = np.array([[agent(w, s) for s in seeds] for w in grid])
     mean_utility = np.take(w_O, H).sum(axis=2).mean(axis=1)
@@ -273,7 +273,7 @@ VARIANTS_PGRD = [
         "softmax Jacobian (diag(mu) - mu mu^T) / tau per state, levels kept in a list",
         """
 def pgrd_gradient(P, phi, theta, gamma, depth, tau):
-    '''Boltzmann policy of the depth-D planner (4.1)-(4.2) and its Jacobian (4.3)-(4.4): (S, A), (S, A, K).'''
+    '''Boltzmann policy of the depth-D planner (M6-4.1)-(M6-4.2) and its Jacobian (M6-4.3)-(M6-4.4): (S, A), (S, A, K).'''
     S, A, K = phi.shape
     R = np.tensordot(phi, theta, axes=([2], [0]))
     Qs, dQs = [R], [phi]
@@ -302,7 +302,7 @@ def pgrd_gradient(P, phi, theta, gamma, depth, tau):
         "flattens P to (S*A, S) and uses matrix products; log-sum-exp softmax",
         """
 def pgrd_gradient(P, phi, theta, gamma, depth, tau):
-    '''Boltzmann policy of the depth-D planner (4.1)-(4.2) and its Jacobian (4.3)-(4.4): (S, A), (S, A, K).'''
+    '''Boltzmann policy of the depth-D planner (M6-4.1)-(M6-4.2) and its Jacobian (M6-4.3)-(M6-4.4): (S, A), (S, A, K).'''
     S, A, K = phi.shape
     P2 = P.reshape(S * A, S)
     R = phi.reshape(S * A, K) @ theta
@@ -355,7 +355,7 @@ VARIANTS_ELLIPSOID = [
         "an indexed loop over tasks, the arm values compared explicitly, outer product by broadcasting",
         """
 def ellipsoid_repeated_irl(arms, task_rewards, theta_star, eps):
-    '''Ellipsoid algorithm (5.6)-(5.7) over a task sequence; returns ``(mistakes, c, A)``.'''
+    '''Ellipsoid algorithm (M6-5.6)-(M6-5.7) over a task sequence; returns ``(mistakes, c, A)``.'''
     d = len(theta_star)
     r0 = np.sqrt(d) * (1.0 + 0.5 * eps)
     c, A = np.zeros(d), np.eye(d) * r0 * r0
@@ -381,7 +381,7 @@ def ellipsoid_repeated_irl(arms, task_rewards, theta_star, eps):
         "the cut in a helper function (defined inside), arms chosen with max over a list",
         """
 def ellipsoid_repeated_irl(arms, task_rewards, theta_star, eps):
-    '''Ellipsoid algorithm (5.6)-(5.7) over a task sequence; returns ``(mistakes, c, A)``.'''
+    '''Ellipsoid algorithm (M6-5.6)-(M6-5.7) over a task sequence; returns ``(mistakes, c, A)``.'''
     d = theta_star.shape[0]
 
     def cut(c, A, g):
@@ -439,7 +439,7 @@ VARIANTS_NG = [
         "always uses the Q-value form (a state reward broadcast to (S, A))",
         """
 def in_consistent_reward_set(P, pi_star, R, gamma):
-    '''Ng and Russell's condition (5.1); also for (S, A) rewards such as shaped ones (5.2). Returns a bool.'''
+    '''Ng and Russell's condition (M6-5.1); also for (S, A) rewards such as shaped ones (M6-5.2). Returns a bool.'''
     S, A, _ = P.shape
     R = np.asarray(R, dtype=float)
     if R.ndim == 1:
@@ -452,10 +452,10 @@ def in_consistent_reward_set(P, pi_star, R, gamma):
     ),
     _full(
         "in_consistent_reward_set/variant_inverse_per_action",
-        "explicit inverse and one margin vector per action, as written in (5.1)",
+        "explicit inverse and one margin vector per action, as written in (M6-5.1)",
         """
 def in_consistent_reward_set(P, pi_star, R, gamma):
-    '''Ng and Russell's condition (5.1); also for (S, A) rewards such as shaped ones (5.2). Returns a bool.'''
+    '''Ng and Russell's condition (M6-5.1); also for (S, A) rewards such as shaped ones (M6-5.2). Returns a bool.'''
     S, A, _ = P.shape
     P_pi = np.array([P[s, pi_star[s]] for s in range(S)])
     inv = np.linalg.inv(np.eye(S) - gamma * P_pi)
