@@ -10,11 +10,12 @@ student's Jupyter config folder (``~/.jupyter`` unless ``--prefix``):
 * ``labconfig/page_config.json``: the nbgrader plugins Formgrader, Create
   Assignment, Course List and Assignment List disabled (what ``jupyter
   labextension disable @jupyter/nbgrader:<plugin>`` writes); Validate stays;
-* ``jupyter_server_config.d/zz_course_kit_student.json``: the matching nbgrader
-  server extensions off, this module's server extension on (short Validate
-  report), and JupyterLab's ``custom_css`` on;
+* ``jupyter_server_config.json``: the matching nbgrader server extensions
+  off, this module's server extension on (short Validate report), and
+  JupyterLab's ``custom_css`` on;
 * ``custom/custom.css``: locked cells (read-only in the release: nbgrader
-  sets ``editable: false``) get a grey background and a "🔒 locked" label.
+  sets ``editable: false``) get a grey background and a "locked (read-only)"
+  label (plain text: an emoji needs a font that not every machine has).
 
 The server extension (:func:`_load_jupyter_server_extension`) makes the
 Validate dialog short: a failing cell is named by its first line, not its
@@ -41,7 +42,9 @@ SERVER_EXTENSIONS = {
     "nbgrader.server_extensions.validate_assignment": True,
     "autograder.student_setup": True,
 }
-SERVER_CONFIG_NAME = "zz_course_kit_student.json"  # after nbgrader.json: its settings win
+#: the user's main server config (what `jupyter server extension disable --user` edits): it
+#: outranks the environment's jupyter_server_config.d/nbgrader.json, a .d file does not
+SERVER_CONFIG_NAME = "jupyter_server_config.json"
 ERROR_LINES = 6
 ERROR_CHARS = 800
 SOURCE_CHARS = 120
@@ -55,7 +58,7 @@ CUSTOM_CSS = """\
 }
 .jp-Cell .jp-InputArea-editor:has(.jp-mod-readOnly)::after,
 .jp-Cell .jp-InputArea-editor.jp-mod-readOnly::after {
-  content: "\\1F512 locked";
+  content: "locked (read-only)";
   position: absolute;
   top: 2px;
   right: 6px;
@@ -106,7 +109,7 @@ def write_student_config(prefix: str | Path | None = None) -> list[Path]:
     written = [
         _merge_json(prefix / "labconfig" / "page_config.json",
                     {"disabledExtensions": {name: True for name in NBGRADER_LAB_PLUGINS_OFF}}),
-        _merge_json(prefix / "jupyter_server_config.d" / SERVER_CONFIG_NAME,
+        _merge_json(prefix / SERVER_CONFIG_NAME,
                     {"ServerApp": {"jpserver_extensions": dict(SERVER_EXTENSIONS)},
                      "LabApp": {"custom_css": True}}),
     ]

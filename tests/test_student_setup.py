@@ -32,7 +32,7 @@ def test_config_files_switch_off_what_students_cannot_use(tmp_path):
     css = (tmp_path / "custom" / "custom.css").read_text()
     assert "locked" in css and "jp-mod-readOnly" in css
     student_setup.write_student_config(tmp_path)  # idempotent
-    assert (tmp_path / "custom" / "custom.css").read_text().count("locked\"") == 1
+    assert (tmp_path / "custom" / "custom.css").read_text().count("locked (read-only)") == 1
 
 
 @pytest.mark.slow
