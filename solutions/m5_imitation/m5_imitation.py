@@ -1084,7 +1084,7 @@ report.score()
 ### END HIDDEN TESTS
 
 
-# %% [markdown] never_seen__written points=12
+# %% [markdown] never_seen__intro
 # ## Written answer W1 — never seen is not forbidden ★★ (about 15 min, 12 points)
 #
 # In the lecture, greedy MLCI on the 9x9 grid infers 12-19 constraints from 5
@@ -1095,8 +1095,10 @@ report.score()
 # wrong if constraints inferred this way were used to restrict an AI system acting among
 # people, and propose one remedy.
 #
-# YOUR ANSWER HERE
-#
+# *Graded by hand* (a TA reads it in the formgrader): in your own words.
+# Write your answer in the next cell, replacing `YOUR ANSWER HERE`.
+
+# %% [markdown] never_seen__written points=12
 # ### BEGIN SOLUTION
 # *Model answer.* (i) A candidate is eligible if no demonstration violates it (M5-2.4). With
 # five demonstrations most allowed cells are never visited, so they are all eligible; many
