@@ -19,7 +19,8 @@ by :func:`configure_nbgrader`) use the same ones:
   likewise, active outputs (JavaScript, widgets, SVG, unknown types) are
   dropped, notebook and cell metadata are reduced to what the template
   reads. It also bounds the page: at most :data:`CELL_CHARS` characters of
-  one cell's source and :data:`SUBMISSION_CHARS` of all sources are shown,
+  one cell's source, :data:`SUBMISSION_CHARS` of all code, :data:`MARKDOWN_CHARS`
+  of all markdown and :data:`OUTPUT_CHARS` of all outputs are shown,
   and markdown is rendered in a forked child with a CPU-time limit
   (:data:`MARKDOWN_CPU_SECONDS` per submission), so a markdown bomb costs
   seconds, not minutes; what runs out of time is shown as plain text.
@@ -65,6 +66,8 @@ CELL_CHARS = 50_000
 #: Characters of all cell sources together shown in the feedback of one submission
 #: (highlighted code is 4 to 12 times longer as HTML; a real submission has about 60,000).
 SUBMISSION_CHARS = 120_000
+#: Characters of all markdown (and raw) cells together shown in the feedback of one submission.
+MARKDOWN_CHARS = 300_000
 #: Characters of all text outputs together shown in the feedback of one submission.
 OUTPUT_CHARS = 500_000
 #: CPU seconds that rendering all of a submission's markdown may take.
@@ -417,12 +420,14 @@ class SanitiseFeedback(Preprocessor):
         config=True)
     output_chars = Int(OUTPUT_CHARS, help="Characters of all text outputs shown.").tag(
         config=True)
+    markdown_chars = Int(MARKDOWN_CHARS, help="Characters of all markdown shown.").tag(
+        config=True)
     markdown_cpu_seconds = Float(MARKDOWN_CPU_SECONDS,
                                  help="CPU seconds for rendering the markdown.").tag(config=True)
 
     def preprocess(self, nb: NotebookNode, resources: dict) -> tuple[NotebookNode, dict]:
         nb.metadata = NotebookNode({"language_info": {"name": "python"}})
-        budget = self.submission_chars
+        budget = {"code": self.submission_chars, "text": self.markdown_chars}
         out_budget = [self.output_chars]
         jobs: list[tuple[str, dict]] = []
         for cell in nb.cells:
@@ -430,11 +435,12 @@ class SanitiseFeedback(Preprocessor):
             nbgrader = _clean_nbgrader_meta(meta.get("nbgrader"))
             cell.metadata = NotebookNode({"nbgrader": nbgrader} if nbgrader else {})
             source = _text(cell.get("source", ""))
-            shown = _cut(source, min(self.cell_chars, max(budget, 0)),
-                         f"a cell shows at most {self.cell_chars:,} characters and a "
-                         f"submission {self.submission_chars:,}")
-            budget -= len(source)
-            cell.source = shown
+            kind = "code" if cell.cell_type == "code" else "text"
+            total = self.submission_chars if kind == "code" else self.markdown_chars
+            cell.source = _cut(source, min(self.cell_chars, max(budget[kind], 0)),
+                               f"a cell shows at most {self.cell_chars:,} characters and a "
+                               f"submission {total:,} of {'code' if kind == 'code' else 'text'}")
+            budget[kind] -= len(source)
             if cell.cell_type == "code":
                 cell.outputs = [_bounded(o, out_budget) for o in
                                 (_sanitise_output(o) for o in cell.get("outputs", []))
