@@ -94,7 +94,9 @@ _LOCKED = {"grade": False, "locked": True, "solution": False}
 _SHORT_ID = re.compile(r"^[a-z][a-z0-9_]*__[a-z][a-z0-9_]*$")
 _OPTION = re.compile(r"\s*([a-z_]+)=(\[[^\]]*\]|\S+)")
 #: Cell metadata a short marker may sit beside (everything else on the line is an option).
-_KEPT_KEYS = JUPYTEXT_CELL_KEYS | VOLATILE_CELL_KEYS | {"tags", "title", "incorrectly_encoded_metadata"}
+_KEPT_KEYS = (
+    JUPYTEXT_CELL_KEYS | VOLATILE_CELL_KEYS | {"tags", "title", "incorrectly_encoded_metadata"}
+)
 #: Where the allow-list of an exercise is kept in the expanded cell metadata.
 KIT_KEY = "course_kit"
 
@@ -106,8 +108,10 @@ def _parse_options(text: str) -> dict[str, str]:
     while pos < len(text):
         match = _OPTION.match(text, pos)
         if not match:
-            raise ValueError(f"cannot read the cell marker options {text!r} from {text[pos:]!r} on "
-                             "(expected key=value pairs such as points=2 allow=[mdp.value_iteration])")
+            raise ValueError(
+                f"cannot read the cell marker options {text!r} from {text[pos:]!r} on "
+                "(expected key=value pairs such as points=2 allow=[mdp.value_iteration])"
+            )
         key, value = match.groups()
         if key in options:
             raise ValueError(f"option {key!r} given twice in {text!r}")
@@ -117,7 +121,7 @@ def _parse_options(text: str) -> dict[str, str]:
 
 
 def qualify(name: str) -> str:
-    """``mdp.bellman_backup`` -> ``course_lib.mdp.bellman_backup`` (already qualified: unchanged)."""
+    """``mdp.bellman_backup`` -> ``course_lib.mdp.bellman_backup`` (qualified names unchanged)."""
     name = name.strip()
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*(\.\*)?", name):
         raise ValueError(f"{name!r} in allow=[...] is not a dotted name such as mdp.bellman_backup")
@@ -149,19 +153,27 @@ def expand_marker(cell: NotebookNode) -> NotebookNode:
     meta.pop("title")
     unknown = set(options) - {"points", "allow"}
     if unknown:
-        raise ValueError(f"cell {title!r}: unknown marker option(s) {sorted(unknown)} "
-                         "(only points= and allow= exist)")
+        raise ValueError(
+            f"cell {title!r}: unknown marker option(s) {sorted(unknown)} "
+            "(only points= and allow= exist)"
+        )
     kind = title.split(_SEPARATOR, 1)[1]
     flags = dict(KIND_FLAGS.get(kind, _LOCKED))
     if kind == "written" and cell.cell_type != "markdown":
-        raise ValueError(f"cell {title!r}: a written answer is a markdown cell ('# %% [markdown] ...')")
+        raise ValueError(
+            f"cell {title!r}: a written answer is a markdown cell ('# %% [markdown] ...')"
+        )
     if flags["grade"]:
         if "points" not in options:
-            raise ValueError(f"cell {title!r} is graded: give its points, e.g. '# %% {title} points=2'")
+            raise ValueError(
+                f"cell {title!r} is graded: give its points, e.g. '# %% {title} points=2'"
+            )
         try:
             points = float(options["points"])
         except ValueError:
-            raise ValueError(f"cell {title!r}: points={options['points']!r} is not a number") from None
+            raise ValueError(
+                f"cell {title!r}: points={options['points']!r} is not a number"
+            ) from None
         if points < 0:
             raise ValueError(f"cell {title!r}: points must be >= 0, got {points:g}")
         flags["points"] = int(points) if points == int(points) else points

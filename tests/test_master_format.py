@@ -29,31 +29,52 @@ def _meta(marker: str, body: str = "x = 1") -> dict:
         ("# %% assignment__setup", {"grade": False, "locked": True, "solution": False}),
         ("# %% f__solution", {"grade": False, "locked": False, "solution": True}),
         ("# %% q_x__answer", {"grade": False, "locked": False, "solution": True}),
-        ("# %% f__visible points=2", {"grade": True, "locked": True, "solution": False, "points": 2}),
-        ("# %% f__hidden points=7.5", {"grade": True, "locked": True, "solution": False, "points": 7.5}),
-        ("# %% [markdown] f__written points=5",
-         {"grade": True, "locked": False, "solution": True, "points": 5}),
+        (
+            "# %% f__visible points=2",
+            {"grade": True, "locked": True, "solution": False, "points": 2},
+        ),
+        (
+            "# %% f__hidden points=7.5",
+            {"grade": True, "locked": True, "solution": False, "points": 7.5},
+        ),
+        (
+            "# %% [markdown] f__written points=5",
+            {"grade": True, "locked": False, "solution": True, "points": 5},
+        ),
     ],
 )
 def test_short_marker_flags_follow_the_kind(marker, flags):
     """Each kind expands to nbgrader's flags (schema 3, not a task), with the grade id."""
     gid = marker.split()[-1] if "points" not in marker else marker.split()[-2]
-    assert _meta(marker)["nbgrader"] == {"grade_id": gid, "schema_version": 3, "task": False, **flags}
+    assert _meta(marker)["nbgrader"] == {
+        "grade_id": gid,
+        "schema_version": 3,
+        "task": False,
+        **flags,
+    }
 
 
 def test_short_and_json_markers_give_the_same_notebook():
     """The long JSON form is still read, and means exactly what the short form means."""
-    long = ('# %% nbgrader={"grade": true, "grade_id": "f__visible", "locked": true, "points": 2, '
-            '"schema_version": 3, "solution": false, "task": false}')
+    long = (
+        '# %% nbgrader={"grade": true, "grade_id": "f__visible", "locked": true, "points": 2, '
+        '"schema_version": 3, "solution": false, "task": false}'
+    )
     assert _meta(long) == _meta("# %% f__visible points=2")
 
 
 def test_allow_list_is_qualified_sorted_and_kept_on_the_solution_cell():
-    meta = _meta("# %% f__solution allow=[mdp.bellman_backup, course_lib.grading.random_mdp, mdp.*]")
-    assert nbs.allowed(nbs.source_to_notebook("# %% f__solution allow=[mdp.q_from_v]\nx\n").cells[0]) \
-        == ["course_lib.mdp.q_from_v"]
+    meta = _meta(
+        "# %% f__solution allow=[mdp.bellman_backup, course_lib.grading.random_mdp, mdp.*]"
+    )
+    assert nbs.allowed(
+        nbs.source_to_notebook("# %% f__solution allow=[mdp.q_from_v]\nx\n").cells[0]
+    ) == ["course_lib.mdp.q_from_v"]
     assert meta["course_kit"]["allow"] == [
-        "course_lib.grading.random_mdp", "course_lib.mdp.*", "course_lib.mdp.bellman_backup"]
+        "course_lib.grading.random_mdp",
+        "course_lib.mdp.*",
+        "course_lib.mdp.bellman_backup",
+    ]
 
 
 @pytest.mark.parametrize(
@@ -109,5 +130,7 @@ def test_every_allowed_name_exists(master):
                 _resolve(name)
             except (ModuleNotFoundError, AttributeError):
                 missing.append(f"{nbs.grade_id(cell)}: {name}")
-    assert not missing, f"{Layout(REPO_ROOT).master(master.parent.name).name}: allow-list names " \
+    assert not missing, (
+        f"{Layout(REPO_ROOT).master(master.parent.name).name}: allow-list names "
         f"that do not exist in course_lib: {missing}"
+    )

@@ -6,8 +6,8 @@ import scipy.optimize
 import torch
 
 from course_lib import mdp
-from course_lib.envs import gridworld
 from course_lib import reward_learning as rl
+from course_lib.envs import gridworld
 
 
 def _world(seed=0, H=6, W=6, K=5):

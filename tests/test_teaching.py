@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from course_lib import cmdp, grading, mdp, teaching
-from course_lib.envs import gridworld
 from course_lib import feature_matching as fm
+from course_lib.envs import gridworld
 
 
 @pytest.fixture(scope="module")

@@ -358,7 +358,9 @@ class ObjectWorldEnv(TabularEnv):
 def _register() -> None:
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(
-            id=ENV_ID, entry_point="course_lib.envs.objectworld:ObjectWorldEnv", max_episode_steps=100
+            id=ENV_ID,
+            entry_point="course_lib.envs.objectworld:ObjectWorldEnv",
+            max_episode_steps=100,
         )
 
 
