@@ -35,6 +35,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import nbformat
+
 from autograder import mutants as mut
 from autograder import notebooks as nbs
 from autograder.env import check_environment, environment_ok, format_checks
@@ -140,19 +142,17 @@ def run(
         stages["build"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        say(f"== execute (fresh kernel; budgets in CPU s: lectures {LECTURE_BUDGET:g}, "
-            f"solved assignments {SOLVED_BUDGET:g})")
+        say(f"== execute (fresh kernels, {workers} at a time; budgets in CPU s: lectures "
+            f"{LECTURE_BUDGET:g}, solved assignments {SOLVED_BUDGET:g})")
+        jobs = [("lecture", src.stem, str(src)) for src in discover_lectures(layout.root)]
+        jobs += [("solution", a, str(layout.course_source(a) / f"{a}.ipynb")) for a in built]
         executed = {}
-        for src in discover_lectures(layout.root):
-            timing, nb = _timed(src.stem, "lecture", LECTURE_BUDGET,
-                                lambda s=src: _run_lecture(s), say)
+        for (kind, name, _), (took, text, error) in zip(jobs, _execute_all(jobs, pool),
+                                                          strict=True):
+            timing = _timing(name, kind, took, error, say)
             timings.append(timing)
-            if nb is not None:
-                executed[src.stem] = nb
-        for a in built:
-            master = layout.course_source(a) / f"{a}.ipynb"
-            timing, _ = _timed(a, "solution", SOLVED_BUDGET, lambda m=master: _run_solved(m), say)
-            timings.append(timing)
+            if kind == "lecture" and text:
+                executed[name] = nbformat.reads(text, as_version=4)
         failures += [
             f"{t.kind} {t.name}: {t.error or f'{t.seconds:.1f} CPU s > {t.budget:g} s'}"
             for t in timings if not t.ok
@@ -261,28 +261,41 @@ def _grade_samples(a: str, layout: Layout, pool, workers: int, failures: list[st
     return [Timing(f"{a}/{r.student_id}", "grading", r.seconds, GRADING_WALL) for r in rows]
 
 
-def _run_lecture(source: Path) -> tuple[RunTime, object]:
-    """Execute a lecture in a fresh kernel (in its folder); returns the time and the notebook."""
-    executed, took = run_notebook(nbs.read_source(source), timeout=CELL_TIMEOUT,
-                                  cwd=source.parent)
-    return took, executed
+def execute_job(kind: str, path: str) -> tuple[RunTime | None, str, str]:
+    """Execute a lecture source or a solved assignment; ``(time, executed JSON, error)``.
 
-
-def _run_solved(master_notebook: Path) -> tuple[RunTime, object]:
-    """Execute the solved assignment (master with hidden tests) next to its files."""
-    with tempfile.TemporaryDirectory(prefix="course-kit-solved-") as tmp:
-        shutil.copytree(master_notebook.parent, tmp, dirs_exist_ok=True)
-        _, took = run_notebook(nbs.read_notebook(master_notebook), timeout=CELL_TIMEOUT, cwd=tmp)
-    return took, None
-
-
-def _timed(name: str, kind: str, budget: float, fn, say) -> tuple[Timing, object]:
+    Module level, so that the main job's worker pool can run it: the
+    notebooks run two (or ``workers``) at a time, each in its own kernel,
+    whose CPU time is what the budgets check.
+    """
     try:
-        took, nb = fn()
+        if kind == "lecture":
+            source = Path(path)
+            executed, took = run_notebook(nbs.read_source(source), timeout=CELL_TIMEOUT,
+                                          cwd=source.parent)
+            return took, nbformat.writes(executed), ""
+        master = Path(path)
+        with tempfile.TemporaryDirectory(prefix="course-kit-solved-") as tmp:
+            shutil.copytree(master.parent, tmp, dirs_exist_ok=True)
+            _, took = run_notebook(nbs.read_notebook(master), timeout=CELL_TIMEOUT, cwd=tmp)
+        return took, "", ""
     except NotebookExecutionError as exc:
-        say(f"  {kind:<8} {name:<32} ERROR {exc}")
-        return Timing(name, kind, None, budget, error=str(exc)), None
+        return None, "", str(exc)
+
+
+def _execute_all(jobs: list[tuple[str, str, str]], pool) -> list:
+    if pool is None:
+        return [execute_job(kind, path) for kind, _, path in jobs]
+    futures = [pool.submit(execute_job, kind, path) for kind, _, path in jobs]
+    return [f.result() for f in futures]
+
+
+def _timing(name: str, kind: str, took: RunTime | None, error: str, say) -> Timing:
+    budget = LECTURE_BUDGET if kind == "lecture" else SOLVED_BUDGET
+    if took is None:
+        say(f"  {kind:<8} {name:<32} ERROR {error}")
+        return Timing(name, kind, None, budget, error=error)
     flag = "ok" if took.cpu_seconds <= budget else "OVER BUDGET"
     say(f"  {kind:<8} {name:<32} {took.cpu_seconds:6.1f} CPU s ({took.wall_seconds:5.1f} s wall)"
         f"  {flag}")
-    return Timing(name, kind, took.cpu_seconds, budget), nb
+    return Timing(name, kind, took.cpu_seconds, budget)

@@ -143,8 +143,8 @@ def test_main_job_writes_the_static_site(root, main_run):
     site = Layout(root).build / "site"
     index = (site / "index.html").read_text()
     for src in (root / "lectures").glob("*.py"):
-        assert f'href="{src.stem}.html"' in index
-        page = (site / f"{src.stem}.html").read_text()
+        assert f'href="lectures/{src.stem}.html"' in index
+        page = (site / "lectures" / f"{src.stem}.html").read_text()
         assert "jp-OutputArea" in page  # executed: outputs are in the page
 
 
@@ -358,4 +358,4 @@ def test_cli_commands(root, main_run, tmp_path, capsys):
     capsys.readouterr()
     assert cli.main(["--root", str(root), "qa", "toy", "--workers", "1"]) == 0
     out = capsys.readouterr().out
-    assert "toy:double/plus_two" in out and "NOT OK" not in out and "5 check(s): 5 hold" in out
+    assert "toy:double/plus_two" in out and "5 check(s): 5 hold, 0 NOT OK" in out
