@@ -238,25 +238,43 @@ def _head(prefix: str, slides: bool) -> str:
     )
 
 
-def _render(nb: NotebookNode, title: str, prefix: str, *, slides: bool = False) -> str:
-    from nbconvert import HTMLExporter
+_EXPORTER = None
 
+
+def _exporter():
+    """One HTML exporter per process (loading nbconvert's templates costs ~0.3 s each time)."""
+    global _EXPORTER
+    if _EXPORTER is None:
+        from nbconvert import HTMLExporter
+
+        _EXPORTER = HTMLExporter(
+            template_name="course_site",
+            extra_template_basedirs=[str(ASSETS / "templates")],
+            exclude_input_prompt=True,
+            exclude_output_prompt=True,
+        )
+    return _EXPORTER
+
+
+def _render(nb: NotebookNode, title: str, prefix: str) -> str:
     nb = copy.deepcopy(nb)
     nb.metadata["title"] = title
-    exporter = HTMLExporter(
-        template_name="course_site",
-        extra_template_basedirs=[str(ASSETS / "templates")],
-        exclude_input=slides,
-        exclude_input_prompt=True,
-        exclude_output_prompt=True,
-    )
     resources = {
         "metadata": {"name": title},
-        "course_site_head": _head(prefix, slides),
-        "course_site_class": "kit-slides" if slides else "",
+        "course_site_head": _head(prefix, False),
+        "course_site_class": "",
     }
-    body, _ = exporter.from_notebook_node(nb, resources=resources)
+    body, _ = _exporter().from_notebook_node(nb, resources=resources)
     return body
+
+
+def _as_slides(body: str, prefix: str) -> str:
+    """The slide deck of a rendered lecture page: same HTML, slides.css/js, code hidden."""
+    extra = (f'<link rel="stylesheet" href="{prefix}assets/slides.css">'
+             f'<script src="{prefix}assets/slides.js"></script>')
+    body = body.replace("<!--course-kit:head-extra-->", extra, 1)
+    tag = '<body class="jp-Notebook kit-page'
+    return re.sub(re.escape(tag) + r"\b", tag + " kit-slides", body, count=1)
 
 
 def _link(href: str, text: str, prefix: str, cls: str = "") -> str:
@@ -409,11 +427,17 @@ def build_site(
             jobs.append((Page(f"solution:{a}", _title(nb, a), "Solution", f"solutions/{a}.html",
                               _module(a), download=f"solutions/{a}.ipynb"), nb, False))
 
-    # render once to find the headings, then again with the navigation filled in
+    # render each notebook once (a lecture's slides reuse its page), find the headings,
+    # then write every page with the navigation filled in
     rendered: list[tuple[Page, str]] = []
+    bodies: dict[int, str] = {}
     for page, nb, slides in jobs:
         prefix = "../"
-        body = _render(nb, page.title, prefix, slides=slides)
+        body = bodies.get(id(nb))
+        if body is None:
+            body = bodies[id(nb)] = _render(nb, page.title, prefix)
+        if slides:
+            body = _as_slides(body, prefix)
         page = Page(**{**page.__dict__, "headings": _headings(body)})
         rendered.append((page, body))
     order = [p for p, _ in rendered if p.section != "Slides"]
