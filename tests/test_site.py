@@ -28,11 +28,11 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+import browser
 import nbformat
 import pytest
-
-import browser
 from _lecture_kernel import run_lecture
+
 from autograder import release, site
 from autograder.paths import REPO_ROOT, discover_assignments, discover_lectures
 
@@ -74,7 +74,9 @@ function report() {
     visible_slides: Array.prototype.filter.call(doc.querySelectorAll(".kit-slide"),
         function (s) { return s.offsetParent !== null; }).length,
     empty_outputs: Array.prototype.filter.call(doc.querySelectorAll(".jp-OutputArea-output"),
-        function (o) { return !o.innerText.trim() && !o.querySelector("img, svg, table, progress"); }).length
+        function (o) {
+          return !o.innerText.trim() && !o.querySelector("img, svg, table, progress");
+        }).length
   };
   if (KEY && doc.body.getAttribute("data-slides")) {
     doc.dispatchEvent(new KeyboardEvent("keydown", {key: "ArrowRight", bubbles: true}));
@@ -86,7 +88,8 @@ function wait(tries) {
   var doc = document.getElementById("page").contentDocument;
   var ready = doc && doc.readyState === "complete" &&
       (doc.documentElement.getAttribute("data-math") === "done" || tries > 200);
-  if (ready) { setTimeout(report, 200); } else { setTimeout(function () { wait(tries + 1); }, 100); }
+  if (ready) { setTimeout(report, 200); }
+  else { setTimeout(function () { wait(tries + 1); }, 100); }
 }
 window.onload = function () { wait(0); };
 </script></body></html>"""
@@ -218,7 +221,8 @@ def test_slides_step_offline(built, tmp_path):
         if seen["visible_slides"] != 1:
             problems.append(f"{page.href}: {seen['visible_slides']} slides visible at once")
         if seen.get("slide_after_key") != "2":
-            problems.append(f"{page.href}: the arrow key went to slide {seen.get('slide_after_key')}")
+            went = seen.get("slide_after_key")
+            problems.append(f"{page.href}: the arrow key went to slide {went}")
         if [u for u in seen["resources"] if not u.startswith("file://")]:
             problems.append(f"{page.href}: outside requests")
     assert not problems, "\n".join(problems)
@@ -270,8 +274,9 @@ def test_solution_notebook_strips_hidden_tests_and_markers():
     """Unit: hidden regions and hidden-only cells go, solution code stays, metadata dropped."""
     nb = nbformat.v4.new_notebook()
     nb.cells = [
-        nbformat.v4.new_code_cell("def f(x):\n    ### BEGIN SOLUTION\n    return 2 * x\n"
-                                  "    ### END SOLUTION", metadata={"nbgrader": {"solution": True}}),
+        nbformat.v4.new_code_cell(
+            "def f(x):\n    ### BEGIN SOLUTION\n    return 2 * x\n    ### END SOLUTION",
+            metadata={"nbgrader": {"solution": True}}),
         nbformat.v4.new_code_cell("assert f(1) == 2\n### BEGIN HIDDEN TESTS\nassert f(5) == 10\n"
                                   "### END HIDDEN TESTS", metadata={"nbgrader": {"grade": True}}),
         nbformat.v4.new_code_cell("# hidden only\n### BEGIN HIDDEN TESTS\nassert f(3) == 6\n"
@@ -287,3 +292,40 @@ def test_solution_notebook_strips_hidden_tests_and_markers():
     bad.cells = [nbformat.v4.new_code_cell("### BEGIN HIDDEN TESTS\nassert True")]
     with pytest.raises(release.ReleaseError, match="never closed"):
         release.solution_notebook(bad)
+
+
+def test_static_widgets_show_the_default_figure_and_a_static_bar():
+    """Unit: an interactive becomes its controls, its figure and the caption; a tqdm bar a bar."""
+    state = {
+        "box": {"model_name": "VBoxModel", "state": {
+            "_dom_classes": ["widget-interact"],
+            "children": ["IPY_MODEL_slider", "IPY_MODEL_out"]}},
+        "slider": {"model_name": "FloatSliderModel", "state": {"description": "λ", "value": 0.1}},
+        "out": {"model_name": "OutputModel", "state": {"outputs": [
+            {"output_type": "display_data", "data": {"image/png": "iVBORw0KGgo=",
+                                                      "text/plain": "<Figure>"}, "metadata": {}}]}},
+        "bar": {"model_name": "HBoxModel", "state": {
+            "children": ["IPY_MODEL_d", "IPY_MODEL_p", "IPY_MODEL_t"]}},
+        "d": {"model_name": "HTMLModel", "state": {"value": "seeds: 100%"}},
+        "p": {"model_name": "FloatProgressModel", "state": {"value": 5, "max": 5}},
+        "t": {"model_name": "HTMLModel", "state": {"value": " 5/5 [00:01&lt;00:00]"}},
+    }
+    view = "application/vnd.jupyter.widget-view+json"
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["widgets"] = {"application/vnd.jupyter.widget-state+json": {"state": state}}
+    nb.cells = [nbformat.v4.new_code_cell(outputs=[
+        nbformat.v4.new_output("execute_result", data={view: {"model_id": "box"}},
+                               execution_count=1),
+        nbformat.v4.new_output("display_data", data={view: {"model_id": "bar"}}),
+        nbformat.v4.new_output("display_data", data={view: {"model_id": "closed"}}),
+    ])]
+    out = site.static_widgets(nb)
+    assert "widgets" not in out.metadata and "widgets" in nb.metadata  # a copy
+    outputs = out.cells[0].outputs
+    html_parts = [o.data.get("text/html", "") for o in outputs]
+    assert "λ = <b>0.1</b>" in html_parts[0]
+    assert outputs[1].data["image/png"] == "iVBORw0KGgo="
+    assert site.CAPTION in html_parts[2]
+    assert '<progress value="5" max="5">' in html_parts[3] and "seeds: 100%" in html_parts[3]
+    assert len(outputs) == 4  # the closed widget leaves nothing behind
+    assert all(view not in o.get("data", {}) for o in outputs)
