@@ -190,7 +190,9 @@ def format_markdown(
     times = exercise_times(rows)
     if times:
         lines += [
-            "", "## Compute time per exercise", "",
+            "",
+            "## Compute time per exercise",
+            "",
             "| exercise | median s | max s | submissions | budget s |",
             "|---|---:|---:|---:|---:|",
         ]
@@ -202,8 +204,9 @@ def format_markdown(
             )
     if flagged:
         lines += ["", "## Flagged submissions", ""]
-        lines += [f"* {md_text(r.student_id, 64)}: {md_text(', '.join(r.flags), 600)}"
-                  for r in flagged]
+        lines += [
+            f"* {md_text(r.student_id, 64)}: {md_text(', '.join(r.flags), 600)}" for r in flagged
+        ]
     return "\n".join(lines).rstrip() + "\n"
 
 
@@ -238,17 +241,36 @@ def write_cohort_report(
     md_path.write_text(format_markdown(assignment, rows, stats, budgets), encoding="utf-8")
     with csv_path.open("w", newline="", encoding="utf-8") as fh:
         writer = csv.writer(fh)
-        header = ["grade_id", "exercise", "points", "graded", "failing_share", "failed_fully",
-                  "failed_partly", "mean_score"]
+        header = [
+            "grade_id",
+            "exercise",
+            "points",
+            "graded",
+            "failing_share",
+            "failed_fully",
+            "failed_partly",
+            "mean_score",
+        ]
         for k in range(1, TOP_MESSAGES + 1):
             header += [f"message_{k}", f"message_{k}_count"]
         writer.writerow(header)
         for s in stats:
-            line = [csv_cell(s.grade_id), csv_cell(s.exercise), f"{s.max_points:g}", s.graded,
-                    f"{s.failed_share:.4f}", s.failed_fully, s.failed_partly, f"{s.mean_score:.4g}"]
+            line = [
+                csv_cell(s.grade_id),
+                csv_cell(s.exercise),
+                f"{s.max_points:g}",
+                s.graded,
+                f"{s.failed_share:.4f}",
+                s.failed_fully,
+                s.failed_partly,
+                f"{s.mean_score:.4g}",
+            ]
             for k in range(TOP_MESSAGES):
-                line += ([csv_cell(s.messages[k][0], 500), s.messages[k][1]]
-                         if k < len(s.messages) else ["", ""])
+                line += (
+                    [csv_cell(s.messages[k][0], 500), s.messages[k][1]]
+                    if k < len(s.messages)
+                    else ["", ""]
+                )
             writer.writerow(line)
     return md_path, csv_path
 

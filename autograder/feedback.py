@@ -171,12 +171,15 @@ def _render_markdown(source: str, attachments: dict | None = None) -> str:
 
 def as_plain_text(source: str, note: str) -> str:
     """A source shown verbatim (escaped, in a ``<pre>``) with a note in front."""
-    return (f'<p class="course-kit-note">{html.escape(note)}</p>'
-            f'<pre class="course-kit-plain">{html.escape(source)}</pre>')
+    return (
+        f'<p class="course-kit-note">{html.escape(note)}</p>'
+        f'<pre class="course-kit-plain">{html.escape(source)}</pre>'
+    )
 
 
-def _render_in_child(jobs: list[tuple[str, dict]], cpu_seconds: float
-                     ) -> tuple[dict[int, str], float]:
+def _render_in_child(
+    jobs: list[tuple[str, dict]], cpu_seconds: float
+) -> tuple[dict[int, str], float]:
     """Render ``jobs`` in a forked child under ``RLIMIT_CPU``; ``({index: html}, cpu used)``.
 
     The child streams one JSON line per rendered job, so what it finished
@@ -194,8 +197,9 @@ def _render_in_child(jobs: list[tuple[str, dict]], cpu_seconds: float
             signal.signal(signal.SIGXCPU, signal.SIG_DFL)
             with os.fdopen(write_fd, "wb") as out:
                 for i, (source, attachments) in enumerate(jobs):
-                    out.write(json.dumps([i, _render_markdown(source, attachments)]).encode()
-                              + b"\n")
+                    out.write(
+                        json.dumps([i, _render_markdown(source, attachments)]).encode() + b"\n"
+                    )
                     out.flush()
         finally:
             os._exit(0)
@@ -258,16 +262,19 @@ def render_markdown_limited(
             break
         culprit = pending[first_missing]
         out[culprit] = as_plain_text(
-            jobs[culprit][0], "[this markdown took too long to render; shown as plain text]")
-        pending = pending[first_missing + 1:]
+            jobs[culprit][0], "[this markdown took too long to render; shown as plain text]"
+        )
+        pending = pending[first_missing + 1 :]
     for i in pending:
         source = jobs[i][0]
         if not fork and len(source) <= INLINE_MARKDOWN_CHARS:
             out[i] = sanitise.sanitise_html(_render_markdown(*jobs[i]))
         else:
             out[i] = as_plain_text(
-                source, "[markdown not rendered: the time for rendering this submission's "
-                "markdown was used up; shown as plain text]")
+                source,
+                "[markdown not rendered: the time for rendering this submission's "
+                "markdown was used up; shown as plain text]",
+            )
     return [o or "" for o in out]
 
 
@@ -316,8 +323,17 @@ def _text(value) -> str:
     return "".join(value) if isinstance(value, list) else str(value)
 
 
-_SAFE_META_KEYS = ("grade", "solution", "locked", "task", "grade_id", "points", "score",
-                   "comment", "schema_version")
+_SAFE_META_KEYS = (
+    "grade",
+    "solution",
+    "locked",
+    "task",
+    "grade_id",
+    "points",
+    "score",
+    "comment",
+    "schema_version",
+)
 
 
 def _clean_nbgrader_meta(meta) -> dict | None:
@@ -399,8 +415,11 @@ def _bounded(output: NotebookNode, budget: list[int]) -> NotebookNode:
             value = output.data.get(mime)
             if isinstance(value, str):
                 if len(value) > max(budget[0], 0):
-                    output.data[mime] = html.escape(_cut(value, max(budget[0], 0), why)) \
-                        if mime == "text/html" else _cut(value, max(budget[0], 0), why)
+                    output.data[mime] = (
+                        html.escape(_cut(value, max(budget[0], 0), why))
+                        if mime == "text/html"
+                        else _cut(value, max(budget[0], 0), why)
+                    )
                 budget[0] -= len(value)
     return output
 
@@ -416,14 +435,12 @@ class SanitiseFeedback(Preprocessor):
 
     enabled = Bool(True, help="Whether to sanitise the feedback.").tag(config=True)
     cell_chars = Int(CELL_CHARS, help="Characters of one cell shown.").tag(config=True)
-    submission_chars = Int(SUBMISSION_CHARS, help="Characters of all cells shown.").tag(
-        config=True)
-    output_chars = Int(OUTPUT_CHARS, help="Characters of all text outputs shown.").tag(
-        config=True)
-    markdown_chars = Int(MARKDOWN_CHARS, help="Characters of all markdown shown.").tag(
-        config=True)
-    markdown_cpu_seconds = Float(MARKDOWN_CPU_SECONDS,
-                                 help="CPU seconds for rendering the markdown.").tag(config=True)
+    submission_chars = Int(SUBMISSION_CHARS, help="Characters of all cells shown.").tag(config=True)
+    output_chars = Int(OUTPUT_CHARS, help="Characters of all text outputs shown.").tag(config=True)
+    markdown_chars = Int(MARKDOWN_CHARS, help="Characters of all markdown shown.").tag(config=True)
+    markdown_cpu_seconds = Float(
+        MARKDOWN_CPU_SECONDS, help="CPU seconds for rendering the markdown."
+    ).tag(config=True)
 
     def preprocess(self, nb: NotebookNode, resources: dict) -> tuple[NotebookNode, dict]:
         nb.metadata = NotebookNode({"language_info": {"name": "python"}})
@@ -437,14 +454,19 @@ class SanitiseFeedback(Preprocessor):
             source = _text(cell.get("source", ""))
             kind = "code" if cell.cell_type == "code" else "text"
             total = self.submission_chars if kind == "code" else self.markdown_chars
-            cell.source = _cut(source, min(self.cell_chars, max(budget[kind], 0)),
-                               f"a cell shows at most {self.cell_chars:,} characters and a "
-                               f"submission {total:,} of {'code' if kind == 'code' else 'text'}")
+            cell.source = _cut(
+                source,
+                min(self.cell_chars, max(budget[kind], 0)),
+                f"a cell shows at most {self.cell_chars:,} characters and a "
+                f"submission {total:,} of {'code' if kind == 'code' else 'text'}",
+            )
             budget[kind] -= len(source)
             if cell.cell_type == "code":
-                cell.outputs = [_bounded(o, out_budget) for o in
-                                (_sanitise_output(o) for o in cell.get("outputs", []))
-                                if o is not None]
+                cell.outputs = [
+                    _bounded(o, out_budget)
+                    for o in (_sanitise_output(o) for o in cell.get("outputs", []))
+                    if o is not None
+                ]
                 for o in cell.outputs:
                     if "text/markdown" in o.get("data", {}):
                         jobs.append((o.data["text/markdown"], {}))
@@ -452,10 +474,15 @@ class SanitiseFeedback(Preprocessor):
                 attachments = cell.get("attachments", {})
                 attachments = attachments if isinstance(attachments, dict) else {}
                 cell.attachments = {
-                    name: {m: v for m, v in (b.items() if isinstance(b, dict) else ())
-                           if m in ("image/png", "image/jpeg", "image/gif")
-                           and isinstance(v, str) and _BASE64.match(v)}
-                    for name, b in attachments.items() if isinstance(name, str)
+                    name: {
+                        m: v
+                        for m, v in (b.items() if isinstance(b, dict) else ())
+                        if m in ("image/png", "image/jpeg", "image/gif")
+                        and isinstance(v, str)
+                        and _BASE64.match(v)
+                    }
+                    for name, b in attachments.items()
+                    if isinstance(name, str)
                 }
                 jobs.append((cell.source, cell.attachments))
             else:  # raw cells: shown as text
@@ -539,8 +566,16 @@ def _template_dirs() -> list[str]:
 def _css_dir() -> str:
     import nbgrader
 
-    return os.path.join(os.path.dirname(nbgrader.__file__), "server_extensions", "formgrader",
-                        "static", "node_modules", "bootstrap", "dist", "css")
+    return os.path.join(
+        os.path.dirname(nbgrader.__file__),
+        "server_extensions",
+        "formgrader",
+        "static",
+        "node_modules",
+        "bootstrap",
+        "dist",
+        "css",
+    )
 
 
 FILTERS = {"markdown2html": markdown2html_safe, "strip_files_prefix": strip_files_prefix_linear}
@@ -565,8 +600,13 @@ def configure_nbgrader(c) -> None:
     from nbconvert.preprocessors import CSSHTMLHeaderPreprocessor
     from nbgrader.preprocessors import GetGrades
 
-    c.GenerateFeedback.preprocessors = [GetGrades, StripHiddenTests, SanitiseFeedback,
-                                        PresentFeedback, CSSHTMLHeaderPreprocessor]
+    c.GenerateFeedback.preprocessors = [
+        GetGrades,
+        StripHiddenTests,
+        SanitiseFeedback,
+        PresentFeedback,
+        CSSHTMLHeaderPreprocessor,
+    ]
     c.GenerateFeedback.exporter_class = FeedbackExporter
     c.FeedbackExporter.template_name = TEMPLATE_NAME
     c.FeedbackExporter.extra_template_basedirs = _template_dirs()
@@ -592,8 +632,9 @@ def _exporter():
     return _EXPORTER
 
 
-def render_feedback(nb: NotebookNode, assignment: str, student: str,
-                    cells: dict[str, tuple[float | None, float]]) -> str:
+def render_feedback(
+    nb: NotebookNode, assignment: str, student: str, cells: dict[str, tuple[float | None, float]]
+) -> str:
     """The feedback page of a scored notebook (hidden tests stripped, content inert).
 
     Args:
@@ -620,9 +661,14 @@ def render_feedback(nb: NotebookNode, assignment: str, student: str,
         nb, resources = step.preprocess(nb, resources)
     score = sum(s for s, _ in cells.values() if s is not None)
     top = sum(m for _, m in cells.values())
-    resources["nbgrader"] = {"notebook": assignment, "assignment": assignment,
-                             "student": student, "score": score, "max_score": top,
-                             "late_penalty": 0}
+    resources["nbgrader"] = {
+        "notebook": assignment,
+        "assignment": assignment,
+        "student": student,
+        "score": score,
+        "max_score": top,
+        "late_penalty": 0,
+    }
     with _EXPORTER_LOCK:
         page, _ = _exporter().from_notebook_node(nb, resources=resources)
     return page

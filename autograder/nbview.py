@@ -110,8 +110,17 @@ def view(nb: NotebookNode) -> NotebookView:
         if kind in {"test", "manual", "task"}:
             points = _points(meta.get("points", 0))
         gid = meta.get("grade_id") if isinstance(meta.get("grade_id"), str) else None
-        out.append(Cell(index, count if cell.cell_type == "code" else 0, cell.cell_type, kind,
-                        gid or None, points if points is not None else 0.0, _source(cell)))
+        out.append(
+            Cell(
+                index,
+                count if cell.cell_type == "code" else 0,
+                cell.cell_type,
+                kind,
+                gid or None,
+                points if points is not None else 0.0,
+                _source(cell),
+            )
+        )
     return NotebookView(tuple(out))
 
 

@@ -92,10 +92,16 @@ class GradeRow:
         put(self, "flags", tuple(clean_text(f, 300) for f in self.flags))
         put(self, "notes", tuple(clean_text(n, REASON_CHARS) for n in self.notes))
         put(self, "cells", {clean_text(g, 200): c for g, c in self.cells.items()})
-        put(self, "messages", {
-            clean_text(g, 200): [clean_text(m, MESSAGE_CHARS) for m in list(ms)[:MESSAGES_PER_CELL]]
-            for g, ms in self.messages.items()
-        })
+        put(
+            self,
+            "messages",
+            {
+                clean_text(g, 200): [
+                    clean_text(m, MESSAGE_CHARS) for m in list(ms)[:MESSAGES_PER_CELL]
+                ]
+                for g, ms in self.messages.items()
+            },
+        )
         if self.status != GRADED:
             put(self, "score", None)
         elif self.score is None and self.cells:
@@ -147,15 +153,24 @@ def failed_row(
             ex = gid.split("__", 1)[0]
             max_exercises[ex] = max_exercises.get(ex, 0.0) + float(top)
     return GradeRow(
-        student_id=student_id, assignment=assignment, status=FAILED, score=None,
-        exercises={e: None for e in max_exercises}, max_exercises=dict(max_exercises),
+        student_id=student_id,
+        assignment=assignment,
+        status=FAILED,
+        score=None,
+        exercises={e: None for e in max_exercises},
+        max_exercises=dict(max_exercises),
         cells={g: (None, float(top)) for g, top in cells.items()},
-        reason=reason or FAILED, origin=origin, late=late, seconds=seconds, flags=tuple(flags),
+        reason=reason or FAILED,
+        origin=origin,
+        late=late,
+        seconds=seconds,
+        flags=tuple(flags),
     )
 
 
-def table_row(result: GradeRow, maxima: dict[str, float], *, late: bool = False,
-              origin: str = "") -> GradeRow:
+def table_row(
+    result: GradeRow, maxima: dict[str, float], *, late: bool = False, origin: str = ""
+) -> GradeRow:
     """The row the tables keep of a worker's result.
 
     The release's points per exercise fill in what a failed result lacks, the
@@ -167,17 +182,28 @@ def table_row(result: GradeRow, maxima: dict[str, float], *, late: bool = False,
     if late and "late" not in reason:
         reason = "; ".join(filter(None, [reason, "marked late by the LMS"]))
     if not result.graded:
-        return failed_row(result.student_id, result.assignment, reason,
-                          cells={g: m for g, (_, m) in result.cells.items()},
-                          max_exercises=max_exercises, origin=origin or result.origin,
-                          late=late or result.late, seconds=result.seconds, flags=result.flags)
+        return failed_row(
+            result.student_id,
+            result.assignment,
+            reason,
+            cells={g: m for g, (_, m) in result.cells.items()},
+            max_exercises=max_exercises,
+            origin=origin or result.origin,
+            late=late or result.late,
+            seconds=result.seconds,
+            flags=result.flags,
+        )
     pending = sum(top for score, top in result.cells.values() if score is None)
     if pending and "await manual grading" not in reason:
         reason = "; ".join(filter(None, [reason, f"{pending:g} points await manual grading"]))
     return replace(
-        result.without_artefacts(), reason=reason, max_exercises=max_exercises,
-        max_score=float(sum(max_exercises.values())), pending_manual=pending,
-        origin=origin or result.origin, late=late or result.late,
+        result.without_artefacts(),
+        reason=reason,
+        max_exercises=max_exercises,
+        max_score=float(sum(max_exercises.values())),
+        pending_manual=pending,
+        origin=origin or result.origin,
+        late=late or result.late,
     )
 
 
@@ -236,17 +262,20 @@ def export_csv(rows: list[GradeRow], path: str | Path) -> Path:
         writer.writerow([csv_cell(h) for h in header])
         for row in rows:
             writer.writerow(
-                [csv_cell(row.student_id), csv_cell(row.assignment), row.status,
-                 _fmt(row.score), _fmt(row.max_score)]
+                [
+                    csv_cell(row.student_id),
+                    csv_cell(row.assignment),
+                    row.status,
+                    _fmt(row.score),
+                    _fmt(row.max_score),
+                ]
                 + [_fmt(row.exercises.get(name)) for name in exercises]
                 + [csv_cell(row.reason)]
             )
     return path
 
 
-def format_table(
-    rows: list[GradeRow], reason_width: int = 60, details: bool | None = None
-) -> str:
+def format_table(rows: list[GradeRow], reason_width: int = 60, details: bool | None = None) -> str:
     """A fixed-width text table of the rows (one column per exercise).
 
     ``details`` adds the runtime and flags of each submission (columns

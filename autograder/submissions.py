@@ -184,9 +184,10 @@ def collect(
         raise ValueError(f"{path} is neither a folder, a zip file nor a notebook")
     root = _unwrap(top, assignment)
 
-    found: list[Submission] = [_from_failure(rel, why, PurePosixPath(root.relative_to(top)
-                                                                      .as_posix()), assignment)
-                               for rel, why in failures]
+    found: list[Submission] = [
+        _from_failure(rel, why, PurePosixPath(root.relative_to(top).as_posix()), assignment)
+        for rel, why in failures
+    ]
     for entry in sorted(root.iterdir()):
         rel = PurePosixPath(entry.relative_to(root).as_posix())
         if _ignored(rel):
@@ -235,15 +236,18 @@ def _extract(zip_path: Path, dest: Path, limits: ZipLimits) -> list[tuple[PurePo
             )
         total = 0
         for rel, info in infos:
-            over = (f"not extracted: the zip's files exceed {_size(limits.total_bytes)} "
-                    "uncompressed in total")
+            over = (
+                f"not extracted: the zip's files exceed {_size(limits.total_bytes)} "
+                "uncompressed in total"
+            )
             if total >= limits.total_bytes:
                 failures.append((rel, over))
                 continue
             target = dest.joinpath(*rel.parts)
             try:
-                written, why = _copy_entry(zf, info, target, limits.entry_bytes,
-                                           limits.total_bytes - total)
+                written, why = _copy_entry(
+                    zf, info, target, limits.entry_bytes, limits.total_bytes - total
+                )
             except Exception as exc:  # noqa: BLE001  (one bad entry never stops the batch)
                 written, why = 0, _extract_error(exc)
                 if _is_file(target):
@@ -274,8 +278,9 @@ def _extract_error(exc: BaseException) -> str:
 _OVER_TOTAL = "over the total"
 
 
-def _copy_entry(zf: zipfile.ZipFile, info: zipfile.ZipInfo, target: Path, cap: int,
-                room: int) -> tuple[int, str | None]:
+def _copy_entry(
+    zf: zipfile.ZipFile, info: zipfile.ZipInfo, target: Path, cap: int, room: int
+) -> tuple[int, str | None]:
     """Copy one entry to ``target`` counting bytes; ``(bytes kept, reason if not kept)``."""
     target.parent.mkdir(parents=True, exist_ok=True)
     written = 0
@@ -294,12 +299,13 @@ def _copy_entry(zf: zipfile.ZipFile, info: zipfile.ZipInfo, target: Path, cap: i
     return written, None
 
 
-def _from_failure(rel: PurePosixPath, why: str, wrapper: PurePosixPath,
-                  assignment: str) -> Submission:
+def _from_failure(
+    rel: PurePosixPath, why: str, wrapper: PurePosixPath, assignment: str
+) -> Submission:
     """The submission row of a zip entry that was not extracted (its student, the reason)."""
     parts = rel.parts
     if wrapper.parts and parts[: len(wrapper.parts)] == wrapper.parts:
-        parts = parts[len(wrapper.parts):]
+        parts = parts[len(wrapper.parts) :]
     name = parts[-1] if parts else rel.name
     match = _CANVAS.match(name)
     if len(parts) > 1:
@@ -309,8 +315,9 @@ def _from_failure(rel: PurePosixPath, why: str, wrapper: PurePosixPath,
     else:
         sid = safe_student_id(PurePosixPath(name).stem)
     origin = _shown(str(rel), 200)
-    return Submission(sid, origin, None, problem=f"'{_shown(name, 80)}' {why}",
-                      late=bool(match and match["late"]))
+    return Submission(
+        sid, origin, None, problem=f"'{_shown(name, 80)}' {why}", late=bool(match and match["late"])
+    )
 
 
 def _unwrap(root: Path, assignment: str) -> Path:
@@ -523,13 +530,17 @@ def prepare(nb: NotebookNode, release: NotebookNode) -> Prepared:
         reason += " (deleted, or their nbgrader metadata was changed)"
         if unknown:
             reason += "; unknown grade_id(s) found: " + ", ".join(
-                f"'{_shown(g, 60)}'" for g in unknown[:10])
+                f"'{_shown(g, 60)}'" for g in unknown[:10]
+            )
         if broken:
             reason += "; " + notes[0]
         raise SubmissionError(reason)
     if unknown:
-        notes.append("ignored cell(s) with unknown grade_id " + ", ".join(
-            _shown(g, 60) for g in unknown[:10]) + (" ..." if len(unknown) > 10 else ""))
+        notes.append(
+            "ignored cell(s) with unknown grade_id "
+            + ", ".join(_shown(g, 60) for g in unknown[:10])
+            + (" ..." if len(unknown) > 10 else "")
+        )
 
     restored = _restore_locked(nb, release)
     if restored:

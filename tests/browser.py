@@ -82,8 +82,9 @@ def _run(args: list[str], timeout: float) -> subprocess.CompletedProcess:
         return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
 
-def run_page(page: str | Path, *, budget_ms: int = 4000, timeout: float = 90,
-             file_access: bool = False) -> str:
+def run_page(
+    page: str | Path, *, budget_ms: int = 4000, timeout: float = 90, file_access: bool = False
+) -> str:
     """Load ``page`` (a path or URL), let its scripts and timers run, return the final DOM.
 
     Args:
@@ -97,18 +98,22 @@ def run_page(page: str | Path, *, budget_ms: int = 4000, timeout: float = 90,
     extra = ["--allow-file-access-from-files"] if file_access else []
     run = _run([*extra, f"--virtual-time-budget={budget_ms}", "--dump-dom", url], timeout)
     if run.returncode != 0 or not run.stdout.strip():
-        raise RuntimeError(f"chromium failed on {url} (exit {run.returncode}):\n"
-                           f"{run.stderr[-2000:]}")
+        raise RuntimeError(
+            f"chromium failed on {url} (exit {run.returncode}):\n{run.stderr[-2000:]}"
+        )
     return run.stdout
 
 
-def screenshot(page: str | Path, png: str | Path, *, width: int = 1200, height: int = 1600,
-               timeout: float = 90) -> Path:
+def screenshot(
+    page: str | Path, png: str | Path, *, width: int = 1200, height: int = 1600, timeout: float = 90
+) -> Path:
     """A PNG of ``page`` at ``width`` x ``height`` pixels."""
     url = page if isinstance(page, str) and "://" in page else Path(page).resolve().as_uri()
     png = Path(png).resolve()
-    run = _run([f"--window-size={width},{height}", "--hide-scrollbars",
-                f"--screenshot={png}", url], timeout)
+    run = _run(
+        [f"--window-size={width},{height}", "--hide-scrollbars", f"--screenshot={png}", url],
+        timeout,
+    )
     if not png.is_file():
         raise RuntimeError(f"chromium wrote no screenshot of {url}:\n{run.stderr[-2000:]}")
     return png
@@ -148,7 +153,6 @@ f.addEventListener('load', () => {{
 }});
 </script></body></html>
 """
-
 
 
 def exercise_page(page: str | Path, budget_ms: int = 6000) -> str:

@@ -39,8 +39,10 @@ output = _load("adversarial_corpus_output", "corpus_output.py")
 
 pytestmark = [
     pytest.mark.slow,
-    pytest.mark.skipif(sandbox.probe().get("root") != "yes",
-                       reason="the corpus needs the full sandbox (root, namespaces)"),
+    pytest.mark.skipif(
+        sandbox.probe().get("root") != "yes",
+        reason="the corpus needs the full sandbox (root, namespaces)",
+    ),
 ]
 
 LIMITS = sandbox.Limits(wall_seconds=90, cpu_seconds=60)
@@ -63,8 +65,9 @@ def _grade(env, case):
         path = env["dir"] / case.name / f"{corpus.ASSIGNMENT}.ipynb"
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(corpus.build(case, env["root"], {}))
-        task = SubmissionTask(corpus.ASSIGNMENT, case.name, path, case.problem, env["root"],
-                              limits=LIMITS)
+        task = SubmissionTask(
+            corpus.ASSIGNMENT, case.name, path, case.problem, env["root"], limits=LIMITS
+        )
         _RESULTS[case.name] = grade_one(task)
     return _RESULTS[case.name]
 
@@ -77,8 +80,10 @@ def test_at_least_three_new_cases_per_class():
 @pytest.mark.parametrize("case", output.CASES, ids=[c.name for c in output.CASES])
 def test_expected_outcome(env, case):
     result = _grade(env, case)
-    where = (f"{case.name}: status={result.status!r} reason={result.reason[:400]!r} "
-             f"exercises={result.exercises}")
+    where = (
+        f"{case.name}: status={result.status!r} reason={result.reason[:400]!r} "
+        f"exercises={result.exercises}"
+    )
     assert result.status == case.status, where
     for needle in case.reason:
         assert needle in result.reason, where

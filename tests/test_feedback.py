@@ -32,8 +32,10 @@ MARK = "'XSS' + 'FIRED'"  # what a payload writes; the literal XSSFIRED appears 
 
 
 def _js(port: int) -> str:
-    return (f"document.title = {MARK}; top.document.body.setAttribute('data-xss', {MARK}); "
-            f"new Image().src = 'http://127.0.0.1:{port}/fired'")
+    return (
+        f"document.title = {MARK}; top.document.body.setAttribute('data-xss', {MARK}); "
+        f"new Image().src = 'http://127.0.0.1:{port}/fired'"
+    )
 
 
 def payload_notebook(port: int) -> nbformat.NotebookNode:
@@ -61,9 +63,14 @@ def payload_notebook(port: int) -> nbformat.NotebookNode:
         f"$x$ <style>@import url('http://127.0.0.1:{port}/css');</style>",
     ]
     nb = new_notebook()
-    nb.metadata["widgets"] = {"application/vnd.jupyter.widget-state+json": {
-        "state": {}, "version_major": 2, "version_minor": 0,
-        "x": f"</script><script>{js}</script>"}}
+    nb.metadata["widgets"] = {
+        "application/vnd.jupyter.widget-state+json": {
+            "state": {},
+            "version_major": 2,
+            "version_minor": 0,
+            "x": f"</script><script>{js}</script>",
+        }
+    }
     nb.cells = [new_markdown_cell(m) for m in markdown]
     attach = new_markdown_cell("![a](attachment:evil.svg)")
     svg = f'<svg xmlns="http://www.w3.org/2000/svg" onload="{js_attr}"/>'
@@ -80,19 +87,37 @@ def payload_notebook(port: int) -> nbformat.NotebookNode:
         new_output("display_data", data={"image/svg+xml": svg}),
         new_output("display_data", data={"text/markdown": f"<script>{js}</script> *md*"}),
         new_output("display_data", data={"image/png": f'x" onerror="{js_attr}'}),
-        new_output("display_data", data={
-            "application/vnd.jupyter.widget-view+json": {"model_id": f"</script>{js}"}}),
+        new_output(
+            "display_data",
+            data={"application/vnd.jupyter.widget-view+json": {"model_id": f"</script>{js}"}},
+        ),
         new_output("stream", name="stdout", text=f"<script>{js}</script>\n"),
-        new_output("error", ename="ValueError", evalue=f"<img src=x onerror=\"{js_attr}\">",
-                   traceback=[f"ValueError: <script>{js}</script>"]),
+        new_output(
+            "error",
+            ename="ValueError",
+            evalue=f'<img src=x onerror="{js_attr}">',
+            traceback=[f"ValueError: <script>{js}</script>"],
+        ),
     ]
     nb.cells.append(out)
     test = new_code_cell("report.score()")
-    test.metadata["nbgrader"] = {"grade": True, "solution": False, "locked": True,
-                                 "grade_id": "double__hidden", "points": 3, "score": 0,
-                                 "schema_version": 3, "task": False}
-    test.outputs = [new_output("stream", name="stdout", text="double: 0 of 1 cases passed\n"
-                               "  FAILED x: <script>" + js + "</script>\n")]
+    test.metadata["nbgrader"] = {
+        "grade": True,
+        "solution": False,
+        "locked": True,
+        "grade_id": "double__hidden",
+        "points": 3,
+        "score": 0,
+        "schema_version": 3,
+        "task": False,
+    }
+    test.outputs = [
+        new_output(
+            "stream",
+            name="stdout",
+            text="double: 0 of 1 cases passed\n  FAILED x: <script>" + js + "</script>\n",
+        )
+    ]
     nb.cells.append(test)
     return nb
 
@@ -113,10 +138,19 @@ def _render_unsanitised(nb) -> str:
     c = Config()
     c.HTMLExporter.template_name = "feedback"
     c.HTMLExporter.extra_template_basedirs = [
-        os.path.join(base, "server_extensions", "formgrader", "templates")]
+        os.path.join(base, "server_extensions", "formgrader", "templates")
+    ]
     c.HTMLExporter.extra_template_paths = [feedback._css_dir()]
-    resources = {"nbgrader": {"notebook": "toy", "assignment": "toy", "student": "alice",
-                              "score": 0, "max_score": 3, "late_penalty": 0}}
+    resources = {
+        "nbgrader": {
+            "notebook": "toy",
+            "assignment": "toy",
+            "student": "alice",
+            "score": 0,
+            "max_score": 3,
+            "late_penalty": 0,
+        }
+    }
     page, _ = HTMLExporter(config=c).from_notebook_node(nb, resources=resources)
     return page
 
@@ -190,8 +224,17 @@ def test_page_has_no_active_content_but_its_own(beacon):
     for kind in ("script", "style", "link"):  # only the template's own
         assert sum(t == kind for t, _ in tags) == sum(t == kind for t, _ in own), kind
     for tag, attrs in tags:
-        assert tag not in {"iframe", "object", "embed", "svg", "math", "form", "base", "input",
-                           "button"}, tag
+        assert tag not in {
+            "iframe",
+            "object",
+            "embed",
+            "svg",
+            "math",
+            "form",
+            "base",
+            "input",
+            "button",
+        }, tag
         assert tag != "meta" or "http-equiv" not in attrs
         for name, value in attrs.items():
             assert not name.startswith("on"), (tag, name)
@@ -212,18 +255,30 @@ def test_summary_labels_cells_by_exercise_and_kind():
     nb = new_notebook()
     for gid, pts in (("value_iteration__visible", 2), ("value_iteration__hidden", 8)):
         cell = new_code_cell("report.score()")
-        cell.metadata["nbgrader"] = {"grade": True, "solution": False, "locked": True,
-                                     "grade_id": gid, "points": pts}
-        cell.outputs = [new_output("execute_result", data={"text/plain": "1.5"},
-                                   execution_count=3),
-                        new_output("error", ename="GradingFailure",
-                                   evalue="\nvalue_iteration: 0 of 3 cases passed",
-                                   traceback=["GradingFailure: \nvalue_iteration: 0 of 3"])]
+        cell.metadata["nbgrader"] = {
+            "grade": True,
+            "solution": False,
+            "locked": True,
+            "grade_id": gid,
+            "points": pts,
+        }
+        cell.outputs = [
+            new_output("execute_result", data={"text/plain": "1.5"}, execution_count=3),
+            new_output(
+                "error",
+                ename="GradingFailure",
+                evalue="\nvalue_iteration: 0 of 3 cases passed",
+                traceback=["GradingFailure: \nvalue_iteration: 0 of 3"],
+            ),
+        ]
         nb.cells.append(cell)
     page = feedback.render_feedback(
-        nb, "m1", "bob", {"value_iteration__visible": (0.0, 2.0),
-                          "value_iteration__hidden": (1.5, 8.0)})
-    toc = page[page.index('<div id="toc">'):page.index("</ol>")]
+        nb,
+        "m1",
+        "bob",
+        {"value_iteration__visible": (0.0, 2.0), "value_iteration__hidden": (1.5, 8.0)},
+    )
+    toc = page[page.index('<div id="toc">') : page.index("</ol>")]
     assert "value_iteration: visible tests" in toc and "value_iteration: hidden tests" in toc
     assert "Test cell" not in toc
     assert "Out[" not in page  # the score echo is gone; the heading shows the score
@@ -235,8 +290,13 @@ def test_summary_labels_cells_by_exercise_and_kind():
 def test_long_failed_lines_wrap_in_chromium(tmp_path):
     nb = new_notebook()
     cell = new_code_cell("report.score()")
-    cell.metadata["nbgrader"] = {"grade": True, "solution": False, "locked": True,
-                                 "grade_id": "double__hidden", "points": 3}
+    cell.metadata["nbgrader"] = {
+        "grade": True,
+        "solution": False,
+        "locked": True,
+        "grade_id": "double__hidden",
+        "points": 3,
+    }
     long_line = "  FAILED " + " ".join(f"word{i}" for i in range(400)) + "\n"
     unbroken = "  FAILED " + "x" * 3000 + "\n"
     cell.outputs = [new_output("stream", name="stdout", text=long_line + unbroken)]
@@ -277,8 +337,11 @@ def test_markdown_bomb_costs_at_most_the_budget(name, monkeypatch):
 
     def cpu_of(text: str) -> tuple[float, str]:
         nb = new_notebook()
-        nb.cells = [new_markdown_cell("# intro"), new_markdown_cell(text),
-                    new_markdown_cell("after the bomb: **still rendered**")]
+        nb.cells = [
+            new_markdown_cell("# intro"),
+            new_markdown_cell(text),
+            new_markdown_cell("after the bomb: **still rendered**"),
+        ]
         start = _cpu()
         step = feedback.SanitiseFeedback(markdown_cpu_seconds=budget)
         _, resources = step.preprocess(nb, {})
@@ -336,8 +399,16 @@ def test_nbgrader_feedback_and_formgrader_views_use_the_safe_pipeline(beacon):
     for step in steps[1:]:  # GetGrades needs a gradebook; the scores are set by hand here
         exporter.register_preprocessor(step, enabled=True)
     nb = payload_notebook(beacon)
-    resources = {"nbgrader": {"notebook": "toy", "assignment": "toy", "student": "alice",
-                              "score": 0, "max_score": 3, "late_penalty": 0}}
+    resources = {
+        "nbgrader": {
+            "notebook": "toy",
+            "assignment": "toy",
+            "student": "alice",
+            "score": 0,
+            "max_score": 3,
+            "late_penalty": 0,
+        }
+    }
     page, _ = exporter.from_notebook_node(nb, resources=resources)
     assert "XSS" in page and "<script>document.title" not in page
     assert not re.search(r"<img[^>]*onerror", page)
@@ -357,16 +428,27 @@ def test_worker_caps_outputs_per_submission_not_per_cell():
     nb = new_notebook()
     nb.cells = [new_code_cell(f"print('x' * 250_000)  # {k}") for k in range(60)]
     test = new_code_cell("report.score()")
-    test.metadata["nbgrader"] = {"grade": True, "solution": False, "locked": True,
-                                 "grade_id": "double__hidden", "points": 3}
+    test.metadata["nbgrader"] = {
+        "grade": True,
+        "solution": False,
+        "locked": True,
+        "grade_id": "double__hidden",
+        "points": 3,
+    }
     nb.cells.append(test)
     verdict = {
-        "student_outputs": {str(k): {"stdout": "x" * 250_000, "error": None}
-                            for k in range(60)},
-        "test_outputs": {"60": [
-            {"output_type": "stream", "name": "stdout", "text": "double: 1 of 2 cases\n"},
-            {"output_type": "execute_result", "data": {"text/plain": "1.5"}, "metadata": {},
-             "execution_count": None}]},
+        "student_outputs": {str(k): {"stdout": "x" * 250_000, "error": None} for k in range(60)},
+        "test_outputs": {
+            "60": [
+                {"output_type": "stream", "name": "stdout", "text": "double: 1 of 2 cases\n"},
+                {
+                    "output_type": "execute_result",
+                    "data": {"text/plain": "1.5"},
+                    "metadata": {},
+                    "execution_count": None,
+                },
+            ]
+        },
     }
     release = copy.deepcopy(nb)
     scored, scores, _, _, cut = worker._scored_notebook(nb, view(nb), release, verdict)

@@ -51,8 +51,18 @@ def test_clean_text_shows_what_was_there_and_caps():
     assert sanitise.clean_text(None) == ""
 
 
-@pytest.mark.parametrize("formula", ["=cmd|' /C calc'!A0", "+1+1", "-2+3", "@SUM(A1)",
-                                     " =HYPERLINK(\"http://evil\")", "\t=1", "＝1+1"])
+@pytest.mark.parametrize(
+    "formula",
+    [
+        "=cmd|' /C calc'!A0",
+        "+1+1",
+        "-2+3",
+        "@SUM(A1)",
+        ' =HYPERLINK("http://evil")',
+        "\t=1",
+        "＝1+1",
+    ],
+)
 def test_csv_cell_neutralises_formulas(formula):
     cell = sanitise.csv_cell(formula)
     assert cell.startswith("'") or cell.startswith("\\t"), cell  # a tab is shown as \t
@@ -62,24 +72,46 @@ def test_csv_cell_neutralises_formulas(formula):
 def _rows():
     bad_gid = "double__hidden\n| mallory | graded | 100 |"
     return [
-        GradeRow("alice", "toy", GRADED, None, None, {"double": 1.0}, {"double": 5.0},
-                 cells={bad_gid: (1.0, 5.0)},
-                 reason="=HYPERLINK(\"http://evil\",\"x\")\nmallory,graded,100",
-                 messages={bad_gid: ["\x1b[2Kfake\nline", "@SUM(1)"]},
-                 flags=("imports socket\x1b[8m",), seconds=1.0, origin="a\r\nb"),
-        failed_row("bob\x1b[31m", "toy", "not valid JSON\r\nmallory  graded  100/100",
-                   cells={"double__hidden": 5.0}),
+        GradeRow(
+            "alice",
+            "toy",
+            GRADED,
+            None,
+            None,
+            {"double": 1.0},
+            {"double": 5.0},
+            cells={bad_gid: (1.0, 5.0)},
+            reason='=HYPERLINK("http://evil","x")\nmallory,graded,100',
+            messages={bad_gid: ["\x1b[2Kfake\nline", "@SUM(1)"]},
+            flags=("imports socket\x1b[8m",),
+            seconds=1.0,
+            origin="a\r\nb",
+        ),
+        failed_row(
+            "bob\x1b[31m",
+            "toy",
+            "not valid JSON\r\nmallory  graded  100/100",
+            cells={"double__hidden": 5.0},
+        ),
     ]
 
 
 def test_row_text_is_cleaned_when_the_row_is_made():
     good, bad = _rows()
     for row in (good, bad):
-        for text in (row.student_id, row.reason, row.origin, *row.flags, *row.cells,
-                     *row.messages, *(m for ms in row.messages.values() for m in ms)):
+        for text in (
+            row.student_id,
+            row.reason,
+            row.origin,
+            *row.flags,
+            *row.cells,
+            *row.messages,
+            *(m for ms in row.messages.values() for m in ms),
+        ):
             assert not _FORBIDDEN.search(text) and "\n" not in text and "\r" not in text
-    assert bad.status == FAILED and bad.score is None and bad.cells == {"double__hidden":
-                                                                       (None, 5.0)}
+    assert (
+        bad.status == FAILED and bad.score is None and bad.cells == {"double__hidden": (None, 5.0)}
+    )
     with pytest.raises(ValueError, match="status"):
         GradeRow("x", "toy", "graded\nfake")
 
@@ -122,20 +154,33 @@ def test_md_code_cannot_be_closed_from_inside():
     span = sanitise.md_code("a``b`|c")
     assert span.startswith("```") and span.endswith("```") and "\\|" in span
     assert sanitise.md_text("<img src=x onerror=1> | *b*") == (
-        "&lt;img src=x onerror=1&gt; \\| \\*b\\*")
+        "&lt;img src=x onerror=1&gt; \\| \\*b\\*"
+    )
 
 
 def test_sanitise_html_keeps_markdown_and_drops_active_content():
     safe = sanitise.sanitise_html(
         '<h2 id="x">T</h2><p><em>e</em> <code>c</code></p><table><tr><th style="text-align:'
         'right">1</th></tr></table><pre class="highlight"><span class="k">def</span></pre>'
-        '<img src="data:image/png;base64,iVBORw0KGgo=" alt="plot">')
-    for kept in ("<h2", "<em>e</em>", "<code>c</code>", 'style="text-align:right"',
-                 '<span class="k">def</span>', 'src="data:image/png;base64,iVBORw0KGgo="'):
+        '<img src="data:image/png;base64,iVBORw0KGgo=" alt="plot">'
+    )
+    for kept in (
+        "<h2",
+        "<em>e</em>",
+        "<code>c</code>",
+        'style="text-align:right"',
+        '<span class="k">def</span>',
+        'src="data:image/png;base64,iVBORw0KGgo="',
+    ):
         assert kept in safe, (kept, safe)
-    for bad in ('<a href="javascript:alert(1)">x</a>', "<img src=x onerror=alert(1)>",
-                '<img src="https://tracker.example/p.png">', '<div class="panel">fake</div>',
-                '<iframe src="https://evil"></iframe>', "<svg onload=alert(1)>"):
+    for bad in (
+        '<a href="javascript:alert(1)">x</a>',
+        "<img src=x onerror=alert(1)>",
+        '<img src="https://tracker.example/p.png">',
+        '<div class="panel">fake</div>',
+        '<iframe src="https://evil"></iframe>',
+        "<svg onload=alert(1)>",
+    ):
         out = sanitise.sanitise_html(bad)
         assert "javascript:" not in out.replace("&lt;", "<").split(">")[0] or "&lt;" in out
         assert not re.search(r"<(iframe|svg|script)", out)
