@@ -981,8 +981,7 @@ report.score()
 
 
 # %% rlhf_policy_step__hidden points=11
-# Hidden tests: steps on seeded toy LMs (reference stages), repeated steps reach the closed form;
-# stage-wise blame with your own stages (no points).
+# Hidden tests: steps on toy LMs (reference stages), 200 steps reach the closed form; stage blame.
 grading.require_attempted(rlhf_policy_step)  # fails until rlhf_policy_step is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report("rlhf_policy_step", points=11, disable=[toy_lm.rlhf_policy_step])
