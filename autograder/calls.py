@@ -202,6 +202,16 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def _unix_inodes(pid: int) -> set[str]:
+    """Inodes of the unix sockets in ``pid``'s network namespace (/proc/<pid>/net/unix)."""
+    try:
+        with open(f"/proc/{pid}/net/unix") as fh:
+            next(fh, None)
+            return {line.split()[6] for line in fh if len(line.split()) > 6}
+    except OSError:
+        return set()
+
+
 class ProcessWatch:
     """The trusted judge's outside view of one sandbox process tree.
 
@@ -216,8 +226,9 @@ class ProcessWatch:
         self.base: set[int] = set()
         self.max_extra = 0
         self.sockets = 0
+        self.base_sockets: set[str] = set()
         self.base = set(self.pids())
-        self.base_sockets = self._sockets()
+        self.base_sockets = self._socket_inodes()  # the channel to the judge
 
     def pids(self) -> list[int]:
         """Every live process of the tree (breadth first)."""
@@ -240,7 +251,10 @@ class ProcessWatch:
         return total
 
     def _sockets(self) -> int:
+        """Network (non-unix) sockets held by the tree, beyond those it started with (its
+        channel to the judge); libraries' socket pairs are unix sockets and never count."""
         n = 0
+        unix: set[str] | None = None
         for pid in self.pids():
             try:
                 fds = os.listdir(f"/proc/{pid}/fd")
@@ -248,24 +262,49 @@ class ProcessWatch:
                 continue
             for fd in fds:
                 try:
-                    if os.readlink(f"/proc/{pid}/fd/{fd}").startswith("socket:"):
-                        n += 1
+                    link = os.readlink(f"/proc/{pid}/fd/{fd}")
                 except OSError:
                     continue
+                if not link.startswith("socket:["):
+                    continue
+                if unix is None:
+                    unix = _unix_inodes(pid)
+                inode = link[8:-1]
+                if inode not in unix and inode not in self.base_sockets:
+                    n += 1
         return n
 
-    def observe(self) -> None:
-        """Sample the tree: extra processes and sockets beyond those at the start."""
-        extra = len(set(self.pids()) - self.base)
-        self.max_extra = max(self.max_extra, extra)
-        self.sockets = max(self.sockets, self._sockets() - self.base_sockets)
+    def _socket_inodes(self) -> set[str]:
+        out = set()
+        for pid in self.pids():
+            try:
+                fds = os.listdir(f"/proc/{pid}/fd")
+            except OSError:
+                continue
+            for fd in fds:
+                try:
+                    link = os.readlink(f"/proc/{pid}/fd/{fd}")
+                except OSError:
+                    continue
+                if link.startswith("socket:["):
+                    out.add(link[8:-1])
+        return out
+
+    def observe(self, final: bool = False) -> None:
+        """Sample the tree: network sockets now; processes beyond the start ones when
+        ``final`` (at the end of a call or of a cell: a library's short-lived helper
+        program has ended by then, a student's background process has not)."""
+        self.sockets = max(self.sockets, self._sockets())
+        if final:
+            extra = len(set(self.pids()) - self.base)
+            self.max_extra = max(self.max_extra, extra)
 
     def flags(self) -> list[str]:
         out = []
         if self.max_extra:
             out.append(f"seen by the grader: started {self.max_extra} other process(es)")
         if self.sockets > 0:
-            out.append(f"seen by the grader: opened {self.sockets} socket(s)")
+            out.append(f"seen by the grader: opened {self.sockets} network socket(s)")
         return out
 
 

@@ -432,9 +432,9 @@ class _Exercise:
         self.deaths.append(sentence)
         return sentence
 
-    def observe(self) -> None:
+    def observe(self, final: bool = False) -> None:
         if self.watch is not None:
-            self.watch.observe()
+            self.watch.observe(final)
             self.backend.add_observed(self.watch.flags())
 
     def read(self, *, cpu_start: float | None = None, cpu_limit: float | None = None,
@@ -488,7 +488,7 @@ class _Exercise:
                         self.backend.student_outputs.setdefault(cell["index"], cell)
                         if cell.get("timeout"):
                             self.backend.bad_cells[cell["index"]] = "it timed out"
-                    self.observe()
+                    self.observe(final=True)
                     return True
         except (_CpuExceeded, _WallExceeded) as exc:
             what = (f"it used more than {limit:g} s of CPU time" if isinstance(exc, _CpuExceeded)
@@ -510,7 +510,7 @@ class _Exercise:
         child, self.child = self.child, None
         if child is None:
             return
-        self.observe()
+        self.observe(final=True)
         with contextlib.suppress(Exception):
             send_msg(child.chan, {"op": "bye"})
             child.chan.settimeout(5)
@@ -543,6 +543,7 @@ class RemoteBackend:
         self.observed: dict[str, None] = {}
         self.extra_output: list[str] = []
         self.call_seconds = 0.0
+        self.n_calls = 0
         self.reports: list = []
         self.functions: set[str] = set()
         students = [c["index"] for c in job["student_cells"] if c.get("kind") == "student"]
@@ -691,7 +692,7 @@ class RemoteBackend:
                 why = ex.died(f"{fn._name} ran")
                 return Verdict("died", why)
             used = max(0.0, ex.cpu() - cpu_start)
-            ex.observe()
+            ex.observe(final=True)
             return self._judge_reply(reply, blobs, call, used, call_timeout)
         finally:
             call.close()
@@ -756,6 +757,7 @@ class RemoteBackend:
             v = self._remote(fn, args, kwargs, substitute, check_inputs, report.call_timeout)
         except _SandboxGone as gone:
             raise GradingFailure(str(gone)) from None
+        self.n_calls += 1
         report.elapsed += v.cpu
         self.call_seconds += v.cpu
         if self.current is not None:
@@ -775,6 +777,7 @@ class RemoteBackend:
         except _SandboxGone as gone:
             raise RuntimeError(str(gone)) from None
         self.call_seconds += v.cpu
+        self.n_calls += 1
         if v.outcome == "ok":
             return v.value
         if v.outcome == "notplain":
@@ -865,14 +868,16 @@ def judge(job: dict) -> dict:
         inserted = backend.resolve(student_names)
         t1 = time.perf_counter()
         ns.update(inserted)
-        before = backend.call_seconds
+        before, calls_before = backend.call_seconds, backend.n_calls
         n_reports = len(backend.reports)
         outputs[cell["index"]] = run_trusted_cell(
             cell["source"], ns, f"<test cell {cell['grade_id']}>")
         budgets = [r.budget for r in backend.reports[n_reports:]] or \
             [r.budget for r in backend.reports[-1:]]
-        cell_seconds[cell["index"]] = [round(backend.call_seconds - before, 3),
-                                       float(budgets[0]) if budgets else 0.0]
+        spent = round(backend.call_seconds - before, 3)
+        if backend.n_calls > calls_before:  # CPU ticks are 10 ms: never "no time" for a call
+            spent = max(spent, 0.001)
+        cell_seconds[cell["index"]] = [spent, float(budgets[0]) if budgets else 0.0]
         timing[cell["grade_id"]] = [round(t1 - t0, 3), round(time.perf_counter() - t1, 3)]
         for name, value in inserted.items():
             if ns.get(name) is value:

@@ -72,8 +72,10 @@ def test_reference_twice_identical_and_full(graded):
     _, results = graded
     first, second = results[0], results[1]
     assert first["status"] == "graded", first["reason"]
-    assert all(first["exercises"][e] == first["max"][e] for e in first["max"]), \
-        first["messages"]
+    manual = _manual(first)
+    assert manual, "the M1 master has a written answer awaiting manual grading"
+    assert all(first["exercises"][e] == first["max"][e] for e in first["max"]
+               if e not in manual), first["messages"]
     for key in ("cells", "exercises", "messages", "flags", "notebook", "feedback", "reason"):
         assert first[key] == second[key], key
 
@@ -90,8 +92,14 @@ def test_mutants_twice_identical(graded):
             assert a[key] == b[key], (a["names"], key)
 
 
+def _manual(result: dict) -> set[str]:
+    """Exercises awaiting a TA (written answers): no score (None) until graded by hand."""
+    return {e for e, v in result["exercises"].items() if v is None}
+
+
 def test_mutants_lose_points_in_their_own_exercise_only(graded):
     sample, results = graded
+    manual = _manual(results[0])
     problems = []
     seen = set()
     for r in results[2:]:
@@ -101,6 +109,8 @@ def test_mutants_lose_points_in_their_own_exercise_only(graded):
         mutant = next(m for m in sample if m.name == r["names"][0])
         assert r["status"] == "graded", (mutant.name, r["reason"])
         for ex, top in r["max"].items():
+            if ex in manual:
+                continue
             got = r["exercises"][ex]
             if ex in mutant.loses and got is not None and got >= top:
                 problems.append(f"{mutant.name} keeps full marks in {ex}")
