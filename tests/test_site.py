@@ -329,3 +329,25 @@ def test_static_widgets_show_the_default_figure_and_a_static_bar():
     assert '<progress value="5" max="5">' in html_parts[3] and "seeds: 100%" in html_parts[3]
     assert len(outputs) == 4  # the closed widget leaves nothing behind
     assert all(view not in o.get("data", {}) for o in outputs)
+
+
+def test_cli_site_and_build_solutions(tmp_path, capsys):
+    """``course-kit site --no-execute`` and ``course-kit build --solutions`` on a small kit."""
+    from autograder.cli import main
+
+    a = discover_assignments(REPO_ROOT)[0]
+    lecture = discover_lectures(REPO_ROOT)[0]
+    root = tmp_path / "kit"
+    for part in (f"solutions/{a}", f"assignments/{a}"):
+        shutil.copytree(REPO_ROOT / part, root / part)
+    (root / "lectures").mkdir()
+    for suffix in (".py", ".ipynb"):
+        shutil.copy2(lecture.with_suffix(suffix), root / "lectures")
+    (root / "pyproject.toml").write_text((REPO_ROOT / "pyproject.toml").read_text())
+    assert main(["--root", str(root), "site", "--no-execute"]) == 0
+    out = capsys.readouterr().out
+    assert "not executed" in out and (root / "build" / "site" / "index.html").is_file()
+    page = (root / "build" / "site" / "lectures" / f"{lecture.stem}.html").read_text()
+    assert "built without executing the lecture" in page
+    assert main(["--root", str(root), "build", "--solutions", a]) == 0
+    assert (root / "build" / "solutions" / a / f"{a}.ipynb").is_file()
