@@ -503,8 +503,8 @@ def optimal_internal_reward(agent, grid, w_objective, seeds):
 
 # %% optimal_internal_reward__visible points=2
 # Visible tests: a small search on fish-or-bait (4 cells, 1,000-step lifetimes, 2 seeds).
-_disable_ori = [optimal_reward.optimal_reward_search, optimal_reward.run_lifetimes,
-                optimal_reward.hunger_histories]
+# (the agent you are given runs course_lib's Q-learner itself, so only the search is switched off)
+_disable_ori = [optimal_reward.optimal_reward_search]
 
 
 class _Agent:
