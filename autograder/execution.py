@@ -19,6 +19,7 @@
 from __future__ import annotations
 
 import copy
+import os
 import tempfile
 import time
 from dataclasses import dataclass
@@ -110,7 +111,10 @@ def run_notebook(
         )
         client.reset_execution_trackers()
         try:
-            with client.setup_kernel():
+            # the kernel draws as in JupyterLab (inline backend): a shell's MPLBACKEND=Agg
+            # would make plt.show() draw nothing, and the site would have no figures
+            env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
+            with client.setup_kernel(env=env):
                 info = client.wait_for_reply(client.kc.kernel_info())
                 if info is not None and "language_info" in info["content"]:
                     nb.metadata["language_info"] = info["content"]["language_info"]
