@@ -482,9 +482,11 @@ def _write_index(site: Path, title: str, pages: list[Page], order: list[Page]) -
                 for level, a, t in lecture.headings if level == 2
             )
             outline = f"<details><summary>Outline</summary><ol>{items}</ol></details>"
+        heading = main.title
+        if not heading.upper().startswith(module.upper()[:2]):
+            heading = f"{module.upper()}: {heading}"
         blocks.append(
-            f'<section class="kit-module"><h3>{html.escape(module.upper())}: '
-            f"{html.escape(main.title)}</h3>"
+            f'<section class="kit-module"><h3>{html.escape(heading)}</h3>'
             f'<div class="kit-links">{"".join(links)}</div>{outline}</section>'
         )
     reading = "".join(f"<li>{_link(p.href, html.escape(f'{p.section}: {p.title}'), '')}</li>"
