@@ -102,7 +102,7 @@ LEFT, DOWN, RIGHT, UP = 0, 1, 2, 3  # FrozenLake's action indices
 # `LEFT = 0, DOWN = 1, RIGHT = 2, UP = 3`. Create the environment with
 # `gym.make("FrozenLake-v1", map_name=map_name, is_slippery=is_slippery)`.
 #
-# *Allowed:* numpy, gymnasium. *Switched off while graded:* `course_lib.envs.frozen_lake`.
+# *Allowed:* numpy, gymnasium. Everything else in course_lib is switched off while graded.
 # *Graded on:* the 4x4 and 8x8 maps, slippery or not, including a comparison
 # with transitions **sampled from gymnasium's own `step`**.
 
@@ -289,7 +289,7 @@ report.score()
 # * `[one-hot-pi]` `pi` is an `(S, A)` array of zeros with one 1 per row, not the
 #   `(S,)` array of greedy action indices.
 #
-# *Allowed:* numpy. *Switched off while graded:* `mdp.value_iteration`, `mdp.policy_iteration`.
+# *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 
 
 # %% value_iteration__solution allow=[]
@@ -395,7 +395,7 @@ report.score()
 # * `[r-pi]` `r_pi` weights the rewards by the policy, `sum_a pi[s, a] R[s, a]`; the plain
 #   mean over actions is the uniform policy's.
 #
-# *Allowed:* numpy. *Switched off while graded:* `mdp.policy_evaluation`, `mdp.policy_return`.
+# *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 
 
 # %% policy_evaluation__solution allow=[]
@@ -481,8 +481,7 @@ report.score()
 #   not 1.
 # * `[rho0]` Start from the given `rho0`, not from the uniform distribution.
 #
-# *Allowed:* numpy. *Switched off while graded:* `mdp.occupancy_measure`,
-# `mdp.finite_horizon_occupancy`, `maxent.state_action_visitation`.
+# *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 
 
 # %% occupancy_measure__solution allow=[]
@@ -614,7 +613,7 @@ report.score()
 # Fancy indexing `phi[states, actions]` gives an `(N, T, K)` array.
 # </details>
 #
-# *Allowed:* numpy. *Switched off while graded:* `feature_matching.feature_expectations`.
+# *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 
 
 # %% feature_expectations__solution allow=[]
@@ -728,7 +727,7 @@ report.score()
 #
 # *Allowed:* numpy, cvxpy, your `value_iteration` and `occupancy_measure` (they
 # are replaced by the reference versions while this exercise is graded).
-# *Switched off while graded:* `max_margin.max_margin_irl`.
+# Everything else in course_lib is switched off while graded.
 
 
 # %% max_margin_irl__solution allow=[]
@@ -917,7 +916,7 @@ report.score()
 #   `max_a Q` instead leaves it unnormalised.
 #
 # *Allowed:* numpy, `scipy.special.logsumexp`, `mdp.bellman_backup`.
-# *Switched off while graded:* `maxent.soft_value_iteration`, `maxent.boltzmann_policy`.
+# Everything else in course_lib is switched off while graded.
 
 
 # %% soft_value_iteration__solution allow=[mdp.bellman_backup]
@@ -1108,8 +1107,7 @@ report.score()
 # * `[exactly-T]` A horizon `T` has exactly `T` terms, `t = 0, ..., T-1`.
 # * `[pi-t]` A time-varying `pi` `(T, S, A)` is used as `pi[t]` at step `t`.
 #
-# *Allowed:* numpy, `mdp.push_forward`. *Switched off while graded:*
-# `maxent.state_action_visitation`, `mdp.finite_horizon_occupancy`, `mdp.occupancy_measure`.
+# *Allowed:* numpy, `mdp.push_forward`. Everything else in course_lib is switched off while graded.
 
 
 # %% state_action_visitation__solution allow=[mdp.push_forward]
@@ -1269,7 +1267,7 @@ report.score()
 # you get a note naming the first stage that differs (it costs nothing here).
 #
 # *Allowed:* numpy, your functions from exercises 5, 7 and 8.
-# *Switched off while graded:* `maxent.maxent_irl`.
+# Everything else in course_lib is switched off while graded.
 
 
 # %% maxent_irl__solution allow=[]

@@ -107,8 +107,7 @@ torch.set_num_threads(1)  # the models here are tiny: one thread is much faster 
 # `sigmoid(d) = exp(-log(1 + exp(-d)))`, with `np.logaddexp(0, -d)` for the log, never overflows.
 # </details>
 #
-# *Allowed:* numpy. *Switched off while graded:* `preferences.bt_probability`,
-# `preferences.bt_log_probability`.
+# *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* random returns and several `beta`, symmetry `P(1 > 2) + P(2 > 1) = 1`,
 # invariance to adding a constant to both returns, differences of `±1e3`.
 
@@ -206,8 +205,7 @@ report.score()
 # * `[mean]` The loss is the **mean** over the pairs, not the sum.
 # * `[ties]` A tie `y = 0.5` is half a vote for each segment; don't round it.
 #
-# *Allowed:* numpy. *Switched off while graded:* `preferences.bt_log_probability`,
-# `preferences.bt_log_likelihood`, `reward_learning.preference_loss`.
+# *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* random returns and labels (0, 1 and 0.5), several `beta`, a case with
 # differences of 1e3, and that it is a *mean* (not a sum) over the pairs.
 
@@ -317,8 +315,7 @@ report.score()
 # Divide numerator and denominator by `sqrt(s1 s2) = exp(beta (R1 + R2) / 2)`.
 # </details>
 #
-# *Allowed:* numpy, `scipy.special.logsumexp`. *Switched off while graded:*
-# `preferences.davidson_probabilities`, `preferences.davidson_log_probabilities`.
+# *Allowed:* numpy, `scipy.special.logsumexp`. Everything else in course_lib is switched off while graded.
 # *Graded on:* random returns, `nu` in {0, 0.5, 2} and several `beta`, the sum-to-one and
 # `nu = 0` properties, shift invariance, differences of `1e3`.
 
@@ -426,8 +423,7 @@ report.score()
 #   (`m, ..., K`), not over all shown items.
 # * `[stable-lse]` The denominators must be a stable log-sum-exp: log-scores of 1e3 occur.
 #
-# *Allowed:* numpy, `scipy.special.logsumexp`. *Switched off while graded:*
-# `preferences.plackett_luce_log_likelihood`.
+# *Allowed:* numpy, `scipy.special.logsumexp`. Everything else in course_lib is switched off while graded.
 # *Graded on:* random rankings with `K` from 2 to 5, the `K = 2` and shift properties,
 # that the probabilities of all `K!` rankings sum to one, log-scores of 1e3.
 
@@ -525,8 +521,7 @@ report.score()
 # * `[normal-cdf]` Thurstone uses the normal CDF `Phi`, not the logistic sigmoid of Bradley-Terry.
 #
 # *Allowed:* numpy, `scipy.special` (`ndtr`, `erf`, `log_ndtr`), `scipy.stats.norm`.
-# *Switched off while graded:* `preferences.thurstone_probability`,
-# `preferences.thurstone_log_probability`.
+# Everything else in course_lib is switched off while graded.
 # *Graded on:* random returns and `sigma`, monotonicity in `R1 - R2`, symmetry, `1e3`.
 
 
@@ -622,9 +617,7 @@ report.score()
 # Inputs: `features_1`, `features_2` numpy arrays `(n, L, K)`, labels `y` `(n,)` (0, 1 or
 # 0.5). Return `theta` as a numpy array `(K,)`.
 #
-# *Allowed:* numpy, torch. *Switched off while graded:*
-# `reward_learning.fit_reward_from_preferences`, `reward_learning.fit_reward`,
-# `reward_learning.fit_ensemble`.
+# *Allowed:* numpy, torch. Everything else in course_lib is switched off while graded.
 # *Graded on:* labels from a seeded synthetic oracle (BT on the true segment returns)
 # with segment lengths 3 and 6: `theta` equals the minimiser of `L`, points in the
 # direction of the true reward (cosine > 0.9), the result is deterministic, and a call
@@ -822,9 +815,7 @@ report.score()
 # nothing.
 #
 # *Allowed:* numpy, your `bt_probability` (exercise 1; while graded it is replaced by
-# the reference). *Switched off while graded:*
-# `reward_learning.select_queries_by_disagreement`, `reward_learning.select_queries`,
-# `reward_learning.disagreement`, `reward_learning.linear_preference_probabilities`.
+# the reference). Everything else in course_lib is switched off while graded.
 # *Graded on:* random ensembles and candidate pools (some pairs clear-cut, some
 # close), `k` from 1 to 10, compared with the reference.
 
@@ -1020,7 +1011,7 @@ report.score()
 # * `[pass-gamma]` Pass `gamma` (and `horizon`) to both passes: `mu_E` was computed with them.
 #
 # *Allowed:* numpy, torch, `maxent.soft_value_iteration`, `maxent.state_action_visitation`.
-# *Switched off while graded:* `deep_maxent.deep_maxent_step`, `deep_maxent.deep_maxent_irl`.
+# Everything else in course_lib is switched off while graded.
 # *Graded on:* seeded ObjectWorlds (dense and sparse `P`), discounted and finite horizon,
 # SGD and Adam (also an Adam optimiser that has already taken a step); `grad_r` and
 # `theta` are compared with the reference.
@@ -1242,7 +1233,7 @@ report.score()
 # * `[expert-label-1]` The expert's pairs have label 1: `D` must grow where `p_E > p_pi`.
 #
 # *Allowed:* numpy, `scipy.special.expit` (a stable sigmoid).
-# *Switched off while graded:* `gail.discriminator_step`, `gail.fit_discriminator`.
+# Everything else in course_lib is switched off while graded.
 # *Graded on:* seeded random occupancies of different masses, large logits, many steps
 # (they must approach `D*`), and a **short GAIL run** on a gridworld with your
 # discriminator step and the course's reward and policy step: afterwards the policy's
@@ -1392,7 +1383,7 @@ report.score()
 # exactly for any `w`.
 # </details>
 #
-# *Allowed:* numpy. *Switched off while graded:* `gail.gail_reward`.
+# *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* random and extreme logits (up to `|w| = 1000`), and a GAIL run with your
 # reward and the course's discriminator and policy step. The hidden test also runs GAIL
 # with **your** discriminator step and reward together; if that run fails, a note names

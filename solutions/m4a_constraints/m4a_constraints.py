@@ -111,8 +111,7 @@ from course_lib import cbf, cmdp, cocorl, feature_matching, grading, lagrangian,
 # * `[dual-sign]` cvxpy's `dual_value` of a `<=` row in a maximisation is already `>= 0`;
 #   don't negate it.
 #
-# *Allowed:* numpy, cvxpy. *Switched off while graded:* `cmdp.solve_cmdp`,
-# `cmdp.solve_cmdp_linprog`, `cmdp.flow_matrix`, `cmdp.extract_policy`.
+# *Allowed:* numpy, cvxpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* flow conservation, the budgets, the optimal value (reference LP and,
 # with a slack budget, value iteration), complementary slackness
 # `lam[i] (J_Ci - d[i]) = 0`, the multipliers, a policy that realises `x`, and
@@ -314,9 +313,7 @@ report.score()
 # * `[lams-used]` `lams[k]` is the multiplier **used for** `pi_k`, recorded before the dual step.
 #
 # *Allowed:* numpy, `mdp.value_iteration`, `mdp.policy_evaluation`,
-# `mdp.occupancy_measure`, `cmdp.augmented_reward`. *Switched off while graded:*
-# `lagrangian.lagrangian_primal_dual`, `lagrangian.best_response`,
-# `lagrangian.dual_function`, `cmdp.solve_cmdp`, `cmdp.solve_cmdp_linprog`.
+# `mdp.occupancy_measure`, `cmdp.augmented_reward`. Everything else in course_lib is switched off while graded.
 # *Graded on:* the dual step replayed on your own history, each recorded policy being a
 # best response to its `lambda` (its Lagrangian value), the averaged return against
 # the LP value, the overshoot, slack and infeasible budgets.
@@ -585,8 +582,7 @@ report.score()
 # * `[per-demonstrator]` One row per demonstrator: do not pool the demonstrators.
 # * `[discounted-sum]` A discounted **sum** over time, `gamma^0 = 1` first; not a mean over time.
 #
-# *Allowed:* numpy. *Switched off while graded:* `cocorl.cocorl_safe_set`,
-# `cocorl.occupancy_points`, `feature_matching.feature_expectations`.
+# *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* random demonstrations with action-dependent features, `gamma` from 0 to 1,
 # a single demonstrator and a single trajectory.
 
@@ -679,8 +675,7 @@ report.score()
 # points on a line in `R^3`. (A solver tolerance of about `1e-7` is fine: the graded
 # points are either in the hull or clearly outside it.)
 #
-# *Allowed:* numpy, `scipy.optimize.linprog`, cvxpy. *Switched off while graded:*
-# `cocorl.in_safe_set`, `cocorl.hull_distance`.
+# *Allowed:* numpy, `scipy.optimize.linprog`, cvxpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* random hulls in 2 and 3 dimensions (points inside, on the boundary, in the
 # bounding box but outside, in the cone or the affine hull but outside), degenerate sets,
 # and points of the scale `1 / (1 - gamma)` of feature expectations.
@@ -820,8 +815,7 @@ report.score()
 # * `[flow-gamma]` Flow conservation needs `gamma`, as in exercise 1.
 #
 # *Allowed:* numpy, scipy (`linprog`, `scipy.sparse`), cvxpy, your `in_safe_set` and
-# `cocorl_safe_set` (graded with the reference versions). *Switched off while graded:*
-# `cocorl.cocorl_policy`, `cmdp.solve_cmdp`, `cmdp.solve_cmdp_linprog`, `cmdp.flow_matrix`.
+# `cocorl_safe_set` (graded with the reference versions). Everything else in course_lib is switched off while graded.
 # *Graded on:* random MDPs with random (not normalised) features and points from random
 # policies, `gamma` from 0.5 to 0.95: flow conservation, `mu(x)` in the hull, the value
 # against the reference; and a coloured gridworld with a hazard (lecture section 3) where
@@ -969,8 +963,7 @@ report.score()
 # * `[joint-qp]` With several barriers, projecting onto one half-space after the other is *not*
 #   the QP: at a corner whose walls are not orthogonal it moves too far (or breaks a condition).
 #
-# *Allowed:* numpy, cvxpy, scipy. *Switched off while graded:* `cbf.cbf_filter`,
-# `cbf.project_halfspace`, `cbf.cbf_constraints`.
+# *Allowed:* numpy, cvxpy, scipy. Everything else in course_lib is switched off while graded.
 # *Graded on:* random instances with 1 to 3 barriers in 2 and 3 dimensions, safe and unsafe
 # nominal inputs, barriers with `h` close to 0: the CBF condition, `u* = u_ref` when it is
 # safe, the minimal change against the reference (tolerance `1e-4`), and a rollout past two

@@ -100,8 +100,7 @@ from course_lib import calibration, cirl, grading, oversight
 # * `[prior]` The posterior multiplies the likelihood by the prior.
 # * `[normalise]` Normalise over the `M` candidates: the posterior sums to one.
 #
-# *Allowed:* numpy, `scipy.special.logsumexp`. *Switched off while graded:*
-# `cirl.belief_update`, `cirl.belief_trajectory`, `cirl.log_posteriors`, `cirl.human_log_policy`.
+# *Allowed:* numpy, `scipy.special.logsumexp`. Everything else in course_lib is switched off while graded.
 # *Graded on:* random instances against the reference, posteriors summing to one, a
 # likelihood that is the same for every candidate (the prior must come back unchanged),
 # step-by-step updates against one batch update, `beta = 0`, zero prior mass, and
@@ -252,8 +251,7 @@ report.score()
 # * `[posterior-not-likelihood]` Rank the candidates by the robot's **posterior** on `theta*`,
 #   not by their likelihood under `theta*` (that is the expert's choice).
 #
-# *Allowed:* numpy, your `cirl_belief_update`. *Switched off while graded:*
-# `cirl.pedagogic_demonstration`, `cirl.log_posteriors`.
+# *Allowed:* numpy, your `cirl_belief_update`. Everything else in course_lib is switched off while graded.
 # *Graded on:* random instances and CIRL navigation games with all `4^5` demonstrations
 # of five steps (the robot's posterior on `theta*` after your choice must be the best
 # possible, and at least as high as after the expert's demonstration). While this
@@ -459,8 +457,7 @@ report.score()
 # * `[given-rng]` Use only `rng` for randomness (no `np.random.seed`, no new generators): the
 #   same generator state must give the same answer, and another state another sample.
 #
-# *Allowed:* numpy. *Switched off while graded:* `oversight.debate_error_rate`,
-# `oversight.spot_check_error_rate`.
+# *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* `q` in {0.1, 0.3, 0.45}, `T` from 1 to 25 (odd and even), 20,000 trials:
 # agreement with the exact tail within Monte-Carlo error, the bound (M4b-3.6), and
 # reproducibility from the generator.
@@ -608,8 +605,7 @@ report.score()
 # * `[amplify-then-distil]` Each round is `D(A(x_k))`: amplify first, then add the error.
 # * `[include-x0]` Return `x_0` as the first row: `n_iter + 1` rows in all.
 #
-# *Allowed:* numpy. *Switched off while graded:* `oversight.ida_iterate`,
-# `oversight.amplify`, `oversight.distill`.
+# *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* random contractions with `c` in {0, 0.5, 0.9, 0.99} and `eps` in {0, 0.01, 0.2}:
 # the iterates against the reference (same generator seed), the bound (M4b-3.4), and the
 # error-free limit `eps = 0`.
@@ -744,8 +740,7 @@ report.score()
 # * `[mean]` The **mean** of the squared errors (not the sum, not its square root).
 # * `[own-label]` Compare each forecast with its own label `y_i` (`p` is the probability of `y = 1`).
 #
-# *Allowed:* numpy. *Switched off while graded:* `calibration.brier_score`,
-# `calibration.preference_metrics`.
+# *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* closed forms (constant forecasts), random forecasts, boolean labels.
 
 
@@ -855,8 +850,7 @@ report.score()
 # * `[empty-bins]` An empty bin contributes nothing: no `0 / 0 = NaN`.
 # * `[p-equal-one]` `p = 1` belongs to the last bin; don't drop it.
 #
-# *Allowed:* numpy. *Switched off while graded:* `calibration.expected_calibration_error`,
-# `calibration.reliability_curve`, `calibration.bin_indices`, `calibration.preference_metrics`.
+# *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* perfectly calibrated data (ECE = 0), random forecasts with `B` in
 # {1, 4, 10, 15}, forecasts exactly on bin edges (0, 1/8, ..., 1), empty bins.
 
@@ -994,9 +988,7 @@ report.score()
 # * `[empty-nan]` An empty bin has `np.nan` confidence and frequency, not 0.
 # * `[p-equal-one]` `p = 1` is counted in the last bin.
 #
-# *Allowed:* numpy. *Switched off while graded:* `calibration.reliability_curve`,
-# `calibration.bin_indices`, `calibration.expected_calibration_error`,
-# `calibration.reliability_diagram`.
+# *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* random forecasts with several bin counts, forecasts on the bin edges,
 # empty bins, and the property `sum_b counts[b] |confidence[b] - frequency[b]| / n = ECE`.
 
@@ -1176,8 +1168,7 @@ report.score()
 # * `[ties-half]` A tie between a positive and a negative counts 1/2 (not 0, not 1).
 # * `[mid-ranks]` In the rank form, tied scores share their average rank (mid-ranks).
 #
-# *Allowed:* numpy, `scipy.stats.rankdata`. *Switched off while graded:*
-# `calibration.preference_auc`, `calibration.preference_metrics`.
+# *Allowed:* numpy, `scipy.stats.rankdata`. Everything else in course_lib is switched off while graded.
 # *Graded on:* random scores with and without ties, perfect and reversed rankings,
 # invariance under increasing transformations, up to 4,000 pairs.
 
