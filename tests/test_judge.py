@@ -189,6 +189,31 @@ def test_every_master_allow_list_resolves_and_keeps_the_answer_off(assignment):
                 assert name in plan.disabled, f"{exercise}: {name} is usable while graded"
 
 
+@pytest.mark.parametrize("assignment", sorted(p.name for p in (Path(__file__).parent.parent
+                                                                 / "solutions").iterdir()
+                                              if (p / f"{p.name}.py").is_file()))
+def test_headers_state_the_allow_list_in_the_words_of_the_error(assignment):
+    """Each graded exercise's header says *Allowed:* ... and "Everything else in course_lib is
+    switched off while graded", naming every course_lib function of its allow-list."""
+    from autograder.paths import REPO_ROOT
+    from autograder.worker import _allow_lists
+
+    master = nbs.read_source(REPO_ROOT / "solutions" / assignment / f"{assignment}.py")
+    lists = _allow_lists(master) or {}
+    intros = {nbs.exercise_of(nbs.grade_id(c)): " ".join(c.source.replace("`", "").split())
+              for c in master.cells if (nbs.grade_id(c) or "").endswith("__intro")}
+    for exercise, allowed in lists.items():
+        solution = [c for c in master.cells if nbs.grade_id(c) == f"{exercise}__solution"]
+        if not solution or exercise not in intros:
+            continue  # multiple-choice and written answers: no code, nothing to allow
+        text = intros[exercise]
+        assert "*Allowed:*" in text, f"{exercise}: no *Allowed:* line in its header"
+        assert "Everything else in course_lib is switched off while graded" in text, exercise
+        for name in allowed:
+            assert name.removeprefix("course_lib.") in text, f"{exercise}: {name} not named"
+        assert "Switched off while graded:" not in text, exercise
+
+
 def test_filtered_course_lib_stubs_what_is_switched_off(tmp_path):
     cache = tmp_path / "cache"
     out = reflib.filtered_course_lib(["course_lib.mdp.value_iteration"], cache=cache)
