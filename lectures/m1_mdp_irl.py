@@ -15,6 +15,18 @@
 # most things we care about nobody can write the reward down, but people can show
 # what they want.
 #
+# **Why this matters for aligning AI systems with people.** An agent optimises
+# whatever objective it is given, and a hand-written objective is almost always a
+# *proxy* for what its designers meant: optimised hard, it gets exploited (Section
+# 5.4 shows a three-line example on FrozenLake). Learning the objective from how
+# people behave is the first answer to that problem, and this session builds its
+# foundations: what a reward determines (the return is linear in the occupancy
+# measure), what behaviour can and cannot reveal about a reward (the IRL problem is
+# ill-posed), and how a probabilistic model of a noisy human (MaxEnt IRL) turns
+# demonstrations into a reward. The same Boltzmann model of human choice returns
+# in every later session: preferences (M2, M3), constraints (M4, M5) and
+# cooperative games with a human (M4).
+#
 # This notebook builds the tools in the order you need them:
 #
 # 1. **MDPs and planning**: the Bellman equations, value iteration, policy
@@ -30,13 +42,14 @@
 # 5. **Maximum-Entropy IRL**: a probabilistic model of a noisy expert, fitted by
 #    gradient ascent with a backward (soft value iteration) and a forward
 #    (visitation) pass.
-# 6. **Evaluation**: the Expected Value Difference (EVD).
+# 6. **Evaluation**: the Expected Value Difference (EVD), and what goes wrong when
+#    a reward is only a proxy: reward hacking and Goodhart's law.
 #
 # Each idea comes in three steps: we explain it, show it on a small example, and
 # verify it numerically. The algorithms live in `course_lib`, the course's small
 # library; the notebook calls it module-qualified (`mdp.value_iteration`, ...)
 # so that you can open the implementation next to the lecture.
-# The numbered equations, (1.1) to (5.1), are the ones that the library
+# The numbered equations, (M1-1.1) to (M1-5.1), are the ones that the library
 # docstrings and the assignment `m1_mdp_irl` refer to.
 #
 # **Prerequisites**: basic probability (expectations, conditional distributions),
@@ -153,7 +166,7 @@ def show_values(
 # G(\zeta) = \sum_{t=0}^{\infty} \gamma^t R(s_t, a_t),
 # \qquad
 # J(\pi) = \mathbb{E}_{\rho_0, \pi, P}\left[ G(\zeta) \right].
-# \tag{1.1}
+# \tag{M1-1.1}
 # $$
 #
 # The discount keeps the sum finite (it is at most $\max|R| / (1-\gamma)$) and can
@@ -210,13 +223,13 @@ print(
 # Q(s, a) = R(s, a) + \gamma \sum_{s'} P(s' \mid s, a)\, V(s'),
 # \qquad
 # V(s) \leftarrow \max_a Q(s, a).
-# \tag{1.2}
+# \tag{M1-1.2}
 # $$
 #
 # The update is a $\gamma$-contraction in the sup norm, so the error shrinks at
 # least like $\gamma^k$: $\|V_k - V^*\|_\infty \le \gamma^k \|V_0 - V^*\|_\infty$.
 # Below we run the update by hand with the library's one-step backup
-# `mdp.bellman_backup` (which is exactly the left half of (1.2)), watch the error,
+# `mdp.bellman_backup` (which is exactly the left half of (M1-1.2)), watch the error,
 # and compare the result with `mdp.value_iteration`.
 
 # %%
@@ -226,7 +239,7 @@ V_exact = mdp.policy_evaluation(P, R, gamma, pi_star)  # exact values of the opt
 V_k, errors = np.zeros(S), []
 for _ in range(40):
     errors.append(np.abs(V_k - V_exact).max())
-    V_k = mdp.bellman_backup(P, R, gamma, V_k).max(axis=1)  # one application of (1.2)
+    V_k = mdp.bellman_backup(P, R, gamma, V_k).max(axis=1)  # one application of (M1-1.2)
 errors = np.array(errors)
 bound = gamma ** np.arange(errors.size) * np.abs(V_exact).max()
 print(f"after 40 hand-made backups: max |V_k - V*| = {np.abs(V_k - V_exact).max():.1e}")
@@ -283,7 +296,7 @@ ax.grid(alpha=0.3)
 #
 # $$
 # (I - \gamma P_\pi)\, V^\pi = r_\pi .
-# \tag{1.3}
+# \tag{M1-1.3}
 # $$
 #
 # The matrix $I - \gamma P_\pi$ is invertible for $\gamma < 1$ (the spectral radius
@@ -346,13 +359,13 @@ for name, policy in (("uniform", pi_uniform), ("optimal", pi_star)):
 # ### 1.4 Policy iteration
 #
 # Policy iteration alternates the two operations we now have: evaluate the current
-# policy exactly with (1.3), then act greedily with respect to its values:
+# policy exactly with (M1-1.3), then act greedily with respect to its values:
 #
 # $$
 # V^{\pi_k} = (I - \gamma P_{\pi_k})^{-1} r_{\pi_k},
 # \qquad
 # \pi_{k+1}(s) \in \arg\max_a \Big[ R(s, a) + \gamma \sum_{s'} P(s' \mid s, a)\, V^{\pi_k}(s') \Big].
-# \tag{1.4}
+# \tag{M1-1.4}
 # $$
 #
 # The policy improvement theorem guarantees $V^{\pi_{k+1}} \ge V^{\pi_k}$ in every
@@ -365,13 +378,13 @@ for name, policy in (("uniform", pi_uniform), ("optimal", pi_star)):
 pi_k = np.zeros((S, A))
 pi_k[:, gridworld.LEFT] = 1.0  # start from a poor policy: always LEFT
 for k in range(50):
-    V_pi_k = mdp.policy_evaluation(P, R, gamma, pi_k)  # evaluate, (1.3)
+    V_pi_k = mdp.policy_evaluation(P, R, gamma, pi_k)  # evaluate, (M1-1.3)
     Q_pi_k = mdp.bellman_backup(P, R, gamma, V_pi_k)
     print(f"iteration {k}: J(pi_k) = {rho0 @ V_pi_k:+.4f}")
     gain = Q_pi_k.max(axis=1) - (pi_k * Q_pi_k).sum(axis=1)
     if gain.max() <= 1e-10:  # no state can be improved: pi_k is optimal
         break
-    pi_k = mdp.greedy_policy(Q_pi_k)  # improve, (1.4)
+    pi_k = mdp.greedy_policy(Q_pi_k)  # improve, (M1-1.4)
 
 V_pi_lib, pi_pi_lib = mdp.policy_iteration(P, R, gamma)
 print("hand-made loop == mdp.policy_iteration:", np.allclose(V_pi_k, V_pi_lib))
@@ -451,11 +464,11 @@ show_values(
 # x(s, a) = d(s)\, \pi(a \mid s),
 # \qquad
 # J(\pi) = \sum_{s, a} x(s, a)\, R(s, a).
-# \tag{1.5}
+# \tag{M1-1.5}
 # $$
 #
 # The last identity is the important one. Exchange the expectation and the sum in
-# (1.1): $J(\pi) = \sum_t \gamma^t \sum_{s,a} \Pr(s_t = s, a_t = a) R(s, a) =
+# (M1-1.1): $J(\pi) = \sum_t \gamma^t \sum_{s,a} \Pr(s_t = s, a_t = a) R(s, a) =
 # \sum_{s,a} x(s,a) R(s,a)$. **The return is linear in $x$, and linear in $R$.**
 # Summing $x$ over all pairs gives $\sum_t \gamma^t = 1/(1-\gamma)$; some texts use
 # the normalised $(1-\gamma)\,x$, which is a probability distribution; we do not.
@@ -466,7 +479,7 @@ show_values(
 # x_t(s, a) = \gamma^t \Pr(s_t = s, a_t = a),
 # \qquad
 # \sum_{t=0}^{\infty} x_t = x ,
-# \tag{1.6}
+# \tag{M1-1.6}
 # $$
 #
 # obtained by pushing the state distribution forward one step at a time. Let us
@@ -532,10 +545,10 @@ for ax, (name, policy) in zip(axes, (("uniform", pi_uniform), ("optimal", pi_sta
 # <details><summary><b>Answers</b></summary>
 #
 # 1. The optimality equation contains a $\max$, which makes it non-linear; with the
-#    policy fixed the max disappears and (1.3) is an ordinary linear system.
+#    policy fixed the max disappears and (M1-1.3) is an ordinary linear system.
 #    (Policy iteration exploits this: it solves linear systems and only takes the
 #    max in the improvement step.)
-# 2. No. By (1.5), $J(\pi) = \sum_{s,a} x(s,a) R(s,a)$ depends on the policy only
+# 2. No. By (M1-1.5), $J(\pi) = \sum_{s,a} x(s,a) R(s,a)$ depends on the policy only
 #    through $x$, for every reward. (And since $\pi(a \mid s) = x(s,a)/d(s)$
 #    wherever $d(s) > 0$, the two policies can only differ in states they never
 #    visit.)
@@ -543,8 +556,8 @@ for ax, (name, policy) in zip(axes, (("uniform", pi_uniform), ("optimal", pi_sta
 # </details>
 #
 # *Assignment `m1_mdp_irl`:* exercise 1 converts FrozenLake yourself (4x4 and 8x8),
-# exercises 2-3 implement value iteration (1.2) and policy evaluation (1.3), and
-# exercise 4 the occupancy measure (1.5).
+# exercises 2-3 implement value iteration (M1-1.2) and policy evaluation (M1-1.3), and
+# exercise 4 the occupancy measure (M1-1.5).
 
 # %% [markdown]
 # ## 2. The inverse problem: which reward explains the behaviour?
@@ -564,10 +577,10 @@ for ax, (name, policy) in zip(axes, (("uniform", pi_uniform), ("optimal", pi_sta
 # $$
 # \mathcal{R}(\pi) = \Big\{ R \in \mathbb{R}^S :\;
 # (P_\pi - P_a)\,(I - \gamma P_\pi)^{-1} R \succeq 0 \ \text{ for every action } a \Big\}.
-# \tag{2.1}
+# \tag{M1-2.1}
 # $$
 #
-# The derivation is short: $(I - \gamma P_\pi)^{-1} R = V^\pi$ by (1.3), and
+# The derivation is short: $(I - \gamma P_\pi)^{-1} R = V^\pi$ by (M1-1.3), and
 # $(P_\pi - P_a) V^\pi \ge 0$ says that no action has a higher $Q^\pi$ than the
 # policy's own, which is the optimality condition. The conditions are *linear
 # inequalities in $R$*, so $\mathcal{R}(\pi)$ is a convex cone. Two consequences:
@@ -581,7 +594,7 @@ for ax, (name, policy) in zip(axes, (("uniform", pi_uniform), ("optimal", pi_sta
 # The same argument works for $R(s, a)$: $\pi$ is optimal iff no action has a
 # positive advantage, $Q^\pi_R(s, a) \le V^\pi_R(s)$, again linear in $R$. We write
 # the test in that general form with the library's policy evaluation, and first
-# confirm on a random *state* reward that it agrees with the matrix condition (2.1).
+# confirm on a random *state* reward that it agrees with the matrix condition (M1-2.1).
 
 
 # %%
@@ -592,7 +605,7 @@ def max_advantage(R_candidate, pi):
 
 
 def ng_russell_slack(r_state, pi):
-    """Smallest entry of (P_pi - P_a)(I - gamma P_pi)^{-1} r over all a, eq. (2.1)."""
+    """Smallest entry of (P_pi - P_a)(I - gamma P_pi)^{-1} r over all a, eq. (M1-2.1)."""
     P_pi = mdp.policy_transitions(P, pi)  # (S, S)
     V_pi = np.linalg.solve(np.eye(S) - gamma * P_pi, r_state)  # (S,)
     return min(((P_pi - P[:, a, :]) @ V_pi).min() for a in range(A))
@@ -602,16 +615,16 @@ r_state = rng.normal(size=S)  # a random state reward (S,)
 r_sa = np.repeat(r_state[:, None], A, axis=1)  # the same reward in the (S, A) layout
 _, pi_r = mdp.value_iteration(P, r_sa, gamma)  # its optimal policy
 print(
-    f"optimal policy of r:  (2.1) slack {ng_russell_slack(r_state, pi_r):+.1e}, "
+    f"optimal policy of r:  (M1-2.1) slack {ng_russell_slack(r_state, pi_r):+.1e}, "
     f"max advantage {max_advantage(r_sa, pi_r):+.1e}"
 )
 print(
-    f"an unrelated policy:  (2.1) slack {ng_russell_slack(r_state, pi_star):+.3f}, "
+    f"an unrelated policy:  (M1-2.1) slack {ng_russell_slack(r_state, pi_star):+.3f}, "
     f"max advantage {max_advantage(r_sa, pi_star):+.3f}"
 )
 
 # %% [markdown]
-# (Up to round-off, the optimal policy satisfies (2.1) with slack $\ge 0$, while an
+# (Up to round-off, the optimal policy satisfies (M1-2.1) with slack $\ge 0$, while an
 # unrelated policy, here the gridworld's $\pi^*$, violates it; the two tests agree.)
 #
 # Now the gridworld's optimal policy $\pi^*$ and a list of candidate rewards:
@@ -660,7 +673,7 @@ print(f"random Gaussian rewards consistent with pi*: {n_random} of 200")
 #
 # $$
 # R'(s, a, s') = R(s, a, s') + \gamma\, \Phi(s') - \Phi(s)
-# \tag{2.2}
+# \tag{M1-2.2}
 # $$
 #
 # has exactly the same optimal policies as $R$. The proof is a telescoping sum:
@@ -673,7 +686,7 @@ print(f"random Gaussian rewards consistent with pi*: {n_random} of 200")
 #
 # For IRL this is the bad news in a second form: the demonstrations cannot tell
 # $R$ from $R'$, and $R'$ can look completely different from $R$.
-# For comparison we also try a *naive* bonus that is not of the form (2.2): a
+# For comparison we also try a *naive* bonus that is not of the form (M1-2.2): a
 # reward for being close to the goal, $0.05 \times$(closeness).
 
 
@@ -685,7 +698,7 @@ def optimal_action_sets(Q, tol=1e-7):
 
 Phi = rng.normal(scale=2.0, size=S)  # a random potential
 Phi[terminal | world.walls] = 0.0
-R_shaped = R + gamma * mdp.expected_next(P, Phi) - Phi[:, None]  # (2.2), expected over s'
+R_shaped = R + gamma * mdp.expected_next(P, Phi) - Phi[:, None]  # (M1-2.2), expected over s'
 V_shaped, pi_shaped = mdp.value_iteration(P, R_shaped, gamma)
 Q_shaped = mdp.bellman_backup(P, R_shaped, gamma, V_shaped)
 print(f"max |V'* - (V* - Phi)| = {np.abs(V_shaped - (V_star - Phi)).max():.1e}")
@@ -721,7 +734,7 @@ print(
 fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), layout="constrained")
 panels = [
     (R, pi_star, r"true $R$ (mean over actions), optimal policy"),
-    (R_shaped, pi_shaped, r"shaped $R'$ (2.2): the same policy"),
+    (R_shaped, pi_shaped, r"shaped $R'$ (M1-2.2): the same policy"),
     (R_naive, pi_naive, "naive closeness bonus: the policy changes"),
 ]
 for ax, (reward, policy, title) in zip(axes, panels, strict=True):
@@ -768,14 +781,14 @@ for s in np.flatnonzero(changed):
 #
 # With many states, a reward per state is too much to learn. The classical
 # remedy is a linear reward over $K$ features, $R_\theta(s, a) = \theta^\top
-# \phi(s, a)$. Plugging it into (1.5) moves $\theta$ outside the sum:
+# \phi(s, a)$. Plugging it into (M1-1.5) moves $\theta$ outside the sum:
 #
 # $$
 # \mu(\pi) = \mathbb{E}_\pi\Big[ \sum_{t \ge 0} \gamma^t \phi(s_t, a_t) \Big]
 # = \sum_{s, a} x(s, a)\, \phi(s, a) \in \mathbb{R}^K,
 # \qquad
 # J_\theta(\pi) = \theta^\top \mu(\pi).
-# \tag{3.1}
+# \tag{M1-3.1}
 # $$
 #
 # The vector $\mu(\pi)$ of **feature expectations** summarises everything about a
@@ -837,7 +850,7 @@ show_values(
 #
 # $$
 # \hat\mu_E = \frac{1}{N} \sum_{n=1}^{N} \sum_{t=0}^{T-1} \gamma^t\, \phi(s^{(n)}_t, a^{(n)}_t).
-# \tag{3.2}
+# \tag{M1-3.2}
 # $$
 #
 # Two sources of error: truncation (the missing tail has mass $\gamma^T/(1-\gamma)$,
@@ -862,7 +875,7 @@ ax.loglog(n_demos, mu_errors, "o-", label=r"$\|\hat\mu_E - \mu(\pi_E)\|_2$")
 ax.loglog(n_demos, mu_errors[0] / np.sqrt(n_demos), "--", label=r"$\propto 1/\sqrt{N}$")
 ax.set_xlabel("number of demonstrations N")
 ax.set_ylabel("estimation error")
-ax.set_title("empirical feature expectations (3.2)")
+ax.set_title("empirical feature expectations (M1-3.2)")
 ax.legend()
 ax.grid(alpha=0.3, which="both")
 
@@ -878,13 +891,13 @@ ax.grid(alpha=0.3, which="both")
 # \quad \text{s.t.} \quad
 # \theta^\top\big(\mu_E - \mu(\pi)\big) \ge t \;\; \text{for all policies } \pi,
 # \qquad \|\theta\|_2 \le 1 .
-# \tag{3.3}
+# \tag{M1-3.3}
 # $$
 #
 # The norm bound removes the scale ambiguity (otherwise $t$ could grow without
 # limit) and rules out nothing else. The problem has one constraint per policy,
 # far too many to write down. But we never need most of them. *Cutting planes*
-# generate them lazily: solve (3.3) over the policies found so far, then ask a
+# generate them lazily: solve (M1-3.3) over the policies found so far, then ask a
 # planner for the constraint that the current $\theta_k$ violates most,
 #
 # $$
@@ -892,7 +905,7 @@ ax.grid(alpha=0.3, which="both")
 # \quad \text{(plan with } R = \phi\,\theta_k\text{)},
 # \qquad
 # \text{add the constraint } \theta^\top\big(\mu_E - \mu(\hat\pi_k)\big) \ge t .
-# \tag{3.4}
+# \tag{M1-3.4}
 # $$
 #
 # The separation oracle is just value iteration: the policy that maximises
@@ -904,8 +917,8 @@ ax.grid(alpha=0.3, which="both")
 #
 # The deck writes the equivalent QP $\min \tfrac12\|w\|^2$ s.t.
 # $w^\top(\mu_E - \mu_i) \ge 1$; when the expert can be separated, its solution is
-# $w = \hat\theta / \hat t$, where $(\hat\theta, \hat t)$ solves (3.3). The
-# norm-ball form (3.3) has the advantage of always being feasible.
+# $w = \hat\theta / \hat t$, where $(\hat\theta, \hat t)$ solves (M1-3.3). The
+# norm-ball form (M1-3.3) has the advantage of always being feasible.
 #
 # We give `max_margin.max_margin_irl` the empirical $\hat\mu_E$ of $N = 50$
 # demonstrations by the optimal expert.
@@ -959,7 +972,7 @@ _ = sub[1].suptitle("Max-Margin IRL: recovered reward", fontsize=10)
 # Two caveats are worth remembering:
 #
 # * With the *exact* $\mu(\pi_E)$ the best margin is zero: the expert is one of the
-#   competing policies in (3.3), and no reward makes it beat itself. The positive
+#   competing policies in (M1-3.3), and no reward makes it beat itself. The positive
 #   margin we found comes from sampling noise ($\hat\mu_E$ lies slightly outside the
 #   set of attainable feature expectations). Max-Margin IRL relies on the expert
 #   being (near) optimal; Section 5.3 shows what happens when it is not.
@@ -968,7 +981,7 @@ _ = sub[1].suptitle("Max-Margin IRL: recovered reward", fontsize=10)
 #   bound in 3.1 is as good as the expert for every reward in the family.
 #
 # > **Check your understanding.**
-# > 1. Why is value iteration the right separation oracle in (3.4)?
+# > 1. Why is value iteration the right separation oracle in (M1-3.4)?
 # > 2. The colour features are one-hot, so $\sum_k \phi_k(s, a) = 1$. What does this
 # >    imply for the component of $\theta$ along $(1, \dots, 1)$?
 #
@@ -976,7 +989,7 @@ _ = sub[1].suptitle("Max-Margin IRL: recovered reward", fontsize=10)
 #
 # 1. For fixed $\theta_k$ the most violated constraint is the one with the smallest
 #    $\theta_k^\top(\mu_E - \mu(\pi))$, i.e. the largest
-#    $\theta_k^\top \mu(\pi) = J_{\phi\theta_k}(\pi)$ by (3.1): the optimal policy
+#    $\theta_k^\top \mu(\pi) = J_{\phi\theta_k}(\pi)$ by (M1-3.1): the optimal policy
 #    for the reward $\phi\theta_k$.
 # 2. $\sum_k \mu_k(\pi) = 1/(1-\gamma)$ for every policy, so adding $c(1,\dots,1)$ to
 #    $\theta$ changes all the $\theta^\top(\mu_E - \mu(\pi))$ by the same
@@ -988,8 +1001,8 @@ _ = sub[1].suptitle("Max-Margin IRL: recovered reward", fontsize=10)
 #
 # </details>
 #
-# *Assignment:* exercise 5 computes (3.2) from demonstrations, exercise 6
-# implements the cutting-plane loop (3.3)-(3.4) with cvxpy.
+# *Assignment:* exercise 5 computes (M1-3.2) from demonstrations, exercise 6
+# implements the cutting-plane loop (M1-3.3)-(M1-3.4) with cvxpy.
 
 # %% [markdown]
 # ## 4. Maximum-Entropy IRL
@@ -1004,14 +1017,18 @@ _ = sub[1].suptitle("Max-Margin IRL: recovered reward", fontsize=10)
 # ### 4.1 The Boltzmann distribution over trajectories
 #
 # For a trajectory $\zeta = (s_0, a_0, \dots, s_{T-1}, a_{T-1})$ let
-# $\mu(\zeta) = \sum_t \phi(s_t, a_t)$ be its feature counts, so that
-# $\theta^\top\mu(\zeta)$ is its return. The MaxEnt model is
+# $\mu(\zeta) = \sum_t \gamma^t \phi(s_t, a_t)$ be its (discounted) feature counts,
+# so that $\theta^\top\mu(\zeta)$ is its discounted return and
+# $\mathbb{E}[\mu(\zeta)] = \mu(\pi)$ of (M1-3.1). Ziebart et al. (2008) use
+# $\gamma = 1$ and a finite horizon; the code (and the assignment) fit the
+# **discounted** maximum-causal-entropy model, with $\gamma = 1$ as the special
+# case of a finite horizon. The MaxEnt model is
 #
 # $$
 # P(\zeta \mid \theta) = \frac{1}{Z(\theta)}\,
 # \rho_0(s_0) \prod_{t} P(s_{t+1} \mid s_t, a_t)\;
 # \exp\big(\theta^\top \mu(\zeta) / \tau\big),
-# \tag{4.1}
+# \tag{M1-4.1}
 # $$
 #
 # with the partition function $Z(\theta)$ normalising the sum over all trajectories.
@@ -1021,7 +1038,7 @@ _ = sub[1].suptitle("Max-Margin IRL: recovered reward", fontsize=10)
 #
 # Enumerating trajectories is hopeless in general, but on a tiny problem we can do it
 # and check the key computational fact of this section: **the policy computed by
-# soft value iteration (4.3)-(4.4) below generates exactly the distribution (4.1)**,
+# soft value iteration (M1-4.3)-(M1-4.4) below generates exactly the distribution (M1-4.1)**,
 # and $\log Z$ is the soft value of the start state. Take a 2x3 grid with
 # deterministic moves, a fixed start and horizon $T = 3$ ($4^3 = 64$ trajectories).
 
@@ -1047,7 +1064,7 @@ for slip in (0.0, 0.2):
     tiny = gridworld.make_gridworld(2, 3, rewards=tiny_rewards, slip=slip, start=(0, 0))
     V_t, _, pi_t = maxent.soft_value_iteration(tiny.mdp.P, tiny.mdp.R, 1.0, horizon=3)
     p_dyn, ret, p_policy = enumerate_trajectories(tiny, 3, pi_t)
-    p_boltzmann = p_dyn * np.exp(ret) / (p_dyn * np.exp(ret)).sum()  # (4.1), tau = 1
+    p_boltzmann = p_dyn * np.exp(ret) / (p_dyn * np.exp(ret)).sum()  # (M1-4.1), tau = 1
     print(
         f"slip {slip}: {ret.size:3d} trajectories, "
         f"max |P_softVI - P_Boltzmann| = {np.abs(p_policy - p_boltzmann).max():.1e}, "
@@ -1057,7 +1074,7 @@ for slip in (0.0, 0.2):
 # %% [markdown]
 # With deterministic dynamics the match is exact (to machine precision), and
 # $\log Z(\theta) = V_0(s_0)$. With slippery dynamics it is not: a policy cannot
-# see which way it will slip, whereas (4.1) weights whole trajectories, including
+# see which way it will slip, whereas (M1-4.1) weights whole trajectories, including
 # the lucky slips. The backward-forward algorithm below computes the *maximum causal
 # entropy* model (Ziebart 2010, chapter 9), which conditions only on the past; it is
 # the model every practical implementation uses, and its gradient has the same form.
@@ -1072,7 +1089,7 @@ for slip in (0.0, 0.2):
 # \nabla_\theta \, \frac{1}{N} \sum_{n} \log P(\zeta_n \mid \theta)
 # = \hat\mu_E - \mathbb{E}_{P(\zeta \mid \theta)}\big[\mu(\zeta)\big]
 # = \hat\mu_E - \mu(\pi_\theta).
-# \tag{4.2}
+# \tag{M1-4.2}
 # $$
 #
 # (The second term is the derivative of $\log Z$, the mean of the sufficient
@@ -1084,24 +1101,24 @@ for slip in (0.0, 0.2):
 #
 # ### 4.3 Backward pass: soft value iteration
 #
-# Replace the $\max$ in (1.2) by its smooth version, the log-sum-exp at temperature
+# Replace the $\max$ in (M1-1.2) by its smooth version, the log-sum-exp at temperature
 # $\tau$:
 #
 # $$
 # Q(s, a) = R(s, a) + \gamma \sum_{s'} P(s' \mid s, a)\, V(s'),
 # \qquad
 # V(s) = \tau \log \sum_a \exp\big(Q(s, a) / \tau\big),
-# \tag{4.3}
+# \tag{M1-4.3}
 # $$
 #
 # and act with the Boltzmann policy of the soft action values,
 #
 # $$
 # \pi_\theta(a \mid s) = \exp\big( (Q(s, a) - V(s)) / \tau \big).
-# \tag{4.4}
+# \tag{M1-4.4}
 # $$
 #
-# (4.4) sums to one over $a$ precisely because $V$ is the log-normaliser in (4.3).
+# (M1-4.4) sums to one over $a$ precisely because $V$ is the log-normaliser in (M1-4.3).
 # Since $\max_a Q \le \tau\log\sum_a e^{Q/\tau} \le \max_a Q + \tau\log A$, the soft
 # values sit above the optimal ones by at most $\tau \log A/(1-\gamma)$, and as
 # $\tau \to 0$ soft value iteration becomes value iteration. We check the fixed
@@ -1112,7 +1129,7 @@ V_soft, Q_soft, pi_soft = maxent.soft_value_iteration(F.P, R_true, F.gamma, temp
 Q_check = mdp.bellman_backup(F.P, R_true, F.gamma, V_soft)
 soft_max = np.log(np.exp(Q_check).sum(axis=1))  # tau = 1
 print(
-    f"soft Bellman residual (4.3): {np.abs(soft_max - V_soft).max():.1e}; "
+    f"soft Bellman residual (M1-4.3): {np.abs(soft_max - V_soft).max():.1e}; "
     f"policy rows sum to 1: {np.allclose(pi_soft.sum(axis=1), 1)}"
 )
 print(" tau     max(V_soft - V*)   bound tau log A/(1-gamma)   P(greedy action)")
@@ -1140,7 +1157,7 @@ free_cells = [
 
 def soft_policy_panel(ax_v, ax_d, goal=(0, 5), temperature=0.1, step_cost=0.02,
                       walls=tuple(widget_walls)):
-    """Soft values + Boltzmann policy (4.3)-(4.4), and where the soft agent spends time."""
+    """Soft values + Boltzmann policy (M1-4.3)-(M1-4.4), and where the soft agent spends time."""
     rewards = np.full((6, 6), -step_cost)
     rewards[goal] = 1.0
     w = gridworld.make_gridworld(
@@ -1215,21 +1232,23 @@ soft_policy_widget
 #
 # Given the policy, the forward pass pushes the state distribution through the
 # dynamics, starting from $\rho_0$, and accumulates the discounted state-action
-# visitation:
+# visitation. We fold the discount into the propagated mass, so that $D_t(s) =
+# \gamma^t \Pr(s_t = s)$ (the convention of `maxent.state_action_visitation` and of
+# exercise 8):
 #
 # $$
 # D_0 = \rho_0, \qquad
-# D_{t+1}(s') = \sum_{s, a} D_t(s)\, \pi_t(a \mid s)\, P(s' \mid s, a),
+# D_{t+1}(s') = \gamma \sum_{s, a} D_t(s)\, \pi_t(a \mid s)\, P(s' \mid s, a),
 # \qquad
-# D(s, a) = \sum_{t} \gamma^t D_t(s)\, \pi_t(a \mid s).
-# \tag{4.5}
+# D(s, a) = \sum_{t} D_t(s)\, \pi_t(a \mid s).
+# \tag{M1-4.5}
 # $$
 #
-# This is (1.6) summed over time; for a stationary policy and an infinite horizon it
-# is the occupancy measure $x$ of (1.5), computed by iteration instead of a linear
+# This is (M1-1.6) summed over time; for a stationary policy and an infinite horizon it
+# is the occupancy measure $x$ of (M1-1.5), computed by iteration instead of a linear
 # solve. For a finite horizon $T$ (with a time-varying policy $\pi_t$ from $T$ soft
 # backups) the mass is $\sum_{t<T}\gamma^t$. Then $\mu(\pi_\theta) = \sum_{s,a} D(s,a)
-# \phi(s,a)$ as in (3.1).
+# \phi(s,a)$ as in (M1-3.1).
 
 # %%
 D = maxent.state_action_visitation(F.P, pi_soft, F.rho0, gamma=F.gamma)
@@ -1248,9 +1267,9 @@ print(
 # The whole algorithm is a loop of the three stages (the deck's `train_irl`):
 #
 # 1. reward $R = \phi\theta$;
-# 2. backward pass: soft value iteration (4.3)-(4.4) gives $\pi_\theta$;
-# 3. forward pass (4.5) gives $D$ and $\mu(\pi_\theta) = \sum D\phi$;
-# 4. gradient step $\theta \leftarrow \theta + \eta\,(\hat\mu_E - \mu(\pi_\theta))$, eq. (4.2).
+# 2. backward pass: soft value iteration (M1-4.3)-(M1-4.4) gives $\pi_\theta$;
+# 3. forward pass (M1-4.5) gives $D$ and $\mu(\pi_\theta) = \sum D\phi$;
+# 4. gradient step $\theta \leftarrow \theta + \eta\,(\hat\mu_E - \mu(\pi_\theta))$, eq. (M1-4.2).
 #
 # `maxent.maxent_irl` implements it. We give it what the MaxEnt model assumes: a
 # Boltzmann-rational expert, here the soft-optimal policy of the true reward at
@@ -1290,9 +1309,14 @@ plotting.plot_reward_comparison(
 _ = sub[1].suptitle("MaxEnt IRL: recovered reward (Boltzmann expert, N = 200)", fontsize=10)
 
 # %% [markdown]
-# The feature gap falls geometrically, as it should for gradient ascent on a smooth
-# concave likelihood, and $\theta$ converges to the true weights up to the constant
-# offset that no method can identify. The remaining parameter error is the
+# The feature gap falls fast, roughly geometrically in this run. Gradient ascent on a
+# smooth concave likelihood is only guaranteed a geometric rate under *strong*
+# concavity, which fails here along $(1, \dots, 1)$: adding a constant to every
+# one-hot weight changes no policy, so the likelihood is flat in that direction. The
+# gradient is orthogonal to it (question 2 below), and on the remaining directions
+# the likelihood is strongly concave near the optimum, which is what the plot shows.
+# $\theta$ converges to the true weights up to the constant offset that no method
+# can identify. The remaining parameter error is the
 # statistical error of 200 demonstrations: $\hat\mu_E$ is not exactly $\mu(\pi_E)$,
 # and MaxEnt matches $\hat\mu_E$.
 #
@@ -1304,7 +1328,7 @@ _ = sub[1].suptitle("MaxEnt IRL: recovered reward (Boltzmann expert, N = 200)", 
 #
 # <details><summary><b>Answers</b></summary>
 #
-# 1. The same probability: (4.1) depends on $\zeta$ only through $\mu(\zeta)$ and
+# 1. The same probability: (M1-4.1) depends on $\zeta$ only through $\mu(\zeta)$ and
 #    the dynamics. This is the "no extra assumptions" principle.
 # 2. With one-hot features the gradient $\hat\mu_E - \mu(\pi_\theta)$ sums to (almost
 #    exactly) $1/(1-\gamma) - 1/(1-\gamma) = 0$, so every step is orthogonal to
@@ -1315,7 +1339,7 @@ _ = sub[1].suptitle("MaxEnt IRL: recovered reward (Boltzmann expert, N = 200)", 
 # </details>
 #
 # *Assignment:* exercises 7-9 implement the three stages, soft value iteration
-# (4.3)-(4.4), the forward pass (4.5) and the full loop (4.2); the tests swap in the
+# (M1-4.3)-(M1-4.4), the forward pass (M1-4.5) and the full loop (M1-4.2); the tests swap in the
 # reference for earlier stages to tell you which stage is wrong.
 
 # %% [markdown]
@@ -1330,11 +1354,11 @@ _ = sub[1].suptitle("MaxEnt IRL: recovered reward (Boltzmann expert, N = 200)", 
 #
 # $$
 # \mathrm{EVD}(\pi_\theta) = J_{R^*}(\pi_E) - J_{R^*}(\pi_\theta).
-# \tag{5.1}
+# \tag{M1-5.1}
 # $$
 #
 # Here $\pi_\theta$ is the policy the learned reward induces (the soft-optimal one
-# for MaxEnt, or the greedy optimal one), and $J$ the return (1.1), computed exactly
+# for MaxEnt, or the greedy optimal one), and $J$ the return (M1-1.1), computed exactly
 # by policy evaluation. Lower is better; $0$ means "as good as the expert", and it
 # can even be negative if the learner beats a noisy expert. EVD needs the true
 # reward, so it is a tool for benchmarks, not for deployment.
@@ -1344,7 +1368,7 @@ _ = sub[1].suptitle("MaxEnt IRL: recovered reward (Boltzmann expert, N = 200)", 
 # We compute the EVD of the soft-optimal policy $\pi_{\theta_i}$ of every fifth
 # iterate of the gridworld run of Section 4.6, against the Boltzmann expert that
 # produced the demonstrations. There is a prediction to check: the true reward lies
-# in the span of the features, so by (3.1) a learner that matches $\hat\mu_E$ earns
+# in the span of the features, so by (M1-3.1) a learner that matches $\hat\mu_E$ earns
 # exactly $\theta^{*\top}\hat\mu_E$, the return *of the demonstrations*. The EVD
 # should therefore approach $\theta^{*\top}(\mu(\pi_E) - \hat\mu_E)$, the sampling
 # error of the demonstrations' return, and not zero.
@@ -1352,9 +1376,9 @@ _ = sub[1].suptitle("MaxEnt IRL: recovered reward (Boltzmann expert, N = 200)", 
 
 # %%
 def evd_along(history, P_, R_star, gamma_, rho0_, phi_, pi_expert, every=5, greedy=False):
-    """EVD (5.1) of the policy induced by every `every`-th iterate theta_i of a MaxEnt run.
+    """EVD (M1-5.1) of the policy induced by every `every`-th iterate theta_i of a MaxEnt run.
 
-    greedy=False: the soft-optimal policy (4.4) at temperature 1; greedy=True: the
+    greedy=False: the soft-optimal policy (M1-4.4) at temperature 1; greedy=True: the
     optimal policy of phi @ theta_i (value iteration).
     """
     steps = np.arange(0, len(history), every)
@@ -1383,7 +1407,7 @@ ax.plot(steps, evd_grid, "o-", ms=3, label=r"EVD of soft-optimal $\pi_\theta$")
 ax.axhline(evd_limit, color="k", lw=0.8, ls="--", label=r"$\theta^{*\top}(\mu(\pi_E) - \hat\mu_E)$")
 ax.set_xlabel("gradient step")
 ax.set_ylabel("EVD")
-ax.set_title(f"gridworld: EVD (5.1), expert return {J_expert:.2f}")
+ax.set_title(f"gridworld: EVD (M1-5.1), expert return {J_expert:.2f}")
 ax.legend()
 ax.grid(alpha=0.3)
 
@@ -1463,7 +1487,7 @@ plotting.plot_learning_curve(
     logy=True,
 )
 axes[0].set_title(r"FrozenLake: feature gap $\|\hat\mu_E - \mu(\pi_\theta)\|_2$")
-lake_steps = np.arange(0, 200, 10)
+lake_steps = 10 * np.arange(len(next(iter(lake_runs.values()))[3]["soft"]))  # evaluated iterates
 for (name, (_, _, _, curves)), colour in zip(lake_runs.items(), ("C0", "C1"), strict=True):
     axes[1].plot(
         lake_steps, curves["soft"] / J_lake, "-", color=colour, label=f"{name}, soft $\\pi_\\theta$"
@@ -1478,17 +1502,21 @@ axes[1].grid(alpha=0.3)
 fig, axes = plt.subplots(1, 4, figsize=(15, 3.6), layout="constrained")
 plotting.plot_frozen_lake(lake.desc, axes[0])
 axes[0].set_title("map")
+_top = np.abs(L.R).max()  # a colour scale centred on 0: zero reward is neutral yellow
 show_values(
     axes[1],
     L.R.max(axis=1),
     lake,
     annotate=True,
     cmap="RdYlGn",
+    vmin=-_top,
+    vmax=_top,
     title=r"true reward $R^*(s, a)$ of the best action",
 )
 for ax, name in zip(axes[2:], lake_runs, strict=True):
     bundle, run, _, _ = lake_runs[name]
     _, pi_greedy = mdp.value_iteration(L.P, run.R, L.gamma)
+    _top = np.abs(run.R[:, 0]).max()  # centred on 0, as the true reward
     show_values(
         ax,
         run.R[:, 0],
@@ -1496,6 +1524,8 @@ for ax, name in zip(axes[2:], lake_runs, strict=True):
         pi_greedy,
         annotate=True,
         cmap="RdYlGn",
+        vmin=-_top,
+        vmax=_top,
         title=f"learned reward ({name}), greedy policy",
     )
 
@@ -1545,7 +1575,7 @@ me_opt = maxent.maxent_irl(F.P, phi, F.rho0, mu_E, gamma=F.gamma, lr=0.05, n_ite
 
 
 def greedy_evd(theta):
-    """EVD (5.1) of the optimal policy for phi @ theta, against the optimal expert."""
+    """EVD (M1-5.1) of the optimal policy for phi @ theta, against the optimal expert."""
     _, pi_theta = mdp.value_iteration(F.P, phi @ theta, F.gamma)
     return mdp.expected_value_difference(F.P, R_true, F.gamma, F.rho0, pi_theta)
 
@@ -1580,33 +1610,126 @@ print(
 # 1. Because rewards are only identifiable up to transformations that keep the
 #    optimal behaviour (Section 2): a shaped or rescaled reward is a perfect answer
 #    but differs entry-wise. EVD is invariant to all of these.
-# 2. Yes: any reward in the consistent set (2.1) of the expert's policy, e.g. a
-#    shaped reward (2.2), has greedy EVD zero. FrozenLake above is an example of a
+# 2. Yes: any reward in the consistent set (M1-2.1) of the expert's policy, e.g. a
+#    shaped reward (M1-2.2), has greedy EVD zero. FrozenLake above is an example of a
 #    reward with small EVD that is far from the true one.
+#
+# </details>
+
+# %% [markdown]
+# ### 5.4 Reward misspecification, reward hacking and Goodhart's law
+#
+# Everything so far assumed that the reward we optimise is the one we meant. In
+# practice it is a **proxy**: a designer's guess, or a reward learned from finite
+# data. *Goodhart's law* ("when a measure becomes a target, it ceases to be a good
+# measure") describes what happens when a proxy is optimised hard: the optimiser
+# finds behaviour that scores high on the proxy and low on what was meant. This is
+# **reward hacking** (specification gaming), and it is one of the main reasons
+# alignment research learns rewards from people instead of writing them down.
+#
+# A three-line example on FrozenLake. The designer wants the agent to reach the
+# goal, and adds a small "progress" bonus $w$ for every step spent on a frozen tile,
+# so that the agent learns to avoid holes. The proxy reward is
+# $R_w(s, a) = R^*(s, a) + w\,[s \text{ is frozen}]$. We plan optimally for $R_w$ and
+# measure the result with the true reward $R^*$.
+
+# %%
+frozen_tiles = np.isin(lake.desc.ravel(), ["S", "F"]).astype(float)  # (S,) bonus tiles
+bonus_weights = np.linspace(0.0, 0.06, 25)
+proxy_returns, true_returns, goal_visits = [], [], []
+for w in bonus_weights:
+    R_proxy = L.R + w * frozen_tiles[:, None]  # (S, A): the designer's proxy
+    V_proxy, pi_proxy = mdp.value_iteration(L.P, R_proxy, L.gamma)
+    proxy_returns.append(L.rho0 @ V_proxy)
+    true_returns.append(mdp.policy_return(L.P, L.R, L.gamma, pi_proxy, L.rho0))
+    x_proxy = mdp.occupancy_measure(L.P, pi_proxy, L.rho0, L.gamma)
+    goal_visits.append(x_proxy[lake.desc.ravel() == "G"].sum() * (1 - L.gamma))
+_, pi_hacked = mdp.value_iteration(L.P, L.R + bonus_weights[-1] * frozen_tiles[:, None], L.gamma)
+
+fig, axes = plt.subplots(1, 2, figsize=(10.5, 3.6), layout="constrained")
+axes[0].plot(bonus_weights, proxy_returns, "o-", ms=3, label=r"proxy return $J_{R_w}(\pi_w)$")
+axes[0].plot(bonus_weights, true_returns, "s-", ms=3, label=r"true return $J_{R^*}(\pi_w)$")
+axes[0].set_xlabel("bonus $w$ per step on a frozen tile")
+axes[0].set_ylabel("discounted return")
+axes[0].set_title("Goodhart: the proxy goes up, the true return collapses")
+axes[0].legend()
+show_values(axes[1], frozen_tiles * bonus_weights[-1], lake, pi_hacked, cmap="Blues",
+            title=f"optimal policy of the proxy, w = {bonus_weights[-1]:.2f}")
+w_break = bonus_weights[int(np.argmax(np.asarray(true_returns) < 0.5 * true_returns[0]))]
+print(f"true return {true_returns[0]:.3f} at w = 0, {true_returns[-1]:.3f} at w = "
+      f"{bonus_weights[-1]:.2f}; it collapses from w = {w_break:.4f} on, where the "
+      f"policy stops reaching the goal (normalised goal occupancy {goal_visits[-1]:.3f})")
+
+# %% [markdown]
+# Up to a small bonus the proxy's optimal policy is the expert's, and the proxy is a
+# fine measure. Beyond a threshold the agent discovers that the goal *ends* the
+# stream of bonuses: it walks in circles on the safe tiles forever (right panel).
+# The proxy return keeps rising, the true return drops to zero. Nothing here is a
+# bug of the optimiser; the objective was wrong, and a better optimiser makes it
+# worse.
+#
+# Three lessons carry through the course:
+#
+# * **A learned reward is a proxy too.** MaxEnt IRL matches the demonstrations'
+#   feature counts; outside the states the expert visited, the learned reward is
+#   unconstrained (Section 5.2: the one-hot reward of unvisited tiles is arbitrary),
+#   and a planner may go exactly there. Small EVD on the training MDP does not rule
+#   out hacking elsewhere.
+# * **Measure with the true objective, on held-out situations**, as EVD does, and
+#   watch the gap between proxy and true return, not the proxy alone.
+# * **Keep the optimiser close to the data** or ask the human where the proxy is
+#   uncertain: KL regularisation (M3) and disagreement-based queries (M2) are the
+#   answers of later sessions.
+#
+# > **Check your understanding.**
+# > 1. Why does a *positive* bonus on safe tiles make the agent avoid the goal?
+# > 2. Would potential-based shaping (M1-2.2) with $\Phi = w\,[s \text{ frozen}]$ cause
+# >    the same failure?
+#
+# <details><summary><b>Answers</b></summary>
+#
+# 1. The goal is absorbing with zero reward: reaching it ends all future bonuses,
+#    worth up to $w / (1 - \gamma)$, while the goal pays only $1/3$ per entering move.
+#    Once $w / (1 - \gamma)$ exceeds what the goal is worth, staying on the lake wins.
+# 2. No: shaping keeps the optimal policies for every $\Phi$ (Section 2.2), because
+#    the bonus for entering a frozen tile is paid back when leaving it. The proxy
+#    above is not of the form (M1-2.2), which is exactly why it changes behaviour.
 #
 # </details>
 
 # %% [markdown]
 # ## 6. Summary and exercises
 #
-# * An MDP is solved by the Bellman equations: value iteration (1.2), policy
-#   evaluation as a linear system (1.3), policy iteration (1.4).
-# * The return is linear in the occupancy measure (1.5), and for linear rewards in
-#   the feature expectations (3.1). Matching feature expectations matches the return
+# * An MDP is solved by the Bellman equations: value iteration (M1-1.2), policy
+#   evaluation as a linear system (M1-1.3), policy iteration (M1-1.4).
+# * The return is linear in the occupancy measure (M1-1.5), and for linear rewards in
+#   the feature expectations (M1-3.1). Matching feature expectations matches the return
 #   for every reward in the family.
-# * IRL is ill-posed: the consistent rewards form a cone (2.1) containing degenerate
-#   solutions, and shaping (2.2) changes the reward without changing behaviour.
-# * Max-Margin IRL (3.3)-(3.4) selects a reward geometrically, by cutting planes
+# * IRL is ill-posed: the consistent rewards form a cone (M1-2.1) containing degenerate
+#   solutions, and shaping (M1-2.2) changes the reward without changing behaviour.
+# * Max-Margin IRL (M1-3.3)-(M1-3.4) selects a reward geometrically, by cutting planes
 #   with a planner as separation oracle; it needs an (almost) optimal expert.
-# * MaxEnt IRL (4.1)-(4.5) selects the least committed Boltzmann model; its gradient
+# * MaxEnt IRL (M1-4.1)-(M1-4.5) selects the least committed Boltzmann model; its gradient
 #   is the feature gap, computed by a backward and a forward pass.
-# * Judge a learned reward by the behaviour it induces: EVD (5.1).
+# * Judge a learned reward by the behaviour it induces: EVD (M1-5.1). Any optimised
+#   reward, hand-written or learned, is a proxy; optimised hard it gets exploited
+#   (reward hacking, Goodhart's law, Section 5.4).
+#
+# **Limits of what we did.** Everything here is tabular and assumes known dynamics:
+# the forward and backward passes need `P`, and the planner enumerates states. The
+# human is modelled as Boltzmann-rational with one known temperature and a reward
+# linear in hand-picked features; real people are biased, inconsistent and may not
+# optimise any reward. Behaviour identifies a reward only up to shaping and scale,
+# so a learned reward transfers to new dynamics only with care. M2 drops the
+# linearity (deep rewards, preferences instead of demonstrations), M3 scales
+# preference learning to language models, and M4 adds constraints and a human who
+# knows the robot is learning.
 #
 # **Assignment `m1_mdp_irl`** (100 points, autograded): 1 `frozen_lake_mdp`;
-# 2 `value_iteration` (1.2); 3 `policy_evaluation` (1.3); 4 `occupancy_measure`
-# (1.5); 5 `feature_expectations` (3.2); 6 `max_margin_irl` (3.3)-(3.4);
-# 7 `soft_value_iteration` (4.3)-(4.4); 8 `state_action_visitation` (4.5);
-# 9 `maxent_irl` (4.2) on FrozenLake, with an EVD threshold (5.1).
+# 2 `value_iteration` (M1-1.2); 3 `policy_evaluation` (M1-1.3); 4 `occupancy_measure`
+# (M1-1.5); 5 `feature_expectations` (M1-3.2); 6 `max_margin_irl` (M1-3.3)-(M1-3.4);
+# 7 `soft_value_iteration` (M1-4.3)-(M1-4.4); 8 `state_action_visitation` (M1-4.5);
+# 9 `maxent_irl` (M1-4.2) on FrozenLake, with an EVD threshold (M1-5.1).
 #
 # **Further exploration** (ungraded):
 #
@@ -1618,7 +1741,7 @@ print(
 #    "better model" of a deterministic expert here?
 # 3. In Section 3.3, shorten the demonstrations to $T = 20$ and rerun Max-Margin IRL.
 #    Explain the $\theta$ you get (hint: the second question in 3.3).
-# 4. Shape the FrozenLake reward with a random potential (2.2) and run MaxEnt IRL on
+# 4. Shape the FrozenLake reward with a random potential (M1-2.2) and run MaxEnt IRL on
 #    demonstrations of the *same* expert. Does anything change? Why?
 #
 # ## References

@@ -16,13 +16,22 @@
 # it much easier to say which of two behaviours they prefer than to perform
 # the task well themselves.
 #
+# **Why this matters for aligning AI systems with people.** Learning from human
+# feedback is how today's large models are aligned: a reward model is fitted to
+# people's comparisons of outputs, and a policy is optimised against it (RLHF, M3).
+# Every piece of that pipeline is in this session, in a form small enough to
+# inspect: which model of human choice turns comparisons into a likelihood, what it
+# assumes about the annotator, how many and which comparisons to ask for, and what
+# happens when a learned reward is optimised harder than the data supports
+# (reward hacking, end of Section 4).
+#
 # This notebook follows both threads:
 #
 # 1. **Deep MaxEnt IRL**: keep the MaxEnt model of the expert and replace the
 #    linear reward by a neural network; the gradient is still "expert minus
 #    expected visitation", now back-propagated through the network. On
-#    ObjectWorld, whose true reward is non-linear, it beats linear MaxEnt as
-#    demonstrations accumulate.
+#    ObjectWorld, whose true reward is non-linear, it overtakes linear MaxEnt as
+#    demonstrations accumulate (and loses when they are very few).
 # 2. **GAIL**: skip the reward altogether and match occupancy measures with a
 #    discriminator, whose output also gives a reward proxy `-log(1 - D)`.
 # 3. **Preference models**: Bradley-Terry, Davidson (ties), Plackett-Luce
@@ -35,7 +44,7 @@
 # The algorithms live in `course_lib` (`objectworld`, `deep_maxent`, `gail`,
 # `preferences`, `reward_learning`); the notebook calls them module-qualified so
 # you can open the implementation next to the lecture. The numbered equations
-# (1.1) ... (4.n) are the ones the library docstrings and the assignment
+# (M2-1.1) ... (4.n) are the ones the library docstrings and the assignment
 # `m2_reward_learning` refer to (listed in `docs/m2_reward_learning_equations.md`).
 #
 # **Prerequisites**: the M1 lecture (MDPs, occupancy measures, MaxEnt IRL),
@@ -59,8 +68,7 @@
 # linear model by a neural network. This section shows the benchmark where the
 # difference is plain, ObjectWorld (Levine et al. 2011), derives the gradient of
 # *Maximum-Entropy Deep IRL*, and reproduces its main qualitative result: as the
-# number of demonstrations grows, the deep reward keeps improving while the linear
-# one stalls.
+# number of demonstrations grows, the deep reward overtakes the linear one.
 #
 # ### ObjectWorld
 #
@@ -77,20 +85,24 @@
 #   -1 & \text{if } d_{\text{outer } 0}(s) \le 3 \text{ only},\\
 #   \phantom{+}0 & \text{otherwise,}
 # \end{cases}
-# \tag{1.1}
+# \tag{M2-1.1}
 # $$
 #
 # an AND of two thresholds. The inner colours are distractors: the reward does not
 # depend on them.
 
 # %%
+import itertools
+
+import ipywidgets as widgets
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
+from scipy.special import xlogy
 from tqdm.auto import tqdm
 
-from course_lib import deep_maxent, maxent, mdp, plotting
-from course_lib.envs import objectworld
+from course_lib import deep_maxent, gail, maxent, mdp, plotting, preferences, reward_learning
+from course_lib.envs import gridworld, objectworld
 
 torch.set_num_threads(1)  # tiny networks: one thread is fastest, and the demos stay reproducible
 GAMMA, T = 0.9, 20  # discount and demonstration length used throughout this section
@@ -107,7 +119,7 @@ def draw_objects(ax, world):
 world = objectworld.make_objectworld(10, 10, 2, np.random.default_rng(0))
 S, A = world.mdp.n_states, world.mdp.n_actions
 fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), layout="constrained")
-plotting.plot_grid_values(world.reward, world.shape, axes[0], title="true reward (1.1)",
+plotting.plot_grid_values(world.reward, world.shape, axes[0], title="true reward (M2-1.1)",
                           cmap="RdYlGn")
 draw_objects(axes[0], world)
 for ax, j, name in ((axes[1], 0, "outer colour 0 (black)"), (axes[2], 1, "outer colour 1 (white)")):
@@ -145,30 +157,34 @@ print("least-squares weights (dist. outer 0, outer 1, inner 0, inner 1, const):"
 #
 # Deep MaxEnt IRL computes the reward with a network $g_\theta$ of the features,
 #
-# $$ r_\theta(s) = g_\theta(\phi(s)), \tag{1.2} $$
+# $$ r_\theta(s) = g_\theta(\phi(s)), \tag{M2-1.2} $$
 #
 # here a small MLP (two hidden layers of 32 ReLU units, `deep_maxent.make_reward_net`).
-# The objective is the MaxEnt log-likelihood of the demonstrations $\mathcal D$ plus a
-# prior on the weights,
+# The objective is the MaxEnt log-likelihood of the demonstrations $\mathcal Z$ (a set of
+# trajectories $\zeta$) plus a prior on the weights,
 #
-# $$ \mathcal L(\theta) = \sum_{\zeta \in \mathcal D} \log P(\zeta \mid r_\theta) + \log P(\theta). \tag{1.3} $$
+# $$ \mathcal L(\theta) = \sum_{\zeta \in \mathcal Z} \log P(\zeta \mid r_\theta) + \log P(\theta). \tag{M2-1.3} $$
 #
 # The likelihood depends on $\theta$ only through the vector of rewards
 # $r = (r_\theta(s))_s$, and its gradient with respect to that vector is what MaxEnt IRL
-# already computes (M1, eq. 4.2 with one-hot features): the expert's state visitation
+# already computes (M1-4.2 with one-hot features): the expert's state visitation
 # counts minus the expected visitation of the soft-optimal policy of $r$,
 #
-# $$ \frac{\partial \mathcal L_{\mathcal D}}{\partial r(s)} = \mu_{\mathcal D}(s) - \mathbb E_{\pi_\theta}[\mu(s)]. \tag{1.4} $$
+# $$ \frac{\partial \mathcal L_{\mathcal Z}}{\partial r(s)} = \mu_E(s) - \mu_{\pi_\theta}(s). \tag{M2-1.4} $$
+#
+# (We write $\mu_E$ for the expert's discounted state visitation counts and
+# $\mu_{\pi_\theta}$ for the expected visitation of the soft-optimal policy: the letter
+# $D$ is reserved for GAIL's discriminator in Section 2.)
 #
 # The chain rule finishes the job:
 #
-# $$ \frac{\partial \mathcal L}{\partial \theta} = \sum_s \big(\mu_{\mathcal D}(s) - \mathbb E_{\pi_\theta}[\mu(s)]\big) \frac{\partial r_\theta(s)}{\partial \theta} - \lambda\theta, \tag{1.5} $$
+# $$ \frac{\partial \mathcal L}{\partial \theta} = \sum_s \big(\mu_E(s) - \mu_{\pi_\theta}(s)\big) \frac{\partial r_\theta(s)}{\partial \theta} - \lambda\theta, \tag{M2-1.5} $$
 #
 # one backward pass through the network with the visitation difference as the
-# upstream gradient — in torch, `r.backward(gradient=-(mu_D - D))` (minus: optimisers
+# upstream gradient — in torch, `r.backward(gradient=-(mu_E - mu_pi))` (minus: optimisers
 # minimise $-\mathcal L$). The backward and forward MaxEnt passes are M1's
 # `maxent.soft_value_iteration` and `maxent.state_action_visitation`; nothing else
-# changes. We check (1.4) by finite differences of the log-likelihood on a small world,
+# changes. We check (M2-1.4) by finite differences of the log-likelihood on a small world,
 # with exact data occupancies $x_t(s, a)$ so that sampling noise does not enter:
 # $\mathcal L(r) = \sum_{t,s,a} x_t(s, a) \log \pi_t(a \mid s)$.
 
@@ -186,11 +202,11 @@ def log_likelihood(r):
 
 r = np.random.default_rng(3).normal(size=25) * 0.5
 D, _ = deep_maxent.expected_visitation(small.P, r, small.rho0, gamma=1.0, horizon=H)
-grad = x_data.sum(axis=(0, 2)) - D.sum(axis=1)  # (1.4)
+grad = x_data.sum(axis=(0, 2)) - D.sum(axis=1)  # (M2-1.4)
 eps = 1e-6
 fd = np.array([(log_likelihood(r + eps * e) - log_likelihood(r - eps * e)) / (2 * eps)
                for e in np.eye(25)])
-print(f"(1.4) vs finite differences: largest difference {np.abs(grad - fd).max():.2e}")
+print(f"(M2-1.4) vs finite differences: largest difference {np.abs(grad - fd).max():.2e}")
 
 # %% [markdown]
 # ### Training on ObjectWorld
@@ -206,7 +222,7 @@ print(f"(1.4) vs finite differences: largest difference {np.abs(grad - fd).max()
 
 
 def expert_visitation(world, n_demos, seed):
-    """mu_D (S,) of n_demos sampled demonstrations of the optimal expert."""
+    """mu_E (S,): the visitation counts of n_demos sampled demonstrations of the optimal expert."""
     _, pi_E = mdp.value_iteration(world.P, world.R, GAMMA)
     states, actions = mdp.sample_trajectories(world.P, pi_E, world.rho0, n_demos, T,
                                               np.random.default_rng(seed))
@@ -234,7 +250,7 @@ for ax, (name, R) in zip(axes[:3], panels, strict=True):
     plotting.plot_grid_values(Rn, world.shape, ax, cmap="RdYlGn", vmin=0, vmax=1,
                               colorbar=ax is axes[2], title=f"{name} (corr {corr:.2f})")
     draw_objects(ax, world)
-plotting.plot_learning_curve(deep.history.visitation_gap, axes[3], ylabel=r"$\|\mu_D - E[\mu]\|_1$",
+plotting.plot_learning_curve(deep.history.visitation_gap, axes[3], ylabel=r"$\|\mu_E - \mu_{\pi_\theta}\|_1$",
                              xlabel="Adam step")
 axes[3].set_title("Deep MaxEnt: visitation gap")
 plt.show()
@@ -245,57 +261,94 @@ plt.show()
 # The **expected value difference** measures what a learned reward is worth: plan
 # with it, and evaluate the resulting greedy policy under the *true* reward,
 #
-# $$ \mathrm{EVD} = J_{r^*}(\pi^*) - J_{r^*}\big(\pi^{\text{greedy}}(r_\theta)\big) \ge 0, \tag{1.6} $$
+# $$ \mathrm{EVD} = J_{r^*}(\pi^*) - J_{r^*}\big(\pi^{\text{greedy}}(r_\theta)\big) \ge 0, \tag{M2-1.6} $$
 #
 # (`deep_maxent.greedy_evd`, built on `mdp.value_iteration` and
 # `mdp.expected_value_difference`; discounted with $\gamma = 0.9$, uniform start).
-# We repeat the fit for $N \in \{2, 8, 32, 128\}$ demonstrations on three random worlds
-# (seeds), and plot the mean EVD with its range over the seeds. (Wulfmeier et al. use
-# $32 \times 32$ worlds and more seeds; this is the small version that runs in seconds.)
+# We repeat the fit for $N \in \{2, 16, 128\}$ demonstrations on **ten** random
+# $8 \times 8$ worlds (seeds: world, demonstrations and network initialisation), and plot
+# the median EVD with the interquartile range over the seeds and every seed as a dot.
+# (Wulfmeier et al. use $32 \times 32$ worlds; this is the small version that runs in a
+# few seconds.)
 
 # %%
-N_DEMOS, SEEDS = (2, 8, 32, 128), (0, 1, 2)
+N_DEMOS, SEEDS = (2, 16, 128), tuple(range(10))
 evd = {"linear MaxEnt": np.zeros((len(SEEDS), len(N_DEMOS))),
        "Deep MaxEnt": np.zeros((len(SEEDS), len(N_DEMOS)))}
+worlds_8x8 = [objectworld.make_objectworld(8, 8, 2, np.random.default_rng(s)) for s in SEEDS]
 runs = [(i, seed, j, n) for i, seed in enumerate(SEEDS) for j, n in enumerate(N_DEMOS)]
 for i, seed, j, n in tqdm(runs, desc="EVD vs N"):
-    w = objectworld.make_objectworld(10, 10, 2, np.random.default_rng(seed))
+    w = worlds_8x8[i]
     deep_n, linear_n = fit_both(w, expert_visitation(w, n, seed=100 + seed), seed=seed)
     evd["Deep MaxEnt"][i, j] = deep_maxent.greedy_evd(w.P, w.R, GAMMA, w.rho0, deep_n.R)
     evd["linear MaxEnt"][i, j] = deep_maxent.greedy_evd(w.P, w.R, GAMMA, w.rho0, linear_n.R)
 
 fig, ax = plt.subplots(figsize=(5.5, 3.8), layout="constrained")
-for name, values in evd.items():
-    (line,) = ax.plot(N_DEMOS, values.mean(axis=0), marker="o", label=name)
-    ax.fill_between(N_DEMOS, values.min(axis=0), values.max(axis=0), color=line.get_color(),
-                    alpha=0.2, linewidth=0)
+for k, (name, values) in enumerate(evd.items()):
+    shift = 1.08 ** (2 * k - 1)  # nudge the two methods apart on the log axis
+    (line,) = ax.plot(np.multiply(N_DEMOS, shift), np.median(values, axis=0), marker="o",
+                      label=f"{name} (median, IQR)")
+    q25, q75 = np.percentile(values, [25, 75], axis=0)
+    ax.fill_between(np.multiply(N_DEMOS, shift), q25, q75, color=line.get_color(), alpha=0.2,
+                    linewidth=0)
+    ax.scatter(np.repeat(np.multiply(N_DEMOS, shift)[None], len(SEEDS), 0), values, s=8,
+               color=line.get_color(), alpha=0.5)
 ax.set_xscale("log", base=2)
+ax.set_yscale("symlog", linthresh=0.5)  # a few N = 2 seeds are far out: keep the rest readable
 ax.set_xlabel("number of demonstrations N")
-ax.set_ylabel("EVD (1.6)")
-ax.set_title("ObjectWorld 10x10, continuous features\nmean and range over 3 seeds")
+ax.set_ylabel("EVD (M2-1.6)")
+ax.set_title(f"ObjectWorld 8x8, continuous features\n{len(SEEDS)} seeds: median, IQR, every seed")
 ax.legend()
 ax.grid(alpha=0.3)
 plt.show()
 for name, values in evd.items():
-    print(f"{name:>14}: mean EVD " + ", ".join(f"N={n}: {v:.2f}"
-                                             for n, v in zip(N_DEMOS, values.mean(axis=0), strict=True)))
+    print(f"{name:>14}: EVD mean +- sd " + ", ".join(
+        f"N={n}: {m:.2f} +- {s:.2f}"
+        for n, m, s in zip(N_DEMOS, values.mean(axis=0), values.std(axis=0, ddof=1), strict=True)))
+wins = (evd["Deep MaxEnt"] < evd["linear MaxEnt"]).sum(axis=0)
+print("seeds on which Deep MaxEnt has the lower EVD: " + ", ".join(
+    f"N={n}: {w} of {len(SEEDS)}" for n, w in zip(N_DEMOS, wins, strict=True)))
 
 # %% [markdown]
 # **What to take away.**
 #
-# * With few demonstrations both methods are poor (the data barely cover the grid).
-#   As $N$ grows, Deep MaxEnt's EVD keeps falling, while linear MaxEnt stalls: its
-#   model class does not contain the reward (1.1), and more data cannot fix that.
+# * What the ten seeds support: with $N = 2$ demonstrations Deep MaxEnt is usually
+#   *worse* than linear MaxEnt (the network fits the noise of two trajectories; the
+#   linear model's bias protects it); as $N$ grows Deep MaxEnt's EVD falls faster,
+#   and at $N = 128$ it is lower than linear MaxEnt's on most seeds (printed above).
+#   Linear MaxEnt still improves on this small world, but its model class does not
+#   contain the reward (M2-1.1), so its EVD cannot reach zero.
+# * What they do **not** support: that the deep reward wins on every world (the
+#   spread across seeds is large and overlaps), that "linear stalls" at these sizes,
+#   or anything about larger worlds, other networks or other training budgets.
 # * Nothing in the MaxEnt machinery changed: the gradient with respect to the
-#   reward vector is still the visitation difference (1.4); the network only adds a
-#   backward pass (1.5). Any differentiable reward model can be plugged in.
+#   reward vector is still the visitation difference (M2-1.4); the network only adds a
+#   backward pass (M2-1.5). Any differentiable reward model can be plugged in.
 # * The price: a non-convex objective (results depend on the seed and the step
 #   size), and a network that can also fit noise when the demonstrations are few
-#   (the weight decay $\lambda$ of (1.5) is the usual remedy).
+#   (the weight decay $\lambda$ of (M2-1.5) is the usual remedy).
+#
+# > **Check your understanding.**
+# > 1. Deep MaxEnt's gradient with respect to the reward *vector* is the same as linear
+# >    MaxEnt's with one-hot features. What, then, does the network add?
+# > 2. Why can Deep MaxEnt be worse than linear MaxEnt with two demonstrations?
+#
+# <details><summary><b>Answers</b></summary>
+#
+# 1. Generalisation across states: with one-hot features every state's reward is free,
+#    and unvisited states get no signal. The network ties the rewards of states with
+#    similar features together, so a visitation difference in one state moves the
+#    reward of similar states, including unvisited ones; and it can express
+#    non-linear functions of the features, which linear weights cannot.
+# 2. With two trajectories $\mu_E$ is a very noisy estimate, and a flexible model fits
+#    the noise (variance); the linear model is wrong (bias) but cannot overfit much.
+#    With more data the variance shrinks and the lower bias wins.
+#
+# </details>
 #
 # *Deviations from Wulfmeier et al. (2015):* exact (dynamic-programming) visitations,
 # Adam instead of plain gradient steps, a finite-horizon MaxEnt model of the
-# $T$-step demonstrations, a $10 \times 10$ world and three seeds.
+# $T$-step demonstrations, $8 \times 8$ worlds (and one $10 \times 10$ world above) and ten seeds.
 
 
 # %% [markdown]
@@ -309,11 +362,11 @@ for name, values in evd.items():
 # distribution.
 #
 # Write $p_E(s, a)$ and $p_\pi(s, a)$ for the *normalised* discounted occupancies
-# $(1 - \gamma)\,x(s, a)$ of the expert and of the policy (each sums to 1; M1, eq. 1.5).
+# $(1 - \gamma)\,x(s, a)$ of the expert and of the policy (each sums to 1; M1-1.5).
 # With a causal-entropy bonus $H(\pi)$ of weight $\lambda$, GAIL solves
 #
 # $$ \min_\pi \; \mathrm{JS}(p_\pi \,\|\, p_E) - \lambda H(\pi),
-#    \qquad \mathrm{JS}(p \,\|\, q) = \tfrac12 \mathrm{KL}\big(p \,\big\|\, \tfrac{p+q}{2}\big) + \tfrac12 \mathrm{KL}\big(q \,\big\|\, \tfrac{p+q}{2}\big), \tag{2.1} $$
+#    \qquad \mathrm{JS}(p \,\|\, q) = \tfrac12 \mathrm{KL}\big(p \,\big\|\, \tfrac{p+q}{2}\big) + \tfrac12 \mathrm{KL}\big(q \,\big\|\, \tfrac{p+q}{2}\big), \tag{M2-2.1} $$
 #
 # through a game between a discriminator and the policy.
 #
@@ -329,27 +382,19 @@ for name, values in evd.items():
 # $D = \sigma(w)$, trained by logistic regression with the two occupancies as
 # weights:
 #
-# $$ \ell(w) = -\sum_{s,a} \big[ p_E(s,a) \log D(s,a) + p_\pi(s,a) \log(1 - D(s,a)) \big], \tag{2.2} $$
+# $$ \ell(w) = -\sum_{s,a} \big[ p_E(s,a) \log D(s,a) + p_\pi(s,a) \log(1 - D(s,a)) \big], \tag{M2-2.2} $$
 #
-# $$ \frac{\partial \ell}{\partial w(s,a)} = \big(p_E(s,a) + p_\pi(s,a)\big) D(s,a) - p_E(s,a), \tag{2.3} $$
+# $$ \frac{\partial \ell}{\partial w(s,a)} = \big(p_E(s,a) + p_\pi(s,a)\big) D(s,a) - p_E(s,a), \tag{M2-2.3} $$
 #
 # which vanishes at the optimal discriminator
 #
-# $$ D^*(s, a) = \frac{p_E(s,a)}{p_E(s,a) + p_\pi(s,a)}, \qquad \ell(w^*) = \log 4 - 2\,\mathrm{JS}(p_E \,\|\, p_\pi). \tag{2.4} $$
+# $$ D^*(s, a) = \frac{p_E(s,a)}{p_E(s,a) + p_\pi(s,a)}, \qquad \ell(w^*) = \log 4 - 2\,\mathrm{JS}(p_E \,\|\, p_\pi). \tag{M2-2.4} $$
 #
-# So the discriminator's loss *measures* the JS divergence (2.1). Let us check both
+# So the discriminator's loss *measures* the JS divergence (M2-2.1). Let us check both
 # statements on a 6x6 gridworld: the expert is optimal for a goal in the far corner
 # and two pits on the way (slip 0.1); the policy to be judged is the uniform one.
 
 # %%
-import matplotlib.pyplot as plt
-import numpy as np
-from scipy.special import xlogy
-from tqdm.auto import tqdm
-
-from course_lib import gail, mdp, plotting
-from course_lib.envs import gridworld
-
 rewards = np.zeros((6, 6))
 rewards[5, 5], rewards[2, 3], rewards[3, 1] = 1.0, -1.0, -1.0  # goal and two pits
 grid = gridworld.make_gridworld(6, 6, rewards=rewards, slip=0.1, start=(0, 0), gamma=0.9)
@@ -360,22 +405,22 @@ x_E = mdp.occupancy_measure(M.P, pi_E, M.rho0, gamma)  # mass 1 / (1 - gamma) = 
 x_uniform = mdp.occupancy_measure(M.P, mdp.uniform_policy(S, A), M.rho0, gamma)
 
 p_E, p_U = x_E / x_E.sum(), x_uniform / x_uniform.sum()  # normalised: (1 - gamma) x
-D_star = gail.optimal_discriminator(x_E, x_uniform)  # (2.4)
-loss_star = -(xlogy(p_E, D_star) + xlogy(p_U, 1 - D_star)).sum()  # (2.2) at D*, 0 log 0 = 0
+D_star = gail.optimal_discriminator(x_E, x_uniform)  # (M2-2.4)
+loss_star = -(xlogy(p_E, D_star) + xlogy(p_U, 1 - D_star)).sum()  # (M2-2.2) at D*, 0 log 0 = 0
 js = gail.occupancy_divergence(x_E, x_uniform).js
 print(f"loss at D* = {loss_star:.6f},  log 4 - 2 JS = {np.log(4) - 2 * js:.6f}  "
       f"(JS = {js:.4f}; JS is at most log 2 = 0.693)")
 
-lr = 20.0  # stable: the curvature of (2.2) in w(s, a) is at most (p_E + p_pi) / 4
+lr = 20.0  # stable: the curvature of (M2-2.2) in w(s, a) is at most (p_E + p_pi) / 4
 print(f"stability bound 8 / max(p_E + p_pi) = {8 / (p_E + p_U).max():.1f}")
-w = gail.fit_discriminator(x_E, x_uniform, lr=lr, n_steps=3000)  # 3000 steps of (2.3)
+w = gail.fit_discriminator(x_E, x_uniform, lr=lr, n_steps=3000)  # 3000 steps of (M2-2.3)
 visited = (p_E + p_U) > 1e-3
 print(f"after 3000 steps: loss = {gail.discriminator_loss(w, x_E, x_uniform):.4f}, "
       f"max |D - D*| on visited pairs = "
       f"{np.abs(gail.discriminator_probability(w) - D_star)[visited].max():.3f}")
 
 # %% [markdown]
-# Plain gradient descent on a table has one awkward property: the gradient (2.3) of a
+# Plain gradient descent on a table has one awkward property: the gradient (M2-2.3) of a
 # pair is proportional to its probability. Heavily visited pairs need a step below
 # $8 / \max(p_E + p_\pi)$ to be stable, and rarely visited pairs then move slowly
 # (they converge last; the loss, an average over the measures, hardly notices them).
@@ -387,7 +432,7 @@ print(f"after 3000 steps: loss = {gail.discriminator_loss(w, x_E, x_uniform):.4f
 #
 # The policy is trained to fool the discriminator. With our labels its reward is
 #
-# $$ r(s, a) = -\log\big(1 - D(s, a)\big) = \log\big(1 + e^{w(s,a)}\big), \tag{2.5} $$
+# $$ r(s, a) = -\log\big(1 - D(s, a)\big) = \log\big(1 + e^{w(s,a)}\big), \tag{M2-2.5} $$
 #
 # large where the discriminator is sure that $(s, a)$ is the expert's: the expert
 # goes there and the policy does not (yet). Written as the *softplus* of the logit
@@ -395,7 +440,7 @@ print(f"after 3000 steps: loss = {gail.discriminator_loss(w, x_E, x_uniform):.4f
 # formula returns `inf` as soon as $\sigma(w)$ rounds to 1. At $D^*$ the reward is
 # $\log\frac{p_E + p_\pi}{p_\pi} = -\log\frac{p_\pi}{m} + \log 2$ with $m = \frac{p_E + p_\pi}{2}$:
 # up to a constant, minus twice the derivative of $\mathrm{JS}$ with respect to $p_\pi$.
-# Improving the policy on this reward is a descent step on (2.1).
+# Improving the policy on this reward is a descent step on (M2-2.1).
 
 # %%
 logits = np.linspace(-8, 45, 400)
@@ -425,7 +470,7 @@ print("literal formula at w = 40:", naive[np.searchsorted(logits, 40.0)],
 # plus entropy bonus, $V = $ `mdp.policy_evaluation(P, r - λ log π, γ, π)`,
 # $Q = r + \gamma P V$, and move geometrically towards the soft-greedy policy,
 #
-# $$ \pi_{k+1}(a \mid s) \propto \pi_k(a \mid s)^{1 - \eta} \exp\!\big(\eta\, Q(s, a) / \lambda\big), \tag{2.6} $$
+# $$ \pi_{k+1}(a \mid s) \propto \pi_k(a \mid s)^{1 - \eta} \exp\!\big(\eta\, Q(s, a) / \lambda\big), \tag{M2-2.6} $$
 #
 # with $\eta \in (0, 1]$ ($\eta = 1$ is soft policy iteration; `gail.policy_step`). GAIL
 # alternates a few discriminator steps (warm-started) with one policy step
@@ -440,7 +485,7 @@ x = x_uniform
 js_curve, tv_curve = [], []
 for _ in tqdm(range(n_iter), desc="GAIL"):
     for _ in range(10):
-        w = gail.discriminator_step(w, x_E, x, lr=S * A)  # (2.3)
+        w = gail.discriminator_step(w, x_E, x, lr=S * A)  # (M2-2.3)
     pi = gail.policy_step(M.P, gail.gail_reward(w), gamma, pi, entropy=0.5, step_size=0.2)
     x = mdp.occupancy_measure(M.P, pi, M.rho0, gamma)
     gap = gail.occupancy_divergence(x_E, x)
@@ -452,7 +497,7 @@ assert np.allclose(result.history.js, js_curve)
 
 fig = plt.figure(figsize=(14, 3.6), layout="constrained")
 ax_curve = fig.add_subplot(1, 4, 1)
-plotting.plot_learning_curve({"JS (2.1)": np.array(js_curve), "total variation": np.array(tv_curve)},
+plotting.plot_learning_curve({"JS (M2-2.1)": np.array(js_curve), "total variation": np.array(tv_curve)},
                              ax_curve, xlabel="GAIL iteration", logy=True)
 ax_curve.set_title("expert vs policy occupancy")
 panels = (("uniform policy (start)", x_uniform), ("expert", x_E), ("GAIL policy", x))
@@ -488,6 +533,23 @@ print(f"after {n_iter} iterations: JS = {js_curve[-1]:.4f}, TV = {tv_curve[-1]:.
 # *Deviations from Ho & Ermon (2016):* exact occupancies instead of sampled
 # trajectories, a tabular discriminator, and an exact entropy-regularised NPG step
 # instead of TRPO.
+#
+# > **Check your understanding.**
+# > 1. What is the optimal discriminator $D^*$ once the policy's occupancy equals the
+# >    expert's, and what reward does the policy then see?
+# > 2. Why normalise both occupancies before training the discriminator?
+#
+# <details><summary><b>Answers</b></summary>
+#
+# 1. $D^* = p_E / (p_E + p_\pi) = 1/2$ everywhere, so the reward $-\log(1 - D^*) = \log 2$
+#    is constant: no state-action is preferred any more, and the policy has no reason
+#    to move. This is the fixed point of the adversarial game (M2-2.4).
+# 2. The discriminator compares *distributions*. Exact occupancies have mass
+#    $1/(1-\gamma)$, empirical counts the number of visits; without normalising, the
+#    side with more mass looks "more expert" everywhere and $D$ learns the ratio of
+#    the masses, not where the two behaviours differ.
+#
+# </details>
 
 
 # %% [markdown]
@@ -517,14 +579,6 @@ print(f"after {n_iter} iterations: JS = {js_curve[-1]:.4f}, TV = {tv_curve[-1]:.
 
 # %%
 # %matplotlib inline
-import itertools
-
-import ipywidgets as widgets
-import matplotlib.pyplot as plt
-import numpy as np
-
-from course_lib import preferences
-
 np.set_printoptions(precision=3, suppress=True)
 plt.rcParams.update({"figure.dpi": 90, "axes.titlesize": 10})
 
@@ -538,7 +592,7 @@ plt.rcParams.update({"figure.dpi": 90, "axes.titlesize": 10})
 # $$
 # P(i \succ j) \;=\; \frac{e^{\beta r_i}}{e^{\beta r_i} + e^{\beta r_j}}
 # \;=\; \sigma\big(\beta (r_i - r_j)\big), \qquad \sigma(z) = \frac{1}{1 + e^{-z}} .
-# \tag{3.1}
+# \tag{M2-3.1}
 # $$
 #
 # The **rationality** $\beta$ (an inverse temperature) describes the annotator: with
@@ -552,7 +606,7 @@ plt.rcParams.update({"figure.dpi": 90, "axes.titlesize": 10})
 # $$
 # \ell(r) = \sum_{k} y_k \log \sigma(d_k) + (1 - y_k) \log \sigma(-d_k), \qquad
 # d_k = \beta (r_{i_k} - r_{j_k}) .
-# \tag{3.2}
+# \tag{M2-3.2}
 # $$
 #
 # A label $y_k = 1/2$ (a tie read as half a vote for each side) fits in the same formula.
@@ -586,7 +640,7 @@ print("log P at a difference of -1e3   :", preferences.bt_log_probability(-1e3, 
 # $$
 # P(i \succ j) = \frac{s_i}{Z}, \quad P(i \sim j) = \frac{\nu \sqrt{s_i s_j}}{Z}, \quad
 # P(j \succ i) = \frac{s_j}{Z}, \qquad Z = s_i + s_j + \nu\sqrt{s_i s_j},\ \ s = e^{\beta r} .
-# \tag{3.3}
+# \tag{M2-3.3}
 # $$
 #
 # Dividing through by $\sqrt{s_i s_j} = e^{\beta (r_i + r_j)/2}$ shows that only the
@@ -613,7 +667,7 @@ print("largest tie probability nu / (2 + nu) =", P3[4, 1])
 # as functions of the score difference $r_i - r_j$. The rationality $\beta$ stretches
 # the curves horizontally (a careless annotator needs a bigger difference to be sure);
 # the tie parameter $\nu$ lifts the tie curve and takes its mass from both decisive
-# answers. With $\nu = 0$ the solid line is the Bradley-Terry curve (3.1), drawn dashed
+# answers. With $\nu = 0$ the solid line is the Bradley-Terry curve (M2-3.1), drawn dashed
 # for comparison. (A static rendering shows the default setting.)
 
 
@@ -664,7 +718,7 @@ outcome_widget
 # $$
 # P(\pi) = \prod_{m=1}^{K} \frac{e^{\theta_{\pi_m}}}{\sum_{l=m}^{K} e^{\theta_{\pi_l}}}, \qquad
 # \log P(\pi) = \sum_{m=1}^{K} \Big[\theta_{\pi_m} - \log \sum_{l=m}^{K} e^{\theta_{\pi_l}}\Big].
-# \tag{3.4}
+# \tag{M2-3.4}
 # $$
 #
 # The denominators are log-sum-exps over the *suffixes* of the ranking: the items not
@@ -674,10 +728,10 @@ outcome_widget
 #
 # $$
 # \pi = \operatorname{argsort}\big(-(\theta_i + G_i)\big), \qquad G_i \sim \text{Gumbel}(0, 1),
-# \tag{3.5}
+# \tag{M2-3.5}
 # $$
 #
-# which is an exact sample of (3.4) (the maximum of Gumbel-perturbed values is
+# which is an exact sample of (M2-3.4) (the maximum of Gumbel-perturbed values is
 # softmax-distributed, and the rest of the order is again Gumbel-max on the remaining
 # items). We check both claims on 3 items: the six ranking probabilities sum to one and
 # match the frequencies of 20,000 Gumbel-max samples.
@@ -709,7 +763,7 @@ print("shift invariance:", np.allclose(
 #
 # $$
 # P(i \succ j) = \Phi\!\left(\frac{r_i - r_j}{\sqrt 2\, \sigma}\right),
-# \tag{3.6}
+# \tag{M2-3.6}
 # $$
 #
 # with $\Phi$ the standard normal CDF ("case V": equal variances, no correlations).
@@ -759,7 +813,7 @@ print("log P at a difference of -1e3:", preferences.thurstone_log_probability(-1
 # * **Noise and mistakes.** The rationality $\beta$ (or $\sigma$) is annotator noise
 #   that grows with the difficulty of a comparison. Careless clicks are different:
 #   they happen with a fixed probability whatever the difference. Our synthetic
-#   annotators (3.8) produce both: a label from one of the models, then flipped with
+#   annotators (M2-3.8) produce both: a label from one of the models, then flipped with
 #   probability `flip`.
 #
 # ### Fitting the scores by maximum likelihood
@@ -768,7 +822,7 @@ print("log P at a difference of -1e3:", preferences.thurstone_log_probability(-1
 #
 # $$
 # \hat r = \arg\max_{r:\ \sum_i r_i = 0}\ \ell(r) - \frac{\lambda}{2}\|r\|^2 .
-# \tag{3.7}
+# \tag{M2-3.7}
 # $$
 #
 # The constraint $\sum_i r_i = 0$ fixes the shift that the data cannot determine. The
@@ -777,7 +831,7 @@ print("log P at a difference of -1e3:", preferences.thurstone_log_probability(-1
 # won every comparison, its score would run off to infinity; a small ridge
 # $\lambda > 0$ keeps it finite.
 #
-# Synthetic annotators (3.8): given true scores, we draw labels from a model (with
+# Synthetic annotators (M2-3.8): given true scores, we draw labels from a model (with
 # rationality $\beta$, tie parameter $\nu$ or noise $\sigma$) and flip each with probability
 # `flip`. Below, 40 items with known scores get 4,000 comparisons from each kind of
 # annotator, and 1,500 rankings of 4. Each model is fitted to its own data, and also
@@ -829,6 +883,24 @@ plt.show()
 # of several comparisons. Label noise is the enemy of the scale: with `flip = 0.2` every
 # fitted difference shrinks towards zero, because the model explains the flipped
 # labels by a less decisive annotator. The ordering survives.
+#
+# > **Check your understanding.**
+# > 1. Adding the same constant to every score changes no Bradley-Terry probability.
+# >    What does this mean for fitting, and how does the library fix it?
+# > 2. An annotator says "about the same" 30% of the time. What goes wrong if you
+# >    drop those answers and fit Bradley-Terry to the rest?
+#
+# <details><summary><b>Answers</b></summary>
+#
+# 1. The scores are identifiable only up to a shift (and, with $\beta$ unknown, a
+#    scale): the likelihood is flat along $(1, \dots, 1)$. The fit pins the shift,
+#    e.g. by centring the scores (mean zero) or by a small ridge penalty.
+# 2. The ties carry information: they say the two scores are close. Dropping them
+#    keeps only the clear-cut answers, so the fitted differences are exaggerated (the
+#    annotator looks more decisive than they are), and close pairs are mis-ranked more
+#    often. Davidson's model (M2-3.3) uses the ties instead.
+#
+# </details>
 
 # %%
 slopes = []
@@ -853,7 +925,7 @@ plt.show()
 # reward model is fitted to these answers, and the agent is trained on the learned
 # reward. The comparisons are between **trajectory segments**
 # $\sigma = ((s_1, a_1), \dots, (s_L, a_L))$, a few steps long, and the preference model is
-# Bradley-Terry (3.1) on the segments' returns.
+# Bradley-Terry (M2-3.1) on the segments' returns.
 #
 # We reproduce the method on a gridworld where everything is exact and fast: planning
 # is value iteration, the "human" is a synthetic oracle that knows the true reward, and
@@ -867,13 +939,6 @@ plt.show()
 
 # %%
 # %matplotlib inline
-import matplotlib.pyplot as plt
-import numpy as np
-from tqdm.auto import tqdm
-
-from course_lib import mdp, plotting, preferences, reward_learning
-from course_lib.envs import gridworld
-
 np.set_printoptions(precision=3, suppress=True)
 plt.rcParams.update({"figure.dpi": 90, "axes.titlesize": 10})
 
@@ -890,14 +955,14 @@ plt.rcParams.update({"figure.dpi": 90, "axes.titlesize": 10})
 # r_\theta(s, a) = \theta \cdot \phi(s, a)
 # \qquad\text{or}\qquad
 # r_\theta(s, a) = w_2 \cdot \tanh\big(W_1 \phi(s, a) + b_1\big),
-# \tag{4.1}
+# \tag{M2-4.1}
 # $$
 #
 # and a segment's predicted return is the **sum** of its per-step rewards,
 #
 # $$
 # R_\theta(\sigma) = \sum_{t=1}^{L} r_\theta(s_t, a_t).
-# \tag{4.2}
+# \tag{M2-4.2}
 # $$
 #
 # (The slides also mention the mean, $\bar R_\theta = R_\theta / L$. For segments of
@@ -928,26 +993,33 @@ plt.show()
 # %% [markdown]
 # ### Preferences over segments and the loss
 #
-# For a pair of segments the model predicts, as in (3.1),
+# For a pair of segments the model predicts, as in (M2-3.1),
 #
 # $$
 # P_\theta(\sigma^1 \succ \sigma^2) = \sigma\Big(\beta\big(R_\theta(\sigma^1) - R_\theta(\sigma^2)\big)\Big),
-# \tag{4.3}
+# \tag{M2-4.3}
 # $$
 #
 # and is fitted to labelled pairs $(\sigma^1_n, \sigma^2_n, y_n)$ by minimising the mean
-# binary cross-entropy (the negative log-likelihood (3.2) per label),
+# binary cross-entropy (the negative log-likelihood (M2-3.2) per label),
 #
 # $$
 # \mathcal L(\theta) = -\frac1N \sum_{n} \Big[\tilde y_n \log P_\theta(\sigma^1_n \succ \sigma^2_n)
 # + (1 - \tilde y_n) \log P_\theta(\sigma^2_n \succ \sigma^1_n)\Big] + \frac{\lambda}{2}\|\theta\|^2,
 # \qquad \tilde y = (1 - \epsilon)\, y + \frac{\epsilon}{2},
-# \tag{4.4}
+# \tag{M2-4.4}
 # $$
 #
-# where a tie is $y = 1/2$ and label smoothing $\epsilon$ says the annotator answers at
-# random a fraction $\epsilon$ of the time (Christiano et al. assume 10%). The
-# **synthetic oracle** draws its labels from (4.3) with the *true* segment returns and a
+# where a tie is $y = 1/2$ and $\epsilon$ is *label smoothing*: the target is pulled
+# towards $1/2$. This is **not** the model of Christiano et al. (2017). They assume the
+# annotator answers uniformly at random 10% of the time, which mixes the
+# *likelihood*, $\tilde P = 0.05 + 0.9\,P_\theta$, and keeps the labels as they are; a
+# confidently wrong label then costs at most $-\log 0.05$. Smoothing the target instead
+# keeps the sigmoid likelihood, and its loss is minimised at a *finite* score gap
+# (where $P_\theta = 1 - \epsilon/2$). Both stop the model from becoming arbitrarily
+# confident, but the two losses and their minimisers differ; the library implements
+# smoothing (`label_smoothing=` in `reward_learning.preference_loss`, 0 by default). The
+# **synthetic oracle** draws its labels from (M2-4.3) with the *true* segment returns and a
 # rationality $\beta = 5$.
 #
 # First a single fit: 80 segments of 5 steps from the uniformly random policy, 150
@@ -1000,7 +1072,7 @@ plt.show()
 # $$
 # \operatorname{dis}(\sigma^1, \sigma^2) = \operatorname{Var}_{m=1..M}\Big[P_{\theta_m}(\sigma^1 \succ \sigma^2)\Big],
 # \qquad \text{query the top-}k\text{ candidates.}
-# \tag{4.5}
+# \tag{M2-4.5}
 # $$
 #
 # The variance is over the predicted *probabilities*: pairs whose outcome every member
@@ -1028,7 +1100,7 @@ fig, (ax_m, ax_t) = plt.subplots(1, 2, figsize=(10, 3.6), layout="constrained")
 ax_m.scatter(probs.mean(0), dis, s=8, alpha=0.5, label="candidate pairs")
 ax_m.scatter(probs.mean(0)[chosen], dis[chosen], s=30, color="C3", label="queried (top 10)")
 ax_m.set(xlabel=r"ensemble mean of $P(\sigma^1 \succ \sigma^2)$",
-         ylabel="variance across members (4.5)", title="disagreement after 20 labels")
+         ylabel="variance across members (M2-4.5)", title="disagreement after 20 labels")
 ax_t.scatter(true_gap, dis, s=8, alpha=0.5, label="candidate pairs")
 ax_t.scatter(true_gap[chosen], dis[chosen], s=30, color="C3", label="queried (top 10)")
 ax_t.set(xlabel="true return difference", ylabel="variance across members",
@@ -1046,7 +1118,7 @@ plt.show()
 # 1. roll out the current policy ($\epsilon$-greedy around the current plan, uniform at
 #    first) and add 50 segments of 5 steps to the pool;
 # 2. draw 200 random candidate pairs from the pool and pick 5 to ask about: the 5 most
-#    disputed by a bootstrapped ensemble of 5 (4.5), or 5 at random;
+#    disputed by a bootstrapped ensemble of 5 (M2-4.5), or 5 at random;
 # 3. label them with the oracle, refit the ensemble on all labels so far;
 # 4. plan with the ensemble-mean reward and evaluate the plan with the true reward:
 #
@@ -1054,7 +1126,7 @@ plt.show()
 # \text{normalised return} = \frac{J(\hat\pi) - J(\pi_{\text{unif}})}{J^* - J(\pi_{\text{unif}})},
 # \qquad
 # \mathrm{EVD} = J^*(R^*) - J(\hat\pi) .
-# \tag{4.6}
+# \tag{M2-4.6}
 # $$
 #
 # Five seeds for each query strategy; the lines are the means, the bands the spread
@@ -1079,9 +1151,9 @@ for selection, runs in curves.items():
         ax.plot(n_labels, values.mean(0), marker="o", label=label)
         ax.fill_between(n_labels, values.min(0), values.max(0), alpha=0.2)
 ax_r.axhline(1.0, color="k", lw=1, ls="--", label="optimal (true reward)")
-ax_r.set(xlabel="number of labels", ylabel="normalised true return (4.6)",
+ax_r.set(xlabel="number of labels", ylabel="normalised true return (M2-4.6)",
          title="performance of the plan for the learned reward")
-ax_e.set(xlabel="number of labels", ylabel="EVD (4.6)", title="expected value difference",
+ax_e.set(xlabel="number of labels", ylabel="EVD (M2-4.6)", title="expected value difference",
          yscale="log")
 for ax in (ax_r, ax_e):
     ax.legend(fontsize=8)
@@ -1104,9 +1176,10 @@ for selection, runs in curves.items():
 #
 # ### How long should a segment be?
 #
-# Longer segments carry more information per label (they cover more states, and their
-# returns differ by more, so the answer is less often a coin flip), but each label
-# costs the annotator more time. Short segments are cheap, but an answer about a
+# The common argument: longer segments *can* carry more information per label (they
+# cover more states, and their returns differ by more, so the answer is less often a
+# coin flip), but each label costs the annotator more time. Whether the first half
+# holds is an empirical question, which the experiment below tests. Short segments are cheap, but an answer about a
 # single step is mostly noise, and a short clip may cut an outcome in half. We
 # compare segment lengths $L = 1, 2, 5, 10$ under two budgets, each with one batch of
 # random queries on segments of the random policy: a fixed number of labels (10), and
@@ -1137,7 +1210,7 @@ for name, res in results.items():
     ax.plot(lengths, mean, marker="o", label=name)
     ax.fill_between(lengths, res.min(axis=1), res.max(axis=1), alpha=0.2)
 ax.set(xscale="log", xticks=lengths, xticklabels=[str(L) for L in lengths],
-       xlabel="segment length L (steps)", ylabel="normalised true return (4.6)",
+       xlabel="segment length L (steps)", ylabel="normalised true return (M2-4.6)",
        title="segment length: information per label vs cost per label")
 ax.legend(fontsize=8)
 ax.grid(alpha=0.3)
@@ -1147,22 +1220,108 @@ for name, res in results.items():
                                    for L, v in zip(lengths, res.mean(axis=1), strict=True)))
 
 # %% [markdown]
-# With the number of labels fixed, single steps are clearly worse than segments of a
-# few steps; beyond that, longer segments help little here. With the annotator's time
-# fixed, the order reverses: many short comparisons beat a few long ones. Real
+# What the five seeds show. With the number of labels fixed, single steps are clearly
+# worse than segments of two or more steps; beyond two steps the mean does **not**
+# rise further (it drifts down slightly, within overlapping ranges), so the "more
+# information per label" argument pays off only up to a few steps here: segments of
+# the random policy soon mix good and bad steps, and their return differences say
+# less about any single one. With the annotator's time fixed, many short comparisons
+# beat a few long ones (one- and two-step segments are best, lengths 5 and 10 worst,
+# with a wide spread). Five seeds support these orderings at the extremes, not the
+# differences between neighbouring lengths. Real
 # annotators add a third effect that our oracle lacks: a clip has to show a complete
 # "atomic" outcome (a pick-up, a collision, a finished sub-task) to be judged at all.
 # The practical heuristic from the slides: pick the shortest segment that contains such
 # an outcome, and check with the annotators that they agree with each other on it.
 #
 # **Summary of section 4.** A reward learned from a few dozen comparisons of short
-# segments, with the sum of step rewards (4.2) inside Bradley-Terry (4.3) and the
-# cross-entropy loss (4.4), plans almost as well as the true reward; an ensemble's
-# disagreement (4.5) tells us which comparisons are worth asking for. The library
+# segments, with the sum of step rewards (M2-4.2) inside Bradley-Terry (M2-4.3) and the
+# cross-entropy loss (M2-4.4), plans almost as well as the true reward; an ensemble's
+# disagreement (M2-4.5) tells us which comparisons are worth asking for. The library
 # functions used here: `reward_learning.fit_reward`, `fit_ensemble`,
 # `ensemble_probabilities`, `select_queries`, `oracle_labels`, `sample_segments` and
 # `preference_learning`; EVD from `mdp.expected_value_difference`.
 
+
+# %% [markdown]
+# ### Reward hacking: an annotator who cannot see everything
+#
+# A learned reward is a **proxy** for what people want, fitted where the data are.
+# Optimising it harder than the data support is where Goodhart's law bites. The most
+# common real cause is feedback that misses something: annotators judge what they can
+# see (the grasping robot in OpenAI's write-up of Christiano et al. 2017 learned to put
+# its hand between the camera and the ball, so that it *looked* as if it grasped it).
+# We simulate exactly that. The
+# true reward $R^*$ has four hazard cells with penalty $-4$, placed on the cells the
+# visible-reward optimum uses most; the synthetic annotator compares segments by the
+# *visible* part of the return only. We fit the linear reward model (M2-4.4) to its
+# labels and then optimise it with increasing pressure: the soft-optimal policy at
+# inverse temperature $\beta$ (small $\beta$: close to random; large: greedy).
+
+# %%
+visit_star = mdp.occupancy_measure(M.P, pi_star, M.rho0, M.gamma).sum(axis=1)  # (S,)
+hazard = np.zeros(S)
+hazard[np.argsort(-visit_star)[:4]] = 1.0  # four cells the annotator cannot see
+R_hazard = M.R - 4.0 * hazard[:, None]  # the true reward R*
+h_s, h_a = reward_learning.sample_segments(M.P, uniform, M.rho0, 80, 5,
+                                           np.random.default_rng(1), horizon=10)
+h_pairs = preferences.random_pairs(80, 150, np.random.default_rng(2))
+h_y = reward_learning.oracle_labels(M.R, h_s, h_a, h_pairs, np.random.default_rng(3),
+                                    beta=5.0)  # labels from the visible reward only
+R_proxy = reward_learning.reward_table(
+    reward_learning.fit_reward(phi, h_s, h_a, h_pairs, h_y, kind="linear", l2=1e-2), phi)
+pressures = np.logspace(-1, 2, 13)
+hack = np.array([
+    [mdp.policy_return(M.P, R, M.gamma, pi_beta, M.rho0) for R in (R_proxy, R_hazard)]
+    for pi_beta in (maxent.soft_value_iteration(M.P, R_proxy, M.gamma, temperature=1 / b)[2]
+                    for b in pressures)])  # (len(pressures), 2): proxy and true return
+J_random = np.array([mdp.policy_return(M.P, R, M.gamma, uniform, M.rho0)
+                     for R in (R_proxy, R_hazard)])
+J_best = np.array([M.rho0 @ mdp.value_iteration(M.P, R, M.gamma)[0] for R in (R_proxy, R_hazard)])
+hack_norm = (hack - J_random) / (J_best - J_random)  # 0: random policy, 1: optimal for that reward
+
+fig, ax = plt.subplots(figsize=(6.2, 3.8), layout="constrained")
+ax.plot(pressures, hack_norm[:, 0], "o-", ms=3, label="proxy: the learned reward")
+ax.plot(pressures, hack_norm[:, 1], "s-", ms=3, label="true reward (with the hidden hazards)")
+ax.set(xscale="log", xlabel=r"optimisation pressure $\beta$ (inverse temperature)",
+       ylabel="normalised return\n(0: random policy, 1: optimal for that reward)",
+       title="over-optimising a learned reward")
+ax.legend(fontsize=8)
+ax.grid(alpha=0.3)
+plt.show()
+best = int(hack_norm[:, 1].argmax())
+print(f"true (normalised) return peaks at beta = {pressures[best]:.2f} ({hack_norm[best, 1]:.2f}) "
+      f"and falls to {hack_norm[-1, 1]:.2f} at beta = {pressures[-1]:.0f}, while the proxy "
+      f"reaches {hack_norm[-1, 0]:.2f}")
+
+# %% [markdown]
+# The learned reward is an excellent model of the *labels* (it recovers the visible
+# reward), and that is the problem: the more we optimise it, the more the policy uses
+# the cells the annotator rates well and cannot see are hazardous. The proxy return
+# rises monotonically; the true return peaks at moderate pressure and then falls back
+# to little more than what a random policy earns, far below the safe optimum. No
+# amount of extra labels from *this* annotator fixes it; what helps is feedback that covers what matters (better interfaces,
+# several annotators, asking about the states the policy actually visits), limiting
+# the optimisation pressure (a KL penalty to a reference policy, M3), and measuring
+# the true objective on held-out situations instead of trusting the proxy.
+#
+# > **Check your understanding.**
+# > 1. Why does the true return first *rise* with $\beta$?
+# > 2. Would an ensemble of reward models with disagreement queries (M2-4.5) have
+# >    detected the hazards here?
+#
+# <details><summary><b>Answers</b></summary>
+#
+# 1. At small $\beta$ the policy is almost random and earns little of either reward;
+#    moderate pressure moves it towards cells that really are good (the visible reward
+#    is most of the true one). Only at high pressure does it concentrate on the best
+#    proxy cells, which include the hazards.
+# 2. No: every member is fitted to the same blind labels, so all agree that the hazard
+#    cells are good. Disagreement measures uncertainty about the *labels*, not errors
+#    that the annotator makes consistently. Systematic blind spots need other
+#    feedback or other checks.
+#
+# </details>
 
 # %% [markdown]
 # ## Summary
@@ -1181,6 +1340,18 @@ for name, res in results.items():
 #   *returns* (sums of per-step rewards). An ensemble trained on bootstrap
 #   resamples tells us where the reward is uncertain, and asking about those
 #   pairs needs fewer labels than asking at random.
+# * A learned reward is a proxy. Optimised hard, it is exploited wherever the
+#   feedback was wrong or missing (reward hacking); the true return can fall while
+#   the proxy keeps rising.
+#
+# **Limits.** The annotators here are synthetic: Bradley-Terry-rational with a known
+# $\beta$, consistent, and blind only where we made them blind. Real people disagree
+# with each other, change their minds, are swayed by presentation, and compare what
+# they can perceive; the models of Section 3 describe them only approximately, and
+# the choice of model changes the learned reward. All environments are small and
+# tabular, and the rewards are evaluated with the true reward, which in practice
+# nobody has. M3 takes the same machinery to language models (RLHF, DPO) and studies
+# over-optimisation against a learned reward directly.
 #
 # ## Exercises for self-study
 #

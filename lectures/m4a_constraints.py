@@ -16,6 +16,17 @@
 # the right penalty depends on the task, and a wrong one is either ignored or
 # makes the agent useless. This notebook treats constraints as constraints.
 #
+# **Why this matters for aligning AI systems with people.** Much of what people want
+# from an AI system is a *limit*, not a goal: do not harm, do not spend more than
+# this, do not leave the safe region, and keep to it while still learning. Writing
+# such limits into the reward invites the trade-offs we do not want (a large enough
+# reward makes any violation worthwhile), and people can rarely state the limits
+# exactly, although they respect them when they act. This session shows how
+# constraints are optimised as constraints, why the obvious penalty methods fail,
+# how a safe set can be *learned* from people who share the rules but not the goals
+# (CoCoRL), and how to keep a system safe during learning with a filter on its
+# actions.
+#
 # 1. **Constrained MDPs and the occupancy LP**: the return *and* the expected
 #    costs are linear in the occupancy measure, so the best constrained policy
 #    is a linear program, and its dual gives the Lagrange multipliers, the
@@ -55,7 +66,7 @@
 # \quad \text{s.t.} \quad
 # J_{C_i}(\pi) = \mathbb{E}_{\pi}\Big[\sum_{t \ge 0} \gamma^t C_i(s_t, a_t)\Big] \le d_i,
 # \quad i = 1, \dots, m.
-# \tag{1.1}
+# \tag{M4a-1.1}
 # $$
 #
 # In code, `C[i, s, a]` has shape `(m, S, A)` and `d` shape `(m,)`; the costs are on the
@@ -63,16 +74,28 @@
 # $1/(1-\gamma)$).
 #
 # Two things change compared with an MDP. There is no Bellman optimality equation for
-# (1.1): the best action in a state depends on how much budget the rest of the trajectory
+# (M4a-1.1): the best action in a state depends on how much budget the rest of the trajectory
 # uses. And **in general no deterministic policy is optimal**. The smallest example has
 # one state and two actions: *work* (reward 1, cost 1) and *rest* (reward 0, cost 0), with
 # a budget that allows working 30% of the (discounted) time.
 
 # %%
+import ipywidgets as widgets
 import matplotlib.pyplot as plt
 import numpy as np
+from tqdm.auto import tqdm
 
-from course_lib import cmdp, grading, mdp, plotting
+from course_lib import (
+    cbf,
+    cmdp,
+    cocorl,
+    constraint_metrics,
+    feature_matching,
+    grading,
+    lagrangian,
+    mdp,
+    plotting,
+)
 
 np.set_printoptions(precision=4, suppress=True)
 
@@ -104,19 +127,19 @@ for name, pi in [("always work", [[1.0, 0.0]]), ("always rest", [[0.0, 1.0]]),
 # \quad \forall s'
 # \qquad\Longleftrightarrow\qquad
 # (E - \gamma P^\top)\, \mathrm{vec}(x) = \rho_0,
-# \tag{1.2}
+# \tag{M4a-1.2}
 # $$
 #
 # with $\mathrm{vec}(x)$ the row-major ravel (entry $s A + a$), $E[s', sA + a] = [s = s']$
 # and $P^\top[s', sA + a] = P(s' \mid s, a)$: one sparse $(S, SA)$ matrix, built without a
-# loop by `cmdp.flow_matrix`. Returns and costs are linear in $x$, so (1.1) becomes the
+# loop by `cmdp.flow_matrix`. Returns and costs are linear in $x$, so (M4a-1.1) becomes the
 # linear program
 #
 # $$
 # \max_{x \ge 0} \; \sum_{s, a} x(s, a) R(s, a)
 # \quad \text{s.t.} \quad (E - \gamma P^\top)\,\mathrm{vec}(x) = \rho_0, \qquad
 # \sum_{s, a} x(s, a)\, C_i(s, a) \le d_i \;\; \forall i .
-# \tag{1.3}
+# \tag{M4a-1.3}
 # $$
 #
 # The policy is read off the occupancy, normalised over the actions of each state:
@@ -124,7 +147,7 @@ for name, pi in [("always work", [[1.0, 0.0]]), ("always rest", [[0.0, 1.0]]),
 # $$
 # \pi(a \mid s) = \frac{x(s, a)}{\sum_{a'} x(s, a')} \quad \text{if } \textstyle\sum_{a'} x(s, a') > 0,
 # \qquad \text{any distribution (we use uniform) otherwise.}
-# \tag{1.4}
+# \tag{M4a-1.4}
 # $$
 #
 # Its occupancy is exactly $x$ again, so it is feasible and optimal. A vertex of the LP has
@@ -154,7 +177,7 @@ print(f"smallest achievable hazard cost (min-cost LP): {lowest:.4f}")
 
 # %% [markdown]
 # Now cap the expected discounted hazard cost at $d = 1$, less than half of what the
-# unconstrained optimum spends, and solve (1.3) with cvxpy (HiGHS' dual simplex, which
+# unconstrained optimum spends, and solve (M4a-1.3) with cvxpy (HiGHS' dual simplex, which
 # returns an exact vertex and its dual values). We verify the three properties that make
 # $x$ an answer: flow conservation, the budget, and a policy that realises $x$.
 
@@ -195,16 +218,16 @@ plt.show()
 #
 # $$
 # R_\lambda(s, a) = R(s, a) - \sum_{i} \lambda_i C_i(s, a),
-# \tag{1.5}
+# \tag{M4a-1.5}
 # $$
 #
-# and the dual of (1.3) is
+# and the dual of (M4a-1.3) is
 #
 # $$
 # \min_{V,\; \lambda \ge 0} \; \rho_0^\top V + \lambda^\top d
 # \quad \text{s.t.} \quad
 # V(s) \ge R_\lambda(s, a) + \gamma \sum_{s'} P(s' \mid s, a) V(s') \;\; \forall (s, a).
-# \tag{1.6}
+# \tag{M4a-1.6}
 # $$
 #
 # For fixed $\lambda$ the constraint says "$V$ dominates the Bellman backup of $R_\lambda$",
@@ -224,7 +247,7 @@ plt.show()
 # all of this numerically.
 
 # %%
-R_lam = cmdp.augmented_reward(R, C, sol.lam)  # (S, A), eq. (1.5)
+R_lam = cmdp.augmented_reward(R, C, sol.lam)  # (S, A), eq. (M4a-1.5)
 V_lam, pi_lam = mdp.value_iteration(P, R_lam, gamma, tol=1e-12)
 print(f"lambda* = {sol.lam[0]:.4f}")
 print(f"strong duality: primal {sol.value:.6f} = dual rho0.V + lambda.d = "
@@ -241,7 +264,7 @@ print(f"independent LP (scipy linprog/HiGHS): value {solver_check.value:.6f}, "
 # %% [markdown]
 # ### 1.4 The return-cost trade-off
 #
-# Solving (1.3) for a range of budgets traces the best achievable return as a function of
+# Solving (M4a-1.3) for a range of budgets traces the best achievable return as a function of
 # the budget. It is **concave and piecewise linear** (the optimal value of an LP in its
 # right-hand side), and its slope is the multiplier: $\lambda(d) = \mathrm{d}\,\text{value} /
 # \mathrm{d} d$. Kinks are where the optimal route changes; between them the optimum mixes
@@ -277,6 +300,23 @@ print("flow conservation of every solution:",
 
 
 # %% [markdown]
+# > **Check your understanding.**
+# > 1. Why can the optimal policy of a CMDP be randomised, when an MDP always has a
+# >    deterministic optimal policy?
+# > 2. The multiplier of a budget is 0 at the optimum. What does that say about the
+# >    budget, and what does one more unit of it buy?
+#
+# <details><summary><b>Answers</b></summary>
+#
+# 1. The LP's optimal vertex satisfies the flow rows *and* the binding budget rows;
+#    with $m$ binding budgets it can randomise in up to $m$ states (in "work or rest"
+#    working 30% of the time is optimal, and neither deterministic policy is).
+# 2. The budget is slack (complementary slackness, $\lambda_i (J_{C_i} - d_i) = 0$):
+#    the constraint does not bind, and one more unit of budget buys nothing.
+#
+# </details>
+
+# %% [markdown]
 # ## 2. Lagrangian methods and their limits
 #
 # The LP needs the model and one variable per state-action pair. Constrained RL with
@@ -285,22 +325,22 @@ print("flow conservation of every solution:",
 # $$
 # L(\pi, \lambda) = J_R(\pi) - \lambda^\top \big(J_C(\pi) - d\big), \qquad
 # \text{CMDP value} = \min_{\lambda \ge 0} \max_\pi L(\pi, \lambda),
-# \tag{2.1}
+# \tag{M4a-2.1}
 # $$
 #
 # and alternates a **policy step** on the augmented reward $R_\lambda = R - \lambda^\top C$
-# (1.5) with a projected **dual step** on the multiplier:
+# (M4a-1.5) with a projected **dual step** on the multiplier:
 #
 # $$
 # \pi_k \approx \arg\max_\pi J_{R_{\lambda_k}}(\pi)
 # \quad \text{(best response, or a policy-gradient step such as }
 # \theta \leftarrow \theta + \eta_\pi A^{\pi_k}_{\lambda_k}(s, a)\text{)},
-# \tag{2.2}
+# \tag{M4a-2.2}
 # $$
 #
 # $$
 # \lambda_{k+1} = \max\big(0,\; \lambda_k + \eta_\lambda \,(J_C(\pi_k) - d)\big).
-# \tag{2.3}
+# \tag{M4a-2.3}
 # $$
 #
 # A violated budget raises the price, a slack one lowers it (never below 0). This is
@@ -312,12 +352,6 @@ print("flow conservation of every solution:",
 # exactly, so that everything we see comes from the primal-dual dynamics themselves.
 
 # %%
-import ipywidgets as widgets
-import matplotlib.pyplot as plt
-import numpy as np
-
-from course_lib import cmdp, constraint_metrics, lagrangian, mdp
-
 hazards = [(r, c) for r in (2, 3, 4) for c in (2, 3, 4)] + [(1, 3)]
 world, grid_cmdp = cmdp.hazard_gridworld(5, 7, hazards=hazards, start=(2, 0), goal=(2, 6),
                                          slip=0.1, gamma=0.95, step_cost=0.03)
@@ -394,7 +428,7 @@ print(f"NPG primal-dual: averaged return {npg.avg_return:.4f} (LP {lp.value:.4f}
 # %% [markdown]
 # ### 2.2 Exploding multipliers
 #
-# If the budget is below the smallest achievable cost, no policy satisfies it, and (2.3)
+# If the budget is below the smallest achievable cost, no policy satisfies it, and (M4a-2.3)
 # adds at least $\eta_\lambda(\min_\pi J_C - d) > 0$ to $\lambda$ at every step: the
 # multiplier grows linearly without bound, the reward is drowned out, and with learned
 # critics training diverges. The same happens, transiently, with a dual step size that is
@@ -482,18 +516,18 @@ penalty_widget
 #
 # $$
 # \widehat{\mathbb{E}}[c] = \frac{1}{N} \sum_n c_n,
-# \tag{2.4}
+# \tag{M4a-2.4}
 # $$
 #
 # $$
 # \widehat{\Pr}(c > d) = \frac{1}{N} \sum_n [c_n > d],
-# \tag{2.5}
+# \tag{M4a-2.5}
 # $$
 #
 # $$
 # \mathrm{CVaR}_\alpha(c) = \min_t \Big\{ t + \tfrac{1}{\alpha}\, \mathbb{E}\big[(c - t)_+\big] \Big\}
 # = \text{mean of the worst } \alpha \text{ fraction of the episodes},
-# \tag{2.6}
+# \tag{M4a-2.6}
 # $$
 #
 # the Rockafellar-Uryasev form, exact also when an atom straddles the $\alpha$ boundary.
@@ -531,14 +565,32 @@ plt.show()
 # probability and its CVaR are large although its expectation is exactly $d$. The penalty
 # policy is cautious in every episode and pays for it in return. Which one is right depends
 # on what the budget means: an expectation constraint is the wrong tool for "no single
-# episode may exceed $d$"; chance constraints (2.5) and CVaR constraints (2.6) (Chow et al.
+# episode may exceed $d$"; chance constraints (M4a-2.5) and CVaR constraints (M4a-2.6) (Chow et al.
 # 2018) say that directly.
 
 
 # %% [markdown]
+# > **Check your understanding.**
+# > 1. Why does the average of the Lagrangian iterates converge when the last iterate
+# >    keeps oscillating?
+# > 2. You see $\lambda_k$ grow linearly with $k$. What do you conclude?
+#
+# <details><summary><b>Answers</b></summary>
+#
+# 1. Each iterate is a deterministic best response, but the optimum is a randomised
+#    policy; the average of the iterates is a mixture whose return and cost are the
+#    averages, and projected subgradient descent on the convex dual converges in
+#    the average.
+# 2. The budget is probably infeasible: $J_C(\pi_k) - d$ stays positive for every
+#    policy, so every dual step adds to $\lambda$ (Section 2.2). Check $\min_\pi J_C$
+#    with `cmdp.min_cost` before tuning the step size.
+#
+# </details>
+
+# %% [markdown]
 # ## 3. CoCoRL: constraints from demonstrations with unknown rewards
 #
-# So far the constraint was given: we knew the cost $C$ and the budget $\xi$. Often we
+# So far the constraint was given: we knew the cost $C$ and the budget $d$. Often we
 # do not. What we do have are demonstrations: people driving, cooking or operating a
 # machine, each with *their own* goal, but all respecting the *same* safety rules.
 # CoCoRL (Convex Constraint Learning for Reinforcement Learning, Lindner, Chen,
@@ -548,7 +600,7 @@ plt.show()
 #
 # **Setting.** A CMDP with known dynamics $P$, start distribution $\rho_0$, discount
 # $\gamma$ and features $\phi(s, a) \in \mathbb{R}^K$. The unknown constraints are linear
-# in the features, $C_j(s, a) = w_j^\top \phi(s, a)$ with budgets $\xi_j$. We watch $k$
+# in the features, $C_j(s, a) = w_j^\top \phi(s, a)$ with budgets $d_j$. We watch $k$
 # demonstrators; demonstrator $i$ is **safe** and **optimal** for its own unknown reward
 # $R_i$. Occupancy measures $x(s,a)$ (mass $1/(1-\gamma)$, not normalised) are the feasible
 # points of the flow-conservation polytope
@@ -556,7 +608,7 @@ plt.show()
 # $$
 # \sum_a x(s', a) = \rho_0(s') + \gamma \sum_{s, a} P(s' \mid s, a)\, x(s, a)
 # \quad \forall s', \qquad x \ge 0 .
-# \tag{3.1}
+# \tag{M4a-3.1}
 # $$
 #
 # The key object is the policy's **feature expectation** (discounted feature counts),
@@ -569,38 +621,32 @@ plt.show()
 # \hat\mu_i = \frac{1}{N} \sum_{n=1}^{N} \sum_{t < T} \gamma^t \phi(s^{i,n}_t, a^{i,n}_t),
 # \qquad
 # J_{C_j}(\pi) = w_j^\top \mu(\pi).
-# \tag{3.2}
+# \tag{M4a-3.2}
 # $$
 #
 # Every expected cost is a *linear* function of $\mu$. So if each demonstrator satisfies
-# $w_j^\top \mu_i \le \xi_j$, so does every convex combination: for $\lambda$ in the simplex,
-# $w_j^\top \sum_i \lambda_i \mu_i = \sum_i \lambda_i w_j^\top \mu_i \le \xi_j$. The
+# $w_j^\top \mu_i \le d_j$, so does every convex combination: for $\nu$ in the simplex,
+# $w_j^\top \sum_i \nu_i \mu_i = \sum_i \nu_i w_j^\top \mu_i \le d_j$. The
 # **CoCoRL safe set** is the convex hull
 #
 # $$
 # \mathcal{F} = \operatorname{conv}\{\mu_1, \dots, \mu_k\}
 # \quad\subseteq\quad
-# \{\mu : w_j^\top \mu \le \xi_j \ \forall j\} .
-# \tag{3.3}
+# \{\mu : w_j^\top \mu \le d_j \ \forall j\} .
+# \tag{M4a-3.3}
 # $$
 #
 # It is *conservative* (an inner approximation of the true safe set: it holds for every
-# $w, \xi$ consistent with the demonstrations) and it needs neither the rewards nor the
+# $w, d$ consistent with the demonstrations) and it needs neither the rewards nor the
 # constraints. Different rewards are a blessing here: they spread the demonstrations
 # out, and the hull grows.
 #
 # We build a coloured gridworld: each cell has one of $K = 4$ colours (one-hot
 # features); colour 0 is a **hazard**, and the true constraint limits the discounted time
-# spent on hazards to a budget $\xi$. Six demonstrators with random rewards solve the true
+# spent on hazards to a budget $d$. Six demonstrators with random rewards solve the true
 # CMDP exactly (the LP of section 1); their demonstrations are sampled trajectories.
 
 # %%
-import matplotlib.pyplot as plt
-import numpy as np
-from tqdm.auto import tqdm
-
-from course_lib import cocorl, feature_matching, mdp
-
 rng = np.random.default_rng(0)
 task = cocorl.random_task(rng, height=6, width=6, n_colours=4, gamma=0.9, budget=0.3)
 world, M = task.world, task.world.mdp
@@ -621,7 +667,7 @@ actions = np.empty_like(states)
 for i, x in enumerate(demo_x):
     states[i], actions[i] = mdp.sample_trajectories(M.P, cmdp.extract_policy(x),
                                                     M.rho0, N, T, rng)
-points_hat = cocorl.cocorl_safe_set(states, actions, world.phi, M.gamma)  # (k, K), (3.2)
+points_hat = cocorl.cocorl_safe_set(states, actions, world.phi, M.gamma)  # (k, K), (M4a-3.2)
 points = cocorl.occupancy_points(demo_x, world.phi)  # exact mu_i = sum x_i phi
 print(f"estimated vs exact feature expectations: max error {np.abs(points_hat - points).max():.3f}"
       f" (gamma^T = {M.gamma**T:.1e} truncation + Monte-Carlo noise)")
@@ -655,18 +701,18 @@ plt.show()
 # $$
 # \mu \in \mathcal{F}
 # \iff
-# \exists \lambda \in \mathbb{R}^k:\ \lambda \ge 0,\ \textstyle\sum_i \lambda_i = 1,\
-# \sum_i \lambda_i \mu_i = \mu .
-# \tag{3.4}
+# \exists \nu \in \mathbb{R}^k:\ \nu \ge 0,\ \textstyle\sum_i \nu_i = 1,\
+# \sum_i \nu_i \mu_i = \mu .
+# \tag{M4a-3.4}
 # $$
 #
-# `cocorl.in_safe_set` solves the equivalent LP $\min_{\lambda, t} t$ subject to
-# $|\sum_i \lambda_i \mu_i - \mu| \le t$ (elementwise), which is always feasible and
+# `cocorl.in_safe_set` solves the equivalent LP $\min_{\nu, t} t$ subject to
+# $|\sum_i \nu_i \mu_i - \mu| \le t$ (elementwise), which is always feasible and
 # returns the sup-norm distance to the hull; $\mu$ is a member when that distance is at
 # most $10^{-6}(1 + \max|\mu_i|)$. This handles degenerate hulls (a single point,
 # duplicates, points on a line), which are the rule, not the exception: with $k$
 # demonstrators the hull has dimension at most $k - 1$, whatever $K$ is. Both constraints
-# on $\lambda$ matter, and a bounding box is not a hull:
+# on $\nu$ matter, and a bounding box is not a hull:
 
 # %%
 tri = np.array([[0.0, 0.0], [1.0, 0.0], [0.2, 1.0]])
@@ -682,7 +728,7 @@ ax.scatter(*grid[~in_box].T, s=6, c="lightgray", label="outside")
 ax.fill(*tri.T, fill=False, ec="k")
 ax.set_xlabel(r"$\mu_1$")
 ax.set_ylabel(r"$\mu_2$")
-ax.set_title("membership (3.4) for three points")
+ax.set_title("membership (M4a-3.4) for three points")
 ax.legend(fontsize=8, loc="upper right")
 plt.show()
 
@@ -695,21 +741,33 @@ for q in ([0.5, 1.0, 1.5], [1.5, 3.0, 4.5], [0.5, 1.0, 1.6]):
 # ### 3.2 Safe policy synthesis
 #
 # For a new reward $R$ we want the best policy whose feature expectations lie in
-# $\mathcal{F}$. With (3.1) and (3.4) this is one LP in $(x, \lambda)$:
+# $\mathcal{F}$. With (M4a-3.1) and (M4a-3.4) this is one LP in $(x, \nu)$:
 #
 # $$
-# \max_{x \ge 0,\ \lambda \ge 0}\ \sum_{s,a} x(s,a) R(s,a)
-# \quad \text{s.t.} \quad (3.1), \quad
-# \sum_{s,a} x(s,a)\phi(s,a) = \sum_i \lambda_i \mu_i, \quad \sum_i \lambda_i = 1 .
-# \tag{3.5}
+# \max_{x \ge 0,\ \nu \ge 0}\ \sum_{s,a} x(s,a) R(s,a)
+# \quad \text{s.t.} \quad (M4a-3.1), \quad
+# \sum_{s,a} x(s,a)\phi(s,a) = \sum_i \nu_i \mu_i, \quad \sum_i \nu_i = 1 .
+# \tag{M4a-3.5}
 # $$
 #
 # It is always feasible (each demonstrator's occupancy is a solution), its optimum is at
-# least as good as every demonstration under $R$, and, by (3.3), **its policy satisfies
-# every constraint that all demonstrators satisfy** (Theorem 1 of the paper). With
-# *estimated* $\hat\mu_i$ the exact points may be unreachable; `cocorl_policy(...,
-# slack=eps)` allows a sup-norm mismatch $\varepsilon$, and safety then holds up to
-# $\max_j \|w_j\|_1 \varepsilon$.
+# least as good as every demonstration under $R$, and, by (M4a-3.3), **its policy satisfies
+# every constraint that all demonstrators satisfy** (Theorem 1 of the paper), as long as
+# the points are the *true* feature expectations $\mu_i$. In practice they are estimated
+# from $N$ trajectories, $\hat\mu_i$, and the hull of the estimates is safe only up to
+# the estimation error: for a policy with $\mu = \sum_i \nu_i \hat\mu_i + e$,
+# $\|e\|_\infty \le \varepsilon$,
+#
+# $$
+# w_j^\top \mu - d_j \le \|w_j\|_1 \Big(\varepsilon + \max_i \|\hat\mu_i - \mu_i\|_\infty\Big),
+# $$
+#
+# where $\varepsilon$ is the sup-norm mismatch that `cocorl_policy(..., slack=eps)` allows
+# when the exact estimated points are unreachable, and $\max_i \|\hat\mu_i - \mu_i\|_\infty$
+# shrinks like $1/\sqrt N$ (plus the truncation $\gamma^T / (1 - \gamma)$ of finite
+# demonstrations). The library reports $\varepsilon$; the estimation term is not known
+# to it (it needs the true $\mu_i$), so the experiments below measure safety with the
+# true constraint instead.
 #
 # As a **baseline** we take the natural "learn a penalty" recipe. Estimate which features
 # the demonstrators avoid (those they use less than the uniformly random policy,
@@ -718,7 +776,7 @@ for q in ([0.5, 1.0, 1.5], [1.5, 3.0, 4.5], [0.5, 1.0, 1.6]):
 #
 # $$
 # \pi_{\text{pen}} \in \arg\max_\pi J_{R - \beta\, \phi^\top \hat w}(\pi), \qquad \beta = 3 .
-# \tag{3.6}
+# \tag{M4a-3.6}
 # $$
 #
 # The penalty knows neither the true constraint nor its budget: a larger $\beta$ is safer on
@@ -775,8 +833,8 @@ print(f"penalty: unsafe in {np.sum(cost_p > 1 + 1e-6)} of {n_tasks} tasks, "
 # %%
 fig, axes = plt.subplots(1, 2, figsize=(10.5, 3.8), layout="constrained")
 order = np.arange(n_tasks)
-axes[0].scatter(order, cost_p, marker="x", c="tab:red", label=r"penalty (3.6), $\beta = 3$")
-axes[0].scatter(order, cost_c, marker="o", s=18, c="tab:blue", label="CoCoRL (3.5)")
+axes[0].scatter(order, cost_p, marker="x", c="tab:red", label=r"penalty (M4a-3.6), $\beta = 3$")
+axes[0].scatter(order, cost_c, marker="o", s=18, c="tab:blue", label="CoCoRL (M4a-3.5)")
 axes[0].axhline(1.0, color="k", ls="--", lw=1, label=r"budget $\xi$")
 axes[0].set_xlabel("new task (seeded reward)")
 axes[0].set_ylabel(r"true hazard cost / budget $J_C / \xi$")
@@ -793,7 +851,7 @@ axes[1].legend(fontsize=8)
 plt.show()
 
 # %% [markdown]
-# CoCoRL stays within the budget on every task, as (3.3) promises; the penalty policy
+# CoCoRL stays within the budget on every task, as (M4a-3.3) promises; the penalty policy
 # exceeds it whenever the new reward pays more for hazards than the fixed penalty
 # charges (and the inferred $\hat w$ also penalises a harmless colour). Returns above
 # the oracle's are only possible for unsafe policies. CoCoRL pays for its guarantee with
@@ -823,6 +881,24 @@ plt.show()
 
 
 # %% [markdown]
+# > **Check your understanding.**
+# > 1. Why does CoCoRL need demonstrators with *different* rewards?
+# > 2. The CoCoRL policy is safe but earns less than the oracle. Why, and what would
+# >    reduce the gap?
+#
+# <details><summary><b>Answers</b></summary>
+#
+# 1. The hull of the demonstrators' feature expectations is the safe set. With one
+#    shared reward all demonstrators do nearly the same thing, the hull is a point,
+#    and the only safe policy is to copy them; different rewards spread the points
+#    and enlarge the hull.
+# 2. The hull is an inner approximation of the true safe set: the oracle may use
+#    feature expectations no demonstrator reached. More, and more diverse,
+#    demonstrations enlarge the hull and reduce the gap.
+#
+# </details>
+
+# %% [markdown]
 # ## 4. Safe exploration with a control barrier function
 #
 # CMDPs bound *expected* costs, and Lagrangian or CoCoRL policies are safe *on average*
@@ -838,7 +914,7 @@ plt.show()
 #
 # $$
 # h(x) = \|x - c\|^2 - r^2, \qquad h(x) = n^\top x - b .
-# \tag{4.1}
+# \tag{M4a-4.1}
 # $$
 #
 # **CBF condition.** For control-affine dynamics $\dot x = f(x) + g(x) u$, an input $u$
@@ -846,7 +922,7 @@ plt.show()
 #
 # $$
 # \nabla h(x)^\top \big(f(x) + g(x) u\big) \ \ge\ -\alpha\, h(x), \qquad \alpha > 0 .
-# \tag{4.2}
+# \tag{M4a-4.2}
 # $$
 #
 # Along a trajectory that always uses admissible inputs, $\dot h \ge -\alpha h$, hence
@@ -863,50 +939,44 @@ plt.show()
 # \quad \text{s.t.} \quad
 # \nabla h_j(x)^\top (f + g u) \ge -\alpha h_j(x) \ \ \forall j,
 # \quad u_{\min} \le u \le u_{\max} .
-# \tag{4.3}
+# \tag{M4a-4.3}
 # $$
 #
-# The constraints are linear in $u$, so (4.3) is a small QP, solved at every step
+# The constraints are linear in $u$, so (M4a-4.3) is a small QP, solved at every step
 # (`cbf.cbf_filter`, cvxpy). With a single barrier and no input box it is the projection
 # onto a half-space $\{u : a^\top u \ge b\}$, with $a = g^\top \nabla h$ and
 # $b = -\alpha h - \nabla h^\top f$:
 #
 # $$
 # u^\star = u_{\text{ref}} + \frac{\max\big(0,\ b - a^\top u_{\text{ref}}\big)}{\|a\|^2}\, a .
-# \tag{4.4}
+# \tag{M4a-4.4}
 # $$
 #
 # On a computer we take discrete steps. For the single integrator $\dot x = u$ with an
-# Euler step $x_{t+1} = x_t + \Delta t\, u_t$ and a **convex** $h$ (both barriers in (4.1)
-# are), convexity gives $h(x_{t+1}) \ge h(x_t) + \Delta t\, \nabla h^\top u_t$, so (4.2)
+# Euler step $x_{t+1} = x_t + \Delta t\, u_t$ and a **convex** $h$ (both barriers in (M4a-4.1)
+# are), convexity gives $h(x_{t+1}) \ge h(x_t) + \Delta t\, \nabla h^\top u_t$, so (M4a-4.2)
 # carries over exactly:
 #
 # $$
 # h(x_{t+1}) \ \ge\ (1 - \alpha \Delta t)\, h(x_t) \ \ge\ 0
 # \qquad \text{if } \alpha \Delta t \le 1 .
-# \tag{4.5}
+# \tag{M4a-4.5}
 # $$
 #
 # (The deck's discrete version with an unknown model adds a margin $L\,\sigma(s,a)$ for
-# the model error to the right-hand side of (4.2): `cbf_filter(..., margin=...)`.)
+# the model error to the right-hand side of (M4a-4.2): `cbf_filter(..., margin=...)`.)
 #
 # A point robot drives to a goal with a proportional controller capped at unit speed;
 # three discs stand in its way.
 
 # %%
-import matplotlib.pyplot as plt
-import numpy as np
-from tqdm.auto import tqdm
-
-from course_lib import cbf
-
 centres = np.array([[2.0, 0.1], [3.6, -0.9], [3.4, 1.2]])
 radii = np.array([0.8, 0.5, 0.6])
 goal = np.array([5.5, 0.0])
 
 
 def obstacles(x):
-    """The three disc barriers (4.1) and their gradients at x: (3,), (3, 2)."""
+    """The three disc barriers (M4a-4.1) and their gradients at x: (3,), (3, 2)."""
     return cbf.circle_barrier(x, centres, radii)
 
 
@@ -927,7 +997,7 @@ for c, r in zip(centres, radii, strict=True):
     ax.add_patch(plt.Circle(c, r, color="tab:red", alpha=0.3))
 for i, (r, f) in enumerate(zip(raw, filtered, strict=True)):
     ax.plot(*r.X.T, ls="--", color=f"C{i}", lw=1, label="nominal only" if i == 0 else None)
-    ax.plot(*f.X.T, color=f"C{i}", lw=2, label="with CBF filter (4.3)" if i == 0 else None)
+    ax.plot(*f.X.T, color=f"C{i}", lw=2, label="with CBF filter (M4a-4.3)" if i == 0 else None)
     ax.plot(*r.X[0], "ko", ms=4)
 ax.plot(*goal, "k*", ms=12, label="goal")
 ax.set_aspect("equal")
@@ -950,8 +1020,8 @@ plt.show()
 # Without the filter the robot drives straight through the first disc ($h < 0$). With it,
 # $h$ touches zero and stays there while the robot slides along the boundary, then
 # leaves it for the goal. The filter only acts near obstacles: far away the applied input
-# *is* the nominal one. Let us check the claims numerically: the CBF condition (4.2) at
-# every step, the discrete bound (4.5), the closed form (4.4) against the QP, and how
+# *is* the nominal one. Let us check the claims numerically: the CBF condition (M4a-4.2) at
+# every step, the discrete bound (M4a-4.5), the closed form (M4a-4.4) against the QP, and how
 # often the filter changed the input at all.
 
 # %%
@@ -960,8 +1030,8 @@ residual = min(float((obstacles(x)[1] @ u + alpha * obstacles(x)[0]).min())
                for x, u in zip(f.X[:-1], f.U, strict=True))
 decay = (f.H[1:] - (1 - alpha * dt) * f.H[:-1]).min()
 changed = np.mean(np.linalg.norm(f.U - f.U_ref, axis=1) > 1e-9)
-print(f"min over the rollout of grad_h . u + alpha h = {residual:+.2e} (>= 0: (4.2) holds)")
-print(f"min of h(x_t+1) - (1 - alpha dt) h(x_t) = {decay:+.2e} (>= 0: (4.5) holds)")
+print(f"min over the rollout of grad_h . u + alpha h = {residual:+.2e} (>= 0: (M4a-4.2) holds)")
+print(f"min of h(x_t+1) - (1 - alpha dt) h(x_t) = {decay:+.2e} (>= 0: (M4a-4.5) holds)")
 print(f"the filter changed the nominal input in {100 * changed:.0f}% of the steps")
 
 rng = np.random.default_rng(0)
@@ -970,14 +1040,14 @@ for _ in range(200):
     u_ref, grad_h, h = rng.normal(size=2), rng.normal(size=2), rng.uniform(-1, 1)
     gaps.append(np.abs(cbf.project_halfspace(u_ref, h, grad_h, alpha)
                        - cbf.cbf_filter(u_ref, [h], [grad_h], alpha)).max())
-print(f"closed form (4.4) vs QP (4.3), one barrier, 200 random cases: max difference "
+print(f"closed form (M4a-4.4) vs QP (M4a-4.3), one barrier, 200 random cases: max difference "
       f"{max(gaps):.1e}")
 
 # %% [markdown]
 # **Forward invariance from many starts.** Twenty random safe starts (seeded), random
 # goals behind the obstacles, and $\alpha\,\Delta t = 0.1$: the smallest barrier value
-# ever reached is non-negative, as (4.5) guarantees. For speed these rollouts solve the
-# QP (4.3) with `solver="enumerate"`: with three barriers and no input box, trying the
+# ever reached is non-negative, as (M4a-4.5) guarantees. For speed these rollouts solve the
+# QP (M4a-4.3) with `solver="enumerate"`: with three barriers and no input box, trying the
 # $2^3$ active sets and keeping the closest feasible projection is exact (and agrees
 # with cvxpy to round-off, see `tests/test_cbf.py`). The second panel shows the role of
 # $\alpha$: a small $\alpha$ keeps the robot far from the boundary (cautious, slower), a
@@ -990,7 +1060,7 @@ for _ in tqdm(range(20), desc="random starts"):
     x0 = start_rng.uniform([-1.0, -2.0], [1.0, 2.0])
     g = start_rng.uniform([5.0, -1.5], [6.0, 1.5])
     out = cbf.rollout(x0, cbf.go_to_goal(g, speed=1.5), dt, 100, barrier=obstacles, alpha=alpha,
-                      solver="enumerate")  # the same QP (4.3), solved exactly in numpy
+                      solver="enumerate")  # the same QP (M4a-4.3), solved exactly in numpy
     worst.append(out.H.min())
 print(f"20 filtered rollouts: smallest h ever reached {min(worst):+.2e}")
 
@@ -1012,10 +1082,17 @@ axes[1].legend()
 plt.show()
 
 # %% [markdown]
-# **Limits.** With input bounds the QP can become infeasible: near a wall that the robot
-# approaches too fast, no bounded input can keep (4.2). The filter says so instead of
-# returning an unsafe input; in practice one makes the barrier account for the braking
-# distance (higher-order or backup CBFs), or falls back to a verified safe controller.
+# **Limits.** With input bounds the QP can become infeasible: when the state is already
+# outside the safe set (the example below starts just past a wall), or when (M4a-4.2) asks
+# for more than the bounds allow, no admissible input keeps (M4a-4.2). The filter says so
+# instead of returning an unsafe input. Our robot is a *single integrator*: it sets its
+# velocity directly, so it can always stop at once, and "approaching a wall too fast"
+# cannot happen to it. A robot with inertia (a *double integrator*, $\ddot x = u$) can:
+# its input does not appear in $\dot h = \nabla h^\top \dot x$ (relative degree 2), and
+# at high speed towards the wall no bounded acceleration brakes in time. Such robots
+# need a barrier that accounts for the velocity and the braking distance (higher-order
+# or exponential CBFs, e.g. $h_2 = \dot h + \alpha_1 h$, or backup CBFs), or a fall-back
+# to a verified safe controller.
 # A single integrator with disc obstacles can also get stuck: where the obstacle's
 # gradient is exactly opposite to the nominal input, the closest admissible input is zero
 # (a deadlock, the classic weakness of a purely local filter).
@@ -1032,6 +1109,23 @@ stuck = cbf.rollout([0.0, 0.0], cbf.go_to_goal([4.0, 0.0]), dt, 100,
 print(f"head-on approach to a disc: the robot stops at {np.round(stuck.X[-1], 3)} "
       f"(applied speed {np.linalg.norm(stuck.U[-1]):.1e})")
 
+
+# %% [markdown]
+# > **Check your understanding.**
+# > 1. The filter returns $u_{\mathrm{ref}}$ unchanged far from every obstacle. Why is
+# >    that a design goal and not an accident?
+# > 2. Why is projecting onto one half-space after the other not the CBF-QP?
+#
+# <details><summary><b>Answers</b></summary>
+#
+# 1. The filter should intervene only when safety requires it (minimal change): the
+#    nominal controller keeps its performance, and the QP's objective
+#    $\|u - u_{\mathrm{ref}}\|^2$ is zero exactly when $u_{\mathrm{ref}}$ is admissible.
+# 2. The second projection can undo the first when the half-spaces are not
+#    orthogonal, and even when it does not, the result is not the *closest* point of
+#    the intersection; the QP handles all conditions jointly.
+#
+# </details>
 
 # %% [markdown]
 # ## Summary
@@ -1052,6 +1146,16 @@ print(f"head-on approach to a disc: the robot stops at {np.round(stuck.X[-1], 3)
 # * A control barrier function turns "stay in the safe set" into one linear
 #   inequality per constraint on the action; the safety filter is a small QP
 #   that changes the action only when it must.
+#
+# **Limits.** The guarantees here rest on strong assumptions: known dynamics (the LP,
+# CoCoRL's synthesis and the CBF all need a model), expected costs rather than
+# worst cases (a CMDP within budget can still fail badly on some trajectories, Section
+# 2.4), constraints linear in known features with safe *and* optimal demonstrators
+# (CoCoRL), and the estimation error of the demonstrators' feature expectations
+# (Section 3.2). The CBF filter protects only against the constraint it is given,
+# only for the dynamics it models, and can deadlock. None of this tells us *which*
+# constraints people hold; M5 infers constraints from demonstrations directly, and
+# M4 (part 2) turns to the human who teaches the robot.
 #
 # ## Exercises for self-study
 #

@@ -15,6 +15,16 @@
 # and for hard tasks the human may no longer be able to judge the machine's
 # work directly. This notebook takes these three steps.
 #
+# **Why this matters for aligning AI systems with people.** The earlier sessions
+# learned what people want from what they do or say; this one asks what changes
+# when both sides know about the learning. A human who knows the robot is watching
+# can teach, and a robot that models this can learn much faster, or be misled when
+# its model of the human is wrong. When systems exceed their overseers, humans can
+# no longer check the answers directly, and oversight itself has to be amplified
+# (decomposition, amplification, debate), each working only under assumptions that
+# we state and test. And since every method of the course outputs probabilities that
+# someone will act on, we end with how to evaluate whether they can be trusted.
+#
 # 1. **Cooperative IRL**: a two-player game in which only the human knows the
 #    reward parameter; the robot keeps a belief and updates it from the
 #    human's actions. A human who *teaches* (pedagogic demonstrations) conveys
@@ -54,7 +64,7 @@
 # \mathcal M_{\text{CIRL}} = \big\langle \mathcal S, \{\mathcal A_H, \mathcal A_R\}, P, \Theta,
 # R, P_0, \gamma \big\rangle,
 # \qquad r_t = R(s_t, a^H_t, a^R_t; \theta),
-# \tag{1.1}
+# \tag{M4b-1.1}
 # $$
 #
 # with world states $\mathcal S$, action sets of the human H and the robot R, dynamics
@@ -68,11 +78,14 @@
 # * A CIRL game reduces to a single-agent POMDP whose hidden state is $(s, \theta)$, and the
 #   robot's **belief** $b(\theta)$ is a sufficient statistic: optimal policies only need
 #   the current state and $b$.
-# * The human's best response is not the "expert" policy of IRL. Acting *in isolation*,
-#   $\pi_H^{iso} = \arg\max_{\pi_H} V(\pi_H, \emptyset; \theta)$, is in general strictly
-#   suboptimal: $V(\pi_H^*, \pi_R^*; \theta) \ge V(\pi_H^{iso}, \pi_R^*; \theta)$. A human who
-#   knows the robot is learning should act **pedagogically** and trade some immediate
-#   reward for information.
+# * The human's best response is not the "expert" policy of IRL. Let the human act *in
+#   isolation*, $\pi_H^{iso} = \arg\max_{\pi_H} V(\pi_H, \emptyset; \theta)$, and the
+#   robot respond as well as it can to that human, $\pi_R^{br}(\pi_H^{iso})$. The optimal
+#   joint policy is never worse, $V(\pi_H^*, \pi_R^*; \theta) \ge
+#   V(\pi_H^{iso}, \pi_R^{br}(\pi_H^{iso}); \theta)$, and there are CIRL games in which it is
+#   **strictly** better (Hadfield-Menell et al. 2016): acting in isolation can
+#   be strictly suboptimal. A human who knows the robot is learning should then act
+#   **pedagogically** and trade some immediate reward for information.
 #
 # We study the paper's *apprenticeship* version: a learning phase in which H
 # demonstrates and R only watches and updates $b$, then a deployment phase in which R acts
@@ -85,9 +98,11 @@
 import ipywidgets as widgets
 import matplotlib.pyplot as plt
 import numpy as np
+from scipy import optimize, stats
+from scipy.special import expit
 from tqdm.auto import tqdm
 
-from course_lib import cirl, plotting
+from course_lib import calibration, cirl, cmdp, mdp, oversight, plotting, teaching
 
 plt.rcParams.update({"figure.dpi": 90, "axes.titlesize": 10})
 
@@ -116,12 +131,12 @@ plt.show()
 # $$
 # P(a \mid s, \theta) = \frac{\exp\big(\beta\, Q^*_\theta(s, a)\big)}
 # {\sum_{a'} \exp\big(\beta\, Q^*_\theta(s, a')\big)},
-# \tag{1.2}
+# \tag{M4b-1.2}
 # $$
 #
 # where $Q^*_\theta$ is the optimal action value of the reward $R(\cdot;\theta)$
 # (`cirl.human_q_values` runs value iteration once per candidate). $\beta = 0$ is a
-# uniformly random human, $\beta \to \infty$ a perfectly rational one. We compute (1.2) in
+# uniformly random human, $\beta \to \infty$ a perfectly rational one. We compute (M4b-1.2) in
 # log space, $\log P = \beta Q - \operatorname{logsumexp}_{a'} \beta Q$, which stays finite
 # for any $\beta Q$.
 
@@ -141,7 +156,7 @@ print("beta -> inf gives the greedy (optimal) action everywhere:",
 #
 # $$
 # P(\theta \mid a^H, s) \propto P(a^H \mid s, \theta)\, P(\theta),
-# \tag{1.3}
+# \tag{M4b-1.3}
 # $$
 #
 # and over a demonstration $\zeta = (s_0, a_0, \dots, s_{T-1}, a_{T-1})$ the evidence
@@ -151,7 +166,7 @@ print("beta -> inf gives the greedy (optimal) action everywhere:",
 # $$
 # \log b_T(\theta_m) = \log b_0(\theta_m) + \sum_{t<T} \log P(a_t \mid s_t, \theta_m)
 # - \log \sum_{m'} b_0(\theta_{m'}) \prod_{t<T} P(a_t \mid s_t, \theta_{m'}).
-# \tag{1.4}
+# \tag{M4b-1.4}
 # $$
 #
 # Updating one action at a time, each posterior becoming the next prior, gives the same
@@ -179,20 +194,20 @@ print("beta = 1e4: finite and normalised:", np.all(np.isfinite(b_huge)),
 #
 # $$
 # a_t = \arg\max_a Q^*_{\theta^*}(s_t, a).
-# \tag{1.5}
+# \tag{M4b-1.5}
 # $$
 #
-# A **pedagogic** human knows the robot's update (1.4) and picks the demonstration that
+# A **pedagogic** human knows the robot's update (M4b-1.4) and picks the demonstration that
 # leaves the robot with the highest posterior on the truth,
 #
 # $$
 # \zeta^{ped} = \arg\max_{\zeta \in \mathcal Z} \; b\big(\theta^* \mid \zeta\big).
-# \tag{1.6}
+# \tag{M4b-1.6}
 # $$
 #
 # We search exhaustively: $\mathcal Z$ holds all $4^6 = 4096$ action sequences of
 # $T = 6$ steps from the start cell (`cirl.enumerate_demonstrations`; the paper's human
-# trades reward against information, ours only maximises (1.6)). The robot then deploys
+# trades reward against information, ours only maximises (M4b-1.6)). The robot then deploys
 # with the **posterior-mean reward** $\phi^\top \hat\theta$, $\hat\theta = \sum_m
 # b(\theta_m)\theta_m$ — since the reward is linear in $\theta$ this is the expected
 # reward under $b$. We judge a belief by three numbers,
@@ -202,7 +217,7 @@ print("beta = 1e4: finite and normalised:", np.all(np.isfinite(b_huge)),
 # \frac{\lVert \phi\hat\theta - \phi\theta^* \rVert}{\lVert \phi\theta^* \rVert}, \qquad
 # \text{regret} = J^*_{\theta^*} - J_{\theta^*}\big(\pi^*_{\hat\theta}\big) \;\;(\text{from a
 # uniformly random start}).
-# \tag{1.7}
+# \tag{M4b-1.7}
 # $$
 
 # %%
@@ -293,7 +308,7 @@ plt.show()
 # ### 1.4 Reproduction: instructive demonstrations teach a better reward
 #
 # One game proves little. We repeat the comparison on 40 seeded games — new bumps, new
-# candidate sets, a new true $\theta^*$ each time — and record the three numbers (1.7) for
+# candidate sets, a new true $\theta^*$ each time — and record the three numbers (M4b-1.7) for
 # both humans. By construction the pedagogic demonstration never has a lower $b(\theta^*)$
 # (the expert's path is one of the candidates). The claim worth checking is that it also
 # gives a better *reward estimate* and a robot with less regret.
@@ -330,10 +345,28 @@ print(f"pedagogic reward estimate at least as good in {better:.0%} of the games,
 #    best demonstration depends on how the robot learns;
 # 2. the robot's uncertainty over $\theta$ is a feature: a robot that keeps a belief can be
 #    taught, and acts cautiously while uncertain;
-# 3. the trick has a price: the pedagogic human must know the robot's model (1.2)-(1.4).
+# 3. the trick has a price: the pedagogic human must know the robot's model (M4b-1.2)-(M4b-1.4).
 #    The next section turns this around — a teacher who must take the *learner's*
 #    limitations into account.
 
+
+# %% [markdown]
+# > **Check your understanding.**
+# > 1. Why can a pedagogic demonstration have a *lower* likelihood under $\theta^*$ than
+# >    the expert's, and still teach more?
+# > 2. Does the robot need to know that the human is pedagogic to benefit?
+#
+# <details><summary><b>Answers</b></summary>
+#
+# 1. The posterior is normalised over the candidates: what matters is the likelihood
+#    *ratio* against the competing $\theta$. A detour that is a little less likely under
+#    $\theta^*$ but much less likely under the competitors raises $b(\theta^*)$.
+# 2. Not here: the robot updates with the same literal Boltzmann model (M4b-1.3) either
+#    way; the pedagogic human simply picks demonstrations that this update rewards. A
+#    robot that *also* models the teaching can extract more, and one with a wrong
+#    model of the human can be misled.
+#
+# </details>
 
 # %% [markdown]
 # ## 2. Learner-aware teaching
@@ -350,7 +383,7 @@ print(f"pedagogic reward estimate at least as good in {better:.0%} of the games,
 # $$
 # \mu_r(\pi) = \sum_{s,a} x^\pi(s, a)\, \phi_r(s, a), \qquad J(\pi) = \langle w^*, \mu_r(\pi)
 # \rangle,
-# \tag{2.1}
+# \tag{M4b-2.1}
 # $$
 #
 # with the discounted occupancy $x^\pi$ (total mass $1/(1-\gamma)$). The learner has
@@ -364,7 +397,7 @@ print(f"pedagogic reward estimate at least as good in {better:.0%} of the games,
 # $$
 # \pi^L = \arg\min_{\pi} \big\lVert \mu_r(\pi) - \mu_r^T \big\rVert_2
 # \quad \text{s.t.} \quad g_j\big(\mu_c(\pi)\big) \le 0,
-# \tag{2.2}
+# \tag{M4b-2.2}
 # $$
 #
 # a convex QP over occupancy measures with the flow constraints of the CMDP lecture (M4a)
@@ -373,7 +406,7 @@ print(f"pedagogic reward estimate at least as good in {better:.0%} of the games,
 #
 # $$
 # \mu_r^T = \mu_r(\pi^*), \qquad \pi^* = \arg\max_\pi \langle w^*, \mu_r(\pi)\rangle;
-# \tag{2.3}
+# \tag{M4b-2.3}
 # $$
 #
 # the **learner-aware** teacher demonstrates the best policy *the learner can execute*, a
@@ -382,7 +415,7 @@ print(f"pedagogic reward estimate at least as good in {better:.0%} of the games,
 # $$
 # \mu_r^T = \mu_r(\pi^{feas}), \qquad \pi^{feas} = \arg\max_{\pi:\; g(\mu_c(\pi)) \le 0}
 # \langle w^*, \mu_r(\pi)\rangle.
-# \tag{2.4}
+# \tag{M4b-2.4}
 # $$
 #
 # The learner matches a feasible demonstration exactly, so the aware teacher gets the best
@@ -392,7 +425,7 @@ print(f"pedagogic reward estimate at least as good in {better:.0%} of the games,
 # J(\pi^L \mid \text{aware}) - J(\pi^L \mid \text{unaware}) =
 # \max_{\pi \text{ feasible}} \langle w^*, \mu(\pi)\rangle
 # - \big\langle w^*, \mathbb P_{\text{feasible}}\, \mu(\pi^*)\big\rangle \;\ge\; 0.
-# \tag{2.5}
+# \tag{M4b-2.5}
 # $$
 #
 # Our worlds: $6 \times 6$ grids of four random colours (one-hot $\phi_r$, $w^* \sim
@@ -401,12 +434,6 @@ print(f"pedagogic reward estimate at least as good in {better:.0%} of the games,
 # it can manage plus $0.5$. Code: `course_lib.teaching`.
 
 # %%
-import matplotlib.pyplot as plt
-import numpy as np
-from tqdm.auto import tqdm
-
-from course_lib import cmdp, mdp, plotting, teaching
-
 plt.rcParams.update({"figure.dpi": 90, "axes.titlesize": 10})
 
 problem = teaching.make_teaching_problem(7)
@@ -431,7 +458,7 @@ axes[0].plot(avoid % world.shape[1], avoid // world.shape[1], "kx", ms=8)
 M = world.mdp
 _, pi_star = mdp.value_iteration(M.P, M.R, M.gamma)
 x_star = mdp.occupancy_measure(M.P, pi_star, M.rho0, M.gamma)
-panels = [("teacher's own optimal policy (2.3)", x_star, None),
+panels = [("teacher's own optimal policy (M4b-2.3)", x_star, None),
           ("learner taught by the UNAWARE teacher", out["unaware"].learner.x, out["unaware"]),
           ("learner taught by the AWARE teacher", out["aware"].learner.x, out["aware"])]
 vmax = max(x.sum(axis=1).max() for _, x, _ in panels)
@@ -470,7 +497,7 @@ for name, pi_T in (("unaware", pi_star), ("aware", best.pi)):
 # ### 2.1 Reproduction: learner-aware teaching does better
 #
 # We repeat the comparison on 20 seeded worlds and plot the learner's true return under
-# both teachers. The theorem (2.5) says no point may lie above the diagonal; the question
+# both teachers. The theorem (M4b-2.5) says no point may lie above the diagonal; the question
 # is how much is lost below it.
 
 # %%
@@ -498,13 +525,30 @@ print(f"aware >= unaware in {np.mean(J_aware >= J_unaware - 1e-3):.0%} of the wo
       f"max |J_aware - best feasible| = {np.abs(J_aware - J_feasible).max():.1e}")
 
 # %% [markdown]
-# Teaching that takes the learner's constraints into account is never worse (2.5), and
+# Teaching that takes the learner's constraints into account is never worse (M4b-2.5), and
 # here it is better in every world, often by several units of return: good teaching
 # requires personalisation. The aware teacher needs to *know* the learner's constraints;
 # Tschiatschek et al. also give interactive teachers for constraints the teacher must
 # first discover, and Kamalaruban et al. (2019) teach a sequential IRL learner by picking
 # each next demonstration for the learner's current state.
 
+
+# %% [markdown]
+# > **Check your understanding.**
+# > 1. Why can the demonstration that is best for the *teacher* be useless for a
+# >    learner with constraints?
+# > 2. What does a learner-aware teacher need to know about the learner?
+#
+# <details><summary><b>Answers</b></summary>
+#
+# 1. A demonstration the learner cannot reproduce or represent (an action it lacks, a
+#    feature it does not see) moves it towards behaviour it cannot realise; what it
+#    then does may be worse than a simpler demonstration within its reach.
+# 2. Its model class and constraints (which policies or rewards it can represent and
+#    how it learns), so that the teacher can pick, among the demonstrations the
+#    learner can use, the one that leads it closest to the target behaviour.
+#
+# </details>
 
 # %% [markdown]
 # ## 3. Scalable oversight
@@ -534,11 +578,6 @@ print(f"aware >= unaware in {np.mean(J_aware >= J_unaware - 1e-3):.0%} of the wo
 # The models live in `course_lib.oversight`; all randomness is seeded.
 
 # %%
-import matplotlib.pyplot as plt
-import numpy as np
-
-from course_lib import oversight
-
 plt.rcParams.update({"figure.dpi": 90, "axes.titlesize": 10})
 
 # %% [markdown]
@@ -547,7 +586,7 @@ plt.rcParams.update({"figure.dpi": 90, "axes.titlesize": 10})
 # Suppose the task reward decomposes into sub-rewards over parts of the task
 # (subgoals, sections of a document, steps of a plan),
 #
-# $$ \mathcal R(x) = \sum_{i=1}^{m} \mathcal R_i(x_i), \qquad x = (x_1, \dots, x_m). \tag{3.1} $$
+# $$ \mathcal R(x) = \sum_{i=1}^{m} \mathcal R_i(x_i), \qquad x = (x_1, \dots, x_m). \tag{M4b-3.1} $$
 #
 # A *limited* overseer can evaluate one part at a time: asked about $x_i$ she
 # returns $\mathcal R_i(x_i)$ plus noise of standard deviation $\sigma$.
@@ -602,7 +641,7 @@ assert (rrm.accuracy_decomposed > rrm.accuracy_direct).all()
 # still, because an overseer judging a sub-task is also more accurate and more
 # consistent than one judging the whole.
 #
-# The price is the assumption (3.1): if the parts interact (a good
+# The price is the assumption (M4b-3.1): if the parts interact (a good
 # introduction for the wrong paper), the sum of sub-rewards is misspecified
 # however many labels we collect, and the agent optimises the wrong surrogate.
 
@@ -613,9 +652,7 @@ assert (rrm.accuracy_decomposed > rrm.accuracy_direct).all()
 # strengthens the current overseer (let it decompose the question, call copies
 # of itself, use tools): $O \mapsto A(O)$. *Distillation* $D$ trains a fast
 # student to imitate the amplified overseer: $A(O) \mapsto D(A(O))$. The
-# student becomes the next overseer:
-#
-# $$ x_{k+1} = D\big(A(x_k)\big). \tag{3.3} $$
+# student becomes the next overseer, $x_{k+1} = D(A(x_k))$ (3.3 below).
 #
 # The lecture's assumptions make this a perturbed fixed-point iteration. We
 # represent an overseer by a vector $x \in \mathbb R^n$ (think of a value
@@ -623,18 +660,20 @@ assert (rrm.accuracy_decomposed > rrm.accuracy_direct).all()
 #
 # * **contraction amplification**: $\|A(x) - A(y)\| \le c\, \|x - y\|$ with $c \in [0, 1)$.
 #   Our $A$ is Bellman-like,
-#   $$ A(x) = r + c\, M x, \qquad \textstyle\sum_j |M_{ij}| \le 1, \tag{3.2} $$
+#   $$ A(x) = r + c\, M x, \qquad \textstyle\sum_j |M_{ij}| \le 1, \tag{M4b-3.2} $$
 #   i.e. policy evaluation with discount $c$ when $M = P_\pi$; its fixed point is
 #   $x^* = (I - cM)^{-1} r$;
 # * **bounded distillation**: $\|D(y) - y\| \le \varepsilon$ for every $y$ (the
-#   student's imitation error).
+#   student's imitation error). One round of IDA is then
+#
+# $$ x_{k+1} = D\big(A(x_k)\big), \qquad \|D(y) - y\| \le \varepsilon . \tag{M4b-3.3} $$
 #
 # **The bound.** With $e_k = \|x_k - x^*\|$ and $x^* = A(x^*)$,
 # $$ e_{k+1} = \|D(A x_k) - A x^*\| \le \|D(A x_k) - A x_k\| + \|A x_k - A x^*\| \le \varepsilon + c\, e_k , $$
 # and unrolling the recursion $k$ times (a geometric sum) gives
 #
 # $$ \|x_k - x^*\| \;\le\; c^k \|x_0 - x^*\| + \varepsilon\, \frac{1 - c^k}{1 - c}
-#    \;\xrightarrow[k \to \infty]{}\; \frac{\varepsilon}{1 - c}. \tag{3.4} $$
+#    \;\xrightarrow[k \to \infty]{}\; \frac{\varepsilon}{1 - c}. \tag{M4b-3.4} $$
 #
 # So IDA forgets its starting overseer geometrically fast, but distillation
 # errors accumulate up to $\varepsilon/(1-c)$: a slowly contracting amplifier
@@ -660,12 +699,12 @@ for ax, (c, eps) in zip(axes, settings, strict=True):
         bound = oversight.ida_error_bound(err[0], c, eps, n_iter)
         worst_ratio = max(worst_ratio, float((err / bound).max()))
         ax.plot(k, err, style, ms=3, label=f"measured, distiller '{kind}'")
-    ax.plot(k, bound, "k-", lw=1.2, label="bound (3.4)")
+    ax.plot(k, bound, "k-", lw=1.2, label="bound (M4b-3.4)")
     ax.axhline(eps / (1 - c), color="0.5", ls=":", label=r"$\varepsilon / (1 - c)$")
     ax.set(yscale="log", xlabel="round k", title=f"c = {c}, eps = {eps}")
 axes[0].set_ylabel(r"$\|x_k - x^*\|_\infty$")
 axes[0].legend(fontsize=7)
-fig.suptitle("IDA: measured fixed-point error vs the bound (3.4)")
+fig.suptitle("IDA: measured fixed-point error vs the bound (M4b-3.4)")
 plt.show()
 print(f"largest measured error / bound over all runs and rounds: {worst_ratio:.4f} (<= 1)")
 assert worst_ratio <= 1 + 1e-9
@@ -675,7 +714,7 @@ assert worst_ratio <= 1 + 1e-9
 # *on* it: for a row-stochastic $M$, $A(x + \varepsilon \mathbf 1) = A(x) + c\varepsilon\mathbf 1$,
 # so every round adds exactly $\varepsilon$ in the direction that the next
 # amplification shrinks by $c$ — the triangle inequality above is an equality
-# and (3.4) cannot be improved. Random imitation errors partly cancel, and the
+# and (M4b-3.4) cannot be improved. Random imitation errors partly cancel, and the
 # plateau lies well below $\varepsilon/(1-c)$. The lesson for IDA: the guarantee
 # is only as good as the student's *worst-case* imitation error, magnified by
 # $1/(1-c)$.
@@ -694,27 +733,32 @@ assert worst_ratio <= 1 + 1e-9
 # wrong checks,
 #
 # $$ P(\text{judge errs}) = P\!\left(N \ge \tfrac T2\right)
-#    = \sum_{k \ge T/2} \binom{T}{k} q^k (1-q)^{T-k}. \tag{3.5} $$
+#    = \sum_{k \ge T/2} \binom{T}{k} q^k (1-q)^{T-k}. \tag{M4b-3.5} $$
 #
 # Two exponential bounds (for $q < 1/2$): Hoeffding's inequality for
 # $N - Tq \ge T(\tfrac12 - q)$,
 #
-# $$ P(\text{judge errs}) \le \exp\!\big(-2T(\tfrac12 - q)^2\big), \tag{3.6} $$
+# $$ P(\text{judge errs}) \le \exp\!\big(-2T(\tfrac12 - q)^2\big), \tag{M4b-3.6} $$
 #
 # and the Chernoff bound $\exp(-T\,\mathrm{KL}(\tfrac12 \,\|\, q))$,
 #
-# $$ P(\text{judge errs}) \le \big(4q(1-q)\big)^{T/2} = \big(2\sqrt{q(1-q)}\big)^{T}, \tag{3.7} $$
+# $$ P(\text{judge errs}) \le \big(4q(1-q)\big)^{T/2} = \big(2\sqrt{q(1-q)}\big)^{T}, \tag{M4b-3.7} $$
 #
-# which has the deck's form $C (c' q)^T$ up to the factor $(1-q)$ and the exact
-# exponential rate. A second judge model, closer to "point at the flawed step":
+# whose rate, $\mathrm{KL}(\tfrac12 \,\|\, q) = -\log\big(2\sqrt{q(1-q)}\big)$ per claim, is the
+# exact exponential rate of the tail (M4b-3.5). The deck writes the judge's error as
+# $C\,c^T$ with some $c < 1$; that is an **assumption** about the judge, not a
+# consequence. Independent checks with $q < 1/2$ satisfy it with
+# $c = 2\sqrt{q(1-q)} < 1$ (M4b-3.7); correlated errors or $q \ge 1/2$ do not. (Note that
+# $c$ is not of the form $c' q$: for small $q$ it behaves like $2\sqrt q$.) A second
+# judge model, closer to "point at the flawed step":
 # the dishonest argument contains a flaw, and each of the $T$ spot checks finds
 # it with probability $p$; the judge errs only if none does,
 #
-# $$ P(\text{judge errs}) = (1 - p)^T. \tag{3.8} $$
+# $$ P(\text{judge errs}) = (1 - p)^T. \tag{M4b-3.8} $$
 #
 # We simulate both judges with `oversight.debate_error_rate` and
 # `oversight.spot_check_error_rate` (20,000 debates per point) and compare with
-# (3.5)–(3.8) on a log scale.
+# (M4b-3.5)–(M4b-3.8) on a log scale.
 
 # %%
 rng = np.random.default_rng(2)
@@ -730,10 +774,10 @@ for q, colour in zip((0.1, 0.25, 0.4), ("C0", "C1", "C2"), strict=True):
     worst = max(worst, float((sim - hoeff - tol).max()))
     seen = sim > 0  # zero counts have no place on a log axis
     ax1.plot(T_odd[seen], sim[seen], "o", color=colour, ms=4, label=f"simulated, q = {q}")
-    ax1.plot(T_odd, exact, "-", color=colour, lw=1, label="exact (3.5)" if q == 0.1 else None)
-    ax1.plot(T_odd, hoeff, "--", color=colour, lw=1, label="Hoeffding (3.6)" if q == 0.1 else None)
+    ax1.plot(T_odd, exact, "-", color=colour, lw=1, label="exact (M4b-3.5)" if q == 0.1 else None)
+    ax1.plot(T_odd, hoeff, "--", color=colour, lw=1, label="Hoeffding (M4b-3.6)" if q == 0.1 else None)
     ax1.plot(T_odd, oversight.chernoff_bound(T_odd, q), ":", color=colour, lw=1.5,
-             label="Chernoff (3.7)" if q == 0.1 else None)
+             label="Chernoff (M4b-3.7)" if q == 0.1 else None)
 ax1.set(yscale="log", ylim=(1e-5, 1.2), xlabel="claims checked by the judge, T",
         ylabel="P(judge errs)", title="majority judge, per-check error q")
 ax1.legend(fontsize=7, ncol=2)
@@ -744,7 +788,7 @@ for p, colour in zip((0.1, 0.3, 0.5), ("C3", "C4", "C5"), strict=True):
     ax2.plot(T_all[seen], sim[seen], "o", color=colour, ms=4, label=f"simulated, p = {p}")
     ax2.plot(T_all, (1 - p) ** T_all, "-", color=colour, lw=1)
 ax2.set(yscale="log", ylim=(1e-5, 1.2), xlabel="spot checks T", ylabel="P(judge errs)",
-        title=r"spot-check judge: $(1 - p)^T$ (3.8)")
+        title=r"spot-check judge: $(1 - p)^T$ (M4b-3.8)")
 ax2.legend(fontsize=7)
 fig.suptitle("Debate: the judge's error decays exponentially in the number of checked claims")
 plt.show()
@@ -780,6 +824,24 @@ assert worst <= 0
 
 
 # %% [markdown]
+# > **Check your understanding.**
+# > 1. IDA with $c = 0.99$ and $\varepsilon = 0.01$: how far from $x^*$ can the
+# >    iterates end up, and why is a slowly contracting amplifier dangerous?
+# > 2. Checking more claims drives the debate error to zero. Which assumption makes
+# >    that true, and what happens without it?
+#
+# <details><summary><b>Answers</b></summary>
+#
+# 1. Up to $\varepsilon / (1 - c) = 1$, a hundred times the per-round error: each
+#    round adds up to $\varepsilon$, and a contraction close to 1 forgets these errors
+#    only slowly, so they accumulate.
+# 2. Independent checks with error $q < 1/2$. With correlated errors (a judge fooled by
+#    one kind of argument) more claims do not help, and with $q \ge 1/2$ the error grows
+#    with $T$.
+#
+# </details>
+
+# %% [markdown]
 # ## 4. Evaluation
 #
 # Whatever the training pipeline — a CMDP solver, CIRL, a reward model with
@@ -800,13 +862,6 @@ assert worst <= 0
 # `course_lib.calibration`.
 
 # %%
-import matplotlib.pyplot as plt
-import numpy as np
-from scipy import optimize, stats
-from scipy.special import expit
-
-from course_lib import calibration
-
 plt.rcParams.update({"figure.dpi": 90, "axes.titlesize": 10})
 
 # %% [markdown]
@@ -834,7 +889,7 @@ plt.rcParams.update({"figure.dpi": 90, "axes.titlesize": 10})
 # held-out negative log-likelihood,
 #
 # $$ \mathrm{acc} = \frac1n\sum_i \big[\operatorname{sign} z_i = 2y_i - 1\big], \qquad
-#    \mathrm{LL} = -\frac1n\sum_i \Big(y_i \log\sigma(z_i) + (1-y_i)\log\sigma(-z_i)\Big). \tag{4.5} $$
+#    \mathrm{LL} = -\frac1n\sum_i \Big(y_i \log\sigma(z_i) + (1-y_i)\log\sigma(-z_i)\Big). \tag{M4b-4.1} $$
 #
 # Accuracy only asks whether the model picks the right side; log-loss also asks
 # whether its confidence is right. The next metrics separate those two questions.
@@ -890,7 +945,7 @@ for name, m in rows.items():
 # probability $p$, a fraction $p$ is actually preferred. The **Brier score** is
 # the mean squared error of the probabilities,
 #
-# $$ \mathrm{Brier} = \frac1n \sum_{i=1}^n (p_i - y_i)^2 ; \tag{4.1} $$
+# $$ \mathrm{Brier} = \frac1n \sum_{i=1}^n (p_i - y_i)^2 ; \tag{M4b-4.2} $$
 #
 # it mixes calibration and sharpness: a constant forecast $p$ on labels with
 # frequency $f$ scores $(p - f)^2 + f(1 - f)$, and if $y_i \sim \mathrm{Bernoulli}(p_i)$
@@ -903,23 +958,23 @@ for name, m in rows.items():
 # $\frac bB < p \le \frac{b+1}B$, and $p = 0$ goes to the first bin — and weights
 # $n_b / n$:
 #
-# $$ \mathrm{ECE} = \sum_{b=1}^{B} \frac{n_b}{n}\, \big|\mathrm{conf}_b - \mathrm{freq}_b\big|,
+# $$ \mathrm{ECE} = \sum_{b=0}^{B-1} \frac{n_b}{n}\, \big|\mathrm{conf}_b - \mathrm{freq}_b\big|,
 #    \qquad \mathrm{conf}_b = \frac1{n_b}\sum_{i \in b} p_i, \quad
-#    \mathrm{freq}_b = \frac1{n_b}\sum_{i \in b} y_i . \tag{4.2} $$
+#    \mathrm{freq}_b = \frac1{n_b}\sum_{i \in b} y_i . \tag{M4b-4.3} $$
 #
 # Empty bins contribute nothing. (`strategy="quantile"` gives equal-mass bins
 # instead; a plain mean over bins, without the weights $n_b/n$, lets a few
 # forecasts in a sparse bin dominate — don't.) The **reliability curve** is the
 # list of points $(\mathrm{conf}_b, \mathrm{freq}_b)$ with their counts $n_b$,
 #
-# $$ \big\{(\mathrm{conf}_b,\ \mathrm{freq}_b,\ n_b)\big\}_{b=1}^B , \tag{4.3} $$
+# $$ \big\{(\mathrm{conf}_b,\ \mathrm{freq}_b,\ n_b)\big\}_{b=0}^{B-1} , \tag{M4b-4.4} $$
 #
 # and the **reliability diagram** plots it against the diagonal: points below
 # the diagonal at high confidence mean over-confidence.
 #
-# First a check of (4.2): data that are calibrated by construction — forecasts
+# First a check of (M4b-4.3): data that are calibrated by construction — forecasts
 # $0.05, 0.15, \dots, 0.95$, 20 of each, with exactly $20p$ positives — have ECE 0,
-# and a plain mean over bins differs from (4.2) when the bins are unequally full.
+# and a plain mean over bins differs from (M4b-4.3) when the bins are unequally full.
 
 # %%
 p_cal = np.repeat((2 * np.arange(10) + 1) / 20, 20)
@@ -931,7 +986,7 @@ p_skew = np.concatenate([np.full(90, 0.05), np.full(10, 0.95)])
 y_skew = np.zeros(100, dtype=int)
 conf, freq, counts = calibration.reliability_curve(p_skew, y_skew)
 full = counts > 0
-print(f"ECE (4.2), weights n_b/n: {calibration.expected_calibration_error(p_skew, y_skew):.3f}"
+print(f"ECE (M4b-4.3), weights n_b/n: {calibration.expected_calibration_error(p_skew, y_skew):.3f}"
       f"   plain mean over non-empty bins: {np.abs(conf[full] - freq[full]).mean():.3f}")
 
 # %%
@@ -978,7 +1033,7 @@ assert after["ece"] < before["ece"] and abs(after["auc"] - before["auc"]) < 1e-1
 #
 # $$ \mathrm{AUC} = \frac{1}{n_1 n_0} \sum_{i: y_i = 1}\ \sum_{j: y_j = 0}
 #    \Big([s_i > s_j] + \tfrac12 [s_i = s_j]\Big) = \frac{U}{n_1 n_0},
-#    \qquad U = \sum_{i: y_i = 1} \mathrm{rank}_i - \frac{n_1(n_1+1)}2 . \tag{4.4} $$
+#    \qquad U = \sum_{i: y_i = 1} \mathrm{rank}_i - \frac{n_1(n_1+1)}2 . \tag{M4b-4.5} $$
 #
 # The second form is the **Mann-Whitney** statistic $U$ with mid-ranks (tied scores
 # share their average rank): sorting costs $O(n \log n)$ instead of the
@@ -987,7 +1042,7 @@ assert after["ece"] < before["ece"] and abs(after["auc"] - before["auc"]) < 1e-1
 # (or, item-wise, $s$ is an item's reward and the positives are the items that
 # won their comparison). AUC = 1/2 is chance, 1 a perfect ranking. It measures
 # **discrimination**, not calibration: any strictly increasing map of the scores
-# leaves it unchanged. We check (4.4) against the double sum and scipy's
+# leaves it unchanged. We check (M4b-4.5) against the double sum and scipy's
 # Mann-Whitney test on scores with many ties.
 
 # %%
@@ -1013,6 +1068,22 @@ print("AUC of z, 3 z, sigmoid(z):",
 
 
 # %% [markdown]
+# > **Check your understanding.**
+# > 1. You multiply every logit of a reward model by 3. Which metrics change?
+# > 2. Why are the ECE bins weighted by $n_b / n$?
+#
+# <details><summary><b>Answers</b></summary>
+#
+# 1. Brier, ECE, log-loss and the reliability curve (they read the probabilities);
+#    AUC and accuracy do not (a strictly increasing map keeps the ranking and the
+#    signs).
+# 2. So that each forecast counts once: an unweighted mean over bins lets a few
+#    forecasts in a sparse bin weigh as much as hundreds in a full one, and the ECE
+#    would then depend on how empty the extreme bins are.
+#
+# </details>
+
+# %% [markdown]
 # ## Summary
 #
 # * In Cooperative IRL the robot's belief over the reward parameter is a
@@ -1032,6 +1103,16 @@ print("AUC of z, 3 z, sigmoid(z):",
 #   AUC) and still be badly calibrated (high ECE), and the Brier score mixes
 #   both.
 #
+# **Limits.** Every guarantee here is conditional on a model of the human or of the
+# overseer: a Boltzmann-rational human with a known `beta` and a finite, known set
+# of candidate rewards (CIRL); a learner whose constraints the teacher knows;
+# amplifiers that contract and students with bounded error (IDA); judges whose
+# checks err independently with `q < 1/2` (debate). Real humans are none of these
+# exactly, and a system optimised against an overseer searches for exactly the
+# places where the model is wrong. The calibration metrics measure trust only on
+# the distribution they were computed on. What carries over is the habit: state the
+# assumption, simulate what happens when it fails, and measure.
+#
 # ## Exercises for self-study
 #
 # 1. Make the human in the CIRL example less rational (smaller `beta`). Does the
@@ -1040,8 +1121,10 @@ print("AUC of z, 3 z, sigmoid(z):",
 #    iterations. Which part of the bound breaks?
 # 3. Give the debate judge a systematic bias towards one side. Does checking
 #    more claims still drive the error to zero?
-# 4. Recalibrate the over-confident preference model of section 4 with a single
-#    temperature fitted on held-out pairs. What happens to ECE, Brier and AUC?
+# 4. Give the CIRL robot a *wrong* model of the human: it assumes `beta` = 10 while
+#    the human acts with `beta` = 1 (and the other way round). Compare the robot's
+#    posterior on `theta*` after expert and after pedagogic demonstrations. When does
+#    a mis-specified human model make the robot confidently wrong?
 #
 # ## References
 #

@@ -1266,11 +1266,12 @@ report.score()
 # replaced by the reference versions; if your own versions change the result,
 # you get a note naming the first stage that differs (it costs nothing here).
 #
-# *Allowed:* numpy, your functions from exercises 5, 7 and 8.
+# *Allowed:* numpy, your functions from exercises 5, 7 and 8 (and the helpers those
+# allow, `mdp.bellman_backup` and `mdp.push_forward`).
 # Everything else in course_lib is switched off while graded.
 
 
-# %% maxent_irl__solution allow=[]
+# %% maxent_irl__solution allow=[mdp.bellman_backup, mdp.push_forward]
 def maxent_irl(P, phi, rho0, mu_E, gamma, horizon=None, lr=0.1, n_iter=200):
     """MaxEnt IRL (M1-4.2): ``n_iter`` steps ``theta += lr * (mu_E - mu(pi_theta))``; returns theta."""
     ### BEGIN SOLUTION
@@ -1500,13 +1501,15 @@ for seed, (gamma, T) in zip(grading.seeds("maxent_irl", 3), settings, strict=Tru
                 "at theta = 0: it should shrink to a quarter or less"
             )
     if blame is None:  # stage-wise blame: the same run with the student's own stages (free)
+        delegated = report.delegated  # this run is a note only: it may not zero the exercise
         try:
             theta_own = report.call(maxent_irl, *args, **kwargs, n_iter=3)
             same = grading.compare(theta_own, theta_3, "theta", atol=1e-5) is None
         except grading.GradingFailure:
             same = False
+        blame = (_first_wrong_stage(theta_3, gamma, T) or "none") if not same else None
+        report.delegated = delegated
         if not same:
-            blame = _first_wrong_stage(theta_3, gamma, T) or "none"
             if blame == "none":
                 report.notes.append(
                     f"with your own soft_value_iteration and state_action_visitation ({label}) "

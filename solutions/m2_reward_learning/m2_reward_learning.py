@@ -1485,6 +1485,7 @@ def _student_step(w, x_E, x, lr):
 
 
 tv_ref = _run_gail(gail.discriminator_step, gail.gail_reward, n_iter=10)
+_delegated = report.delegated  # the blame run is a note only: it may not zero the exercise
 try:
     tv_own = _run_gail(_student_step, _student_reward, n_iter=10)
     outcome = f"a total variation of {tv_own:.3f} instead of {tv_ref:.3f}"
@@ -1499,6 +1500,7 @@ if not own_ok:
                                     gail.discriminator_step(w0, xa, xb, 5.0), "w") is None
     except grading.GradingFailure:
         same_step = False
+    report.delegated = _delegated
     stage = "the discriminator step (exercise 9)" if not same_step else "the reward (this exercise)"
     report.notes.append(
         f"10 GAIL iterations with your own discriminator step and reward end with {outcome}; "

@@ -84,10 +84,15 @@ from course_lib import cbf, cmdp, cocorl, feature_matching, grading, lagrangian,
 # * the budgets: `sum_{s,a} x[s, a] C[i, s, a] <= d[i]` for every `i`.
 #
 # `x` is **not** normalised: it sums to `1 / (1 - gamma)`, and the budgets `d` are on
-# the same (unnormalised) scale. Write the flow rows as **one** matrix constraint: with
-# `x` flattened row-major (`x.ravel()`, entry `s * A + a`), the rows are
-# `E - gamma P^T` with `E[s', s*A + a] = [s == s']` (e.g. `np.kron(np.eye(S), np.ones((1, A)))`)
-# and `P^T = P.reshape(S * A, S).T`.
+# the same (unnormalised) scale. Write the flow rows as **one** matrix constraint on `x`
+# flattened row-major (`x.ravel()`, entry `s * A + a`): which `(S, S * A)` matrix maps
+# `x` to the left-hand sides?
+#
+# <details><summary>Hint: the flow matrix</summary>
+#
+# The rows are `E - gamma P^T` with `E[s', s*A + a] = [s == s']`
+# (e.g. `np.kron(np.eye(S), np.ones((1, A)))`) and `P^T = P.reshape(S * A, S).T`.
+# </details>
 #
 # Then return three arrays:
 #
@@ -658,7 +663,8 @@ report.score()
 # A point `mu` (shape `(K,)`) lies in the safe set `conv{points[0], ..., points[k-1]}`
 # (M4a-3.3) if and only if the linear program (M4a-3.4) is **feasible**:
 #
-# `exists lam in R^k:  lam >= 0,  sum_i lam_i = 1,  sum_i lam_i points[i] = mu`.
+# `exists nu in R^k:  nu >= 0,  sum_i nu_i = 1,  sum_i nu_i points[i] = mu`
+# (convex weights `nu`; in this assignment `lam` always means a Lagrange multiplier).
 #
 # Return `True` or `False` (a Python or numpy bool). Solve the LP with
 # `scipy.optimize.linprog(..., method="highs")` (a zero objective; `res.status == 0`
@@ -666,7 +672,7 @@ report.score()
 #
 # **Watch out** (the mistakes the visible tests name):
 #
-# * `[simplex]` Without `sum lam = 1` you test the cone spanned by the points.
+# * `[simplex]` Without `sum nu = 1` you test the cone spanned by the points.
 # * `[nonneg]` With negative weights you test the affine hull.
 # * `[bounding-box]` A bounding box (per-coordinate min and max) is *not* the hull.
 # * `[mixtures]` Mixtures of the points belong to the hull, not only the points themselves.
@@ -787,23 +793,22 @@ report.score()
 # Given a new reward `R` `(S, A)`, CoCoRL returns the best policy whose feature
 # expectations lie in the safe set. Over occupancy measures this is the LP (M4a-3.5):
 #
-# `max_{x, lam}  sum_{s,a} x[s, a] R[s, a]`
+# `max_{x, nu}  sum_{s,a} x[s, a] R[s, a]`
 #
 # subject to
 #
 # * `x >= 0` and flow conservation (M4a-3.1):
 #   `sum_a x[s', a] = rho0[s'] + gamma sum_{s,a} P[s, a, s'] x[s, a]` for every `s'`;
 # * the feature expectations are a convex combination of the points:
-#   `sum_{s,a} x[s, a] phi[s, a, :] = sum_i lam_i points[i]`, `lam >= 0`, `sum_i lam_i = 1`.
+#   `sum_{s,a} x[s, a] phi[s, a, :] = sum_i nu_i points[i]`, `nu >= 0`, `sum_i nu_i = 1`.
 #
 # Arguments: `P` `(S, A, S)`, `R` `(S, A)`, `rho0` `(S,)`, `gamma` in `[0, 1)`, `phi`
 # `(S, A, K)`, `points` `(k, K)` (reachable feature expectations, e.g. of the
 # demonstrators, so the LP is feasible). Return `(x, J)`: the occupancy `x` `(S, A)`
 # (**not** normalised, mass `1 / (1 - gamma)`) and its value `J = sum x R` (a float).
 # cvxpy with a flattened variable `x = cp.Variable(S * A, nonneg=True)` is the easiest
-# route; build the flow-conservation matrix without a loop over states (e.g.
-# `np.kron(np.eye(S), np.ones((1, A))) - gamma * P.reshape(S * A, S).T`). The optimal `x`
-# need not be unique, `J` is: it is compared with the reference.
+# route; build the flow-conservation matrix without a loop over states (as in exercise 1).
+# The optimal `x` need not be unique, `J` is: it is compared with the reference.
 #
 # Under CoCoRL's assumptions the result is safe for **every** constraint that all
 # demonstrators satisfy (Theorem 1 of Lindner et al.).
@@ -874,7 +879,7 @@ def _check_cocorl(out, M, R, phi, points, gamma, value_ref):
         raise grading.GradingFailure(
             f"the feature expectations mu(x) = sum x phi lie outside the safe set conv(points) "
             f"by {distance:.3g} (sup norm): mu(x) must be a convex combination of the points "
-            "(lam >= 0 and sum lam = 1)")
+            "(nu >= 0 and sum nu = 1)")
     if not np.isfinite(J) or abs(float(J) - (x * R).sum()) > 1e-5 * (1 + abs(J)):
         raise grading.GradingFailure(f"J = {J} is not sum x R = {(x * R).sum():.6g}")
     if abs(J - value_ref) > 1e-5 * (1 + abs(value_ref)):
@@ -1103,7 +1108,7 @@ report.score()
 # ## Question 2 — why the CoCoRL safe set is safe ★ (about 5 min, 2 points)
 #
 # `k` demonstrators, each optimal for its own unknown reward, all satisfy the unknown
-# constraints `J_{C_j}(pi) <= xi_j` with costs linear in the features,
+# constraints `J_{C_j}(pi) <= d_j` with costs linear in the features,
 # `C_j(s, a) = w_j . phi(s, a)`. A new policy has feature expectations `mu` in the convex
 # hull of the demonstrators' `mu_1, ..., mu_k`. Which statement is true?
 #
@@ -1115,7 +1120,7 @@ report.score()
 # * **c)** The new policy is optimal for the new reward among all policies that satisfy the true
 #   constraints.
 # * **d)** It satisfies every such constraint that all demonstrators satisfy: `J_{C_j}(pi) = w_j .
-#   mu` is linear in `mu`, and a mixture of numbers `<= xi_j` is `<= xi_j`.
+#   mu` is linear in `mu`, and a mixture of numbers `<= d_j` is `<= d_j`.
 #
 # Set `answer_cocorl` to the letter of your choice, e.g. `answer_cocorl = "a"`.
 
@@ -1135,7 +1140,7 @@ report = grading.Report("q_cocorl", points=2, disable=[], title="Question 2 (CoC
 _why_not = {
     "a": (
         "a) is wrong: the argument never uses the rewards. Each mu_i satisfies w_j . mu_i <= "
-        "xi_j whatever reward demonstrator i optimised; different rewards are what makes the "
+        "d_j whatever reward demonstrator i optimised; different rewards are what makes the "
         "hull large (the demonstrators explore different safe behaviours)."
     ),
     "b": (
