@@ -26,8 +26,9 @@ What is used where this machine does not allow it is written in
 pretends to isolate.
 
 Public API: :class:`Limits`, :func:`probe`, :func:`zygote` (the per-process
-zygote), :meth:`Zygote.spawn` -> :class:`Child`, :func:`run_code` (run a
-code string in a sandbox: what the tests use), and the framing helpers
+zygote), :meth:`Zygote.spawn` -> :class:`Child`, ``_exec_entry`` (the entry
+that runs a code string: the tests' ``run_code`` in ``tests/_sandbox_helpers.py``
+uses it), and the framing helpers
 :func:`send_msg` / :func:`recv_msg`.
 """
 
@@ -642,7 +643,7 @@ def zygote(preload: list[str] = ()) -> Zygote:
 
 
 # --------------------------------------------------------------------------- #
-# run a code string in a sandbox (for tests and simple uses)                  #
+# run a code string in a sandbox (the entry the tests use)                     #
 # --------------------------------------------------------------------------- #
 def _exec_entry(chan: socket.socket, payload: dict) -> None:
     header, _ = recv_msg(chan)
@@ -653,46 +654,6 @@ def _exec_entry(chan: socket.socket, payload: dict) -> None:
         send_msg(chan, {"op": "done", "result": result})
     except (TypeError, ValueError):
         send_msg(chan, {"op": "done", "result": repr(result)})
-
-
-@dataclass
-class RunResult:
-    status: dict
-    result: object
-    stdout: str
-    stderr: str
-    seconds: float
-    reason: str
-
-
-def run_code(code: str, *, limits: Limits = Limits(),  # noqa: B008  (frozen)
-             workdir: str | None = None,
-             readable: list[str] = (), kind: str = "sandbox") -> RunResult:
-    """Run ``code`` in a fresh sandbox; ``RESULT`` (JSON-able) in its globals is returned."""
-    z = zygote()
-    own = workdir is None
-    tmp = tempfile.mkdtemp(prefix="course-kit-sbx-") if own else workdir
-    start = time.monotonic()
-    try:
-        child = z.spawn("autograder.sandbox:_exec_entry", {}, kind=kind, limits=limits,
-                        workdir=tmp, readable=list(readable))
-        result = None
-        try:
-            send_msg(child.chan, {"code": code})
-            header, _ = recv_msg(child.chan)
-            result = header.get("result")
-        except (ChannelClosed, OSError, ValueError):
-            pass
-        status = child.wait(limits.wall_seconds + 10)
-        reason = "ok" if status.get("exit") == 0 and not status.get("timeout") else \
-            describe_exit(status, limits)
-        return RunResult(status, result, child.stdout, child.stderr,
-                         time.monotonic() - start, reason)
-    finally:
-        if own:
-            import shutil
-
-            shutil.rmtree(tmp, ignore_errors=True)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,7 +1,7 @@
 """The sandbox (autograder/sandbox.py): limits, kills, isolation of files and network.
 
 Each test runs a code string in a fresh sandbox forked from the warm zygote
-(:func:`autograder.sandbox.run_code`); ``RESULT`` in its globals comes back
+(``run_code`` in ``tests/_sandbox_helpers.py``); ``RESULT`` in its globals comes back
 as JSON. File-system and network isolation need root and Linux namespaces:
 where the machine does not allow them the tests say so (skip with the reason
 from :func:`autograder.sandbox.probe`).
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import socket
+import sys
 import time
 from pathlib import Path
 
@@ -18,7 +19,10 @@ import pytest
 
 from autograder import sandbox
 from autograder.paths import REPO_ROOT
-from autograder.sandbox import Limits, run_code
+from autograder.sandbox import Limits
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _sandbox_helpers import run_code  # noqa: E402
 
 PROBE = sandbox.probe()
 needs = {
@@ -187,7 +191,6 @@ def test_environment_is_allow_listed(tmp_path, monkeypatch):
 def test_a_virtual_environment_reached_through_a_symlink_works(tmp_path):
     """.venv -> elsewhere: the link's target is mounted too (the real paths are resolved)."""
     import subprocess
-    import sys
 
     venv = Path(sys.prefix)
     if venv == Path(sys.base_prefix):
@@ -195,10 +198,10 @@ def test_a_virtual_environment_reached_through_a_symlink_works(tmp_path):
     link = tmp_path / "linked-venv"
     link.symlink_to(venv.resolve(), target_is_directory=True)
     python = link / "bin" / Path(sys.executable).name
-    code = ("from autograder import sandbox\n"
-            "r = sandbox.run_code('import numpy, scipy.sparse, course_lib.mdp\\nRESULT = 7')\n"
+    code = ("from _sandbox_helpers import run_code\n"
+            "r = run_code('import numpy, scipy.sparse, course_lib.mdp\\nRESULT = 7')\n"
             "print(r.result, r.reason)\n")
-    env = dict(os.environ, PYTHONPATH=str(REPO_ROOT))
+    env = dict(os.environ, PYTHONPATH=f"{REPO_ROOT}{os.pathsep}{Path(__file__).parent}")
     out = subprocess.run([str(python), "-c", code], capture_output=True, text=True, env=env,
                          timeout=300, cwd=str(REPO_ROOT))
     assert out.stdout.strip().startswith("7 ok"), out.stdout + out.stderr[-2000:]
