@@ -1,9 +1,14 @@
 """Suspicious-code flags for the instructor (they never change points by themselves).
 
-:func:`static_flags` reads the AST of the student's cells; the sandbox adds
-*dynamic* flags from an audit hook (:class:`autograder.judge._Events`: opening
-files outside the submission, subprocesses, forks, signals, sockets, ctypes).
-A flag is a short sentence with its place, e.g.
+:func:`static_flags` reads the AST of the student's cells. Three more kinds
+come from grading (:mod:`autograder.judge`): what the judge **saw from
+outside** the sandbox (``"seen by the grader: started 1 other process(es)"``,
+``"... opened 1 network socket(s)"``), what the sandbox's audit hook
+**self-reported** (``"self-reported at run time: opened /etc/... (outside the
+submission)"``; student code can silence or forge these, hence the label),
+and **near-copies** of course_lib (``"value_iteration is a near-copy of
+course_lib.mdp.value_iteration (similarity 0.97)"``, :mod:`autograder.similarity`).
+A static flag is a short sentence with its place, e.g.
 ``"patches numpy.testing (cell 7, line 3)"``.
 """
 
