@@ -193,7 +193,13 @@ with report.case("[dual-sign] work or rest, budget 3: the multiplier of the budg
         "one more unit of budget buys one more unit of reward: lambda = 1 >= 0")))
 M, C, d = _lp_instance(11)
 with report.case(f"[flow-gamma] {M.name}, gamma=0.9, one binding budget: flow conservation"):
-    x, pi, lam = _lp_outputs(report.call(solve_cmdp_lp, M.P, M.R, C, d, M.rho0, 0.9), 6, 3, 1)
+    try:
+        out = report.call(solve_cmdp_lp, M.P, M.R, C, d, M.rho0, 0.9)
+    except grading.GradingFailure as failure:
+        raise grading.GradingFailure(
+            f"{failure}. If cvxpy found no solution (x.value is None), your LP is infeasible: "
+            "are the flow rows E - gamma P^T, with gamma?") from None
+    x, pi, lam = _lp_outputs(out, 6, 3, 1)
     report.require(grading.flow_conservation_message(M.P, x, M.rho0, 0.9, atol=1e-6))
 with report.case(f"[budget-le] {M.name}, gamma=0.9: the expected cost stays within the budget"):
     x, pi, lam = _lp_outputs(report.call(solve_cmdp_lp, M.P, M.R, C, d, M.rho0, 0.9), 6, 3, 1)
@@ -893,8 +899,13 @@ def _check_cocorl(out, M, R, phi, points, gamma, value_ref):
 
 _M1, _phi1, _points1, _R1 = _cocorl_instance(11, 0.9, k=1)
 with report.case("[flow-gamma] one point: mu(x) must equal it, gamma = 0.9"):
-    out = report.call(cocorl_policy, _M1.P, _R1, _M1.rho0, 0.9, _phi1, _points1,
-                      substitute=_substitute)
+    try:
+        out = report.call(cocorl_policy, _M1.P, _R1, _M1.rho0, 0.9, _phi1, _points1,
+                          substitute=_substitute)
+    except grading.GradingFailure as failure:
+        raise grading.GradingFailure(
+            f"{failure}. If cvxpy found no solution (x.value is None), your LP is infeasible: "
+            "does flow conservation have gamma?") from None
     value_ref = cocorl.cocorl_policy(_M1.P, _R1, _M1.rho0, 0.9, _phi1, _points1).value
     _check_cocorl(out, _M1, _R1, _phi1, _points1, 0.9, value_ref)
 _M3, _phi3, _points3, _R3 = _cocorl_instance(12, 0.9, k=3)
