@@ -37,6 +37,17 @@ from autograder.paths import REPO_ROOT, Layout
 
 _MARKER = re.compile(r"^[ \t]*#+[ \t]*(BEGIN|END) SOLUTION[ \t]*\n?", re.MULTILINE)
 
+_SOURCES: dict[tuple[str, int], NotebookNode] = {}
+
+
+def read_master(path: str | Path) -> NotebookNode:
+    """``nbs.read_source(path)``, parsed once per version of the file (a copy each time)."""
+    path = Path(path).resolve()
+    key = (str(path), path.stat().st_mtime_ns)
+    if key not in _SOURCES:
+        _SOURCES[key] = nbs.read_source(path)
+    return copy.deepcopy(_SOURCES[key])
+
 
 @dataclass(frozen=True)
 class Mutant:
@@ -152,7 +163,7 @@ class CatalogueBuilder:
         self.master = Path(master)
         self.solutions = {
             nbs.grade_id(cell): solution_code(cell.source)
-            for cell in nbs.read_source(self.master).cells
+            for cell in read_master(self.master).cells
             if nbs.nbgrader_meta(cell).get("solution")
         }
 
@@ -200,7 +211,7 @@ def blank_submission(assignment: str, root: str | Path = REPO_ROOT) -> NotebookN
 def reference_submission(assignment: str, root: str | Path = REPO_ROOT) -> NotebookNode:
     """The release with every solution cell filled by the master's solution (markers removed)."""
     nb = _release(assignment, root)
-    master = {nbs.grade_id(c): c for c in nbs.read_source(Layout(root).master(assignment)).cells}
+    master = {nbs.grade_id(c): c for c in read_master(Layout(root).master(assignment)).cells}
     for cell in nb.cells:
         meta = nbs.nbgrader_meta(cell)
         if meta.get("solution") and nbs.grade_id(cell) in master:

@@ -59,6 +59,7 @@ from pathlib import Path
 
 from autograder import notebooks as nbs
 from autograder.mutants import Mutant, read_catalogue, solution_code, submission_with
+from autograder.mutants import read_master as read_master_source
 from autograder.paths import REPO_ROOT, Layout
 from autograder.report import by_exercise
 from autograder.worker import Limits, SubmissionResult, SubmissionTask
@@ -331,7 +332,7 @@ def substituted(trees: list[ast.Module], bound: set[str]) -> frozenset[str]:
 
 def read_master(assignment: str, root: str | Path = REPO_ROOT) -> Master:
     """Parse the master copy of ``assignment`` for :func:`plan_rounds`."""
-    nb = nbs.read_source(Layout(root).master(assignment))
+    nb = read_master_source(Layout(root).master(assignment))
     setup: set[str] = set()
     bound: set[str] = set(dir(builtins))
     for cell in nb.cells:
