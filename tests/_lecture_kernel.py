@@ -4,9 +4,10 @@
 (jupytext -> nbclient, inline matplotlib backend as in JupyterLab), then, in the
 SAME kernel:
 
-1. reads the kernel's CPU time (``resource.getrusage``: the kernel process and
-   its children, user + system) so that the runtime budget does not depend on
-   how loaded the machine is;
+1. reads the kernel's CPU time over the lecture's cells (``resource.getrusage``:
+   the kernel process and its children, user + system; the kernel's own
+   start-up is not counted, the lecture's imports are) so that the runtime
+   budget does not depend on how loaded the machine is;
 2. moves every control of every ``ipywidgets.interactive`` object created by
    the lecture (found through ``ipywidgets.Widget.widgets``, so new lectures
    are covered without listing their widgets) to other values in its range,
@@ -195,6 +196,7 @@ def run_lecture(source: Path) -> LectureRun:
     run = LectureRun(source.stem, nb, wall_s=0.0)
     start = time.perf_counter()
     with client.setup_kernel(env=env, cwd=workdir):
+        cpu_at_start = float(_probe(client, nb, _CPU_PROBE))  # the kernel's own start-up
         try:
             for index, cell in enumerate(nb.cells):
                 client.execute_cell(cell, index)
@@ -205,7 +207,7 @@ def run_lecture(source: Path) -> LectureRun:
         client.set_widgets_metadata()
         if "widgets" in nb.metadata:
             nb.metadata["widgets"] = copy.deepcopy(dict(nb.metadata["widgets"]))
-        run.cpu_s = float(_probe(client, nb, _CPU_PROBE))
+        run.cpu_s = float(_probe(client, nb, _CPU_PROBE)) - cpu_at_start
         if run.error is None:
             found = _probe(client, nb, _WIDGET_PROBE)
             run.n_widgets, run.moves = found["n_widgets"], found["moves"]
