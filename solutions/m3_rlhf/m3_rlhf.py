@@ -1185,7 +1185,8 @@ report.score()
 # * **c)** Its KL from `pi_ref` is at most `log n - (n - 1) / n`; as `n` grows, the proxy score of
 #   the kept response keeps rising, while the gold reward can peak and then fall.
 # * **d)** The gold reward of best-of-`n` always increases with `n` when the proxy was fitted on
-#   human comparisons, because the proxy and the gold reward agree on average.
+#   human comparisons, because the proxy and the gold reward agree on average over the
+#   responses that `pi_ref` produces, so a higher proxy score always selects a higher gold reward.
 #
 # Set `answer_bon` to the letter of your choice.
 
