@@ -457,35 +457,28 @@ def _grade_all(assignment, submissions_path, layout, pool, workers, scheduler, d
         ]
         bar = _progress_bar(len(tasks), progress, assignment)
         t0 = time.perf_counter()
+
+        def done(task: SubmissionTask, result: SubmissionResult) -> None:
+            row = to_row(task, result, maxima)
+            rows.append(row)
+            if bar is not None:
+                bar.set_postfix_str(f"{row.student_id}: {_short(row)}", refresh=False)
+                bar.update(1)
+            if say:
+                say(f"  {assignment}: {row.student_id:<24} {row.status:<16} "
+                    f"{_short(row)} ({row.seconds:.1f} s)")
+
         try:
             with gradebook.open_gradebook(db_url) as gb:
-                for i, result in run_tasks(
-                    tasks, workers=workers, scheduler=scheduler, task_fn=task_fn,
-                    max_tasks_per_child=max_tasks_per_child, pool=pool, keep_pool=keep_pool,
-                ):
-                    task = tasks[i]
-                    result = _checked(task, result)
-                    try:
-                        gradebook.merge_result(
-                            gb, layout, result, submitted=task.notebook, feedback=feedback
-                        )
-                    except Exception as exc:  # noqa: BLE001  (the batch goes on)
-                        result = internal_failure(
-                            task, f"merging into the gradebook failed: {type(exc).__name__}: "
-                            f"{exc}", result.seconds,
-                        )
-                        try:
-                            gradebook.merge_result(gb, layout, result)  # clear what is stale
-                        except Exception:  # noqa: BLE001
-                            gb.db.rollback()
-                    row = to_row(task, result, maxima)
-                    rows.append(row)
-                    if bar is not None:
-                        bar.set_postfix_str(f"{row.student_id}: {_short(row)}", refresh=False)
-                        bar.update(1)
-                    if say:
-                        say(f"  {assignment}: {row.student_id:<24} {row.status:<16} "
-                            f"{_short(row)} ({row.seconds:.1f} s)")
+                merger = ChunkedMerge(gb, layout, feedback, done)
+                try:
+                    for i, result in run_tasks(
+                        tasks, workers=workers, scheduler=scheduler, task_fn=task_fn,
+                        max_tasks_per_child=max_tasks_per_child, pool=pool, keep_pool=keep_pool,
+                    ):
+                        merger.add(tasks[i], _checked(tasks[i], result))
+                finally:
+                    merger.commit()
         finally:
             if bar is not None:
                 bar.close()
@@ -494,6 +487,115 @@ def _grade_all(assignment, submissions_path, layout, pool, workers, scheduler, d
             say(f"  {assignment}: {len(tasks)} submission(s) in {wall:.1f} s "
                 f"({len(tasks) / wall * 60:.1f}/min)")
     return rows
+
+
+#: Results merged per gradebook transaction (see :class:`ChunkedMerge`) ...
+MERGE_CHUNK = 25
+#: ... but committed at least this often (seconds), so the formgrader sees progress.
+MERGE_SECONDS = 5.0
+
+
+class _ChunkAborted(Exception):
+    """A rollback inside a chunk: the chunk's merges are gone and are redone one by one."""
+
+
+class ChunkedMerge:
+    """Merge results into the gradebook, one transaction per chunk of results.
+
+    nbgrader's ``Gradebook`` commits after each of its calls (several per
+    submission); on the coordinator, the only writer, those commits dominate
+    the merge (measured on M1 results: 0.40 s per submission into SQLite and
+    0.63 s into PostgreSQL with nbgrader's commits, 0.10-0.17 s and 0.19-0.33 s
+    chunked; ``docs/grading_at_scale.md``). Within a chunk
+    ``gb.db.commit`` only flushes; the chunk is committed after
+    :data:`MERGE_CHUNK` results or :data:`MERGE_SECONDS` seconds, and only
+    then are its rows reported (``done(task, result)``). If anything goes
+    wrong inside a chunk (a failing merge, a conflict that makes the merge
+    roll back, a failing commit), the chunk is rolled back and its results
+    are merged again one at a time with nbgrader's own commits, exactly as
+    before; a result that still cannot be merged becomes a failed row.
+    """
+
+    def __init__(self, gb, layout: Layout, feedback: bool, done: Callable,
+                 chunk: int = MERGE_CHUNK, seconds: float = MERGE_SECONDS):
+        self.gb, self.layout, self.feedback, self.done = gb, layout, feedback, done
+        self.chunk, self.seconds = chunk, seconds
+        self.pending: list[tuple[SubmissionTask, SubmissionResult]] = []
+        self.started = time.monotonic()
+
+    def add(self, task: SubmissionTask, result: SubmissionResult) -> None:
+        if not self.pending:
+            self.started = time.monotonic()
+        self.pending.append((task, result))
+        try:
+            self._deferred(lambda: self._merge(task, result))
+        except Exception:  # noqa: BLE001  (the chunk is redone one by one)
+            self._redo()
+            return
+        if len(self.pending) >= self.chunk or time.monotonic() - self.started >= self.seconds:
+            self.commit()
+
+    def commit(self) -> None:
+        if not self.pending:
+            return
+        try:
+            self.gb.db.commit()
+        except Exception:  # noqa: BLE001
+            self._redo()
+            return
+        for task, result in self.pending:
+            self.done(task, result)
+        self.pending = []
+
+    def _merge(self, task: SubmissionTask, result: SubmissionResult) -> None:
+        from autograder import gradebook
+
+        gradebook.merge_result(self.gb, self.layout, result, submitted=task.notebook,
+                               feedback=self.feedback)
+
+    def _deferred(self, fn) -> None:
+        """Run ``fn`` with the session's commits turned into flushes.
+
+        A rollback aborts the chunk, except the precautionary one after a
+        lookup that found nothing (nbgrader's ``MissingEntry``: no statement
+        failed, the session is fine, e.g. a student graded for the first time).
+        """
+        from nbgrader.api import MissingEntry
+
+        db = self.gb.db
+        commit, rollback = db.commit, db.rollback
+
+        def aborted():
+            if isinstance(sys.exc_info()[1], MissingEntry):
+                return
+            rollback()
+            raise _ChunkAborted
+
+        db.commit, db.rollback = db.flush, aborted
+        try:
+            fn()
+        finally:
+            db.commit, db.rollback = commit, rollback
+
+    def _redo(self) -> None:
+        """Roll the chunk back and merge its results one at a time (nbgrader's commits)."""
+        from autograder import gradebook
+
+        self.gb.db.rollback()
+        for task, result in self.pending:
+            try:
+                self._merge(task, result)
+            except Exception as exc:  # noqa: BLE001  (the batch goes on)
+                self.gb.db.rollback()
+                result = internal_failure(
+                    task, f"merging into the gradebook failed: {type(exc).__name__}: {exc}",
+                    result.seconds)
+                try:
+                    gradebook.merge_result(self.gb, self.layout, result)  # clear what is stale
+                except Exception:  # noqa: BLE001
+                    self.gb.db.rollback()
+            self.done(task, result)
+        self.pending = []
 
 
 def _short(row: GradeRow) -> str:

@@ -29,8 +29,9 @@ also writes the numbers.
 local Dask cluster with the coordinator's stages timed (gradebook merge:
 clearing the old submission, storing the grades, writing the autograded
 notebook, feedback and submitted copy), then merges ``--replicate`` copies of
-the results under new student ids into a fresh SQLite gradebook (and into
-PostgreSQL with ``--pg-url``), times the grade table, CSV and cohort report
+the results under new student ids into the SQLite gradebook (and into
+PostgreSQL with ``--pg-url``), one by one with nbgrader's commits and in
+chunks as ``grade_batch`` does, times the grade table, CSV and cohort report
 for that many rows, and estimates 1,000 submissions on 32 workers.
 """
 
@@ -240,15 +241,27 @@ def _renamed(result, student: str):
     return dataclasses.replace(result, **{key: student})
 
 
-def _merge_many(results, layout, db_url: str, clock: _Clock) -> float:
-    """Merge every result (the coordinator's loop of grade_batch); returns wall seconds."""
+def _merge_many(results, layout, db_url: str, chunked: bool) -> float:
+    """Merge every result as the coordinator does; returns wall seconds.
+
+    ``chunked``: one transaction per chunk (:class:`autograder.batch.ChunkedMerge`,
+    what ``grade_batch`` does); else nbgrader's own commits, one merge at a time.
+    """
     from autograder import gradebook
+    from autograder.batch import ChunkedMerge, SubmissionTask
 
     gradebook.sync_assignment(results[0].assignment, layout.root, db_url)
     t = time.perf_counter()
     with gradebook.open_gradebook(db_url) as gb:
-        for result in results:
-            gradebook.merge_result(gb, layout, result)
+        if chunked:
+            merger = ChunkedMerge(gb, layout, True, lambda task, result: None)
+            for r in results:
+                task = SubmissionTask(r.assignment, r.student_id, None, None, layout.root)
+                merger.add(task, r)
+            merger.commit()
+        else:
+            for r in results:
+                gradebook.merge_result(gb, layout, r)
     return time.perf_counter() - t
 
 
@@ -293,17 +306,19 @@ def bench_stages(args, root: Path, subs: Path) -> dict:
     for label, url in [("sqlite", layout.gradebook_url), ("postgresql", args.pg_url)]:
         if not url:
             continue
-        clock2 = _Clock()
-        originals = [clock2.wrap(gradebook, "clear_student", "clear"),
-                     clock2.wrap(gradebook, "_store_grades", "store grades")]
-        try:
-            wall = _merge_many(many, layout, url, clock2)
-        finally:
-            gradebook.clear_student, gradebook._store_grades = originals
-        db = clock2.seconds.get("clear", 0) + clock2.seconds.get("store grades", 0)
-        out[f"merge_{label}"] = {"per_submission_s": wall / len(many),
-                                 "database_s": db / len(many),
-                                 "files_s": (wall - db) / len(many)}
+        for mode in ("one_by_one", "chunked"):
+            batch_of = [_renamed(r, f"{mode[0]}{r.student_id}") for r in many]
+            clock2 = _Clock()
+            originals = [clock2.wrap(gradebook, "clear_student", "clear"),
+                         clock2.wrap(gradebook, "_store_grades", "store grades")]
+            try:
+                wall = _merge_many(batch_of, layout, url, chunked=mode == "chunked")
+            finally:
+                gradebook.clear_student, gradebook._store_grades = originals
+            db = clock2.seconds.get("clear", 0) + clock2.seconds.get("store grades", 0)
+            out[f"merge_{label}_{mode}"] = {"per_submission_s": wall / len(many),
+                                            "database_s": db / len(many),
+                                            "files_s": (wall - db) / len(many)}
     rows_many = [report.table_row(r, {}) if hasattr(report, "table_row") else r for r in many]
     t = time.perf_counter()
     report.format_table(rows_many)
@@ -327,16 +342,19 @@ def print_stages(out: dict, replicate: int, target_n: int = 1000, target_workers
           "| total s | database s | files s |")
     print("|---|---:|---:|---:|")
     for label in ("sqlite", "postgresql"):
-        m = out.get(f"merge_{label}")
-        if m:
-            print(f"| merge into {label} | {m['per_submission_s']:.4f} | {m['database_s']:.4f} "
-                  f"| {m['files_s']:.4f} |")
+        for mode in ("one_by_one", "chunked"):
+            m = out.get(f"merge_{label}_{mode}")
+            if m:
+                print(f"| merge into {label}, {mode.replace('_', ' ')} | "
+                      f"{m['per_submission_s']:.4f} | {m['database_s']:.4f} | "
+                      f"{m['files_s']:.4f} |")
     print(f"| grade table + CSV, {replicate} rows (once per batch) | "
           f"{out['table_and_csv_s']:.3f} | | |")
     print(f"| cohort report, {replicate} rows (once per batch) | "
           f"{out['cohort_report_s']:.3f} | | |")
     worker = out["worker_s_per_submission"]
-    merge = max(m["per_submission_s"] for k, m in out.items() if k.startswith("merge_"))
+    merge = max(m["per_submission_s"] for k, m in out.items()
+                if k.startswith("merge_") and k.endswith("_chunked"))
     grading = target_n * worker / target_workers
     serial = target_n * merge
     print(f"\nestimate for {target_n} submissions on {target_workers} workers: grading "
