@@ -1040,11 +1040,11 @@ report.score()
 # * **a)** The discriminators detect the collisions after enough steps: `(GO, GO)` is more
 #   frequent under the policy, so `D_1(door, GO)` slowly falls below one half.
 # * **b)** They detect them through the next state: a collision leaves the team in a state
-#   the expert never visits, and `D_i` sees the state as well as the action.
+#   the expert never visits, and each `D_i` sees that state as well as its own action.
 # * **c)** They detect them only with a larger learning rate: with the default step the
 #   signal is there but too weak to move the logits within 60 iterations.
-# * **d)** They cannot detect them: the marginal occupancies of each agent match the expert's,
-#   so every `D_i` stays at one half and the additive reward cannot prefer taking turns.
+# * **d)** They cannot: each agent's marginal occupancy matches the expert's, so every `D_i`
+#   stays at one half and the additive reward cannot prefer taking turns.
 #
 # Set `answer_marginals` to the letter of your choice, e.g. `answer_marginals = "a"`.
 
