@@ -161,6 +161,12 @@ class LectureRun:
     error: str | None = None
     n_widgets: int = 0
     moves: list[dict] = field(default_factory=list)
+    cell_cpu: list[tuple[float, int, str]] = field(default_factory=list)  # (CPU s, index, line 1)
+
+    def slowest(self, n: int = 5) -> str:
+        """The ``n`` cells that used the most CPU, one per line."""
+        return "\n".join(f"  {s:5.1f} s  cell {i}: {line}"
+                         for s, i, line in sorted(self.cell_cpu, reverse=True)[:n])
 
 
 def _probe(client: NotebookClient, nb, code: str):
@@ -198,8 +204,13 @@ def run_lecture(source: Path) -> LectureRun:
     with client.setup_kernel(env=env, cwd=workdir):
         cpu_at_start = float(_probe(client, nb, _CPU_PROBE))  # the kernel's own start-up
         try:
+            before = cpu_at_start
             for index, cell in enumerate(nb.cells):
                 client.execute_cell(cell, index)
+                if cell.cell_type == "code":
+                    now = float(_probe(client, nb, _CPU_PROBE))
+                    run.cell_cpu.append((now - before, index, cell.source.split("\n", 1)[0][:70]))
+                    before = now
         except CellExecutionError as error:
             run.error = str(error)
         run.wall_s = time.perf_counter() - start
