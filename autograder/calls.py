@@ -327,9 +327,12 @@ def switched_off(functions) -> Iterator[None]:
             code = getattr(target, "__code__", None)
             if code is None:
                 continue
+            try:
+                target.__code__ = _stub_code(template, f"{fn.__module__}.{fn.__qualname__}",
+                                             code.co_name)
+            except ValueError:  # a closure: cannot take the stub's code; left as it is
+                continue
             saved.append((target, code))
-            target.__code__ = _stub_code(template, f"{fn.__module__}.{fn.__qualname__}",
-                                         code.co_name)
         yield
     finally:
         for target, code in saved:
