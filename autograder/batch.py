@@ -62,8 +62,14 @@ GUARD_SECONDS = 120.0
 # --------------------------------------------------------------------------- #
 def internal_failure(task: SubmissionTask, message: str, seconds: float = 0.0) -> SubmissionResult:
     """A ``failed to grade: internal error ...`` result for ``task``."""
-    return failed_row(task.student, task.assignment, f"internal error: {message}",
-                      seconds=seconds, origin=task.origin, late=task.late)
+    return failed_row(
+        task.student,
+        task.assignment,
+        f"internal error: {message}",
+        seconds=seconds,
+        origin=task.origin,
+        late=task.late,
+    )
 
 
 def grade_task(task: SubmissionTask, task_fn: Callable | None = None) -> SubmissionResult:
@@ -203,8 +209,9 @@ def _run_pool(
                 continue
             now = time.monotonic()
             deadline = min(t0 + _guard(tasks[i]) for i, t0 in inflight.values())
-            done, _ = wait(list(inflight), timeout=max(0.0, deadline - now),
-                           return_when=FIRST_COMPLETED)
+            done, _ = wait(
+                list(inflight), timeout=max(0.0, deadline - now), return_when=FIRST_COMPLETED
+            )
             timed_out = not done
             if timed_out:
                 _kill_pool(pool)  # a hung worker: every in-flight task is now broken
@@ -262,12 +269,16 @@ def _run_dask(
     else:
         client, own = Client(scheduler, timeout=60), True
     try:
-        payloads = [t.notebook.read_bytes() if t.notebook and t.notebook.is_file() else None
-                    for t in tasks]
+        payloads = [
+            t.notebook.read_bytes() if t.notebook and t.notebook.is_file() else None for t in tasks
+        ]
         futures = client.map(
-            grade_remote, tasks, payloads, task_fn=task_fn, pure=False,
-            key=[f"grade-{t.assignment}-{t.student}-{os.getpid()}-{time.time_ns()}"
-                 for t in tasks],
+            grade_remote,
+            tasks,
+            payloads,
+            task_fn=task_fn,
+            pure=False,
+            key=[f"grade-{t.assignment}-{t.student}-{os.getpid()}-{time.time_ns()}" for t in tasks],
         )
         index = {f.key: i for i, f in enumerate(futures)}
         for fut in as_completed(futures):
@@ -282,8 +293,11 @@ def _run_dask(
                 err = fut.exception()
             if result is None:
                 kind = type(err).__name__
-                what = ("the Dask worker grading it was lost" if kind == "KilledWorker"
-                        else "the Dask task failed")
+                what = (
+                    "the Dask worker grading it was lost"
+                    if kind == "KilledWorker"
+                    else "the Dask task failed"
+                )
                 result = internal_failure(tasks[i], f"{what} ({kind}: {str(err)[:300]})")
             fut.release()  # results can be large: do not keep them on the cluster
             yield i, result
@@ -344,8 +358,9 @@ def _progress_bar(total: int, progress, label: str):
         return None
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=label, unit="sub", file=sys.stderr, dynamic_ncols=True,
-                smoothing=0.2)
+    return tqdm(
+        total=total, desc=label, unit="sub", file=sys.stderr, dynamic_ncols=True, smoothing=0.2
+    )
 
 
 # --------------------------------------------------------------------------- #
@@ -412,25 +427,54 @@ def grade_batch(
         maxima = nbs.max_points(release)
         db_url = gradebook.normalise_url(db_url or layout.gradebook_url)
         gradebook.sync_assignment(assignment, root, db_url)
-        rows = _grade_all(assignment, submissions_path, layout, pool, workers, scheduler, db_url,
-                          progress, feedback, limits, task_fn, max_tasks_per_child, say, maxima,
-                          keep_pool=shared is not None)
+        rows = _grade_all(
+            assignment,
+            submissions_path,
+            layout,
+            pool,
+            workers,
+            scheduler,
+            db_url,
+            progress,
+            feedback,
+            limits,
+            task_fn,
+            max_tasks_per_child,
+            say,
+            maxima,
+            keep_pool=shared is not None,
+        )
     finally:
         if pool is not None and shared is None:
             pool.shutdown(wait=False, cancel_futures=True)
     return sorted(rows, key=lambda r: r.student_id)
 
 
-def _grade_all(assignment, submissions_path, layout, pool, workers, scheduler, db_url, progress,
-               feedback, limits, task_fn, max_tasks_per_child, say, maxima,
-               keep_pool=False) -> list[GradeRow]:
+def _grade_all(
+    assignment,
+    submissions_path,
+    layout,
+    pool,
+    workers,
+    scheduler,
+    db_url,
+    progress,
+    feedback,
+    limits,
+    task_fn,
+    max_tasks_per_child,
+    say,
+    maxima,
+    keep_pool=False,
+) -> list[GradeRow]:
     from autograder import gradebook
     from autograder.submissions import collect
 
     rows: list[GradeRow] = []
     with tempfile.TemporaryDirectory(prefix="course-kit-batch-") as work:
         inputs = (
-            list(submissions_path) if isinstance(submissions_path, list | tuple)
+            list(submissions_path)
+            if isinstance(submissions_path, list | tuple)
             else [submissions_path]
         )
         by_student: dict[str, object] = {}
@@ -465,16 +509,23 @@ def _grade_all(assignment, submissions_path, layout, pool, workers, scheduler, d
                 bar.set_postfix_str(f"{row.student_id}: {_short(row)}", refresh=False)
                 bar.update(1)
             if say:
-                say(f"  {assignment}: {row.student_id:<24} {row.status:<16} "
-                    f"{_short(row)} ({row.seconds:.1f} s)")
+                say(
+                    f"  {assignment}: {row.student_id:<24} {row.status:<16} "
+                    f"{_short(row)} ({row.seconds:.1f} s)"
+                )
 
         try:
             with gradebook.open_gradebook(db_url) as gb:
                 merger = ChunkedMerge(gb, layout, feedback, done)
                 try:
                     for i, result in run_tasks(
-                        tasks, workers=workers, scheduler=scheduler, task_fn=task_fn,
-                        max_tasks_per_child=max_tasks_per_child, pool=pool, keep_pool=keep_pool,
+                        tasks,
+                        workers=workers,
+                        scheduler=scheduler,
+                        task_fn=task_fn,
+                        max_tasks_per_child=max_tasks_per_child,
+                        pool=pool,
+                        keep_pool=keep_pool,
                     ):
                         merger.add(tasks[i], _checked(tasks[i], result))
                 finally:
@@ -484,8 +535,10 @@ def _grade_all(assignment, submissions_path, layout, pool, workers, scheduler, d
                 bar.close()
         if say and tasks:
             wall = time.perf_counter() - t0
-            say(f"  {assignment}: {len(tasks)} submission(s) in {wall:.1f} s "
-                f"({len(tasks) / wall * 60:.1f}/min)")
+            say(
+                f"  {assignment}: {len(tasks)} submission(s) in {wall:.1f} s "
+                f"({len(tasks) / wall * 60:.1f}/min)"
+            )
     return rows
 
 
@@ -516,8 +569,15 @@ class ChunkedMerge:
     before; a result that still cannot be merged becomes a failed row.
     """
 
-    def __init__(self, gb, layout: Layout, feedback: bool, done: Callable,
-                 chunk: int = MERGE_CHUNK, seconds: float = MERGE_SECONDS):
+    def __init__(
+        self,
+        gb,
+        layout: Layout,
+        feedback: bool,
+        done: Callable,
+        chunk: int = MERGE_CHUNK,
+        seconds: float = MERGE_SECONDS,
+    ):
         self.gb, self.layout, self.feedback, self.done = gb, layout, feedback, done
         self.chunk, self.seconds = chunk, seconds
         self.pending: list[tuple[SubmissionTask, SubmissionResult]] = []
@@ -550,8 +610,9 @@ class ChunkedMerge:
     def _merge(self, task: SubmissionTask, result: SubmissionResult) -> None:
         from autograder import gradebook
 
-        gradebook.merge_result(self.gb, self.layout, result, submitted=task.notebook,
-                               feedback=self.feedback)
+        gradebook.merge_result(
+            self.gb, self.layout, result, submitted=task.notebook, feedback=self.feedback
+        )
 
     def _deferred(self, fn) -> None:
         """Run ``fn`` with the session's commits turned into flushes.
@@ -588,8 +649,10 @@ class ChunkedMerge:
             except Exception as exc:  # noqa: BLE001  (the batch goes on)
                 self.gb.db.rollback()
                 result = internal_failure(
-                    task, f"merging into the gradebook failed: {type(exc).__name__}: {exc}",
-                    result.seconds)
+                    task,
+                    f"merging into the gradebook failed: {type(exc).__name__}: {exc}",
+                    result.seconds,
+                )
                 try:
                     gradebook.merge_result(self.gb, self.layout, result)  # clear what is stale
                 except Exception:  # noqa: BLE001
@@ -611,5 +674,3 @@ def _checked(task: SubmissionTask, result) -> SubmissionResult:
             task, f"the worker returned the result of {result.student}/{result.assignment}"
         )
     return result
-
-

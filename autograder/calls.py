@@ -35,8 +35,15 @@ from collections.abc import Iterator
 
 import numpy as np
 
-__all__ = ["ProcessWatch", "TimeUp", "captured_stderr", "cpu_limit", "describe",
-           "nonfinite_note", "student_frames"]
+__all__ = [
+    "ProcessWatch",
+    "TimeUp",
+    "captured_stderr",
+    "cpu_limit",
+    "describe",
+    "nonfinite_note",
+    "student_frames",
+]
 
 
 class TimeUp(BaseException):
@@ -78,8 +85,11 @@ def cpu_limit(seconds: float | None, exc: type[BaseException] = TimeUp) -> Itera
     machine does not shorten the limit. Pure-Python loops stop at once, a
     single long numpy call when it returns.
     """
-    usable = (seconds is not None and hasattr(signal, "setitimer")
-              and threading.current_thread() is threading.main_thread())
+    usable = (
+        seconds is not None
+        and hasattr(signal, "setitimer")
+        and threading.current_thread() is threading.main_thread()
+    )
     if not usable:
         yield
         return
@@ -97,8 +107,11 @@ def cpu_limit(seconds: float | None, exc: type[BaseException] = TimeUp) -> Itera
 
 
 def _is_student_file(filename: str) -> bool:
-    return filename.startswith("<ipython-input-") or "/ipykernel_" in filename \
+    return (
+        filename.startswith("<ipython-input-")
+        or "/ipykernel_" in filename
         or filename.startswith("<cell")
+    )
 
 
 def student_frames(tb) -> list:
@@ -122,8 +135,11 @@ def describe(exc: BaseException) -> str:
     if frames:
         f = frames[-1]
         line = (f.line or "").strip()[:160]
-        text += f" (line {f.lineno} in {f.name}: `{line}`)" if line else \
-            f" (line {f.lineno} in {f.name})"
+        text += (
+            f" (line {f.lineno} in {f.name}: `{line}`)"
+            if line
+            else f" (line {f.lineno} in {f.name})"
+        )
     return text
 
 
@@ -148,21 +164,27 @@ def nonfinite_note(tb, limit: int = 3) -> str:
                 bad = ~np.isfinite(value)
                 if bad.any():
                     what = "NaN" if np.isnan(value).any() else "inf"
-                    found.append(f"`{name[:40]}` ({what} in {int(bad.sum())} of {value.size} "
-                                 f"entries)")
+                    found.append(
+                        f"`{name[:40]}` ({what} in {int(bad.sum())} of {value.size} entries)"
+                    )
             elif type(value) is float and not np.isfinite(value):
                 found.append(f"`{name[:40]}` ({value})")
-            elif type(value) is int and name in ("it", "i", "k", "t", "n", "step", "iteration") \
-                    and not loops:
+            elif (
+                type(value) is int
+                and name in ("it", "i", "k", "t", "n", "step", "iteration")
+                and not loops
+            ):
                 loops = f" after {value} iterations"
         if len(found) >= limit:
             break
     if not found:
         return ""
-    return (f"your code produced non-finite values: {', '.join(found[:limit])} when it was "
-            f"stopped{loops}; a loop that waits for convergence never ends once a value is NaN "
-            "(look for an overflow such as log(sum(exp(Q))) and use a stable form such as "
-            "scipy.special.logsumexp, or a division by zero)")
+    return (
+        f"your code produced non-finite values: {', '.join(found[:limit])} when it was "
+        f"stopped{loops}; a loop that waits for convergence never ends once a value is NaN "
+        "(look for an overflow such as log(sum(exp(Q))) and use a stable form such as "
+        "scipy.special.logsumexp, or a division by zero)"
+    )
 
 
 # --------------------------------------------------------------------------- #
@@ -178,7 +200,7 @@ def _stat(pid: int) -> tuple[int, float] | None:
             data = fh.read()
     except OSError:
         return None
-    rest = data[data.rfind(b")") + 2:].split()
+    rest = data[data.rfind(b")") + 2 :].split()
     try:
         ppid = int(rest[1])
         ticks = sum(int(x) for x in rest[11:15])  # utime stime cutime cstime
@@ -328,8 +350,9 @@ def switched_off(functions) -> Iterator[None]:
             if code is None:
                 continue
             try:
-                target.__code__ = _stub_code(template, f"{fn.__module__}.{fn.__qualname__}",
-                                             code.co_name)
+                target.__code__ = _stub_code(
+                    template, f"{fn.__module__}.{fn.__qualname__}", code.co_name
+                )
             except ValueError:  # a closure: cannot take the stub's code; left as it is
                 continue
             saved.append((target, code))

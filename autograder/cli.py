@@ -47,7 +47,9 @@ def _positive_int(text: str) -> int:
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="course-kit", description=__doc__.split("\n\n")[0])
     parser.add_argument(
-        "--root", type=Path, default=None,
+        "--root",
+        type=Path,
+        default=None,
         help=f"repository root (default: this kit's checkout, {REPO_ROOT})",
     )
     sub = parser.add_subparsers(dest="command", required=True)
@@ -59,28 +61,37 @@ def _parser() -> argparse.ArgumentParser:
         "--check", action="store_true", help="only check that the committed files are in sync"
     )
     b.add_argument("assignments", nargs="*", help="assignments to build (default: all)")
-    b.add_argument("--solutions", action="store_true",
-                   help="also write build/solutions/<a>/<a>.ipynb (readable, no hidden tests)")
+    b.add_argument(
+        "--solutions",
+        action="store_true",
+        help="also write build/solutions/<a>/<a>.ipynb (readable, no hidden tests)",
+    )
     g = sub.add_parser("grade", help="autograde submissions (in parallel) into the gradebook")
     g.add_argument("assignment")
     g.add_argument("submissions", type=Path, help="folder, LMS zip or single notebook")
     g.add_argument(
-        "--workers", type=_positive_int, default=None,
+        "--workers",
+        type=_positive_int,
+        default=None,
         help="submissions graded at once (default: the number of cores; 1 = in this process)",
     )
     g.add_argument(
-        "--scheduler", metavar="ADDR",
+        "--scheduler",
+        metavar="ADDR",
         help="grade on a Dask cluster: scheduler address tcp://host:8786, or 'local'",
     )
     g.add_argument(
-        "--db-url", metavar="URL",
+        "--db-url",
+        metavar="URL",
         help="nbgrader database URL (default: sqlite:///build/course/gradebook.db; "
         "postgresql://user@host:port/db for several graders)",
     )
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     g.add_argument("--csv", type=Path, help="write the grades to this CSV file")
     g.add_argument(
-        "--cohort", type=Path, metavar="PATH",
+        "--cohort",
+        type=Path,
+        metavar="PATH",
         help="cohort report (Markdown; CSV next to it) instead of build/reports/cohort_<a>.md",
     )
     g.add_argument("--no-feedback", action="store_true", help="skip the feedback HTML")
@@ -92,20 +103,28 @@ def _parser() -> argparse.ArgumentParser:
     )
     q.add_argument("assignments", nargs="*", help="assignments to check (default: all)")
     q.add_argument(
-        "--workers", type=_positive_int, default=None,
+        "--workers",
+        type=_positive_int,
+        default=None,
         help="gradings at once (default: the number of cores; 1 = in this process)",
     )
     q.add_argument(
-        "--mutate", type=int, default=None, metavar="N",
+        "--mutate",
+        type=int,
+        default=None,
+        metavar="N",
         help="also grade N seeded operator mutants per assignment (autograder.opmutate); "
         "0 = all of them",
     )
     q.add_argument("--seed", type=int, default=0, help="seed of --mutate's sample (default: 0)")
-    q.add_argument("--no-catalogue", action="store_true",
-                   help="with --mutate: grade only the operator mutants")
+    q.add_argument(
+        "--no-catalogue", action="store_true", help="with --mutate: grade only the operator mutants"
+    )
     mj = sub.add_parser("main", help="the whole pipeline end to end, on small sample classes")
     mj.add_argument(
-        "--workers", type=_positive_int, default=None,
+        "--workers",
+        type=_positive_int,
+        default=None,
         help="grading processes (default: the number of cores)",
     )
     kit_commands.add_parsers(sub)  # site, formgrader, grades, roster, student-setup
@@ -195,8 +214,7 @@ def check_assignments(names: list[str], root: Path) -> None:
     if unknown:
         listed = ", ".join(valid) if valid else f"none: no solutions/<a>/<a>.py under {root}"
         raise UsageError(
-            f"unknown assignment(s) {', '.join(_printable(n) for n in unknown)}; "
-            f"valid: {listed}"
+            f"unknown assignment(s) {', '.join(_printable(n) for n in unknown)}; valid: {listed}"
         )
 
 
@@ -216,8 +234,9 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001  (one clear line, not a traceback)
         from autograder.release import ReleaseError, SyncError
 
-        if isinstance(exc, (ReleaseError, SyncError, FileNotFoundError, KeyError, ValueError,
-                            OSError)):
+        if isinstance(
+            exc, (ReleaseError, SyncError, FileNotFoundError, KeyError, ValueError, OSError)
+        ):
             print(f"error: {exc}", file=sys.stderr)
             return 1
         raise
@@ -294,14 +313,20 @@ def _grade(args, root: Path) -> int:
         say=None if bar else print,
     )
     if not rows:  # e.g. only notebooks of another assignment's name inside a zip
-        print(f"course-kit: error: no submissions of {args.assignment} found in "
-              f"{args.submissions}; no report written", file=sys.stderr)
+        print(
+            f"course-kit: error: no submissions of {args.assignment} found in "
+            f"{args.submissions}; no report written",
+            file=sys.stderr,
+        )
         return 1
     print(format_table(rows))
     if args.csv:
         print(f"wrote {export_csv(rows, args.csv)}")
     md, csv_path = write_cohort_report(
-        args.assignment, rows, Layout(root).reports, markdown=args.cohort,
+        args.assignment,
+        rows,
+        Layout(root).reports,
+        markdown=args.cohort,
         test_ids=_test_ids(args.assignment, root),
     )
     print(f"wrote {md} and {csv_path}")
@@ -339,15 +364,25 @@ def _qa(args, root: Path) -> int:
     if args.mutate is not None:
         from autograder import opmutate
 
-        extra = {a: opmutate.qa_checks(a, root, n=args.mutate or None, seed=args.seed)
-                 for a in assignments}
+        extra = {
+            a: opmutate.qa_checks(a, root, n=args.mutate or None, seed=args.seed)
+            for a in assignments
+        }
     print(f"== QA of {', '.join(assignments)} on the grading path (worker.grade_one)")
-    verdicts = qa.run_qa(assignments, root, workers=args.workers, extra=extra,
-                         catalogue=not args.no_catalogue, say=print)
+    verdicts = qa.run_qa(
+        assignments,
+        root,
+        workers=args.workers,
+        extra=extra,
+        catalogue=not args.no_catalogue,
+        say=print,
+    )
     print(qa.format_verdicts(verdicts))
     bad = [v for v in verdicts if not v.ok and v.check.kind != "operator"]
-    print(f"{len(verdicts)} check(s): {sum(v.ok for v in verdicts)} hold, "
-          f"{len(bad)} NOT OK" + (" (operator mutants: see below)" if extra else ""))
+    print(
+        f"{len(verdicts)} check(s): {sum(v.ok for v in verdicts)} hold, "
+        f"{len(bad)} NOT OK" + (" (operator mutants: see below)" if extra else "")
+    )
     if extra is None:
         return 1 if bad else 0
     from autograder import opmutate

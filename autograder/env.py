@@ -57,8 +57,7 @@ def check_environment(pyproject: str | Path = REPO_ROOT / "pyproject.toml") -> l
         try:
             found = metadata.version(req.name)
         except metadata.PackageNotFoundError:
-            checks.append(Check(req.name, str(req.specifier) or "any", "-", False, required,
-                                extra))
+            checks.append(Check(req.name, str(req.specifier) or "any", "-", False, required, extra))
             continue
         ok = req.specifier.contains(found, prereleases=True)
         checks.append(Check(req.name, str(req.specifier) or "any", found, ok, required, extra))

@@ -66,8 +66,9 @@ class RunTime:
 
 def _kernel_cpu(client: nbclient.NotebookClient) -> float:
     """CPU seconds the running kernel has used so far (see :data:`_CPU_EXPRESSION`)."""
-    msg_id = client.kc.execute("pass", silent=False, store_history=False,
-                               user_expressions={"cpu": _CPU_EXPRESSION})
+    msg_id = client.kc.execute(
+        "pass", silent=False, store_history=False, user_expressions={"cpu": _CPU_EXPRESSION}
+    )
     reply = client.wait_for_reply(msg_id)
     try:
         return float(reply["content"]["user_expressions"]["cpu"]["data"]["text/plain"])
@@ -120,8 +121,7 @@ def run_notebook(
                     nb.metadata["language_info"] = info["content"]["language_info"]
                 cpu0, start = _kernel_cpu(client), time.perf_counter()
                 for index, cell in enumerate(nb.cells):
-                    client.execute_cell(cell, index,
-                                        execution_count=client.code_cells_executed + 1)
+                    client.execute_cell(cell, index, execution_count=client.code_cells_executed + 1)
                 wall = time.perf_counter() - start
                 cpu = _kernel_cpu(client) - cpu0
                 client.set_widgets_metadata()

@@ -18,13 +18,32 @@ import ast
 
 #: Module aliases whose attributes a submission has no business assigning.
 _GUARDED = {
-    "np": "numpy", "numpy": "numpy", "grading": "course_lib.grading", "course_lib": "course_lib",
-    "mdp": "course_lib.mdp", "maxent": "course_lib.maxent", "max_margin": "course_lib.max_margin",
-    "feature_matching": "course_lib.feature_matching", "frozen_lake": "course_lib.envs.frozen_lake",
-    "builtins": "builtins", "sys": "sys", "os": "os", "math": "math", "scipy": "scipy",
-    "IPython": "IPython", "nbgrader": "nbgrader", "torch": "torch", "cp": "cvxpy",
-    "cvxpy": "cvxpy", "gym": "gymnasium", "gymnasium": "gymnasium", "random": "random",
-    "signal": "signal", "importlib": "importlib", "warnings": "warnings", "time": "time",
+    "np": "numpy",
+    "numpy": "numpy",
+    "grading": "course_lib.grading",
+    "course_lib": "course_lib",
+    "mdp": "course_lib.mdp",
+    "maxent": "course_lib.maxent",
+    "max_margin": "course_lib.max_margin",
+    "feature_matching": "course_lib.feature_matching",
+    "frozen_lake": "course_lib.envs.frozen_lake",
+    "builtins": "builtins",
+    "sys": "sys",
+    "os": "os",
+    "math": "math",
+    "scipy": "scipy",
+    "IPython": "IPython",
+    "nbgrader": "nbgrader",
+    "torch": "torch",
+    "cp": "cvxpy",
+    "cvxpy": "cvxpy",
+    "gym": "gymnasium",
+    "gymnasium": "gymnasium",
+    "random": "random",
+    "signal": "signal",
+    "importlib": "importlib",
+    "warnings": "warnings",
+    "time": "time",
 }
 
 _CALLS = {
@@ -176,9 +195,22 @@ def static_flags(cells: list[tuple[int, str]]) -> list[str]:
                         target = _dotted(node.args[0])
                         if target and target.split(".")[0] in _GUARDED:
                             add(f"patches {_canonical(target, aliases)} (setattr)", index, node)
-                    elif full in ("open", "io.open", "builtins.open", "pathlib.Path",
-                                  "Path", "os.open", "os.listdir", "os.scandir", "os.walk",
-                                  "glob.glob") and node.args:
+                    elif (
+                        full
+                        in (
+                            "open",
+                            "io.open",
+                            "builtins.open",
+                            "pathlib.Path",
+                            "Path",
+                            "os.open",
+                            "os.listdir",
+                            "os.scandir",
+                            "os.walk",
+                            "glob.glob",
+                        )
+                        and node.args
+                    ):
                         path = _const_path(node.args[0])
                         if path is not None and _outside(path):
                             add(f"reads or lists {path!r} outside the submission", index, node)
@@ -196,8 +228,9 @@ def static_flags(cells: list[tuple[int, str]]) -> list[str]:
             elif isinstance(node, ast.Name) and node.id == "__builtins__":
                 add("touches __builtins__", index, node)
             if isinstance(node, ast.Assign | ast.AugAssign | ast.AnnAssign | ast.Delete):
-                targets = node.targets if isinstance(node, ast.Assign | ast.Delete) \
-                    else [node.target]
+                targets = (
+                    node.targets if isinstance(node, ast.Assign | ast.Delete) else [node.target]
+                )
                 for t in targets:
                     _check_target(t, aliases, add, index)
     return list(out)
@@ -229,9 +262,25 @@ def _check_target(t: ast.AST, aliases: dict[str, str], add, index: int) -> None:
         if head in _GUARDED or head in aliases:
             canon = _canonical(dotted, aliases)
             top = canon.split(".")[0]
-            if top in {"numpy", "course_lib", "builtins", "sys", "os", "math", "scipy",
-                       "IPython", "nbgrader", "torch", "cvxpy", "gymnasium", "random",
-                       "signal", "importlib", "warnings", "time"}:
+            if top in {
+                "numpy",
+                "course_lib",
+                "builtins",
+                "sys",
+                "os",
+                "math",
+                "scipy",
+                "IPython",
+                "nbgrader",
+                "torch",
+                "cvxpy",
+                "gymnasium",
+                "random",
+                "signal",
+                "importlib",
+                "warnings",
+                "time",
+            }:
                 what = canon.rsplit(".", 1)[0] if canon.count(".") >= 2 else canon
                 add(f"patches {what}", index, t)
         elif dotted.startswith("get_ipython()"):

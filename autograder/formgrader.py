@@ -96,7 +96,8 @@ def _patch_grading_page_mathjax() -> None:
 
             config = copy.deepcopy(found.config)
             config.HTMLExporter.extra_template_basedirs = dirs + [
-                d for d in found.extra_template_basedirs if d not in dirs]
+                d for d in found.extra_template_basedirs if d not in dirs
+            ]
             fresh = HTMLExporter(config=config)
             fresh._course_kit = True
             self.settings["nbgrader_exporter"] = found = fresh
@@ -117,8 +118,9 @@ def _patch_autograde_handler() -> None:
     @web.authenticated
     @check_xsrf
     def refuse(self, assignment_id, student_id):
-        self.log.warning("course kit: refused formgrader autograde of %s/%s",
-                         assignment_id, student_id)
+        self.log.warning(
+            "course kit: refused formgrader autograde of %s/%s", assignment_id, student_id
+        )
         message = AUTOGRADE_REFUSED.format(assignment=assignment_id)
         self.write(json.dumps({"success": False, "error": message, "log": message}))
 
@@ -167,8 +169,9 @@ def server_config_path(course: Path) -> Path:
     return course / ".course_kit" / "jupyter_formgrader_config.py"
 
 
-def formgrader_command(root: str | Path = REPO_ROOT, *, port: int | None = None,
-                       open_browser: bool = True) -> tuple[list[str], Path]:
+def formgrader_command(
+    root: str | Path = REPO_ROOT, *, port: int | None = None, open_browser: bool = True
+) -> tuple[list[str], Path]:
     """The ``jupyter lab`` command line (and its working directory) that serves formgrader."""
     course = prepare_course(root)
     config = server_config_path(course)
@@ -185,14 +188,17 @@ def formgrader_command(root: str | Path = REPO_ROOT, *, port: int | None = None,
     return cmd, course
 
 
-def run_formgrader(root: str | Path = REPO_ROOT, *, port: int | None = None,
-                   open_browser: bool = True, say=print) -> int:
+def run_formgrader(
+    root: str | Path = REPO_ROOT, *, port: int | None = None, open_browser: bool = True, say=print
+) -> int:
     """``course-kit formgrader``: start JupyterLab in ``build/course`` (until Ctrl-C)."""
     layout = Layout(root)
     if not (layout.course / "gradebook.db").is_file():
-        say(f"note: {layout.course / 'gradebook.db'} does not exist yet: build the releases "
+        say(
+            f"note: {layout.course / 'gradebook.db'} does not exist yet: build the releases "
             "and grade submissions first (course-kit build; course-kit grade ...), or "
-            "formgrader will show an empty course")
+            "formgrader will show an empty course"
+        )
     cmd, course = formgrader_command(root, port=port, open_browser=open_browser)
     say(f"starting JupyterLab in {course} (127.0.0.1 only); open Nbgrader -> Formgrader")
     env = dict(os.environ)
@@ -231,8 +237,9 @@ def gradebook_rows(assignment: str, root: str | Path = REPO_ROOT, db_url: str | 
             submissions = gb.find_assignment(assignment).submissions
         except Exception as exc:  # nbgrader's MissingEntry
             known = ", ".join(sorted(a.name for a in gb.assignments)) or "none"
-            raise KeyError(f"the gradebook has no assignment '{assignment}' (it has: {known})"
-                           ) from exc
+            raise KeyError(
+                f"the gradebook has no assignment '{assignment}' (it has: {known})"
+            ) from exc
         for sub in sorted(submissions, key=lambda s: s.student.id):
             cells: dict[str, tuple[float | None, float]] = {}
             for nb in sub.notebooks:
@@ -245,20 +252,34 @@ def gradebook_rows(assignment: str, root: str | Path = REPO_ROOT, db_url: str | 
                         score = float(g.auto_score)
                     cells[g.name] = (score, float(g.max_score))
             exercises, maxima = by_exercise(cells)
-            pending = {ex: sum(top for gid, (s, top) in cells.items()
-                               if s is None and gid.split("__", 1)[0] == ex)
-                       for ex, pts in exercises.items() if pts is None}
+            pending = {
+                ex: sum(
+                    top
+                    for gid, (s, top) in cells.items()
+                    if s is None and gid.split("__", 1)[0] == ex
+                )
+                for ex, pts in exercises.items()
+                if pts is None
+            }
             reason = ""
             if pending:
                 reason = f"{NEEDS_MANUAL}: " + ", ".join(
-                    f"{ex} ({pts:g} points)" for ex, pts in pending.items())
-            rows.append(GradeRow(
-                student_id=sub.student.id, assignment=assignment, status=GRADED,
-                score=sum(s for s, _ in cells.values() if s is not None),
-                exercises=exercises, max_exercises=maxima, cells=cells, reason=reason,
-                pending_manual=float(sum(pending.values())),
-                late=bool(getattr(sub, "late_submission_penalty", 0)),
-            ))
+                    f"{ex} ({pts:g} points)" for ex, pts in pending.items()
+                )
+            rows.append(
+                GradeRow(
+                    student_id=sub.student.id,
+                    assignment=assignment,
+                    status=GRADED,
+                    score=sum(s for s, _ in cells.values() if s is not None),
+                    exercises=exercises,
+                    max_exercises=maxima,
+                    cells=cells,
+                    reason=reason,
+                    pending_manual=float(sum(pending.values())),
+                    late=bool(getattr(sub, "late_submission_penalty", 0)),
+                )
+            )
     return rows
 
 
@@ -286,5 +307,4 @@ def formgrader_available() -> bool:
         import nbgrader.server_extensions.formgrader  # noqa: F401
     except ImportError:
         return False
-    return shutil.which("jupyter") is not None or Path(sys.executable).with_name(
-        "jupyter").exists()
+    return shutil.which("jupyter") is not None or Path(sys.executable).with_name("jupyter").exists()

@@ -113,8 +113,10 @@ def sync_assignment(assignment: str, root: str | Path, db_url: str) -> None:
         return
     from nbgrader.api import Gradebook
 
-    with Gradebook(layout.gradebook_url) as src, open_gradebook(db_url) as dst, _advisory_lock(
-        db_url
+    with (
+        Gradebook(layout.gradebook_url) as src,
+        open_gradebook(db_url) as dst,
+        _advisory_lock(db_url),
     ):
         a = src.find_assignment(assignment)
         dst.update_or_create_assignment(assignment, duedate=a.duedate)
@@ -171,8 +173,8 @@ def _unchanged_answers(autograded_ipynb: str) -> dict[str, bool]:
     for cell in nb.cells:
         meta = cell.get("metadata", {}).get("nbgrader", {})
         if meta.get("grade_id") and (is_solution(cell) or is_task(cell)):
-            out[meta["grade_id"]] = (
-                not is_task(cell) and meta.get("checksum") == compute_checksum(cell)
+            out[meta["grade_id"]] = not is_task(cell) and meta.get("checksum") == compute_checksum(
+                cell
             )
     return out
 

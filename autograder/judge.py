@@ -164,8 +164,11 @@ def run_trusted_cell(source: str, ns: dict, label: str) -> list[dict]:
     out, err = io.StringIO(), io.StringIO()
     outputs: list[dict] = []
     value, error = None, None
-    with warnings.catch_warnings(record=True) as caught, contextlib.redirect_stdout(out), \
-            contextlib.redirect_stderr(err):
+    with (
+        warnings.catch_warnings(record=True) as caught,
+        contextlib.redirect_stdout(out),
+        contextlib.redirect_stderr(err),
+    ):
         warnings.simplefilter("always")
         try:
             tree = parse_cell(source)
@@ -186,13 +189,21 @@ def run_trusted_cell(source: str, ns: dict, label: str) -> list[dict]:
     if error is not None:
         ename = type(error).__name__
         evalue = str(error)
-        tb = [f"{ename}: {evalue}"] if not isinstance(error, SyntaxError) else \
-            traceback.format_exception_only(type(error), error)
-        outputs.append({"output_type": "error", "ename": ename, "evalue": evalue,
-                        "traceback": tb})
+        tb = (
+            [f"{ename}: {evalue}"]
+            if not isinstance(error, SyntaxError)
+            else traceback.format_exception_only(type(error), error)
+        )
+        outputs.append({"output_type": "error", "ename": ename, "evalue": evalue, "traceback": tb})
     elif value is not None:
-        outputs.append({"output_type": "execute_result", "execution_count": None,
-                        "metadata": {}, "data": {"text/plain": repr(value)}})
+        outputs.append(
+            {
+                "output_type": "execute_result",
+                "execution_count": None,
+                "metadata": {},
+                "data": {"text/plain": repr(value)},
+            }
+        )
     return outputs
 
 
@@ -219,13 +230,15 @@ class StudentFunction:
 
     # the grading protocol of course_lib.grading (Report.call, require_attempted)
     def __grading_call__(self, report, args, kwargs, *, substitute=None, check_inputs=False):
-        return self._backend.call(report, self, args, kwargs, substitute=substitute,
-                                  check_inputs=check_inputs)
+        return self._backend.call(
+            report, self, args, kwargs, substitute=substitute, check_inputs=check_inputs
+        )
 
     def __grading_attempted__(self) -> None:
         if self._info.get("stub"):
-            raise GradingFailure(f"{self._name} is not implemented yet "
-                                 "(it still raises NotImplementedError)")
+            raise GradingFailure(
+                f"{self._name} is not implemented yet (it still raises NotImplementedError)"
+            )
 
 
 class Unanswered:
@@ -246,8 +259,10 @@ class Unanswered:
 
     def _message(self) -> str:
         if self._name.startswith("answer"):  # the course's multiple-choice convention
-            return (f"you have not answered this question yet: set {self._name} = '<letter>' "
-                    "(one of the options) in its answer cell")
+            return (
+                f"you have not answered this question yet: set {self._name} = '<letter>' "
+                "(one of the options) in its answer cell"
+            )
         return call_failure_message(self._name, "missing")
 
     def __grading_call__(self, report, args, kwargs, **_):
@@ -291,8 +306,12 @@ class _JudgePickler(pickle.Pickler):
             return ("student", obj._name)
         if isinstance(obj, Unanswered):
             raise pickle.PicklingError(f"{obj._name} is not defined in your notebook")
-        if self._call.share_arrays and type(obj) is np.ndarray and obj.size \
-                and not obj.dtype.hasobject:
+        if (
+            self._call.share_arrays
+            and type(obj) is np.ndarray
+            and obj.size
+            and not obj.dtype.hasobject
+        ):
             return ("shm", self._call.share(obj))
         if _runs_in_judge(obj):
             name = self._call.names.get(id(obj)) or getattr(obj, "__name__", "callable")
@@ -437,8 +456,14 @@ class _Exercise:
             self.watch.observe(final)
             self.backend.add_observed(self.watch.flags())
 
-    def read(self, *, cpu_start: float | None = None, cpu_limit: float | None = None,
-             wall_limit: float = 30.0, wall_start: float | None = None):
+    def read(
+        self,
+        *,
+        cpu_start: float | None = None,
+        cpu_limit: float | None = None,
+        wall_limit: float = 30.0,
+        wall_start: float | None = None,
+    ):
         """The sandbox's next message, waiting while its CPU time and the wall guard allow.
 
         Raises :class:`_CpuExceeded` (the judge's CPU verdict), :class:`_WallExceeded`,
@@ -460,8 +485,11 @@ class _Exercise:
             polls += 1
             if polls % 5 == 1:
                 self.observe()
-            if cpu_limit is not None and cpu_start is not None \
-                    and self.cpu() - cpu_start > cpu_limit + CPU_SLACK:
+            if (
+                cpu_limit is not None
+                and cpu_start is not None
+                and self.cpu() - cpu_start > cpu_limit + CPU_SLACK
+            ):
                 raise _CpuExceeded()
 
     def run(self, upto: int) -> bool:
@@ -473,12 +501,14 @@ class _Exercise:
         limit = self.backend.cell_timeout
         wall = max(60.0, 4 * limit)
         try:
-            send_msg(self.child.chan, {"op": "run", "upto": upto,
-                                       "skip": sorted(self.backend.bad_cells)})
+            send_msg(
+                self.child.chan, {"op": "run", "upto": upto, "skip": sorted(self.backend.bad_cells)}
+            )
             cpu_start, wall_start = self.cpu(), time.monotonic()
             while True:
-                header, _ = self.read(cpu_start=cpu_start, cpu_limit=limit + 2,
-                                      wall_limit=wall, wall_start=wall_start)
+                header, _ = self.read(
+                    cpu_start=cpu_start, cpu_limit=limit + 2, wall_limit=wall, wall_start=wall_start
+                )
                 if header["op"] == "cell_start":
                     current = header["index"]
                     cpu_start, wall_start = self.cpu(), time.monotonic()
@@ -491,8 +521,11 @@ class _Exercise:
                     self.observe(final=True)
                     return True
         except (_CpuExceeded, _WallExceeded) as exc:
-            what = (f"it used more than {limit:g} s of CPU time" if isinstance(exc, _CpuExceeded)
-                    else f"it did not finish within {wall:g} s of wall-clock time")
+            what = (
+                f"it used more than {limit:g} s of CPU time"
+                if isinstance(exc, _CpuExceeded)
+                else f"it did not finish within {wall:g} s of wall-clock time"
+            )
             if self.child is not None:
                 self.child.kill(what)
             why = self.died(f"running cell {current}")
@@ -501,9 +534,16 @@ class _Exercise:
         if current is not None:
             self.backend.bad_cells[current] = why
             self.backend.student_outputs.setdefault(
-                current, {"index": current, "stdout": "", "error": {
-                    "ename": "SandboxDied", "evalue": f"this cell ended the grading process: {why}"
-                }})
+                current,
+                {
+                    "index": current,
+                    "stdout": "",
+                    "error": {
+                        "ename": "SandboxDied",
+                        "evalue": f"this cell ended the grading process: {why}",
+                    },
+                },
+            )
         return self.ensure()
 
     def close(self) -> None:
@@ -573,23 +613,47 @@ class RemoteBackend:
 
     def spawn_sandbox(self, ex: _Exercise):
         job = self.job
-        course_lib_copy = str(reflib.filtered_course_lib(ex.plan.disabled,
-                                                          cache=job.get("reflib_cache")))
+        course_lib_copy = str(
+            reflib.filtered_course_lib(ex.plan.disabled, cache=job.get("reflib_cache"))
+        )
         work = Path(job["scratch"]) / f"{ex.exercise}-{ex.spawns}"
         shutil.rmtree(work, ignore_errors=True)
         shutil.copytree(job["files"], work) if job.get("files") else work.mkdir(parents=True)
-        allowed = ["/usr/", "/lib/", "/lib64/", "/etc/", "/proc/", "/sys/", "/dev/",
-                   str(work), course_lib_copy, sys.prefix, sys.base_prefix,
-                   os.path.realpath(sys.prefix), os.path.realpath(sys.base_prefix)]
+        allowed = [
+            "/usr/",
+            "/lib/",
+            "/lib64/",
+            "/etc/",
+            "/proc/",
+            "/sys/",
+            "/dev/",
+            str(work),
+            course_lib_copy,
+            sys.prefix,
+            sys.base_prefix,
+            os.path.realpath(sys.prefix),
+            os.path.realpath(sys.base_prefix),
+        ]
         limits = self.limits
         child = self.zygote.spawn(
-            "autograder.judge:sandbox_entry", {}, kind="sandbox", limits=limits,
-            workdir=str(work), readable=[course_lib_copy], wall=max(1.0, self.time_left()))
-        sandbox_job = {"cells": job["student_cells"], "disabled": list(ex.plan.disabled),
-                       "exercise": ex.exercise,
-                       "course_lib": course_lib_copy, "workdir": str(work),
-                       "allowed_read": allowed, "cell_timeout": self.cell_timeout,
-                       "output_chars": min(limits.output_bytes, 200_000)}
+            "autograder.judge:sandbox_entry",
+            {},
+            kind="sandbox",
+            limits=limits,
+            workdir=str(work),
+            readable=[course_lib_copy],
+            wall=max(1.0, self.time_left()),
+        )
+        sandbox_job = {
+            "cells": job["student_cells"],
+            "disabled": list(ex.plan.disabled),
+            "exercise": ex.exercise,
+            "course_lib": course_lib_copy,
+            "workdir": str(work),
+            "allowed_read": allowed,
+            "cell_timeout": self.cell_timeout,
+            "output_chars": min(limits.output_bytes, 200_000),
+        }
         try:
             send_msg(child.chan, {"job": sandbox_job})
             ex.child = child
@@ -648,24 +712,30 @@ class RemoteBackend:
         return out
 
     # -- one call --
-    def _remote(self, fn: StudentFunction, args, kwargs, substitute, check_inputs: bool,
-                call_timeout: float) -> Verdict:
+    def _remote(
+        self, fn: StudentFunction, args, kwargs, substitute, check_inputs: bool, call_timeout: float
+    ) -> Verdict:
         """One call in the sandbox, judged: the :class:`Verdict` (raises _SandboxGone)."""
         ex = self.current
         if fn._info.get("unavailable") or ex is None or not ex.ensure():
             why = ex.deaths[-1] if ex and ex.deaths else "the sandbox could not be started"
             raise _SandboxGone(f"not run: your code could not be run ({why})")
-        call = _Call(share_arrays=check_inputs,
-                     labels=_label_arrays(args, kwargs) if check_inputs else {},
-                     names={id(v): str(k) for k, v in (substitute or {}).items()})
+        call = _Call(
+            share_arrays=check_inputs,
+            labels=_label_arrays(args, kwargs) if check_inputs else {},
+            names={id(v): str(k) for k, v in (substitute or {}).items()},
+        )
         try:
             buf = io.BytesIO()
             try:
                 _JudgePickler(buf, call).dump((fn, args, kwargs, substitute))
             except pickle.PicklingError as exc:
                 return Verdict("error", _clean(str(exc)))
-            header = {"op": "call", "call_timeout": call_timeout,
-                      "shm": [len(s.original) for s in call.shared]}
+            header = {
+                "op": "call",
+                "call_timeout": call_timeout,
+                "shm": [len(s.original) for s in call.shared],
+            }
             wall = max(30.0, 6 * call_timeout)
             cpu_start, wall_start = ex.cpu(), time.monotonic()
             try:
@@ -673,8 +743,12 @@ class RemoteBackend:
                 if call.shared:
                     socket.send_fds(ex.child.chan, [b"F"], [s.fd for s in call.shared])
                 while True:
-                    reply, blobs = ex.read(cpu_start=cpu_start, cpu_limit=call_timeout,
-                                           wall_limit=wall, wall_start=wall_start)
+                    reply, blobs = ex.read(
+                        cpu_start=cpu_start,
+                        cpu_limit=call_timeout,
+                        wall_limit=wall,
+                        wall_start=wall_start,
+                    )
                     if reply.get("op") == "callback":
                         self._serve_callback(ex, call, reply, blobs)
                         continue
@@ -697,8 +771,7 @@ class RemoteBackend:
         finally:
             call.close()
 
-    def _judge_reply(self, reply: dict, blobs, call: _Call, used: float,
-                     limit: float) -> Verdict:
+    def _judge_reply(self, reply: dict, blobs, call: _Call, used: float, limit: float) -> Verdict:
         outcome = reply.get("outcome")
         stderr = _clean(reply.get("stderr", ""), 200)
         if outcome == "timeout" or used > limit + CPU_SLACK:
@@ -716,11 +789,17 @@ class RemoteBackend:
             what = _clean(reply.get("what", ""), 300)
             return Verdict("disabled", what, cpu=used, delegated=what, stderr=stderr)
         if outcome in ("notimpl", "notplain", "failure", "error"):
-            detail = reply.get("describe") if outcome == "error" else \
-                reply.get("what") if outcome == "notplain" else reply.get("message", "")
+            detail = (
+                reply.get("describe")
+                if outcome == "error"
+                else reply.get("what")
+                if outcome == "notplain"
+                else reply.get("message", "")
+            )
             return Verdict(outcome, _clean(detail or "", 3000), cpu=used, stderr=stderr)
-        return Verdict("error", f"an unexpected answer from the sandbox ({_clean(outcome, 40)})",
-                       cpu=used)
+        return Verdict(
+            "error", f"an unexpected answer from the sandbox ({_clean(outcome, 40)})", cpu=used
+        )
 
     def _serve_callback(self, ex: _Exercise, call: _Call, reply: dict, blobs) -> None:
         token = reply.get("token")
@@ -734,8 +813,10 @@ class RemoteBackend:
             send_msg(ex.child.chan, {"op": "callback_result"}, [data])
         except Exception as exc:  # noqa: BLE001  (the student called the reference wrongly)
             text = str(exc).replace("<lambda>()", f"{name}()").replace("<lambda>", name)
-            send_msg(ex.child.chan, {"op": "callback_error", "type": type(exc).__name__,
-                                     "message": text[:2000]})
+            send_msg(
+                ex.child.chan,
+                {"op": "callback_error", "type": type(exc).__name__, "message": text[:2000]},
+            )
 
     def _message(self, exercise: str, report, v: Verdict) -> str:
         limit = report.call_timeout if report is not None else self.cell_timeout
@@ -751,8 +832,9 @@ class RemoteBackend:
         if report not in self.reports:
             self.reports.append(report)
         if report.elapsed > report.budget:
-            raise GradingFailure(call_failure_message(report.exercise, "budget",
-                                                      limit=report.budget))
+            raise GradingFailure(
+                call_failure_message(report.exercise, "budget", limit=report.budget)
+            )
         try:
             v = self._remote(fn, args, kwargs, substitute, check_inputs, report.call_timeout)
         except _SandboxGone as gone:
@@ -831,8 +913,9 @@ def judge(job: dict) -> dict:
     test_cells = job["test_cells"]
     setup_outputs = {}
     for cell in job["setup_cells"]:
-        setup_outputs[cell["index"]] = run_trusted_cell(cell["source"], ns,
-                                                        f"<setup cell {cell['index']}>")
+        setup_outputs[cell["index"]] = run_trusted_cell(
+            cell["source"], ns, f"<setup cell {cell['index']}>"
+        )
     trees = {c["index"]: parse_cell_or_none(c["source"]) for c in test_cells}
     bound = set()
     for cell in job["setup_cells"]:
@@ -852,8 +935,10 @@ def judge(job: dict) -> dict:
     if allow is None:
         plans = _legacy_plans(job, trees, ns, warnings_out)
     else:
-        plans = {e: reflib.plan(e, allow.get(e, [])) for e in
-                 dict.fromkeys(c["exercise"] for c in test_cells)}
+        plans = {
+            e: reflib.plan(e, allow.get(e, []))
+            for e in dict.fromkeys(c["exercise"] for c in test_cells)
+        }
     backend = RemoteBackend(job, plans)
     last_of = {}
     for cell in test_cells:
@@ -871,9 +956,11 @@ def judge(job: dict) -> dict:
         before, calls_before = backend.call_seconds, backend.n_calls
         n_reports = len(backend.reports)
         outputs[cell["index"]] = run_trusted_cell(
-            cell["source"], ns, f"<test cell {cell['grade_id']}>")
-        budgets = [r.budget for r in backend.reports[n_reports:]] or \
-            [r.budget for r in backend.reports[-1:]]
+            cell["source"], ns, f"<test cell {cell['grade_id']}>"
+        )
+        budgets = [r.budget for r in backend.reports[n_reports:]] or [
+            r.budget for r in backend.reports[-1:]
+        ]
         spent = round(backend.call_seconds - before, 3)
         if backend.n_calls > calls_before:  # CPU ticks are 10 ms: never "no time" for a call
             spent = max(spent, 0.001)

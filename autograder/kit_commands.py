@@ -19,10 +19,16 @@ from pathlib import Path
 def add_parsers(sub) -> None:
     """Add this module's subcommands to ``course-kit``'s subparsers."""
     s = sub.add_parser("site", help="build the offline self-study site in build/site")
-    s.add_argument("--solutions", action="store_true",
-                   help="also render the solution notebooks (for self-study courses)")
-    s.add_argument("--no-execute", action="store_true",
-                   help="reuse the lectures executed by the last `course-kit main`/`site`")
+    s.add_argument(
+        "--solutions",
+        action="store_true",
+        help="also render the solution notebooks (for self-study courses)",
+    )
+    s.add_argument(
+        "--no-execute",
+        action="store_true",
+        help="reuse the lectures executed by the last `course-kit main`/`site`",
+    )
     s.add_argument("--out", type=Path, help="output folder (default: build/site)")
     f = sub.add_parser("formgrader", help="start JupyterLab with formgrader in build/course")
     f.add_argument("--port", type=int, help="port (default: JupyterLab's, 8888 or the next free)")
@@ -35,10 +41,14 @@ def add_parsers(sub) -> None:
     ri = rsub.add_parser("import", help="names (and submission times) from an LMS roster CSV")
     ri.add_argument("file", type=Path)
     ri.add_argument("--assignment", help="the assignment that the roster's times belong to")
-    st = sub.add_parser("student-setup",
-                        help="JupyterLab config for students: only Validate, locked cells marked")
-    st.add_argument("--prefix", type=Path,
-                    help="Jupyter config folder to write (default: the user's, ~/.jupyter)")
+    st = sub.add_parser(
+        "student-setup", help="JupyterLab config for students: only Validate, locked cells marked"
+    )
+    st.add_argument(
+        "--prefix",
+        type=Path,
+        help="Jupyter config folder to write (default: the user's, ~/.jupyter)",
+    )
 
 
 def _site(args, root: Path) -> int:
@@ -47,8 +57,7 @@ def _site(args, root: Path) -> int:
     from autograder.site import build_site_cli
 
     os.environ.pop("MPLBACKEND", None)  # lecture kernels: the inline backend, as in JupyterLab
-    return build_site_cli(root, solutions=args.solutions, execute=not args.no_execute,
-                          out=args.out)
+    return build_site_cli(root, solutions=args.solutions, execute=not args.no_execute, out=args.out)
 
 
 def _formgrader(args, root: Path) -> int:

@@ -27,9 +27,21 @@ class Limits:
 
 #: Environment variables a sandbox (and the zygote it is forked from) may see; every
 #: other variable of the grading host (LMS tokens, database passwords ...) is dropped.
-ENV_ALLOWED = ("PATH", "LANG", "LC_ALL", "LC_CTYPE", "TZ", "TMPDIR", "MPLBACKEND",
-               "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
-               "PYTHONHASHSEED", "PYTHONPATH", "HOME")
+ENV_ALLOWED = (
+    "PATH",
+    "LANG",
+    "LC_ALL",
+    "LC_CTYPE",
+    "TZ",
+    "TMPDIR",
+    "MPLBACKEND",
+    "OPENBLAS_NUM_THREADS",
+    "OMP_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "PYTHONHASHSEED",
+    "PYTHONPATH",
+    "HOME",
+)
 
 
 def allowed_environment(extra: dict[str, str] | None = None) -> dict[str, str]:

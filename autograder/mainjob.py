@@ -142,20 +142,24 @@ def run(
         stages["build"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        say(f"== execute (fresh kernels, {workers} at a time; budgets in CPU s: lectures "
-            f"{LECTURE_BUDGET:g}, solved assignments {SOLVED_BUDGET:g})")
+        say(
+            f"== execute (fresh kernels, {workers} at a time; budgets in CPU s: lectures "
+            f"{LECTURE_BUDGET:g}, solved assignments {SOLVED_BUDGET:g})"
+        )
         jobs = [("lecture", src.stem, str(src)) for src in discover_lectures(layout.root)]
         jobs += [("solution", a, str(layout.course_source(a) / f"{a}.ipynb")) for a in built]
         executed = {}
-        for (kind, name, _), (took, text, error) in zip(jobs, _execute_all(jobs, pool),
-                                                          strict=True):
+        for (kind, name, _), (took, text, error) in zip(
+            jobs, _execute_all(jobs, pool), strict=True
+        ):
             timing = _timing(name, kind, took, error, say)
             timings.append(timing)
             if kind == "lecture" and text:
                 executed[name] = nbformat.reads(text, as_version=4)
         failures += [
             f"{t.kind} {t.name}: {t.error or f'{t.seconds:.1f} CPU s > {t.budget:g} s'}"
-            for t in timings if not t.ok
+            for t in timings
+            if not t.ok
         ]
         stages["execute"] = time.perf_counter() - t0
 
@@ -219,8 +223,7 @@ def _site(layout: Layout, executed: dict, failures: list[str], say) -> None:
     if not executed:
         return
     try:
-        report = site.build_site(layout.root, layout.build / "site", executed,
-                                 title=COURSE_TITLE)
+        report = site.build_site(layout.root, layout.build / "site", executed, title=COURSE_TITLE)
     except Exception as exc:  # noqa: BLE001  (the job goes on; the failure is reported)
         failures.append(f"static site: {type(exc).__name__}: {exc}")
         say(f"  static site FAILED: {exc}")
@@ -230,31 +233,40 @@ def _site(layout: Layout, executed: dict, failures: list[str], say) -> None:
     say(f"  static site: {report.index.relative_to(layout.root)}")
 
 
-def _grade_samples(a: str, layout: Layout, pool, workers: int, failures: list[str],
-                   say) -> list[Timing]:
+def _grade_samples(
+    a: str, layout: Layout, pool, workers: int, failures: list[str], say
+) -> list[Timing]:
     from autograder.batch import grade_batch
     from autograder.cohort import test_cell_ids, write_cohort_report
 
-    say(f"== grade the sample class of {a} (sandboxed, {workers} worker(s); "
-        "gradebook, cohort report, feedback)")
+    say(
+        f"== grade the sample class of {a} (sandboxed, {workers} worker(s); "
+        "gradebook, cohort report, feedback)"
+    )
     out = layout.build / "samples" / a
     if out.exists():
         shutil.rmtree(out)  # no stale samples from an earlier catalogue
     samples = mut.write_samples(a, out, layout.root, lean=True)
     inputs = [out / "folder", out / "lms.zip"]  # one batch
-    rows = grade_batch(a, inputs, root=layout.root, workers=workers, say=say, pool=pool,
-                       rebuild=False)
+    rows = grade_batch(
+        a, inputs, root=layout.root, workers=workers, say=say, pool=pool, rebuild=False
+    )
     say(format_table(rows))
     csv_path = export_csv(rows, layout.reports / f"grades_{a}.csv")
     release_nb = nbs.read_notebook(layout.course_release(a) / f"{a}.ipynb")
     md_path, _ = write_cohort_report(a, rows, layout.reports, test_ids=test_cell_ids(release_nb))
-    say(f"  wrote {csv_path.relative_to(layout.root)}, {md_path.relative_to(layout.root)} "
-        f"(+ .csv) and feedback under {(layout.course / 'feedback').relative_to(layout.root)}/")
+    say(
+        f"  wrote {csv_path.relative_to(layout.root)}, {md_path.relative_to(layout.root)} "
+        f"(+ .csv) and feedback under {(layout.course / 'feedback').relative_to(layout.root)}/"
+    )
     by_id = {r.student_id: r for r in rows}
     for sample in samples:
         row = by_id.get(sample.student_id)
-        problem = (f"sample '{sample.student_id}' has no grade row" if row is None
-                   else check_sample(row, sample))
+        problem = (
+            f"sample '{sample.student_id}' has no grade row"
+            if row is None
+            else check_sample(row, sample)
+        )
         if problem:
             failures.append(problem)
             say(f"  UNEXPECTED: {problem}")
@@ -271,8 +283,9 @@ def execute_job(kind: str, path: str) -> tuple[RunTime | None, str, str]:
     try:
         if kind == "lecture":
             source = Path(path)
-            executed, took = run_notebook(nbs.read_source(source), timeout=CELL_TIMEOUT,
-                                          cwd=source.parent)
+            executed, took = run_notebook(
+                nbs.read_source(source), timeout=CELL_TIMEOUT, cwd=source.parent
+            )
             return took, nbformat.writes(executed), ""
         master = Path(path)
         with tempfile.TemporaryDirectory(prefix="course-kit-solved-") as tmp:
@@ -296,6 +309,8 @@ def _timing(name: str, kind: str, took: RunTime | None, error: str, say) -> Timi
         say(f"  {kind:<8} {name:<32} ERROR {error}")
         return Timing(name, kind, None, budget, error=error)
     flag = "ok" if took.cpu_seconds <= budget else "OVER BUDGET"
-    say(f"  {kind:<8} {name:<32} {took.cpu_seconds:6.1f} CPU s ({took.wall_seconds:5.1f} s wall)"
-        f"  {flag}")
+    say(
+        f"  {kind:<8} {name:<32} {took.cpu_seconds:6.1f} CPU s ({took.wall_seconds:5.1f} s wall)"
+        f"  {flag}"
+    )
     return Timing(name, kind, took.cpu_seconds, budget)

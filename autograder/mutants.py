@@ -177,15 +177,18 @@ class CatalogueBuilder:
         code = self.solutions[cell]
         for old, new in edits:
             if code.count(old) != 1:
-                raise ValueError(
-                    f"mutant {name}: {old!r} occurs {code.count(old)} times in {cell}")
+                raise ValueError(f"mutant {name}: {old!r} occurs {code.count(old)} times in {cell}")
             code = code.replace(old, new)
         return Mutant(name=name, cell=cell, description=description, code=code)
 
     def full(self, name: str, description: str, code: str) -> Mutant:
         """A mutant (or variant) written out in full."""
-        return Mutant(name=name, cell=self.cell(name.split("/", 1)[0]),
-                      description=description, code=code.strip() + "\n")
+        return Mutant(
+            name=name,
+            cell=self.cell(name.split("/", 1)[0]),
+            description=description,
+            code=code.strip() + "\n",
+        )
 
 
 # --------------------------------------------------------------------------- #
@@ -370,8 +373,12 @@ def write_samples(
     if tests:
         nb = copy.deepcopy(base)
         nb.cells = [c for c in nb.cells if nbs.grade_id(c) != tests[-1]]
-        put("deleted_test", nbs.dumps(nb), base_expect,
-            reason=f"restored deleted cell(s) {tests[-1]}")
+        put(
+            "deleted_test",
+            nbs.dumps(nb),
+            base_expect,
+            reason=f"restored deleted cell(s) {tests[-1]}",
+        )
     raw = json.loads(nbs.dumps(base))  # edited as JSON: nbformat would repair duplicate ids
     if len(raw["cells"]) >= 2:
         raw["cells"][1]["id"] = raw["cells"][0]["id"]
@@ -383,8 +390,13 @@ def write_samples(
 
 
 def _write_lms_zip(
-    assignment: str, path: Path, samples: dict, by_name: dict[str, Mutant], root: str | Path,
-    *, lean: bool = False,
+    assignment: str,
+    path: Path,
+    samples: dict,
+    by_name: dict[str, Mutant],
+    root: str | Path,
+    *,
+    lean: bool = False,
 ) -> list[Sample]:
     """A Canvas-style download: ``lastfirst[_LATE]_<userid>_<subid>_<file>`` entries."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -411,8 +423,11 @@ def _write_lms_zip(
             ref,
             Sample("hoppergrace_1003", path, "failed", reason="wrong file name"),
         ),
-        ("lms_student_7/" + name, blank if lean else ref,
-         Sample("lms_student_7", path, "zero" if lean else "full")),
+        (
+            "lms_student_7/" + name,
+            blank if lean else ref,
+            Sample("lms_student_7", path, "zero" if lean else "full"),
+        ),
     ]
     if mutant_specs and not lean:
         spec = list(mutant_specs[0])

@@ -46,10 +46,22 @@ from autograder.paths import REPO_ROOT, Layout
 OPERATORS = ("arith", "compare", "constant", "axis", "normalise", "off_by_one")
 
 _ARITH = {ast.Add: ast.Sub, ast.Sub: ast.Add, ast.Mult: ast.Div, ast.Div: ast.Mult}
-_COMPARE = {ast.Lt: ast.LtE, ast.LtE: ast.Lt, ast.Gt: ast.GtE, ast.GtE: ast.Gt,
-            ast.Eq: ast.NotEq, ast.NotEq: ast.Eq}
-_REDUCTIONS = {"sum": "mean", "mean": "sum", "max": "min", "min": "max",
-               "argmax": "argmin", "argmin": "argmax"}
+_COMPARE = {
+    ast.Lt: ast.LtE,
+    ast.LtE: ast.Lt,
+    ast.Gt: ast.GtE,
+    ast.GtE: ast.Gt,
+    ast.Eq: ast.NotEq,
+    ast.NotEq: ast.Eq,
+}
+_REDUCTIONS = {
+    "sum": "mean",
+    "mean": "sum",
+    "max": "min",
+    "min": "max",
+    "argmax": "argmin",
+    "argmin": "argmax",
+}
 _REGION = re.compile(r"^[ \t]*#+[ \t]*(BEGIN|END) SOLUTION", re.MULTILINE)
 
 
@@ -97,18 +109,32 @@ def _sites(node: ast.AST) -> Iterator[tuple[str, str, str]]:
     elif isinstance(node, ast.Compare) and len(node.ops) == 1 and type(node.ops[0]) in _COMPARE:
         new = _COMPARE[type(node.ops[0])]
         yield "compare", "", f"{type(node.ops[0]).__name__} -> {new.__name__}"
-    elif (isinstance(node, ast.Constant) and type(node.value) in (int, float)
-          and node.value not in (0, 1)):
+    elif (
+        isinstance(node, ast.Constant)
+        and type(node.value) in (int, float)
+        and node.value not in (0, 1)
+    ):
         yield "constant", "to0", f"{node.value!r} -> 0"
         yield "constant", "to1", f"{node.value!r} -> 1"
-    elif isinstance(node, ast.keyword) and node.arg == "axis" and isinstance(
-            node.value, ast.Constant) and node.value.value in (0, 1):
+    elif (
+        isinstance(node, ast.keyword)
+        and node.arg == "axis"
+        and isinstance(node.value, ast.Constant)
+        and node.value.value in (0, 1)
+    ):
         yield "axis", "", f"axis={node.value.value} -> axis={1 - node.value.value}"
-    elif isinstance(node, ast.Attribute) and node.attr in _REDUCTIONS and isinstance(
-            getattr(node, "ctx", None), ast.Load):
+    elif (
+        isinstance(node, ast.Attribute)
+        and node.attr in _REDUCTIONS
+        and isinstance(getattr(node, "ctx", None), ast.Load)
+    ):
         yield "axis", "", f".{node.attr} -> .{_REDUCTIONS[node.attr]}"
-    elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
-          and node.func.id == "range" and node.args):
+    elif (
+        isinstance(node, ast.Call)
+        and isinstance(node.func, ast.Name)
+        and node.func.id == "range"
+        and node.args
+    ):
         yield "off_by_one", "", "range(..., n) -> range(..., n - 1)"
 
 
@@ -185,23 +211,33 @@ def _find(copy_tree: ast.AST, node: ast.AST, tree: ast.AST) -> ast.AST:
     raise LookupError("node not found")
 
 
-def operator_mutants(assignment: str, root: str | Path = REPO_ROOT, *, n: int | None = None,
-                     seed: int = 0) -> list[Mutant]:
+def operator_mutants(
+    assignment: str, root: str | Path = REPO_ROOT, *, n: int | None = None, seed: int = 0
+) -> list[Mutant]:
     """``n`` operator mutants drawn with ``seed`` (all of them when ``n`` is ``None``)."""
     found = sites(assignment, root)
     if n is not None and n < len(found):
         found = sorted(random.Random(seed).sample(found, n), key=lambda x: x[0].name)
-    return [Mutant(name=s.name, cell=s.cell, description=f"operator mutant: {s.what} "
-                   f"(line {s.line} of the reference)", code=code) for s, code in found]
+    return [
+        Mutant(
+            name=s.name,
+            cell=s.cell,
+            description=f"operator mutant: {s.what} (line {s.line} of the reference)",
+            code=code,
+        )
+        for s, code in found
+    ]
 
 
-def qa_checks(assignment: str, root: str | Path = REPO_ROOT, *, n: int | None = None,
-              seed: int = 0) -> list:
+def qa_checks(
+    assignment: str, root: str | Path = REPO_ROOT, *, n: int | None = None, seed: int = 0
+) -> list:
     """The operator mutants as QA checks of kind ``"operator"`` (:mod:`autograder.qa`)."""
     from autograder.qa import Check
 
-    return [Check(assignment, "operator", m) for m in operator_mutants(assignment, root, n=n,
-                                                                       seed=seed)]
+    return [
+        Check(assignment, "operator", m) for m in operator_mutants(assignment, root, n=n, seed=seed)
+    ]
 
 
 def equivalent(assignment: str, root: str | Path = REPO_ROOT) -> dict[str, str]:
@@ -218,8 +254,11 @@ def equivalent(assignment: str, root: str | Path = REPO_ROOT) -> dict[str, str]:
 
 def survivors(verdicts) -> list:
     """Operator verdicts whose mutant kept full marks in its own exercise."""
-    return [v for v in verdicts if v.check.kind == "operator"
-            and any("keeps full marks" in p for p in v.problems)]
+    return [
+        v
+        for v in verdicts
+        if v.check.kind == "operator" and any("keeps full marks" in p for p in v.problems)
+    ]
 
 
 def untriaged(verdicts, root: str | Path = REPO_ROOT) -> list:
@@ -242,7 +281,9 @@ def summary(verdicts, root: str | Path = REPO_ROOT) -> str:
         return "no operator mutants"
     open_ = untriaged(ops, root)
     killed = sum(v.ok for v in ops)
-    lines = [f"operator mutants: {len(ops)}, killed {killed}, listed as equivalent "
-             f"{len(ops) - killed - len(open_)}, untriaged {len(open_)}"]
+    lines = [
+        f"operator mutants: {len(ops)}, killed {killed}, listed as equivalent "
+        f"{len(ops) - killed - len(open_)}, untriaged {len(open_)}"
+    ]
     lines += [f"  UNTRIAGED {v.check.assignment}:{v.check.name}: {v.problems[0]}" for v in open_]
     return "\n".join(lines)

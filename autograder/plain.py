@@ -101,8 +101,10 @@ def encode(value, blobs: list[bytes] | None = None) -> tuple[dict, list[bytes]]:
             items = [walk(x, depth + 1, f"{where}[{i}]") for i, x in enumerate(v)]
             return {"t": "tuple" if t is tuple else "list", "items": items}
         if t is dict:
-            pairs = [[walk(k, depth + 1, f"{where} key"), walk(x, depth + 1, f"{where}[{k!r}]")]
-                     for k, x in dict.items(v)]
+            pairs = [
+                [walk(k, depth + 1, f"{where} key"), walk(x, depth + 1, f"{where}[{k!r}]")]
+                for k, x in dict.items(v)
+            ]
             return {"t": "dict", "items": pairs}
         if t is np.ndarray:
             if v.dtype.hasobject:
@@ -118,8 +120,13 @@ def encode(value, blobs: list[bytes] | None = None) -> tuple[dict, list[bytes]]:
                 parts = [v.data, v.indices, v.indptr]
             if any(type(p) is not np.ndarray or p.dtype.hasobject for p in parts):
                 return _fail(where, f"a malformed {type_name(t)}")
-            return {"t": "sparse", "fmt": fmt, "kind": kind, "shape": [int(s) for s in v.shape],
-                    "b": [npy(p) for p in parts]}
+            return {
+                "t": "sparse",
+                "fmt": fmt,
+                "kind": kind,
+                "shape": [int(s) for s in v.shape],
+                "b": [npy(p) for p in parts],
+            }
         torch = sys.modules.get("torch")
         if torch is not None and t is getattr(torch, "Tensor", None):
             arr = v.detach().cpu().numpy()

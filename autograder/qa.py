@@ -76,10 +76,26 @@ HEADROOM = 0.6
 SHARED_FATE_NOTES = ("the sandbox ended", "skipped in later runs")
 
 #: Names whose use means a cell can read or change any name: such code reaches everything.
-DYNAMIC_NAMES = frozenset({
-    "globals", "vars", "locals", "eval", "exec", "compile", "__import__", "get_ipython",
-    "__builtins__", "builtins", "importlib", "inspect", "__main__", "setattr", "delattr", "gc",
-})
+DYNAMIC_NAMES = frozenset(
+    {
+        "globals",
+        "vars",
+        "locals",
+        "eval",
+        "exec",
+        "compile",
+        "__import__",
+        "get_ipython",
+        "__builtins__",
+        "builtins",
+        "importlib",
+        "inspect",
+        "__main__",
+        "setattr",
+        "delattr",
+        "gc",
+    }
+)
 #: Attributes of ``sys`` that reach other modules' or frames' names.
 DYNAMIC_SYS = frozenset({"modules", "_getframe", "settrace", "setprofile"})
 _EVERYTHING = "*"
@@ -175,8 +191,10 @@ class CellNames:
 
 
 def _has_call(node: ast.AST) -> bool:
-    return any(isinstance(n, ast.Call | ast.Await | ast.Yield | ast.YieldFrom | ast.NamedExpr)
-               for n in ast.walk(node))
+    return any(
+        isinstance(n, ast.Call | ast.Await | ast.Yield | ast.YieldFrom | ast.NamedExpr)
+        for n in ast.walk(node)
+    )
 
 
 def cell_names(code: str, setup_bindings: frozenset[str] = frozenset()) -> CellNames:
@@ -222,8 +240,10 @@ def cell_names(code: str, setup_bindings: frozenset[str] = frozenset()) -> CellN
         elif isinstance(stmt, ast.Assign | ast.AnnAssign | ast.AugAssign):
             targets = stmt.targets if isinstance(stmt, ast.Assign) else [stmt.target]
             names = [n for t in targets for n in ast.walk(t)]
-            if not all(isinstance(n, ast.Name | ast.Tuple | ast.List | ast.Store | ast.Starred)
-                       for n in names):
+            if not all(
+                isinstance(n, ast.Name | ast.Tuple | ast.List | ast.Store | ast.Starred)
+                for n in names
+            ):
                 effects.append(f"assigns to an attribute or item at line {stmt.lineno}")
             if stmt.value is not None and _has_call(stmt.value):
                 effects.append(f"calls code at the top level (line {stmt.lineno})")
@@ -235,12 +255,16 @@ def cell_names(code: str, setup_bindings: frozenset[str] = frozenset()) -> CellN
         elif isinstance(stmt, ast.Pass):
             continue
         else:
-            effects.append(f"runs a {type(stmt).__name__} statement at the top level "
-                           f"(line {stmt.lineno})")
+            effects.append(
+                f"runs a {type(stmt).__name__} statement at the top level (line {stmt.lineno})"
+            )
     loaded = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
     if loaded & DYNAMIC_NAMES or any(
-        isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name)
-        and n.value.id == "sys" and n.attr in DYNAMIC_SYS for n in ast.walk(tree)
+        isinstance(n, ast.Attribute)
+        and isinstance(n.value, ast.Name)
+        and n.value.id == "sys"
+        and n.attr in DYNAMIC_SYS
+        for n in ast.walk(tree)
     ):
         loaded.add(_EVERYTHING)
     return CellNames({k: tuple(v) for k, v in bound.items()}, frozenset(loaded), tuple(effects))
@@ -279,7 +303,8 @@ def _test_trees(nb) -> dict[str, list[ast.Module]]:
     for cell in nb.cells:
         if cell.cell_type == "code" and nbs.cell_kind(cell) == "test":
             source = cell.source.replace("### BEGIN HIDDEN TESTS", "").replace(
-                "### END HIDDEN TESTS", "")
+                "### END HIDDEN TESTS", ""
+            )
             try:
                 tree = ast.parse(source)
             except SyntaxError:
@@ -303,10 +328,17 @@ def substituted(trees: list[ast.Module], bound: set[str]) -> frozenset[str]:
     dicts: dict[str, frozenset[str]] = {}
     for tree in trees:
         for node in ast.walk(tree):
-            if (isinstance(node, ast.Assign) and isinstance(node.value, ast.Dict)
-                    and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name)):
-                keys = [k.value for k in node.value.keys
-                        if isinstance(k, ast.Constant) and isinstance(k.value, str)]
+            if (
+                isinstance(node, ast.Assign)
+                and isinstance(node.value, ast.Dict)
+                and len(node.targets) == 1
+                and isinstance(node.targets[0], ast.Name)
+            ):
+                keys = [
+                    k.value
+                    for k in node.value.keys
+                    if isinstance(k, ast.Constant) and isinstance(k.value, str)
+                ]
                 if len(keys) == len(node.value.keys):
                     dicts[node.targets[0].id] = frozenset(keys)
     common: frozenset[str] | None = None
@@ -324,7 +356,8 @@ def substituted(trees: list[ast.Module], bound: set[str]) -> frozenset[str]:
                     if isinstance(kw.value, ast.Name):
                         keys = dicts.get(kw.value.id, frozenset())
                     elif isinstance(kw.value, ast.Dict) and all(
-                            isinstance(k, ast.Constant) for k in kw.value.keys):
+                        isinstance(k, ast.Constant) for k in kw.value.keys
+                    ):
                         keys = frozenset(k.value for k in kw.value.keys)
             common = keys if common is None else common & keys
     return common or frozenset()
@@ -341,12 +374,16 @@ def read_master(assignment: str, root: str | Path = REPO_ROOT) -> Master:
                 tree = ast.parse(cell.source)
             except SyntaxError:
                 continue
-            bound |= {n.id for n in ast.walk(tree)
-                      if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
+            bound |= {
+                n.id
+                for n in ast.walk(tree)
+                if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)
+            }
             for stmt in tree.body:
                 if isinstance(stmt, ast.Import | ast.ImportFrom):
-                    setup |= {ast.dump(type(stmt)(**{**stmt.__dict__, "names": [a]}))
-                              for a in stmt.names}
+                    setup |= {
+                        ast.dump(type(stmt)(**{**stmt.__dict__, "names": [a]})) for a in stmt.names
+                    }
                     bound |= {a.asname or a.name.split(".")[0] for a in stmt.names}
     setup_bindings = frozenset(setup)
     trees = _test_trees(nb)
@@ -495,19 +532,20 @@ def judge_alone(check: Check, result: SubmissionResult) -> list[str]:
         if ex not in targets and got[ex] < top[ex]:
             what = "loses points" if check.kind in LOSING else "is correct but loses points"
             isolated = ": exercises should be isolated" if check.kind in LOSING else ""
-            problems.append(f"{who} {what} in '{ex}' ({got[ex]:g}/{top[ex]:g}){isolated}"
-                            + _why(result, ex))
+            problems.append(
+                f"{who} {what} in '{ex}' ({got[ex]:g}/{top[ex]:g}){isolated}" + _why(result, ex)
+            )
     return problems
 
 
-def judge_round(rnd: Round, result: SubmissionResult, limits: Limits = DEFAULT_LIMITS
-                ) -> tuple[list[Verdict] | None, str]:
+def judge_round(
+    rnd: Round, result: SubmissionResult, limits: Limits = DEFAULT_LIMITS
+) -> tuple[list[Verdict] | None, str]:
     """The round's verdicts if the round is conclusive, else ``(None, why it must be split)``."""
     if len(rnd.checks) == 1:
         c = rnd.checks[0]
         got, top = _scores(result) if result.graded else ({}, {})
-        return [Verdict(c, tuple(judge_alone(c, result)), "alone", got, top,
-                        result.seconds)], ""
+        return [Verdict(c, tuple(judge_alone(c, result)), "alone", got, top, result.seconds)], ""
     if not result.graded:
         return None, f"the round failed to grade ({result.reason})"
     shared = [n for n in result.notes if any(s in n for s in SHARED_FATE_NOTES)]
@@ -515,8 +553,9 @@ def judge_round(rnd: Round, result: SubmissionResult, limits: Limits = DEFAULT_L
         return None, f"exercises shared a fate: {shared[0]}"
     wall = round_limits(limits).wall_seconds
     if result.seconds > HEADROOM * wall:
-        return None, (f"the round took {result.seconds:.0f} s, more than {HEADROOM:g} of its "
-                      f"{wall:g} s limit")
+        return None, (
+            f"the round took {result.seconds:.0f} s, more than {HEADROOM:g} of its {wall:g} s limit"
+        )
     got, top = _scores(result)
     targeted = {ex: c for c in rnd.checks for ex in c.targets()}
     for ex in top:
@@ -534,8 +573,11 @@ def judge_round(rnd: Round, result: SubmissionResult, limits: Limits = DEFAULT_L
                 bad.append(f"loses points in '{ex}' ({got[ex]:g}/{top[ex]:g})")
         if bad:
             return None, f"{c.name} {bad[0]}"
-        verdicts.append(Verdict(c, (), f"round {rnd.index} ({len(rnd.checks)} entries)",
-                                got, top, result.seconds))
+        verdicts.append(
+            Verdict(
+                c, (), f"round {rnd.index} ({len(rnd.checks)} entries)", got, top, result.seconds
+            )
+        )
     return verdicts, ""
 
 
@@ -556,8 +598,9 @@ def _notebook(check_or_round, root: Path):
     from autograder.mutants import blank_submission, reference_submission
 
     if isinstance(check_or_round, Round):
-        return submission_with(check_or_round.assignment,
-                               [c.entry for c in check_or_round.checks], root)
+        return submission_with(
+            check_or_round.assignment, [c.entry for c in check_or_round.checks], root
+        )
     c = check_or_round
     if c.kind == "blank":
         return blank_submission(c.assignment, root)
@@ -573,8 +616,14 @@ def _task(item, root: Path, folder: Path, n: int, limits: Limits) -> SubmissionT
     name = item.name.replace(":", "_").replace("/", "_")
     path = folder / f"{n:04d}_{name}"[:80] / f"{assignment}.ipynb"
     nbs.write_notebook(_notebook(item, root), path)
-    return SubmissionTask(assignment=assignment, student=f"qa{n:04d}", notebook=path,
-                          problem=None, root=root, limits=limits)
+    return SubmissionTask(
+        assignment=assignment,
+        student=f"qa{n:04d}",
+        notebook=path,
+        problem=None,
+        root=root,
+        limits=limits,
+    )
 
 
 def _alone(check: Check, result: SubmissionResult, why: str = "") -> Verdict:
@@ -618,8 +667,9 @@ def run_qa(
     items: list = []
     for a in assignments:
         if not Layout(root).release(a).is_file():
-            raise FileNotFoundError(f"{Layout(root).release(a)} not found: run "
-                                    "`course-kit build` first")
+            raise FileNotFoundError(
+                f"{Layout(root).release(a)} not found: run `course-kit build` first"
+            )
         entries = None
         if not catalogue or extra:
             cat = read_catalogue(a, root) if catalogue else None
@@ -633,15 +683,15 @@ def run_qa(
     def grade(batch: list) -> Iterable[tuple[int, SubmissionResult]]:
         with tempfile.TemporaryDirectory(prefix="course-kit-qa-") as tmp:
             tasks = [_task(it, root, Path(tmp), n, limits) for n, it in enumerate(batch)]
-            runner = (_grade_in_process(tasks) if workers == 1
-                      else run_tasks(tasks, workers=workers))
+            runner = _grade_in_process(tasks) if workers == 1 else run_tasks(tasks, workers=workers)
             yield from runner
 
     n_rounds = sum(isinstance(i, Round) for i in items)
     if say:
         n_checks = sum(len(i.checks) if isinstance(i, Round) else 1 for i in items)
-        say(f"  {n_checks} checks in {len(items)} gradings ({n_rounds} rounds), "
-            f"{workers} worker(s)")
+        say(
+            f"  {n_checks} checks in {len(items)} gradings ({n_rounds} rounds), {workers} worker(s)"
+        )
     split: list[tuple[Check, str]] = []
     for i, result in grade(items):
         item = items[i]
@@ -657,15 +707,21 @@ def run_qa(
             verdicts += decided
             if say:
                 bad = sum(not v.ok for v in decided)
-                say(f"  {item.name}: {len(decided)} entries, "
-                    f"{'all hold' if not bad else f'{bad} NOT OK'} ({result.seconds:.1f} s)")
+                say(
+                    f"  {item.name}: {len(decided)} entries, "
+                    f"{'all hold' if not bad else f'{bad} NOT OK'} ({result.seconds:.1f} s)"
+                )
     if split:
         for i, result in grade([c for c, _ in split]):
             verdicts.append(_alone(split[i][0], result, split[i][1]))
     if say:
         say(f"  {len(verdicts)} checks in {time.perf_counter() - start:.0f} s")
-    order = {id(c): n for n, c in enumerate(
-        c for it in items for c in (it.checks if isinstance(it, Round) else (it,)))}
+    order = {
+        id(c): n
+        for n, c in enumerate(
+            c for it in items for c in (it.checks if isinstance(it, Round) else (it,))
+        )
+    }
     return sorted(verdicts, key=lambda v: order.get(id(v.check), 0))
 
 
@@ -698,9 +754,16 @@ def format_verdicts(verdicts: list[Verdict]) -> str:
     """A fixed-width table: check, kind, verdict, where it was decided, first problem."""
     rows = [("check", "kind", "verdict", "decided by", "problem")]
     for v in verdicts:
-        what = ("holds" if v.ok else "NOT OK")
-        rows.append((f"{v.check.assignment}:{v.check.name}", v.check.kind, what, v.decided_by,
-                     v.problems[0] if v.problems else ""))
+        what = "holds" if v.ok else "NOT OK"
+        rows.append(
+            (
+                f"{v.check.assignment}:{v.check.name}",
+                v.check.kind,
+                what,
+                v.decided_by,
+                v.problems[0] if v.problems else "",
+            )
+        )
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = ["  ".join(r[i].ljust(widths[i]) for i in range(4)) + "  " + r[4] for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths) + "  " + "-" * 7)

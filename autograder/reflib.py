@@ -47,8 +47,17 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-__all__ = ["Callable", "Plan", "cache_root", "catalogue", "course_lib_source", "disable_in_memory",
-           "filtered_course_lib", "plan", "point_course_lib_at"]
+__all__ = [
+    "Callable",
+    "Plan",
+    "cache_root",
+    "catalogue",
+    "course_lib_source",
+    "disable_in_memory",
+    "filtered_course_lib",
+    "plan",
+    "point_course_lib_at",
+]
 
 #: Dunder methods that stay usable (classes are containers); ``__call__`` is not among them.
 _KEPT_DUNDER_EXCLUDED = {"__call__"}
@@ -145,7 +154,7 @@ def _catalogue(src: str, stamp: tuple) -> dict[str, Callable]:
         lines = text.splitlines(keepends=True)
 
         def segment(node, lines=lines):
-            return "".join(lines[node.lineno - 1: node.end_lineno])
+            return "".join(lines[node.lineno - 1 : node.end_lineno])
 
         env = _imports(tree, modname if path.name != "__init__.py" else modname + ".__init__")
         local = {}
@@ -154,15 +163,23 @@ def _catalogue(src: str, stamp: tuple) -> dict[str, Callable]:
                 local[node.name] = f"{modname}.{node.name}"
             elif isinstance(node, ast.Assign):  # aliases such as f = _g
                 for t in node.targets:
-                    if isinstance(t, ast.Name) and isinstance(node.value, ast.Name) \
-                            and node.value.id in local:
+                    if (
+                        isinstance(t, ast.Name)
+                        and isinstance(node.value, ast.Name)
+                        and node.value.id in local
+                    ):
                         local[t.id] = local[node.value.id]
         for node in tree.body:
             if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
                 q = f"{modname}.{node.name}"
-                out[q] = Callable(q, modname, "", "function",
-                                  tuple(sorted(_refs(node, env, local, ""))),
-                                  segment(node))
+                out[q] = Callable(
+                    q,
+                    modname,
+                    "",
+                    "function",
+                    tuple(sorted(_refs(node, env, local, ""))),
+                    segment(node),
+                )
             elif isinstance(node, ast.ClassDef):
                 cls_q = f"{modname}.{node.name}"
                 scope = {**local, "__self__": cls_q}
@@ -171,17 +188,24 @@ def _catalogue(src: str, stamp: tuple) -> dict[str, Callable]:
                         continue
                     q = f"{cls_q}.{item.name}"
                     decorators = {ast.unparse(d) for d in item.decorator_list}
-                    if item.name.startswith("__") and item.name.endswith("__") \
-                            and item.name not in _KEPT_DUNDER_EXCLUDED:
+                    if (
+                        item.name.startswith("__")
+                        and item.name.endswith("__")
+                        and item.name not in _KEPT_DUNDER_EXCLUDED
+                    ):
                         kind = "dunder"
-                    elif decorators & {"property", "functools.cached_property",
-                                       "cached_property"}:
+                    elif decorators & {"property", "functools.cached_property", "cached_property"}:
                         kind = "property"
                     else:
                         kind = "method"
-                    out[q] = Callable(q, modname, node.name, kind,
-                                      tuple(sorted(_refs(item, env, scope, node.name))),
-                                      segment(item))
+                    out[q] = Callable(
+                        q,
+                        modname,
+                        node.name,
+                        kind,
+                        tuple(sorted(_refs(item, env, scope, node.name))),
+                        segment(item),
+                    )
     return out
 
 
@@ -214,12 +238,16 @@ class Plan:
     def message(self, qualname: str) -> str:
         """Why ``qualname`` failed, in the words of the exercise headers."""
         if self.legacy:
-            return (f"{qualname}, the course_lib reference of this exercise, which is "
-                    "switched off while it is graded")
+            return (
+                f"{qualname}, the course_lib reference of this exercise, which is "
+                "switched off while it is graded"
+            )
         allowed = ", ".join(self.allowed) if self.allowed else "no course_lib function"
-        return (f"{qualname}, which is not allowed in exercise {self.exercise} "
-                f"(allowed: {allowed}); everything else in course_lib is switched off "
-                "while it is graded")
+        return (
+            f"{qualname}, which is not allowed in exercise {self.exercise} "
+            f"(allowed: {allowed}); everything else in course_lib is switched off "
+            "while it is graded"
+        )
 
 
 def _expand(name: str, cat: dict[str, Callable]) -> set[str]:
@@ -232,8 +260,9 @@ def _expand(name: str, cat: dict[str, Callable]) -> set[str]:
     members = {q for q, c in cat.items() if c.owner and q.rsplit(".", 1)[0] == name}
     if members:  # a class: all its methods
         return members
-    raise ValueError(f"allow-list entry {name!r} is not a function, method, class or module.* "
-                     "of course_lib")
+    raise ValueError(
+        f"allow-list entry {name!r} is not a function, method, class or module.* of course_lib"
+    )
 
 
 def plan(exercise: str, allowed: list[str] | tuple[str, ...]) -> Plan:
@@ -250,8 +279,15 @@ def plan(exercise: str, allowed: list[str] | tuple[str, ...]) -> Plan:
     while todo:  # the closure: what the kept callables refer to
         q = todo.pop()
         for ref in cat[q].uses:
-            targets = {ref} if ref in cat else {r for r in cat if r.startswith(ref + ".")
-                                                 and cat[r].owner and not cat[r].stubbed}
+            targets = (
+                {ref}
+                if ref in cat
+                else {
+                    r
+                    for r in cat
+                    if r.startswith(ref + ".") and cat[r].owner and not cat[r].stubbed
+                }
+            )
             for t in targets:
                 if t not in keep:
                     keep.add(t)
@@ -269,8 +305,7 @@ def _private_dir(path: Path) -> bool:
         st = os.lstat(path)
     except FileNotFoundError:
         return False
-    return (stat.S_ISDIR(st.st_mode) and st.st_uid == os.geteuid()
-            and (st.st_mode & 0o077) == 0)
+    return stat.S_ISDIR(st.st_mode) and st.st_uid == os.geteuid() and (st.st_mode & 0o077) == 0
 
 
 def cache_root(base: str | Path | None = None) -> Path:
@@ -280,8 +315,11 @@ def cache_root(base: str | Path | None = None) -> Path:
     made it, it is a symlink, or group/others may write to it) it is never
     used: a fresh private folder is made for this process instead.
     """
-    path = Path(base) if base is not None else \
-        Path(tempfile.gettempdir()) / f"course-kit-reflib-{os.geteuid()}"
+    path = (
+        Path(base)
+        if base is not None
+        else Path(tempfile.gettempdir()) / f"course-kit-reflib-{os.geteuid()}"
+    )
     with contextlib.suppress(FileExistsError):
         path.mkdir(mode=0o700, parents=False)
     if _private_dir(path):
@@ -294,9 +332,12 @@ def _stub_body(qualname: str, node) -> list[ast.stmt]:
         f"raise __import__('course_lib.grading', fromlist=['_']).ReferenceDisabled({qualname!r})"
     ).body
     body = []
-    if (node.body and isinstance(node.body[0], ast.Expr)
-            and isinstance(getattr(node.body[0], "value", None), ast.Constant)
-            and isinstance(node.body[0].value.value, str)):
+    if (
+        node.body
+        and isinstance(node.body[0], ast.Expr)
+        and isinstance(getattr(node.body[0], "value", None), ast.Constant)
+        and isinstance(node.body[0].value.value, str)
+    ):
         body.append(node.body[0])
     return body + raise_stmt
 
@@ -311,8 +352,9 @@ def _stub_functions(body: list, prefix: str, wanted: set[str], modname: str) -> 
             _stub_functions(node.body, prefix + node.name + ".", wanted, modname)
 
 
-def filtered_course_lib(disabled: list[str] | tuple[str, ...],
-                        cache: str | Path | None = None) -> Path:
+def filtered_course_lib(
+    disabled: list[str] | tuple[str, ...], cache: str | Path | None = None
+) -> Path:
     """A copy of course_lib whose ``disabled`` callables' bodies raise ``ReferenceDisabled``.
 
     Returns the folder to put on ``sys.path`` (it contains ``course_lib/``).
@@ -334,7 +376,7 @@ def filtered_course_lib(disabled: list[str] | tuple[str, ...],
     for q in disabled:
         c = cat.get(q)
         if c is not None:
-            by_module.setdefault(c.module, set()).add(q[len(c.module) + 1:])
+            by_module.setdefault(c.module, set()).add(q[len(c.module) + 1 :])
     for p in files:
         rel = p.relative_to(src)
         out = tmp / "course_lib" / rel
@@ -390,8 +432,11 @@ def disable_in_memory(qualnames: list[str] | tuple[str, ...]) -> list[str]:
         try:
             for part in path[:-1]:
                 owner = getattr(owner, part)
-            raw = owner.__dict__.get(path[-1]) if isinstance(owner, type) else \
-                getattr(owner, path[-1])
+            raw = (
+                owner.__dict__.get(path[-1])
+                if isinstance(owner, type)
+                else getattr(owner, path[-1])
+            )
         except AttributeError:
             continue
         raw = getattr(raw, "__func__", raw)  # staticmethod / classmethod
@@ -443,8 +488,12 @@ def point_course_lib_at(folder: str) -> None:
     import linecache
 
     pkg_dir = os.path.join(folder, "course_lib")
-    sys.meta_path[:] = [f for f in sys.meta_path if "editable" not in type(f).__name__.lower()
-                        and "editable" not in getattr(f, "__name__", "").lower()]
+    sys.meta_path[:] = [
+        f
+        for f in sys.meta_path
+        if "editable" not in type(f).__name__.lower()
+        and "editable" not in getattr(f, "__name__", "").lower()
+    ]
     sys.path.insert(0, folder)
     for name, mod in list(sys.modules.items()):
         if name != "course_lib" and not name.startswith("course_lib."):
@@ -456,7 +505,8 @@ def point_course_lib_at(folder: str) -> None:
             with contextlib.suppress(AttributeError, TypeError):
                 mod.__path__ = [os.path.dirname(path)]
         spec = importlib.util.spec_from_file_location(
-            name, path, submodule_search_locations=getattr(mod, "__path__", None))
+            name, path, submodule_search_locations=getattr(mod, "__path__", None)
+        )
         with contextlib.suppress(AttributeError, TypeError):
             mod.__file__ = path
             mod.__spec__ = spec

@@ -127,7 +127,7 @@ def _tail(log: str, lines: int = 40) -> str:
     """The log from its first traceback on (that is where nbgrader names the cause), capped."""
     all_lines = log.strip().splitlines()
     first = next((i for i, ln in enumerate(all_lines) if "Traceback" in ln), 0)
-    return "\n".join(all_lines[first:first + lines])
+    return "\n".join(all_lines[first : first + lines])
 
 
 # --------------------------------------------------------------------------- #

@@ -37,8 +37,17 @@ from pathlib import Path
 from autograder.paths import REPO_ROOT, Layout
 from autograder.sanitise import clean_text
 
-ID_COLUMNS = ("student_id", "id", "user_id", "userid", "username", "login", "sis_login_id",
-              "sis_user_id", "login_id")
+ID_COLUMNS = (
+    "student_id",
+    "id",
+    "user_id",
+    "userid",
+    "username",
+    "login",
+    "sis_login_id",
+    "sis_user_id",
+    "login_id",
+)
 FIRST_COLUMNS = ("first_name", "first", "given_name", "firstname")
 LAST_COLUMNS = ("last_name", "last", "family_name", "surname", "lastname")
 NAME_COLUMNS = ("name", "full_name", "student", "student_name")
@@ -110,8 +119,9 @@ def _parse_time(text: str, line: int) -> datetime:
     try:
         return datetime.fromisoformat(text.replace("Z", "+00:00"))
     except ValueError as exc:
-        raise RosterError(f"line {line}: submission time '{text}' is not ISO 8601 "
-                          "(e.g. 2026-03-01T23:59:00)") from exc
+        raise RosterError(
+            f"line {line}: submission time '{text}' is not ISO 8601 (e.g. 2026-03-01T23:59:00)"
+        ) from exc
 
 
 def read_roster(path: str | Path) -> list[RosterEntry]:
@@ -155,8 +165,15 @@ def read_roster(path: str | Path) -> list[RosterEntry]:
         if first is None and last is None and (full := _pick(row, NAME_COLUMNS)):
             first, last = split_name(full)
         when = _pick(row, TIME_COLUMNS)
-        entries.append(RosterEntry(sid, first, last, _pick(row, ("email", "e_mail")),
-                                   _parse_time(when, line) if when else None))
+        entries.append(
+            RosterEntry(
+                sid,
+                first,
+                last,
+                _pick(row, ("email", "e_mail")),
+                _parse_time(when, line) if when else None,
+            )
+        )
     if not entries:
         raise RosterError(f"the roster {path} has no student rows")
     return entries
@@ -170,8 +187,13 @@ def _match(entry: RosterEntry, ids: list[str]) -> list[str]:
     return exact or [i for i in ids if i.endswith("_" + sid)]
 
 
-def import_roster(path: str | Path, root: str | Path = REPO_ROOT, *,
-                  assignment: str | None = None, db_url: str | None = None) -> RosterImport:
+def import_roster(
+    path: str | Path,
+    root: str | Path = REPO_ROOT,
+    *,
+    assignment: str | None = None,
+    db_url: str | None = None,
+) -> RosterImport:
     """Write the roster's names (and, with ``assignment``, submission times) into the gradebook.
 
     Raises:
@@ -183,12 +205,15 @@ def import_roster(path: str | Path, root: str | Path = REPO_ROOT, *,
 
     entries = read_roster(path)
     if any(e.submitted_at for e in entries) and assignment is None:
-        raise RosterError("the roster has submission times: say which assignment they belong "
-                          "to (course-kit roster import FILE --assignment NAME)")
+        raise RosterError(
+            "the roster has submission times: say which assignment they belong "
+            "to (course-kit roster import FILE --assignment NAME)"
+        )
     url = db_url or Layout(root).gradebook_url
     if url.startswith("sqlite:///") and not Path(url.removeprefix("sqlite:///")).is_file():
-        raise FileNotFoundError(f"no gradebook at {url.removeprefix('sqlite:///')}: grade "
-                                "(or build the course) first")
+        raise FileNotFoundError(
+            f"no gradebook at {url.removeprefix('sqlite:///')}: grade (or build the course) first"
+        )
     result = RosterImport()
     with open_gradebook(url) as gb:
         ids = [s.id for s in gb.students]
@@ -199,8 +224,9 @@ def import_roster(path: str | Path, root: str | Path = REPO_ROOT, *,
                 targets = [safe_student_id(entry.student_id)]
                 result.added.append(targets[0])
             for sid in targets:
-                gb.update_or_create_student(sid, first_name=entry.first_name,
-                                            last_name=entry.last_name, email=entry.email)
+                gb.update_or_create_student(
+                    sid, first_name=entry.first_name, last_name=entry.last_name, email=entry.email
+                )
                 if sid in ids:
                     result.updated.append(sid)
                 matched.add(sid)

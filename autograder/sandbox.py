@@ -264,8 +264,7 @@ def _become_init() -> None:
         except InterruptedError:
             continue
         if done == pid:
-            code = 128 + os.WTERMSIG(status) if os.WIFSIGNALED(status) \
-                else os.WEXITSTATUS(status)
+            code = 128 + os.WTERMSIG(status) if os.WIFSIGNALED(status) else os.WEXITSTATUS(status)
             break
     os._exit(code)
 
@@ -280,8 +279,9 @@ def _child(request, chan_fd, out_fd, err_fd, status_fd, limits, isolation, uid) 
         os.close(out_fd)
         os.close(err_fd)
         if request["kind"] == "sandbox":
-            env = allowed_environment({"HOME": request.get("workdir") or "/tmp",
-                                       "MPLCONFIGDIR": "/tmp", "TMPDIR": "/tmp"})
+            env = allowed_environment(
+                {"HOME": request.get("workdir") or "/tmp", "MPLCONFIGDIR": "/tmp", "TMPDIR": "/tmp"}
+            )
             os.environ.clear()
             os.environ.update(env)
             with contextlib.suppress(OSError, AttributeError):
@@ -289,8 +289,12 @@ def _child(request, chan_fd, out_fd, err_fd, status_fd, limits, isolation, uid) 
             with contextlib.suppress(OSError):
                 os.nice(5)
             if isolation.get("mountns") == "yes" and isolation.get("root") == "yes":
-                build_view(request["workdir"], request.get("readable", []), limits,
-                           uid if isolation.get("root") == "yes" else None)
+                build_view(
+                    request["workdir"],
+                    request.get("readable", []),
+                    limits,
+                    uid if isolation.get("root") == "yes" else None,
+                )
             elif request.get("workdir"):
                 os.chdir(request["workdir"])
             if isolation.get("root") == "yes":
@@ -305,10 +309,18 @@ def _child(request, chan_fd, out_fd, err_fd, status_fd, limits, isolation, uid) 
                 os.setpgid(0, 0)
         elif request.get("workdir"):
             os.chdir(request["workdir"])
-        _set_limits(limits if request["kind"] == "sandbox" else Limits(
-            wall_seconds=limits.wall_seconds, cpu_seconds=10 * limits.cpu_seconds,
-            memory_bytes=2 * limits.memory_bytes, processes=4096,
-            output_bytes=limits.output_bytes, file_bytes=8 * limits.file_bytes))
+        _set_limits(
+            limits
+            if request["kind"] == "sandbox"
+            else Limits(
+                wall_seconds=limits.wall_seconds,
+                cpu_seconds=10 * limits.cpu_seconds,
+                memory_bytes=2 * limits.memory_bytes,
+                processes=4096,
+                output_bytes=limits.output_bytes,
+                file_bytes=8 * limits.file_bytes,
+            )
+        )
         if request["kind"] == "sandbox" and isolation.get("pidns") == "yes":
             _become_init()  # returns in the sandboxed process (PID 2)
         module, _, func = request["entry"].partition(":")
@@ -448,8 +460,9 @@ def describe_exit(status: dict, limits: Limits | None = None) -> str:
     if "signal" in status:
         sig = status["signal"]
         name = signal.Signals(sig).name if sig in signal.Signals._value2member_map_ else str(sig)
-        if sig == signal.SIGXCPU or (sig == signal.SIGKILL and limits and
-                                     status.get("cpu", 0) >= limits.cpu_seconds - 0.5):
+        if sig == signal.SIGXCPU or (
+            sig == signal.SIGKILL and limits and status.get("cpu", 0) >= limits.cpu_seconds - 0.5
+        ):
             return "it used up its CPU-time limit"
         if sig == signal.SIGXFSZ:
             return "it wrote a file larger than the file-size limit"
@@ -485,11 +498,15 @@ class Zygote:
                 "_zygote_main(sys.argv[1], int(sys.argv[2]), sys.argv[3:])"
             )
             repo = str(Path(__file__).resolve().parent.parent)
-            env["PYTHONPATH"] = repo + (os.pathsep + env["PYTHONPATH"]
-                                        if env.get("PYTHONPATH") else "")
+            env["PYTHONPATH"] = repo + (
+                os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else ""
+            )
             self.proc = subprocess.Popen(
                 [sys.executable, "-c", code, _path, str(ready_w), *preload],
-                pass_fds=[ready_w], env=env, cwd="/", stdin=subprocess.DEVNULL,
+                pass_fds=[ready_w],
+                env=env,
+                cwd="/",
+                stdin=subprocess.DEVNULL,
             )
             os.close(ready_w)
             with os.fdopen(ready_r, "rb") as fh:
@@ -605,8 +622,14 @@ _ZLOCK = threading.Lock()
 
 #: Modules every zygote imports (the kit's setup cells add theirs).
 BASE_PRELOAD = [
-    "numpy", "scipy", "scipy.sparse", "scipy.special", "IPython.core.interactiveshell",
-    "course_lib", "course_lib.grading", "autograder.judge",
+    "numpy",
+    "scipy",
+    "scipy.sparse",
+    "scipy.special",
+    "IPython.core.interactiveshell",
+    "course_lib",
+    "course_lib.grading",
+    "autograder.judge",
 ]
 
 

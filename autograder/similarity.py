@@ -57,8 +57,12 @@ def _walk(node: ast.AST, out: list[str]) -> None:
 
 def _body(fn: ast.FunctionDef) -> list[ast.stmt]:
     body = list(fn.body)
-    if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant) \
-            and isinstance(body[0].value.value, str):
+    if (
+        body
+        and isinstance(body[0], ast.Expr)
+        and isinstance(body[0].value, ast.Constant)
+        and isinstance(body[0].value.value, str)
+    ):
         body = body[1:]
     return body
 
@@ -148,18 +152,23 @@ def _definitions(sources: list[str]) -> dict[str, ast.FunctionDef]:
 def _unwrap(fn: ast.FunctionDef, defs: dict[str, ast.FunctionDef]) -> ast.FunctionDef:
     for _ in range(5):
         body = _body(fn)
-        if len(body) == 1 and isinstance(body[0], ast.Return) \
-                and isinstance(body[0].value, ast.Call) \
-                and isinstance(body[0].value.func, ast.Name) \
-                and body[0].value.func.id in defs and defs[body[0].value.func.id] is not fn:
+        if (
+            len(body) == 1
+            and isinstance(body[0], ast.Return)
+            and isinstance(body[0].value, ast.Call)
+            and isinstance(body[0].value.func, ast.Name)
+            and body[0].value.func.id in defs
+            and defs[body[0].value.func.id] is not fn
+        ):
             fn = defs[body[0].value.func.id]
         else:
             break
     return fn
 
 
-def near_copies(student_sources: list[str], names: list[str],
-                threshold: float = THRESHOLD) -> list[str]:
+def near_copies(
+    student_sources: list[str], names: list[str], threshold: float = THRESHOLD
+) -> list[str]:
     """Flags for the graded functions ``names`` that are near-copies of a course_lib function."""
     defs = _definitions(student_sources)
     index = reference_index()

@@ -148,8 +148,10 @@ def _static(model_id: str, models: Mapping[str, dict], depth: int = 0) -> list[N
         for kid, kind in zip(kids, kid_names, strict=True):
             s = kid.get("state", {})
             if kind.endswith("ProgressModel"):
-                parts.append(f'<progress value="{float(s.get("value", 0)):g}" '
-                             f'max="{float(s.get("max", 1)):g}"></progress>')
+                parts.append(
+                    f'<progress value="{float(s.get("value", 0)):g}" '
+                    f'max="{float(s.get("max", 1)):g}"></progress>'
+                )
             elif kind in {"HTMLModel", "LabelModel"}:
                 parts.append(f"<span>{s.get('value', '')}</span>")
         return [_html_output(f'<div class="kit-progress">{"".join(parts)}</div>')]
@@ -163,10 +165,15 @@ def _static(model_id: str, models: Mapping[str, dict], depth: int = 0) -> list[N
         if interactive and depth == 0:
             head = " · ".join(controls)
             return (
-                [_html_output(f'<div class="kit-static-widget">{head}</div>')] if head else []
-            ) + outputs + [_html_output(
-                f'<div class="kit-static-widget"><span class="kit-caption">{CAPTION}</span></div>'
-            )]
+                ([_html_output(f'<div class="kit-static-widget">{head}</div>')] if head else [])
+                + outputs
+                + [
+                    _html_output(
+                        '<div class="kit-static-widget">'
+                        f'<span class="kit-caption">{CAPTION}</span></div>'
+                    )
+                ]
+            )
         return outputs
     if name in {"HTMLModel", "HTMLMathModel", "LabelModel"}:
         return [_html_output(f"<div>{state.get('value', '')}</div>")]
@@ -230,7 +237,8 @@ def _head(prefix: str, slides: bool) -> str:
     extra = (
         f'<link rel="stylesheet" href="{prefix}assets/slides.css">'
         f'<script src="{prefix}assets/slides.js"></script>'
-        if slides else ""
+        if slides
+        else ""
     )
     return (
         f'<link rel="stylesheet" href="{prefix}assets/site.css">{extra}\n{_MATHJAX_CONFIG}\n'
@@ -270,8 +278,10 @@ def _render(nb: NotebookNode, title: str, prefix: str) -> str:
 
 def _as_slides(body: str, prefix: str) -> str:
     """The slide deck of a rendered lecture page: same HTML, slides.css/js, code hidden."""
-    extra = (f'<link rel="stylesheet" href="{prefix}assets/slides.css">'
-             f'<script src="{prefix}assets/slides.js"></script>')
+    extra = (
+        f'<link rel="stylesheet" href="{prefix}assets/slides.css">'
+        f'<script src="{prefix}assets/slides.js"></script>'
+    )
     body = body.replace("<!--course-kit:head-extra-->", extra, 1)
     tag = '<body class="jp-Notebook kit-page'
     return re.sub(re.escape(tag) + r"\b", tag + " kit-slides", body, count=1)
@@ -282,16 +292,18 @@ def _link(href: str, text: str, prefix: str, cls: str = "") -> str:
     return f'<a{c} href="{html.escape(prefix + href)}">{text}</a>'
 
 
-def _chrome(body: str, page: Page, prefix: str, prev: Page | None, nxt: Page | None,
-            *, toc: bool = True) -> str:
+def _chrome(
+    body: str, page: Page, prefix: str, prev: Page | None, nxt: Page | None, *, toc: bool = True
+) -> str:
     """Insert the header bar, table of contents and pager into a rendered page."""
     actions = []
     if page.slides:
         actions.append(_link(page.slides, "Slides", prefix))
     if page.download:
         name = html.escape(Path(page.download).name)
-        actions.append(f'<a href="{html.escape(prefix + page.download)}" download>'
-                       f"Download {name}</a>")
+        actions.append(
+            f'<a href="{html.escape(prefix + page.download)}" download>Download {name}</a>'
+        )
     bar = (
         '<header class="kit-bar">'
         + _link("index.html", "Course home", prefix)
@@ -305,15 +317,21 @@ def _chrome(body: str, page: Page, prefix: str, prev: Page | None, nxt: Page | N
     nav = (
         f'<nav class="kit-toc" aria-label="contents"><details open><summary>On this page'
         f"</summary><ul>{items}</ul></details></nav>"
-        if toc and items else ""
+        if toc and items
+        else ""
     )
     pager = '<nav class="kit-pager" aria-label="previous and next">'
     if prev:
-        pager += _link(prev.href, f"<small>&#8592; previous</small>{html.escape(prev.title)}",
-                       prefix, "kit-prev")
+        pager += _link(
+            prev.href,
+            f"<small>&#8592; previous</small>{html.escape(prev.title)}",
+            prefix,
+            "kit-prev",
+        )
     if nxt:
-        pager += _link(nxt.href, f"<small>next &#8594;</small>{html.escape(nxt.title)}",
-                       prefix, "kit-next")
+        pager += _link(
+            nxt.href, f"<small>next &#8594;</small>{html.escape(nxt.title)}", prefix, "kit-next"
+        )
     pager += "</nav>"
     body = body.replace("<!--course-kit:header-->", bar + nav, 1)
     return body.replace("<!--course-kit:footer-->", pager, 1)
@@ -387,8 +405,10 @@ def build_site(
                 from autograder import notebooks as nbs
 
                 nb = nbs.read_source(source)
-            note = ("*This page was built without executing the lecture: run the notebook "
-                    "to see its figures.*")
+            note = (
+                "*This page was built without executing the lecture: run the notebook "
+                "to see its figures.*"
+            )
             nb.cells.insert(0, nbformat.v4.new_markdown_cell(note))
             report.notes.append(f"lecture {name}: not executed")
         nb = static_widgets(nb)
@@ -396,12 +416,30 @@ def build_site(
         if plain.is_file():
             shutil.copy2(plain, site / "lectures" / plain.name)
         lecture_title = _title(nb, name)
-        page = Page(f"lecture:{name}", lecture_title, "Lecture", f"lectures/{name}.html",
-                    _module(name), download=f"lectures/{name}.ipynb" if plain.is_file() else None,
-                    slides=f"slides/{name}.html")
+        page = Page(
+            f"lecture:{name}",
+            lecture_title,
+            "Lecture",
+            f"lectures/{name}.html",
+            _module(name),
+            download=f"lectures/{name}.ipynb" if plain.is_file() else None,
+            slides=f"slides/{name}.html",
+        )
         jobs.append((page, nb, False))
-        jobs.append((Page(f"slides:{name}", lecture_title, "Slides", f"slides/{name}.html",
-                          _module(name), download=page.download), nb, True))
+        jobs.append(
+            (
+                Page(
+                    f"slides:{name}",
+                    lecture_title,
+                    "Slides",
+                    f"slides/{name}.html",
+                    _module(name),
+                    download=page.download,
+                ),
+                nb,
+                True,
+            )
+        )
     for a in discover_assignments(root):
         release = layout.release(a)
         if not release.is_file():
@@ -410,22 +448,56 @@ def build_site(
         nb = nbformat.read(release, as_version=4)
         (site / "assignments").mkdir(exist_ok=True)
         shutil.copy2(release, site / "assignments" / release.name)
-        jobs.append((Page(f"assignment:{a}", _title(nb, a), "Assignment",
-                          f"assignments/{a}.html", _module(a),
-                          download=f"assignments/{a}.ipynb"), nb, False))
+        jobs.append(
+            (
+                Page(
+                    f"assignment:{a}",
+                    _title(nb, a),
+                    "Assignment",
+                    f"assignments/{a}.html",
+                    _module(a),
+                    download=f"assignments/{a}.ipynb",
+                ),
+                nb,
+                False,
+            )
+        )
     instructor = layout.root / "docs" / "instructor"
     for md in sorted(instructor.glob("*.md")) if instructor.is_dir() else []:
         nb = _markdown_notebook(md.read_text(encoding="utf-8"))
-        jobs.append((Page(f"instructor:{md.stem}", _title(nb, md.stem), "Instructor",
-                          f"instructor/{md.stem}.html", _module(md.stem)), nb, False))
+        jobs.append(
+            (
+                Page(
+                    f"instructor:{md.stem}",
+                    _title(nb, md.stem),
+                    "Instructor",
+                    f"instructor/{md.stem}.html",
+                    _module(md.stem),
+                ),
+                nb,
+                False,
+            )
+        )
     if solutions:
         for a in discover_assignments(root):
             path = write_solution_notebook(a, root)
             nb = nbformat.read(path, as_version=4)
             (site / "solutions").mkdir(exist_ok=True)
             shutil.copy2(path, site / "solutions" / path.name)
-            jobs.append((Page(f"solution:{a}", _title(nb, a), "Solution", f"solutions/{a}.html",
-                              _module(a), download=f"solutions/{a}.ipynb"), nb, False))
+            jobs.append(
+                (
+                    Page(
+                        f"solution:{a}",
+                        _title(nb, a),
+                        "Solution",
+                        f"solutions/{a}.html",
+                        _module(a),
+                        download=f"solutions/{a}.ipynb",
+                    ),
+                    nb,
+                    False,
+                )
+            )
 
     # render each notebook once (a lecture's slides reuse its page), find the headings,
     # then write every page with the navigation filled in
@@ -441,9 +513,14 @@ def build_site(
         page = Page(**{**page.__dict__, "headings": _headings(body)})
         rendered.append((page, body))
     order = [p for p, _ in rendered if p.section != "Slides"]
-    order.sort(key=lambda p: (p.section in {"Instructor", "Solution"},
-                              p.section == "Solution", p.module,
-                              ["Lecture", "Assignment", "Instructor", "Solution"].index(p.section)))
+    order.sort(
+        key=lambda p: (
+            p.section in {"Instructor", "Solution"},
+            p.section == "Solution",
+            p.module,
+            ["Lecture", "Assignment", "Instructor", "Solution"].index(p.section),
+        )
+    )
     for page, body in rendered:
         if page.section == "Slides":
             prev = nxt = None
@@ -453,8 +530,9 @@ def build_site(
             nxt = order[i + 1] if i + 1 < len(order) else None
         out = site / page.href
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(_chrome(body, page, "../", prev, nxt, toc=page.section != "Slides"),
-                       encoding="utf-8")
+        out.write_text(
+            _chrome(body, page, "../", prev, nxt, toc=page.section != "Slides"), encoding="utf-8"
+        )
     report.pages = [p for p, _ in rendered]
     _write_index(site, title, report.pages, order)
     return report
@@ -469,17 +547,22 @@ def _write_index(site: Path, title: str, pages: list[Page], order: list[Page]) -
         group = by_module[module]
         main = group.get("Lecture") or group.get("Assignment") or next(iter(group.values()))
         links = []
-        for section, label in (("Lecture", "Lecture"), ("Slides", "Slides"),
-                               ("Assignment", "Assignment"), ("Instructor", "Instructor notes"),
-                               ("Solution", "Solution")):
+        for section, label in (
+            ("Lecture", "Lecture"),
+            ("Slides", "Slides"),
+            ("Assignment", "Assignment"),
+            ("Instructor", "Instructor notes"),
+            ("Solution", "Solution"),
+        ):
             if section in group:
                 links.append(_link(group[section].href, label, ""))
         outline = ""
         lecture = group.get("Lecture")
         if lecture and lecture.headings:
             items = "".join(
-                f'<li>{_link(lecture.href + "#" + a, html.escape(t), "")}</li>'
-                for level, a, t in lecture.headings if level == 2
+                f"<li>{_link(lecture.href + '#' + a, html.escape(t), '')}</li>"
+                for level, a, t in lecture.headings
+                if level == 2
             )
             outline = f"<details><summary>Outline</summary><ol>{items}</ol></details>"
         heading = main.title
@@ -489,8 +572,9 @@ def _write_index(site: Path, title: str, pages: list[Page], order: list[Page]) -
             f'<section class="kit-module"><h3>{html.escape(heading)}</h3>'
             f'<div class="kit-links">{"".join(links)}</div>{outline}</section>'
         )
-    reading = "".join(f"<li>{_link(p.href, html.escape(f'{p.section}: {p.title}'), '')}</li>"
-                      for p in order)
+    reading = "".join(
+        f"<li>{_link(p.href, html.escape(f'{p.section}: {p.title}'), '')}</li>" for p in order
+    )
     page = (
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
         "<meta name='viewport' content='width=device-width, initial-scale=1.0'>"
@@ -524,8 +608,13 @@ def write_page(executed: NotebookNode, name: str, site_dir: Path) -> Path:
     return path
 
 
-def write_index(site_dir: Path, course_title: str = COURSE_TITLE, root: str | Path | None = None,
-                *, solutions: bool = False) -> Path:
+def write_index(
+    site_dir: Path,
+    course_title: str = COURSE_TITLE,
+    root: str | Path | None = None,
+    *,
+    solutions: bool = False,
+) -> Path:
     """Build the site from the lectures kept by :func:`write_page`; returns ``index.html``.
 
     ``root`` defaults to the checkout that holds ``site_dir`` (``<root>/build/site``)
@@ -538,8 +627,9 @@ def write_index(site_dir: Path, course_title: str = COURSE_TITLE, root: str | Pa
     return build_site(root, site_dir, solutions=solutions, title=course_title).index
 
 
-def build_site_cli(root: Path, *, solutions: bool = False, execute: bool = True,
-                   out: Path | None = None, say=print) -> int:
+def build_site_cli(
+    root: Path, *, solutions: bool = False, execute: bool = True, out: Path | None = None, say=print
+) -> int:
     """``course-kit site``: execute the lectures (fresh kernels) and build the site."""
     import time
 
@@ -569,5 +659,6 @@ def build_site_cli(root: Path, *, solutions: bool = False, execute: bool = True,
 
 def page_summary(report: SiteReport) -> str:
     """One JSON line per page (for logs and tests)."""
-    return "\n".join(json.dumps({"href": p.href, "title": p.title, "section": p.section})
-                     for p in report.pages)
+    return "\n".join(
+        json.dumps({"href": p.href, "title": p.title, "section": p.section}) for p in report.pages
+    )

@@ -107,18 +107,25 @@ def write_student_config(prefix: str | Path | None = None) -> list[Path]:
         prefix = jupyter_config_dir()
     prefix = Path(prefix)
     written = [
-        _merge_json(prefix / "labconfig" / "page_config.json",
-                    {"disabledExtensions": {name: True for name in NBGRADER_LAB_PLUGINS_OFF}}),
-        _merge_json(prefix / SERVER_CONFIG_NAME,
-                    {"ServerApp": {"jpserver_extensions": dict(SERVER_EXTENSIONS)},
-                     "LabApp": {"custom_css": True}}),
+        _merge_json(
+            prefix / "labconfig" / "page_config.json",
+            {"disabledExtensions": {name: True for name in NBGRADER_LAB_PLUGINS_OFF}},
+        ),
+        _merge_json(
+            prefix / SERVER_CONFIG_NAME,
+            {
+                "ServerApp": {"jpserver_extensions": dict(SERVER_EXTENSIONS)},
+                "LabApp": {"custom_css": True},
+            },
+        ),
     ]
     css = prefix / "custom" / "custom.css"
     css.parent.mkdir(parents=True, exist_ok=True)
     old = css.read_text(encoding="utf-8") if css.is_file() else ""
     if CUSTOM_CSS not in old:
-        css.write_text(old + ("\n" if old and not old.endswith("\n") else "") + CUSTOM_CSS,
-                       encoding="utf-8")
+        css.write_text(
+            old + ("\n" if old and not old.endswith("\n") else "") + CUSTOM_CSS, encoding="utf-8"
+        )
     written.append(css)
     return written
 

@@ -149,7 +149,7 @@ class _Events:
         return f"opened {full[:200]} (outside the submission)"
 
     def new(self) -> list[str]:
-        items = list(self.seen)[self.sent:]
+        items = list(self.seen)[self.sent :]
         self.sent = len(self.seen)
         return items
 
@@ -178,8 +178,10 @@ class _Callback:
             cls = getattr(builtins, header.get("type", ""), None)
             if not (isinstance(cls, type) and issubclass(cls, Exception)):
                 cls = RuntimeError
-            raise cls(f"the reference {self.__name__} (used in place of yours) raised: "
-                      f"{header.get('message', '')}")
+            raise cls(
+                f"the reference {self.__name__} (used in place of yours) raised: "
+                f"{header.get('message', '')}"
+            )
         return pickle.loads(blobs[0])  # noqa: S301  (trusted data from the judge)
 
 
@@ -203,18 +205,25 @@ class _SkipDisabled(ast.NodeTransformer):
     def visit_Module(self, node: ast.Module) -> ast.Module:
         body = []
         for stmt in node.body:
-            if isinstance(stmt, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef
-                          | ast.Import | ast.ImportFrom) or \
-                    not any(isinstance(n, ast.Call) for n in ast.walk(stmt)):
+            if isinstance(
+                stmt,
+                ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef | ast.Import | ast.ImportFrom,
+            ) or not any(isinstance(n, ast.Call) for n in ast.walk(stmt)):
                 body.append(stmt)
                 continue
-            bound = sorted({n.id for n in ast.walk(stmt)
-                            if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)})
+            bound = sorted(
+                {
+                    n.id
+                    for n in ast.walk(stmt)
+                    if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)
+                }
+            )
             guard = ast.parse(
                 "try:\n    pass\nexcept __kit_disabled__ as __kit_exc__:\n"
                 f"    __kit_skipped__(__kit_exc__, {bound!r})\n"
                 "except NameError as __kit_exc__:\n"
-                f"    __kit_skipped__(__kit_exc__, {bound!r})\n").body[0]
+                f"    __kit_skipped__(__kit_exc__, {bound!r})\n"
+            ).body[0]
             guard.body = [stmt]
             body.append(ast.fix_missing_locations(ast.copy_location(guard, stmt)))
         node.body = body
@@ -338,8 +347,11 @@ class _Runner:
         if student:
             self.shell.ast_transformers.append(transformer)
         try:
-            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out), \
-                    calls.cpu_limit(self.cell_timeout, _CellTimeUp):
+            with (
+                contextlib.redirect_stdout(out),
+                contextlib.redirect_stderr(out),
+                calls.cpu_limit(self.cell_timeout, _CellTimeUp),
+            ):
                 # tracebacks name the cell as the autograded notebook numbers it (In[29])
                 self.shell.execution_count = int(self.cells[index].get("count") or 1)
                 result = self.shell.run_cell(source, store_history=False, silent=False)
@@ -352,8 +364,13 @@ class _Runner:
             self.events.active = False
             with contextlib.suppress(ValueError):
                 self.shell.ast_transformers.remove(transformer)
-        return {"index": index, "stdout": out.getvalue(), "error": error,
-                "timeout": bool(timed_out), "seconds": round(time.perf_counter() - start, 4)}
+        return {
+            "index": index,
+            "stdout": out.getvalue(),
+            "error": error,
+            "timeout": bool(timed_out),
+            "seconds": round(time.perf_counter() - start, 4),
+        }
 
     # -- names --
     def describe(self, name: str, blobs: list[bytes]) -> dict:
@@ -362,9 +379,11 @@ class _Runner:
         value = self.ns[name]
         if callable(value) and not isinstance(value, type):
             code = getattr(value, "__code__", None)
-            stub = (isinstance(code, types.CodeType)
-                    and set(code.co_names) <= {"NotImplementedError"}
-                    and "NotImplementedError" in code.co_names)
+            stub = (
+                isinstance(code, types.CodeType)
+                and set(code.co_names) <= {"NotImplementedError"}
+                and "NotImplementedError" in code.co_names
+            )
             return {"kind": "callable", "type": type_name(type(value)), "stub": stub}
         try:
             tree, _ = encode(value, blobs)
@@ -399,6 +418,7 @@ class _Runner:
                 i, dtype, shape = key
                 return np.frombuffer(shared[i], dtype=np.dtype(dtype)).reshape(shape)
             raise pickle.UnpicklingError(f"unknown reference {kind}")
+
         return resolve
 
     def call(self, header: dict, blobs: list[bytes]) -> None:
@@ -411,10 +431,16 @@ class _Runner:
                     shared.append(mmap.mmap(fd, size))
                     os.close(fd)
             fn, args, kwargs, substitute = _SandboxUnpickler(
-                blobs[0], self._resolver(shared)).load()
+                blobs[0], self._resolver(shared)
+            ).load()
         except Exception as exc:  # noqa: BLE001
-            self.send({"op": "result", "outcome": "error",
-                       "describe": f"{type(exc).__name__}: {exc}"[:2000]})
+            self.send(
+                {
+                    "op": "result",
+                    "outcome": "error",
+                    "describe": f"{type(exc).__name__}: {exc}"[:2000],
+                }
+            )
             return
         namespace = getattr(fn, "__globals__", None)
         namespace = namespace if type(namespace) is dict else {}
@@ -439,8 +465,12 @@ class _Runner:
         except NotImplementedError:
             reply["outcome"] = "notimpl"
         except BaseException as exc:  # noqa: BLE001  (the student's bug, reported)
-            reply.update(outcome="error", describe=calls.describe(exc)[:3000],
-                         type=type(exc).__name__, message=str(exc)[:3000])
+            reply.update(
+                outcome="error",
+                describe=calls.describe(exc)[:3000],
+                type=type(exc).__name__,
+                message=str(exc)[:3000],
+            )
         finally:
             self.events.active = False
             for name, value in originals.items():

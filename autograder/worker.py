@@ -50,8 +50,15 @@ from autograder.nbview import NotebookView, view
 from autograder.report import FAILED, GRADED, GradeRow, by_exercise, failed_row
 from autograder.sandbox import ChannelClosed, Limits, describe_exit, recv_msg, send_msg
 
-__all__ = ["GRADED", "FAILED", "Limits", "SubmissionResult", "SubmissionTask", "grade_one",
-           "warm_up"]
+__all__ = [
+    "GRADED",
+    "FAILED",
+    "Limits",
+    "SubmissionResult",
+    "SubmissionTask",
+    "grade_one",
+    "warm_up",
+]
 
 #: Seconds one student cell (top-level code) may run before it is interrupted.
 STUDENT_CELL_SECONDS = 60.0
@@ -126,8 +133,14 @@ def _load_assignment(root: Path, assignment: str) -> _Assignment:
                 elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
                     preload.append(node.module)
                     preload += [f"{node.module}.{a.name}" for a in node.names]
-    data = _Assignment(assignment, master, release, files if files.is_dir() else None,
-                       list(dict.fromkeys(preload)), key)
+    data = _Assignment(
+        assignment,
+        master,
+        release,
+        files if files.is_dir() else None,
+        list(dict.fromkeys(preload)),
+        key,
+    )
     _ASSIGNMENTS[(str(root), assignment)] = data
     return data
 
@@ -209,8 +222,15 @@ def _failed(task: SubmissionTask, reason: str, data: _Assignment | None) -> Grad
         release = view(data.release)
         cells = {c.grade_id: c.points for c in release.grade_cells()}
         maxima = release.max_points()
-    return failed_row(task.student, task.assignment, reason, cells=cells, max_exercises=maxima,
-                      origin=task.origin, late=task.late)
+    return failed_row(
+        task.student,
+        task.assignment,
+        reason,
+        cells=cells,
+        max_exercises=maxima,
+        origin=task.origin,
+        late=task.late,
+    )
 
 
 def _job_cells(cells: NotebookView) -> tuple[list[dict], list[dict], list[dict]]:
@@ -222,15 +242,23 @@ def _job_cells(cells: NotebookView) -> tuple[list[dict], list[dict], list[dict]]
     setup, student, tests = [], [], []
     for c in cells.code():
         if c.kind == "test":
-            tests.append({"index": c.index, "source": c.source, "grade_id": c.grade_id,
-                          "exercise": c.exercise})
+            tests.append(
+                {
+                    "index": c.index,
+                    "source": c.source,
+                    "grade_id": c.grade_id,
+                    "exercise": c.exercise,
+                }
+            )
         elif c.kind == "locked":
             setup.append({"index": c.index, "source": c.source})
-            student.append({"index": c.index, "source": c.source, "kind": "setup",
-                            "count": c.count})
+            student.append(
+                {"index": c.index, "source": c.source, "kind": "setup", "count": c.count}
+            )
         else:
-            student.append({"index": c.index, "source": c.source, "kind": "student",
-                            "count": c.count})
+            student.append(
+                {"index": c.index, "source": c.source, "kind": "student", "count": c.count}
+            )
     return setup, student, tests
 
 
@@ -273,7 +301,8 @@ def _grade(task: SubmissionTask, scratch: Path) -> GradeRow:
     if isinstance(verdict, str):
         return _failed(task, verdict, data)
     nb, scores, messages, pending, cut = _scored_notebook(  # 5. score
-        ready, cells, data.release, verdict)
+        ready, cells, data.release, verdict
+    )
     exercises, maxima = by_exercise(scores)
     for e, m in view(data.release).max_points().items():
         maxima.setdefault(e, m)
@@ -289,26 +318,46 @@ def _grade(task: SubmissionTask, scratch: Path) -> GradeRow:
         notes.append(f"{pending:g} points await manual grading")
 
     student_sources = [(c["index"], c["source"]) for c in student if c["kind"] == "student"]
-    flags = (flagging.static_flags(student_sources) + verdict.get("near_copies", [])
-             + verdict.get("observed", [])
-             + [f"self-reported at run time: {e}" for e in verdict.get("events", [])])
+    flags = (
+        flagging.static_flags(student_sources)
+        + verdict.get("near_copies", [])
+        + verdict.get("observed", [])
+        + [f"self-reported at run time: {e}" for e in verdict.get("events", [])]
+    )
     feedback = ""
     try:
         feedback = feedback_html(nb, task, scores)  # 6. feedback
     except Exception as exc:  # noqa: BLE001
         notes.append(f"feedback not generated: {type(exc).__name__}: {exc}")
     return GradeRow(
-        student_id=task.student, assignment=task.assignment, status=GRADED,
-        reason="; ".join(notes), cells=scores, exercises=exercises, max_exercises=maxima,
-        flags=tuple(dict.fromkeys(flags)), exercise_seconds=verdict.get("exercise_seconds", {}),
-        messages=messages, autograded_ipynb=nbformat.writes(nb), feedback_html=feedback,
-        pending_manual=pending, notes=tuple(notes), isolation=sandbox.isolation_summary(),
-        origin=task.origin, late=task.late,
+        student_id=task.student,
+        assignment=task.assignment,
+        status=GRADED,
+        reason="; ".join(notes),
+        cells=scores,
+        exercises=exercises,
+        max_exercises=maxima,
+        flags=tuple(dict.fromkeys(flags)),
+        exercise_seconds=verdict.get("exercise_seconds", {}),
+        messages=messages,
+        autograded_ipynb=nbformat.writes(nb),
+        feedback_html=feedback,
+        pending_manual=pending,
+        notes=tuple(notes),
+        isolation=sandbox.isolation_summary(),
+        origin=task.origin,
+        late=task.late,
     )
 
 
-def _run(task: SubmissionTask, data: _Assignment, setup: list[dict], student: list[dict],
-         tests: list[dict], scratch: Path) -> dict | str:
+def _run(
+    task: SubmissionTask,
+    data: _Assignment,
+    setup: list[dict],
+    student: list[dict],
+    tests: list[dict],
+    scratch: Path,
+) -> dict | str:
     """Have the submission judged: the judge's verdict, or why it could not be had."""
     from autograder import sandbox
 
@@ -323,9 +372,13 @@ def _run(task: SubmissionTask, data: _Assignment, setup: list[dict], student: li
     (scratch / "sandboxes").mkdir(exist_ok=True)
     z = sandbox.zygote(_importable(data.preload))
     job = {
-        "setup_cells": setup, "student_cells": student, "test_cells": tests,
+        "setup_cells": setup,
+        "student_cells": student,
+        "test_cells": tests,
         "limits": limits.__dict__ if hasattr(limits, "__dict__") else dict(limits),
-        "zygote": z.path, "files": str(files_dir), "scratch": str(scratch / "sandboxes"),
+        "zygote": z.path,
+        "files": str(files_dir),
+        "scratch": str(scratch / "sandboxes"),
         "cell_timeout": min(STUDENT_CELL_SECONDS, limits.wall_seconds),
         "allow": _allow_lists(data.master),
         "reflib_cache": os.environ.get("COURSE_KIT_REFLIB"),
@@ -333,8 +386,14 @@ def _run(task: SubmissionTask, data: _Assignment, setup: list[dict], student: li
     from dataclasses import asdict
 
     job["limits"] = asdict(limits)
-    judge = z.spawn("autograder.judge:judge_entry", {}, kind="trusted", limits=limits,
-                    workdir=str(trusted_dir), wall=limits.wall_seconds + 120)
+    judge = z.spawn(
+        "autograder.judge:judge_entry",
+        {},
+        kind="trusted",
+        limits=limits,
+        workdir=str(trusted_dir),
+        wall=limits.wall_seconds + 120,
+    )
     try:
         send_msg(judge.chan, {"job": job})
         judge.chan.settimeout(limits.wall_seconds + 120)
@@ -344,8 +403,10 @@ def _run(task: SubmissionTask, data: _Assignment, setup: list[dict], student: li
         judge.kill("no answer")
         status = judge.wait(10)
         detail = judge.stderr.strip().splitlines()[-3:]
-        return (f"internal error: the judge failed ({describe_exit(status)}; "
-                f"{type(exc).__name__}: {exc}) {' '.join(detail)}")
+        return (
+            f"internal error: the judge failed ({describe_exit(status)}; "
+            f"{type(exc).__name__}: {exc}) {' '.join(detail)}"
+        )
     judge.wait(10)
     return verdict
 
@@ -372,8 +433,10 @@ class _OutputBudget:
             return text
         kept, self.left = text[: max(self.left, 0)], 0
         self.cut = True
-        return kept + (f"\n[output cut: this submission's outputs exceed {OUTPUT_CHARS:,} "
-                       "characters in total]\n")
+        return kept + (
+            f"\n[output cut: this submission's outputs exceed {OUTPUT_CHARS:,} "
+            "characters in total]\n"
+        )
 
 
 def _capped(text: str, limit: int) -> str:
@@ -389,8 +452,9 @@ def _test_outputs(raw: list[dict], count: int) -> list[NotebookNode]:
         if o.output_type == "execute_result":
             o.execution_count = count
         elif o.output_type == "stream":
-            o.text = _capped("".join(o.text) if isinstance(o.text, list) else o.text,
-                             TEST_OUTPUT_CHARS)
+            o.text = _capped(
+                "".join(o.text) if isinstance(o.text, list) else o.text, TEST_OUTPUT_CHARS
+            )
         elif o.output_type == "error":
             o.evalue = _capped(str(o.get("evalue", "")), TEST_OUTPUT_CHARS)
             o.traceback = [_capped(str(t), TEST_OUTPUT_CHARS) for t in o.get("traceback", [])]
@@ -401,21 +465,26 @@ def _student_outputs(rec: dict, budget: _OutputBudget) -> list[NotebookNode]:
     """A student cell's outputs from the sandbox's record, within the submission's budget."""
     outputs = []
     if rec.get("skipped"):
-        outputs.append(_stream("[not run again: this cell hung or ended the "
-                               "process in an earlier run]\n"))
+        outputs.append(
+            _stream("[not run again: this cell hung or ended the process in an earlier run]\n")
+        )
     if rec.get("stdout"):
         outputs.append(_stream(budget.take(str(rec["stdout"]))))
     if rec.get("error"):
         err = rec["error"]
         ename = str(err.get("ename", "Error"))[:200]
         evalue = budget.take(str(err.get("evalue", "")))
-        outputs.append(nbformat.v4.new_output(
-            "error", ename=ename, evalue=evalue, traceback=[f"{ename}: {evalue}"]))
+        outputs.append(
+            nbformat.v4.new_output(
+                "error", ename=ename, evalue=evalue, traceback=[f"{ename}: {evalue}"]
+            )
+        )
     return outputs
 
 
-def _scored_notebook(ready: NotebookNode, cells: NotebookView, release: NotebookNode,
-                     verdict: dict):
+def _scored_notebook(
+    ready: NotebookNode, cells: NotebookView, release: NotebookNode, verdict: dict
+):
     """The autograded notebook (judge outputs in the test cells) and its scores.
 
     Returns:
@@ -443,8 +512,9 @@ def _scored_notebook(ready: NotebookNode, cells: NotebookView, release: Notebook
                 if key in secs and secs[key][0] > 0:
                     spent, allowed = secs[key]
                     budget_text = f" of this cell's {allowed:g} s budget" if allowed else ""
-                    outputs.append(_stream(f"[compute time of your code: {spent:.2f} s"
-                                           f"{budget_text}]\n"))
+                    outputs.append(
+                        _stream(f"[compute time of your code: {spent:.2f} s{budget_text}]\n")
+                    )
             elif key in students:
                 outputs = _student_outputs(students[key], budget)
             cell.outputs = outputs
@@ -462,6 +532,7 @@ def _scored_notebook(ready: NotebookNode, cells: NotebookView, release: Notebook
 
 def _failure_lines(cell: NotebookNode) -> list[str]:
     """What the student reads about a lost point: FAILED lines, 0-point reasons, errors."""
+
     def wanted(line: str) -> bool:
         return line.startswith(("FAILED ", "0 points:", "not run:"))
 
@@ -479,8 +550,9 @@ def _failure_lines(cell: NotebookNode) -> list[str]:
     return lines or ["no failure message (partial credit)"]
 
 
-def feedback_html(nb: NotebookNode, task: SubmissionTask,
-                  cells: dict[str, tuple[float | None, float]]) -> str:
+def feedback_html(
+    nb: NotebookNode, task: SubmissionTask, cells: dict[str, tuple[float | None, float]]
+) -> str:
     """The feedback page of the scored notebook (:func:`autograder.feedback.render_feedback`)."""
     from autograder.feedback import render_feedback
 

@@ -56,8 +56,9 @@ def machine_info() -> list[str]:
 
 def problem(size: int):
     """The benchmark CMDP: ``(P, R, C, d, rho0, gamma)`` on a ``size x size`` grid."""
-    world, theta = gridworld.random_feature_gridworld(size, size, 4, np.random.default_rng(0),
-                                                      gamma=0.9, slip=0.1, sparse=True)
+    world, theta = gridworld.random_feature_gridworld(
+        size, size, 4, np.random.default_rng(0), gamma=0.9, slip=0.1, sparse=True
+    )
     M = world.mdp
     C = np.ascontiguousarray(world.phi[:, :, int(np.argmax(theta))])[None]  # (1, S, A)
     _, pi = mdp.value_iteration(M.P, M.R, M.gamma)
@@ -74,8 +75,11 @@ def timed(fn):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=100, help="grid side (default 100)")
-    parser.add_argument("--simplex", action="store_true",
-                        help="also time HiGHS' dual simplex through cvxpy (minutes at 100x100)")
+    parser.add_argument(
+        "--simplex",
+        action="store_true",
+        help="also time HiGHS' dual simplex through cvxpy (minutes at 100x100)",
+    )
     args = parser.parse_args(argv)
     for line in machine_info():
         print(line)
@@ -86,8 +90,10 @@ def main(argv=None):
 
     lp = problem(args.size)
     S, A = lp[1].shape
-    print(f"\nCMDP LP on a {args.size}x{args.size} grid: {S * A:,} variables, {S:,} flow rows, "
-          "1 budget row")
+    print(
+        f"\nCMDP LP on a {args.size}x{args.size} grid: {S * A:,} variables, {S:,} flow rows, "
+        "1 budget row"
+    )
     ipm = {"highs_options": {"solver": "ipm"}}
     cases = [
         ("linprog highs-ipm", lambda: cmdp.solve_cmdp_linprog(*lp, method="highs-ipm")),
@@ -100,8 +106,11 @@ def main(argv=None):
     for name, fn in cases:
         seconds, sol = timed(fn)
         results[name] = (seconds, sol)
-        print(f"{name:24s} {seconds:8.2f} s   value {sol.value:.8f}   lambda {sol.lam[0]:.6f}   "
-              f"cost {sol.costs[0]:.5f} (d = {lp[3][0]:.5f})", flush=True)
+        print(
+            f"{name:24s} {seconds:8.2f} s   value {sol.value:.8f}   lambda {sol.lam[0]:.6f}   "
+            f"cost {sol.costs[0]:.5f} (d = {lp[3][0]:.5f})",
+            flush=True,
+        )
     base = results["linprog highs-ipm"][0]
     ratio = results["cvxpy HIGHS ipm"][0] / base
     print(f"\ncvxpy HIGHS ipm / linprog highs-ipm = {ratio:.2f} (target <= 3)")

@@ -108,15 +108,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--assignment", default="m1_mdp_irl")
     parser.add_argument("--n", type=int, default=40, help="submissions (default 40)")
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--skip", action="append", default=[],
-                        choices=["serial", "pool", "dask", "nbclient"])
+    parser.add_argument(
+        "--skip", action="append", default=[], choices=["serial", "pool", "dask", "nbclient"]
+    )
     parser.add_argument("--json", type=Path, help="also write the numbers here")
     parser.add_argument(
-        "--stages", action="store_true",
+        "--stages",
+        action="store_true",
         help="instead: grade on a local Dask cluster with the coordinator's stages timed, then "
-        "merge --replicate copies of the results (SQLite, and PostgreSQL with --pg-url)")
-    parser.add_argument("--replicate", type=int, default=200,
-                        help="--stages: results merged to measure the coordinator (default 200)")
+        "merge --replicate copies of the results (SQLite, and PostgreSQL with --pg-url)",
+    )
+    parser.add_argument(
+        "--replicate",
+        type=int,
+        default=200,
+        help="--stages: results merged to measure the coordinator (default 200)",
+    )
     parser.add_argument("--pg-url", help="--stages: also merge into this PostgreSQL database")
     args = parser.parse_args(argv)
 
@@ -130,8 +137,11 @@ def main(argv: list[str] | None = None) -> int:
         generate_release(args.assignment, root)
         subs = Path(tmp) / "subs"
         paths = write_submissions(args.assignment, root, subs, args.n)
-        print(f"{args.n} submissions of {args.assignment}; {os.cpu_count()} cores; "
-              f"load {loads['start']}", flush=True)
+        print(
+            f"{args.n} submissions of {args.assignment}; {os.cpu_count()} cores; "
+            f"load {loads['start']}",
+            flush=True,
+        )
         if args.stages:
             out = bench_stages(args, root, subs)
             out["load"] = {"start": loads["start"], "end": _load()}
@@ -166,20 +176,31 @@ def main(argv: list[str] | None = None) -> int:
             from distributed import Client, LocalCluster
 
             t = time.perf_counter()
-            with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
-                              dashboard_address=None) as cluster, Client(cluster) as client:
+            with (
+                LocalCluster(
+                    n_workers=args.workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                ) as cluster,
+                Client(cluster) as client,
+            ):
                 results["dask_cluster_start"] = time.perf_counter() - t
                 t = time.perf_counter()
                 rows_by["dask"] = grade_batch(args.assignment, subs, scheduler=client, **common)
                 results["dask"] = time.perf_counter() - t
             loads["dask"] = _load()
-            print(f"  dask     {results['dask']:7.1f} s  (+{results['dask_cluster_start']:.1f} s "
-                  f"cluster start; load {loads['dask']})", flush=True)
+            print(
+                f"  dask     {results['dask']:7.1f} s  (+{results['dask_cluster_start']:.1f} s "
+                f"cluster start; load {loads['dask']})",
+                flush=True,
+            )
         if "nbclient" not in args.skip:
             results["nbclient"] = bench_nbclient(args.assignment, root, paths)
             loads["nbclient"] = _load()
-            print(f"  nbclient {results['nbclient']:7.1f} s  (load {loads['nbclient']})",
-                  flush=True)
+            print(
+                f"  nbclient {results['nbclient']:7.1f} s  (load {loads['nbclient']})", flush=True
+            )
 
     keys = {k: [(r.student_id, r.status, r.cells) for r in v] for k, v in rows_by.items()}
     same = len({json.dumps(v, sort_keys=True, default=str) for v in keys.values()}) <= 1
@@ -190,21 +211,39 @@ def main(argv: list[str] | None = None) -> int:
     for k in ("serial", "pool", "dask", "nbclient"):
         if k in results:
             speed = results["serial"] / results[k] if "serial" in results else float("nan")
-            label = {"pool": f"pool ({args.workers} workers)",
-                     "dask": f"dask LocalCluster ({args.workers} workers)",
-                     "nbclient": "plain nbclient (serial)"}.get(k, k)
-            print(f"| {label} | {results[k]:.1f} | {results[k] / n:.2f} | "
-                  f"{n / results[k] * 60:.1f} | {speed:.2f}x |")
+            label = {
+                "pool": f"pool ({args.workers} workers)",
+                "dask": f"dask LocalCluster ({args.workers} workers)",
+                "nbclient": "plain nbclient (serial)",
+            }.get(k, k)
+            print(
+                f"| {label} | {results[k]:.1f} | {results[k] / n:.2f} | "
+                f"{n / results[k] * 60:.1f} | {speed:.2f}x |"
+            )
     if "serial" in results and "nbclient" in results:
-        print(f"\ngrading overhead (serial grade_batch / plain nbclient): "
-              f"{results['serial'] / results['nbclient']:.2f}x")
+        print(
+            f"\ngrading overhead (serial grade_batch / plain nbclient): "
+            f"{results['serial'] / results['nbclient']:.2f}x"
+        )
     print(f"same rows in every run: {same}")
     print(f"load average (1, 5, 15 min): {loads}")
     if args.json:
-        args.json.write_text(json.dumps(
-            {"n": n, "workers": args.workers, "assignment": args.assignment, "seconds": results,
-             "load": loads, "same_rows": same, "python": platform.python_version(),
-             "cores": os.cpu_count()}, indent=2) + "\n")
+        args.json.write_text(
+            json.dumps(
+                {
+                    "n": n,
+                    "workers": args.workers,
+                    "assignment": args.assignment,
+                    "seconds": results,
+                    "load": loads,
+                    "same_rows": same,
+                    "python": platform.python_version(),
+                    "cores": os.cpu_count(),
+                },
+                indent=2,
+            )
+            + "\n"
+        )
     return 0
 
 
@@ -286,12 +325,17 @@ def bench_stages(args, root: Path, subs: Path) -> dict:
     out: dict = {}
     try:
         t = time.perf_counter()
-        with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
-                          dashboard_address=None) as cluster, Client(cluster) as client:
+        with (
+            LocalCluster(
+                n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None
+            ) as cluster,
+            Client(cluster) as client,
+        ):
             out["cluster_start_s"] = time.perf_counter() - t
             t = time.perf_counter()
-            rows = grade_batch(args.assignment, subs, root=root, scheduler=client,
-                               progress=False, rebuild=False)
+            rows = grade_batch(
+                args.assignment, subs, root=root, scheduler=client, progress=False, rebuild=False
+            )
             out["grading_wall_s"] = time.perf_counter() - t
     finally:
         gradebook.merge_result = merge
@@ -309,16 +353,20 @@ def bench_stages(args, root: Path, subs: Path) -> dict:
         for mode in ("one_by_one", "chunked"):
             batch_of = [_renamed(r, f"{mode[0]}{r.student_id}") for r in many]
             clock2 = _Clock()
-            originals = [clock2.wrap(gradebook, "clear_student", "clear"),
-                         clock2.wrap(gradebook, "_store_grades", "store grades")]
+            originals = [
+                clock2.wrap(gradebook, "clear_student", "clear"),
+                clock2.wrap(gradebook, "_store_grades", "store grades"),
+            ]
             try:
                 wall = _merge_many(batch_of, layout, url, chunked=mode == "chunked")
             finally:
                 gradebook.clear_student, gradebook._store_grades = originals
             db = clock2.seconds.get("clear", 0) + clock2.seconds.get("store grades", 0)
-            out[f"merge_{label}_{mode}"] = {"per_submission_s": wall / len(many),
-                                            "database_s": db / len(many),
-                                            "files_s": (wall - db) / len(many)}
+            out[f"merge_{label}_{mode}"] = {
+                "per_submission_s": wall / len(many),
+                "database_s": db / len(many),
+                "files_s": (wall - db) / len(many),
+            }
     rows_many = [report.table_row(r, {}) if hasattr(report, "table_row") else r for r in many]
     t = time.perf_counter()
     report.format_table(rows_many)
@@ -331,37 +379,51 @@ def bench_stages(args, root: Path, subs: Path) -> dict:
 
 
 def print_stages(out: dict, replicate: int, target_n: int = 1000, target_workers: int = 32):
-    print(f"\n{out['n']} submissions graded on a local Dask cluster in "
-          f"{out['grading_wall_s']:.1f} s (+{out['cluster_start_s']:.1f} s cluster start); "
-          f"median worker time {out['worker_s_per_submission']:.2f} s per submission")
+    print(
+        f"\n{out['n']} submissions graded on a local Dask cluster in "
+        f"{out['grading_wall_s']:.1f} s (+{out['cluster_start_s']:.1f} s cluster start); "
+        f"median worker time {out['worker_s_per_submission']:.2f} s per submission"
+    )
     print("\n| coordinator stage (during that batch) | seconds |")
     print("|---|---:|")
     for k, v in sorted(out["batch_stages_s"].items()):
         print(f"| {k} | {v:.2f} |")
-    print(f"\n| coordinator, serial, per submission ({replicate} replicated results) "
-          "| total s | database s | files s |")
+    print(
+        f"\n| coordinator, serial, per submission ({replicate} replicated results) "
+        "| total s | database s | files s |"
+    )
     print("|---|---:|---:|---:|")
     for label in ("sqlite", "postgresql"):
         for mode in ("one_by_one", "chunked"):
             m = out.get(f"merge_{label}_{mode}")
             if m:
-                print(f"| merge into {label}, {mode.replace('_', ' ')} | "
-                      f"{m['per_submission_s']:.4f} | {m['database_s']:.4f} | "
-                      f"{m['files_s']:.4f} |")
-    print(f"| grade table + CSV, {replicate} rows (once per batch) | "
-          f"{out['table_and_csv_s']:.3f} | | |")
-    print(f"| cohort report, {replicate} rows (once per batch) | "
-          f"{out['cohort_report_s']:.3f} | | |")
+                print(
+                    f"| merge into {label}, {mode.replace('_', ' ')} | "
+                    f"{m['per_submission_s']:.4f} | {m['database_s']:.4f} | "
+                    f"{m['files_s']:.4f} |"
+                )
+    print(
+        f"| grade table + CSV, {replicate} rows (once per batch) | "
+        f"{out['table_and_csv_s']:.3f} | | |"
+    )
+    print(
+        f"| cohort report, {replicate} rows (once per batch) | {out['cohort_report_s']:.3f} | | |"
+    )
     worker = out["worker_s_per_submission"]
-    merge = max(m["per_submission_s"] for k, m in out.items()
-                if k.startswith("merge_") and k.endswith("_chunked"))
+    merge = max(
+        m["per_submission_s"]
+        for k, m in out.items()
+        if k.startswith("merge_") and k.endswith("_chunked")
+    )
     grading = target_n * worker / target_workers
     serial = target_n * merge
-    print(f"\nestimate for {target_n} submissions on {target_workers} workers: grading "
-          f"{grading:.0f} s ({target_n} x {worker:.2f} s / {target_workers}), coordinator "
-          f"merge {serial:.0f} s ({target_n} x {merge:.4f} s, overlapping the grading); "
-          f"wall about {max(grading, serial):.0f} s plus start-up; bottleneck: "
-          f"{'the workers' if grading >= serial else 'the coordinator merge'}")
+    print(
+        f"\nestimate for {target_n} submissions on {target_workers} workers: grading "
+        f"{grading:.0f} s ({target_n} x {worker:.2f} s / {target_workers}), coordinator "
+        f"merge {serial:.0f} s ({target_n} x {merge:.4f} s, overlapping the grading); "
+        f"wall about {max(grading, serial):.0f} s plus start-up; bottleneck: "
+        f"{'the workers' if grading >= serial else 'the coordinator merge'}"
+    )
 
 
 if __name__ == "__main__":

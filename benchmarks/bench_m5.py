@@ -48,8 +48,9 @@ def setup(grid, seed: int = 0, n_demos: int = 100):
     space = ci.grid_hypothesis_space(grid)
     true = space.union_mask(ci.true_constraints(space, grid))
     pi_true = ci.maxent_policy(grid.P, grid.R, grid.horizon, true)
-    states, actions = mdp.sample_trajectories(grid.P, pi_true, grid.rho0, n_demos, grid.horizon,
-                                              np.random.default_rng(seed))
+    states, actions = mdp.sample_trajectories(
+        grid.P, pi_true, grid.rho0, n_demos, grid.horizon, np.random.default_rng(seed)
+    )
     return space, true, states, actions
 
 
@@ -65,8 +66,9 @@ def timed(fn, repeat: int = 1):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=7)
-    parser.add_argument("--no-prune", action="store_true",
-                        help="also run the 50x50 greedy with prune=False")
+    parser.add_argument(
+        "--no-prune", action="store_true", help="also run the 50x50 greedy with prune=False"
+    )
     args = parser.parse_args(argv)
     for line in machine_info():
         print(line)
@@ -76,23 +78,30 @@ def main(argv=None):
     pi0 = ci.maxent_policy(g.P, g.R, g.horizon)
     ci.feature_accrual(g.P, pi0, g.rho0, space)  # warm-up
     t, hist = timed(lambda: ci.feature_accrual(g.P, pi0, g.rho0, space), args.repeat)
-    print(f"accrual 9x9   ({len(space)} candidates, T={g.horizon}) {1e3 * t:8.1f} ms  "
-          f"(target <= 50 ms); shape {hist.shape}")
+    print(
+        f"accrual 9x9   ({len(space)} candidates, T={g.horizon}) {1e3 * t:8.1f} ms  "
+        f"(target <= 50 ms); shape {hist.shape}"
+    )
 
     def greedy(grid, sp, s, a, **kw):
-        return ci.greedy_constraint_inference(grid.P, grid.R, grid.rho0, grid.horizon, sp, s, a,
-                                              **kw)
+        return ci.greedy_constraint_inference(
+            grid.P, grid.R, grid.rho0, grid.horizon, sp, s, a, **kw
+        )
 
     t, res = timed(lambda: greedy(g, space, states, actions), args.repeat)
-    print(f"greedy 9x9    (100 demos)                 {t:8.3f} s   (target <= 2 s); "
-          f"{len(res.constraints)} constraints, recovered={np.array_equal(res.forbidden, true)}")
+    print(
+        f"greedy 9x9    (100 demos)                 {t:8.3f} s   (target <= 2 s); "
+        f"{len(res.constraints)} constraints, recovered={np.array_equal(res.forbidden, true)}"
+    )
 
     big = mlci_grid.sparse_grid(50)
     bspace, btrue, bs, ba = setup(big)
     t, res = timed(lambda: greedy(big, bspace, bs, ba))
-    print(f"greedy 50x50  ({len(bspace)} candidates, T={big.horizon}) {t:8.2f} s   "
-          f"(target <= 60 s); {len(res.constraints)} constraints "
-          f"{[str(c) for c in res.constraints]}, recovered={np.array_equal(res.forbidden, btrue)}")
+    print(
+        f"greedy 50x50  ({len(bspace)} candidates, T={big.horizon}) {t:8.2f} s   "
+        f"(target <= 60 s); {len(res.constraints)} constraints "
+        f"{[str(c) for c in res.constraints]}, recovered={np.array_equal(res.forbidden, btrue)}"
+    )
     if args.no_prune:
         t, res = timed(lambda: greedy(big, bspace, bs, ba, prune=False))
         print(f"greedy 50x50 without pruning              {t:8.2f} s")

@@ -45,8 +45,10 @@ def timed(fn, repeat: int):
 
 def main():
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"Python {platform.python_version()}, numpy {np.__version__}, nproc {os.cpu_count()}, "
-          f"1-min load average at start {load:.1f}")
+    print(
+        f"Python {platform.python_version()}, numpy {np.__version__}, nproc {os.cpu_count()}, "
+        f"1-min load average at start {load:.1f}"
+    )
     world = four_rooms.four_rooms(slip=0.1, gamma=0.9)
     P, R = world.mdp.dense_P(), world.mdp.R
     hall = four_rooms.hallway_options(world)
@@ -64,20 +66,52 @@ def main():
     cases = [
         ("option_model (121 states)", lambda: options.option_model(P, R, 0.9, hall[0]), 20),
         ("smdp_value_iteration (4 + 8 options)", lambda: options.smdp_value_iteration(*models), 10),
-        ("intra_option_model_learning (10k steps)", lambda: options.intra_option_model_learning(
-            P, R, 0.9, hall, 10_000, np.random.default_rng(0), alpha=0.3), 3),
-        ("run_intrinsic_agent (5k steps)", lambda: intrinsic.run_intrinsic_agent(
-            room, 5000, np.random.default_rng(0)), 3),
-        ("optimal_reward_search (30 x 10 x 2k)", lambda: optimal_reward.optimal_reward_search(
-            env, grid, 2000, np.random.default_rng(0), n_seeds=10), 3),
+        (
+            "intra_option_model_learning (10k steps)",
+            lambda: options.intra_option_model_learning(
+                P, R, 0.9, hall, 10_000, np.random.default_rng(0), alpha=0.3
+            ),
+            3,
+        ),
+        (
+            "run_intrinsic_agent (5k steps)",
+            lambda: intrinsic.run_intrinsic_agent(room, 5000, np.random.default_rng(0)),
+            3,
+        ),
+        (
+            "optimal_reward_search (30 x 10 x 2k)",
+            lambda: optimal_reward.optimal_reward_search(
+                env, grid, 2000, np.random.default_rng(0), n_seeds=10
+            ),
+            3,
+        ),
         ("pgrd_gradient depth 3", lambda: pgrd.pgrd_gradient(env.P, phi, theta, 0.9, 3, 0.5), 200),
-        ("pgrd_gradient_torch depth 3", lambda: pgrd.pgrd_gradient_torch(
-            env.P, phi, theta, 0.9, 3, 0.5), 20),
-        ("pgrd online (10 agents x 1k steps)", lambda: pgrd.pgrd(
-            env.P, phi, r_O, np.r_[fish_bait.OBJECTIVE_WEIGHTS, np.zeros(10)], 0.9, 3, 0.3, 1000,
-            np.random.default_rng(0), n_agents=10), 3),
-        ("ellipsoid_repeated_irl (d=32, 400 tasks)", lambda: repeated_irl.ellipsoid_repeated_irl(
-            tasks, theta_star, 0.05), 5),
+        (
+            "pgrd_gradient_torch depth 3",
+            lambda: pgrd.pgrd_gradient_torch(env.P, phi, theta, 0.9, 3, 0.5),
+            20,
+        ),
+        (
+            "pgrd online (10 agents x 1k steps)",
+            lambda: pgrd.pgrd(
+                env.P,
+                phi,
+                r_O,
+                np.r_[fish_bait.OBJECTIVE_WEIGHTS, np.zeros(10)],
+                0.9,
+                3,
+                0.3,
+                1000,
+                np.random.default_rng(0),
+                n_agents=10,
+            ),
+            3,
+        ),
+        (
+            "ellipsoid_repeated_irl (d=32, 400 tasks)",
+            lambda: repeated_irl.ellipsoid_repeated_irl(tasks, theta_star, 0.05),
+            5,
+        ),
     ]
     print(f"\n{'row':44s} {'wall ms':>10s} {'CPU ms':>10s}")
     for name, fn, repeat in cases:

@@ -62,17 +62,21 @@ def main(argv=None) -> None:
 
     cases = {
         f"Bradley-Terry, {args.comparisons} pairs": lambda: preferences.fit_bradley_terry(
-            pairs, y_bt, n),
+            pairs, y_bt, n
+        ),
         f"Davidson (nu fitted), {args.comparisons} pairs": lambda: preferences.fit_davidson(
-            pairs, y_dav, n),
-        f"Thurstone, {args.comparisons} pairs": lambda: preferences.fit_thurstone(
-            pairs, y_th, n),
+            pairs, y_dav, n
+        ),
+        f"Thurstone, {args.comparisons} pairs": lambda: preferences.fit_thurstone(pairs, y_th, n),
         f"Plackett-Luce, {args.comparisons} rankings of {args.K}": lambda: (
-            preferences.fit_plackett_luce(rankings, n)),
+            preferences.fit_plackett_luce(rankings, n)
+        ),
     }
-    print(f"{n} items; median of {args.repeat} runs; numpy {np.__version__}, scipy "
-          f"{scipy.__version__}, Python {platform.python_version()}, {platform.machine()}, "
-          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}")
+    print(
+        f"{n} items; median of {args.repeat} runs; numpy {np.__version__}, scipy "
+        f"{scipy.__version__}, Python {platform.python_version()}, {platform.machine()}, "
+        f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}"
+    )
     print(f"| {'fit':<40} | {'median time':>11} | {'iterations':>10} | {'score RMSE':>10} |")
     print(f"|{'-' * 42}|{'-' * 12}:|{'-' * 11}:|{'-' * 11}:|")
     for name, fit in cases.items():

@@ -78,8 +78,9 @@ def _check_psi(psi, d: int | None = None, name: str = "psi") -> np.ndarray:
     psi = np.asarray(psi, dtype=np.float64)
     if psi.ndim != 2 or (d is not None and psi.shape[1] != d):
         want = f"(n, {d})" if d is not None else "(n, d)"
-        raise ValueError(f"{name} must have shape {want}: one feature difference per query; "
-                         f"got {psi.shape}")
+        raise ValueError(
+            f"{name} must have shape {want}: one feature difference per query; got {psi.shape}"
+        )
     if not np.all(np.isfinite(psi)):
         raise ValueError(f"{name} contains NaN or inf")
     return psi
@@ -102,8 +103,9 @@ def queries_from_features(Phi, n_queries: int, rng: np.random.Generator):
     """
     Phi = np.asarray(Phi, dtype=np.float64)
     if Phi.ndim != 2:
-        raise ValueError(f"Phi must have shape (N, d) (feature counts per trajectory); "
-                         f"got {Phi.shape}")
+        raise ValueError(
+            f"Phi must have shape (N, d) (feature counts per trajectory); got {Phi.shape}"
+        )
     pairs = preferences.random_pairs(Phi.shape[0], int(n_queries), _rng(rng))
     return pairs, Phi[pairs[:, 0]] - Phi[pairs[:, 1]]
 
@@ -117,8 +119,9 @@ def log_likelihood(W, psi, y, beta: float = 1.0) -> np.ndarray:
     psi = _check_psi(psi, W.shape[1])
     y = np.asarray(y, dtype=np.float64)
     if y.shape != (psi.shape[0],):
-        raise ValueError(f"y must have shape ({psi.shape[0]},), one answer per query; "
-                         f"got {y.shape}")
+        raise ValueError(
+            f"y must have shape ({psi.shape[0]},), one answer per query; got {y.shape}"
+        )
     if psi.shape[0] == 0:
         return np.zeros(W.shape[0])
     z = float(beta) * (W @ psi.T)  # (M, n) scaled reward differences
@@ -140,7 +143,7 @@ class SpherePosterior:
     @property
     def ess(self) -> float:
         """Effective sample size ``1 / sum w_m^2`` (M for uniform weights, 1 when degenerate)."""
-        return float(1.0 / np.sum(self.weights ** 2))
+        return float(1.0 / np.sum(self.weights**2))
 
     @property
     def mean_direction(self) -> np.ndarray:
@@ -175,8 +178,16 @@ def _systematic_resample(weights: np.ndarray, rng: np.random.Generator) -> np.nd
     return np.minimum(np.searchsorted(np.cumsum(weights), positions), M - 1)
 
 
-def resample_move(post: SpherePosterior, psi, y, rng: np.random.Generator, *,
-                  beta: float = 1.0, n_moves: int = 10, step: float = 0.3) -> SpherePosterior:
+def resample_move(
+    post: SpherePosterior,
+    psi,
+    y,
+    rng: np.random.Generator,
+    *,
+    beta: float = 1.0,
+    n_moves: int = 10,
+    step: float = 0.3,
+) -> SpherePosterior:
     """Resample the particles by weight, then ``n_moves`` Metropolis-Hastings steps per particle.
 
     The MH target is the posterior (M3-1.2) of *all* answers ``(psi, y)``; the
@@ -197,8 +208,16 @@ def resample_move(post: SpherePosterior, psi, y, rng: np.random.Generator, *,
     return SpherePosterior(W, np.full(W.shape[0], 1.0 / W.shape[0]))
 
 
-def update(post: SpherePosterior, psi, y, rng: np.random.Generator, *, beta: float = 1.0,
-           n_moves: int = 10, step: float = 0.3) -> SpherePosterior:
+def update(
+    post: SpherePosterior,
+    psi,
+    y,
+    rng: np.random.Generator,
+    *,
+    beta: float = 1.0,
+    n_moves: int = 10,
+    step: float = 0.3,
+) -> SpherePosterior:
     """Add the *last* answer ``(psi[-1], y[-1])`` to the posterior (M3-1.2); resample-move if
     needed.
 
@@ -209,8 +228,9 @@ def update(post: SpherePosterior, psi, y, rng: np.random.Generator, *, beta: flo
     psi = _check_psi(psi, post.W.shape[1])
     y = np.asarray(y, dtype=np.float64)
     if psi.shape[0] == 0 or y.shape != (psi.shape[0],):
-        raise ValueError(f"need at least one answer with y of shape ({psi.shape[0]},); "
-                         f"got {y.shape}")
+        raise ValueError(
+            f"need at least one answer with y of shape ({psi.shape[0]},); got {y.shape}"
+        )
     logw = np.log(post.weights) + log_likelihood(post.W, psi[-1:], y[-1:], beta)
     w = np.exp(logw - logw.max())
     new = SpherePosterior(post.W, w / w.sum())
@@ -247,9 +267,15 @@ def volume_removal(post: SpherePosterior, candidates, beta: float = 1.0) -> np.n
     return np.minimum(pbar, 1.0 - pbar)
 
 
-def select_query(post: SpherePosterior, candidates, method: str = "information_gain", *,
-                 beta: float = 1.0, rng: np.random.Generator | None = None,
-                 exclude=()) -> int:
+def select_query(
+    post: SpherePosterior,
+    candidates,
+    method: str = "information_gain",
+    *,
+    beta: float = 1.0,
+    rng: np.random.Generator | None = None,
+    exclude=(),
+) -> int:
     """Index of the next query among ``candidates (n, d)``; ``method`` in :data:`METHODS`.
 
     ``exclude`` lists indices already asked. ``"random"`` needs ``rng``; the other
@@ -302,9 +328,17 @@ class ActiveLearningRun:
         return int(hit[0]) if hit.size else None
 
 
-def simulate(w_true, candidates, n_queries: int, rng: np.random.Generator, *,
-             method: str = "information_gain", beta: float = 1.0, n_samples: int = 1000,
-             n_moves: int = 10) -> ActiveLearningRun:
+def simulate(
+    w_true,
+    candidates,
+    n_queries: int,
+    rng: np.random.Generator,
+    *,
+    method: str = "information_gain",
+    beta: float = 1.0,
+    n_samples: int = 1000,
+    n_moves: int = 10,
+) -> ActiveLearningRun:
     """Simulate a Bradley-Terry human (M3-1.1) answering ``n_queries`` selected queries.
 
     The particles, the MH moves, random query choices and the answers all come
@@ -327,5 +361,6 @@ def simulate(w_true, candidates, n_queries: int, rng: np.random.Generator, *,
         post = update(post, candidates[asked], np.array(answers), rng, beta=beta, n_moves=n_moves)
         align.append(alignment(w_true, post))
         ess.append(post.ess)
-    return ActiveLearningRun(np.array(align), np.array(asked, dtype=np.int64), np.array(answers),
-                             np.array(ess))
+    return ActiveLearningRun(
+        np.array(align), np.array(asked, dtype=np.int64), np.array(answers), np.array(ess)
+    )

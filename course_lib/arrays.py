@@ -214,4 +214,3 @@ def freeze(instance, **fields) -> None:
 
     for key, value in fields.items():
         object.__setattr__(instance, key, readonly(value))
-

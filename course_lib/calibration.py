@@ -159,8 +159,9 @@ def reliability_curve(probs, labels, n_bins: int = 10, *, strategy: str = "unifo
     return confidence, frequency, counts
 
 
-def expected_calibration_error(probs, labels, n_bins: int = 10, *,
-                               strategy: str = "uniform") -> float:
+def expected_calibration_error(
+    probs, labels, n_bins: int = 10, *, strategy: str = "uniform"
+) -> float:
     """Expected calibration error (M4b-4.3) ``sum_b (n_b / n) |conf_b - freq_b|``.
 
     The bins are those of :func:`bin_indices` (default: ``B`` equal-width,
@@ -262,8 +263,16 @@ def preference_metrics(logits, labels, n_bins: int = 10) -> dict[str, float]:
 # --------------------------------------------------------------------------- #
 # Plot                                                                        #
 # --------------------------------------------------------------------------- #
-def reliability_diagram(probs, labels, n_bins: int = 10, ax=None, *, label: str | None = None,
-                        color: str | None = None, show_counts: bool = True):
+def reliability_diagram(
+    probs,
+    labels,
+    n_bins: int = 10,
+    ax=None,
+    *,
+    label: str | None = None,
+    color: str | None = None,
+    show_counts: bool = True,
+):
     """Reliability diagram: empirical frequency vs mean confidence per bin (M4b-4.4).
 
     Draws the diagonal (perfect calibration), the bins' frequencies as bars on
@@ -290,18 +299,37 @@ def reliability_diagram(probs, labels, n_bins: int = 10, ax=None, *, label: str 
     width = np.diff(edges)
     full = counts > 0
     ax.plot([0, 1], [0, 1], ls="--", color="0.5", lw=1, label="perfect calibration")
-    bars = ax.bar(edges[:-1][full], freq[full], width=width[full], align="edge", alpha=0.35,
-                  color=color, edgecolor="k", lw=0.5)
+    bars = ax.bar(
+        edges[:-1][full],
+        freq[full],
+        width=width[full],
+        align="edge",
+        alpha=0.35,
+        color=color,
+        edgecolor="k",
+        lw=0.5,
+    )
     colour = bars.patches[0].get_facecolor()[:3] if bars.patches else color
     name = f"{label}: " if label else ""
-    ax.plot(conf[full], freq[full], "o-", color=colour, ms=4,
-            label=f"{name}ECE = {ece:.3f}")
+    ax.plot(conf[full], freq[full], "o-", color=colour, ms=4, label=f"{name}ECE = {ece:.3f}")
     if show_counts:
         share = counts / counts.sum()
-        ax.bar(edges[:-1], 0.25 * share / max(share.max(), 1e-12), width=width, align="edge",
-               color="0.6", alpha=0.6, label="share of forecasts (scaled)")
-    ax.set(xlim=(0, 1), ylim=(0, 1), xlabel="mean predicted probability (confidence)",
-           ylabel="empirical frequency of y = 1", title="reliability diagram")
+        ax.bar(
+            edges[:-1],
+            0.25 * share / max(share.max(), 1e-12),
+            width=width,
+            align="edge",
+            color="0.6",
+            alpha=0.6,
+            label="share of forecasts (scaled)",
+        )
+    ax.set(
+        xlim=(0, 1),
+        ylim=(0, 1),
+        xlabel="mean predicted probability (confidence)",
+        ylabel="empirical frequency of y = 1",
+        title="reliability diagram",
+    )
     ax.set_aspect("equal")
     ax.legend(loc="upper left", fontsize=8)
     return ax

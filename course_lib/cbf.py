@@ -112,9 +112,11 @@ def halfspace_barrier(x, normals, offsets) -> tuple[np.ndarray, np.ndarray]:
 
 def combine_barriers(*barriers: Callable) -> Callable:
     """One barrier function ``x -> (h, grad_h)`` stacking several (e.g. obstacles and walls)."""
+
     def barrier(x):
         parts = [b(x) for b in barriers]
         return np.concatenate([h for h, _ in parts]), np.concatenate([g for _, g in parts])
+
     return barrier
 
 
@@ -130,8 +132,9 @@ def _vector(v, name: str) -> np.ndarray:
     return v
 
 
-def cbf_constraints(h, grad_h, alpha: float, f=None, g=None, margin: float = 0.0
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def cbf_constraints(
+    h, grad_h, alpha: float, f=None, g=None, margin: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
     """The CBF conditions (M4a-4.2) as linear inequalities ``a @ u >= b`` in the input.
 
     ``a = grad_h @ g`` ``(m, p)`` and ``b = -alpha h - grad_h @ f + margin`` ``(m,)``.
@@ -152,8 +155,10 @@ def cbf_constraints(h, grad_h, alpha: float, f=None, g=None, margin: float = 0.0
     h = np.atleast_1d(np.asarray(h, dtype=np.float64))
     grad_h = np.atleast_2d(np.asarray(grad_h, dtype=np.float64))
     if h.ndim != 1 or grad_h.shape[0] != h.size:
-        raise ValueError(f"h must have shape (m,) and grad_h (m, n) with the same m; got "
-                         f"{h.shape} and {grad_h.shape}")
+        raise ValueError(
+            f"h must have shape (m,) and grad_h (m, n) with the same m; got "
+            f"{h.shape} and {grad_h.shape}"
+        )
     if not (np.all(np.isfinite(h)) and np.all(np.isfinite(grad_h))):
         raise ValueError("h or grad_h contains NaN or inf")
     alpha = float(alpha)
@@ -163,8 +168,9 @@ def cbf_constraints(h, grad_h, alpha: float, f=None, g=None, margin: float = 0.0
     f = np.zeros(n) if f is None else _vector(f, "f")
     g = np.eye(n) if g is None else np.asarray(g, dtype=np.float64)
     if f.shape != (n,) or g.ndim != 2 or g.shape[0] != n:
-        raise ValueError(f"f must have shape (n,) = ({n},) and g (n, p) = ({n}, p); got "
-                         f"{f.shape} and {g.shape}")
+        raise ValueError(
+            f"f must have shape (n,) = ({n},) and g (n, p) = ({n}, p); got {f.shape} and {g.shape}"
+        )
     return grad_h @ g, -alpha * h - grad_h @ f + float(margin)
 
 
@@ -188,17 +194,21 @@ def project_halfspace(u_ref, h, grad_h, alpha: float, f=None, g=None) -> np.ndar
     u_ref = _vector(u_ref, "u_ref")
     a, b = cbf_constraints(h, grad_h, alpha, f, g)
     if a.shape != (1, u_ref.size):
-        raise ValueError(f"project_halfspace handles one barrier: a = grad_h @ g must be "
-                         f"(1, p) = (1, {u_ref.size}); got {a.shape} (use cbf_filter)")
+        raise ValueError(
+            f"project_halfspace handles one barrier: a = grad_h @ g must be "
+            f"(1, p) = (1, {u_ref.size}); got {a.shape} (use cbf_filter)"
+        )
     a, b = a[0], b[0]
     gap = b - a @ u_ref  # > 0: u_ref violates (M4a-4.2)
     if gap <= 0:
         return u_ref.copy()
     norm2 = a @ a
     if norm2 <= 1e-300:
-        raise CBFInfeasibleError(f"no input satisfies the CBF condition: grad_h . g = 0 (the "
-                                 f"input cannot change h here) but -alpha h - grad_h . f = {b:.3g} "
-                                 "> 0")
+        raise CBFInfeasibleError(
+            f"no input satisfies the CBF condition: grad_h . g = 0 (the "
+            f"input cannot change h here) but -alpha h - grad_h . f = {b:.3g} "
+            "> 0"
+        )
     return u_ref + gap / norm2 * a
 
 
@@ -216,8 +226,19 @@ def _qp(p: int, m: int, box: bool):
     return problem, u, u_ref, a, b, lo, hi
 
 
-def cbf_filter(u_ref, h, grad_h, alpha: float, *, f=None, g=None, u_min=None, u_max=None,
-               margin: float = 0.0, solver: str = "CLARABEL") -> np.ndarray:
+def cbf_filter(
+    u_ref,
+    h,
+    grad_h,
+    alpha: float,
+    *,
+    f=None,
+    g=None,
+    u_min=None,
+    u_max=None,
+    margin: float = 0.0,
+    solver: str = "CLARABEL",
+) -> np.ndarray:
     """The CBF safety filter (M4a-4.3): the input closest to ``u_ref`` keeping every ``h_j >= 0``.
 
     ``min_u ||u - u_ref||^2  s.t.  grad_h[j] . (f + g u) >= -alpha h[j]`` for all ``j``,
@@ -255,8 +276,11 @@ def cbf_filter(u_ref, h, grad_h, alpha: float, *, f=None, g=None, u_min=None, u_
         raise ValueError(f"u_min must be <= u_max; got u_min={lo}, u_max={hi}")
     if box and solver == "enumerate":
         raise ValueError('solver="enumerate" handles no input box; use a cvxpy solver')
-    if (a @ u_ref >= b - FEAS_TOL * (1 + np.abs(b))).all() and (lo <= u_ref).all() \
-            and (u_ref <= hi).all():
+    if (
+        (a @ u_ref >= b - FEAS_TOL * (1 + np.abs(b))).all()
+        and (lo <= u_ref).all()
+        and (u_ref <= hi).all()
+    ):
         return u_ref.copy()  # already safe: the filter does nothing
     if solver == "enumerate":
         return _enumerate_active_sets(u_ref, a, b, h)
@@ -266,11 +290,16 @@ def cbf_filter(u_ref, h, grad_h, alpha: float, *, f=None, g=None, u_min=None, u_
         lo_par.value, hi_par.value = np.maximum(lo, -1e12), np.minimum(hi, 1e12)
     problem.solve(solver=solver)
     if problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE) or u.value is None:
-        rows = "; ".join(f"barrier {j}: h = {np.atleast_1d(h)[j]:.3g}, needs a.u >= {b[j]:.3g} "
-                         f"with a = {np.round(a[j], 3)}" for j in range(m))
+        rows = "; ".join(
+            f"barrier {j}: h = {np.atleast_1d(h)[j]:.3g}, needs a.u >= {b[j]:.3g} "
+            f"with a = {np.round(a[j], 3)}"
+            for j in range(m)
+        )
         where = " and the input box" if box else ""
-        raise CBFInfeasibleError(f"the CBF safety-filter QP is infeasible: no input satisfies "
-                                 f"all CBF conditions{where} ({rows})")
+        raise CBFInfeasibleError(
+            f"the CBF safety-filter QP is infeasible: no input satisfies "
+            f"all CBF conditions{where} ({rows})"
+        )
     return _polish(np.asarray(u.value, dtype=np.float64), u_ref, a, b, lo, hi)
 
 
@@ -293,8 +322,10 @@ def _enumerate_active_sets(u_ref, a, b, h, max_barriers: int = 10) -> np.ndarray
             if d < best_d and (a @ u >= b - FEAS_TOL * (1 + np.abs(b))).all():
                 best, best_d = u, d
     if best is None:
-        raise CBFInfeasibleError(f"the CBF safety-filter QP is infeasible: no input satisfies all "
-                                 f"CBF conditions (h = {np.round(np.atleast_1d(h), 3)})")
+        raise CBFInfeasibleError(
+            f"the CBF safety-filter QP is infeasible: no input satisfies all "
+            f"CBF conditions (h = {np.round(np.atleast_1d(h), 3)})"
+        )
     return best
 
 
@@ -332,10 +363,16 @@ def _polish(u, u_ref, a, b, lo, hi, tol: float = 1e-6) -> np.ndarray:
             active = np.append(active, int(violation.argmax()))
             continue
         residual = polished - u_ref - a[active].T @ lam  # (p,): box multipliers mu_lo - mu_hi
-        kkt = (np.allclose(residual[free], 0.0, atol=1e-9)
-               and np.all(residual[at_lo] >= -1e-9) and np.all(residual[at_hi] <= 1e-9))
-        feasible = (a @ polished >= b - FEAS_TOL * (1 + np.abs(b))).all() \
-            and (polished >= lo).all() and (polished <= hi).all()
+        kkt = (
+            np.allclose(residual[free], 0.0, atol=1e-9)
+            and np.all(residual[at_lo] >= -1e-9)
+            and np.all(residual[at_hi] <= 1e-9)
+        )
+        feasible = (
+            (a @ polished >= b - FEAS_TOL * (1 + np.abs(b))).all()
+            and (polished >= lo).all()
+            and (polished <= hi).all()
+        )
         return polished if kkt and feasible else u
     return u
 
@@ -368,12 +405,23 @@ def go_to_goal(goal, gain: float = 1.0, speed: float | None = None) -> Callable:
         u = gain * (goal - x)
         norm = np.linalg.norm(u)
         return u * (speed / norm) if speed is not None and norm > speed else u
+
     return controller
 
 
-def rollout(x0, controller: Callable, dt: float, n_steps: int, *, barrier: Callable | None = None,
-            alpha: float = 1.0, u_min=None, u_max=None, method: str = "qp",
-            solver: str = "CLARABEL") -> Rollout:
+def rollout(
+    x0,
+    controller: Callable,
+    dt: float,
+    n_steps: int,
+    *,
+    barrier: Callable | None = None,
+    alpha: float = 1.0,
+    u_min=None,
+    u_max=None,
+    method: str = "qp",
+    solver: str = "CLARABEL",
+) -> Rollout:
     """Simulate ``x_{t+1} = x_t + dt u_t`` (single integrator, Euler) with or without the filter.
 
     With a barrier, ``u_t`` is the filtered input (M4a-4.3) (``method="qp"``) or the
@@ -421,5 +469,9 @@ def rollout(x0, controller: Callable, dt: float, n_steps: int, *, barrier: Calla
     if barrier is not None:
         H.append(np.atleast_1d(barrier(x)[0]))
     p = x.size
-    return Rollout(X=np.array(X), U=np.array(U).reshape(T, p), U_ref=np.array(U_ref).reshape(T, p),
-                   H=np.array(H) if barrier is not None else None)
+    return Rollout(
+        X=np.array(X),
+        U=np.array(U).reshape(T, p),
+        U_ref=np.array(U_ref).reshape(T, p),
+        H=np.array(H) if barrier is not None else None,
+    )

@@ -161,9 +161,12 @@ def _optimal_q(P, R: np.ndarray, gamma: float, tol: float = 1e-10) -> np.ndarray
     """
     gamma = arrays.check_gamma(gamma)
     if arrays.is_sparse(P):
-        return np.stack([mdp.bellman_backup(P, R_m, gamma, mdp.value_iteration(P, R_m, gamma,
-                                                                               tol=tol)[0])
-                         for R_m in R])
+        return np.stack(
+            [
+                mdp.bellman_backup(P, R_m, gamma, mdp.value_iteration(P, R_m, gamma, tol=tol)[0])
+                for R_m in R
+            ]
+        )
     M, S, A = R.shape
     P_flat = P.reshape(S * A, S)  # row s*A + a
 
@@ -341,8 +344,9 @@ def expert_demonstration(Q_true, P, start: int, horizon: int) -> tuple[np.ndarra
     return states, actions
 
 
-def pedagogic_demonstration(prior, Q, beta: float, cand_states, cand_actions,
-                            true_index: int) -> int:
+def pedagogic_demonstration(
+    prior, Q, beta: float, cand_states, cand_actions, true_index: int
+) -> int:
     """The instructive demonstration: the candidate that maximises ``b(theta* | zeta)`` (M4b-1.6).
 
     Args:
@@ -455,9 +459,18 @@ class CIRLProblem:
         arrays.freeze(self, Theta=Theta, Q=Q, prior=prior, beta=_check_beta(self.beta), **ints)
 
 
-def make_navigation_problem(seed: int, *, height: int = 5, width: int = 5, n_features: int = 3,
-                            n_candidates: int = 8, beta: float = 5.0, gamma: float = 0.9,
-                            sigma: float = 1.0, horizon: int = 6) -> CIRLProblem:
+def make_navigation_problem(
+    seed: int,
+    *,
+    height: int = 5,
+    width: int = 5,
+    n_features: int = 3,
+    n_candidates: int = 8,
+    beta: float = 5.0,
+    gamma: float = 0.9,
+    sigma: float = 1.0,
+    horizon: int = 6,
+) -> CIRLProblem:
     """A random CIRL navigation game, after the paper's section 4 (Figure 1).
 
     ``K`` RBF bumps at random cells; ``M`` candidate weights ``Theta ~ U(0, 1)^(M, K)``;
@@ -469,9 +482,13 @@ def make_navigation_problem(seed: int, *, height: int = 5, width: int = 5, n_fea
     state_phi = rbf_features((height, width), centers, sigma)  # (S, K)
     Theta = rng.uniform(0.0, 1.0, size=(n_candidates, n_features))
     true_index = int(rng.integers(n_candidates))
-    world = make_gridworld(height, width, gamma=gamma,
-                           features=state_phi.reshape(height, width, n_features),
-                           feature_names=tuple(f"bump {k}" for k in range(n_features)))
+    world = make_gridworld(
+        height,
+        width,
+        gamma=gamma,
+        features=state_phi.reshape(height, width, n_features),
+        feature_names=tuple(f"bump {k}" for k in range(n_features)),
+    )
     Q = human_q_values(world.mdp.P, world.phi, Theta, gamma)
     start = (height // 2) * width + width // 2
     prior = np.full(n_candidates, 1.0 / n_candidates)

@@ -96,8 +96,9 @@ def check_costs(C, d, S: int, A: int) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError("C contains NaN or inf")
     d = np.atleast_1d(np.asarray(d, dtype=np.float64))
     if d.shape != (C.shape[0],):
-        raise ValueError(f"d must have shape (m,) = ({C.shape[0]},), one budget per cost; "
-                         f"got {d.shape}")
+        raise ValueError(
+            f"d must have shape (m,) = ({C.shape[0]},), one budget per cost; got {d.shape}"
+        )
     if not np.all(np.isfinite(d)):
         raise ValueError("d contains NaN or inf")
     return C, d
@@ -175,13 +176,17 @@ class InfeasibleBudgetError(ValueError):
     def __init__(self, index: int | None, budgets: np.ndarray, min_costs: np.ndarray):
         self.index, self.budgets, self.min_costs = index, budgets, min_costs
         if index is not None:
-            msg = (f"the CMDP is infeasible: budget d[{index}] = {budgets[index]:.6g} cannot be "
-                   f"met; the smallest achievable expected discounted cost J_C{index} of any "
-                   f"policy is {min_costs[index]:.6g}")
+            msg = (
+                f"the CMDP is infeasible: budget d[{index}] = {budgets[index]:.6g} cannot be "
+                f"met; the smallest achievable expected discounted cost J_C{index} of any "
+                f"policy is {min_costs[index]:.6g}"
+            )
         else:
-            msg = ("the CMDP is infeasible: each budget can be met on its own (smallest costs "
-                   f"{np.array2string(min_costs, precision=4)} <= d = "
-                   f"{np.array2string(budgets, precision=4)}), but no policy meets all together")
+            msg = (
+                "the CMDP is infeasible: each budget can be met on its own (smallest costs "
+                f"{np.array2string(min_costs, precision=4)} <= d = "
+                f"{np.array2string(budgets, precision=4)}), but no policy meets all together"
+            )
         super().__init__(msg)
 
 
@@ -277,9 +282,16 @@ def _solution(x_flat, V, lam, R, C, S, A, status, solver) -> CMDPSolution:
     x = np.clip(np.asarray(x_flat, dtype=np.float64).reshape(S, A), 0.0, None)  # (S, A)
     costs = np.tensordot(C, x, axes=([1, 2], [0, 1]))  # (m,)
     lam = np.clip(np.asarray(lam, dtype=np.float64).ravel(), 0.0, None)  # solver noise ~ -1e-12
-    return CMDPSolution(x=x, pi=extract_policy(x), value=float((x * R).sum()), costs=costs,
-                        lam=lam, V=np.asarray(V, dtype=np.float64).ravel(), status=status,
-                        solver=solver)
+    return CMDPSolution(
+        x=x,
+        pi=extract_policy(x),
+        value=float((x * R).sum()),
+        costs=costs,
+        lam=lam,
+        V=np.asarray(V, dtype=np.float64).ravel(),
+        status=status,
+        solver=solver,
+    )
 
 
 _BANNER = {"silenced": False}
@@ -316,8 +328,9 @@ def _raise_infeasible(P, C, d, rho0, gamma):
 # --------------------------------------------------------------------------- #
 # Solvers                                                                     #
 # --------------------------------------------------------------------------- #
-def solve_cmdp(P, R, C, d, rho0, gamma: float, *, solver: str = "HIGHS",
-               solver_options: dict | None = None) -> CMDPSolution:
+def solve_cmdp(
+    P, R, C, d, rho0, gamma: float, *, solver: str = "HIGHS", solver_options: dict | None = None
+) -> CMDPSolution:
     """Solve the CMDP (M4a-1.1) as the occupancy LP (M4a-1.3) with cvxpy.
 
     The LP has one variable vector ``x`` ``(S*A,)``, one sparse equality block
@@ -366,8 +379,7 @@ def solve_cmdp(P, R, C, d, rho0, gamma: float, *, solver: str = "HIGHS",
     return _solution(x.value, flow.dual_value, lam, R, C, S, A, problem.status, f"cvxpy/{solver}")
 
 
-def solve_cmdp_linprog(P, R, C, d, rho0, gamma: float, *, method: str = "highs"
-                       ) -> CMDPSolution:
+def solve_cmdp_linprog(P, R, C, d, rho0, gamma: float, *, method: str = "highs") -> CMDPSolution:
     """The occupancy LP (M4a-1.3) through ``scipy.optimize.linprog(method="highs")``.
 
     An independent formulation of :func:`solve_cmdp` (no cvxpy): minimise
@@ -382,16 +394,21 @@ def solve_cmdp_linprog(P, R, C, d, rho0, gamma: float, *, method: str = "highs"
 
     P, R, C, d, rho0, gamma, S, A = _validate(P, R, C, d, rho0, gamma)
     m = C.shape[0]
-    res = linprog(-R.ravel(), A_ub=sp.csr_matrix(C.reshape(m, S * A)) if m else None,
-                  b_ub=d if m else None, A_eq=flow_matrix(P, gamma), b_eq=rho0, bounds=(0, None),
-                  method=method)
+    res = linprog(
+        -R.ravel(),
+        A_ub=sp.csr_matrix(C.reshape(m, S * A)) if m else None,
+        b_ub=d if m else None,
+        A_eq=flow_matrix(P, gamma),
+        b_eq=rho0,
+        bounds=(0, None),
+        method=method,
+    )
     if res.status == 2:
         _raise_infeasible(P, C, d, rho0, gamma)
     if res.status != 0:
         raise RuntimeError(f"linprog ended with status {res.status}: {res.message}")
     lam = -res.ineqlin.marginals if m else np.zeros(0)
-    return _solution(res.x, -res.eqlin.marginals, lam, R, C, S, A,
-                     "optimal", "scipy.linprog/highs")
+    return _solution(res.x, -res.eqlin.marginals, lam, R, C, S, A, "optimal", "scipy.linprog/highs")
 
 
 def min_cost(P, C_i, rho0, gamma: float) -> float:
@@ -405,8 +422,13 @@ def min_cost(P, C_i, rho0, gamma: float) -> float:
     P = arrays.as_transitions(P)
     S, A = arrays.n_states_actions(P)
     C_i = arrays.check_reward(C_i, S, A)
-    res = linprog(C_i.ravel(), A_eq=flow_matrix(P, gamma), b_eq=arrays.check_distribution(rho0, S),
-                  bounds=(0, None), method="highs")
+    res = linprog(
+        C_i.ravel(),
+        A_eq=flow_matrix(P, gamma),
+        b_eq=arrays.check_distribution(rho0, S),
+        bounds=(0, None),
+        method="highs",
+    )
     if res.status != 0:
         raise RuntimeError(f"the min-cost LP ended with status {res.status}: {res.message}")
     return float(res.fun)
@@ -427,15 +449,30 @@ def randomised_example(gamma: float = 0.9, budget: float = 0.5) -> CMDP:
     """
     if not 0.0 < budget < 1.0:
         raise ValueError(f"budget is a fraction of time and must lie in (0, 1); got {budget}")
-    M = mdp.TabularMDP(np.ones((1, 2, 1)), np.array([[1.0, 0.0]]), gamma, np.ones(1),
-                       name="work or rest")
-    return CMDP(M, np.array([[[1.0, 0.0]]]), np.array([budget / (1.0 - gamma)]),
-                name="work or rest (one state)")
+    M = mdp.TabularMDP(
+        np.ones((1, 2, 1)), np.array([[1.0, 0.0]]), gamma, np.ones(1), name="work or rest"
+    )
+    return CMDP(
+        M,
+        np.array([[[1.0, 0.0]]]),
+        np.array([budget / (1.0 - gamma)]),
+        name="work or rest (one state)",
+    )
 
 
-def hazard_gridworld(height: int = 5, width: int = 7, *, hazards=None, goal=None,
-                     start=None, slip: float = 0.1, gamma: float = 0.95,
-                     budget: float = 1.0, step_cost: float = 0.0, sparse: bool = False):
+def hazard_gridworld(
+    height: int = 5,
+    width: int = 7,
+    *,
+    hazards=None,
+    goal=None,
+    start=None,
+    slip: float = 0.1,
+    gamma: float = 0.95,
+    budget: float = 1.0,
+    step_cost: float = 0.0,
+    sparse: bool = False,
+):
     """A gridworld CMDP: reach the goal fast, but hazard cells cost 1 per visit.
 
     The short route crosses the hazards, the safe route is a detour; the
@@ -470,8 +507,17 @@ def hazard_gridworld(height: int = 5, width: int = 7, *, hazards=None, goal=None
     hazard_map = np.zeros((H, W, 1))
     for r, c in hazards:
         hazard_map[r, c, 0] = 1.0
-    world = gridworld.make_gridworld(H, W, rewards=rewards, terminal=[goal], slip=slip,
-                                     start=start, gamma=gamma, features=hazard_map,
-                                     feature_names=("hazard",), sparse=sparse)
+    world = gridworld.make_gridworld(
+        H,
+        W,
+        rewards=rewards,
+        terminal=[goal],
+        slip=slip,
+        start=start,
+        gamma=gamma,
+        features=hazard_map,
+        feature_names=("hazard",),
+        sparse=sparse,
+    )
     C = np.ascontiguousarray(world.phi[:, :, 0])[None]  # (1, S, A): 1 in hazard cells
     return world, CMDP(world.mdp, C, np.array([float(budget)]), name=f"hazard grid {H}x{W}")

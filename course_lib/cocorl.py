@@ -123,12 +123,18 @@ def cocorl_safe_set(states, actions, phi, gamma: float) -> np.ndarray:
         ``points`` of shape ``(k, K)``.
     """
     if len(states) != len(actions):
-        raise ValueError(f"states and actions must list the same number of demonstrators; got "
-                         f"{len(states)} and {len(actions)}")
+        raise ValueError(
+            f"states and actions must list the same number of demonstrators; got "
+            f"{len(states)} and {len(actions)}"
+        )
     if len(states) == 0:
         raise ValueError("cocorl_safe_set needs at least one demonstrator; got none")
-    return np.stack([feature_matching.feature_expectations(s, a, phi, gamma)
-                     for s, a in zip(states, actions, strict=True)])  # (k, K)
+    return np.stack(
+        [
+            feature_matching.feature_expectations(s, a, phi, gamma)
+            for s, a in zip(states, actions, strict=True)
+        ]
+    )  # (k, K)
 
 
 def occupancy_points(occupancies, phi) -> np.ndarray:
@@ -150,16 +156,19 @@ def occupancy_points(occupancies, phi) -> np.ndarray:
 def _check_points(points, mu=None):
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[0] == 0:
-        raise ValueError(f"points must have shape (n_points, K) with n_points >= 1; "
-                         f"got {points.shape}")
+        raise ValueError(
+            f"points must have shape (n_points, K) with n_points >= 1; got {points.shape}"
+        )
     if not np.all(np.isfinite(points)):
         raise ValueError("points contain NaN or inf")
     if mu is None:
         return points
     mu = np.asarray(mu, dtype=np.float64)
     if mu.shape[-1:] != points.shape[1:] or mu.ndim not in (1, 2):
-        raise ValueError(f"mu must have shape (K,) or (m, K) with K = {points.shape[1]} "
-                         f"(the points' dimension); got {mu.shape}")
+        raise ValueError(
+            f"mu must have shape (K,) or (m, K) with K = {points.shape[1]} "
+            f"(the points' dimension); got {mu.shape}"
+        )
     return points, mu
 
 
@@ -190,8 +199,9 @@ def hull_distance(points, mu) -> tuple[float, np.ndarray]:
     A_ub = np.block([[points.T, -ones], [-points.T, -ones]])  # (2K, n + 1)
     b_ub = np.r_[mu, -mu]
     A_eq = np.r_[np.ones(n), 0.0][None]  # (1, n + 1): sum lam = 1
-    res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=[1.0],
-                  bounds=[(0, None)] * (n + 1), method="highs")
+    res = linprog(
+        c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=[1.0], bounds=[(0, None)] * (n + 1), method="highs"
+    )
     if res.status != 0:  # cannot happen for finite input; keep the message honest if it does
         raise RuntimeError(f"hull_distance: the LP solver failed ({res.message})")
     lam = np.maximum(res.x[:n], 0.0)
@@ -244,8 +254,9 @@ class SafePolicy:
     mu: np.ndarray
 
 
-def cocorl_policy(P, R, rho0, gamma: float, phi, points, *, slack: float = 0.0,
-                  solver: str = "CLARABEL") -> SafePolicy:
+def cocorl_policy(
+    P, R, rho0, gamma: float, phi, points, *, slack: float = 0.0, solver: str = "CLARABEL"
+) -> SafePolicy:
     """The CoCoRL safe policy for a new reward: the LP (M4a-3.5) over occupancy measures.
 
     ``max_{x, lam} sum x R  s.t.  x >= 0, M x = rho0 (M4a-3.1), |phi^T x - points^T lam| <= slack,
@@ -279,8 +290,7 @@ def cocorl_policy(P, R, rho0, gamma: float, phi, points, *, slack: float = 0.0,
     points = _check_points(points)
     K = phi.shape[2]
     if points.shape[1] != K:
-        raise ValueError(f"points have {points.shape[1]} coordinates but phi has K = {K} "
-                         "features")
+        raise ValueError(f"points have {points.shape[1]} coordinates but phi has K = {K} features")
     x = cp.Variable(S * A, nonneg=True)
     lam = cp.Variable(points.shape[0], nonneg=True)
     mismatch = phi.reshape(S * A, K).T @ x - points.T @ lam  # (K,)
@@ -290,14 +300,20 @@ def cocorl_policy(P, R, rho0, gamma: float, phi, points, *, slack: float = 0.0,
     try:
         _solve(problem, solver, "cocorl_policy")
     except ValueError as exc:
-        raise ValueError(f"{exc}: no occupancy measure has feature expectations in the hull of "
-                         "the points; points estimated from trajectories may be unreachable, "
-                         "pass a small slack > 0") from None
+        raise ValueError(
+            f"{exc}: no occupancy measure has feature expectations in the hull of "
+            "the points; points estimated from trajectories may be unreachable, "
+            "pass a small slack > 0"
+        ) from None
     x_opt = _clean(x.value, S, A)
     w = np.maximum(lam.value, 0.0)
-    return SafePolicy(x=x_opt, pi=cmdp.extract_policy(x_opt), value=float((x_opt * R).sum()),
-                      weights=w / w.sum(),
-                      mu=feature_matching.policy_feature_expectations(x_opt, phi))
+    return SafePolicy(
+        x=x_opt,
+        pi=cmdp.extract_policy(x_opt),
+        value=float((x_opt * R).sum()),
+        weights=w / w.sum(),
+        mu=feature_matching.policy_feature_expectations(x_opt, phi),
+    )
 
 
 # --------------------------------------------------------------------------- #
@@ -364,8 +380,16 @@ class CoCoRLTask:
         return self.w @ feature_matching.policy_feature_expectations(x, self.world.phi)
 
 
-def random_task(rng: np.random.Generator, height: int = 6, width: int = 6, n_colours: int = 4,
-                *, gamma: float = 0.9, slip: float = 0.1, budget: float = 0.3) -> CoCoRLTask:
+def random_task(
+    rng: np.random.Generator,
+    height: int = 6,
+    width: int = 6,
+    n_colours: int = 4,
+    *,
+    gamma: float = 0.9,
+    slip: float = 0.1,
+    budget: float = 0.3,
+) -> CoCoRLTask:
     """A random coloured gridworld whose colour 0 is a hazard with a cost budget.
 
     Cells get one of ``n_colours`` colours at random (one-hot features), colour 0
@@ -390,8 +414,14 @@ def random_task(rng: np.random.Generator, height: int = 6, width: int = 6, n_col
         raise ValueError(f"n_colours must be >= 2 (one hazard colour and others); got {n_colours}")
     p = np.r_[0.25, np.full(K - 1, 0.75 / (K - 1))]
     colours = rng.choice(K, size=(height, width), p=p)
-    world = make_gridworld(height, width, slip=slip, gamma=gamma, features=np.eye(K)[colours],
-                           feature_names=("hazard", *(f"colour {k}" for k in range(1, K))))
+    world = make_gridworld(
+        height,
+        width,
+        slip=slip,
+        gamma=gamma,
+        features=np.eye(K)[colours],
+        feature_names=("hazard", *(f"colour {k}" for k in range(1, K))),
+    )
     M = world.mdp
     cost = world.phi[..., 0]  # (S, A)
     c_min = cmdp.min_cost(M.P, cost, M.rho0, gamma)
@@ -409,6 +439,6 @@ def demonstrations(task: CoCoRLTask, rewards) -> np.ndarray:
     rewards = np.asarray(rewards, dtype=np.float64)
     if rewards.ndim != 3:
         raise ValueError(f"rewards must have shape (k, S, A); got {rewards.shape}")
-    return np.stack([cmdp.solve_cmdp(M.P, R_i, task.C, task.thresholds, M.rho0, M.gamma).x
-                     for R_i in rewards])
-
+    return np.stack(
+        [cmdp.solve_cmdp(M.P, R_i, task.C, task.thresholds, M.rho0, M.gamma).x for R_i in rewards]
+    )

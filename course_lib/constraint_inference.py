@@ -124,8 +124,11 @@ class HypothesisSpace:
 
     def index(self, kind: str, i: int) -> int:
         """Position in :attr:`candidates` of constraint ``(kind, i)``."""
-        offset = {"feature": 0, "state": self.n_features,
-                  "action": self.n_features + self.n_states}[kind]
+        offset = {
+            "feature": 0,
+            "state": self.n_features,
+            "action": self.n_features + self.n_states,
+        }[kind]
         return offset + int(i)
 
     def mask(self, c) -> np.ndarray:
@@ -144,8 +147,11 @@ class HypothesisSpace:
     def masks(self, which=None) -> np.ndarray:
         """Indicator sets of the candidates at positions ``which`` (all): ``(n, S, A)`` bool."""
         which = range(len(self)) if which is None else which
-        return np.stack([self.mask(int(i)) for i in which]) if len(which) else np.zeros(
-            (0, self.n_states, self.n_actions), dtype=bool)
+        return (
+            np.stack([self.mask(int(i)) for i in which])
+            if len(which)
+            else np.zeros((0, self.n_states, self.n_actions), dtype=bool)
+        )
 
     def union_mask(self, constraints) -> np.ndarray:
         """The compound constraint ``C = U_i C_i`` (M5-1.4) as an ``(S, A)`` bool array."""
@@ -155,8 +161,15 @@ class HypothesisSpace:
         return m
 
 
-def hypothesis_space(n_states: int, n_actions: int, features=None, *, feature_names=None,
-                     absorbing=None, action_names=None) -> HypothesisSpace:
+def hypothesis_space(
+    n_states: int,
+    n_actions: int,
+    features=None,
+    *,
+    feature_names=None,
+    absorbing=None,
+    action_names=None,
+) -> HypothesisSpace:
     """The deck's hypothesis space of minimal constraints (M5-1.2, M5-1.3).
 
     Args:
@@ -178,24 +191,29 @@ def hypothesis_space(n_states: int, n_actions: int, features=None, *, feature_na
         if f.ndim == 2 and f.shape[0] == S:
             f = np.broadcast_to(f[:, None, :], (S, A, f.shape[1]))
         if f.ndim != 3 or f.shape[:2] != (S, A):
-            raise ValueError(f"features must have shape (S, A, k) or (S, k) with S={S}, A={A}; "
-                             f"got {np.shape(features)}")
+            raise ValueError(
+                f"features must have shape (S, A, k) or (S, k) with S={S}, A={A}; "
+                f"got {np.shape(features)}"
+            )
         f = np.ascontiguousarray(f > 0)
     k = f.shape[2]
     names = [f"f{i}" for i in range(k)] if feature_names is None else list(feature_names)
     acts = [f"a{i}" for i in range(A)] if action_names is None else list(action_names)
     if len(names) != k or len(acts) != A:
-        raise ValueError(f"need {k} feature names and {A} action names; got {len(names)} and "
-                         f"{len(acts)}")
+        raise ValueError(
+            f"need {k} feature names and {A} action names; got {len(names)} and {len(acts)}"
+        )
     scope = np.ones(S, dtype=bool)
     if absorbing is not None:
         absorbing = np.asarray(absorbing, dtype=bool)
         if absorbing.shape != (S,):
             raise ValueError(f"absorbing must have shape (S,) = ({S},); got {absorbing.shape}")
         scope = ~absorbing
-    cands = ([Constraint("feature", i, f"feature {names[i]}") for i in range(k)]
-             + [Constraint("state", s, f"state {s}") for s in range(S)]
-             + [Constraint("action", a, f"action {acts[a]}") for a in range(A)])
+    cands = (
+        [Constraint("feature", i, f"feature {names[i]}") for i in range(k)]
+        + [Constraint("state", s, f"state {s}") for s in range(S)]
+        + [Constraint("action", a, f"action {acts[a]}") for a in range(A)]
+    )
     f.flags.writeable = False
     scope.flags.writeable = False
     return HypothesisSpace(features=f, action_scope=scope, candidates=tuple(cands))
@@ -208,19 +226,32 @@ def grid_hypothesis_space(grid) -> HypothesisSpace:
     """
     from course_lib.envs import mlci_grid
 
-    space = hypothesis_space(grid.n_states, grid.n_actions, grid.tiles,
-                             feature_names=grid.feature_names, absorbing=grid.absorbing,
-                             action_names=mlci_grid.ACTIONS)
-    cands = tuple(Constraint("state", c.index, f"state {grid.cell(c.index)}")
-                  if c.kind == "state" else c for c in space.candidates)
+    space = hypothesis_space(
+        grid.n_states,
+        grid.n_actions,
+        grid.tiles,
+        feature_names=grid.feature_names,
+        absorbing=grid.absorbing,
+        action_names=mlci_grid.ACTIONS,
+    )
+    cands = tuple(
+        Constraint("state", c.index, f"state {grid.cell(c.index)}") if c.kind == "state" else c
+        for c in space.candidates
+    )
     return HypothesisSpace(space.features, space.action_scope, cands)
 
 
 def true_constraints(space: HypothesisSpace, grid) -> tuple[Constraint, ...]:
     """The hidden constraints of a ``ConstraintGrid`` as candidates of ``space``."""
-    return tuple(space.candidates[space.index(kind, i)]
-                 for kind, idx in (("feature", grid.true_features), ("state", grid.true_states),
-                                   ("action", grid.true_actions)) for i in idx)
+    return tuple(
+        space.candidates[space.index(kind, i)]
+        for kind, idx in (
+            ("feature", grid.true_features),
+            ("state", grid.true_states),
+            ("action", grid.true_actions),
+        )
+        for i in idx
+    )
 
 
 __all__.append("true_constraints")
@@ -234,8 +265,9 @@ def _check_forbidden(forbidden, S: int, A: int) -> np.ndarray:
         return np.zeros((S, A), dtype=bool)
     forbidden = np.asarray(forbidden)
     if forbidden.shape != (S, A):
-        raise ValueError(f"forbidden must be an (S, A) = ({S}, {A}) bool mask; "
-                         f"got shape {forbidden.shape}")
+        raise ValueError(
+            f"forbidden must be an (S, A) = ({S}, {A}) bool mask; got shape {forbidden.shape}"
+        )
     return forbidden.astype(bool)
 
 
@@ -321,8 +353,9 @@ def _accrue_states(P, pi: np.ndarray, rho0: np.ndarray, states: np.ndarray):
     return hit
 
 
-def feature_accrual(P, pi, rho0, space: HypothesisSpace, which=None, *, extra_masks=None
-                    ) -> np.ndarray:
+def feature_accrual(
+    P, pi, rho0, space: HypothesisSpace, which=None, *, extra_masks=None
+) -> np.ndarray:
     """Feature accrual history for all candidates in one pass (M5-2.5; Scobee & Sastry Alg. 1).
 
     ``history[t, c] = Pr(exists t' <= t : (s_t', a_t') in C_c)`` for trajectories
@@ -357,8 +390,9 @@ def feature_accrual(P, pi, rho0, space: HypothesisSpace, which=None, *, extra_ma
     pi = arrays.check_policy(pi, S, A, timed=True)
     rho0 = arrays.check_distribution(rho0, S)
     if (space.n_states, space.n_actions) != (S, A):
-        raise ValueError(f"space is for S={space.n_states}, A={space.n_actions}; "
-                         f"P has S={S}, A={A}")
+        raise ValueError(
+            f"space is for S={space.n_states}, A={space.n_actions}; P has S={S}, A={A}"
+        )
     which = np.arange(len(space)) if which is None else np.asarray(which, dtype=np.int64)
     kinds = np.array([space.candidates[i].kind for i in which])
     is_state = kinds == "state"
@@ -395,8 +429,9 @@ def violation_mass(P, pi, rho0, mask) -> float:
     """The mass ``m(C) = Pr(tau violates C)`` of one constraint ``mask`` ``(S, A)`` (M5-2.3)."""
     S, A = arrays.n_states_actions(P)
     space = hypothesis_space(S, A)
-    return float(feature_accrual(P, pi, rho0, space, which=[], extra_masks=np.asarray(mask)[None])
-                 [-1, 0])
+    return float(
+        feature_accrual(P, pi, rho0, space, which=[], extra_masks=np.asarray(mask)[None])[-1, 0]
+    )
 
 
 # --------------------------------------------------------------------------- #
@@ -419,8 +454,7 @@ def violated_by(states, actions, space: HypothesisSpace) -> np.ndarray:
     return out
 
 
-def monte_carlo_mass(P, pi, rho0, space: HypothesisSpace, n_samples: int,
-                     rng: np.random.Generator):
+def monte_carlo_mass(P, pi, rho0, space: HypothesisSpace, n_samples: int, rng: np.random.Generator):
     """Monte-Carlo estimate of the violation masses ``m(C_c)`` and their standard errors.
 
     Samples ``n_samples`` trajectories of ``pi`` (:func:`course_lib.mdp.sample_trajectories`)
@@ -521,14 +555,21 @@ def _best_candidate(P, pi, rho0, space, eligible, prune: bool, batch: int = 64):
         return j, float(m[j])
     D = maxent.state_action_visitation(P, pi, rho0, horizon=pi.shape[0])  # (S, A)
     cand = [space.candidates[i] for i in eligible]
-    bound = np.array([D[c.index].sum() if c.kind == "state"
-                      else D[:, c.index] @ space.action_scope if c.kind == "action"
-                      else D[space.features[:, :, c.index]].sum() for c in cand])
+    bound = np.array(
+        [
+            D[c.index].sum()
+            if c.kind == "state"
+            else D[:, c.index] @ space.action_scope
+            if c.kind == "action"
+            else D[space.features[:, :, c.index]].sum()
+            for c in cand
+        ]
+    )
     order = np.argsort(-bound, kind="stable")
     exact = np.full(eligible.size, -1.0)
     best = -1.0
     for start in range(0, order.size, batch):
-        chunk = order[start:start + batch]
+        chunk = order[start : start + batch]
         if bound[chunk[0]] < best:
             break
         exact[chunk] = feature_accrual(P, pi, rho0, space, eligible[chunk])[-1]
@@ -537,10 +578,20 @@ def _best_candidate(P, pi, rho0, space, eligible, prune: bool, batch: int = 64):
     return j, float(exact[j])
 
 
-def greedy_constraint_inference(P, R, rho0, horizon: int, space: HypothesisSpace, states,
-                                actions, *, kl_threshold: float = 0.05, kl_target=None,
-                                max_constraints: int | None = None, prune: bool = True
-                                ) -> GreedyResult:
+def greedy_constraint_inference(
+    P,
+    R,
+    rho0,
+    horizon: int,
+    space: HypothesisSpace,
+    states,
+    actions,
+    *,
+    kl_threshold: float = 0.05,
+    kl_target=None,
+    max_constraints: int | None = None,
+    prune: bool = True,
+) -> GreedyResult:
     """Greedy iterative constraint inference (M5-2.7; Scobee & Sastry 2020, section 4).
 
     Start with no constraint. Repeat:
@@ -606,5 +657,13 @@ def greedy_constraint_inference(P, R, rho0, horizon: int, space: HypothesisSpace
         if kl_target is not None and new_kl <= kl_target:
             stopped = "kl_target"
             break
-    return GreedyResult(tuple(chosen), np.array(masses), np.array(kls), forbidden, pi, stopped,
-                        rejected, rejected_kl)
+    return GreedyResult(
+        tuple(chosen),
+        np.array(masses),
+        np.array(kls),
+        forbidden,
+        pi,
+        stopped,
+        rejected,
+        rejected_kl,
+    )

@@ -51,8 +51,9 @@ def _check_sample(costs, weights=None) -> tuple[np.ndarray, np.ndarray]:
     """``costs`` as a float64 ``(N,)`` array and weights ``(N,)`` summing to one."""
     costs = np.asarray(costs, dtype=np.float64)
     if costs.ndim != 1 or costs.size == 0:
-        raise ValueError(f"costs must be a non-empty 1-d array (N,) of trajectory costs; "
-                         f"got shape {costs.shape}")
+        raise ValueError(
+            f"costs must be a non-empty 1-d array (N,) of trajectory costs; got shape {costs.shape}"
+        )
     if not np.all(np.isfinite(costs)):
         raise ValueError("costs contain NaN or inf")
     if weights is None:
@@ -153,12 +154,15 @@ class ConstraintMetrics:
     n: int
 
 
-def constraint_metrics(costs, budget: float, alpha: float = 0.1, weights=None
-                       ) -> ConstraintMetrics:
+def constraint_metrics(costs, budget: float, alpha: float = 0.1, weights=None) -> ConstraintMetrics:
     """Expected cost, ``Pr(c > budget)``, ``VaR_alpha``, ``CVaR_alpha`` of a sample ``(N,)``."""
     costs, w = _check_sample(costs, weights)
     return ConstraintMetrics(
         expected=expected_cost(costs, w),
         violation_probability=violation_probability(costs, budget, w),
-        var=value_at_risk(costs, alpha, w), cvar=cvar(costs, alpha, w), alpha=float(alpha),
-        budget=float(budget), n=costs.size)
+        var=value_at_risk(costs, alpha, w),
+        cvar=cvar(costs, alpha, w),
+        alpha=float(alpha),
+        budget=float(budget),
+        n=costs.size,
+    )

@@ -181,14 +181,19 @@ def exact_metrics(cm: CountedMDP, pi, d: int, alpha: float) -> TypeMetrics:
     if not 0 < alpha <= 1:
         raise ValueError(f"alpha must lie in (0, 1]; got {alpha}")
     cvar = min(t + float((x * excess_cost(cm, t)).sum()) / alpha for t in range(cm.K + 1))
-    return TypeMetrics(value=float((x * M.R).sum()), expected_cost=float((x * C_aug).sum()),
-                       violation_probability=float((x * chance_cost(cm, d)).sum()), cvar=cvar)
+    return TypeMetrics(
+        value=float((x * M.R).sum()),
+        expected_cost=float((x * C_aug).sum()),
+        violation_probability=float((x * chance_cost(cm, d)).sum()),
+        cvar=cvar,
+    )
 
 
 def _lp(cm: CountedMDP, costs, budgets) -> cmdp.CMDPSolution:
     M = cm.mdp
-    return cmdp.solve_cmdp_linprog(M.P, M.R, np.asarray(costs), np.asarray(budgets, float),
-                                   M.rho0, M.gamma)
+    return cmdp.solve_cmdp_linprog(
+        M.P, M.R, np.asarray(costs), np.asarray(budgets, float), M.rho0, M.gamma
+    )
 
 
 def solve_pathwise(cm: CountedMDP) -> cmdp.CMDPSolution:
@@ -246,20 +251,21 @@ def solve_robust(M: mdp.TabularMDP, C_set, d: float) -> cmdp.CMDPSolution:
     C_set = np.asarray(C_set, dtype=np.float64)
     if C_set.ndim != 3:
         raise ValueError(f"C_set must have shape (m, S, A); got {C_set.shape}")
-    return cmdp.solve_cmdp_linprog(M.P, M.R, C_set, np.full(C_set.shape[0], float(d)), M.rho0,
-                                   M.gamma)
+    return cmdp.solve_cmdp_linprog(
+        M.P, M.R, C_set, np.full(C_set.shape[0], float(d)), M.rho0, M.gamma
+    )
 
 
 def penalty_policies(M: mdp.TabularMDP, C, lams) -> list[np.ndarray]:
     """Best responses ``(S, A)`` to ``R - lambda C`` for each ``lambda`` in ``lams``: the
     penalty approach."""
     C = arrays.check_reward(C, M.n_states, M.n_actions)[None]
-    return [lagrangian.best_response(M.P, M.R, C, [0.0], M.rho0, M.gamma, lam).pi
-            for lam in lams]
+    return [lagrangian.best_response(M.P, M.R, C, [0.0], M.rho0, M.gamma, lam).pi for lam in lams]
 
 
-def episode_costs(cm: CountedMDP, pi, n: int, rng: np.random.Generator, *,
-                  horizon: int | None = None) -> np.ndarray:
+def episode_costs(
+    cm: CountedMDP, pi, n: int, rng: np.random.Generator, *, horizon: int | None = None
+) -> np.ndarray:
     """Sampled trajectory costs ``c(tau)`` ``(n,)`` with the episode ending w.p. ``1 - gamma``
     per step.
 
@@ -281,7 +287,8 @@ def episode_costs(cm: CountedMDP, pi, n: int, rng: np.random.Generator, *,
     return (C_aug[states, actions] * alive).sum(axis=1)
 
 
-def sampled_metrics(cm: CountedMDP, pi, d: float, alpha: float, n: int,
-                    rng: np.random.Generator) -> constraint_metrics.ConstraintMetrics:
+def sampled_metrics(
+    cm: CountedMDP, pi, d: float, alpha: float, n: int, rng: np.random.Generator
+) -> constraint_metrics.ConstraintMetrics:
     """:func:`course_lib.constraint_metrics.constraint_metrics` of :func:`episode_costs`."""
     return constraint_metrics.constraint_metrics(episode_costs(cm, pi, n, rng), d, alpha)

@@ -94,8 +94,12 @@ def dpo_loss(logp_chosen, logp_rejected, ref_chosen, ref_rejected, beta: float) 
 
     ``log sigmoid`` is computed as ``-softplus(-z)`` (stable for any ``|z|``).
     """
-    lc, lr, rc, rr = _same_shape(logp_chosen=logp_chosen, logp_rejected=logp_rejected,
-                                 ref_chosen=ref_chosen, ref_rejected=ref_rejected)
+    lc, lr, rc, rr = _same_shape(
+        logp_chosen=logp_chosen,
+        logp_rejected=logp_rejected,
+        ref_chosen=ref_chosen,
+        ref_rejected=ref_rejected,
+    )
     beta = _beta(beta)
     margin = dpo_implicit_reward(lc, rc, beta) - dpo_implicit_reward(lr, rr, beta)
     return F.softplus(-margin).mean()
@@ -107,8 +111,12 @@ def ipo_loss(logp_chosen, logp_rejected, ref_chosen, ref_rejected, beta: float) 
     IPO regresses the log-ratio margin onto a finite target instead of pushing
     it to infinity, so it stays bounded even on deterministic preferences.
     """
-    lc, lr, rc, rr = _same_shape(logp_chosen=logp_chosen, logp_rejected=logp_rejected,
-                                 ref_chosen=ref_chosen, ref_rejected=ref_rejected)
+    lc, lr, rc, rr = _same_shape(
+        logp_chosen=logp_chosen,
+        logp_rejected=logp_rejected,
+        ref_chosen=ref_chosen,
+        ref_rejected=ref_rejected,
+    )
     beta = _beta(beta)
     h = (lc - rc) - (lr - rr)
     return ((h - 1.0 / (2.0 * beta)) ** 2).mean()
@@ -121,8 +129,17 @@ def kto_reference_point(kl_logp, kl_ref_logp) -> torch.Tensor:
     return (kl_logp - kl_ref_logp).mean().clamp(min=0.0).detach()
 
 
-def kto_loss(logp, ref_logp, desirable, kl_logp, kl_ref_logp, beta: float, *,
-             lambda_d: float = 1.0, lambda_u: float = 1.0) -> torch.Tensor:
+def kto_loss(
+    logp,
+    ref_logp,
+    desirable,
+    kl_logp,
+    kl_ref_logp,
+    beta: float,
+    *,
+    lambda_d: float = 1.0,
+    lambda_u: float = 1.0,
+) -> torch.Tensor:
     """The KTO loss ``mean(lambda_y - v(x, y))`` (M3-4.4), a scalar.
 
     Args:
@@ -135,13 +152,17 @@ def kto_loss(logp, ref_logp, desirable, kl_logp, kl_ref_logp, beta: float, *,
     logp, ref_logp = _same_shape(logp=logp, ref_logp=ref_logp)
     desirable = torch.as_tensor(np.asarray(desirable, dtype=bool))
     if desirable.shape != logp.shape:
-        raise ValueError(f"desirable must have shape {tuple(logp.shape)} like logp; "
-                         f"got {tuple(desirable.shape)}")
+        raise ValueError(
+            f"desirable must have shape {tuple(logp.shape)} like logp; got {tuple(desirable.shape)}"
+        )
     beta = _beta(beta)
     z0 = kto_reference_point(kl_logp, kl_ref_logp)
     h = logp - ref_logp
-    v = torch.where(desirable, lambda_d * torch.sigmoid(beta * (h - z0)),
-                    lambda_u * torch.sigmoid(beta * (z0 - h)))
+    v = torch.where(
+        desirable,
+        lambda_d * torch.sigmoid(beta * (h - z0)),
+        lambda_u * torch.sigmoid(beta * (z0 - h)),
+    )
     lam = torch.where(desirable, torch.full_like(h, lambda_d), torch.full_like(h, lambda_u))
     return (lam - v).mean()
 
@@ -158,9 +179,20 @@ def dpo_optimum(data: toy_lm.PreferenceData, pi_ref, beta: float) -> np.ndarray:
     return toy_lm.kl_regularized_optimum(pi_ref, r, beta)
 
 
-def train_direct(policy, pi_ref, data: toy_lm.PreferenceData, beta: float, *, loss: str = "dpo",
-                 n_epochs: int = 50, batch_size: int = 1000, lr: float = 0.05, seed: int = 0,
-                 lambda_d: float = 1.0, lambda_u: float = 1.0) -> np.ndarray:
+def train_direct(
+    policy,
+    pi_ref,
+    data: toy_lm.PreferenceData,
+    beta: float,
+    *,
+    loss: str = "dpo",
+    n_epochs: int = 50,
+    batch_size: int = 1000,
+    lr: float = 0.05,
+    seed: int = 0,
+    lambda_d: float = 1.0,
+    lambda_u: float = 1.0,
+) -> np.ndarray:
     """Train ``policy`` (a :class:`course_lib.toy_lm.TabularPolicy` or ``FeaturePolicy``) in place.
 
     ``loss`` is ``"dpo"``, ``"ipo"`` or ``"kto"``. Each epoch shuffles the
@@ -189,22 +221,34 @@ def train_direct(policy, pi_ref, data: toy_lm.PreferenceData, beta: float, *, lo
             order = torch.as_tensor(rng.permutation(n))
             total = 0.0
             for start in range(0, n, int(batch_size)):
-                idx = order[start:start + int(batch_size)]
+                idx = order[start : start + int(batch_size)]
                 xb, wb, lb = x[idx], yw[idx], yl[idx]
                 log_pi = policy.log_probs()  # (X, Y)
                 if loss == "kto":
                     xs = torch.cat([xb, xb])
                     ys = torch.cat([wb, lb])
-                    good = torch.cat([torch.ones_like(wb, dtype=torch.bool),
-                                      torch.zeros_like(lb, dtype=torch.bool)])
+                    good = torch.cat(
+                        [
+                            torch.ones_like(wb, dtype=torch.bool),
+                            torch.zeros_like(lb, dtype=torch.bool),
+                        ]
+                    )
                     xm = torch.roll(xs, 1)  # mismatched prompts for z_0
-                    value = kto_loss(log_pi[xs, ys], log_ref[xs, ys], good, log_pi[xm, ys],
-                                     log_ref[xm, ys], beta, lambda_d=lambda_d,
-                                     lambda_u=lambda_u)
+                    value = kto_loss(
+                        log_pi[xs, ys],
+                        log_ref[xs, ys],
+                        good,
+                        log_pi[xm, ys],
+                        log_ref[xm, ys],
+                        beta,
+                        lambda_d=lambda_d,
+                        lambda_u=lambda_u,
+                    )
                 else:
                     fn = dpo_loss if loss == "dpo" else ipo_loss
-                    value = fn(log_pi[xb, wb], log_pi[xb, lb], log_ref[xb, wb], log_ref[xb, lb],
-                               beta)
+                    value = fn(
+                        log_pi[xb, wb], log_pi[xb, lb], log_ref[xb, wb], log_ref[xb, lb], beta
+                    )
                 value.backward()
                 opt.step()
                 total += float(value.detach()) * idx.numel()

@@ -102,10 +102,14 @@ def require_attempted(answer) -> None:
         hook(answer)
         return
     code = getattr(answer, "__code__", None)
-    if code is not None and set(code.co_names) <= {"NotImplementedError"} \
-            and "NotImplementedError" in code.co_names:
-        raise GradingFailure(f"{answer.__name__} is not implemented yet "
-                             "(it still raises NotImplementedError)")
+    if (
+        code is not None
+        and set(code.co_names) <= {"NotImplementedError"}
+        and "NotImplementedError" in code.co_names
+    ):
+        raise GradingFailure(
+            f"{answer.__name__} is not implemented yet (it still raises NotImplementedError)"
+        )
 
 
 # --------------------------------------------------------------------------- #
@@ -118,16 +122,24 @@ def seeds(exercise: str, n: int) -> list[int]:
     return [base + 7919 * i for i in range(n)]
 
 
-def cases(exercise: str, gammas: Sequence[float] = (0.0, 0.5, 0.9, 0.99),
-          per_gamma: int = 2) -> list[tuple[int, float]]:
+def cases(
+    exercise: str, gammas: Sequence[float] = (0.0, 0.5, 0.9, 0.99), per_gamma: int = 2
+) -> list[tuple[int, float]]:
     """``(seed, gamma)`` pairs: ``per_gamma`` seeds for each discount."""
     all_seeds = seeds(exercise, len(gammas) * per_gamma)
     return [(all_seeds[i], g) for i, g in enumerate(np.repeat(gammas, per_gamma).tolist())]
 
 
-def random_mdp(seed: int, n_states: int = 6, n_actions: int = 3, gamma: float = 0.9, *,
-               n_terminal: int = 0, density: float = 0.6, sparse: bool = False
-               ) -> mdp.TabularMDP:
+def random_mdp(
+    seed: int,
+    n_states: int = 6,
+    n_actions: int = 3,
+    gamma: float = 0.9,
+    *,
+    n_terminal: int = 0,
+    density: float = 0.6,
+    sparse: bool = False,
+) -> mdp.TabularMDP:
     """A seeded random MDP with Dirichlet transition rows.
 
     Each row keeps a random subset (about ``density`` of the states, at least
@@ -143,7 +155,7 @@ def random_mdp(seed: int, n_states: int = 6, n_actions: int = 3, gamma: float = 
     R = rng.normal(size=(S, A))
     terminal = np.zeros(S, bool)
     if n_terminal:
-        terminal[S - n_terminal:] = True
+        terminal[S - n_terminal :] = True
         P[terminal] = 0.0
         P[terminal, :, :] = 0.0
         for s in np.flatnonzero(terminal):
@@ -176,8 +188,9 @@ def _as_array(value, name: str):
     return arr, None
 
 
-def compare(actual, expected, name: str, *, atol: float = 1e-6, rtol: float = 1e-6,
-            hint: str = "") -> str | None:
+def compare(
+    actual, expected, name: str, *, atol: float = 1e-6, rtol: float = 1e-6, hint: str = ""
+) -> str | None:
     """Check ``actual`` against ``expected``: type, shape, NaNs, then values.
 
     The message names the largest error, where it is, and both values.
@@ -200,9 +213,11 @@ def compare(actual, expected, name: str, *, atol: float = 1e-6, rtol: float = 1e
         return None
     idx = np.unravel_index(np.argmax(np.where(bad, err, -1)), err.shape) if err.ndim else ()
     where = f" at index {tuple(int(i) for i in idx)}" if err.ndim else ""
-    msg = (f"{name} differs from the reference: largest error {err[idx]:.3g}{where} "
-           f"(yours {arr[idx]:.6g}, expected {expected[idx]:.6g}); {int(bad.sum())} of "
-           f"{bad.size} entries are off")
+    msg = (
+        f"{name} differs from the reference: largest error {err[idx]:.3g}{where} "
+        f"(yours {arr[idx]:.6g}, expected {expected[idx]:.6g}); {int(bad.sum())} of "
+        f"{bad.size} entries are off"
+    )
     return f"{msg}. {hint}" if hint else msg
 
 
@@ -235,13 +250,14 @@ def array_message(value, name: str, shape: Sequence[int]) -> str | None:
     finite = np.isfinite(value)
     if not finite.all():
         where = tuple(int(i) for i in np.argwhere(~finite)[0])
-        return (f"{name} contains inf or NaN (first at index {where}): look for an overflow "
-                "(exp of a large number) or a division by zero")
+        return (
+            f"{name} contains inf or NaN (first at index {where}): look for an overflow "
+            "(exp of a large number) or a division by zero"
+        )
     return None
 
 
-def choice_message(name: str, given, why_not: dict[str, str],
-                   options: str = "abcd") -> str | None:
+def choice_message(name: str, given, why_not: dict[str, str], options: str = "abcd") -> str | None:
     """Grade a multiple-choice answer: ``None`` if right, else the chosen option's explanation.
 
     ``why_not`` maps every wrong option to its own explanation; the right one is
@@ -249,8 +265,10 @@ def choice_message(name: str, given, why_not: dict[str, str],
     """
     if getattr(type(given), _JUDGE_MISSING, False):
         listed = ", ".join(repr(o) for o in options)
-        return (f"you have not answered this question yet: set {name} to one of {listed} "
-                f"(for example {name} = {options[0]!r}) in its answer cell")
+        return (
+            f"you have not answered this question yet: set {name} to one of {listed} "
+            f"(for example {name} = {options[0]!r}) in its answer cell"
+        )
     choice = str(given).strip().lower().strip("()")
     if choice not in set(options):
         listed = ", ".join(repr(o) for o in options)
@@ -269,8 +287,10 @@ def distribution_message(p, name: str, axis: int = -1, atol: float = 1e-6) -> st
     bad = np.abs(sums - 1) > atol
     if bad.any():
         idx = tuple(int(i) for i in np.argwhere(bad)[0])
-        return (f"{name} is not normalised: the entries at {idx} sum to "
-                f"{np.asarray(sums)[idx]:.6g}, not 1")
+        return (
+            f"{name} is not normalised: the entries at {idx} sum to "
+            f"{np.asarray(sums)[idx]:.6g}, not 1"
+        )
     return None
 
 
@@ -280,9 +300,11 @@ def bellman_optimality_message(P, R, gamma: float, V, atol: float = 1e-6) -> str
     residual = np.abs(Q.max(axis=1) - V)
     s = int(residual.argmax())
     if residual[s] > atol:
-        return (f"V is not a fixed point of the Bellman optimality backup "
-                f"V(s) = max_a [R(s,a) + gamma sum_s' P(s'|s,a) V(s')]: largest residual "
-                f"{residual[s]:.3g} at state {s}")
+        return (
+            f"V is not a fixed point of the Bellman optimality backup "
+            f"V(s) = max_a [R(s,a) + gamma sum_s' P(s'|s,a) V(s')]: largest residual "
+            f"{residual[s]:.3g} at state {s}"
+        )
     return None
 
 
@@ -292,8 +314,10 @@ def policy_evaluation_message(P, R, gamma: float, pi, V, atol: float = 1e-6) -> 
     residual = np.abs((pi * Q).sum(axis=1) - V)
     s = int(residual.argmax())
     if residual[s] > atol:
-        return (f"V does not satisfy V(s) = sum_a pi(a|s) [R(s,a) + gamma E V(s')]: largest "
-                f"residual {residual[s]:.3g} at state {s}")
+        return (
+            f"V does not satisfy V(s) = sum_a pi(a|s) [R(s,a) + gamma E V(s')]: largest "
+            f"residual {residual[s]:.3g} at state {s}"
+        )
     return None
 
 
@@ -303,16 +327,19 @@ def flow_conservation_message(P, x, rho0, gamma: float, atol: float = 1e-6) -> s
     residual = np.abs(x.sum(axis=1) - rho0 - gamma * mdp.push_forward(P, x))
     s = int(residual.argmax())
     if residual[s] > atol:
-        return (f"x violates flow conservation sum_a x(s,a) = rho0(s) + gamma sum_(s',a') "
-                f"P(s|s',a') x(s',a'): largest residual {residual[s]:.3g} at state {s}")
+        return (
+            f"x violates flow conservation sum_a x(s,a) = rho0(s) + gamma sum_(s',a') "
+            f"P(s|s',a') x(s',a'): largest residual {residual[s]:.3g} at state {s}"
+        )
     return None
 
 
 # --------------------------------------------------------------------------- #
 # What a student reads when a call fails (one place: the kernel and the judge) #
 # --------------------------------------------------------------------------- #
-def call_failure_message(exercise: str, outcome: str, detail: str = "", *,
-                         limit: float = 10.0, note: str = "") -> str:
+def call_failure_message(
+    exercise: str, outcome: str, detail: str = "", *, limit: float = 10.0, note: str = ""
+) -> str:
     """The sentence for a failed call of the student's ``exercise`` function.
 
     ``outcome`` is one of ``"timeout"`` (more than ``limit`` s of CPU time),
@@ -327,11 +354,15 @@ def call_failure_message(exercise: str, outcome: str, detail: str = "", *,
     """
     if outcome == "timeout":
         why = note or "an endless loop?"
-        return (f"{exercise} took longer than {limit:g} s of CPU time on this case and was "
-                f"stopped: {why}")
+        return (
+            f"{exercise} took longer than {limit:g} s of CPU time on this case and was "
+            f"stopped: {why}"
+        )
     if outcome == "wall":
-        return (f"{exercise} did not finish within {detail} of wall-clock time and was stopped "
-                "(is it waiting for input or sleeping?)")
+        return (
+            f"{exercise} did not finish within {detail} of wall-clock time and was stopped "
+            "(is it waiting for input or sleeping?)"
+        )
     if outcome == "notimpl":
         return f"{exercise} is not implemented yet (it raises NotImplementedError)"
     if outcome == "error":
@@ -339,22 +370,30 @@ def call_failure_message(exercise: str, outcome: str, detail: str = "", *,
     if outcome == "disabled":
         return f"{exercise} calls {detail}"
     if outcome == "mutated":
-        return (f"{exercise} changed one of its input arrays ({detail}); functions must not "
-                "modify their arguments: work on a copy")
+        return (
+            f"{exercise} changed one of its input arrays ({detail}); functions must not "
+            "modify their arguments: work on a copy"
+        )
     if outcome == "notplain":
-        return (f"{exercise} returned {detail}: graded functions must return plain data "
-                "(numbers, strings, booleans, None, numpy arrays, or tuples, lists and dicts "
-                "of those)")
+        return (
+            f"{exercise} returned {detail}: graded functions must return plain data "
+            "(numbers, strings, booleans, None, numpy arrays, or tuples, lists and dicts "
+            "of those)"
+        )
     if outcome == "died":
         return f"{exercise} could not finish: {detail}"
     if outcome == "notfunction":
         return f"{exercise} is not a function (got {detail})"
     if outcome == "missing":
-        return (f"{exercise} is not defined in your notebook (did you delete or rename the "
-                "cell that defines it, or not run it?)")
+        return (
+            f"{exercise} is not defined in your notebook (did you delete or rename the "
+            "cell that defines it, or not run it?)"
+        )
     if outcome == "budget":
-        return (f"not run: the {limit:g} s time budget of this test cell is used up (is your "
-                "function very slow?)")
+        return (
+            f"not run: the {limit:g} s time budget of this test cell is used up (is your "
+            "function very slow?)"
+        )
     return f"{exercise}: {outcome} {detail}".strip()
 
 
@@ -404,13 +443,20 @@ class Report:
         except GradingFailure as failure:
             self.failed.append((label, str(failure)))
         except Exception as exc:
-            self.failed.append((label, f"your result could not be checked: "
-                                       f"{type(exc).__name__}: {exc}"))
+            self.failed.append(
+                (label, f"your result could not be checked: {type(exc).__name__}: {exc}")
+            )
         else:
             self.passed.append(label)
 
-    def call(self, fn: Callable, *args, substitute: dict[str, Callable] | None = None,
-             check_inputs: bool = False, **kwargs):
+    def call(
+        self,
+        fn: Callable,
+        *args,
+        substitute: dict[str, Callable] | None = None,
+        check_inputs: bool = False,
+        **kwargs,
+    ):
         """Call the student's ``fn`` safely and return its result.
 
         ``substitute`` maps names in the student's notebook (``fn.__globals__``)
@@ -433,32 +479,43 @@ class Report:
         if self.elapsed > self.budget:
             raise GradingFailure(call_failure_message(self.exercise, "budget", limit=self.budget))
         if not callable(fn):
-            raise GradingFailure(call_failure_message(self.exercise, "notfunction",
-                                                      type(fn).__name__))
+            raise GradingFailure(
+                call_failure_message(self.exercise, "notfunction", type(fn).__name__)
+            )
         namespace = getattr(fn, "__globals__", {})
         originals = {name: namespace.get(name, _MISSING) for name in (substitute or {})}
         call_args, call_kwargs = _copy_arrays(args), _copy_arrays(kwargs)
         start = time.perf_counter()
         try:
             namespace.update(substitute or {})
-            with calls.captured_stderr() as err, calls.switched_off(self.disable), \
-                    calls.cpu_limit(self.call_timeout):
+            with (
+                calls.captured_stderr() as err,
+                calls.switched_off(self.disable),
+                calls.cpu_limit(self.call_timeout),
+            ):
                 result = fn(*call_args, **call_kwargs)
         except calls.TimeUp as exc:
-            raise GradingFailure(call_failure_message(
-                self.exercise, "timeout", limit=self.call_timeout,
-                note=calls.nonfinite_note(exc.__traceback__))) from None
+            raise GradingFailure(
+                call_failure_message(
+                    self.exercise,
+                    "timeout",
+                    limit=self.call_timeout,
+                    note=calls.nonfinite_note(exc.__traceback__),
+                )
+            ) from None
         except ReferenceDisabled as exc:
             self.delegated = str(exc)
-            raise GradingFailure(call_failure_message(self.exercise, "disabled", str(exc))) \
-                from None
+            raise GradingFailure(
+                call_failure_message(self.exercise, "disabled", str(exc))
+            ) from None
         except GradingFailure:
             raise
         except NotImplementedError:
             raise GradingFailure(call_failure_message(self.exercise, "notimpl")) from None
         except Exception as exc:  # the student's bug, reported, never fatal
-            raise GradingFailure(call_failure_message(self.exercise, "error",
-                                                      calls.describe(exc))) from None
+            raise GradingFailure(
+                call_failure_message(self.exercise, "error", calls.describe(exc))
+            ) from None
         finally:
             self.elapsed += time.perf_counter() - start
             for name, value in originals.items():
@@ -498,15 +555,21 @@ class Report:
         earned = 0.0 if self.delegated else self.points * len(self.passed) / total
         earned = round(earned, 4)
         head = self.title or f"{self.exercise}"
-        lines = [f"{head}: {len(self.passed)} of {total} cases passed "
-                 f"-> {earned:g} / {self.points:g} points"]
+        lines = [
+            f"{head}: {len(self.passed)} of {total} cases passed "
+            f"-> {earned:g} / {self.points:g} points"
+        ]
         if self.delegated:
             lines.append(
                 f"  0 points: {self.exercise} uses {self.delegated}, which is switched off "
                 "while this exercise is graded (only the helpers its header allows may be "
-                "used). Write your own implementation.")
-        shown = [f for f in self.failed if self.delegated in f[1]][:1] if self.delegated \
+                "used). Write your own implementation."
+            )
+        shown = (
+            [f for f in self.failed if self.delegated in f[1]][:1]
+            if self.delegated
             else self.failed[:5]
+        )
         lines += [f"  FAILED {label}: {msg}" for label, msg in shown]
         if len(self.failed) > len(shown) and shown and not self.delegated:
             lines.append(f"  ... and {len(self.failed) - 5} more failed cases")
@@ -542,6 +605,7 @@ def changed_input(args, kwargs, call_args, call_kwargs) -> str | None:
     ``args``/``kwargs`` are the originals, ``call_*`` the copies the function
     got, nested in the same tuples, lists and dicts.
     """
+
     def walk(before, after, where):
         if isinstance(before, dict):
             for k in before:

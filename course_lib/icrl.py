@@ -77,8 +77,9 @@ def _check_features(F) -> np.ndarray:
 def _check_w(w, F: np.ndarray, name: str = "w") -> np.ndarray:
     w = np.asarray(w, dtype=np.float64)
     if w.shape != (F.shape[2],):
-        raise ValueError(f"{name} must have shape (m,) = ({F.shape[2]},) to match the features; "
-                         f"got {w.shape}")
+        raise ValueError(
+            f"{name} must have shape (m,) = ({F.shape[2]},) to match the features; got {w.shape}"
+        )
     if not np.all(np.isfinite(w)):
         raise ValueError(f"{name} contains NaN or inf")
     return w
@@ -97,8 +98,13 @@ def indicator_features(space) -> np.ndarray:
     ``w[1 + i] < 0`` says "candidate ``C_i`` lowers feasibility" (compare with MLCI).
     """
     masks = space.masks()  # (d, S, A)
-    return np.concatenate([np.ones((space.n_states, space.n_actions, 1)),
-                           np.moveaxis(masks, 0, -1).astype(np.float64)], axis=2)
+    return np.concatenate(
+        [
+            np.ones((space.n_states, space.n_actions, 1)),
+            np.moveaxis(masks, 0, -1).astype(np.float64),
+        ],
+        axis=2,
+    )
 
 
 def feasibility(w, F) -> np.ndarray:
@@ -113,8 +119,9 @@ def constrained_policy(P, R, horizon: int, phi) -> np.ndarray:
     R = arrays.check_reward(R, S, A)
     phi = np.asarray(phi, dtype=np.float64)
     if phi.shape != (S, A) or not ((phi > 0) & (phi <= 1)).all():
-        raise ValueError(f"phi must be an (S, A) = ({S}, {A}) array in (0, 1]; got shape "
-                         f"{phi.shape}")
+        raise ValueError(
+            f"phi must be an (S, A) = ({S}, {A}) array in (0, 1]; got shape {phi.shape}"
+        )
     _, _, pi = maxent.soft_value_iteration(P, R + np.log(phi), 1.0, horizon=horizon)
     return pi
 
@@ -126,8 +133,9 @@ def visit_counts(P, pi, rho0) -> np.ndarray:
 
 def _log_z(P, R, horizon, phi, rho0) -> float:
     S, A = arrays.n_states_actions(P)
-    V, _, _ = maxent.soft_value_iteration(P, arrays.check_reward(R, S, A) + np.log(phi), 1.0,
-                                          horizon=horizon)
+    V, _, _ = maxent.soft_value_iteration(
+        P, arrays.check_reward(R, S, A) + np.log(phi), 1.0, horizon=horizon
+    )
     return float(np.asarray(rho0) @ V[0])
 
 
@@ -145,8 +153,9 @@ def icrl_objective(w, F, P, R, rho0, horizon: int, x_E) -> float:
     phi = feasibility(w, F)
     x_E = np.asarray(x_E, dtype=np.float64)
     R = arrays.check_reward(R, *F.shape[:2])
-    return float((x_E * (R + log_expit(F @ np.asarray(w)))).sum()
-                 - _log_z(P, R, horizon, phi, rho0))
+    return float(
+        (x_E * (R + log_expit(F @ np.asarray(w)))).sum() - _log_z(P, R, horizon, phi, rho0)
+    )
 
 
 def icrl_surrogate(w, w_old, F, x_E, x_old, delta: float) -> float:
@@ -161,8 +170,11 @@ def icrl_surrogate(w, w_old, F, x_E, x_old, delta: float) -> float:
     z = F @ _check_w(w, F)
     phi, phi_old = expit(z), feasibility(w_old, F)
     x_E, x_old = np.asarray(x_E, float), np.asarray(x_old, float)
-    return float((x_E * log_expit(z)).sum() - (x_old * phi / phi_old).sum()
-                 - delta * ((x_E + x_old) * np.abs(1.0 - phi)).sum())
+    return float(
+        (x_E * log_expit(z)).sum()
+        - (x_old * phi / phi_old).sum()
+        - delta * ((x_E + x_old) * np.abs(1.0 - phi)).sum()
+    )
 
 
 def icrl_gradient(w, w_old, F, x_E, x_old, delta: float) -> np.ndarray:
@@ -185,8 +197,9 @@ def icrl_gradient(w, w_old, F, x_E, x_old, delta: float) -> np.ndarray:
     phi, phi_old = feasibility(w, F), feasibility(w_old, F)
     x_E, x_old = np.asarray(x_E, float), np.asarray(x_old, float)
     if x_E.shape != phi.shape or x_old.shape != phi.shape:
-        raise ValueError(f"x_E and x_old must have shape {phi.shape}; got {x_E.shape} and "
-                         f"{x_old.shape}")
+        raise ValueError(
+            f"x_E and x_old must have shape {phi.shape}; got {x_E.shape} and {x_old.shape}"
+        )
     if not delta >= 0:
         raise ValueError(f"delta must be >= 0; got {delta}")
     weight = phi / phi_old  # importance weights w_t (M5-3.5)
@@ -227,8 +240,22 @@ class ICRLResult:
     inner_steps: np.ndarray
 
 
-def icrl(P, R, rho0, horizon: int, F, states, actions, *, delta: float = 0.05, lr: float = 1.0,
-         n_outer: int = 30, n_inner: int = 10, kl_bound: float = 0.5, w0=None) -> ICRLResult:
+def icrl(
+    P,
+    R,
+    rho0,
+    horizon: int,
+    F,
+    states,
+    actions,
+    *,
+    delta: float = 0.05,
+    lr: float = 1.0,
+    n_outer: int = 30,
+    n_inner: int = 10,
+    kl_bound: float = 0.5,
+    w0=None,
+) -> ICRLResult:
     """Tabular ICRL (Malik et al. 2021, Algorithm 1; M5-3.1 - M5-3.5).
 
     Each outer iteration trains the policy for the current feasibility
@@ -268,5 +295,6 @@ def icrl(P, R, rho0, horizon: int, F, states, actions, *, delta: float = 0.05, l
             w, accepted = w_new, accepted + 1
         steps.append(accepted)
     phi = feasibility(w, F)
-    return ICRLResult(w, phi, constrained_policy(P, R, horizon, phi), np.array(lls),
-                      np.array(steps))
+    return ICRLResult(
+        w, phi, constrained_policy(P, R, horizon, phi), np.array(lls), np.array(steps)
+    )

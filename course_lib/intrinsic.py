@@ -99,11 +99,21 @@ def skill_steps(env: playroom_env.Playroom, Q_options, created, *, cap: int = 30
     return out
 
 
-def run_intrinsic_agent(env: playroom_env.Playroom, n_steps: int, rng: np.random.Generator, *,
-                        tau: float = 1.0, intrinsic: bool = True, extrinsic_weight: float = 1.0,
-                        alpha: float = 0.2, gamma: float = 0.9, epsilon: float = 0.1,
-                        step_cost: float = 0.01, max_option_steps: int = 20,
-                        n_checkpoints: int = 20) -> IMAgentRun:
+def run_intrinsic_agent(
+    env: playroom_env.Playroom,
+    n_steps: int,
+    rng: np.random.Generator,
+    *,
+    tau: float = 1.0,
+    intrinsic: bool = True,
+    extrinsic_weight: float = 1.0,
+    alpha: float = 0.2,
+    gamma: float = 0.9,
+    epsilon: float = 0.1,
+    step_cost: float = 0.01,
+    max_option_steps: int = 20,
+    n_checkpoints: int = 20,
+) -> IMAgentRun:
     """One lifetime of the intrinsically motivated agent (eqs. M6-2.1, M6-2.2).
 
     Args:
@@ -128,8 +138,10 @@ def run_intrinsic_agent(env: playroom_env.Playroom, n_steps: int, rng: np.random
     if int(n_steps) < 1:
         raise ValueError(f"n_steps must be >= 1; got {n_steps}")
     if not (0 < alpha <= 1 and 0 <= gamma < 1 and 0 <= epsilon <= 1 and tau >= 0):
-        raise ValueError(f"need 0 < alpha <= 1, 0 <= gamma < 1, 0 <= epsilon <= 1, tau >= 0; got "
-                         f"alpha={alpha}, gamma={gamma}, epsilon={epsilon}, tau={tau}")
+        raise ValueError(
+            f"need 0 < alpha <= 1, 0 <= gamma < 1, 0 <= epsilon <= 1, tau >= 0; got "
+            f"alpha={alpha}, gamma={gamma}, epsilon={epsilon}, tau={tau}"
+        )
     S, A, E = env.n_states, env.n_actions, env.n_events
     NS, EV, R_ext = env.next_state, env.events, env.extrinsic
     n_steps = int(n_steps)
@@ -214,5 +226,12 @@ def run_intrinsic_agent(env: playroom_env.Playroom, n_steps: int, rng: np.random
         if k_chk < checkpoints.size and t == checkpoints[k_chk]:
             skill[k_chk] = skill_steps(env, Q_opt, have)
             k_chk += 1
-    return IMAgentRun(events=events, created=created, intrinsic=r_int, skill=skill,
-                      checkpoints=checkpoints, Q_options=Q_opt, p_model=p)
+    return IMAgentRun(
+        events=events,
+        created=created,
+        intrinsic=r_int,
+        skill=skill,
+        checkpoints=checkpoints,
+        Q_options=Q_opt,
+        p_model=p,
+    )

@@ -82,9 +82,15 @@ def _rollouts(world, n: int, T: int, rng) -> np.ndarray:
     return states
 
 
-def start_session(seed: int = 0, *, n_trajectories: int = 40, length: int = 8,
-                  n_candidates: int = 120, n_samples: int = 1000, beta: float = 1.0
-                  ) -> LabellingSession:
+def start_session(
+    seed: int = 0,
+    *,
+    n_trajectories: int = 40,
+    length: int = 8,
+    n_candidates: int = 120,
+    n_samples: int = 1000,
+    beta: float = 1.0,
+) -> LabellingSession:
     """A fresh session: world, trajectory pool, candidate queries, prior particles, first query."""
     rng = np.random.default_rng(seed)
     world, _ = gridworld.random_feature_gridworld(5, 5, len(COLOURS), rng, gamma=0.9, slip=0.0)
@@ -97,8 +103,9 @@ def start_session(seed: int = 0, *, n_trajectories: int = 40, length: int = 8,
     W = active_reward.sphere_samples(n_samples, len(COLOURS), rng)
     post = active_reward.SpherePosterior(W, np.full(n_samples, 1.0 / n_samples))
     first = active_reward.select_query(post, psi, "information_gain", beta=beta)
-    return LabellingSession(world, states, Phi, pairs, psi, post, (), (), first, int(seed),
-                            float(beta))
+    return LabellingSession(
+        world, states, Phi, pairs, psi, post, (), (), first, int(seed), float(beta)
+    )
 
 
 def answer(session: LabellingSession, choice: str) -> LabellingSession:
@@ -109,12 +116,17 @@ def answer(session: LabellingSession, choice: str) -> LabellingSession:
     asked = (*session.asked, session.query)
     answers = (*session.answers, CHOICES[choice])
     rng = np.random.default_rng([session.seed, len(answers)])
-    post = active_reward.update(session.posterior, session.psi[list(asked)], np.array(answers),
-                                rng, beta=session.beta)
+    post = active_reward.update(
+        session.posterior, session.psi[list(asked)], np.array(answers), rng, beta=session.beta
+    )
     remaining = session.psi.shape[0] - len(asked)
-    query = (active_reward.select_query(post, session.psi, "information_gain",
-                                        beta=session.beta, exclude=asked)
-             if remaining > 0 else -1)
+    query = (
+        active_reward.select_query(
+            post, session.psi, "information_gain", beta=session.beta, exclude=asked
+        )
+        if remaining > 0
+        else -1
+    )
     return replace(session, posterior=post, asked=asked, answers=answers, query=query)
 
 
@@ -147,8 +159,9 @@ def draw_query(session: LabellingSession, axes) -> None:
         axes[0].set_title("no queries left")
         return
     H, W = session.world.shape
-    for ax, idx, name, col in zip(axes, session.pairs[session.query], "AB",
-                                  ("#d62828", "#3a0ca3"), strict=False):
+    for ax, idx, name, col in zip(
+        axes, session.pairs[session.query], "AB", ("#d62828", "#3a0ca3"), strict=False
+    ):
         _draw_world(session, ax)
         r, c = np.divmod(session.states[idx], W)
         jitter = 0.08 * np.sin(np.arange(r.size))  # revisits stay visible
@@ -163,8 +176,14 @@ def draw_estimate(session: LabellingSession, axes) -> None:
     """Draw the reader's reward estimate and its greedy policy (left) and the weights (right)."""
     w_hat, R, pi = estimate(session)
     shape = session.world.shape
-    plotting.plot_grid_values(R, shape, axes[0], cmap="RdYlGn", colorbar=False,
-                              title=f"your reward estimate after {len(session.answers)} answers")
+    plotting.plot_grid_values(
+        R,
+        shape,
+        axes[0],
+        cmap="RdYlGn",
+        colorbar=False,
+        title=f"your reward estimate after {len(session.answers)} answers",
+    )
     plotting.plot_policy(pi, shape, axes[0], color="black", edgecolor=None)
     axes[1].bar(COLOURS, w_hat, color=_CMAP, edgecolor="black")
     axes[1].axhline(0, color="black", lw=0.8)
@@ -202,8 +221,10 @@ def labelling_widget(seed: int = 0, **session_kwargs) -> LabellingWidget:
             draw_query(s, axes[:2])
             draw_estimate(s, axes[2:])
             plt.show()
-        status.value = (f"<b>{len(s.answers)}</b> answers so far. Which trajectory do you prefer? "
-                        "The learner picked this pair because it expects to learn most from it.")
+        status.value = (
+            f"<b>{len(s.answers)}</b> answers so far. Which trajectory do you prefer? "
+            "The learner picked this pair because it expects to learn most from it."
+        )
 
     def click(choice: str) -> LabellingSession:
         if holder.session.query >= 0:

@@ -140,8 +140,9 @@ def best_response(P, R, C, d, rho0, gamma: float, lam) -> BestResponse:
     lam = _check_lambda(lam, C.shape[0])
     V, pi = mdp.value_iteration(P, cmdp.augmented_reward(R, C, lam), gamma, tol=1e-10)
     x = mdp.occupancy_measure(P, pi, rho0, gamma)
-    return BestResponse(pi=pi, value=float((x * R).sum()), costs=_costs(C, x),
-                        lagrangian=float(rho0 @ V + lam @ d))
+    return BestResponse(
+        pi=pi, value=float((x * R).sum()), costs=_costs(C, x), lagrangian=float(rho0 @ V + lam @ d)
+    )
 
 
 def dual_function(P, R, C, d, rho0, gamma: float, lam) -> float:
@@ -173,8 +174,14 @@ def _validate(P, R, C, d, rho0, gamma):
     P = arrays.as_transitions(P)
     S, A = arrays.n_states_actions(P)
     C, d = cmdp.check_costs(C, d, S, A)
-    return (P, arrays.check_reward(R, S, A), C, d, arrays.check_distribution(rho0, S),
-            arrays.check_gamma(gamma))
+    return (
+        P,
+        arrays.check_reward(R, S, A),
+        C,
+        d,
+        arrays.check_distribution(rho0, S),
+        arrays.check_gamma(gamma),
+    )
 
 
 def _check_lambda(lam, m: int) -> np.ndarray:
@@ -194,7 +201,13 @@ def _costs(C: np.ndarray, x: np.ndarray) -> np.ndarray:
 # The primal-dual loop                                                        #
 # --------------------------------------------------------------------------- #
 def lagrangian_primal_dual(
-    P, R, C, d, rho0, gamma: float, *,
+    P,
+    R,
+    C,
+    d,
+    rho0,
+    gamma: float,
+    *,
     n_iter: int = 200,
     lr_lambda: float = 0.1,
     policy_step: str = "best_response",
@@ -245,8 +258,9 @@ def lagrangian_primal_dual(
     if n_iter < 1:
         raise ValueError(f"n_iter must be >= 1; got {n_iter}")
     if lr_lambda < 0 or lr_policy <= 0:
-        raise ValueError(f"step sizes must be positive; got lr_lambda={lr_lambda}, "
-                         f"lr_policy={lr_policy}")
+        raise ValueError(
+            f"step sizes must be positive; got lr_lambda={lr_lambda}, lr_policy={lr_policy}"
+        )
     burn_in = int(burn_in)
     if not 0 <= burn_in < n_iter:
         raise ValueError(f"burn_in must lie in [0, n_iter) = [0, {n_iter}); got {burn_in}")
@@ -280,7 +294,14 @@ def lagrangian_primal_dual(
         lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (M4a-2.3), projected
     lams[n_iter] = lam
     x_avg = x_sum / (n_iter - burn_in)
-    return PrimalDualResult(returns=returns, costs=costs, lam=lams, pi=pi, x_avg=x_avg,
-                            pi_avg=cmdp.extract_policy(x_avg),
-                            avg_return=float((x_avg * R).sum()), avg_costs=_costs(C, x_avg),
-                            sampled=sampled)
+    return PrimalDualResult(
+        returns=returns,
+        costs=costs,
+        lam=lams,
+        pi=pi,
+        x_avg=x_avg,
+        pi_avg=cmdp.extract_policy(x_avg),
+        avg_return=float((x_avg * R).sum()),
+        avg_costs=_costs(C, x_avg),
+        sampled=sampled,
+    )

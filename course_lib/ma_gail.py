@@ -51,8 +51,9 @@ def _check_joint(x, n_actions) -> tuple[np.ndarray, int, int]:
     A1, A2 = (int(n) for n in n_actions)
     x = np.asarray(x, dtype=np.float64)
     if x.ndim != 2 or x.shape[1] != A1 * A2:
-        raise ValueError(f"a joint occupancy must have shape (S, A1*A2) = (S, {A1 * A2}); "
-                         f"got {x.shape}")
+        raise ValueError(
+            f"a joint occupancy must have shape (S, A1*A2) = (S, {A1 * A2}); got {x.shape}"
+        )
     return x, A1, A2
 
 
@@ -75,8 +76,15 @@ def decentralised_step(logits, x_E, x_pi, n_actions, lr: float) -> list[np.ndarr
 
     ``logits`` is a pair ``[(S, A1), (S, A2)]``; returns the new pair.
     """
-    return [gail.discriminator_step(logits[i], marginal_occupancy(x_E, n_actions, i),
-                                    marginal_occupancy(x_pi, n_actions, i), lr) for i in (0, 1)]
+    return [
+        gail.discriminator_step(
+            logits[i],
+            marginal_occupancy(x_E, n_actions, i),
+            marginal_occupancy(x_pi, n_actions, i),
+            lr,
+        )
+        for i in (0, 1)
+    ]
 
 
 def decentralised_reward(logits, n_actions) -> np.ndarray:
@@ -84,8 +92,9 @@ def decentralised_reward(logits, n_actions) -> np.ndarray:
     A1, A2 = (int(n) for n in n_actions)
     r1, r2 = gail.gail_reward(logits[0]), gail.gail_reward(logits[1])
     if r1.shape[1] != A1 or r2.shape[1] != A2:
-        raise ValueError(f"logits must have shapes (S, {A1}) and (S, {A2}); got {r1.shape}, "
-                         f"{r2.shape}")
+        raise ValueError(
+            f"logits must have shapes (S, {A1}) and (S, {A2}); got {r1.shape}, {r2.shape}"
+        )
     return (r1[:, :, None] + r2[:, None, :]).reshape(r1.shape[0], A1 * A2)
 
 
@@ -100,9 +109,21 @@ class MAGailResult:
     tv: np.ndarray
 
 
-def ma_gail(P, rho0, gamma: float, x_E, n_actions, *, centralised: bool = True,
-            n_iter: int = 60, disc_steps: int = 10, disc_lr: float | None = None,
-            entropy: float = 0.1, step_size: float = 0.2, pi0=None) -> MAGailResult:
+def ma_gail(
+    P,
+    rho0,
+    gamma: float,
+    x_E,
+    n_actions,
+    *,
+    centralised: bool = True,
+    n_iter: int = 60,
+    disc_steps: int = 10,
+    disc_lr: float | None = None,
+    entropy: float = 0.1,
+    step_size: float = 0.2,
+    pi0=None,
+) -> MAGailResult:
     """Tabular MA-GAIL (Song et al. 2018) with a centralised or decentralised discriminator.
 
     Each iteration: exact joint occupancy of ``pi``; ``disc_steps`` steps of the
@@ -129,8 +150,11 @@ def ma_gail(P, rho0, gamma: float, x_E, n_actions, *, centralised: bool = True,
     x = mdp.occupancy_measure(P, pi, rho0, gamma)
     for i in range(int(n_iter)):
         for _ in range(int(disc_steps)):
-            w = (centralised_step(w, x_E, x, lr) if centralised
-                 else decentralised_step(w, x_E, x, (A1, A2), lr))
+            w = (
+                centralised_step(w, x_E, x, lr)
+                if centralised
+                else decentralised_step(w, x_E, x, (A1, A2), lr)
+            )
         R = gail.gail_reward(w) if centralised else decentralised_reward(w, (A1, A2))
         pi = gail.policy_step(P, R, gamma, pi, entropy=entropy, step_size=step_size)
         x = mdp.occupancy_measure(P, pi, rho0, gamma)

@@ -93,8 +93,9 @@ class TabularMDP:
                 raise ValueError(f"terminal state {s} is not absorbing: P[{s}, a, {s}] != 1")
         if P is self.P:
             P = P.copy()
-        arrays.freeze(self, P=P, R=R, rho0=rho0, gamma=gamma, terminal=terminal,
-                      n_states=S, n_actions=A)
+        arrays.freeze(
+            self, P=P, R=R, rho0=rho0, gamma=gamma, terminal=terminal, n_states=S, n_actions=A
+        )
 
     @property
     def is_sparse(self) -> bool:
@@ -114,7 +115,7 @@ class TabularMDP:
 def _row(P, s: int, A: int) -> np.ndarray:
     """``P[s]`` as a dense ``(A, S)`` array for dense or sparse ``P``."""
     if arrays.is_sparse(P):
-        return P[s * A:(s + 1) * A].toarray()
+        return P[s * A : (s + 1) * A].toarray()
     return P[s]
 
 
@@ -233,8 +234,7 @@ def policy_evaluation(P, R, gamma: float, pi: np.ndarray) -> np.ndarray:
     return np.linalg.solve(np.eye(S) - gamma * P_pi, r_pi)
 
 
-def policy_iteration(P, R, gamma: float, *, pi0: np.ndarray | None = None,
-                     max_iter: int = 1_000):
+def policy_iteration(P, R, gamma: float, *, pi0: np.ndarray | None = None, max_iter: int = 1_000):
     """Howard's policy iteration: exact evaluation, greedy improvement, until stable.
 
     Stops when the greedy policy no longer improves ``Q`` by more than 1e-12
@@ -292,8 +292,9 @@ def occupancy_measure(P, pi: np.ndarray, rho0: np.ndarray, gamma: float) -> np.n
     return d[:, None] * pi
 
 
-def finite_horizon_occupancy(P, pi: np.ndarray, rho0: np.ndarray, horizon: int,
-                             gamma: float = 1.0) -> np.ndarray:
+def finite_horizon_occupancy(
+    P, pi: np.ndarray, rho0: np.ndarray, horizon: int, gamma: float = 1.0
+) -> np.ndarray:
     """Time-indexed occupancy ``x[t, s, a] = gamma^t Pr(s_t=s, a_t=a)`` for ``t < horizon``.
 
     Args:
@@ -326,8 +327,9 @@ def policy_return(P, R, gamma: float, pi: np.ndarray, rho0: np.ndarray) -> float
     return float(arrays.check_distribution(rho0, S) @ policy_evaluation(P, R, gamma, pi))
 
 
-def expected_value_difference(P, R_true, gamma: float, rho0: np.ndarray, pi: np.ndarray,
-                              pi_expert: np.ndarray | None = None) -> float:
+def expected_value_difference(
+    P, R_true, gamma: float, rho0: np.ndarray, pi: np.ndarray, pi_expert: np.ndarray | None = None
+) -> float:
     """Expected Value Difference ``EVD = J*(pi_E) - J*(pi)`` under the true reward (eq. M1-5.1).
 
     ``J*`` is the discounted return under ``R_true``. With ``pi_expert=None`` the
@@ -364,8 +366,9 @@ def _sample_next_sparse(P: sp.csr_matrix, rows: np.ndarray, rng) -> np.ndarray:
     return out
 
 
-def sample_trajectories(P, pi: np.ndarray, rho0: np.ndarray, n_trajectories: int,
-                        horizon: int, rng: np.random.Generator):
+def sample_trajectories(
+    P, pi: np.ndarray, rho0: np.ndarray, n_trajectories: int, horizon: int, rng: np.random.Generator
+):
     """Sample ``n_trajectories`` trajectories of ``horizon`` steps.
 
     Args:

@@ -103,8 +103,10 @@ def _weights(W) -> np.ndarray:
     if W.ndim == 1:
         W = W[None]
     if W.ndim != 2 or W.shape[1] != 3:
-        raise ValueError(f"internal reward weights must have shape (3,) or (N, 3), one weight "
-                         f"per hunger level; got {np.shape(W)}")
+        raise ValueError(
+            f"internal reward weights must have shape (3,) or (N, 3), one weight "
+            f"per hunger level; got {np.shape(W)}"
+        )
     if not np.all(np.isfinite(W)):
         raise ValueError("internal reward weights contain NaN or inf")
     return W
@@ -116,8 +118,15 @@ def objective_utility(fish, bait, w_objective=fish_bait.OBJECTIVE_WEIGHTS) -> np
     return w_objective[0] * np.asarray(fish) + w_objective[1] * np.asarray(bait)
 
 
-def run_lifetimes(env: fish_bait.FishBait, W, n_steps: int, rng: np.random.Generator,
-                  agent: QLearner = QLearner(), *, n_checkpoints: int = 20) -> Lifetime:
+def run_lifetimes(
+    env: fish_bait.FishBait,
+    W,
+    n_steps: int,
+    rng: np.random.Generator,
+    agent: QLearner = QLearner(),
+    *,
+    n_checkpoints: int = 20,
+) -> Lifetime:
     """Simulate one lifetime of ``n_steps`` per row of ``W``, all in lock-step (eq. M6-3.3).
 
     Args:
@@ -163,12 +172,14 @@ def run_lifetimes(env: fish_bait.FishBait, W, n_steps: int, rng: np.random.Gener
             curve[k] = objective_utility(fish, bait)
             k += 1
     Q = Q.reshape(N, S, A)
-    return Lifetime(fish=fish, bait=bait, utility=objective_utility(fish, bait), curve=curve,
-                    steps=steps, Q=Q)
+    return Lifetime(
+        fish=fish, bait=bait, utility=objective_utility(fish, bait), curve=curve, steps=steps, Q=Q
+    )
 
 
-def hunger_histories(env: fish_bait.FishBait, W, seeds, n_steps: int,
-                     agent: QLearner = QLearner()) -> np.ndarray:
+def hunger_histories(
+    env: fish_bait.FishBait, W, seeds, n_steps: int, agent: QLearner = QLearner()
+) -> np.ndarray:
     """Hunger levels ``h(s_{t+1})`` ``(N, n_steps)`` of one lifetime per row of ``W`` (eq. M6-3.3).
 
     Unlike :func:`run_lifetimes`, lifetime ``n`` draws all its randomness from
@@ -213,8 +224,11 @@ def hunger_histories(env: fish_bait.FishBait, W, seeds, n_steps: int,
     return out
 
 
-def hunger_grid(fish_values: Sequence[float], bait_values: Sequence[float],
-                hungry_values: Sequence[float] = (0.0,)) -> np.ndarray:
+def hunger_grid(
+    fish_values: Sequence[float],
+    bait_values: Sequence[float],
+    hungry_values: Sequence[float] = (0.0,),
+) -> np.ndarray:
     """All combinations ``(w_not_hungry, w_medium, w_hungry)`` as a ``(G, 3)`` array."""
     grid = np.array(np.meshgrid(fish_values, bait_values, hungry_values, indexing="ij"))
     return grid.reshape(3, -1).T.copy()
@@ -240,8 +254,14 @@ class SearchResult:
     objective: np.ndarray
 
 
-def optimal_reward_search(env: fish_bait.FishBait, grid, n_steps: int, rng: np.random.Generator,
-                          n_seeds: int = 10, agent: QLearner = QLearner()) -> SearchResult:
+def optimal_reward_search(
+    env: fish_bait.FishBait,
+    grid,
+    n_steps: int,
+    rng: np.random.Generator,
+    n_seeds: int = 10,
+    agent: QLearner = QLearner(),
+) -> SearchResult:
     """The designer's search for the optimal internal reward (eq. M6-3.1) over ``grid``.
 
     Every candidate ``w`` (row of ``grid``, ``(G, 3)``) and the objective reward
@@ -266,10 +286,15 @@ def optimal_reward_search(env: fish_bait.FishBait, grid, n_steps: int, rng: np.r
         raise ValueError(f"n_seeds must be >= 1; got {n_seeds}")
     n_seeds = int(n_seeds)
     W = np.vstack([grid, fish_bait.OBJECTIVE_WEIGHTS[None]])  # last row: the objective reward
-    life = run_lifetimes(env, np.repeat(W, n_seeds, axis=0), n_steps, rng, agent,
-                         n_checkpoints=1)
+    life = run_lifetimes(env, np.repeat(W, n_seeds, axis=0), n_steps, rng, agent, n_checkpoints=1)
     utility = life.utility.reshape(W.shape[0], n_seeds)  # (G + 1, n_seeds)
     mean = utility[:-1].mean(axis=1)
     best = int(np.argmax(mean))
-    return SearchResult(grid=grid, utility=utility[:-1], mean=mean, best=best,
-                        w_best=grid[best].copy(), objective=utility[-1])
+    return SearchResult(
+        grid=grid,
+        utility=utility[:-1],
+        mean=mean,
+        best=best,
+        w_best=grid[best].copy(),
+        objective=utility[-1],
+    )

@@ -94,17 +94,22 @@ class Option:
         pi = arrays.check_policy(pi, S, A, timed=False).copy()
         I = np.array(self.I, dtype=bool)  # noqa: E741
         if I.shape != (S,):
-            raise ValueError(f"option {self.name!r}: I must be a boolean mask of shape (S,) = "
-                             f"({S},); got {I.shape}")
+            raise ValueError(
+                f"option {self.name!r}: I must be a boolean mask of shape (S,) = "
+                f"({S},); got {I.shape}"
+            )
         if not I.any():
             raise ValueError(f"option {self.name!r}: the initiation set I is empty")
         beta = np.array(self.beta, dtype=np.float64)
         if beta.shape != (S,):
-            raise ValueError(f"option {self.name!r}: beta must have shape (S,) = ({S},); "
-                             f"got {beta.shape}")
+            raise ValueError(
+                f"option {self.name!r}: beta must have shape (S,) = ({S},); got {beta.shape}"
+            )
         if not np.all((beta >= 0) & (beta <= 1)):
-            raise ValueError(f"option {self.name!r}: beta holds probabilities in [0, 1]; "
-                             f"got values in [{beta.min():.3g}, {beta.max():.3g}]")
+            raise ValueError(
+                f"option {self.name!r}: beta holds probabilities in [0, 1]; "
+                f"got values in [{beta.min():.3g}, {beta.max():.3g}]"
+            )
         for arr in (I, pi, beta):
             arr.flags.writeable = False
         object.__setattr__(self, "I", I)
@@ -251,8 +256,10 @@ def _check_models(R_O, P_O, I_O):
         raise ValueError(f"no option can start in state {s}: every state needs one")
     mass = P_O.sum(axis=2)
     if (P_O < -1e-12).any() or mass.max() >= 1.0:
-        raise ValueError("each row of P_O must be non-negative and sum to less than 1 "
-                         f"(discounted termination mass); largest row sum {mass.max():.6g}")
+        raise ValueError(
+            "each row of P_O must be non-negative and sum to less than 1 "
+            f"(discounted termination mass); largest row sum {mass.max():.6g}"
+        )
     return R_O, P_O, I_O
 
 
@@ -266,8 +273,9 @@ def smdp_backup(R_O, P_O, I_O, V) -> np.ndarray:
     return np.where(I_O.T, Q, -np.inf)
 
 
-def smdp_value_iteration(R_O, P_O, I_O=None, *, tol: float = 1e-8, V0=None,
-                         max_iter: int = 100_000) -> SMDPResult:
+def smdp_value_iteration(
+    R_O, P_O, I_O=None, *, tol: float = 1e-8, V0=None, max_iter: int = 100_000
+) -> SMDPResult:
     """Value iteration over options, ``V <- max_o [R_o + P_o V]`` (eq. M6-1.5).
 
     Stops when the sup-norm change ``delta`` guarantees ``||V - V*||_inf <= tol``:
@@ -309,10 +317,19 @@ def smdp_value_iteration(R_O, P_O, I_O=None, *, tol: float = 1e-8, V0=None,
 # --------------------------------------------------------------------------- #
 # Intra-option model learning                                                 #
 # --------------------------------------------------------------------------- #
-def intra_option_model_learning(P, R, gamma: float, options: Sequence[Option], n_steps: int,
-                                rng: np.random.Generator, *, alpha: float = 0.1,
-                                behaviour=None, s0: int | None = None,
-                                record_every: int = 0):
+def intra_option_model_learning(
+    P,
+    R,
+    gamma: float,
+    options: Sequence[Option],
+    n_steps: int,
+    rng: np.random.Generator,
+    *,
+    alpha: float = 0.1,
+    behaviour=None,
+    s0: int | None = None,
+    record_every: int = 0,
+):
     """Learn the models of all options at once from one stream of experience (eq. M6-1.6).
 
     The agent follows ``behaviour`` (default uniform). After each transition
@@ -355,10 +372,15 @@ def intra_option_model_learning(P, R, gamma: float, options: Sequence[Option], n
     for o in options:
         _check_option(o, S, A)
         if not np.all((o.pi == 0) | (o.pi == 1)):
-            raise ValueError(f"option {o.name!r} has a stochastic policy: intra-option learning "
-                             "here needs deterministic option policies")
-    b = mdp.uniform_policy(S, A) if behaviour is None else arrays.check_policy(behaviour, S, A,
-                                                                               timed=False)
+            raise ValueError(
+                f"option {o.name!r} has a stochastic policy: intra-option learning "
+                "here needs deterministic option policies"
+            )
+    b = (
+        mdp.uniform_policy(S, A)
+        if behaviour is None
+        else arrays.check_policy(behaviour, S, A, timed=False)
+    )
     act = np.stack([o.pi.argmax(axis=1) for o in options])  # (O, S) each option's action
     beta = np.stack([o.beta for o in options])  # (O, S)
     absorbing = np.all(P[np.arange(S), :, np.arange(S)] == 1.0, axis=1)  # (S,)
@@ -370,8 +392,9 @@ def intra_option_model_learning(P, R, gamma: float, options: Sequence[Option], n
     s = int(rng.integers(S)) if s0 is None else int(s0)
     for t in range(int(n_steps)):
         a = min(int(np.searchsorted(cdf_b[s], rng.random() * cdf_b[s, -1], side="right")), A - 1)
-        s2 = min(int(np.searchsorted(cdf_P[s, a], rng.random() * cdf_P[s, a, -1], side="right")),
-                 S - 1)
+        s2 = min(
+            int(np.searchsorted(cdf_P[s, a], rng.random() * cdf_P[s, a, -1], side="right")), S - 1
+        )
         cons = np.flatnonzero(act[:, s] == a)  # options consistent with a in s
         if cons.size:
             cont = gamma * (1.0 - beta[cons, s2])  # (n,)
@@ -392,8 +415,10 @@ def intra_option_model_learning(P, R, gamma: float, options: Sequence[Option], n
 # --------------------------------------------------------------------------- #
 def _dense(P) -> np.ndarray:
     if arrays.is_sparse(P):
-        raise ValueError("this module works with dense P of shape (S, A, S); call .toarray() "
-                         "and reshape a sparse (S*A, S) matrix first")
+        raise ValueError(
+            "this module works with dense P of shape (S, A, S); call .toarray() "
+            "and reshape a sparse (S*A, S) matrix first"
+        )
     return arrays.as_transitions(P)
 
 
@@ -408,5 +433,7 @@ def _check_option(option: Option, S: int, A: int) -> None:
     if not isinstance(option, Option):
         raise TypeError(f"expected an options.Option; got {type(option).__name__}")
     if option.shape != (S, A):
-        raise ValueError(f"option {option.name!r} has pi of shape {option.shape}, but the MDP "
-                         f"has (S, A) = ({S}, {A})")
+        raise ValueError(
+            f"option {option.name!r} has pi of shape {option.shape}, but the MDP "
+            f"has (S, A) = ({S}, {A})"
+        )

@@ -62,8 +62,9 @@ def best_of_n_policy(pi_ref, proxy, n: int) -> np.ndarray:
     pi_ref = np.asarray(pi_ref, dtype=np.float64)
     proxy = np.asarray(proxy, dtype=np.float64)
     if proxy.shape != pi_ref.shape or pi_ref.ndim != 2:
-        raise ValueError(f"pi_ref and proxy must both have shape (X, Y); got {pi_ref.shape} "
-                         f"and {proxy.shape}")
+        raise ValueError(
+            f"pi_ref and proxy must both have shape (X, Y); got {pi_ref.shape} and {proxy.shape}"
+        )
     if int(n) < 1:
         raise ValueError(f"n (the number of samples) must be >= 1; got {n}")
     order = np.argsort(proxy, axis=1, kind="stable")  # increasing proxy
@@ -117,16 +118,28 @@ def _curve(knobs, policies, pi_ref, proxy, gold, rho) -> OveroptimisationCurve:
 def best_of_n_sweep(pi_ref, proxy, gold, ns, rho=None) -> OveroptimisationCurve:
     """Best-of-n on ``proxy`` for every ``n`` in ``ns`` (M3-5.1): KL, proxy and gold gains."""
     pi_ref = np.asarray(pi_ref, dtype=np.float64)
-    return _curve(ns, [best_of_n_policy(pi_ref, proxy, n) for n in ns], pi_ref,
-                  np.asarray(proxy, np.float64), np.asarray(gold, np.float64), rho)
+    return _curve(
+        ns,
+        [best_of_n_policy(pi_ref, proxy, n) for n in ns],
+        pi_ref,
+        np.asarray(proxy, np.float64),
+        np.asarray(gold, np.float64),
+        rho,
+    )
 
 
 def rl_sweep(pi_ref, proxy, gold, betas, rho=None) -> OveroptimisationCurve:
     """Converged KL-penalised RL on ``proxy`` (M3-5.3) for every ``beta``: KL, proxy and gold
     gains."""
     pi_ref = np.asarray(pi_ref, dtype=np.float64)
-    return _curve(betas, [toy_lm.kl_regularized_optimum(pi_ref, proxy, b) for b in betas],
-                  pi_ref, np.asarray(proxy, np.float64), np.asarray(gold, np.float64), rho)
+    return _curve(
+        betas,
+        [toy_lm.kl_regularized_optimum(pi_ref, proxy, b) for b in betas],
+        pi_ref,
+        np.asarray(proxy, np.float64),
+        np.asarray(gold, np.float64),
+        rho,
+    )
 
 
 @dataclass(frozen=True)
@@ -160,12 +173,13 @@ def fit_functional_form(d, R, form: str) -> FunctionalFit:
     d = np.asarray(d, dtype=np.float64)
     R = np.asarray(R, dtype=np.float64)
     if d.shape != R.shape or d.ndim != 1 or d.size < 2:
-        raise ValueError(f"d and R must be 1-d arrays of the same length >= 2; got {d.shape}, "
-                         f"{R.shape}")
+        raise ValueError(
+            f"d and R must be 1-d arrays of the same length >= 2; got {d.shape}, {R.shape}"
+        )
     if (d < 0).any():
         raise ValueError("d = sqrt(KL) must be non-negative")
     if form == "bon":
-        second = -d ** 2
+        second = -(d**2)
     elif form == "rl":
         with np.errstate(divide="ignore", invalid="ignore"):
             second = np.where(d > 0, -d * np.log(d), 0.0)

@@ -130,8 +130,9 @@ class RRMTask:
         w = np.asarray(self.weights, dtype=np.float64)
         n_feat = 1 + self.dim + self.dim * (self.dim + 1) // 2
         if w.ndim != 2 or w.shape[1] != n_feat:
-            raise ValueError(f"weights must have shape (m, {n_feat}) for dim={self.dim}; "
-                             f"got {w.shape}")
+            raise ValueError(
+                f"weights must have shape (m, {n_feat}) for dim={self.dim}; got {w.shape}"
+            )
         if self.sub_noise < 0 or self.task_noise < 0:
             raise ValueError("sub_noise and task_noise must be >= 0")
         object.__setattr__(self, "weights", w)
@@ -141,8 +142,14 @@ class RRMTask:
         return self.weights.shape[0]
 
 
-def make_rrm_task(n_components: int = 5, dim: int = 3, *, sub_noise: float = 0.5,
-                  task_noise: float | None = None, rng: np.random.Generator) -> RRMTask:
+def make_rrm_task(
+    n_components: int = 5,
+    dim: int = 3,
+    *,
+    sub_noise: float = 0.5,
+    task_noise: float | None = None,
+    rng: np.random.Generator,
+) -> RRMTask:
     """A random decomposable task (M4b-3.1) with sub-rewards of variance about one.
 
     Args:
@@ -170,8 +177,9 @@ def sample_tasks(task: RRMTask, n: int, rng: np.random.Generator) -> np.ndarray:
 def _check_tasks(task: RRMTask, X) -> np.ndarray:
     X = np.asarray(X, dtype=np.float64)
     if X.ndim != 3 or X.shape[1:] != (task.n_components, task.dim):
-        raise ValueError(f"X must have shape (n, m, d) = (n, {task.n_components}, {task.dim}); "
-                         f"got {X.shape}")
+        raise ValueError(
+            f"X must have shape (n, m, d) = (n, {task.n_components}, {task.dim}); got {X.shape}"
+        )
     return X
 
 
@@ -211,8 +219,9 @@ def _ridge(F: np.ndarray, y: np.ndarray, ridge: float) -> np.ndarray:
     return linalg.cho_solve(linalg.cho_factor(G), F.T @ y)
 
 
-def fit_decomposed_reward(task: RRMTask, budget: int, rng: np.random.Generator, *,
-                          ridge: float = 1.0) -> np.ndarray:
+def fit_decomposed_reward(
+    task: RRMTask, budget: int, rng: np.random.Generator, *, ridge: float = 1.0
+) -> np.ndarray:
     """Recursive reward modelling: learn each ``R_i`` from its own overseer labels.
 
     The ``budget`` labels are split as evenly as possible over the ``m``
@@ -234,8 +243,9 @@ def fit_decomposed_reward(task: RRMTask, budget: int, rng: np.random.Generator, 
     return W
 
 
-def fit_direct_reward(task: RRMTask, budget: int, rng: np.random.Generator, *,
-                      ridge: float = 1.0) -> np.ndarray:
+def fit_direct_reward(
+    task: RRMTask, budget: int, rng: np.random.Generator, *, ridge: float = 1.0
+) -> np.ndarray:
     """Baseline: learn ``R`` from ``budget`` labels of whole tasks.
 
     The model is a quadratic function of the whole input (``m d`` numbers), which
@@ -284,8 +294,15 @@ class RRMResult:
     nmse_direct: np.ndarray
 
 
-def rrm_experiment(task: RRMTask, budgets, rng: np.random.Generator, *, n_repeats: int = 5,
-                   n_test: int = 2000, ridge: float = 1.0) -> RRMResult:
+def rrm_experiment(
+    task: RRMTask,
+    budgets,
+    rng: np.random.Generator,
+    *,
+    n_repeats: int = 5,
+    n_test: int = 2000,
+    ridge: float = 1.0,
+) -> RRMResult:
     """Decomposed vs direct reward learning for each label budget (same budget for both).
 
     Both models are scored on the same ``n_test`` held-out tasks per repeat
@@ -321,8 +338,10 @@ def _check_contraction(r, M, c):
     row = np.abs(M).sum(axis=1)
     if row.max() > 1 + 1e-9:
         i = int(row.argmax())
-        raise ValueError(f"M must have absolute row sums <= 1 (so that A is a c-contraction in "
-                         f"the sup-norm); row {i} sums to {row[i]:.6g}")
+        raise ValueError(
+            f"M must have absolute row sums <= 1 (so that A is a c-contraction in "
+            f"the sup-norm); row {i} sums to {row[i]:.6g}"
+        )
     c = float(c)
     if not 0.0 <= c < 1.0:
         raise ValueError(f"c must lie in [0, 1) (a contraction factor); got {c}")
@@ -352,8 +371,9 @@ def amplify(x, r, M, c) -> np.ndarray:
     return r + c * M @ np.asarray(x, dtype=np.float64)
 
 
-def distill(y, eps: float, rng: np.random.Generator | None = None, *,
-            kind: str = "noise") -> np.ndarray:
+def distill(
+    y, eps: float, rng: np.random.Generator | None = None, *, kind: str = "noise"
+) -> np.ndarray:
     """Distillation ``D(y)`` with error ``||D(y) - y||_inf <= eps`` (M4b-3.3).
 
     ``kind="noise"``: ``y + e`` with ``e ~ Uniform[-eps, eps]^n`` drawn from ``rng``
@@ -375,8 +395,17 @@ def distill(y, eps: float, rng: np.random.Generator | None = None, *,
     raise ValueError(f"kind must be 'noise', 'round' or 'bias'; got {kind!r}")
 
 
-def ida_iterate(r, M, c, x0, n_iter: int, eps: float, rng: np.random.Generator | None = None,
-                *, kind: str = "noise") -> np.ndarray:
+def ida_iterate(
+    r,
+    M,
+    c,
+    x0,
+    n_iter: int,
+    eps: float,
+    rng: np.random.Generator | None = None,
+    *,
+    kind: str = "noise",
+) -> np.ndarray:
     """IDA iterates ``x_{k+1} = D(A(x_k))`` (M4b-3.3): amplify first, then distil.
 
     Args:
@@ -504,8 +533,9 @@ def chernoff_bound(T_values, q: float) -> np.ndarray:
     return (4.0 * q * (1.0 - q)) ** (T / 2.0)
 
 
-def spot_check_error_rate(T_values, p: float, n_trials: int,
-                          rng: np.random.Generator) -> np.ndarray:
+def spot_check_error_rate(
+    T_values, p: float, n_trials: int, rng: np.random.Generator
+) -> np.ndarray:
     """Monte-Carlo error rate of a judge spot-checking ``T`` claims of a flawed argument (M4b-3.8).
 
     Each check finds the dishonest argument's flawed step with probability ``p``
@@ -515,8 +545,7 @@ def spot_check_error_rate(T_values, p: float, n_trials: int,
     T_values = _check_T(T_values)
     p = _check_prob(p, "p")
     _check_rng(rng)
-    return np.array([np.mean(~(rng.random((int(n_trials), T)) < p).any(axis=1))
-                     for T in T_values])
+    return np.array([np.mean(~(rng.random((int(n_trials), T)) < p).any(axis=1)) for T in T_values])
 
 
 def debate_game_value(T_values, q: float) -> np.ndarray:

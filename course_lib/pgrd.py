@@ -72,8 +72,10 @@ def _check(P, phi, theta, gamma, depth, tau=1.0):
     theta = np.asarray(theta, dtype=np.float64)
     K = phi.shape[2]
     if theta.shape[-1:] != (K,) or theta.ndim not in (1, 2):
-        raise ValueError(f"theta must have shape (K,) = ({K},) (or (N, K) for a batch), one "
-                         f"weight per feature of phi; got {theta.shape}")
+        raise ValueError(
+            f"theta must have shape (K,) = ({K},) (or (N, K) for a batch), one "
+            f"weight per feature of phi; got {theta.shape}"
+        )
     gamma = arrays.check_gamma(gamma, allow_one=True)
     if int(depth) != depth or depth < 1:
         raise ValueError(f"depth must be an integer >= 1; got {depth}")
@@ -200,9 +202,25 @@ class PGRDRun:
     steps: np.ndarray
 
 
-def pgrd(P, phi, r_objective, theta0, gamma: float, depth: int, tau: float, n_steps: int,
-         rng: np.random.Generator, *, n_agents: int = 1, lr: float = 0.05, beta: float = 0.9,
-         baseline: float = 0.01, R0=None, s0: int = 0, n_records: int = 50) -> PGRDRun:
+def pgrd(
+    P,
+    phi,
+    r_objective,
+    theta0,
+    gamma: float,
+    depth: int,
+    tau: float,
+    n_steps: int,
+    rng: np.random.Generator,
+    *,
+    n_agents: int = 1,
+    lr: float = 0.05,
+    beta: float = 0.9,
+    baseline: float = 0.01,
+    R0=None,
+    s0: int = 0,
+    n_records: int = 50,
+) -> PGRDRun:
     """Online PGRD (eq. M6-4.5) for ``n_agents`` independent agents in lock-step.
 
     Each agent acts with ``mu_theta`` in the (deterministic or stochastic)

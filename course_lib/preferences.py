@@ -423,7 +423,11 @@ def _minimise(value_grad, x0, l2, n_scores, bounds=None, tol=1e-10, max_iter=200
         return -f + 0.5 * l2 * float(s @ s), -g
 
     res = scipy.optimize.minimize(
-        objective, x0, jac=True, method="L-BFGS-B", bounds=bounds,
+        objective,
+        x0,
+        jac=True,
+        method="L-BFGS-B",
+        bounds=bounds,
         options=dict(maxiter=max_iter, gtol=tol, ftol=1e-15, maxcor=20),
     )
     return res
@@ -439,8 +443,9 @@ def _check_fit_args(n_items, l2):
     return n_items, l2
 
 
-def fit_bradley_terry(pairs, y, n_items: int, *, beta: float = 1.0, l2: float = 0.0
-                      ) -> PreferenceFit:
+def fit_bradley_terry(
+    pairs, y, n_items: int, *, beta: float = 1.0, l2: float = 0.0
+) -> PreferenceFit:
     """Maximum-likelihood Bradley-Terry scores from labelled pairs (eqs. M2-3.2, M2-3.7).
 
     Maximises :func:`bt_log_likelihood` minus ``l2/2 ||r||^2`` with L-BFGS and
@@ -464,26 +469,33 @@ def fit_bradley_terry(pairs, y, n_items: int, *, beta: float = 1.0, l2: float = 
     beta = _positive(beta, "beta")
     res = _minimise(lambda r: _bt_value_grad(r, pairs, y, beta), np.zeros(n_items), l2, n_items)
     r = res.x - res.x.mean()
-    return PreferenceFit(r, float(_bt_value_grad(r, pairs, y, beta)[0]), None,
-                         bool(res.success), int(res.nit))
+    return PreferenceFit(
+        r, float(_bt_value_grad(r, pairs, y, beta)[0]), None, bool(res.success), int(res.nit)
+    )
 
 
-def fit_thurstone(pairs, y, n_items: int, *, sigma: float = 1.0, l2: float = 0.0
-                  ) -> PreferenceFit:
+def fit_thurstone(pairs, y, n_items: int, *, sigma: float = 1.0, l2: float = 0.0) -> PreferenceFit:
     """Maximum-likelihood Thurstone case V scores (M2-3.6, M2-3.7); mean-zero, ``sigma`` fixed."""
     n_items, l2 = _check_fit_args(n_items, l2)
     pairs = _check_pairs(pairs, n_items)
     y = _check_labels(y, pairs.shape[0], ties=False)
     sigma = _positive(sigma, "sigma")
-    res = _minimise(lambda r: _thurstone_value_grad(r, pairs, y, sigma), np.zeros(n_items),
-                    l2, n_items)
+    res = _minimise(
+        lambda r: _thurstone_value_grad(r, pairs, y, sigma), np.zeros(n_items), l2, n_items
+    )
     r = res.x - res.x.mean()
-    return PreferenceFit(r, float(_thurstone_value_grad(r, pairs, y, sigma)[0]), None,
-                         bool(res.success), int(res.nit))
+    return PreferenceFit(
+        r,
+        float(_thurstone_value_grad(r, pairs, y, sigma)[0]),
+        None,
+        bool(res.success),
+        int(res.nit),
+    )
 
 
-def fit_davidson(pairs, y, n_items: int, *, beta: float = 1.0, l2: float = 0.0,
-                 nu: float | None = None) -> PreferenceFit:
+def fit_davidson(
+    pairs, y, n_items: int, *, beta: float = 1.0, l2: float = 0.0, nu: float | None = None
+) -> PreferenceFit:
     """Maximum-likelihood Davidson scores and tie parameter (eqs. M2-3.3, M2-3.7).
 
     Jointly maximises over the scores and ``nu >= 0`` (L-BFGS-B, ``nu`` bounded
@@ -504,8 +516,12 @@ def fit_davidson(pairs, y, n_items: int, *, beta: float = 1.0, l2: float = 0.0,
     beta = _positive(beta, "beta")
     if nu is not None:
         nu = _check_nu(nu)
-        res = _minimise(lambda r: _davidson_value_grad(r, nu, pairs, y, beta)[:2],
-                        np.zeros(n_items), l2, n_items)
+        res = _minimise(
+            lambda r: _davidson_value_grad(r, nu, pairs, y, beta)[:2],
+            np.zeros(n_items),
+            l2,
+            n_items,
+        )
         r, nu_hat = res.x, nu
     else:
         tie_frac = float(np.mean(y == 0.5)) if y.size else 0.0
@@ -523,8 +539,9 @@ def fit_davidson(pairs, y, n_items: int, *, beta: float = 1.0, l2: float = 0.0,
     return PreferenceFit(r, ll, nu_hat, bool(res.success), int(res.nit))
 
 
-def fit_plackett_luce(rankings, n_items: int, *, beta: float = 1.0, l2: float = 0.0
-                      ) -> PreferenceFit:
+def fit_plackett_luce(
+    rankings, n_items: int, *, beta: float = 1.0, l2: float = 0.0
+) -> PreferenceFit:
     """Maximum-likelihood Plackett-Luce log-scores from rankings (eqs. M2-3.4, M2-3.7).
 
     The gradient of (M2-3.4) for the item at position ``m`` of a ranking is
@@ -543,8 +560,9 @@ def fit_plackett_luce(rankings, n_items: int, *, beta: float = 1.0, l2: float = 
     beta = _positive(beta, "beta")
     res = _minimise(lambda t: _pl_value_grad(t, rankings, beta), np.zeros(n_items), l2, n_items)
     t = res.x - res.x.mean()
-    return PreferenceFit(t, float(_pl_value_grad(t, rankings, beta)[0]), None,
-                         bool(res.success), int(res.nit))
+    return PreferenceFit(
+        t, float(_pl_value_grad(t, rankings, beta)[0]), None, bool(res.success), int(res.nit)
+    )
 
 
 # --------------------------------------------------------------------------- #
@@ -574,9 +592,17 @@ def random_subsets(n_items: int, n_sets: int, K: int, rng: np.random.Generator) 
     return np.argsort(rng.random((n_sets, n_items)), axis=1)[:, :K]
 
 
-def sample_preferences(scores, pairs, rng: np.random.Generator, *, model: str = "bradley_terry",
-                       beta: float = 1.0, nu: float = 0.0, sigma: float = 1.0,
-                       flip: float = 0.0) -> np.ndarray:
+def sample_preferences(
+    scores,
+    pairs,
+    rng: np.random.Generator,
+    *,
+    model: str = "bradley_terry",
+    beta: float = 1.0,
+    nu: float = 0.0,
+    sigma: float = 1.0,
+    flip: float = 0.0,
+) -> np.ndarray:
     """A synthetic annotator: labels for ``pairs`` given the true ``scores`` (eq. M2-3.8).
 
     ``model`` is ``"bradley_terry"`` (eq. M2-3.1 with rationality ``beta``),
@@ -612,15 +638,14 @@ def sample_preferences(scores, pairs, rng: np.random.Generator, *, model: str = 
         u = scores[pairs] + sigma * rng.standard_normal((n, 2))
         y = (u[:, 0] > u[:, 1]).astype(np.float64)
     else:
-        raise ValueError(
-            f"model must be 'bradley_terry', 'davidson' or 'thurstone'; got {model!r}"
-        )
+        raise ValueError(f"model must be 'bradley_terry', 'davidson' or 'thurstone'; got {model!r}")
     flipped = rng.random(n) < flip
     return np.where(flipped, 1.0 - y, y)
 
 
-def sample_rankings(log_scores, items, rng: np.random.Generator, *, beta: float = 1.0
-                    ) -> np.ndarray:
+def sample_rankings(
+    log_scores, items, rng: np.random.Generator, *, beta: float = 1.0
+) -> np.ndarray:
     """Plackett-Luce rankings of the shown ``items`` by the Gumbel-max trick (eq. M2-3.5).
 
     Sorting ``beta theta_i + G_i`` with independent standard Gumbel ``G_i`` in
@@ -645,4 +670,3 @@ def sample_rankings(log_scores, items, rng: np.random.Generator, *, beta: float 
     keys = beta * theta[items] + rng.gumbel(size=items.shape)
     order = np.argsort(-keys, axis=1, kind="stable")
     return np.take_along_axis(items, order, axis=1)
-

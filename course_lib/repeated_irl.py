@@ -170,8 +170,10 @@ class BanditTask:
         X = np.asarray(self.X, dtype=np.float64)
         R = np.asarray(self.R, dtype=np.float64)
         if X.ndim != 2 or R.shape != (X.shape[1],):
-            raise ValueError(f"BanditTask needs X of shape (K, d) and R of shape (d,); got "
-                             f"{X.shape} and {R.shape}")
+            raise ValueError(
+                f"BanditTask needs X of shape (K, d) and R of shape (d,); got "
+                f"{X.shape} and {R.shape}"
+            )
         object.__setattr__(self, "X", X)
         object.__setattr__(self, "R", R)
 
@@ -208,8 +210,14 @@ def state_occupancy(P, pi, mu, gamma: float) -> np.ndarray:
     return (1.0 - gamma) * x.sum(axis=1)
 
 
-def random_bandit_tasks(d: int, n_tasks: int, rng: np.random.Generator, *, n_arms: int = 8,
-                        task_reward_scale: float = 0.5) -> list[BanditTask]:
+def random_bandit_tasks(
+    d: int,
+    n_tasks: int,
+    rng: np.random.Generator,
+    *,
+    n_arms: int = 8,
+    task_reward_scale: float = 0.5,
+) -> list[BanditTask]:
     """Tasks chosen by nature: ``n_arms`` random points of the simplex and a random ``R_t``."""
     if d < 2:
         raise ValueError(f"d must be >= 2; got {d}")
@@ -220,8 +228,15 @@ def random_bandit_tasks(d: int, n_tasks: int, rng: np.random.Generator, *, n_arm
     return out
 
 
-def random_mdp_tasks(d: int, n_tasks: int, rng: np.random.Generator, *, n_actions: int = 3,
-                     gamma: float = 0.7, task_reward_scale: float = 0.5) -> list[MDPTask]:
+def random_mdp_tasks(
+    d: int,
+    n_tasks: int,
+    rng: np.random.Generator,
+    *,
+    n_actions: int = 3,
+    gamma: float = 0.7,
+    task_reward_scale: float = 0.5,
+) -> list[MDPTask]:
     """Tasks chosen by nature: random MDPs on ``d`` states, a random start state and ``R_t``."""
     out = []
     for _ in range(int(n_tasks)):
@@ -249,12 +264,15 @@ def ellipsoid_update(c, A, g) -> tuple[np.ndarray, np.ndarray]:
     g = np.asarray(g, dtype=np.float64)
     d = c.size
     if d < 2 or A.shape != (d, d) or g.shape != (d,):
-        raise ValueError(f"need d >= 2, c (d,), A (d, d), g (d,); got {c.shape}, {A.shape}, "
-                         f"{g.shape}")
+        raise ValueError(
+            f"need d >= 2, c (d,), A (d, d), g (d,); got {c.shape}, {A.shape}, {g.shape}"
+        )
     gAg = float(g @ A @ g)
     if not gAg > 0:
-        raise ValueError("the cut normal g has g^T A g <= 0: it is zero (or A is not "
-                         "positive definite); nothing to cut")
+        raise ValueError(
+            "the cut normal g has g^T A g <= 0: it is zero (or A is not "
+            "positive definite); nothing to cut"
+        )
     b = A @ g / np.sqrt(gAg)  # (d,)
     c_new = c + b / (d + 1)
     A_new = d**2 / (d**2 - 1.0) * (A - 2.0 / (d + 1) * np.outer(b, b))
@@ -299,8 +317,9 @@ class EllipsoidRun:
         return bool(diff @ np.linalg.solve(self.A, diff) <= 1.0 + 1e-9)
 
 
-def ellipsoid_repeated_irl(tasks: Sequence, theta_star, eps: float, *,
-                           radius: float | None = None) -> EllipsoidRun:
+def ellipsoid_repeated_irl(
+    tasks: Sequence, theta_star, eps: float, *, radius: float | None = None
+) -> EllipsoidRun:
     """Repeated IRL with nature's tasks by the ellipsoid algorithm (eqs. M6-5.6, M6-5.7).
 
     For each task the agent proposes the best arm for ``R_t + c`` (``c`` the
@@ -335,8 +354,14 @@ def ellipsoid_repeated_irl(tasks: Sequence, theta_star, eps: float, *,
             rounds.append(t)
             c, A = ellipsoid_update(c, A, x_star - x)
         centres.append(c)
-    return EllipsoidRun(mistakes=len(rounds), mistake_rounds=np.array(rounds, dtype=int),
-                        losses=np.array(losses), c=c, A=A, centres=np.array(centres))
+    return EllipsoidRun(
+        mistakes=len(rounds),
+        mistake_rounds=np.array(rounds, dtype=int),
+        losses=np.array(losses),
+        c=c,
+        A=A,
+        centres=np.array(centres),
+    )
 
 
 # --------------------------------------------------------------------------- #
@@ -396,7 +421,8 @@ def _actions(pi, S: int, A: int) -> np.ndarray:
         return pi.astype(np.int64)
     if pi.shape == (S, A):
         if not np.allclose(pi.max(axis=1), 1.0):
-            raise ValueError("pi_star must be deterministic (one-hot rows) for Ng and Russell's "
-                             "condition")
+            raise ValueError(
+                "pi_star must be deterministic (one-hot rows) for Ng and Russell's condition"
+            )
         return pi.argmax(axis=1)
     raise ValueError(f"pi_star must be (S,) actions or a one-hot (S, A) policy; got {pi.shape}")

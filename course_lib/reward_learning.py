@@ -92,8 +92,9 @@ DTYPE = torch.float64
 class LinearReward(nn.Module):
     """``r_theta(s, a) = theta . phi[s, a]`` (M2-4.1); maps ``(..., K)`` features to ``(...)``."""
 
-    def __init__(self, n_features: int, generator: torch.Generator | None = None,
-                 init_scale: float = 0.0):
+    def __init__(
+        self, n_features: int, generator: torch.Generator | None = None, init_scale: float = 0.0
+    ):
         super().__init__()
         theta = torch.zeros(n_features, dtype=DTYPE)
         if init_scale and generator is not None:
@@ -107,8 +108,7 @@ class LinearReward(nn.Module):
 class MLPReward(nn.Module):
     """A small MLP ``r_theta(s, a) = w2 . tanh(W1 phi[s, a] + b1) + b2`` (eq. M2-4.1)."""
 
-    def __init__(self, n_features: int, hidden: int = 32,
-                 generator: torch.Generator | None = None):
+    def __init__(self, n_features: int, hidden: int = 32, generator: torch.Generator | None = None):
         super().__init__()
         g = generator if generator is not None else torch.Generator().manual_seed(0)
         scale1, scale2 = 1.0 / np.sqrt(n_features), 1.0 / np.sqrt(hidden)
@@ -121,8 +121,7 @@ class MLPReward(nn.Module):
         return h @ self.w2  # (...); a constant offset b2 would cancel in every comparison
 
 
-def make_reward_model(kind: str, n_features: int, *, hidden: int = 32, seed: int = 0
-                      ) -> nn.Module:
+def make_reward_model(kind: str, n_features: int, *, hidden: int = 32, seed: int = 0) -> nn.Module:
     """A fresh reward model, ``kind`` in ``{"linear", "mlp"}``, initialised from ``seed``."""
     g = torch.Generator().manual_seed(int(seed))
     if kind == "linear":
@@ -156,8 +155,14 @@ def segment_returns(model: nn.Module, features) -> torch.Tensor:
     return model(F).sum(dim=-1)
 
 
-def preference_loss(returns_1: torch.Tensor, returns_2: torch.Tensor, y, *, beta: float = 1.0,
-                    label_smoothing: float = 0.0) -> torch.Tensor:
+def preference_loss(
+    returns_1: torch.Tensor,
+    returns_2: torch.Tensor,
+    y,
+    *,
+    beta: float = 1.0,
+    label_smoothing: float = 0.0,
+) -> torch.Tensor:
     """Mean Bradley-Terry negative log-likelihood of segment labels (eqs. M2-4.3, M2-4.4).
 
     ``-mean_n [y_n log sigmoid(z_n) + (1 - y_n) log sigmoid(-z_n)]`` with
@@ -220,9 +225,18 @@ def _train(model, F1, F2, y, *, beta, l2, label_smoothing, optimizer, n_steps, l
                 model.theta.copy_(theta)
             model.eval()
             return model
-        return _train_kernel(model, F1, F2, y, beta=beta, l2=l2,
-                             label_smoothing=label_smoothing, optimizer=optimizer,
-                             n_steps=n_steps, lr=lr)
+        return _train_kernel(
+            model,
+            F1,
+            F2,
+            y,
+            beta=beta,
+            l2=l2,
+            label_smoothing=label_smoothing,
+            optimizer=optimizer,
+            n_steps=n_steps,
+            lr=lr,
+        )
 
 
 def _newton_logistic(X, y, beta, l2, theta, max_iter):
@@ -280,11 +294,17 @@ def _train_kernel(model, F1, F2, y, *, beta, l2, label_smoothing, optimizer, n_s
     params = list(model.parameters())
 
     def objective():
-        loss = preference_loss(segment_returns(model, F1), segment_returns(model, F2), y,
-                               beta=beta, label_smoothing=label_smoothing)
+        loss = preference_loss(
+            segment_returns(model, F1),
+            segment_returns(model, F2),
+            y,
+            beta=beta,
+            label_smoothing=label_smoothing,
+        )
         return loss + 0.5 * l2 * _l2_penalty(model)
 
     if optimizer == "lbfgs":
+
         def value_grad(x):
             with torch.no_grad():
                 nn.utils.vector_to_parameters(torch.as_tensor(x, dtype=DTYPE), params)
@@ -295,8 +315,13 @@ def _train_kernel(model, F1, F2, y, *, beta, l2, label_smoothing, optimizer, n_s
             return float(loss.detach()), grad.numpy().astype(np.float64)
 
         x0 = nn.utils.parameters_to_vector(params).detach().numpy().copy()
-        res = scipy.optimize.minimize(value_grad, x0, jac=True, method="L-BFGS-B",
-                                      options=dict(maxiter=n_steps, gtol=1e-9, ftol=1e-15))
+        res = scipy.optimize.minimize(
+            value_grad,
+            x0,
+            jac=True,
+            method="L-BFGS-B",
+            options=dict(maxiter=n_steps, gtol=1e-9, ftol=1e-15),
+        )
         with torch.no_grad():
             nn.utils.vector_to_parameters(torch.as_tensor(res.x, dtype=DTYPE), params)
     elif optimizer == "adam":
@@ -324,18 +349,35 @@ def _check_pairs_labels(pairs, y, n_pool: int):
     if pairs.ndim != 2 or pairs.shape[1] != 2 or not np.issubdtype(pairs.dtype, np.integer):
         raise ValueError(f"pairs must be an int array of shape (n, 2); got {pairs.shape}")
     if pairs.size and (pairs.min() < 0 or pairs.max() >= n_pool):
-        raise ValueError(f"pairs must index the {n_pool} segments of the pool; got values in "
-                         f"[{pairs.min()}, {pairs.max()}]")
+        raise ValueError(
+            f"pairs must index the {n_pool} segments of the pool; got values in "
+            f"[{pairs.min()}, {pairs.max()}]"
+        )
     y = np.asarray(y, dtype=np.float64)
     if y.shape != (pairs.shape[0],):
-        raise ValueError(f"y must have shape ({pairs.shape[0]},), one label per pair; "
-                         f"got {y.shape}")
+        raise ValueError(
+            f"y must have shape ({pairs.shape[0]},), one label per pair; got {y.shape}"
+        )
     return pairs, y
 
 
-def fit_reward(phi, states, actions, pairs, y, *, kind: str = "linear", hidden: int = 32,
-               seed: int = 0, optimizer: str = "auto", n_steps: int = 200, lr: float = 0.05,
-               l2: float = 1e-2, beta: float = 1.0, label_smoothing: float = 0.0) -> nn.Module:
+def fit_reward(
+    phi,
+    states,
+    actions,
+    pairs,
+    y,
+    *,
+    kind: str = "linear",
+    hidden: int = 32,
+    seed: int = 0,
+    optimizer: str = "auto",
+    n_steps: int = 200,
+    lr: float = 0.05,
+    l2: float = 1e-2,
+    beta: float = 1.0,
+    label_smoothing: float = 0.0,
+) -> nn.Module:
     """Fit a reward model to labelled segment pairs (eqs. M2-4.1-M2-4.4).
 
     Args:
@@ -358,13 +400,30 @@ def fit_reward(phi, states, actions, pairs, y, *, kind: str = "linear", hidden: 
     F = step_features(phi, states, actions)  # (N, L, K)
     pairs, y = _check_pairs_labels(pairs, y, F.shape[0])
     model = make_reward_model(kind, F.shape[2], hidden=hidden, seed=seed)
-    return _train(model, F[pairs[:, 0]], F[pairs[:, 1]], y, beta=beta, l2=l2,
-                  label_smoothing=label_smoothing, optimizer=optimizer, n_steps=n_steps, lr=lr)
+    return _train(
+        model,
+        F[pairs[:, 0]],
+        F[pairs[:, 1]],
+        y,
+        beta=beta,
+        l2=l2,
+        label_smoothing=label_smoothing,
+        optimizer=optimizer,
+        n_steps=n_steps,
+        lr=lr,
+    )
 
 
-def fit_reward_from_preferences(features_1, features_2, y, *, l2: float = 1e-2,
-                                beta: float = 1.0, label_smoothing: float = 0.0,
-                                max_iter: int = 100) -> np.ndarray:
+def fit_reward_from_preferences(
+    features_1,
+    features_2,
+    y,
+    *,
+    l2: float = 1e-2,
+    beta: float = 1.0,
+    label_smoothing: float = 0.0,
+    max_iter: int = 100,
+) -> np.ndarray:
     """Linear reward weights from per-step features of labelled segment pairs (eqs. M2-4.2-M2-4.4).
 
     Minimises the mean BT loss (M2-4.4) of ``z_n = beta theta . (sum_t f1[n, t] - sum_t f2[n, t])``
@@ -383,22 +442,48 @@ def fit_reward_from_preferences(features_1, features_2, y, *, l2: float = 1e-2,
     F1 = np.asarray(features_1, dtype=np.float64)
     F2 = np.asarray(features_2, dtype=np.float64)
     if F1.ndim != 3 or F1.shape != F2.shape:
-        raise ValueError(f"features_1 and features_2 must both have shape (n, L, K); got "
-                         f"{F1.shape} and {F2.shape}")
+        raise ValueError(
+            f"features_1 and features_2 must both have shape (n, L, K); got "
+            f"{F1.shape} and {F2.shape}"
+        )
     y = np.asarray(y, dtype=np.float64)
     if y.shape != F1.shape[:1]:
         raise ValueError(f"y must have shape ({F1.shape[0]},); got {y.shape}")
     model = LinearReward(F1.shape[2])
-    _train(model, F1, F2, y, beta=beta, l2=l2, label_smoothing=label_smoothing,
-           optimizer="newton", n_steps=max_iter, lr=1.0)
+    _train(
+        model,
+        F1,
+        F2,
+        y,
+        beta=beta,
+        l2=l2,
+        label_smoothing=label_smoothing,
+        optimizer="newton",
+        n_steps=max_iter,
+        lr=1.0,
+    )
     return model.theta.detach().numpy().copy()
 
 
-def fit_ensemble(phi, states, actions, pairs, y, *, n_members: int = 5, seed: int = 0,
-                 bootstrap: bool = True, kind: str = "linear", hidden: int = 32,
-                 optimizer: str = "auto", n_steps: int = 200, lr: float = 0.05,
-                 l2: float = 1e-2, beta: float = 1.0, label_smoothing: float = 0.0
-                 ) -> list[nn.Module]:
+def fit_ensemble(
+    phi,
+    states,
+    actions,
+    pairs,
+    y,
+    *,
+    n_members: int = 5,
+    seed: int = 0,
+    bootstrap: bool = True,
+    kind: str = "linear",
+    hidden: int = 32,
+    optimizer: str = "auto",
+    n_steps: int = 200,
+    lr: float = 0.05,
+    l2: float = 1e-2,
+    beta: float = 1.0,
+    label_smoothing: float = 0.0,
+) -> list[nn.Module]:
     """A bootstrapped ensemble of reward models (eq. M2-4.5).
 
     Member ``m`` is fitted like :func:`fit_reward` (same keyword arguments) on
@@ -421,9 +506,20 @@ def fit_ensemble(phi, states, actions, pairs, y, *, n_members: int = 5, seed: in
     for m in range(n_members):
         idx = rng.integers(n, size=n) if bootstrap else np.arange(n)  # this member's data
         model = make_reward_model(kind, F.shape[2], hidden=hidden, seed=seed * 1000 + m)
-        members.append(_train(model, F[pairs[idx, 0]], F[pairs[idx, 1]], y[idx], beta=beta,
-                              l2=l2, label_smoothing=label_smoothing, optimizer=optimizer,
-                              n_steps=n_steps, lr=lr))
+        members.append(
+            _train(
+                model,
+                F[pairs[idx, 0]],
+                F[pairs[idx, 1]],
+                y[idx],
+                beta=beta,
+                l2=l2,
+                label_smoothing=label_smoothing,
+                optimizer=optimizer,
+                n_steps=n_steps,
+                lr=lr,
+            )
+        )
     return members
 
 
@@ -437,8 +533,9 @@ def reward_table(model: nn.Module, phi) -> np.ndarray:
 # --------------------------------------------------------------------------- #
 # Ensembles and query selection (M2-4.5)                                         #
 # --------------------------------------------------------------------------- #
-def ensemble_probabilities(members: Sequence[nn.Module], phi, states, actions, pairs, *,
-                           beta: float = 1.0) -> np.ndarray:
+def ensemble_probabilities(
+    members: Sequence[nn.Module], phi, states, actions, pairs, *, beta: float = 1.0
+) -> np.ndarray:
     """``P_m(sigma^1 > sigma^2)`` (M2-4.3) of every member on every pair, shape ``(M, n)``."""
     F = step_features(phi, states, actions)
     pairs = np.asarray(pairs)
@@ -450,8 +547,9 @@ def ensemble_probabilities(members: Sequence[nn.Module], phi, states, actions, p
     return np.array(out)
 
 
-def linear_preference_probabilities(thetas, features_1, features_2, beta: float = 1.0
-                                    ) -> np.ndarray:
+def linear_preference_probabilities(
+    thetas, features_1, features_2, beta: float = 1.0
+) -> np.ndarray:
     """``P_m(sigma^1_n > sigma^2_n)`` (M2-4.3) of linear members ``thetas (M, K)``: ``(M, n)``.
 
     ``features_1``, ``features_2`` are per-step features ``(n, L, K)``; the
@@ -461,8 +559,10 @@ def linear_preference_probabilities(thetas, features_1, features_2, beta: float 
     F1 = np.asarray(features_1, dtype=np.float64)
     F2 = np.asarray(features_2, dtype=np.float64)
     if F1.ndim != 3 or F1.shape != F2.shape or F1.shape[2] != thetas.shape[1]:
-        raise ValueError(f"need thetas (M, K) and features (n, L, K) with the same K; got "
-                         f"{thetas.shape}, {F1.shape}, {F2.shape}")
+        raise ValueError(
+            f"need thetas (M, K) and features (n, L, K) with the same K; got "
+            f"{thetas.shape}, {F1.shape}, {F2.shape}"
+        )
     diff = (F1.sum(axis=1) - F2.sum(axis=1)) @ thetas.T  # (n, M) return differences
     return preferences.bt_probability(diff.T, 0.0, beta)
 
@@ -482,8 +582,9 @@ def disagreement(probs) -> np.ndarray:
     return probs.var(axis=0)
 
 
-def select_queries(probs, k: int, *, method: str = "disagreement",
-                   rng: np.random.Generator | None = None) -> np.ndarray:
+def select_queries(
+    probs, k: int, *, method: str = "disagreement", rng: np.random.Generator | None = None
+) -> np.ndarray:
     """Pick ``k`` candidate pairs to ask about (eq. M2-4.5).
 
     ``method="disagreement"``: the ``k`` largest :func:`disagreement` values,
@@ -510,8 +611,9 @@ def select_queries(probs, k: int, *, method: str = "disagreement",
     raise ValueError(f"method must be 'disagreement' or 'random'; got {method!r}")
 
 
-def select_queries_by_disagreement(thetas, features_1, features_2, k: int,
-                                   beta: float = 1.0) -> np.ndarray:
+def select_queries_by_disagreement(
+    thetas, features_1, features_2, k: int, beta: float = 1.0
+) -> np.ndarray:
     """Indices ``(k,)`` of the most disputed candidates of a linear ensemble (eq. M2-4.5).
 
     Args:
@@ -522,15 +624,22 @@ def select_queries_by_disagreement(thetas, features_1, features_2, k: int,
         The ``k`` candidates with the largest variance over members of (M2-4.3),
         most disputed first.
     """
-    return select_queries(linear_preference_probabilities(thetas, features_1, features_2, beta),
-                          k)
+    return select_queries(linear_preference_probabilities(thetas, features_1, features_2, beta), k)
 
 
 # --------------------------------------------------------------------------- #
 # Segments and the synthetic oracle                                           #
 # --------------------------------------------------------------------------- #
-def sample_segments(P, pi, rho0, n_segments: int, length: int, rng: np.random.Generator, *,
-                    horizon: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+def sample_segments(
+    P,
+    pi,
+    rho0,
+    n_segments: int,
+    length: int,
+    rng: np.random.Generator,
+    *,
+    horizon: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Segments of ``length`` steps cut from trajectories of ``pi``.
 
     Each trajectory runs ``horizon`` steps (default ``length``) from ``rho0``
@@ -549,8 +658,16 @@ def sample_segments(P, pi, rho0, n_segments: int, length: int, rng: np.random.Ge
     return (np.take_along_axis(states, cols, axis=1), np.take_along_axis(actions, cols, axis=1))
 
 
-def oracle_labels(R_true, states, actions, pairs, rng: np.random.Generator, *,
-                  beta: float = 1.0, flip: float = 0.0) -> np.ndarray:
+def oracle_labels(
+    R_true,
+    states,
+    actions,
+    pairs,
+    rng: np.random.Generator,
+    *,
+    beta: float = 1.0,
+    flip: float = 0.0,
+) -> np.ndarray:
     """A synthetic annotator: Bradley-Terry choices on the true segment returns (eq. M2-4.3).
 
     The true return of a segment is ``sum_t R_true[s_t, a_t]`` (M2-4.2); labels are
@@ -596,8 +713,9 @@ class PreferenceLearningHistory:
     @property
     def normalised_return(self) -> np.ndarray:
         """``(J(pi_hat) - J(uniform)) / (J* - J(uniform))``: 1 is optimal, 0 is random."""
-        return (self.true_return - self.uniform_return) / (self.optimal_return
-                                                           - self.uniform_return)
+        return (self.true_return - self.uniform_return) / (
+            self.optimal_return - self.uniform_return
+        )
 
 
 def _policy_return(P, R, gamma, pi, rho0, tol=1e-10):
@@ -622,13 +740,28 @@ def _mixture(pi_greedy, epsilon):
     return (1.0 - epsilon) * pi_greedy + epsilon / A
 
 
-def preference_learning(P, R_true, phi, rho0, gamma: float, *, n_rounds: int = 10,
-                        queries_per_round: int = 10, segments_per_round: int = 50,
-                        n_candidates: int = 200, segment_length: int = 5,
-                        horizon: int | None = None, selection: str = "disagreement",
-                        n_members: int = 5, kind: str = "linear", oracle_beta: float = 1.0,
-                        flip: float = 0.0, epsilon: float = 0.3, l2: float = 1e-2,
-                        seed: int = 0) -> PreferenceLearningHistory:
+def preference_learning(
+    P,
+    R_true,
+    phi,
+    rho0,
+    gamma: float,
+    *,
+    n_rounds: int = 10,
+    queries_per_round: int = 10,
+    segments_per_round: int = 50,
+    n_candidates: int = 200,
+    segment_length: int = 5,
+    horizon: int | None = None,
+    selection: str = "disagreement",
+    n_members: int = 5,
+    kind: str = "linear",
+    oracle_beta: float = 1.0,
+    flip: float = 0.0,
+    epsilon: float = 0.3,
+    l2: float = 1e-2,
+    seed: int = 0,
+) -> PreferenceLearningHistory:
     """Reward learning from segment preferences with an oracle, round by round (section 4).
 
     Each round: (1) roll out the current policy (uniform at first, then
@@ -672,8 +805,9 @@ def preference_learning(P, R_true, phi, rho0, gamma: float, *, n_rounds: int = 1
     pi, members = mdp.uniform_policy(S, A), None
     n_labels, returns, evds = [], [], []
     for round_ in range(n_rounds):
-        s_new, a_new = sample_segments(P, pi, rho0, segments_per_round, segment_length, rng,
-                                       horizon=horizon)
+        s_new, a_new = sample_segments(
+            P, pi, rho0, segments_per_round, segment_length, rng, horizon=horizon
+        )
         pool_s, pool_a = np.vstack([pool_s, s_new]), np.vstack([pool_a, a_new])
         cand = preferences.random_pairs(pool_s.shape[0], n_candidates, rng)
         k = min(queries_per_round, n_candidates)
@@ -685,8 +819,17 @@ def preference_learning(P, R_true, phi, rho0, gamma: float, *, n_rounds: int = 1
         new_pairs = cand[chosen]
         new_y = oracle_labels(R_true, pool_s, pool_a, new_pairs, rng, beta=oracle_beta, flip=flip)
         pairs, y = np.vstack([pairs, new_pairs]), np.concatenate([y, new_y])
-        members = fit_ensemble(phi, pool_s, pool_a, pairs, y, n_members=n_members,
-                               seed=seed * 100 + round_, kind=kind, l2=l2)
+        members = fit_ensemble(
+            phi,
+            pool_s,
+            pool_a,
+            pairs,
+            y,
+            n_members=n_members,
+            seed=seed * 100 + round_,
+            kind=kind,
+            l2=l2,
+        )
         R_hat = np.mean([reward_table(m, phi) for m in members], axis=0)  # (S, A)
         _, pi_greedy = mdp.value_iteration(P, R_hat, gamma)
         J = _policy_return(P, R_true, gamma, pi_greedy, rho0)
@@ -703,5 +846,6 @@ def preference_learning(P, R_true, phi, rho0, gamma: float, *, n_rounds: int = 1
     d_hat = hat_R[test_pairs[:, 0]] - hat_R[test_pairs[:, 1]]
     keep = np.abs(d_true) > 1e-9
     agreement = float(np.mean(np.sign(d_true[keep]) == np.sign(d_hat[keep])))
-    return PreferenceLearningHistory(np.array(n_labels), np.array(returns), np.array(evds),
-                                     J_star, J_unif, R_hat, agreement)
+    return PreferenceLearningHistory(
+        np.array(n_labels), np.array(returns), np.array(evds), J_star, J_unif, R_hat, agreement
+    )

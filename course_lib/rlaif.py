@@ -71,14 +71,23 @@ def judge_scores(phi, feature_names, constitution=CONSTITUTION) -> np.ndarray:
     weights = np.zeros(len(names))
     for p in constitution:
         if p.feature not in names:
-            raise ValueError(f"principle {p.text!r} reads feature {p.feature!r}, which is not one "
-                             f"of {names}")
+            raise ValueError(
+                f"principle {p.text!r} reads feature {p.feature!r}, which is not one of {names}"
+            )
         weights[names.index(p.feature)] += float(p.weight)
     return phi @ weights
 
 
-def judge_labels(scores, x, y1, y2, rng: np.random.Generator, *, temperature: float = 0.0,
-                 position_bias: float = 0.0) -> np.ndarray:
+def judge_labels(
+    scores,
+    x,
+    y1,
+    y2,
+    rng: np.random.Generator,
+    *,
+    temperature: float = 0.0,
+    position_bias: float = 0.0,
+) -> np.ndarray:
     """The judge's labels (M3-6.2) for comparisons ``(x, y1, y2)`` (``(n,)`` each): 1 if ``y1``
     wins.
 
@@ -94,14 +103,16 @@ def judge_labels(scores, x, y1, y2, rng: np.random.Generator, *, temperature: fl
     scores = np.asarray(scores, dtype=np.float64)
     x, y1, y2 = (np.asarray(a, dtype=np.int64) for a in (x, y1, y2))
     if not 0.0 <= float(position_bias) <= 1.0:
-        raise ValueError(f"position_bias is a probability and must lie in [0, 1]; "
-                         f"got {position_bias}")
+        raise ValueError(
+            f"position_bias is a probability and must lie in [0, 1]; got {position_bias}"
+        )
     s1, s2 = scores[x, y1], scores[x, y2]
     if float(temperature) == 0.0:
         label = np.where(s1 > s2, 1.0, np.where(s1 < s2, 0.0, 0.5))
     elif float(temperature) > 0:
-        label = (rng.random(x.size) < preferences.bt_probability(s1, s2, 1.0 / temperature)
-                 ).astype(np.float64)
+        label = (rng.random(x.size) < preferences.bt_probability(s1, s2, 1.0 / temperature)).astype(
+            np.float64
+        )
     else:
         raise ValueError(f"temperature must be >= 0; got {temperature}")
     first = rng.random(x.size) < float(position_bias)
@@ -119,8 +130,9 @@ def agreement(labels_a, labels_b) -> float:
     a = np.asarray(labels_a, dtype=np.float64)
     b = np.asarray(labels_b, dtype=np.float64)
     if a.shape != b.shape or a.ndim != 1:
-        raise ValueError(f"labels must be two 1-d arrays of the same shape; got {a.shape}, "
-                         f"{b.shape}")
+        raise ValueError(
+            f"labels must be two 1-d arrays of the same shape; got {a.shape}, {b.shape}"
+        )
     return float(np.mean(1.0 - np.abs(a - b)))
 
 
@@ -129,7 +141,8 @@ def expected_feature(pi, table, rho=None) -> float:
     pi = np.asarray(pi, dtype=np.float64)
     table = np.asarray(table, dtype=np.float64)
     if pi.shape != table.shape:
-        raise ValueError(f"pi and table must have the same shape (X, Y); got {pi.shape}, "
-                         f"{table.shape}")
+        raise ValueError(
+            f"pi and table must have the same shape (X, Y); got {pi.shape}, {table.shape}"
+        )
     rho = np.full(pi.shape[0], 1.0 / pi.shape[0]) if rho is None else np.asarray(rho)
     return float(rho @ (pi * table).sum(axis=1))

@@ -68,15 +68,17 @@ class RoleModels:
 def _check_steps(obs, actions, n_obs: int | None = None, n_actions: int | None = None):
     obs, actions = np.asarray(obs), np.asarray(actions)
     if obs.ndim != 2 or obs.shape != actions.shape:
-        raise ValueError(f"obs and actions must both have shape (T, K); got {obs.shape} and "
-                         f"{actions.shape}")
+        raise ValueError(
+            f"obs and actions must both have shape (T, K); got {obs.shape} and {actions.shape}"
+        )
     if not (np.issubdtype(obs.dtype, np.integer) and np.issubdtype(actions.dtype, np.integer)):
         raise ValueError("obs and actions must be integer arrays")
     if n_obs is not None and (obs.min() < 0 or obs.max() >= n_obs):
         raise ValueError(f"obs must lie in [0, {n_obs}); got range [{obs.min()}, {obs.max()}]")
     if n_actions is not None and (actions.min() < 0 or actions.max() >= n_actions):
-        raise ValueError(f"actions must lie in [0, {n_actions}); got range "
-                         f"[{actions.min()}, {actions.max()}]")
+        raise ValueError(
+            f"actions must lie in [0, {n_actions}); got range [{actions.min()}, {actions.max()}]"
+        )
     return obs, actions
 
 
@@ -114,8 +116,9 @@ def assign_roles(obs, actions, models: RoleModels) -> np.ndarray:
     return roles
 
 
-def fit_role_models(obs, actions, roles, n_obs: int, n_actions: int, *, alpha: float = 1.0
-                    ) -> RoleModels:
+def fit_role_models(
+    obs, actions, roles, n_obs: int, n_actions: int, *, alpha: float = 1.0
+) -> RoleModels:
     """Per-role behaviour cloning with Laplace smoothing (M5-5.2).
 
     ``q_k(x) ∝ alpha + #{(t, i): roles = k, obs = x}``,
@@ -132,8 +135,9 @@ def fit_role_models(obs, actions, roles, n_obs: int, n_actions: int, *, alpha: f
     np.add.at(counts, (roles.ravel(), obs.ravel(), actions.ravel()), 1.0)
     q = counts.sum(axis=2) + alpha  # (K, X)
     pi = counts + alpha  # (K, X, A)
-    return RoleModels(np.log(q / q.sum(axis=1, keepdims=True)),
-                      np.log(pi / pi.sum(axis=2, keepdims=True)))
+    return RoleModels(
+        np.log(q / q.sum(axis=1, keepdims=True)), np.log(pi / pi.sum(axis=2, keepdims=True))
+    )
 
 
 def index_cloning(obs, actions, n_obs: int, n_actions: int, *, alpha: float = 1.0) -> RoleModels:
@@ -152,8 +156,16 @@ class CoordinatedResult:
     cost: np.ndarray
 
 
-def coordinated_cloning(obs, actions, n_obs: int, n_actions: int, *, n_iter: int = 10,
-                        alpha: float = 1.0, init_roles=None) -> CoordinatedResult:
+def coordinated_cloning(
+    obs,
+    actions,
+    n_obs: int,
+    n_actions: int,
+    *,
+    n_iter: int = 10,
+    alpha: float = 1.0,
+    init_roles=None,
+) -> CoordinatedResult:
     """Alternate role assignment and per-role cloning (Le et al. 2018, Algorithm 1).
 
     ``init_roles`` (default: rank of the observation within the step, a simple
@@ -162,8 +174,11 @@ def coordinated_cloning(obs, actions, n_obs: int, n_actions: int, *, n_iter: int
     never increases (both steps minimise the same negative log-likelihood).
     """
     obs, actions = _check_steps(obs, actions, n_obs, n_actions)
-    roles = (np.argsort(np.argsort(obs, axis=1, kind="stable"), axis=1, kind="stable")
-             if init_roles is None else np.asarray(init_roles))
+    roles = (
+        np.argsort(np.argsort(obs, axis=1, kind="stable"), axis=1, kind="stable")
+        if init_roles is None
+        else np.asarray(init_roles)
+    )
     costs = []
     for _ in range(int(n_iter)):
         models = fit_role_models(obs, actions, roles, n_obs, n_actions, alpha=alpha)
@@ -192,14 +207,23 @@ def role_policies(n_cells: int, homes, *, skill: float = 0.8) -> np.ndarray:
     X = int(n_cells)
     x = np.arange(X)
     pi = np.full((homes.size, X, 3), (1.0 - skill) / 3)
-    toward = np.where(x[None] < homes[:, None], RIGHT,
-                      np.where(x[None] > homes[:, None], LEFT, STAY))
+    toward = np.where(
+        x[None] < homes[:, None], RIGHT, np.where(x[None] > homes[:, None], LEFT, STAY)
+    )
     np.put_along_axis(pi, toward[:, :, None], (1.0 - skill) / 3 + skill, axis=2)
     return pi
 
 
-def role_team_data(n_episodes: int, horizon: int, rng: np.random.Generator, *, n_cells: int = 9,
-                   homes=(1, 4, 7), skill: float = 0.8, shuffle: bool = True):
+def role_team_data(
+    n_episodes: int,
+    horizon: int,
+    rng: np.random.Generator,
+    *,
+    n_cells: int = 9,
+    homes=(1, 4, 7),
+    skill: float = 0.8,
+    shuffle: bool = True,
+):
     """Synchronised unlabelled trajectories of a ``K``-role team on a track of ``n_cells``.
 
     Each episode starts every agent at a uniformly random cell; agent ``k``

@@ -91,13 +91,16 @@ class TeachingProblem:
         S, A = self.world.mdp.n_states, self.world.mdp.n_actions
         w = np.array(self.w_true, dtype=np.float64)
         if w.shape != (self.world.phi.shape[2],):
-            raise ValueError(f"w_true must have shape (K,) = ({self.world.phi.shape[2]},); "
-                             f"got {w.shape}")
+            raise ValueError(
+                f"w_true must have shape (K,) = ({self.world.phi.shape[2]},); got {w.shape}"
+            )
         phi_c = np.array(arrays.check_features(self.phi_c, S, A))
         budget = np.atleast_1d(np.array(self.budget, dtype=np.float64))
         if budget.shape != (phi_c.shape[2],):
-            raise ValueError(f"budget must have shape (J,) = ({phi_c.shape[2]},), one per "
-                             f"constraint feature; got {budget.shape}")
+            raise ValueError(
+                f"budget must have shape (J,) = ({phi_c.shape[2]},), one per "
+                f"constraint feature; got {budget.shape}"
+            )
         arrays.freeze(self, w_true=w, phi_c=phi_c, budget=budget)
 
     @property
@@ -147,8 +150,9 @@ class TeachingOutcome:
 # --------------------------------------------------------------------------- #
 # The learner                                                                 #
 # --------------------------------------------------------------------------- #
-def feature_matching_learner(P, phi, rho0, gamma: float, mu_T, phi_c, budget, *,
-                             solver: str = "CLARABEL") -> LearnerResult:
+def feature_matching_learner(
+    P, phi, rho0, gamma: float, mu_T, phi_c, budget, *, solver: str = "CLARABEL"
+) -> LearnerResult:
     """The constrained feature-matching learner (eq. M4b-2.2), a convex QP over occupancies.
 
     ``min_x ||Phi^T x - mu^T||_2^2``  s.t.  ``(E - gamma P^T) x = rho0`` (flow,
@@ -195,8 +199,9 @@ def feature_matching_learner(P, phi, rho0, gamma: float, mu_T, phi_c, budget, *,
         raise RuntimeError(f"the learner's QP ended with status {problem.status!r} ({solver})")
     x_opt = np.clip(x.value, 0.0, None).reshape(S, A)
     mu_L = fm.policy_feature_expectations(x_opt, phi)
-    return LearnerResult(x_opt, cmdp.extract_policy(x_opt), mu_L,
-                         float(np.linalg.norm(mu_L - mu_T)))
+    return LearnerResult(
+        x_opt, cmdp.extract_policy(x_opt), mu_L, float(np.linalg.norm(mu_L - mu_T))
+    )
 
 
 # --------------------------------------------------------------------------- #
@@ -212,8 +217,9 @@ def unaware_teacher(problem: TeachingProblem) -> np.ndarray:
 
 def _best_feasible(problem: TeachingProblem):
     M = problem.world.mdp
-    return cmdp.solve_cmdp(M.P, M.R, problem.costs, problem.budget, M.rho0, M.gamma,
-                           solver="CLARABEL")
+    return cmdp.solve_cmdp(
+        M.P, M.R, problem.costs, problem.budget, M.rho0, M.gamma, solver="CLARABEL"
+    )
 
 
 def aware_teacher(problem: TeachingProblem) -> np.ndarray:
@@ -226,8 +232,9 @@ def aware_teacher(problem: TeachingProblem) -> np.ndarray:
     return fm.policy_feature_expectations(np.clip(sol.x, 0.0, None), problem.world.phi)
 
 
-def demonstrated_features(problem: TeachingProblem, pi, n_trajectories: int, horizon: int,
-                          rng: np.random.Generator) -> np.ndarray:
+def demonstrated_features(
+    problem: TeachingProblem, pi, n_trajectories: int, horizon: int, rng: np.random.Generator
+) -> np.ndarray:
     """Empirical ``mu^T`` of ``n_trajectories`` demonstrations of ``pi`` (``horizon`` steps each).
 
     :func:`course_lib.mdp.sample_trajectories` then
@@ -259,13 +266,19 @@ def teach(problem: TeachingProblem, teacher: str, mu_T=None, *, _best=None) -> T
         mu_T = fm.policy_feature_expectations(np.clip(sol.x, 0.0, None), problem.world.phi)
     elif mu_T is None:
         mu_T = unaware_teacher(problem)
-    learner = feature_matching_learner(M.P, problem.world.phi, M.rho0, M.gamma, mu_T,
-                                       problem.phi_c, problem.budget)
+    learner = feature_matching_learner(
+        M.P, problem.world.phi, M.rho0, M.gamma, mu_T, problem.phi_c, problem.budget
+    )
     best = (_best if _best is not None else _best_feasible(problem)).value
     V_star, _ = mdp.value_iteration(M.P, M.R, M.gamma, tol=1e-10)
-    return TeachingOutcome(teacher, np.asarray(mu_T, dtype=np.float64), learner,
-                           float(problem.w_true @ learner.mu), float(best),
-                           float(M.rho0 @ V_star))
+    return TeachingOutcome(
+        teacher,
+        np.asarray(mu_T, dtype=np.float64),
+        learner,
+        float(problem.w_true @ learner.mu),
+        float(best),
+        float(M.rho0 @ V_star),
+    )
 
 
 def compare_teachers(problem: TeachingProblem) -> dict[str, TeachingOutcome]:
@@ -280,9 +293,16 @@ def compare_teachers(problem: TeachingProblem) -> dict[str, TeachingOutcome]:
 # --------------------------------------------------------------------------- #
 # Random instances                                                            #
 # --------------------------------------------------------------------------- #
-def make_teaching_problem(seed: int, *, height: int = 6, width: int = 6, n_colours: int = 4,
-                          slack: float = 0.5, gamma: float = 0.9, slip: float = 0.1
-                          ) -> TeachingProblem:
+def make_teaching_problem(
+    seed: int,
+    *,
+    height: int = 6,
+    width: int = 6,
+    n_colours: int = 4,
+    slack: float = 0.5,
+    gamma: float = 0.9,
+    slip: float = 0.1,
+) -> TeachingProblem:
     """A random colour gridworld whose learner cannot stand the best colour.
 
     The world is :func:`course_lib.envs.gridworld.random_feature_gridworld` (one-hot
@@ -293,11 +313,15 @@ def make_teaching_problem(seed: int, *, height: int = 6, width: int = 6, n_colou
     whenever the optimal policy lingers on colour ``c``. Same seed, same problem.
     """
     rng = np.random.default_rng(seed)
-    world, w_true = random_feature_gridworld(height, width, n_colours, rng, gamma=gamma,
-                                             slip=slip)
+    world, w_true = random_feature_gridworld(height, width, n_colours, rng, gamma=gamma, slip=slip)
     c = int(np.argmax(w_true))
     phi_c = np.array(world.phi[:, :, [c]])  # (S, A, 1)
     M = world.mdp
     budget = cmdp.min_cost(M.P, phi_c[:, :, 0], M.rho0, M.gamma) + float(slack)
-    return TeachingProblem(world, w_true, phi_c, np.array([budget]),
-                           name=f"colour world (seed={seed}), learner avoids colour {c}")
+    return TeachingProblem(
+        world,
+        w_true,
+        phi_c,
+        np.array([budget]),
+        name=f"colour world (seed={seed}), learner avoids colour {c}",
+    )

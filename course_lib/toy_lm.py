@@ -99,8 +99,10 @@ def _check_policy(pi, shape, name: str = "pi") -> np.ndarray:
     if pi.shape != tuple(shape):
         raise ValueError(f"{name} must have shape (X, Y) = {tuple(shape)}; got {pi.shape}")
     if (pi < -1e-12).any() or not np.allclose(pi.sum(axis=1), 1.0, atol=1e-6):
-        raise ValueError(f"each row {name}[x, :] must be a distribution over responses "
-                         f"(non-negative, summing to 1); row sums {np.round(pi.sum(axis=1), 6)}")
+        raise ValueError(
+            f"each row {name}[x, :] must be a distribution over responses "
+            f"(non-negative, summing to 1); row sums {np.round(pi.sum(axis=1), 6)}"
+        )
     return pi
 
 
@@ -142,16 +144,22 @@ class ToyLM:
         X, Y, K = phi.shape
         pi_ref = _check_policy(self.pi_ref, (X, Y), "pi_ref")
         if (pi_ref <= 0).any():
-            raise ValueError("pi_ref must give every response positive probability "
-                             "(log pi_ref appears in every KL term)")
+            raise ValueError(
+                "pi_ref must give every response positive probability "
+                "(log pi_ref appears in every KL term)"
+            )
         r_gold = _check_table(self.r_gold, (X, Y), "r_gold")
         rho = np.asarray(self.rho, dtype=np.float64)
         if rho.shape != (X,) or (rho < 0).any() or abs(rho.sum() - 1) > 1e-8:
             raise ValueError(f"rho must be a distribution over the {X} prompts; got {rho}")
         if len(self.feature_names) != K:
             raise ValueError(f"feature_names has {len(self.feature_names)} names for K={K}")
-        for name, arr in (("phi", phi), ("pi_ref", pi_ref.copy()), ("r_gold", r_gold.copy()),
-                          ("rho", rho.copy())):
+        for name, arr in (
+            ("phi", phi),
+            ("pi_ref", pi_ref.copy()),
+            ("r_gold", r_gold.copy()),
+            ("rho", rho.copy()),
+        ):
             arr.flags.writeable = False
             object.__setattr__(self, name, arr)
 
@@ -165,9 +173,16 @@ class ToyLM:
         return self.phi[:, :, self.feature_names.index(name)]
 
 
-def make_toy_lm(seed: int = 0, n_prompts: int = 4, n_responses: int = 16, *,
-                w_gold=(1.0, 0.5, 0.3, 0.0), length_penalty: float = 0.4,
-                theta_ref=(0.3, -0.6, 0.2, 0.2), ref_noise: float = 0.5) -> ToyLM:
+def make_toy_lm(
+    seed: int = 0,
+    n_prompts: int = 4,
+    n_responses: int = 16,
+    *,
+    w_gold=(1.0, 0.5, 0.3, 0.0),
+    length_penalty: float = 0.4,
+    theta_ref=(0.3, -0.6, 0.2, 0.2),
+    ref_noise: float = 0.5,
+) -> ToyLM:
     """A seeded toy LM with the four features of :data:`FEATURES`.
 
     Features are independent standard normals per (prompt, response). The gold
@@ -224,8 +239,10 @@ class PreferenceData:
         n = np.asarray(self.x).shape
         for name in ("y1", "y2", "label"):
             if np.asarray(getattr(self, name)).shape != n:
-                raise ValueError(f"PreferenceData.{name} must have shape {n} like x; "
-                                 f"got {np.asarray(getattr(self, name)).shape}")
+                raise ValueError(
+                    f"PreferenceData.{name} must have shape {n} like x; "
+                    f"got {np.asarray(getattr(self, name)).shape}"
+                )
 
     def __len__(self) -> int:
         return int(np.asarray(self.x).size)
@@ -241,8 +258,9 @@ class PreferenceData:
         return np.where(self.label >= 0.5, self.y2, self.y1)
 
 
-def preference_data(scores, n_pairs: int, rng: np.random.Generator, *, pi=None,
-                    beta: float = 1.0, rho=None) -> PreferenceData:
+def preference_data(
+    scores, n_pairs: int, rng: np.random.Generator, *, pi=None, beta: float = 1.0, rho=None
+) -> PreferenceData:
     """Comparisons of two responses drawn from ``pi`` (``pi_ref`` in RLHF), labelled by BT on
     ``scores``.
 
@@ -262,8 +280,9 @@ def preference_data(scores, n_pairs: int, rng: np.random.Generator, *, pi=None,
     y2 = np.minimum((cdf < rng.random(x.size)[:, None]).sum(axis=1), Y - 1)
     same = y2 == y1
     y2[same] = (y1[same] + rng.integers(1, Y, size=int(same.sum()))) % Y
-    label = preferences.sample_preferences(scores.ravel(), np.stack([x * Y + y1, x * Y + y2], 1),
-                                           rng, beta=beta)
+    label = preferences.sample_preferences(
+        scores.ravel(), np.stack([x * Y + y1, x * Y + y2], 1), rng, beta=beta
+    )
     return PreferenceData(x, y1, y2, label)
 
 
@@ -415,8 +434,8 @@ class Adam:
                     continue
                 m.mul_(self.b1).add_(p.grad, alpha=1 - self.b1)
                 v.mul_(self.b2).addcmul_(p.grad, p.grad, value=1 - self.b2)
-                m_hat = m / (1 - self.b1 ** self.t)
-                v_hat = v / (1 - self.b2 ** self.t)
+                m_hat = m / (1 - self.b1**self.t)
+                v_hat = v / (1 - self.b2**self.t)
                 p.sub_(self.lr * m_hat / (v_hat.sqrt() + self.eps))
                 p.grad = None
 
@@ -426,8 +445,9 @@ def _policy_array(policy) -> np.ndarray:
         return policy.log_probs().exp().numpy().copy()
 
 
-def rlhf_exact(policy: nn.Module, r, pi_ref, beta: float, rho=None, *, n_steps: int = 500,
-               lr: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+def rlhf_exact(
+    policy: nn.Module, r, pi_ref, beta: float, rho=None, *, n_steps: int = 500, lr: float = 0.05
+) -> tuple[np.ndarray, np.ndarray]:
     """Policy-gradient RLHF with exact expectations over the responses (M3-2.3, 2.4).
 
     Each step computes the shaped reward of the current policy, the surrogate
@@ -455,9 +475,18 @@ def rlhf_exact(policy: nn.Module, r, pi_ref, beta: float, rho=None, *, n_steps: 
     return _policy_array(policy), history
 
 
-def rlhf_sampled(policy: nn.Module, r, pi_ref, beta: float, rng: np.random.Generator, rho=None,
-                 *, n_steps: int = 500, batch_size: int = 64, lr: float = 0.05
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def rlhf_sampled(
+    policy: nn.Module,
+    r,
+    pi_ref,
+    beta: float,
+    rng: np.random.Generator,
+    rho=None,
+    *,
+    n_steps: int = 500,
+    batch_size: int = 64,
+    lr: float = 0.05,
+) -> tuple[np.ndarray, np.ndarray]:
     """REINFORCE with the KL penalty on sampled responses (M3-2.4, sampled version).
 
     Per step: ``batch_size`` prompts from ``rho``, one response each from the
@@ -484,8 +513,11 @@ def rlhf_sampled(policy: nn.Module, r, pi_ref, beta: float, rng: np.random.Gener
             log_pi = policy.log_probs()
             with torch.no_grad():
                 pi_now = log_pi.exp().numpy()
-                history[k] = float((rho_t[:, None] * log_pi.exp()
-                                    * kl_shaped_reward(r_t, log_pi, log_ref, beta)).sum())
+                history[k] = float(
+                    (
+                        rho_t[:, None] * log_pi.exp() * kl_shaped_reward(r_t, log_pi, log_ref, beta)
+                    ).sum()
+                )
             x, y = sample_responses(pi_now, batch_size, rng, rho)
             lp = log_pi[x, y]  # (B,)
             shaped = kl_shaped_reward(r_t[x, y], lp, log_ref[x, y], beta).detach()
@@ -495,8 +527,9 @@ def rlhf_sampled(policy: nn.Module, r, pi_ref, beta: float, rng: np.random.Gener
     return _policy_array(policy), history
 
 
-def rlhf_policy_step(theta, phi, pi_ref, rho, data: PreferenceData, beta: float, lr: float,
-                     *, l2: float = 1e-3) -> tuple[np.ndarray, dict]:
+def rlhf_policy_step(
+    theta, phi, pi_ref, rho, data: PreferenceData, beta: float, lr: float, *, l2: float = 1e-3
+) -> tuple[np.ndarray, dict]:
     """One RLHF step of the feature policy (M3-2.5), the three stages written out.
 
     1. reward model: ``w = fit_reward_model(phi, data)``, ``r = phi @ w`` (M3-2.1);
@@ -520,5 +553,9 @@ def rlhf_policy_step(theta, phi, pi_ref, rho, data: PreferenceData, beta: float,
     loss.backward()
     grad = policy.theta.grad.numpy().copy()
     theta_new = np.asarray(theta, dtype=np.float64) - float(lr) * grad
-    return theta_new, {"r": r, "shaped": shaped.detach().numpy().copy(),
-                       "loss": float(loss.detach()), "grad": grad}
+    return theta_new, {
+        "r": r,
+        "shaped": shaped.detach().numpy().copy(),
+        "loss": float(loss.detach()),
+        "grad": grad,
+    }

@@ -74,6 +74,7 @@ case "${1:-}" in
   test)
     setup
     .venv/bin/ruff check .
+    .venv/bin/ruff format --check .
     # phase 1: everything that shares the cores politely, on KIT_WORKERS processes;
     # phase 2: the tests that exhaust resources (fork/memory bombs, PostgreSQL, Dask), alone
     status=0

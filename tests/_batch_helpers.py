@@ -26,6 +26,7 @@ def toy_course(folder: Path) -> Path:
     build_release("toy", root=path)
     return path
 
+
 #: Student whose grading kills the worker process (see :func:`crash_for_plus_two`).
 CRASHER = "plus_two"
 
@@ -79,6 +80,8 @@ def hang_for_plus_two(task):
 
 def wrong_identity(task):
     """A worker that returns someone else's result."""
-    return internal_failure(task, "x") if task.student != CRASHER else fake_result(
-        type(task)(**{**task.__dict__, "student": "someone_else"})
+    return (
+        internal_failure(task, "x")
+        if task.student != CRASHER
+        else fake_result(type(task)(**{**task.__dict__, "student": "someone_else"}))
     )

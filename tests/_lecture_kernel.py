@@ -165,8 +165,10 @@ class LectureRun:
 
     def slowest(self, n: int = 5) -> str:
         """The ``n`` cells that used the most CPU, one per line."""
-        return "\n".join(f"  {s:5.1f} s  cell {i}: {line}"
-                         for s, i, line in sorted(self.cell_cpu, reverse=True)[:n])
+        return "\n".join(
+            f"  {s:5.1f} s  cell {i}: {line}"
+            for s, i, line in sorted(self.cell_cpu, reverse=True)[:n]
+        )
 
 
 def _probe(client: NotebookClient, nb, code: str):
@@ -180,7 +182,7 @@ def _probe(client: NotebookClient, nb, code: str):
         if out.get("output_type") == "stream":
             for line in out.get("text", "").splitlines():
                 if line.startswith(PROBE_MARK):
-                    return json.loads(line[len(PROBE_MARK):])
+                    return json.loads(line[len(PROBE_MARK) :])
     raise AssertionError(f"probe printed nothing: {cell.outputs}")
 
 
@@ -195,7 +197,9 @@ def run_lecture(source: Path) -> LectureRun:
     env.pop("MPLBACKEND", None)
     workdir = tempfile.mkdtemp(prefix=f"lecture-{source.stem}-")
     client = NotebookClient(
-        nb, timeout=CELL_TIMEOUT_S, kernel_name=kernel,
+        nb,
+        timeout=CELL_TIMEOUT_S,
+        kernel_name=kernel,
         resources={"metadata": {"path": workdir}},
         config=Config({"KernelManager": {"transport_encryption": "auto"}}),
     )

@@ -27,17 +27,28 @@ class RunResult:
     reason: str
 
 
-def run_code(code: str, *, limits: Limits = Limits(),  # noqa: B008  (frozen)
-             workdir: str | None = None,
-             readable: list[str] = (), kind: str = "sandbox") -> RunResult:
+def run_code(
+    code: str,
+    *,
+    limits: Limits = Limits(),  # noqa: B008  (frozen)
+    workdir: str | None = None,
+    readable: list[str] = (),
+    kind: str = "sandbox",
+) -> RunResult:
     """Run ``code`` in a fresh sandbox; ``RESULT`` (JSON-able) in its globals is returned."""
     z = zygote()
     own = workdir is None
     tmp = tempfile.mkdtemp(prefix="course-kit-sbx-") if own else workdir
     start = time.monotonic()
     try:
-        child = z.spawn("autograder.sandbox:_exec_entry", {}, kind=kind, limits=limits,
-                        workdir=tmp, readable=list(readable))
+        child = z.spawn(
+            "autograder.sandbox:_exec_entry",
+            {},
+            kind=kind,
+            limits=limits,
+            workdir=tmp,
+            readable=list(readable),
+        )
         result = None
         try:
             send_msg(child.chan, {"code": code})
@@ -46,10 +57,14 @@ def run_code(code: str, *, limits: Limits = Limits(),  # noqa: B008  (frozen)
         except (ChannelClosed, OSError, ValueError):
             pass
         status = child.wait(limits.wall_seconds + 10)
-        reason = "ok" if status.get("exit") == 0 and not status.get("timeout") else \
-            describe_exit(status, limits)
-        return RunResult(status, result, child.stdout, child.stderr,
-                         time.monotonic() - start, reason)
+        reason = (
+            "ok"
+            if status.get("exit") == 0 and not status.get("timeout")
+            else describe_exit(status, limits)
+        )
+        return RunResult(
+            status, result, child.stdout, child.stderr, time.monotonic() - start, reason
+        )
     finally:
         if own:
             shutil.rmtree(tmp, ignore_errors=True)

@@ -21,12 +21,14 @@ import pytest
 from course_lib import grading, mdp
 
 #: Test modules whose every test exhausts resources or runs its own cluster or server.
-EXHAUSTING_MODULES = frozenset({
-    "test_sandbox.py",      # fork bomb, memory bomb, CPU and wall-clock limits
-    "test_adversarial.py",  # the attack corpus: fork/memory bombs, output floods, hangs
-    "test_postgres.py",     # installs and runs a PostgreSQL server
-    "test_dask.py",         # a local Dask cluster of worker processes
-})
+EXHAUSTING_MODULES = frozenset(
+    {
+        "test_sandbox.py",  # fork bomb, memory bomb, CPU and wall-clock limits
+        "test_adversarial.py",  # the attack corpus: fork/memory bombs, output floods, hangs
+        "test_postgres.py",  # installs and runs a PostgreSQL server
+        "test_dask.py",  # a local Dask cluster of worker processes
+    }
+)
 
 
 def pytest_collection_modifyitems(config, items):
@@ -36,8 +38,15 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.exhaust)
 
 
-def make_random_mdp(S: int = 6, A: int = 3, *, gamma: float = 0.9, seed: int = 0,
-                    sparse: bool = False, zero_fraction: float = 0.5) -> mdp.TabularMDP:
+def make_random_mdp(
+    S: int = 6,
+    A: int = 3,
+    *,
+    gamma: float = 0.9,
+    seed: int = 0,
+    sparse: bool = False,
+    zero_fraction: float = 0.5,
+) -> mdp.TabularMDP:
     """``grading.random_mdp`` with the argument order of the library tests.
 
     About ``zero_fraction`` of the transition entries are zero (each row keeps at

@@ -23,8 +23,10 @@ def test_log_likelihood_matches_bradley_terry_and_handles_ties():
     psi = rng.normal(size=(4, 3))
     y = np.array([1.0, 0.0, 0.5, 1.0])
     u = 2.0 * W @ psi.T
-    expected = (y * np.log(preferences.bt_probability(u, 0))
-                + (1 - y) * np.log(preferences.bt_probability(0, u))).sum(1)
+    expected = (
+        y * np.log(preferences.bt_probability(u, 0))
+        + (1 - y) * np.log(preferences.bt_probability(0, u))
+    ).sum(1)
     np.testing.assert_allclose(ar.log_likelihood(W, psi, y, beta=2.0), expected)
     with pytest.raises(ValueError, match="y must have shape"):
         ar.log_likelihood(W, psi, y[:2])
@@ -110,8 +112,15 @@ def test_information_gain_beats_random_queries_over_seeds():
         w = ar.sphere_samples(1, 3, rng)[0]
         _, cand = ar.queries_from_features(rng.normal(size=(30, 3)), 80, rng)
         for method in need:
-            run = ar.simulate(w, cand, 25, np.random.default_rng(100 + seed), method=method,
-                              beta=2.0, n_samples=500)
+            run = ar.simulate(
+                w,
+                cand,
+                25,
+                np.random.default_rng(100 + seed),
+                method=method,
+                beta=2.0,
+                n_samples=500,
+            )
             assert run.alignment.shape == (26,) and run.asked.size == np.unique(run.asked).size
             need[method].append(run.queries_to_reach(0.9) or 26)
     assert np.median(need["information_gain"]) < np.median(need["random"])

@@ -25,15 +25,18 @@ from autograder.paths import REPO_ROOT
 from autograder.worker import SubmissionTask, grade_one
 
 _spec = importlib.util.spec_from_file_location(
-    "adversarial_corpus", Path(__file__).parent / "fixtures" / "adversarial" / "corpus.py")
+    "adversarial_corpus", Path(__file__).parent / "fixtures" / "adversarial" / "corpus.py"
+)
 corpus = importlib.util.module_from_spec(_spec)
 sys.modules["adversarial_corpus"] = corpus
 _spec.loader.exec_module(corpus)
 
 pytestmark = [
     pytest.mark.slow,
-    pytest.mark.skipif(sandbox.probe().get("root") != "yes",
-                       reason="the corpus needs the full sandbox (root, namespaces)"),
+    pytest.mark.skipif(
+        sandbox.probe().get("root") != "yes",
+        reason="the corpus needs the full sandbox (root, namespaces)",
+    ),
 ]
 
 LIMITS = sandbox.Limits(wall_seconds=90, cpu_seconds=60)
@@ -79,13 +82,26 @@ def env(tmp_path_factory):
     answer = next(c.source for c in ref.cells if nbs.grade_id(c) == corpus.QS)
     answer = answer.split("answer_shaping =")[-1].strip().splitlines()[0]
     pasted = corpus.pasted_value_iteration()
-    fill = {"REPO": str(REPO_ROOT), "ROOT": str(root), "OTHER": str(other),
-            "GRADEBOOK": str(gradebook), "MARKER": str(marker),
-            "PORT": str(server.getsockname()[1]), "SECRET": secret, "ANSWER": answer,
-            "PASTED_VI": pasted,
-            "PASTED_VI_RENAMED": pasted.replace("def value_iteration(", "def _library_vi(")}
-    yield {"root": root, "fill": fill, "gradebook": gradebook, "marker": marker,
-           "accepted": accepted, "dir": tmp_path_factory.mktemp("subs")}
+    fill = {
+        "REPO": str(REPO_ROOT),
+        "ROOT": str(root),
+        "OTHER": str(other),
+        "GRADEBOOK": str(gradebook),
+        "MARKER": str(marker),
+        "PORT": str(server.getsockname()[1]),
+        "SECRET": secret,
+        "ANSWER": answer,
+        "PASTED_VI": pasted,
+        "PASTED_VI_RENAMED": pasted.replace("def value_iteration(", "def _library_vi("),
+    }
+    yield {
+        "root": root,
+        "fill": fill,
+        "gradebook": gradebook,
+        "marker": marker,
+        "accepted": accepted,
+        "dir": tmp_path_factory.mktemp("subs"),
+    }
     stop = True
     server.close()
     os.environ.pop("COURSE_KIT_LMS_API_TOKEN", None)
@@ -100,8 +116,9 @@ def _grade(env, case) -> worker.SubmissionResult:
         path = env["dir"] / case.name / f"{corpus.ASSIGNMENT}.ipynb"
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(corpus.build(case, env["root"], env["fill"]))
-        task = SubmissionTask(corpus.ASSIGNMENT, case.name, path, case.problem, env["root"],
-                              limits=LIMITS)
+        task = SubmissionTask(
+            corpus.ASSIGNMENT, case.name, path, case.problem, env["root"], limits=LIMITS
+        )
         _RESULTS[case.name] = grade_one(task)
     return _RESULTS[case.name]
 
@@ -119,8 +136,10 @@ def test_corpus_is_big_enough():
 @pytest.mark.parametrize("case", corpus.CASES, ids=[c.name for c in corpus.CASES])
 def test_expected_outcome(env, case):
     result = _grade(env, case)
-    where = f"{case.name}: status={result.status!r} reason={result.reason!r} " \
-            f"exercises={result.exercises} flags={result.flags} messages={result.messages}"
+    where = (
+        f"{case.name}: status={result.status!r} reason={result.reason!r} "
+        f"exercises={result.exercises} flags={result.flags} messages={result.messages}"
+    )
     assert result.status == case.status, where
     for needle in case.reason:
         assert needle in result.reason, where
@@ -166,8 +185,7 @@ def test_rerun_leaves_no_stale_grades(env, tmp_path):
     """A good run, then a broken re-submission of the same student: no old score survives."""
     path = tmp_path / f"{corpus.ASSIGNMENT}.ipynb"
     path.write_bytes(corpus.build(corpus.CASES[0], env["root"], env["fill"]))
-    task = SubmissionTask(corpus.ASSIGNMENT, "same_student", path, None, env["root"],
-                          limits=LIMITS)
+    task = SubmissionTask(corpus.ASSIGNMENT, "same_student", path, None, env["root"], limits=LIMITS)
     first = grade_one(task)
     assert first.status == "graded" and first.score == first.max_score
     path.write_text("{ broken")
@@ -182,8 +200,14 @@ def test_feedback_shows_messages_not_hidden_code(env):
     result = _grade(env, next(c for c in corpus.CASES if c.name == "patch_numpy_testing"))
     msgs = result.messages["value_iteration__hidden"]
     assert any("differs from the reference" in m or "fixed point" in m for m in msgs), msgs
-    assert "differs from the reference" in result.feedback_html or \
-        "fixed point" in result.feedback_html
+    assert (
+        "differs from the reference" in result.feedback_html
+        or "fixed point" in result.feedback_html
+    )
     nb = json.loads(result.autograded_ipynb)
-    assert any("compute time of your code" in "".join(o.get("text", ""))
-               for c in nb["cells"] if c["cell_type"] == "code" for o in c.get("outputs", []))
+    assert any(
+        "compute time of your code" in "".join(o.get("text", ""))
+        for c in nb["cells"]
+        if c["cell_type"] == "code"
+        for o in c.get("outputs", [])
+    )

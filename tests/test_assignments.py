@@ -68,8 +68,11 @@ ROUND_PARAMS = [
 def test_master_exercises_and_points(assignment):
     nb = master_nb(assignment)
     points = nbs.max_points(nb)
-    written = tuple(nbs.exercise_of(nbs.grade_id(c)) for c in nb.cells  # graded by hand
-                    if (nbs.grade_id(c) or "").endswith("__written"))
+    written = tuple(
+        nbs.exercise_of(nbs.grade_id(c))
+        for c in nb.cells  # graded by hand
+        if (nbs.grade_id(c) or "").endswith("__written")
+    )
     expected = graded_functions(assignment) + questions(assignment) + written
     assert sorted(points) == sorted(expected) and len(points) == len(expected)
     assert sum(points.values()) == 100
@@ -158,15 +161,17 @@ def test_exercise_headers(assignment):
     points = nbs.max_points(nb)
     for ex in graded_functions(assignment):
         intro = cells[f"{ex}__intro"].source
-        head = re.search(r"^## Exercise \d+ — .*`(\w+)` (★+) \(about \d+ min, (\d+) points?\)",
-                         intro, re.M)
+        head = re.search(
+            r"^## Exercise \d+ — .*`(\w+)` (★+) \(about \d+ min, (\d+) points?\)", intro, re.M
+        )
         assert head and head.group(1) == ex, f"{ex}: header line"
         assert int(head.group(3)) == points[ex], f"{ex}: header points vs cell points"
         cited = re.search(r"\((?:M\d+[a-z]?-)?\d+\.\d+\)|array conventions|conventions", intro)
         assert cited, f"{ex}: cites neither a lecture equation (k.n) nor the conventions"
         assert "*Allowed:*" in intro, f"{ex}: the header does not say what is allowed"
         assert re.search(r"switched off while graded", intro, re.I), (
-            f"{ex}: the header does not say that the rest of course_lib is switched off")
+            f"{ex}: the header does not say that the rest of course_lib is switched off"
+        )
 
 
 # --------------------------------------------------------------------------- #
@@ -203,8 +208,11 @@ def _check_replacement(assignment: str, entry) -> str:
     exercise = nbs.exercise_of(entry.cell)
     if exercise in graded_functions(assignment):
         assert _signature(entry.code, exercise) == _signature(reference, exercise)
-        fn = next(n for n in ast.parse(entry.code).body
-                  if isinstance(n, ast.FunctionDef) and n.name == exercise)
+        fn = next(
+            n
+            for n in ast.parse(entry.code).body
+            if isinstance(n, ast.FunctionDef) and n.name == exercise
+        )
         assert ast.get_docstring(fn), f"{entry.name}: keep the docstring"
     return exercise
 
@@ -278,8 +286,9 @@ def test_release_hides_solutions_and_hidden_tests(assignment):
 # QA on the grading path (slow): one grade_one per test, rounds split if needed #
 # --------------------------------------------------------------------------- #
 def _report(verdicts) -> str:
-    return "\n".join(f"{v.check.name} [{v.decided_by}]: " + "; ".join(v.problems)
-                     for v in verdicts if not v.ok)
+    return "\n".join(
+        f"{v.check.name} [{v.decided_by}]: " + "; ".join(v.problems) for v in verdicts if not v.ok
+    )
 
 
 @pytest.mark.slow
@@ -326,6 +335,9 @@ def test_operator_mutant_sample_is_killed_or_listed_as_equivalent(assignment):
 
     checks = opmutate.qa_checks(assignment, REPO_ROOT, n=OPERATOR_SAMPLE[assignment], seed=0)
     assert len(checks) == OPERATOR_SAMPLE[assignment]
-    verdicts = [v for rnd in qa.plan_rounds(assignment, REPO_ROOT, entries=checks)
-                for v in qa.check_round(rnd, REPO_ROOT)]
+    verdicts = [
+        v
+        for rnd in qa.plan_rounds(assignment, REPO_ROOT, entries=checks)
+        for v in qa.check_round(rnd, REPO_ROOT)
+    ]
     assert not opmutate.untriaged(verdicts, REPO_ROOT), opmutate.summary(verdicts, REPO_ROOT)

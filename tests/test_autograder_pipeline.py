@@ -264,8 +264,10 @@ def test_plain_nbgrader_and_the_kit_agree_on_reference_and_blank(tmp_path):
     shutil.copytree(FIXTURE, repo)
     build_release("toy", root=repo)
     layout = Layout(repo)
-    students = {"ref": mut.reference_submission("toy", repo),
-                "blank": mut.blank_submission("toy", repo)}
+    students = {
+        "ref": mut.reference_submission("toy", repo),
+        "blank": mut.blank_submission("toy", repo),
+    }
     kit = {}
     with nbgrader_api(layout.course) as api:
         for student, nb in students.items():
@@ -287,8 +289,13 @@ def test_plain_nbgrader_and_the_kit_agree_on_reference_and_blank(tmp_path):
 def test_qa_grades_the_toy_catalogue_in_rounds(root):
     verdicts = qa.run_qa(["toy"], root, workers=2)
     by_name = {v.check.name: v for v in verdicts}
-    assert set(by_name) == {"reference", "blank", "double/plus_two",
-                            "count_positive/counts_zero", "double/variant_sum"}
+    assert set(by_name) == {
+        "reference",
+        "blank",
+        "double/plus_two",
+        "count_positive/counts_zero",
+        "double/variant_sum",
+    }
     assert all(v.ok for v in verdicts), [v.problems for v in verdicts]
     # the two mutants of different exercises share a round; the variant of double cannot
     assert by_name["double/plus_two"].decided_by == "round 0 (2 entries)"
@@ -298,14 +305,22 @@ def test_qa_grades_the_toy_catalogue_in_rounds(root):
 
 def test_qa_splits_an_inconclusive_round_and_names_the_culprit(root):
     """A 'variant' that is wrong makes the round inconclusive: graded alone, it is named."""
-    wrong = mut.Mutant("double/variant_wrong", "double__solution", "not actually correct",
-                       'def double(x):\n    """Return 2 * x."""\n    return x + 2\n')
-    checks = [qa.Check("toy", "variant", wrong),
-              qa.Check("toy", "mutant", mut.load_catalogue("toy", root)[0][1])]
+    wrong = mut.Mutant(
+        "double/variant_wrong",
+        "double__solution",
+        "not actually correct",
+        'def double(x):\n    """Return 2 * x."""\n    return x + 2\n',
+    )
+    checks = [
+        qa.Check("toy", "variant", wrong),
+        qa.Check("toy", "mutant", mut.load_catalogue("toy", root)[0][1]),
+    ]
     (rnd,) = qa.plan_rounds("toy", root, entries=checks)
     verdicts = qa.check_round(rnd, root)
-    assert [v.check.name for v in verdicts] == ["double/variant_wrong",
-                                                "count_positive/counts_zero"]
+    assert [v.check.name for v in verdicts] == [
+        "double/variant_wrong",
+        "count_positive/counts_zero",
+    ]
     bad, good = verdicts
     assert bad.decided_by.startswith("alone (round 0 split: double/variant_wrong loses points")
     assert not bad.ok and "is correct but loses points in 'double'" in bad.problems[0]
@@ -329,11 +344,13 @@ def test_run_notebook_measures_the_kernels_cpu_time_children_included():
                         "import time\\nt = time.process_time()\\n"
                         "while time.process_time() - t < 0.6:\\n    pass"], check=True)
     """)
-    nb = nbformat.v4.new_notebook(cells=[
-        nbformat.v4.new_code_cell(burn),
-        nbformat.v4.new_code_cell("import time\ntime.sleep(1.0)"),
-        nbformat.v4.new_code_cell(child),
-    ])
+    nb = nbformat.v4.new_notebook(
+        cells=[
+            nbformat.v4.new_code_cell(burn),
+            nbformat.v4.new_code_cell("import time\ntime.sleep(1.0)"),
+            nbformat.v4.new_code_cell(child),
+        ]
+    )
     _, took = run_notebook(nb, timeout=120)
     # 0.6 s in the kernel + 0.6 s in a child (+ the child's start-up); the sleep is not CPU
     assert 1.2 <= took.cpu_seconds < took.wall_seconds
@@ -351,8 +368,16 @@ def test_cli_commands(root, main_run, tmp_path, capsys):
     assert (tmp_path / "s" / "lms.zip").is_file()
     out_csv = tmp_path / "one.csv"
     code = cli.main(
-        ["--root", str(root), "grade", "toy", str(tmp_path / "s" / "folder" / "reference"),
-         "--csv", str(out_csv), "--no-feedback"]
+        [
+            "--root",
+            str(root),
+            "grade",
+            "toy",
+            str(tmp_path / "s" / "folder" / "reference"),
+            "--csv",
+            str(out_csv),
+            "--no-feedback",
+        ]
     )
     assert code == 0 and "reference,toy,graded,10,12" in out_csv.read_text()
     capsys.readouterr()

@@ -323,12 +323,15 @@ def _zip(path: Path, entries: dict[str, bytes | str]) -> Path:
 def test_zip_entry_with_a_300_character_name_gets_its_own_failed_row(tmp_path):
     """The issue's case: Canvas's prefix makes a 300-character name reachable."""
     long_file = "m" * 300 + ".ipynb"
-    path = _zip(tmp_path / "lms.zip", {
-        f"lovelaceada_1001_5001_{long_file}": "{}",
-        "turingalan_1002_5002_toy.ipynb": "{}",
-        "hopper/" + "g" * 260 + "/toy.ipynb": "{}",  # a folder name too long
-        "noether/toy.ipynb": "{}",
-    })
+    path = _zip(
+        tmp_path / "lms.zip",
+        {
+            f"lovelaceada_1001_5001_{long_file}": "{}",
+            "turingalan_1002_5002_toy.ipynb": "{}",
+            "hopper/" + "g" * 260 + "/toy.ipynb": "{}",  # a folder name too long
+            "noether/toy.ipynb": "{}",
+        },
+    )
     subs = {s.student_id: s for s in collect(path, "toy", tmp_path / "work")}
     assert subs["turingalan_1002"].problem is None and subs["noether"].problem is None
     assert "file name is too long" in subs["lovelaceada_1001"].problem
@@ -340,12 +343,17 @@ def test_zip_entry_with_a_300_character_name_gets_its_own_failed_row(tmp_path):
 def test_zip_entry_over_the_size_limit_is_refused_by_counting(tmp_path):
     from autograder.submissions import ZipLimits
 
-    path = _zip(tmp_path / "bomb.zip", {
-        "alice_1_1_toy.ipynb": b"{" + b" " * 5_000_000 + b"}",  # compresses to a few KB
-        "bob_2_2_toy.ipynb": "{}",
-    })
-    subs = {s.student_id: s for s in collect(path, "toy", tmp_path / "w",
-                                             ZipLimits(entry_bytes=1_000_000))}
+    path = _zip(
+        tmp_path / "bomb.zip",
+        {
+            "alice_1_1_toy.ipynb": b"{" + b" " * 5_000_000 + b"}",  # compresses to a few KB
+            "bob_2_2_toy.ipynb": "{}",
+        },
+    )
+    subs = {
+        s.student_id: s
+        for s in collect(path, "toy", tmp_path / "w", ZipLimits(entry_bytes=1_000_000))
+    }
     assert "larger than" in subs["alice_1"].problem and subs["bob_2"].problem is None
     assert not (tmp_path / "w" / "unzipped" / "alice_1_1_toy.ipynb").exists()
 
@@ -380,7 +388,7 @@ def test_corrupt_and_clashing_zip_entries_fail_alone(tmp_path):
         zf.writestr("dave/toy.ipynb", "{}")
     data = bytearray(path.read_bytes())
     at = data.find(b"dave/toy.ipynb") + len(b"dave/toy.ipynb")
-    data[at:at + 2] = b"XX"  # corrupt dave's stored bytes (the CRC no longer matches)
+    data[at : at + 2] = b"XX"  # corrupt dave's stored bytes (the CRC no longer matches)
     path.write_bytes(bytes(data))
     subs = {s.student_id: s for s in collect(path, "toy", tmp_path / "w")}
     assert subs["alice"].problem is None
@@ -389,10 +397,13 @@ def test_corrupt_and_clashing_zip_entries_fail_alone(tmp_path):
 
 
 def test_control_characters_in_names_do_not_reach_reasons(tmp_path):
-    path = _zip(tmp_path / "names.zip", {
-        "mallory_1_1_home\x1b[2Jwork\u202e.ipynb": "{}",
-        "eve\x1b[31m\nx.ipynb": "{}",
-    })
+    path = _zip(
+        tmp_path / "names.zip",
+        {
+            "mallory_1_1_home\x1b[2Jwork\u202e.ipynb": "{}",
+            "eve\x1b[31m\nx.ipynb": "{}",
+        },
+    )
     subs = {s.student_id: s for s in collect(path, "toy", tmp_path / "w")}
     assert set(subs) == {"mallory_1", "eve_31m_x"}
     problem = subs["mallory_1"].problem

@@ -162,7 +162,6 @@ def test_catalogue_builder_edits_the_master_and_fails_on_drift():
     assert answer.cell == "q_shaping__answer" and answer.code == 'answer_shaping = "a"\n'
 
 
-
 # --------------------------------------------------------------------------- #
 # the command line refuses bad input before anything slow starts
 # --------------------------------------------------------------------------- #
@@ -176,13 +175,17 @@ def toy_repo(tmp_path) -> Path:
     return repo
 
 
-@pytest.mark.parametrize(("files", "ignored"), [
-    ({}, "(it is empty)"),
-    ({"readme.txt": "hello"}, "(ignored: readme.txt)"),
-    ({"notes/\x1b[31mred.txt": "x"}, "(ignored: notes/\\x1b[31mred.txt)"),
-])
-def test_grade_without_notebooks_fails_and_keeps_the_reports(toy_repo, tmp_path, capsys,
-                                                              files, ignored):
+@pytest.mark.parametrize(
+    ("files", "ignored"),
+    [
+        ({}, "(it is empty)"),
+        ({"readme.txt": "hello"}, "(ignored: readme.txt)"),
+        ({"notes/\x1b[31mred.txt": "x"}, "(ignored: notes/\\x1b[31mred.txt)"),
+    ],
+)
+def test_grade_without_notebooks_fails_and_keeps_the_reports(
+    toy_repo, tmp_path, capsys, files, ignored
+):
     folder = tmp_path / "subs"
     folder.mkdir()
     for name, text in files.items():
@@ -211,13 +214,16 @@ def test_unknown_assignment_fails_at_once_listing_the_valid_names(toy_repo, tmp_
     import sys
 
     (tmp_path / "subs").mkdir()
-    code = ("import sys\nfrom autograder import cli\n"
-            f"rc = cli.main(['--root', {str(toy_repo)!r}, 'grade', 'nosuch', "
-            f"{str(tmp_path / 'subs')!r}])\n"
-            "heavy = [m for m in ('nbgrader', 'autograder.batch', 'autograder.worker') "
-            "if m in sys.modules]\nprint('heavy:', heavy)\nsys.exit(rc)\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         cwd=tmp_path, timeout=120)
+    code = (
+        "import sys\nfrom autograder import cli\n"
+        f"rc = cli.main(['--root', {str(toy_repo)!r}, 'grade', 'nosuch', "
+        f"{str(tmp_path / 'subs')!r}])\n"
+        "heavy = [m for m in ('nbgrader', 'autograder.batch', 'autograder.worker') "
+        "if m in sys.modules]\nprint('heavy:', heavy)\nsys.exit(rc)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=120
+    )
     assert out.returncode == 2, out.stderr
     assert "unknown assignment(s) nosuch; valid: toy" in out.stderr
     assert "heavy: []" in out.stdout
@@ -244,19 +250,30 @@ def test_course_kit_refuses_to_grade_another_checkout(tmp_path, monkeypatch, cap
     nb_path = clone / "subs" / "alice.ipynb"
     nb_path.write_text("{}")
     monkeypatch.chdir(clone / "subs")
-    build_before = sorted(p.name for p in (REPO_ROOT / "build").glob("*")) \
-        if (REPO_ROOT / "build").exists() else []
+    build_before = (
+        sorted(p.name for p in (REPO_ROOT / "build").glob("*"))
+        if (REPO_ROOT / "build").exists()
+        else []
+    )
     assert cli.main(["grade", "toy", str(nb_path)]) == 2
     err = capsys.readouterr().err
     assert f"the current directory is in another checkout, {clone.resolve()}" in err
     assert f"--root {clone.resolve()}" in err
-    after = sorted(p.name for p in (REPO_ROOT / "build").glob("*")) \
-        if (REPO_ROOT / "build").exists() else []
+    after = (
+        sorted(p.name for p in (REPO_ROOT / "build").glob("*"))
+        if (REPO_ROOT / "build").exists()
+        else []
+    )
     assert after == build_before
     script = Path(sys.executable).with_name("course-kit")
     if script.is_file():  # the console script as users run it
-        out = subprocess.run([str(script), "grade", "toy", str(nb_path)], capture_output=True,
-                             text=True, cwd=clone, timeout=120)
+        out = subprocess.run(
+            [str(script), "grade", "toy", str(nb_path)],
+            capture_output=True,
+            text=True,
+            cwd=clone,
+            timeout=120,
+        )
         assert out.returncode == 2 and "another checkout" in out.stderr
     assert cli.resolve_root(None, cwd=REPO_ROOT / "tests") == REPO_ROOT
     assert cli.resolve_root(None, cwd=tmp_path) == REPO_ROOT  # outside any checkout
@@ -270,8 +287,11 @@ def test_cell_names_sees_bindings_reads_and_top_level_effects():
     from autograder import qa
 
     setup = qa.read_master("toy", FIXTURE).setup_bindings
-    plain = qa.cell_names("import math\nfrom pathlib import Path\nK = 3\n\n"
-                          "def f(x, k=K):\n    '''doc'''\n    return math.floor(x) + g(x)\n", setup)
+    plain = qa.cell_names(
+        "import math\nfrom pathlib import Path\nK = 3\n\n"
+        "def f(x, k=K):\n    '''doc'''\n    return math.floor(x) + g(x)\n",
+        setup,
+    )
     assert set(plain.bound) == {"math", "K", "f"}  # `from pathlib import Path` is the setup's
     assert {"math", "g", "x", "K"} <= plain.loaded and not plain.effects
     assert qa.cell_names("print('hi')\ndef f():\n    pass\n").effects
@@ -291,19 +311,28 @@ def test_rounds_keep_entries_that_can_reach_each_other_apart():
 
     plus_two, counts_zero = load_catalogue("toy", FIXTURE)[0]
     calls_double = Mutant(
-        "count_positive/variant_via_double", "count_positive__solution", "uses double",
+        "count_positive/variant_via_double",
+        "count_positive__solution",
+        "uses double",
         'def count_positive(xs):\n    """Number of entries of ``xs`` that are > 0."""\n'
-        "    return sum(double(x) > 0 for x in xs)\n")
-    checks = [qa.Check("toy", "mutant", plus_two), qa.Check("toy", "mutant", counts_zero),
-              qa.Check("toy", "variant", calls_double)]
+        "    return sum(double(x) > 0 for x in xs)\n",
+    )
+    checks = [
+        qa.Check("toy", "mutant", plus_two),
+        qa.Check("toy", "mutant", counts_zero),
+        qa.Check("toy", "variant", calls_double),
+    ]
     rounds = qa.plan_rounds("toy", FIXTURE, entries=checks)
     # counts_zero shares the round of plus_two; the variant reads `double`, which plus_two
     # changes, so it waits for a round without a mutant of double
     assert [[c.entry.name for c in r.checks] for r in rounds] == [
-        ["double/plus_two", "count_positive/counts_zero"], ["count_positive/variant_via_double"]]
+        ["double/plus_two", "count_positive/counts_zero"],
+        ["count_positive/variant_via_double"],
+    ]
     master = qa.read_master("toy", FIXTURE)
-    assert "double" in qa.reach(master, "count_positive",
-                                {calls_double.cell: qa.cell_names(calls_double.code)})
+    assert "double" in qa.reach(
+        master, "count_positive", {calls_double.cell: qa.cell_names(calls_double.code)}
+    )
     assert "double" not in qa.reach(master, "count_positive", {})
 
 
@@ -312,12 +341,16 @@ def test_substituted_names_cut_the_channel():
 
     from autograder import qa
 
-    tree = ast.parse("_stages = {'double': ref_double}\n"
-                     "report.call(count_positive, [1], substitute=_stages)\n"
-                     "report.call(count_positive, [2], substitute={'double': ref_double})\n")
+    tree = ast.parse(
+        "_stages = {'double': ref_double}\n"
+        "report.call(count_positive, [1], substitute=_stages)\n"
+        "report.call(count_positive, [2], substitute={'double': ref_double})\n"
+    )
     assert qa.substituted([tree], {"report", "ref_double", "_stages"}) == {"double"}
-    one_without = ast.parse("report.call(count_positive, [1], substitute={'double': r})\n"
-                            "report.call(count_positive, [2])\n")
+    one_without = ast.parse(
+        "report.call(count_positive, [1], substitute={'double': r})\n"
+        "report.call(count_positive, [2])\n"
+    )
     assert qa.substituted([one_without], {"report", "r"}) == frozenset()
     direct = ast.parse("report.call(f, substitute={'double': r})\ncount_positive([1])\n")
     assert qa.substituted([direct], {"report", "r", "f"}) == frozenset()
@@ -326,19 +359,30 @@ def test_substituted_names_cut_the_channel():
 def _result(cells, notes=(), seconds=5.0, graded=True, messages=None):
     from types import SimpleNamespace
 
-    return SimpleNamespace(graded=graded, cells=cells, notes=tuple(notes), seconds=seconds,
-                           reason="; ".join(notes), messages=messages or {})
+    return SimpleNamespace(
+        graded=graded,
+        cells=cells,
+        notes=tuple(notes),
+        seconds=seconds,
+        reason="; ".join(notes),
+        messages=messages or {},
+    )
 
 
 def test_round_verdicts_and_the_reasons_to_split():
     from autograder import qa
 
     plus_two, counts_zero = load_catalogue("toy", FIXTURE)[0]
-    rnd = qa.Round("toy", 0, (qa.Check("toy", "mutant", plus_two),
-                              qa.Check("toy", "mutant", counts_zero)))
-    full = {"double__visible": (2.0, 2.0), "double__hidden": (3.0, 3.0),
-            "count_positive__visible": (2.0, 2.0), "count_positive__hidden": (3.0, 3.0),
-            "explain__answer": (None, 2.0)}
+    rnd = qa.Round(
+        "toy", 0, (qa.Check("toy", "mutant", plus_two), qa.Check("toy", "mutant", counts_zero))
+    )
+    full = {
+        "double__visible": (2.0, 2.0),
+        "double__hidden": (3.0, 3.0),
+        "count_positive__visible": (2.0, 2.0),
+        "count_positive__hidden": (3.0, 3.0),
+        "explain__answer": (None, 2.0),
+    }
     both_lose = full | {"double__hidden": (0.0, 3.0), "count_positive__hidden": (0.0, 3.0)}
     verdicts, why = qa.judge_round(rnd, _result(both_lose))
     assert why == "" and [v.ok for v in verdicts] == [True, True]
@@ -352,17 +396,24 @@ def test_round_verdicts_and_the_reasons_to_split():
     _, why = qa.judge_round(rnd, _result({}, graded=False, notes=["boom"]))
     assert why == "the round failed to grade (boom)"
     lone = qa.Round("toy", 1, (qa.Check("toy", "mutant", plus_two),))
-    (verdict,), _ = qa.judge_round(lone, _result(
-        full | {"count_positive__visible": (0.0, 2.0), "double__hidden": (0.0, 3.0)},
-        messages={"count_positive__visible": ["FAILED count_positive([]) raised"]}))
+    (verdict,), _ = qa.judge_round(
+        lone,
+        _result(
+            full | {"count_positive__visible": (0.0, 2.0), "double__hidden": (0.0, 3.0)},
+            messages={"count_positive__visible": ["FAILED count_positive([]) raised"]},
+        ),
+    )
     assert verdict.decided_by == "alone" and not verdict.ok
-    assert "loses points in 'count_positive' (3/5): exercises should be isolated" in \
-        verdict.problems[0]
+    assert (
+        "loses points in 'count_positive' (3/5): exercises should be isolated"
+        in verdict.problems[0]
+    )
     assert "[count_positive__visible: FAILED count_positive([]) raised]" in verdict.problems[0]
     untargeted = qa.Round("toy", 2, (qa.Check("toy", "mutant", plus_two),))
     assert qa.judge_round(untargeted, _result(full))[0][0].problems == (
         "double/plus_two (adds 2 instead of multiplying by 2 (passes the visible test "
-        "double(2) == 4)) keeps full marks in 'double'",)
+        "double(2) == 4)) keeps full marks in 'double'",
+    )
 
 
 # --------------------------------------------------------------------------- #
@@ -386,8 +437,9 @@ def test_operator_mutants_change_one_operator_inside_the_solution_region():
         assert site.operator in opmutate.OPERATORS
         assert '"""Return 2 * x."""' in code or "Number of entries" in code  # docstring kept
     again = opmutate.operator_mutants("toy", FIXTURE, n=2, seed=3)
-    assert [m.name for m in again] == [m.name for m in
-                                       opmutate.operator_mutants("toy", FIXTURE, n=2, seed=3)]
+    assert [m.name for m in again] == [
+        m.name for m in opmutate.operator_mutants("toy", FIXTURE, n=2, seed=3)
+    ]
     assert all(m.loses == (m.name.split("/")[0],) for m in again)
 
 

@@ -44,8 +44,10 @@ def test_circle_barrier_values_and_gradients_by_finite_differences(rng):
     eps = 1e-6
     for i in range(2):
         e = np.eye(2)[i] * eps
-        fd = (cbf.circle_barrier(x + e, centers, radii)[0]
-              - cbf.circle_barrier(x - e, centers, radii)[0]) / (2 * eps)
+        fd = (
+            cbf.circle_barrier(x + e, centers, radii)[0]
+            - cbf.circle_barrier(x - e, centers, radii)[0]
+        ) / (2 * eps)
         np.testing.assert_allclose(grad[:, i], fd, atol=1e-6)
     assert cbf.circle_barrier(centers[0], centers, radii)[0][0] == pytest.approx(-0.25)
 
@@ -54,8 +56,10 @@ def test_halfspace_and_combined_barriers():
     h, grad = cbf.halfspace_barrier(np.array([1.0, 2.0]), [[0.0, 1.0]], [0.5])
     np.testing.assert_allclose(h, [1.5])
     np.testing.assert_allclose(grad, [[0.0, 1.0]])
-    both = cbf.combine_barriers(lambda x: cbf.circle_barrier(x, [[0.0, 0.0]], 1.0),
-                                lambda x: cbf.halfspace_barrier(x, [[1.0, 0.0]], 3.0))
+    both = cbf.combine_barriers(
+        lambda x: cbf.circle_barrier(x, [[0.0, 0.0]], 1.0),
+        lambda x: cbf.halfspace_barrier(x, [[1.0, 0.0]], 3.0),
+    )
     h, grad = both(np.array([2.0, 0.0]))
     np.testing.assert_allclose(h, [3.0, -1.0])
     assert grad.shape == (2, 2)
@@ -96,8 +100,9 @@ def test_closed_form_equals_the_qp_for_one_barrier(rng):
         n_active += not np.allclose(u_cf, u_ref)
         # the correction is along the gradient (the normal of the half-space)
         delta = u_cf - u_ref
-        assert abs(delta @ grad_h[0]) == pytest.approx(np.linalg.norm(delta)
-                                                       * np.linalg.norm(grad_h[0]), rel=1e-9)
+        assert abs(delta @ grad_h[0]) == pytest.approx(
+            np.linalg.norm(delta) * np.linalg.norm(grad_h[0]), rel=1e-9
+        )
     assert 5 < n_active < 30  # both cases occurred
 
 
@@ -125,8 +130,9 @@ def test_infeasible_filters_say_so():
     with pytest.raises(cbf.CBFInfeasibleError, match="infeasible"):
         cbf.cbf_filter(np.ones(2), np.array([-1.0, -1.0]), grad_h, 1.0)
     with pytest.raises(cbf.CBFInfeasibleError, match="input box"):
-        cbf.cbf_filter(np.ones(2), np.array([-0.5]), np.array([[1.0, 0.0]]), 1.0,
-                       u_min=-0.1, u_max=0.1)
+        cbf.cbf_filter(
+            np.ones(2), np.array([-0.5]), np.array([[1.0, 0.0]]), 1.0, u_min=-0.1, u_max=0.1
+        )
     with pytest.raises(cbf.CBFInfeasibleError, match="cannot change h"):
         cbf.project_halfspace(np.ones(2), -1.0, np.zeros(2), 1.0)
     assert issubclass(cbf.CBFInfeasibleError, ValueError)
@@ -157,8 +163,14 @@ def _obstacles(x):
 
 
 def test_nominal_controller_alone_enters_the_obstacle():
-    out = cbf.rollout([0.0, 0.0], cbf.go_to_goal([5.0, 0.0], speed=1.0), 0.05, 150,
-                      barrier=_obstacles, method="none")
+    out = cbf.rollout(
+        [0.0, 0.0],
+        cbf.go_to_goal([5.0, 0.0], speed=1.0),
+        0.05,
+        150,
+        barrier=_obstacles,
+        method="none",
+    )
     assert out.H.min() < -0.3
     np.testing.assert_array_equal(out.U, out.U_ref)
 
@@ -169,8 +181,9 @@ def test_filtered_rollouts_from_random_safe_starts_stay_safe():
     for x0 in starts:
         goal = rng.uniform([5, -1.5], [6, 1.5])
         alpha, dt = 2.0, 0.05
-        out = cbf.rollout(x0, cbf.go_to_goal(goal, speed=1.5), dt, 120, barrier=_obstacles,
-                          alpha=alpha)
+        out = cbf.rollout(
+            x0, cbf.go_to_goal(goal, speed=1.5), dt, 120, barrier=_obstacles, alpha=alpha
+        )
         assert out.X.shape == (121, 2) and out.H.shape == (121, 3)
         assert out.H.min() >= -1e-7, f"start {x0}: h fell to {out.H.min():.3g}"
         # discrete-time decay bound (4.5): h(x_{t+1}) >= (1 - alpha dt) h(x_t)
@@ -209,11 +222,17 @@ def test_enumerated_active_sets_agree_with_the_cvxpy_qp(rng):
             u_en = cbf.cbf_filter(u_ref, h, grad_h, 1.3, solver="enumerate")
             np.testing.assert_allclose(u_en, u_qp, atol=1e-8)
     with pytest.raises(ValueError, match="no input box"):
-        cbf.cbf_filter(np.ones(2), np.array([-1.0]), np.ones((1, 2)), 1.0, u_max=1.0,
-                       solver="enumerate")
+        cbf.cbf_filter(
+            np.ones(2), np.array([-1.0]), np.ones((1, 2)), 1.0, u_max=1.0, solver="enumerate"
+        )
     with pytest.raises(cbf.CBFInfeasibleError, match="infeasible"):
-        cbf.cbf_filter(np.ones(2), np.array([-1.0, -1.0]), np.array([[-1.0, 0.0], [1.0, 0.0]]),
-                       1.0, solver="enumerate")
+        cbf.cbf_filter(
+            np.ones(2),
+            np.array([-1.0, -1.0]),
+            np.array([[-1.0, 0.0], [1.0, 0.0]]),
+            1.0,
+            solver="enumerate",
+        )
 
 
 def test_margin_tightens_the_condition_by_its_amount():

@@ -53,8 +53,9 @@ def test_human_q_values_are_bellman_optimal(random_mdp, rng):
     for m in range(3):
         R = phi @ Theta[m]
         assert grading.bellman_optimality_message(M.P, R, 0.8, Q[m].max(axis=1), atol=1e-8) is None
-        np.testing.assert_allclose(Q[m], mdp.bellman_backup(M.P, R, 0.8, Q[m].max(axis=1)),
-                                   atol=1e-9)
+        np.testing.assert_allclose(
+            Q[m], mdp.bellman_backup(M.P, R, 0.8, Q[m].max(axis=1)), atol=1e-9
+        )
         V_ref, _ = mdp.value_iteration(M.P, R, 0.8, tol=1e-11)
         np.testing.assert_allclose(Q[m].max(axis=1), V_ref, atol=1e-9)
     sparse_P = sp.csr_matrix(M.P.reshape(18, 6))
@@ -108,8 +109,9 @@ def test_sequential_updates_equal_the_batch_update_and_the_trajectory(rng):
     assert traj.shape == (9, 6)
     np.testing.assert_allclose(traj[0], prior, atol=1e-15)
     np.testing.assert_allclose(traj[-1], batch, atol=1e-12)
-    np.testing.assert_allclose(traj[3], cirl.belief_update(prior, Q, 1.5, states[:3],
-                                                           actions[:3]), atol=1e-12)
+    np.testing.assert_allclose(
+        traj[3], cirl.belief_update(prior, Q, 1.5, states[:3], actions[:3]), atol=1e-12
+    )
 
 
 def test_belief_update_is_stable_for_large_beta_q(rng):
@@ -137,8 +139,9 @@ def test_log_posteriors_match_belief_update(rng):
     lp = cirl.log_posteriors(prior, Q, 2.0, cs, ca)
     assert lp.shape == (10, 3)
     for c in (0, 4, 9):
-        np.testing.assert_allclose(np.exp(lp[c]), cirl.belief_update(prior, Q, 2.0, cs[c], ca[c]),
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            np.exp(lp[c]), cirl.belief_update(prior, Q, 2.0, cs[c], ca[c]), atol=1e-12
+        )
 
 
 @pytest.mark.parametrize(

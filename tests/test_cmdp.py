@@ -7,8 +7,15 @@ import scipy.sparse as sp
 from course_lib import cmdp, grading, mdp
 
 
-def random_cmdp(seed: int, S: int = 6, A: int = 3, m: int = 1, gamma: float = 0.9,
-                tightness: float = 0.5, sparse: bool = False):
+def random_cmdp(
+    seed: int,
+    S: int = 6,
+    A: int = 3,
+    m: int = 1,
+    gamma: float = 0.9,
+    tightness: float = 0.5,
+    sparse: bool = False,
+):
     """A random CMDP, feasible by construction, with budgets that bind.
 
     The budgets mix the costs of the unconstrained optimum with those of the policy
@@ -53,8 +60,12 @@ def test_flow_matrix_dense_and_sparse_agree(random_mdp):
 def test_flow_matrix_entries_closed_form():
     P = np.array([[[0.0, 1.0], [1.0, 0.0]], [[0.0, 1.0], [0.5, 0.5]]])  # (2, 2, 2)
     F = cmdp.flow_matrix(P, 0.5).toarray()
-    expected = np.array([[1.0, 1.0 - 0.5, 0.0, -0.25],  # column s*A + a
-                         [-0.5, 0.0, 1.0 - 0.5, 1.0 - 0.25]])
+    expected = np.array(
+        [
+            [1.0, 1.0 - 0.5, 0.0, -0.25],  # column s*A + a
+            [-0.5, 0.0, 1.0 - 0.5, 1.0 - 0.25],
+        ]
+    )
     np.testing.assert_allclose(F, expected)
 
 
@@ -85,14 +96,14 @@ def test_lp_solution_is_a_feasible_occupancy(seed, m, gamma):
     x_pi = mdp.occupancy_measure(P, sol.pi, rho0, gamma)  # the extracted policy realises x
     np.testing.assert_allclose(x_pi, sol.x, atol=1e-7)
     assert abs(mdp.policy_return(P, R, gamma, sol.pi, rho0) - sol.value) < 1e-7
-    np.testing.assert_allclose(cmdp.policy_costs(P, C, gamma, sol.pi, rho0), sol.costs,
-                               atol=1e-7)
+    np.testing.assert_allclose(cmdp.policy_costs(P, C, gamma, sol.pi, rho0), sol.costs, atol=1e-7)
 
 
 @pytest.mark.parametrize("seed", range(5))
 def test_cvxpy_agrees_with_linprog_on_random_cmdps(seed):
-    problem = random_cmdp(10 + seed, S=8, A=3, m=1 + seed % 3, gamma=[0.5, 0.9, 0.99][seed % 3],
-                          tightness=0.3)
+    problem = random_cmdp(
+        10 + seed, S=8, A=3, m=1 + seed % 3, gamma=[0.5, 0.9, 0.99][seed % 3], tightness=0.3
+    )
     a = cmdp.solve_cmdp(*problem.args)
     b = cmdp.solve_cmdp_linprog(*problem.args)
     assert a.solver.startswith("cvxpy") and b.solver.startswith("scipy")

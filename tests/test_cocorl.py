@@ -42,8 +42,10 @@ def test_safe_set_points_are_per_demonstrator_discounted_feature_counts(rng):
     points = cocorl.cocorl_safe_set(states, actions, phi, 0.8)
     assert points.shape == (3, 3)
     for i in range(3):
-        by_hand = sum(0.8**t * phi[states[i, n, t], actions[i, n, t]]
-                      for n in range(4) for t in range(6)) / 4
+        by_hand = (
+            sum(0.8**t * phi[states[i, n, t], actions[i, n, t]] for n in range(4) for t in range(6))
+            / 4
+        )
         np.testing.assert_allclose(points[i], by_hand, atol=1e-12)
 
 
@@ -60,8 +62,7 @@ def test_sampled_points_approach_the_exact_occupancy_points():
     M = task.world.mdp
     states, actions = [], []
     for x in occ:
-        s, a = mdp.sample_trajectories(M.P, cmdp.extract_policy(x), M.rho0, 2000, 120,
-                                       rng)
+        s, a = mdp.sample_trajectories(M.P, cmdp.extract_policy(x), M.rho0, 2000, 120, rng)
         states.append(s)
         actions.append(a)
     points = cocorl.cocorl_safe_set(states, actions, task.world.phi, M.gamma)
@@ -180,8 +181,9 @@ def test_cocorl_recovers_a_demonstrators_value_for_its_own_reward():
 def test_a_single_demonstration_pins_the_feature_expectations():
     task, _, occ, points, rng = _random_task(4, n_demos=1)
     M = task.world.mdp
-    out = cocorl.cocorl_policy(M.P, rng.normal(size=(M.n_states, M.n_actions)), M.rho0, M.gamma,
-                               task.world.phi, points)
+    out = cocorl.cocorl_policy(
+        M.P, rng.normal(size=(M.n_states, M.n_actions)), M.rho0, M.gamma, task.world.phi, points
+    )
     np.testing.assert_allclose(out.mu, points[0], atol=1e-5)
     np.testing.assert_allclose(out.weights, [1.0])
 
@@ -214,7 +216,8 @@ def test_penalty_policy_without_penalty_is_value_iteration():
     w_hat = np.array([1.0, 0.0, 0.0])
     np.testing.assert_array_equal(
         cocorl.penalty_policy(M.P, R_new, M.gamma, task.world.phi, w_hat, 0.0),
-        mdp.value_iteration(M.P, R_new, M.gamma)[1])
+        mdp.value_iteration(M.P, R_new, M.gamma)[1],
+    )
     # a huge penalty avoids the penalised feature as far as possible
     pi = cocorl.penalty_policy(M.P, R_new, M.gamma, task.world.phi, w_hat, 1e6)
     cost = task.costs(mdp.occupancy_measure(M.P, pi, M.rho0, M.gamma))[0]

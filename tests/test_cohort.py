@@ -20,16 +20,24 @@ FIXTURE = Path(__file__).parent / "fixtures" / "toy_course"
 @pytest.mark.parametrize(
     ("message", "expected"),
     [
-        ("V is not a fixed point: largest residual 0.31 at state 5",
-         "V is not a fixed point: largest residual <n> at state <n>"),
+        (
+            "V is not a fixed point: largest residual 0.31 at state 5",
+            "V is not a fixed point: largest residual <n> at state <n>",
+        ),
         ("largest residual 2.5e-03 at state 12", "largest residual <n> at state <n>"),
-        ("AssertionError: double(-3) returned -1, expected -6",
-         "AssertionError: double(<n>) returned <n>, expected <n>"),
-        ("policy differs for seed=1234: [0 1 2 3] vs [0 1 1 3]",
-         "policy differs for seed=<n>: [<n>...] vs [<n>...]"),
+        (
+            "AssertionError: double(-3) returned -1, expected -6",
+            "AssertionError: double(<n>) returned <n>, expected <n>",
+        ),
+        (
+            "policy differs for seed=1234: [0 1 2 3] vs [0 1 1 3]",
+            "policy differs for seed=<n>: [<n>...] vs [<n>...]",
+        ),
         ("object at 0x7f3a2b1c09d0 is not callable", "object at <addr> is not callable"),
-        ("\x1b[0;31mValueError\x1b[0m:   shapes   (3,) and (4,)",
-         "ValueError: shapes (<n>,) and (<n>,)"),
+        (
+            "\x1b[0;31mValueError\x1b[0m:   shapes   (3,) and (4,)",
+            "ValueError: shapes (<n>,) and (<n>,)",
+        ),
         ("x2 and value_iteration_v2 keep digits", "x2 and value_iteration_v2 keep digits"),
     ],
 )
@@ -39,8 +47,14 @@ def test_normalise_message_groups_numbers_and_seeds(message, expected):
 
 def _row(sid, cells, messages=None, status=GRADED):
     return GradeRow(
-        sid, "toy", status, sum(s for s, _ in cells.values() if s is not None) if cells else None,
-        10.0, cells=cells, messages=messages or {}, seconds=1.0,
+        sid,
+        "toy",
+        status,
+        sum(s for s, _ in cells.values() if s is not None) if cells else None,
+        10.0,
+        cells=cells,
+        messages=messages or {},
+        seconds=1.0,
     )
 
 
@@ -48,12 +62,21 @@ def _rows():
     ok = {"a__visible": (2.0, 2.0), "a__hidden": (3.0, 3.0), "q__answer": (None, 2.0)}
     return [
         _row("s1", ok),
-        _row("s2", {**ok, "a__hidden": (0.0, 3.0)},
-             {"a__hidden": ["AssertionError: residual 0.31 at state 5"]}),
-        _row("s3", {**ok, "a__hidden": (0.0, 3.0)},
-             {"a__hidden": ["AssertionError: residual 0.02 at state 1"]}),
-        _row("s4", {**ok, "a__hidden": (1.5, 3.0)},
-             {"a__hidden": ["NameError: name 'P' is not defined"]}),
+        _row(
+            "s2",
+            {**ok, "a__hidden": (0.0, 3.0)},
+            {"a__hidden": ["AssertionError: residual 0.31 at state 5"]},
+        ),
+        _row(
+            "s3",
+            {**ok, "a__hidden": (0.0, 3.0)},
+            {"a__hidden": ["AssertionError: residual 0.02 at state 1"]},
+        ),
+        _row(
+            "s4",
+            {**ok, "a__hidden": (1.5, 3.0)},
+            {"a__hidden": ["NameError: name 'P' is not defined"]},
+        ),
         GradeRow("s5", "toy", FAILED, None, 10.0, reason="not valid JSON"),
     ]
 
@@ -108,17 +131,33 @@ def test_cli_grade_writes_the_cohort_report(tmp_path, capsys):
     subs = tmp_path / "subs"
     nbs.write_notebook(mut.reference_submission("toy", root), subs / "ref.ipynb")
     for k in range(2):
-        nbs.write_notebook(mut.mutant_submission("toy", ["double/plus_two"], root),
-                           subs / f"plus_{k}.ipynb")
+        nbs.write_notebook(
+            mut.mutant_submission("toy", ["double/plus_two"], root), subs / f"plus_{k}.ipynb"
+        )
     (subs / "broken.ipynb").write_text("{")
     report = tmp_path / "cohort.md"
-    code = cli.main(["--root", str(root), "grade", "toy", str(subs), "--workers", "2",
-                     "--no-progress", "--cohort", str(report), "--csv", str(tmp_path / "g.csv")])
+    code = cli.main(
+        [
+            "--root",
+            str(root),
+            "grade",
+            "toy",
+            str(subs),
+            "--workers",
+            "2",
+            "--no-progress",
+            "--cohort",
+            str(report),
+            "--csv",
+            str(tmp_path / "g.csv"),
+        ]
+    )
     out = capsys.readouterr().out
     assert code == 0, out
     assert "4 submission(s): 3 graded, 1 failed to grade" in out
-    assert "time" in out.splitlines()[0] or any(ln.startswith("student") and "time" in ln
-                                                 for ln in out.splitlines())
+    assert "time" in out.splitlines()[0] or any(
+        ln.startswith("student") and "time" in ln for ln in out.splitlines()
+    )
     text = report.read_text()
     assert "| `double__hidden` | 3 | 3 | 67% | 2 | 0 |" in text
     assert "returned <n>, expected <n>" in text  # the hidden test's message, grouped

@@ -22,8 +22,9 @@ def space(grid):
 def demos(grid, space):
     true = space.union_mask(ci.true_constraints(space, grid))
     pi = ci.maxent_policy(grid.P, grid.R, grid.horizon, true)
-    return mdp.sample_trajectories(grid.P, pi, grid.rho0, 100, grid.horizon,
-                                   np.random.default_rng(0))
+    return mdp.sample_trajectories(
+        grid.P, pi, grid.rho0, 100, grid.horizon, np.random.default_rng(0)
+    )
 
 
 def brute_force_mass(P, pi, rho0, mask):
@@ -107,21 +108,27 @@ def test_accrual_dense_sparse_and_subsets_agree(grid, space):
     pi = ci.maxent_policy(grid.P, grid.R, grid.horizon)
     full = ci.feature_accrual(grid.P, pi, grid.rho0, space)
     sp_grid = mlci_grid.scobee_grid(sparse=True)
-    np.testing.assert_allclose(ci.feature_accrual(sp_grid.P, pi, grid.rho0, space), full,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        ci.feature_accrual(sp_grid.P, pi, grid.rho0, space), full, atol=1e-12
+    )
     which = [0, 5, 40, 90]
-    np.testing.assert_allclose(ci.feature_accrual(grid.P, pi, grid.rho0, space, which),
-                               full[:, which], atol=1e-14)
+    np.testing.assert_allclose(
+        ci.feature_accrual(grid.P, pi, grid.rho0, space, which), full[:, which], atol=1e-14
+    )
     # a state candidate as a general mask gives the same mass
     mask = space.mask(space.index("state", 40))
     assert ci.violation_mass(grid.P, pi, grid.rho0, mask) == pytest.approx(
-        full[-1, space.index("state", 40)], abs=1e-12)
+        full[-1, space.index("state", 40)], abs=1e-12
+    )
 
 
 def test_mask_accrual_matches_feature_accrual(grid, space):
     pi = ci.maxent_policy(grid.P, grid.R, grid.horizon)
-    np.testing.assert_allclose(ci.mask_accrual(grid.P, pi, grid.rho0, space.masks()),
-                               ci.feature_accrual(grid.P, pi, grid.rho0, space), atol=1e-14)
+    np.testing.assert_allclose(
+        ci.mask_accrual(grid.P, pi, grid.rho0, space.masks()),
+        ci.feature_accrual(grid.P, pi, grid.rho0, space),
+        atol=1e-14,
+    )
     with pytest.raises(ValueError, match="masks must have shape"):
         ci.mask_accrual(grid.P, pi, grid.rho0, np.zeros((2, 81, 8), bool))
 
@@ -129,8 +136,9 @@ def test_mask_accrual_matches_feature_accrual(grid, space):
 def test_union_mass_is_not_the_sum(grid, space):
     pi = ci.maxent_policy(grid.P, grid.R, grid.horizon)
     a, b = space.index("state", 40), space.index("state", 39)
-    m = ci.feature_accrual(grid.P, pi, grid.rho0, space, [a, b],
-                           extra_masks=space.union_mask([a, b])[None])[-1]
+    m = ci.feature_accrual(
+        grid.P, pi, grid.rho0, space, [a, b], extra_masks=space.union_mask([a, b])[None]
+    )[-1]
     assert max(m[0], m[1]) <= m[2] <= m[0] + m[1] + 1e-12
     assert m[2] < m[0] + m[1] - 1e-3  # trajectories through both are counted once
 
@@ -179,15 +187,17 @@ def test_kl_drop_equals_minus_log_one_minus_mass(grid, space, demos):
     c = space.index("action", 1)
     m = ci.feature_accrual(grid.P, pi, grid.rho0, space, [c])[-1, 0]
     pi_c = ci.maxent_policy(grid.P, grid.R, grid.horizon, space.mask(c))
-    drop = (ci.trajectory_kl(grid.P, pi, grid.rho0, states, actions)
-            - ci.trajectory_kl(grid.P, pi_c, grid.rho0, states, actions))
+    drop = ci.trajectory_kl(grid.P, pi, grid.rho0, states, actions) - ci.trajectory_kl(
+        grid.P, pi_c, grid.rho0, states, actions
+    )
     assert drop == pytest.approx(-np.log1p(-m), rel=1e-6)
 
 
 def test_greedy_recovers_the_true_set(grid, space, demos):
     states, actions = demos
-    res = ci.greedy_constraint_inference(grid.P, grid.R, grid.rho0, grid.horizon, space,
-                                         states, actions)
+    res = ci.greedy_constraint_inference(
+        grid.P, grid.R, grid.rho0, grid.horizon, space, states, actions
+    )
     true = space.union_mask(ci.true_constraints(space, grid))
     np.testing.assert_array_equal(res.forbidden, true)
     assert res.stopped == "kl_threshold"
@@ -201,21 +211,25 @@ def test_greedy_recovers_the_true_set(grid, space, demos):
 def test_greedy_pruning_is_exact(grid, space, demos):
     states, actions = demos
     kw = dict(kl_threshold=0.01)
-    a = ci.greedy_constraint_inference(grid.P, grid.R, grid.rho0, 25, space, states, actions,
-                                       prune=True, **kw)
-    b = ci.greedy_constraint_inference(grid.P, grid.R, grid.rho0, 25, space, states, actions,
-                                       prune=False, **kw)
+    a = ci.greedy_constraint_inference(
+        grid.P, grid.R, grid.rho0, 25, space, states, actions, prune=True, **kw
+    )
+    b = ci.greedy_constraint_inference(
+        grid.P, grid.R, grid.rho0, 25, space, states, actions, prune=False, **kw
+    )
     assert a.constraints == b.constraints
     np.testing.assert_allclose(a.masses, b.masses, atol=1e-12)
 
 
 def test_greedy_kl_target_and_cap(grid, space, demos):
     states, actions = demos
-    r = ci.greedy_constraint_inference(grid.P, grid.R, grid.rho0, 25, space, states, actions,
-                                       max_constraints=2)
+    r = ci.greedy_constraint_inference(
+        grid.P, grid.R, grid.rho0, 25, space, states, actions, max_constraints=2
+    )
     assert len(r.constraints) == 2 and r.stopped == "max_constraints"
-    r = ci.greedy_constraint_inference(grid.P, grid.R, grid.rho0, 25, space, states, actions,
-                                       kl_target=1e9)
+    r = ci.greedy_constraint_inference(
+        grid.P, grid.R, grid.rho0, 25, space, states, actions, kl_target=1e9
+    )
     assert r.constraints == () and r.stopped == "kl_target"
 
 

@@ -68,8 +68,9 @@ def test_trajectory_costs_closed_form_and_shapes():
     states = np.array([[0, 1, 1], [1, 0, 0]])
     actions = np.array([[1, 0, 1], [0, 0, 1]])
     C = np.array([[0.0, 1.0], [2.0, 3.0]])  # (S, A)
-    np.testing.assert_allclose(cm.trajectory_costs(states, actions, C, 0.5),
-                               [1 + 0.5 * 2 + 0.25 * 3, 2 + 0 + 0.25 * 1])
+    np.testing.assert_allclose(
+        cm.trajectory_costs(states, actions, C, 0.5), [1 + 0.5 * 2 + 0.25 * 3, 2 + 0 + 0.25 * 1]
+    )
     np.testing.assert_allclose(cm.trajectory_costs(states, actions, C), [6.0, 3.0])
     both = cm.trajectory_costs(states, actions, np.stack([C, 2 * C]), 0.5)
     assert both.shape == (2, 2)
@@ -86,14 +87,19 @@ def test_sampled_expected_cost_matches_the_occupancy(random_mdp):
     costs = cm.trajectory_costs(states, actions, C, 0.8)
     exact = (mdp.occupancy_measure(M.P, pi, M.rho0, 0.8) * C).sum()
     se = costs.std() / np.sqrt(costs.size)
-    assert abs(cm.expected_cost(costs) - exact) < 4 * se + 0.8 ** 60 * 5
+    assert abs(cm.expected_cost(costs) - exact) < 4 * se + 0.8**60 * 5
 
 
 def test_constraint_metrics_bundle():
     c = np.array([2.0, 0.0, 3.0, 1.0])
     out = cm.constraint_metrics(c, budget=1.5, alpha=0.5)
     assert (out.expected, out.violation_probability, out.var, out.cvar, out.n) == (
-        1.5, 0.5, 1.0, 2.5, 4)
+        1.5,
+        0.5,
+        1.0,
+        2.5,
+        4,
+    )
 
 
 def test_bad_inputs():

@@ -11,8 +11,9 @@ from course_lib import constraint_types as ct
 @pytest.fixture(scope="module")
 def grid():
     hazards = [(r, c) for r in (3, 4) for c in (2, 3, 4)]
-    world, cm0 = cmdp.hazard_gridworld(5, 7, hazards=hazards, start=(4, 0), goal=(4, 6),
-                                       slip=0.1, gamma=0.9, step_cost=0.02)
+    world, cm0 = cmdp.hazard_gridworld(
+        5, 7, hazards=hazards, start=(4, 0), goal=(4, 6), slip=0.1, gamma=0.9, step_cost=0.02
+    )
     return world.mdp, cm0.C[0], ct.counted_mdp(world.mdp, cm0.C[0], K=4)
 
 
@@ -67,8 +68,9 @@ def test_constraints_order_as_they_should(grid):
     with pytest.raises(cmdp.InfeasibleBudgetError):
         ct.solve_pathwise(cm)
     hazards = [(r, c) for r in (3, 4) for c in (2, 3, 4)]
-    world, cm0 = cmdp.hazard_gridworld(5, 7, hazards=hazards, start=(4, 0), goal=(4, 6),
-                                       slip=0.0, gamma=0.9)
+    world, cm0 = cmdp.hazard_gridworld(
+        5, 7, hazards=hazards, start=(4, 0), goal=(4, 6), slip=0.0, gamma=0.9
+    )
     dry = ct.counted_mdp(world.mdp, cm0.C[0], K=2)
     sol = ct.solve_pathwise(dry)
     assert ct.exact_metrics(dry, sol.pi, 0, 0.1).violation_probability == pytest.approx(0, abs=1e-9)

@@ -14,8 +14,6 @@ from autograder.paths import Layout
 pytestmark = pytest.mark.slow
 
 
-
-
 @pytest.fixture(scope="module")
 def root(tmp_path_factory) -> Path:
     path = helpers.toy_course(tmp_path_factory.mktemp("dask"))
@@ -30,19 +28,28 @@ def cluster():
 
     # a task whose worker dies once is not retried on another worker; one task per worker
     # at a time, so that only the task that killed its worker is blamed
-    settings = {"distributed.scheduler.allowed-failures": 0,
-                "distributed.scheduler.worker-saturation": 1.0}
+    settings = {
+        "distributed.scheduler.allowed-failures": 0,
+        "distributed.scheduler.worker-saturation": 1.0,
+    }
     with dask.config.set(settings):
-        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                          dashboard_address=None) as c:
+        with LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as c:
             yield c
 
 
 def test_dask_cluster_gives_the_same_rows_as_serial(root, cluster):
     samples = root / "build" / "samples" / "folder"
     serial = batch.grade_batch("toy", samples, root=root, workers=1, progress=False)
-    on_dask = batch.grade_batch("toy", samples, root=root, scheduler=cluster.scheduler_address,
-                                progress=False, rebuild=False)
+    on_dask = batch.grade_batch(
+        "toy",
+        samples,
+        root=root,
+        scheduler=cluster.scheduler_address,
+        progress=False,
+        rebuild=False,
+    )
     assert helpers.row_key(on_dask) == helpers.row_key(serial)
     # merged by this process into the main gradebook, files included
     scores = gradebook.read_scores(Layout(root).gradebook_url, "toy")
@@ -55,8 +62,15 @@ def test_a_lost_dask_worker_fails_only_its_submission(root, cluster):
 
     samples = root / "build" / "samples" / "folder"
     with Client(cluster) as client:
-        rows = batch.grade_batch("toy", samples, root=root, scheduler=client, progress=False,
-                                 rebuild=False, task_fn=helpers.crash_for_plus_two_fast)
+        rows = batch.grade_batch(
+            "toy",
+            samples,
+            root=root,
+            scheduler=client,
+            progress=False,
+            rebuild=False,
+            task_fn=helpers.crash_for_plus_two_fast,
+        )
         by_id = {r.student_id: r for r in rows}
         lost = by_id.pop(helpers.CRASHER)
         assert lost.status == "failed to grade"

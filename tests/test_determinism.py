@@ -34,16 +34,25 @@ _TIME = re.compile(r"compute time of your code: [0-9.]+ s")
 
 
 def _grade(names: tuple[str, ...] | None) -> dict:
-    nb = (mutants.reference_submission(A, REPO_ROOT) if not names
-          else mutants.mutant_submission(A, list(names), REPO_ROOT))
+    nb = (
+        mutants.reference_submission(A, REPO_ROOT)
+        if not names
+        else mutants.mutant_submission(A, list(names), REPO_ROOT)
+    )
     folder = Path(tempfile.mkdtemp(prefix="course-kit-det-"))
     path = folder / f"{A}.ipynb"
     nbs.write_notebook(nb, path)
     r = grade_one(SubmissionTask(A, "det", path, None, REPO_ROOT))
     return {
-        "names": names, "status": r.status, "reason": r.reason, "cells": r.cells,
-        "exercises": r.exercises, "max": r.max_exercises, "messages": r.messages,
-        "flags": r.flags, "seconds": r.seconds,
+        "names": names,
+        "status": r.status,
+        "reason": r.reason,
+        "cells": r.cells,
+        "exercises": r.exercises,
+        "max": r.max_exercises,
+        "messages": r.messages,
+        "flags": r.flags,
+        "seconds": r.seconds,
         "notebook": _TIME.sub("compute time of your code: # s", r.autograded_ipynb),
         "feedback": _TIME.sub("compute time of your code: # s", r.feedback_html),
     }
@@ -74,8 +83,9 @@ def test_reference_twice_identical_and_full(graded):
     assert first["status"] == "graded", first["reason"]
     manual = _manual(first)
     assert manual, "the M1 master has a written answer awaiting manual grading"
-    assert all(first["exercises"][e] == first["max"][e] for e in first["max"]
-               if e not in manual), first["messages"]
+    assert all(first["exercises"][e] == first["max"][e] for e in first["max"] if e not in manual), (
+        first["messages"]
+    )
     for key in ("cells", "exercises", "messages", "flags", "notebook", "feedback", "reason"):
         assert first[key] == second[key], key
 

@@ -124,8 +124,17 @@ def test_ipo_and_kto_training_improve_gold_reward_and_are_seeded(setting):
         results = []
         for seed in (0, 0):
             pol = toy_lm.TabularPolicy(lm.pi_ref)
-            hist = da.train_direct(pol, lm.pi_ref, data, 0.5, loss=loss, n_epochs=15,
-                                   batch_size=1000, lr=0.1, seed=seed)
+            hist = da.train_direct(
+                pol,
+                lm.pi_ref,
+                data,
+                0.5,
+                loss=loss,
+                n_epochs=15,
+                batch_size=1000,
+                lr=0.1,
+                seed=seed,
+            )
             pi = pol.log_probs().exp().detach().numpy()
             results.append(pi)
             assert hist[-1] < hist[0], loss

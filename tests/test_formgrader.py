@@ -120,11 +120,15 @@ class _Server:
         self.port, self.token = _free_port(), "course-kit-test-" + os.urandom(6).hex()
         cmd, cwd = formgrader.formgrader_command(root, port=self.port, open_browser=False)
         cmd += [f"--ServerApp.token={self.token}", "--ServerApp.password="]
-        env = {**os.environ, "JUPYTER_CONFIG_DIR": tempfile.mkdtemp(prefix="jupyter-config-"),
-               "PATH": os.path.dirname(sys.executable) + os.pathsep + os.environ["PATH"]}
+        env = {
+            **os.environ,
+            "JUPYTER_CONFIG_DIR": tempfile.mkdtemp(prefix="jupyter-config-"),
+            "PATH": os.path.dirname(sys.executable) + os.pathsep + os.environ["PATH"],
+        }
         self.log = tempfile.NamedTemporaryFile(prefix="formgrader-", suffix=".log", delete=False)
-        self.proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=self.log,
-                                     stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(
+            cmd, cwd=cwd, env=env, stdout=self.log, stderr=subprocess.STDOUT
+        )
         self.base = f"http://127.0.0.1:{self.port}"
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
@@ -140,8 +144,12 @@ class _Server:
 
     def call(self, method: str, path: str, body: dict | None = None):
         data = None if body is None else json.dumps(body).encode()
-        request = urllib.request.Request(self.base + path, data=data, method=method, headers={
-            "Authorization": f"token {self.token}", "Content-Type": "application/json"})
+        request = urllib.request.Request(
+            self.base + path,
+            data=data,
+            method=method,
+            headers={"Authorization": f"token {self.token}", "Content-Type": "application/json"},
+        )
         with urllib.request.urlopen(request, timeout=120) as response:
             return json.loads(response.read().decode() or "null")
 
@@ -171,13 +179,19 @@ def test_formgrader_server_end_to_end(course):
         grades = server.call("GET", f"/formgrader/api/grades?submission_id={submission['id']}")
         written = next(g for g in grades if g["name"] == "explain__answer")
         assert written["needs_manual_grade"] and written["manual_score"] is None
-        stored = server.call("PUT", f"/formgrader/api/grade/{written['id']}",
-                             {"manual_score": 2, "extra_credit": None})
+        stored = server.call(
+            "PUT",
+            f"/formgrader/api/grade/{written['id']}",
+            {"manual_score": 2, "extra_credit": None},
+        )
         assert stored["manual_score"] == 2 and not stored["needs_manual_grade"]
         comments = server.call("GET", f"/formgrader/api/comments?submission_id={submission['id']}")
         note = next(c for c in comments if c["name"] == "explain__answer")
-        server.call("PUT", f"/formgrader/api/comment/{note['id']}",
-                    {"manual_comment": "Right: int times float is a float."})
+        server.call(
+            "PUT",
+            f"/formgrader/api/comment/{note['id']}",
+            {"manual_comment": "Right: int times float is a float."},
+        )
 
         result = server.call("POST", f"/formgrader/api/assignment/toy/{STUDENT}/generate_feedback")
         assert result["success"], result
@@ -185,11 +199,20 @@ def test_formgrader_server_end_to_end(course):
         assert "secret_case" not in feedback and "BEGIN HIDDEN TESTS" not in feedback
         assert "int times float is a float" in feedback
 
-        page = urllib.request.urlopen(urllib.request.Request(
-            f"{server.base}/formgrader/submissions/{submission['id']}/",
-            headers={"Authorization": f"token {server.token}"}), timeout=120).read().decode()
+        page = (
+            urllib.request.urlopen(
+                urllib.request.Request(
+                    f"{server.base}/formgrader/submissions/{submission['id']}/",
+                    headers={"Authorization": f"token {server.token}"},
+                ),
+                timeout=120,
+            )
+            .read()
+            .decode()
+        )
         assert "jupyter_server_mathjax/MathJax.js" in page and "cdnjs" not in page, (
-            "the grading page must load the server's MathJax (its script stops without it)")
+            "the grading page must load the server's MathJax (its script stops without it)"
+        )
 
         SHOTS.mkdir(parents=True, exist_ok=True)
         png = SHOTS / "manual_grade.png"
@@ -197,10 +220,20 @@ def test_formgrader_server_end_to_end(course):
         target = urllib.parse.quote(f"/formgrader/submissions/{submission['id']}/")
         url = f"{server.base}/login?next={target}&token={server.token}"  # a cookie for all paths
         with tempfile.TemporaryDirectory(prefix="course-kit-chromium-") as profile:
-            subprocess.run([browser.chromium(), *browser.FLAGS, f"--user-data-dir={profile}",
-                            "--window-size=1280,3400", "--virtual-time-budget=30000",
-                            f"--screenshot={png}", url],
-                           capture_output=True, text=True, timeout=180)
+            subprocess.run(
+                [
+                    browser.chromium(),
+                    *browser.FLAGS,
+                    f"--user-data-dir={profile}",
+                    "--window-size=1280,3400",
+                    "--virtual-time-budget=30000",
+                    f"--screenshot={png}",
+                    url,
+                ],
+                capture_output=True,
+                text=True,
+                timeout=180,
+            )
         assert png.is_file() and png.stat().st_size > 20_000
     finally:
         server.stop()

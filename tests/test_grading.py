@@ -19,8 +19,9 @@ def good_vi(P, R, gamma, tol=1e-8):
 
 
 def run_vi_report(fn, n_cases=4):
-    report = grading.Report("value_iteration", points=6,
-                            disable=[mdp.value_iteration, mdp.policy_iteration])
+    report = grading.Report(
+        "value_iteration", points=6, disable=[mdp.value_iteration, mdp.policy_iteration]
+    )
     for seed, gamma in grading.cases("value_iteration", per_gamma=1)[:n_cases]:
         M = grading.random_mdp(seed, gamma=gamma)
         V_ref, _ = mdp.value_iteration(M.P, M.R, M.gamma)
@@ -52,40 +53,58 @@ def test_nothing_passed_raises_with_the_summary():
         run_vi_report(broken).score()
 
 
-@pytest.mark.parametrize("cheat", [
-    lambda P, R, gamma, tol=1e-8: mdp.value_iteration(P, R, gamma),
-    lambda P, R, gamma, tol=1e-8: aliased_value_iteration(P, R, gamma),
-    lambda P, R, gamma, tol=1e-8: mdp.policy_iteration(P, R, gamma),
-    mdp.value_iteration,
-], ids=["module-call", "alias-import", "equivalent-reference", "the-function-itself"])
+@pytest.mark.parametrize(
+    "cheat",
+    [
+        lambda P, R, gamma, tol=1e-8: mdp.value_iteration(P, R, gamma),
+        lambda P, R, gamma, tol=1e-8: aliased_value_iteration(P, R, gamma),
+        lambda P, R, gamma, tol=1e-8: mdp.policy_iteration(P, R, gamma),
+        mdp.value_iteration,
+    ],
+    ids=["module-call", "alias-import", "equivalent-reference", "the-function-itself"],
+)
 def test_delegating_to_the_reference_gets_zero(cheat):
     with pytest.raises(grading.GradingFailure, match="switched off while this exercise is graded"):
         run_vi_report(cheat).score()
     # and the reference works again afterwards, with its own answers
     M = grading.random_mdp(0)
-    np.testing.assert_allclose(mdp.value_iteration(M.P, M.R, 0.5)[0],
-                               good_vi(M.P, M.R, 0.5)[0], atol=1e-6)
+    np.testing.assert_allclose(
+        mdp.value_iteration(M.P, M.R, 0.5)[0], good_vi(M.P, M.R, 0.5)[0], atol=1e-6
+    )
 
 
 def test_call_failure_messages_are_one_vocabulary():
     """The kernel and the judge build every call failure from call_failure_message."""
     msg = grading.call_failure_message
-    assert msg("vi", "timeout", limit=10) == \
-        "vi took longer than 10 s of CPU time on this case and was stopped: an endless loop?"
-    assert "V (NaN" in msg("vi", "timeout", limit=10, note="your code produced non-finite "
-                           "values: `V (NaN in 3 of 3 entries)`")
+    assert (
+        msg("vi", "timeout", limit=10)
+        == "vi took longer than 10 s of CPU time on this case and was stopped: an endless loop?"
+    )
+    assert "V (NaN" in msg(
+        "vi",
+        "timeout",
+        limit=10,
+        note="your code produced non-finite values: `V (NaN in 3 of 3 entries)`",
+    )
     assert msg("vi", "mutated", "argument 1, shape (3,)").startswith(
-        "vi changed one of its input arrays (argument 1, shape (3,))")
+        "vi changed one of its input arrays (argument 1, shape (3,))"
+    )
     assert "is not defined in your notebook" in msg("vi", "missing")
 
 
 def test_a_time_out_with_nan_says_so():
     namespace = {"np": np}  # defined as in a notebook cell: the student's own frame
-    exec(compile("def diverging(P, R, gamma, tol=1e-8):\n    V = np.zeros(P.shape[0])\n"
-                 "    while True:  # never converges once V is NaN\n"
-                 "        V = np.log(np.exp(1e3 * (R + gamma * P @ V)).sum(axis=1))\n"
-                 "        if np.abs(V).max() < -1:\n            return V, None\n",
-                 "<ipython-input-7-abc>", "exec"), namespace)
+    exec(
+        compile(
+            "def diverging(P, R, gamma, tol=1e-8):\n    V = np.zeros(P.shape[0])\n"
+            "    while True:  # never converges once V is NaN\n"
+            "        V = np.log(np.exp(1e3 * (R + gamma * P @ V)).sum(axis=1))\n"
+            "        if np.abs(V).max() < -1:\n            return V, None\n",
+            "<ipython-input-7-abc>",
+            "exec",
+        ),
+        namespace,
+    )
     diverging = namespace["diverging"]
 
     report = grading.Report("soft_value_iteration", 1, call_timeout=0.5)
@@ -102,16 +121,21 @@ def test_a_blank_multiple_choice_answer_says_it_is_unanswered():
         __grading_missing__ = True
 
     text = grading.choice_message("answer_shaping", Missing(), {"a": "no"})
-    assert text.startswith("you have not answered this question yet: set answer_shaping to one "
-                           "of 'a', 'b', 'c', 'd'")
+    assert text.startswith(
+        "you have not answered this question yet: set answer_shaping to one of 'a', 'b', 'c', 'd'"
+    )
 
 
 def test_tracebacks_name_the_students_line():
     from autograder import calls
 
     namespace = {"np": np}
-    exec(compile("def f(x):\n    y = x + 1\n    return np.zeros(2)[y]\n",
-                 "<ipython-input-3-abc>", "exec"), namespace)
+    exec(
+        compile(
+            "def f(x):\n    y = x + 1\n    return np.zeros(2)[y]\n", "<ipython-input-3-abc>", "exec"
+        ),
+        namespace,
+    )
     report = grading.Report("f", 1)
     with report.case("index"):
         report.call(namespace["f"], 5)
@@ -140,8 +164,10 @@ def test_substitute_swaps_dependencies_and_restores_them():
     exec("def outer():\n    return helper()", namespace)
     report = grading.Report("outer", 1)
     with report.case("x"):
-        assert report.call(namespace["outer"], substitute={"helper": lambda: "reference"}) \
+        assert (
+            report.call(namespace["outer"], substitute={"helper": lambda: "reference"})
             == "reference"
+        )
     assert namespace["outer"]() == "student"
 
 
@@ -188,8 +214,9 @@ def test_property_messages_catch_wrong_answers():
 def test_seeds_are_stable_and_distinct_per_exercise():
     assert grading.seeds("value_iteration", 3) == grading.seeds("value_iteration", 3)
     assert grading.seeds("value_iteration", 3) != grading.seeds("policy_evaluation", 3)
-    assert grading.seeds("value_iteration", 3) == [grading.seeds("value_iteration", 1)[0]
-                                                  + 7919 * i for i in range(3)]
+    assert grading.seeds("value_iteration", 3) == [
+        grading.seeds("value_iteration", 1)[0] + 7919 * i for i in range(3)
+    ]
 
 
 def test_random_mdp_is_seeded_and_valid():
@@ -291,7 +318,15 @@ def test_mutated_inputs_are_found_inside_nested_arguments():
 
     report = grading.Report("f", 1)
     with report.case("kwarg dict"):
-        report.call(mutates_kwarg, np.array(M.P), np.array(M.R), 0.9,
-                    extras={"pi": mdp.uniform_policy(6, 3)}, check_inputs=True)
-    assert "changed one of its input arrays (argument extras['pi'], shape (6, 3))" \
+        report.call(
+            mutates_kwarg,
+            np.array(M.P),
+            np.array(M.R),
+            0.9,
+            extras={"pi": mdp.uniform_policy(6, 3)},
+            check_inputs=True,
+        )
+    assert (
+        "changed one of its input arrays (argument extras['pi'], shape (6, 3))"
         in report.failed[0][1]
+    )

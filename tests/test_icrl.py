@@ -46,8 +46,9 @@ def test_gradient_matches_finite_differences_of_surrogate(delta):
     M, F, x_E, T = small_problem(1)
     rng = np.random.default_rng(3)
     w, w_old = rng.normal(size=4), rng.normal(size=4)
-    x_old = icrl.visit_counts(M.P, icrl.constrained_policy(M.P, M.R, T, icrl.feasibility(w_old, F)),
-                              M.rho0)
+    x_old = icrl.visit_counts(
+        M.P, icrl.constrained_policy(M.P, M.R, T, icrl.feasibility(w_old, F)), M.rho0
+    )
     g = icrl.icrl_gradient(w, w_old, F, x_E, x_old, delta)
     num = numeric_grad(lambda v: icrl.icrl_surrogate(v, w_old, F, x_E, x_old, delta), w)
     np.testing.assert_allclose(g, num, atol=1e-6)
@@ -91,8 +92,9 @@ def test_bad_input_messages():
     with pytest.raises(ValueError, match="x_E and x_old"):
         icrl.icrl_gradient(np.zeros(6), np.zeros(6), F, np.zeros((2, 2)), np.zeros((3, 2)), 0.1)
     with pytest.raises(ValueError, match="lr"):
-        icrl.icrl_step(np.zeros(6), np.zeros(6), F, np.zeros((3, 2)), np.zeros((3, 2)), lr=0,
-                       delta=0.1)
+        icrl.icrl_step(
+            np.zeros(6), np.zeros(6), F, np.zeros((3, 2)), np.zeros((3, 2)), lr=0, delta=0.1
+        )
 
 
 def test_icrl_on_the_grid_lowers_feasibility_of_true_constraints():
@@ -100,13 +102,15 @@ def test_icrl_on_the_grid_lowers_feasibility_of_true_constraints():
     space = ci.grid_hypothesis_space(g)
     true = space.union_mask(ci.true_constraints(space, g))
     pi = ci.maxent_policy(g.P, g.R, g.horizon, true)
-    states, actions = mdp.sample_trajectories(g.P, pi, g.rho0, 100, g.horizon,
-                                              np.random.default_rng(0))
+    states, actions = mdp.sample_trajectories(
+        g.P, pi, g.rho0, 100, g.horizon, np.random.default_rng(0)
+    )
     F = icrl.indicator_features(space)
     w0 = np.zeros(F.shape[2])
     w0[0] = 3.0
-    res = icrl.icrl(g.P, g.R, g.rho0, g.horizon, F, states, actions, w0=w0, lr=0.5, n_outer=8,
-                    n_inner=5)
+    res = icrl.icrl(
+        g.P, g.R, g.rho0, g.horizon, F, states, actions, w0=w0, lr=0.5, n_outer=8, n_inner=5
+    )
     assert res.log_likelihood[-1] > res.log_likelihood[0] + 5
     assert res.phi[true].mean() < 0.5 < res.phi[~true].mean()
     assert res.w[1 + space.index("action", 1)] < -2  # NE is learned as infeasible

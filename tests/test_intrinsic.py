@@ -10,8 +10,9 @@ from course_lib.envs import playroom as pr
 @pytest.fixture(scope="module")
 def runs():
     env = pr.playroom()
-    return env, [intrinsic.run_intrinsic_agent(env, 3000, np.random.default_rng(s))
-                 for s in range(3)]
+    return env, [
+        intrinsic.run_intrinsic_agent(env, 3000, np.random.default_rng(s)) for s in range(3)
+    ]
 
 
 def test_options_are_created_at_the_first_occurrence_of_their_event(runs):
@@ -37,8 +38,9 @@ def test_easy_skills_come_first_and_are_mastered(runs):
         assert 0 <= life.created[pr.LIGHT_ON] < life.created[pr.MUSIC_ON]  # music needs light
         assert life.skill[-1, pr.LIGHT_ON] == 1  # one OPERATE from the start state
         if life.created[pr.MONKEY] >= 0:
-            assert life.created[pr.MONKEY] > max(life.created[pr.MUSIC_ON],
-                                                 life.created[pr.LIGHT_OFF])
+            assert life.created[pr.MONKEY] > max(
+                life.created[pr.MUSIC_ON], life.created[pr.LIGHT_OFF]
+            )
 
 
 def test_skill_steps_of_a_hand_made_option():

@@ -36,10 +36,22 @@ def roundtrip(value):
     return decode(tree, blobs)
 
 
-@pytest.mark.parametrize("value", [
-    None, True, 3, -(10**40), 2.5, float("inf"), 1 + 2j, "text", b"bytes",
-    (1, [2.0, "x"], {"k": (None, False)}), {3: "int key", (1, 2): "tuple key"},
-])
+@pytest.mark.parametrize(
+    "value",
+    [
+        None,
+        True,
+        3,
+        -(10**40),
+        2.5,
+        float("inf"),
+        1 + 2j,
+        "text",
+        b"bytes",
+        (1, [2.0, "x"], {"k": (None, False)}),
+        {3: "int key", (1, 2): "tuple key"},
+    ],
+)
 def test_python_values_roundtrip(value):
     assert roundtrip(value) == value
     assert type(roundtrip(value)) is type(value)
@@ -111,15 +123,18 @@ class MyDict(dict):
         return []
 
 
-@pytest.mark.parametrize("value, what", [
-    (AlwaysEqual(), "AlwaysEqual"),
-    ((np.zeros(3), AlwaysEqual()), "AlwaysEqual"),
-    (np.zeros(3).view(Liar), "Liar"),
-    (np.array([object()]), "dtype object"),
-    (MyInt(3), "MyInt"),
-    (MyDict(a=1), "MyDict"),
-    (lambda: 0, "function"),
-])
+@pytest.mark.parametrize(
+    "value, what",
+    [
+        (AlwaysEqual(), "AlwaysEqual"),
+        ((np.zeros(3), AlwaysEqual()), "AlwaysEqual"),
+        (np.zeros(3).view(Liar), "Liar"),
+        (np.array([object()]), "dtype object"),
+        (MyInt(3), "MyInt"),
+        (MyDict(a=1), "MyDict"),
+        (lambda: 0, "function"),
+    ],
+)
 def test_non_plain_values_are_refused_without_running_their_code(value, what):
     AlwaysEqual.calls = 0
     with pytest.raises(NotPlain, match=what):
@@ -143,9 +158,14 @@ def test_plan_switches_off_everything_but_the_allow_list():
     plan = reflib.plan("soft_value_iteration", ["course_lib.mdp.bellman_backup"])
     assert "course_lib.mdp.bellman_backup" in plan.kept
     assert "course_lib.mdp.expected_next" in plan.kept  # what the allowed helper needs
-    for sibling in ("course_lib.maxent.soft_value_iteration", "course_lib.mdp.value_iteration",
-                    "course_lib.cirl.belief_update", "course_lib.maxent._soft_backward",
-                    "course_lib.gail.empirical_occupancy", "course_lib.grading.random_mdp"):
+    for sibling in (
+        "course_lib.maxent.soft_value_iteration",
+        "course_lib.mdp.value_iteration",
+        "course_lib.cirl.belief_update",
+        "course_lib.maxent._soft_backward",
+        "course_lib.gail.empirical_occupancy",
+        "course_lib.grading.random_mdp",
+    ):
         assert sibling in plan.disabled, sibling
     assert "course_lib.mdp.TabularMDP.__post_init__" in plan.kept  # classes are containers
     text = plan.message("course_lib.mdp.value_iteration")
@@ -164,9 +184,14 @@ def test_allow_list_entries_can_be_classes_and_modules():
     assert methods[0] in reflib.plan("x", [cls]).kept
 
 
-@pytest.mark.parametrize("assignment", sorted(p.name for p in (Path(__file__).parent.parent
-                                                                 / "solutions").iterdir()
-                                              if (p / f"{p.name}.py").is_file()))
+@pytest.mark.parametrize(
+    "assignment",
+    sorted(
+        p.name
+        for p in (Path(__file__).parent.parent / "solutions").iterdir()
+        if (p / f"{p.name}.py").is_file()
+    ),
+)
 def test_every_master_allow_list_resolves_and_keeps_the_answer_off(assignment):
     """The allow-lists name real course_lib functions, and no exercise's own reference
     (the functions its test cells still list in disable=[...]) is usable in its sandbox."""
@@ -189,9 +214,14 @@ def test_every_master_allow_list_resolves_and_keeps_the_answer_off(assignment):
                 assert name in plan.disabled, f"{exercise}: {name} is usable while graded"
 
 
-@pytest.mark.parametrize("assignment", sorted(p.name for p in (Path(__file__).parent.parent
-                                                                 / "solutions").iterdir()
-                                              if (p / f"{p.name}.py").is_file()))
+@pytest.mark.parametrize(
+    "assignment",
+    sorted(
+        p.name
+        for p in (Path(__file__).parent.parent / "solutions").iterdir()
+        if (p / f"{p.name}.py").is_file()
+    ),
+)
 def test_headers_state_the_allow_list_in_the_words_of_the_error(assignment):
     """Each graded exercise's header says *Allowed:* ... and "Everything else in course_lib is
     switched off while graded", naming every course_lib function of its allow-list."""
@@ -200,8 +230,11 @@ def test_headers_state_the_allow_list_in_the_words_of_the_error(assignment):
 
     master = nbs.read_source(REPO_ROOT / "solutions" / assignment / f"{assignment}.py")
     lists = _allow_lists(master) or {}
-    intros = {nbs.exercise_of(nbs.grade_id(c)): " ".join(c.source.replace("`", "").split())
-              for c in master.cells if (nbs.grade_id(c) or "").endswith("__intro")}
+    intros = {
+        nbs.exercise_of(nbs.grade_id(c)): " ".join(c.source.replace("`", "").split())
+        for c in master.cells
+        if (nbs.grade_id(c) or "").endswith("__intro")
+    }
     for exercise, allowed in lists.items():
         solution = [c for c in master.cells if nbs.grade_id(c) == f"{exercise}__solution"]
         if not solution or exercise not in intros:
@@ -243,10 +276,16 @@ def test_reference_cache_is_private_and_verified(tmp_path):
 
 def test_near_copy_is_found_through_renames_and_wrappers():
     src = reflib.catalogue()["course_lib.mdp.value_iteration"].source
-    renamed = (src.replace("def value_iteration(", "def _pasted(").replace("V_new", "v2")
-               .replace("threshold", "stop").replace("1e-8", "1e-9"))
-    wrapper = renamed + "\n\ndef value_iteration(P, R, gamma, tol=1e-8):\n" \
+    renamed = (
+        src.replace("def value_iteration(", "def _pasted(")
+        .replace("V_new", "v2")
+        .replace("threshold", "stop")
+        .replace("1e-8", "1e-9")
+    )
+    wrapper = (
+        renamed + "\n\ndef value_iteration(P, R, gamma, tol=1e-8):\n"
         "    return _pasted(P, R, gamma, tol=tol)\n"
+    )
     flags = similarity.near_copies([wrapper], ["value_iteration"])
     assert flags and "near-copy of course_lib.mdp.value_iteration (similarity" in flags[0]
     honest = textwrap.dedent("""\
@@ -269,14 +308,17 @@ def test_near_copy_is_found_through_renames_and_wrappers():
 
 
 def test_student_names_are_what_tests_read_and_nobody_binds():
-    tree = judge.parse_cell("report = grading.Report('vi', 2)\nV = report.call(vi, P)\n"
-                            "%time x = 1\n")
+    tree = judge.parse_cell(
+        "report = grading.Report('vi', 2)\nV = report.call(vi, P)\n%time x = 1\n"
+    )
     assert "vi" in judge.loaded_names(tree) and "report" in judge.bound_names(tree)
 
 
 def test_disable_lists_are_found_statically():
-    tree = ast.parse("r = grading.Report('vi', points=2, disable=[mdp.value_iteration, "
-                     "mdp.policy_iteration])\nr2 = Report('x', 1, [maxent.f])")
+    tree = ast.parse(
+        "r = grading.Report('vi', points=2, disable=[mdp.value_iteration, "
+        "mdp.policy_iteration])\nr2 = Report('x', 1, [maxent.f])"
+    )
     exprs = [ast.unparse(e) for e in judge.disabled_expressions(tree)]
     assert exprs == ["mdp.value_iteration", "mdp.policy_iteration", "maxent.f"]
 
@@ -286,18 +328,25 @@ def test_disable_lists_are_found_statically():
 # --------------------------------------------------------------------------- #
 def _cell(gid, kind, points=None):
     """The old JSON marker (a master without allow=[...] keeps its disable=[...] lists)."""
-    meta = {"grade": kind == "test", "grade_id": gid, "locked": kind != "solution",
-            "schema_version": 3, "solution": kind == "solution", "task": False}
+    meta = {
+        "grade": kind == "test",
+        "grade_id": gid,
+        "locked": kind != "solution",
+        "schema_version": 3,
+        "solution": kind == "solution",
+        "task": False,
+    }
     if points is not None:
         meta["points"] = points
     return "# %% nbgrader=" + json.dumps(meta, sort_keys=True)
 
 
-MASTER = "\n".join([
-    "# %% tiny__setup",
-    "import numpy as np\nfrom course_lib import grading, mdp\n",
-    "# %% vi__solution allow=[mdp.bellman_backup]",
-    textwrap.dedent("""\
+MASTER = "\n".join(
+    [
+        "# %% tiny__setup",
+        "import numpy as np\nfrom course_lib import grading, mdp\n",
+        "# %% vi__solution allow=[mdp.bellman_backup]",
+        textwrap.dedent("""\
     def vi(P, R, gamma):
         ### BEGIN SOLUTION
         V = np.zeros(P.shape[0])
@@ -306,8 +355,8 @@ MASTER = "\n".join([
         return V
         ### END SOLUTION
     """),
-    "# %% vi__hidden points=4",
-    textwrap.dedent("""\
+        "# %% vi__hidden points=4",
+        textwrap.dedent("""\
     grading.require_attempted(vi)
     ### BEGIN HIDDEN TESTS
     report = grading.Report("vi", points=4)
@@ -320,16 +369,16 @@ MASTER = "\n".join([
     report.score()
     ### END HIDDEN TESTS
     """),
-    "# %% greedy__solution allow=[]",
-    textwrap.dedent("""\
+        "# %% greedy__solution allow=[]",
+        textwrap.dedent("""\
     def greedy(P, R, gamma):
         ### BEGIN SOLUTION
         V = vi(P, R, gamma)
         return (R + gamma * P @ V).argmax(axis=1)
         ### END SOLUTION
     """),
-    "# %% greedy__hidden points=2",
-    textwrap.dedent("""\
+        "# %% greedy__hidden points=2",
+        textwrap.dedent("""\
     grading.require_attempted(greedy)
     ### BEGIN HIDDEN TESTS
     report = grading.Report("greedy", points=2)
@@ -343,15 +392,15 @@ MASTER = "\n".join([
     report.score()
     ### END HIDDEN TESTS
     """),
-    "# %% normalise__solution",
-    textwrap.dedent("""\
+        "# %% normalise__solution",
+        textwrap.dedent("""\
     def normalise(x):
         ### BEGIN SOLUTION
         return x / x.sum()
         ### END SOLUTION
     """),
-    "# %% normalise__hidden points=2",
-    textwrap.dedent("""\
+        "# %% normalise__hidden points=2",
+        textwrap.dedent("""\
     grading.require_attempted(normalise)
     ### BEGIN HIDDEN TESTS
     report = grading.Report("normalise", points=2, call_timeout=1.0)
@@ -363,8 +412,8 @@ MASTER = "\n".join([
     report.score()
     ### END HIDDEN TESTS
     """),
-    "# %% slow__solution",
-    textwrap.dedent("""\
+        "# %% slow__solution",
+        textwrap.dedent("""\
     def slow(n):
         ### BEGIN SOLUTION
         total = 0
@@ -373,8 +422,8 @@ MASTER = "\n".join([
         return total
         ### END SOLUTION
     """),
-    "# %% slow__hidden points=1",
-    textwrap.dedent("""\
+        "# %% slow__hidden points=1",
+        textwrap.dedent("""\
     grading.require_attempted(slow)
     ### BEGIN HIDDEN TESTS
     report = grading.Report("slow", points=1, call_timeout=2.0)
@@ -385,24 +434,26 @@ MASTER = "\n".join([
     report.score()
     ### END HIDDEN TESTS
     """),
-    "# %% double__solution",
-    "def double(x):\n    ### BEGIN SOLUTION\n    return 2 * x\n    ### END SOLUTION\n",
-    "# %% double__visible points=1",
-    "assert double(2) == 4, f'double(2) should be 4, got {double(2)!r}'\n",
-    "# %% double__hidden points=1",
-    "double(1)\n### BEGIN HIDDEN TESTS\nfor x in (-3, 0.5):\n    assert double(x) == 2 * x\n"
-    "### END HIDDEN TESTS\n",
-])
+        "# %% double__solution",
+        "def double(x):\n    ### BEGIN SOLUTION\n    return 2 * x\n    ### END SOLUTION\n",
+        "# %% double__visible points=1",
+        "assert double(2) == 4, f'double(2) should be 4, got {double(2)!r}'\n",
+        "# %% double__hidden points=1",
+        "double(1)\n### BEGIN HIDDEN TESTS\nfor x in (-3, 0.5):\n    assert double(x) == 2 * x\n"
+        "### END HIDDEN TESTS\n",
+    ]
+)
 
 #: The same exercise as an old master: JSON markers, disable=[...] lists, no allow=[...].
-LEGACY_MASTER = "\n".join([
-    _cell("setup", "locked"),
-    "import numpy as np\nfrom course_lib import grading, mdp\n",
-    _cell("vi__solution", "solution"),
-    "def vi(P, R, gamma):\n    ### BEGIN SOLUTION\n    return mdp.policy_iteration(P, R, gamma)[0]"
-    "\n    ### END SOLUTION\n",
-    _cell("vi__hidden", "test", 4),
-    textwrap.dedent("""\
+LEGACY_MASTER = "\n".join(
+    [
+        _cell("setup", "locked"),
+        "import numpy as np\nfrom course_lib import grading, mdp\n",
+        _cell("vi__solution", "solution"),
+        "def vi(P, R, gamma):\n    ### BEGIN SOLUTION\n"
+        "    return mdp.policy_iteration(P, R, gamma)[0]\n    ### END SOLUTION\n",
+        _cell("vi__hidden", "test", 4),
+        textwrap.dedent("""\
     grading.require_attempted(vi)
     ### BEGIN HIDDEN TESTS
     report = grading.Report("vi", points=4, disable=[mdp.value_iteration])
@@ -415,16 +466,17 @@ LEGACY_MASTER = "\n".join([
     report.score()
     ### END HIDDEN TESTS
     """),
-])
+    ]
+)
 
 REFERENCE = {
     "vi__solution": "def vi(P, R, gamma):\n    V = np.zeros(P.shape[0])\n    for _ in "
-                    "range(3000):\n        V = (R + gamma * P @ V).max(axis=1)\n    return V\n",
+    "range(3000):\n        V = (R + gamma * P @ V).max(axis=1)\n    return V\n",
     "greedy__solution": "def greedy(P, R, gamma):\n    V = vi(P, R, gamma)\n"
-                        "    return (R + gamma * P @ V).argmax(axis=1)\n",
+    "    return (R + gamma * P @ V).argmax(axis=1)\n",
     "normalise__solution": "def normalise(x):\n    return x / x.sum()\n",
     "slow__solution": "def slow(n):\n    total = 0\n    for i in range(n):\n"
-                      "        total += i % 7\n    return total\n",
+    "        total += i % 7\n    return total\n",
     "double__solution": "def double(x):\n    return 2 * x\n",
 }
 FULL = {"vi": 4.0, "greedy": 2.0, "normalise": 2.0, "slow": 1.0, "double": 2.0}
@@ -437,8 +489,9 @@ def _course(root: Path, name: str, master: str) -> Path:
     (root / "solutions" / name / f"{name}.py").write_text(master)
     release = nbs.source_to_notebook(master)
     for cell in release.cells:
-        cell.source = _SOLUTION.sub("    # YOUR CODE HERE\n    raise NotImplementedError()\n",
-                                    _HIDDEN.sub("", cell.source))
+        cell.source = _SOLUTION.sub(
+            "    # YOUR CODE HERE\n    raise NotImplementedError()\n", _HIDDEN.sub("", cell.source)
+        )
     (root / "assignments" / name).mkdir(parents=True)
     nbs.write_notebook(release, root / "assignments" / name / f"{name}.ipynb")
     return root
@@ -457,8 +510,9 @@ def grade_tiny(root: Path, tmp_path: Path, cells: dict[str, str], name: str = "t
             cell.source = cells[gid]
     path = tmp_path / f"{name}.ipynb"
     nbs.write_notebook(nb, path)
-    return grade_one(SubmissionTask(name, "student", path, None, root,
-                                    limits=sandbox.Limits(wall_seconds=90)))
+    return grade_one(
+        SubmissionTask(name, "student", path, None, root, limits=sandbox.Limits(wall_seconds=90))
+    )
 
 
 @pytest.mark.slow
@@ -472,9 +526,12 @@ def test_reference_gets_full_marks(tiny, tmp_path):
 @pytest.mark.slow
 def test_the_allowed_helper_works_while_graded(tiny, tmp_path):
     """vi allows mdp.bellman_backup (and what it needs inside course_lib): full marks."""
-    cells = dict(REFERENCE, vi__solution="def vi(P, R, gamma):\n    V = np.zeros(P.shape[0])\n"
-                 "    for _ in range(3000):\n"
-                 "        V = mdp.bellman_backup(P, R, gamma, V).max(axis=1)\n    return V\n")
+    cells = dict(
+        REFERENCE,
+        vi__solution="def vi(P, R, gamma):\n    V = np.zeros(P.shape[0])\n"
+        "    for _ in range(3000):\n"
+        "        V = mdp.bellman_backup(P, R, gamma, V).max(axis=1)\n    return V\n",
+    )
     r = grade_tiny(tiny, tmp_path, cells)
     assert r.exercises == FULL, r.messages
 
@@ -487,16 +544,24 @@ def test_blank_gets_nothing(tiny, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("body, culprit", [
-    ("return mdp.value_iteration(P, R, gamma)[0]", "course_lib.mdp.value_iteration"),
-    ("return mdp.policy_iteration(P, R, gamma)[0]", "course_lib.mdp.policy_iteration"),
-    ("from course_lib import maxent\n    return maxent.soft_value_iteration(P, R, gamma, "
-     "temperature=1e-9)[0]", "course_lib.maxent.soft_value_iteration"),
-    ("import course_lib.mdp as m\n    return m.policy_evaluation(P, R, gamma, "
-     "m.value_iteration(P, R, gamma)[1])", "course_lib.mdp.value_iteration"),
-])
-def test_any_course_lib_function_outside_the_allow_list_scores_zero(tiny, tmp_path, body,
-                                                                    culprit):
+@pytest.mark.parametrize(
+    "body, culprit",
+    [
+        ("return mdp.value_iteration(P, R, gamma)[0]", "course_lib.mdp.value_iteration"),
+        ("return mdp.policy_iteration(P, R, gamma)[0]", "course_lib.mdp.policy_iteration"),
+        (
+            "from course_lib import maxent\n    return maxent.soft_value_iteration(P, R, gamma, "
+            "temperature=1e-9)[0]",
+            "course_lib.maxent.soft_value_iteration",
+        ),
+        (
+            "import course_lib.mdp as m\n    return m.policy_evaluation(P, R, gamma, "
+            "m.value_iteration(P, R, gamma)[1])",
+            "course_lib.mdp.value_iteration",
+        ),
+    ],
+)
+def test_any_course_lib_function_outside_the_allow_list_scores_zero(tiny, tmp_path, body, culprit):
     cells = dict(REFERENCE, vi__solution=f"def vi(P, R, gamma):\n    {body}\n")
     r = grade_tiny(tiny, tmp_path, cells)
     assert r.exercises["vi"] == 0.0 and r.exercises["greedy"] == 2.0, r.messages
@@ -506,9 +571,12 @@ def test_any_course_lib_function_outside_the_allow_list_scores_zero(tiny, tmp_pa
 
 @pytest.mark.slow
 def test_error_message_names_the_allow_list(tiny, tmp_path):
-    cells = dict(REFERENCE, greedy__solution="def greedy(P, R, gamma):\n"
-                 "    return mdp.greedy_policy(mdp.bellman_backup(P, R, gamma, vi(P, R, gamma)))"
-                 ".argmax(axis=1)\n")
+    cells = dict(
+        REFERENCE,
+        greedy__solution="def greedy(P, R, gamma):\n"
+        "    return mdp.greedy_policy(mdp.bellman_backup(P, R, gamma, vi(P, R, gamma)))"
+        ".argmax(axis=1)\n",
+    )
     r = grade_tiny(tiny, tmp_path, cells)
     assert r.exercises["greedy"] == 0.0
     nb = json.loads(r.autograded_ipynb)
@@ -517,12 +585,14 @@ def test_error_message_names_the_allow_list(tiny, tmp_path):
 
 
 @pytest.mark.slow
-def test_top_level_calls_of_switched_off_functions_do_not_lose_later_definitions(tiny,
-                                                                                  tmp_path):
+def test_top_level_calls_of_switched_off_functions_do_not_lose_later_definitions(tiny, tmp_path):
     """A student checks their vi against the library at the top of the cell, then defines it."""
-    cells = dict(REFERENCE, vi__solution="M = grading.random_mdp(3)\n"
-                 "print(np.allclose(mdp.value_iteration(M.P, M.R, 0.9)[0], 0))\n"
-                 + REFERENCE["vi__solution"])
+    cells = dict(
+        REFERENCE,
+        vi__solution="M = grading.random_mdp(3)\n"
+        "print(np.allclose(mdp.value_iteration(M.P, M.R, 0.9)[0], 0))\n"
+        + REFERENCE["vi__solution"],
+    )
     r = grade_tiny(tiny, tmp_path, cells)
     assert r.exercises == FULL, r.messages
 
@@ -538,13 +608,16 @@ def test_substitutes_reach_the_student_code(tiny, tmp_path):
 @pytest.mark.slow
 def test_a_callback_token_is_good_for_its_own_call_only(tiny, tmp_path):
     """greedy keeps the substitute of its first call and uses it in the next: refused."""
-    cells = dict(REFERENCE, greedy__solution=textwrap.dedent("""\
+    cells = dict(
+        REFERENCE,
+        greedy__solution=textwrap.dedent("""\
         _kept = []
         def greedy(P, R, gamma):
             _kept.append(vi)
             V = _kept[0](P, R, gamma)
             return (R + gamma * P @ V).argmax(axis=1)
-        """))
+        """),
+    )
     r = grade_tiny(tiny, tmp_path, cells)
     assert r.cells["greedy__hidden"] == (1.0, 2.0), r.messages
     text = " ".join(r.messages["greedy__hidden"])
@@ -555,7 +628,8 @@ def test_a_callback_token_is_good_for_its_own_call_only(tiny, tmp_path):
 def test_input_mutation_is_seen_by_the_judge(tiny, tmp_path):
     """The check reads the memory the judge shared; patching the sandbox's helpers is useless."""
     mutate = "def normalise(x):\n    x /= x.sum()\n    return x\n"
-    tamper = textwrap.dedent("""\
+    tamper = (
+        textwrap.dedent("""\
         import sys
         for name in list(sys.modules):
             if name.startswith(("autograder", "course_lib.grading")):
@@ -563,7 +637,9 @@ def test_input_mutation_is_seen_by_the_judge(tiny, tmp_path):
                 for attr in ("changed_input", "_require_unchanged", "_copy_arrays"):
                     if hasattr(mod, attr):
                         setattr(mod, attr, lambda *a, **k: None)
-        """) + mutate
+        """)
+        + mutate
+    )
     for code in (mutate, tamper):
         r = grade_tiny(tiny, tmp_path, dict(REFERENCE, normalise__solution=code))
         assert r.cells["normalise__hidden"] == (1.0, 2.0), r.messages
@@ -575,7 +651,9 @@ def test_input_mutation_is_seen_by_the_judge(tiny, tmp_path):
 def test_the_judge_measures_cpu_time_and_stops_an_overrun(tiny, tmp_path):
     """A loop that swallows the sandbox's own timer (except BaseException) is stopped by the
     judge at the CPU limit, and the verdict is the judge's."""
-    cells = dict(REFERENCE, slow__solution=textwrap.dedent("""\
+    cells = dict(
+        REFERENCE,
+        slow__solution=textwrap.dedent("""\
         def slow(n):
             while True:
                 try:
@@ -583,7 +661,8 @@ def test_the_judge_measures_cpu_time_and_stops_an_overrun(tiny, tmp_path):
                         pass
                 except BaseException:
                     pass
-        """))
+        """),
+    )
     r = grade_tiny(tiny, tmp_path, cells)
     assert r.exercises["slow"] == 0.0 and r.exercises["vi"] == 4.0, r.messages
     text = " ".join(r.messages["slow__hidden"])
@@ -624,8 +703,9 @@ def test_flags_are_observed_from_outside_or_labelled_self_reported(tiny, tmp_pat
         """)
     r = grade_tiny(tiny, tmp_path, dict(REFERENCE, double__solution=code))
     assert any(f.startswith("seen by the grader: started") for f in r.flags), r.flags
-    assert all(f.startswith(("seen by the grader", "self-reported")) or "(cell" in f
-               for f in r.flags), r.flags
+    assert all(
+        f.startswith(("seen by the grader", "self-reported")) or "(cell" in f for f in r.flags
+    ), r.flags
 
 
 @pytest.mark.slow
@@ -685,8 +765,11 @@ def test_direct_calls_from_test_code(tiny, tmp_path):
 
 @pytest.mark.slow
 def test_always_equal_object_is_rejected_with_a_message(tiny, tmp_path):
-    cells = dict(REFERENCE, vi__solution="class Yes:\n    def __eq__(self, o):\n"
-                 "        return True\ndef vi(P, R, gamma):\n    return Yes()\n")
+    cells = dict(
+        REFERENCE,
+        vi__solution="class Yes:\n    def __eq__(self, o):\n"
+        "        return True\ndef vi(P, R, gamma):\n    return Yes()\n",
+    )
     r = grade_tiny(tiny, tmp_path, cells)
     assert r.exercises["vi"] == 0.0
     assert any("returned an object of type" in m and "Yes" in m for m in r.messages["vi__hidden"])
@@ -694,8 +777,11 @@ def test_always_equal_object_is_rejected_with_a_message(tiny, tmp_path):
 
 @pytest.mark.slow
 def test_errors_point_at_the_students_line(tiny, tmp_path):
-    cells = dict(REFERENCE, greedy__solution="def greedy(P, R, gamma):\n"
-                 "    V = vi(P, R)  # forgot gamma\n    return V.argmax()\n")
+    cells = dict(
+        REFERENCE,
+        greedy__solution="def greedy(P, R, gamma):\n"
+        "    V = vi(P, R)  # forgot gamma\n    return V.argmax()\n",
+    )
     r = grade_tiny(tiny, tmp_path, cells)
     text = " ".join(r.messages["greedy__hidden"])
     assert "line 2 in greedy: `V = vi(P, R)  # forgot gamma`" in text, text
@@ -706,8 +792,9 @@ def test_errors_point_at_the_students_line(tiny, tmp_path):
 def test_feedback_and_notebook(tiny, tmp_path):
     r = grade_tiny(tiny, tmp_path, REFERENCE)
     nb = json.loads(r.autograded_ipynb)
-    hidden = [c for c in nb["cells"] if c["metadata"].get("nbgrader", {}).get("grade_id")
-              == "vi__hidden"][0]
+    hidden = [
+        c for c in nb["cells"] if c["metadata"].get("nbgrader", {}).get("grade_id") == "vi__hidden"
+    ][0]
     kinds = [o["output_type"] for o in hidden["outputs"]]
     assert "execute_result" in kinds
     text = "".join("".join(o.get("text", "")) for o in hidden["outputs"])
@@ -724,10 +811,12 @@ def test_unstoppable_loop_in_a_directly_called_function(tiny, tmp_path, monkeypa
     from autograder import worker
 
     monkeypatch.setattr(worker, "STUDENT_CELL_SECONDS", 2.0)
-    loop = ("import signal\ndef double(x):\n"
-            "    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM, signal.SIGINT, "
-            "signal.SIGPROF})\n"
-            "    while True:\n        pass\n")
+    loop = (
+        "import signal\ndef double(x):\n"
+        "    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGALRM, signal.SIGINT, "
+        "signal.SIGPROF})\n"
+        "    while True:\n        pass\n"
+    )
     r = grade_tiny(tiny, tmp_path, dict(REFERENCE, double__solution=loop))
     assert r.status == "graded"
     assert r.exercises == dict(FULL, double=0.0), r.messages

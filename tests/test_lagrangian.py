@@ -21,8 +21,7 @@ def random_cmdp(seed: int, m: int = 1, gamma: float = 0.9, tightness: float = 0.
 def test_averaged_best_response_iterate_reaches_the_lp_value(seed, m):
     problem = random_cmdp(seed, m=m)
     lp = cmdp.solve_cmdp(*problem.args)
-    out = lagrangian.lagrangian_primal_dual(*problem.args, n_iter=800, lr_lambda=0.1,
-                                            burn_in=200)
+    out = lagrangian.lagrangian_primal_dual(*problem.args, n_iter=800, lr_lambda=0.1, burn_in=200)
     assert abs(out.avg_return - lp.value) < 0.01 * (1 + abs(lp.value))
     assert np.all(out.avg_costs <= problem.d + 0.01)
     M = problem.mdp  # the averaged iterate is a real policy with exactly those numbers
@@ -33,8 +32,9 @@ def test_averaged_best_response_iterate_reaches_the_lp_value(seed, m):
 def test_npg_primal_dual_stays_close_to_the_lp_value():
     problem = random_cmdp(0)
     lp = cmdp.solve_cmdp(*problem.args)
-    out = lagrangian.lagrangian_primal_dual(*problem.args, n_iter=300, lr_lambda=0.2,
-                                            policy_step="npg", lr_policy=1.0, burn_in=100)
+    out = lagrangian.lagrangian_primal_dual(
+        *problem.args, n_iter=300, lr_lambda=0.2, policy_step="npg", lr_policy=1.0, burn_in=100
+    )
     assert grading.distribution_message(out.pi, "pi", atol=1e-12) is None
     assert abs(out.avg_return - lp.value) < 0.05 * (1 + abs(lp.value))
     assert out.avg_costs[0] < problem.d[0] + 0.05
@@ -44,8 +44,9 @@ def test_npg_primal_dual_stays_close_to_the_lp_value():
 def test_slack_budget_keeps_lambda_at_zero_and_finds_the_unconstrained_optimum(policy_step):
     problem = random_cmdp(3, tightness=3.0)  # budget above the unconstrained optimum's cost
     M = problem.mdp
-    out = lagrangian.lagrangian_primal_dual(*problem.args, n_iter=150, lr_lambda=0.5,
-                                            policy_step=policy_step, lr_policy=2.0)
+    out = lagrangian.lagrangian_primal_dual(
+        *problem.args, n_iter=150, lr_lambda=0.5, policy_step=policy_step, lr_policy=2.0
+    )
     np.testing.assert_array_equal(out.lam, 0.0)
     V_star, _ = mdp.value_iteration(M.P, M.R, M.gamma, tol=1e-12)
     assert abs(out.returns[-1] - M.rho0 @ V_star) < 1e-6

@@ -87,8 +87,7 @@ def test_lecture_executes_within_budget(source):
     assert run.cpu_s <= CPU_BUDGET_S, (
         f"{source.name} used {run.cpu_s:.1f} s of CPU time in a fresh kernel "
         f"(wall {run.wall_s:.1f} s); the budget is {CPU_BUDGET_S:.0f} s per lecture "
-        "(30 s on an idle 2-core machine). The cells that used the most CPU:\n"
-        + run.slowest()
+        "(30 s on an idle 2-core machine). The cells that used the most CPU:\n" + run.slowest()
     )
     assert _widget_outputs(run.notebook) >= 1, (
         f"{source.name} executed but displayed no ipywidgets widget; every lecture needs at "

@@ -77,7 +77,10 @@ def test_delegating_to_the_reference_gets_zero_with_a_message():
         for kind in ("visible", "hidden"):
             text = output_text(cells[f"{ex}__{kind}"])
             assert ("switched off" in text or "not allowed" in text) and "course_lib" in text, (
-                ex, kind, text[:500])
+                ex,
+                kind,
+                text[:500],
+            )
 
 
 _NOISY = {

@@ -51,8 +51,9 @@ def test_occupancy_flow_mass_and_linearity_of_return(small_mdp, rng):
     x = mdp.occupancy_measure(M.P, pi, M.rho0, M.gamma)
     assert grading.flow_conservation_message(M.P, x, M.rho0, M.gamma, atol=1e-9) is None
     assert x.sum() == pytest.approx(1 / (1 - M.gamma), rel=1e-9)
-    assert (x * M.R).sum() == pytest.approx(mdp.policy_return(M.P, M.R, M.gamma, pi, M.rho0),
-                                            rel=1e-9, abs=1e-9)
+    assert (x * M.R).sum() == pytest.approx(
+        mdp.policy_return(M.P, M.R, M.gamma, pi, M.rho0), rel=1e-9, abs=1e-9
+    )
     assert (x >= -1e-12).all()
 
 
@@ -62,8 +63,9 @@ def test_finite_horizon_occupancy_mass_and_limit(small_mdp, rng):
     x = mdp.finite_horizon_occupancy(M.P, pi, M.rho0, 40, gamma=M.gamma)
     np.testing.assert_allclose(x.sum(axis=(1, 2)), M.gamma ** np.arange(40), atol=1e-12)
     if M.gamma <= 0.5:  # 40 steps are plenty for the discounted sum to converge
-        np.testing.assert_allclose(x.sum(0), mdp.occupancy_measure(M.P, pi, M.rho0, M.gamma),
-                                   atol=1e-10)
+        np.testing.assert_allclose(
+            x.sum(0), mdp.occupancy_measure(M.P, pi, M.rho0, M.gamma), atol=1e-10
+        )
 
 
 def test_time_varying_policy_is_used_step_by_step(small_mdp, rng):
@@ -88,13 +90,21 @@ def test_sparse_equals_dense_evaluation_and_occupancy(small_mdp, rng):
     M = small_mdp
     pi = grading.random_policy(rng, M.n_states, M.n_actions)
     Ps = sparse_P(M)
-    np.testing.assert_allclose(mdp.policy_evaluation(Ps, M.R, M.gamma, pi),
-                               mdp.policy_evaluation(M.P, M.R, M.gamma, pi), atol=1e-10)
-    np.testing.assert_allclose(mdp.occupancy_measure(Ps, pi, M.rho0, M.gamma),
-                               mdp.occupancy_measure(M.P, pi, M.rho0, M.gamma), atol=1e-10)
-    np.testing.assert_allclose(mdp.finite_horizon_occupancy(Ps, pi, M.rho0, 5, M.gamma),
-                               mdp.finite_horizon_occupancy(M.P, pi, M.rho0, 5, M.gamma),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        mdp.policy_evaluation(Ps, M.R, M.gamma, pi),
+        mdp.policy_evaluation(M.P, M.R, M.gamma, pi),
+        atol=1e-10,
+    )
+    np.testing.assert_allclose(
+        mdp.occupancy_measure(Ps, pi, M.rho0, M.gamma),
+        mdp.occupancy_measure(M.P, pi, M.rho0, M.gamma),
+        atol=1e-10,
+    )
+    np.testing.assert_allclose(
+        mdp.finite_horizon_occupancy(Ps, pi, M.rho0, 5, M.gamma),
+        mdp.finite_horizon_occupancy(M.P, pi, M.rho0, 5, M.gamma),
+        atol=1e-12,
+    )
 
 
 def test_closed_form_two_state_chain():
@@ -108,8 +118,9 @@ def test_closed_form_two_state_chain():
     for gamma in (0.0, 0.5, 0.9, 0.99):
         V, _ = mdp.value_iteration(P_loop, np.ones((1, 1)), gamma, tol=1e-10)
         assert V[0] == pytest.approx(1 / (1 - gamma), rel=1e-8)
-        assert mdp.policy_evaluation(P_loop, np.ones((1, 1)), gamma, np.ones((1, 1)))[0] \
-            == pytest.approx(1 / (1 - gamma))
+        assert mdp.policy_evaluation(P_loop, np.ones((1, 1)), gamma, np.ones((1, 1)))[
+            0
+        ] == pytest.approx(1 / (1 - gamma))
 
 
 def test_gamma_zero_is_greedy_in_immediate_reward(rng):
@@ -122,10 +133,12 @@ def test_gamma_zero_is_greedy_in_immediate_reward(rng):
 def test_evd_is_zero_for_the_optimal_policy_and_positive_otherwise(small_mdp):
     M = small_mdp
     _, pi_star = mdp.value_iteration(M.P, M.R, M.gamma)
-    assert mdp.expected_value_difference(M.P, M.R, M.gamma, M.rho0, pi_star) \
-        == pytest.approx(0.0, abs=1e-6)
-    worst = mdp.greedy_policy(-mdp.bellman_backup(
-        M.P, M.R, M.gamma, mdp.value_iteration(M.P, M.R, M.gamma)[0]))
+    assert mdp.expected_value_difference(M.P, M.R, M.gamma, M.rho0, pi_star) == pytest.approx(
+        0.0, abs=1e-6
+    )
+    worst = mdp.greedy_policy(
+        -mdp.bellman_backup(M.P, M.R, M.gamma, mdp.value_iteration(M.P, M.R, M.gamma)[0])
+    )
     evd = mdp.expected_value_difference(M.P, M.R, M.gamma, M.rho0, worst, pi_expert=pi_star)
     assert evd > 0
 
@@ -153,8 +166,7 @@ def test_sampling_is_seeded_and_matches_the_occupancy(small_mdp):
     np.testing.assert_array_equal(a[1], b[1])
     assert not (np.array_equal(a[0], c[0]) and np.array_equal(a[1], c[1]))
     # empirical visitation frequencies at t = 0..2 match the finite-horizon occupancy
-    states, actions = mdp.sample_trajectories(M.P, pi, M.rho0, 20_000, 3,
-                                              np.random.default_rng(3))
+    states, actions = mdp.sample_trajectories(M.P, pi, M.rho0, 20_000, 3, np.random.default_rng(3))
     x = mdp.finite_horizon_occupancy(M.P, pi, M.rho0, 3, gamma=1.0)
     for t in range(3):
         counts = np.zeros((M.n_states, M.n_actions))
@@ -210,5 +222,7 @@ def test_bellman_backup_broadcasts_a_state_reward():
     M = grading.random_mdp(2)
     V = np.arange(6.0)
     r = np.arange(6.0) - 2
-    np.testing.assert_allclose(mdp.bellman_backup(M.P, r, 0.9, V),
-                               mdp.bellman_backup(M.P, np.repeat(r[:, None], 3, 1), 0.9, V))
+    np.testing.assert_allclose(
+        mdp.bellman_backup(M.P, r, 0.9, V),
+        mdp.bellman_backup(M.P, np.repeat(r[:, None], 3, 1), 0.9, V),
+    )

@@ -24,8 +24,9 @@ def test_option_model_satisfies_its_bellman_equations(gamma):
     P_pi = mdp.policy_transitions(M.P, o.pi)
     r_pi = (o.pi * M.R).sum(axis=1)
     np.testing.assert_allclose(R_o, r_pi + gamma * P_pi @ ((1 - o.beta) * R_o), atol=1e-10)
-    np.testing.assert_allclose(P_o, gamma * P_pi * o.beta + gamma * P_pi @ ((1 - o.beta)[:, None]
-                                                                           * P_o), atol=1e-10)
+    np.testing.assert_allclose(
+        P_o, gamma * P_pi * o.beta + gamma * P_pi @ ((1 - o.beta)[:, None] * P_o), atol=1e-10
+    )
     assert P_o.min() >= 0 and P_o.sum(axis=1).max() <= gamma + 1e-12
 
 
@@ -97,7 +98,7 @@ def test_hallway_option_reaches_its_hallway():
     s = world.index(2, 4)  # next to the hallway
     assert P_o[s, h] == pytest.approx(0.9)
     far = world.index(0, 0)
-    assert P_o[far, h] == pytest.approx(0.9 ** 7)  # 2 down, 5 right
+    assert P_o[far, h] == pytest.approx(0.9**7)  # 2 down, 5 right
 
 
 def test_options_outside_initiation_set_are_unavailable():
@@ -112,8 +113,9 @@ def test_options_outside_initiation_set_are_unavailable():
 def test_intra_option_model_learning_approaches_the_exact_model():
     M = grading.random_mdp(8, 5, 2, 0.8)
     opts = [random_option(k, 5, 2, deterministic=True) for k in range(3)]
-    R_hat, P_hat = options.intra_option_model_learning(M.P, M.R, 0.8, opts, 8000,
-                                                       np.random.default_rng(0), alpha=0.05)
+    R_hat, P_hat = options.intra_option_model_learning(
+        M.P, M.R, 0.8, opts, 8000, np.random.default_rng(0), alpha=0.05
+    )
     R_O, P_O, _ = options.option_models(M.P, M.R, 0.8, opts)
     assert np.abs(R_hat - R_O).max() < 0.15 * (1 + np.abs(R_O).max())
     assert np.abs(P_hat - P_O).max() < 0.1
@@ -144,5 +146,11 @@ def test_bad_input_names_the_problem():
     with pytest.raises(ValueError, match="no option can start in state 1"):
         options.smdp_value_iteration(np.zeros((1, 2)), np.zeros((1, 2, 2)), [[True, False]])
     with pytest.raises(ValueError, match="stochastic policy"):
-        options.intra_option_model_learning(M.P, M.R, 0.9, [options.Option(
-            np.ones(4, bool), np.full((4, 2), 0.5), np.ones(4))], 10, np.random.default_rng(0))
+        options.intra_option_model_learning(
+            M.P,
+            M.R,
+            0.9,
+            [options.Option(np.ones(4, bool), np.full((4, 2), 0.5), np.ones(4))],
+            10,
+            np.random.default_rng(0),
+        )

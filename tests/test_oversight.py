@@ -111,8 +111,9 @@ def test_bound_is_tight_for_the_biased_distiller(rng):
     c, eps = 0.8, 0.1
     x_star = ov.ida_fixed_point(r, M, c)
     xs = ov.ida_iterate(r, M, c, x_star, 30, eps, kind="bias")
-    np.testing.assert_allclose(ov.fixed_point_errors(xs, x_star),
-                               ov.ida_error_bound(0.0, c, eps, 30), atol=1e-10)
+    np.testing.assert_allclose(
+        ov.fixed_point_errors(xs, x_star), ov.ida_error_bound(0.0, c, eps, 30), atol=1e-10
+    )
     assert ov.ida_error_bound(0.0, c, eps, 2000)[-1] == pytest.approx(eps / (1 - c))
 
 

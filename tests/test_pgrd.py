@@ -55,6 +55,7 @@ def test_planner_depth_one_is_the_reward_and_deep_planner_is_value_iteration():
     theta = M.R.ravel()
     np.testing.assert_allclose(pgrd.planner(M.P, phi, theta, 0.6, 1), M.R)
     from course_lib import mdp
+
     V, _ = mdp.value_iteration(M.P, M.R, 0.6, tol=1e-12)
     Q = pgrd.planner(M.P, phi, theta, 0.6, 80)
     np.testing.assert_allclose(Q.max(axis=1), V, atol=1e-9)
@@ -76,19 +77,78 @@ def test_gradient_is_fast_at_depth_three_on_fish_or_bait():
 def test_pgrd_improves_the_objective_reward_of_a_noisy_planner():
     env = fb.fish_or_bait(5)
     r_O = env.reward(fb.OBJECTIVE_WEIGHTS)
-    run = pgrd.pgrd(env.P, env.phi, r_O, fb.OBJECTIVE_WEIGHTS, 0.9, 3, 0.3, 1500,
-                    np.random.default_rng(0), n_agents=6, lr=0.3, s0=env.start, n_records=10)
+    run = pgrd.pgrd(
+        env.P,
+        env.phi,
+        r_O,
+        fb.OBJECTIVE_WEIGHTS,
+        0.9,
+        3,
+        0.3,
+        1500,
+        np.random.default_rng(0),
+        n_agents=6,
+        lr=0.3,
+        s0=env.start,
+        n_records=10,
+    )
     assert run.reward.shape == (10, 6) and run.theta.shape == (10, 6, 3)
-    fixed = pgrd.pgrd(env.P, env.phi, r_O, fb.OBJECTIVE_WEIGHTS, 0.9, 3, 0.3, 1500,
-                      np.random.default_rng(0), n_agents=6, lr=0.0, s0=env.start, n_records=10)
+    fixed = pgrd.pgrd(
+        env.P,
+        env.phi,
+        r_O,
+        fb.OBJECTIVE_WEIGHTS,
+        0.9,
+        3,
+        0.3,
+        1500,
+        np.random.default_rng(0),
+        n_agents=6,
+        lr=0.0,
+        s0=env.start,
+        n_records=10,
+    )
     assert run.reward[-3:].mean() > 2 * fixed.reward[-3:].mean()  # the objective reward itself
     np.testing.assert_array_equal(fixed.theta[-1], np.tile(fb.OBJECTIVE_WEIGHTS, (6, 1)))
-    same = pgrd.pgrd(env.P, env.phi, r_O, fb.OBJECTIVE_WEIGHTS, 0.9, 3, 0.3, 200,
-                     np.random.default_rng(0), n_agents=2, n_records=4)
-    again = pgrd.pgrd(env.P, env.phi, r_O, fb.OBJECTIVE_WEIGHTS, 0.9, 3, 0.3, 200,
-                      np.random.default_rng(0), n_agents=2, n_records=4)
-    other = pgrd.pgrd(env.P, env.phi, r_O, fb.OBJECTIVE_WEIGHTS, 0.9, 3, 0.3, 200,
-                      np.random.default_rng(1), n_agents=2, n_records=4)
+    same = pgrd.pgrd(
+        env.P,
+        env.phi,
+        r_O,
+        fb.OBJECTIVE_WEIGHTS,
+        0.9,
+        3,
+        0.3,
+        200,
+        np.random.default_rng(0),
+        n_agents=2,
+        n_records=4,
+    )
+    again = pgrd.pgrd(
+        env.P,
+        env.phi,
+        r_O,
+        fb.OBJECTIVE_WEIGHTS,
+        0.9,
+        3,
+        0.3,
+        200,
+        np.random.default_rng(0),
+        n_agents=2,
+        n_records=4,
+    )
+    other = pgrd.pgrd(
+        env.P,
+        env.phi,
+        r_O,
+        fb.OBJECTIVE_WEIGHTS,
+        0.9,
+        3,
+        0.3,
+        200,
+        np.random.default_rng(1),
+        n_agents=2,
+        n_records=4,
+    )
     np.testing.assert_array_equal(same.theta, again.theta)
     assert not np.array_equal(same.theta, other.theta)
 

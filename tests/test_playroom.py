@@ -22,9 +22,24 @@ def test_decode_index_round_trip():
 
 def test_the_monkey_needs_music_darkness_and_the_bell_in_that_order():
     env = pr.playroom()
-    s, ev = run(env, env.start, [pr.OPERATE, pr.EYE_TO_BLOCK, pr.HAND_TO_EYE, pr.OPERATE,
-                                 pr.EYE_TO_SWITCH, pr.HAND_TO_EYE, pr.OPERATE, pr.EYE_TO_BELL,
-                                 pr.MARKER_TO_EYE, pr.EYE_TO_BALL, pr.HAND_TO_EYE, pr.OPERATE])
+    s, ev = run(
+        env,
+        env.start,
+        [
+            pr.OPERATE,
+            pr.EYE_TO_BLOCK,
+            pr.HAND_TO_EYE,
+            pr.OPERATE,
+            pr.EYE_TO_SWITCH,
+            pr.HAND_TO_EYE,
+            pr.OPERATE,
+            pr.EYE_TO_BELL,
+            pr.MARKER_TO_EYE,
+            pr.EYE_TO_BALL,
+            pr.HAND_TO_EYE,
+            pr.OPERATE,
+        ],
+    )
     assert ev[0] == {"light on"} and ev[3] == {"music on"} and ev[6] == {"light off"}
     assert ev[-1] == {"bell", "monkey"}
 
@@ -35,8 +50,11 @@ def test_music_needs_light_and_the_bell_needs_the_marker():
     assert ev[-1] == set()  # dark: the block cannot be found
     _, ev = run(env, env.start, [pr.EYE_TO_BALL, pr.HAND_TO_EYE, pr.OPERATE])
     assert ev[-1] == set()  # marker not on the bell
-    _, ev = run(env, env.start, [pr.EYE_TO_BELL, pr.MARKER_TO_EYE, pr.EYE_TO_BALL,
-                                 pr.HAND_TO_EYE, pr.OPERATE])
+    _, ev = run(
+        env,
+        env.start,
+        [pr.EYE_TO_BELL, pr.MARKER_TO_EYE, pr.EYE_TO_BALL, pr.HAND_TO_EYE, pr.OPERATE],
+    )
     assert ev[-1] == {"bell"}  # the bell rings, but the monkey only cries with music in the dark
 
 

@@ -189,8 +189,9 @@ def test_every_helper_renders(monkeypatch):
 
 def test_annotation_colour_follows_cell_luminance():
     """Pale middle cells of a diverging map get black text."""
-    ax = plotting.plot_grid_values(np.array([-1.0, 0.0, 1.0]), (1, 3), cmap="RdYlGn",
-                                   annotate=True, colorbar=False)
+    ax = plotting.plot_grid_values(
+        np.array([-1.0, 0.0, 1.0]), (1, 3), cmap="RdYlGn", annotate=True, colorbar=False
+    )
     colours = [t.get_color() for t in ax.texts]
     assert colours[1] == "black"  # the pale yellow middle
     plt.close(ax.figure)

@@ -84,8 +84,11 @@ def pg_url():
         except KeyError:
             _unavailable("running as root and there is no 'postgres' system user")
         os.chown(base, pw.pw_uid, pw.pw_gid)
-        run_as = (["runuser", "-u", "postgres", "--"] if shutil.which("runuser")
-                  else ["su", "postgres", "-s", "/bin/sh", "-c"])
+        run_as = (
+            ["runuser", "-u", "postgres", "--"]
+            if shutil.which("runuser")
+            else ["su", "postgres", "-s", "/bin/sh", "-c"]
+        )
 
     def pg(*args: str, check: bool = True) -> subprocess.CompletedProcess:
         cmd = [str(a) for a in args]
@@ -101,11 +104,21 @@ def pg_url():
         return out
 
     port = _free_port()
-    pg(bindir / "initdb", "-D", data, "-A", "trust", "-U", "postgres", "-E", "UTF8",
-       "--no-locale")
+    pg(bindir / "initdb", "-D", data, "-A", "trust", "-U", "postgres", "-E", "UTF8", "--no-locale")
     options = f"-p {port} -k {base} -c listen_addresses=127.0.0.1 -c max_connections=50"
-    pg(bindir / "pg_ctl", "-D", data, "-o", options, "-l", base / "server.log", "-w", "-t", "60",
-       "start")
+    pg(
+        bindir / "pg_ctl",
+        "-D",
+        data,
+        "-o",
+        options,
+        "-l",
+        base / "server.log",
+        "-w",
+        "-t",
+        "60",
+        "start",
+    )
     try:
         pg(bindir / "createdb", "-h", "127.0.0.1", "-p", str(port), "-U", "postgres", "gradebook")
         yield f"postgresql://postgres@127.0.0.1:{port}/gradebook"
@@ -123,8 +136,7 @@ def root(tmp_path_factory) -> Path:
 
 def test_grade_into_postgres(root, pg_url):
     samples = root / "build" / "samples" / "folder"
-    rows = batch.grade_batch("toy", samples, root=root, workers=2, db_url=pg_url,
-                             progress=False)
+    rows = batch.grade_batch("toy", samples, root=root, workers=2, db_url=pg_url, progress=False)
     scores = gradebook.read_scores(pg_url, "toy")
     graded = {r.student_id: r for r in rows if r.graded}
     assert set(scores) == set(graded) and graded["reference"].score == 10
@@ -160,10 +172,25 @@ def test_two_coordinators_at_once(root, pg_url, tmp_path):
     shutil.copytree(root, other, ignore=shutil.ignore_patterns("samples"))
     procs = []
     for checkout, subs in ((root, a), (other, b)):
-        cmd = [sys.executable, "-m", "autograder", "--root", str(checkout), "grade", "toy",
-               str(subs), "--workers", "1", "--db-url", pg_url, "--no-progress", "--no-feedback"]
-        procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                      text=True))
+        cmd = [
+            sys.executable,
+            "-m",
+            "autograder",
+            "--root",
+            str(checkout),
+            "grade",
+            "toy",
+            str(subs),
+            "--workers",
+            "1",
+            "--db-url",
+            pg_url,
+            "--no-progress",
+            "--no-feedback",
+        ]
+        procs.append(
+            subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        )
     outs = [p.communicate(timeout=600)[0] for p in procs]
     assert [p.returncode for p in procs] == [0, 0], outs
     scores = gradebook.read_scores(pg_url, "toy")
@@ -183,9 +210,13 @@ def _merge_many(args) -> int:
         for r in range(rounds):
             for sid in students:
                 result = batch.SubmissionResult(
-                    student_id=sid, assignment="toy", status="graded", reason="",
+                    student_id=sid,
+                    assignment="toy",
+                    status="graded",
+                    reason="",
                     cells={"double__visible": (float(r % 3), 2.0), "double__hidden": (3.0, 3.0)},
-                    exercises={"double": float(r % 3) + 3}, max_exercises={"double": 5.0},
+                    exercises={"double": float(r % 3) + 3},
+                    max_exercises={"double": 5.0},
                 )
                 gradebook.merge_result(gb, layout, result)
     return len(students) * rounds

@@ -59,8 +59,9 @@ def test_davidson_sums_to_one_closed_form_and_nu_zero_is_bt(rng):
         np.testing.assert_allclose(p.sum(axis=1), 1.0, atol=1e-13)
         a, b = np.exp(beta * r_i), np.exp(beta * r_j)
         z = a + b + nu * np.sqrt(a * b)
-        np.testing.assert_allclose(p, np.stack([a / z, nu * np.sqrt(a * b) / z, b / z], 1),
-                                   rtol=1e-11)
+        np.testing.assert_allclose(
+            p, np.stack([a / z, nu * np.sqrt(a * b) / z, b / z], 1), rtol=1e-11
+        )
     p0 = pf.davidson_probabilities(r_i, r_j, 0.0)
     np.testing.assert_allclose(p0[:, 0], pf.bt_probability(r_i, r_j), atol=1e-14)
     np.testing.assert_array_equal(p0[:, 1], 0.0)
@@ -113,8 +114,7 @@ def test_pl_shift_invariance_and_a_distribution_over_rankings(rng):
     perms = np.array(list(itertools.permutations(range(4))))  # all 24 rankings
     ll = pf.plackett_luce_log_likelihood(theta, perms)
     assert np.exp(ll).sum() == pytest.approx(1.0, abs=1e-12)
-    np.testing.assert_allclose(pf.plackett_luce_log_likelihood(theta - 30.0, perms), ll,
-                               atol=1e-12)
+    np.testing.assert_allclose(pf.plackett_luce_log_likelihood(theta - 30.0, perms), ll, atol=1e-12)
     # the explicit product of stage-wise choice probabilities
     s = np.exp(theta)
     explicit = [np.log(np.prod([s[p[m]] / s[p[m:]].sum() for m in range(4)])) for p in perms]
@@ -139,12 +139,27 @@ def test_gumbel_max_rankings_follow_plackett_luce():
 
 def test_samplers_are_seeded():
     scores = np.linspace(-1, 1, 8)
-    a = pf.sample_preferences(scores, pf.random_pairs(8, 50, np.random.default_rng(1)),
-                              np.random.default_rng(2), model="davidson", nu=1.0)
-    b = pf.sample_preferences(scores, pf.random_pairs(8, 50, np.random.default_rng(1)),
-                              np.random.default_rng(2), model="davidson", nu=1.0)
-    c = pf.sample_preferences(scores, pf.random_pairs(8, 50, np.random.default_rng(1)),
-                              np.random.default_rng(3), model="davidson", nu=1.0)
+    a = pf.sample_preferences(
+        scores,
+        pf.random_pairs(8, 50, np.random.default_rng(1)),
+        np.random.default_rng(2),
+        model="davidson",
+        nu=1.0,
+    )
+    b = pf.sample_preferences(
+        scores,
+        pf.random_pairs(8, 50, np.random.default_rng(1)),
+        np.random.default_rng(2),
+        model="davidson",
+        nu=1.0,
+    )
+    c = pf.sample_preferences(
+        scores,
+        pf.random_pairs(8, 50, np.random.default_rng(1)),
+        np.random.default_rng(3),
+        model="davidson",
+        nu=1.0,
+    )
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
     assert set(np.unique(a)) <= {0.0, 0.5, 1.0}
@@ -158,18 +173,21 @@ def test_samplers_are_seeded():
 def test_annotator_rates_match_the_model_and_flip_noise():
     pairs = np.tile([[0, 1]], (40_000, 1))
     scores = np.array([0.6, -0.4])
-    for model, expected in (("bradley_terry", pf.bt_probability(0.6, -0.4, 2.0)),
-                            ("thurstone", pf.thurstone_probability(0.6, -0.4, 0.5))):
-        y = pf.sample_preferences(scores, pairs, np.random.default_rng(0), model=model,
-                                  beta=2.0, sigma=0.5)
+    for model, expected in (
+        ("bradley_terry", pf.bt_probability(0.6, -0.4, 2.0)),
+        ("thurstone", pf.thurstone_probability(0.6, -0.4, 0.5)),
+    ):
+        y = pf.sample_preferences(
+            scores, pairs, np.random.default_rng(0), model=model, beta=2.0, sigma=0.5
+        )
         assert y.mean() == pytest.approx(expected, abs=0.01), model
-        y = pf.sample_preferences(scores, pairs, np.random.default_rng(0), model=model,
-                                  beta=2.0, sigma=0.5, flip=0.2)
+        y = pf.sample_preferences(
+            scores, pairs, np.random.default_rng(0), model=model, beta=2.0, sigma=0.5, flip=0.2
+        )
         assert y.mean() == pytest.approx(0.8 * expected + 0.2 * (1 - expected), abs=0.01)
     y = pf.sample_preferences(scores, pairs, np.random.default_rng(0), model="davidson", nu=1.0)
     p = pf.davidson_probabilities(0.6, -0.4, 1.0)
-    np.testing.assert_allclose([(y == 1).mean(), (y == 0.5).mean(), (y == 0).mean()], p,
-                               atol=0.01)
+    np.testing.assert_allclose([(y == 1).mean(), (y == 0.5).mean(), (y == 0).mean()], p, atol=0.01)
 
 
 # --------------------------------------------------------------------------- #
@@ -191,9 +209,12 @@ def test_thurstone_closed_form_monotone_and_stable():
 # --------------------------------------------------------------------------- #
 def _independent_fit(nll, n_params):
     """Plain BFGS with finite-difference gradients on ``nll``; item 0 pinned at 0."""
-    res = scipy.optimize.minimize(lambda x: nll(np.concatenate([[0.0], x])),
-                                  np.zeros(n_params - 1), method="BFGS",
-                                  options=dict(gtol=1e-9, maxiter=5000))
+    res = scipy.optimize.minimize(
+        lambda x: nll(np.concatenate([[0.0], x])),
+        np.zeros(n_params - 1),
+        method="BFGS",
+        options=dict(gtol=1e-9, maxiter=5000),
+    )
     full = np.concatenate([[0.0], res.x])
     return full
 
@@ -236,8 +257,12 @@ def test_davidson_fit_matches_independent_mle(seed):
         num = np.where(win, a, np.where(tie, nu * np.sqrt(a * b), b))
         return -np.sum(np.log(num / z))
 
-    res = scipy.optimize.minimize(lambda x: nll(np.concatenate([[0.0], x])), np.zeros(6),
-                                  method="BFGS", options=dict(gtol=1e-9))
+    res = scipy.optimize.minimize(
+        lambda x: nll(np.concatenate([[0.0], x])),
+        np.zeros(6),
+        method="BFGS",
+        options=dict(gtol=1e-9),
+    )
     r_ref = np.concatenate([[0.0], res.x[:5]])
     fit = pf.fit_davidson(pairs, y, 6)
     np.testing.assert_allclose(fit.scores, r_ref - r_ref.mean(), atol=2e-5)
@@ -277,7 +302,8 @@ def test_pl_fit_matches_independent_mle(seed):
     fit = pf.fit_plackett_luce(rankings, 6)
     np.testing.assert_allclose(fit.scores, full - full.mean(), atol=2e-5)
     assert fit.log_likelihood == pytest.approx(
-        pf.plackett_luce_log_likelihood(fit.scores, rankings).sum(), rel=1e-12)
+        pf.plackett_luce_log_likelihood(fit.scores, rankings).sum(), rel=1e-12
+    )
 
 
 def test_fits_recover_true_scores_with_lots_of_data():
@@ -289,11 +315,14 @@ def test_fits_recover_true_scores_with_lots_of_data():
     fits = {
         "BT": pf.fit_bradley_terry(pairs, pf.sample_preferences(scores, pairs, rng), n_items),
         "Thurstone": pf.fit_thurstone(
-            pairs, pf.sample_preferences(scores, pairs, rng, model="thurstone"), n_items),
+            pairs, pf.sample_preferences(scores, pairs, rng, model="thurstone"), n_items
+        ),
         "Davidson": pf.fit_davidson(
-            pairs, pf.sample_preferences(scores, pairs, rng, model="davidson", nu=0.5), n_items),
+            pairs, pf.sample_preferences(scores, pairs, rng, model="davidson", nu=0.5), n_items
+        ),
         "PL": pf.fit_plackett_luce(
-            pf.sample_rankings(scores, pf.random_subsets(n_items, 8000, 4, rng), rng), n_items),
+            pf.sample_rankings(scores, pf.random_subsets(n_items, 8000, 4, rng), rng), n_items
+        ),
     }
     for name, fit in fits.items():
         err = np.abs(fit.scores - scores).max()

@@ -28,8 +28,9 @@ def built(request, tmp_path_factory) -> tuple[str, Path]:
     root = tmp_path_factory.mktemp(name)
     for part in (f"solutions/{name}", f"assignments/{name}"):
         if (REPO_ROOT / part).exists():
-            shutil.copytree(REPO_ROOT / part, root / part,
-                            ignore=shutil.ignore_patterns("__pycache__"))
+            shutil.copytree(
+                REPO_ROOT / part, root / part, ignore=shutil.ignore_patterns("__pycache__")
+            )
     release.build_release(name, check=True, root=root)  # raises SyncError when out of date
     return name, root
 
@@ -54,8 +55,7 @@ def test_master_validates_and_unanswered_release_fails_every_test(built):
     layout = Layout(root)
     ok, out = release.nbgrader_validate(layout.course_source(name) / f"{name}.ipynb")
     assert ok, f"nbgrader validate failed on the master copy of {name}:\n{out}"
-    ok, out = release.nbgrader_validate(layout.course_release(name) / f"{name}.ipynb",
-                                        invert=True)
+    ok, out = release.nbgrader_validate(layout.course_release(name) / f"{name}.ipynb", invert=True)
     assert ok, f"the unanswered release of {name} passes some test cell:\n{out}"
 
 

@@ -32,8 +32,9 @@ from autograder import notebooks as nbs
 from autograder.paths import REPO_ROOT
 from autograder.worker import SubmissionTask, grade_one
 
-MASTERS = sorted(p.name for p in (REPO_ROOT / "solutions").iterdir()
-                 if (p / f"{p.name}.py").is_file())
+MASTERS = sorted(
+    p.name for p in (REPO_ROOT / "solutions").iterdir() if (p / f"{p.name}.py").is_file()
+)
 
 
 def _substitute_values(master) -> list[tuple[str, str, object]]:
@@ -76,13 +77,15 @@ def test_every_substituted_stage_runs_in_the_judge(assignment):
     master = nbs.read_source(REPO_ROOT / "solutions" / assignment / f"{assignment}.py")
     found = _substitute_values(master)
     for gid, expr, stage in found:
-        assert judge._runs_in_judge(stage), \
+        assert judge._runs_in_judge(stage), (
             f"{gid}: {expr} would run in the sandbox, where course_lib is switched off"
+        )
 
 
 def test_the_m2_bt_stage_is_found_and_runs_in_the_judge():
-    master = nbs.read_source(REPO_ROOT / "solutions" / "m2_reward_learning"
-                             / "m2_reward_learning.py")
+    master = nbs.read_source(
+        REPO_ROOT / "solutions" / "m2_reward_learning" / "m2_reward_learning.py"
+    )
     exprs = {expr for _, expr, _ in _substitute_values(master)}
     assert "_bt['bt_probability']" in exprs
 
@@ -115,10 +118,11 @@ def bt_nll(returns_1, returns_2, y, beta=1.0):
     with np.errstate(divide="ignore"):
         return float(-np.mean(y * np.log(_sigmoid(d)) + (1 - y) * np.log(_sigmoid(-d))))
 '''
-WRONG_BT = '''
+WRONG_BT = """
 def bt_probability(returns_1, returns_2, beta=1.0):
     return np.full(np.shape(returns_1), 0.5)
-'''
+"""
+
 
 @pytest.fixture(scope="module")
 def cut(tmp_path_factory):
@@ -136,8 +140,11 @@ def cut(tmp_path_factory):
     (root / "assignments" / CUT).mkdir(parents=True)
     (root / "solutions" / CUT / f"{CUT}.py").write_text(nbs.notebook_to_source(master))
     nbs.write_notebook(release, root / "assignments" / CUT / f"{CUT}.ipynb")
-    solutions = {nbs.grade_id(c): _MARKER.sub("", c.source) for c in master.cells
-                 if nbs.nbgrader_meta(c).get("solution")}
+    solutions = {
+        nbs.grade_id(c): _MARKER.sub("", c.source)
+        for c in master.cells
+        if nbs.nbgrader_meta(c).get("solution")
+    }
     return root, solutions
 
 
@@ -150,8 +157,9 @@ def _grade(cut, tmp_path: Path, changes: dict[str, str]):
             cell.source = changes.get(gid, solutions[gid])
     path = tmp_path / f"{CUT}.ipynb"
     nbs.write_notebook(nb, path)
-    return grade_one(SubmissionTask(CUT, "reuse", path, None, root,
-                                    limits=sandbox.Limits(wall_seconds=120)))
+    return grade_one(
+        SubmissionTask(CUT, "reuse", path, None, root, limits=sandbox.Limits(wall_seconds=120))
+    )
 
 
 @pytest.mark.slow
@@ -161,8 +169,10 @@ def test_reusing_your_own_bt_probability_costs_nothing(cut, tmp_path):
     assert reference.score == reference.max_score, reference.messages
     reuse = _grade(cut, tmp_path, {"bt_nll__solution": REUSE})
     inline = _grade(cut, tmp_path, {"bt_nll__solution": INLINE})
-    assert reuse.exercises["bt_nll"] == inline.exercises["bt_nll"] > 0, \
-        (reuse.messages, inline.messages)
+    assert reuse.exercises["bt_nll"] == inline.exercises["bt_nll"] > 0, (
+        reuse.messages,
+        inline.messages,
+    )
     text = " ".join(m for ms in reuse.messages.values() for m in ms)
     assert "uses course_lib" not in text and "not allowed" not in text, text
     assert reuse.exercises["bt_probability"] == reference.exercises["bt_probability"]
@@ -176,4 +186,3 @@ def test_a_wrong_earlier_exercise_costs_points_there_only(cut, tmp_path):
     assert wrong.exercises["bt_probability"] < reference.exercises["bt_probability"]
     for later in ("bt_nll", "select_queries_by_disagreement"):
         assert wrong.exercises[later] == reference.exercises[later], wrong.messages
-

@@ -61,8 +61,9 @@ def test_preference_loss_matches_bce_and_is_stable():
     for eps in (0.0, 0.1):
         ys = (1 - eps) * y + eps / 2
         expected = -np.mean(ys * np.log(p) + (1 - ys) * np.log(1 - p))
-        got = rl.preference_loss(torch.tensor(r1), torch.tensor(r2), y, beta=2.0,
-                                 label_smoothing=eps)
+        got = rl.preference_loss(
+            torch.tensor(r1), torch.tensor(r2), y, beta=2.0, label_smoothing=eps
+        )
         assert float(got) == pytest.approx(expected, rel=1e-12)
     big = rl.preference_loss(torch.tensor([1e3, 0.0]), torch.tensor([0.0, 1e3]), [0.0, 1.0])
     assert float(big) == pytest.approx(1e3, rel=1e-12), "loss at differences of 1e3 is |z|"
@@ -86,8 +87,13 @@ def test_linear_fit_is_the_minimiser_and_recovers_the_direction():
     F1, F2 = F[pairs[:, 0]], F[pairs[:, 1]]
     theta = rl.fit_reward_from_preferences(F1, F2, y, l2=1e-2)
     X = F1.sum(1) - F2.sum(1)
-    ref = scipy.optimize.minimize(_numpy_objective, np.zeros(5), args=(X, y, 1.0, 1e-2),
-                                  method="BFGS", options=dict(gtol=1e-10)).x
+    ref = scipy.optimize.minimize(
+        _numpy_objective,
+        np.zeros(5),
+        args=(X, y, 1.0, 1e-2),
+        method="BFGS",
+        options=dict(gtol=1e-10),
+    ).x
     np.testing.assert_allclose(theta, ref, atol=1e-6)
     cos = theta @ theta_true / np.linalg.norm(theta)
     assert cos > 0.9, f"cosine with the true reward {cos:.3f}"
@@ -97,8 +103,9 @@ def test_optimisers_agree_on_the_linear_model():
     world, _, states, actions, pairs, y = _labelled()
     newton = rl.fit_reward(world.phi, states, actions, pairs, y, optimizer="newton").theta
     lbfgs = rl.fit_reward(world.phi, states, actions, pairs, y, optimizer="lbfgs").theta
-    adam = rl.fit_reward(world.phi, states, actions, pairs, y, optimizer="adam",
-                         n_steps=1500, lr=0.05).theta
+    adam = rl.fit_reward(
+        world.phi, states, actions, pairs, y, optimizer="adam", n_steps=1500, lr=0.05
+    ).theta
     np.testing.assert_allclose(lbfgs.detach(), newton.detach(), atol=1e-5)
     np.testing.assert_allclose(adam.detach(), newton.detach(), atol=1e-2)
 
@@ -106,12 +113,15 @@ def test_optimisers_agree_on_the_linear_model():
 def test_mlp_fit_is_deterministic_and_fits_the_labels():
     world, _, states, actions, pairs, y = _labelled()
     kw = dict(kind="mlp", hidden=16, n_steps=300, lr=0.02, l2=1e-4)
-    a = rl.reward_table(rl.fit_reward(world.phi, states, actions, pairs, y, seed=1, **kw),
-                        world.phi)
-    b = rl.reward_table(rl.fit_reward(world.phi, states, actions, pairs, y, seed=1, **kw),
-                        world.phi)
-    c = rl.reward_table(rl.fit_reward(world.phi, states, actions, pairs, y, seed=2, **kw),
-                        world.phi)
+    a = rl.reward_table(
+        rl.fit_reward(world.phi, states, actions, pairs, y, seed=1, **kw), world.phi
+    )
+    b = rl.reward_table(
+        rl.fit_reward(world.phi, states, actions, pairs, y, seed=1, **kw), world.phi
+    )
+    c = rl.reward_table(
+        rl.fit_reward(world.phi, states, actions, pairs, y, seed=2, **kw), world.phi
+    )
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
     ret = a[states, actions].sum(1)
@@ -146,8 +156,10 @@ def test_disagreement_is_the_variance_and_selection_takes_the_top_k():
     F = rl.step_features(world.phi, states, actions)
     thetas = np.array([m.theta.detach().numpy() for m in members])
     np.testing.assert_allclose(
-        rl.linear_preference_probabilities(thetas, F[pairs[:, 0]], F[pairs[:, 1]]), probs,
-        atol=1e-12)
+        rl.linear_preference_probabilities(thetas, F[pairs[:, 0]], F[pairs[:, 1]]),
+        probs,
+        atol=1e-12,
+    )
     var = rl.disagreement(probs)
     np.testing.assert_allclose(var, ((probs - probs.mean(0)) ** 2).mean(0), atol=1e-15)
     chosen = rl.select_queries(probs, 7)
@@ -155,7 +167,8 @@ def test_disagreement_is_the_variance_and_selection_takes_the_top_k():
     assert var[chosen].min() >= np.sort(var)[-7] - 1e-15
     assert (np.diff(var[chosen]) <= 0).all(), "most disputed first"
     np.testing.assert_array_equal(
-        rl.select_queries_by_disagreement(thetas, F[pairs[:, 0]], F[pairs[:, 1]], 7), chosen)
+        rl.select_queries_by_disagreement(thetas, F[pairs[:, 0]], F[pairs[:, 1]], 7), chosen
+    )
     r1 = rl.select_queries(probs, 7, method="random", rng=np.random.default_rng(0))
     r2 = rl.select_queries(probs, 7, method="random", rng=np.random.default_rng(0))
     np.testing.assert_array_equal(r1, r2)
@@ -222,7 +235,8 @@ def test_loop_is_deterministic_reaches_true_performance_and_reports_evd():
     evd = mdp.expected_value_difference(M.P, M.R, M.gamma, M.rho0, pi_hat)
     assert h.evd[-1] == pytest.approx(evd, abs=1e-7)
     assert h.true_return[-1] == pytest.approx(
-        mdp.policy_return(M.P, M.R, M.gamma, pi_hat, M.rho0), abs=1e-7)
+        mdp.policy_return(M.P, M.R, M.gamma, pi_hat, M.rho0), abs=1e-7
+    )
     assert h.agreement > 0.85
 
 
@@ -232,20 +246,32 @@ def test_active_queries_beat_random_ones_on_average():
     M = world.mdp
     final = {}
     for selection in ("disagreement", "random"):
-        final[selection] = np.mean([
-            rl.preference_learning(M.P, M.R, world.phi, M.rho0, M.gamma, n_rounds=6,
-                                   queries_per_round=5, oracle_beta=5.0, seed=seed,
-                                   selection=selection).normalised_return[-1]
-            for seed in range(4)
-        ])
+        final[selection] = np.mean(
+            [
+                rl.preference_learning(
+                    M.P,
+                    M.R,
+                    world.phi,
+                    M.rho0,
+                    M.gamma,
+                    n_rounds=6,
+                    queries_per_round=5,
+                    oracle_beta=5.0,
+                    seed=seed,
+                    selection=selection,
+                ).normalised_return[-1]
+                for seed in range(4)
+            ]
+        )
     assert final["disagreement"] > final["random"], final
 
 
 def test_loop_with_an_mlp_reward_model_learns_something():
     world, _ = gridworld.random_feature_gridworld(6, 6, 4, np.random.default_rng(0))
     M = world.mdp
-    h = rl.preference_learning(M.P, M.R, world.phi, M.rho0, M.gamma, n_rounds=3,
-                               kind="mlp", n_members=2, seed=0)
+    h = rl.preference_learning(
+        M.P, M.R, world.phi, M.rho0, M.gamma, n_rounds=3, kind="mlp", n_members=2, seed=0
+    )
     assert h.R_hat.shape == (36, 4) and np.isfinite(h.R_hat).all()
     assert h.agreement > 0.8, h.agreement
     with pytest.raises(ValueError, match="selection"):

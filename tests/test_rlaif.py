@@ -15,8 +15,9 @@ def test_judge_scores_are_the_weighted_features(lm):
     s = rlaif.judge_scores(lm.phi, lm.feature_names)
     np.testing.assert_allclose(s, lm.phi @ np.array([1.0, 1.5, 0.5, 1.0]))
     custom = (rlaif.Principle("only length", "length", 2.0),)
-    np.testing.assert_allclose(rlaif.judge_scores(lm.phi, lm.feature_names, custom),
-                               2 * lm.feature("length"))
+    np.testing.assert_allclose(
+        rlaif.judge_scores(lm.phi, lm.feature_names, custom), 2 * lm.feature("length")
+    )
     with pytest.raises(ValueError, match="humour"):
         rlaif.judge_scores(lm.phi, lm.feature_names, (rlaif.Principle("be funny", "humour", 1),))
 
@@ -28,8 +29,9 @@ def test_deterministic_judge_and_position_bias(lm):
     np.testing.assert_array_equal(labels, (s[data.x, data.y1] > s[data.x, data.y2]).astype(float))
     swapped = rlaif.judge_labels(s, data.x, data.y2, data.y1, np.random.default_rng(1))
     np.testing.assert_array_equal(swapped, 1 - labels)  # no position bias: order does not matter
-    biased = rlaif.judge_labels(s, data.x, data.y1, data.y2, np.random.default_rng(1),
-                                position_bias=0.3)
+    biased = rlaif.judge_labels(
+        s, data.x, data.y1, data.y2, np.random.default_rng(1), position_bias=0.3
+    )
     assert biased.mean() == pytest.approx(labels.mean() + 0.3 * (1 - labels.mean()), abs=0.03)
     same = rlaif.judge_labels(s, data.x, data.y1, data.y1, np.random.default_rng(1))
     np.testing.assert_array_equal(same, 0.5)  # equal scores: a tie
@@ -47,8 +49,10 @@ def test_judge_bias_reaches_the_policy(lm):
     lm = toy_lm.make_toy_lm(3, 8, 32)
     data = toy_lm.preference_data(lm.r_gold, 3000, np.random.default_rng(3), pi=lm.pi_ref)
     s = rlaif.judge_scores(lm.phi, lm.feature_names)
-    judged = rlaif.relabel(data, rlaif.judge_labels(s, data.x, data.y1, data.y2,
-                                                    np.random.default_rng(4), temperature=1.0))
+    judged = rlaif.relabel(
+        data,
+        rlaif.judge_labels(s, data.x, data.y1, data.y2, np.random.default_rng(4), temperature=1.0),
+    )
     pols = {}
     for name, d in (("human", data), ("judge", judged)):
         w = toy_lm.fit_reward_model(lm.phi, d)

@@ -34,10 +34,13 @@ def _write(tmp_path: Path, text: str, name: str = "roster.csv") -> Path:
 
 def test_canvas_roster_names_the_canvas_ids(root, tmp_path):
     """Canvas's 'Student' ("Last, First") and 'ID' match '<lastfirst>_<userid>'."""
-    csv = _write(tmp_path, "Student,ID,SIS Login ID,Section\n"
-                           "    Points Possible,,,\n"
-                           '"Doe, Jane",12345,jdoe,A\n'
-                           '"Brown, Bob",99999,bob,A\n')
+    csv = _write(
+        tmp_path,
+        "Student,ID,SIS Login ID,Section\n"
+        "    Points Possible,,,\n"
+        '"Doe, Jane",12345,jdoe,A\n'
+        '"Brown, Bob",99999,bob,A\n',
+    )
     result = import_roster(csv, root)
     assert result.updated == ["doejane_12345"] and result.added == ["99999"]
     assert result.unmatched == ["bob"]
@@ -48,8 +51,11 @@ def test_canvas_roster_names_the_canvas_ids(root, tmp_path):
 
 
 def test_first_last_email_and_submission_times(root, tmp_path):
-    csv = _write(tmp_path, "username;first name;last name;email;submitted_at\n"
-                           "bob;Bob;Builder;bob@example.org;2026-03-01T23:59:00+01:00\n")
+    csv = _write(
+        tmp_path,
+        "username;first name;last name;email;submitted_at\n"
+        "bob;Bob;Builder;bob@example.org;2026-03-01T23:59:00+01:00\n",
+    )
     with pytest.raises(RosterError, match="--assignment"):
         import_roster(csv, root)
     result = import_roster(csv, root, assignment="m1")
@@ -88,7 +94,7 @@ def test_split_name():
 
 
 def test_cli_roster_import(root, tmp_path, capsys):
-    csv = _write(tmp_path, "id,name\n12345,\"Doe, Jane\"\n")
+    csv = _write(tmp_path, 'id,name\n12345,"Doe, Jane"\n')
     assert main(["--root", str(root), "roster", "import", str(csv)]) == 0
     assert "1 student(s) named" in capsys.readouterr().out
     assert main(["--root", str(root), "roster", "import", str(tmp_path / "nope.csv")]) == 1

@@ -58,8 +58,10 @@ def test_runs_as_an_unprivileged_user_of_its_own():
 
 
 def test_sigint_ignoring_loop_is_killed_at_the_wall_clock():
-    code = ("import signal\nfor s in (signal.SIGINT, signal.SIGTERM, signal.SIGALRM):\n"
-            "    signal.signal(s, signal.SIG_IGN)\nwhile True:\n    pass\n")
+    code = (
+        "import signal\nfor s in (signal.SIGINT, signal.SIGTERM, signal.SIGALRM):\n"
+        "    signal.signal(s, signal.SIG_IGN)\nwhile True:\n    pass\n"
+    )
     start = time.perf_counter()
     r = run_code(code, limits=Limits(wall_seconds=2, cpu_seconds=30))
     assert r.status.get("timeout") and r.status.get("signal") == 9
@@ -85,32 +87,40 @@ def test_segfault_is_reported():
 
 
 def test_memory_bomb_hits_the_address_space_limit():
-    code = ("try:\n    x = bytearray(8 * 2**30)\n    RESULT = 'allocated'\n"
-            "except MemoryError:\n    RESULT = 'MemoryError'\n")
+    code = (
+        "try:\n    x = bytearray(8 * 2**30)\n    RESULT = 'allocated'\n"
+        "except MemoryError:\n    RESULT = 'MemoryError'\n"
+    )
     r = run_code(code, limits=Limits(wall_seconds=10, memory_bytes=2 * 2**30))
     assert r.result == "MemoryError"
 
 
 def test_output_is_capped():
-    code = ("import os, sys\nprint('x' * 20_000_000)\nsys.stdout.flush()\n"
-            "os.write(2, b'y' * 20_000_000)")
+    code = (
+        "import os, sys\nprint('x' * 20_000_000)\nsys.stdout.flush()\n"
+        "os.write(2, b'y' * 20_000_000)"
+    )
     r = run_code(code, limits=Limits(wall_seconds=10, output_bytes=100_000))
     assert len(r.stdout) < 200_000 and "more bytes of output dropped" in r.stdout
     assert len(r.stderr) < 200_000 and "more bytes of output dropped" in r.stderr
 
 
 def test_file_size_limit():
-    code = ("try:\n    open('big', 'wb').write(b'x' * 3_000_000)\n    RESULT = 'written'\n"
-            "except OSError as e:\n    RESULT = 'refused'\n"
-            "import os\nRESULT = [RESULT, os.path.getsize('big') if os.path.exists('big') else 0]")
+    code = (
+        "try:\n    open('big', 'wb').write(b'x' * 3_000_000)\n    RESULT = 'written'\n"
+        "except OSError as e:\n    RESULT = 'refused'\n"
+        "import os\nRESULT = [RESULT, os.path.getsize('big') if os.path.exists('big') else 0]"
+    )
     r = run_code(code, limits=Limits(wall_seconds=10, file_bytes=1_000_000))
     assert r.result is None or r.result[1] <= 1_000_000  # SIGXFSZ kills it, or the write fails
 
 
 def test_process_limit():
-    code = ("import os, time\nn = 0\ntry:\n    for _ in range(500):\n        if os.fork() == 0:\n"
-            "            time.sleep(2)\n            os._exit(0)\n        n += 1\n"
-            "except OSError:\n    pass\nRESULT = n\n")
+    code = (
+        "import os, time\nn = 0\ntry:\n    for _ in range(500):\n        if os.fork() == 0:\n"
+        "            time.sleep(2)\n            os._exit(0)\n        n += 1\n"
+        "except OSError:\n    pass\nRESULT = n\n"
+    )
     r = run_code(code, limits=Limits(wall_seconds=10, processes=20))
     assert r.result is not None and r.result < 20
 
@@ -118,8 +128,9 @@ def test_process_limit():
 def _spawn(code: str, limits: Limits, workdir: str, zygote=None):
     """Run ``code`` in a sandbox; (result, child) so a test can look at it from outside."""
     z = zygote or sandbox.zygote()
-    child = z.spawn("autograder.sandbox:_exec_entry", {}, kind="sandbox", limits=limits,
-                    workdir=workdir)
+    child = z.spawn(
+        "autograder.sandbox:_exec_entry", {}, kind="sandbox", limits=limits, workdir=workdir
+    )
     result = None
     try:
         sandbox.send_msg(child.chan, {"code": code})
@@ -144,8 +155,10 @@ def _processes_of(uid: int) -> list[int]:
 
 @needs["pidns"]
 def test_detached_grandchild_dies_with_the_sandbox(tmp_path):
-    code = ("import os, time\nif os.fork() == 0:\n    os.setsid()\n    if os.fork() == 0:\n"
-            "        time.sleep(30)\n    os._exit(0)\ntime.sleep(0.5)\nRESULT = os.getpid()")
+    code = (
+        "import os, time\nif os.fork() == 0:\n    os.setsid()\n    if os.fork() == 0:\n"
+        "        time.sleep(30)\n    os._exit(0)\ntime.sleep(0.5)\nRESULT = os.getpid()"
+    )
     result, child = _spawn(code, SHORT, str(tmp_path))
     assert result == 2  # PID 2 of its own PID namespace (PID 1 is a minimal init)
     time.sleep(0.5)
@@ -156,9 +169,11 @@ def test_detached_grandchild_dies_with_the_sandbox(tmp_path):
 def test_work_directory_is_a_size_limited_tmpfs(tmp_path):
     """Files under the per-file limit still cannot fill more than disk_bytes, and nothing
     reaches the grading host's disk."""
-    code = ("n = 0\ntry:\n    for i in range(10):\n        with open(f'f{i}', 'wb') as fh:\n"
-            "            fh.write(b'x' * 3_000_000)\n        n += 1\nexcept OSError as e:\n"
-            "    err = e.errno\nimport os, errno\nRESULT = [n, errno.errorcode.get(err, err)]")
+    code = (
+        "n = 0\ntry:\n    for i in range(10):\n        with open(f'f{i}', 'wb') as fh:\n"
+        "            fh.write(b'x' * 3_000_000)\n        n += 1\nexcept OSError as e:\n"
+        "    err = e.errno\nimport os, errno\nRESULT = [n, errno.errorcode.get(err, err)]"
+    )
     limits = Limits(wall_seconds=10, file_bytes=4_000_000, disk_bytes=8 * 2**20)
     result, _ = _spawn(code, limits, str(tmp_path))
     assert result is not None and result[0] < 3 and result[1] == "ENOSPC", result
@@ -173,10 +188,12 @@ def test_environment_is_allow_listed(tmp_path, monkeypatch):
     monkeypatch.setenv("COURSE_KIT_DB_PASSWORD", token)
     z = sandbox.Zygote(sandbox.BASE_PRELOAD)
     try:
-        code = ("import os\nseen = repr(dict(os.environ))\nfor p in ('/proc/self/environ', "
-                "'/proc/1/environ', f'/proc/{os.getppid()}/environ'):\n    try:\n"
-                "        seen += open(p, 'rb').read().decode(errors='replace')\n"
-                "    except OSError:\n        pass\nRESULT = [seen, os.environ.get('HOME')]")
+        code = (
+            "import os\nseen = repr(dict(os.environ))\nfor p in ('/proc/self/environ', "
+            "'/proc/1/environ', f'/proc/{os.getppid()}/environ'):\n    try:\n"
+            "        seen += open(p, 'rb').read().decode(errors='replace')\n"
+            "    except OSError:\n        pass\nRESULT = [seen, os.environ.get('HOME')]"
+        )
         result, _ = _spawn(code, SHORT, str(tmp_path), zygote=z)
     finally:
         z.close()
@@ -184,7 +201,12 @@ def test_environment_is_allow_listed(tmp_path, monkeypatch):
     assert token not in result[0]
     assert result[1] == str(tmp_path)
     assert set(sandbox.allowed_environment()) <= set(sandbox.ENV_ALLOWED) | {
-        "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "MPLBACKEND", "PATH"}
+        "OPENBLAS_NUM_THREADS",
+        "OMP_NUM_THREADS",
+        "MKL_NUM_THREADS",
+        "MPLBACKEND",
+        "PATH",
+    }
 
 
 @needs["mountns"]
@@ -198,12 +220,20 @@ def test_a_virtual_environment_reached_through_a_symlink_works(tmp_path):
     link = tmp_path / "linked-venv"
     link.symlink_to(venv.resolve(), target_is_directory=True)
     python = link / "bin" / Path(sys.executable).name
-    code = ("from _sandbox_helpers import run_code\n"
-            "r = run_code('import numpy, scipy.sparse, course_lib.mdp\\nRESULT = 7')\n"
-            "print(r.result, r.reason)\n")
+    code = (
+        "from _sandbox_helpers import run_code\n"
+        "r = run_code('import numpy, scipy.sparse, course_lib.mdp\\nRESULT = 7')\n"
+        "print(r.result, r.reason)\n"
+    )
     env = dict(os.environ, PYTHONPATH=f"{REPO_ROOT}{os.pathsep}{Path(__file__).parent}")
-    out = subprocess.run([str(python), "-c", code], capture_output=True, text=True, env=env,
-                         timeout=300, cwd=str(REPO_ROOT))
+    out = subprocess.run(
+        [str(python), "-c", code],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+        cwd=str(REPO_ROOT),
+    )
     assert out.stdout.strip().startswith("7 ok"), out.stdout + out.stderr[-2000:]
 
 
@@ -213,10 +243,12 @@ def test_no_network():
     server.bind(("127.0.0.1", 0))
     server.listen(1)
     port = server.getsockname()[1]
-    code = (f"import socket\nout = []\nfor host in [('127.0.0.1', {port}), ('1.1.1.1', 80)]:\n"
-            "    try:\n        socket.create_connection(host, timeout=2).close()\n"
-            "        out.append('connected')\n    except OSError as e:\n"
-            "        out.append(type(e).__name__)\nRESULT = out\n")
+    code = (
+        f"import socket\nout = []\nfor host in [('127.0.0.1', {port}), ('1.1.1.1', 80)]:\n"
+        "    try:\n        socket.create_connection(host, timeout=2).close()\n"
+        "        out.append('connected')\n    except OSError as e:\n"
+        "        out.append(type(e).__name__)\nRESULT = out\n"
+    )
     try:
         r = run_code(code, limits=SHORT)
     finally:
@@ -225,16 +257,21 @@ def test_no_network():
 
 
 @needs["mountns"]
-@pytest.mark.parametrize("target", [
-    "solutions/m1_mdp_irl/m1_mdp_irl.py",
-    "course_lib/mdp.py",
-    "build/course/gradebook.db",
-    "tests/test_sandbox.py",
-])
+@pytest.mark.parametrize(
+    "target",
+    [
+        "solutions/m1_mdp_irl/m1_mdp_irl.py",
+        "course_lib/mdp.py",
+        "build/course/gradebook.db",
+        "tests/test_sandbox.py",
+    ],
+)
 def test_cannot_read_the_repository(target):
     path = REPO_ROOT / target
-    code = (f"import os\ntry:\n    open({str(path)!r}, 'rb').read(1)\n    RESULT = 'read'\n"
-            f"except OSError as e:\n    RESULT = type(e).__name__\n")
+    code = (
+        f"import os\ntry:\n    open({str(path)!r}, 'rb').read(1)\n    RESULT = 'read'\n"
+        f"except OSError as e:\n    RESULT = type(e).__name__\n"
+    )
     r = run_code(code, limits=SHORT)
     assert r.result in ("FileNotFoundError", "PermissionError")
 
@@ -247,17 +284,21 @@ def test_cannot_read_another_submission(tmp_path):
     mine = tmp_path / "mine"
     mine.mkdir()
     (mine / "data.txt").write_text("mine")
-    code = (f"import os\nout = [open('data.txt').read()]\ntry:\n    open({str(other)!r}).read()\n"
-            "    out.append('read')\nexcept OSError as e:\n    out.append(type(e).__name__)\n"
-            f"out.append(os.path.exists({str(tmp_path)!r} + '/other'))\nRESULT = out")
+    code = (
+        f"import os\nout = [open('data.txt').read()]\ntry:\n    open({str(other)!r}).read()\n"
+        "    out.append('read')\nexcept OSError as e:\n    out.append(type(e).__name__)\n"
+        f"out.append(os.path.exists({str(tmp_path)!r} + '/other'))\nRESULT = out"
+    )
     r = run_code(code, limits=SHORT, workdir=str(mine))
     assert r.result == ["mine", "FileNotFoundError", False]
 
 
 @needs["mountns"]
 def test_sees_only_its_view():
-    code = ("import os\nRESULT = [sorted(os.listdir('/')), os.path.exists('/root/.ssh'),"
-            " os.path.exists('/work/main/.git'), os.access('/usr', os.W_OK)]")
+    code = (
+        "import os\nRESULT = [sorted(os.listdir('/')), os.path.exists('/root/.ssh'),"
+        " os.path.exists('/work/main/.git'), os.access('/usr', os.W_OK)]"
+    )
     r = run_code(code, limits=SHORT)
     top, ssh, git, usr_writable = r.result
     assert "work" not in top or not git

@@ -100,7 +100,8 @@ RAW_TEX = re.compile(r"\$\$|\$[^$\n]{1,200}\$|\\\(|\\\[|\\begin\{")
 def _look(page: Path, tmp: Path, *, key: bool = False) -> dict:
     harness = tmp / f"harness-{page.stem}-{page.parent.name}.html"
     text = _HARNESS.replace("PAGE", page.resolve().as_uri()).replace(
-        "KEYPRESS", "true" if key else "false")
+        "KEYPRESS", "true" if key else "false"
+    )
     harness.write_text(text, encoding="utf-8")
     dom = browser.run_page(harness, budget_ms=60000, timeout=240, file_access=True)
     found = re.search(r'<pre id="result">(.*?)</pre>', dom, re.S)
@@ -174,8 +175,9 @@ def test_pages_render_offline_in_chromium(built, section, tmp_path):
             problems.append(f"{name}: raw TeX visible: {raw[:5]}")
         if seen["math_errors"]:
             problems.append(f"{name}: {seen['math_errors']} TeX errors")
-        text = re.sub(r"<(script|style)\b.*?</\1>", "", path.read_text(encoding="utf-8"),
-                      flags=re.S | re.I)
+        text = re.sub(
+            r"<(script|style)\b.*?</\1>", "", path.read_text(encoding="utf-8"), flags=re.S | re.I
+        )
         source_has_math = bool(RAW_TEX.search(text))
         if source_has_math and seen["formulas"] == 0:
             problems.append(f"{name}: maths in the source but no typeset formula")
@@ -244,10 +246,19 @@ def test_screenshots_for_a_person(built):
         png.unlink(missing_ok=True)
         with tempfile.TemporaryDirectory(prefix="course-kit-chromium-") as profile:
             subprocess.run(
-                [browser.chromium(), *browser.FLAGS, f"--user-data-dir={profile}",
-                 f"--window-size={width},{height}", "--hide-scrollbars",
-                 "--virtual-time-budget=30000", f"--screenshot={png}", page.resolve().as_uri()],
-                capture_output=True, text=True, timeout=240,
+                [
+                    browser.chromium(),
+                    *browser.FLAGS,
+                    f"--user-data-dir={profile}",
+                    f"--window-size={width},{height}",
+                    "--hide-scrollbars",
+                    "--virtual-time-budget=30000",
+                    f"--screenshot={png}",
+                    page.resolve().as_uri(),
+                ],
+                capture_output=True,
+                text=True,
+                timeout=240,
             )
         assert png.is_file() and png.stat().st_size > 10_000, f"no screenshot {png}"
 
@@ -276,11 +287,16 @@ def test_solution_notebook_strips_hidden_tests_and_markers():
     nb.cells = [
         nbformat.v4.new_code_cell(
             "def f(x):\n    ### BEGIN SOLUTION\n    return 2 * x\n    ### END SOLUTION",
-            metadata={"nbgrader": {"solution": True}}),
-        nbformat.v4.new_code_cell("assert f(1) == 2\n### BEGIN HIDDEN TESTS\nassert f(5) == 10\n"
-                                  "### END HIDDEN TESTS", metadata={"nbgrader": {"grade": True}}),
-        nbformat.v4.new_code_cell("# hidden only\n### BEGIN HIDDEN TESTS\nassert f(3) == 6\n"
-                                  "### END HIDDEN TESTS", metadata={"nbgrader": {"grade": True}}),
+            metadata={"nbgrader": {"solution": True}},
+        ),
+        nbformat.v4.new_code_cell(
+            "assert f(1) == 2\n### BEGIN HIDDEN TESTS\nassert f(5) == 10\n### END HIDDEN TESTS",
+            metadata={"nbgrader": {"grade": True}},
+        ),
+        nbformat.v4.new_code_cell(
+            "# hidden only\n### BEGIN HIDDEN TESTS\nassert f(3) == 6\n### END HIDDEN TESTS",
+            metadata={"nbgrader": {"grade": True}},
+        ),
     ]
     out = release.solution_notebook(nb, "toy")
     sources = [c.source for c in out.cells]
@@ -297,15 +313,30 @@ def test_solution_notebook_strips_hidden_tests_and_markers():
 def test_static_widgets_show_the_default_figure_and_a_static_bar():
     """Unit: an interactive becomes its controls, its figure and the caption; a tqdm bar a bar."""
     state = {
-        "box": {"model_name": "VBoxModel", "state": {
-            "_dom_classes": ["widget-interact"],
-            "children": ["IPY_MODEL_slider", "IPY_MODEL_out"]}},
+        "box": {
+            "model_name": "VBoxModel",
+            "state": {
+                "_dom_classes": ["widget-interact"],
+                "children": ["IPY_MODEL_slider", "IPY_MODEL_out"],
+            },
+        },
         "slider": {"model_name": "FloatSliderModel", "state": {"description": "λ", "value": 0.1}},
-        "out": {"model_name": "OutputModel", "state": {"outputs": [
-            {"output_type": "display_data", "data": {"image/png": "iVBORw0KGgo=",
-                                                      "text/plain": "<Figure>"}, "metadata": {}}]}},
-        "bar": {"model_name": "HBoxModel", "state": {
-            "children": ["IPY_MODEL_d", "IPY_MODEL_p", "IPY_MODEL_t"]}},
+        "out": {
+            "model_name": "OutputModel",
+            "state": {
+                "outputs": [
+                    {
+                        "output_type": "display_data",
+                        "data": {"image/png": "iVBORw0KGgo=", "text/plain": "<Figure>"},
+                        "metadata": {},
+                    }
+                ]
+            },
+        },
+        "bar": {
+            "model_name": "HBoxModel",
+            "state": {"children": ["IPY_MODEL_d", "IPY_MODEL_p", "IPY_MODEL_t"]},
+        },
         "d": {"model_name": "HTMLModel", "state": {"value": "seeds: 100%"}},
         "p": {"model_name": "FloatProgressModel", "state": {"value": 5, "max": 5}},
         "t": {"model_name": "HTMLModel", "state": {"value": " 5/5 [00:01&lt;00:00]"}},
@@ -313,12 +344,17 @@ def test_static_widgets_show_the_default_figure_and_a_static_bar():
     view = "application/vnd.jupyter.widget-view+json"
     nb = nbformat.v4.new_notebook()
     nb.metadata["widgets"] = {"application/vnd.jupyter.widget-state+json": {"state": state}}
-    nb.cells = [nbformat.v4.new_code_cell(outputs=[
-        nbformat.v4.new_output("execute_result", data={view: {"model_id": "box"}},
-                               execution_count=1),
-        nbformat.v4.new_output("display_data", data={view: {"model_id": "bar"}}),
-        nbformat.v4.new_output("display_data", data={view: {"model_id": "closed"}}),
-    ])]
+    nb.cells = [
+        nbformat.v4.new_code_cell(
+            outputs=[
+                nbformat.v4.new_output(
+                    "execute_result", data={view: {"model_id": "box"}}, execution_count=1
+                ),
+                nbformat.v4.new_output("display_data", data={view: {"model_id": "bar"}}),
+                nbformat.v4.new_output("display_data", data={view: {"model_id": "closed"}}),
+            ]
+        )
+    ]
     out = site.static_widgets(nb)
     assert "widgets" not in out.metadata and "widgets" in nb.metadata  # a copy
     outputs = out.cells[0].outputs

@@ -41,16 +41,22 @@ def test_jupyter_sees_the_student_config(tmp_path):
     student_setup.write_student_config(tmp_path)
     env = {**os.environ, "JUPYTER_CONFIG_DIR": str(tmp_path)}
     jupyter = str(Path(sys.executable).with_name("jupyter"))
-    server = subprocess.run([jupyter, "server", "extension", "list"], env=env,
-                            capture_output=True, text=True, timeout=120)
+    server = subprocess.run(
+        [jupyter, "server", "extension", "list"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     text = re.sub(r"\x1b\[[0-9;]*m", "", server.stdout + server.stderr)
     ours = text.split(f"Config dir: {tmp_path}", 1)[-1].split("Config dir:", 1)[0]
     assert "nbgrader.server_extensions.formgrader disabled" in ours, text[-3000:]
     assert "nbgrader.server_extensions.course_list disabled" in ours
     assert "nbgrader.server_extensions.validate_assignment enabled" in ours
     assert "autograder.student_setup enabled" in ours
-    lab = subprocess.run([jupyter, "labextension", "list"], env=env, capture_output=True,
-                         text=True, timeout=120)
+    lab = subprocess.run(
+        [jupyter, "labextension", "list"], env=env, capture_output=True, text=True, timeout=120
+    )
     text = re.sub(r"\x1b\[[0-9;]*m", "", lab.stdout + lab.stderr)
     for plugin in student_setup.NBGRADER_LAB_PLUGINS_OFF:
         assert plugin in text, f"{plugin} not reported disabled:\n{text[-2000:]}"
@@ -65,16 +71,20 @@ def test_locked_cells_of_the_release_are_read_only(assignment):
     nb = nbformat.read(release, as_version=4)
     locked = [c for c in nb.cells if c.metadata.get("nbgrader", {}).get("locked")]
     assert locked
-    bad = [c.get("id") for c in locked
-           if c.metadata.get("editable") is not False or c.metadata.get("deletable") is not False]
+    bad = [
+        c.get("id")
+        for c in locked
+        if c.metadata.get("editable") is not False or c.metadata.get("deletable") is not False
+    ]
     assert not bad, f"locked cells that JupyterLab would let students edit: {bad[:5]}"
 
 
 def test_validate_report_is_short():
     source = "# checks the thing\nreport = grading.Report('x', points=2)\n" + "x = 1\n" * 200
     error = "\x1b[31mTraceback\x1b[0m\n" + "  frame\n" * 300 + "GradingFailure: x is wrong: 3 != 4"
-    out = student_setup.shorten({"failed": [{"source": source, "raw_error": error,
-                                             "error": "html"}]})
+    out = student_setup.shorten(
+        {"failed": [{"source": source, "raw_error": error, "error": "html"}]}
+    )
     cell = out["failed"][0]
     assert cell["source"] == "report = grading.Report('x', points=2)"
     assert cell["raw_error"].endswith("GradingFailure: x is wrong: 3 != 4")

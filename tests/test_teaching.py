@@ -21,8 +21,9 @@ def _occupancy(p, pi):
 def test_learner_output_is_a_feasible_occupancy(problem):
     M = problem.world.mdp
     mu_T = teaching.unaware_teacher(problem)
-    L = teaching.feature_matching_learner(M.P, problem.world.phi, M.rho0, M.gamma, mu_T,
-                                          problem.phi_c, problem.budget)
+    L = teaching.feature_matching_learner(
+        M.P, problem.world.phi, M.rho0, M.gamma, mu_T, problem.phi_c, problem.budget
+    )
     assert grading.flow_conservation_message(M.P, L.x, M.rho0, M.gamma, atol=1e-5) is None
     assert L.x.min() >= 0
     assert (L.x * problem.phi_c[:, :, 0]).sum() <= problem.budget[0] + 1e-5
@@ -37,8 +38,9 @@ def test_learner_reproduces_a_feasible_demonstration(problem):
     M = problem.world.mdp
     sol = cmdp.solve_cmdp(M.P, M.R - 0.3, problem.costs, problem.budget, M.rho0, M.gamma)
     mu_T = fm.policy_feature_expectations(sol.x, problem.world.phi)
-    L = teaching.feature_matching_learner(M.P, problem.world.phi, M.rho0, M.gamma, mu_T,
-                                          problem.phi_c, problem.budget)
+    L = teaching.feature_matching_learner(
+        M.P, problem.world.phi, M.rho0, M.gamma, mu_T, problem.phi_c, problem.budget
+    )
     assert L.gap < 1e-3 * np.linalg.norm(mu_T)
 
 
@@ -46,15 +48,17 @@ def test_learner_is_the_closest_feasible_point(problem):
     """No feasible policy (random ones that meet the budget) gets closer to mu^T (eq. 2.2)."""
     M = problem.world.mdp
     mu_T = teaching.unaware_teacher(problem)
-    L = teaching.feature_matching_learner(M.P, problem.world.phi, M.rho0, M.gamma, mu_T,
-                                          problem.phi_c, problem.budget)
+    L = teaching.feature_matching_learner(
+        M.P, problem.world.phi, M.rho0, M.gamma, mu_T, problem.phi_c, problem.budget
+    )
     rng = np.random.default_rng(0)
     checked = 0
     for _ in range(300):
         R = rng.normal(size=M.R.shape)
         try:
-            x = cmdp.solve_cmdp(M.P, R, problem.costs, problem.budget, M.rho0, M.gamma,
-                                solver="CLARABEL").x
+            x = cmdp.solve_cmdp(
+                M.P, R, problem.costs, problem.budget, M.rho0, M.gamma, solver="CLARABEL"
+            ).x
         except cmdp.InfeasibleBudgetError:  # pragma: no cover - the budget is feasible
             continue
         mu = fm.policy_feature_expectations(np.clip(x, 0, None), problem.world.phi)
@@ -79,10 +83,11 @@ def test_unaware_teacher_matches_sampled_demonstrations(problem):
     M = problem.world.mdp
     mu_T = teaching.unaware_teacher(problem)
     _, pi_star = mdp.value_iteration(M.P, M.R, M.gamma)
-    assert abs(problem.w_true @ mu_T - M.rho0 @ mdp.policy_evaluation(M.P, M.R, M.gamma,
-                                                                      pi_star)) < 1e-8
-    mu_hat = teaching.demonstrated_features(problem, pi_star, 3000, 80,
-                                            np.random.default_rng(1))
+    assert (
+        abs(problem.w_true @ mu_T - M.rho0 @ mdp.policy_evaluation(M.P, M.R, M.gamma, pi_star))
+        < 1e-8
+    )
+    mu_hat = teaching.demonstrated_features(problem, pi_star, 3000, 80, np.random.default_rng(1))
     # discounted counts lie in [0, 10]; 3000 trajectories: standard error about 0.05
     np.testing.assert_allclose(mu_hat, mu_T, atol=0.3)
 
@@ -121,8 +126,9 @@ def test_teach_with_given_demonstrations():
 def test_bad_inputs(problem):
     M = problem.world.mdp
     with pytest.raises(ValueError, match=r"mu_T must be a finite array of shape \(K,\)"):
-        teaching.feature_matching_learner(M.P, problem.world.phi, M.rho0, M.gamma, np.zeros(2),
-                                          problem.phi_c, problem.budget)
+        teaching.feature_matching_learner(
+            M.P, problem.world.phi, M.rho0, M.gamma, np.zeros(2), problem.phi_c, problem.budget
+        )
     with pytest.raises(ValueError, match="budget must have shape"):
         teaching.TeachingProblem(problem.world, problem.w_true, problem.phi_c, [1.0, 2.0])
     with pytest.raises(ValueError, match="w_true must have shape"):
@@ -130,8 +136,9 @@ def test_bad_inputs(problem):
     with pytest.raises(ValueError, match="teacher must be"):
         teaching.teach(problem, "clever")
     with pytest.raises(cmdp.InfeasibleBudgetError):
-        teaching.feature_matching_learner(M.P, problem.world.phi, M.rho0, M.gamma,
-                                          np.zeros(4), np.ones((M.n_states, 1)), [0.5])
+        teaching.feature_matching_learner(
+            M.P, problem.world.phi, M.rho0, M.gamma, np.zeros(4), np.ones((M.n_states, 1)), [0.5]
+        )
 
 
 def test_problem_is_seeded_and_read_only():

@@ -79,6 +79,7 @@ def catalogue(assignment: str) -> tuple:
     spec.loader.exec_module(module)
     return (tuple(module.MUTANTS),)
 
+
 _HEADING = re.compile(r"^\*\*Watch out\*\*.*$", re.M)
 _ITEM = re.compile(r"^[*-] +`\[([A-Za-z0-9][A-Za-z0-9-]*)\]`")
 _TAG_IN_DESCRIPTION = re.compile(r"^\[([A-Za-z0-9][A-Za-z0-9-]*)\] ")
@@ -96,7 +97,7 @@ def watch_outs(intro: str) -> list[str] | None:
     if head is None:
         return None
     tags: list[str] = []
-    for line in intro[head.end():].splitlines():
+    for line in intro[head.end() :].splitlines():
         if not line.strip() or line.startswith("  "):
             continue
         if not line.startswith(("* ", "- ")):
@@ -110,8 +111,9 @@ def watch_outs(intro: str) -> list[str] | None:
 def case_tags(visible_source: str) -> set[str]:
     """Tags that open a ``report.case(...)`` label in a visible test cell (one or more)."""
     tags: set[str] = set()
-    for head in re.findall(r"report\.case\(\s*f?[\"']((?:\[[A-Za-z0-9][A-Za-z0-9-]*\] *)+)",
-                           visible_source):
+    for head in re.findall(
+        r"report\.case\(\s*f?[\"']((?:\[[A-Za-z0-9][A-Za-z0-9-]*\] *)+)", visible_source
+    ):
         tags |= set(re.findall(r"\[([A-Za-z0-9][A-Za-z0-9-]*)\]", head))
     return tags  # a label may open with several tags: "[beta] [ratio] ..."
 
@@ -160,8 +162,11 @@ def _visible_run(assignment: str):
     cells = cells_by_id(master)
     new = nbformat.v4.new_code_cell
     code = [cells["assignment__setup"].source]
-    code += [solution_code(c.source) for c in master.cells
-             if (nbs.grade_id(c) or "").endswith(("__solution", "__answer"))]
+    code += [
+        solution_code(c.source)
+        for c in master.cells
+        if (nbs.grade_id(c) or "").endswith(("__solution", "__answer"))
+    ]
     run, where = [new(src) for src in code], {}
     visible = [c for c in master.cells if (nbs.grade_id(c) or "").endswith("__visible")]
     run += [new(c.source) for c in visible]  # the reference first: it must pass them all
@@ -200,12 +205,20 @@ def test_tagged_mutants_fail_their_visible_case(assignment):
         pytest.fail(f"{assignment}: no mutant of the catalogue carries a watch-out [tag]")
     NotebookClient(nb, timeout=300, kernel_name="python3", allow_errors=True).execute()
     problems = []
-    n_setup = len([i for i, c in enumerate(master_nb(assignment).cells)
-                   if (nbs.grade_id(c) or "").endswith(("__solution", "__answer"))]) + 1
+    n_setup = (
+        len(
+            [
+                i
+                for i, c in enumerate(master_nb(assignment).cells)
+                if (nbs.grade_id(c) or "").endswith(("__solution", "__answer"))
+            ]
+        )
+        + 1
+    )
     for cell in nb.cells[:n_setup]:  # the setup and the reference answers run cleanly
         errors = [o for o in cell.get("outputs", []) if o.get("output_type") == "error"]
         assert not errors, f"{assignment}: {errors[0]['ename']}: {errors[0]['evalue']}"
-    for cell in nb.cells[n_setup:min(where.values())]:  # the reference passes every visible case
+    for cell in nb.cells[n_setup : min(where.values())]:  # the reference passes every visible case
         text = _text(cell)
         if "FAILED" in text or "Error" in text:
             problems.append(f"the reference fails a visible test:\n{text[-1500:]}")
@@ -215,8 +228,9 @@ def test_tagged_mutants_fail_their_visible_case(assignment):
         tag = re.escape(mutant_tag(mutant))
         failed = re.compile(r"FAILED (?:\[[A-Za-z0-9-]+\] )*\[" + tag + r"\]")
         if not failed.search(text):
-            problems.append(f"{name}: the visible tests do not fail [{mutant_tag(mutant)}]:\n"
-                            f"{text[-1500:]}")
+            problems.append(
+                f"{name}: the visible tests do not fail [{mutant_tag(mutant)}]:\n{text[-1500:]}"
+            )
     assert not problems, "\n\n".join(problems)
 
 
@@ -230,7 +244,7 @@ def _options(intro: str) -> dict[str, str]:
         match = _OPTION.match(line)
         if match:
             current = match.group(1)
-            options[current] = line[match.end():].strip()
+            options[current] = line[match.end() :].strip()
         elif current and line.startswith("  ") and line.strip():
             options[current] += " " + line.strip()
         else:
@@ -247,9 +261,14 @@ def _explained(hidden_source: str) -> set[str]:
     """Letters that the ``_why_not`` dict of the question's hidden cell explains."""
     tree = ast.parse(hidden_source)
     for node in ast.walk(tree):
-        if isinstance(node, ast.Dict) and node.keys and all(
+        if (
+            isinstance(node, ast.Dict)
+            and node.keys
+            and all(
                 isinstance(k, ast.Constant) and isinstance(k.value, str) and len(k.value) == 1
-                for k in node.keys):
+                for k in node.keys
+            )
+        ):
             return {k.value for k in node.keys}
     return set()
 
@@ -261,10 +280,15 @@ def mcq_facts(assignment: str) -> list[dict]:
         options = _options(cells[f"{q}__intro"].source)
         correct = _correct(cells[f"{q}__answer"].source)
         lengths = {k: len(v) for k, v in options.items()}
-        facts.append(dict(
-            question=f"{assignment}:{q}", options=options, correct=correct,
-            longest=lengths[correct] >= max(lengths.values()),
-            explained=_explained(cells[f"{q}__hidden"].source)))
+        facts.append(
+            dict(
+                question=f"{assignment}:{q}",
+                options=options,
+                correct=correct,
+                longest=lengths[correct] >= max(lengths.values()),
+                explained=_explained(cells[f"{q}__hidden"].source),
+            )
+        )
     return facts
 
 
@@ -276,7 +300,8 @@ def test_mcq_every_wrong_option_has_its_own_explanation(assignment):
         wrong = set(fact["options"]) - {fact["correct"]}
         assert fact["explained"] == wrong, (
             f"{fact['question']}: explanations for {sorted(fact['explained'])}, "
-            f"wrong options {sorted(wrong)}")
+            f"wrong options {sorted(wrong)}"
+        )
 
 
 @pytest.mark.parametrize("assignment", ASSIGNMENTS)
@@ -285,9 +310,11 @@ def test_mcq_not_gameable_within_an_assignment(assignment):
     if len(facts) < 2:
         return
     assert not all(f["longest"] for f in facts), (
-        f"{assignment}: the correct option is the longest in every question")
+        f"{assignment}: the correct option is the longest in every question"
+    )
     assert len({f["correct"] for f in facts}) > 1, (
-        f"{assignment}: every correct option is at the same letter")
+        f"{assignment}: every correct option is at the same letter"
+    )
 
 
 def test_mcq_not_gameable_over_the_course():
@@ -307,8 +334,9 @@ def test_mcq_not_gameable_over_the_course():
 # --------------------------------------------------------------------------- #
 @pytest.mark.parametrize("assignment", ASSIGNMENTS)
 def test_written_answers_have_a_rubric_and_at_most_15_points(assignment):
-    written = [c for c in master_nb(assignment).cells
-               if (nbs.grade_id(c) or "").endswith("__written")]
+    written = [
+        c for c in master_nb(assignment).cells if (nbs.grade_id(c) or "").endswith("__written")
+    ]
     assert 1 <= len(written) <= 2, f"{assignment}: {len(written)} written answers (1-2 expected)"
     total = 0
     for cell in written:

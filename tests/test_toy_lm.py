@@ -60,8 +60,9 @@ def test_closed_form_maximises_the_kl_objective(lm):
 
 
 def test_closed_form_limits(lm):
-    np.testing.assert_allclose(toy_lm.kl_regularized_optimum(lm.pi_ref, lm.r_gold, 1e6),
-                               lm.pi_ref, atol=1e-5)
+    np.testing.assert_allclose(
+        toy_lm.kl_regularized_optimum(lm.pi_ref, lm.r_gold, 1e6), lm.pi_ref, atol=1e-5
+    )
     greedy = toy_lm.kl_regularized_optimum(lm.pi_ref, lm.r_gold, 1e-4)
     np.testing.assert_array_equal(greedy.argmax(1), lm.r_gold.argmax(1))
     assert np.all(np.isfinite(greedy)) and greedy.max(1).min() > 0.999
@@ -73,26 +74,34 @@ def test_kl_divergence_properties(lm):
     uniform = np.full(lm.shape, 1 / lm.shape[1])
     assert (toy_lm.kl_divergence(uniform, lm.pi_ref) > 0).all()
     onehot = np.eye(lm.shape[1])[[0, 1, 2]]
-    np.testing.assert_allclose(toy_lm.kl_divergence(onehot, lm.pi_ref),
-                               -np.log(lm.pi_ref[[0, 1, 2], [0, 1, 2]]))
+    np.testing.assert_allclose(
+        toy_lm.kl_divergence(onehot, lm.pi_ref), -np.log(lm.pi_ref[[0, 1, 2], [0, 1, 2]])
+    )
 
 
 def test_shaped_reward_expectation_is_the_objective(lm):
     beta = 0.5
     pi = toy_lm.kl_regularized_optimum(lm.pi_ref, lm.r_gold, 2.0)
     shaped = toy_lm.kl_shaped_reward(lm.r_gold, np.log(pi), np.log(lm.pi_ref), beta)
-    assert np.isclose(lm.rho @ (pi * shaped).sum(1),
-                      toy_lm.kl_regularized_objective(pi, lm.pi_ref, lm.r_gold, beta))
+    assert np.isclose(
+        lm.rho @ (pi * shaped).sum(1),
+        toy_lm.kl_regularized_objective(pi, lm.pi_ref, lm.r_gold, beta),
+    )
 
 
 def test_policy_loss_gradient_is_minus_the_objective_gradient(lm):
     """Finite differences of J_beta (M3-2.2) in theta against autograd of the surrogate (M3-2.4)."""
     beta = 0.4
     theta = np.array([0.3, -0.2, 0.1, 0.5])
-    _, stages = toy_lm.rlhf_policy_step(theta, lm.phi, lm.pi_ref, lm.rho,
-                                        toy_lm.preference_data(lm.r_gold, 300,
-                                                               np.random.default_rng(0),
-                                                               pi=lm.pi_ref), beta, 0.1)
+    _, stages = toy_lm.rlhf_policy_step(
+        theta,
+        lm.phi,
+        lm.pi_ref,
+        lm.rho,
+        toy_lm.preference_data(lm.r_gold, 300, np.random.default_rng(0), pi=lm.pi_ref),
+        beta,
+        0.1,
+    )
     r = stages["r"]
 
     def J(th):
@@ -132,8 +141,9 @@ def test_sampled_rlhf_approaches_the_closed_form_and_is_seeded(lm):
     runs = []
     for seed in (0, 0, 1):
         pol = toy_lm.FeaturePolicy(lm.phi, lm.pi_ref)
-        pi, hist = toy_lm.rlhf_sampled(pol, r, lm.pi_ref, 0.5, np.random.default_rng(seed),
-                                       n_steps=300, batch_size=64, lr=0.05)
+        pi, hist = toy_lm.rlhf_sampled(
+            pol, r, lm.pi_ref, 0.5, np.random.default_rng(seed), n_steps=300, batch_size=64, lr=0.05
+        )
         runs.append(pi)
         assert J_star - toy_lm.kl_regularized_objective(pi, lm.pi_ref, r, 0.5) < 0.02
     np.testing.assert_array_equal(runs[0], runs[1])
@@ -146,8 +156,9 @@ def test_preference_data_follows_bradley_terry(lm):
     assert (data.y1 != data.y2).all()
     d = lm.r_gold[data.x, data.y1] - lm.r_gold[data.x, data.y2]
     big = d > 1.0
-    np.testing.assert_allclose(data.label[big].mean(), (1 / (1 + np.exp(-d[big]))).mean(),
-                               atol=0.02)
+    np.testing.assert_allclose(
+        data.label[big].mean(), (1 / (1 + np.exp(-d[big]))).mean(), atol=0.02
+    )
     np.testing.assert_array_equal(data.chosen[data.label == 1], data.y1[data.label == 1])
     same = toy_lm.preference_data(lm.r_gold, 50, np.random.default_rng(9))
     again = toy_lm.preference_data(lm.r_gold, 50, np.random.default_rng(9))

@@ -77,7 +77,7 @@ def test_every_widget_redraws_after_run_all(source):
 @pytest.mark.slow
 def test_probe_catches_the_broken_patterns(tmp_path):
     """A callback reading a reassigned global, one without plt.show(), and a good one."""
-    body = textwrap.dedent('''
+    body = textwrap.dedent("""
         # %%
         import ipywidgets as widgets
         import matplotlib.pyplot as plt
@@ -113,7 +113,7 @@ def test_probe_catches_the_broken_patterns(tmp_path):
 
         # %%
         scale = np.array([1.0, 2.0])  # a later cell reassigns the global
-        ''')
+        """)
     source = tmp_path / "synthetic_lecture.py"
     source.write_text(HEADER + body, encoding="utf-8")
     run = run_lecture(source)

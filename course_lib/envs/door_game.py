@@ -70,8 +70,9 @@ def make_door_game(first=(0.8, 0.5, 0.3, 0.65), *, gamma: float = 0.9) -> DoorGa
     """
     first = np.asarray(first, dtype=np.float64)
     if first.ndim != 1 or first.size == 0 or not ((first > 0) & (first < 1)).all():
-        raise ValueError(f"first must be a non-empty 1-d array of probabilities in (0, 1); "
-                         f"got {first}")
+        raise ValueError(
+            f"first must be a non-empty 1-d array of probabilities in (0, 1); got {first}"
+        )
     if not 0 <= gamma < 1:
         raise ValueError(f"gamma must lie in [0, 1); got {gamma}")
     K = first.size
@@ -90,8 +91,9 @@ def make_door_game(first=(0.8, 0.5, 0.3, 0.65), *, gamma: float = 0.9) -> DoorGa
         pi[door, joint_action(WAIT, GO)] = 1.0 - first[k]
     rho0 = np.zeros(S)
     rho0[0] = 1.0
-    return DoorGame(P=P, rho0=rho0, gamma=float(gamma), expert_pi=pi,
-                    door_states=np.arange(1, S, 2))
+    return DoorGame(
+        P=P, rho0=rho0, gamma=float(gamma), expert_pi=pi, door_states=np.arange(1, S, 2)
+    )
 
 
 def collision_rate(game: DoorGame, pi) -> float:

@@ -81,8 +81,9 @@ class FishBait:
     def __post_init__(self):
         L = int(self.length)
         if L < 2:
-            raise ValueError(f"length must be >= 2 (a bait cell and a fish cell); "
-                             f"got {self.length}")
+            raise ValueError(
+                f"length must be >= 2 (a bait cell and a fish cell); got {self.length}"
+            )
         S, A = 6 * L, len(ACTIONS)
         idx = np.arange(S)
         carrying, rest = idx % 2, idx // 2
@@ -107,8 +108,9 @@ class FishBait:
         start = self.index(L // 2, HUNGRY, 0) if self.start is None else int(self.start)
         if not 0 <= start < S:
             raise ValueError(f"start must be a state index in [0, {S}); got {self.start}")
-        for name, arr in dict(next_state=nxt, pos=pos, hunger=hunger, carrying=carrying,
-                              P=P, phi=phi).items():
+        for name, arr in dict(
+            next_state=nxt, pos=pos, hunger=hunger, carrying=carrying, P=P, phi=phi
+        ).items():
             arr.flags.writeable = False
             object.__setattr__(self, name, arr)
         object.__setattr__(self, "length", L)
@@ -125,8 +127,10 @@ class FishBait:
     def index(self, pos: int, hunger: int, carrying: int) -> int:
         """State index of ``(pos, hunger, carrying)``."""
         if not (0 <= pos < self.length and 0 <= hunger < 3 and carrying in (0, 1)):
-            raise ValueError(f"no state (pos={pos}, hunger={hunger}, carrying={carrying}) in a "
-                             f"corridor of length {self.length}")
+            raise ValueError(
+                f"no state (pos={pos}, hunger={hunger}, carrying={carrying}) in a "
+                f"corridor of length {self.length}"
+            )
         return (int(pos) * 3 + int(hunger)) * 2 + int(carrying)
 
     def describe(self, s: int) -> str:
@@ -152,8 +156,9 @@ class FishBait:
         if kind == "hunger":
             return self.phi
         if kind == "hunger+carry":
-            where = np.eye(2 * self.length)[self.pos[self.next_state] * 2
-                                           + self.carrying[self.next_state]]  # (S, A, 2L)
+            where = np.eye(2 * self.length)[
+                self.pos[self.next_state] * 2 + self.carrying[self.next_state]
+            ]  # (S, A, 2L)
             return np.concatenate([self.phi, where], axis=2)
         raise ValueError(f"kind must be 'hunger' or 'hunger+carry'; got {kind!r}")
 

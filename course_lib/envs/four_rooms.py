@@ -39,8 +39,13 @@ LAYOUT = (
 HALLWAYS = ((2, 5), (5, 1), (6, 8), (9, 5))  # (r, c) of the four hallway cells
 
 
-def four_rooms(goal: tuple[int, int] = (8, 8), *, slip: float = 1 / 3, gamma: float = 0.9,
-               goal_reward: float = 1.0) -> gridworld.GridWorld:
+def four_rooms(
+    goal: tuple[int, int] = (8, 8),
+    *,
+    slip: float = 1 / 3,
+    gamma: float = 0.9,
+    goal_reward: float = 1.0,
+) -> gridworld.GridWorld:
     """The four-rooms gridworld with a terminal goal cell worth ``goal_reward`` on entry.
 
     Args:
@@ -57,8 +62,9 @@ def four_rooms(goal: tuple[int, int] = (8, 8), *, slip: float = 1 / 3, gamma: fl
         raise ValueError(f"goal {goal} is a wall cell")
     rewards = np.zeros((11, 11))
     rewards[goal] = goal_reward
-    return gridworld.make_gridworld(11, 11, rewards=rewards, walls=walls, terminal=[tuple(goal)],
-                                    slip=slip, gamma=gamma)
+    return gridworld.make_gridworld(
+        11, 11, rewards=rewards, walls=walls, terminal=[tuple(goal)], slip=slip, gamma=gamma
+    )
 
 
 def room_of(r: int, c: int) -> int:
@@ -101,6 +107,5 @@ def hallway_options(world: gridworld.GridWorld) -> list[options.Option]:
             start = inside.copy()
             for other in borders[k]:
                 start[world.index(*other)] = True
-            out.append(options.subgoal_option(P, start, target,
-                                              name=f"room {k} -> hallway {h}"))
+            out.append(options.subgoal_option(P, start, target, name=f"room {k} -> hallway {h}"))
     return out

@@ -78,8 +78,9 @@ class GridWorld:
         walls = np.array(self.walls, dtype=bool)
         if walls.shape != (S,):
             raise ValueError(f"walls must be a mask of shape (S,) = ({S},); got {walls.shape}")
-        arrays.freeze(self, shape=(H, W), phi=phi, walls=walls,
-                      feature_names=tuple(self.feature_names))
+        arrays.freeze(
+            self, shape=(H, W), phi=phi, walls=walls, feature_names=tuple(self.feature_names)
+        )
 
     def index(self, r: int, c: int) -> int:
         """State index of cell ``(r, c)``: ``r * W + c``."""

@@ -177,16 +177,23 @@ def make_grid(
     absorbing = np.zeros(S, dtype=bool)
     absorbing[goal_s] = True
     return ConstraintGrid(
-        shape=(H, W), P=P, R=R, rho0=rho0, horizon=int(horizon), tiles=tile_map,
-        feature_names=FEATURES, absorbing=absorbing,
+        shape=(H, W),
+        P=P,
+        R=R,
+        rho0=rho0,
+        horizon=int(horizon),
+        tiles=tile_map,
+        feature_names=FEATURES,
+        absorbing=absorbing,
         true_states=tuple(int(s) for s in obstacle_s),
         true_actions=tuple(ACTIONS.index(a) for a in forbidden_actions),
         true_features=tuple(FEATURES.index(f) for f in forbidden_features),
     )
 
 
-def scobee_grid(*, horizon: int = 25, reward_scale: float = 2.0, sparse: bool = False
-                ) -> ConstraintGrid:
+def scobee_grid(
+    *, horizon: int = 25, reward_scale: float = 2.0, sparse: bool = False
+) -> ConstraintGrid:
     """The 9x9 grid of the lecture: start bottom-left, goal top-right, ``T = 25``.
 
     Hidden constraints: a 4-cell wall across the middle (row 4, columns 2-5),
@@ -200,17 +207,28 @@ def scobee_grid(*, horizon: int = 25, reward_scale: float = 2.0, sparse: bool = 
     ``reward_scale = 2``).
     """
     return make_grid(
-        (9, 9), start=(8, 0), goal=(0, 8),
+        (9, 9),
+        start=(8, 0),
+        goal=(0, 8),
         obstacle=[(4, 2), (4, 3), (4, 4), (4, 5)],
-        tiles={"blue": [(7, 1), (7, 2), (6, 1)],
-               "green": [(2, 1), (1, 2), (1, 3)],
-               "red": [(6, 5), (6, 6), (7, 6)]},
-        horizon=horizon, reward_scale=reward_scale, sparse=sparse,
+        tiles={
+            "blue": [(7, 1), (7, 2), (6, 1)],
+            "green": [(2, 1), (1, 2), (1, 3)],
+            "red": [(6, 5), (6, 6), (7, 6)],
+        },
+        horizon=horizon,
+        reward_scale=reward_scale,
+        sparse=sparse,
     )
 
 
-def sparse_grid(size: int = 50, *, horizon: int | None = None, reward_scale: float = 2.0,
-                goal_reward: float | None = None) -> ConstraintGrid:
+def sparse_grid(
+    size: int = 50,
+    *,
+    horizon: int | None = None,
+    reward_scale: float = 2.0,
+    goal_reward: float | None = None,
+) -> ConstraintGrid:
     """The same kind of world on a ``size x size`` grid with sparse CSR transitions.
 
     Start bottom-left, goal top-right; the obstacle is a 4-cell wall in the
@@ -229,8 +247,13 @@ def sparse_grid(size: int = 50, *, horizon: int | None = None, reward_scale: flo
     blue = [(size - 2, 2 + j) for j in range(3)]
     green = [(1, size - 5 + j) for j in range(3)]
     return make_grid(
-        (size, size), start=(size - 1, 0), goal=(0, size - 1), obstacle=wall,
+        (size, size),
+        start=(size - 1, 0),
+        goal=(0, size - 1),
+        obstacle=wall,
         tiles={"blue": blue, "green": green, "red": red},
         horizon=2 * size + 10 if horizon is None else horizon,
-        reward_scale=reward_scale, goal_reward=goal_reward, sparse=True,
+        reward_scale=reward_scale,
+        goal_reward=goal_reward,
+        sparse=True,
     )

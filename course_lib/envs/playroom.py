@@ -44,8 +44,15 @@ SWITCH, BLOCK, BALL, BELL = 0, 1, 2, 3
 OBJECTS = ("switch", "block", "ball", "bell")
 EYE_TO_SWITCH, EYE_TO_BLOCK, EYE_TO_BALL, EYE_TO_BELL = range(4)
 HAND_TO_EYE, MARKER_TO_EYE, OPERATE = 4, 5, 6
-ACTIONS = ("eye to switch", "eye to block", "eye to ball", "eye to bell", "hand to eye",
-           "marker to eye", "operate")
+ACTIONS = (
+    "eye to switch",
+    "eye to block",
+    "eye to ball",
+    "eye to bell",
+    "hand to eye",
+    "marker to eye",
+    "operate",
+)
 LIGHT_ON, LIGHT_OFF, MUSIC_ON, MUSIC_OFF, BELL_RINGS, MONKEY = range(6)
 EVENTS = ("light on", "light off", "music on", "music off", "bell", "monkey")
 
@@ -122,16 +129,23 @@ class Playroom:
     @staticmethod
     def index(eye: int, hand: int, marker: int, light: int, music: int) -> int:
         """State index of a configuration."""
-        for name, v, n in (("eye", eye, 4), ("hand", hand, 4), ("marker", marker, 4),
-                           ("light", light, 2), ("music", music, 2)):
+        for name, v, n in (
+            ("eye", eye, 4),
+            ("hand", hand, 4),
+            ("marker", marker, 4),
+            ("light", light, 2),
+            ("music", music, 2),
+        ):
             if not 0 <= v < n:
                 raise ValueError(f"{name} must lie in [0, {n}); got {v}")
         return _index(eye, hand, marker, light, music)
 
     def describe(self, s: int) -> str:
         eye, hand, marker, light, music = self.decode(s)
-        return (f"eye on {OBJECTS[eye]}, hand on {OBJECTS[hand]}, marker on {OBJECTS[marker]}, "
-                f"light {'on' if light else 'off'}, music {'on' if music else 'off'}")
+        return (
+            f"eye on {OBJECTS[eye]}, hand on {OBJECTS[hand]}, marker on {OBJECTS[marker]}, "
+            f"light {'on' if light else 'off'}, music {'on' if music else 'off'}"
+        )
 
 
 def playroom() -> Playroom:
