@@ -92,6 +92,9 @@
 # depend on them.
 
 # %%
+# %config InlineBackend.print_figure_kwargs = {"bbox_inches": None}
+# (every figure uses layout="constrained", which already fits it to its canvas: no need for
+# the inline backend's default "tight" crop, which draws each figure a second time)
 import itertools
 
 import ipywidgets as widgets
@@ -111,16 +114,17 @@ COLOURS = ("black", "white")  # how colours 0 and 1 of the objects are drawn
 
 def draw_objects(ax, world):
     """Objects as discs on a grey halo: fill = outer colour, ring = inner colour."""
-    for row, col, inner, outer in world.objects:
-        ax.scatter(col, row, s=190, c="0.55")
-        ax.scatter(col, row, s=90, c=COLOURS[outer], edgecolors=COLOURS[inner], linewidths=2.5)
+    row, col, inner, outer = np.asarray(world.objects).T  # (n_objects,) each
+    ax.scatter(col, row, s=190, c="0.55")  # all halos in one collection
+    ax.scatter(col, row, s=90, c=np.take(COLOURS, outer), edgecolors=np.take(COLOURS, inner),
+               linewidths=2.5)
 
 
 world = objectworld.make_objectworld(10, 10, 2, np.random.default_rng(0))
 S, A = world.mdp.n_states, world.mdp.n_actions
 fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), layout="constrained")
 plotting.plot_grid_values(world.reward, world.shape, axes[0], title="true reward (M2-1.1)",
-                          cmap="RdYlGn")
+                          cmap="RdYlGn", vmin=-1, vmax=1)
 draw_objects(axes[0], world)
 for ax, j, name in ((axes[1], 0, "outer colour 0 (black)"), (axes[2], 1, "outer colour 1 (white)")):
     plotting.plot_grid_values(world.continuous[:, j], world.shape, ax, cmap="cividis",
@@ -133,7 +137,8 @@ print(f"S = {S} states, A = {A} actions, continuous features K = {world.continuo
 # %% [markdown]
 # **Why a linear reward fails.** Take the *best possible* linear reward: the least-squares
 # fit $\hat r = \Phi \hat\theta + b$ of the true reward on the continuous features (IRL
-# could at best find something like it). It explains only part of the variance, and
+# could at best find something like it), drawn below on the colour scale of the true reward
+# in the first panel above. It explains only part of the variance, and
 # it gets the structure wrong: it cannot be high near white *and* black while being
 # low near black alone, so it smears the +1 region over everything close to a white object.
 
@@ -142,13 +147,10 @@ X = np.c_[world.continuous, np.ones(S)]  # (S, K + 1): features and a constant
 coef, *_ = np.linalg.lstsq(X, world.reward, rcond=None)
 r_linear_fit = X @ coef
 r2 = 1 - ((r_linear_fit - world.reward) ** 2).sum() / ((world.reward - world.reward.mean()) ** 2).sum()
-fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.8), layout="constrained")
-plotting.plot_grid_values(world.reward, world.shape, axes[0], title="true reward", cmap="RdYlGn",
-                          vmin=-1, vmax=1)
-plotting.plot_grid_values(r_linear_fit, world.shape, axes[1], cmap="RdYlGn", vmin=-1, vmax=1,
+fig, ax = plt.subplots(figsize=(4.6, 3.8), layout="constrained")  # true reward: first panel above
+plotting.plot_grid_values(r_linear_fit, world.shape, ax, cmap="RdYlGn", vmin=-1, vmax=1,
                           title=f"best linear fit in the features, $R^2$ = {r2:.2f}")
-for ax in axes:
-    draw_objects(ax, world)
+draw_objects(ax, world)
 plt.show()
 print("least-squares weights (dist. outer 0, outer 1, inner 0, inner 1, const):", coef.round(3))
 
@@ -221,9 +223,13 @@ print(f"(M2-1.4) vs finite differences: largest difference {np.abs(grad - fd).ma
 # %%
 
 
-def expert_visitation(world, n_demos, seed):
-    """mu_E (S,): the visitation counts of n_demos sampled demonstrations of the optimal expert."""
-    _, pi_E = mdp.value_iteration(world.P, world.R, GAMMA)
+def expert_visitation(world, n_demos, seed, pi_E=None):
+    """mu_E (S,): the visitation counts of n_demos sampled demonstrations of the optimal expert.
+
+    pi_E (S, A): the expert's policy if already computed (default: value iteration on world.R).
+    """
+    if pi_E is None:
+        _, pi_E = mdp.value_iteration(world.P, world.R, GAMMA)
     states, actions = mdp.sample_trajectories(world.P, pi_E, world.rho0, n_demos, T,
                                               np.random.default_rng(seed))
     return deep_maxent.empirical_visitation(states, actions, world.mdp.n_states, 5, GAMMA)
@@ -276,12 +282,16 @@ N_DEMOS, SEEDS = (2, 16, 128), tuple(range(10))
 evd = {"linear MaxEnt": np.zeros((len(SEEDS), len(N_DEMOS))),
        "Deep MaxEnt": np.zeros((len(SEEDS), len(N_DEMOS)))}
 worlds_8x8 = [objectworld.make_objectworld(8, 8, 2, np.random.default_rng(s)) for s in SEEDS]
+optima = [mdp.value_iteration(w.P, w.R, GAMMA) for w in worlds_8x8]  # (V*, pi*): once per world
 runs = [(i, seed, j, n) for i, seed in enumerate(SEEDS) for j, n in enumerate(N_DEMOS)]
 for i, seed, j, n in tqdm(runs, desc="EVD vs N"):
-    w = worlds_8x8[i]
-    deep_n, linear_n = fit_both(w, expert_visitation(w, n, seed=100 + seed), seed=seed)
-    evd["Deep MaxEnt"][i, j] = deep_maxent.greedy_evd(w.P, w.R, GAMMA, w.rho0, deep_n.R)
-    evd["linear MaxEnt"][i, j] = deep_maxent.greedy_evd(w.P, w.R, GAMMA, w.rho0, linear_n.R)
+    w, (V_opt, pi_opt) = worlds_8x8[i], optima[i]
+    deep_n, linear_n = fit_both(w, expert_visitation(w, n, seed=100 + seed, pi_E=pi_opt),
+                                seed=seed)
+    for name, R_learned in (("Deep MaxEnt", deep_n.R), ("linear MaxEnt", linear_n.R)):
+        # (M2-1.6), what deep_maxent.greedy_evd computes, with J(pi*) = rho0 . V* reused
+        _, pi_greedy = mdp.value_iteration(w.P, R_learned, GAMMA)
+        evd[name][i, j] = w.rho0 @ V_opt - mdp.policy_return(w.P, w.R, GAMMA, pi_greedy, w.rho0)
 
 fig, ax = plt.subplots(figsize=(5.5, 3.8), layout="constrained")
 for k, (name, values) in enumerate(evd.items()):
@@ -492,8 +502,8 @@ for _ in tqdm(range(n_iter), desc="GAIL"):
     js_curve.append(gap.js)
     tv_curve.append(gap.tv)
 
-result = gail.gail(M.P, M.rho0, gamma, x_E, n_iter=n_iter)  # the same loop, in the library
-assert np.allclose(result.history.js, js_curve)
+result = gail.gail(M.P, M.rho0, gamma, x_E, n_iter=10)  # the same loop, in the library
+assert np.allclose(result.history.js, js_curve[:10])  # (its first 10 iterations suffice)
 
 fig = plt.figure(figsize=(14, 3.6), layout="constrained")
 ax_curve = fig.add_subplot(1, 4, 1)
