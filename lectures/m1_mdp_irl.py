@@ -80,6 +80,9 @@
 
 # %%
 # %matplotlib inline
+# %config InlineBackend.print_figure_kwargs = {"bbox_inches": None}
+# (every figure uses layout="constrained", which already fits it to its canvas: no need for
+# the inline backend's default "tight" crop, which draws each figure a second time)
 import itertools
 
 import gymnasium
@@ -1458,7 +1461,7 @@ for name, bundle, lr in (("tile types", lake_tiles, 0.1), ("one-hot states", lak
             L.rho0,
             bundle.phi,
             pi_lake,
-            every=10,
+            every=20,
             greedy=kind == "greedy",
         )[1]
         for kind in ("soft", "greedy")
@@ -1487,7 +1490,7 @@ plotting.plot_learning_curve(
     logy=True,
 )
 axes[0].set_title(r"FrozenLake: feature gap $\|\hat\mu_E - \mu(\pi_\theta)\|_2$")
-lake_steps = 10 * np.arange(len(next(iter(lake_runs.values()))[3]["soft"]))  # evaluated iterates
+lake_steps = 20 * np.arange(len(next(iter(lake_runs.values()))[3]["soft"]))  # evaluated iterates
 for (name, (_, _, _, curves)), colour in zip(lake_runs.items(), ("C0", "C1"), strict=True):
     axes[1].plot(
         lake_steps, curves["soft"] / J_lake, "-", color=colour, label=f"{name}, soft $\\pi_\\theta$"
@@ -1499,12 +1502,11 @@ axes[1].set_title(f"FrozenLake: relative EVD (expert return {J_lake:.3f})")
 axes[1].legend(fontsize=8)
 axes[1].grid(alpha=0.3)
 
-fig, axes = plt.subplots(1, 4, figsize=(15, 3.6), layout="constrained")
-plotting.plot_frozen_lake(lake.desc, axes[0])
-axes[0].set_title("map")
+# the map is the one drawn in Section 1.5 (S start, F frozen, H hole, G goal)
+fig, axes = plt.subplots(1, 3, figsize=(11.5, 3.6), layout="constrained")
 _top = np.abs(L.R).max()  # a colour scale centred on 0: zero reward is neutral yellow
 show_values(
-    axes[1],
+    axes[0],
     L.R.max(axis=1),
     lake,
     annotate=True,
@@ -1513,7 +1515,7 @@ show_values(
     vmax=_top,
     title=r"true reward $R^*(s, a)$ of the best action",
 )
-for ax, name in zip(axes[2:], lake_runs, strict=True):
+for ax, name in zip(axes[1:], lake_runs, strict=True):
     bundle, run, _, _ = lake_runs[name]
     _, pi_greedy = mdp.value_iteration(L.P, run.R, L.gamma)
     _top = np.abs(run.R[:, 0]).max()  # centred on 0, as the true reward
@@ -1530,8 +1532,8 @@ for ax, name in zip(axes[2:], lake_runs, strict=True):
     )
 
 # %% [markdown]
-# The true reward (second panel) lives on the transitions *into* the goal: $1/3$ from
-# the tile to its left, the only non-hole neighbour. Neither learned reward looks
+# The true reward (first panel; the map is the one of Section 1.5) lives on the
+# transitions *into* the goal: $1/3$ from the tile to its left, the only non-hole neighbour. Neither learned reward looks
 # like it, yet both explain the demonstrations in the MaxEnt sense: their feature
 # gaps have shrunk by a factor of 30 to 300.
 #
