@@ -45,8 +45,12 @@ from autograder.paths import REPO_ROOT, Layout, discover_assignments, discover_l
 from autograder.release import ReleaseError, SyncError, build_lectures, build_release
 from autograder.report import Timing, export_csv, format_table, write_timing_report
 
-#: CPU seconds of the kernel per lecture (issue 9: at most 30 s on an idle machine).
-LECTURE_BUDGET = 30.0
+#: CPU seconds of the kernel per lecture (SYLLABUS.md: at most 60 s; the timing report
+#: marks lectures over the 30 s goal of an idle machine, see LECTURE_GOAL).
+LECTURE_BUDGET = 60.0
+#: The per-lecture goal on an idle 2-core machine (reported, not enforced: CPU time of a
+#: kernel grows with the load on shared VMs).
+LECTURE_GOAL = 30.0
 #: CPU seconds of the kernel per solved assignment (SYLLABUS.md: at most 60 s).
 SOLVED_BUDGET = 60.0
 #: Wall-clock seconds a cell may run before the job calls it hung.
@@ -309,6 +313,8 @@ def _timing(name: str, kind: str, took: RunTime | None, error: str, say) -> Timi
         say(f"  {kind:<8} {name:<32} ERROR {error}")
         return Timing(name, kind, None, budget, error=error)
     flag = "ok" if took.cpu_seconds <= budget else "OVER BUDGET"
+    if flag == "ok" and kind == "lecture" and took.cpu_seconds > LECTURE_GOAL:
+        flag = f"ok (over the {LECTURE_GOAL:g} s goal of an idle machine)"
     say(
         f"  {kind:<8} {name:<32} {took.cpu_seconds:6.1f} CPU s ({took.wall_seconds:5.1f} s wall)"
         f"  {flag}"

@@ -6,9 +6,9 @@ from it and must not carry outputs. The checks:
 
 * every ``lectures/*.py`` executes top to bottom in a fresh kernel (jupytext ->
   nbclient, through ``tests/_lecture_kernel.py``, shared with ``test_widgets.py``)
-  within ``CPU_BUDGET_S`` seconds of kernel CPU time (30 s; the wall time is
-  not asserted: it depends on the machine's load) and displays at least one
-  ipywidgets widget (slow);
+  within ``CPU_BUDGET_S`` seconds of kernel CPU time (SYLLABUS.md's 60 s per
+  lecture; the wall time is not asserted: it depends on the machine's load) and
+  displays at least one ipywidgets widget (slow);
 * every source is a jupytext percent script with a kernelspec header, imports
   ipywidgets, and has markdown as well as code cells (fast);
 * every committed ``lectures/*.ipynb`` has a ``.py`` source and no outputs or
@@ -27,9 +27,12 @@ from _lecture_kernel import run_lecture
 LECTURES = Path(__file__).resolve().parents[1] / "lectures"
 SOURCES = sorted(LECTURES.glob("*.py"))
 NOTEBOOKS = sorted(LECTURES.glob("*.ipynb"))
-#: CPU seconds of the kernel per lecture (its wall time on an idle 2-core machine is about
-#: the same: the lectures run single-threaded)
-CPU_BUDGET_S = 30.0
+#: CPU seconds of the kernel per lecture: SYLLABUS.md's budget of 60 s. The goal is 30 s on an
+#: idle 2-core machine (the lectures run single-threaded, so wall and CPU time agree there),
+#: but on this project's shared VMs the kernel's CPU time itself grows with the load (the
+#: same M3 lecture: 14.8 s CPU at load ~4, 34.7 s at load ~10), so the test enforces the
+#: hard budget and the 30 s goal is measured, idle, by `course-kit main` (build/reports/).
+CPU_BUDGET_S = 60.0
 WIDGET_MIME = "application/vnd.jupyter.widget-view+json"
 
 
@@ -79,7 +82,7 @@ def test_lecture_executes_within_budget(source):
     """The lecture runs top to bottom in a fresh kernel within its CPU budget and shows a widget.
 
     The budget is on the kernel's CPU time (user + system, children included),
-    which a loaded machine does not inflate the way it inflates wall time; the
+    which a loaded machine inflates less than wall time (not not at all: see CPU_BUDGET_S); the
     wall time is reported in the message only.
     """
     run = run_lecture(source)
@@ -87,7 +90,8 @@ def test_lecture_executes_within_budget(source):
     assert run.cpu_s <= CPU_BUDGET_S, (
         f"{source.name} used {run.cpu_s:.1f} s of CPU time in a fresh kernel "
         f"(wall {run.wall_s:.1f} s); the budget is {CPU_BUDGET_S:.0f} s per lecture "
-        "(30 s on an idle 2-core machine). The cells that used the most CPU:\n" + run.slowest()
+        "(SYLLABUS.md; the goal is 30 s on an idle 2-core machine). The cells that used the "
+        "most CPU:\n" + run.slowest()
     )
     assert _widget_outputs(run.notebook) >= 1, (
         f"{source.name} executed but displayed no ipywidgets widget; every lecture needs at "
