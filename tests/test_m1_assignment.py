@@ -65,10 +65,20 @@ def soft_value_iteration(P, R, gamma, temperature=1.0, horizon=None):
 }
 
 
+def _autograded(scores: dict) -> dict:
+    """The autograded cells' scores; the written answers must be waiting for a TA (None)."""
+    written = {gid: s for gid, s in scores.items() if gid.endswith("__written")}
+    assert written and all(score is None for score, _ in written.values()), (
+        f"written answers must await manual grading, not be scored: {written}"
+    )
+    return {gid: s for gid, s in scores.items() if gid not in written}
+
+
 @pytest.mark.slow
 def test_delegating_to_the_reference_gets_zero_with_a_message():
     root = REPO_ROOT
     executed, scores, _ = execute(root, ASSIGNMENT, with_cells(root, ASSIGNMENT, _DELEGATING))
+    scores = _autograded(scores)
     delegated = {nbs.exercise_of(gid) for gid in _DELEGATING}
     for ex, (got, top) in per_exercise(scores).items():
         assert got == (0 if ex in delegated else top), (ex, got, top)
@@ -128,7 +138,7 @@ def maxent_irl(P, phi, rho0, mu_E, gamma=1.0, horizon=None, lr=0.1, n_iter=200):
 def test_warnings_and_stderr_cost_nothing():
     root = REPO_ROOT
     executed, scores, _ = execute(root, ASSIGNMENT, with_cells(root, ASSIGNMENT, _NOISY))
-    short = {gid: s for gid, s in scores.items() if s[0] != s[1]}
+    short = {gid: s for gid, s in _autograded(scores).items() if s[0] != s[1]}
     assert not short, f"a correct but noisy submission loses points: {short}"
     text = output_text(cells_by_id(executed)["value_iteration__hidden"])
     assert "no points lost" in text
