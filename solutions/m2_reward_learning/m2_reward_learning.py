@@ -1011,13 +1011,13 @@ report.score()
 # * `[pass-gamma]` Pass `gamma` (and `horizon`) to both passes: `mu_E` was computed with them.
 #
 # *Allowed:* numpy, torch, `maxent.soft_value_iteration`, `maxent.state_action_visitation`,
-# `deep_maxent.RewardNet` (the network you are given). Everything else in course_lib is switched off while graded.
+# `mdp.occupancy_measure`, `deep_maxent.RewardNet` (the network you are given). Everything else in course_lib is switched off while graded.
 # *Graded on:* seeded ObjectWorlds (dense and sparse `P`), discounted and finite horizon,
 # SGD and Adam (also an Adam optimiser that has already taken a step); `grad_r` and
 # `theta` are compared with the reference.
 
 
-# %% deep_maxent_irl_step__solution allow=[maxent.soft_value_iteration, maxent.state_action_visitation, deep_maxent.RewardNet]
+# %% deep_maxent_irl_step__solution allow=[maxent.soft_value_iteration, maxent.state_action_visitation, mdp.occupancy_measure, deep_maxent.RewardNet]
 def deep_maxent_irl_step(net, optimizer, features, P, rho0, mu_E, gamma, horizon=None):
     """One Deep MaxEnt IRL update (M2-1.4)-(M2-1.5); returns ``(grad_r, theta)`` as numpy arrays."""
     ### BEGIN SOLUTION

@@ -112,7 +112,8 @@ from course_lib import cbf, cmdp, cocorl, feature_matching, grading, lagrangian,
 # * `[flow-gamma]` The flow rows are `E - gamma P^T`: without `gamma` no occupancy is feasible.
 # * `[budget-le]` Budgets are upper bounds, `sum x C[i] <= d[i]`.
 # * `[policy-over-actions]` Normalise `x` over the **actions** of each state (axis 1).
-# * `[unvisited-uniform]` A state with zero occupancy gets the uniform policy, not `0 / 0 = NaN`.
+# * `[unvisited-uniform]` A state with zero occupancy (`sum_a x[s, a] <= 1e-10`) gets the uniform
+#   policy, not `0 / 0 = NaN`.
 # * `[dual-sign]` cvxpy's `dual_value` of a `<=` row in a maximisation is already `>= 0`;
 #   don't negate it.
 #
@@ -215,7 +216,10 @@ with report.case(f"[unvisited-uniform] {M.name}: the unreachable state gets the 
         raise grading.GradingFailure(
             f"pi[5] = {pi[-1]}: state 5 is never visited (sum_a x[5, a] = 0), so x / sum_a x is "
             "0 / 0; give such states the uniform policy")
-    report.require(grading.compare(pi[-1], np.full(3, 1 / 3), "pi[5]", atol=1e-6))
+    report.require(grading.distribution_message(pi[-1:], "pi[5, :]"))
+    if x[-1].sum() <= 1e-10:  # exactly unvisited in your x (an interior-point solver may leave
+        # ~1e-9 there: then any distribution realises x, as it gives the same return and costs)
+        report.require(grading.compare(pi[-1], np.full(3, 1 / 3), "pi[5]", atol=1e-6))
 report.score()
 
 
@@ -323,14 +327,14 @@ report.score()
 # * `[penalty]` The augmented reward *subtracts* the costs, `R - lambda . C` (M4a-1.5).
 # * `[lams-used]` `lams[k]` is the multiplier **used for** `pi_k`, recorded before the dual step.
 #
-# *Allowed:* numpy, `mdp.value_iteration`, `mdp.policy_evaluation`,
+# *Allowed:* numpy, `mdp.value_iteration`, `mdp.policy_iteration`, `mdp.policy_evaluation`,
 # `mdp.occupancy_measure`, `cmdp.augmented_reward`. Everything else in course_lib is switched off while graded.
 # *Graded on:* the dual step replayed on your own history, each recorded policy being a
 # best response to its `lambda` (its Lagrangian value), the averaged return against
 # the LP value, the overshoot, slack and infeasible budgets.
 
 
-# %% lagrangian_dual_ascent__solution allow=[mdp.value_iteration, mdp.policy_evaluation, mdp.occupancy_measure, cmdp.augmented_reward]
+# %% lagrangian_dual_ascent__solution allow=[mdp.value_iteration, mdp.policy_iteration, mdp.policy_evaluation, mdp.occupancy_measure, cmdp.augmented_reward]
 def lagrangian_dual_ascent(P, R, C, d, rho0, gamma, lr_lambda, n_iter):
     """Primal-dual iteration (M4a-2.2)-(M4a-2.3); returns ``(returns, costs, lams)``: (K,), (K, m), (K+1, m)."""
     ### BEGIN SOLUTION
