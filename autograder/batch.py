@@ -219,14 +219,22 @@ def _run_pool(
                 done = set(inflight)
             broken = []
             solo = len(inflight) == 1
+            ready: list[tuple[int, SubmissionResult]] = []
             for fut in list(done):
                 i, t0 = inflight.pop(fut)
                 try:
-                    yield i, fut.result()
+                    ready.append((i, fut.result()))
                 except BrokenProcessPool:
                     broken.append((i, t0))
                 except Exception as exc:  # noqa: BLE001  (pickling errors and the like)
-                    yield i, internal_failure(tasks[i], f"{type(exc).__name__}: {exc}")
+                    ready.append((i, internal_failure(tasks[i], f"{type(exc).__name__}: {exc}")))
+            if not (broken or timed_out or suspects):
+                # refill before handing the results over: the workers grade on while
+                # the caller merges them into the gradebook (measured: 1.70x -> see
+                # docs/benchmarks.md for 2 workers vs serial)
+                while pending and len(inflight) < workers and submit(pending):
+                    pass
+            yield from ready
             if broken or timed_out:
                 # the pool is unusable: collect what else was in flight
                 wait(list(inflight))

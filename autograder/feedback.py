@@ -581,12 +581,45 @@ def _css_dir() -> str:
 FILTERS = {"markdown2html": markdown2html_safe, "strip_files_prefix": strip_files_prefix_linear}
 
 
+_IMG_WITHOUT_ALT = re.compile(r"<img(?![^>]*\balt\s*=)", re.IGNORECASE)
+
+
 class FeedbackExporter(HTMLExporter):
     """nbconvert's HTML exporter with the kit's feedback template (:func:`configure_nbgrader`)."""
 
     @default("template_name")
     def _template_name_default(self):
         return TEMPLATE_NAME
+
+    def from_notebook_node(self, nb, resources=None, **kw):
+        """The page, without ``HTMLExporter``'s BeautifulSoup pass over it.
+
+        That pass (nbconvert 7) re-parses the whole page to add ``alt`` text to
+        images and ``tabindex`` to JupyterLab-template cells; on a feedback page
+        it cost 0.3-0.6 s, a tenth of a blank submission's grading. The kit's
+        template is the classic one (no ``jp-Cell`` wrappers), and the ``alt``
+        text is added here with one regular expression over ``<img`` tags.
+        """
+        from nbconvert.exporters.templateexporter import TemplateExporter
+        from nbconvert.filters.highlight import Highlight2HTML
+        from nbconvert.filters.widgetsdatatypefilter import WidgetsDataTypeFilter
+
+        langinfo = nb.metadata.get("language_info", {})
+        lexer = langinfo.get("pygments_lexer", langinfo.get("name", None))
+        self.register_filter(
+            "highlight_code",
+            self.filters.get("highlight_code", Highlight2HTML(pygments_lexer=lexer, parent=self)),
+        )
+        resources = self._init_resources(resources)
+        self.register_filter(
+            "filter_data_type",
+            WidgetsDataTypeFilter(
+                notebook_metadata=self._nb_metadata, parent=self, resources=resources
+            ),
+        )
+        page, resources = TemplateExporter.from_notebook_node(self, nb, resources, **kw)
+        alt = 'alt="An image in the notebook (no description was given)"'
+        return _IMG_WITHOUT_ALT.sub(f"<img {alt}", page), resources
 
 
 def configure_nbgrader(c) -> None:

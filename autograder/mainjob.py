@@ -12,7 +12,8 @@ What a user who runs it wants to see: the kit work. It
    executed lectures become the static site ``build/site/``;
 4. grades a small **sample class** per assignment (:func:`autograder.mutants.write_samples`
    with ``lean=True``: the reference, the blank release, two students with
-   mistakes, the malformed submissions and an LMS zip) on the sandboxed path,
+   mistakes and the malformed submissions; the first assignment also gets the
+   two repairable samples and an LMS zip) on the sandboxed path,
    all assignments on one worker pool; prints each grade table, writes the
    CSV, the cohort report and the feedback, and compares every row with what
    it should be;
@@ -172,8 +173,8 @@ def run(
         stages["site"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        for a in built:
-            timings += _grade_samples(a, layout, pool, workers, failures, say)
+        for n, a in enumerate(built):  # the repairs and the LMS zip: first assignment only
+            timings += _grade_samples(a, layout, pool, workers, failures, say, tour=n == 0)
         stages["grade"] = time.perf_counter() - t0
     finally:
         if pool is not None:
@@ -238,7 +239,7 @@ def _site(layout: Layout, executed: dict, failures: list[str], say) -> None:
 
 
 def _grade_samples(
-    a: str, layout: Layout, pool, workers: int, failures: list[str], say
+    a: str, layout: Layout, pool, workers: int, failures: list[str], say, *, tour: bool = True
 ) -> list[Timing]:
     from autograder.batch import grade_batch
     from autograder.cohort import test_cell_ids, write_cohort_report
@@ -250,8 +251,8 @@ def _grade_samples(
     out = layout.build / "samples" / a
     if out.exists():
         shutil.rmtree(out)  # no stale samples from an earlier catalogue
-    samples = mut.write_samples(a, out, layout.root, lean=True)
-    inputs = [out / "folder", out / "lms.zip"]  # one batch
+    samples = mut.write_samples(a, out, layout.root, lean=True, tour=tour)
+    inputs = [out / "folder"] + ([out / "lms.zip"] if tour else [])  # one batch
     rows = grade_batch(
         a, inputs, root=layout.root, workers=workers, say=say, pool=pool, rebuild=False
     )

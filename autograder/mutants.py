@@ -297,7 +297,12 @@ LEAN_MUTANT_STUDENTS = 2
 
 
 def write_samples(
-    assignment: str, out_dir: str | Path, root: str | Path = REPO_ROOT, *, lean: bool = False
+    assignment: str,
+    out_dir: str | Path,
+    root: str | Path = REPO_ROOT,
+    *,
+    lean: bool = False,
+    tour: bool = True,
 ) -> list[Sample]:
     """Write the ``SAMPLES`` notebooks, malformed submissions and an LMS-style zip.
 
@@ -316,6 +321,11 @@ def write_samples(
     samples start from the blank release (0 points, with the repair noted);
     the zip holds one student with mistakes, two blank ones (one marked late)
     and one with a wrong file name.
+
+    ``tour=False`` leaves out what costs a grading but shows nothing new once
+    another assignment has shown it (the main job shows it on its first
+    assignment only): the two repairable samples and the LMS zip. The
+    malformed submissions that fail before grading (no sandbox, ~0 s) stay.
 
     Returns:
         One :class:`Sample` per written submission with its expected outcome.
@@ -370,6 +380,8 @@ def write_samples(
         extra["id"] = "copied-cell"
         nb.cells.insert(dup + 1, extra)
         put("duplicate_grade_id", nbs.dumps(nb), "failed", reason="duplicate grade_id")
+    if not tour:
+        return written
     if tests:
         nb = copy.deepcopy(base)
         nb.cells = [c for c in nb.cells if nbs.grade_id(c) != tests[-1]]

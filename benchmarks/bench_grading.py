@@ -14,7 +14,10 @@ checkout's ``build/`` is not touched. Measured, wall clock:
 
 * ``serial``: ``grade_batch(workers=1)`` (grading in this process, one after
   the other; merging into the gradebook included);
+* ``serial, warm``: the same batch again in the same (now warm) process;
 * ``pool``: ``grade_batch(workers=N)``, a spawned process pool, start-up included;
+* ``pool, warm``: the batch on a pool that has finished warming up (its
+  speed-up is against ``serial, warm``: the steady state of a long batch);
 * ``dask``: ``grade_batch(scheduler=...)`` on a ``LocalCluster`` of N
   single-threaded worker processes (cluster start-up reported separately);
 * ``nbclient``: the same notebooks in grading form (hidden tests in) executed
@@ -158,6 +161,15 @@ def main(argv: list[str] | None = None) -> int:
             results["serial"] = time.perf_counter() - t
             loads["serial"] = _load()
             print(f"  serial   {results['serial']:7.1f} s  (load {loads['serial']})", flush=True)
+            # steady state: the same batch again in this (now warm) process
+            t = time.perf_counter()
+            rows_by["serial_warm"] = grade_batch(args.assignment, subs, workers=1, **common)
+            results["serial_warm"] = time.perf_counter() - t
+            loads["serial_warm"] = _load()
+            print(
+                f"  serial, warm {results['serial_warm']:7.1f} s  (load {loads['serial_warm']})",
+                flush=True,
+            )
         if "pool" not in args.skip:
             from autograder.batch import _wait_warm, start_pool
 
@@ -165,8 +177,19 @@ def main(argv: list[str] | None = None) -> int:
             pool = start_pool(args.workers)
             _wait_warm(pool)
             results["pool_start"] = time.perf_counter() - t
-            pool.shutdown(wait=True)
             print(f"  pool start-up alone {results['pool_start']:.1f} s", flush=True)
+            # steady state: the batch on the pool that has just warmed up
+            t = time.perf_counter()
+            rows_by["pool_warm"] = grade_batch(
+                args.assignment, subs, workers=args.workers, pool=pool, **common
+            )
+            results["pool_warm"] = time.perf_counter() - t
+            loads["pool_warm"] = _load()
+            pool.shutdown(wait=True)
+            print(
+                f"  pool, warm {results['pool_warm']:7.1f} s  (load {loads['pool_warm']})",
+                flush=True,
+            )
             t = time.perf_counter()
             rows_by["pool"] = grade_batch(args.assignment, subs, workers=args.workers, **common)
             results["pool"] = time.perf_counter() - t
@@ -208,11 +231,15 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print("| run | wall s | s per submission | submissions/min | speed-up vs serial |")
     print("|---|---:|---:|---:|---:|")
-    for k in ("serial", "pool", "dask", "nbclient"):
+    for k in ("serial", "serial_warm", "pool", "pool_warm", "dask", "nbclient"):
         if k in results:
-            speed = results["serial"] / results[k] if "serial" in results else float("nan")
+            base = "serial_warm" if k.endswith("_warm") else "serial"
+            speed = results[base] / results[k] if base in results else float("nan")
             label = {
-                "pool": f"pool ({args.workers} workers)",
+                "serial": "serial (process start-up included)",
+                "serial_warm": "serial, warm process",
+                "pool": f"pool ({args.workers} workers, start-up included)",
+                "pool_warm": f"pool ({args.workers} workers), warm",
                 "dask": f"dask LocalCluster ({args.workers} workers)",
                 "nbclient": "plain nbclient (serial)",
             }.get(k, k)

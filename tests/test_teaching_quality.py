@@ -11,6 +11,8 @@ The checks are generic: a new module is covered as soon as its master exists.
   starting its description with the tag; it must then fail that visible
   case (checked by running the setup, the reference solutions and the visible
   cells in one fresh kernel: visible tests are not the grade path).
+  The list sits in a ``<details open>`` block (foldable, shown by default),
+  every hint in a closed ``<details>`` block.
 * **Multiple choice** (§3): every wrong option has its own explanation; the
   correct option is neither systematically the longest nor at one letter,
   per assignment and over the whole course.
@@ -80,7 +82,8 @@ def catalogue(assignment: str) -> tuple:
     return (tuple(module.MUTANTS),)
 
 
-_HEADING = re.compile(r"^\*\*Watch out\*\*.*$", re.M)
+_HEADING = re.compile(r"^(?:\*\*Watch out\*\*|<details[^>]*><summary><b>Watch out</b>).*$", re.M)
+_DETAILS = re.compile(r"<details[^>]*>.*?</details>", re.S)
 _ITEM = re.compile(r"^[*-] +`\[([A-Za-z0-9][A-Za-z0-9-]*)\]`")
 _TAG_IN_DESCRIPTION = re.compile(r"^\[([A-Za-z0-9][A-Za-z0-9-]*)\] ")
 _OPTION = re.compile(r"^\* \*\*([a-e])\)\*\* ")
@@ -139,6 +142,32 @@ def test_every_watch_out_item_has_a_visible_case(assignment):
         missing = set(tags) - case_tags(cells[f"{ex}__visible"].source)
         if missing:
             problems.append(f"{ex}: no visible case labelled {sorted(missing)}")
+    assert not problems, "\n".join(problems)
+
+
+@pytest.mark.parametrize("assignment", ASSIGNMENTS)
+def test_watch_out_lists_and_hints_are_collapsible(assignment):
+    """Self-study readers can fold the watch-out list and must open a hint (issue 11 §6).
+
+    Each header's watch-out list sits in a ``<details open>`` block (shown by
+    default: its items also state conventions the tests hold the student to);
+    every hint, in any markdown cell, sits in a closed ``<details>`` block.
+    """
+    problems = []
+    for cell in master_nb(assignment).cells:
+        if cell.cell_type != "markdown":
+            continue
+        src, gid = cell.source, nbs.grade_id(cell) or "?"
+        folded = [m.group(0) for m in _DETAILS.finditer(src)]
+        head = _HEADING.search(src)
+        if head and not any(head.group(0) in block for block in folded):
+            problems.append(f"{gid}: the watch-out list is not in a <details open> block")
+        for line in src.splitlines():
+            if re.match(r"^\*\*Hints?\b|^Hint:", line):
+                problems.append(f"{gid}: a hint outside <details>: {line[:60]!r}")
+        for block in folded:
+            if "<summary>Hint" in block and block.startswith("<details open"):
+                problems.append(f"{gid}: a hint that is open by default")
     assert not problems, "\n".join(problems)
 
 

@@ -85,7 +85,7 @@ LEFT, DOWN, RIGHT, UP = 0, 1, 2, 3  # FrozenLake's action indices
 #   on the move *into* the goal, so `R` lives on the state you move from);
 # * `rho0` of shape `(S,)`, gymnasium's `env.unwrapped.initial_state_distrib`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[wall-duplicates]` On a slippery lake each action lists three moves (intended
 #   direction and the two perpendicular ones). A move into the border keeps you where
@@ -97,6 +97,8 @@ LEFT, DOWN, RIGHT, UP = 0, 1, 2, 3  # FrozenLake's action indices
 #   holds the map (bytes such as `b"H"`).
 # * `[reward-from-state]` The reward belongs to the state you move *from*: `R[s, a]`,
 #   not `R[s_next, a]`.
+#
+# </details>
 #
 # States are numbered row by row, `s = row * ncol + col`; actions are
 # `LEFT = 0, DOWN = 1, RIGHT = 2, UP = 3`. Create the environment with
@@ -282,12 +284,14 @@ report.score()
 #
 # `gamma` lies in `[0, 1)`. Don't change the arrays you are given.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[stop-rule]` Iterate until the stopping rule holds, not a fixed number of sweeps:
 #   at `gamma = 0.9` fifty sweeps leave an error of about `0.9^50` of the values.
 # * `[one-hot-pi]` `pi` is an `(S, A)` array of zeros with one 1 per row, not the
 #   `(S,)` array of greedy action indices.
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 
@@ -388,12 +392,14 @@ report.score()
 # `np.linalg.solve` solves the system (iterating the backup also works if you
 # iterate until the error is below `1e-8`, but the solve is simpler).
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[exact]` A fixed number of backup sweeps is not exact: at `gamma = 0.99` a hundred
 #   sweeps leave most of the value out.
 # * `[r-pi]` `r_pi` weights the rewards by the policy, `sum_a pi[s, a] R[s, a]`; the plain
 #   mean over actions is the uniform policy's.
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 
@@ -473,13 +479,15 @@ report.score()
 #
 # The return is linear in `x`, `(x * R).sum() == rho0 @ V^pi`. Return `x` of shape `(S, A)`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[transpose]` Mass flows *from* `s` *to* `s'`: the system is `(I - gamma P_pi^T) d = rho0`
 #   with the transpose (`P_pi[s, s']` is a row per *source* state).
 # * `[not-normalised]` The result is **not** normalised: `x.sum() == 1 / (1 - gamma)`,
 #   not 1.
 # * `[rho0]` Start from the given `rho0`, not from the uniform distribution.
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 
@@ -603,10 +611,12 @@ report.score()
 # `[0, 1]` (1 gives plain feature counts; `gamma^0 = 1` also for `gamma = 0`).
 # Return `mu_E` of shape `(K,)`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[discount]` Weight step `t` by `gamma^t` (counting from `t = 0` in every trajectory).
 # * `[mean-over-demos]` Average over the `N` demonstrations; the sum grows with `N`.
+#
+# </details>
 #
 # <details><summary>Hint</summary>
 #
@@ -718,12 +728,14 @@ report.score()
 # maximise `t` subject to `G @ theta >= t` and `cp.norm(theta, 2) <= 1`.
 # </details>
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[unit-ball]` Keep `||theta||_2 <= 1` in the master problem: without it the margin is
 #   unbounded whenever the expert is separable.
 # * `[sign]` The constraints are `theta . (mu_E - mu_i) >= t`: the expert must beat the
 #   other policies, not the other way round.
+#
+# </details>
 #
 # *Allowed:* numpy, cvxpy, your `value_iteration` and `occupancy_measure` (they
 # are replaced by the reference versions while this exercise is graded).
@@ -906,7 +918,7 @@ report.score()
 # With `gamma = 0` one backup is exact (as in exercise 2; the hidden tests use it).
 # As `tau -> 0` you should recover value iteration.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[stable-lse]` Use a **numerically stable** log-sum-exp (`scipy.special.logsumexp`, or
 #   subtract the maximum before `np.exp`): at low temperature or with large rewards `Q / tau`
@@ -914,6 +926,8 @@ report.score()
 # * `[temperature]` Divide by `tau` inside the exponential *and* multiply the log by `tau`.
 # * `[pi-rows]` `pi = exp((Q - V) / tau)` with the soft `V`; every row sums to one. Subtracting
 #   `max_a Q` instead leaves it unnormalised.
+#
+# </details>
 #
 # *Allowed:* numpy, `scipy.special.logsumexp`, `mdp.bellman_backup`.
 # Everything else in course_lib is switched off while graded.
@@ -1100,12 +1114,14 @@ report.score()
 #
 # `gamma` has no default: pass it explicitly (`gamma=1.0` for the undiscounted sum).
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[discount-d]` The discount goes into the propagation, `d_{t+1} = gamma * ...`; without
 #   it the finite-horizon sum is undiscounted.
 # * `[exactly-T]` A horizon `T` has exactly `T` terms, `t = 0, ..., T-1`.
 # * `[pi-t]` A time-varying `pi` `(T, S, A)` is used as `pi[t]` at step `t`.
+#
+# </details>
 #
 # *Allowed:* numpy, `mdp.push_forward`. Everything else in course_lib is switched off while graded.
 
@@ -1247,13 +1263,15 @@ report.score()
 #
 # **Return** the final `theta` `(K,)`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[pass-gamma]` Pass `gamma` and `horizon` on to **both** stages: `mu_E` was computed
 #   with the same convention (exercise 5 with this `gamma`, demonstrations of
 #   `T = horizon` steps). `gamma` has no default, in this function and in exercise 8.
 # * `[ascent]` The log-likelihood is *maximised*: `theta + lr * (mu_E - mu)`, not minus.
 # * `[recompute-R]` Recompute `R = phi @ theta` (and the policy) in every iteration.
+#
+# </details>
 #
 # The hidden tests run your function on FrozenLake with demonstrations sampled
 # from a soft-optimal expert of a known reward, finite-horizon and discounted.

@@ -96,11 +96,13 @@ torch.set_num_threads(1)  # the models here are tiny: one thread is much faster 
 # Return this probability for arrays `returns_1`, `returns_2` of the same shape `(n,)`
 # (the result has that shape too).
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[stable]` **It must stay exact for return differences of 1e3**: the fraction with two
 #   exponentials overflows (`inf / inf = nan`).
 # * `[beta]` The rationality multiplies the difference, `sigmoid(beta (R1 - R2))`.
+#
+# </details>
 #
 # <details><summary>Hint</summary>
 #
@@ -197,13 +199,15 @@ report.score()
 #
 # Return it as a float.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[stable-log]` Taking `np.log` of a probability that has rounded to 0 gives `-inf`: a
 #   confidently wrong label at a difference of 1e3 must cost exactly 1e3, not infinity.
 #   Use `log sigmoid(z) = -np.logaddexp(0, -z)` directly.
 # * `[mean]` The loss is the **mean** over the pairs, not the sum.
 # * `[ties]` A tie `y = 0.5` is half a vote for each segment; don't round it.
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* random returns and labels (0, 1 and 0.5), several `beta`, a case with
@@ -304,11 +308,13 @@ report.score()
 # preferred)**. The three outcomes sum to one, `nu = 0` is Bradley-Terry (and no ties),
 # and only the difference `R1 - R2` matters.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[our-nu]` The tie term is `nu sqrt(s1 s2)`, not the slides' `2 nu sqrt(s1 s2)`.
 # * `[columns]` The columns are (first preferred, **tie**, second preferred), in this order.
 # * `[stable]` Returns of 1e3 overflow `exp(beta R)`.
+#
+# </details>
 #
 # <details><summary>Hint for stability</summary>
 #
@@ -417,11 +423,13 @@ report.score()
 # ranking. For `K = 2` this is Bradley-Terry; adding a constant to all log-scores
 # changes nothing.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[not-yet-placed]` The denominator of step `m` runs over the items **not yet placed**
 #   (`m, ..., K`), not over all shown items.
 # * `[stable-lse]` The denominators must be a stable log-sum-exp: log-scores of 1e3 occur.
+#
+# </details>
 #
 # *Allowed:* numpy, `scipy.special.logsumexp`. Everything else in course_lib is switched off while graded.
 # *Graded on:* random rankings with `K` from 2 to 5, the `K = 2` and shift properties,
@@ -515,10 +523,12 @@ report.score()
 #
 # Return it for arrays of shape `(n,)`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[sqrt2]` The noise of a *difference* has standard deviation `sqrt(2) sigma`, not `sigma`.
 # * `[normal-cdf]` Thurstone uses the normal CDF `Phi`, not the logistic sigmoid of Bradley-Terry.
+#
+# </details>
 #
 # *Allowed:* numpy, `scipy.special` (`ndtr`, `erf`, `log_ndtr`), `scipy.stats.norm`.
 # Everything else in course_lib is switched off while graded.
@@ -608,11 +618,13 @@ report.score()
 # `torch.nn.functional.logsigmoid` for the stable log-sigmoid.
 # </details>
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[sum-returns]` A segment's return is the **sum** of its step rewards (M2-4.2), not their mean.
 # * `[converge]` A few dozen gradient steps stop far from the minimiser: the tests check that
 #   the gradient of `L` vanishes at your `theta`.
+#
+# </details>
 #
 # Inputs: `features_1`, `features_2` numpy arrays `(n, L, K)`, labels `y` `(n,)` (0, 1 or
 # 0.5). Return `theta` as a numpy array `(K,)`.
@@ -802,12 +814,14 @@ report.score()
 # Return the indices of the `k` candidates with the largest disagreement, **most
 # disputed first**, as an int array `(k,)`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[variance-of-p]` Disagreement is the variance of the predicted **probabilities**, not of
 #   the return differences (see below).
 # * `[most-disputed-first]` Sort in *decreasing* variance and keep the first `k`.
 # * `[shape-k]` Return exactly `k` integer indices, shape `(k,)`.
+#
+# </details>
 #
 # Why the variance of the probabilities and not, say, of the return differences?
 # Members that all agree a segment is much better (differences of 10 or 20) disagree
@@ -1004,11 +1018,13 @@ report.score()
 # `maxent.state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)` (an `(S, A)` array).
 # </details>
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[upstream-sign]` Optimisers minimise: back-propagate `-grad_r`, so the step *raises* the
 #   likelihood.
 # * `[pass-gamma]` Pass `gamma` (and `horizon`) to both passes: `mu_E` was computed with them.
+#
+# </details>
 #
 # *Allowed:* numpy, torch, `maxent.soft_value_iteration`, `maxent.state_action_visitation`,
 # `mdp.occupancy_measure`, `deep_maxent.RewardNet` (the network you are given). Everything else in course_lib is switched off while graded.
@@ -1226,11 +1242,13 @@ report.score()
 # and **return** the new logits `w - lr * grad` `(S, A)`. Do not modify `logits`.
 # (Check: the loss is smallest at `D* = p_E / (p_E + p_pi)` (M2-2.4), where the gradient vanishes.)
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[normalise]` Normalise both occupancies first: their masses differ (exact occupancies,
 #   counts of different numbers of trajectories).
 # * `[expert-label-1]` The expert's pairs have label 1: `D` must grow where `p_E > p_pi`.
+#
+# </details>
 #
 # *Allowed:* numpy, `scipy.special.expit` (a stable sigmoid).
 # Everything else in course_lib is switched off while graded.
@@ -1370,12 +1388,14 @@ report.score()
 # large where the discriminator believes `(s, a)` is the expert's. Implement it from the
 # **logits** `w` `(S, A)` and return `r` `(S, A)`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[not-log-d]` The reward is `-log(1 - D)`, not `log D` (the non-saturating alternative)
 #   and not `-log D`.
 # * `[stable-softplus]` Computed naively, `1 - sigmoid(w)` rounds to 0 for `w > 37` and the
 #   reward becomes `inf`. Which identity for `-log(1 - sigmoid(w))` avoids it?
+#
+# </details>
 #
 # <details><summary>Hint</summary>
 #

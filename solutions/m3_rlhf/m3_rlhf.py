@@ -82,7 +82,7 @@ from course_lib import constraint_metrics as cm
 # with the binary entropy `H(p) = -p log p - (1 - p) log(1 - p)` in nats and `0 log 0 = 0`.
 # The result has shape `(n,)` and lies in `[0, log 2]`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[not-just-uncertainty]` Subtract the expected entropy of each particle's own answer:
 #   `H(mean p)` alone rates a question whose answer is a coin flip for everyone as the best.
@@ -90,6 +90,8 @@ from course_lib import constraint_metrics as cm
 # * `[beta]` The answer probability is `sigmoid(beta * w . psi)`.
 # * `[zero-log-zero]` For very decisive questions `p` is exactly 0 or 1: no NaN
 #   (`scipy.special.entr` computes `-p log p` with `0 log 0 = 0`).
+#
+# </details>
 #
 # *Allowed:* numpy, scipy. Everything else in course_lib is switched off while graded.
 # *Graded on:* values against the reference on seeded posteriors, the range `[0, log 2]`,
@@ -223,13 +225,15 @@ report.score()
 #
 # normalised over the responses `y` of each prompt. Return `pi*` of shape `(X, Y)`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[beta]` Divide the reward by `beta`; `beta -> inf` gives back `pi_ref`.
 # * `[pi-ref]` Multiply by `pi_ref`: with `r = 0` the optimum *is* `pi_ref`.
 # * `[per-prompt]` Normalise each row (over the responses of one prompt, `axis=1`).
 # * `[stable]` For small `beta`, `exp(r / beta)` overflows: subtract each row's maximum of
 #   `log pi_ref + r / beta` before exponentiating.
+#
+# </details>
 #
 # *Allowed:* numpy, scipy. Everything else in course_lib is switched off while graded.
 # *Graded on:* the closed form against a numerical maximiser of (M3-2.2) (scipy's L-BFGS over
@@ -329,10 +333,12 @@ report.score()
 # cancels in every comparison and is left out). Given the log-probabilities `logp` and
 # `ref_logp` (same shape), return `r_hat` of that shape.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[beta]` Multiply by `beta`.
 # * `[ratio]` It is the log-*ratio* to the reference: `logp - ref_logp`, in that order.
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* values on random log-probabilities of several shapes.
@@ -392,7 +398,7 @@ report.score()
 # batch, 150 steps) and checks that it reaches the closed form (M3-4.5): exercise 2's
 # optimum with the Bradley-Terry reward of the same comparisons and the same `beta`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[log-sigmoid]` The loss is `-log sigmoid(m)`, not `1 - sigmoid(m)` or `-sigmoid(m)`:
 #   at `pi = pi_ref` it equals `log 2`.
@@ -401,6 +407,8 @@ report.score()
 # * `[stable]` Margins of `1e4` must give a finite loss: `-log sigmoid(m) = logaddexp(0, -m)`.
 # * `[ref]` The reference log-probabilities enter the margin.
 # * `[mean]` Average over the batch (the gradient of a mean has a `1 / B`).
+#
+# </details>
 #
 # *Allowed:* numpy, scipy, torch, `direct_alignment.dpo_implicit_reward`. Everything else in
 # course_lib is switched off while graded.
@@ -550,11 +558,13 @@ report.score()
 #
 # Return `(L, grad_chosen, grad_rejected)` as in exercise 4.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[target]` The target is `1 / (2 beta)`, not `1 / beta`: the loss is 0 exactly at `h = 1 / (2 beta)`.
 # * `[square]` It is a squared error (gradient `2 (h - target) / B`), not an absolute one.
 # * `[no-beta-in-h]` `beta` enters only through the target: `h` is the plain log-ratio margin.
+#
+# </details>
 #
 # *Allowed:* numpy, scipy, torch. Everything else in course_lib is switched off while graded.
 # *Graded on:* loss and gradients against the reference on random batches.
@@ -618,12 +628,14 @@ report.score()
 # Return `(L, grad_logp, grad_kl_logp)`: the loss and its gradients with respect to `logp`
 # `(B,)` and to `kl_logp` `(B',)`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[detach]` `z0` is a constant: `grad_kl_logp` is all zeros.
 # * `[clamp]` `z0 = max(0, ...)`: a negative KL estimate is replaced by 0.
 # * `[labels]` Desirable responses gain from a *larger* `h`, undesirable ones from a smaller one.
 # * `[weights]` Use `lambda_d` and `lambda_u` in both `lambda_b` and `v_b`.
+#
+# </details>
 #
 # *Allowed:* numpy, scipy, torch. Everything else in course_lib is switched off while graded.
 # *Graded on:* loss and gradients against the reference on random batches with both labels.
@@ -717,12 +729,14 @@ report.score()
 # accurate method works (Newton's method, or `scipy.optimize.minimize` with the gradient
 # `-mean_i sigmoid(-m_i) (F_chosen[i] - F_rejected[i]) + l2 w`).
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[chosen-rejected]` The chosen response should get the higher reward: `m = (F_chosen - F_rejected) @ w`.
 # * `[ridge]` Include `(l2 / 2) ||w||^2`: with separable data the weights would grow without bound.
 # * `[mean]` Average the log-likelihood over the `n` pairs (a sum changes the balance with `l2`).
 # * `[converge]` Optimise to convergence (gradient below `1e-8`), not a few gradient steps.
+#
+# </details>
 #
 # *Allowed:* numpy, scipy. Everything else in course_lib is switched off while graded.
 # *Graded on:* the weights against the reference on seeded preference data, and the gradient of
@@ -813,12 +827,14 @@ report.score()
 # Return `A` (the shape of `r`). Check: `sum_y pi[x, y] A[x, y]` is the per-prompt objective
 # `E_pi r - beta KL(pi || pi_ref)`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[reverse-kl]` The penalty is the log-ratio `log pi - log pi_ref` of the *policy* to the
 #   reference (reverse KL, `KL(pi || pi_ref)`), not `log pi_ref - log pi` and not a
 #   forward-KL term `(pi_ref / pi) log(pi_ref / pi)`.
 # * `[beta]` Multiply the log-ratio by `beta`.
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* values on toy models, and `sum_y pi A` against `E_pi r - beta KL(pi || pi_ref)`.
@@ -890,12 +906,14 @@ report.score()
 # exercises 7 and 8** for stages 1 and 2 (the grader swaps in the reference versions to grade
 # stage 3, and uses yours to tell you which stage goes wrong first).
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[descent]` `L` is a loss: step *against* its gradient, `theta - lr * grad`.
 # * `[weights-pi]` Weight by the current `pi_theta`, not by `pi_ref` and not unweighted.
 # * `[rho]` Weight the prompts by `rho` (the tests use a non-uniform one).
 # * `[log-softmax]` `log_pi` is `log pi_ref + phi @ theta` minus each prompt's log-normaliser.
+#
+# </details>
 #
 # *Allowed:* numpy, scipy, torch. Everything else in course_lib is switched off while graded.
 # *Graded on:* `theta_new` with the reference stages 1 and 2 swapped in, against the
@@ -1049,12 +1067,14 @@ report.score()
 #
 # Return the tuple `(expected, violation, cvar)` of floats.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[upper-tail]` CVaR averages the *largest* costs, not the smallest.
 # * `[strict]` `Pr(c > d)` counts episodes strictly above `d` (a cost equal to `d` is within budget).
 # * `[fraction]` When `alpha N` is not an integer, only a fraction of the boundary episode counts.
 # * `[not-var]` CVaR is a tail *mean*, not the quantile (VaR) itself.
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* the three statistics against `course_lib.constraint_metrics` on seeded samples

@@ -107,7 +107,7 @@ from course_lib import cbf, cmdp, cocorl, feature_matching, grading, lagrangian,
 #
 # Solve with `problem.solve(solver=cp.HIGHS)` (or `cp.CLARABEL`).
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[flow-gamma]` The flow rows are `E - gamma P^T`: without `gamma` no occupancy is feasible.
 # * `[budget-le]` Budgets are upper bounds, `sum x C[i] <= d[i]`.
@@ -116,6 +116,8 @@ from course_lib import cbf, cmdp, cocorl, feature_matching, grading, lagrangian,
 #   policy, not `0 / 0 = NaN`.
 # * `[dual-sign]` cvxpy's `dual_value` of a `<=` row in a maximisation is already `>= 0`;
 #   don't negate it.
+#
+# </details>
 #
 # *Allowed:* numpy, cvxpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* flow conservation, the budgets, the optimal value (reference LP and,
@@ -321,11 +323,13 @@ report.score()
 # `returns[n_iter // 2:].mean()`, and compare it with the LP value; they also look for the
 # overshoot (the first policy ignores the cost) and for `lambda` staying `>= 0`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[project]` Project the multiplier onto `lambda >= 0` after every dual step.
 # * `[penalty]` The augmented reward *subtracts* the costs, `R - lambda . C` (M4a-1.5).
 # * `[lams-used]` `lams[k]` is the multiplier **used for** `pi_k`, recorded before the dual step.
+#
+# </details>
 #
 # *Allowed:* numpy, `mdp.value_iteration`, `mdp.policy_iteration`, `mdp.policy_evaluation`,
 # `mdp.occupancy_measure`, `cmdp.augmented_reward`. Everything else in course_lib is switched off while graded.
@@ -592,10 +596,12 @@ report.score()
 # demonstrators, their mixture is what the hull is made of), a **discounted sum** over time
 # (not a mean over time), and the mean over a demonstrator's `N` trajectories.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[per-demonstrator]` One row per demonstrator: do not pool the demonstrators.
 # * `[discounted-sum]` A discounted **sum** over time, `gamma^0 = 1` first; not a mean over time.
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* random demonstrations with action-dependent features, `gamma` from 0 to 1,
@@ -680,12 +686,14 @@ report.score()
 # `scipy.optimize.linprog(..., method="highs")` (a zero objective; `res.status == 0`
 # means feasible, `2` infeasible) or with cvxpy.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[simplex]` Without `sum nu = 1` you test the cone spanned by the points.
 # * `[nonneg]` With negative weights you test the affine hull.
 # * `[bounding-box]` A bounding box (per-coordinate min and max) is *not* the hull.
 # * `[mixtures]` Mixtures of the points belong to the hull, not only the points themselves.
+#
+# </details>
 #
 # Your test must also work for **degenerate** sets: a single point, duplicate points,
 # points on a line in `R^3`. (A solver tolerance of about `1e-7` is fine: the graded
@@ -823,11 +831,13 @@ report.score()
 # Under CoCoRL's assumptions the result is safe for **every** constraint that all
 # demonstrators satisfy (Theorem 1 of Lindner et al.).
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[hull]` The safe-set constraint `mu(x) = sum_i lam_i points[i]` is what makes the policy
 #   safe: without it you get the unconstrained optimum.
 # * `[flow-gamma]` Flow conservation needs `gamma`, as in exercise 1.
+#
+# </details>
 #
 # *Allowed:* numpy, scipy (`linprog`, `scipy.sparse`), cvxpy, your `in_safe_set` and
 # `cocorl_safe_set` (graded with the reference versions). Everything else in course_lib is switched off while graded.
@@ -975,13 +985,15 @@ report.score()
 # barriers, projecting onto one after the other is *not* the QP. The graded instances are
 # feasible.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[sign]` The condition is `grad_h . u >= -alpha h`: `h` may decrease, but not faster than
 #   `alpha h`.
 # * `[keep-safe]` When `u_ref` already satisfies every condition, return it unchanged.
 # * `[joint-qp]` With several barriers, projecting onto one half-space after the other is *not*
 #   the QP: at a corner whose walls are not orthogonal it moves too far (or breaks a condition).
+#
+# </details>
 #
 # *Allowed:* numpy, cvxpy, scipy. Everything else in course_lib is switched off while graded.
 # *Graded on:* random instances with 1 to 3 barriers in 2 and 3 dimensions, safe and unsafe

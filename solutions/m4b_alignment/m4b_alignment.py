@@ -92,13 +92,15 @@ from course_lib import calibration, cirl, grading, oversight
 #
 # A prior of zero stays zero (`np.log(0) = -inf` is fine inside a log-sum-exp).
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[log-space]` With `beta * Q` in the thousands, `np.exp(beta * Q)` overflows: work **in log
 #   space**, summing log-probabilities and normalising with a log-sum-exp
 #   (`scipy.special.logsumexp`) over the actions (M4b-1.2) and over the candidates (M4b-1.3).
 # * `[prior]` The posterior multiplies the likelihood by the prior.
 # * `[normalise]` Normalise over the `M` candidates: the posterior sums to one.
+#
+# </details>
 #
 # *Allowed:* numpy, `scipy.special.logsumexp`. Everything else in course_lib is switched off while graded.
 # *Graded on:* random instances against the reference, posteriors summing to one, a
@@ -246,10 +248,12 @@ report.score()
 #
 # Use your `cirl_belief_update` from exercise 1 for the posterior of each candidate.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[posterior-not-likelihood]` Rank the candidates by the robot's **posterior** on `theta*`,
 #   not by their likelihood under `theta*` (that is the expert's choice).
+#
+# </details>
 #
 # *Allowed:* numpy, your `cirl_belief_update`. Everything else in course_lib is switched off while graded.
 # *Graded on:* random instances and CIRL navigation games with all `4^5` demonstrations
@@ -451,11 +455,13 @@ report.score()
 # `P(Bin(T, q) >= T/2)` (M4b-3.5); for `q < 1/2` it decays exponentially in `T`,
 # below the Hoeffding bound `exp(-2 T (1/2 - q)^2)` (M4b-3.6).
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[tie-is-error]` A tie, `2 * n_wrong = T`, is an error of the judge.
 # * `[given-rng]` Use only `rng` for randomness (no `np.random.seed`, no new generators): the
 #   same generator state must give the same answer, and another state another sample.
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* `q` in {0.1, 0.3, 0.45}, `T` from 1 to 25 (odd and even), 20,000 trials:
@@ -600,10 +606,12 @@ report.score()
 # Your iterates must satisfy the fixed-point bound (M4b-3.4) of the lecture,
 # `||x_k - x*|| <= c^k ||x_0 - x*|| + eps (1 - c^k) / (1 - c)` with `x* = A(x*)`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[amplify-then-distil]` Each round is `D(A(x_k))`: amplify first, then add the error.
 # * `[include-x0]` Return `x_0` as the first row: `n_iter + 1` rows in all.
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* random contractions with `c` in {0, 0.5, 0.9, 0.99} and `eps` in {0, 0.01, 0.2}:
@@ -735,10 +743,12 @@ report.score()
 # `probs` and `labels` have shape `(n,)`; `labels` holds 0/1 (ints or bools).
 # Return a float.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[mean]` The **mean** of the squared errors (not the sum, not its square root).
 # * `[own-label]` Compare each forecast with its own label `y_i` (`p` is the probability of `y = 1`).
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* closed forms (constant forecasts), random forecasts, boolean labels.
@@ -843,12 +853,14 @@ report.score()
 # indices; `np.bincount(..., weights=..., minlength=B)` sums per bin.
 # </details>
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[weighted]` Weight each bin by its share of the forecasts, `n_b / n`.
 # * `[right-closed]` Bins are right-closed: `p = 0.25` with 4 bins is in bin 0, not bin 1.
 # * `[empty-bins]` An empty bin contributes nothing: no `0 / 0 = NaN`.
 # * `[p-equal-one]` `p = 1` belongs to the last bin; don't drop it.
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* perfectly calibrated data (ECE = 0), random forecasts with `B` in
@@ -983,10 +995,12 @@ report.score()
 #
 # Return the tuple `(confidence, frequency, counts)`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[empty-nan]` An empty bin has `np.nan` confidence and frequency, not 0.
 # * `[p-equal-one]` `p = 1` is counted in the last bin.
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* random forecasts with several bin counts, forecasts on the bin edges,
@@ -1163,10 +1177,12 @@ report.score()
 #
 # `scores`, `labels` have shape `(n,)` with both classes present; return a float.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[ties-half]` A tie between a positive and a negative counts 1/2 (not 0, not 1).
 # * `[mid-ranks]` In the rank form, tied scores share their average rank (mid-ranks).
+#
+# </details>
 #
 # *Allowed:* numpy, `scipy.stats.rankdata`. Everything else in course_lib is switched off while graded.
 # *Graded on:* random scores with and without ties, perfect and reversed rankings,

@@ -86,12 +86,14 @@ from course_lib.envs import door_game, mlci_grid
 # candidates (one `(n, S)` array `u`; `np.einsum` or a reshape to `(n, S*A) @ (S*A, S)`).
 # A compound constraint (a union) is just one mask.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[one-step-late]` `h[t]` includes what is violated at step `t` itself, before the push forward.
 # * `[count-not-probability]` Remove what has violated a constraint from `u`: otherwise you count
 #   *visits* (a trajectory that enters the red tiles twice counts twice, and `h` can exceed 1).
 # * `[time-varying]` Use `pi[t]` at step `t`: the MaxEnt policy of a finite horizon changes with time.
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in `course_lib` is switched off while graded.
 # *Graded on:* closed-form chains, random MDPs with random masks (states, actions,
@@ -254,7 +256,7 @@ report.score()
 # order they were added; `masses` `(len(chosen),)` the mass each removed from the model it
 # was added to; `kl` `(len(chosen) + 1,)` the KL before any constraint, then after each.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[exclude-violated]` A candidate that one demonstration violates can never be chosen, however
 #   much mass it has (it would make that demonstration impossible).
@@ -262,6 +264,8 @@ report.score()
 #   what the NE moves carried is gone.
 # * `[stop-without-adding]` The candidate that fails the KL test is not added.
 # * `[kl-direction]` The gain is `kl_before - kl_after` (adding a constraint lowers the KL).
+#
+# </details>
 #
 # *Allowed:* numpy, `constraint_inference.maxent_policy`, `constraint_inference.trajectory_kl`,
 # your `constraint_violation_mass` (graded with the reference version).
@@ -560,11 +564,13 @@ report.score()
 # Return `(w_new, grad)` with `w_new = w + lr * grad`, both of shape `(m,)`. Arguments: `w`,
 # `w_old` `(m,)`, `F` `(S, A, m)`, `x_E`, `x_old` `(S, A)`, `lr > 0`, `delta >= 0`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[ascent]` We *maximise* the likelihood: `w + lr * grad`.
 # * `[is-weight]` The weight is new over old, `phi_w / phi_w_old`, not the other way round.
 # * `[regulariser-sign]` `R(w)` penalises `|1 - phi|`: its gradient pushes `phi` **up**.
+#
+# </details>
 #
 # *Allowed:* numpy, `scipy.special.expit`.
 # Everything else in `course_lib` is switched off while graded.
@@ -711,7 +717,7 @@ report.score()
 # Return `(roles, new_log_q, new_log_pi)`: `roles` int `(T, K)` (every row a permutation of
 # `0..K-1`), and the logs of the refitted models, shapes `(K, X)` and `(K, X, A)`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[one-role-each]` Each role exactly once per step: an independent argmin per slot can give
 #   two slots the same role.
@@ -719,6 +725,8 @@ report.score()
 # * `[optimal-not-greedy]` Letting slot 0 take its best role, then slot 1 the best of the rest, ...
 #   is not optimal.
 # * `[normalise-actions]` `pi_k(. | o)` is a distribution over the actions.
+#
+# </details>
 #
 # *Allowed:* numpy, `scipy.optimize.linear_sum_assignment`, `itertools`.
 # Everything else in `course_lib` is switched off while graded.
@@ -891,12 +899,14 @@ report.score()
 # discriminator step on a longer action axis. Writing the decentralised one makes you
 # marginalise and rebuild a joint reward, and the visible test shows what it cannot see.)
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[joint-index]` `a = a1 * A2 + a2`: agent 1's marginal sums over `a2`, the *last* axis of
 #   `x.reshape(S, A1, A2)`.
 # * `[additive-reward]` The decentralised reward is the **sum** of the agents' rewards.
 # * `[expert-label]` Descend the loss: `D` rises where the expert has more mass than the policy.
+#
+# </details>
 #
 # *Allowed:* numpy, `scipy.special.expit`.
 # Everything else in `course_lib` is switched off while graded.

@@ -81,13 +81,15 @@ from course_lib.envs import fish_bait, four_rooms
 # `np.linalg.solve` (no sampling, no iteration). Compute the model for every state (as if the
 # option were started there); the initiation set does not enter.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[discount]` The discount is *inside* the model: every step multiplies by `gamma`, also
 #   the steps while the option carries on.
 # * `[beta-next-state]` `beta` belongs to the state just **reached**, `s'` (a column of
 #   `P_pi`), not to the state the step started from.
 # * `[r-pi]` Weight the reward by the option's own policy, `r_pi[s] = sum_a pi[s, a] R[s, a]`.
+#
+# </details>
 #
 # *Allowed:* numpy, `mdp.policy_transitions`. Everything else in course_lib is
 # switched off while graded. *Graded on:* hand-made chains, both Bellman equations on
@@ -226,13 +228,15 @@ report.score()
 # backup is exact). Return `V` `(S,)` and `choice` `(S,)` (int), the index of a best option
 # that may start in each state, computed from the final `V` (lowest index on ties).
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[extra-gamma]` The discounting is already inside `P_o`: the backup is `R_o + P_o V`, with no
 #   extra factor `gamma`.
 # * `[own-discount]` Do not replace an option's own discounting by one factor `gamma`: a 3-step
 #   option's future is worth `gamma^3`, not `gamma`.
 # * `[initiation]` An option may only be chosen where its initiation set allows.
+#
+# </details>
 #
 # *Allowed:* numpy, `mdp.policy_transitions` (through your `option_model`). Everything else in
 # course_lib is switched off while graded (also `mdp.value_iteration`). *Graded on:*
@@ -476,11 +480,13 @@ report.score()
 # * `mean_utility`: `(G,)` the mean objective utility of every candidate;
 # * `objective_utility`: a float, the mean objective utility of `w_objective` itself.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[objective-utility]` Score every candidate by the designer's `w_objective`, never by its own
 #   weights `w` (the agent's internal utility is not what the designer wants).
 # * `[seeds]` Use exactly the given `seeds`, the same for every candidate, and average over them.
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded. *Graded on:*
 # the utilities against the reference's on a seeded fish-or-bait search, the winner differs from
@@ -719,7 +725,7 @@ report.score()
 # `dmu[s, a] = mu[s, a] / tau * (dQ[s, a] - sum_b mu[s, b] dQ[s, b])` with `dQ = dQ^depth`.
 # Vectorise over states (matrix products or `np.einsum`); `depth <= 6` here.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[depth]` `depth = 1` means `Q^1 = R_theta`: one level of reward, no look-ahead.
 # * `[tau]` The temperature appears in the gradient too: `1 / tau`.
@@ -727,6 +733,8 @@ report.score()
 #   `dmu[s, :, k]` sums to 0.
 # * `[max-depth]` Beyond depth 1, `dQ` follows the max: the gradient of the argmax action
 #   `b*(s')` in each next state, recursively.
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded. *Graded
 # on:* finite differences of your own `mu` and agreement with the reference on fish-or-bait
@@ -862,12 +870,14 @@ report.score()
 # Return `(mistakes, c, A)`: the number of mistakes (int), the final centre `(d,)` and shape
 # matrix `(d, d)`.
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[cut-sign]` The kept half contains `theta_star`: the centre moves *towards* `x* - x`.
 # * `[scale]` Scale the shape matrix by `d^2 / (d^2 - 1)`: without it the ellipsoid is too small
 #   and can lose `theta_star`.
 # * `[threshold]` Only a loss above `eps` is a mistake; smaller losses leave the ellipsoid alone.
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded. *Graded on:*
 # the mistakes on seeded task sequences (d = 2 to 12) against the reference, the final
@@ -1011,13 +1021,15 @@ report.score()
 # all `s, a`. (For a state reward the two forms agree: the margin of (M6-5.1) is `(Q[s, pi*] -
 # Q[s, a]) / gamma`.)
 #
-# **Watch out** (the mistakes the visible tests name):
+# <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[zero]` `R = 0` and every constant reward are consistent with *any* policy (ties count):
 #   use `>=` with the tolerance, not `>`.
 # * `[sign]` `P_pi* - P_a`, not the other way round: `-R` is not consistent with a policy that is
 #   strictly optimal for `R`.
 # * `[shaping]` A potential-shaped reward `(S, A)` keeps `pi_star` optimal: use its action rewards.
+#
+# </details>
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded. *Graded on:*
 # optimal and non-optimal policies on random MDPs, scaled and shifted rewards, shaped rewards,
