@@ -203,9 +203,15 @@ report.score()
 #
 # * `[stable-log]` Taking `np.log` of a probability that has rounded to 0 gives `-inf`: a
 #   confidently wrong label at a difference of 1e3 must cost exactly 1e3, not infinity.
-#   Use `log sigmoid(z) = -np.logaddexp(0, -z)` directly.
+#   Compute `log sigmoid` itself, without forming the probability first.
 # * `[mean]` The loss is the **mean** over the pairs, not the sum.
 # * `[ties]` A tie `y = 0.5` is half a vote for each segment; don't round it.
+#
+# </details>
+#
+# <details><summary>Hint: a log-sigmoid that never overflows</summary>
+#
+# `log sigmoid(z) = -log(1 + exp(-z)) = -np.logaddexp(0, -z)`, exact for any `z`.
 #
 # </details>
 #
@@ -995,13 +1001,11 @@ report.score()
 # network with `grad_r` as the *upstream gradient*. Torch optimisers **minimise**, so you
 # minimise `-L` and the upstream gradient is `-grad_r`.
 #
-# Write one update:
-#
-# 1. `r = net(torch.as_tensor(features))`, shape `(S,)` (keep it: it is part of the autograd graph);
-# 2. with `R = r.detach().numpy()`, the backward pass (soft value iteration, M1) and the
-#    forward pass (state-action visitation, M1), summed over the actions to get `mu_pi` `(S,)`;
-# 3. `grad_r = mu_E - mu_pi`;
-# 4. clear old gradients, back-propagate `-grad_r` through the network from `r`, take one optimiser step.
+# Write one update of the network that raises the likelihood: compute `grad_r` for the
+# reward `r` `(S,)` the network gives now, with `mu_pi` `(S,)` the state visitation of its
+# soft-optimal policy (M1's backward and forward passes, with the given `gamma` and
+# `horizon`), then take one optimiser step on the gradient that the chain rule (M2-1.5)
+# gives the parameters. The optimiser may hold gradients from an earlier step: clear them first.
 #
 # Arguments: `net` a float64 `torch.nn.Module` mapping `(S, K)` features to `(S,)` rewards,
 # `optimizer` a torch optimiser over `net.parameters()`, `features` `(S, K)` (numpy),
@@ -1012,10 +1016,15 @@ report.score()
 # update and `theta` all parameters of the network *after* the update as one vector,
 # `torch.nn.utils.parameters_to_vector(net.parameters()).detach().numpy()`.
 #
-# <details><summary>Hint: the two M1 passes in course_lib</summary>
+# <details><summary>Hint: the update in four lines of torch and course_lib</summary>
 #
-# `pi = maxent.soft_value_iteration(P, R, gamma, horizon=horizon)[2]` and
-# `maxent.state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)` (an `(S, A)` array).
+# 1. `r = net(torch.as_tensor(features))`, shape `(S,)` (keep it: it is part of the autograd graph);
+# 2. with `R = r.detach().numpy()`: `pi = maxent.soft_value_iteration(P, R, gamma, horizon=horizon)[2]`
+#    (the backward pass), and `maxent.state_action_visitation(P, pi, rho0, gamma=gamma,
+#    horizon=horizon)` (the forward pass, an `(S, A)` array) summed over the actions is `mu_pi`;
+# 3. `grad_r = mu_E - mu_pi`;
+# 4. `optimizer.zero_grad()`, `r.backward(gradient=torch.as_tensor(-grad_r))`, `optimizer.step()`.
+#
 # </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
@@ -1234,13 +1243,21 @@ report.score()
 # * `p_E = x_E / x_E.sum()`, `p_pi = x_pi / x_pi.sum()`
 #
 # (the inputs may be exact occupancies with mass `1 / (1 - gamma)`, or visit counts of any
-# number of trajectories), then take one gradient-**descent** step on the loss
-# `-sum_{s,a} [p_E log D + p_pi log(1 - D)]`, whose gradient is (M2-2.3)
+# number of trajectories), then take one gradient-**descent** step, of size `lr`, on the
+# logistic loss (M2-2.2)
 #
-# * `grad[s, a] = (p_E[s, a] + p_pi[s, a]) * D[s, a] - p_E[s, a]`,
+# * `L(w) = -sum_{s,a} [p_E log D + p_pi log(1 - D)]`
 #
-# and **return** the new logits `w - lr * grad` `(S, A)`. Do not modify `logits`.
-# (Check: the loss is smallest at `D* = p_E / (p_E + p_pi)` (M2-2.4), where the gradient vanishes.)
+# with respect to the logits `w` (its gradient is (M2-2.3)), and **return** the new logits
+# `(S, A)`. Do not modify `logits`. (Check: the loss is smallest at
+# `D* = p_E / (p_E + p_pi)` (M2-2.4), where its gradient vanishes.)
+#
+# <details><summary>Hint: the gradient with respect to the logits</summary>
+#
+# With `dD / dw = D (1 - D)` for `D = sigmoid(w)`, the gradient is
+# `grad[s, a] = (p_E[s, a] + p_pi[s, a]) * D[s, a] - p_E[s, a]`, and the step returns `w - lr * grad`.
+#
+# </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #

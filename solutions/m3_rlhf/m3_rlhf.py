@@ -88,8 +88,14 @@ from course_lib import constraint_metrics as cm
 #   `H(mean p)` alone rates a question whose answer is a coin flip for everyone as the best.
 # * `[weights]` Average with the particle `weights`, not a plain mean.
 # * `[beta]` The answer probability is `sigmoid(beta * w . psi)`.
-# * `[zero-log-zero]` For very decisive questions `p` is exactly 0 or 1: no NaN
-#   (`scipy.special.entr` computes `-p log p` with `0 log 0 = 0`).
+# * `[zero-log-zero]` For very decisive questions `p` is exactly 0 or 1: no NaN.
+#
+# </details>
+#
+# <details><summary>Hint: an entropy with 0 log 0 = 0</summary>
+#
+# `scipy.special.entr(p)` computes `-p log p` with `0 log 0 = 0`, so
+# `H(p) = entr(p) + entr(1 - p)`; both work on whole arrays.
 #
 # </details>
 #
@@ -230,8 +236,14 @@ report.score()
 # * `[beta]` Divide the reward by `beta`; `beta -> inf` gives back `pi_ref`.
 # * `[pi-ref]` Multiply by `pi_ref`: with `r = 0` the optimum *is* `pi_ref`.
 # * `[per-prompt]` Normalise each row (over the responses of one prompt, `axis=1`).
-# * `[stable]` For small `beta`, `exp(r / beta)` overflows: subtract each row's maximum of
-#   `log pi_ref + r / beta` before exponentiating.
+# * `[stable]` For small `beta`, `exp(r / beta)` overflows: normalise in log space.
+#
+# </details>
+#
+# <details><summary>Hint: a normalisation that cannot overflow</summary>
+#
+# Form the logits `z = log pi_ref + r / beta` `(X, Y)`, subtract each row's maximum
+# (`z.max(axis=1, keepdims=True)`), then exponentiate and divide by the row sums.
 #
 # </details>
 #
@@ -391,8 +403,8 @@ report.score()
 #
 # with the implicit reward `r_hat` of exercise 3. Return `(L, grad_chosen, grad_rejected)`:
 # the loss as a float and its gradients with respect to `logp_chosen` and `logp_rejected`
-# (two `(B,)` arrays; derive them by hand, `d/dm [-log sigmoid(m)] = -sigmoid(-m)`, or use
-# torch autograd). You may call your `dpo_implicit_reward`.
+# (two `(B,)` arrays; derive them by hand with the chain rule through `m_b`, or use torch
+# autograd). You may call your `dpo_implicit_reward`.
 #
 # The grader then **trains** a tabular toy policy with your loss and gradient (Adam, full
 # batch, 150 steps) and checks that it reaches the closed form (M3-4.5): exercise 2's
@@ -404,9 +416,18 @@ report.score()
 #   at `pi = pi_ref` it equals `log 2`.
 # * `[chosen-rejected]` The margin is chosen minus rejected: raising `logp_chosen` must
 #   *lower* the loss (`grad_chosen < 0`).
-# * `[stable]` Margins of `1e4` must give a finite loss: `-log sigmoid(m) = logaddexp(0, -m)`.
+# * `[stable]` Margins of `1e4` must give a finite loss: never take the log of a sigmoid that
+#   has rounded to 0.
 # * `[ref]` The reference log-probabilities enter the margin.
 # * `[mean]` Average over the batch (the gradient of a mean has a `1 / B`).
+#
+# </details>
+#
+# <details><summary>Hint: a stable loss and its derivative</summary>
+#
+# `-log sigmoid(m) = np.logaddexp(0, -m)` for any `m`, and
+# `d/dm [-log sigmoid(m)] = -sigmoid(-m)` (`scipy.special.expit(-m)`); `m_b` depends on
+# `logp_chosen[b]` with slope `beta` and on `logp_rejected[b]` with slope `-beta`.
 #
 # </details>
 #
@@ -725,9 +746,19 @@ report.score()
 #
 # `L(w) = mean_i log(1 + exp(-(F_chosen[i] - F_rejected[i]) @ w)) + (l2 / 2) ||w||^2`,
 #
-# and return `w` of shape `(K,)`. The objective is strictly convex for `l2 > 0`; any
-# accurate method works (Newton's method, or `scipy.optimize.minimize` with the gradient
-# `-mean_i sigmoid(-m_i) (F_chosen[i] - F_rejected[i]) + l2 w`).
+# and return `w` of shape `(K,)`. The objective is strictly convex for `l2 > 0`, so it has
+# one minimiser; any method that reaches it accurately works (the tests check that the
+# gradient of `L` vanishes at your `w`).
+#
+# <details><summary>Hint: the gradient and an optimiser</summary>
+#
+# With `m_i = (F_chosen[i] - F_rejected[i]) @ w`, the gradient is
+# `-mean_i sigmoid(-m_i) (F_chosen[i] - F_rejected[i]) + l2 w`. Newton's method converges in a
+# few steps; or `scipy.optimize.minimize(fun, np.zeros(K), jac=True, method="L-BFGS-B",
+# options={"gtol": 1e-12, "ftol": 1e-15, "maxiter": 10_000})` with `fun` returning
+# `(L, gradient)`; `np.logaddexp(0, -m)` is a stable `log(1 + exp(-m))`.
+#
+# </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
@@ -891,20 +922,30 @@ report.score()
 # ## Exercise 9 — one RLHF policy step, stage by stage: `rlhf_policy_step` ★★★ (about 30 min, 14 points)
 #
 # The feature policy (M3-2.5) is `pi_theta[x, y] ∝ pi_ref[x, y] exp(theta @ phi[x, y])`, one
-# weight vector `theta` `(K,)` for all prompts. One RLHF step:
+# weight vector `theta` `(K,)` for all prompts. One RLHF step runs the three stages of the
+# pipeline at the current `theta`:
 #
-# 1. **reward model**: `w = reward_model_weights(F_chosen, F_rejected, l2)` (exercise 7),
-#    `r = phi @ w` (shape `(X, Y)`);
-# 2. **KL-shaped reward**: `A = kl_shaped_reward(r, log_pi, log_pi_ref, beta)` (exercise 8)
-#    at the current `pi_theta`;
+# 1. **reward model**: fit the linear reward on the comparisons (exercise 7) and score every
+#    response, `r` of shape `(X, Y)`;
+# 2. **KL-shaped reward**: `A` `(X, Y)` (exercise 8) at the current `pi_theta`;
 # 3. **policy loss**: `L(theta) = -sum_x rho[x] sum_y pi_theta[x, y] A[x, y]` with `A` held
-#    fixed (M3-2.4); its gradient is `-grad J_beta(theta)`. By hand:
-#    `grad L = -sum_x rho[x] sum_y pi[x, y] A[x, y] (phi[x, y] - phi_bar[x])` with
-#    `phi_bar[x] = sum_y pi[x, y] phi[x, y]`; or use torch autograd on `L` with `A` detached;
+#    fixed (M3-2.4); its gradient is `-grad J_beta(theta)`. Derive it by hand (what is the
+#    gradient of `pi_theta[x, y]` for this softmax policy?) or use torch autograd with `A`
+#    detached;
 #
 # and return `theta_new = theta - lr * grad L` (shape `(K,)`). **Call your functions of
 # exercises 7 and 8** for stages 1 and 2 (the grader swaps in the reference versions to grade
 # stage 3, and uses yours to tell you which stage goes wrong first).
+#
+# <details><summary>Hint: the calls of stages 1 and 2, and the gradient of stage 3</summary>
+#
+# `w = reward_model_weights(F_chosen, F_rejected, l2)`, `r = phi @ w`;
+# `A = kl_shaped_reward(r, log_pi, np.log(pi_ref), beta)` with `log_pi` the log-softmax over
+# `y` of `log pi_ref + phi @ theta`. By hand,
+# `grad L = -sum_x rho[x] sum_y pi[x, y] A[x, y] (phi[x, y] - phi_bar[x])` with
+# `phi_bar[x] = sum_y pi[x, y] phi[x, y]` (one `np.einsum`).
+#
+# </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
@@ -1060,12 +1101,20 @@ report.score()
 # * `expected`: the mean cost `E[c]`;
 # * `violation`: `Pr(c > d)`, the fraction of episodes **strictly** above the budget;
 # * `cvar`: `CVaR_alpha(c)`, the mean of the worst `alpha` fraction of the probability mass,
-#   the **upper** tail (large cost is bad). With the costs sorted in decreasing order, each
-#   episode carries mass `1 / N`; take whole episodes while they fit into `alpha` and the
-#   fitting *fraction* of the next one: e.g. `CVaR_0.3([0, 1, 2, 3]) = (3 * 0.25 + 2 * 0.05) / 0.3`.
-#   `CVaR_1 = E[c]`.
+#   the **upper** tail (large cost is bad). Each episode carries mass `1 / N`; the tail is
+#   filled from the costliest episode down, and the episode at its boundary counts only with
+#   the *fraction* of its mass that still fits: e.g.
+#   `CVaR_0.3([0, 1, 2, 3]) = (3 * 0.25 + 2 * 0.05) / 0.3`. `CVaR_1 = E[c]`.
 #
 # Return the tuple `(expected, violation, cvar)` of floats.
+#
+# <details><summary>Hint: the tail weights without a loop</summary>
+#
+# Sort the costs in decreasing order; the `k`-th of them (from 0) has mass `k / N` before it,
+# so its weight in the tail is `min(1 / N, max(0, alpha - k / N))` (`np.minimum`, `np.clip`),
+# and `CVaR = sum_k weight_k c_k / alpha`.
+#
+# </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #

@@ -72,19 +72,30 @@ from course_lib.envs import door_game, mlci_grid
 #
 # Under the MaxEnt model the most likely constraint is the one whose violating
 # trajectories carry the most probability mass (M5-2.3). Compute that mass for `n`
-# candidate constraints at once with the **feature accrual** forward pass (M5-2.5). For
-# each candidate `j` keep the state mass `u_j[t, s]` of the trajectories that have *not*
-# yet violated it; start with `u_j[0] = rho0`; at each step `t = 0, ..., T-1`:
+# candidate constraints at once with the **feature accrual** forward pass (M5-2.5): run the
+# MaxEnt forward pass of M1 from `rho0` under the time-varying policy `pi`, but for each
+# candidate `j` let only the mass of the trajectories that have *not yet* violated it flow
+# on, and count what enters `mask_j` at each step.
 #
-# * `x_j[t, s, a] = u_j[t, s] * pi[t, s, a]`;
-# * the mass that violates `j` **at** step `t` is `sum_{(s, a) in mask_j} x_j[t, s, a]`, and the
-#   history `h[t, j]` is the total violated **by** step `t` (including step `t`);
-# * only the non-violating part flows on: `u_j[t+1, s'] = sum_{(s, a) not in mask_j} x_j[t, s, a] P[s, a, s']`.
+# `h[t, j]` is the probability that a trajectory has violated candidate `j` **by** step `t`
+# (including a violation **at** step `t` itself), for `t = 0, ..., T-1`.
 #
 # Arguments: `P` `(S, A, S)`, `pi` `(T, S, A)`, `rho0` `(S,)`, `masks` `(n, S, A)` bool.
 # Return `h` of shape `(T, n)`; `h[-1, j]` is `Pr(tau violates mask_j)`. Vectorise over the
-# candidates (one `(n, S)` array `u`; `np.einsum` or a reshape to `(n, S*A) @ (S*A, S)`).
-# A compound constraint (a union) is just one mask.
+# candidates (loop over the time steps only). A compound constraint (a union) is just one mask.
+#
+# <details><summary>Hint: the forward pass step by step</summary>
+#
+# Keep the state mass `u_j[t, s]` of the trajectories that have not yet violated `j`, one
+# `(n, S)` array `u`, starting with `u_j[0] = rho0`. At each step `t`:
+#
+# * `x_j[t, s, a] = u_j[t, s] * pi[t, s, a]`;
+# * the mass that violates `j` at step `t` is `sum_{(s, a) in mask_j} x_j[t, s, a]`; `h` is the
+#   running total of these (`np.cumsum` over `t`);
+# * only the non-violating part flows on: `u_j[t+1, s'] = sum_{(s, a) not in mask_j} x_j[t, s, a] P[s, a, s']`
+#   (`np.einsum`, or a reshape to `(n, S*A) @ (S*A, S)`).
+#
+# </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
@@ -237,20 +248,28 @@ report.score()
 # ## Exercise 2 — greedy maximum-likelihood constraint inference: `greedy_constraint_inference` ★★★ (about 40 min, 24 points)
 #
 # Infer the demonstrator's constraints from `masks` `(d, S, A)`, a list of candidate
-# constraints (in the lecture: the `d = k + S + A` minimal ones). Start with none
-# forbidden and repeat (M5-2.7):
+# constraints (in the lecture: the `d = k + S + A` minimal ones), with Scobee and Sastry's
+# greedy rule (M5-2.7). Start with none forbidden; the model is always the MaxEnt policy of
+# horizon `T = states.shape[1]` with the pairs of the chosen candidates removed. Repeatedly
+# consider the candidate that removes the most mass from the *current* model (M5-2.3)
+# among those that **no demonstration violates** (M5-2.4; candidate `j` is violated if
+# `masks[j, states[n, t], actions[n, t]]` for some `n, t`) and that were not chosen yet;
+# ties go to the smallest index. Add it if the KL between the demonstrations and the model
+# (M5-2.6) falls by at least `kl_threshold`; otherwise stop **without** adding it. Also stop
+# when no candidate is left or the best mass is 0.
 #
-# 1. the model is the MaxEnt policy with the chosen pairs removed:
-#    `pi = constraint_inference.maxent_policy(P, R, T, forbidden)` (`forbidden` an `(S, A)`
-#    bool mask, the union of the chosen candidates; `T = states.shape[1]`);
-# 2. among the candidates that **no demonstration violates** (M5-2.4; candidate `j` is
-#    violated if `masks[j, states[n, t], actions[n, t]]` for some `n, t`) and that were not
-#    chosen yet, take the one with the largest violation mass `m_j` under the *current*
-#    model (your `constraint_violation_mass`, last row); ties go to the smallest index;
-# 3. compute the KL of the model with it added,
-#    `constraint_inference.trajectory_kl(P, pi_new, rho0, states, actions)` (M5-2.6);
-# 4. if the KL fell by less than `kl_threshold`, stop **without** adding it (also stop when no
-#    candidate is left or the best mass is 0); otherwise add it and go to 1.
+# <details><summary>Hint: one round of the loop with course_lib</summary>
+#
+# 1. `pi = constraint_inference.maxent_policy(P, R, T, forbidden)`, with `forbidden` an `(S, A)`
+#    bool mask, the union of the chosen candidates;
+# 2. the masses under `pi` are the last row of your `constraint_violation_mass`, on the
+#    eligible candidates only;
+# 3. the KL of the model with the best one added is
+#    `constraint_inference.trajectory_kl(P, pi_new, rho0, states, actions)`, with `pi_new` the
+#    MaxEnt policy of `forbidden | masks[j]`;
+# 4. compare `kl_before - kl_after` with `kl_threshold`; if it passes, add `j` and go to 1.
+#
+# </details>
 #
 # Return `(chosen, masses, kl)`: `chosen` the list of the chosen candidates' indices in the
 # order they were added; `masses` `(len(chosen),)` the mass each removed from the model it
@@ -557,9 +576,19 @@ report.score()
 # * the regulariser `R(w) = -delta sum_{s,a} (x_E + x_old) |1 - phi_w(s, a)|` (M5-3.4), added to
 #   the objective.
 #
+# `grad` is the gradient of this objective with respect to `w`, at `w`: write each piece in
+# visit-count form (a sum over the pairs `(s, a)`), differentiate the sigmoid feasibility,
+# and add the three up.
+#
+# <details><summary>Hint: the gradient written out</summary>
+#
 # With `grad log phi = (1 - phi) F` and `grad phi = phi (1 - phi) F` for the sigmoid:
 #
 # `grad = sum_{s,a} [x_E (1 - phi) - x_old weight (1 - phi) + delta (x_E + x_old) phi (1 - phi)] F[s, a, :]`
+#
+# (one `np.einsum("sa,sam->m", ...)`).
+#
+# </details>
 #
 # Return `(w_new, grad)` with `w_new = w + lr * grad`, both of shape `(m,)`. Arguments: `w`,
 # `w_old` `(m,)`, `F` `(S, A, m)`, `x_E`, `x_old` `(S, A)`, `lr > 0`, `delta >= 0`.
@@ -708,8 +737,8 @@ report.score()
 #
 # 1. **assignment** (M5-5.1): at every step, give the `K` slots the `K` roles one-to-one,
 #    minimising `sum_i cost[t, i, roles[t, i]]` with
-#    `cost[t, i, k] = -log_q[k, obs[t, i]] - log_pi[k, obs[t, i], actions[t, i]]`;
-#    use `scipy.optimize.linear_sum_assignment` on each step's `(K, K)` cost matrix;
+#    `cost[t, i, k] = -log_q[k, obs[t, i]] - log_pi[k, obs[t, i], actions[t, i]]`
+#    (one linear assignment problem per step);
 # 2. **per-role cloning** (M5-5.2): refit the models on the assigned data with Laplace
 #    smoothing `alpha`: `q_k(o) ∝ alpha + #{(t, i): roles[t, i] = k, obs[t, i] = o}` and
 #    `pi_k(a | o) ∝ alpha + #{(t, i): roles[t, i] = k, obs[t, i] = o, actions[t, i] = a}`.
@@ -725,6 +754,14 @@ report.score()
 # * `[optimal-not-greedy]` Letting slot 0 take its best role, then slot 1 the best of the rest, ...
 #   is not optimal.
 # * `[normalise-actions]` `pi_k(. | o)` is a distribution over the actions.
+#
+# </details>
+#
+# <details><summary>Hint: the Hungarian algorithm and the counts</summary>
+#
+# `rows, cols = scipy.optimize.linear_sum_assignment(C)` on each step's `(K, K)` cost matrix
+# `C[i, k] = cost[t, i, k]` (rows: slots, columns: roles) gives `roles[t, rows] = cols`.
+# `np.add.at(counts, (roles.ravel(), obs.ravel(), actions.ravel()), 1)` counts all steps at once.
 #
 # </details>
 #
@@ -893,7 +930,15 @@ report.score()
 #   `x_i[s, a_i] = sum_{a_-i} x[s, a]`; the joint reward is `r(s, a1, a2) = r_1(s, a1) + r_2(s, a2)`.
 #
 # Return `(new_logits, reward)`: `new_logits` of the same kind as `logits` (an array, or a tuple
-# `(w1, w2)`), `reward` `(S, A1*A2)`. Use `np.logaddexp(0, w)` for `log(1 + exp(w))`.
+# `(w1, w2)`), `reward` `(S, A1*A2)`; compute `log(1 + exp(w))` stably (as in M2's `gail_reward`).
+#
+# <details><summary>Hint: marginals, a stable reward and the joint reward</summary>
+#
+# `x.reshape(S, A1, A2).sum(axis=2)` is agent 1's marginal, `.sum(axis=1)` agent 2's;
+# `np.logaddexp(0, w)` computes `log(1 + exp(w))` for any `w`; and
+# `(r1[:, :, None] + r2[:, None, :]).reshape(S, A1 * A2)` is the joint reward.
+#
+# </details>
 #
 # (Why this exercise rather than only the centralised step? The centralised step is M2's
 # discriminator step on a longer action axis. Writing the decentralised one makes you

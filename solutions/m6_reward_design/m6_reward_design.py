@@ -71,15 +71,23 @@ from course_lib.envs import fish_bait, four_rooms
 # * `P_o[s, s']` = `sum_k gamma^k Pr(the option stops after k steps in s')`.
 #
 # After one step to `s'`, the option stops (weight `beta[s']`) or carries on from `s'`
-# (weight `1 - beta[s']`). With `P_pi[s, s'] = sum_a pi[s, a] P[s, a, s']`,
-# `r_pi[s] = sum_a pi[s, a] R[s, a]` and `M = gamma P_pi diag(1 - beta)`, the model solves
-# the linear equations (M6-1.4)
+# (weight `1 - beta[s']`), and then its model from `s'` applies again. So `R_o` and `P_o` each
+# satisfy a linear Bellman-like equation in itself (M6-1.4), written with the option's
+# one-step quantities `P_pi[s, s'] = sum_a pi[s, a] P[s, a, s']` and
+# `r_pi[s] = sum_a pi[s, a] R[s, a]`.
 #
-# `R_o = r_pi + M R_o`,   `P_o = gamma P_pi diag(beta) + M P_o`.
-#
-# Return `(R_o, P_o)` of shapes `(S,)` and `(S, S)`, computed **exactly** with
-# `np.linalg.solve` (no sampling, no iteration). Compute the model for every state (as if the
+# Return `(R_o, P_o)` of shapes `(S,)` and `(S, S)`, computed **exactly** by solving these
+# linear systems (no sampling, no iteration). Compute the model for every state (as if the
 # option were started there); the initiation set does not enter.
+#
+# <details><summary>Hint: the two linear systems (M6-1.4)</summary>
+#
+# With `M = gamma P_pi diag(1 - beta)` `(S, S)` (carry on from `s'`):
+# `R_o = r_pi + M R_o` and `P_o = gamma P_pi diag(beta) + M P_o`. Both are
+# `np.linalg.solve(np.eye(S) - M, ...)`, the second with a matrix right-hand side;
+# `P_pi * beta[None, :]` is `P_pi diag(beta)`, and `mdp.policy_transitions(P, pi)` gives `P_pi`.
+#
+# </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
@@ -716,14 +724,18 @@ report.score()
 #
 # (so `Q^1 = R_theta`) and acts with the Boltzmann policy `mu = softmax(Q^depth / tau)` over
 # the actions of each state (M6-4.2). Return `mu` `(S, A)` and its Jacobian `dmu` `(S, A, K)`,
-# `dmu[s, a, k] = d mu(a|s) / d theta[k]`, computed through the recursion (M6-4.3): with
-# `b*(s')` the argmax of `Q^{d-1}[s', :]` (lowest index on ties),
+# `dmu[s, a, k] = d mu(a|s) / d theta[k]`: differentiate the look-ahead recursion level by
+# level (M6-4.3), carrying `dQ^d` `(S, A, K)` along with `Q^d`, where each `max` passes on the
+# gradient of its maximising action `b*(s')`, the argmax of `Q^{d-1}[s', :]` (lowest index on
+# ties); then differentiate the softmax (M6-4.4). Vectorise over states; `depth <= 6` here.
 #
-# `dQ^d[s, a, :] = phi[s, a, :] + gamma sum_s' P[s, a, s'] dQ^{d-1}[s', b*(s'), :]`,  `dQ^1 = phi`,
+# <details><summary>Hint: the two derivatives written out</summary>
 #
-# and then the softmax (M6-4.4):
-# `dmu[s, a] = mu[s, a] / tau * (dQ[s, a] - sum_b mu[s, b] dQ[s, b])` with `dQ = dQ^depth`.
-# Vectorise over states (matrix products or `np.einsum`); `depth <= 6` here.
+# `dQ^1 = phi`, `dQ^d[s, a, :] = phi[s, a, :] + gamma sum_s' P[s, a, s'] dQ^{d-1}[s', b*(s'), :]`
+# (an `np.einsum` over `s'`), and with `dQ = dQ^depth`:
+# `dmu[s, a] = mu[s, a] / tau * (dQ[s, a] - sum_b mu[s, b] dQ[s, b])`.
+#
+# </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
@@ -860,15 +872,22 @@ report.score()
 # from the ball `c = 0`, `A = r0^2 I` with `r0 = sqrt(d) (1 + eps / 2)`. For each task:
 #
 # 1. the agent proposes the arm `x` that is best for `task_rewards[t] + c`; the human's arm
-#    `x*` is best for `task_rewards[t] + theta_star` (use `np.argmax`: lowest index on ties);
+#    `x*` is best for `task_rewards[t] + theta_star` (lowest index on ties);
 # 2. if the loss `<task_rewards[t] + theta_star, x* - x>` is **greater than `eps`**, it is a
 #    **mistake**: count it and cut the ellipsoid through its centre with `g = x* - x` (M6-5.6),
-#    keeping the half `<theta - c, g> >= 0` (M6-5.7):
-#    `b = A g / sqrt(g^T A g)`,  `c <- c + b / (d + 1)`,
-#    `A <- d^2 / (d^2 - 1) * (A - 2 / (d + 1) * outer(b, b))`.
+#    replacing it by the smallest ellipsoid that contains the half `<theta - c, g> >= 0`, the
+#    central-cut update (M6-5.7).
 #
 # Return `(mistakes, c, A)`: the number of mistakes (int), the final centre `(d,)` and shape
 # matrix `(d, d)`.
+#
+# <details><summary>Hint: the central-cut update (M6-5.7)</summary>
+#
+# `b = A g / sqrt(g^T A g)`,  `c <- c + b / (d + 1)`,
+# `A <- d^2 / (d^2 - 1) * (A - 2 / (d + 1) * outer(b, b))`; `np.argmax` returns the lowest
+# index on ties.
+#
+# </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
@@ -1015,11 +1034,18 @@ report.score()
 # margins down to `-1e-9`.
 #
 # Your function must also accept a state-action reward `R` `(S, A)`, e.g. a potential-shaped
-# reward `R'[s, a] = R[s, a] + gamma sum_s' P[s, a, s'] Phi[s'] - Phi[s]` (M6-5.2). Then use
-# the equivalent form: `V = (I - gamma P_pi*)^{-1} r_pi*` with `r_pi*[s] = R[s, pi_star[s]]`,
-# `Q = R + gamma P V`, and `pi_star` is optimal iff `Q[s, pi_star[s]] >= Q[s, a] - 1e-9` for
-# all `s, a`. (For a state reward the two forms agree: the margin of (M6-5.1) is `(Q[s, pi*] -
-# Q[s, a]) / gamma`.)
+# reward `R'[s, a] = R[s, a] + gamma sum_s' P[s, a, s'] Phi[s'] - Phi[s]` (M6-5.2). Then test
+# the equivalent condition on action values: evaluate `pi_star` under `R` and require that no
+# action beats `pi_star`'s own action in any state by more than `1e-9`.
+#
+# <details><summary>Hint: the action-value form</summary>
+#
+# `V = (I - gamma P_pi*)^{-1} r_pi*` with `r_pi*[s] = R[s, pi_star[s]]`, `Q = R + gamma P V`
+# `(S, A)`, and `pi_star` is optimal iff `Q[s, pi_star[s]] >= Q[s, a] - 1e-9` for all `s, a`.
+# (For a state reward the two forms agree: the margin of (M6-5.1) is
+# `(Q[s, pi*] - Q[s, a]) / gamma`.)
+#
+# </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
