@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import shutil
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -168,14 +169,27 @@ def run(
         ]
         stages["execute"] = time.perf_counter() - t0
 
-        t0 = time.perf_counter()
-        _site(layout, executed, failures, say)
-        stages["site"] = time.perf_counter() - t0
+        # the site is the coordinator's work and the grading the pool's: build it meanwhile
+        # (its lines are printed after the grade tables)
+        site_lines: list[str] = []
+        site_failures: list[str] = []
 
+        def build_site() -> None:
+            t = time.perf_counter()
+            _site(layout, executed, site_failures, site_lines.append)
+            stages["site (during grading)"] = time.perf_counter() - t
+
+        site_thread = threading.Thread(target=build_site, name="course-kit-site", daemon=True)
+        site_thread.start()
         t0 = time.perf_counter()
         for n, a in enumerate(built):  # the repairs and the LMS zip: first assignment only
             timings += _grade_samples(a, layout, pool, workers, failures, say, tour=n == 0)
         stages["grade"] = time.perf_counter() - t0
+        site_thread.join()
+        say("== static site (built while the samples were graded)")
+        for line in site_lines:
+            say(line)
+        failures += site_failures
     finally:
         if pool is not None:
             pool.shutdown(wait=False, cancel_futures=True)
