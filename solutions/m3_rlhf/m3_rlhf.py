@@ -582,8 +582,15 @@ report.score()
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
 # * `[target]` The target is `1 / (2 beta)`, not `1 / beta`: the loss is 0 exactly at `h = 1 / (2 beta)`.
-# * `[square]` It is a squared error (gradient `2 (h - target) / B`), not an absolute one.
+# * `[square]` It is a squared error, not an absolute one.
 # * `[no-beta-in-h]` `beta` enters only through the target: `h` is the plain log-ratio margin.
+#
+# </details>
+#
+# <details><summary>Hint: the gradient of a mean of squares</summary>
+#
+# `dL/dh_b = 2 (h_b - 1 / (2 beta)) / B`, and `h_b` has slope `+1` in `logp_chosen[b]` and
+# `-1` in `logp_rejected[b]`.
 #
 # </details>
 #
