@@ -43,6 +43,39 @@ _CPU_EXPRESSION = (
 )
 
 
+#: Seconds of one wait for a kernel message (see :func:`slice_kernel_waits`).
+WAIT_SLICE = 0.5
+
+
+def slice_kernel_waits(kc) -> None:
+    """Make the client's shell and IOPub waits re-check for a message every ``WAIT_SLICE`` s.
+
+    nbclient waits for a cell's reply with one ``get_msg(timeout=cell timeout)``.
+    That wait can miss its wake-up (pyzmq's asyncio sockets are woken by an
+    edge-triggered descriptor): seen here in lectures with widgets, 1 run in 3
+    of M3 at one point, the kernel idle with its reply sent and nbclient asleep
+    until the 300 s timeout, after which it interrupted the idle kernel and went
+    on as if nothing had happened (jupyter/nbclient#312 reports the same). A
+    new wait checks the socket for a pending message first, so waiting in
+    slices bounds a missed wake-up to one slice; the overall timeout is kept.
+    """
+    from queue import Empty
+
+    for channel in (kc.shell_channel, kc.iopub_channel):
+
+        async def sliced(timeout=None, _get=channel.get_msg):
+            deadline = None if timeout is None else time.monotonic() + timeout
+            while True:
+                left = WAIT_SLICE if deadline is None else deadline - time.monotonic()
+                try:
+                    return await _get(timeout=max(0.0, min(WAIT_SLICE, left)))
+                except Empty:
+                    if deadline is not None and time.monotonic() >= deadline:
+                        raise
+
+        channel.get_msg = sliced
+
+
 class NotebookExecutionError(RuntimeError):
     """A notebook raised while executing; the message names the cell."""
 
@@ -55,10 +88,14 @@ class RunTime:
         wall_seconds: wall-clock time from the first to the last cell.
         cpu_seconds: CPU time of the kernel process over the same cells (user +
             system, waited-for children included; kernel start-up excluded).
+        slowest_cell: index of the cell that took the longest wall time (-1: none).
+        slowest_seconds: that cell's wall-clock seconds.
     """
 
     wall_seconds: float
     cpu_seconds: float
+    slowest_cell: int = -1
+    slowest_seconds: float = 0.0
 
     def __str__(self) -> str:
         return f"{self.cpu_seconds:.1f} s CPU, {self.wall_seconds:.1f} s wall"
@@ -116,12 +153,24 @@ def run_notebook(
             # would make plt.show() draw nothing, and the site would have no figures
             env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
             with client.setup_kernel(env=env):
+                slice_kernel_waits(client.kc)
                 info = client.wait_for_reply(client.kc.kernel_info())
                 if info is not None and "language_info" in info["content"]:
                     nb.metadata["language_info"] = info["content"]["language_info"]
                 cpu0, start = _kernel_cpu(client), time.perf_counter()
+                slowest = (-1, 0.0)
                 for index, cell in enumerate(nb.cells):
+                    t_cell = time.perf_counter()
                     client.execute_cell(cell, index, execution_count=client.code_cells_executed + 1)
+                    took_cell = time.perf_counter() - t_cell
+                    if took_cell >= timeout:
+                        # nbclient interrupted the kernel (interrupt_on_timeout) and the cell
+                        # then ended without an error: a hang that an interrupt released
+                        raise NotebookExecutionError(
+                            f"cell {index}: no reply within {timeout:g} s; the kernel was "
+                            "interrupted (a hang?)"
+                        )
+                    slowest = max(slowest, (index, took_cell), key=lambda pair: pair[1])
                 wall = time.perf_counter() - start
                 cpu = _kernel_cpu(client) - cpu0
                 client.set_widgets_metadata()
@@ -131,7 +180,7 @@ def run_notebook(
             raise NotebookExecutionError(
                 f"{_failed_cell(nb)}: timed out after {timeout} s"
             ) from exc
-        return nb, RunTime(round(wall, 3), round(cpu, 3))
+        return nb, RunTime(round(wall, 3), round(cpu, 3), slowest[0], round(slowest[1], 3))
 
 
 def _failed_cell(nb: NotebookNode) -> str:

@@ -330,6 +330,9 @@ def _timing(name: str, kind: str, took: RunTime | None, error: str, say) -> Timi
     flag = "ok" if took.cpu_seconds <= budget else "OVER BUDGET"
     if flag == "ok" and kind == "lecture" and took.cpu_seconds > LECTURE_GOAL:
         flag = f"ok (over the {LECTURE_GOAL:g} s goal of an idle machine)"
+    waited = took.wall_seconds - took.cpu_seconds
+    if waited > 10 and waited > took.cpu_seconds:  # the kernel mostly waited: say where
+        flag += f"; cell {took.slowest_cell} took {took.slowest_seconds:.1f} s wall"
     say(
         f"  {kind:<8} {name:<32} {took.cpu_seconds:6.1f} CPU s ({took.wall_seconds:5.1f} s wall)"
         f"  {flag}"

@@ -39,6 +39,8 @@ from nbclient import NotebookClient
 from nbclient.exceptions import CellExecutionError
 from traitlets.config import Config
 
+from autograder.execution import slice_kernel_waits
+
 CELL_TIMEOUT_S = 300
 PROBE_MARK = "@@lecture-probe@@"
 
@@ -206,6 +208,7 @@ def run_lecture(source: Path) -> LectureRun:
     run = LectureRun(source.stem, nb, wall_s=0.0)
     start = time.perf_counter()
     with client.setup_kernel(env=env, cwd=workdir):
+        slice_kernel_waits(client.kc)  # a missed wake-up costs a slice, not the cell's timeout
         cpu_at_start = float(_probe(client, nb, _CPU_PROBE))  # the kernel's own start-up
         try:
             before = cpu_at_start

@@ -23,7 +23,7 @@ import pytest
 from autograder import cli, mainjob, qa
 from autograder import mutants as mut
 from autograder import notebooks as nbs
-from autograder.execution import execute_notebook, run_notebook
+from autograder.execution import NotebookExecutionError, execute_notebook, run_notebook
 from autograder.paths import Layout
 from autograder.release import SyncError, build_lectures, build_release, nbgrader_validate
 
@@ -355,6 +355,26 @@ def test_run_notebook_measures_the_kernels_cpu_time_children_included():
     # 0.6 s in the kernel + 0.6 s in a child (+ the child's start-up); the sleep is not CPU
     assert 1.2 <= took.cpu_seconds < took.wall_seconds
     assert took.wall_seconds >= 1.0
+    assert took.slowest_cell == 2 or took.slowest_cell == 1  # the sleep or the child
+
+
+def test_run_notebook_fails_a_cell_that_only_an_interrupt_released():
+    """nbclient interrupts a cell that exceeds the timeout; if the cell then ends without an
+    error (here it swallows the KeyboardInterrupt), the notebook still fails, naming the cell."""
+    stubborn = textwrap.dedent("""
+        import time
+        t = time.monotonic()
+        while time.monotonic() - t < 4:
+            try:
+                time.sleep(0.05)
+            except KeyboardInterrupt:
+                pass
+    """)
+    nb = nbformat.v4.new_notebook(
+        cells=[nbformat.v4.new_code_cell("x = 1"), nbformat.v4.new_code_cell(stubborn)]
+    )
+    with pytest.raises(NotebookExecutionError, match=r"cell 1: no reply within 2 s"):
+        run_notebook(nb, timeout=2)
 
 
 # --------------------------------------------------------------------------- #
