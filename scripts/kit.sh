@@ -78,7 +78,8 @@ case "${1:-}" in
     # phase 1: everything that shares the cores politely, on KIT_WORKERS processes;
     # phase 2: the tests that exhaust resources (fork/memory bombs, PostgreSQL, Dask), alone
     status=0
-    pytest_phase -n "${KIT_WORKERS:-2}" -m "not exhaust" "${@:2}" || status=$?
+    # --dist loadgroup: tests of one xdist_group (a lecture run checked by two tests) share a worker
+    pytest_phase -n "${KIT_WORKERS:-2}" --dist loadgroup -m "not exhaust" "${@:2}" || status=$?
     pytest_phase -n 0 -m exhaust "${@:2}" || status=$?
     exit "$status"
     ;;

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import jupytext
 import nbformat
+import pytest
 from nbclient import NotebookClient
 from nbclient.exceptions import CellExecutionError
 from traitlets.config import Config
@@ -230,3 +231,23 @@ def run_lecture(source: Path) -> LectureRun:
             found = _probe(client, nb, _WIDGET_PROBE)
             run.n_widgets, run.moves = found["n_widgets"], found["moves"]
     return run
+
+
+@functools.cache
+def run_lecture_once(source: Path) -> LectureRun:
+    """:func:`run_lecture`, at most once per lecture and process.
+
+    ``test_lectures`` (budget, errors) and ``test_widgets`` (every control
+    moved) check the same Restart & Run All; :func:`lecture_params` puts both
+    tests of a lecture in one xdist group, so one worker runs it once.
+    """
+    return run_lecture(source)
+
+
+def lecture_params(sources: list[Path], ids=None) -> list:
+    """``pytest.param`` per lecture source, grouped by lecture (``--dist loadgroup``)."""
+    names = ids or [p.name for p in sources]
+    return [
+        pytest.param(s, id=name, marks=pytest.mark.xdist_group(f"lecture-{s.stem}"))
+        for s, name in zip(sources, names, strict=True)
+    ]

@@ -22,7 +22,7 @@ from pathlib import Path
 import jupytext
 import nbformat
 import pytest
-from _lecture_kernel import run_lecture
+from _lecture_kernel import lecture_params, run_lecture_once
 
 LECTURES = Path(__file__).resolve().parents[1] / "lectures"
 SOURCES = sorted(LECTURES.glob("*.py"))
@@ -77,7 +77,7 @@ def test_lecture_source_is_a_percent_script(source):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("source", SOURCES, ids=_ids(SOURCES))
+@pytest.mark.parametrize("source", lecture_params(SOURCES, _ids(SOURCES)))
 def test_lecture_executes_within_budget(source):
     """The lecture runs top to bottom in a fresh kernel within its CPU budget and shows a widget.
 
@@ -85,7 +85,7 @@ def test_lecture_executes_within_budget(source):
     which a loaded machine inflates less than wall time (not not at all: see CPU_BUDGET_S); the
     wall time is reported in the message only.
     """
-    run = run_lecture(source)
+    run = run_lecture_once(source)
     assert run.error is None, f"{source.name} raised an error while executing:\n{run.error}"
     assert run.cpu_s <= CPU_BUDGET_S, (
         f"{source.name} used {run.cpu_s:.1f} s of CPU time in a fresh kernel "

@@ -21,7 +21,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
-from _lecture_kernel import run_lecture
+from _lecture_kernel import lecture_params, run_lecture, run_lecture_once
 
 LECTURES = Path(__file__).resolve().parents[1] / "lectures"
 SOURCES = sorted(LECTURES.glob("*.py"))
@@ -55,10 +55,10 @@ def _problems(run) -> list[str]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("source", SOURCES, ids=[p.name for p in SOURCES])
+@pytest.mark.parametrize("source", lecture_params(SOURCES, None))
 def test_every_widget_redraws_after_run_all(source):
     """After Run All, moving any control of any widget redraws its figure without error."""
-    run = run_lecture(source)
+    run = run_lecture_once(source)
     assert run.error is None, f"{source.name} raised while executing:\n{run.error}"
     assert run.n_widgets >= 1, f"{source.name} created no ipywidgets.interactive widget"
     moved = {m["widget"] for m in run.moves}
