@@ -62,7 +62,7 @@ def problem(size: int):
     M = world.mdp
     C = np.ascontiguousarray(world.phi[:, :, int(np.argmax(theta))])[None]  # (1, S, A)
     _, pi = mdp.value_iteration(M.P, M.R, M.gamma)
-    free = cmdp.policy_costs(M.P, C, M.gamma, pi, M.rho0)
+    free = cmdp.policy_costs(M.P, C, pi, M.rho0, M.gamma)
     return M.P, M.R, C, 0.5 * free, M.rho0, M.gamma
 
 

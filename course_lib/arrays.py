@@ -103,24 +103,44 @@ def as_transitions(P, *, atol: float = ATOL):
     return P
 
 
-def check_reward(R, S: int, A: int) -> np.ndarray:
+def _number_for_array(x) -> str:
+    """A hint for a shape error whose culprit is a plain number (a stale positional call)."""
+    if np.ndim(x) != 0:
+        return ""
+    return " (a number was passed where an array goes: check the argument order)"
+
+
+def check_reward(R, S: int, A: int, name: str = "R") -> np.ndarray:
     """Return ``R`` as a float64 ``(S, A)`` array; a state reward ``(S,)`` is broadcast."""
     R = np.asarray(R, dtype=np.float64)
     if R.shape == (S,):
         R = np.repeat(R[:, None], A, axis=1)
     if R.shape != (S, A):
-        raise ValueError(f"R must have shape (S, A) = ({S}, {A}) or (S,) = ({S},); got {R.shape}")
+        raise ValueError(
+            f"{name} must have shape (S, A) = ({S}, {A}) or (S,) = ({S},); got {R.shape}"
+            + _number_for_array(R)
+        )
     if not np.all(np.isfinite(R)):
-        raise ValueError("R contains NaN or inf")
+        raise ValueError(f"{name} contains NaN or inf")
     return R
 
 
 def check_gamma(gamma: float, *, allow_one: bool = False) -> float:
-    """Return ``gamma`` as a float after checking ``0 <= gamma < 1`` (or ``<= 1``)."""
+    """Return ``gamma`` as a float after checking ``0 <= gamma < 1`` (or ``<= 1``).
+
+    An array in ``gamma``'s place is named as such: a function that takes both
+    ``rho0`` and ``gamma`` takes ``rho0`` first (docs/conventions.md), and a call
+    written in the other order passes an array here.
+    """
+    bound = "[0, 1]" if allow_one else "[0, 1) (an infinite-horizon discount)"
+    if np.ndim(gamma) != 0:
+        raise ValueError(
+            f"gamma must be a number in {bound}; got an array of shape {np.shape(gamma)}: "
+            "check the argument order (rho0 comes before gamma)"
+        )
     gamma = float(gamma)
     upper_ok = gamma <= 1.0 if allow_one else gamma < 1.0
     if not (gamma >= 0.0 and upper_ok):
-        bound = "[0, 1]" if allow_one else "[0, 1) (an infinite-horizon discount)"
         raise ValueError(f"gamma must lie in {bound}; got {gamma}")
     return gamma
 
@@ -129,7 +149,9 @@ def check_distribution(p, S: int, name: str = "rho0", *, atol: float = ATOL) -> 
     """Return ``p`` as a float64 ``(S,)`` probability vector, or raise naming the problem."""
     p = np.asarray(p, dtype=np.float64)
     if p.shape != (S,):
-        raise ValueError(f"{name} must have shape (S,) = ({S},); got {p.shape}")
+        raise ValueError(
+            f"{name} must have shape (S,) = ({S},); got {p.shape}" + _number_for_array(p)
+        )
     if (p < -atol).any():
         raise ValueError(f"{name} has negative entries (min {p.min():.3g})")
     if abs(p.sum() - 1.0) > atol:
@@ -146,7 +168,9 @@ def check_policy(pi, S: int, A: int, *, timed: bool | None = None, atol: float =
     ok_shapes = {False: pi.ndim == 2, True: pi.ndim == 3, None: pi.ndim in (2, 3)}[timed]
     if not ok_shapes or pi.shape[-2:] != (S, A):
         want = {False: "(S, A)", True: "(T, S, A)", None: "(S, A) or (T, S, A)"}[timed]
-        raise ValueError(f"pi must have shape {want} with S={S}, A={A}; got {pi.shape}")
+        raise ValueError(
+            f"pi must have shape {want} with S={S}, A={A}; got {pi.shape}" + _number_for_array(pi)
+        )
     if (pi < -atol).any():
         raise ValueError(f"pi has negative entries (min {pi.min():.3g})")
     sums = pi.sum(axis=-1)

@@ -398,7 +398,7 @@ def evaluate_belief(belief, Theta, true_index: int, world: GridWorld) -> BeliefE
     Q_true, Q_hat = _optimal_q(M.P, np.stack([R_true, R_hat]), M.gamma)  # (S, A) each
     pi_robot = mdp.greedy_policy(Q_hat)  # optimal for the posterior-mean reward
     J_star = M.rho0 @ Q_true.max(axis=1)
-    regret = J_star - mdp.policy_return(M.P, R_true, M.gamma, pi_robot, M.rho0)
+    regret = J_star - mdp.policy_return(M.P, R_true, pi_robot, M.rho0, M.gamma)
     return BeliefEvaluation(float(belief[true_index]), float(error), float(max(regret, 0.0)))
 
 

@@ -255,11 +255,25 @@ def augmented_reward(R, C, lam) -> np.ndarray:
     return R - np.tensordot(lam, C, axes=1)  # (S, A)
 
 
-def policy_costs(P, C, gamma: float, pi, rho0) -> np.ndarray:
-    """Expected discounted costs ``J_{C_i}(pi) = sum x^pi C_i``, shape ``(m,)`` (eq. M4a-1.1)."""
+def policy_costs(P, C, pi, rho0, gamma: float) -> np.ndarray:
+    """Expected discounted costs ``J_{C_i}(pi) = sum x^pi C_i``, shape ``(m,)`` (eq. M4a-1.1).
+
+    Args:
+        P: transitions ``(S, A, S)`` or sparse ``(S*A, S)``.
+        C: costs ``(m, S, A)`` (or one cost ``(S, A)``).
+        pi: stochastic policy ``(S, A)``.
+        rho0: initial distribution ``(S,)``.
+        gamma: discount in ``[0, 1)``.
+
+    Returns:
+        ``J_C`` of shape ``(m,)``, from the occupancy ``x^pi`` (mass ``1 / (1 - gamma)``).
+    """
     P = arrays.as_transitions(P)
     S, A = arrays.n_states_actions(P)
     C, _ = check_costs(C, np.zeros(np.asarray(C).shape[0] if np.ndim(C) == 3 else 1), S, A)
+    pi = arrays.check_policy(pi, S, A, timed=False)
+    rho0 = arrays.check_distribution(rho0, S)
+    gamma = arrays.check_gamma(gamma)
     x = mdp.occupancy_measure(P, pi, rho0, gamma)  # (S, A)
     return np.tensordot(C, x, axes=([1, 2], [0, 1]))  # (m,)
 
@@ -450,7 +464,7 @@ def randomised_example(gamma: float = 0.9, budget: float = 0.5) -> CMDP:
     if not 0.0 < budget < 1.0:
         raise ValueError(f"budget is a fraction of time and must lie in (0, 1); got {budget}")
     M = mdp.TabularMDP(
-        np.ones((1, 2, 1)), np.array([[1.0, 0.0]]), gamma, np.ones(1), name="work or rest"
+        np.ones((1, 2, 1)), np.array([[1.0, 0.0]]), np.ones(1), gamma, name="work or rest"
     )
     return CMDP(
         M,

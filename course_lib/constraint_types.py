@@ -119,7 +119,7 @@ def counted_mdp(M: mdp.TabularMDP, C, K: int) -> CountedMDP:
     rho0 = np.zeros(n)
     rho0[:S] = M.rho0
     term = np.tile(M.terminal, K + 1)
-    aug = mdp.TabularMDP(P_aug, R_aug, M.gamma, rho0, term, name=f"{M.name} counted to {K}")
+    aug = mdp.TabularMDP(P_aug, R_aug, rho0, M.gamma, term, name=f"{M.name} counted to {K}")
     return CountedMDP(aug, M, C, K)
 
 

@@ -432,12 +432,24 @@ def linear_maxent_baseline(
     )
 
 
-def greedy_evd(P, R_true, gamma: float, rho0, R_learned) -> float:
+def greedy_evd(P, R_true, R_learned, rho0, gamma: float) -> float:
     """EVD of the greedy policy of a learned reward (eq. M2-1.6; Levine et al. 2011, section 6).
 
     ``EVD = J(pi*_true) - J(greedy(R_learned))``, both returns under ``R_true``:
     :func:`course_lib.mdp.value_iteration` on ``R_learned`` and
     :func:`course_lib.mdp.expected_value_difference` (expert optimal for ``R_true``).
+
+    Args:
+        P: transitions ``(S, A, S)`` or sparse ``(S*A, S)``.
+        R_true: the true rewards ``(S, A)`` or ``(S,)``.
+        R_learned: the learned rewards ``(S, A)`` or ``(S,)``.
+        rho0: initial distribution ``(S,)``.
+        gamma: discount in ``[0, 1)``.
     """
+    P = arrays.as_transitions(P)
+    S, A = arrays.n_states_actions(P)
+    R_learned = arrays.check_reward(R_learned, S, A, name="R_learned")
+    rho0 = arrays.check_distribution(rho0, S)
+    gamma = arrays.check_gamma(gamma)
     _, pi = mdp.value_iteration(P, R_learned, gamma)
-    return mdp.expected_value_difference(P, R_true, gamma, rho0, pi)
+    return mdp.expected_value_difference(P, R_true, pi, rho0, gamma)

@@ -164,7 +164,7 @@ def random_mdp(
     rho0 = rng.dirichlet(np.ones(S)) * ~terminal
     rho0 /= rho0.sum()
     P_out = sp.csr_matrix(P.reshape(S * A, S)) if sparse else P
-    return mdp.TabularMDP(P_out, R, gamma, rho0, terminal, name=f"random MDP (seed={seed})")
+    return mdp.TabularMDP(P_out, R, rho0, gamma, terminal, name=f"random MDP (seed={seed})")
 
 
 def random_policy(seed_or_rng, n_states: int, n_actions: int) -> np.ndarray:

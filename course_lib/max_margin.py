@@ -111,7 +111,7 @@ def _master(G: np.ndarray, solver=None) -> np.ndarray:
     return theta / max(1.0, float(np.linalg.norm(theta)))
 
 
-def _oracle(P, phi, gamma, rho0, theta):
+def _oracle(P, phi, theta, rho0, gamma):
     """Most violating policy: optimal for ``R = phi @ theta``; returns ``(pi, mu(pi))``."""
     _, pi = mdp.value_iteration(P, phi @ theta, gamma)
     x = mdp.occupancy_measure(P, pi, rho0, gamma)  # (S, A), mass 1 / (1 - gamma)
@@ -119,7 +119,7 @@ def _oracle(P, phi, gamma, rho0, theta):
 
 
 def max_margin_irl(
-    P, phi, gamma: float, rho0, mu_E, *, eps: float = 1e-6, max_iter: int = 50, solver=None
+    P, phi, rho0, mu_E, gamma: float, *, eps: float = 1e-6, max_iter: int = 50, solver=None
 ) -> MaxMarginResult:
     """Max-Margin IRL by cutting planes (lecture eqs. M1-3.3-M1-3.4; Abbeel & Ng 2004, sec. 3).
 
@@ -133,11 +133,11 @@ def max_margin_irl(
     Args:
         P: transitions ``(S, A, S)`` or sparse ``(S*A, S)``.
         phi: features ``(S, A, K)`` or state features ``(S, K)``.
-        gamma: discount in ``[0, 1)``.
         rho0: initial distribution ``(S,)``.
         mu_E: expert feature expectations ``(K,)`` with the occupancy convention
             ``sum_t gamma^t`` (:func:`course_lib.feature_matching.feature_expectations`
             with this ``gamma`` on long trajectories).
+        gamma: discount in ``[0, 1)``.
         eps: stopping tolerance on the margin.
         max_iter: maximal number of master problems.
         solver: cvxpy solver name (``None`` lets cvxpy choose, e.g. Clarabel).
@@ -148,8 +148,8 @@ def max_margin_irl(
     P = arrays.as_transitions(P)
     S, A = arrays.n_states_actions(P)
     phi = arrays.check_features(phi, S, A)
-    gamma = arrays.check_gamma(gamma)
     rho0 = arrays.check_distribution(rho0, S)
+    gamma = arrays.check_gamma(gamma)
     mu_E = np.asarray(mu_E, dtype=np.float64)
     if mu_E.shape != (phi.shape[2],) or not np.all(np.isfinite(mu_E)):
         K = phi.shape[2]
@@ -169,7 +169,7 @@ def max_margin_irl(
         G = mu_E - np.array(mus)  # (n, K), one cutting plane per row
         theta = _master(G, solver)
         margins.append(float((G @ theta).min()))
-        pi_hat, mu_hat = _oracle(P, phi, gamma, rho0, theta)
+        pi_hat, mu_hat = _oracle(P, phi, theta, rho0, gamma)
         oracle_margins.append(float(theta @ (mu_E - mu_hat)))
         thetas.append(theta)
         policies.append(pi_hat)

@@ -61,8 +61,8 @@ class TabularMDP:
     Attributes:
         P: transitions, dense ``(S, A, S)`` or sparse ``(S*A, S)``.
         R: rewards ``(S, A)`` (a state reward ``(S,)`` is broadcast).
-        gamma: discount in ``[0, 1]``.
         rho0: initial state distribution ``(S,)``.
+        gamma: discount in ``[0, 1]``.
         terminal: boolean mask ``(S,)`` of absorbing terminal states.
         name: free-text label used in plots and messages.
 
@@ -72,8 +72,8 @@ class TabularMDP:
 
     P: np.ndarray | sp.csr_matrix
     R: np.ndarray
-    gamma: float
     rho0: np.ndarray
+    gamma: float
     terminal: np.ndarray | None = None
     name: str = ""
     n_states: int = field(init=False)
@@ -109,7 +109,7 @@ class TabularMDP:
 
     def with_reward(self, R) -> TabularMDP:
         """The same dynamics with another reward (shape ``(S, A)`` or ``(S,)``)."""
-        return TabularMDP(self.P, R, self.gamma, self.rho0, self.terminal, self.name)
+        return TabularMDP(self.P, R, self.rho0, self.gamma, self.terminal, self.name)
 
 
 def _row(P, s: int, A: int) -> np.ndarray:
@@ -321,28 +321,58 @@ def finite_horizon_occupancy(
     return x
 
 
-def policy_return(P, R, gamma: float, pi: np.ndarray, rho0: np.ndarray) -> float:
-    """Expected discounted return ``J(pi) = rho0 . V^pi``."""
-    S, _ = arrays.n_states_actions(P)
-    return float(arrays.check_distribution(rho0, S) @ policy_evaluation(P, R, gamma, pi))
+def policy_return(P, R, pi: np.ndarray, rho0: np.ndarray, gamma: float) -> float:
+    """Expected discounted return ``J(pi) = rho0 . V^pi = sum_{s,a} x[s, a] R[s, a]`` (eq. M1-1.1).
+
+    Args:
+        P: transitions ``(S, A, S)`` or sparse ``(S*A, S)``.
+        R: rewards ``(S, A)`` or a state reward ``(S,)``.
+        pi: stochastic policy ``(S, A)``.
+        rho0: initial distribution ``(S,)``.
+        gamma: discount in ``[0, 1)``.
+
+    Returns:
+        ``J(pi)``, a float.
+    """
+    P = arrays.as_transitions(P)
+    S, A = arrays.n_states_actions(P)
+    pi = arrays.check_policy(pi, S, A, timed=False)
+    rho0 = arrays.check_distribution(rho0, S)
+    gamma = arrays.check_gamma(gamma)
+    return float(rho0 @ policy_evaluation(P, R, gamma, pi))
 
 
 def expected_value_difference(
-    P, R_true, gamma: float, rho0: np.ndarray, pi: np.ndarray, pi_expert: np.ndarray | None = None
+    P,
+    R_true,
+    pi: np.ndarray,
+    rho0: np.ndarray,
+    gamma: float,
+    *,
+    pi_expert: np.ndarray | None = None,
 ) -> float:
-    """Expected Value Difference ``EVD = J*(pi_E) - J*(pi)`` under the true reward (eq. M1-5.1).
+    """Expected Value Difference ``EVD = J(pi_E) - J(pi)`` under the true reward (eq. M1-5.1).
 
-    ``J*`` is the discounted return under ``R_true``. With ``pi_expert=None`` the
-    expert is taken to be optimal for ``R_true`` (value iteration). EVD >= 0 when
-    the expert is optimal; 0 means the learned policy is as good as the expert.
+    ``J`` is the discounted return under ``R_true`` (:func:`policy_return`). With
+    ``pi_expert=None`` the expert is taken to be optimal for ``R_true`` (value
+    iteration). EVD >= 0 when the expert is optimal; 0 means the learned policy
+    is as good as the expert.
+
+    Args:
+        P: transitions ``(S, A, S)`` or sparse ``(S*A, S)``.
+        R_true: the true rewards ``(S, A)`` or ``(S,)``.
+        pi: the policy to assess ``(S, A)``.
+        rho0: initial distribution ``(S,)``.
+        gamma: discount in ``[0, 1)``.
+        pi_expert: the expert's policy ``(S, A)``; ``None`` for an optimal expert.
     """
+    J = policy_return(P, R_true, pi, rho0, gamma)  # validates the arguments
     if pi_expert is None:
-        S, _ = arrays.n_states_actions(P)
         V_star, _ = value_iteration(P, R_true, gamma)
-        J_expert = float(arrays.check_distribution(rho0, S) @ V_star)
+        J_expert = float(np.asarray(rho0, dtype=np.float64) @ V_star)
     else:
-        J_expert = policy_return(P, R_true, gamma, pi_expert, rho0)
-    return J_expert - policy_return(P, R_true, gamma, pi, rho0)
+        J_expert = policy_return(P, R_true, pi_expert, rho0, gamma)
+    return J_expert - J
 
 
 # --------------------------------------------------------------------------- #

@@ -718,7 +718,7 @@ class PreferenceLearningHistory:
         )
 
 
-def _policy_return(P, R, gamma, pi, rho0, tol=1e-10):
+def _policy_return(P, R, pi, rho0, gamma, tol=1e-10):
     """``J(pi) = rho0 . V^pi`` by iterating the expectation backup (M2-1.3) to ``tol``.
 
     Same value as :func:`course_lib.mdp.policy_return` (tested); iterating the
@@ -797,7 +797,7 @@ def preference_learning(
     horizon = horizon or 2 * segment_length
     V_star, _ = mdp.value_iteration(P, R_true, gamma)
     J_star = float(rho0 @ V_star)
-    J_unif = _policy_return(P, R_true, gamma, mdp.uniform_policy(S, A), rho0)
+    J_unif = _policy_return(P, R_true, mdp.uniform_policy(S, A), rho0, gamma)
     pool_s = np.empty((0, segment_length), np.int64)
     pool_a = np.empty((0, segment_length), np.int64)
     pairs = np.empty((0, 2), np.int64)
@@ -832,7 +832,7 @@ def preference_learning(
         )
         R_hat = np.mean([reward_table(m, phi) for m in members], axis=0)  # (S, A)
         _, pi_greedy = mdp.value_iteration(P, R_hat, gamma)
-        J = _policy_return(P, R_true, gamma, pi_greedy, rho0)
+        J = _policy_return(P, R_true, pi_greedy, rho0, gamma)
         n_labels.append(y.size)
         returns.append(J)
         evds.append(J_star - J)

@@ -928,7 +928,7 @@ ax.grid(alpha=0.3, which="both")
 
 # %%
 mu_E = feature_matching.feature_expectations(expert_states[:50], expert_actions[:50], phi, F.gamma)
-mm = max_margin.max_margin_irl(F.P, phi, F.gamma, F.rho0, mu_E, eps=1e-5, max_iter=50)
+mm = max_margin.max_margin_irl(F.P, phi, F.rho0, mu_E, F.gamma, eps=1e-5, max_iter=50)
 print(
     f"converged: {mm.converged} after {mm.margins.size} master problems; "
     f"margin {mm.margin:.4f}; separable: {mm.separable}"
@@ -942,7 +942,7 @@ print(
     "the apprentice's policy takes the expert's action in",
     f"{np.mean(pi_mm.argmax(1) == pi_F.argmax(1)):.0%} of the cells",
 )
-mm_exact = max_margin.max_margin_irl(F.P, phi, F.gamma, F.rho0, mu_opt, eps=1e-5, max_iter=50)
+mm_exact = max_margin.max_margin_irl(F.P, phi, F.rho0, mu_opt, F.gamma, eps=1e-5, max_iter=50)
 print(f"with the exact mu(pi_E) instead of 50 demonstrations: margin {mm_exact.margin:.1e}")
 
 # %%
@@ -1178,7 +1178,7 @@ def soft_policy_panel(ax_v, ax_d, goal=(0, 5), temperature=0.1, step_cost=0.02,
     )
     d_w = maxent.state_action_visitation(w.mdp.P, pi_w, w.mdp.rho0, gamma=w.mdp.gamma).sum(1)
     show_values(ax_v, V_w, w, pi_w, title=f"soft $V$ and $\\pi$, $\\tau$ = {temperature:.3g}")
-    J_w = mdp.policy_return(w.mdp.P, w.mdp.R, w.mdp.gamma, pi_w, w.mdp.rho0)
+    J_w = mdp.policy_return(w.mdp.P, w.mdp.R, pi_w, w.mdp.rho0, w.mdp.gamma)
     if ax_d is not None:
         show_values(
             ax_d,
@@ -1378,7 +1378,7 @@ _ = sub[1].suptitle("MaxEnt IRL: recovered reward (Boltzmann expert, N = 200)", 
 
 
 # %%
-def evd_along(history, P_, R_star, gamma_, rho0_, phi_, pi_expert, every=5, greedy=False):
+def evd_along(history, P_, R_star, rho0_, gamma_, phi_, pi_expert, every=5, greedy=False):
     """EVD (M1-5.1) of the policy induced by every `every`-th iterate theta_i of a MaxEnt run.
 
     greedy=False: the soft-optimal policy (M1-4.4) at temperature 1; greedy=True: the
@@ -1392,12 +1392,12 @@ def evd_along(history, P_, R_star, gamma_, rho0_, phi_, pi_expert, every=5, gree
             pi_i = mdp.value_iteration(P_, R_i, gamma_)[1]
         else:
             pi_i = maxent.soft_value_iteration(P_, R_i, gamma_)[2]
-        evd.append(mdp.expected_value_difference(P_, R_star, gamma_, rho0_, pi_i, pi_expert))
+        evd.append(mdp.expected_value_difference(P_, R_star, pi_i, rho0_, gamma_, pi_expert=pi_expert))
     return steps, np.array(evd)
 
 
-steps, evd_grid = evd_along(me.history, F.P, R_true, F.gamma, F.rho0, phi, pi_soft)
-J_expert = mdp.policy_return(F.P, R_true, F.gamma, pi_soft, F.rho0)
+steps, evd_grid = evd_along(me.history, F.P, R_true, F.rho0, F.gamma, phi, pi_soft)
+J_expert = mdp.policy_return(F.P, R_true, pi_soft, F.rho0, F.gamma)
 mu_expert = feature_matching.policy_feature_expectations(x_soft, phi)  # exact mu(pi_E)
 evd_limit = theta_true @ (mu_expert - mu_soft_E)
 print(
@@ -1457,8 +1457,8 @@ for name, bundle, lr in (("tile types", lake_tiles, 0.1), ("one-hot states", lak
             run.history,
             L.P,
             L.R,
-            L.gamma,
             L.rho0,
+            L.gamma,
             bundle.phi,
             pi_lake,
             every=20,
@@ -1474,7 +1474,7 @@ for name, bundle, lr in (("tile types", lake_tiles, 0.1), ("one-hot states", lak
 _, tile_run, tile_mu_E, _ = lake_runs["tile types"]
 print("theta (tile types: frozen, hole, goal) =", tile_run.theta)
 implied = (1 - L.gamma) / L.gamma * tile_mu_E[2]  # J = (1-gamma)/gamma * mu_G for this reward
-J_tile_soft = mdp.policy_return(L.P, L.R, L.gamma, tile_run.pi, L.rho0)
+J_tile_soft = mdp.policy_return(L.P, L.R, tile_run.pi, L.rho0, L.gamma)
 print(
     f"return implied by the sample's goal counts {implied:.4f}; return of the fitted soft "
     f"policy {J_tile_soft:.4f}; expert {J_lake:.4f}"
@@ -1572,14 +1572,14 @@ for ax, name in zip(axes[1:], lake_runs, strict=True):
 # optimal policy so that all four numbers are on the same scale.
 
 # %%
-mm_soft = max_margin.max_margin_irl(F.P, phi, F.gamma, F.rho0, mu_soft_E, eps=1e-5, max_iter=50)
+mm_soft = max_margin.max_margin_irl(F.P, phi, F.rho0, mu_soft_E, F.gamma, eps=1e-5, max_iter=50)
 me_opt = maxent.maxent_irl(F.P, phi, F.rho0, mu_E, gamma=F.gamma, lr=0.05, n_iter=100)
 
 
 def greedy_evd(theta):
     """EVD (M1-5.1) of the optimal policy for phi @ theta, against the optimal expert."""
     _, pi_theta = mdp.value_iteration(F.P, phi @ theta, F.gamma)
-    return mdp.expected_value_difference(F.P, R_true, F.gamma, F.rho0, pi_theta)
+    return mdp.expected_value_difference(F.P, R_true, pi_theta, F.rho0, F.gamma)
 
 
 print(f"optimal return J* = {F.rho0 @ V_F:.3f}; greedy EVD of the learned reward:")
@@ -1643,7 +1643,7 @@ for w in bonus_weights:
     R_proxy = L.R + w * frozen_tiles[:, None]  # (S, A): the designer's proxy
     V_proxy, pi_proxy = mdp.value_iteration(L.P, R_proxy, L.gamma)
     proxy_returns.append(L.rho0 @ V_proxy)
-    true_returns.append(mdp.policy_return(L.P, L.R, L.gamma, pi_proxy, L.rho0))
+    true_returns.append(mdp.policy_return(L.P, L.R, pi_proxy, L.rho0, L.gamma))
     x_proxy = mdp.occupancy_measure(L.P, pi_proxy, L.rho0, L.gamma)
     goal_visits.append(x_proxy[lake.desc.ravel() == "G"].sum() * (1 - L.gamma))
 _, pi_hacked = mdp.value_iteration(L.P, L.R + bonus_weights[-1] * frozen_tiles[:, None], L.gamma)

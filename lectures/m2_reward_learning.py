@@ -291,7 +291,7 @@ for i, seed, j, n in tqdm(runs, desc="EVD vs N"):
     for name, R_learned in (("Deep MaxEnt", deep_n.R), ("linear MaxEnt", linear_n.R)):
         # (M2-1.6), what deep_maxent.greedy_evd computes, with J(pi*) = rho0 . V* reused
         _, pi_greedy = mdp.value_iteration(w.P, R_learned, GAMMA)
-        evd[name][i, j] = w.rho0 @ V_opt - mdp.policy_return(w.P, w.R, GAMMA, pi_greedy, w.rho0)
+        evd[name][i, j] = w.rho0 @ V_opt - mdp.policy_return(w.P, w.R, pi_greedy, w.rho0, GAMMA)
 
 fig, ax = plt.subplots(figsize=(5.5, 3.8), layout="constrained")
 for k, (name, values) in enumerate(evd.items()):
@@ -993,7 +993,7 @@ S, A = M.R.shape
 V_star, pi_star = mdp.value_iteration(M.P, M.R, M.gamma)
 uniform = mdp.uniform_policy(S, A)
 print(f"S = {S}, A = {A}, K = {K}; J* = {M.rho0 @ V_star:.3f}, "
-      f"J(uniform) = {mdp.policy_return(M.P, M.R, M.gamma, uniform, M.rho0):.3f}")
+      f"J(uniform) = {mdp.policy_return(M.P, M.R, uniform, M.rho0, M.gamma):.3f}")
 
 fig, ax = plt.subplots(figsize=(4.6, 3.9), layout="constrained")
 plotting.plot_grid_values(M.R[:, 0], world.shape, ax, title="true reward $R^*$ and optimal policy")
@@ -1060,7 +1060,7 @@ R_lin, R_mlp = (reward_learning.reward_table(m, phi) for m in (linear, mlp))
 print(f"linear: cosine(theta_hat, theta*) = {theta_hat @ theta_true / np.linalg.norm(theta_hat):.3f}")
 for name, R_hat in (("linear", R_lin), ("MLP", R_mlp)):
     _, pi_hat = mdp.value_iteration(M.P, R_hat, M.gamma)
-    evd = mdp.expected_value_difference(M.P, M.R, M.gamma, M.rho0, pi_hat)
+    evd = mdp.expected_value_difference(M.P, M.R, pi_hat, M.rho0, M.gamma)
     print(f"{name:6s}: held-out agreement {held_out_agreement(R_hat):.3f}, EVD of its plan "
           f"{evd:.3f}")
 plotting.plot_reward_comparison(M.R[:, 0], R_lin[:, 0], world.shape)
@@ -1282,10 +1282,10 @@ R_proxy = reward_learning.reward_table(
     reward_learning.fit_reward(phi, h_s, h_a, h_pairs, h_y, kind="linear", l2=1e-2), phi)
 pressures = np.logspace(-1, 2, 13)
 hack = np.array([
-    [mdp.policy_return(M.P, R, M.gamma, pi_beta, M.rho0) for R in (R_proxy, R_hazard)]
+    [mdp.policy_return(M.P, R, pi_beta, M.rho0, M.gamma) for R in (R_proxy, R_hazard)]
     for pi_beta in (maxent.soft_value_iteration(M.P, R_proxy, M.gamma, temperature=1 / b)[2]
                     for b in pressures)])  # (len(pressures), 2): proxy and true return
-J_random = np.array([mdp.policy_return(M.P, R, M.gamma, uniform, M.rho0)
+J_random = np.array([mdp.policy_return(M.P, R, uniform, M.rho0, M.gamma)
                      for R in (R_proxy, R_hazard)])
 J_best = np.array([M.rho0 @ mdp.value_iteration(M.P, R, M.gamma)[0] for R in (R_proxy, R_hazard)])
 hack_norm = (hack - J_random) / (J_best - J_random)  # 0: random policy, 1: optimal for that reward

@@ -713,7 +713,7 @@ table.append((f"CVaR_0.2(c) <= 1 (t = {t_cvar})", sol_cvar.value,
 sol_rob = constraint_types.solve_robust(M, C_set, 0.5)
 robust_ok = []
 for pi in constraint_types.penalty_policies(M, C, lams):
-    robust_ok.append(bool((cmdp.policy_costs(M.P, C_set, M.gamma, pi, M.rho0) <= 0.5 + 1e-9).all()))
+    robust_ok.append(bool((cmdp.policy_costs(M.P, C_set, pi, M.rho0, M.gamma) <= 0.5 + 1e-9).all()))
 pen_rob = [m.value for m, ok in zip(penalty, robust_ok, strict=True) if ok]
 table.append(("robust: E[c_j] <= 0.5, 3 maps", sol_rob.value, max(pen_rob) if pen_rob else None))
 free = penalty[0].value

@@ -104,8 +104,8 @@ Mw = work.mdp
 print(f"budget d = {work.d[0]:.1f}   (1 / (1 - gamma) = {1 / (1 - Mw.gamma):.0f})")
 for name, pi in [("always work", [[1.0, 0.0]]), ("always rest", [[0.0, 1.0]]),
                  ("work w.p. 0.3", [[0.3, 0.7]])]:
-    J_R = mdp.policy_return(Mw.P, Mw.R, Mw.gamma, np.array(pi), Mw.rho0)
-    J_C = cmdp.policy_costs(Mw.P, work.C, Mw.gamma, np.array(pi), Mw.rho0)[0]
+    J_R = mdp.policy_return(Mw.P, Mw.R, np.array(pi), Mw.rho0, Mw.gamma)
+    J_C = cmdp.policy_costs(Mw.P, work.C, np.array(pi), Mw.rho0, Mw.gamma)[0]
     print(f"{name:14s} return {J_R:5.2f}  cost {J_C:5.2f}  feasible: {J_C <= work.d[0] + 1e-12}")
 
 # %% [markdown]
@@ -170,7 +170,7 @@ print(world.tiles())  # S start, T goal
 print("hazard cells (cost 1 per step):\n", C[0, :, 0].reshape(world.shape).astype(int))
 
 V_free, pi_free = mdp.value_iteration(P, R, gamma)
-cost_free = cmdp.policy_costs(P, C, gamma, pi_free, rho0)[0]
+cost_free = cmdp.policy_costs(P, C, pi_free, rho0, gamma)[0]
 lowest = cmdp.min_cost(P, C[0], rho0, gamma)
 print(f"unconstrained optimum: return {rho0 @ V_free:.4f}, hazard cost {cost_free:.3f}")
 print(f"smallest achievable hazard cost (min-cost LP): {lowest:.4f}")
@@ -256,7 +256,7 @@ print(f"complementary slackness: lambda (J_C - d) = {sol.lam[0] * (sol.costs[0] 
 print(f"LP policy on R_lambda: {rho0 @ mdp.policy_evaluation(P, R_lam, gamma, sol.pi):.6f} "
       f"= optimum {rho0 @ V_lam:.6f}")
 print(f"a deterministic optimum of R_lambda has hazard cost "
-      f"{cmdp.policy_costs(P, C, gamma, pi_lam, rho0)[0]:.4f} vs budget {d[0]}")
+      f"{cmdp.policy_costs(P, C, pi_lam, rho0, gamma)[0]:.4f} vs budget {d[0]}")
 solver_check = cmdp.solve_cmdp_linprog(P, R, C, d, rho0, gamma)
 print(f"independent LP (scipy linprog/HiGHS): value {solver_check.value:.6f}, "
       f"lambda {solver_check.lam[0]:.6f}")
@@ -544,10 +544,10 @@ for name, pi in policies.items():
     states, actions = mdp.sample_trajectories(P, pi, rho0, 1000, 100, rng)
     samples[name] = constraint_metrics.trajectory_costs(states, actions, C[0], gamma)
     m = constraint_metrics.constraint_metrics(samples[name], budget=d[0], alpha=0.1)
-    exact = cmdp.policy_costs(P, C, gamma, pi, rho0)[0]
+    exact = cmdp.policy_costs(P, C, pi, rho0, gamma)[0]
     print(f"{name:32s} E[c] = {m.expected:.3f} (exact {exact:.3f}), Pr(c > d) = "
           f"{m.violation_probability:.3f}, CVaR_0.1 = {m.cvar:.3f}, "
-          f"return {mdp.policy_return(P, R, gamma, pi, rho0):.3f}")
+          f"return {mdp.policy_return(P, R, pi, rho0, gamma):.3f}")
 
 fig, ax = plt.subplots(figsize=(7, 3.4), layout="constrained")
 bins = np.linspace(0, max(c.max() for c in samples.values()), 40)

@@ -25,16 +25,16 @@ def random_cmdp(
     rng = np.random.default_rng(seed + 1)
     C = rng.random((m, S, A))
     _, pi = mdp.value_iteration(M.P, M.R, gamma)
-    free = cmdp.policy_costs(M.P, C, gamma, pi, M.rho0)  # costs of the unconstrained optimum
+    free = cmdp.policy_costs(M.P, C, pi, M.rho0, gamma)  # costs of the unconstrained optimum
     _, pi_low = mdp.value_iteration(M.P, -C.sum(axis=0), gamma)
-    low = cmdp.policy_costs(M.P, C, gamma, pi_low, M.rho0)
+    low = cmdp.policy_costs(M.P, C, pi_low, M.rho0, gamma)
     return cmdp.CMDP(M, C, low + tightness * (free - low))
 
 
 def slack(P, R, C, rho0, gamma):
     """Budgets that the unconstrained optimum meets with room to spare."""
     _, pi = mdp.value_iteration(P, R, gamma)
-    return cmdp.policy_costs(P, C, gamma, pi, rho0) + 1.0
+    return cmdp.policy_costs(P, C, pi, rho0, gamma) + 1.0
 
 
 # --------------------------------------------------------------------------- #
@@ -95,8 +95,8 @@ def test_lp_solution_is_a_feasible_occupancy(seed, m, gamma):
     assert grading.distribution_message(sol.pi, "pi", atol=1e-9) is None
     x_pi = mdp.occupancy_measure(P, sol.pi, rho0, gamma)  # the extracted policy realises x
     np.testing.assert_allclose(x_pi, sol.x, atol=1e-7)
-    assert abs(mdp.policy_return(P, R, gamma, sol.pi, rho0) - sol.value) < 1e-7
-    np.testing.assert_allclose(cmdp.policy_costs(P, C, gamma, sol.pi, rho0), sol.costs, atol=1e-7)
+    assert abs(mdp.policy_return(P, R, sol.pi, rho0, gamma) - sol.value) < 1e-7
+    np.testing.assert_allclose(cmdp.policy_costs(P, C, sol.pi, rho0, gamma), sol.costs, atol=1e-7)
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -189,8 +189,8 @@ def test_randomised_optimum_example():
     M = problem.mdp
     for a in range(2):  # neither deterministic policy is feasible and optimal
         pi = np.eye(2)[[a]]
-        J_C = cmdp.policy_costs(M.P, problem.C, M.gamma, pi, M.rho0)[0]
-        J_R = mdp.policy_return(M.P, M.R, M.gamma, pi, M.rho0)
+        J_C = cmdp.policy_costs(M.P, problem.C, pi, M.rho0, M.gamma)[0]
+        J_R = mdp.policy_return(M.P, M.R, pi, M.rho0, M.gamma)
         assert J_C > problem.d[0] or J_R < sol.value - 1
 
 
@@ -232,7 +232,7 @@ def test_min_cost_equals_value_iteration_on_the_negated_cost(random_mdp):
 
 def test_jointly_infeasible_budgets():
     # one state, two actions; cost 0 penalises action 0, cost 1 penalises action 1
-    M = mdp.TabularMDP(np.ones((1, 2, 1)), np.zeros((1, 2)), 0.5, np.ones(1))
+    M = mdp.TabularMDP(np.ones((1, 2, 1)), np.zeros((1, 2)), np.ones(1), 0.5)
     C = np.array([[[1.0, 0.0]], [[0.0, 1.0]]])  # (2, 1, 2); J_C0 + J_C1 = 2 for every policy
     with pytest.raises(cmdp.InfeasibleBudgetError, match="no policy meets all together") as info:
         cmdp.solve_cmdp(M.P, M.R, C, [0.5, 0.5], M.rho0, 0.5)

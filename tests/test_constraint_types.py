@@ -24,11 +24,11 @@ def test_counted_mdp_is_a_valid_mdp_with_the_same_returns(grid):
     assert cm.mdp.n_states == 5 * M.n_states
     rng = np.random.default_rng(0)
     pi = rng.dirichlet(np.ones(4), size=M.n_states)
-    J = mdp.policy_return(M.P, M.R, M.gamma, pi, M.rho0)
-    J_aug = mdp.policy_return(cm.mdp.P, cm.mdp.R, M.gamma, ct.lift_policy(cm, pi), cm.mdp.rho0)
+    J = mdp.policy_return(M.P, M.R, pi, M.rho0, M.gamma)
+    J_aug = mdp.policy_return(cm.mdp.P, cm.mdp.R, ct.lift_policy(cm, pi), cm.mdp.rho0, M.gamma)
     assert J == pytest.approx(J_aug)
     m = ct.exact_metrics(cm, pi, d=1, alpha=0.2)
-    assert m.expected_cost == pytest.approx(cmdp.policy_costs(M.P, C[None], M.gamma, pi, M.rho0)[0])
+    assert m.expected_cost == pytest.approx(cmdp.policy_costs(M.P, C[None], pi, M.rho0, M.gamma)[0])
     with pytest.raises(ValueError, match="0/1"):
         ct.counted_mdp(M, 0.5 * C, 3)
 
@@ -57,7 +57,7 @@ def test_each_constraint_holds_at_its_optimum_and_binds(grid):
     sol, t = ct.solve_cvar(cm, 1.5, 0.2)
     assert ct.exact_metrics(cm, sol.pi, 1, 0.2).cvar <= 1.5 + 1e-6
     free = ct.penalty_policies(M, C, [0.0])[0]
-    assert sol.value < mdp.policy_return(M.P, M.R, M.gamma, free, M.rho0)
+    assert sol.value < mdp.policy_return(M.P, M.R, free, M.rho0, M.gamma)
 
 
 def test_constraints_order_as_they_should(grid):
@@ -81,7 +81,7 @@ def test_robust_constraint_holds_for_every_cost_map(grid):
     M, C, cm = grid
     C2 = np.roll(C, 1, axis=0)  # a second, shifted hazard map
     sol = ct.solve_robust(M, np.stack([C, C2]), 0.3)
-    costs = cmdp.policy_costs(M.P, np.stack([C, C2]), M.gamma, sol.pi, M.rho0)
+    costs = cmdp.policy_costs(M.P, np.stack([C, C2]), sol.pi, M.rho0, M.gamma)
     assert (costs <= 0.3 + 1e-6).all()
     single = cmdp.solve_cmdp_linprog(M.P, M.R, C[None], [0.3], M.rho0, M.gamma)
     assert sol.value <= single.value + 1e-9

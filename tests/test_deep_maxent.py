@@ -228,14 +228,14 @@ def test_deep_beats_linear_on_objectworld_with_many_demonstrations():
     linear = dm.linear_maxent_baseline(
         w.features, w.P, w.rho0, mu, gamma=gamma, horizon=T, lr=0.05, n_iter=120
     )
-    evd_deep = dm.greedy_evd(w.P, w.R, gamma, w.rho0, deep.R)
-    evd_linear = dm.greedy_evd(w.P, w.R, gamma, w.rho0, linear.R)
+    evd_deep = dm.greedy_evd(w.P, w.R, deep.R, w.rho0, gamma)
+    evd_linear = dm.greedy_evd(w.P, w.R, linear.R, w.rho0, gamma)
     assert evd_deep < 0.7 * evd_linear, (evd_deep, evd_linear)
 
 
 def test_greedy_evd_is_zero_for_the_true_reward_and_positive_for_a_flat_one(world):
-    assert abs(dm.greedy_evd(world.P, world.R, 0.9, world.rho0, world.reward)) < 1e-6
-    assert dm.greedy_evd(world.P, world.R, 0.9, world.rho0, np.zeros(36)) > 0.1
+    assert abs(dm.greedy_evd(world.P, world.R, world.reward, world.rho0, 0.9)) < 1e-6
+    assert dm.greedy_evd(world.P, world.R, np.zeros(36), world.rho0, 0.9) > 0.1
 
 
 def test_linear_baseline_uses_feature_expectations(world):

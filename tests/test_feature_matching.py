@@ -55,7 +55,7 @@ def test_policy_feature_expectations_give_the_return(random_mdp, rng):
     x = mdp.occupancy_measure(M.P, pi, M.rho0, M.gamma)
     mu = fm.policy_feature_expectations(x, phi)
     assert theta @ mu == pytest.approx(
-        mdp.policy_return(M.P, phi @ theta, M.gamma, pi, M.rho0), rel=1e-10
+        mdp.policy_return(M.P, phi @ theta, pi, M.rho0, M.gamma), rel=1e-10
     )
     x_t = mdp.finite_horizon_occupancy(M.P, pi, M.rho0, 5, M.gamma)  # (T, S, A)
     np.testing.assert_allclose(

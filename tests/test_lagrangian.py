@@ -11,9 +11,9 @@ def random_cmdp(seed: int, m: int = 1, gamma: float = 0.9, tightness: float = 0.
     M = grading.random_mdp(seed, 6, 3, gamma)
     C = np.random.default_rng(seed + 1).random((m, 6, 3))
     _, pi = mdp.value_iteration(M.P, M.R, gamma)
-    free = cmdp.policy_costs(M.P, C, gamma, pi, M.rho0)
+    free = cmdp.policy_costs(M.P, C, pi, M.rho0, gamma)
     _, pi_low = mdp.value_iteration(M.P, -C.sum(axis=0), gamma)
-    low = cmdp.policy_costs(M.P, C, gamma, pi_low, M.rho0)
+    low = cmdp.policy_costs(M.P, C, pi_low, M.rho0, gamma)
     return cmdp.CMDP(M, C, low + tightness * (free - low))
 
 
@@ -25,7 +25,7 @@ def test_averaged_best_response_iterate_reaches_the_lp_value(seed, m):
     assert abs(out.avg_return - lp.value) < 0.01 * (1 + abs(lp.value))
     assert np.all(out.avg_costs <= problem.d + 0.01)
     M = problem.mdp  # the averaged iterate is a real policy with exactly those numbers
-    assert abs(mdp.policy_return(M.P, M.R, M.gamma, out.pi_avg, M.rho0) - out.avg_return) < 1e-8
+    assert abs(mdp.policy_return(M.P, M.R, out.pi_avg, M.rho0, M.gamma) - out.avg_return) < 1e-8
     np.testing.assert_allclose(out.lam[-1], lp.lam, atol=0.5)
 
 
@@ -118,8 +118,8 @@ def test_estimate_returns_matches_the_exact_values():
     pi = grading.random_policy(8, 6, 3)
     states, actions = mdp.sample_trajectories(P, pi, rho0, 3000, 80, np.random.default_rng(8))
     J_R, J_C = lagrangian.estimate_returns(states, actions, R, C, gamma)
-    exact_R = mdp.policy_return(P, R, gamma, pi, rho0)
-    exact_C = cmdp.policy_costs(P, C, gamma, pi, rho0)
+    exact_R = mdp.policy_return(P, R, pi, rho0, gamma)
+    exact_C = cmdp.policy_costs(P, C, pi, rho0, gamma)
     assert abs(J_R - exact_R) < 0.15 and np.abs(J_C - exact_C).max() < 0.1
 
 

@@ -49,13 +49,13 @@ def test_separable_expert_recovers_the_reward_direction(random_mdp, gamma):
     """mu_E = mu(pi*) + delta u is separated best by theta = u, with margin delta."""
     M, phi, u, mu_star = problem(random_mdp, seed=1, gamma=gamma)
     delta = 0.2 / (1 - gamma)
-    res = max_margin.max_margin_irl(M.P, phi, gamma, M.rho0, mu_star + delta * u)
+    res = max_margin.max_margin_irl(M.P, phi, M.rho0, mu_star + delta * u, gamma)
     assert res.converged and res.separable
     assert res.margin == pytest.approx(delta, rel=1e-5)
     np.testing.assert_allclose(res.theta, u, atol=1e-4, err_msg="max-margin theta != u")
     check_separation(res, M, phi, mu_star + delta * u)
     _, pi = mdp.value_iteration(M.P, phi @ res.theta, gamma)
-    evd = mdp.expected_value_difference(M.P, phi @ u, gamma, M.rho0, pi)
+    evd = mdp.expected_value_difference(M.P, phi @ u, pi, M.rho0, gamma)
     assert abs(evd) < 1e-6, f"EVD of the learned reward's optimal policy is {evd:.3g}"
 
 
@@ -64,7 +64,7 @@ def test_expert_attained_by_a_policy_gives_zero_margin_and_an_explaining_theta(r
     M, phi, u, mu_star = problem(random_mdp, seed=2, gamma=gamma)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        res = max_margin.max_margin_irl(M.P, phi, gamma, M.rho0, mu_star)
+        res = max_margin.max_margin_irl(M.P, phi, M.rho0, mu_star, gamma)
     assert res.converged and not res.separable
     assert abs(res.margin) <= 1e-6
     check_separation(res, M, phi, mu_star)
@@ -80,7 +80,7 @@ def test_expert_inside_the_hull_is_handled_without_warnings(random_mdp):
     mu_E = 0.5 * mu_uniform + 0.5 * mu_star  # a mixture: strictly achievable
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        res = max_margin.max_margin_irl(M.P, phi, 0.9, M.rho0, mu_E)
+        res = max_margin.max_margin_irl(M.P, phi, M.rho0, mu_E, 0.9)
     assert not res.separable and res.margin <= 1e-6
     check_separation(res, M, phi, mu_E)
 
@@ -90,7 +90,7 @@ def test_margin_histories_bracket_the_optimum(random_mdp, gamma):
     M, phi, u, mu_star = problem(random_mdp, seed=4, gamma=gamma, K=3)
     rng = np.random.default_rng(4)
     mu_E = mu_star + rng.normal(size=3) / (1 - gamma)  # an arbitrary, noisy expert
-    res = max_margin.max_margin_irl(M.P, phi, gamma, M.rho0, mu_E)
+    res = max_margin.max_margin_irl(M.P, phi, M.rho0, mu_E, gamma)
     assert res.converged
     assert len(res.policies) == len(res.margins) + 1 == len(res.mus)
     np.testing.assert_array_equal(res.policies[0], mdp.uniform_policy(8, 3))
@@ -105,9 +105,9 @@ def test_sparse_equals_dense_and_inputs_are_not_mutated(random_mdp):
     M, phi, u, mu_star = problem(random_mdp, seed=5, gamma=0.9)
     P, mu_E = np.array(M.P), mu_star + 0.5 * u
     copies = [a.copy() for a in (P, phi, mu_E)]
-    dense = max_margin.max_margin_irl(P, phi, 0.9, M.rho0, mu_E)
+    dense = max_margin.max_margin_irl(P, phi, M.rho0, mu_E, 0.9)
     Ps = sp.csr_matrix(P.reshape(8 * 3, 8))
-    sparse = max_margin.max_margin_irl(Ps, phi, 0.9, M.rho0, mu_E)
+    sparse = max_margin.max_margin_irl(Ps, phi, M.rho0, mu_E, 0.9)
     np.testing.assert_allclose(sparse.theta, dense.theta, atol=1e-6)
     assert sparse.margin == pytest.approx(dense.margin, abs=1e-8)
     for before, after in zip(copies, (P, phi, mu_E), strict=True):
@@ -117,7 +117,7 @@ def test_sparse_equals_dense_and_inputs_are_not_mutated(random_mdp):
 def test_max_iter_caps_the_loop(random_mdp):
     M, phi, u, mu_star = problem(random_mdp, seed=6, gamma=0.9)
     mu_E = mu_star + np.random.default_rng(6).normal(size=4) * 10
-    res = max_margin.max_margin_irl(M.P, phi, 0.9, M.rho0, mu_E, max_iter=1)
+    res = max_margin.max_margin_irl(M.P, phi, M.rho0, mu_E, 0.9, max_iter=1)
     assert len(res.margins) == 1 and len(res.policies) == 2
     check_separation(res, M, phi, mu_E)
 
@@ -134,7 +134,7 @@ def test_max_iter_caps_the_loop(random_mdp):
 )
 def test_bad_inputs_are_rejected_with_messages(random_mdp, kwargs, match):
     M, phi, u, mu_star = problem(random_mdp, seed=7, gamma=0.9)
-    args = dict(P=M.P, phi=phi, gamma=0.9, rho0=M.rho0, mu_E=mu_star) | kwargs
+    args = dict(P=M.P, phi=phi, rho0=M.rho0, mu_E=mu_star, gamma=0.9) | kwargs
     extra = {k: args.pop(k) for k in ("max_iter",) if k in args}
     with pytest.raises(ValueError, match=match):
         max_margin.max_margin_irl(*args.values(), **extra)

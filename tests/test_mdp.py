@@ -52,7 +52,7 @@ def test_occupancy_flow_mass_and_linearity_of_return(small_mdp, rng):
     assert grading.flow_conservation_message(M.P, x, M.rho0, M.gamma, atol=1e-9) is None
     assert x.sum() == pytest.approx(1 / (1 - M.gamma), rel=1e-9)
     assert (x * M.R).sum() == pytest.approx(
-        mdp.policy_return(M.P, M.R, M.gamma, pi, M.rho0), rel=1e-9, abs=1e-9
+        mdp.policy_return(M.P, M.R, pi, M.rho0, M.gamma), rel=1e-9, abs=1e-9
     )
     assert (x >= -1e-12).all()
 
@@ -133,13 +133,13 @@ def test_gamma_zero_is_greedy_in_immediate_reward(rng):
 def test_evd_is_zero_for_the_optimal_policy_and_positive_otherwise(small_mdp):
     M = small_mdp
     _, pi_star = mdp.value_iteration(M.P, M.R, M.gamma)
-    assert mdp.expected_value_difference(M.P, M.R, M.gamma, M.rho0, pi_star) == pytest.approx(
+    assert mdp.expected_value_difference(M.P, M.R, pi_star, M.rho0, M.gamma) == pytest.approx(
         0.0, abs=1e-6
     )
     worst = mdp.greedy_policy(
         -mdp.bellman_backup(M.P, M.R, M.gamma, mdp.value_iteration(M.P, M.R, M.gamma)[0])
     )
-    evd = mdp.expected_value_difference(M.P, M.R, M.gamma, M.rho0, worst, pi_expert=pi_star)
+    evd = mdp.expected_value_difference(M.P, M.R, worst, M.rho0, M.gamma, pi_expert=pi_star)
     assert evd > 0
 
 
@@ -213,8 +213,8 @@ def test_tabular_mdp_validates_and_is_read_only():
     P[5, 0] = 0.0
     P[5, 0, 0] = 1.0  # terminal state 5 now leaks to state 0
     with pytest.raises(ValueError, match="terminal state 5 is not absorbing"):
-        mdp.TabularMDP(P, M.R, 0.9, M.rho0, M.terminal)
-    state_reward = mdp.TabularMDP(M.P, np.arange(6.0), 0.9, M.rho0)
+        mdp.TabularMDP(P, M.R, M.rho0, 0.9, M.terminal)
+    state_reward = mdp.TabularMDP(M.P, np.arange(6.0), M.rho0, 0.9)
     np.testing.assert_array_equal(state_reward.R[:, 1], np.arange(6.0))
 
 

@@ -232,10 +232,10 @@ def test_loop_is_deterministic_reaches_true_performance_and_reports_evd():
     np.testing.assert_array_equal(h.n_labels, 8 * np.arange(1, 9))
     assert h.normalised_return[-1] > 0.9, h.normalised_return
     _, pi_hat = mdp.value_iteration(M.P, h.R_hat, M.gamma)
-    evd = mdp.expected_value_difference(M.P, M.R, M.gamma, M.rho0, pi_hat)
+    evd = mdp.expected_value_difference(M.P, M.R, pi_hat, M.rho0, M.gamma)
     assert h.evd[-1] == pytest.approx(evd, abs=1e-7)
     assert h.true_return[-1] == pytest.approx(
-        mdp.policy_return(M.P, M.R, M.gamma, pi_hat, M.rho0), abs=1e-7
+        mdp.policy_return(M.P, M.R, pi_hat, M.rho0, M.gamma), abs=1e-7
     )
     assert h.agreement > 0.85
 

@@ -210,5 +210,5 @@ def frozen_lake(
     terminal = np.isin(chars.ravel(), list(TERMINAL_TILES))
     name = "FrozenLake " + (f"{H}x{W} custom" if desc is not None else str(map_name))
     name += " slippery" if is_slippery else ""
-    mdp = TabularMDP(P, R, gamma, rho0, terminal, name=name)
+    mdp = TabularMDP(P, R, rho0, gamma, terminal, name=name)
     return FrozenLake(mdp=mdp, desc=chars, phi=phi, feature_names=names)

@@ -283,7 +283,7 @@ def make_gridworld(
         P[rows * S + cols] = probs  # entries are unique: assignment is safe here
         P = P.reshape(S, A, S)
     R = _reward_table(r_map.ravel(), term, absorbing, rows, cols, probs)  # (S, A)
-    mdp = TabularMDP(P, R, gamma, rho0, term, name=f"GridWorld {H}x{W}")
+    mdp = TabularMDP(P, R, rho0, gamma, term, name=f"GridWorld {H}x{W}")
     phi = np.broadcast_to(state_phi[:, None, :], (S, A, state_phi.shape[1]))  # (S, A, K) view
     if feature_names is not None:
         names = tuple(feature_names)

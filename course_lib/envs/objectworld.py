@@ -305,7 +305,7 @@ def make_objectworld(
         P[rows * S + cols] = probs  # entries are unique after _transition_entries
         P = P.reshape(S, A, S)
     reward = objectworld_reward((N, N), objects, C)
-    mdp = TabularMDP(P, reward, gamma, np.full(S, 1.0 / S), name=f"ObjectWorld {N}x{N}")
+    mdp = TabularMDP(P, reward, np.full(S, 1.0 / S), gamma, name=f"ObjectWorld {N}x{N}")
     return ObjectWorld(
         mdp=mdp,
         shape=(N, N),

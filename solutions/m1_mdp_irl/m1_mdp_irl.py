@@ -743,7 +743,7 @@ report.score()
 
 
 # %% max_margin_irl__solution allow=[]
-def max_margin_irl(P, phi, gamma, rho0, mu_E, eps=1e-6, max_iter=50):
+def max_margin_irl(P, phi, rho0, mu_E, gamma, eps=1e-6, max_iter=50):
     """Max-Margin IRL (M1-3.3) by cutting planes (M1-3.4); returns ``(theta, margin)``."""
     ### BEGIN SOLUTION
     S, A, K = phi.shape
@@ -785,14 +785,14 @@ pi_star = mdp.value_iteration(M.P, phi @ theta_true, 0.9)[1]
 x_star = mdp.occupancy_measure(M.P, pi_star, M.rho0, 0.9)
 mu_E = feature_matching.policy_feature_expectations(x_star, phi) + 0.5 * theta_true
 with report.case("[unit-ball] mu_E 0.5 beyond the best policy for theta_true: ||theta|| <= 1"):
-    out = report.call(max_margin_irl, M.P, phi, 0.9, M.rho0, mu_E, substitute=_stages)
+    out = report.call(max_margin_irl, M.P, phi, M.rho0, mu_E, gamma=0.9, substitute=_stages)
     theta, margin = grading.unpack(out, "max_margin_irl", ("theta", "margin"))
     report.require(grading.array_message(theta, "theta", (3,)))
     if np.linalg.norm(theta) > 1 + 1e-6:
         raise grading.GradingFailure(f"||theta|| = {np.linalg.norm(theta):.4g} > 1: keep the "
                                      "constraint cp.norm(theta, 2) <= 1 (M1-3.3)")
 with report.case("[sign] mu_E 0.5 beyond the best policy for theta_true = (0.6, -0.8, 0)"):
-    out = report.call(max_margin_irl, M.P, phi, 0.9, M.rho0, mu_E, substitute=_stages)
+    out = report.call(max_margin_irl, M.P, phi, M.rho0, mu_E, gamma=0.9, substitute=_stages)
     theta, margin = grading.unpack(out, "max_margin_irl", ("theta", "margin"))
     report.require(grading.array_message(theta, "theta", (3,)))
     if np.linalg.norm(theta) > 1 + 1e-6:
@@ -827,12 +827,12 @@ def _mu(P, pi, rho0, gamma, phi):
     return feature_matching.policy_feature_expectations(x, phi)
 
 
-def _check_max_margin(label, P, phi, gamma, rho0, mu_E, theta_expected=None):
+def _check_max_margin(label, P, phi, rho0, mu_E, gamma, theta_expected=None):
     """One case: separation by the reported margin, ||theta|| <= 1, the optimal margin."""
     K = phi.shape[2]
-    best = max_margin.max_margin_irl(P, phi, gamma, rho0, mu_E).margin
+    best = max_margin.max_margin_irl(P, phi, rho0, mu_E, gamma).margin
     with report.case(label):
-        out = report.call(max_margin_irl, P, phi, gamma, rho0, mu_E, substitute=_stages)
+        out = report.call(max_margin_irl, P, phi, rho0, mu_E, gamma=gamma, substitute=_stages)
         theta, margin = grading.unpack(out, "max_margin_irl", ("theta", "margin"))
         report.require(grading.array_message(theta, "theta", (K,)))
         if np.ndim(margin) != 0 or not np.isfinite(margin):
@@ -870,17 +870,17 @@ for i, seed in enumerate(grading.seeds("max_margin_irl", 3)):
     pi_star = mdp.value_iteration(M.P, phi @ theta_true, gamma)[1]
     mu_E = _mu(M.P, pi_star, M.rho0, gamma, phi) + delta * theta_true
     label = f"{M.name}, gamma={gamma}: expert {delta} beyond the optimal policy of a known theta"
-    _check_max_margin(label, M.P, phi, gamma, M.rho0, mu_E, theta_expected=theta_true)
+    _check_max_margin(label, M.P, phi, M.rho0, mu_E, gamma, theta_expected=theta_true)
     if i == 1:  # a finite sample of the expert: mu_E lies outside the achievable set
         demos = mdp.sample_trajectories(M.P, pi_star, M.rho0, 30, 80, np.random.default_rng(seed))
         mu_E = feature_matching.feature_expectations(*demos, phi, gamma)
         label = f"{M.name}, gamma={gamma}: mu_E from 30 sampled demonstrations (seed={seed})"
-        _check_max_margin(label, M.P, phi, gamma, M.rho0, mu_E)
+        _check_max_margin(label, M.P, phi, M.rho0, mu_E, gamma)
     if i == 2:  # a stochastic expert inside the achievable set: the optimal margin is 0
         pi_mix = 0.5 * pi_star + 0.5 * grading.random_policy(seed, 8, 3)
         mu_E = _mu(M.P, pi_mix, M.rho0, gamma, phi)
         label = f"{M.name}, gamma={gamma}: a stochastic expert, not separable (margin 0)"
-        _check_max_margin(label, M.P, phi, gamma, M.rho0, mu_E)
+        _check_max_margin(label, M.P, phi, M.rho0, mu_E, gamma)
 lake = frozen_lake.frozen_lake("4x4", is_slippery=True, gamma=0.9)
 tiles = lake.desc.ravel()
 state_phi = np.stack([tiles == "G", tiles == "H", np.isin(tiles, ["F", "S"])], axis=-1)
@@ -891,7 +891,7 @@ demos = mdp.sample_trajectories(
 )
 mu_E = feature_matching.feature_expectations(*demos, phi, 0.9)
 label = "FrozenLake 4x4 slippery, gamma=0.9, goal/hole/frozen features, 40 sampled demonstrations"
-_check_max_margin(label, lake.mdp.P, phi, 0.9, lake.mdp.rho0, mu_E)
+_check_max_margin(label, lake.mdp.P, phi, lake.mdp.rho0, mu_E, 0.9)
 report.score()
 ### END HIDDEN TESTS
 

@@ -604,7 +604,7 @@ VARIANTS_MAX_MARGIN = [
         "max_margin_irl/variant_constraint_list",
         "one constraint per cut in a list, sum_squares(theta) <= 1, Clarabel named explicitly",
         '''
-def max_margin_irl(P, phi, gamma, rho0, mu_E, eps=1e-6, max_iter=50):
+def max_margin_irl(P, phi, rho0, mu_E, gamma, eps=1e-6, max_iter=50):
     """Max-Margin IRL (M1-3.3) by cutting planes (M1-3.4); returns ``(theta, margin)``."""
     S, A, K = phi.shape
 
@@ -634,7 +634,7 @@ def max_margin_irl(P, phi, gamma, rho0, mu_E, eps=1e-6, max_iter=50):
         "max_margin_irl/variant_projection_dual",
         "solves the dual of each master problem: the distance from mu_E to the hull of the cuts",
         '''
-def max_margin_irl(P, phi, gamma, rho0, mu_E, eps=1e-6, max_iter=50):
+def max_margin_irl(P, phi, rho0, mu_E, gamma, eps=1e-6, max_iter=50):
     """Max-Margin IRL (M1-3.3) by cutting planes (M1-3.4); returns ``(theta, margin)``."""
     S, A, K = phi.shape
 
@@ -675,7 +675,7 @@ VARIANTS_MAX_MARGIN.append(
         "the QP form min ||w||^2 s.t. w . (mu_E - mu_i) >= 1 (theta = w / ||w||, t = 1 / ||w||); "
         "an infeasible QP means margin 0",
         '''
-def max_margin_irl(P, phi, gamma, rho0, mu_E, eps=1e-6, max_iter=50):
+def max_margin_irl(P, phi, rho0, mu_E, gamma, eps=1e-6, max_iter=50):
     """Max-Margin IRL (M1-3.3) by cutting planes (M1-3.4); returns ``(theta, margin)``."""
     S, A, K = phi.shape
 

@@ -165,12 +165,12 @@ def _lp_instance(seed, m=1, gamma=0.9, tightness=0.5, S=6, A=3, unreachable=Fals
         P[:, :, -1] = 0.0
         rho0[0] += rho0[-1]
         rho0[-1] = 0.0
-        M = mdp.TabularMDP(P, M.R, gamma, rho0, name=f"{M.name} (state {S - 1} unreachable)")
+        M = mdp.TabularMDP(P, M.R, rho0, gamma, name=f"{M.name} (state {S - 1} unreachable)")
     C = np.random.default_rng(seed + 1).random((m, S, A))
     _, pi_free = mdp.value_iteration(M.P, M.R, gamma)
     _, pi_low = mdp.value_iteration(M.P, -C.sum(axis=0), gamma)
-    free = cmdp.policy_costs(M.P, C, gamma, pi_free, M.rho0)
-    low = cmdp.policy_costs(M.P, C, gamma, pi_low, M.rho0)
+    free = cmdp.policy_costs(M.P, C, pi_free, M.rho0, gamma)
+    low = cmdp.policy_costs(M.P, C, pi_low, M.rho0, gamma)
     return M, C, low + tightness * (free - low)
 
 
