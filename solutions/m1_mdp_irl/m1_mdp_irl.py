@@ -274,7 +274,8 @@ report.score()
 # Implement the Bellman optimality backup (M1-1.2), `Q = R + gamma P V` and
 # `V = max_a Q`, iterated from `V = 0`:
 #
-# * `P @ V` multiplies the last axis of `P` `(S, A, S)` with `V` `(S,)` and gives `(S, A)`;
+# * `P V` is the expected value of the next state, `sum_{s'} P[s, a, s'] V[s']`, for
+#   every pair `(s, a)`: one array operation, no loop over states;
 # * stop when the largest change `delta = max_s |V_new(s) - V(s)|` satisfies
 #   `delta <= tol * (1 - gamma) / gamma`; this guarantees `max_s |V(s) - V*(s)| <= tol`
 #   (with `gamma = 0` one backup is exact);
@@ -283,6 +284,13 @@ report.score()
 #   computed from the final `V`, zeros elsewhere; any maximiser is fine on ties).
 #
 # `gamma` lies in `[0, 1)`. Don't change the arrays you are given.
+#
+# <details><summary>Hint: the backup in numpy</summary>
+#
+# `P @ V` multiplies the last axis of `P` `(S, A, S)` with `V` `(S,)` and gives `(S, A)`;
+# `.max(axis=1)` and `.argmax(axis=1)` then work over the actions.
+#
+# </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
@@ -388,9 +396,16 @@ report.score()
 # and `r_pi[s] = sum_a pi[s, a] R[s, a]` `(S,)`.
 #
 # `pi` is any stochastic policy `(S, A)` (rows sum to one), `gamma` in `[0, 1)`.
-# Return `V` of shape `(S,)`. `np.einsum` writes `P_pi` in one line;
-# `np.linalg.solve` solves the system (iterating the backup also works if you
-# iterate until the error is below `1e-8`, but the solve is simpler).
+# Return `V` of shape `(S,)`. The system is linear in `V`: solve it directly
+# (iterating the backup also works if you iterate until the error is below
+# `1e-8`, but a direct solve is simpler and exact).
+#
+# <details><summary>Hint: P_pi and the solve in numpy</summary>
+#
+# `np.einsum("sa,sat->st", pi, P)` writes `P_pi` in one line, and
+# `np.linalg.solve(np.eye(S) - gamma * P_pi, r_pi)` solves the system.
+#
+# </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
@@ -474,8 +489,15 @@ report.score()
 # `x[s, a] = sum_t gamma^t Pr(s_t = s, a_t = a)` (M1-1.5). Compute it from the
 # **flow-conservation** equations for the state occupancy `d[s] = sum_a x[s, a]`:
 #
-# `d = rho0 + gamma P_pi^T d`, i.e. solve `(I - gamma P_pi^T) d = rho0`,
-# then `x[s, a] = d[s] pi[s, a]`.
+# `d = rho0 + gamma P_pi^T d` (with `P_pi` of exercise 3): the mass that starts in a state
+# plus the discounted mass that flows into it. This is a linear system for `d`; then
+# `x[s, a] = d[s] pi[s, a]`.
+#
+# <details><summary>Hint: the solve in numpy</summary>
+#
+# `d = np.linalg.solve(np.eye(S) - gamma * P_pi.T, rho0)` `(S,)`, then `x = d[:, None] * pi`.
+#
+# </details>
 #
 # The return is linear in `x`, `(x * R).sum() == rho0 @ V^pi`. Return `x` of shape `(S, A)`.
 #
@@ -1254,14 +1276,21 @@ report.score()
 # where `pi_theta` is the soft-optimal policy of `R` (temperature 1) and
 # `mu(pi_theta) = sum_{s,a} D[s, a] phi[s, a, :]` uses its visitation `D`.
 #
-# Starting from `theta = 0`, make **exactly `n_iter` gradient-ascent steps**:
+# Starting from `theta = 0`, make **exactly `n_iter` gradient-ascent steps** of size `lr`
+# on this log-likelihood and **return** the final `theta` `(K,)`. Every step needs the
+# gradient at the current `theta`, so it needs the soft-optimal policy of the current
+# reward (the backward pass of MaxEnt IRL, M1-4.3 and M1-4.4) and that policy's
+# visitation `D` (the forward pass, M1-4.5, with the same `gamma` and `horizon` as
+# `mu_E`): your exercises 7 and 8 compute exactly these.
+#
+# <details><summary>Hint: one gradient step in code</summary>
 #
 # 1. `R = phi @ theta` `(S, A)`;
 # 2. `pi = soft_value_iteration(P, R, gamma, horizon=horizon)[2]` (your exercise 7);
 # 3. `D = state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)` (your exercise 8);
 # 4. `theta = theta + lr * (mu_E - sum_{s,a} D[s, a] phi[s, a, :])`.
 #
-# **Return** the final `theta` `(K,)`.
+# </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
