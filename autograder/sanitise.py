@@ -143,6 +143,7 @@ HTML_ATTRIBUTES = {
     "code": frozenset({"class"}),
     "pre": frozenset({"class"}),
     "abbr": frozenset({"title"}),
+    "details": frozenset({"open"}),  # the masters' watch-out lists are shown unfolded
     "ol": frozenset({"start"}),
     "h1": frozenset({"id"}),
     "h2": frozenset({"id"}),

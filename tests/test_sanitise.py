@@ -187,3 +187,14 @@ def test_sanitise_html_keeps_markdown_and_drops_active_content():
         assert not re.search(r"\son\w+=", out.split("&lt;")[0])
         assert "tracker" not in out or "&lt;" in out
         assert 'class="panel"' not in out
+
+
+def test_html_keeps_an_unfolded_details_block_and_nothing_else_on_it():
+    """The masters' watch-out lists are ``<details open>``: the feedback page shows them
+    unfolded, and no other attribute survives on the tag."""
+    html = sanitise.sanitise_html(
+        '<details open onclick="alert(1)" style="x"><summary>Watch out</summary>'
+        "<ul><li>item</li></ul></details>"
+    )
+    assert "<details open" in html and "item" in html
+    assert "onclick" not in html and "style" not in html and "alert" not in html
