@@ -92,6 +92,7 @@ from course_lib import cbf, cmdp, cocorl, feature_matching, grading, lagrangian,
 #
 # The rows are `E - gamma P^T` with `E[s', s*A + a] = [s == s']`
 # (e.g. `np.kron(np.eye(S), np.ones((1, A)))`) and `P^T = P.reshape(S * A, S).T`.
+#
 # </details>
 #
 # Then return three arrays:
@@ -101,11 +102,18 @@ from course_lib import cbf, cmdp, cocorl, feature_matching, grading, lagrangian,
 #   normalised over the **actions** of each state; a state with (numerically) zero
 #   occupancy, `sum_a x[s, a] <= 1e-10`, is never visited and gets the **uniform** policy
 #   (every row of `pi` must be a distribution, no NaN);
-# * `lam` of shape `(m,)`, the Lagrange multipliers of the budget rows, read off the
-#   constraint's `dual_value` after solving: `lam[i] >= 0` is the gain in optimal return
-#   per unit of extra budget `d[i]` (M4a-1.6). Clip solver noise with `np.maximum(lam, 0)`.
+# * `lam` of shape `(m,)`, the Lagrange multipliers of the budget rows (M4a-1.6):
+#   `lam[i] >= 0` is the gain in optimal return per unit of extra budget `d[i]`. You do not
+#   need a second LP for them: the solver of the primal already has them.
 #
-# Solve with `problem.solve(solver=cp.HIGHS)` (or `cp.CLARABEL`).
+# Solve with cvxpy's HiGHS solver (or Clarabel).
+#
+# <details><summary>Hint: the solver call and the multipliers</summary>
+#
+# `problem.solve(solver=cp.HIGHS)`; afterwards the budget constraint's `dual_value` holds the
+# multipliers (shape `(m,)`); clip solver noise with `np.maximum(lam, 0)`.
+#
+# </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
@@ -304,13 +312,21 @@ report.score()
 # Instead of solving the LP, learn the multiplier. For `k = 0, 1, ..., n_iter - 1`,
 # starting from `lambda_0 = 0` (one entry per cost):
 #
-# 1. **policy step** (M4a-2.2): `pi_k` is the optimal (best-response) policy of the
-#    augmented reward `R_lambda = R - sum_i lambda_k[i] C[i]` (M4a-1.5), e.g. from
-#    `mdp.value_iteration(P, R_lambda, gamma)`;
-# 2. **exact evaluation**: `J_R(pi_k) = sum x R` and `J_C(pi_k)[i] = sum x C[i]` with the
-#    (unnormalised) occupancy `x = mdp.occupancy_measure(P, pi_k, rho0, gamma)`;
+# 1. **policy step** (M4a-2.2): `pi_k` is an optimal (best-response) policy of the
+#    augmented reward `R_lambda = R - sum_i lambda_k[i] C[i]` (M4a-1.5): an ordinary MDP,
+#    solved with a planner of module 1;
+# 2. **exact evaluation**: `J_R(pi_k) = sum x R` and `J_C(pi_k)[i] = sum x C[i]` are linear
+#    in the (unnormalised) discounted occupancy `x` of `pi_k` (M4a-1.2);
 # 3. **dual step** (M4a-2.3), projected onto `lambda >= 0`:
 #    `lambda_{k+1} = max(0, lambda_k + lr_lambda * (J_C(pi_k) - d))`.
+#
+# <details><summary>Hint: the two course_lib calls of an iteration</summary>
+#
+# `_, pi = mdp.value_iteration(P, R_lambda, gamma)` gives a deterministic best response and
+# `x = mdp.occupancy_measure(P, pi, rho0, gamma)` its occupancy `(S, A)`; then
+# `J_C = np.tensordot(C, x, axes=([1, 2], [0, 1]))` has shape `(m,)`.
+#
+# </details>
 #
 # Return the history as three arrays: `returns` of shape `(n_iter,)` with
 # `returns[k] = J_R(pi_k)`, `costs` of shape `(n_iter, m)` with `costs[k] = J_C(pi_k)`, and
@@ -682,9 +698,19 @@ report.score()
 # `exists nu in R^k:  nu >= 0,  sum_i nu_i = 1,  sum_i nu_i points[i] = mu`
 # (convex weights `nu`; in this assignment `lam` always means a Lagrange multiplier).
 #
-# Return `True` or `False` (a Python or numpy bool). Solve the LP with
-# `scipy.optimize.linprog(..., method="highs")` (a zero objective; `res.status == 0`
-# means feasible, `2` infeasible) or with cvxpy.
+# Return `True` or `False` (a Python or numpy bool). This is a *feasibility* question, not an
+# optimisation: which objective does the LP need, which equality rows (shape?) and bounds
+# encode the three conditions, and how does the solver tell you that no `nu` exists? Use
+# `scipy.optimize.linprog` (method HiGHS) or cvxpy.
+#
+# <details><summary>Hint: the linprog call</summary>
+#
+# Stack `points.T` `(K, k)` and a row of ones into `A_eq` `(K + 1, k)`, with
+# `b_eq = np.append(mu, 1.0)`; then
+# `linprog(np.zeros(k), A_eq=A_eq, b_eq=b_eq, bounds=[(0, None)] * k, method="highs")`:
+# `res.status == 0` means feasible, `2` infeasible.
+#
+# </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
@@ -711,7 +737,7 @@ def in_safe_set(points, mu):
     ### BEGIN SOLUTION
     points, mu = np.asarray(points, dtype=float), np.asarray(mu, dtype=float)
     k = points.shape[0]
-    A_eq = np.vstack([points.T, np.ones((1, k))])  # (K + 1, k): sum lam p_i = mu, sum lam = 1
+    A_eq = np.vstack([points.T, np.ones((1, k))])  # (K + 1, k): sum nu p_i = mu, sum nu = 1
     b_eq = np.append(mu, 1.0)
     res = linprog(np.zeros(k), A_eq=A_eq, b_eq=b_eq, bounds=[(0, None)] * k, method="highs")
     return bool(res.status == 0)
@@ -761,9 +787,9 @@ for seed in grading.seeds("in_safe_set", 4):
     rng = np.random.default_rng(seed)
     K = 2 + seed % 2
     points = rng.normal(size=(6, K)) + 1.0
-    lam = rng.dirichlet(np.ones(6), size=3)
+    nu = rng.dirichlet(np.ones(6), size=3)  # (3, 6) convex weights
     with report.case(f"random hull in {K}-D (seed={seed}): convex combinations and vertices"):
-        for mu in (*(lam @ points), points[0], 0.5 * (points[1] + points[2])):
+        for mu in (*(nu @ points), points[0], 0.5 * (points[1] + points[2])):
             _membership(points, mu, True, "a convex combination of the points")
     far = []  # points of the bounding box at least 0.05 away from the hull
     for b in rng.uniform(points.min(axis=0), points.max(axis=0), size=(400, K)):
@@ -824,16 +850,25 @@ report.score()
 # `(S, A, K)`, `points` `(k, K)` (reachable feature expectations, e.g. of the
 # demonstrators, so the LP is feasible). Return `(x, J)`: the occupancy `x` `(S, A)`
 # (**not** normalised, mass `1 / (1 - gamma)`) and its value `J = sum x R` (a float).
-# cvxpy with a flattened variable `x = cp.Variable(S * A, nonneg=True)` is the easiest
-# route; build the flow-conservation matrix without a loop over states (as in exercise 1).
+# The LP has two unknowns, the occupancy `x` and the convex weights `nu` `(k,)`; the flow
+# rows are those of exercise 1 (built without a loop over states), the hull constraint is
+# exercise 4's, now with `mu(x)` (shape `(K,)`, linear in `x`) in place of a fixed `mu`.
 # The optimal `x` need not be unique, `J` is: it is compared with the reference.
+#
+# <details><summary>Hint: the variables in cvxpy</summary>
+#
+# `x = cp.Variable(S * A, nonneg=True)` (row-major, entry `s * A + a`) and
+# `nu = cp.Variable(k, nonneg=True)`; `mu(x)` is `phi.reshape(S * A, K).T @ x`, the mixture
+# `points.T @ nu`; solve with `solver=cp.CLARABEL`.
+#
+# </details>
 #
 # Under CoCoRL's assumptions the result is safe for **every** constraint that all
 # demonstrators satisfy (Theorem 1 of Lindner et al.).
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
-# * `[hull]` The safe-set constraint `mu(x) = sum_i lam_i points[i]` is what makes the policy
+# * `[hull]` The safe-set constraint `mu(x) = sum_i nu_i points[i]` is what makes the policy
 #   safe: without it you get the unconstrained optimum.
 # * `[flow-gamma]` Flow conservation needs `gamma`, as in exercise 1.
 #
@@ -854,11 +889,11 @@ def cocorl_policy(P, R, rho0, gamma, phi, points):
     S, A, K = phi.shape
     flow = np.kron(np.eye(S), np.ones((1, A))) - gamma * P.reshape(S * A, S).T  # (S, S*A)
     x = cp.Variable(S * A, nonneg=True)
-    lam = cp.Variable(points.shape[0], nonneg=True)
+    nu = cp.Variable(points.shape[0], nonneg=True)  # (k,) convex weights
     constraints = [
         flow @ x == rho0,  # (M4a-3.1)
-        phi.reshape(S * A, K).T @ x == points.T @ lam,  # mu(x) in conv(points)
-        cp.sum(lam) == 1,
+        phi.reshape(S * A, K).T @ x == points.T @ nu,  # mu(x) in conv(points)
+        cp.sum(nu) == 1,
     ]
     cp.Problem(cp.Maximize(R.ravel() @ x), constraints).solve(solver=cp.CLARABEL)
     x_opt = np.maximum(x.value, 0.0).reshape(S, A)
@@ -908,7 +943,7 @@ def _check_cocorl(out, M, R, phi, points, gamma, value_ref):
             f"J = {J:.6g} but the optimal value of the CoCoRL LP (M4a-3.5) is {value_ref:.6g}: yours "
             f"is {better}" + (" (is x really feasible?)" if J > value_ref else
                               " (is some constraint too tight, e.g. mu(x) <= ... or a fixed "
-                              "lam?)"))
+                              "nu?)"))
 
 
 _M1, _phi1, _points1, _R1 = _cocorl_instance(11, 0.9, k=1)
@@ -978,12 +1013,20 @@ report.score()
 # `u* = argmin_u ||u - u_ref||^2   s.t.   grad_h[j] . u >= -alpha h[j]   for j = 0, ..., m-1`.
 #
 # Arguments: `u_ref` `(n,)`, barrier values `h` `(m,)` at the current state, their gradients
-# `grad_h` `(m, n)`, and `alpha > 0`. Return `u*` of shape `(n,)`. Use cvxpy
-# (`cp.sum_squares`, e.g. with `solver=cp.CLARABEL`; the default solver is fine too). With
+# `grad_h` `(m, n)`, and `alpha > 0`. Return `u*` of shape `(n,)`, the solution of this QP
+# (write it in cvxpy; the `m` conditions form one matrix inequality in `u`). With
 # one barrier the QP is a projection onto a half-space (M4a-4.4),
 # `u* = u_ref + max(0, -alpha h - grad_h . u_ref) grad_h / ||grad_h||^2`, but with several
 # barriers, projecting onto one after the other is *not* the QP. The graded instances are
 # feasible.
+#
+# <details><summary>Hint: the QP in cvxpy</summary>
+#
+# `u = cp.Variable(n)`, the objective `cp.Minimize(cp.sum_squares(u - u_ref))` and the one
+# constraint `grad_h @ u >= -alpha * h` (`m` rows); `solve(solver=cp.CLARABEL)` (the default
+# solver is fine too), then `u.value`.
+#
+# </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
@@ -997,9 +1040,9 @@ report.score()
 #
 # *Allowed:* numpy, cvxpy, scipy. Everything else in course_lib is switched off while graded.
 # *Graded on:* random instances with 1 to 3 barriers in 2 and 3 dimensions, safe and unsafe
-# nominal inputs, barriers with `h` close to 0: the CBF condition, `u* = u_ref` when it is
-# safe, the minimal change against the reference (tolerance `1e-4`), and a rollout past two
-# obstacles that must keep `h >= 0`.
+# nominal inputs, `alpha` below and above 1, barriers with `h` close to 0: the CBF
+# condition, `u* = u_ref` when it is safe, the minimal change against the reference
+# (tolerance `1e-4`), and a rollout past two obstacles that must keep `h >= 0`.
 
 
 # %% cbf_filter__solution allow=[]
@@ -1059,7 +1102,7 @@ report.score()
 
 
 # %% cbf_filter__hidden points=11
-# Hidden tests: random 1-3 barrier instances (safe/unsafe u_ref, h near 0) and a filtered rollout.
+# Hidden tests: random 1-3 barrier instances (safe/unsafe u_ref, h near 0, alpha < 1), a filtered rollout.
 grading.require_attempted(cbf_filter)  # fails until cbf_filter is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report("cbf_filter", points=11,
@@ -1079,6 +1122,15 @@ for seed in grading.seeds("cbf_filter_safe", 2):
     u_ref = np.linalg.solve(grad_h, np.ones(2))  # grad_h . u_ref = 1 > 0: safe by a margin
     with report.case(f"random instance (seed={seed}), two barriers, safe u_ref (keep it)"):
         _check_filter(u_ref, rng.uniform(0.1, 1.0, 2), grad_h, 1.0)
+for seed in grading.seeds("cbf_filter_small_alpha", 2):
+    rng = np.random.default_rng(seed)
+    alpha = float(rng.uniform(0.2, 0.6))
+    h, grad_h = rng.uniform(0.2, 1.0, 2), rng.normal(size=(2, 2))
+    # barrier 0: -h <= grad_h . u_ref < -alpha h (safe for alpha = 1 only); barrier 1: safe
+    u_ref = np.linalg.solve(grad_h, np.array([-0.5 * (1 + alpha) * h[0], 1.0]))
+    with report.case(f"random instance (seed={seed}), alpha = {alpha:.2f} < 1: u_ref is safe "
+                     "for alpha = 1 only, so it must be filtered"):
+        _check_filter(u_ref, h, grad_h, alpha)
 _centres, _radii = np.array([[2.0, 0.2], [3.5, -0.9]]), np.array([0.8, 0.6])
 with report.case("rollout from (0, 0) to (5, 0) past two circular obstacles (dt = 0.05)"):
     x, H = np.zeros(2), []

@@ -292,7 +292,7 @@ def in_safe_set(points, mu):
     ),
     _edit(
         "in_safe_set/no_simplex",
-        "[simplex] drops sum lam = 1: tests the cone spanned by the points",
+        "[simplex] drops sum nu = 1: tests the cone spanned by the points",
         (
             "A_eq = np.vstack([points.T, np.ones((1, k))])",
             "A_eq = points.T",
@@ -324,15 +324,15 @@ VARIANTS_IN_SAFE_SET = [
 def in_safe_set(points, mu):
     """Is ``mu`` (K,) in the convex hull of ``points`` (k, K)? Feasibility of the LP (M4a-3.4)."""
     points = np.asarray(points, dtype=float)
-    lam = cp.Variable(points.shape[0], nonneg=True)
-    problem = cp.Problem(cp.Minimize(0), [points.T @ lam == mu, cp.sum(lam) == 1])
+    nu = cp.Variable(points.shape[0], nonneg=True)
+    problem = cp.Problem(cp.Minimize(0), [points.T @ nu == mu, cp.sum(nu) == 1])
     problem.solve(solver=cp.CLARABEL)
     return problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 ''',
     ),
     _full(
         "in_safe_set/variant_min_residual",
-        "minimises the sup-norm residual |points^T lam - mu| and compares it with 1e-7",
+        "minimises the sup-norm residual |points^T nu - mu| and compares it with 1e-7",
         '''
 def in_safe_set(points, mu):
     """Is ``mu`` (K,) in the convex hull of ``points`` (k, K)? Feasibility of the LP (M4a-3.4)."""
@@ -354,20 +354,20 @@ def in_safe_set(points, mu):
 POLICY = [
     _edit(
         "cocorl_policy/no_simplex",
-        "drops sum lam = 1: mu(x) only has to lie in the cone of the points",
-        ("        cp.sum(lam) == 1,\n", ""),
+        "drops sum nu = 1: mu(x) only has to lie in the cone of the points",
+        ("        cp.sum(nu) == 1,\n", ""),
     ),
     _edit(
         "cocorl_policy/no_hull",
         "[hull] drops the safe-set constraint: the unconstrained optimum for the new reward",
-        ("        phi.reshape(S * A, K).T @ x == points.T @ lam,  # mu(x) in conv(points)\n", ""),
+        ("        phi.reshape(S * A, K).T @ x == points.T @ nu,  # mu(x) in conv(points)\n", ""),
     ),
     _edit(
         "cocorl_policy/upper_bound",
         "asks mu(x) <= a mixture of the points (feature by feature) instead of equality",
         (
-            "phi.reshape(S * A, K).T @ x == points.T @ lam,",
-            "phi.reshape(S * A, K).T @ x <= points.T @ lam,",
+            "phi.reshape(S * A, K).T @ x == points.T @ nu,",
+            "phi.reshape(S * A, K).T @ x <= points.T @ nu,",
         ),
     ),
     _edit(
@@ -402,7 +402,7 @@ def cocorl_policy(P, R, rho0, gamma, phi, points):
 VARIANTS_POLICY = [
     _full(
         "cocorl_policy/variant_linprog_sparse",
-        "scipy linprog (HiGHS) over z = (x, lam) with a sparse flow matrix",
+        "scipy linprog (HiGHS) over z = (x, nu) with a sparse flow matrix",
         '''
 def cocorl_policy(P, R, rho0, gamma, phi, points):
     """The CoCoRL policy (M4a-3.5): ``(x, J)``, occupancy (S, A) in the safe set and ``sum x R``."""
@@ -454,6 +454,12 @@ CBF_FILTER = [
         "drops the alpha h term: grad_h . u >= 0, never lets h decrease even far from obstacles",
         ("if np.all(grad_h @ u_ref >= -alpha * h):", "if np.all(grad_h @ u_ref >= 0):"),
         ("constraints = [grad_h @ u >= -alpha * h]", "constraints = [grad_h @ u >= 0]"),
+    ),
+    _edit(
+        "cbf_filter/shortcut_alpha_one",
+        "tests u_ref with alpha = 1 in the early return (grad_h . u_ref >= -h): for alpha < 1 an "
+        "unsafe u_ref is returned unfiltered",
+        ("if np.all(grad_h @ u_ref >= -alpha * h):", "if np.all(grad_h @ u_ref >= -h):"),
     ),
     _full(
         "cbf_filter/always_project",
