@@ -447,13 +447,21 @@ report.score()
 # Estimate the judge's error probability by Monte-Carlo simulation, for every
 # `T` in `T_values` (in that order):
 #
-# * draw the checks of `n_trials` debates at once with the **given generator**,
-#   `wrong = rng.random((n_trials, T)) < q` (shape `(n_trials, T)`);
+# * simulate `n_trials` debates at once (no loop over debates), drawing every check from
+#   the **given generator** `rng`: which boolean array of which shape says where the judge
+#   errs?
 # * count `n_wrong` per debate and return the fraction of debates with `2 * n_wrong >= T`.
 #
 # Return a float array of shape `(len(T_values),)`. The exact error is the binomial tail
 # `P(Bin(T, q) >= T/2)` (M4b-3.5); for `q < 1/2` it decays exponentially in `T`,
 # below the Hoeffding bound `exp(-2 T (1/2 - q)^2)` (M4b-3.6).
+#
+# <details><summary>Hint: one draw per T</summary>
+#
+# `wrong = rng.random((n_trials, T)) < q` has shape `(n_trials, T)`;
+# `n_wrong = wrong.sum(axis=1)` has shape `(n_trials,)`, and `np.mean(2 * n_wrong >= T)` is the rate.
+#
+# </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
 #
@@ -847,10 +855,11 @@ report.score()
 #
 # `probs`, `labels` have shape `(n,)`; return a float.
 #
-# <details><summary>Hint</summary>
+# <details><summary>Hint: bin indices and per-bin sums</summary>
 #
 # `np.searchsorted(edges, p, side="left") - 1`, clipped to `[0, B - 1]`, gives right-closed bin
 # indices; `np.bincount(..., weights=..., minlength=B)` sums per bin.
+#
 # </details>
 #
 # <details open><summary><b>Watch out</b>: the mistakes the visible tests name</summary>
@@ -864,7 +873,8 @@ report.score()
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded.
 # *Graded on:* perfectly calibrated data (ECE = 0), random forecasts with `B` in
-# {1, 4, 10, 15}, forecasts exactly on bin edges (0, 1/8, ..., 1), empty bins.
+# {1, 4, 10, 15}, forecasts exactly on bin edges (0, 1/8, ..., 1), forecasts over- and
+# under-confident in alternate bins, empty bins.
 
 
 # %% expected_calibration_error__solution allow=[]
@@ -926,7 +936,7 @@ report.score()
 
 
 # %% expected_calibration_error__hidden points=10
-# Hidden tests: random forecasts and bin counts, forecasts on bin edges, empty bins, weighting by counts.
+# Hidden tests: random forecasts and bin counts, bin edges, alternating gaps, empty bins, weighting by counts.
 grading.require_attempted(expected_calibration_error)  # fails until it is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report(
@@ -961,6 +971,18 @@ with report.case(f"forecasts in [0, 0.3) and five at p = 1, 10 bins: empty bins 
     ece = _oe_float(report.call(expected_calibration_error, p, y, 10), "ECE", _ece_hint)
     report.require(grading.compare(ece, calibration.expected_calibration_error(p, y, 10), "ECE",
                                    atol=1e-10, hint="Don't drop p = 1.0: it is in the last bin."))
+for seed, B in zip(grading.seeds("expected_calibration_error_alternating", 2), (10, 6), strict=True):
+    gen = np.random.default_rng(seed)
+    p = gen.random(600)
+    sign = np.where(np.minimum(np.floor(B * p), B - 1) % 2 == 0, 1.0, -1.0)  # bin parity
+    y = (gen.random(600) < np.clip(p + 0.3 * sign, 0, 1)).astype(int)  # gaps alternate in sign
+    with report.case(f"600 forecasts, {B} bins, under- and over-confident in alternate bins "
+                     f"(seed={seed})"):
+        ece = _oe_float(report.call(expected_calibration_error, p, y, B), "ECE", _ece_hint)
+        report.require(grading.compare(
+            ece, calibration.expected_calibration_error(p, y, B), "ECE", atol=1e-10,
+            hint="Neighbouring bins have gaps of opposite sign here: every one of the B bins "
+                 "(edges[b], edges[b + 1]] must be kept apart, or their gaps cancel."))
 p = np.concatenate([np.full(90, 0.05), np.full(10, 0.95)])
 y = np.zeros(100, dtype=int)
 with report.case("90 forecasts 0.05 and 10 forecasts 0.95, all labels 0: ECE = 0.9*0.05 + 0.1*0.95"):
@@ -1171,9 +1193,16 @@ report.score()
 # `AUC = (1 / (n_1 n_0)) sum_{i: y_i = 1} sum_{j: y_j = 0} ( [s_i > s_j] + 1/2 [s_i = s_j] )`.
 #
 # It equals the Mann-Whitney statistic `U = R_1 - n_1 (n_1 + 1) / 2` divided by `n_1 n_0`,
-# where `R_1` is the sum of the **mid-ranks** (tied scores share their average rank,
-# `scipy.stats.rankdata`'s default) of the positives. The rank form runs in
-# `O(n log n)`; the double sum works as well for the sizes graded here.
+# where `R_1` is the sum of the **mid-ranks** (tied scores share their average rank) of the
+# positives. The rank form runs in `O(n log n)`; the double sum works as well for the sizes
+# graded here.
+#
+# <details><summary>Hint: mid-ranks</summary>
+#
+# `scipy.stats.rankdata(scores)` returns the ranks `1..n` with ties averaged (its default
+# `method="average"`); sum them over the positives.
+#
+# </details>
 #
 # `scores`, `labels` have shape `(n,)` with both classes present; return a float.
 #

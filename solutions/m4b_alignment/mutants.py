@@ -316,6 +316,15 @@ def expected_calibration_error(probs, labels, n_bins=10):
 ''',
     ),
     _edit(
+        "expected_calibration_error/top_bins_merged",
+        "an off-by-one in the clip of the bin index (n_bins - 2): the two highest bins are merged, "
+        "so their gaps can cancel",
+        (
+            "np.clip(np.searchsorted(edges, probs, side=\"left\") - 1, 0, n_bins - 1)",
+            "np.clip(np.searchsorted(edges, probs, side=\"left\") - 1, 0, n_bins - 2)",
+        ),
+    ),
+    _edit(
         "expected_calibration_error/signed_gaps",
         "sums the signed gaps conf_b - freq_b (over- and under-confidence cancel)",
         ("gaps = np.abs(sum_p[full] - sum_y[full]) / counts[full]",
