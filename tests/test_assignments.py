@@ -325,7 +325,8 @@ def _written_points(assignment: str) -> float:
 # operator mutants (course-kit qa --mutate): a small seeded sample in CI       #
 # --------------------------------------------------------------------------- #
 #: Operator mutants graded per assignment by the suite (``course-kit qa --mutate N --seed 0``).
-OPERATOR_SAMPLE = {"m1_mdp_irl": 6}
+#: M4a and M4b: six each, two rounds each (their full sets, 46 and 58, are run by hand).
+OPERATOR_SAMPLE = {"m1_mdp_irl": 6, "m4a_constraints": 6, "m4b_alignment": 6}
 
 
 @pytest.mark.slow
