@@ -239,15 +239,20 @@ def run_lecture_once(source: Path) -> LectureRun:
 
     ``test_lectures`` (budget, errors) and ``test_widgets`` (every control
     moved) check the same Restart & Run All; :func:`lecture_params` puts both
-    tests of a lecture in one xdist group, so one worker runs it once.
+    tests of a lecture (and ``test_site``, which builds the site from the same
+    runs) in one xdist group, so one worker runs each lecture once.
     """
     return run_lecture(source)
 
 
 def lecture_params(sources: list[Path], ids=None) -> list:
-    """``pytest.param`` per lecture source, grouped by lecture (``--dist loadgroup``)."""
+    """``pytest.param`` per lecture source, all in :data:`LECTURE_GROUP` (``--dist loadgroup``)."""
     names = ids or [p.name for p in sources]
     return [
-        pytest.param(s, id=name, marks=pytest.mark.xdist_group(f"lecture-{s.stem}"))
+        pytest.param(s, id=name, marks=pytest.mark.xdist_group(LECTURE_GROUP))
         for s, name in zip(sources, names, strict=True)
     ]
+
+
+#: The xdist group of every test that executes the real lectures (one worker, one run each).
+LECTURE_GROUP = "lectures"

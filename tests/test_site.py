@@ -31,12 +31,13 @@ from pathlib import Path
 import browser
 import nbformat
 import pytest
-from _lecture_kernel import run_lecture
+from _lecture_kernel import LECTURE_GROUP, run_lecture_once
 
 from autograder import release, site
 from autograder.paths import REPO_ROOT, discover_assignments, discover_lectures
 
-pytestmark = pytest.mark.slow
+# one worker for every test that executes the lectures: the site is built from the same runs
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group(LECTURE_GROUP)]
 SHOTS = REPO_ROOT / "build" / "screenshots" / "site"
 
 _HARNESS = """<!DOCTYPE html><html><head><meta charset="utf-8"></head><body>
@@ -124,7 +125,7 @@ def _static_urls(body: str) -> list[str]:
 def built(tmp_path_factory):
     executed = {}
     for source in discover_lectures(REPO_ROOT):
-        run = run_lecture(source)
+        run = run_lecture_once(source)
         assert run.error is None, f"{source.name} failed:\n{run.error}"
         executed[source.stem] = run.notebook
     out = tmp_path_factory.mktemp("site")
