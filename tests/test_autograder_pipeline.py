@@ -355,7 +355,21 @@ def test_run_notebook_measures_the_kernels_cpu_time_children_included():
     # 0.6 s in the kernel + 0.6 s in a child (+ the child's start-up); the sleep is not CPU
     assert 1.2 <= took.cpu_seconds < took.wall_seconds
     assert took.wall_seconds >= 1.0
-    assert took.slowest_cell == 2 or took.slowest_cell == 1  # the sleep or the child
+
+
+def test_run_notebook_names_the_slowest_cell():
+    """Only sleeps differ here, so the answer does not depend on machine load (a CPU burn can
+    take any wall time on a busy machine: CI once saw a 0.6 CPU-s cell take 1.6 s)."""
+    nb = nbformat.v4.new_notebook(
+        cells=[
+            nbformat.v4.new_code_cell("x = 1"),
+            nbformat.v4.new_code_cell("import time\ntime.sleep(2.5)"),
+            nbformat.v4.new_code_cell("y = 2"),
+        ]
+    )
+    _, took = run_notebook(nb, timeout=120)
+    assert took.slowest_cell == 1
+    assert took.slowest_seconds >= 2.5
 
 
 def test_run_notebook_fails_a_cell_that_only_an_interrupt_released():

@@ -127,20 +127,20 @@ def test_sparse_and_dense_builds_agree_exactly(slip):
 
 
 def test_large_sparse_build_is_fast_and_small():
-    """A 100x100 sparse grid (10,000 states) builds in < 2 s and well under 100 MB.
+    """A 100x100 sparse grid (10,000 states) builds in < 2 CPU s and well under 100 MB.
 
     The dense (S, A, S) array alone would take 3.2 GB.
     """
     features = np.ones((100, 100, 3))
     tracemalloc.start()
-    start = time.perf_counter()
+    start = time.process_time()
     world = gridworld.make_gridworld(
         100, 100, slip=0.1, walls=[(50, c) for c in range(90)], features=features, sparse=True
     )
-    elapsed = time.perf_counter() - start
+    elapsed = time.process_time() - start
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    assert elapsed < 2.0, f"100x100 sparse build took {elapsed:.2f} s"
+    assert elapsed < 2.0, f"100x100 sparse build took {elapsed:.2f} CPU s"
     assert peak < 100e6, f"100x100 sparse build peaked at {peak / 1e6:.0f} MB"
     assert world.mdp.P.shape == (40_000, 10_000) and world.mdp.P.nnz <= 40_000 * 5
     assert world.phi.shape == (10_000, 4, 3)

@@ -18,7 +18,6 @@ import socket
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import pytest
@@ -227,10 +226,8 @@ def test_concurrent_merges_do_not_corrupt_each_other(root, pg_url, tmp_path):
 
     ctx = multiprocessing.get_context("spawn")
     jobs = [(pg_url, str(root), [f"merge_{g}_{k}" for k in range(5)], 4) for g in "xy"]
-    start = time.perf_counter()
-    with ctx.Pool(2) as pool:
-        assert pool.map(_merge_many, jobs) == [20, 20]
-    assert time.perf_counter() - start < 300
+    with ctx.Pool(2) as pool:  # a deadlock fails at the timeout instead of hanging the suite
+        assert pool.map_async(_merge_many, jobs).get(timeout=300) == [20, 20]
     scores = gradebook.read_scores(pg_url, "toy")
     for g in "xy":
         for k in range(5):

@@ -42,12 +42,22 @@ def test_result_comes_back():
     assert r.reason == "ok" and r.result == 6.0
 
 
-def test_warm_start_is_fast():
+def test_warm_start_is_a_fork_of_a_process_that_has_imported_the_libraries():
+    """A warm start costs a fork, not an import: the sandbox is forked from a zygote that
+    imported numpy/scipy/course_lib, so the student's code finds them loaded and the
+    sandbox spends almost no CPU time before it runs (timed in benchmarks, not here)."""
     run_code("RESULT = 1", limits=SHORT)
-    start = time.perf_counter()
-    for _ in range(5):
-        run_code("import numpy, scipy\nRESULT = 1", limits=SHORT)
-    assert (time.perf_counter() - start) / 5 < 1.0
+    code = (
+        "import sys, resource\n"
+        "before = sorted(m for m in ('numpy', 'scipy.sparse', 'course_lib.grading')"
+        " if m in sys.modules)\n"
+        "RESULT = [before, resource.getrusage(resource.RUSAGE_SELF).ru_utime]"
+    )
+    loaded, cpu = run_code(code, limits=SHORT).result
+    assert loaded == ["course_lib.grading", "numpy", "scipy.sparse"]
+    # CPU time of this process since the fork (getrusage resets on fork): an import of
+    # numpy+scipy alone costs ~0.3 s of CPU; a fork costs next to nothing
+    assert cpu < 0.25, f"the sandbox used {cpu:.2f} CPU s before the student's code"
 
 
 @needs["root"]
@@ -66,7 +76,8 @@ def test_sigint_ignoring_loop_is_killed_at_the_wall_clock():
     r = run_code(code, limits=Limits(wall_seconds=2, cpu_seconds=30))
     assert r.status.get("timeout") and r.status.get("signal") == 9
     assert "wall-clock" in r.reason
-    assert time.perf_counter() - start < 6
+    # the keeper killed it at its 2 s wall limit, not the helper's fallback wait (2 + 10 s)
+    assert time.perf_counter() - start < 11
 
 
 def test_cpu_limit():
