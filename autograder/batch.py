@@ -34,6 +34,7 @@ a terminal, or always with ``progress="always"``.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import multiprocessing
 import os
@@ -421,13 +422,11 @@ def grade_batch(
     """
     from autograder import gradebook
     from autograder.release import build_source, generate_release
+    from autograder.submissions import collect
 
     layout = Layout(root)
     workers = max(1, workers or os.cpu_count() or 1)
-    shared = pool
-    if pool is None and workers > 1 and scheduler is None:
-        pool = start_pool(workers, max_tasks_per_child)
-    try:
+    with _pool_for(pool, workers, scheduler, max_tasks_per_child) as (pool, keep_pool):
         if rebuild or not (layout.course_release(assignment) / f"{assignment}.ipynb").is_file():
             build_source(assignment, root)
             generate_release(assignment, root)
@@ -435,119 +434,92 @@ def grade_batch(
         maxima = nbs.max_points(release)
         db_url = gradebook.normalise_url(db_url or layout.gradebook_url)
         gradebook.sync_assignment(assignment, root, db_url)
-        rows = _grade_all(
-            assignment,
-            submissions_path,
-            layout,
-            pool,
-            workers,
-            scheduler,
-            db_url,
-            progress,
-            feedback,
-            limits,
-            task_fn,
-            max_tasks_per_child,
-            say,
-            maxima,
-            keep_pool=shared is not None,
-        )
-    finally:
-        if pool is not None and shared is None:
-            pool.shutdown(wait=False, cancel_futures=True)
-    return sorted(rows, key=lambda r: r.student_id)
 
-
-def _grade_all(
-    assignment,
-    submissions_path,
-    layout,
-    pool,
-    workers,
-    scheduler,
-    db_url,
-    progress,
-    feedback,
-    limits,
-    task_fn,
-    max_tasks_per_child,
-    say,
-    maxima,
-    keep_pool=False,
-) -> list[GradeRow]:
-    from autograder import gradebook
-    from autograder.submissions import collect
-
-    rows: list[GradeRow] = []
-    with tempfile.TemporaryDirectory(prefix="course-kit-batch-") as work:
-        inputs = (
-            list(submissions_path)
-            if isinstance(submissions_path, list | tuple)
-            else [submissions_path]
-        )
-        by_student: dict[str, object] = {}
-        for n, path in enumerate(inputs):  # a later input replaces an earlier one's student
-            scratch = Path(work) / f"in{n}"
-            scratch.mkdir()
-            for sub in collect(path, assignment, scratch):
-                by_student.pop(sub.student_id, None)
-                by_student[sub.student_id] = sub
-        subs = list(by_student.values())
-        extra = {"limits": limits} if limits is not None else {}
-        tasks = [
-            SubmissionTask(
-                assignment=assignment,
-                student=s.student_id,
-                notebook=s.path,
-                problem=s.problem,
-                root=layout.root,
-                late=s.late,
-                origin=s.origin,
-                **extra,
+        rows: list[GradeRow] = []
+        with tempfile.TemporaryDirectory(prefix="course-kit-batch-") as work:
+            inputs = (
+                list(submissions_path)
+                if isinstance(submissions_path, list | tuple)
+                else [submissions_path]
             )
-            for s in subs
-        ]
-        bar = _progress_bar(len(tasks), progress, assignment)
-        t0 = time.perf_counter()
-
-        def done(task: SubmissionTask, result: SubmissionResult) -> None:
-            row = to_row(task, result, maxima)
-            rows.append(row)
-            if bar is not None:
-                bar.set_postfix_str(f"{row.student_id}: {_short(row)}", refresh=False)
-                bar.update(1)
-            if say:
-                say(
-                    f"  {assignment}: {row.student_id:<24} {row.status:<16} "
-                    f"{_short(row)} ({row.seconds:.1f} s)"
+            by_student: dict[str, object] = {}
+            for n, path in enumerate(inputs):  # a later input replaces an earlier one's student
+                scratch = Path(work) / f"in{n}"
+                scratch.mkdir()
+                for sub in collect(path, assignment, scratch):
+                    by_student.pop(sub.student_id, None)
+                    by_student[sub.student_id] = sub
+            subs = list(by_student.values())
+            extra = {"limits": limits} if limits is not None else {}
+            tasks = [
+                SubmissionTask(
+                    assignment=assignment,
+                    student=s.student_id,
+                    notebook=s.path,
+                    problem=s.problem,
+                    root=layout.root,
+                    late=s.late,
+                    origin=s.origin,
+                    **extra,
                 )
+                for s in subs
+            ]
+            bar = _progress_bar(len(tasks), progress, assignment)
+            t0 = time.perf_counter()
 
-        try:
-            with gradebook.open_gradebook(db_url) as gb:
-                merger = ChunkedMerge(gb, layout, feedback, done)
-                try:
-                    for i, result in run_tasks(
-                        tasks,
-                        workers=workers,
-                        scheduler=scheduler,
-                        task_fn=task_fn,
-                        max_tasks_per_child=max_tasks_per_child,
-                        pool=pool,
-                        keep_pool=keep_pool,
-                    ):
-                        merger.add(tasks[i], _checked(tasks[i], result))
-                finally:
-                    merger.commit()
-        finally:
-            if bar is not None:
-                bar.close()
-        if say and tasks:
-            wall = time.perf_counter() - t0
-            say(
-                f"  {assignment}: {len(tasks)} submission(s) in {wall:.1f} s "
-                f"({len(tasks) / wall * 60:.1f}/min)"
-            )
-    return rows
+            def done(task: SubmissionTask, result: SubmissionResult) -> None:
+                row = to_row(task, result, maxima)
+                rows.append(row)
+                if bar is not None:
+                    bar.set_postfix_str(f"{row.student_id}: {_short(row)}", refresh=False)
+                    bar.update(1)
+                if say:
+                    say(
+                        f"  {assignment}: {row.student_id:<24} {row.status:<16} "
+                        f"{_short(row)} ({row.seconds:.1f} s)"
+                    )
+
+            try:
+                with gradebook.open_gradebook(db_url) as gb:
+                    merger = ChunkedMerge(gb, layout, feedback, done)
+                    try:
+                        for i, result in run_tasks(
+                            tasks,
+                            workers=workers,
+                            scheduler=scheduler,
+                            task_fn=task_fn,
+                            max_tasks_per_child=max_tasks_per_child,
+                            pool=pool,
+                            keep_pool=keep_pool,
+                        ):
+                            merger.add(tasks[i], _checked(tasks[i], result))
+                    finally:
+                        merger.commit()
+            finally:
+                if bar is not None:
+                    bar.close()
+            if say and tasks:
+                wall = time.perf_counter() - t0
+                say(
+                    f"  {assignment}: {len(tasks)} submission(s) in {wall:.1f} s "
+                    f"({len(tasks) / wall * 60:.1f}/min)"
+                )
+        return sorted(rows, key=lambda r: r.student_id)
+
+
+@contextlib.contextmanager
+def _pool_for(pool, workers, scheduler, max_tasks_per_child):
+    """Yield ``(pool, keep_pool)``: the caller's pool (left running), or one started here for
+    ``workers > 1`` without a scheduler (shut down at the end), or ``None`` (serial/Dask)."""
+    if pool is not None:
+        yield pool, True
+        return
+    own = start_pool(workers, max_tasks_per_child) if workers > 1 and scheduler is None else None
+    try:
+        yield own, False
+    finally:
+        if own is not None:
+            own.shutdown(wait=False, cancel_futures=True)
 
 
 #: Results merged per gradebook transaction (see :class:`ChunkedMerge`) ...

@@ -272,32 +272,8 @@ class ProcessWatch:
                 total += st[1]
         return total
 
-    def _sockets(self) -> int:
-        """Network (non-unix) sockets held by the tree, beyond those it started with (its
-        channel to the judge); libraries' socket pairs are unix sockets and never count."""
-        n = 0
-        unix: set[str] | None = None
-        for pid in self.pids():
-            try:
-                fds = os.listdir(f"/proc/{pid}/fd")
-            except OSError:
-                continue
-            for fd in fds:
-                try:
-                    link = os.readlink(f"/proc/{pid}/fd/{fd}")
-                except OSError:
-                    continue
-                if not link.startswith("socket:["):
-                    continue
-                if unix is None:
-                    unix = _unix_inodes(pid)
-                inode = link[8:-1]
-                if inode not in unix and inode not in self.base_sockets:
-                    n += 1
-        return n
-
-    def _socket_inodes(self) -> set[str]:
-        out = set()
+    def _socket_fds(self) -> Iterator[tuple[int, str]]:
+        """``(pid, inode)`` for every socket file descriptor the tree holds."""
         for pid in self.pids():
             try:
                 fds = os.listdir(f"/proc/{pid}/fd")
@@ -309,8 +285,22 @@ class ProcessWatch:
                 except OSError:
                     continue
                 if link.startswith("socket:["):
-                    out.add(link[8:-1])
-        return out
+                    yield pid, link[8:-1]
+
+    def _sockets(self) -> int:
+        """Network (non-unix) sockets held by the tree, beyond those it started with (its
+        channel to the judge); libraries' socket pairs are unix sockets and never count."""
+        n = 0
+        unix: set[str] | None = None
+        for pid, inode in self._socket_fds():
+            if unix is None:
+                unix = _unix_inodes(pid)
+            if inode not in unix and inode not in self.base_sockets:
+                n += 1
+        return n
+
+    def _socket_inodes(self) -> set[str]:
+        return {inode for _, inode in self._socket_fds()}
 
     def observe(self, final: bool = False) -> None:
         """Sample the tree: network sockets now; processes beyond the start ones when

@@ -623,6 +623,7 @@ def _task(item, root: Path, folder: Path, n: int, limits: Limits) -> SubmissionT
         problem=None,
         root=root,
         limits=limits,
+        feedback=False,  # a verdict reads the scores only
     )
 
 

@@ -275,19 +275,18 @@ def plan(exercise: str, allowed: list[str] | tuple[str, ...]) -> Plan:
     for name in allowed:
         keep |= _expand(name, cat)
     keep |= {q for q, c in cat.items() if not c.stubbed}
+    # a reference to a class or module reaches the stubbable methods under it
+    members: dict[str, list[str]] = {}
+    for r, c in cat.items():
+        if c.owner and not c.stubbed:
+            parts = r.split(".")
+            for i in range(1, len(parts)):
+                members.setdefault(".".join(parts[:i]), []).append(r)
     todo = list(keep)
     while todo:  # the closure: what the kept callables refer to
         q = todo.pop()
         for ref in cat[q].uses:
-            targets = (
-                {ref}
-                if ref in cat
-                else {
-                    r
-                    for r in cat
-                    if r.startswith(ref + ".") and cat[r].owner and not cat[r].stubbed
-                }
-            )
+            targets = (ref,) if ref in cat else members.get(ref, ())
             for t in targets:
                 if t not in keep:
                     keep.add(t)

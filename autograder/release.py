@@ -19,6 +19,8 @@ notebook opens ``numbers.txt``, not ``files/numbers.txt``.
 from __future__ import annotations
 
 import filecmp
+import os
+import re
 import shutil
 import subprocess
 import sys
@@ -268,31 +270,67 @@ def build_lectures(check: bool = False, root: str | Path = REPO_ROOT) -> list[Pa
 # nbgrader validate
 # --------------------------------------------------------------------------- #
 def nbgrader_validate(notebook: str | Path, invert: bool = False) -> tuple[bool, str]:
-    """Run ``nbgrader validate [--invert]`` on a notebook, in its folder.
+    """Run ``nbgrader validate [--invert]`` on a notebook.
 
     Returns:
         ``(ok, output)``: for the master copy ``ok`` means every test passes;
         with ``invert`` (the release) it means no test passes.
     """
     notebook = Path(notebook).resolve()
+    return nbgrader_validate_all([notebook], invert)[notebook]
+
+
+def nbgrader_validate_all(
+    notebooks: list[str | Path], invert: bool = False
+) -> dict[Path, tuple[bool, str]]:
+    """:func:`nbgrader_validate` of several notebooks in one ``nbgrader validate`` process.
+
+    nbgrader validates the files one after the other, each in its own folder
+    and kernel; importing nbgrader (about 3 s) is paid once. The output is cut
+    at nbgrader's "Validating '<path>'" lines. A notebook whose part is missing
+    (the process died before it) is not ok, with the whole output as its text.
+    """
+    paths = [Path(n).resolve() for n in notebooks]
     cmd = [
         sys.executable,
         "-m",
         "nbgrader",
         "validate",
-        notebook.name,
+        *map(str, paths),
         "--KernelManager.transport_encryption=auto",
     ]
     if invert:
         cmd.append("--invert")
-    proc = subprocess.run(cmd, cwd=notebook.parent, capture_output=True, text=True, check=False)
-    out = proc.stdout + proc.stderr
+    # one stream, unbuffered: the log lines (stderr) and the verdicts (stdout) stay in order
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.run(
+        cmd,
+        cwd=os.path.commonpath([p.parent for p in paths]),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        check=False,
+        env=env,
+    )
+    out = proc.stdout
+    parts: dict[Path, str] = {}
+    current = None
+    for line in out.splitlines(keepends=True):
+        m = re.search(r"Validating '(.+)'\s*$", line)
+        if m and Path(m.group(1)) in paths:
+            current = Path(m.group(1))
+            parts[current] = ""
+        if current is not None:
+            parts[current] += line
     good = (
         "Success! The notebook does not pass any tests."
         if invert
         else "Success! Your notebook passes all the tests."
     )
-    return proc.returncode == 0 and good in out, out
+    return {
+        p: (proc.returncode == 0 and good in parts[p], parts[p]) if p in parts else (False, out)
+        for p in paths
+    }
 
 
 # --------------------------------------------------------------------------- #

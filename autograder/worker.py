@@ -86,6 +86,8 @@ class SubmissionTask:
     limits: Limits = Limits()
     late: bool = False
     origin: str = ""
+    #: render the feedback page (QA gradings, which only read the scores, skip it)
+    feedback: bool = True
 
 
 # --------------------------------------------------------------------------- #
@@ -326,7 +328,8 @@ def _grade(task: SubmissionTask, scratch: Path) -> GradeRow:
     )
     feedback = ""
     try:
-        feedback = feedback_html(nb, task, scores)  # 6. feedback
+        if task.feedback:
+            feedback = feedback_html(nb, task, scores)  # 6. feedback
     except Exception as exc:  # noqa: BLE001
         notes.append(f"feedback not generated: {type(exc).__name__}: {exc}")
     return GradeRow(

@@ -25,7 +25,13 @@ from autograder import mutants as mut
 from autograder import notebooks as nbs
 from autograder.execution import NotebookExecutionError, execute_notebook, run_notebook
 from autograder.paths import Layout
-from autograder.release import SyncError, build_lectures, build_release, nbgrader_validate
+from autograder.release import (
+    SyncError,
+    build_lectures,
+    build_release,
+    nbgrader_validate,
+    nbgrader_validate_all,
+)
 
 pytestmark = pytest.mark.slow
 
@@ -127,6 +133,18 @@ def test_nbgrader_validate_master_passes_and_release_fails_everything(root):
     assert ok, out
     ok, out = nbgrader_validate(layout.course_release("toy") / "toy.ipynb", invert=True)
     assert ok, out
+
+
+def test_nbgrader_validate_all_gives_each_notebook_its_own_verdict(root):
+    """One process, two notebooks: the master passes, the blank release does not, and each
+    text is that notebook's part of the output."""
+    layout = Layout(root)
+    master = (layout.course_source("toy") / "toy.ipynb").resolve()
+    blank = (layout.course_release("toy") / "toy.ipynb").resolve()
+    got = nbgrader_validate_all([master, blank])
+    assert got[master][0] and str(master) in got[master][1] and str(blank) not in got[master][1]
+    assert not got[blank][0] and str(blank) in got[blank][1]
+    assert "failed" in got[blank][1].lower()
 
 
 # --------------------------------------------------------------------------- #

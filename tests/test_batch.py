@@ -37,6 +37,12 @@ def serial_rows(root, samples):
     return batch.grade_batch("toy", samples, root=root, workers=1, progress=False)
 
 
+def _grade(root: Path, path, *, workers: int = 1, **kw) -> list:
+    """``grade_batch`` on the built toy course, without a progress bar or a rebuild."""
+    kw.setdefault("progress", False)
+    return batch.grade_batch("toy", path, root=root, workers=workers, rebuild=False, **kw)
+
+
 def test_serial_batch_grades_every_submission(root, serial_rows):
     rows = {r.student_id: r for r in serial_rows}
     assert [r.student_id for r in serial_rows] == sorted(rows)
@@ -73,21 +79,13 @@ def test_formgrader_sees_written_answers_as_needing_manual_grading(root, serial_
 
 
 def test_pool_of_two_gives_the_same_rows_as_serial(root, samples, serial_rows):
-    pooled = batch.grade_batch("toy", samples, root=root, workers=2, progress=False, rebuild=False)
+    pooled = _grade(root, samples, workers=2)
     assert helpers.row_key(pooled) == helpers.row_key(serial_rows)
 
 
 def test_a_crashing_worker_fails_only_its_submission(root, samples, serial_rows):
     # the other submissions get a quick fake grade: this is about the pool, not grading
-    rows = batch.grade_batch(
-        "toy",
-        samples,
-        root=root,
-        workers=2,
-        progress=False,
-        rebuild=False,
-        task_fn=helpers.crash_for_plus_two_fast,
-    )
+    rows = _grade(root, samples, workers=2, task_fn=helpers.crash_for_plus_two_fast)
     by_id = {r.student_id: r for r in rows}
     crashed = by_id.pop(helpers.CRASHER)
     assert crashed.status == "failed to grade"
@@ -102,15 +100,7 @@ def test_a_crashing_worker_fails_only_its_submission(root, samples, serial_rows)
 
 
 def test_an_exception_in_the_task_is_a_failed_row(root, samples):
-    rows = batch.grade_batch(
-        "toy",
-        samples / "plus_two",
-        root=root,
-        workers=1,
-        progress=False,
-        rebuild=False,
-        task_fn=helpers.raise_for_plus_two,
-    )
+    rows = _grade(root, samples / "plus_two", workers=1, task_fn=helpers.raise_for_plus_two)
     assert [(r.student_id, r.status) for r in rows] == [("plus_two", "failed to grade")]
     assert rows[0].reason == "internal error: RuntimeError: boom"
 
@@ -118,31 +108,14 @@ def test_an_exception_in_the_task_is_a_failed_row(root, samples):
 def test_a_hung_worker_is_stopped_and_the_batch_goes_on(root, samples, monkeypatch):
     monkeypatch.setattr(batch, "GUARD_SECONDS", 6.0)
     limits = batch.Limits(wall_seconds=1)
-    rows = batch.grade_batch(
-        "toy",
-        samples,
-        root=root,
-        workers=2,
-        progress=False,
-        rebuild=False,
-        task_fn=helpers.hang_for_plus_two,
-        limits=limits,
-    )
+    rows = _grade(root, samples, workers=2, task_fn=helpers.hang_for_plus_two, limits=limits)
     by_id = {r.student_id: r for r in rows}
     assert "longer than 7 s" in by_id[helpers.CRASHER].reason
     assert all(r.graded for s, r in by_id.items() if s != helpers.CRASHER)
 
 
 def test_a_result_for_another_student_is_rejected(root, samples):
-    rows = batch.grade_batch(
-        "toy",
-        samples / "plus_two",
-        root=root,
-        workers=1,
-        progress=False,
-        rebuild=False,
-        task_fn=helpers.wrong_identity,
-    )
+    rows = _grade(root, samples / "plus_two", workers=1, task_fn=helpers.wrong_identity)
     assert rows[0].status == "failed to grade" and "someone_else" in rows[0].reason
 
 
@@ -152,18 +125,12 @@ def test_rerun_leaves_no_stale_grades(root, tmp_path):
     subs.mkdir()
     nbs.write_notebook(mut.reference_submission("toy", root), subs / "again_a.ipynb")
     nbs.write_notebook(mut.reference_submission("toy", root), subs / "again_b.ipynb")
-    first = {
-        r.student_id: r
-        for r in batch.grade_batch("toy", subs, root=root, workers=1, progress=False, rebuild=False)
-    }
+    first = {r.student_id: r for r in _grade(root, subs)}
     assert first["again_a"].score == 10 and first["again_b"].score == 10
 
     nbs.write_notebook(mut.blank_submission("toy", root), subs / "again_a.ipynb")
     (subs / "again_b.ipynb").write_text("{ broken")
-    second = {
-        r.student_id: r
-        for r in batch.grade_batch("toy", subs, root=root, workers=1, progress=False, rebuild=False)
-    }
+    second = {r.student_id: r for r in _grade(root, subs)}
     assert second["again_a"].score == 0
     assert second["again_b"].status == "failed to grade"
     scores = gradebook.read_scores(layout.gradebook_url, "toy")

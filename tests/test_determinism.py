@@ -3,9 +3,11 @@
 * Grading the same submission twice gives identical scores, messages,
   autograded notebook and feedback (the measured compute-time figures, the
   only run-dependent text, are masked).
-* Mutants lose points in their own exercise only (one mutant per answer cell
-  by default; ``COURSE_KIT_FULL_CATALOGUE=1`` runs all 40, about 5 minutes on
-  2 cores).
+* So does a graded mutant (two of them, each twice), and each loses points in
+  its own exercise only. That every mutant of every catalogue does is checked
+  by ``tests/test_assignments.py::test_catalogue_round`` (all 398 entries, in
+  rounds); ``COURSE_KIT_FULL_CATALOGUE=1`` grades all of M1's mutants here as
+  well, one at a time (about 5 minutes on 2 cores).
 
 Gradings run two at a time (one zygote per pool process).
 """
@@ -59,19 +61,18 @@ def _grade(names: tuple[str, ...] | None) -> dict:
 
 
 def _sample() -> list:
+    """Two mutants of different answer cells, the first and the last cell's (or all)."""
     catalogue, _ = mutants.load_catalogue(A, REPO_ROOT)
     if os.environ.get("COURSE_KIT_FULL_CATALOGUE"):
         return catalogue
-    first: dict[str, object] = {}
-    for m in catalogue:
-        first.setdefault(m.cell, m)
-    return list(first.values())
+    last = next(m for m in reversed(catalogue) if m.cell != catalogue[0].cell)
+    return [catalogue[0], last]
 
 
 @pytest.fixture(scope="module")
 def graded():
     sample = _sample()
-    jobs = [None, None] + [(m.name,) for m in sample] + [(sample[1].name,), (sample[-3].name,)]
+    jobs = [None, None] + [(m.name,) for m in sample] + [(sample[0].name,), (sample[-1].name,)]
     with ProcessPoolExecutor(max_workers=2) as pool:
         results = list(pool.map(_grade, jobs))
     return sample, results

@@ -62,7 +62,7 @@ def test_planner_depth_one_is_the_reward_and_deep_planner_is_value_iteration():
 
 
 def test_gradient_is_fast_at_depth_three_on_fish_or_bait():
-    """CPU time, not wall time: calibrated against a plain matrix product in the same run."""
+    """CPU time, not wall time (it does not grow with machine load)."""
     env = fb.fish_or_bait(5)
     phi = env.features("hunger+carry")
     theta = np.ones(phi.shape[2])
@@ -74,10 +74,12 @@ def test_gradient_is_fast_at_depth_three_on_fish_or_bait():
     assert per_call < 5e-3, f"{per_call * 1e3:.2f} ms of CPU per gradient"
 
 
-def test_pgrd_improves_the_objective_reward_of_a_noisy_planner():
+def _fish_or_bait_pgrd(n_steps: int, seed: int, **kw) -> pgrd.PGRDRun:
+    """PGRD on the 5-state fish-or-bait task from the objective weights (gamma 0.9, depth 3,
+    temperature 0.3)."""
     env = fb.fish_or_bait(5)
     r_O = env.reward(fb.OBJECTIVE_WEIGHTS)
-    run = pgrd.pgrd(
+    return pgrd.pgrd(
         env.P,
         env.phi,
         r_O,
@@ -85,70 +87,22 @@ def test_pgrd_improves_the_objective_reward_of_a_noisy_planner():
         0.9,
         3,
         0.3,
-        1500,
-        np.random.default_rng(0),
-        n_agents=6,
-        lr=0.3,
-        s0=env.start,
-        n_records=10,
+        n_steps,
+        np.random.default_rng(seed),
+        **kw,
     )
+
+
+def test_pgrd_improves_the_objective_reward_of_a_noisy_planner():
+    start = fb.fish_or_bait(5).start
+    run = _fish_or_bait_pgrd(1500, 0, n_agents=6, lr=0.3, s0=start, n_records=10)
     assert run.reward.shape == (10, 6) and run.theta.shape == (10, 6, 3)
-    fixed = pgrd.pgrd(
-        env.P,
-        env.phi,
-        r_O,
-        fb.OBJECTIVE_WEIGHTS,
-        0.9,
-        3,
-        0.3,
-        1500,
-        np.random.default_rng(0),
-        n_agents=6,
-        lr=0.0,
-        s0=env.start,
-        n_records=10,
-    )
+    fixed = _fish_or_bait_pgrd(1500, 0, n_agents=6, lr=0.0, s0=start, n_records=10)
     assert run.reward[-3:].mean() > 2 * fixed.reward[-3:].mean()  # the objective reward itself
     np.testing.assert_array_equal(fixed.theta[-1], np.tile(fb.OBJECTIVE_WEIGHTS, (6, 1)))
-    same = pgrd.pgrd(
-        env.P,
-        env.phi,
-        r_O,
-        fb.OBJECTIVE_WEIGHTS,
-        0.9,
-        3,
-        0.3,
-        200,
-        np.random.default_rng(0),
-        n_agents=2,
-        n_records=4,
-    )
-    again = pgrd.pgrd(
-        env.P,
-        env.phi,
-        r_O,
-        fb.OBJECTIVE_WEIGHTS,
-        0.9,
-        3,
-        0.3,
-        200,
-        np.random.default_rng(0),
-        n_agents=2,
-        n_records=4,
-    )
-    other = pgrd.pgrd(
-        env.P,
-        env.phi,
-        r_O,
-        fb.OBJECTIVE_WEIGHTS,
-        0.9,
-        3,
-        0.3,
-        200,
-        np.random.default_rng(1),
-        n_agents=2,
-        n_records=4,
-    )
+    same = _fish_or_bait_pgrd(200, 0, n_agents=2, n_records=4)
+    again = _fish_or_bait_pgrd(200, 0, n_agents=2, n_records=4)
+    other = _fish_or_bait_pgrd(200, 1, n_agents=2, n_records=4)
     np.testing.assert_array_equal(same.theta, again.theta)
     assert not np.array_equal(same.theta, other.theta)
 

@@ -139,27 +139,14 @@ def test_gumbel_max_rankings_follow_plackett_luce():
 
 def test_samplers_are_seeded():
     scores = np.linspace(-1, 1, 8)
-    a = pf.sample_preferences(
-        scores,
-        pf.random_pairs(8, 50, np.random.default_rng(1)),
-        np.random.default_rng(2),
-        model="davidson",
-        nu=1.0,
-    )
-    b = pf.sample_preferences(
-        scores,
-        pf.random_pairs(8, 50, np.random.default_rng(1)),
-        np.random.default_rng(2),
-        model="davidson",
-        nu=1.0,
-    )
-    c = pf.sample_preferences(
-        scores,
-        pf.random_pairs(8, 50, np.random.default_rng(1)),
-        np.random.default_rng(3),
-        model="davidson",
-        nu=1.0,
-    )
+
+    def sample(seed: int) -> np.ndarray:
+        pairs = pf.random_pairs(8, 50, np.random.default_rng(1))
+        return pf.sample_preferences(
+            scores, pairs, np.random.default_rng(seed), model="davidson", nu=1.0
+        )
+
+    a, b, c = sample(2), sample(2), sample(3)
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
     assert set(np.unique(a)) <= {0.0, 0.5, 1.0}

@@ -21,28 +21,65 @@ def test_the_repo_has_assignments_and_lectures():
     assert any(p.stem == "m1_mdp_irl" for p in discover_lectures(REPO_ROOT))
 
 
-@pytest.fixture(scope="module", params=ASSIGNMENTS)
-def built(request, tmp_path_factory) -> tuple[str, Path]:
-    """A temporary copy of the repo's files for one assignment, its release rebuilt."""
-    name = request.param
-    root = tmp_path_factory.mktemp(name)
-    for part in (f"solutions/{name}", f"assignments/{name}"):
-        if (REPO_ROOT / part).exists():
-            shutil.copytree(
-                REPO_ROOT / part, root / part, ignore=shutil.ignore_patterns("__pycache__")
-            )
-    release.build_release(name, check=True, root=root)  # raises SyncError when out of date
-    return name, root
+#: The tests below share one build of every assignment and one ``nbgrader validate`` process
+#: per direction, so they run on one xdist worker (``--dist loadgroup``).
+pytestmark = pytest.mark.xdist_group("release")
 
 
-def test_committed_student_copy_is_in_sync(built):
-    name, root = built
+@pytest.fixture(scope="module")
+def built(tmp_path_factory) -> tuple[Path, dict[str, Exception]]:
+    """A temporary copy of the repo's assignments, every release rebuilt in it.
+
+    Returns the root and, per assignment, the error its build raised (a master
+    copy out of sync raises ``SyncError``); one failed build leaves the others.
+    """
+    root = tmp_path_factory.mktemp("release")
+    errors: dict[str, Exception] = {}
+    for name in ASSIGNMENTS:
+        for part in (f"solutions/{name}", f"assignments/{name}"):
+            if (REPO_ROOT / part).exists():
+                shutil.copytree(
+                    REPO_ROOT / part, root / part, ignore=shutil.ignore_patterns("__pycache__")
+                )
+        try:
+            release.build_release(name, check=True, root=root)
+        except Exception as exc:  # noqa: BLE001  (reported by the test of that assignment)
+            errors[name] = exc
+    return root, errors
+
+
+@pytest.fixture(scope="module")
+def validated(built) -> dict[str, dict[str, tuple[bool, str]]]:
+    """``nbgrader validate`` of every built master and ``--invert`` of every release."""
+    root, errors = built
+    layout = Layout(root)
+    names = [n for n in ASSIGNMENTS if n not in errors]
+    masters = [layout.course_source(n) / f"{n}.ipynb" for n in names]
+    releases = [layout.course_release(n) / f"{n}.ipynb" for n in names]
+    by_master = release.nbgrader_validate_all(masters)
+    by_release = release.nbgrader_validate_all(releases, invert=True)
+    return {
+        "master": {n: by_master[p.resolve()] for n, p in zip(names, masters, strict=True)},
+        "release": {n: by_release[p.resolve()] for n, p in zip(names, releases, strict=True)},
+    }
+
+
+def _built(built, name: str) -> Path:
+    root, errors = built
+    if name in errors:
+        raise errors[name]
+    return root
+
+
+@pytest.mark.parametrize("name", ASSIGNMENTS)
+def test_committed_student_copy_is_in_sync(built, name):
+    root = _built(built, name)
     committed = (REPO_ROOT / "assignments" / name / f"{name}.ipynb").read_text()
     assert committed == (root / "assignments" / name / f"{name}.ipynb").read_text()
 
 
-def test_student_copy_has_no_solutions_and_no_hidden_tests(built):
-    name, _ = built
+@pytest.mark.parametrize("name", ASSIGNMENTS)
+def test_student_copy_has_no_solutions_and_no_hidden_tests(name):
     for path in (REPO_ROOT / "assignments" / name).rglob("*"):
         if path.is_file():
             text = path.read_text(errors="replace")
@@ -50,12 +87,12 @@ def test_student_copy_has_no_solutions_and_no_hidden_tests(built):
             assert not leaked, f"{path} contains {leaked}"
 
 
-def test_master_validates_and_unanswered_release_fails_every_test(built):
-    name, root = built
-    layout = Layout(root)
-    ok, out = release.nbgrader_validate(layout.course_source(name) / f"{name}.ipynb")
+@pytest.mark.parametrize("name", ASSIGNMENTS)
+def test_master_validates_and_unanswered_release_fails_every_test(built, validated, name):
+    _built(built, name)
+    ok, out = validated["master"][name]
     assert ok, f"nbgrader validate failed on the master copy of {name}:\n{out}"
-    ok, out = release.nbgrader_validate(layout.course_release(name) / f"{name}.ipynb", invert=True)
+    ok, out = validated["release"][name]
     assert ok, f"the unanswered release of {name} passes some test cell:\n{out}"
 
 

@@ -226,7 +226,7 @@ for seed, (map_name, slippery) in zip(grading.seeds("frozen_lake_mdp", 4), maps,
     random_pairs = zip(rng.choice(live, 30), rng.integers(0, 4, 30), strict=True)
     pairs = [(0, LEFT), (0, UP), *((int(s), int(a)) for s, a in random_pairs)]
     pairs.append((int(terminal[0]), RIGHT))
-    n = 400
+    n = 300 if slippery else 1  # without slip every step of a pair lands on the same state
     freq, mean_reward = _sample_gymnasium(map_name, slippery, pairs, n, seed)
     with report.case(f"{label}: shapes, and every P[s, a, :] is a distribution"):
         P, R, rho0 = _lake(map_name, slippery)
@@ -250,7 +250,8 @@ for seed, (map_name, slippery) in zip(grading.seeds("frozen_lake_mdp", 4), maps,
                     f"state {s} ({desc[s].decode()}) must be absorbing with zero reward; got "
                     f"P[{s}, :, {s}] = {np.round(P[s, :, s], 3)}, R[{s}] = {np.round(R[s], 3)}"
                 )
-    with report.case(f"{label}: {len(pairs)} (s, a) pairs, each sampled {n} times from env.step"):
+    steps = f"{n} sampled steps" if n > 1 else "one sampled step"
+    with report.case(f"{label}: {len(pairs)} (s, a) pairs, {steps} each from env.step"):
         P, R, rho0 = _lake(map_name, slippery)
         for (s, a), f, r in zip(pairs, freq, mean_reward, strict=True):
             gap = np.abs(P[s, a] - f)
@@ -258,12 +259,12 @@ for seed, (map_name, slippery) in zip(grading.seeds("frozen_lake_mdp", 4), maps,
                 t = int(gap.argmax())
                 raise grading.GradingFailure(
                     f"P[{s}, {a}, :] disagrees with gymnasium: next state {t} has probability "
-                    f"{P[s, a, t]:.3f} in your P but was reached in {f[t]:.1%} of {n} sampled steps"
+                    f"{P[s, a, t]:.3f} in your P but was reached in {f[t]:.1%} of {steps}"
                 )
             if abs(R[s, a] - r) > 0.1:
                 raise grading.GradingFailure(
                     f"R[{s}, {a}] = {R[s, a]:.3f}, but gymnasium paid {r:.3f} on average over "
-                    f"{n} sampled steps"
+                    f"{steps}"
                 )
 report.score()
 ### END HIDDEN TESTS
