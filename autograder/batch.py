@@ -400,7 +400,8 @@ def grade_batch(
             (:func:`autograder.submissions.collect`), or a list of them
             (graded as one batch; a student found again replaces the earlier one).
         root: repository root (the course is ``<root>/build/course``).
-        workers: processes grading at once (default: ``os.cpu_count()``; 1 = in process).
+        workers: processes grading at once (default: ``os.cpu_count()``; 1 = in process);
+            never more than the notebooks to grade, so one notebook is graded in process.
         scheduler: a Dask scheduler address ``"tcp://host:8786"``, a
             ``distributed.Client``, or ``"local"`` (a local cluster of
             ``workers`` processes); ``None`` = local pool.
@@ -422,34 +423,27 @@ def grade_batch(
     """
     from autograder import gradebook
     from autograder.release import build_source, generate_release
-    from autograder.submissions import collect
 
     layout = Layout(root)
     workers = max(1, workers or os.cpu_count() or 1)
-    with _pool_for(pool, workers, scheduler, max_tasks_per_child) as (pool, keep_pool):
-        if rebuild or not (layout.course_release(assignment) / f"{assignment}.ipynb").is_file():
-            build_source(assignment, root)
-            generate_release(assignment, root)
-        release = nbs.read_notebook(layout.course_release(assignment) / f"{assignment}.ipynb")
-        maxima = nbs.max_points(release)
-        db_url = gradebook.normalise_url(db_url or layout.gradebook_url)
-        gradebook.sync_assignment(assignment, root, db_url)
-
-        rows: list[GradeRow] = []
-        with tempfile.TemporaryDirectory(prefix="course-kit-batch-") as work:
-            inputs = (
-                list(submissions_path)
-                if isinstance(submissions_path, list | tuple)
-                else [submissions_path]
-            )
-            by_student: dict[str, object] = {}
-            for n, path in enumerate(inputs):  # a later input replaces an earlier one's student
-                scratch = Path(work) / f"in{n}"
-                scratch.mkdir()
-                for sub in collect(path, assignment, scratch):
-                    by_student.pop(sub.student_id, None)
-                    by_student[sub.student_id] = sub
-            subs = list(by_student.values())
+    inputs = (
+        list(submissions_path) if isinstance(submissions_path, list | tuple) else [submissions_path]
+    )
+    rows: list[GradeRow] = []
+    with tempfile.TemporaryDirectory(prefix="course-kit-batch-") as work:
+        subs = _collect_all(inputs, assignment, Path(work))
+        # a pool no larger than the notebooks to grade (malformed ones fail before a sandbox):
+        # one notebook is graded here, without starting (and warming up) worker processes
+        gradable = sum(s.problem is None for s in subs)
+        local = workers if scheduler is not None else max(1, min(workers, gradable))
+        with _pool_for(pool, local, scheduler, max_tasks_per_child) as (pool, keep_pool):
+            if rebuild or not (layout.course_release(assignment) / f"{assignment}.ipynb").is_file():
+                build_source(assignment, root)
+                generate_release(assignment, root)
+            release = nbs.read_notebook(layout.course_release(assignment) / f"{assignment}.ipynb")
+            maxima = nbs.max_points(release)
+            db_url = gradebook.normalise_url(db_url or layout.gradebook_url)
+            gradebook.sync_assignment(assignment, root, db_url)
             extra = {"limits": limits} if limits is not None else {}
             tasks = [
                 SubmissionTask(
@@ -485,7 +479,7 @@ def grade_batch(
                     try:
                         for i, result in run_tasks(
                             tasks,
-                            workers=workers,
+                            workers=local,
                             scheduler=scheduler,
                             task_fn=task_fn,
                             max_tasks_per_child=max_tasks_per_child,
@@ -504,7 +498,21 @@ def grade_batch(
                     f"  {assignment}: {len(tasks)} submission(s) in {wall:.1f} s "
                     f"({len(tasks) / wall * 60:.1f}/min)"
                 )
-        return sorted(rows, key=lambda r: r.student_id)
+    return sorted(rows, key=lambda r: r.student_id)
+
+
+def _collect_all(inputs: list, assignment: str, work: Path) -> list:
+    """The submissions found in ``inputs``; a student found again replaces the earlier one."""
+    from autograder.submissions import collect
+
+    by_student: dict[str, object] = {}
+    for n, path in enumerate(inputs):
+        scratch = work / f"in{n}"
+        scratch.mkdir()
+        for sub in collect(path, assignment, scratch):
+            by_student.pop(sub.student_id, None)
+            by_student[sub.student_id] = sub
+    return list(by_student.values())
 
 
 @contextlib.contextmanager

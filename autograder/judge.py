@@ -72,6 +72,8 @@ from course_lib.grading import GradingFailure, call_failure_message
 
 #: Slack of the judge's CPU verdict over ``Report.call_timeout`` (encoding the reply costs).
 CPU_SLACK = 0.5
+#: Why a sandbox that broke the channel's protocol was stopped.
+PROTOCOL_BROKEN = "it wrote data the judge could not read onto the channel"
 _CONTROL = re.compile(r"[\x00-\x08\x0b-\x1f\x7f\x1b]")
 
 
@@ -438,11 +440,17 @@ class _Exercise:
     def cpu(self) -> float:
         return self.watch.cpu() if self.watch is not None else 0.0
 
-    def died(self, during: str) -> str:
-        """Collect why the sandbox ended; returns the sentence for messages."""
+    def died(self, during: str, kill: str | None = None) -> str:
+        """Collect why the sandbox ended; returns the sentence for messages.
+
+        ``kill``: the sandbox may still be alive (it broke the protocol or overran a
+        guard): stop it first, with this reason, instead of waiting for it to exit.
+        """
         child, self.child = self.child, None
         if child is None:
             return "the sandbox is not running"
+        if kill is not None:
+            child.kill(kill)
         self.observe()
         status = child.wait(10)
         text = child.killed_by_us or describe_exit(status, self.backend.limits)
@@ -529,7 +537,9 @@ class _Exercise:
             if self.child is not None:
                 self.child.kill(what)
             why = self.died(f"running cell {current}")
-        except (ChannelClosed, OSError, ValueError, KeyError):
+        except (ValueError, KeyError):
+            why = self.died(f"running cell {current}", kill=PROTOCOL_BROKEN)
+        except (ChannelClosed, OSError):
             why = self.died(f"running cell {current}")
         if current is not None:
             self.backend.bad_cells[current] = why
@@ -660,10 +670,14 @@ class RemoteBackend:
             ex.watch = calls.ProcessWatch(child.pid) if child.pid > 0 else None
             header, _ = ex.read(wall_limit=60)
             if header.get("op") != "ready":
-                raise ChannelClosed("no ready message")
+                raise ValueError("no ready message")
             if ex.watch is not None:
                 ex.watch = calls.ProcessWatch(child.pid)  # the baseline: a ready sandbox
-        except (ChannelClosed, OSError, ValueError, _WallExceeded):
+        except (ValueError, _WallExceeded):
+            ex.child = child
+            ex.died("starting", kill="it did not start properly")
+            return None
+        except (ChannelClosed, OSError):
             ex.child = child
             ex.died("starting")
             return None
@@ -690,7 +704,13 @@ class RemoteBackend:
             send_msg(ex.child.chan, {"op": "get", "names": names})
             header, blobs = ex.read(wall_limit=60)
             values = header["values"]
-        except (ChannelClosed, OSError, ValueError, KeyError, _WallExceeded):
+        except (ValueError, KeyError):
+            ex.died("reading your variables", kill=PROTOCOL_BROKEN)
+            return unavailable
+        except _WallExceeded:
+            ex.died("reading your variables", kill="it did not answer within 60 s")
+            return unavailable
+        except (ChannelClosed, OSError):
             ex.died("reading your variables")
             return unavailable
         out: dict[str, object] = {}
@@ -762,9 +782,10 @@ class RemoteBackend:
                 ex.child.kill(f"it did not finish within {wall:g} s")
                 ex.died(f"{fn._name} ran")
                 return Verdict("wall", f"{wall:g} s", cpu=ex.cpu() - cpu_start)
-            except (ChannelClosed, OSError, ValueError, KeyError):
-                why = ex.died(f"{fn._name} ran")
-                return Verdict("died", why)
+            except (ValueError, KeyError):  # alive, but what it sent is not our protocol
+                return Verdict("died", ex.died(f"{fn._name} ran", kill=PROTOCOL_BROKEN))
+            except (ChannelClosed, OSError):  # it went away: describe how it ended
+                return Verdict("died", ex.died(f"{fn._name} ran"))
             used = max(0.0, ex.cpu() - cpu_start)
             ex.observe(final=True)
             return self._judge_reply(reply, blobs, call, used, call_timeout)

@@ -212,12 +212,38 @@ def _find(copy_tree: ast.AST, node: ast.AST, tree: ast.AST) -> ast.AST:
 
 
 def operator_mutants(
-    assignment: str, root: str | Path = REPO_ROOT, *, n: int | None = None, seed: int = 0
+    assignment: str,
+    root: str | Path = REPO_ROOT,
+    *,
+    n: int | None = None,
+    seed: int = 0,
+    untriaged_only: bool = False,
 ) -> list[Mutant]:
-    """``n`` operator mutants drawn with ``seed`` (all of them when ``n`` is ``None``)."""
+    """``n`` operator mutants drawn with ``seed`` (all of them when ``n`` is ``None``).
+
+    The draw is spread over the answer cells: a random order of the mutants,
+    then one per cell in turn. A QA round holds one entry per cell, so ``n``
+    mutants of ``n`` different cells can share one round instead of several.
+    ``untriaged_only``: leave out the mutants listed as equivalent (they keep
+    full marks by design, so a round holding one is split and graded entry by
+    entry; the suite's sample looks for new survivors).
+    """
     found = sites(assignment, root)
+    if untriaged_only:
+        listed = equivalent(assignment, root)
+        found = [item for item in found if item[0].name not in listed]
     if n is not None and n < len(found):
-        found = sorted(random.Random(seed).sample(found, n), key=lambda x: x[0].name)
+        shuffled = random.Random(seed).sample(found, len(found))
+        by_cell: dict[str, list] = {}
+        for item in shuffled:
+            by_cell.setdefault(item[0].cell, []).append(item)
+        spread = [
+            queue[k]
+            for k in range(max(len(q) for q in by_cell.values()))
+            for queue in by_cell.values()
+            if k < len(queue)
+        ]
+        found = sorted(spread[:n], key=lambda x: x[0].name)
     return [
         Mutant(
             name=s.name,
@@ -230,14 +256,18 @@ def operator_mutants(
 
 
 def qa_checks(
-    assignment: str, root: str | Path = REPO_ROOT, *, n: int | None = None, seed: int = 0
+    assignment: str,
+    root: str | Path = REPO_ROOT,
+    *,
+    n: int | None = None,
+    seed: int = 0,
+    untriaged_only: bool = False,
 ) -> list:
     """The operator mutants as QA checks of kind ``"operator"`` (:mod:`autograder.qa`)."""
     from autograder.qa import Check
 
-    return [
-        Check(assignment, "operator", m) for m in operator_mutants(assignment, root, n=n, seed=seed)
-    ]
+    mutants = operator_mutants(assignment, root, n=n, seed=seed, untriaged_only=untriaged_only)
+    return [Check(assignment, "operator", m) for m in mutants]
 
 
 def equivalent(assignment: str, root: str | Path = REPO_ROOT) -> dict[str, str]:

@@ -324,8 +324,9 @@ def _written_points(assignment: str) -> float:
 # --------------------------------------------------------------------------- #
 # operator mutants (course-kit qa --mutate): a small seeded sample in CI       #
 # --------------------------------------------------------------------------- #
-#: Operator mutants graded per assignment by the suite (``course-kit qa --mutate N --seed 0``).
-#: M4a and M4b: six each, two rounds each (their full sets, 46 and 58, are run by hand).
+#: Operator mutants graded per assignment by the suite: six not yet triaged, drawn with seed 0
+#: and spread over the answer cells (M1: two rounds, M4a and M4b: one each); the full sets
+#: (M1 110, M4a 46, M4b 58 mutants) are run by hand with ``course-kit qa A --mutate``.
 OPERATOR_SAMPLE = {"m1_mdp_irl": 6, "m4a_constraints": 6, "m4b_alignment": 6}
 
 
@@ -334,7 +335,9 @@ OPERATOR_SAMPLE = {"m1_mdp_irl": 6, "m4a_constraints": 6, "m4b_alignment": 6}
 def test_operator_mutant_sample_is_killed_or_listed_as_equivalent(assignment):
     from autograder import opmutate
 
-    checks = opmutate.qa_checks(assignment, REPO_ROOT, n=OPERATOR_SAMPLE[assignment], seed=0)
+    checks = opmutate.qa_checks(
+        assignment, REPO_ROOT, n=OPERATOR_SAMPLE[assignment], seed=0, untriaged_only=True
+    )
     assert len(checks) == OPERATOR_SAMPLE[assignment]
     verdicts = [
         v

@@ -441,6 +441,27 @@ def test_operator_mutants_change_one_operator_inside_the_solution_region():
         m.name for m in opmutate.operator_mutants("toy", FIXTURE, n=2, seed=3)
     ]
     assert all(m.loses == (m.name.split("/")[0],) for m in again)
+    # a draw of two is spread over the two answer cells (one QA round), whatever the seed
+    for seed in range(8):
+        drawn = opmutate.operator_mutants("toy", FIXTURE, n=2, seed=seed)
+        assert sorted(m.cell for m in drawn) == ["count_positive__solution", "double__solution"]
+
+
+def test_untriaged_only_leaves_out_the_mutants_listed_as_equivalent(tmp_path):
+    import json
+
+    from autograder import opmutate
+
+    repo = tmp_path / "repo"
+    shutil.copytree(FIXTURE, repo)
+    every = [m.name for m in opmutate.operator_mutants("toy", repo)]
+    listed = every[:2]
+    path = repo / "solutions" / "toy" / "equivalent_mutants.json"
+    path.write_text(json.dumps({name: "kept full marks; the same function" for name in listed}))
+    rest = [m.name for m in opmutate.operator_mutants("toy", repo, untriaged_only=True)]
+    assert rest == every[2:]
+    drawn = opmutate.operator_mutants("toy", repo, n=2, seed=0, untriaged_only=True)
+    assert len(drawn) == 2 and not {m.name for m in drawn} & set(listed)
 
 
 def test_equivalent_mutants_need_a_reason(tmp_path):

@@ -752,6 +752,9 @@ def test_forged_channel_frames_cannot_help(tiny, tmp_path):
     assert r.status == "graded"
     assert r.exercises["vi"] == 0.0 and r.exercises["greedy"] == 2.0
     assert r.exercises["double"] == 2.0
+    # the judge stops a sandbox that broke the protocol at once and says so (it used to wait
+    # 10 s per sandbox for an exit that never came: "did not exit")
+    assert "wrote data the judge could not read" in r.reason, r.reason
 
 
 @pytest.mark.slow

@@ -42,9 +42,9 @@ SHOTS = REPO_ROOT / "build" / "screenshots" / "site"
 
 _HARNESS = """<!DOCTYPE html><html><head><meta charset="utf-8"></head><body>
 <pre id="result">pending</pre>
-<iframe id="page" src="PAGE" style="width:1200px;height:900px"></iframe>
+<iframe id="page" style="width:1200px;height:900px"></iframe>
 <script>
-var KEY = KEYPRESS;
+var PAGES = PAGE_LIST, KEY = KEYPRESS, results = [];
 function report() {
   var frame = document.getElementById("page");
   var doc = frame.contentDocument, win = frame.contentWindow;
@@ -83,7 +83,8 @@ function report() {
     doc.dispatchEvent(new KeyboardEvent("keydown", {key: "ArrowRight", bubbles: true}));
     out.slide_after_key = doc.body.getAttribute("data-slide");
   }
-  document.getElementById("result").textContent = JSON.stringify(out);
+  results.push(out);
+  next();
 }
 function wait(tries) {
   var doc = document.getElementById("page").contentDocument;
@@ -92,24 +93,38 @@ function wait(tries) {
   if (ready) { setTimeout(report, 200); }
   else { setTimeout(function () { wait(tries + 1); }, 100); }
 }
-window.onload = function () { wait(0); };
+function next() {
+  if (results.length === PAGES.length) {
+    document.getElementById("result").textContent = JSON.stringify(results);
+    return;
+  }
+  var frame = document.getElementById("page");
+  frame.onload = function () { wait(0); };
+  frame.src = PAGES[results.length];
+}
+window.onload = next;
 </script></body></html>"""
 
 RAW_TEX = re.compile(r"\$\$|\$[^$\n]{1,200}\$|\\\(|\\\[|\\begin\{")
 
 
-def _look(page: Path, tmp: Path, *, key: bool = False) -> dict:
-    harness = tmp / f"harness-{page.stem}-{page.parent.name}.html"
-    text = _HARNESS.replace("PAGE", page.resolve().as_uri()).replace(
-        "KEYPRESS", "true" if key else "false"
-    )
+def _look(pages: list[Path], tmp: Path, *, key: bool = False) -> list[dict]:
+    """What a reader sees on each of ``pages``: one Chromium loads them one after the other in
+    the harness's frame (a browser start costs about 2 s; a page 1-4 s)."""
+    harness = tmp / f"harness-{pages[0].stem}-{pages[0].parent.name}-{len(pages)}.html"
+    urls = json.dumps([page.resolve().as_uri() for page in pages])
+    text = _HARNESS.replace("PAGE_LIST", urls).replace("KEYPRESS", "true" if key else "false")
     harness.write_text(text, encoding="utf-8")
-    dom = browser.run_page(harness, budget_ms=60000, timeout=240, file_access=True)
+    dom = browser.run_page(
+        harness, budget_ms=60000 * len(pages), timeout=120 + 60 * len(pages), file_access=True
+    )
     found = re.search(r'<pre id="result">(.*?)</pre>', dom, re.S)
-    assert found and found.group(1) != "pending", f"the harness got no report for {page}"
+    assert found and found.group(1) != "pending", f"the harness got no report for {pages}"
     import html as _html
 
-    return json.loads(_html.unescape(found.group(1)))
+    seen = json.loads(_html.unescape(found.group(1)))
+    assert len(seen) == len(pages)
+    return seen
 
 
 def _static_urls(body: str) -> list[str]:
@@ -165,9 +180,10 @@ def test_pages_render_offline_in_chromium(built, section, tmp_path):
         pytest.skip("no docs/instructor/*.md pages exist yet")  # rendered once they exist
     assert pages, f"the site has no {section} pages"
     problems = []
-    for page in pages:
+    for page, seen in zip(
+        pages, _look([built.root / p.href for p in pages], tmp_path), strict=True
+    ):
         path = built.root / page.href
-        seen = _look(path, tmp_path)
         name = page.href
         if not seen["math_done"]:
             problems.append(f"{name}: MathJax did not finish (is assets/mathjax present?)")
@@ -215,8 +231,10 @@ def test_pages_render_offline_in_chromium(built, section, tmp_path):
 def test_slides_step_offline(built, tmp_path):
     """Each lecture's slide deck shows one slide at a time and steps with the arrow key."""
     problems = []
-    for page in _pages(built, "Slides"):
-        seen = _look(built.root / page.href, tmp_path, key=True)
+    decks = _pages(built, "Slides")
+    for page, seen in zip(
+        decks, _look([built.root / p.href for p in decks], tmp_path, key=True), strict=True
+    ):
         if not seen["math_done"] or RAW_TEX.findall(seen["prose"]):
             problems.append(f"{page.href}: maths not typeset")
         if not seen["slides"] or int(seen["slides"]) < 5:
