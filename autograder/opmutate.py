@@ -31,7 +31,9 @@ does not change.
 from __future__ import annotations
 
 import ast
+import collections
 import copy
+import dataclasses
 import json
 import random
 import re
@@ -200,6 +202,23 @@ def sites(assignment: str, root: str | Path = REPO_ROOT) -> list[tuple[Site, str
                     continue
                 site = Site(nbs.exercise_of(gid), gid, operator, line, col, variant, what)
                 out.append((site, new_code + "\n"))
+    return _distinct_names(out)
+
+
+def _distinct_names(found: list[tuple[Site, str]]) -> list[tuple[Site, str]]:
+    """Nested operators can start at one ``(line, col)`` (``a * b / c``): such sites get the
+    change in their name (``..._Div_to_Mult``), then a count if that is not enough; every
+    other name stays as it was (``equivalent_mutants.json`` lists mutants by name)."""
+    counts = collections.Counter(site.name for site, _ in found)
+    out, seen = [], collections.Counter()
+    for site, code in found:
+        if counts[site.name] > 1:
+            change = re.sub(r"\W+", "_", site.what.replace(" -> ", " to ")).strip("_")
+            site = dataclasses.replace(site, variant="_".join(filter(None, (site.variant, change))))
+        seen[site.name] += 1
+        if seen[site.name] > 1:
+            site = dataclasses.replace(site, variant=f"{site.variant}_{seen[site.name]}")
+        out.append((site, code))
     return out
 
 

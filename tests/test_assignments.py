@@ -330,6 +330,18 @@ def _written_points(assignment: str) -> float:
 OPERATOR_SAMPLE = {"m1_mdp_irl": 6, "m4a_constraints": 6, "m4b_alignment": 6}
 
 
+@pytest.mark.parametrize("assignment", ASSIGNMENTS)
+def test_operator_mutants_have_distinct_names_and_the_triaged_ones_exist(assignment):
+    """``equivalent_mutants.json`` names mutants: two sites with one name could not be told apart
+    (nested operators start at one line and column), and a listed name that no site has is stale."""
+    from autograder import opmutate
+
+    names = [site.name for site, _ in opmutate.sites(assignment, REPO_ROOT)]
+    assert len(set(names)) == len(names), collections.Counter(names).most_common(3)
+    stale = set(opmutate.equivalent(assignment, REPO_ROOT)) - set(names)
+    assert not stale, f"listed as equivalent but not an operator mutant: {sorted(stale)}"
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("assignment", sorted(a for a in OPERATOR_SAMPLE if a in ASSIGNMENTS))
 def test_operator_mutant_sample_is_killed_or_listed_as_equivalent(assignment):

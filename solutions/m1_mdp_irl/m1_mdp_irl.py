@@ -382,6 +382,17 @@ for i, (seed, gamma) in enumerate(grading.cases("value_iteration")):
                 f"pi is not greedy: in state {s} it picks an action with Q = "
                 f"{Q_ref[s].max() - loss[s]:.4f}, but the best action has Q = {Q_ref[s].max():.4f}"
             )
+M = grading.random_mdp(grading.seeds("value_iteration_tol", 1)[0], n_states=7, gamma=0.9)
+V_star, _ = mdp.value_iteration(M.P, M.R, 0.9, tol=1e-12)
+with report.case(f"{M.name}, gamma=0.9, tol=0.05: V is within about tol of V*"):
+    V, pi = grading.unpack(report.call(value_iteration, M.P, M.R, 0.9, tol=0.05), "value_iteration", ("V", "pi"))
+    report.require(grading.array_message(V, "V", (7,)))
+    gap = float(np.abs(V - V_star).max())
+    if gap > 2 * 0.05:  # the rule guarantees 0.05; twice that leaves room for the last sweep
+        raise grading.GradingFailure(
+            f"with tol = 0.05, max |V - V*| = {gap:.3g}: the stopping rule "
+            "delta <= tol * (1 - gamma) / gamma guarantees at most tol; check the threshold"
+        )
 M = grading.random_mdp(grading.seeds("value_iteration", 9)[-1], n_states=7, n_terminal=1)
 with report.case(f"{M.name}: the input arrays are left unchanged"):
     report.call(value_iteration, M.P, M.R, 0.9, check_inputs=True)
