@@ -76,11 +76,13 @@ case "${1:-}" in
     .venv/bin/ruff check .
     .venv/bin/ruff format --check .
     # phase 1: everything that shares the cores politely, on KIT_WORKERS processes;
-    # phase 2: the tests that exhaust resources (fork/memory bombs, PostgreSQL, Dask), alone
+    # phase 2: the tests that exhaust resources (fork/memory bombs, PostgreSQL, Dask), among
+    # themselves only (each bomb is held by its sandbox's limits; the PostgreSQL tests share
+    # one worker and one server: xdist_group "postgres")
     status=0
     # --dist loadgroup: tests of one xdist_group (a lecture run checked by two tests) share a worker
     pytest_phase -n "${KIT_WORKERS:-2}" --dist loadgroup -m "not exhaust" "${@:2}" || status=$?
-    pytest_phase -n 0 -m exhaust "${@:2}" || status=$?
+    pytest_phase -n "${KIT_WORKERS:-2}" --dist loadgroup -m exhaust "${@:2}" || status=$?
     exit "$status"
     ;;
   setup)

@@ -4,8 +4,9 @@ Tests that exhaust the machine's resources (fork and memory bombs, CPU
 hogs, installing and running PostgreSQL, a Dask cluster) must not share the
 cores with other tests. They are marked ``exhaust``, here by module
 (:data:`EXHAUSTING_MODULES`) or with ``@pytest.mark.exhaust``, and
-``scripts/kit.sh test`` runs them in a second, serial phase:
-``pytest -n 2 -m "not exhaust"``, then ``pytest -n 0 -m exhaust``.
+``scripts/kit.sh test`` runs them in a second phase, next to each other only:
+``pytest -n 2 -m "not exhaust"``, then ``pytest -n 2 -m exhaust`` (each bomb
+is held by its own sandbox's limits; the PostgreSQL tests share one worker).
 """
 
 from __future__ import annotations

@@ -27,7 +27,8 @@ from autograder import batch, gradebook
 from autograder import mutants as mut
 from autograder import notebooks as nbs
 
-pytestmark = pytest.mark.slow
+# one server and one database for the module: its tests share one xdist worker
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("postgres")]
 
 IN_CI = bool(os.environ.get("CI"))
 
