@@ -208,6 +208,34 @@ def static_widgets(nb: NotebookNode) -> NotebookNode:
     return nb
 
 
+def coalesce_streams(nb: NotebookNode) -> NotebookNode:
+    """``nb`` with each cell's consecutive stream outputs of one name merged into one.
+
+    A kernel flushes ``print`` on a timer, so under load one line can arrive as
+    two stream messages (the text, then its newline); nbclient keeps them apart,
+    and a page would show the lone newline as an empty output box. JupyterLab
+    merges them on screen; this does the same for the static page. ``nb`` is
+    changed in place and returned.
+    """
+    for cell in nb.cells:
+        if cell.cell_type != "code":
+            continue
+        merged: list = []
+        for out in cell.get("outputs", []):
+            last = merged[-1] if merged else None
+            if (
+                out.get("output_type") == "stream"
+                and last is not None
+                and last.get("output_type") == "stream"
+                and last.get("name") == out.get("name")
+            ):
+                last["text"] = last.get("text", "") + out.get("text", "")
+                continue
+            merged.append(out)
+        cell.outputs = merged
+    return nb
+
+
 # --------------------------------------------------------------------------- #
 # rendering
 # --------------------------------------------------------------------------- #
@@ -411,7 +439,7 @@ def build_site(
             )
             nb.cells.insert(0, nbformat.v4.new_markdown_cell(note))
             report.notes.append(f"lecture {name}: not executed")
-        nb = static_widgets(nb)
+        nb = coalesce_streams(static_widgets(nb))
         (site / "lectures").mkdir(exist_ok=True)
         if plain.is_file():
             shutil.copy2(plain, site / "lectures" / plain.name)

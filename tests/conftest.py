@@ -32,11 +32,34 @@ EXHAUSTING_MODULES = frozenset(
 )
 
 
+#: Test modules whose module-scoped fixtures are expensive (a built course, a graded class, the
+#: main job on the toy course): their tests share one xdist worker (``--dist loadgroup``), so the
+#: fixture is built once instead of once per worker (measured: the determinism audit's gradings
+#: 56 s and 54 s on both workers, the toy main job 36 s twice).
+SHARED_FIXTURE_MODULES = frozenset(
+    {
+        # its last test checks that no corpus case escaped the sandbox of the shared env:
+        # every case must have run in that worker
+        "test_adversarial.py",
+        "test_autograder_pipeline.py",
+        "test_batch.py",
+        "test_corpus_output.py",
+        "test_determinism.py",
+        "test_judge.py",
+        "test_reuse.py",
+    }
+)
+
+
 def pytest_collection_modifyitems(config, items):
-    """Mark the tests of :data:`EXHAUSTING_MODULES` ``exhaust``."""
+    """Mark the tests of :data:`EXHAUSTING_MODULES` ``exhaust``; put the tests of each of
+    :data:`SHARED_FIXTURE_MODULES` in one xdist group (unless a test has a group already)."""
     for item in items:
-        if Path(str(item.fspath)).name in EXHAUSTING_MODULES:
+        name = Path(str(item.fspath)).name
+        if name in EXHAUSTING_MODULES:
             item.add_marker(pytest.mark.exhaust)
+        if name in SHARED_FIXTURE_MODULES and item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(name.removesuffix(".py")))
 
 
 def make_random_mdp(

@@ -77,7 +77,7 @@ function report() {
     empty_outputs: Array.prototype.filter.call(doc.querySelectorAll(".jp-OutputArea-output"),
         function (o) {
           return !o.innerText.trim() && !o.querySelector("img, svg, table, progress");
-        }).length
+        }).map(function (o) { return o.outerHTML.slice(0, 300); })
   };
   if (KEY && doc.body.getAttribute("data-slides")) {
     doc.dispatchEvent(new KeyboardEvent("keydown", {key: "ArrowRight", bubbles: true}));
@@ -207,7 +207,9 @@ def test_pages_render_offline_in_chromium(built, section, tmp_path):
         if seen["live_widgets"]:
             problems.append(f"{name}: {seen['live_widgets']} live widget placeholders")
         if seen["empty_outputs"]:
-            problems.append(f"{name}: {seen['empty_outputs']} empty outputs")
+            problems.append(
+                f"{name}: {len(seen['empty_outputs'])} empty outputs: {seen['empty_outputs'][:3]}"
+            )
         if not seen["viewport"]:
             problems.append(f"{name}: no viewport tag")
         if section != "Instructor" and not seen["download"]:
@@ -327,6 +329,32 @@ def test_solution_notebook_strips_hidden_tests_and_markers():
     bad.cells = [nbformat.v4.new_code_cell("### BEGIN HIDDEN TESTS\nassert True")]
     with pytest.raises(release.ReleaseError, match="never closed"):
         release.solution_notebook(bad)
+
+
+def test_a_print_split_by_a_flush_is_one_output_on_the_page():
+    """Unit: under load a kernel sent ``print``'s text and its newline as two stream messages;
+    the page showed the newline as an empty output box (seen in the M2 lecture)."""
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [
+        nbformat.v4.new_code_cell(
+            "print('a'); print('b')",
+            outputs=[
+                nbformat.v4.new_output("stream", name="stdout", text="a\n"),
+                nbformat.v4.new_output("stream", name="stdout", text="b"),
+                nbformat.v4.new_output("stream", name="stdout", text="\n"),
+                nbformat.v4.new_output("stream", name="stderr", text="warn\n"),
+                nbformat.v4.new_output("display_data", data={"text/plain": "x"}),
+                nbformat.v4.new_output("stream", name="stdout", text="c\n"),
+            ],
+        )
+    ]
+    out = site.coalesce_streams(nb).cells[0].outputs
+    assert [(o.output_type, o.get("name"), o.get("text")) for o in out] == [
+        ("stream", "stdout", "a\nb\n"),
+        ("stream", "stderr", "warn\n"),
+        ("display_data", None, None),
+        ("stream", "stdout", "c\n"),
+    ]
 
 
 def test_static_widgets_show_the_default_figure_and_a_static_bar():
