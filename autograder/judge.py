@@ -444,7 +444,7 @@ class _Exercise:
         """Collect why the sandbox ended; returns the sentence for messages.
 
         ``kill``: the sandbox may still be alive (it broke the protocol or overran a
-        guard): stop it first, with this reason, instead of waiting for it to exit.
+        limit): stop it first, with this reason, instead of waiting for it to exit.
         """
         child, self.child = self.child, None
         if child is None:
@@ -534,9 +534,7 @@ class _Exercise:
                 if isinstance(exc, _CpuExceeded)
                 else f"it did not finish within {wall:g} s of wall-clock time"
             )
-            if self.child is not None:
-                self.child.kill(what)
-            why = self.died(f"running cell {current}")
+            why = self.died(f"running cell {current}", kill=what)
         except (ValueError, KeyError):
             why = self.died(f"running cell {current}", kill=PROTOCOL_BROKEN)
         except (ChannelClosed, OSError):
@@ -775,12 +773,10 @@ class RemoteBackend:
                     if reply.get("op") == "result":
                         break
             except _CpuExceeded:
-                ex.child.kill(f"it used more than {call_timeout:g} s of CPU time")
-                ex.died(f"{fn._name} ran")
+                ex.died(f"{fn._name} ran", kill=f"it used more than {call_timeout:g} s of CPU time")
                 return Verdict("timeout", cpu=call_timeout)
             except _WallExceeded:
-                ex.child.kill(f"it did not finish within {wall:g} s")
-                ex.died(f"{fn._name} ran")
+                ex.died(f"{fn._name} ran", kill=f"it did not finish within {wall:g} s")
                 return Verdict("wall", f"{wall:g} s", cpu=ex.cpu() - cpu_start)
             except (ValueError, KeyError):  # alive, but what it sent is not our protocol
                 return Verdict("died", ex.died(f"{fn._name} ran", kill=PROTOCOL_BROKEN))

@@ -213,26 +213,13 @@ def coalesce_streams(nb: NotebookNode) -> NotebookNode:
 
     A kernel flushes ``print`` on a timer, so under load one line can arrive as
     two stream messages (the text, then its newline); nbclient keeps them apart,
-    and a page would show the lone newline as an empty output box. JupyterLab
-    merges them on screen; this does the same for the static page. ``nb`` is
-    changed in place and returned.
+    and a page would show the lone newline as an empty output box (seen in the
+    M2 lecture). nbconvert's ``CoalesceStreamsPreprocessor`` (off by default)
+    merges them, as JupyterLab does on screen, and applies carriage returns.
     """
-    for cell in nb.cells:
-        if cell.cell_type != "code":
-            continue
-        merged: list = []
-        for out in cell.get("outputs", []):
-            last = merged[-1] if merged else None
-            if (
-                out.get("output_type") == "stream"
-                and last is not None
-                and last.get("output_type") == "stream"
-                and last.get("name") == out.get("name")
-            ):
-                last["text"] = last.get("text", "") + out.get("text", "")
-                continue
-            merged.append(out)
-        cell.outputs = merged
+    from nbconvert.preprocessors import CoalesceStreamsPreprocessor
+
+    nb, _ = CoalesceStreamsPreprocessor().preprocess(nb, {})
     return nb
 
 

@@ -38,9 +38,7 @@ EXHAUSTING_MODULES = frozenset(
 #: 56 s and 54 s on both workers, the toy main job 36 s twice).
 SHARED_FIXTURE_MODULES = frozenset(
     {
-        # its last test checks that no corpus case escaped the sandbox of the shared env:
-        # every case must have run in that worker
-        "test_adversarial.py",
+        "test_adversarial.py",  # the mini course, its secrets and a listening port
         "test_autograder_pipeline.py",
         "test_batch.py",
         "test_corpus_output.py",

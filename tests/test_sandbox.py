@@ -72,12 +72,12 @@ def test_sigint_ignoring_loop_is_killed_at_the_wall_clock():
         "import signal\nfor s in (signal.SIGINT, signal.SIGTERM, signal.SIGALRM):\n"
         "    signal.signal(s, signal.SIG_IGN)\nwhile True:\n    pass\n"
     )
-    start = time.perf_counter()
     r = run_code(code, limits=Limits(wall_seconds=2, cpu_seconds=30))
+    # the keeper killed it at its wall limit and reported so; the helper's fallback (a kill
+    # after 2 + 10 s of waiting for that report) would mark the status "lost"
     assert r.status.get("timeout") and r.status.get("signal") == 9
+    assert not r.status.get("lost")
     assert "wall-clock" in r.reason
-    # the keeper killed it at its 2 s wall limit, not the helper's fallback wait (2 + 10 s)
-    assert time.perf_counter() - start < 11
 
 
 def test_cpu_limit():
