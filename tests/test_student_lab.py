@@ -41,6 +41,7 @@ from autograder.paths import REPO_ROOT
 
 pytestmark = pytest.mark.slow
 SHOTS = REPO_ROOT / "build" / "screenshots" / "student"
+NEWS_PLUGIN = "@jupyterlab/apputils-extension:announcements"
 ASSIGNMENT = "m3_rlhf"
 FIXED = "dpo_implicit_reward"  # the exercise the student writes
 BIN = Path(sys.executable).parent
@@ -287,5 +288,9 @@ def test_the_students_first_hour(tmp_path):
             before = text.count("The following cell failed")
             assert 0 < fixed["text"].count("The following cell failed") < before
             assert s.outside == [], f"JupyterLab asked outside: {s.outside[:5]}"
+            # JupyterLab's news question is switched off: its plugin is not even registered,
+            # and no pop-up asks about news after all this time in the lab
+            assert s.eval(f"window.jupyterapp.hasPlugin({json.dumps(NEWS_PLUGIN)})") is False
+            assert "Jupyter news" not in s.eval("document.body.innerText")
     finally:
         lab.stop()

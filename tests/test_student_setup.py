@@ -22,7 +22,8 @@ def test_config_files_switch_off_what_students_cannot_use(tmp_path):
     written = student_setup.write_student_config(tmp_path)
     page = json.loads((tmp_path / "labconfig" / "page_config.json").read_text())
     assert page["keep"] == 1  # existing settings kept
-    assert set(page["disabledExtensions"]) == set(student_setup.NBGRADER_LAB_PLUGINS_OFF)
+    assert set(page["disabledExtensions"]) == set(student_setup.LAB_PLUGINS_OFF)
+    assert "@jupyterlab/apputils-extension:announcements" in page["disabledExtensions"]
     assert "@jupyter/nbgrader:validate-assignment" not in page["disabledExtensions"]
     server = json.loads(written[1].read_text())
     ext = server["ServerApp"]["jpserver_extensions"]
@@ -74,7 +75,7 @@ def test_jupyter_sees_the_student_config(tmp_path):
         [jupyter, "labextension", "list"], env=env, capture_output=True, text=True, timeout=120
     )
     text = re.sub(r"\x1b\[[0-9;]*m", "", lab.stdout + lab.stderr)
-    for plugin in student_setup.NBGRADER_LAB_PLUGINS_OFF:
+    for plugin in student_setup.LAB_PLUGINS_OFF:
         assert plugin in text, f"{plugin} not reported disabled:\n{text[-2000:]}"
 
 

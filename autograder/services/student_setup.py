@@ -11,7 +11,8 @@ writes into the student's Jupyter config folder (``~/.jupyter``, or
 * ``labconfig/page_config.json``: nbgrader's plugins Formgrader, Create
   Assignment, Course List, Assignment List and its menu disabled (what
   ``jupyter labextension disable @jupyter/nbgrader:<plugin>`` writes); the
-  Validate toolbar button stays;
+  Validate toolbar button stays; JupyterLab's news pop-up ("get notified about official
+  Jupyter news?") is off too (:data:`JUPYTERLAB_PLUGINS_OFF`);
 * ``labextensions/course-kit-student/``: a small JupyterLab extension (plain
   JavaScript, :data:`LAB_EXTENSION_JS`, no build step) with one command,
   *Validate*, that presses the current notebook's Validate button, and
@@ -47,6 +48,11 @@ NBGRADER_LAB_PLUGINS_OFF = (
     "@jupyter/nbgrader:assignment-list",
     "@jupyter/nbgrader:menu",  # its entries are the four above: the kit's menu replaces it
 )
+#: JupyterLab's news plugin asks every new user "Would you like to get notified about official
+#: Jupyter news?" in a pop-up over the notebook; switching it off is what JupyterLab's own
+#: documentation gives for turning the news feed off (no question, no request)
+JUPYTERLAB_PLUGINS_OFF = ("@jupyterlab/apputils-extension:announcements",)
+LAB_PLUGINS_OFF = NBGRADER_LAB_PLUGINS_OFF + JUPYTERLAB_PLUGINS_OFF
 LAB_EXTENSION = "course-kit-student"
 VALIDATE_COMMAND = "course-kit:validate"
 MENU_ID = "jp-mainmenu-nbgrader"
@@ -203,7 +209,7 @@ def write_student_config(prefix: str | Path | None = None) -> list[Path]:
     written = [
         _merge_json(
             prefix / "labconfig" / "page_config.json",
-            {"disabledExtensions": {name: True for name in NBGRADER_LAB_PLUGINS_OFF}},
+            {"disabledExtensions": {name: True for name in LAB_PLUGINS_OFF}},
         ),
         _merge_json(
             server,
