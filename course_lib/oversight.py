@@ -525,8 +525,11 @@ def hoeffding_bound(T_values, q: float) -> np.ndarray:
 def chernoff_bound(T_values, q: float) -> np.ndarray:
     """Chernoff bound (M4b-3.7) ``P(error) <= exp(-T KL(1/2 || q)) = (4 q (1 - q))^(T/2)``.
 
-    Of the deck's form ``C (c' q)^T`` up to the ``(1 - q)`` factor; tighter than
-    Hoeffding. Shape ``(L,)``; needs ``q < 1/2``.
+    An exponential decay ``c^T`` at the rate ``c = 2 sqrt(q (1 - q)) < 1`` (about
+    ``2 sqrt q`` for small ``q``), tighter than Hoeffding. It is not of the deck's form
+    ``C (c' q)^T``: that bound would fall faster than ``q^T``, and the majority judge's
+    error is of order ``q^(T/2)`` (lecture M4b section 3.3). Shape ``(L,)``; needs
+    ``q < 1/2`` and independent checks.
     """
     T = _check_T(T_values)
     q = _check_prob(q, "q", below_half=True)
