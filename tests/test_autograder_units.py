@@ -252,6 +252,35 @@ def test_unknown_assignment_fails_at_once_listing_the_valid_names(toy_repo, tmp_
     assert cli.main(["--root", str(toy_repo), "qa", "toy", "nosuch"]) == 2
 
 
+def test_grade_uses_the_built_release_and_refuses_a_stale_one(toy_repo, tmp_path, capsys):
+    """``course-kit grade`` never builds: it checks the record of the last build instead."""
+    from autograder.course import release
+
+    nb_path = tmp_path / "alice.ipynb"
+    nb_path.write_text("{}")
+    assert cli.main(["--root", str(toy_repo), "grade", "toy", str(nb_path)]) == 1
+    err = capsys.readouterr().err
+    assert "toy: the release has not been built in this checkout" in err
+    assert "run `course-kit build toy` first" in err
+    assert not Layout(toy_repo).course_source("toy").exists()  # nothing was built
+    # what a build leaves behind (without running nbgrader): the release and its record
+    built = Layout(toy_repo).course_release("toy") / "toy.ipynb"
+    built.parent.mkdir(parents=True)
+    built.write_text("{}")
+    release.record_build("toy", toy_repo)
+    assert release.check_built("toy", toy_repo) == Layout(toy_repo).release("toy")
+    master = Layout(toy_repo).master("toy")
+    master.write_text(master.read_text() + "\n# %%\nx = 1\n")
+    with pytest.raises(release.StaleRelease, match=r"solutions/toy/toy.py changed") as info:
+        release.check_built("toy", toy_repo)
+    assert "`course-kit build toy`" in str(info.value)
+    assert cli.main(["--root", str(toy_repo), "grade", "toy", str(nb_path)]) == 1
+    assert "the built release is stale: solutions/toy/toy.py changed" in capsys.readouterr().err
+    (Layout(toy_repo).files("toy") / "numbers.txt").write_text("1 2 3\n")
+    with pytest.raises(release.StaleRelease, match=r"toy.py, solutions/toy/files/ changed"):
+        release.check_built("toy", toy_repo)
+
+
 @pytest.mark.parametrize("command", [["grade", "toy", "subs"], ["qa"], ["main"]])
 def test_workers_must_be_at_least_one(toy_repo, command, capsys):
     with pytest.raises(SystemExit) as info:

@@ -6,6 +6,7 @@ Usage::
     course-kit build [--check]           # releases + lecture notebooks (write, or check sync)
     course-kit grade ASSIGNMENT SUBMISSIONS [--workers N] [--scheduler ADDR] [--db-url URL]
                      [--no-progress] [--csv PATH] [--cohort PATH] [--no-feedback]
+                                         # on the built release: `build` it first
     course-kit samples ASSIGNMENT OUT    # sample + malformed submissions, LMS zip
     course-kit qa [ASSIGNMENT ...] [--workers N] [--mutate N [--seed S] [--no-catalogue]]
                                          # catalogue QA on the grading path (rounds)
@@ -295,6 +296,10 @@ def _build(args, root: Path) -> int:
 
 
 def _grade(args, root: Path) -> int:
+    """Grade on the built release (``course-kit build``): checked current, never rebuilt."""
+    from autograder.course.release import check_built
+
+    check_built(args.assignment, root)  # StaleRelease names `course-kit build <a>`
     from autograder.batch.executor import grade_batch
     from autograder.paths import Layout
     from autograder.reporting.cohort import write_cohort_report
@@ -310,6 +315,7 @@ def _grade(args, root: Path) -> int:
         db_url=args.db_url,
         progress=bar,
         feedback=not args.no_feedback,
+        rebuild=False,
         say=None if bar else print,
     )
     if not rows:  # e.g. only notebooks of another assignment's name inside a zip

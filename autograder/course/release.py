@@ -11,6 +11,12 @@ into nbgrader's ``source/<a>/`` folder (nbgrader ships every other file found
 there, solutions and all). The files are placed next to the notebook, so a
 notebook opens ``numbers.txt``, not ``files/numbers.txt``.
 
+``build_release`` ends by recording what it built from (a digest of the master copy,
+of ``solutions/<a>/files/`` and of the committed ``assignments/<a>/``) in
+``build/releases/<a>.json``. Grading does not build: :func:`check_built` compares
+those digests with the checkout and raises :class:`StaleRelease`, naming
+``course-kit build <a>``, when anything changed since (or nothing was built).
+
 ``build_lectures()`` writes ``lectures/<name>.ipynb`` (no outputs) from
 ``lectures/<name>.py``. With ``check=True`` both only compare and raise
 :class:`SyncError` naming the file and the first differing cell.
@@ -19,6 +25,8 @@ notebook opens ``numbers.txt``, not ``files/numbers.txt``.
 from __future__ import annotations
 
 import filecmp
+import hashlib
+import json
 import os
 import re
 import shutil
@@ -41,6 +49,10 @@ class SyncError(RuntimeError):
 
 class ReleaseError(RuntimeError):
     """The master copy is malformed or nbgrader could not generate the release."""
+
+
+class StaleRelease(ReleaseError):
+    """The built release is missing or older than its master copy, files or committed copy."""
 
 
 # --------------------------------------------------------------------------- #
@@ -190,14 +202,87 @@ def build_release(assignment: str, check: bool = False, root: str | Path = REPO_
     target = layout.assignments / assignment
     if check:
         _check_release(target, fresh[notebook], extra, layout)
-        return layout.release(assignment)
-    if target.exists():
-        shutil.rmtree(target)
-    target.mkdir(parents=True)
-    (target / notebook).write_text(fresh[notebook], encoding="utf-8")
-    for rel, src in extra.items():
-        (target / rel).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(src, target / rel)
+    else:
+        if target.exists():
+            shutil.rmtree(target)
+        target.mkdir(parents=True)
+        (target / notebook).write_text(fresh[notebook], encoding="utf-8")
+        for rel, src in extra.items():
+            (target / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, target / rel)
+    record_build(assignment, root)
+    return layout.release(assignment)
+
+
+# --------------------------------------------------------------------------- #
+# is the built release current? (grading checks, never builds)
+# --------------------------------------------------------------------------- #
+def _digest(path: Path) -> str:
+    """sha256 of a file, or of a folder's files with their relative paths ("" if absent)."""
+    if path.is_file():
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    if not path.is_dir():
+        return ""
+    h = hashlib.sha256()
+    for rel, p in _release_files(path).items():
+        h.update(rel.encode() + b"\0" + hashlib.sha256(p.read_bytes()).digest())
+    return h.hexdigest()
+
+
+def _inputs(assignment: str, layout: Layout) -> dict[str, tuple[str, str]]:
+    """What a build depends on: ``{key: (shown path, digest)}``."""
+    a = assignment
+    return {
+        "master": (f"solutions/{a}/{a}.py", _digest(layout.master(a))),
+        "files": (f"solutions/{a}/files/", _digest(layout.files(a))),
+        "release": (f"assignments/{a}/", _digest(layout.assignments / a)),
+    }
+
+
+def build_record(assignment: str, root: str | Path = REPO_ROOT) -> Path:
+    """``build/releases/<a>.json``: what the last ``course-kit build`` of ``a`` built from."""
+    return Layout(root).build / "releases" / f"{assignment}.json"
+
+
+def record_build(assignment: str, root: str | Path = REPO_ROOT) -> Path:
+    """Write :func:`build_record` for the checkout as it is now (after a successful build)."""
+    layout = Layout(root)
+    path = build_record(assignment, root)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    digests = {k: d for k, (_, d) in _inputs(assignment, layout).items()}
+    path.write_text(json.dumps(digests, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    return path
+
+
+def check_built(assignment: str, root: str | Path = REPO_ROOT) -> Path:
+    """Check that the built release of ``assignment`` is current; return the committed notebook.
+
+    Current: ``course-kit build <a>`` (or ``build --check``) succeeded in this checkout,
+    and neither the master copy, nor ``solutions/<a>/files/``, nor the committed
+    ``assignments/<a>/`` changed since. Cheap: digests, no nbgrader.
+
+    Raises:
+        StaleRelease: naming what changed and ``course-kit build <a>``.
+    """
+    layout = Layout(root)
+    fix = f"run `course-kit build {assignment}` first (and commit assignments/{assignment}/)"
+    built = layout.course_release(assignment) / f"{assignment}.ipynb"
+    try:
+        recorded = json.loads(build_record(assignment, root).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        recorded = None
+    if not isinstance(recorded, dict) or not built.is_file():
+        raise StaleRelease(
+            f"{assignment}: the release has not been built in this checkout "
+            f"({built.relative_to(layout.root)} is missing); {fix}"
+        )
+    now = _inputs(assignment, layout)
+    changed = [shown for key, (shown, digest) in now.items() if recorded.get(key) != digest]
+    if changed:
+        raise StaleRelease(
+            f"{assignment}: the built release is stale: {', '.join(changed)} changed since "
+            f"it was built; {fix}"
+        )
     return layout.release(assignment)
 
 
