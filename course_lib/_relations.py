@@ -166,8 +166,8 @@ def _one_slice(arr, ref, bad) -> str | None:
             name = "the last" if i == n - 1 else ("the first" if i == 0 else f"index {i}")
             where = f" on axis {axis}" if ref.ndim > 1 else ""
             return (
-                f"is right except at {name} entry{where} (index {i}): only a boundary, "
-                "terminal or special case differs"
+                f"is right except at {name} entry{where} (index {i}): every other entry "
+                "matches, so look at what your code does differently there"
             )
     return None
 
