@@ -134,3 +134,29 @@ def test_every_allowed_name_exists(master):
         f"{Layout(REPO_ROOT).master(master.parent.name).name}: allow-list names "
         f"that do not exist in course_lib: {missing}"
     )
+
+
+@pytest.mark.parametrize("master", MASTERS, ids=[p.parent.name for p in MASTERS])
+def test_every_master_declares_its_exercises_once_and_is_in_sync(master):
+    """The exercises table at the top of the master gives its headers, points and notes.
+
+    (``course-kit build --check`` runs the same comparison; this one needs no nbgrader.)
+    A question is scored by ``grading.multiple_choice``, a function by ``grading.Report``.
+    """
+    from autograder.course import authoring
+
+    text = master.read_text(encoding="utf-8")
+    exercises = authoring.read_declaration(text, master.name)
+    assert exercises, f"{master.name} has no exercises table in its header"
+    assert authoring.render_master(text, master.name) == text, (
+        f"{master.name} is out of sync with its exercises table: run `course-kit build`"
+    )
+    resolved = authoring._render(text, master.name)[1]
+    kinds = {e.kind for e in resolved}
+    assert kinds <= {"function", "question", "written"} and "function" in kinds
+    notes = authoring.notes_path(master.parent.name)
+    if notes.is_file():
+        old = notes.read_text(encoding="utf-8")
+        assert authoring.render_notes(old, resolved, notes.name) == old, (
+            f"{notes.name}: its points are out of sync with {master.name}: run `course-kit build`"
+        )

@@ -190,10 +190,14 @@ def build_release(assignment: str, check: bool = False, root: str | Path = REPO_
 
     Raises:
         ReleaseError: malformed master copy or nbgrader failure.
-        SyncError: (``check=True``) the committed release is missing or differs;
-            the message names the file and the first differing cell.
+        SyncError: (``check=True``) the committed release is missing or differs, or a line
+            written from the master's exercises table does not say what the table says
+            (:mod:`autograder.course.authoring`); the message names the file and where.
     """
     layout = Layout(root)
+    from autograder.course.authoring import sync_declaration  # headers, points from the table
+
+    sync_declaration(assignment, check=check, root=root)
     build_source(assignment, root)
     release_dir = generate_release(assignment, root)
     notebook = f"{assignment}.ipynb"

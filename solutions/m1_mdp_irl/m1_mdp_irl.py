@@ -2,6 +2,24 @@
 # jupyter:
 #   kernelspec: {display_name: Python 3, language: python, name: python3}
 #   jupytext: {formats: "py:percent"}
+#   course_kit:
+#     # Each exercise declared once, in the order of the intro table (docs/conventions.md,
+#     # "Declaring an exercise"): `course-kit build` writes the exercise headers, the intro
+#     # table, the points of the graded cells and the instructor notes' points from it.
+#     exercises: |
+#       exercise                | title                              | lecture            | stars | minutes | points | part
+#       frozen_lake_mdp         | FrozenLake as arrays               | conventions        | ★     | 20      | 2 + 6  |
+#       value_iteration         | value iteration                    | (M1-1.2)           | ★     | 15      | 2 + 6  |
+#       policy_evaluation       | policy evaluation                  | (M1-1.3)           | ★     | 15      | 2 + 5  |
+#       occupancy_measure       | discounted occupancy measure       | (M1-1.5)           | ★★    | 20      | 2 + 8  |
+#       feature_expectations    | empirical feature expectations     | (M1-3.2)           | ★     | 10      | 1 + 5  |
+#       max_margin_irl          | Max-Margin IRL with cutting planes | (M1-3.3), (M1-3.4) | ★★★   | 40      | 2 + 11 |
+#       soft_value_iteration    | soft value iteration               | (M1-4.3), (M1-4.4) | ★★    | 30      | 2 + 9  |
+#       state_action_visitation | forward pass                       | (M1-4.5), (M1-1.6) | ★★    | 25      | 2 + 9  |
+#       maxent_irl              | Maximum-Entropy IRL                | (M1-4.2), (M1-5.1) | ★★★   | 35      | 2 + 12 |
+#       q_shaping               | potential-based shaping            | (M1-2.2)           | ★     | 5       | 2      |
+#       q_occupancy             | occupancy measures                 | (M1-1.5)           | ★     | 5       | 2      |
+#       explain_identifiability | what IRL can and cannot recover    | (M1-2.2), (M1-5.1) | ★★    | 10      | 8      |
 # ---
 
 # %% [markdown] assignment__intro

@@ -2,6 +2,27 @@
 # jupyter:
 #   kernelspec: {display_name: Python 3, language: python, name: python3}
 #   jupytext: {formats: "py:percent"}
+#   course_kit:
+#     # Each exercise declared once, in the order of the intro table (docs/conventions.md,
+#     # "Declaring an exercise"): `course-kit build` writes the exercise headers, the intro
+#     # table, the points of the graded cells and the instructor notes' points from it.
+#     exercises: |
+#       exercise                       | title                                      | lecture                      | stars | minutes | points | part
+#       bt_probability                 | Bradley-Terry preference probability       | (M2-3.1)                     | ★     | 10      | 1 + 4  |
+#       bt_nll                         | the preference loss                        | (M2-3.2), (M2-4.4)           | ★     | 15      | 1 + 4  |
+#       davidson_probabilities         | ties                                       | (M2-3.3)                     | ★★    | 20      | 2 + 7  |
+#       plackett_luce_log_likelihood   | rankings                                   | (M2-3.4)                     | ★★    | 20      | 2 + 7  |
+#       thurstone_probability          | Thurstone case V                           | (M2-3.6)                     | ★     | 10      | 1 + 3  |
+#       fit_reward_from_preferences    | learning a reward from segment preferences | (M2-4.1), (M2-4.2), (M2-4.4) | ★★★   | 35      | 2 + 10 |
+#       select_queries_by_disagreement | active queries                             | (M2-4.5)                     | ★★    | 20      | 2 + 7  |
+#       q_iia                          | which model when?                          | (M2-3.3), (M2-3.4)           | ★     | 5       | 2      |
+#       deep_maxent_irl_step           | one step of Deep MaxEnt IRL                | (M2-1.2), (M2-1.4), (M2-1.5) | ★★★   | 30      | 3 + 10 |
+#       gail_discriminator_step        | the GAIL discriminator                     | (M2-2.2), (M2-2.3), (M2-2.4) | ★★    | 20      | 2 + 6  |
+#       gail_reward                    | the GAIL reward                            | (M2-2.5)                     | ★     | 10      | 2 + 3  |
+#       q_gail                         | GAIL as occupancy matching                 | (M2-2.4), (M2-2.5)           | ★     | 5       | 2      |
+#       explain_proxy_reward           | a learned reward is a proxy                | (M2-4.4), (M2-4.5)           | ★★    | 10      | 5      |
+#       explain_deep_vs_linear         | when does a deep reward pay off?           | (M2-1.2)-(M2-1.5)            | ★★    | 10      | 6      |
+#       trex_loss                      | the T-REX ranking loss                     | (M3x-1.1), (M3x-1.2)         | ★★    | 15      | 1 + 5  | advanced
 # ---
 
 # %% [markdown] assignment__intro

@@ -2,6 +2,26 @@
 # jupyter:
 #   kernelspec: {display_name: Python 3, language: python, name: python3}
 #   jupytext: {formats: "py:percent"}
+#   course_kit:
+#     # Each exercise declared once, in the order of the intro table (docs/conventions.md,
+#     # "Declaring an exercise"): `course-kit build` writes the exercise headers, the intro
+#     # table, the points of the graded cells and the instructor notes' points from it.
+#     exercises: |
+#       exercise                  | title                                   | lecture                      | stars | minutes | points | part
+#       expected_information_gain | which question next                     | (M3-1.1), (M3-1.3)           | ★★    | 20      | 3 + 7  |
+#       kl_regularized_optimum    | the KL closed form                      | (M3-2.2), (M3-3.1)           | ★     | 10      | 2 + 6  |
+#       dpo_implicit_reward       | DPO's implicit reward                   | (M3-4.2)                     | ★     | 5       | 1 + 3  |
+#       dpo_loss                  | the DPO loss and its gradient           | (M3-4.1), (M3-4.5)           | ★★    | 20      | 2 + 7  |
+#       ipo_loss                  | the IPO loss                            | (M3-4.3)                     | ★     | 10      | 2 + 4  |
+#       kto_loss                  | the KTO loss                            | (M3-4.4)                     | ★★    | 20      | 2 + 7  |
+#       reward_model_weights      | RLHF stage 1, the reward model          | (M3-2.1)                     | ★★    | 15      | 2 + 7  |
+#       kl_shaped_reward          | RLHF stage 2, the KL-shaped reward      | (M3-2.3)                     | ★     | 5       | 1 + 4  |
+#       rlhf_policy_step          | one RLHF policy step, stage by stage    | (M3-2.3), (M3-2.4), (M3-2.5) | ★★★   | 30      | 3 + 9  |
+#       constraint_metrics        | trajectory constraint metrics           | (M3-7.2)-(M3-7.4)            | ★★    | 15      | 2 + 6  |
+#       slic_hf_loss              | one more direct-alignment loss, SLiC-HF | (M3x-4.1)                    | ★     | 10      | 1 + 5  |
+#       q_dpo                     | what DPO converges to                   | (M3-4.5)                     | ★     | 5       | 2      |
+#       q_bon                     | best-of-n and over-optimisation         | (M3-5.1)-(M3-5.4)            | ★     | 5       | 2      |
+#       explain_overoptimisation  | why the gold reward falls               | (M3-5.4)                     | ★★    | 10      | 10     |
 # ---
 
 # %% [markdown] assignment__intro
@@ -1321,7 +1341,7 @@ grading.multiple_choice(
 
 
 # %% [markdown] explain_overoptimisation__intro
-# ## Written answer — why the gold reward falls ★★ (about 10 min, 10 points)
+# ## Written answer 1 — why the gold reward falls ★★ (about 10 min, 10 points)
 #
 # In the lecture's over-optimisation figure (section 5), the proxy reward of best-of-`n` and of
 # KL-penalised RL keeps rising with `d = sqrt(KL)`, while the gold reward rises, peaks and

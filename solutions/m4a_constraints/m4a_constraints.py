@@ -2,6 +2,23 @@
 # jupyter:
 #   kernelspec: {display_name: Python 3, language: python, name: python3}
 #   jupytext: {formats: "py:percent"}
+#   course_kit:
+#     # Each exercise declared once, in the order of the intro table (docs/conventions.md,
+#     # "Declaring an exercise"): `course-kit build` writes the exercise headers, the intro
+#     # table, the points of the graded cells and the instructor notes' points from it.
+#     exercises: |
+#       exercise               | title                                    | lecture                                    | stars | minutes | points | part
+#       solve_cmdp_lp          | a CMDP as a linear program               | (M4a-1.2), (M4a-1.3), (M4a-1.4), (M4a-1.6) | ★★    | 30      | 4 + 10 |
+#       lagrangian_dual_ascent | Lagrangian primal-dual learning          | (M4a-1.5), (M4a-2.2), (M4a-2.3)            | ★★    | 25      | 4 + 9  |
+#       q_cmdp                 | multipliers and randomised policies      | —                                          | ★     | 5       | 2      |
+#       cocorl_safe_set        | the CoCoRL safe set from demonstrations  | (M4a-3.2), (M4a-3.3)                       | ★     | 10      | 2 + 5  |
+#       in_safe_set            | membership in the convex hull            | (M4a-3.3), (M4a-3.4)                       | ★★    | 20      | 3 + 9  |
+#       cocorl_policy          | safe policy synthesis                    | (M4a-3.1), (M4a-3.5)                       | ★★★   | 35      | 3 + 12 |
+#       cbf_filter             | a control-barrier-function safety filter | (M4a-4.1), (M4a-4.2), (M4a-4.3), (M4a-4.4) | ★★    | 25      | 3 + 11 |
+#       q_cocorl               | why the CoCoRL safe set is safe          | —                                          | ★     | 5       | 2      |
+#       explain_oscillation    | why the multiplier overshoots            | (M4a-2.2), (M4a-2.3)                       | ★★    | 10      | 6      |
+#       explain_braking        | a filter that cannot brake               | (M4a-4.2), (M4a-4.3)                       | ★★    | 10      | 6      |
+#       synthesize_shield      | synthesising a shield                    | (M4x-3.1)-(M4x-3.3)                        | ★★    | 20      | 2 + 7  | advanced
 # ---
 
 # %% [markdown] assignment__intro

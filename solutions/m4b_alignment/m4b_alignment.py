@@ -2,6 +2,24 @@
 # jupyter:
 #   kernelspec: {display_name: Python 3, language: python, name: python3}
 #   jupytext: {formats: "py:percent"}
+#   course_kit:
+#     # Each exercise declared once, in the order of the intro table (docs/conventions.md,
+#     # "Declaring an exercise"): `course-kit build` writes the exercise headers, the intro
+#     # table, the points of the graded cells and the instructor notes' points from it.
+#     exercises: |
+#       exercise                   | title                                     | lecture                         | stars | minutes | points | part
+#       cirl_belief_update         | the robot's belief in CIRL                | (M4b-1.2), (M4b-1.3), (M4b-1.4) | ★★    | 20      | 4 + 10 |
+#       pedagogic_demonstration    | teaching by demonstration                 | (M4b-1.3), (M4b-1.5), (M4b-1.6) | ★★    | 15      | 3 + 7  |
+#       q_cirl                     | why instructive demonstrations teach more | (M4b-1.6)                       | ★     | 5       | 2      |
+#       debate_error_rate          | debate with a noisy judge                 | (M4b-3.5), (M4b-3.6)            | ★★    | 20      | 2 + 8  |
+#       ida_iterate                | iterated distillation and amplification   | (M4b-3.2), (M4b-3.3), (M4b-3.4) | ★★    | 20      | 2 + 8  |
+#       brier_score                | the Brier score                           | (M4b-4.2)                       | ★     | 5       | 1 + 4  |
+#       expected_calibration_error | expected calibration error                | (M4b-4.3)                       | ★★    | 25      | 2 + 10 |
+#       reliability_curve          | the reliability curve                     | (M4b-4.4)                       | ★★    | 20      | 2 + 8  |
+#       preference_auc             | AUC on held-out preference pairs          | (M4b-4.5)                       | ★★    | 20      | 2 + 8  |
+#       q_calibration              | calibration vs ranking                    | —                               | ★     | 5       | 2      |
+#       explain_pedagogy_risk      | when teaching misleads                    | (M4b-1.2), (M4b-1.6)            | ★★    | 10      | 8      |
+#       explain_reliability        | reading a reliability diagram             | (M4b-4.4)                       | ★     | 10      | 7      |
 # ---
 
 # %% [markdown] assignment__intro

@@ -2,6 +2,20 @@
 # jupyter:
 #   kernelspec: {display_name: Python 3, language: python, name: python3}
 #   jupytext: {formats: "py:percent"}
+#   course_kit:
+#     # Each exercise declared once, in the order of the intro table (docs/conventions.md,
+#     # "Declaring an exercise"): `course-kit build` writes the exercise headers, the intro
+#     # table, the points of the graded cells and the instructor notes' points from it.
+#     exercises: |
+#       exercise                    | title                                          | lecture                      | stars | minutes | points | part
+#       constraint_violation_mass   | the mass a constraint removes                  | (M5-2.3), (M5-2.5)           | ★★    | 25      | 4 + 13 |
+#       greedy_constraint_inference | greedy maximum-likelihood constraint inference | (M5-2.4), (M5-2.6), (M5-2.7) | ★★★   | 40      | 5 + 19 |
+#       q_kl                        | what a constraint does to the KL               | (M5-2.3), (M5-2.6)           | ★     | 5       | 2      |
+#       icrl_feasibility_step       | the ICRL feasibility gradient                  | (M5-3.3) - (M5-3.5)          | ★★    | 25      | 4 + 12 |
+#       assign_roles                | role assignment and per-role cloning           | (M5-5.1), (M5-5.2)           | ★★    | 25      | 4 + 11 |
+#       ma_gail_discriminator_step  | MA-GAIL discriminators                         | (M5-4.1), (M5-4.2)           | ★     | 15      | 3 + 9  |
+#       q_marginals                 | what per-agent discriminators see              | (M5-4.3)                     | ★     | 5       | 2      |
+#       never_seen                  | never seen is not forbidden                    | (M5-2.4), (M5-2.7)           | ★★    | 15      | 12     |
 # ---
 
 # %% [markdown] assignment__intro
@@ -1152,7 +1166,7 @@ grading.multiple_choice(
 
 
 # %% [markdown] never_seen__intro
-# ## Written answer W1 — never seen is not forbidden ★★ (about 15 min, 12 points)
+# ## Written answer 1 — never seen is not forbidden ★★ (about 15 min, 12 points)
 #
 # In the lecture, greedy MLCI on the 9x9 grid infers 12-19 constraints from 5
 # demonstrations, but exactly the 7 true ones from 100. In at most 200 words: (i) explain

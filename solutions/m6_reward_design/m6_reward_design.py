@@ -2,6 +2,21 @@
 # jupyter:
 #   kernelspec: {display_name: Python 3, language: python, name: python3}
 #   jupytext: {formats: "py:percent"}
+#   course_kit:
+#     # Each exercise declared once, in the order of the intro table (docs/conventions.md,
+#     # "Declaring an exercise"): `course-kit build` writes the exercise headers, the intro
+#     # table, the points of the graded cells and the instructor notes' points from it.
+#     exercises: |
+#       exercise                 | title                                   | lecture                      | stars | minutes | points | part
+#       option_model             | the multi-time model of an option       | (M6-1.2), (M6-1.3), (M6-1.4) | ★★    | 25      | 4 + 10 |
+#       smdp_value_iteration     | planning with options                   | (M6-1.5)                     | ★★    | 20      | 3 + 9  |
+#       q_options                | what options change                     | —                            | ★     | 5       | 3      |
+#       optimal_internal_reward  | the designer's search                   | (M6-3.1), (M6-3.2)           | ★     | 15      | 2 + 6  |
+#       design_side              | reward design from the designer's side  | (M6-3.1)                     | ★★    | 10      | 10     |
+#       q_bait                   | why punish the bait                     | —                            | ★     | 5       | 3      |
+#       pgrd_gradient            | the gradient through the planner        | (M6-4.1)-(M6-4.4)            | ★★★   | 40      | 4 + 16 |
+#       ellipsoid_repeated_irl   | learning a person's reward across tasks | (M6-5.4)-(M6-5.8)            | ★★★   | 35      | 4 + 14 |
+#       in_consistent_reward_set | which rewards explain a policy          | (M6-5.1), (M6-5.2)           | ★★    | 20      | 3 + 9  |
 # ---
 
 # %% [markdown] assignment__intro
