@@ -61,6 +61,29 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.xdist_group(name.removesuffix(".py")))
 
 
+#: Seconds spent per test module (setup, call and teardown of its tests, on whichever worker),
+#: summed on the controller from the reports xdist forwards: where the suite's time goes.
+_MODULE_SECONDS: dict[str, float] = {}
+SLOWEST_MODULES_SHOWN = 15
+
+
+def pytest_runtest_logreport(report):
+    module = report.nodeid.split("::", 1)[0]
+    _MODULE_SECONDS[module] = _MODULE_SECONDS.get(module, 0.0) + report.duration
+
+
+def pytest_terminal_summary(terminalreporter):
+    """The test modules that took longest, summed over their tests' phases (a profile of
+    the suite in every log; sums over two workers add up to about twice the wall time)."""
+    if not _MODULE_SECONDS:
+        return
+    ranked = sorted(_MODULE_SECONDS.items(), key=lambda kv: -kv[1])
+    total = sum(_MODULE_SECONDS.values())
+    terminalreporter.section(f"slowest test modules (of {total:.0f} s in all)")
+    for module, seconds in ranked[:SLOWEST_MODULES_SHOWN]:
+        terminalreporter.write_line(f"{seconds:8.1f} s  {module}")
+
+
 def make_random_mdp(
     S: int = 6,
     A: int = 3,
