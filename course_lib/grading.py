@@ -44,7 +44,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import scipy.sparse as sp
 
-from course_lib import _allow, _call_guard, _diagnosis, _relations, mdp
+from course_lib import _allow, _call_guard, _diagnosis, _probes, _relations, mdp
 from course_lib._call_guard import ReferenceDisabled
 
 __all__ = [
@@ -513,6 +513,10 @@ class Report:
     _near: bool = field(default=False, repr=False)
     #: what is switched off around a call in a student's kernel (from the allow-list)
     _off: tuple[str, ...] | None = field(default=None, repr=False)
+    #: the open case's last successful call: (fn, args, kwargs, substitute, result, seconds)
+    _last: tuple | None = field(default=None, repr=False)
+    #: whether a failed case of this cell has been probed (:mod:`course_lib._probes`)
+    _probed: bool = field(default=False, repr=False)
 
     def __post_init__(self) -> None:
         if _diagnosis.RECORDER is not None:
@@ -527,12 +531,14 @@ class Report:
         into an array of the wrong shape) and is reported as such.
         """
         outer, self._open = self._open, []
+        outer_last, self._last = self._last, None
         try:
             yield
         except GradingFailure as failure:
-            self.failed.append((label, str(failure)))
+            found = self._probe()
+            self.failed.append((label, f"{failure}; {found}" if found else str(failure)))
             if failure.bare:
-                self.bare[label] = failure.bare
+                self.bare[label] = f"{failure.bare}; {found}" if found else failure.bare
         except Exception as exc:  # noqa: BLE001  (a check that broke on the student's value)
             self.failed.append(
                 (label, f"your result could not be checked: {type(exc).__name__}: {exc}")
@@ -541,6 +547,7 @@ class Report:
             self.passed.append(label)
         finally:
             self.outputs[label], self._open = self._open, outer
+            self._last = outer_last
 
     def call(
         self,
@@ -568,6 +575,7 @@ class Report:
         next to the notebook). The callables a test hands over (``substitute``,
         lambdas, bound methods) run with everything on, as they run in the judge.
         """
+        before = self.elapsed
         try:
             result = self._call(fn, args, kwargs, substitute, check_inputs)
         except GradingFailure:
@@ -576,7 +584,35 @@ class Report:
             raise
         if self._open is not None and len(self._open) < _diagnosis.MAX_CALLS:
             self._open.append(_diagnosis.fingerprint(result))
+        if self._open is not None:
+            self._last = (fn, args, kwargs, substitute, result, self.elapsed - before)
         return result
+
+    #: a failed case's call is probed only when it took less CPU than this (seconds): the
+    #: probe repeats it up to four times, and a submission's time limits must stay far away
+    PROBE_CALL_SECONDS = 0.25
+
+    def _probe(self) -> str | None:
+        """Evidence for the first failed case that ended after a successful call: which
+        coefficients the student's result does not depend on (:mod:`course_lib._probes`).
+        Once per cell; the calls' time is given back, and points never change."""
+        if self._probed or self._last is None or self.delegated:
+            return None
+        fn, args, kwargs, substitute, result, seconds = self._last
+        if seconds > self.PROBE_CALL_SECONDS:
+            return None
+        self._probed = True
+        saved = self.elapsed
+
+        def again(a: tuple, kw: dict):
+            return self._call(fn, a, kw, substitute, False)
+
+        try:
+            return _probes.insensitive_parameters(
+                again, _probes.parameter_names(fn), tuple(args), dict(kwargs), result
+            )
+        finally:
+            self.elapsed = saved
 
     def _call(self, fn, args, kwargs, substitute, check_inputs):
         hook = getattr(type(fn), _JUDGE_CALL, None)
