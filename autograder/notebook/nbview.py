@@ -20,7 +20,53 @@ from dataclasses import dataclass
 
 from nbformat import NotebookNode
 
-from autograder.notebook import notebooks as nbs
+#: Grade ids are ``<exercise>__<kind>``.
+SEPARATOR = "__"
+
+
+# --------------------------------------------------------------------------- #
+# the rules of nbgrader's cell metadata
+# --------------------------------------------------------------------------- #
+def nbgrader_meta(cell: NotebookNode) -> dict:
+    """The ``nbgrader`` metadata of a cell (empty dict if none or not a mapping)."""
+    meta = cell.get("metadata", {}).get("nbgrader", {})
+    return meta if isinstance(meta, dict) else {}
+
+
+def grade_id(cell: NotebookNode) -> str | None:
+    """The ``grade_id`` of an nbgrader cell, else ``None``."""
+    return nbgrader_meta(cell).get("grade_id")
+
+
+def exercise_of(gid: str) -> str:
+    """Exercise name of a grade id: ``"value_iteration__hidden" -> "value_iteration"``."""
+    return gid.split(SEPARATOR, 1)[0]
+
+
+def cell_kind(cell: NotebookNode) -> str | None:
+    """``"test"``, ``"answer"``, ``"manual"``, ``"task"``, ``"locked"`` or ``None``."""
+    return _kind(nbgrader_meta(cell))
+
+
+def _kind(meta: dict) -> str | None:
+    if not meta.get("grade_id"):
+        return None
+    if meta.get("task"):
+        return "task"
+    if meta.get("grade") and meta.get("solution"):
+        return "manual"
+    if meta.get("grade"):
+        return "test"
+    if meta.get("solution"):
+        return "answer"
+    if meta.get("locked"):
+        return "locked"
+    return None
+
+
+# --------------------------------------------------------------------------- #
+# the cell model
+# --------------------------------------------------------------------------- #
 
 
 @dataclass(frozen=True)
@@ -49,7 +95,7 @@ class Cell:
 
     @property
     def exercise(self) -> str | None:
-        return nbs.exercise_of(self.grade_id) if self.grade_id else None
+        return exercise_of(self.grade_id) if self.grade_id else None
 
     @property
     def graded(self) -> bool:
@@ -113,10 +159,10 @@ def view(nb: NotebookNode) -> NotebookView:
     out = []
     count = 0
     for index, cell in enumerate(nb.cells):
-        kind = nbs.cell_kind(cell)
+        meta = nbgrader_meta(cell)
+        kind = _kind(meta)
         if cell.cell_type == "code":
             count += 1
-        meta = nbs.nbgrader_meta(cell)
         points: float | None = 0.0
         if kind in {"test", "manual", "task"}:
             points = _points(meta.get("points", 0))

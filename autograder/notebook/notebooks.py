@@ -36,6 +36,33 @@ import jupytext
 import nbformat
 from nbformat import NotebookNode
 
+# the rules of nbgrader's cell metadata belong to the one cell model (re-exported here)
+from autograder.notebook.nbview import cell_kind, exercise_of, grade_id, nbgrader_meta
+
+__all__ = [
+    "KIND_FLAGS",
+    "KIT_KEY",
+    "NOTEBOOK_METADATA",
+    "allow_lists",
+    "allowed",
+    "assign_ids",
+    "cell_kind",
+    "dumps",
+    "exercise_of",
+    "expand_marker",
+    "first_difference",
+    "grade_id",
+    "nbgrader_meta",
+    "normalize",
+    "notebook_to_source",
+    "qualify",
+    "read_notebook",
+    "read_source",
+    "source_to_notebook",
+    "strip_outputs",
+    "write_notebook",
+]
+
 #: Notebook metadata of every generated notebook (nothing else is kept).
 NOTEBOOK_METADATA = {
     "kernelspec": {"display_name": "Python 3 (ipykernel)", "language": "python", "name": "python3"},
@@ -51,7 +78,7 @@ JUPYTEXT_CELL_KEYS = frozenset(
 VOLATILE_CELL_KEYS = frozenset({"collapsed", "scrolled", "trusted", "execution", "ExecuteTime"})
 
 _VALID_ID = re.compile(r"^[a-zA-Z0-9_-]{1,64}$")
-_SEPARATOR = "__"
+_SEPARATOR = "__"  # (grade ids: <exercise>__<kind>, see nbview.exercise_of)
 
 
 # --------------------------------------------------------------------------- #
@@ -312,40 +339,3 @@ def first_difference(expected: NotebookNode, actual: NotebookNode) -> str:
     if expected.metadata != actual.metadata:
         return "notebook metadata differs"
     return "notebooks differ only in formatting (nbformat version or JSON layout)"
-
-
-# --------------------------------------------------------------------------- #
-# nbgrader cells
-# --------------------------------------------------------------------------- #
-def nbgrader_meta(cell: NotebookNode) -> dict:
-    """The ``nbgrader`` metadata of a cell (empty dict if none or not a mapping)."""
-    meta = cell.get("metadata", {}).get("nbgrader", {})
-    return meta if isinstance(meta, dict) else {}
-
-
-def grade_id(cell: NotebookNode) -> str | None:
-    """The ``grade_id`` of an nbgrader cell, else ``None``."""
-    return nbgrader_meta(cell).get("grade_id")
-
-
-def exercise_of(gid: str) -> str:
-    """Exercise name of a grade id: ``"value_iteration__hidden" -> "value_iteration"``."""
-    return gid.split(_SEPARATOR, 1)[0]
-
-
-def cell_kind(cell: NotebookNode) -> str | None:
-    """``"test"``, ``"answer"``, ``"manual"``, ``"task"``, ``"locked"`` or ``None``."""
-    meta = nbgrader_meta(cell)
-    if not meta.get("grade_id"):
-        return None
-    if meta.get("task"):
-        return "task"
-    if meta.get("grade") and meta.get("solution"):
-        return "manual"
-    if meta.get("grade"):
-        return "test"
-    if meta.get("solution"):
-        return "answer"
-    if meta.get("locked"):
-        return "locked"
-    return None
