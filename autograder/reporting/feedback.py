@@ -12,18 +12,18 @@ by :func:`configure_nbgrader`) use the same ones:
   still reads what the hidden tests printed or raised. Traceback frames that
   would show hidden lines are replaced by a one-line note; the final
   ``ErrorName: message`` line is always kept.
-* :class:`SanitiseFeedback` makes everything the student controls inert
-  (:mod:`autograder.reporting.sanitise`): markdown is rendered to HTML *and then*
-  sanitised (no ``<script>``, event handlers, ``javascript:`` links, frames,
-  SVG, forms or remote images), ``text/html`` and ``text/markdown`` outputs
-  likewise, active outputs (JavaScript, widgets, SVG, unknown types) are
-  dropped, notebook and cell metadata are reduced to what the template
-  reads. It also bounds the page: at most :data:`CELL_CHARS` characters of
-  one cell's source, :data:`SUBMISSION_CHARS` of all code, :data:`MARKDOWN_CHARS`
-  of all markdown and :data:`OUTPUT_CHARS` of all outputs are shown,
-  and markdown is rendered in a forked child with a CPU-time limit
-  (:data:`MARKDOWN_CPU_SECONDS` per submission), so a markdown bomb costs
-  seconds, not minutes; what runs out of time is shown as plain text.
+* :class:`SanitiseFeedback` makes everything the student controls inert, cell
+  by cell (:func:`autograder.reporting.sanitise.inert_cell`): markdown is
+  rendered to HTML *and then* sanitised (no ``<script>``, event handlers,
+  ``javascript:`` links, frames, SVG, forms or remote images), ``text/html``
+  and ``text/markdown`` outputs likewise, active outputs (JavaScript,
+  widgets, SVG, unknown types) are dropped, notebook and cell metadata are
+  reduced to what the template reads. It also bounds the page: at most
+  :data:`CELL_CHARS` characters of one cell's source, :data:`SUBMISSION_CHARS`
+  of all code, :data:`MARKDOWN_CHARS` of all markdown and :data:`OUTPUT_CHARS`
+  of all outputs are shown, and markdown is rendered in a forked child with a
+  CPU-time limit (:data:`MARKDOWN_CPU_SECONDS` per submission), so a markdown
+  bomb costs seconds, not minutes; what runs out of time is shown as plain text.
 * :class:`PresentFeedback` drops the ``Out[n]: 1.2`` echo of each test
   cell's score (the score is in the cell's heading) and the bare
   ``GradingFailure:`` line in front of the failure summary.
@@ -91,11 +91,8 @@ MARKDOWN_CPU_SECONDS = 10.0
 #: Markdown longer than this is not rendered outside the time-limited child.
 INLINE_MARKDOWN_CHARS = 5_000
 
-#: Output types the template renders as text or embedded images; everything else is dropped.
-SAFE_OUTPUT_TYPES = frozenset(
-    {"text/plain", "text/latex", "image/png", "image/jpeg", "image/gif", "application/json"}
-)
-_BASE64 = re.compile(r"^[A-Za-z0-9+/=\s]*$")
+#: Output types the template renders as text or embedded images (see :mod:`.sanitise`).
+SAFE_OUTPUT_TYPES = sanitise.SAFE_OUTPUT_TYPES
 
 
 # --------------------------------------------------------------------------- #
@@ -329,118 +326,6 @@ def strip_files_prefix_linear(text: str) -> str:
 # --------------------------------------------------------------------------- #
 # sanitising and bounding
 # --------------------------------------------------------------------------- #
-def _text(value) -> str:
-    return "".join(value) if isinstance(value, list) else str(value)
-
-
-_SAFE_META_KEYS = (
-    "grade",
-    "solution",
-    "locked",
-    "task",
-    "grade_id",
-    "points",
-    "score",
-    "comment",
-    "schema_version",
-)
-
-
-def _clean_nbgrader_meta(meta) -> dict | None:
-    """nbgrader metadata reduced to known keys with values of the right type."""
-    if not isinstance(meta, dict):
-        return None
-    out: dict[str, object] = {}
-    for key in _SAFE_META_KEYS:
-        if key not in meta:
-            continue
-        value = meta[key]
-        if key in ("grade", "solution", "locked", "task"):
-            out[key] = bool(value)
-        elif key == "grade_id":
-            if not isinstance(value, str) or not value:
-                continue
-            out[key] = sanitise.clean_text(value, 200)
-        elif key in ("points", "score"):
-            try:
-                out[key] = None if value is None else float(value)
-            except (TypeError, ValueError):
-                out[key] = 0.0
-        elif key == "comment":
-            out[key] = None if value is None else str(value)
-        else:
-            out[key] = value
-    if out.get("grade") or out.get("solution") or out.get("task"):
-        if "grade_id" not in out:
-            return None
-    return out
-
-
-def _sanitise_output(output: NotebookNode) -> NotebookNode | None:
-    """An output made inert; ``None`` if nothing of it can be shown."""
-    kind = output.get("output_type")
-    if kind == "stream":
-        output["name"] = "stderr" if output.get("name") == "stderr" else "stdout"
-        output["text"] = _text(output.get("text", ""))
-        return output
-    if kind == "error":
-        output["ename"] = sanitise.clean_text(output.get("ename", "Error"), 200)
-        output["evalue"] = _text(output.get("evalue", ""))
-        output["traceback"] = [_text(t) for t in output.get("traceback", []) or []]
-        return output
-    if kind not in ("display_data", "execute_result"):
-        return None
-    data = dict(output.get("data", {}) or {})
-    clean: dict[str, str | dict] = {}
-    for mime, value in data.items():
-        value = _text(value) if not isinstance(value, dict) else value
-        if mime == "text/html":
-            if isinstance(value, str):  # a JSON object (not valid nbformat) is not shown
-                clean["text/html"] = sanitise.sanitise_html(value)
-        elif mime == "text/markdown":
-            clean.setdefault("text/markdown", value)
-        elif mime in ("image/png", "image/jpeg", "image/gif"):
-            if isinstance(value, str) and _BASE64.match(value):
-                clean[mime] = value
-        elif mime in SAFE_OUTPUT_TYPES:
-            clean[mime] = value
-    if not clean:
-        return None
-    output["data"] = clean
-    output["metadata"] = {}  # width/height/alt/isolated: nothing a student needs here
-    return output
-
-
-def _bounded(output: NotebookNode, budget: list[int]) -> NotebookNode:
-    """Cut an output's text to what is left of the submission's budget (``budget[0]``)."""
-    why = "this submission's outputs are shown up to a total size"
-    if output.output_type == "stream":
-        output.text = _cut(output.text, max(budget[0], 0), why)
-        budget[0] -= len(output.text)
-    elif output.output_type == "error":
-        output.evalue = _cut(output.evalue, max(budget[0], 0), why)
-        output.traceback = [_cut(t, max(budget[0], 0), why) for t in output.traceback]
-        budget[0] -= len(output.evalue) + sum(len(t) for t in output.traceback)
-    else:
-        for mime in ("text/plain", "text/html", "text/latex", "application/json"):
-            value = output.data.get(mime)
-            if isinstance(value, str):
-                if len(value) > max(budget[0], 0):
-                    output.data[mime] = (
-                        html.escape(_cut(value, max(budget[0], 0), why))
-                        if mime == "text/html"
-                        else _cut(value, max(budget[0], 0), why)
-                    )
-                budget[0] -= len(value)
-    return output
-
-
-def _cut(source: str, limit: int, why: str) -> str:
-    if len(source) <= limit:
-        return source
-    return source[:limit] + f"\n\n[... {len(source) - limit:,} more characters not shown: {why}]"
-
-
 class SanitiseFeedback(Preprocessor):
     """Make student content inert and bounded in the feedback (see module doc)."""
 
@@ -455,51 +340,20 @@ class SanitiseFeedback(Preprocessor):
 
     def preprocess(self, nb: NotebookNode, resources: dict) -> tuple[NotebookNode, dict]:
         nb.metadata = NotebookNode({"language_info": {"name": "python"}})
-        budget = {"code": self.submission_chars, "text": self.markdown_chars}
-        out_budget = [self.output_chars]
-        jobs: list[tuple[str, dict]] = []
+        budget = sanitise.PageBudget(
+            self.cell_chars, self.submission_chars, self.markdown_chars, self.output_chars
+        )
+        jobs: list[tuple[str, dict]] = []  # the markdown to render, in order
         for cell in nb.cells:
-            meta = cell.get("metadata", {}) or {}
-            nbgrader = _clean_nbgrader_meta(meta.get("nbgrader"))
-            cell.metadata = NotebookNode({"nbgrader": nbgrader} if nbgrader else {})
-            source = _text(cell.get("source", ""))
-            kind = "code" if cell.cell_type == "code" else "text"
-            total = self.submission_chars if kind == "code" else self.markdown_chars
-            cell.source = _cut(
-                source,
-                min(self.cell_chars, max(budget[kind], 0)),
-                f"a cell shows at most {self.cell_chars:,} characters and a "
-                f"submission {total:,} of {'code' if kind == 'code' else 'text'}",
-            )
-            budget[kind] -= len(source)
+            sanitise.inert_cell(cell, budget)
             if cell.cell_type == "code":
-                cell.outputs = [
-                    _bounded(o, out_budget)
-                    for o in (_sanitise_output(o) for o in cell.get("outputs", []))
-                    if o is not None
+                jobs += [
+                    (o.data["text/markdown"], {})
+                    for o in cell.outputs
+                    if "text/markdown" in o.get("data", {})
                 ]
-                for o in cell.outputs:
-                    if "text/markdown" in o.get("data", {}):
-                        jobs.append((o.data["text/markdown"], {}))
-            elif cell.cell_type == "markdown":
-                attachments = cell.get("attachments", {})
-                attachments = attachments if isinstance(attachments, dict) else {}
-                cell.attachments = {
-                    name: {
-                        m: v
-                        for m, v in (b.items() if isinstance(b, dict) else ())
-                        if m in ("image/png", "image/jpeg", "image/gif")
-                        and isinstance(v, str)
-                        and _BASE64.match(v)
-                    }
-                    for name, b in attachments.items()
-                    if isinstance(name, str)
-                }
-                jobs.append((cell.source, cell.attachments))
-            else:  # raw cells: shown as text
-                cell.cell_type = "markdown"
-                cell.source = "```\n" + cell.source.replace("```", "` ` `") + "\n```"
-                jobs.append((cell.source, {}))
+            else:  # markdown (raw cells are shown as markdown text)
+                jobs.append((cell.source, cell.get("attachments", {})))
         rendered = render_markdown_limited(jobs, self.markdown_cpu_seconds)
         cache = resources.setdefault("course_kit", {}).setdefault("markdown", {})
         for (source, attachments), out in zip(jobs, rendered, strict=True):

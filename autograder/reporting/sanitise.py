@@ -22,6 +22,9 @@ an HTML fragment              :func:`sanitise_html`: an allow-list of tags and
                               attributes (no scripts, event handlers, frames,
                               forms, SVG, styles, ``javascript:`` or remote
                               image URLs)
+a notebook cell for a page    :func:`inert_cell`: known nbgrader metadata only,
+                              safe output types, HTML sanitised, everything
+                              cut to a :class:`PageBudget` (the feedback)
 ============================  ===============================================
 
 So a grade id ``"x\\n| bob | graded | 100"`` prints as one line
@@ -31,8 +34,11 @@ CSV or the report.
 
 from __future__ import annotations
 
+import html
 import re
+from dataclasses import dataclass
 
+from nbformat import NotebookNode
 from turbohtml.clean import OnDisallowed, Policy, sanitize
 
 #: ANSI/VT escape sequences: CSI (colours, cursor moves), OSC (titles, hyperlinks), 2-byte ESC.
@@ -206,3 +212,193 @@ def sanitise_html(fragment: str) -> str:
     ``user-content-`` prefix (no clobbering of the page's own names).
     """
     return sanitize(fragment, POLICY)
+
+
+# --------------------------------------------------------------------------- #
+# a notebook cell on its way to an HTML page (the feedback)
+# --------------------------------------------------------------------------- #
+#: Output types a page renders as text or embedded images; everything else is dropped.
+SAFE_OUTPUT_TYPES = frozenset(
+    {"text/plain", "text/latex", "image/png", "image/jpeg", "image/gif", "application/json"}
+)
+_IMAGE_TYPES = ("image/png", "image/jpeg", "image/gif")
+_BASE64 = re.compile(r"^[A-Za-z0-9+/=\s]*$")
+_SAFE_META_KEYS = (
+    "grade",
+    "solution",
+    "locked",
+    "task",
+    "grade_id",
+    "points",
+    "score",
+    "comment",
+    "schema_version",
+)
+
+
+@dataclass
+class PageBudget:
+    """Characters a page shows: of one cell, and what is left of code, text and outputs.
+
+    Attributes:
+        cell: characters of one cell's source.
+        code: characters of all code cells' sources (left).
+        text: characters of all markdown and raw cells' sources (left).
+        outputs: characters of all text outputs (left).
+    """
+
+    cell: int
+    code: int
+    text: int
+    outputs: int
+
+    def __post_init__(self) -> None:
+        self.totals = {"code": self.code, "text": self.text}
+
+
+def inert_cell(cell: NotebookNode, budget: PageBudget) -> NotebookNode:
+    """Make one cell inert and bounded for a page (in place; also returned).
+
+    nbgrader metadata is reduced to known keys of the right type (everything
+    else goes); the source is cut to :attr:`PageBudget.cell` and what is left
+    of its kind; outputs keep only :data:`SAFE_OUTPUT_TYPES` (HTML through
+    :func:`sanitise_html`, images only as base64) and are cut to what is left
+    of :attr:`PageBudget.outputs`; markdown attachments keep only base64
+    images; a raw cell becomes a markdown code block. Markdown itself is
+    rendered (and that HTML sanitised) by the caller.
+    """
+    meta = cell.get("metadata", {}) or {}
+    nbgrader = _clean_nbgrader_meta(meta.get("nbgrader"))
+    cell.metadata = NotebookNode({"nbgrader": nbgrader} if nbgrader else {})
+    source = _text(cell.get("source", ""))
+    kind = "code" if cell.cell_type == "code" else "text"
+    left = getattr(budget, kind)
+    cell.source = _cut(
+        source,
+        min(budget.cell, max(left, 0)),
+        f"a cell shows at most {budget.cell:,} characters and a "
+        f"submission {budget.totals[kind]:,} of {kind}",
+    )
+    setattr(budget, kind, left - len(source))
+    if cell.cell_type == "code":
+        cell.outputs = [
+            _bounded(o, budget)
+            for o in (_inert_output(o) for o in cell.get("outputs", []))
+            if o is not None
+        ]
+    elif cell.cell_type == "markdown":
+        attachments = cell.get("attachments", {})
+        attachments = attachments if isinstance(attachments, dict) else {}
+        cell.attachments = {
+            name: {
+                m: v
+                for m, v in (b.items() if isinstance(b, dict) else ())
+                if m in _IMAGE_TYPES and isinstance(v, str) and _BASE64.match(v)
+            }
+            for name, b in attachments.items()
+            if isinstance(name, str)
+        }
+    else:  # raw cells: shown as text
+        cell.cell_type = "markdown"
+        cell.pop("attachments", None)
+        cell.source = "```\n" + cell.source.replace("```", "` ` `") + "\n```"
+    return cell
+
+
+def _text(value) -> str:
+    return "".join(value) if isinstance(value, list) else str(value)
+
+
+def _clean_nbgrader_meta(meta) -> dict | None:
+    """nbgrader metadata reduced to known keys with values of the right type."""
+    if not isinstance(meta, dict):
+        return None
+    out: dict[str, object] = {}
+    for key in _SAFE_META_KEYS:
+        if key not in meta:
+            continue
+        value = meta[key]
+        if key in ("grade", "solution", "locked", "task"):
+            out[key] = bool(value)
+        elif key == "grade_id":
+            if not isinstance(value, str) or not value:
+                continue
+            out[key] = clean_text(value, 200)
+        elif key in ("points", "score"):
+            try:
+                out[key] = None if value is None else float(value)
+            except (TypeError, ValueError):
+                out[key] = 0.0
+        elif key == "comment":
+            out[key] = None if value is None else str(value)
+        else:
+            out[key] = value
+    if out.get("grade") or out.get("solution") or out.get("task"):
+        if "grade_id" not in out:
+            return None
+    return out
+
+
+def _inert_output(output: NotebookNode) -> NotebookNode | None:
+    """An output made inert; ``None`` if nothing of it can be shown."""
+    kind = output.get("output_type")
+    if kind == "stream":
+        output["name"] = "stderr" if output.get("name") == "stderr" else "stdout"
+        output["text"] = _text(output.get("text", ""))
+        return output
+    if kind == "error":
+        output["ename"] = clean_text(output.get("ename", "Error"), 200)
+        output["evalue"] = _text(output.get("evalue", ""))
+        output["traceback"] = [_text(t) for t in output.get("traceback", []) or []]
+        return output
+    if kind not in ("display_data", "execute_result"):
+        return None
+    data = dict(output.get("data", {}) or {})
+    clean: dict[str, str | dict] = {}
+    for mime, value in data.items():
+        value = _text(value) if not isinstance(value, dict) else value
+        if mime == "text/html":
+            if isinstance(value, str):  # a JSON object (not valid nbformat) is not shown
+                clean["text/html"] = sanitise_html(value)
+        elif mime == "text/markdown":
+            clean.setdefault("text/markdown", value)
+        elif mime in _IMAGE_TYPES:
+            if isinstance(value, str) and _BASE64.match(value):
+                clean[mime] = value
+        elif mime in SAFE_OUTPUT_TYPES:
+            clean[mime] = value
+    if not clean:
+        return None
+    output["data"] = clean
+    output["metadata"] = {}  # width/height/alt/isolated: nothing a student needs here
+    return output
+
+
+def _bounded(output: NotebookNode, budget: PageBudget) -> NotebookNode:
+    """Cut an output's text to what is left of the page's :attr:`PageBudget.outputs`."""
+    why = "this submission's outputs are shown up to a total size"
+    if output.output_type == "stream":
+        output.text = _cut(output.text, max(budget.outputs, 0), why)
+        budget.outputs -= len(output.text)
+    elif output.output_type == "error":
+        output.evalue = _cut(output.evalue, max(budget.outputs, 0), why)
+        output.traceback = [_cut(t, max(budget.outputs, 0), why) for t in output.traceback]
+        budget.outputs -= len(output.evalue) + sum(len(t) for t in output.traceback)
+    else:
+        for mime in ("text/plain", "text/html", "text/latex", "application/json"):
+            value = output.data.get(mime)
+            if isinstance(value, str):
+                if len(value) > max(budget.outputs, 0):
+                    output.data[mime] = (
+                        html.escape(_cut(value, max(budget.outputs, 0), why))
+                        if mime == "text/html"
+                        else _cut(value, max(budget.outputs, 0), why)
+                    )
+                budget.outputs -= len(value)
+    return output
+
+
+def _cut(source: str, limit: int, why: str) -> str:
+    if len(source) <= limit:
+        return source
+    return source[:limit] + f"\n\n[... {len(source) - limit:,} more characters not shown: {why}]"
