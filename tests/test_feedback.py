@@ -12,7 +12,6 @@ fail.
 
 from __future__ import annotations
 
-import copy
 import http.server
 import re
 import resource
@@ -452,8 +451,8 @@ def test_worker_caps_outputs_per_submission_not_per_cell():
             )
         },
     )
-    release = copy.deepcopy(nb)
-    scored, scores, _, _, cut = worker._scored_notebook(nb, view(nb), release, verdict)
+    release_sources = {c.grade_id: c.source for c in view(nb).cells if c.grade_id}
+    scored, scores, _, _, cut = worker._scored_notebook(nb, view(nb), release_sources, verdict)
     assert cut and scores == {"double__hidden": (1.5, 3.0)}
     text = nbformat.writes(scored)
     assert len(text) < worker.OUTPUT_CHARS + 200_000

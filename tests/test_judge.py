@@ -203,7 +203,8 @@ def test_every_master_allow_list_resolves_and_keeps_the_answer_off(assignment):
 
     master = nbs.read_source(REPO_ROOT / "solutions" / assignment / f"{assignment}.py")
     lists = _allow_lists(master)
-    assert lists is not None, f"{assignment} declares no allow=[...] on its solution cells"
+    declared = any(nbs.KIT_KEY in c.get("metadata", {}) for c in master.cells)
+    assert declared, f"{assignment} declares no allow=[...] on its solution cells"
     cat = reflib.catalogue()
     twins = 0
     for exercise, allowed in lists.items():
@@ -233,7 +234,7 @@ def test_headers_state_the_allow_list_in_the_words_of_the_error(assignment):
     from autograder.paths import REPO_ROOT
 
     master = nbs.read_source(REPO_ROOT / "solutions" / assignment / f"{assignment}.py")
-    lists = _allow_lists(master) or {}
+    lists = _allow_lists(master)
     intros = {
         nbs.exercise_of(nbs.grade_id(c)): " ".join(c.source.replace("`", "").split())
         for c in master.cells

@@ -89,19 +89,18 @@ def test_student_copy_has_no_solutions_and_no_hidden_tests(name):
 
 @pytest.mark.parametrize("name", ASSIGNMENTS)
 def test_the_release_ships_the_judges_allow_lists(name):
-    """``allow_lists.json`` next to the student's notebook holds exactly the allow-lists the
-    judge grades with (taken from the master), so the visible tests switch off the same."""
+    """``allow_lists.json`` next to the student's notebook holds the master's allow-lists, and
+    the judge grades with that file, so the visible tests switch off the same."""
     import json
 
-    from autograder.grading.worker import _allow_lists
+    from autograder.grading.worker import _load_assignment
     from autograder.notebook import notebooks as nbs
 
     master = nbs.read_source(REPO_ROOT / "solutions" / name / f"{name}.py")
     shipped = json.loads((REPO_ROOT / "assignments" / name / "allow_lists.json").read_text())
-    judged = _allow_lists(master) or {}
-    assert {e: set(a) for e, a in shipped["allow"].items()} == {
-        e: set(a) for e, a in judged.items()
-    }
+    assert shipped["allow"] == nbs.allow_lists(master)
+    judged = _load_assignment(REPO_ROOT, name).allow
+    assert {e: list(a) for e, a in judged.items()} == shipped["allow"]
 
 
 @pytest.mark.parametrize("name", ASSIGNMENTS)

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import ast
 import copy
+import json
 import os
 import shutil
 import tempfile
@@ -51,6 +52,7 @@ from autograder.notebook import notebooks as nbs
 from autograder.notebook.nbview import NotebookView, view
 from autograder.reporting.report import FAILED, GRADED, GradeRow, by_exercise, failed_row
 from autograder.sandbox.zygote import ChannelClosed, Limits, describe_exit, recv_msg, send_msg
+from course_lib._allow import ALLOW_FILE
 
 __all__ = [
     "GRADED",
@@ -93,15 +95,41 @@ class SubmissionTask:
 
 
 # --------------------------------------------------------------------------- #
-# per-process caches                                                          #
+# the assignment, read once per process                                       #
 # --------------------------------------------------------------------------- #
-@dataclass
+@dataclass(frozen=True)
 class _Assignment:
+    """One assignment as grading needs it: the master copy and the built release, read once.
+
+    Everything a grading asks of the release (its cells, points, allow-lists) is
+    read here, so that no step of :func:`_grade` re-derives it from the notebooks.
+
+    Attributes:
+        name: the assignment.
+        master: the master copy (solutions, hidden tests).
+        release: the committed student release ``assignments/<a>/<a>.ipynb``.
+        cells: the release's cells (:func:`autograder.notebook.nbview.view`).
+        maxima: points per exercise of the release.
+        points: ``{grade_id: points}`` of the release's grade cells (a failed row's cells).
+        sources: ``{grade_id: source}`` of the release (an unchanged written answer scores 0).
+        files: the assignment's ``files/`` folder, or None.
+        preload: the modules the master's locked cells import (those importable here).
+        allow: ``{exercise: allow-list}``, from the release's ``allow_lists.json``.
+        fingerprints: the mistake fingerprints (the judge's side only), or None.
+        key: modification times of the master and the release (the cache's key).
+    """
+
     name: str
     master: NotebookNode
     release: NotebookNode
+    cells: NotebookView
+    maxima: dict[str, float]
+    points: dict[str, float]
+    sources: dict[str, str]
     files: Path | None
-    preload: list[str]
+    preload: tuple[str, ...]
+    allow: dict[str, tuple[str, ...]]
+    fingerprints: Path | None
     key: tuple
 
 
@@ -123,33 +151,63 @@ def _load_assignment(root: Path, assignment: str) -> _Assignment:
         return cached
     master = nbs.read_source(master_path)
     release = nbs.read_notebook(release_path)
+    cells = view(release)
+    setup = [c.source for c in view(master).of_kind("locked") if c.cell_type == "code"]
     files = layout.files(assignment)
-    preload = []
-    for cell in master.cells:
-        if cell.cell_type == "code" and nbs.cell_kind(cell) == "locked":
-            try:
-                tree = ast.parse(cell.source)
-            except SyntaxError:
-                continue
-            for node in ast.walk(tree):
-                if isinstance(node, ast.Import):
-                    preload += [a.name for a in node.names]
-                elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
-                    preload.append(node.module)
-                    preload += [f"{node.module}.{a.name}" for a in node.names]
+    fingerprints = layout.solutions / assignment / "fingerprints.json"
     data = _Assignment(
-        assignment,
-        master,
-        release,
-        files if files.is_dir() else None,
-        list(dict.fromkeys(preload)),
-        key,
+        name=assignment,
+        master=master,
+        release=release,
+        cells=cells,
+        maxima=cells.max_points(),
+        points={c.grade_id: c.points for c in cells.grade_cells() if c.grade_id is not None},
+        sources={c.grade_id: c.source for c in cells.cells if c.grade_id},
+        files=files if files.is_dir() else None,
+        preload=tuple(_importable(_imports(setup))),
+        allow=_allow_lists(master, release_path.parent / ALLOW_FILE),
+        fingerprints=fingerprints if fingerprints.is_file() else None,
+        key=key,
     )
     _ASSIGNMENTS[(str(root), assignment)] = data
     return data
 
 
-def _importable(names: list[str]) -> list[str]:
+def _imports(sources: Sequence[str]) -> list[str]:
+    """The modules some cells import (of the master's setup: the zygote imports them once)."""
+    preload: list[str] = []
+    for source in sources:
+        try:
+            tree = ast.parse(source)
+        except SyntaxError:
+            continue
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                preload += [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                preload.append(node.module)
+                preload += [f"{node.module}.{a.name}" for a in node.names]
+    return list(dict.fromkeys(preload))
+
+
+def _allow_lists(master: NotebookNode, shipped: Path | None = None) -> dict[str, tuple[str, ...]]:
+    """``{exercise: allow-list}`` the judge grades with: the release's ``allow_lists.json``.
+
+    Taken from the release built from the master (``shipped``), never from the
+    submission, whose metadata the student controls. Without the file (a release
+    built by an older kit, or ``shipped`` not given) the same table comes from
+    the master, as the build writes it (:func:`autograder.notebook.notebooks.allow_lists`).
+    """
+    try:
+        if shipped is None:
+            raise OSError("no release given")
+        table = json.loads(shipped.read_text(encoding="utf-8"))["allow"]
+    except (OSError, ValueError, KeyError, TypeError):
+        table = nbs.allow_lists(master)
+    return {str(e): tuple(str(n) for n in names) for e, names in table.items()}
+
+
+def _importable(names: Sequence[str]) -> list[str]:
     import importlib.util
 
     out = []
@@ -177,7 +235,7 @@ def warm_up(root: Path | None = None) -> None:
             preload += _load_assignment(root, name).preload
         except Exception:  # noqa: BLE001  (an assignment without a release yet)
             continue
-    sandbox.zygote(_importable(list(dict.fromkeys(preload))))
+    sandbox.zygote(list(dict.fromkeys(preload)))
 
 
 # --------------------------------------------------------------------------- #
@@ -217,23 +275,17 @@ def _with(result: GradeRow, **changes) -> GradeRow:
 
 def _failed(task: SubmissionTask, reason: str, data: _Assignment | None) -> GradeRow:
     """The failed row of ``task``: every grade cell of the release with score ``None``."""
-    cells: dict[str, float] = {}
-    maxima = None
     if data is None:
         try:
             data = _load_assignment(Path(task.root), task.assignment)
         except Exception:  # noqa: BLE001
             data = None
-    if data is not None:
-        release = view(data.release)
-        cells = {c.grade_id: c.points for c in release.grade_cells() if c.grade_id is not None}
-        maxima = release.max_points()
     return failed_row(
         task.student,
         task.assignment,
         reason,
-        cells=cells,
-        max_exercises=maxima,
+        cells=data.points if data is not None else {},
+        max_exercises=data.maxima if data is not None else None,
         origin=task.origin,
         late=task.late,
     )
@@ -261,23 +313,6 @@ def _job_cells(cells: NotebookView) -> tuple[tuple[JobCell, ...], ...]:
     return tuple(setup), tuple(student), tuple(tests)
 
 
-def _allow_lists(master: NotebookNode) -> dict[str, list[str]] | None:
-    """``{exercise: allow-list}`` from the master's solution cells (``None``: no ``allow=`` at all).
-
-    Taken from the master, never from the submission, whose metadata the
-    student controls. A master without any ``allow=`` keeps the old rule
-    (the ``disable=[...]`` lists of its test cells).
-    """
-    lists: dict[str, list[str]] = {}
-    declared = False
-    for cell in master.cells:
-        if nbs.KIT_KEY in cell.get("metadata", {}):
-            declared = True
-        if nbs.nbgrader_meta(cell).get("solution") and (gid := nbs.grade_id(cell)):
-            lists.setdefault(nbs.exercise_of(gid), []).extend(nbs.allowed(cell))
-    return lists if declared else None
-
-
 def _grade(task: SubmissionTask, scratch: Path) -> GradeRow:
     from autograder.grading import flags as flagging
     from autograder.grading.submissions import SubmissionError, load_submission, prepare
@@ -300,10 +335,10 @@ def _grade(task: SubmissionTask, scratch: Path) -> GradeRow:
     if isinstance(verdict, str):
         return _failed(task, verdict, data)
     nb, scores, messages, pending, cut = _scored_notebook(  # 5. score
-        ready, cells, data.release, verdict
+        ready, cells, data.sources, verdict
     )
     exercises, maxima = by_exercise(scores)
-    for e, m in view(data.release).max_points().items():
+    for e, m in data.maxima.items():
         maxima.setdefault(e, m)
         exercises.setdefault(e, 0.0)
 
@@ -370,12 +405,10 @@ def _run(
             shutil.copytree(data.files, d)
         else:
             d.mkdir(parents=True)
-    fingerprints = Path(task.root) / "solutions" / task.assignment / "fingerprints.json"
-    if fingerprints.is_file():  # mistake fingerprints, hidden cases too: the judge's side only
-        shutil.copyfile(fingerprints, trusted_dir / "fingerprints.json")
+    if data.fingerprints is not None:  # mistake fingerprints, hidden cases too: the judge's only
+        shutil.copyfile(data.fingerprints, trusted_dir / "fingerprints.json")
     (scratch / "sandboxes").mkdir(exist_ok=True)
-    z = sandbox.zygote(_importable(data.preload))
-    allow = _allow_lists(data.master)
+    z = sandbox.zygote(data.preload)
     job = JudgeJob(
         setup_cells=setup,
         student_cells=student,
@@ -385,7 +418,7 @@ def _run(
         files=str(files_dir),
         scratch=str(scratch / "sandboxes"),
         cell_timeout=min(STUDENT_CELL_SECONDS, limits.wall_seconds),
-        allow=None if allow is None else {e: tuple(a) for e, a in allow.items()},
+        allow=data.allow,
         reflib_cache=os.environ.get("COURSE_KIT_REFLIB"),
     )
     judge = z.spawn(
@@ -485,7 +518,7 @@ def _student_outputs(rec: dict, budget: _OutputBudget) -> list[NotebookNode]:
 
 
 def _scored_notebook(
-    ready: NotebookNode, cells: NotebookView, release: NotebookNode, verdict: JudgeVerdict
+    ready: NotebookNode, cells: NotebookView, release_src: dict[str, str], verdict: JudgeVerdict
 ):
     """The autograded notebook (judge outputs in the test cells) and its scores.
 
@@ -499,7 +532,6 @@ def _scored_notebook(
     tests = verdict.test_outputs
     students = verdict.student_outputs
     secs = verdict.cell_seconds
-    release_src = {c.grade_id: c.source for c in view(release).cells if c.grade_id}
     budget = _OutputBudget(OUTPUT_CHARS)
     scores: dict[str, tuple[float | None, float]] = {}
     messages: dict[str, list[str]] = {}
