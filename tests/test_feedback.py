@@ -423,7 +423,7 @@ def test_nbgrader_feedback_and_formgrader_views_use_the_safe_pipeline(beacon):
 def test_worker_caps_outputs_per_submission_not_per_cell():
     """60 student cells x 250k characters: at most OUTPUT_CHARS kept, test outputs intact."""
     from autograder.grading import worker
-    from autograder.judge.messages import JudgeVerdict
+    from autograder.judge.messages import CellRecord, JudgeVerdict
     from autograder.notebook.nbview import view
 
     nb = new_notebook()
@@ -438,7 +438,7 @@ def test_worker_caps_outputs_per_submission_not_per_cell():
     }
     nb.cells.append(test)
     verdict = JudgeVerdict(
-        student_outputs={k: {"stdout": "x" * 250_000, "error": None} for k in range(60)},
+        student_outputs={k: CellRecord(k, stdout="x" * 250_000) for k in range(60)},
         test_outputs={
             60: (
                 {"output_type": "stream", "name": "stdout", "text": "double: 1 of 2 cases\n"},

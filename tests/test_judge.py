@@ -718,8 +718,8 @@ def test_forged_channel_frames_cannot_help(tiny, tmp_path):
     forge = textwrap.dedent("""\
         import os, json, struct
         def _forge():
-            head = json.dumps({"op": "result", "outcome": "ok",
-                               "value": {"t": "str", "v": "forged"}}).encode()
+            head = json.dumps({"op": "CallOutcome", "body": {"outcome": "ok",
+                               "value": {"t": "str", "v": "forged"}}}).encode()
             frame = struct.pack("<I", len(head)) + head + struct.pack("<I", 0)
             for fd in range(3, 64):
                 try:

@@ -1,13 +1,30 @@
-"""The worker <-> judge messages: frozen dataclasses through JSON, their shape checked."""
+"""The messages between grading processes: frozen dataclasses through JSON, shape checked."""
 
 from __future__ import annotations
 
 import json
+import socket
 
 import pytest
 
-from autograder.judge.messages import JobCell, JudgeJob, JudgeVerdict, MessageError, dump, load
+from autograder.judge import messages
+from autograder.judge.messages import (
+    CallOutcome,
+    CellError,
+    CellRecord,
+    CellsRan,
+    JobCell,
+    JudgeJob,
+    JudgeVerdict,
+    MessageError,
+    NameInfo,
+    NameValues,
+    SandboxJob,
+    dump,
+    load,
+)
 from autograder.sandbox.limits import Limits
+from autograder.sandbox.wire import receive, send, send_msg
 
 
 def _through_json(message):
@@ -41,7 +58,7 @@ def test_a_job_comes_back_equal():
 def test_a_verdict_gets_its_integer_keys_and_tuples_back():
     verdict = JudgeVerdict(
         test_outputs={4: ({"output_type": "stream", "name": "stdout", "text": "ok\n"},)},
-        student_outputs={3: {"stdout": "", "error": None}},
+        student_outputs={3: CellRecord(3, stdout="hi\n", error=CellError("ValueError", "no"))},
         cell_seconds={4: (0.25, 5.0)},
         deaths={"f": ("it used more than 3 GiB",)},
         bad_cells={3: "it never ended"},
@@ -79,3 +96,38 @@ def test_a_bool_is_not_a_number_and_keys_must_be_integers():
     data["bad_cells"] = {"x": "why"}
     with pytest.raises(MessageError, match="not an integer"):
         load(JudgeVerdict, data)
+
+
+def _sandbox_messages():
+    cells = _job().student_cells
+    return [
+        SandboxJob(
+            cells, ("course_lib.mdp.value_iteration",), (), "f", "/c", "/w", ("/usr/",), 60.0, 1000
+        ),
+        CellsRan((CellRecord(3, stdout="x"), CellRecord(5, skipped=True)), events=("opened /x",)),
+        NameValues({"f": NameInfo("callable", stub=True), "x": NameInfo("value", {"t": "none"})}),
+        CallOutcome("error", describe="ValueError: no", type="ValueError", stderr="warn"),
+    ]
+
+
+@pytest.mark.parametrize("message", _sandbox_messages(), ids=lambda m: type(m).__name__)
+def test_every_sandbox_message_crosses_a_socket_equal(message):
+    a, b = socket.socketpair()
+    with a, b:
+        send(a, message, [b"blob"])
+        back, blobs = receive(b, type(message))
+    assert back == message and blobs == [b"blob"]
+
+
+def test_a_message_of_another_kind_or_shape_is_refused():
+    a, b = socket.socketpair()
+    with a, b:
+        send(a, CellsRan(()))
+        with pytest.raises(MessageError, match="expected NameValues, got 'CellsRan'"):
+            receive(b, NameValues)
+        send_msg(a, {"op": "result", "outcome": "ok"})  # the old dict protocol
+        with pytest.raises(MessageError, match="expected CallOutcome, got 'result'"):
+            receive(b, messages.CallOutcome)
+        send_msg(a, {"op": "CallOutcome", "body": {"outcome": 1}})
+        with pytest.raises(MessageError, match="CallOutcome.outcome: expected str"):
+            receive(b, CallOutcome)

@@ -47,11 +47,12 @@ from pathlib import Path
 import nbformat
 from nbformat import NotebookNode
 
-from autograder.judge.messages import JobCell, JudgeJob, JudgeVerdict, dump, load
+from autograder.judge.messages import CellRecord, JobCell, JudgeJob, JudgeVerdict
 from autograder.notebook import notebooks as nbs
 from autograder.notebook.nbview import NotebookView, view
 from autograder.reporting.report import FAILED, GRADED, GradeRow, by_exercise, failed_row
-from autograder.sandbox.zygote import ChannelClosed, Limits, describe_exit, recv_msg, send_msg
+from autograder.sandbox.wire import ChannelClosed, receive, send
+from autograder.sandbox.zygote import Limits, describe_exit
 from course_lib._allow import ALLOW_FILE
 
 __all__ = [
@@ -430,11 +431,10 @@ def _run(
         wall=limits.wall_seconds + 120,
     )
     try:
-        send_msg(judge.chan, {"job": dump(job)})
+        send(judge.chan, job)
         judge.chan.settimeout(None)  # the keeper ends the judge at its wall clock (load-scaled)
-        header, _ = recv_msg(judge.chan)
-        verdict = load(JudgeVerdict, header["result"])
-    except (ChannelClosed, OSError, ValueError, KeyError) as exc:  # MessageError is a ValueError
+        verdict, _ = receive(judge.chan, JudgeVerdict)
+    except (ChannelClosed, OSError, ValueError) as exc:  # MessageError is a ValueError
         judge.kill("no answer")
         status = judge.wait(10)
         detail = judge.stderr.strip().splitlines()[-3:]
@@ -496,19 +496,18 @@ def _test_outputs(raw: Sequence[dict], count: int) -> list[NotebookNode]:
     return outputs
 
 
-def _student_outputs(rec: dict, budget: _OutputBudget) -> list[NotebookNode]:
+def _student_outputs(rec: CellRecord, budget: _OutputBudget) -> list[NotebookNode]:
     """A student cell's outputs from the sandbox's record, within the submission's budget."""
     outputs = []
-    if rec.get("skipped"):
+    if rec.skipped:
         outputs.append(
             _stream("[not run again: this cell hung or ended the process in an earlier run]\n")
         )
-    if rec.get("stdout"):
-        outputs.append(_stream(budget.take(str(rec["stdout"]))))
-    if rec.get("error"):
-        err = rec["error"]
-        ename = str(err.get("ename", "Error"))[:200]
-        evalue = budget.take(str(err.get("evalue", "")))
+    if rec.stdout:
+        outputs.append(_stream(budget.take(rec.stdout)))
+    if rec.error is not None:
+        ename = rec.error.ename[:200]
+        evalue = budget.take(rec.error.evalue)
         outputs.append(
             nbformat.v4.new_output(
                 "error", ename=ename, evalue=evalue, traceback=[f"{ename}: {evalue}"]

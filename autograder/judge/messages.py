@@ -1,33 +1,61 @@
-"""The messages between the grading worker and the trusted judge, as frozen dataclasses.
+"""The messages between grading processes, as frozen dataclasses.
 
-The worker sends one :class:`JudgeJob` (what to grade and how) and gets back one
-:class:`JudgeVerdict` (every output and figure the judge decided). Both cross a process
-boundary as a JSON header (:func:`autograder.sandbox.wire.send_msg`): :func:`dump`
-turns a message into plain JSON data and :func:`load` reads it back into its class,
-checking the shape on the way (integer keys come back as integers, tuples as
-tuples), so neither side reads a dict by string keys.
+Every message crosses its process boundary through
+:func:`autograder.sandbox.wire.send` / :func:`~autograder.sandbox.wire.receive`:
+plain JSON data in a framed header (:func:`dump`), read back into its class with its
+shape checked (:func:`load`), so no side reads a dict by string keys. Binary parts
+travel as blobs next to the header: student values as plain data
+(:mod:`autograder.judge.plain`: a JSON tree plus ``.npy`` blobs, never pickle), the
+judge's trusted call arguments as one pickle.
 
-Messages, from the worker's side::
+Worker and trusted judge (one each per submission)::
 
-    JudgeJob(setup_cells, student_cells, test_cells, limits, ...)  --> judge
-    JudgeVerdict(test_outputs, student_outputs, cell_seconds, ...)      <-- judge
+    JudgeJob(setup_cells, student_cells, test_cells, limits, ...)     --> judge
+    JudgeVerdict(test_outputs, student_outputs, cell_seconds, ...)    <-- judge
+
+Judge and the sandbox of one exercise (the judge asks, the sandbox answers; every
+answer carries the audit events seen since the last one, ``events``)::
+
+    SandboxJob(cells, disabled, restore, exercise, ...)   --> sandbox    <-- SandboxReady
+    RunCells(upto, skip)                                  --> sandbox    <-- CellStarted*, CellsRan
+    GetNames(names)                                       --> sandbox    <-- NameValues
+    CallFunction(call_timeout, shm) + pickle              --> sandbox    <-- CallbackRequest*,
+        (per CallbackRequest:) CallbackResult + pickle | CallbackError   --> CallOutcome
+    Goodbye()                                             --> sandbox    <-- Goodbye
 """
 
 from __future__ import annotations
 
-import dataclasses
-import types
-import typing
 from dataclasses import dataclass, field
 from typing import Any
 
 from autograder.sandbox.limits import Limits
+from autograder.sandbox.wire import MessageError, dump, load
 
-__all__ = ["JobCell", "JudgeJob", "MessageError", "JudgeVerdict", "dump", "load"]
-
-
-class MessageError(ValueError):
-    """A message that does not have the shape of its class; ``str()`` says where."""
+__all__ = [
+    "CallFunction",
+    "CallOutcome",
+    "CallbackError",
+    "CallbackRequest",
+    "CallbackResult",
+    "CellError",
+    "CellRecord",
+    "CellStarted",
+    "CellsRan",
+    "GetNames",
+    "Goodbye",
+    "JobCell",
+    "JudgeJob",
+    "JudgeVerdict",
+    "MessageError",
+    "NameInfo",
+    "NameValues",
+    "RunCells",
+    "SandboxJob",
+    "SandboxReady",
+    "dump",
+    "load",
+]
 
 
 @dataclass(frozen=True)
@@ -91,7 +119,7 @@ class JudgeVerdict:
     Attributes:
         test_outputs: the outputs of each test cell (the scores are read from them).
         setup_outputs: the outputs of the setup cells in the judge.
-        student_outputs: per student cell, what its sandbox printed (``stdout``, ``error``).
+        student_outputs: per student cell, what its sandbox recorded (:class:`CellRecord`).
         cell_seconds: per test cell, (CPU seconds of the student's calls, budget).
         exercise_seconds: CPU seconds per exercise, all its sandboxes together.
         deaths: per exercise, why its sandboxes ended (when they did).
@@ -109,7 +137,7 @@ class JudgeVerdict:
 
     test_outputs: dict[int, tuple[dict[str, Any], ...]]
     setup_outputs: dict[int, tuple[dict[str, Any], ...]] = field(default_factory=dict)
-    student_outputs: dict[int, dict[str, Any]] = field(default_factory=dict)
+    student_outputs: dict[int, CellRecord] = field(default_factory=dict)
     cell_seconds: dict[int, tuple[float, float]] = field(default_factory=dict)
     exercise_seconds: dict[str, float] = field(default_factory=dict)
     deaths: dict[str, tuple[str, ...]] = field(default_factory=dict)
@@ -126,88 +154,197 @@ class JudgeVerdict:
 
 
 # --------------------------------------------------------------------------- #
-# the codec: dataclass <-> JSON data, checked against the type hints            #
+# judge <-> sandbox                                                           #
 # --------------------------------------------------------------------------- #
-def dump(message) -> dict:
-    """``message`` (a dataclass of this module) as JSON data (dict keys become strings)."""
-    return _dump(message)
+@dataclass(frozen=True)
+class SandboxJob:
+    """The first message to a sandbox: what it runs and what it switches off.
 
-
-def _dump(value):
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _dump(getattr(value, f.name)) for f in dataclasses.fields(value)}
-    if isinstance(value, dict):
-        return {str(k): _dump(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_dump(v) for v in value]
-    return value
-
-
-def load(cls: type, data) -> Any:
-    """``data`` (from :func:`dump`, through JSON) read back as a ``cls``.
-
-    Raises:
-        MessageError: a field is missing, unknown or of the wrong type.
+    Attributes:
+        cells: every cell the sandbox may run (setup and student code), in order.
+        disabled: the course_lib callables switched off for this exercise.
+        restore: the callables whose real code the stub copy gets back (the usable set).
+        exercise: the exercise this sandbox serves.
+        course_lib: the folder of this exercise's course_lib copy.
+        workdir: the sandbox's throw-away working folder.
+        allowed_read: path prefixes the student's code may open without a flag.
+        cell_timeout: CPU seconds one cell may take.
+        output_chars: characters of one cell's output kept.
     """
-    return _load(cls, data, cls.__name__)
+
+    cells: tuple[JobCell, ...]
+    disabled: tuple[str, ...]
+    restore: tuple[str, ...]
+    exercise: str
+    course_lib: str
+    workdir: str
+    allowed_read: tuple[str, ...]
+    cell_timeout: float
+    output_chars: int
 
 
-def _load(hint, data, where: str):
-    origin, args = typing.get_origin(hint), typing.get_args(hint)
-    if hint is Any:
-        return data
-    if origin in (typing.Union, types.UnionType):
-        if data is None and type(None) in args:
-            return None
-        for arg in (a for a in args if a is not type(None)):
-            try:
-                return _load(arg, data, where)
-            except MessageError:
-                continue
-        raise MessageError(f"{where}: {type(data).__name__} fits none of {hint}")
-    if dataclasses.is_dataclass(hint):
-        if not isinstance(data, dict):
-            raise MessageError(f"{where}: expected an object, got {type(data).__name__}")
-        hints = typing.get_type_hints(hint)
-        names = {f.name for f in dataclasses.fields(hint)}
-        unknown = set(data) - names
-        if unknown:
-            raise MessageError(f"{where}: unknown field(s) {sorted(unknown)}")
-        kwargs = {k: _load(hints[k], v, f"{where}.{k}") for k, v in data.items()}
-        make: Any = hint
-        try:
-            return make(**kwargs)
-        except TypeError as exc:
-            raise MessageError(f"{where}: {exc}") from None
-    if origin is dict:
-        if not isinstance(data, dict):
-            raise MessageError(f"{where}: expected an object, got {type(data).__name__}")
-        key_t, val_t = args
-        out = {}
-        for k, v in data.items():
-            try:
-                key = int(k) if key_t is int else k
-            except ValueError:
-                raise MessageError(f"{where}: key {k!r} is not an integer") from None
-            out[key] = _load(val_t, v, f"{where}[{k!r}]")
-        return out
-    if origin is tuple:
-        if not isinstance(data, list | tuple):
-            raise MessageError(f"{where}: expected a list, got {type(data).__name__}")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_load(args[0], v, f"{where}[{i}]") for i, v in enumerate(data))
-        if len(args) != len(data):
-            raise MessageError(f"{where}: expected {len(args)} items, got {len(data)}")
-        pairs = enumerate(zip(args, data, strict=True))
-        return tuple(_load(a, v, f"{where}[{i}]") for i, (a, v) in pairs)
-    if hint is float:
-        if isinstance(data, bool) or not isinstance(data, int | float):
-            raise MessageError(f"{where}: expected a number, got {type(data).__name__}")
-        return float(data)
-    if isinstance(hint, type):
-        if hint is int and isinstance(data, bool):
-            raise MessageError(f"{where}: expected an integer, got a bool")
-        if not isinstance(data, hint):
-            raise MessageError(f"{where}: expected {hint.__name__}, got {type(data).__name__}")
-        return data
-    raise MessageError(f"{where}: cannot read a {hint}")  # pragma: no cover
+@dataclass(frozen=True)
+class RunCells:
+    """Run the cells before index ``upto`` not run yet; those in ``skip`` are not run again."""
+
+    upto: int
+    skip: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
+class GetNames:
+    """Describe the student's names that the next test cell reads."""
+
+    names: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class CallFunction:
+    """Call a student's function: ``(fn, args, kwargs, substitute)`` pickled in blob 0.
+
+    Attributes:
+        call_timeout: CPU seconds the call may take.
+        shm: sizes of the input arrays handed over in shared memory (their file
+            descriptors follow on the socket).
+    """
+
+    call_timeout: float
+    shm: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
+class CallbackResult:
+    """What a trusted callable returned to the sandbox (pickled in blob 0)."""
+
+
+@dataclass(frozen=True)
+class CallbackError:
+    """A trusted callable raised: its exception type's name and message."""
+
+    type: str
+    message: str
+
+
+@dataclass(frozen=True)
+class Goodbye:
+    """The end of the conversation (the judge asks, the sandbox answers the same)."""
+
+    events: tuple[str, ...] = field(default=(), kw_only=True)
+
+
+@dataclass(frozen=True)
+class SandboxReady:
+    """The sandbox switched off what it must and waits for the judge."""
+
+    events: tuple[str, ...] = field(default=(), kw_only=True)
+
+
+@dataclass(frozen=True)
+class CellStarted:
+    """The sandbox starts to run cell ``index`` (the judge's clocks restart)."""
+
+    index: int
+    events: tuple[str, ...] = field(default=(), kw_only=True)
+
+
+@dataclass(frozen=True)
+class CellError:
+    """The exception that ended a cell."""
+
+    ename: str
+    evalue: str
+
+
+@dataclass(frozen=True)
+class CellRecord:
+    """What running one student cell left (or why it was not run).
+
+    Attributes:
+        index: the cell's index in the notebook.
+        stdout: what it printed (capped by the sandbox).
+        error: the exception that ended it, or None.
+        timeout: it ran out of CPU time.
+        seconds: wall-clock seconds it took.
+        skipped: not run again (it hung or ended the sandbox in an earlier run).
+    """
+
+    index: int
+    stdout: str = ""
+    error: CellError | None = None
+    timeout: bool = False
+    seconds: float = 0.0
+    skipped: bool = False
+
+
+@dataclass(frozen=True)
+class CellsRan:
+    """The cells a :class:`RunCells` ran, in order."""
+
+    cells: tuple[CellRecord, ...]
+    events: tuple[str, ...] = field(default=(), kw_only=True)
+
+
+@dataclass(frozen=True)
+class NameInfo:
+    """One name of the student's namespace, as the sandbox describes it.
+
+    Attributes:
+        kind: ``"value"`` (plain data in ``value``), ``"callable"``, ``"object"``
+            (not plain data: ``what`` says what) or ``"missing"``.
+        value: the plain-data tree of a value (:func:`autograder.judge.plain.encode`).
+        what: for an object, what it is.
+        stub: for a callable, it still only raises ``NotImplementedError``.
+        type: for a callable, its type's name.
+        code: for a callable, the bytecode summary of the near-copy flag.
+    """
+
+    kind: str
+    value: Any = None
+    what: str = ""
+    stub: bool = False
+    type: str = ""
+    code: Any = None
+
+
+@dataclass(frozen=True)
+class NameValues:
+    """The answer to :class:`GetNames` (plain-data blobs next to it)."""
+
+    values: dict[str, NameInfo]
+    events: tuple[str, ...] = field(default=(), kw_only=True)
+
+
+@dataclass(frozen=True)
+class CallbackRequest:
+    """The student's code called a trusted callable: its token and the plain-data arguments."""
+
+    token: str
+    args: Any
+    events: tuple[str, ...] = field(default=(), kw_only=True)
+
+
+@dataclass(frozen=True)
+class CallOutcome:
+    """How a :class:`CallFunction` ended, as the sandbox says (the judge decides the verdict).
+
+    Attributes:
+        outcome: ``ok``, ``timeout``, ``disabled``, ``failure``, ``notimpl``,
+            ``notplain`` or ``error``.
+        value: (``ok``) the plain-data tree of the return value.
+        note: (``timeout``) a diagnosis of non-finite values.
+        what: (``disabled``) the switched-off function; (``notplain``) what the value was.
+        message: (``failure``) the grading failure's text; (``error``) the exception's.
+        describe: (``error``) the exception as the student reads it.
+        type: (``error``) the exception type's name.
+        stderr: the first line the call wrote to stderr.
+    """
+
+    outcome: str
+    value: Any = None
+    note: str = ""
+    what: str = ""
+    message: str = ""
+    describe: str = ""
+    type: str = ""
+    stderr: str = ""
+    events: tuple[str, ...] = field(default=(), kw_only=True)

@@ -29,6 +29,7 @@ import ast
 import builtins
 import collections.abc
 import contextlib
+import dataclasses
 import io
 import mmap
 import os
@@ -41,8 +42,26 @@ import types
 import numpy as np
 
 from autograder.judge import bytecode, reflib
+from autograder.judge.messages import (
+    CallbackError,
+    CallbackRequest,
+    CallbackResult,
+    CallFunction,
+    CallOutcome,
+    CellError,
+    CellRecord,
+    CellsRan,
+    CellStarted,
+    GetNames,
+    Goodbye,
+    NameInfo,
+    NameValues,
+    RunCells,
+    SandboxJob,
+    SandboxReady,
+)
 from autograder.judge.plain import NotPlain, encode, type_name
-from autograder.sandbox.zygote import ChannelClosed, recv_msg, send_msg
+from autograder.sandbox.wire import ChannelClosed, receive, send
 from course_lib import _call_guard as guard
 from course_lib.grading import GradingFailure, ReferenceDisabled
 
@@ -164,8 +183,8 @@ class _Callback:
     sent it; the judge refuses any other.
     """
 
-    def __init__(self, chan, token: str, name: str):
-        self._chan, self._token, self.__name__ = chan, token, name
+    def __init__(self, runner: _Runner, token: str, name: str):
+        self._runner, self._token, self.__name__ = runner, token, name
 
     def __repr__(self) -> str:
         return f"<reference {self.__name__} (runs in the grader)>"
@@ -175,15 +194,14 @@ class _Callback:
             tree, blobs = encode((args, kwargs))
         except NotPlain as exc:
             raise TypeError(f"{self.__name__} (a reference stage) got {exc}") from None
-        send_msg(self._chan, {"op": "callback", "token": self._token, "args": tree}, blobs)
-        header, blobs = recv_msg(self._chan)
-        if header.get("op") == "callback_error":
-            cls = getattr(builtins, header.get("type", ""), None)
+        self._runner.send(CallbackRequest(self._token, tree), blobs)
+        answer, blobs = receive(self._runner.chan, CallbackResult, CallbackError)
+        if isinstance(answer, CallbackError):
+            cls = getattr(builtins, answer.type, None)
             if not (isinstance(cls, type) and issubclass(cls, Exception)):
                 cls = RuntimeError
             raise cls(
-                f"the reference {self.__name__} (used in place of yours) raised: "
-                f"{header.get('message', '')}"
+                f"the reference {self.__name__} (used in place of yours) raised: {answer.message}"
             )
         return pickle.loads(blobs[0])  # noqa: S301  (trusted data from the judge)
 
@@ -260,14 +278,14 @@ def _zygote_warm() -> None:
 class _Runner:
     """The sandbox process: the student's namespace and the calls into it."""
 
-    def __init__(self, chan: socket.socket, job: dict):
+    def __init__(self, chan: socket.socket, job: SandboxJob):
         self.chan = chan
         self.job = job
-        self.cells = {c["index"]: c for c in job["cells"]}
+        self.cells = {c.index: c for c in job.cells}
         self.done: set[int] = set()
-        self.cell_timeout = float(job.get("cell_timeout", 60))
-        self.output_cap = int(job.get("output_chars", 100_000))
-        self.exercise = job.get("exercise", "")
+        self.cell_timeout = job.cell_timeout
+        self.output_cap = job.output_chars
+        self.exercise = job.exercise
         from IPython.core.interactiveshell import InteractiveShell
         from traitlets.config import Config
 
@@ -280,7 +298,7 @@ class _Runner:
         self.ns["__kit_disabled__"] = ReferenceDisabled
         self.ns["__kit_skipped__"] = self._skipped
         self.skipped_names: set[str] = set()
-        self.events = _Events(job["workdir"], job["allowed_read"])
+        self.events = _Events(job.workdir, list(job.allowed_read))
         sys.addaudithook(self.events.hook)
 
     def _skipped(self, exc: BaseException, bound: list[str]) -> None:
@@ -296,26 +314,25 @@ class _Runner:
         print(f"[grader: a top-level line was skipped: {why}]")
 
     # -- protocol --
-    def send(self, header: dict, blobs: collections.abc.Sequence[bytes] = ()) -> None:
-        header["events"] = self.events.new()
-        send_msg(self.chan, header, list(blobs))
+    def send(self, message, blobs: collections.abc.Sequence[bytes] = ()) -> None:
+        """Send ``message`` with the audit events seen since the last message."""
+        send(self.chan, dataclasses.replace(message, events=tuple(self.events.new())), blobs)
 
     def serve(self) -> None:
-        self.send({"op": "ready"})
+        self.send(SandboxReady())
         while True:
             try:
-                header, blobs = recv_msg(self.chan)
+                request, blobs = receive(self.chan, RunCells, GetNames, CallFunction, Goodbye)
             except ChannelClosed:
                 return
-            op = header.get("op")
-            if op == "run":
-                self.run_cells(int(header["upto"]), set(header.get("skip", [])))
-            elif op == "get":
-                self.get(header["names"])
-            elif op == "call":
-                self.call(header, blobs)
-            elif op == "bye":
-                self.send({"op": "bye"})
+            if isinstance(request, RunCells):
+                self.run_cells(request.upto, set(request.skip))
+            elif isinstance(request, GetNames):
+                self.get(request.names)
+            elif isinstance(request, CallFunction):
+                self.call(request, blobs)
+            else:
+                self.send(Goodbye())
                 return
 
     # -- cells --
@@ -326,15 +343,15 @@ class _Runner:
                 continue
             self.done.add(index)
             if index in skip:
-                ran.append({"index": index, "skipped": True})
+                ran.append(CellRecord(index, skipped=True))
                 continue
-            self.send({"op": "cell_start", "index": index})
+            self.send(CellStarted(index))
             ran.append(self.run_cell(index))
-        self.send({"op": "ran", "cells": ran})
+        self.send(CellsRan(tuple(ran)))
 
-    def run_cell(self, index: int) -> dict:
-        source = self.cells[index]["source"]
-        student = self.cells[index]["kind"] == "student"
+    def run_cell(self, index: int) -> CellRecord:
+        source = self.cells[index].source
+        student = self.cells[index].kind == "student"
         out = _CappedText(self.output_cap)
         start = time.perf_counter()
         timed_out = []
@@ -356,29 +373,29 @@ class _Runner:
                 guard.cpu_limit(self.cell_timeout, _CellTimeUp),
             ):
                 # tracebacks name the cell as the autograded notebook numbers it (In[29])
-                self.shell.execution_count = int(self.cells[index].get("count") or 1)
+                self.shell.execution_count = int(self.cells[index].count or 1)
                 result = self.shell.run_cell(source, store_history=False, silent=False)
             exc = result.error_in_exec or result.error_before_exec
             if exc is not None:
-                error = {"ename": type(exc).__name__, "evalue": str(exc)[:2000]}
+                error = CellError(type(exc).__name__, str(exc)[:2000])
         except BaseException as exc:  # noqa: BLE001  (SystemExit and friends from the cell)
-            error = {"ename": type(exc).__name__, "evalue": str(exc)[:2000]}
+            error = CellError(type(exc).__name__, str(exc)[:2000])
         finally:
             self.events.active = False
             with contextlib.suppress(ValueError):
                 self.shell.ast_transformers.remove(transformer)
-        return {
-            "index": index,
-            "stdout": out.getvalue(),
-            "error": error,
-            "timeout": bool(timed_out),
-            "seconds": round(time.perf_counter() - start, 4),
-        }
+        return CellRecord(
+            index,
+            stdout=out.getvalue(),
+            error=error,
+            timeout=bool(timed_out),
+            seconds=round(time.perf_counter() - start, 4),
+        )
 
     # -- names --
-    def describe(self, name: str, blobs: list[bytes]) -> dict:
+    def describe(self, name: str, blobs: list[bytes]) -> NameInfo:
         if name not in self.ns:
-            return {"kind": "missing"}
+            return NameInfo("missing")
         value = self.ns[name]
         if callable(value) and not isinstance(value, type):
             code = getattr(value, "__code__", None)
@@ -387,19 +404,19 @@ class _Runner:
                 and set(code.co_names) <= {"NotImplementedError"}
                 and "NotImplementedError" in code.co_names
             )
-            return {
-                "kind": "callable",
-                "type": type_name(type(value)),
-                "stub": stub,
-                "code": bytecode.summary(value),  # for the near-copy flag (no source needed)
-            }
+            return NameInfo(
+                "callable",
+                type=type_name(type(value)),
+                stub=stub,
+                code=bytecode.summary(value),  # for the near-copy flag (no source needed)
+            )
         try:
             tree, _ = encode(value, blobs)
-            return {"kind": "value", "value": tree}
+            return NameInfo("value", value=tree)
         except NotPlain as exc:
-            return {"kind": "object", "what": str(exc)}
+            return NameInfo("object", what=str(exc))
 
-    def get(self, names: list[str]) -> None:
+    def get(self, names: collections.abc.Sequence[str]) -> None:
         blobs: list[bytes] = []
         values = {}
         for name in names:
@@ -408,8 +425,8 @@ class _Runner:
                 values[name] = self.describe(name, blobs)
             except Exception as exc:  # noqa: BLE001
                 del blobs[mark:]
-                values[name] = {"kind": "object", "what": f"a value that could not be read ({exc})"}
-        self.send({"op": "values", "values": values}, blobs)
+                values[name] = NameInfo("object", what=f"a value that could not be read ({exc})")
+        self.send(NameValues(values), blobs)
 
     # -- calls --
     def _resolver(self, shared: list):
@@ -421,7 +438,7 @@ class _Runner:
                 return self.ns[key]
             if kind == "callback":
                 token, name = key
-                return _Callback(self.chan, token, name)
+                return _Callback(self, token, name)
             if kind == "shm":
                 i, dtype, shape = key
                 return np.frombuffer(shared[i], dtype=np.dtype(dtype)).reshape(shape)
@@ -429,10 +446,10 @@ class _Runner:
 
         return resolve
 
-    def call(self, header: dict, blobs: list[bytes]) -> None:
+    def call(self, request: CallFunction, blobs: list[bytes]) -> None:
         shared = []
         try:
-            sizes = header.get("shm", [])
+            sizes = request.shm
             if sizes:
                 _, fds, _, _ = socket.recv_fds(self.chan, 1, len(sizes))
                 for fd, size in zip(fds, sizes, strict=True):
@@ -442,39 +459,32 @@ class _Runner:
                 blobs[0], self._resolver(shared)
             ).load()
         except Exception as exc:  # noqa: BLE001
-            self.send(
-                {
-                    "op": "result",
-                    "outcome": "error",
-                    "describe": f"{type(exc).__name__}: {exc}"[:2000],
-                }
-            )
+            self.send(CallOutcome("error", describe=f"{type(exc).__name__}: {exc}"[:2000]))
             return
         namespace = getattr(fn, "__globals__", None)
         namespace = namespace if type(namespace) is dict else {}
         missing = object()
         originals = {name: namespace.get(name, missing) for name in (substitute or {})}
-        reply: dict = {"op": "result"}
+        outcome: CallOutcome
         out_blobs: list[bytes] = []
         err = None
         self.events.active = True
         try:
             namespace.update(substitute or {})
-            with guard.captured_stderr() as err, guard.cpu_limit(float(header["call_timeout"])):
+            with guard.captured_stderr() as err, guard.cpu_limit(request.call_timeout):
                 result = fn(*args, **kwargs)
-            reply["outcome"] = "ok"
+            outcome = CallOutcome("ok")
         except guard.TimeUp as exc:
-            reply["outcome"] = "timeout"
-            reply["note"] = guard.nonfinite_note(exc.__traceback__)[:1000]
+            outcome = CallOutcome("timeout", note=guard.nonfinite_note(exc.__traceback__)[:1000])
         except ReferenceDisabled as exc:
-            reply.update(outcome="disabled", what=str(exc)[:300])
+            outcome = CallOutcome("disabled", what=str(exc)[:300])
         except GradingFailure as exc:
-            reply.update(outcome="failure", message=str(exc)[:5000])
+            outcome = CallOutcome("failure", message=str(exc)[:5000])
         except NotImplementedError:
-            reply["outcome"] = "notimpl"
+            outcome = CallOutcome("notimpl")
         except BaseException as exc:  # noqa: BLE001  (the student's bug, reported)
-            reply.update(
-                outcome="error",
+            outcome = CallOutcome(
+                "error",
                 describe=guard.describe(exc)[:3000],
                 type=type(exc).__name__,
                 message=str(exc)[:3000],
@@ -486,29 +496,27 @@ class _Runner:
                     namespace.pop(name, None)
                 else:
                     namespace[name] = value
-        if reply["outcome"] == "ok":
+        if outcome.outcome == "ok":
             try:
                 tree, out_blobs = encode(result)
-                reply["value"] = tree
+                outcome = CallOutcome("ok", value=tree)
             except NotPlain as exc:
-                reply["outcome"] = "notplain"
-                reply["what"] = str(exc)
+                outcome = CallOutcome("notplain", what=str(exc))
                 out_blobs = []
         text = err.getvalue().strip() if err is not None else ""
         if text:
-            reply["stderr"] = text.splitlines()[0][:200]
+            outcome = dataclasses.replace(outcome, stderr=text.splitlines()[0][:200])
         del args, kwargs
-        self.send(reply, out_blobs)
+        self.send(outcome, out_blobs)
 
 
 def sandbox_entry(chan: socket.socket, payload: dict) -> None:
     """Sandbox main: switch off what the exercise does not allow, then serve the judge."""
-    header, _ = recv_msg(chan)
-    job = header["job"]
+    job, _ = receive(chan, SandboxJob)
     # forked from the stub zygote: only the usable set gets its real code, from this
     # exercise's copy (which holds no other real code); the stubbing below also covers
     # a sandbox forked from a zygote that imported the real course_lib (the fallback)
-    reflib.restore_in_memory(job.get("restore", []), job["course_lib"])
-    reflib.disable_in_memory(job["disabled"])
-    reflib.point_course_lib_at(job["course_lib"])
+    reflib.restore_in_memory(job.restore, job.course_lib)
+    reflib.disable_in_memory(job.disabled)
+    reflib.point_course_lib_at(job.course_lib)
     _Runner(chan, job).serve()

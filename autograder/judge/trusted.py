@@ -59,19 +59,42 @@ import time
 import traceback
 import types
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from autograder.judge import accounting, calls, reflib, similarity, student_side
-from autograder.judge.messages import JudgeJob, JudgeVerdict, dump, load
+from autograder.judge.messages import (
+    CallbackError,
+    CallbackRequest,
+    CallbackResult,
+    CallFunction,
+    CallOutcome,
+    CellError,
+    CellRecord,
+    CellsRan,
+    CellStarted,
+    GetNames,
+    Goodbye,
+    JudgeJob,
+    JudgeVerdict,
+    NameInfo,
+    NameValues,
+    RunCells,
+    SandboxJob,
+    SandboxReady,
+)
 from autograder.judge.plain import NotPlain, SandboxObject, decode, encode  # noqa: F401  (re-exported)
 from autograder.judge.student_side import sandbox_entry  # noqa: F401  (the sandboxes' entry point)
 from autograder.sandbox.limits import load_factor
-from autograder.sandbox.zygote import ChannelClosed, Child, describe_exit, recv_msg, send_msg
+from autograder.sandbox.wire import ChannelClosed, receive, send
+from autograder.sandbox.zygote import Child, describe_exit
 from course_lib.grading import GradingFailure, call_failure_message
+
+M = TypeVar("M")
 
 #: Slack of the judge's CPU verdict over ``Report.call_timeout`` (encoding the reply costs).
 CPU_SLACK = 0.5
@@ -454,16 +477,18 @@ class _Exercise:
 
     def read(
         self,
-        *,
+        *kinds: type[M],
         cpu_start: float | None = None,
         cpu_limit: float | None = None,
         wall_limit: float = 30.0,
         wall_start: float | None = None,
-    ):
-        """The sandbox's next message, waiting while its CPU time and the wall guard allow.
+    ) -> tuple[M, list[bytes]]:
+        """The sandbox's next message, one of ``kinds``, waiting while its CPU time and the
+        wall guard allow; its audit events are kept.
 
         Raises :class:`_CpuExceeded` (the judge's CPU verdict), :class:`_WallExceeded`,
-        or the channel's errors.
+        :class:`~autograder.sandbox.wire.MessageError` (another message, or a malformed
+        one: the sandbox broke the protocol), or the channel's errors.
         """
         chan = self.chan
         wall_start = time.monotonic() if wall_start is None else wall_start
@@ -475,9 +500,9 @@ class _Exercise:
             ready, _, _ = select.select([chan], [], [], min(0.2, left))
             if ready:
                 chan.settimeout(max(5.0, min(60.0, self.backend.time_left())))
-                header, blobs = recv_msg(chan)
-                self.backend.add_events(header.get("events", []))
-                return header, blobs
+                message, blobs = receive(chan, *kinds)
+                self.backend.add_events(getattr(message, "events", ()))
+                return message, blobs
             polls += 1
             if polls % 5 == 1:
                 self.observe()
@@ -497,21 +522,25 @@ class _Exercise:
         limit = self.backend.cell_timeout
         wall = max(60.0, 4 * limit) * load_factor()
         try:
-            send_msg(self.chan, {"op": "run", "upto": upto, "skip": sorted(self.backend.bad_cells)})
+            send(self.chan, RunCells(upto, tuple(sorted(self.backend.bad_cells))))
             cpu_start, wall_start = self.cpu(), time.monotonic()
             while True:
-                header, _ = self.read(
-                    cpu_start=cpu_start, cpu_limit=limit + 2, wall_limit=wall, wall_start=wall_start
+                message, _ = self.read(
+                    CellStarted,
+                    CellsRan,
+                    cpu_start=cpu_start,
+                    cpu_limit=limit + 2,
+                    wall_limit=wall,
+                    wall_start=wall_start,
                 )
-                if header["op"] == "cell_start":
-                    current = header["index"]
+                if isinstance(message, CellStarted):
+                    current = message.index
                     cpu_start, wall_start = self.cpu(), time.monotonic()
-                    continue
-                if header["op"] == "ran":
-                    for cell in header["cells"]:
-                        self.backend.student_outputs.setdefault(cell["index"], cell)
-                        if cell.get("timeout"):
-                            self.backend.bad_cells[cell["index"]] = "it timed out"
+                elif isinstance(message, CellsRan):
+                    for cell in message.cells:
+                        self.backend.student_outputs.setdefault(cell.index, cell)
+                        if cell.timeout:
+                            self.backend.bad_cells[cell.index] = "it timed out"
                     self.observe(final=True)
                     return True
         except (_CpuExceeded, _WallExceeded) as exc:
@@ -529,14 +558,10 @@ class _Exercise:
             self.backend.bad_cells[current] = why
             self.backend.student_outputs.setdefault(
                 current,
-                {
-                    "index": current,
-                    "stdout": "",
-                    "error": {
-                        "ename": "SandboxDied",
-                        "evalue": f"this cell ended the grading process: {why}",
-                    },
-                },
+                CellRecord(
+                    current,
+                    error=CellError("SandboxDied", f"this cell ended the grading process: {why}"),
+                ),
             )
         return self.ensure()
 
@@ -546,9 +571,9 @@ class _Exercise:
             return
         self.observe(final=True)
         with contextlib.suppress(Exception):
-            send_msg(child.chan, {"op": "bye"})
+            send(child.chan, Goodbye())
             child.chan.settimeout(5)
-            recv_msg(child.chan)
+            receive(child.chan, Goodbye)
         child.kill("closed")
         child.wait(10)
         self.backend.absorb_output(self, child)
@@ -572,7 +597,7 @@ class RemoteBackend:
         self.exercises: dict[str, _Exercise] = {}
         self.current: _Exercise | None = None
         self.bad_cells: dict[int, str] = {}
-        self.student_outputs: dict[int, dict] = {}
+        self.student_outputs: dict[int, CellRecord] = {}
         self.events: dict[str, None] = {}
         self.observed: dict[str, None] = {}
         self.extra_output: list[str] = []
@@ -589,7 +614,7 @@ class RemoteBackend:
         # the submission's wall clock is a guard against hangs: it stretches with the load
         return self.deadline - time.monotonic() + (load_factor() - 1) * self.limits.wall_seconds
 
-    def add_events(self, events: list[str]) -> None:
+    def add_events(self, events: Sequence[str]) -> None:
         for e in events[:50]:
             if len(self.events) < 50:
                 self.events.setdefault(_clean(e, 300), None)
@@ -639,24 +664,22 @@ class RemoteBackend:
             wall=max(1.0, self.time_left()),
             group=f"judge-{os.getpid()}",  # one parent cgroup: the submission's memory
         )
-        sandbox_job = {
-            "cells": [dump(c) for c in job.student_cells],
-            "disabled": list(ex.plan.disabled),
-            "restore": reflib.restorable(ex.plan),  # real code for the usable set only
-            "exercise": ex.exercise,
-            "course_lib": course_lib_copy,
-            "workdir": str(work),
-            "allowed_read": allowed,
-            "cell_timeout": self.cell_timeout,
-            "output_chars": min(limits.output_bytes, 200_000),
-        }
+        sandbox_job = SandboxJob(
+            cells=job.student_cells,
+            disabled=tuple(ex.plan.disabled),
+            restore=tuple(reflib.restorable(ex.plan)),  # real code for the usable set only
+            exercise=ex.exercise,
+            course_lib=course_lib_copy,
+            workdir=str(work),
+            allowed_read=tuple(allowed),
+            cell_timeout=self.cell_timeout,
+            output_chars=min(limits.output_bytes, 200_000),
+        )
         try:
-            send_msg(child.chan, {"job": sandbox_job})
+            send(child.chan, sandbox_job)
             ex.child = child
             ex.watch = accounting.watch(child)
-            header, _ = ex.read(wall_limit=60)
-            if header.get("op") != "ready":
-                raise ValueError("no ready message")
+            ex.read(SandboxReady, wall_limit=60)
             if ex.watch is not None:
                 ex.watch = accounting.watch(child)  # the baseline: a ready sandbox
         except (ValueError, _WallExceeded):
@@ -689,10 +712,9 @@ class RemoteBackend:
         if not ex.ensure():
             return unavailable
         try:
-            send_msg(ex.chan, {"op": "get", "names": names})
-            header, blobs = ex.read(wall_limit=60)
-            values = header["values"]
-        except (ValueError, KeyError):
+            send(ex.chan, GetNames(tuple(names)))
+            answer, blobs = ex.read(NameValues, wall_limit=60)
+        except ValueError:  # a MessageError: not our protocol
             ex.died("reading your variables", kill=PROTOCOL_BROKEN)
             return unavailable
         except _WallExceeded:
@@ -703,19 +725,16 @@ class RemoteBackend:
             return unavailable
         out: dict[str, object] = {}
         for name in names:
-            info = values.get(name) if isinstance(values, dict) else None
-            if not isinstance(info, dict):
-                info = {"kind": "missing"}
-            kind = info.get("kind")
+            info = answer.values.get(name, NameInfo("missing"))
             try:
-                if kind == "value":
-                    out[name] = decode(info["value"], blobs)
-                elif kind == "callable":
-                    out[name] = StudentFunction(self, name, {"stub": bool(info.get("stub"))})
+                if info.kind == "value":
+                    out[name] = decode(info.value, blobs)
+                elif info.kind == "callable":
+                    out[name] = StudentFunction(self, name, {"stub": info.stub})
                     self.functions.add(name)
-                    self.codes[name] = info.get("code")
-                elif kind == "object":
-                    out[name] = SandboxObject(_clean(info.get("what", "object"), 200))
+                    self.codes[name] = info.code
+                elif info.kind == "object":
+                    out[name] = SandboxObject(_clean(info.what or "object", 200))
                 else:
                     out[name] = Unanswered(name)
             except Exception:  # noqa: BLE001  (malformed data from the sandbox)
@@ -742,36 +761,34 @@ class RemoteBackend:
                 _JudgePickler(buf, call).dump((fn, args, kwargs, substitute))
             except pickle.PicklingError as exc:
                 return Verdict("error", _clean(str(exc)))
-            header = {
-                "op": "call",
-                "call_timeout": call_timeout,
-                "shm": [len(s.original) for s in call.shared],
-            }
+            request = CallFunction(call_timeout, tuple(len(s.original) for s in call.shared))
             wall = max(30.0, 6 * call_timeout) * load_factor()
             cpu_start, wall_start = ex.cpu(), time.monotonic()
             try:
-                send_msg(ex.chan, header, [buf.getvalue()])
+                send(ex.chan, request, [buf.getvalue()])
                 if call.shared:
                     socket.send_fds(ex.chan, [b"F"], [s.fd for s in call.shared])
-                while True:
-                    reply, blobs = ex.read(
+                reply = None
+                while reply is None:  # the call's trusted callables are served until it ends
+                    message, blobs = ex.read(
+                        CallbackRequest,
+                        CallOutcome,
                         cpu_start=cpu_start,
                         cpu_limit=call_timeout,
                         wall_limit=wall,
                         wall_start=wall_start,
                     )
-                    if reply.get("op") == "callback":
-                        self._serve_callback(ex, call, reply, blobs)
-                        continue
-                    if reply.get("op") == "result":
-                        break
+                    if isinstance(message, CallbackRequest):
+                        self._serve_callback(ex, call, message, blobs)
+                    elif isinstance(message, CallOutcome):
+                        reply = message
             except _CpuExceeded:
                 ex.died(f"{fn._name} ran", kill=f"it used more than {call_timeout:g} s of CPU time")
                 return Verdict("timeout", cpu=call_timeout)
             except _WallExceeded:
                 ex.died(f"{fn._name} ran", kill=f"it did not finish within {wall:g} s")
                 return Verdict("wall", f"{wall:g} s", cpu=ex.cpu() - cpu_start)
-            except (ValueError, KeyError):  # alive, but what it sent is not our protocol
+            except ValueError:  # alive, but what it sent is not our protocol (MessageError)
                 return Verdict("died", ex.died(f"{fn._name} ran", kill=PROTOCOL_BROKEN))
             except (ChannelClosed, OSError):  # it went away: describe how it ended
                 return Verdict("died", ex.died(f"{fn._name} ran"))
@@ -781,52 +798,44 @@ class RemoteBackend:
         finally:
             call.close()
 
-    def _judge_reply(self, reply: dict, blobs, call: _Call, used: float, limit: float) -> Verdict:
-        outcome = reply.get("outcome")
-        stderr = _clean(reply.get("stderr", ""), 200)
+    def _judge_reply(
+        self, reply: CallOutcome, blobs, call: _Call, used: float, limit: float
+    ) -> Verdict:
+        outcome = reply.outcome
+        stderr = _clean(reply.stderr, 200)
         if outcome == "timeout" or used > limit + CPU_SLACK:
-            return Verdict("timeout", cpu=used, note=_clean(reply.get("note", ""), 1000))
+            return Verdict("timeout", cpu=used, note=_clean(reply.note, 1000))
         if outcome == "ok":
             changed = call.changed()
             if changed:
                 return Verdict("mutated", changed, cpu=used, stderr=stderr)
             try:
-                value = decode(reply["value"], blobs)
+                value = decode(reply.value, blobs)
             except Exception:  # noqa: BLE001  (malformed plain data)
                 return Verdict("notplain", "data that could not be read", cpu=used)
             return Verdict("ok", cpu=used, stderr=stderr, value=value)
         if outcome == "disabled":
-            what = _clean(reply.get("what", ""), 300)
+            what = _clean(reply.what, 300)
             return Verdict("disabled", what, cpu=used, delegated=what, stderr=stderr)
         if outcome in ("notimpl", "notplain", "failure", "error"):
-            detail = (
-                reply.get("describe")
-                if outcome == "error"
-                else reply.get("what")
-                if outcome == "notplain"
-                else reply.get("message", "")
-            )
-            return Verdict(outcome, _clean(detail or "", 3000), cpu=used, stderr=stderr)
+            detail = {"error": reply.describe, "notplain": reply.what}.get(outcome, reply.message)
+            return Verdict(outcome, _clean(detail, 3000), cpu=used, stderr=stderr)
         return Verdict(
             "error", f"an unexpected answer from the sandbox ({_clean(str(outcome), 40)})", cpu=used
         )
 
-    def _serve_callback(self, ex: _Exercise, call: _Call, reply: dict, blobs) -> None:
-        token = reply.get("token")
-        fn, name = call.tokens.get(token, (None, "")) if isinstance(token, str) else (None, "")
+    def _serve_callback(self, ex: _Exercise, call: _Call, reply: CallbackRequest, blobs) -> None:
+        fn, name = call.tokens.get(reply.token, (None, ""))
         try:
             if fn is None:
                 raise PermissionError("this reference stage is not available in this call")
-            args, kwargs = decode(reply["args"], blobs)
+            args, kwargs = decode(reply.args, blobs)
             result = fn(*args, **kwargs)
             data = pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL)
-            send_msg(ex.chan, {"op": "callback_result"}, [data])
+            send(ex.chan, CallbackResult(), [data])
         except Exception as exc:  # noqa: BLE001  (the student called the reference wrongly)
             text = str(exc).replace("<lambda>()", f"{name}()").replace("<lambda>", name)
-            send_msg(
-                ex.chan,
-                {"op": "callback_error", "type": type(exc).__name__, "message": text[:2000]},
-            )
+            send(ex.chan, CallbackError(type(exc).__name__, text[:2000]))
 
     def _message(self, exercise: str, report, v: Verdict) -> str:
         limit = report.call_timeout if report is not None else self.cell_timeout
@@ -893,10 +902,8 @@ def _zygote_warm() -> None:
 
 def judge_entry(chan: socket.socket, payload: dict) -> None:
     """Trusted judge main: run the master's setup and test cells against the sandboxes."""
-    header, _ = recv_msg(chan)
-    job = load(JudgeJob, header["job"])
-    verdict = judge(job)
-    send_msg(chan, {"op": "result", "result": dump(verdict)})
+    job, _ = receive(chan, JudgeJob)
+    send(chan, judge(job))
 
 
 def judge(job: JudgeJob) -> JudgeVerdict:

@@ -1,17 +1,43 @@
-"""The framing of every message between grader processes (untrusted bytes in, checked).
+"""Every message between grader processes: typed, framed, checked (untrusted bytes in).
 
-``[u32 header length][header JSON][u32 n blobs]([u64 length][bytes])*``: a JSON
-header and binary blobs; sizes are checked before anything is read.
+Two layers:
+
+* **framing** (:func:`send_msg`, :func:`recv_msg`):
+  ``[u32 header length][header JSON][u32 n blobs]([u64 length][bytes])*``, a JSON
+  header and binary blobs; sizes are checked before anything is read;
+* **messages** (:func:`send`, :func:`receive`): a protocol message is a frozen
+  dataclass; :func:`dump` turns it into plain JSON data and :func:`load` reads it
+  back into its class, checking the shape against the type hints on the way
+  (integer keys come back as integers, tuples as tuples; a missing, unknown or
+  mistyped field is a :class:`MessageError` that says where). The header of a
+  message is ``{"op": <class name>, "body": <dump>}``; the receiver names the
+  classes it expects, so neither side reads a dict by string keys.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import socket
 import struct
+import types
+import typing
 from collections.abc import Sequence
+from typing import Any, TypeVar
 
-__all__ = ["MAX_MESSAGE", "ChannelClosed", "recv_msg", "send_msg"]
+__all__ = [
+    "MAX_MESSAGE",
+    "ChannelClosed",
+    "MessageError",
+    "dump",
+    "load",
+    "receive",
+    "recv_msg",
+    "send",
+    "send_msg",
+]
+
+M = TypeVar("M")
 
 # --------------------------------------------------------------------------- #
 # framing: [u32 header length][header JSON][u32 n blobs]([u64 length][bytes])*  #
@@ -62,3 +88,121 @@ def recv_msg(sock: socket.socket, max_bytes: int = MAX_MESSAGE) -> tuple[dict, l
             raise ValueError(f"message over {max_bytes} bytes refused")
         blobs.append(_recv_exact(sock, size))
     return header, blobs
+
+
+# --------------------------------------------------------------------------- #
+# messages: frozen dataclasses in the header, by class name                   #
+# --------------------------------------------------------------------------- #
+def send(sock: socket.socket, message, blobs: Sequence[bytes] = ()) -> None:
+    """Send one protocol message (a frozen dataclass) and its binary blobs."""
+    send_msg(sock, {"op": type(message).__name__, "body": dump(message)}, blobs)
+
+
+def receive(
+    sock: socket.socket, *kinds: type[M], max_bytes: int = MAX_MESSAGE
+) -> tuple[M, list[bytes]]:
+    """Receive one message of one of the classes ``kinds``, read back and checked.
+
+    Raises:
+        MessageError: (a ``ValueError``) another kind of message, or a malformed one.
+        ChannelClosed: the other end went away.
+    """
+    header, blobs = recv_msg(sock, max_bytes)
+    by_op = {k.__name__: k for k in kinds}
+    op = header.get("op")
+    cls = by_op.get(op) if isinstance(op, str) else None
+    if cls is None:
+        raise MessageError(f"expected {' or '.join(by_op)}, got {str(op)[:40]!r}")
+    return load(cls, header.get("body")), blobs
+
+
+class MessageError(ValueError):
+    """A message that does not have the shape of its class; ``str()`` says where."""
+
+
+# --------------------------------------------------------------------------- #
+# the codec: dataclass <-> JSON data, checked against the type hints            #
+# --------------------------------------------------------------------------- #
+def dump(message) -> dict:
+    """``message`` (a frozen dataclass) as JSON data (dict keys become strings)."""
+    return _dump(message)
+
+
+def _dump(value):
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _dump(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {str(k): _dump(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_dump(v) for v in value]
+    return value
+
+
+def load(cls: type, data) -> Any:
+    """``data`` (from :func:`dump`, through JSON) read back as a ``cls``.
+
+    Raises:
+        MessageError: a field is missing, unknown or of the wrong type.
+    """
+    return _load(cls, data, cls.__name__)
+
+
+def _load(hint, data, where: str):
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is Any:
+        return data
+    if origin in (typing.Union, types.UnionType):
+        if data is None and type(None) in args:
+            return None
+        for arg in (a for a in args if a is not type(None)):
+            try:
+                return _load(arg, data, where)
+            except MessageError:
+                continue
+        raise MessageError(f"{where}: {type(data).__name__} fits none of {hint}")
+    if dataclasses.is_dataclass(hint):
+        if not isinstance(data, dict):
+            raise MessageError(f"{where}: expected an object, got {type(data).__name__}")
+        hints = typing.get_type_hints(hint)
+        names = {f.name for f in dataclasses.fields(hint)}
+        unknown = set(data) - names
+        if unknown:
+            raise MessageError(f"{where}: unknown field(s) {sorted(unknown)}")
+        kwargs = {k: _load(hints[k], v, f"{where}.{k}") for k, v in data.items()}
+        make: Any = hint
+        try:
+            return make(**kwargs)
+        except TypeError as exc:
+            raise MessageError(f"{where}: {exc}") from None
+    if origin is dict:
+        if not isinstance(data, dict):
+            raise MessageError(f"{where}: expected an object, got {type(data).__name__}")
+        key_t, val_t = args
+        out = {}
+        for k, v in data.items():
+            try:
+                key = int(k) if key_t is int else k
+            except ValueError:
+                raise MessageError(f"{where}: key {k!r} is not an integer") from None
+            out[key] = _load(val_t, v, f"{where}[{k!r}]")
+        return out
+    if origin is tuple:
+        if not isinstance(data, list | tuple):
+            raise MessageError(f"{where}: expected a list, got {type(data).__name__}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_load(args[0], v, f"{where}[{i}]") for i, v in enumerate(data))
+        if len(args) != len(data):
+            raise MessageError(f"{where}: expected {len(args)} items, got {len(data)}")
+        pairs = enumerate(zip(args, data, strict=True))
+        return tuple(_load(a, v, f"{where}[{i}]") for i, (a, v) in pairs)
+    if hint is float:
+        if isinstance(data, bool) or not isinstance(data, int | float):
+            raise MessageError(f"{where}: expected a number, got {type(data).__name__}")
+        return float(data)
+    if isinstance(hint, type):
+        if hint is int and isinstance(data, bool):
+            raise MessageError(f"{where}: expected an integer, got a bool")
+        if not isinstance(data, hint):
+            raise MessageError(f"{where}: expected {hint.__name__}, got {type(data).__name__}")
+        return data
+    raise MessageError(f"{where}: cannot read a {hint}")  # pragma: no cover
