@@ -147,6 +147,27 @@ def test_the_build_writes_every_line_the_table_restates():
     assert points["double__visible"] == 2 and points["explain_it__written"] == 10
 
 
+def test_a_new_exercise_is_written_without_any_number():
+    """No header line, no points on its markers, Report and multiple_choice: the build adds them."""
+    bare = (
+        _master()
+        .replace("# ## Exercise 9 — something else: `double` ★★★ (about 99 min, 1 points)\n#\n", "")
+        .replace("# %% double__visible points=1", "# %% double__visible")
+        .replace('grading.Report("double", points=1)', 'grading.Report("double")')
+        .replace(
+            'grading.Report("double", points=1, call_timeout=5)',
+            'grading.Report("double", call_timeout=5)',
+        )
+        .replace("_why_not, points=1, title=", "_why_not, title=")
+    )
+    assert "# ## Exercise" not in bare.split("double__intro")[1].split("# %%")[0]
+    out = authoring.render_master(bare)
+    assert 'title="Question 1 (pick)", points=10\n)' in out  # appended after the arguments
+    assert out == authoring.render_master(_master()).replace(
+        'points=10, title="Question 1 (pick)"', 'title="Question 1 (pick)", points=10'
+    )
+
+
 def test_a_master_without_a_table_is_left_alone():
     text = BODY.replace("{item1}", "5")
     assert authoring.read_declaration(text) is None
@@ -233,13 +254,14 @@ def test_instructor_notes_get_the_points_sentence_and_the_mentions():
         "(100 points: 90 autograded, 10 for one written answer graded by hand; 70 of the 90 "
         "are the advanced exercise 2, `triple`, which students may finish after the session)"
     )
-    assert want in out
+    # the old sentence's line break is kept after as many words: the paragraph stays wrapped
+    assert want.replace("for one written answer", "for one written\nanswer") in out
     assert "Exercise 2 (`triple`, 70 points)" in out
     assert "`explain_it__written` (10 points)" in out
     assert "`unrelated` (4 points)" in out  # not declared: untouched
     assert authoring.render_notes(out, exercises) == out
     # a sentence that already says it, wrapped differently, is kept as it is
-    wrapped = out.replace(want, want.replace(" graded by", "\ngraded by"))
+    wrapped = out.replace("written\nanswer", "written answer").replace(" graded by", "\ngraded by")
     assert authoring.render_notes(wrapped, exercises) == wrapped
     with pytest.raises(ReleaseError, match="has no points sentence"):
         authoring.render_notes("# Notes\n\nNo points here.\n", exercises)

@@ -27,7 +27,9 @@ it: the intro table of ``assignment__intro``; each exercise's header line
 numbered per kind in the table's order); ``points=N`` on the visible, hidden and
 written markers; the ``points=`` (and a question's ``title="Question N ...``) of the
 test cell's ``grading.Report("<exercise>", ...)`` or ``grading.multiple_choice(...)``;
-the ``**Rubric** (N points)`` line of a written answer. :func:`render_notes` writes
+the ``**Rubric** (N points)`` line of a written answer. A new exercise may be written
+without any of them (an intro cell without header line, ``# %% f__visible``,
+``grading.Report("f")``): the build adds them. :func:`render_notes` writes
 the points sentence of ``docs/instructor/<module>.md`` (``(100 points: 89
 autograded, ...)``) and the points of every ``` `name` (N points``` mention there.
 
@@ -351,10 +353,12 @@ def _render(text: str, shown: str) -> tuple[str, list[Exercise]] | None:
     problems: list[str] = []
     _write_table(lines, cells, exercises, problems)
     by_name = {e.name: e for e in exercises}
-    for cell in cells:
+    found: list[str] = []
+    for cell in reversed(cells):  # from the bottom: a line added to a cell moves no cell above
         e = by_name.get(cell.exercise)
         if e is not None:
-            _write_cell(lines, cell, e, problems)
+            _write_cell(lines, cell, e, found)
+    problems += found[::-1]
     if problems:
         raise ReleaseError(f"{shown}: " + "; ".join(problems))
     return "\n".join(lines) + ("\n" if text.endswith("\n") else ""), exercises
@@ -388,8 +392,8 @@ def _write_cell(lines: list[str], cell: _Cell, e: Exercise, problems: list[str])
     """Write the header, the marker's points and the scoring call of one cell (in place)."""
     if cell.kind == "intro":
         at = next((i for i in range(cell.start, cell.end) if _HEADER.match(lines[i])), None)
-        if at is None:
-            problems.append(f"{e.name}__intro has no header line: add {e.header()!r}")
+        if at is None:  # a new exercise: its header opens the cell
+            lines[cell.start + 1 : cell.start + 1] = [e.header(), "#"]
         else:
             lines[at] = e.header()
         return
@@ -426,10 +430,14 @@ def _write_scoring(lines, cell: _Cell, e: Exercise, points: float, problems: lis
         problems.append(f"{gid}: a {e.kind} is scored by grading.{fn}(...), not {m.group('fn')}")
         return
     args = m.group("args")
-    if not re.search(r"\bpoints=[0-9.]+", args):
-        problems.append(f"{gid}: write points=<number> in its {m.group('fn')}(...) call")
-        return
-    args = re.sub(r"\bpoints=[0-9.]+", f"points={_num(points)}", args, count=1)
+    if re.search(r"\bpoints=[0-9.]+", args):
+        args = re.sub(r"\bpoints=[0-9.]+", f"points={_num(points)}", args, count=1)
+    elif fn == "Report":  # Report("<exercise>"): the points go right after the name
+        args = f", points={_num(points)}{args}"
+    else:  # after the positional arguments of multiple_choice
+        body_args, tail = args.rstrip(), args[len(args.rstrip()) :]
+        comma = "" if body_args.endswith(",") else ","
+        args = f"{body_args}{comma} points={_num(points)}{tail}"
     if e.kind == "question":
         args = re.sub(r'\btitle="Question \d+', f'title="Question {e.number}', args, count=1)
     body = body[: m.start("args")] + args + body[m.end("args") :]
@@ -504,7 +512,7 @@ def render_notes(text: str, exercises: list[Exercise], shown: str = "instructor 
     if m is None:
         raise ReleaseError(f"{shown} has no points sentence: put {want!r} in its first paragraph")
     if " ".join(m.group(0).split()) != want:
-        text = text[: m.start()] + want + text[m.end() :]
+        text = text[: m.start()] + _keep_breaks(m.group(0), want) + text[m.end() :]
     by_name = {e.name: e for e in exercises}
 
     def points(g: re.Match) -> str:
@@ -518,6 +526,19 @@ def render_notes(text: str, exercises: list[Exercise], shown: str = "instructor 
         return f"{g.group('word')} {e.number} (`{e.name}`"
 
     return _EXERCISE_NO.sub(number, _MENTION.sub(points, text))
+
+
+def _keep_breaks(old: str, new: str) -> str:
+    """``new`` with the line breaks of ``old`` after the same word counts (wrapping kept)."""
+    counts, total = set(), 0
+    for part in old.split("\n")[:-1]:
+        total += len(part.split())
+        counts.add(total)
+    words = new.split()
+    return "".join(
+        w + ("\n" if i + 1 in counts else " " if i + 1 < len(words) else "")
+        for i, w in enumerate(words)
+    )
 
 
 def notes_path(assignment: str, root: str | Path = REPO_ROOT) -> Path:
