@@ -1739,26 +1739,9 @@ grading.require_attempted(trex_loss)  # fails until trex_loss is written
 ### BEGIN HIDDEN TESTS
 import scipy.optimize
 
-from course_lib import trex
-
 report = grading.Report("trex_loss", points=5)
-
-
-def _trex_ref(theta, phi_s, states, ranks):
-    """The course's T-REX loss (M3x-1.2) on all ranked pairs of the trajectories."""
-    F = trex.trajectory_features(phi_s, states)  # (N, K)
-    worse, better = trex.ranked_pairs(ranks)
-    return trex.trex_loss(theta, F[worse], F[better])
-
-
-def _bt_nll_ref(returns_1, returns_2, y, beta=1.0):
-    """Exercise 2 (M2-3.2), the course's version: your bt_nll is replaced by this."""
-    z = beta * (np.asarray(returns_1, dtype=float) - np.asarray(returns_2, dtype=float))
-    y = np.asarray(y, dtype=float)
-    return float(np.mean(y * np.logaddexp(0.0, -z) + (1.0 - y) * np.logaddexp(0.0, z)))
-
-
-_sub_trex = {"bt_nll": _bt_nll_ref}
+# trex, _trex_ref and _sub_trex: from the visible test cell above (it runs first, here and
+# when graded)
 
 
 def _trex_instance(seed):

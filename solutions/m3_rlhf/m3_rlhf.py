@@ -1483,23 +1483,8 @@ report.score()
 grading.require_attempted(slic_hf_loss)  # fails until slic_hf_loss is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report("slic_hf_loss", points=5)
-_SLIC_NAMES = ("loss", "grad_chosen", "grad_rejected", "grad_reg")
-
-
-def _slic_check(args, delta, lam, hint=""):
-    """Your loss and gradients against the course's SLiC-HF loss differentiated by torch."""
-    out = grading.unpack(report.call(slic_hf_loss, *args, delta, lam), "slic_hf_loss",
-                         _SLIC_NAMES)
-    ts = [torch.tensor(np.asarray(a, dtype=float), requires_grad=True) for a in args]
-    value = direct_alignment.slic_hf_loss(*ts, delta=delta, lam=lam)
-    grads = torch.autograd.grad(value, ts, allow_unused=True)
-    want = [float(value.detach())] + [np.zeros(t.shape) if g is None else g.numpy()
-                                      for g, t in zip(grads, ts, strict=True)]
-    for got, ref, name in zip(out, want, _SLIC_NAMES, strict=True):
-        if name != "loss":
-            report.require(grading.array_message(got, name, ref.shape))
-        report.require(grading.compare(got, ref, name, atol=1e-10, hint=hint))
-    return out
+# _slic_check: from the visible test cell above (it runs first, here and when graded); it
+# reports to this cell's report
 
 
 def _slic_batch(rng, B, B_reg, shift=0.0):

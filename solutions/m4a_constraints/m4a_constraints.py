@@ -1388,32 +1388,11 @@ report.score()
 # Hidden tests: the lecture's world, seeded random MDPs, a slippery grid, edge cases, closure.
 grading.require_attempted(synthesize_shield)  # fails until synthesize_shield is written
 ### BEGIN HIDDEN TESTS
-from course_lib import shield
 from course_lib.envs import gridworld
 
 report = grading.Report("synthesize_shield", points=7)
-
-
-def _shield_check(P, labels, automaton, hint=""):
-    """Your (W, allowed) against the course's shield, and the shield's own guarantee."""
-    out = grading.unpack(report.call(synthesize_shield, P, labels, automaton.delta,
-                                     automaton.unsafe), "synthesize_shield", ("W", "allowed"))
-    ref = shield.synthesize_shield(P, labels, automaton)
-    S, A = P.shape[:2]
-    report.require(grading.array_message(out[0], "W", (S, automaton.n_states)))
-    report.require(grading.array_message(out[1], "allowed", (S, automaton.n_states, A)))
-    report.require(grading.compare(out[0], ref.winning, "W", atol=0, hint=hint))
-    report.require(grading.compare(out[1], ref.allowed, "allowed", atol=0, hint=hint))
-    return out
-
-
-def _chain(moves, n_states):
-    """A deterministic MDP from a table ``moves[s][a] = s'``, shape (S, A, S)."""
-    P = np.zeros((n_states, len(moves[0]), n_states))
-    for s, row in enumerate(moves):
-        for a, s2 in enumerate(row):
-            P[s, a, s2] = 1.0
-    return P
+# shield, _shield_check and _chain: from the visible test cell above (it runs first, here
+# and when graded); _shield_check reports to this cell's report
 
 
 def _random_spec(seed):
