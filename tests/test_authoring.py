@@ -212,6 +212,13 @@ def test_cells_and_rows_must_match():
     )
     with pytest.raises(ReleaseError, match=r"triple__visible needs exactly one grading.Report"):
         authoring.render_master(two_reports)
+    report_for_a_question = _master().replace(
+        'grading.multiple_choice(\n    "q_pick", "answer_pick", answer_pick, _why_not, points=1,',
+        'grading.Report("q_pick", points=1,',
+    )
+    assert report_for_a_question != _master()
+    with pytest.raises(ReleaseError, match="a question is scored by grading.multiple_choice"):
+        authoring.render_master(report_for_a_question)
 
 
 _COLS = "exercise | title | lecture | stars | minutes | points\n#       "
