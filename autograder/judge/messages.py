@@ -296,6 +296,8 @@ class NameInfo:
         stub: for a callable, it still only raises ``NotImplementedError``.
         type: for a callable, its type's name.
         code: for a callable, the bytecode summary of the near-copy flag.
+        parameters: for a callable, the names of its positional parameters (what the
+            judge's parameter probe changes, :mod:`course_lib._probes`).
     """
 
     kind: str
@@ -304,6 +306,7 @@ class NameInfo:
     stub: bool = False
     type: str = ""
     code: Any = None
+    parameters: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ import builtins
 import collections.abc
 import contextlib
 import dataclasses
+import inspect
 import io
 import mmap
 import os
@@ -66,6 +67,16 @@ from course_lib import _call_guard as guard
 from course_lib.grading import GradingFailure, ReferenceDisabled
 
 __all__ = ["sandbox_entry"]
+
+
+def _parameters(fn) -> tuple[str, ...]:
+    """The names of ``fn``'s positional parameters (``()`` if its signature cannot be read)."""
+    try:
+        params = inspect.signature(fn).parameters.values()
+    except Exception:  # noqa: BLE001  (the student's object: any signature trouble is theirs)
+        return ()
+    kinds = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
+    return tuple(str(p.name)[:80] for p in params if p.kind in kinds)[:32]
 
 
 class _CappedText(io.TextIOBase):
@@ -409,6 +420,7 @@ class _Runner:
                 type=type_name(type(value)),
                 stub=stub,
                 code=bytecode.summary(value),  # for the near-copy flag (no source needed)
+                parameters=_parameters(value),  # for the parameter probe
             )
         try:
             tree, _ = encode(value, blobs)

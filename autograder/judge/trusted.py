@@ -240,6 +240,15 @@ class StudentFunction:
             report, self, args, kwargs, substitute=substitute, check_inputs=check_inputs
         )
 
+    @property
+    def __grading_parameters__(self) -> tuple[str, ...]:
+        """The student's parameter names as the sandbox described them (identifiers only:
+        what a sandbox sends is data, never trusted further than a message's words)."""
+        names = self._info.get("parameters") or ()
+        if not isinstance(names, (tuple, list)):
+            return ()
+        return tuple(n for n in names[:32] if isinstance(n, str) and n.isidentifier())
+
     def __grading_attempted__(self) -> None:
         if self._info.get("stub"):
             raise GradingFailure(
@@ -730,7 +739,9 @@ class RemoteBackend:
                 if info.kind == "value":
                     out[name] = decode(info.value, blobs)
                 elif info.kind == "callable":
-                    out[name] = StudentFunction(self, name, {"stub": info.stub})
+                    out[name] = StudentFunction(
+                        self, name, {"stub": info.stub, "parameters": info.parameters}
+                    )
                     self.functions.add(name)
                     self.codes[name] = info.code
                 elif info.kind == "object":
