@@ -9,17 +9,20 @@ from dataclasses import dataclass
 
 from autograder.sandbox.zygote import (
     ChannelClosed,
+    ChildExit,
+    ExecCode,
+    ExecDone,
     Limits,
     describe_exit,
-    recv_msg,
-    send_msg,
+    receive,
+    send,
     zygote,
 )
 
 
 @dataclass
 class RunResult:
-    status: dict
+    status: ChildExit
     result: object
     stdout: str
     stderr: str
@@ -51,17 +54,13 @@ def run_code(
         )
         result = None
         try:
-            send_msg(child.chan, {"code": code})
-            header, _ = recv_msg(child.chan)
-            result = header.get("result")
+            send(child.chan, ExecCode(code))
+            done, _ = receive(child.chan, ExecDone)
+            result = done.result
         except (ChannelClosed, OSError, ValueError):
             pass
         status = child.wait(limits.wall_seconds + 10)
-        reason = (
-            "ok"
-            if status.get("exit") == 0 and not status.get("timeout")
-            else describe_exit(status, limits)
-        )
+        reason = "ok" if status.exit == 0 and not status.timeout else describe_exit(status, limits)
         return RunResult(
             status, result, child.stdout, child.stderr, time.monotonic() - start, reason
         )

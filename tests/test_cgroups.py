@@ -55,7 +55,7 @@ def test_cpu_of_children_reaped_by_the_kernel_is_counted():
     hidden, own = r.result
     assert hidden == 0.0  # invisible to getrusage and to /proc/<pid>/stat's cutime
     assert own < 0.5
-    assert r.status["cpu"] >= 1.9, r.status  # the cgroup: 5 x 0.4 s
+    assert r.status.cpu >= 1.9, r.status  # the cgroup: 5 x 0.4 s
 
 
 def test_the_judge_reads_the_cgroup_while_the_sandbox_runs(tmp_path):
@@ -66,15 +66,15 @@ def test_the_judge_reads_the_cgroup_while_the_sandbox_runs(tmp_path):
     assert child.cgroup and "cpu" in child.cgroup, child.cgroup
     watch = SandboxWatch(child.pid, child.cgroup)
     before = watch.cpu()
-    sandbox.send_msg(child.chan, {"code": HIDDEN_CPU + "\ntime.sleep(2)\n"})
+    sandbox.send(child.chan, sandbox.ExecCode(HIDDEN_CPU + "\ntime.sleep(2)\n"))
     during = before
     while not select.select([child.chan], [], [], 0.05)[0]:
         during = watch.cpu()  # read from outside while the sandbox lives (it sleeps at the end)
-    header, _ = sandbox.recv_msg(child.chan)
+    done, _ = sandbox.receive(child.chan, sandbox.ExecDone)
     status = child.wait(30)
-    assert header["result"][0] == 0.0
+    assert done.result[0] == 0.0
     assert during - before >= 1.9, (before, during)
-    assert status["cpu"] >= during - 0.05
+    assert status.cpu >= during - 0.05
 
 
 @pytest.mark.exhaust
@@ -120,11 +120,11 @@ for pid in kids:
         pass
 """
     r = run_code(code, limits=sandbox.Limits(memory_bytes=limit, wall_seconds=120))
-    assert r.status.get("memory_peak") is not None, r.status
-    assert r.status["memory_peak"] <= limit + 2**20, r.status  # the whole sandbox: <= 2 GiB
+    assert r.status.memory_peak is not None, r.status
+    assert r.status.memory_peak <= limit + 2**20, r.status  # the whole sandbox: <= 2 GiB
     filled = r.result[0] if r.result else 0
     assert filled <= 2, (r.result, r.status)  # at most two 800 MB blocks fit under 2 GiB
-    assert r.status.get("oom_kills", 0) >= 1 or r.result is None, r.status
+    assert r.status.oom_kills >= 1 or r.result is None, r.status
 
 
 def test_no_cgroup_is_left_behind(tmp_path):

@@ -75,26 +75,26 @@ def test_sigint_ignoring_loop_is_killed_at_the_wall_clock():
     r = run_code(code, limits=Limits(wall_seconds=2, cpu_seconds=30))
     # the keeper killed it at its wall limit and reported so; the helper's fallback (a kill
     # after 2 + 10 s of waiting for that report) would mark the status "lost"
-    assert r.status.get("timeout") and r.status.get("signal") == 9
-    assert not r.status.get("lost")
+    assert r.status.timeout and r.status.signal == 9
+    assert not r.status.lost
     assert "wall-clock" in r.reason
 
 
 def test_cpu_limit():
     r = run_code("while True:\n    pass\n", limits=Limits(wall_seconds=10, cpu_seconds=1))
-    assert not r.status.get("timeout")
-    assert r.status.get("signal") in (9, 24)  # SIGKILL or SIGXCPU
+    assert not r.status.timeout
+    assert r.status.signal in (9, 24)  # SIGKILL or SIGXCPU
     assert "CPU" in r.reason
 
 
 def test_os_exit_is_reported():
     r = run_code("import os\nos._exit(7)", limits=SHORT)
-    assert r.status.get("exit") == 7 and "exit code 7" in r.reason
+    assert r.status.exit == 7 and "exit code 7" in r.reason
 
 
 def test_segfault_is_reported():
     r = run_code("import ctypes\nctypes.string_at(0)", limits=SHORT)
-    assert r.status.get("signal") == 11 and "segmentation" in r.reason
+    assert r.status.signal == 11 and "segmentation" in r.reason
 
 
 def test_memory_bomb_hits_the_address_space_limit():
@@ -144,9 +144,9 @@ def _spawn(code: str, limits: Limits, workdir: str, zygote=None):
     )
     result = None
     try:
-        sandbox.send_msg(child.chan, {"code": code})
-        header, _ = sandbox.recv_msg(child.chan)
-        result = header.get("result")
+        sandbox.send(child.chan, sandbox.ExecCode(code))
+        done, _ = sandbox.receive(child.chan, sandbox.ExecDone)
+        result = done.result
     except (sandbox.ChannelClosed, OSError, ValueError):
         pass
     child.wait(limits.wall_seconds + 10)

@@ -5,7 +5,8 @@ Two layers:
 * **framing** (:func:`send_msg`, :func:`recv_msg`):
   ``[u32 header length][header JSON][u32 n blobs]([u64 length][bytes])*``, a JSON
   header and binary blobs; sizes are checked before anything is read;
-* **messages** (:func:`send`, :func:`receive`): a protocol message is a frozen
+* **messages** (:func:`send`, :func:`receive`; :func:`pack`, :func:`unpack` for
+  a datagram or a line on a pipe): a protocol message is a frozen
   dataclass; :func:`dump` turns it into plain JSON data and :func:`load` reads it
   back into its class, checking the shape against the type hints on the way
   (integer keys come back as integers, tuples as tuples; a missing, unknown or
@@ -23,7 +24,7 @@ import struct
 import types
 import typing
 from collections.abc import Sequence
-from typing import Any, TypeVar
+from typing import Any, TypeVar, overload
 
 __all__ = [
     "MAX_MESSAGE",
@@ -31,13 +32,16 @@ __all__ = [
     "MessageError",
     "dump",
     "load",
+    "pack",
     "receive",
     "recv_msg",
     "send",
     "send_msg",
+    "unpack",
 ]
 
 M = TypeVar("M")
+N = TypeVar("N")
 
 # --------------------------------------------------------------------------- #
 # framing: [u32 header length][header JSON][u32 n blobs]([u64 length][bytes])*  #
@@ -95,12 +99,18 @@ def recv_msg(sock: socket.socket, max_bytes: int = MAX_MESSAGE) -> tuple[dict, l
 # --------------------------------------------------------------------------- #
 def send(sock: socket.socket, message, blobs: Sequence[bytes] = ()) -> None:
     """Send one protocol message (a frozen dataclass) and its binary blobs."""
-    send_msg(sock, {"op": type(message).__name__, "body": dump(message)}, blobs)
+    send_msg(sock, _envelope(message), blobs)
 
 
+@overload
+def receive(sock: socket.socket, k1: type[M], /) -> tuple[M, list[bytes]]: ...
+@overload
+def receive(sock: socket.socket, k1: type[M], k2: type[N], /) -> tuple[M | N, list[bytes]]: ...
+@overload
 def receive(
-    sock: socket.socket, *kinds: type[M], max_bytes: int = MAX_MESSAGE
-) -> tuple[M, list[bytes]]:
+    sock: socket.socket, /, *kinds: type, max_bytes: int = ...
+) -> tuple[Any, list[bytes]]: ...
+def receive(sock: socket.socket, /, *kinds: type, max_bytes: int = MAX_MESSAGE):
     """Receive one message of one of the classes ``kinds``, read back and checked.
 
     Raises:
@@ -108,12 +118,44 @@ def receive(
         ChannelClosed: the other end went away.
     """
     header, blobs = recv_msg(sock, max_bytes)
+    return _opened(header, kinds), blobs
+
+
+def pack(message) -> bytes:
+    """One protocol message as a line of JSON (for a datagram or a pipe: no blobs)."""
+    return json.dumps(_envelope(message), separators=(",", ":")).encode()
+
+
+@overload
+def unpack(data: bytes, k1: type[M], /) -> M: ...
+@overload
+def unpack(data: bytes, k1: type[M], k2: type[N], /) -> M | N: ...
+@overload
+def unpack(data: bytes, /, *kinds: type) -> Any: ...
+def unpack(data: bytes, /, *kinds: type):
+    """Inverse of :func:`pack`: a message of one of the classes ``kinds``, checked.
+
+    Raises:
+        MessageError: not JSON, another kind of message, or a malformed one.
+    """
+    try:
+        header = json.loads(data)
+    except ValueError as exc:
+        raise MessageError(f"not a message ({exc})") from None
+    return _opened(header, kinds)
+
+
+def _envelope(message) -> dict:
+    return {"op": type(message).__name__, "body": dump(message)}
+
+
+def _opened(header, kinds: tuple[type, ...]):
     by_op = {k.__name__: k for k in kinds}
-    op = header.get("op")
+    op = header.get("op") if isinstance(header, dict) else None
     cls = by_op.get(op) if isinstance(op, str) else None
     if cls is None:
         raise MessageError(f"expected {' or '.join(by_op)}, got {str(op)[:40]!r}")
-    return load(cls, header.get("body")), blobs
+    return load(cls, header.get("body"))
 
 
 class MessageError(ValueError):

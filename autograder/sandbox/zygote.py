@@ -49,7 +49,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -77,7 +77,117 @@ from autograder.sandbox.limits import (  # noqa: F401
     allowed_environment,
     load_factor,
 )
-from autograder.sandbox.wire import MAX_MESSAGE, ChannelClosed, recv_msg, send_msg  # noqa: F401
+from autograder.sandbox.wire import (  # noqa: F401  (re-exported: the framing helpers)
+    MAX_MESSAGE,
+    ChannelClosed,
+    MessageError,
+    pack,
+    receive,
+    recv_msg,
+    send,
+    send_msg,
+    unpack,
+)
+
+
+# --------------------------------------------------------------------------- #
+# the messages of the zygote, its keepers and the caller                      #
+# --------------------------------------------------------------------------- #
+@dataclass(frozen=True)
+class ZygoteReady:
+    """The zygote's first line on its ready pipe: it listens, with this isolation probe."""
+
+    probe: dict[str, str]
+
+
+@dataclass(frozen=True)
+class Preload:
+    """Caller -> zygote: import these modules too (once)."""
+
+    modules: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Preloaded:
+    """Zygote -> caller: :class:`Preload` done."""
+
+
+@dataclass(frozen=True)
+class SpawnRequest:
+    """Caller -> zygote (with four file descriptors): fork a keeper and a child.
+
+    Attributes:
+        kind: ``"sandbox"`` (isolated) or ``"trusted"``.
+        entry: the child's entry point, ``module:function``.
+        limits: the child's resource limits.
+        payload: the entry's second argument.
+        workdir: the child's working folder (a sandbox's only writable one).
+        readable: extra read-only paths of a sandbox.
+        wall: the keeper's wall-clock guard, seconds.
+        group: the submission's parent cgroup's name, or None.
+        cgroup: give a sandbox a cgroup of its own.
+    """
+
+    kind: str
+    entry: str
+    limits: Limits
+    payload: dict[str, Any] = field(default_factory=dict)
+    workdir: str | None = None
+    readable: tuple[str, ...] = ()
+    wall: float = 150.0
+    group: str | None = None
+    cgroup: bool = True
+
+
+@dataclass(frozen=True)
+class Spawned:
+    """Zygote -> caller: the keeper's pid."""
+
+    keeper: int
+
+
+@dataclass(frozen=True)
+class KeeperStarted:
+    """Keeper -> caller, first line on the status pipe: the child runs.
+
+    Attributes:
+        pid: the child's pid.
+        uid: a sandbox's own uid (None for a trusted child).
+        cgroup: the sandbox's cgroup, ``{"cpu": (path, version), ...}``, or None.
+    """
+
+    pid: int
+    uid: int | None = None
+    cgroup: dict[str, tuple[str, int]] | None = None
+
+
+@dataclass(frozen=True)
+class ChildExit:
+    """Keeper -> caller, last line on the status pipe: how the child ended.
+
+    Attributes:
+        timeout: stopped at the wall-clock guard.
+        seconds: wall-clock seconds it ran.
+        cpu: CPU seconds (its cgroup's, every process it ever had, where there is one).
+        maxrss: peak resident memory of the child, bytes.
+        memory_peak: its cgroup's memory peak, bytes (None: no cgroup).
+        oom_kills: processes the kernel's OOM killer ended in its cgroup.
+        signal: the signal that ended it, or None.
+        exit: its exit code, or None.
+        lost: the caller gave up waiting for the keeper's report.
+        error: why it could not be run (the keeper failed), or "".
+    """
+
+    timeout: bool = False
+    seconds: float = 0.0
+    cpu: float = 0.0
+    maxrss: int = 0
+    memory_peak: int | None = None
+    oom_kills: int = 0
+    signal: int | None = None
+    exit: int | None = None
+    lost: bool = False
+    error: str = ""
 
 
 # --------------------------------------------------------------------------- #
@@ -121,7 +231,7 @@ def _zygote_main(path: str, ready_fd: int, preload: list[str]) -> None:
     listener.bind(path)
     os.chmod(path, 0o600)
     listener.listen(64)
-    os.write(ready_fd, (json.dumps({"probe": probe()}) + "\n").encode())
+    os.write(ready_fd, pack(ZygoteReady(probe())) + b"\n")
     os.close(ready_fd)
     clients: list[socket.socket] = []
     while True:
@@ -139,15 +249,21 @@ def _zygote_main(path: str, ready_fd: int, preload: list[str]) -> None:
                 clients.remove(sock)
                 sock.close()
                 continue
-            request = json.loads(msg)
-            if request.get("op") == "preload":
-                for name in request["modules"]:
+            try:
+                request = unpack(msg, Preload, SpawnRequest)
+            except MessageError:  # (only this user's own processes can connect)
+                for fd in fds:
+                    os.close(fd)
+                continue
+            if isinstance(request, Preload):
+                for name in request.modules:
                     try:
                         importlib.import_module(name)
                     except BaseException:  # noqa: BLE001
                         pass
-                sock.send(b'{"op": "preloaded"}')
+                sock.send(pack(Preloaded()))
                 continue
+            assert isinstance(request, SpawnRequest)  # (what unpack admits)
             pid = os.fork()
             if pid == 0:
                 listener.close()
@@ -156,7 +272,7 @@ def _zygote_main(path: str, ready_fd: int, preload: list[str]) -> None:
                 _keeper(request, fds)  # never returns
             for fd in fds:
                 os.close(fd)
-            sock.send(json.dumps({"op": "spawned", "keeper": pid}).encode())
+            sock.send(pack(Spawned(pid)))
 
 
 def _use_stub_course_lib(folder: str) -> None:
@@ -179,14 +295,14 @@ def _use_stub_course_lib(folder: str) -> None:
     sys.path_importer_cache.clear()
 
 
-def _keeper(request: dict, fds: list[int]) -> None:
+def _keeper(request: SpawnRequest, fds: list[int]) -> None:
     """Keeper process: set up namespaces, fork the child, enforce the wall clock, report."""
     try:
         signal.signal(signal.SIGCHLD, signal.SIG_DFL)
         os.setsid()
         chan_fd, out_fd, err_fd, status_fd = fds
-        limits = Limits(**request["limits"])
-        kind = request["kind"]
+        limits = request.limits
+        kind = request.kind
         isolation = probe() if kind == "sandbox" else {}
         uid = 100000 + os.getpid()
         flags = 0
@@ -196,7 +312,7 @@ def _keeper(request: dict, fds: list[int]) -> None:
             flags |= CLONE_NEWNET
         if isolation.get("mountns") == "yes":
             flags |= CLONE_NEWNS | CLONE_NEWIPC | CLONE_NEWUTS
-        workdir = request.get("workdir")
+        workdir = request.workdir
         if kind == "sandbox" and isolation.get("root") == "yes" and workdir:
             for base, dirs, files in os.walk(workdir):
                 os.chown(base, uid, uid)
@@ -204,12 +320,12 @@ def _keeper(request: dict, fds: list[int]) -> None:
                     os.lchown(os.path.join(base, name), uid, uid)
             os.chmod(workdir, 0o700)
         cgroup = None
-        if kind == "sandbox" and request.get("cgroup", True):
+        if kind == "sandbox" and request.cgroup:
             cgroup = cgroups.create(
                 f"sandbox-{os.getpid()}",
                 limits.memory_bytes,
                 limits.processes,
-                group=_group_name(request.get("group")),
+                group=_group_name(request.group),
             )
         if flags:
             _unshare(flags)
@@ -219,12 +335,14 @@ def _keeper(request: dict, fds: list[int]) -> None:
         os.close(chan_fd)
         os.close(out_fd)
         os.close(err_fd)
-        status = {"op": "started", "pid": child, "uid": uid if kind == "sandbox" else None}
-        if cgroup is not None:
-            status["cgroup"] = cgroup.describe()
-        os.write(status_fd, (json.dumps(status) + "\n").encode())
+        started = KeeperStarted(
+            child,
+            uid if kind == "sandbox" else None,
+            None if cgroup is None else {r: (p, int(v)) for r, (p, v) in cgroup.describe().items()},
+        )
+        os.write(status_fd, pack(started) + b"\n")
         timed_out = []
-        wall = float(request.get("wall", limits.wall_seconds))
+        wall = request.wall
 
         def _expire(signum, frame):
             # a guard against hangs, stretched by the machine's load when it fires
@@ -248,34 +366,36 @@ def _keeper(request: dict, fds: list[int]) -> None:
         signal.setitimer(signal.ITIMER_REAL, 0)
         if flags & CLONE_NEWPID == 0 and kind == "sandbox":
             _kill_all_of(uid if isolation.get("root") == "yes" else None, child)
-        report: dict[str, Any] = {
-            "op": "exited",
-            "timeout": bool(timed_out),
-            "seconds": round(time.monotonic() - start, 3),
-            "cpu": round(usage.ru_utime + usage.ru_stime, 3),
-            "maxrss": usage.ru_maxrss * 1024,
-        }
+        cpu = round(usage.ru_utime + usage.ru_stime, 3)
+        peak = oom_kills = None
         if cgroup is not None:
             cgroup.kill()
             cgroup_cpu = cgroup.cpu_seconds()
             if cgroup_cpu is not None:  # every process it ever had, reaped or not
-                report["cpu"] = round(max(cgroup_cpu, report["cpu"]), 3)
-            peak = cgroup.memory_peak()
-            if peak is not None:
-                report["memory_peak"] = peak
-            if cgroup.oom_kills():
-                report["oom_kills"] = cgroup.oom_kills()
+                cpu = round(max(cgroup_cpu, cpu), 3)
+            peak, oom_kills = cgroup.memory_peak(), cgroup.oom_kills()
             cgroup.remove()
+        sig = code = None
         if os.WIFSIGNALED(wstatus):
-            report["signal"] = os.WTERMSIG(wstatus)
+            sig = os.WTERMSIG(wstatus)
         elif flags & CLONE_NEWPID and os.WEXITSTATUS(wstatus) > 128:
-            report["signal"] = os.WEXITSTATUS(wstatus) - 128  # reported by the init
+            sig = os.WEXITSTATUS(wstatus) - 128  # reported by the init
         else:
-            report["exit"] = os.WEXITSTATUS(wstatus)
-        os.write(status_fd, (json.dumps(report) + "\n").encode())
+            code = os.WEXITSTATUS(wstatus)
+        report = ChildExit(
+            timeout=bool(timed_out),
+            seconds=round(time.monotonic() - start, 3),
+            cpu=cpu,
+            maxrss=usage.ru_maxrss * 1024,
+            memory_peak=peak,
+            oom_kills=oom_kills or 0,
+            signal=sig,
+            exit=code,
+        )
+        os.write(status_fd, pack(report) + b"\n")
     except BaseException as exc:  # noqa: BLE001
         try:
-            os.write(fds[3], (json.dumps({"op": "error", "error": repr(exc)}) + "\n").encode())
+            os.write(fds[3], pack(ChildExit(error=repr(exc))) + b"\n")
         except Exception:  # noqa: BLE001
             pass
     os._exit(0)
@@ -349,9 +469,9 @@ def _child(request, chan_fd, out_fd, err_fd, status_fd, limits, isolation, uid, 
         os.dup2(err_fd, 2)
         os.close(out_fd)
         os.close(err_fd)
-        if request["kind"] == "sandbox":
+        if request.kind == "sandbox":
             env = allowed_environment(
-                {"HOME": request.get("workdir") or "/tmp", "MPLCONFIGDIR": "/tmp", "TMPDIR": "/tmp"}
+                {"HOME": request.workdir or "/tmp", "MPLCONFIGDIR": "/tmp", "TMPDIR": "/tmp"}
             )
             os.environ.clear()
             os.environ.update(env)
@@ -361,13 +481,13 @@ def _child(request, chan_fd, out_fd, err_fd, status_fd, limits, isolation, uid, 
                 os.nice(5)
             if isolation.get("mountns") == "yes" and isolation.get("root") == "yes":
                 build_view(
-                    request["workdir"],
-                    request.get("readable", []),
+                    request.workdir,
+                    list(request.readable),
                     limits,
                     uid if isolation.get("root") == "yes" else None,
                 )
-            elif request.get("workdir"):
-                os.chdir(request["workdir"])
+            elif request.workdir:
+                os.chdir(request.workdir)
             if isolation.get("root") == "yes":
                 os.setgroups([])
                 os.setresgid(uid, uid, uid)
@@ -378,11 +498,11 @@ def _child(request, chan_fd, out_fd, err_fd, status_fd, limits, isolation, uid, 
                 pass
             if isolation.get("pidns") != "yes":
                 os.setpgid(0, 0)
-        elif request.get("workdir"):
-            os.chdir(request["workdir"])
+        elif request.workdir:
+            os.chdir(request.workdir)
         _set_limits(
             limits
-            if request["kind"] == "sandbox"
+            if request.kind == "sandbox"
             else Limits(
                 wall_seconds=limits.wall_seconds,
                 cpu_seconds=10 * limits.cpu_seconds,
@@ -392,12 +512,12 @@ def _child(request, chan_fd, out_fd, err_fd, status_fd, limits, isolation, uid, 
                 file_bytes=8 * limits.file_bytes,
             )
         )
-        if request["kind"] == "sandbox" and isolation.get("pidns") == "yes":
+        if request.kind == "sandbox" and isolation.get("pidns") == "yes":
             _become_init()  # returns in the sandboxed process (PID 2)
-        module, _, func = request["entry"].partition(":")
+        module, _, func = request.entry.partition(":")
         entry = getattr(importlib.import_module(module), func)
         chan = socket.socket(fileno=chan_fd)
-        entry(chan, request.get("payload", {}))
+        entry(chan, dict(request.payload))
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else 1
     except BaseException:  # noqa: BLE001
@@ -463,12 +583,12 @@ class Child:
     _status_fd: int
     _out: _Drain
     _err: _Drain
-    _status: dict | None = None
+    _status: ChildExit | None = None
     _status_buf: bytes = b""
     killed_by_us: str | None = None
     started: float = field(default_factory=time.monotonic)
-    #: the sandbox's cgroup as the keeper made it, ``{"cpu": [path, version], ...}`` (or None)
-    cgroup: dict | None = None
+    #: the sandbox's cgroup as the keeper made it, ``{"cpu": (path, version), ...}`` (or None)
+    cgroup: dict[str, tuple[str, int]] | None = None
 
     def kill(self, why: str = "killed") -> None:
         """SIGKILL the child (with a PID namespace: everything it started, too)."""
@@ -479,29 +599,32 @@ class Child:
         except (ProcessLookupError, PermissionError):
             pass
 
-    def wait(self, timeout: float = 30.0) -> dict:
-        """The keeper's exit report (``{"exit": n}`` or ``{"signal": n}``, ``timeout``, ``cpu``)."""
+    def wait(self, timeout: float = 30.0) -> ChildExit:
+        """The keeper's report of how the child ended (:class:`ChildExit`)."""
         if self._status is not None:
             return self._status
         deadline = time.monotonic() + timeout
         while True:
             for line in self._status_buf.split(b"\n")[:-1]:
-                msg = json.loads(line)
-                if msg.get("op") in ("exited", "error"):
+                try:
+                    msg = unpack(line, KeeperStarted, ChildExit)
+                except MessageError as exc:
+                    msg = ChildExit(error=f"an unreadable report from the keeper ({exc})")
+                if isinstance(msg, ChildExit):
                     self._status = msg
             if self._status is not None:
                 break
             left = deadline - time.monotonic()
             if left <= 0:
                 self.kill("did not exit")
-                self._status = {"op": "exited", "timeout": True, "signal": 9, "lost": True}
+                self._status = ChildExit(timeout=True, signal=9, lost=True)
                 break
             ready, _, _ = select.select([self._status_fd], [], [], min(left, 1.0))
             if ready:
                 chunk = os.read(self._status_fd, 4096)
                 if not chunk:
                     if self._status is None:
-                        self._status = {"op": "error", "error": "keeper vanished"}
+                        self._status = ChildExit(error="keeper vanished")
                     break
                 self._status_buf += chunk
         try:
@@ -525,22 +648,22 @@ class Child:
         return self._err.text()
 
 
-def describe_exit(status: dict, limits: Limits | None = None) -> str:
+def describe_exit(status: ChildExit, limits: Limits | None = None) -> str:
     """A plain sentence for a child's end (for messages and reasons)."""
-    if status.get("timeout"):
+    if status.timeout:
         wall = f" of {limits.wall_seconds:g} s" if limits else ""
         return f"it was stopped at the wall-clock limit{wall} (an endless loop?)"
-    if status.get("oom_kills"):
+    if status.oom_kills:
         mem = f" of {limits.memory_bytes / 2**30:.3g} GiB" if limits else ""
         return (
             f"it used more than its memory limit{mem} (all its processes together) and the "
             "kernel stopped a process"
         )
-    if "signal" in status:
-        sig = status["signal"]
+    if status.signal is not None:
+        sig = status.signal
         name = signal.Signals(sig).name if sig in signal.Signals._value2member_map_ else str(sig)
         if sig == signal.SIGXCPU or (
-            sig == signal.SIGKILL and limits and status.get("cpu", 0) >= limits.cpu_seconds - 0.5
+            sig == signal.SIGKILL and limits and status.cpu >= limits.cpu_seconds - 0.5
         ):
             return "it used up its CPU-time limit"
         if sig == signal.SIGXFSZ:
@@ -548,9 +671,9 @@ def describe_exit(status: dict, limits: Limits | None = None) -> str:
         if sig == signal.SIGSEGV:
             return "it crashed (segmentation fault, e.g. through ctypes or a C extension)"
         return f"it was killed by signal {name}"
-    if "exit" in status:
-        return f"the Python process exited (exit code {status['exit']}, e.g. os._exit or sys.exit)"
-    return f"it could not be run ({status.get('error', 'unknown error')})"
+    if status.exit is not None:
+        return f"the Python process exited (exit code {status.exit}, e.g. os._exit or sys.exit)"
+    return f"it could not be run ({status.error or 'unknown error'})"
 
 
 class Zygote:
@@ -587,7 +710,7 @@ class Zygote:
             line = ready()
             if line is None:
                 raise RuntimeError("the sandbox zygote did not start")
-            self.probe = line["probe"]
+            self.probe = line.probe
             atexit.register(self.close)
         self.path = _path
         self.owner = os.getpid()
@@ -631,10 +754,10 @@ class Zygote:
         )
         os.close(ready_w)
 
-        def ready():
+        def ready() -> ZygoteReady | None:
             with os.fdopen(ready_r, "rb") as fh:
                 line = fh.readline()
-            return json.loads(line) if line else None
+            return unpack(line, ZygoteReady) if line else None
 
         return proc, ready
 
@@ -654,9 +777,9 @@ class Zygote:
             return
         with self._lock:
             for ctl in filter(None, (self.ctl, self.sandbox_ctl)):
-                ctl.send(json.dumps({"op": "preload", "modules": todo}).encode())
+                ctl.send(pack(Preload(tuple(todo))))
             for ctl in filter(None, (self.ctl, self.sandbox_ctl)):
-                ctl.recv(65536)
+                unpack(ctl.recv(65536), Preloaded)
             self.preloaded.update(todo)
 
     def spawn(
@@ -687,24 +810,23 @@ class Zygote:
         out_r, out_w = os.pipe()
         err_r, err_w = os.pipe()
         st_r, st_w = os.pipe()
-        request = {
-            "op": "spawn",
-            "kind": kind,
-            "entry": entry if isinstance(entry, str) else f"{entry.__module__}:{entry.__name__}",
-            "payload": payload,
-            "limits": asdict(limits),
-            "workdir": workdir,
-            "readable": list(readable),
-            "wall": wall if wall is not None else limits.wall_seconds,
-            "group": group,
-        }
-        data = json.dumps(request).encode()
+        request = SpawnRequest(
+            kind=kind,
+            entry=entry if isinstance(entry, str) else f"{entry.__module__}:{entry.__name__}",
+            limits=limits,
+            payload=payload,
+            workdir=workdir,
+            readable=tuple(readable),
+            wall=wall if wall is not None else limits.wall_seconds,
+            group=group,
+        )
+        data = pack(request)
         if len(data) > 100_000:
             raise ValueError("spawn request too large (send big payloads over the channel)")
         ctl = self.sandbox_ctl if kind == "sandbox" and self.sandbox_ctl is not None else self.ctl
         with self._lock:
             socket.send_fds(ctl, [data], [child_end.fileno(), out_w, err_w, st_w])
-            ctl.recv(65536)
+            unpack(ctl.recv(65536), Spawned)
         child_end.close()
         for fd in (out_w, err_w, st_w):
             os.close(fd)
@@ -720,14 +842,17 @@ class Zygote:
                     break
                 line += chunk
         first, _, rest = line.partition(b"\n")
-        info: dict[str, Any] = (
-            json.loads(first) if first else {"op": "error", "error": "no keeper answer"}
-        )
-        child = Child(chan, int(info.get("pid", -1)), info.get("uid"), st_r, out, err)
-        child.cgroup = info.get("cgroup") if isinstance(info.get("cgroup"), dict) else None
+        info: KeeperStarted | ChildExit
+        try:
+            info = unpack(first, KeeperStarted, ChildExit) if first else ChildExit(error="")
+        except MessageError as exc:
+            info = ChildExit(error=f"an unreadable answer from the keeper ({exc})")
+        started = info if isinstance(info, KeeperStarted) else KeeperStarted(-1)
+        child = Child(chan, started.pid, started.uid, st_r, out, err)
+        child.cgroup = started.cgroup
         child._status_buf = rest
-        if info.get("op") == "error":
-            child._status = info
+        if isinstance(info, ChildExit):  # the keeper failed before the child ran
+            child._status = info if info.error else ChildExit(error="no keeper answer")
         return child
 
     def close(self) -> None:
@@ -815,15 +940,29 @@ def zygote(preload: Sequence[str] = ()) -> Zygote:
 # --------------------------------------------------------------------------- #
 # run a code string in a sandbox (the entry the tests use)                     #
 # --------------------------------------------------------------------------- #
+@dataclass(frozen=True)
+class ExecCode:
+    """To :func:`_exec_entry`: the code to run."""
+
+    code: str
+
+
+@dataclass(frozen=True)
+class ExecDone:
+    """From :func:`_exec_entry`: the code's ``RESULT`` (JSON data, else its ``repr``)."""
+
+    result: Any = None
+
+
 def _exec_entry(chan: socket.socket, payload: dict) -> None:
-    header, _ = recv_msg(chan)
+    request, _ = receive(chan, ExecCode)
     namespace = {"__name__": "__main__"}
-    exec(compile(header["code"], "<sandboxed>", "exec"), namespace)  # noqa: S102
+    exec(compile(request.code, "<sandboxed>", "exec"), namespace)  # noqa: S102
     result = namespace.get("RESULT")
     try:
-        send_msg(chan, {"op": "done", "result": result})
+        send(chan, ExecDone(result))
     except (TypeError, ValueError):
-        send_msg(chan, {"op": "done", "result": repr(result)})
+        send(chan, ExecDone(repr(result)))
 
 
 if __name__ == "__main__":  # pragma: no cover
