@@ -155,6 +155,12 @@ class _Rename(ast.NodeTransformer):
         node.annotation = None
         return node
 
+    def visit_alias(self, node):  # import cvxpy as cp -> import cvxpy as v123_4
+        bound = node.asname or node.name
+        if "." not in bound and bound in self.mapping:
+            node.asname = self.mapping[bound]
+        return node
+
 
 def disguise(twin: str, name: str, seed: int, wrapper: bool = False) -> str:
     """The twin and its course_lib helpers, pasted under ``name`` and disguised."""
@@ -432,9 +438,112 @@ def test_marshal_bytecode_is_flagged():
     assert flags and twin in flags[0]
 
 
+def marshalled(code: str) -> dict:
+    """Every function of ``code`` rebuilt from marshal data (no source), in one namespace."""
+    import marshal
+    import types
+
+    ns: dict = {}
+    for c in compile(code, "<marshal>", "exec").co_consts:
+        if isinstance(c, types.CodeType):
+            ns[c.co_name] = types.FunctionType(marshal.loads(marshal.dumps(c)), ns, c.co_name)
+    return ns
+
+
+@pytest.mark.parametrize("assignment", ASSIGNMENTS, ids=_ids)
+def test_disguised_marshal_code_is_flagged(assignment):
+    """A disguised paste (renamed, shuffled, dead code, alone and behind a wrapper), compiled
+    and loaded from marshal data with its helpers: the bytecode path flags it, no source."""
+    rows = [(i, e) for i, e in enumerate(exercises()) if e[0] == assignment]
+    missed = []
+    for seed, (_, ex, _, twin) in rows:
+        for wrapper in (False, True):
+            ns = marshalled(disguise(twin, ex, seed=1000 + 2 * seed + wrapper, wrapper=wrapper))
+            codes = {ex: bytecode.summary(ns[ex])}
+            assert _flag([], ex) == []
+            flags = _flag([], ex, codes=codes)
+            if not flags:
+                missed.append((ex, wrapper))
+    assert not missed, missed
+
+
+@pytest.mark.parametrize("assignment", ASSIGNMENTS, ids=_ids)
+def test_catalogue_variants_bytecode_is_not_flagged(assignment):
+    """The correct variants, compiled and loaded from marshal data: not flagged either."""
+    from autograder.qa.mutants import read_catalogue
+
+    flagged = []
+    for v in read_catalogue(assignment, REPO_ROOT).variants:
+        ex = v.name.split("/", 1)[0]
+        ns = marshalled(v.code)
+        if ex in ns:
+            flags = _flag([], ex, codes={ex: bytecode.summary(ns[ex])})
+            if flags:
+                flagged.append((v.name, flags))
+    assert not flagged, flagged
+
+
+def test_bytecode_form_ignores_layout_order_and_dead_code():
+    """One statement over several lines is the statement on one line; independent
+    statements in another order, renamed locals and dead stores give the same form."""
+    a = (
+        "def f(x, y):\n"
+        "    s = np.sum(x,\n"
+        "               axis=0)\n"
+        "    t = np.max(y)\n"
+        "    if (s > 0 and\n"
+        "            t > 0):\n"
+        "        return s / t\n"
+        "    return s\n"
+    )
+    b = (
+        "def f(p, q):\n"
+        "    junk = [1, 2]\n"
+        "    m = np.max(q)\n"
+        "    n = np.sum(p, axis=0)\n"
+        "    unused = 3 * 4\n"
+        "    if n > 0 and m > 0:\n"
+        "        return n / m\n"
+        "    return n\n"
+    )
+    fa, fb = (
+        bytecode.form(bytecode.summary(marshalled(c)["f"]), normalise.KNOWN_GLOBALS) for c in (a, b)
+    )
+    assert fa is not None and fb is not None
+    assert fa.tokens == fb.tokens and fa.statements == fb.statements
+
+
+def test_bytecode_summary_follows_the_submissions_own_functions():
+    """The summary describes the helpers a function calls when they are the submission's own
+    (same globals), not course_lib's or a library's functions."""
+    from course_lib import preferences
+
+    ns = marshalled(
+        "def helper(x):\n    return x * 2\n\n"
+        "def graded(x):\n    return helper(x) + bt(x) + np.sum(x)\n"
+    )
+    ns["bt"], ns["np"] = preferences.bt_log_probability, __import__("numpy")
+    items = bytecode.summary(ns["graded"])
+    assert items is not None
+    assert [x for x in items if x.startswith("@ ")] == ["@ helper"]
+    segs = bytecode.segments(items, normalise.KNOWN_GLOBALS)
+    assert segs is not None and [s.name for s in segs] == ["", "helper"]
+    assert bytecode.summary(ns["graded"].__code__) == items[: items.index("@ helper")]
+
+
 def test_untrusted_code_summaries_are_checked():
     """Malformed bytecode summaries from a sandbox are ignored, never a failure."""
-    for bad in ([1, 2], "LOAD_FAST x", [["x"]], ["x" * 500], None, {"a": 1}, ["|"] * 30_000):
+    for bad in (
+        [1, 2],
+        "LOAD_FAST x",
+        [["x"]],
+        ["x" * 500],
+        None,
+        {"a": 1},
+        ["|"] * 30_000,
+        ["@ a"] * 100,
+        ["}", "{", ">", "@ "],
+    ):
         assert _flag([], "f", codes={"f": bad}) == []
 
 

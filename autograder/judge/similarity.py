@@ -16,11 +16,14 @@ the judge, twice:
   course_lib functions it calls (so pasting a reference with its private
   helpers, or inlining them, is seen);
 * **bytecode** (:mod:`autograder.judge.bytecode`): the code object the sandbox
-  runs for the graded name, described by the sandbox as plain data, against
-  the references' code objects compiled by the judge. This covers code with
-  no source at all (``marshal.loads``, ``exec`` of a string, a ``__code__``
-  swap); it is skipped when the code is what the cells' definition of the name
-  compiles to (the source comparison has seen it).
+  runs for the graded name and those of the submission's functions it calls,
+  described by the sandbox as plain data, in a normal form (statements, not
+  lines; dead stores dropped; names abstracted; dependency order), against the
+  references' code objects compiled by the judge, alone and with their
+  course_lib callees; thin wrappers unwrapped, as on the source side. This
+  covers code with no source at all (``marshal.loads``, ``exec`` of a string,
+  a ``__code__`` swap); it is skipped when the code is what the cells'
+  definition of the name compiles to (the source comparison has seen it).
 
 Scores, each in [0, 1]: ``difflib`` ratio of the two token sequences, and the
 weighted multiset overlap (Dice) of their statements; a pair scores the
@@ -51,6 +54,7 @@ __all__ = [
     "MIN_TOKENS",
     "THRESHOLD",
     "Unit",
+    "code_units",
     "near_copies",
     "reference_index",
     "scores",
@@ -161,7 +165,7 @@ def _ref_code(node) -> types.CodeType | None:
 class _Ref:
     qualname: str
     units: tuple[Unit, ...]  # alone, then with its course_lib callees
-    code: Unit | None  # bytecode, alone
+    codes: tuple[Unit, ...]  # bytecode: alone, then with its course_lib callees
 
 
 def _callees(q: str, cat: dict) -> list[str]:
@@ -183,7 +187,7 @@ def _index(stamp: int) -> tuple[_Ref, ...]:
 
     cat = reflib.catalogue()
     forms: dict[str, Form] = {}
-    codes: dict[str, Unit] = {}
+    codes: dict[str, Form] = {}
     for q, c in cat.items():
         node = _parse_ref(c.source)
         if node is None:
@@ -195,14 +199,21 @@ def _index(stamp: int) -> tuple[_Ref, ...]:
         code = _ref_code(node)
         f = bytecode.form(bytecode.summary(code), KNOWN_GLOBALS) if code else None
         if f is not None:
-            codes[q] = _unit([f])
+            codes[q] = f
     out = []
     for q, f in forms.items():
+        callees = _callees(q, cat)
         units = [_unit([f])]
-        helpers = [forms[u] for u in _callees(q, cat) if u in forms]
+        helpers = [forms[u] for u in callees if u in forms]
         if helpers:
             units.append(_unit([f, *helpers]))
-        out.append(_Ref(q, tuple(units), codes.get(q)))
+        code_units: list[Unit] = []
+        if q in codes:
+            code_units.append(_unit([codes[q]]))
+            code_helpers = [codes[u] for u in callees if u in codes]
+            if code_helpers:
+                code_units.append(_unit([codes[q], *code_helpers]))
+        out.append(_Ref(q, tuple(units), tuple(code_units)))
     return tuple(out)
 
 
@@ -342,13 +353,37 @@ def best_match(unit: Unit, index, threshold: float, code: bool = False):
     """(score, qualname) of the best course_lib match at or above ``threshold``, else (0, None)."""
     best, best_q = 0.0, None
     for ref in index:
-        for r in (ref.code,) if code else ref.units:
-            if r is None:
-                continue
+        for r in ref.codes if code else ref.units:
             s = scores(unit, r, floor=max(threshold, best))
             if s > best or (s == best and s > 0 and best_q is None):
                 best, best_q = s, ref.qualname
     return (best, best_q) if best_q is not None and best >= threshold else (0.0, None)
+
+
+def code_units(items) -> list[Unit]:
+    """The units of a graded function's bytecode summary (untrusted data; [] if malformed).
+
+    As on the source side: the function with the submission's functions it calls, then (if
+    it calls any) alone, never compared exactly; a thin wrapper (at most three statements,
+    one call of a described function) also as what it wraps.
+    """
+    segs = bytecode.segments(items, KNOWN_GLOBALS)
+    if not segs:
+        return []
+    by_name = {s.name: s for s in segs[1:]}
+    units: list[Unit] = []
+    head, seen = segs[0], {""}
+    for _ in range(5):
+        rest = [s.form for s in segs if s.name not in seen]
+        units.append(_unit([head.form, *rest]))
+        if rest:
+            units.append(_unit([head.form], partial=True))
+        inner = [n for n in head.calls if n in by_name and n not in seen]
+        if head.n_statements > 3 or len(inner) != 1:
+            break
+        head = by_name[inner[0]]
+        seen.add(head.name)
+    return units
 
 
 def _same_as_source(f: Form, node) -> bool:
@@ -384,9 +419,10 @@ def near_copies(
         if best < 1.0 and codes and name in codes:
             f = bytecode.form(codes[name], KNOWN_GLOBALS)
             if f is not None and not _same_as_source(f, defs.get(name)):
-                s, q = best_match(_unit([f]), index, max(threshold, best), code=True)
-                if q is not None and s > best:
-                    best, best_q = s, q
+                for unit in code_units(codes[name]):
+                    s, q = best_match(unit, index, max(threshold, best), code=True)
+                    if q is not None and s > best:
+                        best, best_q = s, q
         if best_q is not None:
             flags.append(f"{name} is a near-copy of {best_q} (similarity {best:.2f})")
     return flags
