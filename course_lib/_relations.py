@@ -11,10 +11,12 @@ relation                  sentence (shortened)
 ========================  =====================================================
 ``yours = -ref``          "the opposite sign in every entry"
 ``yours = c * ref``       "c times the reference in every entry" (c printed)
+``yours = 1 - ref``       "1 minus the reference" (probabilities only)
 ``yours = ref + k``       "the reference plus k in every entry"
 ``yours = ref^T``         "the reference with axes i and j swapped"
 ``yours = ref / sum``     "the reference normalised along axis k" (or not normalised)
 ``yours = ref shifted``   "the reference shifted by one along axis k"
+``yours = diff / cumsum``  "the increments (running total) of the reference along axis k"
 ``yours = log / exp ref``  "the log (exp) of the reference"
 only one slice differs    "only the entries with index i on axis k differ"
 ========================  =====================================================
@@ -77,10 +79,38 @@ def _offset(arr, ref, atol, rtol) -> str | None:
     k = float(np.mean(arr - ref))
     if abs(k) <= 10 * atol or not _close(arr, ref + k, atol, rtol):
         return None
+    # no cause in brackets: a normaliser, a baseline and an iteration stopped early all
+    # leave a constant offset behind (a blind tester was sent after a normaliser by one)
+    return f"equals the reference plus {k:.4g} in every entry"
+
+
+def _complement(arr, ref, atol, rtol) -> str | None:
+    if ref.size < MIN_ENTRIES or np.any(ref < -atol) or np.any(ref > 1 + atol):
+        return None  # only probabilities have a complement
+    if _close(1.0 - ref, ref, atol, rtol) or not _close(arr, 1.0 - ref, atol, rtol):
+        return None
     return (
-        f"equals the reference plus {k:.4g} in every entry (a constant added or left out, "
-        "e.g. a normaliser or a baseline)"
+        "equals 1 minus the reference in every entry (the probability of the opposite "
+        "outcome: two outcomes or two labels swapped?)"
     )
+
+
+def _cumulative(arr, ref, atol, rtol) -> str | None:
+    for axis in range(ref.ndim):
+        if ref.shape[axis] < MIN_AXIS:
+            continue
+        where = f" along axis {axis}" if ref.ndim > 1 else ""
+        if _close(arr, np.diff(ref, axis=axis, prepend=0.0), atol, rtol):
+            return (
+                f"equals the step-by-step increments of the reference{where} (the reference "
+                "is their running total)"
+            )
+        if _close(arr, np.cumsum(ref, axis=axis), atol, rtol):
+            return (
+                f"is the running total of the reference{where} (the reference is the "
+                "per-step amount)"
+            )
+    return None
 
 
 def _swapped(arr, ref, atol, rtol) -> str | None:
@@ -172,7 +202,16 @@ def _one_slice(arr, ref, bad) -> str | None:
     return None
 
 
-_RELATIONS = (_factor, _offset, _swapped, _normalised, _shifted, _log_exp)
+_RELATIONS = (
+    _factor,
+    _complement,
+    _offset,
+    _swapped,
+    _normalised,
+    _shifted,
+    _cumulative,
+    _log_exp,
+)
 
 
 def relation(actual, expected, *, atol: float = 1e-6, rtol: float = 1e-6) -> str | None:

@@ -690,14 +690,17 @@ class Report:
 
     def diagnosis(self) -> tuple[list[str] | None, set[str]]:
         """The known mistakes the failed cases match (:func:`course_lib._diagnosis.diagnose`)
-        and the watch-out tags those mistakes confirm."""
+        and the watch-out tag they confirm: the one tag all of them carry, if any."""
         failed = {label: self.outputs.get(label, []) for label, _ in self.failed}
         try:
             found, self._near = _diagnosis.diagnose_detail(self.exercise, self.points, failed)
         except Exception:  # noqa: BLE001  (a diagnosis is never worth a failed cell)
             found, self._near = None, False
-        tags = {_diagnosis.mistake(self.exercise, n).get("tag") for n in found or ()}
-        return found, {t for t in tags if t}
+        # a tag is confirmed only when every candidate mistake has it: when the cases cannot
+        # tell two mistakes apart, the hint of one of them would name a cause without evidence
+        tags = [_diagnosis.mistake(self.exercise, n).get("tag") for n in found or ()]
+        confirmed = set(tags[:1]) if len(set(tags)) == 1 else set()
+        return found, {t for t in confirmed if t}
 
     def _failure_lines(self) -> list[str]:
         """The diagnosis first, then the failed cases (tags and hints only where confirmed)."""

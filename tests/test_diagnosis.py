@@ -111,6 +111,23 @@ def test_a_different_known_mistake_does_not_confirm_another_tag(table, capsys):
     assert "[factor]" not in out and "multiply by 2" not in out
 
 
+def test_mistakes_the_cases_cannot_tell_apart_confirm_no_single_hint(table, capsys):
+    """Two candidates with different tags: the diagnosis lists both, no case hint is shown
+    (the hint of one would name a cause the evidence does not single out)."""
+    data = json.loads(table.read_text())
+    mutants = data["exercises"]["double"]["mutants"]
+    mutants["double/halved_twice"] = {
+        "words": "halves the input, then doubles it twice",
+        "tag": "other",
+        "cases": mutants["double/no_factor"]["cases"],
+    }
+    table.write_text(json.dumps(data))
+    out = _text(_report(no_double), capsys)
+    assert "several known mistakes" in out and "double/halved_twice" in out
+    assert "double/no_factor" in out
+    assert "multiply by 2" not in out and "[factor]" not in out
+
+
 def test_a_right_answer_with_noise_is_no_mistake(table, capsys):
     out = _text(_report(lambda x: 2 * x + 1e-3 * (x == 0.5)), capsys)
     assert "known mistake:" not in out

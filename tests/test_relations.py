@@ -100,3 +100,28 @@ def test_nonfinite_or_wrong_shape_says_nothing(ref):
     bad[0, 0] = np.nan
     assert relation(bad, ref) is None
     assert relation(ref[:, :3], ref) is None
+
+
+def test_complement_of_a_probability():
+    p = np.array([0.1, 0.7, 0.35, 0.9])
+    assert "1 minus the reference" in relation(1 - p, p)
+    # not for values outside [0, 1], and not where 1 - p equals p
+    assert "1 minus" not in (relation(1 - 3 * p, 3 * p) or "")
+    assert relation(np.full(3, 0.5), np.full(3, 0.5)) is None
+
+
+def test_increments_and_running_totals_along_an_axis():
+    rng = np.random.default_rng(8)
+    steps = rng.random((5, 4))
+    total = np.cumsum(steps, axis=0)
+    assert "increments of the reference along axis 0" in relation(steps, total)
+    assert "running total of the reference along axis 0" in relation(total, steps)
+    h = np.array([0.0, 0.2, 0.5, 0.5, 0.9])  # a violation mass by step t
+    assert "increments" in relation(np.diff(h, prepend=0.0), h)
+
+
+def test_an_offset_names_no_cause():
+    rng = np.random.default_rng(9)
+    ref = rng.normal(size=6)
+    said = relation(ref - 0.48, ref)
+    assert said == "equals the reference plus -0.48 in every entry"
