@@ -976,8 +976,9 @@ report.score()
 #
 # *Allowed:* numpy, `scipy.special.expit`.
 # Everything else in `course_lib` is switched off while graded.
-# *Graded on:* both kinds against the reference on random occupancies, and the door game
-# of the lecture (the decentralised step cannot see the independent agents' collisions).
+# *Graded on:* both kinds against the reference on random occupancies and at logits of
+# +-800 (where a naive `log(1 + exp(w))` overflows), and the door game of the lecture (the
+# decentralised step cannot see the independent agents' collisions).
 
 
 # %% ma_gail_discriminator_step__solution allow=[]
@@ -1098,6 +1099,24 @@ for k, seed in enumerate(grading.seeds("ma_gail_discriminator_step", 4)):
         report.require(grading.compare(w2, ref[1], "new_logits[1]", atol=1e-10))
         report.require(grading.compare(reward, ma_gail.decentralised_reward(ref, n_act),
                                        "reward", atol=1e-10))
+# a confident discriminator: logits of +-800, where exp(w) overflows (the header asks for a
+# stable log(1 + exp(w)))
+_big = np.where(np.random.default_rng(grading.seeds("ma_gail_discriminator_step", 1)[0])
+                .random((4, 4)) < 0.5, -800.0, 800.0)
+_xEb, _xPb = np.full((4, 4), 0.5), np.full((4, 4), 0.25)
+with report.case("logits of +-800, centralised: the reward log(1 + exp(w)) stays finite"):
+    w, reward = _ma_out(report.call(ma_gail_discriminator_step, _big, _xEb, _xPb, (2, 2), 1.0,
+                                    True), 4, (2, 2), True)
+    ref = ma_gail.centralised_step(_big, _xEb, _xPb, 1.0)
+    report.require(grading.compare(w, ref, "new_logits", atol=1e-10))
+    report.require(grading.compare(reward, np.logaddexp(0, ref), "reward", atol=1e-10))
+with report.case("logits of +-800, decentralised: the agents' rewards stay finite"):
+    _bigd = (_big[:, :2], _big[:, 2:])
+    (w1, w2), reward = _ma_out(report.call(ma_gail_discriminator_step, _bigd, _xEb, _xPb, (2, 2),
+                                           1.0, False), 4, (2, 2), False)
+    ref = ma_gail.decentralised_step(list(_bigd), _xEb, _xPb, (2, 2), 1.0)
+    report.require(grading.compare(reward, ma_gail.decentralised_reward(ref, (2, 2)), "reward",
+                                   atol=1e-10))
 with report.case("door game, independent agents: the centralised discriminator sees the "
                  "collisions"):
     w, _ = _ma_out(report.call(ma_gail_discriminator_step, np.zeros((8, 4)), _xEg, _xIg, (2, 2),

@@ -379,6 +379,12 @@ MAGAIL = [
         ("pe, pp = xe / xe.sum(), xp / xp.sum()", "pe, pp = xe, xp"),
     ),
     _edit(
+        "ma_gail_discriminator_step/naive_softplus",
+        "computes log(1 + exp(w)) as written: exp(w) overflows to inf for logits above ~710",
+        ("        w = step(logits, x_E, x_pi)\n        return w, np.logaddexp(0.0, w)",
+         "        w = step(logits, x_E, x_pi)\n        return w, np.log(1.0 + np.exp(w))"),
+    ),
+    _edit(
         "ma_gail_discriminator_step/reward_from_input_logits",
         "computes the centralised reward from the input logits instead of the updated ones",
         ("        w = step(logits, x_E, x_pi)\n        return w, np.logaddexp(0.0, w)",
