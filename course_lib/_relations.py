@@ -67,10 +67,25 @@ def _factor(arr, ref, atol, rtol) -> str | None:
         return None
     if abs(c + 1) < 1e-9:
         return "has the opposite sign of the reference in every entry (a sign flipped somewhere)"
+    for value, shown, why in _LOG_BASES:
+        if abs(c - value) <= 1e-6 * value:
+            return (
+                f"equals {shown} times the reference in every entry ({why}: a log in the wrong "
+                "base, bits for nats or nats for bits?)"
+            )
     return (
         f"equals {_number(c)} times the reference in every entry (a constant factor too many or "
-        "too few: a discount, a temperature, a 1/N or a 1/2?)"
+        "too few: a discount gamma or 1 - gamma, a temperature, a 1/N or a 1/2?)"
     )
+
+
+#: factors that are a change of logarithm base: (value, how it is printed, what it is)
+_LOG_BASES = (
+    (1 / np.log(2), "1.443", "= 1/ln 2"),
+    (np.log(2), "0.6931", "= ln 2"),
+    (1 / np.log(10), "0.4343", "= 1/ln 10"),
+    (np.log(10), "2.303", "= ln 10"),
+)
 
 
 def _offset(arr, ref, atol, rtol) -> str | None:

@@ -125,3 +125,10 @@ def test_an_offset_names_no_cause():
     ref = rng.normal(size=6)
     said = relation(ref - 0.48, ref)
     assert said == "equals the reference plus -0.48 in every entry"
+
+
+def test_a_change_of_log_base_is_named():
+    rng = np.random.default_rng(10)
+    nats = rng.random(5) + 0.1
+    assert "1/ln 2: a log in the wrong base" in relation(nats / np.log(2), nats)
+    assert "= ln 2" in relation(nats * np.log(2), nats)
