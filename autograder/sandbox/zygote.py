@@ -604,29 +604,15 @@ class Child:
         if self._status is not None:
             return self._status
         deadline = time.monotonic() + timeout
-        while True:
-            for line in self._status_buf.split(b"\n")[:-1]:
-                try:
-                    msg = unpack(line, KeeperStarted, ChildExit)
-                except MessageError as exc:
-                    msg = ChildExit(error=f"an unreadable report from the keeper ({exc})")
-                if isinstance(msg, ChildExit):
-                    self._status = msg
-            if self._status is not None:
-                break
-            left = deadline - time.monotonic()
-            if left <= 0:
+        while self._status is None:
+            report = self._next_report(deadline)
+            if isinstance(report, ChildExit):
+                self._status = report
+            elif report == "timeout":
                 self.kill("did not exit")
                 self._status = ChildExit(timeout=True, signal=9, lost=True)
-                break
-            ready, _, _ = select.select([self._status_fd], [], [], min(left, 1.0))
-            if ready:
-                chunk = os.read(self._status_fd, 4096)
-                if not chunk:
-                    if self._status is None:
-                        self._status = ChildExit(error="keeper vanished")
-                    break
-                self._status_buf += chunk
+            elif report == "closed":
+                self._status = ChildExit(error="keeper vanished")
         try:
             os.close(self._status_fd)
         except OSError:
@@ -638,6 +624,25 @@ class Child:
         except OSError:
             pass
         return self._status
+
+    def _next_report(self, deadline: float) -> KeeperStarted | ChildExit | str:
+        """The keeper's next line on the status pipe, read back; ``"timeout"`` when none came
+        before ``deadline``, ``"closed"`` when the keeper closed the pipe first."""
+        while b"\n" not in self._status_buf:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return "timeout"
+            ready, _, _ = select.select([self._status_fd], [], [], min(left, 1.0))
+            if ready:
+                chunk = os.read(self._status_fd, 4096)
+                if not chunk:
+                    return "closed"
+                self._status_buf += chunk
+        line, _, self._status_buf = self._status_buf.partition(b"\n")
+        try:
+            return unpack(line, KeeperStarted, ChildExit)
+        except MessageError as exc:
+            return ChildExit(error=f"an unreadable report from the keeper ({exc})")
 
     @property
     def stdout(self) -> str:
@@ -832,27 +837,14 @@ class Zygote:
             os.close(fd)
         cap = limits.output_bytes
         out, err = _Drain(out_r, cap), _Drain(err_r, cap)
-        line = b""
-        deadline = time.monotonic() + 30
-        while b"\n" not in line and time.monotonic() < deadline:
-            ready, _, _ = select.select([st_r], [], [], 1.0)
-            if ready:
-                chunk = os.read(st_r, 4096)
-                if not chunk:
-                    break
-                line += chunk
-        first, _, rest = line.partition(b"\n")
-        info: KeeperStarted | ChildExit
-        try:
-            info = unpack(first, KeeperStarted, ChildExit) if first else ChildExit(error="")
-        except MessageError as exc:
-            info = ChildExit(error=f"an unreadable answer from the keeper ({exc})")
-        started = info if isinstance(info, KeeperStarted) else KeeperStarted(-1)
-        child = Child(chan, started.pid, started.uid, st_r, out, err)
-        child.cgroup = started.cgroup
-        child._status_buf = rest
-        if isinstance(info, ChildExit):  # the keeper failed before the child ran
-            child._status = info if info.error else ChildExit(error="no keeper answer")
+        child = Child(chan, -1, None, st_r, out, err)
+        started = child._next_report(time.monotonic() + 30)
+        if isinstance(started, KeeperStarted):
+            child.pid, child.uid, child.cgroup = started.pid, started.uid, started.cgroup
+        elif isinstance(started, ChildExit):  # the keeper failed before the child ran
+            child._status = started
+        else:
+            child._status = ChildExit(error="no keeper answer")
         return child
 
     def close(self) -> None:
