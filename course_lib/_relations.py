@@ -17,6 +17,7 @@ relation                  sentence (shortened)
 ``yours = ref / sum``     "the reference normalised along axis k" (or not normalised)
 ``yours = ref shifted``   "the reference shifted by one along axis k"
 ``yours = diff / cumsum``  "the increments (running total) of the reference along axis k"
+``yours = permuted ref``  "the same entries in reverse (another) order" (1-D only)
 ``yours = log / exp ref``  "the log (exp) of the reference"
 only one slice differs    "only the entries with index i on axis k differ"
 ========================  =====================================================
@@ -198,6 +199,16 @@ def _log_exp(arr, ref, atol, rtol) -> str | None:
     return None
 
 
+def _permuted(arr, ref, atol, rtol) -> str | None:
+    if ref.ndim != 1 or ref.size < MIN_ENTRIES:
+        return None
+    if _close(arr, ref[::-1], atol, rtol):
+        return "holds the reference's entries in reverse order (a sort or a ranking reversed?)"
+    if _close(np.sort(arr), np.sort(ref), atol, rtol):
+        return "holds the same entries as the reference in a different order"
+    return None
+
+
 def _one_slice(arr, ref, bad) -> str | None:
     if ref.ndim == 0 or bad.sum() == 0:
         return None
@@ -226,6 +237,7 @@ _RELATIONS = (
     _shifted,
     _cumulative,
     _log_exp,
+    _permuted,
 )
 
 

@@ -132,3 +132,12 @@ def test_a_change_of_log_base_is_named():
     nats = rng.random(5) + 0.1
     assert "1/ln 2: a log in the wrong base" in relation(nats / np.log(2), nats)
     assert "= ln 2" in relation(nats * np.log(2), nats)
+
+
+def test_same_entries_in_another_order():
+    picks = np.array([4.0, 1.0, 7.0, 2.0])
+    assert "reverse order" in relation(picks[::-1], picks)
+    assert "same entries as the reference in a different order" in relation(
+        np.array([1.0, 4.0, 2.0, 7.0]), picks
+    )
+    assert "order" not in (relation(np.array([1.0, 4.0, 2.0, 5.0]), picks) or "")
