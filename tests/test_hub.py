@@ -103,6 +103,21 @@ def _user_api(info, token, user, path, method="GET", **kw):
     return hub.api(f"{info.url}user/{user}/{path}", token, method, **kw)
 
 
+def _nbgrader_action(info, token, user, action: str) -> dict:
+    """POST one of nbgrader's assignment actions (fetch, submit, fetch_feedback) to ``user``'s
+    own server, as the Assignment List's buttons do; it must succeed. Returns nbgrader's reply."""
+    status, body = _user_api(
+        info,
+        token,
+        user,
+        f"assignments/{action}",
+        "POST",
+        form={"course_id": COURSE, "assignment_id": A},
+    )
+    assert status == 200 and body["success"], (user, action, status, body)
+    return body
+
+
 def as_user(info, user: str, argv: list[str], cwd: str | None = None):
     """Run ``argv`` as the Unix user ``user`` with the hub's student environment."""
     from autograder.services import hub
@@ -169,15 +184,7 @@ def hand_in(info, tokens, samples, user: str, sample: str) -> float:
         data={"type": "notebook", "format": "json", "content": nb},
     )
     assert status in (200, 201), (user, status, body)
-    status, body = _user_api(
-        info,
-        tokens[user],
-        user,
-        "assignments/submit",
-        "POST",
-        form={"course_id": COURSE, "assignment_id": A},
-    )
-    assert status == 200 and body["success"], (user, status, body)
+    _nbgrader_action(info, tokens[user], user, "submit")
     return time.time()
 
 
@@ -263,15 +270,7 @@ def term():
             hub.start_server(info, user)
         fetched_release = {}
         for user in info.students:
-            status, body = _user_api(
-                info,
-                tokens[user],
-                user,
-                "assignments/fetch",
-                "POST",
-                form={"course_id": COURSE, "assignment_id": A},
-            )
-            assert status == 200 and body["success"], (user, status, body)
+            _nbgrader_action(info, tokens[user], user, "fetch")
             status, body = _user_api(
                 info, tokens[user], user, f"api/contents/{A}/{A}.ipynb?content=1"
             )
@@ -298,15 +297,7 @@ def term():
         collect_cpu, collect_rss = cpu.done()
         fetched_feedback = {}
         for user in info.students:
-            status, body = _user_api(
-                info,
-                tokens[user],
-                user,
-                "assignments/fetch_feedback",
-                "POST",
-                form={"course_id": COURSE, "assignment_id": A},
-            )
-            assert status == 200 and body["success"], (user, status, body)
+            _nbgrader_action(info, tokens[user], user, "fetch_feedback")
             status, listing = _user_api(info, tokens[user], user, f"api/contents/{A}/feedback")
             assert status == 200, (user, status, listing)
             pages = []
@@ -784,15 +775,7 @@ def on_submit(term):
     )
     fetched, visible = {}, {}
     for user in info.students:
-        status, body = _user_api(
-            info,
-            tokens[user],
-            user,
-            "assignments/fetch_feedback",
-            "POST",
-            form={"course_id": COURSE, "assignment_id": A},
-        )
-        assert status == 200 and body["success"], (user, status, body)
+        body = _nbgrader_action(info, tokens[user], user, "fetch_feedback")
         home = Path(pwd.getpwnam(user).pw_dir)
         # what the student's Assignment List shows: feedback available per submission
         visible[user] = {

@@ -48,6 +48,7 @@ import sys
 import time
 import urllib.error
 import urllib.request
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -124,17 +125,10 @@ def ensure_proxy(root: str | Path, say=print) -> Path:
 # --------------------------------------------------------------------------- #
 # Unix users (root mode)
 # --------------------------------------------------------------------------- #
-def _user_exists(name: str) -> bool:
+def _exists(lookup: Callable[[str], object], name: str) -> bool:
+    """Whether ``lookup`` (``pwd.getpwnam`` or ``grp.getgrnam``) knows ``name``."""
     try:
-        pwd.getpwnam(name)
-    except KeyError:
-        return False
-    return True
-
-
-def _group_exists(name: str) -> bool:
-    try:
-        grp.getgrnam(name)
+        lookup(name)
     except KeyError:
         return False
     return True
@@ -155,11 +149,11 @@ def create_users(info: HubInfo) -> None:
     homes.mkdir(parents=True, exist_ok=True)
     os.chmod(homes, 0o755)
     graders = f"{info.course_id}-graders"
-    if not _group_exists(graders):
+    if not _exists(grp.getgrnam, graders):
         _run(["groupadd", "--system", graders])
         info.created_groups.append(graders)
     for name in [*info.instructors, *info.students]:
-        if not _user_exists(name):
+        if not _exists(pwd.getpwnam, name):
             _run(
                 [
                     "useradd",
@@ -187,13 +181,13 @@ def remove_users(info: HubInfo) -> list[str]:
     """Remove the users and groups :func:`create_users` created; returns their names."""
     removed = []
     for name in info.created_users:
-        if _user_exists(name):
+        if _exists(pwd.getpwnam, name):
             # their processes are gone with the hub; a leftover one would block userdel
             subprocess.run(["pkill", "-KILL", "-u", name], capture_output=True, check=False)
             _run(["userdel", name])
             removed.append(name)
     for name in info.created_groups:
-        if _group_exists(name):
+        if _exists(grp.getgrnam, name):
             _run(["groupdel", name])
             removed.append(name)
     info.created_users, info.created_groups = [], []
