@@ -217,9 +217,13 @@ def run_trusted_cell(source: str, ns: dict, label: str) -> list[dict]:
 # judge side: proxies                                                         #
 # --------------------------------------------------------------------------- #
 class StudentFunction:
-    """In the judge: a callable defined by the student, living in a sandbox."""
+    """In the judge: a callable defined by the student, living in a sandbox.
 
-    def __init__(self, backend: RemoteBackend, name: str, info: dict):
+    ``info`` is the sandbox's description of it (:class:`NameInfo`), or None when the
+    student's code could not be run (every call then fails with the reason).
+    """
+
+    def __init__(self, backend: RemoteBackend, name: str, info: NameInfo | None):
         self._backend, self._name, self._info = backend, name, info
         self.__name__ = name
         self.__qualname__ = name
@@ -244,13 +248,11 @@ class StudentFunction:
     def __grading_parameters__(self) -> tuple[str, ...]:
         """The student's parameter names as the sandbox described them (identifiers only:
         what a sandbox sends is data, never trusted further than a message's words)."""
-        names = self._info.get("parameters") or ()
-        if not isinstance(names, (tuple, list)):
-            return ()
-        return tuple(n for n in names[:32] if isinstance(n, str) and n.isidentifier())
+        names = self._info.parameters if self._info is not None else ()
+        return tuple(n for n in names[:32] if n.isidentifier())
 
     def __grading_attempted__(self) -> None:
-        if self._info.get("stub"):
+        if self._info is not None and self._info.stub:
             raise GradingFailure(
                 f"{self._name} is not implemented yet (it still raises NotImplementedError)"
             )
@@ -715,9 +717,7 @@ class RemoteBackend:
             return {}
         # when the student's code cannot run, every name is a function whose calls fail
         # with the reason ("not run: ..."), so each case says why instead of a NameError
-        unavailable: dict[str, object] = {
-            name: StudentFunction(self, name, {"unavailable": True}) for name in names
-        }
+        unavailable: dict[str, object] = {name: StudentFunction(self, name, None) for name in names}
         if not ex.ensure():
             return unavailable
         try:
@@ -739,9 +739,7 @@ class RemoteBackend:
                 if info.kind == "value":
                     out[name] = decode(info.value, blobs)
                 elif info.kind == "callable":
-                    out[name] = StudentFunction(
-                        self, name, {"stub": info.stub, "parameters": info.parameters}
-                    )
+                    out[name] = StudentFunction(self, name, info)
                     self.functions.add(name)
                     self.codes[name] = info.code
                 elif info.kind == "object":
@@ -758,7 +756,7 @@ class RemoteBackend:
     ) -> Verdict:
         """One call in the sandbox, judged: the :class:`Verdict` (raises _SandboxGone)."""
         ex = self.current
-        if fn._info.get("unavailable") or ex is None or not ex.ensure():
+        if fn._info is None or ex is None or not ex.ensure():
             why = ex.deaths[-1] if ex and ex.deaths else "the sandbox could not be started"
             raise _SandboxGone(f"not run: your code could not be run ({why})")
         call = _Call(
