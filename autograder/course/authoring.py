@@ -35,11 +35,11 @@ autograded, ...)``) and the points of every ``` `name` (N points``` mention ther
 
 :func:`sync_declaration` (called by ``course-kit build`` before the release is
 built) writes both files; with ``check=True`` it only compares and raises
-:class:`~autograder.course.release.SyncError` naming the first lines that differ.
+:class:`~autograder.course.errors.SyncError` naming the first lines that differ.
 What cannot be regenerated (points that do not add up to 100, a declared exercise
 without its cells, a graded cell nobody declared, numbers out of the notebook's
 order, rubric items that do not add up) raises
-:class:`~autograder.course.release.ReleaseError`, in both modes.
+:class:`~autograder.course.errors.ReleaseError`, in both modes.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from autograder.course.release import ReleaseError, SyncError
+from autograder.course.errors import ReleaseError, SyncError
 from autograder.paths import REPO_ROOT, Layout
 
 #: Points of every assignment.

@@ -37,22 +37,11 @@ from pathlib import Path
 import nbformat
 from nbformat import NotebookNode
 
+from autograder.course.errors import ReleaseError, StaleRelease, SyncError
 from autograder.course.nbgrader_config import nbgrader_api
 from autograder.notebook import notebooks as nbs
 from autograder.paths import REPO_ROOT, Layout, discover_lectures
 from autograder.reporting.feedback import BEGIN_HIDDEN
-
-
-class SyncError(RuntimeError):
-    """A generated, committed file differs from what its source gives."""
-
-
-class ReleaseError(RuntimeError):
-    """The master copy is malformed or nbgrader could not generate the release."""
-
-
-class StaleRelease(ReleaseError):
-    """The built release is missing or older than its master copy, files or committed copy."""
 
 
 # --------------------------------------------------------------------------- #
