@@ -131,6 +131,15 @@ OCCUPANCY_MEASURE = [
         "[not-normalised] returns the normalised (1 - gamma) x, which sums to one",
         ("return d[:, None] * pi", "return (1 - gamma) * d[:, None] * pi"),
     ),
+    _edit(
+        "occupancy_measure/uniform_over_actions",
+        "spreads the state occupancy d(s) evenly over the actions, d(s) / A, instead of "
+        "multiplying it by pi(a|s)",
+        (
+            "return d[:, None] * pi  # (S, A)",
+            "return np.repeat(d[:, None], pi.shape[1], axis=1) / pi.shape[1]  # (S, A)",
+        ),
+    ),
 ]
 
 FEATURE_EXPECTATIONS = [
@@ -241,6 +250,13 @@ SOFT_VALUE_ITERATION = [
         ("tau * logsumexp(Q / tau, axis=1)", "tau * np.log(np.exp(Q / tau).sum(axis=1))"),
         ("tau * logsumexp(Q[t] / tau, axis=1)", "tau * np.log(np.exp(Q[t] / tau).sum(axis=1))"),
     ),
+    _edit(
+        "soft_value_iteration/policy_at_temperature_one",
+        "[temperature] V and Q use the temperature, but pi = softmax(Q) leaves out the / tau: "
+        "the policy is the Boltzmann policy at temperature 1",
+        ("np.exp((Q - V[:, None]) / tau)", "np.exp(Q - logsumexp(Q, axis=1)[:, None])"),
+        ("np.exp((Q[t] - V[t][:, None]) / tau)", "np.exp(Q[t] - logsumexp(Q[t], axis=1)[:, None])"),
+    ),
 ]
 
 STATE_ACTION_VISITATION = [
@@ -302,6 +318,15 @@ MAXENT_IRL = [
         "maxent_irl/stationary_policy",
         "does not pass the horizon to soft value iteration (a stationary, discounted policy)",
         ("soft_value_iteration(P, R, gamma, horizon=horizon)", "soft_value_iteration(P, R, gamma)"),
+    ),
+    _edit(
+        "maxent_irl/normalised_visitation",
+        "normalises the visitation D to sum to one before computing mu: the expert's mu_E sums "
+        "over the horizon, the model's mu is then a per-step average",
+        (
+            '        mu = np.einsum("sa,sak->k", D, phi)  # (K,)',
+            '        D = D / D.sum()\n        mu = np.einsum("sa,sak->k", D, phi)  # (K,)',
+        ),
     ),
 ]
 
