@@ -77,6 +77,15 @@ def bt_nll(returns_1, returns_2, y, beta=1.0):
         "[ties] rounds the labels, so a tie (0.5) counts as a win of the second segment",
         ("y = np.asarray(y, dtype=np.float64)", "y = np.round(np.asarray(y, dtype=np.float64))"),
     ),
+    _edit(
+        "bt_nll/labels_swapped",
+        "reads the labels the wrong way round: y = 1 taken to mean that the second segment is "
+        "preferred",
+        (
+            "y * np.logaddexp(0.0, -z) + (1.0 - y) * np.logaddexp(0.0, z)",
+            "(1.0 - y) * np.logaddexp(0.0, -z) + y * np.logaddexp(0.0, z)",
+        ),
+    ),
 ]
 
 DAVIDSON = [
@@ -257,7 +266,7 @@ SELECT_QUERIES = [
     _edit(
         "select_queries_by_disagreement/least_disputed",
         "[most-disputed-first] sorts ascending: returns the k pairs the members agree on most",
-        ("np.argsort(-variance, kind=\"stable\")", "np.argsort(variance, kind=\"stable\")"),
+        ('np.argsort(-variance, kind="stable")', 'np.argsort(variance, kind="stable")'),
     ),
     _edit(
         "select_queries_by_disagreement/return_variance",
@@ -282,6 +291,12 @@ def select_queries_by_disagreement(thetas, features_1, features_2, k, beta=1.0):
             "features_1.sum(axis=1) - features_2.sum(axis=1)",
             "features_1.mean(axis=1) - features_2.mean(axis=1)",
         ),
+    ),
+    _edit(
+        "select_queries_by_disagreement/most_disputed_last",
+        "[most-disputed-first] the right k pairs, but in increasing variance: the most disputed "
+        "pair comes last",
+        ('np.argsort(-variance, kind="stable")[:k]', 'np.argsort(variance, kind="stable")[-k:]'),
     ),
 ]
 
@@ -524,8 +539,10 @@ DEEP_MAXENT_STEP = [
     _edit(
         "deep_maxent_irl_step/sign_flipped_upstream",
         "[upstream-sign] back-propagates +(mu_E - D): the optimiser then minimises the log-likelihood",
-        ("r.backward(gradient=torch.as_tensor(-grad_r))",
-         "r.backward(gradient=torch.as_tensor(grad_r))"),
+        (
+            "r.backward(gradient=torch.as_tensor(-grad_r))",
+            "r.backward(gradient=torch.as_tensor(grad_r))",
+        ),
     ),
     _edit(
         "deep_maxent_irl_step/expert_and_policy_swapped",
@@ -557,8 +574,10 @@ def deep_maxent_irl_step(net, optimizer, features, P, rho0, mu_E, gamma, horizon
         "deep_maxent_irl_step/visitation_without_gamma",
         "[pass-gamma] runs the forward pass with gamma = 1 (undiscounted visitation against "
         "discounted mu_E)",
-        ("maxent.state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)",
-         "maxent.state_action_visitation(P, pi, rho0, 1.0, horizon=horizon)"),
+        (
+            "maxent.state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)",
+            "maxent.state_action_visitation(P, pi, rho0, 1.0, horizon=horizon)",
+        ),
     ),
 ]
 
@@ -582,8 +601,10 @@ GAIL_DISCRIMINATOR = [
     _edit(
         "gail_discriminator_step/unweighted_gradient",
         "drops the occupancy weights: grad = D - p_E / (p_E + p_pi) on every pair",
-        ("grad = (p_E + p_pi) * D - p_E  # (M2-2.3)",
-         "grad = D - p_E / np.maximum(p_E + p_pi, 1e-300)"),
+        (
+            "grad = (p_E + p_pi) * D - p_E  # (M2-2.3)",
+            "grad = D - p_E / np.maximum(p_E + p_pi, 1e-300)",
+        ),
     ),
     _edit(
         "gail_discriminator_step/modifies_input",
@@ -596,20 +617,26 @@ GAIL_REWARD = [
     _edit(
         "gail_reward/log_d",
         "[not-log-d] returns log D (the non-saturating alternative) instead of -log(1 - D)",
-        ("return np.logaddexp(0.0, logits)  # log(1 + e^w) = -log(1 - D)",
-         "return -np.logaddexp(0.0, -logits)"),
+        (
+            "return np.logaddexp(0.0, logits)  # log(1 + e^w) = -log(1 - D)",
+            "return -np.logaddexp(0.0, -logits)",
+        ),
     ),
     _edit(
         "gail_reward/minus_log_d",
         "returns -log D, the cost of the opposite label convention",
-        ("return np.logaddexp(0.0, logits)  # log(1 + e^w) = -log(1 - D)",
-         "return np.logaddexp(0.0, -logits)"),
+        (
+            "return np.logaddexp(0.0, logits)  # log(1 + e^w) = -log(1 - D)",
+            "return np.logaddexp(0.0, -logits)",
+        ),
     ),
     _edit(
         "gail_reward/unstable",
         "[stable-softplus] computes -log(1 - sigmoid(w)) literally: inf for w > 37",
-        ("return np.logaddexp(0.0, logits)  # log(1 + e^w) = -log(1 - D)",
-         "return -np.log(1.0 - 1.0 / (1.0 + np.exp(-logits)))"),
+        (
+            "return np.logaddexp(0.0, logits)  # log(1 + e^w) = -log(1 - D)",
+            "return -np.log(1.0 - 1.0 / (1.0 + np.exp(-logits)))",
+        ),
     ),
 ]
 
@@ -777,8 +804,10 @@ def trex_loss(theta, phi_s, states, ranks):
         "trex_loss/ties_as_pairs",
         "[ties] pairs trajectories of equal rank too (ranks[i] <= ranks[j], i != j), so each "
         "tie adds softplus(J_i - J_j) + softplus(J_j - J_i) to the loss",
-        ("np.nonzero(ranks[:, None] < ranks[None, :])",
-         "np.nonzero((ranks[:, None] <= ranks[None, :]) & ~np.eye(len(ranks), dtype=bool))"),
+        (
+            "np.nonzero(ranks[:, None] < ranks[None, :])",
+            "np.nonzero((ranks[:, None] <= ranks[None, :]) & ~np.eye(len(ranks), dtype=bool))",
+        ),
     ),
 ]
 
