@@ -26,14 +26,18 @@ SOLVE_CMDP_LP = [
             "    occ = x_opt.sum(axis=1, keepdims=True)  # (S, 1) state occupancy\n",
             "    occ = x_opt.sum(axis=0, keepdims=True)  # (1, A): summed over states (wrong axis)\n",
         ),
-        ("pi = np.where(visited, x_opt / np.where(visited, occ, 1.0), 1.0 / A)",
-         "pi = np.where(visited, x_opt / np.where(visited, occ, 1.0), 1.0 / S)"),
+        (
+            "pi = np.where(visited, x_opt / np.where(visited, occ, 1.0), 1.0 / A)",
+            "pi = np.where(visited, x_opt / np.where(visited, occ, 1.0), 1.0 / S)",
+        ),
     ),
     _edit(
         "solve_cmdp_lp/nan_unvisited",
         "[unvisited-uniform] divides by the state occupancy everywhere: unvisited states get NaN rows",
-        ("pi = np.where(visited, x_opt / np.where(visited, occ, 1.0), 1.0 / A)  # (M4a-1.4)",
-         "pi = x_opt / occ  # (M4a-1.4), 0 / 0 in unvisited states"),
+        (
+            "pi = np.where(visited, x_opt / np.where(visited, occ, 1.0), 1.0 / A)  # (M4a-1.4)",
+            "pi = x_opt / occ  # (M4a-1.4), 0 / 0 in unvisited states",
+        ),
     ),
     _edit(
         "solve_cmdp_lp/budget_sign_flipped",
@@ -43,8 +47,10 @@ SOLVE_CMDP_LP = [
     _edit(
         "solve_cmdp_lp/dual_sign",
         "[dual-sign] negates the multipliers (the sign convention of a minimisation) and does not clip them",
-        ("lam = np.maximum(np.asarray(budget.dual_value, dtype=float).reshape(m), 0.0)",
-         "lam = -np.asarray(budget.dual_value, dtype=float).reshape(m)"),
+        (
+            "lam = np.maximum(np.asarray(budget.dual_value, dtype=float).reshape(m), 0.0)",
+            "lam = -np.asarray(budget.dual_value, dtype=float).reshape(m)",
+        ),
     ),
     _edit(
         "solve_cmdp_lp/normalised_occupancy",
@@ -55,7 +61,25 @@ SOLVE_CMDP_LP = [
     _edit(
         "solve_cmdp_lp/action_major_columns",
         "builds P^T with action-major columns (a * S + s) while x is flattened state-major",
-        ("F = E - gamma * P.reshape(S * A, S).T", "F = E - gamma * P.transpose(2, 1, 0).reshape(S, S * A)"),
+        (
+            "F = E - gamma * P.reshape(S * A, S).T",
+            "F = E - gamma * P.transpose(2, 1, 0).reshape(S, S * A)",
+        ),
+    ),
+    _edit(
+        "solve_cmdp_lp/p_reshaped_not_transposed",
+        "builds the flow rows with P.reshape(S, S * A) instead of P^T = P.reshape(S * A, S).T: "
+        "the entries of P in the wrong places",
+        ("F = E - gamma * P.reshape(S * A, S).T", "F = E - gamma * P.reshape(S, S * A)"),
+    ),
+    _edit(
+        "solve_cmdp_lp/returns_normalised_x",
+        "solves the right LP but returns the normalised occupancy (1 - gamma) x, which sums to "
+        "one; the occupancy of (M4a-1.2) sums to 1 / (1 - gamma)",
+        (
+            "    x_opt = np.maximum(x.value, 0.0).reshape(S, A)\n",
+            "    x_opt = (1 - gamma) * np.maximum(x.value, 0.0).reshape(S, A)\n",
+        ),
     ),
 ]
 
@@ -63,14 +87,18 @@ LAGRANGIAN = [
     _edit(
         "lagrangian_dual_ascent/no_projection",
         "[project] does not project the multiplier: lambda <- lambda + lr (J_C - d) can go negative",
-        ("lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (M4a-2.3)",
-         "lam = lam + lr_lambda * (costs[k] - d)  # eq. (M4a-2.3) without the projection"),
+        (
+            "lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (M4a-2.3)",
+            "lam = lam + lr_lambda * (costs[k] - d)  # eq. (M4a-2.3) without the projection",
+        ),
     ),
     _edit(
         "lagrangian_dual_ascent/dual_sign",
         "steps the multiplier the wrong way, lambda <- max(0, lambda - lr (J_C - d))",
-        ("lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (M4a-2.3)",
-         "lam = np.maximum(0.0, lam - lr_lambda * (costs[k] - d))  # wrong direction"),
+        (
+            "lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (M4a-2.3)",
+            "lam = np.maximum(0.0, lam - lr_lambda * (costs[k] - d))  # wrong direction",
+        ),
     ),
     _edit(
         "lagrangian_dual_ascent/bonus_not_penalty",
@@ -80,24 +108,34 @@ LAGRANGIAN = [
     _edit(
         "lagrangian_dual_ascent/normalised_costs",
         "measures the costs with the normalised occupancy (1 - gamma) x against the unnormalised d",
-        ("costs[k] = np.tensordot(C, x, axes=([1, 2], [0, 1]))  # (m,)",
-         "costs[k] = (1 - gamma) * np.tensordot(C, x, axes=([1, 2], [0, 1]))  # normalised"),
+        (
+            "costs[k] = np.tensordot(C, x, axes=([1, 2], [0, 1]))  # (m,)",
+            "costs[k] = (1 - gamma) * np.tensordot(C, x, axes=([1, 2], [0, 1]))  # normalised",
+        ),
     ),
     _edit(
         "lagrangian_dual_ascent/records_updated_lambda",
         "[lams-used] records the multiplier after the dual step instead of the one used for pi_k",
         ("        lams[k] = lam\n", ""),
-        ("        lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (M4a-2.3)\n",
-         "        lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (M4a-2.3)\n"
-         "        lams[k] = lam\n"),
+        (
+            "        lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (M4a-2.3)\n",
+            "        lam = np.maximum(0.0, lam + lr_lambda * (costs[k] - d))  # eq. (M4a-2.3)\n"
+            "        lams[k] = lam\n",
+        ),
     ),
 ]
 
 QUESTIONS = [
-    _full("q_cmdp/deterministic", "answers c): a deterministic policy is always optimal",
-          'answer_cmdp = "c"'),
-    _full("q_cmdp/best_response", "answers b): value iteration at lambda* solves the CMDP",
-          'answer_cmdp = "b"'),
+    _full(
+        "q_cmdp/deterministic",
+        "answers c): a deterministic policy is always optimal",
+        'answer_cmdp = "c"',
+    ),
+    _full(
+        "q_cmdp/best_response",
+        "answers b): value iteration at lambda* solves the CMDP",
+        'answer_cmdp = "b"',
+    ),
 ]
 
 VARIANTS_SOLVE_CMDP_LP = [
@@ -314,6 +352,15 @@ def in_safe_set(points, mu):
     return bool(np.any(np.all(np.isclose(points, mu), axis=1)))
 ''',
     ),
+    _edit(
+        "in_safe_set/inequality_not_equality",
+        "writes sum nu p_i <= mu as an inequality: accepts every mu that dominates a point of "
+        "the hull in each coordinate",
+        (
+            "res = linprog(np.zeros(k), A_eq=A_eq, b_eq=b_eq,",
+            "res = linprog(np.zeros(k), A_ub=points.T, b_ub=mu, A_eq=np.ones((1, k)), b_eq=[1.0],",
+        ),
+    ),
 ]
 
 VARIANTS_IN_SAFE_SET = [
@@ -503,6 +550,12 @@ def cbf_filter(u_ref, h, grad_h, alpha):
     return t * u_ref
 ''',
     ),
+    _edit(
+        "cbf_filter/alpha_ignored",
+        "ignores alpha: the condition grad_h . u >= -h holds for alpha = 1 only",
+        ("if np.all(grad_h @ u_ref >= -alpha * h):", "if np.all(grad_h @ u_ref >= -h):"),
+        ("constraints = [grad_h @ u >= -alpha * h]", "constraints = [grad_h @ u >= -h]"),
+    ),
 ]
 
 VARIANTS_CBF_FILTER = [
@@ -552,7 +605,9 @@ def cbf_filter(u_ref, h, grad_h, alpha):
 ]
 
 QUESTIONS = [
-    _full("q_cocorl/optimal", 'answers "c": safe is not the same as optimal', 'answer_cocorl = "c"'),
+    _full(
+        "q_cocorl/optimal", 'answers "c": safe is not the same as optimal', 'answer_cocorl = "c"'
+    ),
     _full("q_cocorl/same_reward", 'answers "a": the rewards may differ', 'answer_cocorl = "a"'),
 ]
 
@@ -616,22 +671,38 @@ def synthesize_shield(P, labels, delta, unsafe):
         "synthesize_shield/some_successor_safe",
         "[all-successors] calls an action safe when some possible successor stays in W "
         "instead of all of them",
-        ("safe = ~np.any(support[:, None, :, :] & ~ok[None, :, None, :], axis=3)",
-         "safe = np.any(support[:, None, :, :] & ok[None, :, None, :], axis=3)"),
+        (
+            "safe = ~np.any(support[:, None, :, :] & ~ok[None, :, None, :], axis=3)",
+            "safe = np.any(support[:, None, :, :] & ok[None, :, None, :], axis=3)",
+        ),
     ),
     _edit(
         "synthesize_shield/current_q",
         "[next-q] checks each successor s' with the current automaton state q instead of "
         "delta[q, labels[s']], the state after entering s'",
-        ("q_next = delta[:, labels]",
-         "q_next = np.repeat(np.arange(delta.shape[0])[:, None], S, axis=1)"),
+        (
+            "q_next = delta[:, labels]",
+            "q_next = np.repeat(np.arange(delta.shape[0])[:, None], S, axis=1)",
+        ),
     ),
     _edit(
         "synthesize_shield/start_from_all",
         "[start-safe] starts the removal from every product state, unsafe q included, so a "
         "violated run counts as winning and nothing is ever removed",
-        ("W = np.tile(~np.asarray(unsafe, dtype=bool), (S, 1))",
-         "W = np.ones((S, delta.shape[0]), dtype=bool)"),
+        (
+            "W = np.tile(~np.asarray(unsafe, dtype=bool), (S, 1))",
+            "W = np.ones((S, delta.shape[0]), dtype=bool)",
+        ),
+    ),
+    _edit(
+        "synthesize_shield/label_of_current_state",
+        "[next-q] moves the automaton with the label of the state being left, "
+        "delta[q, labels[s]], instead of the state entered, delta[q, labels[s']]",
+        (
+            "ok = W[np.arange(S)[None, :], q_next]  # (Q, S'): (s', delta[q, label(s')]) in W",
+            "ok = W[np.arange(S)[None, None, :], q_next.T[:, :, None]]  # (S, Q, S')",
+        ),
+        ("~ok[None, :, None, :]", "~ok[:, :, None, :]"),
     ),
 ]
 
