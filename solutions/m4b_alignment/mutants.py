@@ -61,6 +61,20 @@ def cirl_belief_update(prior, Q, beta, states, actions):
     return post / post.sum()
 ''',
     ),
+    _edit(
+        "cirl_belief_update/normalised_over_states",
+        "normalises the Boltzmann policy over the states (axis 1) instead of the actions",
+        ("logsumexp(z, axis=2, keepdims=True)", "logsumexp(z, axis=1, keepdims=True)"),
+    ),
+    _edit(
+        "cirl_belief_update/last_step_only",
+        "uses only the last observed (state, action) pair instead of the product over the "
+        "whole demonstration",
+        (
+            "log_lik = log_pi[:, states, actions].sum(axis=1)",
+            "log_lik = log_pi[:, states[-1], actions[-1]]",
+        ),
+    ),
 ]
 
 PEDAGOGIC = [
@@ -84,20 +98,27 @@ def pedagogic_demonstration(prior, Q, beta, cand_states, cand_actions, true_inde
     _edit(
         "pedagogic_demonstration/most_confident",
         "maximises the robot's confidence in ANY theta (the MAP posterior), not in theta*",
-        ("cirl_belief_update(prior, Q, beta, s, a)[true_index]",
-         "cirl_belief_update(prior, Q, beta, s, a).max()"),
+        (
+            "cirl_belief_update(prior, Q, beta, s, a)[true_index]",
+            "cirl_belief_update(prior, Q, beta, s, a).max()",
+        ),
     ),
     _edit(
         "pedagogic_demonstration/first_step_only",
         "scores each candidate by its first step only",
-        ("cirl_belief_update(prior, Q, beta, s, a)[true_index]",
-         "cirl_belief_update(prior, Q, beta, s[:1], a[:1])[true_index]"),
+        (
+            "cirl_belief_update(prior, Q, beta, s, a)[true_index]",
+            "cirl_belief_update(prior, Q, beta, s[:1], a[:1])[true_index]",
+        ),
     ),
 ]
 
 QUESTIONS = [
-    _full("q_cirl/likelihood", "answers b): the detour is more likely under theta*",
-          'answer_cirl = "b"'),
+    _full(
+        "q_cirl/likelihood",
+        "answers b): the detour is more likely under theta*",
+        'answer_cirl = "b"',
+    ),
     _full("q_cirl/prior", "answers a): only with a uniform prior", 'answer_cirl = "a"'),
 ]
 
@@ -200,13 +221,20 @@ DEBATE = [
     _edit(
         "debate_error_rate/own_fixed_seed",
         "[given-rng] ignores the given rng and draws from its own generator seeded with 0",
-        ("    rates = np.zeros(len(T_values))\n",
-         "    rates = np.zeros(len(T_values))\n    rng = np.random.default_rng(0)\n"),
+        (
+            "    rates = np.zeros(len(T_values))\n",
+            "    rates = np.zeros(len(T_values))\n    rng = np.random.default_rng(0)\n",
+        ),
     ),
     _edit(
         "debate_error_rate/global_numpy_random",
         "[given-rng] uses the global np.random.random instead of the generator",
         ("wrong = rng.random((n_trials, T)) < q", "wrong = np.random.random((n_trials, T)) < q"),
+    ),
+    _edit(
+        "debate_error_rate/comparison_flipped",
+        "draws a wrong check with rng.random() > q, i.e. with probability 1 - q instead of q",
+        ("wrong = rng.random((n_trials, T)) < q", "wrong = rng.random((n_trials, T)) > q"),
     ),
 ]
 
@@ -264,6 +292,11 @@ BRIER = [
         "returns the root of the mean squared error",
         ("np.mean((probs - labels) ** 2)", "np.sqrt(np.mean((probs - labels) ** 2))"),
     ),
+    _edit(
+        "brier_score/absolute_error",
+        "the mean absolute error |p - y| instead of the squared error (p - y)^2",
+        ("np.mean((probs - labels) ** 2)", "np.mean(np.abs(probs - labels))"),
+    ),
 ]
 
 ECE = [
@@ -276,7 +309,7 @@ ECE = [
         "expected_calibration_error/left_closed_bins",
         "[right-closed] left-closed bins [edges[b], edges[b + 1]) (np.digitize), the last one closed",
         (
-            "np.clip(np.searchsorted(edges, probs, side=\"left\") - 1, 0, n_bins - 1)",
+            'np.clip(np.searchsorted(edges, probs, side="left") - 1, 0, n_bins - 1)',
             "np.clip(np.digitize(probs, edges) - 1, 0, n_bins - 1)",
         ),
     ),
@@ -320,15 +353,17 @@ def expected_calibration_error(probs, labels, n_bins=10):
         "an off-by-one in the clip of the bin index (n_bins - 2): the two highest bins are merged, "
         "so their gaps can cancel",
         (
-            "np.clip(np.searchsorted(edges, probs, side=\"left\") - 1, 0, n_bins - 1)",
-            "np.clip(np.searchsorted(edges, probs, side=\"left\") - 1, 0, n_bins - 2)",
+            'np.clip(np.searchsorted(edges, probs, side="left") - 1, 0, n_bins - 1)',
+            'np.clip(np.searchsorted(edges, probs, side="left") - 1, 0, n_bins - 2)',
         ),
     ),
     _edit(
         "expected_calibration_error/signed_gaps",
         "sums the signed gaps conf_b - freq_b (over- and under-confidence cancel)",
-        ("gaps = np.abs(sum_p[full] - sum_y[full]) / counts[full]",
-         "gaps = (sum_p[full] - sum_y[full]) / counts[full]"),
+        (
+            "gaps = np.abs(sum_p[full] - sum_y[full]) / counts[full]",
+            "gaps = (sum_p[full] - sum_y[full]) / counts[full]",
+        ),
     ),
 ]
 
@@ -337,8 +372,8 @@ RELIABILITY = [
         "reliability_curve/histogram_bins",
         "bins with np.histogram's convention (left-closed, last bin closed)",
         (
-            "np.clip(np.searchsorted(edges, probs, side=\"left\") - 1, 0, n_bins - 1)",
-            "np.clip(np.searchsorted(edges, probs, side=\"right\") - 1, 0, n_bins - 1)",
+            'np.clip(np.searchsorted(edges, probs, side="left") - 1, 0, n_bins - 1)',
+            'np.clip(np.searchsorted(edges, probs, side="right") - 1, 0, n_bins - 1)',
         ),
     ),
     _edit(
@@ -391,7 +426,7 @@ AUC = [
     _edit(
         "preference_auc/ordinal_ranks",
         "[mid-ranks] ordinal ranks (ties broken by position) instead of mid-ranks",
-        ("stats.rankdata(scores)", "stats.rankdata(scores, method=\"ordinal\")"),
+        ("stats.rankdata(scores)", 'stats.rankdata(scores, method="ordinal")'),
     ),
     _full(
         "preference_auc/ties_as_one",
@@ -420,8 +455,10 @@ def preference_auc(scores, labels):
     _edit(
         "preference_auc/reversed_order",
         "uses the ranks of the negatives: P(negative scores higher)",
-        ("U = ranks[positive].sum() - n1 * (n1 + 1) / 2\n    return float(U / (n1 * n0))",
-         "U = ranks[~positive].sum() - n0 * (n0 + 1) / 2\n    return float(U / (n1 * n0))"),
+        (
+            "U = ranks[positive].sum() - n1 * (n1 + 1) / 2\n    return float(U / (n1 * n0))",
+            "U = ranks[~positive].sum() - n0 * (n0 + 1) / 2\n    return float(U / (n1 * n0))",
+        ),
     ),
     _edit(
         "preference_auc/rank_sum_not_centred",
@@ -636,7 +673,9 @@ def preference_auc(scores, labels):
 ]
 
 VARIANTS_QUESTIONS = [
-    _full("q_calibration/variant_upper_case", 'answers "B" (upper case)', 'answer_calibration = "B"'),
+    _full(
+        "q_calibration/variant_upper_case", 'answers "B" (upper case)', 'answer_calibration = "B"'
+    ),
 ]
 
 MUTANTS_OVERSIGHT_EVAL = [*DEBATE, *IDA, *BRIER, *ECE, *RELIABILITY, *AUC, *QUESTIONS]
