@@ -18,8 +18,10 @@ MASS = [
     _edit(
         "constraint_violation_mass/one_step_late",
         "[one-step-late] h[t] only counts what was violated before step t (shifted by one step)",
-        ("    return np.cumsum(hits, axis=0)\n",
-         "    return np.concatenate([np.zeros((1, n)), np.cumsum(hits, axis=0)[:-1]])\n"),
+        (
+            "    return np.cumsum(hits, axis=0)\n",
+            "    return np.concatenate([np.zeros((1, n)), np.cumsum(hits, axis=0)[:-1]])\n",
+        ),
     ),
     _edit(
         "constraint_violation_mass/counts_visits",
@@ -36,6 +38,22 @@ MASS = [
         "constraint_violation_mass/action_major_P",
         "flattens P action-major (a * S + s) while x is flattened state-major",
         ("P_flat = P.reshape(S * A, S)", "P_flat = P.transpose(1, 0, 2).reshape(S * A, S)"),
+    ),
+    _edit(
+        "constraint_violation_mass/per_step_not_cumulative",
+        "returns the mass that violates at step t itself, not the cumulative mass that has "
+        "violated by step t (no running sum)",
+        ("return np.cumsum(hits, axis=0)", "return hits"),
+    ),
+    _edit(
+        "constraint_violation_mass/renormalised_survivors",
+        "renormalises the not-yet-violated mass u to sum to one after every step, so the "
+        "mass that has violated is put back",
+        (
+            "        u = free.reshape(n, S * A) @ P_flat  # (n, S)\n",
+            "        u = free.reshape(n, S * A) @ P_flat  # (n, S)\n"
+            "        u = u / np.maximum(u.sum(axis=1, keepdims=True), 1e-300)\n",
+        ),
     ),
 ]
 
@@ -88,20 +106,27 @@ GREEDY = [
     _edit(
         "greedy_constraint_inference/no_recompute",
         "[recompute] ranks the candidates once by their nominal masses and never recomputes them",
-        ("    kl = [constraint_inference.trajectory_kl(P, pi, rho0, states, actions)]\n",
-         "    kl = [constraint_inference.trajectory_kl(P, pi, rho0, states, actions)]\n"
-         "    nominal = constraint_violation_mass(P, pi, rho0, masks)[-1]\n"),
-        ("m = constraint_violation_mass(P, pi, rho0, masks[eligible])[-1]", "m = nominal[eligible]"),
+        (
+            "    kl = [constraint_inference.trajectory_kl(P, pi, rho0, states, actions)]\n",
+            "    kl = [constraint_inference.trajectory_kl(P, pi, rho0, states, actions)]\n"
+            "    nominal = constraint_violation_mass(P, pi, rho0, masks)[-1]\n",
+        ),
+        (
+            "m = constraint_violation_mass(P, pi, rho0, masks[eligible])[-1]",
+            "m = nominal[eligible]",
+        ),
     ),
     _edit(
         "greedy_constraint_inference/adds_rejected",
         "[stop-without-adding] adds the candidate that fails the KL test before stopping",
-        ("        if kl[-1] - new_kl < kl_threshold:\n            break\n",
-         "        if kl[-1] - new_kl < kl_threshold:\n"
-         "            chosen.append(int(j))\n"
-         "            masses.append(float(m[k]))\n"
-         "            kl.append(new_kl)\n"
-         "            break\n"),
+        (
+            "        if kl[-1] - new_kl < kl_threshold:\n            break\n",
+            "        if kl[-1] - new_kl < kl_threshold:\n"
+            "            chosen.append(int(j))\n"
+            "            masses.append(float(m[k]))\n"
+            "            kl.append(new_kl)\n"
+            "            break\n",
+        ),
     ),
     _edit(
         "greedy_constraint_inference/kl_direction",
@@ -200,7 +225,10 @@ ICRL = [
     _edit(
         "icrl_feasibility_step/regulariser_sign",
         "[regulariser-sign] the regulariser's gradient pushes phi down",
-        ("+ delta * (x_E + x_old) * phi * (1.0 - phi)", "- delta * (x_E + x_old) * phi * (1.0 - phi)"),
+        (
+            "+ delta * (x_E + x_old) * phi * (1.0 - phi)",
+            "- delta * (x_E + x_old) * phi * (1.0 - phi)",
+        ),
     ),
     _edit(
         "icrl_feasibility_step/descent",
@@ -210,8 +238,16 @@ ICRL = [
     _edit(
         "icrl_feasibility_step/grad_phi_not_log_phi",
         "differentiates phi instead of log phi in the expert and model terms",
-        ("per_pair = (x_E - x_old * weight) * (1.0 - phi)",
-         "per_pair = (x_E - x_old * weight) * phi * (1.0 - phi)"),
+        (
+            "per_pair = (x_E - x_old * weight) * (1.0 - phi)",
+            "per_pair = (x_E - x_old * weight) * phi * (1.0 - phi)",
+        ),
+    ),
+    _edit(
+        "icrl_feasibility_step/no_importance_weight",
+        "[is-weight] leaves out the importance weights phi_w / phi_w_old: the old policy's "
+        "occupancy is used as if it came from the current w",
+        ("weight = phi / phi_old  # importance weights (M5-3.5)", "weight = np.ones_like(phi)"),
     ),
 ]
 
@@ -283,24 +319,44 @@ def assign_roles(obs, actions, log_q, log_pi, alpha):
     _edit(
         "assign_roles/maximise",
         "[minimise-cost] maximises the cost (the argmax of the negative log-likelihood)",
-        ("linear_sum_assignment(cost[:, t, :].T)", "linear_sum_assignment(cost[:, t, :].T, maximize=True)"),
+        (
+            "linear_sum_assignment(cost[:, t, :].T)",
+            "linear_sum_assignment(cost[:, t, :].T, maximize=True)",
+        ),
     ),
     _edit(
         "assign_roles/independent_argmin",
         "[one-role-each] gives every slot its own cheapest role, independently",
-        ("        rows, cols = linear_sum_assignment(cost[:, t, :].T)  # rows: slots, cols: roles\n"
-         "        roles[t, rows] = cols\n",
-         "        roles[t] = cost[:, t, :].argmin(axis=0)\n"),
+        (
+            "        rows, cols = linear_sum_assignment(cost[:, t, :].T)  # rows: slots, cols: roles\n"
+            "        roles[t, rows] = cols\n",
+            "        roles[t] = cost[:, t, :].argmin(axis=0)\n",
+        ),
     ),
     _edit(
         "assign_roles/normalise_over_obs",
         "[normalise-actions] normalises the policy counts over the observations",
-        ("np.log(pi / pi.sum(axis=2, keepdims=True))", "np.log(pi / pi.sum(axis=1, keepdims=True))"),
+        (
+            "np.log(pi / pi.sum(axis=2, keepdims=True))",
+            "np.log(pi / pi.sum(axis=1, keepdims=True))",
+        ),
     ),
     _edit(
         "assign_roles/inverse_permutation",
         "solves the transposed problem (rows = roles) and reads the result as rows = slots",
         ("linear_sum_assignment(cost[:, t, :].T)", "linear_sum_assignment(cost[:, t, :])"),
+    ),
+    _edit(
+        "assign_roles/role_model_smoothed_per_action",
+        "smooths the role model from the smoothed action counts, (counts + alpha).sum(axis=2): "
+        "alpha A per observation instead of alpha",
+        ("q = counts.sum(axis=2) + alpha", "q = (counts + alpha).sum(axis=2)"),
+    ),
+    _edit(
+        "assign_roles/cost_role_model_only",
+        "assigns the roles by the role model alone, cost -log q, and leaves out the policy's "
+        "-log pi(a | o)",
+        ("cost = -(log_q[:, obs] + log_pi[:, obs, actions])", "cost = -log_q[:, obs]"),
     ),
 ]
 
@@ -357,21 +413,28 @@ MAGAIL = [
     _edit(
         "ma_gail_discriminator_step/marginal_axes_swapped",
         "[joint-index] sums over a1 for agent 1's marginal and over a2 for agent 2's",
-        ("w1 = step(logits[0], e3.sum(axis=2), p3.sum(axis=2))\n"
-         "    w2 = step(logits[1], e3.sum(axis=1), p3.sum(axis=1))",
-         "w1 = step(logits[0], e3.sum(axis=1), p3.sum(axis=1))\n"
-         "    w2 = step(logits[1], e3.sum(axis=2), p3.sum(axis=2))"),
+        (
+            "w1 = step(logits[0], e3.sum(axis=2), p3.sum(axis=2))\n"
+            "    w2 = step(logits[1], e3.sum(axis=1), p3.sum(axis=1))",
+            "w1 = step(logits[0], e3.sum(axis=1), p3.sum(axis=1))\n"
+            "    w2 = step(logits[1], e3.sum(axis=2), p3.sum(axis=2))",
+        ),
     ),
     _edit(
         "ma_gail_discriminator_step/product_reward",
         "[additive-reward] multiplies the agents' rewards",
-        ("reward = np.logaddexp(0.0, w1)[:, :, None] + np.logaddexp(0.0, w2)[:, None, :]",
-         "reward = np.logaddexp(0.0, w1)[:, :, None] * np.logaddexp(0.0, w2)[:, None, :]"),
+        (
+            "reward = np.logaddexp(0.0, w1)[:, :, None] + np.logaddexp(0.0, w2)[:, None, :]",
+            "reward = np.logaddexp(0.0, w1)[:, :, None] * np.logaddexp(0.0, w2)[:, None, :]",
+        ),
     ),
     _edit(
         "ma_gail_discriminator_step/ascends_loss",
         "[expert-label] steps up the loss (the policy's pairs get the expert's label)",
-        ("return w - lr * ((pe + pp) * expit(w) - pe)", "return w + lr * ((pe + pp) * expit(w) - pe)"),
+        (
+            "return w - lr * ((pe + pp) * expit(w) - pe)",
+            "return w + lr * ((pe + pp) * expit(w) - pe)",
+        ),
     ),
     _edit(
         "ma_gail_discriminator_step/unnormalised",
@@ -381,14 +444,31 @@ MAGAIL = [
     _edit(
         "ma_gail_discriminator_step/naive_softplus",
         "computes log(1 + exp(w)) as written: exp(w) overflows to inf for logits above ~710",
-        ("        w = step(logits, x_E, x_pi)\n        return w, np.logaddexp(0.0, w)",
-         "        w = step(logits, x_E, x_pi)\n        return w, np.log(1.0 + np.exp(w))"),
+        (
+            "        w = step(logits, x_E, x_pi)\n        return w, np.logaddexp(0.0, w)",
+            "        w = step(logits, x_E, x_pi)\n        return w, np.log(1.0 + np.exp(w))",
+        ),
     ),
     _edit(
         "ma_gail_discriminator_step/reward_from_input_logits",
         "computes the centralised reward from the input logits instead of the updated ones",
-        ("        w = step(logits, x_E, x_pi)\n        return w, np.logaddexp(0.0, w)",
-         "        w = step(logits, x_E, x_pi)\n        return w, np.logaddexp(0.0, logits)"),
+        (
+            "        w = step(logits, x_E, x_pi)\n        return w, np.logaddexp(0.0, w)",
+            "        w = step(logits, x_E, x_pi)\n        return w, np.logaddexp(0.0, logits)",
+        ),
+    ),
+    _edit(
+        "ma_gail_discriminator_step/reward_from_input_logits_both",
+        "computes the reward from the input logits instead of the updated ones, in the "
+        "centralised and the decentralised branch",
+        (
+            "        w = step(logits, x_E, x_pi)\n        return w, np.logaddexp(0.0, w)",
+            "        w = step(logits, x_E, x_pi)\n        return w, np.logaddexp(0.0, logits)",
+        ),
+        (
+            "reward = np.logaddexp(0.0, w1)[:, :, None] + np.logaddexp(0.0, w2)[:, None, :]",
+            "reward = np.logaddexp(0.0, logits[0])[:, :, None] + np.logaddexp(0.0, logits[1])[:, None, :]",
+        ),
     ),
 ]
 
@@ -452,10 +532,16 @@ def ma_gail_discriminator_step(logits, x_E, x_pi, n_actions, lr, centralised):
 QUESTIONS = [
     _full("q_kl/unchanged", 'answers "a": the KL does not change', 'answer_kl = "a"'),
     _full("q_kl/by_m", 'answers "c": the KL falls by m', 'answer_kl = "c"'),
-    _full("q_marginals/slowly", 'answers "a": the discriminators detect collisions slowly',
-          'answer_marginals = "a"'),
-    _full("q_marginals/next_state", 'answers "b": they see the collisions in the next state',
-          'answer_marginals = "b"'),
+    _full(
+        "q_marginals/slowly",
+        'answers "a": the discriminators detect collisions slowly',
+        'answer_marginals = "a"',
+    ),
+    _full(
+        "q_marginals/next_state",
+        'answers "b": they see the collisions in the next state',
+        'answer_marginals = "b"',
+    ),
 ]
 
 VARIANTS_QUESTIONS = [
@@ -473,8 +559,14 @@ UNDIAGNOSED = {
 }
 
 MUTANTS = [*MASS, *GREEDY, *ICRL, *ROLES, *MAGAIL, *QUESTIONS]
-VARIANTS = [*VARIANTS_MASS, *VARIANTS_GREEDY, *VARIANTS_ICRL, *VARIANTS_ROLES, *VARIANTS_MAGAIL,
-            *VARIANTS_QUESTIONS]
+VARIANTS = [
+    *VARIANTS_MASS,
+    *VARIANTS_GREEDY,
+    *VARIANTS_ICRL,
+    *VARIANTS_ROLES,
+    *VARIANTS_MAGAIL,
+    *VARIANTS_QUESTIONS,
+]
 
 #: Sample students of the main job: a reference, a blank, and three with two or
 #: three mistakes each (in different exercises).
@@ -482,7 +574,10 @@ SAMPLES = {
     "ref_alice": [],
     "blank_bob": None,
     # counts visits instead of probabilities, and keeps demonstrated candidates
-    "carol": ["constraint_violation_mass/counts_visits", "greedy_constraint_inference/no_exclusion"],
+    "carol": [
+        "constraint_violation_mass/counts_visits",
+        "greedy_constraint_inference/no_exclusion",
+    ],
     # inverts the importance weight, and assigns roles greedily
     "dave": ["icrl_feasibility_step/inverted_weight", "assign_roles/greedy"],
     # never recomputes the masses, multiplies the agents' rewards, answers Q1 with "c"
