@@ -26,8 +26,10 @@ OPTION_MODEL = [
         "[beta-next-state] applies the termination of the state the step starts from, "
         "diag(beta) P_pi: termination one step late",
         ("M = gamma * P_pi * (1.0 - beta)[None, :]", "M = gamma * (1.0 - beta)[:, None] * P_pi"),
-        ("P_o = np.linalg.solve(lhs, gamma * P_pi * beta[None, :])",
-         "P_o = np.linalg.solve(lhs, gamma * beta[:, None] * P_pi)"),
+        (
+            "P_o = np.linalg.solve(lhs, gamma * P_pi * beta[None, :])",
+            "P_o = np.linalg.solve(lhs, gamma * beta[:, None] * P_pi)",
+        ),
     ),
     _edit(
         "option_model/reward_not_policy_weighted",
@@ -37,8 +39,43 @@ OPTION_MODEL = [
     _edit(
         "option_model/stop_mass_without_beta",
         "forgets diag(beta) in the stopping mass: P_o = (I - M)^{-1} gamma P_pi",
-        ("P_o = np.linalg.solve(lhs, gamma * P_pi * beta[None, :])",
-         "P_o = np.linalg.solve(lhs, gamma * P_pi)"),
+        (
+            "P_o = np.linalg.solve(lhs, gamma * P_pi * beta[None, :])",
+            "P_o = np.linalg.solve(lhs, gamma * P_pi)",
+        ),
+    ),
+    _edit(
+        "option_model/p_o_without_gamma",
+        "[discount] leaves the gamma of the final step out of P_o: gamma P_pi diag(beta) "
+        "becomes P_pi diag(beta)",
+        (
+            "P_o = np.linalg.solve(lhs, gamma * P_pi * beta[None, :])",
+            "P_o = np.linalg.solve(lhs, P_pi * beta[None, :])",
+        ),
+    ),
+    _edit(
+        "option_model/beta_and_one_minus_beta_swapped",
+        "swaps the continuation and the stopping weights: carries on with beta and stops "
+        "with 1 - beta",
+        ("M = gamma * P_pi * (1.0 - beta)[None, :]", "M = gamma * P_pi * beta[None, :]"),
+        (
+            "P_o = np.linalg.solve(lhs, gamma * P_pi * beta[None, :])",
+            "P_o = np.linalg.solve(lhs, gamma * P_pi * (1.0 - beta)[None, :])",
+        ),
+    ),
+    _edit(
+        "option_model/p_pi_transposed",
+        "builds P_pi transposed, P_pi[s', s] (einsum 'sa,sat->ts')",
+        ('P_pi = np.einsum("sa,sat->st", pi, P)', 'P_pi = np.einsum("sa,sat->ts", pi, P)'),
+    ),
+    _edit(
+        "option_model/r_o_never_stops",
+        "computes R_o as if the option never stopped, (I - gamma P_pi)^{-1} r_pi, without "
+        "the continuation weights 1 - beta",
+        (
+            "R_o = np.linalg.solve(lhs, r_pi)",
+            "R_o = np.linalg.solve(np.eye(S) - gamma * P_pi, r_pi)",
+        ),
     ),
 ]
 
@@ -86,25 +123,30 @@ SMDP = [
     _edit(
         "smdp_value_iteration/extra_gamma",
         "[extra-gamma] discounts the option models a second time: R_o + gamma P_o V",
-        ("Q = np.where(I_O, R_O + P_O @ V, -np.inf)  # (O, S)",
-         "Q = np.where(I_O, R_O + gamma * P_O @ V, -np.inf)  # (O, S)"),
-        ("Q = np.where(I_O, R_O + P_O @ V, -np.inf)\n    return",
-         "Q = np.where(I_O, R_O + gamma * P_O @ V, -np.inf)\n    return"),
+        (
+            "Q = np.where(I_O, R_O + P_O @ V, -np.inf)  # (O, S)",
+            "Q = np.where(I_O, R_O + gamma * P_O @ V, -np.inf)  # (O, S)",
+        ),
+        (
+            "Q = np.where(I_O, R_O + P_O @ V, -np.inf)\n    return",
+            "Q = np.where(I_O, R_O + gamma * P_O @ V, -np.inf)\n    return",
+        ),
     ),
     _edit(
         "smdp_value_iteration/gamma_not_own_discount",
         "[own-discount] replaces each option's own discounting by one factor gamma (normalises "
         "the rows of P_o and multiplies by gamma)",
-        ("P_O = np.stack([m[1] for m in models])  # (O, S, S)",
-         "P_O = np.stack([m[1] for m in models])  # (O, S, S)\n"
-         "    P_O = gamma * P_O / np.maximum(P_O.sum(axis=2, keepdims=True), 1e-300)"),
+        (
+            "P_O = np.stack([m[1] for m in models])  # (O, S, S)",
+            "P_O = np.stack([m[1] for m in models])  # (O, S, S)\n"
+            "    P_O = gamma * P_O / np.maximum(P_O.sum(axis=2, keepdims=True), 1e-300)",
+        ),
     ),
     _edit(
         "smdp_value_iteration/ignores_initiation",
         "[initiation] takes the max over all options, ignoring their initiation sets",
         ("Q = np.where(I_O, R_O + P_O @ V, -np.inf)  # (O, S)", "Q = R_O + P_O @ V  # (O, S)"),
-        ("Q = np.where(I_O, R_O + P_O @ V, -np.inf)\n    return",
-         "Q = R_O + P_O @ V\n    return"),
+        ("Q = np.where(I_O, R_O + P_O @ V, -np.inf)\n    return", "Q = R_O + P_O @ V\n    return"),
     ),
     _edit(
         "smdp_value_iteration/ten_backups",
@@ -114,24 +156,29 @@ SMDP = [
     _edit(
         "smdp_value_iteration/disallowed_as_zero",
         "gives an option that may not start the value 0 instead of leaving it out of the max",
-        ("Q = np.where(I_O, R_O + P_O @ V, -np.inf)  # (O, S)",
-         "Q = np.where(I_O, R_O + P_O @ V, 0.0)  # (O, S)"),
-        ("Q = np.where(I_O, R_O + P_O @ V, -np.inf)\n    return",
-         "Q = np.where(I_O, R_O + P_O @ V, 0.0)\n    return"),
+        (
+            "Q = np.where(I_O, R_O + P_O @ V, -np.inf)  # (O, S)",
+            "Q = np.where(I_O, R_O + P_O @ V, 0.0)  # (O, S)",
+        ),
+        (
+            "Q = np.where(I_O, R_O + P_O @ V, -np.inf)\n    return",
+            "Q = np.where(I_O, R_O + P_O @ V, 0.0)\n    return",
+        ),
     ),
     _edit(
         "smdp_value_iteration/choice_unmasked",
         "computes V over the allowed options but picks choice among all options, also those "
         "that may not start",
-        ("Q = np.where(I_O, R_O + P_O @ V, -np.inf)\n    return",
-         "Q = R_O + P_O @ V\n    return"),
+        ("Q = np.where(I_O, R_O + P_O @ V, -np.inf)\n    return", "Q = R_O + P_O @ V\n    return"),
     ),
     _edit(
         "smdp_value_iteration/divides_by_gamma",
         "writes the stopping rule as delta <= tol (1 - gamma) / gamma: a division by zero at "
         "gamma = 0",
-        ("threshold = tol * (1 - gamma) / gamma if gamma > 0 else np.inf",
-         "threshold = tol * (1 - gamma) / gamma"),
+        (
+            "threshold = tol * (1 - gamma) / gamma if gamma > 0 else np.inf",
+            "threshold = tol * (1 - gamma) / gamma",
+        ),
     ),
 ]
 
@@ -194,8 +241,10 @@ ORI = [
         "optimal_internal_reward/internal_utility",
         "[objective-utility] scores each candidate by its own internal reward w instead of the "
         "designer's objective utility",
-        ("        return float(np.mean([w_objective[agent(w, s)].sum() for s in seeds]))",
-         "        return float(np.mean([np.asarray(w, dtype=float)[agent(w, s)].sum() for s in seeds]))"),
+        (
+            "        return float(np.mean([w_objective[agent(w, s)].sum() for s in seeds]))",
+            "        return float(np.mean([np.asarray(w, dtype=float)[agent(w, s)].sum() for s in seeds]))",
+        ),
     ),
     _edit(
         "optimal_internal_reward/range_seeds",
@@ -210,8 +259,26 @@ ORI = [
     _edit(
         "optimal_internal_reward/sum_not_mean",
         "sums the utilities over the seeds instead of averaging them",
-        ("        return float(np.mean([w_objective[agent(w, s)].sum() for s in seeds]))",
-         "        return float(np.sum([w_objective[agent(w, s)].sum() for s in seeds]))"),
+        (
+            "        return float(np.mean([w_objective[agent(w, s)].sum() for s in seeds]))",
+            "        return float(np.sum([w_objective[agent(w, s)].sum() for s in seeds]))",
+        ),
+    ),
+    _edit(
+        "optimal_internal_reward/seeds_shifted_per_candidate",
+        "[seeds] runs candidate g with the seeds s + g, so the candidates are not compared "
+        "on the same lifetimes",
+        ("    def score(w):\n", "    def score(w, g=0):\n"),
+        ("agent(w, s)", "agent(w, s + g)"),
+        ("[score(w) for w in grid]", "[score(w, g) for g, w in enumerate(grid)]"),
+    ),
+    _edit(
+        "optimal_internal_reward/ties_to_last",
+        "breaks ties towards the highest index instead of the lowest",
+        (
+            "return int(np.argmax(mean_utility)),",
+            "return int(np.flatnonzero(mean_utility == mean_utility.max())[-1]),",
+        ),
     ),
 ]
 
@@ -264,28 +331,50 @@ PGRD = [
     _edit(
         "pgrd_gradient/no_temperature",
         "[tau] forgets the 1 / tau of the softmax in the gradient",
-        ("return mu, mu[:, :, None] / tau * (dQ - mean[:, None, :])",
-         "return mu, mu[:, :, None] * (dQ - mean[:, None, :])"),
+        (
+            "return mu, mu[:, :, None] / tau * (dQ - mean[:, None, :])",
+            "return mu, mu[:, :, None] * (dQ - mean[:, None, :])",
+        ),
     ),
     _edit(
         "pgrd_gradient/no_centring",
         "[centre] differentiates the softmax as mu / tau * dQ, without subtracting the mean",
-        ("return mu, mu[:, :, None] / tau * (dQ - mean[:, None, :])",
-         "return mu, mu[:, :, None] / tau * dQ"),
+        (
+            "return mu, mu[:, :, None] / tau * (dQ - mean[:, None, :])",
+            "return mu, mu[:, :, None] / tau * dQ",
+        ),
     ),
     _edit(
         "pgrd_gradient/ignores_max",
         "[max-depth] a planner gradient that ignores the max at depth > 1: dQ = phi at every depth",
-        ("dQ = phi + gamma * np.einsum(\"sat,tk->sak\", P, dV)  # (S, A, K)",
-         "dQ = phi  # (S, A, K): the recursion ignored"),
+        (
+            'dQ = phi + gamma * np.einsum("sat,tk->sak", P, dV)  # (S, A, K)',
+            "dQ = phi  # (S, A, K): the recursion ignored",
+        ),
     ),
     _edit(
         "pgrd_gradient/mean_not_argmax",
         "[max-depth] follows the average of dQ over the next actions instead of the argmax",
-        ("b = Q.argmax(axis=1)  # (S,) argmax in each next state\n"
-         "        V, dV = Q[np.arange(S), b], dQ[np.arange(S), b]  # (S,), (S, K)",
-         "b = Q.argmax(axis=1)  # (S,) argmax in each next state\n"
-         "        V, dV = Q[np.arange(S), b], dQ.mean(axis=1)  # (S,), (S, K)"),
+        (
+            "b = Q.argmax(axis=1)  # (S,) argmax in each next state\n"
+            "        V, dV = Q[np.arange(S), b], dQ[np.arange(S), b]  # (S,), (S, K)",
+            "b = Q.argmax(axis=1)  # (S,) argmax in each next state\n"
+            "        V, dV = Q[np.arange(S), b], dQ.mean(axis=1)  # (S,), (S, K)",
+        ),
+    ),
+    _edit(
+        "pgrd_gradient/max_of_gradient",
+        "[max-depth] takes the elementwise max of dQ over the next actions instead of dQ at "
+        "the maximising action b*(s')",
+        (
+            "V, dV = Q[np.arange(S), b], dQ[np.arange(S), b]  # (S,), (S, K)",
+            "V, dV = Q[np.arange(S), b], dQ.max(axis=1)  # (S,), (S, K)",
+        ),
+    ),
+    _edit(
+        "pgrd_gradient/recursion_without_phi",
+        "leaves the immediate reward's gradient phi out of the recursion: dQ = gamma P dV",
+        ("dQ = phi + gamma * np.einsum(", "dQ = gamma * np.einsum("),
     ),
 ]
 
@@ -356,13 +445,18 @@ ELLIPSOID = [
     _edit(
         "ellipsoid_repeated_irl/no_scale",
         "[scale] leaves out the factor d^2 / (d^2 - 1) of the shape matrix",
-        ("A = d**2 / (d**2 - 1) * (A - 2 / (d + 1) * np.outer(b, b))",
-         "A = A - 2 / (d + 1) * np.outer(b, b)"),
+        (
+            "A = d**2 / (d**2 - 1) * (A - 2 / (d + 1) * np.outer(b, b))",
+            "A = A - 2 / (d + 1) * np.outer(b, b)",
+        ),
     ),
     _edit(
         "ellipsoid_repeated_irl/any_loss_is_a_mistake",
         "[threshold] counts every positive loss as a mistake (loss > 0 instead of > eps)",
-        ("if (R_t + theta_star) @ (x_star - x) > eps:", "if (R_t + theta_star) @ (x_star - x) > 0:"),
+        (
+            "if (R_t + theta_star) @ (x_star - x) > eps:",
+            "if (R_t + theta_star) @ (x_star - x) > 0:",
+        ),
     ),
     _edit(
         "ellipsoid_repeated_irl/centre_step_over_d",
@@ -372,13 +466,24 @@ ELLIPSOID = [
     _edit(
         "ellipsoid_repeated_irl/radius_not_squared",
         "starts from A = r0 I instead of r0^2 I: the shape matrix holds the squared radius",
-        ("A = (np.sqrt(d) * (1 + eps / 2)) ** 2 * np.eye(d)",
-         "A = np.sqrt(d) * (1 + eps / 2) * np.eye(d)"),
+        (
+            "A = (np.sqrt(d) * (1 + eps / 2)) ** 2 * np.eye(d)",
+            "A = np.sqrt(d) * (1 + eps / 2) * np.eye(d)",
+        ),
     ),
     _edit(
         "ellipsoid_repeated_irl/loss_at_least_eps",
         "counts a loss equal to eps as a mistake (loss >= eps instead of > eps)",
-        ("if (R_t + theta_star) @ (x_star - x) > eps:", "if (R_t + theta_star) @ (x_star - x) >= eps:"),
+        (
+            "if (R_t + theta_star) @ (x_star - x) > eps:",
+            "if (R_t + theta_star) @ (x_star - x) >= eps:",
+        ),
+    ),
+    _edit(
+        "ellipsoid_repeated_irl/proposal_without_task_reward",
+        "proposes the arm that is best for the centre c alone, argmax x . c, forgetting the "
+        "task reward R_t",
+        ("x = X[np.argmax(X @ (R_t + c))]", "x = X[np.argmax(X @ c)]"),
     ),
 ]
 
@@ -440,29 +545,37 @@ NG = [
         "in_consistent_reward_set/strict_inequality",
         "[zero] demands a strictly positive margin for every other action (> 0): rewards with ties, "
         "such as R = 0, are rejected",
-        ("        return bool(margins.min() >= -1e-9)",
-         "        others = np.ones(margins.shape, bool)\n"
-         "        others[np.arange(S), pi_star] = False\n"
-         "        return bool(margins[others].min() > 0)"),
+        (
+            "        return bool(margins.min() >= -1e-9)",
+            "        others = np.ones(margins.shape, bool)\n"
+            "        others[np.arange(S), pi_star] = False\n"
+            "        return bool(margins[others].min() > 0)",
+        ),
     ),
     _edit(
         "in_consistent_reward_set/sign_flipped",
         "[sign] uses P_a - P_pi* instead of P_pi* - P_a",
-        ("margins = (P_pi @ V)[:, None] - P @ V  # (S, A): (P_pi - P_a) V",
-         "margins = P @ V - (P_pi @ V)[:, None]  # (S, A): (P_a - P_pi) V"),
+        (
+            "margins = (P_pi @ V)[:, None] - P @ V  # (S, A): (P_pi - P_a) V",
+            "margins = P @ V - (P_pi @ V)[:, None]  # (S, A): (P_a - P_pi) V",
+        ),
     ),
     _edit(
         "in_consistent_reward_set/state_reward_only",
         "[shaping] turns an (S, A) reward into a state reward by averaging over actions",
-        ("    R = np.asarray(R, dtype=float)\n    if R.ndim == 1:",
-         "    R = np.asarray(R, dtype=float)\n    if R.ndim == 2:\n        R = R.mean(axis=1)\n"
-         "    if R.ndim == 1:"),
+        (
+            "    R = np.asarray(R, dtype=float)\n    if R.ndim == 1:",
+            "    R = np.asarray(R, dtype=float)\n    if R.ndim == 2:\n        R = R.mean(axis=1)\n"
+            "    if R.ndim == 1:",
+        ),
     ),
     _edit(
         "in_consistent_reward_set/one_step_margin",
         "checks the one-step margin (P_pi* - P_a) R without (I - gamma P_pi*)^{-1}",
-        ("V = np.linalg.solve(np.eye(S) - gamma * P_pi, R)  # (I - gamma P_pi)^{-1} R",
-         "V = R  # the inverse forgotten"),
+        (
+            "V = np.linalg.solve(np.eye(S) - gamma * P_pi, R)  # (I - gamma P_pi)^{-1} R",
+            "V = R  # the inverse forgotten",
+        ),
     ),
 ]
 
@@ -512,7 +625,9 @@ def in_consistent_reward_set(P, pi_star, R, gamma):
 QUESTIONS = [
     _full("q_options/higher_values", 'answers "a": options raise V*', 'answer_options = "a"'),
     _full("q_options/lower_values", 'answers "d": options lower V*', 'answer_options = "d"'),
-    _full("q_bait/misspecified", 'answers "a": the objective was misspecified', 'answer_bait = "a"'),
+    _full(
+        "q_bait/misspecified", 'answers "a": the objective was misspecified', 'answer_bait = "a"'
+    ),
     _full("q_bait/ratio", 'answers "c": only the ratio matters', 'answer_bait = "c"'),
 ]
 
@@ -522,8 +637,15 @@ VARIANTS_QUESTIONS = [
 ]
 
 MUTANTS = [*OPTION_MODEL, *SMDP, *ORI, *PGRD, *ELLIPSOID, *NG, *QUESTIONS]
-VARIANTS = [*VARIANTS_OPTION_MODEL, *VARIANTS_SMDP, *VARIANTS_ORI, *VARIANTS_PGRD,
-            *VARIANTS_ELLIPSOID, *VARIANTS_NG, *VARIANTS_QUESTIONS]
+VARIANTS = [
+    *VARIANTS_OPTION_MODEL,
+    *VARIANTS_SMDP,
+    *VARIANTS_ORI,
+    *VARIANTS_PGRD,
+    *VARIANTS_ELLIPSOID,
+    *VARIANTS_NG,
+    *VARIANTS_QUESTIONS,
+]
 
 #: Sample students of the main job: a reference, a blank, and three with two mistakes each
 #: (in different exercises).
