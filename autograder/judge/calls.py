@@ -52,14 +52,26 @@ def _children(pid: int) -> list[int]:
     return out
 
 
-def _unix_inodes(pid: int) -> set[str]:
-    """Inodes of the unix sockets in ``pid``'s network namespace (/proc/<pid>/net/unix)."""
+def _unix_inodes(pid: int | str) -> set[str] | None:
+    """Inodes of the unix sockets in ``pid``'s network namespace (/proc/<pid>/net/unix;
+    ``"self"``: the judge's own), or None when it cannot be read (the process is gone)."""
     try:
         with open(f"/proc/{pid}/net/unix") as fh:
             next(fh, None)
             return {line.split()[6] for line in fh if len(line.split()) > 6}
     except OSError:
-        return set()
+        return None
+
+
+def _protocol(path: str) -> str | None:
+    """The kernel's name for the protocol of the socket at ``path`` (``/proc/<pid>/fd/<n>``):
+    ``"UNIX-STREAM"``, ``"UNIX"``, ``"TCP"``, ``"UDPv6"``, ``"NETLINK"`` ... (the socket
+    file system's ``system.sockprotoname`` attribute), or None where it cannot be read."""
+    try:
+        name = os.getxattr(path, "system.sockprotoname")
+    except (OSError, AttributeError):
+        return None
+    return name.rstrip(b"\0").decode("ascii", "replace") or None
 
 
 class ProcessWatch:
@@ -77,8 +89,16 @@ class ProcessWatch:
         self.max_extra = 0
         self.sockets = 0
         self.base_sockets: set[str] = set()
-        self.base = set(self.pids())
-        self.base_sockets = self._socket_inodes()  # the channel to the judge
+        # the baseline, read until two readings agree: a tree that changes while it is read
+        # (a fresh sandbox's init forks the interpreter and closes its own descriptors) can
+        # give a reading with neither the new process nor the channel to the judge
+        before = (set(self.pids()), self._socket_inodes())
+        for _ in range(20):
+            now = (set(self.pids()), self._socket_inodes())
+            if now == before:
+                break
+            before = now
+        self.base, self.base_sockets = now  # its processes; its channel to the judge
 
     def pids(self) -> list[int]:
         """Every live process of the tree (breadth first)."""
@@ -101,35 +121,60 @@ class ProcessWatch:
                 total += st[1]
         return total
 
-    def _socket_fds(self) -> Iterator[tuple[int, str]]:
-        """``(pid, inode)`` for every socket file descriptor the tree holds."""
+    def _socket_fds(self) -> Iterator[tuple[int, str, str]]:
+        """``(pid, /proc path of the descriptor, inode)`` for every socket the tree holds."""
         for pid in self.pids():
             try:
                 fds = os.listdir(f"/proc/{pid}/fd")
             except OSError:
                 continue
             for fd in fds:
+                path = f"/proc/{pid}/fd/{fd}"
                 try:
-                    link = os.readlink(f"/proc/{pid}/fd/{fd}")
+                    link = os.readlink(path)
                 except OSError:
                     continue
                 if link.startswith("socket:["):
-                    yield pid, link[8:-1]
+                    yield pid, path, link[8:-1]
 
     def _sockets(self) -> int:
-        """Network (non-unix) sockets held by the tree, beyond those it started with (its
-        channel to the judge); libraries' socket pairs are unix sockets and never count."""
+        """Network (non-unix) sockets held by the tree, beyond those it started with.
+
+        A unix socket never counts, wherever it was made: libraries' socket pairs, and the
+        channel to the judge, which the judge made in its own network namespace (so it is
+        not in the sandbox's /proc/<pid>/net/unix) and which is in the baseline only when
+        the baseline was read while the tree held it. The protocol comes from the socket
+        itself (``system.sockprotoname``); where the kernel does not say, from the unix
+        tables of the holder's network namespace and the judge's.
+        """
         n = 0
-        unix: set[str] | None = None
-        for pid, inode in self._socket_fds():
-            if unix is None:
-                unix = _unix_inodes(pid)
-            if inode not in unix and inode not in self.base_sockets:
+        tables: dict[int | str, set[str] | None] = {}
+        for pid, path, inode in self._socket_fds():
+            if inode in self.base_sockets:
+                continue
+            protocol = _protocol(path)
+            try:
+                same = os.readlink(path) == f"socket:[{inode}]"
+            except OSError:
+                same = False
+            if not same:  # closed (or the descriptor reused) meanwhile: nothing to count
+                continue
+            if protocol is not None:
+                if not protocol.startswith("UNIX"):
+                    n += 1
+                continue
+            for where in (pid, "self"):
+                if where not in tables:
+                    tables[where] = _unix_inodes(where)
+            holder = tables[pid]
+            if holder is None:  # the process is gone: it holds nothing now
+                continue
+            if inode not in holder and inode not in (tables["self"] or ()):
                 n += 1
         return n
 
     def _socket_inodes(self) -> set[str]:
-        return {inode for _, inode in self._socket_fds()}
+        return {inode for _, _, inode in self._socket_fds()}
 
     def observe(self, final: bool = False) -> None:
         """Sample the tree: network sockets now; processes beyond the start ones when
