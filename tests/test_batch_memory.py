@@ -1,0 +1,93 @@
+"""A submission that runs out of memory stops only itself: the batch goes on, nobody else changes.
+
+Its processes together pass the submission's memory limit, so the kernel's OOM
+killer ends one of them inside the sandbox's own cgroup (``course-kit/
+judge-<pid>/sandbox-<keeper>``, autograder/sandbox/cgroups.py); the grading
+process, the zygotes and the judge are outside that cgroup and cannot be
+chosen. Graded in process (``workers=1``) and on a pool of two.
+"""
+
+from __future__ import annotations
+
+import shutil
+import textwrap
+from pathlib import Path
+
+import _batch_helpers as helpers
+import pytest
+
+from autograder.batch import executor as batch
+from autograder.notebook import notebooks as nbs
+from autograder.qa import mutants as mut
+from autograder.sandbox import cgroups
+from autograder.sandbox.zygote import Limits
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(
+        not isinstance(cgroups.probe().get("memory"), dict),
+        reason=f"no memory cgroup for sandboxes here: {cgroups.probe().get('memory')}",
+    ),
+]
+
+#: four forked children and the parent each touch 500 MB: 2.5 GB under a 2 GiB limit (each
+#: one alone stays under the 2 GiB address-space limit); ``double`` is right only when all
+#: five processes came through, so whichever one the kernel stops, it loses its points
+HOG = textwrap.dedent("""\
+    import os, time
+    def _touch():
+        block = bytearray(500 * 2**20)
+        for i in range(0, len(block), 4096):
+            block[i] = 1
+        return block
+    def double(x):
+        kids = []
+        for _ in range(4):
+            pid = os.fork()
+            if pid == 0:
+                try:
+                    _touch()
+                    time.sleep(2)
+                finally:
+                    os._exit(0)
+            kids.append(pid)
+        block = _touch()
+        codes = [os.waitpid(pid, 0)[1] for pid in kids]
+        return 2 * x if not any(codes) else None
+    """)
+LIMITS = Limits(memory_bytes=2 * 2**30, wall_seconds=90)
+
+
+@pytest.fixture(scope="module")
+def course(tmp_path_factory) -> tuple[Path, Path]:
+    root = helpers.toy_course(tmp_path_factory.mktemp("memory"))
+    out = root / "build" / "samples"
+    mut.write_samples("toy", out, root)
+    reference = out / "folder" / "reference"
+    subs = root / "build" / "memory_class"
+    for student in ("alice", "bob"):
+        shutil.copytree(reference, subs / student)
+    shutil.copytree(reference, subs / "mallory")
+    path = subs / "mallory" / "toy.ipynb"
+    nb = nbs.read_notebook(path)
+    for cell in nb.cells:
+        if nbs.grade_id(cell) == "double__solution":
+            cell.source = HOG
+    nbs.write_notebook(nb, path)
+    return root, subs
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_submission_out_of_memory_stops_only_itself(course, workers):
+    root, subs = course
+    rows = batch.grade_batch(
+        "toy", subs, root=root, workers=workers, rebuild=False, progress=False, limits=LIMITS
+    )
+    by_id = {r.student_id: r for r in rows}
+    assert sorted(by_id) == ["alice", "bob", "mallory"]
+    alice, bob, mallory = by_id["alice"], by_id["bob"], by_id["mallory"]
+    assert alice.graded and bob.graded and mallory.graded, [(r.student_id, r.reason) for r in rows]
+    assert helpers.row_key([alice])[0][1:] == helpers.row_key([bob])[0][1:]  # the same grade
+    assert alice.exercises["double"] == 5  # 2 + 3 points, untouched by mallory
+    assert mallory.exercises["double"] == 0, mallory.messages
+    assert mallory.exercises["count_positive"] == alice.exercises["count_positive"]
