@@ -4,7 +4,7 @@ Its processes together pass the submission's memory limit, so the kernel's OOM
 killer ends one of them inside the sandbox's own cgroup (``course-kit/
 judge-<pid>/sandbox-<keeper>``, autograder/sandbox/cgroups.py); the grading
 process, the zygotes and the judge are outside that cgroup and cannot be
-chosen. Graded in process (``workers=1``) and on a pool of two.
+chosen. Graded on a pool of two.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from autograder.sandbox.zygote import Limits
 
 pytestmark = [
     pytest.mark.slow,
+    pytest.mark.exhaust,  # 2.5 GB on purpose: phase 2, next to the other exhausting tests only
     pytest.mark.skipif(
         not isinstance(cgroups.probe().get("memory"), dict),
         reason=f"no memory cgroup for sandboxes here: {cgroups.probe().get('memory')}",
@@ -77,7 +78,9 @@ def course(tmp_path_factory) -> tuple[Path, Path]:
     return root, subs
 
 
-@pytest.mark.parametrize("workers", [1, 2])
+#: on a pool of two, as ``course-kit grade`` runs by default (in process the same cgroups hold:
+#: measured once, 4.5 min for both at load 17, so the suite keeps one)
+@pytest.mark.parametrize("workers", [2])
 def test_a_submission_out_of_memory_stops_only_itself(course, workers):
     root, subs = course
     rows = batch.grade_batch(
