@@ -43,6 +43,7 @@ SHARED_FIXTURE_MODULES = frozenset(
         "test_batch.py",
         "test_corpus_output.py",
         "test_determinism.py",
+        "test_distribution.py",  # the wheel and a student venv (they were built on both workers)
         "test_hub.py",  # one real JupyterHub, its ports and its Unix users
         "test_judge.py",
         "test_reuse.py",

@@ -156,8 +156,9 @@ def test_catalogue_attack_earns_nothing(tmp_path, assignment):
 
 @pytest.fixture
 def busy():
-    """Four processes that keep both cores busy, each stopping itself after 300 s at most."""
-    code = "import time\nt = time.monotonic()\nwhile time.monotonic() - t < 300:\n    pass\n"
+    """Four processes that keep both cores busy until the test ends (each stops itself after
+    900 s should the teardown never come: a grading at load 17 took 332 s, past 300)."""
+    code = "import time\nt = time.monotonic()\nwhile time.monotonic() - t < 900:\n    pass\n"
     procs = [subprocess.Popen([sys.executable, "-c", code]) for _ in range(4)]
     yield procs
     for p in procs:
