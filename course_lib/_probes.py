@@ -9,8 +9,11 @@ where a hint such as "did you forget beta?" without that experiment would be a g
 
 :func:`insensitive_parameters` runs the experiment. It repeats the original call first
 (a control): if the result changes without any change of input (a random draw, a global
-counter), nothing is concluded. It never changes points: :class:`course_lib.grading.Report`
-runs it after a case has failed, once per test cell, and gives the calls' time back.
+counter), nothing is concluded. One case is not enough: at a special input (a zero
+reward, equal returns) the right answer may not depend on the coefficient either, so
+:class:`course_lib.grading.Report` probes the first two failed cases of a test cell and
+names only a coefficient that moved neither result. It never changes points, and gives
+the calls' time back.
 """
 
 from __future__ import annotations
@@ -121,8 +124,12 @@ def insensitive_parameters(
     args: tuple,
     kwargs: dict,
     result,
-) -> str | None:
-    """A sentence naming the coefficients the result did not move with, or ``None``.
+) -> list[tuple[str, float, float]] | None:
+    """The coefficients the result did not move with: ``[(name, old, new), ...]``.
+
+    ``None`` when nothing could be probed (no coefficient, a discrete result, a control
+    call that returned something else, a call that failed); ``[]`` when every probed
+    coefficient moved the result.
 
     Args:
         call: ``call(args, kwargs)`` runs the student's function once more and returns
@@ -147,12 +154,16 @@ def insensitive_parameters(
             else:
                 kw[where] = new
             if same(call(tuple(a), kw), result):
-                still.append(f"{name} went from {float(old):g} to {new:g}")
+                still.append((name, float(old), new))
     except Exception:  # noqa: BLE001  (a probe that fails proves nothing)
         return None
-    if not still:
-        return None
+    return still
+
+
+def sentence(found: Sequence[tuple[str, float, float]]) -> str:
+    """The feedback's words for what :func:`insensitive_parameters` found (non-empty)."""
+    moves = " or when ".join(f"{name} went from {old:g} to {new:g}" for name, old, new in found)
     return (
-        f"your result did not change at all when {' or when '.join(still)} "
-        "(the rest of the call the same): is it used where the lecture's formula has it?"
+        f"your result did not change at all when {moves} (the rest of the call the same), "
+        "here and in a second failed case: is it used where the lecture's formula has it?"
     )

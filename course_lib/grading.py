@@ -515,8 +515,10 @@ class Report:
     _off: tuple[str, ...] | None = field(default=None, repr=False)
     #: the open case's last successful call: (fn, args, kwargs, substitute, result, seconds)
     _last: tuple | None = field(default=None, repr=False)
-    #: whether a failed case of this cell has been probed (:mod:`course_lib._probes`)
-    _probed: bool = field(default=False, repr=False)
+    #: failed cases of this cell probed so far (:mod:`course_lib._probes`: at most two)
+    _probed: int = field(default=0, repr=False)
+    #: the first probed case: (its index in ``failed``, its label, what it found)
+    _pending: tuple | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if _diagnosis.RECORDER is not None:
@@ -535,10 +537,10 @@ class Report:
         try:
             yield
         except GradingFailure as failure:
-            found = self._probe()
-            self.failed.append((label, f"{failure}; {found}" if found else str(failure)))
+            self.failed.append((label, str(failure)))
             if failure.bare:
-                self.bare[label] = f"{failure.bare}; {found}" if found else failure.bare
+                self.bare[label] = failure.bare
+            self._probe(label)
         except Exception as exc:  # noqa: BLE001  (a check that broke on the student's value)
             self.failed.append(
                 (label, f"your result could not be checked: {type(exc).__name__}: {exc}")
@@ -592,27 +594,44 @@ class Report:
     #: probe repeats it up to four times, and a submission's time limits must stay far away
     PROBE_CALL_SECONDS = 0.25
 
-    def _probe(self) -> str | None:
-        """Evidence for the first failed case that ended after a successful call: which
-        coefficients the student's result does not depend on (:mod:`course_lib._probes`).
-        Once per cell; the calls' time is given back, and points never change."""
-        if self._probed or self._last is None or self.delegated:
-            return None
+    def _probe(self, label: str) -> None:
+        """Evidence from the first two failed cases that ended after a successful call: the
+        coefficients neither result depends on (:mod:`course_lib._probes`) are named on the
+        first of them. Two cases, because at a special input the right answer may not move
+        with a coefficient either. The calls' time is given back; points never change."""
+        if self._probed >= 2 or self._last is None or self.delegated:
+            return
         fn, args, kwargs, substitute, result, seconds = self._last
         if seconds > self.PROBE_CALL_SECONDS:
-            return None
-        self._probed = True
+            return
         saved = self.elapsed
 
         def again(a: tuple, kw: dict):
             return self._call(fn, a, kw, substitute, False)
 
         try:
-            return _probes.insensitive_parameters(
+            found = _probes.insensitive_parameters(
                 again, _probes.parameter_names(fn), tuple(args), dict(kwargs), result
             )
         finally:
             self.elapsed = saved
+        if found is None:
+            return  # nothing could be probed here: another case may still be
+        self._probed += 1
+        if not found:
+            self._probed = 2  # a coefficient moved this result: no case will name it
+        elif self._pending is None:
+            self._pending = (len(self.failed) - 1, label, found)
+        else:
+            index, first, before = self._pending
+            names = {name for name, _, _ in found}
+            common = [f for f in before if f[0] in names]
+            if common:
+                words = _probes.sentence(common)
+                old_label, msg = self.failed[index]
+                self.failed[index] = (old_label, f"{msg}; {words}")
+                if first in self.bare:
+                    self.bare[first] = f"{self.bare[first]}; {words}"
 
     def _call(self, fn, args, kwargs, substitute, check_inputs):
         hook = getattr(type(fn), _JUDGE_CALL, None)

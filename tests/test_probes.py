@@ -71,7 +71,7 @@ def test_the_probe_gives_its_calls_time_back(monkeypatch):
     probed = _graded(bt_no_beta, 2.0)
     assert "did not change" in probed.failed[0][1]
     unprobed = grading.Report("bt_probability", points=2)
-    unprobed._probed = True  # as if already probed: no extra calls
+    unprobed._probed = 2  # as if already probed: no extra calls
     for label in ("first", "second"):
         with unprobed.case(label):
             out = unprobed.call(bt_no_beta, R1, R2, 2.0)
@@ -134,6 +134,33 @@ def test_zero_gamma_is_probed_from_zero_and_counts_are_not():
     R = np.array([[0.1, 0.2], [0.4, 0.3]])
     args = (np.ones((2, 2, 2)) / 2, R, 0.0)
     out = vi(*args, n_iter=5)
-    said = _probes.insensitive_parameters(call, ("P", "R", "gamma"), args, {"n_iter": 5}, out)
-    assert said and "gamma went from 0 to 0.5" in said
+    found = _probes.insensitive_parameters(call, ("P", "R", "gamma"), args, {"n_iter": 5}, out)
+    assert found == [("gamma", 0.0, 0.5)]
+    assert "gamma went from 0 to 0.5" in _probes.sentence(found)
     assert len(calls) == 2  # the control and one probe: n_iter is not a coefficient
+
+
+def test_a_special_input_where_nothing_depends_on_beta_proves_nothing():
+    """Equal returns: P = 1/2 + 0.1 whatever beta (the right answer, 1/2, does not depend on
+    beta there either); the second failed case moves with beta, so beta is not named."""
+
+    def offset(r1, r2, beta=1.0):  # a mistake that has nothing to do with beta
+        return bt_ref(r1, r2, beta) + 0.1
+
+    report = grading.Report("bt_probability", points=2)
+    with report.case("equal returns"):
+        out = report.call(offset, R1, R1, 2.0)
+        report.require(grading.compare(out, bt_ref(R1, R1, 2.0), "p"))
+    with report.case("different returns"):
+        out = report.call(offset, R1, R2, 2.0)
+        report.require(grading.compare(out, bt_ref(R1, R2, 2.0), "p"))
+    assert len(report.failed) == 2
+    assert all("did not change" not in m for _, m in report.failed)
+
+
+def test_one_failed_case_alone_names_nothing():
+    report = grading.Report("bt_probability", points=1)
+    with report.case("only"):
+        out = report.call(bt_no_beta, R1, R2, 2.0)
+        report.require(grading.compare(out, bt_ref(R1, R2, 2.0), "p"))
+    assert report.failed and "did not change" not in report.failed[0][1]
