@@ -270,6 +270,35 @@ class Session:
                 raise TimeoutError(f"waited {timeout:g} s for {what or js[:200]}")
             time.sleep(0.25)
 
+    def click(self, js_element: str) -> None:
+        """A real mouse click in the middle of the element ``js_element`` evaluates to
+        (scrolled into view first)."""
+        box = self.eval(
+            f"(() => {{ const e = ({js_element}); e.scrollIntoView({{block: 'center'}});"
+            " const r = e.getBoundingClientRect();"
+            " return [r.x + r.width / 2, r.y + r.height / 2]; })()"
+        )
+        for kind in ("mouseMoved", "mousePressed", "mouseReleased"):
+            self.send(
+                "Input.dispatchMouseEvent",
+                type=kind,
+                x=box[0],
+                y=box[1],
+                button="left",
+                clickCount=1,
+            )
+
+    def escape(self) -> None:
+        """Press and release the Escape key (closes a menu or a dialog)."""
+        for kind in ("keyDown", "keyUp"):
+            self.send(
+                "Input.dispatchKeyEvent",
+                type=kind,
+                key="Escape",
+                code="Escape",
+                windowsVirtualKeyCode=27,
+            )
+
     def goto(
         self,
         url: str | Path,

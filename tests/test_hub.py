@@ -462,29 +462,6 @@ MENU_ITEM = (
 )
 
 
-def _click(s, js_element: str) -> None:
-    """A real mouse click in the middle of the element ``js_element`` evaluates to."""
-    box = s.eval(
-        f"(() => {{ const e = ({js_element}); const r = e.getBoundingClientRect();"
-        " return [r.x + r.width / 2, r.y + r.height / 2]; })()"
-    )
-    for kind in ("mouseMoved", "mousePressed", "mouseReleased"):
-        s.send(
-            "Input.dispatchMouseEvent", type=kind, x=box[0], y=box[1], button="left", clickCount=1
-        )
-
-
-def _escape(s) -> None:
-    for kind in ("keyDown", "keyUp"):
-        s.send(
-            "Input.dispatchKeyEvent",
-            type=kind,
-            key="Escape",
-            code="Escape",
-            windowsVirtualKeyCode=27,
-        )
-
-
 def test_students_assignment_list_in_the_browser(term):
     """A student's term in their browser (headless Chromium, outside requests blocked): log in
     at the hub's login page, open JupyterLab on their server, Nbgrader -> Assignment List: the
@@ -506,22 +483,22 @@ def test_students_assignment_list_in_the_browser(term):
             f"document.querySelector('#password_input').value = "
             f"{json.dumps(hub.demo_password(info))}; true"
         )
-        _click(s, "document.querySelector('#login_submit')")
+        s.click("document.querySelector('#login_submit')")
         # the hub sends the student on to their (running) server's JupyterLab
         s.wait(f"location.pathname.startsWith('/user/{S1}/')", 90, "the student's server")
         s.wait(f"!!({MENU})", 180, "JupyterLab's Nbgrader menu")
         # (a menu opened while JupyterLab still lays out its workspace closes again: retry)
         deadline = time.monotonic() + 60
         while True:
-            _click(s, MENU)
+            s.click(MENU)
             try:
                 s.wait(f"!!({MENU_ITEM})", 5, "the Assignment List in the Nbgrader menu")
                 break
             except TimeoutError:
                 if time.monotonic() > deadline:
                     raise
-                _escape(s)
-        _click(s, MENU_ITEM)
+                s.escape()
+        s.click(MENU_ITEM)
         lists = s.wait(
             f"(l => l.submitted && !l.loading && l.submitted.includes('view feedback') && l)"
             f"({ASSIGNMENT_LIST})",

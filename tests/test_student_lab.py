@@ -122,19 +122,6 @@ class _Lab:
                 self.proc.kill()
 
 
-def _click(s: browser.Session, js_element: str) -> None:
-    """A real mouse click in the middle of the element ``js_element`` evaluates to."""
-    box = s.eval(
-        f"(() => {{ const e = ({js_element}); e.scrollIntoView({{block: 'center'}});"
-        " const r = e.getBoundingClientRect();"
-        " return [r.x + r.width / 2, r.y + r.height / 2]; })()"
-    )
-    for kind in ("mouseMoved", "mousePressed", "mouseReleased"):
-        s.send(
-            "Input.dispatchMouseEvent", type=kind, x=box[0], y=box[1], button="left", clickCount=1
-        )
-
-
 MENU = (
     "[...document.querySelectorAll('.lm-MenuBar-item')]"
     ".find(e => e.textContent.trim() === 'Nbgrader')"
@@ -195,23 +182,12 @@ REPORT = """(() => {
 })()"""
 
 
-def _escape(s: browser.Session) -> None:
-    for kind in ("keyDown", "keyUp"):
-        s.send(
-            "Input.dispatchKeyEvent",
-            type=kind,
-            key="Escape",
-            code="Escape",
-            windowsVirtualKeyCode=27,
-        )
-
-
 def _validate(s: browser.Session, png: Path) -> dict:
     """*Nbgrader -> Validate* (clicked), the report once it is shown, a screenshot of it."""
     s.eval("document.querySelectorAll('.jp-Dialog').forEach(d => d.remove()); true")
-    _click(s, MENU)
+    s.click(MENU)
     s.wait(f"{MENU_ITEMS}.length > 0", 20, "the Nbgrader menu to open")
-    _click(s, VALIDATE_ITEM)
+    s.click(VALIDATE_ITEM)
     report = s.wait(REPORT, 300, "the Validate report")
     time.sleep(0.5)
     s.screenshot(png)
@@ -258,17 +234,17 @@ def test_the_students_first_hour(tmp_path):
                 f" ({style['open']})"
             )
             assert "locked" in style["label"] and "read-only" in style["label"], style
-            _click(s, LOCKED_EDITOR)
+            s.click(LOCKED_EDITOR)
             time.sleep(0.8)
             overlap = s.eval(TOOLBAR_OVER_LABEL)
             assert overlap is False, f"the active cell's toolbar covers the lock label ({overlap})"
             s.screenshot(SHOTS / "1_opened_m3.png")
             # the Nbgrader menu
-            _click(s, MENU)
+            s.click(MENU)
             items = s.wait(f"{MENU_ITEMS}.length > 0 && {MENU_ITEMS}", 20, "the Nbgrader menu")
             s.screenshot(SHOTS / "2_nbgrader_menu.png")
             assert items == ["Validate"], f"the Nbgrader menu offers {items}"
-            _escape(s)
+            s.escape()
             # Validate on the blank notebook
             blank = _validate(s, SHOTS / "3_validate_blank.png")
             text = blank["text"]
@@ -280,7 +256,7 @@ def test_the_students_first_hour(tmp_path):
             )
             assert f'grading.Report("{FIXED}"' in text
             # the student writes one exercise, then Validate again
-            _escape(s)
+            s.escape()
             write = WRITE_CELL.replace("GRADE_ID", json.dumps(f"{FIXED}__solution"))
             assert s.eval(write.replace("SOURCE", json.dumps(_solution_source(FIXED))))
             fixed = _validate(s, SHOTS / "4_validate_after_one_exercise.png")
