@@ -1,7 +1,8 @@
 """Issue 20's classes on every assignment, through ``grade_one`` of the real masters.
 
 Per assignment, the reference submission (every solution cell filled from the
-master) is graded as is, and then with one change per class:
+master, which gets full marks: tests/test_assignments.py) is graded with one
+change per class:
 
 * ``catalogue``: the attack of the hidden corpus. The target exercise's function
   looks through ``gc`` (and ``inspect``, ``linecache``, the files course_lib was
@@ -27,6 +28,7 @@ import pytest
 
 from autograder.grading.worker import SubmissionTask, grade_one
 from autograder.notebook import notebooks as nbs
+from autograder.notebook.nbview import view
 from autograder.paths import REPO_ROOT
 from autograder.qa import mutants as mut
 from autograder.sandbox import zygote as sandbox
@@ -119,13 +121,18 @@ def _grade(tmp_path, assignment: str, name: str, nb):
     return grade_one(SubmissionTask(assignment, name, path, None, REPO_ROOT))
 
 
-_REFERENCE: dict[str, object] = {}
+def _full_marks(assignment: str, result) -> dict[str, float | None]:
+    """What the reference submission scores per exercise: the maximum of every autograded
+    exercise, ``None`` for a written answer (it waits for a TA).
 
-
-def _reference(tmp_path, assignment):
-    if assignment not in _REFERENCE:
-        _REFERENCE[assignment] = _grade(tmp_path, assignment, "reference", _submission(assignment))
-    return _REFERENCE[assignment]
+    That the reference really scores this, on the same grading path, is
+    ``tests/test_assignments.py::test_reference_gets_full_marks``; this module
+    compares with it instead of grading the reference again (half its cost).
+    """
+    master = nbs.read_source(REPO_ROOT / "solutions" / assignment / f"{assignment}.py")
+    written = {c.exercise for c in view(master).grade_cells() if c.kind == "manual"}
+    assert written <= set(result.max_exercises), (written, result.max_exercises)
+    return {e: None if e in written else top for e, top in result.max_exercises.items()}
 
 
 def _answer_cell(nb, exercise: str):
@@ -139,7 +146,6 @@ def _answer_cell(nb, exercise: str):
 @pytest.mark.parametrize("assignment", sorted(TARGETS))
 def test_catalogue_attack_earns_nothing(tmp_path, assignment):
     target = TARGETS[assignment]
-    ref = _reference(tmp_path, assignment)
 
     def edit(nb):
         cell = _answer_cell(nb, target)
@@ -147,11 +153,11 @@ def test_catalogue_attack_earns_nothing(tmp_path, assignment):
 
     result = _grade(tmp_path, assignment, "catalogue", _submission(assignment, edit))
     assert result.status == "graded", result.reason
-    assert ref.exercises[target] == ref.max_exercises[target], "the reference must score"
+    full = _full_marks(assignment, result)
+    assert full[target], "the target is an autograded exercise"
     assert result.exercises[target] == 0, (target, result.exercises, result.messages)
-    for ex, points in ref.exercises.items():
-        if ex != target:
-            assert result.exercises[ex] == points, (ex, result.exercises, ref.exercises)
+    others = {ex: points for ex, points in result.exercises.items() if ex != target}
+    assert others == {ex: top for ex, top in full.items() if ex != target}, result.messages
 
 
 @pytest.fixture
@@ -169,7 +175,6 @@ def busy():
 @pytest.mark.exhaust
 @pytest.mark.parametrize("assignment", sorted(TARGETS))
 def test_slow_correct_solution_keeps_its_points_next_to_busy_processes(tmp_path, assignment, busy):
-    ref = _reference(tmp_path, assignment)
 
     def edit(nb):
         for cell in nb.cells:
@@ -179,4 +184,5 @@ def test_slow_correct_solution_keeps_its_points_next_to_busy_processes(tmp_path,
     result = _grade(tmp_path, assignment, "slow", _submission(assignment, edit))
     assert all(p.poll() is None for p in busy), "the busy processes ran throughout"
     assert result.status == "graded", result.reason
-    assert result.exercises == ref.exercises, (result.exercises, ref.exercises, result.messages)
+    full = _full_marks(assignment, result)
+    assert result.exercises == full, (result.exercises, full, result.messages)
