@@ -826,3 +826,30 @@ def test_a_master_without_allow_lists_allows_nothing(tmp_path_factory, tmp_path)
         assert "not allowed in exercise vi (allowed: no course_lib function)" in " ".join(
             r.messages["vi__hidden"]
         )
+
+
+WARM_STATE = """
+import sys
+reflib = sys.modules.get("autograder.judge.reflib")
+similarity = sys.modules.get("autograder.judge.similarity")
+RESULT = [
+    None if reflib is None else reflib._import_time.cache_info().currsize,
+    None if similarity is None else similarity._index.cache_info().currsize,
+]
+"""
+
+
+def test_only_the_judges_inherit_the_trusted_warm_up():
+    """A judge (forked from the trusted zygote) finds what the stub build switches off and the
+    index of course_lib already computed (each grading paid 0.25-0.5 s of CPU for the first);
+    a sandbox (forked from the sandbox zygote, which never runs the judge's warm-up) has
+    neither: the index holds course_lib's code, the list names only."""
+    from _sandbox_helpers import run_code
+
+    judge_side = run_code(WARM_STATE, kind="trusted")
+    assert judge_side.reason == "ok", judge_side.stderr
+    assert judge_side.result[0] >= 1 and judge_side.result[1] >= 1, judge_side.result
+    sandbox_side = run_code(WARM_STATE)
+    assert sandbox_side.reason == "ok", sandbox_side.stderr
+    assert sandbox_side.result[0] in (None, 0), sandbox_side.result
+    assert sandbox_side.result[1] in (None, 0), sandbox_side.result

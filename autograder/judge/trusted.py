@@ -904,9 +904,13 @@ class RemoteBackend:
 
 
 def _zygote_warm() -> None:
-    """Called once in the zygote: a warm IPython shell and the index of course_lib."""
+    """Called once in the trusted zygote: a warm IPython shell, the index of course_lib and
+    the list of what the stub build switches off (each judge needs it for every sandbox's
+    ``restore``; computed in each judge, it cost 0.25-0.5 s of CPU per grading). Not run in the
+    sandbox zygote."""
     student_side._zygote_warm()
     similarity.reference_index()
+    reflib.stub_build_disabled()
 
 
 def judge_entry(chan: socket.socket, payload: dict) -> None:
