@@ -380,6 +380,21 @@ def _progress_bar(total: int, progress, label: str):
 # --------------------------------------------------------------------------- #
 # the batch
 # --------------------------------------------------------------------------- #
+def _needs_build(assignment: str, layout: Layout, rebuild: bool | None) -> bool:
+    """Whether :func:`grade_batch` regenerates the release first (see its ``rebuild``)."""
+    from autograder.course.errors import StaleRelease
+    from autograder.course.release import check_built
+
+    if rebuild is not None:
+        built = layout.course_release(assignment) / f"{assignment}.ipynb"
+        return rebuild or not built.is_file()
+    try:
+        check_built(assignment, layout.root)
+    except StaleRelease:
+        return True
+    return False
+
+
 def grade_batch(
     assignment: str,
     submissions_path: str | Path | Sequence[str | Path],
@@ -390,7 +405,7 @@ def grade_batch(
     db_url: str | None = None,
     progress: bool | str = True,
     feedback: bool = True,
-    rebuild: bool = True,
+    rebuild: bool | None = None,
     limits: Limits | None = None,
     task_fn: Callable | None = None,
     max_tasks_per_child: int | None = None,
@@ -415,7 +430,11 @@ def grade_batch(
         progress: progress bar with ETA on stderr: ``True`` (when stderr is a
             terminal), ``"always"`` or ``False``.
         feedback: store the feedback HTML under ``feedback/``.
-        rebuild: regenerate the nbgrader source and release first.
+        rebuild: regenerate the nbgrader source and release first: ``None`` (default) when
+            the built release is missing or not current
+            (:func:`autograder.course.release.check_built`: the master, its files or the
+            committed release changed since ``course-kit build``), ``True`` always,
+            ``False`` only when it is missing (``course-kit grade`` checks it beforehand).
         limits: resource limits per submission (default: the worker's defaults).
         task_fn: replaces ``grade_one`` (tests; must be importable by workers).
         max_tasks_per_child: recycle pool workers after that many submissions.
@@ -442,7 +461,7 @@ def grade_batch(
         gradable = sum(s.problem is None for s in subs)
         local = workers if scheduler is not None else max(1, min(workers, gradable))
         with _pool_for(pool, local, scheduler, max_tasks_per_child) as (pool, keep_pool):
-            if rebuild or not (layout.course_release(assignment) / f"{assignment}.ipynb").is_file():
+            if _needs_build(assignment, layout, rebuild):
                 build_source(assignment, root)
                 generate_release(assignment, root)
             release = nbs.read_notebook(layout.course_release(assignment) / f"{assignment}.ipynb")
