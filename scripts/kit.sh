@@ -91,6 +91,9 @@ pytest_phase() {
   return "$code"
 }
 
+# One line per step of `test` with the seconds since the start (where a slow CI run went).
+stamp() { echo "kit: $1 (${SECONDS} s since start)"; }
+
 case "${1:-}" in
   main)
     setup
@@ -103,9 +106,11 @@ case "${1:-}" in
   test)
     setup
     provision
+    stamp "set-up done"
     .venv/bin/ruff check .
     .venv/bin/ruff format --check .
     .venv/bin/mypy  # the type check of course_lib and autograder ([tool.mypy] in pyproject.toml)
+    stamp "lint and type check done"
     # phase 1: everything that shares the cores politely, on KIT_WORKERS processes;
     # phase 2: the tests that exhaust resources (fork/memory bombs, PostgreSQL, Dask), among
     # themselves only (each bomb is held by its sandbox's limits; the PostgreSQL tests share
@@ -113,7 +118,9 @@ case "${1:-}" in
     status=0
     # --dist loadgroup: tests of one xdist_group (a lecture run checked by two tests) share a worker
     pytest_phase -n "${KIT_WORKERS:-2}" --dist loadgroup -m "not exhaust" "${@:2}" || status=$?
+    stamp "phase 1 done"
     pytest_phase -n "${KIT_WORKERS:-2}" --dist loadgroup -m exhaust "${@:2}" || status=$?
+    stamp "phase 2 done"
     exit "$status"
     ;;
   setup)
