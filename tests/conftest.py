@@ -68,6 +68,20 @@ _MODULE_SECONDS: dict[str, float] = {}
 SLOWEST_MODULES_SHOWN = 15
 
 
+def _busy_jiffies() -> tuple[int, int] | None:
+    """(busy, total) CPU jiffies of the whole machine since boot (``/proc/stat``), or None."""
+    try:
+        with open("/proc/stat", encoding="ascii") as fh:
+            fields = [int(x) for x in fh.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    idle = fields[3] + (fields[4] if len(fields) > 4 else 0)  # idle + iowait
+    return sum(fields) - idle, sum(fields)
+
+
+_CPU_AT_START = _busy_jiffies()
+
+
 def pytest_runtest_logreport(report):
     module = report.nodeid.split("::", 1)[0]
     _MODULE_SECONDS[module] = _MODULE_SECONDS.get(module, 0.0) + report.duration
@@ -83,6 +97,13 @@ def pytest_terminal_summary(terminalreporter):
     terminalreporter.section(f"slowest test modules (of {total:.0f} s in all)")
     for module, seconds in ranked[:SLOWEST_MODULES_SHOWN]:
         terminalreporter.write_line(f"{seconds:8.1f} s  {module}")
+    now = _busy_jiffies()
+    if _CPU_AT_START and now and now[1] > _CPU_AT_START[1]:
+        busy = (now[0] - _CPU_AT_START[0]) / (now[1] - _CPU_AT_START[1])
+        terminalreporter.write_line(
+            f"the machine's {os.cpu_count()} cores were busy {busy:.0%} of the time "
+            "(everything running on it, not only this session)"
+        )
 
 
 def make_random_mdp(
