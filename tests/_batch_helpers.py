@@ -31,6 +31,15 @@ def toy_course(folder: Path) -> Path:
 CRASHER = "plus_two"
 
 
+def light_warm_up() -> None:
+    """Pool initializer for the fake task functions below: they never grade, so their workers
+    skip :func:`autograder.batch.executor.warm_up`'s sandbox zygote (which imports every
+    assignment's setup modules; a pool rebuilt after a crash or a hang paid it again per
+    worker). Tests install it with ``monkeypatch.setattr(executor, "warm_up", light_warm_up)``:
+    ``start_pool`` passes the module's ``warm_up`` to every pool it starts."""
+    os.environ.setdefault("MPLBACKEND", "Agg")
+
+
 def crash_for_plus_two(task):
     """Grade normally, except that grading ``plus_two`` kills the worker process."""
     if task.student == CRASHER:

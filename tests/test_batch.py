@@ -84,8 +84,9 @@ def test_pool_of_two_gives_the_same_rows_as_serial(root, samples, serial_rows):
     assert helpers.row_key(pooled) == helpers.row_key(serial_rows)
 
 
-def test_a_crashing_worker_fails_only_its_submission(root, samples, serial_rows):
+def test_a_crashing_worker_fails_only_its_submission(root, samples, serial_rows, monkeypatch):
     # the other submissions get a quick fake grade: this is about the pool, not grading
+    monkeypatch.setattr(batch, "warm_up", helpers.light_warm_up)  # so no zygote in the pools
     rows = _grade(root, samples, workers=2, task_fn=helpers.crash_for_plus_two_fast)
     by_id = {r.student_id: r for r in rows}
     crashed = by_id.pop(helpers.CRASHER)
@@ -108,6 +109,7 @@ def test_an_exception_in_the_task_is_a_failed_row(root, samples):
 
 def test_a_hung_worker_is_stopped_and_the_batch_goes_on(root, samples, monkeypatch):
     monkeypatch.setattr(batch, "GUARD_SECONDS", 6.0)
+    monkeypatch.setattr(batch, "warm_up", helpers.light_warm_up)  # fake grades: no zygote
     limits = batch.Limits(wall_seconds=1)
     rows = _grade(root, samples, workers=2, task_fn=helpers.hang_for_plus_two, limits=limits)
     by_id = {r.student_id: r for r in rows}
