@@ -93,6 +93,18 @@ class SubmissionTask:
     origin: str = ""
     #: render the feedback page (QA gradings, which only read the scores, skip it)
     feedback: bool = True
+    #: QA only (:mod:`autograder.qa.rounds`): grade only these exercises; the test cells of
+    #: the others are not run and score ``None`` ("not graded", never 0 points). ``None``:
+    #: every exercise, as every grading of a student (``course-kit grade``, the submission
+    #: service) does: those never set it, and a subset grading renders no feedback page.
+    exercises: frozenset[str] | None = None
+
+    def __post_init__(self) -> None:
+        if self.exercises is not None and self.feedback:
+            raise ValueError(
+                "grading a subset of the exercises is for QA only: it renders no feedback "
+                "(SubmissionTask(exercises=..., feedback=False))"
+            )
 
 
 # --------------------------------------------------------------------------- #
@@ -338,6 +350,12 @@ def _grade(task: SubmissionTask, scratch: Path) -> GradeRow:
     nb, scores, messages, pending, cut = _scored_notebook(  # 5. score
         ready, cells, data.sources, verdict
     )
+    if task.exercises is not None:
+        skipped = sorted(
+            {c.exercise or "" for c in cells.code() if c.kind == "test"} - set(task.exercises)
+        )
+        if skipped:
+            notes.append(f"not graded (QA grades a subset of the exercises): {', '.join(skipped)}")
     exercises, maxima = by_exercise(scores)
     for e, m in data.maxima.items():
         maxima.setdefault(e, m)
@@ -421,6 +439,7 @@ def _run(
         cell_timeout=min(STUDENT_CELL_SECONDS, limits.wall_seconds),
         allow=data.allow,
         reflib_cache=os.environ.get("COURSE_KIT_REFLIB"),
+        exercises=None if task.exercises is None else tuple(sorted(task.exercises)),
     )
     judge = z.spawn(
         judge_entry,
@@ -557,6 +576,9 @@ def _scored_notebook(
             unchanged = c.source.strip() == release_src.get(c.grade_id, "").strip()
             scores[c.grade_id] = (0.0 if unchanged else None, c.points)
             pending += 0.0 if unchanged else c.points
+        elif c.kind == "test" and key not in tests:  # not run (QA grading a subset)
+            cell.outputs = [_stream("[not graded: this grading ran only some exercises]\n")]
+            scores[c.grade_id] = (None, float(c.points))
         elif c.kind == "test":
             score, top = determine_grade(cell)
             scores[c.grade_id] = (None if score is None else float(score), float(top))

@@ -96,6 +96,10 @@ class JudgeJob:
         allow: ``{exercise: allow-list}`` from the master (None: it declares none, so
             nothing is allowed in any exercise).
         reflib_cache: the folder of the filtered course_lib copies, or None (default).
+        exercises: QA only (:mod:`autograder.qa.rounds`): grade only these exercises.
+            The test cells of every other exercise are not run and get no outputs
+            (the worker scores them as not graded, never as points); no sandbox
+            starts for them. ``None`` (every grading of a student): every exercise.
     """
 
     setup_cells: tuple[JobCell, ...]
@@ -108,6 +112,7 @@ class JudgeJob:
     cell_timeout: float
     allow: dict[str, tuple[str, ...]] | None = None
     reflib_cache: str | None = None
+    exercises: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)

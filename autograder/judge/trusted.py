@@ -946,6 +946,9 @@ def judge(job: JudgeJob) -> JudgeVerdict:
         e: reflib.plan(e, allow.get(e, [])) for e in dict.fromkeys(c.exercise for c in test_cells)
     }
     backend = RemoteBackend(job, plans)
+    if job.exercises is not None:  # QA grading a subset: the others' test cells are not run
+        chosen = set(job.exercises)
+        test_cells = tuple(c for c in test_cells if c.exercise in chosen)
     last_of = {}
     for cell in test_cells:
         last_of[cell.exercise] = cell.index

@@ -42,6 +42,39 @@ anything is off, the round is **split**: each entry is graded alone, and that
 grading decides its verdict. An entry graded alone is judged exactly as the
 per-entry check always was.
 
+Exercises a round leaves out
+----------------------------
+A round need not grade an exercise that no entry targets when the round
+provably cannot change its score (:func:`round_exercises`, the round's
+``exercises``; graded with ``SubmissionTask.exercises``, whose other test
+cells the judge does not run and the worker scores as not graded). By the
+argument above, such an exercise's score can differ from the reference's only
+through names, so it is left out when
+
+* no entry's changed names are in its :func:`reach` (over the reference and
+  the round's code), and no entry has top-level effects or imports a module
+  the reference cell does not (an import runs that module's code);
+* the exercises that are graded need nothing of its test cells: the judge runs
+  every test cell in one namespace, so a test cell that reads a name before
+  its own cell binds it may read what an earlier exercise's test cells bound or
+  changed (:func:`judge_needs`, :attr:`Master.needs`); those exercises are
+  graded too (a closure), as is every exercise if a test draws from a global
+  random state;
+* at run time, no entry's cell raised at the top level (which would leave the
+  rest of its names unbound, unseen by :func:`changed_names`): else the round
+  is split.
+
+Its score is then the reference's, whose full marks the reference check
+(:func:`qa_checks`, ``test_reference_gets_full_marks``) establishes on the
+same grading path. A round of one entry (unless
+:data:`LEAVE_OUT_IN_ONE_ENTRY_ROUNDS`), and every entry graded alone after a
+split, still grades every exercise. What this no longer shows by grading is
+that the left-out exercises keep full marks in this notebook: it rests on the
+static analysis (names, test-cell dependencies) and the reference check. A
+test cell that changes a shared object through a trusted function it calls
+(not through an assignment, a method call or an argument of its own, which
+:func:`judge_needs` counts) would not be seen.
+
 Entry points: :func:`run_qa` (``course-kit qa``, a worker pool or in this
 process) and :func:`check_round` (one round in this process; the test suite).
 """
@@ -52,11 +85,14 @@ import ast
 import builtins
 import os
 import re
+import symtable
 import tempfile
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+
+import nbformat
 
 from autograder.grading.worker import Limits, SubmissionResult, SubmissionTask
 from autograder.notebook import notebooks as nbs
@@ -105,6 +141,10 @@ KINDS = ("reference", "blank", "mutant", "variant", "operator")
 #: Kinds that must lose points where they are targeted (``operator``: :mod:`.opmutate`).
 LOSING = frozenset({"mutant", "operator"})
 
+#: Whether a round of one entry may leave out exercises too (:func:`round_exercises`). Off:
+#: an entry alone in its round is graded on every exercise, as the per-entry check was.
+LEAVE_OUT_IN_ONE_ENTRY_ROUNDS = False
+
 #: The limits of a student's submission (rounds are graded under the same).
 DEFAULT_LIMITS = Limits()
 
@@ -148,6 +188,8 @@ class Round:
     assignment: str
     index: int
     checks: tuple[Check, ...]
+    #: the exercises the round grades (:func:`round_exercises`); ``None``: every one
+    exercises: frozenset[str] | None = None
 
     @property
     def name(self) -> str:
@@ -296,6 +338,8 @@ class Master:
             (:func:`substituted`): no channel while that exercise is graded.
         setup_bindings: dumped import statements of the setup cells.
         exercises: autograded exercises in notebook order.
+        needs: exercise -> the exercises whose test cells may leave in the judge's
+            namespace something its own test cells read (:func:`judge_needs`).
     """
 
     cells: dict[str, str]
@@ -304,11 +348,13 @@ class Master:
     substituted: dict[str, frozenset[str]]
     setup_bindings: frozenset[str]
     exercises: tuple[str, ...]
+    needs: dict[str, frozenset[str]] = field(default_factory=dict)
 
 
-def _test_trees(nb) -> dict[str, list[ast.Module]]:
-    trees: dict[str, list[ast.Module]] = {}
-    for cell in nb.cells:
+def _test_cells(nb) -> list[tuple[int, str, ast.Module]]:
+    """``(position, exercise, tree)`` of the master's test cells, in notebook order."""
+    out = []
+    for pos, cell in enumerate(nb.cells):
         gid = nbs.grade_id(cell)
         if gid and cell.cell_type == "code" and nbs.cell_kind(cell) == "test":
             source = cell.source.replace("### BEGIN HIDDEN TESTS", "").replace(
@@ -318,8 +364,8 @@ def _test_trees(nb) -> dict[str, list[ast.Module]]:
                 tree = ast.parse(source)
             except SyntaxError:
                 tree = ast.parse(f"{_EVERYTHING_NAME}")
-            trees.setdefault(nbs.exercise_of(gid), []).append(tree)
-    return trees
+            out.append((pos, nbs.exercise_of(gid), tree))
+    return out
 
 
 _EVERYTHING_NAME = "__course_kit_unparsable_test__"
@@ -373,17 +419,250 @@ def substituted(trees: list[ast.Module], bound: set[str]) -> frozenset[str]:
     return common or frozenset()
 
 
+# --------------------------------------------------------------------------- #
+# the judge's namespace: test cells of one exercise read by another's         #
+# --------------------------------------------------------------------------- #
+#: ``numpy.random`` / ``random`` attributes that make a generator of their own (no global state).
+RNG_CONSTRUCTORS = frozenset(
+    {
+        "default_rng",
+        "Generator",
+        "RandomState",
+        "SeedSequence",
+        "BitGenerator",
+        "PCG64",
+        "PCG64DXSM",
+        "MT19937",
+        "Philox",
+        "SFC64",
+        "Random",
+    }
+)
+
+
+def _global_reads(stmt: ast.stmt) -> set[str]:
+    """Global names a top-level statement may read (in any nested scope too)."""
+    try:
+        table = symtable.symtable(ast.unparse(stmt), "<test>", "exec")
+    except SyntaxError:
+        return {_EVERYTHING}
+    out: set[str] = set()
+
+    def walk(t: symtable.SymbolTable, top: bool) -> None:
+        for sym in t.get_symbols():
+            if sym.is_referenced() and (top or sym.is_global()):
+                out.add(sym.get_name())
+        for child in t.get_children():
+            walk(child, False)
+
+    walk(table, True)
+    if out & DYNAMIC_NAMES:
+        out.add(_EVERYTHING)
+    return out
+
+
+def _definitely_bound(stmt: ast.stmt) -> set[str]:
+    """Names a top-level statement binds whenever it completes (not in a branch or loop)."""
+    if isinstance(stmt, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+        return {stmt.name}
+    if isinstance(stmt, ast.Import | ast.ImportFrom):
+        return {a.asname or a.name.split(".")[0] for a in stmt.names if a.name != "*"}
+    if isinstance(stmt, ast.Assign):
+        targets = stmt.targets
+    elif isinstance(stmt, ast.AnnAssign | ast.AugAssign) and stmt.value is not None:
+        targets = [stmt.target]
+    else:
+        return set()
+    names: set[str] = set()
+    todo = list(targets)
+    while todo:
+        t = todo.pop()
+        if isinstance(t, ast.Name):
+            names.add(t.id)
+        elif isinstance(t, ast.Tuple | ast.List):
+            todo += t.elts
+        elif isinstance(t, ast.Starred):
+            todo.append(t.value)
+    return names
+
+
+def _target_names(target: ast.expr) -> set[str]:
+    return {n.id for n in ast.walk(target) if isinstance(n, ast.Name)}
+
+
+def _outside_reads(stmts: list[ast.stmt], bound: set[str]) -> set[str]:
+    """Globals these statements may read before they bind them (``bound``: bound before them).
+
+    Flow-sensitive where the order is certain: a statement's unconditional
+    bindings (:func:`_definitely_bound`) count for the statements after it, a
+    loop's or a ``with``'s target inside its body, an ``except ... as e`` in its
+    handler; bindings in a branch, loop or ``try`` body count only inside it.
+    """
+    bound = set(bound)
+    out: set[str] = set()
+
+    def expr_reads(e: ast.expr | None) -> set[str]:
+        return set() if e is None else _global_reads(ast.Expr(e)) - bound
+
+    for st in stmts:
+        if isinstance(st, ast.For | ast.AsyncFor):
+            out |= expr_reads(st.iter)
+            out |= _outside_reads(st.body, bound | _target_names(st.target))
+            out |= _outside_reads(st.orelse, bound)
+        elif isinstance(st, ast.While | ast.If):
+            out |= expr_reads(st.test)
+            out |= _outside_reads(st.body, bound) | _outside_reads(st.orelse, bound)
+        elif isinstance(st, ast.With | ast.AsyncWith):
+            inner = set(bound)
+            for item in st.items:
+                out |= expr_reads(item.context_expr)
+                if item.optional_vars is not None:
+                    inner |= _target_names(item.optional_vars)
+            out |= _outside_reads(st.body, inner)
+        elif isinstance(st, ast.Try | ast.TryStar):
+            out |= _outside_reads(st.body, bound) | _outside_reads(st.finalbody, bound)
+            out |= _outside_reads(st.orelse, bound)
+            for h in st.handlers:
+                out |= expr_reads(h.type)
+                out |= _outside_reads(h.body, bound | ({h.name} if h.name else set()))
+        else:
+            out |= _global_reads(st) - bound
+            bound |= _definitely_bound(st)
+    return out
+
+
+_BUILTINS = frozenset(dir(builtins))
+
+
+def _written(stmt: ast.stmt, modules: frozenset[str]) -> set[str]:
+    """Names whose value a top-level statement may bind or change in the judge's namespace.
+
+    Its top-level bindings (in branches and loops too), the globals its functions
+    assign, the objects it assigns into (``x.a = ...``, ``x[i] = ...``), calls a
+    method of, or passes to a call (which may change them in place); modules
+    count only when assigned into.
+    """
+    try:
+        table = symtable.symtable(ast.unparse(stmt), "<test>", "exec")
+    except SyntaxError:
+        return {_EVERYTHING}
+    out: set[str] = set()
+
+    def walk(t: symtable.SymbolTable, top: bool) -> None:
+        for sym in t.get_symbols():
+            if (top and (sym.is_assigned() or sym.is_imported())) or (
+                sym.is_declared_global() and sym.is_assigned()
+            ):
+                out.add(sym.get_name())
+        for child in t.get_children():
+            walk(child, False)
+
+    walk(table, True)
+    for node in ast.walk(stmt):
+        if isinstance(node, ast.Attribute | ast.Subscript) and not isinstance(node.ctx, ast.Load):
+            base = node.value
+            while isinstance(base, ast.Attribute | ast.Subscript):
+                base = base.value
+            if isinstance(base, ast.Name):
+                out.add(base.id)
+        elif isinstance(node, ast.Call):
+            used = [*node.args, *(k.value for k in node.keywords)]
+            if isinstance(node.func, ast.Attribute):
+                used.append(node.func.value)
+            for u in used:
+                u = u.value if isinstance(u, ast.Starred) else u
+                if isinstance(u, ast.Name) and u.id not in modules and u.id not in _BUILTINS:
+                    out.add(u.id)
+    return out
+
+
+def _global_rng(tree: ast.Module) -> bool:
+    """Whether test code draws from a global random state (``np.random.rand``, ``random``)."""
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and node.attr not in RNG_CONSTRUCTORS:
+            v = node.value
+            if (isinstance(v, ast.Attribute) and v.attr == "random") or (
+                isinstance(v, ast.Name) and v.id == "random"
+            ):
+                return True
+        if isinstance(node, ast.ImportFrom) and node.module in ("random", "numpy.random"):
+            if any(a.name not in RNG_CONSTRUCTORS for a in node.names):
+                return True
+    return False
+
+
+def judge_needs(
+    cells: list[tuple[int, str, ast.Module]],
+    modules: frozenset[str] = frozenset(),
+    setup_bindings: frozenset[str] = frozenset(),
+    stateful_setup: bool = False,
+) -> dict[str, frozenset[str]]:
+    """Exercise -> the exercises whose test cells its own test cells may depend on.
+
+    The judge runs every test cell in one namespace, in notebook order. A test
+    cell of ``Y`` may read a value left by a test cell of an earlier exercise
+    ``X``: a name it reads before its own cell binds it (:func:`_outside_reads`;
+    only bindings earlier in the *same* cell count, as a cell that fails leaves
+    the rest unbound), which ``X``'s cells may bind or change (:func:`_written`).
+    A cell drawing from a global random state needs every earlier exercise.
+
+    Args:
+        cells: ``(position, exercise, tree)`` of the test cells.
+        modules: names the setup cells import (calling them, or passing them to a
+            call, does not change them).
+        setup_bindings: dumped import statements of the setup cells (a test cell
+            repeating one rebinds the name to the same object: no change).
+        stateful_setup: a setup cell defines a function that assigns a global (a test
+            calling it changes what later tests read): every exercise needs every
+            earlier one.
+    """
+    first: dict[str, int] = {}
+    last: dict[str, int] = {}
+    reads: dict[str, set[str]] = {}
+    writes: dict[str, set[str]] = {}
+    rng: set[str] = set()
+    for pos, ex, tree in cells:
+        first.setdefault(ex, pos)
+        last[ex] = pos
+        reads.setdefault(ex, set()).update(_outside_reads(tree.body, set()))
+        for stmt in tree.body:
+            if isinstance(stmt, ast.Import | ast.ImportFrom) and all(
+                ast.dump(type(stmt)(**{**stmt.__dict__, "names": [a]})) in setup_bindings
+                for a in stmt.names
+            ):
+                continue
+            writes.setdefault(ex, set()).update(_written(stmt, modules))
+        if _global_rng(tree):
+            rng.add(ex)
+    needs: dict[str, frozenset[str]] = {}
+    for y in first:
+        earlier = [x for x in first if x != y and first[x] < last[y]]
+        needs[y] = frozenset(
+            x
+            for x in earlier
+            if stateful_setup
+            or y in rng
+            or _EVERYTHING in reads[y]
+            or _EVERYTHING in writes[x]
+            or reads[y] & writes[x]
+        )
+    return needs
+
+
 def read_master(assignment: str, root: str | Path = REPO_ROOT) -> Master:
     """Parse the master copy of ``assignment`` for :func:`plan_rounds`."""
     nb = read_master_source(Layout(root).master(assignment))
     setup: set[str] = set()
     bound: set[str] = set(dir(builtins))
+    modules: set[str] = set()
+    stateful = False
     for cell in nb.cells:
         if cell.cell_type == "code" and nbs.cell_kind(cell) == "locked":
             try:
                 tree = ast.parse(cell.source)
             except SyntaxError:
                 continue
+            stateful = stateful or any(isinstance(n, ast.Global) for n in ast.walk(tree))
             bound |= {
                 n.id
                 for n in ast.walk(tree)
@@ -395,8 +674,12 @@ def read_master(assignment: str, root: str | Path = REPO_ROOT) -> Master:
                         ast.dump(type(stmt)(**{**stmt.__dict__, "names": [a]})) for a in stmt.names
                     }
                     bound |= {a.asname or a.name.split(".")[0] for a in stmt.names}
+                    modules |= {a.asname or a.name.split(".")[0] for a in stmt.names}
     setup_bindings = frozenset(setup)
-    trees = _test_trees(nb)
+    test_cells = _test_cells(nb)
+    trees: dict[str, list[ast.Module]] = {}
+    for _, ex, tree in test_cells:
+        trees.setdefault(ex, []).append(tree)
     for tree_list in trees.values():
         for tree in tree_list:
             for node in ast.walk(tree):
@@ -417,7 +700,8 @@ def read_master(assignment: str, root: str | Path = REPO_ROOT) -> Master:
             read.add(_EVERYTHING)
         tests[ex] = frozenset(read)
         subs[ex] = substituted(tree_list, bound)
-    return Master(cells, reference, tests, subs, setup_bindings, tuple(tests))
+    needs = judge_needs(test_cells, frozenset(modules), setup_bindings, stateful)
+    return Master(cells, reference, tests, subs, setup_bindings, tuple(tests), needs)
 
 
 def reach(master: Master, exercise: str, code: dict[str, CellNames]) -> frozenset[str]:
@@ -465,6 +749,57 @@ def _conflict(master: Master, members: list[Check], code: dict[str, CellNames]) 
     return None
 
 
+def _imports(names: CellNames) -> set[str]:
+    return {
+        d for ds in names.bound.values() for d in ds if d.startswith(("Import(", "ImportFrom("))
+    }
+
+
+def round_exercises(
+    master: Master,
+    members: Iterable[Check],
+    code: dict[str, CellNames],
+    one_entry: bool | None = None,
+) -> frozenset[str] | None:
+    """The exercises a round must grade; ``None``: every one (see the module docstring).
+
+    An exercise no entry targets is left out when it is provably unaffected by
+    the round: no entry's changed names (:func:`changed_names`) are in its
+    :func:`reach`, and the test cells of the exercises graded need nothing of its
+    test cells in the judge's namespace (:attr:`Master.needs`). A round of one
+    entry grades every exercise (it is judged as that entry alone, as the
+    per-entry check always was) unless ``one_entry`` (default:
+    :data:`LEAVE_OUT_IN_ONE_ENTRY_ROUNDS`), and so does a round with an entry
+    whose cell has top-level effects or imports what the reference cell does
+    not (an import runs a module's code).
+    """
+    members = list(members)
+    if one_entry is None:
+        one_entry = LEAVE_OUT_IN_ONE_ENTRY_ROUNDS
+    if len(members) < (1 if one_entry else 2):
+        return None
+    changed: set[str] = set()
+    for c in members:
+        names, ref = code[c.mutant.cell], master.reference[c.mutant.cell]
+        if names.effects or _imports(names) - _imports(ref):
+            return None
+        changed |= changed_names(names, ref)
+    graded = {ex for c in members for ex in c.targets()}
+    for ex in master.exercises:
+        if ex not in graded:
+            seen = reach(master, ex, code)
+            if changed & seen or (changed and _EVERYTHING in seen):
+                graded.add(ex)
+    todo = list(graded)
+    while todo:
+        for x in master.needs.get(todo.pop(), frozenset()) - graded:
+            graded.add(x)
+            todo.append(x)
+    if set(master.exercises) <= graded:
+        return None
+    return frozenset(graded)
+
+
 def plan_rounds(
     assignment: str,
     root: str | Path = REPO_ROOT,
@@ -502,7 +837,10 @@ def plan_rounds(
         if not placed:
             rounds.append([check])
             codes.append({check.mutant.cell: names})
-    return [Round(assignment, i, tuple(r)) for i, r in enumerate(rounds)]
+    return [
+        Round(assignment, i, tuple(r), round_exercises(master, r, code))
+        for i, (r, code) in enumerate(zip(rounds, codes, strict=True))
+    ]
 
 
 # --------------------------------------------------------------------------- #
@@ -587,14 +925,47 @@ def judge_alone(check: Check, result: SubmissionResult, root: Path | None = None
     return problems
 
 
+def _subset_unsound(rnd: Round, result: SubmissionResult, top: dict[str, float]) -> str:
+    """Why leaving exercises out of this round proved nothing (``""``: it did not fail).
+
+    Every exercise of ``rnd.exercises`` must have been graded, and no entry's
+    cell may have raised at the top level (the names after the failing line
+    would be unbound, which :func:`changed_names` does not see).
+    """
+    missing = sorted(e for e in rnd.exercises or () if e not in top)
+    if missing:
+        return f"exercises of the round not graded: {', '.join(missing)}"
+    cells = {c.mutant.cell for c in rnd.checks}
+    try:
+        nb = nbformat.reads(result.autograded_ipynb, as_version=4)
+    except Exception as exc:  # noqa: BLE001  (no notebook: nothing shows the cells ran)
+        return f"the autograded notebook cannot be read ({type(exc).__name__})"
+    for cell in nb.cells:
+        gid = nbs.grade_id(cell)
+        if gid in cells and any(o.get("output_type") == "error" for o in cell.get("outputs", [])):
+            return f"the cell {gid} raised at the top level (exercises were left out)"
+    return ""
+
+
 def judge_round(
     rnd: Round, result: SubmissionResult, limits: Limits = DEFAULT_LIMITS, root: Path | None = None
 ) -> tuple[list[Verdict] | None, str]:
     """The round's verdicts if the round is conclusive, else ``(None, why it must be split)``."""
+    if rnd.exercises is not None:  # exercises left out: only a clean grading proves anything
+        if not result.graded:
+            return None, f"the round failed to grade ({result.reason})"
+        shared = [n for n in result.notes if any(s in n for s in SHARED_FATE_NOTES)]
+        if shared:
+            return None, f"exercises shared a fate: {shared[0]}"
+        why = _subset_unsound(rnd, result, _scores(result)[1])
+        if why:
+            return None, why
+    left_out = "" if rnd.exercises is None else f", {len(rnd.exercises)} exercises graded"
     if len(rnd.checks) == 1:
         c = rnd.checks[0]
         got, top = _scores(result) if result.graded else ({}, {})
-        verdict = Verdict(c, tuple(judge_alone(c, result, root)), "alone", got, top, result.seconds)
+        where = f"round {rnd.index} (1 entry{left_out})" if left_out else "alone"
+        verdict = Verdict(c, tuple(judge_alone(c, result, root)), where, got, top, result.seconds)
         return [verdict], ""
     if not result.graded:
         return None, f"the round failed to grade ({result.reason})"
@@ -627,7 +998,7 @@ def judge_round(
             Verdict(
                 c,
                 tuple(diagnosis_problems(c, result, root)),
-                f"round {rnd.index} ({len(rnd.checks)} entries)",
+                f"round {rnd.index} ({len(rnd.checks)} entries{left_out})",
                 got,
                 top,
                 result.seconds,
@@ -679,6 +1050,7 @@ def _task(item, root: Path, folder: Path, n: int, limits: Limits) -> SubmissionT
         root=root,
         limits=limits,
         feedback=False,  # a verdict reads the scores only
+        exercises=item.exercises if isinstance(item, Round) else None,
     )
 
 
