@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 import time
@@ -38,6 +39,32 @@ def light_warm_up() -> None:
     worker). Tests install it with ``monkeypatch.setattr(executor, "warm_up", light_warm_up)``:
     ``start_pool`` passes the module's ``warm_up`` to every pool it starts."""
     os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+def warm_up_for(root: str) -> None:
+    """Pool initializer: :func:`autograder.batch.executor.warm_up` with the zygote preloading
+    the setup imports of the course at ``root`` (the toy's), not of this repository.
+
+    ``executor.warm_up`` calls ``worker.warm_up()``, which preloads every assignment of
+    ``REPO_ROOT`` (torch, torch._dynamo, cvxpy, ...: measured 34 s wall, 21 CPU s at load 4
+    against 14 s for the base zygote) even when the pool grades the toy course, whose
+    gradings import none of it. Install it for one course with
+    ``monkeypatch.setattr(executor, "warm_up", pool_warm_up(root))``.
+    """
+    from autograder.batch import executor
+    from autograder.grading import worker
+
+    full = worker.warm_up
+    worker.warm_up = functools.partial(full, Path(root))
+    try:
+        executor.warm_up()
+    finally:
+        worker.warm_up = full
+
+
+def pool_warm_up(root: Path) -> functools.partial:
+    """:func:`warm_up_for` ``root``, picklable as a pool initializer (spawned workers)."""
+    return functools.partial(warm_up_for, str(root))
 
 
 def crash_for_plus_two(task):
