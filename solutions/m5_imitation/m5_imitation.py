@@ -295,6 +295,8 @@ report.score()
 #   what the NE moves carried is gone.
 # * `[stop-without-adding]` The candidate that fails the KL test is not added.
 # * `[kl-direction]` The gain is `kl_before - kl_after` (adding a constraint lowers the KL).
+# * `[smallest-index]` Ties go to the smallest index (`np.argmax` returns the first maximum): a
+#   candidate listed twice ties with its copy.
 #
 # </details>
 #
@@ -437,6 +439,43 @@ def _blame_greedy(P, R, rho0, masks, states, actions, thr, chosen, masses, kl):
 _space9, _true9, _s9, _a9 = _demos(_grid, 100, 1)
 _masks9 = _space9.masks()
 _args9 = (_grid.P, _grid.R, _grid.rho0, _masks9, _s9, _a9, 0.05)
+_open9 = np.flatnonzero(~_masks9[:, _s9, _a9].any(axis=(1, 2)))  # no demonstration violates these
+_pi0 = constraint_inference.maxent_policy(_grid.P, _grid.R, 25, np.zeros_like(_true9))
+_m_open = constraint_inference.mask_accrual(_grid.P, _pi0, _grid.rho0, _masks9[_open9])[-1]
+_top = int(np.argmax(_m_open))  # action NE
+_kl0 = constraint_inference.trajectory_kl(_grid.P, _pi0, _grid.rho0, _s9, _a9)
+_kl1 = constraint_inference.trajectory_kl(  # with action NE forbidden
+    _grid.P, constraint_inference.maxent_policy(_grid.P, _grid.R, 25, _masks9[_open9[_top]]),
+    _grid.rho0, _s9, _a9)
+_ne9 = _open9[_top]
+with report.case("[kl-direction] 9x9 grid, 100 demonstrations, one candidate, action NE, which no "
+                 "demonstration violates: adding it lowers the KL by more than kl_threshold"):
+    chosen, masses, kl = _greedy_out(report.call(
+        greedy_constraint_inference, _grid.P, _grid.R, _grid.rho0, _masks9[[_ne9]], _s9, _a9,
+        0.05, substitute=_substitute_greedy))
+    if not chosen:
+        raise grading.GradingFailure(
+            f"you add no constraint, but the only candidate, {_space9.candidates[_ne9]} (mass "
+            f"{_m_open[_top]:.4f}), lowers the KL from {_kl0:.4f} to {_kl1:.4f}, by "
+            f"{_kl0 - _kl1:.4f} >= kl_threshold = 0.05: the loop must add it, not stop",
+            hint="the test is kl_before - kl_after >= kl_threshold: a constraint that lowers "
+            "the KL by enough passes it")
+_dup9 = np.concatenate([_masks9[_open9], _masks9[_open9[_top]][None]])
+with report.case(f"[smallest-index] 9x9 grid, the {len(_open9)} candidates no demonstration "
+                 f"violates and a copy of candidate {_top} as candidate {len(_open9)}: the two "
+                 "tie, the smallest index wins"):
+    chosen, masses, kl = _greedy_out(report.call(
+        greedy_constraint_inference, _grid.P, _grid.R, _grid.rho0, _dup9, _s9, _a9, 0.05,
+        substitute=_substitute_greedy))
+    if chosen[:1] == [len(_open9)]:
+        raise grading.GradingFailure(
+            f"your first pick is candidate {len(_open9)}, the copy of candidate {_top} "
+            f"({_space9.candidates[_open9[_top]]}): the two remove the same mass "
+            f"({_m_open[_top]:.4f}), a tie, and ties go to the smallest index, {_top}")
+    if chosen[:1] != [_top]:
+        raise grading.GradingFailure(
+            f"your first pick is {chosen[:1]}; expected candidate {_top} "
+            f"({_space9.candidates[_open9[_top]]}), the largest mass ({_m_open[_top]:.4f})")
 with report.case("[exclude-violated] 9x9 grid, 100 demonstrations: no chosen candidate is "
                  "violated by a demonstration"):
     chosen, masses, kl = _greedy_out(report.call(greedy_constraint_inference, *_args9,
@@ -493,7 +532,7 @@ report.score()
 
 
 # %% greedy_constraint_inference__hidden points=19
-# Hidden tests: stage-wise blame on the 9x9 grid (3 seeds) and a 6x6 grid with few demonstrations.
+# Hidden tests: stage-wise blame on the 9x9 grid (one candidate; 3 seeds) and a 6x6 grid with few demonstrations.
 grading.require_attempted(greedy_constraint_inference)  # fails until greedy_constraint_inference is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report("greedy_constraint_inference", points=19)
@@ -511,6 +550,15 @@ def _check_greedy(label, grid, n, seed, thr, must_recover):
             raise grading.GradingFailure("the inferred set is not the true set")
 
 
+_seed1 = grading.seeds("greedy_constraint_inference", 6)[-1]
+_space1, _, _s1, _a1 = _demos(_grid, 100, _seed1)
+_one = _space1.masks()[[_space1.index("action", mlci_grid.ACTIONS.index("NE"))]]
+with report.case(f"9x9 grid, 100 demonstrations (seed={_seed1}), one candidate, action NE, which "
+                 "no demonstration violates: it is added"):
+    chosen, masses, kl = _greedy_out(report.call(
+        greedy_constraint_inference, _grid.P, _grid.R, _grid.rho0, _one, _s1, _a1, 0.05,
+        substitute=_substitute_greedy))
+    _blame_greedy(_grid.P, _grid.R, _grid.rho0, _one, _s1, _a1, 0.05, chosen, masses, kl)
 for seed in grading.seeds("greedy_constraint_inference", 3):
     _check_greedy(f"9x9 grid, 100 demonstrations (seed={seed}), kl_threshold=0.05",
                   _grid, 100, seed, 0.05, True)

@@ -139,6 +139,11 @@ GREEDY = [
         ("k = int(np.argmax(m))", "k = int(np.argmin(np.where(m > 0, m, np.inf)))"),
     ),
     _edit(
+        "greedy_constraint_inference/ties_to_last",
+        "[smallest-index] breaks ties in the mass towards the largest index",
+        ("k = int(np.argmax(m))", "k = len(m) - 1 - int(np.argmax(m[::-1]))"),
+    ),
+    _edit(
         "greedy_constraint_inference/zero_mass_added",
         "stops only when the best mass is negative (m < 0): with kl_threshold = 0 it adds "
         "candidates that remove no mass",
