@@ -401,6 +401,52 @@ def policy_evaluation_message(P, R, gamma: float, pi, V, atol: float = 1e-6) -> 
     return None
 
 
+def stopped_early_message(
+    backup,
+    V,
+    tol: float,
+    *,
+    V0=None,
+    atol: float = 1e-6,
+    min_sweeps: int = 5,
+    max_sweeps: int = 100_000,
+) -> str | None:
+    """Evidence that ``V`` is an iteration of ``backup`` stopped before its stopping rule.
+
+    ``backup`` is the exercise's operator ``T`` (a function of ``V``), ``tol`` the stopping
+    rule's tolerance (quoted in the message) and ``V0`` the start the header gives (zeros by
+    default). A sentence comes back only when both hold: one more backup changes ``V`` by
+    more than ``atol`` (it is not a fixed point of ``T``), and ``V`` equals one of the
+    iterates ``T^k V0``, ``k >= min_sweeps``, to ``1e-8`` relative (so a fixed point of another
+    operator, a wrong discount say, or any other wrong ``V`` gets nothing). Otherwise ``None``.
+    The first few iterates are left out: on a small deterministic instance they are exact
+    finite sums that the fixed point of another operator can equal (M6's chain with a cost
+    per step: the value that ignores the initiation sets is the 4th iterate of the right one).
+    """
+    V = np.asarray(V, dtype=np.float64)
+    if V.ndim != 1 or not np.isfinite(V).all():
+        return None
+    residual = float(np.abs(np.asarray(backup(V), dtype=np.float64) - V).max())
+    if not residual > atol:
+        return None
+    W = np.zeros_like(V) if V0 is None else np.asarray(V0, dtype=np.float64)
+    tol_s = f"{tol:g}".replace("e-0", "e-")  # 1e-8, not 1e-08
+    for k in range(1, max_sweeps + 1):
+        W_next = np.asarray(backup(W), dtype=np.float64)
+        if k >= min_sweeps and np.allclose(V, W_next, rtol=1e-8, atol=1e-10):
+            return (
+                f"your V is not a fixed point: one more backup changes it by up to "
+                f"{residual:.3g} (the stopping rule asks < {tol_s}), and it equals the value "
+                f"after {k} backup(s) from V = {'0' if V0 is None else 'V0'}: the loop stops "
+                "too early, or runs a fixed number of sweeps"
+            )
+        step = float(np.abs(W_next - W).max())
+        W = W_next
+        if step <= 1e-12 * max(1.0, float(np.abs(W).max())):
+            break  # converged: later iterates are all the fixed point
+    return None
+
+
 def flow_conservation_message(P, x, rho0, gamma: float, atol: float = 1e-6) -> str | None:
     """Does ``x`` satisfy ``sum_a x[s', a] = rho0[s'] + gamma sum_{s,a} P[s,a,s'] x[s,a]``?"""
     x = np.asarray(x, dtype=np.float64)

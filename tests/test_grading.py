@@ -222,6 +222,46 @@ def test_property_messages_catch_wrong_answers():
     assert "sum to 2" in grading.distribution_message(2 * pi, "pi")
 
 
+def test_stopped_early_names_only_an_iterate_of_the_exercises_backup():
+    M = grading.random_mdp(1, n_states=5, n_actions=3, gamma=0.99)
+    pi = grading.random_policy(1, 5, 3)
+    P_pi, r_pi = np.einsum("sa,sat->st", pi, M.P), (pi * M.R).sum(axis=1)
+
+    def backup(V, gamma=0.99):
+        return r_pi + gamma * P_pi @ V
+
+    V = np.zeros(5)
+    for _ in range(200):  # a fixed number of sweeps, computed another way
+        V = (pi * (M.R + 0.99 * M.P @ V)).sum(axis=1)
+    msg = grading.stopped_early_message(backup, V, 1e-8)
+    assert "after 200 backup(s) from V = 0" in msg and "(the stopping rule asks < 1e-8)" in msg
+    residual = np.abs(backup(V) - V).max()
+    assert f"changes it by up to {residual:.3g}" in msg
+    exact = np.linalg.solve(np.eye(5) - 0.99 * P_pi, r_pi)
+    assert grading.stopped_early_message(backup, exact, 1e-8) is None  # a fixed point
+    # the fixed point of another operator (gamma 0.9) is far from a fixed point of this one,
+    # but it is no iterate of it: no sentence, the other checks say what differs
+    other = np.linalg.solve(np.eye(5) - 0.9 * P_pi, r_pi)
+    assert np.abs(backup(other) - other).max() > 0.1
+    assert grading.stopped_early_message(backup, other, 1e-8) is None
+    assert grading.stopped_early_message(backup, 0.5 * V, 1e-8) is None  # wrong in another way
+    # an iterate whose residual is below atol is not evidence
+    W = np.zeros(5)
+    for _ in range(3000):
+        W = backup(W)
+    assert grading.stopped_early_message(backup, W, 1e-8) is None
+    assert grading.stopped_early_message(backup, V + np.nan, 1e-8) is None
+    start = np.ones(5)
+    from_one = start
+    for _ in range(6):
+        from_one = backup(from_one)
+    assert "after 6 backup(s) from V = V0" in grading.stopped_early_message(
+        backup, from_one, 1e-8, V0=start
+    )
+    # the first few iterates are no evidence (exact finite sums on small instances)
+    assert grading.stopped_early_message(backup, backup(backup(np.zeros(5))), 1e-8) is None
+
+
 def test_seeds_are_stable_and_distinct_per_exercise():
     assert grading.seeds("value_iteration", 3) == grading.seeds("value_iteration", 3)
     assert grading.seeds("value_iteration", 3) != grading.seeds("policy_evaluation", 3)

@@ -451,6 +451,15 @@ def policy_evaluation(P, R, gamma, pi):
 # %% policy_evaluation__visible points=2
 # Visible tests: a two-state chain with a known answer, and the residual of (M1-1.3) on a random MDP.
 report = grading.Report("policy_evaluation", points=2)
+
+
+def _pe_backup(P, R, gamma, pi):
+    """The expectation backup of pi (M1-1.3), V -> r_pi + gamma P_pi V (for the evidence of an
+    iteration stopped too early)."""
+    P_pi, r_pi = np.einsum("sa,sat->st", pi, P), (pi * R).sum(axis=1)
+    return lambda V: r_pi + gamma * P_pi @ V
+
+
 P2 = np.array([[[0.0, 1.0]], [[0.0, 1.0]]])  # state 0 -> state 1 -> state 1 (one action)
 with report.case("chain 0 -> 1 -> 1, rewards (1, 2), gamma = 0.5: V = (1 + 0.5 * 4, 4) = (3, 4)"):
     V = report.call(policy_evaluation, P2, np.array([[1.0], [2.0]]), 0.5, np.ones((2, 1)))
@@ -460,10 +469,12 @@ pi = grading.random_policy(1, 5, 3)
 with report.case(f"[r-pi] {M.name}, a random stochastic pi, gamma = 0.9: V satisfies (M1-1.3)"):
     V = report.call(policy_evaluation, M.P, M.R, 0.9, pi)
     report.require(grading.array_message(V, "V", (5,)))
+    report.require(grading.stopped_early_message(_pe_backup(M.P, M.R, 0.9, pi), V, 1e-8))
     report.require(grading.policy_evaluation_message(M.P, M.R, 0.9, pi, V))
 with report.case(f"[exact] {M.name}, a random stochastic pi, gamma = 0.99: V satisfies (M1-1.3)"):
     V = report.call(policy_evaluation, M.P, M.R, 0.99, pi)
     report.require(grading.array_message(V, "V", (5,)))
+    report.require(grading.stopped_early_message(_pe_backup(M.P, M.R, 0.99, pi), V, 1e-8))
     report.require(grading.policy_evaluation_message(M.P, M.R, 0.99, pi, V))
 report.score()
 
@@ -472,6 +483,7 @@ report.score()
 grading.require_attempted(policy_evaluation)  # fails until policy_evaluation is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report("policy_evaluation", points=5)
+# _pe_backup: defined in the visible cell above
 for i, (seed, gamma) in enumerate(grading.cases("policy_evaluation")):
     n_terminal = 2 * (i % 2)
     M = grading.random_mdp(seed, n_states=7, n_actions=3, gamma=gamma, n_terminal=n_terminal)
@@ -482,6 +494,7 @@ for i, (seed, gamma) in enumerate(grading.cases("policy_evaluation")):
     ):
         V = report.call(policy_evaluation, M.P, M.R, gamma, pi)
         report.require(grading.array_message(V, "V", (7,)))
+        report.require(grading.stopped_early_message(_pe_backup(M.P, M.R, gamma, pi), V, 1e-8))
         report.require(grading.policy_evaluation_message(M.P, M.R, gamma, pi, V, atol=1e-6))
         report.require(grading.compare(V, V_ref, "V", atol=1e-6, rtol=0))
 seed = grading.seeds("policy_evaluation", 9)[-1]
@@ -489,7 +502,11 @@ M = grading.random_mdp(seed, n_states=7, n_actions=3, gamma=0.95)
 V_star, pi_star = mdp.value_iteration(M.P, M.R, 0.95, tol=1e-10)
 with report.case(f"{M.name}, gamma=0.95, the deterministic optimal policy: V^pi = V*"):
     V = report.call(policy_evaluation, M.P, M.R, 0.95, pi_star)
-    report.require(grading.array_message(V, "V", (7,)) or grading.compare(V, V_star, "V", atol=1e-6))
+    report.require(grading.array_message(V, "V", (7,)))
+    # a residual above (1 + gamma) 1e-6 < 2e-6: never fails a V within 1e-6 of V*
+    report.require(grading.stopped_early_message(_pe_backup(M.P, M.R, 0.95, pi_star), V, 1e-8,
+                                                 atol=2e-6))
+    report.require(grading.compare(V, V_star, "V", atol=1e-6))
 pi = grading.random_policy(seed, 7, 3)
 with report.case(f"{M.name}: the input arrays are left unchanged"):
     report.call(policy_evaluation, M.P, M.R, 0.95, pi, check_inputs=True)

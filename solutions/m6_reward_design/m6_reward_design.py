@@ -309,6 +309,16 @@ def _ref_om(P, R, gamma, pi, beta):
 _stages = {"option_model": _ref_om}
 
 
+def _smdp_stopped(P, R, gamma, pis, betas, I_O, V):
+    """Evidence that V is SMDP value iteration (M6-1.5) from V = 0 stopped too early (a residual
+    above 2e-6 = (1 + gamma) 1e-6: never fails a V within 1e-6 of the fixed point)."""
+    O, S = I_O.shape
+    R_O, P_O, _ = options.option_models(
+        P, R, gamma, [options.Option(np.ones(S, bool), pis[o], betas[o]) for o in range(O)])
+    return grading.stopped_early_message(
+        lambda v: options.smdp_backup(R_O, P_O, I_O, v).max(axis=1), V, 1e-8, atol=2e-6)
+
+
 def _primitive_arrays(S, A):
     pis = np.stack([np.tile(np.eye(A)[a], (S, 1)) for a in range(A)])  # (A, S, A)
     return pis, np.ones((A, S)), np.ones((A, S), bool)
@@ -329,6 +339,7 @@ _V_vi, _pi_vi = mdp.value_iteration(_M.P, _M.R, 0.9, tol=1e-10)
 with report.case(f"[extra-gamma] {_M.name}, gamma=0.9, one-step options only: value iteration"):
     V, choice = _smdp_outputs(report.call(smdp_value_iteration, _M.P, _M.R, 0.9,
                                           *_primitive_arrays(5, 3), substitute=_stages), 5, 3)
+    report.require(_smdp_stopped(_M.P, _M.R, 0.9, *_primitive_arrays(5, 3), V))
     report.require(grading.compare(V, _V_vi, "V", atol=1e-6, hint=(
         "with one-step options P_o = gamma P(.|., a): the backup R_o + P_o V is exactly value "
         "iteration; an extra gamma would discount twice")))
@@ -378,6 +389,7 @@ report.score()
 grading.require_attempted(smdp_value_iteration)  # fails until smdp_value_iteration is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report("smdp_value_iteration", points=9)
+# _primitive_arrays, _smdp_outputs, _smdp_stopped, _stages: defined in the visible cell above
 
 
 def _check_smdp(label, P, R, gamma, pis, betas, I_O, V_target=None):
@@ -388,6 +400,7 @@ def _check_smdp(label, P, R, gamma, pis, betas, I_O, V_target=None):
     with report.case(label):
         V, choice = _smdp_outputs(report.call(smdp_value_iteration, P, R, gamma, pis, betas, I_O,
                                               substitute=_stages, check_inputs=True), S, O)
+        report.require(_smdp_stopped(P, R, gamma, pis, betas, I_O, V))
         report.require(grading.compare(V, ref.V if V_target is None else V_target, "V",
                                        atol=1e-6))
         Q = options.smdp_backup(R_O, P_O, I_O, V)  # (S, O)
