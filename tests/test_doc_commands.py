@@ -184,12 +184,11 @@ def _serve(line: str, root: Path, env: dict, timeout: float = 180) -> str:
             time.sleep(0.5)
     finally:
         if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=30)
+            # killed, not asked to stop: what it printed is all the test reads, its files are in
+            # the throw-away copy and HOME, and a graceful jupyter server shutdown took 3-4 s
+            # per server (measured at load 4) for nothing the test checks
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
     return Path(log.name).read_text(errors="replace")
 
 
