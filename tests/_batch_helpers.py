@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import os
 import shutil
 import time
@@ -32,39 +31,14 @@ def toy_course(folder: Path) -> Path:
 CRASHER = "plus_two"
 
 
-def light_warm_up() -> None:
+def light_warm_up(root: str | None = None) -> None:
     """Pool initializer for the fake task functions below: they never grade, so their workers
     skip :func:`autograder.batch.executor.warm_up`'s sandbox zygote (which imports every
     assignment's setup modules; a pool rebuilt after a crash or a hang paid it again per
     worker). Tests install it with ``monkeypatch.setattr(executor, "warm_up", light_warm_up)``:
-    ``start_pool`` passes the module's ``warm_up`` to every pool it starts."""
+    ``start_pool`` passes the module's ``warm_up`` (with the graded course's ``root``) to every
+    pool it starts."""
     os.environ.setdefault("MPLBACKEND", "Agg")
-
-
-def warm_up_for(root: str) -> None:
-    """Pool initializer: :func:`autograder.batch.executor.warm_up` with the zygote preloading
-    the setup imports of the course at ``root`` (the toy's), not of this repository.
-
-    ``executor.warm_up`` calls ``worker.warm_up()``, which preloads every assignment of
-    ``REPO_ROOT`` (torch, torch._dynamo, cvxpy, ...: measured 34 s wall, 21 CPU s at load 4
-    against 14 s for the base zygote) even when the pool grades the toy course, whose
-    gradings import none of it. Install it for one course with
-    ``monkeypatch.setattr(executor, "warm_up", pool_warm_up(root))``.
-    """
-    from autograder.batch import executor
-    from autograder.grading import worker
-
-    full = worker.warm_up
-    worker.warm_up = functools.partial(full, Path(root))
-    try:
-        executor.warm_up()
-    finally:
-        worker.warm_up = full
-
-
-def pool_warm_up(root: Path) -> functools.partial:
-    """:func:`warm_up_for` ``root``, picklable as a pool initializer (spawned workers)."""
-    return functools.partial(warm_up_for, str(root))
 
 
 def crash_for_plus_two(task):
@@ -121,3 +95,10 @@ def wrong_identity(task):
         if task.student != CRASHER
         else fake_result(type(task)(**{**task.__dict__, "student": "someone_else"}))
     )
+
+
+def zygote_preloads() -> list[str]:
+    """What this process's sandbox zygote has imported (a pool task: what the warm-up chose)."""
+    from autograder.sandbox import zygote
+
+    return sorted(zygote.zygote().preloaded)

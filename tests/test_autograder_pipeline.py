@@ -17,11 +17,9 @@ import shutil
 import textwrap
 from pathlib import Path
 
-import _batch_helpers as helpers
 import nbformat
 import pytest
 
-from autograder.batch import executor
 from autograder.cli import commands as cli
 from autograder.cli import mainjob
 from autograder.course.release import (
@@ -54,15 +52,9 @@ def root(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def main_run(root):
-    """``course-kit main`` on the toy repository: (exit code, printed lines).
-
-    Its pool's zygotes preload the toy's setup imports, not this repository's (torch, cvxpy:
-    see ``_batch_helpers.warm_up_for``); the main job's own code is unchanged.
-    """
+    """``course-kit main`` on the toy repository: (exit code, printed lines)."""
     lines: list[str] = []
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(executor, "warm_up", helpers.pool_warm_up(root))
-        code = mainjob.run(root, say=lines.append)
+    code = mainjob.run(root, say=lines.append)
     return code, lines
 
 
@@ -314,8 +306,7 @@ def test_plain_nbgrader_and_the_kit_agree_on_reference_and_blank(tmp_path):
     assert kit["ref"]["double__hidden"] == (3.0, 3.0) and kit["blank"]["double__hidden"][0] == 0
 
 
-def test_qa_grades_the_toy_catalogue_in_rounds(root, monkeypatch):
-    monkeypatch.setattr(executor, "warm_up", helpers.pool_warm_up(root))  # the toy's preloads
+def test_qa_grades_the_toy_catalogue_in_rounds(root):
     verdicts = qa.run_qa(["toy"], root, workers=2)
     by_name = {v.check.name: v for v in verdicts}
     assert set(by_name) == {

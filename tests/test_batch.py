@@ -79,9 +79,7 @@ def test_formgrader_sees_written_answers_as_needing_manual_grading(root, serial_
         assert comments["double__solution"] == "No response."
 
 
-def test_pool_of_two_gives_the_same_rows_as_serial(root, samples, serial_rows, monkeypatch):
-    # the workers' zygotes preload the toy's setup imports, as the serial (in-process) one did
-    monkeypatch.setattr(batch, "warm_up", helpers.pool_warm_up(root))
+def test_pool_of_two_gives_the_same_rows_as_serial(root, samples, serial_rows):
     pooled = _grade(root, samples, workers=2)
     assert helpers.row_key(pooled) == helpers.row_key(serial_rows)
 

@@ -55,3 +55,16 @@ def test_rebuild_true_always_builds(course):
     before = _built(root).stat().st_mtime_ns
     _grade(root, folder, rebuild=True)
     assert _built(root).stat().st_mtime_ns != before
+
+
+def test_a_pool_warms_up_for_the_course_it_grades(course):
+    """The pool's zygotes preload the graded course's setup imports, not this repository's:
+    the toy course imports no torch (a pool of the real course's preloads costs ~20 CPU s)."""
+    root, _ = course
+    toy = batch.start_pool(1, root=root)
+    try:
+        toy_preloads = toy.submit(helpers.zygote_preloads).result(timeout=300)
+    finally:
+        toy.shutdown()
+    assert "numpy" in toy_preloads
+    assert "torch" not in toy_preloads, toy_preloads

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import multiprocessing
 import os
 import sys
@@ -98,8 +99,10 @@ def grade_remote(
         return grade_task(dataclasses.replace(task, notebook=local), task_fn)
 
 
-def warm_up() -> None:
-    """Pool initializer: pay the imports (nbgrader, nbconvert, numpy) once per worker."""
+def warm_up(root: str | None = None) -> None:
+    """Pool initializer: pay the imports (nbgrader, nbconvert, numpy) once per worker, and
+    start the sandbox zygote with the setup imports of the course at ``root`` (default: this
+    repository), the course the pool grades: a toy course's pool imports no torch."""
     os.environ.setdefault("MPLBACKEND", "Agg")
     import nbclient  # noqa: F401
     import nbconvert  # noqa: F401
@@ -112,7 +115,7 @@ def warm_up() -> None:
     nbgrader_config._put_interpreter_tools_on_path()
     from autograder.grading import worker
 
-    worker.warm_up()
+    worker.warm_up(Path(root) if root else None)
 
 
 # --------------------------------------------------------------------------- #
@@ -140,18 +143,23 @@ def _noop() -> None:
 
 
 def start_pool(
-    workers: int, max_tasks_per_child: int | None = None, context: str = "spawn"
+    workers: int,
+    max_tasks_per_child: int | None = None,
+    context: str = "spawn",
+    root: str | Path | None = None,
 ) -> ProcessPoolExecutor:
     """A pool of ``workers`` spawned processes, started and warming up now.
 
     Start it before other set-up work: the workers import nbgrader while the
-    coordinator builds the release and collects the submissions.
+    coordinator builds the release and collects the submissions. ``root``: the
+    course it will grade (:func:`warm_up`; default: this repository).
     """
     ctx = multiprocessing.get_context(context)
     kwargs: dict[str, Any] = (
         {"max_tasks_per_child": max_tasks_per_child} if max_tasks_per_child else {}
     )
-    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=warm_up, **kwargs)
+    init = warm_up if root is None else functools.partial(warm_up, str(root))
+    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=init, **kwargs)
     # processes start on demand (one per submit): start them all now
     pool._course_kit_warm = [pool.submit(_noop) for _ in range(workers)]  # type: ignore[attr-defined]
     return pool
@@ -178,8 +186,11 @@ def _run_pool(
     down); a pool rebuilt after a crash is always shut down here.
     """
 
+    roots = {getattr(t, "root", None) for t in tasks}
+    root = roots.pop() if len(roots) == 1 else None  # the course graded: its zygote preloads
+
     def new_pool() -> ProcessPoolExecutor:
-        return start_pool(workers, max_tasks_per_child)
+        return start_pool(workers, max_tasks_per_child, root=root)
 
     pending: deque[int] = deque(range(len(tasks)))
     suspects: deque[int] = deque()  # in flight when a worker died: retried alone
@@ -460,7 +471,10 @@ def grade_batch(
         # one notebook is graded here, without starting (and warming up) worker processes
         gradable = sum(s.problem is None for s in subs)
         local = workers if scheduler is not None else max(1, min(workers, gradable))
-        with _pool_for(pool, local, scheduler, max_tasks_per_child) as (pool, keep_pool):
+        with _pool_for(pool, local, scheduler, max_tasks_per_child, layout.root) as (
+            pool,
+            keep_pool,
+        ):
             if _needs_build(assignment, layout, rebuild):
                 build_source(assignment, root)
                 generate_release(assignment, root)
@@ -540,13 +554,15 @@ def _collect_all(inputs: list, assignment: str, work: Path) -> list:
 
 
 @contextlib.contextmanager
-def _pool_for(pool, workers, scheduler, max_tasks_per_child):
+def _pool_for(pool, workers, scheduler, max_tasks_per_child, root):
     """Yield ``(pool, keep_pool)``: the caller's pool (left running), or one started here for
     ``workers > 1`` without a scheduler (shut down at the end), or ``None`` (serial/Dask)."""
     if pool is not None:
         yield pool, True
         return
-    own = start_pool(workers, max_tasks_per_child) if workers > 1 and scheduler is None else None
+    own = None
+    if workers > 1 and scheduler is None:
+        own = start_pool(workers, max_tasks_per_child, root=root)
     try:
         yield own, False
     finally:

@@ -141,7 +141,7 @@ def run(
     import os
 
     workers = max(1, workers or os.cpu_count() or 1)
-    pool = start_pool(workers) if workers > 1 else None  # warms up while we build
+    pool = start_pool(workers, root=layout.root) if workers > 1 else None  # warms up meanwhile
     try:
         t0 = time.perf_counter()
         built = _build(layout, failures, say)
