@@ -5,17 +5,20 @@ function's bytecode or source is anywhere in a sandbox. The needles never enter 
 scanned process: the test process reads the sandbox's pages and searches them here.
 
 The search is a numpy prefilter on an 8-byte window of each needle (its most varied
-one), tried at all eight alignments, with a 24-bit look-up table; candidates are
-then compared byte for byte.
+one), tried at all eight alignments, with a look-up table of a 24-bit hash of the
+window; candidates are then compared byte for byte. The many small runs of a sandbox's own pages are
+searched together, a batch at a time; a match counts only inside one run.
 """
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 
 import numpy as np
 
 PAGE = 4096
+BATCH = 32 << 20  # bytes of memory searched in one numpy pass (small runs read together)
 _SKIP = ("[vvar]", "[vsyscall]", "[vvar_vclock]")
 
 
@@ -25,6 +28,12 @@ class Hit:
     address: int
     region: str
     needle: bytes = b""
+
+
+def _hash24(v: np.ndarray) -> np.ndarray:
+    """A 24-bit hash of each 8-byte window (all its bytes count: a window's first bytes alone,
+    ``sel`` of ``self.``, are too common in a Python heap to filter anything)."""
+    return ((v * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(40)).astype(np.intp)
 
 
 class Needles:
@@ -45,22 +54,29 @@ class Needles:
             self.items.setdefault(key, []).append((needle, best, label))
         self.keys = np.array(sorted(self.items), dtype=np.uint64)
         self.lut = np.zeros(1 << 24, dtype=bool)
-        self.lut[(self.keys & np.uint64(0xFFFFFF)).astype(np.int64)] = True
+        self.lut[_hash24(self.keys)] = True
 
     def __len__(self) -> int:
         return sum(len(v) for v in self.items.values())
 
     def find(self, buf: bytes, base: int, region: str) -> list[Hit]:
+        return self.find_in(buf, [(0, len(buf), base, region)])
+
+    def find_in(self, buf: bytes, spans: list[tuple[int, int, int, str]]) -> list[Hit]:
+        """Every needle that lies wholly inside one of ``spans`` of ``buf``: ``(offset, length,
+        address, region)`` each, in order, not overlapping (several runs of memory searched
+        in one pass; a match across two of them does not count)."""
         if not len(self.keys) or len(buf) < 8:
             return []
         arr = np.frombuffer(buf, dtype=np.uint8)
+        starts = [o for o, _, _, _ in spans]
         hits: list[Hit] = []
         for a in range(8):
             n = (len(arr) - a) // 8
             if n <= 0:
                 continue
             v = arr[a : a + 8 * n].view("<u8")
-            cand = np.nonzero(self.lut[(v & np.uint64(0xFFFFFF)).astype(np.int64)])[0]
+            cand = np.nonzero(self.lut[_hash24(v)])[0]
             if not len(cand):
                 continue
             vals = v[cand]
@@ -71,8 +87,11 @@ class Needles:
                 at = a + 8 * int(p)
                 for needle, o, label in self.items[int(k)]:
                     start = at - o
-                    if start >= 0 and buf[start : start + len(needle)] == needle:
-                        hits.append(Hit(label, base + start, region, needle))
+                    if start < 0 or buf[start : start + len(needle)] != needle:
+                        continue
+                    off, length, address, region = spans[bisect.bisect_right(starts, start) - 1]
+                    if start + len(needle) <= off + length:
+                        hits.append(Hit(label, address + start - off, region, needle))
         return hits
 
 
@@ -117,6 +136,18 @@ def scan(pid: int, needles: Needles, *, exclusive: bool = False) -> tuple[list[H
     """
     hits: list[Hit] = []
     total = 0
+    batch: list[bytes] = []  # runs read, searched together once they add up to BATCH bytes
+    spans: list[tuple[int, int, int, str]] = []
+    size = 0
+
+    def search() -> None:
+        nonlocal size
+        if batch:
+            hits.extend(needles.find_in(b"".join(batch), spans))
+        batch.clear()
+        spans.clear()
+        size = 0
+
     with open(f"/proc/{pid}/mem", "rb", buffering=0) as mem:
         for start, end, perms, path in regions(pid):
             if "w" not in perms and ".so" in path:
@@ -135,5 +166,10 @@ def scan(pid: int, needles: Needles, *, exclusive: bool = False) -> tuple[list[H
                     except OSError:
                         continue
                     total += len(buf)
-                    hits += needles.find(buf, addr + off, path or "[anon]")
+                    spans.append((size, len(buf), addr + off, path or "[anon]"))
+                    batch.append(buf)
+                    size += len(buf)
+                    if size >= BATCH:
+                        search()
+        search()
     return sorted(set(hits), key=lambda h: h.address), total
