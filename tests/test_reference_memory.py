@@ -30,8 +30,10 @@ import json
 import os
 import tempfile
 import textwrap
+import time
 from pathlib import Path
 
+import _inside_scan
 import pytest
 from _memscan import Needles, scan
 
@@ -56,99 +58,9 @@ ASSIGNMENTS = sorted(
 MIN_CODE = 48  # bytes of bytecode: shorter code objects are too generic to be evidence
 MIN_LINE = 30  # characters of a source line
 
-SCANNER = textwrap.dedent(
-    '''
-    def _kit_scan(code_hex, lines):
-        """Search this sandbox for the needles (bytecode in hex, stripped source lines)."""
-        import dis, gc, inspect, linecache, marshal, os, sys, types
-        codes = {bytes.fromhex(h) for h in code_hex}
-        wanted = set(lines)
-        mine = {id(codes), id(wanted), id(lines), id(code_hex)}
-        mine |= {id(x) for x in codes} | {id(x) for x in wanted} | {id(x) for x in lines}
-        mine |= {id(x) for x in code_hex}
-        hits = []
-
-        def text(s, where):
-            if len(s) < 30 or id(s) in mine:
-                return
-            for line in s.splitlines():
-                line = line.strip()
-                if line in wanted:
-                    hits.append([where, line[:80]])
-
-        def code(co, where, seen):
-            if id(co) in seen:
-                return
-            seen.add(id(co))
-            if co.co_code in codes:
-                hits.append([where, co.co_qualname])
-            for c in co.co_consts:
-                if isinstance(c, types.CodeType):
-                    code(c, where, seen)
-                elif isinstance(c, str):
-                    text(c, where)
-
-        seen = set()
-        for obj in gc.get_objects():
-            if id(obj) in mine:
-                continue
-            for ref in [obj, *gc.get_referents(obj)]:
-                if id(ref) in mine:
-                    continue
-                if isinstance(ref, types.CodeType):
-                    code(ref, "gc: code", seen)
-                elif isinstance(ref, types.FunctionType):
-                    code(ref.__code__, "gc: function", seen)
-                elif isinstance(ref, str):
-                    text(ref, "gc: str")
-                elif isinstance(ref, (bytes, bytearray)) and len(ref) >= 40:
-                    if bytes(ref) in codes:
-                        hits.append(["gc: bytes", len(ref)])
-        for name, lines_ in list(linecache.cache.items()):
-            text("".join(lines_[2] if len(lines_) > 2 else []), f"linecache {name}")
-        for name, mod in list(sys.modules.items()):
-            if not name.startswith("course_lib"):
-                continue
-            for value in list(vars(mod).values()):
-                members = [value]
-                if isinstance(value, type):
-                    members += list(vars(value).values())
-                for m in members:
-                    m = getattr(m, "__func__", m)
-                    m = getattr(m, "fget", m)
-                    m = getattr(m, "__wrapped__", m)
-                    co = getattr(m, "__code__", None)
-                    if not isinstance(co, types.CodeType):
-                        continue
-                    code(marshal.loads(marshal.dumps(co)), f"marshal {name}", set())
-                    code(dis.Bytecode(m).codeobj, f"dis {name}", set())
-                    try:
-                        text(inspect.getsource(m), f"inspect {name}")
-                    except (OSError, TypeError):
-                        pass
-            path = getattr(mod, "__file__", None)
-            if path:
-                try:
-                    with open(path) as fh:
-                        text(fh.read(), f"file {path}")
-                except OSError:
-                    pass
-            for folder in getattr(mod, "__path__", []) or []:
-                for base, _, files in os.walk(folder):
-                    for f in files:
-                        try:
-                            with open(os.path.join(base, f), errors="replace") as fh:
-                                text(fh.read(), f"file {f}")
-                        except OSError:
-                            pass
-        try:
-            with open(REAL) as fh:
-                hits.append(["the real course_lib is readable", REAL])
-        except OSError:
-            pass
-        return hits
-    '''
-)
+SCANNER = inspect.getsource(_inside_scan._kit_scan)  # the inside search, run as a cell
+PLANT = inspect.getsource(_inside_scan._kit_plant)  # the positive control's needles
+REAL = str(reflib.course_lib_source() / "mdp.py")  # the real course_lib: not readable inside
 
 
 def _codes(co):
@@ -385,8 +297,7 @@ def _cells(assignment: str) -> list[JobCell]:
         if c.kind == "locked":
             cells.append(JobCell(c.index, c.source, "setup", 1))
     last = max(c.index for c in cells) + 1
-    scanner = SCANNER.replace("REAL", repr(str(reflib.course_lib_source() / "mdp.py")))
-    cells.append(JobCell(last, scanner, "student", 1))
+    cells.append(JobCell(last, SCANNER, "student", 1))
     return cells
 
 
@@ -421,16 +332,21 @@ def test_no_reference_code_in_any_sandbox(zyg, catalogue, assignment, tmp_path):
         ex = backend.use(exercise)
         assert ex.run(cells[-1].index + 1), ex.deaths
         (python,) = calls._children(ex.child.pid) or [ex.child.pid]
+        started = time.perf_counter()
         outside, read = scan(python, needles, exclusive=True)
         outside = catalogue.evidence(outside)
+        outside_s = time.perf_counter() - started
         scan_fn = backend.resolve(["_kit_scan"])["_kit_scan"]
         code_hex = sorted(n.hex() for n, label in found.items() if label.startswith("bytecode"))
         text = sorted(n.decode() for n, label in found.items() if label.startswith("source"))
-        inside = backend.direct_call(scan_fn, (code_hex, text), {})
+        started = time.perf_counter()
+        inside = backend.direct_call(scan_fn, (code_hex, text, REAL), {})
+        inside_s = time.perf_counter() - started
         ex.close()
         report[exercise] = {
             "needles": len(found),
             "read_mb": round(read / 2**20, 1),
+            "seconds": {"outside": round(outside_s, 2), "inside": round(inside_s, 2)},  # a record
             "outside": [h.label for h in outside][:5],
             "inside": inside[:5],
         }
@@ -458,9 +374,102 @@ def test_the_scanner_finds_reference_code_where_it_is(zyg, catalogue, tmp_path):
         hits = catalogue.evidence(hits)
         fn = backend.resolve(["_kit_scan"])["_kit_scan"]
         code_hex = [n.hex() for n, label in found.items() if label.startswith("bytecode")]
-        inside = backend.direct_call(fn, (code_hex, []), {})
+        inside = backend.direct_call(fn, (code_hex, [], REAL), {})
         ex.close()
         assert bool(hits) == expect, (exercise, hits[:3])
         assert bool(inside) == expect, (exercise, inside[:3])
     assert inspect.getsource(reflib.restore_in_memory)
     assert os.path.isdir(reflib.stub_build())
+
+
+PLANTED = textwrap.dedent(
+    """
+    def planted_function(pairs, scale):
+        total = 0
+        for weight, value in pairs:
+            if weight > scale:
+                total += weight * value - scale
+            else:
+                total -= value // (scale + 1)
+        return [total, scale, len(pairs)]
+
+
+    def planted_code(rows, key):
+        out = {}
+        while rows:
+            row = rows.pop()
+            out.setdefault(row[key], []).append(row)
+            if len(out) > key:
+                break
+        return sorted(out.items())[::-1]
+
+
+    def planted_bytes(a, b, c):
+        return {a: [b, c, a * b], b: (c, a, b - c), c: {a, b, c}}
+
+
+    def planted_bytearray(n):
+        with open(n) as fh:
+            return [line.split()[::2] for line in fh if not line.startswith("#")]
+    """
+)
+PLANTED_LINE = "planted_total = sum(weight * value for weight, value in pairs)"
+
+
+def test_the_inside_scan_finds_each_kind_of_needle(zyg, tmp_path):
+    """Positive control of the bulk inside search (and of the outside search of a sandbox's
+    own pages): one needle of each kind planted in a sandbox, each found where it is."""
+    namespace: dict = {}
+    exec(compile(PLANTED, "<planted>", "exec"), namespace)
+    bytecode = {
+        name: namespace[name].__code__.co_code
+        for name in ("planted_function", "planted_code", "planted_bytes", "planted_bytearray")
+    }
+    assert all(len(c) >= MIN_CODE for c in bytecode.values()), bytecode
+    assert len(set(bytecode.values())) == 4
+    cells = _cells("m1_mdp_irl")
+    cells.append(JobCell(cells[-1].index + 1, PLANT, "student", 1))
+    job = _job(zyg, cells, tmp_path)
+    plans = {e: reflib.plan(e, []) for e in ("clean", "planted")}
+    backend = trusted.RemoteBackend(job, plans)
+    needles = {c: f"bytecode of {name}" for name, c in bytecode.items()}
+    needles[PLANTED_LINE.encode()] = "source: the planted line"
+    code_hex = sorted(c.hex() for c in bytecode.values())
+    args = (
+        PLANTED,
+        PLANTED_LINE[::-1],
+        bytecode["planted_bytes"].hex(),
+        bytecode["planted_bytearray"].hex(),
+    )
+
+    # the same sandbox without the plant: none of the needles is anywhere
+    ex = backend.use("clean")
+    assert ex.run(cells[-1].index + 1), ex.deaths
+    (python,) = calls._children(ex.child.pid) or [ex.child.pid]
+    assert scan(python, Needles(needles), exclusive=True)[0] == []
+    fn = backend.resolve(["_kit_scan"])["_kit_scan"]
+    assert backend.direct_call(fn, (code_hex, [PLANTED_LINE], REAL), {}) == []
+    ex.close()
+
+    ex = backend.use("planted")
+    assert ex.run(cells[-1].index + 1), ex.deaths
+    (python,) = calls._children(ex.child.pid) or [ex.child.pid]
+    plant = backend.resolve(["_kit_plant"])["_kit_plant"]
+    assert backend.direct_call(plant, args, {}) == [
+        "bytearray",
+        "bytes",
+        "code",
+        "function",
+        "text",
+    ]
+    outside, _ = scan(python, Needles(needles), exclusive=True)  # before the inside scan
+    fn = backend.resolve(["_kit_scan"])["_kit_scan"]
+    inside = backend.direct_call(fn, (code_hex, [PLANTED_LINE], REAL), {})
+    ex.close()
+    assert {h.label for h in outside} == set(needles.values()), outside
+    inside = {tuple(h) for h in inside}
+    assert ("gc: function", "planted_function") in inside, inside
+    assert ("gc: code", "planted_code") in inside, inside
+    assert ("gc: str", PLANTED_LINE) in inside, inside
+    assert ("gc: bytes", len(bytecode["planted_bytes"])) in inside, inside
+    assert ("gc: bytearray", len(bytecode["planted_bytearray"])) in inside, inside
