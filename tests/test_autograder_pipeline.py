@@ -320,7 +320,8 @@ def test_qa_grades_the_toy_catalogue_in_rounds(root):
     # the two mutants of different exercises share a round; the variant of double cannot
     assert by_name["double/plus_two"].decided_by == "round 0 (2 entries)"
     assert by_name["count_positive/counts_zero"].decided_by == "round 0 (2 entries)"
-    assert by_name["double/variant_sum"].points == {"double": 5.0, "count_positive": 5.0}
+    # alone in its round, and its names reach no test of count_positive: only double is graded
+    assert by_name["double/variant_sum"].points == {"double": 5.0}
 
 
 def test_qa_splits_an_inconclusive_round_and_names_the_culprit(root):

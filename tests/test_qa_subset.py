@@ -152,11 +152,12 @@ def test_a_round_leaves_out_only_the_exercises_no_entry_reaches(root):
         "count_positive",
         "triple",
     }
-    # a round of one entry is judged as that entry alone: every exercise (unless switched on)
-    assert exercises("triple/plus_three") is None
+    # a round of one entry leaves exercises out too (switched on), unless switched off
+    assert exercises("triple/plus_three") == {"triple"}
     alone = [qa.Check("toy", "mutant", PLUS_THREE)]
     code = {PLUS_THREE.cell: qa.cell_names(PLUS_THREE.code, master.setup_bindings)}
     assert qa.round_exercises(master, alone, code, one_entry=True) == {"triple"}
+    assert qa.round_exercises(master, alone, code, one_entry=False) is None
     plus_two = m["double/plus_two"]
     code = {plus_two.cell: qa.cell_names(plus_two.code, master.setup_bindings)}
     checks = [qa.Check("toy", "mutant", plus_two)]

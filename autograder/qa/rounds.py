@@ -66,9 +66,9 @@ through names, so it is left out when
 
 Its score is then the reference's, whose full marks the reference check
 (:func:`qa_checks`, ``test_reference_gets_full_marks``) establishes on the
-same grading path. A round of one entry (unless
-:data:`LEAVE_OUT_IN_ONE_ENTRY_ROUNDS`), and every entry graded alone after a
-split, still grades every exercise. What this no longer shows by grading is
+same grading path. A round of one entry leaves exercises out in the same way
+(:data:`LEAVE_OUT_IN_ONE_ENTRY_ROUNDS`, on); every entry graded alone after a
+split still grades every exercise. What this no longer shows by grading is
 that the left-out exercises keep full marks in this notebook: it rests on the
 static analysis (names, test-cell dependencies) and the reference check. A
 test cell that changes a shared object through a trusted function it calls
@@ -141,9 +141,12 @@ KINDS = ("reference", "blank", "mutant", "variant", "operator")
 #: Kinds that must lose points where they are targeted (``operator``: :mod:`.opmutate`).
 LOSING = frozenset({"mutant", "operator"})
 
-#: Whether a round of one entry may leave out exercises too (:func:`round_exercises`). Off:
-#: an entry alone in its round is graded on every exercise, as the per-entry check was.
-LEAVE_OUT_IN_ONE_ENTRY_ROUNDS = False
+#: Whether a round of one entry may leave out exercises too (:func:`round_exercises`). On:
+#: the argument is the same as for a round of several entries (its names reach no left-out
+#: exercise); the catalogues' long tails are one-entry rounds (M6 has ten), so this cuts
+#: the exercise gradings of the seven catalogues from 829 to 540. An entry graded alone
+#: after a split is still graded on every exercise, as the per-entry check always was.
+LEAVE_OUT_IN_ONE_ENTRY_ROUNDS = True
 
 #: The limits of a student's submission (rounds are graded under the same).
 DEFAULT_LIMITS = Limits()
