@@ -103,6 +103,9 @@ def _offset(arr, ref, atol, rtol) -> str | None:
 def _complement(arr, ref, atol, rtol) -> str | None:
     if ref.size < MIN_ENTRIES or np.any(ref < -atol) or np.any(ref > 1 + atol):
         return None  # only probabilities have a complement
+    binary = bool(np.all((np.abs(ref) <= atol) | (np.abs(ref - 1) <= atol)))
+    if binary and ref.size < MIN_AXIS:
+        return None  # two 0/1 entries: every other wrong one-hot answer is "1 minus" it
     if _close(1.0 - ref, ref, atol, rtol) or not _close(arr, 1.0 - ref, atol, rtol):
         return None
     return (
@@ -181,9 +184,11 @@ def _shifted(arr, ref, atol, rtol) -> str | None:
         if _close(r_head, r_tail, atol, rtol):
             continue  # constant along the axis: a shift changes nothing
         where = f" along axis {axis}" if ref.ndim > 1 else ""
-        if _close(a_tail, r_head, atol, rtol):
+        # evidence only where the matched part varies: [1, 1, 1] against [0, 1, 1] matches
+        # "one place earlier" on two equal entries, as any answer of ones would
+        if np.ptp(r_head) > 10 * atol and _close(a_tail, r_head, atol, rtol):
             return f"is the reference shifted one place later{where} (an index off by one?)"
-        if _close(a_head, r_tail, atol, rtol):
+        if np.ptp(r_tail) > 10 * atol and _close(a_head, r_tail, atol, rtol):
             return f"is the reference shifted one place earlier{where} (an index off by one?)"
     return None
 

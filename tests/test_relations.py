@@ -81,6 +81,13 @@ def test_shift_by_one_in_time():
     assert "one place later" in relation(later, ref)
 
 
+def test_a_shift_is_named_only_where_the_matched_part_varies():
+    # [1, 1, 1] against [0, 1, 1] "is shifted earlier" on two equal entries: no evidence
+    # (a blind tester's inverted mask got "an index off by one?")
+    assert relation(np.array([1.0, 1.0, 1.0]), np.array([0.0, 1.0, 1.0])) is None
+    assert "one place earlier" in relation(np.array([1.0, 2.0, 2.0]), np.array([0.0, 1.0, 2.0]))
+
+
 def test_log_of_the_reference():
     rng = np.random.default_rng(6)
     ref = rng.random(6) + 0.5
@@ -108,6 +115,11 @@ def test_complement_of_a_probability():
     # not for values outside [0, 1], and not where 1 - p equals p
     assert "1 minus" not in (relation(1 - 3 * p, 3 * p) or "")
     assert relation(np.full(3, 0.5), np.full(3, 0.5)) is None
+    # two 0/1 entries (a one-hot policy of one state, two actions): no evidence of a swap,
+    # any other wrong answer is the complement too (a blind tester's argmax over the wrong axis)
+    assert relation(np.array([[1.0, 0.0]]), np.array([[0.0, 1.0]])) is None
+    mask = np.array([0.0, 1.0, 1.0, 0.0])
+    assert "1 minus the reference" in relation(1 - mask, mask)
 
 
 def test_increments_and_running_totals_along_an_axis():
