@@ -177,13 +177,24 @@ def create_users(info: HubInfo) -> None:
     info.save()
 
 
+def _end_processes_of(user: str, timeout: float = 20.0) -> None:
+    """SIGKILL every process of ``user`` and wait until none is left (a kill is asynchronous:
+    ``userdel`` right after ``pkill`` found a process still exiting, ci9)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        subprocess.run(["pkill", "-KILL", "-u", user], capture_output=True, check=False)
+        left = subprocess.run(["pgrep", "-u", user], capture_output=True, check=False)
+        if left.returncode != 0 or time.monotonic() > deadline:
+            return
+        time.sleep(0.1)
+
+
 def remove_users(info: HubInfo) -> list[str]:
     """Remove the users and groups :func:`create_users` created; returns their names."""
     removed = []
     for name in info.created_users:
         if _exists(pwd.getpwnam, name):
-            # their processes are gone with the hub; a leftover one would block userdel
-            subprocess.run(["pkill", "-KILL", "-u", name], capture_output=True, check=False)
+            _end_processes_of(name)  # a leftover one (a pool worker exiting) blocks userdel
             _run(["userdel", name])
             removed.append(name)
     for name in info.created_groups:
