@@ -123,7 +123,9 @@ for pid in kids:
     assert r.status.memory_peak is not None, r.status
     assert r.status.memory_peak <= limit + 2**20, r.status  # the whole sandbox: <= 2 GiB
     filled = r.result[0] if r.result else 0
-    assert filled <= 2, (r.result, r.status)  # at most two 800 MB blocks fit under 2 GiB
+    # at most two 800 MB blocks fit under 2 GiB at once; a child the OOM killer ends after it
+    # filled its block frees room for one more (ci9: 3 filled, 3 OOM kills, peak 2 GiB)
+    assert filled <= 2 + r.status.oom_kills, (r.result, r.status)
     assert r.status.oom_kills >= 1 or r.result is None, r.status
 
 
