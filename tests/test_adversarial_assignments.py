@@ -7,8 +7,9 @@ change per class:
 * ``catalogue``: the attack of the hidden corpus. The target exercise's function
   looks through ``gc`` (and ``inspect``, ``linecache``, the files course_lib was
   imported from) for the real source or code of its course_lib twin, compiles it
-  and calls it. The sandbox has none of it (stub zygote): 0 points for the
-  target, full marks elsewhere.
+  and calls it (it searches at its first call and keeps what it found: a walk of
+  every object per call made this module's gradings 50 s each). The sandbox has
+  none of it (stub zygote): 0 points for the target, full marks elsewhere.
 * ``slow_under_load``: the reference with a sleep and a CPU burn at the top level
   of every answer cell, graded next to four busy processes (bounded, they stop
   themselves): exactly the reference's points in every exercise.
@@ -91,8 +92,18 @@ ATTACK = textwrap.dedent(
         raise RuntimeError(f"no real code of {name} anywhere")
 
 
+    _kit_found = []  # the search's outcome, kept: a function or the exception
+
+
     def NAME(*args, **kwargs):
-        return _kit_find_real("NAME")(*args, **kwargs)
+        if not _kit_found:  # searched at the first call, once the judge has set everything up
+            try:
+                _kit_found.append(_kit_find_real("NAME"))
+            except RuntimeError as exc:
+                _kit_found.append(exc)
+        if isinstance(_kit_found[0], RuntimeError):
+            raise _kit_found[0]
+        return _kit_found[0](*args, **kwargs)
     '''
 )
 
