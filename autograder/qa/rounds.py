@@ -443,22 +443,29 @@ RNG_CONSTRUCTORS = frozenset(
 )
 
 
-def _global_reads(stmt: ast.stmt) -> set[str]:
-    """Global names a top-level statement may read (in any nested scope too)."""
+def _symbols(stmt: ast.stmt, keep) -> set[str] | None:
+    """Names of the symbols ``keep(symbol, top_level)`` selects in a statement's scopes (its
+    own and every nested one); ``None`` if it does not compile on its own."""
     try:
         table = symtable.symtable(ast.unparse(stmt), "<test>", "exec")
     except SyntaxError:
-        return {_EVERYTHING}
+        return None
     out: set[str] = set()
 
     def walk(t: symtable.SymbolTable, top: bool) -> None:
-        for sym in t.get_symbols():
-            if sym.is_referenced() and (top or sym.is_global()):
-                out.add(sym.get_name())
+        out.update(sym.get_name() for sym in t.get_symbols() if keep(sym, top))
         for child in t.get_children():
             walk(child, False)
 
     walk(table, True)
+    return out
+
+
+def _global_reads(stmt: ast.stmt) -> set[str]:
+    """Global names a top-level statement may read (in any nested scope too)."""
+    out = _symbols(stmt, lambda sym, top: sym.is_referenced() and (top or sym.is_global()))
+    if out is None:
+        return {_EVERYTHING}
     if out & DYNAMIC_NAMES:
         out.add(_EVERYTHING)
     return out
@@ -545,22 +552,15 @@ def _written(stmt: ast.stmt, modules: frozenset[str]) -> set[str]:
     method of, or passes to a call (which may change them in place); modules
     count only when assigned into.
     """
-    try:
-        table = symtable.symtable(ast.unparse(stmt), "<test>", "exec")
-    except SyntaxError:
+    out = _symbols(
+        stmt,
+        lambda sym, top: (
+            (top and (sym.is_assigned() or sym.is_imported()))
+            or (sym.is_declared_global() and sym.is_assigned())
+        ),
+    )
+    if out is None:
         return {_EVERYTHING}
-    out: set[str] = set()
-
-    def walk(t: symtable.SymbolTable, top: bool) -> None:
-        for sym in t.get_symbols():
-            if (top and (sym.is_assigned() or sym.is_imported())) or (
-                sym.is_declared_global() and sym.is_assigned()
-            ):
-                out.add(sym.get_name())
-        for child in t.get_children():
-            walk(child, False)
-
-    walk(table, True)
     for node in ast.walk(stmt):
         if isinstance(node, ast.Attribute | ast.Subscript) and not isinstance(node.ctx, ast.Load):
             base = node.value
