@@ -999,6 +999,60 @@ def test_on_submit_ignores_special_files(tmp_path):
         exchange.release_feedback(sub, page, tmp_path / "ex", COURSE, owner=False)
 
 
+def test_users_left_by_a_killed_hub_are_cleaned_up_first(tmp_path):
+    """A hub killed with its run (ci on stop 28) leaves its users, homes and hub.json behind;
+    the next hub must not take those users as they are (their homes hold nbgrader's cache of
+    the old term: 7 submissions where 2 were made), nor signal a process that inherited the
+    dead hub's pid."""
+    if os.geteuid() != 0 or shutil.which("useradd") is None:
+        _unavailable("needs root and useradd")
+    from autograder.services import hub
+    from autograder.services.hub_state import HubError, HubInfo
+
+    name = "ckstale1"
+    old_dir = tmp_path / "old"
+    (old_dir / "home").mkdir(parents=True)
+    subprocess.run(["userdel", name], capture_output=True, check=False)
+    subprocess.run(
+        ["useradd", "--create-home", "--home-dir", str(old_dir / "home" / name), name],
+        check=True,
+    )
+    stand_in = subprocess.Popen(["sleep", "60"])  # holds the dead hub's pid, not a hub
+    try:
+        old = HubInfo(
+            "c", str(tmp_path), str(old_dir), 1, [], [name], True, [name], [], stand_in.pid
+        )
+        old.save()
+        new = HubInfo("c", str(tmp_path), str(tmp_path / "new"), 1, [], [name], True)
+        said = []
+        hub.clean_up_stopped_hubs(new, say=said.append)
+        assert stand_in.poll() is None, "the stand-in process was signalled"
+        with pytest.raises(KeyError):
+            pwd.getpwnam(name)
+        assert not old_dir.exists()
+        assert any(name in line and str(old_dir) in line for line in said), said
+        # the same user of a hub that still runs: refused, named
+        subprocess.run(
+            ["useradd", "--create-home", "--home-dir", str(old_dir / "home" / name), name],
+            check=True,
+        )
+        with subprocess.Popen(
+            ["python3", "-c", "import time; time.sleep(60)", "jupyterhub"]
+        ) as live:
+            try:
+                HubInfo(
+                    "c", str(tmp_path), str(old_dir), 1, [], [name], True, [name], [], live.pid
+                ).save()
+                with pytest.raises(HubError, match=f"user {name} belongs to the hub of .*running"):
+                    hub.clean_up_stopped_hubs(new)
+            finally:
+                live.kill()
+    finally:
+        stand_in.kill()
+        stand_in.wait()
+        subprocess.run(["userdel", name], capture_output=True, check=False)
+
+
 def test_stop_leaves_nothing_behind(term):
     """Run last (module order): stop here and check processes, users, folders."""
     from autograder.services import hub

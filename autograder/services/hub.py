@@ -177,6 +177,44 @@ def create_users(info: HubInfo) -> None:
     info.save()
 
 
+def _owning_hub(user: str) -> Path | None:
+    """The hub folder that created ``user``, if its home says so: ``<hub>/home/<user>`` with
+    ``<hub>/hub.json`` listing the user among ``created_users``."""
+    try:
+        home = Path(pwd.getpwnam(user).pw_dir)
+    except KeyError:
+        return None
+    hub_dir = home.parent.parent
+    if home.parent.name != "home" or not HubPaths(hub_dir).info.is_file():
+        return None
+    try:
+        created = HubInfo.load(hub_dir).created_users
+    except (OSError, ValueError, TypeError, KeyError):
+        return None
+    return hub_dir if user in created else None
+
+
+def clean_up_stopped_hubs(info: HubInfo, say=print) -> None:
+    """Stop the stopped hubs (left by a killed run) that created one of ``info``'s users.
+
+    Without this the users stay with their old homes (and nbgrader's cache of the old
+    term's submissions in them, ci on stop 28), are used as they are and never removed.
+
+    Raises:
+        HubError: one of them belongs to a hub that still runs.
+    """
+    here = Path(info.hub_dir).resolve()
+    for name in [*info.instructors, *info.students]:
+        other = _owning_hub(name)
+        if other is None or other.resolve() == here:
+            continue
+        old = HubInfo.load(other)
+        if _hub_running(old.pid):
+            raise HubError(f"user {name} belongs to the hub of {other}, running (pid {old.pid})")
+        say(f"user {name} was left by the stopped hub of {other}: cleaning that hub up first")
+        stop_hub(other, say=say)
+
+
 def _end_processes_of(user: str, timeout: float = 20.0) -> None:
     """SIGKILL every process of ``user`` and wait until none is left (a kill is asynchronous:
     ``userdel`` right after ``pkill`` found a process still exiting, ci9)."""
@@ -581,7 +619,7 @@ def start_hub(
     hub_dir = Path(hub_dir or default_hub_dir(root, course_id)).resolve()
     if HubPaths(hub_dir).info.is_file():
         old = HubInfo.load(hub_dir)
-        if old.pid and _alive(old.pid):
+        if _hub_running(old.pid):
             raise HubError(f"a hub of {hub_dir} runs already (pid {old.pid}): {old.url}")
         say(f"cleaning up the stopped hub of {hub_dir} first")
         stop_hub(hub_dir, say=say)
@@ -622,6 +660,7 @@ def start_hub(
 
     write_course_config(Layout(root).course)  # formgrader's course folder
     if system_users:
+        clean_up_stopped_hubs(info, say=say)
         create_users(info)
         lock_course_files(root, f"{course_id}-graders")
     else:
@@ -668,11 +707,23 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def _hub_running(pid: int | None) -> bool:
+    """Whether ``pid`` is (still) a JupyterHub: the pid of a hub killed long ago may belong to
+    another process by now, which must not be taken for the hub, let alone signalled."""
+    if not pid or not _alive(pid):
+        return False
+    try:
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return True  # no /proc: trust the pid
+    return b"jupyterhub" in cmdline
+
+
 def stop_hub(hub_dir: str | Path, *, keep_files: bool = False, say=print) -> None:
     """Stop the hub (and its proxy, users' servers, services), remove the users and groups it
     created and, unless ``keep_files``, the hub folder (exchange, homes, state)."""
     info = HubInfo.load(hub_dir)
-    if info.pid and _alive(info.pid):
+    if _hub_running(info.pid):
         os.kill(info.pid, signal.SIGTERM)  # the hub stops its servers, services and proxy
         deadline = time.monotonic() + 30
         while _alive(info.pid) and time.monotonic() < deadline:
