@@ -30,6 +30,7 @@ first relation in the table's order that holds wins. Pure numpy; arrays of any s
 
 from __future__ import annotations
 
+import re
 from fractions import Fraction
 
 import numpy as np
@@ -74,9 +75,118 @@ def _factor(arr, ref, atol, rtol) -> str | None:
                 f"equals {shown} times the reference in every entry ({why}: a log in the wrong "
                 "base, bits for nats or nats for bits?)"
             )
+    return f"equals {_number(c)} times the reference in every entry {FACTOR_MENU}"
+
+
+#: the causes a bare constant factor is consistent with; :func:`explain_factor` replaces
+#: them with the argument of the call the factor equals, when one does
+FACTOR_MENU = (
+    "(a constant factor too many or too few: a discount gamma or 1 - gamma, a temperature, "
+    "a 1/N or a 1/2?)"
+)
+_FACTOR_CLAUSE = re.compile(
+    r"equals (?P<c>-?[0-9.]+(?:e[+-]?[0-9]+)?)(?: \(= -?[0-9]+/[0-9]+\))? times the reference "
+    r"in every entry " + re.escape(FACTOR_MENU)
+)
+#: printed factors have 4 significant digits
+_PRINTED = 6e-4
+
+
+def _near(c: float, value: float) -> bool:
+    return value != 0 and abs(c - value) <= _PRINTED * abs(value)
+
+
+def _quantities(named) -> list[tuple[float, str, str]]:
+    """(value, what it is, the mistake a factor of it suggests) for a call's arguments.
+
+    ``named`` holds (name, value) pairs; scalars give themselves, 1/x, 1 - x and 1/(1 - x);
+    arrays the lengths of their axes and 1/length; objects their scalar attributes.
+    """
+    out: list[tuple[float, str, str]] = []
+
+    def scalar(name: str, x: float) -> None:
+        if not np.isfinite(x) or x in (0.0, 1.0):
+            return
+        out.append((x, name, f"one factor {name} too many?"))
+        out.append((1 / x, f"1/{name}", f"a factor {name} missing, or a division by it?"))
+        if 0 < x < 1:
+            out.append((1 - x, f"1 - {name}", f"one factor 1 - {name} too many?"))
+            out.append((1 / (1 - x), f"1/(1 - {name})", f"a factor 1 - {name} missing?"))
+
+    def lengths(name: str, shape: tuple[int, ...]) -> None:
+        for axis, n in enumerate(shape):
+            if n < 2:
+                continue
+            where = f"axis {axis} of {name}" if len(shape) > 1 else name
+            out.append(
+                (float(n), f"the length of {where}", "a sum over it where the mean belongs?")
+            )
+            out.append(
+                (1 / n, f"1 over the length of {where}", "a mean over it where the sum belongs?")
+            )
+
+    for name, value in named:
+        if isinstance(value, (bool, np.bool_)):
+            continue
+        if isinstance(value, (int, np.integer)) and value >= 2:  # a count: a horizon, a size
+            n = int(value)
+            out.append((float(n), name, f"a sum where the mean over the {name} belongs?"))
+            out.append(
+                (1 / n, f"1/{name}", f"a mean (a division by {name}) where the sum belongs?")
+            )
+        elif isinstance(value, (int, float, np.integer, np.floating)):
+            scalar(name, float(value))
+        elif isinstance(value, np.ndarray) or hasattr(value, "toarray"):
+            lengths(name, tuple(int(n) for n in value.shape))
+        elif hasattr(value, "__dict__") and not callable(value):
+            for attr, inner in sorted(vars(value).items()):
+                if attr.startswith("_") or isinstance(inner, (bool, np.bool_)):
+                    continue
+                if isinstance(inner, (int, float, np.integer, np.floating)):
+                    scalar(f"{name}.{attr}", float(inner))
+    return out
+
+
+def explain_factor(text: str, named) -> str:
+    """``text`` with the constant-factor menu replaced by what the factor equals in the call.
+
+    When a wrong array is ``c`` times the right one and ``c`` equals an argument of the
+    call that produced it (a discount, a temperature), a simple function of one (``1/x``,
+    ``1 - x``) or the length of one of its axes (a batch size, a horizon), that is evidence
+    for a cause, and the line names it; 2 and 1/2 are named as themselves. With no such
+    quantity the menu stays.
+
+    Args:
+        text: a failure message, possibly with the factor clause of :func:`relation`.
+        named: (name, value) pairs of the call's arguments.
+    """
+    match = _FACTOR_CLAUSE.search(text)
+    if match is None:
+        return text
+    c = float(match.group("c"))
+    found: dict[str, list[str]] = {}  # the mistake -> the quantities that suggest it
+    for value, what, why in _quantities(named):
+        if _near(c, value) and what not in found.get(why, []):
+            found.setdefault(why, []).append(what)
+    clauses = []
+    for why, whats in found.items():
+        n = len(whats) - 1
+        more = f", and of {n} more argument{'s' if n > 1 else ''}" if n else ""
+        clauses.append(f"{whats[0]}{more}: {why}")
+    if _near(c, 2.0):
+        clauses.append("2: a 1/2 missing, or a 2 too many?")
+    if _near(c, 0.5):
+        clauses.append("1/2: a 2 missing (the derivative of a square?), or a 1/2 too many?")
+    if not clauses:
+        return text
+    printed = text[match.start() : match.end() - len(FACTOR_MENU)]
+    fraction = re.search(r"\(= (-?[0-9]+/[0-9]+)\)", printed)
+    shown = fraction.group(1) if fraction else match.group("c")
     return (
-        f"equals {_number(c)} times the reference in every entry (a constant factor too many or "
-        "too few: a discount gamma or 1 - gamma, a temperature, a 1/N or a 1/2?)"
+        text[: match.start()]
+        + printed
+        + f"({shown} equals {' Or '.join(clauses)})"
+        + text[match.end() :]
     )
 
 
@@ -276,4 +386,4 @@ def relation(actual, expected, *, atol: float = 1e-6, rtol: float = 1e-6) -> str
     return None
 
 
-__all__ = ["relation"]
+__all__ = ["FACTOR_MENU", "explain_factor", "relation"]

@@ -583,9 +583,10 @@ class Report:
         try:
             yield
         except GradingFailure as failure:
-            self.failed.append((label, str(failure)))
+            named = _named_arguments(self._last)
+            self.failed.append((label, _relations.explain_factor(str(failure), named)))
             if failure.bare:
-                self.bare[label] = failure.bare
+                self.bare[label] = _relations.explain_factor(failure.bare, named)
             self._probe(label)
         except Exception as exc:  # noqa: BLE001  (a check that broke on the student's value)
             self.failed.append(
@@ -845,6 +846,17 @@ class Report:
 
 _MISSING = object()
 _TAGS = re.compile(r"^(?:\[[A-Za-z0-9-]+\] )+")
+
+
+def _named_arguments(last: tuple | None) -> list[tuple[str, object]]:
+    """(name, value) of each argument of a case's last call (``Report._last``): positional
+    ones named by the function's parameters (``arg<i>`` when unknown), then the keywords."""
+    if last is None:
+        return []
+    fn, args, kwargs = last[:3]
+    names = _probes.parameter_names(fn)
+    named = [(names[i] if i < len(names) else f"arg{i}", a) for i, a in enumerate(args)]
+    return named + list(kwargs.items())
 
 
 def _copy_arrays(obj):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from course_lib._relations import relation
+from course_lib._relations import FACTOR_MENU, explain_factor, relation
 
 
 @pytest.fixture
@@ -153,3 +153,62 @@ def test_same_entries_in_another_order():
         np.array([1.0, 4.0, 2.0, 7.0]), picks
     )
     assert "order" not in (relation(np.array([1.0, 4.0, 2.0, 5.0]), picks) or "")
+
+
+# --------------------------------------------------------------------------- #
+# a constant factor that equals something of the call                         #
+# --------------------------------------------------------------------------- #
+def _factor_line(c, ref):
+    return "L differs; yours " + relation(c * ref, ref)
+
+
+def test_a_factor_equal_to_a_batch_length_is_named(ref):
+    named = [("logp_chosen", np.zeros(4)), ("logp_rejected", np.zeros(4)), ("beta", 0.1)]
+    text = explain_factor(_factor_line(4.0, ref), named)
+    assert FACTOR_MENU not in text
+    assert "4 equals the length of logp_chosen, and of 1 more argument" in text
+    assert "a sum over it where the mean belongs?" in text
+
+
+def test_a_factor_of_one_over_a_count_or_an_axis(ref):
+    text = explain_factor(_factor_line(1 / 1000, ref), [("lifetime", 1000)])
+    assert "equals 1/lifetime: a mean (a division by lifetime) where the sum belongs?" in text
+    text = explain_factor(_factor_line(1 / 3, ref), [("trajs", np.zeros((3, 5)))])
+    assert "1/3 equals 1 over the length of axis 0 of trajs" in text
+
+
+def test_a_factor_of_a_discount_lists_every_quantity_it_equals(ref):
+    text = explain_factor(_factor_line(0.5, ref), [("gamma", 0.5)])
+    assert "0.5 equals gamma: one factor gamma too many?" in text
+    assert "Or 1 - gamma" in text and "Or 1/2: a 2 missing" in text
+    text = explain_factor(_factor_line(10.0, ref), [("mdp", _MDP(0.9, 3))])
+    assert "10 equals 1/(1 - mdp.gamma): a factor 1 - mdp.gamma missing?" in text
+
+
+def test_a_factor_that_equals_nothing_of_the_call_keeps_the_menu(ref):
+    line = _factor_line(0.6734, ref)
+    assert explain_factor(line, [("gamma", 0.9), ("P", np.zeros((3, 2, 3)))]) == line
+    assert explain_factor(line, []) == line
+    assert explain_factor("no factor here", [("gamma", 0.9)]) == "no factor here"
+
+
+class _MDP:
+    def __init__(self, gamma, n_states):
+        self.gamma, self.n_states, self._hidden = gamma, n_states, 7.0
+
+
+def test_a_report_names_the_argument_its_case_called_with():
+    """End to end: the gradient of a mean loss summed instead, on a batch of 4."""
+    from course_lib import grading
+
+    def grad(logp, beta):
+        return beta * logp  # the reference is beta * logp / len(logp)
+
+    report = grading.Report("grad", 1)
+    x = np.array([1.0, 2.0, 3.0, 4.0])
+    with report.case("batch of 4"):
+        out = report.call(grad, x, 0.5)
+        grading.require(grading.compare(out, 0.5 * x / 4, "gradient"))
+    assert (
+        "4 equals the length of logp: a sum over it where the mean belongs?" in report.failed[0][1]
+    )
