@@ -147,38 +147,49 @@ def _quantities(named) -> list[tuple[float, str, str]]:
     return out
 
 
-def explain_factor(text: str, named) -> str:
+def factor_candidates(text: str, named) -> list[tuple[str, str]]:
+    """(what, the mistake it suggests) for each quantity of the call that the constant factor
+    in ``text`` equals (see :func:`explain_factor`); ``[]`` without a factor clause."""
+    match = _FACTOR_CLAUSE.search(text)
+    if match is None:
+        return []
+    c = float(match.group("c"))
+    found = [(what, why) for value, what, why in _quantities(named) if _near(c, value)]
+    if _near(c, 2.0):
+        found.append(("2", "a 1/2 missing, or a 2 too many?"))
+    if _near(c, 0.5):
+        found.append(("1/2", "a 2 missing (the derivative of a square?), or a 1/2 too many?"))
+    return list(dict.fromkeys(found))
+
+
+def explain_factor(text: str, named, keep: set[str] | None = None) -> str:
     """``text`` with the constant-factor menu replaced by what the factor equals in the call.
 
     When a wrong array is ``c`` times the right one and ``c`` equals an argument of the
     call that produced it (a discount, a temperature), a simple function of one (``1/x``,
-    ``1 - x``) or the length of one of its axes (a batch size, a horizon), that is evidence
-    for a cause, and the line names it; 2 and 1/2 are named as themselves. With no such
-    quantity the menu stays.
+    ``1 - x``), a count argument or the length of one of an argument's axes (a batch size,
+    a horizon), that is evidence for a cause, and the line names it; 2 and 1/2 are named as
+    themselves. With no such quantity the menu stays.
 
     Args:
         text: a failure message, possibly with the factor clause of :func:`relation`.
         named: (name, value) pairs of the call's arguments.
+        keep: name only these quantities (the ones the factor equals in every failed case
+            of a cell, :meth:`course_lib.grading.Report`); ``None``: all.
     """
-    match = _FACTOR_CLAUSE.search(text)
-    if match is None:
+    found = [(w, why) for w, why in factor_candidates(text, named) if keep is None or w in keep]
+    if not found:
         return text
-    c = float(match.group("c"))
-    found: dict[str, list[str]] = {}  # the mistake -> the quantities that suggest it
-    for value, what, why in _quantities(named):
-        if _near(c, value) and what not in found.get(why, []):
-            found.setdefault(why, []).append(what)
+    by_cause: dict[str, list[str]] = {}
+    for what, why in found:
+        by_cause.setdefault(why, []).append(what)
     clauses = []
-    for why, whats in found.items():
+    for why, whats in by_cause.items():
         n = len(whats) - 1
         more = f", and of {n} more argument{'s' if n > 1 else ''}" if n else ""
         clauses.append(f"{whats[0]}{more}: {why}")
-    if _near(c, 2.0):
-        clauses.append("2: a 1/2 missing, or a 2 too many?")
-    if _near(c, 0.5):
-        clauses.append("1/2: a 2 missing (the derivative of a square?), or a 1/2 too many?")
-    if not clauses:
-        return text
+    match = _FACTOR_CLAUSE.search(text)
+    assert match is not None  # found is not empty
     printed = text[match.start() : match.end() - len(FACTOR_MENU)]
     fraction = re.search(r"\(= (-?[0-9]+/[0-9]+)\)", printed)
     shown = fraction.group(1) if fraction else match.group("c")
@@ -386,4 +397,4 @@ def relation(actual, expected, *, atol: float = 1e-6, rtol: float = 1e-6) -> str
     return None
 
 
-__all__ = ["FACTOR_MENU", "explain_factor", "relation"]
+__all__ = ["FACTOR_MENU", "explain_factor", "factor_candidates", "relation"]

@@ -561,6 +561,9 @@ class Report:
     _off: tuple[str, ...] | None = field(default=None, repr=False)
     #: the open case's last successful call: (fn, args, kwargs, substitute, result, seconds)
     _last: tuple | None = field(default=None, repr=False)
+    #: per failed case label: (name, value) of its last call's arguments (a constant factor
+    #: in its message is compared with them, :func:`course_lib._relations.explain_factor`)
+    _named: dict[str, list] = field(default_factory=dict, repr=False)
     #: failed cases of this cell probed so far (:mod:`course_lib._probes`: at most two)
     _probed: int = field(default=0, repr=False)
     #: the first probed case: (its index in ``failed``, its label, what it found)
@@ -583,10 +586,10 @@ class Report:
         try:
             yield
         except GradingFailure as failure:
-            named = _named_arguments(self._last)
-            self.failed.append((label, _relations.explain_factor(str(failure), named)))
+            self.failed.append((label, str(failure)))
             if failure.bare:
-                self.bare[label] = _relations.explain_factor(failure.bare, named)
+                self.bare[label] = failure.bare
+            self._named[label] = _named_arguments(self._last)
             self._probe(label)
         except Exception as exc:  # noqa: BLE001  (a check that broke on the student's value)
             self.failed.append(
@@ -799,12 +802,15 @@ class Report:
                 "below say what differs"
             )
         rows: list[tuple[bool, str, str]] = []
+        keep = self._common_factor_quantities()
         for label, msg in self.failed:
+            named = self._named.get(label, [])
             tags = _TAGS.match(label)
             own = set(re.findall(r"\[([A-Za-z0-9-]+)\]", tags.group(0))) if tags else set()
             if strict and not own & confirmed:  # an unconfirmed cause is not named
                 msg = self.bare.get(label, msg)
                 label = label[tags.end() :] if tags else label
+            msg = _relations.explain_factor(msg, named, keep)
             rows.append((not (own & confirmed), label, msg))
         rows.sort(key=lambda r: r[0])  # the cases whose tag names the cause first
         first = rows[:5]
@@ -812,6 +818,21 @@ class Report:
         if len(rows) > len(first):
             lines.append(f"  ... and {len(rows) - len(first)} more failed cases")
         return lines
+
+    def _common_factor_quantities(self) -> set[str] | None:
+        """The quantities a constant factor equals in every failed case that shows one, when
+        two or more do and they have one in common (evidence across cases: N = 2 and
+        gamma = 0.5 explain a factor 2 in one case, only N the factor 4 of the next);
+        ``None``: each case names all of its own."""
+        sets = [
+            {what for what, _ in _relations.factor_candidates(msg, self._named.get(label, []))}
+            for label, msg in self.failed
+        ]
+        sets = [s for s in sets if s]
+        if len(sets) < 2:
+            return None
+        common = set.intersection(*sets)
+        return common or None
 
     def score(self) -> float:
         """Print the summary and return the points (nbgrader partial credit).

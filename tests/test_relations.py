@@ -209,6 +209,33 @@ def test_a_report_names_the_argument_its_case_called_with():
     with report.case("batch of 4"):
         out = report.call(grad, x, 0.5)
         grading.require(grading.compare(out, 0.5 * x / 4, "gradient"))
-    assert (
-        "4 equals the length of logp: a sum over it where the mean belongs?" in report.failed[0][1]
-    )
+    lines = "\n".join(report._failure_lines())
+    assert "4 equals the length of logp: a sum over it where the mean belongs?" in lines
+
+
+def test_across_cases_only_the_quantity_every_factor_equals_is_named():
+    """A factor 2 with a batch of 2 and gamma = 0.5, then a factor 4 with a batch of 4: only
+    the batch explains both, so neither line offers gamma or a 1/2."""
+    from course_lib import grading
+
+    def total(x, gamma):
+        return x  # the reference is the mean, x / len(x)
+
+    report = grading.Report("total", 2)
+    for n in (2, 4):
+        x = np.arange(1.0, n + 1)
+        with report.case(f"batch of {n}"):
+            out = report.call(total, x, 0.5)
+            grading.require(grading.compare(out, x / n, "mean"))
+    lines = [line for line in report._failure_lines() if "FAILED" in line]
+    assert len(lines) == 2
+    for line in lines:
+        assert "equals the length of x: a sum over it where the mean belongs?)" in line, line
+        assert "gamma" not in line and "1/2" not in line and FACTOR_MENU not in line
+    # one case alone keeps every quantity its factor equals
+    alone = grading.Report("total", 1)
+    with alone.case("batch of 2"):
+        out = alone.call(total, np.array([1.0, 2.0]), 0.5)
+        grading.require(grading.compare(out, np.array([0.5, 1.0]), "mean"))
+    (line,) = [x for x in alone._failure_lines() if "FAILED" in x]
+    assert "Or 1/gamma" in line and "Or 2: a 1/2 missing" in line
