@@ -162,6 +162,27 @@ def factor_candidates(text: str, named) -> list[tuple[str, str]]:
     return list(dict.fromkeys(found))
 
 
+def _listed(whats: list[str], most: int = 3) -> str:
+    """ "the length of a, of b and of c" (at most ``most`` named, then "and of n more")."""
+    lead = next(
+        (
+            p
+            for p in ("1 over the length of ", "the length of ")
+            if all(w.startswith(p) for w in whats)
+        ),
+        None,
+    )
+    if lead is None:
+        return " or ".join(whats)
+    names = [w[len(lead) :] for w in whats]
+    shown, rest = names[:most], len(names) - most
+    if rest > 0:
+        return lead + ", of ".join(shown) + f" and of {rest} more argument{'s' * (rest > 1)}"
+    if len(shown) == 1:
+        return lead + shown[0]
+    return lead + ", of ".join(shown[:-1]) + " and of " + shown[-1]
+
+
 def explain_factor(text: str, named, keep: set[str] | None = None) -> str:
     """``text`` with the constant-factor menu replaced by what the factor equals in the call.
 
@@ -185,9 +206,7 @@ def explain_factor(text: str, named, keep: set[str] | None = None) -> str:
         by_cause.setdefault(why, []).append(what)
     clauses = []
     for why, whats in by_cause.items():
-        n = len(whats) - 1
-        more = f", and of {n} more argument{'s' if n > 1 else ''}" if n else ""
-        clauses.append(f"{whats[0]}{more}: {why}")
+        clauses.append(f"{_listed(whats)}: {why}")
     match = _FACTOR_CLAUSE.search(text)
     assert match is not None  # found is not empty
     printed = text[match.start() : match.end() - len(FACTOR_MENU)]

@@ -166,7 +166,7 @@ def test_a_factor_equal_to_a_batch_length_is_named(ref):
     named = [("logp_chosen", np.zeros(4)), ("logp_rejected", np.zeros(4)), ("beta", 0.1)]
     text = explain_factor(_factor_line(4.0, ref), named)
     assert FACTOR_MENU not in text
-    assert "4 equals the length of logp_chosen, and of 1 more argument" in text
+    assert "4 equals the length of logp_chosen and of logp_rejected: a sum" in text
     assert "a sum over it where the mean belongs?" in text
 
 
