@@ -42,10 +42,10 @@ def _grade(names: tuple[str, ...] | None) -> dict:
         if not names
         else mutants.mutant_submission(A, list(names), REPO_ROOT)
     )
-    folder = Path(tempfile.mkdtemp(prefix="course-kit-det-"))
-    path = folder / f"{A}.ipynb"
-    nbs.write_notebook(nb, path)
-    r = grade_one(SubmissionTask(A, "det", path, None, REPO_ROOT))
+    with tempfile.TemporaryDirectory(prefix="course-kit-det-") as folder:
+        path = Path(folder) / f"{A}.ipynb"
+        nbs.write_notebook(nb, path)
+        r = grade_one(SubmissionTask(A, "det", path, None, REPO_ROOT))
     return {
         "names": names,
         "status": r.status,

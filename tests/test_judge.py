@@ -14,6 +14,7 @@ import ast
 import io
 import json
 import re
+import shutil
 import textwrap
 from pathlib import Path
 
@@ -273,10 +274,14 @@ def test_reference_cache_is_private_and_verified(tmp_path):
     shared = tmp_path / "shared"
     shared.mkdir(mode=0o777)
     shared.chmod(0o777)  # another user could have planted a copy here
-    assert reflib.cache_root(shared) != shared
+    instead = reflib.cache_root(shared)
+    assert instead != shared and (instead.stat().st_mode & 0o077) == 0
     link = tmp_path / "link"
     link.symlink_to(mine)
-    assert reflib.cache_root(link) != link
+    instead_of_link = reflib.cache_root(link)
+    assert instead_of_link != link
+    for folder in (instead, instead_of_link):  # fresh private folders in the temp dir
+        shutil.rmtree(folder)
 
 
 def test_near_copy_is_found_through_renames_and_wrappers():
