@@ -492,6 +492,7 @@ def grade_batch(
                     root=layout.root,
                     late=s.late,
                     origin=s.origin,
+                    scratch_in=Path(work),
                     **extra,
                 )
                 for s in subs
