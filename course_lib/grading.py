@@ -590,6 +590,11 @@ class Report:
             if failure.bare:
                 self.bare[label] = failure.bare
             self._named[label] = _named_arguments(self._last)
+            echo = _echoed_argument(self._last, self._named[label])
+            if echo:
+                self.failed[-1] = (label, f"{self.failed[-1][1]}; {echo}")
+                if label in self.bare:
+                    self.bare[label] = f"{self.bare[label]}; {echo}"
             self._probe(label)
         except Exception as exc:  # noqa: BLE001  (a check that broke on the student's value)
             self.failed.append(
@@ -878,6 +883,42 @@ def _named_arguments(last: tuple | None) -> list[tuple[str, object]]:
     names = _probes.parameter_names(fn)
     named = [(names[i] if i < len(names) else f"arg{i}", a) for i, a in enumerate(args)]
     return named + list(kwargs.items())
+
+
+def _echoed_argument(last: tuple | None, named: list[tuple[str, object]]) -> str | None:
+    """Whether a failed case's call returned one of its own array arguments as given (a
+    shortcut that hands back the input: the filter that lets ``u_ref`` through, a posterior
+    that is the prior): a fact worth a line, since the right answer differs from it.
+
+    Only arguments with two or more different entries count (an all-zero input equals
+    every all-zero answer)."""
+    if last is None:
+        return None
+    try:
+        return _echo(last[4], named)
+    except Exception:  # noqa: BLE001  (a value that cannot be compared says nothing)
+        return None
+
+
+def _echo(result, named) -> str | None:
+    outputs = list(result) if isinstance(result, tuple) else [result]
+    for k, out in enumerate(outputs):
+        if not isinstance(out, np.ndarray) or out.size < 2:
+            continue
+        for name, value in named:
+            if (
+                isinstance(value, np.ndarray)
+                and value.shape == out.shape
+                and np.unique(value).size >= 2
+                and np.array_equal(value, out)
+            ):
+                nth = _ORDINALS[k] if k < len(_ORDINALS) else f"{k + 1}th"
+                which = "your result" if len(outputs) == 1 else f"the {nth} value you return"
+                return f"{which} is the argument {name} exactly as it was passed in"
+    return None
+
+
+_ORDINALS = ("first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth")
 
 
 def _copy_arrays(obj):

@@ -239,3 +239,26 @@ def test_across_cases_only_the_quantity_every_factor_equals_is_named():
         grading.require(grading.compare(out, np.array([0.5, 1.0]), "mean"))
     (line,) = [x for x in alone._failure_lines() if "FAILED" in x]
     assert "Or 1/gamma" in line and "Or 2: a 1/2 missing" in line
+
+
+def test_a_result_that_is_an_argument_as_passed_in_is_said():
+    """The filter that lets u_ref through when one barrier holds (a blind tester's np.any):
+    the line says the result is the input, a fact, since the right answer differs."""
+    from course_lib import grading
+
+    def cbf_filter(u_ref, grad_h, h, alpha):
+        return u_ref.copy()
+
+    report = grading.Report("cbf_filter", 1)
+    u_ref = np.array([0.5, -1.0])
+    with report.case("unsafe u_ref"):
+        out = report.call(cbf_filter, u_ref, np.eye(2), np.ones(2), 1.0)
+        grading.require(grading.compare(out, np.array([0.25, 0.0]), "u"))
+    assert "your result is the argument u_ref exactly as it was passed in" in report.failed[0][1]
+    # a tuple: which value; an all-zero input is no evidence
+    report = grading.Report("two", 1)
+    with report.case("pair"):
+        out = report.call(lambda x, z: (x * 2, x.copy(), z.copy()), u_ref, np.zeros(2))
+        grading.require(grading.compare(out[0], u_ref, "first"))
+    assert "the second value you return is the argument x exactly" in report.failed[0][1]
+    assert "argument z" not in report.failed[0][1]
