@@ -693,6 +693,15 @@ with report.case("[discount] one trajectory of T = 3 steps, gamma = 0.5, one-hot
     mu = report.call(feature_expectations, states[:1], actions[:1], phi, 0.5)
     report.require(grading.array_message(mu, "mu_E", (6,)))
     hint = "step t is weighted by gamma^t = 1, 0.5, 0.25"
+    steps = [1, 2, 4]  # the one-hot index 2 s + a of the pair visited at t = 0, 1, 2
+    others = np.delete(np.asarray(mu, dtype=float), steps)
+    if grading.compare(mu, first, "mu_E") and np.allclose(others, 0, atol=1e-9):
+        weights = ", ".join(f"{w:.4g}" for w in np.asarray(mu, dtype=float)[steps])
+        raise grading.GradingFailure(
+            f"with one-hot (s, a) features mu_E lists the weight of each step: yours weights "
+            f"steps t = 0, 1, 2 by {weights}, expected 1, 0.5, 0.25",
+            hint=hint,
+        )
     report.require(grading.compare(mu, first, "mu_E", hint=hint))
 with report.case("[mean-over-demos] N = 2 trajectories of T = 3 steps, gamma = 0.5"):
     mu = report.call(feature_expectations, states, actions, phi, 0.5)
@@ -719,6 +728,11 @@ for seed, gamma in grading.cases("feature_expectations", gammas=(0.0, 0.5, 0.9, 
     with report.case(f"random demonstrations (seed={seed}), N={N}, T={T}, gamma={gamma}"):
         mu = report.call(feature_expectations, states, actions, phi, gamma)
         report.require(grading.array_message(mu, "mu_E", (4,)))
+        if gamma == 0 and np.allclose(mu, 0, atol=1e-12) and not np.allclose(mu_ref, 0):
+            raise grading.GradingFailure(
+                "at gamma = 0 mu_E is the mean of phi[s_0, a_0] over the demonstrations (the "
+                "first step has weight gamma^0 = 1); yours is 0 in every entry", hint=hint
+            )
         report.require(grading.compare(mu, mu_ref, "mu_E", hint=hint))
 seed = grading.seeds("feature_expectations", 9)[-1]
 rng = np.random.default_rng(seed)
@@ -931,6 +945,50 @@ demos = mdp.sample_trajectories(
 mu_E = feature_matching.feature_expectations(*demos, phi, 0.9)
 label = "FrozenLake 4x4 slippery, gamma=0.9, goal/hole/frozen features, 40 sampled demonstrations"
 _check_max_margin(label, lake.mdp.P, phi, lake.mdp.rho0, mu_E, 0.9)
+# max_iter = 3 stops the loop before it converges: the best iterate is the first, not the last.
+M = grading.random_mdp(2, n_states=6, n_actions=3, gamma=0.9)
+rng = np.random.default_rng(2)
+phi = rng.normal(size=(6, 3, 3))
+theta_true = rng.normal(size=3)
+theta_true /= np.linalg.norm(theta_true)
+pi_star = mdp.value_iteration(M.P, phi @ theta_true, 0.9)[1]
+mu_E = _mu(M.P, pi_star, M.rho0, 0.9, phi) + 0.3 * theta_true
+planned = []  # the rewards R = phi @ theta_k your loop hands to value_iteration
+
+
+def _recording_planner(P, R, gamma, tol=1e-8):
+    planned.append(np.array(R, dtype=float))
+    return mdp.value_iteration(P, R, gamma, tol=tol)
+
+
+with report.case(f"{M.name}, gamma=0.9, max_iter=3 (stopped before convergence): the best iterate"):
+    out = report.call(max_margin_irl, M.P, phi, M.rho0, mu_E, gamma=0.9, max_iter=3,
+                      substitute={**_stages, "value_iteration": _recording_planner})
+    theta, margin = grading.unpack(out, "max_margin_irl", ("theta", "margin"))
+    report.require(grading.array_message(theta, "theta", (3,)))
+    if np.ndim(margin) != 0 or not np.isfinite(margin):
+        raise grading.GradingFailure(f"margin should be a finite number; got {margin!r}")
+    margin, features = float(margin), phi.reshape(-1, 3)
+    iterates = []  # (theta_k, its true margin) for every planned reward of the form phi @ theta
+    for R_k in planned:
+        theta_k = np.linalg.lstsq(features, R_k.reshape(-1), rcond=None)[0]
+        if R_k.shape == (6, 3) and np.allclose(features @ theta_k, R_k.reshape(-1), atol=1e-9):
+            pi_k = mdp.value_iteration(M.P, R_k, 0.9)[1]
+            iterates.append((theta_k, float(theta_k @ (mu_E - _mu(M.P, pi_k, M.rho0, 0.9, phi)))))
+    if iterates:
+        k_best = int(np.argmax([m for _, m in iterates]))
+        best_k = iterates[k_best][1]
+        if margin < best_k - 1e-5 * (1 + abs(best_k)):
+            last = np.allclose(theta, iterates[-1][0], atol=1e-6)
+            returned = (
+                f"the theta of your last iteration ({len(iterates)}), whose true margin is "
+                f"{iterates[-1][1]:.6g}" if last else "a theta"
+            )
+            raise grading.GradingFailure(
+                f"you return margin {margin:.6g} with {returned}, but the theta of your "
+                f"iteration {k_best + 1} has the true margin {best_k:.6g}: when max_iter stops "
+                "the loop, return the theta with the largest true margin found"
+            )
 report.score()
 ### END HIDDEN TESTS
 
@@ -1005,10 +1063,44 @@ def soft_value_iteration(P, R, gamma, temperature=1.0, horizon=None):
 # %% soft_value_iteration__visible points=2
 # Visible tests: a one-state MDP with a closed form, and finite-horizon shapes with V[T] = 0.
 report = grading.Report("soft_value_iteration", points=2)
+
+
+def _one_state_message(R, gamma, tau, V, Q, pi):
+    """What a one-state answer's own V, Q and pi satisfy instead of (M1-4.3)-(M1-4.4), or None."""
+    V, Q, pi = (np.asarray(x, dtype=float) for x in (V, Q, pi))
+    if Q.shape != R.shape or not np.all(np.isfinite(Q)):
+        return None
+    soft = tau * logsumexp(Q / tau, axis=1)  # (1,): the soft maximum of your Q
+    hard = Q.max(axis=1)
+    if np.allclose(Q, R + gamma * hard[:, None], atol=1e-6) and not np.allclose(
+        Q, R + gamma * V[:, None], atol=1e-6
+    ):
+        return (
+            f"your Q = {np.round(Q[0], 5).tolist()} solves the hard Bellman equation "
+            f"Q = R + gamma max_a Q (value iteration's fixed point, max_a Q = {hard[0]:.6g}), not "
+            f"Q = R + gamma V with your soft V = {V[0]:.6g}: the backup inside the loop must be "
+            "V = tau log sum_a exp(Q / tau) (M1-4.3)"
+        )
+    if np.allclose(V, hard, atol=1e-6) and not np.allclose(V, soft, atol=1e-6):
+        return (
+            f"your V = {V[0]:.6g} is max_a Q, the hard maximum of your Q; the soft maximum "
+            f"tau log sum_a exp(Q / tau) is {soft[0]:.6g} (M1-4.3)"
+        )
+    unnormalised = not np.allclose(pi.sum(axis=1), 1, atol=1e-6)
+    if tau != 1 and unnormalised and np.allclose(pi, np.exp(Q - V[:, None]), atol=1e-6):
+        return (
+            f"your pi = {np.round(pi[0], 5).tolist()} is exp(Q - V) without the / tau; at "
+            f"temperature {tau:g} its entries sum to {pi.sum():.4g}, not 1: "
+            "pi = exp((Q - V) / tau) (M1-4.4)"
+        )
+    return None
+
+
 with report.case("[pi-rows] one state, rewards (0, log 3), gamma = 0.5: V = 2 log 4, pi = (1/4, 3/4)"):
     out = report.call(soft_value_iteration, np.ones((1, 2, 1)), np.array([[0.0, np.log(3)]]), 0.5)
     V, Q, pi = grading.unpack(out, "soft_value_iteration", ("V", "Q", "pi"))
     report.require(grading.array_message(V, "V", (1,)) or grading.array_message(pi, "pi", (1, 2)))
+    report.require(_one_state_message(np.array([[0.0, np.log(3)]]), 0.5, 1.0, V, Q, pi))
     report.require(grading.compare(V, [2 * np.log(4)], "V", hint="V = log(1 + 3) / (1 - 0.5)"))
     report.require(grading.compare(pi, [[0.25, 0.75]], "pi"))
 with report.case("[temperature] one state, rewards (0, 2 log 3), temperature 2, gamma = 0.5"):
@@ -1016,6 +1108,7 @@ with report.case("[temperature] one state, rewards (0, 2 log 3), temperature 2, 
                       0.5, temperature=2.0)
     V, Q, pi = grading.unpack(out, "soft_value_iteration", ("V", "Q", "pi"))
     report.require(grading.array_message(V, "V", (1,)) or grading.array_message(pi, "pi", (1, 2)))
+    report.require(_one_state_message(np.array([[0.0, 2 * np.log(3)]]), 0.5, 2.0, V, Q, pi))
     hint = "V = tau log sum_a exp(Q / tau): here 2 log 4 / (1 - 0.5), pi = (1/4, 3/4)"
     report.require(grading.compare(V, [4 * np.log(4)], "V", hint=hint))
     report.require(grading.compare(pi, [[0.25, 0.75]], "pi"))
@@ -1073,8 +1166,14 @@ for i, (seed, gamma, tau) in enumerate(discounted):
             )
         backup = np.abs(Q - mdp.bellman_backup(M.P, M.R, gamma, V))
         if backup.max() > 1e-6:
+            hard = np.abs(Q - mdp.bellman_backup(M.P, M.R, gamma, Q.max(axis=1))).max()
+            also = (
+                f"; it solves the hard Bellman equation Q = R + gamma P max_a Q to {hard:.2g} "
+                "(value iteration's fixed point): the backup inside the loop must be the soft "
+                "maximum"
+            ) if hard <= 1e-6 else ""
             raise grading.GradingFailure(
-                f"Q is not R + gamma P V (M1-4.3): residual {backup.max():.3g}"
+                f"Q is not R + gamma P V (M1-4.3): residual {backup.max():.3g}{also}"
             )
         report.require(grading.compare(V, V_ref, "V", atol=1e-6, rtol=0))
         report.require(grading.compare(pi, pi_ref, "pi", hint="pi = exp((Q - V) / tau) (M1-4.4)"))
@@ -1181,9 +1280,29 @@ def state_action_visitation(P, pi, rho0, gamma, horizon=None):
 # Visible tests: a deterministic chain with a known answer; total mass, finite and infinite horizon.
 report = grading.Report("state_action_visitation", points=2)
 P3 = np.array([[[0.0, 1.0, 0.0]], [[0.0, 0.0, 1.0]], [[0.0, 0.0, 1.0]]])  # 0 -> 1 -> 2 -> 2
+
+
+def _mass_stays_message(D, D_ref, rho0, mass):
+    """A message if every state keeps exactly its initial mass (D.sum(1) = rho0 * mass), else None."""
+    stays = np.asarray(rho0, dtype=float) * mass
+    D = np.asarray(D, dtype=float)
+    if np.allclose(D.sum(axis=1), stays, atol=1e-8) and not np.allclose(
+        np.asarray(D_ref).sum(axis=1), stays, atol=1e-8
+    ):
+        shown = ", ".join(f"{m:.4g}" for m in D.sum(axis=1)[:5])
+        return (
+            f"the mass of your D never leaves the start states: D.sum(axis=1) = ({shown}"
+            f"{', ...' if len(D) > 5 else ''}) = rho0 * {mass:.4g} (the total mass): the propagation "
+            "d_{t+1}[s'] = gamma sum_(s,a) x_t[s, a] P[s, a, s'] sums over s and a and keeps "
+            "the next state s' (M1-4.5)"
+        )
+    return None
+
+
 with report.case("[discount-d] chain 0 -> 1 -> 2 -> 2, horizon = 4, gamma = 0.5: D = (1, 0.5, 0.25 + 0.125)"):
     D = report.call(state_action_visitation, P3, np.ones((3, 1)), np.eye(3)[0], 0.5, 4)
     report.require(grading.array_message(D, "D", (3, 1)))
+    report.require(_mass_stays_message(D, [[1.0], [0.5], [0.375]], np.eye(3)[0], 1.875))
     if np.allclose(D, [[1.0], [1.0], [2.0]]):
         raise grading.GradingFailure("D = (1, 1, 2) is the undiscounted count: multiply the "
                                      "propagated mass by gamma, d_{t+1} = gamma sum x_t P (M1-4.5)")
@@ -1201,6 +1320,7 @@ with report.case(f"[pi-t] {M.name}, time-varying pi (T = 3), gamma = 1: pi[t] at
     D = report.call(state_action_visitation, M.P, pi_t, M.rho0, gamma=1.0, horizon=3)
     report.require(grading.array_message(D, "D", (5, 3)))
     D_ref = maxent.state_action_visitation(M.P, pi_t, M.rho0, gamma=1.0, horizon=3)
+    report.require(_mass_stays_message(D, D_ref, M.rho0, 3.0))
     report.require(grading.compare(D, D_ref, "D", hint="use pi[t] at time t, x_t = d_t pi[t]"))
 with report.case(f"{M.name}, random pi, horizon = None, gamma = 0.8: total mass 1 / (1 - 0.8) = 5"):
     D = report.call(state_action_visitation, M.P, pi, M.rho0, gamma=0.8)
@@ -1241,6 +1361,7 @@ for seed, (T, gamma, timed) in zip(
                 f"D sums to {D.sum():.6g}; with horizon {T} and gamma {gamma} the mass is "
                 f"sum_(t<T) gamma^t = {mass:.6g} (exactly T terms, each discounted)"
             )
+        report.require(_mass_stays_message(D, D_ref, M.rho0, mass))
         report.require(grading.compare(D, D_ref, "D", atol=1e-8, hint=hint))
 for i, (seed, gamma) in enumerate(grading.cases("visitation_discounted", per_gamma=1)):
     M = grading.random_mdp(seed, n_states=S, n_actions=A, n_terminal=i % 2)
@@ -1255,6 +1376,7 @@ for i, (seed, gamma) in enumerate(grading.cases("visitation_discounted", per_gam
                 f"D sums to {D.sum():.6g}; with horizon=None it sums to 1 / (1 - gamma) = "
                 f"{mass:.6g}"
             )
+        report.require(_mass_stays_message(D, x_ref, M.rho0, mass))
         report.require(grading.flow_conservation_message(M.P, D, M.rho0, gamma, atol=1e-8))
         report.require(grading.compare(D, x_ref, "D", atol=1e-8))
 report.score()
@@ -1340,8 +1462,12 @@ def _soft_stage(P, R, gamma=_NO_GAMMA, temperature=1.0, horizon=None):
     return maxent.soft_value_iteration(P, R, gamma, temperature=temperature, horizon=horizon)
 
 
+_passed = {}  # the last policy maxent_irl handed to the forward pass
+
+
 def _visitation_stage(P, pi, rho0, gamma=_NO_GAMMA, horizon=None):
     """The reference forward pass, standing in for your exercise 8."""
+    _passed["pi"] = np.array(pi, dtype=float)
     if gamma is _NO_GAMMA:
         raise grading.GradingFailure(
             "maxent_irl calls state_action_visitation without gamma: pass gamma on to both "
@@ -1367,6 +1493,7 @@ def _mu(theta):
 
 
 with report.case(f"[ascent] {M.name}, horizon=5, gamma=1, n_iter=1: one step from theta = 0"):
+    _passed.clear()
     theta = report.call(
         maxent_irl,
         M.P,
@@ -1381,7 +1508,18 @@ with report.case(f"[ascent] {M.name}, horizon=5, gamma=1, n_iter=1: one step fro
     )
     report.require(grading.array_message(theta, "theta", (3,)))
     hint = "at theta = 0 the soft-optimal policy is uniform: theta = lr * (mu_E - mu(uniform))"
-    report.require(grading.compare(theta, 0.05 * (mu_E - _mu(np.zeros(3))), "theta", hint=hint))
+    differs = grading.compare(theta, 0.05 * (mu_E - _mu(np.zeros(3))), "theta", hint=hint)
+    seen = _passed.get("pi")
+    if differs and seen is not None and seen.shape == (5, 5, 2) and not np.allclose(seen, 0.5):
+        one_hot = int(np.isclose(seen.max(axis=-1), 1.0).sum())
+        raise grading.GradingFailure(
+            "at theta = 0 the soft-optimal policy (the third output of soft_value_iteration) is "
+            "uniform, 0.5 for both actions at every step; the pi your maxent_irl passed to "
+            f"state_action_visitation is not (largest entry {seen.max():.3g}; one action with "
+            f"probability 1 in {one_hot} of the 25 (t, s) rows): pass that soft policy on "
+            "unchanged (M1-4.4)", hint=hint
+        )
+    report.require(differs)
 with report.case(f"{M.name}, horizon=5, gamma=1, lr=0.05, n_iter=100: the gap shrinks"):
     theta = report.call(
         maxent_irl,

@@ -164,6 +164,11 @@ FEATURE_EXPECTATIONS = [
         "uses the features of action 0 in every state",
         ("phi[states, actions]", "phi[states, 0]"),
     ),
+    _edit(
+        "feature_expectations/discount_from_one",
+        "[discount] weights step t by gamma^(t+1): the first step gets gamma instead of 1",
+        ("discounts = gamma ** np.arange(T)", "discounts = gamma ** np.arange(1, T + 1)"),
+    ),
 ]
 
 MAX_MARGIN = [
@@ -193,9 +198,31 @@ MAX_MARGIN = [
             'return (1 - gamma) * np.einsum("sa,sak->k", x, phi)',
         ),
     ),
+    _edit(
+        "max_margin_irl/returns_last_iterate",
+        "returns the last iterate theta_k and its margin, not the best one found (the same at "
+        "convergence, worse when max_iter stops the loop)",
+        ("return best_theta, best_margin", "return theta_k, margin"),
+    ),
 ]
 
 SOFT_VALUE_ITERATION = [
+    _edit(
+        "soft_value_iteration/hard_max_in_loop",
+        "iterates the hard backup V = max_a Q to value iteration's fixed point, then takes one "
+        "soft maximum of that Q: Q solves Q = R + gamma P max_a Q",
+        (
+            "V_new = tau * logsumexp((R + gamma * P @ V) / tau, axis=1)",
+            "V_new = (R + gamma * P @ V).max(axis=1)",
+        ),
+    ),
+    _edit(
+        "soft_value_iteration/policy_without_tau",
+        "[temperature] pi = exp(Q - V) without the / tau: right at temperature 1, rows that do "
+        "not sum to one at any other temperature",
+        ("np.exp((Q - V[:, None]) / tau)", "np.exp(Q - V[:, None])"),
+        ("np.exp((Q[t] - V[t][:, None]) / tau)", "np.exp(Q[t] - V[t][:, None])"),
+    ),
     _edit(
         "soft_value_iteration/hard_max",
         "backs up the hard maximum V = max_a Q (value iteration) but acts with the softmax",
@@ -283,6 +310,12 @@ STATE_ACTION_VISITATION = [
         "[exactly-T] sums T + 1 terms, t = 0, ..., T, for a finite horizon",
         ("n_steps = horizon\n", "n_steps = horizon + 1\n"),
         ("(pi[t] if pi.ndim == 3 else pi)", "(pi[min(t, len(pi) - 1)] if pi.ndim == 3 else pi)"),
+    ),
+    _edit(
+        "state_action_visitation/mass_stays",
+        "sums the propagated mass over the next state s' and keeps s (einsum '->s'): "
+        "d_{t+1} = gamma d_t, so the mass never leaves the start states",
+        ('"sa,sat->t"', '"sa,sat->s"'),
     ),
 ]
 
