@@ -1016,15 +1016,34 @@ _th1 = np.array([-0.5, 0.5])
 _r0sq = (np.sqrt(2) * 1.05) ** 2
 _g = np.array([-1.0, 1.0])
 _b = _r0sq * _g / np.sqrt(_g @ (_r0sq * _g))
+_A1 = 4 / 3 * (_r0sq * np.eye(2) - 2 / 3 * np.outer(_b, _b))  # the reference's A after the cut
+
+
+def _initial_ball_message(c, A):
+    """One cut from A0 = s I gives c proportional to sqrt(s) and A proportional to s: when the
+    student's (c, A) are the reference's scaled by k and k^2, the cut was right and the start
+    was s = k^2 r0^2."""
+    k = float(c @ (_b / 3)) / float((_b / 3) @ (_b / 3))
+    if not np.isfinite(k) or k <= 0 or abs(k - 1) < 1e-6:
+        return None
+    if np.allclose(c, k * _b / 3, rtol=1e-9, atol=1e-12) and np.allclose(
+            A, k**2 * _A1, rtol=1e-9, atol=1e-12):
+        return (f"your c is {k:.4g} times the reference's and your A {k**2:.4g} times: exactly "
+                f"one right cut from the initial ellipsoid A = {k**2 * _r0sq:.4g} I, but the "
+                f"initial ball is A = r0^2 I = {_r0sq:.4g} I with r0 = sqrt(d) (1 + eps / 2)")
+    return None
+
+
 with report.case("[cut-sign] one task in d = 2, eps = 0.1: the human prefers arm 1; the centre moves towards it"):
     mistakes, c, A = _ell_outputs(report.call(ellipsoid_repeated_irl, _X1, _R1, _th1, 0.1), 2)
     if mistakes != 1:
         raise grading.GradingFailure(f"mistakes = {mistakes}; the loss is 1 > eps: one mistake")
+    report.require(_initial_ball_message(c, A))
     report.require(grading.compare(c, _b / 3, "c", hint=(
         "c <- c + b / (d + 1) with b = A g / sqrt(g^T A g) and g = x* - x = (-1, 1)")))
 with report.case("[scale] the same task: the new shape matrix is the minimal ellipsoid (M6-5.7)"):
     mistakes, c, A = _ell_outputs(report.call(ellipsoid_repeated_irl, _X1, _R1, _th1, 0.1), 2)
-    report.require(grading.compare(A, 4 / 3 * (_r0sq * np.eye(2) - 2 / 3 * np.outer(_b, _b)), "A",
+    report.require(grading.compare(A, _A1, "A",
                                    hint="A <- d^2 / (d^2 - 1) * (A - 2 / (d + 1) b b^T)"))
 with report.case("[threshold] the human is barely better (loss 0.05 < eps = 0.1): no mistake"):
     mistakes, c, A = _ell_outputs(report.call(ellipsoid_repeated_irl, _X1, _R1,
@@ -1080,8 +1099,11 @@ with report.case("no tasks: no mistakes, the initial ball"):
                                               np.zeros((0, 5)), np.full(5, 0.3), 0.1), 5)
     if mistakes != 0:
         raise grading.GradingFailure(f"mistakes = {mistakes} without any task")
-    report.require(grading.compare(A, (np.sqrt(5) * 1.05) ** 2 * np.eye(5), "A", hint=(
-        "the initial ball has radius r0 = sqrt(d) (1 + eps / 2)")))
+    _start = grading.compare(A, (np.sqrt(5) * 1.05) ** 2 * np.eye(5), "A")
+    if _start:  # with no task the A returned is the initial one: evidence, not a guess
+        raise grading.GradingFailure(
+            f"with no task A is your initial shape matrix: {_start}; the initial ball is "
+            "A = r0^2 I with r0 = sqrt(d) (1 + eps / 2)")
 report.score()
 ### END HIDDEN TESTS
 
@@ -1168,8 +1190,11 @@ with report.case(f"[zero] {_M.name}, gamma=0.9: R = 0 and R = 3 are consistent w
                 f"R = {_Rc[0]:g} everywhere: every policy is optimal (all margins are 0); "
                 "accept margins >= -1e-9")
 with report.case(f"[sign] {_M.name}: pi* is consistent with R and with 2 R + 1, not with -R"):
-    for name, _Rc, want in (("R", _R, True), ("2 R + 1", 2 * _R + 1, True), ("-R", -_R, False)):
-        got = _ng_call(_M.P, _pi_star, _Rc, 0.9)
+    # all three answers first: a flipped sign accepts -R, a test that rejects every state
+    # reward does not, and the fingerprints of this case tell the two apart only so
+    _got = [(name, _ng_call(_M.P, _pi_star, _Rc, 0.9), want) for name, _Rc, want in
+            (("R", _R, True), ("2 R + 1", 2 * _R + 1, True), ("-R", -_R, False))]
+    for name, got, want in _got:
         if got != want:
             raise grading.GradingFailure(f"for {name} you return {got}, expected {want}: the "
                                          "margin is (P_pi* - P_a)(I - gamma P_pi*)^{-1} R")
@@ -1209,14 +1234,19 @@ for seed, gamma in grading.cases("in_consistent_reward_set", gammas=(0.5, 0.8, 0
     other[rng.integers(7)] = (other[rng.integers(7)] + 1) % 3
     Phi = rng.normal(size=7) * 4
     shaped = repeated_irl.shaped_reward(M.P, R, Phi, gamma)
+    # R = 0 among the first six: a fingerprint keeps only the first six calls of a case
     cases = [("R", pi_star, R), ("0.5 R - 2", pi_star, 0.5 * R - 2), ("-R", pi_star, -R),
-             ("R, a perturbed policy", other, R), ("shaped R (S, A)", pi_star, shaped),
-             ("shaped R, a perturbed policy", other, shaped), ("R = 0", other, np.zeros(7))]
+             ("R = 0", other, np.zeros(7)), ("R, a perturbed policy", other, R),
+             ("shaped R (S, A)", pi_star, shaped), ("shaped R, a perturbed policy", other, shaped)]
     with report.case(f"{M.name}, gamma={gamma} (seed={seed}): 7 rewards and policies"):
-        for name, p, Rc in cases:
-            want = _ref_consistent(M.P, p, Rc, gamma)
-            got = _ng_call(M.P, p, Rc, gamma)
-            if got != want:
-                raise grading.GradingFailure(f"{name}: you return {got}, expected {want}")
+        # every call first, then the first wrong answer: the answers to all the rewards
+        # (not only up to the first wrong one) are what tells the known mistakes apart
+        got = [(name, _ng_call(M.P, p, Rc, gamma), _ref_consistent(M.P, p, Rc, gamma))
+               for name, p, Rc in cases]
+        wrong = [(name, g, w) for name, g, w in got if g != w]
+        if wrong:
+            name, g, w = wrong[0]
+            more = f" (and {len(wrong) - 1} more of the 7 wrong)" if len(wrong) > 1 else ""
+            raise grading.GradingFailure(f"{name}: you return {g}, expected {w}{more}")
 report.score()
 ### END HIDDEN TESTS

@@ -439,7 +439,8 @@ def pgrd_gradient(P, phi, theta, gamma, depth, tau):
 ELLIPSOID = [
     _edit(
         "ellipsoid_repeated_irl/cut_sign",
-        "[cut-sign] cuts with the wrong sign, g = x - x*: keeps the half without theta_star",
+        "[cut-sign] cuts with the wrong sign (g = x - x* instead of x* - x, or the centre "
+        "moved by -b / (d + 1)): keeps the half without theta_star",
         ("g = x_star - x\n", "g = x - x_star\n"),
     ),
     _edit(
@@ -470,6 +471,11 @@ ELLIPSOID = [
             "A = (np.sqrt(d) * (1 + eps / 2)) ** 2 * np.eye(d)",
             "A = np.sqrt(d) * (1 + eps / 2) * np.eye(d)",
         ),
+    ),
+    _edit(
+        "ellipsoid_repeated_irl/unit_ball",
+        "starts from the unit ball A = I instead of A = r0^2 I with r0 = sqrt(d) (1 + eps / 2)",
+        ("A = (np.sqrt(d) * (1 + eps / 2)) ** 2 * np.eye(d)", "A = np.eye(d)"),
     ),
     _edit(
         "ellipsoid_repeated_irl/loss_at_least_eps",
@@ -551,6 +557,12 @@ NG = [
             "        others[np.arange(S), pi_star] = False\n"
             "        return bool(margins[others].min() > 0)",
         ),
+    ),
+    _edit(
+        "in_consistent_reward_set/strict_with_own_action",
+        "[zero] demands margins.min() > 0 over all actions, pi*'s own action included: its "
+        "margin is always 0, so no state reward is ever consistent",
+        ("return bool(margins.min() >= -1e-9)", "return bool(margins.min() > 0)"),
     ),
     _edit(
         "in_consistent_reward_set/sign_flipped",
