@@ -369,6 +369,17 @@ def _greedy_out(out):
     return chosen, np.asarray(masses, float), np.asarray(kl, float)
 
 
+def _mass_row(h, j, reported):
+    """A clause naming the step of the accrual ``h`` (T, d) whose mass of candidate ``j`` the
+    student reported, when it is one other than the last (the mass by the horizon)."""
+    rows = [t for t in range(len(h) - 1) if abs(reported - h[t, j]) <= 1e-6]
+    if not rows or h[-1, j] - h[rows[0], j] <= 1e-6:
+        return ""
+    return (f"; {reported:.5f} is its mass by step {rows[0]} (row {rows[0]} of "
+            f"constraint_violation_mass): the mass a candidate removes is the mass by the "
+            f"horizon, the last row")
+
+
 def _blame_greedy(P, R, rho0, masks, states, actions, thr, chosen, masses, kl):
     """Walk the student's choices; raise naming the first wrong stage (mass, selection,
     consistency, stopping). Everything is recomputed with the reference."""
@@ -384,12 +395,13 @@ def _blame_greedy(P, R, rho0, masks, states, actions, thr, chosen, masses, kl):
             raise grading.GradingFailure(f"chosen[{step}] = {j} is not a candidate index")
         if j in taken:
             raise grading.GradingFailure(f"candidate {j} is chosen twice")
-        m = constraint_inference.mask_accrual(P, pi, rho0, masks)[-1]  # (d,)
+        h = constraint_inference.mask_accrual(P, pi, rho0, masks)  # (T, d)
+        m = h[-1]  # (d,)
         if abs(masses[step] - m[j]) > 1e-6:
             raise grading.GradingFailure(
                 f"[stage: mass] step {step}: you report mass {masses[step]:.5f} for candidate "
                 f"{j}, but under the model with your first {step} constraint(s) it removes "
-                f"{m[j]:.5f}")
+                f"{m[j]:.5f}{_mass_row(h, j, masses[step])}")
         if m[j] <= 0:
             raise grading.GradingFailure(
                 f"[stage: stopping] step {step}: candidate {j} removes no mass (0) from the "
@@ -500,13 +512,24 @@ with report.case("[recompute] 9x9 grid: each reported mass is the mass under the
                                                  substitute=_substitute_greedy))
     if len(chosen) < 2:
         raise grading.GradingFailure(f"only {len(chosen)} constraint(s) chosen; expected 7")
+    # step 0 has no earlier constraint: a wrong masses[0] is a wrong mass, not a stale model
+    h0 = constraint_inference.mask_accrual(_grid.P, _pi0, _grid.rho0, _masks9[chosen[:2]])
+    if abs(masses[0] - h0[-1, 0]) > 1e-6:
+        raise grading.GradingFailure(
+            f"masses[0] = {masses[0]:.4f}, but under the model with no constraint candidate "
+            f"{chosen[0]} removes {h0[-1, 0]:.4f}: the mass itself is wrong, before any "
+            f"model is recomputed{_mass_row(h0, 0, masses[0])}")
     forb = _masks9[chosen[0]]
     pi1 = constraint_inference.maxent_policy(_grid.P, _grid.R, 25, forb)
     m1 = constraint_inference.mask_accrual(_grid.P, pi1, _grid.rho0, _masks9[chosen[1:2]])[-1, 0]
     if abs(masses[1] - m1) > 1e-6:
+        stale = abs(masses[1] - h0[-1, 1]) <= 1e-6  # the mass under the first model
         raise grading.GradingFailure(
             f"masses[1] = {masses[1]:.4f}, but with {_space9.candidates[chosen[0]]} forbidden "
-            f"candidate {chosen[1]} removes {m1:.4f}: recompute the model after each addition")
+            f"candidate {chosen[1]} removes {m1:.4f}" + (
+                f"; {masses[1]:.4f} is its mass under the model with no constraint: recompute "
+                "the model after each addition" if stale else ""),
+            hint="" if stale else "recompute the model after each addition")
 with report.case("[kl-direction] 9x9 grid: the KL trace falls by at least kl_threshold per step"):
     chosen, masses, kl = _greedy_out(report.call(greedy_constraint_inference, *_args9,
                                                  substitute=_substitute_greedy))
@@ -865,10 +888,35 @@ def assign_roles(obs, actions, log_q, log_pi, alpha):
 report = grading.Report("assign_roles", points=4)
 
 
-def _roles_out(out, T, K, X, A):
+def _unsmoothed_message(lq, lp, roles, obs, actions, X, A):
+    """When a refitted model holds -inf, test whether it is the count estimate of the student's
+    own roles without the + alpha (a count of 0 gives log 0); None if it is not."""
+    K = roles.shape[1]
+    if not (np.isfinite(roles).all() and (np.sort(roles, axis=1) == np.arange(K)).all()):
+        return None
+    counts = np.zeros((K, X, A))
+    np.add.at(counts, (roles.ravel(), obs.ravel(), actions.ravel()), 1.0)
+    for name, got, c, axis in (("new_log_q", lq, counts.sum(axis=2), 1),
+                               ("new_log_pi", lp, counts, 2)):
+        if np.isfinite(got).all() or got.shape != c.shape:
+            continue
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bare = np.log(c / c.sum(axis=axis, keepdims=True))
+        zero = c == 0
+        if (np.isfinite(got) == ~zero).all() and np.allclose(got[~zero], bare[~zero], atol=1e-9):
+            where = tuple(int(i) for i in np.argwhere(zero)[0])
+            return (f"{name} is -inf exactly where your assignment has a count of 0 (first at "
+                    f"index {where}) and elsewhere the log of the raw frequencies: the Laplace "
+                    "smoothing is missing, add alpha to every count before normalising (M5-5.2)")
+    return None
+
+
+def _roles_out(out, T, K, X, A, obs=None, actions=None):
     roles, lq, lp = grading.unpack(out, "assign_roles", ("roles", "new_log_q", "new_log_pi"))
     roles = np.asarray(roles)
     report.require(grading.array_message(roles, "roles", (T, K)))
+    if obs is not None and isinstance(lq, np.ndarray) and isinstance(lp, np.ndarray):
+        report.require(_unsmoothed_message(lq, lp, roles, obs, actions, X, A))
     report.require(grading.array_message(np.asarray(lq), "new_log_q", (K, X)))
     report.require(grading.array_message(np.asarray(lp), "new_log_pi", (K, X, A)))
     if not (np.sort(roles, axis=1) == np.arange(K)).all():
@@ -897,7 +945,8 @@ _lp2 = np.zeros((2, 2, 1))
 _obs2, _act2 = np.array([[0, 1]]), np.zeros((1, 2), dtype=np.int64)
 with report.case("[optimal-not-greedy] two slots, costs [[1, 2], [1, 100]]: the optimum is "
                  "slot 0 -> role 1, slot 1 -> role 0"):
-    roles, _, _ = _roles_out(report.call(assign_roles, _obs2, _act2, _lq2, _lp2, 1.0), 1, 2, 2, 1)
+    roles, _, _ = _roles_out(report.call(assign_roles, _obs2, _act2, _lq2, _lp2, 1.0), 1, 2, 2, 1,
+                             _obs2, _act2)
     if roles[0].tolist() != [1, 0]:
         raise grading.GradingFailure(
             f"roles = {roles[0].tolist()} costs {_step_costs(_obs2, _act2, _lq2, _lp2, roles)[0]:g}"
@@ -908,7 +957,7 @@ with report.case("[one-role-each] [minimise-cost] a shuffled team of 3 roles: op
     _obs3, _act3, _roles3 = role_assignment.role_team_data(5, 10, np.random.default_rng(3))
     _true3 = role_assignment.fit_role_models(_obs3, _act3, _roles3, 9, 3)
     roles, _, _ = _roles_out(report.call(assign_roles, _obs3, _act3, _true3.log_q, _true3.log_pi,
-                                         1.0), 50, 3, 9, 3)
+                                         1.0), 50, 3, 9, 3, _obs3, _act3)
     mine = _step_costs(_obs3, _act3, _true3.log_q, _true3.log_pi, roles)
     best = _optimal_costs(_obs3, _act3, _true3.log_q, _true3.log_pi)
     t = int(np.argmax(mine - best))
@@ -917,7 +966,7 @@ with report.case("[one-role-each] [minimise-cost] a shuffled team of 3 roles: op
             f"step {t}: your assignment costs {mine[t]:.4f}, the best one {best[t]:.4f}")
 with report.case("[normalise-actions] the refitted models are distributions"):
     roles, lq, lp = _roles_out(report.call(assign_roles, _obs3, _act3, _true3.log_q,
-                                           _true3.log_pi, 1.0), 50, 3, 9, 3)
+                                           _true3.log_pi, 1.0), 50, 3, 9, 3, _obs3, _act3)
     report.require(grading.distribution_message(np.exp(lp), "exp(new_log_pi)[k, o, :]"))
     report.require(grading.distribution_message(np.exp(lq), "exp(new_log_q)[k, :]"))
 report.score()
@@ -935,7 +984,7 @@ for seed in grading.seeds("assign_roles", 3):
                      "your roles"):
         roles, lq, lp = _roles_out(report.call(assign_roles, obs, act, models.log_q,
                                                models.log_pi, 0.5, check_inputs=True),
-                                   120, 3, 9, 3)
+                                   120, 3, 9, 3, obs, act)
         mine = _step_costs(obs, act, models.log_q, models.log_pi, roles)
         best = _optimal_costs(obs, act, models.log_q, models.log_pi)
         t = int(np.argmax(mine - best))
@@ -949,9 +998,10 @@ for seed in grading.seeds("assign_roles", 3):
     perm = np.array([2, 0, 1])
     with report.case(f"seed={seed}: permuting the slots permutes the assignment"):
         r1, _, _ = _roles_out(report.call(assign_roles, obs, act, models.log_q, models.log_pi,
-                                          0.5), 120, 3, 9, 3)
+                                          0.5), 120, 3, 9, 3, obs, act)
         r2, _, _ = _roles_out(report.call(assign_roles, obs[:, perm], act[:, perm],
-                                          models.log_q, models.log_pi, 0.5), 120, 3, 9, 3)
+                                          models.log_q, models.log_pi, 0.5), 120, 3, 9, 3,
+                              obs[:, perm], act[:, perm])
         distinct = np.array([len(set(row)) == 3 for row in obs * 3 + act])
         if not np.array_equal(r2[distinct], r1[distinct][:, perm]):
             raise grading.GradingFailure(
@@ -962,7 +1012,8 @@ act4 = np.random.default_rng(6).integers(0, 2, size=(30, 4))
 lq4 = np.log(np.random.default_rng(7).dirichlet(np.ones(4), size=4))
 lp4 = np.log(np.random.default_rng(8).dirichlet(np.ones(2), size=(4, 4)))
 with report.case("random models, K = 4 slots, alpha = 2: optimal costs and refit"):
-    roles, lq, lp = _roles_out(report.call(assign_roles, obs4, act4, lq4, lp4, 2.0), 30, 4, 4, 2)
+    roles, lq, lp = _roles_out(report.call(assign_roles, obs4, act4, lq4, lp4, 2.0), 30, 4, 4, 2,
+                               obs4, act4)
     mine, best = _step_costs(obs4, act4, lq4, lp4, roles), _optimal_costs(obs4, act4, lq4, lp4)
     if (mine > best + 1e-9).any():
         raise grading.GradingFailure("some step's assignment is not optimal")
@@ -973,7 +1024,7 @@ true5 = role_assignment.RoleModels(
     np.log(np.full((3, 9), 1 / 9)), np.log(role_assignment.role_policies(9, (1, 4, 7))))
 with report.case("the true role policies: your assignment recovers most true roles"):
     roles, _, _ = _roles_out(report.call(assign_roles, obs5, act5, true5.log_q, true5.log_pi, 1.0),
-                             600, 3, 9, 3)
+                             600, 3, 9, 3, obs5, act5)
     acc = float((roles == roles5).mean())
     if acc < 0.75:
         raise grading.GradingFailure(f"only {acc:.0%} of the slots get their true role")
@@ -1070,6 +1121,44 @@ def _ma_out(out, S, n_actions, centralised):
     return (np.asarray(new[0], float), np.asarray(new[1], float)), np.asarray(reward, float)
 
 
+def _reward_message(reward, w, name="reward"):
+    """Compare the reward with -log(1 - D) of the logits ``w`` (an array, or the pair of the
+    decentralised step), naming log D or -log D when the reward is exactly one of them."""
+    def joint(f):
+        if isinstance(w, tuple | list):
+            return (f(w[0])[:, :, None] + f(w[1])[:, None, :]).reshape(len(w[0]), -1)
+        return f(w)
+
+    msg = grading.compare(reward, joint(lambda v: np.logaddexp(0.0, v)), name, atol=1e-10)
+    if msg is None:
+        return None
+    per = " per agent" if isinstance(w, tuple | list) else ""
+    if np.allclose(reward, joint(lambda v: -np.logaddexp(0.0, -v)), rtol=0, atol=1e-10):
+        return (f"{name}: you returned log D{per}, the non-saturating alternative; the GAIL "
+                "reward is -log(1 - D) = log(1 + e^w) with D = sigmoid(w) (M5-4.1)")
+    if np.allclose(reward, joint(lambda v: np.logaddexp(0.0, -v)), rtol=0, atol=1e-10):
+        return (f"{name}: you returned -log D{per}, a cost; the GAIL reward is -log(1 - D) = "
+                "log(1 + e^w) with D = sigmoid(w) = Pr(expert) (M5-4.1)")
+    return msg
+
+
+def _swapped_marginals_message(w1, w2, logits, x_E, x_pi, n_actions, lr):
+    """None unless agent 1's logits took the step on agent 2's marginal and vice versa
+    (A1 = A2: the step of the reference on x with the axes a1, a2 exchanged)."""
+    S, (A1, A2) = x_E.shape[0], n_actions
+    e3, p3 = x_E.reshape(S, A1, A2), x_pi.reshape(S, A1, A2)
+    if A1 != A2 or np.allclose(e3.sum(axis=2), e3.sum(axis=1)):
+        return None
+    swapped = ma_gail.decentralised_step(list(logits), e3.transpose(0, 2, 1).reshape(S, -1),
+                                         p3.transpose(0, 2, 1).reshape(S, -1), n_actions, lr)
+    if np.allclose(w1, swapped[0], rtol=0, atol=1e-10) and np.allclose(
+            w2, swapped[1], rtol=0, atol=1e-10):
+        return ("your new_logits[0] took the step on the sum over a1 (axis 1 of "
+                "x.reshape(S, A1, A2)), which is agent 2's marginal, and new_logits[1] on agent "
+                "1's: with a = a1 * A2 + a2, agent 1's marginal sums over a2, the last axis")
+    return None
+
+
 # one state, A1 = 2, A2 = 3; the expert's agent 1 always plays 0, the policy's always 1.
 _xE1 = np.array([[0.3, 0.2, 0.5, 0.0, 0.0, 0.0]])
 _xP1 = np.array([[0.0, 0.0, 0.0, 0.2, 0.3, 0.5]])
@@ -1079,6 +1168,20 @@ with report.case("[joint-index] one state, A1 = 2, A2 = 3: agent 1's marginals a
     (w1, w2), _ = _ma_out(report.call(ma_gail_discriminator_step, _w0, _xE1, _xP1, (2, 3), 1.0,
                                       False), 1, (2, 3), False)
     ref1, ref2 = ma_gail.decentralised_step(list(_w0), _xE1, _xP1, (2, 3), 1.0)
+    report.require(grading.compare(w1, ref1, "new_logits[0]", atol=1e-10, hint=(
+        "x.reshape(S, A1, A2).sum(axis=2) is agent 1's marginal (a = a1 * A2 + a2)")))
+    report.require(grading.compare(w2, ref2, "new_logits[1]", atol=1e-10))
+# one state, A1 = A2 = 2, four different marginals: a swapped sum runs and shows
+_xE2 = np.array([[0.5, 0.2, 0.1, 0.2]])  # agent 1 (0.7, 0.3), agent 2 (0.6, 0.4)
+_xP2 = np.array([[0.1, 0.1, 0.2, 0.6]])  # agent 1 (0.2, 0.8), agent 2 (0.3, 0.7)
+with report.case("[joint-index] one state, A1 = A2 = 2: agent 1's marginals (0.7, 0.3) and "
+                 "(0.2, 0.8), agent 2's (0.6, 0.4) and (0.3, 0.7)"):
+    _z2 = (np.zeros((1, 2)), np.zeros((1, 2)))
+    (w1, w2), _ = _ma_out(report.call(ma_gail_discriminator_step, _z2, _xE2, _xP2, (2, 2), 1.0,
+                                      False), 1, (2, 2), False)
+    ref1, ref2 = ma_gail.decentralised_step(list(_z2), _xE2, _xP2, (2, 2), 1.0)
+    if grading.compare(w1, ref1, "w", atol=1e-10) or grading.compare(w2, ref2, "w", atol=1e-10):
+        report.require(_swapped_marginals_message(w1, w2, _z2, _xE2, _xP2, (2, 2), 1.0))
     report.require(grading.compare(w1, ref1, "new_logits[0]", atol=1e-10, hint=(
         "x.reshape(S, A1, A2).sum(axis=2) is agent 1's marginal (a = a1 * A2 + a2)")))
     report.require(grading.compare(w2, ref2, "new_logits[1]", atol=1e-10))
@@ -1093,8 +1196,7 @@ with report.case("[additive-reward] decentralised reward is r_1(s, a1) + r_2(s, 
     _wr = (np.array([[0.5, -1.0]]), np.array([[2.0, 0.0, -3.0]]))
     (w1, w2), reward = _ma_out(report.call(ma_gail_discriminator_step, _wr, _xE1, _xP1, (2, 3),
                                            1.0, False), 1, (2, 3), False)
-    expected = (np.logaddexp(0, w1)[:, :, None] + np.logaddexp(0, w2)[:, None, :]).reshape(1, 6)
-    report.require(grading.compare(reward, expected, "reward", atol=1e-10))
+    report.require(_reward_message(reward, (w1, w2)))
 _game = door_game.make_door_game()
 _xEg = mdp.occupancy_measure(_game.P, _game.expert_pi, _game.rho0, _game.gamma)
 _p1 = _game.expert_pi.reshape(-1, 2, 2).sum(axis=2)
@@ -1107,8 +1209,7 @@ with report.case("one state, occupancies of total mass 5 (expert) and 2 (policy)
                                     2 * _xP1, (2, 3), 1.0, True), 1, (2, 3), True)
     report.require(grading.compare(w, ma_gail.centralised_step(np.zeros((1, 6)), _xE1, _xP1, 1.0),
                                    "new_logits", atol=1e-10))
-    report.require(grading.compare(reward, np.logaddexp(0, w), "reward from the new logits",
-                                   atol=1e-10))
+    report.require(_reward_message(reward, w, "reward from the new logits"))
 with report.case("door game, independent agents with the expert's marginals: the per-agent "
                  "discriminators do not move (M5-4.3)"):
     (w1, w2), _ = _ma_out(report.call(ma_gail_discriminator_step,
@@ -1138,15 +1239,17 @@ for k, seed in enumerate(grading.seeds("ma_gail_discriminator_step", 4)):
                                         check_inputs=True), S, n_act, True)
         ref = ma_gail.centralised_step(wc, xE, xP, 3.0)
         report.require(grading.compare(w, ref, "new_logits", atol=1e-10))
-        report.require(grading.compare(reward, np.logaddexp(0, ref), "reward", atol=1e-10))
+        report.require(_reward_message(reward, ref))
     with report.case(f"random occupancies (seed={seed}), n_actions={n_act}, decentralised"):
         (w1, w2), reward = _ma_out(report.call(ma_gail_discriminator_step, wd, xE, xP, n_act,
                                                3.0, False), S, n_act, False)
         ref = ma_gail.decentralised_step(list(wd), xE, xP, n_act, 3.0)
+        if grading.compare(w1, ref[0], "w", atol=1e-10) or grading.compare(w2, ref[1], "w",
+                                                                            atol=1e-10):
+            report.require(_swapped_marginals_message(w1, w2, wd, xE, xP, n_act, 3.0))
         report.require(grading.compare(w1, ref[0], "new_logits[0]", atol=1e-10))
         report.require(grading.compare(w2, ref[1], "new_logits[1]", atol=1e-10))
-        report.require(grading.compare(reward, ma_gail.decentralised_reward(ref, n_act),
-                                       "reward", atol=1e-10))
+        report.require(_reward_message(reward, tuple(ref)))
 # a confident discriminator: logits of +-800, where exp(w) overflows (the header asks for a
 # stable log(1 + exp(w)))
 _big = np.where(np.random.default_rng(grading.seeds("ma_gail_discriminator_step", 1)[0])
@@ -1157,14 +1260,13 @@ with report.case("logits of +-800, centralised: the reward log(1 + exp(w)) stays
                                     True), 4, (2, 2), True)
     ref = ma_gail.centralised_step(_big, _xEb, _xPb, 1.0)
     report.require(grading.compare(w, ref, "new_logits", atol=1e-10))
-    report.require(grading.compare(reward, np.logaddexp(0, ref), "reward", atol=1e-10))
+    report.require(_reward_message(reward, ref))
 with report.case("logits of +-800, decentralised: the agents' rewards stay finite"):
     _bigd = (_big[:, :2], _big[:, 2:])
     (w1, w2), reward = _ma_out(report.call(ma_gail_discriminator_step, _bigd, _xEb, _xPb, (2, 2),
                                            1.0, False), 4, (2, 2), False)
     ref = ma_gail.decentralised_step(list(_bigd), _xEb, _xPb, (2, 2), 1.0)
-    report.require(grading.compare(reward, ma_gail.decentralised_reward(ref, (2, 2)), "reward",
-                                   atol=1e-10))
+    report.require(_reward_message(reward, tuple(ref)))
 with report.case("door game, independent agents: the centralised discriminator sees the "
                  "collisions"):
     w, _ = _ma_out(report.call(ma_gail_discriminator_step, np.zeros((8, 4)), _xEg, _xIg, (2, 2),

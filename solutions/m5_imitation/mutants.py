@@ -144,6 +144,15 @@ GREEDY = [
         ("k = int(np.argmax(m))", "k = len(m) - 1 - int(np.argmax(m[::-1]))"),
     ),
     _edit(
+        "greedy_constraint_inference/mass_by_first_step",
+        "takes each candidate's mass by the first step (row 0 of constraint_violation_mass) "
+        "instead of by the horizon (the last row)",
+        (
+            "m = constraint_violation_mass(P, pi, rho0, masks[eligible])[-1]",
+            "m = constraint_violation_mass(P, pi, rho0, masks[eligible])[0]",
+        ),
+    ),
+    _edit(
         "greedy_constraint_inference/zero_mass_added",
         "stops only when the best mass is negative (m < 0): with kl_threshold = 0 it adds "
         "candidates that remove no mass",
@@ -363,6 +372,12 @@ def assign_roles(obs, actions, log_q, log_pi, alpha):
         "-log pi(a | o)",
         ("cost = -(log_q[:, obs] + log_pi[:, obs, actions])", "cost = -log_q[:, obs]"),
     ),
+    _edit(
+        "assign_roles/no_smoothing",
+        "leaves out the Laplace smoothing alpha: a count of 0 gives log 0 = -inf",
+        ("q = counts.sum(axis=2) + alpha", "q = counts.sum(axis=2)"),
+        ("pi = counts + alpha", "pi = counts"),
+    ),
 ]
 
 VARIANTS_ROLES = [
@@ -445,6 +460,15 @@ MAGAIL = [
         "ma_gail_discriminator_step/unnormalised",
         "uses the occupancies without normalising them to distributions",
         ("pe, pp = xe / xe.sum(), xp / xp.sum()", "pe, pp = xe, xp"),
+    ),
+    _edit(
+        "ma_gail_discriminator_step/reward_log_d",
+        "returns the centralised reward log D (the non-saturating alternative) instead of "
+        "-log(1 - D)",
+        (
+            "        w = step(logits, x_E, x_pi)\n        return w, np.logaddexp(0.0, w)",
+            "        w = step(logits, x_E, x_pi)\n        return w, -np.logaddexp(0.0, -w)",
+        ),
     ),
     _edit(
         "ma_gail_discriminator_step/naive_softplus",
