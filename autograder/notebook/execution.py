@@ -149,6 +149,11 @@ def run_notebook(
             interrupt_on_timeout=True,
             resources={"metadata": {"path": workdir}},
             config=_KERNEL_CONFIG,
+            # jupyter_client interrupts every kernel before it shuts it down, and a kernel
+            # that is handling a message then logs "KeyboardInterrupt caught in kernel." (six
+            # lines in a main job): the kernel app's own log says nothing a run needs (a
+            # failed cell or a dead kernel comes back through the messages)
+            extra_arguments=["--IPKernelApp.log_level=CRITICAL"],
         )
         client.reset_execution_trackers()
         try:
