@@ -46,6 +46,12 @@ MASS = [
         ("return np.cumsum(hits, axis=0)", "return hits"),
     ),
     _edit(
+        "constraint_violation_mass/keep_inverted",
+        "keeps the pairs the mask forbids and counts the complement as violating (keep = masks "
+        "instead of ~masks)",
+        ("keep = ~masks.astype(bool)", "keep = masks.astype(bool)"),
+    ),
+    _edit(
         "constraint_violation_mass/renormalised_survivors",
         "renormalises the not-yet-violated mass u to sum to one after every step, so the "
         "mass that has violated is put back",
