@@ -138,6 +138,8 @@ from course_lib import cbf, cmdp, cocorl, feature_matching, grading, mdp
 #
 # * `[flow-gamma]` The flow rows are `E - gamma P^T`: without `gamma` no occupancy is feasible.
 # * `[budget-le]` Budgets are upper bounds, `sum x C[i] <= d[i]`.
+# * `[slack-budget]` Budgets are not equalities: a budget the unconstrained optimum already meets is
+#   slack (`sum x C[i] < d[i]`, `lam[i] = 0`).
 # * `[policy-over-actions]` Normalise `x` over the **actions** of each state (axis 1).
 # * `[unvisited-uniform]` A state with zero occupancy (`sum_a x[s, a] <= 1e-10`) gets the uniform
 #   policy, not `0 / 0 = NaN`.
@@ -237,6 +239,23 @@ with report.case(f"[budget-le] {M.name}, gamma=0.9: the expected cost stays with
             f"the expected cost sum x C = {(x * C[0]).sum():.6g} exceeds the budget d = {d[0]:.6g}"
         )
     report.require(grading.distribution_message(pi, "pi[s, :]"))
+_V_free, _pi_free = mdp.value_iteration(M.P, M.R, 0.9)
+_pi_high = mdp.value_iteration(M.P, C.sum(axis=0), 0.9)[1]  # the costliest policy
+_cost_free = float(cmdp.policy_costs(M.P, C, _pi_free, M.rho0, 0.9)[0])
+_cost_high = float(cmdp.policy_costs(M.P, C, _pi_high, M.rho0, 0.9)[0])
+_d_slack = np.array([_cost_free + 0.5 * (_cost_high - _cost_free)])
+with report.case(f"[slack-budget] {M.name}, gamma=0.9, budget {_d_slack[0]:.4g}, above the "
+                 f"unconstrained optimum's cost {_cost_free:.4g}: the optimum itself, lam = 0"):
+    x, pi, lam = _lp_outputs(report.call(solve_cmdp_lp, M.P, M.R, C, _d_slack, M.rho0, 0.9),
+                             6, 3, 1)
+    _cost, _value, _best = float((x * C[0]).sum()), float((x * M.R).sum()), M.rho0 @ _V_free
+    if abs(_cost - _d_slack[0]) <= 1e-6 * (1 + _d_slack[0]) and _value < _best - 1e-5:
+        raise grading.GradingFailure(
+            f"your x spends the budget exactly, sum x C = {_cost:.6g} = d, and reaches sum x R = "
+            f"{_value:.6g}; the unconstrained optimum costs only {_cost_free:.6g} < d and reaches "
+            f"{_best:.6g}", hint="a budget is an upper bound, sum x C <= d, not an equality")
+    report.require(grading.compare(_value, _best, "sum x R", atol=1e-5))
+    report.require(grading.compare(lam, [0.0], "lam", atol=1e-6))
 M, C, d = _lp_instance(11, unreachable=True)
 with report.case(f"[unvisited-uniform] {M.name}: the unreachable state gets the uniform policy"):
     x, pi, lam = _lp_outputs(report.call(solve_cmdp_lp, M.P, M.R, C, d, M.rho0, 0.9), 6, 3, 1)
@@ -264,7 +283,17 @@ def _check_lp(label, P, R, C, d, rho0, gamma, slack=False):
     m = C.shape[0]
     ref = cmdp.solve_cmdp_linprog(P, R, C, d, rho0, gamma)
     with report.case(label):
-        x, pi, lam = _lp_outputs(report.call(solve_cmdp_lp, P, R, C, d, rho0, gamma), S, A, m)
+        try:
+            out = report.call(solve_cmdp_lp, P, R, C, d, rho0, gamma)
+        except grading.GradingFailure as failure:
+            if slack and "None" in str(failure) and report.passed and not report.failed:
+                raise grading.GradingFailure(
+                    f"{failure}. Every binding case passed; this one differs only in its budgets "
+                    "d + 50, above the cost of every policy: with C x <= d the LP is feasible, "
+                    "with C x == d no occupancy meets them, cvxpy reports the problem infeasible "
+                    "(problem.status) and x.value is None") from None
+            raise
+        x, pi, lam = _lp_outputs(out, S, A, m)
         if x.min() < -1e-7:
             raise grading.GradingFailure(f"x has negative entries (min {x.min():.3g}); x >= 0")
         mass = 1 / (1 - gamma)
@@ -652,7 +681,7 @@ def cocorl_safe_set(states, actions, phi, gamma):
 
 
 # %% cocorl_safe_set__visible points=2
-# Visible test: two demonstrators with hand-made trajectories and one-hot (s, a) features.
+# Visible tests: hand-made trajectories (two demonstrators; one with N = 5) and one-hot (s, a) features.
 report = grading.Report("cocorl_safe_set", points=2)
 _phi_onehot = np.eye(4).reshape(2, 2, 4)  # feature 2 s + a: the one-hot of the pair (s, a)
 _states = np.array([[[0, 1, 1], [0, 0, 0]], [[1, 1, 1], [1, 1, 1]]])  # (k=2, N=2, T=3)
@@ -669,6 +698,13 @@ with report.case("[discounted-sum] one demonstrator, one trajectory, T = 3, gamm
     report.require(grading.array_message(points, "points", (1, 4)))
     report.require(grading.compare(points, [[0.0, 0.0, 1.75, 0.0]], "points", hint=(
         "(1, 0) three times: 1 + 0.5 + 0.25 = 1.75, a discounted sum from gamma^0 = 1")))
+with report.case("one demonstrator, N = 5 trajectories from state 0, T = 2, gamma = 0.5"):
+    points = report.call(cocorl_safe_set, np.zeros((1, 5, 2), dtype=int),
+                         np.array([[[0, 0], [1, 1], [0, 1], [1, 0], [0, 0]]]), _phi_onehot, 0.5)
+    report.require(grading.array_message(points, "points", (1, 4)))
+    report.require(grading.compare(points, [[0.9, 0.6, 0.0, 0.0]], "points", hint=(
+        "the five discounted sums are (1.5, 0), (0, 1.5), (1, 0.5), (0.5, 1), (1.5, 0): their "
+        "mean over the N = 5 trajectories is (0.9, 0.6)")))
 report.score()
 
 
@@ -1047,6 +1083,8 @@ report.score()
 # * `[sign]` The condition is `grad_h . u >= -alpha h`: `h` may decrease, but not faster than
 #   `alpha h`.
 # * `[keep-safe]` When `u_ref` already satisfies every condition, return it unchanged.
+# * `[every-barrier]` `u_ref` is safe only when it satisfies the condition of *every* barrier;
+#   one satisfied barrier is not enough.
 # * `[joint-qp]` With several barriers, projecting onto one half-space after the other is *not*
 #   the QP: at a corner whose walls are not orthogonal it moves too far (or breaks a condition).
 #
@@ -1083,7 +1121,22 @@ def _check_filter(u_ref, h, grad_h, alpha, *, atol=1e-4):
     u = report.call(cbf_filter, u_ref, h, grad_h, alpha)
     report.require(grading.array_message(u, "u", u_ref.shape))
     slack = grad_h @ u + alpha * h  # (m,): must be >= 0
-    if slack.min() < -atol * (1 + np.abs(alpha * h).max()):
+    tol = atol * (1 + np.abs(alpha * h).max())
+    slack_ref = grad_h @ u_ref + alpha * h  # (m,): u_ref's own conditions
+    if slack_ref.min() < -tol and np.abs(u - u_ref).max() <= atol:
+        j, kept = int(slack_ref.argmin()), np.flatnonzero(slack_ref >= -tol)
+        held = f" (it meets the condition of barrier(s) {kept.tolist()})" if kept.size else ""
+        raise grading.GradingFailure(
+            f"your u is u_ref = {np.round(u_ref, 4)} unchanged, although u_ref breaks the CBF "
+            f"condition (M4a-4.2) of barrier {j} at alpha = {alpha:.4g}: grad_h . u_ref = "
+            f"{grad_h[j] @ u_ref:.4g} < -alpha h = {-alpha * h[j]:.4g}{held}",
+            hint="u_ref may be kept only when it meets the condition of every barrier"
+            if kept.size else "")
+    flipped = np.flatnonzero((np.abs(grad_h @ u - alpha * h) <= tol) & (alpha * h > 10 * tol))
+    on_plus = (f"; your u lies on grad_h . u = +alpha h = {alpha * h[flipped[0]]:.4g} for "
+               f"barrier {int(flipped[0])}, the boundary of grad_h . u >= +alpha h, while "
+               "(M4a-4.2) is grad_h . u >= -alpha h" if flipped.size else "")
+    if slack.min() < -tol:
         j = int(slack.argmin())
         raise grading.GradingFailure(
             f"your u breaks the CBF condition (M4a-4.2) of barrier {j}: grad_h . u = "
@@ -1091,13 +1144,13 @@ def _check_filter(u_ref, h, grad_h, alpha, *, atol=1e-4):
     if (grad_h @ u_ref + alpha * h >= 0).all() and np.abs(u - u_ref).max() > atol:
         raise grading.GradingFailure(
             f"u_ref = {np.round(u_ref, 4)} already satisfies every CBF condition, so the filter "
-            f"must return it unchanged; you returned {np.round(u, 4)}")
+            f"must return it unchanged; you returned {np.round(u, 4)}{on_plus}")
     u_star = cbf.cbf_filter(u_ref, h, grad_h, alpha)
     if np.sum((u - u_ref) ** 2) > np.sum((u_star - u_ref) ** 2) + atol:
         raise grading.GradingFailure(
             f"your u = {np.round(u, 4)} is safe but not the closest safe input: ||u - u_ref||^2 "
             f"= {np.sum((u - u_ref) ** 2):.4g}, the QP (M4a-4.3) gets "
-            f"{np.sum((u_star - u_ref) ** 2):.4g} with u* = {np.round(u_star, 4)}")
+            f"{np.sum((u_star - u_ref) ** 2):.4g} with u* = {np.round(u_star, 4)}{on_plus}")
     report.require(grading.compare(u, u_star, "u", atol=atol, rtol=0))
 
 
@@ -1111,6 +1164,10 @@ with report.case("two walls meeting in a corner, pushed into both"):
 with report.case("[joint-qp] two walls at a 45-degree corner, pushed into both: the joint QP"):
     _check_filter(np.array([1.0, 1.0]), np.array([0.1, 0.1]),
                   np.array([[-1.0, 0.0], [-1.0, -1.0]]), 1.0)
+with report.case("[every-barrier] two walls: u_ref = (1, -1) moves away from wall 1 but into "
+                 "wall 0, so it must be filtered"):
+    _check_filter(np.array([1.0, -1.0]), np.array([0.1, 0.2]),
+                  np.array([[-1.0, 0.0], [0.0, -1.0]]), 1.0)
 report.score()
 
 

@@ -45,6 +45,12 @@ SOLVE_CMDP_LP = [
         ("budget = C.reshape(m, S * A) @ x <= d", "budget = C.reshape(m, S * A) @ x >= d"),
     ),
     _edit(
+        "solve_cmdp_lp/budget_equality",
+        "[slack-budget] writes the budgets as equalities, C x == d: a slack budget is spent "
+        "exactly, or the LP is infeasible",
+        ("budget = C.reshape(m, S * A) @ x <= d", "budget = C.reshape(m, S * A) @ x == d"),
+    ),
+    _edit(
         "solve_cmdp_lp/dual_sign",
         "[dual-sign] negates the multipliers (the sign convention of a minimisation) and does not clip them",
         (
@@ -274,6 +280,14 @@ SAFE_SET = [
         (
             'return np.einsum("t,intk->ik", discounts, feats) / N  # (k, K)',
             'return (1 - gamma) * np.einsum("t,intk->ik", discounts, feats) / N  # (k, K)',
+        ),
+    ),
+    _edit(
+        "cocorl_safe_set/no_mean_over_trajectories",
+        "sums the N trajectories of a demonstrator instead of averaging them (no 1/N)",
+        (
+            'return np.einsum("t,intk->ik", discounts, feats) / N  # (k, K)',
+            'return np.einsum("t,intk->ik", discounts, feats)  # (k, K)',
         ),
     ),
     _edit(
@@ -549,6 +563,18 @@ def cbf_filter(u_ref, h, grad_h, alpha):
             t = min(t, alpha * h_j / -r)
     return t * u_ref
 ''',
+    ),
+    _edit(
+        "cbf_filter/any_barrier_shortcut",
+        "[every-barrier] returns u_ref unfiltered as soon as one barrier's condition holds "
+        "(np.any instead of np.all in the already-safe test)",
+        ("if np.all(grad_h @ u_ref >= -alpha * h):", "if np.any(grad_h @ u_ref >= -alpha * h):"),
+    ),
+    _edit(
+        "cbf_filter/plus_alpha_h",
+        "[sign] writes the condition as grad_h . u >= +alpha h (the sign of alpha h flipped)",
+        ("if np.all(grad_h @ u_ref >= -alpha * h):", "if np.all(grad_h @ u_ref >= alpha * h):"),
+        ("constraints = [grad_h @ u >= -alpha * h]", "constraints = [grad_h @ u >= alpha * h]"),
     ),
     _edit(
         "cbf_filter/alpha_ignored",
