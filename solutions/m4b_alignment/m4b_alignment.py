@@ -117,6 +117,10 @@ from course_lib import calibration, cirl, grading, oversight
 #   (`scipy.special.logsumexp`) over the actions (M4b-1.2) and over the candidates (M4b-1.3).
 # * `[prior]` The posterior multiplies the likelihood by the prior.
 # * `[normalise]` Normalise over the `M` candidates: the posterior sums to one.
+# * `[same-policy]` Normalise `exp(beta Q)` over the **actions** of a state (M4b-1.2): two
+#   candidates whose `Q` differ by a constant have the same policy and are indistinguishable.
+# * `[whole-demo]` The likelihood of a demonstration is the product over **all** its steps
+#   (M4b-1.4): sum the log-probabilities, neither averaging them nor keeping one step.
 #
 # </details>
 #
@@ -141,7 +145,8 @@ def cirl_belief_update(prior, Q, beta, states, actions):
 
 
 # %% cirl_belief_update__visible points=4
-# Visible tests: a two-candidate closed form, a posterior that sums to one, an uninformative action.
+# Visible tests: two-candidate closed forms (a repeated action, a mixed demonstration, Q shifted by a
+# constant), a posterior that sums to one, an uninformative action.
 report = grading.Report("cirl_belief_update", points=4)
 _Q2 = np.array([[[1.0, 0.0]], [[0.0, 1.0]]])  # (M=2, S=1, A=2): opposite preferences
 with report.case("[prior] one state, beta = log 3, prior (1/4, 3/4), action 0 seen twice"):
@@ -166,6 +171,25 @@ with report.case("every candidate has the same Q: the posterior equals the prior
         b, _prior, "posterior",
         hint="when all candidates predict the same action probabilities the action carries "
              "no information about theta"))
+with report.case("[whole-demo] one state, beta = log 3, prior (1/4, 3/4), actions 0, 0, 1"):
+    b = report.call(cirl_belief_update, np.array([0.25, 0.75]), _Q2, np.log(3.0),
+                    np.array([0, 0, 0]), np.array([0, 0, 1]))
+    report.require(grading.array_message(b, "posterior", (2,)))
+    report.require(grading.compare(
+        b, [0.5, 0.5], "posterior",
+        hint="the likelihood is the product over all three steps: (3/4)^2 (1/4) under theta_0 "
+             "and (1/4)^2 (3/4) under theta_1, so the posterior is proportional to "
+             "(1/4 * 9/64, 3/4 * 3/64) = (9/256, 9/256)"))
+with report.case("[same-policy] one state, Q_1 = Q_0 + 1 (the same Boltzmann policy), prior "
+                 "(1/4, 3/4), actions 0, 1: the posterior equals the prior"):
+    b = report.call(cirl_belief_update, np.array([0.25, 0.75]),
+                    np.array([[[1.0, 0.0]], [[2.0, 1.0]]]), np.log(3.0), np.array([0, 0]),
+                    np.array([0, 1]))
+    report.require(grading.array_message(b, "posterior", (2,)))
+    report.require(grading.compare(
+        b, [0.25, 0.75], "posterior",
+        hint="exp(beta Q) normalised over the actions is (3/4, 1/4) for both candidates, so "
+             "the actions carry no information about theta"))
 with report.case("[log-space] one state, Q of order 1000, beta = 10: no overflow"):
     b = report.call(cirl_belief_update, np.array([0.5, 0.5]), 1000 * _Q2, 10.0, np.array([0]),
                     np.array([1]))
@@ -263,6 +287,7 @@ report.score()
 #
 # * `[posterior-not-likelihood]` Rank the candidates by the robot's **posterior** on `theta*`,
 #   not by their likelihood under `theta*` (that is the expert's choice).
+# * `[given-prior]` The posterior uses the prior you are given, not a uniform one.
 #
 # </details>
 #
@@ -286,7 +311,8 @@ def pedagogic_demonstration(prior, Q, beta, cand_states, cand_actions, true_inde
 
 
 # %% pedagogic_demonstration__visible points=3
-# Visible tests: one state, three one-step candidates; the most likely action is not the best teacher.
+# Visible tests: one state, one-step candidates; the most likely action is not the best teacher, and the
+# prior matters.
 report = grading.Report("pedagogic_demonstration", points=3)
 _Q3 = np.array([[[1.0, 0.9, 0.0]], [[1.0, 0.0, 0.9]]])  # (M=2, S=1, A=3)
 with report.case("[posterior-not-likelihood] theta_0 is true; action 0 is its favourite, but theta_1 likes it as much"):
@@ -300,6 +326,24 @@ with report.case("[posterior-not-likelihood] theta_0 is true; action 0 is its fa
             f"you chose candidate {c}. Action 0 is the most likely one under theta_0, but it is "
             "just as likely under theta_1, so it leaves the posterior at (1/2, 1/2); action 1 "
             "is likely only under theta_0 and gives b(theta_0) = 0.99 (M4b-1.6)")
+_Q4 = np.array([[[1.0, 0.0, 1.0, 2.0]], [[0.0, 0.0, 1.0, 2.0]], [[1.0, 2.0, 0.0, 2.0]]])
+with report.case("[given-prior] theta_0 is true, prior (0.2, 0.1, 0.7), beta = 2, four one-step "
+                 "candidates (actions 0 to 3): the prior decides which one teaches best"):
+    c = report.call(pedagogic_demonstration, np.array([0.2, 0.1, 0.7]), _Q4, 2.0,
+                    np.zeros((4, 1), dtype=int), np.arange(4)[:, None], 0,
+                    substitute={"cirl_belief_update": cirl.belief_update})
+    if not isinstance(c, int | np.integer):
+        raise grading.GradingFailure(f"return the index as an int; got {type(c).__name__}")
+    _why = {
+        0: "candidate 0 is the best one under a UNIFORM prior (b(theta_0) = 0.572 there, 0.316 "
+           "with the given prior): the posterior (M4b-1.6) uses the prior you are given",
+        3: "candidate 3 is the most likely one under theta_0, but theta_1 and theta_2 like it "
+           "just as much: it leaves b(theta_0) = 0.274",
+    }
+    if c != 2:
+        raise grading.GradingFailure(
+            f"you chose candidate {c}; candidate 2 gives the highest posterior b(theta_0) = "
+            "0.545 under the given prior" + (f": {_why[int(c)]}" if int(c) in _why else ""))
 report.score()
 
 
@@ -318,10 +362,23 @@ def _check_choice(c, prior, Q, beta, cs, ca, m, expert=None):
     post = np.exp(cirl.log_posteriors(prior, Q, beta, cs, ca)[:, m])  # (C,)
     best = int(post.argmax())
     if post[c] < post[best] - 1e-9:
+        what = (f"your candidate {c} leaves b(theta*) = {post[c]:.4f}, but candidate {best} gives "
+                f"{post[best]:.4f}")
+        flat = np.full(len(prior), 1.0 / len(prior))
+        uniform = np.exp(cirl.log_posteriors(flat, Q, beta, cs, ca)[:, m])  # (C,)
+        z = beta * Q[m]  # (S, A)
+        lik = (z - logsumexp(z, axis=1, keepdims=True))[cs, ca].sum(axis=1)  # (C,)
+        if uniform[c] >= uniform.max() - 1e-9:
+            raise grading.GradingFailure(
+                f"{what}. Yours is the best candidate under a UNIFORM prior (b(theta*) = "
+                f"{uniform[c]:.4f} there), but the given prior is not uniform: the posterior "
+                "(M4b-1.6) uses the prior you are given")
+        if lik[c] >= lik.max() - 1e-9:
+            raise grading.GradingFailure(
+                f"{what}. Yours is the candidate most likely under theta* (the expert's choice): "
+                "pick the candidate with the highest POSTERIOR on theta* (M4b-1.6)")
         raise grading.GradingFailure(
-            f"your candidate {c} leaves b(theta*) = {post[c]:.4f}, but candidate {best} gives "
-            f"{post[best]:.4f}: pick the candidate with the highest POSTERIOR on theta* (M4b-1.6), "
-            "not the most likely one under theta*")
+            f"{what}: pick the candidate with the highest posterior on theta* (M4b-1.6)")
     if expert is not None:
         b_expert = cirl.belief_update(prior, Q, beta, *expert)[m]
         if post[c] < b_expert - 1e-9:
@@ -524,6 +581,11 @@ with report.case("[tie-is-error] T = 1..6, q = 0.2, 40,000 trials: close to P(Bi
     rate = _debate_rates(T, 0.2, 40_000, 1)
     exact = oversight.debate_error_exact(T, 0.2)
     gap = np.abs(rate - exact)
+    if gap.max() > 0.012 and np.abs(rate - 0.2).max() <= 0.012:
+        raise grading.GradingFailure(
+            f"your error rate is about q = 0.2 for every T ({rate.min():.4f} to {rate.max():.4f}): "
+            "that is the rate of one wrong claim; the judge errs when the majority of its T "
+            f"checks is wrong (2 n_wrong >= T), P(Bin(T, 0.2) >= T/2) = {np.round(exact, 4)}")
     if gap.max() > 0.012:
         t = int(gap.argmax())
         raise grading.GradingFailure(
@@ -557,6 +619,12 @@ for seed, q in zip(seeds, (0.1, 0.3, 0.45), strict=False):
     with report.case(f"q = {q}, T = 1..25, {n} trials (seed={seed}): Monte-Carlo vs exact (M4b-3.5)"):
         rate = _debate_rates(T, q, n, seed)
         bad = np.flatnonzero(np.abs(rate - exact) > tol)
+        if bad.size and np.abs(rate - q).max() <= 4.5 * np.sqrt(q * (1 - q) / n) + 1e-3:
+            raise grading.GradingFailure(
+                f"your error rate is about q = {q} for every T ({rate.min():.4f} to "
+                f"{rate.max():.4f}): that is the rate of one wrong claim; the judge errs when the "
+                f"majority of its T checks is wrong, P(Bin(T, {q}) >= T/2), {exact[1]:.4f} at "
+                "T = 2")
         if bad.size:
             t = int(bad[0])
             raise grading.GradingFailure(
@@ -619,6 +687,8 @@ report.score()
 #
 # * `[amplify-then-distil]` Each round is `D(A(x_k))`: amplify first, then add the error.
 # * `[include-x0]` Return `x_0` as the first row: `n_iter + 1` rows in all.
+# * `[noise-bound]` The distillation error is uniform on `[-eps, eps]`: never larger than `eps`
+#   in any entry.
 #
 # </details>
 #
@@ -662,8 +732,16 @@ with report.case("[include-x0] n = 5, c = 0.5, eps = 0, 60 rounds: x_0 first, th
     report.require(grading.compare(xs[1], r, "x_1 = A(0) = r"))
     report.require(grading.compare(xs[-1], x_star, "x_60", atol=1e-9,
                                    hint="without distillation error IDA converges to x*"))
-with report.case("n = 5, c = 0.5, eps = 0.1: the fixed-point error stays under the bound (M4b-3.4)"):
+with report.case("[noise-bound] n = 5, c = 0.5, eps = 0.1: the fixed-point error stays under the "
+                 "bound (M4b-3.4)"):
     xs = _ida_run(r, M, 0.5, np.zeros(5), 20, 0.1, 1)
+    _noise = xs[1:] - (r + 0.5 * xs[:-1] @ M.T)  # x_{k+1} - A(x_k): your distillation errors
+    if np.abs(_noise).max() > 0.1 + 1e-9:
+        k, j = np.unravel_index(int(np.abs(_noise).argmax()), _noise.shape)
+        raise grading.GradingFailure(
+            f"x_{k + 1} - A(x_{k}) = x_{k + 1} - (r + c M x_{k}) is {_noise[k, j]:.4f} in entry "
+            f"{j}, larger than eps = 0.1 in absolute value ({int((np.abs(_noise) > 0.1).sum())} "
+            f"of {_noise.size} entries are)", hint="draw the error with rng.uniform(-eps, eps)")
     err = oversight.fixed_point_errors(xs, x_star)
     bound = oversight.ida_error_bound(err[0], 0.5, 0.1, 20)
     if (err > bound + 1e-9).any():
@@ -700,6 +778,14 @@ for seed, (c, eps) in zip(grading.seeds("ida_iterate", 5), settings, strict=True
     with report.case(f"{label}: iterates equal the reference"):
         xs = _ida_run(r, M, c, x0, n_iter, eps, seed)
         diff = np.abs(xs - ref).max(axis=1)
+        noise = xs[1:] - (r + c * xs[:-1] @ M.T)  # x_{k+1} - A(x_k): the distillation errors
+        if diff.max() > 1e-8 and np.abs(noise).max() > eps + 1e-9:
+            k, j = np.unravel_index(int(np.abs(noise).argmax()), noise.shape)
+            raise grading.GradingFailure(
+                f"x_{k + 1} - (r + c M x_{k}) is {noise[k, j]:.4g} in entry {j}, larger than eps "
+                f"= {eps} in absolute value ({int((np.abs(noise) > eps + 1e-9).sum())} of "
+                f"{noise.size} entries are): each round adds one rng.uniform(-eps, eps, size=n) "
+                "to A(x) = r + c M x")
         if diff.max() > 1e-8:
             k = int(np.flatnonzero(diff > 1e-8)[0])
             raise grading.GradingFailure(

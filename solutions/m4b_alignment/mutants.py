@@ -41,7 +41,9 @@ BELIEF_UPDATE = [
     ),
     _edit(
         "cirl_belief_update/wrong_axis",
-        "normalises the Boltzmann policy over the candidates (axis 0) instead of the actions",
+        "[same-policy] does not normalise the Boltzmann policy over the actions (or "
+        "normalises it over the candidates, axis 0, which cancels in the posterior: the same "
+        "result)",
         ("logsumexp(z, axis=2, keepdims=True)", "logsumexp(z, axis=0, keepdims=True)"),
     ),
     _edit(
@@ -68,11 +70,23 @@ def cirl_belief_update(prior, Q, beta, states, actions):
     ),
     _edit(
         "cirl_belief_update/last_step_only",
-        "uses only the last observed (state, action) pair instead of the product over the "
-        "whole demonstration",
+        "[whole-demo] uses only the last observed (state, action) pair instead of the product "
+        "over the whole demonstration",
         (
             "log_lik = log_pi[:, states, actions].sum(axis=1)",
             "log_lik = log_pi[:, states[-1], actions[-1]]",
+        ),
+    ),
+]
+
+BELIEF_UPDATE += [
+    _edit(
+        "cirl_belief_update/mean_log_likelihood",
+        "[whole-demo] averages the log-likelihoods over the demonstration instead of summing "
+        "them (the product of (M4b-1.4))",
+        (
+            "log_lik = log_pi[:, states, actions].sum(axis=1)",
+            "log_lik = log_pi[:, states, actions].mean(axis=1)",
         ),
     ),
 ]
@@ -101,6 +115,15 @@ def pedagogic_demonstration(prior, Q, beta, cand_states, cand_actions, true_inde
         (
             "cirl_belief_update(prior, Q, beta, s, a)[true_index]",
             "cirl_belief_update(prior, Q, beta, s, a).max()",
+        ),
+    ),
+    _edit(
+        "pedagogic_demonstration/uniform_prior",
+        "[given-prior] scores the candidates by the posterior under a uniform prior, ignoring "
+        "the given prior",
+        (
+            "cirl_belief_update(prior, Q, beta, s, a)[true_index]",
+            "cirl_belief_update(np.full(len(prior), 1 / len(prior)), Q, beta, s, a)[true_index]",
         ),
     ),
     _edit(
@@ -232,6 +255,12 @@ DEBATE = [
         ("wrong = rng.random((n_trials, T)) < q", "wrong = np.random.random((n_trials, T)) < q"),
     ),
     _edit(
+        "debate_error_rate/per_claim_rate",
+        "returns the error rate of a single claim, mean(wrong), instead of "
+        "the rate of a wrong majority verdict",
+        ("rates[i] = np.mean(2 * n_wrong >= T)", "rates[i] = np.mean(wrong)"),
+    ),
+    _edit(
         "debate_error_rate/comparison_flipped",
         "draws a wrong check with rng.random() > q, i.e. with probability 1 - q instead of q",
         ("wrong = rng.random((n_trials, T)) < q", "wrong = rng.random((n_trials, T)) > q"),
@@ -263,6 +292,12 @@ IDA = [
         "ida_iterate/transposed_M",
         "multiplies by M^T instead of M",
         ("amplified = r + c * M @ x", "amplified = r + c * M.T @ x"),
+    ),
+    _edit(
+        "ida_iterate/normal_noise",
+        "[noise-bound] draws the distillation error from a normal distribution "
+        "rng.normal(0, eps), not uniform on [-eps, eps]",
+        ("rng.uniform(-eps, eps, size=x.shape)", "rng.normal(0.0, eps, size=x.shape)"),
     ),
     _edit(
         "ida_iterate/noise_in_zero_one",
