@@ -1,0 +1,206 @@
+"""M4a and M4b feedback names the student's actual mistake (blind test C's cases).
+
+Each case is one planted mistake of the blind evaluation: the reference solution with one
+exact string replaced. The master's test cells of its exercise run in process, with the
+grader's mistake table, and the printed feedback must name what the student did (and must
+not name a cause the student did not have).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+from pathlib import Path
+
+import pytest
+
+from autograder.judge.trusted import parse_cell
+from autograder.paths import REPO_ROOT, Layout
+from autograder.qa import fingerprints
+from course_lib import grading
+
+
+@pytest.fixture(scope="module")
+def masters(tmp_path_factory):
+    """Per assignment, run once: per exercise the namespace before its first test cell, its
+    test cells, the reference source of each solution cell, and the folder it ran in."""
+    done: dict[str, tuple] = {}
+
+    def get(assignment: str) -> tuple[dict, dict, dict, Path]:
+        if assignment not in done:
+            done[assignment] = _run_master(assignment, tmp_path_factory.mktemp(assignment))
+        return done[assignment]
+
+    return get
+
+
+def _run_master(assignment: str, folder: Path) -> tuple[dict, dict, dict, Path]:
+    cells = fingerprints._cells(assignment, REPO_ROOT)
+    snapshots: dict[str, dict] = {}
+    tests: dict[str, list] = {}
+    solutions = {gid: src for gid, kind, src in cells if kind == "answer"}
+    for f in Layout(REPO_ROOT).files(assignment).glob("*"):
+        if f.is_file() and f.name != fingerprints.VISIBLE_FILE:
+            (folder / f.name).write_bytes(f.read_bytes())
+    ns: dict = {"__name__": "__main__"}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(folder)
+        mp.delenv("COURSE_KIT_FINGERPRINTS", raising=False)
+        for gid, kind, src in cells:
+            ex = fingerprints._test_exercise(gid, kind)
+            if ex is not None:
+                snapshots.setdefault(ex, dict(ns))
+                tests.setdefault(ex, []).append((gid, src))
+            _quiet(src, ns, gid)
+    return snapshots, tests, solutions, folder
+
+
+def _quiet(src: str, ns: dict, gid) -> str:
+    """Run one cell; what it printed or the message it failed with."""
+    out = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+            exec(compile(parse_cell(src), f"<{gid or 'cell'}>", "exec"), ns)  # noqa: S102
+    except grading.GradingFailure as failure:  # a test cell with 0 points raises its summary
+        return out.getvalue() + str(failure)
+    return out.getvalue()
+
+
+def _feedback(masters, assignment: str, exercise: str, pairs, monkeypatch) -> tuple[str, str]:
+    """The visible and the hidden cell's output for the reference with ``pairs`` replaced."""
+    snapshots, tests, solutions, folder = masters(assignment)
+    monkeypatch.chdir(folder)
+    src = solutions[f"{exercise}__solution"]
+    for old, new in pairs:
+        assert src.count(old) == 1, old
+        src = src.replace(old, new)
+    table = REPO_ROOT / "solutions" / assignment / "fingerprints.json"
+    monkeypatch.setenv("COURSE_KIT_FINGERPRINTS", str(table))
+    ns = dict(snapshots[exercise])
+    _quiet(src, ns, f"{exercise}__solution")
+    texts = {gid.rsplit("__", 1)[1]: _quiet(code, ns, gid) for gid, code in tests[exercise]}
+    return texts["visible"], texts["hidden"]
+
+
+A, B = "m4a_constraints", "m4b_alignment"
+CASES = {
+    # np.any in the already-safe test: u_ref comes back while a barrier is violated
+    "cbf_any": (
+        A,
+        "cbf_filter",
+        [("if np.all(grad_h @ u_ref", "if np.any(grad_h @ u_ref")],
+        ["[known mistake: cbf_filter/any_barrier_shortcut]", "unchanged, although u_ref breaks"],
+        ["[known mistake: cbf_filter/any_barrier_shortcut]", "unchanged, although u_ref breaks"],
+    ),
+    "cbf_alpha_sign": (
+        A,
+        "cbf_filter",
+        [
+            ("if np.all(grad_h @ u_ref >= -alpha * h)", "if np.all(grad_h @ u_ref >= alpha * h)"),
+            ("constraints = [grad_h @ u >= -alpha * h]", "constraints = [grad_h @ u >= alpha * h]"),
+        ],
+        ["[known mistake: cbf_filter/plus_alpha_h]", "your u lies on grad_h . u = +alpha h"],
+        ["your u lies on grad_h . u = +alpha h"],
+    ),
+    "lp_budget_eq": (
+        A,
+        "solve_cmdp_lp",
+        [("C.reshape(m, S * A) @ x <= d", "C.reshape(m, S * A) @ x == d")],
+        ["[known mistake: solve_cmdp_lp/budget_equality]", "spends the budget exactly"],
+        ["with C x == d no occupancy meets them", "x.value is None"],
+    ),
+    "css_no_N": (
+        A,
+        "cocorl_safe_set",
+        [("feats) / N", "feats)")],
+        ["[known mistake: cocorl_safe_set/no_mean_over_trajectories]"],
+        ["[known mistake: cocorl_safe_set/no_mean_over_trajectories]"],
+    ),
+    # a mean of the log-likelihoods is not the last step: the visible cases tell them apart
+    "cirl_mean_lik": (
+        B,
+        "cirl_belief_update",
+        [("log_pi[:, states, actions].sum(axis=1)", "log_pi[:, states, actions].mean(axis=1)")],
+        ["[known mistake: cirl_belief_update/mean_log_likelihood]"],
+        ["[known mistake: cirl_belief_update/mean_log_likelihood]"],
+    ),
+    "cirl_no_norm": (
+        B,
+        "cirl_belief_update",
+        [("log_pi = z - logsumexp(z, axis=2, keepdims=True)", "log_pi = z")],
+        ["does not normalise the Boltzmann policy over the actions", "[same-policy]"],
+        ["does not normalise the Boltzmann policy over the actions"],
+    ),
+    "ped_uniform_prior": (
+        B,
+        "pedagogic_demonstration",
+        [
+            (
+                "cirl_belief_update(prior, Q, beta, s, a)",
+                "cirl_belief_update(np.ones(len(prior)) / len(prior), Q, beta, s, a)",
+            )
+        ],
+        ["best one under a UNIFORM prior", "[known mistake: pedagogic_demonstration/uniform"],
+        ["best candidate under a UNIFORM prior"],
+    ),
+    "deb_per_claim": (
+        B,
+        "debate_error_rate",
+        [("rates[i] = np.mean(2 * n_wrong >= T)", "rates[i] = np.mean(wrong)")],
+        ["your error rate is about q = 0.2 for every T"],
+        ["your error rate is about q = 0.1 for every T"],
+    ),
+    "ida_gauss": (
+        B,
+        "ida_iterate",
+        [("rng.uniform(-eps, eps, size=x.shape)", "rng.normal(0.0, eps, size=x.shape)")],
+        ["larger than eps = 0.1 in absolute value", "[known mistake: ida_iterate/normal_noise]"],
+        ["larger than eps = 0.2 in absolute value"],
+    ),
+}
+
+#: causes these planted mistakes did not have (the blind test's misleading lines)
+WRONG = [
+    "is it used where the lecture's formula has it",
+    "not the most likely one under theta*",
+    "instead of the actions [known mistake",
+    "last_step_only",
+    "raised TypeError: '>=' not supported",  # without the explanation after it
+]
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_the_feedback_names_the_planted_mistake(name, masters, monkeypatch):
+    assignment, exercise, pairs, in_visible, in_hidden = CASES[name]
+    visible, hidden = _feedback(masters, assignment, exercise, pairs, monkeypatch)
+    for text in in_visible:
+        assert text in visible, visible
+    for text in in_hidden:
+        assert text in hidden, hidden
+    first = visible.split("FAILED", 2)
+    lead = "FAILED".join(first[:2]) if len(first) > 1 else visible
+    for text in WRONG:
+        if text.startswith("raised TypeError"):
+            assert text not in hidden or "x.value is None" in hidden, hidden
+            continue
+        assert text not in lead, lead
+
+
+def test_the_reference_passes_every_case_of_these_exercises(masters, monkeypatch):
+    for assignment, exercise in sorted({(c[0], c[1]) for c in CASES.values()}):
+        visible, hidden = _feedback(masters, assignment, exercise, [], monkeypatch)
+        assert "FAILED" not in visible + hidden, (exercise, visible, hidden)
+
+
+def test_a_flipped_condition_is_not_told_about_the_every_barrier_shortcut(masters, monkeypatch):
+    """Blind test C's cbf_le (the QP's condition flipped, the already-safe test right) returns
+    u_ref unchanged on one barrier: the hint about several barriers is not shown there."""
+    visible, _ = _feedback(
+        masters,
+        A,
+        "cbf_filter",
+        [("constraints = [grad_h @ u >= -alpha * h]", "constraints = [grad_h @ u <= -alpha * h]")],
+        monkeypatch,
+    )
+    assert "unchanged, although u_ref breaks" in visible, visible
+    assert "every barrier" not in visible, visible
