@@ -365,6 +365,22 @@ def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
 # Visible tests: shape, equal returns, rows sum to one, nu = 0 is Bradley-Terry.
 report = grading.Report("davidson_probabilities", points=2)
 _bt = {"bt_probability": preferences.bt_probability}
+
+
+def _doubled_message(p_first, d, beta):
+    """A message if P(first) at nu = 0 is sigmoid(2 beta d) (the exponents without the 1/2)."""
+    p_first = np.asarray(p_first, dtype=float)
+    doubled = 1 / (1 + np.exp(-2 * beta * np.asarray(d, dtype=float)))
+    if np.allclose(p_first, doubled, atol=1e-9) and not np.allclose(doubled, 0.5):
+        i = int(np.argmax(np.abs(doubled - 0.5)))
+        return (
+            f"at nu = 0 Davidson is Bradley-Terry, P(first) = sigmoid(beta (R1 - R2)); yours is "
+            f"sigmoid(2 beta (R1 - R2)) in every row ({p_first[i]:.6g} for R1 - R2 = {d[i]:g}): "
+            "divided by sqrt(s1 s2) the strengths are exp(+-beta (R1 - R2) / 2)"
+        )
+    return None
+
+
 with report.case("[our-nu] equal returns, nu = 1: (1/3, 1/3, 1/3)"):
     p = report.call(davidson_probabilities, np.zeros(2), np.zeros(2), 1.0, substitute=_bt)
     report.require(grading.array_message(p, "P", (2, 3)))
@@ -374,6 +390,7 @@ with report.case("nu = 0 is Bradley-Terry, rows sum to one"):
     p = report.call(davidson_probabilities, _r1, _r2, 0.0, substitute=_bt)
     report.require(grading.array_message(p, "P", (3, 3)))
     report.require(grading.distribution_message(p, "P (rows: first, tie, second)"))
+    report.require(_doubled_message(p[:, 0], _r1 - _r2, 1.0))
     report.require(grading.compare(p[:, 0], 1 / (1 + np.exp(-(_r1 - _r2))), "P(first) at nu = 0"))
 with report.case("[columns] returns [2] vs [0], nu = 1: (first, tie, second)"):
     p = report.call(davidson_probabilities, np.array([2.0]), np.zeros(1), 1.0, substitute=_bt)
@@ -407,6 +424,7 @@ for _seed, (_nu, _beta) in zip(grading.seeds("davidson_probabilities", 4), _sett
         report.require(grading.array_message(p, "P", (30, 3)))
         report.require(grading.distribution_message(p, "P (first, tie, second)", atol=1e-10))
         if _nu == 0:
+            report.require(_doubled_message(p[:, 0], _r1 - _r2, _beta))
             report.require(grading.compare(p[:, 0], preferences.bt_probability(_r1, _r2, _beta),
                                            "P(first) at nu = 0", atol=1e-10,
                                            hint="with nu = 0 Davidson is Bradley-Terry"))
@@ -1694,6 +1712,37 @@ def _bt_nll_ref(returns_1, returns_2, y, beta=1.0):
 
 
 _sub_trex = {"bt_nll": _bt_nll_ref}
+
+
+def _pairs_message(loss, theta, phi_s, states, ranks):
+    """A message if ``loss`` is the mean over pairs with ranks[i] <= ranks[j] (ties, self-pairs)."""
+    if np.ndim(loss) != 0 or not np.isfinite(loss):
+        return None
+    J = trex.trajectory_features(phi_s, states) @ np.asarray(theta, dtype=float)
+    ranks = np.asarray(ranks, dtype=float)
+    ranked = ranks[:, None] < ranks[None, :]
+    tied = (ranks[:, None] == ranks[None, :]) & ~np.eye(len(ranks), dtype=bool)
+    pair_loss = np.logaddexp(0.0, J[:, None] - J[None, :])  # [i, j]: i worse, j better
+    ties = " and the tied pairs in both orders" if tied.any() else ""
+    kinds = [
+        (ranked | tied | np.eye(len(ranks), dtype=bool),
+         f"every trajectory against itself (softplus(0) = log 2 each){ties}"),
+        (ranked | tied, "the tied pairs, in both orders"),
+    ]
+    ref, n_ranked = float(pair_loss[ranked].mean()), int(ranked.sum())
+    for mask, what in kinds:
+        alt = float(pair_loss[mask].mean())
+        if abs(alt - ref) > 1e-8 and abs(float(loss) - alt) <= 1e-9 * (1 + abs(alt)):
+            return (
+                f"your L = {float(loss):.6g} is the mean over the {int(mask.sum())} pairs with "
+                f"ranks[i] <= ranks[j]: it counts {what}; only the {n_ranked} "
+                f"pair{'s' if n_ranked != 1 else ''} with ranks[i] < ranks[j] "
+                f"{'are' if n_ranked != 1 else 'is a'} ranked pair{'s' if n_ranked != 1 else ''} "
+                f"(L = {ref:.6g})"
+            )
+    return None
+
+
 _phi2 = np.eye(2)  # two states, one-hot features: r(s) = theta[s]
 _run0, _run1 = [0, 0, 0], [1, 1, 1]  # three steps in state 0, three in state 1
 with report.case("theta = 0: the loss is log 2 whatever the ranking"):
@@ -1703,6 +1752,7 @@ with report.case("theta = 0: the loss is log 2 whatever the ranking"):
 with report.case("[order] the better trajectory earns more: L = softplus(J_worse - J_better)"):
     _args = (np.array([0.0, 0.5]), _phi2, np.array([_run0, _run1]), np.array([0.0, 1.0]))
     loss = report.call(trex_loss, *_args, substitute=_sub_trex)
+    report.require(_pairs_message(loss, *_args))
     report.require(grading.compare(loss, _trex_ref(*_args), "L", atol=1e-10, hint=(
         "trajectory 1 is ranked better and has the larger return 1.5, so its pair costs "
         "softplus(0 - 1.5) = 0.20, not softplus(1.5)")))
@@ -1710,6 +1760,7 @@ with report.case("[counts] feature counts sum over the steps: f = (0, 3) for thr
     _args = (np.array([0.2, -0.4]), _phi2, np.array([[0, 1, 1], [0, 0, 0]]),
              np.array([0.0, 1.0]))
     loss = report.call(trex_loss, *_args, substitute=_sub_trex)
+    report.require(_pairs_message(loss, *_args))
     report.require(grading.compare(loss, _trex_ref(*_args), "L", atol=1e-10, hint=(
         "J = theta . sum_t phi(s_t): returns are sums of rewards, not averages")))
 with report.case("[stable] predicted returns 1e3 apart: a finite loss, (1e3 + log 2) / 3"):
@@ -1722,12 +1773,14 @@ with report.case("[mean] three ranked trajectories, three pairs: the mean over t
     _args = (np.array([0.3, -0.2]), _phi2, np.array([_run0, [0, 1, 1], _run1]),
              np.array([1.0, 2.0, 3.0]))
     loss = report.call(trex_loss, *_args, substitute=_sub_trex)
+    report.require(_pairs_message(loss, *_args))
     report.require(grading.compare(loss, _trex_ref(*_args), "L", atol=1e-10, hint=(
         "L is the mean over the 3 ranked pairs, not their sum")))
 with report.case("[ties] ranks (0, 1, 1): two pairs, the tied trajectories are not compared"):
     _args = (np.array([0.3, -0.2]), _phi2, np.array([_run0, [0, 1, 1], _run1]),
              np.array([0.0, 1.0, 1.0]))
     loss = report.call(trex_loss, *_args, substitute=_sub_trex)
+    report.require(_pairs_message(loss, *_args))
     report.require(grading.compare(loss, _trex_ref(*_args), "L", atol=1e-10, hint=(
         "only pairs with ranks[i] < ranks[j] count; equal ranks are no evidence either way")))
 report.score()
@@ -1758,6 +1811,7 @@ def _trex_instance(seed):
 def _trex_case(label, args, hint="L = mean over ranked pairs of softplus(J_worse - J_better)"):
     with report.case(label):
         loss = report.call(trex_loss, *args, substitute=_sub_trex)
+        report.require(_pairs_message(loss, *args))
         report.require(grading.compare(loss, _trex_ref(*args), "L", atol=1e-10, rtol=1e-9,
                                        hint=hint))
 

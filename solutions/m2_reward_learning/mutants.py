@@ -133,6 +133,12 @@ def davidson_probabilities(returns_1, returns_2, nu, beta=1.0):
         "[columns] returns the columns as (first, second, tie)",
         ("np.stack([half, log_nu, -half], axis=1)", "np.stack([half, -half, log_nu], axis=1)"),
     ),
+    _edit(
+        "davidson_probabilities/no_half",
+        "drops the 1/2 of the exponents beta (R1 - R2) / 2: at nu = 0 this is Bradley-Terry "
+        "at twice the beta",
+        ("half = 0.5 * beta *", "half = beta *"),
+    ),
 ]
 
 PLACKETT_LUCE = [
@@ -808,6 +814,12 @@ def trex_loss(theta, phi_s, states, ranks):
             "np.nonzero(ranks[:, None] < ranks[None, :])",
             "np.nonzero((ranks[:, None] <= ranks[None, :]) & ~np.eye(len(ranks), dtype=bool))",
         ),
+    ),
+    _edit(
+        "trex_loss/self_pairs_and_ties",
+        "[ties] pairs with ranks[i] <= ranks[j]: every trajectory is also paired with itself "
+        "(softplus(0) = log 2 each) and the ties in both orders",
+        ("ranks[:, None] < ranks[None, :]", "ranks[:, None] <= ranks[None, :]"),
     ),
 ]
 
