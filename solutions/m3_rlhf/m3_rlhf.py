@@ -653,16 +653,57 @@ def ipo_loss(logp_chosen, logp_rejected, ref_chosen, ref_rejected, beta):
 # Visible tests: the minimum at the target, the squared error, beta only in the target.
 report = grading.Report("ipo_loss", points=2)
 _z = np.zeros(3)
+
+
+def _ipo_target_message(out, args, beta):
+    """A message if your (L, grad_chosen) are those of a squared error onto another target."""
+    lc, lr, rc, rr = (np.asarray(a, dtype=float) for a in args)
+    h = (lc - rc) - (lr - rr)
+    loss, g = out[0], np.asarray(out[1], dtype=float)
+    if np.ndim(loss) != 0 or g.shape != h.shape or not np.all(np.isfinite(g)):
+        return None
+    targets = h - h.size * g / 2  # dL/dh_b = 2 (h_b - c) / B: the target c of each entry
+    c, want = float(np.mean(targets)), 1 / (2 * beta)
+    if (np.ptp(targets) > 1e-9 or abs(float(loss) - np.mean((h - c) ** 2)) > 1e-9
+            or abs(c - want) < 1e-9):
+        return None
+    names = {"beta / 2": beta / 2, "1 / beta": 1 / beta, "beta": beta, "2 beta": 2 * beta,
+             "0": 0.0, "1 / 2": 0.5}
+    named = [n for n, v in names.items() if abs(c - v) < 1e-9]
+    also = f" (= {' = '.join(named)} for beta = {beta:g})" if named else ""
+    hint = " (in Python 1.0 / 2.0 * beta is beta / 2)" if "beta / 2" in named else ""
+    return (
+        f"your loss and gradient are those of the squared error onto the target {c:.6g}{also}, "
+        f"not 1 / (2 beta) = {want:.6g}{hint}"
+    )
+
+
 with report.case("[target] h = 1 / (2 beta) = 2 for beta = 0.25: the loss is 0"):
     out = grading.unpack(report.call(ipo_loss, np.full(3, 2.0), _z, _z, _z, 0.25), "ipo_loss",
                          ("loss", "grad_chosen", "grad_rejected"))
+    report.require(_ipo_target_message(out, (np.full(3, 2.0), _z, _z, _z), 0.25))
     report.require(grading.compare(out[0], 0.0, "loss", atol=1e-12, hint=(
         "the IPO target is 1 / (2 beta), Azar et al. eq. (17)")))
+
+
+def _ipo_check(args, beta, hint=""):
+    """Your loss and gradients against the reference (torch), after looking for a squared
+    error onto another target; one call, recorded by this cell's report."""
+    out = grading.unpack(report.call(ipo_loss, *args, beta), "ipo_loss",
+                         ("loss", "grad_chosen", "grad_rejected"))
+    report.require(_ipo_target_message(out, args, beta))
+    value, grads = _torch_loss(direct_alignment.ipo_loss, *args, beta=beta)
+    report.require(grading.compare(out[0], value, "loss", atol=1e-8, hint=hint))
+    for got, want, name in zip(out[1:], grads, ("grad_chosen", "grad_rejected"), strict=True):
+        report.require(grading.array_message(got, name, want.shape))
+        report.require(grading.compare(got, want, name, atol=1e-8, hint=hint))
+    return out
+
+
 with report.case("[square] h = 0, beta = 0.25: loss (1 / (2 beta))^2 = 4, gradient -4 / B"):
-    _pair_loss_check(ipo_loss, "ipo_loss", direct_alignment.ipo_loss, [_z, _z, _z, _z], 0.25)
+    _ipo_check([_z, _z, _z, _z], 0.25)
 with report.case("[no-beta-in-h] random batch, beta = 2"):
-    _pair_loss_check(ipo_loss, "ipo_loss", direct_alignment.ipo_loss, _batch, 2.0,
-                     hint="h is the log-ratio margin without beta")
+    _ipo_check(_batch, 2.0, hint="h is the log-ratio margin without beta")
 report.score()
 
 
@@ -677,7 +718,7 @@ for seed in grading.seeds("ipo_loss", 4):
     args = [-rng.random(B) * 4 for _ in range(4)]
     beta = float(rng.uniform(0.1, 3))
     with report.case(f"random batch (seed={seed}, B={B}, beta={beta:.2f})"):
-        _pair_loss_check(ipo_loss, "ipo_loss", direct_alignment.ipo_loss, args, beta)
+        _ipo_check(args, beta)
 report.score()
 ### END HIDDEN TESTS
 
@@ -738,6 +779,19 @@ def _kto_check(args, beta, lambda_d, lambda_u, hint=""):
                                       lambda_u=lambda_u)
     g_lp, g_kl = torch.autograd.grad(value, ts, allow_unused=True)
     g_kl = np.zeros(kl.shape) if g_kl is None else g_kl.numpy()
+    good = np.asarray(good, dtype=bool)
+    if np.ndim(out[0]) == 0 and not good.all():  # undesirable responses scored as desirable?
+        z0 = max(0.0, float(np.mean(kl - kl_ref)))
+        lam = np.where(good, lambda_d, lambda_u)
+        as_good = float(np.mean(lam - lam * scipy.special.expit(beta * (lp - ref - z0))))
+        right = float(value.detach())
+        if abs(as_good - right) > 1e-8 and abs(float(out[0]) - as_good) < 1e-9:
+            raise grading.GradingFailure(
+                f"your loss {float(out[0]):.6g} scores all {good.size} responses as desirable, "
+                f"v_b = lambda_b sigmoid(beta (h_b - z0)), the {int((~good).sum())} undesirable "
+                f"ones included; they get lambda_u sigmoid(beta (z0 - h_b)) (L = {right:.6g})",
+                hint=hint,
+            )
     report.require(grading.compare(out[0], float(value.detach()), "loss", atol=1e-8, hint=hint))
     report.require(grading.compare(out[1], g_lp.numpy(), "grad_logp", atol=1e-8, hint=hint))
     report.require(grading.compare(out[2], g_kl, "grad_kl_logp", atol=1e-10, hint=hint))
@@ -853,6 +907,38 @@ def _rm_ref(Fc, Fr, l2):
                                                        max_iter=200)
 
 
+def _without_ridge_note(Fc, Fr, l2):
+    """If the same pairs with l2 = 0 have a minimiser and your w there is it, say so; else ''."""
+    D = Fc - Fr
+    if l2 <= 0:
+        return ""
+
+    def grad0(v):
+        return -(scipy.special.expit(-(D @ v)) @ D) / D.shape[0]
+
+    fit = scipy.optimize.minimize(
+        lambda v: (np.mean(np.logaddexp(0.0, -(D @ v))), grad0(v)), np.zeros(D.shape[1]),
+        jac=True, method="L-BFGS-B", options={"gtol": 1e-12, "ftol": 1e-15, "maxiter": 10_000})
+    s = scipy.special.expit(D @ fit.x)
+    curvature = np.linalg.eigvalsh((D * (s * (1 - s))[:, None]).T @ D / D.shape[0]).min()
+    if not (np.abs(grad0(fit.x)).max() < 1e-7 and curvature > 1e-4):
+        return ""  # separable pairs (a flat valley at infinity): no minimiser without the ridge
+    try:
+        w0 = np.asarray(report.call(reward_model_weights, Fc, Fr, 0.0), dtype=float)
+    except grading.GradingFailure:
+        return ""
+    if w0.shape != fit.x.shape or not np.all(np.isfinite(w0)):
+        return ""
+    g0 = np.abs(grad0(w0)).max()
+    if g0 > 1e-4 or np.abs(w0 - fit.x).max() > 1e-3:
+        return ""
+    return (
+        f"; with l2 = 0 on the same pairs your w is the minimiser (largest gradient component "
+        f"{g0:.2g}): what differs is the ridge term, (l2 / 2) ||w||^2 in L and l2 w in its "
+        "gradient"
+    )
+
+
 def _rm_check(Fc, Fr, l2, hint=""):
     """Optimality (L within 1e-8 of its minimum, gradient <= 1e-4), then w within 1e-3."""
     w = report.call(reward_model_weights, Fc, Fr, l2)
@@ -868,7 +954,7 @@ def _rm_check(Fc, Fr, l2, hint=""):
         raise grading.GradingFailure(
             f"w does not minimise L: L(w) = {L(w):.8g} is {gap:.3g} above the minimum "
             f"{L(w_ref):.8g} and the largest gradient component is {grad:.3g} (required: at "
-            "most 1e-8 and 1e-4)", hint=hint)
+            f"most 1e-8 and 1e-4){_without_ridge_note(Fc, Fr, l2)}", hint=hint)
     report.require(grading.compare(w, w_ref, "w", atol=1e-3, hint=hint))
     return w
 
@@ -1453,6 +1539,14 @@ def _slic_check(args, delta, lam, hint=""):
     grads = torch.autograd.grad(value, ts, allow_unused=True)
     want = [float(value.detach())] + [np.zeros(t.shape) if g is None else g.numpy()
                                       for g, t in zip(grads, ts, strict=True)]
+    reg = lam * float(np.mean(args[2]))
+    flipped = want[0] + 2 * reg  # the hinge + lam mean(logp_reg)
+    if np.ndim(out[0]) == 0 and abs(reg) > 1e-9 and abs(float(out[0]) - flipped) < 1e-9:
+        raise grading.GradingFailure(
+            f"your L = {float(out[0]):.6g} is mean hinge + lam mean(logp_reg): the regulariser "
+            f"enters with a plus sign; (M3x-4.1) subtracts it, L = mean hinge - lam "
+            f"mean(logp_reg) = {want[0]:.6g} (here lam mean(logp_reg) = {reg:.6g})", hint=hint
+        )
     for got, ref, name in zip(out, want, _SLIC_NAMES, strict=True):
         if name != "loss":
             report.require(grading.array_message(got, name, ref.shape))

@@ -299,6 +299,12 @@ IPO = [
         "[target] takes the target as 1 / beta",
         ("diff = h - 1.0 / (2.0 * beta)", "diff = h - 1.0 / beta"),
     ),
+    _edit(
+        "ipo_loss/target_beta_over_two",
+        "[target] writes the target as 1.0 / 2.0 * beta, which Python reads as beta / 2, "
+        "not 1 / (2 beta)",
+        ("diff = h - 1.0 / (2.0 * beta)", "diff = h - 1.0 / 2.0 * beta"),
+    ),
     _full(
         "ipo_loss/absolute_error",
         "[square] an absolute instead of a squared error",
@@ -390,6 +396,12 @@ def kto_loss(logp, ref_logp, desirable, kl_logp, kl_ref_logp, beta, lambda_d, la
         ("sign = np.where(desirable, 1.0, -1.0)", "sign = np.where(desirable, -1.0, 1.0)"),
     ),
     _edit(
+        "kto_loss/undesirable_as_desirable",
+        "[labels] scores every response with sigmoid(beta (h - z0)), the undesirable ones too "
+        "(right only when every response is desirable)",
+        ("sign = np.where(desirable, 1.0, -1.0)", "sign = np.ones(np.shape(logp))"),
+    ),
+    _edit(
         "kto_loss/lambda_only_in_v",
         "[weights] uses lambda_y in v but 1 in front: mean(1 - v)",
         ("loss = float(np.mean(lam - lam * s))", "loss = float(np.mean(1.0 - lam * s))"),
@@ -456,6 +468,15 @@ REWARD = [
             "loss = np.mean(np.logaddexp(0.0, -m)) + 0.5 * l2 * w @ w",
             "loss = np.mean(np.logaddexp(0.0, -m))",
         ),
+        (
+            "grad = -(scipy.special.expit(-m) @ D) / n + l2 * w",
+            "grad = -(scipy.special.expit(-m) @ D) / n",
+        ),
+    ),
+    _edit(
+        "reward_model_weights/ridge_missing_in_gradient",
+        "[ridge] keeps (l2 / 2) ||w||^2 in the loss but leaves l2 w out of the gradient handed to "
+        "the optimiser: its line search stops away from the minimiser",
         (
             "grad = -(scipy.special.expit(-m) @ D) / n + l2 * w",
             "grad = -(scipy.special.expit(-m) @ D) / n",
@@ -831,6 +852,11 @@ SLIC = [
         "satisfied comparisons keep being pushed apart",
         ("np.mean(np.maximum(slack, 0.0))", "np.mean(slack)"),
         ("g = np.where(slack > 0, -1.0 / B, 0.0)", "g = np.full(B, -1.0 / B)"),
+    ),
+    _edit(
+        "slic_hf_loss/regulariser_sign_flipped_in_loss",
+        "[reg-sign] adds + lam * mean(logp_reg) in the loss (its gradient keeps -lam / B')",
+        ("- lam * np.mean(logp_reg))", "+ lam * np.mean(logp_reg))"),
     ),
     _edit(
         "slic_hf_loss/regulariser_sign_flipped",
