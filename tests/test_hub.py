@@ -219,6 +219,26 @@ class TreeSampler:
         return sum(v - self.start.get(p, 0.0) for p, v in self.best.items()), max(self.rss)
 
 
+def _remove_killed_runs() -> None:
+    """The folders of this module's earlier runs that were killed before their teardown (a
+    run's end, ci on stop 28): their hubs are stopped, their users removed, their folders
+    (test data only) deleted. A folder whose hub runs, or is starting (no pid yet, written in
+    the last 15 minutes), is another run's: left alone."""
+    from autograder.services import hub
+    from autograder.services.hub_state import HubInfo
+
+    for info_file in Path("/tmp").glob("course-kit-hub-*/hub/hub.json"):
+        try:
+            old = HubInfo.load(info_file.parent)
+        except (OSError, ValueError, TypeError, KeyError):
+            continue
+        starting = old.pid is None and time.time() - info_file.stat().st_mtime < 900
+        if hub._hub_running(old.pid) or starting:
+            continue
+        hub.stop_hub(info_file.parent, say=lambda _: None)
+        shutil.rmtree(info_file.parent.parent, ignore_errors=True)
+
+
 @pytest.fixture(scope="module")
 def term():
     if os.geteuid() != 0:
@@ -234,6 +254,7 @@ def term():
     from autograder.qa import mutants as mut
     from autograder.services import hub
 
+    _remove_killed_runs()
     base = Path(tempfile.mkdtemp(prefix="course-kit-hub-", dir="/tmp"))
     os.chmod(base, 0o755)  # the students must reach the hub folder, not the course
     info = None
@@ -1029,7 +1050,8 @@ def test_users_left_by_a_killed_hub_are_cleaned_up_first(tmp_path):
         assert stand_in.poll() is None, "the stand-in process was signalled"
         with pytest.raises(KeyError):
             pwd.getpwnam(name)
-        assert not old_dir.exists()
+        assert (old_dir / "home").is_dir(), "the old hub's files are kept"
+        assert HubInfo.load(old_dir).created_users == []
         assert any(name in line and str(old_dir) in line for line in said), said
         # the same user of a hub that still runs: refused, named
         subprocess.run(

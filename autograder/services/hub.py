@@ -195,7 +195,8 @@ def _owning_hub(user: str) -> Path | None:
 
 
 def clean_up_stopped_hubs(info: HubInfo, say=print) -> None:
-    """Stop the stopped hubs (left by a killed run) that created one of ``info``'s users.
+    """Remove the users of stopped hubs (left by a killed run) that created one of ``info``'s
+    users; their folders (homes, exchange) stay where they are.
 
     Without this the users stay with their old homes (and nbgrader's cache of the old
     term's submissions in them, ci on stop 28), are used as they are and never removed.
@@ -211,8 +212,8 @@ def clean_up_stopped_hubs(info: HubInfo, say=print) -> None:
         old = HubInfo.load(other)
         if _hub_running(old.pid):
             raise HubError(f"user {name} belongs to the hub of {other}, running (pid {old.pid})")
-        say(f"user {name} was left by the stopped hub of {other}: cleaning that hub up first")
-        stop_hub(other, say=say)
+        say(f"user {name} was left by the stopped hub of {other}: removing its users first")
+        stop_hub(other, keep_files=True, say=say)  # its folder (homes, exchange) stays
 
 
 def _end_processes_of(user: str, timeout: float = 20.0) -> None:
