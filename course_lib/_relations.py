@@ -30,6 +30,7 @@ first relation in the table's order that holds wins. Pure numpy; arrays of any s
 
 from __future__ import annotations
 
+import inspect
 import re
 from fractions import Fraction
 
@@ -100,7 +101,8 @@ def _quantities(named) -> list[tuple[float, str, str]]:
     """(value, what it is, the mistake a factor of it suggests) for a call's arguments.
 
     ``named`` holds (name, value) pairs; scalars give themselves, 1/x, 1 - x and 1/(1 - x);
-    arrays the lengths of their axes and 1/length; objects their scalar attributes.
+    integers of 2 or more are counts (n and 1/n); arrays give the lengths of their axes and
+    1/length; objects, and the object behind a bound method, their public numbers.
     """
     out: list[tuple[float, str, str]] = []
 
@@ -125,9 +127,9 @@ def _quantities(named) -> list[tuple[float, str, str]]:
                 (1 / n, f"1 over the length of {where}", "a mean over it where the sum belongs?")
             )
 
-    for name, value in named:
+    def number(name: str, value) -> bool:
         if isinstance(value, (bool, np.bool_)):
-            continue
+            return True
         if isinstance(value, (int, np.integer)) and value >= 2:  # a count: a horizon, a size
             n = int(value)
             out.append((float(n), name, f"a sum where the mean over the {name} belongs?"))
@@ -136,14 +138,24 @@ def _quantities(named) -> list[tuple[float, str, str]]:
             )
         elif isinstance(value, (int, float, np.integer, np.floating)):
             scalar(name, float(value))
-        elif isinstance(value, np.ndarray) or hasattr(value, "toarray"):
+        else:
+            return False
+        return True
+
+    for name, value in named:
+        if number(name, value):
+            continue
+        if isinstance(value, np.ndarray) or hasattr(value, "toarray"):
             lengths(name, tuple(int(n) for n in value.shape))
-        elif hasattr(value, "__dict__") and not callable(value):
-            for attr, inner in sorted(vars(value).items()):
-                if attr.startswith("_") or isinstance(inner, (bool, np.bool_)):
-                    continue
-                if isinstance(inner, (int, float, np.integer, np.floating)):
-                    scalar(f"{name}.{attr}", float(inner))
+            continue
+        # an object's numbers (an MDP's gamma), or those of the object behind a bound method
+        # (an agent passed as ``agent.lifetime``: its n_steps)
+        owner = value.__self__ if inspect.ismethod(value) else value
+        if callable(owner) or not hasattr(owner, "__dict__"):
+            continue
+        for attr, inner in sorted(vars(owner).items()):
+            if not attr.startswith("_"):
+                number(f"{name}.{attr}", inner)
     return out
 
 

@@ -185,6 +185,13 @@ def test_a_factor_of_a_discount_lists_every_quantity_it_equals(ref):
     assert "10 equals 1/(1 - mdp.gamma): a factor 1 - mdp.gamma missing?" in text
 
 
+def test_a_factor_of_a_count_behind_a_bound_method(ref):
+    """M6's search gets ``agent.lifetime``; a mean over the lifetime where the sum belongs is
+    a factor 1/n_steps of the agent behind that method."""
+    text = explain_factor(_factor_line(1 / 1500, ref), [("agent", _MDP(0.9, 1500).lifetime)])
+    assert "equals 1/agent.n_states: a mean (a division by agent.n_states) where the sum" in text
+
+
 def test_a_factor_that_equals_nothing_of_the_call_keeps_the_menu(ref):
     line = _factor_line(0.6734, ref)
     assert explain_factor(line, [("gamma", 0.9), ("P", np.zeros((3, 2, 3)))]) == line
@@ -195,6 +202,9 @@ def test_a_factor_that_equals_nothing_of_the_call_keeps_the_menu(ref):
 class _MDP:
     def __init__(self, gamma, n_states):
         self.gamma, self.n_states, self._hidden = gamma, n_states, 7.0
+
+    def lifetime(self, w, seed):
+        return np.zeros(self.n_states)
 
 
 def test_a_report_names_the_argument_its_case_called_with():
