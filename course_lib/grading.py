@@ -561,6 +561,8 @@ class Report:
     _off: tuple[str, ...] | None = field(default=None, repr=False)
     #: the open case's last successful call: (fn, args, kwargs, substitute, result, seconds)
     _last: tuple | None = field(default=None, repr=False)
+    #: the last successful call of any case of this cell (same form as ``_last``)
+    _cell_last: tuple | None = field(default=None, repr=False)
     #: per failed case label: (name, value) of its last call's arguments (a constant factor
     #: in its message is compared with them, :func:`course_lib._relations.explain_factor`)
     _named: dict[str, list] = field(default_factory=dict, repr=False)
@@ -589,7 +591,9 @@ class Report:
             self.failed.append((label, str(failure)))
             if failure.bare:
                 self.bare[label] = failure.bare
-            self._named[label] = _named_arguments(self._last)
+            # a case that checks an earlier case's result (one call, several cases) makes no
+            # call of its own: the arguments of the cell's last call are what it checks
+            self._named[label] = _named_arguments(self._last or self._cell_last)
             echo = _echoed_argument(self._last, self._named[label])
             if echo:
                 self.failed[-1] = (label, f"{self.failed[-1][1]}; {echo}")
@@ -643,6 +647,7 @@ class Report:
             self._open.append(_diagnosis.fingerprint(result))
         if self._open is not None:
             self._last = (fn, args, kwargs, substitute, result, self.elapsed - before)
+            self._cell_last = self._last
         return result
 
     #: a failed case's call is probed only when it took less CPU than this (seconds): the
