@@ -599,7 +599,8 @@ class Report:
                 self.failed[-1] = (label, f"{self.failed[-1][1]}; {echo}")
                 if label in self.bare:
                     self.bare[label] = f"{self.bare[label]}; {echo}"
-            self._probe(label)
+            else:  # an input handed back ignores every coefficient: nothing to probe
+                self._probe(label)
         except Exception as exc:  # noqa: BLE001  (a check that broke on the student's value)
             self.failed.append(
                 (label, f"your result could not be checked: {type(exc).__name__}: {exc}")

@@ -272,3 +272,22 @@ def test_a_result_that_is_an_argument_as_passed_in_is_said():
         grading.require(grading.compare(out[0], u_ref, "first"))
     assert "the second value you return is the argument x exactly" in report.failed[0][1]
     assert "argument z" not in report.failed[0][1]
+
+
+def test_a_result_that_is_an_argument_is_not_probed_for_coefficients():
+    """Handing u_ref back ignores alpha by construction: the line says the input came back,
+    not that alpha is unused (a blind tester's np.any shortcut got the alpha sentence)."""
+    from course_lib import grading
+
+    def cbf_filter(u_ref, grad_h, h, alpha):
+        return u_ref.copy()
+
+    report = grading.Report("cbf_filter", 2)
+    for k in range(2):
+        u_ref = np.array([0.5, -1.0 - k])
+        with report.case(f"unsafe u_ref {k}"):
+            out = report.call(cbf_filter, u_ref, np.eye(2), np.ones(2), 1.0)
+            grading.require(grading.compare(out, np.array([0.25, 0.0]), "u"))
+    text = " ".join(msg for _, msg in report.failed)
+    assert "exactly as it was passed in" in text
+    assert "did not change at all when alpha" not in text
