@@ -76,7 +76,16 @@ def _factor(arr, ref, atol, rtol) -> str | None:
                 f"equals {shown} times the reference in every entry ({why}: a log in the wrong "
                 "base, bits for nats or nats for bits?)"
             )
-    return f"equals {_number(c)} times the reference in every entry {FACTOR_MENU}"
+    shown = _number(c)
+    if len(_EXACT) > 1024:
+        _EXACT.clear()
+    _EXACT[shown.split(" ")[0]] = c
+    return f"equals {shown} times the reference in every entry {FACTOR_MENU}"
+
+
+#: the exact factor behind each printed one (4 digits), for :func:`factor_candidates`: the
+#: message is text by the time the factor is compared with the call's arguments
+_EXACT: dict[str, float] = {}
 
 
 #: the causes a bare constant factor is consistent with; :func:`explain_factor` replaces
@@ -89,12 +98,22 @@ _FACTOR_CLAUSE = re.compile(
     r"equals (?P<c>-?[0-9.]+(?:e[+-]?[0-9]+)?)(?: \(= -?[0-9]+/[0-9]+\))? times the reference "
     r"in every entry " + re.escape(FACTOR_MENU)
 )
-#: printed factors have 4 significant digits
-_PRINTED = 6e-4
+#: how close a factor must be to a quantity of the call to be named as equal to it
+_EQUAL = 1e-6
 
 
 def _near(c: float, value: float) -> bool:
-    return value != 0 and abs(c - value) <= _PRINTED * abs(value)
+    return value != 0 and abs(c - value) <= _EQUAL * abs(value)
+
+
+def _exact(printed: str) -> float | None:
+    """The factor behind ``printed``: the exact one :func:`relation` computed in this process,
+    else the printed number itself when it has no more digits than it shows (a factor
+    printed as "0.9004" is never taken for 0.9, nor "1.235e+04" for a count of 12,345)."""
+    if printed in _EXACT:
+        return _EXACT[printed]
+    value = float(printed)
+    return value if "e" not in printed and len(printed.lstrip("-").replace(".", "")) < 5 else None
 
 
 def _quantities(named) -> list[tuple[float, str, str]]:
@@ -130,6 +149,10 @@ def _quantities(named) -> list[tuple[float, str, str]]:
     def number(name: str, value) -> bool:
         if isinstance(value, (bool, np.bool_)):
             return True
+        if isinstance(value, (int, float, np.integer, np.floating)) and not abs(value) < 1e15:
+            return True  # no factor is that large (and float() of a huge int overflows)
+        if isinstance(value, (int, np.integer)) and "seed" in name:
+            return True  # a seed is a number, not a count
         if isinstance(value, (int, np.integer)) and value >= 2:  # a count: a horizon, a size
             n = int(value)
             out.append((float(n), name, f"a sum where the mean over the {name} belongs?"))
@@ -165,13 +188,19 @@ def factor_candidates(text: str, named) -> list[tuple[str, str]]:
     match = _FACTOR_CLAUSE.search(text)
     if match is None:
         return []
-    c = float(match.group("c"))
+    c = _exact(match.group("c"))
+    if c is None:
+        return []
     found = [(what, why) for value, what, why in _quantities(named) if _near(c, value)]
     if _near(c, 2.0):
-        found.append(("2", "a 1/2 missing, or a 2 too many?"))
+        found.append((_PLAIN, "a 1/2 missing, or a 2 too many?"))
     if _near(c, 0.5):
-        found.append(("1/2", "a 2 missing (the derivative of a square?), or a 1/2 too many?"))
+        found.append((_PLAIN, "a 2 missing (the derivative of a square?), or a 1/2 too many?"))
     return list(dict.fromkeys(found))
+
+
+#: what a factor of exactly 2 or 1/2 is when it is no quantity of the call
+_PLAIN = "a plain constant"
 
 
 def _listed(whats: list[str], most: int = 3) -> str:
@@ -189,7 +218,7 @@ def _listed(whats: list[str], most: int = 3) -> str:
     names = [w[len(lead) :] for w in whats]
     shown, rest = names[:most], len(names) - most
     if rest > 0:
-        return lead + ", of ".join(shown) + f" and of {rest} more argument{'s' * (rest > 1)}"
+        return lead + ", of ".join(shown) + f" and of {rest} more"
     if len(shown) == 1:
         return lead + shown[0]
     return lead + ", of ".join(shown[:-1]) + " and of " + shown[-1]
@@ -216,20 +245,17 @@ def explain_factor(text: str, named, keep: set[str] | None = None) -> str:
     by_cause: dict[str, list[str]] = {}
     for what, why in found:
         by_cause.setdefault(why, []).append(what)
-    clauses = []
-    for why, whats in by_cause.items():
-        clauses.append(f"{_listed(whats)}: {why}")
+    clauses = [f"{_listed(whats)}: {why}" for why, whats in by_cause.items() if _PLAIN not in whats]
+    plain = [why for why, whats in by_cause.items() if _PLAIN in whats]
     match = _FACTOR_CLAUSE.search(text)
     assert match is not None  # found is not empty
     printed = text[match.start() : match.end() - len(FACTOR_MENU)]
     fraction = re.search(r"\(= (-?[0-9]+/[0-9]+)\)", printed)
     shown = fraction.group(1) if fraction else match.group("c")
-    return (
-        text[: match.start()]
-        + printed
-        + f"({shown} equals {' Or '.join(clauses)})"
-        + text[match.end() :]
-    )
+    said = f"{shown} equals {' Or '.join(clauses)}" if clauses else ""
+    if plain:
+        said += (" Or it is " if said else f"{shown} is ") + f"{_PLAIN}: {plain[0]}"
+    return text[: match.start()] + printed + f"({said})" + text[match.end() :]
 
 
 #: factors that are a change of logarithm base: (value, how it is printed, what it is)

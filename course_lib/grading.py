@@ -563,6 +563,10 @@ class Report:
     _last: tuple | None = field(default=None, repr=False)
     #: the last successful call of any case of this cell (same form as ``_last``)
     _cell_last: tuple | None = field(default=None, repr=False)
+    _cell_calls: int = field(default=0, repr=False)
+    #: coefficients the probe found that no failed result depends on (a factor is then never
+    #: said to be one of them)
+    _unused: set = field(default_factory=set, repr=False)
     #: per failed case label: (name, value) of its last call's arguments (a constant factor
     #: in its message is compared with them, :func:`course_lib._relations.explain_factor`)
     _named: dict[str, list] = field(default_factory=dict, repr=False)
@@ -592,8 +596,10 @@ class Report:
             if failure.bare:
                 self.bare[label] = failure.bare
             # a case that checks an earlier case's result (one call, several cases) makes no
-            # call of its own: the arguments of the cell's last call are what it checks
-            self._named[label] = _named_arguments(self._last or self._cell_last)
+            # call of its own: when the cell has made one call only, that call is what it
+            # checks (with more, which one is not known: nothing is named)
+            only = self._cell_last if self._cell_calls == 1 else None
+            self._named[label] = _named_arguments(self._last or only)
             echo = _echoed_argument(self._last, self._named[label])
             if echo:
                 self.failed[-1] = (label, f"{self.failed[-1][1]}; {echo}")
@@ -643,12 +649,14 @@ class Report:
         except GradingFailure:
             if self._open is not None and len(self._open) < _diagnosis.MAX_CALLS:
                 self._open.append(_diagnosis.ERROR)
+            self._last = None  # the case ends on this call, not on an earlier one
             raise
         if self._open is not None and len(self._open) < _diagnosis.MAX_CALLS:
             self._open.append(_diagnosis.fingerprint(result))
         if self._open is not None:
             self._last = (fn, args, kwargs, substitute, result, self.elapsed - before)
             self._cell_last = self._last
+            self._cell_calls += 1
         return result
 
     #: a failed case's call is probed only when it took less CPU than this (seconds): the
@@ -688,6 +696,7 @@ class Report:
             names = {name for name, _, _ in found}
             common = [f for f in before if f[0] in names]
             if common:
+                self._unused |= {name for name, _, _ in common}
                 words = _probes.sentence(common)
                 old_label, msg = self.failed[index]
                 self.failed[index] = (old_label, f"{msg}; {words}")
@@ -813,7 +822,10 @@ class Report:
                 "below say what differs"
             )
         rows: list[tuple[bool, str, str]] = []
-        keep = self._common_factor_quantities()
+        try:
+            keep = self._common_factor_quantities()
+        except Exception:  # noqa: BLE001
+            keep = set()
         for label, msg in self.failed:
             named = self._named.get(label, [])
             tags = _TAGS.match(label)
@@ -821,7 +833,10 @@ class Report:
             if strict and not own & confirmed:  # an unconfirmed cause is not named
                 msg = self.bare.get(label, msg)
                 label = label[tags.end() :] if tags else label
-            msg = _relations.explain_factor(msg, named, keep)
+            try:
+                msg = _relations.explain_factor(msg, named, keep)
+            except Exception:  # noqa: BLE001  (evidence is never worth a failed cell)
+                pass
             rows.append((not (own & confirmed), label, msg))
         rows.sort(key=lambda r: r[0])  # the cases whose tag names the cause first
         first = rows[:5]
@@ -831,19 +846,25 @@ class Report:
         return lines
 
     def _common_factor_quantities(self) -> set[str] | None:
-        """The quantities a constant factor equals in every failed case that shows one, when
-        two or more do and they have one in common (evidence across cases: N = 2 and
-        gamma = 0.5 explain a factor 2 in one case, only N the factor 4 of the next);
-        ``None``: each case names all of its own."""
+        """The quantities that may be named for a constant factor: those it equals in every
+        failed case whose line shows a factor (evidence across cases: N = 2 and gamma = 0.5
+        explain a factor 2 in one case, only N the factor 4 of the next), never one made of
+        a coefficient the probe found unused. A case whose factor equals nothing leaves
+        nothing to name (``set()``); ``None``: a single such case names all of its own."""
         sets = [
-            {what for what, _ in _relations.factor_candidates(msg, self._named.get(label, []))}
+            {
+                what
+                for what, _ in _relations.factor_candidates(msg, self._named.get(label, []))
+                if not any(re.search(rf"\b{re.escape(u)}\b", what) for u in self._unused)
+            }
             for label, msg in self.failed
+            if _relations.FACTOR_MENU in msg
         ]
-        sets = [s for s in sets if s]
-        if len(sets) < 2:
+        if not sets:
             return None
-        common = set.intersection(*sets)
-        return common or None
+        if len(sets) == 1 and not self._unused:
+            return None
+        return set.intersection(*sets)
 
     def score(self) -> float:
         """Print the summary and return the points (nbgrader partial credit).
@@ -894,9 +915,10 @@ def _named_arguments(last: tuple | None) -> list[tuple[str, object]]:
 def _echoed_argument(last: tuple | None, named: list[tuple[str, object]]) -> str | None:
     """Whether a failed case's call returned one of its own array arguments as given (a
     shortcut that hands back the input: the filter that lets ``u_ref`` through, a posterior
-    that is the prior): a fact worth a line, since the right answer differs from it.
+    that is the prior): a fact about the result of a case that failed.
 
-    Only arguments with two or more different entries count (an all-zero input equals
+    Only a result that is one array counts (of a tuple, the value the case failed on is not
+    known), and only arguments with two or more different entries (an all-zero input equals
     every all-zero answer)."""
     if last is None:
         return None
@@ -907,24 +929,17 @@ def _echoed_argument(last: tuple | None, named: list[tuple[str, object]]) -> str
 
 
 def _echo(result, named) -> str | None:
-    outputs = list(result) if isinstance(result, tuple) else [result]
-    for k, out in enumerate(outputs):
-        if not isinstance(out, np.ndarray) or out.size < 2:
-            continue
-        for name, value in named:
-            if (
-                isinstance(value, np.ndarray)
-                and value.shape == out.shape
-                and np.unique(value).size >= 2
-                and np.array_equal(value, out)
-            ):
-                nth = _ORDINALS[k] if k < len(_ORDINALS) else f"{k + 1}th"
-                which = "your result" if len(outputs) == 1 else f"the {nth} value you return"
-                return f"{which} is the argument {name} exactly as it was passed in"
+    if not isinstance(result, np.ndarray) or result.size < 2:
+        return None
+    for name, value in named:
+        if (
+            isinstance(value, np.ndarray)
+            and value.shape == result.shape
+            and np.unique(value).size >= 2
+            and np.array_equal(value, result)
+        ):
+            return f"your result is the argument {name} exactly as it was passed in"
     return None
-
-
-_ORDINALS = ("first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth")
 
 
 def _copy_arrays(obj):

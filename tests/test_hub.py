@@ -232,8 +232,7 @@ def _remove_killed_runs() -> None:
             old = HubInfo.load(info_file.parent)
         except (OSError, ValueError, TypeError, KeyError):
             continue
-        starting = old.pid is None and time.time() - info_file.stat().st_mtime < 900
-        if hub._hub_running(old.pid) or starting:
+        if hub._hub_running(old) or hub._starting(old):
             continue
         hub.stop_hub(info_file.parent, say=lambda _: None)
         shutil.rmtree(info_file.parent.parent, ignore_errors=True)
@@ -1028,7 +1027,7 @@ def test_users_left_by_a_killed_hub_are_cleaned_up_first(tmp_path):
     if os.geteuid() != 0 or shutil.which("useradd") is None:
         _unavailable("needs root and useradd")
     from autograder.services import hub
-    from autograder.services.hub_state import HubError, HubInfo
+    from autograder.services.hub_state import HubError, HubInfo, HubPaths
 
     name = "ckstale1"
     old_dir = tmp_path / "old"
@@ -1058,9 +1057,8 @@ def test_users_left_by_a_killed_hub_are_cleaned_up_first(tmp_path):
             ["useradd", "--create-home", "--home-dir", str(old_dir / "home" / name), name],
             check=True,
         )
-        with subprocess.Popen(
-            ["python3", "-c", "import time; time.sleep(60)", "jupyterhub"]
-        ) as live:
+        config = str(HubPaths(old_dir).config)  # a hub's command line names its config
+        with subprocess.Popen(["python3", "-c", "import time; time.sleep(60)", config]) as live:
             try:
                 HubInfo(
                     "c", str(tmp_path), str(old_dir), 1, [], [name], True, [name], [], live.pid
@@ -1069,6 +1067,20 @@ def test_users_left_by_a_killed_hub_are_cleaned_up_first(tmp_path):
                     hub.clean_up_stopped_hubs(new)
             finally:
                 live.kill()
+        # a hub between its hub.json and its start (no pid yet) is starting, not stopped
+        HubInfo("c", str(tmp_path), str(old_dir), 1, [], [name], True, [name], []).save()
+        with pytest.raises(HubError, match="starting up"):
+            hub.clean_up_stopped_hubs(new)
+        # a stale proxy pid file naming a process that is no proxy: that process lives on
+        old = HubInfo("c", str(tmp_path), str(old_dir), 1, [], [name], True, [name], [], None)
+        old.save()
+        os.utime(old.paths.info, (time.time() - 2 * hub.STARTING_SECONDS,) * 2)
+        old.paths.state.mkdir(exist_ok=True)
+        (old.paths.state / "jupyterhub-proxy.pid").write_text(str(stand_in.pid))
+        hub.clean_up_stopped_hubs(new, say=said.append)
+        assert stand_in.poll() is None, "a process that only holds a stale pid was signalled"
+        with pytest.raises(KeyError):
+            pwd.getpwnam(name)
     finally:
         stand_in.kill()
         stand_in.wait()

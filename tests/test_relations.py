@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from course_lib import _relations
 from course_lib._relations import FACTOR_MENU, explain_factor, relation
 
 
@@ -180,7 +181,7 @@ def test_a_factor_of_one_over_a_count_or_an_axis(ref):
 def test_a_factor_of_a_discount_lists_every_quantity_it_equals(ref):
     text = explain_factor(_factor_line(0.5, ref), [("gamma", 0.5)])
     assert "0.5 equals gamma: one factor gamma too many?" in text
-    assert "Or 1 - gamma" in text and "Or 1/2: a 2 missing" in text
+    assert "Or 1 - gamma" in text and "Or it is a plain constant: a 2 missing" in text
     text = explain_factor(_factor_line(10.0, ref), [("mdp", _MDP(0.9, 3))])
     assert "10 equals 1/(1 - mdp.gamma): a factor 1 - mdp.gamma missing?" in text
 
@@ -190,6 +191,28 @@ def test_a_factor_of_a_count_behind_a_bound_method(ref):
     a factor 1/n_steps of the agent behind that method."""
     text = explain_factor(_factor_line(1 / 1500, ref), [("agent", _MDP(0.9, 1500).lifetime)])
     assert "equals 1/agent.n_states: a mean (a division by agent.n_states) where the sum" in text
+
+
+def test_a_factor_is_compared_exactly_not_as_printed(ref):
+    """0.9004 prints as 0.9004 and is no gamma = 0.9; 12345.6 prints as 1.235e+04 and is no
+    count of 12,350; a printed factor without its exact value is used only when its digits
+    are all there."""
+    assert explain_factor(_factor_line(0.9004, ref), [("gamma", 0.9)]) == _factor_line(0.9004, ref)
+    big = _factor_line(12345.6, ref)
+    assert "equals 1.235e+04 " in big
+    assert explain_factor(big, [("n", 12350)]) == big
+    assert "equals 1 - gamma" in explain_factor(_factor_line(0.1, ref), [("gamma", 0.9)])
+    # a line printed elsewhere (no exact value in this process)
+    elsewhere = "x differs; yours equals 0.25 times the reference in every entry " + FACTOR_MENU
+    _relations._EXACT.clear()
+    assert "0.25 equals 1 over the length of x" in explain_factor(elsewhere, [("x", np.zeros(4))])
+    rounded = elsewhere.replace("0.25 times", "0.3333 (= 1/3) times")
+    assert explain_factor(rounded, [("x", np.zeros(3))]) == rounded
+
+
+def test_seeds_and_huge_numbers_are_no_counts(ref):
+    line = _factor_line(7.0, ref)
+    assert explain_factor(line, [("seed", 7), ("big", 10**400)]) == line
 
 
 def test_a_factor_that_equals_nothing_of_the_call_keeps_the_menu(ref):
@@ -248,7 +271,7 @@ def test_across_cases_only_the_quantity_every_factor_equals_is_named():
         out = alone.call(total, np.array([1.0, 2.0]), 0.5)
         grading.require(grading.compare(out, np.array([0.5, 1.0]), "mean"))
     (line,) = [x for x in alone._failure_lines() if "FAILED" in x]
-    assert "Or 1/gamma" in line and "Or 2: a 1/2 missing" in line
+    assert "Or 1/gamma" in line and "Or it is a plain constant: a 1/2 missing" in line
 
 
 def test_a_result_that_is_an_argument_as_passed_in_is_said():
@@ -265,13 +288,85 @@ def test_a_result_that_is_an_argument_as_passed_in_is_said():
         out = report.call(cbf_filter, u_ref, np.eye(2), np.ones(2), 1.0)
         grading.require(grading.compare(out, np.array([0.25, 0.0]), "u"))
     assert "your result is the argument u_ref exactly as it was passed in" in report.failed[0][1]
-    # a tuple: which value; an all-zero input is no evidence
+    # of a tuple, the value the case failed on is not known; an all-zero input is no evidence
     report = grading.Report("two", 1)
     with report.case("pair"):
-        out = report.call(lambda x, z: (x * 2, x.copy(), z.copy()), u_ref, np.zeros(2))
+        out = report.call(lambda x, z: (x * 2, x.copy()), u_ref, np.zeros(2))
         grading.require(grading.compare(out[0], u_ref, "first"))
-    assert "the second value you return is the argument x exactly" in report.failed[0][1]
-    assert "argument z" not in report.failed[0][1]
+    assert "passed in" not in report.failed[0][1]
+    report = grading.Report("zeros", 1)
+    with report.case("zeros"):
+        out = report.call(lambda z: z.copy(), np.zeros(3))
+        grading.require(grading.compare(out, np.ones(3), "out"))
+    assert "passed in" not in report.failed[0][1]
+
+
+def test_a_case_ending_in_an_error_says_nothing_of_its_earlier_call():
+    from course_lib import grading
+
+    def h(x, fail):
+        if fail:
+            raise ValueError("boom")
+        return x.copy()
+
+    report = grading.Report("h", 1)
+    x = np.array([1.0, 2.0])
+    with report.case("two calls"):
+        report.call(h, x, False)
+        report.call(h, x, True)
+    assert "ValueError" in report.failed[0][1] and "passed in" not in report.failed[0][1]
+
+
+def test_a_case_without_a_call_of_its_own_names_nothing_when_the_cell_made_several():
+    """Case A calls f(x, 0.9), case B f(x, 0.5) and passes, case C checks A's result: which
+    call C checks is not known, so gamma is not named (it would be 0.5's)."""
+    from course_lib import grading
+
+    def f(x, gamma):
+        return 0.5 * x
+
+    report = grading.Report("f", 3)
+    x = np.array([1.0, 2.0, 3.0])
+    with report.case("A"):
+        a = report.call(f, x, 0.9)
+    with report.case("B"):
+        report.call(f, x, 0.5)
+    with report.case("C"):
+        grading.require(grading.compare(a, x, "A's result"))
+    (line,) = [x for x in report._failure_lines() if "FAILED" in x]
+    assert "gamma" not in line
+
+
+def test_a_factor_is_named_only_when_every_failed_factor_is_explained(ref):
+    """Case 1: factor 0.9 with gamma = 0.9; case 2: factor 0.7 that nothing explains. Neither
+    line names gamma; and a coefficient the probe found unused is never the factor."""
+    from course_lib import grading
+
+    factors = {0.9: 0.9, 0.5: 0.7}  # gamma -> the factor of the student's mistake
+
+    def scaled(x, gamma):
+        return factors[gamma] * x
+
+    report = grading.Report("scaled", 2)
+    x = np.array([1.0, 2.0, 3.0])
+    for gamma in factors:
+        with report.case(f"gamma {gamma}"):
+            out = report.call(scaled, x, gamma)
+            grading.require(grading.compare(out, x, "y"))
+    lines = [x for x in report._failure_lines() if "FAILED" in x]
+    assert len(lines) == 2 and all("equals gamma" not in line for line in lines), lines
+    assert all(FACTOR_MENU in line for line in lines)
+
+    def ignores_gamma(x, gamma):
+        return 0.9 * x  # the factor is 0.9 = gamma in the first case, but gamma is unused
+
+    report = grading.Report("ignores_gamma", 2)
+    for k, gamma in enumerate((0.9, 0.9)):
+        with report.case(f"case {k}"):
+            out = report.call(ignores_gamma, x + k, gamma)
+            grading.require(grading.compare(out, x + k, "y"))
+    text = " ".join(report._failure_lines())
+    assert "did not change at all when gamma" in text and "equals gamma" not in text
 
 
 def test_a_result_that_is_an_argument_is_not_probed_for_coefficients():

@@ -210,8 +210,10 @@ def clean_up_stopped_hubs(info: HubInfo, say=print) -> None:
         if other is None or other.resolve() == here:
             continue
         old = HubInfo.load(other)
-        if _hub_running(old.pid):
+        if _hub_running(old):
             raise HubError(f"user {name} belongs to the hub of {other}, running (pid {old.pid})")
+        if _starting(old):
+            raise HubError(f"user {name} belongs to the hub of {other}, starting up")
         say(f"user {name} was left by the stopped hub of {other}: removing its users first")
         stop_hub(other, keep_files=True, say=say)  # its folder (homes, exchange) stays
 
@@ -620,7 +622,7 @@ def start_hub(
     hub_dir = Path(hub_dir or default_hub_dir(root, course_id)).resolve()
     if HubPaths(hub_dir).info.is_file():
         old = HubInfo.load(hub_dir)
-        if _hub_running(old.pid):
+        if _hub_running(old):
             raise HubError(f"a hub of {hub_dir} runs already (pid {old.pid}): {old.url}")
         say(f"cleaning up the stopped hub of {hub_dir} first")
         stop_hub(hub_dir, say=say)
@@ -708,23 +710,42 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def _hub_running(pid: int | None) -> bool:
-    """Whether ``pid`` is (still) a JupyterHub: the pid of a hub killed long ago may belong to
-    another process by now, which must not be taken for the hub, let alone signalled."""
+def _runs(pid: int | None, needle: str) -> bool:
+    """Whether ``pid`` is alive and its command line contains ``needle``: the pid of a process
+    killed long ago may belong to another process by now, which must not be taken for it,
+    let alone signalled."""
     if not pid or not _alive(pid):
         return False
     try:
         cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
     except OSError:
         return True  # no /proc: trust the pid
-    return b"jupyterhub" in cmdline
+    return needle.encode() in cmdline
+
+
+def _hub_running(info: HubInfo) -> bool:
+    """Whether the hub of ``info`` runs: its pid is a process started with its config file."""
+    return _runs(info.pid, str(info.paths.config))
+
+
+#: how long a hub folder without a pid counts as starting up (between its hub.json and the
+#: hub's start), not as stopped
+STARTING_SECONDS = 900.0
+
+
+def _starting(info: HubInfo) -> bool:
+    try:
+        age = time.time() - info.paths.info.stat().st_mtime
+    except OSError:
+        return False
+    return info.pid is None and age < STARTING_SECONDS
 
 
 def stop_hub(hub_dir: str | Path, *, keep_files: bool = False, say=print) -> None:
     """Stop the hub (and its proxy, users' servers, services), remove the users and groups it
     created and, unless ``keep_files``, the hub folder (exchange, homes, state)."""
     info = HubInfo.load(hub_dir)
-    if _hub_running(info.pid):
+    if info.pid and _hub_running(info):
         os.kill(info.pid, signal.SIGTERM)  # the hub stops its servers, services and proxy
         deadline = time.monotonic() + 30
         while _alive(info.pid) and time.monotonic() < deadline:
@@ -738,11 +759,16 @@ def stop_hub(hub_dir: str | Path, *, keep_files: bool = False, say=print) -> Non
             os.waitpid(info.pid, 0)
     # the proxy and the on-submit service run in sessions of their own (the hub stops the
     # service on SIGTERM; this is for a hub that did not get to)
-    for name in ("jupyterhub-proxy.pid", "onsubmit.pid"):
+    for name, needle in (
+        ("jupyterhub-proxy.pid", "configurable-http-proxy"),
+        ("onsubmit.pid", "onsubmit"),
+    ):
         pid_file = info.paths.state / name
         if pid_file.is_file():
             with contextlib.suppress(ValueError, ProcessLookupError, PermissionError, OSError):
-                os.kill(int(pid_file.read_text().strip()), signal.SIGTERM)
+                pid = int(pid_file.read_text().strip())
+                if _runs(pid, needle):  # not a process that got the pid later
+                    os.kill(pid, signal.SIGTERM)
     info.pid = None
     removed = remove_users(info) if info.system_users else []
     info.save()
