@@ -372,7 +372,13 @@ def _greedy_out(out):
 def _mass_row(h, j, reported):
     """A clause naming the step of the accrual ``h`` (T, d) whose mass of candidate ``j`` the
     student reported, when it is one other than the last (the mass by the horizon)."""
-    rows = [t for t in range(len(h) - 1) if abs(reported - h[t, j]) <= 1e-6]
+    # h accumulates from 0: a reported 0 (or a value h holds over several steps) matches rows
+    # for reasons that are not this mistake, so only a positive value at a row where the mass
+    # rises from the row before names a step
+    if not reported > 1e-6:
+        return ""
+    rows = [t for t in range(len(h) - 1) if abs(reported - h[t, j]) <= 1e-6
+            and h[t, j] - (h[t - 1, j] if t else 0.0) > 1e-6]
     if not rows or h[-1, j] - h[rows[0], j] <= 1e-6:
         return ""
     return (f"; {reported:.5f} is its mass by step {rows[0]} (row {rows[0]} of "
@@ -891,9 +897,16 @@ report = grading.Report("assign_roles", points=4)
 def _unsmoothed_message(lq, lp, roles, obs, actions, X, A):
     """When a refitted model holds -inf, test whether it is the count estimate of the student's
     own roles without the + alpha (a count of 0 gives log 0); None if it is not."""
+    if lq.dtype.kind not in "biuf" or lp.dtype.kind not in "biuf":
+        return None
+    if np.isfinite(lq).all() and np.isfinite(lp).all():
+        return None  # no model holds -inf: nothing to count
+    if roles.ndim != 2 or roles.shape != np.shape(obs) or roles.dtype.kind not in "biuf":
+        return None
     K = roles.shape[1]
     if not (np.isfinite(roles).all() and (np.sort(roles, axis=1) == np.arange(K)).all()):
         return None
+    roles = roles.astype(np.int64)  # a permutation of 0..K-1 in every row: exact integers
     counts = np.zeros((K, X, A))
     np.add.at(counts, (roles.ravel(), obs.ravel(), actions.ravel()), 1.0)
     for name, got, c, axis in (("new_log_q", lq, counts.sum(axis=2), 1),

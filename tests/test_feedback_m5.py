@@ -1,0 +1,115 @@
+"""M5 feedback names a cause only when the grader has evidence for it.
+
+Each case is the reference solution with exact strings replaced; the master's test cells of its
+exercise run in process with the grader's mistake table (as in ``test_feedback_m4.py``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+
+import pytest
+
+from autograder.judge.trusted import parse_cell
+from autograder.paths import REPO_ROOT, Layout
+from autograder.qa import fingerprints
+from course_lib import grading
+
+M5 = "m5_imitation"
+
+
+@pytest.fixture(scope="module")
+def master(tmp_path_factory):
+    """M5's master, run once: per exercise the namespace before its first test cell, its test
+    cells, the reference source of each solution cell, and the folder it ran in."""
+    folder = tmp_path_factory.mktemp(M5)
+    cells = fingerprints._cells(M5, REPO_ROOT)
+    snapshots: dict[str, dict] = {}
+    tests: dict[str, list] = {}
+    solutions = {gid: src for gid, kind, src in cells if kind == "answer"}
+    for f in Layout(REPO_ROOT).files(M5).glob("*"):
+        if f.is_file() and f.name != fingerprints.VISIBLE_FILE:
+            (folder / f.name).write_bytes(f.read_bytes())
+    ns: dict = {"__name__": "__main__"}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(folder)
+        mp.delenv("COURSE_KIT_FINGERPRINTS", raising=False)
+        for gid, kind, src in cells:
+            ex = fingerprints._test_exercise(gid, kind)
+            if ex is not None:
+                snapshots.setdefault(ex, dict(ns))
+                tests.setdefault(ex, []).append((gid, src))
+            _quiet(src, ns, gid)
+    return snapshots, tests, solutions, folder
+
+
+def _quiet(src: str, ns: dict, gid) -> str:
+    """Run one cell; what it printed or the message it failed with."""
+    out = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+            exec(compile(parse_cell(src), f"<{gid or 'cell'}>", "exec"), ns)  # noqa: S102
+    except grading.GradingFailure as failure:  # a test cell with 0 points raises its summary
+        return out.getvalue() + str(failure)
+    return out.getvalue()
+
+
+def _feedback(master, exercise: str, pairs, monkeypatch) -> tuple[str, str]:
+    """The visible and the hidden cell's output for the reference with ``pairs`` replaced."""
+    snapshots, tests, solutions, folder = master
+    monkeypatch.chdir(folder)
+    src = solutions[f"{exercise}__solution"]
+    for old, new in pairs:
+        assert src.count(old) == 1, old
+        src = src.replace(old, new)
+    monkeypatch.setenv(
+        "COURSE_KIT_FINGERPRINTS", str(REPO_ROOT / "solutions" / M5 / "fingerprints.json")
+    )
+    ns = dict(snapshots[exercise])
+    _quiet(src, ns, f"{exercise}__solution")
+    texts = {gid.rsplit("__", 1)[1]: _quiet(code, ns, gid) for gid, code in tests[exercise]}
+    return texts["visible"], texts["hidden"]
+
+
+def test_float_roles_are_checked_for_normalised_models(master, monkeypatch):
+    """Roles in a float array (np.zeros((T, K)) filled in) with right models: the check for
+    missing smoothing neither crashes on them nor runs when no model holds -inf."""
+    visible, hidden = _feedback(
+        master,
+        "assign_roles",
+        [
+            ("roles = np.empty((T, K), dtype=np.int64)", "roles = np.zeros((T, K))"),
+            ("(roles.ravel(), obs.ravel()", "(roles.ravel().astype(int), obs.ravel()"),
+        ],
+        monkeypatch,
+    )
+    normalised = [line for line in (visible + hidden).splitlines() if "are distributions" in line]
+    assert not normalised, visible  # the case passes: no FAILED line names it
+    assert "could not be checked: IndexError: arrays used as indices" not in visible + hidden
+
+
+def test_a_reported_mass_of_zero_is_not_named_a_step(master, monkeypatch):
+    """h accumulates from 0: a reported 0 matches h[0, j] for a candidate away from the start,
+    which is no evidence that the student read an early row of the accrual."""
+    visible, hidden = _feedback(
+        master,
+        "greedy_constraint_inference",
+        [("masses.append(float(m[k]))", "masses.append(0.0 if len(chosen) > 1 else float(m[k]))")],
+        monkeypatch,
+    )
+    assert "[stage: mass] step 1: you report mass 0.00000" in visible + hidden, visible
+    assert "is its mass by step" not in visible + hidden, visible + hidden
+
+
+def test_a_mass_read_from_an_early_row_is_still_named(master, monkeypatch):
+    """The clause stays for the mistake it is for: the mass read at a row where it rises."""
+    visible, hidden = _feedback(
+        master,
+        "greedy_constraint_inference",
+        [("masks[eligible])[-1]", "masks[eligible])[5]")],
+        monkeypatch,
+    )
+    assert "is its mass by step 5 (row 5 of constraint_violation_mass)" in visible + hidden, (
+        visible + hidden
+    )
