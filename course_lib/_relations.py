@@ -94,6 +94,9 @@ FACTOR_MENU = (
     "(a constant factor too many or too few: a discount gamma or 1 - gamma, a temperature, "
     "a 1/N or a 1/2?)"
 )
+#: what replaces the menu when nothing of the call equals the factor (a student whose
+#: function has no gamma was offered "a discount gamma", a blind tester found)
+NO_QUANTITY = "(a constant factor too many or too few; no argument of the call equals it)"
 _FACTOR_CLAUSE = re.compile(
     r"equals (?P<c>-?[0-9.]+(?:e[+-]?[0-9]+)?)(?: \(= -?[0-9]+/[0-9]+\))? times the reference "
     r"in every entry " + re.escape(FACTOR_MENU)
@@ -240,8 +243,8 @@ def explain_factor(text: str, named, keep: set[str] | None = None) -> str:
             of a cell, :meth:`course_lib.grading.Report`); ``None``: all.
     """
     found = [(w, why) for w, why in factor_candidates(text, named) if keep is None or w in keep]
-    if not found:
-        return text
+    if not found:  # the menu's causes are guesses the call does not support
+        return text.replace(FACTOR_MENU, NO_QUANTITY)
     by_cause: dict[str, list[str]] = {}
     for what, why in found:
         by_cause.setdefault(why, []).append(what)
@@ -454,4 +457,4 @@ def relation(actual, expected, *, atol: float = 1e-6, rtol: float = 1e-6) -> str
     return None
 
 
-__all__ = ["FACTOR_MENU", "explain_factor", "factor_candidates", "relation"]
+__all__ = ["FACTOR_MENU", "NO_QUANTITY", "explain_factor", "factor_candidates", "relation"]

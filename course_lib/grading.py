@@ -601,10 +601,10 @@ class Report:
             only = self._cell_last if self._cell_calls == 1 else None
             self._named[label] = _named_arguments(self._last or only)
             echo = _echoed_argument(self._last, self._named[label])
-            if echo:
-                self.failed[-1] = (label, f"{self.failed[-1][1]}; {echo}")
+            if echo:  # the stronger fact: it replaces a relation's guess at a cause
+                self.failed[-1] = (label, f"{_without_relation(self.failed[-1][1])}; {echo}")
                 if label in self.bare:
-                    self.bare[label] = f"{self.bare[label]}; {echo}"
+                    self.bare[label] = f"{_without_relation(self.bare[label])}; {echo}"
             else:  # an input handed back ignores every coefficient: nothing to probe
                 self._probe(label)
         except Exception as exc:  # noqa: BLE001  (a check that broke on the student's value)
@@ -788,8 +788,26 @@ class Report:
         # a tag is confirmed only when every candidate mistake has it: when the cases cannot
         # tell two mistakes apart, the hint of one of them would name a cause without evidence
         tags = [_diagnosis.mistake(self.exercise, n).get("tag") for n in found or ()]
-        confirmed = set(tags[:1]) if len(set(tags)) == 1 else set()
+        confirmed = set(tags[:1]) if len(set(tags)) == 1 and not self._yes_no_only() else set()
         return found, {t for t in confirmed if t}
+
+    #: at most this many yes/no answers on the failed cases are weak evidence for a mistake
+    YES_NO_EVIDENCE = 6
+
+    def _yes_no_only(self) -> bool:
+        """Whether the failed cases returned only a few yes/no answers (0/1 values, at most
+        :data:`YES_NO_EVIDENCE` in all): many different mistakes give the same few answers
+        (M6's consistency check: dropping gamma answers as averaging over actions does), so
+        a match with a known mistake is a possibility, not a diagnosis."""
+        values = []
+        for label, _ in self.failed:
+            for fp in self.outputs.get(label, []):
+                if isinstance(fp, tuple):
+                    values.append(np.asarray(fp[1], dtype=np.float64))
+        if not values:
+            return False
+        vec = np.concatenate(values)
+        return 0 < vec.size <= self.YES_NO_EVIDENCE and bool(np.all((vec == 0) | (vec == 1)))
 
     def _failure_lines(self) -> list[str]:
         """The diagnosis first, then the failed cases (tags and hints only where confirmed)."""
@@ -799,7 +817,16 @@ class Report:
         found, confirmed = self.diagnosis()
         strict = _diagnosis.exercise_table(self.exercise) is not None
         lines = []
-        if found:
+        if found and self._yes_no_only():
+            words = "; or ".join(
+                f"{_diagnosis.mistake(self.exercise, n)['words']} [known mistake: {n}]"
+                for n in found
+            )
+            lines.append(
+                "  Diagnosis: your few yes/no answers on the failed cases are those of a known "
+                f"mistake, but other mistakes give the same answers: perhaps {words}"
+            )
+        elif found:
             words = [_diagnosis.mistake(self.exercise, n)["words"] for n in found]
             which = "all failed cases but one" if self._near else "the failed cases"
             if len(found) == 1:
@@ -910,6 +937,17 @@ def _named_arguments(last: tuple | None) -> list[tuple[str, object]]:
     names = _probes.parameter_names(fn)
     named = [(names[i] if i < len(names) else f"arg{i}", a) for i, a in enumerate(args)]
     return named + list(kwargs.items())
+
+
+#: the clause :func:`compare` adds for a relation (up to the next "; " or the hint's ". ")
+_RELATION_CLAUSE = re.compile(r"; yours (?:(?!; |\. ).)*")
+
+
+def _without_relation(message: str) -> str:
+    """``message`` without the relation clause of :func:`compare` (a result handed back as it
+    came in equals "1 minus" a two-entry reference by chance, and "two labels swapped?" is
+    then a false lead)."""
+    return _RELATION_CLAUSE.sub("", message, count=1)
 
 
 def _echoed_argument(last: tuple | None, named: list[tuple[str, object]]) -> str | None:

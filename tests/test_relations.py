@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from course_lib import _relations
-from course_lib._relations import FACTOR_MENU, explain_factor, relation
+from course_lib._relations import FACTOR_MENU, NO_QUANTITY, explain_factor, relation
 
 
 @pytest.fixture
@@ -159,6 +159,11 @@ def test_same_entries_in_another_order():
 # --------------------------------------------------------------------------- #
 # a constant factor that equals something of the call                         #
 # --------------------------------------------------------------------------- #
+def _plain(line):
+    """``line`` as it is shown when nothing of the call equals its factor."""
+    return line.replace(FACTOR_MENU, NO_QUANTITY)
+
+
 def _factor_line(c, ref):
     return "L differs; yours " + relation(c * ref, ref)
 
@@ -197,28 +202,31 @@ def test_a_factor_is_compared_exactly_not_as_printed(ref):
     """0.9004 prints as 0.9004 and is no gamma = 0.9; 12345.6 prints as 1.235e+04 and is no
     count of 12,350; a printed factor without its exact value is used only when its digits
     are all there."""
-    assert explain_factor(_factor_line(0.9004, ref), [("gamma", 0.9)]) == _factor_line(0.9004, ref)
+    line = _factor_line(0.9004, ref)
+    assert explain_factor(line, [("gamma", 0.9)]) == _plain(line)
     big = _factor_line(12345.6, ref)
     assert "equals 1.235e+04 " in big
-    assert explain_factor(big, [("n", 12350)]) == big
+    assert explain_factor(big, [("n", 12350)]) == big.replace(FACTOR_MENU, NO_QUANTITY)
     assert "equals 1 - gamma" in explain_factor(_factor_line(0.1, ref), [("gamma", 0.9)])
     # a line printed elsewhere (no exact value in this process)
     elsewhere = "x differs; yours equals 0.25 times the reference in every entry " + FACTOR_MENU
     _relations._EXACT.clear()
     assert "0.25 equals 1 over the length of x" in explain_factor(elsewhere, [("x", np.zeros(4))])
     rounded = elsewhere.replace("0.25 times", "0.3333 (= 1/3) times")
-    assert explain_factor(rounded, [("x", np.zeros(3))]) == rounded
+    assert explain_factor(rounded, [("x", np.zeros(3))]) == rounded.replace(
+        FACTOR_MENU, NO_QUANTITY
+    )
 
 
 def test_seeds_and_huge_numbers_are_no_counts(ref):
     line = _factor_line(7.0, ref)
-    assert explain_factor(line, [("seed", 7), ("big", 10**400)]) == line
+    assert explain_factor(line, [("seed", 7), ("big", 10**400)]) == _plain(line)
 
 
 def test_a_factor_that_equals_nothing_of_the_call_keeps_the_menu(ref):
     line = _factor_line(0.6734, ref)
-    assert explain_factor(line, [("gamma", 0.9), ("P", np.zeros((3, 2, 3)))]) == line
-    assert explain_factor(line, []) == line
+    assert explain_factor(line, [("gamma", 0.9), ("P", np.zeros((3, 2, 3)))]) == _plain(line)
+    assert explain_factor(line, []) == _plain(line)
     assert explain_factor("no factor here", [("gamma", 0.9)]) == "no factor here"
 
 
@@ -252,14 +260,14 @@ def test_across_cases_only_the_quantity_every_factor_equals_is_named():
     from course_lib import grading
 
     def total(x, gamma):
-        return x  # the reference is the mean, x / len(x)
+        return np.full(x.shape, x.sum())  # the reference: the mean, x.sum() / len(x)
 
     report = grading.Report("total", 2)
     for n in (2, 4):
         x = np.arange(1.0, n + 1)
         with report.case(f"batch of {n}"):
             out = report.call(total, x, 0.5)
-            grading.require(grading.compare(out, x / n, "mean"))
+            grading.require(grading.compare(out, np.full(n, x.mean()), "mean"))
     lines = [line for line in report._failure_lines() if "FAILED" in line]
     assert len(lines) == 2
     for line in lines:
@@ -269,7 +277,7 @@ def test_across_cases_only_the_quantity_every_factor_equals_is_named():
     alone = grading.Report("total", 1)
     with alone.case("batch of 2"):
         out = alone.call(total, np.array([1.0, 2.0]), 0.5)
-        grading.require(grading.compare(out, np.array([0.5, 1.0]), "mean"))
+        grading.require(grading.compare(out, np.array([1.5, 1.5]), "mean"))
     (line,) = [x for x in alone._failure_lines() if "FAILED" in x]
     assert "Or 1/gamma" in line and "Or it is a plain constant: a 1/2 missing" in line
 
@@ -355,7 +363,7 @@ def test_a_factor_is_named_only_when_every_failed_factor_is_explained(ref):
             grading.require(grading.compare(out, x, "y"))
     lines = [x for x in report._failure_lines() if "FAILED" in x]
     assert len(lines) == 2 and all("equals gamma" not in line for line in lines), lines
-    assert all(FACTOR_MENU in line for line in lines)
+    assert all(NO_QUANTITY in line for line in lines)
 
     def ignores_gamma(x, gamma):
         return 0.9 * x  # the factor is 0.9 = gamma in the first case, but gamma is unused
@@ -386,3 +394,45 @@ def test_a_result_that_is_an_argument_is_not_probed_for_coefficients():
     text = " ".join(msg for _, msg in report.failed)
     assert "exactly as it was passed in" in text
     assert "did not change at all when alpha" not in text
+
+
+def test_a_result_handed_back_replaces_the_relations_guess():
+    """A posterior that is the prior (two candidates) equals "1 minus" the right posterior by
+    chance; "two labels swapped?" would then be a false lead (a blind tester's cirl update
+    normalised over a single state)."""
+    from course_lib import grading
+
+    report = grading.Report("update", 1)
+    prior = np.array([0.25, 0.75])
+    with report.case("two candidates"):
+        out = report.call(lambda prior, beta: prior.copy(), prior, 1.0)
+        grading.require(grading.compare(out, np.array([0.75, 0.25]), "posterior"))
+    msg = report.failed[0][1]
+    assert "1 minus" not in msg and "the argument prior exactly as it was passed in" in msg
+
+
+def test_a_few_yes_no_answers_make_a_known_mistake_a_possibility_only(monkeypatch):
+    """Dropping gamma answers False where averaging over actions does (a blind tester's M6
+    consistency check): a match on a few booleans is said as "perhaps", its hint not shown."""
+    from course_lib import _diagnosis, grading
+
+    monkeypatch.setattr(_diagnosis, "diagnose_detail", lambda *a: (["ex/averaged"], False))
+    monkeypatch.setattr(
+        _diagnosis, "mistake", lambda ex, n: {"words": "averages over actions", "tag": "avg"}
+    )
+    monkeypatch.setattr(_diagnosis, "exercise_table", lambda ex: {"mutants": {}})
+    report = grading.Report("ex", 2)
+    for k in range(2):
+        with report.case(f"[avg] case {k}"):
+            out = report.call(lambda r: False, k)
+            if out is not True:
+                raise grading.GradingFailure("R: you return False", hint="do not average")
+    lines = report._failure_lines()
+    assert "perhaps averages over actions [known mistake: ex/averaged]" in lines[0]
+    assert report.diagnosis()[1] == set(), "the hint's tag is not confirmed"
+    # many yes/no answers are evidence again
+    report = grading.Report("ex", 2)
+    with report.case("[avg] seven rewards"):
+        report.call(lambda r: [False] * 7, 0)
+        raise grading.GradingFailure("3 of 7 wrong")
+    assert "match a known mistake: averages over actions" in report._failure_lines()[0]
