@@ -981,12 +981,12 @@ with report.case(f"{M.name}, gamma=0.9, max_iter=3 (stopped before convergence):
         if margin < best_k - 1e-5 * (1 + abs(best_k)):
             last = np.allclose(theta, iterates[-1][0], atol=1e-6)
             returned = (
-                f"the theta of your last iteration ({len(iterates)}), whose true margin is "
-                f"{iterates[-1][1]:.6g}" if last else "a theta"
+                f"the last of the {len(iterates)} thetas whose rewards your loop handed to "
+                f"value_iteration (true margin {iterates[-1][1]:.6g})" if last else "a theta"
             )
             raise grading.GradingFailure(
-                f"you return margin {margin:.6g} with {returned}, but the theta of your "
-                f"iteration {k_best + 1} has the true margin {best_k:.6g}: when max_iter stops "
+                f"you return margin {margin:.6g} with {returned}, but theta number "
+                f"{k_best + 1} of them has the true margin {best_k:.6g}: when max_iter stops "
                 "the loop, return the theta with the largest true margin found"
             )
 report.score()
@@ -1638,13 +1638,26 @@ for seed, (gamma, T) in zip(grading.seeds("maxent_irl", 3), settings, strict=Tru
     label = f"FrozenLake 4x4, {f'horizon {T}' if T else 'discounted'}, gamma={gamma}, 300 demos"
     theta_sub3 = None  # the student's loop on the reference stages: what their own stages change
     with report.case(f"{label} (seed={seed}): the first 3 iterates"):
+        _passed.clear()
         theta = theta_sub3 = report.call(maxent_irl, *args, **kwargs, n_iter=3, substitute=_stages)
         report.require(grading.array_message(theta, "theta", (16,)))
         hint = (
             "start from theta = 0 and make exactly n_iter steps theta += lr * (mu_E - mu), "
             "passing gamma and horizon to both stages"
         )
-        report.require(grading.compare(theta, theta_3, "theta after 3 steps", atol=1e-5, hint=hint))
+        differs = grading.compare(theta, theta_3, "theta after 3 steps", atol=1e-5, hint=hint)
+        seen = _passed.get("pi")
+        if differs and seen is not None and seen.size and seen.shape[-1] == 4 and seen.min() == 0:
+            rows = seen.reshape(-1, 4)
+            one_hot = int(np.isclose(rows.max(axis=1), 1.0).sum())
+            raise grading.GradingFailure(
+                "the pi your maxent_irl passed to state_action_visitation has entries equal to 0 "
+                f"(one action with probability 1 in {one_hot} of its {len(rows)} rows); the "
+                "soft-optimal policy exp((Q - V) / tau) gives every action a positive "
+                "probability: pass the third output of soft_value_iteration on unchanged",
+                hint=hint,
+            )
+        report.require(differs)
     with report.case(f"{label} (seed={seed}): {n_iter} steps of size {lr}: EVD and feature gap"):
         theta = report.call(maxent_irl, *args, **kwargs, n_iter=n_iter, substitute=_stages)
         report.require(grading.array_message(theta, "theta", (16,)))
