@@ -934,8 +934,9 @@ def _without_ridge_note(Fc, Fr, l2):
         return ""
     return (
         f"; with l2 = 0 on the same pairs your w is the minimiser (largest gradient component "
-        f"{g0:.2g}): what differs is the ridge term, (l2 / 2) ||w||^2 in L and l2 w in its "
-        "gradient"
+        f"{g0:.2g}): the difference comes with the ridge, so check (l2 / 2) ||w||^2 in L, l2 w "
+        "in its gradient, and that the log-likelihood is the mean (a sum weighs the ridge n "
+        "times less)"
     )
 
 
