@@ -1,0 +1,206 @@
+"""M1-M3 feedback names the mistake where a case has the evidence (blind test C).
+
+Each entry runs one mistake through its exercise's test cells (visible and hidden) in this
+process, as :func:`autograder.qa.fingerprints.build` does, and checks that a failure message
+states the measured fact that isolates the mistake (the message, not a hint: hints are shown
+only when a fingerprint confirms them). The mistakes are catalogue mutants, plus one that
+cannot be a mutant (its one-hot policy at theta = 0 comes from ties broken by rounding).
+Some entries check that a fact is *not* claimed for a neighbouring mistake.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import io
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from autograder.paths import REPO_ROOT, Layout
+from autograder.qa import fingerprints
+from autograder.qa.mutants import read_catalogue
+
+GREEDY_MAXENT = """
+def maxent_irl(P, phi, rho0, mu_E, gamma, horizon=None, lr=0.1, n_iter=200):
+    theta = np.zeros(phi.shape[2])
+    for _ in range(n_iter):
+        R = phi @ theta
+        _, Q, _ = soft_value_iteration(P, R, gamma, horizon=horizon)
+        pi = (Q == Q.max(axis=-1, keepdims=True)).astype(float)
+        pi /= pi.sum(axis=-1, keepdims=True)
+        D = state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)
+        theta = theta + lr * (mu_E - np.einsum("sa,sak->k", D, phi))
+    return theta
+"""
+
+#: (assignment, mistake, phrase, whether a failure message of its exercise must contain it)
+CASES = [
+    (
+        "m1_mdp_irl",
+        "feature_expectations/discount_from_one",
+        "yours weights steps t = 0, 1, 2 by 0.5, 0.25, 0.125",
+        True,
+    ),
+    ("m1_mdp_irl", "feature_expectations/discount_from_one", "yours is 0 in every entry", True),
+    (
+        "m1_mdp_irl",
+        "feature_expectations/no_discount",
+        "yours weights steps t = 0, 1, 2 by 1, 1, 1",
+        True,
+    ),
+    (
+        "m1_mdp_irl",
+        "max_margin_irl/returns_last_iterate",
+        "the last of the 3 thetas whose rewards your loop handed to value_iteration",
+        True,
+    ),
+    (
+        "m1_mdp_irl",
+        "soft_value_iteration/hard_max_in_loop",
+        "solves the hard Bellman equation",
+        True,
+    ),
+    ("m1_mdp_irl", "soft_value_iteration/hard_max", "is max_a Q, the hard maximum", True),
+    (
+        "m1_mdp_irl",
+        "soft_value_iteration/policy_without_tau",
+        "is exp(Q - V) without the / tau",
+        True,
+    ),
+    ("m1_mdp_irl", "soft_value_iteration/ignores_temperature", "without the / tau", False),
+    ("m1_mdp_irl", "soft_value_iteration/policy_at_temperature_one", "without the / tau", False),
+    ("m1_mdp_irl", "state_action_visitation/mass_stays", "never leaves the start states", True),
+    ("m1_mdp_irl", "state_action_visitation/no_gamma", "never leaves the start states", False),
+    (
+        "m1_mdp_irl",
+        "maxent_irl#greedy",
+        "the pi your maxent_irl passed to state_action_visitation",
+        True,
+    ),
+    ("m1_mdp_irl", "maxent_irl/stationary_policy", "the pi your maxent_irl passed", False),
+    ("m1_mdp_irl", "maxent_irl#greedy", "has entries equal to 0", True),
+    (
+        "m2_reward_learning",
+        "davidson_probabilities/no_half",
+        "yours is sigmoid(2 beta (R1 - R2))",
+        True,
+    ),
+    ("m2_reward_learning", "davidson_probabilities/slides_two_nu", "sigmoid(2 beta", False),
+    (
+        "m2_reward_learning",
+        "trex_loss/self_pairs_and_ties",
+        "every trajectory against itself",
+        True,
+    ),
+    (
+        "m2_reward_learning",
+        "trex_loss/ties_as_pairs",
+        "it counts the tied pairs, in both orders",
+        True,
+    ),
+    ("m2_reward_learning", "trex_loss/sum_over_pairs", "ranks[i] <= ranks[j]", False),
+    ("m3_rlhf", "ipo_loss/target_beta_over_two", "onto the target 0.125 (= beta / 2", True),
+    ("m3_rlhf", "ipo_loss/target_one_over_beta", "onto the target 4 (= 1 / beta", True),
+    ("m3_rlhf", "ipo_loss/gradient_without_two", "onto the target", False),
+    ("m3_rlhf", "kto_loss/undesirable_as_desirable", "responses as desirable", True),
+    ("m3_rlhf", "kto_loss/labels_swapped", "responses as desirable", False),
+    (
+        "m3_rlhf",
+        "reward_model_weights/ridge_missing_in_gradient",
+        "with l2 = 0 on the same pairs your w is the minimiser",
+        True,
+    ),
+    ("m3_rlhf", "reward_model_weights/sum_not_mean", "with l2 = 0 on the same pairs", True),
+    ("m3_rlhf", "reward_model_weights/swapped", "with l2 = 0 on the same pairs", False),
+    ("m3_rlhf", "slic_hf_loss/regulariser_sign_flipped_in_loss", "enters with a plus sign", True),
+    ("m3_rlhf", "slic_hf_loss/margin_flipped", "enters with a plus sign", False),
+]
+
+
+@functools.cache
+def _snapshots(assignment: str):
+    """The master's cells, per exercise the namespace before its first test cell, the folder
+    the cells run in (the assignment's files next to them) and the reference's failures."""
+    from course_lib import _diagnosis
+
+    folder = Path(tempfile.mkdtemp(prefix="feedback-m1-m3-"))
+    files = Layout(REPO_ROOT).files(assignment)
+    for f in files.glob("*") if files.is_dir() else ():
+        if f.is_file() and f.name != fingerprints.VISIBLE_FILE:
+            shutil.copy(f, folder / f.name)
+    cells = fingerprints._cells(assignment, REPO_ROOT)
+    ns: dict = {"__name__": "__main__"}
+    snapshots: dict[str, dict] = {}
+    reports: list = []
+    with _inside(folder):
+        for gid, kind, source in cells:
+            ex = fingerprints._test_exercise(gid, kind)
+            if ex is not None and ex not in snapshots:
+                snapshots[ex] = dict(ns)
+            _diagnosis.RECORDER = reports
+            try:
+                fingerprints._exec(source, ns, f"<{gid}>")
+            finally:
+                _diagnosis.RECORDER = None
+    failed = [f"{r.exercise}: {label}" for r in reports for label, _ in r.failed]
+    return cells, snapshots, folder, failed
+
+
+@contextlib.contextmanager
+def _inside(folder: Path):
+    cwd, env = os.getcwd(), os.environ.pop("COURSE_KIT_FINGERPRINTS", None)
+    os.chdir(folder)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            yield
+    finally:
+        os.chdir(cwd)
+        if env is not None:
+            os.environ["COURSE_KIT_FINGERPRINTS"] = env
+
+
+def _messages(assignment: str, name: str) -> list[str]:
+    """The failure messages of ``name``'s exercise with ``name`` in its solution cell."""
+    from course_lib import _diagnosis
+
+    if "#" in name:
+        exercise, code = name.split("#")[0], {"maxent_irl#greedy": GREEDY_MAXENT}[name]
+        cell = f"{exercise}__solution"
+    else:
+        mutant = {m.name: m for m in read_catalogue(assignment, REPO_ROOT).mutants}[name]
+        exercise, code, cell = name.split("/")[0], mutant.code, mutant.cell
+    cells, snapshots, folder, _ = _snapshots(assignment)
+    ns = dict(snapshots[exercise])
+    reports: list = []
+    with _inside(folder):
+        _diagnosis.RECORDER = reports
+        try:
+            fingerprints._exec(code, ns, f"<{cell}>")
+            for gid, kind, source in cells:
+                if fingerprints._test_exercise(gid, kind) == exercise:
+                    fingerprints._exec(source, ns, f"<{gid}>")
+        finally:
+            _diagnosis.RECORDER = None
+    return [msg for r in reports if r.exercise == exercise for _, msg in r.failed]
+
+
+@pytest.mark.parametrize(
+    ("assignment", "name", "phrase", "present"),
+    CASES,
+    ids=[f"{c[1]}:{'has' if c[3] else 'not'}" for c in CASES],
+)
+def test_feedback_states_the_measured_fact(assignment, name, phrase, present):
+    messages = _messages(assignment, name)
+    assert messages, f"{name} failed no case of its exercise"
+    found = any(phrase in m for m in messages)
+    shown = "\n".join(m[:300] for m in messages[:8])
+    assert found == present, f"{phrase!r} {'missing from' if present else 'in'}:\n{shown}"
+
+
+@pytest.mark.parametrize("assignment", sorted({c[0] for c in CASES}))
+def test_the_reference_fails_no_case(assignment):
+    assert _snapshots(assignment)[3] == []
