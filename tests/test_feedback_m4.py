@@ -204,3 +204,38 @@ def test_a_flipped_condition_is_not_told_about_the_every_barrier_shortcut(master
     )
     assert "unchanged, although u_ref breaks" in visible, visible
     assert "every barrier" not in visible, visible
+
+
+@pytest.mark.parametrize("factor", ["np.nan", "0.0"])
+def test_a_broken_scorer_is_not_told_about_the_prior(factor, masters, monkeypatch):
+    """NaN or constant scores make np.argmax return candidate 0: that is no evidence of a
+    uniform prior or of the expert's choice, whatever candidate 0 happens to be."""
+    visible, hidden = _feedback(
+        masters,
+        B,
+        "pedagogic_demonstration",
+        [
+            (
+                "cirl_belief_update(prior, Q, beta, s, a)[true_index]",
+                f"{factor} * cirl_belief_update(prior, Q, beta, s, a)[true_index]",
+            )
+        ],
+        monkeypatch,
+    )
+    assert "you chose candidate 0; candidate 2 gives" in visible, visible
+    assert "UNIFORM" not in visible + hidden, visible + hidden
+    assert "the expert's choice" not in visible + hidden, visible + hidden
+
+
+def test_the_most_likely_candidate_is_described_by_its_probabilities(masters, monkeypatch):
+    """[given-prior]: action 3 is likely under every theta, not equally likely."""
+    visible, _ = _feedback(
+        masters,
+        B,
+        "pedagogic_demonstration",
+        [("return int(np.argmax(scores))", "return 3")],
+        monkeypatch,
+    )
+    assert "just as much" not in visible, visible
+    assert "(0.853 under theta_1, 0.464 under theta_2)" in visible, visible
+

@@ -327,18 +327,21 @@ with report.case("[posterior-not-likelihood] theta_0 is true; action 0 is its fa
             "just as likely under theta_1, so it leaves the posterior at (1/2, 1/2); action 1 "
             "is likely only under theta_0 and gives b(theta_0) = 0.99 (M4b-1.6)")
 _Q4 = np.array([[[1.0, 0.0, 1.0, 2.0]], [[0.0, 0.0, 1.0, 2.0]], [[1.0, 2.0, 0.0, 2.0]]])
+# candidate 0 (action 1) teaches nothing: an argmax of constant or NaN scores is not taken for
+# the uniform-prior answer (candidate 1) or the most likely one (candidate 3)
 with report.case("[given-prior] theta_0 is true, prior (0.2, 0.1, 0.7), beta = 2, four one-step "
-                 "candidates (actions 0 to 3): the prior decides which one teaches best"):
+                 "candidates (actions 1, 0, 2, 3): the prior decides which one teaches best"):
     c = report.call(pedagogic_demonstration, np.array([0.2, 0.1, 0.7]), _Q4, 2.0,
-                    np.zeros((4, 1), dtype=int), np.arange(4)[:, None], 0,
+                    np.zeros((4, 1), dtype=int), np.array([[1], [0], [2], [3]]), 0,
                     substitute={"cirl_belief_update": cirl.belief_update})
     if not isinstance(c, int | np.integer):
         raise grading.GradingFailure(f"return the index as an int; got {type(c).__name__}")
     _why = {
-        0: "candidate 0 is the best one under a UNIFORM prior (b(theta_0) = 0.572 there, 0.316 "
+        1: "candidate 1 is the best one under a UNIFORM prior (b(theta_0) = 0.572 there, 0.316 "
            "with the given prior): the posterior (M4b-1.6) uses the prior you are given",
-        3: "candidate 3 is the most likely one under theta_0, but theta_1 and theta_2 like it "
-           "just as much: it leaves b(theta_0) = 0.274",
+        3: "candidate 3 (action 3) is the most likely one under theta_0 (probability 0.776), but "
+           "it is likely under the others too (0.853 under theta_1, 0.464 under theta_2): it "
+           "leaves b(theta_0) = 0.274",
     }
     if c != 2:
         raise grading.GradingFailure(
@@ -368,12 +371,13 @@ def _check_choice(c, prior, Q, beta, cs, ca, m, expert=None):
         uniform = np.exp(cirl.log_posteriors(flat, Q, beta, cs, ca)[:, m])  # (C,)
         z = beta * Q[m]  # (S, A)
         lik = (z - logsumexp(z, axis=1, keepdims=True))[cs, ca].sum(axis=1)  # (C,)
-        if uniform[c] >= uniform.max() - 1e-9:
+        # candidate 0 is also what an argmax of constant or NaN scores returns: no evidence
+        if c != 0 and uniform[c] >= uniform.max() - 1e-9:
             raise grading.GradingFailure(
                 f"{what}. Yours is the best candidate under a UNIFORM prior (b(theta*) = "
                 f"{uniform[c]:.4f} there), but the given prior is not uniform: the posterior "
                 "(M4b-1.6) uses the prior you are given")
-        if lik[c] >= lik.max() - 1e-9:
+        if c != 0 and lik[c] >= lik.max() - 1e-9:
             raise grading.GradingFailure(
                 f"{what}. Yours is the candidate most likely under theta* (the expert's choice): "
                 "pick the candidate with the highest POSTERIOR on theta* (M4b-1.6)")
