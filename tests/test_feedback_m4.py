@@ -66,16 +66,19 @@ def _quiet(src: str, ns: dict, gid) -> str:
     return out.getvalue()
 
 
-def _feedback(masters, assignment: str, exercise: str, pairs, monkeypatch) -> tuple[str, str]:
-    """The visible and the hidden cell's output for the reference with ``pairs`` replaced."""
+def _feedback(
+    masters, assignment: str, exercise: str, pairs, monkeypatch, table: bool = True
+) -> tuple[str, str]:
+    """The visible and the hidden cell's output for the reference with ``pairs`` replaced
+    (without ``table``, with no mistake table: every hint is shown, as in a bare kernel)."""
     snapshots, tests, solutions, folder = masters(assignment)
     monkeypatch.chdir(folder)
     src = solutions[f"{exercise}__solution"]
     for old, new in pairs:
         assert src.count(old) == 1, old
         src = src.replace(old, new)
-    table = REPO_ROOT / "solutions" / assignment / "fingerprints.json"
-    monkeypatch.setenv("COURSE_KIT_FINGERPRINTS", str(table))
+    path = REPO_ROOT / "solutions" / assignment / ("fingerprints.json" if table else "none.json")
+    monkeypatch.setenv("COURSE_KIT_FINGERPRINTS", str(path))
     ns = dict(snapshots[exercise])
     _quiet(src, ns, f"{exercise}__solution")
     texts = {gid.rsplit("__", 1)[1]: _quiet(code, ns, gid) for gid, code in tests[exercise]}
@@ -239,3 +242,41 @@ def test_the_most_likely_candidate_is_described_by_its_probabilities(masters, mo
     assert "just as much" not in visible, visible
     assert "(0.853 under theta_1, 0.464 under theta_2)" in visible, visible
 
+
+@pytest.mark.parametrize("table", [True, False])
+def test_a_lower_bound_budget_is_not_told_it_is_an_equality(table, masters, monkeypatch):
+    """C x >= d spends a slack budget exactly, as C x == d does; the binding budget tells them
+    apart (with or without a mistake table to gate the hint), and the hidden cases' equality
+    sentence needs every binding case passed."""
+    visible, hidden = _feedback(
+        masters,
+        A,
+        "solve_cmdp_lp",
+        [("C.reshape(m, S * A) @ x <= d", "C.reshape(m, S * A) @ x >= d")],
+        monkeypatch,
+        table=table,
+    )
+    assert "your x spends the budget exactly" in visible, visible
+    assert "at least the budget is spent in both" in visible, visible
+    assert "not an equality" not in visible, visible
+    assert ("not a lower bound" in visible) is not table, visible  # hint: shown without a table
+    assert "with C x == d no occupancy meets them" not in hidden, hidden
+
+
+def test_a_failure_that_only_says_none_is_not_an_equality(masters, monkeypatch):
+    """A slack-budget failure whose message has the word None but no None used as a number
+    (x.value) is not evidence of C x == d."""
+    check = (
+        "x_opt = np.maximum(x.value, 0.0).reshape(S, A)\n"
+        "    if (C.reshape(m, S * A) @ x.value < d - 10).all():\n"
+        '        raise ValueError("None of the budgets binds")'
+    )
+    _, hidden = _feedback(
+        masters,
+        A,
+        "solve_cmdp_lp",
+        [("x_opt = np.maximum(x.value, 0.0).reshape(S, A)", check)],
+        monkeypatch,
+    )
+    assert "None of the budgets binds" in hidden, hidden
+    assert "with C x == d no occupancy meets them" not in hidden, hidden

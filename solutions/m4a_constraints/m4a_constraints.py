@@ -250,10 +250,22 @@ with report.case(f"[slack-budget] {M.name}, gamma=0.9, budget {_d_slack[0]:.4g},
                              6, 3, 1)
     _cost, _value, _best = float((x * C[0]).sum()), float((x * M.R).sum()), M.rho0 @ _V_free
     if abs(_cost - _d_slack[0]) <= 1e-6 * (1 + _d_slack[0]) and _value < _best - 1e-5:
-        raise grading.GradingFailure(
-            f"your x spends the budget exactly, sum x C = {_cost:.6g} = d, and reaches sum x R = "
-            f"{_value:.6g}; the unconstrained optimum costs only {_cost_free:.6g} < d and reaches "
-            f"{_best:.6g}", hint="a budget is an upper bound, sum x C <= d, not an equality")
+        _what = (f"your x spends the budget exactly, sum x C = {_cost:.6g} = d, and reaches sum x "
+                 f"R = {_value:.6g}; the unconstrained optimum costs only {_cost_free:.6g} < d "
+                 f"and reaches {_best:.6g}")
+        # C x == d and C x >= d both spend a slack budget exactly: the binding budget d of the
+        # cases above tells them apart (== meets it, >= spends more than it)
+        _xb = _lp_outputs(report.call(solve_cmdp_lp, M.P, M.R, C, d, M.rho0, 0.9), 6, 3, 1)[0]
+        _cb = float((_xb * C[0]).sum())
+        if abs(_cb - d[0]) <= 1e-6 * (1 + d[0]):
+            raise grading.GradingFailure(
+                _what, hint="a budget is an upper bound, sum x C <= d, not an equality")
+        if _cb > d[0] + 1e-6 * (1 + d[0]):
+            raise grading.GradingFailure(
+                f"{_what}; with the binding budget d = {d[0]:.6g} above your x costs {_cb:.6g} "
+                "> d: at least the budget is spent in both", hint=(
+                    "a budget is an upper bound, sum x C <= d, not a lower bound"))
+        raise grading.GradingFailure(_what)
     report.require(grading.compare(_value, _best, "sum x R", atol=1e-5))
     report.require(grading.compare(lam, [0.0], "lam", atol=1e-6))
 M, C, d = _lp_instance(11, unreachable=True)
@@ -277,22 +289,44 @@ grading.require_attempted(solve_cmdp_lp)  # fails until solve_cmdp_lp is written
 report = grading.Report("solve_cmdp_lp", points=10)
 
 
+def _lp_status(P, C, d, rho0, gamma, sense):
+    """cvxpy's status of the occupancy polytope with the budgets as ``C x <= d`` or ``== d``."""
+    S, A = P.shape[:2]
+    F = np.kron(np.eye(S), np.ones((1, A))) - gamma * P.reshape(S * A, S).T
+    x = cp.Variable(S * A, nonneg=True)
+    cx = C.reshape(len(C), S * A) @ x
+    problem = cp.Problem(cp.Minimize(0), [F @ x == rho0, cx <= d if sense == "<=" else cx == d])
+    problem.solve(solver=cp.HIGHS)
+    return problem.status
+
+
 def _check_lp(label, P, R, C, d, rho0, gamma, slack=False):
     """One case: feasibility, optimal value, multipliers, complementary slackness, policy."""
     S, A = R.shape
     m = C.shape[0]
     ref = cmdp.solve_cmdp_linprog(P, R, C, d, rho0, gamma)
+
+    def equality(failure):
+        # evidence for C x == d: every binding case passed, x came back None (the x.value of an
+        # unsolved problem), and cvxpy finds these budgets feasible with <= and not with ==
+        if (slack and report.passed and not report.failed
+                and _lp_status(P, C, d, rho0, gamma, "<=") == cp.OPTIMAL
+                and _lp_status(P, C, d, rho0, gamma, "==") == cp.INFEASIBLE):
+            raise grading.GradingFailure(
+                f"{failure}. Every binding case passed; this one differs only in its budgets "
+                "d + 50, above the cost of every policy: with C x <= d the LP is feasible, "
+                "with C x == d no occupancy meets them, cvxpy reports the problem infeasible "
+                "(problem.status) and x.value is None") from None
+
     with report.case(label):
         try:
             out = report.call(solve_cmdp_lp, P, R, C, d, rho0, gamma)
         except grading.GradingFailure as failure:
-            if slack and "None" in str(failure) and report.passed and not report.failed:
-                raise grading.GradingFailure(
-                    f"{failure}. Every binding case passed; this one differs only in its budgets "
-                    "d + 50, above the cost of every policy: with C x <= d the LP is feasible, "
-                    "with C x == d no occupancy meets them, cvxpy reports the problem infeasible "
-                    "(problem.status) and x.value is None") from None
+            if "'NoneType'" in str(failure):  # a None used as a number, as x.value would be
+                equality(failure)
             raise
+        if isinstance(out, tuple | list) and len(out) == 3 and out[0] is None:
+            equality("solve_cmdp_lp returned x = None")
         x, pi, lam = _lp_outputs(out, S, A, m)
         if x.min() < -1e-7:
             raise grading.GradingFailure(f"x has negative entries (min {x.min():.3g}); x >= 0")
