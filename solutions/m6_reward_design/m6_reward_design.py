@@ -1199,12 +1199,23 @@ with report.case(f"[sign] {_M.name}: pi* is consistent with R and with 2 R + 1, 
             raise grading.GradingFailure(f"for {name} you return {got}, expected {want}: the "
                                          "margin is (P_pi* - P_a)(I - gamma P_pi*)^{-1} R")
 _shaped = _M.R * 0 + _R[:, None] + 0.9 * _M.P @ (3 * np.arange(6.0)) - 3 * np.arange(6.0)[:, None]
+# -R plus a bonus for pi*'s own action, large enough to outweigh any future: pi* is optimal
+# for it, but not for its mean over the actions (a state reward -R + const)
+_bonus = -_R[:, None] + (2 * np.abs(_R).max() / (1 - 0.9) + 1) * np.eye(3)[_pi_star]
 with report.case(f"[shaping] {_M.name}: the shaped (S, A) reward R + gamma P Phi - Phi keeps pi*"):
-    if not _ng_call(_M.P, _pi_star, _shaped, 0.9):
+    # all the answers first: a dropped gamma and a mean over the actions differ on the bonus
+    _got = [_ng_call(_M.P, _pi_star, _Rc, 0.9) for _Rc in (_shaped, -_shaped, _bonus)]
+    if not _got[0]:
         raise grading.GradingFailure("potential-based shaping never changes the optimal policy "
                                      "(M6-5.2): pi* must be consistent with the shaped reward")
-    if _ng_call(_M.P, _pi_star, -_shaped, 0.9):
+    if _got[1]:
         raise grading.GradingFailure("-(shaped reward) should not be consistent with pi*")
+    if not _got[2]:
+        raise grading.GradingFailure(
+            "an (S, A) reward -R[s] + B [a = pi*(s)] with a bonus B = "
+            f"{2 * np.abs(_R).max() / (1 - 0.9) + 1:.3g} larger than any difference in the "
+            "future: pi* is optimal for it, you return False",
+            hint="the bonus is in R[s, a], and a mean over the actions loses it")
 report.score()
 
 
@@ -1234,19 +1245,29 @@ for seed, gamma in grading.cases("in_consistent_reward_set", gammas=(0.5, 0.8, 0
     other[rng.integers(7)] = (other[rng.integers(7)] + 1) % 3
     Phi = rng.normal(size=7) * 4
     shaped = repeated_irl.shaped_reward(M.P, R, Phi, gamma)
-    # R = 0 among the first six: a fingerprint keeps only the first six calls of a case
-    cases = [("R", pi_star, R), ("0.5 R - 2", pi_star, 0.5 * R - 2), ("-R", pi_star, -R),
-             ("R = 0", other, np.zeros(7)), ("R, a perturbed policy", other, R),
-             ("shaped R (S, A)", pi_star, shaped), ("shaped R, a perturbed policy", other, shaped)]
-    with report.case(f"{M.name}, gamma={gamma} (seed={seed}): 7 rewards and policies"):
-        # every call first, then the first wrong answer: the answers to all the rewards
-        # (not only up to the first wrong one) are what tells the known mistakes apart
-        got = [(name, _ng_call(M.P, p, Rc, gamma), _ref_consistent(M.P, p, Rc, gamma))
-               for name, p, Rc in cases]
-        wrong = [(name, g, w) for name, g, w in got if g != w]
-        if wrong:
-            name, g, w = wrong[0]
-            more = f" (and {len(wrong) - 1} more of the 7 wrong)" if len(wrong) > 1 else ""
-            raise grading.GradingFailure(f"{name}: you return {g}, expected {w}{more}")
+    bonus = -R[:, None] + (2 * np.abs(R).max() / (1 - gamma) + 1) * np.eye(3)[pi_star]
+    # a fingerprint keeps only the first six calls of a case: state rewards and (S, A)
+    # rewards in cases of their own
+    groups = [
+        ("5 state rewards and policies",
+         [("R", pi_star, R), ("0.5 R - 2", pi_star, 0.5 * R - 2), ("-R", pi_star, -R),
+          ("R = 0", other, np.zeros(7)), ("R, a perturbed policy", other, R)]),
+        ("4 (S, A) rewards and policies",
+         [("shaped R (S, A)", pi_star, shaped), ("shaped R, a perturbed policy", other, shaped),
+          ("-R plus a bonus for pi*'s actions (S, A)", pi_star, bonus),
+          ("-(shaped R)", pi_star, -shaped)]),
+    ]
+    for what, cases in groups:
+        with report.case(f"{M.name}, gamma={gamma} (seed={seed}): {what}"):
+            # every call first, then the first wrong answer: the answers to all the rewards
+            # (not only up to the first wrong one) are what tells the known mistakes apart
+            got = [(name, _ng_call(M.P, p, Rc, gamma), _ref_consistent(M.P, p, Rc, gamma))
+                   for name, p, Rc in cases]
+            wrong = [(name, g, w) for name, g, w in got if g != w]
+            if wrong:
+                name, g, w = wrong[0]
+                more = (f" (and {len(wrong) - 1} more of the {len(cases)} wrong)"
+                        if len(wrong) > 1 else "")
+                raise grading.GradingFailure(f"{name}: you return {g}, expected {w}{more}")
 report.score()
 ### END HIDDEN TESTS

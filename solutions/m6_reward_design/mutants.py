@@ -582,6 +582,12 @@ NG = [
         ),
     ),
     _edit(
+        "in_consistent_reward_set/shaped_no_gamma",
+        "drops the discount in the action values of an (S, A) reward: Q = R + P V instead of "
+        "R + gamma P V",
+        ("Q = R + gamma * P @ V", "Q = R + P @ V"),
+    ),
+    _edit(
         "in_consistent_reward_set/one_step_margin",
         "checks the one-step margin (P_pi* - P_a) R without (I - gamma P_pi*)^{-1}",
         (
