@@ -810,7 +810,8 @@ grading.multiple_choice(
 #
 # *Allowed:* numpy. Everything else in course_lib is switched off while graded. *Graded
 # on:* finite differences of your own `mu` and agreement with the reference on fish-or-bait
-# and random MDPs (depths 1 to 5, temperatures 0.1 to 2), rows of `dmu` summing to 0.
+# and random MDPs (depths 1 to 5, temperatures 0.01 to 2), rows of `dmu` summing to 0, and a
+# sharp policy whose `Q / tau` reaches about 1000 (where `np.exp` overflows).
 
 
 # %% pgrd_gradient__solution allow=[]
@@ -884,7 +885,7 @@ report.score()
 
 
 # %% pgrd_gradient__hidden points=16
-# Hidden tests: the reference on fish-or-bait (depth 1-5) and random MDPs, temperatures 0.1-2.
+# Hidden tests: the reference on fish-or-bait (depth 1-5) and random MDPs, temperatures 0.01-2.
 grading.require_attempted(pgrd_gradient)  # fails until pgrd_gradient is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report("pgrd_gradient", points=16)
@@ -910,10 +911,30 @@ for seed, gamma in grading.cases("pgrd_gradient", gammas=(0.5, 0.95)):
         report.require(grading.compare(dmu, dmu_ref, "dmu", atol=1e-7))
         fd = _fd(lambda th, P=M.P, f=phi, g=gamma: pgrd.pgrd_gradient(P, f, th, g, 3, 0.4)[0], theta)
         report.require(grading.compare(dmu, fd, "dmu (finite differences)", atol=1e-6))
-with report.case("fish-or-bait (5 cells), depth 3, tau 0.1 (a sharp policy): no overflow"):
+with report.case("fish-or-bait (5 cells), sharp policies (depth 3, tau 0.1; depth 2, tau 0.01, "
+                 "Q / tau up to about 1000): no overflow"):
     theta = 5 * np.random.default_rng(9).normal(size=13)
     mu_ref, dmu_ref = pgrd.pgrd_gradient(_env5.P, _phi5, theta, 0.9, 3, 0.1)
     mu, dmu = _pg_outputs(report.call(pgrd_gradient, _env5.P, _phi5, theta, 0.9, 3, 0.1), 30, 4, 13)
+    report.require(grading.compare(mu, mu_ref, "mu", atol=1e-8))
+    report.require(grading.compare(dmu, dmu_ref, "dmu", atol=1e-6))
+    # sharper still: Q / tau up to about 1000, where exp(Q / tau) overflows
+    theta = 2 * np.random.default_rng(11).normal(size=13)
+    mu_ref, dmu_ref = pgrd.pgrd_gradient(_env5.P, _phi5, theta, 0.9, 2, 0.01)
+    out = report.call(pgrd_gradient, _env5.P, _phi5, theta, 0.9, 2, 0.01)
+    mu = grading.unpack(out, "pgrd_gradient", ("mu", "dmu"))[0]
+    _Z = pgrd.planner(_env5.P, _phi5, theta, 0.9, 2) / 0.01
+    if isinstance(mu, np.ndarray) and mu.shape == (30, 4) and mu.dtype.kind == "f":
+        # exp(z) is inf above ln(max float) = 709.78 and 0 below -745.1
+        _bad = ~np.isfinite(mu).all(axis=1)
+        _over = (_Z.max(axis=1) > 709.78) | (_Z.max(axis=1) < -745.1)
+        if _bad.any() and np.array_equal(_bad, _over):
+            raise grading.GradingFailure(
+                f"mu is NaN or infinite in {_bad.sum()} of 30 states, exactly those where "
+                f"max_a Q / tau is beyond the range of np.exp (here up to {_Z.max():.4g}; exp(z) "
+                "is inf above 709.78): subtract each row's max before np.exp, softmax(z) = "
+                "softmax(z - max_b z)")
+    mu, dmu = _pg_outputs(out, 30, 4, 13)
     report.require(grading.compare(mu, mu_ref, "mu", atol=1e-8))
     report.require(grading.compare(dmu, dmu_ref, "dmu", atol=1e-6))
 report.score()

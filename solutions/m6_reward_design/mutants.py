@@ -372,6 +372,15 @@ PGRD = [
         ),
     ),
     _edit(
+        "pgrd_gradient/softmax_without_max_shift",
+        "exponentiates Q / tau without subtracting each row's max: np.exp overflows (NaN "
+        "probabilities) once Q / tau passes about 710",
+        (
+            "mu = np.exp(Z - Z.max(axis=1, keepdims=True))",
+            "mu = np.exp(Z)",
+        ),
+    ),
+    _edit(
         "pgrd_gradient/recursion_without_phi",
         "leaves the immediate reward's gradient phi out of the recursion: dQ = gamma P dV",
         ("dQ = phi + gamma * np.einsum(", "dQ = gamma * np.einsum("),
