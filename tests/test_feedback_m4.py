@@ -280,3 +280,17 @@ def test_a_failure_that_only_says_none_is_not_an_equality(masters, monkeypatch):
     )
     assert "None of the budgets binds" in hidden, hidden
     assert "with C x == d no occupancy meets them" not in hidden, hidden
+
+
+def test_a_wrong_amplification_is_not_blamed_on_the_noise(masters, monkeypatch):
+    """M^T for M makes x_{k+1} - (r + c M x_k) exceed eps, but with eps = 0 the iterates still
+    differ: the noise is not isolated, so the hidden cases do not say how to draw it."""
+    visible, hidden = _feedback(
+        masters,
+        B,
+        "ida_iterate",
+        [("amplified = r + c * M @ x", "amplified = r + c * M.T @ x")],
+        monkeypatch,
+    )
+    assert "your iterates first differ from the reference at x_1" in hidden, hidden
+    assert "each round adds one rng.uniform(-eps, eps, size=n) to A(x)" not in hidden, hidden

@@ -768,6 +768,20 @@ grading.require_attempted(ida_iterate)  # fails until ida_iterate is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report("ida_iterate", points=8)
 settings = [(0.0, 0.2), (0.5, 0.01), (0.9, 0.2), (0.99, 0.01), (0.9, 0.0)]
+
+
+def _noise_isolated(noise, r, M, c, x0, n_iter, eps, seed):
+    """Whether residuals ``noise`` above eps are the distillation error's own: with eps = 0 the
+    iterates are the reference's (A is right), and they are not c M e of the reference's draws
+    e (amplifying after distilling, x_{k+1} = A(x_k + e_k))."""
+    if eps > 0:
+        draws = np.random.default_rng(seed).uniform(-eps, eps, size=noise.shape)  # in order
+        if np.allclose(noise, c * draws @ M.T, rtol=0, atol=1e-8):
+            return False
+    xs0 = np.asarray(report.call(ida_iterate, r, M, c, x0, n_iter, 0.0,
+                                 np.random.default_rng(seed)))
+    plain = oversight.ida_iterate(r, M, c, x0, n_iter, 0.0, np.random.default_rng(seed))
+    return bool(xs0.shape == plain.shape and np.allclose(xs0, plain, rtol=0, atol=1e-8))
 for seed, (c, eps) in zip(grading.seeds("ida_iterate", 5), settings, strict=True):
     gen = np.random.default_rng(seed)
     n = 8
@@ -783,7 +797,8 @@ for seed, (c, eps) in zip(grading.seeds("ida_iterate", 5), settings, strict=True
         xs = _ida_run(r, M, c, x0, n_iter, eps, seed)
         diff = np.abs(xs - ref).max(axis=1)
         noise = xs[1:] - (r + c * xs[:-1] @ M.T)  # x_{k+1} - A(x_k): the distillation errors
-        if diff.max() > 1e-8 and np.abs(noise).max() > eps + 1e-9:
+        if diff.max() > 1e-8 and np.abs(noise).max() > eps + 1e-9 and _noise_isolated(
+                noise, r, M, c, x0, n_iter, eps, seed):
             k, j = np.unravel_index(int(np.abs(noise).argmax()), noise.shape)
             raise grading.GradingFailure(
                 f"x_{k + 1} - (r + c M x_{k}) is {noise[k, j]:.4g} in entry {j}, larger than eps "
