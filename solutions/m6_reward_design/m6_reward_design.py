@@ -1005,7 +1005,7 @@ def ellipsoid_repeated_irl(arms, task_rewards, theta_star, eps):
 
 
 # %% ellipsoid_repeated_irl__visible points=4
-# Visible tests: one cut in d = 2 by hand, a small-loss task, theta* kept on a seeded sequence.
+# Visible tests: one cut in d = 2 by hand, a small-loss task, a second task, theta* kept on a seeded sequence.
 report = grading.Report("ellipsoid_repeated_irl", points=4)
 
 
@@ -1038,6 +1038,21 @@ _r0sq = (np.sqrt(2) * 1.05) ** 2
 _g = np.array([-1.0, 1.0])
 _b = _r0sq * _g / np.sqrt(_g @ (_r0sq * _g))
 _A1 = 4 / 3 * (_r0sq * np.eye(2) - 2 / 3 * np.outer(_b, _b))  # the reference's A after the cut
+_A1_no_2 = 4 / 3 * (_r0sq * np.eye(2) - 1 / 3 * np.outer(_b, _b))  # ... with 1 / (d + 1) b b^T
+
+
+def _cut(c, A, g):
+    """The central cut of the hint (M6-5.7), for the expected values of the cases below."""
+    d = c.size
+    b = A @ g / np.sqrt(g @ A @ g)
+    return c + b / (d + 1), d**2 / (d**2 - 1) * (A - 2 / (d + 1) * np.outer(b, b))
+
+
+# two tasks in d = 2: task 1 as above; in task 2 the task reward alone prefers arm 0, but
+# after the first cut the centre's arm, best for R_t + c, is arm 1, the human's: no mistake
+_X2 = np.array([[[1.0, 0.0], [0.0, 1.0]]] * 2)
+_R2 = np.array([[0.0, 0.0], [0.1, 0.0]])
+_c2, _A2 = _cut(*_cut(np.zeros(2), _r0sq * np.eye(2), _g), _g)  # two cuts: task 2 a mistake
 
 
 def _initial_ball_message(c, A):
@@ -1064,6 +1079,10 @@ with report.case("[cut-sign] one task in d = 2, eps = 0.1: the human prefers arm
         "c <- c + b / (d + 1) with b = A g / sqrt(g^T A g) and g = x* - x = (-1, 1)")))
 with report.case("[scale] the same task: the new shape matrix is the minimal ellipsoid (M6-5.7)"):
     mistakes, c, A = _ell_outputs(report.call(ellipsoid_repeated_irl, _X1, _R1, _th1, 0.1), 2)
+    if np.allclose(A, _A1_no_2, rtol=1e-9, atol=1e-12):
+        raise grading.GradingFailure(
+            "your A is exactly 4/3 (A0 - 1/3 b b^T) = d^2 / (d^2 - 1) (A0 - 1 / (d + 1) b b^T): "
+            "the central cut (M6-5.7) subtracts 2 / (d + 1) b b^T (the factor 2 is missing)")
     report.require(grading.compare(A, _A1, "A",
                                    hint="A <- d^2 / (d^2 - 1) * (A - 2 / (d + 1) b b^T)"))
 with report.case("[threshold] the human is barely better (loss 0.05 < eps = 0.1): no mistake"):
@@ -1073,14 +1092,30 @@ with report.case("[threshold] the human is barely better (loss 0.05 < eps = 0.1)
         raise grading.GradingFailure(
             f"mistakes = {mistakes}, c = {c}: a loss of 0.05 <= eps is not a mistake, and the "
             "ellipsoid must not change")
+with report.case("two tasks in d = 2, eps = 0.1: after the first cut the agent proposes the "
+                 "human's arm"):
+    mistakes, c, A = _ell_outputs(report.call(ellipsoid_repeated_irl, _X2, _R2, _th1, 0.1), 2)
+    if mistakes == 2 and np.allclose(c, _c2, rtol=1e-9, atol=1e-12) and np.allclose(
+            A, _A2, rtol=1e-9, atol=1e-12):
+        raise grading.GradingFailure(
+            "you count 2 mistakes, and your c and A are exactly two right cuts with g = x* - x = "
+            "(-1, 1): in task 2 you proposed arm 0, the best arm for task_rewards[1] = (0.1, 0) "
+            "alone; the agent proposes the best arm for task_rewards[1] + c = "
+            f"({_R2[1, 0] + _b[0] / 3:.3f}, {_R2[1, 1] + _b[1] / 3:.3f}) (c after the first "
+            "cut), arm 1, which is also the human's: no mistake")
+    if mistakes != 1:
+        raise grading.GradingFailure(
+            f"mistakes = {mistakes}; after the first cut c = ({_b[0] / 3:.3f}, {_b[1] / 3:.3f}), "
+            "and in task 2 "
+            "the arm best for task_rewards[1] + c is the human's arm 1: exactly 1 mistake")
 _arms, _Rt, _th = _tasks(1, 4, 60)
 _ref = repeated_irl.ellipsoid_repeated_irl(
     [repeated_irl.BanditTask(X, R) for X, R in zip(_arms, _Rt, strict=True)], _th, 0.05)
 with report.case("[cut-sign] 60 seeded tasks in d = 4, eps = 0.05: theta_star stays in the ellipsoid"):
     mistakes, c, A = _ell_outputs(report.call(ellipsoid_repeated_irl, _arms, _Rt, _th, 0.05), 4)
     if not _contains(c, A, _th):
-        raise grading.GradingFailure("theta_star is outside your final ellipsoid: a cut removed "
-                                     "it", hint="check the sign of g = x* - x and the update")
+        raise grading.GradingFailure("theta_star is outside your final ellipsoid",
+                                     hint="check the sign of g = x* - x and the update")
     if mistakes != _ref.mistakes:
         raise grading.GradingFailure(f"{mistakes} mistakes; the reference makes {_ref.mistakes}")
 report.score()
@@ -1091,6 +1126,49 @@ report.score()
 grading.require_attempted(ellipsoid_repeated_irl)  # fails until ellipsoid_repeated_irl is written
 ### BEGIN HIDDEN TESTS
 report = grading.Report("ellipsoid_repeated_irl", points=14)
+
+
+def _ell_replay(arms, task_rewards, theta_star, eps, centre=True, cut=2.0):
+    """The algorithm with one known change: a proposal without the centre, or another factor
+    in the cut of the shape matrix."""
+    d = theta_star.size
+    c, A, mistakes = np.zeros(d), (np.sqrt(d) * (1 + eps / 2)) ** 2 * np.eye(d), 0
+    for X, R_t in zip(arms, task_rewards, strict=True):
+        x = X[np.argmax(X @ (R_t + c))] if centre else X[np.argmax(X @ R_t)]
+        x_star = X[np.argmax(X @ (R_t + theta_star))]
+        if (R_t + theta_star) @ (x_star - x) > eps:
+            mistakes += 1
+            g = x_star - x
+            b = A @ g / np.sqrt(g @ A @ g)
+            c = c + b / (d + 1)
+            A = d**2 / (d**2 - 1) * (A - cut / (d + 1) * np.outer(b, b))
+    return mistakes, c, A
+
+
+_ELL_CHANGES = [
+    ({"centre": False}, (
+        "an agent whose proposal ignores the centre, argmax x . task_rewards[t]: the agent "
+        "proposes the arm best for task_rewards[t] + c, its current estimate of theta")),
+    ({"cut": 1.0}, (
+        "a cut A - 1 / (d + 1) b b^T: the central cut (M6-5.7) subtracts 2 / (d + 1) b b^T "
+        "(the factor 2 is missing)")),
+]
+
+
+def _ell_changed_message(out, arms, task_rewards, theta_star, eps):
+    """Evidence, not a guess: the student's (mistakes, c, A) are exactly those of the
+    algorithm with one known change (and not the reference's)."""
+    mistakes, c, A = out
+    ref = _ell_replay(arms, task_rewards, theta_star, eps)
+    for change, words in _ELL_CHANGES:
+        m, c2, A2 = _ell_replay(arms, task_rewards, theta_star, eps, **change)
+        same_as_ref = m == ref[0] and np.allclose(c2, ref[1]) and np.allclose(A2, ref[2])
+        if not same_as_ref and m == mistakes and np.allclose(
+                c, c2, rtol=1e-9, atol=1e-12) and np.allclose(A, A2, rtol=1e-9, atol=1e-12):
+            return (f"your mistakes ({mistakes}), c and A are exactly those of {words}")
+    return None
+
+
 for k, seed in enumerate(grading.seeds("ellipsoid_repeated_irl", 5)):
     d, T, eps = [(2, 80, 0.05), (3, 100, 0.1), (6, 150, 0.05), (9, 200, 0.05), (12, 200, 0.02)][k]
     arms, Rt, th = _tasks(seed, d, T)
@@ -1099,6 +1177,7 @@ for k, seed in enumerate(grading.seeds("ellipsoid_repeated_irl", 5)):
     with report.case(f"{T} seeded tasks in d = {d}, eps = {eps} (seed={seed})"):
         mistakes, c, A = _ell_outputs(report.call(ellipsoid_repeated_irl, arms, Rt, th, eps,
                                                   check_inputs=True), d)
+        report.require(_ell_changed_message((mistakes, c, A), arms, Rt, th, eps))
         if mistakes != ref.mistakes:
             raise grading.GradingFailure(f"{mistakes} mistakes; the reference makes {ref.mistakes}")
         if mistakes > repeated_irl.mistake_bound(d, eps):

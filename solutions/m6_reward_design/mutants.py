@@ -502,6 +502,21 @@ ELLIPSOID = [
     ),
 ]
 
+ELLIPSOID += [
+    _edit(
+        "ellipsoid_repeated_irl/cut_factor_one",
+        "subtracts 1 / (d + 1) b b^T in the cut of the shape matrix instead of 2 / (d + 1) b b^T "
+        "(the factor 2 of (M6-5.7) missing)",
+        ("A - 2 / (d + 1) * np.outer(b, b)", "A - 1 / (d + 1) * np.outer(b, b)"),
+    ),
+    _edit(
+        "ellipsoid_repeated_irl/proposal_ignores_centre",
+        "proposes the arm best for the task reward alone, argmax x . R_t, ignoring the centre c "
+        "(the agent's current estimate of theta)",
+        ("x = X[np.argmax(X @ (R_t + c))]", "x = X[np.argmax(X @ R_t)]"),
+    ),
+]
+
 VARIANTS_ELLIPSOID = [
     _full(
         "ellipsoid_repeated_irl/variant_indexed_loop",
