@@ -37,6 +37,17 @@ def maxent_irl(P, phi, rho0, mu_E, gamma, horizon=None, lr=0.1, n_iter=200):
     return theta
 """
 
+IPO_SIGN_FLIPPED = """
+def ipo_loss(logp_chosen, logp_rejected, ref_chosen, ref_rejected, beta):
+    h = (logp_chosen - ref_chosen) - (logp_rejected - ref_rejected)
+    diff = h - 1.0 / (2.0 * beta)
+    g = -2.0 * diff / h.size
+    return float(np.mean(diff ** 2)), g, -g
+"""
+
+#: Mistakes that are not catalogue mutants, by ``exercise#name``.
+PLANTED = {"maxent_irl#greedy": GREEDY_MAXENT, "ipo_loss#gradient_sign_flipped": IPO_SIGN_FLIPPED}
+
 #: (assignment, mistake, phrase, whether a failure message of its exercise must contain it)
 CASES = [
     (
@@ -103,8 +114,10 @@ CASES = [
         True,
     ),
     ("m2_reward_learning", "trex_loss/sum_over_pairs", "ranks[i] <= ranks[j]", False),
-    ("m3_rlhf", "ipo_loss/target_beta_over_two", "onto the target 0.125 (= beta / 2", True),
-    ("m3_rlhf", "ipo_loss/target_one_over_beta", "onto the target 4 (= 1 / beta", True),
+    ("m3_rlhf", "ipo_loss/target_beta_over_two", "onto the target 1 (= beta / 2", True),
+    ("m3_rlhf", "ipo_loss/target_one_over_beta", "onto the target 0.5 (= 1 / beta", True),
+    # h = 0 in every entry: a right loss with a sign-flipped gradient is no other target
+    ("m3_rlhf", "ipo_loss#gradient_sign_flipped", "onto the target", False),
     ("m3_rlhf", "ipo_loss/gradient_without_two", "onto the target", False),
     ("m3_rlhf", "kto_loss/undesirable_as_desirable", "responses as desirable", True),
     ("m3_rlhf", "kto_loss/labels_swapped", "responses as desirable", False),
@@ -168,7 +181,7 @@ def _messages(assignment: str, name: str) -> list[str]:
     from course_lib import _diagnosis
 
     if "#" in name:
-        exercise, code = name.split("#")[0], {"maxent_irl#greedy": GREEDY_MAXENT}[name]
+        exercise, code = name.split("#")[0], PLANTED[name]
         cell = f"{exercise}__solution"
     else:
         mutant = {m.name: m for m in read_catalogue(assignment, REPO_ROOT).mutants}[name]

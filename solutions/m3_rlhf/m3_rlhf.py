@@ -667,6 +667,11 @@ def _ipo_target_message(out, args, beta):
     if (np.ptp(targets) > 1e-9 or abs(float(loss) - np.mean((h - c) ** 2)) > 1e-9
             or abs(c - want) < 1e-9):
         return None
+    # With h the same in every entry the loss is that of the target c and of 2 h - c: a right
+    # loss with a sign-flipped gradient looks like another target. Name it only if h varies
+    # and your loss is not already the one onto 1 / (2 beta).
+    if np.ptp(h) == 0 or abs(float(loss) - np.mean((h - want) ** 2)) <= 1e-9:
+        return None
     names = {"beta / 2": beta / 2, "1 / beta": 1 / beta, "beta": beta, "2 beta": 2 * beta,
              "0": 0.0, "1 / 2": 0.5}
     named = [n for n, v in names.items() if abs(c - v) < 1e-9]
