@@ -37,6 +37,44 @@ def maxent_irl(P, phi, rho0, mu_E, gamma, horizon=None, lr=0.1, n_iter=200):
     return theta
 """
 
+MAXENT_THETA_FROM_HALF = """
+def maxent_irl(P, phi, rho0, mu_E, gamma, horizon=None, lr=0.1, n_iter=200):
+    theta = np.full(phi.shape[2], 0.5)
+    for _ in range(n_iter):
+        _, _, pi = soft_value_iteration(P, phi @ theta, gamma, horizon=horizon)
+        D = state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)
+        theta = theta + lr * (mu_E - np.einsum("sa,sak->k", D, phi))
+    _, _, pi = soft_value_iteration(P, phi @ theta, gamma, horizon=horizon)
+    state_action_visitation(P, pi, rho0, gamma=gamma, horizon=horizon)  # a last forward pass
+    return theta
+"""
+
+MAX_MARGIN_BEST_SIGN_FLIPPED = """
+def max_margin_irl(P, phi, rho0, mu_E, gamma, eps=1e-6, max_iter=50):
+    S, A, K = phi.shape
+
+    def mu_of(pi):
+        return np.einsum("sa,sak->k", occupancy_measure(P, pi, rho0, gamma), phi)
+
+    mus = [mu_of(np.full((S, A), 1.0 / A))]
+    best_theta, best_margin = np.zeros(K), -np.inf
+    for _ in range(max_iter):
+        G = mu_E - np.array(mus)
+        theta, t = cp.Variable(K), cp.Variable()
+        cp.Problem(cp.Maximize(t), [G @ theta >= t, cp.norm(theta, 2) <= 1]).solve()
+        theta_k = theta.value / max(1.0, np.linalg.norm(theta.value))
+        value_iteration(P, phi @ theta_k, gamma)  # planned twice per iteration
+        _, pi = value_iteration(P, phi @ theta_k, gamma)
+        mu_new = mu_of(pi)
+        margin = float(theta_k @ (mu_E - mu_new))
+        if margin > best_margin:
+            best_theta, best_margin = theta_k, margin
+        if margin >= t.value - eps:
+            break
+        mus.append(mu_new)
+    return best_theta, -best_margin  # the best iterate, its margin with the sign flipped
+"""
+
 IPO_SIGN_FLIPPED = """
 def ipo_loss(logp_chosen, logp_rejected, ref_chosen, ref_rejected, beta):
     h = (logp_chosen - ref_chosen) - (logp_rejected - ref_rejected)
@@ -46,7 +84,12 @@ def ipo_loss(logp_chosen, logp_rejected, ref_chosen, ref_rejected, beta):
 """
 
 #: Mistakes that are not catalogue mutants, by ``exercise#name``.
-PLANTED = {"maxent_irl#greedy": GREEDY_MAXENT, "ipo_loss#gradient_sign_flipped": IPO_SIGN_FLIPPED}
+PLANTED = {
+    "maxent_irl#greedy": GREEDY_MAXENT,
+    "maxent_irl#theta_from_half": MAXENT_THETA_FROM_HALF,
+    "max_margin_irl#best_sign_flipped": MAX_MARGIN_BEST_SIGN_FLIPPED,
+    "ipo_loss#gradient_sign_flipped": IPO_SIGN_FLIPPED,
+}
 
 #: (assignment, mistake, phrase, whether a failure message of its exercise must contain it)
 CASES = [
@@ -67,6 +110,21 @@ CASES = [
         "m1_mdp_irl",
         "max_margin_irl/returns_last_iterate",
         "the last of the 3 thetas whose rewards your loop handed to value_iteration",
+        True,
+    ),
+    # the best iterate with its margin's sign flipped, planned twice per iteration
+    ("m1_mdp_irl", "max_margin_irl#best_sign_flipped", "return the theta with the largest", False),
+    (
+        "m1_mdp_irl",
+        "max_margin_irl#best_sign_flipped",
+        "of the 3 thetas whose rewards your loop handed to value_iteration, number 1",
+        True,
+    ),
+    ("m1_mdp_irl", "max_margin_irl#best_sign_flipped", "with theta number 1 of them", True),
+    (
+        "m1_mdp_irl",
+        "max_margin_irl/returns_last_iterate",
+        "return the theta with the largest true margin found",
         True,
     ),
     (
@@ -94,6 +152,10 @@ CASES = [
     ),
     ("m1_mdp_irl", "maxent_irl/stationary_policy", "the pi your maxent_irl passed", False),
     ("m1_mdp_irl", "maxent_irl#greedy", "has entries equal to 0", True),
+    ("m1_mdp_irl", "maxent_irl#greedy", "pass that soft policy on", True),
+    # theta starts at 0.5 and a last forward pass runs: the soft policy is passed on unchanged
+    ("m1_mdp_irl", "maxent_irl#theta_from_half", "pass that soft policy on", False),
+    ("m1_mdp_irl", "maxent_irl#theta_from_half", "the pi your maxent_irl passed", False),
     (
         "m2_reward_learning",
         "davidson_probabilities/no_half",

@@ -975,19 +975,32 @@ with report.case(f"{M.name}, gamma=0.9, max_iter=3 (stopped before convergence):
         if R_k.shape == (6, 3) and np.allclose(features @ theta_k, R_k.reshape(-1), atol=1e-9):
             pi_k = mdp.value_iteration(M.P, R_k, 0.9)[1]
             iterates.append((theta_k, float(theta_k @ (mu_E - _mu(M.P, pi_k, M.rho0, 0.9, phi)))))
-    if iterates:
-        k_best = int(np.argmax([m for _, m in iterates]))
-        best_k = iterates[k_best][1]
+    distinct = []  # the thetas in the order first handed to value_iteration, each once
+    for theta_k, m_k in iterates:
+        if not any(np.allclose(theta_k, d, atol=1e-9) for d, _ in distinct):
+            distinct.append((theta_k, m_k))
+    if distinct:
+        k_best = int(np.argmax([m for _, m in distinct]))
+        best_k, n = distinct[k_best][1], len(distinct)
         if margin < best_k - 1e-5 * (1 + abs(best_k)):
-            last = np.allclose(theta, iterates[-1][0], atol=1e-6)
-            returned = (
-                f"the last of the {len(iterates)} thetas whose rewards your loop handed to "
-                f"value_iteration (true margin {iterates[-1][1]:.6g})" if last else "a theta"
+            theta_last, margin_last = iterates[-1]
+            yours = [j for j, (d, _) in enumerate(distinct) if np.allclose(theta, d, atol=1e-6)]
+            if (np.allclose(theta, theta_last, atol=1e-6)
+                    and abs(margin - margin_last) <= 1e-5 * (1 + abs(margin_last))):
+                raise grading.GradingFailure(  # theta and margin of the last iterate
+                    f"you return margin {margin:.6g} with the last of the {n} thetas whose "
+                    f"rewards your loop handed to value_iteration (its true margin), but theta "
+                    f"number {k_best + 1} of them has the true margin {best_k:.6g}: when "
+                    "max_iter stops the loop, return the theta with the largest true margin found"
+                )
+            own = (
+                f"theta number {yours[0] + 1} of them (true margin {distinct[yours[0]][1]:.6g})"
+                if yours else "a theta none of them equals"
             )
             raise grading.GradingFailure(
-                f"you return margin {margin:.6g} with {returned}, but theta number "
-                f"{k_best + 1} of them has the true margin {best_k:.6g}: when max_iter stops "
-                "the loop, return the theta with the largest true margin found"
+                f"of the {n} thetas whose rewards your loop handed to value_iteration, number "
+                f"{k_best + 1} has the largest true margin theta @ (mu_E - mu(pi_theta)), "
+                f"{best_k:.6g}; you return margin {margin:.6g} with {own}"
             )
 report.score()
 ### END HIDDEN TESTS
@@ -1459,15 +1472,18 @@ def _soft_stage(P, R, gamma=_NO_GAMMA, temperature=1.0, horizon=None):
     if gamma is _NO_GAMMA:
         raise grading.GradingFailure("maxent_irl calls soft_value_iteration without gamma: "
                                      "pass gamma on to both stages")
-    return maxent.soft_value_iteration(P, R, gamma, temperature=temperature, horizon=horizon)
+    out = maxent.soft_value_iteration(P, R, gamma, temperature=temperature, horizon=horizon)
+    _passed["soft"] = (np.array(R, dtype=float), np.array(out[2], dtype=float))
+    return out
 
 
-_passed = {}  # the last policy maxent_irl handed to the forward pass
+_passed = {}  # the last R and pi of the backward pass; the last pi handed to the forward pass
 
 
 def _visitation_stage(P, pi, rho0, gamma=_NO_GAMMA, horizon=None):
     """The reference forward pass, standing in for your exercise 8."""
     _passed["pi"] = np.array(pi, dtype=float)
+    _passed["pi_soft"] = _passed.get("soft")  # the backward pass's (R, pi) before this one
     if gamma is _NO_GAMMA:
         raise grading.GradingFailure(
             "maxent_irl calls state_action_visitation without gamma: pass gamma on to both "
@@ -1509,8 +1525,10 @@ with report.case(f"[ascent] {M.name}, horizon=5, gamma=1, n_iter=1: one step fro
     report.require(grading.array_message(theta, "theta", (3,)))
     hint = "at theta = 0 the soft-optimal policy is uniform: theta = lr * (mu_E - mu(uniform))"
     differs = grading.compare(theta, 0.05 * (mu_E - _mu(np.zeros(3))), "theta", hint=hint)
-    seen = _passed.get("pi")
-    if differs and seen is not None and seen.shape == (5, 5, 2) and not np.allclose(seen, 0.5):
+    seen, (R_soft, pi_soft) = _passed.get("pi"), _passed.get("pi_soft") or (None, None)
+    if (differs and seen is not None and seen.shape == (5, 5, 2) and not np.allclose(seen, 0.5)
+            and R_soft is not None and not np.any(R_soft) and seen.shape == pi_soft.shape
+            and not np.allclose(seen, pi_soft)):  # R = 0 went in, another pi came out
         one_hot = int(np.isclose(seen.max(axis=-1), 1.0).sum())
         raise grading.GradingFailure(
             "at theta = 0 the soft-optimal policy (the third output of soft_value_iteration) is "
@@ -1646,8 +1664,9 @@ for seed, (gamma, T) in zip(grading.seeds("maxent_irl", 3), settings, strict=Tru
             "passing gamma and horizon to both stages"
         )
         differs = grading.compare(theta, theta_3, "theta after 3 steps", atol=1e-5, hint=hint)
-        seen = _passed.get("pi")
-        if differs and seen is not None and seen.size and seen.shape[-1] == 4 and seen.min() == 0:
+        seen, (_, pi_soft) = _passed.get("pi"), _passed.get("pi_soft") or (None, None)
+        if (differs and seen is not None and seen.size and seen.shape[-1] == 4 and seen.min() == 0
+                and pi_soft is not None and pi_soft.min() > 0):  # not the backward pass's pi
             rows = seen.reshape(-1, 4)
             one_hot = int(np.isclose(rows.max(axis=1), 1.0).sum())
             raise grading.GradingFailure(
