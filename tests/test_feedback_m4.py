@@ -226,6 +226,8 @@ def test_a_broken_scorer_is_not_told_about_the_prior(factor, masters, monkeypatc
         monkeypatch,
     )
     assert "you chose candidate 0; candidate 2 gives" in visible, visible
+    assert "you chose candidate 0; candidate 1 (action 1) is likely only" in visible, visible
+    assert "Action 0 is the most likely one" not in visible, visible
     assert "UNIFORM" not in visible + hidden, visible + hidden
     assert "the expert's choice" not in visible + hidden, visible + hidden
 
@@ -294,3 +296,21 @@ def test_a_wrong_amplification_is_not_blamed_on_the_noise(masters, monkeypatch):
     )
     assert "your iterates first differ from the reference at x_1" in hidden, hidden
     assert "each round adds one rng.uniform(-eps, eps, size=n) to A(x)" not in hidden, hidden
+
+
+def test_the_expert_choice_is_told_it_is_the_most_likely_action(masters, monkeypatch):
+    """[posterior-not-likelihood]: the most likely candidate (action 0) is candidate 2, not
+    candidate 0, so the sentence about action 0 has its evidence."""
+    ranking = (
+        "z = beta * Q[true_index]\n"
+        "    log_pi = z - logsumexp(z, axis=1, keepdims=True)\n"
+        "    return int(np.argmax(log_pi[cand_states, cand_actions].sum(axis=1)))"
+    )
+    visible, _ = _feedback(
+        masters,
+        B,
+        "pedagogic_demonstration",
+        [("return int(np.argmax(scores))", ranking)],
+        monkeypatch,
+    )
+    assert "you chose candidate 2. Action 0 is the most likely one under theta_0" in visible

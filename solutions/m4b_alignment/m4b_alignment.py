@@ -315,17 +315,22 @@ def pedagogic_demonstration(prior, Q, beta, cand_states, cand_actions, true_inde
 # prior matters.
 report = grading.Report("pedagogic_demonstration", points=3)
 _Q3 = np.array([[[1.0, 0.9, 0.0]], [[1.0, 0.0, 0.9]]])  # (M=2, S=1, A=3)
-with report.case("[posterior-not-likelihood] theta_0 is true; action 0 is its favourite, but theta_1 likes it as much"):
+# candidates (actions 2, 1, 0): the most likely action (0) is not candidate 0, which an argmax of
+# constant or NaN scores returns, and neither is the answer (candidate 1, action 1)
+with report.case("[posterior-not-likelihood] theta_0 is true, three one-step candidates (actions "
+                 "2, 1, 0); action 0 is its favourite, but theta_1 likes it as much"):
     c = report.call(pedagogic_demonstration, np.array([0.5, 0.5]), _Q3, 5.0,
-                    np.zeros((3, 1), dtype=int), np.array([[0], [1], [2]]), 0,
+                    np.zeros((3, 1), dtype=int), np.array([[2], [1], [0]]), 0,
                     substitute={"cirl_belief_update": cirl.belief_update})
     if not isinstance(c, int | np.integer):
         raise grading.GradingFailure(f"return the index as an int; got {type(c).__name__}")
     if c != 1:
+        _why = (
+            ". Action 0 is the most likely one under theta_0, but it is just as likely under "
+            "theta_1, so it leaves the posterior at (1/2, 1/2)" if int(c) == 2 else "")
         raise grading.GradingFailure(
-            f"you chose candidate {c}. Action 0 is the most likely one under theta_0, but it is "
-            "just as likely under theta_1, so it leaves the posterior at (1/2, 1/2); action 1 "
-            "is likely only under theta_0 and gives b(theta_0) = 0.99 (M4b-1.6)")
+            f"you chose candidate {c}{_why}; candidate 1 (action 1) is likely only under theta_0 "
+            "and gives b(theta_0) = 0.99 (M4b-1.6)")
 _Q4 = np.array([[[1.0, 0.0, 1.0, 2.0]], [[0.0, 0.0, 1.0, 2.0]], [[1.0, 2.0, 0.0, 2.0]]])
 # candidate 0 (action 1) teaches nothing: an argmax of constant or NaN scores is not taken for
 # the uniform-prior answer (candidate 1) or the most likely one (candidate 3)
