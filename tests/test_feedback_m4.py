@@ -314,3 +314,34 @@ def test_the_expert_choice_is_told_it_is_the_most_likely_action(masters, monkeyp
         monkeypatch,
     )
     assert "you chose candidate 2. Action 0 is the most likely one under theta_0" in visible
+
+
+@pytest.mark.parametrize("exercise", ["solve_cmdp_lp", "cocorl_policy"])
+def test_a_failure_without_none_is_not_told_the_lp_is_infeasible(exercise, masters, monkeypatch):
+    """[flow-gamma]: a call that fails with no None in sight (here a RuntimeError) is not told
+    that cvxpy found no solution; the LP without gamma, whose x.value is None, still is."""
+    visible, _ = _feedback(
+        masters,
+        A,
+        exercise,
+        [
+            (
+                "x_opt = np.maximum(x.value, 0.0).reshape(S, A)",
+                'raise RuntimeError("no solver here")',
+            )
+        ],
+        monkeypatch,
+    )
+    assert "no solver here" in visible, visible
+    assert "x.value is None" not in visible, visible
+
+
+def test_the_lp_without_gamma_is_told_it_is_infeasible(masters, monkeypatch):
+    visible, _ = _feedback(
+        masters,
+        A,
+        "solve_cmdp_lp",
+        [("F = E - gamma * P.reshape(S * A, S).T", "F = E - P.reshape(S * A, S).T")],
+        monkeypatch,
+    )
+    assert "If cvxpy found no solution (x.value is None), your LP is infeasible" in visible

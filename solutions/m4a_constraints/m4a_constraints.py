@@ -224,12 +224,17 @@ with report.case("[dual-sign] work or rest, budget 3: the multiplier of the budg
         "one more unit of budget buys one more unit of reward: lambda = 1 >= 0")))
 M, C, d = _lp_instance(11)
 with report.case(f"[flow-gamma] {M.name}, gamma=0.9, one binding budget: flow conservation"):
+    # the infeasibility sentence needs a None: used as a number (x.value) or returned as x
+    _infeasible = ("If cvxpy found no solution (x.value is None), your LP is infeasible: are "
+                   "the flow rows E - gamma P^T, with gamma?")
     try:
         out = report.call(solve_cmdp_lp, M.P, M.R, C, d, M.rho0, 0.9)
     except grading.GradingFailure as failure:
-        raise grading.GradingFailure(
-            f"{failure}. If cvxpy found no solution (x.value is None), your LP is infeasible: "
-            "are the flow rows E - gamma P^T, with gamma?") from None
+        if "'NoneType'" not in str(failure):
+            raise
+        raise grading.GradingFailure(f"{failure}. {_infeasible}") from None
+    if isinstance(out, tuple | list) and len(out) == 3 and out[0] is None:
+        raise grading.GradingFailure(f"solve_cmdp_lp returned x = None. {_infeasible}")
     x, pi, lam = _lp_outputs(out, 6, 3, 1)
     report.require(grading.flow_conservation_message(M.P, x, M.rho0, 0.9, atol=1e-6))
 with report.case(f"[budget-le] {M.name}, gamma=0.9: the expected cost stays within the budget"):
@@ -1034,6 +1039,8 @@ with report.case("[flow-gamma] one point: mu(x) must equal it, gamma = 0.9"):
         out = report.call(cocorl_policy, _M1.P, _R1, _M1.rho0, 0.9, _phi1, _points1,
                           substitute=_substitute)
     except grading.GradingFailure as failure:
+        if "'NoneType'" not in str(failure):  # no None used as a number: no sign of x.value
+            raise
         raise grading.GradingFailure(
             f"{failure}. If cvxpy found no solution (x.value is None), your LP is infeasible: "
             "two of its constraints contradict each other. Check that flow conservation "
