@@ -72,9 +72,11 @@ def _feedback(master, exercise: str, pairs, monkeypatch) -> tuple[str, str]:
     return texts["visible"], texts["hidden"]
 
 
-def test_float_roles_are_checked_for_normalised_models(master, monkeypatch):
+def test_float_roles_are_told_to_be_ints(master, monkeypatch):
     """Roles in a float array (np.zeros((T, K)) filled in) with right models: the check for
-    missing smoothing neither crashes on them nor runs when no model holds -inf."""
+    missing smoothing neither crashes on them nor runs when no model holds -inf, and every
+    case (visible and hidden) says the roles should be an int array, as the header asks,
+    instead of failing to index with them (IndexError)."""
     visible, hidden = _feedback(
         master,
         "assign_roles",
@@ -84,9 +86,11 @@ def test_float_roles_are_checked_for_normalised_models(master, monkeypatch):
         ],
         monkeypatch,
     )
-    normalised = [line for line in (visible + hidden).splitlines() if "are distributions" in line]
-    assert not normalised, visible  # the case passes: no FAILED line names it
-    assert "could not be checked: IndexError: arrays used as indices" not in visible + hidden
+    assert "Laplace smoothing" not in visible + hidden, visible + hidden
+    assert "IndexError" not in visible + hidden, visible + hidden
+    told = "roles is a float64 array; its rows are permutations of 0..2, but roles should be an int"
+    assert told in visible and told in hidden, visible + hidden
+    assert "could not be checked" not in visible + hidden, visible + hidden
 
 
 def test_a_reported_mass_of_zero_is_not_named_a_step(master, monkeypatch):

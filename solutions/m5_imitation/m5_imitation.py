@@ -937,6 +937,11 @@ def _roles_out(out, T, K, X, A, obs=None, actions=None):
         raise grading.GradingFailure(
             f"roles[{t}] = {roles[t]} is not a permutation of 0..{K - 1}: at each step every role "
             "is played by exactly one slot (solve an assignment problem)")
+    if roles.dtype.kind not in "iu":  # a permutation in every row, but not an int array
+        raise grading.GradingFailure(
+            f"roles is a {roles.dtype} array; its rows are permutations of 0..{K - 1}, but roles "
+            "should be an int array (T, K), as the exercise asks: the roles index the models "
+            "(create it with dtype=int, or return roles.astype(int))")
     return roles, np.asarray(lq, float), np.asarray(lp, float)
 
 
