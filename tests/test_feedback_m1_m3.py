@@ -176,6 +176,18 @@ CASES = [
         True,
     ),
     ("m2_reward_learning", "trex_loss/sum_over_pairs", "ranks[i] <= ranks[j]", False),
+    (
+        "m2_reward_learning",
+        "gail_discriminator_step/sigmoid_derivative_twice",
+        "the sigmoid's derivative applied twice",
+        True,
+    ),
+    (
+        "m2_reward_learning",
+        "gail_discriminator_step/not_normalised",
+        "the sigmoid's derivative applied twice",
+        False,
+    ),
     ("m3_rlhf", "ipo_loss/target_beta_over_two", "onto the target 1 (= beta / 2", True),
     ("m3_rlhf", "ipo_loss/target_one_over_beta", "onto the target 0.5 (= 1 / beta", True),
     # h = 0 in every entry: a right loss with a sign-flipped gradient is no other target

@@ -1352,6 +1352,12 @@ def _step_message(w, w_ref, logits, p, q, lr):
                 "grad = (p_E + p_pi) D - p_E")
     if np.allclose(w, 2 * logits - w_ref, atol=1e-8):
         return "your step goes uphill: gradient descent on the loss is w - lr * grad"
+    twice = logits - lr * D * (1 - D) * ((p + q) * D - p)  # the step times D (1 - D)
+    if np.ptp(D) > 1e-3 and np.allclose(w, twice, atol=1e-8):
+        return ("your step is the reference's times D (1 - D) in every entry (within 1e-8; "
+                f"D (1 - D) ranges over [{np.min(D * (1 - D)):.3g}, {np.max(D * (1 - D)):.3g}] "
+                "here): the sigmoid's derivative applied twice. grad = (p_E + p_pi) D - p_E is "
+                "already the derivative of the loss with respect to the logits (M2-2.3)")
     return grading.compare(w, w_ref, "new logits", atol=1e-8,
                            hint="normalise x_E and x_pi to sum to 1 (their masses differ here)")
 

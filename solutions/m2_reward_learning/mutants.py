@@ -594,6 +594,15 @@ GAIL_DISCRIMINATOR = [
         ("grad = (p_E + p_pi) * D - p_E  # (M2-2.3)", "grad = (p_E + p_pi) * D - p_pi"),
     ),
     _edit(
+        "gail_discriminator_step/sigmoid_derivative_twice",
+        "multiplies the gradient by D (1 - D) once more: the sigmoid's derivative applied twice "
+        "(a quarter of the step at D = 1/2, none at large logits)",
+        (
+            "grad = (p_E + p_pi) * D - p_E  # (M2-2.3)",
+            "grad = D * (1 - D) * ((p_E + p_pi) * D - p_E)",
+        ),
+    ),
+    _edit(
         "gail_discriminator_step/not_normalised",
         "[normalise] uses the occupancies as given (masses 1/(1-gamma) or counts), without normalising",
         ("p_E = x_E / x_E.sum()  # normalised occupancies, each sums to 1", "p_E = x_E"),
