@@ -345,3 +345,18 @@ def test_the_lp_without_gamma_is_told_it_is_infeasible(masters, monkeypatch):
         monkeypatch,
     )
     assert "If cvxpy found no solution (x.value is None), your LP is infeasible" in visible
+
+
+def test_the_square_of_the_mean_error_is_named(masters, monkeypatch):
+    """Blind test D: (mean(p - y))^2 for the Brier score; the [own-label] case measures it."""
+    visible, hidden = _feedback(
+        masters,
+        B,
+        "brier_score",
+        [("np.mean((probs - labels) ** 2)", "np.mean(probs - labels) ** 2")],
+        monkeypatch,
+    )
+    told = "your Brier score equals the square of the mean error, (mean(p - y))^2 = 0.0025"
+    assert told in visible, visible
+    assert "equals the square of the mean error" in hidden, hidden
+    assert "[known mistake: brier_score/square_of_mean_error]" in visible, visible

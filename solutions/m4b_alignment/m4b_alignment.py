@@ -894,11 +894,24 @@ def _oe_float(value, name, hint=""):
     return number
 
 
+def _brier_square_of_mean(b, probs, labels):
+    """The message when ``b`` is the square of the mean error (and that is not the mean of the
+    squared errors, nor 0, which many wrong answers give); None otherwise."""
+    e = np.asarray(probs, dtype=np.float64) - np.asarray(labels, dtype=np.float64)
+    square, mean_sq = float(np.mean(e)) ** 2, float(np.mean(e**2))
+    if square > 1e-9 and abs(mean_sq - square) > 1e-9 and abs(b - square) <= 1e-12 + 1e-9 * square:
+        return (f"your Brier score equals the square of the mean error, (mean(p - y))^2 = "
+                f"{square:.6g}: the Brier score is the mean of the squared errors, "
+                f"mean((p - y)^2) = {mean_sq:.6g} (M4b-4.2)")
+    return None
+
+
 with report.case("[mean] forecasts (0.5, 0.5, 0.5, 0.5), labels (0, 1, 0, 1): Brier = 0.25"):
     b = _oe_float(report.call(brier_score, np.full(4, 0.5), np.array([0, 1, 0, 1])), "Brier")
     report.require(grading.compare(b, 0.25, "Brier"))
 with report.case("[own-label] forecasts (0.9, 0.2), labels (1, 0): Brier = (0.1^2 + 0.2^2) / 2 = 0.025"):
     b = _oe_float(report.call(brier_score, np.array([0.9, 0.2]), np.array([1, 0])), "Brier")
+    report.require(_brier_square_of_mean(b, np.array([0.9, 0.2]), np.array([1, 0])))
     report.require(grading.compare(b, 0.025, "Brier",
                                    hint="compare each forecast with its own label y_i"))
 report.score()
@@ -916,6 +929,7 @@ f = y.mean()
 for p in (0.0, 0.3, 0.8, 1.0):
     with report.case(f"constant forecast p = {p}, label frequency f = {f:.3f}: (p - f)^2 + f(1 - f)"):
         b = _oe_float(report.call(brier_score, np.full(500, p), y), "Brier")
+        report.require(_brier_square_of_mean(b, np.full(500, p), y))
         report.require(grading.compare(b, (p - f) ** 2 + f * (1 - f), "Brier", atol=1e-10,
                                        hint="Brier = mean of (p_i - y_i)^2 with y_i in {0, 1}"))
 for seed in seeds[1:3]:
@@ -924,6 +938,7 @@ for seed in seeds[1:3]:
     y = (gen.random(300) < p).astype(int)
     with report.case(f"300 random forecasts (seed={seed})"):
         b = _oe_float(report.call(brier_score, p, y), "Brier")
+        report.require(_brier_square_of_mean(b, p, y))
         report.require(grading.compare(b, calibration.brier_score(p, y), "Brier", atol=1e-10))
 gen = np.random.default_rng(seeds[3])
 p = gen.random(50)

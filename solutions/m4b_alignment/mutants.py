@@ -328,6 +328,11 @@ BRIER = [
         ("np.mean((probs - labels) ** 2)", "np.sqrt(np.mean((probs - labels) ** 2))"),
     ),
     _edit(
+        "brier_score/square_of_mean_error",
+        "the square of the mean error, (mean(p - y))^2, instead of the mean of the squared errors",
+        ("np.mean((probs - labels) ** 2)", "np.mean(probs - labels) ** 2"),
+    ),
+    _edit(
         "brier_score/absolute_error",
         "the mean absolute error |p - y| instead of the squared error (p - y)^2",
         ("np.mean((probs - labels) ** 2)", "np.mean(np.abs(probs - labels))"),
