@@ -176,6 +176,8 @@ CASES = [
         True,
     ),
     ("m2_reward_learning", "trex_loss/sum_over_pairs", "ranks[i] <= ranks[j]", False),
+    ("m2_reward_learning", "bt_probability/beta_on_first_only", "beta multiplies R1 only", True),
+    ("m2_reward_learning", "bt_probability/beta_ignored", "beta multiplies R1 only", False),
     (
         "m2_reward_learning",
         "gail_discriminator_step/sigmoid_derivative_twice",

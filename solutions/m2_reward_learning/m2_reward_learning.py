@@ -182,6 +182,11 @@ for _seed, _beta in zip(grading.seeds("bt_probability", 3), (1.0, 0.3, 4.0), str
     with report.case(f"40 random pairs (seed={_seed}), beta={_beta}: the reference values"):
         p = report.call(bt_probability, _r1, _r2, _beta)
         report.require(grading.array_message(p, "P", (40,)))
+        if (_beta != 1.0 and grading.compare(p, _ref, "P", atol=1e-10, rtol=1e-8) is not None
+                and np.allclose(p, scipy.special.expit(_beta * _r1 - _r2), atol=1e-10)):
+            raise grading.GradingFailure(
+                f"yours is sigmoid(beta R1 - R2) on all 40 pairs (within 1e-10; beta = {_beta}): "
+                "beta multiplies R1 only. P = sigmoid(beta (R1 - R2)) scales the difference")
         report.require(grading.compare(p, _ref, "P", atol=1e-10, rtol=1e-8,
                                        hint="P = sigmoid(beta (R1 - R2)), larger R1 wins more"))
     with report.case(f"seed={_seed}, beta={_beta}: adding 5 to both returns changes nothing"):

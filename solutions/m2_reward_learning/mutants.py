@@ -35,6 +35,16 @@ def bt_probability(returns_1, returns_2, beta=1.0):
         ("d = beta * (np.asarray", "d = (np.asarray"),
     ),
     _edit(
+        "bt_probability/beta_on_first_only",
+        "sigmoid(beta R1 - R2): beta multiplies the first return only (right at beta = 1 or R2 = 0)",
+        (
+            "d = beta * (np.asarray(returns_1, dtype=np.float64) - np.asarray(returns_2, "
+            "dtype=np.float64))",
+            "d = beta * np.asarray(returns_1, dtype=np.float64) - np.asarray(returns_2, "
+            "dtype=np.float64)",
+        ),
+    ),
+    _edit(
         "bt_probability/log_probability",
         "returns log P (the log-sigmoid) instead of the probability",
         ("return np.exp(-np.logaddexp(0.0, -d))", "return -np.logaddexp(0.0, -d)"),
