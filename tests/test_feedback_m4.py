@@ -360,3 +360,18 @@ def test_the_square_of_the_mean_error_is_named(masters, monkeypatch):
     assert told in visible, visible
     assert "equals the square of the mean error" in hidden, hidden
     assert "[known mistake: brier_score/square_of_mean_error]" in visible, visible
+
+
+def test_an_auc_one_over_n0_too_high_is_named(masters, monkeypatch):
+    """Blind test D: the rank sum centred with n1 (n1 - 1) / 2 gives the AUC plus 1/n_0."""
+    visible, hidden = _feedback(
+        masters,
+        B,
+        "preference_auc",
+        [("n1 * (n1 + 1) / 2", "n1 * (n1 - 1) / 2")],
+        monkeypatch,
+    )
+    told = "your AUC 1.5 is the right one, 1, plus 1/n_0 = 1/2 exactly"
+    assert told in visible, visible
+    assert "plus 1/n_0 = 1/" in hidden, hidden
+    assert "[known mistake: preference_auc/centred_with_n1_minus_one]" in visible, visible

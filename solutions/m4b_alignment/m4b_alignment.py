@@ -1330,16 +1330,33 @@ def preference_auc(scores, labels):
 # %% preference_auc__visible points=2
 # Visible tests: a perfect ranking (AUC = 1), a small case with a tie, all scores equal (AUC = 1/2).
 report = grading.Report("preference_auc", points=2)
+
+
+def _auc_plus_one_over_n0(auc, expected, labels):
+    """The message when ``auc`` is the reference's plus 1/n_0 (the rank sum centred with
+    n_1 (n_1 - 1) / 2, which adds n_1 to U); None otherwise."""
+    n0 = int((np.asarray(labels) != 1).sum())
+    if n0 and abs(auc - (expected + 1 / n0)) <= 1e-9:
+        return (f"your AUC {auc:.6g} is the right one, {expected:.6g}, plus 1/n_0 = 1/{n0} "
+                "exactly: U = n_1 too many, as when the rank sum is centred with "
+                "n_1 (n_1 - 1) / 2; subtract n_1 (n_1 + 1) / 2, the smallest rank sum n_1 "
+                "positives can have (M4b-4.5)")
+    return None
+
+
 with report.case("scores (1, 2, 3, 4), labels (0, 0, 1, 1): AUC = 1"):
     auc = _oe_float(report.call(preference_auc, np.array([1.0, 2, 3, 4]), np.array([0, 0, 1, 1])),
                     "AUC")
+    report.require(_auc_plus_one_over_n0(auc, 1.0, np.array([0, 0, 1, 1])))
     report.require(grading.compare(auc, 1.0, "AUC", hint="positives above negatives give AUC = 1"))
 with report.case("[ties-half] scores (0.2, 0.5, 0.5, 0.9), labels (0, 1, 0, 1): AUC = (1 + 1/2 + 1 + 1) / 4"):
     auc = _oe_float(report.call(preference_auc, np.array([0.2, 0.5, 0.5, 0.9]),
                                 np.array([0, 1, 0, 1])), "AUC")
+    report.require(_auc_plus_one_over_n0(auc, 0.875, np.array([0, 1, 0, 1])))
     report.require(grading.compare(auc, 0.875, "AUC", hint="a tie counts 1/2"))
 with report.case("[mid-ranks] all scores equal: AUC = 1/2"):
     auc = _oe_float(report.call(preference_auc, np.zeros(6), np.array([0, 1, 1, 0, 1, 0])), "AUC")
+    report.require(_auc_plus_one_over_n0(auc, 0.5, np.array([0, 1, 1, 0, 1, 0])))
     report.require(grading.compare(auc, 0.5, "AUC", hint="every pair is a tie and counts 1/2"))
 report.score()
 
@@ -1360,6 +1377,7 @@ for seed, (n, levels) in zip(seeds, ((300, None), (300, 4), (2000, 7), (4000, No
     ties = "no ties" if levels is None else "many ties"
     with report.case(f"{n} held-out pairs, {ties} (seed={seed}): AUC = U / (n_1 n_0)"):
         auc = _oe_float(report.call(preference_auc, s, y), "AUC")
+        report.require(_auc_plus_one_over_n0(auc, expected, y))
         report.require(grading.compare(
             auc, expected, "AUC", atol=1e-10,
             hint="Count [s_pos > s_neg] + 1/2 [s_pos = s_neg] over all positive-negative pairs "

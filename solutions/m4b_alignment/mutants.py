@@ -505,6 +505,14 @@ def preference_auc(scores, labels):
         "forgets to subtract n_1 (n_1 + 1) / 2 from the rank sum",
         ("U = ranks[positive].sum() - n1 * (n1 + 1) / 2", "U = ranks[positive].sum()"),
     ),
+    _edit(
+        "preference_auc/centred_with_n1_minus_one",
+        "subtracts n_1 (n_1 - 1) / 2 from the rank sum instead of n_1 (n_1 + 1) / 2 (AUC + 1/n_0)",
+        (
+            "U = ranks[positive].sum() - n1 * (n1 + 1) / 2",
+            "U = ranks[positive].sum() - n1 * (n1 - 1) / 2",
+        ),
+    ),
 ]
 
 QUESTIONS = [
