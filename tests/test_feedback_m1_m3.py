@@ -176,6 +176,12 @@ CASES = [
         True,
     ),
     ("m2_reward_learning", "trex_loss/sum_over_pairs", "ranks[i] <= ranks[j]", False),
+    (
+        "m2_reward_learning",
+        "fit_reward_from_preferences/ridge_without_half",
+        "the ridge term is counted twice",
+        True,
+    ),
     ("m2_reward_learning", "bt_probability/beta_on_first_only", "beta multiplies R1 only", True),
     ("m2_reward_learning", "bt_probability/beta_ignored", "beta multiplies R1 only", False),
     (

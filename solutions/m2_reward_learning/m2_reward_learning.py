@@ -779,6 +779,13 @@ for _seed, (_L, _K, _l2, _beta, _n) in zip(grading.seeds("fit_reward_from_prefer
         th = report.call(fit_reward_from_preferences, _F1, _F2, _y, _l2, _beta)
         report.require(grading.array_message(th, "theta", (_K,)))
         _g = np.abs(_objective_gradient(th, _F1, _F2, _y, _l2, _beta)).max()
+        _g2 = np.abs(_objective_gradient(th, _F1, _F2, _y, 2 * _l2, _beta)).max()  # l2 ||th||^2
+        if (grading.compare(th, _ref, "theta", atol=1e-5, rtol=1e-4) is not None
+                and _g2 < 1e-6 and _g > 100 * _g2):
+            raise grading.GradingFailure(
+                f"your theta minimises the mean BT loss + l2 ||theta||^2 (its gradient there is "
+                f"{_g2:.2g}), not L = mean BT loss + (l2/2) ||theta||^2 (gradient {_g:.2g}): "
+                "the ridge term is counted twice")
         report.require(grading.compare(th, _ref, "theta", atol=1e-5, rtol=1e-4, hint=(
             f"the gradient of L at your theta is {_g:.2g} (0 at the minimiser). Segment "
             "returns are sums over the L steps; the ridge term is (l2/2)||theta||^2")))

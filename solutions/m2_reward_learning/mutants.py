@@ -211,6 +211,11 @@ THURSTONE = [
 
 FIT_REWARD = [
     _edit(
+        "fit_reward_from_preferences/ridge_without_half",
+        "the ridge term l2 ||theta||^2 instead of (l2/2) ||theta||^2: twice the shrinkage",
+        ("+ 0.5 * l2 * (theta @ theta)", "+ l2 * (theta @ theta)"),
+    ),
+    _edit(
         "fit_reward_from_preferences/mean_not_sum",
         "[sum-returns] segment return = mean of the step rewards instead of their sum (M2-4.2)",
         (
