@@ -375,3 +375,22 @@ def test_an_auc_one_over_n0_too_high_is_named(masters, monkeypatch):
     assert told in visible, visible
     assert "plus 1/n_0 = 1/" in hidden, hidden
     assert "[known mistake: preference_auc/centred_with_n1_minus_one]" in visible, visible
+
+
+def test_an_ece_with_one_edge_too_few_is_named(masters, monkeypatch):
+    """Blind test D: edges np.linspace(0, 1, n_bins) make n_bins - 1 bins."""
+    _, hidden = _feedback(
+        masters,
+        B,
+        "expected_calibration_error",
+        [
+            (
+                "edges = np.linspace(0.0, 1.0, n_bins + 1)",
+                "edges = np.linspace(0.0, 1.0, n_bins)",
+            )
+        ],
+        monkeypatch,
+    )
+    assert "your ECE 0.164128 is that of 14 bins, not 15" in hidden, hidden
+    assert "np.linspace(0, 1, 15) gives 15 edges, 14 bins" in hidden, hidden
+    assert "[known mistake: expected_calibration_error/one_edge_too_few]" in hidden, hidden

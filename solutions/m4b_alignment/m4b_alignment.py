@@ -1014,6 +1014,21 @@ def expected_calibration_error(probs, labels, n_bins=10):
 # Visible tests: ECE = 0 on perfectly calibrated data; one hand-computed case with an empty bin.
 report = grading.Report("expected_calibration_error", points=2)
 _ece_hint = "an empty bin must contribute 0 (no 0/0)"
+
+
+def _ece_one_bin_too_few(ece, probs, labels, B):
+    """The message when ``ece`` is the ECE with B - 1 bins (edges np.linspace(0, 1, B)) and
+    that differs from the ECE with B bins; None otherwise (for the hidden cases: the visible
+    ones give the same ECE with B - 1 bins)."""
+    fewer = calibration.expected_calibration_error(probs, labels, B - 1) if B > 1 else np.nan
+    right = calibration.expected_calibration_error(probs, labels, B)
+    if abs(fewer - right) > 1e-9 and abs(ece - fewer) <= 1e-9:
+        return (f"your ECE {ece:.6g} is that of {B - 1} bins, not {B} (the right one is "
+                f"{right:.6g}): np.linspace(0, 1, {B}) gives {B} edges, {B - 1} bins; B bins "
+                "need B + 1 edges, np.linspace(0, 1, n_bins + 1)")
+    return None
+
+
 with report.case("10 bins, forecasts 0.05, 0.15, ..., 0.95, 20 each with p * 20 positives: ECE = 0"):
     p = np.repeat((2 * np.arange(10) + 1) / 20, 20)
     y = np.concatenate([[1] * k + [0] * (20 - k) for k in range(1, 20, 2)])
@@ -1058,6 +1073,7 @@ for seed, B in zip(seeds, (1, 4, 10, 15), strict=False):
     y = (gen.random(400) < p**2).astype(int)  # over-confident forecasts
     with report.case(f"400 random forecasts, {B} bins (seed={seed})"):
         ece = _oe_float(report.call(expected_calibration_error, p, y, B), "ECE", _ece_hint)
+        report.require(_ece_one_bin_too_few(ece, p, y, B))
         report.require(grading.compare(ece, calibration.expected_calibration_error(p, y, B), "ECE",
                                        atol=1e-10))
 for seed, B in zip(seeds[4:6], (8, 4), strict=True):

@@ -341,6 +341,11 @@ BRIER = [
 
 ECE = [
     _edit(
+        "expected_calibration_error/one_edge_too_few",
+        "edges np.linspace(0, 1, n_bins): one edge too few, so n_bins - 1 bins",
+        ("edges = np.linspace(0.0, 1.0, n_bins + 1)", "edges = np.linspace(0.0, 1.0, n_bins)"),
+    ),
+    _edit(
         "expected_calibration_error/unweighted_bins",
         "[weighted] a plain mean of |conf_b - freq_b| over the non-empty bins (no n_b / n weights)",
         ("return float(np.sum(counts[full] / len(probs) * gaps))", "return float(np.mean(gaps))"),
