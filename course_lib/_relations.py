@@ -152,11 +152,13 @@ def _quantities(named) -> list[tuple[float, str, str]]:
     def number(name: str, value) -> bool:
         if isinstance(value, (bool, np.bool_)):
             return True
-        if isinstance(value, (int, float, np.integer, np.floating)) and not abs(value) < 1e15:
+        if isinstance(value, (int, np.integer)) and abs(int(value)) >= 10**15:
             return True  # no factor is that large (and float() of a huge int overflows)
+        if isinstance(value, (float, np.floating)) and not abs(float(value)) < 1e15:
+            return True
         if isinstance(value, (int, np.integer)) and "seed" in name:
             return True  # a seed is a number, not a count
-        if isinstance(value, (int, np.integer)) and value >= 2:  # a count: a horizon, a size
+        if isinstance(value, (int, np.integer)) and int(value) >= 2:  # a count: a horizon
             n = int(value)
             out.append((float(n), name, f"a sum where the mean over the {name} belongs?"))
             out.append(

@@ -818,13 +818,13 @@ class Report:
         strict = _diagnosis.exercise_table(self.exercise) is not None
         lines = []
         if found and self._yes_no_only():
-            words = "; or ".join(
+            perhaps = "; or ".join(
                 f"{_diagnosis.mistake(self.exercise, n)['words']} [known mistake: {n}]"
                 for n in found
             )
             lines.append(
                 "  Diagnosis: your few yes/no answers on the failed cases are those of a known "
-                f"mistake, but other mistakes give the same answers: perhaps {words}"
+                f"mistake, but other mistakes give the same answers: perhaps {perhaps}"
             )
         elif found:
             words = [_diagnosis.mistake(self.exercise, n)["words"] for n in found]
