@@ -6,7 +6,6 @@ real worker (``grade_one``) and the real nbgrader gradebook.
 
 from __future__ import annotations
 
-import os
 import tempfile
 from pathlib import Path
 
@@ -86,32 +85,12 @@ def test_pool_of_two_gives_the_same_rows_as_serial(root, samples, serial_rows):
     assert helpers.row_key(pooled) == helpers.row_key(serial_rows)
 
 
-def _crash_marks_left() -> list[Path]:
-    """The crash mark in a grading's scratch folder, at the top of the temp dir or inside a
-    batch's folder. Other tests make and delete such folders at the same time (a recursive
-    glob of the temp dir once hit one as it went, FileNotFoundError): each listing may fail."""
-
-    def listing(folder: Path) -> list[str]:
-        try:
-            return os.listdir(folder)
-        except OSError:
-            return []
-
-    tmp = Path(tempfile.gettempdir())
-    scratches = [tmp / n for n in listing(tmp) if n.startswith("course-kit-grade-")]
-    for batch_dir in (tmp / n for n in listing(tmp) if n.startswith("course-kit-batch-")):
-        scratches += [
-            batch_dir / n for n in listing(batch_dir) if n.startswith("course-kit-grade-")
-        ]
-    return [d / helpers.CRASH_MARK for d in scratches if helpers.CRASH_MARK in listing(d)]
-
-
 def test_a_crashing_worker_fails_only_its_submission(root, samples, serial_rows, monkeypatch):
     # the other submissions get a quick fake grade: this is about the pool, not grading
     monkeypatch.setattr(batch, "warm_up", helpers.light_warm_up)  # so no zygote in the pools
     rows = _grade(root, samples, workers=2, task_fn=helpers.crash_for_plus_two_fast)
     # the dead worker's scratch (a copy of the student's notebook) went with the batch's folder
-    left = _crash_marks_left()
+    left = list(Path(tempfile.gettempdir()).glob(f"course-kit-*/**/{helpers.CRASH_MARK}"))
     assert not left, left
     by_id = {r.student_id: r for r in rows}
     crashed = by_id.pop(helpers.CRASHER)
