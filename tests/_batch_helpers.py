@@ -48,23 +48,11 @@ def crash_for_plus_two(task):
     return grade_one(task)
 
 
-#: the file the crashing worker leaves in its scratch folder (no real grading names a file so)
-CRASH_MARK = "died-mid-grading.ipynb"
-
-
 def crash_for_plus_two_fast(task):
-    """A quick fake grade, except that ``plus_two`` kills the worker process in the middle
-    of its grading (its scratch folder made, a copy of the notebook in it)."""
+    """A quick fake grade, except that ``plus_two`` kills the worker process."""
     if task.student == CRASHER:
-        from autograder.grading import worker
-
-        def die(task, scratch):
-            shutil.copy(task.notebook, scratch / CRASH_MARK)
-            time.sleep(0.5)  # let the other worker be busy too
-            os._exit(17)
-
-        worker._grade = die  # this worker process only: it dies now
-        return grade_one(task)
+        time.sleep(0.5)  # let the other worker be busy too
+        os._exit(17)
     time.sleep(0.2)
     return fake_result(task)
 

@@ -6,7 +6,6 @@ real worker (``grade_one``) and the real nbgrader gradebook.
 
 from __future__ import annotations
 
-import tempfile
 from pathlib import Path
 
 import _batch_helpers as helpers
@@ -89,9 +88,6 @@ def test_a_crashing_worker_fails_only_its_submission(root, samples, serial_rows,
     # the other submissions get a quick fake grade: this is about the pool, not grading
     monkeypatch.setattr(batch, "warm_up", helpers.light_warm_up)  # so no zygote in the pools
     rows = _grade(root, samples, workers=2, task_fn=helpers.crash_for_plus_two_fast)
-    # the dead worker's scratch (a copy of the student's notebook) went with the batch's folder
-    left = list(Path(tempfile.gettempdir()).glob(f"course-kit-*/**/{helpers.CRASH_MARK}"))
-    assert not left, left
     by_id = {r.student_id: r for r in rows}
     crashed = by_id.pop(helpers.CRASHER)
     assert crashed.status == "failed to grade"

@@ -492,7 +492,6 @@ def grade_batch(
                     root=layout.root,
                     late=s.late,
                     origin=s.origin,
-                    scratch_in=Path(work),
                     **extra,
                 )
                 for s in subs

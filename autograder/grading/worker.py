@@ -98,10 +98,6 @@ class SubmissionTask:
     #: every exercise, as every grading of a student (``course-kit grade``, the submission
     #: service) does: those never set it, and a subset grading renders no feedback page.
     exercises: frozenset[str] | None = None
-    #: where the grading's scratch folder is made (``None``: the temp dir): a batch puts it
-    #: in its own folder, so a worker killed mid-grading (a crash, the OOM killer) leaves no
-    #: copy of a student's files behind once the batch ends
-    scratch_in: Path | None = None
 
     def __post_init__(self) -> None:
         if self.exercises is not None and self.feedback:
@@ -271,11 +267,8 @@ def grade_one(task: SubmissionTask, *, workdir: Path | None = None) -> GradeRow:
     """
     start = time.perf_counter()
     own = workdir is None
-    parent = task.scratch_in if task.scratch_in and Path(task.scratch_in).is_dir() else None
     scratch = (
-        Path(tempfile.mkdtemp(prefix="course-kit-grade-", dir=parent))
-        if workdir is None
-        else Path(workdir)
+        Path(tempfile.mkdtemp(prefix="course-kit-grade-")) if workdir is None else Path(workdir)
     )
     try:
         result = _grade(task, scratch)
