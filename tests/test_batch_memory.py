@@ -33,9 +33,12 @@ pytestmark = [
 
 #: four forked children and the parent each touch 500 MB: 2.5 GB under a 2 GiB limit (each
 #: one alone stays under the 2 GiB address-space limit); ``double`` is right only when all
-#: five processes came through, so whichever one the kernel stops, it loses its points
+#: five processes came through, so whichever one the kernel stops, it loses its points. The
+#: children hold their blocks until the parent has touched its own (a pipe): with a fixed
+#: sleep instead, a child on a loaded machine could end before the last block was touched,
+#: and all five came through (ci13, phase 2).
 HOG = textwrap.dedent("""\
-    import os, time
+    import os
     def _touch():
         block = bytearray(500 * 2**20)
         for i in range(0, len(block), 4096):
@@ -43,16 +46,20 @@ HOG = textwrap.dedent("""\
         return block
     def double(x):
         kids = []
+        r, w = os.pipe()
         for _ in range(4):
             pid = os.fork()
             if pid == 0:
                 try:
+                    os.close(w)
                     _touch()
-                    time.sleep(2)
+                    os.read(r, 1)  # until the parent has touched its block, or has died
                 finally:
                     os._exit(0)
             kids.append(pid)
+        os.close(r)
         block = _touch()
+        os.close(w)
         codes = [os.waitpid(pid, 0)[1] for pid in kids]
         return 2 * x if not any(codes) else None
     """)
