@@ -58,7 +58,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import logsumexp
 
 from course_lib import arrays, mdp
 from course_lib.envs.gridworld import GridWorld, make_gridworld
@@ -186,6 +185,19 @@ def _optimal_q(P, R: np.ndarray, gamma: float, tol: float = 1e-10) -> np.ndarray
     return backup(V)
 
 
+def _logsumexp(x: np.ndarray, axis: int) -> np.ndarray:
+    """Stable ``log sum exp`` along ``axis``, dimension kept (shape of ``x`` with 1 there).
+
+    ``max + log sum exp(x - max)``; a slice that is all ``-inf`` gives ``-inf``.
+    numpy only: scipy's version costs ten times as much on the small arrays of
+    a grading, where it is called thousands of times.
+    """
+    m = np.max(x, axis=axis, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    with np.errstate(divide="ignore"):
+        return m + np.log(np.sum(np.exp(x - m), axis=axis, keepdims=True))
+
+
 def human_log_policy(Q, beta: float) -> np.ndarray:
     """``log P(a | s, theta_m) = beta Q - log sum_a' exp(beta Q)`` (M4b-1.2), shape ``(M, S, A)``.
 
@@ -196,7 +208,7 @@ def human_log_policy(Q, beta: float) -> np.ndarray:
     Q = _check_Q(Q)
     beta = _check_beta(beta)
     z = beta * Q  # (M, S, A)
-    return z - logsumexp(z, axis=-1, keepdims=True)
+    return z - _logsumexp(z, axis=-1)
 
 
 # --------------------------------------------------------------------------- #
@@ -230,7 +242,7 @@ def belief_update(prior, Q, beta: float, states, actions) -> np.ndarray:
     states, actions = _check_demo(states, actions, S, A)
     log_lik = human_log_policy(Q, beta)[:, states.ravel(), actions.ravel()].sum(axis=1)  # (M,)
     log_post = log_prior + log_lik
-    return np.exp(log_post - logsumexp(log_post))
+    return np.exp(log_post - _logsumexp(log_post, axis=-1))
 
 
 def belief_trajectory(prior, Q, beta: float, states, actions) -> np.ndarray:
@@ -250,7 +262,7 @@ def belief_trajectory(prior, Q, beta: float, states, actions) -> np.ndarray:
         raise ValueError(f"belief_trajectory takes one demonstration (T,); got {states.shape}")
     steps = human_log_policy(Q, beta)[:, states, actions].T  # (T, M)
     log_post = log_prior + np.vstack([np.zeros(M), np.cumsum(steps, axis=0)])  # (T+1, M)
-    return np.exp(log_post - logsumexp(log_post, axis=1, keepdims=True))
+    return np.exp(log_post - _logsumexp(log_post, axis=1))
 
 
 def log_posteriors(prior, Q, beta: float, cand_states, cand_actions) -> np.ndarray:
@@ -271,7 +283,7 @@ def log_posteriors(prior, Q, beta: float, cand_states, cand_actions) -> np.ndarr
         raise ValueError(f"candidates must have shape (C, T); got {cs.shape}")
     log_lik = human_log_policy(Q, beta)[:, cs, ca].sum(axis=2).T  # (M, C, T) -> (C, M)
     log_post = log_prior + log_lik
-    return log_post - logsumexp(log_post, axis=1, keepdims=True)
+    return log_post - _logsumexp(log_post, axis=1)
 
 
 # --------------------------------------------------------------------------- #

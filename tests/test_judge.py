@@ -152,6 +152,48 @@ def test_decode_never_unpickles():
         decode({"t": "ndarray", "b": 0}, [buf.getvalue()])
 
 
+@pytest.mark.parametrize(
+    "value",
+    [
+        np.arange(6.0).reshape(2, 3).T,  # Fortran order
+        np.zeros((2, 0, 3), dtype=np.int8),
+        np.array(True),
+        np.array([1 + 2j, -3j]),
+        np.arange(4, dtype=">u2"),  # big-endian
+        np.float32(2.5),
+        np.array(["ab", "c"]),  # not numeric: an .npy blob
+        np.zeros(2, dtype=[("x", "<f8"), ("n", "<i4")]),  # fields: an .npy blob
+    ],
+)
+def test_arrays_round_trip_writable_with_their_dtype(value):
+    tree, blobs = encode(value)
+    assert ("dtype" in tree) == (value.dtype.kind in "biufc" and value.dtype.fields is None)
+    back = decode(tree, blobs)
+    assert type(back) is type(value) and back.dtype == value.dtype
+    assert np.array_equal(back, value)
+    if isinstance(back, np.ndarray):
+        assert back.flags.writeable and back.shape == value.shape
+
+
+@pytest.mark.parametrize(
+    "dtype, shape, nbytes, why",
+    [
+        ("O", [1], 8, "refused"),
+        ("<f8,<i4", [1], 12, "refused"),
+        ("(2,)<f8", [1], 16, "refused"),
+        ("<f8", [3], 16, "does not fit"),
+        ("<f8", [-1], 8, "malformed array shape"),
+        ("<f8", [True], 8, "malformed array shape"),
+        ("<f8", "8", 8, "malformed array shape"),
+        (8, [1], 8, "malformed array dtype"),
+        ("<f8" * 4, [1], 8, "malformed array dtype"),
+    ],
+)
+def test_raw_arrays_from_the_sandbox_are_checked(dtype, shape, nbytes, why):
+    with pytest.raises((ValueError, TypeError), match=why):
+        decode({"t": "ndarray", "b": 0, "dtype": dtype, "shape": shape}, [b"\0" * nbytes])
+
+
 def test_sandbox_object_placeholder():
     obj = SandboxObject("an object of type Foo")
     assert str(obj) == "<an object of type Foo>"

@@ -1,8 +1,13 @@
 """Plain data between the sandbox and the judge: a JSON tree plus ``.npy`` blobs, never pickle.
 
 What the sandbox sends (return values, copies of arguments, student values) is
-read here with ``np.load(allow_pickle=False)``; nothing from the sandbox is ever
-unpickled, and no method of a student's object runs in the judge.
+read here without unpickling anything and without running a method of a
+student's object in the judge. A numeric array (bool, int, uint, float,
+complex; no fields) travels as its raw bytes with its dtype string and shape in
+the tree, checked on the way in (:func:`_raw_array`); any other array as an
+``.npy`` blob read with ``np.load(allow_pickle=False)``. The raw form is the
+hot path: a grading sends thousands of small arrays, and parsing an ``.npy``
+header (``ast.literal_eval``) cost more than the data.
 """
 
 from __future__ import annotations
@@ -67,12 +72,22 @@ def encode(value, blobs: list[bytes] | None = None) -> tuple[dict, list[bytes]]:
     def npy(arr: np.ndarray) -> int:
         buf = io.BytesIO()
         np.save(buf, arr, allow_pickle=False)
-        data = buf.getvalue()
+        return blob(buf.getvalue())
+
+    def blob(data: bytes) -> int:
         counter[1] += len(data)
         if counter[1] > MAX_PLAIN_BYTES:
             raise NotPlain(f"more than {MAX_PLAIN_BYTES // 2**20} MB of data")
         blobs.append(data)
         return len(blobs) - 1
+
+    def array(tag: str, arr: np.ndarray) -> dict:
+        """``arr`` under ``tag``: raw bytes, dtype and shape if numeric, else an ``.npy`` blob."""
+        dt = arr.dtype
+        if dt.kind in _RAW_KINDS and dt.fields is None and dt.subdtype is None:
+            raw = np.ascontiguousarray(arr).tobytes()
+            return {"t": tag, "b": blob(raw), "dtype": dt.str, "shape": list(arr.shape)}
+        return {"t": tag, "b": npy(arr)}
 
     def walk(v, depth, where):
         counter[0] += 1
@@ -109,9 +124,9 @@ def encode(value, blobs: list[bytes] | None = None) -> tuple[dict, list[bytes]]:
         if t is np.ndarray:
             if v.dtype.hasobject:
                 return _fail(where, "a numpy array of Python objects (dtype object)")
-            return {"t": "ndarray", "b": npy(v)}
+            return array("ndarray", v)
         if isinstance(v, np.generic) and t.__module__ == "numpy" and t is not np.object_:
-            return {"t": "npscalar", "b": npy(np.asarray(v))}
+            return array("npscalar", np.asarray(v))
         if t in sparse:
             fmt, kind = sparse[t]
             if fmt == "coo":
@@ -132,13 +147,36 @@ def encode(value, blobs: list[bytes] | None = None) -> tuple[dict, list[bytes]]:
             arr = v.detach().cpu().numpy()
             if type(arr) is not np.ndarray or arr.dtype.hasobject:
                 return _fail(where, "a tensor that does not convert to a numpy array")
-            return {"t": "tensor", "b": npy(arr)}
+            return array("tensor", arr)
         return _fail(where, f"an object of type {type_name(t)}")
 
     def _fail(where, what):
         raise NotPlain(what + (f" (at {where})" if where else ""))
 
     return walk(value, 0, ""), blobs
+
+
+#: dtype kinds sent as raw bytes: bool, signed and unsigned int, float, complex.
+_RAW_KINDS = frozenset("biufc")
+
+
+def _raw_array(data: bytes, dtype, shape) -> np.ndarray:
+    """A writable array from raw bytes; the dtype string and shape are checked, never trusted."""
+    if type(dtype) is not str or len(dtype) > 8:
+        raise ValueError("malformed array dtype")
+    dt = np.dtype(dtype)
+    if dt.kind not in _RAW_KINDS or dt.fields is not None or dt.subdtype is not None:
+        raise ValueError(f"array dtype {dtype!r} refused")
+    if type(shape) is not list or len(shape) > _MAX_DEPTH:
+        raise ValueError("malformed array shape")
+    if not all(type(n) is int and n >= 0 for n in shape):
+        raise ValueError("malformed array shape")
+    count = 1
+    for n in shape:
+        count *= n
+    if count * dt.itemsize != len(data):
+        raise ValueError(f"array of {len(data)} bytes does not fit shape {shape} of {dtype}")
+    return np.frombuffer(data, dtype=dt, count=count).reshape(shape).copy()
 
 
 class SandboxObject:
@@ -158,6 +196,11 @@ def decode(tree: dict, blobs: list[bytes]):
 
     def load(i):
         return np.load(io.BytesIO(blobs[i]), allow_pickle=False)
+
+    def array(node):
+        if "dtype" in node:
+            return _raw_array(blobs[node["b"]], node["dtype"], node.get("shape"))
+        return load(node["b"])
 
     def walk(node):
         t = node["t"]
@@ -181,9 +224,9 @@ def decode(tree: dict, blobs: list[bytes]):
         if t == "dict":
             return {walk(k): walk(v) for k, v in node["items"]}
         if t == "ndarray":
-            return load(node["b"])
+            return array(node)
         if t == "npscalar":
-            return load(node["b"])[()]
+            return array(node)[()]
         if t == "sparse":
             import scipy.sparse as sp
 
@@ -193,7 +236,7 @@ def decode(tree: dict, blobs: list[bytes]):
                 return cls((data, (a, b)), shape=tuple(node["shape"]))
             return cls((data, a, b), shape=tuple(node["shape"]))
         if t == "tensor":
-            arr = load(node["b"])
+            arr = array(node)
             try:
                 import torch
 

@@ -162,6 +162,31 @@ def loaded_names(tree: ast.AST) -> set[str]:
     return {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
 
 
+@dataclass(frozen=True)
+class _MasterCell:
+    """A master cell parsed once: its code (``last``: a final expression's, or None) and names."""
+
+    body: types.CodeType
+    last: types.CodeType | None
+    bound: frozenset[str]
+    loaded: frozenset[str]
+
+
+@functools.lru_cache(maxsize=512)
+def _master_cell(source: str, label: str) -> _MasterCell:
+    """Cached (code objects are immutable): the judge's analysis of the cells and their run
+    both need the parse, which was a tenth of a grading's CPU for the long test cells of M3."""
+    tree = parse_cell(source)
+    bound, loaded = frozenset(bound_names(tree)), frozenset(loaded_names(tree))
+    tail = tree.body[-1] if tree.body else None
+    last = tail if isinstance(tail, ast.Expr) else None
+    if last is not None:
+        tree.body.pop()
+    body = compile(tree, label, "exec")
+    expr = None if last is None else compile(ast.Expression(last.value), label, "eval")
+    return _MasterCell(body, expr, bound, loaded)
+
+
 def run_trusted_cell(source: str, ns: dict, label: str) -> list[dict]:
     """Execute a master cell in the judge as IPython would: nbformat outputs."""
     out, err = io.StringIO(), io.StringIO()
@@ -174,14 +199,10 @@ def run_trusted_cell(source: str, ns: dict, label: str) -> list[dict]:
     ):
         warnings.simplefilter("always")
         try:
-            tree = parse_cell(source)
-            tail = tree.body[-1] if tree.body else None
-            last = tail if isinstance(tail, ast.Expr) else None
-            if last is not None:
-                tree.body.pop()
-            exec(compile(tree, label, "exec"), ns)  # noqa: S102  (master code, trusted)
-            if last is not None:
-                value = eval(compile(ast.Expression(last.value), label, "eval"), ns)  # noqa: S307
+            cell = _master_cell(source, label)
+            exec(cell.body, ns)  # noqa: S102  (master code, trusted)
+            if cell.last is not None:
+                value = eval(cell.last, ns)  # noqa: S307
         except BaseException as exc:  # noqa: BLE001
             error = exc
     text = out.getvalue()
@@ -926,19 +947,16 @@ def judge(job: JudgeJob) -> JudgeVerdict:
     setup_outputs = {}
     for cell in job.setup_cells:
         setup_outputs[cell.index] = run_trusted_cell(cell.source, ns, f"<setup cell {cell.index}>")
-    trees = {c.index: parse_cell_or_none(c.source) for c in test_cells}
-    bound = set()
-    for cell in job.setup_cells:
-        tree = parse_cell_or_none(cell.source)
-        if tree is not None:
-            bound |= bound_names(tree)
-    for tree in trees.values():
-        if tree is not None:
-            bound |= bound_names(tree)
-    wanted = set()
-    for tree in trees.values():
-        if tree is not None:
-            wanted |= loaded_names(tree)
+    setup_parsed = [_parsed(c.source, f"<setup cell {c.index}>") for c in job.setup_cells]
+    test_parsed = [_parsed(c.source, f"<test cell {c.grade_id}>") for c in test_cells]
+    bound: set[str] = set()
+    wanted: set[str] = set()
+    for parsed in setup_parsed + test_parsed:
+        if parsed is not None:
+            bound |= parsed.bound
+    for parsed in test_parsed:
+        if parsed is not None:
+            wanted |= parsed.loaded
     student_names = sorted(wanted - bound - set(dir(builtins)))
     warnings_out: list[str] = []
     allow = job.allow or {}  # a master without any allow=[...]: nothing is allowed
@@ -1008,8 +1026,8 @@ def judge(job: JudgeJob) -> JudgeVerdict:
     )
 
 
-def parse_cell_or_none(source: str):
+def _parsed(source: str, label: str) -> _MasterCell | None:
     try:
-        return parse_cell(source)
+        return _master_cell(source, label)
     except SyntaxError:
         return None

@@ -18,6 +18,7 @@ Two layers:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import socket
 import struct
@@ -189,6 +190,13 @@ def load(cls: type, data) -> Any:
     return _load(cls, data, cls.__name__)
 
 
+@functools.cache
+def _fields(cls: type) -> tuple[dict[str, Any], frozenset[str]]:
+    """A message class's resolved type hints and field names (classes do not change: cached;
+    resolving the hints was a tenth of a grading's CPU, once per message)."""
+    return typing.get_type_hints(cls), frozenset(f.name for f in dataclasses.fields(cls))
+
+
 def _load(hint, data, where: str):
     origin, args = typing.get_origin(hint), typing.get_args(hint)
     if hint is Any:
@@ -205,8 +213,7 @@ def _load(hint, data, where: str):
     if dataclasses.is_dataclass(hint):
         if not isinstance(data, dict):
             raise MessageError(f"{where}: expected an object, got {type(data).__name__}")
-        hints = typing.get_type_hints(hint)
-        names = {f.name for f in dataclasses.fields(hint)}
+        hints, names = _fields(typing.cast(type, hint))
         unknown = set(data) - names
         if unknown:
             raise MessageError(f"{where}: unknown field(s) {sorted(unknown)}")
