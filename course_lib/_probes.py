@@ -84,14 +84,17 @@ def same(a, b) -> bool:
         return False
 
 
-def _coefficients(names: Sequence[str], args: tuple, kwargs: dict) -> list[tuple[str, object]]:
+def _coefficients(
+    names: Sequence[str], args: tuple, kwargs: dict, skip: Sequence[str] = ()
+) -> list[tuple[str, object]]:
     """The probed coefficients of one call: ``(name, where)`` with ``where`` an index into
-    ``args`` or a keyword, for real scalar values only."""
+    ``args`` or a keyword, for real scalar values only, none of ``skip``."""
+    probed = PROBED - set(skip)
     found: list[tuple[str, object]] = []
     for i, value in enumerate(args):
-        if i < len(names) and names[i] in PROBED and _scalar(value):
+        if i < len(names) and names[i] in probed and _scalar(value):
             found.append((names[i], i))
-    found += [(k, k) for k, v in kwargs.items() if k in PROBED and _scalar(v)]
+    found += [(k, k) for k, v in kwargs.items() if k in probed and _scalar(v)]
     return found[:MAX_PROBED]
 
 
@@ -124,6 +127,8 @@ def insensitive_parameters(
     args: tuple,
     kwargs: dict,
     result,
+    *,
+    skip: Sequence[str] = (),
 ) -> list[tuple[str, float, float]] | None:
     """The coefficients the result did not move with: ``[(name, old, new), ...]``.
 
@@ -137,8 +142,10 @@ def insensitive_parameters(
         names: the function's positional parameter names (:func:`parameter_names`).
         args, kwargs: the failed case's call.
         result: what that call returned.
+        skip: coefficients the right answer of this case does not depend on (the test
+            says so: :meth:`course_lib.grading.Report.case`); they are not probed.
     """
-    probed = _coefficients(names, args, kwargs)
+    probed = _coefficients(names, args, kwargs, skip)
     if not probed or not continuous(result):
         return None
     try:

@@ -15,6 +15,7 @@ relation                  sentence (shortened)
 ``yours = ref + k``       "the reference plus k in every entry"
 ``yours = ref^T``         "the reference with axes i and j swapped"
 ``yours = ref / sum``     "the reference normalised along axis k" (or not normalised)
+``sums to 1 on axis j``   "normalised over the wrong index: axis j instead of k?"
 ``yours = ref shifted``   "the reference shifted by one along axis k"
 ``yours = diff / cumsum``  "the increments (running total) of the reference along axis k"
 ``yours = permuted ref``  "the same entries in reverse (another) order" (1-D only)
@@ -354,6 +355,28 @@ def _normalised(arr, ref, atol, rtol) -> str | None:
     return None
 
 
+def _other_axis(arr, ref, atol, rtol) -> str | None:
+    """The reference's slices along one axis sum to 1, the student's along another instead:
+    a distribution over the wrong index (a softmax over states instead of actions, say)."""
+    if arr.ndim < 2 or ref.size < MIN_ENTRIES or np.any(arr < -atol):
+        return None
+
+    def sums_to_one(x, axis):
+        total = x.sum(axis=axis)
+        return x.shape[axis] >= 2 and _close(total, np.ones_like(total), atol, rtol)
+
+    for k in range(ref.ndim):
+        if not sums_to_one(ref, k) or sums_to_one(arr, k):
+            continue
+        for j in range(ref.ndim):
+            if j != k and sums_to_one(arr, j) and not sums_to_one(ref, j):
+                return (
+                    f"sums to 1 along axis {j}, where the reference sums to 1 along axis {k} "
+                    f"(normalised over the wrong index: axis {j} instead of {k}?)"
+                )
+    return None
+
+
 def _shifted(arr, ref, atol, rtol) -> str | None:
     for axis in range(ref.ndim):
         n = ref.shape[axis]
@@ -422,6 +445,7 @@ _RELATIONS = (
     _offset,
     _swapped,
     _normalised,
+    _other_axis,
     _shifted,
     _cumulative,
     _log_exp,

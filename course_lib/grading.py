@@ -580,12 +580,16 @@ class Report:
             _diagnosis.RECORDER.append(self)
 
     @contextlib.contextmanager
-    def case(self, label: str) -> Iterator[None]:
+    def case(self, label: str, *, answer_ignores: Sequence[str] = ()) -> Iterator[None]:
         """One graded case; any failure inside it fails only this case.
 
         A :class:`GradingFailure` carries the message. Any other exception was
         raised by the test code on a result it could not handle (say, an index
         into an array of the wrong shape) and is reported as such.
+
+        ``answer_ignores``: coefficients the right answer of this case does not depend on
+        (``gamma`` at a look-ahead depth of 1, say). The probe (:meth:`_probe`) never asks
+        about them here: that the student's result ignores them too is no evidence.
         """
         outer, self._open = self._open, []
         outer_last, self._last = self._last, None
@@ -606,7 +610,7 @@ class Report:
                 if label in self.bare:
                     self.bare[label] = f"{_without_relation(self.bare[label])}; {echo}"
             else:  # an input handed back ignores every coefficient: nothing to probe
-                self._probe(label)
+                self._probe(label, tuple(answer_ignores))
         except Exception as exc:  # noqa: BLE001  (a check that broke on the student's value)
             self.failed.append(
                 (label, f"your result could not be checked: {type(exc).__name__}: {exc}")
@@ -663,7 +667,7 @@ class Report:
     #: probe repeats it up to four times, and a submission's time limits must stay far away
     PROBE_CALL_SECONDS = 0.25
 
-    def _probe(self, label: str) -> None:
+    def _probe(self, label: str, skip: tuple[str, ...] = ()) -> None:
         """Evidence from the first two failed cases that ended after a successful call: the
         coefficients neither result depends on (:mod:`course_lib._probes`) are named on the
         first of them. Two cases, because at a special input the right answer may not move
@@ -680,7 +684,7 @@ class Report:
 
         try:
             found = _probes.insensitive_parameters(
-                again, _probes.parameter_names(fn), tuple(args), dict(kwargs), result
+                again, _probes.parameter_names(fn), tuple(args), dict(kwargs), result, skip=skip
             )
         finally:
             self.elapsed = saved

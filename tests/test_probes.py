@@ -164,3 +164,36 @@ def test_one_failed_case_alone_names_nothing():
         out = report.call(bt_no_beta, R1, R2, 2.0)
         report.require(grading.compare(out, bt_ref(R1, R2, 2.0), "p"))
     assert report.failed and "did not change" not in report.failed[0][1]
+
+
+def test_a_coefficient_the_case_answer_ignores_is_never_asked_about():
+    """The M6 blind round's misleading case: softmax over the wrong axis at look-ahead depth 1,
+    where the right answer does not depend on gamma either. The test says so
+    (``answer_ignores``), and the probe leaves gamma alone there, without a call spent."""
+    calls = []
+
+    def softmax_wrong_axis(R, gamma, depth):  # never uses gamma: right only at depth 1
+        calls.append(gamma)
+        z = np.exp(R - R.max(axis=0))
+        return z / z.sum(axis=0)
+
+    def right(R):
+        z = np.exp(R - R.max(axis=1, keepdims=True))
+        return z / z.sum(axis=1, keepdims=True)
+
+    R = np.random.default_rng(0).normal(size=(5, 3))
+
+    def graded(ignores):
+        report = grading.Report("pgrd_gradient", points=2)
+        for label in ("first", "second"):
+            with report.case(label, answer_ignores=ignores):
+                out = report.call(softmax_wrong_axis, R, 0.9, 1)
+                report.require(grading.compare(out, right(R), "mu"))
+        return report
+
+    calls.clear()
+    told = graded(("gamma",))
+    assert len(told.failed) == 2 and all("gamma" not in m for _, m in told.failed), told.failed
+    assert calls == [0.9, 0.9]  # the two graded calls only: no probe was run
+    untold = graded(())  # the same cases without the test's word: the probe asks
+    assert "did not change at all when gamma went from 0.9 to 0.72" in untold.failed[0][1]

@@ -436,3 +436,17 @@ def test_a_few_yes_no_answers_make_a_known_mistake_a_possibility_only(monkeypatc
         report.call(lambda r: [False] * 7, 0)
         raise grading.GradingFailure("3 of 7 wrong")
     assert "match a known mistake: averages over actions" in report._failure_lines()[0]
+
+
+def test_a_distribution_over_the_wrong_axis_is_named_with_both_axes():
+    """M6 blind round E: a softmax over states (axis 0) instead of actions (axis 1)."""
+    u = np.exp(np.random.default_rng(0).normal(size=(6, 4)))
+    text = relation(u / u.sum(axis=0), u / u.sum(axis=1, keepdims=True))
+    assert text is not None and "sums to 1 along axis 0" in text and "along axis 1" in text
+    # no claim when the student's slices do not sum to 1 along any axis, or when the
+    # reference also sums to 1 along the student's axis (a doubly stochastic reference)
+    unrelated = np.random.default_rng(1).uniform(0.1, 0.2, size=(6, 4))
+    assert relation(unrelated, u / u.sum(axis=1, keepdims=True)) is None
+    doubly = np.array([[0.5, 0.3, 0.2], [0.2, 0.5, 0.3], [0.3, 0.2, 0.5]])
+    other = np.array([[0.4, 0.4, 0.2], [0.3, 0.3, 0.4], [0.3, 0.3, 0.4]])  # columns sum to 1
+    assert "wrong index" not in (relation(other, doubly) or "")

@@ -859,13 +859,15 @@ def _fd(fn, theta, h=1e-6):
     return np.stack(cols, axis=-1)
 
 
-with report.case("[depth] depth 1, tau = 1: mu is the softmax of R_theta itself"):
+with report.case("[depth] depth 1, tau = 1: mu is the softmax of R_theta itself",
+                 answer_ignores=("gamma",)):  # Q^1 = R_theta: no look-ahead, no discount
     mu, dmu = _pg_outputs(report.call(pgrd_gradient, _env.P, _phi, _theta, 0.9, 1, 1.0), 18, 4, 9)
     R_t = _phi @ _theta
     soft = np.exp(R_t - R_t.max(1, keepdims=True))
     report.require(grading.compare(mu, soft / soft.sum(1, keepdims=True), "mu", atol=1e-9, hint=(
         "Q^1 = R_theta = phi @ theta (depth 1 is one level of reward, no look-ahead)")))
-with report.case("[tau] depth 1, tau = 0.5: dmu against finite differences of your mu"):
+with report.case("[tau] depth 1, tau = 0.5: dmu against finite differences of your mu",
+                 answer_ignores=("gamma",)):
     mu, dmu = _pg_outputs(report.call(pgrd_gradient, _env.P, _phi, _theta, 0.9, 1, 0.5), 18, 4, 9)
     fd = _fd(lambda th: report.call(pgrd_gradient, _env.P, _phi, th, 0.9, 1, 0.5)[0], _theta)
     report.require(grading.compare(dmu, fd, "dmu", atol=1e-6, hint=(
@@ -894,7 +896,8 @@ _phi5 = _env5.features("hunger+carry")
 for depth, tau, seed in [(1, 0.3, 1), (2, 1.0, 2), (3, 0.5, 3), (4, 0.2, 4), (5, 2.0, 5)]:
     theta = np.random.default_rng(seed).normal(size=13)
     mu_ref, dmu_ref = pgrd.pgrd_gradient(_env5.P, _phi5, theta, 0.9, depth, tau)
-    with report.case(f"fish-or-bait (5 cells), depth {depth}, tau {tau}, random theta (seed={seed})"):
+    with report.case(f"fish-or-bait (5 cells), depth {depth}, tau {tau}, random theta (seed={seed})",
+                     answer_ignores=("gamma",) if depth == 1 else ()):
         mu, dmu = _pg_outputs(report.call(pgrd_gradient, _env5.P, _phi5, theta, 0.9, depth, tau,
                                           check_inputs=True), 30, 4, 13)
         report.require(grading.compare(mu, mu_ref, "mu", atol=1e-8))
