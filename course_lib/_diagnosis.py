@@ -257,8 +257,23 @@ def _agrees(student: list, stored: list, reference: list | None) -> bool:
 
 #: A mistake that agrees on all failed cases but one still diagnoses when it agrees on at least
 #: this many (a near-tie, an argmax between equal values, can break differently in the
-#: student's process); the message then says "all but one".
+#: student's process); the message then says "all but one". Cases whose results are all
+#: zeros do not count (:func:`_informative`).
 NEAR_MIN = 3
+
+
+def _informative(fps: list) -> bool:
+    """Whether a case's results say something: a result of zeros (a vector of them, or
+    nothing at all) agrees with every mistake that also gives zeros there, so it does not count
+    towards a near match (blind round E: a minimum-norm input, u = 0 in every case, was
+    near-matched to a different mistake whose u is 0 in most of them)."""
+    for fp in fps:
+        if isinstance(fp, str):
+            continue
+        vec = fp[1].data if isinstance(fp[1], Reduced) else np.asarray(fp[1], dtype=np.float64)
+        if np.any(np.isfinite(vec) & (vec != 0)):
+            return True
+    return False
 
 
 @overload
@@ -290,7 +305,13 @@ def diagnose_with(
         ]
         if all(ok):
             found.append(name)
-        elif len(ok) - sum(ok) == 1 and sum(ok) >= NEAR_MIN:
+        elif (
+            len(ok) - sum(ok) == 1
+            and sum(
+                _informative(fps) for fps, agree in zip(keys.values(), ok, strict=True) if agree
+            )
+            >= NEAR_MIN
+        ):
             near.append(name)
     names = found or near
     return (names, bool(near) and not found) if detail else names

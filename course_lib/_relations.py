@@ -138,11 +138,14 @@ def _quantities(named) -> list[tuple[float, str, str]]:
             out.append((1 - x, f"1 - {name}", f"one factor 1 - {name} too many?"))
             out.append((1 / (1 - x), f"1/(1 - {name})", f"a factor 1 - {name} missing?"))
 
+    seen: list[tuple[int, str]] = []  # (length, of what): for ratios of two lengths
+
     def lengths(name: str, shape: tuple[int, ...]) -> None:
         for axis, n in enumerate(shape):
             if n < 2:
                 continue
             where = f"axis {axis} of {name}" if len(shape) > 1 else name
+            seen.append((n, where))
             out.append(
                 (float(n), f"the length of {where}", "a sum over it where the mean belongs?")
             )
@@ -185,6 +188,18 @@ def _quantities(named) -> list[tuple[float, str, str]]:
         for attr, inner in sorted(vars(owner).items()):
             if not attr.startswith("_"):
                 number(f"{name}.{attr}", inner)
+    # a mean over one array's axis where another's belongs (a regulariser divided by the
+    # batch size B instead of its own B'): the factor is the ratio of the two lengths
+    for m, top in seen[:8]:
+        for n, bottom in seen[:8]:
+            if m != n:
+                out.append(
+                    (
+                        m / n,
+                        f"the length of {top} over the length of {bottom}",
+                        f"a division by the length of {bottom} where that of {top} belongs?",
+                    )
+                )
     return out
 
 
@@ -361,15 +376,18 @@ def _other_axis(arr, ref, atol, rtol) -> str | None:
     if arr.ndim < 2 or ref.size < MIN_ENTRIES or np.any(arr < -atol):
         return None
 
-    def sums_to_one(x, axis):
+    def sums_to_one(x, axis, singleton=False):
         total = x.sum(axis=axis)
-        return x.shape[axis] >= 2 and _close(total, np.ones_like(total), atol, rtol)
+        if x.shape[axis] < (1 if singleton else 2):
+            return False
+        return _close(total, np.ones_like(total), atol, rtol)
 
     for k in range(ref.ndim):
         if not sums_to_one(ref, k) or sums_to_one(arr, k):
             continue
         for j in range(ref.ndim):
-            if j != k and sums_to_one(arr, j) and not sums_to_one(ref, j):
+            # an axis of length 1 (one state): normalising over it makes every entry 1
+            if j != k and sums_to_one(arr, j, singleton=True) and not sums_to_one(ref, j, True):
                 return (
                     f"sums to 1 along axis {j}, where the reference sums to 1 along axis {k} "
                     f"(normalised over the wrong index: axis {j} instead of {k}?)"

@@ -574,6 +574,10 @@ class Report:
     _probed: int = field(default=0, repr=False)
     #: the first probed case: (its index in ``failed``, its label, what it found)
     _pending: tuple | None = field(default=None, repr=False)
+    #: ids of open cases' output lists with a result that is not a bool (during the case)
+    _not_bool: set = field(default_factory=set, repr=False)
+    #: labels of the cases whose every result was a bool (True/False, not a 0/1 number)
+    _bool_cases: set = field(default_factory=set, repr=False)
 
     def __post_init__(self) -> None:
         if _diagnosis.RECORDER is not None:
@@ -618,6 +622,9 @@ class Report:
         else:
             self.passed.append(label)
         finally:
+            if self._open and id(self._open) not in self._not_bool:
+                self._bool_cases.add(label)
+            self._not_bool.discard(id(self._open))
             self.outputs[label], self._open = self._open, outer
             self._last = outer_last
 
@@ -661,6 +668,8 @@ class Report:
             self._last = (fn, args, kwargs, substitute, result, self.elapsed - before)
             self._cell_last = self._last
             self._cell_calls += 1
+            if type(result) not in (bool, np.bool_):
+                self._not_bool.add(id(self._open))
         return result
 
     #: a failed case's call is probed only when it took less CPU than this (seconds): the
@@ -803,15 +812,19 @@ class Report:
         :data:`YES_NO_EVIDENCE` in all): many different mistakes give the same few answers
         (M6's consistency check: dropping gamma answers as averaging over actions does), so
         a match with a known mistake is a possibility, not a diagnosis."""
+        return 0 < self._yes_no_answers() <= self.YES_NO_EVIDENCE
+
+    def _yes_no_answers(self) -> int:
+        """How many values the failed cases returned when all are yes/no (0/1), else 0."""
         values = []
         for label, _ in self.failed:
             for fp in self.outputs.get(label, []):
                 if isinstance(fp, tuple):
                     values.append(np.asarray(fp[1], dtype=np.float64))
         if not values:
-            return False
+            return 0
         vec = np.concatenate(values)
-        return 0 < vec.size <= self.YES_NO_EVIDENCE and bool(np.all((vec == 0) | (vec == 1)))
+        return int(vec.size) if bool(np.all((vec == 0) | (vec == 1))) else 0
 
     def _failure_lines(self) -> list[str]:
         """The diagnosis first, then the failed cases (tags and hints only where confirmed)."""
@@ -821,7 +834,15 @@ class Report:
         found, confirmed = self.diagnosis()
         strict = _diagnosis.exercise_table(self.exercise) is not None
         lines = []
-        if found and self._yes_no_only():
+        one_bit = self._yes_no_answers() == 1 and all(
+            label in self._bool_cases for label, _ in self.failed
+        )
+        if found and one_bit:  # one True/False: every mistake that flips it agrees
+            lines.append(
+                "  Diagnosis: a single yes/no answer differs from the reference's, and one "
+                "answer cannot tell mistakes apart; the lines below say what differs"
+            )
+        elif found and self._yes_no_only():
             perhaps = "; or ".join(
                 f"{_diagnosis.mistake(self.exercise, n)['words']} [known mistake: {n}]"
                 for n in found

@@ -233,3 +233,72 @@ def test_feedback_of_a_graded_submission_shows_the_diagnosis_first(tmp_path):
     text = html.unescape(re.sub(r"<[^>]+>", "", row.feedback_html))
     start = text.index("ellipsoid_repeated_irl: 1 of 7 cases passed")
     assert text.index("Diagnosis:", start) < text.index("FAILED", start)
+
+
+NEAR_CASES = [
+    np.array([1.0, 2.0]),
+    np.array([3.0, -1.0]),
+    np.array([0.5, 4.0]),
+    np.array([2.0, 2.0]),
+]
+
+
+def _near_report(fn):
+    report = grading.Report("half", points=4)
+    for i, x in enumerate(NEAR_CASES):
+        with report.case(f"case {i}"):
+            report.require(grading.compare(report.call(fn, x), x / 2, "y"))
+    return report
+
+
+def _near_table(tmp_path, monkeypatch, mutants):
+    ref = _near_report(lambda x: x / 2)
+    entry = {
+        "hash": "x",
+        "visible": [],
+        "reference": {
+            _diagnosis.case_key(4, label): [_diagnosis.encode(f) for f in fps]
+            for label, fps in ref.outputs.items()
+        },
+        "mutants": {},
+    }
+    for name, fn in mutants.items():
+        report = _near_report(fn)
+        failed = {label for label, _ in report.failed}
+        entry["mutants"][name] = {
+            "words": name,
+            "tag": None,
+            "cases": {
+                _diagnosis.case_key(4, label): {
+                    "fail": label in failed,
+                    "out": [_diagnosis.encode(f) for f in fps],
+                }
+                for label, fps in report.outputs.items()
+            },
+        }
+    path = tmp_path / "fingerprints.json"
+    path.write_text(json.dumps({"version": 1, "exercises": {"half": entry}}))
+    monkeypatch.setenv("COURSE_KIT_FINGERPRINTS", str(path))
+
+
+def test_a_near_match_needs_results_that_are_not_all_zeros(tmp_path, monkeypatch):
+    """Blind round E (M4a): a student whose answer is 0 in every case was told, on "all failed
+    cases but one", that they made a different mistake whose answer is 0 in most cases. Zeros
+    agree with any such mistake: they no longer count towards a near match."""
+
+    def zero_but_last(x):  # the known mistake: 0, except where both entries are equal
+        return x if x[0] == x[1] else np.zeros_like(x)
+
+    def same_but_last(x):  # the known mistake: x itself, except there
+        return 3 * x if x[0] == x[1] else x
+
+    _near_table(tmp_path, monkeypatch, {"half/zeros": zero_but_last, "half/same": same_but_last})
+
+    def failed_of(fn):
+        report = _near_report(fn)
+        return {label: report.outputs[label] for label, _ in report.failed}
+
+    zeros = failed_of(lambda x: np.zeros_like(x))  # the student: zeros everywhere
+    assert _diagnosis.diagnose_detail("half", 4, zeros) == ([], False)
+    same = failed_of(lambda x: x)  # positive control: informative results still near-match
+    assert _diagnosis.diagnose_detail("half", 4, same) == (["half/same"], True)

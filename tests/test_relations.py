@@ -443,6 +443,9 @@ def test_a_distribution_over_the_wrong_axis_is_named_with_both_axes():
     u = np.exp(np.random.default_rng(0).normal(size=(6, 4)))
     text = relation(u / u.sum(axis=0), u / u.sum(axis=1, keepdims=True))
     assert text is not None and "sums to 1 along axis 0" in text and "along axis 1" in text
+    # one state (M1's blind round E): a softmax over the states makes every entry 1
+    one = relation(np.ones((1, 2)), np.array([[0.25, 0.75]]))
+    assert one is not None and "sums to 1 along axis 0" in one
     # no claim when the student's slices do not sum to 1 along any axis, or when the
     # reference also sums to 1 along the student's axis (a doubly stochastic reference)
     unrelated = np.random.default_rng(1).uniform(0.1, 0.2, size=(6, 4))
@@ -450,3 +453,32 @@ def test_a_distribution_over_the_wrong_axis_is_named_with_both_axes():
     doubly = np.array([[0.5, 0.3, 0.2], [0.2, 0.5, 0.3], [0.3, 0.2, 0.5]])
     other = np.array([[0.4, 0.4, 0.2], [0.3, 0.3, 0.4], [0.3, 0.3, 0.4]])  # columns sum to 1
     assert "wrong index" not in (relation(other, doubly) or "")
+
+
+def test_a_single_yes_no_answer_names_no_mistake(monkeypatch):
+    """Blind round E (M4a): a hull test with a loose tolerance answered True for one point just
+    outside, as the known mistake "an inequality instead of an equality" does; one flipped
+    answer agrees with every mistake that flips it, so no mistake is named, not even "perhaps"."""
+    from course_lib import _diagnosis, grading
+
+    monkeypatch.setattr(_diagnosis, "diagnose_detail", lambda *a: (["ex/inequality"], False))
+    monkeypatch.setattr(
+        _diagnosis, "mistake", lambda ex, n: {"words": "an inequality", "tag": "ineq"}
+    )
+    monkeypatch.setattr(_diagnosis, "exercise_table", lambda ex: {"mutants": {}})
+    report = grading.Report("ex", 2)
+    with report.case("[ineq] a point next to the hull"):
+        if report.call(lambda mu: True, 0) is not False:
+            raise grading.GradingFailure("mu is outside; you returned True", hint="an equality")
+    lines = report._failure_lines()
+    assert "a single yes/no answer" in lines[0] and "inequality" not in lines[0], lines
+    assert report.diagnosis()[1] == set()
+
+
+def test_a_factor_equal_to_the_ratio_of_two_lengths_is_named(ref):
+    """Blind round E (M3): SLiC-HF's regulariser gradient divided by B (the comparisons)
+    instead of B' (its own targets) is B'/B times the right one."""
+    named = [("margins", np.zeros(2)), ("targets", np.zeros(3)), ("lam", 0.1)]
+    text = explain_factor(_factor_line(1.5, ref), named)
+    assert "the length of targets over the length of margins" in text, text
+    assert "a division by the length of margins where that of targets belongs?" in text

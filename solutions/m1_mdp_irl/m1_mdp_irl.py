@@ -1099,8 +1099,17 @@ def _one_state_message(R, gamma, tau, V, Q, pi):
             f"your V = {V[0]:.6g} is max_a Q, the hard maximum of your Q; the soft maximum "
             f"tau log sum_a exp(Q / tau) is {soft[0]:.6g} (M1-4.3)"
         )
+    no_tau = tau * logsumexp(Q, axis=1)  # the / tau inside the log-sum-exp left out
+    if tau != 1 and np.allclose(V, no_tau, rtol=1e-9, atol=0) and not np.allclose(V, soft):
+        return (
+            f"your V = {V[0]:.6g} is tau log sum_a exp(Q) of your Q, without the / tau inside; "
+            f"the soft maximum tau log sum_a exp(Q / tau) is {soft[0]:.6g} (M1-4.3)"
+        )
     unnormalised = not np.allclose(pi.sum(axis=1), 1, atol=1e-6)
-    if tau != 1 and unnormalised and np.allclose(pi, np.exp(Q - V[:, None]), atol=1e-6):
+    informative = np.abs(pi).max() > 1e-6  # entries that underflowed to 0 match any formula
+    if tau != 1 and unnormalised and informative and np.allclose(
+        pi, np.exp(Q - V[:, None]), rtol=1e-6, atol=1e-12
+    ):
         return (
             f"your pi = {np.round(pi[0], 5).tolist()} is exp(Q - V) without the / tau; at "
             f"temperature {tau:g} its entries sum to {pi.sum():.4g}, not 1: "

@@ -968,8 +968,9 @@ with report.case("[optimal-not-greedy] two slots, costs [[1, 2], [1, 100]]: the 
     if roles[0].tolist() != [1, 0]:
         raise grading.GradingFailure(
             f"roles = {roles[0].tolist()} costs {_step_costs(_obs2, _act2, _lq2, _lp2, roles)[0]:g}"
-            "; [1, 0] costs 3: minimise the total cost over all one-to-one assignments "
-            "(not slot by slot, and not the largest cost)")
+            "; [1, 0] costs 3: the roles minimise the total cost over all one-to-one "
+            "assignments, slot i in role k costing -(log_q[k, o_i] + log_pi[k, o_i, a_i]); "
+            "here log_pi is 0 and log_q alone sets the costs")
 with report.case("[one-role-each] [minimise-cost] a shuffled team of 3 roles: optimal "
                  "assignments at every step"):
     _obs3, _act3, _roles3 = role_assignment.role_team_data(5, 10, np.random.default_rng(3))
