@@ -313,17 +313,26 @@ def _complement(arr, ref, atol, rtol) -> str | None:
     )
 
 
+def _accumulates(x: np.ndarray, axis: int, atol: float) -> bool:
+    """Two or more non-zero steps in one slice along ``axis``: a running total that adds up."""
+    return int(np.count_nonzero(np.abs(x) > 10 * atol, axis=axis).max()) >= 2
+
+
 def _cumulative(arr, ref, atol, rtol) -> str | None:
     for axis in range(ref.ndim):
         if ref.shape[axis] < MIN_AXIS:
             continue
         where = f" along axis {axis}" if ref.ndim > 1 else ""
-        if _close(arr, np.diff(ref, axis=axis, prepend=0.0), atol, rtol):
+
+        # (a gradient that is -1/B everywhere against one that is -1/B in its first entry and
+        # 0 after it "is the running total" by accident: blind round E, M3's clamped hinge)
+        steps = np.diff(ref, axis=axis, prepend=0.0)
+        if _accumulates(arr, axis, atol) and _close(arr, steps, atol, rtol):
             return (
                 f"equals the step-by-step increments of the reference{where} (the reference "
                 "is their running total)"
             )
-        if _close(arr, np.cumsum(ref, axis=axis), atol, rtol):
+        if _accumulates(ref, axis, atol) and _close(arr, np.cumsum(ref, axis=axis), atol, rtol):
             return (
                 f"is the running total of the reference{where} (the reference is the "
                 "per-step amount)"

@@ -482,3 +482,11 @@ def test_a_factor_equal_to_the_ratio_of_two_lengths_is_named(ref):
     text = explain_factor(_factor_line(1.5, ref), named)
     assert "the length of targets over the length of margins" in text, text
     assert "a division by the length of margins where that of targets belongs?" in text
+
+
+def test_a_running_total_needs_two_steps_that_add_up():
+    """Blind round E (M3): an unclamped hinge gradient, -1/B in every entry, against the right
+    one, -1/B in its first entry and 0 after, was "the running total of the reference"."""
+    assert relation(np.full(4, -0.5), np.array([-0.5, 0.0, 0.0, 0.0])) is None
+    assert "running total" in relation(np.cumsum([1.0, 2, 3, 4]), np.array([1.0, 2, 3, 4]))
+    assert "increments" in relation(np.array([1.0, 2, 3, 4]), np.cumsum([1.0, 2, 3, 4]))

@@ -696,10 +696,17 @@ with report.case("[discount] one trajectory of T = 3 steps, gamma = 0.5, one-hot
     steps = [1, 2, 4]  # the one-hot index 2 s + a of the pair visited at t = 0, 1, 2
     others = np.delete(np.asarray(mu, dtype=float), steps)
     if grading.compare(mu, first, "mu_E") and np.allclose(others, 0, atol=1e-9):
-        weights = ", ".join(f"{w:.4g}" for w in np.asarray(mu, dtype=float)[steps])
+        mine = np.asarray(mu, dtype=float)[steps]
+        weights = ", ".join(f"{w:.4g}" for w in mine)
+        ratio = mine / np.array([1.0, 0.5, 0.25])
+        same = np.allclose(ratio, ratio[0], rtol=1e-9) and not np.isclose(ratio[0], 1)
+        factor = {1 / 3: "1/T = 1/3 (a mean over the T = 3 steps where their discounted sum "
+                         "belongs?)", 3.0: "T = 3"}
+        said = next((f"; each is {w} times the expected weight" for c, w in factor.items()
+                     if same and np.isclose(ratio[0], c, rtol=1e-9)), "")
         raise grading.GradingFailure(
             f"with one-hot (s, a) features mu_E lists the weight of each step: yours weights "
-            f"steps t = 0, 1, 2 by {weights}, expected 1, 0.5, 0.25",
+            f"steps t = 0, 1, 2 by {weights}, expected 1, 0.5, 0.25{said}",
             hint=hint,
         )
     report.require(grading.compare(mu, first, "mu_E", hint=hint))
@@ -1328,6 +1335,12 @@ with report.case("[discount-d] chain 0 -> 1 -> 2 -> 2, horizon = 4, gamma = 0.5:
     if np.allclose(D, [[1.0], [1.0], [2.0]]):
         raise grading.GradingFailure("D = (1, 1, 2) is the undiscounted count: multiply the "
                                      "propagated mass by gamma, d_{t+1} = gamma sum x_t P (M1-4.5)")
+    for n_terms in (3, 5):  # one step too few or too many: the total mass says which
+        if np.isclose(np.sum(D), sum(0.5**t for t in range(n_terms)), rtol=1e-9, atol=0):
+            raise grading.GradingFailure(
+                f"D sums to {np.sum(D):.6g} = sum of gamma^t over {n_terms} steps t = 0, ..., "
+                f"{n_terms - 1}; a horizon of T = 4 has exactly 4 steps, t = 0, ..., 3 "
+                "(total 1.875)")
     report.require(grading.compare(D, [[1.0], [0.5], [0.375]], "D"))
 M = grading.random_mdp(5, n_states=5, n_actions=3)
 pi = grading.random_policy(5, 5, 3)

@@ -591,6 +591,11 @@ report = grading.Report("thurstone_probability", points=1)
 with report.case("[sqrt2] returns [0, sqrt(2)] vs [0, 0], sigma = 1"):
     p = report.call(thurstone_probability, np.array([0.0, np.sqrt(2)]), np.zeros(2))
     report.require(grading.array_message(p, "P", (2,)))
+    if np.isclose(np.asarray(p, dtype=float)[0], 1 / np.sqrt(2 * np.pi), rtol=1e-9):
+        raise grading.GradingFailure(
+            f"for equal returns your P is {float(np.asarray(p)[0]):.6g} = 1/sqrt(2 pi), the "
+            "normal density at 0; a preference probability there is 1/2, the normal CDF Phi(0) "
+            "(scipy.special.ndtr), not its density (M2-3.6)")
     report.require(grading.compare(p, [0.5, scipy.special.ndtr(1.0)], "P",
                                    hint="the noise of a difference has std sqrt(2) sigma"))
 with report.case("[normal-cdf] returns [1] vs [0], sigma = 1 / sqrt(2): P = Phi(1) = 0.841"):

@@ -1553,9 +1553,20 @@ def _slic_check(args, delta, lam, hint=""):
             f"enters with a plus sign; (M3x-4.1) subtracts it, L = mean hinge - lam "
             f"mean(logp_reg) = {want[0]:.6g} (here lam mean(logp_reg) = {reg:.6g})", hint=hint
         )
+    margin = np.asarray(args[0], dtype=float) - np.asarray(args[1], dtype=float)
+    idle = delta - margin < -1e-9  # comparisons whose hinge max(0, delta - margin) is clamped
     for got, ref, name in zip(out, want, _SLIC_NAMES, strict=True):
         if name != "loss":
             report.require(grading.array_message(got, name, ref.shape))
+        if name in ("grad_chosen", "grad_rejected") and idle.any() and np.shape(got) == idle.shape:
+            moved = np.abs(np.asarray(got, dtype=float)[idle]) > 1e-12
+            if moved.any():
+                k = int(np.flatnonzero(idle)[np.argmax(moved)])
+                raise grading.GradingFailure(
+                    f"your {name}[{k}] is {float(np.asarray(got)[k]):.6g}, but comparison {k} has "
+                    f"margin {margin[k]:.6g} > delta = {delta:g}: its hinge max(0, delta - "
+                    "margin) is 0 there and does not move with the log-probabilities, so its "
+                    "gradient is 0 (the hinge's derivative is 0 where it is clamped)", hint=hint)
         report.require(grading.compare(got, ref, name, atol=1e-10, hint=hint))
     return out
 

@@ -582,6 +582,12 @@ def _debate_rates(T_values, q, n_trials, seed):
 
 with report.case("T = 1, q = 0.3, 40,000 trials: the error rate is about q"):
     rate = _debate_rates(np.array([1]), 0.3, 40_000, 0)
+    if rate[0] in (0.0, 1.0):  # no trial decides otherwise: the rule ignores the claim
+        right = "also when the one claim is right" if rate[0] == 1 else "even when it is wrong"
+        raise grading.GradingFailure(
+            f"with a single claim your judge errs in {'every' if rate[0] == 1 else 'no'} trial, "
+            f"{right}: with T = 1 it errs exactly when that claim is wrong (1 wrong claim of 1 "
+            "reaches T/2 = 0.5), so the rate is about q = 0.3")
     if abs(rate[0] - 0.3) > 0.01:
         raise grading.GradingFailure(
             f"with a single claim the judge errs with probability q = 0.3; you got {rate[0]:.4f}")
@@ -1219,6 +1225,10 @@ with report.case("[p-equal-one] 4 bins, forecasts (0.1, 0.2, 0.9, 1.0, 0.95), la
     report.require(grading.compare(counts, [2, 0, 0, 3], "counts",
                                    hint="p = 1.0 belongs to the last bin"))
     report.require(grading.compare(conf[[0, 3]], [0.15, 0.95], "confidence of bins 0 and 3"))
+    if np.allclose(np.asarray(freq, dtype=float)[[0, 3]], [1 / 5, 2 / 5]):
+        raise grading.GradingFailure(
+            "your frequencies of bins 0 and 3 are 1/5 and 2/5: the positives of each bin over "
+            "all n = 5 forecasts; a bin's frequency is over its own forecasts: 1/2 and 2/3")
     report.require(grading.compare(freq[[0, 3]], [0.5, 2 / 3], "frequency of bins 0 and 3"))
 report.score()
 
@@ -1344,19 +1354,23 @@ def preference_auc(scores, labels):
 
 
 # %% preference_auc__visible points=2
-# Visible tests: a perfect ranking (AUC = 1), a small case with a tie, all scores equal (AUC = 1/2).
+# Visible tests: a perfect ranking (AUC = 1), a small case with a tie, 3 positives and 2 negatives, all scores equal (AUC = 1/2).
 report = grading.Report("preference_auc", points=2)
 
 
 def _auc_plus_one_over_n0(auc, expected, labels):
     """The message when ``auc`` is the reference's plus 1/n_0 (the rank sum centred with
-    n_1 (n_1 - 1) / 2, which adds n_1 to U); None otherwise."""
+    n_1 (n_1 - 1) / 2, which adds n_1 to U), or when it is outside [0, 1]; None otherwise."""
     n0 = int((np.asarray(labels) != 1).sum())
     if n0 and abs(auc - (expected + 1 / n0)) <= 1e-9:
         return (f"your AUC {auc:.6g} is the right one, {expected:.6g}, plus 1/n_0 = 1/{n0} "
                 "exactly: U = n_1 too many, as when the rank sum is centred with "
                 "n_1 (n_1 - 1) / 2; subtract n_1 (n_1 + 1) / 2, the smallest rank sum n_1 "
                 "positives can have (M4b-4.5)")
+    if not 0 <= auc <= 1:
+        return (f"your AUC is {auc:.6g}, but an AUC is the fraction of positive-negative pairs "
+                "ranked right, between 0 and 1: U / (n_1 n_0), with U = R_1 - n_1 (n_1 + 1) / 2 "
+                "from the positives' rank sum R_1 (M4b-4.5)")
     return None
 
 
@@ -1370,6 +1384,13 @@ with report.case("[ties-half] scores (0.2, 0.5, 0.5, 0.9), labels (0, 1, 0, 1): 
                                 np.array([0, 1, 0, 1])), "AUC")
     report.require(_auc_plus_one_over_n0(auc, 0.875, np.array([0, 1, 0, 1])))
     report.require(grading.compare(auc, 0.875, "AUC", hint="a tie counts 1/2"))
+with report.case("three positives, two negatives: scores (0.1, 0.4, 0.35, 0.8, 0.7), labels "
+                 "(0, 0, 1, 1, 1): AUC = 5/6"):
+    s5, y5 = np.array([0.1, 0.4, 0.35, 0.8, 0.7]), np.array([0, 0, 1, 1, 1])
+    auc = _oe_float(report.call(preference_auc, s5, y5), "AUC")
+    report.require(_auc_plus_one_over_n0(auc, 5 / 6, y5))
+    report.require(grading.compare(auc, 5 / 6, "AUC", hint=(
+        "5 of the 6 positive-negative pairs are ranked right (0.35 < 0.4 is the one that is not)")))
 with report.case("[mid-ranks] all scores equal: AUC = 1/2"):
     auc = _oe_float(report.call(preference_auc, np.zeros(6), np.array([0, 1, 1, 0, 1, 0])), "AUC")
     report.require(_auc_plus_one_over_n0(auc, 0.5, np.array([0, 1, 1, 0, 1, 0])))

@@ -595,6 +595,15 @@ def _ori_outputs(out, G):
     return int(best), np.asarray(mean_utility, dtype=float), float(objective_utility)
 
 
+def _obj_u_message(obj_u, mean_u, best, expected):
+    """The message when objective_utility is the winning candidate's own mean utility."""
+    if not np.isclose(obj_u, expected) and np.isclose(obj_u, mean_u[best], rtol=1e-12):
+        return (f"your objective_utility {obj_u:.6g} is the mean utility of your best candidate "
+                f"{best}, not of w_objective itself (expected {expected:.6g}): run the agent with "
+                "w_objective as its internal reward and score that")
+    return None
+
+
 def _ref_ori(agent, grid, w_objective, seeds):
     H = {(g, s): agent(w, s) for g, w in enumerate(grid) for s in seeds}
     mean = np.array([np.mean([w_objective[H[g, s]].sum() for s in seeds]) for g in range(len(grid))])
@@ -623,6 +632,7 @@ with report.case("[seeds] the same search with seeds [3, 4]: every candidate fac
                                                    [3, 4]), 3)
     report.require(grading.compare(mean_u, _ref34[1], "mean_utility", hint=(
         "the mean over agent(w, seed) for seed in seeds, exactly the given seeds")))
+    report.require(_obj_u_message(obj_u, mean_u, best, _ref34[2]))
     report.require(grading.compare(obj_u, _ref34[2], "objective_utility"))
 report.score()
 
@@ -656,7 +666,10 @@ with report.case(f"{_search}: mean_utility within 5 % of the reference (the righ
     report.require(grading.compare(_the_search()[1], _ref[1], "mean_utility", atol=1e-9,
                                    rtol=0.05))
 with report.case(f"{_search}: objective_utility, the mean utility of w_objective itself"):
-    report.require(grading.compare(_the_search()[2], _ref[2], "objective_utility"))
+    _b, _m, _o = _the_search()
+    if 0 <= _b < len(_m):
+        report.require(_obj_u_message(_o, _m, _b, _ref[2]))
+    report.require(grading.compare(_o, _ref[2], "objective_utility"))
 with report.case(f"{_search}: best is the candidate with the largest mean objective utility"):
     if _the_search()[0] != _ref[0]:
         raise grading.GradingFailure(f"best = {_the_search()[0]}, but candidate {_ref[0]} wins")
@@ -870,6 +883,12 @@ with report.case("[tau] depth 1, tau = 0.5: dmu against finite differences of yo
                  answer_ignores=("gamma",)):
     mu, dmu = _pg_outputs(report.call(pgrd_gradient, _env.P, _phi, _theta, 0.9, 1, 0.5), 18, 4, 9)
     fd = _fd(lambda th: report.call(pgrd_gradient, _env.P, _phi, th, 0.9, 1, 0.5)[0], _theta)
+    if np.abs(fd.sum(axis=1)).max() < 1e-8 < np.abs(np.asarray(dmu).sum(axis=1)).max():
+        raise grading.GradingFailure(
+            f"sum_a dmu[s, a, k] is up to {np.abs(np.asarray(dmu).sum(axis=1)).max():.3g}, but mu "
+            "sums to 1 over the actions, so its derivative sums to 0 over them (the finite "
+            "differences of your own mu do): the baseline subtracted from dQ is the mu-weighted "
+            "mean sum_b mu[s, b] dQ[s, b]")
     report.require(grading.compare(dmu, fd, "dmu", atol=1e-6, hint=(
         "d mu / d theta = mu / tau * (dQ - sum_b mu dQ_b): the 1 / tau of the softmax")))
 with report.case("[centre] depth 2, tau = 0.5: every row dmu[s, :, k] sums to 0"):
@@ -1220,8 +1239,8 @@ report.score()
 # `(P_pi* - P_a) (I - gamma P_pi*)^{-1} R >= 0`  (elementwise, `(S,)`),
 #
 # with `P_pi*[s, :] = P[s, pi_star[s], :]` and `P_a[s, :] = P[s, a, :]`. Return `True` if
-# `pi_star` is optimal for `R`, else `False` (a Python `bool`). Allow for rounding: accept
-# margins down to `-1e-9`.
+# `pi_star` is optimal for `R`, else `False` (a `bool`; numpy's `np.bool_` is fine too).
+# Allow for rounding: accept margins down to `-1e-9`.
 #
 # Your function must also accept a state-action reward `R` `(S, A)`, e.g. a potential-shaped
 # reward `R'[s, a] = R[s, a] + gamma sum_s' P[s, a, s'] Phi[s'] - Phi[s]` (M6-5.2). Then test
