@@ -262,6 +262,11 @@ def _agrees(student: list, stored: list, reference: list | None) -> bool:
 NEAR_MIN = 3
 
 
+#: below this a result's entry counts as zero for :func:`_informative` (a QP solver's 0 is
+#: 1e-10 or so, not 0.0)
+ZERO = 1e-6
+
+
 def _informative(fps: list) -> bool:
     """Whether a case's results say something: a result of zeros (a vector of them, or
     nothing at all) agrees with every mistake that also gives zeros there, so it does not count
@@ -271,7 +276,7 @@ def _informative(fps: list) -> bool:
         if isinstance(fp, str):
             continue
         vec = fp[1].data if isinstance(fp[1], Reduced) else np.asarray(fp[1], dtype=np.float64)
-        if np.any(np.isfinite(vec) & (vec != 0)):
+        if np.any(np.isfinite(vec) & (np.abs(vec) > ZERO)):
             return True
     return False
 

@@ -814,6 +814,25 @@ class Report:
         a match with a known mistake is a possibility, not a diagnosis."""
         return 0 < self._yes_no_answers() <= self.YES_NO_EVIDENCE
 
+    def _yes_no_flips(self) -> int | None:
+        """How many True/False answers of the failed cases differ from the reference's (from
+        the mistake table), or None when they cannot all be compared. Answers that agree
+        with the reference tell no mistake from another: only the flipped ones are evidence."""
+        table = _diagnosis.exercise_table(self.exercise)
+        if table is None or not self.failed:
+            return None
+        flips = 0
+        for label, _ in self.failed:
+            stored = table.get("reference", {}).get(_diagnosis.case_key(self.points, label))
+            mine = [fp for fp in self.outputs.get(label, []) if isinstance(fp, tuple)]
+            if stored is None or len(stored) < len(mine):
+                return None
+            for fp, st in zip(mine, stored, strict=False):
+                if isinstance(st, str) or st[1] != "full" or np.size(st[2]) != np.size(fp[1]):
+                    return None
+                flips += int(np.sum(np.asarray(fp[1], dtype=np.float64) != np.asarray(st[2])))
+        return flips
+
     def _yes_no_answers(self) -> int:
         """How many values the failed cases returned when all are yes/no (0/1), else 0."""
         values = []
@@ -834,7 +853,8 @@ class Report:
         found, confirmed = self.diagnosis()
         strict = _diagnosis.exercise_table(self.exercise) is not None
         lines = []
-        one_bit = self._yes_no_answers() == 1 and all(
+        flips = self._yes_no_flips()
+        one_bit = (self._yes_no_answers() == 1 if flips is None else flips == 1) and all(
             label in self._bool_cases for label, _ in self.failed
         )
         if found and one_bit:  # one True/False: every mistake that flips it agrees

@@ -490,3 +490,31 @@ def test_a_running_total_needs_two_steps_that_add_up():
     assert relation(np.full(4, -0.5), np.array([-0.5, 0.0, 0.0, 0.0])) is None
     assert "running total" in relation(np.cumsum([1.0, 2, 3, 4]), np.array([1.0, 2, 3, 4]))
     assert "increments" in relation(np.array([1.0, 2, 3, 4]), np.cumsum([1.0, 2, 3, 4]))
+
+
+def test_one_flipped_answer_among_right_ones_names_no_mistake(monkeypatch):
+    """The M4a case itself: the point of the hull (True, right) and a point next to it (True,
+    wrong). Two answers, but only the flipped one tells mistakes apart."""
+    from course_lib import _diagnosis, grading
+
+    label = "[ineq] a point of the hull, and one next to it"
+    reference = {
+        _diagnosis.case_key(2, label): [("a()", "full", np.ones(1)), ("a()", "full", np.zeros(1))]
+    }
+    monkeypatch.setattr(_diagnosis, "diagnose_detail", lambda *a: (["ex/inequality"], False))
+    monkeypatch.setattr(
+        _diagnosis, "mistake", lambda ex, n: {"words": "an inequality", "tag": "ineq"}
+    )
+    monkeypatch.setattr(
+        _diagnosis, "exercise_table", lambda ex: {"mutants": {}, "reference": reference}
+    )
+
+    def graded(second):
+        report = grading.Report("ex", 2)
+        with report.case(label):
+            first = report.call(lambda mu: True, 0)
+            if (first, report.call(lambda mu: second, 1)) != (True, False):
+                raise grading.GradingFailure("mu is outside; you returned True")
+        return report._failure_lines()[0]
+
+    assert "a single yes/no answer" in graded(True)
