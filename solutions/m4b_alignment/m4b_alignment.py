@@ -1354,7 +1354,7 @@ def preference_auc(scores, labels):
 
 
 # %% preference_auc__visible points=2
-# Visible tests: a perfect ranking (AUC = 1), a small case with a tie, 3 positives and 2 negatives, all scores equal (AUC = 1/2).
+# Visible tests: a perfect ranking (AUC = 1), a small case with a tie, 2 positives and 3 negatives, all scores equal (AUC = 1/2).
 report = grading.Report("preference_auc", points=2)
 
 
@@ -1384,9 +1384,11 @@ with report.case("[ties-half] scores (0.2, 0.5, 0.5, 0.9), labels (0, 1, 0, 1): 
                                 np.array([0, 1, 0, 1])), "AUC")
     report.require(_auc_plus_one_over_n0(auc, 0.875, np.array([0, 1, 0, 1])))
     report.require(grading.compare(auc, 0.875, "AUC", hint="a tie counts 1/2"))
-with report.case("three positives, two negatives: scores (0.1, 0.4, 0.35, 0.8, 0.7), labels "
-                 "(0, 0, 1, 1, 1): AUC = 5/6"):
-    s5, y5 = np.array([0.1, 0.4, 0.35, 0.8, 0.7]), np.array([0, 0, 1, 1, 1])
+# n_1 = 2, n_0 = 3: n_0 (n_0 + 1) / 2, n_1 (n_1 - 1) / 2 and n_1 (n_1 + 1) / 2 all differ (with
+# n_0 = n_1 - 1 the first two are equal, and two different mistakes would give one answer)
+with report.case("two positives, three negatives: scores (0.1, 0.4, 0.35, 0.8, 0.2), labels "
+                 "(0, 0, 1, 1, 0): AUC = 5/6"):
+    s5, y5 = np.array([0.1, 0.4, 0.35, 0.8, 0.2]), np.array([0, 0, 1, 1, 0])
     auc = _oe_float(report.call(preference_auc, s5, y5), "AUC")
     report.require(_auc_plus_one_over_n0(auc, 5 / 6, y5))
     report.require(grading.compare(auc, 5 / 6, "AUC", hint=(
