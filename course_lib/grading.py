@@ -801,7 +801,8 @@ class Report:
         # a tag is confirmed only when every candidate mistake has it: when the cases cannot
         # tell two mistakes apart, the hint of one of them would name a cause without evidence
         tags = [_diagnosis.mistake(self.exercise, n).get("tag") for n in found or ()]
-        confirmed = set(tags[:1]) if len(set(tags)) == 1 and not self._yes_no_only() else set()
+        weak = self._yes_no_only() or self._one_bit()
+        confirmed = set(tags[:1]) if len(set(tags)) == 1 and not weak else set()
         return found, {t for t in confirmed if t}
 
     #: at most this many yes/no answers on the failed cases are weak evidence for a mistake
@@ -813,6 +814,14 @@ class Report:
         (M6's consistency check: dropping gamma answers as averaging over actions does), so
         a match with a known mistake is a possibility, not a diagnosis."""
         return 0 < self._yes_no_answers() <= self.YES_NO_EVIDENCE
+
+    def _one_bit(self) -> bool:
+        """Whether the failed cases' evidence is a single flipped True/False answer (results
+        that are bools, not 0/1 numbers: a candidate index is a pick among several)."""
+        if not self.failed or not all(label in self._bool_cases for label, _ in self.failed):
+            return False
+        flips = self._yes_no_flips()
+        return self._yes_no_answers() == 1 if flips is None else flips == 1
 
     def _yes_no_flips(self) -> int | None:
         """How many True/False answers of the failed cases differ from the reference's (from
@@ -853,11 +862,7 @@ class Report:
         found, confirmed = self.diagnosis()
         strict = _diagnosis.exercise_table(self.exercise) is not None
         lines = []
-        flips = self._yes_no_flips()
-        one_bit = (self._yes_no_answers() == 1 if flips is None else flips == 1) and all(
-            label in self._bool_cases for label, _ in self.failed
-        )
-        if found and one_bit:  # one True/False: every mistake that flips it agrees
+        if found and self._one_bit():  # one True/False: every mistake that flips it agrees
             lines.append(
                 "  Diagnosis: a single yes/no answer differs from the reference's, and one "
                 "answer cannot tell mistakes apart; the lines below say what differs"
