@@ -73,8 +73,9 @@ VARIANTS = {
 
 #: per variant: texts the visible and the hidden cell must print, and texts neither may print
 EXPECTED = {
+    # visible: one flipped True/False answer names no mistake (blind round E); hidden: many
     "cons_shaped_no_gamma": (
-        ["[known mistake: in_consistent_reward_set/shaped_no_gamma]", "keeps pi*"],
+        ["a single yes/no answer differs from the reference's", "keeps pi*"],
         [
             "match a known mistake: drops the discount",
             "[known mistake: in_consistent_reward_set/shaped_no_gamma]",
