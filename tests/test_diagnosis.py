@@ -1,6 +1,7 @@
 """Mistake fingerprints: the diagnosis a student reads, and the tables of the seven assignments."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -53,42 +54,51 @@ def _text(report, capsys) -> str:
     return capsys.readouterr().out
 
 
-@pytest.fixture
-def table(tmp_path, monkeypatch):
-    """A table for the exercise ``double`` with two known mistakes, as the generator writes it."""
+def _write_table(tmp_path, monkeypatch, exercise, report_of, right_fn, mutants) -> Path:
+    """Write a mistake table for ``exercise`` as the generator does, and point the grader at it.
 
-    def cases_of(fn):
-        report = _report(fn)
-        failed = {label for label, _ in report.failed}
+    ``report_of(fn)`` grades ``fn`` on the exercise's cases (a :class:`grading.Report`);
+    ``mutants`` maps a name to ``(words, tag, fn)``.
+    """
+
+    def encoded(report):
         return {
-            _diagnosis.case_key(4, label): {
-                "fail": label in failed,
-                "out": [_diagnosis.encode(f) for f in fps],
-            }
+            _diagnosis.case_key(report.points, label): [_diagnosis.encode(f) for f in fps]
             for label, fps in report.outputs.items()
         }
 
-    ref = _report(right)
-    entry = {
-        "hash": "x",
-        "visible": [],
-        "reference": {
-            _diagnosis.case_key(4, label): [_diagnosis.encode(f) for f in fps]
-            for label, fps in ref.outputs.items()
-        },
-        "mutants": {
-            "double/no_factor": {
-                "words": "forgets the factor 2",
-                "tag": "factor",
-                "cases": cases_of(no_double),
+    entry = {"hash": "x", "visible": [], "reference": encoded(report_of(right_fn)), "mutants": {}}
+    for name, (words, tag, fn) in mutants.items():
+        report = report_of(fn)
+        failed = {label for label, _ in report.failed}
+        entry["mutants"][name] = {
+            "words": words,
+            "tag": tag,
+            "cases": {
+                key: {"fail": key.split("|", 1)[1] in failed, "out": out}
+                for key, out in encoded(report).items()
             },
-            "double/plus_one": {"words": "adds 1", "tag": None, "cases": cases_of(plus_one)},
-        },
-    }
+        }
     path = tmp_path / "fingerprints.json"
-    path.write_text(json.dumps({"version": 1, "exercises": {"double": entry}}))
+    path.write_text(json.dumps({"version": 1, "exercises": {exercise: entry}}))
     monkeypatch.setenv("COURSE_KIT_FINGERPRINTS", str(path))
     return path
+
+
+@pytest.fixture
+def table(tmp_path, monkeypatch):
+    """A table for the exercise ``double`` with two known mistakes, as the generator writes it."""
+    return _write_table(
+        tmp_path,
+        monkeypatch,
+        "double",
+        _report,
+        right,
+        {
+            "double/no_factor": ("forgets the factor 2", "factor", no_double),
+            "double/plus_one": ("adds 1", None, plus_one),
+        },
+    )
 
 
 def test_a_known_mistake_is_named_first_with_its_tag_and_hint(table, capsys):
@@ -251,36 +261,6 @@ def _near_report(fn):
     return report
 
 
-def _near_table(tmp_path, monkeypatch, mutants):
-    ref = _near_report(lambda x: x / 2)
-    entry = {
-        "hash": "x",
-        "visible": [],
-        "reference": {
-            _diagnosis.case_key(4, label): [_diagnosis.encode(f) for f in fps]
-            for label, fps in ref.outputs.items()
-        },
-        "mutants": {},
-    }
-    for name, fn in mutants.items():
-        report = _near_report(fn)
-        failed = {label for label, _ in report.failed}
-        entry["mutants"][name] = {
-            "words": name,
-            "tag": None,
-            "cases": {
-                _diagnosis.case_key(4, label): {
-                    "fail": label in failed,
-                    "out": [_diagnosis.encode(f) for f in fps],
-                }
-                for label, fps in report.outputs.items()
-            },
-        }
-    path = tmp_path / "fingerprints.json"
-    path.write_text(json.dumps({"version": 1, "exercises": {"half": entry}}))
-    monkeypatch.setenv("COURSE_KIT_FINGERPRINTS", str(path))
-
-
 def test_a_near_match_needs_results_that_are_not_all_zeros(tmp_path, monkeypatch):
     """Blind round E (M4a): a student whose answer is 0 in every case was told, on "all failed
     cases but one", that they made a different mistake whose answer is 0 in most cases. Zeros
@@ -292,7 +272,14 @@ def test_a_near_match_needs_results_that_are_not_all_zeros(tmp_path, monkeypatch
     def same_but_last(x):  # the known mistake: x itself, except there
         return 3 * x if x[0] == x[1] else x
 
-    _near_table(tmp_path, monkeypatch, {"half/zeros": zero_but_last, "half/same": same_but_last})
+    _write_table(
+        tmp_path,
+        monkeypatch,
+        "half",
+        _near_report,
+        lambda x: x / 2,
+        {"half/zeros": ("zeros", None, zero_but_last), "half/same": ("same", None, same_but_last)},
+    )
 
     def failed_of(fn):
         report = _near_report(fn)
