@@ -33,12 +33,16 @@ pytestmark = [
 
 #: four forked children and the parent each touch 500 MB: 2.5 GB under a 2 GiB limit (each
 #: one alone stays under the 2 GiB address-space limit); ``double`` is right only when all
-#: five processes came through, so whichever one the kernel stops, it loses its points. The
-#: children hold their blocks until the parent has touched its own (a pipe): with a fixed
-#: sleep instead, a child on a loaded machine could end before the last block was touched,
-#: and all five came through (ci13, phase 2).
+#: five blocks were resident at once and every process came through, so whichever one the
+#: kernel stops, it loses its points. Two things make "at once" true. Each child keeps its
+#: block (until ci16 the children called ``_touch()`` without keeping what it returned, so
+#: each freed its block as soon as it was touched: the five were rarely all resident and all
+#: came through in about 1 run in 3, ci13 and ci16). And a barrier: each child reports on
+#: ``ready`` once its block is touched, and only after all four have reported (or one has
+#: died) does the parent let them go.
 HOG = textwrap.dedent("""\
     import os
+    import select
     def _touch():
         block = bytearray(500 * 2**20)
         for i in range(0, len(block), 4096):
@@ -46,22 +50,37 @@ HOG = textwrap.dedent("""\
         return block
     def double(x):
         kids = []
-        r, w = os.pipe()
+        go_r, go_w = os.pipe()
+        ready_r, ready_w = os.pipe()
         for _ in range(4):
             pid = os.fork()
             if pid == 0:
                 try:
-                    os.close(w)
-                    _touch()
-                    os.read(r, 1)  # until the parent has touched its block, or has died
+                    os.close(go_w)
+                    os.close(ready_r)
+                    block = _touch()  # held (a bare _touch() frees it at once)
+                    os.write(ready_w, b"x")
+                    os.read(go_r, 1)  # until the parent lets go, or has died
+                    del block
                 finally:
                     os._exit(0)
             kids.append(pid)
-        os.close(r)
+        os.close(go_r)
+        os.close(ready_w)
         block = _touch()
-        os.close(w)
-        codes = [os.waitpid(pid, 0)[1] for pid in kids]
-        return 2 * x if not any(codes) else None
+        ready, codes = 0, {}
+        while ready < 4 and not codes:  # all four blocks touched, or one child gone
+            if select.select([ready_r], [], [], 0.1)[0]:
+                ready += len(os.read(ready_r, 4))
+            for pid in kids:
+                done, code = os.waitpid(pid, os.WNOHANG)
+                if done:
+                    codes[pid] = code
+        os.close(go_w)
+        for pid in kids:
+            if pid not in codes:
+                codes[pid] = os.waitpid(pid, 0)[1]
+        return 2 * x if ready == 4 and not any(codes.values()) else None
     """)
 LIMITS = Limits(memory_bytes=2 * 2**30, wall_seconds=90)
 
