@@ -523,6 +523,43 @@ def call_failure_message(
     return f"{exercise}: {outcome} {detail}".strip()
 
 
+_INDEX_ERROR = re.compile(
+    r"raised IndexError: index (-?\d+) is out of bounds for axis (\d+) with size (\d+)"
+    r".*?\(line \d+ in \w+: `(.*)`\)"
+)
+
+
+def index_error_note(message: str, names: Sequence[str], args, kwargs) -> str | None:
+    """Which argument a student's ``IndexError`` ran past, with its shape (None: unknown).
+
+    Evidence only: numpy's message gives the index, the axis and its size; the student's
+    line (from ``message``, :func:`call_failure_message`) must subscript exactly one of the
+    function's parameters, ``name[...]``, whose array in this call has that size on that
+    axis. Then the shape is said, a fact the student can check against the exercise's
+    conventions (a stationary ``pi`` of shape ``(S, A)`` indexed as ``pi[t]``, say):
+    ``"in this call pi has shape (3, 1): index 3 on its axis 0 (3 entries) is past its
+    end"``.
+    """
+    m = _INDEX_ERROR.search(message)
+    if m is None:
+        return None
+    index, axis, size, line = int(m[1]), int(m[2]), int(m[3]), m[4]
+    given = dict(zip(names, args, strict=False)) | dict(kwargs)
+    hits = []
+    for name in dict.fromkeys(re.findall(r"(?<![\w.])([A-Za-z_]\w*)\s*\[", line)):
+        value = given.get(name)
+        shape = getattr(value, "shape", None) if isinstance(value, np.ndarray) else None
+        if shape is not None and len(shape) > axis and shape[axis] == size:
+            hits.append((name, tuple(shape)))
+    if len(hits) != 1:
+        return None
+    name, shape = hits[0]
+    return (
+        f"in this call {name} has shape {shape}: index {index} on its axis {axis} "
+        f"({size} entries) is past its end"
+    )
+
+
 # --------------------------------------------------------------------------- #
 # The report: cases, partial credit, messages                                 #
 # --------------------------------------------------------------------------- #
@@ -657,10 +694,13 @@ class Report:
         before = self.elapsed
         try:
             result = self._call(fn, args, kwargs, substitute, check_inputs)
-        except GradingFailure:
+        except GradingFailure as exc:
             if self._open is not None and len(self._open) < _diagnosis.MAX_CALLS:
                 self._open.append(_diagnosis.ERROR)
             self._last = None  # the case ends on this call, not on an earlier one
+            note = index_error_note(str(exc), _probes.parameter_names(fn), args, kwargs)
+            if note:
+                raise GradingFailure(f"{exc}: {note}") from None
             raise
         if self._open is not None and len(self._open) < _diagnosis.MAX_CALLS:
             self._open.append(_diagnosis.fingerprint(result))

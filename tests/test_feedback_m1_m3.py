@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import io
+import linecache
 import os
 import shutil
 import tempfile
@@ -83,8 +84,24 @@ def ipo_loss(logp_chosen, logp_rejected, ref_chosen, ref_rejected, beta):
     return float(np.mean(diff ** 2)), g, -g
 """
 
+#: blind round E: every pi taken as time-varying, an IndexError at the stationary pi of the
+#: first visible case
+VISITATION_ALWAYS_PI_T = """
+def state_action_visitation(P, pi, rho0, gamma, horizon=None):
+    S, A, _ = P.shape
+    n = horizon if horizon is not None else 400
+    D = np.zeros((S, A))
+    d = np.asarray(rho0, dtype=float)
+    for t in range(n):
+        x_t = d[:, None] * pi[t]
+        D += x_t
+        d = gamma * np.einsum("sa,sat->t", x_t, P)
+    return D
+"""
+
 #: Mistakes that are not catalogue mutants, by ``exercise#name``.
 PLANTED = {
+    "state_action_visitation#always_pi_t": VISITATION_ALWAYS_PI_T,
     "maxent_irl#greedy": GREEDY_MAXENT,
     "maxent_irl#theta_from_half": MAXENT_THETA_FROM_HALF,
     "max_margin_irl#best_sign_flipped": MAX_MARGIN_BEST_SIGN_FLIPPED,
@@ -144,6 +161,12 @@ CASES = [
     ("m1_mdp_irl", "soft_value_iteration/policy_at_temperature_one", "without the / tau", False),
     ("m1_mdp_irl", "state_action_visitation/mass_stays", "never leaves the start states", True),
     ("m1_mdp_irl", "state_action_visitation/no_gamma", "never leaves the start states", False),
+    (
+        "m1_mdp_irl",
+        "state_action_visitation#always_pi_t",
+        "in this call pi has shape (3, 1): index 3 on its axis 0",
+        True,
+    ),
     (
         "m1_mdp_irl",
         "maxent_irl#greedy",
@@ -274,7 +297,12 @@ def _messages(assignment: str, name: str) -> list[str]:
     with _inside(folder):
         _diagnosis.RECORDER = reports
         try:
-            fingerprints._exec(code, ns, f"<{cell}>")
+            # as when graded, the student's code is a notebook cell whose lines are in linecache
+            # (IPython puts them there), so a message may quote one
+            # (:func:`course_lib.grading.index_error_note` needs it)
+            where = f"<cell-{cell}>"
+            linecache.cache[where] = (len(code), None, code.splitlines(True), where)
+            fingerprints._exec(code, ns, where)
             for gid, kind, source in cells:
                 if fingerprints._test_exercise(gid, kind) == exercise:
                     fingerprints._exec(source, ns, f"<{gid}>")

@@ -1,6 +1,7 @@
 """The grading helpers: partial credit, the reference guard, stderr capture, messages."""
 
 import json
+import linecache
 import os
 import sys
 import warnings
@@ -153,6 +154,47 @@ def test_tracebacks_name_the_students_line():
     assert "IndexError" in report.failed[0][1]
     assert "(line 3 in f" in report.failed[0][1]
     assert calls.describe(ValueError("x")) == "ValueError: x"
+
+
+def test_an_index_error_names_the_argument_it_ran_past_only_with_evidence():
+    namespace = {"np": np}
+    code = (
+        "def visit(P, pi, T):\n"
+        "    d = np.ones(P.shape[0])\n"
+        "    for t in range(T):\n"
+        "        d = d * pi[t].sum(axis=-1)\n"
+        "    return d\n"
+        "def both(P, pi, T):\n"
+        "    return P[T] + pi[T]\n"
+    )
+    name = "<ipython-input-4-abc>"
+    linecache.cache[name] = (len(code), None, code.splitlines(True), name)  # as IPython does
+    exec(compile(code, name, "exec"), namespace)
+    report = grading.Report("visit", 1)
+    with report.case("stationary pi"):
+        report.call(namespace["visit"], np.zeros((3, 2, 3)), np.full((3, 2), 0.5), 4)
+    assert (
+        "in this call pi has shape (3, 2): index 3 on its axis 0 (3 entries)"
+        in (report.failed[0][1])
+    )
+    with report.case("P and pi both of size 3 on axis 0: no single suspect"):
+        report.call(namespace["both"], np.zeros((3, 2, 3)), np.full((3, 2), 0.5), 3)
+    assert "IndexError" in report.failed[1][1] and "has shape" not in report.failed[1][1]
+    # the note needs the sizes to match: an index past another array says nothing
+    assert (
+        grading.index_error_note(
+            "f raised IndexError: index 5 is out of bounds for axis 0 with size 5 "
+            "(line 2 in f: `return pi[t]`)",
+            ("pi", "t"),
+            (np.ones((3, 2)), 5),
+            {},
+        )
+        is None
+    )
+    assert (
+        grading.index_error_note("f raised ValueError: x (line 2 in f: `pi[t]`)", (), (), {})
+        is None
+    )
 
 
 def test_warnings_and_stderr_never_cost_points(capfd):
