@@ -560,6 +560,29 @@ def index_error_note(message: str, names: Sequence[str], args, kwargs) -> str | 
     )
 
 
+_NONE_VALUE = re.compile(
+    r"raised TypeError: .*'NoneType'.*?\(line \d+ in \w+: `.*?\b([A-Za-z_]\w*)\.value\b.*`\)"
+)
+
+
+def none_value_note(message: str) -> str | None:
+    """What a ``TypeError`` about ``None`` at a line that reads a cvxpy ``.value`` means.
+
+    cvxpy leaves a variable's ``value`` at ``None`` when the solve found no solution, so an
+    arithmetic ``TypeError`` on ``None`` in a line that uses ``x.value`` (the student's line,
+    quoted in ``message``) says that the student's problem was not solved or had none: the
+    fact, not its cause.
+    """
+    m = _NONE_VALUE.search(message)
+    if m is None:
+        return None
+    return (
+        f"{m[1]}.value is None there: cvxpy leaves a value None until a solve() finds a "
+        "solution, so the problem your code built was not solved, or had no solution in this "
+        "case (infeasible or unbounded)"
+    )
+
+
 # --------------------------------------------------------------------------- #
 # The report: cases, partial credit, messages                                 #
 # --------------------------------------------------------------------------- #
@@ -698,7 +721,9 @@ class Report:
             if self._open is not None and len(self._open) < _diagnosis.MAX_CALLS:
                 self._open.append(_diagnosis.ERROR)
             self._last = None  # the case ends on this call, not on an earlier one
-            note = index_error_note(str(exc), _probes.parameter_names(fn), args, kwargs)
+            note = index_error_note(
+                str(exc), _probes.parameter_names(fn), args, kwargs
+            ) or none_value_note(str(exc))
             if note:
                 raise GradingFailure(f"{exc}: {note}") from None
             raise

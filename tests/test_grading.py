@@ -197,6 +197,27 @@ def test_an_index_error_names_the_argument_it_ran_past_only_with_evidence():
     )
 
 
+def test_a_none_from_cvxpy_says_the_problem_had_no_solution():
+    namespace = {"np": np}
+    code = "def lp(x):\n    return np.maximum(x.value, 0.0)\n"
+    name = "<ipython-input-5-abc>"
+    linecache.cache[name] = (len(code), None, code.splitlines(True), name)
+    exec(compile(code, name, "exec"), namespace)
+
+    class Unsolved:  # a cvxpy variable after an infeasible solve
+        value = None
+
+    report = grading.Report("lp", 1)
+    with report.case("infeasible"):
+        report.call(namespace["lp"], Unsolved())
+    assert (
+        "x.value is None there: cvxpy leaves a value None until a solve()" in (report.failed[0][1])
+    )
+    # a None from anything else is not said to be cvxpy's
+    text = "f raised TypeError: 'NoneType' object is not subscriptable (line 2 in f: `x[0]`)"
+    assert grading.none_value_note(text) is None
+
+
 def test_warnings_and_stderr_never_cost_points(capfd):
     def noisy(P, R, gamma, tol=1e-8):
         warnings.warn("harmless", RuntimeWarning, stacklevel=1)
