@@ -60,6 +60,14 @@ CASES = {
         ["[known mistake: cbf_filter/any_barrier_shortcut]", "unchanged, although u_ref breaks"],
         ["[known mistake: cbf_filter/any_barrier_shortcut]", "unchanged, although u_ref breaks"],
     ),
+    # blind round E: the QP minimises ||u||^2, so it returns the safe input of least norm
+    "cbf_least_norm": (
+        A,
+        "cbf_filter",
+        [("cp.sum_squares(u - u_ref)", "cp.sum_squares(u)")],
+        ["your u is the safe input of least norm"],
+        ["your u is the safe input of least norm"],
+    ),
     "cbf_alpha_sign": (
         A,
         "cbf_filter",

@@ -1188,10 +1188,14 @@ def _check_filter(u_ref, h, grad_h, alpha, *, atol=1e-4):
             f"must return it unchanged; you returned {np.round(u, 4)}{on_plus}")
     u_star = cbf.cbf_filter(u_ref, h, grad_h, alpha)
     if np.sum((u - u_ref) ** 2) > np.sum((u_star - u_ref) ** 2) + atol:
+        u_least = cbf.cbf_filter(np.zeros_like(u_ref), h, grad_h, alpha)  # min ||u||^2, safe
+        least = (f"; your u is the safe input of least norm (the QP's answer for u_ref = 0, "
+                 f"{np.round(u_least, 4)}): the QP's objective is ||u - u_ref||^2"
+                 if np.abs(u - u_least).max() <= atol < np.abs(u_star - u_least).max() else "")
         raise grading.GradingFailure(
             f"your u = {np.round(u, 4)} is safe but not the closest safe input: ||u - u_ref||^2 "
             f"= {np.sum((u - u_ref) ** 2):.4g}, the QP (M4a-4.3) gets "
-            f"{np.sum((u_star - u_ref) ** 2):.4g} with u* = {np.round(u_star, 4)}{on_plus}")
+            f"{np.sum((u_star - u_ref) ** 2):.4g} with u* = {np.round(u_star, 4)}{on_plus}{least}")
     report.require(grading.compare(u, u_star, "u", atol=atol, rtol=0))
 
 
