@@ -99,8 +99,40 @@ def state_action_visitation(P, pi, rho0, gamma, horizon=None):
     return D
 """
 
+#: blind round E: the derivative of -log sigmoid(m) as -sigmoid(m)
+DPO_SIGMOID_SIGN = """
+def dpo_loss(logp_chosen, logp_rejected, ref_chosen, ref_rejected, beta):
+    margin = beta * ((logp_chosen - ref_chosen) - (logp_rejected - ref_rejected))
+    loss = float(np.mean(np.logaddexp(0.0, -margin)))
+    g = -scipy.special.expit(margin) * beta / margin.size
+    return loss, g, -g
+"""
+
+#: blind round E: the penalty weighted by pi (the KL's summand, not the shaped reward)
+SHAPED_PI_WEIGHTED = """
+def kl_shaped_reward(r, log_pi, log_pi_ref, beta):
+    return r - beta * np.exp(log_pi) * (log_pi - log_pi_ref)
+"""
+
+#: blind round E: the policy gradient weighted by pi_ref instead of the current pi_theta
+RLHF_PI_REF_WEIGHTS = """
+def rlhf_policy_step(theta, phi, pi_ref, rho, F_chosen, F_rejected, beta, lr, l2):
+    w = reward_model_weights(F_chosen, F_rejected, l2)
+    r = phi @ w
+    z = np.log(pi_ref) + phi @ theta
+    log_pi = z - scipy.special.logsumexp(z, axis=1, keepdims=True)
+    A = kl_shaped_reward(r, log_pi, np.log(pi_ref), beta)
+    pi = pi_ref
+    phi_bar = np.einsum("xy,xyk->xk", pi, phi)
+    grad = -np.einsum("x,xy,xyk->k", rho, pi * A, phi - phi_bar[:, None, :])
+    return theta - lr * grad
+"""
+
 #: Mistakes that are not catalogue mutants, by ``exercise#name``.
 PLANTED = {
+    "dpo_loss#sigmoid_sign": DPO_SIGMOID_SIGN,
+    "kl_shaped_reward#pi_weighted": SHAPED_PI_WEIGHTED,
+    "rlhf_policy_step#pi_ref_weights": RLHF_PI_REF_WEIGHTS,
     "state_action_visitation#always_pi_t": VISITATION_ALWAYS_PI_T,
     "maxent_irl#greedy": GREEDY_MAXENT,
     "maxent_irl#theta_from_half": MAXENT_THETA_FROM_HALF,
@@ -236,6 +268,11 @@ CASES = [
     ("m3_rlhf", "reward_model_weights/swapped", "with l2 = 0 on the same pairs", False),
     ("m3_rlhf", "slic_hf_loss/regulariser_sign_flipped_in_loss", "enters with a plus sign", True),
     ("m3_rlhf", "slic_hf_loss/margin_flipped", "enters with a plus sign", False),
+    ("m3_rlhf", "dpo_loss#sigmoid_sign", "grad_chosen is -beta sigmoid(m) / B", True),
+    ("m3_rlhf", "ipo_loss#gradient_sign_flipped", "grad_chosen is -beta sigmoid(m) / B", False),
+    ("m3_rlhf", "kl_shaped_reward#pi_weighted", "your A is r - beta pi (log pi", True),
+    ("m3_rlhf", "kl_shaped_reward/forward_kl", "your A is r - beta pi (log pi", False),
+    ("m3_rlhf", "rlhf_policy_step#pi_ref_weights", "the step with pi_ref's weights", True),
 ]
 
 

@@ -68,6 +68,19 @@ CASES = {
         ["your u is the safe input of least norm"],
         ["your u is the safe input of least norm"],
     ),
+    # blind round E: n_0 where n_1 belongs in U (the visible cases with n_0 != n_1 show it)
+    "auc_n0_for_n1": (
+        B,
+        "preference_auc",
+        [
+            (
+                "ranks[positive].sum() - n1 * (n1 + 1) / 2",
+                "ranks[positive].sum() - n0 * (n0 + 1) / 2",
+            )
+        ],
+        ["with n_0 = 3 negatives where the n_1 = 2 positives belong"],
+        ["negatives where the n_1 = "],
+    ),
     "cbf_alpha_sign": (
         A,
         "cbf_filter",

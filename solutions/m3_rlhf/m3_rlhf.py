@@ -494,6 +494,21 @@ def _torch_loss(fn, *arrays, n_grad=2, **kw):
                                    zip(grads, ts[:n_grad], strict=True)]
 
 
+def _sigmoid_sign_message(got, args, beta):
+    """A message if grad_chosen is -beta sigmoid(+m) / B, the derivative of -log sigmoid(m)
+    taken with the wrong sign inside (it is -beta sigmoid(-m) / B), else None."""
+    m = beta * ((args[0] - args[2]) - (args[1] - args[3]))
+    wrong = -beta * scipy.special.expit(m) / m.size
+    right = -beta * scipy.special.expit(-m) / m.size
+    got = np.asarray(got, dtype=float)
+    if got.shape == m.shape and np.allclose(got, wrong, atol=1e-8) and not np.allclose(
+            wrong, right, atol=1e-6):
+        return ("your grad_chosen is -beta sigmoid(m) / B, at the margin m itself: the "
+                "derivative of -log sigmoid(m) is -sigmoid(-m) = -(1 - sigmoid(m)), so "
+                "grad_chosen = -beta sigmoid(-m) / B (M3-4.1)")
+    return None
+
+
 def _pair_loss_check(fn, name, ref_fn, args, beta, names=("grad_chosen", "grad_rejected"),
                      hint=""):
     out = grading.unpack(report.call(fn, *args, beta), name, ("loss", *names))
@@ -501,6 +516,8 @@ def _pair_loss_check(fn, name, ref_fn, args, beta, names=("grad_chosen", "grad_r
     report.require(grading.compare(out[0], value, "loss", atol=1e-8, hint=hint))
     for got, want, name in zip(out[1:], grads, names, strict=True):
         report.require(grading.array_message(got, name, want.shape))
+        if name == "grad_chosen" and ref_fn is direct_alignment.dpo_loss:
+            report.require(_sigmoid_sign_message(got, args, beta))
         report.require(grading.compare(got, want, name, atol=1e-8, hint=hint))
     return out
 
@@ -1035,6 +1052,13 @@ report = grading.Report("kl_shaped_reward", points=1)
 def _shaped_check(lm, pi, beta, hint=""):
     A = report.call(kl_shaped_reward, lm.r_gold, np.log(pi), np.log(lm.pi_ref), beta)
     report.require(grading.array_message(A, "A", lm.shape))
+    log_ratio = np.log(pi) - np.log(lm.pi_ref)
+    if np.allclose(A, lm.r_gold - beta * pi * log_ratio, atol=1e-10) and not np.allclose(
+            pi * log_ratio, log_ratio, atol=1e-6):
+        raise grading.GradingFailure(
+            "your A is r - beta pi (log pi - log pi_ref): the penalty carries the weight pi of "
+            "the KL's summand; the shaped reward of one response is r - beta (log pi - "
+            "log pi_ref) (M3-2.3), and the expectation sum_y pi A puts the weights pi in")
     per_prompt = (pi * A).sum(axis=1)
     want = (pi * lm.r_gold).sum(1) - beta * toy_lm.kl_divergence(pi, lm.pi_ref)
     report.require(grading.compare(per_prompt, want, "sum_y pi A", atol=1e-8, hint=hint))
@@ -1155,12 +1179,31 @@ def _J(theta, lm, rho, r, beta):
     return toy_lm.kl_regularized_objective(pi, lm.pi_ref, r, beta, rho)
 
 
+def _pi_ref_weights_message(out, want, theta, lm, rho, r, beta, lr):
+    """A message if theta_new is the step weighted by pi_ref instead of the current pi_theta
+    (in sum_y pi A (phi - phi_bar) and in phi_bar), else None."""
+    z = np.log(lm.pi_ref) + lm.phi @ theta
+    log_pi = z - scipy.special.logsumexp(z, axis=1, keepdims=True)
+    A = r - beta * (log_pi - np.log(lm.pi_ref))  # (X, Y), at the current pi_theta
+    phi_bar = np.einsum("xy,xyk->xk", lm.pi_ref, lm.phi)
+    grad = -np.einsum("x,xy,xyk->k", rho, lm.pi_ref * A, lm.phi - phi_bar[:, None, :])
+    alt = theta - lr * grad
+    out = np.asarray(out, dtype=float)
+    if np.allclose(out, alt, atol=1e-7) and not np.allclose(alt, want, atol=1e-6):
+        return ("your theta_new is the step with pi_ref's weights: pi_ref in place of pi_theta "
+                "in sum_y pi[x, y] A[x, y] (phi[x, y] - phi_bar[x]) and in phi_bar; the gradient "
+                "is taken at the current policy pi_theta = softmax(log pi_ref + phi @ theta) "
+                "(M3-2.5)")
+    return None
+
+
 def _step_check(seed, theta, beta, lr, l2=1e-3, hint=""):
     lm, rho, Fc, Fr = _rlhf_setting(seed)
     out = report.call(rlhf_policy_step, theta, lm.phi, lm.pi_ref, rho, Fc, Fr, beta, lr, l2,
                       substitute=_sub_rlhf)
     report.require(grading.array_message(out, "theta_new", theta.shape))
     want, r = _rlhf_ref_step(theta, lm, rho, Fc, Fr, beta, lr, l2)
+    report.require(_pi_ref_weights_message(out, want, theta, lm, rho, r, beta, lr))
     report.require(grading.compare(out, want, "theta_new", atol=1e-7, hint=(
         "with the reference reward model and KL-shaped reward swapped in, the difference is in "
         "stage 3 (the policy loss and its gradient step). " + hint)))

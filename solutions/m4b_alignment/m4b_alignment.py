@@ -1358,10 +1358,19 @@ def preference_auc(scores, labels):
 report = grading.Report("preference_auc", points=2)
 
 
-def _auc_plus_one_over_n0(auc, expected, labels):
+def _auc_plus_one_over_n0(auc, expected, labels, scores=None):
     """The message when ``auc`` is the reference's plus 1/n_0 (the rank sum centred with
-    n_1 (n_1 - 1) / 2, which adds n_1 to U), or when it is outside [0, 1]; None otherwise."""
+    n_1 (n_1 - 1) / 2, which adds n_1 to U), when (given the ``scores``) it is the rank
+    formula with n_0 where n_1 belongs, or when it is outside [0, 1]; None otherwise."""
     n0 = int((np.asarray(labels) != 1).sum())
+    n1 = len(labels) - n0
+    if scores is not None and n0 and n1 and n0 != n1:
+        R1 = float(stats.rankdata(scores)[np.asarray(labels) == 1].sum())
+        if abs(auc - (R1 - n0 * (n0 + 1) / 2) / (n1 * n0)) <= 1e-9:
+            return (f"your AUC {auc:.6g} is (R_1 - n_0 (n_0 + 1) / 2) / (n_1 n_0) exactly, with "
+                    f"n_0 = {n0} negatives where the n_1 = {n1} positives belong: R_1 is the "
+                    "positives' rank sum, so U = R_1 - n_1 (n_1 + 1) / 2 subtracts the smallest "
+                    "rank sum n_1 positives can have (M4b-4.5)")
     if n0 and abs(auc - (expected + 1 / n0)) <= 1e-9:
         return (f"your AUC {auc:.6g} is the right one, {expected:.6g}, plus 1/n_0 = 1/{n0} "
                 "exactly: U = n_1 too many, as when the rank sum is centred with "
@@ -1390,7 +1399,7 @@ with report.case("two positives, three negatives: scores (0.1, 0.4, 0.35, 0.8, 0
                  "(0, 0, 1, 1, 0): AUC = 5/6"):
     s5, y5 = np.array([0.1, 0.4, 0.35, 0.8, 0.2]), np.array([0, 0, 1, 1, 0])
     auc = _oe_float(report.call(preference_auc, s5, y5), "AUC")
-    report.require(_auc_plus_one_over_n0(auc, 5 / 6, y5))
+    report.require(_auc_plus_one_over_n0(auc, 5 / 6, y5, s5))
     report.require(grading.compare(auc, 5 / 6, "AUC", hint=(
         "5 of the 6 positive-negative pairs are ranked right (0.35 < 0.4 is the one that is not)")))
 with report.case("[mid-ranks] all scores equal: AUC = 1/2"):
@@ -1416,7 +1425,7 @@ for seed, (n, levels) in zip(seeds, ((300, None), (300, 4), (2000, 7), (4000, No
     ties = "no ties" if levels is None else "many ties"
     with report.case(f"{n} held-out pairs, {ties} (seed={seed}): AUC = U / (n_1 n_0)"):
         auc = _oe_float(report.call(preference_auc, s, y), "AUC")
-        report.require(_auc_plus_one_over_n0(auc, expected, y))
+        report.require(_auc_plus_one_over_n0(auc, expected, y, s))
         report.require(grading.compare(
             auc, expected, "AUC", atol=1e-10,
             hint="Count [s_pos > s_neg] + 1/2 [s_pos = s_neg] over all positive-negative pairs "
