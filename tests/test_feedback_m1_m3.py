@@ -128,8 +128,14 @@ def rlhf_policy_step(theta, phi, pi_ref, rho, F_chosen, F_rejected, beta, lr, l2
     return theta - lr * grad
 """
 
+#: blind round E: the new policy's mu is never added, so every master problem is the first
+MAX_MARGIN_NO_APPEND = MAX_MARGIN_BEST_SIGN_FLIPPED.replace(
+    "        mus.append(mu_new)\n", ""
+).replace("-best_margin  # the best iterate, its margin with the sign flipped", "best_margin")
+
 #: Mistakes that are not catalogue mutants, by ``exercise#name``.
 PLANTED = {
+    "max_margin_irl#no_append": MAX_MARGIN_NO_APPEND,
     "dpo_loss#sigmoid_sign": DPO_SIGMOID_SIGN,
     "kl_shaped_reward#pi_weighted": SHAPED_PI_WEIGHTED,
     "rlhf_policy_step#pi_ref_weights": RLHF_PI_REF_WEIGHTS,
@@ -163,6 +169,8 @@ CASES = [
     ),
     # the best iterate with its margin's sign flipped, planned twice per iteration
     ("m1_mdp_irl", "max_margin_irl#best_sign_flipped", "return the theta with the largest", False),
+    ("m1_mdp_irl", "max_margin_irl#no_append", "the answer of the first master problem", True),
+    ("m1_mdp_irl", "max_margin_irl#best_sign_flipped", "the first master problem", False),
     (
         "m1_mdp_irl",
         "max_margin_irl#best_sign_flipped",

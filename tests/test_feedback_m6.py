@@ -50,6 +50,10 @@ VARIANTS = {
         "pgrd_gradient",
         [("mu = np.exp(Z - Z.max(axis=1, keepdims=True))", "mu = np.exp(Z)")],
     ),
+    "ori_count_fish": (
+        "optimal_internal_reward",
+        [("w_objective[agent(w, s)].sum()", "(agent(w, s) == 0).sum()")],
+    ),
     "ell_missing_factor2": (
         "ellipsoid_repeated_irl",
         [("A - 2 / (d + 1) * np.outer(b, b)", "A - 1 / (d + 1) * np.outer(b, b)")],
@@ -96,6 +100,12 @@ EXPECTED = {
             "subtract each row's max before np.exp",
         ],
         [],
+    ),
+    # blind round E: the utility counts the fish, without the bait's weight
+    "ori_count_fish": (
+        ["w = (1.0, 0.0, 0.0) (1 per fish and nothing per bait), not with w_objective"],
+        ["w = (1.0, 0.0, 0.0) (1 per fish and nothing per bait), not with w_objective"],
+        ["1 per meal"],
     ),
     "ell_missing_factor2": (
         [

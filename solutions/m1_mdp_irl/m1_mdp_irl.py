@@ -846,6 +846,22 @@ theta_true = np.array([0.6, -0.8, 0.0])
 pi_star = mdp.value_iteration(M.P, phi @ theta_true, 0.9)[1]
 x_star = mdp.occupancy_measure(M.P, pi_star, M.rho0, 0.9)
 mu_E = feature_matching.policy_feature_expectations(x_star, phi) + 0.5 * theta_true
+def _first_cut_message(theta, P, phi, rho0, mu_E, gamma, theta_ref):
+    """A message if theta is the answer of the first master problem, the one with the uniform
+    policy's cut only: (mu_E - mu_uniform) / ||mu_E - mu_uniform||, while the answer differs."""
+    S, A, _ = phi.shape
+    x_u = mdp.occupancy_measure(P, np.full((S, A), 1.0 / A), rho0, gamma)
+    g = np.asarray(mu_E) - feature_matching.policy_feature_expectations(x_u, phi)
+    first = g / np.linalg.norm(g)
+    theta = np.asarray(theta, dtype=float)
+    if np.allclose(theta, first, atol=1e-4) and not np.allclose(first, theta_ref, atol=1e-3):
+        return ("your theta is (mu_E - mu_uniform) / ||mu_E - mu_uniform||, the answer of the "
+                "first master problem, whose only cut is the uniform policy's: the cuts of the "
+                "later iterations never changed it (M1-3.4): is each new policy's mu added to "
+                "the cuts, and does the loop go on until the margin reaches t?")
+    return None
+
+
 with report.case("[unit-ball] mu_E 0.5 beyond the best policy for theta_true: ||theta|| <= 1"):
     out = report.call(max_margin_irl, M.P, phi, M.rho0, mu_E, gamma=0.9, substitute=_stages)
     theta, margin = grading.unpack(out, "max_margin_irl", ("theta", "margin"))
@@ -859,6 +875,7 @@ with report.case("[sign] mu_E 0.5 beyond the best policy for theta_true = (0.6, 
     report.require(grading.array_message(theta, "theta", (3,)))
     if np.linalg.norm(theta) > 1 + 1e-6:
         raise grading.GradingFailure(f"||theta|| = {np.linalg.norm(theta):.4g} > 1")
+    report.require(_first_cut_message(theta, M.P, phi, M.rho0, mu_E, 0.9, theta_true))
     if np.ndim(margin) != 0 or abs(float(margin) - 0.5) > 1e-4:
         raise grading.GradingFailure(
             f"margin = {margin}; expected 0.5, the distance from mu_E to the best achievable mu"
@@ -898,6 +915,8 @@ def _check_max_margin(label, P, phi, rho0, mu_E, gamma, theta_expected=None):
         if np.ndim(margin) != 0 or not np.isfinite(margin):
             raise grading.GradingFailure(f"margin should be a finite number; got {margin!r}")
         margin = float(margin)
+        if theta_expected is not None:
+            report.require(_first_cut_message(theta, P, phi, rho0, mu_E, gamma, theta_expected))
         if np.linalg.norm(theta) > 1 + 1e-6:
             raise grading.GradingFailure(
                 f"||theta||_2 = {np.linalg.norm(theta):.6g} > 1: the program (M1-3.3) keeps theta "

@@ -604,6 +604,24 @@ def _obj_u_message(obj_u, mean_u, best, expected):
     return None
 
 
+def _other_weights_message(mean_u, agent, grid, w_objective, seeds):
+    """The message when mean_utility scores the lifetimes with other fixed weights than
+    w_objective (each fish 1 and a bait nothing, or every meal 1), else None."""
+    w_objective = np.asarray(w_objective, dtype=float)
+    for w_other, what in (((1.0, 0.0, 0.0), "1 per fish and nothing per bait"),
+                          ((1.0, 1.0, 0.0), "1 per meal, fish or bait")):
+        w_other = np.asarray(w_other)
+        if np.allclose(w_other, w_objective):
+            continue
+        other = np.array([np.mean([w_other[agent(w, s)].sum() for s in seeds]) for w in grid])
+        right = np.array([np.mean([w_objective[agent(w, s)].sum() for s in seeds]) for w in grid])
+        if np.allclose(mean_u, other, rtol=1e-12, atol=1e-9) and not np.allclose(other, right):
+            return (f"your mean_utility is every candidate's mean of sum_t w[h[t]] with w = "
+                    f"{tuple(float(x) for x in w_other)} ({what}), not with w_objective = "
+                    f"{tuple(float(x) for x in w_objective)}: U_O = sum_t w_objective[h[t]]")
+    return None
+
+
 def _ref_ori(agent, grid, w_objective, seeds):
     H = {(g, s): agent(w, s) for g, w in enumerate(grid) for s in seeds}
     mean = np.array([np.mean([w_objective[H[g, s]].sum() for s in seeds]) for g in range(len(grid))])
@@ -620,6 +638,7 @@ _ref = _ref_ori(_agent.lifetime, _grid, _wO, [0, 1])
 with report.case("[objective-utility] 3 candidates, seeds [0, 1]: (5, 5, 5) pays a lot to itself, little to the designer"):
     best, mean_u, obj_u = _ori_outputs(report.call(optimal_internal_reward, _agent.lifetime, _grid, _wO,
                                                    [0, 1]), 3)
+    report.require(_other_weights_message(mean_u, _agent.lifetime, _grid, _wO, [0, 1]))
     report.require(grading.compare(mean_u, _ref[1], "mean_utility", hint=(
         "U_O = sum_t w_objective[h[t]]: the designer's weights, whatever the candidate's")))
     if best != _ref[0]:
@@ -653,6 +672,7 @@ _out = None
 with report.case(f"{_search}: mean_utility against the reference"):
     _out = _ori_outputs(report.call(optimal_internal_reward, _agent.lifetime, _grid, _wO,
                                     _seeds, check_inputs=True), 12)
+    report.require(_other_weights_message(_out[1], _agent.lifetime, _grid, _wO, _seeds))
     report.require(grading.compare(_out[1], _ref[1], "mean_utility"))
 
 
