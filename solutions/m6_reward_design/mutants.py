@@ -509,6 +509,16 @@ ELLIPSOID += [
         "(the factor 2 of (M6-5.7) missing)",
         ("A - 2 / (d + 1) * np.outer(b, b)", "A - 1 / (d + 1) * np.outer(b, b)"),
     ),
+    _edit(  # blind round E
+        "ellipsoid_repeated_irl/cut_constants_from_arms",
+        "uses the number of arms K of the task, len(X), where the dimension d belongs in the "
+        "cut's constants: c + b / (K + 1) and K^2 / (K^2 - 1) (A - 2 / (K + 1) b b^T)",
+        ("c = c + b / (d + 1)", "c = c + b / (len(X) + 1)"),
+        (
+            "A = d**2 / (d**2 - 1) * (A - 2 / (d + 1) * np.outer(b, b))",
+            "A = len(X) ** 2 / (len(X) ** 2 - 1) * (A - 2 / (len(X) + 1) * np.outer(b, b))",
+        ),
+    ),
     _edit(
         "ellipsoid_repeated_irl/proposal_ignores_centre",
         "proposes the arm best for the task reward alone, argmax x . R_t, ignoring the centre c "
