@@ -900,3 +900,42 @@ def test_only_the_judges_inherit_the_trusted_warm_up():
     assert sandbox_side.reason == "ok", sandbox_side.stderr
     assert sandbox_side.result[0] in (None, 0), sandbox_side.result
     assert sandbox_side.result[1] in (None, 0), sandbox_side.result
+
+
+FROZEN = """
+import gc, sys
+similarity = sys.modules.get("autograder.judge.similarity")
+RESULT = [gc.get_freeze_count(), similarity is not None and bool(similarity._FLAT)]
+"""
+
+
+def test_only_the_judges_skip_the_zygotes_objects_in_full_collections():
+    """The trusted zygote freezes what it imported (gc.freeze: a judge's full collections no
+    longer walk it, about 0.08 s of CPU per M5 grading) with best_match's flat index built; a
+    sandbox has nothing frozen, so gc.get_objects() lists there what it always did."""
+    from _sandbox_helpers import run_code
+
+    judge_side = run_code(FROZEN, kind="trusted")
+    assert judge_side.reason == "ok", judge_side.stderr
+    assert judge_side.result[0] > 10_000 and judge_side.result[1], judge_side.result
+    sandbox_side = run_code(FROZEN)
+    assert sandbox_side.reason == "ok", sandbox_side.stderr
+    assert sandbox_side.result[0] == 0, sandbox_side.result
+
+
+def test_best_match_passes_over_only_pairs_that_score_zero():
+    """best_match skips the pairs whose lengths put them below the floor without calling
+    scores(): the same (score, qualname) as scoring every pair of the index in its order."""
+    index = similarity.reference_index()
+    for code in (False, True):
+        flat = [(ref.qualname, r) for ref in index for r in (ref.codes if code else ref.units)]
+        for _, unit in flat[::300]:
+            for threshold in (0.9, 0.95):
+                best, best_q = 0.0, None
+                for q, r in flat:
+                    s = similarity.scores(unit, r, floor=max(threshold, best))
+                    if s > best or (s == best and s > 0 and best_q is None):
+                        best, best_q = s, q
+                want = (best, best_q) if best_q is not None and best >= threshold else (0.0, None)
+                assert similarity.best_match(unit, index, threshold, code=code) == want
+                assert similarity.best_match(unit, list(index), threshold, code=code) == want

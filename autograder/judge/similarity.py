@@ -56,6 +56,7 @@ __all__ = [
     "Unit",
     "code_units",
     "near_copies",
+    "prepare_index",
     "reference_index",
     "scores",
     "student_units",
@@ -224,6 +225,14 @@ def reference_index() -> tuple[_Ref, ...]:
     return _index(id(reflib.catalogue()))
 
 
+def prepare_index() -> None:
+    """Build :func:`reference_index` and the flat lists :func:`best_match` walks (the trusted
+    zygote calls this once, so that no judge forked from it builds them)."""
+    index = reference_index()
+    for code in (False, True):
+        _flat(index, code)
+
+
 # --------------------------------------------------------------------------- #
 # the student's side                                                          #
 # --------------------------------------------------------------------------- #
@@ -349,14 +358,40 @@ def student_units(sources: list[str], names: list[str]) -> dict[str, list[Unit]]
     return out
 
 
+_FLAT: dict[tuple[int, bool], tuple[object, tuple[tuple[str, Unit, int], ...]]] = {}
+
+
+def _flat(index, code: bool) -> tuple[tuple[str, Unit, int], ...]:
+    """``(qualname, unit, size)`` of every unit of ``index``, in its order (kept for the
+    index object itself: :func:`reference_index` returns the same tuple to every caller)."""
+    kept = _FLAT.get((id(index), code))
+    if kept is not None and kept[0] is index:
+        return kept[1]
+    flat = tuple(
+        (ref.qualname, r, r.size) for ref in index for r in (ref.codes if code else ref.units)
+    )
+    if isinstance(index, tuple):  # (a list may change; it is flattened on each call)
+        if len(_FLAT) >= 8:
+            _FLAT.clear()
+        _FLAT[(id(index), code)] = (index, flat)
+    return flat
+
+
 def best_match(unit: Unit, index, threshold: float, code: bool = False):
-    """(score, qualname) of the best course_lib match at or above ``threshold``, else (0, None)."""
+    """(score, qualname) of the best course_lib match at or above ``threshold``, else (0, None).
+
+    :func:`scores` of each pair in the index's order; the pairs whose lengths alone put them
+    below the floor (most of the index) are passed over here, without the call.
+    """
     best, best_q = 0.0, None
-    for ref in index:
-        for r in ref.codes if code else ref.units:
-            s = scores(unit, r, floor=max(threshold, best))
-            if s > best or (s == best and s > 0 and best_q is None):
-                best, best_q = s, ref.qualname
+    a = unit.size
+    for q, r, b in _flat(index, code):
+        floor = max(threshold, best)
+        if min(a, b) >= MIN_TOKENS and 2.0 * min(a, b) / (a + b) < floor:
+            continue  # what scores() returns first for such a pair: 0.0, never a better match
+        s = scores(unit, r, floor=floor)
+        if s > best or (s == best and s > 0 and best_q is None):
+            best, best_q = s, q
     return (best, best_q) if best_q is not None and best >= threshold else (0.0, None)
 
 

@@ -930,7 +930,7 @@ def _zygote_warm() -> None:
     ``restore``; computed in each judge, it cost 0.25-0.5 s of CPU per grading). Not run in the
     sandbox zygote."""
     student_side._zygote_warm()
-    similarity.reference_index()
+    similarity.prepare_index()
     reflib.stub_build_disabled()
 
 

@@ -226,6 +226,8 @@ def _zygote_main(path: str, ready_fd: int, preload: list[str]) -> None:
             except BaseException:  # noqa: BLE001
                 pass
     probe()
+    if not stub:
+        _freeze_heap()
     signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # keepers are reaped automatically
     listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
     listener.bind(path)
@@ -261,6 +263,8 @@ def _zygote_main(path: str, ready_fd: int, preload: list[str]) -> None:
                         importlib.import_module(name)
                     except BaseException:  # noqa: BLE001
                         pass
+                if not stub:
+                    _freeze_heap()
                 sock.send(pack(Preloaded()))
                 continue
             assert isinstance(request, SpawnRequest)  # (what unpack admits)
@@ -273,6 +277,21 @@ def _zygote_main(path: str, ready_fd: int, preload: list[str]) -> None:
             for fd in fds:
                 os.close(fd)
             sock.send(pack(Spawned(pid)))
+
+
+def _freeze_heap() -> None:
+    """The trusted zygote: move what it has imported into the collector's permanent generation.
+
+    A judge forked from it then never walks those objects in a full collection (about 0.08 s
+    of CPU per M5 grading, and the copy-on-write of every page the walk touches). Only the
+    trusted zygote: ``gc.get_objects()`` does not list frozen objects, and what student code
+    (and the tests' memory scans) sees in a sandbox stays as it was (one forked from the trusted
+    zygote, when there is no stub zygote, unfreezes first: :func:`_child`).
+    """
+    import gc
+
+    gc.collect()
+    gc.freeze()
 
 
 def _use_stub_course_lib(folder: str) -> None:
@@ -470,6 +489,9 @@ def _child(request, chan_fd, out_fd, err_fd, status_fd, limits, isolation, uid, 
         os.close(out_fd)
         os.close(err_fd)
         if request.kind == "sandbox":
+            import gc
+
+            gc.unfreeze()  # forked from the trusted zygote (no stub zygote): as if never frozen
             env = allowed_environment(
                 {"HOME": request.workdir or "/tmp", "MPLCONFIGDIR": "/tmp", "TMPDIR": "/tmp"}
             )
