@@ -343,7 +343,34 @@ def greedy_constraint_inference(P, R, rho0, masks, states, actions, kl_threshold
 
 # %% greedy_constraint_inference__visible points=5
 # Visible tests: the 9x9 grid of the lecture with 100 demonstrations, one stage at a time.
-_substitute_greedy = {"constraint_violation_mass": constraint_inference.mask_accrual}
+import hashlib
+
+_accruals = {}
+
+
+def _accrual(P, pi, rho0, masks):
+    """constraint_inference.mask_accrual, computed once per distinct input: the cases repeat
+    the same models (one grid, the same constraints, the same policy), in the checks below and
+    in the calls of constraint_violation_mass they serve."""
+    args = (P, pi, rho0, masks)
+    if not all(type(a) is np.ndarray and not a.dtype.hasobject for a in args):
+        return constraint_inference.mask_accrual(P, pi, rho0, masks)
+    key = hashlib.blake2b(digest_size=16)
+    for a in args:
+        a = np.ascontiguousarray(a)
+        key.update(f"{a.shape} {a.dtype.str};".encode())
+        key.update(a.tobytes())
+    h = _accruals.get(key.digest())
+    if h is None:
+        h = constraint_inference.mask_accrual(P, pi, rho0, masks)
+        if len(_accruals) > 256:
+            _accruals.clear()
+        _accruals[key.digest()] = h.copy()
+        return h
+    return h.copy()
+
+
+_substitute_greedy = {"constraint_violation_mass": _accrual}
 report = grading.Report("greedy_constraint_inference", points=5)
 
 
@@ -401,7 +428,7 @@ def _blame_greedy(P, R, rho0, masks, states, actions, thr, chosen, masses, kl):
             raise grading.GradingFailure(f"chosen[{step}] = {j} is not a candidate index")
         if j in taken:
             raise grading.GradingFailure(f"candidate {j} is chosen twice")
-        h = constraint_inference.mask_accrual(P, pi, rho0, masks)  # (T, d)
+        h = _accrual(P, pi, rho0, masks)  # (T, d)
         m = h[-1]  # (d,)
         if abs(masses[step] - m[j]) > 1e-6:
             raise grading.GradingFailure(
@@ -436,7 +463,7 @@ def _blame_greedy(P, R, rho0, masks, states, actions, thr, chosen, masses, kl):
         raise grading.GradingFailure(
             f"[stage: stopping] kl[{i}] = {kl[i]:.5f}, but the KL of the model with your first "
             f"{i} constraint(s) is {kl_ref[i]:.5f}")
-    m = constraint_inference.mask_accrual(P, pi, rho0, masks)[-1]
+    m = _accrual(P, pi, rho0, masks)[-1]
     open_ = ~violated & ~np.isin(np.arange(len(masks)), list(taken))
     if open_.any() and m[open_].max() > 0:
         best = int(np.flatnonzero(open_)[np.argmax(m[open_])])
