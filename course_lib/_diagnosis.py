@@ -283,17 +283,34 @@ def _informative(fps: list) -> bool:
 
 @overload
 def diagnose_with(
-    table: dict, points: float, failed: dict[str, list], *, detail: Literal[False] = False
+    table: dict,
+    points: float,
+    failed: dict[str, list],
+    *,
+    detail: Literal[False] = False,
+    passed: dict[str, list] | None = None,
 ) -> list[str] | None: ...
 @overload
 def diagnose_with(
-    table: dict, points: float, failed: dict[str, list], *, detail: Literal[True]
+    table: dict,
+    points: float,
+    failed: dict[str, list],
+    *,
+    detail: Literal[True],
+    passed: dict[str, list] | None = None,
 ) -> tuple[list[str] | None, bool]: ...
 def diagnose_with(
-    table: dict, points: float, failed: dict[str, list], *, detail: bool = False
+    table: dict,
+    points: float,
+    failed: dict[str, list],
+    *,
+    detail: bool = False,
+    passed: dict[str, list] | None = None,
 ) -> list[str] | None | tuple[list[str] | None, bool]:
     """:func:`diagnose` against a decoded exercise table (``detail``: also whether the
-    match is on all failed cases but one)."""
+    match is on all failed cases but one; ``passed``: the fingerprints of the cases the
+    student passed, see :func:`diagnose`)."""
+    held = {case_key(points, label): fps for label, fps in (passed or {}).items() if fps}
     keys = {case_key(points, label): fps for label, fps in failed.items() if fps}
     keys = {
         k: v for k, v in keys.items() if any(k in m["cases"] for m in table["mutants"].values())
@@ -302,6 +319,11 @@ def diagnose_with(
         return (None, False) if detail else None
     found, near = [], []
     for name, m in table["mutants"].items():
+        if any(
+            k in m["cases"] and m["cases"][k][0] and not _agrees(fps, m["cases"][k][1], None)
+            for k, fps in held.items()
+        ):
+            continue  # it fails a case the student passed, with other results: not the student's
         ok = [
             k in m["cases"]
             and m["cases"][k][0]
@@ -322,7 +344,9 @@ def diagnose_with(
     return (names, bool(near) and not found) if detail else names
 
 
-def diagnose(exercise: str, points: float, failed: dict[str, list]) -> list[str] | None:
+def diagnose(
+    exercise: str, points: float, failed: dict[str, list], passed: dict[str, list] | None = None
+) -> list[str] | None:
     """The known mistakes whose outputs match the student's on every failed case.
 
     ``failed`` maps the labels of the student's failed cases to the fingerprints of what
@@ -330,17 +354,29 @@ def diagnose(exercise: str, points: float, failed: dict[str, list]) -> list[str]
     mistakes these cases cannot tell apart), ``[]`` when the cases were comparable and
     none matches, ``None`` when nothing could be compared (no table, no case in it, or
     every failed call raised).
+
+    ``passed`` maps the labels of the cases the student passed to their fingerprints. A
+    mistake that fails one of them, with results that differ from the student's there, is
+    not the student's, however well it matches the failed ones (results that agree are a
+    borderline case, which the build and the grading path may judge differently; blind round F: M4a
+    budgets on the normalised scale, ``(1 - gamma) x C <= d``, returned the unconstrained
+    optimum where ``x C >= d`` does, and was named so, although it passed the slack-budget
+    case that ``>= d`` fails).
     """
     table = exercise_table(exercise)
-    return None if table is None else diagnose_with(table, points, failed, detail=True)[0]
+    if table is None:
+        return None
+    return diagnose_with(table, points, failed, detail=True, passed=passed)[0]
 
 
 def diagnose_detail(
-    exercise: str, points: float, failed: dict[str, list]
+    exercise: str, points: float, failed: dict[str, list], passed: dict[str, list] | None = None
 ) -> tuple[list[str] | None, bool]:
     """``(names, near)``: :func:`diagnose` and whether the match leaves out one failed case."""
     table = exercise_table(exercise)
-    return (None, False) if table is None else diagnose_with(table, points, failed, detail=True)
+    if table is None:
+        return (None, False)
+    return diagnose_with(table, points, failed, detail=True, passed=passed)
 
 
 def mistake(exercise: str, name: str) -> dict:

@@ -121,6 +121,24 @@ def test_a_different_known_mistake_does_not_confirm_another_tag(table, capsys):
     assert "[factor]" not in out and "multiply by 2" not in out
 
 
+def test_a_known_mistake_that_fails_a_case_the_student_passed_is_not_named(table, capsys):
+    """The student's y equals the no-factor mistake's on the failed cases 0 and 1, but the
+    student passed case 2, which that mistake fails: it is not the student's mistake."""
+
+    def right_on_short_inputs(x):
+        return x if len(x) > 1 else 2 * x
+
+    report = _report(right_on_short_inputs)
+    assert [label for label, _ in report.failed] == ["[factor] case 0: twice x", "case 1"]
+    out = _text(report, capsys)
+    assert "match none of the known mistakes" in out
+    assert "double/no_factor" not in out and "multiply by 2" not in out
+    # the same failed results without the passed case: the mistake is named (the control)
+    assert _diagnosis.diagnose("double", 4, {k: report.outputs[k] for k, _ in report.failed}) == [
+        "double/no_factor"
+    ]
+
+
 def test_mistakes_the_cases_cannot_tell_apart_confirm_no_single_hint(table, capsys):
     """Two candidates with different tags: the diagnosis lists both, no case hint is shown
     (the hint of one would name a cause the evidence does not single out)."""

@@ -416,7 +416,7 @@ def test_a_few_yes_no_answers_make_a_known_mistake_a_possibility_only(monkeypatc
     consistency check): a match on a few booleans is said as "perhaps", its hint not shown."""
     from course_lib import _diagnosis, grading
 
-    monkeypatch.setattr(_diagnosis, "diagnose_detail", lambda *a: (["ex/averaged"], False))
+    monkeypatch.setattr(_diagnosis, "diagnose_detail", lambda *a, **k: (["ex/averaged"], False))
     monkeypatch.setattr(
         _diagnosis, "mistake", lambda ex, n: {"words": "averages over actions", "tag": "avg"}
     )
@@ -461,7 +461,7 @@ def test_a_single_yes_no_answer_names_no_mistake(monkeypatch):
     answer agrees with every mistake that flips it, so no mistake is named, not even "perhaps"."""
     from course_lib import _diagnosis, grading
 
-    monkeypatch.setattr(_diagnosis, "diagnose_detail", lambda *a: (["ex/inequality"], False))
+    monkeypatch.setattr(_diagnosis, "diagnose_detail", lambda *a, **k: (["ex/inequality"], False))
     monkeypatch.setattr(
         _diagnosis, "mistake", lambda ex, n: {"words": "an inequality", "tag": "ineq"}
     )
@@ -501,7 +501,7 @@ def test_one_flipped_answer_among_right_ones_names_no_mistake(monkeypatch):
     reference = {
         _diagnosis.case_key(2, label): [("a()", "full", np.ones(1)), ("a()", "full", np.zeros(1))]
     }
-    monkeypatch.setattr(_diagnosis, "diagnose_detail", lambda *a: (["ex/inequality"], False))
+    monkeypatch.setattr(_diagnosis, "diagnose_detail", lambda *a, **k: (["ex/inequality"], False))
     monkeypatch.setattr(
         _diagnosis, "mistake", lambda ex, n: {"words": "an inequality", "tag": "ineq"}
     )

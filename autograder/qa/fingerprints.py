@@ -287,13 +287,18 @@ def self_diagnosis(decoded: dict, name: str, visible: set[str]) -> list[str] | N
     from course_lib import _diagnosis
 
     by_points: dict[str, dict] = {}
+    passed: dict[str, dict] = {}
     for key, (fail, outs) in decoded["mutants"][name]["cases"].items():
-        if fail and key not in visible:
-            points, label = key.split("|", 1)
-            by_points.setdefault(points, {})[label] = [_as_student(o) for o in outs]
+        if key in visible:
+            continue
+        points, label = key.split("|", 1)
+        into = by_points if fail else passed
+        into.setdefault(points, {})[label] = [_as_student(o) for o in outs]
     found: list[str] | None = None
     for points, failed in by_points.items():
-        got = _diagnosis.diagnose_with(decoded, float(points), failed)
+        got = _diagnosis.diagnose_with(
+            decoded, float(points), failed, passed=passed.get(points, {})
+        )
         if got is None:
             continue
         found = got if found is None else [n for n in found if n in got]
