@@ -453,9 +453,19 @@ def flow_conservation_message(P, x, rho0, gamma: float, atol: float = 1e-6) -> s
     residual = np.abs(x.sum(axis=1) - rho0 - gamma * mdp.push_forward(P, x))
     s = int(residual.argmax())
     if residual[s] > atol:
+        swapped = ""
+        if isinstance(P, np.ndarray) and P.ndim == 3 and P.shape[0] == P.shape[2]:
+            Q = P.transpose(2, 1, 0)  # Q[s, a, s'] = P[s', a, s]: next and current swapped
+            other = np.abs(x.sum(axis=1) - rho0 - gamma * mdp.push_forward(Q, x))
+            if other.max() <= atol and not np.allclose(Q, P):
+                swapped = (
+                    "; x conserves the flow exactly when P's current and next states are "
+                    "swapped, P[s', a, s] in place of P[s, a, s']: are P's axes transposed "
+                    "the wrong way in the flow rows?"
+                )
         return (
             f"x violates flow conservation sum_a x(s,a) = rho0(s) + gamma sum_(s',a') "
-            f"P(s|s',a') x(s',a'): largest residual {residual[s]:.3g} at state {s}"
+            f"P(s|s',a') x(s',a'): largest residual {residual[s]:.3g} at state {s}{swapped}"
         )
     return None
 
@@ -860,7 +870,10 @@ class Report:
         and the watch-out tag they confirm: the one tag all of them carry, if any."""
         failed = {label: self.outputs.get(label, []) for label, _ in self.failed}
         try:
-            found, self._near = _diagnosis.diagnose_detail(self.exercise, self.points, failed)
+            passed = {label: self.outputs.get(label, []) for label in self.passed}
+            found, self._near = _diagnosis.diagnose_detail(
+                self.exercise, self.points, failed, passed=passed
+            )
         except Exception:  # noqa: BLE001  (a diagnosis is never worth a failed cell)
             found, self._near = None, False
         # a tag is confirmed only when every candidate mistake has it: when the cases cannot

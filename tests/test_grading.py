@@ -218,6 +218,23 @@ def test_a_none_from_cvxpy_says_the_problem_had_no_solution():
     assert grading.none_value_note(text) is None
 
 
+def test_flow_conservation_names_a_transition_tensor_with_its_states_swapped():
+    from course_lib import mdp
+
+    M = grading.random_mdp(3, n_states=4, n_actions=2, gamma=0.9)
+    pi = np.full((4, 2), 0.5)
+    Q = M.P.transpose(2, 1, 0)  # current and next state swapped (its rows need not sum to 1)
+    d = np.linalg.solve(np.eye(4) - 0.9 * np.einsum("sat,sa->st", Q, pi).T, M.rho0)
+    x = d[:, None] * pi  # conserves the flow of Q exactly
+    message = grading.flow_conservation_message(M.P, x, M.rho0, 0.9)
+    assert "x violates flow conservation" in message and "P[s', a, s] in place of" in message
+    right = mdp.occupancy_measure(M.P, pi, M.rho0, 0.9)
+    assert grading.flow_conservation_message(M.P, right, M.rho0, 0.9) is None
+    # another wrong x: the violation alone, no swapped states claimed
+    wrong = grading.flow_conservation_message(M.P, right * 1.1, M.rho0, 0.9)
+    assert "violates" in wrong and "swapped" not in wrong
+
+
 def test_warnings_and_stderr_never_cost_points(capfd):
     def noisy(P, R, gamma, tol=1e-8):
         warnings.warn("harmless", RuntimeWarning, stacklevel=1)
