@@ -133,8 +133,24 @@ MAX_MARGIN_NO_APPEND = MAX_MARGIN_BEST_SIGN_FLIPPED.replace(
     "        mus.append(mu_new)\n", ""
 ).replace("-best_margin  # the best iterate, its margin with the sign flipped", "best_margin")
 
+#: blind round F (M2): beta divides the return difference
+BT_BETA_DIVIDES = """
+def bt_probability(returns_1, returns_2, beta=1.0):
+    d = (np.asarray(returns_1, dtype=float) - np.asarray(returns_2, dtype=float)) / beta
+    return np.exp(-np.logaddexp(0.0, -d))
+"""
+
+#: blind round F (M2): sigma taken as the variance of each return's noise
+THURSTONE_VARIANCE = """
+def thurstone_probability(returns_1, returns_2, sigma=1.0):
+    d = np.asarray(returns_1, dtype=float) - np.asarray(returns_2, dtype=float)
+    return scipy.special.ndtr(d / np.sqrt(2.0 * sigma))
+"""
+
 #: Mistakes that are not catalogue mutants, by ``exercise#name``.
 PLANTED = {
+    "bt_probability#beta_divides": BT_BETA_DIVIDES,
+    "thurstone_probability#variance": THURSTONE_VARIANCE,
     "max_margin_irl#no_append": MAX_MARGIN_NO_APPEND,
     "dpo_loss#sigmoid_sign": DPO_SIGMOID_SIGN,
     "kl_shaped_reward#pi_weighted": SHAPED_PI_WEIGHTED,
@@ -247,6 +263,9 @@ CASES = [
     ),
     ("m2_reward_learning", "bt_probability/beta_on_first_only", "beta multiplies R1 only", True),
     ("m2_reward_learning", "bt_probability/beta_ignored", "beta multiplies R1 only", False),
+    ("m2_reward_learning", "bt_probability#beta_divides", "beta divides the return", True),
+    ("m2_reward_learning", "bt_probability/beta_ignored", "beta divides the return", False),
+    ("m2_reward_learning", "thurstone_probability#variance", "not its variance", True),
     (
         "m2_reward_learning",
         "gail_discriminator_step/sigmoid_derivative_twice",

@@ -81,6 +81,51 @@ CASES = {
         ["with n_0 = 3 negatives where the n_1 = 2 positives belong"],
         ["negatives where the n_1 = "],
     ),
+    # blind round F's mistakes, each named by an exact alternative (or a passed case)
+    "lp_minimise": (
+        A,
+        "solve_cmdp_lp",
+        [("cp.Problem(cp.Maximize(R.ravel() @ x)", "cp.Problem(cp.Minimize(R.ravel() @ x)")],
+        ["it minimises the return, while the LP (M4a-1.3) maximises it"],
+        [],
+    ),
+    # the budget on the normalised scale binds nowhere here: x C >= d returns the same x on
+    # the failed cases, but it fails the slack-budget case this mistake passes
+    "lp_budget_normalised": (
+        A,
+        "solve_cmdp_lp",
+        [("C.reshape(m, S * A) @ x <= d", "(1 - gamma) * (C.reshape(m, S * A) @ x) <= d")],
+        ["match none of the known mistakes", "the budget never bound in your LP"],
+        [],
+    ),
+    "dual_no_minus_d": (
+        A,
+        "lagrangian_dual_ascent",
+        [("lam + lr_lambda * (costs[k] - d)", "lam + lr_lambda * costs[k]")],
+        ["the budget d is missing from the dual step"],
+        [],
+    ),
+    "dual_normalised_occupancy": (
+        A,
+        "lagrangian_dual_ascent",
+        [("returns[k] = (x * R).sum()", "x = (1 - gamma) * x\n        returns[k] = (x * R).sum()")],
+        ["(1 - gamma) times the discounted totals 10 and 10"],
+        [],
+    ),
+    "dual_augmented_return": (
+        A,
+        "lagrangian_dual_ascent",
+        [("returns[k] = (x * R).sum()", "returns[k] = (x * R_lam).sum()")],
+        [],
+        ["is the best response's value on the augmented reward"],
+    ),
+    "policy_flow_states_swapped": (
+        A,
+        "cocorl_policy",
+        [("gamma * P.reshape(S * A, S).T", "gamma * P.transpose(0, 2, 1).reshape(S, S * A)")],
+        ["x conserves the flow exactly when P's current and next states are swapped"],
+        [],
+    ),
     "cbf_alpha_sign": (
         A,
         "cbf_filter",

@@ -160,6 +160,11 @@ with report.case("[stable] return differences of +-1e3 give exactly 1 and 0, nev
 with report.case("[beta] beta = 2, returns [1] vs [0]: P = sigmoid(2)"):
     p = report.call(bt_probability, np.array([1.0]), np.array([0.0]), 2.0)
     report.require(grading.array_message(p, "P", (1,)))
+    if np.isclose(np.asarray(p, dtype=float)[0], 1 / (1 + np.exp(-0.5)), rtol=1e-9):
+        raise grading.GradingFailure(
+            f"your P is {float(np.asarray(p)[0]):.6g} = sigmoid((R1 - R2) / beta) = sigmoid(1/2): "
+            "beta divides the return difference; it multiplies it, P = sigmoid(beta (R1 - R2)) "
+            "= sigmoid(2) (M2-3.1)")
     report.require(grading.compare(p, [1 / (1 + np.exp(-2.0))], "P",
                                    hint="P = sigmoid(beta (R1 - R2))"))
 with report.case("symmetry: P(1 > 2) + P(2 > 1) = 1"):
@@ -601,6 +606,12 @@ with report.case("[sqrt2] returns [0, sqrt(2)] vs [0, 0], sigma = 1"):
 with report.case("[normal-cdf] returns [1] vs [0], sigma = 1 / sqrt(2): P = Phi(1) = 0.841"):
     p = report.call(thurstone_probability, np.array([1.0]), np.zeros(1), 1 / np.sqrt(2))
     report.require(grading.array_message(p, "P", (1,)))
+    if np.isclose(np.asarray(p, dtype=float)[0], scipy.special.ndtr(2**-0.25), rtol=1e-9):
+        raise grading.GradingFailure(
+            f"your P is {float(np.asarray(p)[0]):.6g} = Phi((R1 - R2) / sqrt(2 sigma)) = "
+            "Phi(0.841): sigma is the standard deviation of each return's noise, not its "
+            "variance, so the difference has std sqrt(2) sigma and P = Phi((R1 - R2) / "
+            "(sqrt(2) sigma)) = Phi(1) (M2-3.6)")
     report.require(grading.compare(p, [scipy.special.ndtr(1.0)], "P", hint=(
         "Phi is the standard normal CDF (scipy.special.ndtr), not the sigmoid")))
 report.score()
@@ -791,6 +802,20 @@ for _seed, (_L, _K, _l2, _beta, _n) in zip(grading.seeds("fit_reward_from_prefer
                 f"your theta minimises the mean BT loss + l2 ||theta||^2 (its gradient there is "
                 f"{_g2:.2g}), not L = mean BT loss + (l2/2) ||theta||^2 (gradient {_g:.2g}): "
                 "the ridge term is counted twice")
+        _g1 = np.abs(_objective_gradient(th, _F1, _F2, _y, _l2, 1.0)).max()  # beta left out
+        if (_beta != 1.0 and grading.compare(th, _ref, "theta", atol=1e-5, rtol=1e-4) is not None
+                and _g1 < 1e-6 and _g > 100 * _g1):
+            raise grading.GradingFailure(
+                f"your theta minimises L with beta = 1 (its gradient there is {_g1:.2g}), not "
+                f"with beta = {_beta:g} (gradient {_g:.2g}): beta scales the return "
+                "difference, P = sigmoid(beta (R1 - R2)) (M2-4.3)")
+        _err = float(np.abs(np.asarray(th, dtype=float) - _ref).max())
+        if 1e-5 < _err < 1e-3 and _g < 1e-3:
+            raise grading.GradingFailure(
+                f"your theta is {_err:.2g} from the minimiser at most, and the gradient of L "
+                f"there is {_g:.2g}, small but not 0: near the minimiser of the right L, not at "
+                "it (did the optimiser stop at its default tolerance? the exercise's hint runs "
+                "L-BFGS with tolerance_grad=1e-10)")
         report.require(grading.compare(th, _ref, "theta", atol=1e-5, rtol=1e-4, hint=(
             f"the gradient of L at your theta is {_g:.2g} (0 at the minimiser). Segment "
             "returns are sums over the L steps; the ridge term is (l2/2)||theta||^2")))

@@ -210,10 +210,40 @@ def _lp_outputs(out, S, A, m):
     return x, pi, np.atleast_1d(lam)
 
 
+def _unbudgeted_message(x, P, R, C, d, rho0, gamma):
+    """A message if x is the LP's optimum without the budget rows, above the budget, else None."""
+    free = cmdp.solve_cmdp(P, R, C, np.full(len(C), 1e9), rho0, gamma)
+    x = np.asarray(x, dtype=float)
+    cost = np.einsum("sa,msa->m", x, C)
+    if np.allclose(x, free.x, atol=1e-6) and np.any(cost > np.asarray(d) + 1e-6):
+        j = int(np.argmax(cost - np.asarray(d)))
+        return (f"your x is the optimum of the LP without its budget rows: its cost sum x C = "
+                f"{cost[j]:.6g} is above the budget d = {np.asarray(d)[j]:.6g}, so the budget "
+                "never bound in your LP: is sum x C_i <= d_i there, on the scale of x (M4a-1.3)?")
+    return None
+
+
+def _minimised_message(x, P, R, C, d, rho0, gamma):
+    """A message if x meets the LP's constraints and earns its smallest return, else None."""
+    low = cmdp.solve_cmdp(P, -R, C, d, rho0, gamma)  # max of -sum x R: the min of sum x R
+    high = cmdp.solve_cmdp(P, R, C, d, rho0, gamma)
+    x = np.asarray(x, dtype=float)
+    feasible = grading.flow_conservation_message(P, x, rho0, gamma, atol=1e-6) is None and bool(
+        np.all(np.einsum("sa,msa->m", x, C) <= np.asarray(d) + 1e-6))
+    if feasible and abs(float((x * R).sum()) + low.value) <= 1e-6 * (1 + abs(low.value)) and (
+            high.value + low.value > 1e-6 * (1 + abs(high.value))):
+        return (f"your x earns sum x R = {float((x * R).sum()):.6g}, the smallest return any "
+                f"occupancy meeting the constraints earns (the largest is {high.value:.6g}): "
+                "it minimises the return, while the LP (M4a-1.3) maximises it")
+    return None
+
+
 _work = cmdp.randomised_example(gamma=0.9, budget=0.3)
 with report.case("[policy-over-actions] work (reward 1, cost 1) or rest (0, 0), gamma=0.9, budget 3: "
                  "work 30% of the time"):
     x, pi, lam = _lp_outputs(report.call(solve_cmdp_lp, *_work.args), 1, 2, 1)
+    report.require(_minimised_message(x, *_work.args))
+    report.require(_unbudgeted_message(x, *_work.args))
     report.require(grading.compare(x, [[3.0, 7.0]], "x", atol=1e-6, hint=(
         "x sums to 1 / (1 - gamma) = 10, and the budget allows x[work] = 3")))
     report.require(grading.compare(pi, [[0.3, 0.7]], "pi", atol=1e-6, hint=(
@@ -232,7 +262,9 @@ with report.case(f"[flow-gamma] {M.name}, gamma=0.9, one binding budget: flow co
     except grading.GradingFailure as failure:
         if "'NoneType'" not in str(failure):
             raise
-        raise grading.GradingFailure(f"{failure}. {_infeasible}") from None
+        said = "cvxpy leaves a value None" in str(failure)  # grading's note on x.value
+        raise grading.GradingFailure(f"{failure}. " + (
+            "Are the flow rows E - gamma P^T, with gamma?" if said else _infeasible)) from None
     if isinstance(out, tuple | list) and len(out) == 3 and out[0] is None:
         raise grading.GradingFailure(f"solve_cmdp_lp returned x = None. {_infeasible}")
     x, pi, lam = _lp_outputs(out, 6, 3, 1)
@@ -487,6 +519,12 @@ def _check_dual_steps(costs, lams, d, lr):
     bad = np.abs(lams[1:] - step) > 1e-8 * (1 + np.abs(step))
     if bad.any():
         k = int(np.argwhere(bad)[0, 0])
+        no_d = np.maximum(0.0, lams[:-1] + lr * costs)  # the step without the budget
+        if np.allclose(lams[1:], no_d, rtol=1e-8, atol=1e-10) and np.any(np.asarray(d) != 0):
+            raise grading.GradingFailure(
+                f"lams[{k + 1}] = {lams[k + 1]} = max(0, lams[{k}] + lr costs[{k}]), and so is "
+                "every step: the budget d is missing from the dual step, lambda <- max(0, "
+                "lambda + lr (J_C - d)) (M4a-2.3)")
         raise grading.GradingFailure(
             f"lams[{k + 1}] = {lams[k + 1]}, but max(0, lams[{k}] + lr (costs[{k}] - d)) = "
             f"{step[k]}: lams[k] must be the multiplier used for pi_k, updated with J_C(pi_k)")
@@ -496,6 +534,12 @@ _work = cmdp.randomised_example(gamma=0.9, budget=0.3)
 with report.case("work or rest, gamma=0.9, budget 3, lr_lambda=0.2, 40 iterations"):
     returns, costs, lams = _pd_outputs(
         report.call(lagrangian_dual_ascent, *_work.args, 0.2, 40), 40, 1)
+    if abs(returns[0] - 1.0) <= 1e-6 and abs(costs[0, 0] - 1.0) <= 1e-6:
+        raise grading.GradingFailure(
+            f"returns[0] = {returns[0]:.4g}, costs[0] = {costs[0, 0]:.4g}: (1 - gamma) times the "
+            "discounted totals 10 and 10 of the first best response (it always works): J_R and "
+            "J_C are sums over the occupancy measure x, sum_(s,a) x(s, a) R(s, a), not over the "
+            "normalised (1 - gamma) x (M4a-1.3)")
     if abs(returns[0] - 10.0) > 1e-6 or abs(costs[0, 0] - 10.0) > 1e-6:
         raise grading.GradingFailure(
             f"returns[0] = {returns[0]:.4g}, costs[0] = {costs[0, 0]:.4g}: with lambda_0 = 0 the "
@@ -535,6 +579,13 @@ def _check_best_responses(P, R, C, rho0, gamma, returns, costs, lams, every=7):
         V, _ = mdp.policy_iteration(P, cmdp.augmented_reward(R, C, lams[k]), gamma)
         lagr = returns[k] - lams[k] @ costs[k]
         if abs(lagr - rho0 @ V) > 1e-5 * (1 + abs(rho0 @ V)):
+            if abs(returns[k] - rho0 @ V) <= 1e-5 * (1 + abs(rho0 @ V)) and np.any(
+                    lams[k] @ costs[k] != 0):
+                raise grading.GradingFailure(
+                    f"iteration {k}: your returns[k] = {returns[k]:.6g} is the best response's "
+                    f"value on the augmented reward R - lambda . C (lams[k] = "
+                    f"{np.round(lams[k], 4)}), J_R - lams[k] . J_C: returns[k] is J_R of pi_k, "
+                    "its return on R alone (M4a-2.1)")
             raise grading.GradingFailure(
                 f"iteration {k}: J_R - lams[k] . J_C = {lagr:.6g}, but the best response to "
                 f"lams[k] = {np.round(lams[k], 4)} earns {rho0 @ V:.6g} on R - lambda . C: "
@@ -1179,9 +1230,18 @@ def _check_filter(u_ref, h, grad_h, alpha, *, atol=1e-4):
                "(M4a-4.2) is grad_h . u >= -alpha h" if flipped.size else "")
     if slack.min() < -tol:
         j = int(slack.argmin())
+        one = ""
+        for i in range(len(h)):  # the closed form for barrier i alone (M4a-4.4)
+            g_i = grad_h[i]
+            u_i = u_ref + max(0.0, -(g_i @ u_ref + alpha * h[i])) / (g_i @ g_i) * g_i
+            if i != j and np.abs(u - u_i).max() <= atol:
+                one = (f"; your u is the projection of u_ref onto the condition of barrier {i} "
+                       "alone (the closed form for one barrier, M4a-4.4): with several barriers "
+                       "the QP (M4a-4.3) meets all of them at once")
+                break
         raise grading.GradingFailure(
             f"your u breaks the CBF condition (M4a-4.2) of barrier {j}: grad_h . u = "
-            f"{grad_h[j] @ u:.4g} < -alpha h = {-alpha * h[j]:.4g}; with it h can reach 0")
+            f"{grad_h[j] @ u:.4g} < -alpha h = {-alpha * h[j]:.4g}; with it h can reach 0{one}")
     if (grad_h @ u_ref + alpha * h >= 0).all() and np.abs(u - u_ref).max() > atol:
         raise grading.GradingFailure(
             f"u_ref = {np.round(u_ref, 4)} already satisfies every CBF condition, so the filter "
