@@ -126,6 +126,13 @@ CASES = {
         ["x conserves the flow exactly when P's current and next states are swapped"],
         [],
     ),
+    "shield_small_successors_ignored": (
+        A,
+        "synthesize_shield",
+        [("support = np.asarray(P) > 0", "support = np.asarray(P) > 0.05")],
+        [],
+        ["leaves W with a small probability only"],
+    ),
     "cbf_alpha_sign": (
         A,
         "cbf_filter",

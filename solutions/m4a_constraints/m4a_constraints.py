@@ -1505,8 +1505,27 @@ def _shield_check(P, labels, automaton, hint=""):
     report.require(grading.array_message(out[0], "W", (S, automaton.n_states)))
     report.require(grading.array_message(out[1], "allowed", (S, automaton.n_states, A)))
     report.require(grading.compare(out[0], ref.winning, "W", atol=0, hint=hint))
+    report.require(_small_exits_message(out[1], ref, P, labels, automaton))
     report.require(grading.compare(out[1], ref.allowed, "allowed", atol=0, hint=hint))
     return out
+
+
+def _small_exits_message(allowed, ref, P, labels, automaton):
+    """A message if every action allowed beyond the reference's leaves W only with a small
+    probability (at most 0.1), the mark of successors below a threshold left out, else None."""
+    extra = np.argwhere(np.asarray(allowed, dtype=bool) & ~ref.allowed)  # (n, 3): s, q, a
+    if not len(extra):
+        return None
+    nxt = np.asarray(automaton.delta)[:, np.asarray(labels)]  # (n_q, S): q' on entering s'
+    exits = [float(P[s, a][~ref.winning[np.arange(P.shape[0]), nxt[q]]].sum())
+             for s, q, a in extra]
+    if 0 < max(exits) <= 0.1 and min(exits) > 0:
+        s, q, a = extra[int(np.argmax(exits))]
+        return (f"each of the {len(extra)} action(s) you allow beyond the reference's leaves W "
+                f"with a small probability only, at most {max(exits):.3g} (action {a} in "
+                f"({s}, {q})): an action is safe only if every successor with P > 0 stays in W, "
+                "however small its probability")
+    return None
 
 
 def _chain(moves, n_states):
