@@ -84,3 +84,32 @@ def test_a_mass_read_from_an_early_row_is_still_named(master, monkeypatch):
     assert "is its mass by step 5 (row 5 of constraint_violation_mass)" in visible + hidden, (
         visible + hidden
     )
+
+
+@pytest.mark.parametrize(
+    ("factor", "said"),
+    [
+        ("phi", "(x_E - x_old phi / phi_old) phi F exactly: d log sigmoid(z) / dz is 1 - sigmoid"),
+        ("(1.0 - phi_old)", "(1 - phi_old) F exactly: the factor 1 - phi belongs at the current w"),
+    ],
+)
+def test_an_icrl_gradient_with_a_wrong_factor_is_named_by_its_formula(
+    factor, said, master, monkeypatch
+):
+    """Blind round E: the derivative of log sigmoid taken as phi, or its (1 - phi) at w_old; a
+    missing importance weight (a catalogue mistake) does not get either sentence."""
+    old = "per_pair = (x_E - x_old * weight) * (1.0 - phi)"
+    visible, _ = _feedback(
+        master,
+        "icrl_feasibility_step",
+        [(old, f"per_pair = (x_E - x_old * weight) * {factor}")],
+        monkeypatch,
+    )
+    assert said in visible, visible
+    visible, _ = _feedback(
+        master,
+        "icrl_feasibility_step",
+        [("weight = phi / phi_old", "weight = 1.0")],
+        monkeypatch,
+    )
+    assert "exactly: d log sigmoid" not in visible and "belongs at the current w" not in visible

@@ -54,6 +54,10 @@ VARIANTS = {
         "optimal_internal_reward",
         [("w_objective[agent(w, s)].sum()", "(agent(w, s) == 0).sum()")],
     ),
+    "pgrd_plain_mean_baseline": (
+        "pgrd_gradient",
+        [('mean = np.einsum("sa,sak->sk", mu, dQ)', "mean = dQ.mean(axis=1)")],
+    ),
     "ell_missing_factor2": (
         "ellipsoid_repeated_irl",
         [("A - 2 / (d + 1) * np.outer(b, b)", "A - 1 / (d + 1) * np.outer(b, b)")],
@@ -99,6 +103,12 @@ EXPECTED = {
             "beyond the range of np.exp",
             "subtract each row's max before np.exp",
         ],
+        [],
+    ),
+    # blind round E: the softmax's baseline is the plain mean over the actions
+    "pgrd_plain_mean_baseline": (
+        ["your baseline is the plain mean of dQ over the actions"],
+        [],
         [],
     ),
     # blind round E: the utility counts the fish, without the bait's weight

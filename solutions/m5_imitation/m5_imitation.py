@@ -163,6 +163,12 @@ _rho2 = np.array([1.0, 0.0])
 _mask2 = np.array([[[False], [True]]])
 with report.case("[one-step-late] chain s0 -> s1 -> s1, mask {(s1, a0)}, T = 3: h = [0, 1, 1]"):
     h = _mass_out(report.call(constraint_violation_mass, _P2, _pi2, _rho2, _mask2), 3, 1)
+    if np.allclose(np.asarray(h, dtype=float), 0.0, atol=1e-12):
+        raise grading.GradingFailure(
+            "your h is 0 at every step: no mass ever reached the forbidden pair (s1, a0), which "
+            "the chain enters at step 1 with probability 1 (P[s0, a0, s1] = 1): the mass moves "
+            "from s to s' as u_{t+1}[s'] = sum over the pairs (s, a) outside the mask of "
+            "u_t[s] pi_t[s, a] P[s, a, s'] (M5-2.5)")
     report.require(grading.compare(h[:, 0], [0.0, 1.0, 1.0], "h[:, 0]", hint=(
         "the trajectory is in s1 at step 1, so it has violated the mask BY step 1: count x[t] "
         "into h[t] before pushing u forward")))
@@ -768,6 +774,26 @@ def _icrl_out(out, m):
     return np.asarray(w_new, float), np.asarray(grad, float)
 
 
+def _icrl_alternative_message(grad, w, w_old, F, x_E, x_old, delta):
+    """A message if grad is the gradient with the derivative of log sigmoid taken as phi, or
+    with the (1 - phi) factor at w_old instead of w (exact alternatives), else None."""
+    phi, phi_old = expit(F @ w), expit(F @ w_old)
+    gap = x_E - x_old * phi / phi_old  # (S, A)
+    reg = delta * (x_E + x_old) * phi * (1.0 - phi)
+    right = np.einsum("sa,sam->m", gap * (1.0 - phi) + reg, F)
+    for factor, shown, why in (
+        (phi, "phi", "d log sigmoid(z) / dz is 1 - sigmoid(z) = 1 - phi, not phi"),
+        (1.0 - phi_old, "(1 - phi_old)",
+         "the factor 1 - phi belongs at the current w, where phi is taken"),
+    ):
+        alt = np.einsum("sa,sam->m", gap * factor + reg, F)
+        if np.allclose(grad, alt, rtol=1e-8, atol=1e-10) and not np.allclose(alt, right,
+                                                                             atol=1e-6):
+            return (f"your grad is sum (x_E - x_old phi / phi_old) {shown} F exactly: {why} "
+                    "(M5-3.3)")
+    return None
+
+
 def _fd(f, w, h=1e-6):
     return np.array([(f(w + h * e) - f(w - h * e)) / (2 * h) for e in np.eye(w.size)])
 
@@ -783,6 +809,7 @@ with report.case("[is-weight] w != w_old, delta = 0: grad matches finite differe
     w_new, grad = _icrl_out(report.call(icrl_feasibility_step, _w, _wold, _F, _xE, _xold, 0.1,
                                         0.0), 4)
     num = _fd(lambda v: icrl.icrl_surrogate(v, _wold, _F, _xE, _xold, 0.0), _w)
+    report.require(_icrl_alternative_message(grad, _w, _wold, _F, _xE, _xold, 0.0))
     report.require(grading.compare(grad, num, "grad", atol=1e-5, hint=(
         "the model term is sum x_old * (phi / phi_old) * (1 - phi) F: new over old")))
 with report.case("[regulariser-sign] x_E = x_old and w = w_old: only the regulariser is left, "

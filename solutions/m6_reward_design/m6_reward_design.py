@@ -904,11 +904,16 @@ with report.case("[tau] depth 1, tau = 0.5: dmu against finite differences of yo
     mu, dmu = _pg_outputs(report.call(pgrd_gradient, _env.P, _phi, _theta, 0.9, 1, 0.5), 18, 4, 9)
     fd = _fd(lambda th: report.call(pgrd_gradient, _env.P, _phi, th, 0.9, 1, 0.5)[0], _theta)
     if np.abs(fd.sum(axis=1)).max() < 1e-8 < np.abs(np.asarray(dmu).sum(axis=1)).max():
+        mu_a, dmu_a = np.asarray(mu, dtype=float), np.asarray(dmu, dtype=float)
+        plain = ""
+        if mu_a.min() > 1e-12 and np.abs((0.5 * dmu_a / mu_a[:, :, None]).mean(axis=1)).max() < 1e-9:
+            plain = ("; tau dmu / mu averages to exactly 0 over the actions in every state: your "
+                     "baseline is the plain mean of dQ over the actions")
         raise grading.GradingFailure(
             f"sum_a dmu[s, a, k] is up to {np.abs(np.asarray(dmu).sum(axis=1)).max():.3g}, but mu "
             "sums to 1 over the actions, so its derivative sums to 0 over them (the finite "
-            "differences of your own mu do): the baseline subtracted from dQ is the mu-weighted "
-            "mean sum_b mu[s, b] dQ[s, b]")
+            f"differences of your own mu do){plain}: the baseline subtracted from dQ is the "
+            "mu-weighted mean sum_b mu[s, b] dQ[s, b]")
     report.require(grading.compare(dmu, fd, "dmu", atol=1e-6, hint=(
         "d mu / d theta = mu / tau * (dQ - sum_b mu dQ_b): the 1 / tau of the softmax")))
 with report.case("[centre] depth 2, tau = 0.5: every row dmu[s, :, k] sums to 0"):
