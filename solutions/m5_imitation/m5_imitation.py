@@ -165,10 +165,10 @@ with report.case("[one-step-late] chain s0 -> s1 -> s1, mask {(s1, a0)}, T = 3: 
     h = _mass_out(report.call(constraint_violation_mass, _P2, _pi2, _rho2, _mask2), 3, 1)
     if np.allclose(np.asarray(h, dtype=float), 0.0, atol=1e-12):
         raise grading.GradingFailure(
-            "your h is 0 at every step: no mass ever reached the forbidden pair (s1, a0), which "
-            "the chain enters at step 1 with probability 1 (P[s0, a0, s1] = 1): the mass moves "
-            "from s to s' as u_{t+1}[s'] = sum over the pairs (s, a) outside the mask of "
-            "u_t[s] pi_t[s, a] P[s, a, s'] (M5-2.5)")
+            "your h is 0 at every step, but the chain enters the forbidden pair (s1, a0) at step "
+            "1 with probability 1 (P[s0, a0, s1] = 1), so h[1] = 1: is the mass moved from s to "
+            "s', u_{t+1}[s'] = sum over the pairs (s, a) outside the mask of u_t[s] pi_t[s, a] "
+            "P[s, a, s'], and counted into h when it enters a masked pair (M5-2.5)?")
     report.require(grading.compare(h[:, 0], [0.0, 1.0, 1.0], "h[:, 0]", hint=(
         "the trajectory is in s1 at step 1, so it has violated the mask BY step 1: count x[t] "
         "into h[t] before pushing u forward")))
