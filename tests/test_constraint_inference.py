@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import scipy.sparse
 
 from course_lib import constraint_inference as ci
 from course_lib import grading, maxent, mdp
@@ -153,6 +154,28 @@ def test_mask_accrual_matches_feature_accrual(grid, space):
     )
     with pytest.raises(ValueError, match="masks must have shape"):
         ci.mask_accrual(grid.P, pi, grid.rho0, np.zeros((2, 81, 8), bool))
+
+
+@pytest.mark.parametrize("density", [0.0, 0.02, 0.2, 0.6])
+@pytest.mark.parametrize("sparse", [False, True])
+def test_the_two_mask_steps_agree(density, sparse):
+    """The complement step ("everything moves, minus what was forbidden") used for masks
+    that forbid few pairs equals the direct step that pushes the allowed mass, on both
+    forms of P, for masks on either side of the switch between them."""
+    M = grading.random_mdp(11, n_states=9, n_actions=3)
+    rng = np.random.default_rng(12)
+    pi = rng.dirichlet(np.ones(3), size=(6, 9))  # T = 6
+    masks = rng.random((5, 9, 3)) < density
+    P = scipy.sparse.csr_matrix(M.P.reshape(27, 9)) if sparse else M.P
+    push = ci._Pusher(P)
+    got = ci._accrue_masks(push, pi, M.rho0, masks)
+    want = ci._accrue_dense_masks(push, pi, M.rho0, masks)
+    assert got.shape == (6, 5)
+    np.testing.assert_allclose(got, want, atol=1e-15)
+    assert np.all(got >= 0.0)
+    for j in range(5):  # and the brute force over every trajectory
+        mass = brute_force_mass(M.P, pi, M.rho0, masks[j])
+        assert got[:, j].sum() == pytest.approx(mass, abs=1e-12)
 
 
 def test_union_mass_is_not_the_sum(grid, space):
