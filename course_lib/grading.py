@@ -227,9 +227,10 @@ def _as_array(value, name: str):
 def compare(
     actual, expected, name: str, *, atol: float = 1e-6, rtol: float = 1e-6, hint: str = ""
 ) -> str | None:
-    """Check ``actual`` against ``expected``: type, shape, NaNs, then values.
+    """Check ``actual`` against ``expected``: type, shape, inf/NaN, then values.
 
-    The message names the largest error, where it is, and both values.
+    The message names the largest error, where it is, and both values; an inf or NaN where
+    the reference is finite is said as such (for a scalar loss too), with its usual sources.
     """
     arr, problem = _as_array(actual, name)
     if problem:
@@ -240,11 +241,23 @@ def compare(
     if not np.issubdtype(arr.dtype, np.number) and arr.dtype != bool:
         return f"{name} should hold numbers; got dtype {arr.dtype}"
     arr = arr.astype(np.float64)
-    if np.isnan(arr).any() and not np.isnan(expected).any():
-        where = tuple(int(i) for i in np.argwhere(np.isnan(arr))[0])
-        return f"{name} contains NaN (first at index {where})"
-    err = np.abs(arr - expected)
+    blown = ~np.isfinite(arr) & np.isfinite(expected)  # inf or NaN where the reference is finite
+    if blown.any():
+        first = tuple(int(i) for i in np.argwhere(blown)[0])
+        where = (
+            f"{name} is {arr[first]}"
+            if arr.ndim == 0
+            else (f"{name} contains {arr[first]} (first at index {first})")
+        )
+        return (
+            f"{where} where the reference is finite ({expected[first]:.6g}); inf and NaN usually "
+            "come from exp of a large number, log of 0 or a division by zero"
+        )
+    with np.errstate(invalid="ignore"):  # inf - inf where both are inf
+        err = np.abs(arr - expected)
     bad = err > atol + rtol * np.abs(expected)
+    special = ~np.isfinite(expected)  # inf or NaN in the reference: only equal is right
+    bad |= special & (arr != expected) & ~(np.isnan(arr) & np.isnan(expected))
     if not bad.any():
         return None
     idx = np.unravel_index(np.argmax(np.where(bad, err, -1)), err.shape) if err.ndim else ()

@@ -287,6 +287,18 @@ def test_compare_messages_name_shape_location_and_values():
     assert "numpy array" in grading.compare(object(), expected, "V")
 
 
+def test_compare_says_where_a_result_blew_up():
+    """inf or NaN where the reference is finite, for arrays and for scalars (a loss)."""
+    msg = grading.compare(np.inf, 333.5, "L")
+    assert msg.startswith("L is inf where the reference is finite (333.5)"), msg
+    assert "exp of a large number" in msg
+    msg = grading.compare(np.array([1.0, -np.inf, np.nan]), [1.0, 2.0, 3.0], "V")
+    assert msg.startswith("V contains -inf (first at index (1,))"), msg
+    # where the reference itself is inf (or NaN), an equal entry is no error
+    assert grading.compare(np.array([1.0, np.inf]), [1.0, np.inf], "V") is None
+    assert "differs" in grading.compare(np.array([1.0, -np.inf]), [1.0, np.inf], "V")
+
+
 def test_property_messages_catch_wrong_answers():
     M = grading.random_mdp(3, gamma=0.9)
     V, pi = mdp.value_iteration(M.P, M.R, M.gamma)
