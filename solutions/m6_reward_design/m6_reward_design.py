@@ -622,6 +622,42 @@ def _other_weights_message(mean_u, agent, grid, w_objective, seeds):
     return None
 
 
+class _Calls:
+    """agent(w, seed) handed to the search, recording every (w, seed) it is called with."""
+
+    def __init__(self, agent):
+        self.agent, self.seen = agent, []
+
+    def lifetime(self, w, seed):
+        """agent(w, seed): the hunger levels (n_steps,) of one seeded lifetime with reward w."""
+        self.seen.append((tuple(np.round(np.asarray(w, dtype=float), 12)), int(seed)))
+        return self.agent(w, seed)
+
+
+def _seeds_message(calls, grid, w_objective, seeds, objective=False):
+    """The seeds agent was called with for the candidates (with ``objective``: for
+    w_objective) when they are not the given seeds, else None: the fact, from the calls."""
+    want = sorted({int(s) for s in seeds})
+    names = {}
+    for g, w in enumerate(grid):
+        names.setdefault(tuple(np.round(np.asarray(w, dtype=float), 12)), []).append(f"candidate {g}")
+    if objective:
+        names.setdefault(tuple(np.round(np.asarray(w_objective, dtype=float), 12)), []).append(
+            "w_objective")
+    off = []
+    for key, who in names.items():
+        got = sorted({s for k, s in calls.seen if k == key})
+        if got != want:
+            runs = f"with seeds {got}" if got else "never"
+            off.append(f"{' = '.join(who)} (w = {tuple(float(x) for x in key)}) {runs}")
+    if not off:
+        return None
+    more = f"; and for {len(off) - 3} more of the {len(names)} rewards" if len(off) > 3 else ""
+    return (f"agent(w, seed) was run for {'; for '.join(off[:3])}{more}, not with exactly the "
+            f"given seeds {want}: every candidate (and w_objective) is scored on the same "
+            "lifetimes, agent(w, seed) for seed in seeds")
+
+
 def _ref_ori(agent, grid, w_objective, seeds):
     H = {(g, s): agent(w, s) for g, w in enumerate(grid) for s in seeds}
     mean = np.array([np.mean([w_objective[H[g, s]].sum() for s in seeds]) for g in range(len(grid))])
@@ -636,9 +672,12 @@ _wO = fish_bait.OBJECTIVE_WEIGHTS
 _agent.prefetch(np.vstack([_grid, _wO]), [0, 1])
 _ref = _ref_ori(_agent.lifetime, _grid, _wO, [0, 1])
 with report.case("[objective-utility] 3 candidates, seeds [0, 1]: (5, 5, 5) pays a lot to itself, little to the designer"):
-    best, mean_u, obj_u = _ori_outputs(report.call(optimal_internal_reward, _agent.lifetime, _grid, _wO,
-                                                   [0, 1]), 3)
+    _calls = _Calls(_agent.lifetime)
+    best, mean_u, obj_u = _ori_outputs(report.call(optimal_internal_reward, _calls.lifetime, _grid,
+                                                   _wO, [0, 1]), 3)
     report.require(_other_weights_message(mean_u, _agent.lifetime, _grid, _wO, [0, 1]))
+    if grading.compare(mean_u, _ref[1], "mean_utility") is not None:
+        report.require(_seeds_message(_calls, _grid, _wO, [0, 1]))
     report.require(grading.compare(mean_u, _ref[1], "mean_utility", hint=(
         "U_O = sum_t w_objective[h[t]]: the designer's weights, whatever the candidate's")))
     if best != _ref[0]:
@@ -647,11 +686,16 @@ with report.case("[objective-utility] 3 candidates, seeds [0, 1]: (5, 5, 5) pays
 with report.case("[seeds] the same search with seeds [3, 4]: every candidate faces the same seeds"):
     _agent.prefetch(np.vstack([_grid, _wO]), [3, 4])
     _ref34 = _ref_ori(_agent.lifetime, _grid, _wO, [3, 4])
-    best, mean_u, obj_u = _ori_outputs(report.call(optimal_internal_reward, _agent.lifetime, _grid, _wO,
-                                                   [3, 4]), 3)
+    _calls = _Calls(_agent.lifetime)
+    best, mean_u, obj_u = _ori_outputs(report.call(optimal_internal_reward, _calls.lifetime, _grid,
+                                                   _wO, [3, 4]), 3)
+    if grading.compare(mean_u, _ref34[1], "mean_utility") is not None:
+        report.require(_seeds_message(_calls, _grid, _wO, [3, 4]))
     report.require(grading.compare(mean_u, _ref34[1], "mean_utility", hint=(
         "the mean over agent(w, seed) for seed in seeds, exactly the given seeds")))
     report.require(_obj_u_message(obj_u, mean_u, best, _ref34[2]))
+    if grading.compare(obj_u, _ref34[2], "objective_utility") is not None:
+        report.require(_seeds_message(_calls, [], _wO, [3, 4], objective=True))
     report.require(grading.compare(obj_u, _ref34[2], "objective_utility"))
 report.score()
 
@@ -670,9 +714,12 @@ _ref = _ref_ori(_agent.lifetime, _grid, _wO, _seeds)
 _search = f"fish-or-bait, 12 hunger rewards, 6 seeded lifetimes of 1,500 steps (seeds {_seeds})"
 _out = None
 with report.case(f"{_search}: mean_utility against the reference"):
-    _out = _ori_outputs(report.call(optimal_internal_reward, _agent.lifetime, _grid, _wO,
+    _calls = _Calls(_agent.lifetime)
+    _out = _ori_outputs(report.call(optimal_internal_reward, _calls.lifetime, _grid, _wO,
                                     _seeds, check_inputs=True), 12)
     report.require(_other_weights_message(_out[1], _agent.lifetime, _grid, _wO, _seeds))
+    if grading.compare(_out[1], _ref[1], "mean_utility") is not None:
+        report.require(_seeds_message(_calls, _grid, _wO, _seeds, objective=True))
     report.require(grading.compare(_out[1], _ref[1], "mean_utility"))
 
 
@@ -899,14 +946,14 @@ with report.case("[depth] depth 1, tau = 1: mu is the softmax of R_theta itself"
     soft = np.exp(R_t - R_t.max(1, keepdims=True))
     report.require(grading.compare(mu, soft / soft.sum(1, keepdims=True), "mu", atol=1e-9, hint=(
         "Q^1 = R_theta = phi @ theta (depth 1 is one level of reward, no look-ahead)")))
-with report.case("[tau] depth 1, tau = 0.5: dmu against finite differences of your mu",
+with report.case("[tau] depth 1, tau = 0.3: dmu against finite differences of your mu",
                  answer_ignores=("gamma",)):
-    mu, dmu = _pg_outputs(report.call(pgrd_gradient, _env.P, _phi, _theta, 0.9, 1, 0.5), 18, 4, 9)
-    fd = _fd(lambda th: report.call(pgrd_gradient, _env.P, _phi, th, 0.9, 1, 0.5)[0], _theta)
+    mu, dmu = _pg_outputs(report.call(pgrd_gradient, _env.P, _phi, _theta, 0.9, 1, 0.3), 18, 4, 9)
+    fd = _fd(lambda th: report.call(pgrd_gradient, _env.P, _phi, th, 0.9, 1, 0.3)[0], _theta)
     if np.abs(fd.sum(axis=1)).max() < 1e-8 < np.abs(np.asarray(dmu).sum(axis=1)).max():
         mu_a, dmu_a = np.asarray(mu, dtype=float), np.asarray(dmu, dtype=float)
         plain = ""
-        if mu_a.min() > 1e-12 and np.abs((0.5 * dmu_a / mu_a[:, :, None]).mean(axis=1)).max() < 1e-9:
+        if mu_a.min() > 1e-12 and np.abs((0.3 * dmu_a / mu_a[:, :, None]).mean(axis=1)).max() < 1e-9:
             plain = ("; tau dmu / mu averages to exactly 0 over the actions in every state: your "
                      "baseline is the plain mean of dQ over the actions")
         raise grading.GradingFailure(
@@ -922,9 +969,9 @@ with report.case("[centre] depth 2, tau = 0.5: every row dmu[s, :, k] sums to 0"
         raise grading.GradingFailure(
             f"sum_a dmu[s, a, k] is {np.abs(dmu.sum(axis=1)).max():.3g} somewhere, but the "
             "probabilities of each state always sum to 1: subtract sum_b mu[s, b] dQ[s, b]")
-with report.case("[max-depth] depth 3, tau = 0.5, gamma = 0.9: dmu against finite differences"):
-    mu, dmu = _pg_outputs(report.call(pgrd_gradient, _env.P, _phi, _theta, 0.9, 3, 0.5), 18, 4, 9)
-    fd = _fd(lambda th: report.call(pgrd_gradient, _env.P, _phi, th, 0.9, 3, 0.5)[0], _theta)
+with report.case("[max-depth] depth 3, tau = 0.3, gamma = 0.9: dmu against finite differences"):
+    mu, dmu = _pg_outputs(report.call(pgrd_gradient, _env.P, _phi, _theta, 0.9, 3, 0.3), 18, 4, 9)
+    fd = _fd(lambda th: report.call(pgrd_gradient, _env.P, _phi, th, 0.9, 3, 0.3)[0], _theta)
     report.require(grading.compare(dmu, fd, "dmu", atol=1e-6, hint=(
         "beyond depth 1, dQ^d = phi + gamma sum_s' P dQ^{d-1}[s', b*(s')]: follow the max")))
 report.score()
@@ -1314,7 +1361,7 @@ def in_consistent_reward_set(P, pi_star, R, gamma):
 
 
 # %% in_consistent_reward_set__visible points=3
-# Visible tests: R = 0 and constants, -R, a shaped (S, A) reward, on one random MDP.
+# Visible tests: R = 0 and constants, -R, shaped and unshaped (S, A) rewards (gamma 0.3 to 0.99), on one random MDP.
 report = grading.Report("in_consistent_reward_set", points=3)
 _M = grading.random_mdp(5, 6, 3, 0.9)
 _R = np.random.default_rng(5).normal(size=6)
@@ -1349,6 +1396,16 @@ _shaped = _M.R * 0 + _R[:, None] + 0.9 * _M.P @ (3 * np.arange(6.0)) - 3 * np.ar
 # -R plus a bonus for pi*'s own action, large enough to outweigh any future: pi* is optimal
 # for it, but not for its mean over the actions (a state reward -R + const)
 _bonus = -_R[:, None] + (2 * np.abs(_R).max() / (1 - 0.9) + 1) * np.eye(3)[_pi_star]
+
+
+def _ref_sa_consistent(P, pi_star, R, gamma):
+    """The reference's answer for an (S, A) reward: no action beats pi*'s by more than 1e-9."""
+    S = P.shape[0]
+    V = mdp.policy_evaluation(P, R, gamma, np.eye(P.shape[1])[pi_star])
+    Q = mdp.bellman_backup(P, R, gamma, V)
+    return bool((Q[np.arange(S), pi_star][:, None] - Q).min() >= -1e-9)
+
+
 with report.case(f"[shaping] {_M.name}: the shaped (S, A) reward R + gamma P Phi - Phi keeps pi*"):
     # all the answers first: a dropped gamma and a mean over the actions differ on the bonus
     _got = [_ng_call(_M.P, _pi_star, _Rc, 0.9) for _Rc in (_shaped, -_shaped, _bonus)]
@@ -1363,6 +1420,32 @@ with report.case(f"[shaping] {_M.name}: the shaped (S, A) reward R + gamma P Phi
             f"{2 * np.abs(_R).max() / (1 - 0.9) + 1:.3g} larger than any difference in the "
             "future: pi* is optimal for it, you return False",
             hint="the bonus is in R[s, a], and a mean over the actions loses it")
+# (S, A) rewards at other discounts, each with the policy value iteration finds for it there:
+# a shaped R, and an unshaped random (S, A) reward with that policy and with one changed action
+_sa_cases = []
+for _g in (0.3, 0.99):
+    _, _pg = mdp.value_iteration(_M.P, _R, _g, tol=1e-12)
+    _sa_cases.append((f"shaped R at gamma = {_g}", _g, _pg.argmax(axis=1),
+                      repeated_irl.shaped_reward(_M.P, _R, 3 * np.arange(6.0), _g)))
+_Rsa = np.random.default_rng(27).normal(size=(6, 3))
+for _g in (0.3, 0.5):
+    _, _pg = mdp.value_iteration(_M.P, _Rsa, _g, tol=1e-12)
+    _pg = _pg.argmax(axis=1)
+    _other = _pg.copy()
+    _other[0] = (_other[0] + 1) % 3
+    _sa_cases += [(f"a random (S, A) reward at gamma = {_g}, its optimal policy", _g, _pg, _Rsa),
+                  (f"the same reward at gamma = {_g}, its optimal policy with action "
+                   f"{_other[0]} in state 0", _g, _other, _Rsa)]
+with report.case(f"{_M.name}: 6 (S, A) rewards at gamma 0.3, 0.5 and 0.99, shaped and unshaped"):
+    # every call first, then the first wrong answer: six answers, flipped by different
+    # mistakes in different places, are what the fingerprints tell apart
+    _got = [(name, _ng_call(_M.P, p, Rc, g), _ref_sa_consistent(_M.P, p, Rc, g))
+            for name, g, p, Rc in _sa_cases]
+    _wrong = [(name, g, w) for name, g, w in _got if g != w]
+    if _wrong:
+        name, g, w = _wrong[0]
+        more = f" (and {len(_wrong) - 1} more of the 6 wrong)" if len(_wrong) > 1 else ""
+        raise grading.GradingFailure(f"{name}: you return {g}, expected {w}{more}")
 report.score()
 
 
