@@ -81,9 +81,10 @@ VARIANTS = {
 
 #: per variant: texts the visible and the hidden cell must print, and texts neither may print
 EXPECTED = {
-    # visible: one flipped True/False answer names no mistake (blind round E); hidden: many
+    # blind round E: one flipped True/False answer named no mistake; round G: the visible cell
+    # now has six (S, A) rewards, and the pattern of answers names it there too
     "cons_shaped_no_gamma": (
-        ["a single yes/no answer differs from the reference's", "keeps pi*"],
+        ["[known mistake: in_consistent_reward_set/shaped_no_gamma]", "keeps pi*"],
         [
             "match a known mistake: drops the discount",
             "[known mistake: in_consistent_reward_set/shaped_no_gamma]",
