@@ -1205,12 +1205,24 @@ def _rc_curve(probs, labels, n_bins):
     return conf.astype(np.float64), freq.astype(np.float64), counts
 
 
+def _rc_swapped(conf, freq, c_ref, f_ref, where="the non-empty bins"):
+    """A message if confidence and frequency are exactly the other one's right values."""
+    if (np.allclose(conf, f_ref, rtol=1e-9, atol=1e-12)
+            and np.allclose(freq, c_ref, rtol=1e-9, atol=1e-12)
+            and not np.allclose(conf, c_ref, atol=1e-10)):
+        return (f"on {where} your confidence is the fraction of y = 1 and your frequency the "
+                "mean forecast, exactly: the two are swapped; return (confidence, frequency, "
+                "counts) in this order (M4b-4.4)")
+    return None
+
+
 def _rc_compare(mine, probs, labels, n_bins, hint=""):
     """Compare with the reference, counts first (they locate binning mistakes)."""
     conf, freq, counts = mine
     c_ref, f_ref, n_ref = calibration.reliability_curve(probs, labels, n_bins)
     report.require(grading.compare(counts, n_ref, "counts", hint=hint))
     full = n_ref > 0
+    report.require(_rc_swapped(conf[full], freq[full], c_ref[full], f_ref[full]))
     report.require(grading.compare(conf[full], c_ref[full], "confidence (non-empty bins)",
                                    atol=1e-10))
     report.require(grading.compare(freq[full], f_ref[full], "frequency (non-empty bins)",
@@ -1224,6 +1236,8 @@ with report.case("[p-equal-one] 4 bins, forecasts (0.1, 0.2, 0.9, 1.0, 0.95), la
     conf, freq, counts = _rc_curve(p, y, 4)
     report.require(grading.compare(counts, [2, 0, 0, 3], "counts",
                                    hint="p = 1.0 belongs to the last bin"))
+    report.require(_rc_swapped(conf[[0, 3]], freq[[0, 3]], [0.15, 0.95], [0.5, 2 / 3],
+                               where="bins 0 and 3"))
     report.require(grading.compare(conf[[0, 3]], [0.15, 0.95], "confidence of bins 0 and 3"))
     if np.allclose(np.asarray(freq, dtype=float)[[0, 3]], [1 / 5, 2 / 5]):
         raise grading.GradingFailure(

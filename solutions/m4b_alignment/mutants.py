@@ -447,6 +447,12 @@ RELIABILITY = [
             "confidence[full] = ((edges[:-1] + edges[1:]) / 2)[full]",
         ),
     ),
+    _edit(
+        "reliability_curve/confidence_frequency_swapped",
+        "returns (frequency, confidence, counts): the mean forecast and the fraction of y = 1 "
+        "swapped in the tuple (confidence comes first)",
+        ("return confidence, frequency, counts", "return frequency, confidence, counts"),
+    ),
     _full(
         "reliability_curve/drops_p_equal_one",
         "[p-equal-one] floor(p B) as the bin index; p = 1.0 (index B) is dropped",
