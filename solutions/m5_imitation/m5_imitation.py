@@ -168,7 +168,9 @@ with report.case("[one-step-late] chain s0 -> s1 -> s1, mask {(s1, a0)}, T = 3: 
             "your h is 0 at every step, but the chain enters the forbidden pair (s1, a0) at step "
             "1 with probability 1 (P[s0, a0, s1] = 1), so h[1] = 1: is the mass moved from s to "
             "s', u_{t+1}[s'] = sum over the pairs (s, a) outside the mask of u_t[s] pi_t[s, a] "
-            "P[s, a, s'], and counted into h when it enters a masked pair (M5-2.5)?")
+            "P[s, a, s'] (P's first axis is the state the move leaves: read as P[s', a, s], "
+            "P[s1, a0, s0] = 0 and nothing reaches s1), and counted into h when it enters a "
+            "masked pair (M5-2.5)?")
     report.require(grading.compare(h[:, 0], [0.0, 1.0, 1.0], "h[:, 0]", hint=(
         "the trajectory is in s1 at step 1, so it has violated the mask BY step 1: count x[t] "
         "into h[t] before pushing u forward")))
@@ -186,6 +188,11 @@ with report.case("[time-varying] one state, pi[0] = (1, 0), pi[1] = (1/2, 1/2), 
                  "h = [0, 1/2]"):
     h = _mass_out(report.call(constraint_violation_mass, _P1, _pi1, np.ones(1),
                               np.array([[[False, True]]])), 2, 1)
+    if np.allclose(np.asarray(h[:, 0], dtype=float), [0.5, 0.5], rtol=1e-9, atol=1e-12):
+        raise grading.GradingFailure(
+            "your h = [1/2, 1/2] is the accrual with pi read backwards in time, pi[T - 1 - t] "
+            "at step t: at step 0, pi[0] = (1, 0) puts no mass on a1, so h[0] = 0; pi[1] "
+            "violates with 1/2 at step 1 (the forward pass runs t = 0, 1, ..., T - 1 with pi[t])")
     report.require(grading.compare(h[:, 0], [0.0, 0.5], "h[:, 0]", hint=(
         "use pi[t] at step t")))
 _grid = mlci_grid.scobee_grid()
@@ -410,6 +417,12 @@ def _mass_row(h, j, reported):
     # rises from the row before names a step
     if not reported > 1e-6:
         return ""
+    total = float(h[:, j].sum())
+    if abs(reported - total) <= 1e-9 * max(1.0, total) and total - h[-1, j] > 1e-6:
+        above = " (above 1: not a probability)" if reported > 1 + 1e-9 else ""
+        return (f"; {reported:.5f} is the sum over the {len(h)} time steps of its h[t]"
+                f"{above}: the mass a candidate removes is h[-1], the probability of violating "
+                "it by the horizon, the last row of constraint_violation_mass")
     rows = [t for t in range(len(h) - 1) if abs(reported - h[t, j]) <= 1e-6
             and h[t, j] - (h[t - 1, j] if t else 0.0) > 1e-6]
     if not rows or h[-1, j] - h[rows[0], j] <= 1e-6:
@@ -775,21 +788,24 @@ def _icrl_out(out, m):
 
 
 def _icrl_alternative_message(grad, w, w_old, F, x_E, x_old, delta):
-    """A message if grad is the gradient with the derivative of log sigmoid taken as phi, or
-    with the (1 - phi) factor at w_old instead of w (exact alternatives), else None."""
+    """A message if grad is the gradient with the derivative of log sigmoid taken as phi, with
+    the (1 - phi) factor at w_old instead of w, or without it (exact alternatives), else None."""
     phi, phi_old = expit(F @ w), expit(F @ w_old)
     gap = x_E - x_old * phi / phi_old  # (S, A)
     reg = delta * (x_E + x_old) * phi * (1.0 - phi)
     right = np.einsum("sa,sam->m", gap * (1.0 - phi) + reg, F)
     for factor, shown, why in (
-        (phi, "phi", "d log sigmoid(z) / dz is 1 - sigmoid(z) = 1 - phi, not phi"),
-        (1.0 - phi_old, "(1 - phi_old)",
+        (phi, " phi", "d log sigmoid(z) / dz is 1 - sigmoid(z) = 1 - phi, not phi"),
+        (1.0 - phi_old, " (1 - phi_old)",
          "the factor 1 - phi belongs at the current w, where phi is taken"),
+        (np.ones_like(phi), "",
+         "the factor (1 - phi) of the sigmoid's derivative is missing: the expert and model "
+         "terms differentiate log phi, and grad log phi = (1 - phi) F"),
     ):
         alt = np.einsum("sa,sam->m", gap * factor + reg, F)
         if np.allclose(grad, alt, rtol=1e-8, atol=1e-10) and not np.allclose(alt, right,
                                                                              atol=1e-6):
-            return (f"your grad is sum (x_E - x_old phi / phi_old) {shown} F exactly: {why} "
+            return (f"your grad is sum (x_E - x_old phi / phi_old){shown} F exactly: {why} "
                     "(M5-3.3)")
     return None
 
@@ -840,6 +856,7 @@ for k, seed in enumerate(grading.seeds("icrl_feasibility_step", 4)):
         w_new, grad = _icrl_out(report.call(icrl_feasibility_step, w, wold, F, xE, xold, 0.05,
                                             delta, check_inputs=True), 3 + k)
         num = _fd(lambda v, a=(wold, F, xE, xold, delta): icrl.icrl_surrogate(v, *a), w)
+        report.require(_icrl_alternative_message(grad, w, wold, F, xE, xold, delta))
         report.require(grading.compare(grad, num, "grad", atol=1e-5))
         report.require(grading.compare(w_new, w + 0.05 * grad, "w_new", atol=1e-10))
 for seed in grading.seeds("icrl_feasibility_step", 6)[4:]:
@@ -859,6 +876,7 @@ with report.case("per-pair logits (F = identity): each entry of grad is its own 
     _, grad = _icrl_out(report.call(icrl_feasibility_step, _wp, _wpo, _Fp, _xEp, _xop, 1.0, 0.3),
                         8)
     num = _fd(lambda v: icrl.icrl_surrogate(v, _wpo, _Fp, _xEp, _xop, 0.3), _wp)
+    report.require(_icrl_alternative_message(grad, _wp, _wpo, _Fp, _xEp, _xop, 0.3))
     report.require(grading.compare(grad, num, "grad", atol=1e-5))
 _F9 = icrl.indicator_features(_space)
 _w9 = np.zeros(_F9.shape[2])

@@ -61,6 +61,18 @@ MASS = [
             "        u = u / np.maximum(u.sum(axis=1, keepdims=True), 1e-300)\n",
         ),
     ),
+    _edit(
+        "constraint_violation_mass/reversed_pi",
+        "indexes the time-varying policy backwards, pi[T - 1 - t] at step t (as in the backward "
+        "pass) instead of pi[t]",
+        ("x = u[:, :, None] * pi[t][None]", "x = u[:, :, None] * pi[T - 1 - t][None]"),
+    ),
+    _edit(
+        "constraint_violation_mass/transposed_P",
+        "reads the transition tensor as P[s', a, s] (P transposed): the mass moves with "
+        "sum_(s, a) u_t[s] pi_t[s, a] P[s', a, s] instead of P[s, a, s']",
+        ("u = free.reshape(n, S * A) @ P_flat", 'u = np.einsum("nsa,tas->nt", free, P)'),
+    ),
 ]
 
 VARIANTS_MASS = [
@@ -163,6 +175,15 @@ GREEDY = [
         "stops only when the best mass is negative (m < 0): with kl_threshold = 0 it adds "
         "candidates that remove no mass",
         ("if m[k] <= 0:", "if m[k] < 0:"),
+    ),
+    _edit(
+        "greedy_constraint_inference/mass_summed_over_time",
+        "takes each candidate's mass as the sum of h over the time steps (h.sum(axis=0)) "
+        "instead of h[-1], the probability of violating it by the horizon",
+        (
+            "m = constraint_violation_mass(P, pi, rho0, masks[eligible])[-1]",
+            "m = constraint_violation_mass(P, pi, rho0, masks[eligible]).sum(axis=0)",
+        ),
     ),
 ]
 
@@ -268,6 +289,15 @@ ICRL = [
         "[is-weight] leaves out the importance weights phi_w / phi_w_old: the old policy's "
         "occupancy is used as if it came from the current w",
         ("weight = phi / phi_old  # importance weights (M5-3.5)", "weight = np.ones_like(phi)"),
+    ),
+    _edit(
+        "icrl_feasibility_step/no_sigmoid_derivative",
+        "leaves out the sigmoid's derivative in the expert and model terms: (x_E - x_old "
+        "weight) F instead of (x_E - x_old weight) (1 - phi) F (grad log phi = (1 - phi) F)",
+        (
+            "per_pair = (x_E - x_old * weight) * (1.0 - phi)",
+            "per_pair = (x_E - x_old * weight)",
+        ),
     ),
 ]
 
