@@ -972,12 +972,20 @@ def _rm_check(Fc, Fr, l2, hint=""):
         return np.mean(np.logaddexp(0.0, -(D @ v))) + 0.5 * l2 * v @ v
 
     gap = L(w) - L(w_ref)
-    grad = np.abs(-(scipy.special.expit(-(D @ w)) @ D) / D.shape[0] + l2 * w).max()
+    nll_grad = -(scipy.special.expit(-(D @ w)) @ D) / D.shape[0]
+    grad = np.abs(nll_grad + l2 * w).max()
     if gap > 1e-8 or grad > 1e-4:
+        grad2 = np.abs(nll_grad + 2 * l2 * w).max()  # of mean ... + l2 ||w||^2
+        if l2 > 0 and grad2 < 1e-6 and grad > 100 * grad2:
+            note = (f"; your w minimises mean_i log(1 + exp(-m_i)) + l2 ||w||^2 instead (its "
+                    f"gradient there is {grad2:.2g}): the ridge term is counted twice, (M3-2.1) "
+                    "has (l2 / 2) ||w||^2, whose gradient is l2 w")
+        else:
+            note = _without_ridge_note(Fc, Fr, l2)
         raise grading.GradingFailure(
             f"w does not minimise L: L(w) = {L(w):.8g} is {gap:.3g} above the minimum "
             f"{L(w_ref):.8g} and the largest gradient component is {grad:.3g} (required: at "
-            f"most 1e-8 and 1e-4){_without_ridge_note(Fc, Fr, l2)}", hint=hint)
+            f"most 1e-8 and 1e-4){note}", hint=hint)
     report.require(grading.compare(w, w_ref, "w", atol=1e-3, hint=hint))
     return w
 
@@ -1197,6 +1205,23 @@ def _pi_ref_weights_message(out, want, theta, lm, rho, r, beta, lr):
     return None
 
 
+def _logits_without_ref_message(out, want, theta, lm, rho, r, beta, lr):
+    """A message if theta_new is the step of the policy softmax(phi @ theta), the logits
+    without log pi_ref (the rest of the step as the reference's), else None."""
+    z = lm.phi @ theta
+    log_pi = z - scipy.special.logsumexp(z, axis=1, keepdims=True)
+    pi = np.exp(log_pi)
+    A = r - beta * (log_pi - np.log(lm.pi_ref))
+    phi_bar = np.einsum("xy,xyk->xk", pi, lm.phi)
+    alt = theta + lr * np.einsum("x,xy,xyk->k", rho, pi * A, lm.phi - phi_bar[:, None, :])
+    out = np.asarray(out, dtype=float)
+    if np.allclose(out, alt, atol=1e-7) and not np.allclose(alt, want, atol=1e-6):
+        return ("your theta_new is the step of the policy softmax(phi @ theta), whose logits "
+                "leave out log pi_ref: the feature policy (M3-2.5) is pi_theta proportional to "
+                "pi_ref exp(theta . phi), logits log pi_ref + phi @ theta")
+    return None
+
+
 def _step_check(seed, theta, beta, lr, l2=1e-3, hint=""):
     lm, rho, Fc, Fr = _rlhf_setting(seed)
     out = report.call(rlhf_policy_step, theta, lm.phi, lm.pi_ref, rho, Fc, Fr, beta, lr, l2,
@@ -1204,6 +1229,7 @@ def _step_check(seed, theta, beta, lr, l2=1e-3, hint=""):
     report.require(grading.array_message(out, "theta_new", theta.shape))
     want, r = _rlhf_ref_step(theta, lm, rho, Fc, Fr, beta, lr, l2)
     report.require(_pi_ref_weights_message(out, want, theta, lm, rho, r, beta, lr))
+    report.require(_logits_without_ref_message(out, want, theta, lm, rho, r, beta, lr))
     report.require(grading.compare(out, want, "theta_new", atol=1e-7, hint=(
         "with the reference reward model and KL-shaped reward swapped in, the difference is in "
         "stage 3 (the policy loss and its gradient step). " + hint)))

@@ -483,6 +483,13 @@ REWARD = [
         ),
     ),
     _edit(
+        "reward_model_weights/ridge_without_half",
+        "[ridge] writes the ridge as l2 ||w||^2 (gradient 2 l2 w) instead of (l2 / 2) ||w||^2: "
+        "the ridge term is counted twice",
+        ("+ 0.5 * l2 * w @ w", "+ l2 * w @ w"),
+        ("/ n + l2 * w\n", "/ n + 2 * l2 * w\n"),
+    ),
+    _edit(
         "reward_model_weights/sum_not_mean",
         "[mean] sums the log-likelihood over the pairs",
         (
@@ -647,6 +654,13 @@ RLHF = [
             'grad = -np.einsum("x,xy,xyk->k", rho, pi * A,',
             'grad = -np.einsum("x,xy,xyk->k", np.full(len(rho), 1 / len(rho)), pi * A,',
         ),
+    ),
+    _edit(
+        "rlhf_policy_step/logits_without_pi_ref",
+        "[log-softmax] writes the logits as phi @ theta alone, without log pi_ref: the policy "
+        "is then softmax(phi @ theta), not pi_theta proportional to pi_ref exp(theta . phi) "
+        "(M3-2.5)",
+        ("z = np.log(pi_ref) + phi @ theta", "z = phi @ theta"),
     ),
     _edit(
         "rlhf_policy_step/no_normaliser",
