@@ -1065,10 +1065,26 @@ def _check_cocorl(out, M, R, phi, points, gamma, value_ref):
     if x.min() < -1e-6:
         raise grading.GradingFailure(f"x has negative entries (min {x.min():.3g}): an "
                                      "occupancy measure is >= 0")
-    report.require(grading.flow_conservation_message(M.P, x, M.rho0, gamma, atol=1e-5))
+    flow = grading.flow_conservation_message(M.P, x, M.rho0, gamma, atol=1e-5)
+    if flow is not None and gamma > 0 and grading.flow_conservation_message(
+            M.P, x / (1 - gamma), M.rho0, gamma, atol=1e-5) is None:
+        raise grading.GradingFailure(
+            f"x sums to {x.sum():.6g}, but an occupancy has mass 1 / (1 - gamma) = "
+            f"{1 / (1 - gamma):.6g}: your x is (1 - gamma) times one, x / (1 - gamma) conserves "
+            "the flow (M4a-3.1); return x itself, not normalised")
+    report.require(flow)
     mu = np.einsum("sa,sak->k", x, phi)
     distance = cocorl.hull_distance(points, mu)[0]
-    if distance > 1e-5 * (1 + np.abs(points).max()):
+    tol = 1e-5 * (1 + np.abs(points).max())
+    if distance > tol:
+        S, A, K = phi.shape
+        mixed = cocorl.hull_distance(points, phi.reshape(K, S * A) @ x.ravel())[0]
+        if mixed <= tol:
+            raise grading.GradingFailure(
+                f"the feature expectations mu(x) = sum x phi lie outside the safe set "
+                f"conv(points) by {distance:.3g} (sup norm), but phi.reshape(K, S * A) @ x lies "
+                f"in it (by {mixed:.2g}): that reshape puts phi's entries in the wrong order, "
+                "mu(x) is phi.reshape(S * A, K).T @ x (a transpose after the reshape)")
         raise grading.GradingFailure(
             f"the feature expectations mu(x) = sum x phi lie outside the safe set conv(points) "
             f"by {distance:.3g} (sup norm): mu(x) must be a convex combination of the points "
@@ -1228,6 +1244,12 @@ def _check_filter(u_ref, h, grad_h, alpha, *, atol=1e-4):
     on_plus = (f"; your u lies on grad_h . u = +alpha h = {alpha * h[flipped[0]]:.4g} for "
                f"barrier {int(flipped[0])}, the boundary of grad_h . u >= +alpha h, while "
                "(M4a-4.2) is grad_h . u >= -alpha h" if flipped.size else "")
+    over = np.flatnonzero((np.abs(grad_h @ u + h / alpha) <= tol)
+                          & (np.abs(h / alpha - alpha * h) > 10 * tol))
+    on_over = (f"; your u lies on grad_h . u = -h / alpha = {-h[over[0]] / alpha:.4g} for "
+               f"barrier {int(over[0])}, the boundary of grad_h . u >= -h / alpha, while "
+               f"(M4a-4.2) is grad_h . u >= -alpha h = {-alpha * h[over[0]]:.4g}"
+               if over.size else "")
     if slack.min() < -tol:
         j = int(slack.argmin())
         one = ""
@@ -1241,11 +1263,12 @@ def _check_filter(u_ref, h, grad_h, alpha, *, atol=1e-4):
                 break
         raise grading.GradingFailure(
             f"your u breaks the CBF condition (M4a-4.2) of barrier {j}: grad_h . u = "
-            f"{grad_h[j] @ u:.4g} < -alpha h = {-alpha * h[j]:.4g}; with it h can reach 0{one}")
+            f"{grad_h[j] @ u:.4g} < -alpha h = {-alpha * h[j]:.4g}; with it h can reach "
+            f"0{one}{on_over}")
     if (grad_h @ u_ref + alpha * h >= 0).all() and np.abs(u - u_ref).max() > atol:
         raise grading.GradingFailure(
             f"u_ref = {np.round(u_ref, 4)} already satisfies every CBF condition, so the filter "
-            f"must return it unchanged; you returned {np.round(u, 4)}{on_plus}")
+            f"must return it unchanged; you returned {np.round(u, 4)}{on_plus}{on_over}")
     u_star = cbf.cbf_filter(u_ref, h, grad_h, alpha)
     if np.sum((u - u_ref) ** 2) > np.sum((u_star - u_ref) ** 2) + atol:
         u_least = cbf.cbf_filter(np.zeros_like(u_ref), h, grad_h, alpha)  # min ||u||^2, safe
@@ -1255,7 +1278,8 @@ def _check_filter(u_ref, h, grad_h, alpha, *, atol=1e-4):
         raise grading.GradingFailure(
             f"your u = {np.round(u, 4)} is safe but not the closest safe input: ||u - u_ref||^2 "
             f"= {np.sum((u - u_ref) ** 2):.4g}, the QP (M4a-4.3) gets "
-            f"{np.sum((u_star - u_ref) ** 2):.4g} with u* = {np.round(u_star, 4)}{on_plus}{least}")
+            f"{np.sum((u_star - u_ref) ** 2):.4g} with u* = {np.round(u_star, 4)}{on_plus}"
+            f"{on_over}{least}")
     report.require(grading.compare(u, u_star, "u", atol=atol, rtol=0))
 
 

@@ -439,6 +439,24 @@ POLICY = [
             "- P.reshape(S * A, S).T  # (S, S*A)",
         ),
     ),
+    _edit(
+        "cocorl_policy/phi_reshape_no_transpose",
+        "builds mu(x) as phi.reshape(K, S * A) @ x, a reshape without the transpose: the "
+        "features of the wrong (s, a) pairs, not sum_{s,a} x[s, a] phi[s, a, :]",
+        (
+            "phi.reshape(S * A, K).T @ x == points.T @ nu",
+            "phi.reshape(K, S * A) @ x == points.T @ nu",
+        ),
+    ),
+    _edit(
+        "cocorl_policy/normalised_occupancy",
+        "returns the normalised occupancy (1 - gamma) x (mass 1) and its value, instead of x "
+        "(mass 1 / (1 - gamma))",
+        (
+            "x_opt = np.maximum(x.value, 0.0).reshape(S, A)",
+            "x_opt = (1 - gamma) * np.maximum(x.value, 0.0).reshape(S, A)",
+        ),
+    ),
     _full(
         "cocorl_policy/best_vertex",
         "only matches one demonstrator at a time (mu(x) = points[i]), never a mixture",
@@ -575,6 +593,13 @@ def cbf_filter(u_ref, h, grad_h, alpha):
         "[sign] writes the condition as grad_h . u >= +alpha h (the sign of alpha h flipped)",
         ("if np.all(grad_h @ u_ref >= -alpha * h):", "if np.all(grad_h @ u_ref >= alpha * h):"),
         ("constraints = [grad_h @ u >= -alpha * h]", "constraints = [grad_h @ u >= alpha * h]"),
+    ),
+    _edit(
+        "cbf_filter/h_over_alpha",
+        "writes the condition as grad_h . u >= -h / alpha (divides by alpha instead of "
+        "multiplying)",
+        ("if np.all(grad_h @ u_ref >= -alpha * h):", "if np.all(grad_h @ u_ref >= -h / alpha):"),
+        ("constraints = [grad_h @ u >= -alpha * h]", "constraints = [grad_h @ u >= -h / alpha]"),
     ),
     _edit(
         "cbf_filter/alpha_ignored",
