@@ -336,8 +336,51 @@ def value_iteration(P, R, gamma, tol=1e-8):
 
 
 # %% value_iteration__visible points=2
-# Visible tests: a one-state MDP with a known answer, and the Bellman residual on a random MDP.
+# Visible tests: a one-state MDP with a known answer, the Bellman residual on a random MDP, gamma = 0.
 report = grading.Report("value_iteration", points=2)
+
+
+def _own_state_message(P, R, gamma, V):
+    """A message if V is max_a R / (1 - gamma) and not V*: the fixed point of a backup in which
+    each state sees its own value, V(s) = max_a [R(s, a) + gamma V(s)] (V over the wrong axis)."""
+    V = np.asarray(V, dtype=float)
+    own = np.asarray(R).max(axis=1) / (1 - gamma)
+    if V.shape != own.shape or not np.all(np.isfinite(V)):
+        return None
+    residual = np.abs((R + gamma * P @ V).max(axis=1) - V).max()
+    if residual > 1e-6 and np.allclose(V, own, rtol=1e-6, atol=1e-6):
+        return (
+            "your V is max_a R(s, a) / (1 - gamma): the fixed point of V(s) = max_a [R(s, a) + "
+            "gamma V(s)], in which each state backs up its own value; P V sums P[s, a, s'] V[s'] "
+            "over the next states s' (P @ V, M1-1.2), not P[s, a, s'] V[s]"
+        )
+    return None
+
+
+def _greedy_message(P, R, gamma, V, pi):
+    """A message if pi is not greedy for Q = R + gamma P V (your V), naming Q = R + P V
+    (gamma left out) when pi is greedy for that one instead; None if pi is greedy."""
+    pi = np.asarray(pi, dtype=float)
+    Q = R + gamma * P @ np.asarray(V, dtype=float)  # (S, A)
+    loss = Q.max(axis=1) - (pi * Q).sum(axis=1)  # (S,), 0 for a greedy policy
+    if loss.max() <= 1e-6:
+        return None
+    s = int(loss.argmax())
+    Q_1 = R + P @ np.asarray(V, dtype=float)  # gamma left out
+    if gamma != 1 and (Q_1.max(axis=1) - (pi * Q_1).sum(axis=1)).max() <= 1e-9 * (
+        1 + np.abs(Q_1).max()
+    ):
+        return (
+            f"pi is greedy for Q = R + P V, without gamma: in state {s} it picks an action with "
+            f"R + gamma P V = {Q[s].max() - loss[s]:.4f}, but the best action has "
+            f"{Q[s].max():.4f} (gamma = {gamma:g}); the greedy Q is R + gamma P V (M1-1.2)"
+        )
+    return (
+        f"pi is not greedy: in state {s} it picks an action with Q = "
+        f"{Q[s].max() - loss[s]:.4f}, but the best action has Q = {Q[s].max():.4f}"
+    )
+
+
 with report.case("one state, rewards (1, 2), gamma = 0.5: V = 2 / (1 - 0.5) = 4, pi = (0, 1)"):
     out = report.call(value_iteration, np.ones((1, 2, 1)), np.array([[1.0, 2.0]]), 0.5)
     V, pi = grading.unpack(out, "value_iteration", ("V", "pi"))
@@ -348,6 +391,7 @@ M = grading.random_mdp(0, n_states=5, n_actions=3, gamma=0.9)
 with report.case(f"[stop-rule] {M.name}, gamma = 0.9: V is a fixed point of (M1-1.2)"):
     V, pi = grading.unpack(report.call(value_iteration, M.P, M.R, 0.9), "value_iteration", ("V", "pi"))
     report.require(grading.array_message(V, "V", (5,)))
+    report.require(_own_state_message(M.P, M.R, 0.9, V))
     report.require(grading.bellman_optimality_message(M.P, M.R, 0.9, V))
 with report.case(f"[one-hot-pi] {M.name}, gamma = 0.9: pi is a one-hot (S, A) array"):
     V, pi = grading.unpack(report.call(value_iteration, M.P, M.R, 0.9), "value_iteration", ("V", "pi"))
@@ -360,6 +404,11 @@ with report.case(f"[one-hot-pi] {M.name}, gamma = 0.9: pi is a one-hot (S, A) ar
     if not set(np.unique(pi)) <= {0.0, 1.0}:
         raise grading.GradingFailure("pi should be one-hot (entries 0 or 1)")
     report.require(grading.distribution_message(pi, "pi"))
+with report.case(f"{M.name}, gamma = 0: one backup is exact, V = max_a R and pi is greedy for R"):
+    V, pi = grading.unpack(report.call(value_iteration, M.P, M.R, 0.0), "value_iteration", ("V", "pi"))
+    report.require(grading.array_message(V, "V", (5,)) or grading.array_message(pi, "pi", (5, 3)))
+    report.require(grading.compare(V, M.R.max(axis=1), "V"))
+    report.require(_greedy_message(M.P, M.R, 0.0, V, pi))
 report.score()
 
 # %% value_iteration__hidden points=6
@@ -376,6 +425,7 @@ for i, (seed, gamma) in enumerate(grading.cases("value_iteration")):
         out = report.call(value_iteration, M.P, M.R, gamma)
         V, pi = grading.unpack(out, "value_iteration", ("V", "pi"))
         report.require(grading.array_message(V, "V", (7,)) or grading.array_message(pi, "pi", (7, 3)))
+        report.require(_own_state_message(M.P, M.R, gamma, V) if gamma > 0 else None)
         report.require(grading.compare(V, V_ref, "V", atol=1e-6, rtol=0))
         report.require(grading.bellman_optimality_message(M.P, M.R, gamma, V, atol=1e-6))
         if not set(np.unique(pi)) <= {0.0, 1.0}:
@@ -383,6 +433,7 @@ for i, (seed, gamma) in enumerate(grading.cases("value_iteration")):
         report.require(grading.distribution_message(pi, "pi"))
         loss = Q_ref.max(axis=1) - (pi * Q_ref).sum(axis=1)  # (S,), 0 for a greedy policy
         if loss.max() > 1e-6:
+            report.require(_greedy_message(M.P, M.R, gamma, V, pi))  # _greedy_message: visible cell
             s = int(loss.argmax())
             raise grading.GradingFailure(
                 f"pi is not greedy: in state {s} it picks an action with Q = "
@@ -463,7 +514,10 @@ def _pe_backup(P, R, gamma, pi):
 P2 = np.array([[[0.0, 1.0]], [[0.0, 1.0]]])  # state 0 -> state 1 -> state 1 (one action)
 with report.case("chain 0 -> 1 -> 1, rewards (1, 2), gamma = 0.5: V = (1 + 0.5 * 4, 4) = (3, 4)"):
     V = report.call(policy_evaluation, P2, np.array([[1.0], [2.0]]), 0.5, np.ones((2, 1)))
-    report.require(grading.array_message(V, "V", (2,)) or grading.compare(V, [3.0, 4.0], "V"))
+    report.require(grading.array_message(V, "V", (2,)))
+    backup = _pe_backup(P2, np.array([[1.0], [2.0]]), 0.5, np.ones((2, 1)))
+    report.require(grading.stopped_early_message(backup, V, 1e-8))
+    report.require(grading.compare(V, [3.0, 4.0], "V"))
 M = grading.random_mdp(1, n_states=5, n_actions=3, gamma=0.9)
 pi = grading.random_policy(1, 5, 3)
 with report.case(f"[r-pi] {M.name}, a random stochastic pi, gamma = 0.9: V satisfies (M1-1.3)"):
@@ -846,19 +900,70 @@ theta_true = np.array([0.6, -0.8, 0.0])
 pi_star = mdp.value_iteration(M.P, phi @ theta_true, 0.9)[1]
 x_star = mdp.occupancy_measure(M.P, pi_star, M.rho0, 0.9)
 mu_E = feature_matching.policy_feature_expectations(x_star, phi) + 0.5 * theta_true
-def _first_cut_message(theta, P, phi, rho0, mu_E, gamma, theta_ref):
+def _recording(planned):
+    """The reference planner, keeping in ``planned`` every reward your loop hands to it."""
+    def planner(P, R, gamma, tol=1e-8):
+        planned.append(np.array(R, dtype=float))
+        return mdp.value_iteration(P, R, gamma, tol=tol)
+    return planner
+
+
+def _first_cut_message(theta, margin, P, phi, rho0, mu_E, gamma, theta_ref, planned, best):
     """A message if theta is the answer of the first master problem, the one with the uniform
-    policy's cut only: (mu_E - mu_uniform) / ||mu_E - mu_uniform||, while the answer differs."""
+    policy's cut only: (mu_E - mu_uniform) / ||mu_E - mu_uniform||, while the answer differs.
+    ``planned``: the rewards your loop handed to value_iteration, which tell a loop that stopped
+    after the first master problem from one that went on but kept the first iterate."""
     S, A, _ = phi.shape
     x_u = mdp.occupancy_measure(P, np.full((S, A), 1.0 / A), rho0, gamma)
     g = np.asarray(mu_E) - feature_matching.policy_feature_expectations(x_u, phi)
     first = g / np.linalg.norm(g)
     theta = np.asarray(theta, dtype=float)
-    if np.allclose(theta, first, atol=1e-4) and not np.allclose(first, theta_ref, atol=1e-3):
-        return ("your theta is (mu_E - mu_uniform) / ||mu_E - mu_uniform||, the answer of the "
-                "first master problem, whose only cut is the uniform policy's: the cuts of the "
-                "later iterations never changed it (M1-3.4): is each new policy's mu added to "
-                "the cuts, and does the loop go on until the margin reaches t?")
+    if not np.allclose(theta, first, atol=1e-4) or np.allclose(first, theta_ref, atol=1e-3):
+        return None
+    head = ("your theta is (mu_E - mu_uniform) / ||mu_E - mu_uniform||, the answer of the first "
+            "master problem, whose only cut is the uniform policy's")
+    rewards = []  # the different rewards your loop handed to value_iteration, in order
+    for R_k in planned:
+        if not any(R_k.shape == r.shape and np.allclose(R_k, r, atol=1e-9) for r in rewards):
+            rewards.append(R_k)
+    if not rewards:
+        return (f"{head}: your loop never handed a reward to value_iteration, so no policy "
+                "after the uniform one was ever checked (M1-3.4, step 3): does it return after "
+                "the first master problem?")
+    if len(rewards) == 1:
+        return (f"{head}: the cuts of the later iterations never changed it (M1-3.4): is each "
+                "new policy's mu added to the cuts, and does the loop go on until the margin "
+                "reaches t?")
+    x_1 = mdp.occupancy_measure(P, mdp.value_iteration(P, phi @ first, gamma)[1], rho0, gamma)
+    true_1 = float(first @ (mu_E - feature_matching.policy_feature_expectations(x_1, phi)))
+    t_1 = float(np.linalg.norm(g))  # the first master problem's optimum t
+    if np.ndim(margin) == 0 and np.isfinite(margin) and abs(float(margin) - t_1) <= 1e-5 * (
+        1 + t_1
+    ):
+        told = (f"you report margin {float(margin):.6g}, that problem's t (an upper bound), "
+                f"while the true margin theta . (mu_E - mu(pi_theta)) of this theta is "
+                f"{true_1:.6g}")
+    else:
+        told = f"the true margin theta . (mu_E - mu(pi_theta)) of this theta is {true_1:.6g}"
+    return (f"{head}, although your loop went on: it handed {len(rewards)} different rewards "
+            f"phi @ theta to value_iteration, so cuts were added. But {told}, below the "
+            f"optimum {best:.6g}: is the best iterate chosen and reported by its true margin "
+            "theta_k . (mu_E - mu_new) (M1-3.4, step 4), not by t?")
+
+
+def _l1_ball_message(theta, margin, best):
+    """A message if theta lies on the L1 sphere inside the L2 ball and the margin is not the
+    optimum: the master problem constrained ||theta||_1 <= 1 instead of ||theta||_2 <= 1."""
+    if np.ndim(margin) != 0:
+        return None
+    theta = np.asarray(theta, dtype=float)
+    l1, l2 = float(np.abs(theta).sum()), float(np.linalg.norm(theta))
+    wrong = abs(float(margin) - best) > 1e-4 * (1 + abs(best))
+    if wrong and abs(l1 - 1) <= 1e-6 and l2 < 1 - 1e-4:
+        return (f"your theta has ||theta||_1 = {l1:.6g} and ||theta||_2 = {l2:.4g}, margin "
+                f"{float(margin):.6g}: it lies on the L1 ball; the ball of (M1-3.3) is the L2 "
+                f"ball ||theta||_2 <= 1 (cp.norm(theta, 2)), where the optimal margin is "
+                f"{best:.6g}")
     return None
 
 
@@ -870,12 +975,16 @@ with report.case("[unit-ball] mu_E 0.5 beyond the best policy for theta_true: ||
         raise grading.GradingFailure(f"||theta|| = {np.linalg.norm(theta):.4g} > 1: keep the "
                                      "constraint cp.norm(theta, 2) <= 1 (M1-3.3)")
 with report.case("[sign] mu_E 0.5 beyond the best policy for theta_true = (0.6, -0.8, 0)"):
-    out = report.call(max_margin_irl, M.P, phi, M.rho0, mu_E, gamma=0.9, substitute=_stages)
+    planned = []  # the rewards your loop hands to value_iteration
+    out = report.call(max_margin_irl, M.P, phi, M.rho0, mu_E, gamma=0.9,
+                      substitute={**_stages, "value_iteration": _recording(planned)})
     theta, margin = grading.unpack(out, "max_margin_irl", ("theta", "margin"))
     report.require(grading.array_message(theta, "theta", (3,)))
     if np.linalg.norm(theta) > 1 + 1e-6:
         raise grading.GradingFailure(f"||theta|| = {np.linalg.norm(theta):.4g} > 1")
-    report.require(_first_cut_message(theta, M.P, phi, M.rho0, mu_E, 0.9, theta_true))
+    report.require(_first_cut_message(theta, margin, M.P, phi, M.rho0, mu_E, 0.9, theta_true,
+                                      planned, 0.5))
+    report.require(_l1_ball_message(theta, margin, 0.5))
     if np.ndim(margin) != 0 or abs(float(margin) - 0.5) > 1e-4:
         raise grading.GradingFailure(
             f"margin = {margin}; expected 0.5, the distance from mu_E to the best achievable mu"
@@ -909,14 +1018,17 @@ def _check_max_margin(label, P, phi, rho0, mu_E, gamma, theta_expected=None):
     K = phi.shape[2]
     best = max_margin.max_margin_irl(P, phi, rho0, mu_E, gamma).margin
     with report.case(label):
-        out = report.call(max_margin_irl, P, phi, rho0, mu_E, gamma=gamma, substitute=_stages)
+        planned = []  # the rewards your loop hands to value_iteration (_recording: visible cell)
+        out = report.call(max_margin_irl, P, phi, rho0, mu_E, gamma=gamma,
+                          substitute={**_stages, "value_iteration": _recording(planned)})
         theta, margin = grading.unpack(out, "max_margin_irl", ("theta", "margin"))
         report.require(grading.array_message(theta, "theta", (K,)))
         if np.ndim(margin) != 0 or not np.isfinite(margin):
             raise grading.GradingFailure(f"margin should be a finite number; got {margin!r}")
         margin = float(margin)
         if theta_expected is not None:
-            report.require(_first_cut_message(theta, P, phi, rho0, mu_E, gamma, theta_expected))
+            report.require(_first_cut_message(theta, margin, P, phi, rho0, mu_E, gamma,
+                                              theta_expected, planned, best))
         if np.linalg.norm(theta) > 1 + 1e-6:
             raise grading.GradingFailure(
                 f"||theta||_2 = {np.linalg.norm(theta):.6g} > 1: the program (M1-3.3) keeps theta "
@@ -928,8 +1040,11 @@ def _check_max_margin(label, P, phi, rho0, mu_E, gamma, theta_expected=None):
             raise grading.GradingFailure(
                 f"you report margin {margin:.6g}, but the optimal policy for R = phi @ theta has "
                 f"theta . (mu_E - mu) = {achieved:.6g}: theta does not separate the expert by "
-                "that margin (did you stop before the most violated constraint was satisfied?)"
+                "that margin (did the loop stop before the most violated constraint was "
+                "satisfied, or is the margin you report the master problem's t rather than the "
+                "true margin theta . (mu_E - mu_new)?)"
             )
+        report.require(_l1_ball_message(theta, margin, best))
         if abs(margin - best) > 1e-4 * (1 + abs(best)):
             raise grading.GradingFailure(
                 f"margin {margin:.6g} is not the optimum {best:.6g} of (M1-3.3)"
@@ -1131,6 +1246,12 @@ def _one_state_message(R, gamma, tau, V, Q, pi):
             f"your V = {V[0]:.6g} is tau log sum_a exp(Q) of your Q, without the / tau inside; "
             f"the soft maximum tau log sum_a exp(Q / tau) is {soft[0]:.6g} (M1-4.3)"
         )
+    no_factor = logsumexp(Q / tau, axis=1)  # the factor tau in front left out
+    if tau != 1 and np.allclose(V, no_factor, rtol=1e-9, atol=0) and not np.allclose(V, soft):
+        return (
+            f"your V = {V[0]:.6g} is log sum_a exp(Q / tau) of your Q, without the factor tau "
+            f"in front; the soft maximum tau log sum_a exp(Q / tau) is {soft[0]:.6g} (M1-4.3)"
+        )
     unnormalised = not np.allclose(pi.sum(axis=1), 1, atol=1e-6)
     informative = np.abs(pi).max() > 1e-6  # entries that underflowed to 0 match any formula
     if tau != 1 and unnormalised and informative and np.allclose(
@@ -1208,9 +1329,12 @@ for i, (seed, gamma, tau) in enumerate(discounted):
         V, Q, pi = _soft(M.P, M.R, gamma, temperature=tau, shapes=[(S,), (S, A), (S, A)])
         residual = np.abs(V - tau * logsumexp(Q / tau, axis=1))
         if residual.max() > 1e-6:
+            no_factor = tau != 1 and np.allclose(V, logsumexp(Q / tau, axis=1), rtol=1e-9, atol=0)
             raise grading.GradingFailure(
                 f"V is not the soft maximum of Q (M1-4.3): |V - tau logsumexp(Q / tau)| = "
                 f"{residual.max():.3g} at state {int(residual.argmax())}"
+                + ("; your V is log sum_a exp(Q / tau), without the factor tau in front"
+                   if no_factor else "")
             )
         backup = np.abs(Q - mdp.bellman_backup(M.P, M.R, gamma, V))
         if backup.max() > 1e-6:

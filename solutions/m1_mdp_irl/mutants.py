@@ -78,6 +78,21 @@ VALUE_ITERATION = [
         ("range(100_000)", "range(50)"),
         ("        if delta <= threshold:\n            break\n", ""),
     ),
+    _edit(
+        "value_iteration/own_state_value",
+        "multiplies P[s, a, s'] by V[s] instead of V[s'] (P * V[:, None, None]): every backup "
+        "sees the value of the state it starts from, so V = max_a R / (1 - gamma)",
+        (
+            "V_new = (R + gamma * P @ V).max(axis=1)",
+            "V_new = (R + gamma * (P * V[:, None, None]).sum(axis=2)).max(axis=1)",
+        ),
+    ),
+    _edit(
+        "value_iteration/greedy_without_gamma",
+        "computes the greedy policy from Q = R + P V, without gamma: V is right, but pi is "
+        "greedy for another Q (clearest at gamma = 0, where Q = R)",
+        ("    Q = R + gamma * P @ V  # (S, A)", "    Q = R + P @ V  # (S, A)"),
+    ),
 ]
 
 POLICY_EVALUATION = [
@@ -97,6 +112,24 @@ def policy_evaluation(P, R, gamma, pi):
         "policy_evaluation/transposed_P_pi",
         "builds P_pi transposed, P_pi[s', s]",
         ('"sa,sat->st"', '"sa,sat->ts"'),
+    ),
+    _full(
+        "policy_evaluation/loose_stop",
+        "iterates the expectation backup until the change is below 1e-4, not solving the "
+        "system (or iterating to 1e-8): V is off by about 1e-4 gamma / (1 - gamma)",
+        '''
+def policy_evaluation(P, R, gamma, pi):
+    """``V^pi`` (S,) from the linear system ``(I - gamma P_pi) V = r_pi`` (M1-1.3)."""
+    P_pi = np.einsum("sa,sat->st", pi, P)
+    r_pi = (pi * R).sum(axis=1)
+    V = np.zeros(P.shape[0])
+    for _ in range(100_000):
+        V_new = r_pi + gamma * P_pi @ V
+        if np.abs(V_new - V).max() < 1e-4:
+            return V_new
+        V = V_new
+    return V
+''',
     ),
     _edit(
         "policy_evaluation/r_pi_ignores_pi",
@@ -191,6 +224,21 @@ MAX_MARGIN = [
         ),
     ),
     _edit(
+        "max_margin_irl/best_by_t",
+        "goes on adding cuts, but keeps the first iterate as the best: it stores the master "
+        "problem's t as best_margin instead of the true margin theta_k . (mu_E - mu_new), and "
+        "no later true margin beats the first t",
+        (
+            "best_theta, best_margin = theta_k, margin\n",
+            "best_theta, best_margin = theta_k, float(t.value)\n",
+        ),
+    ),
+    _edit(
+        "max_margin_irl/l1_ball",
+        "constrains ||theta||_1 <= 1 (the L1 ball) instead of ||theta||_2 <= 1",
+        ("cp.norm(theta, 2) <= 1", "cp.norm(theta, 1) <= 1"),
+    ),
+    _edit(
         "max_margin_irl/normalised_occupancy",
         "compares mu_E with the feature expectations of the normalised (1 - gamma) x",
         (
@@ -246,6 +294,17 @@ SOFT_VALUE_ITERATION = [
         "soft_value_iteration/ignores_temperature",
         "[temperature] computes everything at temperature 1",
         ("tau = temperature", "tau = 1.0"),
+    ),
+    _edit(
+        "soft_value_iteration/no_tau_factor",
+        "[temperature] V = log sum_a exp(Q / tau) without the factor tau in front: right at "
+        "temperature 1 only",
+        (
+            "V_new = tau * logsumexp((R + gamma * P @ V) / tau, axis=1)",
+            "V_new = logsumexp((R + gamma * P @ V) / tau, axis=1)",
+        ),
+        ("V = tau * logsumexp(Q / tau, axis=1)", "V = logsumexp(Q / tau, axis=1)"),
+        ("V[t] = tau * logsumexp(Q[t] / tau, axis=1)", "V[t] = logsumexp(Q[t] / tau, axis=1)"),
     ),
     _edit(
         "soft_value_iteration/no_gamma",
