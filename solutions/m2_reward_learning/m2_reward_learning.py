@@ -612,6 +612,13 @@ with report.case("[normal-cdf] returns [1] vs [0], sigma = 1 / sqrt(2): P = Phi(
             "Phi(0.841): sigma is the standard deviation of each return's noise, not its "
             "variance, so the difference has std sqrt(2) sigma and P = Phi((R1 - R2) / "
             "(sqrt(2) sigma)) = Phi(1) (M2-3.6)")
+    if np.isclose(np.asarray(p, dtype=float)[0], scipy.special.ndtr(np.sqrt(2)), rtol=1e-9):
+        raise grading.GradingFailure(
+            f"your P is {float(np.asarray(p)[0]):.6g} = Phi(sqrt(2)), not Phi(1): at sigma = "
+            "1 / sqrt(2) that is both Phi((R1 - R2) / (sqrt(2) sigma^2)), the variance sigma^2 "
+            "where the standard deviation sigma belongs, and Phi((R1 - R2) / sigma), the sqrt(2) "
+            "of a difference left out (the case with sigma = 1 tells them apart: sigma^2 = sigma "
+            "there). P = Phi((R1 - R2) / (sqrt(2) sigma)) (M2-3.6)")
     report.require(grading.compare(p, [scipy.special.ndtr(1.0)], "P", hint=(
         "Phi is the standard normal CDF (scipy.special.ndtr), not the sigmoid")))
 report.score()
@@ -628,8 +635,16 @@ for _seed, _sigma in zip(grading.seeds("thurstone_probability", 3), (1.0, 0.4, 2
     with report.case(f"30 random pairs (seed={_seed}), sigma={_sigma}"):
         p = report.call(thurstone_probability, _r1, _r2, _sigma)
         report.require(grading.array_message(p, "P", (30,)))
-        report.require(grading.compare(p, preferences.thurstone_probability(_r1, _r2, _sigma),
-                                       "P", atol=1e-10, hint="Phi((R1 - R2) / (sqrt(2) sigma))"))
+        _ref = preferences.thurstone_probability(_r1, _r2, _sigma)
+        if (_sigma != 1.0 and grading.compare(p, _ref, "P", atol=1e-10) is not None
+                and np.allclose(p, scipy.special.ndtr((_r1 - _r2) / (np.sqrt(2) * _sigma**2)),
+                                rtol=1e-9, atol=1e-12)):
+            raise grading.GradingFailure(
+                f"yours is Phi((R1 - R2) / (sqrt(2) sigma^2)) on all 30 pairs (sigma = {_sigma}): "
+                "the variance sigma^2 where the standard deviation sigma belongs. P = "
+                "Phi((R1 - R2) / (sqrt(2) sigma)) (M2-3.6)")
+        report.require(grading.compare(p, _ref, "P", atol=1e-10,
+                                       hint="Phi((R1 - R2) / (sqrt(2) sigma))"))
 with report.case("monotone and symmetric in R1 - R2 (sigma = 0.8)"):
     _d = np.linspace(-4, 4, 41)
     p = report.call(thurstone_probability, _d, np.zeros(41), 0.8)
@@ -664,7 +679,10 @@ report.score()
 # `L(theta) = -(1/n) sum_n [ y_n log sigmoid(z_n) + (1 - y_n) log sigmoid(-z_n) ] + (l2 / 2) ||theta||^2`,
 #
 # **in torch** (float64), starting from `theta = 0`. `L` is strictly convex, so it has
-# one minimiser, and the tests compare with it: run the optimiser to convergence.
+# one minimiser, and the tests compare with it: run the optimiser to convergence. The
+# precision required: `||grad L(theta)|| <= 1e-5` at your `theta` (visible tests), and `theta`
+# within `1e-5 + 1e-4 |theta*_k|` of the minimiser `theta*` in every entry `k` (hidden tests);
+# L-BFGS as in the hint reaches a gradient of 1e-10.
 #
 # <details><summary>Hint: an optimiser that converges in one call</summary>
 #
@@ -729,14 +747,49 @@ def _grad_L(th, F1, F2, y, l2=1e-2, beta=1.0):
     return -((y - 1 / (1 + np.exp(-z))) * beta) @ d / len(y) + l2 * th
 
 
+def _L(th, F1, F2, y, l2=1e-2, beta=1.0):
+    """L (M2-4.4) plus the ridge term at theta, in numpy."""
+    z = beta * (F1.sum(axis=1) - F2.sum(axis=1)) @ th
+    return float(np.mean(y * np.logaddexp(0, -z) + (1 - y) * np.logaddexp(0, z)) + l2 / 2 * th @ th)
+
+
+def _not_the_minimiser(th, F1, F2, y, where=""):
+    """What the grader can say of a theta at which grad L does not vanish: which other
+    objective it minimises, if one of the usual variants; else how far L went from L(0)."""
+    g = np.linalg.norm(_grad_L(th, F1, F2, y))
+    L_steps = F1.shape[1]
+    others = {  # the gradient of each variant of L at the student's theta
+        "mean segment returns (M2-4.2 sums the steps)":
+            _grad_L(th, F1 / L_steps, F2 / L_steps, y) if L_steps > 1 else None,
+        "no ridge term": _grad_L(th, F1, F2, y, l2=0.0),
+        "the ridge term l2 ||theta||^2 (no 1/2)": _grad_L(th, F1, F2, y, l2=2e-2),
+    }
+    others = {k: np.linalg.norm(v) for k, v in others.items() if v is not None}
+    head = (f"||grad L(theta)|| = {g:.3g} at your theta{where}: it is not the minimiser of L "
+            "(M2-4.4 with its ridge term l2/2 ||theta||^2)")
+    for words, g_other in others.items():
+        if g_other < 1e-6 and g > 100 * g_other:
+            return f"{head}; it minimises L with {words} (gradient {g_other:.2g} there)"
+    L_th, L_0 = _L(th, F1, F2, y), float(np.log(2))
+    th_min = reward_learning.fit_reward_from_preferences(F1, F2, y)
+    L_min = _L(th_min, F1, F2, y)
+    tried = "; ".join(f"{words}: {g_other:.2g}" for words, g_other in others.items())
+    out = f"{head}, nor of L with a usual change (gradients there: {tried})"
+    if L_min < L_th < L_0:
+        return (f"{out}. L(theta) = {L_th:.6g} lies between L(0) = log 2 and min L = "
+                f"{L_min:.6g} ({L_th - L_min:.2g} above it), {np.linalg.norm(th - th_min):.2g} "
+                "from the minimiser: did the "
+                "optimiser stop before it? The tests need ||grad L|| <= 1e-5 (L-BFGS as in the "
+                "hint reaches 1e-10)")
+    return f"{out}. L(theta) = {L_th:.6g}, L(0) = log 2 = {L_0:.4g}, min L = {L_min:.6g}"
+
+
 with report.case("[sum-returns] 150 oracle-labelled pairs of L = 4 steps: the gradient of L vanishes"):
     th = report.call(fit_reward_from_preferences, _F1, _F2, _y)
     report.require(grading.array_message(th, "theta", (3,)))
     _g = np.linalg.norm(_grad_L(th, _F1, _F2, _y))
     if _g > 1e-5:
-        raise grading.GradingFailure(
-            f"||grad L(theta)|| = {_g:.3g} at your theta: it is not the minimiser of L "
-            "(M2-4.4 with its ridge term l2/2 ||theta||^2)", hint=(
+        raise grading.GradingFailure(_not_the_minimiser(th, _F1, _F2, _y), hint=(
             "the return of a segment is the sum over its steps (M2-4.2), z = beta theta . "
             "(sum_t features_1 - sum_t features_2)"))
 with report.case("[converge] 150 pairs of one step each: the optimiser ran to convergence"):
@@ -744,9 +797,8 @@ with report.case("[converge] 150 pairs of one step each: the optimiser ran to co
     report.require(grading.array_message(th, "theta", (3,)))
     _g = np.linalg.norm(_grad_L(th, _F1[:, :1], _F2[:, :1], _y))
     if _g > 1e-5:
-        raise grading.GradingFailure(
-            f"||grad L(theta)|| = {_g:.3g} at your theta with one step per segment: it is not "
-            "the minimiser of L (M2-4.4 with its ridge term l2/2 ||theta||^2)", hint=(
+        raise grading.GradingFailure(_not_the_minimiser(
+            th, _F1[:, :1], _F2[:, :1], _y, " with one step per segment"), hint=(
             "the optimiser stopped before the minimiser: run L-BFGS to convergence, or many "
             "more steps"))
 with report.case("150 oracle-labelled pairs, L = 4, K = 3: shape and cosine > 0.9"):
@@ -990,9 +1042,20 @@ with report.case("beta = 0.3 changes which pairs are disputed"):
     _F1, _F2 = _rng.normal(size=(40, 2, 3)), _rng.normal(size=(40, 2, 3))
     idx = report.call(select_queries_by_disagreement, _thetas, _F1, _F2, 6, 0.3, substitute=_bt)
     report.require(grading.array_message(np.asarray(idx), "indices", (6,)))
-    report.require(grading.compare(
-        np.asarray(idx), reward_learning.select_queries_by_disagreement(_thetas, _F1, _F2, 6, 0.3),
-        "indices", hint="pass beta on to the predicted probabilities"))
+    _ref = reward_learning.select_queries_by_disagreement(_thetas, _F1, _F2, 6, 0.3)
+    if not np.array_equal(np.asarray(idx), _ref):
+        # evidence for "beta unused": the beta = 1 picks, and no change when beta moves
+        _ref1 = reward_learning.select_queries_by_disagreement(_thetas, _F1, _F2, 6)
+        idx2 = report.call(select_queries_by_disagreement, _thetas, _F1, _F2, 6, 0.24,
+                           substitute=_bt)
+        if np.array_equal(np.asarray(idx), _ref1) and np.array_equal(np.asarray(idx2), idx):
+            raise grading.GradingFailure(
+                f"your indices {np.asarray(idx).tolist()} are the picks for beta = 1, not for "
+                f"beta = 0.3 ({_ref.tolist()}), and they did not change at all when beta went "
+                "from 0.3 to 0.24: the members' predictions ignore beta; p[m, n] = sigmoid(beta "
+                "(thetas[m] . (sum_t features_1[n, t] - sum_t features_2[n, t]))) (M2-4.5)")
+    report.require(grading.compare(np.asarray(idx), _ref, "indices",
+                                   hint="pass beta on to the predicted probabilities"))
 report.score()
 ### END HIDDEN TESTS
 
@@ -1245,18 +1308,42 @@ for seed, (size, gamma, T, sparse, kind) in zip(grading.seeds("deep_maxent_irl_s
         out = report.call(deep_maxent_irl_step, net, opt, f, w.P, w.rho0, mu, gamma, horizon=T)
         _check(out, ref.grad_r, theta0, theta_ref)
 
+class _StaleGradient:
+    """Carries a parameter's ``.grad`` along when the network is copied or pickled (torch's
+    own pickle of a Parameter drops it): it unpickles as ``setattr(param, "grad", grad)``, so
+    your function gets the network with the gradients of the earlier step still on it."""
+
+    def __init__(self, param):
+        self.param = param
+
+    def __reduce__(self):
+        return (setattr, (self.param, "grad", self.param.grad))
+
+
 seed = grading.seeds("deep_maxent_irl_step_twice", 1)[0]
 w, f, mu = _instance(seed, 5, 0.9, 10)
 net, opt = _net_and_optimizer(seed, "adam")
 deep_maxent.deep_maxent_step(net, opt, f, w.P, w.rho0, mu, gamma=0.9, horizon=10)  # step 1
-opt.zero_grad(set_to_none=True)
+net._stale_gradients = [_StaleGradient(p) for p in net.parameters()]  # step 1's .grad stays
 theta1 = deep_maxent.parameter_vector(net)
-net_ref, opt_ref = copy.deepcopy((net, opt))  # the same network and Adam state
+net_ref, opt_ref = copy.deepcopy((net, opt))  # the same network, Adam state and .grad
 ref = deep_maxent.deep_maxent_step(net_ref, opt_ref, f, w.P, w.rho0, mu, gamma=0.9, horizon=10)
 theta_ref = deep_maxent.parameter_vector(net_ref)
-with report.case(f"5x5 ObjectWorld, horizon 10: a second Adam step, after a first one "
-                 f"(seed={seed})"):
+net_acc, opt_acc = copy.deepcopy((net, opt))  # the step without zero_grad: gradients add up
+net_acc(torch.as_tensor(f)).backward(gradient=torch.as_tensor(-ref.grad_r))
+opt_acc.step()
+theta_acc = deep_maxent.parameter_vector(net_acc)
+with report.case(f"5x5 ObjectWorld, horizon 10: a second Adam step, after a first one whose "
+                 f"gradients the parameters still hold (seed={seed})"):
     out = report.call(deep_maxent_irl_step, net, opt, f, w.P, w.rho0, mu, 0.9, horizon=10)
+    _, _theta = grading.unpack(out, "deep_maxent_irl_step", ("grad_r", "theta"))
+    report.require(grading.array_message(_theta, "theta", theta_ref.shape))
+    if (np.allclose(_theta, theta_acc, rtol=1e-9, atol=1e-12)
+            and not np.allclose(_theta, theta_ref, atol=1e-8)):
+        raise grading.GradingFailure(
+            "your theta is the Adam step taken on the new gradient plus the one the parameters "
+            "still held from the first step (within 1e-9): backward() adds to .grad, so clear "
+            "it first, optimizer.zero_grad(), then back-propagate -grad_r and step")
     _check(out, ref.grad_r, theta1, theta_ref)
 report.score()
 ### END HIDDEN TESTS

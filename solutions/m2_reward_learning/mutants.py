@@ -96,6 +96,15 @@ def bt_nll(returns_1, returns_2, y, beta=1.0):
             "(1.0 - y) * np.logaddexp(0.0, -z) + y * np.logaddexp(0.0, z)",
         ),
     ),
+    _edit(
+        "bt_nll/second_term_dropped",
+        "keeps only y log sigmoid(z) and drops the (1 - y) log sigmoid(-z) term: a pair labelled "
+        "0 costs nothing and a tie only half its loss",
+        (
+            "y * np.logaddexp(0.0, -z) + (1.0 - y) * np.logaddexp(0.0, z)",
+            "y * np.logaddexp(0.0, -z)",
+        ),
+    ),
 ]
 
 DAVIDSON = [
@@ -207,6 +216,12 @@ THURSTONE = [
         "multiplies by sigma instead of dividing",
         ("d / (np.sqrt(2.0) * sigma)", "d * sigma / np.sqrt(2.0)"),
     ),
+    _edit(
+        "thurstone_probability/variance_for_std",
+        "Phi((R1 - R2) / (sqrt(2) sigma^2)): the variance sigma^2 where the standard deviation "
+        "sigma belongs",
+        ("d / (np.sqrt(2.0) * sigma)", "d / (np.sqrt(2.0) * sigma**2)"),
+    ),
 ]
 
 FIT_REWARD = [
@@ -247,6 +262,27 @@ def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
         opt.zero_grad()
         z = beta * (X @ theta)
         logsig = torch.nn.functional.logsigmoid
+        loss = -(y_t * logsig(z) + (1 - y_t) * logsig(-z)).mean() + 0.5 * l2 * (theta @ theta)
+        loss.backward()
+        opt.step()
+    return theta.detach().numpy().copy()
+''',
+    ),
+    _full(
+        "fit_reward_from_preferences/adam_not_converged",
+        "[converge] 100 Adam steps of lr 0.01 from theta = 0: the right L, but the optimiser "
+        "stops long before its minimiser",
+        '''
+def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
+    """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (M2-4.4) + ridge."""
+    X = torch.as_tensor(features_1.sum(axis=1) - features_2.sum(axis=1))
+    y_t = torch.as_tensor(y, dtype=torch.float64)
+    theta = torch.zeros(X.shape[1], dtype=torch.float64, requires_grad=True)
+    opt = torch.optim.Adam([theta], lr=0.01)
+    logsig = torch.nn.functional.logsigmoid
+    for _ in range(100):
+        opt.zero_grad()
+        z = beta * (X @ theta)
         loss = -(y_t * logsig(z) + (1 - y_t) * logsig(-z)).mean() + 0.5 * l2 * (theta @ theta)
         loss.backward()
         opt.step()
@@ -318,6 +354,14 @@ def select_queries_by_disagreement(thetas, features_1, features_2, k, beta=1.0):
         "[most-disputed-first] the right k pairs, but in increasing variance: the most disputed "
         "pair comes last",
         ('np.argsort(-variance, kind="stable")[:k]', 'np.argsort(variance, kind="stable")[-k:]'),
+    ),
+    _edit(
+        "select_queries_by_disagreement/beta_ignored",
+        "forgets beta in the members' predictions: p[m, n] = sigmoid(R1 - R2), always beta = 1",
+        (
+            "p = bt_probability(gap, np.zeros_like(gap), beta)",
+            "p = bt_probability(gap, np.zeros_like(gap))",
+        ),
     ),
 ]
 
@@ -600,6 +644,12 @@ def deep_maxent_irl_step(net, optimizer, features, P, rho0, mu_E, gamma, horizon
             "maxent.state_action_visitation(P, pi, rho0, 1.0, horizon=horizon)",
         ),
     ),
+    _edit(
+        "deep_maxent_irl_step/no_zero_grad",
+        "no optimizer.zero_grad() before the backward pass: the gradient the "
+        "parameters still hold from an earlier step is added to the new one",
+        ("    optimizer.zero_grad()\n", ""),
+    ),
 ]
 
 GAIL_DISCRIMINATOR = [
@@ -818,6 +868,15 @@ def trex_loss(theta, phi_s, states, ranks):
     e_w, e_b = np.exp(J[worse]), np.exp(J[better])
     return float(-np.mean(np.log(e_b / (e_w + e_b))))
 ''',
+    ),
+    _edit(
+        "trex_loss/naive_softplus",
+        "[stable] np.log(1 + np.exp(J_worse - J_better)): exp overflows to inf once a pair is "
+        "misranked by more than about 710",
+        (
+            "np.logaddexp(0.0, J[worse] - J[better])",
+            "np.log(1.0 + np.exp(J[worse] - J[better]))",
+        ),
     ),
     _edit(
         "trex_loss/counts_averaged",
