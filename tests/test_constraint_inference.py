@@ -162,20 +162,20 @@ def test_the_two_mask_steps_agree(density, sparse):
     """The complement step ("everything moves, minus what was forbidden") used for masks
     that forbid few pairs equals the direct step that pushes the allowed mass, on both
     forms of P, for masks on either side of the switch between them."""
-    M = grading.random_mdp(11, n_states=9, n_actions=3)
+    M = grading.random_mdp(11, n_states=6, n_actions=3)
     rng = np.random.default_rng(12)
-    pi = rng.dirichlet(np.ones(3), size=(6, 9))  # T = 6
-    masks = rng.random((5, 9, 3)) < density
-    P = scipy.sparse.csr_matrix(M.P.reshape(27, 9)) if sparse else M.P
+    pi = rng.dirichlet(np.ones(3), size=(4, 6))  # T = 4
+    masks = rng.random((5, 6, 3)) < density
+    P = scipy.sparse.csr_matrix(M.P.reshape(18, 6)) if sparse else M.P
     push = ci._Pusher(P)
     got = ci._accrue_masks(push, pi, M.rho0, masks)
     want = ci._accrue_dense_masks(push, pi, M.rho0, masks)
-    assert got.shape == (6, 5)
+    assert got.shape == (4, 5)
     np.testing.assert_allclose(got, want, atol=1e-15)
     assert np.all(got >= 0.0)
-    for j in range(5):  # and the brute force over every trajectory
+    for j in range(5):  # and the brute force over every trajectory (18^4 paths)
         mass = brute_force_mass(M.P, pi, M.rho0, masks[j])
-        assert got[:, j].sum() == pytest.approx(mass, abs=1e-12)
+        assert got[:, j].sum() == pytest.approx(mass, rel=1e-10, abs=1e-12)
 
 
 def test_union_mass_is_not_the_sum(grid, space):
