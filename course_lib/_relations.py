@@ -447,9 +447,14 @@ def _permuted(arr, ref, atol, rtol) -> str | None:
     return None
 
 
-def _one_slice(arr, ref, bad) -> str | None:
+def _one_slice(arr, ref, bad, atol, rtol) -> str | None:
+    """One slice wrong, every other entry right: "right" means within a hundredth of the
+    tolerance, since an iteration stopped early is off a little everywhere and only its
+    largest error passes the tolerance (blind round H: a policy evaluation by iteration
+    was told to look at one index)."""
     if ref.ndim == 0 or bad.sum() == 0:
         return None
+    tight = np.abs(arr - ref) <= 0.01 * (atol + rtol * np.abs(ref))
     for axis in range(ref.ndim):
         n = ref.shape[axis]
         if n < MIN_AXIS:
@@ -457,6 +462,9 @@ def _one_slice(arr, ref, bad) -> str | None:
         rows = np.flatnonzero(np.moveaxis(bad, axis, 0).reshape(n, -1).any(axis=1))
         if rows.size == 1:
             i = int(rows[0])
+            others = np.delete(np.moveaxis(tight, axis, 0), i, axis=0)
+            if not others.all():
+                continue
             name = "the last" if i == n - 1 else ("the first" if i == 0 else f"index {i}")
             where = f" on axis {axis}" if ref.ndim > 1 else ""
             return (
@@ -506,7 +514,7 @@ def relation(actual, expected, *, atol: float = 1e-6, rtol: float = 1e-6) -> str
         if found:
             return found
     if bad.size >= 2 * MIN_AXIS:
-        return _one_slice(arr, ref, bad)
+        return _one_slice(arr, ref, bad, atol, rtol)
     return None
 
 

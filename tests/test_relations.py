@@ -30,6 +30,21 @@ def test_scalars_say_nothing_two_entries_need_one_ratio():
     assert "0.1 times" in relation(np.array([0.7, 0.3]), np.array([7.0, 3.0]))
 
 
+def test_one_wrong_slice_only_when_every_other_entry_is_right():
+    """Right except at one entry needs the others right well inside the tolerance: an
+    iteration stopped early is off a little everywhere, and only its largest error passes
+    the tolerance (blind round H's iterative option model was sent to one index)."""
+    ref = np.linspace(1.0, 2.0, 8)
+    one = ref.copy()
+    one[5] += 0.5
+    assert relation(one, ref).startswith("is right except at index 5 entry")
+    last = ref.copy()
+    last[-1] = 0.0
+    assert "except at the last entry" in relation(last, ref)
+    spread = ref + np.array([1e-7, 3e-7, 5e-7, 8e-7, 2e-7, 4e-6, 6e-7, 9e-7])
+    assert relation(spread, ref) is None
+
+
 def test_sign_flip(ref):
     assert "opposite sign" in relation(-ref, ref)
 
