@@ -1378,11 +1378,19 @@ def _ng_call(*args):
 
 
 with report.case(f"[zero] {_M.name}, gamma=0.9: R = 0 and R = 3 are consistent with any policy"):
-    for _Rc in (np.zeros(6), np.full(6, 3.0)):
-        if not _ng_call(_M.P, np.array([0, 1, 2, 0, 1, 2]), _Rc, 0.9):
-            raise grading.GradingFailure(
-                f"R = {_Rc[0]:g} everywhere: every policy is optimal (all margins are 0); "
-                "accept margins >= -1e-9")
+    _zero_ok = _ng_call(_M.P, np.array([0, 1, 2, 0, 1, 2]), np.zeros(6), 0.9)
+    if not _zero_ok:
+        raise grading.GradingFailure(
+            "R = 0 everywhere: every policy is optimal, and every margin is exactly 0 whatever "
+            "matrices it is computed with, so only a strict test rejects it: accept margins "
+            ">= -1e-9")
+    if not _ng_call(_M.P, np.array([0, 1, 2, 0, 1, 2]), np.full(6, 3.0), 0.9):
+        raise grading.GradingFailure(
+            "R = 3 everywhere: every policy is optimal; you accept R = 0 but reject R = 3, so "
+            "your margins for a constant reward are not 0. They are 0 when V = (I - gamma "
+            "P_pi*)^{-1} R = 3 / (1 - gamma) in every state and P_pi* - P_a maps a constant to "
+            "0: both hold for matrices whose rows sum to 1, P[s, a, :] (not for their "
+            "transposes)")
 with report.case(f"[sign] {_M.name}: pi* is consistent with R and with 2 R + 1, not with -R"):
     # all three answers first: a flipped sign accepts -R, a test that rejects every state
     # reward does not, and the fingerprints of this case tell the two apart only so
