@@ -172,6 +172,7 @@ def sentence(found: Sequence[tuple[str, float, float]]) -> str:
     moves = " or when ".join(f"{name} went from {old:g} to {new:g}" for name, old, new in found)
     return (
         f"your result did not change at all when {moves} (the rest of the call the same), "
-        "here and in a second failed case: is it used, and does the call reach the code that uses "
-        "it?"
+        "here and in a second failed case: is it used, does the call reach the code that uses "
+        "it, and is what it multiplies there already computed (not still 0, as a value not yet "
+        "filled in)?"
     )
