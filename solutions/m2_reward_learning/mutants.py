@@ -195,7 +195,9 @@ PLACKETT_LUCE = [
 THURSTONE = [
     _edit(
         "thurstone_probability/missing_sqrt2",
-        "[sqrt2] Phi((R1 - R2) / sigma): forgets that a difference of two noises has std sqrt(2) sigma",
+        "[sqrt2] Phi((R1 - R2) / sigma): forgets that a difference of two noises has std "
+        "sqrt(2) sigma (or writes Phi with erf as (1 + erf(d / (sqrt(2) sigma))) / 2: "
+        "Phi(z) = (1 + erf(z / sqrt(2))) / 2 takes one more sqrt(2))",
         ("d / (np.sqrt(2.0) * sigma)", "d / sigma"),
     ),
     _edit(
