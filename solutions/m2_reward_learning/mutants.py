@@ -12,6 +12,26 @@ _build = CatalogueBuilder(Path(__file__).with_name("m2_reward_learning.py"))
 _edit, _full = _build.edit, _build.full
 
 
+def _adam_stopped_early(lr: float, steps: int) -> str:
+    """The right loss, minimised by ``steps`` Adam steps of rate ``lr`` from 0 (too few)."""
+    return f'''
+def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
+    """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (M2-4.4) + ridge."""
+    X = torch.as_tensor(features_1.sum(axis=1) - features_2.sum(axis=1))
+    y_t = torch.as_tensor(y, dtype=torch.float64)
+    theta = torch.zeros(X.shape[1], dtype=torch.float64, requires_grad=True)
+    opt = torch.optim.Adam([theta], lr={lr})
+    logsig = torch.nn.functional.logsigmoid
+    for _ in range({steps}):
+        opt.zero_grad()
+        z = beta * (X @ theta)
+        loss = -(y_t * logsig(z) + (1 - y_t) * logsig(-z)).mean() + 0.5 * l2 * (theta @ theta)
+        loss.backward()
+        opt.step()
+    return theta.detach().numpy().copy()
+'''
+
+
 # ---- 10_preferences.py -------------------------------------------
 BT_PROBABILITY = [
     _edit(
@@ -253,43 +273,13 @@ FIT_REWARD = [
     _full(
         "fit_reward_from_preferences/few_adam_steps",
         "[converge] 30 Adam steps: stops long before the minimiser",
-        '''
-def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
-    """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (M2-4.4) + ridge."""
-    X = torch.as_tensor(features_1.sum(axis=1) - features_2.sum(axis=1))
-    y_t = torch.as_tensor(y, dtype=torch.float64)
-    theta = torch.zeros(X.shape[1], dtype=torch.float64, requires_grad=True)
-    opt = torch.optim.Adam([theta], lr=0.05)
-    for _ in range(30):
-        opt.zero_grad()
-        z = beta * (X @ theta)
-        logsig = torch.nn.functional.logsigmoid
-        loss = -(y_t * logsig(z) + (1 - y_t) * logsig(-z)).mean() + 0.5 * l2 * (theta @ theta)
-        loss.backward()
-        opt.step()
-    return theta.detach().numpy().copy()
-''',
+        _adam_stopped_early(lr=0.05, steps=30),
     ),
     _full(
         "fit_reward_from_preferences/adam_not_converged",
         "[converge] 100 Adam steps of lr 0.01 from theta = 0: the right L, but the optimiser "
         "stops long before its minimiser",
-        '''
-def fit_reward_from_preferences(features_1, features_2, y, l2=1e-2, beta=1.0):
-    """Linear reward weights ``theta`` ``(K,)`` minimising the mean BT loss (M2-4.4) + ridge."""
-    X = torch.as_tensor(features_1.sum(axis=1) - features_2.sum(axis=1))
-    y_t = torch.as_tensor(y, dtype=torch.float64)
-    theta = torch.zeros(X.shape[1], dtype=torch.float64, requires_grad=True)
-    opt = torch.optim.Adam([theta], lr=0.01)
-    logsig = torch.nn.functional.logsigmoid
-    for _ in range(100):
-        opt.zero_grad()
-        z = beta * (X @ theta)
-        loss = -(y_t * logsig(z) + (1 - y_t) * logsig(-z)).mean() + 0.5 * l2 * (theta @ theta)
-        loss.backward()
-        opt.step()
-    return theta.detach().numpy().copy()
-''',
+        _adam_stopped_early(lr=0.01, steps=100),
     ),
     _full(
         "fit_reward_from_preferences/squared_error",
