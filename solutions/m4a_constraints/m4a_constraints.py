@@ -1083,8 +1083,9 @@ def _check_cocorl(out, M, R, phi, points, gamma, value_ref):
             raise grading.GradingFailure(
                 f"the feature expectations mu(x) = sum x phi lie outside the safe set "
                 f"conv(points) by {distance:.3g} (sup norm), but phi.reshape(K, S * A) @ x lies "
-                f"in it (by {mixed:.2g}): that reshape puts phi's entries in the wrong order, "
-                "mu(x) is phi.reshape(S * A, K).T @ x (a transpose after the reshape)")
+                f"in it (by {mixed:.2g}): is mu(x) built with that reshape? It puts phi's "
+                "entries in the wrong order; mu(x) is phi.reshape(S * A, K).T @ x (a transpose "
+                "after the reshape)")
         raise grading.GradingFailure(
             f"the feature expectations mu(x) = sum x phi lie outside the safe set conv(points) "
             f"by {distance:.3g} (sup norm): mu(x) must be a convex combination of the points "
